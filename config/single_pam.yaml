@@ -1,0 +1,90 @@
+# Single vertical PAM with load -- CFTOC paper (Andrikopoulos et al., IEEE TIE 2014).
+# Festo MXAM-40-AA (40 mm inner diameter, 305 mm nominal length, 840 g, 0-6 bar),
+# VPPM proportional regulator, SOEL laser distance sensor, NI USB-6215.
+# A ROS 2 parameter file: `ros2 run pam_rigs <node> --ros-args --params-file` this file.
+# SI units throughout: Pa (gauge), m, N, s.
+/**:
+  ros__parameters:
+    rig:
+      name: single_pam
+      description: "Vertical Festo MXAM-40 with load, CFTOC paper"
+      namespace: /pam
+      outputs: [contraction]          # m, contraction from the loaded rest length (point a of Fig. 6)
+      chambers: [muscle]
+      limits:
+        pressure_min_pa: 0.0
+        pressure_max_pa: 600000.0     # 6 bar: the MXAM-40 operating range
+        pressure_slew_pa_per_s: 3.0e6 # 30 bar/s; VPPM full-scale step in about 0.2 s (assumption)
+        safe_pressure_pa: 0.0         # vent: the load hangs on the relaxed muscle
+        output_min: [-0.01]
+        output_max: [0.115]           # m; above this the muscle is past its Eq. 1 range
+      timing:
+        control_rate_hz: 100.0
+        integration_step_s: 0.001
+        mode: lockstep
+        lockstep_timeout_s: 2.0
+      watchdog:
+        stale_periods: 5
+        stale_action: safe
+      defaults:
+        controller: zn_pi
+        scenario: steps
+        duration_s: 30.0
+    plant:
+      model: single_pam
+      seed: 1
+      sensors:
+        position:
+          resolution: 1.0e-5          # m; 10 um laser resolution (assumption, not in the paper)
+          noise_std: 1.0e-5           # m
+        pressure:
+          resolution: 100.0           # Pa; 1 mbar
+          noise_std: 0.0
+        velocity_filter_s: 0.02       # s; velocity from the differentiated laser signal
+      params:
+        nominal_length_m: 0.305
+        initial_radius_m: 0.02        # interpretation: r0 = half the 40 mm inner diameter
+        initial_braid_angle_rad: 0.4363   # 25 deg: not in the paper; gives max contraction 36 % (Eq. 1)
+        mass_kg: 0.84
+        load_force_n: 4.12            # half the muscle's weight, 0.5 * 0.84 kg * 9.81 m/s^2
+        # Tables over 0..6 bar. S, friction chosen so Eq. 1-2 reproduce the five Fig. 6 step
+        # points exactly (a 0, b 80.56, c 1.3, d 91.59, e 84.70 mm); D for time constants
+        # of 0.4-1.9 s ("of the order of a second", Section IV-A).
+        table_pressure_pa: [0.0, 100000.0, 200000.0, 300000.0, 400000.0, 500000.0, 600000.0]
+        spring_n_per_m: [8370.0, 8203.0, 8035.0, 7868.0, 7963.0, 8059.0, 8154.0]
+        damping_inflation_n_s_per_m: [25000.0, 25000.0, 25000.0, 25000.0, 25000.0, 25000.0, 25000.0]
+        damping_deflation_n_s_per_m: [15000.0, 15000.0, 15000.0, 15000.0, 15000.0, 15000.0, 15000.0]
+        friction_n: [15.0, 32.6, 50.2, 67.8, 85.4, 103.0, 120.6]  # braid friction grows with pressure
+        presliding_m: 0.0005
+        regulator_time_constant_s: 0.05   # VPPM-8L first-order lag (assumption)
+    controllers:
+      zn_pi:
+        law: pid
+        kp_pa_per_m: 4.0e6            # 0.04 bar/mm
+        ki_pa_per_m_s: 1.2e7
+        kd_pa_s_per_m: 0.0
+        derivative_filter_s: 0.02
+        feedforward_pa: 0.0
+        output_min_pa: 0.0
+        output_max_pa: 600000.0
+    scenarios:
+      steps:
+        kind: steps
+        times_s: [0.0, 10.0, 20.0]
+        values: [0.06, 0.08, 0.07]    # m
+      pulse:
+        kind: pulse
+        low: 0.07
+        high: 0.09
+        period_s: 10.0                # 0.1 Hz (Fig. 14)
+        duty: 0.5
+      sinusoid:
+        kind: sinusoid
+        low: 0.08
+        high: 0.09
+        frequency_hz: 0.4             # Fig. 15
+      triangle:
+        kind: triangle
+        low: 0.07
+        high: 0.09
+        period_s: 10.0

@@ -1,0 +1,53 @@
+"""Control-law protocol and the registry that finds laws by name (entry points).
+
+A law is a plain object: measurement and reference in, chamber pressures (Pa) out.
+Adding a law = one module + one YAML block + one `pam_rigs.control_laws` entry point.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from importlib.metadata import entry_points
+from typing import Any, Protocol
+
+import numpy as np
+
+from pam_interfaces.config import ConfigError
+from pam_interfaces.rig import RigConfig
+from pam_interfaces.signals import Measurement, Reference
+
+ENTRY_POINT_GROUP = "pam_rigs.control_laws"
+
+
+class ControlLaw(Protocol):
+    """A discrete-time control law run once per control period."""
+
+    def reset(self, measurement: Measurement, applied_pa: np.ndarray) -> None:
+        """Start bumpless: the next command continues from `applied_pa` at `measurement`."""
+        ...
+
+    def compute(self, t_s: float, measurement: Measurement, reference: Reference) -> np.ndarray:
+        """Chamber pressure setpoints [Pa] for this period."""
+        ...
+
+
+class LawFactory(Protocol):
+    def __call__(self, rig: RigConfig, block: Mapping[str, Any], prefix: str) -> ControlLaw: ...
+
+
+def available_laws() -> dict[str, LawFactory]:
+    """Law name -> factory, from the installed entry points."""
+    return {ep.name: ep.load() for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def build_law(rig: RigConfig, parameters: Mapping[str, Any], controller: str) -> ControlLaw:
+    """The law of `controllers.<controller>` in a rig parameter mapping, validated."""
+    from pam_interfaces.rig import named_block
+
+    block = named_block(parameters, "controllers", controller)
+    prefix = f"controllers.{controller}"
+    law = block.get("law")
+    laws = available_laws()
+    if law not in laws:
+        raise ConfigError(f"{prefix}.law", f"unknown law {law!r} (known: {', '.join(sorted(laws))})")
+    return laws[law](rig, block, prefix)

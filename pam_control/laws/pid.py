@@ -1,0 +1,118 @@
+"""PI / PID on the rig's main output, with anti-windup and a filtered derivative.
+
+u = u_ff + Kp e + Ki integral(e) + Kd (filtered de/dt), clamped to [u_min, u_max];
+each chamber gets bias_i + gain_i * u (one chamber: 0 + 1 u; an antagonistic pair
+p0 + u and p0 - u, CoRAnT paper Eq. 3). Anti-windup by conditional integration: the
+integrator stops while the output is saturated in the direction the error pushes.
+The derivative acts on the measurement (no kick on reference steps), through a
+first-order filter of time constant Tf, discretised by backward Euler.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pam_interfaces.config import ConfigError, load_section, param
+from pam_interfaces.rig import RigConfig
+from pam_interfaces.signals import Measurement, Reference
+
+
+@dataclass(frozen=True, kw_only=True)
+class PidConfig:
+    """A `controllers.<name>` block with `law: pid`."""
+
+    law: str = param("pid")
+    kp_pa_per_m: float = param("Pa per unit of the main output (m or rad); proportional gain", ge=0.0)
+    ki_pa_per_m_s: float = param("Pa per (unit s); integral gain", default=0.0, ge=0.0)
+    kd_pa_s_per_m: float = param("Pa s per unit; derivative gain", default=0.0, ge=0.0)
+    derivative_filter_s: float = param("s; time constant Tf of the derivative filter", default=0.01, gt=0.0)
+    feedforward_pa: float = param("Pa; constant feed-forward added to u", default=0.0)
+    output_min_pa: float = param("Pa; lower clamp of u")
+    output_max_pa: float = param("Pa; upper clamp of u")
+    chamber_bias_pa: tuple[float, ...] = param("Pa per chamber; p_i = bias_i + gain_i u", default=[0.0])
+    chamber_gain: tuple[float, ...] = param("per chamber; p_i = bias_i + gain_i u", default=[1.0])
+
+    def validate(self, prefix: str) -> None:
+        if self.output_min_pa >= self.output_max_pa:
+            raise ConfigError(f"{prefix}.output_min_pa", "output range is inverted or empty")
+        if len(self.chamber_bias_pa) != len(self.chamber_gain):
+            raise ConfigError(f"{prefix}.chamber_gain", "needs one entry per chamber_bias_pa entry")
+
+
+class Pid:
+    """Scalar PID with conditional-integration anti-windup and a filtered derivative."""
+
+    def __init__(self, config: PidConfig, period_s: float) -> None:
+        self.config = config
+        self.period_s = period_s
+        self.integral = 0.0
+        self.derivative = 0.0
+        self._last_measurement: float | None = None
+
+    def reset(self, error: float, measurement: float, output: float) -> None:
+        """Bumpless start: the integrator takes the value that makes u(error) == `output`."""
+        c = self.config
+        self.derivative = 0.0
+        self._last_measurement = measurement
+        self.integral = 0.0
+        if c.ki_pa_per_m_s > 0.0:
+            self.integral = (output - c.feedforward_pa - c.kp_pa_per_m * error) / c.ki_pa_per_m_s
+
+    def update(self, error: float, measurement: float) -> float:
+        """u for this period."""
+        c, dt = self.config, self.period_s
+        if self._last_measurement is None:
+            self._last_measurement = measurement
+        rate = -(measurement - self._last_measurement)
+        self._last_measurement = measurement
+        tf = c.derivative_filter_s
+        self.derivative = (tf * self.derivative + c.kd_pa_s_per_m * rate) / (tf + dt)
+        proportional = c.feedforward_pa + c.kp_pa_per_m * error + self.derivative
+        candidate = self.integral + error * dt
+        u = proportional + c.ki_pa_per_m_s * candidate
+        saturated_high = u > c.output_max_pa and error > 0.0
+        saturated_low = u < c.output_min_pa and error < 0.0
+        if not (saturated_high or saturated_low):
+            self.integral = candidate
+        u = proportional + c.ki_pa_per_m_s * self.integral
+        return min(max(u, c.output_min_pa), c.output_max_pa)
+
+
+class PidLaw:
+    """The PID as a control law: main output error -> chamber pressures."""
+
+    def __init__(self, config: PidConfig, chambers: int, period_s: float) -> None:
+        if len(config.chamber_gain) != chambers:
+            raise ConfigError("chamber_gain", f"has {len(config.chamber_gain)} entries for {chambers} chambers")
+        self.pid = Pid(config, period_s)
+        self.bias = np.asarray(config.chamber_bias_pa, dtype=float)
+        self.gain = np.asarray(config.chamber_gain, dtype=float)
+        self._bumpless_u: float | None = None
+
+    def reset(self, measurement: Measurement, applied_pa: np.ndarray) -> None:
+        """Bumpless: the first command after a reset equals the first chamber's applied pressure."""
+        if self.gain[0] != 0.0:
+            self._bumpless_u = float((applied_pa[0] - self.bias[0]) / self.gain[0])
+
+    def compute(self, t_s: float, measurement: Measurement, reference: Reference) -> np.ndarray:
+        y = float(measurement.position[0])
+        error = float(reference.position[0]) - y
+        pending = self._bumpless_u
+        if pending is not None:
+            self._bumpless_u = None
+            self.pid.reset(error, y, pending)
+            return self.bias + self.gain * pending
+        return self.bias + self.gain * self.pid.update(error, y)
+
+
+def build(rig: RigConfig, block: Mapping[str, Any], prefix: str) -> PidLaw:
+    """Entry point: a PID law from its YAML block."""
+    config = load_section(PidConfig, block, prefix)
+    try:
+        return PidLaw(config, len(rig.chambers), rig.timing.period_s)
+    except ConfigError as err:
+        raise ConfigError(f"{prefix}.{err.key}", err.problem) from None

@@ -1,0 +1,114 @@
+"""Reference trajectories from a scenario YAML block: position, velocity, acceleration at t.
+
+Each scenario kind is a schema + a generator in `SCENARIO_KINDS`; adding a kind is one
+entry there. Values are in the unit of the rig's main output (m or rad). The other
+output channels get zero references.
+"""
+
+from __future__ import annotations
+
+import math
+from bisect import bisect_right
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pam_interfaces.config import ConfigError, load_section, param
+from pam_interfaces.signals import Reference
+
+
+@dataclass(frozen=True, kw_only=True)
+class Steps:
+    """Piecewise-constant: values[i] from times_s[i] on."""
+
+    kind: str = param("steps")
+    times_s: tuple[float, ...] = param("s; switching times, increasing, the first one 0")
+    values: tuple[float, ...] = param("main-output unit; the value from each time on")
+
+    def validate(self, prefix: str) -> None:
+        if len(self.times_s) != len(self.values) or not self.times_s:
+            raise ConfigError(f"{prefix}.values", "needs one value per entry of times_s")
+        if self.times_s[0] != 0.0 or any(b <= a for a, b in zip(self.times_s, self.times_s[1:], strict=False)):
+            raise ConfigError(f"{prefix}.times_s", "must start at 0 and increase strictly")
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        return self.values[max(bisect_right(self.times_s, t) - 1, 0)], 0.0, 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Pulse:
+    """Square wave between low and high, starting high."""
+
+    kind: str = param("pulse")
+    low: float = param("main-output unit")
+    high: float = param("main-output unit")
+    period_s: float = param("s", gt=0.0)
+    duty: float = param("fraction of the period at `high`", default=0.5, gt=0.0, lt=1.0)
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        phase = (t % self.period_s) / self.period_s
+        return (self.high if phase < self.duty else self.low), 0.0, 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class Sinusoid:
+    """low + (high - low)(1 - cos(2 pi f t))/2: starts at `low` with zero slope."""
+
+    kind: str = param("sinusoid")
+    low: float = param("main-output unit")
+    high: float = param("main-output unit")
+    frequency_hz: float = param("Hz", gt=0.0)
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        w = 2.0 * math.pi * self.frequency_hz
+        half = 0.5 * (self.high - self.low)
+        return (self.low + half * (1.0 - math.cos(w * t)), half * w * math.sin(w * t),
+                half * w * w * math.cos(w * t))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Triangle:
+    """Triangle wave from low up to high and back, one period each cycle."""
+
+    kind: str = param("triangle")
+    low: float = param("main-output unit")
+    high: float = param("main-output unit")
+    period_s: float = param("s", gt=0.0)
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        phase = (t % self.period_s) / self.period_s
+        slope = 2.0 * (self.high - self.low) / self.period_s
+        if phase < 0.5:
+            return self.low + 2.0 * phase * (self.high - self.low), slope, 0.0
+        return self.high - 2.0 * (phase - 0.5) * (self.high - self.low), -slope, 0.0
+
+
+SCENARIO_KINDS: dict[str, type] = {"steps": Steps, "pulse": Pulse, "sinusoid": Sinusoid, "triangle": Triangle}
+
+
+class ReferenceGenerator:
+    """A scenario evaluated for all output channels (the main one carries the scenario)."""
+
+    def __init__(self, scenario: Any, outputs: int) -> None:
+        self.scenario = scenario
+        self.outputs = outputs
+        self._at: Callable[[float], tuple[float, float, float]] = scenario.at
+
+    def __call__(self, t_s: float) -> Reference:
+        pos, vel, acc = np.zeros(self.outputs), np.zeros(self.outputs), np.zeros(self.outputs)
+        pos[0], vel[0], acc[0] = self._at(t_s)
+        return Reference(pos, vel, acc)
+
+
+def load_scenario(parameters: Mapping[str, Any], name: str, outputs: int) -> ReferenceGenerator:
+    """The scenario `scenarios.<name>` of a rig parameter mapping, validated."""
+    from pam_interfaces.rig import named_block
+
+    block = named_block(parameters, "scenarios", name)
+    prefix = f"scenarios.{name}"
+    kind = block.get("kind")
+    if kind not in SCENARIO_KINDS:
+        raise ConfigError(f"{prefix}.kind", f"unknown kind {kind!r} (known: {', '.join(SCENARIO_KINDS)})")
+    return ReferenceGenerator(load_section(SCENARIO_KINDS[kind], block, prefix), outputs)

@@ -1,0 +1,75 @@
+"""`reference`: publishes the scenario's desired outputs with their derivatives.
+
+It publishes the reference of tick k+1 when it sees the state of tick k (and tick 0
+once connected), so the controller never waits on an extra hop.
+"""
+
+from __future__ import annotations
+
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from trajectory_msgs.msg import JointTrajectory
+
+from pam_control.reference import load_scenario
+from pam_interfaces import messages, topics
+from pam_interfaces.rig import rig_section
+from pam_interfaces.ros_support import (
+    STREAM_QOS,
+    GraphBarrier,
+    node_kwargs,
+    node_parameters,
+    parameter,
+    run_node,
+    wait_acked,
+)
+
+NS_PER_S = messages.NS_PER_S
+
+
+class ReferenceNode(Node):
+    """Adapts a `ReferenceGenerator` to the reference topic."""
+
+    def __init__(self) -> None:
+        super().__init__("reference", **node_kwargs())
+        parameters = node_parameters(self)
+        self.rig = rig_section(parameters)
+        scenario = str(parameter(self, "run.scenario", self.rig.defaults.scenario))
+        self.generator = load_scenario(parameters, scenario, len(self.rig.outputs))
+        self.period_ns = round(self.rig.timing.period_s * NS_PER_S)
+        self.lockstep = self.rig.timing.mode == "lockstep"
+        self.start_ns: int | None = 0 if self.lockstep else None
+        ns = self.rig.namespace
+        self.pub = self.create_publisher(JointTrajectory, topics.resolve(ns, topics.REFERENCE), STREAM_QOS)
+        self.state_sub = self.create_subscription(
+            JointState, topics.resolve(ns, topics.STATE), self.on_state, STREAM_QOS)
+        self.barrier = GraphBarrier(self, "reference", ns, before_announce=self.publish_first)
+        self.barrier.watch_publisher(topics.REFERENCE, self.pub)
+        self.barrier.watch_subscription(topics.STATE, self.state_sub)
+
+    def publish_first(self) -> None:
+        """In lockstep the first tick's reference is out before the first state."""
+        if self.lockstep:
+            self.publish(0)
+
+    def on_state(self, msg: JointState) -> None:
+        t_ns = messages.stamp_ns(msg.header.stamp)
+        if self.start_ns is None:
+            self.start_ns = t_ns
+            self.publish(t_ns)
+        self.publish(t_ns + self.period_ns)
+
+    def publish(self, t_ns: int) -> None:
+        ref = self.generator((t_ns - (self.start_ns or 0)) / NS_PER_S)
+        self.pub.publish(messages.reference_msg(t_ns, self.rig.outputs, ref.position, ref.velocity,
+                                                ref.acceleration))
+
+    def close(self) -> None:
+        wait_acked([self.pub])
+
+
+def main() -> None:
+    raise SystemExit(run_node(ReferenceNode, close=lambda n: n.close()))
+
+
+if __name__ == "__main__":
+    main()

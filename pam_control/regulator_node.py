@@ -1,0 +1,109 @@
+"""`regulator`: the pressure-regulator driver node, backend `sim`.
+
+Takes pressure/setpoint, applies `pam_control.regulator.PressureRegulator` (NaN/inf
+rejected, clamp, slew, watchdog) and publishes pressure/applied with the setpoint's
+stamp; the simulated plant consumes it (its model holds the regulator's lag). Each
+plant tick (state) drives the watchdog: setpoints older than `stale_periods` periods
+make it publish the safe (or held) pressure for that tick itself.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+
+from pam_control.regulator import PressureRegulator
+from pam_interfaces import messages, topics
+from pam_interfaces.rig import rig_section
+from pam_interfaces.ros_support import (
+    STREAM_QOS,
+    Diagnostics,
+    GraphBarrier,
+    node_kwargs,
+    node_parameters,
+    run_node,
+    wait_acked,
+    wall_timer,
+)
+
+NS_PER_S = messages.NS_PER_S
+
+
+class RegulatorNode(Node):
+    """Adapts the regulator core to setpoint/applied topics and the plant tick."""
+
+    def __init__(self) -> None:
+        super().__init__("regulator", **node_kwargs())
+        self.rig = rig_section(node_parameters(self))
+        self.regulator = PressureRegulator(self.rig.limits, self.rig.watchdog, len(self.rig.chambers),
+                                           self.rig.timing.period_s)
+        self.lockstep = self.rig.timing.mode == "lockstep"
+        ns = self.rig.namespace
+        self.applied_pub = self.create_publisher(JointState, topics.resolve(ns, topics.APPLIED), STREAM_QOS)
+        self.setpoint_sub = self.create_subscription(
+            JointState, topics.resolve(ns, topics.SETPOINT), self.on_setpoint, STREAM_QOS)
+        self.state_sub = self.create_subscription(
+            JointState, topics.resolve(ns, topics.STATE), self.on_tick, STREAM_QOS)
+        self.diagnostics = Diagnostics(self, "regulator")
+        self.barrier = GraphBarrier(self, "regulator", ns)
+        self.barrier.watch_publisher(topics.APPLIED, self.applied_pub)
+        self.barrier.watch_subscription(topics.SETPOINT, self.setpoint_sub)
+        self.barrier.watch_subscription(topics.STATE, self.state_sub)
+        self.ticks = 0
+        self.malformed = 0
+        if not self.lockstep:
+            wall_timer(self, self.rig.timing.period_s, self.on_wall_tick)
+
+    def on_setpoint(self, msg: JointState) -> None:
+        try:
+            setpoint = messages.pressures_of(msg, self.rig.chambers)
+        except ValueError as err:
+            self.malformed += 1
+            self.get_logger().error(f"rejected pressure/setpoint: {err}", throttle_duration_sec=1.0)
+            return
+        t_ns = messages.stamp_ns(msg.header.stamp)
+        before = self.regulator.counters.rejected_nonfinite
+        applied = self.regulator.apply(setpoint, t_ns / NS_PER_S)
+        if self.regulator.counters.rejected_nonfinite > before:
+            self.get_logger().error(f"rejected non-finite pressure/setpoint {setpoint.tolist()}",
+                                    throttle_duration_sec=1.0)
+        self.publish_applied(t_ns, applied)
+
+    def on_tick(self, msg: JointState) -> None:
+        """Lockstep watchdog: a tick whose setpoint is stale gets the fail-safe pressure."""
+        self.ticks += 1
+        t_ns = messages.stamp_ns(msg.header.stamp)
+        if self.lockstep and self.regulator.check_stale(t_ns / NS_PER_S):
+            self.publish_applied(t_ns, self.regulator.applied)
+        if self.ticks % max(int(self.rig.timing.control_rate_hz), 1) == 0:
+            self.publish_diagnostics(msg.header.stamp)
+
+    def on_wall_tick(self) -> None:
+        t_ns = self.get_clock().now().nanoseconds
+        if self.regulator.check_stale(t_ns / NS_PER_S):
+            self.publish_applied(t_ns, self.regulator.applied)
+
+    def publish_applied(self, t_ns: int, applied: np.ndarray) -> None:
+        self.applied_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, applied))
+
+    def publish_diagnostics(self, stamp) -> None:
+        c = self.regulator.counters
+        level, message = (1, "watchdog: stale setpoints, failing safe") if self.regulator.stale else (0, "ok")
+        self.diagnostics.publish(stamp, {
+            "applied_pa": self.regulator.applied.tolist(), "accepted": c.accepted,
+            "rejected_nonfinite": c.rejected_nonfinite, "rejected_out_of_order": c.rejected_out_of_order,
+            "malformed": self.malformed, "clipped": c.clipped, "slew_limited": c.slew_limited,
+            "stale_events": c.stale_events, "watchdog": "stale" if self.regulator.stale else "ok",
+        }, level, message)
+
+    def close(self) -> None:
+        wait_acked([self.applied_pub, self.diagnostics.publisher])
+
+
+def main() -> None:
+    raise SystemExit(run_node(RegulatorNode, close=lambda n: n.close()))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,172 @@
+"""Typed, validated configuration from nested mappings (YAML or flattened ROS parameters).
+
+A schema is a frozen dataclass whose fields carry a unit/doc string and optional bounds.
+`load_section` walks a nested mapping against such a schema and raises one `ConfigError`
+naming the dotted key that is missing, mistyped, out of range or unknown.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import types
+import typing
+from collections.abc import Mapping
+from typing import Any, TypeVar
+
+T = TypeVar("T")
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, mistyped, out of range or unknown; names the key."""
+
+    def __init__(self, key: str, problem: str) -> None:
+        super().__init__(f"config key '{key}': {problem}")
+        self.key = key
+        self.problem = problem
+
+
+def param(
+    doc: str,
+    *,
+    default: Any = dataclasses.MISSING,
+    ge: float | None = None,
+    gt: float | None = None,
+    le: float | None = None,
+    lt: float | None = None,
+    choices: tuple[str, ...] | None = None,
+) -> Any:
+    """Declare a schema field with its documentation (unit first) and its admissible range."""
+    meta = {"doc": doc, "ge": ge, "gt": gt, "le": le, "lt": lt, "choices": choices}
+    if isinstance(default, (list, dict)):
+        frozen = tuple(default) if isinstance(default, list) else dict(default)
+        return dataclasses.field(default_factory=lambda: frozen, metadata=meta)
+    return dataclasses.field(default=default, metadata=meta)
+
+
+def _check_number(key: str, value: Any, want_int: bool) -> float | int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(key, f"expected a number, got {type(value).__name__} {value!r}")
+    if want_int:
+        if isinstance(value, float) and not value.is_integer():
+            raise ConfigError(key, f"expected an integer, got {value!r}")
+        return int(value)
+    if not math.isfinite(float(value)):
+        raise ConfigError(key, f"must be finite, got {value!r}")
+    return float(value)
+
+
+def _check_bounds(key: str, value: float, meta: Mapping[str, Any]) -> None:
+    if meta.get("ge") is not None and not value >= meta["ge"]:
+        raise ConfigError(key, f"must be >= {meta['ge']}, got {value!r}")
+    if meta.get("gt") is not None and not value > meta["gt"]:
+        raise ConfigError(key, f"must be > {meta['gt']}, got {value!r}")
+    if meta.get("le") is not None and not value <= meta["le"]:
+        raise ConfigError(key, f"must be <= {meta['le']}, got {value!r}")
+    if meta.get("lt") is not None and not value < meta["lt"]:
+        raise ConfigError(key, f"must be < {meta['lt']}, got {value!r}")
+
+
+def _coerce(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        options = [a for a in typing.get_args(hint) if a is not type(None)]
+        if value is None:
+            return None
+        return _coerce(key, value, options[0], meta)
+    if dataclasses.is_dataclass(hint):
+        return load_section(hint, value, key)
+    if origin is tuple:
+        (item_hint, *_rest) = typing.get_args(hint)
+        if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
+            raise ConfigError(key, f"expected a list, got {type(value).__name__} {value!r}")
+        return tuple(_coerce(f"{key}[{i}]", v, item_hint, meta) for i, v in enumerate(value))
+    if origin is dict or hint is dict:
+        if not isinstance(value, Mapping):
+            raise ConfigError(key, f"expected a mapping, got {type(value).__name__}")
+        args = typing.get_args(hint)
+        item_hint = args[1] if args else Any
+        return {str(k): _coerce(f"{key}.{k}", v, item_hint, meta) for k, v in value.items()}
+    if hint is Any:
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(key, f"expected true or false, got {value!r}")
+        return value
+    if hint in (int, float):
+        number = _check_number(key, value, hint is int)
+        _check_bounds(key, number, meta)
+        return number
+    if hint is str:
+        if not isinstance(value, str):
+            raise ConfigError(key, f"expected a string, got {type(value).__name__} {value!r}")
+        if meta.get("choices") and value not in meta["choices"]:
+            raise ConfigError(key, f"must be one of {', '.join(meta['choices'])}; got {value!r}")
+        return value
+    raise TypeError(f"schema type {hint!r} of {key} is not supported")
+
+
+def load_section(schema: type[T], data: Any, prefix: str) -> T:
+    """Validate `data` (a mapping) against the dataclass `schema`; `prefix` names it in errors."""
+    if not isinstance(data, Mapping):
+        raise ConfigError(prefix, f"expected a mapping, got {type(data).__name__} {data!r}")
+    hints = typing.get_type_hints(schema)
+    fields = {f.name: f for f in dataclasses.fields(schema)}  # type: ignore[arg-type]
+    unknown = sorted(set(data) - set(fields))
+    if unknown:
+        raise ConfigError(f"{prefix}.{unknown[0]}", f"unknown key (known: {', '.join(fields)})")
+    values: dict[str, Any] = {}
+    for name, field in fields.items():
+        key = f"{prefix}.{name}" if prefix else name
+        if name not in data:
+            no_default = field.default is dataclasses.MISSING
+            if no_default and field.default_factory is dataclasses.MISSING:
+                raise ConfigError(key, "required key is missing")
+            continue
+        values[name] = _coerce(key, data[name], hints[name], field.metadata)
+    instance = schema(**values)
+    check = getattr(instance, "validate", None)
+    if check is not None:
+        check(prefix)
+    return instance
+
+
+def describe(schema: type, prefix: str = "") -> list[tuple[str, str, str]]:
+    """(dotted key, type, doc) for every field of `schema`, for the README and `--help`."""
+    rows: list[tuple[str, str, str]] = []
+    hints = typing.get_type_hints(schema)
+    for field in dataclasses.fields(schema):
+        key = f"{prefix}.{field.name}" if prefix else field.name
+        hint = hints[field.name]
+        if dataclasses.is_dataclass(hint):
+            rows.extend(describe(hint, key))
+        else:
+            name = getattr(hint, "__name__", str(hint))
+            rows.append((key, name, field.metadata.get("doc", "")))
+    return rows
+
+
+def flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """Nested mapping -> dotted names, as ROS 2 parameters are named."""
+    flat: dict[str, Any] = {}
+    for key, value in data.items():
+        name = f"{prefix}.{key}" if prefix else str(key)
+        if isinstance(value, Mapping):
+            flat.update(flatten(value, name))
+        else:
+            flat[name] = value
+    return flat
+
+
+def unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
+    """Dotted ROS 2 parameter names -> nested mapping."""
+    nested: dict[str, Any] = {}
+    for name, value in flat.items():
+        node = nested
+        *parents, leaf = name.split(".")
+        for part in parents:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(name, "is both a value and a section")
+        node[leaf] = value
+    return nested

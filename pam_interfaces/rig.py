@@ -1,0 +1,172 @@
+"""The part of a rig YAML every node reads: names, channels, rates, limits, defaults.
+
+A rig file is a ROS 2 parameter file (`/**: ros__parameters:`) with four sections:
+`rig` (this schema), `plant` (the model's schema, in pam_sim), `controllers.<name>`
+(each law's schema, in pam_control) and `scenarios.<name>` (pam_control.reference).
+Units are SI: Pa (gauge), m, rad, N, s.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pam_interfaces.config import ConfigError, load_section, param
+
+ROS_WILDCARD = "/**"
+
+
+class _RigLoader(yaml.SafeLoader):
+    """SafeLoader that reads `3.0e6` and `1e-5` as floats, as YAML 1.2 and ROS 2's parser do."""
+
+
+_RigLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Limits:
+    """Actuation and state limits, enforced by the regulator driver only."""
+
+    pressure_min_pa: float = param("Pa (gauge); lowest setpoint the regulator lets through", ge=0.0)
+    pressure_max_pa: float = param("Pa (gauge); highest setpoint the regulator lets through", gt=0.0)
+    pressure_slew_pa_per_s: float = param("Pa/s; largest change of the applied setpoint", gt=0.0)
+    safe_pressure_pa: float = param("Pa (gauge); what the regulator applies when it fails safe", ge=0.0)
+    output_min: tuple[float, ...] = param("per output channel, SI; lowest plausible measurement")
+    output_max: tuple[float, ...] = param("per output channel, SI; highest plausible measurement")
+
+    def validate(self, prefix: str) -> None:
+        if self.pressure_min_pa >= self.pressure_max_pa:
+            raise ConfigError(f"{prefix}.pressure_min_pa", "pressure range is inverted or empty")
+        if not self.pressure_min_pa <= self.safe_pressure_pa <= self.pressure_max_pa:
+            raise ConfigError(f"{prefix}.safe_pressure_pa", "must lie inside the pressure range")
+        if len(self.output_min) != len(self.output_max):
+            raise ConfigError(f"{prefix}.output_max", "needs one entry per output channel")
+        for i, (low, high) in enumerate(zip(self.output_min, self.output_max, strict=True)):
+            if low >= high:
+                raise ConfigError(f"{prefix}.output_min[{i}]", "output range is inverted or empty")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Timing:
+    """Loop rate, integration step and how time advances."""
+
+    control_rate_hz: float = param("Hz; one plant tick, one command per chamber", gt=0.0, le=10000.0)
+    integration_step_s: float = param("s; fixed fine step of the plant integrator", gt=0.0)
+    mode: str = param("lockstep (deterministic sim time) or realtime (wall clock)",
+                      default="lockstep", choices=("lockstep", "realtime"))
+    lockstep_timeout_s: float = param("s (wall); plant waits this long for a command, then reports",
+                                      default=2.0, gt=0.0)
+
+    @property
+    def period_s(self) -> float:
+        return 1.0 / self.control_rate_hz
+
+    def validate(self, prefix: str) -> None:
+        ratio = self.period_s / self.integration_step_s
+        if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            raise ConfigError(f"{prefix}.integration_step_s",
+                              f"must divide the control period {self.period_s} s a whole number of times")
+
+
+@dataclass(frozen=True, kw_only=True)
+class Watchdog:
+    """When the regulator stops trusting its inputs."""
+
+    stale_periods: int = param("control periods without a fresh setpoint before failing safe", ge=1)
+    stale_action: str = param("hold the last applied pressure, or go to safe_pressure_pa",
+                              default="safe", choices=("hold", "safe"))
+
+
+@dataclass(frozen=True, kw_only=True)
+class Defaults:
+    """What `pam-run <rig.yaml>` runs when no option says otherwise."""
+
+    controller: str = param("name of a controller block under `controllers`")
+    scenario: str = param("name of a scenario block under `scenarios`")
+    duration_s: float = param("s of simulated time", gt=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class RigConfig:
+    """The `rig` section of a rig YAML."""
+
+    name: str = param("rig name, used in run directories and the README table")
+    description: str = param("one line: what the rig is and which paper it comes from")
+    namespace: str = param("ROS namespace of the rig's topics", default="/pam")
+    outputs: tuple[str, ...] = param("state channel names; the first is the main controlled output")
+    chambers: tuple[str, ...] = param("pressure channel names, one per regulator")
+    limits: Limits = param("pressure and output limits")
+    timing: Timing = param("rates and time mode")
+    watchdog: Watchdog = param("regulator watchdog")
+    defaults: Defaults = param("defaults of pam-run")
+
+    def validate(self, prefix: str) -> None:
+        if not self.outputs:
+            raise ConfigError(f"{prefix}.outputs", "needs at least one output channel")
+        if not self.chambers:
+            raise ConfigError(f"{prefix}.chambers", "needs at least one chamber")
+        if len(self.limits.output_min) != len(self.outputs):
+            raise ConfigError(f"{prefix}.limits.output_min", "needs one entry per output channel")
+        if not self.namespace.startswith("/"):
+            raise ConfigError(f"{prefix}.namespace", "must be absolute, e.g. /pam")
+
+
+def read_rig_file(path: str | Path) -> dict[str, Any]:
+    """The parameter mapping of a rig YAML, with the ROS wrapper removed.
+
+    Accepts the ROS 2 parameter-file form (`/**: ros__parameters: ...`) that
+    `--params-file` takes, so the same file serves `ros2 run` and `pam-run`.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise ConfigError(str(path), f"cannot read rig file: {err.strerror}") from None
+    try:
+        document = yaml.load(text, Loader=_RigLoader)
+    except yaml.YAMLError as err:
+        raise ConfigError(str(path), f"is not valid YAML: {err}") from None
+    return unwrap_ros_parameters(document, str(path))
+
+
+def unwrap_ros_parameters(document: Any, where: str) -> dict[str, Any]:
+    """`{'/**': {'ros__parameters': P}}` -> P; a plain mapping is returned as is."""
+    if not isinstance(document, Mapping):
+        raise ConfigError(where, "must be a mapping")
+    if ROS_WILDCARD in document:
+        block = document[ROS_WILDCARD]
+        if not isinstance(block, Mapping) or "ros__parameters" not in block:
+            raise ConfigError(f"{where}: {ROS_WILDCARD}", "must hold a ros__parameters mapping")
+        document = block["ros__parameters"]
+        if not isinstance(document, Mapping):
+            raise ConfigError(f"{where}: ros__parameters", "must be a mapping")
+    return dict(document)
+
+
+def rig_section(parameters: Mapping[str, Any]) -> RigConfig:
+    """Validate the `rig` section of a rig parameter mapping."""
+    if "rig" not in parameters:
+        raise ConfigError("rig", "required section is missing")
+    return load_section(RigConfig, parameters["rig"], "rig")
+
+
+def named_block(parameters: Mapping[str, Any], section: str, name: str) -> Mapping[str, Any]:
+    """`parameters[section][name]`, with an error that lists what the rig offers."""
+    blocks = parameters.get(section)
+    if not isinstance(blocks, Mapping) or not blocks:
+        raise ConfigError(section, "required section is missing")
+    if name not in blocks:
+        raise ConfigError(f"{section}.{name}", f"not in this rig (it has: {', '.join(sorted(blocks))})")
+    block = blocks[name]
+    if not isinstance(block, Mapping):
+        raise ConfigError(f"{section}.{name}", "must be a mapping")
+    return block

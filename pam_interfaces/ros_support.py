@@ -1,0 +1,214 @@
+"""What every pam-rigs node shares on the ROS side: QoS, parameters, start-up barrier, main().
+
+The only module of pam_interfaces that imports rclpy; nodes stay thin by using it.
+"""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.clock import Clock, ClockType
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import String
+
+from pam_interfaces import topics
+from pam_interfaces.config import ConfigError, unflatten
+
+STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                        reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def qos(kind: str) -> QoSProfile:
+    """The QoS profile of a topic kind of the contract ("stream" or "latched")."""
+    return LATCHED_QOS if kind == "latched" else STREAM_QOS
+
+
+def node_parameters(node: Node) -> dict[str, Any]:
+    """All parameters of `node` (declared from overrides) as a nested mapping."""
+    flat = {name: p.value for name, p in node._parameters.items() if name != "use_sim_time"}
+    return unflatten(flat)
+
+
+def node_kwargs() -> dict[str, Any]:
+    """Node options that make the whole rig YAML (`/**` wildcard) visible as parameters."""
+    return {"automatically_declare_parameters_from_overrides": True, "allow_undeclared_parameters": True}
+
+
+def parameter(node: Node, name: str, default: Any) -> Any:
+    """A run-level parameter (e.g. `graph.roles`), falling back to `default`."""
+    if node.has_parameter(name):
+        return node.get_parameter(name).value
+    node.declare_parameter(name, default)
+    return default
+
+
+def uses_sim_time(node: Node) -> bool:
+    return bool(node.get_parameter("use_sim_time").value)
+
+
+def wall_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Any:
+    """A timer on the steady clock: it fires even before /clock starts (use_sim_time nodes)."""
+    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
+class GraphBarrier:
+    """Start-up barrier: a node is ready once every edge of the contract it owns is matched.
+
+    Messages published before a reliable reader is matched are lost; in lockstep the
+    plant holds the first tick until every role of the run has said `graph_ready`.
+    """
+
+    def __init__(self, node: Node, role: str, namespace: str, *,
+                 before_announce: Callable[[], None] | None = None,
+                 on_ready: Callable[[], None] | None = None) -> None:
+        self.node = node
+        self._before_announce = before_announce
+        self._on_ready = on_ready
+        self.role = role
+        self.roles = tuple(parameter(node, "graph.roles", list(topics.ROLES)))
+        self.namespace = namespace
+        self.publishers: dict[str, Any] = {}
+        self.subscriptions: dict[str, Any] = {}
+        self.ready_roles: set[str] = set()
+        self.announced = False
+        self._last_report = time.monotonic()
+        self._ready_pub = node.create_publisher(String, topics.resolve(namespace, topics.GRAPH_READY), LATCHED_QOS)
+        self._ready_sub = node.create_subscription(
+            String, topics.resolve(namespace, topics.GRAPH_READY), self._on_ready_msg, LATCHED_QOS)
+        self._timer = wall_timer(node, 0.02, self._poll)
+
+    def watch_publisher(self, topic: str, publisher: Any) -> None:
+        self.publishers[topic] = publisher
+
+    def watch_subscription(self, topic: str, subscription: Any) -> None:
+        self.subscriptions[topic] = subscription
+
+    def _on_ready_msg(self, msg: String) -> None:
+        self.ready_roles.add(msg.data)
+
+    def _poll(self) -> None:
+        if self.poll():
+            self._timer.cancel()
+            if self._on_ready is not None:
+                self._on_ready()
+
+    def missing(self) -> list[str]:
+        """The watched endpoints that do not yet see as many peers as the running roles imply."""
+        gaps = []
+        for topic, pub in self.publishers.items():
+            want = topics.expected_subscribers(topic, self.roles)
+            if (have := pub.get_subscription_count()) < want:
+                gaps.append(f"{topic}: {have}/{want} subscribers")
+        for topic, sub in self.subscriptions.items():
+            if topics.spec(topic).publisher in self.roles and sub.get_publisher_count() < 1:
+                gaps.append(f"{topic}: no publisher")
+        return gaps
+
+    def matched(self) -> bool:
+        """True when each watched endpoint sees as many peers as the running roles imply."""
+        return not self.missing()
+
+    def poll(self) -> bool:
+        """Announce readiness once matched; True when every role of the run is ready."""
+        if not self.announced and self.matched():
+            if self._before_announce is not None:
+                self._before_announce()
+            self._ready_pub.publish(String(data=self.role))
+            self.announced = True
+        done = self.announced and set(self.roles) <= self.ready_roles | {self.role}
+        if not done and time.monotonic() - self._last_report > 5.0:
+            self._last_report = time.monotonic()
+            waiting = sorted(set(self.roles) - self.ready_roles - {self.role})
+            self.node.get_logger().warning(
+                f"still connecting: missing {self.missing() or 'nothing'}; waiting for roles {waiting}")
+        return done
+
+
+class Diagnostics:
+    """Publishes one DiagnosticStatus of this node on /diagnostics."""
+
+    def __init__(self, node: Node, name: str) -> None:
+        self.node = node
+        self.name = name
+        self.publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, STREAM_QOS)
+
+    def publish(self, stamp: Any, values: Mapping[str, Any], level: int = 0, message: str = "ok") -> None:
+        status = DiagnosticStatus(level=bytes([level]), name=self.name, message=message,
+                                  hardware_id=self.node.get_fully_qualified_name())
+        status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+        array = DiagnosticArray(status=[status])
+        array.header.stamp = stamp
+        self.publisher.publish(array)
+
+
+def run_node(make_node: Callable[[], Node], *, finished: Callable[[Node], bool] | None = None,
+             close: Callable[[Node], None] | None = None) -> int:
+    """Own init, spin and shutdown of one node; SIGINT/SIGTERM end it cleanly.
+
+    The executor spins in a thread (lowest latency measured here); the main thread waits
+    for a signal or for `finished(node)`, then runs `close(node)` (flush, acks) and exits.
+    A configuration error is one line on stderr and exit code 2.
+    """
+    rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    node: Node | None = None
+    code = 0
+    try:
+        try:
+            node = make_node()
+        except ConfigError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        errors: list[BaseException] = []
+        spinner = threading.Thread(target=_spin, args=(executor, stop, errors), daemon=True)
+        spinner.start()
+        while not stop.wait(0.05):
+            if finished is not None and finished(node):
+                break
+        executor.shutdown(timeout_sec=2.0)
+        spinner.join(timeout=2.0)
+        code = 1 if errors else 0
+        if close is not None:
+            close(node)
+        code = code or int(getattr(node, "exit_code", 0))
+    finally:
+        if node is not None:
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code
+
+
+def _spin(executor: SingleThreadedExecutor, stop: threading.Event, errors: list[BaseException]) -> None:
+    try:
+        executor.spin()
+    except ExternalShutdownException:
+        pass
+    except Exception as err:  # a callback raised: report it, let main() shut down
+        print(f"error: {type(err).__name__}: {err}", file=sys.stderr)
+        errors.append(err)
+        stop.set()
+
+
+def wait_acked(publishers: list[Any], timeout_s: float = 2.0) -> None:
+    """Wait until reliable subscribers acknowledged everything (so the recorder has it)."""
+    deadline = time.monotonic() + timeout_s
+    for pub in publishers:
+        remaining = max(deadline - time.monotonic(), 0.0)
+        pub.wait_for_all_acked(rclpy.duration.Duration(seconds=remaining))

@@ -1,0 +1,83 @@
+"""Topic names, message types, QoS and who publishes what: the graph contract.
+
+Names are relative to the rig namespace (default `/pam`) except `/clock` and
+`/diagnostics`. All messages are standard ROS 2 types; every measurement or
+command carries `header.stamp` = the simulation (or wall) time it refers to.
+
+| topic | type | publisher | content (SI) |
+|---|---|---|---|
+| state | sensor_msgs/JointState | plant | name = outputs; position [m, rad], velocity [m/s, rad/s], effort [N, N m] |
+| reference | trajectory_msgs/JointTrajectory | reference | one point: positions, velocities, accelerations |
+| pressure/setpoint | sensor_msgs/JointState | controller | name = chambers, effort = gauge pressure [Pa] |
+| pressure/applied | sensor_msgs/JointState | regulator | name = chambers, effort = gauge pressure let through [Pa] |
+| pressure/measured | sensor_msgs/JointState | plant | name = chambers, effort = chamber gauge pressure [Pa] |
+| active_controller | std_msgs/String | controller | name of the controller driving the regulator (latched) |
+| graph_ready | std_msgs/String | every node | role name once all its connections are matched (latched) |
+| /clock | rosgraph_msgs/Clock | plant | simulation time (lockstep mode) |
+| /diagnostics | diagnostic_msgs/DiagnosticArray | every node | timeouts, clip counts, compute time |
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+STATE = "state"
+REFERENCE = "reference"
+SETPOINT = "pressure/setpoint"
+APPLIED = "pressure/applied"
+MEASURED = "pressure/measured"
+ACTIVE_CONTROLLER = "active_controller"
+GRAPH_READY = "graph_ready"
+CLOCK = "/clock"
+DIAGNOSTICS = "/diagnostics"
+
+JOINT_STATE = "sensor_msgs/msg/JointState"
+TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
+STRING = "std_msgs/msg/String"
+CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
+DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
+
+ROLES = ("plant", "regulator", "reference", "controller", "recorder")
+
+
+@dataclass(frozen=True)
+class TopicSpec:
+    """One edge set of the graph: a topic, its type, QoS kind, publisher and subscribers."""
+
+    name: str
+    msg_type: str
+    qos: str  # "stream" (reliable, deep), "latched" (reliable, transient local)
+    publisher: str
+    subscribers: tuple[str, ...]
+
+
+GRAPH: tuple[TopicSpec, ...] = (
+    TopicSpec(CLOCK, CLOCK_TYPE, "stream", "plant", ("recorder",)),
+    TopicSpec(STATE, JOINT_STATE, "stream", "plant", ("controller", "regulator", "reference", "recorder")),
+    TopicSpec(MEASURED, JOINT_STATE, "stream", "plant", ("controller", "recorder")),
+    TopicSpec(REFERENCE, TRAJECTORY, "stream", "reference", ("controller", "recorder")),
+    TopicSpec(SETPOINT, JOINT_STATE, "stream", "controller", ("regulator", "recorder")),
+    TopicSpec(APPLIED, JOINT_STATE, "stream", "regulator", ("plant", "recorder")),
+    TopicSpec(ACTIVE_CONTROLLER, STRING, "latched", "controller", ("recorder",)),
+    TopicSpec(DIAGNOSTICS, DIAGNOSTIC_ARRAY, "stream", "*", ("recorder",)),
+)
+
+
+def resolve(namespace: str, topic: str) -> str:
+    """Absolute topic name of `topic` in the rig namespace."""
+    if topic.startswith("/"):
+        return topic
+    return f"{namespace.rstrip('/')}/{topic}"
+
+
+def spec(topic: str) -> TopicSpec:
+    """The contract entry of `topic`."""
+    for entry in GRAPH:
+        if entry.name == topic:
+            return entry
+    raise KeyError(topic)
+
+
+def expected_subscribers(topic: str, roles: tuple[str, ...]) -> int:
+    """How many of the running `roles` subscribe to `topic` (for the start-up barrier)."""
+    return sum(1 for r in spec(topic).subscribers if r in roles)

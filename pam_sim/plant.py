@@ -1,0 +1,82 @@
+"""A rig's plant: its model, sensor models and fixed-step integration over control periods.
+
+This is the fast in-process path (no DDS); `plant_sim` wraps the same object.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pam_interfaces.config import ConfigError, load_section, param
+from pam_interfaces.signals import Measurement
+from pam_sim.models import PlantModel, build_model
+from pam_sim.sensors import Sensor, SensorConfig
+
+
+@dataclass(frozen=True, kw_only=True)
+class SensorsConfig:
+    """Sensor models of the rig (plant.sensors)."""
+
+    position: SensorConfig = param("main displacement/angle sensor", default=SensorConfig())
+    pressure: SensorConfig = param("chamber pressure transducers", default=SensorConfig())
+    velocity_filter_s: float = param(
+        "s; velocity is the measured position differentiated through a first-order filter of this"
+        " time constant (0 = true velocity)", default=0.0, ge=0.0)
+
+
+@dataclass(frozen=True, kw_only=True)
+class PlantCommon:
+    """The rig-independent part of the `plant` section."""
+
+    model: str = param("plant model name (an entry point of pam_rigs.plant_models)")
+    seed: int = param("seed of every sensor noise generator", default=0, ge=0)
+    sensors: SensorsConfig = param("sensor models", default=SensorsConfig())
+    params: dict[str, Any] = param("model parameters (the model's own schema)")
+
+
+class Plant:
+    """Model + sensors, advanced one control period at a time with a fixed fine step."""
+
+    def __init__(self, plant_section: Mapping[str, Any], period_s: float, integration_step_s: float) -> None:
+        self.common = load_section(PlantCommon, plant_section, "plant")
+        self.model: PlantModel = build_model(plant_section)
+        self.period_s = period_s
+        self.substeps = round(period_s / integration_step_s)
+        if self.substeps < 1:
+            raise ConfigError("rig.timing.integration_step_s", "longer than the control period")
+        self.dt = period_s / self.substeps
+        rng = np.random.default_rng(self.common.seed)
+        n_out, n_ch = len(self.model.outputs), len(self.model.chambers)
+        self._position_sensors = [Sensor(self.common.sensors.position, rng) for _ in range(n_out)]
+        self._pressure_sensors = [Sensor(self.common.sensors.pressure, rng) for _ in range(n_ch)]
+        self.state = self.model.initial_state()
+        self._last_position: np.ndarray | None = None
+        self._velocity_estimate = np.zeros(n_out)
+
+    def advance(self, command_pa: np.ndarray) -> None:
+        """Integrate one control period with the regulator commands held (zero-order hold)."""
+        command = np.asarray(command_pa, dtype=float)
+        state = self.state
+        for _ in range(self.substeps):
+            state = self.model.step(state, command, self.dt)
+        self.state = state
+
+    def measure(self) -> Measurement:
+        """Sensor readings of the current state."""
+        position, velocity, effort = self.model.measured_outputs(self.state)
+        measured = np.array([s.measure(float(v)) for s, v in zip(self._position_sensors, position, strict=True)])
+        tau = self.common.sensors.velocity_filter_s
+        if tau > 0.0:
+            if self._last_position is not None:
+                raw = (measured - self._last_position) / self.period_s
+                alpha = self.period_s / (tau + self.period_s)
+                self._velocity_estimate = self._velocity_estimate + alpha * (raw - self._velocity_estimate)
+            self._last_position = measured
+            velocity = self._velocity_estimate.copy()
+        pressures = self.model.chamber_pressures(self.state)
+        pressure = np.array([s.measure(float(p)) for s, p in zip(self._pressure_sensors, pressures, strict=True)])
+        return Measurement(measured, np.asarray(velocity, dtype=float), np.asarray(effort, dtype=float), pressure)

@@ -1,0 +1,174 @@
+"""`plant_sim`: the simulated rig as a node; the clock source of the graph.
+
+Lockstep (default): publish /clock, state and pressure/measured for tick k, wait for
+pressure/applied stamped k, integrate one period, repeat. A command that does not come
+within `rig.timing.lockstep_timeout_s` (wall) is reported on the log and /diagnostics,
+and the last applied pressure is held for that period. Realtime: a wall timer ticks.
+The run ends after `run.duration_s` (the last tick also waits for its command).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from pam_interfaces import messages, topics
+from pam_interfaces.rig import rig_section
+from pam_interfaces.ros_support import (
+    STREAM_QOS,
+    Diagnostics,
+    GraphBarrier,
+    node_kwargs,
+    node_parameters,
+    parameter,
+    run_node,
+    wait_acked,
+    wall_timer,
+)
+from pam_sim.plant import Plant
+
+NS_PER_S = messages.NS_PER_S
+
+
+class PlantSimNode(Node):
+    """Adapts `pam_sim.plant.Plant` to topics, the clock and the lockstep protocol."""
+
+    def __init__(self) -> None:
+        super().__init__("plant_sim", **node_kwargs())
+        parameters = node_parameters(self)
+        self.rig = rig_section(parameters)
+        timing = self.rig.timing
+        self.plant = Plant(parameters.get("plant"), timing.period_s, timing.integration_step_s)
+        duration = float(parameter(self, "run.duration_s", self.rig.defaults.duration_s))
+        self.period_ns = round(timing.period_s * NS_PER_S)
+        self.last_tick = round(duration / timing.period_s)
+        self.lockstep = timing.mode == "lockstep"
+        self.tick = -1
+        self.applied = np.full(len(self.rig.chambers), self.rig.limits.safe_pressure_pa)
+        self.timeouts = 0
+        self.ignored = 0
+        self.done = False
+        self.exit_code = 0
+        self._tick_wall = 0.0
+        self._wall_start = 0.0
+        self._current_stamp_ns = 0
+
+        ns = self.rig.namespace
+        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, STREAM_QOS)
+        self.state_pub = self.create_publisher(JointState, topics.resolve(ns, topics.STATE), STREAM_QOS)
+        self.measured_pub = self.create_publisher(JointState, topics.resolve(ns, topics.MEASURED), STREAM_QOS)
+        self.applied_sub = self.create_subscription(
+            JointState, topics.resolve(ns, topics.APPLIED), self.on_applied, STREAM_QOS)
+        self.diagnostics = Diagnostics(self, "plant_sim")
+        self.barrier = GraphBarrier(self, "plant", ns, on_ready=self.start)
+        for topic, pub in ((topics.CLOCK, self.clock_pub), (topics.STATE, self.state_pub),
+                           (topics.MEASURED, self.measured_pub)):
+            self.barrier.watch_publisher(topic, pub)
+        self.barrier.watch_subscription(topics.APPLIED, self.applied_sub)
+        self.watch_timer = None
+
+    def start(self) -> None:
+        """Tick 0, once every node of the run is connected."""
+        self._wall_start = time.monotonic()
+        self.get_logger().info(
+            f"graph ready ({', '.join(self.barrier.roles)}); {self.rig.timing.mode} run of "
+            f"{self.last_tick} periods")
+        if self.lockstep:
+            self.watch_timer = wall_timer(self, 0.05, self.check_timeout)
+        else:
+            self.watch_timer = wall_timer(self, self.rig.timing.period_s, self.realtime_tick)
+        self.publish_tick()
+
+    def now_ns(self) -> int:
+        return self.tick * self.period_ns
+
+    def publish_tick(self) -> None:
+        """Advance the tick counter and publish clock, state and pressures for it."""
+        self.tick += 1
+        t_ns = self.now_ns() if self.lockstep else time.time_ns()
+        measurement = self.plant.measure()
+        stamp = messages.time_msg(t_ns)
+        self.clock_pub.publish(Clock(clock=stamp))
+        self.state_pub.publish(messages.state_msg(
+            t_ns, self.rig.outputs, measurement.position, measurement.velocity, measurement.effort))
+        self.measured_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, measurement.pressure_pa))
+        self._tick_wall = time.monotonic()
+        self._current_stamp_ns = t_ns
+
+    def on_applied(self, msg: JointState) -> None:
+        try:
+            pressures = messages.pressures_of(msg, self.rig.chambers)
+        except ValueError as err:
+            self.get_logger().error(f"ignored pressure/applied: {err}")
+            self.ignored += 1
+            return
+        if not np.all(np.isfinite(pressures)):
+            self.get_logger().error("ignored pressure/applied with a non-finite value")
+            self.ignored += 1
+            return
+        if not self.lockstep:
+            self.applied = pressures
+            return
+        if self.done or messages.stamp_ns(msg.header.stamp) != self._current_stamp_ns:
+            self.ignored += 1
+            return
+        self.applied = pressures
+        self.complete_period()
+
+    def complete_period(self) -> None:
+        if self.tick >= self.last_tick:
+            self.finish()
+            return
+        self.plant.advance(self.applied)
+        self.publish_tick()
+
+    def check_timeout(self) -> None:
+        if self.done or self.tick < 0:
+            return
+        if time.monotonic() - self._tick_wall > self.rig.timing.lockstep_timeout_s:
+            self.timeouts += 1
+            self.get_logger().error(
+                f"lockstep timeout: no pressure/applied for t={self.now_ns() / NS_PER_S:.3f} s within "
+                f"{self.rig.timing.lockstep_timeout_s} s; holding {self.applied.tolist()} Pa")
+            self.publish_diagnostics(level=1, message="lockstep timeout")
+            self.complete_period()
+
+    def realtime_tick(self) -> None:
+        if self.done:
+            return
+        if self.tick >= self.last_tick:
+            self.finish()
+            return
+        self.plant.advance(self.applied)
+        self.publish_tick()
+
+    def publish_diagnostics(self, level: int = 0, message: str = "ok") -> None:
+        wall = time.monotonic() - self._wall_start
+        sim = max(self.tick, 0) * self.period_ns / NS_PER_S
+        self.diagnostics.publish(messages.time_msg(self._current_stamp_ns), {
+            "tick": self.tick, "lockstep_timeouts": self.timeouts, "ignored_commands": self.ignored,
+            "sim_time_s": f"{sim:.6f}", "wall_time_s": f"{wall:.3f}",
+            "real_time_factor": f"{sim / wall:.3f}" if wall > 0 else "0",
+        }, level, message)
+
+    def finish(self) -> None:
+        self.done = True
+        self.publish_diagnostics(message="run complete")
+        if self.timeouts:
+            self.get_logger().warning(f"run complete with {self.timeouts} lockstep timeouts")
+        self.get_logger().info(f"run complete: {self.tick} periods")
+
+    def close(self) -> None:
+        wait_acked([self.clock_pub, self.state_pub, self.measured_pub, self.diagnostics.publisher])
+
+
+def main() -> None:
+    raise SystemExit(run_node(PlantSimNode, finished=lambda n: n.done, close=lambda n: n.close()))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,26 @@
+"""The package's executables: one per node, the controllers by name. setup.py, `pam-run`
+and the launch-file test all read this table, so they cannot drift apart."""
+
+from __future__ import annotations
+
+# role -> (executable, module whose main() runs it)
+NODES: dict[str, tuple[str, str]] = {
+    "recorder": ("recorder", "pam_tools.recorder_node"),
+    "regulator": ("regulator", "pam_control.regulator_node"),
+    "reference": ("reference", "pam_control.reference_node"),
+    "plant": ("plant_sim", "pam_sim.plant_node"),
+}
+
+# controller executable -> what it is (the law comes from `controllers.<name>.law` in the rig YAML)
+CONTROLLERS: dict[str, str] = {
+    "zn_pi": "Ziegler-Nichols PI / PID (ZN paper)",
+}
+
+CONTROLLER_MODULE = "pam_control.controller_node"
+
+
+def console_scripts() -> list[str]:
+    """setup.py entry points: `ros2 run pam_rigs <executable>`."""
+    scripts = [f"{exe} = {module}:main" for exe, module in NODES.values()]
+    scripts += [f"{name} = {CONTROLLER_MODULE}:main_{name}" for name in CONTROLLERS]
+    return [*scripts, "pam-run = pam_tools.run:main"]

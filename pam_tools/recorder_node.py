@@ -1,0 +1,104 @@
+"""`recorder`: every topic of the graph into a rosbag2/MCAP directory, raw (no deserialization).
+
+Log time is the header stamp (sim time) in lockstep, so two runs give identical bags;
+in realtime it is the receive time. The run's context (rig YAML, every node's
+parameters, controller, scenario, seed, versions, wall start time) goes into
+metadata.yaml `custom_data` and an MCAP metadata record. A chunk is flushed every
+`bag.flush_period_s` (default 0.5 s wall), so SIGKILL loses at most that; SIGINT and
+SIGTERM close the bag completely.
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import struct
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+from rclpy.node import Node
+
+from pam_interfaces import topics
+from pam_interfaces.rig import rig_section
+from pam_interfaces.ros_support import (
+    GraphBarrier,
+    node_kwargs,
+    node_parameters,
+    parameter,
+    qos,
+    run_node,
+    wall_timer,
+)
+from pam_tools.bag import BagWriter, qos_profiles
+
+STAMPED_AT_START = {topics.JOINT_STATE, topics.TRAJECTORY, topics.DIAGNOSTIC_ARRAY, topics.CLOCK_TYPE}
+
+
+def message_class(msg_type: str) -> Any:
+    """`pkg/msg/Name` -> the generated Python class."""
+    package, _, name = msg_type.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), name)
+
+
+def header_stamp_ns(data: bytes) -> int:
+    """Stamp of a CDR message whose first field is a builtin_interfaces/Time (or Header)."""
+    sec, nanosec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, 4)
+    return sec * 1_000_000_000 + nanosec
+
+
+class RecorderNode(Node):
+    """Raw subscriptions on every contract topic, written as they arrive."""
+
+    def __init__(self) -> None:
+        super().__init__("recorder", **node_kwargs())
+        parameters = node_parameters(self)
+        self.rig = rig_section(parameters)
+        self.lockstep = self.rig.timing.mode == "lockstep"
+        directory = Path(str(parameter(self, "bag.directory", f"bag_{time.strftime('%Y%m%d_%H%M%S')}")))
+        context_file = str(parameter(self, "run.context_file", ""))
+        context = json.loads(Path(context_file).read_text()) if context_file else {}
+        context.setdefault("rig_parameters_json", json.dumps(parameters))
+        context.setdefault("wall_start_time", time.strftime("%Y-%m-%dT%H:%M:%S%z"))
+        custom = {k: v if isinstance(v, str) else json.dumps(v) for k, v in context.items()}
+        self.writer = BagWriter(directory, str(parameter(self, "bag.compression", "zstd")),
+                                int(parameter(self, "bag.chunk_size", 256 * 1024)), custom)
+        self.writer.add_metadata("pam_rigs.run", custom)
+        self.barrier = GraphBarrier(self, "recorder", self.rig.namespace)
+        self.subscriptions_by_topic = {}
+        for entry in topics.GRAPH:
+            name = topics.resolve(self.rig.namespace, entry.name)
+            profile = qos(entry.qos)
+            self.writer.add_topic(name, entry.msg_type, qos_profiles(
+                reliable=True, transient_local=entry.qos == "latched", depth=profile.depth))
+            stamped = entry.msg_type in STAMPED_AT_START
+            sub = self.create_subscription(message_class(entry.msg_type), name,
+                                           self._writer_callback(name, stamped), profile, raw=True)
+            self.subscriptions_by_topic[name] = sub
+            if entry.publisher != "*":
+                self.barrier.watch_subscription(entry.name, sub)
+        self.flush_timer = wall_timer(self, float(parameter(self, "bag.flush_period_s", 0.5)), self.writer.flush)
+        self.get_logger().info(f"recording to {directory}")
+
+    def _writer_callback(self, topic: str, stamped: bool):
+        clock = self.get_clock()
+
+        def write(data: bytes) -> None:
+            log_time = header_stamp_ns(data) if (stamped and self.lockstep) else clock.now().nanoseconds
+            self.writer.write(topic, log_time, data)
+
+        return write
+
+    def close(self) -> None:
+        self.writer.close()
+        counts = {t.name: t.count for t in self.writer.topics.values()}
+        self.get_logger().info(f"bag closed: {yaml.safe_dump(counts, default_flow_style=True).strip()}")
+
+
+def main() -> None:
+    raise SystemExit(run_node(RecorderNode, close=lambda n: n.close()))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,325 @@
+"""`pam-run`: start the node graph of one rig as separate processes, run it, summarise it.
+
+    pam-run <rig.yaml> --controller <name> --scenario <name> --duration <s> --out <dir>
+
+Validates the whole rig YAML first (nothing starts on a bad file), starts recorder,
+regulator, reference, controller and plant_sim, shows progress on a terminal, stops
+everything in order when the plant completes, then reads the bag back and prints the
+metrics; the bag, logs, metrics.json/.md and plot.png stay in <dir>.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import random
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from pam_interfaces import topics
+from pam_interfaces.config import ConfigError
+from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
+from pam_tools.executables import CONTROLLER_MODULE, CONTROLLERS, NODES
+
+STOP_ORDER = ("plant", "controller", "reference", "regulator", "recorder")
+
+
+@dataclass
+class Process:
+    role: str
+    name: str
+    popen: subprocess.Popen[bytes]
+    log: Path
+
+
+def find_rig_files() -> list[Path]:
+    """Rig YAMLs in ./config and in the installed share directory."""
+    found: dict[str, Path] = {}
+    for base in (Path.cwd() / "config", Path(sys.prefix) / "share" / "pam_rigs" / "config"):
+        for path in sorted(base.glob("*.yaml")):
+            found.setdefault(path.name, path)
+    return list(found.values())
+
+
+def describe_known() -> str:
+    lines = ["rigs (controllers / scenarios they configure):"]
+    for path in find_rig_files():
+        try:
+            params = read_rig_file(path)
+            rig = rig_section(params)
+        except ConfigError:
+            continue
+        lines.append(f"  {path}: {rig.description}")
+        lines.append(f"      controllers: {', '.join(sorted(params.get('controllers', {})))}"
+                     f"  (default {rig.defaults.controller})")
+        lines.append(f"      scenarios:   {', '.join(sorted(params.get('scenarios', {})))}"
+                     f"  (default {rig.defaults.scenario}, {rig.defaults.duration_s:g} s)")
+    lines.append("controller executables: " + ", ".join(f"{k} ({v})" for k, v in CONTROLLERS.items()))
+    return "\n".join(lines)
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="pam-run", description=__doc__.split("\n\n")[0], epilog=describe_known(),
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("rig", type=Path, help="rig YAML (a ROS 2 parameter file), e.g. config/single_pam.yaml")
+    parser.add_argument("--controller", help="controller block of the rig YAML (default: rig.defaults.controller)")
+    parser.add_argument("--scenario", help="scenario block of the rig YAML (default: rig.defaults.scenario)")
+    parser.add_argument("--duration", type=float, help="simulated seconds (default: rig.defaults.duration_s)")
+    parser.add_argument("--out", type=Path, help="run directory (default: runs/<timestamp>_<rig>_<controller>)")
+    parser.add_argument("--mode", choices=("lockstep", "realtime"), help="override rig.timing.mode")
+    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or a random one)")
+    parser.add_argument("--compression", choices=("none", "zstd", "lz4"), default="zstd", help="MCAP chunks")
+    parser.add_argument("--quiet", action="store_true", help="no progress line, no summary table")
+    return parser.parse_args(argv)
+
+
+def validate(params: dict[str, Any], controller: str, scenario: str) -> RigConfig:
+    """Build every part once in-process, so a bad YAML fails before any process starts."""
+    from pam_control.laws import build_law
+    from pam_control.reference import load_scenario
+    from pam_sim.plant import Plant
+
+    rig = rig_section(params)
+    if controller not in CONTROLLERS:
+        raise ConfigError("--controller", f"no executable {controller!r} (known: {', '.join(CONTROLLERS)})")
+    Plant(params.get("plant"), rig.timing.period_s, rig.timing.integration_step_s)
+    build_law(rig, params, controller)
+    load_scenario(params, scenario, len(rig.outputs))
+    return rig
+
+
+def git_describe() -> str:
+    try:
+        out = subprocess.run(["git", "describe", "--always", "--dirty", "--tags"], capture_output=True, text=True,
+                             cwd=Path(__file__).resolve().parent, timeout=5, check=False)
+        return out.stdout.strip() or "unknown"
+    except (OSError, subprocess.TimeoutExpired):
+        return "unknown"
+
+
+def ros_environment(domain_id: int | None) -> dict[str, str]:
+    env = dict(os.environ)
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
+    elif "ROS_DOMAIN_ID" not in env:
+        env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 100))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def start(role: str, name: str, module: str, ros_args: list[str], env: dict[str, str], logs: Path) -> Process:
+    log = logs / f"{name}.log"
+    handle = log.open("wb")
+    cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
+    popen = subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL)
+    handle.close()
+    return Process(role, name, popen, log)
+
+
+def tail(path: Path, lines: int = 15) -> str:
+    try:
+        return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
+    except OSError:
+        return ""
+
+
+def stop(process: Process, timeout_s: float = 10.0) -> None:
+    if process.popen.poll() is None:
+        process.popen.send_signal(signal.SIGINT)
+        try:
+            process.popen.wait(timeout_s)
+        except subprocess.TimeoutExpired:
+            process.popen.kill()
+            process.popen.wait()
+
+
+class Progress:
+    """Simulated time of the total and real-time factor, read from /clock, on a terminal."""
+
+    def __init__(self, env: dict[str, str], total_s: float, enabled: bool) -> None:
+        self.total_s = total_s
+        self.enabled = enabled
+        self.sim_s = 0.0
+        self.started = time.monotonic()
+        self._node = None
+        if enabled:
+            os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+            import rclpy
+            from rclpy.qos import QoSProfile, ReliabilityPolicy
+            from rosgraph_msgs.msg import Clock
+
+            rclpy.init(args=[])
+            self._rclpy = rclpy
+            self._node = rclpy.create_node("pam_run_progress")
+            self._node.create_subscription(Clock, topics.CLOCK, self._on_clock,
+                                           QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
+
+    def _on_clock(self, msg: Any) -> None:
+        self.sim_s = msg.clock.sec + msg.clock.nanosec * 1e-9
+
+    def poll(self) -> None:
+        if self._node is None:
+            return
+        self._rclpy.spin_once(self._node, timeout_sec=0.0)
+        wall = time.monotonic() - self.started
+        rtf = self.sim_s / wall if wall > 0 else 0.0
+        sys.stderr.write(f"\r  sim {self.sim_s:7.2f} / {self.total_s:.2f} s   real-time factor {rtf:6.2f}x ")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self._node is not None:
+            sys.stderr.write("\n")
+            self._node.destroy_node()
+            self._rclpy.shutdown()
+
+
+def run_graph(args: argparse.Namespace) -> int:
+    params = read_rig_file(args.rig)
+    rig = rig_section(params)
+    controller = args.controller or rig.defaults.controller
+    scenario = args.scenario or rig.defaults.scenario
+    duration = args.duration if args.duration is not None else rig.defaults.duration_s
+    if not duration > 0:
+        raise ConfigError("--duration", f"must be > 0, got {duration}")
+    rig = validate(params, controller, scenario)
+    mode = args.mode or rig.timing.mode
+    out = args.out or Path("runs") / f"{time.strftime('%Y%m%d_%H%M%S')}_{rig.name}_{controller}"
+    bag_dir = out / "bag"
+    if bag_dir.exists():
+        raise ConfigError("--out", f"{out} already holds a bag; choose another directory")
+    logs = out / "logs"
+    logs.mkdir(parents=True, exist_ok=True)
+    env = ros_environment(args.domain_id)
+
+    context = {
+        "rig_file": str(args.rig), "rig_yaml": Path(args.rig).read_text(), "controller": controller,
+        "scenario": scenario, "duration_s": str(duration), "mode": mode,
+        "seed": str(params.get("plant", {}).get("seed", 0)), "package_version": _version(),
+        "git_describe": git_describe(), "wall_start_time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "ros_domain_id": env["ROS_DOMAIN_ID"],
+    }
+    run_params = {
+        "run.duration_s": float(duration), "run.scenario": scenario, "run.context_file": str(out / "context.json"),
+        "graph.roles": list(topics.ROLES), "bag.directory": str(bag_dir), "bag.compression": args.compression,
+        "rig.timing.mode": mode,
+    }
+    (out / "run_params.yaml").write_text(yaml.safe_dump({"/**": {"ros__parameters": run_params}}))
+    context["run_parameters_json"] = json.dumps(run_params)
+    (out / "context.json").write_text(json.dumps(context, indent=2))
+
+    base_args = ["-r", f"__ns:={rig.namespace}", "--params-file", str(args.rig),
+                 "--params-file", str(out / "run_params.yaml")]
+    sim_time = ["-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}"]
+    processes: list[Process] = []
+    started = time.monotonic()
+    if not args.quiet:
+        print(f"pam-run: {rig.name} / {controller} / {scenario}, {duration:g} s {mode}, "
+              f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, out {out}", file=sys.stderr)
+    progress = Progress(env, duration, enabled=not args.quiet and sys.stderr.isatty())
+    try:
+        for role in ("recorder", "regulator", "reference"):
+            exe, module = NODES[role]
+            processes.append(start(role, exe, module, base_args + sim_time, env, logs))
+        processes.append(start("controller", controller, CONTROLLER_MODULE,
+                               base_args + sim_time + ["-r", f"__node:={controller}",
+                                                       "-p", f"controller.name:={controller}"], env, logs))
+        exe, module = NODES["plant"]
+        processes.append(start("plant", exe, module, base_args, env, logs))
+        failure = supervise(processes, progress)
+    finally:
+        progress.close()
+        by_role = {p.role: p for p in processes}
+        for role in STOP_ORDER:
+            if role in by_role:
+                stop(by_role[role])
+    if failure is not None:
+        print(f"pam-run: {failure.name} exited with code {failure.popen.returncode}; last log lines:\n"
+              f"{tail(failure.log)}", file=sys.stderr)
+        return 1
+    recorder = next(p for p in processes if p.role == "recorder")
+    if recorder.popen.returncode != 0:
+        print(f"pam-run: recorder exited with code {recorder.popen.returncode}:\n{tail(recorder.log)}",
+              file=sys.stderr)
+        return 1
+    wall = time.monotonic() - started
+    return summarise(bag_dir, out, rig, controller, scenario, wall, args.quiet)
+
+
+def supervise(processes: list[Process], progress: Progress) -> Process | None:
+    """Wait for the plant to complete; return the first process that died otherwise."""
+    plant = next(p for p in processes if p.role == "plant")
+    while True:
+        for process in processes:
+            code = process.popen.poll()
+            if code is None:
+                continue
+            if process is plant and code == 0:
+                return None
+            return process
+        progress.poll()
+        time.sleep(0.1)
+
+
+def summarise(bag_dir: Path, out: Path, rig: RigConfig, controller: str, scenario: str, wall_s: float,
+              quiet: bool) -> int:
+    from pam_tools.bag import iter_counts
+    from pam_tools.runs import load_run, run_metrics, write_report
+
+    run = load_run(bag_dir, rig.namespace)
+    metrics = run_metrics(run)
+    counts = dict(iter_counts(bag_dir))
+    metrics["run"] = {"rig": rig.name, "controller": controller, "scenario": scenario,
+                      "wall_time_s": wall_s, "sim_time_s": float(run.t_s[-1]),
+                      "real_time_factor": float(run.t_s[-1]) / wall_s, "message_counts": counts}
+    title = f"{rig.name} / {controller} / {scenario}"
+    files = write_report(run, metrics, out, title)
+    if not quiet:
+        track = metrics["tracking"]
+        steps = metrics["steps"]
+        settle = [s["settling_time_2pct_s"] for s in steps]
+        print(f"\n{title}: {len(run.t_s)} ticks, {sum(counts.values())} messages recorded, "
+              f"{wall_s:.1f} s wall ({metrics['run']['real_time_factor']:.2f}x real time)")
+        print(f"  RMSE {track['rmse']:.4g}   max error {track['max_abs_error']:.4g}   "
+              f"({run.output_name}, SI units)")
+        if steps:
+            print("  settling 2 % (s): " + ", ".join("not settled" if s is None else f"{s:.2f}" for s in settle)
+                  + "   overshoot (%): " + ", ".join(f"{s['overshoot_pct']:.1f}" for s in steps))
+        print(f"  bag: {bag_dir}   report: {', '.join(str(f) for f in files)}")
+    return 0
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("pam_rigs")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parse_args(argv)
+    try:
+        code = run_graph(args)
+    except ConfigError as err:
+        print(f"pam-run: error: {err}", file=sys.stderr)
+        code = 2
+    except KeyboardInterrupt:
+        print("pam-run: interrupted", file=sys.stderr)
+        code = 130
+    raise SystemExit(code)
+
+
+if __name__ == "__main__":
+    main()

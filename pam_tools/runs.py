@@ -1,0 +1,133 @@
+"""A recorded run as arrays, its metrics and its plot: what `pam-run` prints and leaves behind."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from pam_interfaces import messages, topics
+from pam_tools.bag import read_topics
+from pam_tools.metrics import summary
+
+
+@dataclass
+class RecordedRun:
+    """The main signals of a bag, aligned on the plant ticks (header stamps, s)."""
+
+    t_s: np.ndarray
+    output: np.ndarray       # main output (first state channel)
+    reference: np.ndarray    # its reference, matched by stamp
+    setpoint_pa: np.ndarray  # per chamber
+    applied_pa: np.ndarray   # per chamber
+    pressure_pa: np.ndarray  # per chamber, measured
+    output_name: str
+    chambers: list[str]
+
+
+def _by_stamp(series_messages: list) -> dict[int, object]:
+    return {messages.stamp_ns(m.header.stamp): m for m in series_messages}
+
+
+def load_run(bag: str | Path, namespace: str = "/pam") -> RecordedRun:
+    """Read a run's bag (ours or `ros2 bag record`'s) and align its topics on the state ticks."""
+    names = {k: topics.resolve(namespace, k) for k in
+             (topics.STATE, topics.REFERENCE, topics.SETPOINT, topics.APPLIED, topics.MEASURED)}
+    data = read_topics(bag, list(names.values()))
+    if names[topics.STATE] not in data:
+        raise ValueError(f"bag {bag} has no {names[topics.STATE]} messages")
+    states = data[names[topics.STATE]].messages
+    refs = _by_stamp(data.get(names[topics.REFERENCE], _Empty()).messages)
+    sets = _by_stamp(data.get(names[topics.SETPOINT], _Empty()).messages)
+    apps = _by_stamp(data.get(names[topics.APPLIED], _Empty()).messages)
+    meas = _by_stamp(data.get(names[topics.MEASURED], _Empty()).messages)
+    stamps = [messages.stamp_ns(s.header.stamp) for s in states]
+    chambers = list(next(iter(meas.values())).name) if meas else []
+    nan = np.full(len(chambers), np.nan)
+
+    def effort(table: dict[int, object], stamp: int) -> np.ndarray:
+        msg = table.get(stamp)
+        return np.asarray(msg.effort, dtype=float) if msg is not None else nan
+
+    return RecordedRun(
+        t_s=(np.array(stamps) - stamps[0]) / messages.NS_PER_S,
+        output=np.array([s.position[0] for s in states]),
+        reference=np.array([refs[k].points[0].positions[0] if k in refs else np.nan for k in stamps]),
+        setpoint_pa=np.array([effort(sets, k) for k in stamps]),
+        applied_pa=np.array([effort(apps, k) for k in stamps]),
+        pressure_pa=np.array([effort(meas, k) for k in stamps]),
+        output_name=str(states[0].name[0]),
+        chambers=chambers,
+    )
+
+
+class _Empty:
+    messages: tuple = ()
+
+
+def run_metrics(run: RecordedRun) -> dict[str, object]:
+    """Tracking and step metrics of the main output, over ticks that have a reference."""
+    ok = np.isfinite(run.reference)
+    return summary(run.t_s[ok], run.output[ok], run.reference[ok])
+
+
+def write_report(run: RecordedRun, metrics: dict[str, object], directory: Path, title: str) -> list[Path]:
+    """metrics.json, metrics.md and plot.png next to the bag; returns the files written."""
+    directory.mkdir(parents=True, exist_ok=True)
+    files = [directory / "metrics.json", directory / "metrics.md", directory / "plot.png"]
+    files[0].write_text(json.dumps(metrics, indent=2))
+    files[1].write_text(metrics_markdown(metrics, title))
+    plot_run(run, files[2], title)
+    return files
+
+
+def metrics_markdown(metrics: dict[str, object], title: str) -> str:
+    track = metrics["tracking"]
+    lines = [f"# {title}", "", "| RMSE | max abs error | mean abs error | IAE |", "|---|---|---|---|",
+             f"| {track['rmse']:.6g} | {track['max_abs_error']:.6g} | {track['mean_abs_error']:.6g} "
+             f"| {track['iae']:.6g} |", ""]
+    steps = metrics["steps"]
+    if steps:
+        lines += ["| step at (s) | from | to | rise (s) | settling 2 % (s) | settling 5 % (s) | overshoot (%) "
+                  "| steady-state error (%) |", "|---|---|---|---|---|---|---|---|"]
+        for s in steps:
+            lines.append("| " + " | ".join(_fmt(s[k]) for k in (
+                "start_s", "initial", "target", "rise_time_s", "settling_time_2pct_s", "settling_time_5pct_s",
+                "overshoot_pct", "steady_state_error_pct")) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _fmt(value: object) -> str:
+    if value is None:
+        return "not settled"
+    return f"{value:.4g}" if isinstance(value, float) else str(value)
+
+
+def plot_run(run: RecordedRun, path: Path, title: str) -> None:
+    """Reference vs measured, error, and pressures over time (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(9, 8))
+    axes[0].plot(run.t_s, run.reference, "k--", label="reference")
+    axes[0].plot(run.t_s, run.output, label="measured")
+    axes[0].set_ylabel(f"{run.output_name} (SI)")
+    axes[0].legend(loc="best")
+    axes[0].set_title(title)
+    axes[1].plot(run.t_s, run.reference - run.output)
+    axes[1].set_ylabel("error (SI)")
+    for i, name in enumerate(run.chambers):
+        axes[2].plot(run.t_s, run.setpoint_pa[:, i] / 1e5, label=f"{name} setpoint")
+        axes[2].plot(run.t_s, run.pressure_pa[:, i] / 1e5, label=f"{name} measured")
+    axes[2].set_ylabel("pressure (bar)")
+    axes[2].set_xlabel("time (s)")
+    axes[2].legend(loc="best")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)

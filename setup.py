@@ -1,0 +1,36 @@
+"""ament_python package `pam_rigs`: colcon builds it on a full ROS 2 install, pip in a venv."""
+
+import sys
+from glob import glob
+from pathlib import Path
+
+from setuptools import find_packages, setup
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from pam_tools.executables import console_scripts
+
+PACKAGE = "pam_rigs"
+
+
+setup(
+    name=PACKAGE,
+    version="0.1.0",
+    packages=find_packages(include=["pam_interfaces*", "pam_sim*", "pam_control*", "pam_tools*"]),
+    data_files=[
+        ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
+        (f"share/{PACKAGE}", ["package.xml"]),
+        (f"share/{PACKAGE}/config", glob("config/*.yaml")),
+        (f"share/{PACKAGE}/launch", glob("launch/*.launch.xml")),
+    ],
+    install_requires=["setuptools", "numpy", "scipy", "PyYAML", "rosbags", "mcap"],
+    zip_safe=True,
+    maintainer="pam-rigs developers",
+    maintainer_email="pam-rigs@example.invalid",
+    description="ROS 2 node graph for pneumatic-artificial-muscle rigs: plants, regulator, controllers, recorder.",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": console_scripts(),
+        "pam_rigs.plant_models": ["single_pam = pam_sim.models.single_pam:build"],
+        "pam_rigs.control_laws": ["pid = pam_control.laws.pid:build"],
+    },
+)
