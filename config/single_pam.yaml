@@ -14,7 +14,7 @@
       limits:
         pressure_min_pa: 0.0
         pressure_max_pa: 600000.0     # 6 bar: the MXAM-40 operating range
-        pressure_slew_pa_per_s: 3.0e6 # 30 bar/s; VPPM full-scale step in about 0.2 s (assumption)
+        pressure_slew_pa_per_s: 3.0e+6  # 30 bar/s; VPPM full-scale step in about 0.2 s (assumption)
         safe_pressure_pa: 0.0         # vent: the load hangs on the relaxed muscle
         output_min: [-0.01]
         output_max: [0.115]           # m; above this the muscle is past its Eq. 1 range
@@ -60,8 +60,8 @@
     controllers:
       zn_pi:
         law: pid
-        kp_pa_per_m: 4.0e6            # 0.04 bar/mm
-        ki_pa_per_m_s: 1.2e7
+        kp_pa_per_m: 5.0e+7           # 0.5 bar per mm; tuned in-process (README)
+        ki_pa_per_m_s: 1.0e+8
         kd_pa_s_per_m: 0.0
         derivative_filter_s: 0.02
         feedforward_pa: 0.0

@@ -1,0 +1,7 @@
+#!/usr/bin/env bash
+# Test command: install what is missing (./setup.sh --no-demo), lint, then the whole test suite.
+set -euo pipefail
+cd "$(dirname "$0")"
+./setup.sh --no-demo
+.venv/bin/ruff check .
+.venv/bin/python -m pytest -q "$@"

@@ -1,0 +1,79 @@
+"""The regulator core: no applied pressure outside the limits or the slew, whatever comes in."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from pam_control.regulator import PressureRegulator
+from pam_interfaces.rig import Limits, Watchdog
+
+LIMITS = Limits(pressure_min_pa=0.0, pressure_max_pa=6e5, pressure_slew_pa_per_s=3e6, safe_pressure_pa=0.0,
+                output_min=(-0.01,), output_max=(0.1,))
+PERIOD = 0.01
+
+setpoints = st.one_of(
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.floats(min_value=-1e7, max_value=1e7),
+    st.sampled_from([math.nan, math.inf, -math.inf, -1.0, 1e12, 6e5, 0.0]),
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.tuples(setpoints, st.integers(min_value=1, max_value=3)), min_size=1, max_size=80))
+def test_applied_never_leaves_limits_or_slew(stream: list[tuple[float, int]]) -> None:
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1000), chambers=1, period_s=PERIOD)
+    t, last, last_change_t = 0.0, reg.applied.copy(), -PERIOD
+    for value, gap in stream:
+        t += gap * PERIOD
+        applied = reg.apply(np.array([value]), t)
+        assert np.all(np.isfinite(applied))
+        assert 0.0 <= applied[0] <= 6e5
+        assert abs(applied[0] - last[0]) <= 3e6 * (t - last_change_t) + 1e-6
+        if math.isfinite(value):  # accepted: the slew budget restarts from here
+            last_change_t = t
+        last = applied
+
+
+def test_nonfinite_setpoint_is_rejected_and_counted() -> None:
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=5), chambers=1, period_s=PERIOD)
+    reg.apply(np.array([2e4]), 0.01)
+    held = reg.apply(np.array([math.nan]), 0.02)
+    assert held[0] == 2e4
+    assert reg.counters.rejected_nonfinite == 1
+    assert reg.apply(np.array([1.0, 2.0]), 0.03)[0] == 2e4  # wrong length: rejected too
+
+
+def test_watchdog_fails_safe_after_stale_periods_and_recovers() -> None:
+    limits = Limits(pressure_min_pa=0.0, pressure_max_pa=6e5, pressure_slew_pa_per_s=1e9,
+                    safe_pressure_pa=1e5, output_min=(0.0,), output_max=(1.0,))
+    reg = PressureRegulator(limits, Watchdog(stale_periods=3, stale_action="safe"), chambers=1, period_s=PERIOD)
+    reg.check_stale(0.0)
+    reg.apply(np.array([4e5]), 0.0)
+    for k in range(1, 4):  # 3 periods without a setpoint: still trusted
+        assert not reg.check_stale(k * PERIOD)
+        assert reg.applied[0] == 4e5
+    assert reg.check_stale(4 * PERIOD)  # the 4th: stale, safe pressure at once
+    assert reg.applied[0] == 1e5
+    assert reg.counters.stale_events == 1
+    reg.apply(np.array([3e5]), 5 * PERIOD)
+    assert not reg.stale
+    assert reg.applied[0] == 3e5
+
+
+def test_hold_action_keeps_last_pressure() -> None:
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1, stale_action="hold"), chambers=1, period_s=PERIOD)
+    reg.check_stale(0.0)
+    reg.apply(np.array([2e4]), 0.0)
+    assert reg.check_stale(0.05)
+    assert reg.applied[0] == 2e4
+
+
+def test_clamp_counts() -> None:
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=5), chambers=1, period_s=1.0)
+    assert reg.apply(np.array([9e5]), 1.0)[0] == 6e5
+    assert reg.apply(np.array([-5.0]), 2.0)[0] == 0.0
+    assert reg.counters.clipped == 2

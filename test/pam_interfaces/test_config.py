@@ -1,0 +1,58 @@
+"""The typed config loader names the culprit key for every kind of bad input."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import pytest
+
+from pam_interfaces.config import ConfigError, flatten, unflatten
+from pam_interfaces.rig import read_rig_file, rig_section
+
+
+def test_rig_file_loads_with_units(single_pam_params: dict) -> None:
+    rig = rig_section(single_pam_params)
+    assert rig.name == "single_pam"
+    assert rig.limits.pressure_max_pa == 600000.0
+    assert rig.limits.pressure_slew_pa_per_s == 3.0e6  # written 3.0e+6
+    assert rig.timing.period_s == pytest.approx(0.01)
+
+
+@pytest.mark.parametrize(
+    ("mutate", "key", "problem"),
+    [
+        (lambda p: p["rig"]["limits"].pop("pressure_max_pa"), "rig.limits.pressure_max_pa", "missing"),
+        (lambda p: p["rig"]["limits"].update(pressure_max_pa="six bar"), "rig.limits.pressure_max_pa", "number"),
+        (lambda p: p["rig"]["limits"].update(pressure_max_pa=-1.0), "rig.limits.pressure_max_pa", "> 0.0"),
+        (lambda p: p["rig"]["limits"].update(pressure_min_pa=7e5), "rig.limits.pressure_min_pa", "inverted"),
+        (lambda p: p["rig"]["timing"].update(mode="fast"), "rig.timing.mode", "one of"),
+        (lambda p: p["rig"]["timing"].update(integration_step_s=0.003), "rig.timing.integration_step_s", "divide"),
+        (lambda p: p["rig"].update(colour="red"), "rig.colour", "unknown key"),
+        (lambda p: p["rig"]["watchdog"].update(stale_periods=2.5), "rig.watchdog.stale_periods", "integer"),
+        (lambda p: p["rig"]["limits"].update(output_max=[0.1, 0.2]), "rig.limits.output_max", "one entry"),
+        (lambda p: p["rig"]["timing"].update(control_rate_hz=float("nan")), "rig.timing.control_rate_hz", "finite"),
+    ],
+)
+def test_bad_rig_values_name_the_key(single_pam_params: dict, mutate, key: str, problem: str) -> None:
+    params = copy.deepcopy(single_pam_params)
+    mutate(params)
+    with pytest.raises(ConfigError) as err:
+        rig_section(params)
+    assert err.value.key == key
+    assert problem in str(err.value)
+
+
+def test_flatten_roundtrip(single_pam_params: dict) -> None:
+    flat = flatten(single_pam_params)
+    assert flat["rig.limits.pressure_max_pa"] == 600000.0
+    assert unflatten(flat) == single_pam_params
+
+
+def test_unreadable_and_invalid_files(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match="cannot read"):
+        read_rig_file(tmp_path / "missing.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("/**:\n  ros__parameters: [1, 2\n")
+    with pytest.raises(ConfigError, match="not valid YAML"):
+        read_rig_file(bad)

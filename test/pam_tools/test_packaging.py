@@ -1,0 +1,61 @@
+"""Packaging: the launch file, setup.py entry points and colcon agree with the executables table."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+import xml.etree.ElementTree as ET
+from importlib.metadata import entry_points
+from pathlib import Path
+
+import pytest
+
+from pam_tools.executables import CONTROLLERS, NODES
+from pam_tools.launch_file import launch_xml
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_committed_launch_file_is_generated_from_the_table() -> None:
+    committed = (ROOT / "launch" / "pam_graph.launch.xml").read_text()
+    assert committed == launch_xml()
+    execs = [n.get("exec") for n in ET.fromstring(committed).iter("node")]
+    assert set(execs) == {exe for exe, _ in NODES.values()} | {"$(var controller)"}
+
+
+def test_every_executable_is_a_console_script() -> None:
+    scripts = {ep.name for ep in entry_points(group="console_scripts")}
+    for exe, _ in NODES.values():
+        assert exe in scripts
+    for controller in CONTROLLERS:
+        assert controller in scripts
+
+
+def test_package_xml_is_format_3_ament_python() -> None:
+    root = ET.parse(ROOT / "package.xml").getroot()
+    assert root.get("format") == "3"
+    assert root.findtext("name") == "pam_rigs"
+    assert root.find("export").findtext("build_type") == "ament_python"
+    depends = {e.text for e in root.iter("exec_depend")}
+    assert {"rclpy", "sensor_msgs", "trajectory_msgs", "rosgraph_msgs", "diagnostic_msgs"} <= depends
+
+
+@pytest.mark.skipif(shutil.which("colcon") is None, reason="colcon is not installed")
+def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
+    source = tmp_path / "src" / "pam_rigs"
+    files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
+    for name in files:
+        target = source / name
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / name, target)
+    result = subprocess.run(["colcon", "build", "--base-paths", "src"], cwd=tmp_path, capture_output=True,
+                            text=True, timeout=300, check=False)
+    assert result.returncode == 0, result.stdout + result.stderr
+    lib = tmp_path / "install" / "pam_rigs" / "lib" / "pam_rigs"
+    for exe in [exe for exe, _ in NODES.values()] + list(CONTROLLERS):
+        assert (lib / exe).is_file(), exe
+    share = tmp_path / "install" / "pam_rigs" / "share" / "pam_rigs"
+    assert (share / "config" / "single_pam.yaml").is_file()
+    assert (share / "launch" / "pam_graph.launch.xml").is_file()
+    assert (tmp_path / "install" / "pam_rigs" / "share" / "ament_index" / "resource_index" / "packages"
+            / "pam_rigs").is_file()

@@ -1,0 +1,85 @@
+"""The real multi-process graph over DDS, in lockstep: bounded error, a readable bag, and the
+same numbers on every run and as the in-process loop."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pam_tools.bag import bag_context, iter_counts
+from pam_tools.inprocess import run_inprocess
+from pam_tools.runs import load_run
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+DURATION = 3.0
+TICKS = 301  # 0 .. 300
+
+
+def pam_run(out: Path, domain: int, *extra: str, rig: Path = CONFIG / "single_pam.yaml") -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "pam_tools.run", str(rig), "--controller", "zn_pi", "--scenario", "steps",
+           "--duration", str(DURATION), "--out", str(out), "--domain-id", str(domain), *extra]
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    base = tmp_path_factory.mktemp("graph")
+    import os
+
+    domain = 1 + (os.getpid() % 90)
+    outs = []
+    for i in range(2):
+        out = base / f"run{i}"
+        result = pam_run(out, domain + i)
+        assert result.returncode == 0, result.stderr + result.stdout
+        outs.append(out)
+    return outs[0], outs[1]
+
+
+@pytest.mark.graph
+def test_graph_run_tracks_and_records(two_runs: tuple[Path, Path]) -> None:
+    out, _ = two_runs
+    counts = dict(iter_counts(out / "bag"))
+    for topic in ("/clock", "/pam/state", "/pam/pressure/measured", "/pam/pressure/setpoint",
+                  "/pam/pressure/applied"):
+        assert counts[topic] == TICKS, topic
+    assert counts["/pam/reference"] == TICKS + 1  # the reference runs one tick ahead
+    assert counts["/pam/active_controller"] == 1
+    run = load_run(out / "bag")
+    assert len(run.t_s) == TICKS
+    assert run.t_s[-1] == pytest.approx(DURATION)
+    settled = run.t_s >= 2.0
+    assert np.max(np.abs(run.reference[settled] - run.output[settled])) < 1e-3  # within 1 mm after 2 s
+    context = bag_context(out / "bag")
+    assert context["controller"] == "zn_pi"
+    assert context["scenario"] == "steps"
+    assert "single_pam" in context["rig_yaml"]
+    for artefact in ("metrics.json", "metrics.md", "plot.png"):
+        assert (out / artefact).stat().st_size > 0
+
+
+@pytest.mark.graph
+def test_graph_is_deterministic_and_equals_the_inprocess_loop(two_runs: tuple[Path, Path],
+                                                              single_pam_params: dict) -> None:
+    a, b = (load_run(out / "bag") for out in two_runs)
+    for field in ("output", "reference", "setpoint_pa", "applied_pa", "pressure_pa"):
+        assert np.array_equal(getattr(a, field), getattr(b, field)), field
+    local = run_inprocess(single_pam_params, "zn_pi", "steps", DURATION)
+    assert np.array_equal(a.output, local.position[:, 0])
+    assert np.array_equal(a.applied_pa, local.applied_pa)
+    assert np.array_equal(a.setpoint_pa, local.setpoint_pa)
+
+
+def test_bad_yaml_fails_before_anything_starts(tmp_path: Path, ros_domain: int) -> None:
+    rig = tmp_path / "broken.yaml"
+    rig.write_text((CONFIG / "single_pam.yaml").read_text().replace("mass_kg: 0.84", "mass_kg: -0.84"))
+    out = tmp_path / "out"
+    result = pam_run(out, ros_domain, rig=rig)
+    assert result.returncode == 2
+    assert "plant.params.mass_kg" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
+    assert not out.exists()
