@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import sys
 import xml.etree.ElementTree as ET
 from importlib.metadata import entry_points
 from pathlib import Path
@@ -40,7 +41,10 @@ def test_package_xml_is_format_3_ament_python() -> None:
     assert {"rclpy", "sensor_msgs", "trajectory_msgs", "rosgraph_msgs", "diagnostic_msgs"} <= depends
 
 
-@pytest.mark.skipif(shutil.which("colcon") is None, reason="colcon is not installed")
+COLCON = shutil.which("colcon", path=str(Path(sys.executable).parent)) or shutil.which("colcon")
+
+
+@pytest.mark.skipif(COLCON is None, reason="colcon is not installed")
 def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     source = tmp_path / "src" / "pam_rigs"
     files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()
@@ -48,7 +52,7 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
         target = source / name
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(ROOT / name, target)
-    result = subprocess.run(["colcon", "build", "--base-paths", "src"], cwd=tmp_path, capture_output=True,
+    result = subprocess.run([str(COLCON), "build", "--base-paths", "src"], cwd=tmp_path, capture_output=True,
                             text=True, timeout=300, check=False)
     assert result.returncode == 0, result.stdout + result.stderr
     lib = tmp_path / "install" / "pam_rigs" / "lib" / "pam_rigs"
