@@ -30,7 +30,12 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": console_scripts(),
-        "pam_rigs.plant_models": ["single_pam = pam_sim.models.single_pam:build"],
+        "pam_rigs.plant_models": [
+            "single_pam = pam_sim.models.single_pam:build",
+            "horizontal_pam = pam_sim.models.horizontal_pam:build",
+            "ankle = pam_sim.models.ankle:build",
+            "dual_pam_arm = pam_sim.models.dual_pam_arm:build",
+        ],
         "pam_rigs.control_laws": ["pid = pam_control.laws.pid:build"],
     },
 )

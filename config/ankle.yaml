@@ -1,0 +1,97 @@
+# Antagonistic ankle exoskeleton CoRAnT -- CoRAnT paper (Merola et al., Mechatronics 2018).
+# Two Festo MAS-20-200N on an 80 mm pulley, HEDM-5500 encoder, two MPPE-3 regulators 0-6 bar,
+# 50 Hz control, pressure cap 5.7 bar. SI units: Pa (gauge), m, rad, N, s.
+/**:
+  ros__parameters:
+    rig:
+      name: ankle
+      description: "Antagonistic ankle exoskeleton (two MAS-20 on a pulley), CoRAnT paper"
+      namespace: /pam
+      outputs: [ankle]                # rad, clockwise positive (CoRAnT paper Fig. 3)
+      chambers: [biceps, triceps]
+      limits:
+        pressure_min_pa: 0.0
+        pressure_max_pa: 570000.0     # 5.7 bar: the paper's cap (regulators go to 6 bar)
+        pressure_slew_pa_per_s: 2.0e+6
+        safe_pressure_pa: 0.0
+        output_min: [-0.6]            # rad; the pulley geometry allows +-pi/6 = 0.52 rad
+        output_max: [0.6]
+      timing:
+        control_rate_hz: 50.0         # the paper's ATmega 328 loop
+        integration_step_s: 0.001
+        mode: lockstep
+        lockstep_timeout_s: 2.0
+      watchdog:
+        stale_periods: 3
+        stale_action: safe
+      defaults:
+        controller: pi
+        scenario: sinusoid_0p5hz
+        duration_s: 10.0
+    plant:
+      model: ankle
+      seed: 3
+      sensors:
+        position:
+          resolution: 0.001534        # rad; 1024 lines x4 quadrature = 4096 counts/rev (interpretation)
+          noise_std: 0.0
+        pressure:
+          resolution: 100.0           # Pa
+          noise_std: 0.0
+        velocity_filter_s: 0.03
+      params:
+        pulley_radius_m: 0.04         # 80 mm pulley
+        link_inertia_kg_m2: 0.0023    # I_l of CoRAnT (CAD)
+        foot_inertia_kg_m2: 0.004     # chosen: 1.2 kg at 6 cm plus the foot's own inertia
+        # Table 1 read literally gives a 16 m contraction (f/k at 3 bar) and 6.3 kN at 3 bar.
+        # Reading used: constant terms per mm (k0 N/mm, b0 N s/mm), slopes k1, b1 in N/m and
+        # N s/m per bar, f1 per MPa. It gives 642 N at 3 bar and 1269 N blocked force at 6 bar
+        # (MAS-20: 1500 N max), deflation damping that reaches zero exactly at the 5.7 bar cap
+        # (1.31 N s/mm / 0.230 N s/mm/bar... = 5.7 bar), and delta of Eq. 5c > 0 (16.5 N m/bar):
+        # with f1/k1 per mm, delta would be negative and Eq. 6 would push the wrong way.
+        force_n: 14.89                # f0
+        force_n_per_pa: 2.09e-3       # f1 = 2090 N/MPa
+        stiffness_n_per_m: 4820.0     # k0 = 4.82 N/mm
+        stiffness_n_per_m_pa: 1.31e-3 # k1 = 131 N/m per bar
+        damping_inflation_n_s_per_m: 1220.0    # b0i = 1.22 N s/mm
+        damping_inflation_n_s_per_m_pa: 1.35e-3  # b1i = 135 N s/m per bar
+        damping_deflation_n_s_per_m: 1310.0    # b0d = 1.31 N s/mm
+        damping_deflation_n_s_per_m_pa: -2.30e-3 # b1d = -230 N s/m per bar
+        joint_viscous_n_m_s_per_rad: 0.02      # zeta of Eq. 3 (not in the paper)
+        joint_coulomb_n_m: 0.05                # bearing friction (not in the paper)
+        joint_coulomb_velocity_rad_s: 0.01
+        foot_mass_kg: 1.2             # foot of a 53 kg subject (about 0.8 kg) + orthotic shoe
+        foot_com_m: 0.06
+        patient_stiffness_n_m_per_rad: 8.0     # relaxed passive ankle (chosen)
+        patient_damping_n_m_s_per_rad: 0.1
+        regulator_time_constant_s: 0.03        # MPPE-3 (assumption)
+    controllers:
+      pi:
+        law: pid
+        kp_pa_per_m: 8.0e+5           # Pa per rad on dp (p_b = p0 + dp, p_t = p0 - dp); tuned in-process
+        ki_pa_per_m_s: 8.0e+6
+        kd_pa_s_per_m: 0.0
+        derivative_filter_s: 0.04
+        output_min_pa: -270000.0      # dp: keeps p_t >= 0.3 bar and p_b <= 5.7 bar
+        output_max_pa: 270000.0
+        chamber_bias_pa: [300000.0, 300000.0]  # p0 = 3 bar (CoRAnT paper Section 5)
+        chamber_gain: [1.0, -1.0]
+    scenarios:
+      sinusoid_0p5hz:
+        kind: sinusoid                # 20 deg range (CoRAnT paper Fig. 5)
+        low: -0.174533
+        high: 0.174533
+        frequency_hz: 0.5
+      sinusoid_1hz:
+        kind: sinusoid
+        low: -0.174533
+        high: 0.174533
+        frequency_hz: 1.0
+      step_plus15:
+        kind: steps
+        times_s: [0.0, 1.0]
+        values: [0.0, 0.261799]
+      step_minus15:
+        kind: steps
+        times_s: [0.0, 1.0]
+        values: [0.0, -0.261799]

@@ -1,0 +1,87 @@
+# Single horizontal PAM on a table -- ZN paper (Sakthivelu and Chong).
+# Festo MAS-20-250N, LVDT, MPPE regulator, 500 Hz. SI units: Pa (gauge), m, N, s.
+/**:
+  ros__parameters:
+    rig:
+      name: single_pam_horizontal
+      description: "Horizontal Festo MAS-20-250N on a lubricated table, ZN paper"
+      namespace: /pam
+      outputs: [contraction]          # m, table displacement = muscle contraction
+      chambers: [muscle]
+      limits:
+        pressure_min_pa: 0.0
+        pressure_max_pa: 600000.0
+        pressure_slew_pa_per_s: 3.0e+6
+        safe_pressure_pa: 0.0
+        output_min: [-0.005]
+        output_max: [0.065]
+      timing:
+        control_rate_hz: 500.0        # the paper's 500 Hz sampling
+        integration_step_s: 0.0005
+        mode: lockstep
+        lockstep_timeout_s: 2.0
+      watchdog:
+        stale_periods: 10
+        stale_action: safe
+      defaults:
+        controller: zn_pi
+        scenario: steps_10_50mm
+        duration_s: 25.0
+    plant:
+      model: horizontal_pam
+      seed: 2
+      sensors:
+        position:
+          resolution: 1.0e-6          # m; LVDT through a 16-bit ADC (assumption)
+          noise_std: 2.0e-6
+        pressure:
+          resolution: 100.0
+          noise_std: 0.0
+        velocity_filter_s: 0.01
+      params:
+        nominal_length_m: 0.25
+        moving_mass_kg: 0.5           # "low mass": table carriage + half the muscle (chosen)
+        # Fce = f1 P and K(P) = k0 + k1 P chosen so that P = 0.5 bar -> 10 mm and
+        # 5.5 bar -> 55 mm (ZN paper Section III), with the MAS-20's ~250 N/bar.
+        contractile_n_per_pa: 2.5e-3
+        stiffness_n_per_m: 11250.0
+        stiffness_n_per_m_pa: 0.025
+        damping_n_s_per_m: 2000.0     # time constants about 0.15 s (chosen)
+        damping_n_s_per_m_pa: 0.005
+        load_force_n: 0.0
+        friction_coulomb_n: 4.0       # lubricated table (chosen); static > Coulomb gives the
+        friction_static_n: 15.0       # stick-slip limit cycle the paper saw at low contraction
+        friction_stribeck_m_per_s: 0.001
+        friction_stiffness_n_per_m: 3.0e+6   # presliding 5 um: stiff enough that the PI must slip
+        friction_damping_n_s_per_m: 300.0
+        friction_viscous_n_s_per_m: 20.0
+        regulator_time_constant_s: 0.03
+    controllers:
+      zn_pi:
+        law: pid
+        kp_pa_per_m: 2.0e+7           # tuned in-process; the ZN autotune is the controllers issue
+        ki_pa_per_m_s: 1.0e+8
+        kd_pa_s_per_m: 0.0
+        derivative_filter_s: 0.01
+        output_min_pa: 0.0
+        output_max_pa: 600000.0
+    scenarios:
+      steps_10_50mm:
+        kind: steps                   # ZN paper Fig. 7: 10-50 mm in 10 mm increments
+        times_s: [0.0, 5.0, 10.0, 15.0, 20.0]
+        values: [0.01, 0.02, 0.03, 0.04, 0.05]
+      sinusoid_0p1hz:
+        kind: sinusoid                # Fig. 9: 0.1 Hz at 30 mm
+        low: 0.0
+        high: 0.03
+        frequency_hz: 0.1
+      sinusoid_0p05hz:
+        kind: sinusoid                # Fig. 10: 0.05 Hz at 40 mm
+        low: 0.0
+        high: 0.04
+        frequency_hz: 0.05
+      triangle:
+        kind: triangle                # Fig. 8
+        low: 0.01
+        high: 0.05
+        period_s: 20.0

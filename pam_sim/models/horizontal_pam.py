@@ -1,0 +1,111 @@
+"""Single horizontal PAM on a lubricated table: ZN paper, Festo MAS-20-250N (rig `single_pam_horizontal`).
+
+Three-element model (ZN paper Eq. 1): M x'' + B(P) x' + K(P) x = Fce(P) - F_L - F_f, with
+the paper's low moving mass kept small but nonzero, and a LuGre friction F_f on the table:
+static friction above Coulomb friction with a Stribeck drop, which is what gives the
+stick-slip limit cycle the paper saw at low contraction. Parameters are chosen so the
+static map spans 10-55 mm over 0.5-5.5 bar (ZN paper Section III) with the MAS-20's
+blocked-force slope of about 250 N/bar.
+
+| symbol | here |
+|---|---|
+| Fce(P) = f1 P | `contractile_n_per_pa` |
+| K(P) = k0 + k1 P | `stiffness_n_per_m`, `stiffness_n_per_m_pa` |
+| B(P) = b0 + b1 P | `damping_n_s_per_m`, `damping_n_s_per_m_pa` |
+| LuGre sigma0, sigma1, sigma2, F_c, F_s, v_s | `friction_*` |
+
+State vector: [x contraction m, x' m/s, z bristle deflection m, P chamber gauge Pa].
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pam_interfaces.config import ConfigError, param
+from pam_sim.models.common import model_params, regulator_lag
+
+
+@dataclass(frozen=True, kw_only=True)
+class HorizontalPamParams:
+    """Physical parameters of the `single_pam_horizontal` rig (plant.params)."""
+
+    nominal_length_m: float = param("m; MAS-20-250N nominal length", gt=0.0)
+    moving_mass_kg: float = param("kg; table carriage + half the muscle", gt=0.0)
+    contractile_n_per_pa: float = param("N/Pa; f1 of Fce = f1 P", gt=0.0)
+    stiffness_n_per_m: float = param("N/m; k0 of K(P) = k0 + k1 P", gt=0.0)
+    stiffness_n_per_m_pa: float = param("N/(m Pa); k1", ge=0.0)
+    damping_n_s_per_m: float = param("N s/m; b0 of B(P) = b0 + b1 P", gt=0.0)
+    damping_n_s_per_m_pa: float = param("N s/(m Pa); b1", ge=0.0)
+    load_force_n: float = param("N; external load F_L (horizontal: none)", default=0.0, ge=0.0)
+    friction_coulomb_n: float = param("N; LuGre F_c", ge=0.0)
+    friction_static_n: float = param("N; LuGre F_s (>= F_c)", ge=0.0)
+    friction_stribeck_m_per_s: float = param("m/s; LuGre v_s", gt=0.0)
+    friction_stiffness_n_per_m: float = param("N/m; LuGre sigma0", gt=0.0)
+    friction_damping_n_s_per_m: float = param("N s/m; LuGre sigma1", ge=0.0)
+    friction_viscous_n_s_per_m: float = param("N s/m; LuGre sigma2", ge=0.0)
+    regulator_time_constant_s: float = param("s; first-order lag of the MPPE regulator", gt=0.0)
+
+    def validate(self, prefix: str) -> None:
+        if self.friction_static_n < self.friction_coulomb_n:
+            raise ConfigError(f"{prefix}.friction_static_n", "must be >= friction_coulomb_n")
+
+
+class HorizontalPamModel:
+    """ZN paper Eq. 1 with a LuGre table friction."""
+
+    outputs = ("contraction",)
+    chambers = ("muscle",)
+
+    def __init__(self, params: HorizontalPamParams) -> None:
+        self.params = params
+
+    def initial_state(self) -> np.ndarray:
+        return np.zeros(4)
+
+    def stiffness(self, pressure_pa: float) -> float:
+        return self.params.stiffness_n_per_m + self.params.stiffness_n_per_m_pa * pressure_pa
+
+    def static_contraction(self, pressure_pa: float) -> float:
+        """Frictionless equilibrium of Eq. 2: x = (Fce - F_L) / K."""
+        force = self.params.contractile_n_per_pa * pressure_pa - self.params.load_force_n
+        return max(force, 0.0) / self.stiffness(pressure_pa)
+
+    def friction_limit(self, velocity: float) -> float:
+        """LuGre g(v): the Stribeck curve, F_c + (F_s - F_c) exp(-(v/v_s)^2)."""
+        p = self.params
+        return p.friction_coulomb_n + (p.friction_static_n - p.friction_coulomb_n) * math.exp(
+            -((velocity / p.friction_stribeck_m_per_s) ** 2))
+
+    def step(self, state: np.ndarray, command_pa: np.ndarray, dt: float) -> np.ndarray:
+        """Semi-implicit step: implicit muscle damping and bristle state, exact regulator lag."""
+        p = self.params
+        x, v, z, pressure = (float(s) for s in state)
+        pressure = regulator_lag(pressure, float(command_pa[0]), dt, p.regulator_time_constant_s)
+        sigma0 = p.friction_stiffness_n_per_m
+        g = self.friction_limit(v)
+        rate = sigma0 * abs(v) / g if g > 0.0 else 0.0
+        z_new = (z + dt * v) / (1.0 + dt * rate)
+        z_dot = (z_new - z) / dt
+        friction = sigma0 * z_new + p.friction_damping_n_s_per_m * z_dot
+        damping = p.damping_n_s_per_m + p.damping_n_s_per_m_pa * pressure + p.friction_viscous_n_s_per_m
+        force = (p.contractile_n_per_pa * pressure - p.load_force_n - self.stiffness(pressure) * x - friction)
+        v = (v + dt * force / p.moving_mass_kg) / (1.0 + dt * damping / p.moving_mass_kg)
+        x += dt * v
+        return np.array([x, v, z_new, pressure])
+
+    def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        force = self.params.contractile_n_per_pa * float(state[3]) - self.stiffness(float(state[3])) * float(state[0])
+        return np.array([state[0]]), np.array([state[1]]), np.array([force])
+
+    def chamber_pressures(self, state: np.ndarray) -> np.ndarray:
+        return np.array([state[3]])
+
+
+def build(plant_section: Mapping[str, Any]) -> HorizontalPamModel:
+    """Entry point: the `single_pam_horizontal` model."""
+    return HorizontalPamModel(model_params(HorizontalPamParams, plant_section))
