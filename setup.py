@@ -35,6 +35,7 @@ setup(
             "horizontal_pam = pam_sim.models.horizontal_pam:build",
             "ankle = pam_sim.models.ankle:build",
             "dual_pam_arm = pam_sim.models.dual_pam_arm:build",
+            "cylinder_force = pam_sim.models.cylinder_force:build",
         ],
         "pam_rigs.control_laws": ["pid = pam_control.laws.pid:build"],
     },

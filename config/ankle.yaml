@@ -68,9 +68,9 @@
     controllers:
       pi:
         law: pid
-        kp_pa_per_m: 8.0e+5           # Pa per rad on dp (p_b = p0 + dp, p_t = p0 - dp); tuned in-process
-        ki_pa_per_m_s: 8.0e+6
-        kd_pa_s_per_m: 0.0
+        kp_pa_per_unit: 8.0e+5           # Pa per rad on dp (p_b = p0 + dp, p_t = p0 - dp); tuned in-process
+        ki_pa_per_unit_s: 8.0e+6
+        kd_pa_s_per_unit: 0.0
         derivative_filter_s: 0.04
         output_min_pa: -270000.0      # dp: keeps p_t >= 0.3 bar and p_b <= 5.7 bar
         output_max_pa: 270000.0

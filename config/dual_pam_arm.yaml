@@ -73,9 +73,9 @@
     controllers:
       shoulder_pi:
         law: pid                      # a PI on the shoulder only, for the rigs issue
-        kp_pa_per_m: 2.0e+5
-        ki_pa_per_m_s: 2.0e+5
-        kd_pa_s_per_m: 2.0e+4
+        kp_pa_per_unit: 2.0e+5
+        ki_pa_per_unit_s: 2.0e+5
+        kd_pa_s_per_unit: 2.0e+4
         derivative_filter_s: 0.02
         output_min_pa: 0.0
         output_max_pa: 600000.0

@@ -60,9 +60,9 @@
     controllers:
       zn_pi:
         law: pid
-        kp_pa_per_m: 5.0e+7           # 0.5 bar per mm; tuned in-process (README)
-        ki_pa_per_m_s: 1.0e+8
-        kd_pa_s_per_m: 0.0
+        kp_pa_per_unit: 5.0e+7           # 0.5 bar per mm; tuned in-process (README)
+        ki_pa_per_unit_s: 1.0e+8
+        kd_pa_s_per_unit: 0.0
         derivative_filter_s: 0.02
         feedforward_pa: 0.0
         output_min_pa: 0.0

@@ -59,9 +59,9 @@
     controllers:
       zn_pi:
         law: pid
-        kp_pa_per_m: 2.0e+7           # tuned in-process; the ZN autotune is the controllers issue
-        ki_pa_per_m_s: 1.0e+8
-        kd_pa_s_per_m: 0.0
+        kp_pa_per_unit: 2.0e+7           # tuned in-process; the ZN autotune is the controllers issue
+        ki_pa_per_unit_s: 1.0e+8
+        kd_pa_s_per_unit: 0.0
         derivative_filter_s: 0.01
         output_min_pa: 0.0
         output_max_pa: 600000.0

@@ -42,9 +42,13 @@ class PressureRegulator:
         self._first_tick_s: float | None = None
 
     def apply(self, setpoint_pa: np.ndarray, t_s: float) -> np.ndarray:
-        """The pressures let through for a setpoint stamped `t_s`."""
-        setpoint = np.asarray(setpoint_pa, dtype=float)
-        if setpoint.shape != self.applied.shape or not np.all(np.isfinite(setpoint)):
+        """The pressures let through for a setpoint stamped `t_s`.
+
+        Element-wise Python on purpose: a handful of chambers, called every period, where
+        numpy's per-call overhead would dominate.
+        """
+        values = [float(v) for v in np.ravel(setpoint_pa)]
+        if len(values) != len(self.applied) or not all(math.isfinite(v) for v in values):
             self.counters.rejected_nonfinite += 1
             return self.applied.copy()
         if self._last_setpoint_s is not None and t_s < self._last_setpoint_s:
@@ -53,16 +57,20 @@ class PressureRegulator:
         self._last_setpoint_s = t_s
         self.stale = False
         low, high = self.limits.pressure_min_pa, self.limits.pressure_max_pa
-        clamped = np.clip(setpoint, low, high)
-        if np.any(clamped != setpoint):
-            self.counters.clipped += 1
         elapsed = self.period_s if self._last_applied_s is None else t_s - self._last_applied_s
         max_step = self.limits.pressure_slew_pa_per_s * max(elapsed, 0.0)
-        limited = np.clip(clamped, self.applied - max_step, self.applied + max_step)
-        if np.any(limited != clamped):
-            self.counters.slew_limited += 1
+        clipped = slewed = False
+        limited = []
+        for value, previous in zip(values, self.applied.tolist(), strict=True):
+            clamped = min(max(value, low), high)
+            clipped |= clamped != value
+            bounded = min(max(clamped, previous - max_step), previous + max_step)
+            slewed |= bounded != clamped
+            limited.append(bounded)
+        self.counters.clipped += clipped
+        self.counters.slew_limited += slewed
         self.counters.accepted += 1
-        return self._set(limited, t_s)
+        return self._set(np.array(limited), t_s)
 
     def check_stale(self, t_s: float) -> bool:
         """True when no setpoint came for `stale_periods` periods before `t_s`; then fail safe."""

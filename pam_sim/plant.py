@@ -60,6 +60,10 @@ class Plant:
     def advance(self, command_pa: np.ndarray) -> None:
         """Integrate one control period with the regulator commands held (zero-order hold)."""
         command = np.asarray(command_pa, dtype=float)
+        fast = getattr(self.model, "advance", None)  # a model may loop its fine steps itself
+        if fast is not None:
+            self.state = fast(self.state, command, self.dt, self.substeps)
+            return
         state = self.state
         for _ in range(self.substeps):
             state = self.model.step(state, command, self.dt)

@@ -11,7 +11,9 @@ NODES: dict[str, tuple[str, str]] = {
     "plant": ("plant_sim", "pam_sim.plant_node"),
 }
 
-# controller executable -> what it is (the law comes from `controllers.<name>.law` in the rig YAML)
+# controller executable -> what it is. Each runs the one controller-node base with
+# `controller.name` defaulting to the executable's name; the law comes from
+# `controllers.<name>.law` in the rig YAML, so `-p controller.name:=<block>` runs any block.
 CONTROLLERS: dict[str, str] = {
     "zn_pi": "Ziegler-Nichols PI / PID (ZN paper)",
 }

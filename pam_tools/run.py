@@ -62,7 +62,8 @@ def describe_known() -> str:
                      f"  (default {rig.defaults.controller})")
         lines.append(f"      scenarios:   {', '.join(sorted(params.get('scenarios', {})))}"
                      f"  (default {rig.defaults.scenario}, {rig.defaults.duration_s:g} s)")
-    lines.append("controller executables: " + ", ".join(f"{k} ({v})" for k, v in CONTROLLERS.items()))
+    lines.append("--controller names a `controllers` block of the rig; its `law` picks the control law.")
+    lines.append("controller executables for ros2 run: " + ", ".join(f"{k} ({v})" for k, v in CONTROLLERS.items()))
     return "\n".join(lines)
 
 
@@ -89,8 +90,6 @@ def validate(params: dict[str, Any], controller: str, scenario: str) -> RigConfi
     from pam_sim.plant import Plant
 
     rig = rig_section(params)
-    if controller not in CONTROLLERS:
-        raise ConfigError("--controller", f"no executable {controller!r} (known: {', '.join(CONTROLLERS)})")
     Plant(params.get("plant"), rig.timing.period_s, rig.timing.integration_step_s)
     build_law(rig, params, controller)
     load_scenario(params, scenario, len(rig.outputs))

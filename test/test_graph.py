@@ -83,3 +83,24 @@ def test_bad_yaml_fails_before_anything_starts(tmp_path: Path, ros_domain: int) 
     assert "plant.params.mass_kg" in result.stderr
     assert len(result.stderr.strip().splitlines()) == 1
     assert not out.exists()
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("rig", ["single_pam_horizontal", "ankle", "dual_pam_arm", "cylinder_force"])
+def test_every_rig_runs_in_the_graph_as_in_process(rig: str, tmp_path: Path, ros_domain: int) -> None:
+    """Each rig YAML runs through plant_sim with its default controller; same numbers as in-process."""
+    from pam_interfaces.rig import read_rig_file
+
+    path = CONFIG / f"{rig}.yaml"
+    params = read_rig_file(path)
+    defaults = params["rig"]["defaults"]
+    duration = 0.5
+    cmd = [sys.executable, "-m", "pam_tools.run", str(path), "--duration", str(duration), "--out",
+           str(tmp_path / "run"), "--domain-id", str(ros_domain), "--quiet"]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0, result.stderr
+    run = load_run(tmp_path / "run" / "bag")
+    local = run_inprocess(params, defaults["controller"], defaults["scenario"], duration)
+    assert len(run.t_s) == len(local.t_s)
+    assert np.array_equal(run.output, local.position[:, 0])
+    assert np.array_equal(run.applied_pa, local.applied_pa)

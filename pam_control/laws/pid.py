@@ -26,9 +26,9 @@ class PidConfig:
     """A `controllers.<name>` block with `law: pid`."""
 
     law: str = param("pid")
-    kp_pa_per_m: float = param("Pa per unit of the main output (m or rad); proportional gain", ge=0.0)
-    ki_pa_per_m_s: float = param("Pa per (unit s); integral gain", default=0.0, ge=0.0)
-    kd_pa_s_per_m: float = param("Pa s per unit; derivative gain", default=0.0, ge=0.0)
+    kp_pa_per_unit: float = param("Pa per unit of the main output (m or rad); proportional gain", ge=0.0)
+    ki_pa_per_unit_s: float = param("Pa per (unit s); integral gain", default=0.0, ge=0.0)
+    kd_pa_s_per_unit: float = param("Pa s per unit; derivative gain", default=0.0, ge=0.0)
     derivative_filter_s: float = param("s; time constant Tf of the derivative filter", default=0.01, gt=0.0)
     feedforward_pa: float = param("Pa; constant feed-forward added to u", default=0.0)
     output_min_pa: float = param("Pa; lower clamp of u")
@@ -59,8 +59,8 @@ class Pid:
         self.derivative = 0.0
         self._last_measurement = measurement
         self.integral = 0.0
-        if c.ki_pa_per_m_s > 0.0:
-            self.integral = (output - c.feedforward_pa - c.kp_pa_per_m * error) / c.ki_pa_per_m_s
+        if c.ki_pa_per_unit_s > 0.0:
+            self.integral = (output - c.feedforward_pa - c.kp_pa_per_unit * error) / c.ki_pa_per_unit_s
 
     def update(self, error: float, measurement: float) -> float:
         """u for this period."""
@@ -70,15 +70,15 @@ class Pid:
         rate = -(measurement - self._last_measurement)
         self._last_measurement = measurement
         tf = c.derivative_filter_s
-        self.derivative = (tf * self.derivative + c.kd_pa_s_per_m * rate) / (tf + dt)
-        proportional = c.feedforward_pa + c.kp_pa_per_m * error + self.derivative
+        self.derivative = (tf * self.derivative + c.kd_pa_s_per_unit * rate) / (tf + dt)
+        proportional = c.feedforward_pa + c.kp_pa_per_unit * error + self.derivative
         candidate = self.integral + error * dt
-        u = proportional + c.ki_pa_per_m_s * candidate
+        u = proportional + c.ki_pa_per_unit_s * candidate
         saturated_high = u > c.output_max_pa and error > 0.0
         saturated_low = u < c.output_min_pa and error < 0.0
         if not (saturated_high or saturated_low):
             self.integral = candidate
-        u = proportional + c.ki_pa_per_m_s * self.integral
+        u = proportional + c.ki_pa_per_unit_s * self.integral
         return min(max(u, c.output_min_pa), c.output_max_pa)
 
 

@@ -40,6 +40,9 @@ class PlantModel(Protocol):
         """True chamber gauge pressures, Pa."""
         ...
 
+    # Optional: `advance(state, command_pa, dt, steps)` doing `steps` fine steps at once
+    # (a model's own hot loop); `pam_sim.plant.Plant` uses it when present.
+
 
 class ModelFactory(Protocol):
     def __call__(self, plant_section: Mapping[str, Any]) -> PlantModel: ...

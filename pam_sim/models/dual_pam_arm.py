@@ -158,7 +158,10 @@ class DualPamArmModel:
 
     def acceleration(self, state: np.ndarray) -> np.ndarray:
         """theta'' of the nonlinear model at `state` (pressures as in the state)."""
-        return np.linalg.solve(self.mass_matrix(float(state[1])), self.generalized_forces(state))
+        (m11, m12), (_, m22) = self.mass_matrix(float(state[1]))
+        q1, q2 = self.generalized_forces(state)
+        det = m11 * m22 - m12 * m12  # > 0: M is positive definite (dual-PAM paper Eq. 18)
+        return np.array([(m22 * q1 - m12 * q2) / det, (m11 * q2 - m12 * q1) / det])
 
     def step(self, state: np.ndarray, command_pa: np.ndarray, dt: float) -> np.ndarray:
         """Semi-implicit Euler: velocities first, then angles; exact regulator lags."""

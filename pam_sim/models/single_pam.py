@@ -105,15 +105,22 @@ class SinglePamModel:
         damping term is taken implicitly; the step then only has to resolve the slow
         (about 1 s) and presliding dynamics.
         """
+        return self.advance(state, command_pa, dt, 1)
+
+    def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
+        """`steps` fine steps with the command held, in plain floats (the hot loop)."""
         p = self.params
         x, v, zeta, pressure = float(state[X]), float(state[V]), float(state[ZETA]), float(state[P])
-        pressure += (float(command_pa[0]) - pressure) * (1.0 - math.exp(-dt / p.regulator_time_constant_s))
-        zeta = (zeta + dt * v / p.presliding_m) / (1.0 + dt * abs(v) / p.presliding_m)
-        damping = self.damping_inflation(pressure) if v >= 0.0 else self.damping_deflation(pressure)
-        force = (self.contractile_force(pressure, x) - p.load_force_n - self.spring(pressure) * x
-                 - self.friction(pressure) * zeta)
-        v = (v + dt * force / p.mass_kg) / (1.0 + dt * damping / p.mass_kg)
-        x += dt * v
+        command = float(command_pa[0])
+        lag = 1.0 - math.exp(-dt / p.regulator_time_constant_s)
+        for _ in range(steps):
+            pressure += (command - pressure) * lag
+            zeta = (zeta + dt * v / p.presliding_m) / (1.0 + dt * abs(v) / p.presliding_m)
+            damping = self.damping_inflation(pressure) if v >= 0.0 else self.damping_deflation(pressure)
+            force = (self.contractile_force(pressure, x) - p.load_force_n - self.spring(pressure) * x
+                     - self.friction(pressure) * zeta)
+            v = (v + dt * force / p.mass_kg) / (1.0 + dt * damping / p.mass_kg)
+            x += dt * v
         return np.array([x, v, zeta, pressure])
 
     def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

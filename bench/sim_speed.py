@@ -1,0 +1,47 @@
+"""In-process simulation speed per rig: simulated seconds per wall second (median of repeats).
+
+    .venv/bin/python bench/sim_speed.py [--repeats 5] [--duration 10]
+
+Runs each rig's default controller and scenario through `pam_tools.inprocess` (plant,
+regulator, law, reference; no DDS). Prints a Markdown table. Figures, not a pass/fail.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import statistics
+import time
+from pathlib import Path
+
+from pam_interfaces.rig import read_rig_file
+from pam_tools.inprocess import run_inprocess
+
+RIGS = ("single_pam", "single_pam_horizontal", "ankle", "dual_pam_arm", "cylinder_force")
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--duration", type=float, default=10.0, help="simulated s per repeat")
+    args = parser.parse_args()
+    print(f"machine: {platform.processor() or platform.machine()}, {platform.python_implementation()} "
+          f"{platform.python_version()}; {args.repeats} repeats of {args.duration:g} s simulated")
+    print("| rig | control rate (Hz) | integration step (ms) | sim s per wall s (median) | min | max |")
+    print("|---|---|---|---|---|---|")
+    for rig in RIGS:
+        params = read_rig_file(CONFIG / f"{rig}.yaml")
+        defaults = params["rig"]["defaults"]
+        timing = params["rig"]["timing"]
+        speeds = []
+        for _ in range(args.repeats):
+            started = time.perf_counter()
+            run_inprocess(params, defaults["controller"], defaults["scenario"], args.duration)
+            speeds.append(args.duration / (time.perf_counter() - started))
+        print(f"| {rig} | {timing['control_rate_hz']:g} | {timing['integration_step_s'] * 1e3:g} | "
+              f"{statistics.median(speeds):.0f}x | {min(speeds):.0f}x | {max(speeds):.0f}x |")
+
+
+if __name__ == "__main__":
+    main()

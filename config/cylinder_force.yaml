@@ -1,0 +1,73 @@
+# Double-acting cylinder pressing a compliant grinding tool -- fuzzy-ESO paper (Liu et al., Actuators 2024).
+# Pressure valve (second order), force sensor for validation only, 1 kHz. SI units inside:
+# Pa (gauge), m, N, s; the valve coefficients a, b, c are the paper's, in bar.
+/**:
+  ros__parameters:
+    rig:
+      name: cylinder_force
+      description: "Double-acting cylinder pressing a compliant tool (force control), fuzzy-ESO paper"
+      namespace: /pam
+      outputs: [contact_force, piston]   # N (validation sensor), m; state.position holds each value
+      chambers: [cylinder]
+      limits:
+        pressure_min_pa: 0.0
+        pressure_max_pa: 400000.0        # 4 bar: the Eq. 43 excitation needs about 2.2 bar
+        pressure_slew_pa_per_s: 1.0e+7   # the valve's own dynamics are the rate limit
+        safe_pressure_pa: 0.0
+        output_min: [-1.0, -0.01]
+        output_max: [120.0, 0.01]
+      timing:
+        control_rate_hz: 1000.0          # 1 ms sampling, as the paper
+        integration_step_s: 0.0005
+        mode: lockstep
+        lockstep_timeout_s: 2.0
+      watchdog:
+        stale_periods: 20
+        stale_action: safe
+      defaults:
+        controller: force_pi
+        scenario: force_steps
+        duration_s: 10.0
+    plant:
+      model: cylinder_force
+      seed: 5
+      sensors:
+        position:
+          resolution: 0.0
+          noise_std: 0.05                # N on the force channel (and m on the piston: negligible)
+        pressure:
+          resolution: 100.0              # Pa
+          noise_std: 50.0
+        velocity_filter_s: 0.0
+      params:
+        valve_a: 701.8                   # Eq. 1 (identified by the paper)
+        valve_b: 108.6
+        valve_c: 730.3
+        valve_offset_bar_s2: 0.0
+        piston_area_m2: 3.0e-4           # not in the paper: about 52 N of contact force at 2.1 bar
+        moving_mass_kg: 0.8              # M1 + M2, not in the paper (chosen)
+        axis_angle_rad: 1.0472           # 60 deg between the axis and gravity (chosen)
+        contact_stiffness_n_per_m: 2.0e+4   # compliant tool + surface, 20 N/mm (chosen)
+        contact_damping_n_s_per_m: 50.0
+        seal_friction_n: 1.0             # seal friction, grows with pressure, weaker retracting:
+        seal_friction_n_per_pa: 1.5e-5   # 1.5 N per bar  -> the asymmetric p-F hysteresis (chosen)
+        retraction_friction_ratio: 0.6
+        presliding_m: 2.0e-4
+        end_stop_m: -0.002
+        end_stop_stiffness_n_per_m: 1.0e+6
+        disturbance_amplitude: 0.0       # Experiment 2: 0.3 (valve units) ...
+        disturbance_frequency_hz: 5.0    # ... sin(10 pi t) ...
+        disturbance_start_s: 15.0        # ... from 15 s
+    controllers:
+      force_pi:
+        law: pid                         # a PI on the measured contact force, for the rigs issue
+        kp_pa_per_unit: 2000.0           # Pa per N; tuned in-process
+        ki_pa_per_unit_s: 20000.0
+        feedforward_pa: 0.0
+        output_min_pa: 0.0
+        output_max_pa: 400000.0
+    scenarios:
+      force_steps:
+        kind: steps
+        times_s: [0.0, 2.0, 5.0]
+        values: [0.0, 20.0, 40.0]        # N of contact force
