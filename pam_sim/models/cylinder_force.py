@@ -10,12 +10,13 @@ Load (Eq. 2): M chi'' + M g cos(theta) = F_p + F_n + f_r with
 |---|---|
 | F_p | A p: piston force (A not in the paper: ~2.5e-4 m^2 from 52 N at ~2 bar) |
 | F_n | -(k_s chi + c_s chi') while chi > 0: compliant tool on the surface, the measured force |
-| f_r | seal friction, a Dahl element F_r(p, dir) zeta with an amplitude that grows with p and differs between extension and retraction: the asymmetric hysteresis between pressure and contact force |
+| f_r | seal friction: Dahl element F_r(p, dir) zeta, amplitude growing with p, weaker retracting |
 
 The force sensor is simulated for validation only (as in the paper): `contact_force` is an
 output the recorder keeps, never an input of the fuzzy-ESO law. An input disturbance
 u_dist = A_d sin(2 pi f_d t) from t_d (Experiment 2: 0.3 sin(10 pi t) from 15 s) is a
-plant parameter. State vector: [t s, p Pa, p' Pa/s, chi m, chi' m/s, zeta].
+plant parameter. The seal friction is the asymmetric hysteresis between pressure and contact
+force. State vector: [t s, p Pa, p' Pa/s, chi m, chi' m/s, zeta].
 """
 
 from __future__ import annotations
