@@ -37,6 +37,10 @@ setup(
             "dual_pam_arm = pam_sim.models.dual_pam_arm:build",
             "cylinder_force = pam_sim.models.cylinder_force:build",
         ],
-        "pam_rigs.control_laws": ["pid = pam_control.laws.pid:build"],
+        "pam_rigs.control_laws": [
+            "pid = pam_control.laws.pid:build",
+            "computed_torque_pid = pam_control.laws.computed_torque:build",
+            "lqr = pam_control.laws.lqr:build",
+        ],
     },
 )

@@ -62,20 +62,60 @@
         joint_coulomb_velocity_rad_s: 0.01
         foot_mass_kg: 1.2             # foot of a 53 kg subject (about 0.8 kg) + orthotic shoe
         foot_com_m: 0.06
-        patient_stiffness_n_m_per_rad: 8.0     # relaxed passive ankle (chosen)
-        patient_damping_n_m_s_per_rad: 0.1
+        patient_stiffness_n_m_per_rad: 1.0     # relaxed passive ankle of a light subject (chosen)
+        patient_damping_n_m_s_per_rad: 0.05
         regulator_time_constant_s: 0.03        # MPPE-3 (assumption)
     controllers:
       pi:
         law: pid
         kp_pa_per_unit: 8.0e+5           # Pa per rad on dp (p_b = p0 + dp, p_t = p0 - dp); tuned in-process
-        ki_pa_per_unit_s: 8.0e+6
+        ki_pa_per_unit_s: 4.0e+6
         kd_pa_s_per_unit: 0.0
         derivative_filter_s: 0.04
         output_min_pa: -270000.0      # dp: keeps p_t >= 0.3 bar and p_b <= 5.7 bar
         output_max_pa: 270000.0
         chamber_bias_pa: [300000.0, 300000.0]  # p0 = 3 bar (CoRAnT paper Section 5)
         chamber_gain: [1.0, -1.0]
+      ct_pid:
+        law: computed_torque_pid      # CoRAnT paper Eq. 6 + PID (Table 2, read in SI)
+        compensation: true
+        initial_pressure_pa: 300000.0 # p0 = 3 bar
+        pulley_radius_m: 0.04
+        link_inertia_kg_m2: 0.0023    # the paper's nominal I_l (the foot is unknown to the law)
+        force_n_per_pa: 2.09e-3       # Table 1, same reading as the plant block
+        stiffness_n_per_m: 4820.0
+        stiffness_n_per_m_pa: 1.31e-3
+        damping_inflation_n_s_per_m: 1220.0
+        damping_inflation_n_s_per_m_pa: 1.35e-3
+        damping_deflation_n_s_per_m: 1310.0
+        damping_deflation_n_s_per_m_pa: -2.30e-3
+        gravity_torque_n_m: 0.706     # nominal foot: 1.2 kg * 9.81 * 0.06 m
+        kp_n_m_per_rad: 30.1          # Table 2 "30.1 bar/deg", read in SI
+        kv_n_m_s_per_rad: 2.05
+        ki_n_m_per_rad_s: 1.2
+        integral_limit_rad_s: 0.5
+        derivative_filter_s: 0.02
+        pressure_cap_pa: 570000.0
+      pid_only:
+        law: computed_torque_pid      # Fig. 6 ablation: the same PID without Eq. 6's compensation
+        compensation: false
+        initial_pressure_pa: 300000.0
+        pulley_radius_m: 0.04
+        link_inertia_kg_m2: 0.0023
+        force_n_per_pa: 2.09e-3
+        stiffness_n_per_m: 4820.0
+        stiffness_n_per_m_pa: 1.31e-3
+        damping_inflation_n_s_per_m: 1220.0
+        damping_inflation_n_s_per_m_pa: 1.35e-3
+        damping_deflation_n_s_per_m: 1310.0
+        damping_deflation_n_s_per_m_pa: -2.30e-3
+        gravity_torque_n_m: 0.706
+        kp_n_m_per_rad: 30.1
+        kv_n_m_s_per_rad: 2.05
+        ki_n_m_per_rad_s: 1.2
+        integral_limit_rad_s: 0.5
+        derivative_filter_s: 0.02
+        pressure_cap_pa: 570000.0
     scenarios:
       sinusoid_0p5hz:
         kind: sinusoid                # 20 deg range (CoRAnT paper Fig. 5)

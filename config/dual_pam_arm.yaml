@@ -81,8 +81,18 @@
         output_max_pa: 600000.0
         chamber_bias_pa: [0.0, 60000.0]
         chamber_gain: [1.0, 0.0]
+      lqr:
+        law: lqr                      # dual-PAM paper Eq. 26-30: discrete design on the linearisation
+        target_rad: [0.5266, 0.5255]  # (Lp1, Lp2) = (0.175, 0.275) m through Eq. 2
+        q_diag: [100.0, 100.0, 1.0, 1.0]
+        r_diag: [1.0, 1.0]            # per bar^2
+        gains: designed
+      lqr_paper_gains:
+        law: lqr                      # the published gains of Eq. 32 on the nonlinear model
+        target_rad: [0.5266, 0.5255]
+        gains: paper
     scenarios:
       raise_shoulder:
         kind: steps
         times_s: [0.0]
-        values: [0.5266]              # the paper's shoulder target
+        values: [0.5266]              # the paper's shoulder target (the LQR's target is in its block)

@@ -5,9 +5,13 @@
   itself on active_controller; `on_deactivate` stops all output (lifecycle publishers
   publish nothing while inactive); `on_cleanup` releases everything.
 - Synchronisation: the law runs once per plant tick, when state, pressure/measured and
-  reference with that tick's stamp have all arrived (lockstep), or on each state with
-  the latest of the others (realtime).
-- Output goes to pressure/setpoint only: limits live in the regulator.
+  reference of that tick and pressure/applied of the tick before have all arrived
+  (lockstep), or on each state with the latest of the others (realtime).
+- Output goes to pressure/setpoint only (`header.frame_id` = this controller); limits live
+  in the regulator, whose selector lets one controller through.
+- Hot standby, bumpless: while the applied pressure came from someone else, the law is
+  reset every tick to that pressure, so on the tick it is selected its command continues
+  from the last applied one.
 """
 
 from __future__ import annotations
@@ -17,7 +21,6 @@ import time
 import numpy as np
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
 from trajectory_msgs.msg import JointTrajectory
 
 from pam_control.laws import ControlLaw, build_law
@@ -25,7 +28,6 @@ from pam_interfaces import messages, topics
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import RigConfig, rig_section
 from pam_interfaces.ros_support import (
-    LATCHED_QOS,
     STREAM_QOS,
     Diagnostics,
     GraphBarrier,
@@ -56,8 +58,9 @@ class ControllerNode(LifecycleNode):
         self._references: dict[int, JointTrajectory] = {}
         self._latest_reference: JointTrajectory | None = None
         self._latest_pressure: JointState | None = None
+        self._applied: dict[int, JointState] = {}
+        self._last_applied_msg: JointState | None = None
         self._needs_reset = True
-        self._last_applied: np.ndarray | None = None
         self._compute_s: list[float] = []
         self.ticks = 0
         self.config_error: ConfigError | None = None
@@ -76,20 +79,20 @@ class ControllerNode(LifecycleNode):
         ns = self.rig.namespace
         self.setpoint_pub = self.create_lifecycle_publisher(
             JointState, topics.resolve(ns, topics.SETPOINT), STREAM_QOS)
-        self.active_pub = self.create_lifecycle_publisher(
-            String, topics.resolve(ns, topics.ACTIVE_CONTROLLER), LATCHED_QOS)
         self.state_sub = self.create_subscription(
             JointState, topics.resolve(ns, topics.STATE), self.on_state, STREAM_QOS)
         self.pressure_sub = self.create_subscription(
             JointState, topics.resolve(ns, topics.MEASURED), self.on_pressure, STREAM_QOS)
         self.reference_sub = self.create_subscription(
             JointTrajectory, topics.resolve(ns, topics.REFERENCE), self.on_reference, STREAM_QOS)
+        self.applied_sub = self.create_subscription(
+            JointState, topics.resolve(ns, topics.APPLIED), self.on_applied, STREAM_QOS)
+        self.period_ns = round(self.rig.timing.period_s * NS_PER_S)
         self.diagnostics = Diagnostics(self, self.controller_name)
         self.barrier = GraphBarrier(self, "controller", ns)
         self.barrier.watch_publisher(topics.SETPOINT, self.setpoint_pub)
-        self.barrier.watch_publisher(topics.ACTIVE_CONTROLLER, self.active_pub)
         for topic, sub in ((topics.STATE, self.state_sub), (topics.MEASURED, self.pressure_sub),
-                           (topics.REFERENCE, self.reference_sub)):
+                           (topics.REFERENCE, self.reference_sub), (topics.APPLIED, self.applied_sub)):
             self.barrier.watch_subscription(topic, sub)
         self.get_logger().info(f"configured law '{self.controller_name}' on rig '{self.rig.name}'")
         return TransitionCallbackReturn.SUCCESS
@@ -99,7 +102,6 @@ class ControllerNode(LifecycleNode):
         result = super().on_activate(state)
         self.active = True
         self._needs_reset = True
-        self.active_pub.publish(String(data=self.controller_name))
         return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
@@ -109,9 +111,8 @@ class ControllerNode(LifecycleNode):
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Release topics and the law; the node can be configured again."""
-        for entity in (self.setpoint_pub, self.active_pub):
-            self.destroy_lifecycle_publisher(entity)
-        for sub in (self.state_sub, self.pressure_sub, self.reference_sub):
+        self.destroy_lifecycle_publisher(self.setpoint_pub)
+        for sub in (self.state_sub, self.pressure_sub, self.reference_sub, self.applied_sub):
             self.destroy_subscription(sub)
         self.law = None
         return TransitionCallbackReturn.SUCCESS
@@ -120,7 +121,7 @@ class ControllerNode(LifecycleNode):
     def on_state(self, msg: JointState) -> None:
         if self.rig is not None and self.rig.timing.mode == "realtime":
             if self._latest_reference is not None and self._latest_pressure is not None:
-                self.control(msg, self._latest_pressure, self._latest_reference)
+                self.control(msg, self._latest_pressure, self._latest_reference, self._last_applied_msg)
             return
         self._states[messages.stamp_ns(msg.header.stamp)] = msg
         self.try_control(messages.stamp_ns(msg.header.stamp))
@@ -135,17 +136,27 @@ class ControllerNode(LifecycleNode):
         self._references[messages.stamp_ns(msg.header.stamp)] = msg
         self.try_control(messages.stamp_ns(msg.header.stamp))
 
+    def on_applied(self, msg: JointState) -> None:
+        self._last_applied_msg = msg
+        t_ns = messages.stamp_ns(msg.header.stamp)
+        self._applied[t_ns] = msg
+        self.try_control(t_ns + self.period_ns)
+
     def try_control(self, t_ns: int) -> None:
         if self.rig is None or self.rig.timing.mode == "realtime":
             return
-        if t_ns in self._states and t_ns in self._pressures and t_ns in self._references:
-            self.control(self._states.pop(t_ns), self._pressures.pop(t_ns), self._references.pop(t_ns))
-            for buffer in (self._states, self._pressures, self._references):
-                for stale in [k for k in buffer if k < t_ns]:
+        previous = t_ns - self.period_ns
+        ready = t_ns in self._states and t_ns in self._pressures and t_ns in self._references
+        if ready and (t_ns == 0 or previous in self._applied):
+            applied = self._applied.get(previous)
+            self.control(self._states.pop(t_ns), self._pressures.pop(t_ns), self._references.pop(t_ns), applied)
+            for buffer in (self._states, self._pressures, self._references, self._applied):
+                for stale in [k for k in buffer if k < previous]:
                     del buffer[stale]
 
-    def control(self, state: JointState, pressure: JointState, reference: JointTrajectory) -> None:
-        """Run the law for one tick and publish its setpoint (if active)."""
+    def control(self, state: JointState, pressure: JointState, reference: JointTrajectory,
+                applied: JointState | None) -> None:
+        """Run the law for one tick and publish its setpoint (if lifecycle-active)."""
         if not self.active or self.law is None or self.rig is None:
             return
         t_ns = messages.stamp_ns(state.header.stamp)
@@ -154,14 +165,15 @@ class ControllerNode(LifecycleNode):
             np.asarray(state.effort, dtype=float), messages.pressures_of(pressure, self.rig.chambers))
         position, velocity, acceleration = messages.reference_of(reference)
         started = time.perf_counter()
-        if self._needs_reset:
-            applied = self._last_applied if self._last_applied is not None else np.full(
-                len(self.rig.chambers), self.rig.limits.safe_pressure_pa)
-            self.law.reset(measurement, applied)
+        standby = applied is not None and applied.header.frame_id != self.controller_name
+        if self._needs_reset or standby:
+            last = (np.asarray(applied.effort, dtype=float) if applied is not None
+                    else np.full(len(self.rig.chambers), self.rig.limits.safe_pressure_pa))
+            self.law.reset(measurement, last)
             self._needs_reset = False
         setpoint = self.law.compute(t_ns / NS_PER_S, measurement, Reference(position, velocity, acceleration))
         self._compute_s.append(time.perf_counter() - started)
-        self.setpoint_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, setpoint))
+        self.setpoint_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, setpoint, self.controller_name))
         self.ticks += 1
         if self.ticks % max(int(self.rig.timing.control_rate_hz), 1) == 0:
             self.publish_diagnostics(state.header.stamp)
@@ -176,7 +188,7 @@ class ControllerNode(LifecycleNode):
 
     def close(self) -> None:
         if self.law is not None:
-            wait_acked([self.setpoint_pub, self.active_pub, self.diagnostics.publisher])
+            wait_acked([self.setpoint_pub, self.diagnostics.publisher])
 
 
 def make_controller(controller_name: str) -> ControllerNode:

@@ -1,10 +1,12 @@
-"""`regulator`: the pressure-regulator driver node, backend `sim`.
+"""`regulator`: the pressure-regulator driver node, backend `sim`, with the controller selector.
 
-Takes pressure/setpoint, applies `pam_control.regulator.PressureRegulator` (NaN/inf
-rejected, clamp, slew, watchdog) and publishes pressure/applied with the setpoint's
-stamp; the simulated plant consumes it (its model holds the regulator's lag). Each
-plant tick (state) drives the watchdog: setpoints older than `stale_periods` periods
-make it publish the safe (or held) pressure for that tick itself.
+Takes pressure/setpoint, lets through only the active controller's (`pam_control.selector`),
+applies `pam_control.regulator.PressureRegulator` (NaN/inf rejected, clamp, slew, watchdog)
+and publishes pressure/applied with the setpoint's stamp and source; the simulated plant
+consumes it (its model holds the regulator's lag). Each plant tick (state) first applies
+due controller switches (`select_controller`, `selector.schedule`), then the watchdog:
+setpoints older than `stale_periods` periods make it publish the safe (or held) pressure
+for that tick itself, with source `watchdog`.
 """
 
 from __future__ import annotations
@@ -12,16 +14,20 @@ from __future__ import annotations
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
+from std_msgs.msg import String
 
 from pam_control.regulator import PressureRegulator
+from pam_control.selector import Selector
 from pam_interfaces import messages, topics
 from pam_interfaces.rig import rig_section
 from pam_interfaces.ros_support import (
+    LATCHED_QOS,
     STREAM_QOS,
     Diagnostics,
     GraphBarrier,
     node_kwargs,
     node_parameters,
+    parameter,
     run_node,
     wait_acked,
     wall_timer,
@@ -39,15 +45,29 @@ class RegulatorNode(Node):
         self.regulator = PressureRegulator(self.rig.limits, self.rig.watchdog, len(self.rig.chambers),
                                            self.rig.timing.period_s)
         self.lockstep = self.rig.timing.mode == "lockstep"
+        period = self.rig.timing.period_s
+        self.selector = Selector(active=str(parameter(self, "selector.active", "")),
+                                 fallback=str(parameter(self, "selector.fallback", "")),
+                                 stale_after_s=self.rig.watchdog.stale_periods * period)
+        for request in parameter(self, "selector.schedule", [""]):
+            if request:
+                self.selector.request(str(request), 0.0)
+        self.now_s = 0.0
+        self.standby = 0
         ns = self.rig.namespace
         self.applied_pub = self.create_publisher(JointState, topics.resolve(ns, topics.APPLIED), STREAM_QOS)
         self.setpoint_sub = self.create_subscription(
             JointState, topics.resolve(ns, topics.SETPOINT), self.on_setpoint, STREAM_QOS)
         self.state_sub = self.create_subscription(
             JointState, topics.resolve(ns, topics.STATE), self.on_tick, STREAM_QOS)
+        self.active_pub = self.create_publisher(String, topics.resolve(ns, topics.ACTIVE_CONTROLLER), LATCHED_QOS)
+        self.select_sub = self.create_subscription(
+            String, topics.resolve(ns, topics.SELECT_CONTROLLER), self.on_select, STREAM_QOS)
         self.diagnostics = Diagnostics(self, "regulator")
         self.barrier = GraphBarrier(self, "regulator", ns)
         self.barrier.watch_publisher(topics.APPLIED, self.applied_pub)
+        self.barrier.watch_publisher(topics.ACTIVE_CONTROLLER, self.active_pub)
+        self.active_pub.publish(String(data=self.selector.active))
         self.barrier.watch_subscription(topics.SETPOINT, self.setpoint_sub)
         self.barrier.watch_subscription(topics.STATE, self.state_sub)
         self.ticks = 0
@@ -63,29 +83,46 @@ class RegulatorNode(Node):
             self.get_logger().error(f"rejected pressure/setpoint: {err}", throttle_duration_sec=1.0)
             return
         t_ns = messages.stamp_ns(msg.header.stamp)
+        if not self.selector.accepts(msg.header.frame_id, t_ns / NS_PER_S):
+            self.standby += 1
+            return
         before = self.regulator.counters.rejected_nonfinite
         applied = self.regulator.apply(setpoint, t_ns / NS_PER_S)
         if self.regulator.counters.rejected_nonfinite > before:
             self.get_logger().error(f"rejected non-finite pressure/setpoint {setpoint.tolist()}",
                                     throttle_duration_sec=1.0)
-        self.publish_applied(t_ns, applied)
+        self.publish_applied(t_ns, applied, msg.header.frame_id)
+
+    def on_select(self, msg: String) -> None:
+        try:
+            self.selector.request(msg.data, self.now_s)
+        except ValueError as err:
+            self.get_logger().error(f"ignored select_controller: {err}")
+            return
+        self.get_logger().info(f"switch requested: {msg.data!r}")
 
     def on_tick(self, msg: JointState) -> None:
         """Lockstep watchdog: a tick whose setpoint is stale gets the fail-safe pressure."""
         self.ticks += 1
         t_ns = messages.stamp_ns(msg.header.stamp)
-        if self.lockstep and self.regulator.check_stale(t_ns / NS_PER_S):
-            self.publish_applied(t_ns, self.regulator.applied)
+        self.now_s = t_ns / NS_PER_S
+        if self.selector.tick(self.now_s):
+            self.get_logger().info(f"t={self.now_s:.3f} s: controller '{self.selector.active}' drives the regulator")
+            self.active_pub.publish(String(data=self.selector.active))
+        if self.lockstep and self.regulator.check_stale(self.now_s):
+            self.publish_applied(t_ns, self.regulator.applied, "watchdog")
         if self.ticks % max(int(self.rig.timing.control_rate_hz), 1) == 0:
             self.publish_diagnostics(msg.header.stamp)
 
     def on_wall_tick(self) -> None:
         t_ns = self.get_clock().now().nanoseconds
+        if self.selector.tick(t_ns / NS_PER_S):
+            self.active_pub.publish(String(data=self.selector.active))
         if self.regulator.check_stale(t_ns / NS_PER_S):
-            self.publish_applied(t_ns, self.regulator.applied)
+            self.publish_applied(t_ns, self.regulator.applied, "watchdog")
 
-    def publish_applied(self, t_ns: int, applied: np.ndarray) -> None:
-        self.applied_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, applied))
+    def publish_applied(self, t_ns: int, applied: np.ndarray, source: str) -> None:
+        self.applied_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, applied, source))
 
     def publish_diagnostics(self, stamp) -> None:
         c = self.regulator.counters
@@ -95,10 +132,11 @@ class RegulatorNode(Node):
             "rejected_nonfinite": c.rejected_nonfinite, "rejected_out_of_order": c.rejected_out_of_order,
             "malformed": self.malformed, "clipped": c.clipped, "slew_limited": c.slew_limited,
             "stale_events": c.stale_events, "watchdog": "stale" if self.regulator.stale else "ok",
+            "active_controller": self.selector.active, "standby_setpoints_dropped": self.standby,
         }, level, message)
 
     def close(self) -> None:
-        wait_acked([self.applied_pub, self.diagnostics.publisher])
+        wait_acked([self.applied_pub, self.active_pub, self.diagnostics.publisher])
 
 
 def main() -> None:

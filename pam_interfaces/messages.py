@@ -26,10 +26,12 @@ def stamp_ns(stamp: Time) -> int:
     return stamp.sec * NS_PER_S + stamp.nanosec
 
 
-def pressures_msg(t_ns: int, chambers: Sequence[str], pressures_pa: np.ndarray) -> JointState:
-    """A pressure vector [Pa] for `chambers`, stamped `t_ns`."""
+def pressures_msg(t_ns: int, chambers: Sequence[str], pressures_pa: np.ndarray, source: str = "") -> JointState:
+    """A pressure vector [Pa] for `chambers`, stamped `t_ns`; `header.frame_id` names its source
+    (the controller of a setpoint; the controller, or `watchdog`, whose pressure was applied)."""
     msg = JointState()
     msg.header.stamp = time_msg(t_ns)
+    msg.header.frame_id = source
     msg.name = list(chambers)
     msg.effort = [float(p) for p in pressures_pa]
     return msg

@@ -9,6 +9,7 @@ import signal
 import sys
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Mapping
 from typing import Any
 
@@ -26,7 +27,7 @@ from pam_interfaces.config import ConfigError, unflatten
 
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
@@ -81,7 +82,7 @@ class GraphBarrier:
         self.namespace = namespace
         self.publishers: dict[str, Any] = {}
         self.subscriptions: dict[str, Any] = {}
-        self.ready_roles: set[str] = set()
+        self.ready: Counter[str] = Counter()  # role -> how many nodes of it said ready
         self.announced = False
         self._last_report = time.monotonic()
         self._ready_pub = node.create_publisher(String, topics.resolve(namespace, topics.GRAPH_READY), LATCHED_QOS)
@@ -96,7 +97,7 @@ class GraphBarrier:
         self.subscriptions[topic] = subscription
 
     def _on_ready_msg(self, msg: String) -> None:
-        self.ready_roles.add(msg.data)
+        self.ready[msg.data] += 1
 
     def _poll(self) -> None:
         if self.poll():
@@ -112,8 +113,9 @@ class GraphBarrier:
             if (have := pub.get_subscription_count()) < want:
                 gaps.append(f"{topic}: {have}/{want} subscribers")
         for topic, sub in self.subscriptions.items():
-            if topics.spec(topic).publisher in self.roles and sub.get_publisher_count() < 1:
-                gaps.append(f"{topic}: no publisher")
+            want = topics.expected_publishers(topic, self.roles)
+            if (have := sub.get_publisher_count()) < want:
+                gaps.append(f"{topic}: {have}/{want} publishers")
         return gaps
 
     def matched(self) -> bool:
@@ -127,13 +129,22 @@ class GraphBarrier:
                 self._before_announce()
             self._ready_pub.publish(String(data=self.role))
             self.announced = True
-        done = self.announced and set(self.roles) <= self.ready_roles | {self.role}
+        waiting = self.waiting()
+        done = self.announced and not waiting
         if not done and time.monotonic() - self._last_report > 5.0:
             self._last_report = time.monotonic()
-            waiting = sorted(set(self.roles) - self.ready_roles - {self.role})
             self.node.get_logger().warning(
                 f"still connecting: missing {self.missing() or 'nothing'}; waiting for roles {waiting}")
         return done
+
+
+    def waiting(self) -> list[str]:
+        """Roles of the run (one entry per node) that have not said ready yet."""
+        wanted = Counter(self.roles)
+        heard = Counter(self.ready)
+        if self.announced:  # our own announcement may not have looped back yet
+            heard[self.role] = max(heard[self.role], 1)
+        return sorted((wanted - heard).elements())
 
 
 class Diagnostics:

@@ -11,7 +11,8 @@ command carries `header.stamp` = the simulation (or wall) time it refers to.
 | pressure/setpoint | sensor_msgs/JointState | controller | name = chambers, effort = gauge pressure [Pa] |
 | pressure/applied | sensor_msgs/JointState | regulator | name = chambers, effort = gauge pressure let through [Pa] |
 | pressure/measured | sensor_msgs/JointState | plant | name = chambers, effort = chamber gauge pressure [Pa] |
-| active_controller | std_msgs/String | controller | name of the controller driving the regulator (latched) |
+| active_controller | std_msgs/String | regulator | name of the controller the selector lets through (latched) |
+| select_controller | std_msgs/String | operator | switch request: `name` (next tick) or `name@t` (at sim time t s) |
 | graph_ready | std_msgs/String | every node | role name once all its connections are matched (latched) |
 | /clock | rosgraph_msgs/Clock | plant | simulation time (lockstep mode) |
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node | timeouts, clip counts, compute time |
@@ -27,6 +28,7 @@ SETPOINT = "pressure/setpoint"
 APPLIED = "pressure/applied"
 MEASURED = "pressure/measured"
 ACTIVE_CONTROLLER = "active_controller"
+SELECT_CONTROLLER = "select_controller"
 GRAPH_READY = "graph_ready"
 CLOCK = "/clock"
 DIAGNOSTICS = "/diagnostics"
@@ -57,8 +59,9 @@ GRAPH: tuple[TopicSpec, ...] = (
     TopicSpec(MEASURED, JOINT_STATE, "stream", "plant", ("controller", "recorder")),
     TopicSpec(REFERENCE, TRAJECTORY, "stream", "reference", ("controller", "recorder")),
     TopicSpec(SETPOINT, JOINT_STATE, "stream", "controller", ("regulator", "recorder")),
-    TopicSpec(APPLIED, JOINT_STATE, "stream", "regulator", ("plant", "recorder")),
-    TopicSpec(ACTIVE_CONTROLLER, STRING, "latched", "controller", ("recorder",)),
+    TopicSpec(APPLIED, JOINT_STATE, "stream", "regulator", ("plant", "controller", "recorder")),
+    TopicSpec(ACTIVE_CONTROLLER, STRING, "latched", "regulator", ("recorder",)),
+    TopicSpec(SELECT_CONTROLLER, STRING, "stream", "*", ("regulator", "recorder")),
     TopicSpec(DIAGNOSTICS, DIAGNOSTIC_ARRAY, "stream", "*", ("recorder",)),
 )
 
@@ -79,5 +82,10 @@ def spec(topic: str) -> TopicSpec:
 
 
 def expected_subscribers(topic: str, roles: tuple[str, ...]) -> int:
-    """How many of the running `roles` subscribe to `topic` (for the start-up barrier)."""
-    return sum(1 for r in spec(topic).subscribers if r in roles)
+    """How many nodes of the run subscribe to `topic`; `roles` lists one entry per node."""
+    return sum(roles.count(r) for r in spec(topic).subscribers)
+
+
+def expected_publishers(topic: str, roles: tuple[str, ...]) -> int:
+    """How many nodes of the run publish `topic` (0 for operator topics such as select_controller)."""
+    return roles.count(spec(topic).publisher)

@@ -1,6 +1,7 @@
 """The whole loop in one process, no DDS: the same objects and the same order as the graph.
 
-Per tick k: plant measures -> reference(t_k) -> law -> regulator (watchdog, limits) ->
+Per tick k: plant measures -> reference(t_k) -> every controller's law (the standby ones
+reset to the last applied pressure first) -> selector -> regulator (watchdog, limits) ->
 plant advances one period. A lockstep graph run gives the same numbers as this loop.
 """
 
@@ -15,6 +16,8 @@ import numpy as np
 from pam_control.laws import build_law
 from pam_control.reference import load_scenario
 from pam_control.regulator import PressureRegulator
+from pam_control.selector import Selector
+from pam_interfaces.messages import NS_PER_S
 from pam_interfaces.rig import rig_section
 from pam_sim.plant import Plant
 
@@ -32,27 +35,46 @@ class RunResult:
     pressure_pa: np.ndarray
 
 
-def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str, duration_s: float) -> RunResult:
-    """Run `controller` on the rig for `duration_s` s of `scenario`; ticks 0..K inclusive."""
+def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str, duration_s: float,
+                  standby: tuple[str, ...] = (), schedule: tuple[str, ...] = ()) -> RunResult:
+    """Run `controller` on the rig for `duration_s` s of `scenario`; ticks 0..K inclusive.
+
+    `standby` controllers run alongside; `schedule` holds switch requests `name@t`.
+    """
     rig = rig_section(parameters)
     period = rig.timing.period_s
     plant = Plant(parameters["plant"], period, rig.timing.integration_step_s)
-    law = build_law(rig, parameters, controller)
+    names = (controller, *standby)
+    laws = {name: build_law(rig, parameters, name) for name in names}
     reference = load_scenario(parameters, scenario, len(rig.outputs))
     regulator = PressureRegulator(rig.limits, rig.watchdog, len(rig.chambers), period)
+    selector = Selector(active=controller, stale_after_s=rig.watchdog.stale_periods * period)
+    for request in schedule:
+        selector.request(request, 0.0)
+    source = ""
+    setpoint = applied = regulator.applied
     ticks = round(duration_s / period) + 1
     rows: dict[str, list[np.ndarray]] = {k: [] for k in
                                          ("position", "velocity", "reference", "setpoint", "applied", "pressure")}
     times = []
+    period_ns = round(period * NS_PER_S)
     for k in range(ticks):
-        t = k * period
+        t = k * period_ns / NS_PER_S  # exactly as the graph's stamps convert
         measurement = plant.measure()
-        if k == 0:
-            law.reset(measurement, regulator.applied)
         ref = reference(t)
-        setpoint = law.compute(t, measurement, ref)
-        regulator.check_stale(t)
-        applied = regulator.apply(setpoint, t)
+        selector.tick(t)
+        setpoints = {}
+        for name, law in laws.items():
+            if k == 0 or source != name:
+                law.reset(measurement, regulator.applied)
+            setpoints[name] = law.compute(t, measurement, ref)
+        if regulator.check_stale(t):
+            source = "watchdog"
+        for name, candidate in setpoints.items():
+            if selector.accepts(name, t):
+                applied = regulator.apply(candidate, t)
+                source = name
+        setpoint = setpoints.get(selector.active, setpoint if k else regulator.applied)
         times.append(t)
         rows["position"].append(measurement.position)
         rows["velocity"].append(measurement.velocity)

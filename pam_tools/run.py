@@ -76,6 +76,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--scenario", help="scenario block of the rig YAML (default: rig.defaults.scenario)")
     parser.add_argument("--duration", type=float, help="simulated seconds (default: rig.defaults.duration_s)")
     parser.add_argument("--out", type=Path, help="run directory (default: runs/<timestamp>_<rig>_<controller>)")
+    parser.add_argument("--standby", default="", help="more controller blocks to run in hot standby, comma-separated")
+    parser.add_argument("--switch", action="append", default=[], metavar="NAME@T",
+                        help="switch the regulator to controller NAME at sim time T s (repeatable)")
+    parser.add_argument("--fallback", default="", help="controller that takes over if the active one goes stale")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), help="override rig.timing.mode")
     parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or a random one)")
     parser.add_argument("--compression", choices=("none", "zstd", "lz4"), default="zstd", help="MCAP chunks")
@@ -83,7 +87,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def validate(params: dict[str, Any], controller: str, scenario: str) -> RigConfig:
+def validate(params: dict[str, Any], controllers: list[str], scenario: str) -> RigConfig:
     """Build every part once in-process, so a bad YAML fails before any process starts."""
     from pam_control.laws import build_law
     from pam_control.reference import load_scenario
@@ -91,7 +95,8 @@ def validate(params: dict[str, Any], controller: str, scenario: str) -> RigConfi
 
     rig = rig_section(params)
     Plant(params.get("plant"), rig.timing.period_s, rig.timing.integration_step_s)
-    build_law(rig, params, controller)
+    for controller in controllers:
+        build_law(rig, params, controller)
     load_scenario(params, scenario, len(rig.outputs))
     return rig
 
@@ -191,7 +196,12 @@ def run_graph(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else rig.defaults.duration_s
     if not duration > 0:
         raise ConfigError("--duration", f"must be > 0, got {duration}")
-    rig = validate(params, controller, scenario)
+    standby = [name for name in args.standby.split(",") if name]
+    for request in args.switch:
+        target = request.partition("@")[0]
+        if target not in [controller, *standby]:
+            raise ConfigError("--switch", f"{request!r} names {target!r}, which is not started (add it to --standby)")
+    rig = validate(params, [controller, *standby], scenario)
     mode = args.mode or rig.timing.mode
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d_%H%M%S')}_{rig.name}_{controller}"
     bag_dir = out / "bag"
@@ -203,15 +213,17 @@ def run_graph(args: argparse.Namespace) -> int:
 
     context = {
         "rig_file": str(args.rig), "rig_yaml": Path(args.rig).read_text(), "controller": controller,
-        "scenario": scenario, "duration_s": str(duration), "mode": mode,
+        "scenario": scenario, "duration_s": str(duration), "mode": mode, "standby": ",".join(standby),
+        "switch_schedule": ",".join(args.switch),
         "seed": str(params.get("plant", {}).get("seed", 0)), "package_version": _version(),
         "git_describe": git_describe(), "wall_start_time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "ros_domain_id": env["ROS_DOMAIN_ID"],
     }
     run_params = {
         "run.duration_s": float(duration), "run.scenario": scenario, "run.context_file": str(out / "context.json"),
-        "graph.roles": list(topics.ROLES), "bag.directory": str(bag_dir), "bag.compression": args.compression,
-        "rig.timing.mode": mode,
+        "graph.roles": [*topics.ROLES, *["controller"] * len(standby)], "bag.directory": str(bag_dir), "bag.compression": args.compression,
+        "rig.timing.mode": mode, "selector.active": controller, "selector.fallback": args.fallback,
+        "selector.schedule": args.switch or [""],
     }
     (out / "run_params.yaml").write_text(yaml.safe_dump({"/**": {"ros__parameters": run_params}}))
     context["run_parameters_json"] = json.dumps(run_params)
@@ -230,18 +242,19 @@ def run_graph(args: argparse.Namespace) -> int:
         for role in ("recorder", "regulator", "reference"):
             exe, module = NODES[role]
             processes.append(start(role, exe, module, base_args + sim_time, env, logs))
-        processes.append(start("controller", controller, CONTROLLER_MODULE,
-                               base_args + sim_time + ["-r", f"__node:={controller}",
-                                                       "-p", f"controller.name:={controller}"], env, logs))
+        for name in (controller, *standby):
+            processes.append(start("controller", name, CONTROLLER_MODULE,
+                                   base_args + sim_time + ["-r", f"__node:={name}", "-p", f"controller.name:={name}"],
+                                   env, logs))
         exe, module = NODES["plant"]
         processes.append(start("plant", exe, module, base_args, env, logs))
         failure = supervise(processes, progress)
     finally:
         progress.close()
-        by_role = {p.role: p for p in processes}
         for role in STOP_ORDER:
-            if role in by_role:
-                stop(by_role[role])
+            for process in processes:
+                if process.role == role:
+                    stop(process)
     if failure is not None:
         print(f"pam-run: {failure.name} exited with code {failure.popen.returncode}; last log lines:\n"
               f"{tail(failure.log)}", file=sys.stderr)

@@ -48,7 +48,7 @@ def test_graph_run_tracks_and_records(two_runs: tuple[Path, Path]) -> None:
                   "/pam/pressure/applied"):
         assert counts[topic] == TICKS, topic
     assert counts["/pam/reference"] == TICKS + 1  # the reference runs one tick ahead
-    assert counts["/pam/active_controller"] == 1
+    assert counts["/pam/active_controller"] == 1  # latched, from the selector
     run = load_run(out / "bag")
     assert len(run.t_s) == TICKS
     assert run.t_s[-1] == pytest.approx(DURATION)
@@ -104,3 +104,26 @@ def test_every_rig_runs_in_the_graph_as_in_process(rig: str, tmp_path: Path, ros
     assert len(run.t_s) == len(local.t_s)
     assert np.array_equal(run.output, local.position[:, 0])
     assert np.array_equal(run.applied_pa, local.applied_pa)
+
+
+@pytest.mark.graph
+def test_switch_pi_to_ct_pid_mid_run_on_the_ankle(tmp_path: Path, ros_domain: int) -> None:
+    """Two controllers up, one drives; the switch at 1 s is bumpless and as in-process."""
+    from pam_interfaces.rig import read_rig_file
+
+    rig = CONFIG / "ankle.yaml"
+    cmd = [sys.executable, "-m", "pam_tools.run", str(rig), "--controller", "pi", "--standby", "ct_pid",
+           "--switch", "ct_pid@1.0", "--scenario", "sinusoid_0p5hz", "--duration", "2.0", "--out",
+           str(tmp_path / "run"), "--domain-id", str(ros_domain), "--quiet"]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0, result.stderr
+    run = load_run(tmp_path / "run" / "bag")
+    local = run_inprocess(read_rig_file(rig), "pi", "sinusoid_0p5hz", 2.0, standby=("ct_pid",),
+                          schedule=("ct_pid@1.0",))
+    assert np.array_equal(run.applied_pa, local.applied_pa)
+    k = int(np.searchsorted(run.t_s, 1.0))
+    assert abs(run.applied_pa[k, 0] - run.applied_pa[k - 1, 0]) < 2000.0
+    from pam_tools.bag import read_topics
+
+    active = read_topics(tmp_path / "run" / "bag", ["/pam/active_controller"])["/pam/active_controller"]
+    assert [m.data for m in active.messages] == ["pi", "ct_pid"]

@@ -32,7 +32,10 @@ class ControlLaw(Protocol):
 
 
 class LawFactory(Protocol):
-    def __call__(self, rig: RigConfig, block: Mapping[str, Any], prefix: str) -> ControlLaw: ...
+    """Builds a law from its YAML block; `parameters` is the whole rig (for model-based designs)."""
+
+    def __call__(self, rig: RigConfig, block: Mapping[str, Any], prefix: str,
+                 parameters: Mapping[str, Any]) -> ControlLaw: ...
 
 
 def available_laws() -> dict[str, LawFactory]:
@@ -50,4 +53,4 @@ def build_law(rig: RigConfig, parameters: Mapping[str, Any], controller: str) ->
     laws = available_laws()
     if law not in laws:
         raise ConfigError(f"{prefix}.law", f"unknown law {law!r} (known: {', '.join(sorted(laws))})")
-    return laws[law](rig, block, prefix)
+    return laws[law](rig, block, prefix, parameters)

@@ -109,7 +109,7 @@ class PidLaw:
         return self.bias + self.gain * self.pid.update(error, y)
 
 
-def build(rig: RigConfig, block: Mapping[str, Any], prefix: str) -> PidLaw:
+def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> PidLaw:
     """Entry point: a PID law from its YAML block."""
     config = load_section(PidConfig, block, prefix)
     try:
