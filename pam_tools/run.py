@@ -221,7 +221,8 @@ def run_graph(args: argparse.Namespace) -> int:
     }
     run_params = {
         "run.duration_s": float(duration), "run.scenario": scenario, "run.context_file": str(out / "context.json"),
-        "graph.roles": [*topics.ROLES, *["controller"] * len(standby)], "bag.directory": str(bag_dir), "bag.compression": args.compression,
+        "graph.roles": [*topics.ROLES, *["controller"] * len(standby)],
+        "bag.directory": str(bag_dir), "bag.compression": args.compression,
         "rig.timing.mode": mode, "selector.active": controller, "selector.fallback": args.fallback,
         "selector.schedule": args.switch or [""],
     }

@@ -80,7 +80,7 @@ def test_lqr_design_is_stable_in_discrete_time(arm: dict) -> None:
 def test_law_that_does_not_fit_the_rig_is_refused(rig: str, law_block: dict) -> None:
     params = copy.deepcopy(read_rig_file(CONFIG / f"{rig}.yaml"))
     params["controllers"]["misfit"] = law_block
-    with pytest.raises(ConfigError, match="controllers.misfit"):
+    with pytest.raises(ConfigError, match=r"controllers\.misfit"):
         build_law(rig_section(params), params, "misfit")
 
 
