@@ -41,6 +41,7 @@ setup(
             "pid = pam_control.laws.pid:build",
             "computed_torque_pid = pam_control.laws.computed_torque:build",
             "lqr = pam_control.laws.lqr:build",
+            "zn_pid = pam_control.laws.ziegler_nichols:build",
         ],
     },
 )

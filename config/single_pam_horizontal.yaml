@@ -65,11 +65,51 @@
         derivative_filter_s: 0.01
         output_min_pa: 0.0
         output_max_pa: 600000.0
+      zn_autotune:
+        law: zn_pid                   # ZN paper: ultimate-gain test at 30 mm, then Table I
+        rule: PI
+        tuning: ultimate_gain
+        tuning_operating_point: 0.03  # m, mid contraction (ZN paper Section IV)
+        initial_gain: 0.5
+        gain_step_ratio: 1.4
+        max_gain: 300.0
+        step_hold_s: 3.0
+        abort_min: 0.005
+        abort_max: 0.06
+        settle_s: 3.0
+        # static linearizer, from `python -m pam_tools.identify_linearizer config/single_pam_horizontal.yaml`
+        linearizer_output: [0.0, 0.00967105, 0.0180972, 0.025081, 0.0309645, 0.0359896, 0.04033, 0.0441176, 0.0474513, 0.0504092, 0.0530505, 0.0554239]
+        linearizer_pressure_pa: [0.0, 51818.2, 103636.4, 155454.5, 207272.7, 259090.9, 310909.1, 362727.3, 414545.5, 466363.6, 518181.8, 570000.0]
+      zn_relay:
+        law: zn_pid                   # Astrom-Hagglund relay test: bounded amplitude, then Table I
+        rule: PI
+        tuning: relay
+        tuning_operating_point: 0.03
+        relay_amplitude: 0.002        # m
+        relay_hysteresis: 0.0002
+        step_hold_s: 4.0
+        abort_min: 0.005
+        abort_max: 0.06
+        settle_s: 3.0
+        linearizer_output: [0.0, 0.00967105, 0.0180972, 0.025081, 0.0309645, 0.0359896, 0.04033, 0.0441176, 0.0474513, 0.0504092, 0.0530505, 0.0554239]
+        linearizer_pressure_pa: [0.0, 51818.2, 103636.4, 155454.5, 207272.7, 259090.9, 310909.1, 362727.3, 414545.5, 466363.6, 518181.8, 570000.0]
+      zn_paper_gains:
+        law: zn_pid                   # Table I applied to the paper's Kc = 0.95, Tc = 7.532 s
+        rule: PI
+        tuning: none
+        kc: 0.95
+        tc_s: 7.532
+        linearizer_output: [0.0, 0.00967105, 0.0180972, 0.025081, 0.0309645, 0.0359896, 0.04033, 0.0441176, 0.0474513, 0.0504092, 0.0530505, 0.0554239]
+        linearizer_pressure_pa: [0.0, 51818.2, 103636.4, 155454.5, 207272.7, 259090.9, 310909.1, 362727.3, 414545.5, 466363.6, 518181.8, 570000.0]
     scenarios:
       steps_10_50mm:
         kind: steps                   # ZN paper Fig. 7: 10-50 mm in 10 mm increments
         times_s: [0.0, 5.0, 10.0, 15.0, 20.0]
         values: [0.01, 0.02, 0.03, 0.04, 0.05]
+      tune_then_steps:
+        kind: steps                   # 60 s at 30 mm for the tuning test, then ZN paper Fig. 7 steps
+        times_s: [0.0, 60.0, 65.0, 70.0, 75.0, 80.0]
+        values: [0.03, 0.01, 0.02, 0.03, 0.04, 0.05]
       sinusoid_0p1hz:
         kind: sinusoid                # Fig. 9: 0.1 Hz at 30 mm
         low: 0.0

@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import time
+from pathlib import Path
 
 import numpy as np
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -49,6 +50,7 @@ class ControllerNode(LifecycleNode):
         super().__init__(controller_name or "controller", **node_kwargs())
         self.controller_name = str(parameter(self, "controller.name", controller_name or self.get_name()))
         self.autostart = bool(parameter(self, "controller.autostart", True))
+        self.result_file = str(parameter(self, "controller.result_file", ""))
         self.rig: RigConfig | None = None
         self.law: ControlLaw | None = None
         self.active = False
@@ -181,14 +183,27 @@ class ControllerNode(LifecycleNode):
     def publish_diagnostics(self, stamp) -> None:
         samples = np.asarray(self._compute_s) * 1e6
         self._compute_s.clear()
-        self.diagnostics.publish(stamp, {
+        values = {
             "controller": self.controller_name, "active": self.active, "ticks": self.ticks,
             "compute_us_median": f"{np.median(samples):.1f}", "compute_us_max": f"{samples.max():.1f}",
-        })
+        }
+        report = getattr(self.law, "report", None)
+        if report is not None:  # e.g. an autotuning law's phase and result
+            values.update({f"law.{k}": v for k, v in report().items()})
+        self.diagnostics.publish(stamp, values)
 
     def close(self) -> None:
-        if self.law is not None:
-            wait_acked([self.setpoint_pub, self.diagnostics.publisher])
+        """Flush to the recorder; write the law's report (tuning result) if asked to."""
+        if self.law is None:
+            return
+        report = getattr(self.law, "report", None)
+        if report is not None and self.result_file:
+            import yaml
+
+            Path(self.result_file).write_text(yaml.safe_dump(
+                {"controller": self.controller_name, "rig": self.rig.name if self.rig else "", **report()},
+                sort_keys=False))
+        wait_acked([self.setpoint_pub, self.diagnostics.publisher])
 
 
 def make_controller(controller_name: str) -> ControllerNode:

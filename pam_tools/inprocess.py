@@ -33,6 +33,7 @@ class RunResult:
     setpoint_pa: np.ndarray
     applied_pa: np.ndarray
     pressure_pa: np.ndarray
+    reports: dict[str, dict[str, str]]  # law.report() of each controller that has one
 
 
 def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str, duration_s: float,
@@ -84,4 +85,5 @@ def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str,
         rows["pressure"].append(measurement.pressure_pa)
         if k < ticks - 1:
             plant.advance(applied)
-    return RunResult(np.array(times), *(np.array(rows[k]) for k in rows))
+    reports = {name: law.report() for name, law in laws.items() if hasattr(law, "report")}
+    return RunResult(np.array(times), *(np.array(rows[k]) for k in rows), reports)

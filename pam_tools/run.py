@@ -245,8 +245,8 @@ def run_graph(args: argparse.Namespace) -> int:
             processes.append(start(role, exe, module, base_args + sim_time, env, logs))
         for name in (controller, *standby):
             processes.append(start("controller", name, CONTROLLER_MODULE,
-                                   base_args + sim_time + ["-r", f"__node:={name}", "-p", f"controller.name:={name}"],
-                                   env, logs))
+                                   [*base_args, *sim_time, "-r", f"__node:={name}", "-p", f"controller.name:={name}",
+                                    "-p", f"controller.result_file:={out / f'{name}_report.yaml'}"], env, logs))
         exe, module = NODES["plant"]
         processes.append(start("plant", exe, module, base_args, env, logs))
         failure = supervise(processes, progress)

@@ -1,0 +1,213 @@
+"""Ziegler-Nichols PI / PID with a static linearizer and run-time autotuning: ZN paper (law `zn_pid`).
+
+Control (ZN paper Fig. 6): the PID acts in the output's unit and adds to the reference; the
+static linearizer (open-loop steady states, output -> pressure) turns the sum into a
+pressure, so the gains are dimensionless like the paper's Kc = 0.95:
+
+    P = linearizer(r + Kp (e + (1/Ti) int(e) + Td e'))
+
+Tuning on the live loop (`tuning: ultimate_gain` or `relay`), then Table I:
+
+| rule | Kp | Ti | Td |
+|---|---|---|---|
+| P | 0.5 Kc | inf | 0 |
+| PI | 0.45 Kc | Tc / 1.2 | 0 |
+| PID | 0.6 Kc | Tc / 2 | Tc / 8 |
+
+- ultimate_gain: P only, gain raised by `gain_step_ratio` every `step_hold_s` until the error
+  oscillates without decaying (last/first cycle amplitude >= 0.8); Kc = that gain, Tc = the
+  mean period. The gain steps make Kc an upper estimate within one `gain_step_ratio`.
+- relay (Astrom-Hagglund, bounded amplitude): r + d sign(e) with hysteresis; Kc = 4 d / (pi a),
+  Tc = the oscillation period, a = the error amplitude.
+Both abort to the safe side (no tuning result, output held at the reference's linearizer
+pressure) if the output leaves [abort_min, abort_max] during a test. The result (Kc, Tc, gains, phase) is
+in `report()`, which the controller node publishes on /diagnostics and writes as YAML.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from pam_interfaces.config import ConfigError, load_section, param
+from pam_interfaces.rig import RigConfig
+from pam_interfaces.signals import Measurement, Reference
+
+TABLE_I = {"P": (0.5, math.inf, 0.0), "PI": (0.45, 1 / 1.2, 0.0), "PID": (0.6, 0.5, 0.125)}
+
+
+@dataclass(frozen=True, kw_only=True)
+class ZieglerNicholsConfig:
+    """A `controllers.<name>` block with `law: zn_pid`."""
+
+    law: str = param("zn_pid")
+    rule: str = param("Table I row applied after tuning (or to kc/tc given)", default="PI",
+                      choices=("P", "PI", "PID"))
+    tuning: str = param("none (use kc, tc), ultimate_gain or relay", default="none",
+                        choices=("none", "ultimate_gain", "relay"))
+    kc: float = param("ultimate gain (output unit per output unit) when tuning is none", default=0.0, ge=0.0)
+    tc_s: float = param("s; ultimate period when tuning is none", default=1.0, gt=0.0)
+    linearizer_output: tuple[float, ...] = param("output values of the open-loop steady states (increasing)")
+    linearizer_pressure_pa: tuple[float, ...] = param("Pa; the pressures that hold them")
+    tuning_operating_point: float = param("output value the tuning runs at (ZN paper: 30 mm)", default=0.0)
+    initial_gain: float = param("first P gain of the ultimate-gain search", default=0.2, gt=0.0)
+    gain_step_ratio: float = param("gain factor between search steps", default=1.3, gt=1.0)
+    max_gain: float = param("the search aborts above this gain", default=500.0, gt=0.0)
+    kick: float = param("output units; set-point step that excites each gain level (alternating sign)",
+                        default=0.001, ge=0.0)
+    step_hold_s: float = param("s at each gain before judging the oscillation", default=4.0, gt=0.0)
+    relay_amplitude: float = param("output units; relay amplitude d", default=0.002, gt=0.0)
+    relay_hysteresis: float = param("output units; relay hysteresis", default=0.0002, ge=0.0)
+    min_amplitude: float = param("output units; an oscillation below this is noise", default=5e-5, gt=0.0)
+    abort_min: float = param("output units; tuning aborts below this", default=-math.inf)
+    abort_max: float = param("output units; tuning aborts above this", default=math.inf)
+    settle_s: float = param("s of PI at the operating point before tuning starts", default=3.0, ge=0.0)
+
+    def validate(self, prefix: str) -> None:
+        xs, ps = self.linearizer_output, self.linearizer_pressure_pa
+        if len(xs) != len(ps) or len(xs) < 2:
+            raise ConfigError(f"{prefix}.linearizer_pressure_pa", "needs one pressure per linearizer_output (>= 2)")
+        if any(b <= a for a, b in zip(xs, xs[1:], strict=False)):
+            raise ConfigError(f"{prefix}.linearizer_output", "must increase strictly")
+        if self.tuning == "none" and self.kc <= 0.0:
+            raise ConfigError(f"{prefix}.kc", "must be > 0 when tuning is none")
+
+
+def table_i(rule: str, kc: float, tc_s: float) -> tuple[float, float, float]:
+    """ZN paper Table I: (Kp, Ti s, Td s) of a rule from Kc and Tc."""
+    kp_ratio, ti_ratio, td_ratio = TABLE_I[rule]
+    return kp_ratio * kc, ti_ratio * tc_s, td_ratio * tc_s
+
+
+def oscillation(t: np.ndarray, e: np.ndarray, min_amplitude: float) -> tuple[float, float, float] | None:
+    """(period s, amplitude, amplitude ratio last/first) from the upward zero crossings of e - mean(e)."""
+    centred = e - np.mean(e)
+    up = np.nonzero((centred[:-1] < 0.0) & (centred[1:] >= 0.0))[0]
+    if len(up) < 4:
+        return None
+    cycles = [centred[a:b] for a, b in zip(up[:-1], up[1:], strict=True)]
+    amplitudes = np.array([0.5 * (c.max() - c.min()) for c in cycles])
+    if amplitudes[-1] < min_amplitude:
+        return None
+    return float(np.mean(np.diff(t[up]))), float(np.mean(amplitudes[-3:])), float(amplitudes[-1] / amplitudes[0])
+
+
+class ZieglerNichols:
+    """PID through the static linearizer, with an optional tuning phase first."""
+
+    def __init__(self, config: ZieglerNicholsConfig, period_s: float) -> None:
+        self.config = config
+        self.period_s = period_s
+        self.xs = np.asarray(config.linearizer_output, dtype=float)
+        self.ps = np.asarray(config.linearizer_pressure_pa, dtype=float)
+        self.phase = "run" if config.tuning == "none" else "settle"
+        self.kc, self.tc_s = (config.kc, config.tc_s) if config.tuning == "none" else (math.nan, math.nan)
+        self.kp, self.ti, self.td = table_i(config.rule, self.kc, self.tc_s) if self.phase == "run" else (
+            0.0, math.inf, 0.0)
+        self.integral = 0.0
+        self.last_error: float | None = None
+        self.gain = config.initial_gain
+        self.window_t: list[float] = []
+        self.window_e: list[float] = []
+        self.phase_start_s: float | None = None
+        self.relay_sign = 1.0
+        self.events: list[str] = []
+
+    def linearizer(self, value: float) -> float:
+        """Static map output -> pressure (ZN paper Fig. 6), interpolated, clamped at its ends."""
+        return float(np.interp(value, self.xs, self.ps))
+
+    def reset(self, measurement: Measurement, applied_pa: np.ndarray) -> None:
+        """Bumpless: the integral reproduces the applied pressure through the linearizer."""
+        self.last_error = None
+        y = float(measurement.position[0])
+        equivalent = float(np.interp(float(applied_pa[0]), self.ps, self.xs))
+        if self.phase == "run" and self.kp > 0.0 and math.isfinite(self.ti):
+            self.integral = (equivalent - y) / self.kp * self.ti  # at zero error
+
+    def _pid(self, error: float, reference: float) -> float:
+        dt = self.period_s
+        rate = 0.0 if self.last_error is None else (error - self.last_error) / dt
+        self.last_error = error
+        if math.isfinite(self.ti):
+            self.integral += error * dt
+        correction = self.kp * (error + (self.integral / self.ti if math.isfinite(self.ti) else 0.0)
+                                + self.td * rate)
+        return self.linearizer(reference + correction)
+
+    def _start(self, phase: str, t_s: float, note: str) -> None:
+        self.phase = phase
+        self.phase_start_s = t_s
+        self.window_t, self.window_e = [], []
+        self.events.append(f"t={t_s:.2f}s {note}")
+
+    def compute(self, t_s: float, measurement: Measurement, reference: Reference) -> np.ndarray:
+        c = self.config
+        y = float(measurement.position[0])
+        if self.phase == "run":
+            return np.array([self._pid(float(reference.position[0]) - y, float(reference.position[0]))])
+        target = c.tuning_operating_point
+        if self.phase_start_s is None:
+            self._start("settle", t_s, f"settling at {target}")
+        if self.phase in ("ultimate_gain", "relay") and not c.abort_min <= y <= c.abort_max:
+            self._start("aborted", t_s, f"aborted: output {y:.4g} outside [{c.abort_min}, {c.abort_max}]")
+        if self.phase == "aborted":
+            return np.array([self.linearizer(target)])
+        error = target - y
+        elapsed = t_s - (self.phase_start_s or 0.0)
+        if self.phase == "settle":
+            if elapsed >= c.settle_s:
+                self._start(c.tuning, t_s, f"{c.tuning} test starts")
+            return np.array([self.linearizer(target + 0.3 * error)])
+        self.window_t.append(t_s)
+        self.window_e.append(error)
+        if self.phase == "relay":
+            if error > c.relay_hysteresis:
+                self.relay_sign = 1.0
+            elif error < -c.relay_hysteresis:
+                self.relay_sign = -1.0
+            if elapsed >= c.step_hold_s:
+                found = oscillation(np.array(self.window_t), np.array(self.window_e), c.min_amplitude)
+                if found is not None:
+                    period, amplitude, _ = found
+                    self._finish(t_s, 4.0 * c.relay_amplitude / (math.pi * amplitude), period)
+            return np.array([self.linearizer(target + c.relay_amplitude * self.relay_sign)])
+        # ultimate gain: P only around a kicked set point; raise the gain until it does not decay
+        kicked = target + c.kick * (1.0 if len(self.events) % 2 else -1.0)
+        error = kicked - y
+        self.window_e[-1] = error
+        if elapsed >= c.step_hold_s:
+            found = oscillation(np.array(self.window_t), np.array(self.window_e), c.min_amplitude)
+            if found is not None and found[2] >= 0.8:  # sustained, or growing: at or past the margin
+                self._finish(t_s, self.gain, found[0])
+            elif self.gain * c.gain_step_ratio > c.max_gain:
+                self._start("aborted", t_s, f"aborted: no sustained oscillation up to gain {c.max_gain}")
+            else:
+                self.gain *= c.gain_step_ratio
+                self._start("ultimate_gain", t_s, f"gain -> {self.gain:.4g}")
+        return np.array([self.linearizer(kicked + self.gain * error)])
+
+    def _finish(self, t_s: float, kc: float, tc_s: float) -> None:
+        self.kc, self.tc_s = kc, tc_s
+        self.kp, self.ti, self.td = table_i(self.config.rule, kc, tc_s)
+        self.integral = 0.0
+        self.last_error = None
+        self._start("run", t_s, f"tuned: Kc={kc:.4g}, Tc={tc_s:.4g}s -> {self.config.rule} Kp={self.kp:.4g} "
+                                f"Ti={self.ti:.4g}s Td={self.td:.4g}s")
+
+    def report(self) -> dict[str, str]:
+        """Tuning state and result, for /diagnostics and the gains YAML."""
+        return {"phase": self.phase, "kc": f"{self.kc:.6g}", "tc_s": f"{self.tc_s:.6g}", "rule": self.config.rule,
+                "kp": f"{self.kp:.6g}", "ti_s": f"{self.ti:.6g}", "td_s": f"{self.td:.6g}",
+                "events": " | ".join(self.events[-6:])}
+
+
+def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> ZieglerNichols:
+    """Entry point: a single-output, single-chamber rig."""
+    if len(rig.chambers) != 1:
+        raise ConfigError(f"{prefix}.law", f"zn_pid drives one chamber; rig '{rig.name}' has {len(rig.chambers)}")
+    return ZieglerNichols(load_section(ZieglerNicholsConfig, block, prefix), rig.timing.period_s)
