@@ -26,6 +26,7 @@ in `report()`, which the controller node publishes on /diagnostics and writes as
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -71,7 +72,7 @@ class ZieglerNicholsConfig:
         xs, ps = self.linearizer_output, self.linearizer_pressure_pa
         if len(xs) != len(ps) or len(xs) < 2:
             raise ConfigError(f"{prefix}.linearizer_pressure_pa", "needs one pressure per linearizer_output (>= 2)")
-        if any(b <= a for a, b in zip(xs, xs[1:], strict=False)):
+        if any(b <= a for a, b in itertools.pairwise(xs)):
             raise ConfigError(f"{prefix}.linearizer_output", "must increase strictly")
         if self.tuning == "none" and self.kc <= 0.0:
             raise ConfigError(f"{prefix}.kc", "must be > 0 when tuning is none")
@@ -89,7 +90,7 @@ def oscillation(t: np.ndarray, e: np.ndarray, min_amplitude: float) -> tuple[flo
     up = np.nonzero((centred[:-1] < 0.0) & (centred[1:] >= 0.0))[0]
     if len(up) < 4:
         return None
-    cycles = [centred[a:b] for a, b in zip(up[:-1], up[1:], strict=True)]
+    cycles = [centred[a:b] for a, b in itertools.pairwise(up)]
     amplitudes = np.array([0.5 * (c.max() - c.min()) for c in cycles])
     if amplitudes[-1] < min_amplitude:
         return None
