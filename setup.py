@@ -42,6 +42,7 @@ setup(
             "computed_torque_pid = pam_control.laws.computed_torque:build",
             "lqr = pam_control.laws.lqr:build",
             "zn_pid = pam_control.laws.ziegler_nichols:build",
+            "cftoc = pam_control.laws.cftoc:build",
         ],
     },
 )

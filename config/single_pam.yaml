@@ -67,11 +67,85 @@
         feedforward_pa: 0.0
         output_min_pa: 0.0
         output_max_pa: 600000.0
+      cftoc:
+        law: cftoc                    # CFTOC paper: Eq. 5 feedforward + explicit CFTOC, E = 6, N = 3
+        solver: explicit
+        operating_points: 6
+        horizon: 3
+        state_weight: [1.0e+6, 1.0e+4]   # V on [x - x_ref, x']: the paper's 1e6, velocity 1e4 (see law)
+        output_weight: [1.0e+6, 1.0e+4]  # Vy
+        nominal_length_m: 0.305       # the law's own Eq. 1 model (same muscle)
+        initial_radius_m: 0.02
+        initial_braid_angle_rad: 0.4363
+        mass_kg: 0.84
+        load_force_n: 4.12
+        # S(P), D(P) per mode from the paper's Eq. 20-23 procedure on the simulated rig:
+        # `python -m pam_tools.identify_pwa config/single_pam.yaml`
+        table_pressure_pa: [50000.0, 100000.0, 150000.0, 200000.0, 250000.0, 300000.0, 350000.0, 400000.0, 450000.0, 500000.0, 550000.0, 600000.0]
+        spring_inflation_n_per_m: [8976.2, 8816.3, 8765.0, 8738.6, 8721.9, 8709.6, 8833.9, 8959.7, 9086.9, 9214.8, 9342.6, 9470.7]
+        damping_inflation_n_s_per_m: [17054.9, 12607.3, 10079.7, 8563.8, 7413.6, 6532.2, 6007.1, 5465.4, 5088.7, 4791.7, 4577.9, 4356.5]
+        spring_deflation_n_per_m: [7680.6, 7633.2, 7510.3, 7368.6, 7219.9, 7067.6, 7041.6, 7064.8, 7443.8, 8064.8, 8754.6, 9470.7]
+        damping_deflation_n_s_per_m: [14132.4, 14121.4, 13894.0, 13631.9, 13356.9, 13075.1, 13026.9, 13069.8, 13770.9, 14920.0, 16283.5, 17615.5]
+      cftoc_e11:
+        law: cftoc                    # the same with E = 11
+        solver: explicit
+        operating_points: 11
+        horizon: 3
+        state_weight: [1.0e+6, 1.0e+4]
+        output_weight: [1.0e+6, 1.0e+4]
+        nominal_length_m: 0.305       # the law's own Eq. 1 model (same muscle)
+        initial_radius_m: 0.02
+        initial_braid_angle_rad: 0.4363
+        mass_kg: 0.84
+        load_force_n: 4.12
+        # S(P), D(P) per mode from the paper's Eq. 20-23 procedure on the simulated rig:
+        # `python -m pam_tools.identify_pwa config/single_pam.yaml`
+        table_pressure_pa: [50000.0, 100000.0, 150000.0, 200000.0, 250000.0, 300000.0, 350000.0, 400000.0, 450000.0, 500000.0, 550000.0, 600000.0]
+        spring_inflation_n_per_m: [8976.2, 8816.3, 8765.0, 8738.6, 8721.9, 8709.6, 8833.9, 8959.7, 9086.9, 9214.8, 9342.6, 9470.7]
+        damping_inflation_n_s_per_m: [17054.9, 12607.3, 10079.7, 8563.8, 7413.6, 6532.2, 6007.1, 5465.4, 5088.7, 4791.7, 4577.9, 4356.5]
+        spring_deflation_n_per_m: [7680.6, 7633.2, 7510.3, 7368.6, 7219.9, 7067.6, 7041.6, 7064.8, 7443.8, 8064.8, 8754.6, 9470.7]
+        damping_deflation_n_s_per_m: [14132.4, 14121.4, 13894.0, 13631.9, 13356.9, 13075.1, 13026.9, 13069.8, 13770.9, 14920.0, 16283.5, 17615.5]
+      cftoc_online:
+        law: cftoc                    # E = 6 solved online each step (casadi + daqp, warm-started)
+        solver: online
+        online_solver: daqp
+        operating_points: 6
+        horizon: 3
+        state_weight: [1.0e+6, 1.0e+4]   # V on [x - x_ref, x']: the paper's 1e6, velocity 1e4 (see law)
+        output_weight: [1.0e+6, 1.0e+4]  # Vy
+        nominal_length_m: 0.305       # the law's own Eq. 1 model (same muscle)
+        initial_radius_m: 0.02
+        initial_braid_angle_rad: 0.4363
+        mass_kg: 0.84
+        load_force_n: 4.12
+        # S(P), D(P) per mode from the paper's Eq. 20-23 procedure on the simulated rig:
+        # `python -m pam_tools.identify_pwa config/single_pam.yaml`
+        table_pressure_pa: [50000.0, 100000.0, 150000.0, 200000.0, 250000.0, 300000.0, 350000.0, 400000.0, 450000.0, 500000.0, 550000.0, 600000.0]
+        spring_inflation_n_per_m: [8976.2, 8816.3, 8765.0, 8738.6, 8721.9, 8709.6, 8833.9, 8959.7, 9086.9, 9214.8, 9342.6, 9470.7]
+        damping_inflation_n_s_per_m: [17054.9, 12607.3, 10079.7, 8563.8, 7413.6, 6532.2, 6007.1, 5465.4, 5088.7, 4791.7, 4577.9, 4356.5]
+        spring_deflation_n_per_m: [7680.6, 7633.2, 7510.3, 7368.6, 7219.9, 7067.6, 7041.6, 7064.8, 7443.8, 8064.8, 8754.6, 9470.7]
+        damping_deflation_n_s_per_m: [14132.4, 14121.4, 13894.0, 13631.9, 13356.9, 13075.1, 13026.9, 13069.8, 13770.9, 14920.0, 16283.5, 17615.5]
     scenarios:
       steps:
         kind: steps
         times_s: [0.0, 10.0, 20.0]
         values: [0.06, 0.08, 0.07]    # m
+      step_0p06:
+        kind: steps                   # CFTOC paper Fig. 12(a): from rest to 0.06 m
+        times_s: [0.0]
+        values: [0.06]
+      step_0p08:
+        kind: steps                   # Fig. 12(b)
+        times_s: [0.0]
+        values: [0.08]
+      step_0p086:
+        kind: steps                   # Fig. 12(c)
+        times_s: [0.0]
+        values: [0.086]
+      deflation_0p085_0p075:
+        kind: steps                   # Fig. 13: settle at 0.085 m, then deflate to 0.075 m at 10 s
+        times_s: [0.0, 10.0]
+        values: [0.085, 0.075]
       pulse:
         kind: pulse
         low: 0.07

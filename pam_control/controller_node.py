@@ -226,5 +226,20 @@ def main_zn_pi() -> None:
     main("zn_pi")
 
 
+def main_ct_pid() -> None:
+    """`ct_pid`: computed torque + PID (CoRAnT paper)."""
+    main("ct_pid")
+
+
+def main_lqr() -> None:
+    """`lqr`: LQR with nonlinear feed-forward (dual-PAM paper)."""
+    main("lqr")
+
+
+def main_cftoc() -> None:
+    """`cftoc`: feedforward + CFTOC on a PWA model (CFTOC paper)."""
+    main("cftoc")
+
+
 if __name__ == "__main__":
     main()

@@ -16,6 +16,9 @@ NODES: dict[str, tuple[str, str]] = {
 # `controllers.<name>.law` in the rig YAML, so `-p controller.name:=<block>` runs any block.
 CONTROLLERS: dict[str, str] = {
     "zn_pi": "Ziegler-Nichols PI / PID (ZN paper)",
+    "ct_pid": "computed torque + PID (CoRAnT paper)",
+    "lqr": "LQR with nonlinear feed-forward (dual-PAM paper)",
+    "cftoc": "feedforward + constrained finite-time optimal control on a PWA model (CFTOC paper)",
 }
 
 CONTROLLER_MODULE = "pam_control.controller_node"
