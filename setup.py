@@ -43,6 +43,8 @@ setup(
             "lqr = pam_control.laws.lqr:build",
             "zn_pid = pam_control.laws.ziegler_nichols:build",
             "cftoc = pam_control.laws.cftoc:build",
+            "fuzzy_eso_blf = pam_control.laws.fuzzy_eso:build",
+            "pressure_pid = pam_control.laws.fuzzy_eso:build_pid",
         ],
     },
 )

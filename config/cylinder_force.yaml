@@ -44,7 +44,7 @@
         valve_b: 108.6
         valve_c: 730.3
         valve_offset_bar_s2: 0.0
-        piston_area_m2: 3.0e-4           # not in the paper: about 52 N of contact force at 2.1 bar
+        piston_area_m2: 3.5e-4           # not in the paper: about 65 N of contact force at 2.1 bar (Eq. 43 peak)
         moving_mass_kg: 0.8              # M1 + M2, not in the paper (chosen)
         axis_angle_rad: 1.0472           # 60 deg between the axis and gravity (chosen)
         contact_stiffness_n_per_m: 2.0e+4   # compliant tool + surface, 20 N/mm (chosen)
@@ -66,8 +66,91 @@
         feedforward_pa: 0.0
         output_min_pa: 0.0
         output_max_pa: 400000.0
+      fuzzy_eso_blf:
+        law: fuzzy_eso_blf            # fuzzy-ESO paper, Experiment 1 gains
+        k1: 7.0
+        k2: 10.0
+        mb1: 2.5
+        mb2: 4.0
+        zeta11: 0.1
+        zeta12: 0.1
+        zeta21: 0.1
+        zeta22: 1.0
+        lambda0: 90.0
+        sigma_theta: 1.0
+        varsigma_theta: 2.0
+        planner:
+          valve_a: 701.8
+          valve_b: 108.6
+          valve_c: 730.3
+          moving_mass_kg: 0.8
+          acceleration_filter_s: 0.01
+          rate_filter_s: 0.05         # s; 0.005 lets the contact transient push z2 past mb2 (measured)
+          inverse_hysteresis:         # from `python -m pam_tools.identify_hysteresis` (config/cylinder_force_hysteresis.yaml)
+            k_h: 0.0125
+            thresholds: [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875]
+            poly: [1.8972977114013667, -5.761294290516706, 19.53489981846525, -27.468769776145763, 13.668348182504955]
+            weights: [1.8972977114013336, -0.884597133862792, 0.0, 0.0, 0.0, -0.059272264901999654, -0.1246452548236322, -32.856362222817744]
+      fuzzy_eso_blf_exp2:
+        law: fuzzy_eso_blf            # Experiment 2: k1 = 5, mb1 = 3, the rest as Experiment 1
+        k1: 5.0
+        k2: 10.0
+        mb1: 3.0
+        mb2: 4.0
+        zeta11: 0.1
+        zeta12: 0.1
+        zeta21: 0.1
+        zeta22: 1.0
+        lambda0: 90.0
+        sigma_theta: 1.0
+        varsigma_theta: 2.0
+        planner:
+          valve_a: 701.8
+          valve_b: 108.6
+          valve_c: 730.3
+          moving_mass_kg: 0.8
+          acceleration_filter_s: 0.01
+          rate_filter_s: 0.05         # s; 0.005 lets the contact transient push z2 past mb2 (measured)
+          inverse_hysteresis:         # from `python -m pam_tools.identify_hysteresis` (config/cylinder_force_hysteresis.yaml)
+            k_h: 0.0125
+            thresholds: [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875]
+            poly: [1.8972977114013667, -5.761294290516706, 19.53489981846525, -27.468769776145763, 13.668348182504955]
+            weights: [1.8972977114013336, -0.884597133862792, 0.0, 0.0, 0.0, -0.059272264901999654, -0.1246452548236322, -32.856362222817744]
+      pressure_pid:
+        law: pressure_pid             # the paper's comparison PID (Eq. 45): kp 0.2, ki 2.3, kd 1e-4
+        kp: 0.2
+        ki: 2.3
+        kd: 1.0e-4
+        planner:
+          valve_a: 701.8
+          valve_b: 108.6
+          valve_c: 730.3
+          moving_mass_kg: 0.8
+          acceleration_filter_s: 0.01
+          rate_filter_s: 0.05         # s; 0.005 lets the contact transient push z2 past mb2 (measured)
+          inverse_hysteresis:         # from `python -m pam_tools.identify_hysteresis` (config/cylinder_force_hysteresis.yaml)
+            k_h: 0.0125
+            thresholds: [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875]
+            poly: [1.8972977114013667, -5.761294290516706, 19.53489981846525, -27.468769776145763, 13.668348182504955]
+            weights: [1.8972977114013336, -0.884597133862792, 0.0, 0.0, 0.0, -0.059272264901999654, -0.1246452548236322, -32.856362222817744]
     scenarios:
       force_steps:
         kind: steps
         times_s: [0.0, 2.0, 5.0]
         values: [0.0, 20.0, 40.0]        # N of contact force
+      experiment_1:
+        kind: sine_then_sawtooth         # fuzzy-ESO paper Eq. 48, Experiment 1
+        amplitude: 26.0
+        omega_rad_s: 0.6283185307179586  # pi / 5
+        phase_s: 2.5
+        switch_s: 5.0
+        offset: 15.0
+        sawtooth_amplitude: 37.0
+      experiment_2:
+        kind: sine_with_offset           # Experiment 2 (run with the plant disturbance on from 15 s)
+        amplitude: 30.0
+        omega_rad_s: 0.5026548245743669  # 4 pi / 25
+        phase_s: 3.125
+        switch_s: 6.25
+        offset: 17.0
+        second_amplitude: 21.5

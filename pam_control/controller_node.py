@@ -241,5 +241,10 @@ def main_cftoc() -> None:
     main("cftoc")
 
 
+def main_fuzzy_eso_blf() -> None:
+    """`fuzzy_eso_blf`: planning + fuzzy ESO + BLF backstepping (fuzzy-ESO paper)."""
+    main("fuzzy_eso_blf")
+
+
 if __name__ == "__main__":
     main()

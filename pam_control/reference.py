@@ -85,7 +85,52 @@ class Triangle:
         return self.high - 2.0 * (phase - 0.5) * (self.high - self.low), -slope, 0.0
 
 
-SCENARIO_KINDS: dict[str, type] = {"steps": Steps, "pulse": Pulse, "sinusoid": Sinusoid, "triangle": Triangle}
+@dataclass(frozen=True, kw_only=True)
+class SineThenSawtooth:
+    """fuzzy-ESO paper Eq. 48, Experiment 1: A (sin(w (t - t0)) + 1) until t1, then
+    offset + |B sawtooth(w (t - t1))| (MATLAB's sawtooth: -1 -> 1 over 2 pi)."""
+
+    kind: str = param("sine_then_sawtooth")
+    amplitude: float = param("A (26 N)")
+    omega_rad_s: float = param("w (pi/5)", gt=0.0)
+    phase_s: float = param("t0 (2.5 s)")
+    switch_s: float = param("t1 (5 s)")
+    offset: float = param("15 N")
+    sawtooth_amplitude: float = param("B (37 N)")
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        w = self.omega_rad_s
+        if t <= self.switch_s:
+            arg = w * (t - self.phase_s)
+            return self.amplitude * (math.sin(arg) + 1.0), self.amplitude * w * math.cos(arg), \
+                -self.amplitude * w * w * math.sin(arg)
+        phase = (w * (t - self.switch_s)) / (2.0 * math.pi) % 1.0
+        saw = 2.0 * phase - 1.0
+        slope = self.sawtooth_amplitude * 2.0 * w / (2.0 * math.pi) * (1.0 if saw >= 0.0 else -1.0)
+        return self.offset + abs(self.sawtooth_amplitude * saw), slope, 0.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class SineWithOffset:
+    """fuzzy-ESO paper Eq. 48, Experiment 2: A (sin(w (t - t0)) + 1) until t1, then
+    offset + B (sin(w (t - t0)) + 1)."""
+
+    kind: str = param("sine_with_offset")
+    amplitude: float = param("A (30 N)")
+    omega_rad_s: float = param("w (4 pi / 25)", gt=0.0)
+    phase_s: float = param("t0 (3.125 s)")
+    switch_s: float = param("t1 (6.25 s)")
+    offset: float = param("17 N")
+    second_amplitude: float = param("B (21.5 N)")
+
+    def at(self, t: float) -> tuple[float, float, float]:
+        w, arg = self.omega_rad_s, self.omega_rad_s * (t - self.phase_s)
+        a, base = (self.amplitude, 0.0) if t <= self.switch_s else (self.second_amplitude, self.offset)
+        return base + a * (math.sin(arg) + 1.0), a * w * math.cos(arg), -a * w * w * math.sin(arg)
+
+
+SCENARIO_KINDS: dict[str, type] = {"steps": Steps, "pulse": Pulse, "sinusoid": Sinusoid, "triangle": Triangle,
+                                   "sine_then_sawtooth": SineThenSawtooth, "sine_with_offset": SineWithOffset}
 
 
 class ReferenceGenerator:

@@ -19,6 +19,7 @@ CONTROLLERS: dict[str, str] = {
     "ct_pid": "computed torque + PID (CoRAnT paper)",
     "lqr": "LQR with nonlinear feed-forward (dual-PAM paper)",
     "cftoc": "feedforward + constrained finite-time optimal control on a PWA model (CFTOC paper)",
+    "fuzzy_eso_blf": "inverse-hysteresis planning + fuzzy ESO + barrier-Lyapunov backstepping (fuzzy-ESO paper)",
 }
 
 CONTROLLER_MODULE = "pam_control.controller_node"

@@ -81,6 +81,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="switch the regulator to controller NAME at sim time T s (repeatable)")
     parser.add_argument("--fallback", default="", help="controller that takes over if the active one goes stale")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), help="override rig.timing.mode")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                        help="override one rig parameter, e.g. plant.params.disturbance_amplitude=0.3")
     parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or a random one)")
     parser.add_argument("--compression", choices=("none", "zstd", "lz4"), default="zstd", help="MCAP chunks")
     parser.add_argument("--quiet", action="store_true", help="no progress line, no summary table")
@@ -188,8 +190,30 @@ class Progress:
             self._rclpy.shutdown()
 
 
+def apply_overrides(params: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """`key.path=value` pairs (value read as YAML) applied to the nested parameters; returns them flat."""
+    flat = {}
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ConfigError("--set", f"expected KEY=VALUE, got {item!r}")
+        value = yaml.safe_load(text)
+        node = params
+        *parents, leaf = key.split(".")
+        for part in parents:
+            if not isinstance(node.get(part), dict):
+                raise ConfigError(key, "is not a parameter of this rig")
+            node = node[part]
+        if leaf not in node:
+            raise ConfigError(key, "is not a parameter of this rig")
+        node[leaf] = value
+        flat[key] = value
+    return flat
+
+
 def run_graph(args: argparse.Namespace) -> int:
     params = read_rig_file(args.rig)
+    overrides = apply_overrides(params, args.overrides)
     rig = rig_section(params)
     controller = args.controller or rig.defaults.controller
     scenario = args.scenario or rig.defaults.scenario
@@ -225,6 +249,7 @@ def run_graph(args: argparse.Namespace) -> int:
         "bag.directory": str(bag_dir), "bag.compression": args.compression,
         "rig.timing.mode": mode, "selector.active": controller, "selector.fallback": args.fallback,
         "selector.schedule": args.switch or [""],
+        **overrides,
     }
     (out / "run_params.yaml").write_text(yaml.safe_dump({"/**": {"ros__parameters": run_params}}))
     context["run_parameters_json"] = json.dumps(run_params)

@@ -1,0 +1,77 @@
+"""Fuzzy ESO + BLF (fuzzy-ESO paper) against its PID on the simulated cylinder: both experiments."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from pam_control.laws.fuzzy_eso import CENTRES, FuzzyEso, fuzzy_basis
+from pam_interfaces.rig import read_rig_file
+from pam_tools.inprocess import run_inprocess
+
+from ..conftest import CONFIG
+
+EXPERIMENTS = {"experiment_1": ("fuzzy_eso_blf", 0.0), "experiment_2": ("fuzzy_eso_blf_exp2", 0.3)}
+
+
+@pytest.fixture(scope="module")
+def results() -> dict:
+    params = read_rig_file(CONFIG / "cylinder_force.yaml")
+    out = {}
+    for experiment, (proposed, disturbance) in EXPERIMENTS.items():
+        run_params = copy.deepcopy(params)
+        run_params["plant"]["params"]["disturbance_amplitude"] = disturbance
+        for controller in (proposed, "pressure_pid"):
+            run = run_inprocess(run_params, controller, experiment, 25.0)
+            settled = run.t_s >= 1.0
+            rmse = float(np.sqrt(np.mean((run.reference[settled, 0] - run.position[settled, 0]) ** 2)))
+            out[(experiment, controller)] = (rmse, run.reports.get(controller, {}))
+    return out
+
+
+@pytest.mark.parametrize("experiment", list(EXPERIMENTS))
+def test_proposed_law_beats_the_pid_on_force_rmse(results: dict, experiment: str) -> None:
+    """fuzzy-ESO paper Tables 2-3 (hardware): 1.33 vs 2.84 N and 1.31 vs 3.37 N."""
+    proposed = results[(experiment, EXPERIMENTS[experiment][0])][0]
+    pid = results[(experiment, "pressure_pid")][0]
+    assert proposed < 0.75 * pid
+    assert proposed < 3.0
+
+
+@pytest.mark.parametrize("experiment", list(EXPERIMENTS))
+def test_state_constraints_are_never_violated(results: dict, experiment: str) -> None:
+    report = results[(experiment, EXPERIMENTS[experiment][0])][1]
+    assert report["violations_z1"] == "0"
+    assert report["violations_z2"] == "0"
+    assert float(report["min_margin_z1_bar"]) > 0.0 and float(report["min_margin_z2_bar_s"]) > 0.0
+
+
+def test_observer_tracks_the_pressure(results: dict) -> None:
+    report = results[("experiment_1", "fuzzy_eso_blf")][1]
+    assert float(report["observer_rms_error_bar"]) < 0.005
+
+
+def test_fuzzy_basis_is_a_partition_of_unity() -> None:
+    for x1, x2 in ((0.0, 0.0), (1.5, -3.0), (5.0, 5.0)):
+        phi = fuzzy_basis(x1, x2)
+        assert len(phi) == len(CENTRES) == 11
+        assert phi.sum() == pytest.approx(1.0)
+        assert np.all(phi >= 0.0)
+
+
+def test_eso_converges_on_the_exact_valve() -> None:
+    """Eq. 11 on p'' = a u - b p' - c p + d with a constant d: x_e -> d, x2 -> p'."""
+    a, b, c, d = 701.8, 108.6, 730.3, 50.0
+    eso = FuzzyEso(90.0, a, b, c)
+    p = rate = 0.0
+    dt = 1e-4
+    for _ in range(int(3.0 / dt)):
+        u = 1.0
+        accel = a * u - b * rate - c * p + d
+        eso.step(p, u, 0.0, dt)
+        rate += dt * accel
+        p += dt * rate
+    assert eso.xe == pytest.approx(d, rel=0.02)
+    assert eso.x2 == pytest.approx(rate, abs=1e-3)
