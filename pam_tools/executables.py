@@ -29,4 +29,5 @@ def console_scripts() -> list[str]:
     """setup.py entry points: `ros2 run pam_rigs <executable>`."""
     scripts = [f"{exe} = {module}:main" for exe, module in NODES.values()]
     scripts += [f"{name} = {CONTROLLER_MODULE}:main_{name}" for name in CONTROLLERS]
-    return [*scripts, "pam-run = pam_tools.run:main"]
+    return [*scripts, "pam-run = pam_tools.run:main", "pam-bag = pam_tools.bag_tools:main",
+            "pam-analyze = pam_tools.analyze:main"]

@@ -27,8 +27,17 @@ class RecordedRun:
     chambers: list[str]
 
 
-def _by_stamp(series_messages: list) -> dict[int, object]:
-    return {messages.stamp_ns(m.header.stamp): m for m in series_messages}
+class _Aligned:
+    """Messages of one topic looked up by stamp: exact in lockstep, latest-at-or-before in realtime."""
+
+    def __init__(self, series_messages: list) -> None:
+        pairs = sorted(((messages.stamp_ns(m.header.stamp), m) for m in series_messages), key=lambda p: p[0])
+        self.stamps = np.array([p[0] for p in pairs], dtype=np.int64)
+        self.items = [p[1] for p in pairs]
+
+    def at(self, stamp: int) -> object | None:
+        i = int(np.searchsorted(self.stamps, stamp, side="right")) - 1
+        return self.items[i] if i >= 0 else None
 
 
 def load_run(bag: str | Path, namespace: str = "/pam") -> RecordedRun:
@@ -39,32 +48,31 @@ def load_run(bag: str | Path, namespace: str = "/pam") -> RecordedRun:
     if names[topics.STATE] not in data:
         raise ValueError(f"bag {bag} has no {names[topics.STATE]} messages")
     states = data[names[topics.STATE]].messages
-    refs = _by_stamp(data.get(names[topics.REFERENCE], _Empty()).messages)
-    sets = _by_stamp(data.get(names[topics.SETPOINT], _Empty()).messages)
-    apps = _by_stamp(data.get(names[topics.APPLIED], _Empty()).messages)
-    meas = _by_stamp(data.get(names[topics.MEASURED], _Empty()).messages)
+    empty: list = []
+    refs, sets, apps, meas = (_Aligned(data[names[k]].messages if names[k] in data else empty)
+                              for k in (topics.REFERENCE, topics.SETPOINT, topics.APPLIED, topics.MEASURED))
     stamps = [messages.stamp_ns(s.header.stamp) for s in states]
-    chambers = list(next(iter(meas.values())).name) if meas else []
+    chambers = list(meas.items[0].name) if meas.items else []
     nan = np.full(len(chambers), np.nan)
 
-    def effort(table: dict[int, object], stamp: int) -> np.ndarray:
-        msg = table.get(stamp)
+    def effort(table: _Aligned, stamp: int) -> np.ndarray:
+        msg = table.at(stamp)
         return np.asarray(msg.effort, dtype=float) if msg is not None else nan
+
+    def reference(stamp: int) -> float:
+        msg = refs.at(stamp)
+        return float(msg.points[0].positions[0]) if msg is not None else np.nan
 
     return RecordedRun(
         t_s=(np.array(stamps) - stamps[0]) / messages.NS_PER_S,
         output=np.array([s.position[0] for s in states]),
-        reference=np.array([refs[k].points[0].positions[0] if k in refs else np.nan for k in stamps]),
+        reference=np.array([reference(k) for k in stamps]),
         setpoint_pa=np.array([effort(sets, k) for k in stamps]),
         applied_pa=np.array([effort(apps, k) for k in stamps]),
         pressure_pa=np.array([effort(meas, k) for k in stamps]),
         output_name=str(states[0].name[0]),
         chambers=chambers,
     )
-
-
-class _Empty:
-    messages: tuple = ()
 
 
 def run_metrics(run: RecordedRun) -> dict[str, object]:

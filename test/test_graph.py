@@ -127,3 +127,18 @@ def test_switch_pi_to_ct_pid_mid_run_on_the_ankle(tmp_path: Path, ros_domain: in
 
     active = read_topics(tmp_path / "run" / "bag", ["/pam/active_controller"])["/pam/active_controller"]
     assert [m.data for m in active.messages] == ["pi", "ct_pid"]
+
+
+@pytest.mark.graph
+def test_analyze_compares_two_runs(two_runs: tuple[Path, Path], tmp_path: Path) -> None:
+    import csv
+
+    out = tmp_path / "report"
+    result = subprocess.run([sys.executable, "-m", "pam_tools.analyze", str(two_runs[0] / "bag"),
+                             str(two_runs[1] / "bag"), "--out", str(out)], capture_output=True, text=True,
+                            timeout=120, check=False)
+    assert result.returncode == 0, result.stderr
+    rows = list(csv.DictReader((out / "comparison.csv").open()))
+    assert len(rows) == 2
+    assert rows[0]["rmse"] == rows[1]["rmse"]  # deterministic runs compare equal
+    assert (out / "run1_zn_pi.png").stat().st_size > 0

@@ -1,0 +1,98 @@
+"""Bags: a killed recorder is repaired to its last flushed chunk; bags of other writers analyse too."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pam_interfaces import messages
+from pam_tools.bag import read_topics
+from pam_tools.bag_tools import repair
+from pam_tools.runs import load_run, run_metrics
+
+CONFIG = Path(__file__).resolve().parents[2] / "config"
+
+
+def test_sigkilled_recorder_loses_at_most_one_second(tmp_path: Path, ros_domain: int) -> None:
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from pam_interfaces.ros_support import STREAM_QOS
+
+    bag = tmp_path / "bag"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    recorder = subprocess.Popen(
+        [sys.executable, "-m", "pam_tools.recorder_node", "--ros-args", "--params-file",
+         str(CONFIG / "single_pam.yaml"), "-p", f"bag.directory:={bag}", "-p", "graph.roles:=[recorder]",
+         "-p", "bag.flush_period_s:=0.5"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    rclpy.init()
+    node = rclpy.create_node("fake_plant")
+    pub = node.create_publisher(JointState, "/pam/state", STREAM_QOS)
+    try:
+        deadline = time.monotonic() + 20.0
+        while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert pub.get_subscription_count() >= 1, "recorder did not subscribe"
+        sent: list[int] = []
+        start = time.monotonic()
+        while time.monotonic() - start < 3.0:
+            stamp = time.time_ns()
+            pub.publish(messages.state_msg(stamp, ["x"], np.zeros(1), np.zeros(1), np.zeros(1)))
+            sent.append(stamp)
+            time.sleep(0.005)
+        killed_at = time.time_ns()
+        recorder.send_signal(signal.SIGKILL)
+        recorder.wait(10)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+    assert not (bag / "metadata.yaml").exists()  # what a SIGKILL leaves: no summary, no metadata
+    counts = repair(bag)
+    assert counts["/pam/state"] > 0
+    stamps = [messages.stamp_ns(m.header.stamp) for m in read_topics(bag, ["/pam/state"])["/pam/state"].messages]
+    assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
+    assert stamps == sent[:len(stamps)]  # nothing in the middle is missing
+    assert killed_at - stamps[-1] < 1_000_000_000  # at most the last second is lost
+
+
+def test_a_bag_from_rosbags_writer_is_analysed(tmp_path: Path) -> None:
+    """A bag written by another writer (rosbags' own, as `ros2 bag record -s mcap` would) loads."""
+    from rosbags.rosbag2 import StoragePlugin, Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_KILTED)
+    joint_state = store.types["sensor_msgs/msg/JointState"]
+    trajectory = store.types["trajectory_msgs/msg/JointTrajectory"]
+    point = store.types["trajectory_msgs/msg/JointTrajectoryPoint"]
+    header = store.types["std_msgs/msg/Header"]
+    time_type = store.types["builtin_interfaces/msg/Time"]
+    duration = store.types["builtin_interfaces/msg/Duration"]
+    path = tmp_path / "other"
+    t = np.arange(0.0, 2.0, 0.01)
+    y = 0.05 * (1.0 - np.exp(-t / 0.3))
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as writer:
+        state = writer.add_connection("/pam/state", "sensor_msgs/msg/JointState", typestore=store)
+        ref = writer.add_connection("/pam/reference", "trajectory_msgs/msg/JointTrajectory", typestore=store)
+        for k, (tk, yk) in enumerate(zip(t, y, strict=True)):
+            ns = k * 10_000_000
+            stamp = header(stamp=time_type(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="")
+            msg = joint_state(header=stamp, name=["x"], position=np.array([yk]), velocity=np.array([0.0]),
+                              effort=np.array([0.0]))
+            writer.write(state, ns, store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
+            goal = point(positions=np.array([0.05]), velocities=np.array([0.0]), accelerations=np.array([0.0]),
+                         effort=np.array([], dtype=float), time_from_start=duration(sec=0, nanosec=0))
+            traj = trajectory(header=stamp, joint_names=["x"], points=[goal])
+            writer.write(ref, ns, store.serialize_cdr(traj, "trajectory_msgs/msg/JointTrajectory"))
+            del tk
+    run = load_run(path)
+    metrics = run_metrics(run)
+    step = metrics["steps"][0]
+    assert step["settling_time_2pct_s"] == pytest.approx(-0.3 * np.log(0.02), abs=0.011)
+    assert metrics["tracking"]["max_abs_error"] == pytest.approx(0.05)
