@@ -57,6 +57,37 @@
         friction_n: [15.0, 32.6, 50.2, 67.8, 85.4, 103.0, 120.6]  # braid friction grows with pressure
         presliding_m: 0.0005
         regulator_time_constant_s: 0.05   # VPPM-8L first-order lag (assumption)
+    daq:                              # plant_daq: NI USB-6215 wiring of the CFTOC rig (see README)
+      backend: nidaqmx                # `fake` = the simulated plant behind the same calls (tests)
+      device: Dev1
+      read_timeout_s: 0.05
+      stuck_periods: 0                # a noisy laser never repeats; 0 = stuck check off
+      analog_inputs:
+        contraction:                  # SOEL-RTD laser, analog 0-10 V over 0-100 mm (assumption)
+          physical: ai0
+          role: output
+          index: 0
+          units_per_volt: 0.01
+          min_v: 0.0
+          max_v: 10.0
+          plausible_min: -0.01
+          plausible_max: 0.12
+        muscle_pressure:              # VPPM pressure feedback, 0-10 V = 0-6 bar
+          physical: ai1
+          role: pressure
+          index: 0
+          units_per_volt: 60000.0
+          min_v: 0.0
+          max_v: 10.0
+          plausible_min: -20000.0
+          plausible_max: 650000.0
+      analog_outputs:
+        muscle:                       # VPPM setpoint input, 0-10 V = 0-6 bar (Festo default line)
+          physical: ao0
+          pa_per_volt: 60000.0
+          offset_v: 0.0
+          min_v: 0.0
+          max_v: 10.0
     controllers:
       zn_pi:
         law: pid

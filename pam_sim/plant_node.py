@@ -1,4 +1,5 @@
-"""`plant_sim`: the simulated rig as a node; the clock source of the graph.
+"""`plant_sim`: the simulated rig as a node; the clock source of the graph. `PlantNode` also
+serves `plant_daq` (pam_hw) with a DAQ source in place of the simulation.
 
 Lockstep (default): publish /clock, state and pressure/measured for tick k, wait for
 pressure/applied stamped k, integrate one period, repeat. A command that does not come
@@ -10,6 +11,8 @@ The run ends after `run.duration_s` (the last tick also waits for its command).
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import Any, Protocol
 
 import numpy as np
 from rclpy.node import Node
@@ -17,7 +20,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from pam_interfaces import messages, topics
-from pam_interfaces.rig import rig_section
+from pam_interfaces.rig import RigConfig, rig_section
 from pam_interfaces.ros_support import (
     STREAM_QOS,
     Diagnostics,
@@ -29,20 +32,48 @@ from pam_interfaces.ros_support import (
     wait_acked,
     wall_timer,
 )
+from pam_interfaces.signals import Measurement
 from pam_sim.plant import Plant
 
 NS_PER_S = messages.NS_PER_S
 
 
-class PlantSimNode(Node):
-    """Adapts `pam_sim.plant.Plant` to topics, the clock and the lockstep protocol."""
+class PlantSource(Protocol):
+    """Where measurements come from and commands go: the simulation or a DAQ."""
 
-    def __init__(self) -> None:
-        super().__init__("plant_sim", **node_kwargs())
+    def measure(self) -> Measurement: ...
+
+    def apply(self, pressures_pa: np.ndarray) -> None: ...
+
+    def close(self) -> None: ...
+
+
+class SimulatedSource:
+    """`pam_sim.plant.Plant` as a source: apply = integrate one control period."""
+
+    def __init__(self, parameters: dict[str, Any], rig: RigConfig) -> None:
+        self.plant = Plant(parameters.get("plant"), rig.timing.period_s, rig.timing.integration_step_s)
+
+    def measure(self) -> Measurement:
+        return self.plant.measure()
+
+    def apply(self, pressures_pa: np.ndarray) -> None:
+        self.plant.advance(pressures_pa)
+
+    def close(self) -> None:
+        """Nothing to release."""
+
+
+class PlantNode(Node):
+    """Adapts a plant source to topics, the clock and the lockstep protocol."""
+
+    def __init__(self, name: str = "plant_sim",
+                 make_source: Callable[[dict[str, Any], RigConfig], PlantSource] = SimulatedSource) -> None:
+        super().__init__(name, **node_kwargs())
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
         timing = self.rig.timing
-        self.plant = Plant(parameters.get("plant"), timing.period_s, timing.integration_step_s)
+        self.source = make_source(parameters, self.rig)
         duration = float(parameter(self, "run.duration_s", self.rig.defaults.duration_s))
         self.period_ns = round(timing.period_s * NS_PER_S)
         self.last_tick = round(duration / timing.period_s)
@@ -90,7 +121,11 @@ class PlantSimNode(Node):
         """Advance the tick counter and publish clock, state and pressures for it."""
         self.tick += 1
         t_ns = self.now_ns() if self.lockstep else time.time_ns()
-        measurement = self.plant.measure()
+        try:
+            measurement = self.source.measure()
+        except RuntimeError as err:  # a DAQ fault: outputs safe, stop the run
+            self.fail(str(err))
+            return
         stamp = messages.time_msg(t_ns)
         self.clock_pub.publish(Clock(clock=stamp))
         self.state_pub.publish(messages.state_msg(
@@ -123,8 +158,23 @@ class PlantSimNode(Node):
         if self.tick >= self.last_tick:
             self.finish()
             return
-        self.plant.advance(self.applied)
-        self.publish_tick()
+        if self._apply(self.applied):
+            self.publish_tick()
+
+    def _apply(self, pressures: np.ndarray) -> bool:
+        try:
+            self.source.apply(pressures)
+        except RuntimeError as err:
+            self.fail(str(err))
+            return False
+        return True
+
+    def fail(self, reason: str) -> None:
+        """A source fault: the source is already at its safe output; report and end non-zero."""
+        self.get_logger().error(f"plant source fault, outputs safe: {reason}")
+        self.publish_diagnostics(level=2, message=f"fault: {reason}")
+        self.exit_code = 3
+        self.done = True
 
     def check_timeout(self) -> None:
         if self.done or self.tick < 0:
@@ -143,8 +193,8 @@ class PlantSimNode(Node):
         if self.tick >= self.last_tick:
             self.finish()
             return
-        self.plant.advance(self.applied)
-        self.publish_tick()
+        if self._apply(self.applied):
+            self.publish_tick()
 
     def publish_diagnostics(self, level: int = 0, message: str = "ok") -> None:
         wall = time.monotonic() - self._wall_start
@@ -163,11 +213,16 @@ class PlantSimNode(Node):
         self.get_logger().info(f"run complete: {self.tick} periods")
 
     def close(self) -> None:
+        self.source.close()
         wait_acked([self.clock_pub, self.state_pub, self.measured_pub, self.diagnostics.publisher])
 
 
+def run_plant(make_node: Callable[[], PlantNode]) -> int:
+    return run_node(make_node, finished=lambda n: n.done, close=lambda n: n.close())
+
+
 def main() -> None:
-    raise SystemExit(run_node(PlantSimNode, finished=lambda n: n.done, close=lambda n: n.close()))
+    raise SystemExit(run_plant(PlantNode))
 
 
 if __name__ == "__main__":

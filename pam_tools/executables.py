@@ -11,6 +11,10 @@ NODES: dict[str, tuple[str, str]] = {
     "plant": ("plant_sim", "pam_sim.plant_node"),
 }
 
+# other plant executables with the same topics as plant_sim
+PLANTS: dict[str, str] = {"sim": "pam_sim.plant_node", "daq": "pam_hw.daq_node"}
+PLANT_EXECUTABLES: dict[str, str] = {"daq": "plant_daq"}
+
 # controller executable -> what it is. Each runs the one controller-node base with
 # `controller.name` defaulting to the executable's name; the law comes from
 # `controllers.<name>.law` in the rig YAML, so `-p controller.name:=<block>` runs any block.
@@ -28,6 +32,7 @@ CONTROLLER_MODULE = "pam_control.controller_node"
 def console_scripts() -> list[str]:
     """setup.py entry points: `ros2 run pam_rigs <executable>`."""
     scripts = [f"{exe} = {module}:main" for exe, module in NODES.values()]
+    scripts += [f"{exe} = {PLANTS[kind]}:main" for kind, exe in PLANT_EXECUTABLES.items()]
     scripts += [f"{name} = {CONTROLLER_MODULE}:main_{name}" for name in CONTROLLERS]
     return [*scripts, "pam-run = pam_tools.run:main", "pam-bag = pam_tools.bag_tools:main",
             "pam-analyze = pam_tools.analyze:main"]

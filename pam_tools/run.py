@@ -27,7 +27,7 @@ import yaml
 from pam_interfaces import topics
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
-from pam_tools.executables import CONTROLLER_MODULE, CONTROLLERS, NODES
+from pam_tools.executables import CONTROLLER_MODULE, CONTROLLERS, NODES, PLANT_EXECUTABLES, PLANTS
 
 STOP_ORDER = ("plant", "controller", "reference", "regulator", "recorder")
 
@@ -81,6 +81,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="switch the regulator to controller NAME at sim time T s (repeatable)")
     parser.add_argument("--fallback", default="", help="controller that takes over if the active one goes stale")
     parser.add_argument("--mode", choices=("lockstep", "realtime"), help="override rig.timing.mode")
+    parser.add_argument("--plant", choices=tuple(PLANTS), default="sim",
+                        help="sim (plant_sim) or daq (plant_daq: the rig's `daq` section, NI-DAQmx or fake)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                         help="override one rig parameter, e.g. plant.params.disturbance_amplitude=0.3")
     parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or a random one)")
@@ -272,8 +274,9 @@ def run_graph(args: argparse.Namespace) -> int:
             processes.append(start("controller", name, CONTROLLER_MODULE,
                                    [*base_args, *sim_time, "-r", f"__node:={name}", "-p", f"controller.name:={name}",
                                     "-p", f"controller.result_file:={out / f'{name}_report.yaml'}"], env, logs))
-        exe, module = NODES["plant"]
-        processes.append(start("plant", exe, module, base_args, env, logs))
+        exe, _ = NODES["plant"]
+        processes.append(start("plant", PLANT_EXECUTABLES.get(args.plant, exe), PLANTS[args.plant], base_args,
+                               env, logs))
         failure = supervise(processes, progress)
     finally:
         progress.close()

@@ -142,3 +142,17 @@ def test_analyze_compares_two_runs(two_runs: tuple[Path, Path], tmp_path: Path) 
     assert len(rows) == 2
     assert rows[0]["rmse"] == rows[1]["rmse"]  # deterministic runs compare equal
     assert (out / "run1_zn_pi.png").stat().st_size > 0
+
+
+@pytest.mark.graph
+def test_plant_daq_with_the_fake_backend_matches_plant_sim(tmp_path: Path, ros_domain: int,
+                                                          single_pam_params: dict) -> None:
+    result = subprocess.run([sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--plant",
+                             "daq", "--set", "daq.backend=fake", "--duration", "1.0", "--out", str(tmp_path / "run"),
+                             "--domain-id", str(ros_domain), "--quiet"], capture_output=True, text=True, timeout=120,
+                            check=False)
+    assert result.returncode == 0, result.stderr
+    run = load_run(tmp_path / "run" / "bag")
+    local = run_inprocess(single_pam_params, "zn_pi", "steps", 1.0)
+    assert np.allclose(run.output, local.position[:, 0], atol=1e-12)  # volts round trip only
+    assert np.allclose(run.applied_pa, local.applied_pa, atol=1e-3)
