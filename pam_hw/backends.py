@@ -6,6 +6,7 @@ in `NidaqmxBackend`, which imports the package lazily.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from collections.abc import Callable
 from typing import Protocol
@@ -17,7 +18,7 @@ class DaqNotFoundError(RuntimeError):
     """No NI-DAQmx driver on this machine (or the device is absent)."""
 
 
-class DaqFault(RuntimeError):
+class DaqFaultError(RuntimeError):
     """A read or write failed: timeout, device removed, overrun."""
 
 
@@ -95,7 +96,7 @@ class NidaqmxBackend:
             raise DaqNotFoundError(str(err)) from None
         except nidaqmx.errors.DaqError as err:
             self.close()
-            raise DaqFault(f"device {config.device}: {err}") from None
+            raise DaqFaultError(f"device {config.device}: {err}") from None
 
     def read(self) -> tuple[dict[str, float], dict[str, int]]:
         import nidaqmx
@@ -107,7 +108,7 @@ class NidaqmxBackend:
             values = self.ai.read(number_of_samples_per_channel=1, timeout=self.timeout)
             counts = {name: int(task.read()) for name, task in self.counters.items()}
         except nidaqmx.errors.DaqError as err:
-            raise DaqFault(str(err)) from None
+            raise DaqFaultError(str(err)) from None
         flat = [v[0] if isinstance(v, list) else v for v in (values if len(self.ai_names) > 1 else [values])]
         return dict(zip(self.ai_names, (float(v) for v in flat), strict=True)), counts
 
@@ -118,14 +119,12 @@ class NidaqmxBackend:
             values = [volts[name] for name in self.ao_names]
             self.ao.write(values if len(values) > 1 else values[0])
         except nidaqmx.errors.DaqError as err:
-            raise DaqFault(str(err)) from None
+            raise DaqFaultError(str(err)) from None
 
     def close(self) -> None:
         for task in self._tasks:
-            try:
+            with contextlib.suppress(Exception):  # best effort: the outputs were made safe before
                 task.close()
-            except Exception:  # closing is best effort; the outputs were made safe before
-                pass
         self._tasks.clear()
 
 
@@ -157,9 +156,9 @@ class FakeDaqBackend:
         self.reads += 1
         faulty = 0 <= self.fault_at <= self.reads
         if faulty and self.fault == "timeout":
-            raise DaqFault("read timed out (injected)")
+            raise DaqFaultError("read timed out (injected)")
         if faulty and self.fault == "removed":
-            raise DaqFault("device removed (injected)")
+            raise DaqFaultError("device removed (injected)")
         volts, counts = self.plant_step(self._last_volts)
         if faulty and self.fault == "nan":
             volts[self.fault_channel] = math.nan

@@ -11,12 +11,13 @@ Without an NI-DAQmx driver: one line (DaqNotFoundError) and exit code 4.
 
 from __future__ import annotations
 
+import contextlib
 import sys
 from typing import Any
 
 import numpy as np
 
-from pam_hw.backends import DaqBackend, DaqFault, DaqNotFoundError, FakeDaqBackend, NidaqmxBackend
+from pam_hw.backends import DaqBackend, DaqFaultError, DaqNotFoundError, FakeDaqBackend, NidaqmxBackend
 from pam_hw.bridge import DaqBridge, DaqInputError, DaqSelfCheckError
 from pam_hw.channels import DaqConfig
 from pam_hw.simulated import simulated_plant_step
@@ -57,7 +58,7 @@ class DaqSource:
     def _read(self) -> tuple[dict[str, float], dict[str, int]]:
         try:
             return self.backend.read()
-        except DaqFault:
+        except DaqFaultError:
             self.safe()
             raise
 
@@ -75,15 +76,13 @@ class DaqSource:
     def apply(self, pressures_pa: np.ndarray) -> None:
         try:
             self.backend.write(self.bridge.output_volts(list(pressures_pa)))
-        except DaqFault:
+        except DaqFaultError:
             self.safe()
             raise
 
     def safe(self) -> None:
-        try:
+        with contextlib.suppress(DaqFaultError):  # the device is gone: nothing more can be written
             self.backend.write(self.bridge.safe_volts())
-        except DaqFault:
-            pass  # the device is gone: nothing more can be written
 
     def close(self) -> None:
         """Safe outputs first, then the tasks close."""
@@ -97,7 +96,7 @@ def main() -> None:
     except DaqNotFoundError as err:
         print(f"DaqNotFoundError: {err}", file=sys.stderr)
         code = 4
-    except (DaqSelfCheckError, DaqFault) as err:
+    except (DaqSelfCheckError, DaqFaultError) as err:
         print(f"plant_daq: self-check failed: {err}", file=sys.stderr)
         code = 5
     raise SystemExit(code)

@@ -28,7 +28,7 @@ def simulated_plant_step(plant: Plant, config: DaqConfig, chambers: list[str]
         for name, channel in config.analog_inputs.items():
             source = m.position if channel.role == "output" else m.pressure_pa
             readings[name] = channel.to_volts(float(source[channel.index]))
-        counts = {name: int(math.floor(m.position[e.output_index] * e.counts_per_rev / (2 * math.pi) + 0.5))
+        counts = {name: math.floor(m.position[e.output_index] * e.counts_per_rev / (2 * math.pi) + 0.5)
                   for name, e in config.encoder.items()}
         return readings, counts
 

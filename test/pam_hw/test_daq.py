@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pam_hw.backends import DaqFault, FakeDaqBackend
+from pam_hw.backends import DaqFaultError, FakeDaqBackend
 from pam_hw.bridge import DaqInputError, DaqSelfCheckError
 from pam_hw.channels import AnalogOutput, DaqConfig
 from pam_hw.daq_node import DaqSource
@@ -38,7 +38,7 @@ def source_with(params: dict, **fault) -> tuple[DaqSource, FakeDaqBackend]:
 
 
 @pytest.mark.parametrize(("fault", "channel", "error"), [
-    ("timeout", "", DaqFault), ("removed", "", DaqFault), ("nan", "contraction", DaqInputError),
+    ("timeout", "", DaqFaultError), ("removed", "", DaqFaultError), ("nan", "contraction", DaqInputError),
     ("stuck", "muscle_pressure", DaqInputError),
 ])
 def test_every_fault_ends_at_the_safe_output_within_two_periods(params: dict, fault: str, channel: str,
@@ -47,15 +47,16 @@ def test_every_fault_ends_at_the_safe_output_within_two_periods(params: dict, fa
     params["plant"]["sensors"]["pressure"]["noise_std"] = 200.0  # a live transducer is never constant
     source, backend = source_with(params, fault=fault, fault_channel=channel, fault_at=20)
     source.measure()
+    detected_at = None
     for period in range(100):
         try:
             source.apply(np.array([3e5]))
             source.measure()
         except error:
+            detected_at = period
             break
-    else:
-        pytest.fail("the fault was not detected")
-    assert period <= 20 + 3 + 2  # detected within the stuck window, plus at most two periods
+    assert detected_at is not None, "the fault was not detected"
+    assert detected_at <= 20 + 3 + 2  # detected within the stuck window, plus at most two periods
     assert backend.writes[-1] == {"muscle": 0.0}  # safe pressure 0 Pa -> 0 V, written at once
     source.close()
     assert backend.writes[-1] == {"muscle": 0.0} and backend.closed
