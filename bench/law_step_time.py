@@ -31,6 +31,8 @@ CASES = (
     ("ankle", "ct_pid", "sinusoid_1hz"),
     ("dual_pam_arm", "lqr", "raise_shoulder"),
     ("cylinder_force", "force_pi", "force_steps"),
+    ("cylinder_force", "fuzzy_eso_blf", "experiment_1"),
+    ("cylinder_force", "pressure_pid", "experiment_1"),
 )
 
 

@@ -98,6 +98,15 @@
         feedforward_pa: 0.0
         output_min_pa: 0.0
         output_max_pa: 600000.0
+      zn_pi_fallback:
+        law: pid                      # a gentler PI kept in hot standby as the fallback
+        kp_pa_per_unit: 2.0e+7
+        ki_pa_per_unit_s: 4.0e+7
+        kd_pa_s_per_unit: 0.0
+        derivative_filter_s: 0.02
+        feedforward_pa: 0.0
+        output_min_pa: 0.0
+        output_max_pa: 600000.0
       cftoc:
         law: cftoc                    # CFTOC paper: Eq. 5 feedforward + explicit CFTOC, E = 6, N = 3
         solver: explicit

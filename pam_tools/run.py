@@ -88,6 +88,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or a random one)")
     parser.add_argument("--compression", choices=("none", "zstd", "lz4"), default="zstd", help="MCAP chunks")
     parser.add_argument("--quiet", action="store_true", help="no progress line, no summary table")
+    parser.add_argument("--keep-going", action="store_true",
+                        help="a controller that dies is reported, the run goes on (the regulator fails safe)")
     return parser.parse_args(argv)
 
 
@@ -277,7 +279,7 @@ def run_graph(args: argparse.Namespace) -> int:
         exe, _ = NODES["plant"]
         processes.append(start("plant", PLANT_EXECUTABLES.get(args.plant, exe), PLANTS[args.plant], base_args,
                                env, logs))
-        failure = supervise(processes, progress)
+        failure, lost = supervise(processes, progress, args.keep_going)
     finally:
         progress.close()
         for role in STOP_ORDER:
@@ -294,20 +296,28 @@ def run_graph(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return 1
     wall = time.monotonic() - started
-    return summarise(bag_dir, out, rig, controller, scenario, wall, args.quiet)
+    code = summarise(bag_dir, out, rig, controller, scenario, wall, args.quiet)
+    return 1 if lost else code
 
 
-def supervise(processes: list[Process], progress: Progress) -> Process | None:
-    """Wait for the plant to complete; return the first process that died otherwise."""
+def supervise(processes: list[Process], progress: Progress, keep_going: bool = False
+              ) -> tuple[Process | None, list[Process]]:
+    """Wait for the plant to complete; (first process that died otherwise, controllers lost)."""
     plant = next(p for p in processes if p.role == "plant")
+    lost: list[Process] = []
     while True:
         for process in processes:
             code = process.popen.poll()
-            if code is None:
+            if code is None or process in lost:
                 continue
             if process is plant and code == 0:
-                return None
-            return process
+                return None, lost
+            if keep_going and process.role == "controller":
+                print(f"pam-run: controller {process.name} exited with code {code}; the run goes on",
+                      file=sys.stderr)
+                lost.append(process)
+                continue
+            return process, lost
         progress.poll()
         time.sleep(0.1)
 

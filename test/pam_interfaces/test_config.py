@@ -56,3 +56,52 @@ def test_unreadable_and_invalid_files(tmp_path: Path) -> None:
     bad.write_text("/**:\n  ros__parameters: [1, 2\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
         read_rig_file(bad)
+
+
+def _leaves(mapping: dict, prefix: str = "") -> list[str]:
+    keys = []
+    for key, value in mapping.items():
+        name = f"{prefix}.{key}" if prefix else key
+        keys += _leaves(value, name) if isinstance(value, dict) else [name]
+    return keys
+
+
+def _without(params: dict, dotted: str) -> dict:
+    broken = copy.deepcopy(params)
+    node = broken
+    *parents, leaf = dotted.split(".")
+    for part in parents:
+        node = node[part]
+    del node[leaf]
+    return broken
+
+
+def test_every_required_key_removed_is_named(single_pam_params: dict) -> None:
+    """Each leaf of `rig` and `plant.params`: removed -> the error names it (or it has a default)."""
+    from pam_sim.models import build_model
+
+    checked = 0
+    for section, check in (("rig", rig_section), ("plant", lambda p: build_model(p["plant"]))):
+        for key in _leaves(single_pam_params[section], section):
+            if section == "plant" and not key.startswith("plant.params."):
+                continue
+            try:
+                check(_without(single_pam_params, key))
+            except ConfigError as err:
+                assert err.key == key, f"removing {key} blamed {err.key}"
+                checked += 1
+    assert checked >= 25
+
+
+def test_every_number_given_a_string_is_named(single_pam_params: dict) -> None:
+    for key in _leaves(single_pam_params["rig"], "rig"):
+        broken = copy.deepcopy(single_pam_params)
+        node = broken
+        *parents, leaf = key.split(".")
+        for part in parents:
+            node = node[part]
+        if isinstance(node[leaf], (int, float)) and not isinstance(node[leaf], bool):
+            node[leaf] = "not a number"
+            with pytest.raises(ConfigError) as err:
+                rig_section(broken)
+            assert err.value.key == key

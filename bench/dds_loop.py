@@ -1,0 +1,107 @@
+"""Closed loop over DDS, separate processes (plant_sim, regulator, reference, controller, recorder).
+
+    .venv/bin/python bench/dds_loop.py [--seconds 10]
+
+Lockstep: control periods per wall second per rig (the three-hop loop: plant -> controller ->
+regulator -> plant). Realtime on the single PAM at 100, 500 and 1000 Hz: achieved rate,
+period jitter (p50/p99/max of |dt - T|), missed deadlines (a state more than 1.5 T after the
+previous one), and latency from the plant's state stamp to the setpoint's arrival at the
+recorder (p50/p99: sensor -> controller -> recorder, an upper bound of sensor-to-command).
+CPU is user+sys of all processes of the run per wall second. Figures, not pass/fail.
+"""
+
+from __future__ import annotations
+
+import argparse
+import platform
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from pam_interfaces import messages
+from pam_tools.bag import read_topics
+
+ROOT = Path(__file__).resolve().parents[1]
+LOCKSTEP_RIGS = (("single_pam", 100.0), ("single_pam_horizontal", 500.0), ("ankle", 50.0), ("dual_pam_arm", 100.0),
+                 ("cylinder_force", 1000.0))
+
+
+def pam_run(rig: str, out: Path, seconds: float, domain: int, *extra: str) -> tuple[float, float]:
+    """(wall s of the graph, CPU s of all its processes)."""
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
+    started = time.monotonic()
+    subprocess.run([sys.executable, "-m", "pam_tools.run", str(ROOT / "config" / f"{rig}.yaml"), "--duration",
+                    str(seconds), "--out", str(out), "--domain-id", str(domain), "--quiet", *extra], check=True)
+    wall = time.monotonic() - started
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+
+
+def lockstep_table(seconds: float, domain: int) -> None:
+    import json
+
+    print("| rig | rate (Hz) | ticks | graph wall (s) | periods per wall s | sim s per wall s |")
+    print("|---|---|---|---|---|---|")
+    for rig, rate in LOCKSTEP_RIGS:
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "run"
+            pam_run(rig, out, seconds, domain)
+            metrics = json.loads((out / "metrics.json").read_text())["run"]
+            ticks = metrics["message_counts"]["/pam/state"]
+            loop_wall = _loop_wall(out)
+            print(f"| {rig} | {rate:g} | {ticks} | {loop_wall:.2f} | {ticks / loop_wall:.0f} | "
+                  f"{metrics['sim_time_s'] / loop_wall:.2f} |")
+
+
+def _loop_wall(out: Path) -> float:
+    """Wall time between the plant's 'graph ready' and 'run complete' log lines."""
+    stamps = []
+    for line in (out / "logs" / "plant_sim.log").read_text().splitlines():
+        if "graph ready" in line or "run complete:" in line:
+            stamps.append(float(line.split("[")[2].split("]")[0]))
+    return stamps[-1] - stamps[0]
+
+
+def realtime_table(seconds: float, domain: int) -> None:
+    print("| rate (Hz) | achieved (Hz) | jitter p50 / p99 / max (ms) | missed | latency p50 / p99 (ms) | CPU (cores) |")
+    print("|---|---|---|---|---|---|")
+    for rate in (100.0, 500.0, 1000.0):
+        with tempfile.TemporaryDirectory() as tmp:
+            out = Path(tmp) / "run"
+            wall, cpu = pam_run("single_pam", out, seconds, domain, "--mode", "realtime", "--set",
+                                f"rig.timing.control_rate_hz={rate}")
+            data = read_topics(out / "bag", ["/pam/state", "/pam/pressure/setpoint"])
+            states = np.array([messages.stamp_ns(m.header.stamp) for m in data["/pam/state"].messages]) / 1e9
+            period = 1.0 / rate
+            dt = np.diff(states)
+            jitter = np.abs(dt - period) * 1e3
+            missed = int(np.sum(dt > 1.5 * period))
+            setpoints = data["/pam/pressure/setpoint"]
+            latency = np.array([(t - messages.stamp_ns(m.header.stamp)) / 1e6
+                                for t, m in zip(setpoints.times_ns, setpoints.messages, strict=True)])
+            print(f"| {rate:g} | {1.0 / np.mean(dt):.0f} | {np.percentile(jitter, 50):.3f} / "
+                  f"{np.percentile(jitter, 99):.3f} / {jitter.max():.2f} | {missed} of {len(dt)} "
+                  f"({100 * missed / len(dt):.2f} %) | {np.percentile(latency, 50):.2f} / "
+                  f"{np.percentile(latency, 99):.2f} | {cpu / wall:.2f} |")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seconds", type=float, default=10.0, help="simulated (lockstep) or wall (realtime) s")
+    parser.add_argument("--domain-id", type=int, default=77)
+    args = parser.parse_args()
+    print(f"machine: {platform.machine()}, {subprocess.run(['nproc'], capture_output=True, text=True).stdout.strip()}"
+          f" cores, Python {platform.python_version()}, Fast DDS, SingleThreadedExecutor in a thread per process")
+    print("\nLockstep (deterministic), the three-hop loop over DDS:")
+    lockstep_table(args.seconds, args.domain_id)
+    print("\nRealtime, single PAM, wall clock:")
+    realtime_table(args.seconds, args.domain_id)
+
+
+if __name__ == "__main__":
+    main()
