@@ -13,6 +13,7 @@ CPU is user+sys of all processes of the run per wall second. Figures, not pass/f
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import resource
 import subprocess
@@ -95,7 +96,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="simulated (lockstep) or wall (realtime) s")
     parser.add_argument("--domain-id", type=int, default=77)
     args = parser.parse_args()
-    print(f"machine: {platform.machine()}, {subprocess.run(['nproc'], capture_output=True, text=True).stdout.strip()}"
+    print(f"machine: {platform.machine()}, {os.cpu_count()}"
           f" cores, Python {platform.python_version()}, Fast DDS, SingleThreadedExecutor in a thread per process")
     print("\nLockstep (deterministic), the three-hop loop over DDS:")
     lockstep_table(args.seconds, args.domain_id)
