@@ -35,4 +35,4 @@ def console_scripts() -> list[str]:
     scripts += [f"{exe} = {PLANTS[kind]}:main" for kind, exe in PLANT_EXECUTABLES.items()]
     scripts += [f"{name} = {CONTROLLER_MODULE}:main_{name}" for name in CONTROLLERS]
     return [*scripts, "pam-run = pam_tools.run:main", "pam-bag = pam_tools.bag_tools:main",
-            "pam-analyze = pam_tools.analyze:main"]
+            "pam-analyze = pam_tools.analyze:main", "pam-replay = pam_tools.replay:main"]

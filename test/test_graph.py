@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -156,3 +157,38 @@ def test_plant_daq_with_the_fake_backend_matches_plant_sim(tmp_path: Path, ros_d
     local = run_inprocess(single_pam_params, "zn_pi", "steps", 1.0)
     assert np.allclose(run.output, local.position[:, 0], atol=1e-12)  # volts round trip only
     assert np.allclose(run.applied_pa, local.applied_pa, atol=1e-3)
+
+
+@pytest.mark.graph
+def test_openloop_replay_reproduces_the_recorded_commands(two_runs: tuple[Path, Path]) -> None:
+    """The same law fed the recorded measurements gives the recorded commands; another law differs."""
+    from pam_tools.replay import openloop
+
+    same = openloop(two_runs[0] / "bag", CONFIG / "single_pam.yaml", "zn_pi", None)
+    assert same["ticks"] == TICKS
+    assert same["max_abs_pa"] == 0.0
+    other = openloop(two_runs[0] / "bag", CONFIG / "single_pam.yaml", "zn_pi_fallback", None)
+    assert other["rmse_pa"] > 1000.0
+
+
+@pytest.mark.graph
+def test_play_publishes_a_bag_into_a_live_graph(two_runs: tuple[Path, Path], tmp_path: Path, ros_domain: int) -> None:
+    """Replayed state messages reach a live recorder, remapped."""
+    import signal
+
+    from pam_tools.bag import iter_counts
+
+    bag = tmp_path / "replayed"
+    recorder = subprocess.Popen([sys.executable, "-m", "pam_tools.recorder_node", "--ros-args", "--params-file",
+                                 str(CONFIG / "single_pam.yaml"), "-p", f"bag.directory:={bag}",
+                                 "-p", "graph.roles:=[recorder]"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        time.sleep(2.0)
+        result = subprocess.run([sys.executable, "-m", "pam_tools.replay", "play", str(two_runs[0] / "bag"),
+                                 "--rate", "4.0", "--topics", "/pam/state"], capture_output=True, text=True,
+                                timeout=120, check=False)
+        assert result.returncode == 0, result.stderr
+    finally:
+        recorder.send_signal(signal.SIGINT)
+        recorder.wait(30)
+    assert dict(iter_counts(bag))["/pam/state"] == TICKS
