@@ -61,7 +61,8 @@ def openloop(bag: Path, rig_file: Path, controller: str, out: Path | None) -> di
             writer = csv.writer(handle)
             writer.writerow(["t_s", "recorded_setpoint_pa", f"{controller}_command_pa"])
             writer.writerows(rows)
-    return {"ticks": float(len(rows)), "rmse_pa": float(np.sqrt(np.mean(diff**2))), "max_abs_pa": float(np.abs(diff).max())}
+    return {"ticks": float(len(rows)), "rmse_pa": float(np.sqrt(np.mean(diff**2))),
+            "max_abs_pa": float(np.abs(diff).max())}
 
 
 def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str, str]) -> int:
