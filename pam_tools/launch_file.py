@@ -11,7 +11,9 @@ from pam_tools.executables import NODES
 
 ARGS = (
     ("rig_file", None, "rig YAML (a ROS 2 parameter file), e.g. config/single_pam.yaml"),
-    ("controller", "zn_pi", "controller executable and block name"),
+    ("controller", "zn_pi", "controllers block of the rig YAML"),
+    ("controller_exec", "zn_pi", "controller executable (any runs any block)"),
+    ("plant_exec", "plant_sim", "plant_sim, or plant_daq for the NI-DAQ rig"),
     ("scenario", "steps", "scenario block of the rig YAML"),
     ("duration", "30.0", "simulated seconds"),
     ("namespace", "/pam", "rig namespace (must match rig.namespace)"),
@@ -44,9 +46,8 @@ def launch_xml() -> str:
     for role in ("recorder", "regulator", "reference"):
         exe, _ = NODES[role]
         lines += _node(exe, exe, role, sim_time=True)
-    lines += _node("$(var controller)", "$(var controller)", "controller", sim_time=True)
-    exe, _ = NODES["plant"]
-    lines += _node(exe, exe, "plant", sim_time=False)
+    lines += _node("$(var controller_exec)", "$(var controller)", "controller", sim_time=True)
+    lines += _node("$(var plant_exec)", "$(var plant_exec)", "plant", sim_time=False)
     lines.append("</launch>")
     return "\n".join(lines) + "\n"
 

@@ -21,7 +21,8 @@ def test_committed_launch_file_is_generated_from_the_table() -> None:
     committed = (ROOT / "launch" / "pam_graph.launch.xml").read_text()
     assert committed == launch_xml()
     execs = [n.get("exec") for n in ET.fromstring(committed).iter("node")]
-    assert set(execs) == {exe for exe, _ in NODES.values()} | {"$(var controller)"}
+    assert set(execs) == {exe for role, (exe, _) in NODES.items() if role != "plant"} | {
+        "$(var controller_exec)", "$(var plant_exec)"}
 
 
 def test_every_executable_is_a_console_script() -> None:
@@ -56,7 +57,7 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
                             text=True, timeout=300, check=False)
     assert result.returncode == 0, result.stdout + result.stderr
     lib = tmp_path / "install" / "pam_rigs" / "lib" / "pam_rigs"
-    for exe in [exe for exe, _ in NODES.values()] + list(CONTROLLERS):
+    for exe in [exe for exe, _ in NODES.values()] + list(CONTROLLERS) + ["plant_daq", "pam-run", "pam-analyze"]:
         assert (lib / exe).is_file(), exe
     share = tmp_path / "install" / "pam_rigs" / "share" / "pam_rigs"
     assert (share / "config" / "single_pam.yaml").is_file()
