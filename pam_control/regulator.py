@@ -2,7 +2,8 @@
 
 Order per setpoint: reject non-finite -> clamp to [p_min, p_max] -> limit slew.
 The watchdog fails safe (hold or vent to the safe pressure) when setpoints go stale;
-going to the safe pressure is immediate, never slew-limited.
+going to the safe pressure is immediate, never slew-limited. An emergency stop, and with
+`watchdog.latch` a stale trip, latch the safe pressure until `reset()`.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ class RegulatorCounters:
     clipped: int = 0
     slew_limited: int = 0
     stale_events: int = 0
+    rejected_latched: int = 0
 
 
 class PressureRegulator:
@@ -40,6 +42,18 @@ class PressureRegulator:
         self._last_setpoint_s: float | None = None
         self._last_applied_s: float | None = None
         self._first_tick_s: float | None = None
+        self.latched: str | None = None  # why the output is held safe until reset()
+
+    def emergency_stop(self, t_s: float, reason: str = "emergency stop") -> np.ndarray:
+        """Safe pressure now, and latched: no setpoint is applied until `reset()`."""
+        self.latched = reason
+        return self._set(np.full_like(self.applied, self.limits.safe_pressure_pa), t_s)
+
+    def reset(self) -> str | None:
+        """Clear a latched stop; returns what was latched. Setpoints slew from the safe pressure."""
+        was, self.latched = self.latched, None
+        self._last_setpoint_s = None
+        return was
 
     def apply(self, setpoint_pa: np.ndarray, t_s: float) -> np.ndarray:
         """The pressures let through for a setpoint stamped `t_s`.
@@ -47,6 +61,9 @@ class PressureRegulator:
         Element-wise Python on purpose: a handful of chambers, called every period, where
         numpy's per-call overhead would dominate.
         """
+        if self.latched is not None:
+            self.counters.rejected_latched += 1
+            return self.applied.copy()
         values = [float(v) for v in np.ravel(setpoint_pa)]
         if len(values) != len(self.applied) or not all(math.isfinite(v) for v in values):
             self.counters.rejected_nonfinite += 1
@@ -76,12 +93,17 @@ class PressureRegulator:
         """True when no setpoint came for `stale_periods` periods before `t_s`; then fail safe."""
         if self._first_tick_s is None:
             self._first_tick_s = t_s
+        if self.latched is not None:
+            return True
         since = self._last_setpoint_s if self._last_setpoint_s is not None else self._first_tick_s
         limit = self.watchdog.stale_periods * self.period_s
         if t_s - since > limit * (1.0 + 1e-9):
             if not self.stale:
                 self.counters.stale_events += 1
             self.stale = True
+            if self.watchdog.latch:
+                self.emergency_stop(t_s, "stale setpoints (latched)")
+                return True
             if self.watchdog.stale_action == "safe":
                 self._set(np.full_like(self.applied, self.limits.safe_pressure_pa), t_s)
             return True

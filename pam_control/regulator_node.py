@@ -14,7 +14,8 @@ from __future__ import annotations
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from std_msgs.msg import String
+from std_msgs.msg import Bool, String
+from std_srvs.srv import Trigger
 
 from pam_control.regulator import PressureRegulator
 from pam_control.selector import Selector
@@ -63,6 +64,9 @@ class RegulatorNode(Node):
         self.active_pub = self.create_publisher(String, topics.resolve(ns, topics.ACTIVE_CONTROLLER), LATCHED_QOS)
         self.select_sub = self.create_subscription(
             String, topics.resolve(ns, topics.SELECT_CONTROLLER), self.on_select, STREAM_QOS)
+        self.estop_sub = self.create_subscription(
+            Bool, topics.resolve(ns, topics.EMERGENCY_STOP), self.on_emergency_stop, STREAM_QOS)
+        self.reset_srv = self.create_service(Trigger, topics.resolve(ns, topics.RESET_SERVICE), self.on_reset)
         self.diagnostics = Diagnostics(self, "regulator")
         self.barrier = GraphBarrier(self, "regulator", ns)
         self.barrier.watch_publisher(topics.APPLIED, self.applied_pub)
@@ -83,6 +87,7 @@ class RegulatorNode(Node):
             self.get_logger().error(f"rejected pressure/setpoint: {err}", throttle_duration_sec=1.0)
             return
         t_ns = messages.stamp_ns(msg.header.stamp)
+        self.advance_selector(t_ns / NS_PER_S)  # a setpoint may arrive before its tick's state
         if not self.selector.accepts(msg.header.frame_id, t_ns / NS_PER_S):
             self.standby += 1
             return
@@ -92,6 +97,19 @@ class RegulatorNode(Node):
             self.get_logger().error(f"rejected non-finite pressure/setpoint {setpoint.tolist()}",
                                     throttle_duration_sec=1.0)
         self.publish_applied(t_ns, applied, msg.header.frame_id)
+
+    def on_emergency_stop(self, msg: Bool) -> None:
+        if msg.data:
+            t_ns = round(self.now_s * NS_PER_S)
+            self.publish_applied(t_ns, self.regulator.emergency_stop(self.now_s), "emergency_stop")
+            self.get_logger().error("EMERGENCY STOP: safe pressure, latched until regulator/reset")
+
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        was = self.regulator.reset()
+        response.success = True
+        response.message = f"cleared: {was}" if was else "nothing was latched"
+        self.get_logger().warning(f"regulator reset ({response.message})")
+        return response
 
     def on_select(self, msg: String) -> None:
         try:
@@ -106,18 +124,21 @@ class RegulatorNode(Node):
         self.ticks += 1
         t_ns = messages.stamp_ns(msg.header.stamp)
         self.now_s = t_ns / NS_PER_S
-        if self.selector.tick(self.now_s):
-            self.get_logger().info(f"t={self.now_s:.3f} s: controller '{self.selector.active}' drives the regulator")
-            self.active_pub.publish(String(data=self.selector.active))
+        self.advance_selector(self.now_s)
         if self.lockstep and self.regulator.check_stale(self.now_s):
             self.publish_applied(t_ns, self.regulator.applied, "watchdog")
         if self.ticks % max(int(self.rig.timing.control_rate_hz), 1) == 0:
             self.publish_diagnostics(msg.header.stamp)
 
+    def advance_selector(self, t_s: float) -> None:
+        """Apply the switches due at t_s (idempotent: the tick's state and setpoints both call it)."""
+        if self.selector.tick(t_s):
+            self.get_logger().info(f"t={t_s:.3f} s: controller '{self.selector.active}' drives the regulator")
+            self.active_pub.publish(String(data=self.selector.active))
+
     def on_wall_tick(self) -> None:
         t_ns = self.get_clock().now().nanoseconds
-        if self.selector.tick(t_ns / NS_PER_S):
-            self.active_pub.publish(String(data=self.selector.active))
+        self.advance_selector(t_ns / NS_PER_S)
         if self.regulator.check_stale(t_ns / NS_PER_S):
             self.publish_applied(t_ns, self.regulator.applied, "watchdog")
 
@@ -127,12 +148,15 @@ class RegulatorNode(Node):
     def publish_diagnostics(self, stamp) -> None:
         c = self.regulator.counters
         level, message = (1, "watchdog: stale setpoints, failing safe") if self.regulator.stale else (0, "ok")
+        if self.regulator.latched:
+            level, message = 2, f"latched safe: {self.regulator.latched}"
         self.diagnostics.publish(stamp, {
             "applied_pa": self.regulator.applied.tolist(), "accepted": c.accepted,
             "rejected_nonfinite": c.rejected_nonfinite, "rejected_out_of_order": c.rejected_out_of_order,
             "malformed": self.malformed, "clipped": c.clipped, "slew_limited": c.slew_limited,
             "stale_events": c.stale_events, "watchdog": "stale" if self.regulator.stale else "ok",
             "active_controller": self.selector.active, "standby_setpoints_dropped": self.standby,
+            "latched": self.regulator.latched or "no", "rejected_latched": c.rejected_latched,
         }, level, message)
 
     def close(self) -> None:

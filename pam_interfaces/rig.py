@@ -84,6 +84,7 @@ class Watchdog:
     stale_periods: int = param("control periods without a fresh setpoint before failing safe", ge=1)
     stale_action: str = param("hold the last applied pressure, or go to safe_pressure_pa",
                               default="safe", choices=("hold", "safe"))
+    latch: bool = param("a stale trip stays safe until an explicit reset (hardware: true)", default=False)
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -13,6 +13,7 @@ command carries `header.stamp` = the simulation (or wall) time it refers to.
 | pressure/measured | sensor_msgs/JointState | plant | name = chambers, effort = chamber gauge pressure [Pa] |
 | active_controller | std_msgs/String | regulator | name of the controller the selector lets through (latched) |
 | select_controller | std_msgs/String | operator | switch request: `name` (next tick) or `name@t` (at sim time t s) |
+| emergency_stop | std_msgs/Bool | operator | true: the regulator applies the safe pressure, latched until `regulator/reset` |
 | graph_ready | std_msgs/String | every node | role name once all its connections are matched (latched) |
 | /clock | rosgraph_msgs/Clock | plant | simulation time (lockstep mode) |
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node | timeouts, clip counts, compute time |
@@ -29,6 +30,8 @@ APPLIED = "pressure/applied"
 MEASURED = "pressure/measured"
 ACTIVE_CONTROLLER = "active_controller"
 SELECT_CONTROLLER = "select_controller"
+EMERGENCY_STOP = "emergency_stop"
+RESET_SERVICE = "regulator/reset"
 GRAPH_READY = "graph_ready"
 CLOCK = "/clock"
 DIAGNOSTICS = "/diagnostics"
@@ -36,6 +39,7 @@ DIAGNOSTICS = "/diagnostics"
 JOINT_STATE = "sensor_msgs/msg/JointState"
 TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
 STRING = "std_msgs/msg/String"
+BOOL = "std_msgs/msg/Bool"
 CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 
@@ -62,6 +66,7 @@ GRAPH: tuple[TopicSpec, ...] = (
     TopicSpec(APPLIED, JOINT_STATE, "stream", "regulator", ("plant", "controller", "recorder")),
     TopicSpec(ACTIVE_CONTROLLER, STRING, "latched", "regulator", ("recorder",)),
     TopicSpec(SELECT_CONTROLLER, STRING, "stream", "*", ("regulator", "recorder")),
+    TopicSpec(EMERGENCY_STOP, BOOL, "stream", "*", ("regulator", "recorder")),
     TopicSpec(DIAGNOSTICS, DIAGNOSTIC_ARRAY, "stream", "*", ("recorder",)),
 )
 

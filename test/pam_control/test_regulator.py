@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -77,3 +78,25 @@ def test_clamp_counts() -> None:
     assert reg.apply(np.array([9e5]), 1.0)[0] == 6e5
     assert reg.apply(np.array([-5.0]), 2.0)[0] == 0.0
     assert reg.counters.clipped == 2
+
+
+def test_emergency_stop_latches_until_reset() -> None:
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=5), chambers=1, period_s=PERIOD)
+    reg.apply(np.array([2e4]), 0.01)
+    assert reg.emergency_stop(0.02)[0] == 0.0
+    assert reg.apply(np.array([3e4]), 0.03)[0] == 0.0  # ignored while latched
+    assert reg.check_stale(0.04)
+    assert reg.counters.rejected_latched == 1
+    assert reg.reset() == "emergency stop"
+    assert reg.apply(np.array([3e4]), 0.05)[0] == pytest.approx(3e4)  # slew budget of one period
+
+
+def test_latching_watchdog_needs_a_reset() -> None:
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1, latch=True), chambers=1, period_s=PERIOD)
+    reg.check_stale(0.0)
+    reg.apply(np.array([2e4]), 0.0)
+    assert reg.check_stale(0.05)
+    assert reg.latched is not None
+    assert reg.apply(np.array([2e4]), 0.06)[0] == 0.0  # fresh setpoints do not clear it
+    reg.reset()
+    assert reg.apply(np.array([2e4]), 0.07)[0] == pytest.approx(2e4)
