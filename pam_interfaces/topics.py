@@ -13,7 +13,7 @@ command carries `header.stamp` = the simulation (or wall) time it refers to.
 | pressure/measured | sensor_msgs/JointState | plant | name = chambers, effort = chamber gauge pressure [Pa] |
 | active_controller | std_msgs/String | regulator | name of the controller the selector lets through (latched) |
 | select_controller | std_msgs/String | operator | switch request: `name` (next tick) or `name@t` (at sim time t s) |
-| emergency_stop | std_msgs/Bool | operator | true: the regulator applies the safe pressure, latched until `regulator/reset` |
+| emergency_stop | std_msgs/Bool | operator | true: safe pressure, latched until the `regulator/reset` service |
 | graph_ready | std_msgs/String | every node | role name once all its connections are matched (latched) |
 | /clock | rosgraph_msgs/Clock | plant | simulation time (lockstep mode) |
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node | timeouts, clip counts, compute time |
