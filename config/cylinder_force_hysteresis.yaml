@@ -27,8 +27,9 @@ inverse_hysteresis:
   - -32.856362222817744
 identification:
   rig_file: config/cylinder_force.yaml
-  rig_sha256_16: 7cd7fdbdf53b5537
+  rig_sha256_16: 75efeea54cb25b0a
   excitation: fuzzy-ESO paper Eq. 43
   duration_s: 40.0
   rmse_bar: 0.020221345941153112
   online_rmse_bar: 0.02022134594115306
+  comparison_model_rmse_bar: 0.020396836970780048

@@ -89,3 +89,20 @@ class DirectInverseHysteresis:
     def __call__(self, force_n: float) -> float:
         f = self.config.k_h * force_n
         return float(self.poly @ (f ** self.powers) + self.weights @ self.plays(f))
+
+
+def classical_play(values: np.ndarray, thresholds: Sequence[float]) -> np.ndarray:
+    """Classical play operators H_r (backlash): H = max(v - r, min(v + r, H_prev)), one column per r."""
+    r = np.asarray(thresholds, dtype=float)
+    out = np.empty((len(values), len(r)))
+    state = np.clip(np.zeros(len(r)), values[0] - r, values[0] + r)
+    for k, v in enumerate(values):
+        state = np.maximum(v - r, np.minimum(v + r, state))
+        out[k] = state
+    return out
+
+
+def comparison_model(plays: np.ndarray, poly: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """fuzzy-ESO paper Eq. 44 (the model of its ref. [14]): p = sum_i c_i (sum_j w_j H_rj)^i."""
+    inner = plays @ weights
+    return sum(c * inner ** (i + 1) for i, c in enumerate(poly))

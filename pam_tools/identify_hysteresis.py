@@ -22,12 +22,22 @@ import numpy as np
 import yaml
 from scipy.optimize import lsq_linear
 
-from pam_control.hysteresis import DirectInverseHysteresis, InverseHysteresisConfig, regressors
+from pam_control.hysteresis import (
+    DirectInverseHysteresis,
+    InverseHysteresisConfig,
+    classical_play,
+    comparison_model,
+    regressors,
+)
 from pam_interfaces.rig import read_rig_file, rig_section
 from pam_sim.plant import Plant
 
 PAPER_THRESHOLDS = (0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875)
 PAPER_RMSE_BAR = 0.0217
+PAPER_COMPARISON_RMSE_BAR = 0.0859
+# Eq. 44's thresholds as printed (they only make sense on a normalised input: applied to f = k_h F)
+COMPARISON_THRESHOLDS = (0.0, 0.0029772, 0.001587, 0.0045558, 0.013111, 0.026393, 0.047911, 0.057768, 0.068907,
+                         0.11935)
 PA_PER_BAR = 1e5
 
 
@@ -89,6 +99,22 @@ def replay_rmse(config: InverseHysteresisConfig, record: Record) -> float:
     return float(np.sqrt(np.mean((predicted - record.pressure_bar) ** 2)))
 
 
+def fit_comparison(record: Record, k_h: float, degree: int = 9) -> float:
+    """RMSE [bar] of the Eq. 44 comparison model fitted by nonlinear least squares (scipy)."""
+    from scipy.optimize import least_squares
+
+    plays = classical_play(k_h * record.force_n, COMPARISON_THRESHOLDS)
+    n = plays.shape[1]
+    start_w = np.r_[1.0, np.zeros(n - 1)]
+    start_c = np.polyfit(plays[:, 0], record.pressure_bar, degree)[::-1][1:]  # no constant term in Eq. 44
+
+    def residual(x: np.ndarray) -> np.ndarray:
+        return comparison_model(plays, x[:degree], x[degree:]) - record.pressure_bar
+
+    result = least_squares(residual, np.r_[start_c, start_w], method="lm", max_nfev=4000)
+    return float(np.sqrt(np.mean(result.fun**2)))
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("rig", type=Path, help="rig YAML of the cylinder (config/cylinder_force.yaml)")
@@ -101,13 +127,17 @@ def main(argv: list[str] | None = None) -> None:
     online = replay_rmse(config, record)
     print(f"direct inverse model (Eq. 42 form): k_h = {config.k_h:.4f}, pressure RMSE {rmse:.4f} bar "
           f"(online replay {online:.4f} bar); paper, on hardware: {PAPER_RMSE_BAR} bar")
+    comparison = fit_comparison(record, config.k_h)
+    print(f"comparison model (Eq. 44, 9 polynomial terms x 10 play operators): pressure RMSE {comparison:.4f} bar; "
+          f"paper, on hardware: {PAPER_COMPARISON_RMSE_BAR} bar")
     if args.out:
         digest = hashlib.sha256(args.rig.read_bytes()).hexdigest()[:16]
         document = {"inverse_hysteresis": {"k_h": config.k_h, "thresholds": list(config.thresholds),
                                            "poly": list(config.poly), "weights": list(config.weights)},
                     "identification": {"rig_file": str(args.rig), "rig_sha256_16": digest,
                                        "excitation": "fuzzy-ESO paper Eq. 43", "duration_s": args.duration,
-                                       "rmse_bar": rmse, "online_rmse_bar": online}}
+                                       "rmse_bar": rmse, "online_rmse_bar": online,
+                                       "comparison_model_rmse_bar": comparison}}
         args.out.write_text("# Written by `python -m pam_tools.identify_hysteresis`; do not edit by hand.\n"
                             + yaml.safe_dump(document, sort_keys=False))
         print(f"wrote {args.out}")

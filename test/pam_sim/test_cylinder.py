@@ -77,3 +77,11 @@ def test_identification_reaches_the_papers_accuracy(params: dict) -> None:
     model = DirectInverseHysteresis(config)
     model.reset(0.0)
     assert regressors(record.force_n[:3], config.k_h, PAPER_THRESHOLDS, 5).shape == (3, 13)
+
+
+def test_comparison_model_eq44_is_fitted(params: dict) -> None:
+    """The paper's Table 1 comparison model (Eq. 44) fitted on the same record."""
+    from pam_tools.identify_hysteresis import fit_comparison
+
+    record = record_excitation(params, 25.0)
+    assert fit_comparison(record, 0.0125) < 0.05
