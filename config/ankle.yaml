@@ -65,6 +65,46 @@
         patient_stiffness_n_m_per_rad: 1.0     # relaxed passive ankle of a light subject (chosen)
         patient_damping_n_m_s_per_rad: 0.05
         regulator_time_constant_s: 0.03        # MPPE-3 (assumption)
+    daq:                              # plant_daq: CoRAnT wiring (ATmega in the paper; here a USB-6215)
+      backend: nidaqmx
+      device: Dev1
+      read_timeout_s: 0.05
+      stuck_periods: 0
+      analog_inputs:
+        biceps_pressure:              # MPPE-3 pressure feedback, 0-10 V = 0-6 bar
+          physical: ai0
+          role: pressure
+          index: 0
+          units_per_volt: 60000.0
+          min_v: 0.0
+          max_v: 10.0
+          plausible_min: -20000.0
+          plausible_max: 650000.0
+        triceps_pressure:
+          physical: ai1
+          role: pressure
+          index: 1
+          units_per_volt: 60000.0
+          min_v: 0.0
+          max_v: 10.0
+          plausible_min: -20000.0
+          plausible_max: 650000.0
+      encoder:
+        ankle_encoder:                # HEDM-5500 J14, 1024 lines, X4 decoding
+          physical: ctr0
+          counts_per_rev: 4096
+          output_index: 0
+      analog_outputs:
+        biceps:                       # MPPE-3 setpoint, 0-10 V = 0-6 bar
+          physical: ao0
+          pa_per_volt: 60000.0
+          min_v: 0.0
+          max_v: 9.5                  # 5.7 bar cap, also in volts
+        triceps:
+          physical: ao1
+          pa_per_volt: 60000.0
+          min_v: 0.0
+          max_v: 9.5
     controllers:
       pi:
         law: pid

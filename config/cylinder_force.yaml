@@ -34,7 +34,11 @@
       sensors:
         position:
           resolution: 0.0
-          noise_std: 0.05                # N on the force channel (and m on the piston: negligible)
+          noise_std: 0.05                # N: the force sensor (validation only)
+        channels:
+          piston:                        # displacement sensor of the piston
+            resolution: 1.0e-6
+            noise_std: 1.0e-6
         pressure:
           resolution: 100.0              # Pa
           noise_std: 50.0
@@ -58,6 +62,46 @@
         disturbance_amplitude: 0.0       # Experiment 2: 0.3 (valve units) ...
         disturbance_frequency_hz: 5.0    # ... sin(10 pi t) ...
         disturbance_start_s: 15.0        # ... from 15 s
+    daq:                              # plant_daq: fuzzy-ESO rig wiring; the load cell is recorded only
+      backend: nidaqmx
+      device: Dev1
+      read_timeout_s: 0.05
+      stuck_periods: 0
+      analog_inputs:
+        contact_force:                # force sensor, 0-10 V over 0-100 N (assumption); validation only
+          physical: ai0
+          role: output
+          index: 0
+          units_per_volt: 10.0
+          min_v: -1.0
+          max_v: 10.0
+          terminal: DIFF
+          plausible_min: -5.0
+          plausible_max: 120.0
+        piston:                       # displacement, +-10 V over +-10 mm (assumption)
+          physical: ai1
+          role: output
+          index: 1
+          units_per_volt: 0.001
+          min_v: -10.0
+          max_v: 10.0
+          plausible_min: -0.01
+          plausible_max: 0.01
+        cylinder_pressure:            # transducer, 0-10 V = 0-10 bar (assumption)
+          physical: ai2
+          role: pressure
+          index: 0
+          units_per_volt: 100000.0
+          min_v: 0.0
+          max_v: 10.0
+          plausible_min: -20000.0
+          plausible_max: 450000.0
+      analog_outputs:
+        cylinder:                     # proportional pressure valve, 0-10 V = 0-6 bar (assumption)
+          physical: ao0
+          pa_per_volt: 60000.0
+          min_v: 0.0
+          max_v: 6.67                 # 4 bar, the rig's pressure_max_pa
     controllers:
       force_pi:
         law: pid                         # a PI on the measured contact force, for the rigs issue

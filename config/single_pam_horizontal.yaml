@@ -56,6 +56,38 @@
         friction_damping_n_s_per_m: 300.0
         friction_viscous_n_s_per_m: 20.0
         regulator_time_constant_s: 0.03
+    daq:                              # plant_daq: ZN rig wiring (LVDT, MPPE)
+      backend: nidaqmx
+      device: Dev1
+      read_timeout_s: 0.05
+      stuck_periods: 0
+      analog_inputs:
+        contraction:                  # LVDT conditioner, +-10 V over +-50 mm around mid stroke (assumption)
+          physical: ai0
+          role: output
+          index: 0
+          units_per_volt: 0.005
+          offset: 0.03
+          min_v: -10.0
+          max_v: 10.0
+          terminal: DIFF
+          plausible_min: -0.01
+          plausible_max: 0.07
+        muscle_pressure:
+          physical: ai1
+          role: pressure
+          index: 0
+          units_per_volt: 60000.0
+          min_v: 0.0
+          max_v: 10.0
+          plausible_min: -20000.0
+          plausible_max: 650000.0
+      analog_outputs:
+        muscle:
+          physical: ao0
+          pa_per_volt: 60000.0
+          min_v: 0.0
+          max_v: 10.0
     controllers:
       zn_pi:
         law: pid

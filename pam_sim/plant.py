@@ -21,7 +21,9 @@ from pam_sim.sensors import Sensor, SensorConfig
 class SensorsConfig:
     """Sensor models of the rig (plant.sensors)."""
 
-    position: SensorConfig = param("main displacement/angle sensor", default=SensorConfig())
+    position: SensorConfig = param("the output channels' sensor (each channel unless overridden)",
+                                   default=SensorConfig())
+    channels: dict[str, SensorConfig] = param("per output channel overrides of `position`, by name", default={})
     pressure: SensorConfig = param("chamber pressure transducers", default=SensorConfig())
     velocity_filter_s: float = param(
         "s; velocity is the measured position differentiated through a first-order filter of this"
@@ -51,7 +53,13 @@ class Plant:
         self.dt = period_s / self.substeps
         rng = np.random.default_rng(self.common.seed)
         n_out, n_ch = len(self.model.outputs), len(self.model.chambers)
-        self._position_sensors = [Sensor(self.common.sensors.position, rng) for _ in range(n_out)]
+        sensors = self.common.sensors
+        unknown = sorted(set(sensors.channels) - set(self.model.outputs))
+        if unknown:
+            raise ConfigError(f"plant.sensors.channels.{unknown[0]}",
+                              f"is not an output ({', '.join(self.model.outputs)})")
+        self._position_sensors = [Sensor(sensors.channels.get(name, sensors.position), rng)
+                                  for name in self.model.outputs]
         self._pressure_sensors = [Sensor(self.common.sensors.pressure, rng) for _ in range(n_ch)]
         self.state = self.model.initial_state()
         self._last_position: np.ndarray | None = None
