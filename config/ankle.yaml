@@ -25,7 +25,7 @@
         stale_periods: 3
         stale_action: safe
       defaults:
-        controller: pi
+        controller: ct_pid
         scenario: sinusoid_0p5hz
         duration_s: 10.0
     plant:

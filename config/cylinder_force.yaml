@@ -25,9 +25,9 @@
         stale_periods: 20
         stale_action: safe
       defaults:
-        controller: force_pi
-        scenario: force_steps
-        duration_s: 10.0
+        controller: fuzzy_eso_blf
+        scenario: experiment_1
+        duration_s: 30.0
     plant:
       model: cylinder_force
       seed: 5

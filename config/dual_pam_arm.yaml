@@ -25,7 +25,7 @@
         stale_periods: 5
         stale_action: safe
       defaults:
-        controller: shoulder_pi
+        controller: lqr
         scenario: raise_shoulder
         duration_s: 10.0
     plant:

@@ -22,6 +22,7 @@ class Selector:
     pending: list[tuple[float, str]] = field(default_factory=list)
     last_seen_s: dict[str, float] = field(default_factory=dict)
     switches: list[tuple[float, str]] = field(default_factory=list)
+    started_s: float | None = None  # the first tick: nobody is stale before stale_after_s has passed
 
     def request(self, command: str, now_s: float) -> None:
         """Queue `name` (next tick) or `name@t`; raises ValueError on a malformed request."""
@@ -35,6 +36,8 @@ class Selector:
     def tick(self, t_s: float) -> bool:
         """Apply due switches and the fallback at the start of a tick; True if `active` changed."""
         before = self.active
+        if self.started_s is None:
+            self.started_s = t_s
         while self.pending and self.pending[0][0] <= t_s + 1e-9:
             _, self.active = self.pending.pop(0)
         if self.fallback and self.fallback != self.active and self._stale(self.active, t_s) \
@@ -51,5 +54,5 @@ class Selector:
         return not self.active or source == self.active
 
     def _stale(self, name: str, t_s: float) -> bool:
-        seen = self.last_seen_s.get(name)
-        return seen is None or t_s - seen > self.stale_after_s
+        seen = self.last_seen_s.get(name, self.started_s if self.started_s is not None else t_s)
+        return t_s - seen > self.stale_after_s

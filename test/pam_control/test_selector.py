@@ -38,3 +38,13 @@ def test_fallback_takes_over_a_stale_controller() -> None:
 def test_malformed_request_is_refused() -> None:
     with pytest.raises(ValueError, match="names no controller"):
         Selector(active="pi").request("@3", 0.0)
+
+
+def test_fallback_does_not_take_over_at_start_when_the_active_is_late() -> None:
+    """At the first tick the fallback's setpoint may arrive before the active's: no switch."""
+    sel = Selector(active="ct_pid", fallback="pi", stale_after_s=0.05)
+    sel.accepts("pi", 0.0)
+    assert not sel.tick(0.0)
+    sel.accepts("ct_pid", 0.0)
+    assert not sel.tick(0.01)
+    assert sel.active == "ct_pid"
