@@ -131,21 +131,6 @@ def load_section(schema: type[T], data: Any, prefix: str) -> T:
     return instance
 
 
-def describe(schema: type, prefix: str = "") -> list[tuple[str, str, str]]:
-    """(dotted key, type, doc) for every field of `schema`, for the README and `--help`."""
-    rows: list[tuple[str, str, str]] = []
-    hints = typing.get_type_hints(schema)
-    for field in dataclasses.fields(schema):
-        key = f"{prefix}.{field.name}" if prefix else field.name
-        hint = hints[field.name]
-        if dataclasses.is_dataclass(hint):
-            rows.extend(describe(hint, key))
-        else:
-            name = getattr(hint, "__name__", str(hint))
-            rows.append((key, name, field.metadata.get("doc", "")))
-    return rows
-
-
 def flatten(data: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     """Nested mapping -> dotted names, as ROS 2 parameters are named."""
     flat: dict[str, Any] = {}

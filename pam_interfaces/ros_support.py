@@ -55,10 +55,6 @@ def parameter(node: Node, name: str, default: Any) -> Any:
     return default
 
 
-def uses_sim_time(node: Node) -> bool:
-    return bool(node.get_parameter("use_sim_time").value)
-
-
 def wall_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Any:
     """A timer on the steady clock: it fires even before /clock starts (use_sim_time nodes)."""
     return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))

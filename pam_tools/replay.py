@@ -33,9 +33,9 @@ def openloop(bag: Path, rig_file: Path, controller: str, out: Path | None) -> di
     law = build_law(rig, params, controller)
     ns = rig.namespace
     data = read_topics(bag, [f"{ns}/state", f"{ns}/pressure/measured", f"{ns}/reference", f"{ns}/pressure/setpoint"])
-    from pam_tools.runs import _Aligned
+    from pam_tools.runs import Aligned
 
-    pressures, references, setpoints = (_Aligned(data[f"{ns}/{t}"].messages) for t in
+    pressures, references, setpoints = (Aligned(data[f"{ns}/{t}"].messages) for t in
                                         ("pressure/measured", "reference", "pressure/setpoint"))
     rows = []
     from pam_interfaces import messages

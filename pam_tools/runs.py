@@ -27,7 +27,7 @@ class RecordedRun:
     chambers: list[str]
 
 
-class _Aligned:
+class Aligned:
     """Messages of one topic looked up by stamp: exact in lockstep, latest-at-or-before in realtime."""
 
     def __init__(self, series_messages: list) -> None:
@@ -49,13 +49,13 @@ def load_run(bag: str | Path, namespace: str = "/pam") -> RecordedRun:
         raise ValueError(f"bag {bag} has no {names[topics.STATE]} messages")
     states = data[names[topics.STATE]].messages
     empty: list = []
-    refs, sets, apps, meas = (_Aligned(data[names[k]].messages if names[k] in data else empty)
+    refs, sets, apps, meas = (Aligned(data[names[k]].messages if names[k] in data else empty)
                               for k in (topics.REFERENCE, topics.SETPOINT, topics.APPLIED, topics.MEASURED))
     stamps = [messages.stamp_ns(s.header.stamp) for s in states]
     chambers = list(meas.items[0].name) if meas.items else []
     nan = np.full(len(chambers), np.nan)
 
-    def effort(table: _Aligned, stamp: int) -> np.ndarray:
+    def effort(table: Aligned, stamp: int) -> np.ndarray:
         msg = table.at(stamp)
         return np.asarray(msg.effort, dtype=float) if msg is not None else nan
 
