@@ -4,7 +4,10 @@
 
 Per run: tracking metrics (RMSE, max and mean absolute error, IAE) and step metrics (rise,
 settling at 2 % and 5 %, overshoot, steady-state error), pressure statistics (mean, max
-rate), and a plot. Over all runs: `comparison.md` and `comparison.csv`. Works on any
+rate, control effort = integral of p^2), loop timing (period jitter p99, deadline misses
+beyond 1.5 periods, worst compute time from /diagnostics), constraint counters (regulator
+clips and slew limits, a law's own violations), and a plot with the phase portrait. Over
+all runs: `comparison.md` and `comparison.csv`. Works on any
 rosbag2/MCAP with the contract's topics (ours, `ros2 bag record -s mcap`, rosbags' Writer).
 """
 
@@ -20,7 +23,32 @@ import numpy as np
 from pam_tools.runs import load_run, plot_run, run_metrics
 
 COLUMNS = ("run", "controller", "rmse", "max_abs_error", "iae", "mean_settling_2pct_s", "max_overshoot_pct",
-           "mean_pressure_bar", "max_pressure_rate_bar_s")
+           "mean_pressure_bar", "max_pressure_rate_bar_s", "control_effort_bar2_s", "period_jitter_p99_ms",
+           "deadline_misses", "compute_us_max", "regulator_clipped", "regulator_slew_limited", "law_violations")
+
+
+def diagnostics_summary(bag: Path) -> dict[str, float]:
+    """Loop timing and constraint counters from /diagnostics: the worst of each over the run."""
+    from pam_tools.bag import read_topics
+
+    data = read_topics(bag, ["/diagnostics"]).get("/diagnostics")
+    summary = {"compute_us_max": float("nan"), "regulator_clipped": 0.0, "regulator_slew_limited": 0.0,
+               "law_violations": 0.0}
+    if data is None:
+        return summary
+    for array in data.messages:
+        for status in array.status:
+            values = {kv.key: kv.value for kv in status.values}
+            if "compute_us_max" in values:
+                current = float(values["compute_us_max"])
+                summary["compute_us_max"] = current if np.isnan(summary["compute_us_max"]) else max(
+                    summary["compute_us_max"], current)
+            for key, target in (("clipped", "regulator_clipped"), ("slew_limited", "regulator_slew_limited")):
+                if status.name == "regulator" and key in values:
+                    summary[target] = max(summary[target], float(values[key]))
+            violations = sum(float(v) for k, v in values.items() if k.startswith("law.violations"))
+            summary["law_violations"] = max(summary["law_violations"], violations)
+    return summary
 
 
 def summarize(bag: Path, namespace: str) -> dict[str, object]:
@@ -33,8 +61,13 @@ def summarize(bag: Path, namespace: str) -> dict[str, object]:
     settling = [s["settling_time_2pct_s"] for s in steps if s["settling_time_2pct_s"] is not None]
     dt = np.diff(run.t_s)
     rates = np.abs(np.diff(run.applied_pa, axis=0)) / dt[:, None] / 1e5 if len(dt) else np.zeros((0, 1))
+    period = float(np.median(dt)) if len(dt) else float("nan")
+    jitter = np.abs(dt - period) * 1e3 if len(dt) else np.zeros(1)
+    effort = float(np.nansum(((run.applied_pa[1:] / 1e5) ** 2).sum(axis=1) * dt)) if len(dt) else 0.0
     return {
         "run": str(bag), "controller": context.get("controller", "?"), **metrics["tracking"],
+        "control_effort_bar2_s": effort, "period_jitter_p99_ms": float(np.percentile(jitter, 99)),
+        "deadline_misses": float(np.sum(dt > 1.5 * period)) if len(dt) else 0.0, **diagnostics_summary(bag),
         "mean_settling_2pct_s": float(np.mean(settling)) if settling else float("nan"),
         "max_overshoot_pct": max((s["overshoot_pct"] for s in steps), default=float("nan")),
         "mean_pressure_bar": float(np.nanmean(run.applied_pa) / 1e5),

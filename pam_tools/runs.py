@@ -19,6 +19,7 @@ class RecordedRun:
 
     t_s: np.ndarray
     output: np.ndarray       # main output (first state channel)
+    velocity: np.ndarray     # its measured rate
     reference: np.ndarray    # its reference, matched by stamp
     setpoint_pa: np.ndarray  # per chamber
     applied_pa: np.ndarray   # per chamber
@@ -66,6 +67,7 @@ def load_run(bag: str | Path, namespace: str = "/pam") -> RecordedRun:
     return RecordedRun(
         t_s=(np.array(stamps) - stamps[0]) / messages.NS_PER_S,
         output=np.array([s.position[0] for s in states]),
+        velocity=np.array([s.velocity[0] if len(s.velocity) else np.nan for s in states]),
         reference=np.array([reference(k) for k in stamps]),
         setpoint_pa=np.array([effort(sets, k) for k in stamps]),
         applied_pa=np.array([effort(apps, k) for k in stamps]),
@@ -120,7 +122,16 @@ def plot_run(run: RecordedRun, path: Path, title: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(3, 1, sharex=True, figsize=(9, 8))
+    fig = plt.figure(figsize=(12, 8))
+    grid = fig.add_gridspec(3, 2, width_ratios=(3, 1))
+    axes = [fig.add_subplot(grid[0, 0])]
+    axes += [fig.add_subplot(grid[i, 0], sharex=axes[0]) for i in (1, 2)]
+    phase = fig.add_subplot(grid[:, 1])
+    phase.plot(run.output, run.velocity, lw=0.8)
+    phase.set_xlabel(f"{run.output_name} (SI)")
+    phase.set_ylabel("rate (SI/s)")
+    phase.set_title("phase portrait")
+    phase.grid(True, alpha=0.3)
     axes[0].plot(run.t_s, run.reference, "k--", label="reference")
     axes[0].plot(run.t_s, run.output, label="measured")
     axes[0].set_ylabel(f"{run.output_name} (SI)")
