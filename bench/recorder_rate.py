@@ -3,7 +3,7 @@
     .venv/bin/python bench/recorder_rate.py [--seconds 3]
 
 A publisher in this process sends JointState (one channel, stamped) on /pam/state at a
-target rate for a few seconds to a real `recorder` process; the recorder is stopped with
+target rate for a few seconds to a real `recorder` process, once the recorder said ready; the recorder is stopped with
 SIGINT and the bag's count is compared with what was sent. With zstd and without
 compression. Figures, not pass/fail.
 """
@@ -27,10 +27,12 @@ ROOT = Path(__file__).resolve().parents[1]
 def trial(rate: float, seconds: float, compression: str, domain: int) -> tuple[int, int, int]:
     """(sent, recorded, bytes of the .mcap)."""
     import rclpy
+    from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
+    from std_msgs.msg import String
 
     from pam_interfaces import messages
-    from pam_interfaces.ros_support import STREAM_QOS
+    from pam_interfaces.ros_support import LATCHED_QOS, STREAM_QOS
     from pam_tools.bag import iter_counts
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -38,14 +40,22 @@ def trial(rate: float, seconds: float, compression: str, domain: int) -> tuple[i
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         recorder = subprocess.Popen(
             [sys.executable, "-m", "pam_tools.recorder_node", "--ros-args", "--params-file",
-             str(ROOT / "config" / "single_pam.yaml"), "-p", f"bag.directory:={bag}", "-p", "graph.roles:=[recorder]",
+             str(ROOT / "config" / "single_pam.yaml"), "-p", f"bag.directory:={bag}",
+             "-p", "graph.roles:=[recorder, plant]",
              "-p", f"bag.compression:={compression}"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         rclpy.init()
         node = rclpy.create_node("flood")
         pub = node.create_publisher(JointState, "/pam/state", STREAM_QOS)
-        while pub.get_subscription_count() < 1:
-            time.sleep(0.05)
+        # the plant's other topics, so the recorder's start-up barrier completes
+        others = [node.create_publisher(Clock, "/clock", STREAM_QOS),
+                  node.create_publisher(JointState, "/pam/pressure/measured", STREAM_QOS)]
+        ready: list[str] = []
+        node.create_subscription(String, "/pam/graph_ready", lambda m: ready.append(m.data), LATCHED_QOS)
+        deadline = time.monotonic() + 30.0
+        while "recorder" not in ready and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.05)
+        del others
         msg = messages.state_msg(0, ["x"], np.zeros(1), np.zeros(1), np.zeros(1))
         sent = 0
         start = time.perf_counter()
@@ -73,11 +83,11 @@ def main() -> None:
     args = parser.parse_args()
     print("| compression | target (msg/s) | sent | recorded | drops | achieved (msg/s) | bytes/msg |")
     print("|---|---|---|---|---|---|---|")
-    for compression in ("zstd", "none"):
-        for rate in (2000.0, 5000.0, 10000.0, 20000.0):
-            sent, recorded, size = trial(rate, args.seconds, compression, args.domain_id)
-            print(f"| {compression} | {rate:.0f} | {sent} | {recorded} | {sent - recorded} | "
-                  f"{sent / args.seconds:.0f} | {size / max(recorded, 1):.1f} |")
+    trials = [(c, r) for c in ("zstd", "none") for r in (2000.0, 5000.0, 10000.0, 20000.0)]
+    for i, (compression, rate) in enumerate(trials):  # a fresh domain per trial: no late packets
+        sent, recorded, size = trial(rate, args.seconds, compression, args.domain_id + i)
+        print(f"| {compression} | {rate:.0f} | {sent} | {recorded} | {sent - recorded} | "
+              f"{sent / args.seconds:.0f} | {size / max(recorded, 1):.1f} |")
 
 
 if __name__ == "__main__":

@@ -6,6 +6,11 @@ parameters, controller, scenario, seed, versions, wall start time) goes into
 metadata.yaml `custom_data` and an MCAP metadata record. A chunk is flushed every
 `bag.flush_period_s` (default 0.5 s wall), so SIGKILL loses at most that; SIGINT and
 SIGTERM close the bag completely.
+
+Throughput: the subscriptions live on a helper node the executor never sees, and a 1 ms
+steady timer drains each one with `take_message` until empty: one executor wake-up per
+batch instead of one per message (the per-callback cost of rclpy's executor is what limits
+a recorder in Python).
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import rclpy
 import yaml
 from rclpy.node import Node
 
@@ -67,19 +73,31 @@ class RecorderNode(Node):
         self.writer.add_metadata("pam_rigs.run", custom)
         self.barrier = GraphBarrier(self, "recorder", self.rig.namespace)
         self.subscriptions_by_topic = {}
+        self._io = rclpy.create_node("recorder_io", namespace=self.get_namespace(),
+                                     parameter_overrides=[], automatically_declare_parameters_from_overrides=False)
+        self._drains: list[tuple[Any, Any]] = []
         for entry in topics.GRAPH:
             name = topics.resolve(self.rig.namespace, entry.name)
             profile = qos(entry.qos)
             self.writer.add_topic(name, entry.msg_type, qos_profiles(
                 reliable=True, transient_local=entry.qos == "latched", depth=profile.depth))
             stamped = entry.msg_type in STAMPED_AT_START
-            sub = self.create_subscription(message_class(entry.msg_type), name,
-                                           self._writer_callback(name, stamped), profile, raw=True)
+            sub = self._io.create_subscription(message_class(entry.msg_type), name, lambda _msg: None, profile,
+                                               raw=True)
             self.subscriptions_by_topic[name] = sub
+            self._drains.append((sub, self._writer_callback(name, stamped)))
             if entry.publisher != "*":
                 self.barrier.watch_subscription(entry.name, sub)
         self.flush_timer = wall_timer(self, float(parameter(self, "bag.flush_period_s", 0.5)), self.writer.flush)
+        self.drain_timer = wall_timer(self, 0.001, self.drain)
         self.get_logger().info(f"recording to {directory}")
+
+    def drain(self) -> None:
+        """Write everything the subscriptions hold, topic by topic."""
+        for sub, write in self._drains:
+            with sub.handle:
+                while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
+                    write(taken[0])
 
     def _writer_callback(self, topic: str, stamped: bool):
         clock = self.get_clock()
@@ -91,7 +109,9 @@ class RecorderNode(Node):
         return write
 
     def close(self) -> None:
+        self.drain()
         self.writer.close()
+        self._io.destroy_node()
         counts = {t.name: t.count for t in self.writer.topics.values()}
         self.get_logger().info(f"bag closed: {yaml.safe_dump(counts, default_flow_style=True).strip()}")
 

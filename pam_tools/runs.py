@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -150,3 +151,37 @@ def plot_run(run: RecordedRun, path: Path, title: str) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
+
+
+def dataframes(bag: str | Path, wanted: list[str] | None = None) -> dict[str, Any]:
+    """One pandas DataFrame per topic (index: log time in s), message fields flattened to columns.
+
+    Array fields become one column per element, named `field[i]` or `field.name` when the
+    message carries names (JointState: `position.contraction`). Needs pandas (notebook use).
+    """
+    import pandas as pd
+
+    frames = {}
+    for topic, series in read_topics(bag, wanted).items():
+        rows = [_flatten_message(m) for m in series.messages]
+        frames[topic] = pd.DataFrame(rows, index=pd.Index(np.asarray(series.times_ns) / 1e9, name="t_s"))
+    return frames
+
+
+def _flatten_message(msg: object, prefix: str = "") -> dict[str, object]:
+    row: dict[str, object] = {}
+    names = list(getattr(msg, "name", []) or getattr(msg, "joint_names", []) or [])
+    for field in getattr(msg, "__dataclass_fields__", {}):
+        if field.startswith("__"):  # rosbags' __msgtype__
+            continue
+        value = getattr(msg, field)
+        key = f"{prefix}{field}"
+        if hasattr(value, "__dataclass_fields__"):
+            row.update(_flatten_message(value, f"{key}."))
+        elif isinstance(value, np.ndarray) or (isinstance(value, list) and value and not isinstance(value[0], str)
+                                                and not hasattr(value[0], "__dataclass_fields__")):
+            labels = names if len(names) == len(value) else [str(i) for i in range(len(value))]
+            row.update({f"{key}.{label}": float(v) for label, v in zip(labels, value, strict=True)})
+        elif isinstance(value, (int, float, str, bool)):
+            row[key] = value
+    return row

@@ -96,3 +96,16 @@ def test_a_bag_from_rosbags_writer_is_analysed(tmp_path: Path) -> None:
     step = metrics["steps"][0]
     assert step["settling_time_2pct_s"] == pytest.approx(-0.3 * np.log(0.02), abs=0.011)
     assert metrics["tracking"]["max_abs_error"] == pytest.approx(0.05)
+
+
+def test_dataframes_per_topic(tmp_path: Path) -> None:
+    """Notebook API: one DataFrame per topic, JointState arrays as named columns."""
+    pytest.importorskip("pandas")
+    from pam_tools.runs import dataframes
+
+    test_a_bag_from_rosbags_writer_is_analysed(tmp_path)
+    frames = dataframes(tmp_path / "other")
+    state = frames["/pam/state"]
+    assert len(state) == 200
+    assert state["position.x"].iloc[-1] == pytest.approx(0.05 * (1 - np.exp(-1.99 / 0.3)))
+    assert state.index[1] == pytest.approx(0.01)
