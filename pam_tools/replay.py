@@ -103,6 +103,8 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
                 sent += 1
                 if step:
                     publishers[connection.topic].wait_for_all_acked(rclpy.duration.Duration(seconds=1.0))
+            for publisher in publishers.values():  # nothing still in flight when we leave
+                publisher.wait_for_all_acked(rclpy.duration.Duration(seconds=5.0))
     finally:
         node.destroy_node()
         rclpy.shutdown()
