@@ -7,10 +7,10 @@ metadata.yaml `custom_data` and an MCAP metadata record. A chunk is flushed ever
 `bag.flush_period_s` (default 0.5 s wall), so SIGKILL loses at most that; SIGINT and
 SIGTERM close the bag completely.
 
-Throughput: the subscriptions live on a helper node the executor never sees, and a 1 ms
-steady timer drains each one with `take_message` until empty: one executor wake-up per
-batch instead of one per message (the per-callback cost of rclpy's executor is what limits
-a recorder in Python).
+Throughput: the subscriptions live on a helper node the executor never sees, and a steady
+timer (`bag.drain_period_s`, 10 ms) drains each one with `take_message` until empty: one
+executor wake-up per batch instead of one per message (the per-callback cost of rclpy's
+executor is what limits a recorder in Python).
 """
 
 from __future__ import annotations
@@ -89,7 +89,9 @@ class RecorderNode(Node):
             if entry.publisher != "*":
                 self.barrier.watch_subscription(entry.name, sub)
         self.flush_timer = wall_timer(self, float(parameter(self, "bag.flush_period_s", 0.5)), self.writer.flush)
-        self.drain_timer = wall_timer(self, 0.001, self.drain)
+        # 10 ms: up to 200 messages per topic at 20k msg/s, well inside the 1000-deep reader history,
+        # and a light load on the 2 cores the lockstep loop also needs
+        self.drain_timer = wall_timer(self, float(parameter(self, "bag.drain_period_s", 0.01)), self.drain)
         self.get_logger().info(f"recording to {directory}")
 
     def drain(self) -> None:
