@@ -128,21 +128,27 @@ class ControllerNode(LifecycleNode):
         self._states[messages.stamp_ns(msg.header.stamp)] = msg
         self.try_control(messages.stamp_ns(msg.header.stamp))
 
+    def _lockstep(self) -> bool:
+        return self.rig is not None and self.rig.timing.mode == "lockstep"
+
     def on_pressure(self, msg: JointState) -> None:
         self._latest_pressure = msg
-        self._pressures[messages.stamp_ns(msg.header.stamp)] = msg
-        self.try_control(messages.stamp_ns(msg.header.stamp))
+        if self._lockstep():  # realtime keeps only the latest: no per-stamp buffers to grow
+            self._pressures[messages.stamp_ns(msg.header.stamp)] = msg
+            self.try_control(messages.stamp_ns(msg.header.stamp))
 
     def on_reference(self, msg: JointTrajectory) -> None:
         self._latest_reference = msg
-        self._references[messages.stamp_ns(msg.header.stamp)] = msg
-        self.try_control(messages.stamp_ns(msg.header.stamp))
+        if self._lockstep():
+            self._references[messages.stamp_ns(msg.header.stamp)] = msg
+            self.try_control(messages.stamp_ns(msg.header.stamp))
 
     def on_applied(self, msg: JointState) -> None:
         self._last_applied_msg = msg
-        t_ns = messages.stamp_ns(msg.header.stamp)
-        self._applied[t_ns] = msg
-        self.try_control(t_ns + self.period_ns)
+        if self._lockstep():
+            t_ns = messages.stamp_ns(msg.header.stamp)
+            self._applied[t_ns] = msg
+            self.try_control(t_ns + self.period_ns)
 
     def try_control(self, t_ns: int) -> None:
         if self.rig is None or self.rig.timing.mode == "realtime":

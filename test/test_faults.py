@@ -69,3 +69,49 @@ def test_killed_controller_fallback_takes_over(tmp_path: Path, ros_domain: int) 
     after = sources[last_controlled + 1:]
     assert "zn_pi_fallback" in after[:3]  # within two periods
     assert after[-1] == "zn_pi_fallback"
+
+
+@pytest.mark.graph
+def test_malformed_and_insane_setpoints_are_never_applied(tmp_path: Path, ros_domain: int) -> None:
+    """NaN, inf, negative, huge, wrong names and wrong lengths, injected over DDS into a live run."""
+    import math
+
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from pam_interfaces import messages
+    from pam_interfaces.ros_support import STREAM_QOS
+
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi",
+           "--duration", "6.0", "--out", str(out), "--domain-id", str(ros_domain), "--quiet"]
+    runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    rclpy.init()
+    node = rclpy.create_node("intruder")
+    pub = node.create_publisher(JointState, "/pam/pressure/setpoint", STREAM_QOS)
+    bad_values = [math.nan, math.inf, -math.inf, -1e9, 1e12]
+    sent = 0
+    try:
+        deadline = time.monotonic() + 60.0
+        while runner.poll() is None and time.monotonic() < deadline and sent < 60:
+            if pub.get_subscription_count() >= 2:  # regulator and recorder
+                value = bad_values[sent % len(bad_values)]
+                for names, efforts in ((["muscle"], [value]), (["wrong"], [1e5]), (["muscle", "x"], [1e5, 1e5])):
+                    msg = messages.pressures_msg(time.time_ns() % 10**9, names, efforts, "zn_pi")
+                    pub.publish(msg)
+                    sent += 1
+            time.sleep(0.05)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+    _, stderr = runner.communicate(timeout=120)
+    assert runner.returncode == 0, stderr
+    assert sent >= 30
+    data = read_topics(out / "bag", ["/pam/pressure/applied", "/diagnostics"])
+    applied = np.array([m.effort[0] for m in data["/pam/pressure/applied"].messages])
+    assert np.all(np.isfinite(applied)) and applied.min() >= 0.0 and applied.max() <= 6e5
+    regulator = [{kv.key: kv.value for kv in s.values} for a in data["/diagnostics"].messages for s in a.status
+                 if s.name == "regulator"]
+    last = regulator[-1]
+    rejected = int(last["rejected_nonfinite"]) + int(last["malformed"]) + int(last["rejected_out_of_order"])
+    assert rejected > 0
