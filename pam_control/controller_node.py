@@ -121,7 +121,7 @@ class ControllerNode(LifecycleNode):
 
     # --- data -----------------------------------------------------------------------
     def on_state(self, msg: JointState) -> None:
-        if self.rig is not None and self.rig.timing.mode == "realtime":
+        if self.rig is not None and not self._lockstep():
             if self._latest_reference is not None and self._latest_pressure is not None:
                 self.control(msg, self._latest_pressure, self._latest_reference, self._last_applied_msg)
             return
@@ -151,7 +151,7 @@ class ControllerNode(LifecycleNode):
             self.try_control(t_ns + self.period_ns)
 
     def try_control(self, t_ns: int) -> None:
-        if self.rig is None or self.rig.timing.mode == "realtime":
+        if not self._lockstep():
             return
         previous = t_ns - self.period_ns
         ready = t_ns in self._states and t_ns in self._pressures and t_ns in self._references

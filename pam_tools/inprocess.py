@@ -53,7 +53,7 @@ def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str,
     for request in schedule:
         selector.request(request, 0.0)
     source = ""
-    setpoint = applied = regulator.applied
+    applied = regulator.applied
     ticks = round(duration_s / period) + 1
     rows: dict[str, list[np.ndarray]] = {k: [] for k in
                                          ("position", "velocity", "reference", "setpoint", "applied", "pressure")}
@@ -75,7 +75,7 @@ def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str,
             if selector.accepts(name, t):
                 applied = regulator.apply(candidate, t)
                 source = name
-        setpoint = setpoints.get(selector.active, setpoint if k else regulator.applied)
+        setpoint = setpoints[selector.active]
         times.append(t)
         rows["position"].append(measurement.position)
         rows["velocity"].append(measurement.velocity)
