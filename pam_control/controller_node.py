@@ -32,6 +32,7 @@ from pam_interfaces.ros_support import (
     STREAM_QOS,
     Diagnostics,
     GraphBarrier,
+    data_subscription,
     node_kwargs,
     node_parameters,
     parameter,
@@ -81,14 +82,14 @@ class ControllerNode(LifecycleNode):
         ns = self.rig.namespace
         self.setpoint_pub = self.create_lifecycle_publisher(
             JointState, topics.resolve(ns, topics.SETPOINT), STREAM_QOS)
-        self.state_sub = self.create_subscription(
-            JointState, topics.resolve(ns, topics.STATE), self.on_state, STREAM_QOS)
-        self.pressure_sub = self.create_subscription(
-            JointState, topics.resolve(ns, topics.MEASURED), self.on_pressure, STREAM_QOS)
-        self.reference_sub = self.create_subscription(
-            JointTrajectory, topics.resolve(ns, topics.REFERENCE), self.on_reference, STREAM_QOS)
-        self.applied_sub = self.create_subscription(
-            JointState, topics.resolve(ns, topics.APPLIED), self.on_applied, STREAM_QOS)
+        self.state_sub = data_subscription(
+            self, JointState, topics.resolve(ns, topics.STATE), self.on_state)
+        self.pressure_sub = data_subscription(
+            self, JointState, topics.resolve(ns, topics.MEASURED), self.on_pressure)
+        self.reference_sub = data_subscription(
+            self, JointTrajectory, topics.resolve(ns, topics.REFERENCE), self.on_reference)
+        self.applied_sub = data_subscription(
+            self, JointState, topics.resolve(ns, topics.APPLIED), self.on_applied)
         self.period_ns = round(self.rig.timing.period_s * NS_PER_S)
         self.diagnostics = Diagnostics(self, self.controller_name)
         self.barrier = GraphBarrier(self, "controller", ns)

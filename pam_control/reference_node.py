@@ -16,6 +16,7 @@ from pam_interfaces.rig import rig_section
 from pam_interfaces.ros_support import (
     STREAM_QOS,
     GraphBarrier,
+    data_subscription,
     node_kwargs,
     node_parameters,
     parameter,
@@ -40,8 +41,8 @@ class ReferenceNode(Node):
         self.start_ns: int | None = 0 if self.lockstep else None
         ns = self.rig.namespace
         self.pub = self.create_publisher(JointTrajectory, topics.resolve(ns, topics.REFERENCE), STREAM_QOS)
-        self.state_sub = self.create_subscription(
-            JointState, topics.resolve(ns, topics.STATE), self.on_state, STREAM_QOS)
+        self.state_sub = data_subscription(
+            self, JointState, topics.resolve(ns, topics.STATE), self.on_state)
         self.barrier = GraphBarrier(self, "reference", ns, before_announce=self.publish_first)
         self.barrier.watch_publisher(topics.REFERENCE, self.pub)
         self.barrier.watch_subscription(topics.STATE, self.state_sub)

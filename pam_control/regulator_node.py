@@ -26,6 +26,7 @@ from pam_interfaces.ros_support import (
     STREAM_QOS,
     Diagnostics,
     GraphBarrier,
+    data_subscription,
     node_kwargs,
     node_parameters,
     parameter,
@@ -57,15 +58,15 @@ class RegulatorNode(Node):
         self.standby = 0
         ns = self.rig.namespace
         self.applied_pub = self.create_publisher(JointState, topics.resolve(ns, topics.APPLIED), STREAM_QOS)
-        self.setpoint_sub = self.create_subscription(
-            JointState, topics.resolve(ns, topics.SETPOINT), self.on_setpoint, STREAM_QOS)
-        self.state_sub = self.create_subscription(
-            JointState, topics.resolve(ns, topics.STATE), self.on_tick, STREAM_QOS)
+        self.setpoint_sub = data_subscription(
+            self, JointState, topics.resolve(ns, topics.SETPOINT), self.on_setpoint)
+        self.state_sub = data_subscription(
+            self, JointState, topics.resolve(ns, topics.STATE), self.on_tick)
         self.active_pub = self.create_publisher(String, topics.resolve(ns, topics.ACTIVE_CONTROLLER), LATCHED_QOS)
-        self.select_sub = self.create_subscription(
-            String, topics.resolve(ns, topics.SELECT_CONTROLLER), self.on_select, STREAM_QOS)
-        self.estop_sub = self.create_subscription(
-            Bool, topics.resolve(ns, topics.EMERGENCY_STOP), self.on_emergency_stop, STREAM_QOS)
+        self.select_sub = data_subscription(
+            self, String, topics.resolve(ns, topics.SELECT_CONTROLLER), self.on_select)
+        self.estop_sub = data_subscription(
+            self, Bool, topics.resolve(ns, topics.EMERGENCY_STOP), self.on_emergency_stop)
         self.reset_srv = self.create_service(Trigger, topics.resolve(ns, topics.RESET_SERVICE), self.on_reset)
         self.diagnostics = Diagnostics(self, "regulator")
         self.barrier = GraphBarrier(self, "regulator", ns)
@@ -160,6 +161,8 @@ class RegulatorNode(Node):
         }, level, message)
 
     def close(self) -> None:
+        """Final counters to /diagnostics (what arrived after the last tick counts too), then flush."""
+        self.publish_diagnostics(messages.time_msg(round(self.now_s * NS_PER_S)))
         wait_acked([self.applied_pub, self.active_pub, self.diagnostics.publisher])
 
 

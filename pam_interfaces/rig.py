@@ -65,10 +65,20 @@ class Timing:
                       default="lockstep", choices=("lockstep", "realtime"))
     lockstep_timeout_s: float = param("s (wall); plant waits this long for a command, then reports",
                                       default=2.0, gt=0.0)
+    clock_period_s: float = param(
+        "s (sim); /clock is published on the ticks this far apart (rounded to whole periods, at least "
+        "every tick). Nodes run on the stamps of the messages that drive them; /clock serves the ROS "
+        "clocks of use_sim_time nodes (logs, tools), and each delivery costs every such node about "
+        "0.3 ms of CPU (bench/executor_cost.py)", default=0.05, gt=0.0)
 
     @property
     def period_s(self) -> float:
         return 1.0 / self.control_rate_hz
+
+    @property
+    def clock_every_ticks(self) -> int:
+        """Ticks between two /clock messages."""
+        return max(1, round(self.clock_period_s / self.period_s))
 
     def validate(self, prefix: str) -> None:
         ratio = self.period_s / self.integration_step_s

@@ -5,10 +5,12 @@ The only module of pam_interfaces that imports rclpy; nodes stay thin by using i
 
 from __future__ import annotations
 
+import faulthandler
 import signal
 import sys
 import threading
 import time
+import weakref
 from collections import Counter
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -24,7 +26,9 @@ from std_msgs.msg import String
 
 from pam_interfaces import topics
 from pam_interfaces.config import ConfigError, unflatten
+from pam_interfaces.data_loop import DataCallbackGroup, ServiceExecutor, serve_data
 
+SHUTDOWN_REPORT_S = 8.0  # pam-run escalates to SIGKILL after 10 s
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
@@ -53,6 +57,18 @@ def parameter(node: Node, name: str, default: Any) -> Any:
         return node.get_parameter(name).value
     node.declare_parameter(name, default)
     return default
+
+
+_DATA_GROUPS: weakref.WeakKeyDictionary[Node, DataCallbackGroup] = weakref.WeakKeyDictionary()
+
+
+def data_subscription(node: Node, msg_type: Any, topic: str, callback: Callable[[Any], None]) -> Any:
+    """A stream subscription of the graph's data (state, pressures, reference, setpoints).
+
+    It is served by the lean data loop of `run_node` (see `pam_interfaces.data_loop`).
+    """
+    group = _DATA_GROUPS.setdefault(node, DataCallbackGroup())
+    return node.create_subscription(msg_type, topic, callback, STREAM_QOS, callback_group=group)
 
 
 def wall_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Any:
@@ -164,12 +180,15 @@ def run_node(make_node: Callable[[], Node], *, finished: Callable[[Node], bool] 
              close: Callable[[Node], None] | None = None) -> int:
     """Own init, spin and shutdown of one node; SIGINT/SIGTERM end it cleanly.
 
-    The executor spins in a thread (lowest latency measured here); the main thread waits
-    for a signal or for `finished(node)`, then runs `close(node)` (flush, acks) and exits.
-    A configuration error is one line on stderr and exit code 2.
+    Spinning is in threads (lowest latency measured here): by default the data topics on
+    their own wait loop and the rest on a SingleThreadedExecutor (`pam_interfaces.data_loop`);
+    the parameter `executor: single_threaded` puts everything on the standard executor. The
+    main thread waits for a signal or for `finished(node)`, then runs `close(node)` (flush,
+    acks) and exits. A configuration error is one line on stderr and exit code 2.
     """
     rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
+    data_stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     node: Node | None = None
@@ -180,16 +199,25 @@ def run_node(make_node: Callable[[], Node], *, finished: Callable[[Node], bool] 
         except ConfigError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
-        executor = SingleThreadedExecutor()
+        split = str(parameter(node, "executor", "split")) != "single_threaded"
+        lock = threading.Lock()
+        executor = ServiceExecutor(lock) if split else SingleThreadedExecutor()
         executor.add_node(node)
         errors: list[BaseException] = []
-        spinner = threading.Thread(target=_spin, args=(executor, stop, errors), daemon=True)
-        spinner.start()
+        threads = [threading.Thread(target=_spin, args=(executor.spin, stop, errors), daemon=True)]
+        if split:
+            threads.append(threading.Thread(target=_spin, args=(lambda: serve_data(node, lock, data_stop), stop,
+                                                                errors), daemon=True))
+        for thread in threads:
+            thread.start()
         while not stop.wait(0.05):
             if finished is not None and finished(node):
                 break
+        faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S)  # a hang in shutdown shows its stacks in the log
+        data_stop.set()
         executor.shutdown(timeout_sec=2.0)
-        spinner.join(timeout=2.0)
+        for thread in threads:
+            thread.join(timeout=2.0)
         code = 1 if errors else 0
         if close is not None:
             close(node)
@@ -199,12 +227,13 @@ def run_node(make_node: Callable[[], Node], *, finished: Callable[[Node], bool] 
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        faulthandler.cancel_dump_traceback_later()
     return code
 
 
-def _spin(executor: SingleThreadedExecutor, stop: threading.Event, errors: list[BaseException]) -> None:
+def _spin(spin: Callable[[], None], stop: threading.Event, errors: list[BaseException]) -> None:
     try:
-        executor.spin()
+        spin()
     except ExternalShutdownException:
         pass
     except Exception as err:  # a callback raised: report it, let main() shut down

@@ -1,7 +1,8 @@
 """`plant_sim`: the simulated rig as a node; the clock source of the graph. `PlantNode` also
 serves `plant_daq` (pam_hw) with a DAQ source in place of the simulation.
 
-Lockstep (default): publish /clock, state and pressure/measured for tick k, wait for
+Lockstep (default): publish state, pressure/measured (and /clock every
+`rig.timing.clock_period_s`) for tick k, wait for
 pressure/applied stamped k, integrate one period, repeat. A command that does not come
 within `rig.timing.lockstep_timeout_s` (wall) is reported on the log and /diagnostics,
 and the last applied pressure is held for that period. Realtime: a wall timer ticks.
@@ -25,6 +26,7 @@ from pam_interfaces.ros_support import (
     STREAM_QOS,
     Diagnostics,
     GraphBarrier,
+    data_subscription,
     node_kwargs,
     node_parameters,
     parameter,
@@ -92,8 +94,8 @@ class PlantNode(Node):
         self.clock_pub = self.create_publisher(Clock, topics.CLOCK, STREAM_QOS)
         self.state_pub = self.create_publisher(JointState, topics.resolve(ns, topics.STATE), STREAM_QOS)
         self.measured_pub = self.create_publisher(JointState, topics.resolve(ns, topics.MEASURED), STREAM_QOS)
-        self.applied_sub = self.create_subscription(
-            JointState, topics.resolve(ns, topics.APPLIED), self.on_applied, STREAM_QOS)
+        self.applied_sub = data_subscription(
+            self, JointState, topics.resolve(ns, topics.APPLIED), self.on_applied)
         self.diagnostics = Diagnostics(self, "plant_sim")
         self.barrier = GraphBarrier(self, "plant", ns, on_ready=self.start)
         for topic, pub in ((topics.CLOCK, self.clock_pub), (topics.STATE, self.state_pub),
@@ -127,10 +129,11 @@ class PlantNode(Node):
             self.fail(str(err))
             return
         stamp = messages.time_msg(t_ns)
-        self.clock_pub.publish(Clock(clock=stamp))
         self.state_pub.publish(messages.state_msg(
             t_ns, self.rig.outputs, measurement.position, measurement.velocity, measurement.effort))
         self.measured_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, measurement.pressure_pa))
+        if self.tick % self.rig.timing.clock_every_ticks == 0:  # after the data: off the critical path
+            self.clock_pub.publish(Clock(clock=stamp))
         self._tick_wall = time.monotonic()
         self._current_stamp_ns = t_ns
 

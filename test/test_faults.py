@@ -1,7 +1,8 @@
-"""Fault suite over the real graph: a controller killed mid-run, with and without a fallback."""
+"""Fault suite over the real graph: a controller or the plant stopped mid-run, bad setpoints injected."""
 
 from __future__ import annotations
 
+import os
 import signal
 import subprocess
 import sys
@@ -16,26 +17,53 @@ from pam_tools.bag import read_topics
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
-def kill_controller_mid_run(tmp_path: Path, domain: int, *extra: str) -> tuple[Path, subprocess.CompletedProcess]:
+TRIALS = int(os.environ.get("PAM_FAULT_TRIALS", "3"))  # kill trials per variant; more: PAM_FAULT_TRIALS=20
+
+
+def wait_for_sim_time(runner: subprocess.Popen, t_s: float, timeout_s: float = 60.0) -> float:
+    """Block until the run's /clock reaches `t_s` (sim s); the sim time seen, or -1 if the run ended first."""
+    import rclpy
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    from rosgraph_msgs.msg import Clock
+
+    seen = [-1.0]
+    rclpy.init()
+    node = rclpy.create_node("fault_injector")
+    node.create_subscription(Clock, "/clock", lambda m: seen.__setitem__(0, m.clock.sec + m.clock.nanosec * 1e-9),
+                             QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    deadline = time.monotonic() + timeout_s
+    try:
+        while seen[0] < t_s and runner.poll() is None and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.01)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown()
+    return seen[0] if seen[0] >= t_s else -1.0
+
+
+def kill_controller_at(tmp_path: Path, domain: int, kill_at_s: float,
+                       *extra: str) -> tuple[Path, subprocess.CompletedProcess]:
+    """SIGKILL the active controller once sim time passes `kill_at_s`; the finished run.
+
+    The run is longer than the kill times so that this process's /clock subscription is
+    matched (discovery) well before the run could end, however loaded the machine."""
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi",
-           "--duration", "6.0", "--out", str(out), "--domain-id", str(domain), "--quiet", "--keep-going",
+           "--duration", "12.0", "--out", str(out), "--domain-id", str(domain), "--quiet", "--keep-going",
            "--set", "rig.watchdog.stale_periods=1", "--set", "rig.timing.lockstep_timeout_s=0.3", *extra]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    deadline = time.monotonic() + 60.0
-    victim = None
-    while victim is None and time.monotonic() < deadline:
-        log = out / "logs" / "plant_sim.log"
-        if log.exists() and "graph ready" in log.read_text():
-            time.sleep(1.0)  # let it run a while
-            pattern = f"controller.name:=zn_pi -p controller.result_file:={out}"
-            found = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True, check=False).stdout.split()
-            victim = int(found[0]) if found else None
-        time.sleep(0.1)
-    assert victim is not None, "controller process not found"
-    subprocess.run(["kill", f"-{signal.SIGKILL.value}", str(victim)], check=True)
+    assert wait_for_sim_time(runner, kill_at_s) >= kill_at_s, "the run never reached the kill time"
+    pattern = f"controller.name:=zn_pi -p controller.result_file:={out}"
+    found = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True, check=False).stdout.split()
+    assert found, "controller process not found"
+    subprocess.run(["kill", f"-{signal.SIGKILL.value}", found[0]], check=True)
     stdout, stderr = runner.communicate(timeout=180)
     return out, subprocess.CompletedProcess(cmd, runner.returncode, stdout, stderr)
+
+
+def kill_time(trial: int) -> float:
+    """Each trial kills at another phase of the step scenario (rising, settled, falling)."""
+    return 1.0 + 0.73 * trial % 4.0
 
 
 def applied_sources(out: Path) -> tuple[list[str], np.ndarray, list[str]]:
@@ -46,8 +74,10 @@ def applied_sources(out: Path) -> tuple[list[str], np.ndarray, list[str]]:
 
 
 @pytest.mark.graph
-def test_killed_controller_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros_domain: int) -> None:
-    out, result = kill_controller_mid_run(tmp_path, ros_domain)
+@pytest.mark.parametrize("trial", range(TRIALS))
+def test_killed_controller_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros_domain: int,
+                                                                 trial: int) -> None:
+    out, result = kill_controller_at(tmp_path, ros_domain, kill_time(trial))
     assert result.returncode == 1  # the run completes, and reports the lost controller
     assert "controller zn_pi exited" in result.stderr
     sources, pressures, _ = applied_sources(out)
@@ -60,15 +90,60 @@ def test_killed_controller_watchdog_goes_safe_within_two_periods(tmp_path: Path,
 
 
 @pytest.mark.graph
-def test_killed_controller_fallback_takes_over(tmp_path: Path, ros_domain: int) -> None:
-    out, result = kill_controller_mid_run(tmp_path, ros_domain, "--standby", "zn_pi_fallback",
-                                          "--fallback", "zn_pi_fallback")
+@pytest.mark.parametrize("trial", range(TRIALS))
+def test_killed_controller_fallback_takes_over(tmp_path: Path, ros_domain: int, trial: int) -> None:
+    out, result = kill_controller_at(tmp_path, ros_domain, kill_time(trial), "--standby", "zn_pi_fallback",
+                                     "--fallback", "zn_pi_fallback")
     assert result.returncode == 1
     sources, _, _ = applied_sources(out)
     last_controlled = max(i for i, s in enumerate(sources) if s == "zn_pi")
     after = sources[last_controlled + 1:]
     assert "zn_pi_fallback" in after[:3]  # within two periods
     assert after[-1] == "zn_pi_fallback"
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("how", ["SIGSTOP", "SIGKILL"])
+def test_plant_stopped_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros_domain: int, how: str) -> None:
+    """Realtime (wall clock, as on hardware): the plant paused or killed, so states and with them the
+    controller's setpoints stop; the regulator's own timer must fail safe within two periods."""
+    rate_hz, period_s = 20.0, 0.05
+    out = tmp_path / "run"
+    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi",
+           "--mode", "realtime", "--duration", "4.0", "--out", str(out), "--domain-id", str(ros_domain), "--quiet",
+           "--set", f"rig.timing.control_rate_hz={rate_hz}", "--set", "rig.watchdog.stale_periods=1"]
+    runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    log = out / "logs" / "plant_sim.log"
+    deadline = time.monotonic() + 60.0
+    while not (log.exists() and "graph ready" in log.read_text()) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.5)
+    plant = subprocess.run(["pgrep", "-f", f"pam_sim.plant_node .*{out}"], capture_output=True, text=True,
+                           check=False).stdout.split()
+    assert plant, "plant process not found"
+    os.kill(int(plant[0]), getattr(signal, how))
+    if how == "SIGSTOP":
+        time.sleep(0.6)
+        os.kill(int(plant[0]), signal.SIGCONT)
+    _, stderr = runner.communicate(timeout=120)
+    assert runner.returncode == (0 if how == "SIGSTOP" else 1), stderr
+
+    data = read_topics(out / "bag", ["/pam/state", "/pam/pressure/applied"])
+    states = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in data["/pam/state"].messages])
+    gaps = np.flatnonzero(np.diff(states) > 5 * period_s)
+    last_state = states[gaps[0]] if how == "SIGSTOP" else states[-1]
+    assert how == "SIGKILL" or len(gaps) == 1  # one pause, then it ran on
+    applied = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.header.frame_id, m.effort[0])
+               for m in data["/pam/pressure/applied"].messages]
+    after = [a for a in applied if a[0] > last_state + 1e-6]
+    assert after and after[0][1] == "watchdog" and after[0][2] == 0.0  # safe pressure, from the regulator
+    # stale after 1 period, checked every period: <= 2 periods; 10 ms allowed for timer wake-up on this machine
+    assert after[0][0] - last_state <= 2 * period_s + 0.010
+    if how == "SIGSTOP":  # while paused nothing but the watchdog's safe pressure; control resumes afterwards
+        resumed = states[gaps[0] + 1]
+        paused = [a for a in after if a[0] < resumed]
+        assert all(src == "watchdog" and p == 0.0 for _, src, p in paused)
+        assert any(src == "zn_pi" for t, src, _ in after if t > resumed)
 
 
 @pytest.mark.graph
@@ -84,7 +159,7 @@ def test_malformed_and_insane_setpoints_are_never_applied(tmp_path: Path, ros_do
 
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi",
-           "--duration", "6.0", "--out", str(out), "--domain-id", str(ros_domain), "--quiet"]
+           "--duration", "20.0", "--out", str(out), "--domain-id", str(ros_domain), "--quiet"]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     rclpy.init()
     node = rclpy.create_node("intruder")

@@ -45,9 +45,10 @@ def two_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 def test_graph_run_tracks_and_records(two_runs: tuple[Path, Path]) -> None:
     out, _ = two_runs
     counts = dict(iter_counts(out / "bag"))
-    for topic in ("/clock", "/pam/state", "/pam/pressure/measured", "/pam/pressure/setpoint",
+    for topic in ("/pam/state", "/pam/pressure/measured", "/pam/pressure/setpoint",
                   "/pam/pressure/applied"):
         assert counts[topic] == TICKS, topic
+    assert counts["/clock"] == (TICKS - 1) // 5 + 1  # ticks 0, 5, ...: clock_period_s 0.05 s at 100 Hz
     assert counts["/pam/reference"] == TICKS + 1  # the reference runs one tick ahead
     assert counts["/pam/active_controller"] == 1  # latched, from the selector
     run = load_run(out / "bag")

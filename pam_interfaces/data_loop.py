@@ -1,0 +1,112 @@
+"""How a node spins: its data topics on a lean wait loop, everything else on rclpy's executor.
+
+Why: rclpy's executor rebuilds its wait set from every entity of a node (parameter and
+lifecycle services, QoS event handlers, timers, guard conditions) and runs one callback per
+rebuild. Measured on this 2-core machine (`bench/executor_cost.py`): about 300 us of CPU
+per JointState received that way, about 95 us with a wait set that holds only the data
+subscriptions and takes every ready message on one wake-up. In lockstep the five processes
+of a run are CPU-bound, so this is the largest cost of a control period.
+
+Data subscriptions (state, pressures, reference, setpoints) are created in a
+`DataCallbackGroup`. `SplitSpinner` serves them from their own wait set in one thread and
+everything else with a SingleThreadedExecutor in another. One lock is held around every
+callback of both, so node code never runs concurrently with itself: a node is written as
+if single-threaded, exactly as under the standard executor.
+"""
+
+from __future__ import annotations
+
+import threading
+from contextlib import ExitStack
+from typing import Any
+
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.exceptions import InvalidHandle
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+
+WAKE_PERIOD_NS = 50_000_000  # the data loop re-reads the node's subscriptions at least this often
+
+
+class DataCallbackGroup(MutuallyExclusiveCallbackGroup):
+    """Marks the subscriptions the data loop serves; under any other executor it is a plain group."""
+
+
+class _LockedTask:
+    """An executor task run while holding the node lock."""
+
+    def __init__(self, task: Any, lock: threading.Lock) -> None:
+        self._task = task
+        self._lock = lock
+
+    def __call__(self) -> None:
+        with self._lock:
+            self._task()
+
+    def exception(self) -> BaseException | None:
+        return self._task.exception()
+
+    def result(self) -> Any:
+        return self._task.result()
+
+
+class ServiceExecutor(SingleThreadedExecutor):
+    """SingleThreadedExecutor for everything but the data subscriptions; callbacks hold `lock`."""
+
+    def __init__(self, lock: threading.Lock) -> None:
+        super().__init__()
+        self._lock = lock
+
+    def can_execute(self, entity: Any) -> bool:
+        return not isinstance(entity.callback_group, DataCallbackGroup) and super().can_execute(entity)
+
+    def wait_for_ready_callbacks(self, *args: Any, **kwargs: Any) -> tuple[Any, Any, Any]:
+        task, entity, node = super().wait_for_ready_callbacks(*args, **kwargs)
+        return _LockedTask(task, self._lock), entity, node
+
+
+def data_subscriptions(node: Node) -> list[Any]:
+    """The node's subscriptions in a DataCallbackGroup, in creation order."""
+    return [s for s in node.subscriptions if isinstance(s.callback_group, DataCallbackGroup)]
+
+
+def serve_data(node: Node, lock: threading.Lock, stop: threading.Event) -> None:
+    """Until `stop`: wait on the data subscriptions only and deliver every ready message.
+
+    Ready subscriptions are taken from in turn, one message each, until all are empty, so
+    messages that arrived together are delivered in about their arrival order.
+    """
+    wait_set = None
+    capacity = 0
+    while not stop.is_set():
+        subs = data_subscriptions(node)
+        if not subs:
+            stop.wait(WAKE_PERIOD_NS / 1e9)
+            continue
+        if wait_set is None or len(subs) != capacity:
+            capacity = len(subs)
+            wait_set = _rclpy.WaitSet(capacity, 0, 0, 0, 0, 0, node.context.handle)
+        with ExitStack() as in_use:  # a subscription destroyed meanwhile stays valid until we exit
+            live = []
+            for sub in subs:
+                try:
+                    in_use.enter_context(sub.handle)
+                except InvalidHandle:  # destroyed since we listed it
+                    continue
+                live.append(sub)
+            wait_set.clear_entities()
+            for sub in live:
+                wait_set.add_subscription(sub.handle)
+            wait_set.wait(WAKE_PERIOD_NS)
+            ready_pointers = set(wait_set.get_ready_entities("subscription"))
+            pending = [s for s in live if s.handle.pointer in ready_pointers]
+            with lock:
+                while pending:
+                    still = []
+                    for sub in pending:
+                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                        if taken is not None:
+                            sub.callback(taken[0])  # data subscriptions take the message only
+                            still.append(sub)
+                    pending = still
