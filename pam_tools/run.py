@@ -88,6 +88,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or a random one)")
     parser.add_argument("--compression", choices=("none", "zstd", "lz4"), default="zstd", help="MCAP chunks")
     parser.add_argument("--quiet", action="store_true", help="no progress line, no summary table")
+    parser.add_argument("--external-controllers", action="store_true",
+                        help="start no controller: they run elsewhere (another host, `ros2 run pam_rigs <law>` "
+                             "with this run's <out>/run_params.yaml); the plant waits for them")
     parser.add_argument("--keep-going", action="store_true",
                         help="a controller that dies is reported, the run goes on (the regulator fails safe)")
     return parser.parse_args(argv)
@@ -272,7 +275,7 @@ def run_graph(args: argparse.Namespace) -> int:
         for role in ("recorder", "regulator", "reference"):
             exe, module = NODES[role]
             processes.append(start(role, exe, module, base_args + sim_time, env, logs))
-        for name in (controller, *standby):
+        for name in () if args.external_controllers else (controller, *standby):
             processes.append(start("controller", name, CONTROLLER_MODULE,
                                    [*base_args, *sim_time, "-r", f"__node:={name}", "-p", f"controller.name:={name}",
                                     "-p", f"controller.result_file:={out / f'{name}_report.yaml'}"], env, logs))

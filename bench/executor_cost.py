@@ -1,0 +1,134 @@
+"""CPU per message received: rclpy's SingleThreadedExecutor against the data loop of run_node.
+
+    .venv/bin/python bench/executor_cost.py [--messages 4000]
+
+A publisher process sends JointState at about 1 kHz to a subscriber process built like a
+pam-rigs node (parameter services, a diagnostics timer, QoS event handlers). The
+subscriber's CPU time (user + sys, all threads) per message received is printed for
+`executor: single_threaded` and for the default split spinner (`pam_interfaces.data_loop`).
+Median of the repeats; figures, not pass/fail.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import resource
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+
+TOPIC = "/bench/state"
+
+
+def subscriber(kind: str, count: int) -> None:
+    import rclpy
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+
+    from pam_interfaces.data_loop import ServiceExecutor, serve_data
+    from pam_interfaces.ros_support import data_subscription, wall_timer
+
+    rclpy.init()
+    node = Node("bench_subscriber")
+    received = [0]
+    done = threading.Event()
+
+    def on_state(_msg: JointState) -> None:
+        received[0] += 1
+        if received[0] == 1:
+            marks.append(resource.getrusage(resource.RUSAGE_SELF))
+        if received[0] == count + 1:
+            marks.append(resource.getrusage(resource.RUSAGE_SELF))
+            done.set()
+
+    marks: list[resource.struct_rusage] = []
+    data_subscription(node, JointState, TOPIC, on_state)
+    wall_timer(node, 1.0, lambda: None)  # a node always has some timer (diagnostics, barrier)
+    lock = threading.Lock()
+    if kind == "single_threaded":
+        from rclpy.executors import SingleThreadedExecutor
+
+        executor = SingleThreadedExecutor()
+    else:
+        executor = ServiceExecutor(lock)
+    executor.add_node(node)
+    stop = threading.Event()
+    threads = [threading.Thread(target=executor.spin, daemon=True)]
+    if kind == "split":
+        threads.append(threading.Thread(target=serve_data, args=(node, lock, stop), daemon=True))
+    for thread in threads:
+        thread.start()
+    done.wait(120)
+    stop.set()
+    executor.shutdown(timeout_sec=2.0)
+    for thread in threads:
+        thread.join(timeout=2.0)
+    a, b = marks
+    cpu = (b.ru_utime - a.ru_utime) + (b.ru_stime - a.ru_stime)
+    print(f"{cpu / count * 1e6:.1f}")
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def publisher(count: int) -> None:
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from pam_interfaces import messages
+    from pam_interfaces.ros_support import STREAM_QOS
+
+    rclpy.init()
+    node = rclpy.create_node("bench_publisher")
+    pub = node.create_publisher(JointState, TOPIC, STREAM_QOS)
+    while pub.get_subscription_count() < 1:
+        time.sleep(0.01)
+    time.sleep(0.5)
+    for i in range(count + 50):
+        pub.publish(messages.state_msg(i, ["x"], np.array([0.05]), np.array([0.0]), np.array([1.0])))
+        time.sleep(0.001)
+    node.destroy_node()
+    rclpy.shutdown()
+
+
+def measure(kind: str, count: int, domain: int) -> float:
+    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    sub = subprocess.Popen([sys.executable, __file__, "--role", "sub", "--kind", kind, "--messages", str(count)],
+                           stdout=subprocess.PIPE, text=True, env=env)
+    pub = subprocess.Popen([sys.executable, __file__, "--role", "pub", "--messages", str(count)], env=env)
+    out, _ = sub.communicate(timeout=180)
+    pub.wait(60)
+    return float(out.strip().splitlines()[-1])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--messages", type=int, default=4000)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--role", choices=("bench", "sub", "pub"), default="bench")
+    parser.add_argument("--kind", choices=("single_threaded", "split"), default="split")
+    parser.add_argument("--domain-id", type=int, default=78)
+    args = parser.parse_args()
+    if args.role == "sub":
+        subscriber(args.kind, args.messages)
+        return
+    if args.role == "pub":
+        publisher(args.messages)
+        return
+    print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, Fast DDS")
+    print("| spinner | CPU per message received (us, median of runs) | runs |")
+    print("|---|---|---|")
+    results = {}
+    for kind in ("single_threaded", "split"):
+        runs = [measure(kind, args.messages, args.domain_id) for _ in range(args.repeats)]
+        results[kind] = float(np.median(runs))
+        print(f"| {kind} | {results[kind]:.0f} | {', '.join(f'{r:.0f}' for r in runs)} |")
+    print(f"ratio single_threaded / split: {results['single_threaded'] / results['split']:.2f}")
+
+
+if __name__ == "__main__":
+    main()
