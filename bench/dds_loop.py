@@ -43,39 +43,46 @@ def pam_run(rig: str, out: Path, seconds: float, domain: int, *extra: str) -> tu
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
+GROUP = ("--group", "plant,regulator,reference")  # the rig side as one process (pam_tools.compose)
+
+
 def lockstep_table(seconds: float, domain: int) -> None:
     import json
 
-    print("| rig | rate (Hz) | ticks | graph wall (s) | periods per wall s | sim s per wall s |")
-    print("|---|---|---|---|---|---|")
+    print("| rig | rate (Hz) | processes | ticks | graph wall (s) | periods per wall s | sim s per wall s |")
+    print("|---|---|---|---|---|---|---|")
     for rig, rate in LOCKSTEP_RIGS:
-        with tempfile.TemporaryDirectory() as tmp:
-            out = Path(tmp) / "run"
-            pam_run(rig, out, seconds, domain)
-            metrics = json.loads((out / "metrics.json").read_text())["run"]
-            ticks = metrics["message_counts"]["/pam/state"]
-            loop_wall = _loop_wall(out)
-            print(f"| {rig} | {rate:g} | {ticks} | {loop_wall:.2f} | {ticks / loop_wall:.0f} | "
-                  f"{metrics['sim_time_s'] / loop_wall:.2f} |")
+        for label, extra in (("5 (one per node)", ()), ("3 (rig side grouped)", GROUP)):
+            with tempfile.TemporaryDirectory() as tmp:
+                out = Path(tmp) / "run"
+                pam_run(rig, out, seconds, domain, *extra)
+                metrics = json.loads((out / "metrics.json").read_text())["run"]
+                ticks = metrics["message_counts"]["/pam/state"]
+                loop_wall = _loop_wall(out)
+                print(f"| {rig} | {rate:g} | {label} | {ticks} | {loop_wall:.2f} | {ticks / loop_wall:.0f} | "
+                      f"{metrics['sim_time_s'] / loop_wall:.2f} |")
 
 
 def _loop_wall(out: Path) -> float:
     """Wall time between the plant's 'graph ready' and 'run complete' log lines."""
     stamps = []
-    for line in (out / "logs" / "plant_sim.log").read_text().splitlines():
+    log = out / "logs" / "plant_sim.log"
+    for line in (log if log.exists() else out / "logs" / "rig_host.log").read_text().splitlines():
         if "graph ready" in line or "run complete:" in line:
             stamps.append(float(line.split("[")[2].split("]")[0]))
     return stamps[-1] - stamps[0]
 
 
 def realtime_table(seconds: float, domain: int) -> None:
-    print("| rate (Hz) | achieved (Hz) | jitter p50 / p99 / max (ms) | missed | latency p50 / p99 (ms) | CPU (cores) |")
-    print("|---|---|---|---|---|---|")
-    for rate in (100.0, 500.0, 1000.0):
+    print("| rate (Hz) | processes | achieved (Hz) | jitter p50 / p99 / max (ms) | missed | latency p50 / p99 (ms) "
+          "| CPU (cores) |")
+    print("|---|---|---|---|---|---|---|")
+    for rate, (label, extra) in [(r, v) for r in (100.0, 500.0, 1000.0)
+                                 for v in (("5", ()), ("3 grouped", GROUP))]:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run"
             wall, cpu = pam_run("single_pam", out, seconds, domain, "--mode", "realtime", "--set",
-                                f"rig.timing.control_rate_hz={rate}")
+                                f"rig.timing.control_rate_hz={rate}", *extra)
             data = read_topics(out / "bag", ["/pam/state", "/pam/pressure/setpoint"])
             states = np.array([messages.stamp_ns(m.header.stamp) for m in data["/pam/state"].messages]) / 1e9
             period = 1.0 / rate
@@ -85,7 +92,7 @@ def realtime_table(seconds: float, domain: int) -> None:
             setpoints = data["/pam/pressure/setpoint"]
             latency = np.array([(t - messages.stamp_ns(m.header.stamp)) / 1e6
                                 for t, m in zip(setpoints.times_ns, setpoints.messages, strict=True)])
-            print(f"| {rate:g} | {1.0 / np.mean(dt):.0f} | {np.percentile(jitter, 50):.3f} / "
+            print(f"| {rate:g} | {label} | {1.0 / np.mean(dt):.0f} | {np.percentile(jitter, 50):.3f} / "
                   f"{np.percentile(jitter, 99):.3f} / {jitter.max():.2f} | {missed} of {len(dt)} "
                   f"({100 * missed / len(dt):.2f} %) | {np.percentile(latency, 50):.2f} / "
                   f"{np.percentile(latency, 99):.2f} | {cpu / wall:.2f} |")

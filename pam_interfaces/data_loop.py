@@ -66,27 +66,29 @@ class ServiceExecutor(SingleThreadedExecutor):
         return _LockedTask(task, self._lock), entity, node
 
 
-def data_subscriptions(node: Node) -> list[Any]:
-    """The node's subscriptions in a DataCallbackGroup, in creation order."""
-    return [s for s in node.subscriptions if isinstance(s.callback_group, DataCallbackGroup)]
+def data_subscriptions(nodes: list[Node]) -> list[Any]:
+    """The nodes' subscriptions in a DataCallbackGroup, in creation order."""
+    return [s for node in nodes for s in node.subscriptions if isinstance(s.callback_group, DataCallbackGroup)]
 
 
-def serve_data(node: Node, lock: threading.Lock, stop: threading.Event) -> None:
+def serve_data(nodes: Node | list[Node], lock: threading.Lock, stop: threading.Event) -> None:
     """Until `stop`: wait on the data subscriptions only and deliver every ready message.
 
-    Ready subscriptions are taken from in turn, one message each, until all are empty, so
-    messages that arrived together are delivered in about their arrival order.
+    `nodes` share one context (one process). Ready subscriptions are taken from in turn, one
+    message each, until all are empty, so messages that arrived together are delivered in
+    about their arrival order.
     """
+    nodes = nodes if isinstance(nodes, list) else [nodes]
     wait_set = None
     capacity = 0
     while not stop.is_set():
-        subs = data_subscriptions(node)
+        subs = data_subscriptions(nodes)
         if not subs:
             stop.wait(WAKE_PERIOD_NS / 1e9)
             continue
         if wait_set is None or len(subs) != capacity:
             capacity = len(subs)
-            wait_set = _rclpy.WaitSet(capacity, 0, 0, 0, 0, 0, node.context.handle)
+            wait_set = _rclpy.WaitSet(capacity, 0, 0, 0, 0, 0, nodes[0].context.handle)
         with ExitStack() as in_use:  # a subscription destroyed meanwhile stays valid until we exit
             live = []
             for sub in subs:

@@ -13,6 +13,7 @@ import time
 import weakref
 from collections import Counter
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import rclpy
@@ -176,42 +177,58 @@ class Diagnostics:
         self.publisher.publish(array)
 
 
+@dataclass(frozen=True)
+class NodeSpec:
+    """One node of a process: how to build it, when it is done, how to flush it on the way out."""
+
+    make: Callable[[], Node]
+    finished: Callable[[Node], bool] | None = None
+    close: Callable[[Node], None] | None = None
+
+
 def run_node(make_node: Callable[[], Node], *, finished: Callable[[Node], bool] | None = None,
              close: Callable[[Node], None] | None = None) -> int:
-    """Own init, spin and shutdown of one node; SIGINT/SIGTERM end it cleanly.
+    """Own init, spin and shutdown of one node; SIGINT/SIGTERM end it cleanly (see `run_nodes`)."""
+    return run_nodes([NodeSpec(make_node, finished, close)])
+
+
+def run_nodes(specs: list[NodeSpec]) -> int:
+    """Run several nodes in this process on one spinner; SIGINT/SIGTERM end them cleanly.
 
     Spinning is in threads (lowest latency measured here): by default the data topics on
     their own wait loop and the rest on a SingleThreadedExecutor (`pam_interfaces.data_loop`);
     the parameter `executor: single_threaded` puts everything on the standard executor. The
-    main thread waits for a signal or for `finished(node)`, then runs `close(node)` (flush,
-    acks) and exits. A configuration error is one line on stderr and exit code 2.
+    main thread waits for a signal or for any node's `finished`, then runs each `close`
+    (flush, acks) in order and exits. A configuration error is one line on stderr, exit 2.
     """
     rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     data_stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
-    node: Node | None = None
+    nodes: list[Node] = []
     code = 0
     try:
         try:
-            node = make_node()
+            for spec in specs:
+                nodes.append(spec.make())
         except ConfigError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
-        split = str(parameter(node, "executor", "split")) != "single_threaded"
+        split = str(parameter(nodes[0], "executor", "split")) != "single_threaded"
         lock = threading.Lock()
         executor = ServiceExecutor(lock) if split else SingleThreadedExecutor()
-        executor.add_node(node)
+        for node in nodes:
+            executor.add_node(node)
         errors: list[BaseException] = []
         threads = [threading.Thread(target=_spin, args=(executor.spin, stop, errors), daemon=True)]
         if split:
-            threads.append(threading.Thread(target=_spin, args=(lambda: serve_data(node, lock, data_stop), stop,
+            threads.append(threading.Thread(target=_spin, args=(lambda: serve_data(nodes, lock, data_stop), stop,
                                                                 errors), daemon=True))
         for thread in threads:
             thread.start()
         while not stop.wait(0.05):
-            if finished is not None and finished(node):
+            if any(s.finished is not None and s.finished(n) for s, n in zip(specs, nodes, strict=True)):
                 break
         faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S)  # a hang in shutdown shows its stacks in the log
         data_stop.set()
@@ -219,11 +236,12 @@ def run_node(make_node: Callable[[], Node], *, finished: Callable[[Node], bool] 
         for thread in threads:
             thread.join(timeout=2.0)
         code = 1 if errors else 0
-        if close is not None:
-            close(node)
-        code = code or int(getattr(node, "exit_code", 0))
+        for spec, node in zip(specs, nodes, strict=True):
+            if spec.close is not None:
+                spec.close(node)
+            code = code or int(getattr(node, "exit_code", 0))
     finally:
-        if node is not None:
+        for node in nodes:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

@@ -91,6 +91,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--external-controllers", action="store_true",
                         help="start no controller: they run elsewhere (another host, `ros2 run pam_rigs <law>` "
                              "with this run's <out>/run_params.yaml); the plant waits for them")
+    parser.add_argument("--group", default="", metavar="ROLES",
+                        help="run these roles as nodes of one process (rig_host), e.g. plant,regulator,reference")
     parser.add_argument("--keep-going", action="store_true",
                         help="a controller that dies is reported, the run goes on (the regulator fails safe)")
     return parser.parse_args(argv)
@@ -131,10 +133,11 @@ def ros_environment(domain_id: int | None) -> dict[str, str]:
     return env
 
 
-def start(role: str, name: str, module: str, ros_args: list[str], env: dict[str, str], logs: Path) -> Process:
+def start(role: str, name: str, module: str, ros_args: list[str], env: dict[str, str], logs: Path,
+          module_args: tuple[str, ...] = ()) -> Process:
     log = logs / f"{name}.log"
     handle = log.open("wb")
-    cmd = [sys.executable, "-m", module, "--ros-args", *ros_args]
+    cmd = [sys.executable, "-m", module, *module_args, "--ros-args", *ros_args]
     popen = subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL)
     handle.close()
     return Process(role, name, popen, log)
@@ -232,6 +235,9 @@ def run_graph(args: argparse.Namespace) -> int:
         target = request.partition("@")[0]
         if target not in [controller, *standby]:
             raise ConfigError("--switch", f"{request!r} names {target!r}, which is not started (add it to --standby)")
+    for role in (group := [r for r in args.group.split(",") if r]):
+        if role not in ("plant", "regulator", "reference", "recorder") or (role == "plant" and args.plant != "sim"):
+            raise ConfigError("--group", f"{role!r} cannot be grouped (plant (sim), regulator, reference, recorder)")
     rig = validate(params, [controller, *standby], scenario)
     mode = args.mode or rig.timing.mode
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d_%H%M%S')}_{rig.name}_{controller}"
@@ -272,7 +278,12 @@ def run_graph(args: argparse.Namespace) -> int:
               f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, out {out}", file=sys.stderr)
     progress = Progress(env, duration, enabled=not args.quiet and sys.stderr.isatty())
     try:
+        if group:  # one process; it is supervised as the plant when the plant is in it
+            processes.append(start("plant" if "plant" in group else group[0], "rig_host", "pam_tools.compose",
+                                   base_args + sim_time, env, logs, ("--roles", ",".join(group))))
         for role in ("recorder", "regulator", "reference"):
+            if role in group:
+                continue
             exe, module = NODES[role]
             processes.append(start(role, exe, module, base_args + sim_time, env, logs))
         for name in () if args.external_controllers else (controller, *standby):
@@ -280,8 +291,9 @@ def run_graph(args: argparse.Namespace) -> int:
                                    [*base_args, *sim_time, "-r", f"__node:={name}", "-p", f"controller.name:={name}",
                                     "-p", f"controller.result_file:={out / f'{name}_report.yaml'}"], env, logs))
         exe, _ = NODES["plant"]
-        processes.append(start("plant", PLANT_EXECUTABLES.get(args.plant, exe), PLANTS[args.plant], base_args,
-                               env, logs))
+        if "plant" not in group:
+            processes.append(start("plant", PLANT_EXECUTABLES.get(args.plant, exe), PLANTS[args.plant], base_args,
+                                   env, logs))
         failure, lost = supervise(processes, progress, args.keep_going)
     finally:
         progress.close()
