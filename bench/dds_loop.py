@@ -5,8 +5,9 @@
 Lockstep: control periods per wall second per rig (the three-hop loop: plant -> controller ->
 regulator -> plant). Realtime on the single PAM at 100, 500 and 1000 Hz: achieved rate,
 period jitter (p50/p99/max of |dt - T|), missed deadlines (a state more than 1.5 T after the
-previous one), and latency from the plant's state stamp to the setpoint's arrival at the
-recorder (p50/p99: sensor -> controller -> recorder, an upper bound of sensor-to-command).
+previous one), and sensor-to-command latency: from the plant's state stamp (sample time) to
+the setpoint's arrival at the regulator, as the regulator reports it on /diagnostics once a
+second (p50: median of the reports; p99: the worst report's).
 CPU is user+sys of all processes of the run per wall second. Figures, not pass/fail.
 """
 
@@ -83,19 +84,20 @@ def realtime_table(seconds: float, domain: int) -> None:
             out = Path(tmp) / "run"
             wall, cpu = pam_run("single_pam", out, seconds, domain, "--mode", "realtime", "--set",
                                 f"rig.timing.control_rate_hz={rate}", *extra)
-            data = read_topics(out / "bag", ["/pam/state", "/pam/pressure/setpoint"])
+            data = read_topics(out / "bag", ["/pam/state", "/diagnostics"])
             states = np.array([messages.stamp_ns(m.header.stamp) for m in data["/pam/state"].messages]) / 1e9
             period = 1.0 / rate
             dt = np.diff(states)
             jitter = np.abs(dt - period) * 1e3
             missed = int(np.sum(dt > 1.5 * period))
-            setpoints = data["/pam/pressure/setpoint"]
-            latency = np.array([(t - messages.stamp_ns(m.header.stamp)) / 1e6
-                                for t, m in zip(setpoints.times_ns, setpoints.messages, strict=True)])
+            reports = [{kv.key: kv.value for kv in s.values} for a in data["/diagnostics"].messages for s in a.status
+                       if s.name == "regulator"]
+            reports = [r for r in reports if "latency_ms_p50" in r]
+            p50 = np.median([float(r["latency_ms_p50"]) for r in reports])  # of the once-a-second reports
+            p99 = max(float(r["latency_ms_p99"]) for r in reports)
             print(f"| {rate:g} | {label} | {1.0 / np.mean(dt):.0f} | {np.percentile(jitter, 50):.3f} / "
                   f"{np.percentile(jitter, 99):.3f} / {jitter.max():.2f} | {missed} of {len(dt)} "
-                  f"({100 * missed / len(dt):.2f} %) | {np.percentile(latency, 50):.2f} / "
-                  f"{np.percentile(latency, 99):.2f} | {cpu / wall:.2f} |")
+                  f"({100 * missed / len(dt):.2f} %) | {p50:.2f} / {p99:.2f} | {cpu / wall:.2f} |")
 
 
 def main() -> None:
@@ -104,7 +106,8 @@ def main() -> None:
     parser.add_argument("--domain-id", type=int, default=77)
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()}"
-          f" cores, Python {platform.python_version()}, Fast DDS, SingleThreadedExecutor in a thread per process")
+          f" cores, Python {platform.python_version()}, Fast DDS, data loop + SingleThreadedExecutor per process"
+          " (pam_interfaces.data_loop)")
     print("\nLockstep (deterministic), the three-hop loop over DDS:")
     lockstep_table(args.seconds, args.domain_id)
     print("\nRealtime, single PAM, wall clock:")

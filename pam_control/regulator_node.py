@@ -11,6 +11,8 @@ for that tick itself, with source `watchdog`.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -77,10 +79,13 @@ class RegulatorNode(Node):
         self.barrier.watch_subscription(topics.STATE, self.state_sub)
         self.ticks = 0
         self.malformed = 0
+        self._latency_ms: list[float] = []
         if not self.lockstep:
             wall_timer(self, self.rig.timing.period_s, self.on_wall_tick)
 
     def on_setpoint(self, msg: JointState) -> None:
+        if not self.lockstep:  # sensor-to-command: the state's sample time to this setpoint's arrival
+            self._latency_ms.append((time.time_ns() - messages.stamp_ns(msg.header.stamp)) / 1e6)
         try:
             setpoint = messages.pressures_of(msg, self.rig.chambers)
         except ValueError as err:
@@ -158,7 +163,18 @@ class RegulatorNode(Node):
             "stale_events": c.stale_events, "watchdog": "stale" if self.regulator.stale else "ok",
             "active_controller": self.selector.active, "standby_setpoints_dropped": self.standby,
             "latched": self.regulator.latched or "no", "rejected_latched": c.rejected_latched,
+            **self._latency_summary(),
         }, level, message)
+
+    def _latency_summary(self) -> dict[str, str]:
+        """Realtime: p50 / p99 / max of the sensor-to-command latency since the last report [ms]."""
+        if not self._latency_ms:
+            return {}
+        samples = np.asarray(self._latency_ms)
+        self._latency_ms.clear()
+        return {"latency_ms_p50": f"{np.percentile(samples, 50):.3f}",
+                "latency_ms_p99": f"{np.percentile(samples, 99):.3f}",
+                "latency_ms_max": f"{samples.max():.3f}", "latency_samples": str(len(samples))}
 
     def close(self) -> None:
         """Final counters to /diagnostics (what arrived after the last tick counts too), then flush."""

@@ -109,6 +109,35 @@ def test_every_rig_runs_in_the_graph_as_in_process(rig: str, tmp_path: Path, ros
 
 
 @pytest.mark.graph
+def test_grouped_rig_side_gives_the_same_run(tmp_path: Path, ros_domain: int) -> None:
+    """plant, regulator and reference as nodes of one process (rig_host): same nodes, same numbers."""
+    from pam_interfaces.rig import read_rig_file
+
+    path = CONFIG / "cylinder_force.yaml"
+    cmd = [sys.executable, "-m", "pam_tools.run", str(path), "--duration", "0.5", "--out", str(tmp_path / "run"),
+           "--domain-id", str(ros_domain), "--quiet", "--group", "plant,regulator,reference"]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0, result.stderr
+    logs = sorted(p.name for p in (tmp_path / "run" / "logs").iterdir())
+    assert "rig_host.log" in logs and "plant_sim.log" not in logs and "regulator.log" not in logs
+    params = read_rig_file(path)
+    defaults = params["rig"]["defaults"]
+    run = load_run(tmp_path / "run" / "bag")
+    local = run_inprocess(params, defaults["controller"], defaults["scenario"], 0.5)
+    assert np.array_equal(run.output, local.position[:, 0])
+    assert np.array_equal(run.applied_pa, local.applied_pa)
+
+
+def test_group_refuses_what_cannot_be_grouped(tmp_path: Path) -> None:
+    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--out", str(tmp_path / "o"),
+           "--group", "plant,controller"]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 2
+    assert "--group" in result.stderr and "'controller'" in result.stderr
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.graph
 def test_switch_pi_to_ct_pid_mid_run_on_the_ankle(tmp_path: Path, ros_domain: int) -> None:
     """Two controllers up, one drives; the switch at 1 s is bumpless and as in-process."""
     from pam_interfaces.rig import read_rig_file
