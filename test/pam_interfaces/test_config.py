@@ -105,3 +105,27 @@ def test_every_number_given_a_string_is_named(single_pam_params: dict) -> None:
             with pytest.raises(ConfigError) as err:
                 rig_section(broken)
             assert err.value.key == key
+
+
+def test_every_range_violated_is_named(single_pam_params: dict) -> None:
+    """Each number of `rig` set far out of range (or NaN): the error names that key."""
+    import math
+
+    named, numbers = set(), set()
+    for key in _leaves(single_pam_params["rig"], "rig"):
+        *parents, leaf = key.split(".")
+        for bad in (-1e12, 1e12, math.nan):
+            broken = copy.deepcopy(single_pam_params)
+            node = broken
+            for part in parents:
+                node = node[part]
+            if not isinstance(node[leaf], (int, float)) or isinstance(node[leaf], bool):
+                break
+            numbers.add(key)
+            node[leaf] = bad if isinstance(node[leaf], float) else int(bad) if math.isfinite(bad) else bad
+            try:
+                rig_section(broken)
+            except ConfigError as err:
+                assert err.key == key, f"{key} = {bad} blamed {err.key}: {err}"
+                named.add(key)
+    assert named == numbers and len(numbers) >= 9  # every number of the rig section has a range
