@@ -1,6 +1,6 @@
 """Closed loop over DDS, separate processes (plant_sim, regulator, reference, controller, recorder).
 
-    .venv/bin/python bench/dds_loop.py [--seconds 10]
+    .venv/bin/python bench/dds_loop.py [--periods 4000] [--seconds 10]
 
 Lockstep: control periods per wall second per rig (the three-hop loop: plant -> controller ->
 regulator -> plant). Realtime on the single PAM at 100, 500 and 1000 Hz: achieved rate,
@@ -47,7 +47,7 @@ def pam_run(rig: str, out: Path, seconds: float, domain: int, *extra: str) -> tu
 GROUP = ("--group", "plant,regulator,reference")  # the rig side as one process (pam_tools.compose)
 
 
-def lockstep_table(seconds: float, domain: int) -> None:
+def lockstep_table(periods: int, domain: int) -> None:
     import json
 
     print("| rig | rate (Hz) | processes | ticks | graph wall (s) | periods per wall s | sim s per wall s |")
@@ -56,7 +56,7 @@ def lockstep_table(seconds: float, domain: int) -> None:
         for label, extra in (("5 (one per node)", ()), ("3 (rig side grouped)", GROUP)):
             with tempfile.TemporaryDirectory() as tmp:
                 out = Path(tmp) / "run"
-                pam_run(rig, out, seconds, domain, *extra)
+                pam_run(rig, out, periods / rate, domain, *extra)  # the same number of periods on every rig
                 metrics = json.loads((out / "metrics.json").read_text())["run"]
                 ticks = metrics["message_counts"]["/pam/state"]
                 loop_wall = _loop_wall(out)
@@ -102,14 +102,15 @@ def realtime_table(seconds: float, domain: int) -> None:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--seconds", type=float, default=10.0, help="simulated (lockstep) or wall (realtime) s")
+    parser.add_argument("--periods", type=int, default=4000, help="lockstep: control periods per run")
+    parser.add_argument("--seconds", type=float, default=10.0, help="realtime: wall s per run")
     parser.add_argument("--domain-id", type=int, default=77)
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()}"
           f" cores, Python {platform.python_version()}, Fast DDS, data loop + SingleThreadedExecutor per process"
           " (pam_interfaces.data_loop)")
     print("\nLockstep (deterministic), the three-hop loop over DDS:")
-    lockstep_table(args.seconds, args.domain_id)
+    lockstep_table(args.periods, args.domain_id)
     print("\nRealtime, single PAM, wall clock:")
     realtime_table(args.seconds, args.domain_id)
 

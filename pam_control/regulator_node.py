@@ -81,7 +81,7 @@ class RegulatorNode(Node):
         self.malformed = 0
         self._latency_ms: list[float] = []
         if not self.lockstep:
-            wall_timer(self, self.rig.timing.period_s, self.on_wall_tick)
+            wall_timer(self, self.rig.timing.period_s, self.on_wall_tick, data=True)
 
     def on_setpoint(self, msg: JointState) -> None:
         if not self.lockstep:  # sensor-to-command: the state's sample time to this setpoint's arrival

@@ -2,16 +2,17 @@
 
 Why: rclpy's executor rebuilds its wait set from every entity of a node (parameter and
 lifecycle services, QoS event handlers, timers, guard conditions) and runs one callback per
-rebuild. Measured on this 2-core machine (`bench/executor_cost.py`): about 300 us of CPU
-per JointState received that way, about 95 us with a wait set that holds only the data
+rebuild. Measured on this 2-core machine (`bench/executor_cost.py`): about 350 us of CPU
+per JointState received that way, about 120 us with a wait set that holds only the data
 subscriptions and takes every ready message on one wake-up. In lockstep the five processes
-of a run are CPU-bound, so this is the largest cost of a control period.
+of a run are CPU-bound, so this was the largest cost of a control period.
 
-Data subscriptions (state, pressures, reference, setpoints) are created in a
-`DataCallbackGroup`. `SplitSpinner` serves them from their own wait set in one thread and
-everything else with a SingleThreadedExecutor in another. One lock is held around every
-callback of both, so node code never runs concurrently with itself: a node is written as
-if single-threaded, exactly as under the standard executor.
+Data subscriptions (state, pressures, reference, setpoints, emergency stop) and the timers
+that pace the loop in realtime (plant tick, regulator watchdog) are created in a
+`DataCallbackGroup`. `serve_data` runs them from their own wait set in one thread;
+`ServiceExecutor` (a SingleThreadedExecutor) runs everything else in another. One lock is
+held around every callback of both, so node code never runs concurrently with itself: a
+node is written as if single-threaded, exactly as under the standard executor.
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from contextlib import ExitStack
 from typing import Any
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.exceptions import InvalidHandle
+from rclpy.exceptions import InvalidHandle, TimerCancelledError
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -71,8 +72,13 @@ def data_subscriptions(nodes: list[Node]) -> list[Any]:
     return [s for node in nodes for s in node.subscriptions if isinstance(s.callback_group, DataCallbackGroup)]
 
 
+def data_timers(nodes: list[Node]) -> list[Any]:
+    """The nodes' timers in a DataCallbackGroup (realtime ticks, the regulator's watchdog)."""
+    return [t for node in nodes for t in node.timers if isinstance(t.callback_group, DataCallbackGroup)]
+
+
 def serve_data(nodes: Node | list[Node], lock: threading.Lock, stop: threading.Event) -> None:
-    """Until `stop`: wait on the data subscriptions only and deliver every ready message.
+    """Until `stop`: wait on the data subscriptions and timers only; run every ready one.
 
     `nodes` share one context (one process). Ready subscriptions are taken from in turn, one
     message each, until all are empty, so messages that arrived together are delivered in
@@ -80,30 +86,35 @@ def serve_data(nodes: Node | list[Node], lock: threading.Lock, stop: threading.E
     """
     nodes = nodes if isinstance(nodes, list) else [nodes]
     wait_set = None
-    capacity = 0
+    capacity = (0, 0)
     while not stop.is_set():
-        subs = data_subscriptions(nodes)
-        if not subs:
+        subs, timers = data_subscriptions(nodes), data_timers(nodes)
+        if not subs and not timers:
             stop.wait(WAKE_PERIOD_NS / 1e9)
             continue
-        if wait_set is None or len(subs) != capacity:
-            capacity = len(subs)
-            wait_set = _rclpy.WaitSet(capacity, 0, 0, 0, 0, 0, nodes[0].context.handle)
-        with ExitStack() as in_use:  # a subscription destroyed meanwhile stays valid until we exit
-            live = []
-            for sub in subs:
-                try:
-                    in_use.enter_context(sub.handle)
-                except InvalidHandle:  # destroyed since we listed it
-                    continue
-                live.append(sub)
+        if wait_set is None or (len(subs), len(timers)) != capacity:
+            capacity = (len(subs), len(timers))
+            wait_set = _rclpy.WaitSet(len(subs), 0, len(timers), 0, 0, 0, nodes[0].context.handle)
+        with ExitStack() as in_use:  # an entity destroyed meanwhile stays valid until we exit
+            live_subs = [s for s in subs if _enter(in_use, s)]
+            live_timers = [t for t in timers if _enter(in_use, t)]
             wait_set.clear_entities()
-            for sub in live:
+            for sub in live_subs:
                 wait_set.add_subscription(sub.handle)
+            for timer in live_timers:
+                wait_set.add_timer(timer.handle)
             wait_set.wait(WAKE_PERIOD_NS)
-            ready_pointers = set(wait_set.get_ready_entities("subscription"))
-            pending = [s for s in live if s.handle.pointer in ready_pointers]
+            ready_timers = set(wait_set.get_ready_entities("timer"))
+            ready_subs = set(wait_set.get_ready_entities("subscription"))
             with lock:
+                for timer in live_timers:
+                    if timer.handle.pointer in ready_timers:
+                        try:
+                            timer.handle.call_timer()
+                        except TimerCancelledError:
+                            continue
+                        timer.callback()
+                pending = [s for s in live_subs if s.handle.pointer in ready_subs]
                 while pending:
                     still = []
                     for sub in pending:
@@ -112,3 +123,12 @@ def serve_data(nodes: Node | list[Node], lock: threading.Lock, stop: threading.E
                             sub.callback(taken[0])  # data subscriptions take the message only
                             still.append(sub)
                     pending = still
+
+
+def _enter(stack: ExitStack, entity: Any) -> bool:
+    """Hold the entity's handle for this wait; False if it was destroyed since it was listed."""
+    try:
+        stack.enter_context(entity.handle)
+    except InvalidHandle:
+        return False
+    return True

@@ -6,6 +6,7 @@ The only module of pam_interfaces that imports rclpy; nodes stay thin by using i
 from __future__ import annotations
 
 import faulthandler
+import gc
 import signal
 import sys
 import threading
@@ -72,9 +73,13 @@ def data_subscription(node: Node, msg_type: Any, topic: str, callback: Callable[
     return node.create_subscription(msg_type, topic, callback, STREAM_QOS, callback_group=group)
 
 
-def wall_timer(node: Node, period_s: float, callback: Callable[[], None]) -> Any:
-    """A timer on the steady clock: it fires even before /clock starts (use_sim_time nodes)."""
-    return node.create_timer(period_s, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+def wall_timer(node: Node, period_s: float, callback: Callable[[], None], *, data: bool = False) -> Any:
+    """A timer on the steady clock: it fires even before /clock starts (use_sim_time nodes).
+
+    `data=True`: a timer that paces the loop (realtime tick, watchdog), served with the data
+    topics by the lean loop of `run_node`."""
+    group = _DATA_GROUPS.setdefault(node, DataCallbackGroup()) if data else None
+    return node.create_timer(period_s, callback, callback_group=group, clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 class GraphBarrier:
@@ -215,6 +220,8 @@ def run_nodes(specs: list[NodeSpec]) -> int:
         except ConfigError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
+        gc.collect()
+        gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses in the loop
         split = str(parameter(nodes[0], "executor", "split")) != "single_threaded"
         lock = threading.Lock()
         executor = ServiceExecutor(lock) if split else SingleThreadedExecutor()

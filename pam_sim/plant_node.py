@@ -113,7 +113,7 @@ class PlantNode(Node):
         if self.lockstep:
             self.watch_timer = wall_timer(self, 0.05, self.check_timeout)
         else:
-            self.watch_timer = wall_timer(self, self.rig.timing.period_s, self.realtime_tick)
+            self.watch_timer = wall_timer(self, self.rig.timing.period_s, self.realtime_tick, data=True)
         self.publish_tick()
 
     def now_ns(self) -> int:
