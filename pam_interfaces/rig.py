@@ -37,8 +37,12 @@ class Limits:
     """Actuation and state limits, enforced by the regulator driver only."""
 
     pressure_min_pa: float = param("Pa (gauge); lowest setpoint the regulator lets through", ge=0.0)
-    pressure_max_pa: float = param("Pa (gauge); highest setpoint the regulator lets through", gt=0.0)
-    pressure_slew_pa_per_s: float = param("Pa/s; largest change of the applied setpoint", gt=0.0)
+    pressure_max_pa: float = param(
+        "Pa (gauge); highest setpoint the regulator lets through. At most 1.2 MPa (12 bar): above "
+        "any PAM or cylinder supply here, so bar typed as Pa x 10 fails instead of bursting a muscle",
+        gt=0.0, le=1.2e6)
+    pressure_slew_pa_per_s: float = param("Pa/s; largest change of the applied setpoint (at most 1e9: "
+                                          "larger is a typo, use 1e9 for no limit)", gt=0.0, le=1.0e9)
     safe_pressure_pa: float = param("Pa (gauge); what the regulator applies when it fails safe", ge=0.0)
     output_min: tuple[float, ...] = param("per output channel, SI; lowest plausible measurement")
     output_max: tuple[float, ...] = param("per output channel, SI; highest plausible measurement")
@@ -64,7 +68,7 @@ class Timing:
     mode: str = param("lockstep (deterministic sim time) or realtime (wall clock)",
                       default="lockstep", choices=("lockstep", "realtime"))
     lockstep_timeout_s: float = param("s (wall); plant waits this long for a command, then reports",
-                                      default=2.0, gt=0.0)
+                                      default=2.0, gt=0.0, le=3600.0)
     clock_period_s: float = param(
         "s (sim); /clock is published on the ticks this far apart (rounded to whole periods, at least "
         "every tick). Nodes run on the stamps of the messages that drive them; /clock serves the ROS "

@@ -137,15 +137,22 @@ def run_two_hosts(hosts: Hosts, out: Path, domain: int, *pam_run_args: str) -> s
 
 @pytest.mark.graph
 def test_lockstep_across_a_lossy_link_gives_the_same_run(hosts: Hosts, tmp_path: Path, ros_domain: int) -> None:
-    """Delay and loss slow a lockstep run down (reliable QoS resends) but change no number."""
+    """Delay and loss slow a lockstep run down (reliable QoS resends) but change no number.
+
+    A resend can take longer than the default 2 s lockstep timeout (Fast DDS heartbeats), after
+    which the plant would hold the last pressure; on a lossy link the timeout is raised instead."""
     impair(hosts, netem=(1.0, 0.5, 2.0), tbf=("1mbit", "4kb", "5ms"))
     out = tmp_path / "run"
-    result = run_two_hosts(hosts, out, ros_domain, "--duration", "2.0")
+    result = run_two_hosts(hosts, out, ros_domain, "--duration", "2.0", "--set", "rig.timing.lockstep_timeout_s=60")
     assert result.returncode == 0, result.stderr
     run = load_run(out / "bag")
     assert len(run.t_s) == 201
-    applied = read_topics(out / "bag", ["/pam/pressure/applied"])["/pam/pressure/applied"].messages
+    data = read_topics(out / "bag", ["/pam/pressure/applied", "/diagnostics"])
+    applied = data["/pam/pressure/applied"].messages
     assert all(m.header.frame_id == "zn_pi" for m in applied)  # every tick the controller's: no watchdog
+    plant = [{kv.key: kv.value for kv in s.values} for a in data["/diagnostics"].messages for s in a.status
+             if s.name == "plant_sim"]
+    assert plant and plant[-1]["lockstep_timeouts"] == "0"
     local = run_inprocess(read_rig_file(CONFIG / "single_pam.yaml"), "zn_pi", "steps", 2.0)
     assert np.array_equal(run.output, local.position[:, 0])
     assert np.array_equal(run.applied_pa, local.applied_pa)

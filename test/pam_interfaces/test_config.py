@@ -108,7 +108,8 @@ def test_every_number_given_a_string_is_named(single_pam_params: dict) -> None:
 
 
 def test_every_range_violated_is_named(single_pam_params: dict) -> None:
-    """Each number of `rig` set far out of range (or NaN): the error names that key."""
+    """Each number of `rig` set far out of range (or NaN): the error names that key, and
+    the pressure limits and timeouts have upper bounds too (1e12 is refused, not only -1e12)."""
     import math
 
     named, numbers = set(), set()
@@ -129,3 +130,10 @@ def test_every_range_violated_is_named(single_pam_params: dict) -> None:
                 assert err.key == key, f"{key} = {bad} blamed {err.key}: {err}"
                 named.add(key)
     assert named == numbers and len(numbers) >= 9  # every number of the rig section has a range
+    for key in ("limits.pressure_max_pa", "limits.pressure_slew_pa_per_s", "timing.lockstep_timeout_s"):
+        broken = copy.deepcopy(single_pam_params)
+        section, leaf = key.split(".")
+        broken["rig"][section][leaf] = 1e12
+        with pytest.raises(ConfigError) as err:
+            rig_section(broken)
+        assert err.value.key == f"rig.{key}"
