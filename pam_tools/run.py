@@ -93,6 +93,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                              "with this run's <out>/run_params.yaml); the plant waits for them")
     parser.add_argument("--group", default="", metavar="ROLES",
                         help="run these roles as nodes of one process (rig_host), e.g. plant,regulator,reference")
+    parser.add_argument("--wait-for", default="", metavar="ROLES",
+                        help="hold the first tick until nodes of these roles said graph_ready too (an operator "
+                             "tool, a fault injector), comma-separated")
     parser.add_argument("--keep-going", action="store_true",
                         help="a controller that dies is reported, the run goes on (the regulator fails safe)")
     return parser.parse_args(argv)
@@ -258,7 +261,7 @@ def run_graph(args: argparse.Namespace) -> int:
     }
     run_params = {
         "run.duration_s": float(duration), "run.scenario": scenario, "run.context_file": str(out / "context.json"),
-        "graph.roles": [*topics.ROLES, *["controller"] * len(standby)],
+        "graph.roles": [*topics.ROLES, *["controller"] * len(standby), *[r for r in args.wait_for.split(",") if r]],
         "bag.directory": str(bag_dir), "bag.compression": args.compression,
         "rig.timing.mode": mode, "selector.active": controller, "selector.fallback": args.fallback,
         "selector.schedule": args.switch or [""],

@@ -20,20 +20,36 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 TRIALS = int(os.environ.get("PAM_FAULT_TRIALS", "3"))  # kill trials per variant; more: PAM_FAULT_TRIALS=20
 
 
+INJECTOR_ROLE = "fault_injector"
+
+
 def wait_for_sim_time(runner: subprocess.Popen, t_s: float, timeout_s: float = 60.0) -> float:
-    """Block until the run's /clock reaches `t_s` (sim s); the sim time seen, or -1 if the run ended first."""
+    """Block until the run's /clock reaches `t_s` (sim s); the sim time seen, or -1 if the run ended first.
+
+    The run is started with `--wait-for fault_injector`: its plant holds the first tick until this
+    node has matched /clock and said graph_ready, so no discovery delay can make it miss the run."""
     import rclpy
     from rclpy.qos import QoSProfile, ReliabilityPolicy
     from rosgraph_msgs.msg import Clock
+    from std_msgs.msg import String
+
+    from pam_interfaces import topics
+    from pam_interfaces.ros_support import LATCHED_QOS
 
     seen = [-1.0]
     rclpy.init()
     node = rclpy.create_node("fault_injector")
-    node.create_subscription(Clock, "/clock", lambda m: seen.__setitem__(0, m.clock.sec + m.clock.nanosec * 1e-9),
-                             QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    clock = node.create_subscription(
+        Clock, "/clock", lambda m: seen.__setitem__(0, m.clock.sec + m.clock.nanosec * 1e-9),
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+    ready = node.create_publisher(String, topics.resolve("/pam", topics.GRAPH_READY), LATCHED_QOS)
+    announced = False
     deadline = time.monotonic() + timeout_s
     try:
         while seen[0] < t_s and runner.poll() is None and time.monotonic() < deadline:
+            if not announced and clock.get_publisher_count() >= 1:
+                ready.publish(String(data=INJECTOR_ROLE))
+                announced = True
             rclpy.spin_once(node, timeout_sec=0.01)
     finally:
         node.destroy_node()
@@ -43,14 +59,12 @@ def wait_for_sim_time(runner: subprocess.Popen, t_s: float, timeout_s: float = 6
 
 def kill_controller_at(tmp_path: Path, domain: int, kill_at_s: float,
                        *extra: str) -> tuple[Path, subprocess.CompletedProcess]:
-    """SIGKILL the active controller once sim time passes `kill_at_s`; the finished run.
-
-    The run is longer than the kill times so that this process's /clock subscription is
-    matched (discovery) well before the run could end, however loaded the machine."""
+    """SIGKILL the active controller once sim time passes `kill_at_s`; the finished run."""
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi",
-           "--duration", "12.0", "--out", str(out), "--domain-id", str(domain), "--quiet", "--keep-going",
-           "--set", "rig.watchdog.stale_periods=1", "--set", "rig.timing.lockstep_timeout_s=0.3", *extra]
+           "--duration", "6.0", "--out", str(out), "--domain-id", str(domain), "--quiet", "--keep-going",
+           "--set", "rig.watchdog.stale_periods=1", "--set", "rig.timing.lockstep_timeout_s=0.3",
+           "--wait-for", INJECTOR_ROLE, *extra]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert wait_for_sim_time(runner, kill_at_s) >= kill_at_s, "the run never reached the kill time"
     pattern = f"controller.name:=zn_pi -p controller.result_file:={out}"
