@@ -8,7 +8,9 @@ period jitter (p50/p99/max of |dt - T|), missed deadlines (a state more than 1.5
 previous one), and sensor-to-command latency: from the plant's state stamp (sample time) to
 the setpoint's arrival at the regulator, as the regulator reports it on /diagnostics once a
 second (p50: median of the reports; p99: the worst report's).
-CPU is user+sys of all processes of the run per wall second. Figures, not pass/fail.
+CPU is user+sys of all processes of the run per wall second. Variants: one process per node
+(default), the rig side grouped (`--group`), shared-memory transport (`--transport shm`),
+SCHED_FIFO (`--rt-priority 50`, where permitted). Figures, not pass/fail.
 """
 
 from __future__ import annotations
@@ -45,6 +47,7 @@ def pam_run(rig: str, out: Path, seconds: float, domain: int, *extra: str) -> tu
 
 
 GROUP = ("--group", "plant,regulator,reference")  # the rig side as one process (pam_tools.compose)
+SHM = ("--transport", "shm")  # Fast DDS shared memory + UDP instead of the default UDP only
 
 
 def lockstep_table(periods: int, domain: int) -> None:
@@ -53,7 +56,10 @@ def lockstep_table(periods: int, domain: int) -> None:
     print("| rig | rate (Hz) | processes | ticks | graph wall (s) | periods per wall s | sim s per wall s |")
     print("|---|---|---|---|---|---|---|")
     for rig, rate in LOCKSTEP_RIGS:
-        for label, extra in (("5 (one per node)", ()), ("3 (rig side grouped)", GROUP)):
+        variants = [("5 (one per node)", ()), ("3 (rig side grouped)", GROUP)]
+        if rig == "single_pam":
+            variants.append(("5, shared memory", SHM))
+        for label, extra in variants:
             with tempfile.TemporaryDirectory() as tmp:
                 out = Path(tmp) / "run"
                 pam_run(rig, out, periods / rate, domain, *extra)  # the same number of periods on every rig
@@ -78,8 +84,11 @@ def realtime_table(seconds: float, domain: int) -> None:
     print("| rate (Hz) | processes | achieved (Hz) | jitter p50 / p99 / max (ms) | missed | latency p50 / p99 (ms) "
           "| CPU (cores) |")
     print("|---|---|---|---|---|---|---|")
-    for rate, (label, extra) in [(r, v) for r in (100.0, 500.0, 1000.0)
-                                 for v in (("5", ()), ("3 grouped", GROUP))]:
+    fifo = ("--rt-priority", "50")  # SCHED_FIFO for plant, regulator, controller (skipped where not permitted)
+    permitted = subprocess.run(["chrt", "--fifo", "50", "true"], capture_output=True, check=False).returncode == 0
+    variants = (("5", ()), ("3 grouped", GROUP), ("5, shared memory", SHM),
+                *((("5, SCHED_FIFO 50", fifo),) if permitted else ()))
+    for rate, (label, extra) in [(r, v) for r in (100.0, 500.0, 1000.0) for v in variants]:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run"
             wall, cpu = pam_run("single_pam", out, seconds, domain, "--mode", "realtime", "--set",

@@ -96,6 +96,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--wait-for", default="", metavar="ROLES",
                         help="hold the first tick until nodes of these roles said graph_ready too (an operator "
                              "tool, a fault injector), comma-separated")
+    parser.add_argument("--transport", choices=tuple(TRANSPORTS), default="udp",
+                        help="Fast DDS transport of the run's nodes: udp (default: a killed node cannot silence "
+                             "the others) or shm (shared memory + UDP, faster)")
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                        help="run plant, regulator and controllers under SCHED_FIFO priority N (1-99, via chrt; "
+                             "needs CAP_SYS_NICE): timers and messages of the loop preempt everything else")
     parser.add_argument("--keep-going", action="store_true",
                         help="a controller that dies is reported, the run goes on (the regulator fails safe)")
     return parser.parse_args(argv)
@@ -124,8 +130,16 @@ def git_describe() -> str:
         return "unknown"
 
 
-def ros_environment(domain_id: int | None) -> dict[str, str]:
+# Fast DDS transports per --transport. Shared memory is faster (about 10 % more lockstep periods
+# per second here) but a SIGKILLed process can leave other subscribers of the same topics receiving
+# nothing more (eProsima/Fast-DDS issue #5469; seen once here: the recorder went deaf when the
+# controller was killed), so the nodes of a run talk over UDP unless asked otherwise.
+TRANSPORTS = {"udp": "UDPv4", "shm": "DEFAULT"}
+
+
+def ros_environment(domain_id: int | None, transport: str = "udp") -> dict[str, str]:
     env = dict(os.environ)
+    env["FASTDDS_BUILTIN_TRANSPORTS"] = TRANSPORTS[transport]
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     elif "ROS_DOMAIN_ID" not in env:
@@ -137,13 +151,29 @@ def ros_environment(domain_id: int | None) -> dict[str, str]:
 
 
 def start(role: str, name: str, module: str, ros_args: list[str], env: dict[str, str], logs: Path,
-          module_args: tuple[str, ...] = ()) -> Process:
+          module_args: tuple[str, ...] = (), prefix: tuple[str, ...] = ()) -> Process:
     log = logs / f"{name}.log"
     handle = log.open("wb")
-    cmd = [sys.executable, "-m", module, *module_args, "--ros-args", *ros_args]
+    cmd = [*prefix, sys.executable, "-m", module, *module_args, "--ros-args", *ros_args]
     popen = subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL)
     handle.close()
     return Process(role, name, popen, log)
+
+
+def realtime_prefix(priority: int) -> tuple[str, ...]:
+    """`chrt --fifo N` for the loop's processes, checked once here (a clear error, not a dead node)."""
+    if priority == 0:
+        return ()
+    if not 1 <= priority <= 99:
+        raise ConfigError("--rt-priority", f"must be 1-99 (SCHED_FIFO), got {priority}")
+    prefix = ("chrt", "--fifo", str(priority))
+    try:
+        probe = subprocess.run([*prefix, "true"], capture_output=True, text=True, timeout=5, check=False)
+    except OSError as err:
+        raise ConfigError("--rt-priority", f"chrt not usable: {err}") from err
+    if probe.returncode != 0:
+        raise ConfigError("--rt-priority", f"SCHED_FIFO not permitted here: {probe.stderr.strip()}")
+    return prefix
 
 
 def tail(path: Path, lines: int = 15) -> str:
@@ -241,6 +271,7 @@ def run_graph(args: argparse.Namespace) -> int:
     for role in (group := [r for r in args.group.split(",") if r]):
         if role not in ("plant", "regulator", "reference", "recorder") or (role == "plant" and args.plant != "sim"):
             raise ConfigError("--group", f"{role!r} cannot be grouped (plant (sim), regulator, reference, recorder)")
+    rt = realtime_prefix(args.rt_priority)
     rig = validate(params, [controller, *standby], scenario)
     mode = args.mode or rig.timing.mode
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d_%H%M%S')}_{rig.name}_{controller}"
@@ -249,7 +280,7 @@ def run_graph(args: argparse.Namespace) -> int:
         raise ConfigError("--out", f"{out} already holds a bag; choose another directory")
     logs = out / "logs"
     logs.mkdir(parents=True, exist_ok=True)
-    env = ros_environment(args.domain_id)
+    env = ros_environment(args.domain_id, args.transport)
 
     context = {
         "rig_file": str(args.rig), "rig_yaml": Path(args.rig).read_text(), "controller": controller,
@@ -257,7 +288,7 @@ def run_graph(args: argparse.Namespace) -> int:
         "switch_schedule": ",".join(args.switch),
         "seed": str(params.get("plant", {}).get("seed", 0)), "package_version": _version(),
         "git_describe": git_describe(), "wall_start_time": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "ros_domain_id": env["ROS_DOMAIN_ID"],
+        "ros_domain_id": env["ROS_DOMAIN_ID"], "fastdds_transports": env["FASTDDS_BUILTIN_TRANSPORTS"],
     }
     run_params = {
         "run.duration_s": float(duration), "run.scenario": scenario, "run.context_file": str(out / "context.json"),
@@ -283,20 +314,22 @@ def run_graph(args: argparse.Namespace) -> int:
     try:
         if group:  # one process; it is supervised as the plant when the plant is in it
             processes.append(start("plant" if "plant" in group else group[0], "rig_host", "pam_tools.compose",
-                                   base_args + sim_time, env, logs, ("--roles", ",".join(group))))
+                                   base_args + sim_time, env, logs, ("--roles", ",".join(group)), rt))
         for role in ("recorder", "regulator", "reference"):
             if role in group:
                 continue
             exe, module = NODES[role]
-            processes.append(start(role, exe, module, base_args + sim_time, env, logs))
+            processes.append(start(role, exe, module, base_args + sim_time, env, logs,
+                                   prefix=rt if role == "regulator" else ()))
         for name in () if args.external_controllers else (controller, *standby):
             processes.append(start("controller", name, CONTROLLER_MODULE,
                                    [*base_args, *sim_time, "-r", f"__node:={name}", "-p", f"controller.name:={name}",
-                                    "-p", f"controller.result_file:={out / f'{name}_report.yaml'}"], env, logs))
+                                    "-p", f"controller.result_file:={out / f'{name}_report.yaml'}"], env, logs,
+                                   prefix=rt))
         exe, _ = NODES["plant"]
         if "plant" not in group:
             processes.append(start("plant", PLANT_EXECUTABLES.get(args.plant, exe), PLANTS[args.plant], base_args,
-                                   env, logs))
+                                   env, logs, prefix=rt))
         failure, lost = supervise(processes, progress, args.keep_going)
     finally:
         progress.close()
