@@ -128,6 +128,15 @@ def test_grouped_rig_side_gives_the_same_run(tmp_path: Path, ros_domain: int) ->
     assert np.array_equal(run.applied_pa, local.applied_pa)
 
 
+def test_bad_realtime_priority_is_refused_before_anything_starts(tmp_path: Path) -> None:
+    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--out", str(tmp_path / "o"),
+           "--rt-priority", "120"]
+    result = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=False)
+    assert result.returncode == 2
+    assert "--rt-priority" in result.stderr and "1-99" in result.stderr
+    assert not (tmp_path / "o").exists()
+
+
 def test_group_refuses_what_cannot_be_grouped(tmp_path: Path) -> None:
     cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--out", str(tmp_path / "o"),
            "--group", "plant,controller"]
