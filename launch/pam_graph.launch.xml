@@ -9,6 +9,8 @@
   <arg name="duration" default="30.0" description="simulated seconds"/>
   <arg name="namespace" default="/pam" description="rig namespace (must match rig.namespace)"/>
   <arg name="bag_directory" default="bag" description="rosbag2 directory the recorder writes"/>
+  <arg name="transport" default="UDPv4" description="FASTDDS_BUILTIN_TRANSPORTS: UDPv4 (as pam-run; a killed node cannot silence others) or DEFAULT (shared memory + UDP)"/>
+  <set_env name="FASTDDS_BUILTIN_TRANSPORTS" value="$(var transport)"/>
   <node pkg="pam_rigs" exec="recorder" name="recorder" namespace="$(var namespace)" output="screen">
     <param from="$(var rig_file)"/>
     <param name="use_sim_time" value="true"/>

@@ -18,6 +18,8 @@ ARGS = (
     ("duration", "30.0", "simulated seconds"),
     ("namespace", "/pam", "rig namespace (must match rig.namespace)"),
     ("bag_directory", "bag", "rosbag2 directory the recorder writes"),
+    ("transport", "UDPv4", "FASTDDS_BUILTIN_TRANSPORTS: UDPv4 (as pam-run; a killed node cannot silence others) "
+                           "or DEFAULT (shared memory + UDP)"),
 )
 
 # role -> extra parameters (name, value expression)
@@ -43,6 +45,7 @@ def launch_xml() -> str:
     for name, default, doc in ARGS:
         default_attr = f' default="{default}"' if default is not None else ""
         lines.append(f'  <arg name="{name}"{default_attr} description="{doc}"/>')
+    lines.append('  <set_env name="FASTDDS_BUILTIN_TRANSPORTS" value="$(var transport)"/>')
     for role in ("recorder", "regulator", "reference"):
         exe, _ = NODES[role]
         lines += _node(exe, exe, role, sim_time=True)
