@@ -60,7 +60,7 @@ def subscriber(kind: str, count: int) -> None:
     stop = threading.Event()
     threads = [threading.Thread(target=executor.spin, daemon=True)]
     if kind == "split":
-        threads.append(threading.Thread(target=serve_data, args=(node, lock, stop), daemon=True))
+        threads.append(threading.Thread(target=serve_data, args=([node], lock, stop), daemon=True))
     for thread in threads:
         thread.start()
     done.wait(120)

@@ -16,11 +16,12 @@ from pam_interfaces.rig import rig_section
 from pam_interfaces.ros_support import (
     STREAM_QOS,
     GraphBarrier,
+    NodeSpec,
     data_subscription,
     node_kwargs,
     node_parameters,
     parameter,
-    run_node,
+    run_nodes,
     wait_acked,
 )
 
@@ -68,8 +69,11 @@ class ReferenceNode(Node):
         wait_acked([self.pub])
 
 
+NODE_SPEC = NodeSpec(ReferenceNode, close=lambda n: n.close())
+
+
 def main() -> None:
-    raise SystemExit(run_node(ReferenceNode, close=lambda n: n.close()))
+    raise SystemExit(run_nodes([NODE_SPEC]))
 
 
 if __name__ == "__main__":

@@ -28,11 +28,12 @@ from pam_interfaces.ros_support import (
     STREAM_QOS,
     Diagnostics,
     GraphBarrier,
+    NodeSpec,
     data_subscription,
     node_kwargs,
     node_parameters,
     parameter,
-    run_node,
+    run_nodes,
     wait_acked,
     wall_timer,
 )
@@ -182,8 +183,11 @@ class RegulatorNode(Node):
         wait_acked([self.applied_pub, self.active_pub, self.diagnostics.publisher])
 
 
+NODE_SPEC = NodeSpec(RegulatorNode, close=lambda n: n.close())
+
+
 def main() -> None:
-    raise SystemExit(run_node(RegulatorNode, close=lambda n: n.close()))
+    raise SystemExit(run_nodes([NODE_SPEC]))
 
 
 if __name__ == "__main__":

@@ -77,14 +77,13 @@ def data_timers(nodes: list[Node]) -> list[Any]:
     return [t for node in nodes for t in node.timers if isinstance(t.callback_group, DataCallbackGroup)]
 
 
-def serve_data(nodes: Node | list[Node], lock: threading.Lock, stop: threading.Event) -> None:
+def serve_data(nodes: list[Node], lock: threading.Lock, stop: threading.Event) -> None:
     """Until `stop`: wait on the data subscriptions and timers only; run every ready one.
 
     `nodes` share one context (one process). Ready subscriptions are taken from in turn, one
     message each, until all are empty, so messages that arrived together are delivered in
     about their arrival order.
     """
-    nodes = nodes if isinstance(nodes, list) else [nodes]
     wait_set = None
     capacity = (0, 0)
     while not stop.is_set():

@@ -69,8 +69,12 @@ def data_subscription(node: Node, msg_type: Any, topic: str, callback: Callable[
 
     It is served by the lean data loop of `run_node` (see `pam_interfaces.data_loop`).
     """
-    group = _DATA_GROUPS.setdefault(node, DataCallbackGroup())
-    return node.create_subscription(msg_type, topic, callback, STREAM_QOS, callback_group=group)
+    return node.create_subscription(msg_type, topic, callback, STREAM_QOS, callback_group=_data_group(node))
+
+
+def _data_group(node: Node) -> DataCallbackGroup:
+    """The node's one DataCallbackGroup (created on first use)."""
+    return _DATA_GROUPS.setdefault(node, DataCallbackGroup())
 
 
 def wall_timer(node: Node, period_s: float, callback: Callable[[], None], *, data: bool = False) -> Any:
@@ -78,8 +82,8 @@ def wall_timer(node: Node, period_s: float, callback: Callable[[], None], *, dat
 
     `data=True`: a timer that paces the loop (realtime tick, watchdog), served with the data
     topics by the lean loop of `run_node`."""
-    group = _DATA_GROUPS.setdefault(node, DataCallbackGroup()) if data else None
-    return node.create_timer(period_s, callback, callback_group=group, clock=Clock(clock_type=ClockType.STEADY_TIME))
+    return node.create_timer(period_s, callback, callback_group=_data_group(node) if data else None,
+                             clock=Clock(clock_type=ClockType.STEADY_TIME))
 
 
 class GraphBarrier:

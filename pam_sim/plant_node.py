@@ -26,11 +26,12 @@ from pam_interfaces.ros_support import (
     STREAM_QOS,
     Diagnostics,
     GraphBarrier,
+    NodeSpec,
     data_subscription,
     node_kwargs,
     node_parameters,
     parameter,
-    run_node,
+    run_nodes,
     wait_acked,
     wall_timer,
 )
@@ -78,6 +79,7 @@ class PlantNode(Node):
         self.source = make_source(parameters, self.rig)
         duration = float(parameter(self, "run.duration_s", self.rig.defaults.duration_s))
         self.period_ns = round(timing.period_s * NS_PER_S)
+        self.clock_every_ticks = timing.clock_every_ticks
         self.last_tick = round(duration / timing.period_s)
         self.lockstep = timing.mode == "lockstep"
         self.tick = -1
@@ -132,7 +134,7 @@ class PlantNode(Node):
         self.state_pub.publish(messages.state_msg(
             t_ns, self.rig.outputs, measurement.position, measurement.velocity, measurement.effort))
         self.measured_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, measurement.pressure_pa))
-        if self.tick % self.rig.timing.clock_every_ticks == 0:  # after the data: off the critical path
+        if self.tick % self.clock_every_ticks == 0:  # after the data: off the critical path
             self.clock_pub.publish(Clock(clock=stamp))
         self._tick_wall = time.monotonic()
         self._current_stamp_ns = t_ns
@@ -220,12 +222,16 @@ class PlantNode(Node):
         wait_acked([self.clock_pub, self.state_pub, self.measured_pub, self.diagnostics.publisher])
 
 
+NODE_SPEC = NodeSpec(PlantNode, finished=lambda n: n.done, close=lambda n: n.close())
+
+
 def run_plant(make_node: Callable[[], PlantNode]) -> int:
-    return run_node(make_node, finished=lambda n: n.done, close=lambda n: n.close())
+    """Run a plant node built by `make_node` (plant_sim, plant_daq) as its own process."""
+    return run_nodes([NodeSpec(make_node, NODE_SPEC.finished, NODE_SPEC.close)])
 
 
 def main() -> None:
-    raise SystemExit(run_plant(PlantNode))
+    raise SystemExit(run_nodes([NODE_SPEC]))
 
 
 if __name__ == "__main__":

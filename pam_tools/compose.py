@@ -15,37 +15,25 @@ crash takes all of them down at once, and Python runs their callbacks on one cor
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 
 from pam_interfaces.ros_support import NodeSpec, run_nodes
+from pam_tools.executables import NODES
 
 
 def node_spec(role: str) -> NodeSpec:
-    """The node of `role` as run by its own executable, so both ways behave alike."""
-    if role == "plant":
-        from pam_sim.plant_node import PlantNode
-
-        return NodeSpec(PlantNode, lambda n: n.done, lambda n: n.close())
-    if role == "regulator":
-        from pam_control.regulator_node import RegulatorNode
-
-        return NodeSpec(RegulatorNode, close=lambda n: n.close())
-    if role == "reference":
-        from pam_control.reference_node import ReferenceNode
-
-        return NodeSpec(ReferenceNode, close=lambda n: n.close())
-    if role == "recorder":
-        from pam_tools.recorder_node import RecorderNode
-
-        return NodeSpec(RecorderNode, close=lambda n: n.close())
-    raise ValueError(f"--roles: unknown role {role!r} (plant, regulator, reference, recorder)")
+    """The `NODE_SPEC` of the role's own executable module, so both ways run the same node."""
+    if role not in NODES:
+        raise ValueError(f"--roles: unknown role {role!r} ({', '.join(NODES)})")
+    return importlib.import_module(NODES[role][1]).NODE_SPEC
 
 
 def main(argv: list[str] | None = None) -> None:
     args = sys.argv[1:] if argv is None else argv
     own = args[:args.index("--ros-args")] if "--ros-args" in args else args
     parser = argparse.ArgumentParser(prog="rig_host", description=__doc__.split("\n\n")[0])
-    parser.add_argument("--roles", required=True, help="comma-separated: plant, regulator, reference, recorder")
+    parser.add_argument("--roles", required=True, help=f"comma-separated: {', '.join(NODES)}")
     options = parser.parse_args(own)
     roles = [r for r in options.roles.split(",") if r]
     try:

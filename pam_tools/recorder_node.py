@@ -30,11 +30,12 @@ from pam_interfaces import topics
 from pam_interfaces.rig import rig_section
 from pam_interfaces.ros_support import (
     GraphBarrier,
+    NodeSpec,
     node_kwargs,
     node_parameters,
     parameter,
     qos,
-    run_node,
+    run_nodes,
     wall_timer,
 )
 from pam_tools.bag import BagWriter, qos_profiles
@@ -118,8 +119,11 @@ class RecorderNode(Node):
         self.get_logger().info(f"bag closed: {yaml.safe_dump(counts, default_flow_style=True).strip()}")
 
 
+NODE_SPEC = NodeSpec(RecorderNode, close=lambda n: n.close())
+
+
 def main() -> None:
-    raise SystemExit(run_node(RecorderNode, close=lambda n: n.close()))
+    raise SystemExit(run_nodes([NODE_SPEC]))
 
 
 if __name__ == "__main__":

@@ -160,6 +160,11 @@ def start(role: str, name: str, module: str, ros_args: list[str], env: dict[str,
     return Process(role, name, popen, log)
 
 
+def names(csv: str) -> list[str]:
+    """The entries of a comma-separated option, empty ones dropped."""
+    return [name for name in csv.split(",") if name]
+
+
 def realtime_prefix(priority: int) -> tuple[str, ...]:
     """`chrt --fifo N` for the loop's processes, checked once here (a clear error, not a dead node)."""
     if priority == 0:
@@ -263,14 +268,15 @@ def run_graph(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else rig.defaults.duration_s
     if not duration > 0:
         raise ConfigError("--duration", f"must be > 0, got {duration}")
-    standby = [name for name in args.standby.split(",") if name]
+    standby = names(args.standby)
     for request in args.switch:
         target = request.partition("@")[0]
         if target not in [controller, *standby]:
             raise ConfigError("--switch", f"{request!r} names {target!r}, which is not started (add it to --standby)")
-    for role in (group := [r for r in args.group.split(",") if r]):
-        if role not in ("plant", "regulator", "reference", "recorder") or (role == "plant" and args.plant != "sim"):
-            raise ConfigError("--group", f"{role!r} cannot be grouped (plant (sim), regulator, reference, recorder)")
+    group = names(args.group)
+    for role in group:
+        if role not in NODES or (role == "plant" and args.plant != "sim"):
+            raise ConfigError("--group", f"{role!r} cannot be grouped ({', '.join(NODES)}; the plant only with sim)")
     rt = realtime_prefix(args.rt_priority)
     rig = validate(params, [controller, *standby], scenario)
     mode = args.mode or rig.timing.mode
@@ -292,7 +298,7 @@ def run_graph(args: argparse.Namespace) -> int:
     }
     run_params = {
         "run.duration_s": float(duration), "run.scenario": scenario, "run.context_file": str(out / "context.json"),
-        "graph.roles": [*topics.ROLES, *["controller"] * len(standby), *[r for r in args.wait_for.split(",") if r]],
+        "graph.roles": [*topics.ROLES, *["controller"] * len(standby), *names(args.wait_for)],
         "bag.directory": str(bag_dir), "bag.compression": args.compression,
         "rig.timing.mode": mode, "selector.active": controller, "selector.fallback": args.fallback,
         "selector.schedule": args.switch or [""],

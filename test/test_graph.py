@@ -128,21 +128,17 @@ def test_grouped_rig_side_gives_the_same_run(tmp_path: Path, ros_domain: int) ->
     assert np.array_equal(run.applied_pa, local.applied_pa)
 
 
-def test_bad_realtime_priority_is_refused_before_anything_starts(tmp_path: Path) -> None:
+@pytest.mark.parametrize(("option", "value", "named"), [
+    ("--rt-priority", "120", "1-99"),
+    ("--group", "plant,controller", "'controller'"),
+])
+def test_bad_run_option_is_refused_before_anything_starts(tmp_path: Path, option: str, value: str,
+                                                          named: str) -> None:
     cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--out", str(tmp_path / "o"),
-           "--rt-priority", "120"]
+           option, value]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=False)
     assert result.returncode == 2
-    assert "--rt-priority" in result.stderr and "1-99" in result.stderr
-    assert not (tmp_path / "o").exists()
-
-
-def test_group_refuses_what_cannot_be_grouped(tmp_path: Path) -> None:
-    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--out", str(tmp_path / "o"),
-           "--group", "plant,controller"]
-    result = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=False)
-    assert result.returncode == 2
-    assert "--group" in result.stderr and "'controller'" in result.stderr
+    assert option in result.stderr and named in result.stderr
     assert not (tmp_path / "o").exists()
 
 
