@@ -15,6 +15,19 @@ CONFIG = ROOT / "config"
 _next_domain = [0]
 
 
+def _domain_range() -> tuple[int, int]:
+    """Domains this test session may use: `PAM_TEST_DOMAINS=low-high` (default 1-100), so that
+    test sessions started side by side on one machine (e.g. in two work trees) never share one."""
+    text = os.environ.get("PAM_TEST_DOMAINS", "1-100")
+    try:
+        low, high = (int(part) for part in text.split("-"))
+    except ValueError:
+        raise pytest.UsageError(f"PAM_TEST_DOMAINS={text!r}: expected low-high, e.g. 10-29") from None
+    if not 0 <= low <= high <= 101:
+        raise pytest.UsageError(f"PAM_TEST_DOMAINS={text!r}: need 0 <= low <= high <= 101")
+    return low, high
+
+
 @pytest.fixture
 def single_pam_params() -> dict:
     return read_rig_file(CONFIG / "single_pam.yaml")
@@ -23,9 +36,10 @@ def single_pam_params() -> dict:
 @pytest.fixture
 def ros_domain(monkeypatch: pytest.MonkeyPatch) -> int:
     """A ROS_DOMAIN_ID of its own for this test (per xdist worker and per process), localhost only."""
+    low, high = _domain_range()
     worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
     _next_domain[0] += 1
-    domain = 1 + (os.getpid() * 7 + worker * 13 + _next_domain[0]) % 100
+    domain = low + (os.getpid() * 7 + worker * 13 + _next_domain[0]) % (high - low + 1)
     monkeypatch.setenv("ROS_DOMAIN_ID", str(domain))
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return domain
