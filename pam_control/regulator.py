@@ -1,8 +1,23 @@
 """The pressure-regulator driver's core: the one place where safety limits are applied.
 
-Order per setpoint: reject non-finite -> clamp to [p_min, p_max] -> limit slew.
-The watchdog fails safe (hold or vent to the safe pressure) when setpoints go stale;
-going to the safe pressure is immediate, never slew-limited. An emergency stop, and with
+Time is the regulator's OWN clock (`now_s`): the tick it is serving in lockstep, its
+receive time in realtime. A sender's stamp is only checked against it, never trusted:
+
+- admit: a setpoint stamped more than one period after `now_s` (the future), older than
+  the stale limit (`stale_periods` periods before `now_s`), or not after the last accepted
+  stamp (a duplicate or reordered one) is rejected and counted; a rejected stamp is not
+  remembered, so one bad stamp never locks out later good ones;
+- values: non-finite or wrong-length setpoints are rejected, the rest clamped to
+  [pressure_min_pa, pressure_max_pa];
+- slew: the change is at most `pressure_slew_pa_per_s` x the regulator's own time since
+  its last change, capped at one period (so no step is ever larger than slew x period,
+  whatever the stamps say, and a burst of messages shares one period's budget);
+- watchdog: the age of the last accepted command is measured on the own clock (from the
+  earlier of its stamp and its acceptance), so it trips whatever the stamps say; stale =
+  older than `stale_periods` periods at a check, with checks every period, so the safe
+  pressure is applied within `stale_periods + 1` periods of the last good command (the
+  promise: 2; `pam_interfaces.rig.Watchdog` bounds `stale_periods`).
+Going to the safe pressure is immediate, never slew-limited. An emergency stop, and with
 `watchdog.latch` a stale trip, latch the safe pressure until `reset()`.
 """
 
@@ -15,6 +30,8 @@ import numpy as np
 
 from pam_interfaces.rig import Limits, Watchdog
 
+TOLERANCE = 1e-9  # relative, on time comparisons (stamps are integer ns converted to s)
+
 
 @dataclass
 class RegulatorCounters:
@@ -23,6 +40,8 @@ class RegulatorCounters:
     accepted: int = 0
     rejected_nonfinite: int = 0
     rejected_out_of_order: int = 0
+    rejected_future: int = 0
+    rejected_too_old: int = 0
     clipped: int = 0
     slew_limited: int = 0
     stale_events: int = 0
@@ -36,46 +55,61 @@ class PressureRegulator:
         self.limits = limits
         self.watchdog = watchdog
         self.period_s = period_s
+        self.stale_limit_s = watchdog.stale_periods * period_s
         self.applied = np.full(chambers, limits.safe_pressure_pa)
         self.counters = RegulatorCounters()
         self.stale = False
-        self._last_setpoint_s: float | None = None
-        self._last_applied_s: float | None = None
-        self._first_tick_s: float | None = None
+        self.decision = "none"  # what the last `apply` did: accepted, or the rejection's reason
+        self._last_stamp_s: float | None = None  # stamp of the last accepted setpoint
+        self._fresh_since_s: float | None = None  # own clock: when the last accepted command was current
+        self._last_change_s: float | None = None  # own clock: when `applied` last changed
+        self._first_check_s: float | None = None
         self.latched: str | None = None  # why the output is held safe until reset()
 
-    def emergency_stop(self, t_s: float, reason: str = "emergency stop") -> np.ndarray:
+    def emergency_stop(self, now_s: float, reason: str = "emergency stop") -> np.ndarray:
         """Safe pressure now, and latched: no setpoint is applied until `reset()`."""
         self.latched = reason
-        return self._set(np.full_like(self.applied, self.limits.safe_pressure_pa), t_s)
+        return self._set(np.full_like(self.applied, self.limits.safe_pressure_pa), now_s)
 
     def reset(self) -> str | None:
         """Clear a latched stop; returns what was latched. Setpoints slew from the safe pressure."""
         was, self.latched = self.latched, None
-        self._last_setpoint_s = None
+        self._last_stamp_s = None
         return was
 
-    def apply(self, setpoint_pa: np.ndarray, t_s: float) -> np.ndarray:
-        """The pressures let through for a setpoint stamped `t_s`.
+    def admit(self, stamp_s: float, now_s: float) -> str | None:
+        """Why a setpoint stamped `stamp_s` is refused at own time `now_s` (None: its stamp is fine)."""
+        slack = TOLERANCE * max(1.0, abs(now_s))
+        if not math.isfinite(stamp_s) or stamp_s > now_s + self.period_s + slack:
+            return "future"
+        if stamp_s < now_s - self.stale_limit_s - slack:
+            return "too_old"
+        if self._last_stamp_s is not None and stamp_s <= self._last_stamp_s:
+            return "out_of_order"
+        return None
 
-        Element-wise Python on purpose: a handful of chambers, called every period, where
-        numpy's per-call overhead would dominate.
+    def apply(self, setpoint_pa: np.ndarray, stamp_s: float, now_s: float | None = None) -> np.ndarray:
+        """The pressures let through for a setpoint stamped `stamp_s`, judged at own time `now_s`.
+
+        `now_s=None` only where the caller's clock is the stamp itself (the in-process loop).
+        `self.decision` says what happened. Element-wise Python on purpose: a handful of
+        chambers, called every period, where numpy's per-call overhead would dominate.
         """
+        now = stamp_s if now_s is None else now_s
         if self.latched is not None:
-            self.counters.rejected_latched += 1
-            return self.applied.copy()
+            return self._reject("latched")
         values = [float(v) for v in np.ravel(setpoint_pa)]
         if len(values) != len(self.applied) or not all(math.isfinite(v) for v in values):
-            self.counters.rejected_nonfinite += 1
-            return self.applied.copy()
-        if self._last_setpoint_s is not None and t_s < self._last_setpoint_s:
-            self.counters.rejected_out_of_order += 1
-            return self.applied.copy()
-        self._last_setpoint_s = t_s
+            return self._reject("nonfinite")
+        refused = self.admit(stamp_s, now)
+        if refused is not None:
+            return self._reject(refused)
+        self._last_stamp_s = stamp_s
+        self._fresh_since_s = min(stamp_s, now)
         self.stale = False
         low, high = self.limits.pressure_min_pa, self.limits.pressure_max_pa
-        elapsed = self.period_s if self._last_applied_s is None else t_s - self._last_applied_s
-        max_step = self.limits.pressure_slew_pa_per_s * max(elapsed, 0.0)
+        elapsed = self.period_s if self._last_change_s is None else now - self._last_change_s
+        max_step = self.limits.pressure_slew_pa_per_s * min(max(elapsed, 0.0), self.period_s)
         clipped = slewed = False
         limited = []
         for value, previous in zip(values, self.applied.tolist(), strict=True):
@@ -87,31 +121,38 @@ class PressureRegulator:
         self.counters.clipped += clipped
         self.counters.slew_limited += slewed
         self.counters.accepted += 1
-        return self._set(np.array(limited), t_s)
+        self.decision = "accepted"
+        return self._set(np.array(limited), now)
 
-    def check_stale(self, t_s: float) -> bool:
-        """True when no setpoint came for `stale_periods` periods before `t_s`; then fail safe."""
-        if self._first_tick_s is None:
-            self._first_tick_s = t_s
+    def check_stale(self, now_s: float) -> bool:
+        """True when the last accepted command is older than `stale_periods` periods at `now_s`; then fail safe."""
+        if self._first_check_s is None:
+            self._first_check_s = now_s
         if self.latched is not None:
             return True
-        since = self._last_setpoint_s if self._last_setpoint_s is not None else self._first_tick_s
-        limit = self.watchdog.stale_periods * self.period_s
-        if t_s - since > limit * (1.0 + 1e-9):
+        since = self._fresh_since_s if self._fresh_since_s is not None else self._first_check_s
+        if now_s - since > self.stale_limit_s * (1.0 + TOLERANCE):
             if not self.stale:
                 self.counters.stale_events += 1
             self.stale = True
             if self.watchdog.latch:
-                self.emergency_stop(t_s, "stale setpoints (latched)")
+                self.emergency_stop(now_s, "stale setpoints (latched)")
                 return True
             if self.watchdog.stale_action == "safe":
-                self._set(np.full_like(self.applied, self.limits.safe_pressure_pa), t_s)
+                self._set(np.full_like(self.applied, self.limits.safe_pressure_pa), now_s)
             return True
         return False
 
-    def _set(self, pressures: np.ndarray, t_s: float) -> np.ndarray:
+    def _reject(self, reason: str) -> np.ndarray:
+        self.decision = reason
+        counter = "rejected_" + reason
+        setattr(self.counters, counter, getattr(self.counters, counter) + 1)
+        return self.applied.copy()
+
+    def _set(self, pressures: np.ndarray, now_s: float) -> np.ndarray:
         if not all(math.isfinite(p) for p in pressures):  # defensive: never let NaN out
             pressures = np.full_like(self.applied, self.limits.safe_pressure_pa)
+        if self._last_change_s is None or not np.array_equal(pressures, self.applied):
+            self._last_change_s = now_s
         self.applied = pressures
-        self._last_applied_s = t_s
         return pressures.copy()

@@ -1,12 +1,23 @@
 """`regulator`: the pressure-regulator driver node, backend `sim`, with the controller selector.
 
 Takes pressure/setpoint, lets through only the active controller's (`pam_control.selector`),
-applies `pam_control.regulator.PressureRegulator` (NaN/inf rejected, clamp, slew, watchdog)
-and publishes pressure/applied with the setpoint's stamp and source; the simulated plant
-consumes it (its model holds the regulator's lag). Each plant tick (state) first applies
-due controller switches (`select_controller`, `selector.schedule`), then the watchdog:
-setpoints older than `stale_periods` periods make it publish the safe (or held) pressure
-for that tick itself, with source `watchdog`.
+applies `pam_control.regulator.PressureRegulator` (stamps judged on the regulator's own
+clock, NaN/inf rejected, clamp, slew, watchdog) and publishes pressure/applied with the
+setpoint's stamp and source; the simulated plant consumes it (its model holds the
+regulator's lag).
+
+The own clock: in lockstep the tick being served (the latest `state` stamp, from the
+plant, the graph's clock source); a setpoint of the next tick that overtakes its state
+waits for it (one per tick). In realtime the wall time at which a setpoint is received.
+Each tick (lockstep: each state; realtime: the node's own timer) first applies due
+controller switches (`select_controller`, `selector.schedule`), then the watchdog: a
+command older than `stale_periods` periods on the own clock makes it publish the safe (or
+held) pressure itself, with source `watchdog`.
+
+Emergency stop: `emergency_stop` (std_msgs/Bool; `true` held until `false`) or the
+`regulator/emergency_stop` service (std_srvs/Trigger, answered once the safe pressure is
+published and acknowledged). `regulator/reset` clears it only once a topic stop has been
+released, and says what it cleared and who publishes on `emergency_stop`.
 """
 
 from __future__ import annotations
@@ -14,6 +25,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
@@ -39,6 +51,9 @@ from pam_interfaces.ros_support import (
 )
 
 NS_PER_S = messages.NS_PER_S
+PENDING_MAX = 16  # lockstep: setpoints of the next tick kept until its state arrives
+LATENCY_SAMPLES_MAX = 100_000  # per diagnostics report; a flood of setpoints cannot grow memory
+ESTOP_ACK_TIMEOUT_S = 0.5
 
 
 class RegulatorNode(Node):
@@ -46,19 +61,26 @@ class RegulatorNode(Node):
 
     def __init__(self) -> None:
         super().__init__("regulator", **node_kwargs())
-        self.rig = rig_section(node_parameters(self))
+        parameters = node_parameters(self)
+        self.rig = rig_section(parameters)
         self.regulator = PressureRegulator(self.rig.limits, self.rig.watchdog, len(self.rig.chambers),
                                            self.rig.timing.period_s)
         self.lockstep = self.rig.timing.mode == "lockstep"
         period = self.rig.timing.period_s
-        self.selector = Selector(active=str(parameter(self, "selector.active", "")),
+        schedule = [str(r) for r in parameter(self, "selector.schedule", [""]) if r]
+        standby = [str(n) for n in parameter(self, "selector.standby", [""]) if n]
+        known = {*standby, *(r.partition("@")[0].strip() for r in schedule)}
+        self.selector = Selector(active=str(parameter(self, "selector.active", self.rig.defaults.controller)),
                                  fallback=str(parameter(self, "selector.fallback", "")),
-                                 stale_after_s=self.rig.watchdog.stale_periods * period)
-        for request in parameter(self, "selector.schedule", [""]):
-            if request:
-                self.selector.request(str(request), 0.0)
+                                 stale_after_s=self.rig.watchdog.stale_periods * period, known=frozenset(known))
+        for request in schedule:
+            self.selector.request(request, 0.0)
         self.now_s = 0.0
         self.standby = 0
+        self.foreign = 0  # setpoints whose frame_id is no controller of this run
+        self.refused_requests = 0
+        self._pending: list[tuple[JointState, np.ndarray]] = []  # lockstep: next tick's setpoints
+        self._estop_held = False  # a `true` on emergency_stop not yet followed by `false`
         ns = self.rig.namespace
         self.applied_pub = self.create_publisher(JointState, topics.resolve(ns, topics.APPLIED), STREAM_QOS)
         self.setpoint_sub = data_subscription(
@@ -71,6 +93,8 @@ class RegulatorNode(Node):
         self.estop_sub = data_subscription(
             self, Bool, topics.resolve(ns, topics.EMERGENCY_STOP), self.on_emergency_stop)
         self.reset_srv = self.create_service(Trigger, topics.resolve(ns, topics.RESET_SERVICE), self.on_reset)
+        self.estop_srv = self.create_service(Trigger, topics.resolve(ns, topics.EMERGENCY_STOP_SERVICE),
+                                             self.on_emergency_stop_service)
         self.diagnostics = Diagnostics(self, "regulator")
         self.barrier = GraphBarrier(self, "regulator", ns)
         self.barrier.watch_publisher(topics.APPLIED, self.applied_pub)
@@ -84,70 +108,138 @@ class RegulatorNode(Node):
         if not self.lockstep:
             wall_timer(self, self.rig.timing.period_s, self.on_wall_tick, data=True)
 
+    def own_now_s(self) -> float:
+        """The regulator's clock: the tick it serves (lockstep), the wall time now (realtime)."""
+        return self.now_s if self.lockstep else time.time_ns() / NS_PER_S
+
     def on_setpoint(self, msg: JointState) -> None:
-        if not self.lockstep:  # sensor-to-command: the state's sample time to this setpoint's arrival
-            self._latency_ms.append((time.time_ns() - messages.stamp_ns(msg.header.stamp)) / 1e6)
+        now = self.own_now_s()
+        t_ns = messages.stamp_ns(msg.header.stamp)
+        if not self.lockstep and len(self._latency_ms) < LATENCY_SAMPLES_MAX:
+            self._latency_ms.append(now * 1e3 - t_ns / 1e6)  # the state's sample time to this arrival
         try:
             setpoint = messages.pressures_of(msg, self.rig.chambers)
         except ValueError as err:
             self.malformed += 1
             self.get_logger().error(f"rejected pressure/setpoint: {err}", throttle_duration_sec=1.0)
             return
-        t_ns = messages.stamp_ns(msg.header.stamp)
-        self.advance_selector(t_ns / NS_PER_S)  # a setpoint may arrive before its tick's state
-        if not self.selector.accepts(msg.header.frame_id, t_ns / NS_PER_S):
+        if msg.header.frame_id not in self.selector.known:
+            self.foreign += 1
+            self.get_logger().error(f"ignored pressure/setpoint from {msg.header.frame_id[:64]!r}: not a controller "
+                                    "of this run", throttle_duration_sec=1.0)
+            return
+        stamp = t_ns / NS_PER_S
+        if self.lockstep and stamp > now + 1e-12 and self.regulator.admit(stamp, now) is None:
+            if len(self._pending) < PENDING_MAX:  # the next tick's, ahead of its state: judged on that tick
+                self._pending.append((msg, setpoint))
+            return
+        self.judge(msg, setpoint, stamp, now)
+
+    def judge(self, msg: JointState, setpoint: np.ndarray, stamp: float, now: float) -> None:
+        """Selector, then the regulator core on the own clock; publish what it let through."""
+        if not self.selector.accepts(msg.header.frame_id, min(stamp, now)):
             self.standby += 1
             return
-        before = self.regulator.counters.rejected_nonfinite
-        applied = self.regulator.apply(setpoint, t_ns / NS_PER_S)
-        if self.regulator.counters.rejected_nonfinite > before:
-            self.get_logger().error(f"rejected non-finite pressure/setpoint {setpoint.tolist()}",
-                                    throttle_duration_sec=1.0)
-        self.publish_applied(t_ns, applied, msg.header.frame_id)
+        applied = self.regulator.apply(setpoint, stamp, now)
+        decision = self.regulator.decision
+        if decision == "accepted":
+            self.publish_applied(messages.stamp_ns(msg.header.stamp), applied, msg.header.frame_id)
+            return
+        self.get_logger().error(f"rejected pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s "
+                                f"at {now:.6f} s: {decision}", throttle_duration_sec=1.0)
+        if self.lockstep and decision in ("nonfinite", "latched") and abs(stamp - now) < 1e-12:
+            # this tick's command is bad or refused: the plant gets the held (safe) pressure, labelled so
+            self.publish_applied(messages.stamp_ns(msg.header.stamp), applied, self.hold_source())
+
+    def hold_source(self) -> str:
+        """Label of a pressure the regulator holds itself: emergency_stop, watchdog, or held (a bad setpoint)."""
+        latched = self.regulator.latched
+        if latched is not None:
+            return "watchdog" if latched.startswith("stale") else "emergency_stop"
+        return "watchdog" if self.regulator.stale else "held"
+
+    def stop_now(self, via: str) -> None:
+        """Emergency stop: safe pressure published at once and latched."""
+        now = self.own_now_s()
+        t_ns = round(now * NS_PER_S)
+        self.publish_applied(t_ns, self.regulator.emergency_stop(now, f"emergency stop ({via}, t={now:.3f} s)"),
+                             "emergency_stop")
+        self.get_logger().error(f"EMERGENCY STOP via {via}: safe pressure, latched until regulator/reset",
+                                throttle_duration_sec=1.0)
 
     def on_emergency_stop(self, msg: Bool) -> None:
         if msg.data:
-            t_ns = round(self.now_s * NS_PER_S)
-            self.publish_applied(t_ns, self.regulator.emergency_stop(self.now_s), "emergency_stop")
-            self.get_logger().error("EMERGENCY STOP: safe pressure, latched until regulator/reset")
+            self._estop_held = True
+            self.stop_now("emergency_stop topic")
+        elif self._estop_held:
+            self._estop_held = False
+            self.get_logger().warning("emergency_stop released; regulator/reset may now clear the stop")
+
+    def on_emergency_stop_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Stop, then answer once the subscribers (the plant) acknowledged the safe pressure."""
+        self.stop_now("regulator/emergency_stop service")
+        acked = self.applied_pub.wait_for_all_acked(Duration(seconds=ESTOP_ACK_TIMEOUT_S))
+        response.success = True
+        response.message = (f"safe pressure {self.regulator.applied.tolist()} Pa applied, latched until "
+                            f"regulator/reset; {'acknowledged by' if acked else 'NOT yet acknowledged by'} "
+                            f"{self.applied_pub.get_subscription_count()} subscribers of pressure/applied")
+        return response
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        was = self.regulator.reset()
-        response.success = True
-        response.message = f"cleared: {was}" if was else "nothing was latched"
-        self.get_logger().warning(f"regulator reset ({response.message})")
+        who = ", ".join(sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
+                                self.get_publishers_info_by_topic(self.estop_sub.topic_name)})) or "none"
+        if self._estop_held:
+            response.success = False
+            response.message = (f"refused: emergency_stop is still held (publish false first); latched: "
+                                f"{self.regulator.latched}; emergency_stop publishers: {who}")
+        else:
+            was = self.regulator.reset()
+            response.success = True
+            response.message = (f"cleared: {was}; emergency_stop publishers: {who}" if was
+                                else "nothing was latched")
+        self.get_logger().warning(f"regulator reset ({response.message})", throttle_duration_sec=1.0)
         return response
 
     def on_select(self, msg: String) -> None:
         try:
-            self.selector.request(msg.data, self.now_s)
+            when, name = self.selector.request(msg.data, self.own_now_s())
         except ValueError as err:
-            self.get_logger().error(f"ignored select_controller: {err}")
+            self.refused_requests += 1
+            self.get_logger().error(f"ignored select_controller: {err}", throttle_duration_sec=1.0)
             return
-        self.get_logger().info(f"switch requested: {msg.data!r}")
+        self.get_logger().info(f"switch requested: {name} at t={when:.3f} s", throttle_duration_sec=1.0)
 
     def on_tick(self, msg: JointState) -> None:
-        """Lockstep watchdog: a tick whose setpoint is stale gets the fail-safe pressure."""
+        """Lockstep: the own clock advances to this state's tick; the pending setpoints of it are
+        judged, then the watchdog: a stale tick gets the fail-safe pressure."""
         self.ticks += 1
         t_ns = messages.stamp_ns(msg.header.stamp)
-        self.now_s = t_ns / NS_PER_S
-        self.advance_selector(self.now_s)
-        if self.lockstep and self.regulator.check_stale(self.now_s):
-            self.publish_applied(t_ns, self.regulator.applied, "watchdog")
+        if self.lockstep:
+            self.now_s = max(self.now_s, t_ns / NS_PER_S)
+            self.advance_selector(self.now_s)
+            pending, self._pending = self._pending, []
+            for setpoint_msg, setpoint in pending:
+                stamp = messages.stamp_ns(setpoint_msg.header.stamp) / NS_PER_S
+                if stamp > self.now_s + 1e-12:
+                    self._pending.append((setpoint_msg, setpoint))
+                else:
+                    self.judge(setpoint_msg, setpoint, stamp, self.now_s)
+            if self.regulator.check_stale(self.now_s):
+                self.publish_applied(t_ns, self.regulator.applied, self.hold_source())
         if self.ticks % max(int(self.rig.timing.control_rate_hz), 1) == 0:
             self.publish_diagnostics(msg.header.stamp)
 
     def advance_selector(self, t_s: float) -> None:
-        """Apply the switches due at t_s (idempotent: the tick's state and setpoints both call it)."""
+        """Apply the switches due at t_s (own clock only: a stamp never moves the selector)."""
         if self.selector.tick(t_s):
             self.get_logger().info(f"t={t_s:.3f} s: controller '{self.selector.active}' drives the regulator")
             self.active_pub.publish(String(data=self.selector.active))
 
     def on_wall_tick(self) -> None:
-        t_ns = self.get_clock().now().nanoseconds
-        self.advance_selector(t_ns / NS_PER_S)
-        if self.regulator.check_stale(t_ns / NS_PER_S):
-            self.publish_applied(t_ns, self.regulator.applied, "watchdog")
+        now = self.own_now_s()
+        self.advance_selector(now)
+        if self.regulator.check_stale(now):
+            self.publish_applied(round(now * NS_PER_S), self.regulator.applied, self.hold_source())
 
     def publish_applied(self, t_ns: int, applied: np.ndarray, source: str) -> None:
         self.applied_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, applied, source))
@@ -160,6 +252,8 @@ class RegulatorNode(Node):
         self.diagnostics.publish(stamp, {
             "applied_pa": self.regulator.applied.tolist(), "accepted": c.accepted,
             "rejected_nonfinite": c.rejected_nonfinite, "rejected_out_of_order": c.rejected_out_of_order,
+            "rejected_future": c.rejected_future, "rejected_too_old": c.rejected_too_old,
+            "foreign_setpoints": self.foreign, "refused_select_requests": self.refused_requests,
             "malformed": self.malformed, "clipped": c.clipped, "slew_limited": c.slew_limited,
             "stale_events": c.stale_events, "watchdog": "stale" if self.regulator.stale else "ok",
             "active_controller": self.selector.active, "standby_setpoints_dropped": self.standby,

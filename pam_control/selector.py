@@ -5,11 +5,19 @@ name); the selector passes only the active one's. A switch request `name` takes 
 the next plant tick, `name@t` at the first tick at or after sim time t (deterministic in
 lockstep). When the active controller goes stale, the fallback controller takes over if
 its own setpoints are fresh; otherwise the regulator's watchdog fails safe.
+
+Only controllers the run knows (`known`: its controller, standby list, fallback) can
+become active; requests are bounded in length and their times must be finite and >= 0,
+so no message can make an unknown name active or block later switches.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+
+MAX_REQUEST_CHARS = 128  # a controller block name plus `@t`; longer is refused unread
+MAX_PENDING = 64  # queued switch requests; more are refused (a flood cannot grow memory)
 
 
 @dataclass
@@ -19,19 +27,36 @@ class Selector:
     active: str
     fallback: str = ""
     stale_after_s: float = 0.05
+    known: frozenset[str] = frozenset()  # besides `active` and `fallback`, who may become active
     pending: list[tuple[float, str]] = field(default_factory=list)
     last_seen_s: dict[str, float] = field(default_factory=dict)
     switches: list[tuple[float, str]] = field(default_factory=list)
     started_s: float | None = None  # the first tick: nobody is stale before stale_after_s has passed
 
-    def request(self, command: str, now_s: float) -> None:
-        """Queue `name` (next tick) or `name@t`; raises ValueError on a malformed request."""
+    def __post_init__(self) -> None:
+        self.known = frozenset({*self.known, self.active, self.fallback} - {""})
+
+    def request(self, command: str, now_s: float) -> tuple[float, str]:
+        """Queue `name` (next tick) or `name@t`; the queued (time, name); ValueError if refused."""
+        if len(command) > MAX_REQUEST_CHARS:
+            raise ValueError(f"switch request of {len(command)} characters (at most {MAX_REQUEST_CHARS})")
         name, _, at = command.strip().partition("@")
         if not name:
             raise ValueError(f"switch request {command!r} names no controller")
-        when = now_s if not at else float(at)
+        if name not in self.known:
+            raise ValueError(f"switch request {command!r}: {name!r} is not a controller of this run "
+                             f"({', '.join(sorted(self.known))})")
+        try:
+            when = now_s if not at else float(at)
+        except ValueError:
+            raise ValueError(f"switch request {command!r}: {at!r} is not a time in s") from None
+        if not math.isfinite(when) or when < 0.0:
+            raise ValueError(f"switch request {command!r}: the time must be finite and >= 0 s")
+        if len(self.pending) >= MAX_PENDING:
+            raise ValueError(f"switch request {command!r}: {MAX_PENDING} requests already queued")
         self.pending.append((when, name))
         self.pending.sort()
+        return when, name
 
     def tick(self, t_s: float) -> bool:
         """Apply due switches and the fallback at the start of a tick; True if `active` changed."""
@@ -49,9 +74,11 @@ class Selector:
         return False
 
     def accepts(self, source: str, t_s: float) -> bool:
-        """Note that `source` is alive; True if its setpoint is the one to apply."""
+        """Note that `source` (a known controller) is alive; True if its setpoint is the one to apply."""
+        if source not in self.known:
+            return False
         self.last_seen_s[source] = max(self.last_seen_s.get(source, t_s), t_s)
-        return not self.active or source == self.active
+        return source == self.active
 
     def _stale(self, name: str, t_s: float) -> bool:
         seen = self.last_seen_s.get(name, self.started_s if self.started_s is not None else t_s)

@@ -20,13 +20,16 @@ class DaqInputError(RuntimeError):
 
 
 class DaqBridge:
-    """Maps a rig's channels: readings -> Measurement, pressures -> volts (clipped), safe volts."""
+    """Maps a rig's channels: readings -> Measurement, pressures -> volts (clamped), safe volts."""
 
     def __init__(self, config: DaqConfig, outputs: Sequence[str], chambers: Sequence[str],
-                 safe_pressure_pa: float, period_s: float, velocity_filter_s: float = 0.0) -> None:
+                 safe_pressure_pa: float, period_s: float, velocity_filter_s: float = 0.0, *,
+                 pressure_min_pa: float, pressure_max_pa: float) -> None:
         self.config = config
         self.outputs, self.chambers = list(outputs), list(chambers)
         self.safe_pressure_pa = safe_pressure_pa
+        self.pressure_min_pa, self.pressure_max_pa = pressure_min_pa, pressure_max_pa
+        self.clamped = 0  # output pressures outside the rig's limits, clamped before the volts
         self.period_s = period_s
         self.velocity_filter_s = velocity_filter_s
         missing = [c for c in self.chambers if c not in config.analog_outputs]
@@ -87,11 +90,15 @@ class DaqBridge:
             raise DaqInputError(f"channel {name} stuck at {volts} V for {limit} periods")
 
     def output_volts(self, pressures_pa: Sequence[float]) -> dict[str, float]:
-        """Per-regulator volts; non-finite pressures become the safe pressure, volts are clipped."""
+        """Per-regulator volts: non-finite pressures become the safe pressure, every pressure is clamped
+        to the rig's [pressure_min_pa, pressure_max_pa] (a bring-up cap holds here too), volts are clipped
+        to each output's range."""
         volts = {}
         for chamber, pressure in zip(self.chambers, pressures_pa, strict=True):
-            value = pressure if math.isfinite(pressure) else self.safe_pressure_pa
-            volts[chamber] = self.config.analog_outputs[chamber].to_volts(value)
+            value = float(pressure) if math.isfinite(pressure) else self.safe_pressure_pa
+            bounded = min(max(value, self.pressure_min_pa), self.pressure_max_pa)
+            self.clamped += bounded != value
+            volts[chamber] = self.config.analog_outputs[chamber].to_volts(bounded)
         return volts
 
     def safe_volts(self) -> dict[str, float]:

@@ -95,7 +95,10 @@ class Timing:
 class Watchdog:
     """When the regulator stops trusting its inputs."""
 
-    stale_periods: int = param("control periods without a fresh setpoint before failing safe", ge=1)
+    stale_periods: int = param(
+        "control periods a command may be old before the regulator (and the plant, watching the applied "
+        "stream) fail safe. Checked every period, so the safe pressure comes within stale_periods + 1 "
+        "periods of the last good command; the promise is 2, hence at most 1", ge=1, le=1)
     stale_action: str = param("hold the last applied pressure, or go to safe_pressure_pa",
                               default="safe", choices=("hold", "safe"))
     latch: bool = param("a stale trip stays safe until an explicit reset (hardware: true)", default=False)

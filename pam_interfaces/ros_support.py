@@ -33,13 +33,19 @@ from pam_interfaces.data_loop import DataCallbackGroup, ServiceExecutor, serve_d
 SHUTDOWN_REPORT_S = 8.0  # pam-run escalates to SIGKILL after 10 s
 STREAM_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
                         reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+# latched state topics hold ONE value (the current one): a late subscriber gets it, not a history
+LATCHED_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                          reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+# readers of latched topics keep more: one value from each of several writers (graph_ready: every node)
+LATCHED_READER_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                                reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-def qos(kind: str) -> QoSProfile:
-    """The QoS profile of a topic kind of the contract ("stream" or "latched")."""
-    return LATCHED_QOS if kind == "latched" else STREAM_QOS
+def qos(kind: str, *, reader: bool = False) -> QoSProfile:
+    """The QoS profile of a topic kind of the contract ("stream" or "latched"), for a writer or a reader."""
+    if kind == "latched":
+        return LATCHED_READER_QOS if reader else LATCHED_QOS
+    return STREAM_QOS
 
 
 def node_parameters(node: Node) -> dict[str, Any]:
@@ -109,7 +115,7 @@ class GraphBarrier:
         self._last_report = time.monotonic()
         self._ready_pub = node.create_publisher(String, topics.resolve(namespace, topics.GRAPH_READY), LATCHED_QOS)
         self._ready_sub = node.create_subscription(
-            String, topics.resolve(namespace, topics.GRAPH_READY), self._on_ready_msg, LATCHED_QOS)
+            String, topics.resolve(namespace, topics.GRAPH_READY), self._on_ready_msg, LATCHED_READER_QOS)
         self._timer = wall_timer(node, 0.02, self._poll)
 
     def watch_publisher(self, topic: str, publisher: Any) -> None:

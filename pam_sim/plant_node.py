@@ -7,6 +7,14 @@ pressure/applied stamped k, integrate one period, repeat. A command that does no
 within `rig.timing.lockstep_timeout_s` (wall) is reported on the log and /diagnostics,
 and the last applied pressure is held for that period. Realtime: a wall timer ticks.
 The run ends after `run.duration_s` (the last tick also waits for its command).
+
+The plant listens to the regulator alone: applied pressures are clamped to the rig's
+[pressure_min_pa, pressure_max_pa] before anything moves (counted); it watches the applied
+stream itself (no command for more than `rig.watchdog.stale_periods` of its own periods ->
+safe pressure, logged and counted; lockstep: consecutive timed-out periods); and every
+`PUBLISHER_CHECK_PERIOD_S` (wall, off the data loop) it checks who publishes on
+pressure/applied: any publisher other than the run's regulator node puts the source at the
+safe pressure, is reported on /diagnostics and the log, and ends the run non-zero (exit 3).
 """
 
 from __future__ import annotations
@@ -39,6 +47,8 @@ from pam_interfaces.signals import Measurement
 from pam_sim.plant import Plant
 
 NS_PER_S = messages.NS_PER_S
+PUBLISHER_CHECK_PERIOD_S = 0.2  # wall; who publishes pressure/applied (a graph query, never per message)
+REGULATOR_NODE = "regulator"
 
 
 class PlantSource(Protocol):
@@ -47,6 +57,9 @@ class PlantSource(Protocol):
     def measure(self) -> Measurement: ...
 
     def apply(self, pressures_pa: np.ndarray) -> None: ...
+
+    def safe(self) -> None:
+        """Outputs at the safe pressure now (before the run ends on a fault)."""
 
     def close(self) -> None: ...
 
@@ -62,6 +75,9 @@ class SimulatedSource:
 
     def apply(self, pressures_pa: np.ndarray) -> None:
         self.plant.advance(pressures_pa)
+
+    def safe(self) -> None:
+        """Nothing to write: the simulation stops with the run, it does not integrate any further."""
 
     def close(self) -> None:
         """Nothing to release."""
@@ -83,9 +99,16 @@ class PlantNode(Node):
         self.last_tick = round(duration / timing.period_s)
         self.lockstep = timing.mode == "lockstep"
         self.tick = -1
-        self.applied = np.full(len(self.rig.chambers), self.rig.limits.safe_pressure_pa)
+        self.safe_pressure = np.full(len(self.rig.chambers), self.rig.limits.safe_pressure_pa)
+        self.applied = self.safe_pressure.copy()
+        self.stale_after_s = self.rig.watchdog.stale_periods * timing.period_s
         self.timeouts = 0
         self.ignored = 0
+        self.clamped = 0  # applied pressures outside the rig's limits, clamped before use
+        self.stale_events = 0  # times the applied stream went stale and the plant went safe itself
+        self.missed_periods = 0  # lockstep: consecutive periods completed without a command
+        self._applied_wall = 0.0  # realtime: monotonic time of the last applied pressure
+        self._stale = False
         self.done = False
         self.exit_code = 0
         self._tick_wall = 0.0
@@ -105,10 +128,29 @@ class PlantNode(Node):
             self.barrier.watch_publisher(topic, pub)
         self.barrier.watch_subscription(topics.APPLIED, self.applied_sub)
         self.watch_timer = None
+        self.applied_topic = topics.resolve(ns, topics.APPLIED)
+        self.expected_regulators = topics.expected_publishers(topics.APPLIED, self.barrier.roles)
+        self.publisher_timer = wall_timer(self, PUBLISHER_CHECK_PERIOD_S, self.check_applied_publishers)
+
+    def check_applied_publishers(self) -> None:
+        """Only the run's regulator may publish pressure/applied; anyone else ends the run safe."""
+        if self.done:
+            return
+        ns = self.rig.namespace
+        endpoints = self.get_publishers_info_by_topic(self.applied_topic)
+        names = [f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints]
+        foreign = [n for n in names if n != f"{ns.rstrip('/')}/{REGULATOR_NODE}"]
+        if foreign or len(names) > self.expected_regulators:
+            self.fail_safe(f"pressure/applied has publishers {sorted(names)}; only {self.expected_regulators} x "
+                           f"{ns.rstrip('/')}/{REGULATOR_NODE} may publish there")
 
     def start(self) -> None:
-        """Tick 0, once every node of the run is connected."""
+        """Tick 0, once every node of the run is connected (and only the regulator publishes commands)."""
+        self.check_applied_publishers()
+        if self.done:
+            return
         self._wall_start = time.monotonic()
+        self._applied_wall = self._wall_start
         self.get_logger().info(
             f"graph ready ({', '.join(self.barrier.roles)}); {self.rig.timing.mode} run of "
             f"{self.last_tick} periods")
@@ -147,17 +189,41 @@ class PlantNode(Node):
             self.ignored += 1
             return
         if not np.all(np.isfinite(pressures)):
-            self.get_logger().error("ignored pressure/applied with a non-finite value")
+            self.get_logger().error("ignored pressure/applied with a non-finite value", throttle_duration_sec=1.0)
             self.ignored += 1
             return
+        limits = self.rig.limits
+        clamped = np.clip(pressures, limits.pressure_min_pa, limits.pressure_max_pa)
+        if not np.array_equal(clamped, pressures):
+            self.clamped += 1
+            self.get_logger().error(f"pressure/applied {pressures.tolist()} Pa outside [{limits.pressure_min_pa}, "
+                                    f"{limits.pressure_max_pa}]: clamped", throttle_duration_sec=1.0)
         if not self.lockstep:
-            self.applied = pressures
+            self.applied = clamped
+            self._applied_wall = time.monotonic()
+            self._fresh()
             return
         if self.done or messages.stamp_ns(msg.header.stamp) != self._current_stamp_ns:
             self.ignored += 1
             return
-        self.applied = pressures
+        self.applied = clamped
+        self.missed_periods = 0
+        self._fresh()
         self.complete_period()
+
+    def _fresh(self) -> None:
+        if self._stale:
+            self._stale = False
+            self.get_logger().warning("pressure/applied is back: the regulator drives again")
+
+    def go_safe_stale(self, why: str) -> None:
+        """No command for more than stale_periods periods: the safe pressure, logged and counted."""
+        self.applied = self.safe_pressure.copy()
+        if not self._stale:
+            self._stale = True
+            self.stale_events += 1
+            self.get_logger().error(f"{why}: safe pressure {self.safe_pressure.tolist()} Pa")
+            self.publish_diagnostics(level=2, message=f"applied stream stale: {why}")
 
     def complete_period(self) -> None:
         if self.tick >= self.last_tick:
@@ -174,6 +240,14 @@ class PlantNode(Node):
             return False
         return True
 
+    def fail_safe(self, reason: str) -> None:
+        """Put the source at the safe pressure, then report and end non-zero."""
+        self.applied = self.safe_pressure.copy()
+        try:
+            self.source.safe()
+        finally:
+            self.fail(reason)
+
     def fail(self, reason: str) -> None:
         """A source fault: the source is already at its safe output; report and end non-zero."""
         self.get_logger().error(f"plant source fault, outputs safe: {reason}")
@@ -186,6 +260,9 @@ class PlantNode(Node):
             return
         if time.monotonic() - self._tick_wall > self.rig.timing.lockstep_timeout_s:
             self.timeouts += 1
+            self.missed_periods += 1
+            if self.missed_periods > self.rig.watchdog.stale_periods:
+                self.go_safe_stale(f"no pressure/applied for {self.missed_periods} periods")
             self.get_logger().error(
                 f"lockstep timeout: no pressure/applied for t={self.now_ns() / NS_PER_S:.3f} s within "
                 f"{self.rig.timing.lockstep_timeout_s} s; holding {self.applied.tolist()} Pa")
@@ -198,6 +275,9 @@ class PlantNode(Node):
         if self.tick >= self.last_tick:
             self.finish()
             return
+        age = time.monotonic() - self._applied_wall
+        if age > self.stale_after_s * (1.0 + 1e-9):
+            self.go_safe_stale(f"no pressure/applied for {age * 1e3:.1f} ms")
         if self._apply(self.applied):
             self.publish_tick()
 
@@ -206,6 +286,7 @@ class PlantNode(Node):
         sim = max(self.tick, 0) * self.period_ns / NS_PER_S
         self.diagnostics.publish(messages.time_msg(self._current_stamp_ns), {
             "tick": self.tick, "lockstep_timeouts": self.timeouts, "ignored_commands": self.ignored,
+            "clamped_commands": self.clamped, "applied_stale_events": self.stale_events,
             "sim_time_s": f"{sim:.6f}", "wall_time_s": f"{wall:.3f}",
             "real_time_factor": f"{sim / wall:.3f}" if wall > 0 else "0",
         }, level, message)

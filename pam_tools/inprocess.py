@@ -49,7 +49,7 @@ def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str,
     laws = {name: build_law(rig, parameters, name) for name in names}
     reference = load_scenario(parameters, scenario, len(rig.outputs))
     regulator = PressureRegulator(rig.limits, rig.watchdog, len(rig.chambers), period)
-    selector = Selector(active=controller, stale_after_s=rig.watchdog.stale_periods * period)
+    selector = Selector(active=controller, stale_after_s=rig.watchdog.stale_periods * period, known=frozenset(standby))
     for request in schedule:
         selector.request(request, 0.0)
     source = ""

@@ -83,8 +83,8 @@ class RecorderNode(Node):
             self.writer.add_topic(name, entry.msg_type, qos_profiles(
                 reliable=True, transient_local=entry.qos == "latched", depth=profile.depth))
             stamped = entry.msg_type in STAMPED_AT_START
-            sub = self._io.create_subscription(message_class(entry.msg_type), name, lambda _msg: None, profile,
-                                               raw=True)
+            sub = self._io.create_subscription(message_class(entry.msg_type), name, lambda _msg: None,
+                                               qos(entry.qos, reader=True), raw=True)
             self.subscriptions_by_topic[name] = sub
             self._drains.append((sub, self._writer_callback(name, stamped)))
             if entry.publisher != "*":

@@ -301,6 +301,7 @@ def run_graph(args: argparse.Namespace) -> int:
         "graph.roles": [*topics.ROLES, *["controller"] * len(standby), *names(args.wait_for)],
         "bag.directory": str(bag_dir), "bag.compression": args.compression,
         "rig.timing.mode": mode, "selector.active": controller, "selector.fallback": args.fallback,
+        "selector.standby": standby or [""],
         "selector.schedule": args.switch or [""],
         **overrides,
     }

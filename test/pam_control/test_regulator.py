@@ -100,3 +100,67 @@ def test_latching_watchdog_needs_a_reset() -> None:
     assert reg.apply(np.array([2e4]), 0.06)[0] == 0.0  # fresh setpoints do not clear it
     reg.reset()
     assert reg.apply(np.array([2e4]), 0.07)[0] == pytest.approx(2e4)
+
+
+def test_future_stamp_is_rejected_and_does_not_lock_out_later_setpoints() -> None:
+    """CFTOC rig numbers (issue 13 finding 1): one setpoint of 600 kPa stamped an hour ahead."""
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
+    for k in range(1, 6):  # 0 -> 128 kPa in 30 kPa steps
+        reg.apply(np.array([1.28e5]), k * PERIOD, now_s=k * PERIOD)
+    assert reg.applied[0] == 1.28e5
+    assert reg.apply(np.array([6e5]), 3600.0, now_s=0.055)[0] == 1.28e5
+    assert reg.decision == "future" and reg.counters.rejected_future == 1
+    # the real controller's next setpoint is taken, slewed per own period
+    assert reg.apply(np.array([1.4e5]), 0.06, now_s=0.06)[0] == pytest.approx(1.4e5)
+    assert reg.decision == "accepted"
+    assert not reg.check_stale(0.07)  # the watchdog is not fooled either: fresh since 0.06
+    assert reg.check_stale(0.0701)
+
+
+def test_a_stamp_at_most_one_period_ahead_is_taken_but_bounded_by_own_time() -> None:
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
+    reg.apply(np.array([0.0]), 1.0, now_s=1.0)
+    assert reg.apply(np.array([6e5]), 1.0 + PERIOD, now_s=1.0 + PERIOD)[0] == pytest.approx(3e4)
+    # an hour-long stamp gap does not widen the slew: 0.002 s of own time -> 6 kPa
+    assert reg.apply(np.array([6e5]), 1.0 + 2 * PERIOD, now_s=1.0 + PERIOD + 0.002)[0] == pytest.approx(3.6e4)
+
+
+def test_forged_stamps_cannot_beat_the_slew_limit() -> None:
+    """Finding 2: 0 / 600 kPa alternating, each stamped 0.2 s after the previous, one per 10 ms."""
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
+    previous, stamp = reg.applied[0], 0.0
+    for k in range(200):
+        now = k * PERIOD
+        stamp = max(stamp + 0.2, now) if k % 7 else now  # mostly forged, sometimes plausible
+        applied = reg.apply(np.array([6e5 if k % 2 else 0.0]), stamp, now_s=now)[0]
+        assert abs(applied - previous) <= 3e6 * PERIOD + 1e-6
+        previous = applied
+    assert reg.counters.rejected_future > 150
+
+
+def test_too_old_and_duplicate_stamps_are_rejected() -> None:
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
+    reg.apply(np.array([1e4]), 5.0, now_s=5.0)
+    assert reg.apply(np.array([2e4]), 5.0 - 2 * PERIOD, now_s=5.001)[0] == 1e4
+    assert reg.decision == "too_old"
+    assert reg.apply(np.array([2e4]), 5.0, now_s=5.001)[0] == 1e4
+    assert reg.decision == "out_of_order"
+    assert reg.counters.rejected_too_old == 1 and reg.counters.rejected_out_of_order == 1
+
+
+def test_watchdog_trips_on_own_clock_whatever_the_stamps() -> None:
+    """Setpoints stamped in the future cannot keep the watchdog quiet (its age is from acceptance)."""
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
+    reg.check_stale(0.0)
+    reg.apply(np.array([3e4]), 0.0 + PERIOD, now_s=0.0)  # one period ahead: accepted, fresh since 0.0
+    assert not reg.check_stale(PERIOD)
+    assert reg.check_stale(2 * PERIOD + 1e-6)  # 2 periods after the last good command: safe
+    assert reg.applied[0] == 0.0
+
+
+def test_burst_within_a_period_shares_one_slew_budget() -> None:
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
+    reg.apply(np.array([0.0]), 1.0, now_s=1.0)
+    for i in range(1, 11):  # ten setpoints in one period, stamps 1 ms apart
+        reg.apply(np.array([6e5]), 1.0 + i * 1e-3, now_s=1.0 + i * 1e-3)
+    assert reg.applied[0] == pytest.approx(3e4)

@@ -14,7 +14,7 @@ def test_only_the_active_controller_passes() -> None:
 
 
 def test_scheduled_switch_happens_on_the_first_tick_at_or_after_its_time() -> None:
-    sel = Selector(active="pi")
+    sel = Selector(active="pi", known=frozenset({"ct_pid"}))
     sel.request("ct_pid@0.05", now_s=0.0)
     assert not sel.tick(0.04)
     assert sel.tick(0.06)
@@ -48,3 +48,38 @@ def test_fallback_does_not_take_over_at_start_when_the_active_is_late() -> None:
     sel.accepts("ct_pid", 0.0)
     assert not sel.tick(0.01)
     assert sel.active == "ct_pid"
+
+
+@pytest.mark.parametrize("request_text, why", [
+    ("rogue", "not a controller of this run"),
+    ("ct_pid@nan", "finite"), ("ct_pid@inf", "finite"), ("ct_pid@-1", ">= 0"), ("ct_pid@soon", "not a time"),
+    ("x" * 1_000_000, "characters"),
+])
+def test_only_known_controllers_at_sane_times_are_queued(request_text: str, why: str) -> None:
+    """Unknown names, NaN/inf/negative times and huge strings are refused; nothing is queued."""
+    sel = Selector(active="pi", known=frozenset({"ct_pid"}))
+    with pytest.raises(ValueError, match=why):
+        sel.request(request_text, 0.0)
+    assert sel.pending == []
+    sel.request("ct_pid@0.02", 0.0)  # a later good request still switches
+    assert sel.tick(0.02) and sel.active == "ct_pid"
+
+
+def test_unknown_sources_neither_pass_nor_are_remembered() -> None:
+    sel = Selector(active="pi", fallback="ct_pid")
+    for k in range(1000):
+        assert not sel.accepts(f"rogue{k}", 0.0)
+    assert set(sel.last_seen_s) == set()
+    assert sel.known == frozenset({"pi", "ct_pid"})
+
+
+def test_a_request_flood_is_bounded() -> None:
+    sel = Selector(active="pi", known=frozenset({"ct_pid"}))
+    queued = 0
+    for k in range(200):
+        try:
+            sel.request(f"ct_pid@{1000 + k}", 0.0)
+            queued += 1
+        except ValueError:
+            pass
+    assert queued == 64 and len(sel.pending) == 64
