@@ -33,5 +33,5 @@ def test_every_write_stays_inside_the_rig_pressure_limits(cap_pa: float) -> None
 def test_no_rig_can_promise_a_slower_watchdog(periods: int) -> None:
     params = read_rig_file(CONFIG / "single_pam.yaml")
     params["rig"]["watchdog"]["stale_periods"] = periods
-    with pytest.raises(ConfigError, match="rig.watchdog.stale_periods"):
+    with pytest.raises(ConfigError, match=r"rig\.watchdog\.stale_periods"):
         rig_section(params)
