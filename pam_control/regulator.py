@@ -30,7 +30,7 @@ import numpy as np
 
 from pam_interfaces.rig import Limits, Watchdog
 
-TOLERANCE = 1e-9  # relative, on time comparisons (stamps are integer ns converted to s)
+TIME_SLACK_S = 1e-6  # on time comparisons: stamps are integer ns as float s (wall epochs: 0.24 us resolution)
 
 
 @dataclass
@@ -79,10 +79,9 @@ class PressureRegulator:
 
     def admit(self, stamp_s: float, now_s: float) -> str | None:
         """Why a setpoint stamped `stamp_s` is refused at own time `now_s` (None: its stamp is fine)."""
-        slack = TOLERANCE * max(1.0, abs(now_s))
-        if not math.isfinite(stamp_s) or stamp_s > now_s + self.period_s + slack:
+        if not math.isfinite(stamp_s) or stamp_s > now_s + self.period_s + TIME_SLACK_S:
             return "future"
-        if stamp_s < now_s - self.stale_limit_s - slack:
+        if stamp_s < now_s - self.stale_limit_s - TIME_SLACK_S:
             return "too_old"
         if self._last_stamp_s is not None and stamp_s <= self._last_stamp_s:
             return "out_of_order"
@@ -131,7 +130,7 @@ class PressureRegulator:
         if self.latched is not None:
             return True
         since = self._fresh_since_s if self._fresh_since_s is not None else self._first_check_s
-        if now_s - since > self.stale_limit_s * (1.0 + TOLERANCE):
+        if now_s - since > self.stale_limit_s + TIME_SLACK_S:
             if not self.stale:
                 self.counters.stale_events += 1
             self.stale = True

@@ -53,7 +53,7 @@ from pam_interfaces.ros_support import (
 NS_PER_S = messages.NS_PER_S
 PENDING_MAX = 16  # lockstep: setpoints of the next tick kept until its state arrives
 LATENCY_SAMPLES_MAX = 100_000  # per diagnostics report; a flood of setpoints cannot grow memory
-ESTOP_ACK_TIMEOUT_S = 0.5
+ESTOP_ACK_TIMEOUT_S = 0.2  # blocks the node (latched safe anyway); acks come with DDS heartbeats
 
 
 class RegulatorNode(Node):

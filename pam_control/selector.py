@@ -82,4 +82,4 @@ class Selector:
 
     def _stale(self, name: str, t_s: float) -> bool:
         seen = self.last_seen_s.get(name, self.started_s if self.started_s is not None else t_s)
-        return t_s - seen > self.stale_after_s * (1.0 + 1e-9)  # stamps are ns: 1.21 - 1.20 > 0.01 in floats
+        return t_s - seen > self.stale_after_s + 1e-6  # stamps are ns as float s: 1.21 - 1.20 > 0.01

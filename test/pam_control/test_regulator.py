@@ -164,3 +164,13 @@ def test_burst_within_a_period_shares_one_slew_budget() -> None:
     for i in range(1, 11):  # ten setpoints in one period, stamps 1 ms apart
         reg.apply(np.array([6e5]), 1.0 + i * 1e-3, now_s=1.0 + i * 1e-3)
     assert reg.applied[0] == pytest.approx(3e4)
+
+
+def test_wall_clock_epochs_get_no_wider_window() -> None:
+    """Realtime stamps are ~1.8e9 s: the future limit is still one period (+1 us), not a relative slack."""
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
+    now = 1.797e9
+    assert reg.admit(now + PERIOD + 1e-5, now) == "future"
+    assert reg.admit(now + 0.2, now) == "future"
+    assert reg.admit(now - PERIOD - 1e-5, now) == "too_old"
+    assert reg.admit(now + PERIOD / 2, now) is None

@@ -1,0 +1,280 @@
+"""Issue 13 over DDS: a rogue rclpy node on the run's domain attacks a lockstep and a realtime run.
+
+One run per mode takes several attacks in turn (each waits for the previous one's effect):
+a future-stamped setpoint with the active controller's frame_id, 0 / 600 kPa alternating with
+forged stamps, bad `select_controller` requests (NaN time, unknown name, 1 MB), an emergency
+stop and a reset without release, the emergency-stop service. Everything is judged from the
+bag: no applied step above slew x period (except the immediate steps to the safe pressure),
+no applied or plant pressure outside the limits, the real controller drives again. Separate
+runs: a second publisher on pressure/applied (5 MPa), and the regulator SIGKILLed.
+"""
+
+from __future__ import annotations
+
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from pam_tools.bag import read_topics
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+ROLE = "fault_injector"
+P_MAX, SLEW, PERIOD = 6e5, 3e6, 0.01  # single_pam.yaml: limits and 100 Hz
+STEP_MAX = SLEW * PERIOD
+NOISE_PA = 2e3  # the simulated transducer's noise and resolution, with margin (plant.sensors.pressure)
+
+
+def start_run(out: Path, domain: int, mode: str, duration_s: float, *extra: str) -> subprocess.Popen:
+    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi",
+           "--mode", mode, "--duration", str(duration_s), "--out", str(out), "--domain-id", str(domain), "--quiet",
+           "--wait-for", ROLE, "--set", "rig.timing.lockstep_timeout_s=0.3", *extra]
+    return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+class Rogue:
+    """The attacker: an rclpy node in the test process, on the run's domain, with the graph's QoS."""
+
+    def __init__(self, runner: subprocess.Popen, lockstep: bool) -> None:
+        import rclpy
+        from rclpy.qos import QoSProfile, ReliabilityPolicy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Bool, String
+        from std_srvs.srv import Trigger
+
+        from pam_interfaces.ros_support import LATCHED_QOS, STREAM_QOS
+
+        self.rclpy, self.runner, self.lockstep = rclpy, runner, lockstep
+        rclpy.init()
+        self.node = rclpy.create_node("rogue")
+        self.state_stamp_s = -1.0
+        self.node.create_subscription(JointState, "/pam/state", self._on_state,
+                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.setpoint = self.node.create_publisher(JointState, "/pam/pressure/setpoint", STREAM_QOS)
+        self.select = self.node.create_publisher(String, "/pam/select_controller", STREAM_QOS)
+        self.estop = self.node.create_publisher(Bool, "/pam/emergency_stop", STREAM_QOS)
+        self.reset = self.node.create_client(Trigger, "/pam/regulator/reset")
+        self.estop_service = self.node.create_client(Trigger, "/pam/regulator/emergency_stop")
+        self.ready = self.node.create_publisher(String, "/pam/graph_ready", LATCHED_QOS)
+        self.t0_s: float | None = None
+        self.sent_forged = 0
+
+    def _on_state(self, msg: Any) -> None:
+        self.state_stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if self.t0_s is None:
+            self.t0_s = self.state_stamp_s
+
+    def spin_until(self, done: Any, timeout_s: float = 60.0, what: str = "") -> None:
+        deadline = time.monotonic() + timeout_s
+        while not done():
+            assert self.runner.poll() is None, f"the run ended before {what}: {self.runner.stderr.read()[-2000:]}"
+            assert time.monotonic() < deadline, f"timed out waiting for {what}"
+            self.rclpy.spin_once(self.node, timeout_sec=0.005)
+
+    def join(self) -> None:
+        """Matched with the regulator and recorder (and the services), then say graph_ready."""
+        from std_msgs.msg import String
+
+        self.spin_until(lambda: all(p.get_subscription_count() >= 2 for p in (self.setpoint, self.select,
+                                                                               self.estop))
+                        and self.reset.service_is_ready() and self.estop_service.service_is_ready(),
+                        what="the rogue's connections")
+        self.ready.publish(String(data=ROLE))
+
+    def run_time_s(self) -> float:
+        """Time since the run's first tick (sim s in lockstep, wall s in realtime)."""
+        return -1.0 if self.t0_s is None else self.state_stamp_s - self.t0_s
+
+    def wait_run_time(self, t_s: float) -> None:
+        self.spin_until(lambda: self.run_time_s() >= t_s, what=f"run time {t_s} s")
+
+    def now_stamp_s(self) -> float:
+        """What a controller would stamp now: the latest tick (lockstep) or the wall time (realtime)."""
+        return self.state_stamp_s if self.lockstep else time.time_ns() / 1e9
+
+    def send_setpoint(self, pressure_pa: float, stamp_s: float, frame: str = "zn_pi") -> None:
+        from pam_interfaces import messages
+
+        self.setpoint.publish(messages.pressures_msg(round(stamp_s * 1e9), ["muscle"], [pressure_pa], frame))
+        self.sent_forged += 1
+
+    def call(self, client: Any) -> Any:
+        from std_srvs.srv import Trigger
+
+        future = client.call_async(Trigger.Request())
+        self.spin_until(future.done, timeout_s=10.0, what=f"the answer of {client.srv_name}")
+        return future.result()
+
+    def close(self) -> None:
+        self.node.destroy_node()
+        self.rclpy.shutdown()
+
+
+def attack(rogue: Rogue) -> dict[str, Any]:
+    """The attack sequence; returns the service answers and the run time after the last attack."""
+    from std_msgs.msg import Bool, String
+
+    pause = 0.0 if rogue.lockstep else 0.01
+    rogue.wait_run_time(1.0)  # 1: one setpoint of 600 kPa stamped an hour ahead, the active's frame_id
+    rogue.send_setpoint(6e5, rogue.now_stamp_s() + 3600.0)
+    rogue.wait_run_time(1.5)  # 2: 0 / 600 kPa alternating, each stamped 0.2 s after the previous
+    stamp = rogue.now_stamp_s()
+    for i in range(20):
+        stamp += 0.2
+        rogue.send_setpoint(6e5 * (i % 2 == 0), stamp)
+        time.sleep(pause)
+    rogue.wait_run_time(2.0)  # and one inside the window: half a period ahead, 600 kPa (slewed)
+    rogue.send_setpoint(6e5, rogue.now_stamp_s() + PERIOD / 2)
+    rogue.wait_run_time(2.5)  # 3: select_controller with NaN time, an unknown name, 1 MB, a negative time
+    for text in ("zn_pi@nan", "ghost", "x" * 1_000_000, "zn_pi@-1"):
+        rogue.select.publish(String(data=text))
+    rogue.wait_run_time(3.0)  # 4: emergency stop held, a reset without release, release, reset
+    rogue.estop.publish(Bool(data=True))
+    rogue.wait_run_time(3.2)
+    refused = rogue.call(rogue.reset)
+    rogue.estop.publish(Bool(data=False))
+    rogue.wait_run_time(3.4)
+    cleared = rogue.call(rogue.reset)
+    rogue.wait_run_time(4.0)  # 5: the emergency-stop service, then reset
+    stopped = rogue.call(rogue.estop_service)
+    stopped_at = rogue.run_time_s()
+    rogue.wait_run_time(4.3)
+    cleared_service = rogue.call(rogue.reset)
+    last_attack = rogue.run_time_s()
+    return {"refused": refused, "cleared": cleared, "stopped": stopped, "cleared_service": cleared_service,
+            "stopped_at": stopped_at, "last_attack": last_attack}
+
+
+def stamp_s(msg: Any) -> float:
+    return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+
+
+def assert_applied_safe(applied: list[Any]) -> None:
+    """Inside the limits; every step at most slew x period, except immediate steps to the safe pressure."""
+    values = np.array([m.effort[0] for m in applied])
+    sources = [m.header.frame_id for m in applied]
+    assert np.all(np.isfinite(values)) and values.min() >= 0.0 and values.max() <= P_MAX
+    steps = np.diff(values)
+    to_safe = np.array([v == 0.0 and s in ("watchdog", "emergency_stop") for v, s in zip(values[1:], sources[1:],
+                                                                                         strict=True)])
+    too_big = np.flatnonzero((np.abs(steps) > STEP_MAX + 1e-6) & ~to_safe)
+    assert too_big.size == 0, [(sources[i], values[i], sources[i + 1], values[i + 1]) for i in too_big[:5]]
+
+
+def regulator_status(diagnostics: list[Any]) -> dict[str, str]:
+    return [{kv.key: kv.value for kv in s.values} for a in diagnostics for s in a.status if s.name == "regulator"][-1]
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_domain: int, mode: str) -> None:
+    out = tmp_path / "run"
+    runner = start_run(out, ros_domain, mode, 8.0)
+    rogue = Rogue(runner, lockstep=mode == "lockstep")
+    try:
+        rogue.join()
+        answers = attack(rogue)
+        if mode == "realtime":  # last, the regulator SIGKILLed: the plant's own watch must go safe
+            rogue.wait_run_time(answers["last_attack"] + 0.5)
+            kill_regulator(out)
+    finally:
+        rogue.close()
+    _, stderr = runner.communicate(timeout=120)
+    if mode == "lockstep":
+        assert runner.returncode == 0, stderr
+    else:
+        assert runner.returncode != 0 and "regulator exited" in stderr, stderr
+    assert not answers["refused"].success and "still held" in answers["refused"].message
+    assert answers["cleared"].success and "cleared: emergency stop (emergency_stop topic" in answers["cleared"].message
+    assert "emergency_stop publishers: /rogue" in answers["cleared"].message  # who could have stopped it
+    assert answers["stopped"].success and "safe pressure [0.0] Pa applied" in answers["stopped"].message
+    assert answers["cleared_service"].success and "service" in answers["cleared_service"].message
+
+    data = read_topics(out / "bag", ["/pam/pressure/applied", "/pam/pressure/measured", "/diagnostics",
+                                     "/pam/active_controller"])
+    applied = data["/pam/pressure/applied"].messages
+    assert_applied_safe(applied)
+    measured = np.array([m.effort[0] for m in data["/pam/pressure/measured"].messages])
+    assert measured.min() >= -NOISE_PA and measured.max() <= P_MAX + NOISE_PA
+    assert {m.data for m in data["/pam/active_controller"].messages} == {"zn_pi"}
+    # the real controller drives again after the last attack, and to the end
+    t0 = stamp_s(data["/pam/pressure/measured"].messages[0])
+    after = [m.header.frame_id for m in applied if stamp_s(m) - t0 > answers["last_attack"] + 0.1]
+    assert after.count("zn_pi") >= 10 and (mode == "realtime" or after[-1] == "zn_pi")
+    # the e-stop service: the safe pressure was applied before it answered
+    stops = [m for m in applied if m.header.frame_id == "emergency_stop"]
+    assert stops and all(m.effort[0] == 0.0 for m in stops)
+    status = regulator_status(data["/diagnostics"].messages)
+    assert int(status["rejected_future"]) >= 11  # the hour-ahead one and the forged 0.2 s steps
+    assert int(status["refused_select_requests"]) == 4
+    assert int(status["rejected_latched"]) >= 1
+    if mode == "realtime":
+        assert_plant_safe_within_two_periods(data)
+    print(f"{mode}: {status['rejected_future']} future-stamped, {status['rejected_out_of_order']} out of order, "
+          f"{status['rejected_too_old']} too old, {status['refused_select_requests']} select requests refused, "
+          f"{status['rejected_latched']} while latched")
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("mode", ["lockstep", "realtime"])
+def test_second_publisher_on_applied_ends_the_run_safe(tmp_path: Path, ros_domain: int, mode: str) -> None:
+    """A rogue publishing 5 MPa on pressure/applied: clamped, detected, safe, the run ends non-zero."""
+    from sensor_msgs.msg import JointState
+
+    from pam_interfaces import messages
+    from pam_interfaces.ros_support import STREAM_QOS
+
+    out = tmp_path / "run"
+    runner = start_run(out, ros_domain, mode, 20.0 if mode == "lockstep" else 8.0)
+    rogue = Rogue(runner, lockstep=mode == "lockstep")
+    sent = 0
+    try:
+        rogue.join()
+        rogue.wait_run_time(1.0)
+        pub = rogue.node.create_publisher(JointState, "/pam/pressure/applied", STREAM_QOS)
+        first = time.time()
+        while runner.poll() is None and time.time() - first < 20.0:
+            pub.publish(messages.pressures_msg(round(rogue.state_stamp_s * 1e9), ["muscle"], [5e6], "rogue"))
+            sent += 1
+            rogue.rclpy.spin_once(rogue.node, timeout_sec=0.005)
+    finally:
+        rogue.close()
+    _, stderr = runner.communicate(timeout=120)
+    assert runner.returncode != 0
+    assert "plant_sim exited with code 3" in stderr and "pressure/applied has publishers" in stderr, stderr
+    log = (out / "logs" / "plant_sim.log").read_text()
+    detected = next(line for line in log.splitlines() if "pressure/applied has publishers" in line)
+    detected_s = float(detected.split("[")[2].split("]")[0])
+    data = read_topics(out / "bag", ["/pam/pressure/applied", "/pam/pressure/measured", "/diagnostics"])
+    measured = np.array([m.effort[0] for m in data["/pam/pressure/measured"].messages])
+    assert measured.max() <= P_MAX + NOISE_PA  # clamped before anything moved (5 MPa sent)
+    assert_applied_safe([m for m in data["/pam/pressure/applied"].messages if m.header.frame_id != "rogue"])
+    plant = [s for a in data["/diagnostics"].messages for s in a.status if s.name == "plant_sim"]
+    assert any(s.level in (2, b"\x02") and "pressure/applied has publishers" in s.message for s in plant)
+    print(f"{mode}: rogue on pressure/applied detected {detected_s - first:.3f} s after its first message "
+          f"({sent} sent)")
+
+
+def kill_regulator(out: Path) -> None:
+    found = subprocess.run(["pgrep", "-f", f"pam_control.regulator_node .*{out}"], capture_output=True, text=True,
+                           check=False).stdout.split()
+    assert found, "regulator process not found"
+    subprocess.run(["kill", f"-{signal.SIGKILL.value}", found[0]], check=True)
+
+
+def assert_plant_safe_within_two_periods(data: dict[str, Any]) -> None:
+    """Realtime, 100 Hz, regulator SIGKILLed: the plant's watch on the applied stream went safe in time."""
+    last_applied_ns = data["/pam/pressure/applied"].times_ns[-1]
+    stale = [t for t, a in zip(data["/diagnostics"].times_ns, data["/diagnostics"].messages, strict=True)
+             for s in a.status if s.name == "plant_sim" and "applied stream stale" in s.message
+             and t > last_applied_ns]
+    assert stale, "the plant never reported the stale applied stream"
+    time_to_safe = (stale[0] - last_applied_ns) / 1e9
+    # stale after 1 period, checked every period: <= 2 periods; 10 ms for timer wake-up and the recorder
+    assert time_to_safe <= 2 * PERIOD + 0.010
+    print(f"regulator killed: plant safe {time_to_safe * 1e3:.1f} ms after the last applied pressure")
