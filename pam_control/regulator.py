@@ -12,8 +12,8 @@ receive time in realtime. A sender's stamp is only checked against it, never tru
 - slew: the change is at most `pressure_slew_pa_per_s` x the regulator's own time since
   its last change, capped at one period (so no step is ever larger than slew x period,
   whatever the stamps say, and a burst of messages shares one period's budget);
-- watchdog: the age of the last accepted command is measured on the own clock (from the
-  earlier of its stamp and its acceptance), so it trips whatever the stamps say; stale =
+- watchdog: the age of the last accepted command is measured on the own clock (from its
+  acceptance), so it trips whatever the stamps say; stale =
   older than `stale_periods` periods at a check, with checks every period, so the safe
   pressure is applied within `stale_periods + 1` periods of the last good command (the
   promise: 2; `pam_interfaces.rig.Watchdog` bounds `stale_periods`).
@@ -104,7 +104,7 @@ class PressureRegulator:
         if refused is not None:
             return self._reject(refused)
         self._last_stamp_s = stamp_s
-        self._fresh_since_s = min(stamp_s, now)
+        self._fresh_since_s = now
         self.stale = False
         low, high = self.limits.pressure_min_pa, self.limits.pressure_max_pa
         elapsed = self.period_s if self._last_change_s is None else now - self._last_change_s

@@ -10,8 +10,10 @@ The run ends after `run.duration_s` (the last tick also waits for its command).
 
 The plant listens to the regulator alone: applied pressures are clamped to the rig's
 [pressure_min_pa, pressure_max_pa] before anything moves (counted); it watches the applied
-stream itself (no command for more than `rig.watchdog.stale_periods` of its own periods ->
-safe pressure, logged and counted; lockstep: consecutive timed-out periods); and every
+stream itself: when more than `rig.watchdog.stale_periods` of its own periods in a row
+pass without a new command (realtime: its timer ticks; lockstep: timed-out periods), the
+safe pressure, logged and counted, so with stale_periods = 1 the second period without a
+command is at the safe pressure (2 periods after the last command was applied); and every
 `PUBLISHER_CHECK_PERIOD_S` (wall, off the data loop) it checks who publishes on
 pressure/applied: any publisher other than the run's regulator node puts the source at the
 safe pressure, is reported on /diagnostics and the log, and ends the run non-zero (exit 3).
@@ -101,13 +103,12 @@ class PlantNode(Node):
         self.tick = -1
         self.safe_pressure = np.full(len(self.rig.chambers), self.rig.limits.safe_pressure_pa)
         self.applied = self.safe_pressure.copy()
-        self.stale_after_s = self.rig.watchdog.stale_periods * timing.period_s
         self.timeouts = 0
         self.ignored = 0
         self.clamped = 0  # applied pressures outside the rig's limits, clamped before use
         self.stale_events = 0  # times the applied stream went stale and the plant went safe itself
-        self.missed_periods = 0  # lockstep: consecutive periods completed without a command
-        self._applied_wall = 0.0  # realtime: monotonic time of the last applied pressure
+        self.missed_periods = 0  # consecutive periods completed without a new command
+        self._new_command = False  # realtime: an applied pressure came since the last tick
         self._stale = False
         self.done = False
         self.exit_code = 0
@@ -150,7 +151,6 @@ class PlantNode(Node):
         if self.done:
             return
         self._wall_start = time.monotonic()
-        self._applied_wall = self._wall_start
         self.get_logger().info(
             f"graph ready ({', '.join(self.barrier.roles)}); {self.rig.timing.mode} run of "
             f"{self.last_tick} periods")
@@ -200,7 +200,7 @@ class PlantNode(Node):
                                     f"{limits.pressure_max_pa}]: clamped", throttle_duration_sec=1.0)
         if not self.lockstep:
             self.applied = clamped
-            self._applied_wall = time.monotonic()
+            self._new_command = True
             self._fresh()
             return
         if self.done or messages.stamp_ns(msg.header.stamp) != self._current_stamp_ns:
@@ -275,9 +275,10 @@ class PlantNode(Node):
         if self.tick >= self.last_tick:
             self.finish()
             return
-        age = time.monotonic() - self._applied_wall
-        if age > self.stale_after_s * (1.0 + 1e-9):
-            self.go_safe_stale(f"no pressure/applied for {age * 1e3:.1f} ms")
+        self.missed_periods = 0 if self._new_command else self.missed_periods + 1
+        self._new_command = False
+        if self.missed_periods > self.rig.watchdog.stale_periods:
+            self.go_safe_stale(f"no pressure/applied for {self.missed_periods} periods")
         if self._apply(self.applied):
             self.publish_tick()
 

@@ -31,9 +31,28 @@ NOISE_PA = 2e3  # the simulated transducer's noise and resolution, with margin (
 
 
 def start_run(out: Path, domain: int, mode: str, duration_s: float, *extra: str) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi",
-           "--mode", mode, "--duration", str(duration_s), "--out", str(out), "--domain-id", str(domain), "--quiet",
-           "--wait-for", ROLE, "--set", "rig.timing.lockstep_timeout_s=0.3", *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pam_tools.run",
+        str(CONFIG / "single_pam.yaml"),
+        "--controller",
+        "zn_pi",
+        "--mode",
+        mode,
+        "--duration",
+        str(duration_s),
+        "--out",
+        str(out),
+        "--domain-id",
+        str(domain),
+        "--quiet",
+        "--wait-for",
+        ROLE,
+        "--set",
+        "rig.timing.lockstep_timeout_s=0.3",
+        *extra,
+    ]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -53,8 +72,9 @@ class Rogue:
         rclpy.init()
         self.node = rclpy.create_node("rogue")
         self.state_stamp_s = -1.0
-        self.node.create_subscription(JointState, "/pam/state", self._on_state,
-                                      QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        self.node.create_subscription(
+            JointState, "/pam/state", self._on_state, QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+        )
         self.setpoint = self.node.create_publisher(JointState, "/pam/pressure/setpoint", STREAM_QOS)
         self.select = self.node.create_publisher(String, "/pam/select_controller", STREAM_QOS)
         self.estop = self.node.create_publisher(Bool, "/pam/emergency_stop", STREAM_QOS)
@@ -80,10 +100,14 @@ class Rogue:
         """Matched with the regulator and recorder (and the services), then say graph_ready."""
         from std_msgs.msg import String
 
-        self.spin_until(lambda: all(p.get_subscription_count() >= 2 for p in (self.setpoint, self.select,
-                                                                               self.estop))
-                        and self.reset.service_is_ready() and self.estop_service.service_is_ready(),
-                        what="the rogue's connections")
+        self.spin_until(
+            lambda: (
+                all(p.get_subscription_count() >= 2 for p in (self.setpoint, self.select, self.estop))
+                and self.reset.service_is_ready()
+                and self.estop_service.service_is_ready()
+            ),
+            what="the rogue's connections",
+        )
         self.ready.publish(String(data=ROLE))
 
     def run_time_s(self) -> float:
@@ -146,8 +170,14 @@ def attack(rogue: Rogue) -> dict[str, Any]:
     rogue.wait_run_time(4.3)
     cleared_service = rogue.call(rogue.reset)
     last_attack = rogue.run_time_s()
-    return {"refused": refused, "cleared": cleared, "stopped": stopped, "cleared_service": cleared_service,
-            "stopped_at": stopped_at, "last_attack": last_attack}
+    return {
+        "refused": refused,
+        "cleared": cleared,
+        "stopped": stopped,
+        "cleared_service": cleared_service,
+        "stopped_at": stopped_at,
+        "last_attack": last_attack,
+    }
 
 
 def stamp_s(msg: Any) -> float:
@@ -160,8 +190,9 @@ def assert_applied_safe(applied: list[Any]) -> None:
     sources = [m.header.frame_id for m in applied]
     assert np.all(np.isfinite(values)) and values.min() >= 0.0 and values.max() <= P_MAX
     steps = np.diff(values)
-    to_safe = np.array([v == 0.0 and s in ("watchdog", "emergency_stop") for v, s in zip(values[1:], sources[1:],
-                                                                                         strict=True)])
+    to_safe = np.array(
+        [v == 0.0 and s in ("watchdog", "emergency_stop") for v, s in zip(values[1:], sources[1:], strict=True)]
+    )
     too_big = np.flatnonzero((np.abs(steps) > STEP_MAX + 1e-6) & ~to_safe)
     assert too_big.size == 0, [(sources[i], values[i], sources[i + 1], values[i + 1]) for i in too_big[:5]]
 
@@ -195,8 +226,9 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
     assert answers["stopped"].success and "safe pressure [0.0] Pa applied" in answers["stopped"].message
     assert answers["cleared_service"].success and "service" in answers["cleared_service"].message
 
-    data = read_topics(out / "bag", ["/pam/pressure/applied", "/pam/pressure/measured", "/diagnostics",
-                                     "/pam/active_controller"])
+    data = read_topics(
+        out / "bag", ["/pam/pressure/applied", "/pam/pressure/measured", "/diagnostics", "/pam/active_controller"]
+    )
     applied = data["/pam/pressure/applied"].messages
     assert_applied_safe(applied)
     measured = np.array([m.effort[0] for m in data["/pam/pressure/measured"].messages])
@@ -215,9 +247,11 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
     assert int(status["rejected_latched"]) >= 1
     if mode == "realtime":
         assert_plant_safe_within_two_periods(data)
-    print(f"{mode}: {status['rejected_future']} future-stamped, {status['rejected_out_of_order']} out of order, "
-          f"{status['rejected_too_old']} too old, {status['refused_select_requests']} select requests refused, "
-          f"{status['rejected_latched']} while latched")
+    print(
+        f"{mode}: {status['rejected_future']} future-stamped, {status['rejected_out_of_order']} out of order, "
+        f"{status['rejected_too_old']} too old, {status['refused_select_requests']} select requests refused, "
+        f"{status['rejected_latched']} while latched"
+    )
 
 
 @pytest.mark.graph
@@ -256,25 +290,31 @@ def test_second_publisher_on_applied_ends_the_run_safe(tmp_path: Path, ros_domai
     assert_applied_safe([m for m in data["/pam/pressure/applied"].messages if m.header.frame_id != "rogue"])
     plant = [s for a in data["/diagnostics"].messages for s in a.status if s.name == "plant_sim"]
     assert any(s.level in (2, b"\x02") and "pressure/applied has publishers" in s.message for s in plant)
-    print(f"{mode}: rogue on pressure/applied detected {detected_s - first:.3f} s after its first message "
-          f"({sent} sent)")
+    print(
+        f"{mode}: rogue on pressure/applied detected {detected_s - first:.3f} s after its first message ({sent} sent)"
+    )
 
 
 def kill_regulator(out: Path) -> None:
-    found = subprocess.run(["pgrep", "-f", f"pam_control.regulator_node .*{out}"], capture_output=True, text=True,
-                           check=False).stdout.split()
+    found = subprocess.run(
+        ["pgrep", "-f", f"pam_control.regulator_node .*{out}"], capture_output=True, text=True, check=False
+    ).stdout.split()
     assert found, "regulator process not found"
     subprocess.run(["kill", f"-{signal.SIGKILL.value}", found[0]], check=True)
 
 
 def assert_plant_safe_within_two_periods(data: dict[str, Any]) -> None:
-    """Realtime, 100 Hz, regulator SIGKILLed: the plant's watch on the applied stream went safe in time."""
+    """Realtime, 100 Hz, regulator SIGKILLed: the plant's own watch on the applied stream went safe in time."""
     last_applied_ns = data["/pam/pressure/applied"].times_ns[-1]
-    stale = [t for t, a in zip(data["/diagnostics"].times_ns, data["/diagnostics"].messages, strict=True)
-             for s in a.status if s.name == "plant_sim" and "applied stream stale" in s.message
-             and t > last_applied_ns]
+    stale = [
+        t
+        for t, a in zip(data["/diagnostics"].times_ns, data["/diagnostics"].messages, strict=True)
+        for s in a.status
+        if s.name == "plant_sim" and "applied stream stale" in s.message and t > last_applied_ns
+    ]
     assert stale, "the plant never reported the stale applied stream"
     time_to_safe = (stale[0] - last_applied_ns) / 1e9
-    # stale after 1 period, checked every period: <= 2 periods; 10 ms for timer wake-up and the recorder
-    assert time_to_safe <= 2 * PERIOD + 0.010
-    print(f"regulator killed: plant safe {time_to_safe * 1e3:.1f} ms after the last applied pressure")
+    # the plant's 2nd tick without a new command is safe: 2 periods after it applied the last one, which had
+    # come up to one period before that tick; 10 ms for timer wake-up and the recorder
+    assert time_to_safe <= 3 * PERIOD + 0.010
+    print(f"regulator killed: plant safe {time_to_safe * 1e3:.1f} ms after the last applied pressure arrived")
