@@ -21,6 +21,10 @@ TRIALS = int(os.environ.get("PAM_FAULT_TRIALS", "3"))  # kill trials per variant
 
 
 INJECTOR_ROLE = "fault_injector"
+# the other shipped rigs over DDS (about 8 s each on an idle machine): PAM_FAULT_RIGS=all ./test.sh -k every_rig;
+# by default their time to safe is checked in-process (test/pam_control/test_regulator.py), single_pam over DDS here
+OTHER_RIGS = ("ankle", "dual_pam_arm", "cylinder_force", "single_pam_horizontal") \
+    if os.environ.get("PAM_FAULT_RIGS") == "all" else tuple(os.environ.get("PAM_FAULT_RIGS", "").split(","))
 
 
 def wait_for_sim_time(runner: subprocess.Popen, t_s: float, timeout_s: float = 60.0) -> float:
@@ -57,17 +61,18 @@ def wait_for_sim_time(runner: subprocess.Popen, t_s: float, timeout_s: float = 6
     return seen[0] if seen[0] >= t_s else -1.0
 
 
-def kill_controller_at(tmp_path: Path, domain: int, kill_at_s: float,
-                       *extra: str) -> tuple[Path, subprocess.CompletedProcess]:
-    """SIGKILL the active controller once sim time passes `kill_at_s`; the finished run."""
+def kill_controller_at(tmp_path: Path, domain: int, kill_at_s: float, *extra: str, rig: str = "single_pam",
+                       controller: str = "zn_pi", duration_s: float = 6.0) -> tuple[Path, subprocess.CompletedProcess]:
+    """SIGKILL the active controller once sim time passes `kill_at_s`; the finished run.
+
+    The rig's own `watchdog.stale_periods` (no override): the time to safe is the rig's promise."""
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi",
-           "--duration", "6.0", "--out", str(out), "--domain-id", str(domain), "--quiet", "--keep-going",
-           "--set", "rig.watchdog.stale_periods=1", "--set", "rig.timing.lockstep_timeout_s=0.3",
-           "--wait-for", INJECTOR_ROLE, *extra]
+    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / f"{rig}.yaml"), "--controller", controller,
+           "--duration", str(duration_s), "--out", str(out), "--domain-id", str(domain), "--quiet", "--keep-going",
+           "--set", "rig.timing.lockstep_timeout_s=0.3", "--wait-for", INJECTOR_ROLE, *extra]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert wait_for_sim_time(runner, kill_at_s) >= kill_at_s, "the run never reached the kill time"
-    pattern = f"controller.name:=zn_pi -p controller.result_file:={out}"
+    pattern = f"controller.name:={controller} -p controller.result_file:={out}"
     found = subprocess.run(["pgrep", "-f", pattern], capture_output=True, text=True, check=False).stdout.split()
     assert found, "controller process not found"
     subprocess.run(["kill", f"-{signal.SIGKILL.value}", found[0]], check=True)
@@ -104,6 +109,30 @@ def test_killed_controller_watchdog_goes_safe_within_two_periods(tmp_path: Path,
 
 
 @pytest.mark.graph
+@pytest.mark.parametrize(("rig", "controller"), [rc for rc in (("ankle", "ct_pid"), ("dual_pam_arm", "lqr"),
+                                                                ("cylinder_force", "fuzzy_eso_blf"),
+                                                                ("single_pam_horizontal", "zn_pi"))
+                                                 if rc[0] in OTHER_RIGS])
+def test_every_rig_is_safe_two_periods_after_its_last_command(tmp_path: Path, ros_domain: int, rig: str,
+                                                              controller: str) -> None:
+    """Each shipped rig with its own stale_periods: the controller killed, safe 2 periods after its last command."""
+    out, result = kill_controller_at(tmp_path, ros_domain, 0.5, rig=rig, controller=controller, duration_s=1.0)
+    assert result.returncode == 1 and f"controller {controller} exited" in result.stderr, result.stderr
+    data = read_topics(out / "bag", ["/pam/pressure/applied"])
+    applied = data["/pam/pressure/applied"].messages
+    stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in applied])
+    sources = [m.header.frame_id for m in applied]
+    last = max(i for i, s in enumerate(sources) if s == controller)
+    period = stamps[last] - stamps[last - 1]
+    assert all(s == "watchdog" for s in sources[last + 1:])
+    assert all(np.all(np.asarray(m.effort) == 0.0) for m in applied[last + 1:])
+    periods_to_safe = (stamps[last + 1] - stamps[last]) / period
+    assert periods_to_safe == pytest.approx(2.0)
+    print(f"{rig}: safe {periods_to_safe:.0f} periods ({(stamps[last + 1] - stamps[last]) * 1e3:.0f} ms) after the "
+          "last command")
+
+
+@pytest.mark.graph
 @pytest.mark.parametrize("trial", range(TRIALS))
 def test_killed_controller_fallback_takes_over(tmp_path: Path, ros_domain: int, trial: int) -> None:
     out, result = kill_controller_at(tmp_path, ros_domain, kill_time(trial), "--standby", "zn_pi_fallback",
@@ -125,7 +154,7 @@ def test_plant_stopped_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi",
            "--mode", "realtime", "--duration", "4.0", "--out", str(out), "--domain-id", str(ros_domain), "--quiet",
-           "--set", f"rig.timing.control_rate_hz={rate_hz}", "--set", "rig.watchdog.stale_periods=1"]
+           "--set", f"rig.timing.control_rate_hz={rate_hz}"]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     log = out / "logs" / "plant_sim.log"
     deadline = time.monotonic() + 60.0

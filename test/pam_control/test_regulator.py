@@ -174,3 +174,27 @@ def test_wall_clock_epochs_get_no_wider_window() -> None:
     assert reg.admit(now + 0.2, now) == "future"
     assert reg.admit(now - PERIOD - 1e-5, now) == "too_old"
     assert reg.admit(now + PERIOD / 2, now) is None
+
+
+@pytest.mark.parametrize("rig", ["single_pam", "ankle", "dual_pam_arm", "cylinder_force", "single_pam_horizontal"])
+def test_each_shipped_rig_is_safe_two_periods_after_its_last_command(rig: str) -> None:
+    """The rig's own limits and stale_periods: commands every tick, then none; ticks until the safe pressure."""
+    from pam_interfaces.rig import read_rig_file, rig_section
+
+    from ..conftest import CONFIG
+
+    config = rig_section(read_rig_file(CONFIG / f"{rig}.yaml"))
+    period = config.timing.period_s
+    chambers = len(config.chambers)
+    reg = PressureRegulator(config.limits, config.watchdog, chambers, period)
+    period_ns = round(period * 1e9)
+    last_command = 50
+    for k in range(last_command + 1):
+        t = k * period_ns / 1e9
+        assert not reg.check_stale(t)
+        reg.apply(np.full(chambers, 0.5 * config.limits.pressure_max_pa), t, now_s=t)
+    k = last_command
+    while not reg.check_stale((k := k + 1) * period_ns / 1e9):
+        assert k < last_command + 100
+    assert k - last_command == 2
+    assert np.all(reg.applied == config.limits.safe_pressure_pa)
