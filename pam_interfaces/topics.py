@@ -11,9 +11,10 @@ command carries `header.stamp` = the simulation (or wall) time it refers to.
 | pressure/setpoint | sensor_msgs/JointState | controller | name = chambers, effort = gauge pressure [Pa] |
 | pressure/applied | sensor_msgs/JointState | regulator | name = chambers, effort = gauge pressure let through [Pa] |
 | pressure/measured | sensor_msgs/JointState | plant | name = chambers, effort = chamber gauge pressure [Pa] |
-| active_controller | std_msgs/String | regulator | name of the controller the selector lets through (latched) |
+| active_controller | std_msgs/String | regulator | the controller the selector lets through (latched, one value) |
 | select_controller | std_msgs/String | operator | switch request: `name` (next tick) or `name@t` (at sim time t s) |
-| emergency_stop | std_msgs/Bool | operator | true: safe pressure, latched until the `regulator/reset` service |
+| emergency_stop | std_msgs/Bool | operator | true: safe pressure, latched until `false`, then `regulator/reset` |
+| regulator/emergency_stop | std_srvs/Trigger (service) | regulator | the same stop, answered once safe |
 | graph_ready | std_msgs/String | every node | role name once all its connections are matched (latched) |
 | /clock | rosgraph_msgs/Clock | plant | simulation time (lockstep mode) |
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node | timeouts, clip counts, compute time |

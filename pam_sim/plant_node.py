@@ -51,6 +51,8 @@ from pam_sim.plant import Plant
 NS_PER_S = messages.NS_PER_S
 PUBLISHER_CHECK_PERIOD_S = 0.2  # wall; who publishes pressure/applied (a graph query, never per message)
 REGULATOR_NODE = "regulator"
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not (yet) known
+UNNAMED_CHECKS_MAX = 5  # an unnamed publisher (within the expected count) may stay so for 1 s
 
 
 class PlantSource(Protocol):
@@ -131,19 +133,22 @@ class PlantNode(Node):
         self.watch_timer = None
         self.applied_topic = topics.resolve(ns, topics.APPLIED)
         self.expected_regulators = topics.expected_publishers(topics.APPLIED, self.barrier.roles)
+        self._unnamed_checks = 0
         self.publisher_timer = wall_timer(self, PUBLISHER_CHECK_PERIOD_S, self.check_applied_publishers)
 
     def check_applied_publishers(self) -> None:
         """Only the run's regulator may publish pressure/applied; anyone else ends the run safe."""
         if self.done:
             return
-        ns = self.rig.namespace
+        regulator = f"{self.rig.namespace.rstrip('/')}/{REGULATOR_NODE}"
         endpoints = self.get_publishers_info_by_topic(self.applied_topic)
         names = [f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints]
-        foreign = [n for n in names if n != f"{ns.rstrip('/')}/{REGULATOR_NODE}"]
-        if foreign or len(names) > self.expected_regulators:
+        unnamed = [n for n in names if UNKNOWN_NODE in n]  # discovered before its node's name (a race)
+        foreign = [n for n in names if n != regulator and n not in unnamed]
+        self._unnamed_checks = self._unnamed_checks + 1 if unnamed else 0
+        if foreign or len(names) > self.expected_regulators or self._unnamed_checks > UNNAMED_CHECKS_MAX:
             self.fail_safe(f"pressure/applied has publishers {sorted(names)}; only {self.expected_regulators} x "
-                           f"{ns.rstrip('/')}/{REGULATOR_NODE} may publish there")
+                           f"{regulator} may publish there")
 
     def start(self) -> None:
         """Tick 0, once every node of the run is connected (and only the regulator publishes commands)."""
