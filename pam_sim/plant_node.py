@@ -198,10 +198,13 @@ class PlantNode(Node):
             self.ignored += 1
             return
         limits = self.rig.limits
-        clamped = np.clip(pressures, limits.pressure_min_pa, limits.pressure_max_pa)
-        if not np.array_equal(clamped, pressures):
+        values = pressures.tolist()  # element-wise Python: a handful of chambers, cheaper than numpy per call
+        bounded = [min(max(v, limits.pressure_min_pa), limits.pressure_max_pa) for v in values]
+        clamped = pressures
+        if bounded != values:
+            clamped = np.array(bounded)
             self.clamped += 1
-            self.get_logger().error(f"pressure/applied {pressures.tolist()} Pa outside [{limits.pressure_min_pa}, "
+            self.get_logger().error(f"pressure/applied {values} Pa outside [{limits.pressure_min_pa}, "
                                     f"{limits.pressure_max_pa}]: clamped", throttle_duration_sec=1.0)
         if not self.lockstep:
             self.applied = clamped
