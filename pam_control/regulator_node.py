@@ -137,7 +137,7 @@ class RegulatorNode(Node):
 
     def judge(self, msg: JointState, setpoint: np.ndarray, stamp: float, now: float) -> None:
         """Selector, then the regulator core on the own clock; publish what it let through."""
-        if not self.selector.accepts(msg.header.frame_id, min(stamp, now)):
+        if not self.selector.accepts(msg.header.frame_id, now):  # alive on the own clock (arrival)
             self.standby += 1
             return
         applied = self.regulator.apply(setpoint, stamp, now)
