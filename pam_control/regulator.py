@@ -4,7 +4,8 @@ Time is the regulator's OWN clock (`now_s`): the tick it is serving in lockstep,
 receive time in realtime. A sender's stamp is only checked against it, never trusted:
 
 - admit: a setpoint stamped more than one period after `now_s` (the future), older than
-  the stale limit (`stale_periods` periods before `now_s`), or not after the last accepted
+  the stale limit (`stale_periods` periods before `now_s`; lockstep: older than the tick
+  being served), or not after the last accepted
   stamp (a duplicate or reordered one) is rejected and counted; a rejected stamp is not
   remembered, so one bad stamp never locks out later good ones;
 - values: non-finite or wrong-length setpoints are rejected, the rest clamped to
@@ -51,11 +52,15 @@ class RegulatorCounters:
 class PressureRegulator:
     """Limits setpoints and watches their freshness; arrays in, arrays out, times in s."""
 
-    def __init__(self, limits: Limits, watchdog: Watchdog, chambers: int, period_s: float) -> None:
+    def __init__(self, limits: Limits, watchdog: Watchdog, chambers: int, period_s: float, *,
+                 max_setpoint_age_s: float | None = None) -> None:
+        """`max_setpoint_age_s`: how far a stamp may lie behind the own clock (default: the stale limit;
+        lockstep: 0, a setpoint of a tick already served is of no use and would be out of order in the bag)."""
         self.limits = limits
         self.watchdog = watchdog
         self.period_s = period_s
         self.stale_limit_s = watchdog.stale_periods * period_s
+        self.max_age_s = self.stale_limit_s if max_setpoint_age_s is None else max_setpoint_age_s
         self.applied = np.full(chambers, limits.safe_pressure_pa)
         self.counters = RegulatorCounters()
         self.stale = False
@@ -81,7 +86,7 @@ class PressureRegulator:
         """Why a setpoint stamped `stamp_s` is refused at own time `now_s` (None: its stamp is fine)."""
         if not math.isfinite(stamp_s) or stamp_s > now_s + self.period_s + TIME_SLACK_S:
             return "future"
-        if stamp_s < now_s - self.stale_limit_s - TIME_SLACK_S:
+        if stamp_s < now_s - self.max_age_s - TIME_SLACK_S:
             return "too_old"
         if self._last_stamp_s is not None and stamp_s <= self._last_stamp_s:
             return "out_of_order"

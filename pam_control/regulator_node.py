@@ -63,9 +63,10 @@ class RegulatorNode(Node):
         super().__init__("regulator", **node_kwargs())
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
-        self.regulator = PressureRegulator(self.rig.limits, self.rig.watchdog, len(self.rig.chambers),
-                                           self.rig.timing.period_s)
         self.lockstep = self.rig.timing.mode == "lockstep"
+        self.regulator = PressureRegulator(self.rig.limits, self.rig.watchdog, len(self.rig.chambers),
+                                           self.rig.timing.period_s,
+                                           max_setpoint_age_s=0.0 if self.lockstep else None)
         period = self.rig.timing.period_s
         schedule = [str(r) for r in parameter(self, "selector.schedule", [""]) if r]
         standby = [str(n) for n in parameter(self, "selector.standby", [""]) if n]
