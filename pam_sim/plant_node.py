@@ -222,7 +222,8 @@ class PlantNode(Node):
     def _fresh(self) -> None:
         if self._stale:
             self._stale = False
-            self.get_logger().warning("pressure/applied is back: the regulator drives again")
+            self.get_logger().warning("pressure/applied is back: the regulator drives again",
+                                      throttle_duration_sec=1.0)
 
     def go_safe_stale(self, why: str) -> None:
         """No command for more than stale_periods periods: the safe pressure, logged and counted."""
@@ -230,7 +231,8 @@ class PlantNode(Node):
         if not self._stale:
             self._stale = True
             self.stale_events += 1
-            self.get_logger().error(f"{why}: safe pressure {self.safe_pressure.tolist()} Pa")
+            self.get_logger().error(f"{why}: safe pressure {self.safe_pressure.tolist()} Pa "
+                                    f"({self.stale_events} times so far)", throttle_duration_sec=1.0)
             self.publish_diagnostics(level=2, message=f"applied stream stale: {why}")
 
     def complete_period(self) -> None:
