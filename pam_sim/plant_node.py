@@ -7,6 +7,16 @@ pressure/applied stamped k, integrate one period, repeat. A command that does no
 within `rig.timing.lockstep_timeout_s` (wall) is reported on the log and /diagnostics,
 and the last applied pressure is held for that period. Realtime: a wall timer ticks.
 The run ends after `run.duration_s` (the last tick also waits for its command).
+
+The plant listens to the regulator alone: applied pressures are clamped to the rig's
+[pressure_min_pa, pressure_max_pa] before anything moves (counted); it watches the applied
+stream itself: when more than `rig.watchdog.stale_periods` of its own periods in a row
+pass without a new command (realtime: its timer ticks; lockstep: timed-out periods), the
+safe pressure, logged and counted, so with stale_periods = 1 the second period without a
+command is at the safe pressure (2 periods after the last command was applied); and every
+`PUBLISHER_CHECK_PERIOD_S` (wall, off the data loop) it checks who publishes on
+pressure/applied: any publisher other than the run's regulator node puts the source at the
+safe pressure, is reported on /diagnostics and the log, and ends the run non-zero (exit 3).
 """
 
 from __future__ import annotations
@@ -39,6 +49,10 @@ from pam_interfaces.signals import Measurement
 from pam_sim.plant import Plant
 
 NS_PER_S = messages.NS_PER_S
+PUBLISHER_CHECK_PERIOD_S = 0.2  # wall; who publishes pressure/applied (a graph query, never per message)
+REGULATOR_NODE = "regulator"
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not (yet) known
+UNNAMED_CHECKS_MAX = 5  # an unnamed publisher (within the expected count) may stay so for 1 s
 
 
 class PlantSource(Protocol):
@@ -47,6 +61,9 @@ class PlantSource(Protocol):
     def measure(self) -> Measurement: ...
 
     def apply(self, pressures_pa: np.ndarray) -> None: ...
+
+    def safe(self) -> None:
+        """Outputs at the safe pressure now (before the run ends on a fault)."""
 
     def close(self) -> None: ...
 
@@ -62,6 +79,9 @@ class SimulatedSource:
 
     def apply(self, pressures_pa: np.ndarray) -> None:
         self.plant.advance(pressures_pa)
+
+    def safe(self) -> None:
+        """Nothing to write: the simulation stops with the run, it does not integrate any further."""
 
     def close(self) -> None:
         """Nothing to release."""
@@ -83,9 +103,15 @@ class PlantNode(Node):
         self.last_tick = round(duration / timing.period_s)
         self.lockstep = timing.mode == "lockstep"
         self.tick = -1
-        self.applied = np.full(len(self.rig.chambers), self.rig.limits.safe_pressure_pa)
+        self.safe_pressure = np.full(len(self.rig.chambers), self.rig.limits.safe_pressure_pa)
+        self.applied = self.safe_pressure.copy()
         self.timeouts = 0
         self.ignored = 0
+        self.clamped = 0  # applied pressures outside the rig's limits, clamped before use
+        self.stale_events = 0  # times the applied stream went stale and the plant went safe itself
+        self.missed_periods = 0  # consecutive periods completed without a new command
+        self._new_command = False  # realtime: an applied pressure came since the last tick
+        self._stale = False
         self.done = False
         self.exit_code = 0
         self._tick_wall = 0.0
@@ -105,9 +131,30 @@ class PlantNode(Node):
             self.barrier.watch_publisher(topic, pub)
         self.barrier.watch_subscription(topics.APPLIED, self.applied_sub)
         self.watch_timer = None
+        self.applied_topic = topics.resolve(ns, topics.APPLIED)
+        self.expected_regulators = topics.expected_publishers(topics.APPLIED, self.barrier.roles)
+        self._unnamed_checks = 0
+        self.publisher_timer = wall_timer(self, PUBLISHER_CHECK_PERIOD_S, self.check_applied_publishers)
+
+    def check_applied_publishers(self) -> None:
+        """Only the run's regulator may publish pressure/applied; anyone else ends the run safe."""
+        if self.done:
+            return
+        regulator = f"{self.rig.namespace.rstrip('/')}/{REGULATOR_NODE}"
+        endpoints = self.get_publishers_info_by_topic(self.applied_topic)
+        names = [f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints]
+        unnamed = [n for n in names if UNKNOWN_NODE in n]  # discovered before its node's name (a race)
+        foreign = [n for n in names if n != regulator and n not in unnamed]
+        self._unnamed_checks = self._unnamed_checks + 1 if unnamed else 0
+        if foreign or len(names) > self.expected_regulators or self._unnamed_checks > UNNAMED_CHECKS_MAX:
+            self.fail_safe(f"pressure/applied has publishers {sorted(names)}; only {self.expected_regulators} x "
+                           f"{regulator} may publish there")
 
     def start(self) -> None:
-        """Tick 0, once every node of the run is connected."""
+        """Tick 0, once every node of the run is connected (and only the regulator publishes commands)."""
+        self.check_applied_publishers()
+        if self.done:
+            return
         self._wall_start = time.monotonic()
         self.get_logger().info(
             f"graph ready ({', '.join(self.barrier.roles)}); {self.rig.timing.mode} run of "
@@ -147,17 +194,46 @@ class PlantNode(Node):
             self.ignored += 1
             return
         if not np.all(np.isfinite(pressures)):
-            self.get_logger().error("ignored pressure/applied with a non-finite value")
+            self.get_logger().error("ignored pressure/applied with a non-finite value", throttle_duration_sec=1.0)
             self.ignored += 1
             return
+        limits = self.rig.limits
+        values = pressures.tolist()  # element-wise Python: a handful of chambers, cheaper than numpy per call
+        bounded = [min(max(v, limits.pressure_min_pa), limits.pressure_max_pa) for v in values]
+        clamped = pressures
+        if bounded != values:
+            clamped = np.array(bounded)
+            self.clamped += 1
+            self.get_logger().error(f"pressure/applied {values} Pa outside [{limits.pressure_min_pa}, "
+                                    f"{limits.pressure_max_pa}]: clamped", throttle_duration_sec=1.0)
         if not self.lockstep:
-            self.applied = pressures
+            self.applied = clamped
+            self._new_command = True
+            self._fresh()
             return
         if self.done or messages.stamp_ns(msg.header.stamp) != self._current_stamp_ns:
             self.ignored += 1
             return
-        self.applied = pressures
+        self.applied = clamped
+        self.missed_periods = 0
+        self._fresh()
         self.complete_period()
+
+    def _fresh(self) -> None:
+        if self._stale:
+            self._stale = False
+            self.get_logger().warning("pressure/applied is back: the regulator drives again",
+                                      throttle_duration_sec=1.0)
+
+    def go_safe_stale(self, why: str) -> None:
+        """No command for more than stale_periods periods: the safe pressure, logged and counted."""
+        self.applied = self.safe_pressure.copy()
+        if not self._stale:
+            self._stale = True
+            self.stale_events += 1
+            self.get_logger().error(f"{why}: safe pressure {self.safe_pressure.tolist()} Pa "
+                                    f"({self.stale_events} times so far)", throttle_duration_sec=1.0)
+            self.publish_diagnostics(level=2, message=f"applied stream stale: {why}")
 
     def complete_period(self) -> None:
         if self.tick >= self.last_tick:
@@ -174,6 +250,14 @@ class PlantNode(Node):
             return False
         return True
 
+    def fail_safe(self, reason: str) -> None:
+        """Put the source at the safe pressure, then report and end non-zero."""
+        self.applied = self.safe_pressure.copy()
+        try:
+            self.source.safe()
+        finally:
+            self.fail(reason)
+
     def fail(self, reason: str) -> None:
         """A source fault: the source is already at its safe output; report and end non-zero."""
         self.get_logger().error(f"plant source fault, outputs safe: {reason}")
@@ -186,6 +270,9 @@ class PlantNode(Node):
             return
         if time.monotonic() - self._tick_wall > self.rig.timing.lockstep_timeout_s:
             self.timeouts += 1
+            self.missed_periods += 1
+            if self.missed_periods > self.rig.watchdog.stale_periods:
+                self.go_safe_stale(f"no pressure/applied for {self.missed_periods} periods")
             self.get_logger().error(
                 f"lockstep timeout: no pressure/applied for t={self.now_ns() / NS_PER_S:.3f} s within "
                 f"{self.rig.timing.lockstep_timeout_s} s; holding {self.applied.tolist()} Pa")
@@ -198,6 +285,10 @@ class PlantNode(Node):
         if self.tick >= self.last_tick:
             self.finish()
             return
+        self.missed_periods = 0 if self._new_command else self.missed_periods + 1
+        self._new_command = False
+        if self.missed_periods > self.rig.watchdog.stale_periods:
+            self.go_safe_stale(f"no pressure/applied for {self.missed_periods} periods")
         if self._apply(self.applied):
             self.publish_tick()
 
@@ -206,6 +297,7 @@ class PlantNode(Node):
         sim = max(self.tick, 0) * self.period_ns / NS_PER_S
         self.diagnostics.publish(messages.time_msg(self._current_stamp_ns), {
             "tick": self.tick, "lockstep_timeouts": self.timeouts, "ignored_commands": self.ignored,
+            "clamped_commands": self.clamped, "applied_stale_events": self.stale_events,
             "sim_time_s": f"{sim:.6f}", "wall_time_s": f"{wall:.3f}",
             "real_time_factor": f"{sim / wall:.3f}" if wall > 0 else "0",
         }, level, message)
