@@ -9,10 +9,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
+import re
+import stat
 import types
 import typing
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any, TypeVar
+
+import yaml
 
 T = TypeVar("T")
 
@@ -155,3 +161,73 @@ def unflatten(flat: Mapping[str, Any]) -> dict[str, Any]:
                 raise ConfigError(name, "is both a value and a section")
         node[leaf] = value
     return nested
+
+
+# A rig file is a few kB of text (the largest shipped one is under 20 kB). 1 MiB is far above
+# any rig and small enough that a wrong path (a log, an image, /dev/zero) fails at once.
+MAX_PARAMETER_FILE_BYTES = 1 << 20
+
+
+def read_parameter_text(path: str | Path, what: str = "rig file") -> str:
+    """The text of a small UTF-8 parameter file, or one ConfigError naming the problem.
+
+    Bounded work whatever the path is: only regular files are read (no /dev/zero, FIFO or
+    directory), at most MAX_PARAMETER_FILE_BYTES + 1 bytes, and the bytes must be UTF-8 text
+    without NUL (a binary or UTF-16 file is refused, not decoded into garbage).
+    """
+    path = Path(path)
+    try:
+        with path.open("rb") as handle:
+            if not stat.S_ISREG(os.fstat(handle.fileno()).st_mode):
+                raise ConfigError(str(path), f"{what} is not a regular file")
+            data = handle.read(MAX_PARAMETER_FILE_BYTES + 1)
+    except OSError as err:
+        raise ConfigError(str(path), f"cannot read {what}: {err.strerror}") from None
+    if len(data) > MAX_PARAMETER_FILE_BYTES:
+        raise ConfigError(str(path), f"{what} is larger than {MAX_PARAMETER_FILE_BYTES} bytes; not a rig file")
+    if b"\0" in data:
+        raise ConfigError(str(path), f"{what} holds NUL bytes (binary or UTF-16); expected UTF-8 text")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ConfigError(str(path), f"{what} is not UTF-8 text (byte {err.start})") from None
+
+
+class RosScalarLoader(yaml.SafeLoader):
+    """SafeLoader that types plain scalars as ROS 2's parameter-file parser does.
+
+    PyYAML follows YAML 1.1: `600_000.0` is a float and `1:30` the integer 90 (base 60), but
+    rcl_yaml_param_parser (what `--params-file` uses in every node) reads a plain scalar as a
+    number only if strtoll/strtod take all of it, so for the nodes both are strings and a node
+    would die after start-up. Here they stay strings too, so the schema refuses them before
+    anything starts ("expected a number, got str '600_000.0'"). `3.0e6` and `1e-5` are floats,
+    as in YAML 1.2 and ROS 2.
+    """
+
+
+def _ros_number(kind: str) -> Any:
+    base = getattr(yaml.SafeLoader, f"construct_yaml_{kind}")
+
+    def construct(loader: yaml.SafeLoader, node: yaml.ScalarNode) -> Any:
+        if isinstance(node.value, str) and ("_" in node.value or ":" in node.value):
+            return node.value  # not a number for ROS 2: leave it to the schema to refuse
+        return base(loader, node)
+
+    return construct
+
+
+RosScalarLoader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+RosScalarLoader.add_constructor("tag:yaml.org,2002:int", _ros_number("int"))
+RosScalarLoader.add_constructor("tag:yaml.org,2002:float", _ros_number("float"))
+
+
+def load_yaml_text(text: str, where: str) -> Any:
+    """YAML text with ROS 2's number rules (RosScalarLoader); a syntax error is one ConfigError."""
+    try:
+        return yaml.load(text, Loader=RosScalarLoader)
+    except yaml.YAMLError as err:
+        raise ConfigError(where, f"is not valid YAML: {' '.join(str(err).split())}") from None

@@ -8,28 +8,14 @@ Units are SI: Pa (gauge), m, rad, N, s.
 
 from __future__ import annotations
 
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from pam_interfaces.config import ConfigError, load_section, param
+from pam_interfaces.config import ConfigError, load_section, load_yaml_text, param, read_parameter_text
 
 ROS_WILDCARD = "/**"
-
-
-class _RigLoader(yaml.SafeLoader):
-    """SafeLoader that reads `3.0e6` and `1e-5` as floats, as YAML 1.2 and ROS 2's parser do."""
-
-
-_RigLoader.add_implicit_resolver(
-    "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
-    list("-+0123456789"),
-)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -142,14 +128,8 @@ def read_rig_file(path: str | Path) -> dict[str, Any]:
     `--params-file` takes, so the same file serves `ros2 run` and `pam-run`.
     """
     path = Path(path)
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise ConfigError(str(path), f"cannot read rig file: {err.strerror}") from None
-    try:
-        document = yaml.load(text, Loader=_RigLoader)
-    except yaml.YAMLError as err:
-        raise ConfigError(str(path), f"is not valid YAML: {err}") from None
+    text = read_parameter_text(path)  # bounded: regular file, size cap, UTF-8 (config.py)
+    document = load_yaml_text(text, str(path))  # numbers typed as ROS 2's parser types them
     return unwrap_ros_parameters(document, str(path))
 
 

@@ -11,13 +11,19 @@ metrics; the bag, logs, metrics.json/.md and plot.png stay in <dir>.
 from __future__ import annotations
 
 import argparse
+import ctypes
+import errno
+import fcntl
 import json
+import math
 import os
 import random
+import re
 import signal
 import subprocess
 import sys
 import time
+import typing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,11 +31,21 @@ from typing import Any
 import yaml
 
 from pam_interfaces import topics
-from pam_interfaces.config import ConfigError
+from pam_interfaces.config import ConfigError, load_yaml_text, read_parameter_text
 from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
 from pam_tools.executables import CONTROLLER_MODULE, CONTROLLERS, NODES, PLANT_EXECUTABLES, PLANTS
 
 STOP_ORDER = ("plant", "controller", "reference", "regulator", "recorder")
+
+# Bounds on the work one run may ask for, checked before anything starts (issue 13 item 8).
+# 1e8 ticks: 11.6 days at 100 Hz, 2.8 h at 10 kHz. 1000 integration steps per control period:
+# the shipped rigs use 2-20; more would be a typo (1e-9 for 1e-3), not a model.
+MAX_TICKS = 100_000_000
+MAX_STEPS_PER_PERIOD = 1000
+LOCK_NAME = ".pam-run.lock"
+# A plain decimal number: no `_` (Python's float() takes 600_000.0, ROS 2 does not), no `1:30`,
+# no inf/nan.
+NUMBER = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 
 @dataclass
@@ -67,14 +83,31 @@ def describe_known() -> str:
     return "\n".join(lines)
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with one error line (`prog: error: ...`, exit 2) instead of usage + error."""
+
+    def error(self, message: str) -> typing.NoReturn:
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+def seconds(text: str) -> float:
+    """A finite, positive number of seconds written as a plain decimal (`30`, `2.5`, `1e3`)."""
+    if not NUMBER.match(text.strip()):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds like 30 or 2.5, got {text!r}")
+    value = float(text)
+    if not (math.isfinite(value) and value > 0):
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return value
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="pam-run", description=__doc__.split("\n\n")[0], epilog=describe_known(),
         formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("rig", type=Path, help="rig YAML (a ROS 2 parameter file), e.g. config/single_pam.yaml")
     parser.add_argument("--controller", help="controller block of the rig YAML (default: rig.defaults.controller)")
     parser.add_argument("--scenario", help="scenario block of the rig YAML (default: rig.defaults.scenario)")
-    parser.add_argument("--duration", type=float, help="simulated seconds (default: rig.defaults.duration_s)")
+    parser.add_argument("--duration", type=seconds, help="simulated seconds (default: rig.defaults.duration_s)")
     parser.add_argument("--out", type=Path, help="run directory (default: runs/<timestamp>_<rig>_<controller>)")
     parser.add_argument("--standby", default="", help="more controller blocks to run in hot standby, comma-separated")
     parser.add_argument("--switch", action="append", default=[], metavar="NAME@T",
@@ -114,6 +147,10 @@ def validate(params: dict[str, Any], controllers: list[str], scenario: str) -> R
     from pam_sim.plant import Plant
 
     rig = rig_section(params)
+    steps = round(rig.timing.period_s / rig.timing.integration_step_s)
+    if steps > MAX_STEPS_PER_PERIOD:
+        raise ConfigError("rig.timing.integration_step_s", f"{rig.timing.integration_step_s:g} s is {steps} steps "
+                          f"per control period; at most {MAX_STEPS_PER_PERIOD}")
     Plant(params.get("plant"), rig.timing.period_s, rig.timing.integration_step_s)
     for controller in controllers:
         build_law(rig, params, controller)
@@ -150,14 +187,79 @@ def ros_environment(domain_id: int | None, transport: str = "udp") -> dict[str, 
     return env
 
 
+class RunError(Exception):
+    """The run cannot go on (a full disk, a directory that cannot be written): one line, exit 1."""
+
+
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+_LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
+
+
+def die_with_parent(parent_pid: int) -> typing.Callable[[], None]:
+    """preexec_fn of every node: its own process group, and SIGTERM when pam-run dies.
+
+    The process group keeps a terminal's Ctrl-C away from the nodes (pam-run stops them in
+    order); PR_SET_PDEATHSIG makes the kernel send SIGTERM to the node when pam-run dies, even
+    by SIGKILL, so no node outlives its run (SIGTERM: the nodes close cleanly, the DAQ node
+    writes its safe outputs). It survives the exec of chrt and python. If pam-run died before
+    the prctl took effect, the node ends itself at once.
+    """
+
+    def preexec() -> None:
+        os.setpgid(0, 0)
+        if _LIBC is not None:
+            _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+        if os.getppid() != parent_pid:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    return preexec
+
+
 def start(role: str, name: str, module: str, ros_args: list[str], env: dict[str, str], logs: Path,
           module_args: tuple[str, ...] = (), prefix: tuple[str, ...] = ()) -> Process:
     log = logs / f"{name}.log"
-    handle = log.open("wb")
+    try:
+        handle = log.open("wb")
+    except OSError as err:
+        raise RunError(f"cannot write {log}: {err.strerror}") from None
     cmd = [*prefix, sys.executable, "-m", module, *module_args, "--ros-args", *ros_args]
-    popen = subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL)
+    popen = subprocess.Popen(cmd, stdout=handle, stderr=subprocess.STDOUT, env=env, stdin=subprocess.DEVNULL,
+                             preexec_fn=die_with_parent(os.getpid()))  # noqa: PLW1509 (async-signal-safe calls only)
     handle.close()
     return Process(role, name, popen, log)
+
+
+def claim_run_directory(out: Path) -> int:
+    """Create `out` and lock it for this run (one writer); returns the lock's file descriptor.
+
+    The lock (`flock` on `<out>/.pam-run.lock`, held until pam-run exits, released by the kernel
+    even on SIGKILL) is taken before the "already holds a bag" check, so of two pam-run started
+    together on one directory exactly one runs and the other refuses without touching it.
+    """
+    if out.exists() and not out.is_dir():
+        raise ConfigError("--out", f"{out} exists and is not a directory")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+    except OSError as err:
+        raise ConfigError("--out", f"cannot write to {out}: {err.strerror}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as err:
+        os.close(fd)
+        if err.errno in (errno.EWOULDBLOCK, errno.EAGAIN):
+            raise ConfigError("--out", f"{out} is in use by another pam-run; choose another directory") from None
+        raise ConfigError("--out", f"cannot lock {out}: {err.strerror}") from None
+    if (out / "bag").exists():
+        os.close(fd)
+        raise ConfigError("--out", f"{out} already holds a bag; choose another directory")
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+    except OSError as err:
+        os.close(fd)
+        raise RunError(f"cannot write to {out}: {err.strerror}") from None
+    return fd
 
 
 def names(csv: str) -> list[str]:
@@ -186,6 +288,18 @@ def tail(path: Path, lines: int = 15) -> str:
         return "\n".join(path.read_text(errors="replace").splitlines()[-lines:])
     except OSError:
         return ""
+
+
+def report_failure(process: Process) -> None:
+    """A node that failed: its own `error:` line if it wrote one (one line), else its last log lines."""
+    errors = [line for line in tail(process.log, 200).splitlines() if line.startswith("error:")]
+    code = process.popen.returncode
+    if errors:
+        print(f"pam-run: {process.name} exited with code {code}: {errors[-1][len('error:'):].strip()} "
+              f"(log: {process.log})", file=sys.stderr)
+    else:
+        print(f"pam-run: {process.name} exited with code {code}; last log lines:\n{tail(process.log)}",
+              file=sys.stderr)
 
 
 def stop(process: Process, timeout_s: float = 10.0) -> None:
@@ -245,7 +359,7 @@ def apply_overrides(params: dict[str, Any], overrides: list[str]) -> dict[str, A
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise ConfigError("--set", f"expected KEY=VALUE, got {item!r}")
-        value = yaml.safe_load(text)
+        value = load_yaml_text(text, f"--set {key}")  # numbers typed as the nodes' ROS 2 parser types them
         node = params
         *parents, leaf = key.split(".")
         for part in parents:
@@ -277,19 +391,44 @@ def run_graph(args: argparse.Namespace) -> int:
     for role in group:
         if role not in NODES or (role == "plant" and args.plant != "sim"):
             raise ConfigError("--group", f"{role!r} cannot be grouped ({', '.join(NODES)}; the plant only with sim)")
+    ticks = duration * rig.timing.control_rate_hz
+    if ticks > MAX_TICKS:
+        raise ConfigError("--duration", f"{duration:g} s at {rig.timing.control_rate_hz:g} Hz is {ticks:.3g} ticks; "
+                          f"at most {MAX_TICKS:.0e} per run")
     rt = realtime_prefix(args.rt_priority)
     rig = validate(params, [controller, *standby], scenario)
     mode = args.mode or rig.timing.mode
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d_%H%M%S')}_{rig.name}_{controller}"
+    lock = claim_run_directory(out)
+    try:
+        return run_locked(args, params, overrides, rig, controller, standby, scenario, duration, group, rt, mode,
+                          out)
+    finally:
+        os.close(lock)
+
+
+def write_text(path: Path, text: str) -> None:
+    """A run file, or one RunError line (a full disk, a directory gone read-only)."""
+    try:
+        path.write_text(text)
+    except OSError as err:
+        raise RunError(f"cannot write {path}: {err.strerror}") from None
+
+
+def run_locked(args: argparse.Namespace, params: dict[str, Any], overrides: dict[str, Any], rig: RigConfig,
+               controller: str, standby: list[str], scenario: str, duration: float, group: list[str],
+               rt: tuple[str, ...], mode: str, out: Path) -> int:
+    """The run itself, in the locked run directory `out`."""
     bag_dir = out / "bag"
-    if bag_dir.exists():
-        raise ConfigError("--out", f"{out} already holds a bag; choose another directory")
     logs = out / "logs"
-    logs.mkdir(parents=True, exist_ok=True)
+    try:
+        logs.mkdir(exist_ok=True)
+    except OSError as err:
+        raise RunError(f"cannot write to {out}: {err.strerror}") from None
     env = ros_environment(args.domain_id, args.transport)
 
     context = {
-        "rig_file": str(args.rig), "rig_yaml": Path(args.rig).read_text(), "controller": controller,
+        "rig_file": str(args.rig), "rig_yaml": read_parameter_text(args.rig), "controller": controller,
         "scenario": scenario, "duration_s": str(duration), "mode": mode, "standby": ",".join(standby),
         "switch_schedule": ",".join(args.switch),
         "seed": str(params.get("plant", {}).get("seed", 0)), "package_version": _version(),
@@ -304,9 +443,9 @@ def run_graph(args: argparse.Namespace) -> int:
         "selector.schedule": args.switch or [""],
         **overrides,
     }
-    (out / "run_params.yaml").write_text(yaml.safe_dump({"/**": {"ros__parameters": run_params}}))
+    write_text(out / "run_params.yaml", yaml.safe_dump({"/**": {"ros__parameters": run_params}}))
     context["run_parameters_json"] = json.dumps(run_params)
-    (out / "context.json").write_text(json.dumps(context, indent=2))
+    write_text(out / "context.json", json.dumps(context, indent=2))
 
     base_args = ["-r", f"__ns:={rig.namespace}", "--params-file", str(args.rig),
                  "--params-file", str(out / "run_params.yaml")]
@@ -316,7 +455,7 @@ def run_graph(args: argparse.Namespace) -> int:
     if not args.quiet:
         print(f"pam-run: {rig.name} / {controller} / {scenario}, {duration:g} s {mode}, "
               f"ROS_DOMAIN_ID={env['ROS_DOMAIN_ID']}, out {out}", file=sys.stderr)
-    progress = Progress(env, duration, enabled=not args.quiet and sys.stderr.isatty())
+    progress: Progress | None = None
     try:
         if group:  # one process; it is supervised as the plant when the plant is in it
             processes.append(start("plant" if "plant" in group else group[0], "rig_host", "pam_tools.compose",
@@ -336,24 +475,27 @@ def run_graph(args: argparse.Namespace) -> int:
         if "plant" not in group:
             processes.append(start("plant", PLANT_EXECUTABLES.get(args.plant, exe), PLANTS[args.plant], base_args,
                                    env, logs, prefix=rt))
+        progress = Progress(env, duration, enabled=not args.quiet and sys.stderr.isatty())  # after the forks
         failure, lost = supervise(processes, progress, args.keep_going)
     finally:
-        progress.close()
+        if progress is not None:
+            progress.close()
         for role in STOP_ORDER:
             for process in processes:
                 if process.role == role:
                     stop(process)
     if failure is not None:
-        print(f"pam-run: {failure.name} exited with code {failure.popen.returncode}; last log lines:\n"
-              f"{tail(failure.log)}", file=sys.stderr)
+        report_failure(failure)
         return 1
     recorder = next(p for p in processes if p.role == "recorder")
     if recorder.popen.returncode != 0:
-        print(f"pam-run: recorder exited with code {recorder.popen.returncode}:\n{tail(recorder.log)}",
-              file=sys.stderr)
+        report_failure(recorder)
         return 1
     wall = time.monotonic() - started
-    code = summarise(bag_dir, out, rig, controller, scenario, wall, args.quiet)
+    try:
+        code = summarise(bag_dir, out, rig, controller, scenario, wall, args.quiet)
+    except OSError as err:
+        raise RunError(f"cannot write the report to {out}: {err.strerror}") from None
     return 1 if lost else code
 
 
@@ -418,11 +560,15 @@ def _version() -> str:
 
 def main(argv: list[str] | None = None) -> None:
     args = parse_args(argv)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM stops the graph in order, as Ctrl-C
     try:
         code = run_graph(args)
     except ConfigError as err:
         print(f"pam-run: error: {err}", file=sys.stderr)
         code = 2
+    except RunError as err:
+        print(f"pam-run: error: {err}", file=sys.stderr)
+        code = 1
     except KeyboardInterrupt:
         print("pam-run: interrupted", file=sys.stderr)
         code = 130
