@@ -8,6 +8,7 @@ rosbags' AnyReader open them. The recorder flushes a chunk at least every
 
 from __future__ import annotations
 
+import contextlib
 import json
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
@@ -104,6 +105,12 @@ class BagWriter:
         """Finish the open chunk and push it to the file (bounds what a crash loses)."""
         self._writer.flush()
 
+    def abandon(self) -> None:
+        """After a write error: close the file without summary (what survives, `pam-bag repair` reads)."""
+        self.closed = True
+        with contextlib.suppress(OSError):  # the unwritten tail is lost; records written before it stay
+            self._stream.close()
+
     def close(self) -> None:
         """Write the MCAP summary and footer, then metadata.yaml."""
         if self.closed:
@@ -118,8 +125,8 @@ class BagWriter:
 
 def write_metadata(directory: Path, files: list[str], start_ns: int, end_ns: int,
                    topics: list[tuple[str, str, list[dict[str, Any]], int]],
-                   custom_data: Mapping[str, str]) -> None:
-    """metadata.yaml of a rosbag2 directory (version 9, MCAP storage)."""
+                   custom_data: Mapping[str, str], file_name: str = "metadata.yaml") -> None:
+    """metadata.yaml of a rosbag2 directory (version 9, MCAP storage); `file_name` to write it aside."""
     total = sum(t[3] for t in topics)
     duration = max(end_ns - start_ns, 0) if total else 0
     info = {
@@ -143,7 +150,7 @@ def write_metadata(directory: Path, files: list[str], start_ns: int, end_ns: int
         "ros_distro": ROS_DISTRO,
     }
     text = yaml.safe_dump({"rosbag2_bagfile_information": info}, sort_keys=False)
-    (directory / "metadata.yaml").write_text(text)
+    (directory / file_name).write_text(text)
 
 
 @dataclass

@@ -1,107 +1,286 @@
-"""`pam-bag`: inspect and repair rosbag2/MCAP directories, in pure Python.
+"""`pam-bag`: verify, inspect and repair rosbag2/MCAP directories, in pure Python.
 
-    pam-bag info <bag>       topics, counts, duration, run context
+    pam-bag info <bag>       verify the MCAP (magic, CRCs, summary, counts), then topics and run context
     pam-bag repair <bag>     rebuild a killed recorder's bag so AnyReader opens it
 
+`info` reads the whole MCAP with CRC checks before it shows any count: a file cut short
+(SIGKILL, a full disk) is reported as "truncated", one with a bad CRC, a wrong magic, an
+impossible record or counts that disagree with metadata.yaml as "damaged" (exit 1 for both).
+
 A SIGKILLed recorder leaves an MCAP without summary and footer and no metadata.yaml.
-`repair` reads every complete record (chunks decompressed) until the truncation, writes a
-new MCAP with the same schemas, channels and messages, and a metadata.yaml with the counts;
-the damaged file is kept as `<name>.damaged`. A chunk cut off mid-write is lost: at most
-the recorder's flush period (0.5 s by default).
+`repair` reads every complete record (chunks decompressed) until the truncation and writes a
+new MCAP with the same schemas, channels and messages aside (`<name>.mcap.repairing`),
+reads it back to verify it, and only then renames: the original becomes `<name>.mcap.damaged`
+(an existing `.damaged` copy is never overwritten: the next free `.damaged.N` is used) and
+metadata.yaml is written the same way. On any error (a full disk) the partial output is
+removed, the original stays as it was and the exit code is 1. A chunk cut off mid-write is
+lost: at most the recorder's flush period (0.5 s by default). A complete MCAP is not
+rewritten (only a missing metadata.yaml is).
 """
 
 from __future__ import annotations
 
-import argparse
+import contextlib
+import os
 import sys
+import typing
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
-from mcap.records import Channel, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
+from mcap.exceptions import EndOfFile, McapError
+from mcap.records import Channel, Footer, Message, Metadata, Schema, Statistics
+from mcap.stream_reader import CRCValidationError, StreamReader
 from mcap.writer import CompressionType, Writer
 
 from pam_tools.bag import write_metadata
+from pam_tools.cli import OneLineParser
+
+
+class BagError(Exception):
+    """A bag that cannot be used as asked (truncated, damaged, without schemas): one line, exit 2."""
+
+
+class StorageError(Exception):
+    """Writing the repaired bag failed (a full disk); the input is untouched: one line, exit 1."""
 
 
 def _mcap_file(bag: Path) -> Path:
+    if not bag.is_dir():
+        raise FileNotFoundError(f"{bag} is not a bag directory")
     files = sorted(bag.glob("*.mcap"))
     if not files:
         raise FileNotFoundError(f"no .mcap file in {bag}")
     return files[0]
 
 
-def salvage(path: Path) -> tuple[dict[int, Schema], dict[int, Channel], list[Message], list[Metadata], bool]:
-    """Every complete record of an MCAP file, and whether the file ended cleanly."""
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    messages: list[Message] = []
-    metadata: list[Metadata] = []
-    complete = True
+@dataclass
+class Scan:
+    """What reading an MCAP file to its end found."""
+
+    schemas: dict[int, Schema] = field(default_factory=dict)
+    channels: dict[int, Channel] = field(default_factory=dict)
+    messages: list[Message] = field(default_factory=list)
+    metadata: list[Metadata] = field(default_factory=list)
+    counts: Counter[int] = field(default_factory=Counter)  # messages per channel id
+    statistics: Statistics | None = None
+    status: str = "intact"  # intact | truncated | damaged
+    detail: str = ""
+
+    @property
+    def complete(self) -> bool:
+        return self.status == "intact"
+
+
+def scan(path: Path, keep_messages: bool = False) -> Scan:
+    """Read every record of `path` with CRC checks; the status says where and why it stopped.
+
+    Bounded by the file: no record may claim more bytes than the file has.
+    """
+    result = Scan()
+    size = path.stat().st_size
+    footer = False
     with path.open("rb") as stream:
         try:
-            for record in StreamReader(stream).records:
+            for record in StreamReader(stream, validate_crcs=True, record_size_limit=max(size, 1)).records:
                 if isinstance(record, Schema):
-                    schemas[record.id] = record
+                    result.schemas[record.id] = record
                 elif isinstance(record, Channel):
-                    channels[record.id] = record
+                    result.channels[record.id] = record
                 elif isinstance(record, Message):
-                    messages.append(record)
+                    result.counts[record.channel_id] += 1
+                    if keep_messages:
+                        result.messages.append(record)
                 elif isinstance(record, Metadata):
-                    metadata.append(record)
-        except Exception:  # truncated record or chunk: everything before it is kept
-            complete = False
-    return schemas, channels, messages, metadata, complete
+                    result.metadata.append(record)
+                elif isinstance(record, Statistics):
+                    result.statistics = record
+                elif isinstance(record, Footer):
+                    footer = True
+        except EndOfFile:
+            result.status, result.detail = "truncated", "the file ends inside a record"
+        except CRCValidationError as err:
+            result.status, result.detail = "damaged", str(err)
+        except McapError as err:
+            result.status, result.detail = "damaged", f"{type(err).__name__}: {err}" if str(err) else type(err).__name__
+        except Exception as err:  # a record cut off by the end of the file, or corrupt inside
+            if stream.tell() >= size:
+                result.status, result.detail = "truncated", "the file ends inside a record"
+            else:
+                result.status, result.detail = "damaged", f"unreadable record: {type(err).__name__}: {err}"
+    if result.status == "intact" and not footer:
+        result.status, result.detail = "truncated", "no summary and footer"
+    if result.status == "intact" and result.statistics is not None:
+        stated = dict(result.statistics.channel_message_counts)
+        if stated != {cid: n for cid, n in result.counts.items() if n}:
+            result.status, result.detail = "damaged", "its summary's message counts differ from its messages"
+    return result
+
+
+def _topics(result: Scan) -> list[tuple[str, str, list, int]]:
+    topics = []
+    for cid, channel in result.channels.items():
+        if channel.schema_id not in result.schemas:
+            raise BagError(
+                f"channel {channel.topic} has no schema (id {channel.schema_id}): a rosbag2 bag "
+                "needs each topic's message type; cannot rebuild it"
+            )
+        qos = yaml.safe_load(channel.metadata.get("offered_qos_profiles", "[]")) or []
+        topics.append((channel.topic, result.schemas[channel.schema_id].name, qos, result.counts[cid]))
+    return topics
+
+
+def _free_name(path: Path) -> Path:
+    """`path`, or `path.N` for the first N that does not exist yet: a kept copy is never replaced."""
+    if not path.exists():
+        return path
+    n = 1
+    while path.with_name(f"{path.name}.{n}").exists():
+        n += 1
+    return path.with_name(f"{path.name}.{n}")
+
+
+def _write_aside(path: Path, write: Callable[[typing.BinaryIO], None]) -> None:
+    """Run `write(stream)` into `path` and fsync it; on any error remove what was written, re-raise."""
+    try:
+        with path.open("wb") as stream:
+            write(stream)
+            stream.flush()
+            os.fsync(stream.fileno())
+    except BaseException:
+        with contextlib.suppress(OSError):
+            path.unlink()
+        raise
 
 
 def repair(bag: Path) -> dict[str, int]:
-    """Rewrite the bag's MCAP and metadata.yaml from what survived; returns message counts per topic."""
+    """Rebuild the bag's MCAP and metadata.yaml from what survived; returns message counts per topic.
+
+    Never destroys its input: see the module docstring. Raises BagError (nothing to rebuild a
+    bag from) or OSError (e.g. no space; the original is untouched).
+    """
     path = _mcap_file(bag)
-    schemas, channels, messages, metadata, complete = salvage(path)
-    damaged = path.with_suffix(".mcap.damaged")
-    path.replace(damaged)
-    with path.open("wb") as stream:
-        writer = Writer(stream, compression=CompressionType.ZSTD)
-        writer.start(profile="ros2", library="pam_rigs bag repair")
-        schema_ids = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in schemas.items()}
-        channel_ids = {cid: writer.register_channel(c.topic, c.message_encoding, schema_ids.get(c.schema_id, 0),
-                                                    dict(c.metadata)) for cid, c in channels.items()}
-        for record in metadata:
-            writer.add_metadata(record.name, dict(record.metadata))
-        counts = dict.fromkeys(channels, 0)
-        messages.sort(key=lambda m: m.log_time)
-        for message in messages:
-            writer.add_message(channel_ids[message.channel_id], message.log_time, message.data,
-                               message.publish_time, message.sequence)
-            counts[message.channel_id] += 1
-        writer.finish()
-    custom = next((dict(m.metadata) for m in metadata if m.name == "pam_rigs.run"), {})
-    custom["repaired"] = "true" if not complete else "false"
-    topics = []
-    for cid, channel in channels.items():
-        qos = yaml.safe_load(channel.metadata.get("offered_qos_profiles", "[]")) or []
-        topics.append((channel.topic, schemas[channel.schema_id].name, qos, counts[cid]))
+    result = scan(path, keep_messages=True)
+    if result.status == "damaged" and not result.messages:
+        raise BagError(f"{path.name} is damaged before its first message ({result.detail}); nothing to repair")
+    if not result.channels:
+        raise BagError(f"{path.name} holds no channel (no topic): nothing to repair")
+    topics = _topics(result)  # refuses channels without schema before anything is written
+    custom = next((dict(m.metadata) for m in result.metadata if m.name == "pam_rigs.run"), {})
+    was_repaired = any(m.name == "pam_rigs.repair" for m in result.metadata)
+    custom["repaired"] = "false" if result.complete and not was_repaired else "true"
+    messages = sorted(result.messages, key=lambda m: m.log_time)
     start = messages[0].log_time if messages else 0
     end = messages[-1].log_time if messages else 0
-    write_metadata(bag, [path.name], start, end, topics, custom)
-    return {channels[cid].topic: n for cid, n in counts.items()}
+    counts = {result.channels[cid].topic: result.counts[cid] for cid in result.channels}
+    if result.complete:  # nothing lost: keep the file, (re)write only metadata.yaml
+        try:
+            _replace_metadata(bag, path.name, start, end, topics, custom)
+        except OSError as err:
+            raise StorageError(f"cannot write {bag / 'metadata.yaml'}: {err.strerror or err}") from None
+        return counts
+
+    def write(stream: typing.BinaryIO) -> None:
+        writer = Writer(stream, compression=CompressionType.ZSTD)
+        writer.start(profile="ros2", library="pam_rigs bag repair")
+        schema_ids = {sid: writer.register_schema(s.name, s.encoding, s.data) for sid, s in result.schemas.items()}
+        channel_ids = {
+            cid: writer.register_channel(c.topic, c.message_encoding, schema_ids[c.schema_id], dict(c.metadata))
+            for cid, c in result.channels.items()
+        }
+        for record in result.metadata:
+            writer.add_metadata(record.name, dict(record.metadata))
+        if not was_repaired:  # so that a later repair or info still says so
+            writer.add_metadata("pam_rigs.repair", {"repaired": "true", "detail": result.detail})
+        for message in messages:
+            writer.add_message(
+                channel_ids[message.channel_id], message.log_time, message.data, message.publish_time, message.sequence
+            )
+        writer.finish()
+
+    aside = path.with_name(f"{path.name}.repairing")
+    try:
+        _write_aside(aside, write)
+    except OSError as err:
+        raise StorageError(
+            f"cannot write the repaired copy {aside}: {err.strerror or err}; {path.name} is untouched"
+        ) from None
+    check = scan(aside)
+    rebuilt = {check.channels[cid].topic: n for cid, n in check.counts.items()}
+    if not check.complete or any(rebuilt.get(topic, 0) != n for topic, n in counts.items()):
+        aside.unlink()
+        raise BagError(f"the rebuilt file did not verify ({check.status} {check.detail}); {path.name} is untouched")
+    try:  # before the renames: a full disk fails here, with the original still in place
+        _replace_metadata(bag, path.name, start, end, topics, custom)
+    except OSError as err:
+        aside.unlink()
+        raise StorageError(
+            f"cannot write {bag / 'metadata.yaml'}: {err.strerror or err}; {path.name} is untouched"
+        ) from None
+    path.replace(_free_name(path.with_name(f"{path.name}.damaged")))
+    aside.replace(path)
+    return counts
 
 
-def info(bag: Path) -> str:
+def _replace_metadata(bag: Path, mcap_name: str, start: int, end: int, topics: list, custom: dict) -> None:
+    """metadata.yaml written aside, then renamed over the old one (if any)."""
+    aside = bag / "metadata.yaml.repairing"
+    try:
+        write_metadata(bag, [mcap_name], start, end, topics, custom, file_name=aside.name)
+        with aside.open("rb") as stream:
+            os.fsync(stream.fileno())
+    except BaseException:
+        with contextlib.suppress(OSError):
+            aside.unlink()
+        raise
+    aside.replace(bag / "metadata.yaml")
+
+
+def info(bag: Path) -> tuple[str, bool]:
+    """What `pam-bag info` prints, and whether the bag verified (counts only for a verified bag)."""
     from pam_tools.bag import bag_context, iter_counts
 
+    path = _mcap_file(bag)
+    result = scan(path)
     lines = [f"bag: {bag}"]
-    for topic, count in iter_counts(bag):
+    messages = sum(result.counts.values())
+    if not result.complete:
+        action = (
+            f"`pam-bag repair {bag}` keeps what is readable"
+            if result.status == "truncated"
+            else "its counts cannot be trusted"
+        )
+        lines.append(f"  {result.status}: {path.name}: {result.detail}, after {messages} readable messages; {action}")
+        return "\n".join(lines), False
+    if not (bag / "metadata.yaml").exists():
+        lines.append(
+            f"  no metadata.yaml beside the complete {path.name} ({messages} messages): "
+            f"`pam-bag repair {bag}` writes it"
+        )
+        return "\n".join(lines), False
+    stated = dict(iter_counts(bag))
+    found = {result.channels[cid].topic: n for cid, n in result.counts.items()}
+    wrong = sorted(t for t in set(stated) | set(found) if stated.get(t, 0) != found.get(t, 0))
+    if wrong:
+        lines.append(
+            f"  damaged: metadata.yaml says {stated.get(wrong[0], 0)} messages on {wrong[0]}, "
+            f"{path.name} holds {found.get(wrong[0], 0)}"
+        )
+        return "\n".join(lines), False
+    lines.append(f"  verified: {path.name} complete, CRCs match, {messages} messages")
+    for topic, count in stated.items():
         lines.append(f"  {topic}: {count}")
     context = bag_context(bag)
     for key in ("controller", "scenario", "rig_file", "git_describe", "wall_start_time", "repaired"):
         if key in context:
             lines.append(f"  {key}: {context[key]}")
-    return "\n".join(lines)
+    return "\n".join(lines), True
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="pam-bag", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="pam-bag", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     for name in ("info", "repair"):
         sub.add_parser(name).add_argument("bag", type=Path)
@@ -110,10 +289,20 @@ def main(argv: list[str] | None = None) -> None:
         if args.command == "repair":
             counts = repair(args.bag)
             print(f"repaired {args.bag}: {sum(counts.values())} messages kept")
-        print(info(args.bag))
-    except (OSError, ValueError) as err:
+        text, verified = info(args.bag)
+        print(text)
+        code = 0 if verified else 1
+    except BagError as err:
         print(f"pam-bag: error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
+        code = 2
+    except StorageError as err:
+        print(f"pam-bag: error: {err}", file=sys.stderr)
+        code = 1
+    except (OSError, ValueError, yaml.YAMLError) as err:  # a full disk: one line, the input untouched
+        detail = f"{err.strerror}: {err.filename}" if isinstance(err, OSError) and err.strerror else str(err)
+        print(f"pam-bag: error: {detail}", file=sys.stderr)
+        code = 2 if isinstance(err, FileNotFoundError) else 1
+    raise SystemExit(code)
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ from __future__ import annotations
 import importlib
 import json
 import struct
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -74,8 +75,12 @@ class RecorderNode(Node):
         self.writer.add_metadata("pam_rigs.run", custom)
         self.barrier = GraphBarrier(self, "recorder", self.rig.namespace)
         self.subscriptions_by_topic = {}
-        self._io = rclpy.create_node("recorder_io", namespace=self.get_namespace(),
-                                     parameter_overrides=[], automatically_declare_parameters_from_overrides=False)
+        # The helper node ignores the process's --ros-args: a launch file's `name="recorder"` is a
+        # `-r __node:=recorder` remap that rcl applies to every node of the process, which gave two
+        # nodes named /pam/recorder (issue 17 item 2). Its name follows the recorder's own instead.
+        self._io = rclpy.create_node(f"{self.get_name()}_io", namespace=self.get_namespace(),
+                                     use_global_arguments=False, parameter_overrides=[],
+                                     automatically_declare_parameters_from_overrides=False)
         self._drains: list[tuple[Any, Any]] = []
         for entry in topics.GRAPH:
             name = topics.resolve(self.rig.namespace, entry.name)
@@ -89,18 +94,41 @@ class RecorderNode(Node):
             self._drains.append((sub, self._writer_callback(name, stamped)))
             if entry.publisher != "*":
                 self.barrier.watch_subscription(entry.name, sub)
-        self.flush_timer = wall_timer(self, float(parameter(self, "bag.flush_period_s", 0.5)), self.writer.flush)
+        self.storage_error: OSError | None = None  # a full disk or an I/O error: recording stops, the node ends
+        self.dropped = 0  # messages taken after a storage error (not written)
+        self.exit_code = 0
+        self.flush_timer = wall_timer(self, float(parameter(self, "bag.flush_period_s", 0.5)), self.flush)
         # 10 ms: up to 200 messages per topic at 20k msg/s, well inside the 1000-deep reader history,
         # and a light load on the 2 cores the lockstep loop also needs
         self.drain_timer = wall_timer(self, float(parameter(self, "bag.drain_period_s", 0.01)), self.drain)
         self.get_logger().info(f"recording to {directory}")
 
     def drain(self) -> None:
-        """Write everything the subscriptions hold, topic by topic."""
+        """Write everything the subscriptions hold, topic by topic (count it once writing failed)."""
         for sub, write in self._drains:
             with sub.handle:
                 while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
-                    write(taken[0])
+                    if self.storage_error is not None:
+                        self.dropped += 1
+                        continue
+                    try:
+                        write(taken[0])
+                    except OSError as err:
+                        self._failed(err)
+
+    def flush(self) -> None:
+        """Push the open chunk to the file (bounds what a crash loses)."""
+        if self.storage_error is None:
+            try:
+                self.writer.flush()
+            except OSError as err:
+                self._failed(err)
+
+    def _failed(self, err: OSError) -> None:
+        """Writing the bag failed (ENOSPC, EIO, EFBIG): stop writing, end the node non-zero."""
+        self.storage_error = err
+        self.exit_code = 3
+        self.get_logger().error(f"cannot write the bag: {err.strerror or err}; recording stopped")
 
     def _writer_callback(self, topic: str, stamped: bool):
         clock = self.get_clock()
@@ -113,13 +141,26 @@ class RecorderNode(Node):
 
     def close(self) -> None:
         self.drain()
-        self.writer.close()
+        if self.storage_error is None:
+            try:
+                self.writer.close()
+            except OSError as err:
+                self._failed(err)
         self._io.destroy_node()
         counts = {t.name: t.count for t in self.writer.topics.values()}
-        self.get_logger().info(f"bag closed: {yaml.safe_dump(counts, default_flow_style=True).strip()}")
+        if self.storage_error is None:
+            self.get_logger().info(f"bag closed: {yaml.safe_dump(counts, default_flow_style=True).strip()}")
+            return
+        self.writer.abandon()
+        directory = self.writer.directory
+        # one line for pam-run to show: what happened, what is kept, what to do
+        print(f"error: cannot write the bag {directory}: {self.storage_error.strerror or self.storage_error}; "
+              f"recording stopped after {sum(counts.values())} messages ({self.dropped} more dropped); no "
+              f"metadata.yaml (the run context is in the MCAP's metadata record and the run directory's "
+              f"context.json): `pam-bag repair {directory}` once there is space", file=sys.stderr, flush=True)
 
 
-NODE_SPEC = NodeSpec(RecorderNode, close=lambda n: n.close())
+NODE_SPEC = NodeSpec(RecorderNode, finished=lambda n: n.storage_error is not None, close=lambda n: n.close())
 
 
 def main() -> None:

@@ -15,10 +15,8 @@ import ctypes
 import errno
 import fcntl
 import json
-import math
 import os
 import random
-import re
 import signal
 import subprocess
 import sys
@@ -33,6 +31,7 @@ import yaml
 from pam_interfaces import topics
 from pam_interfaces.config import ConfigError, load_yaml_text, read_parameter_text
 from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
+from pam_tools.cli import OneLineParser, positive_number
 from pam_tools.executables import CONTROLLER_MODULE, CONTROLLERS, NODES, PLANT_EXECUTABLES, PLANTS
 
 STOP_ORDER = ("plant", "controller", "reference", "regulator", "recorder")
@@ -43,9 +42,6 @@ STOP_ORDER = ("plant", "controller", "reference", "regulator", "recorder")
 MAX_TICKS = 100_000_000
 MAX_STEPS_PER_PERIOD = 1000
 LOCK_NAME = ".pam-run.lock"
-# A plain decimal number: no `_` (Python's float() takes 600_000.0, ROS 2 does not), no `1:30`,
-# no inf/nan.
-NUMBER = re.compile(r"^[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?$")
 
 
 @dataclass
@@ -83,23 +79,6 @@ def describe_known() -> str:
     return "\n".join(lines)
 
 
-class OneLineParser(argparse.ArgumentParser):
-    """argparse with one error line (`prog: error: ...`, exit 2) instead of usage + error."""
-
-    def error(self, message: str) -> typing.NoReturn:
-        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
-
-
-def seconds(text: str) -> float:
-    """A finite, positive number of seconds written as a plain decimal (`30`, `2.5`, `1e3`)."""
-    if not NUMBER.match(text.strip()):
-        raise argparse.ArgumentTypeError(f"expected a number of seconds like 30 or 2.5, got {text!r}")
-    value = float(text)
-    if not (math.isfinite(value) and value > 0):
-        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
-    return value
-
-
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = OneLineParser(
         prog="pam-run", description=__doc__.split("\n\n")[0], epilog=describe_known(),
@@ -107,7 +86,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("rig", type=Path, help="rig YAML (a ROS 2 parameter file), e.g. config/single_pam.yaml")
     parser.add_argument("--controller", help="controller block of the rig YAML (default: rig.defaults.controller)")
     parser.add_argument("--scenario", help="scenario block of the rig YAML (default: rig.defaults.scenario)")
-    parser.add_argument("--duration", type=seconds, help="simulated seconds (default: rig.defaults.duration_s)")
+    parser.add_argument("--duration", type=positive_number, help="simulated seconds (default: rig.defaults.duration_s)")
     parser.add_argument("--out", type=Path, help="run directory (default: runs/<timestamp>_<rig>_<controller>)")
     parser.add_argument("--standby", default="", help="more controller blocks to run in hot standby, comma-separated")
     parser.add_argument("--switch", action="append", default=[], metavar="NAME@T",
