@@ -13,13 +13,13 @@ rosbag2/MCAP with the contract's topics (ours, `ros2 bag record -s mcap`, rosbag
 
 from __future__ import annotations
 
-import argparse
 import csv
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from pam_tools.cli import OneLineParser
 from pam_tools.runs import load_run, plot_run, run_metrics
 
 COLUMNS = ("run", "controller", "rmse", "max_abs_error", "iae", "mean_settling_2pct_s", "max_overshoot_pct",
@@ -76,13 +76,31 @@ def summarize(bag: Path, namespace: str) -> dict[str, object]:
     }
 
 
+def check_inputs(bags: list[Path], out: Path) -> None:
+    """Every bag complete and readable, `out` a writable directory: else one line, exit 2, nothing written."""
+    from pam_tools.bag_tools import BagError, verify_bag
+
+    try:
+        for bag in bags:
+            verify_bag(bag)
+        if out.exists() and not out.is_dir():
+            raise BagError(f"--out {out} exists and is not a directory")
+        out.mkdir(parents=True, exist_ok=True)
+    except BagError as err:
+        print(f"pam-analyze: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    except OSError as err:
+        print(f"pam-analyze: error: --out {out}: {err.strerror}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="pam-analyze", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="pam-analyze", description=__doc__.split("\n\n")[0])
     parser.add_argument("bags", type=Path, nargs="+")
     parser.add_argument("--out", type=Path, default=Path("analysis"), help="where tables and plots go")
     parser.add_argument("--namespace", default="/pam")
     args = parser.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+    check_inputs(args.bags, args.out)
     rows = []
     for i, bag in enumerate(args.bags, 1):
         print(f"[{i}/{len(args.bags)}] {bag}", file=sys.stderr)

@@ -238,6 +238,26 @@ def _replace_metadata(bag: Path, mcap_name: str, start: int, end: int, topics: l
     aside.replace(bag / "metadata.yaml")
 
 
+def verify_bag(bag: Path) -> None:
+    """Refuse (BagError, one line) a bag that is not a directory of complete MCAP files + metadata.yaml.
+
+    For the tools that read a bag (analyze, replay, openloop): a truncated or damaged file
+    is named, with what to do, instead of a reader's traceback or a silently short run.
+    """
+    if not bag.is_dir():
+        raise BagError(f"{bag} is not a bag directory")
+    files = sorted(bag.glob("*.mcap"))
+    if not files:
+        raise BagError(f"{bag}: no .mcap file")
+    for path in files:
+        result = scan(path)
+        if not result.complete:
+            hint = f"`pam-bag repair {bag}` first" if result.status == "truncated" else "it cannot be read"
+            raise BagError(f"{bag}: {path.name} is {result.status} ({result.detail}); {hint}")
+    if not (bag / "metadata.yaml").exists():
+        raise BagError(f"{bag}: no metadata.yaml; `pam-bag repair {bag}` writes it")
+
+
 def info(bag: Path) -> tuple[str, bool]:
     """What `pam-bag info` prints, and whether the bag verified (counts only for a verified bag)."""
     from pam_tools.bag import bag_context, iter_counts

@@ -8,19 +8,81 @@
 the bag. `openloop` feeds the run's measured states, pressures and references to a
 controller law in-process (no DDS) and compares the commands it would have sent with the
 recorded setpoints (RMSE, max difference), e.g. CFTOC's commands on a PI run.
+
+Command topics (pressure/setpoint, pressure/applied, emergency_stop, select_controller, in
+any namespace) drive a rig's pressures, so `play` never publishes them by default: each must
+be named in `--topics` AND remapped (`--remap`) out of the namespace it was recorded in
+(e.g. `/pam/pressure/setpoint:=/replay/pressure/setpoint`); otherwise one refusal line,
+exit 2, nothing published. The regulator's reset is a service and is never in a bag.
 """
 
 from __future__ import annotations
 
-import argparse
 import csv
+import re
 import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from pam_interfaces import topics as contract
 from pam_interfaces.signals import Measurement, Reference
+from pam_tools.bag_tools import BagError, verify_bag
+from pam_tools.cli import OneLineParser, positive_number
+
+# Topics whose messages move a rig's pressure or its control: never replayed into the
+# namespace they were recorded in (issue 13 item 3).
+COMMAND_TOPICS = (contract.SETPOINT, contract.APPLIED, contract.EMERGENCY_STOP, contract.SELECT_CONTROLLER)
+TOPIC_NAME = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$")
+
+
+class ReplayError(Exception):
+    """Bad replay input: one line naming it, exit 2, nothing published."""
+
+
+def command_namespace(topic: str) -> str | None:
+    """The namespace a command topic was recorded in (`/pam` for /pam/pressure/applied), else None."""
+    for command in COMMAND_TOPICS:
+        if topic.endswith("/" + command):
+            return topic[: -len(command) - 1] or "/"
+    return None
+
+
+def plan(recorded: list[str], wanted: list[str], remaps: dict[str, str]) -> tuple[list[str], list[str]]:
+    """(topics to publish, command topics left out); ReplayError on any bad name or unsafe request."""
+    for name in wanted:
+        if name not in recorded:
+            raise ReplayError(f"--topics {name}: not in the bag (it has {', '.join(recorded)})")
+    for source, target in remaps.items():
+        if source not in recorded:
+            raise ReplayError(f"--remap {source}:={target}: {source} is not in the bag")
+        if not TOPIC_NAME.match(target):
+            raise ReplayError(f"--remap {source}:={target}: {target!r} is not an absolute ROS topic name")
+    chosen = wanted or recorded
+    skipped = [t for t in chosen if command_namespace(t) is not None and t not in wanted]
+    for topic in wanted:
+        namespace = command_namespace(topic)
+        if namespace is None:
+            continue
+        target = remaps.get(topic, topic)
+        inside = namespace.rstrip("/") + "/"
+        if target == topic or target.startswith(inside):
+            raise ReplayError(f"{topic} is a command topic: replayed into {namespace} it would drive a live rig; "
+                              f"remap it out of {namespace} (e.g. --remap {topic}:=/replay{topic})")
+    return [t for t in chosen if t not in skipped], skipped
+
+
+def parse_remaps(items: list[str]) -> dict[str, str]:
+    """`FROM:=TO` items -> mapping; ReplayError naming a malformed one."""
+    remaps = {}
+    for item in items:
+        source, sep, target = item.partition(":=")
+        if not sep or not TOPIC_NAME.match(source) or not target:
+            raise ReplayError(f"--remap {item!r}: expected FROM:=TO with absolute topic names, "
+                              "e.g. /pam/state:=/other/state")
+        remaps[source] = target
+    return remaps
 
 
 def openloop(bag: Path, rig_file: Path, controller: str, out: Path | None) -> dict[str, float]:
@@ -54,6 +116,8 @@ def openloop(bag: Path, rig_file: Path, controller: str, out: Path | None) -> di
                                                                  np.asarray(point.velocities),
                                                                  np.asarray(point.accelerations)))
         rows.append((stamp / 1e9, float(recorded.effort[0]), float(command[0])))
+    if not rows:
+        raise ReplayError(f"{bag}: no tick with state, pressure, reference and setpoint in {ns}")
     table = np.array(rows)
     diff = table[:, 2] - table[:, 1]
     if out is not None:
@@ -66,21 +130,33 @@ def openloop(bag: Path, rig_file: Path, controller: str, out: Path | None) -> di
 
 
 def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str, str]) -> int:
-    """Publish the bag's messages (raw CDR) into the live graph; returns how many were sent."""
+    """Publish the bag's messages (raw CDR) into the live graph; returns how many were sent.
+
+    Checks everything first (bag complete, topics and remaps valid, command topics safe):
+    ReplayError before any node exists.
+    """
     import importlib
 
-    import rclpy
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
     from pam_interfaces.ros_support import STREAM_QOS
+
+    verify_bag(bag)
+    with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:
+        recorded = sorted({c.topic for c in reader.connections})
+    chosen, skipped = plan(recorded, topics, remaps)
+    if skipped:
+        print(f"pam-replay: not publishing the command topics {', '.join(skipped)} (name one in --topics and "
+              "--remap it out of its namespace to replay it)", file=sys.stderr)
+    import rclpy
 
     rclpy.init()
     node = rclpy.create_node("pam_replay")
     sent = 0
     try:
         with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:
-            connections = [c for c in reader.connections if not topics or c.topic in topics]
+            connections = [c for c in reader.connections if c.topic in chosen]
             publishers = {}
             for c in connections:
                 package, _, name = c.msgtype.split("/")
@@ -112,11 +188,11 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(prog="pam-replay", description=__doc__.split("\n\n")[0])
+    parser = OneLineParser(prog="pam-replay", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_play = sub.add_parser("play")
     p_play.add_argument("bag", type=Path)
-    p_play.add_argument("--rate", type=float, default=1.0)
+    p_play.add_argument("--rate", type=positive_number, default=1.0, help="speed factor (> 0)")
     p_play.add_argument("--step", action="store_true", help="as fast as acknowledged, /clock from the bag")
     p_play.add_argument("--topics", default="", help="comma-separated topics (default: all)")
     p_play.add_argument("--remap", action="append", default=[], metavar="FROM:=TO")
@@ -126,14 +202,21 @@ def main(argv: list[str] | None = None) -> None:
     p_open.add_argument("--controller", required=True)
     p_open.add_argument("--out", type=Path)
     args = parser.parse_args(argv)
-    if args.command == "openloop":
-        result = openloop(args.bag, args.rig, args.controller, args.out)
-        print(f"{args.controller} on {args.bag}: {result['ticks']:.0f} ticks, command vs recorded setpoint: "
-              f"RMSE {result['rmse_pa']:.1f} Pa, max {result['max_abs_pa']:.1f} Pa")
-        return
-    remaps = dict(item.split(":=", 1) for item in args.remap)
-    topics = [t for t in args.topics.split(",") if t]
-    count = play(args.bag, args.rate, args.step, topics, remaps)
+    from pam_interfaces.config import ConfigError
+
+    try:
+        if args.command == "openloop":
+            verify_bag(args.bag)
+            result = openloop(args.bag, args.rig, args.controller, args.out)
+            print(f"{args.controller} on {args.bag}: {result['ticks']:.0f} ticks, command vs recorded setpoint: "
+                  f"RMSE {result['rmse_pa']:.1f} Pa, max {result['max_abs_pa']:.1f} Pa")
+            return
+        remaps = parse_remaps(args.remap)
+        topics = [t for t in args.topics.split(",") if t]
+        count = play(args.bag, args.rate, args.step, topics, remaps)
+    except (ReplayError, BagError, ConfigError) as err:
+        print(f"pam-replay: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
     print(f"published {count} messages", file=sys.stderr)
 
 
