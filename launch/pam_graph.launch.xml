@@ -11,26 +11,26 @@
   <arg name="bag_directory" default="bag" description="rosbag2 directory the recorder writes"/>
   <arg name="transport" default="UDPv4" description="FASTDDS_BUILTIN_TRANSPORTS: UDPv4 (as pam-run; a killed node cannot silence others) or DEFAULT (shared memory + UDP)"/>
   <set_env name="FASTDDS_BUILTIN_TRANSPORTS" value="$(var transport)"/>
-  <node pkg="pam_rigs" exec="recorder" name="recorder" namespace="$(var namespace)" output="screen">
+  <node pkg="pam_rigs" exec="recorder" name="recorder" namespace="$(var namespace)" output="screen" on_exit="shutdown">
     <param from="$(var rig_file)"/>
     <param name="use_sim_time" value="true"/>
     <param name="bag.directory" value="$(var bag_directory)"/>
   </node>
-  <node pkg="pam_rigs" exec="regulator" name="regulator" namespace="$(var namespace)" output="screen">
+  <node pkg="pam_rigs" exec="regulator" name="regulator" namespace="$(var namespace)" output="screen" on_exit="shutdown">
     <param from="$(var rig_file)"/>
     <param name="use_sim_time" value="true"/>
   </node>
-  <node pkg="pam_rigs" exec="reference" name="reference" namespace="$(var namespace)" output="screen">
+  <node pkg="pam_rigs" exec="reference" name="reference" namespace="$(var namespace)" output="screen" on_exit="shutdown">
     <param from="$(var rig_file)"/>
     <param name="use_sim_time" value="true"/>
     <param name="run.scenario" value="$(var scenario)"/>
   </node>
-  <node pkg="pam_rigs" exec="$(var controller_exec)" name="$(var controller)" namespace="$(var namespace)" output="screen">
+  <node pkg="pam_rigs" exec="$(var controller_exec)" name="$(var controller)" namespace="$(var namespace)" output="screen" on_exit="shutdown">
     <param from="$(var rig_file)"/>
     <param name="use_sim_time" value="true"/>
     <param name="controller.name" value="$(var controller)"/>
   </node>
-  <node pkg="pam_rigs" exec="$(var plant_exec)" name="$(var plant_exec)" namespace="$(var namespace)" output="screen">
+  <node pkg="pam_rigs" exec="$(var plant_exec)" name="$(var plant_exec)" namespace="$(var namespace)" output="screen" on_exit="shutdown">
     <param from="$(var rig_file)"/>
     <param name="use_sim_time" value="false"/>
     <param name="run.duration_s" value="$(var duration)"/>

@@ -3,6 +3,12 @@
 `python -m pam_tools.launch_file > launch/pam_graph.launch.xml` rewrites it; a test
 checks the committed file is what this prints, so launch and `pam-run` start one graph.
 Usage on a ROS install: `ros2 launch pam_rigs pam_graph.launch.xml rig_file:=<rig.yaml>`.
+
+Every node carries `on_exit="shutdown"`: as under `pam-run`, the graph ends when any node
+ends, so it exits by itself when the plant completes its duration (issue 17 item 1) and stops
+at once when the plant or the regulator dies (issue 13 item 4); launch then sends SIGINT to
+the others (the recorder closes the bag, plant_daq writes its safe outputs). Node names are
+unique: the recorder's helper node ignores the launch remap (`recorder_node`).
 """
 
 from __future__ import annotations
@@ -32,7 +38,8 @@ EXTRA: dict[str, tuple[tuple[str, str], ...]] = {
 
 
 def _node(exe: str, name: str, role: str, sim_time: bool) -> list[str]:
-    lines = [f'  <node pkg="pam_rigs" exec="{exe}" name="{name}" namespace="$(var namespace)" output="screen">',
+    lines = [f'  <node pkg="pam_rigs" exec="{exe}" name="{name}" namespace="$(var namespace)" output="screen" '
+             'on_exit="shutdown">',
              '    <param from="$(var rig_file)"/>',
              f'    <param name="use_sim_time" value="{"true" if sim_time else "false"}"/>']
     lines += [f'    <param name="{key}" value="{value}"/>' for key, value in EXTRA.get(role, ())]
