@@ -208,6 +208,18 @@ def start(role: str, name: str, module: str, ros_args: list[str], env: dict[str,
     return Process(role, name, popen, log)
 
 
+def unusable_out(out: Path | None) -> str:
+    """Why `out` cannot be a run directory, by looking only (checked before the slow validation)."""
+    if out is None:
+        return ""
+    if out.exists() and not out.is_dir():
+        return f"{out} exists and is not a directory"
+    for parent in out.absolute().parents:
+        if parent.exists():
+            return "" if parent.is_dir() else f"cannot write to {out}: {parent} is not a directory"
+    return ""
+
+
 def claim_run_directory(out: Path) -> int:
     """Create `out` and lock it for this run (one writer); returns the lock's file descriptor.
 
@@ -361,6 +373,9 @@ def run_graph(args: argparse.Namespace) -> int:
     duration = args.duration if args.duration is not None else rig.defaults.duration_s
     if not duration > 0:
         raise ConfigError("--duration", f"must be > 0, got {duration}")
+    out_problem = unusable_out(args.out)
+    if out_problem:
+        raise ConfigError("--out", out_problem)
     standby = names(args.standby)
     for request in args.switch:
         target = request.partition("@")[0]

@@ -1,0 +1,250 @@
+"""Bad input to the tools (issue 13 item 8): one line naming the problem, exit 2, no traceback, nothing written."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+import typing
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pam_interfaces.config import MAX_PARAMETER_FILE_BYTES, ConfigError, load_yaml_text, read_parameter_text
+from pam_tools.bag import BagWriter, qos_profiles
+
+ROOT = Path(__file__).resolve().parents[2]
+RIG = ROOT / "config" / "single_pam.yaml"
+
+
+def tool(module: str, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=timeout, check=False
+    )
+
+
+def assert_one_line_refusal(result: subprocess.CompletedProcess[str], *words: str, code: int = 2) -> None:
+    lines = result.stderr.strip().splitlines()
+    assert result.returncode == code, result.stderr
+    assert len(lines) == 1, result.stderr
+    assert "Traceback" not in result.stderr + result.stdout
+    for word in words:
+        assert word in lines[0], lines[0]
+
+
+def in_process(
+    main: typing.Callable[[list[str]], None], argv: list[str], capsys: pytest.CaptureFixture[str]
+) -> subprocess.CompletedProcess[str]:
+    """A tool's main() run here (no interpreter start-up): its exit code and output."""
+    capsys.readouterr()
+    sigterm = signal.getsignal(signal.SIGTERM)  # pam-run's main() installs its own
+    try:
+        with pytest.raises(SystemExit) as exit_info:
+            main(argv)
+    finally:
+        signal.signal(signal.SIGTERM, sigterm)
+    captured = capsys.readouterr()
+    return subprocess.CompletedProcess(argv, exit_info.value.code, captured.out, captured.err)
+
+
+def rig_variant(tmp_path: Path, old: str, new: str) -> Path:
+    text = RIG.read_text()
+    assert old in text
+    path = tmp_path / "variant.yaml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+def test_rig_files_that_are_not_small_utf8_text_are_refused(tmp_path: Path) -> None:
+    utf16 = tmp_path / "utf16.yaml"
+    utf16.write_bytes(RIG.read_text().encode("utf-16"))
+    binary = tmp_path / "binary.yaml"
+    binary.write_bytes(Path(sys.executable).read_bytes()[:4096])
+    latin1 = tmp_path / "latin1.yaml"
+    latin1.write_bytes("rig: {name: r\xe9sum\xe9}\n".encode("latin-1"))
+    huge = tmp_path / "huge.yaml"
+    huge.write_text("# padding\n" * (MAX_PARAMETER_FILE_BYTES // 10 + 1))
+    for path, words in (
+        (utf16, "NUL bytes"),
+        (binary, "NUL bytes"),
+        (latin1, "not UTF-8"),
+        (huge, "larger than"),
+        (Path("/dev/zero"), "not a regular file"),
+        (tmp_path, "cannot read"),
+        (tmp_path / "missing.yaml", "No such file"),
+    ):
+        with pytest.raises(ConfigError, match=words):
+            read_parameter_text(path)
+    out = tmp_path / "run"
+    started = time.monotonic()
+    result = tool("pam_tools.run", "/dev/zero", "--out", str(out))
+    assert_one_line_refusal(result, "/dev/zero", "not a regular file")
+    assert time.monotonic() - started < 20.0  # was read without limit (killed after 23 s)
+    assert_one_line_refusal(tool("pam_tools.run", str(utf16), "--out", str(out)), "utf16.yaml", "UTF-8")
+    assert not out.exists()
+
+
+def test_numbers_are_typed_as_ros2_types_them() -> None:
+    """PyYAML's YAML 1.1 reads 600_000.0 as a float and 1:30 as 90; ROS 2's parser reads strings."""
+    document = load_yaml_text("a: 600_000.0\nb: '1:30'\nc: 1:30\nd: 3.0e6\ne: 1e-5\nf: 42\ng: 0.5\n", "t")
+    assert document == {"a": "600_000.0", "b": "1:30", "c": "1:30", "d": 3.0e6, "e": 1e-5, "f": 42, "g": 0.5}
+    assert isinstance(document["d"], float) and isinstance(document["f"], int)
+
+
+@pytest.mark.parametrize(
+    ("args", "words"),
+    [
+        (("--duration", "inf"), ("--duration", "'inf'")),
+        (("--duration", "nan"), ("--duration", "'nan'")),
+        (("--duration", "600_000.0"), ("--duration", "600_000.0")),
+        (("--duration", "1:30"), ("--duration", "1:30")),
+        (("--duration", "-1"), ("--duration",)),
+        (("--duration", "1e12"), ("--duration", "ticks")),
+        (("--set", "rig.limits.pressure_max_pa=600_000.0"), ("rig.limits.pressure_max_pa", "expected a number")),
+        (("--set", "rig.watchdog.stale_periods=1:30"), ("rig.watchdog.stale_periods", "expected a number")),
+        (
+            ("--set", "rig.timing.integration_step_s=1e-9"),
+            ("rig.timing.integration_step_s", "steps per control period"),
+        ),
+        (
+            (
+                "--set",
+                "rig.timing.control_rate_hz=10000",
+                "--set",
+                "rig.timing.integration_step_s=1e-4",
+                "--duration",
+                "1e5",
+            ),
+            ("--duration", "ticks"),
+        ),
+        (("--set", "rig.limits.pressure_max_pa=[1"), ("--set rig.limits.pressure_max_pa", "not valid YAML")),
+        (("--controller", "nope"), ("nope",)),
+    ],
+)
+def test_pam_run_refuses_bad_numbers_before_start(
+    tmp_path: Path, args: tuple[str, ...], words: tuple[str, ...], capsys: pytest.CaptureFixture[str]
+) -> None:
+    from pam_tools.run import main
+
+    out = tmp_path / "run"
+    assert_one_line_refusal(in_process(main, [str(RIG), *args, "--out", str(out)], capsys), *words)
+    assert not out.exists()  # no half-written run directory
+
+
+def test_numbers_in_the_rig_file_itself(tmp_path: Path) -> None:
+    for old, new, key in (
+        ("pressure_max_pa: 600000.0", "pressure_max_pa: 600_000.0", "pressure_max_pa"),
+        ("control_rate_hz: 100.0", "control_rate_hz: 1:40", "control_rate_hz"),
+    ):
+        out = tmp_path / "run"
+        result = tool("pam_tools.run", str(rig_variant(tmp_path, old, new)), "--out", str(out))
+        assert_one_line_refusal(result, key, "expected a number")
+        assert not out.exists()
+
+
+def test_out_that_is_a_file_or_cannot_be_written(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pam_tools.run import main
+
+    a_file = tmp_path / "a_file"
+    a_file.write_text("keep me\n")
+    assert_one_line_refusal(in_process(main, [str(RIG), "--out", str(a_file)], capsys), "--out", "not a directory")
+    assert_one_line_refusal(
+        in_process(main, [str(RIG), "--out", str(a_file / "run")], capsys), "--out", "not a directory"
+    )
+    assert_one_line_refusal(in_process(main, [str(RIG), "--out", "/proc/1/pam_run"], capsys), "--out", "cannot write")
+    assert a_file.read_text() == "keep me\n"
+
+
+def test_run_directory_lock_admits_one_writer(tmp_path: Path) -> None:
+    from pam_tools.run import LOCK_NAME, claim_run_directory
+
+    out = tmp_path / "run"
+    first = claim_run_directory(out)
+    try:
+        with pytest.raises(ConfigError, match="in use by another pam-run"):
+            claim_run_directory(out)
+    finally:
+        os.close(first)
+    second = claim_run_directory(out)  # released (also by the kernel when pam-run is killed)
+    os.close(second)
+    (out / "bag").mkdir()
+    with pytest.raises(ConfigError, match="already holds a bag"):
+        claim_run_directory(out)
+    assert (out / LOCK_NAME).is_file()
+
+
+def small_bag(directory: Path, ticks: int = 50) -> Path:
+    """A complete rosbag2/MCAP directory (state, applied, emergency stop) written without DDS."""
+    from pam_interfaces import messages
+
+    writer = BagWriter(directory, "zstd", 4096, {"controller": "test"})
+    stream = qos_profiles(reliable=True, transient_local=False, depth=1000)
+    writer.add_topic("/pam/state", "sensor_msgs/msg/JointState", stream)
+    writer.add_topic("/pam/pressure/applied", "sensor_msgs/msg/JointState", stream)
+    writer.add_topic("/pam/emergency_stop", "std_msgs/msg/Bool", stream)
+    from rclpy.serialization import serialize_message
+    from std_msgs.msg import Bool
+
+    for k in range(ticks):
+        stamp = (k + 1) * 10_000_000
+        state = messages.state_msg(stamp, ["x"], np.array([0.001 * k]), np.zeros(1), np.zeros(1))
+        writer.write("/pam/state", stamp, serialize_message(state))
+        applied = messages.state_msg(stamp, ["p"], np.zeros(1), np.zeros(1), np.array([1000.0 * k]))
+        writer.write("/pam/pressure/applied", stamp, serialize_message(applied))
+    writer.write("/pam/emergency_stop", ticks * 10_000_000, serialize_message(Bool(data=True)))
+    writer.close()
+    return directory
+
+
+def test_replay_input_checks(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pam_tools.replay import ReplayError, main, parse_remaps, plan
+
+    recorded = ["/clock", "/pam/emergency_stop", "/pam/pressure/applied", "/pam/pressure/setpoint", "/pam/state"]
+    chosen, skipped = plan(recorded, [], {})
+    assert chosen == ["/clock", "/pam/state"]
+    assert skipped == ["/pam/emergency_stop", "/pam/pressure/applied", "/pam/pressure/setpoint"]
+    for wanted, remaps, words in (
+        (["/pam/pressure/applied"], {}, "command topic"),
+        (["/pam/pressure/applied"], {"/pam/pressure/applied": "/pam/other/applied"}, "out of /pam"),
+        (["/pam/emergency_stop"], {"/pam/emergency_stop": "/pam/emergency_stop"}, "command topic"),
+        (["/nope"], {}, "--topics /nope"),
+        ([], {"/nope": "/x"}, "not in the bag"),
+        ([], {"/pam/state": "relative/name"}, "absolute"),
+    ):
+        with pytest.raises(ReplayError, match=words):
+            plan(recorded, wanted, remaps)
+    chosen, skipped = plan(recorded, ["/pam/pressure/applied"], {"/pam/pressure/applied": "/replay/applied"})
+    assert chosen == ["/pam/pressure/applied"] and skipped == []
+    for bad in ("nope", "/a:=", ":=/b", "a:=/b"):
+        with pytest.raises(ReplayError, match="FROM:=TO"):
+            parse_remaps([bad])
+    bag = small_bag(tmp_path / "bag")
+    for args, words in (
+        (("--rate", "0"), ("--rate",)),
+        (("--rate", "inf"), ("--rate",)),
+        (("--topics", "/nope"), ("/nope",)),
+        (("--remap", "bad"), ("--remap",)),
+        (("--topics", "/pam/pressure/applied"), ("command topic",)),
+    ):
+        assert_one_line_refusal(in_process(main, ["play", str(bag), *args], capsys), *words)
+
+
+def test_truncated_bag_is_refused_by_analyze_and_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pam_tools import analyze, replay
+
+    bag = small_bag(tmp_path / "bag", ticks=400)
+    mcap = next(bag.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    out = tmp_path / "analysis"
+    assert_one_line_refusal(
+        in_process(analyze.main, [str(bag), "--out", str(out)], capsys), "truncated", "pam-bag repair"
+    )
+    assert not out.exists()
+    assert_one_line_refusal(in_process(replay.main, ["play", str(bag)], capsys), "truncated")
+    assert_one_line_refusal(
+        in_process(replay.main, ["openloop", str(bag), str(RIG), "--controller", "zn_pi"], capsys), "truncated"
+    )
+    assert_one_line_refusal(in_process(analyze.main, [str(tmp_path / "nope")], capsys), "not a bag directory")
