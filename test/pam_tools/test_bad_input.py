@@ -176,11 +176,11 @@ def test_run_directory_lock_admits_one_writer(tmp_path: Path) -> None:
     assert (out / LOCK_NAME).is_file()
 
 
-def small_bag(directory: Path, ticks: int = 50) -> Path:
+def small_bag(directory: Path, ticks: int = 50, compression: str = "zstd") -> Path:
     """A complete rosbag2/MCAP directory (state, applied, emergency stop) written without DDS."""
     from pam_interfaces import messages
 
-    writer = BagWriter(directory, "zstd", 4096, {"controller": "test"})
+    writer = BagWriter(directory, compression, 4096, {"controller": "test"})
     stream = qos_profiles(reliable=True, transient_local=False, depth=1000)
     writer.add_topic("/pam/state", "sensor_msgs/msg/JointState", stream)
     writer.add_topic("/pam/pressure/applied", "sensor_msgs/msg/JointState", stream)

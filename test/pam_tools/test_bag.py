@@ -109,3 +109,91 @@ def test_dataframes_per_topic(tmp_path: Path) -> None:
     assert len(state) == 200
     assert state["position.x"].iloc[-1] == pytest.approx(0.05 * (1 - np.exp(-1.99 / 0.3)))
     assert state.index[1] == pytest.approx(0.01)
+
+
+def test_info_verifies_the_file_and_repair_never_destroys_its_input(tmp_path: Path,
+                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+    """Issue 13 item 7: info says truncated/damaged instead of counts; repair writes aside, keeps the input."""
+    from pam_tools.bag_tools import info, main, scan
+    from test.pam_tools.test_bad_input import small_bag
+
+    def run_main(*argv: str) -> tuple[int, str, str]:
+        with pytest.raises(SystemExit) as exit_info:
+            main(list(argv))
+        captured = capsys.readouterr()
+        return exit_info.value.code, captured.out, captured.err
+
+    intact = small_bag(tmp_path / "intact", ticks=300)
+    text, verified = info(intact)
+    assert verified and "verified: intact_0.mcap complete, CRCs match, 601 messages" in text
+    assert "/pam/state: 300" in text
+    mcap = intact / "intact_0.mcap"
+    whole = mcap.read_bytes()
+
+    truncated = tmp_path / "truncated"
+    truncated.mkdir()
+    (truncated / "truncated_0.mcap").write_bytes(whole[: len(whole) // 2])
+    code, out, _ = run_main("info", str(truncated))
+    assert code == 1 and "truncated" in out and "/pam/state:" not in out
+
+    random_bytes = tmp_path / "random"
+    random_bytes.mkdir()
+    (random_bytes / "random_0.mcap").write_bytes(np.random.default_rng(1).bytes(50_000))
+    code, out, _ = run_main("info", str(random_bytes))
+    assert code == 1 and "damaged" in out and "InvalidMagic" in out
+
+    flipped = tmp_path / "flipped"
+    small_bag(flipped, ticks=300, compression="none")
+    data = bytearray((flipped / "flipped_0.mcap").read_bytes())
+    data[len(data) // 3] ^= 0xFF  # inside a chunk's messages
+    (flipped / "flipped_0.mcap").write_bytes(bytes(data))
+    assert scan(flipped / "flipped_0.mcap").status == "damaged"
+    code, out, _ = run_main("info", str(flipped))
+    assert code == 1 and "damaged" in out and "/pam/state:" not in out
+
+    lying = tmp_path / "lying"
+    small_bag(lying, ticks=10)
+    meta = lying / "metadata.yaml"
+    meta.write_text(meta.read_text().replace("message_count: 10", "message_count: 11", 1))
+    code, out, _ = run_main("info", str(lying))
+    assert code == 1 and "damaged: metadata.yaml says 11 messages on /pam/state" in out
+
+    # repair of the truncated copy: the input is kept byte for byte, a second repair keeps it too
+    cut = (truncated / "truncated_0.mcap").read_bytes()
+    code, out, err = run_main("repair", str(truncated))
+    assert code == 0, err
+    assert (truncated / "truncated_0.mcap.damaged").read_bytes() == cut
+    state = read_topics(truncated, ["/pam/state"])["/pam/state"].messages
+    assert 0 < len(state) < 300
+    assert [m.position[0] for m in state] == pytest.approx([0.001 * k for k in range(len(state))])
+    repaired = (truncated / "truncated_0.mcap").read_bytes()
+    code, out, _ = run_main("repair", str(truncated))
+    assert code == 0 and "repaired: true" in out
+    assert (truncated / "truncated_0.mcap").read_bytes() == repaired  # complete: not rewritten
+    assert (truncated / "truncated_0.mcap.damaged").read_bytes() == cut
+    assert sorted(p.name for p in truncated.iterdir()) == ["metadata.yaml", "truncated_0.mcap",
+                                                          "truncated_0.mcap.damaged"]
+
+
+def test_repair_of_an_mcap_without_schemas_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from mcap.writer import Writer
+
+    from pam_tools.bag_tools import main
+
+    bag = tmp_path / "noschema"
+    bag.mkdir()
+    path = bag / "noschema_0.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start(profile="ros2", library="test")
+        channel = writer.register_channel("/pam/state", "cdr", 0)  # schema id 0: no schema
+        for k in range(10):
+            writer.add_message(channel, k, b"\0\1\0\0" + bytes(12), k)
+        writer.finish()
+    original = path.read_bytes()
+    with pytest.raises(SystemExit) as exit_info:
+        main(["repair", str(bag)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert exit_info.value.code == 2 and len(err) == 1
+    assert "/pam/state has no schema" in err[0]
+    assert path.read_bytes() == original and sorted(p.name for p in bag.iterdir()) == ["noschema_0.mcap"]

@@ -64,3 +64,30 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     assert (share / "launch" / "pam_graph.launch.xml").is_file()
     assert (tmp_path / "install" / "pam_rigs" / "share" / "ament_index" / "resource_index" / "packages"
             / "pam_rigs").is_file()
+
+
+def test_launch_graph_shuts_down_with_any_node_and_names_are_unique() -> None:
+    """Issue 17 items 1-2, issue 13 item 4: `ros2 launch` exits when the plant completes or plant or
+    regulator dies (on_exit="shutdown" on every node, as pam-run stops on any node's exit), and no
+    two nodes share a name: each <node> has its own name, and the only process with a second node
+    (the recorder) names it `<name>_io` whatever the launch remap (tested over DDS in
+    test_supervision.py)."""
+    root = ET.fromstring(launch_xml())
+    nodes = list(root.iter("node"))
+    assert len(nodes) == 5
+    assert all(node.get("on_exit") == "shutdown" for node in nodes)
+    by_exec = {node.get("exec"): node for node in nodes}
+    assert by_exec["$(var plant_exec)"].get("on_exit") == "shutdown"
+    assert by_exec["regulator"].get("on_exit") == "shutdown"
+    defaults = {arg.get("name"): arg.get("default") for arg in root.iter("arg")}
+    resolved = []
+    for node in nodes:
+        name = node.get("name")
+        if name.startswith("$(var "):
+            name = defaults[name[len("$(var "):-1]]
+        resolved.append((node.get("namespace"), name))
+    helpers = [(ns, f"{name}_io") for ns, name in resolved if name == "recorder"]
+    assert len(set(resolved + helpers)) == len(resolved) + len(helpers) == 6
+    plant = by_exec["$(var plant_exec)"]
+    params = {p.get("name"): p.get("value") for p in plant.iter("param") if p.get("name")}
+    assert params["run.duration_s"] == "$(var duration)"  # the plant completes: the graph ends
