@@ -23,6 +23,7 @@ import re
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -71,6 +72,33 @@ def plan(recorded: list[str], wanted: list[str], remaps: dict[str, str]) -> tupl
             raise ReplayError(f"{topic} is a command topic: replayed into {namespace} it would drive a live rig; "
                               f"remap it out of {namespace} (e.g. --remap {topic}:=/replay{topic})")
     return [t for t in chosen if t not in skipped], skipped
+
+
+# Nodes that act on command topics: a replayed command must not reach one, whatever its namespace.
+RIG_NODES = ("regulator", "plant_sim", "plant_daq", "rig_host")
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not yet discovered
+
+
+def refuse_live_rig_subscribers(node: Any, targets: list[str], timeout_s: float = 3.0) -> None:
+    """ReplayError if a live regulator or plant subscribes to a (remapped) command topic.
+
+    A subscriber's node name arrives after its endpoint (ROS discovery info); an endpoint whose
+    node stays unknown for `timeout_s` is refused too (fail closed).
+    """
+    deadline = time.monotonic() + timeout_s
+    for target in targets:
+        while True:
+            infos = node.get_subscriptions_info_by_topic(target)
+            unknown = [i for i in infos if i.node_name in ("", UNKNOWN_NODE)]
+            if not unknown or time.monotonic() > deadline:
+                break
+            time.sleep(0.05)
+        if unknown:
+            raise ReplayError(f"{target}: cannot tell which node subscribes to it; not replaying a command there")
+        for info in infos:
+            if info.node_name in RIG_NODES:
+                raise ReplayError(f"{target}: a live {info.node_name} ({info.node_namespace}) subscribes to it; "
+                                  "a replayed command must not reach a rig")
 
 
 def parse_remaps(items: list[str]) -> dict[str, str]:
@@ -151,7 +179,7 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
               "--remap it out of its namespace to replay it)", file=sys.stderr)
     import rclpy
 
-    rclpy.init()
+    rclpy.init(args=[])  # not sys.argv: rcl would read `--remap A:=B` as a (deprecated) global remap rule
     node = rclpy.create_node("pam_replay")
     sent = 0
     try:
@@ -165,6 +193,7 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
             deadline = time.monotonic() + 10.0  # wait for someone to listen (reliable, volatile QoS)
             while time.monotonic() < deadline and any(p.get_subscription_count() < 1 for p in publishers.values()):
                 time.sleep(0.05)
+            refuse_live_rig_subscribers(node, [remaps.get(t, t) for t in publishers if command_namespace(t)])
             first_log: int | None = None
             started = time.monotonic()
             for connection, log_time, raw in reader.messages(connections=connections):

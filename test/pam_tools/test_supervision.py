@@ -250,6 +250,9 @@ def test_replay_never_publishes_command_topics_by_default(tmp_path: Path, ros_do
     node.create_subscription(JointState, "/pam/pressure/applied", count("applied"), STREAM_QOS)
     node.create_subscription(Bool, "/pam/emergency_stop", count("emergency_stop"), STREAM_QOS)
     node.create_subscription(JointState, "/replay/pam/pressure/applied", count("remapped"), STREAM_QOS)
+    other_rig = rclpy.create_node("plant_sim", namespace="/sim")  # a live rig in another namespace
+    other_rig.create_subscription(JointState, "/sim/pressure/applied", count("other_rig"), STREAM_QOS)
+    received["other_rig"] = 0
     try:
         for args in (
             [],
@@ -270,7 +273,30 @@ def test_replay_never_publishes_command_topics_by_default(tmp_path: Path, ros_do
                 rclpy.spin_once(node, timeout_sec=0.05)
             if not args:
                 assert "not publishing the command topics /pam/emergency_stop, /pam/pressure/applied" in stderr
+        refused = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pam_tools.replay",
+                "play",
+                str(bag),
+                "--topics",
+                "/pam/pressure/applied",
+                "--remap",
+                "/pam/pressure/applied:=/sim/pressure/applied",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+        assert refused.returncode == 2, refused.stderr
+        assert refused.stderr.strip().splitlines() == [
+            "pam-replay: error: /sim/pressure/applied: a live plant_sim (/sim) subscribes to it; a replayed "
+            "command must not reach a rig"
+        ]
     finally:
+        other_rig.destroy_node()
         node.destroy_node()
         rclpy.shutdown()
-    assert received == {"state": 50, "applied": 0, "emergency_stop": 0, "remapped": 50}
+    assert received == {"state": 50, "applied": 0, "emergency_stop": 0, "remapped": 50, "other_rig": 0}
