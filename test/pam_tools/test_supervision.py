@@ -92,7 +92,7 @@ def test_sigkilled_pam_run_leaves_no_node_and_a_readable_bag(tmp_path: Path, ros
     finally:
         run.kill()
         kill_leftovers(out)
-    # SIGTERM reaches every node at once; their clean close (bag summary, safe outputs) took 0.9-2.2 s
+    # SIGTERM reaches every node at once; their clean close (bag summary, safe outputs) took 1.05-2.19 s
     # here at a load average of 9-13 on 2 cores
     print(f"nodes ended {gone_s:.2f} s after pam-run was SIGKILLed ({mode})")
     assert gone_s < 5.0, f"nodes outlived pam-run by {gone_s:.2f} s"
