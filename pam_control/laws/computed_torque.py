@@ -17,6 +17,13 @@ gains put the closed-loop error pole at kP/kV = 14.7 rad/s: 15 deg decays to 0.4
 0.25 s, the paper's "below 0.4 deg after 0.28 s". `compensation: false` gives the paper's
 Fig. 6 ablation (PID alone, scaled by 1/delta). The integrator is clamped (anti-windup),
 the error derivative filtered, dp clamped so p_b, p_t stay in [0, p_cap].
+
+Start and switches: on its first activation (no command computed yet) the integral starts
+at zero, as a PID does; the bumpless reset (integral chosen to reproduce the applied dp)
+is for later resets only: a switch (standby -> active) or a re-activation. At t = 0 the
+regulator applies the vent pressure [0, 0], and a bumpless start from it would set the
+integral to -tau_g / kI (clamped at -0.5 rad s): -0.6 N m, about 1.1 deg of offset at
+kP = 30.1 that kI = 1.2 takes ~25 s to unwind (issue 14 item 2).
 """
 
 from __future__ import annotations
@@ -80,6 +87,7 @@ class ComputedTorquePid:
         self.dp_max = min(c.pressure_cap_pa - p0, p0)
         self.integral = 0.0
         self.error_rate = 0.0
+        self.started = False  # True once a command was computed: later resets are switches
 
     def sigma(self, omega: float) -> float:
         """Eq. 5d, switched online: th' > 0 means the biceps inflates and the triceps deflates."""
@@ -90,15 +98,18 @@ class ComputedTorquePid:
         return r2 * (c.damping_inflation_n_s_per_m_pa - c.damping_deflation_n_s_per_m_pa)
 
     def reset(self, measurement: Measurement, applied_pa: np.ndarray) -> None:
-        """Bumpless: the integral takes the value that reproduces the applied dp at zero error."""
+        """First activation: integral 0. Later (a switch): bumpless, the integral reproduces the applied dp."""
         c = self.config
+        self.error_rate = 0.0
+        if not self.started:
+            self.integral = 0.0
+            return
         dp = 0.5 * float(applied_pa[0] - applied_pa[1])
         theta, omega = float(measurement.position[0]), float(measurement.velocity[0])
         feedforward = self._feedforward(theta, omega, 0.0) if c.compensation else 0.0
         v = dp * (self.delta + (self.sigma(omega) * omega if c.compensation else 0.0)) - feedforward
         self.integral = v / c.ki_n_m_per_rad_s if c.ki_n_m_per_rad_s > 0.0 else 0.0
         self.integral = max(-c.integral_limit_rad_s, min(c.integral_limit_rad_s, self.integral))
-        self.error_rate = 0.0
 
     def _feedforward(self, theta: float, omega: float, accel_ref: float) -> float:
         c = self.config
@@ -107,6 +118,7 @@ class ComputedTorquePid:
 
     def compute(self, t_s: float, measurement: Measurement, reference: Reference) -> np.ndarray:
         c, dt = self.config, self.period_s
+        self.started = True
         theta, omega = float(measurement.position[0]), float(measurement.velocity[0])
         error = float(reference.position[0]) - theta
         raw_rate = float(reference.velocity[0]) - omega

@@ -10,6 +10,7 @@ import pytest
 from pam_control.laws import build_law
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import read_rig_file, rig_section
+from pam_interfaces.signals import Measurement, Reference
 from pam_tools.inprocess import run_inprocess
 from pam_tools.metrics import settling_time
 
@@ -49,6 +50,38 @@ def test_ct_pid_step_error_small_after_transient(ankle: dict) -> None:
     run = run_inprocess(ankle, "ct_pid", "step_minus15", 3.0)
     after = run.t_s >= 2.5
     assert np.degrees(np.abs(run.reference[after, 0] - run.position[after, 0])).max() < 1.0
+
+
+def step_errors_deg(params: dict, scenario: str) -> tuple[float, float]:
+    """CoRAnT paper Fig. 7 figures of a step at 1 s: (max |e| from 0.28 s after it, |e| 2 s after it)."""
+    run = run_inprocess(params, "ct_pid", scenario, 3.0)
+    after = run.t_s >= 1.0
+    t, e = run.t_s[after] - 1.0, np.degrees(np.abs(run.reference[after, 0] - run.position[after, 0]))
+    return float(e[t >= 0.28].max()), float(e[np.searchsorted(t, 2.0) - 1])
+
+
+@pytest.mark.parametrize("scenario", ["step_plus15", "step_minus15"])
+def test_ct_pid_step_error_without_a_start_up_integral(ankle: dict, scenario: str) -> None:
+    """Issue 14 item 2: with the integral at -0.5 rad s from a bumpless start on [0, 0] bar the
+    errors were 1.64 / 2.31 deg after 0.28 s and 1.38 / 0.56 deg at 2 s; from zero: 1.35 / 1.26
+    and 0.41 / 0.41 (the rest: regulator lag and the model patient's stiffness, see the README)."""
+    after_028, at_2s = step_errors_deg(ankle, scenario)
+    assert after_028 < 1.45
+    assert at_2s < 0.45
+
+
+def test_ct_pid_integral_zero_on_first_activation_bumpless_on_a_switch(ankle: dict) -> None:
+    law = build_law(rig_section(ankle), ankle, "ct_pid")
+    rest = Measurement(np.array([0.0]), np.array([0.0]), np.array([0.0]), np.array([0.0, 0.0]))
+    law.reset(rest, np.array([0.0, 0.0]))  # t = 0: the regulator vents both muscles
+    assert law.integral == 0.0
+    law.compute(0.0, rest, Reference(np.array([0.0]), np.array([0.0]), np.array([0.0])))
+    applied = np.array([3.01e5, 2.99e5])  # inside what the clamped integral can hold
+    held = Measurement(np.array([0.0]), np.array([0.0]), np.array([0.0]), applied)
+    law.reset(held, applied)  # a switch: standby -> active
+    assert law.integral != 0.0
+    command = law.compute(1.0, held, Reference(np.array([0.0]), np.array([0.0]), np.array([0.0])))
+    assert np.abs(command - applied).max() < 1.0  # Pa
 
 
 def test_ct_pid_pressures_respect_the_cap(ankle: dict) -> None:
