@@ -88,8 +88,10 @@ class HorizontalPamModel:
         pressure = regulator_lag(pressure, float(command_pa[0]), dt, p.regulator_time_constant_s)
         sigma0 = p.friction_stiffness_n_per_m
         g = self.friction_limit(v)
-        rate = sigma0 * abs(v) / g if g > 0.0 else 0.0
-        z_new = (z + dt * v) / (1.0 + dt * rate)
+        # LuGre dz/dt = v - sigma0 |v| z / g(v), implicit in z. Its steady state |z| = g / sigma0
+        # vanishes with g: without Coulomb and static friction (F_c = F_s = 0) the bristles carry
+        # no load, z = 0 (not z = int v dt, which would be a sigma0 = 3 MN/m spring to the table).
+        z_new = (z + dt * v) / (1.0 + dt * sigma0 * abs(v) / g) if g > 0.0 else 0.0
         z_dot = (z_new - z) / dt
         friction = sigma0 * z_new + p.friction_damping_n_s_per_m * z_dot
         damping = p.damping_n_s_per_m + p.damping_n_s_per_m_pa * pressure + p.friction_viscous_n_s_per_m

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -47,6 +48,17 @@ def test_horizontal_table_sticks_below_breakaway() -> None:
     moved = hold(model, state, [0.5e5 + delta], 2.0)
     frictionless = 0.5 * p.friction_static_n / model.stiffness(0.5e5 + delta)
     assert abs(moved[0] - x0) < 0.1 * frictionless  # presliding creep only
+
+
+def test_horizontal_lugre_without_friction_is_no_spring() -> None:
+    """Issue 14 item 5: with F_c = F_s = 0 the bristles carry no load (z = 0): the table reaches
+    the frictionless equilibrium f1 P / K(P), instead of being held by a sigma0 = 3 MN/m spring."""
+    plant = copy.deepcopy(read_rig_file(CONFIG / "single_pam_horizontal.yaml")["plant"])
+    plant["params"].update(friction_coulomb_n=0.0, friction_static_n=0.0)
+    model = build_model(plant)
+    state = hold(model, model.initial_state(), [3e5], 3.0)
+    assert state[2] == 0.0  # bristle deflection
+    assert state[0] == pytest.approx(model.static_contraction(3e5), abs=1e-6)
 
 
 def test_horizontal_pi_limit_cycle_at_low_contraction(single_pam_params: dict) -> None:
