@@ -8,9 +8,25 @@
   (matrix exponential), then scipy's `solve_discrete_are` with Q, R from the YAML.
 - p_ff(theta): the pressures that hold the arm at rest at the measured angles (the
   nonlinear feed-forward terms G + sigma + b2 Lp - b3 Lp^2 of Eq. 29).
-- `gains: paper` applies the published gains of Eq. 32 instead, on the paper's error
-  e_q = [Lp1, Lp2, theta1, theta2, Lp1', Lp2', theta1', theta2'] - target, as Eq. 29 does:
-  p_i [bar] = p_ff,i - K_i e_q / lambda_i with lambda_i = f1 - sp1 L_i - sp3 L_i^2 (Eq. 23).
+
+`gains: paper` applies the published gains of Eq. 32 instead, on the paper's error
+e_q = [Lp1, Lp2, theta1, theta2, Lp1', Lp2', theta1', theta2'] - target. The paper is not
+consistent about what they act on, so both readings of Eq. 29 are options (`paper_reading`):
+
+- `pressure_bar` (default): p_i [bar] = p_ff,i - K_i e_q, no 1/lambda. At the paper's simulation
+  conditions (1 kHz, near-ideal regulator: `config/dual_pam_arm_paper.yaml`) closed-loop poles
+  -479, -22.1, -1.86, -0.70 1/s and 2 % settling in 4.2-5.8 s: the paper's Fig. 2. Unstable at
+  100 Hz with the 30 ms regulator of the realistic rig.
+- `force`: Eq. 29 as printed, p_i = (1/lambda_i)(-K_i e_q - G_i + ...), K e_q a force [N],
+  lambda_i = f1 - sp1 L_i - sp3 L_i^2 (Eq. 23, ~141-151 N/bar). Slowest pole -0.29 1/s:
+  11.9-15.9 s to 2 % even at the paper's conditions, three times its "within 5 s".
+
+Why Eq. 32 cannot be checked as an LQR of the printed model: Eq. 26-28 as printed has
+controllability rank 4 of 8, with f2 = 0 as printed and with f3 = 150.24 (`printed_model_rank`):
+rows 3-4 of M'_f say theta_i'' = -Lp_i''/r with no input, so theta_i + Lp_i/r and its rate
+never move. Eq. 31's f2 = 0 must be f3 in B3 (f2 is the second muscle's f0 in Eq. 23), and
+dp1 = sp0 = 76.79, dp2 = sp2 = -0.4716 look like copy slips. The designed gain
+(`gains: designed`) is the one for the realistic rig (100 Hz, 30 ms regulator lag).
 """
 
 from __future__ import annotations
@@ -26,6 +42,7 @@ from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
 
+PA_PER_BAR = 1e5
 PAPER_K1 = (-8.869, 0.038, 1.126, -0.301, -22.327, 0.031, 1.048, 0.048)  # dual-PAM paper Eq. 32
 PAPER_K2 = (0.117, -0.529, -0.375, 1.773, 0.076, -0.235, 0.005, 1.007)
 
@@ -40,6 +57,9 @@ class LqrConfig:
     r_diag: tuple[float, ...] = param("R diagonal for [p1, p2] in bar^2 (scaled to Pa inside)",
                                       default=[1.0, 1.0])
     gains: str = param("designed (Riccati) or paper (Eq. 32)", default="designed", choices=("designed", "paper"))
+    paper_reading: str = param("with gains: paper, what Eq. 32's K e_q is: pressure_bar (p [bar] = p_ff - K e_q) "
+                               "or force (p = p_ff - K e_q / lambda, Eq. 29 as printed)", default="pressure_bar",
+                               choices=("pressure_bar", "force"))
 
     def validate(self, prefix: str) -> None:
         if len(self.target_rad) != 2:
@@ -82,7 +102,9 @@ class LqrLaw:
         if config.gains == "paper":
             self.paper_k = np.array([PAPER_K1, PAPER_K2])
             self.lambdas = np.array([law.f1 - law.s1 * length - law.s3 * length**2
-                                     for law, length in zip(model.muscles, model.lengths, strict=True)])
+                                     for law, length in zip(model.muscles, model.lengths, strict=True)])  # Eq. 23
+            # bar per unit of K e_q: Eq. 29 as printed divides a force by lambda; else K e_q is in bar
+            self.bar_per_k_unit = 1.0 / self.lambdas if config.paper_reading == "force" else np.ones(2)
             self.paper_target = np.array([model.muscle_length(0, self.target[0]),
                                           model.muscle_length(1, self.target[1]), *self.target[:2], 0, 0, 0, 0])
 
@@ -100,9 +122,54 @@ class LqrLaw:
         ff = self.feedforward(theta)
         if self.config.gains == "paper":
             state = np.array([*measurement.position[2:4], *theta, *measurement.velocity[2:4], *omega])
-            return ff - (self.paper_k @ (state - self.paper_target)) / self.lambdas * 1e5
+            return ff - (self.paper_k @ (state - self.paper_target)) * self.bar_per_k_unit * PA_PER_BAR
         error = np.array([*theta, *omega]) - self.target
         return ff - self.k @ error
+
+
+def closed_loop_poles(law: LqrLaw, step: float = 1e-6) -> np.ndarray:
+    """Eigenvalues [1/s] of the arm + law linearised at the target, pressures applied at once.
+
+    Continuous time, no sampling and no regulator lag (the paper's simulation): the Jacobian of
+    [theta', theta''(theta, theta', p(theta, theta'))] by central differences, through the law's
+    own `compute` (feed-forward of the measured angles included) and the nonlinear model.
+    """
+    model = law.model
+    zero = Reference(np.zeros(4), np.zeros(4), np.zeros(4))
+
+    def rate(x: np.ndarray) -> np.ndarray:
+        position, velocity, effort = model.measured_outputs(np.array([*x, 0.0, 0.0]))
+        pressures = law.compute(0.0, Measurement(position, velocity, effort, np.zeros(2)), zero)
+        return np.r_[x[2:], model.acceleration(np.array([*x, *pressures]))]
+
+    x0 = law.target
+    jacobian = np.column_stack([(rate(x0 + step * e) - rate(x0 - step * e)) / (2.0 * step) for e in np.eye(4)])
+    return np.linalg.eigvals(jacobian)
+
+
+def printed_model_rank(params: Any, f2: float) -> int:
+    """Controllability rank of dual-PAM paper Eq. 26-28 as printed (8 states), for a value of f2.
+
+    A_q = [[0, I], [-M'^-1 G_q, -M'^-1 C'_f]], B_q = [[0], [M'^-1 B3]] with c1..c4 of Eq. 28,
+    a5 of Eq. 10, b1, b4 of Eq. 23 at p0 = 0 and B3 = [[-f1, 0, 0, 0], [0, -f2, 0, 0]]^T.
+    """
+    m1, m2, l1, l2, g = (params.upper_mass_kg, params.lower_mass_kg, params.upper_length_m, params.lower_length_m,
+                         params.gravity_m_s2)
+    i1, i2, r = params.upper_inertia_kg_m2, params.lower_inertia_kg_m2, params.muscle_offset_m
+    c1 = i1 + i2 + m2 * l1**2 + 0.25 * m2 * l2**2 + m2 * l1 * l2
+    c2 = i2 + 0.25 * m2 * l2**2 + 0.5 * m2 * l1 * l2
+    c3, c4 = -(0.5 * m1 + m2) * g * l1, -0.5 * m2 * g * l2
+    a5 = 4.0 * i2 + m2 * l2**2
+    m = np.array([[c1 / r**2, c2 / r**2, 0, 0], [c2 / r**2, a5 / (4 * r**2), 0, 0], [1 / r, 0, 1, 0], [0, 1 / r, 0, 1]])
+    c = np.diag([params.muscle_upper.d0, params.muscle_lower.d0, 0.0, 0.0])  # b1, b4 at p0 = 0
+    gq = np.zeros((4, 4))
+    gq[0, 2:] = ((c3 + c4) / r, c4 / r)
+    gq[1, 2:] = (c4 / r, c4 / r)
+    b3 = np.array([[-params.muscle_upper.f1, 0.0], [0.0, -f2], [0.0, 0.0], [0.0, 0.0]])
+    m_inv = np.linalg.inv(m)
+    a = np.block([[np.zeros((4, 4)), np.eye(4)], [-m_inv @ gq, -m_inv @ c]])
+    b = np.vstack([np.zeros((4, 2)), m_inv @ b3])
+    return int(np.linalg.matrix_rank(np.hstack([np.linalg.matrix_power(a, k) @ b for k in range(8)])))
 
 
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> LqrLaw:

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from pam_control.laws import build_law
+from pam_control.laws.lqr import closed_loop_poles, printed_model_rank
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import read_rig_file, rig_section
 from pam_interfaces.signals import Measurement, Reference
@@ -104,6 +105,52 @@ def test_lqr_reaches_the_papers_target_within_5s(arm: dict) -> None:
 def test_lqr_design_is_stable_in_discrete_time(arm: dict) -> None:
     law = build_law(rig_section(arm), arm, "lqr")
     assert np.abs(law.closed_loop_poles).max() < 1.0
+
+
+def settling_times(run, band: float) -> list[float | None]:
+    """Settling time of each arm state into `band` x its step, towards the paper's target."""
+    targets = [0.5266, 0.5255, 0.175, 0.275]
+    return [settling_time(run.t_s, run.position[:, i], target, band * abs(target - run.position[0, i]))
+            for i, target in enumerate(targets)]
+
+
+def test_paper_gains_read_in_bar_reproduce_the_paper_at_its_conditions() -> None:
+    """Issue 14 item 3: Eq. 32 with p [bar] = p_ff - K e_q, at 1 kHz with a near-ideal regulator:
+    2 % settling 4.2-5.8 s (5 %: 2.9-4.5 s), the paper's "within 5 s"; pressures below 2.4 bar."""
+    arm_paper = read_rig_file(CONFIG / "dual_pam_arm_paper.yaml")
+    run = run_inprocess(arm_paper, "lqr_paper_gains", "raise_shoulder", 7.0)
+    assert max(settling_times(run, 0.05)) < 5.0
+    assert max(settling_times(run, 0.02)) < 6.0
+    assert run.applied_pa.max() < 2.4e5
+
+
+def test_paper_gains_read_as_forces_are_too_slow() -> None:
+    """Eq. 29 as printed (K e_q / lambda): slowest pole -0.29 1/s against -0.70 1/s read in bar;
+    not settled to 2 % after 7 s even at the paper's conditions (measured: 11.9-15.9 s)."""
+    arm_paper = read_rig_file(CONFIG / "dual_pam_arm_paper.yaml")
+    rig = rig_section(arm_paper)
+    force = build_law(rig, arm_paper, "lqr_paper_gains_force")
+    bar = build_law(rig, arm_paper, "lqr_paper_gains")
+    assert -0.35 < closed_loop_poles(force).real.max() < -0.25
+    assert -0.75 < closed_loop_poles(bar).real.max() < -0.65
+    run = run_inprocess(arm_paper, "lqr_paper_gains_force", "raise_shoulder", 7.0)
+    assert all(t is None for t in settling_times(run, 0.02))
+
+
+def test_printed_linear_model_is_not_controllable(arm: dict) -> None:
+    """Eq. 26-28 as printed: rank 4 of 8, with Eq. 31's f2 = 0 and with f3 in its place."""
+    model = build_law(rig_section(arm), arm, "lqr").model
+    assert printed_model_rank(model.params, 0.0) == 4
+    assert printed_model_rank(model.params, model.params.muscle_lower.f1) == 4
+
+
+def test_paper_conditions_rig_has_the_same_arm(arm: dict) -> None:
+    """config/dual_pam_arm_paper.yaml differs from the realistic rig only in rate, slew and regulator."""
+    paper = read_rig_file(CONFIG / "dual_pam_arm_paper.yaml")
+    ours, theirs = dict(arm["plant"]["params"]), dict(paper["plant"]["params"])
+    assert ours.pop("regulator_time_constant_s") == 0.03 and theirs.pop("regulator_time_constant_s") == 0.001
+    assert ours == theirs
+    assert paper["rig"]["timing"]["control_rate_hz"] == 1000.0
 
 
 @pytest.mark.parametrize(("rig", "law_block"), [
