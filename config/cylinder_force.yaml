@@ -50,7 +50,7 @@
         valve_offset_bar_s2: 0.0
         piston_area_m2: 3.5e-4           # not in the paper: about 65 N of contact force at 2.1 bar (Eq. 43 peak)
         moving_mass_kg: 0.8              # M1 + M2, not in the paper (chosen)
-        axis_angle_rad: 1.0472           # 60 deg between the axis and gravity (chosen)
+        axis_angle_rad: 1.5707963267948966  # pi/2: "theta is fixed to pi/2" in the experiments (Section 5)
         contact_stiffness_n_per_m: 2.0e+4   # compliant tool + surface, 20 N/mm (chosen)
         contact_damping_n_s_per_m: 50.0
         seal_friction_n: 1.0             # seal friction, grows with pressure, weaker retracting:
@@ -131,10 +131,10 @@
           acceleration_filter_s: 0.01
           rate_filter_s: 0.05         # s; 0.005 lets the contact transient push z2 past mb2 (measured)
           inverse_hysteresis:         # from `python -m pam_tools.identify_hysteresis` (config/cylinder_force_hysteresis.yaml)
-            k_h: 0.0125
+            k_h: 0.06000000000000001
             thresholds: [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875]
-            poly: [1.8972977114013667, -5.761294290516706, 19.53489981846525, -27.468769776145763, 13.668348182504955]
-            weights: [1.8972977114013336, -0.884597133862792, 0.0, 0.0, 0.0, -0.059272264901999654, -0.1246452548236322, -32.856362222817744]
+            poly: [0.4311629299813312, 0.0630945937046774, -0.006568894241602867, -0.0035583105260201396, 0.0006996110409009555]
+            weights: [0.43116292998133104, -0.3446425420580503, -0.0034203672942319787, -0.07320823932037578, -0.026486678297154554, -0.002987300817616341, 0.0, -0.03956323369092815]
       fuzzy_eso_blf_exp2:
         law: fuzzy_eso_blf            # Experiment 2: k1 = 5, mb1 = 3, the rest as Experiment 1
         k1: 5.0
@@ -156,10 +156,10 @@
           acceleration_filter_s: 0.01
           rate_filter_s: 0.05         # s; 0.005 lets the contact transient push z2 past mb2 (measured)
           inverse_hysteresis:         # from `python -m pam_tools.identify_hysteresis` (config/cylinder_force_hysteresis.yaml)
-            k_h: 0.0125
+            k_h: 0.06000000000000001
             thresholds: [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875]
-            poly: [1.8972977114013667, -5.761294290516706, 19.53489981846525, -27.468769776145763, 13.668348182504955]
-            weights: [1.8972977114013336, -0.884597133862792, 0.0, 0.0, 0.0, -0.059272264901999654, -0.1246452548236322, -32.856362222817744]
+            poly: [0.4311629299813312, 0.0630945937046774, -0.006568894241602867, -0.0035583105260201396, 0.0006996110409009555]
+            weights: [0.43116292998133104, -0.3446425420580503, -0.0034203672942319787, -0.07320823932037578, -0.026486678297154554, -0.002987300817616341, 0.0, -0.03956323369092815]
       pressure_pid:
         law: pressure_pid             # the paper's comparison PID (Eq. 45): kp 0.2, ki 2.3, kd 1e-4
         kp: 0.2
@@ -173,10 +173,10 @@
           acceleration_filter_s: 0.01
           rate_filter_s: 0.05         # s; 0.005 lets the contact transient push z2 past mb2 (measured)
           inverse_hysteresis:         # from `python -m pam_tools.identify_hysteresis` (config/cylinder_force_hysteresis.yaml)
-            k_h: 0.0125
+            k_h: 0.06000000000000001
             thresholds: [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875]
-            poly: [1.8972977114013667, -5.761294290516706, 19.53489981846525, -27.468769776145763, 13.668348182504955]
-            weights: [1.8972977114013336, -0.884597133862792, 0.0, 0.0, 0.0, -0.059272264901999654, -0.1246452548236322, -32.856362222817744]
+            poly: [0.4311629299813312, 0.0630945937046774, -0.006568894241602867, -0.0035583105260201396, 0.0006996110409009555]
+            weights: [0.43116292998133104, -0.3446425420580503, -0.0034203672942319787, -0.07320823932037578, -0.026486678297154554, -0.002987300817616341, 0.0, -0.03956323369092815]
     scenarios:
       force_steps:
         kind: steps

@@ -10,6 +10,12 @@ with the paper's play operator S_i (Eq. 10), on a monotone piece of F_d:
 
 The model is linear in (c, w) for a given k_h and thresholds r, so identification is a
 bounded linear least-squares problem (w_1 > 0, w_j < 0 for j >= 2, as the paper requires).
+
+The model knows contact forces F >= 0 only (a tool pressing on a surface): `contact_force`
+clips at 0, and identification (`regressors`) and the online model use the same clip. Fitted
+on the unclipped noisy force (negative samples around 0 N before contact drove the play
+operators below anything the planner ever feeds them), it predicted a pressure biased by
+about 2 N of force in closed loop (issue 14 item 4).
 """
 
 from __future__ import annotations
@@ -38,6 +44,11 @@ class InverseHysteresisConfig:
             raise ConfigError(f"{prefix}.thresholds", "must be >= 0")
 
 
+def contact_force(force_n: np.ndarray | float) -> np.ndarray | float:
+    """The force the model sees: F >= 0 (identification and planner alike)."""
+    return np.maximum(force_n, 0.0)
+
+
 class PlayOperators:
     """The n play operators of Eq. 10, stepped one sample at a time."""
 
@@ -64,7 +75,7 @@ class PlayOperators:
 def regressors(forces: np.ndarray, k_h: float, thresholds: Sequence[float], degree: int) -> np.ndarray:
     """Rows [f, f^2, .., f^m, S_1, .., S_n] of Eq. 9 for a force series (identification)."""
     plays = PlayOperators(thresholds)
-    f = k_h * np.asarray(forces, dtype=float)
+    f = k_h * contact_force(np.asarray(forces, dtype=float))
     plays.reset(float(f[0]))
     rows = np.empty((len(f), degree + len(plays.r)))
     for k, fk in enumerate(f):
@@ -84,10 +95,10 @@ class DirectInverseHysteresis:
         self.powers = np.arange(1, len(self.poly) + 1)
 
     def reset(self, force_n: float = 0.0) -> None:
-        self.plays.reset(self.config.k_h * force_n)
+        self.plays.reset(self.config.k_h * float(contact_force(force_n)))
 
     def __call__(self, force_n: float) -> float:
-        f = self.config.k_h * force_n
+        f = self.config.k_h * float(contact_force(force_n))
         return float(self.poly @ (f ** self.powers) + self.weights @ self.plays(f))
 
 

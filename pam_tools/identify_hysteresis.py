@@ -6,14 +6,19 @@ Drives the cylinder plant open loop (in-process, the same plant objects as `plan
 with u(t) = 1.1 + 1.1 sin(0.8 t - pi/2) for t <= 1.25 pi, then 1.2 + sin(0.8 t - pi/2),
 records chamber pressure and contact force at the rig rate, and fits the direct inverse
 model (5 polynomial terms + 8 play operators at r = 0, 0.125, .., 0.875, the paper's
-thresholds) by bounded linear least squares, scanning k_h. Prints the pressure RMSE next to
-the paper's 0.0217 bar and writes the parameters to a YAML the fuzzy-ESO law loads.
+thresholds) by bounded linear least squares, scanning k_h, on the force clipped at 0 as the
+planner clips it. Prints the pressure RMSE next to the paper's 0.0217 bar and writes the
+parameters to a YAML, with `plant_sha256_16`: a hash of what the record depends on (the rig's
+`plant` section and timing), so pasting the result into the rig's controller blocks does not
+make it stale, and a changed plant does (a test compares it). The controller blocks of the
+rig hold a copy of `inverse_hysteresis` (ROS parameter files cannot include one another).
 """
 
 from __future__ import annotations
 
 import argparse
 import hashlib
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -27,6 +32,7 @@ from pam_control.hysteresis import (
     InverseHysteresisConfig,
     classical_play,
     comparison_model,
+    contact_force,
     regressors,
 )
 from pam_interfaces.rig import read_rig_file, rig_section
@@ -39,6 +45,12 @@ PAPER_COMPARISON_RMSE_BAR = 0.0859
 COMPARISON_THRESHOLDS = (0.0, 0.0029772, 0.001587, 0.0045558, 0.013111, 0.026393, 0.047911, 0.057768, 0.068907,
                          0.11935)
 PA_PER_BAR = 1e5
+
+
+def identification_hash(parameters: dict) -> str:
+    """16 hex digits of SHA-256 over what `record_excitation` depends on: plant section and timing."""
+    basis = {"plant": parameters["plant"], "timing": parameters["rig"]["timing"]}
+    return hashlib.sha256(json.dumps(basis, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def excitation(t: float) -> float:
@@ -103,7 +115,7 @@ def fit_comparison(record: Record, k_h: float, degree: int = 9) -> float:
     """RMSE [bar] of the Eq. 44 comparison model fitted by nonlinear least squares (scipy)."""
     from scipy.optimize import least_squares
 
-    plays = classical_play(k_h * record.force_n, COMPARISON_THRESHOLDS)
+    plays = classical_play(k_h * contact_force(record.force_n), COMPARISON_THRESHOLDS)
     n = plays.shape[1]
     start_w = np.r_[1.0, np.zeros(n - 1)]
     start_c = np.polyfit(plays[:, 0], record.pressure_bar, degree)[::-1][1:]  # no constant term in Eq. 44
@@ -123,7 +135,7 @@ def main(argv: list[str] | None = None) -> None:
     args = parser.parse_args(argv)
     parameters = read_rig_file(args.rig)
     record = record_excitation(parameters, args.duration)
-    config, rmse = fit(record, np.linspace(0.005, 0.06, 23))
+    config, rmse = fit(record, np.linspace(0.01, 0.1, 19))  # RMSE is flat near its minimum (~0.06-0.08)
     online = replay_rmse(config, record)
     print(f"direct inverse model (Eq. 42 form): k_h = {config.k_h:.4f}, pressure RMSE {rmse:.4f} bar "
           f"(online replay {online:.4f} bar); paper, on hardware: {PAPER_RMSE_BAR} bar")
@@ -131,10 +143,9 @@ def main(argv: list[str] | None = None) -> None:
     print(f"comparison model (Eq. 44, 9 polynomial terms x 10 play operators): pressure RMSE {comparison:.4f} bar; "
           f"paper, on hardware: {PAPER_COMPARISON_RMSE_BAR} bar")
     if args.out:
-        digest = hashlib.sha256(args.rig.read_bytes()).hexdigest()[:16]
         document = {"inverse_hysteresis": {"k_h": config.k_h, "thresholds": list(config.thresholds),
                                            "poly": list(config.poly), "weights": list(config.weights)},
-                    "identification": {"rig_file": str(args.rig), "rig_sha256_16": digest,
+                    "identification": {"rig_file": str(args.rig), "plant_sha256_16": identification_hash(parameters),
                                        "excitation": "fuzzy-ESO paper Eq. 43", "duration_s": args.duration,
                                        "rmse_bar": rmse, "online_rmse_bar": online,
                                        "comparison_model_rmse_bar": comparison}}

@@ -33,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from pam_control.hysteresis import DirectInverseHysteresis, InverseHysteresisConfig
+from pam_control.hysteresis import DirectInverseHysteresis, InverseHysteresisConfig, contact_force
 from pam_interfaces.config import load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
@@ -82,9 +82,10 @@ class Planner:
             raw = (piston_velocity - self.last_velocity) / dt
             self.acceleration += dt / (c.acceleration_filter_s + dt) * (raw - self.acceleration)
         self.last_velocity = piston_velocity
-        # the inverse model knows forces >= 0 only: a negative F_d (contact transients) would
-        # drive its play operators below anything identified and leave them there
-        force = max(force_ref_n + c.moving_mass_kg * self.acceleration, 0.0)
+        # the inverse model knows forces >= 0 only, clipped as in its identification
+        # (`pam_control.hysteresis.contact_force`): a negative F_d would drive its play operators
+        # below anything identified and leave them there
+        force = float(contact_force(force_ref_n + c.moving_mass_kg * self.acceleration))
         p_d = max(self.inverse(force), 0.0)  # gauge pressure
         if self.p_d is not None:
             alpha = dt / (c.rate_filter_s + dt)

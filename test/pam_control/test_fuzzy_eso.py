@@ -6,9 +6,12 @@ import copy
 
 import numpy as np
 import pytest
+import yaml
 
+from pam_control.hysteresis import regressors
 from pam_control.laws.fuzzy_eso import CENTRES, FuzzyEso, fuzzy_basis
 from pam_interfaces.rig import read_rig_file
+from pam_tools.identify_hysteresis import identification_hash
 from pam_tools.inprocess import run_inprocess
 
 from ..conftest import CONFIG
@@ -26,8 +29,9 @@ def results() -> dict:
         for controller in (proposed, "pressure_pid"):
             run = run_inprocess(run_params, controller, experiment, 25.0)
             settled = run.t_s >= 1.0
-            rmse = float(np.sqrt(np.mean((run.reference[settled, 0] - run.position[settled, 0]) ** 2)))
-            out[(experiment, controller)] = (rmse, run.reports.get(controller, {}))
+            error = run.reference[settled, 0] - run.position[settled, 0]
+            rmse = float(np.sqrt(np.mean(error**2)))
+            out[(experiment, controller)] = (rmse, run.reports.get(controller, {}), float(np.mean(error)))
     return out
 
 
@@ -38,6 +42,13 @@ def test_proposed_law_beats_the_pid_on_force_rmse(results: dict, experiment: str
     pid = results[(experiment, "pressure_pid")][0]
     assert proposed < 0.75 * pid
     assert proposed < 3.0
+
+
+@pytest.mark.parametrize("experiment", list(EXPERIMENTS))
+def test_force_error_has_no_bias(results: dict, experiment: str) -> None:
+    """Issue 14 item 4: fitted on unclipped force, the inverse model left a +2.09 N mean error
+    (Exp. 1, RMSE 2.17 N); fitted on the force clipped as the planner clips it: 0.05 / -0.29 N."""
+    assert abs(results[(experiment, EXPERIMENTS[experiment][0])][2]) < 0.5
 
 
 @pytest.mark.parametrize("experiment", list(EXPERIMENTS))
@@ -75,3 +86,19 @@ def test_eso_converges_on_the_exact_valve() -> None:
         p += dt * rate
     assert eso.xe == pytest.approx(d, rel=0.02)
     assert eso.x2 == pytest.approx(rate, abs=1e-3)
+
+
+def test_identification_is_current_and_copied_into_the_rig() -> None:
+    """The recorded identification matches the rig's plant (hash) and every planner block holds it."""
+    params = read_rig_file(CONFIG / "cylinder_force.yaml")
+    identified = yaml.safe_load((CONFIG / "cylinder_force_hysteresis.yaml").read_text())
+    assert identified["identification"]["plant_sha256_16"] == identification_hash(params)
+    for name in ("fuzzy_eso_blf", "fuzzy_eso_blf_exp2", "pressure_pid"):
+        assert params["controllers"][name]["planner"]["inverse_hysteresis"] == identified["inverse_hysteresis"]
+
+
+def test_identification_and_planner_clip_the_force_alike() -> None:
+    """Negative (noisy, pre-contact) forces enter the fit as 0 N, as the planner feeds them."""
+    forces = np.array([0.0, -0.1, 0.2, -0.05, 3.0, 1.0])
+    assert np.array_equal(regressors(forces, 0.06, (0.0, 0.125), 2), regressors(np.maximum(forces, 0.0), 0.06,
+                                                                                   (0.0, 0.125), 2))
