@@ -102,8 +102,11 @@
         rule: PI
         tuning: ultimate_gain
         tuning_operating_point: 0.03  # m, mid contraction (ZN paper Section IV)
-        initial_gain: 0.5
+        initial_gain: 2.0             # small against the Kc found (~150): the test ends inside the 60 s
         gain_step_ratio: 1.4
+        kick: 0.001                   # m; cycles the regulator's slew/range limits sustain are retried with
+        min_kick: 2.0e-5              # 20 um (10x the LVDT noise); this rig's cycles stay actuator-limited:
+        limited_fraction: 0.02        # report limited_by: actuator (see the README, ZN row)
         max_gain: 300.0
         step_hold_s: 3.0
         abort_min: 0.005
@@ -131,6 +134,7 @@
         tuning: none
         kc: 0.95
         tc_s: 7.532
+        tuning_operating_point: 0.03  # m; only where report() converts Kc to Pa/m (linearizer slope there)
         linearizer_output: [0.0, 0.00967105, 0.0180972, 0.025081, 0.0309645, 0.0359896, 0.04033, 0.0441176, 0.0474513, 0.0504092, 0.0530505, 0.0554239]
         linearizer_pressure_pa: [0.0, 51818.2, 103636.4, 155454.5, 207272.7, 259090.9, 310909.1, 362727.3, 414545.5, 466363.6, 518181.8, 570000.0]
     scenarios:

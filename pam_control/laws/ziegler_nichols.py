@@ -17,6 +17,15 @@ Tuning on the live loop (`tuning: ultimate_gain` or `relay`), then Table I:
 - ultimate_gain: P only, gain raised by `gain_step_ratio` every `step_hold_s` until the error
   oscillates without decaying (last/first cycle amplitude >= 0.8); Kc = that gain, Tc = the
   mean period. The gain steps make Kc an upper estimate within one `gain_step_ratio`.
+  The test must measure the plant, not the regulator driver: a command that changes faster
+  than the rig's slew limit, or leaves its pressure range, is changed by the regulator, and a
+  cycle sustained that way is the actuator's limit cycle (describing-function gain falls
+  with amplitude, so Kc then depends on the kick: 55.6 for 0.1 mm against 20.2 for 1 mm on
+  the horizontal rig). Each tick's command is checked against those limits; an oscillation
+  whose second half had more than `limited_fraction` of its commands limited is rejected:
+  the loop settles again (the actuator's cycle is stable once entered) and the same gain is
+  tried again with `min_kick`. If even `min_kick` only gives limited cycles, the result is
+  reported as `limited_by: actuator`: the rig cannot show its plant's ultimate point.
 - relay (Astrom-Hagglund, bounded amplitude): r + d sign(e) with hysteresis; Kc = 4 d / (pi a),
   Tc = the oscillation period, a = the error amplitude.
 Both abort to the safe side (no tuning result, output held at the reference's linearizer
@@ -67,6 +76,10 @@ class ZieglerNicholsConfig:
     abort_min: float = param("output units; tuning aborts below this", default=-math.inf)
     abort_max: float = param("output units; tuning aborts above this", default=math.inf)
     settle_s: float = param("s of PI at the operating point before tuning starts", default=3.0, ge=0.0)
+    min_kick: float = param("output units; the kick the ultimate-gain test retries with when a cycle is the "
+                            "actuator's (above the sensor noise)", default=2e-5, gt=0.0)
+    limited_fraction: float = param("share of an oscillation's commands the regulator may limit (slew, range) "
+                                    "and it still counts as the plant's", default=0.02, ge=0.0, le=1.0)
 
     def validate(self, prefix: str) -> None:
         xs, ps = self.linearizer_output, self.linearizer_pressure_pa
@@ -97,12 +110,29 @@ def oscillation(t: np.ndarray, e: np.ndarray, min_amplitude: float) -> tuple[flo
     return float(np.mean(np.diff(t[up]))), float(np.mean(amplitudes[-3:])), float(amplitudes[-1] / amplitudes[0])
 
 
+def unlimited_prefix(e: np.ndarray, limited: np.ndarray) -> int:
+    """Samples of e from the start up to the first limited sample after the first cycle."""
+    centred = e - np.mean(e)
+    up = np.nonzero((centred[:-1] < 0.0) & (centred[1:] >= 0.0))[0]
+    start = int(up[0]) + 1 if len(up) else 0  # the kick's own transient may slew
+    hits = np.nonzero(limited[start:])[0]
+    return len(e) if len(hits) == 0 else start + int(hits[0])
+
+
 class ZieglerNichols:
     """PID through the static linearizer, with an optional tuning phase first."""
 
-    def __init__(self, config: ZieglerNicholsConfig, period_s: float) -> None:
+    def __init__(self, config: ZieglerNicholsConfig, period_s: float, pressure_range_pa: tuple[float, float] = (
+            0.0, math.inf), slew_pa_per_s: float = math.inf) -> None:
         self.config = config
         self.period_s = period_s
+        self.pressure_range_pa = pressure_range_pa
+        self.slew_pa_per_s = slew_pa_per_s
+        self.kick = config.kick
+        self.limited_by = "none"
+        self.window_limited: list[bool] = []
+        self.last_command: float | None = None
+        self.base: tuple[float, float] | None = None
         self.xs = np.asarray(config.linearizer_output, dtype=float)
         self.ps = np.asarray(config.linearizer_pressure_pa, dtype=float)
         self.phase = "run" if config.tuning == "none" else "settle"
@@ -143,8 +173,48 @@ class ZieglerNichols:
     def _start(self, phase: str, t_s: float, note: str) -> None:
         self.phase = phase
         self.phase_start_s = t_s
-        self.window_t, self.window_e = [], []
+        self.window_t, self.window_e, self.window_limited = [], [], []
+        self.base: tuple[float, float] | None = None  # (output, bias Pa) the ultimate-gain level starts from
         self.events.append(f"t={t_s:.2f}s {note}")
+
+    def _would_be_limited(self, reference: float, command_pa: float) -> bool:
+        """True if the regulator changes this command (slew or range) or the linearizer clamps it."""
+        low, high = self.pressure_range_pa
+        slewing = (self.last_command is not None
+                   and abs(command_pa - self.last_command) > self.slew_pa_per_s * self.period_s * (1.0 + 1e-9))
+        clamped = not self.xs[0] < reference < self.xs[-1]
+        return slewing or clamped or not low <= command_pa <= high
+
+    def _judge_ultimate_gain(self, t_s: float) -> None:
+        """End of a gain level: sustained -> Kc (if the plant's, else smaller kick), or a higher gain.
+
+        Judged on the cycles after the kick's first one and before the first cycle whose commands
+        the regulator limited: growth that later runs into the limits still counts (K > Kc), a
+        cycle that only the limits sustain does not.
+        """
+        c = self.config
+        t, e = np.array(self.window_t), np.array(self.window_e)
+        limited = np.array(self.window_limited, dtype=bool)
+        found = oscillation(t, e, c.min_amplitude)
+        free = unlimited_prefix(e, limited)
+        plant = oscillation(t[:free], e[:free], c.min_amplitude) if free > 0 else None
+        if plant is not None and plant[2] >= 0.8:  # sustained, or growing, within the linear range
+            self._finish(t_s, self.gain, plant[0])
+        elif found is not None and found[2] >= 0.8 and limited[len(limited) // 2:].mean() > c.limited_fraction:
+            if self.kick > c.min_kick:  # the actuator's cycle: let it die out, then the smallest kick
+                self.kick = c.min_kick
+                self._start("settle", t_s, f"gain {self.gain:.4g}: cycle sustained by slew/range limits "
+                                           f"-> settle, kick {self.kick:.3g}")
+            else:
+                self.limited_by = "actuator"
+                self._finish(t_s, self.gain, found[0])
+        elif found is not None and found[2] >= 0.8:
+            self._finish(t_s, self.gain, found[0])
+        elif self.gain * c.gain_step_ratio > c.max_gain:
+            self._start("aborted", t_s, f"aborted: no sustained oscillation up to gain {c.max_gain}")
+        else:
+            self.gain *= c.gain_step_ratio
+            self._start("ultimate_gain", t_s, f"gain -> {self.gain:.4g}")
 
     def compute(self, t_s: float, measurement: Measurement, reference: Reference) -> np.ndarray:
         c = self.config
@@ -163,7 +233,8 @@ class ZieglerNichols:
         if self.phase == "settle":
             if elapsed >= c.settle_s:
                 self._start(c.tuning, t_s, f"{c.tuning} test starts")
-            return np.array([self.linearizer(target + 0.3 * error)])
+            self.last_command = self.linearizer(target + 0.3 * error)
+            return np.array([self.last_command])
         self.window_t.append(t_s)
         self.window_e.append(error)
         if self.phase == "relay":
@@ -177,20 +248,23 @@ class ZieglerNichols:
                     period, amplitude, _ = found
                     self._finish(t_s, 4.0 * c.relay_amplitude / (math.pi * amplitude), period)
             return np.array([self.linearizer(target + c.relay_amplitude * self.relay_sign)])
-        # ultimate gain: P only around a kicked set point; raise the gain until it does not decay
-        kicked = target + c.kick * (1.0 if len(self.events) % 2 else -1.0)
+        # ultimate gain: P only around the operating point the level starts from, kicked; raise the
+        # gain until it does not decay. The bias is the pressure beyond the linearizer's that holds
+        # that point (table friction, the P offset): so the kick, not a leftover offset, excites it.
+        if self.base is None:
+            held = self.last_command if self.last_command is not None else self.linearizer(y)
+            self.base = (y, held - self.linearizer(y))
+        base_y, bias_pa = self.base
+        kicked = base_y + self.kick * (1.0 if len(self.events) % 2 else -1.0)
         error = kicked - y
         self.window_e[-1] = error
+        demand = kicked + self.gain * error
+        command = self.linearizer(demand) + bias_pa
+        self.window_limited.append(self._would_be_limited(demand, command))
+        self.last_command = command
         if elapsed >= c.step_hold_s:
-            found = oscillation(np.array(self.window_t), np.array(self.window_e), c.min_amplitude)
-            if found is not None and found[2] >= 0.8:  # sustained, or growing: at or past the margin
-                self._finish(t_s, self.gain, found[0])
-            elif self.gain * c.gain_step_ratio > c.max_gain:
-                self._start("aborted", t_s, f"aborted: no sustained oscillation up to gain {c.max_gain}")
-            else:
-                self.gain *= c.gain_step_ratio
-                self._start("ultimate_gain", t_s, f"gain -> {self.gain:.4g}")
-        return np.array([self.linearizer(kicked + self.gain * error)])
+            self._judge_ultimate_gain(t_s)
+        return np.array([command])
 
     def _finish(self, t_s: float, kc: float, tc_s: float) -> None:
         self.kc, self.tc_s = kc, tc_s
@@ -200,9 +274,23 @@ class ZieglerNichols:
         self._start("run", t_s, f"tuned: Kc={kc:.4g}, Tc={tc_s:.4g}s -> {self.config.rule} Kp={self.kp:.4g} "
                                 f"Ti={self.ti:.4g}s Td={self.td:.4g}s")
 
+    def kc_pa_per_m(self) -> float:
+        """Kc in SI: the dimensionless gain times the linearizer's slope at the operating point [Pa/m].
+
+        The paper's Kc = 0.95 is likely in such a unit: 0.95 bar/cm = 9.5e6 Pa/m (about this
+        linearizer's slope, 8.8e6 Pa/m at 30 mm), or 0.95 V/mm on a 0-10 V = 0-6 bar regulator.
+        """
+        x = self.config.tuning_operating_point
+        i = int(np.clip(np.searchsorted(self.xs, x) - 1, 0, len(self.xs) - 2))
+        return self.kc * (self.ps[i + 1] - self.ps[i]) / (self.xs[i + 1] - self.xs[i])
+
     def report(self) -> dict[str, str]:
         """Tuning state and result, for /diagnostics and the gains YAML."""
+        kc_si = self.kc_pa_per_m()
         return {"phase": self.phase, "kc": f"{self.kc:.6g}", "tc_s": f"{self.tc_s:.6g}", "rule": self.config.rule,
+                "kc_pa_per_m": f"{kc_si:.4g}", "kc_bar_per_cm": f"{kc_si * 1e-7:.4g}",
+                "kc_v_per_mm_at_60kpa_per_v": f"{kc_si / 6e4 * 1e-3:.4g}",
+                "kick": f"{self.kick:.6g}", "limited_by": self.limited_by,
                 "kp": f"{self.kp:.6g}", "ti_s": f"{self.ti:.6g}", "td_s": f"{self.td:.6g}",
                 "events": " | ".join(self.events[-6:])}
 
@@ -211,4 +299,6 @@ def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Map
     """Entry point: a single-output, single-chamber rig."""
     if len(rig.chambers) != 1:
         raise ConfigError(f"{prefix}.law", f"zn_pid drives one chamber; rig '{rig.name}' has {len(rig.chambers)}")
-    return ZieglerNichols(load_section(ZieglerNicholsConfig, block, prefix), rig.timing.period_s)
+    limits = rig.limits
+    return ZieglerNichols(load_section(ZieglerNicholsConfig, block, prefix), rig.timing.period_s,
+                          (limits.pressure_min_pa, limits.pressure_max_pa), limits.pressure_slew_pa_per_s)

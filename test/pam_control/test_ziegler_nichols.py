@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 import math
 
 import numpy as np
@@ -32,16 +33,46 @@ def test_oscillation_of_a_known_sine() -> None:
     assert oscillation(t, 1e-7 * np.sin(t * 9), 1e-5) is None
 
 
-@pytest.mark.parametrize("controller", ["zn_relay", "zn_autotune"])
-def test_tuning_finds_kc_tc_and_then_tracks(controller: str) -> None:
+def test_relay_tuning_finds_kc_tc_and_then_tracks() -> None:
     params = read_rig_file(CONFIG / "single_pam_horizontal.yaml")
-    run = run_inprocess(params, controller, "tune_then_steps", 85.0)
-    report = run.reports[controller]
+    run = run_inprocess(params, "zn_relay", "tune_then_steps", 85.0)
+    report = run.reports["zn_relay"]
     assert report["phase"] == "run"
     kc, tc = float(report["kc"]), float(report["tc_s"])
     assert 1.0 < kc < 100.0 and 0.05 < tc < 2.0
     after = run.t_s >= 84.0  # last step (50 mm) settled within 4 s
     assert np.abs(run.reference[after, 0] - run.position[after, 0]).max() < 600e-6  # paper: +-600 um (PI)
+
+
+def ultimate_gain(params: dict, kick: float, duration_s: float, **block: float) -> dict:
+    params = copy.deepcopy(params)
+    params["controllers"]["zn_autotune"].update(kick=kick, **block)
+    return run_inprocess(params, "zn_autotune", "tune_then_steps", duration_s).reports["zn_autotune"]
+
+
+def test_ultimate_gain_of_the_plant_is_amplitude_independent() -> None:
+    """Issue 14 item 5: without the regulator's slew limit, table friction and LVDT noise (the
+    linear plant), kicks of 20 um and 0.1 mm give the same Kc within 10 %: ~250, Tc ~30 ms."""
+    params = read_rig_file(CONFIG / "single_pam_horizontal.yaml")
+    params["rig"]["limits"]["pressure_slew_pa_per_s"] = 1e9
+    params["plant"]["params"].update(friction_coulomb_n=0.0, friction_static_n=0.0)
+    params["plant"]["sensors"]["position"].update(noise_std=0.0, resolution=0.0)
+    found = [ultimate_gain(params, kick, 40.0, initial_gain=200.0, gain_step_ratio=1.05, min_amplitude=1e-7)
+             for kick in (2e-5, 1e-4)]
+    assert all(r["phase"] == "run" and r["limited_by"] == "none" for r in found)
+    kc = [float(r["kc"]) for r in found]
+    assert max(kc) / min(kc) < 1.1 and 200.0 < min(kc) < 320.0
+    assert all(0.02 < float(r["tc_s"]) < 0.04 for r in found)
+
+
+def test_ultimate_gain_says_when_the_regulator_sets_the_cycle() -> None:
+    """On the rig (30 bar/s slew, 2 um noise) kicks of 0.1 and 1 mm gave Kc 55.6 and 20.2 (the
+    slew limit's cycle, reported as the plant's); now the same gain, flagged as the actuator's."""
+    params = read_rig_file(CONFIG / "single_pam_horizontal.yaml")
+    found = [ultimate_gain(params, kick, 56.0) for kick in (1e-4, 1e-3)]
+    assert all(r["phase"] == "run" and r["limited_by"] == "actuator" for r in found)
+    kc = [float(r["kc"]) for r in found]
+    assert max(kc) / min(kc) < 1.1
 
 
 def test_tuning_aborts_outside_the_safety_band() -> None:
