@@ -8,8 +8,10 @@ import numpy as np
 import pytest
 
 from pam_control.laws import build_law
+from pam_control.laws.lqr import closed_loop_poles, printed_model_rank
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import read_rig_file, rig_section
+from pam_interfaces.signals import Measurement, Reference
 from pam_tools.inprocess import run_inprocess
 from pam_tools.metrics import settling_time
 
@@ -51,6 +53,38 @@ def test_ct_pid_step_error_small_after_transient(ankle: dict) -> None:
     assert np.degrees(np.abs(run.reference[after, 0] - run.position[after, 0])).max() < 1.0
 
 
+def step_errors_deg(params: dict, scenario: str) -> tuple[float, float]:
+    """CoRAnT paper Fig. 7 figures of a step at 1 s: (max |e| from 0.28 s after it, |e| 2 s after it)."""
+    run = run_inprocess(params, "ct_pid", scenario, 3.0)
+    after = run.t_s >= 1.0
+    t, e = run.t_s[after] - 1.0, np.degrees(np.abs(run.reference[after, 0] - run.position[after, 0]))
+    return float(e[t >= 0.28].max()), float(e[np.searchsorted(t, 2.0) - 1])
+
+
+@pytest.mark.parametrize("scenario", ["step_plus15", "step_minus15"])
+def test_ct_pid_step_error_without_a_start_up_integral(ankle: dict, scenario: str) -> None:
+    """Issue 14 item 2: with the integral at -0.5 rad s from a bumpless start on [0, 0] bar the
+    errors were 1.64 / 2.31 deg after 0.28 s and 1.38 / 0.56 deg at 2 s; from zero: 1.35 / 1.26
+    and 0.41 / 0.41 (the rest: regulator lag and the model patient's stiffness, see the README)."""
+    after_028, at_2s = step_errors_deg(ankle, scenario)
+    assert after_028 < 1.45
+    assert at_2s < 0.45
+
+
+def test_ct_pid_integral_zero_on_first_activation_bumpless_on_a_switch(ankle: dict) -> None:
+    law = build_law(rig_section(ankle), ankle, "ct_pid")
+    rest = Measurement(np.array([0.0]), np.array([0.0]), np.array([0.0]), np.array([0.0, 0.0]))
+    law.reset(rest, np.array([0.0, 0.0]))  # t = 0: the regulator vents both muscles
+    assert law.integral == 0.0
+    law.compute(0.0, rest, Reference(np.array([0.0]), np.array([0.0]), np.array([0.0])))
+    applied = np.array([3.01e5, 2.99e5])  # inside what the clamped integral can hold
+    held = Measurement(np.array([0.0]), np.array([0.0]), np.array([0.0]), applied)
+    law.reset(held, applied)  # a switch: standby -> active
+    assert law.integral != 0.0
+    command = law.compute(1.0, held, Reference(np.array([0.0]), np.array([0.0]), np.array([0.0])))
+    assert np.abs(command - applied).max() < 1.0  # Pa
+
+
 def test_ct_pid_pressures_respect_the_cap(ankle: dict) -> None:
     run = run_inprocess(ankle, "ct_pid", "step_plus15", 3.0)
     assert run.setpoint_pa.max() <= 5.7e5 + 1e-6
@@ -71,6 +105,52 @@ def test_lqr_reaches_the_papers_target_within_5s(arm: dict) -> None:
 def test_lqr_design_is_stable_in_discrete_time(arm: dict) -> None:
     law = build_law(rig_section(arm), arm, "lqr")
     assert np.abs(law.closed_loop_poles).max() < 1.0
+
+
+def settling_times(run, band: float) -> list[float | None]:
+    """Settling time of each arm state into `band` x its step, towards the paper's target."""
+    targets = [0.5266, 0.5255, 0.175, 0.275]
+    return [settling_time(run.t_s, run.position[:, i], target, band * abs(target - run.position[0, i]))
+            for i, target in enumerate(targets)]
+
+
+def test_paper_gains_read_in_bar_reproduce_the_paper_at_its_conditions() -> None:
+    """Issue 14 item 3: Eq. 32 with p [bar] = p_ff - K e_q, at 1 kHz with a near-ideal regulator:
+    2 % settling 4.2-5.8 s (5 %: 2.9-4.5 s), the paper's "within 5 s"; pressures below 2.4 bar."""
+    arm_paper = read_rig_file(CONFIG / "dual_pam_arm_paper.yaml")
+    run = run_inprocess(arm_paper, "lqr_paper_gains", "raise_shoulder", 7.0)
+    assert max(settling_times(run, 0.05)) < 5.0
+    assert max(settling_times(run, 0.02)) < 6.0
+    assert run.applied_pa.max() < 2.4e5
+
+
+def test_paper_gains_read_as_forces_are_too_slow() -> None:
+    """Eq. 29 as printed (K e_q / lambda): slowest pole -0.29 1/s against -0.70 1/s read in bar;
+    not settled to 2 % after 7 s even at the paper's conditions (measured: 11.9-15.9 s)."""
+    arm_paper = read_rig_file(CONFIG / "dual_pam_arm_paper.yaml")
+    rig = rig_section(arm_paper)
+    force = build_law(rig, arm_paper, "lqr_paper_gains_force")
+    bar = build_law(rig, arm_paper, "lqr_paper_gains")
+    assert -0.35 < closed_loop_poles(force).real.max() < -0.25
+    assert -0.75 < closed_loop_poles(bar).real.max() < -0.65
+    run = run_inprocess(arm_paper, "lqr_paper_gains_force", "raise_shoulder", 7.0)
+    assert all(t is None for t in settling_times(run, 0.02))
+
+
+def test_printed_linear_model_is_not_controllable(arm: dict) -> None:
+    """Eq. 26-28 as printed: rank 4 of 8, with Eq. 31's f2 = 0 and with f3 in its place."""
+    model = build_law(rig_section(arm), arm, "lqr").model
+    assert printed_model_rank(model.params, 0.0) == 4
+    assert printed_model_rank(model.params, model.params.muscle_lower.f1) == 4
+
+
+def test_paper_conditions_rig_has_the_same_arm(arm: dict) -> None:
+    """config/dual_pam_arm_paper.yaml differs from the realistic rig only in rate, slew and regulator."""
+    paper = read_rig_file(CONFIG / "dual_pam_arm_paper.yaml")
+    ours, theirs = dict(arm["plant"]["params"]), dict(paper["plant"]["params"])
+    assert ours.pop("regulator_time_constant_s") == 0.03 and theirs.pop("regulator_time_constant_s") == 0.001
+    assert ours == theirs
+    assert paper["rig"]["timing"]["control_rate_hz"] == 1000.0
 
 
 @pytest.mark.parametrize(("rig", "law_block"), [
