@@ -45,6 +45,7 @@ setup(
             "cftoc = pam_control.laws.cftoc:build",
             "fuzzy_eso_blf = pam_control.laws.fuzzy_eso:build",
             "pressure_pid = pam_control.laws.fuzzy_eso:build_pid",
+            "open_loop = pam_tools.calibrate.open_loop:build",
         ],
     },
 )

@@ -35,6 +35,16 @@ def _tau(trace: np.ndarray, start: float, period_s: float) -> float:
     return float((reached[0] + 1) * period_s) if len(reached) else float("nan")
 
 
+def time_constant(trace: np.ndarray, start: float, period_s: float) -> float:
+    """63 % time [s] of a step response sampled every period (a simulated or a recorded trace)."""
+    return _tau(np.asarray(trace, dtype=float), start, period_s)
+
+
+def apparent_spring(model, pressure_pa: float, contraction_m: float) -> float:
+    """CFTOC paper Eq. 22: S = (Fce(P, x_max) - F_L) / x_max at a step's final contraction."""
+    return (model.contractile_force(pressure_pa, contraction_m) - model.params.load_force_n) / contraction_m
+
+
 def identify(parameters: dict, pressures_pa: np.ndarray, hold_s: float = 12.0) -> dict[str, list[float]]:
     """Apparent S and D per mode at `pressures_pa` (CFTOC paper Section IV-A, on the simulation)."""
     rig = rig_section(parameters)

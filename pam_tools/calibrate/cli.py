@@ -1,0 +1,223 @@
+"""`pam-identify`: calibrate a rig's digital twin from recorded bags.
+
+    pam-identify fit <rig.yaml> <bag>... --params plant.params.a,plant.params.b --out fitted.yaml [--validate BAG...]
+    pam-identify excite <rig.yaml> --procedure pwa|hysteresis|linearizer --out excite_rig.yaml
+    pam-identify pwa <rig.yaml> <bag>          CFTOC paper Eq. 20-23 from recorded steps
+    pam-identify hysteresis <rig.yaml> <bag>   fuzzy-ESO paper Eq. 42 from a recorded Eq. 43 excitation
+    pam-identify linearizer <rig.yaml> <bag>   ZN paper static linearizer from a recorded staircase
+
+Bad input (rig file, parameter names, a bag without the topic the fit needs, a too-short
+bag, parameters the bags cannot tell apart) ends with one line naming it, exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import yaml
+
+from pam_interfaces.config import ConfigError
+from pam_interfaces.rig import read_rig_file, rig_section
+from pam_sim.models import build_model
+from pam_tools.calibrate import parameters as fit_parameters
+from pam_tools.calibrate import procedures, report
+from pam_tools.calibrate.fit import LOSSES, IdentifiabilityError, Problem, fit
+from pam_tools.calibrate.recording import INPUTS, RecordingError, load_recording
+
+
+def _recordings(rig, bags: list[Path], input_kind: str, n_params: int) -> list:
+    need = ("applied", "measured") if input_kind == "applied" else ("measured",)
+    min_ticks = max(50, 10 * n_params)
+    return [load_recording(bag, rig.namespace, rig.outputs, rig.chambers, need, min_ticks) for bag in bags]
+
+
+def run_fit(args: argparse.Namespace) -> int:
+    parameters = read_rig_file(args.rig)
+    rig = rig_section(parameters)
+    plant_section = parameters.get("plant")
+    schema = type(build_model(plant_section).params)
+    names = [n for n in args.params.split(",") if n.strip()]
+    if not names:
+        raise ConfigError("--params", "names no parameter")
+    fit_params = fit_parameters.resolve(names, schema, plant_section["params"])
+    recordings = _recordings(rig, args.bags, args.input, len(fit_params))
+    problem = Problem(rig, plant_section, fit_params, recordings, args.input, args.initial, args.loss, args.f_scale)
+    result = fit(problem)
+    changed = fit_parameters.overlay(fit_params, list(result.values), plant_section["params"])
+    flat = report.flat_overrides(changed)
+    out: Path = args.out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(report.overlay_document(changed, result, args.rig, [str(b) for b in args.bags], flat))
+    report_dir = args.report or out.with_name(out.stem + "_report")
+    plots = report.plot_bags(problem, result.values, report_dir, "fit")
+    sections = [
+        f"# pam-identify fit: {rig.name}",
+        "",
+        f"{len(recordings)} bag(s), {sum(r.ticks for r in recordings)} ticks, input {args.input}, loss "
+        f"{args.loss}; {result.evaluations} model evaluations (plus finite differences); {result.message}",
+        "",
+        report.parameter_table(result),
+        "",
+        "Correlation:",
+        "",
+        report.correlation_table(result),
+        "",
+        "Fit quality (bags used for fitting):",
+        "",
+        report.quality_table(report.bag_quality(problem, result.values)),
+    ]
+    if args.validate:
+        check = Problem(
+            rig,
+            plant_section,
+            fit_params,
+            _recordings(rig, args.validate, args.input, len(fit_params)),
+            args.input,
+            args.initial,
+            args.loss,
+            args.f_scale,
+        )
+        plots += report.plot_bags(check, result.values, report_dir, "validate")
+        sections += [
+            "",
+            "Validation (bags not used for fitting):",
+            "",
+            report.quality_table(report.bag_quality(check, result.values)),
+        ]
+    if result.warnings:
+        sections += ["", *(f"warning: {w}" for w in result.warnings)]
+    sections += ["", f"overlay: {out}", *(f"plot: {p}" for p in plots)]
+    text = "\n".join(sections) + "\n"
+    (report_dir / "fit.md").write_text(text)
+    print(text, end="")
+    return 0
+
+
+def run_excite(args: argparse.Namespace) -> int:
+    parameters = read_rig_file(args.rig)
+    document, summary = procedures.excitation_rig(parameters, args.procedure, args.hold, args.points)
+    args.out.parent.mkdir(parents=True, exist_ok=True)
+    args.out.write_text(
+        f"# Written by `pam-identify excite {args.rig} --procedure {args.procedure}`: the rig file "
+        "with the excitation scenario and the open-loop law added.\n" + yaml.safe_dump(document, sort_keys=False)
+    )
+    print(f"wrote {args.out}: {summary}")
+    print(f"run it: pam-run {args.out}   (on hardware: pam-run {args.out} --plant daq --mode realtime)")
+    return 0
+
+
+def run_pwa(args: argparse.Namespace) -> int:
+    parameters = read_rig_file(args.rig)
+    rig = rig_section(parameters)
+    recording = load_recording(args.bag, rig.namespace, rig.outputs, rig.chambers, ("applied",))
+    tables = procedures.pwa_from_recording(parameters, recording)
+    print("        table_pressure_pa: [" + ", ".join(f"{p:.1f}" for p in tables.pop("table_pressure_pa")) + "]")
+    for key, values in tables.items():
+        print(f"        {key}: [" + ", ".join(f"{v:.1f}" for v in values) + "]")
+    return 0
+
+
+def run_hysteresis(args: argparse.Namespace) -> int:
+    parameters = read_rig_file(args.rig)
+    rig = rig_section(parameters)
+    recording = load_recording(args.bag, rig.namespace, rig.outputs, rig.chambers, ("measured",))
+    config, rmse, online = procedures.hysteresis_from_recording(recording)
+    print(
+        f"direct inverse model (Eq. 42 form) from {args.bag}: k_h = {config.k_h:.4f}, pressure RMSE {rmse:.4f} bar "
+        f"(online replay {online:.4f} bar)"
+    )
+    if args.out:
+        procedures.write_hysteresis(args.out, config, args.rig, args.bag, rmse, online)
+        print(f"wrote {args.out}")
+    return 0
+
+
+def run_linearizer(args: argparse.Namespace) -> int:
+    parameters = read_rig_file(args.rig)
+    rig = rig_section(parameters)
+    recording = load_recording(args.bag, rig.namespace, rig.outputs, rig.chambers, ("applied",))
+    outputs, pressures = procedures.linearizer_from_recording(recording)
+    print("linearizer_output: [" + ", ".join(f"{v:.6g}" for v in outputs) + "]")
+    print("linearizer_pressure_pa: [" + ", ".join(f"{p:.1f}" for p in pressures) + "]")
+    return 0
+
+
+def parser() -> argparse.ArgumentParser:
+    top = argparse.ArgumentParser(
+        prog="pam-identify", description=__doc__.split("\n\n")[0], formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    sub = top.add_subparsers(dest="command", required=True)
+    f = sub.add_parser("fit", help="fit plant parameters to bags (nonlinear least squares)")
+    f.add_argument("rig", type=Path)
+    f.add_argument("bags", type=Path, nargs="+", help="rosbag2/MCAP directories (pam-run's <out>/bag)")
+    f.add_argument(
+        "--params",
+        required=True,
+        help="comma-separated: plant.params.<name>, <block>.<name>, <table>[i] or a whole <table>",
+    )
+    f.add_argument("--out", type=Path, required=True, help="the fitted overlay (YAML)")
+    f.add_argument("--report", type=Path, help="directory of fit.md and the plots (default: <out stem>_report)")
+    f.add_argument(
+        "--validate",
+        type=Path,
+        nargs="+",
+        default=[],
+        metavar="BAG",
+        help="bags not used for fitting: the same quality figures and plots",
+    )
+    f.add_argument(
+        "--input",
+        choices=INPUTS,
+        default="applied",
+        help="what drives the replay: the regulator's applied pressure through the model's regulator "
+        "dynamics (default: what the models take), or the measured chamber pressure imposed",
+    )
+    f.add_argument(
+        "--initial",
+        choices=("recorded", "rest"),
+        default="recorded",
+        help="initial state: from the bag's first sample (rest when it is at rest), or the model's rest",
+    )
+    f.add_argument("--loss", choices=LOSSES, default="linear", help="scipy least_squares loss (robust: soft_l1, ...)")
+    f.add_argument(
+        "--f-scale",
+        type=float,
+        default=3.0,
+        help="residual (in noise standard deviations) where a robust loss starts to bend (default 3)",
+    )
+    f.set_defaults(run=run_fit)
+    e = sub.add_parser("excite", help="a rig file with the excitation run a paper's procedure needs")
+    e.add_argument("rig", type=Path)
+    e.add_argument("--procedure", choices=tuple(procedures.PROCEDURES), required=True)
+    e.add_argument("--out", type=Path, required=True)
+    e.add_argument("--hold", type=float, help="s per pressure level (pwa, linearizer)")
+    e.add_argument("--points", type=int, help="pressure levels (pwa, linearizer)")
+    e.set_defaults(run=run_excite)
+    for name, fn, what in (
+        ("pwa", run_pwa, "CFTOC paper Eq. 20-23: S, D per mode from a recorded `excite --procedure pwa` run"),
+        ("hysteresis", run_hysteresis, "fuzzy-ESO paper Eq. 42 fit from a recorded Eq. 43 run"),
+        ("linearizer", run_linearizer, "ZN paper static linearizer from a recorded staircase"),
+    ):
+        p = sub.add_parser(name, help=what)
+        p.add_argument("rig", type=Path)
+        p.add_argument("bag", type=Path)
+        if name == "hysteresis":
+            p.add_argument("--out", type=Path, help="YAML the fuzzy-ESO law loads")
+        p.set_defaults(run=fn)
+    return top
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = parser().parse_args(argv)
+    try:
+        code = args.run(args)
+    except (ConfigError, RecordingError, IdentifiabilityError, procedures.ProcedureError) as err:
+        sys.stderr.write(f"pam-identify: {err}\n")
+        code = 2
+    raise SystemExit(code)
+
+
+if __name__ == "__main__":
+    main()
