@@ -149,7 +149,9 @@ def pwa_from_recording(parameters: Mapping[str, Any], recording: Recording) -> d
     x = recording.outputs[:, 0]
     runs = held_levels(recording)
     rows: dict[float, dict[str, float]] = {}
-    for (prev_first, prev_last, prev_p), (first, last, p), nxt in zip(runs, runs[1:], [*runs[2:], None], strict=True):
+    for (prev_first, prev_last, prev_p), (first, last, p), nxt in zip(
+        runs[:-1], runs[1:], [*runs[2:], None], strict=True
+    ):
         del prev_first, first
         settled = float(np.mean(x[last - SETTLED_SAMPLES + 1 : last + 1]))
         start = float(x[prev_last])

@@ -1,0 +1,321 @@
+"""pam-identify: parameters of perturbed plants recovered from their bags alone; refusals; papers' procedures.
+
+Each fit test records a run of a plant whose named parameters are off by +-15 % (sensor noise
+on, as in the rig files), fits from the bag with the rig file's nominal values as the start,
+and requires every fitted value within 3 % of the truth and within 3 of its reported standard
+errors (a 1-SE band would hold for each parameter only 68 % of the time, by construction).
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pam_interfaces.rig import read_rig_file, rig_section
+from pam_sim.models import build_model
+from pam_tools import identify_hysteresis, identify_pwa
+from pam_tools.bag import BagWriter, qos_profiles
+from pam_tools.calibrate import procedures
+from pam_tools.calibrate.cli import main as identify_main
+from pam_tools.calibrate.fit import IdentifiabilityError, Problem, fit
+from pam_tools.calibrate.parameters import resolve
+from pam_tools.calibrate.recording import RecordingError, load_recording, write_inprocess_bag
+from pam_tools.inprocess import run_inprocess
+from pam_tools.runs import load_run
+
+CONFIG = Path(__file__).resolve().parents[2] / "config"
+FACTORS = (1.15, 0.85, 1.15)
+
+# rig -> (parameters fitted, in-process run seconds); each moves the recorded outputs clearly
+RIGS = {
+    "ankle": (("force_n_per_pa", "stiffness_n_per_m", "regulator_time_constant_s"), 4.0),
+    "single_pam_horizontal": (("contractile_n_per_pa", "stiffness_n_per_m", "regulator_time_constant_s"), 4.0),
+    "cylinder_force": (("valve_b", "contact_stiffness_n_per_m", "piston_area_m2"), 2.0),
+}
+SINGLE_PAM = ("spring_n_per_m[2]", "damping_inflation_n_s_per_m[2]", "regulator_time_constant_s")
+
+
+def perturbed(rig_name: str, names: tuple[str, ...]) -> tuple[dict, dict, list]:
+    """(nominal parameters, true parameters, FitParameters): the true plant is off by FACTORS."""
+    nominal = read_rig_file(CONFIG / f"{rig_name}.yaml")
+    schema = type(build_model(nominal["plant"]).params)
+    fit_params = resolve([f"plant.params.{n}" for n in names], schema, nominal["plant"]["params"])
+    true = copy.deepcopy(nominal)
+    for p, factor in zip(fit_params, FACTORS, strict=False):
+        p.set(true["plant"]["params"], p.get(nominal["plant"]["params"]) * factor)
+    return nominal, true, fit_params
+
+
+def record(
+    tmp: Path, parameters: dict, duration_s: float, controller: str | None = None, scenario: str | None = None
+) -> Path:
+    rig = rig_section(parameters)
+    controller = controller or rig.defaults.controller
+    scenario = scenario or rig.defaults.scenario
+    result = run_inprocess(parameters, controller, scenario, duration_s)
+    return write_inprocess_bag(tmp, parameters, result, controller, scenario)
+
+
+def assert_recovered(result, fit_params, true: dict) -> None:
+    for name, value, se, p in zip(result.names, result.values, result.standard_errors, fit_params, strict=True):
+        truth = p.get(true["plant"]["params"])
+        assert abs(value - truth) <= 0.03 * abs(truth), (name, value, truth)
+        assert abs(value - truth) <= 3.0 * se, (name, value, truth, se)
+        assert se < 0.01 * abs(truth), (name, se)
+
+
+@pytest.mark.parametrize("rig_name", sorted(RIGS))
+def test_perturbed_parameters_are_recovered_from_an_inprocess_bag(tmp_path: Path, rig_name: str) -> None:
+    names, duration = RIGS[rig_name]
+    nominal, true, fit_params = perturbed(rig_name, names)
+    bag = record(tmp_path / "bag", true, duration)
+    rig = rig_section(nominal)
+    recording = load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"))
+    result = fit(Problem(rig, nominal["plant"], fit_params, [recording]))
+    assert_recovered(result, fit_params, true)
+    start_error = np.abs(result.start - [p.get(true["plant"]["params"]) for p in fit_params])
+    assert np.all(start_error > 0.1 * np.abs(result.start))  # the fit really moved them
+
+
+@pytest.fixture(scope="module")
+def graph_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
+    """One short pam-run (graph, lockstep) of the single PAM with perturbed parameters (via --set)."""
+    low, high = (int(v) for v in os.environ.get("PAM_TEST_DOMAINS", "1-100").split("-"))
+    out = tmp_path_factory.mktemp("calib") / "run"
+    _, true, _ = perturbed("single_pam", SINGLE_PAM)
+    sets = []
+    for key in ("spring_n_per_m", "damping_inflation_n_s_per_m", "regulator_time_constant_s"):
+        sets += ["--set", f"plant.params.{key}={yaml.safe_dump(true['plant']['params'][key]).strip()}"]
+    sets = [s.replace("\n", " ") for s in sets]
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    cmd = [
+        sys.executable,
+        "-m",
+        "pam_tools.run",
+        str(CONFIG / "single_pam.yaml"),
+        "--controller",
+        "zn_pi",
+        "--scenario",
+        "steps",
+        "--duration",
+        "6",
+        "--out",
+        str(out),
+        "--quiet",
+        "--domain-id",
+        str(low + (os.getpid() % (high - low + 1))),
+        *sets,
+    ]
+    result = subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=120, env=env)
+    assert result.returncode == 0, result.stderr[-2000:]
+    return out / "bag", true
+
+
+def test_single_pam_recovered_from_a_pam_run_bag_by_the_cli(tmp_path: Path, graph_bag, capsys) -> None:
+    bag, true = graph_bag
+    out = tmp_path / "fitted.yaml"
+    params = ",".join(f"plant.params.{n}" for n in SINGLE_PAM)
+    with pytest.raises(SystemExit) as code:
+        identify_main(
+            [
+                "fit",
+                str(CONFIG / "single_pam.yaml"),
+                str(bag),
+                "--params",
+                params,
+                "--out",
+                str(out),
+                "--validate",
+                str(bag),
+            ]
+        )
+    assert code.value.code == 0
+    printed = capsys.readouterr().out
+    assert "Correlation" in printed and "VAF" in printed and "Validation" in printed
+    overlay = read_rig_file(out)["plant"]["params"]
+    for key, index in (("spring_n_per_m", 2), ("damping_inflation_n_s_per_m", 2)):
+        truth = true["plant"]["params"][key][index]
+        assert abs(overlay[key][index] - truth) <= 0.03 * truth
+        others = [v for i, v in enumerate(overlay[key]) if i != index]
+        assert others == [
+            v for i, v in enumerate(read_rig_file(CONFIG / "single_pam.yaml")["plant"]["params"][key]) if i != index
+        ]
+    tau = true["plant"]["params"]["regulator_time_constant_s"]
+    assert abs(overlay["regulator_time_constant_s"] - tau) <= 0.03 * tau
+    report = out.with_name("fitted_report")
+    assert (report / "fit.md").is_file() and len(list(report.glob("*.png"))) == 2
+    # the overlay's values, applied as a copied rig file would hold them, replay the bag closely
+    fitted = read_rig_file(CONFIG / "single_pam.yaml")
+    fitted["plant"]["params"].update(overlay)
+    rig = rig_section(fitted)
+    recording = load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"))
+    problem = Problem(rig, fitted["plant"], [], [recording])
+    error = problem.simulated(np.zeros(0), recording)[:, 0] - recording.outputs[:, 0]
+    assert np.sqrt(np.mean(error**2)) < 3e-5  # m: noise 1e-5 m, resolution 1e-5 m
+
+
+def test_inprocess_bag_loads_like_the_pam_run_bag(tmp_path: Path, graph_bag) -> None:
+    bag, true = graph_bag
+    ours = record(tmp_path / "bag", true, 6.0, "zn_pi", "steps")
+    graph, inproc = load_run(bag), load_run(ours)
+    for field in ("t_s", "output", "velocity", "reference", "setpoint_pa", "applied_pa", "pressure_pa"):
+        np.testing.assert_array_equal(getattr(graph, field), getattr(inproc, field), err_msg=field)
+    assert (graph.output_name, graph.chambers) == (inproc.output_name, inproc.chambers)
+
+
+def _copy_topics(source: Path, target: Path, keep: set[str]) -> Path:
+    from mcap.reader import make_reader
+
+    writer = BagWriter(target)
+    with next(source.glob("*.mcap")).open("rb") as stream:
+        reader = make_reader(stream)
+        for schema, channel, message in reader.iter_messages():
+            if channel.topic in keep:
+                writer.add_topic(channel.topic, schema.name, qos_profiles(True, False, 1000))
+                writer.write(channel.topic, message.log_time, message.data)
+    writer.close()
+    return target
+
+
+def _cli_error(capsys, *argv: str) -> str:
+    with pytest.raises(SystemExit) as code:
+        identify_main(list(argv))
+    assert code.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    return err
+
+
+def test_refusals_name_the_topic_the_length_and_the_parameters(tmp_path: Path, capsys) -> None:
+    rig_file = str(CONFIG / "single_pam_horizontal.yaml")
+    parameters = read_rig_file(rig_file)
+    bag = record(tmp_path / "bag", parameters, 1.0)
+    no_applied = _copy_topics(bag, tmp_path / "no_applied", {"/pam/state", "/pam/pressure/measured"})
+    out = str(tmp_path / "f.yaml")
+    err = _cli_error(
+        capsys, "fit", rig_file, str(no_applied), "--params", "plant.params.stiffness_n_per_m", "--out", out
+    )
+    assert "/pam/pressure/applied" in err
+    # --input measured does not need the applied pressure, and the measured pressure is there
+    err = _cli_error(
+        capsys,
+        "fit",
+        rig_file,
+        str(_copy_topics(bag, tmp_path / "only_state", {"/pam/state"})),
+        "--params",
+        "plant.params.stiffness_n_per_m",
+        "--input",
+        "measured",
+        "--out",
+        out,
+    )
+    assert "/pam/pressure/measured" in err
+    moved = copy.deepcopy(parameters)
+    moved["rig"]["namespace"] = "/other"
+    err = _cli_error(
+        capsys,
+        "fit",
+        rig_file,
+        str(record(tmp_path / "other", moved, 1.0)),
+        "--params",
+        "plant.params.stiffness_n_per_m",
+        "--out",
+        out,
+    )
+    assert "/pam/state" in err
+    short = record(tmp_path / "short", parameters, 0.04)  # 21 ticks at 500 Hz
+    err = _cli_error(capsys, "fit", rig_file, str(short), "--params", "plant.params.stiffness_n_per_m", "--out", out)
+    assert "too short" in err and "21 state messages" in err
+    err = _cli_error(
+        capsys,
+        "fit",
+        rig_file,
+        str(bag),
+        "--params",
+        "plant.params.damping_n_s_per_m,plant.params.friction_viscous_n_s_per_m,plant.params.stiffness_n_per_m",
+        "--out",
+        out,
+    )
+    assert "plant.params.damping_n_s_per_m" in err and "plant.params.friction_viscous_n_s_per_m" in err
+    assert "collinear" in err and "stiffness_n_per_m," not in err
+    err = _cli_error(capsys, "fit", rig_file, str(bag), "--params", "plant.params.no_such", "--out", out)
+    assert "plant.params.no_such" in err
+    assert not Path(out).exists()
+
+
+def test_a_parameter_without_effect_is_named(tmp_path: Path) -> None:
+    nominal = read_rig_file(CONFIG / "cylinder_force.yaml")
+    rig = rig_section(nominal)
+    bag = record(tmp_path / "bag", nominal, 0.3)
+    schema = type(build_model(nominal["plant"]).params)
+    fit_params = resolve(
+        ["plant.params.disturbance_frequency_hz", "plant.params.valve_b"], schema, nominal["plant"]["params"]
+    )
+    recording = load_recording(bag, rig.namespace, rig.outputs, rig.chambers)
+    with pytest.raises(IdentifiabilityError, match="disturbance_frequency_hz has no effect"):
+        fit(Problem(rig, nominal["plant"], fit_params, [recording]))
+    with pytest.raises(RecordingError, match="too short"):
+        load_recording(bag, rig.namespace, rig.outputs, rig.chambers, min_ticks=10_000)
+
+
+def _excited(tmp: Path, rig_name: str, procedure: str, duration_s: float | None = None, **options) -> tuple[dict, Path]:
+    """The excite rig file, accepted by pam-run's validation, run in-process and recorded."""
+    from pam_interfaces.rig import unwrap_ros_parameters
+    from pam_tools.run import validate
+
+    document, _ = procedures.excitation_rig(read_rig_file(CONFIG / f"{rig_name}.yaml"), procedure, **options)
+    path = tmp / "excite.yaml"
+    path.write_text(yaml.safe_dump(document))
+    parameters = unwrap_ros_parameters(yaml.safe_load(path.read_text()), str(path))
+    defaults = rig_section(parameters).defaults
+    validate(parameters, [defaults.controller], defaults.scenario)
+    return parameters, record(tmp / "bag", parameters, duration_s or defaults.duration_s)
+
+
+def test_cftoc_pwa_tables_from_recorded_steps_match_the_simulated_procedure(tmp_path: Path) -> None:
+    parameters, bag = _excited(tmp_path, "single_pam", "pwa", hold_s=10.0, points=2)
+    rig = rig_section(parameters)
+    tables = procedures.pwa_from_recording(parameters, load_recording(bag, rig.namespace, rig.outputs, rig.chambers))
+    assert tables["table_pressure_pa"] == [200000.0, 400000.0]
+    reference = identify_pwa.identify(read_rig_file(CONFIG / "single_pam.yaml"), np.array([2e5, 4e5]), hold_s=10.0)
+    for key, values in reference.items():
+        # the same Eq. 22-23 on a recorded run: the regulator's slew limit and the friction state left by
+        # the previous level (which the in-process tool resets) make the differences
+        tolerance = 0.02 if key.startswith("spring") else 0.15
+        np.testing.assert_allclose(tables[key], values, rtol=tolerance, err_msg=key)
+
+
+def test_hysteresis_model_from_a_recorded_eq43_run_matches_the_inprocess_tool(tmp_path: Path) -> None:
+    # the first 7 s of Eq. 43 (its switch is at 3.9 s) keep the test short; the tool records 40 s
+    parameters, bag = _excited(tmp_path, "cylinder_force", "hysteresis", duration_s=7.0)
+    rig = rig_section(parameters)
+    config, rmse, online = procedures.hysteresis_from_recording(
+        load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("measured",))
+    )
+    tool_config, tool_rmse = identify_hysteresis.fit(
+        identify_hysteresis.record_excitation(read_rig_file(CONFIG / "cylinder_force.yaml"), 7.0),
+        np.linspace(0.005, 0.06, 23),
+    )
+    assert config.k_h == pytest.approx(tool_config.k_h)
+    assert rmse == pytest.approx(tool_rmse, rel=0.05) and rmse < 0.03  # bar; paper 0.0217 on hardware
+    assert online < 0.05
+
+
+def test_zn_linearizer_from_a_recorded_staircase(tmp_path: Path) -> None:
+    from pam_tools.identify_linearizer import steady_states
+
+    parameters, bag = _excited(tmp_path, "single_pam_horizontal", "linearizer", hold_s=3.0, points=5)
+    rig = rig_section(parameters)
+    outputs, pressures = procedures.linearizer_from_recording(
+        load_recording(bag, rig.namespace, rig.outputs, rig.chambers)
+    )
+    assert len(pressures) >= 4 and np.all(np.diff(outputs) > 0)
+    expected = steady_states(read_rig_file(CONFIG / "single_pam_horizontal.yaml"), np.array(pressures), 3.0)
+    np.testing.assert_allclose(outputs, expected, atol=5e-4)  # m
