@@ -9,6 +9,7 @@ Display units are the rig's: mm for lengths, deg for angles, N for forces, bar f
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -143,9 +144,7 @@ def overlay_document(
     It is a second `--params-file` for `ros2 run` (later files win), the block to paste into a
     copied rig file, and its header lists the same values as `pam-run --set` options.
     """
-    sets = " ".join(
-        f"--set {key}={yaml.safe_dump(value, default_flow_style=True).strip()}" for key, value in flat.items()
-    )
+    sets = " ".join(f"--set {key}={json.dumps(value)}" for key, value in flat.items())
     header = [
         "# Written by `pam-identify fit`: fitted plant parameters (a ROS 2 parameter file overlay).",
         f"# rig file: {rig_file}",

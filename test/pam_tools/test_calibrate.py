@@ -9,6 +9,7 @@ errors (a 1-SE band would hold for each parameter only 68 % of the time, by cons
 from __future__ import annotations
 
 import copy
+import json
 import os
 import subprocess
 import sys
@@ -92,8 +93,7 @@ def graph_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     _, true, _ = perturbed("single_pam", SINGLE_PAM)
     sets = []
     for key in ("spring_n_per_m", "damping_inflation_n_s_per_m", "regulator_time_constant_s"):
-        sets += ["--set", f"plant.params.{key}={yaml.safe_dump(true['plant']['params'][key]).strip()}"]
-    sets = [s.replace("\n", " ") for s in sets]
+        sets += ["--set", f"plant.params.{key}={json.dumps(true['plant']['params'][key])}"]
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     cmd = [
         sys.executable,
