@@ -33,6 +33,12 @@ def _recordings(rig, bags: list[Path], input_kind: str, n_params: int) -> list:
     return [load_recording(bag, rig.namespace, rig.outputs, rig.chambers, need, min_ticks) for bag in bags]
 
 
+def _restart_ticks(rig, seconds: float) -> int:
+    if not seconds >= 0.0:
+        raise ConfigError("--restart-every", f"must be >= 0 s, got {seconds}")
+    return round(seconds / rig.timing.period_s)
+
+
 def run_fit(args: argparse.Namespace) -> int:
     parameters = read_rig_file(args.rig)
     rig = rig_section(parameters)
@@ -43,13 +49,25 @@ def run_fit(args: argparse.Namespace) -> int:
         raise ConfigError("--params", "names no parameter")
     fit_params = fit_parameters.resolve(names, schema, plant_section["params"])
     recordings = _recordings(rig, args.bags, args.input, len(fit_params))
-    problem = Problem(rig, plant_section, fit_params, recordings, args.input, args.initial, args.loss, args.f_scale)
+    restart = _restart_ticks(rig, args.restart_every)
+    problem = Problem(
+        rig, plant_section, fit_params, recordings, args.input, args.initial, args.loss, args.f_scale, restart
+    )
     result = fit(problem)
     changed = fit_parameters.overlay(fit_params, list(result.values), plant_section["params"])
     flat = report.flat_overrides(changed)
     out: Path = args.out
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(report.overlay_document(changed, result, args.rig, [str(b) for b in args.bags], flat))
+    if args.rig_out:
+        document = yaml.safe_load(Path(args.rig).read_text())
+        target = document["/**"]["ros__parameters"] if "/**" in document else document
+        for parameter, value in zip(fit_params, result.values, strict=True):
+            parameter.set(target["plant"]["params"], float(value))
+        args.rig_out.write_text(
+            f"# {args.rig} with the parameters fitted by pam-identify (see {out}).\n"
+            + yaml.safe_dump(document, sort_keys=False)
+        )
     report_dir = args.report or out.with_name(out.stem + "_report")
     plots = report.plot_bags(problem, result.values, report_dir, "fit")
     sections = [
@@ -78,6 +96,7 @@ def run_fit(args: argparse.Namespace) -> int:
             args.initial,
             args.loss,
             args.f_scale,
+            restart,
         )
         plots += report.plot_bags(check, result.values, report_dir, "validate")
         sections += [
@@ -186,6 +205,19 @@ def parser() -> argparse.ArgumentParser:
         type=float,
         default=3.0,
         help="residual (in noise standard deviations) where a robust loss starts to bend (default 3)",
+    )
+    f.add_argument(
+        "--restart-every",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="restart the model from the recorded state every S s (multiple shooting; for runs that are "
+        "sensitive to small parameter errors, e.g. the dual-PAM arm); 0 = one simulation per bag (default)",
+    )
+    f.add_argument(
+        "--rig-out",
+        type=Path,
+        help="also write a copy of the rig file with the fitted values in place (comments are not kept)",
     )
     f.set_defaults(run=run_fit)
     e = sub.add_parser("excite", help="a rig file with the excitation run a paper's procedure needs")

@@ -56,6 +56,7 @@ class Problem:
     initial: str = "recorded"
     loss: str = "linear"
     f_scale: float = 1.0
+    restart_every: int = 0  # ticks between restarts from the recorded state (0: one simulation per bag)
 
     @property
     def compare_pressure(self) -> bool:
@@ -84,7 +85,7 @@ class Problem:
         return np.hstack([sim.outputs, sim.pressures]) if self.compare_pressure else sim.outputs
 
     def simulate(self, values: np.ndarray, recording: Recording) -> Simulated:
-        return simulate(self.rig, self.section(values), recording, self.input_kind, self.initial)
+        return simulate(self.rig, self.section(values), recording, self.input_kind, self.initial, self.restart_every)
 
 
 @dataclass

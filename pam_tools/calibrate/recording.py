@@ -38,6 +38,7 @@ class Recording:
     bag: Path
     t_s: np.ndarray
     outputs: np.ndarray  # measured position of every state channel
+    velocities: np.ndarray  # their measured rates (NaN where a message has none)
     output_names: list[str]
     chambers: list[str]
     applied_pa: np.ndarray  # NaN where the bag has no applied pressure for a tick
@@ -105,6 +106,13 @@ def load_recording(
         bag=bag,
         t_s=(np.array(stamps) - stamps[0]) / messages.NS_PER_S,
         outputs=outputs,
+        velocities=np.array(
+            [
+                list(m.velocity) if len(m.velocity) == len(output_names) else [np.nan] * len(output_names)
+                for m in states
+            ],
+            dtype=float,
+        ),
         output_names=recorded_names,
         chambers=list(chambers),
         applied_pa=pressures["applied"],

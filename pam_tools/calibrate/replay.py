@@ -40,14 +40,15 @@ class StateLayout:
     positions: tuple[int | None, ...]  # per output channel
     pressures: tuple[int, ...]  # per chamber
     pressure_rates: tuple[int, ...] = ()  # zeroed when the measured pressure is imposed
+    velocities: tuple[int | None, ...] = ()  # per output channel; set at a restart (--restart-every)
 
 
 LAYOUTS: dict[str, StateLayout] = {
-    "single_pam": StateLayout((0,), (3,)),
-    "horizontal_pam": StateLayout((0,), (3,)),
-    "ankle": StateLayout((0,), (2, 3)),
-    "dual_pam_arm": StateLayout((0, 1, None, None), (4, 5)),
-    "cylinder_force": StateLayout((None, 3), (1,), (2,)),
+    "single_pam": StateLayout((0,), (3,), velocities=(1,)),
+    "horizontal_pam": StateLayout((0,), (3,), velocities=(1,)),
+    "ankle": StateLayout((0,), (2, 3), velocities=(1,)),
+    "dual_pam_arm": StateLayout((0, 1, None, None), (4, 5), velocities=(2, 3, None, None)),
+    "cylinder_force": StateLayout((None, 3), (1,), (2,), velocities=(None, 4)),
 }
 
 
@@ -79,8 +80,17 @@ def simulate(
     recording: Recording,
     input_kind: str = "applied",
     initial: str = "recorded",
+    restart_every: int = 0,
 ) -> Simulated:
-    """Replay `recording` through the model of `plant_section` (raises ConfigError for invalid parameters)."""
+    """Replay `recording` through the model of `plant_section` (raises ConfigError for invalid parameters).
+
+    `restart_every` > 0 ticks: multiple shooting without continuity constraints. Every that many
+    ticks the model's measured states (positions, velocities, pressures) restart from the recorded
+    ones, its hidden states (friction, valve rate) carry on. For rigs whose recorded run is
+    sensitive to small parameter errors (the dual-PAM arm whips its elbow through more than a
+    turn under LQR): a pure simulation then drifts far from the recording and the cost has many
+    local minima; short shooting intervals keep it smooth. Recorded noise enters the restarts.
+    """
     plant = Plant(plant_section, rig.timing.period_s, rig.timing.integration_step_s)
     model = plant.model
     layout = LAYOUTS.get(str(plant_section.get("model")))
@@ -102,7 +112,12 @@ def simulate(
         raise RecordingError(
             f"model {plant_section.get('model')!r} has no state layout: replay it with --input applied"
         )
+    if restart_every and (layout is None or not layout.velocities):
+        raise RecordingError(f"model {plant_section.get('model')!r} has no state layout: --restart-every needs one")
     for k in range(n):
+        if restart_every and k > 0 and k % restart_every == 0:
+            assert layout is not None
+            _restart(plant.state, layout, recording, k, input_kind)
         if impose:
             assert layout is not None
             for i, index in enumerate(layout.pressures):
@@ -119,6 +134,19 @@ def simulate(
     for i in range(pressures.shape[1]):
         pressures[:, i] = _delayed(pressures[:, i], sensors.pressure.delay_periods)
     return Simulated(outputs, pressures)
+
+
+def _restart(state: np.ndarray, layout: StateLayout, recording: Recording, k: int, input_kind: str) -> None:
+    """Measured states of tick k from the recording (positions, velocities where recorded, pressures)."""
+    for j, index in enumerate(layout.positions):
+        if index is not None:
+            state[index] = recording.outputs[k, j]
+    for j, index in enumerate(layout.velocities):
+        if index is not None and np.isfinite(recording.velocities[k, j]):
+            state[index] = recording.velocities[k, j]
+    if np.all(np.isfinite(recording.measured_pa[k])):
+        for i, index in enumerate(layout.pressures):
+            state[index] = recording.measured_pa[k, i]
 
 
 def _delayed(series: np.ndarray, periods: int) -> np.ndarray:

@@ -34,11 +34,15 @@ from pam_tools.runs import load_run
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 FACTORS = (1.15, 0.85, 1.15)
 
-# rig -> (parameters fitted, in-process run seconds); each moves the recorded outputs clearly
+# rig -> (parameters fitted, in-process run seconds, restart every N ticks, sensor noise added to the true plant);
+# each parameter moves the recorded outputs clearly. The dual-PAM arm's rig file has ideal sensors (a simulation
+# paper): noise is switched on for its true plant. Its LQR run whips the elbow, so a pure simulation from
+# start values 15 % off drifts far (local minima): it is fitted with restarts from the recorded state.
 RIGS = {
-    "ankle": (("force_n_per_pa", "stiffness_n_per_m", "regulator_time_constant_s"), 4.0),
-    "single_pam_horizontal": (("contractile_n_per_pa", "stiffness_n_per_m", "regulator_time_constant_s"), 4.0),
-    "cylinder_force": (("valve_b", "contact_stiffness_n_per_m", "piston_area_m2"), 2.0),
+    "ankle": (("force_n_per_pa", "stiffness_n_per_m", "regulator_time_constant_s"), 4.0, 0, None),
+    "single_pam_horizontal": (("contractile_n_per_pa", "stiffness_n_per_m", "regulator_time_constant_s"), 4.0, 0, None),
+    "cylinder_force": (("valve_b", "contact_stiffness_n_per_m", "piston_area_m2"), 2.0, 0, None),
+    "dual_pam_arm": (("muscle_upper.f1", "muscle_lower.f1", "regulator_time_constant_s"), 2.0, 20, (1e-4, 100.0)),
 }
 SINGLE_PAM = ("spring_n_per_m[2]", "damping_inflation_n_s_per_m[2]", "regulator_time_constant_s")
 
@@ -74,12 +78,14 @@ def assert_recovered(result, fit_params, true: dict) -> None:
 
 @pytest.mark.parametrize("rig_name", sorted(RIGS))
 def test_perturbed_parameters_are_recovered_from_an_inprocess_bag(tmp_path: Path, rig_name: str) -> None:
-    names, duration = RIGS[rig_name]
+    names, duration, restart, noise = RIGS[rig_name]
     nominal, true, fit_params = perturbed(rig_name, names)
+    if noise is not None:
+        true["plant"]["sensors"]["position"]["noise_std"], true["plant"]["sensors"]["pressure"]["noise_std"] = noise
     bag = record(tmp_path / "bag", true, duration)
     rig = rig_section(nominal)
     recording = load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"))
-    result = fit(Problem(rig, nominal["plant"], fit_params, [recording]))
+    result = fit(Problem(rig, nominal["plant"], fit_params, [recording], restart_every=restart))
     assert_recovered(result, fit_params, true)
     start_error = np.abs(result.start - [p.get(true["plant"]["params"]) for p in fit_params])
     assert np.all(start_error > 0.1 * np.abs(result.start))  # the fit really moved them
