@@ -91,17 +91,29 @@ def plot_bags(problem: Problem, values: np.ndarray, directory: Path, label: str)
     files = []
     for index, recording in enumerate(problem.recordings):
         recorded, simulated = problem.recorded(recording), problem.simulated(values, recording)
-        fig, axes = plt.subplots(len(channels), 1, figsize=(11, 2.4 * len(channels) + 0.6), sharex=True, squeeze=False)
+        fig, axes = plt.subplots(
+            len(channels),
+            2,
+            figsize=(13, 2.4 * len(channels) + 0.6),
+            sharex=True,
+            squeeze=False,
+            gridspec_kw={"width_ratios": (3, 2)},
+        )
         for j, channel in enumerate(channels):
             unit, factor = display_unit(channel)
-            ax = axes[j, 0]
+            ax, err = axes[j, 0], axes[j, 1]
             ax.plot(recording.t_s, recorded[:, j] * factor, lw=1.0, label="recorded")
             ax.plot(recording.t_s, simulated[:, j] * factor, "--", lw=1.0, label=f"simulated ({label})")
             ax.set_ylabel(f"{channel} ({unit})")
-            ax.grid(True, alpha=0.3)
             ax.legend(loc="best", fontsize=8)
+            err.plot(recording.t_s, (simulated[:, j] - recorded[:, j]) * factor, lw=0.6, color="C3")
+            err.set_ylabel(f"simulated - recorded ({unit})")
+            for a in (ax, err):
+                a.grid(True, alpha=0.3)
         axes[0, 0].set_title(f"{recording.bag}: recorded vs simulated")
-        axes[-1, 0].set_xlabel("time (s)")
+        axes[0, 1].set_title("error")
+        for a in axes[-1]:
+            a.set_xlabel("time (s)")
         fig.tight_layout()
         path = directory / f"{label}_{index:02d}_{recording.bag.parent.name or 'bag'}_{recording.bag.name}.png"
         fig.savefig(path, dpi=90)

@@ -325,3 +325,18 @@ def test_zn_linearizer_from_a_recorded_staircase(tmp_path: Path) -> None:
     assert len(pressures) >= 4 and np.all(np.diff(outputs) > 0)
     expected = steady_states(read_rig_file(CONFIG / "single_pam_horizontal.yaml"), np.array(pressures), 3.0)
     np.testing.assert_allclose(outputs, expected, atol=5e-4)  # m
+
+
+def test_measured_pressure_input_recovers_the_muscle_without_the_regulator(tmp_path: Path) -> None:
+    nominal, true, fit_params = perturbed("single_pam_horizontal", ("contractile_n_per_pa", "stiffness_n_per_m"))
+    true["plant"]["params"]["regulator_time_constant_s"] *= 1.3  # not in the fit: bypassed by the measured input
+    bag = record(tmp_path / "bag", true, 3.0)
+    rig = rig_section(nominal)
+    recording = load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("measured",))
+    problem = Problem(rig, nominal["plant"], fit_params, [recording], input_kind="measured")
+    assert problem.channel_names() == ["contraction"]
+    result = fit(problem)
+    for value, p in zip(result.values, fit_params, strict=True):
+        truth = p.get(true["plant"]["params"])
+        # the measured pressure held over each 2 ms period stands for the lagging true pressure: 3 %, no SE claim
+        assert abs(value - truth) <= 0.03 * truth
