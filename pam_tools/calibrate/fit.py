@@ -30,7 +30,7 @@ from scipy.optimize import least_squares
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import RigConfig
 from pam_tools.calibrate.parameters import FitParameter, with_values
-from pam_tools.calibrate.recording import Recording
+from pam_tools.calibrate.recording import Recording, RecordingError
 from pam_tools.calibrate.replay import Simulated, simulate
 
 LOSSES = ("linear", "soft_l1", "huber", "cauchy", "arctan")
@@ -112,7 +112,9 @@ def _weighted(problem: Problem, values: np.ndarray, sigma: np.ndarray) -> np.nda
         mask = np.isfinite(recorded)
         try:
             simulated = problem.simulated(values, recording)
-        except (ConfigError, ValueError, ZeroDivisionError, OverflowError):
+        except RecordingError:
+            raise
+        except (ConfigError, ValueError, ZeroDivisionError, OverflowError):  # the model refuses this trial point
             parts.append(np.full(int(mask.sum()), PENALTY))
             continue
         residual = (simulated - np.where(mask, recorded, 0.0)) / sigma

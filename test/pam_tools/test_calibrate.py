@@ -314,17 +314,29 @@ def test_hysteresis_model_from_a_recorded_eq43_run_matches_the_inprocess_tool(tm
     assert online < 0.05
 
 
-def test_zn_linearizer_from_a_recorded_staircase(tmp_path: Path) -> None:
+def test_zn_linearizer_from_a_recorded_staircase_by_the_cli(tmp_path: Path, capsys) -> None:
+    from pam_interfaces.rig import unwrap_ros_parameters
     from pam_tools.identify_linearizer import steady_states
 
-    parameters, bag = _excited(tmp_path, "single_pam_horizontal", "linearizer", hold_s=3.0, points=5)
-    rig = rig_section(parameters)
-    outputs, pressures = procedures.linearizer_from_recording(
-        load_recording(bag, rig.namespace, rig.outputs, rig.chambers)
-    )
+    excite = tmp_path / "excite.yaml"
+    rig_file = str(CONFIG / "single_pam_horizontal.yaml")
+    with pytest.raises(SystemExit) as code:
+        identify_main(
+            ["excite", rig_file, "--procedure", "linearizer", "--points", "5", "--hold", "3", "--out", str(excite)]
+        )
+    assert code.value.code == 0 and "calib_linearizer" in capsys.readouterr().out
+    parameters = unwrap_ros_parameters(yaml.safe_load(excite.read_text()), str(excite))
+    bag = record(tmp_path / "bag", parameters, rig_section(parameters).defaults.duration_s)
+    with pytest.raises(SystemExit) as code:
+        identify_main(["linearizer", str(excite), str(bag)])
+    assert code.value.code == 0
+    lines = dict(line.split(": ", 1) for line in capsys.readouterr().out.strip().splitlines())
+    outputs, pressures = (json.loads(lines[k]) for k in ("linearizer_output", "linearizer_pressure_pa"))
     assert len(pressures) >= 4 and np.all(np.diff(outputs) > 0)
-    expected = steady_states(read_rig_file(CONFIG / "single_pam_horizontal.yaml"), np.array(pressures), 3.0)
+    expected = steady_states(read_rig_file(rig_file), np.array(pressures), 3.0)
     np.testing.assert_allclose(outputs, expected, atol=5e-4)  # m
+    # a bag without held levels is refused with one line
+    _cli_error(capsys, "linearizer", str(excite), str(record(tmp_path / "closed", read_rig_file(rig_file), 0.3)))
 
 
 def test_measured_pressure_input_recovers_the_muscle_without_the_regulator(tmp_path: Path) -> None:
