@@ -13,6 +13,7 @@ bag, parameters the bags cannot tell apart) ends with one line naming it, exit c
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -34,7 +35,7 @@ def _recordings(rig, bags: list[Path], input_kind: str, n_params: int) -> list:
 
 
 def _restart_ticks(rig, seconds: float) -> int:
-    if not seconds >= 0.0:
+    if not (math.isfinite(seconds) and seconds >= 0.0):
         raise ConfigError("--restart-every", f"must be >= 0 s, got {seconds}")
     return round(seconds / rig.timing.period_s)
 
@@ -49,6 +50,10 @@ def run_fit(args: argparse.Namespace) -> int:
         raise ConfigError("--params", "names no parameter")
     fit_params = fit_parameters.resolve(names, schema, plant_section["params"])
     recordings = _recordings(rig, args.bags, args.input, len(fit_params))
+    if not (math.isfinite(args.f_scale) and args.f_scale > 0.0):
+        raise ConfigError("--f-scale", f"must be a positive number, got {args.f_scale}")
+    if args.rig_out is not None and args.rig_out.resolve() == Path(args.rig).resolve():
+        raise ConfigError("--rig-out", "must not be the rig file itself (write a copy)")
     restart = _restart_ticks(rig, args.restart_every)
     problem = Problem(
         rig, plant_section, fit_params, recordings, args.input, args.initial, args.loss, args.f_scale, restart

@@ -253,6 +253,32 @@ def test_refusals_name_the_topic_the_length_and_the_parameters(tmp_path: Path, c
     assert "collinear" in err and "stiffness_n_per_m," not in err
     err = _cli_error(capsys, "fit", rig_file, str(bag), "--params", "plant.params.no_such", "--out", out)
     assert "plant.params.no_such" in err
+    err = _cli_error(
+        capsys,
+        "fit",
+        rig_file,
+        str(bag),
+        "--params",
+        "plant.params.stiffness_n_per_m",
+        "--f-scale",
+        "nan",
+        "--out",
+        out,
+    )
+    assert "--f-scale" in err
+    err = _cli_error(
+        capsys,
+        "fit",
+        rig_file,
+        str(bag),
+        "--params",
+        "plant.params.stiffness_n_per_m",
+        "--out",
+        out,
+        "--rig-out",
+        rig_file,
+    )
+    assert "--rig-out" in err
     assert not Path(out).exists()
 
 
