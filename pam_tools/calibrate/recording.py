@@ -4,9 +4,11 @@
 does) and the pressures of a rosbag2/MCAP directory written by `pam-run` (either time
 mode) or by any other writer with the contract topics and types. Topics are aligned on
 the `state` stamps as `runs.Aligned` does: exact in lockstep, latest-at-or-before in
-realtime. `write_inprocess_bag` writes a `pam_tools.inprocess` run with the recorder's
-topics, types, QoS, serialisation and log times (header stamps), for tests and offline
-studies that need a bag without starting a graph.
+realtime; in realtime the replay's input for period k is the applied pressure that had
+arrived by the next state (arrival order, as the plant node applies it).
+`write_inprocess_bag` writes a `pam_tools.inprocess` run with the recorder's topics, types,
+QoS, serialisation and log times (header stamps), for tests and offline studies that need a
+bag without starting a graph.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ class Recording:
     chambers: list[str]
     applied_pa: np.ndarray  # NaN where the bag has no applied pressure for a tick
     measured_pa: np.ndarray  # NaN where the bag has no measured pressure for a tick
+    realtime: bool = False  # log times are arrival times (a realtime run)
 
     def inputs(self, kind: str) -> np.ndarray:
         """The pressures that drive a replay: the regulator's applied or the measured chamber pressure."""
@@ -82,7 +85,12 @@ def load_recording(
             raise RecordingError(
                 f"{bag}: no messages on {topic} (sensor_msgs/JointState), which the fit needs ({kind} chamber pressure)"
             )
-    states = sorted(data[names[topics.STATE]].messages, key=lambda m: messages.stamp_ns(m.header.stamp))
+    state_series = data[names[topics.STATE]]
+    order = sorted(
+        range(len(state_series.messages)), key=lambda i: messages.stamp_ns(state_series.messages[i].header.stamp)
+    )
+    states = [state_series.messages[i] for i in order]
+    state_log_ns = [state_series.times_ns[i] for i in order]
     recorded_names = list(states[0].name)
     if recorded_names != list(output_names):
         raise RecordingError(
@@ -97,6 +105,10 @@ def load_recording(
         pressures[kind] = _efforts_at(
             Aligned(series.messages if series else []), stamps, list(chambers), f"{bag}: {names[INPUT_TOPICS[kind]]}"
         )
+    realtime = state_log_ns != stamps  # lockstep recorders log the header stamp, realtime ones the arrival
+    applied_series = data.get(names[topics.APPLIED])
+    if realtime and applied_series and applied_series.messages:
+        pressures["applied"] = _applied_as_received(applied_series, state_log_ns, pressures["applied"])
     outputs = np.array([list(s.position) for s in states], dtype=float)
     if outputs.shape[1] != len(output_names):
         raise RecordingError(
@@ -117,7 +129,22 @@ def load_recording(
         chambers=list(chambers),
         applied_pa=pressures["applied"],
         measured_pa=pressures["measured"],
+        realtime=realtime,
     )
+
+
+def _applied_as_received(series: Any, state_log_ns: list[int], by_stamp: np.ndarray) -> np.ndarray:
+    """Realtime: the applied pressure the plant held over period k is the latest one that had arrived
+    when it ticked k + 1, whatever its stamp (a late command is applied one period late). The bag's
+    arrival (log) times stand for the plant's: the latest applied logged before state k + 1 was."""
+    pairs = sorted(zip(series.times_ns, series.messages, strict=True), key=lambda p: p[0])
+    log_ns = np.array([p[0] for p in pairs], dtype=np.int64)
+    rows = by_stamp.copy()
+    for k in range(len(state_log_ns) - 1):
+        i = int(np.searchsorted(log_ns, state_log_ns[k + 1], side="right")) - 1
+        if i >= 0:
+            rows[k] = np.asarray(pairs[i][1].effort, dtype=float)
+    return rows
 
 
 def _efforts_at(table: Aligned, stamps: list[int], chambers: list[str], where: str) -> np.ndarray:
