@@ -378,3 +378,35 @@ def test_measured_pressure_input_recovers_the_muscle_without_the_regulator(tmp_p
         truth = p.get(true["plant"]["params"])
         # the measured pressure held over each 2 ms period stands for the lagging true pressure: 3 %, no SE claim
         assert abs(value - truth) <= 0.03 * truth
+
+
+def test_realtime_bag_replays_the_applied_pressure_in_arrival_order(tmp_path: Path) -> None:
+    """A realtime plant holds the last applied pressure that arrived; a late one counts a period later."""
+    from mcap.reader import make_reader
+
+    parameters = read_rig_file(CONFIG / "single_pam.yaml")
+    rig = rig_section(parameters)
+    lockstep = record(tmp_path / "lockstep", parameters, 1.0)
+    period_ns = round(rig.timing.period_s * 1e9)
+    late = {10, 11, 12}
+    writer = BagWriter(tmp_path / "realtime")
+    with next(lockstep.glob("*.mcap")).open("rb") as stream:
+        for schema, channel, message in make_reader(stream).iter_messages():
+            if channel.topic not in ("/pam/state", "/pam/pressure/measured", "/pam/pressure/applied"):
+                continue
+            k = message.log_time // period_ns
+            offset = 0.1 if channel.topic != "/pam/pressure/applied" else (1.5 if k in late else 0.2)
+            writer.add_topic(channel.topic, schema.name, qos_profiles(True, False, 1000))
+            writer.write(channel.topic, message.log_time + round(offset * period_ns), message.data)
+    writer.close()
+    by_stamp = load_recording(lockstep, rig.namespace, rig.outputs, rig.chambers)
+    arrival = load_recording(tmp_path / "realtime", rig.namespace, rig.outputs, rig.chambers)
+    assert arrival.realtime and not by_stamp.realtime
+    expected = by_stamp.applied_pa.copy()
+    expected[10] = by_stamp.applied_pa[9]
+    expected[11] = by_stamp.applied_pa[10]
+    expected[12] = by_stamp.applied_pa[11]
+    # the late command of tick 12 arrives after the one of tick 13 and overwrites it, as in the plant node
+    expected[13] = by_stamp.applied_pa[12]
+    assert not np.array_equal(expected, by_stamp.applied_pa)
+    np.testing.assert_array_equal(arrival.applied_pa, expected)
