@@ -7,8 +7,8 @@ plant advances one period. A lockstep graph run gives the same numbers as this l
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-from dataclasses import dataclass
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -19,6 +19,7 @@ from pam_control.regulator import PressureRegulator
 from pam_control.selector import Selector
 from pam_interfaces.messages import NS_PER_S
 from pam_interfaces.rig import rig_section
+from pam_interfaces.signals import Measurement, Reference
 from pam_sim.plant import Plant
 
 
@@ -34,13 +35,30 @@ class RunResult:
     applied_pa: np.ndarray
     pressure_pa: np.ndarray
     reports: dict[str, dict[str, str]]  # law.report() of each controller that has one
+    regulator: dict[str, int] = field(default_factory=dict)  # the regulator's counters at the end
+
+
+@dataclass
+class Tick:
+    """What one tick published, for a caller that records it (`on_tick`)."""
+
+    k: int
+    t_ns: int
+    measurement: Measurement
+    reference: Reference
+    setpoints: dict[str, np.ndarray]
+    applied_pa: np.ndarray
+    source: str  # who the applied pressure came from (a controller, or `watchdog`)
+    active: str  # the selector's active controller
 
 
 def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str, duration_s: float,
-                  standby: tuple[str, ...] = (), schedule: tuple[str, ...] = ()) -> RunResult:
+                  standby: tuple[str, ...] = (), schedule: tuple[str, ...] = (),
+                  on_tick: Callable[[Tick], None] | None = None) -> RunResult:
     """Run `controller` on the rig for `duration_s` s of `scenario`; ticks 0..K inclusive.
 
-    `standby` controllers run alongside; `schedule` holds switch requests `name@t`.
+    `standby` controllers run alongside; `schedule` holds switch requests `name@t`;
+    `on_tick` (optional) sees every tick's signals (a campaign records its worst runs so).
     """
     rig = rig_section(parameters)
     period = rig.timing.period_s
@@ -83,7 +101,10 @@ def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str,
         rows["setpoint"].append(setpoint)
         rows["applied"].append(applied)
         rows["pressure"].append(measurement.pressure_pa)
+        if on_tick is not None:
+            on_tick(Tick(k, k * period_ns, measurement, ref, setpoints, applied, source, selector.active))
         if k < ticks - 1:
             plant.advance(applied)
     reports = {name: law.report() for name, law in laws.items() if hasattr(law, "report")}
-    return RunResult(np.array(times), *(np.array(rows[k]) for k in rows), reports)
+    return RunResult(np.array(times), *(np.array(rows[k]) for k in rows), reports,
+                     regulator=dict(vars(regulator.counters)))

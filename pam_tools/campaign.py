@@ -1,0 +1,228 @@
+"""`pam-campaign`: many in-process runs (rigs x laws x scenarios x perturbed plants) on Dask.
+
+    pam-campaign run <campaign.yaml> --out DIR [--resume] [--record N] [--workers N | --scheduler URL]
+    pam-campaign tune <campaign.yaml> --out DIR [--trials N]
+    pam-campaign rerun <campaign.yaml> <run id> --out DIR
+
+`run` expands the campaign file to runs, executes them (a LocalCluster of one worker
+process per core by default; `--scheduler tcp://host:8786` for an existing cluster;
+`--engine inprocess` for debugging), and writes DIR/results.csv, summary.md, rmse_box.png
+and sensitivity.png; `--record N` re-runs the N worst runs with a full MCAP bag each
+(DIR/record/<n>_<run>/, the `pam-run` layout). `tune` searches the gains named in
+`campaign.tune` with optuna. `rerun` reproduces one row, bag included.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from pam_interfaces.config import ConfigError
+from pam_tools.campaign_engine import make_engine
+from pam_tools.campaign_expand import RunSpec, expand
+from pam_tools.campaign_report import plot_boxes, plot_sensitivity, summary_markdown, worst_runs
+from pam_tools.campaign_run import execute, failed_row, spec_row
+from pam_tools.campaign_schema import Campaign, load_campaign
+from pam_tools.campaign_table import TableWriter, read_table, write_sorted
+
+
+class Progress:
+    """Runs done / total, failures and ETA: one updating line on a terminal, else a line per 10 s."""
+
+    def __init__(self, total: int, done: int, label: str) -> None:
+        self.total, self.done, self.label = total, done, label
+        self.started = time.monotonic()
+        self.new = 0
+        self.failed = self.unstable = 0
+        self.tty = sys.stderr.isatty()
+        self._last_line = 0.0
+
+    def update(self, row: dict[str, Any]) -> None:
+        self.done += 1
+        self.new += 1
+        self.failed += row["status"] == "error"
+        self.unstable += bool(row["unstable"])
+        now = time.monotonic()
+        if self.tty or now - self._last_line >= 10.0 or self.done == self.total:
+            self._last_line = now
+            self.show(now)
+
+    def show(self, now: float) -> None:
+        elapsed = now - self.started
+        eta = elapsed / self.new * (self.total - self.done) if self.new else float("nan")
+        text = (
+            f"{self.label}: runs {self.done}/{self.total}  failures {self.failed}  unstable {self.unstable}  "
+            f"elapsed {elapsed:.0f} s  ETA {eta:.0f} s"
+        )
+        sys.stderr.write(f"\r{text} " if self.tty else f"{text}\n")
+        sys.stderr.flush()
+
+    def close(self) -> None:
+        if self.tty:
+            sys.stderr.write("\n")
+
+
+def warm_up(campaign: Campaign, runs: Sequence[RunSpec]) -> None:
+    """Build each (rig, controller) law once here, so cached artefacts (CFTOC tables) exist before
+    parallel workers look for them; a law that fails here fails again in its rows."""
+    from pam_control.laws import build_law
+    from pam_interfaces.rig import rig_section
+
+    for rig, controller in sorted({(r.rig, r.controller) for r in runs}):
+        params = campaign.rig_parameters[rig]
+        try:
+            build_law(rig_section(params), params, controller)
+        except Exception:  # its rows will carry the error
+            continue
+
+
+def run_campaign(
+    campaign: Campaign, out: Path, engine: Any, resume: bool = False, record: int = 0, progress: bool = True
+) -> list[dict[str, Any]]:
+    """Execute every run not yet in DIR/results.csv; write table, summary, plots; the rows."""
+    runs = expand(campaign)
+    table_path = out / "results.csv"
+    if table_path.exists() and not resume:
+        raise ConfigError("--out", f"{out} already holds results.csv; add --resume or choose another directory")
+    out.mkdir(parents=True, exist_ok=True)
+    wanted = {r.run_id: r.digest() for r in runs}
+    kept = [row for row in read_table(table_path) if wanted.get(row["run_id"]) == row["digest"]] if resume else []
+    finished = {row["run_id"] for row in kept}
+    pending = [r for r in runs if r.run_id not in finished]
+    warm_up(campaign, pending)
+    writer = TableWriter(table_path, kept)
+    rows = list(kept)
+    meter = Progress(len(runs), len(kept), campaign.config.name)
+    started = time.monotonic()
+    try:
+        futures = {engine.submit(execute, run, campaign.rig_parameters[run.rig]): run for run in pending}
+        for future in engine.as_completed(futures):
+            run = futures[future]
+            try:
+                row = future.result()
+            except Exception as error:  # a worker lost more often than the retries allow
+                row = {**spec_row(run), **failed_row(error)}
+            writer.append(row)
+            rows.append(row)
+            if progress:
+                meter.update(row)
+    finally:
+        writer.close()
+        if progress:
+            meter.close()
+    wall_s = time.monotonic() - started
+    write_sorted(table_path, rows, [r.run_id for r in runs])
+    rows = read_table(table_path)
+    (out / "summary.md").write_text(
+        summary_markdown(
+            campaign.config.name, campaign.config.description, rows, str(campaign.path), engine.name, wall_s
+        )
+    )
+    plot_boxes(rows, out / "rmse_box.png")
+    plot_sensitivity(rows, out / "sensitivity.png")
+    by_id = {r.run_id: r for r in runs}
+    for n, row in enumerate(worst_runs(rows, record)):
+        from pam_tools.campaign_record import record_run
+
+        run = by_id[row["run_id"]]
+        record_run(
+            run, campaign.rig_parameters[run.rig], out / "record" / f"{n}_{_slug(run.run_id)}", str(campaign.path)
+        )
+    return rows
+
+
+def _slug(run_id: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.-]+", "_", run_id)
+
+
+def find_run(campaign: Campaign, run_id: str) -> RunSpec:
+    for run in expand(campaign):
+        if run.run_id == run_id:
+            return run
+    raise ConfigError("run id", f"{run_id!r} is not a run of {campaign.path}")
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(
+        prog="pam-campaign",
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog=__doc__,
+    )
+    commands = parser.add_subparsers(dest="command", required=True)
+    for name in ("run", "tune"):
+        sub = commands.add_parser(name, help=f"{name} a campaign")
+        sub.add_argument("campaign", type=Path, help="campaign YAML, e.g. config/campaigns/robustness.yaml")
+        sub.add_argument("--out", type=Path, required=True, help="output directory")
+        sub.add_argument(
+            "--engine",
+            choices=("dask", "inprocess"),
+            default="dask",
+            help="dask (default) or inprocess (sequential, here: tests, debugging)",
+        )
+        sub.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
+        sub.add_argument("--workers", type=int, help="LocalCluster worker processes (default: one per core)")
+        sub.add_argument("--quiet", action="store_true", help="no progress lines")
+    commands.choices["run"].add_argument("--resume", action="store_true", help="skip runs already in results.csv")
+    commands.choices["run"].add_argument(
+        "--record", type=int, default=0, metavar="N", help="keep full MCAP bags of the N worst runs"
+    )
+    commands.choices["tune"].add_argument("--trials", type=int, help="override campaign.tune.trials")
+    rerun = commands.add_parser("rerun", help="re-run one row of a campaign, with its bag")
+    rerun.add_argument("campaign", type=Path)
+    rerun.add_argument("run_id", help="the row's run_id (results.csv, summary.md)")
+    rerun.add_argument("--out", type=Path, required=True)
+    args = parser.parse_args(argv)
+    for option in ("workers", "record", "trials"):
+        value = getattr(args, option, None)
+        if value is not None and value < (0 if option == "record" else 1):
+            parser.error(f"--{option} must be >= {0 if option == 'record' else 1}, got {value}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    try:
+        campaign = load_campaign(args.campaign)
+        if args.command == "rerun":
+            from pam_tools.campaign_record import record_run
+
+            run = find_run(campaign, args.run_id)
+            row = record_run(run, campaign.rig_parameters[run.rig], args.out, str(args.campaign))
+            print(json.dumps({k: row[k] for k in ("status", "rmse", "violations", "unstable")}))
+            return 0
+        runs = expand(campaign)  # validates the perturbations before any worker starts
+        if args.command == "tune" and campaign.config.tune is None:
+            raise ConfigError("campaign.tune", "required for pam-campaign tune")
+    except ConfigError as err:
+        print(f"pam-campaign: {err}", file=sys.stderr)
+        return 2
+    engine = make_engine(args.engine, args.scheduler, args.workers)
+    try:
+        if not args.quiet:
+            print(f"pam-campaign: {len(runs)} runs of {campaign.config.name} on {engine.name}", file=sys.stderr)
+        if args.command == "tune":
+            from pam_tools.campaign_tune import tune
+
+            best = tune(campaign, args.out, engine, trials=args.trials, progress=not args.quiet)
+            print(best)
+            return 0
+        rows = run_campaign(campaign, args.out, engine, args.resume, args.record, progress=not args.quiet)
+    except ConfigError as err:
+        print(f"pam-campaign: {err}", file=sys.stderr)
+        return 2
+    finally:
+        engine.close()
+    errors = sum(r["status"] == "error" for r in rows)
+    print(f"{len(rows)} runs ({errors} raised); {args.out / 'results.csv'}, {args.out / 'summary.md'}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
