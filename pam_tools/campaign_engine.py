@@ -12,6 +12,7 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import os
+import warnings
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
@@ -64,9 +65,11 @@ class DaskEngine:
             self.name = f"dask scheduler {scheduler}"
         else:
             n = workers or os.cpu_count() or 1
-            self.cluster = LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
-            )
+            with warnings.catch_warnings():  # "port 8787 in use": its status page moves to a free port
+                warnings.simplefilter("ignore", UserWarning)
+                self.cluster = LocalCluster(
+                    n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
+                )
             self.client = Client(self.cluster)
             self.name = f"dask LocalCluster ({n} worker processes)"
         self.workers = max(1, len(self.client.scheduler_info(n_workers=-1)["workers"]))

@@ -12,6 +12,7 @@ import copy
 import hashlib
 import itertools
 import json
+import math
 import re
 import zlib
 from collections.abc import Mapping
@@ -75,10 +76,12 @@ def matched_keys(params: Mapping[str, Any], key: str, spec: Perturbation, where:
             raise ConfigError(where, f"{key} is not numeric")
         return [key]
     pattern = _pattern(key)
-    excluded = [_pattern(e) for e in spec.exclude]
-    found = sorted(
-        k for k, v in flat.items() if pattern.match(k) and _numeric(v) and not any(e.match(k) for e in excluded)
-    )
+    excluded = [(_pattern(e), "." in e) for e in spec.exclude]
+
+    def left_alone(k: str) -> bool:  # a pattern without a dot names the key's last part
+        return any(e.match(k if dotted else k.rpartition(".")[2]) for e, dotted in excluded)
+
+    found = sorted(k for k, v in flat.items() if pattern.match(k) and _numeric(v) and not left_alone(k))
     if not found:
         raise ConfigError(where, f"{key} matches no numeric value of this rig")
     return found
@@ -88,8 +91,8 @@ def perturbed_value(base: Any, x: float, spec: Perturbation, rate_hz: float) -> 
     """The new value of one key (lists element-wise with the same x; integers stay integers)."""
     if isinstance(base, list):
         return [perturbed_value(b, x, spec, rate_hz) for b in base]
-    if spec.unit == "s":
-        x = round(x * rate_hz)
+    if spec.unit == "s":  # whole control periods, rounded up: at least the delay asked for
+        x = math.ceil(x * rate_hz - 1e-9)
     value = {
         "relative": lambda: base * (1.0 + x),
         "scale": lambda: base * x,

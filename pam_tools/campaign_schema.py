@@ -43,14 +43,16 @@ class Perturbation:
     independent: bool = param("distribution: one draw per matched key, else one draw shared by all", default=True)
     unit: str = param(
         "'' = the key's own unit; 's' = x in seconds, turned into whole control periods "
-        "of the rig (rounded; e.g. a sensor delay)",
+        "of the rig (rounded up; e.g. a sensor delay)",
         default="",
         choices=("", "s"),
     )
     base: float | None = param(
         "value perturbed when the rig file lacks the key (else the key must exist)", default=None
     )
-    exclude: tuple[str, ...] = param("dotted keys (wildcards allowed) left alone", default=())
+    exclude: tuple[str, ...] = param(
+        "keys left alone: dotted (wildcards allowed), or a bare name (e.g. *table*) for the last part", default=()
+    )
 
     def validate(self, prefix: str) -> None:
         if bool(self.values) == (self.distribution != "none"):

@@ -1,0 +1,179 @@
+"""Campaign files: validation, expansion to runs, rows, failing runs, resume, recorded bags."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from pam_interfaces.config import ConfigError
+from pam_tools import campaign as cli
+from pam_tools.campaign_engine import InProcessEngine
+from pam_tools.campaign_expand import expand
+from pam_tools.campaign_run import execute
+from pam_tools.campaign_schema import load_campaign
+from pam_tools.campaign_table import read_table
+from pam_tools.runs import load_run, run_metrics
+from test.conftest import CONFIG
+
+
+def write_campaign(tmp_path: Path, body: dict, name: str = "c.yaml") -> Path:
+    path = tmp_path / name
+    path.write_text(yaml.safe_dump({"campaign": body}))
+    return path
+
+
+def small(**cases: dict) -> dict:
+    return {
+        "name": "small",
+        "duration_s": 1.0,
+        "seed": 11,
+        "rigs": {"single_pam": {"file": str(CONFIG / "single_pam.yaml"), "controllers": ["zn_pi"]}},
+        "cases": cases or {"nominal": {}},
+    }
+
+
+def test_grid_one_at_a_time_changes_one_key_per_run(tmp_path: Path) -> None:
+    body = small(
+        mass={
+            "perturb": {
+                "plant.params.*_kg": {"mode": "relative", "values": [-0.2, 0.2], "one_at_a_time": True},
+                "plant.params.load_force_n": {"mode": "scale", "values": [2.0]},
+            }
+        }
+    )
+    runs = expand(load_campaign(write_campaign(tmp_path, body)))
+    assert len(runs) == 2  # one key (mass_kg) x two values, times the one-value grid of load_force_n
+    assert [r.overrides["plant.params.mass_kg"] for r in runs] == pytest.approx([0.84 * 0.8, 0.84 * 1.2])
+    assert all(r.overrides["plant.params.load_force_n"] == pytest.approx(8.24) for r in runs)
+
+
+def test_wildcard_draws_are_seeded_per_key_and_lists_scale_together(tmp_path: Path) -> None:
+    spread = {"mode": "relative", "distribution": "uniform", "low": -0.2, "high": 0.2, "exclude": ["*table*"]}
+    body = small(spread={"samples": 3, "perturb": {"plant.params.*": spread}})
+    path = write_campaign(tmp_path, body)
+    first, again = expand(load_campaign(path)), expand(load_campaign(path))
+    assert [r.overrides for r in first] == [r.overrides for r in again]  # same file, same draws
+    assert len(first) == 3 and first[0].overrides != first[1].overrides
+    run = first[0]
+    assert "plant.params.table_pressure_pa" not in run.overrides
+    factors = run.factors
+    assert len(set(factors.values())) == len(factors)  # one draw per key
+    assert all(-0.2 <= x <= 0.2 for x in factors.values())
+    spring = run.overrides["plant.params.spring_n_per_m"]
+    x = factors["plant.params.spring_n_per_m"]
+    assert spring[0] == pytest.approx(8370.0 * (1 + x)) and spring[-1] == pytest.approx(8154.0 * (1 + x))
+
+
+def test_delay_in_seconds_becomes_whole_periods_rounded_up(tmp_path: Path) -> None:
+    delay = {"mode": "absolute", "unit": "s", "values": [0.01], "base": 0}
+    body = small(delay={"perturb": {"plant.sensors.position.delay_periods": delay}})
+    body["rigs"]["ankle"] = {"file": str(CONFIG / "ankle.yaml")}  # 50 Hz: 10 ms -> one 20 ms period
+    body["rigs"]["cylinder"] = {"file": str(CONFIG / "cylinder_force.yaml")}  # 1 kHz: 10 periods
+    runs = {r.rig: r for r in expand(load_campaign(write_campaign(tmp_path, body)))}
+    assert {k: r.overrides["plant.sensors.position.delay_periods"] for k, r in runs.items()} == {
+        "single_pam": 1,
+        "ankle": 1,
+        "cylinder": 10,
+    }
+
+
+@pytest.mark.parametrize(
+    ("edit", "key"),
+    [
+        (lambda b: b.update(seed=-1), "campaign.seed"),
+        (lambda b: b["rigs"]["single_pam"].update(controllers=["nope"]), "campaign.rigs.single_pam.controllers"),
+        (
+            lambda b: b["cases"].update(x={"perturb": {"plant.params.nope": {"mode": "set", "values": [1]}}}),
+            "campaign.cases.x.perturb.plant.params.nope",
+        ),
+        (
+            lambda b: b["cases"].update(x={"perturb": {"plant.params.mass_kg": {"mode": "twice", "values": [1]}}}),
+            "campaign.cases.x.perturb.plant.params.mass_kg.mode",
+        ),
+        (
+            lambda b: b["cases"].update(x={"perturb": {"plant.params.mass_kg": {"mode": "set"}}}),
+            "campaign.cases.x.perturb.plant.params.mass_kg.values",
+        ),
+        (lambda b: b.update(colour="red"), "campaign.colour"),
+    ],
+)
+def test_bad_campaign_names_the_key(tmp_path: Path, edit, key: str, capsys: pytest.CaptureFixture) -> None:
+    body = small()
+    edit(body)
+    path = write_campaign(tmp_path, body)
+    with pytest.raises(ConfigError) as err:
+        expand(load_campaign(path))
+    assert err.value.key == key
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "out"), "--engine", "inprocess"]) == 2
+    message = capsys.readouterr().err
+    assert message.count("\n") == 1 and key in message and "Traceback" not in message
+    assert not (tmp_path / "out").exists()  # nothing ran, nothing written
+
+
+def test_failing_run_is_a_row_and_the_campaign_goes_on(tmp_path: Path) -> None:
+    body = small(
+        nominal={},
+        broken={"perturb": {"rig.timing.integration_step_s": {"mode": "set", "values": [0.003]}}},
+    )
+    out = tmp_path / "out"
+    rows = cli.run_campaign(load_campaign(write_campaign(tmp_path, body)), out, InProcessEngine(), progress=False)
+    by_case = {r["case"]: r for r in rows}
+    assert by_case["nominal"]["status"] == "ok" and by_case["nominal"]["rmse"] > 0.0
+    assert by_case["broken"]["status"] == "error"
+    assert "integration_step_s" in by_case["broken"]["error"] and math.isnan(by_case["broken"]["rmse"])
+    summary = (out / "summary.md").read_text()
+    assert "single_pam/zn_pi/steps/broken/0" in summary and "integration_step_s" in summary
+
+
+class CountingEngine(InProcessEngine):
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def submit(self, fn, *args):
+        self.calls += 1
+        return super().submit(fn, *args)
+
+
+def test_resume_runs_only_what_is_missing_and_gives_the_same_table(tmp_path: Path) -> None:
+    body = small(mass={"perturb": {"plant.params.mass_kg": {"mode": "relative", "values": [-0.2, 0.0, 0.2]}}})
+    campaign = load_campaign(write_campaign(tmp_path, body))
+    out = tmp_path / "out"
+    cli.run_campaign(campaign, out, InProcessEngine(), progress=False)
+    complete = (out / "results.csv").read_text()
+    lines = complete.splitlines(keepends=True)
+    (out / "results.csv").write_text("".join(lines[:-2]) + lines[-2][:40])  # 2 rows lost, one torn
+    with pytest.raises(ConfigError, match="--resume"):
+        cli.run_campaign(campaign, out, InProcessEngine(), progress=False)
+    engine = CountingEngine()
+    cli.run_campaign(campaign, out, engine, resume=True, progress=False)
+    assert engine.calls == 2
+    assert (out / "results.csv").read_text() == complete
+
+
+def test_row_is_a_pure_function_and_record_keeps_the_same_run(tmp_path: Path) -> None:
+    body = small(noise={"perturb": {"plant.sensors.position.noise_std": {"mode": "scale", "values": [3.0]}}})
+    body["noise_seeds"] = [5, 6]
+    campaign = load_campaign(write_campaign(tmp_path, body))
+    runs = expand(campaign)
+    assert [r.run_id for r in runs] == ["single_pam/zn_pi/steps/noise/0/n5", "single_pam/zn_pi/steps/noise/0/n6"]
+    rows = [execute(r, campaign.rig_parameters["single_pam"]) for r in runs]
+    again = execute(runs[0], campaign.rig_parameters["single_pam"])
+    assert again == rows[0]
+    assert rows[0]["rmse"] != rows[1]["rmse"]  # the noise seed is part of the row
+    out = tmp_path / "out"
+    cli.run_campaign(campaign, out, InProcessEngine(), record=1, progress=False)
+    table = read_table(out / "results.csv")
+    worst = max(table, key=lambda r: r["rmse"])
+    (recorded,) = (out / "record").iterdir()
+    assert recorded.name.startswith("0_") and worst["run_id"].replace("/", "_") in recorded.name
+    run = load_run(recorded / "bag")
+    assert len(run.t_s) == 101
+    assert run_metrics(run)["tracking"]["rmse"] == pytest.approx(worst["rmse"], rel=1e-12, abs=0.0)
+    assert np.all(np.isfinite(run.applied_pa)) and (recorded / "plot.png").stat().st_size > 0
+    context = json.loads((recorded / "context.json").read_text())
+    assert context["run_id"] == worst["run_id"]
