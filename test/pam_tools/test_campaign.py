@@ -177,3 +177,42 @@ def test_row_is_a_pure_function_and_record_keeps_the_same_run(tmp_path: Path) ->
     assert np.all(np.isfinite(run.applied_pa)) and (recorded / "plot.png").stat().st_size > 0
     context = json.loads((recorded / "context.json").read_text())
     assert context["run_id"] == worst["run_id"]
+
+
+def test_tune_writes_the_best_trial_as_a_controller_block(tmp_path: Path) -> None:
+    from pam_tools.campaign_tune import tune
+
+    body = small(nominal={}, heavy={"perturb": {"plant.params.mass_kg": {"mode": "relative", "values": [0.2]}}})
+    body["tune"] = {
+        "rig": "single_pam",
+        "controller": "zn_pi",
+        "trials": 4,
+        "parallel": 2,
+        "seed": 1,
+        "gains": {"kp_pa_per_unit": {"low": 1.0e6, "high": 2.0e8, "log": True}},
+        "objective": {"statistic": "max"},
+    }
+    out = tmp_path / "tune"
+    block = tune(load_campaign(write_campaign(tmp_path, body)), out, InProcessEngine(), progress=False)
+    trials = (out / "trials.csv").read_text().splitlines()[1:]
+    values = {float(line.split(",")[1]): float(line.split(",")[2]) for line in trials}
+    assert len(values) == 4
+    best_kp = min(values, key=values.get)
+    tuned = yaml.safe_load(block)["controllers"]["zn_pi_tuned"]
+    assert tuned["kp_pa_per_unit"] == best_kp and 1.0e6 <= best_kp <= 2.0e8
+    assert tuned["ki_pa_per_unit_s"] == 1.0e8 and tuned["law"] == "pid"  # the rest of the block unchanged
+    table = read_table(out / "results.csv")
+    assert len(table) == 4 * 2  # every trial ran both cases
+    best_rows = [r for r in table if json.loads(r["overrides"]).get("controllers.zn_pi.kp_pa_per_unit") == best_kp]
+    assert max(r["rmse"] for r in best_rows) == pytest.approx(values[best_kp], rel=1e-12)
+    assert (out / "history.png").stat().st_size > 0
+
+
+def test_tune_refuses_a_gain_the_block_lacks(tmp_path: Path) -> None:
+    from pam_tools.campaign_tune import tune
+
+    body = small()
+    body["tune"] = {"rig": "single_pam", "controller": "zn_pi", "gains": {"kq": {"low": 1.0, "high": 2.0}}}
+    with pytest.raises(ConfigError) as err:
+        tune(load_campaign(write_campaign(tmp_path, body)), tmp_path / "t", InProcessEngine(), progress=False)
+    assert err.value.key == "campaign.tune.gains.kq"
