@@ -173,6 +173,36 @@ class DualPamArmModel:
         new[0:2] = new[0:2] + dt * new[2:4]
         return new
 
+    def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
+        """`steps` calls of `step` in plain floats (no 2-element arrays per fine step): the same
+        operations in the same order, so the same bits (test_model_advance checks it)."""
+        p = self.params
+        tau, damping = p.regulator_time_constant_s, p.joint_damping_n_m_s_per_rad
+        m1, m2, l1, l2, i1, i2, g = (p.upper_mass_kg, p.lower_mass_kg, p.upper_length_m, p.lower_length_m,
+                                     p.upper_inertia_kg_m2, p.lower_inertia_kg_m2, p.gravity_m_s2)
+        c1, c2 = float(command_pa[0]), float(command_pa[1])
+        th1, th2, w1, w2, p1, p2 = (float(s) for s in state)
+        for _ in range(steps):
+            p1 = regulator_lag(p1, c1, dt, tau)
+            p2 = regulator_lag(p2, c2, dt, tau)
+            c = math.cos(th2)  # mass_matrix
+            m11 = i1 + i2 + m2 * (l1 * l1 + 0.25 * l2 * l2 + l1 * l2 * c)
+            m12 = i2 + m2 * (0.25 * l2 * l2 + 0.5 * l1 * l2 * c)
+            m22 = i2 + 0.25 * m2 * l2 * l2
+            q1 = self.muscle_torque(0, th1, w1, p1) + self.spring_torque(0, th1)  # generalized_forces
+            q2 = self.muscle_torque(1, th2, w2, p2) + self.spring_torque(1, th2)
+            q1, q2 = q1 - damping * w1, q2 - damping * w2
+            gr2 = 0.5 * m2 * g * l2 * math.sin(th1 + th2)
+            gr1 = (0.5 * m1 + m2) * g * l1 * math.sin(th1) + gr2
+            h = 0.5 * m2 * l1 * l2 * math.sin(th2)
+            q1 = q1 - gr1 - -h * (2.0 * w1 * w2 + w2 * w2)
+            q2 = q2 - gr2 - h * w1 * w1
+            det = m11 * m22 - m12 * m12
+            w1 = w1 + dt * ((m22 * q1 - m12 * q2) / det)
+            w2 = w2 + dt * ((m11 * q2 - m12 * q1) / det)
+            th1, th2 = th1 + dt * w1, th2 + dt * w2
+        return np.array([th1, th2, w1, w2, p1, p2])
+
     def initial_state(self) -> np.ndarray:
         return np.zeros(6)
 
