@@ -6,6 +6,7 @@ Adding a law = one module + one YAML block + one `pam_rigs.control_laws` entry p
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from importlib.metadata import entry_points
 from typing import Any, Protocol
@@ -38,6 +39,7 @@ class LawFactory(Protocol):
                  parameters: Mapping[str, Any]) -> ControlLaw: ...
 
 
+@functools.cache  # scanning the installed distributions costs 40-300 ms; once per process
 def available_laws() -> dict[str, LawFactory]:
     """Law name -> factory, from the installed entry points."""
     return {ep.name: ep.load() for ep in entry_points(group=ENTRY_POINT_GROUP)}

@@ -7,6 +7,7 @@ one `pam_rigs.plant_models` entry point.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Mapping
 from importlib.metadata import entry_points
 from typing import Any, Protocol
@@ -48,6 +49,7 @@ class ModelFactory(Protocol):
     def __call__(self, plant_section: Mapping[str, Any]) -> PlantModel: ...
 
 
+@functools.cache  # scanning the installed distributions costs 40-300 ms; once per process
 def available_models() -> dict[str, ModelFactory]:
     """Model name -> factory, from the installed entry points."""
     return {ep.name: ep.load() for ep in entry_points(group=ENTRY_POINT_GROUP)}
