@@ -4,6 +4,8 @@
 
 Runs each rig's default controller and scenario through `pam_tools.inprocess` (plant,
 regulator, law, reference; no DDS). Prints a Markdown table. Figures, not a pass/fail.
+Wall-clock and CPU-time speeds: on a shared, loaded machine the CPU figure (simulated s per
+s of this process's CPU time) is the one that says what the code costs.
 """
 
 from __future__ import annotations
@@ -28,19 +30,22 @@ def main() -> None:
     args = parser.parse_args()
     print(f"machine: {platform.processor() or platform.machine()}, {platform.python_implementation()} "
           f"{platform.python_version()}; {args.repeats} repeats of {args.duration:g} s simulated")
-    print("| rig | control rate (Hz) | integration step (ms) | sim s per wall s (median) | min | max |")
-    print("|---|---|---|---|---|---|")
+    print("| rig | control rate (Hz) | integration step (ms) | sim s per wall s (median) | min | max "
+          "| sim s per CPU s (median) |")
+    print("|---|---|---|---|---|---|---|")
     for rig in RIGS:
         params = read_rig_file(CONFIG / f"{rig}.yaml")
         defaults = params["rig"]["defaults"]
         timing = params["rig"]["timing"]
-        speeds = []
+        speeds, cpu_speeds = [], []
         for _ in range(args.repeats):
-            started = time.perf_counter()
+            started, cpu_started = time.perf_counter(), time.process_time()
             run_inprocess(params, defaults["controller"], defaults["scenario"], args.duration)
             speeds.append(args.duration / (time.perf_counter() - started))
+            cpu_speeds.append(args.duration / (time.process_time() - cpu_started))
         print(f"| {rig} | {timing['control_rate_hz']:g} | {timing['integration_step_s'] * 1e3:g} | "
-              f"{statistics.median(speeds):.0f}x | {min(speeds):.0f}x | {max(speeds):.0f}x |")
+              f"{statistics.median(speeds):.0f}x | {min(speeds):.0f}x | {max(speeds):.0f}x | "
+              f"{statistics.median(cpu_speeds):.0f}x |")
 
 
 if __name__ == "__main__":

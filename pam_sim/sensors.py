@@ -26,16 +26,25 @@ class Sensor:
         self.config = config
         self._rng = rng
         self._queue: deque[float] = deque()
+        # read once: measure() runs per channel per tick
+        self._noise_std, self._resolution, self._delay = config.noise_std, config.resolution, config.delay_periods
+        if self._noise_std == 0.0 and self._resolution == 0.0 and self._delay == 0:
+            self.measure = _ideal  # type: ignore[method-assign]
 
     def measure(self, true_value: float) -> float:
         value = true_value
-        if self.config.noise_std > 0.0:
-            value += float(self._rng.normal(0.0, self.config.noise_std))
-        if self.config.resolution > 0.0:
-            value = round(value / self.config.resolution) * self.config.resolution
-        if self.config.delay_periods == 0:
+        if self._noise_std > 0.0:
+            value += float(self._rng.normal(0.0, self._noise_std))
+        if self._resolution > 0.0:
+            value = round(value / self._resolution) * self._resolution
+        if self._delay == 0:
             return value
         self._queue.append(value)
-        if len(self._queue) <= self.config.delay_periods:
+        if len(self._queue) <= self._delay:
             return self._queue[0]
         return self._queue.popleft()
+
+
+def _ideal(true_value: float) -> float:
+    """An ideal channel: no noise, no quantisation, no delay."""
+    return true_value
