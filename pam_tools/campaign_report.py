@@ -95,7 +95,7 @@ def summary_markdown(
         "",
         "RMSE in the main output's SI unit (m or rad; N for the cylinder). Violations: ticks with the "
         "output outside rig.limits.output_min/max plus the laws' own constraint violations; unstable: "
-        "non-finite or outside that range.",
+        "non-finite, or outside that range in the last 10 % of the run.",
         "",
         "## Per rig and controller",
         "",

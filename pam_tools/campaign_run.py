@@ -8,7 +8,8 @@ plausible range `rig.limits.output_min/max` (where `plant_daq` would stop on har
 plus the violations a law reports itself (fuzzy-ESO's barrier bounds, `violations_*`).
 Pressure clipping by the regulator is reported apart (`pressure_clipped_ticks`): a law
 that saturates its valve on purpose is not violating anything. A run is `unstable` when
-a measurement turns non-finite or the output leaves that plausible range.
+a measurement turns non-finite or the output is outside that range during the last 10 %
+of the run (it ran away, or still swings out; a brief excursion is a violation only).
 """
 
 from __future__ import annotations
@@ -94,12 +95,13 @@ def metrics_row(params: Mapping[str, Any], result: RunResult) -> dict[str, Any]:
     limits = params["rig"]["limits"]
     low, high = float(limits["output_min"][0]), float(limits["output_max"][0])
     finite = bool(np.all(np.isfinite(result.position)) and np.all(np.isfinite(result.pressure_pa)))
-    out_of_range = int(np.count_nonzero((y < low) | (y > high) | ~np.isfinite(y)))
+    outside = (y < low) | (y > high) | ~np.isfinite(y)
+    out_of_range = int(np.count_nonzero(outside))
     law_violations = sum(
         int(float(v)) for report in result.reports.values() for k, v in report.items() if k.startswith("violations")
     )
     settling = [s.settling_time_5pct_s for s in steps]
-    unstable = (not finite) or out_of_range > 0
+    unstable = (not finite) or bool(np.any(outside[-max(len(y) // 10, 1) :]))
     return {
         "status": "unstable" if unstable else "ok",
         "error": "",

@@ -216,3 +216,28 @@ def test_tune_refuses_a_gain_the_block_lacks(tmp_path: Path) -> None:
     with pytest.raises(ConfigError) as err:
         tune(load_campaign(write_campaign(tmp_path, body)), tmp_path / "t", InProcessEngine(), progress=False)
     assert err.value.key == "campaign.tune.gains.kq"
+
+
+def test_a_brief_excursion_is_a_violation_and_a_runaway_is_unstable(single_pam_params: dict) -> None:
+    from pam_tools.campaign_run import metrics_row
+    from pam_tools.inprocess import RunResult
+
+    t = np.arange(100) * 0.01
+    high = single_pam_params["rig"]["limits"]["output_max"][0]
+
+    def result(y: np.ndarray) -> RunResult:
+        column = y[:, None]
+        pressure = np.zeros((100, 1))
+        return RunResult(t, column, column * 0, column * 0, pressure, pressure, pressure, {}, {"clipped": 3})
+
+    brief = np.full(100, 0.05)
+    brief[10:14] = high + 0.01
+    row = metrics_row(single_pam_params, result(brief))
+    assert (row["output_out_of_range_ticks"], row["violations"], row["unstable"], row["status"]) == (4, 4, False, "ok")
+    assert row["pressure_clipped_ticks"] == 3
+    runaway = np.linspace(0.05, 2 * high, 100)
+    row = metrics_row(single_pam_params, result(runaway))
+    assert row["unstable"] and row["status"] == "unstable" and row["violations"] > 10
+    nan = brief.copy()
+    nan[50] = np.nan
+    assert metrics_row(single_pam_params, result(nan))["unstable"]
