@@ -203,7 +203,11 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as err:
         print(f"pam-campaign: {err}", file=sys.stderr)
         return 2
-    engine = make_engine(args.engine, args.scheduler, args.workers)
+    try:
+        engine = make_engine(args.engine, args.scheduler, args.workers)
+    except (OSError, TimeoutError) as err:
+        print(f"pam-campaign: --scheduler {args.scheduler}: cannot connect ({err})", file=sys.stderr)
+        return 2
     try:
         if not args.quiet:
             print(f"pam-campaign: {len(runs)} runs of {campaign.config.name} on {engine.name}", file=sys.stderr)
