@@ -3,13 +3,15 @@
     pam-campaign run <campaign.yaml> --out DIR [--resume] [--record N] [--workers N | --scheduler URL]
     pam-campaign tune <campaign.yaml> --out DIR [--trials N]
     pam-campaign rerun <campaign.yaml> <run id> --out DIR
+    pam-campaign summary <campaign.yaml> --out DIR
 
 `run` expands the campaign file to runs, executes them (a LocalCluster of one worker
 process per core by default; `--scheduler tcp://host:8786` for an existing cluster;
 `--engine inprocess` for debugging), and writes DIR/results.csv, summary.md, rmse_box.png
 and sensitivity.png; `--record N` re-runs the N worst runs with a full MCAP bag each
 (DIR/record/<n>_<run>/, the `pam-run` layout). `tune` searches the gains named in
-`campaign.tune` with optuna. `rerun` reproduces one row, bag included.
+`campaign.tune` with optuna. `rerun` reproduces one row, bag included. `summary` rewrites
+summary.md and the plots from DIR/results.csv.
 """
 
 from __future__ import annotations
@@ -116,16 +118,9 @@ def run_campaign(
         writer.close()
         if progress:
             meter.close()
-    wall_s = time.monotonic() - started
     write_sorted(table_path, rows, [r.run_id for r in runs])
-    rows = read_table(table_path)
-    (out / "summary.md").write_text(
-        summary_markdown(
-            campaign.config.name, campaign.config.description, rows, str(campaign.path), engine.name, wall_s
-        )
-    )
-    plot_boxes(rows, out / "rmse_box.png")
-    plot_sensitivity(rows, out / "sensitivity.png")
+    (out / "engine.json").write_text(json.dumps({"engine": engine.name, "wall_s": time.monotonic() - started}))
+    rows = write_report(campaign, out)
     by_id = {r.run_id: r for r in runs}
     for n, row in enumerate(worst_runs(rows, record)):
         from pam_tools.campaign_record import record_run
@@ -134,6 +129,25 @@ def run_campaign(
         record_run(
             run, campaign.rig_parameters[run.rig], out / "record" / f"{n}_{_slug(run.run_id)}", str(campaign.path)
         )
+    return rows
+
+
+def write_report(campaign: Campaign, out: Path) -> list[dict[str, Any]]:
+    """summary.md, rmse_box.png and sensitivity.png from DIR/results.csv; the rows."""
+    rows = read_table(out / "results.csv")
+    info = json.loads((out / "engine.json").read_text()) if (out / "engine.json").exists() else {}
+    config = campaign.config
+    text = summary_markdown(
+        config.name,
+        config.description,
+        rows,
+        str(campaign.path),
+        info.get("engine", "-"),
+        info.get("wall_s", float("nan")),
+    )
+    (out / "summary.md").write_text(text)
+    plot_boxes(rows, out / "rmse_box.png")
+    plot_sensitivity(rows, out / "sensitivity.png")
     return rows
 
 
@@ -174,6 +188,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--record", type=int, default=0, metavar="N", help="keep full MCAP bags of the N worst runs"
     )
     commands.choices["tune"].add_argument("--trials", type=int, help="override campaign.tune.trials")
+    summary = commands.add_parser("summary", help="rewrite summary.md and the plots from DIR/results.csv")
+    summary.add_argument("campaign", type=Path)
+    summary.add_argument("--out", type=Path, required=True, help="the campaign's output directory")
     rerun = commands.add_parser("rerun", help="re-run one row of a campaign, with its bag")
     rerun.add_argument("campaign", type=Path)
     rerun.add_argument("run_id", help="the row's run_id (results.csv, summary.md)")
@@ -190,6 +207,12 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
         campaign = load_campaign(args.campaign)
+        if args.command == "summary":
+            if not (args.out / "results.csv").exists():
+                raise ConfigError("--out", f"{args.out} holds no results.csv")
+            write_report(campaign, args.out)
+            print(args.out / "summary.md")
+            return 0
         if args.command == "rerun":
             from pam_tools.campaign_record import record_run
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import logging
 import os
 import warnings
 from collections.abc import Callable, Iterable, Iterator
@@ -68,7 +69,11 @@ class DaskEngine:
             with warnings.catch_warnings():  # "port 8787 in use": its status page moves to a free port
                 warnings.simplefilter("ignore", UserWarning)
                 self.cluster = LocalCluster(
-                    n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, silence_logs=40
+                    n_workers=n,
+                    threads_per_worker=1,
+                    processes=True,
+                    dashboard_address=None,
+                    silence_logs=logging.CRITICAL,
                 )
             self.client = Client(self.cluster)
             self.name = f"dask LocalCluster ({n} worker processes)"

@@ -80,6 +80,34 @@ def table(rows: list[dict[str, Any]], keys: tuple[str, ...], metric: str = "rmse
     return lines
 
 
+def pivot(rows: list[dict[str, Any]], metric: str = "rmse") -> list[str]:
+    """Markdown: one row per rig/controller, one column per case; cell = median (worst) metric,
+    with the runs that went unstable, had violations or raised, out of the case's runs."""
+    cases = list(dict.fromkeys(r["case"] for r in rows))
+    lines = ["| rig | controller | " + " | ".join(cases) + " |", "|---|---|" + "---|" * len(cases)]
+    for (rig, controller), members in _group(rows, ("rig", "controller")).items():
+        cells = []
+        for case in cases:
+            runs = [r for r in members if r["case"] == case]
+            if not runs:
+                cells.append("")
+                continue
+            median, _, worst = _stats([r[metric] for r in runs])
+            notes = [
+                f"{n}/{len(runs)} {label}"
+                for label, n in (
+                    ("unstable", sum(bool(r["unstable"]) for r in runs)),
+                    ("with violations", sum(r["violations"] > 0 for r in runs)),
+                    ("raised", sum(r["status"] == "error" for r in runs)),
+                )
+                if n
+            ]
+            text = _fmt(median) if len(runs) == 1 else f"{_fmt(median)} ({_fmt(worst)})"
+            cells.append(text + (f"; {', '.join(notes)}" if notes else ""))
+        lines.append(f"| {rig} | {controller} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def summary_markdown(
     name: str, description: str, rows: list[dict[str, Any]], campaign_file: str, engine: str, wall_s: float
 ) -> str:
@@ -101,7 +129,11 @@ def summary_markdown(
         "",
         *table(rows, ("rig", "controller")),
         "",
-        "## Per case",
+        "## Per case: median RMSE (worst)",
+        "",
+        *pivot(rows),
+        "",
+        "## Per case, in full",
         "",
         *table(rows, ("rig", "controller", "case")),
         "",

@@ -241,3 +241,17 @@ def test_a_brief_excursion_is_a_violation_and_a_runaway_is_unstable(single_pam_p
     nan = brief.copy()
     nan[50] = np.nan
     assert metrics_row(single_pam_params, result(nan))["unstable"]
+
+
+def test_cli_run_then_summary_rewrites_the_report(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
+    body = small(nominal={}, light={"perturb": {"plant.params.mass_kg": {"mode": "relative", "values": [-0.2]}}})
+    path = write_campaign(tmp_path, body)
+    out = tmp_path / "out"
+    assert cli.main(["run", str(path), "--out", str(out), "--engine", "inprocess", "--quiet"]) == 0
+    first = (out / "summary.md").read_text()
+    assert "| single_pam | zn_pi | " in first and "## Per case: median RMSE (worst)" in first
+    (out / "summary.md").unlink()
+    assert cli.main(["summary", str(path), "--out", str(out)]) == 0
+    assert (out / "summary.md").read_text() == first
+    assert cli.main(["summary", str(path), "--out", str(tmp_path / "none")]) == 2
+    assert "holds no results.csv" in capsys.readouterr().err
