@@ -111,10 +111,23 @@ class AnkleModel:
 
     def step(self, state: np.ndarray, command_pa: np.ndarray, dt: float) -> np.ndarray:
         """Semi-implicit: the viscous terms (muscles, joint, patient) are taken implicitly."""
-        p = self.params
         theta, omega, p_b, p_t = (float(s) for s in state)
-        p_b = regulator_lag(p_b, float(command_pa[0]), dt, p.regulator_time_constant_s)
-        p_t = regulator_lag(p_t, float(command_pa[1]), dt, p.regulator_time_constant_s)
+        return np.array(self.fine_step(theta, omega, p_b, p_t, float(command_pa[0]), float(command_pa[1]), dt))
+
+    def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
+        """`steps` fine steps in plain floats (one array per period, not per fine step)."""
+        theta, omega, p_b, p_t = (float(s) for s in state)
+        c_b, c_t = float(command_pa[0]), float(command_pa[1])
+        for _ in range(steps):
+            theta, omega, p_b, p_t = self.fine_step(theta, omega, p_b, p_t, c_b, c_t, dt)
+        return np.array([theta, omega, p_b, p_t])
+
+    def fine_step(self, theta: float, omega: float, p_b: float, p_t: float, c_b: float, c_t: float,
+                  dt: float) -> tuple[float, float, float, float]:
+        """One step of `step`, on floats: commands c_b, c_t (Pa) held."""
+        p = self.params
+        p_b = regulator_lag(p_b, c_b, dt, p.regulator_time_constant_s)
+        p_t = regulator_lag(p_t, c_t, dt, p.regulator_time_constant_s)
         r = p.pulley_radius_m
         inertia = p.link_inertia_kg_m2 + p.foot_inertia_kg_m2
         # split the muscle torque into its velocity-free part and an angular damping
@@ -124,7 +137,7 @@ class AnkleModel:
         torque = static - self.load_torque(theta, omega)
         omega = (omega + dt * torque / inertia) / (1.0 + dt * damping / inertia)
         theta += dt * omega
-        return np.array([theta, omega, p_b, p_t])
+        return theta, omega, p_b, p_t
 
     def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         theta, omega, p_b, p_t = (float(s) for s in state)
