@@ -34,10 +34,15 @@ def fig6() -> None:
 
 
 def cftoc() -> None:
+    from pam_control.laws.cftoc import build_stats, explicit_tables
+    from pam_control.pwa_cftoc import DEFLATION, INFLATION
+    from pam_tools.build_cftoc import PAPER_REGIONS, SLICE_REFERENCE_M, cftoc_blocks, slice_regions
+
     params = read_rig_file(CONFIG / "single_pam.yaml")
     print("\n### CFTOC paper experiments (single_pam, N = 3; paper: hardware, sim: this rig)\n")
-    print("| scenario | controller | settling 2 % (s) | overshoot (%) | steady-state error (%) |")
-    print("|---|---|---|---|---|")
+    print("| scenario | controller | settling 2 % (s) | overshoot (%) | steady-state error (%) | explicit / online "
+          "fallback / infeasible steps |")
+    print("|---|---|---|---|---|---|")
     for scenario, duration in (("step_0p06", 10.0), ("step_0p08", 10.0), ("step_0p086", 10.0),
                                ("deflation_0p085_0p075", 20.0)):
         for controller in ("cftoc", "cftoc_e11", "zn_pi"):
@@ -45,7 +50,9 @@ def cftoc() -> None:
             s = step_segments(run.t_s, run.position[:, 0], run.reference[:, 0], initial=0.0)[-1]
             settle = "not settled" if s.settling_time_2pct_s is None else f"{s.settling_time_2pct_s:.2f}"
             sse = abs(s.steady_state_error_pct)
-            print(f"| {scenario} | {controller} | {settle} | {s.overshoot_pct:.2f} | {sse:.3f} |")
+            r = run.reports.get(controller, {})
+            counts = f"{r['explicit']} / {r['outside_domain']} / {r['infeasible']}" if "explicit" in r else "-"
+            print(f"| {scenario} | {controller} | {settle} | {s.overshoot_pct:.2f} | {sse:.3f} | {counts} |")
     print("\nPaper (hardware): no overshoot; deflation step steady-state error 0.309 % (E = 6), 0.0221 % (E = 11).")
     for scenario in ("pulse", "sinusoid"):
         for controller in ("cftoc", "cftoc_e11", "zn_pi"):
@@ -53,6 +60,18 @@ def cftoc() -> None:
             k = run.t_s >= 2.0
             rmse = np.sqrt(np.mean((run.reference[k, 0] - run.position[k, 0]) ** 2)) * 1e3
             print(f"- {scenario}, {controller}: tracking RMSE after 2 s {rmse:.3f} mm")
+    print(f"\n| block | E | N | regions inflation / deflation: 5-D table | 2-D slice at x_ref = {SLICE_REFERENCE_M} m "
+          "| paper (Fig. 10-11) | build (s) |\n|---|---|---|---|---|---|---|")
+    for name, (settings, config) in cftoc_blocks(params).items():
+        tables, _ = explicit_tables(settings, config.cache_dir)
+        regions = [sum(t.regions for (m, _), t in tables.items() if m == mode) for mode in (INFLATION, DEFLATION)]
+        slices = slice_regions(settings)
+        paper = PAPER_REGIONS.get((settings.operating_points, settings.horizon), ("-", "-"))
+        stats = build_stats(settings, config.cache_dir)
+        seconds = sum(stats.get(str(m), {}).get("seconds", float("nan")) for m in (INFLATION, DEFLATION))
+        print(f"| {name} | {settings.operating_points} | {settings.horizon} | {regions[0]} / {regions[1]} | "
+              f"{slices[INFLATION]} / {slices[DEFLATION]} | {paper[0]} / {paper[1]} | {seconds:.0f} |")
+    print("\nFig. 9 growth with N: `python -m pam_tools.build_cftoc config/single_pam.yaml --growth`.")
 
 
 def corant() -> None:

@@ -112,8 +112,11 @@
         solver: explicit
         operating_points: 6
         horizon: 3
-        state_weight: [1.0e+6, 1.0e+4]   # V on [x - x_ref, x']: the paper's 1e6, velocity 1e4 (see law)
-        output_weight: [1.0e+6, 1.0e+4]  # Vy
+        # V on [x - x_ref, x']: the paper's 1e6 on the position, 1e4 on the velocity. With the
+        # paper's 1e6 I on both the steps settle 5-8 s (0.06 m: not within 2 % in 10 s), 1.1-2.7 %
+        # short (the braid friction stops the slow approach); with 1e4: 1.6-1.9 s, 0.1 % (README)
+        state_weight: [1.0e+6, 1.0e+4]
+        output_weight: [1.0e+6, 1.0e+4]  # Vy, the same reading; U = 1e-4 per kPa^2, W: lqr_bound (see law)
         nominal_length_m: 0.305       # the law's own Eq. 1 model (same muscle)
         initial_radius_m: 0.02
         initial_braid_angle_rad: 0.4363
@@ -151,8 +154,11 @@
         online_solver: daqp
         operating_points: 6
         horizon: 3
-        state_weight: [1.0e+6, 1.0e+4]   # V on [x - x_ref, x']: the paper's 1e6, velocity 1e4 (see law)
-        output_weight: [1.0e+6, 1.0e+4]  # Vy
+        # V on [x - x_ref, x']: the paper's 1e6 on the position, 1e4 on the velocity. With the
+        # paper's 1e6 I on both the steps settle 5-8 s (0.06 m: not within 2 % in 10 s), 1.1-2.7 %
+        # short (the braid friction stops the slow approach); with 1e4: 1.6-1.9 s, 0.1 % (README)
+        state_weight: [1.0e+6, 1.0e+4]
+        output_weight: [1.0e+6, 1.0e+4]  # Vy, the same reading; U = 1e-4 per kPa^2, W: lqr_bound (see law)
         nominal_length_m: 0.305       # the law's own Eq. 1 model (same muscle)
         initial_radius_m: 0.02
         initial_braid_angle_rad: 0.4363

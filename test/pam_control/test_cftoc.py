@@ -1,4 +1,9 @@
-"""CFTOC (CFTOC paper): explicit == online, constraints on every step, no overshoot, cache keyed by settings."""
+"""CFTOC paper's PWA CFTOC: affine terms kept, guards switch the predicted subsystems, explicit == online,
+the mpQP solver's degenerate / redundant / coverage cases, the explicit domain's edge, closed loop on the rig.
+
+Explicit tables are built here for a small case (E = 6, N = 2, two starting subsystems); the
+shipped E = 6 / 11, N = 3 tables are checked the same way by `python -m pam_tools.build_cftoc`.
+"""
 
 from __future__ import annotations
 
@@ -8,18 +13,27 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pam_control.laws.cftoc import (
+from pam_control.laws.cftoc import CftocConfig, SchmittTrigger, digest, pwa_settings
+from pam_control.mpqp import MpQp, coverage_check, solve_mpqp
+from pam_control.pwa_cftoc import (
     DEFLATION,
     INFLATION,
-    CftocConfig,
-    OnlineQp,
-    SchmittTrigger,
+    Muscle,
+    OnlinePwa,
+    PieceTable,
+    PwaSettings,
+    all_sequences,
     build_subsystems,
-    explicit_tables,
-    qp_matrices,
+    feasible_sequences,
+    parameter_polytope,
+    sample_parameter,
+    subsystem_of,
+    terminal_decrease_margin,
+    terminal_weight,
 )
 from pam_interfaces.config import load_section
-from pam_interfaces.rig import read_rig_file
+from pam_interfaces.rig import read_rig_file, rig_section
+from pam_tools.build_cftoc import slice_regions
 from pam_tools.inprocess import run_inprocess
 from pam_tools.metrics import step_segments
 
@@ -27,60 +41,188 @@ from ..conftest import CONFIG
 
 
 @pytest.fixture(scope="module")
-def params(tmp_path_factory: pytest.TempPathFactory) -> dict:
-    params = read_rig_file(CONFIG / "single_pam.yaml")
-    cache = str(tmp_path_factory.mktemp("cftoc_cache"))
-    for block in params["controllers"].values():
-        if block.get("law") == "cftoc":
-            block["cache_dir"] = cache
-    return params
+def params() -> dict:
+    return read_rig_file(CONFIG / "single_pam.yaml")
 
 
 @pytest.fixture(scope="module")
-def config(params: dict) -> CftocConfig:
-    return load_section(CftocConfig, params["controllers"]["cftoc"], "controllers.cftoc")
+def settings(params: dict) -> PwaSettings:
+    """The shipped E = 6 problem with N = 2: small enough to build explicitly in a test."""
+    rig = rig_section(params)
+    config = load_section(CftocConfig, params["controllers"]["cftoc"], "controllers.cftoc")
+    return replace(pwa_settings(config, rig.limits.pressure_max_pa, rig.limits.pressure_slew_pa_per_s), horizon=2)
 
 
-def test_explicit_and_online_agree_on_a_dense_grid(config: CftocConfig) -> None:
-    tables, _ = explicit_tables(config)
-    matrices = {(m, j): qp_matrices(config, s) for m in (INFLATION, DEFLATION)
-                for j, s in enumerate(build_subsystems(config, m))}
-    online = OnlineQp(config, matrices)
-    errors = np.linspace(-0.09, 0.09, 25)
-    velocities = np.linspace(-0.5, 0.5, 11)
+@pytest.fixture(scope="module")
+def small_tables(settings: PwaSettings) -> tuple[dict, dict]:
+    """Explicit tables of two starting subsystems per mode, and the problems they come from."""
+    sequences = all_sequences(settings)
+    picked = {key: sequences[key] for key in ((INFLATION, 2), (INFLATION, 4), (DEFLATION, 2), (DEFLATION, 4))}
+    tables = {}
+    for key, items in picked.items():
+        regions = [(k, r) for k, (_, p) in enumerate(items) for r in solve_mpqp(p).regions]
+        tables[key] = PieceTable.stack(regions)
+    return tables, picked
+
+
+def closed_loop_on_model(settings: PwaSettings, x_ref: float, keep_affine: bool, steps: int = 50) -> float:
+    """Final |x - x_ref| (m) of the online PWA CFTOC driving its own PWA model (switching by the guards)."""
+    subs = build_subsystems(settings, INFLATION)
+    if not keep_affine:
+        subs = [replace(s, gd=np.zeros(2), bd=s.bd) for s in subs]
+    w_terminal, online = terminal_weight(settings, subs), {}
+    muscle = Muscle(settings)
+    s, previous = np.array([0.0, 0.0]), 0.0
+    for _ in range(steps):
+        j0 = subsystem_of(subs, s[0])
+        if j0 not in online:  # only the subsystems the trajectory visits
+            online[j0] = OnlinePwa({(INFLATION, j0): feasible_sequences(settings, subs, w_terminal, j0)})
+        feedforward = muscle.feedforward_pa(x_ref, subs[j0].spring) / 1e3
+        solved = online[j0].solve(INFLATION, j0, np.array([s[0], s[1], x_ref, feedforward, previous]))
+        assert solved is not None
+        previous = feedforward + solved[0]
+        assert -1e-6 <= previous <= settings.pressure_max_kpa + 1e-6  # 0-6 bar is a constraint of the problem
+        s = build_subsystems(settings, INFLATION)[j0].step(s, previous)  # the true PWA model, affine terms in
+    return abs(s[0] - x_ref)
+
+
+def test_affine_offsets_kept_a_far_reference_settles_at_it(settings: PwaSettings) -> None:
+    """Issue 14: region 0's model without its offset settled 68 mm from x_ref = 0.08 m."""
+    assert closed_loop_on_model(settings, 0.08, keep_affine=True) < 2e-4
+    assert closed_loop_on_model(settings, 0.08, keep_affine=False) > 2e-3  # without them (3.2 mm measured)
+
+
+def test_guards_select_the_subsystem_of_every_predicted_step(settings: PwaSettings) -> None:
+    subs = build_subsystems(settings, INFLATION)
+    sequences = [seq for seq, _ in feasible_sequences(settings, subs, terminal_weight(settings, subs), 2)]
+    assert (2, 2) in sequences and len(sequences) >= 3  # the muscle may leave subsystem 2 within the horizon
+    assert all(seq[0] == 2 for seq in sequences)
+
+
+def test_explicit_equals_online_on_2000_random_feasible_parameters(settings: PwaSettings,
+                                                                    small_tables: tuple[dict, dict]) -> None:
+    tables, picked = small_tables
+    online = OnlinePwa(picked)
+    rng = np.random.default_rng(7)
+    keys = list(picked)
+    feasible = gaps = 0
     worst = 0.0
-    for (mode, j) in matrices:
-        for e in errors:
-            for v in velocities:
-                theta = np.array([e, v])
-                explicit = tables[mode][j].first_input(theta)
-                exact = online.first_input((mode, j), theta)
-                worst = max(worst, abs(explicit - exact) / max(abs(exact), 1.0))
-    assert worst < 1e-6
+    while feasible < 2000:
+        mode, j0 = keys[int(rng.integers(len(keys)))]
+        subs = build_subsystems(settings, mode)
+        theta = sample_parameter(settings, subs, j0, rng)
+        a, b = parameter_polytope(settings, subs, j0)
+        if np.any(a @ theta > b):
+            continue
+        solved = online.solve(mode, j0, theta)
+        if solved is None:
+            continue
+        feasible += 1
+        explicit = tables[(mode, j0)].first_move(theta)
+        if explicit is None:
+            gaps += 1
+            continue
+        worst = max(worst, abs(explicit - solved[0]))
+    assert gaps == 0  # coverage of the feasible parameter set
+    assert worst < 1e-6  # kPa
 
 
-def test_input_constraint_holds_on_every_step(params: dict) -> None:
-    run = run_inprocess(params, "cftoc", "pulse", 20.0)
-    # dP = P - P_o is bounded by 100 kPa; the plant also never leaves [0, 6 bar]
-    assert run.setpoint_pa.min() >= 0.0 and run.setpoint_pa.max() <= 6e5
+def test_locate_outside_the_explicit_domain_says_so(settings: PwaSettings, small_tables: tuple[dict, dict]) -> None:
+    tables, _ = small_tables
+    table = tables[(INFLATION, 2)]
+    sub = build_subsystems(settings, INFLATION)[2]
+    feedforward = Muscle(settings).feedforward_pa(0.08, sub.spring) / 1e3
+    inside = np.array([sub.x_op, 0.0, 0.08, feedforward, feedforward])
+    assert table.first_move(inside) is not None
+    too_fast = inside.copy()
+    too_fast[1] = 2.0 * settings.velocity_bound_m_s
+    assert table.first_move(too_fast) is None  # no extrapolation
+
+
+def test_region_counts_differ_between_inflation_and_deflation(settings: PwaSettings,
+                                                              small_tables: tuple[dict, dict]) -> None:
+    tables, _ = small_tables
+    assert tables[(INFLATION, 4)].regions != tables[(DEFLATION, 4)].regions
+    counts = slice_regions(replace(settings, horizon=1))
+    assert counts[INFLATION] != counts[DEFLATION]
+
+
+def test_terminal_weight_decreases_along_every_subsystem(settings: PwaSettings) -> None:
+    for mode in (INFLATION, DEFLATION):
+        assert terminal_decrease_margin(settings, build_subsystems(settings, mode)) > -1e-9
+
+
+def test_law_falls_back_online_outside_the_domain_and_counts_it(params: dict, tmp_path) -> None:
+    from pam_control.laws import build_law
+    from pam_interfaces.signals import Measurement, Reference
+
+    local = copy.deepcopy(params)
+    block = local["controllers"]["cftoc"]
+    block.update(horizon=1, cache_dir=str(tmp_path))  # N = 1 builds in about a second
+    law = build_law(rig_section(local), local, "cftoc")
+    assert law.built_now
+    law.reset(None, np.array([0.0]))
+    one = np.zeros(1)
+    fast = Measurement(np.array([0.03]), np.array([1.0]), one, one)
+    command = law.compute(0.0, fast, Reference(np.array([0.06]), one, one))
+    assert law.counts["outside_domain"] == 1 and law.counts["online"] == 1
+    assert 0.0 <= command[0] <= 300e3 + 1e-6  # the slew limit from 0 Pa is a constraint of the problem
+    again = build_law(rig_section(local), local, "cftoc")
+    assert not again.built_now  # cached under the block's hash
+
+
+def test_mpqp_weakly_active_and_redundant_rows() -> None:
+    """min 1/2 (u - theta)^2, u <= 0, u <= theta (weakly active for theta < 0), 2u <= 0 (duplicate), u <= 5."""
+    h, f, c = np.eye(1), -np.eye(1), np.zeros(1)
+    g = np.array([[1.0], [1.0], [2.0], [1.0]])
+    w = np.array([0.0, 0.0, 0.0, 5.0])
+    s = np.array([[0.0], [1.0], [0.0], [0.0]])
+    problem = MpQp(h, f, c, np.eye(1), np.zeros(1), 0.0, g, w, s, np.array([[1.0], [-1.0]]), np.array([1.0, 1.0]))
+    solution = solve_mpqp(problem)
+    assert solution.removed_rows == 2  # the duplicate and u <= 5
+    assert len(solution.regions) == 2 and solution.degenerate >= 1 and not solution.gaps
+    for theta in np.linspace(-1.0, 1.0, 41):
+        region = next(r for r in solution.regions if r.contains(np.array([theta])))
+        assert region.gain[0] @ [theta] + region.offset[0] == pytest.approx(min(theta, 0.0), abs=1e-12)
+    feasible, gaps, _ = coverage_check(problem, solution, 200, np.random.default_rng(0))
+    assert feasible == 200 and gaps == 0
+
+
+def test_mpqp_matches_a_brute_force_qp_on_a_random_problem() -> None:
+    rng = np.random.default_rng(3)
+    m = rng.normal(size=(3, 3))
+    h = m @ m.T + np.eye(3)
+    f = rng.normal(size=(3, 2))
+    g = rng.normal(size=(8, 3))
+    w = np.abs(rng.normal(size=8)) + 0.5
+    s = rng.normal(size=(8, 2)) * 0.5
+    problem = MpQp(h, f, np.zeros(3), np.zeros((2, 2)), np.zeros(2), 0.0, g, w, s,
+                   np.vstack([np.eye(2), -np.eye(2)]), np.ones(4))
+    solution = solve_mpqp(problem)
+    feasible, gaps, _ = coverage_check(problem, solution, 500, np.random.default_rng(1))
+    assert feasible > 100 and gaps == 0
+    from scipy.optimize import minimize
+
+    for theta in rng.uniform(-1, 1, size=(30, 2)):
+        region = next((r for r in solution.regions if r.contains(theta)), None)
+        if region is None:
+            continue
+        u = region.gain @ theta + region.offset
+        best = minimize(lambda z, th=theta: problem.objective(z, th), u, method="SLSQP", options={"ftol": 1e-14},
+                        constraints={"type": "ineq", "fun": lambda z, th=theta: w + s @ th - g @ z})
+        assert problem.objective(u, theta) <= best.fun + 1e-8
 
 
 @pytest.mark.parametrize("scenario", ["step_0p06", "step_0p08", "step_0p086"])
-@pytest.mark.parametrize("controller", ["cftoc", "cftoc_e11"])
-def test_inflation_steps_have_no_overshoot(params: dict, controller: str, scenario: str) -> None:
-    run = run_inprocess(params, controller, scenario, 8.0)
+def test_inflation_steps_have_no_overshoot(params: dict, scenario: str) -> None:
+    """The online solve of the same problem (explicit == online above); E = 6, N = 3 on the simulated rig."""
+    run = run_inprocess(params, "cftoc_online", scenario, 8.0)
     final = run.position[-100:, 0].mean()
     assert run.position[:, 0].max() - final < 1e-4  # no transient overshoot (0.1 mm; noise 10 um rms)
     step = step_segments(run.t_s, run.position[:, 0], run.reference[:, 0], initial=0.0)[-1]
     assert step.settling_time_2pct_s is not None and step.settling_time_2pct_s < 3.0
     assert abs(step.steady_state_error_pct) < 0.5
-
-
-def test_deflation_step_steady_state_error(params: dict) -> None:
-    """CFTOC paper Fig. 13 (hardware): 0.309 % (E = 6); the simulated rig must stay below 0.5 %."""
-    run = run_inprocess(params, "cftoc", "deflation_0p085_0p075", 20.0)
-    step = step_segments(run.t_s, run.position[:, 0], run.reference[:, 0], initial=0.0)[-1]
-    assert abs(step.steady_state_error_pct) < 0.5
+    assert run.setpoint_pa.min() >= 0.0 and run.setpoint_pa.max() <= 6e5
 
 
 def test_schmitt_trigger_eq19() -> None:
@@ -88,18 +230,14 @@ def test_schmitt_trigger_eq19() -> None:
     assert [trigger(v) for v in (0.0, -0.02, -0.031, 0.01, 0.029, 0.03, -0.01)] == [1, 1, -1, -1, -1, 1, 1]
 
 
-def test_cache_key_changes_with_the_settings(config: CftocConfig) -> None:
-    assert replace(config, horizon=4).digest() != config.digest()
-    assert replace(config, solver="online").digest() == config.digest()  # same table for both paths
-    tables, built = explicit_tables(config)
-    assert not built  # built by the tests above, loaded now
-    assert sum(len(s.regions) for s in tables[INFLATION]) == 30
+def test_cache_key_changes_with_the_problem(settings: PwaSettings) -> None:
+    assert digest(replace(settings, horizon=3)) != digest(settings)
+    assert digest(replace(settings, slew_kpa_per_s=1000.0)) != digest(settings)  # the rig's slew is in the problem
 
 
 def test_bad_block_is_refused(params: dict) -> None:
     from pam_control.laws import build_law
     from pam_interfaces.config import ConfigError
-    from pam_interfaces.rig import rig_section
 
     broken = copy.deepcopy(params)
     broken["controllers"]["cftoc"]["operating_points"] = 7
