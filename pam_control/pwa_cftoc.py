@@ -29,6 +29,7 @@ sequence of least cost among the feasible ones (the PWA CFTOC by enumeration, Bo
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -495,7 +496,9 @@ def all_sequences(c: PwaSettings) -> dict[tuple[int, int], list[tuple[tuple[int,
     return out
 
 
-def build_tables(c: PwaSettings) -> tuple[dict[tuple[int, int], PieceTable], dict[int, BuildStats]]:
+def build_tables(
+    c: PwaSettings, progress: Callable[[str], None] | None = None
+) -> tuple[dict[tuple[int, int], PieceTable], dict[int, BuildStats]]:
     """The explicit PWA CFTOC: an mpQP per feasible sequence, stacked per (mode, j0)."""
     import time
 
@@ -517,6 +520,11 @@ def build_tables(c: PwaSettings) -> tuple[dict[tuple[int, int], PieceTable], dic
         st.regions += len(regions)
         tables[(mode, j0)] = PieceTable.stack(regions)
         st.seconds += time.perf_counter() - started
+        if progress is not None:
+            progress(
+                f"mode {mode:+d} j0 {j0}: {len(items)} sequences, {len(regions)} regions, "
+                f"{time.perf_counter() - started:.0f} s"
+            )
     return tables, stats
 
 

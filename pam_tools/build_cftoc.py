@@ -132,7 +132,8 @@ def main(argv: list[str] | None = None) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, (settings, config) in blocks.items():
         started = time.perf_counter()
-        tables, built = explicit_tables(settings, config.cache_dir)
+        tables, built = explicit_tables(settings, config.cache_dir,
+                                        lambda text, name=name: print(f"{name}: {text}", file=sys.stderr, flush=True))
         elapsed = time.perf_counter() - started
         stats = build_stats(settings, config.cache_dir)
         checked = check(settings, tables, args.check, config.online_solver) if args.check else {}

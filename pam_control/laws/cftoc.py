@@ -28,7 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -139,14 +139,15 @@ def cache_path(settings: PwaSettings, cache_dir: str) -> Path:
     return Path(os.path.expanduser(cache_dir)) / f"cftoc_{digest(settings)}.npz"
 
 
-def explicit_tables(settings: PwaSettings, cache_dir: str) -> tuple[dict[tuple[int, int], PieceTable], bool]:
+def explicit_tables(settings: PwaSettings, cache_dir: str,
+                    progress: Callable[[str], None] | None = None) -> tuple[dict[tuple[int, int], PieceTable], bool]:
     """(tables, built_now): load the cached artefact, or build and cache it (configure time only).
 
     The build statistics go next to it as JSON (`build_stats`)."""
     path = cache_path(settings, cache_dir)
     if path.exists():
         return load_tables(path, settings.operating_points), False
-    tables, stats = build_tables(settings)
+    tables, stats = build_tables(settings, progress)
     save_tables(tables, path)
     path.with_suffix(".json").write_text(json.dumps({str(m): asdict(s) for m, s in stats.items()}))
     return tables, True

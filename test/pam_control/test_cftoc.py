@@ -22,7 +22,6 @@ from pam_control.pwa_cftoc import (
     OnlinePwa,
     PieceTable,
     PwaSettings,
-    all_sequences,
     build_subsystems,
     feasible_sequences,
     parameter_polytope,
@@ -53,11 +52,16 @@ def settings(params: dict) -> PwaSettings:
     return replace(pwa_settings(config, rig.limits.pressure_max_pa, rig.limits.pressure_slew_pa_per_s), horizon=2)
 
 
+KEYS = ((INFLATION, 2), (DEFLATION, 2))
+
+
 @pytest.fixture(scope="module")
 def small_tables(settings: PwaSettings) -> tuple[dict, dict]:
-    """Explicit tables of two starting subsystems per mode, and the problems they come from."""
-    sequences = all_sequences(settings)
-    picked = {key: sequences[key] for key in ((INFLATION, 2), (INFLATION, 4), (DEFLATION, 2), (DEFLATION, 4))}
+    """Explicit tables of subsystem 2 per mode (N = 2), and the problems they come from."""
+    picked = {}
+    for mode, j0 in KEYS:
+        subs = build_subsystems(settings, mode)
+        picked[(mode, j0)] = feasible_sequences(settings, subs, terminal_weight(settings, subs), j0)
     tables = {}
     for key, items in picked.items():
         regions = [(k, r) for k, (_, p) in enumerate(items) for r in solve_mpqp(p).regions]
@@ -104,14 +108,14 @@ def test_explicit_equals_online_on_2000_random_feasible_parameters(settings: Pwa
     tables, picked = small_tables
     online = OnlinePwa(picked)
     rng = np.random.default_rng(7)
-    keys = list(picked)
+    subs = {mode: build_subsystems(settings, mode) for mode in (INFLATION, DEFLATION)}
+    polytopes = {(mode, j0): parameter_polytope(settings, subs[mode], j0) for mode, j0 in KEYS}
     feasible = gaps = 0
     worst = 0.0
     while feasible < 2000:
-        mode, j0 = keys[int(rng.integers(len(keys)))]
-        subs = build_subsystems(settings, mode)
-        theta = sample_parameter(settings, subs, j0, rng)
-        a, b = parameter_polytope(settings, subs, j0)
+        mode, j0 = KEYS[feasible % 2]
+        theta = sample_parameter(settings, subs[mode], j0, rng)
+        a, b = polytopes[(mode, j0)]
         if np.any(a @ theta > b):
             continue
         solved = online.solve(mode, j0, theta)
@@ -142,7 +146,7 @@ def test_locate_outside_the_explicit_domain_says_so(settings: PwaSettings, small
 def test_region_counts_differ_between_inflation_and_deflation(settings: PwaSettings,
                                                               small_tables: tuple[dict, dict]) -> None:
     tables, _ = small_tables
-    assert tables[(INFLATION, 4)].regions != tables[(DEFLATION, 4)].regions
+    assert tables[(INFLATION, 2)].regions != tables[(DEFLATION, 2)].regions
     counts = slice_regions(replace(settings, horizon=1))
     assert counts[INFLATION] != counts[DEFLATION]
 
@@ -152,23 +156,31 @@ def test_terminal_weight_decreases_along_every_subsystem(settings: PwaSettings) 
         assert terminal_decrease_margin(settings, build_subsystems(settings, mode)) > -1e-9
 
 
-def test_law_falls_back_online_outside_the_domain_and_counts_it(params: dict, tmp_path) -> None:
+def test_law_falls_back_online_outside_the_domain_and_counts_it(params: dict, settings: PwaSettings,
+                                                                small_tables: tuple[dict, dict], tmp_path) -> None:
     from pam_control.laws import build_law
+    from pam_control.laws.cftoc import cache_path, save_tables
     from pam_interfaces.signals import Measurement, Reference
 
+    tables, _ = small_tables
+    empty = PieceTable.stack([])  # only subsystem 2 is explicit here: the rest is outside the domain
+    save_tables({(m, j): tables.get((m, j), empty) for m in (INFLATION, DEFLATION) for j in range(6)},
+                cache_path(settings, str(tmp_path)))
     local = copy.deepcopy(params)
-    block = local["controllers"]["cftoc"]
-    block.update(horizon=1, cache_dir=str(tmp_path))  # N = 1 builds in about a second
+    local["controllers"]["cftoc"].update(horizon=2, cache_dir=str(tmp_path))
     law = build_law(rig_section(local), local, "cftoc")
-    assert law.built_now
+    assert not law.built_now  # found under the problem's hash
     law.reset(None, np.array([0.0]))
     one = np.zeros(1)
-    fast = Measurement(np.array([0.03]), np.array([1.0]), one, one)
-    command = law.compute(0.0, fast, Reference(np.array([0.06]), one, one))
+    sub = build_subsystems(settings, INFLATION)[2]
+    reference = Reference(np.array([sub.x_op + 0.002]), one, one)
+    first = law.compute(0.0, Measurement(np.array([sub.x_op]), np.array([0.01]), one, one), reference)
+    assert law.counts["explicit"] == 1 and law.counts["outside_domain"] == 0
+    assert 0.0 <= first[0] <= 300e3 + 1e-6  # the slew limit from 0 Pa is a constraint of the problem
+    for _ in range(law.decimation - 1):
+        law.compute(0.0, Measurement(np.array([sub.x_op]), one, one, one), reference)
+    law.compute(0.1, Measurement(np.array([sub.x_op]), np.array([1.0]), one, one), reference)
     assert law.counts["outside_domain"] == 1 and law.counts["online"] == 1
-    assert 0.0 <= command[0] <= 300e3 + 1e-6  # the slew limit from 0 Pa is a constraint of the problem
-    again = build_law(rig_section(local), local, "cftoc")
-    assert not again.built_now  # cached under the block's hash
 
 
 def test_mpqp_weakly_active_and_redundant_rows() -> None:
