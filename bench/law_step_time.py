@@ -36,7 +36,7 @@ CASES = (
 )
 
 
-def time_law(rig_name: str, controller: str, scenario: str, steps: int) -> np.ndarray:
+def time_law(rig_name: str, controller: str, scenario: str, steps: int) -> tuple[np.ndarray, object]:
     params = read_rig_file(CONFIG / f"{rig_name}.yaml")
     rig = rig_section(params)
     plant = Plant(params["plant"], rig.timing.period_s, rig.timing.integration_step_s)
@@ -56,7 +56,7 @@ def time_law(rig_name: str, controller: str, scenario: str, steps: int) -> np.nd
         if k % decimation == 0:  # the steps that solve (a decimating law holds in between)
             samples.append(elapsed / 1e3)
         plant.advance(np.clip(command, rig.limits.pressure_min_pa, rig.limits.pressure_max_pa))
-    return np.array(samples)
+    return np.array(samples), law
 
 
 def main() -> None:
@@ -66,11 +66,15 @@ def main() -> None:
     print(f"machine: {platform.machine()}, Python {platform.python_version()}; {args.steps} steps per case")
     print("| rig | controller | median (us) | p99 (us) | max (us) | vs paper's 10 ms |")
     print("|---|---|---|---|---|---|")
+    cftoc_counts = []
     for rig_name, controller, scenario in CASES:
-        samples = time_law(rig_name, controller, scenario, args.steps)
+        samples, law = time_law(rig_name, controller, scenario, args.steps)
         median = float(np.median(samples))
         print(f"| {rig_name} | {controller} | {median:.1f} | {np.percentile(samples, 99):.1f} | "
               f"{samples.max():.0f} | {10_000 / median:.0f}x faster |")
+        if hasattr(law, "counts"):  # CFTOC: how many solving steps used the table, fell back online, were infeasible
+            cftoc_counts.append(f"{controller}: {law.counts}")
+    print("\nCFTOC steps by path: " + "; ".join(cftoc_counts))
 
 
 if __name__ == "__main__":

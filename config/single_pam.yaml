@@ -130,8 +130,10 @@
         spring_deflation_n_per_m: [7680.6, 7633.2, 7510.3, 7368.6, 7219.9, 7067.6, 7041.6, 7064.8, 7443.8, 8064.8, 8754.6, 9470.7]
         damping_deflation_n_s_per_m: [14132.4, 14121.4, 13894.0, 13631.9, 13356.9, 13075.1, 13026.9, 13069.8, 13770.9, 14920.0, 16283.5, 17615.5]
       cftoc_e11:
-        law: cftoc                    # the same with E = 11
-        solver: explicit
+        law: cftoc                    # the same with E = 11, solved online (the same PWA problem):
+        # its explicit table (solver: explicit) builds with `python -m pam_tools.build_cftoc`, but
+        # did not finish on the shared 2-core machine of this session (README, CFTOC)
+        solver: online
         operating_points: 11
         horizon: 3
         state_weight: [1.0e+6, 1.0e+4]

@@ -119,13 +119,19 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--growth", action="store_true", help="also count the 2-D slice for N = 1..5 (Fig. 9)")
     parser.add_argument("--growth-max-n", type=int, default=5)
     parser.add_argument("--check", type=int, default=500, help="random feasible parameters per mode (0: none)")
+    parser.add_argument("--block", action="append", help="only these blocks (default: every cftoc block)")
     args = parser.parse_args(argv)
     try:
         params = read_rig_file(args.rig)
         blocks = cftoc_blocks(params)
+        unknown = sorted(set(args.block or ()) - set(params.get("controllers", {})))
+        if unknown:
+            raise ValueError(f"--block {unknown[0]}: no such controller block in {args.rig}")
     except (ConfigError, OSError, ValueError) as error:
         print(f"build_cftoc: {error}", file=sys.stderr)
         raise SystemExit(2) from None
+    if args.block:
+        blocks = {name: value for name, value in blocks.items() if name in args.block}
     print("| block | E | N | mode | sequences | regions (5-D) | rows removed | degenerate | exploration gaps "
           "| check: feasible / outside every region / in several / max explicit - online (kPa) "
           "| distinct first-move laws | 2-D slice regions | paper (hardware design) | build |")
