@@ -112,8 +112,11 @@
         solver: explicit
         operating_points: 6
         horizon: 3
-        state_weight: [1.0e+6, 1.0e+4]   # V on [x - x_ref, x']: the paper's 1e6, velocity 1e4 (see law)
-        output_weight: [1.0e+6, 1.0e+4]  # Vy
+        # V on [x - x_ref, x']: the paper's 1e6 on the position, 1e4 on the velocity. With the
+        # paper's 1e6 I on both the steps settle 5-8 s (0.06 m: not within 2 % in 10 s), 1.1-2.7 %
+        # short (the braid friction stops the slow approach); with 1e4: 1.6-1.9 s, 0.1 % (README)
+        state_weight: [1.0e+6, 1.0e+4]
+        output_weight: [1.0e+6, 1.0e+4]  # Vy, the same reading; U = 1e-4 per kPa^2, W: lqr_bound (see law)
         nominal_length_m: 0.305       # the law's own Eq. 1 model (same muscle)
         initial_radius_m: 0.02
         initial_braid_angle_rad: 0.4363
@@ -127,8 +130,10 @@
         spring_deflation_n_per_m: [7680.6, 7633.2, 7510.3, 7368.6, 7219.9, 7067.6, 7041.6, 7064.8, 7443.8, 8064.8, 8754.6, 9470.7]
         damping_deflation_n_s_per_m: [14132.4, 14121.4, 13894.0, 13631.9, 13356.9, 13075.1, 13026.9, 13069.8, 13770.9, 14920.0, 16283.5, 17615.5]
       cftoc_e11:
-        law: cftoc                    # the same with E = 11
-        solver: explicit
+        law: cftoc                    # the same with E = 11, solved online (the same PWA problem):
+        # its explicit table (solver: explicit) builds with `python -m pam_tools.build_cftoc`, but
+        # did not finish on the shared 2-core machine of this session (README, CFTOC)
+        solver: online
         operating_points: 11
         horizon: 3
         state_weight: [1.0e+6, 1.0e+4]
@@ -151,8 +156,11 @@
         online_solver: daqp
         operating_points: 6
         horizon: 3
-        state_weight: [1.0e+6, 1.0e+4]   # V on [x - x_ref, x']: the paper's 1e6, velocity 1e4 (see law)
-        output_weight: [1.0e+6, 1.0e+4]  # Vy
+        # V on [x - x_ref, x']: the paper's 1e6 on the position, 1e4 on the velocity. With the
+        # paper's 1e6 I on both the steps settle 5-8 s (0.06 m: not within 2 % in 10 s), 1.1-2.7 %
+        # short (the braid friction stops the slow approach); with 1e4: 1.6-1.9 s, 0.1 % (README)
+        state_weight: [1.0e+6, 1.0e+4]
+        output_weight: [1.0e+6, 1.0e+4]  # Vy, the same reading; U = 1e-4 per kPa^2, W: lqr_bound (see law)
         nominal_length_m: 0.305       # the law's own Eq. 1 model (same muscle)
         initial_radius_m: 0.02
         initial_braid_angle_rad: 0.4363
