@@ -86,9 +86,14 @@ def spec(topic: str) -> TopicSpec:
     raise KeyError(topic)
 
 
+# Roles that subscribe to every topic of the contract (the live view, `pam_tools.live`). They count
+# in a publisher's barrier, so that their readers cannot stand in for a missing controller's.
+OBSERVERS = ("live",)
+
+
 def expected_subscribers(topic: str, roles: tuple[str, ...]) -> int:
     """How many nodes of the run subscribe to `topic`; `roles` lists one entry per node."""
-    return sum(roles.count(r) for r in spec(topic).subscribers)
+    return sum(roles.count(r) for r in (*spec(topic).subscribers, *OBSERVERS))
 
 
 def expected_publishers(topic: str, roles: tuple[str, ...]) -> int:

@@ -36,4 +36,4 @@ def console_scripts() -> list[str]:
     scripts += [f"{name} = {CONTROLLER_MODULE}:main_{name}" for name in CONTROLLERS]
     return [*scripts, "rig_host = pam_tools.compose:main", "pam-run = pam_tools.run:main",
             "pam-bag = pam_tools.bag_tools:main", "pam-analyze = pam_tools.analyze:main",
-            "pam-replay = pam_tools.replay:main"]
+            "pam-replay = pam_tools.replay:main", "pam-live = pam_tools.live:main"]

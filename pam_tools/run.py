@@ -28,8 +28,9 @@ from pam_interfaces import topics
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
 from pam_tools.executables import CONTROLLER_MODULE, CONTROLLERS, NODES, PLANT_EXECUTABLES, PLANTS
+from pam_tools.live_view import live_port
 
-STOP_ORDER = ("plant", "controller", "reference", "regulator", "recorder")
+STOP_ORDER = ("plant", "controller", "reference", "regulator", "live", "recorder")
 
 
 @dataclass
@@ -102,6 +103,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
                         help="run plant, regulator and controllers under SCHED_FIFO priority N (1-99, via chrt; "
                              "needs CAP_SYS_NICE): timers and messages of the loop preempt everything else")
+    parser.add_argument("--live", type=live_port, nargs="?", const=8765, metavar="PORT",
+                        help="also serve the run to Foxglove (pam-live) on ws://127.0.0.1:PORT (default 8765); "
+                             "the run starts once it is connected")
     parser.add_argument("--keep-going", action="store_true",
                         help="a controller that dies is reported, the run goes on (the regulator fails safe)")
     return parser.parse_args(argv)
@@ -298,7 +302,8 @@ def run_graph(args: argparse.Namespace) -> int:
     }
     run_params = {
         "run.duration_s": float(duration), "run.scenario": scenario, "run.context_file": str(out / "context.json"),
-        "graph.roles": [*topics.ROLES, *["controller"] * len(standby), *names(args.wait_for)],
+        "graph.roles": [*topics.ROLES, *["controller"] * len(standby), *names(args.wait_for),
+                        *(["live"] if args.live is not None else [])],
         "bag.directory": str(bag_dir), "bag.compression": args.compression,
         "rig.timing.mode": mode, "selector.active": controller, "selector.fallback": args.fallback,
         "selector.schedule": args.switch or [""],
@@ -327,6 +332,9 @@ def run_graph(args: argparse.Namespace) -> int:
             exe, module = NODES[role]
             processes.append(start(role, exe, module, base_args + sim_time, env, logs,
                                    prefix=rt if role == "regulator" else ()))
+        if args.live is not None:
+            processes.append(start("live", "pam-live", "pam_tools.live",
+                                   [*base_args, "-p", f"live.port:={args.live}"], env, logs))
         for name in () if args.external_controllers else (controller, *standby):
             processes.append(start("controller", name, CONTROLLER_MODULE,
                                    [*base_args, *sim_time, "-r", f"__node:={name}", "-p", f"controller.name:={name}",

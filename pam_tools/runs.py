@@ -11,6 +11,7 @@ import numpy as np
 
 from pam_interfaces import messages, topics
 from pam_tools.bag import read_topics
+from pam_tools.display_units import PRESSURE, display_unit
 from pam_tools.metrics import summary
 
 
@@ -117,33 +118,34 @@ def _fmt(value: object) -> str:
 
 
 def plot_run(run: RecordedRun, path: Path, title: str) -> None:
-    """Reference vs measured, error, and pressures over time (PNG)."""
+    """Reference vs measured, error, and pressures over time (PNG), in the rig's units (mm, deg, N, bar)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    unit = display_unit(run.output_name)
     fig = plt.figure(figsize=(12, 8))
     grid = fig.add_gridspec(3, 2, width_ratios=(3, 1))
     axes = [fig.add_subplot(grid[0, 0])]
     axes += [fig.add_subplot(grid[i, 0], sharex=axes[0]) for i in (1, 2)]
     phase = fig.add_subplot(grid[:, 1])
-    phase.plot(run.output, run.velocity, lw=0.8)
-    phase.set_xlabel(f"{run.output_name} (SI)")
-    phase.set_ylabel("rate (SI/s)")
+    phase.plot(unit.show(run.output), unit.show(run.velocity), lw=0.8)
+    phase.set_xlabel(f"{run.output_name} ({unit.unit})")
+    phase.set_ylabel(f"rate ({unit.rate_unit})")
     phase.set_title("phase portrait")
     phase.grid(True, alpha=0.3)
-    axes[0].plot(run.t_s, run.reference, "k--", label="reference")
-    axes[0].plot(run.t_s, run.output, label="measured")
-    axes[0].set_ylabel(f"{run.output_name} (SI)")
+    axes[0].plot(run.t_s, unit.show(run.reference), "k--", label="reference")
+    axes[0].plot(run.t_s, unit.show(run.output), label="measured")
+    axes[0].set_ylabel(f"{run.output_name} ({unit.unit})")
     axes[0].legend(loc="best")
     axes[0].set_title(title)
-    axes[1].plot(run.t_s, run.reference - run.output)
-    axes[1].set_ylabel("error (SI)")
+    axes[1].plot(run.t_s, unit.show(run.reference - run.output))
+    axes[1].set_ylabel(f"error ({unit.unit})")
     for i, name in enumerate(run.chambers):
-        axes[2].plot(run.t_s, run.setpoint_pa[:, i] / 1e5, label=f"{name} setpoint")
-        axes[2].plot(run.t_s, run.pressure_pa[:, i] / 1e5, label=f"{name} measured")
-    axes[2].set_ylabel("pressure (bar)")
+        axes[2].plot(run.t_s, PRESSURE.show(run.setpoint_pa[:, i]), label=f"{name} setpoint")
+        axes[2].plot(run.t_s, PRESSURE.show(run.pressure_pa[:, i]), label=f"{name} measured")
+    axes[2].set_ylabel(f"pressure ({PRESSURE.unit})")
     axes[2].set_xlabel("time (s)")
     axes[2].legend(loc="best")
     for ax in axes:

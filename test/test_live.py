@@ -1,0 +1,368 @@
+"""pam-live over the real Foxglove WebSocket protocol: a client built on `websockets` (the protocol
+as the Foxglove app speaks it) against a running lockstep graph.
+
+One run with a standalone `pam-live` that holds the start until a client watches: the client sees
+every contract channel advertised with its ros2msg schema, receives every state message of the
+run, byte for byte as the recorder wrote it, and display-unit signals that match the bag; at the
+same time a second client floods operator channels with bad messages and a third subscribes to
+everything, never reads and drops its socket. The run's numbers still equal the in-process loop.
+A second, shorter run through `pam-run --live` uses the operator services (e-stop, reset).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from websockets.sync.client import ClientConnection, connect
+
+from pam_tools.inprocess import run_inprocess
+from pam_tools.runs import load_run
+
+ROOT = Path(__file__).resolve().parents[1]
+RIG = ROOT / "config" / "single_pam.yaml"
+SUBPROTOCOL = "foxglove.sdk.v1"  # what foxglove-sdk 0.30 accepts (the app offers it; ws-protocol v1 framing)
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+class FoxgloveClient:
+    """The client side of the Foxglove WebSocket protocol v1, enough for these tests."""
+
+    def __init__(self, port: int, timeout_s: float = 30.0, read: bool = True) -> None:
+        deadline = time.monotonic() + timeout_s
+        while True:
+            try:
+                self.ws: ClientConnection = connect(
+                    f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], max_size=None, open_timeout=2
+                )
+                break
+            except OSError:
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.1)
+        self.channels: dict[int, dict] = {}
+        self.services: dict[str, dict] = {}
+        self.messages: dict[int, list[tuple[int, bytes]]] = {}  # subscription id -> (log time, payload)
+        self.statuses: list[dict] = []
+        self.responses: dict[int, bytes] = {}
+        self.advertised = threading.Event()
+        self._subscriptions: dict[int, int] = {}  # channel id -> subscription id
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        if read:
+            self._thread.start()
+
+    def _read(self) -> None:
+        try:
+            for frame in self.ws:
+                if isinstance(frame, str):
+                    self._on_text(json.loads(frame))
+                elif frame[0] == 1:  # message data: sub id u32, log time u64, payload
+                    sub_id, log_time = struct.unpack_from("<IQ", frame, 1)
+                    self.messages.setdefault(sub_id, []).append((log_time, bytes(frame[13:])))
+                elif frame[0] == 3:  # service call response: service id, call id, encoding, payload
+                    _, call_id, length = struct.unpack_from("<III", frame, 1)
+                    self.responses[call_id] = bytes(frame[13 + length :])
+        except Exception:  # closed
+            return
+
+    def _on_text(self, message: dict) -> None:
+        if message["op"] == "advertise":
+            self.channels.update({c["id"]: c for c in message["channels"]})
+            self.advertised.set()
+        elif message["op"] == "advertiseServices":
+            self.services.update({s["name"]: s for s in message["services"]})
+        elif message["op"] == "status":
+            self.statuses.append(message)
+
+    def channel(self, topic: str) -> dict:
+        return next(c for c in self.channels.values() if c["topic"] == topic)
+
+    def subscribe(self, topics: list[str]) -> None:
+        subs = []
+        for topic in topics:
+            channel_id = self.channel(topic)["id"]
+            self._subscriptions[channel_id] = len(self._subscriptions) + 1
+            subs.append({"id": self._subscriptions[channel_id], "channelId": channel_id})
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+
+    def received(self, topic: str) -> list[tuple[int, bytes]]:
+        return self.messages.get(self._subscriptions[self.channel(topic)["id"]], [])
+
+    def advertise(self, channel_id: int, topic: str, encoding: str, schema_name: str) -> None:
+        self.ws.send(
+            json.dumps(
+                {
+                    "op": "advertise",
+                    "channels": [{"id": channel_id, "topic": topic, "encoding": encoding, "schemaName": schema_name}],
+                }
+            )
+        )
+
+    def publish(self, channel_id: int, payload: bytes) -> None:
+        self.ws.send(struct.pack("<BI", 1, channel_id) + payload)
+
+    def call(self, service: str, call_id: int, timeout_s: float = 10.0) -> dict:
+        service_id = self.services[service]["id"]
+        self.ws.send(struct.pack("<BIII", 2, service_id, call_id, 4) + b"json" + b"{}")
+        deadline = time.monotonic() + timeout_s
+        while call_id not in self.responses:
+            assert time.monotonic() < deadline, f"no answer from {service}"
+            time.sleep(0.02)
+        return json.loads(self.responses[call_id])
+
+    def close(self) -> None:
+        self.ws.close()
+
+
+def wait_for(condition, timeout_s: float, what: str) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, what
+        time.sleep(0.05)
+
+
+def raw_messages(bag: Path, topic: str) -> dict[int, bytes]:
+    """log time -> serialized message of one topic of the run's MCAP (what the recorder received)."""
+    from mcap.reader import make_reader
+
+    with next(bag.glob("*.mcap")).open("rb") as stream:
+        return {m.log_time: m.data for _, _, m in make_reader(stream).iter_messages(topics=[topic])}
+
+
+def env_for(domain: int) -> dict[str, str]:
+    return {
+        **os.environ,
+        "ROS_DOMAIN_ID": str(domain),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
+        "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
+    }
+
+
+def flood(port: int, stop: threading.Event, counts: dict[str, int]) -> None:
+    """Bad operator traffic as fast as the socket takes it, and channels outside the run's namespace."""
+    client = FoxgloveClient(port)
+    client.advertise(1, "/pam/select_controller", "json", "std_msgs/msg/String")
+    client.advertise(2, "/other/emergency_stop", "json", "std_msgs/msg/Bool")
+    client.advertise(3, "/pam/emergency_stop", "json", "std_msgs/msg/Bool")
+    client.advertise(4, "/pam/pressure/setpoint", "json", "sensor_msgs/msg/JointState")
+    bad = [
+        (1, b'{"data": "no_such_controller"}'),
+        (1, b"not json"),
+        (1, b'{"data": 3}'),
+        (2, b'{"data": true}'),
+        (3, b'{"data": "yes"}'),
+        (4, b'{"effort": [1e9]}'),
+        (99, b"\x00\x01"),
+    ]
+    while not stop.is_set() and counts["sent"] < 20000:
+        channel, payload = bad[counts["sent"] % len(bad)]
+        client.publish(channel, payload)
+        counts["sent"] += 1
+    client.close()
+
+
+@pytest.mark.graph
+def test_live_view_serves_the_run_as_recorded_and_bad_clients_do_not_disturb_it(
+    tmp_path: Path, ros_domain: int
+) -> None:
+    duration = 5.0
+    port = free_port()
+    out = tmp_path / "run"
+    env = env_for(ros_domain)
+    live_log = tmp_path / "pam-live.log"
+    live = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "pam_tools.live",
+            str(RIG),
+            "--port",
+            str(port),
+            "--hold-for-client",
+            "60",
+            "--ros-args",
+            "-p",
+            "graph.roles:=[plant,regulator,reference,controller,recorder,live]",
+        ],
+        env=env,
+        stdout=live_log.open("w"),
+        stderr=subprocess.STDOUT,
+    )  # a file: a full pipe would stall the node
+    run = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "pam_tools.run",
+            str(RIG),
+            "--controller",
+            "zn_pi",
+            "--scenario",
+            "steps",
+            "--duration",
+            str(duration),
+            "--out",
+            str(out),
+            "--domain-id",
+            str(ros_domain),
+            "--quiet",
+            "--wait-for",
+            "live",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    stop_flood = threading.Event()
+    counts = {"sent": 0}
+    try:
+        watcher = FoxgloveClient(port)
+        assert watcher.advertised.wait(10)
+        wait_for(lambda: len(watcher.channels) >= 12, 5, "all channels advertised")
+        topics = {c["topic"]: c for c in watcher.channels.values()}
+        state = topics["/pam/state"]
+        assert (state["encoding"], state["schemaName"], state["schemaEncoding"]) == (
+            "cdr",
+            "sensor_msgs/msg/JointState",
+            "ros2msg",
+        )
+        assert "float64[] position" in state["schema"]
+        for topic in (
+            "/clock",
+            "/diagnostics",
+            "/pam/reference",
+            "/pam/pressure/setpoint",
+            "/pam/pressure/applied",
+            "/pam/pressure/measured",
+            "/pam/active_controller",
+            "/pam/live/signals",
+            "/pam/live/diagnostics",
+        ):
+            assert topic in topics, topic
+        assert topics["/pam/live/signals"]["encoding"] == "json"
+        flooder = threading.Thread(target=flood, args=(port, stop_flood, counts), daemon=True)
+        flooder.start()
+        watcher.subscribe(["/pam/state", "/pam/pressure/applied", "/pam/live/signals", "/pam/live/diagnostics"])
+        # a client that subscribes to everything, never reads, and drops its TCP connection mid-run
+        stalled = FoxgloveClient(port, read=False)
+        stalled.channels = dict(watcher.channels)
+        stalled.subscribe(list(topics))
+        wait_for(lambda: len(watcher.received("/pam/state")) >= 100, 60, "state messages while the run goes")
+        stalled.ws.socket.shutdown(socket.SHUT_RDWR)
+        stalled.ws.socket.close()
+        assert run.wait(90) == 0, run.stderr.read()
+        stop_flood.set()
+        flooder.join(10)
+    finally:
+        stop_flood.set()
+        for process in (run, live):
+            if process.poll() is None:
+                process.terminate()
+                process.wait(10)
+    log = live_log.read_text()
+    assert counts["sent"] > 1000, counts
+    assert "refused" in log
+
+    bag = out / "bag"
+    recorded = raw_messages(bag, "/pam/state")
+    assert len(recorded) == round(duration * 100) + 1
+    served = dict(watcher.received("/pam/state"))
+    assert served == recorded  # every tick, the same bytes at the same (sim) time
+    assert dict(watcher.received("/pam/pressure/applied")) == raw_messages(bag, "/pam/pressure/applied")
+
+    # decodable: the display-unit signals are the bag's values in mm and bar at the same stamps
+    recording = load_run(bag)
+    t_ns = np.round(recording.t_s * 1e9).astype(np.int64) + min(recorded)
+    signals = [json.loads(p) for _, p in watcher.received("/pam/live/signals")]
+    assert len(signals) >= 5
+    for message in signals:
+        i = int(np.searchsorted(t_ns, round(message["t_s"] * 1e9)))
+        assert message["outputs"]["contraction"]["value"] == pytest.approx(recording.output[i] * 1e3, rel=1e-12)
+        assert message["outputs"]["contraction"]["reference"] == pytest.approx(recording.reference[i] * 1e3, rel=1e-12)
+        assert message["pressures_bar"]["muscle"]["measured"] == pytest.approx(recording.pressure_pa[i, 0] / 1e5)
+        if message["pressures_bar"]["muscle"]["applied"] is not None:
+            assert message["pressures_bar"]["muscle"]["applied"] == pytest.approx(recording.applied_pa[i, 0] / 1e5)
+            assert message["source"] == "zn_pi"
+        assert message["units"] == {"contraction": "mm"}
+    diagnostics = [json.loads(p) for _, p in watcher.received("/pam/live/diagnostics")]
+    assert any(d.get("regulator", {}).get("accepted", 0) > 0 for d in diagnostics)
+    watcher.close()
+
+    # none of the flood reached the rig: the run is the in-process loop, bit for bit
+    from pam_interfaces.rig import read_rig_file
+
+    local = run_inprocess(read_rig_file(RIG), "zn_pi", "steps", duration)
+    assert np.array_equal(recording.output, local.position[:, 0])
+    assert np.array_equal(recording.applied_pa, local.applied_pa)
+    assert not raw_messages(bag, "/pam/select_controller") and not raw_messages(bag, "/pam/emergency_stop")
+
+
+@pytest.mark.graph
+def test_pam_run_live_emergency_stop_and_reset_through_foxglove_services(tmp_path: Path, ros_domain: int) -> None:
+    port = free_port()
+    out = tmp_path / "run"
+    run = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "pam_tools.run",
+            str(RIG),
+            "--controller",
+            "zn_pi",
+            "--scenario",
+            "steps",
+            "--duration",
+            "20",
+            "--out",
+            str(out),
+            "--domain-id",
+            str(ros_domain),
+            "--quiet",
+            "--live",
+            str(port),
+        ],
+        env=env_for(ros_domain),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        client = FoxgloveClient(port)
+        wait_for(lambda: "/pam/regulator/emergency_stop" in client.services, 10, "services advertised")
+        client.subscribe(["/pam/state"])
+        wait_for(lambda: len(client.received("/pam/state")) >= 10, 60, "the run started")
+        client.advertise(7, "/pam/select_controller", "json", "std_msgs/msg/String")
+        client.publish(7, b'{"data": "zn_pi"}')  # the active one: a valid request that changes nothing
+        answer = client.call("/pam/regulator/emergency_stop", 1)
+        assert answer["success"], answer
+        reset = client.call("/pam/regulator/reset", 2)
+        assert reset["success"], reset
+        client.close()
+        assert run.wait(90) == 0, run.stderr.read()
+    finally:
+        if run.poll() is None:
+            run.terminate()
+            run.wait(10)
+    from pam_tools.bag import read_topics
+
+    data = read_topics(out / "bag", ["/pam/emergency_stop", "/pam/select_controller", "/pam/pressure/applied"])
+    assert [m.data for m in data["/pam/emergency_stop"].messages] == [True]
+    assert [m.data for m in data["/pam/select_controller"].messages] == ["zn_pi"]
+    sources = [m.header.frame_id for m in data["/pam/pressure/applied"].messages]
+    assert "emergency_stop" in sources  # the regulator applied the safe pressure
+    assert sources[-1] == "zn_pi"  # and the controller drove again after the reset
+    assert "pam.live" in (out / "logs" / "pam-live.log").read_text()
