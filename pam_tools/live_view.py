@@ -226,7 +226,7 @@ class RateLimiter:
         now = self._clock()
         if now < self._next:
             return False
-        self._next = max(self._next + self.period_s, now)
+        self._next = max(self._next, now) + self.period_s
         return True
 
 

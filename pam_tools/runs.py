@@ -119,6 +119,15 @@ def _fmt(value: object) -> str:
 
 def plot_run(run: RecordedRun, path: Path, title: str) -> None:
     """Reference vs measured, error, and pressures over time (PNG), in the rig's units (mm, deg, N, bar)."""
+    import matplotlib.pyplot as plt
+
+    fig = run_figure(run, title)
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run_figure(run: RecordedRun, title: str) -> Any:
+    """The figure of `plot_run` (a matplotlib Figure; the caller closes it)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -151,8 +160,7 @@ def plot_run(run: RecordedRun, path: Path, title: str) -> None:
     for ax in axes:
         ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    return fig
 
 
 def dataframes(bag: str | Path, wanted: list[str] | None = None) -> dict[str, Any]:

@@ -57,10 +57,12 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
                             text=True, timeout=300, check=False)
     assert result.returncode == 0, result.stdout + result.stderr
     lib = tmp_path / "install" / "pam_rigs" / "lib" / "pam_rigs"
-    for exe in [exe for exe, _ in NODES.values()] + list(CONTROLLERS) + ["plant_daq", "pam-run", "pam-analyze"]:
+    tools = ["plant_daq", "pam-run", "pam-analyze", "pam-live"]
+    for exe in [exe for exe, _ in NODES.values()] + list(CONTROLLERS) + tools:
         assert (lib / exe).is_file(), exe
     share = tmp_path / "install" / "pam_rigs" / "share" / "pam_rigs"
     assert (share / "config" / "single_pam.yaml").is_file()
+    assert (share / "config" / "foxglove" / "single_pam.json").is_file()
     assert (share / "launch" / "pam_graph.launch.xml").is_file()
     assert (tmp_path / "install" / "pam_rigs" / "share" / "ament_index" / "resource_index" / "packages"
             / "pam_rigs").is_file()
