@@ -31,6 +31,7 @@ import math
 import sys
 import threading
 import time
+from collections import Counter
 from pathlib import Path
 from typing import Any
 
@@ -141,18 +142,27 @@ class LiveNode(Node):
         self._io = rclpy.create_node(
             "live_io", namespace=self.get_namespace(), use_global_arguments=False, start_parameter_services=False
         )
-        self._drains: list[tuple[Any, Any, Any]] = []
-        self.raw_subscriptions: dict[str, Any] = {}
+        self.in_run = "live" in parameter(self, "graph.roles", list(topics.ROLES))
+        if self.hold_for_client_s > 0 and not self.in_run:
+            raise ConfigError("live.hold_for_client_s", "needs a run that waits for live (graph.roles with live)")
+        self._forwarded: dict[str, tuple[Any, Any, Any]] = {}  # contract topic -> (forwarded, channel, QoS kind)
+        self._needs: dict[str, tuple[str, ...]] = {}  # Foxglove channel -> contract topics it is made of
         for forwarded, entry in zip(forwarded_topics(ns), topics.GRAPH, strict=True):
             schema = foxglove.Schema(
                 name=forwarded.msg_type, encoding="ros2msg", data=message_definition(forwarded.msg_type).encode()
             )
             channel = foxglove.Channel(forwarded.name, schema=schema, message_encoding="cdr", context=self.fox_context)
-            sub = self._io.create_subscription(
-                message_class(forwarded.msg_type), forwarded.name, lambda _m: None, qos(entry.qos), raw=True
-            )
-            self.raw_subscriptions[entry.name] = sub
-            self._drains.append((sub, channel, forwarded))
+            self._forwarded[entry.name] = (forwarded, channel, entry.qos)
+            self._needs[forwarded.name] = (entry.name,)
+        self._needs[topics.resolve(ns, SIGNALS)] = tuple(self.names)
+        self._needs[topics.resolve(ns, DIAGNOSTICS)] = (topics.DIAGNOSTICS,)
+        self._watchers: Counter[str] = Counter()  # contract topic -> client subscriptions that need it
+        self._watchers_changed = False
+        self.started = False  # every role of the run said graph_ready: new readers cannot upset its barrier
+        self.raw_subscriptions: dict[str, Any] = {}
+        if self.in_run:  # a role of the run: every reader from the start, counted by the barrier, tick 0 on
+            for name in self._forwarded:
+                self._subscribe(name)
         self.signals = foxglove.Channel(
             topics.resolve(ns, SIGNALS),
             schema=signals_schema(self.rig.outputs, self.rig.chambers),
@@ -191,7 +201,10 @@ class LiveNode(Node):
         self.barrier: GraphBarrier | None = None
         self._hold_started = time.monotonic()
         self._hold_timer = wall_timer(self, 0.05, self._maybe_join_graph)
-        self.get_logger().info(f"Foxglove WebSocket on ws://{host}:{self.port} ({len(self._drains)} topics)")
+        self.get_logger().info(
+            f"Foxglove WebSocket on ws://{host}:{self.port} ({len(self._forwarded)} topics, "
+            f"{'a role of the run: subscribed to all' if self.in_run else 'subscribing to what clients watch'})"
+        )
 
     def _maybe_join_graph(self) -> None:
         """Say graph_ready (so the plant may start) once matched; with a hold, once a client watches too."""
@@ -199,14 +212,46 @@ class LiveNode(Node):
         if self.hold_for_client_s > 0 and not self.client_subscribed.is_set() and waited < self.hold_for_client_s:
             return
         self._hold_timer.cancel()
-        self.barrier = GraphBarrier(self, "live", self.rig.namespace)
+        self.barrier = GraphBarrier(self, "live", self.rig.namespace, on_ready=self._on_graph_started)
         for entry in topics.GRAPH:
-            if entry.publisher != "*":
+            if entry.publisher != "*" and entry.name in self.raw_subscriptions:
                 self.barrier.watch_subscription(entry.name, self.raw_subscriptions[entry.name])
+
+    def _on_graph_started(self) -> None:
+        self.started = True
+        self._watchers_changed = True
+
+    def _subscribe(self, name: str) -> None:
+        forwarded, _, qos_kind = self._forwarded[name]
+        self.raw_subscriptions[name] = self._io.create_subscription(
+            message_class(forwarded.msg_type), forwarded.name, lambda _m: None, qos(qos_kind), raw=True
+        )
+
+    def watch(self, channel_topic: str, change: int) -> None:
+        """A client (un)subscribed a Foxglove channel (server thread): count what it needs."""
+        with self._lock:
+            for name in self._needs.get(channel_topic, ()):
+                self._watchers[name] += change
+            self._watchers_changed = True
+
+    def _follow_watchers(self) -> None:
+        """Outside a run's roles, a topic has a reader only while a client watches a channel made of it,
+        and only once the run has started (an extra reader during the start-up barrier could stand in
+        for a missing one). Runs on the executor thread, where the readers are drained."""
+        with self._lock:
+            self._watchers_changed = False
+            wanted = {name for name, count in self._watchers.items() if count > 0}
+        for name in sorted(wanted - set(self.raw_subscriptions)):
+            self._subscribe(name)
+        for name in sorted(set(self.raw_subscriptions) - wanted):
+            self._io.destroy_subscription(self.raw_subscriptions.pop(name))
 
     def drain(self) -> None:
         """Forward everything the raw subscriptions hold; keep the latest data messages for the signals."""
-        for sub, channel, forwarded in self._drains:
+        if self._watchers_changed and self.started and not self.in_run:
+            self._follow_watchers()
+        for name, sub in self.raw_subscriptions.items():
+            forwarded, channel, _ = self._forwarded[name]
             with sub.handle:
                 while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
                     self._forward(taken[0], channel, forwarded)
@@ -253,7 +298,10 @@ class LiveNode(Node):
         joint_state = message_class(topics.JOINT_STATE)
 
         def at_stamp(topic: str, msg_type: Any = joint_state) -> Any:
-            raw = self._recent[self.names[topic]].get(stamp)
+            """The topic's message of this tick; else (realtime: the reference's own clock) the latest before it."""
+            recent = self._recent[self.names[topic]]
+            earlier = [k for k in recent if k <= stamp]
+            raw = recent.get(stamp) if stamp in recent else (recent[max(earlier)] if earlier else None)
             return None if raw is None else deserialize_message(raw, msg_type)
 
         state = at_stamp(topics.STATE)
@@ -383,11 +431,12 @@ class _Listener:
         self.node = node
 
     def on_subscribe(self, client: Any, channel: Any) -> None:
+        self.node.watch(channel.topic, +1)
         if channel.topic == self.node.names[topics.STATE]:
             self.node.client_subscribed.set()
 
     def on_unsubscribe(self, client: Any, channel: Any) -> None:
-        return None
+        self.node.watch(channel.topic, -1)
 
     def on_client_advertise(self, client: Any, channel: Any) -> None:
         self.node.on_client_advertise(client.id, channel)

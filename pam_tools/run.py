@@ -105,7 +105,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                              "needs CAP_SYS_NICE): timers and messages of the loop preempt everything else")
     parser.add_argument("--live", type=live_port, nargs="?", const=8765, metavar="PORT",
                         help="also serve the run to Foxglove (pam-live) on ws://127.0.0.1:PORT (default 8765); "
-                             "the run starts once it is connected")
+                             "it reads the topics a client watches, from the first tick after start-up")
     parser.add_argument("--keep-going", action="store_true",
                         help="a controller that dies is reported, the run goes on (the regulator fails safe)")
     return parser.parse_args(argv)
@@ -302,8 +302,7 @@ def run_graph(args: argparse.Namespace) -> int:
     }
     run_params = {
         "run.duration_s": float(duration), "run.scenario": scenario, "run.context_file": str(out / "context.json"),
-        "graph.roles": [*topics.ROLES, *["controller"] * len(standby), *names(args.wait_for),
-                        *(["live"] if args.live is not None else [])],
+        "graph.roles": [*topics.ROLES, *["controller"] * len(standby), *names(args.wait_for)],
         "bag.directory": str(bag_dir), "bag.compression": args.compression,
         "rig.timing.mode": mode, "selector.active": controller, "selector.fallback": args.fallback,
         "selector.schedule": args.switch or [""],
