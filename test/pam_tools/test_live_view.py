@@ -218,9 +218,13 @@ def test_plot_axes_are_in_the_rigs_units() -> None:
     [
         (["no_such_rig.yaml"], "no_such_rig.yaml: no such rig file"),
         (["config/single_pam.yaml", "--port", "70000"], "port must be 0-65535, got 70000"),
+        (
+            ["config/single_pam.yaml", "--hold-for-client", "5"],
+            "'live.hold_for_client_s': needs a run that waits for live",
+        ),
     ],
 )
-def test_pam_live_refuses_bad_input_in_one_line(argv: list[str], named: str) -> None:
+def test_pam_live_refuses_bad_input_in_one_line(argv: list[str], named: str, ros_domain: int) -> None:
     result = subprocess.run(
         [sys.executable, "-m", "pam_tools.live", *argv],
         capture_output=True,
