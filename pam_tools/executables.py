@@ -37,4 +37,4 @@ def console_scripts() -> list[str]:
     return [*scripts, "rig_host = pam_tools.compose:main", "pam-run = pam_tools.run:main",
             "pam-bag = pam_tools.bag_tools:main", "pam-analyze = pam_tools.analyze:main",
             "pam-replay = pam_tools.replay:main", "pam-identify = pam_tools.calibrate.cli:main",
-            "pam-campaign = pam_tools.campaign:main"]
+            "pam-campaign = pam_tools.campaign:main", "pam-live = pam_tools.live:main"]

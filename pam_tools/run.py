@@ -33,8 +33,9 @@ from pam_interfaces.config import ConfigError, load_yaml_text, read_parameter_te
 from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
 from pam_tools.cli import OneLineParser, positive_number
 from pam_tools.executables import CONTROLLER_MODULE, CONTROLLERS, NODES, PLANT_EXECUTABLES, PLANTS
+from pam_tools.live_view import live_port
 
-STOP_ORDER = ("plant", "controller", "reference", "regulator", "recorder")
+STOP_ORDER = ("plant", "controller", "reference", "regulator", "live", "recorder")
 
 # Bounds on the work one run may ask for, checked before anything starts (issue 13 item 8).
 # 1e8 ticks: 11.6 days at 100 Hz, 2.8 h at 10 kHz. 1000 integration steps per control period:
@@ -114,6 +115,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser.add_argument("--rt-priority", type=int, default=0, metavar="N",
                         help="run plant, regulator and controllers under SCHED_FIFO priority N (1-99, via chrt; "
                              "needs CAP_SYS_NICE): timers and messages of the loop preempt everything else")
+    parser.add_argument("--live", type=live_port, nargs="?", const=8765, metavar="PORT",
+                        help="also serve the run to Foxglove (pam-live) on ws://127.0.0.1:PORT (default 8765); "
+                             "it reads the topics a client watches, from the first tick after start-up")
     parser.add_argument("--keep-going", action="store_true",
                         help="a controller that dies is reported, the run goes on (the regulator fails safe)")
     return parser.parse_args(argv)
@@ -461,6 +465,9 @@ def run_locked(args: argparse.Namespace, params: dict[str, Any], overrides: dict
             exe, module = NODES[role]
             processes.append(start(role, exe, module, base_args + sim_time, env, logs,
                                    prefix=rt if role == "regulator" else ()))
+        if args.live is not None:
+            processes.append(start("live", "pam-live", "pam_tools.live",
+                                   [*base_args, "-p", f"live.port:={args.live}"], env, logs))
         for name in () if args.external_controllers else (controller, *standby):
             processes.append(start("controller", name, CONTROLLER_MODULE,
                                    [*base_args, *sim_time, "-r", f"__node:={name}", "-p", f"controller.name:={name}",
