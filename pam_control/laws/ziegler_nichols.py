@@ -174,7 +174,7 @@ class ZieglerNichols:
         self.phase = phase
         self.phase_start_s = t_s
         self.window_t, self.window_e, self.window_limited = [], [], []
-        self.base: tuple[float, float] | None = None  # (output, bias Pa) the ultimate-gain level starts from
+        self.base = None  # (output, bias Pa) the ultimate-gain level starts from
         self.events.append(f"t={t_s:.2f}s {note}")
 
     def _would_be_limited(self, reference: float, command_pa: float) -> bool:
