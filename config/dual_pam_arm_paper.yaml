@@ -25,7 +25,7 @@
         mode: lockstep
         lockstep_timeout_s: 2.0
       watchdog:
-        stale_periods: 5
+        stale_periods: 1        # safe within 2 control periods of the last good command (schema: at most 1)
         stale_action: safe
       defaults:
         controller: lqr_paper_gains
