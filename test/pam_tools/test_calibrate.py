@@ -174,6 +174,19 @@ def test_inprocess_bag_loads_like_the_pam_run_bag(tmp_path: Path, graph_bag) -> 
     for field in ("t_s", "output", "velocity", "reference", "setpoint_pa", "applied_pa", "pressure_pa"):
         np.testing.assert_array_equal(getattr(graph, field), getattr(inproc, field), err_msg=field)
     assert (graph.output_name, graph.chambers) == (inproc.output_name, inproc.chambers)
+    # byte for byte, except the state's effort (RunResult does not keep it) and what only a graph has
+    graph_bytes, our_bytes = _raw(bag), _raw(ours)
+    for topic in ("/pam/pressure/measured", "/pam/pressure/setpoint", "/pam/pressure/applied", "/clock"):
+        keys = sorted(k for k in our_bytes if k[0] == topic)
+        assert keys and [graph_bytes[k] for k in keys] == [our_bytes[k] for k in keys], topic
+    assert {k for k in graph_bytes if k[0] == "/pam/state"} == {k for k in our_bytes if k[0] == "/pam/state"}
+
+
+def _raw(bag: Path) -> dict[tuple[str, int], bytes]:
+    from mcap.reader import make_reader
+
+    with next(bag.glob("*.mcap")).open("rb") as stream:
+        return {(c.topic, m.log_time): bytes(m.data) for _, c, m in make_reader(stream).iter_messages()}
 
 
 def _copy_topics(source: Path, target: Path, keep: set[str]) -> Path:
