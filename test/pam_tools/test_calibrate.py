@@ -39,7 +39,7 @@ FACTORS = (1.15, 0.85, 1.15)
 # paper): noise is switched on for its true plant. Its LQR run whips the elbow, so a pure simulation from
 # start values 15 % off drifts far (local minima): it is fitted with restarts from the recorded state.
 RIGS = {
-    "ankle": (("force_n_per_pa", "stiffness_n_per_m", "regulator_time_constant_s"), 4.0, 0, None),
+    "ankle": (("force_n_per_pa", "stiffness_n_per_m", "regulator_time_constant_s"), 3.0, 0, None),
     "single_pam_horizontal": (("contractile_n_per_pa", "stiffness_n_per_m", "regulator_time_constant_s"), 4.0, 0, None),
     "cylinder_force": (("valve_b", "contact_stiffness_n_per_m", "piston_area_m2"), 2.0, 0, None),
     "dual_pam_arm": (("muscle_upper.f1", "muscle_lower.f1", "regulator_time_constant_s"), 2.0, 20, (1e-4, 100.0)),
@@ -338,14 +338,14 @@ def test_cftoc_pwa_tables_from_recorded_steps_match_the_simulated_procedure(tmp_
 
 
 def test_hysteresis_model_from_a_recorded_eq43_run_matches_the_inprocess_tool(tmp_path: Path) -> None:
-    # the first 7 s of Eq. 43 (its switch is at 3.9 s) keep the test short; the tool records 40 s
-    parameters, bag = _excited(tmp_path, "cylinder_force", "hysteresis", duration_s=7.0)
+    # the first 5 s of Eq. 43 (its switch is at 3.9 s) keep the test short; the tool records 40 s
+    parameters, bag = _excited(tmp_path, "cylinder_force", "hysteresis", duration_s=5.0)
     rig = rig_section(parameters)
     config, rmse, online = procedures.hysteresis_from_recording(
         load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("measured",))
     )
     tool_config, tool_rmse = identify_hysteresis.fit(
-        identify_hysteresis.record_excitation(read_rig_file(CONFIG / "cylinder_force.yaml"), 7.0),
+        identify_hysteresis.record_excitation(read_rig_file(CONFIG / "cylinder_force.yaml"), 5.0),
         np.linspace(0.005, 0.06, 23),
     )
     assert config.k_h == pytest.approx(tool_config.k_h)
