@@ -39,7 +39,7 @@ FACTORS = (1.15, 0.85, 1.15)
 # paper): noise is switched on for its true plant. Its LQR run whips the elbow, so a pure simulation from
 # start values 15 % off drifts far (local minima): it is fitted with restarts from the recorded state.
 RIGS = {
-    "ankle": (("force_n_per_pa", "stiffness_n_per_m", "regulator_time_constant_s"), 4.0, 0, None),
+    "ankle": (("force_n_per_pa", "stiffness_n_per_m", "regulator_time_constant_s"), 3.0, 0, None),
     "single_pam_horizontal": (("contractile_n_per_pa", "stiffness_n_per_m", "regulator_time_constant_s"), 4.0, 0, None),
     "cylinder_force": (("valve_b", "contact_stiffness_n_per_m", "piston_area_m2"), 2.0, 0, None),
     "dual_pam_arm": (("muscle_upper.f1", "muscle_lower.f1", "regulator_time_constant_s"), 2.0, 20, (1e-4, 100.0)),
@@ -174,6 +174,19 @@ def test_inprocess_bag_loads_like_the_pam_run_bag(tmp_path: Path, graph_bag) -> 
     for field in ("t_s", "output", "velocity", "reference", "setpoint_pa", "applied_pa", "pressure_pa"):
         np.testing.assert_array_equal(getattr(graph, field), getattr(inproc, field), err_msg=field)
     assert (graph.output_name, graph.chambers) == (inproc.output_name, inproc.chambers)
+    # byte for byte, except the state's effort (RunResult does not keep it) and what only a graph has
+    graph_bytes, our_bytes = _raw(bag), _raw(ours)
+    for topic in ("/pam/pressure/measured", "/pam/pressure/setpoint", "/pam/pressure/applied", "/clock"):
+        keys = sorted(k for k in our_bytes if k[0] == topic)
+        assert keys and [graph_bytes[k] for k in keys] == [our_bytes[k] for k in keys], topic
+    assert {k for k in graph_bytes if k[0] == "/pam/state"} == {k for k in our_bytes if k[0] == "/pam/state"}
+
+
+def _raw(bag: Path) -> dict[tuple[str, int], bytes]:
+    from mcap.reader import make_reader
+
+    with next(bag.glob("*.mcap")).open("rb") as stream:
+        return {(c.topic, m.log_time): bytes(m.data) for _, c, m in make_reader(stream).iter_messages()}
 
 
 def _copy_topics(source: Path, target: Path, keep: set[str]) -> Path:
@@ -325,14 +338,14 @@ def test_cftoc_pwa_tables_from_recorded_steps_match_the_simulated_procedure(tmp_
 
 
 def test_hysteresis_model_from_a_recorded_eq43_run_matches_the_inprocess_tool(tmp_path: Path) -> None:
-    # the first 7 s of Eq. 43 (its switch is at 3.9 s) keep the test short; the tool records 40 s
-    parameters, bag = _excited(tmp_path, "cylinder_force", "hysteresis", duration_s=7.0)
+    # the first 5 s of Eq. 43 (its switch is at 3.9 s) keep the test short; the tool records 40 s
+    parameters, bag = _excited(tmp_path, "cylinder_force", "hysteresis", duration_s=5.0)
     rig = rig_section(parameters)
     config, rmse, online = procedures.hysteresis_from_recording(
         load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("measured",))
     )
     tool_config, tool_rmse = identify_hysteresis.fit(
-        identify_hysteresis.record_excitation(read_rig_file(CONFIG / "cylinder_force.yaml"), 7.0),
+        identify_hysteresis.record_excitation(read_rig_file(CONFIG / "cylinder_force.yaml"), 5.0),
         np.linspace(0.005, 0.06, 23),
     )
     assert config.k_h == pytest.approx(tool_config.k_h)
