@@ -15,7 +15,7 @@ CONFIG = ROOT / "config"
 _next_domain = [0]
 
 
-def _domain_range() -> tuple[int, int]:
+def domain_range() -> tuple[int, int]:
     """Domains this test session may use: `PAM_TEST_DOMAINS=low-high` (default 1-100), so that
     test sessions started side by side on one machine (e.g. in two work trees) never share one."""
     text = os.environ.get("PAM_TEST_DOMAINS", "1-100")
@@ -28,6 +28,12 @@ def _domain_range() -> tuple[int, int]:
     return low, high
 
 
+def module_domain(offset: int = 0) -> int:
+    """A domain for a module-scoped fixture (which cannot use `ros_domain`), inside `domain_range()`."""
+    low, high = domain_range()
+    return low + (os.getpid() + offset) % (high - low + 1)
+
+
 @pytest.fixture
 def single_pam_params() -> dict:
     return read_rig_file(CONFIG / "single_pam.yaml")
@@ -36,7 +42,7 @@ def single_pam_params() -> dict:
 @pytest.fixture
 def ros_domain(monkeypatch: pytest.MonkeyPatch) -> int:
     """A ROS_DOMAIN_ID of its own for this test (per xdist worker and per process), localhost only."""
-    low, high = _domain_range()
+    low, high = domain_range()
     worker = int(os.environ.get("PYTEST_XDIST_WORKER", "gw0")[2:] or 0)
     _next_domain[0] += 1
     domain = low + (os.getpid() * 7 + worker * 13 + _next_domain[0]) % (high - low + 1)

@@ -14,6 +14,7 @@ import pytest
 from pam_tools.bag import bag_context, iter_counts
 from pam_tools.inprocess import run_inprocess
 from pam_tools.runs import load_run
+from test.conftest import module_domain
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 DURATION = 3.0
@@ -29,13 +30,10 @@ def pam_run(out: Path, domain: int, *extra: str, rig: Path = CONFIG / "single_pa
 @pytest.fixture(scope="module")
 def two_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     base = tmp_path_factory.mktemp("graph")
-    import os
-
-    domain = 1 + (os.getpid() % 90)
     outs = []
     for i in range(2):
         out = base / f"run{i}"
-        result = pam_run(out, domain + i)
+        result = pam_run(out, module_domain(i))
         assert result.returncode == 0, result.stderr + result.stdout
         outs.append(out)
     return outs[0], outs[1]
