@@ -7,8 +7,8 @@ Each rig's campaign is `--runs` seeded Monte-Carlo runs of its default law and s
 each (default: the rig's default duration). The cluster is started before the clock
 starts; the time is from the first submit to the last row. Also reports the CPU time per
 run measured inside the workers, which gives the throughput of an idle core (and of a
-cluster: N cores give about N x that; the scheduler costs about a millisecond per run).
-Figures, not a pass/fail.
+cluster: N cores give about N x that, less the scheduler's cost per task, which the last
+line measures with no-op tasks). Figures, not a pass/fail.
 """
 
 from __future__ import annotations
@@ -37,6 +37,24 @@ def timed_execute(run, rig_parameters):
     started = time.process_time()
     row = execute(run, rig_parameters)
     return row, time.process_time() - started
+
+
+def noop(value):
+    return value
+
+
+def scheduler_cost(tasks: int = 500) -> float:
+    """Wall seconds per no-op task through a LocalCluster of one worker (submit to result)."""
+    engine = DaskEngine(workers=1)
+    try:
+        engine.client.run(noop, 0)
+        started = time.perf_counter()
+        futures = [engine.submit(noop, i) for i in range(tasks)]
+        for future in engine.as_completed(futures):
+            future.result()
+        return (time.perf_counter() - started) / tasks
+    finally:
+        engine.close()
 
 
 def campaign_file(directory: Path, rig: str, runs: int, duration: float | None) -> Path:
@@ -102,6 +120,10 @@ def main() -> None:
                     f"{rate / workers:.0f} | {cpu:.3f} | {60.0 / cpu:.0f} | {errors} |",
                     flush=True,
                 )
+    print(
+        f"\nscheduler: {scheduler_cost() * 1e3:.1f} ms wall per no-op task (500 tasks, 1 worker); "
+        f"load average {os.getloadavg()[0]:.1f} at the end"
+    )
 
 
 if __name__ == "__main__":

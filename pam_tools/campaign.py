@@ -1,6 +1,6 @@
 """`pam-campaign`: many in-process runs (rigs x laws x scenarios x perturbed plants) on Dask.
 
-    pam-campaign run <campaign.yaml> --out DIR [--resume] [--record N] [--workers N | --scheduler URL]
+    pam-campaign run <campaign.yaml> --out DIR [--resume] [--record N] [--workers N | --scheduler URL] [--chunk N]
     pam-campaign tune <campaign.yaml> --out DIR [--trials N]
     pam-campaign rerun <campaign.yaml> <run id> --out DIR
     pam-campaign summary <campaign.yaml> --out DIR
@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import re
 import sys
 import time
@@ -29,7 +30,7 @@ from pam_interfaces.config import ConfigError
 from pam_tools.campaign_engine import make_engine
 from pam_tools.campaign_expand import RunSpec, expand
 from pam_tools.campaign_report import plot_boxes, plot_sensitivity, summary_markdown, worst_runs
-from pam_tools.campaign_run import execute, failed_row, spec_row
+from pam_tools.campaign_run import execute_batch, failed_row, spec_row
 from pam_tools.campaign_schema import Campaign, load_campaign
 from pam_tools.campaign_table import TableWriter, read_table, write_sorted
 
@@ -84,8 +85,21 @@ def warm_up(campaign: Campaign, runs: Sequence[RunSpec]) -> None:
             continue
 
 
+def batches(runs: list[RunSpec], workers: int, chunk: int = 0) -> list[list[RunSpec]]:
+    """Runs grouped into tasks: `chunk` runs each, or (0) enough tasks for 4 per worker, at most
+    16 runs a task. One task per short run would spend more in the scheduler than in the run."""
+    size = chunk or max(1, min(16, math.ceil(len(runs) / (4 * max(workers, 1)))))
+    return [runs[i : i + size] for i in range(0, len(runs), size)]
+
+
 def run_campaign(
-    campaign: Campaign, out: Path, engine: Any, resume: bool = False, record: int = 0, progress: bool = True
+    campaign: Campaign,
+    out: Path,
+    engine: Any,
+    resume: bool = False,
+    record: int = 0,
+    progress: bool = True,
+    chunk: int = 0,
 ) -> list[dict[str, Any]]:
     """Execute every run not yet in DIR/results.csv; write table, summary, plots; the rows."""
     runs = expand(campaign)
@@ -103,17 +117,21 @@ def run_campaign(
     meter = Progress(len(runs), len(kept), campaign.config.name)
     started = time.monotonic()
     try:
-        futures = {engine.submit(execute, run, campaign.rig_parameters[run.rig]): run for run in pending}
+        futures = {}
+        for batch in batches(pending, engine.workers, chunk):
+            params = {rig: campaign.rig_parameters[rig] for rig in {run.rig for run in batch}}
+            futures[engine.submit(execute_batch, batch, params)] = batch
         for future in engine.as_completed(futures):
-            run = futures[future]
+            batch = futures[future]
             try:
-                row = future.result()
+                finished = future.result()
             except Exception as error:  # a worker lost more often than the retries allow
-                row = {**spec_row(run), **failed_row(error)}
-            writer.append(row)
-            rows.append(row)
-            if progress:
-                meter.update(row)
+                finished = [{**spec_row(run), **failed_row(error)} for run in batch]
+            for row in finished:
+                writer.append(row)
+                rows.append(row)
+                if progress:
+                    meter.update(row)
     finally:
         writer.close()
         if progress:
@@ -183,6 +201,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         sub.add_argument("--scheduler", help="address of an existing Dask scheduler, e.g. tcp://host:8786")
         sub.add_argument("--workers", type=int, help="LocalCluster worker processes (default: one per core)")
         sub.add_argument("--quiet", action="store_true", help="no progress lines")
+    commands.choices["run"].add_argument(
+        "--chunk",
+        type=int,
+        default=0,
+        metavar="N",
+        help="runs per Dask task (default: about 4 tasks per worker, <= 16)",
+    )
     commands.choices["run"].add_argument("--resume", action="store_true", help="skip runs already in results.csv")
     commands.choices["run"].add_argument(
         "--record", type=int, default=0, metavar="N", help="keep full MCAP bags of the N worst runs"
@@ -196,10 +221,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     rerun.add_argument("run_id", help="the row's run_id (results.csv, summary.md)")
     rerun.add_argument("--out", type=Path, required=True)
     args = parser.parse_args(argv)
-    for option in ("workers", "record", "trials"):
+    for option in ("workers", "record", "trials", "chunk"):
         value = getattr(args, option, None)
-        if value is not None and value < (0 if option == "record" else 1):
-            parser.error(f"--{option} must be >= {0 if option == 'record' else 1}, got {value}")
+        low = 0 if option in ("record", "chunk") else 1
+        if value is not None and value < low:
+            parser.error(f"--{option} must be >= {low}, got {value}")
     return args
 
 
@@ -240,7 +266,9 @@ def main(argv: list[str] | None = None) -> int:
             best = tune(campaign, args.out, engine, trials=args.trials, progress=not args.quiet)
             print(best)
             return 0
-        rows = run_campaign(campaign, args.out, engine, args.resume, args.record, progress=not args.quiet)
+        rows = run_campaign(
+            campaign, args.out, engine, args.resume, args.record, progress=not args.quiet, chunk=args.chunk
+        )
     except ConfigError as err:
         print(f"pam-campaign: {err}", file=sys.stderr)
         return 2

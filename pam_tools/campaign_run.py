@@ -151,3 +151,8 @@ def execute(run: RunSpec, rig_parameters: Mapping[str, Any]) -> dict[str, Any]:
     except Exception as error:  # a failing run is a row, never the end of the campaign
         row.update(failed_row(error))
     return row
+
+
+def execute_batch(runs: list[RunSpec], rig_parameters: Mapping[str, Mapping[str, Any]]) -> list[dict[str, Any]]:
+    """Several rows in one task (`rig_parameters` by rig name): fewer scheduler round trips."""
+    return [execute(run, rig_parameters[run.rig]) for run in runs]
