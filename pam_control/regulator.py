@@ -4,15 +4,16 @@ Time is the regulator's OWN clock (`now_s`): the tick it is serving in lockstep,
 receive time in realtime. A sender's stamp is only checked against it, never trusted:
 
 - admit: a setpoint stamped more than one period after `now_s` (the future), older than
-  the stale limit (`stale_periods` periods before `now_s`; lockstep: older than the tick
-  being served), or not after the last accepted
+  the stale limit (`stale_periods` periods before `now_s`), or not after the last accepted
   stamp (a duplicate or reordered one) is rejected and counted; a rejected stamp is not
   remembered, so one bad stamp never locks out later good ones;
 - values: non-finite or wrong-length setpoints are rejected, the rest clamped to
   [pressure_min_pa, pressure_max_pa];
 - slew: the change is at most `pressure_slew_pa_per_s` x the regulator's own time since
   its last change, capped at one period (so no step is ever larger than slew x period,
-  whatever the stamps say, and a burst of messages shares one period's budget);
+  whatever the stamps say, and a burst of messages shares one period's budget). A late
+  setpoint (within the stale limit) is taken: in lockstep that lets a controller that fell a
+  tick behind the watchdog catch up;
 - watchdog: the age of the last accepted command is measured on the own clock (from its
   acceptance), so it trips whatever the stamps say; stale =
   older than `stale_periods` periods at a check, with checks every period, so the safe
@@ -52,15 +53,11 @@ class RegulatorCounters:
 class PressureRegulator:
     """Limits setpoints and watches their freshness; arrays in, arrays out, times in s."""
 
-    def __init__(self, limits: Limits, watchdog: Watchdog, chambers: int, period_s: float, *,
-                 max_setpoint_age_s: float | None = None) -> None:
-        """`max_setpoint_age_s`: how far a stamp may lie behind the own clock (default: the stale limit;
-        lockstep: 0, a setpoint of a tick already served is of no use and would be out of order in the bag)."""
+    def __init__(self, limits: Limits, watchdog: Watchdog, chambers: int, period_s: float) -> None:
         self.limits = limits
         self.watchdog = watchdog
         self.period_s = period_s
         self.stale_limit_s = watchdog.stale_periods * period_s
-        self.max_age_s = self.stale_limit_s if max_setpoint_age_s is None else max_setpoint_age_s
         self.applied = np.full(chambers, limits.safe_pressure_pa)
         self.counters = RegulatorCounters()
         self.stale = False
@@ -86,7 +83,7 @@ class PressureRegulator:
         """Why a setpoint stamped `stamp_s` is refused at own time `now_s` (None: its stamp is fine)."""
         if not math.isfinite(stamp_s) or stamp_s > now_s + self.period_s + TIME_SLACK_S:
             return "future"
-        if stamp_s < now_s - self.max_age_s - TIME_SLACK_S:
+        if stamp_s < now_s - self.stale_limit_s - TIME_SLACK_S:
             return "too_old"
         if self._last_stamp_s is not None and stamp_s <= self._last_stamp_s:
             return "out_of_order"

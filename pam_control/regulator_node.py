@@ -65,8 +65,7 @@ class RegulatorNode(Node):
         self.rig = rig_section(parameters)
         self.lockstep = self.rig.timing.mode == "lockstep"
         self.regulator = PressureRegulator(self.rig.limits, self.rig.watchdog, len(self.rig.chambers),
-                                           self.rig.timing.period_s,
-                                           max_setpoint_age_s=0.0 if self.lockstep else None)
+                                           self.rig.timing.period_s)
         period = self.rig.timing.period_s
         schedule = [str(r) for r in parameter(self, "selector.schedule", [""]) if r]
         standby = [str(n) for n in parameter(self, "selector.standby", [""]) if n]

@@ -185,14 +185,16 @@ def stamp_s(msg: Any) -> float:
 
 
 def assert_applied_safe(applied: list[Any]) -> None:
-    """Inside the limits; every step at most slew x period, except immediate steps to the safe pressure."""
+    """Inside the limits; every step at most slew x period, except immediate steps down to the safe pressure.
+
+    Any step to the safe pressure counts as such, whatever its label: in lockstep the bag orders by stamp,
+    and a late setpoint (taken within the stale limit, after the watchdog went safe) is stamped before the
+    watchdog's message it followed; steps away from the safe pressure are always bounded."""
     values = np.array([m.effort[0] for m in applied])
     sources = [m.header.frame_id for m in applied]
     assert np.all(np.isfinite(values)) and values.min() >= 0.0 and values.max() <= P_MAX
     steps = np.diff(values)
-    to_safe = np.array(
-        [v == 0.0 and s in ("watchdog", "emergency_stop") for v, s in zip(values[1:], sources[1:], strict=True)]
-    )
+    to_safe = values[1:] == 0.0
     too_big = np.flatnonzero((np.abs(steps) > STEP_MAX + 1e-6) & ~to_safe)
     assert too_big.size == 0, [(sources[i], values[i], sources[i + 1], values[i + 1]) for i in too_big[:5]]
 

@@ -199,9 +199,3 @@ def test_each_shipped_rig_is_safe_two_periods_after_its_last_command(rig: str) -
     assert k - last_command == 2
     assert np.all(reg.applied == config.limits.safe_pressure_pa)
 
-
-def test_lockstep_refuses_setpoints_of_a_tick_already_served() -> None:
-    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD, max_setpoint_age_s=0.0)
-    reg.apply(np.array([1e4]), 1.0, now_s=1.0)
-    assert reg.apply(np.array([2e4]), 1.01, now_s=1.02)[0] == 1e4 and reg.decision == "too_old"
-    assert reg.apply(np.array([2e4]), 1.02, now_s=1.02)[0] == 2e4 and reg.decision == "accepted"
