@@ -79,6 +79,7 @@ from pam_tools.recorder_node import header_stamp_ns, message_class
 ESTOP_SERVICE = "regulator/emergency_stop"
 DRAIN_PERIOD_S = 0.01  # as the recorder: one wake-up per batch, well inside the 1000-deep reader history
 SERVICE_TIMEOUT_S = 3.0
+WATCH_PERIOD_S = 0.1  # outside a run's roles: how soon a client's subscription gets its readers
 RECENT_TICKS = 8  # per data topic: enough to find one tick with state, reference, setpoint and applied
 _OPERATOR_TYPES = {topics.SELECT_CONTROLLER: String, topics.EMERGENCY_STOP: Bool}
 
@@ -198,6 +199,10 @@ class LiveNode(Node):
         self.port = self.server.port
         self.drain_timer = wall_timer(self, DRAIN_PERIOD_S, self.drain)
         self.signals_timer = wall_timer(self, 1.0 / rate_hz, self.publish_signals)
+        if not self.in_run:  # no reader yet: no wake-ups either (each costs the executor about 0.3 ms)
+            self.drain_timer.cancel()
+            self.signals_timer.cancel()
+            self.watch_timer = wall_timer(self, WATCH_PERIOD_S, self._follow_watchers)
         self.barrier: GraphBarrier | None = None
         self._hold_started = time.monotonic()
         self._hold_timer = wall_timer(self, 0.05, self._maybe_join_graph)
@@ -238,6 +243,8 @@ class LiveNode(Node):
         """Outside a run's roles, a topic has a reader only while a client watches a channel made of it,
         and only once the run has started (an extra reader during the start-up barrier could stand in
         for a missing one). Runs on the executor thread, where the readers are drained."""
+        if not (self._watchers_changed and self.started):
+            return
         with self._lock:
             self._watchers_changed = False
             wanted = {name for name, count in self._watchers.items() if count > 0}
@@ -245,11 +252,14 @@ class LiveNode(Node):
             self._subscribe(name)
         for name in sorted(set(self.raw_subscriptions) - wanted):
             self._io.destroy_subscription(self.raw_subscriptions.pop(name))
+        for timer in (self.drain_timer, self.signals_timer):
+            if self.raw_subscriptions and timer.is_canceled():
+                timer.reset()
+            elif not self.raw_subscriptions and not timer.is_canceled():
+                timer.cancel()
 
     def drain(self) -> None:
         """Forward everything the raw subscriptions hold; keep the latest data messages for the signals."""
-        if self._watchers_changed and self.started and not self.in_run:
-            self._follow_watchers()
         for name, sub in self.raw_subscriptions.items():
             forwarded, channel, _ = self._forwarded[name]
             with sub.handle:
