@@ -249,3 +249,10 @@ def test_pam_run_refuses_a_bad_live_port_before_anything_starts(tmp_path: Path) 
     )
     assert result.returncode == 2 and "port must be a number, got 'x'" in result.stderr
     assert not out.exists()
+
+
+def test_a_live_role_counts_as_a_subscriber_of_every_topic_in_the_barrier() -> None:
+    roles = topics.ROLES
+    assert topics.expected_subscribers(topics.STATE, roles) == 4
+    assert topics.expected_subscribers(topics.STATE, (*roles, "live")) == 5
+    assert topics.expected_subscribers(topics.DIAGNOSTICS, (*roles, "live")) == 2
