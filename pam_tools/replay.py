@@ -60,6 +60,11 @@ def plan(recorded: list[str], wanted: list[str], remaps: dict[str, str]) -> tupl
             raise ReplayError(f"--remap {source}:={target}: {source} is not in the bag")
         if not TOPIC_NAME.match(target):
             raise ReplayError(f"--remap {source}:={target}: {target!r} is not an absolute ROS topic name")
+        if command_namespace(target) is not None and command_namespace(source) is None:
+            # e.g. /pam/pressure/measured:=/pam/pressure/applied: same message type, so the plant
+            # would take recorded pressures as the regulator's output (around every limit)
+            raise ReplayError(f"--remap {source}:={target}: {target} is a command topic name; only a recorded "
+                              "command topic, named in --topics, may be replayed onto one")
     chosen = wanted or recorded
     skipped = [t for t in chosen if command_namespace(t) is not None and t not in wanted]
     for topic in wanted:
@@ -193,7 +198,8 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
             deadline = time.monotonic() + 10.0  # wait for someone to listen (reliable, volatile QoS)
             while time.monotonic() < deadline and any(p.get_subscription_count() < 1 for p in publishers.values()):
                 time.sleep(0.05)
-            refuse_live_rig_subscribers(node, [remaps.get(t, t) for t in publishers if command_namespace(t)])
+            refuse_live_rig_subscribers(node, [remaps.get(t, t) for t in publishers
+                                               if command_namespace(t) or command_namespace(remaps.get(t, t))])
             first_log: int | None = None
             started = time.monotonic()
             for connection, log_time, raw in reader.messages(connections=connections):
