@@ -177,7 +177,9 @@ def read_parameter_text(path: str | Path, what: str = "rig file") -> str:
     """
     path = Path(path)
     try:
-        with path.open("rb") as handle:
+        # O_NONBLOCK: opening a FIFO for reading would otherwise wait for a writer forever
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        with os.fdopen(fd, "rb") as handle:
             if not stat.S_ISREG(os.fstat(handle.fileno()).st_mode):
                 raise ConfigError(str(path), f"{what} is not a regular file")
             data = handle.read(MAX_PARAMETER_FILE_BYTES + 1)
@@ -194,7 +196,10 @@ def read_parameter_text(path: str | Path, what: str = "rig file") -> str:
 
 
 class RosScalarLoader(yaml.SafeLoader):
-    """SafeLoader that types plain scalars as ROS 2's parameter-file parser does.
+    """SafeLoader that types plain scalars as ROS 2's parameter-file parser does, and refuses aliases.
+
+    rcl_yaml_param_parser refuses `*alias` ("Will not support aliasing"): refused here too,
+    before anything starts (it also rules out alias-expansion bombs).
 
     PyYAML follows YAML 1.1: `600_000.0` is a float and `1:30` the integer 90 (base 60), but
     rcl_yaml_param_parser (what `--params-file` uses in every node) reads a plain scalar as a
@@ -203,6 +208,14 @@ class RosScalarLoader(yaml.SafeLoader):
     anything starts ("expected a number, got str '600_000.0'"). `3.0e6` and `1e-5` are floats,
     as in YAML 1.2 and ROS 2.
     """
+
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            event = self.peek_event()
+            raise yaml.composer.ComposerError(None, None, f"alias *{event.anchor}: ROS 2 parameter files "
+                                              "cannot use YAML aliases", event.start_mark)
+        return super().compose_node(parent, index)
 
 
 def _ros_number(kind: str) -> Any:
@@ -231,3 +244,44 @@ def load_yaml_text(text: str, where: str) -> Any:
         return yaml.load(text, Loader=RosScalarLoader)
     except yaml.YAMLError as err:
         raise ConfigError(where, f"is not valid YAML: {' '.join(str(err).split())}") from None
+    except RecursionError:  # PyYAML composes nested collections recursively
+        raise ConfigError(where, "is nested too deeply (hundreds of levels); not a parameter file") from None
+
+
+def _primitive_kind(value: Any) -> str | None:
+    """The ROS 2 parameter type of a scalar (bool before int: True is an int in Python)."""
+    for kind, types_ in (("bool", bool), ("integer", int), ("double", float), ("string", str)):
+        if isinstance(value, types_):
+            return kind
+    return None
+
+
+def check_ros_parameters(parameters: Any, where: str = "") -> None:
+    """ConfigError naming the first value a node's ROS 2 parameter parser would refuse or mistype.
+
+    PyYAML takes more than rcl_yaml_param_parser does; without this a node died after start-up
+    (half-written run directory). Leaves must be bool, integer, double or string, or a non-empty
+    array of ONE of those types ([1, 2.5] is refused by rcl: write [1.0, 2.5]); no empty section,
+    no null (ROS 2 reads it as the string 'null'), no nested arrays or arrays of mappings.
+    """
+    if isinstance(parameters, Mapping):
+        if not parameters and where:
+            raise ConfigError(where, "is an empty section; ROS 2 cannot declare it (remove it)")
+        for key, value in parameters.items():
+            if not isinstance(key, str) or not key:
+                raise ConfigError(f"{where}.{key}" if where else str(key), "parameter names must be non-empty text")
+            check_ros_parameters(value, f"{where}.{key}" if where else key)
+        return
+    if isinstance(parameters, list):
+        if not parameters:
+            raise ConfigError(where, "is an empty array; ROS 2 cannot type it (give at least one value)")
+        kinds = [_primitive_kind(item) for item in parameters]
+        if None in kinds:
+            raise ConfigError(where, "arrays hold only numbers, booleans or strings (no null, arrays or mappings)")
+        if len(set(kinds)) > 1:
+            raise ConfigError(where, f"mixes {' and '.join(sorted(set(kinds)))} values; ROS 2 arrays hold one "
+                              "type (write 1.0, not 1, in an array of doubles)")
+        return
+    if _primitive_kind(parameters) is None:
+        what = "null (empty)" if parameters is None else type(parameters).__name__
+        raise ConfigError(where, f"is {what}; a ROS 2 parameter is a number, boolean, string or array of one type")

@@ -13,7 +13,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from pam_interfaces.config import ConfigError, load_section, load_yaml_text, param, read_parameter_text
+from pam_interfaces.config import (
+    ConfigError,
+    check_ros_parameters,
+    load_section,
+    load_yaml_text,
+    param,
+    read_parameter_text,
+)
 
 ROS_WILDCARD = "/**"
 
@@ -130,7 +137,9 @@ def read_rig_file(path: str | Path) -> dict[str, Any]:
     path = Path(path)
     text = read_parameter_text(path)  # bounded: regular file, size cap, UTF-8 (config.py)
     document = load_yaml_text(text, str(path))  # numbers typed as ROS 2's parser types them
-    return unwrap_ros_parameters(document, str(path))
+    parameters = unwrap_ros_parameters(document, str(path))
+    check_ros_parameters(parameters)  # what a node's --params-file would refuse, refused before start
+    return parameters
 
 
 def unwrap_ros_parameters(document: Any, where: str) -> dict[str, Any]:

@@ -29,7 +29,7 @@ from typing import Any
 import yaml
 
 from pam_interfaces import topics
-from pam_interfaces.config import ConfigError, load_yaml_text, read_parameter_text
+from pam_interfaces.config import ConfigError, check_ros_parameters, load_yaml_text, read_parameter_text
 from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
 from pam_tools.cli import OneLineParser, positive_number
 from pam_tools.executables import CONTROLLER_MODULE, CONTROLLERS, NODES, PLANT_EXECUTABLES, PLANTS
@@ -351,6 +351,7 @@ def apply_overrides(params: dict[str, Any], overrides: list[str]) -> dict[str, A
         if not sep or not key:
             raise ConfigError("--set", f"expected KEY=VALUE, got {item!r}")
         value = load_yaml_text(text, f"--set {key}")  # numbers typed as the nodes' ROS 2 parser types them
+        check_ros_parameters(value, f"--set {key}")  # [], [1, 2.5], null: what a node would refuse
         node = params
         *parents, leaf = key.split(".")
         for part in parents:

@@ -213,6 +213,10 @@ def test_replay_input_checks(tmp_path: Path, capsys: pytest.CaptureFixture[str])
         (["/nope"], {}, "--topics /nope"),
         ([], {"/nope": "/x"}, "not in the bag"),
         ([], {"/pam/state": "relative/name"}, "absolute"),
+        # a non-command topic of the same type remapped onto a command topic (measured -> applied)
+        (["/pam/state"], {"/pam/state": "/pam/pressure/applied"}, "is a command topic name"),
+        ([], {"/pam/state": "/pam/pressure/setpoint"}, "is a command topic name"),
+        ([], {"/clock": "/sim/emergency_stop"}, "is a command topic name"),
     ):
         with pytest.raises(ReplayError, match=words):
             plan(recorded, wanted, remaps)
@@ -248,3 +252,47 @@ def test_truncated_bag_is_refused_by_analyze_and_replay(tmp_path: Path, capsys: 
         in_process(replay.main, ["openloop", str(bag), str(RIG), "--controller", "zn_pi"], capsys), "truncated"
     )
     assert_one_line_refusal(in_process(analyze.main, [str(tmp_path / "nope")], capsys), "not a bag directory")
+
+
+def test_rig_files_a_node_would_refuse_are_refused_before_start(tmp_path: Path) -> None:
+    """FIFO (no hang), deep nesting, aliases, and values rcl's parameter parser refuses or mistypes."""
+    from pam_interfaces.rig import read_rig_file
+
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)
+    started = time.monotonic()
+    with pytest.raises(ConfigError, match="not a regular file"):
+        read_parameter_text(fifo)  # used to wait for a writer forever
+    assert time.monotonic() - started < 1.0
+    deep = tmp_path / "deep.yaml"
+    deep.write_text("a: " + "[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(ConfigError, match="nested too deeply"):
+        read_rig_file(deep)
+    bomb = "\n".join(["    x0: &a0 {k: 1.0}"] + [f"    x{i}: &a{i} [*a{i - 1}, *a{i - 1}]" for i in range(1, 30)])
+    for extra, words in (
+        (bomb, "cannot use YAML aliases"),
+        ("    junk: [1, 2.5]", "'junk': mixes double and integer"),
+        ("    junk: [1, abc]", "'junk': mixes integer and string"),
+        ("    junk: []", "'junk': is an empty array"),
+        ("    junk: {}", "'junk': is an empty section"),
+        ("    junk: null", "'junk': is null"),
+        ("    junk: [[1.0], [2.0]]", "'junk': arrays hold only"),
+        ("    junk: [{a: 1}]", "'junk': arrays hold only"),
+    ):
+        path = tmp_path / "variant.yaml"
+        path.write_text(RIG.read_text().rstrip() + "\n" + extra + "\n")
+        with pytest.raises(ConfigError, match=words):
+            read_rig_file(path)
+    for name in sorted((ROOT / "config").glob("*.yaml")):  # every shipped rig passes
+        read_rig_file(name)
+
+
+def test_set_values_a_node_would_refuse(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pam_tools import run
+
+    for value, words in (("[]", "empty array"), ("", "is null"), ("[1, 2.5]", "mixes")):
+        out = tmp_path / "out"
+        result = in_process(run.main, [str(RIG), "--out", str(out), "--set", f"rig.limits.pressure_max_pa={value}"],
+                            capsys)
+        assert_one_line_refusal(result, "--set rig.limits.pressure_max_pa", *words.split(" "))
+        assert not out.exists()
