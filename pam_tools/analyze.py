@@ -106,8 +106,9 @@ def main(argv: list[str] | None = None) -> None:
         print(f"[{i}/{len(args.bags)}] {bag}", file=sys.stderr)
         try:
             row = summarize(bag, args.namespace)
-        except (OSError, ValueError) as err:
-            print(f"pam-analyze: {bag}: {err}", file=sys.stderr)
+        except Exception as err:  # a verified file can still hold undecodable or odd messages: one line
+            detail = " ".join(str(err).split())[:300]
+            print(f"pam-analyze: error: {bag}: cannot analyse it: {type(err).__name__}: {detail}", file=sys.stderr)
             raise SystemExit(2) from None
         plot_run(row.pop("_run"), args.out / f"run{i}_{row['controller']}.png", f"{bag} ({row['controller']})")
         rows.append(row)

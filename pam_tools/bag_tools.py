@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import stat
 import sys
 import typing
 from collections import Counter
@@ -80,6 +81,10 @@ def scan(path: Path, keep_messages: bool = False) -> Scan:
     Bounded by the file: no record may claim more bytes than the file has.
     """
     result = Scan()
+    mode = path.stat().st_mode
+    if not stat.S_ISREG(mode):  # a FIFO would block the read forever, a device never end
+        result.status, result.detail = "damaged", "not a regular file"
+        return result
     size = path.stat().st_size
     footer = False
     with path.open("rb") as stream:
@@ -238,6 +243,38 @@ def _replace_metadata(bag: Path, mcap_name: str, start: int, end: int, topics: l
     aside.replace(bag / "metadata.yaml")
 
 
+def stated_counts(bag: Path, result: Scan, name: str) -> tuple[dict[str, int], dict[str, typing.Any]]:
+    """metadata.yaml's message counts and run context, checked against the scanned MCAP.
+
+    BagError (one line, "damaged") for a metadata.yaml that is not a regular file, that rosbags
+    cannot read (wrong structure, missing keys) or whose counts disagree with the MCAP.
+    """
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    from pam_tools.bag import bag_context, iter_counts
+
+    metadata = bag / "metadata.yaml"
+    try:
+        if not stat.S_ISREG(metadata.stat().st_mode):
+            raise ValueError("not a regular file")
+        stated = dict(iter_counts(bag))
+        if not all(isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in stated.values()):
+            raise ValueError("a message_count is not a count")
+        context = bag_context(bag)
+        with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_KILTED)):
+            pass  # rosbags' own reading of metadata.yaml, as pam-analyze and pam-replay will do it
+    except Exception as err:  # any shape of broken metadata.yaml: one line, never a traceback
+        detail = " ".join(f"{type(err).__name__}: {err}".split())[:200]
+        raise BagError(f"{bag}: metadata.yaml is damaged ({detail}); `pam-bag repair {bag}` rewrites it") from None
+    found = {result.channels[cid].topic: n for cid, n in result.counts.items()}
+    wrong = sorted(t for t in set(stated) | set(found) if stated.get(t, 0) != found.get(t, 0))
+    if wrong:
+        raise BagError(f"{bag}: damaged: metadata.yaml says {stated.get(wrong[0], 0)} messages on {wrong[0]}, "
+                       f"{name} holds {found.get(wrong[0], 0)}")
+    return stated, context
+
+
 def verify_bag(bag: Path) -> None:
     """Refuse (BagError, one line) a bag that is not a directory of complete MCAP files + metadata.yaml.
 
@@ -249,19 +286,21 @@ def verify_bag(bag: Path) -> None:
     files = sorted(bag.glob("*.mcap"))
     if not files:
         raise BagError(f"{bag}: no .mcap file")
+    results = []
     for path in files:
         result = scan(path)
         if not result.complete:
             hint = f"`pam-bag repair {bag}` first" if result.status == "truncated" else "it cannot be read"
             raise BagError(f"{bag}: {path.name} is {result.status} ({result.detail}); {hint}")
+        results.append(result)
     if not (bag / "metadata.yaml").exists():
         raise BagError(f"{bag}: no metadata.yaml; `pam-bag repair {bag}` writes it")
+    if len(files) == 1:  # the recorder writes one file; counts are per bag, so compared for one file only
+        stated_counts(bag, results[0], files[0].name)
 
 
 def info(bag: Path) -> tuple[str, bool]:
     """What `pam-bag info` prints, and whether the bag verified (counts only for a verified bag)."""
-    from pam_tools.bag import bag_context, iter_counts
-
     path = _mcap_file(bag)
     result = scan(path)
     lines = [f"bag: {bag}"]
@@ -280,19 +319,14 @@ def info(bag: Path) -> tuple[str, bool]:
             f"`pam-bag repair {bag}` writes it"
         )
         return "\n".join(lines), False
-    stated = dict(iter_counts(bag))
-    found = {result.channels[cid].topic: n for cid, n in result.counts.items()}
-    wrong = sorted(t for t in set(stated) | set(found) if stated.get(t, 0) != found.get(t, 0))
-    if wrong:
-        lines.append(
-            f"  damaged: metadata.yaml says {stated.get(wrong[0], 0)} messages on {wrong[0]}, "
-            f"{path.name} holds {found.get(wrong[0], 0)}"
-        )
+    try:
+        stated, context = stated_counts(bag, result, path.name)
+    except BagError as err:
+        lines.append(f"  {str(err).removeprefix(f'{bag}: ')}")
         return "\n".join(lines), False
     lines.append(f"  verified: {path.name} complete, CRCs match, {messages} messages")
     for topic, count in stated.items():
         lines.append(f"  {topic}: {count}")
-    context = bag_context(bag)
     for key in ("controller", "scenario", "rig_file", "git_describe", "wall_start_time", "repaired"):
         if key in context:
             lines.append(f"  {key}: {context[key]}")

@@ -242,7 +242,13 @@ def main(argv: list[str] | None = None) -> None:
     try:
         if args.command == "openloop":
             verify_bag(args.bag)
-            result = openloop(args.bag, args.rig, args.controller, args.out)
+            try:
+                result = openloop(args.bag, args.rig, args.controller, args.out)
+            except (ReplayError, ConfigError):
+                raise
+            except Exception as err:  # a verified file can still hold undecodable messages: one line
+                detail = " ".join(str(err).split())[:300]
+                raise ReplayError(f"{args.bag}: cannot read it: {type(err).__name__}: {detail}") from None
             print(f"{args.controller} on {args.bag}: {result['ticks']:.0f} ticks, command vs recorded setpoint: "
                   f"RMSE {result['rmse_pa']:.1f} Pa, max {result['max_abs_pa']:.1f} Pa")
             return

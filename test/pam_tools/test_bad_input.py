@@ -296,3 +296,38 @@ def test_set_values_a_node_would_refuse(tmp_path: Path, capsys: pytest.CaptureFi
                             capsys)
         assert_one_line_refusal(result, "--set rig.limits.pressure_max_pa", *words.split(" "))
         assert not out.exists()
+
+
+def test_crafted_bags_give_one_line_not_a_traceback(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A broken metadata.yaml, undecodable messages with valid CRCs, a FIFO as the .mcap."""
+    from pam_tools import analyze, bag_tools, replay
+
+    for index, text in enumerate(("[]\n", "rosbag2_bagfile_information: {topics_with_message_count: 5}\n")):
+        bag = small_bag(tmp_path / f"meta{index}")
+        (bag / "metadata.yaml").write_text(text)
+        result = in_process(bag_tools.main, ["info", str(bag)], capsys)
+        assert result.returncode == 1 and "metadata.yaml is damaged" in result.stdout, result
+        assert "Traceback" not in result.stdout + result.stderr
+        assert_one_line_refusal(in_process(analyze.main, [str(bag), "--out", str(tmp_path / "a")], capsys),
+                                "metadata.yaml is damaged")
+        assert_one_line_refusal(in_process(replay.main, ["play", str(bag)], capsys), "metadata.yaml is damaged")
+        repaired = in_process(bag_tools.main, ["repair", str(bag)], capsys)  # rewrites it from the MCAP
+        assert repaired.returncode == 0 and "verified" in repaired.stdout, repaired
+    garbage = tmp_path / "garbage"
+    writer = BagWriter(garbage, "zstd", 4096, {"controller": "test"})
+    writer.add_topic("/pam/state", "sensor_msgs/msg/JointState", qos_profiles(reliable=True, transient_local=False,
+                                                                               depth=10))
+    for k in range(5):
+        writer.write("/pam/state", (k + 1) * 10_000_000, b"\x00\x01\x00\x00garbage!")
+    writer.close()
+    for main, argv in ((analyze.main, [str(garbage), "--out", str(tmp_path / "g")]),
+                       (replay.main, ["openloop", str(garbage), str(RIG), "--controller", "zn_pi"])):
+        result = in_process(main, argv, capsys)
+        errors = [line for line in result.stderr.splitlines() if "error" in line]
+        assert result.returncode == 2 and len(errors) == 1 and "Could not deserialize" in errors[0], result
+        assert "Traceback" not in result.stderr
+    fifo_bag = tmp_path / "fifo"
+    fifo_bag.mkdir()
+    os.mkfifo(fifo_bag / "bag_0.mcap")
+    result = in_process(bag_tools.main, ["info", str(fifo_bag)], capsys)  # used to block forever
+    assert result.returncode == 1 and "not a regular file" in result.stdout, result
