@@ -9,7 +9,10 @@ rosbags' AnyReader open them. The recorder flushes a chunk at least every
 from __future__ import annotations
 
 import contextlib
+import errno
+import fcntl
 import json
+import os
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -66,8 +69,17 @@ class BagWriter:
             raise ValueError(f"bag compression must be one of {', '.join(COMPRESSION)}, got {self.compression!r}")
         self.directory = Path(self.directory)
         self.directory.mkdir(parents=True, exist_ok=True)
+        # Never into an existing bag (as `ros2 bag record` refuses an existing folder): a second
+        # `ros2 launch` in the same working directory (bag_directory default `bag`) used to
+        # truncate the first run's MCAP. "xb" makes it race-free against a second recorder.
+        kept = sorted(p.name for p in self.directory.iterdir() if ".mcap" in p.name or p.name == "metadata.yaml")
+        if kept:
+            raise FileExistsError(errno.EEXIST, f"already holds a bag ({kept[0]}); nothing was overwritten",
+                                  str(self.directory))
         self.mcap_name = f"{self.directory.name}_0.mcap"
-        self._stream = (self.directory / self.mcap_name).open("wb")
+        self._lock = os.open(self.directory, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+        fcntl.flock(self._lock, fcntl.LOCK_EX)  # `pam-bag repair` refuses a bag that is being written
+        self._stream = (self.directory / self.mcap_name).open("xb")
         self._writer = Writer(self._stream, chunk_size=self.chunk_size, compression=COMPRESSION[self.compression])
         self._writer.start(profile="ros2", library="pam_rigs")
         self._schemas: dict[str, int] = {}
@@ -110,6 +122,12 @@ class BagWriter:
         self.closed = True
         with contextlib.suppress(OSError):  # the unwritten tail is lost; records written before it stay
             self._stream.close()
+        self._unlock()
+
+    def _unlock(self) -> None:
+        if self._lock >= 0:
+            os.close(self._lock)
+            self._lock = -1
 
     def close(self) -> None:
         """Write the MCAP summary and footer, then metadata.yaml."""
@@ -121,6 +139,7 @@ class BagWriter:
         write_metadata(self.directory, [self.mcap_name], self.start_ns or 0, self.end_ns,
                        [(t.name, t.msg_type, t.qos, t.count) for t in self.topics.values()],
                        self.custom_data)
+        self._unlock()
 
 
 def write_metadata(directory: Path, files: list[str], start_ns: int, end_ns: int,

@@ -21,6 +21,7 @@ rewritten (only a missing metadata.yaml is).
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import os
 import stat
 import sys
@@ -160,7 +161,37 @@ def _write_aside(path: Path, write: Callable[[typing.BinaryIO], None]) -> None:
         raise
 
 
+@contextlib.contextmanager
+def exclusive(bag: Path) -> typing.Iterator[None]:
+    """Hold the bag directory's flock: refused (BagError) while a recorder writes it or another repair runs.
+
+    The recorder (BagWriter) holds the same lock while it writes; without it a repair renamed a
+    live recording to `.damaged` under the recorder, and two repairs wrote into one `.repairing`.
+    """
+    try:
+        fd = os.open(bag, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
+    except OSError as err:
+        raise BagError(f"{bag}: {err.strerror}") from None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise BagError(f"{bag} is in use (a recorder is writing it, or another pam-bag repair runs); "
+                       "nothing was changed, try again once it is done") from None
+    try:
+        yield
+    finally:
+        os.close(fd)
+
+
 def repair(bag: Path) -> dict[str, int]:
+    """Rebuild under the bag's lock (see `exclusive`); see `_repair`."""
+    _mcap_file(bag)
+    with exclusive(bag):
+        return _repair(bag)
+
+
+def _repair(bag: Path) -> dict[str, int]:
     """Rebuild the bag's MCAP and metadata.yaml from what survived; returns message counts per topic.
 
     Never destroys its input: see the module docstring. Raises BagError (nothing to rebuild a

@@ -28,6 +28,7 @@ import yaml
 from rclpy.node import Node
 
 from pam_interfaces import topics
+from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import rig_section
 from pam_interfaces.ros_support import (
     GraphBarrier,
@@ -70,8 +71,11 @@ class RecorderNode(Node):
         context.setdefault("rig_parameters_json", json.dumps(parameters))
         context.setdefault("wall_start_time", time.strftime("%Y-%m-%dT%H:%M:%S%z"))
         custom = {k: v if isinstance(v, str) else json.dumps(v) for k, v in context.items()}
-        self.writer = BagWriter(directory, str(parameter(self, "bag.compression", "zstd")),
-                                int(parameter(self, "bag.chunk_size", 256 * 1024)), custom)
+        try:
+            self.writer = BagWriter(directory, str(parameter(self, "bag.compression", "zstd")),
+                                    int(parameter(self, "bag.chunk_size", 256 * 1024)), custom)
+        except OSError as err:  # an existing bag (never overwritten), an unwritable directory
+            raise ConfigError("bag.directory", f"{directory}: {err.strerror or err}") from None
         self.writer.add_metadata("pam_rigs.run", custom)
         self.barrier = GraphBarrier(self, "recorder", self.rig.namespace)
         self.subscriptions_by_topic = {}

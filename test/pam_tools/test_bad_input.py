@@ -331,3 +331,36 @@ def test_crafted_bags_give_one_line_not_a_traceback(tmp_path: Path, capsys: pyte
     os.mkfifo(fifo_bag / "bag_0.mcap")
     result = in_process(bag_tools.main, ["info", str(fifo_bag)], capsys)  # used to block forever
     assert result.returncode == 1 and "not a regular file" in result.stdout, result
+
+
+def test_a_bag_is_never_overwritten_nor_repaired_while_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], ros_domain: int
+) -> None:
+    """A second recorder on an existing bag directory (e.g. `ros2 launch` twice, bag_directory `bag`)
+    refuses and leaves the bag as it was; `pam-bag repair` refuses a bag a recorder is writing."""
+    from pam_tools import bag_tools
+
+    bag = small_bag(tmp_path / "bag")
+    before = {p.name: p.read_bytes() for p in bag.iterdir()}
+    with pytest.raises(FileExistsError, match="already holds a bag"):
+        BagWriter(bag)
+    recorder = subprocess.run(
+        [sys.executable, "-m", "pam_tools.recorder_node", "--ros-args", "-r", "__ns:=/pam", "--params-file", str(RIG),
+         "-p", f"bag.directory:={bag}"],
+        capture_output=True, text=True, timeout=60, check=False,
+        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(ros_domain)},
+    )
+    errors = [line for line in recorder.stderr.splitlines() if line.startswith("error:")]
+    assert recorder.returncode == 2 and len(errors) == 1 and "already holds a bag" in errors[0], recorder.stderr
+    assert "Traceback" not in recorder.stderr
+    assert {p.name: p.read_bytes() for p in bag.iterdir()} == before
+    live = BagWriter(tmp_path / "live")  # a recorder writing, no summary yet
+    live.add_topic("/pam/state", "sensor_msgs/msg/JointState", qos_profiles(reliable=True, transient_local=False,
+                                                                             depth=10))
+    live.write("/pam/state", 10_000_000, b"\x00\x01\x00\x00" + bytes(40))
+    live.flush()
+    assert_one_line_refusal(in_process(bag_tools.main, ["repair", str(tmp_path / "live")], capsys), "is in use")
+    assert sorted(p.name for p in (tmp_path / "live").iterdir()) == ["live_0.mcap"]
+    live.close()
+    with bag_tools.exclusive(tmp_path / "live"):  # released by close()
+        pass
