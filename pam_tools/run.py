@@ -18,6 +18,7 @@ import json
 import os
 import random
 import signal
+import stat
 import subprocess
 import sys
 import time
@@ -231,9 +232,16 @@ def claim_run_directory(out: Path) -> int:
         raise ConfigError("--out", f"{out} exists and is not a directory")
     try:
         out.mkdir(parents=True, exist_ok=True)
-        fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        # O_NOFOLLOW: a `.pam-run.lock` symlink planted in a shared runs directory would have made
+        # the ftruncate + write below destroy the file it points to
+        fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
     except OSError as err:
+        if err.errno == errno.ELOOP:
+            raise ConfigError("--out", f"{out / LOCK_NAME} is a symbolic link; not writing through it") from None
         raise ConfigError("--out", f"cannot write to {out}: {err.strerror}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise ConfigError("--out", f"{out / LOCK_NAME} is not a regular file")
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as err:

@@ -364,3 +364,17 @@ def test_a_bag_is_never_overwritten_nor_repaired_while_written(
     live.close()
     with bag_tools.exclusive(tmp_path / "live"):  # released by close()
         pass
+
+
+def test_a_planted_lock_symlink_is_not_written_through(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pam_tools import run
+
+    precious = tmp_path / "precious.txt"
+    precious.write_text("precious data\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / run.LOCK_NAME).symlink_to(precious)
+    result = in_process(run.main, [str(RIG), "--out", str(out), "--duration", "0.1"], capsys)
+    assert_one_line_refusal(result, "--out", "symbolic link")
+    assert precious.read_text() == "precious data\n"
+    assert sorted(p.name for p in out.iterdir()) == [run.LOCK_NAME]
