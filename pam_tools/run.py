@@ -18,6 +18,7 @@ import json
 import os
 import random
 import signal
+import stat
 import subprocess
 import sys
 import time
@@ -29,7 +30,7 @@ from typing import Any
 import yaml
 
 from pam_interfaces import topics
-from pam_interfaces.config import ConfigError, load_yaml_text, read_parameter_text
+from pam_interfaces.config import ConfigError, check_ros_parameters, load_yaml_text, read_parameter_text
 from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
 from pam_tools.cli import OneLineParser, positive_number
 from pam_tools.executables import CONTROLLER_MODULE, CONTROLLERS, NODES, PLANT_EXECUTABLES, PLANTS
@@ -235,9 +236,16 @@ def claim_run_directory(out: Path) -> int:
         raise ConfigError("--out", f"{out} exists and is not a directory")
     try:
         out.mkdir(parents=True, exist_ok=True)
-        fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+        # O_NOFOLLOW: a `.pam-run.lock` symlink planted in a shared runs directory would have made
+        # the ftruncate + write below destroy the file it points to
+        fd = os.open(out / LOCK_NAME, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC | os.O_NOFOLLOW, 0o644)
     except OSError as err:
+        if err.errno == errno.ELOOP:
+            raise ConfigError("--out", f"{out / LOCK_NAME} is a symbolic link; not writing through it") from None
         raise ConfigError("--out", f"cannot write to {out}: {err.strerror}") from None
+    if not stat.S_ISREG(os.fstat(fd).st_mode):
+        os.close(fd)
+        raise ConfigError("--out", f"{out / LOCK_NAME} is not a regular file")
     try:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError as err:
@@ -355,6 +363,7 @@ def apply_overrides(params: dict[str, Any], overrides: list[str]) -> dict[str, A
         if not sep or not key:
             raise ConfigError("--set", f"expected KEY=VALUE, got {item!r}")
         value = load_yaml_text(text, f"--set {key}")  # numbers typed as the nodes' ROS 2 parser types them
+        check_ros_parameters(value, f"--set {key}")  # [], [1, 2.5], null: what a node would refuse
         node = params
         *parents, leaf = key.split(".")
         for part in parents:

@@ -213,6 +213,10 @@ def test_replay_input_checks(tmp_path: Path, capsys: pytest.CaptureFixture[str])
         (["/nope"], {}, "--topics /nope"),
         ([], {"/nope": "/x"}, "not in the bag"),
         ([], {"/pam/state": "relative/name"}, "absolute"),
+        # a non-command topic of the same type remapped onto a command topic (measured -> applied)
+        (["/pam/state"], {"/pam/state": "/pam/pressure/applied"}, "is a command topic name"),
+        ([], {"/pam/state": "/pam/pressure/setpoint"}, "is a command topic name"),
+        ([], {"/clock": "/sim/emergency_stop"}, "is a command topic name"),
     ):
         with pytest.raises(ReplayError, match=words):
             plan(recorded, wanted, remaps)
@@ -248,3 +252,129 @@ def test_truncated_bag_is_refused_by_analyze_and_replay(tmp_path: Path, capsys: 
         in_process(replay.main, ["openloop", str(bag), str(RIG), "--controller", "zn_pi"], capsys), "truncated"
     )
     assert_one_line_refusal(in_process(analyze.main, [str(tmp_path / "nope")], capsys), "not a bag directory")
+
+
+def test_rig_files_a_node_would_refuse_are_refused_before_start(tmp_path: Path) -> None:
+    """FIFO (no hang), deep nesting, aliases, and values rcl's parameter parser refuses or mistypes."""
+    from pam_interfaces.rig import read_rig_file
+
+    fifo = tmp_path / "fifo.yaml"
+    os.mkfifo(fifo)
+    started = time.monotonic()
+    with pytest.raises(ConfigError, match="not a regular file"):
+        read_parameter_text(fifo)  # used to wait for a writer forever
+    assert time.monotonic() - started < 1.0
+    deep = tmp_path / "deep.yaml"
+    deep.write_text("a: " + "[" * 100_000 + "]" * 100_000 + "\n")
+    with pytest.raises(ConfigError, match="nested too deeply"):
+        read_rig_file(deep)
+    bomb = "\n".join(["    x0: &a0 {k: 1.0}"] + [f"    x{i}: &a{i} [*a{i - 1}, *a{i - 1}]" for i in range(1, 30)])
+    for extra, words in (
+        (bomb, "cannot use YAML aliases"),
+        ("    junk: [1, 2.5]", "'junk': mixes double and integer"),
+        ("    junk: [1, abc]", "'junk': mixes integer and string"),
+        ("    junk: []", "'junk': is an empty array"),
+        ("    junk: {}", "'junk': is an empty section"),
+        ("    junk: null", "'junk': is null"),
+        ("    junk: [[1.0], [2.0]]", "'junk': arrays hold only"),
+        ("    junk: [{a: 1}]", "'junk': arrays hold only"),
+    ):
+        path = tmp_path / "variant.yaml"
+        path.write_text(RIG.read_text().rstrip() + "\n" + extra + "\n")
+        with pytest.raises(ConfigError, match=words):
+            read_rig_file(path)
+    for name in sorted((ROOT / "config").glob("*.yaml")):  # every shipped rig passes
+        read_rig_file(name)
+
+
+def test_set_values_a_node_would_refuse(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pam_tools import run
+
+    for value, words in (("[]", "empty array"), ("", "is null"), ("[1, 2.5]", "mixes")):
+        out = tmp_path / "out"
+        result = in_process(run.main, [str(RIG), "--out", str(out), "--set", f"rig.limits.pressure_max_pa={value}"],
+                            capsys)
+        assert_one_line_refusal(result, "--set rig.limits.pressure_max_pa", *words.split(" "))
+        assert not out.exists()
+
+
+def test_crafted_bags_give_one_line_not_a_traceback(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """A broken metadata.yaml, undecodable messages with valid CRCs, a FIFO as the .mcap."""
+    from pam_tools import analyze, bag_tools, replay
+
+    for index, text in enumerate(("[]\n", "rosbag2_bagfile_information: {topics_with_message_count: 5}\n")):
+        bag = small_bag(tmp_path / f"meta{index}")
+        (bag / "metadata.yaml").write_text(text)
+        result = in_process(bag_tools.main, ["info", str(bag)], capsys)
+        assert result.returncode == 1 and "metadata.yaml is damaged" in result.stdout, result
+        assert "Traceback" not in result.stdout + result.stderr
+        assert_one_line_refusal(in_process(analyze.main, [str(bag), "--out", str(tmp_path / "a")], capsys),
+                                "metadata.yaml is damaged")
+        assert_one_line_refusal(in_process(replay.main, ["play", str(bag)], capsys), "metadata.yaml is damaged")
+        repaired = in_process(bag_tools.main, ["repair", str(bag)], capsys)  # rewrites it from the MCAP
+        assert repaired.returncode == 0 and "verified" in repaired.stdout, repaired
+    garbage = tmp_path / "garbage"
+    writer = BagWriter(garbage, "zstd", 4096, {"controller": "test"})
+    writer.add_topic("/pam/state", "sensor_msgs/msg/JointState", qos_profiles(reliable=True, transient_local=False,
+                                                                               depth=10))
+    for k in range(5):
+        writer.write("/pam/state", (k + 1) * 10_000_000, b"\x00\x01\x00\x00garbage!")
+    writer.close()
+    for main, argv in ((analyze.main, [str(garbage), "--out", str(tmp_path / "g")]),
+                       (replay.main, ["openloop", str(garbage), str(RIG), "--controller", "zn_pi"])):
+        result = in_process(main, argv, capsys)
+        errors = [line for line in result.stderr.splitlines() if "error" in line]
+        assert result.returncode == 2 and len(errors) == 1 and "Could not deserialize" in errors[0], result
+        assert "Traceback" not in result.stderr
+    fifo_bag = tmp_path / "fifo"
+    fifo_bag.mkdir()
+    os.mkfifo(fifo_bag / "bag_0.mcap")
+    result = in_process(bag_tools.main, ["info", str(fifo_bag)], capsys)  # used to block forever
+    assert result.returncode == 1 and "not a regular file" in result.stdout, result
+
+
+def test_a_bag_is_never_overwritten_nor_repaired_while_written(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], ros_domain: int
+) -> None:
+    """A second recorder on an existing bag directory (e.g. `ros2 launch` twice, bag_directory `bag`)
+    refuses and leaves the bag as it was; `pam-bag repair` refuses a bag a recorder is writing."""
+    from pam_tools import bag_tools
+
+    bag = small_bag(tmp_path / "bag")
+    before = {p.name: p.read_bytes() for p in bag.iterdir()}
+    with pytest.raises(FileExistsError, match="already holds a bag"):
+        BagWriter(bag)
+    recorder = subprocess.run(
+        [sys.executable, "-m", "pam_tools.recorder_node", "--ros-args", "-r", "__ns:=/pam", "--params-file", str(RIG),
+         "-p", f"bag.directory:={bag}"],
+        capture_output=True, text=True, timeout=60, check=False,
+        env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(ros_domain)},
+    )
+    errors = [line for line in recorder.stderr.splitlines() if line.startswith("error:")]
+    assert recorder.returncode == 2 and len(errors) == 1 and "already holds a bag" in errors[0], recorder.stderr
+    assert "Traceback" not in recorder.stderr
+    assert {p.name: p.read_bytes() for p in bag.iterdir()} == before
+    live = BagWriter(tmp_path / "live")  # a recorder writing, no summary yet
+    live.add_topic("/pam/state", "sensor_msgs/msg/JointState", qos_profiles(reliable=True, transient_local=False,
+                                                                             depth=10))
+    live.write("/pam/state", 10_000_000, b"\x00\x01\x00\x00" + bytes(40))
+    live.flush()
+    assert_one_line_refusal(in_process(bag_tools.main, ["repair", str(tmp_path / "live")], capsys), "is in use")
+    assert sorted(p.name for p in (tmp_path / "live").iterdir()) == ["live_0.mcap"]
+    live.close()
+    with bag_tools.exclusive(tmp_path / "live"):  # released by close()
+        pass
+
+
+def test_a_planted_lock_symlink_is_not_written_through(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pam_tools import run
+
+    precious = tmp_path / "precious.txt"
+    precious.write_text("precious data\n")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / run.LOCK_NAME).symlink_to(precious)
+    result = in_process(run.main, [str(RIG), "--out", str(out), "--duration", "0.1"], capsys)
+    assert_one_line_refusal(result, "--out", "symbolic link")
+    assert precious.read_text() == "precious data\n"
+    assert sorted(p.name for p in out.iterdir()) == [run.LOCK_NAME]
