@@ -90,9 +90,10 @@
       lqr_paper_gains:
         law: lqr                      # the published gains of Eq. 32, Eq. 29 read in bar: p [bar] = p_ff - K e_q.
         target_rad: [0.5266, 0.5255]  # Reproduces the paper at its conditions (config/dual_pam_arm_paper.yaml:
-        gains: paper                  # 2 % settling 4.2-5.8 s); here (100 Hz, 30 ms regulator) it is unstable:
-        paper_reading: pressure_bar   # its fast pole (-479 1/s) needs >= 200 Hz (125 Hz: unstable even with a
-                                      # 1 ms regulator) and a lag below 30 ms (1 kHz: 20 ms stable, 30 ms not).
+        gains: paper                  # 2 % settling 4.2-5.8 s); here it is unstable: its fast pole (-479 1/s)
+        paper_reading: pressure_bar   # needs >= 200 Hz (125 Hz: unstable even with a 1 ms regulator) and no
+                                      # 20 bar/s slew limit (unstable with it even at 1 kHz); the 30 ms lag alone
+                                      # is not the cause (1 kHz, 30 ms, no slew limit: 2 % in 4.3-6.0 s).
       lqr_paper_gains_force:
         law: lqr                      # Eq. 29 as printed: p = (1/lambda)(-K e_q + ...), lambda ~141-151 N/bar.
         target_rad: [0.5266, 0.5255]  # Slowest closed-loop pole -0.29 1/s: even at the paper's conditions it

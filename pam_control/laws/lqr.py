@@ -15,8 +15,10 @@ consistent about what they act on, so both readings of Eq. 29 are options (`pape
 
 - `pressure_bar` (default): p_i [bar] = p_ff,i - K_i e_q, no 1/lambda. At the paper's simulation
   conditions (1 kHz, near-ideal regulator: `config/dual_pam_arm_paper.yaml`) closed-loop poles
-  -479, -22.1, -1.86, -0.70 1/s and 2 % settling in 4.2-5.8 s: the paper's Fig. 2. Unstable at
-  100 Hz with the 30 ms regulator of the realistic rig.
+  -479, -22.1, -1.86, -0.70 1/s and 2 % settling in 4.2-5.8 s: the paper's Fig. 2. Unstable on
+  the realistic rig: the -479 1/s pole needs a fast rate (100 and 125 Hz diverge even with a 1 ms
+  regulator, 200 Hz settles) and no slew limit (its 20 bar/s diverges even at 1 kHz); a 30 ms
+  regulator lag alone, at 1 kHz, still settles (4.3-6.0 s to 2 %).
 - `force`: Eq. 29 as printed, p_i = (1/lambda_i)(-K_i e_q - G_i + ...), K e_q a force [N],
   lambda_i = f1 - sp1 L_i - sp3 L_i^2 (Eq. 23, ~141-151 N/bar). Slowest pole -0.29 1/s:
   11.9-15.9 s to 2 % even at the paper's conditions, three times its "within 5 s".
@@ -24,7 +26,8 @@ consistent about what they act on, so both readings of Eq. 29 are options (`pape
 Why Eq. 32 cannot be checked as an LQR of the printed model: Eq. 26-28 as printed has
 controllability rank 4 of 8, with f2 = 0 as printed and with f3 = 150.24 (`printed_model_rank`):
 rows 3-4 of M'_f say theta_i'' = -Lp_i''/r with no input, so theta_i + Lp_i/r and its rate
-never move. Eq. 31's f2 = 0 must be f3 in B3 (f2 is the second muscle's f0 in Eq. 23), and
+never move. The -f2 printed in B3 (Eq. 27) must be -f3, the second muscle's pressure gain
+(lambda_2 = f3 - ..., Eq. 23); Eq. 31's f2 = 0 is that muscle's offset, like f0. And
 dp1 = sp0 = 76.79, dp2 = sp2 = -0.4716 look like copy slips. The designed gain
 (`gains: designed`) is the one for the realistic rig (100 Hz, 30 ms regulator lag).
 """
