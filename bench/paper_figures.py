@@ -114,22 +114,27 @@ def dual_pam() -> None:
 def linear_ultimate_point(params: dict, law, dead_time_s: float = 0.0) -> tuple[float, float]:
     """(Kc, Tc s) of the P loop through the linearizer on the frictionless small-signal plant.
 
-    L(jw) = Kc * s_L * 1/(tau s + 1) * (f1 - k1 x0) / (M s^2 + B s + K0 + k1 P0) * exp(-s (T/2 + T_d)):
+    L(jw) = Kc * s_L * 1/(tau s + 1) * (f1 - k1 x0) / (M s^2 + B s + K0 + k1 P0) * exp(-s (T/2 - h/2 + T_d)):
     linearizer slope s_L at the operating point x0, regulator lag tau, ZN paper Eq. 1 linearised,
-    zero-order hold T/2 and an added dead time T_d. Kc = 1 / |L(j w180)|, Tc = 2 pi / w180.
+    zero-order hold T/2, less the half integration step h/2 by which the plant's semi-implicit step
+    leads (it applies each substep's end pressure over the whole substep), and an added dead time
+    T_d. Kc = 1 / |L(j w180)|, Tc = 2 pi / w180. The phase crossover is flat (about 0.12 deg per
+    rad/s), so this quarter millisecond matters: without it Kc = 196, Tc = 34.6 ms, against the
+    243 / 29.8 ms the simulated test measures.
     """
     p = params["plant"]["params"]
     x0 = law.config.tuning_operating_point
     slope = law.kc_pa_per_m() / law.kc if law.kc else math.nan
     p0 = float(np.interp(x0, law.xs, law.ps))
     period = 1.0 / params["rig"]["timing"]["control_rate_hz"]
+    delay = period / 2 - params["rig"]["timing"]["integration_step_s"] / 2
     damping = p["damping_n_s_per_m"] + p["damping_n_s_per_m_pa"] * p0 + p["friction_viscous_n_s_per_m"]
 
     def loop(w: np.ndarray) -> np.ndarray:
         s_ = 1j * w
         muscle = (p["contractile_n_per_pa"] - p["stiffness_n_per_m_pa"] * x0) / (
             p["moving_mass_kg"] * s_**2 + damping * s_ + p["stiffness_n_per_m"] + p["stiffness_n_per_m_pa"] * p0)
-        return slope * muscle / (p["regulator_time_constant_s"] * s_ + 1.0) * np.exp(-s_ * (period / 2 + dead_time_s))
+        return slope * muscle / (p["regulator_time_constant_s"] * s_ + 1.0) * np.exp(-s_ * (delay + dead_time_s))
 
     w = np.logspace(-3, 4, 200000)
     phase = np.unwrap(np.angle(loop(w)))

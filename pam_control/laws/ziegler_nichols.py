@@ -2,7 +2,9 @@
 
 Control (ZN paper Fig. 6): the PID acts in the output's unit and adds to the reference; the
 static linearizer (open-loop steady states, output -> pressure) turns the sum into a
-pressure, so the gains are dimensionless like the paper's Kc = 0.95:
+pressure, so the gains are dimensionless (output unit per output unit). The paper's Kc = 0.95
+is more likely in bar/cm or V/mm (a gain in Pa/m divided by the linearizer's slope, see
+`kc_pa_per_m`); `report()` gives Kc in those units next to the dimensionless one:
 
     P = linearizer(r + Kp (e + (1/Ti) int(e) + Td e'))
 
@@ -177,12 +179,16 @@ class ZieglerNichols:
         self.base = None  # (output, bias Pa) the ultimate-gain level starts from
         self.events.append(f"t={t_s:.2f}s {note}")
 
-    def _would_be_limited(self, reference: float, command_pa: float) -> bool:
-        """True if the regulator changes this command (slew or range) or the linearizer clamps it."""
+    def _would_be_limited(self, demand: float, command_pa: float) -> bool:
+        """True if the regulator changes this command (slew or range) or the linearizer clamps its demand.
+
+        The slew is judged against the previous command, not the regulator's output: exact up to
+        the first limited tick, which is all `unlimited_prefix` needs.
+        """
         low, high = self.pressure_range_pa
         slewing = (self.last_command is not None
                    and abs(command_pa - self.last_command) > self.slew_pa_per_s * self.period_s * (1.0 + 1e-9))
-        clamped = not self.xs[0] < reference < self.xs[-1]
+        clamped = not self.xs[0] < demand < self.xs[-1]
         return slewing or clamped or not low <= command_pa <= high
 
     def _judge_ultimate_gain(self, t_s: float) -> None:
