@@ -78,7 +78,7 @@ def corant() -> None:
             print(f"| {scenario} | {controller} | - | {e.max():.2f} | {e[t >= 0.28].max():.2f} | "
                   f"{e[np.searchsorted(t, 2.0) - 1]:.3f} |")
     print("\nPaper (hardware, CT + PID): RMSE 1.25 deg (0.5 Hz), 1.76 deg (1 Hz); steps: below 0.4 deg after 0.28 s,"
-          " 0.057 / 0.114 deg at 2 s.")
+          " 0.114 / 0.057 deg at 2 s (+15 deg flexion / -15 deg extension).")
 
 
 def dual_pam() -> None:
