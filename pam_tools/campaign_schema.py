@@ -13,10 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from pam_interfaces.config import ConfigError, load_section, param
-from pam_interfaces.rig import _RigLoader, read_rig_file
+from pam_interfaces.config import ConfigError, load_section, load_yaml_text, param, read_parameter_text
+from pam_interfaces.rig import read_rig_file
 
 MODES = ("relative", "scale", "absolute", "set")
 DISTRIBUTIONS = ("none", "uniform", "normal")
@@ -174,12 +172,7 @@ class Campaign:
 def load_campaign(path: str | Path) -> Campaign:
     """Read and validate a campaign file and the rig files it names (ConfigError names the key)."""
     path = Path(path)
-    try:
-        document = yaml.load(path.read_text(), Loader=_RigLoader)
-    except OSError as err:
-        raise ConfigError(str(path), f"cannot read campaign file: {err.strerror}") from None
-    except yaml.YAMLError as err:
-        raise ConfigError(str(path), f"is not valid YAML: {err}") from None
+    document = load_yaml_text(read_parameter_text(path, "campaign file"), str(path))
     if not isinstance(document, Mapping) or set(document) != {"campaign"}:
         raise ConfigError("campaign", f"{path} must hold exactly one top-level `campaign` mapping")
     config = load_section(CampaignConfig, document["campaign"], "campaign")
