@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import socket
 import subprocess
 import sys
@@ -35,6 +36,17 @@ def free_port() -> int:
     with socket.socket() as probe:
         probe.bind(("127.0.0.1", 0))
         return probe.getsockname()[1]
+
+
+def stop_process(process: subprocess.Popen) -> None:
+    """SIGINT first: pam-run then stops its nodes in order (a SIGTERM would leave them running)."""
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(20)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
 
 
 def wait_for(condition, timeout_s: float, what: str) -> None:
@@ -179,9 +191,7 @@ def test_live_view_serves_the_run_as_recorded_and_bad_clients_do_not_disturb_it(
     finally:
         stop_flood.set()
         for process in (run, live):
-            if process.poll() is None:
-                process.terminate()
-                process.wait(10)
+            stop_process(process)
     log = live_log.read_text()
     assert counts["sent"] > 1000, counts
     assert "refused" in log
@@ -263,9 +273,7 @@ def test_pam_run_live_emergency_stop_and_reset_through_foxglove_services(tmp_pat
         client.close()
         assert run.wait(90) == 0, run.stderr.read()
     finally:
-        if run.poll() is None:
-            run.terminate()
-            run.wait(10)
+        stop_process(run)
     from pam_tools.bag import read_topics
 
     data = read_topics(out / "bag", ["/pam/emergency_stop", "/pam/select_controller", "/pam/pressure/applied"])
