@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import tempfile
 from pathlib import Path
 
 import yaml
@@ -40,7 +41,30 @@ def _restart_ticks(rig, seconds: float) -> int:
     return round(seconds / rig.timing.period_s)
 
 
+def _check_writable(path: Path, option: str, directory: bool = False) -> None:
+    """Refuse, before any work, an output the tool could not write (so nothing is half-written later).
+
+    Probes the nearest existing ancestor with a temporary file (os.access says yes to root everywhere).
+    """
+    if path.exists() and path.is_dir() != directory:
+        raise ConfigError(option, f"{path} exists and is {'not ' if directory else ''}a directory")
+    ancestor = path if path.is_dir() else path.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise ConfigError(option, f"cannot write {path}: {ancestor} is not a directory")
+    try:
+        with tempfile.TemporaryFile(dir=ancestor):
+            pass
+    except OSError as err:
+        raise ConfigError(option, f"cannot write {path}: {err.strerror} in {ancestor}") from None
+
+
 def run_fit(args: argparse.Namespace) -> int:
+    _check_writable(args.out, "--out")
+    _check_writable(args.report or args.out.with_name(args.out.stem + "_report"), "--report", directory=True)
+    if args.rig_out is not None:
+        _check_writable(args.rig_out, "--rig-out")
     parameters = read_rig_file(args.rig)
     rig = rig_section(parameters)
     plant_section = parameters.get("plant")
@@ -120,6 +144,7 @@ def run_fit(args: argparse.Namespace) -> int:
 
 
 def run_excite(args: argparse.Namespace) -> int:
+    _check_writable(args.out, "--out")
     parameters = read_rig_file(args.rig)
     document, summary = procedures.excitation_rig(parameters, args.procedure, args.hold, args.points)
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -144,6 +169,8 @@ def run_pwa(args: argparse.Namespace) -> int:
 
 
 def run_hysteresis(args: argparse.Namespace) -> int:
+    if args.out:
+        _check_writable(args.out, "--out")
     parameters = read_rig_file(args.rig)
     rig = rig_section(parameters)
     recording = load_recording(args.bag, rig.namespace, rig.outputs, rig.chambers, ("measured",))
@@ -251,7 +278,10 @@ def main(argv: list[str] | None = None) -> None:
     try:
         code = args.run(args)
     except (ConfigError, RecordingError, IdentifiabilityError, procedures.ProcedureError) as err:
-        sys.stderr.write(f"pam-identify: {err}\n")
+        sys.stderr.write(f"pam-identify: {' '.join(str(err).split())}\n")
+        code = 2
+    except OSError as err:  # an output that became unwritable after the checks
+        sys.stderr.write(f"pam-identify: cannot write {err.filename}: {err.strerror}\n")
         code = 2
     raise SystemExit(code)
 

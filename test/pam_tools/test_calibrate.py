@@ -423,3 +423,18 @@ def test_realtime_bag_replays_the_applied_pressure_in_arrival_order(tmp_path: Pa
     expected[13] = by_stamp.applied_pa[12]
     assert not np.array_equal(expected, by_stamp.applied_pa)
     np.testing.assert_array_equal(arrival.applied_pa, expected)
+
+
+def test_unwritable_outputs_are_refused_before_the_fit(tmp_path: Path, capsys) -> None:
+    """--out, --report, --rig-out checked first: one line naming the option, nothing written anywhere."""
+    rig_file, a_file = str(CONFIG / "single_pam.yaml"), tmp_path / "a_file"
+    a_file.write_text("")
+    fit_args = ("fit", rig_file, str(tmp_path / "no_bag"), "--params", "plant.params.regulator_time_constant_s")
+    for option, extra in (
+        ("--out", ("--out", str(a_file / "f.yaml"))),
+        ("--out", ("--out", str(tmp_path))),
+        ("--report", ("--out", str(tmp_path / "o" / "f.yaml"), "--report", str(a_file))),
+        ("--rig-out", ("--out", str(tmp_path / "o" / "f.yaml"), "--rig-out", str(a_file / "rig.yaml"))),
+    ):
+        assert f"'{option}'" in _cli_error(capsys, *fit_args, *extra)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
