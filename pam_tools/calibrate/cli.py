@@ -29,10 +29,14 @@ from pam_tools.calibrate.fit import LOSSES, IdentifiabilityError, Problem, fit
 from pam_tools.calibrate.recording import INPUTS, RecordingError, load_recording
 
 
+def _load(rig, bag: Path, need: tuple[str, ...], min_ticks: int = 50):
+    """One bag for this rig (its outputs, chambers and control period checked)."""
+    return load_recording(bag, rig.namespace, rig.outputs, rig.chambers, need, min_ticks, rig.timing.period_s)
+
+
 def _recordings(rig, bags: list[Path], input_kind: str, n_params: int) -> list:
     need = ("applied", "measured") if input_kind == "applied" else ("measured",)
-    min_ticks = max(50, 10 * n_params)
-    return [load_recording(bag, rig.namespace, rig.outputs, rig.chambers, need, min_ticks) for bag in bags]
+    return [_load(rig, bag, need, max(50, 10 * n_params)) for bag in bags]
 
 
 def _restart_ticks(rig, seconds: float) -> int:
@@ -134,8 +138,10 @@ def run_fit(args: argparse.Namespace) -> int:
             "",
             report.quality_table(report.bag_quality(check, result.values)),
         ]
-    if result.warnings:
-        sections += ["", *(f"warning: {w}" for w in result.warnings)]
+    warnings = [w for r in problem.recordings + (check.recordings if args.validate else []) for w in r.warnings]
+    warnings += result.warnings
+    if warnings:
+        sections += ["", *(f"warning: {w}" for w in warnings)]
     sections += ["", f"overlay: {out}", *(f"plot: {p}" for p in plots)]
     text = "\n".join(sections) + "\n"
     (report_dir / "fit.md").write_text(text)
@@ -160,7 +166,7 @@ def run_excite(args: argparse.Namespace) -> int:
 def run_pwa(args: argparse.Namespace) -> int:
     parameters = read_rig_file(args.rig)
     rig = rig_section(parameters)
-    recording = load_recording(args.bag, rig.namespace, rig.outputs, rig.chambers, ("applied",))
+    recording = _load(rig, args.bag, ("applied",))
     tables = procedures.pwa_from_recording(parameters, recording)
     print("        table_pressure_pa: [" + ", ".join(f"{p:.1f}" for p in tables.pop("table_pressure_pa")) + "]")
     for key, values in tables.items():
@@ -173,7 +179,7 @@ def run_hysteresis(args: argparse.Namespace) -> int:
         _check_writable(args.out, "--out")
     parameters = read_rig_file(args.rig)
     rig = rig_section(parameters)
-    recording = load_recording(args.bag, rig.namespace, rig.outputs, rig.chambers, ("measured",))
+    recording = _load(rig, args.bag, ("measured",))
     config, rmse, online = procedures.hysteresis_from_recording(recording)
     print(
         f"direct inverse model (Eq. 42 form) from {args.bag}: k_h = {config.k_h:.4f}, pressure RMSE {rmse:.4f} bar "
@@ -188,7 +194,7 @@ def run_hysteresis(args: argparse.Namespace) -> int:
 def run_linearizer(args: argparse.Namespace) -> int:
     parameters = read_rig_file(args.rig)
     rig = rig_section(parameters)
-    recording = load_recording(args.bag, rig.namespace, rig.outputs, rig.chambers, ("applied",))
+    recording = _load(rig, args.bag, ("applied",))
     outputs, pressures = procedures.linearizer_from_recording(recording)
     print("linearizer_output: [" + ", ".join(f"{v:.6g}" for v in outputs) + "]")
     print("linearizer_pressure_pa: [" + ", ".join(f"{p:.1f}" for p in pressures) + "]")

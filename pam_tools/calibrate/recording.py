@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -46,6 +46,7 @@ class Recording:
     applied_pa: np.ndarray  # NaN where the bag has no applied pressure for a tick
     measured_pa: np.ndarray  # NaN where the bag has no measured pressure for a tick
     realtime: bool = False  # log times are arrival times (a realtime run)
+    warnings: list[str] = field(default_factory=list)  # what the fit report repeats (realtime timing)
 
     def inputs(self, kind: str) -> np.ndarray:
         """The pressures that drive a replay: the regulator's applied or the measured chamber pressure."""
@@ -63,10 +64,12 @@ def load_recording(
     chambers: tuple[str, ...],
     need: tuple[str, ...] = ("applied",),
     min_ticks: int = 50,
+    period_s: float | None = None,
 ) -> Recording:
     """Read `bag` for the rig with these outputs and chambers; `need` lists the pressure topics the
     caller needs (`applied`, `measured`). Raises RecordingError naming the missing topic, a channel
-    mismatch, or a too-short bag."""
+    mismatch, a malformed or non-finite message, duplicate or backward state stamps, stamps off the
+    rig's control period `period_s` (when given: another rig or rate, missing ticks), or a too-short bag."""
     bag = Path(bag)
     if not (bag / "metadata.yaml").is_file() and not list(bag.glob("*.mcap")):
         raise RecordingError(f"{bag}: not a rosbag2 directory (no metadata.yaml, no .mcap)")
@@ -86,34 +89,31 @@ def load_recording(
                 f"{bag}: no messages on {topic} (sensor_msgs/JointState), which the fit needs ({kind} chamber pressure)"
             )
     state_series = data[names[topics.STATE]]
-    order = sorted(
-        range(len(state_series.messages)), key=lambda i: messages.stamp_ns(state_series.messages[i].header.stamp)
-    )
-    states = [state_series.messages[i] for i in order]
-    state_log_ns = [state_series.times_ns[i] for i in order]
+    where = f"{bag}: {names[topics.STATE]}"
+    states, state_log_ns = state_series.messages, list(state_series.times_ns)
     recorded_names = list(states[0].name)
     if recorded_names != list(output_names):
-        raise RecordingError(
-            f"{bag}: {names[topics.STATE]} channels {recorded_names} are not the rig's outputs {list(output_names)}"
-        )
+        raise RecordingError(f"{where} channels {recorded_names} are not the rig's outputs {list(output_names)}")
+    _check_states(states, list(output_names), where)
     if len(states) < min_ticks:
         raise RecordingError(f"{bag}: too short, {len(states)} state messages (the fit needs at least {min_ticks})")
     stamps = [messages.stamp_ns(s.header.stamp) for s in states]
+    realtime = state_log_ns != stamps  # lockstep recorders log the header stamp, realtime ones the arrival
+    warnings = _check_stamps(np.array(stamps, dtype=np.int64), period_s, realtime, where)
     pressures = {}
     for kind in INPUTS:
         series = data.get(names[INPUT_TOPICS[kind]])
         pressures[kind] = _efforts_at(
-            Aligned(series.messages if series else []), stamps, list(chambers), f"{bag}: {names[INPUT_TOPICS[kind]]}"
+            Aligned(series.messages if series else []),
+            stamps,
+            list(chambers),
+            f"{bag}: {names[INPUT_TOPICS[kind]]}",
+            kind in need,
         )
-    realtime = state_log_ns != stamps  # lockstep recorders log the header stamp, realtime ones the arrival
     applied_series = data.get(names[topics.APPLIED])
-    if realtime and applied_series and applied_series.messages:
+    if realtime and applied_series and applied_series.messages and "applied" in need:
         pressures["applied"] = _applied_as_received(applied_series, state_log_ns, pressures["applied"])
     outputs = np.array([list(s.position) for s in states], dtype=float)
-    if outputs.shape[1] != len(output_names):
-        raise RecordingError(
-            f"{bag}: {names[topics.STATE]} carries {outputs.shape[1]} positions for {len(output_names)} channels"
-        )
     return Recording(
         bag=bag,
         t_s=(np.array(stamps) - stamps[0]) / messages.NS_PER_S,
@@ -130,7 +130,84 @@ def load_recording(
         applied_pa=pressures["applied"],
         measured_pa=pressures["measured"],
         realtime=realtime,
+        warnings=warnings,
     )
+
+
+def _at(stamp_ns: int, first_ns: int) -> str:
+    return f"t = {(stamp_ns - first_ns) / messages.NS_PER_S:.3f} s"
+
+
+def _check_states(states: list[Any], output_names: list[str], where: str) -> None:
+    """Every state message names the rig's outputs and carries one finite position per output."""
+    first = messages.stamp_ns(states[0].header.stamp)
+    bad = [s for s in states if list(s.name) != output_names or len(s.position) != len(output_names)]
+    if bad:
+        raise RecordingError(
+            f"{where}: {len(bad)} message(s) do not carry one position per channel {output_names} "
+            f"(first at {_at(messages.stamp_ns(bad[0].header.stamp), first)})"
+        )
+    nonfinite = [s for s in states if not np.all(np.isfinite(np.asarray(s.position, dtype=float)))]
+    if nonfinite:
+        raise RecordingError(
+            f"{where}: {len(nonfinite)} message(s) with a NaN or infinite position "
+            f"(first at {_at(messages.stamp_ns(nonfinite[0].header.stamp), first)}); a sensor fault, not data to fit"
+        )
+
+
+def _check_stamps(stamps: np.ndarray, period_s: float | None, realtime: bool, where: str) -> list[str]:
+    """State stamps in arrival order rise strictly; on the rig's period (lockstep: every tick, exactly).
+
+    A realtime plant stamps wall time: its timer jitters and skips overrun periods, which the stamps
+    cannot tell from dropped messages, so only the median spacing is refused there; long intervals
+    are returned as a warning (the replay counts one period per state message)."""
+    steps = np.diff(stamps)
+    for test, what in ((steps == 0, "duplicate"), (steps < 0, "backward")):
+        if test.any():
+            k = int(np.argmax(test)) + 1
+            raise RecordingError(
+                f"{where}: {int(test.sum())} {what} stamp(s) "
+                f"(first at message {k}, {_at(int(stamps[k]), int(stamps[0]))})"
+            )
+    if period_s is None or len(steps) == 0:
+        return []
+    period_ns = period_s * messages.NS_PER_S
+    median = float(np.median(steps))
+    if abs(median - period_ns) > 0.05 * period_ns:
+        raise RecordingError(
+            f"{where}: stamps {median / 1e6:.4g} ms apart, the rig's control period is {period_ns / 1e6:.4g} ms "
+            "(a bag of another rig or rate?)"
+        )
+    off = np.abs(steps - period_ns) > 1e3  # 1 us: lockstep stamps are k x period
+    if not realtime and off.any():
+        k = int(np.argmax(off))
+        missing = int(np.sum(np.round(steps[off] / period_ns) - 1))
+        raise RecordingError(
+            f"{where}: {int(off.sum())} gap(s) in the lockstep ticks, {missing} tick(s) missing (first after "
+            f"{_at(int(stamps[k]), int(stamps[0]))}); the replay needs every tick"
+        )
+    long = steps > 1.5 * period_ns
+    if realtime and long.any():
+        k = int(np.argmax(long))
+        return [
+            f"{where}: {int(long.sum())} of {len(steps)} intervals longer than 1.5 periods (longest "
+            f"{steps.max() / 1e6:.4g} ms, first after {_at(int(stamps[k]), int(stamps[0]))}): timer overruns or "
+            "dropped messages, which the stamps cannot tell apart; the replay counts one period per state message"
+        ]
+    return []
+
+
+def _effort(msg: Any, chambers: list[str], where: str, finite: bool) -> np.ndarray:
+    values = np.asarray(msg.effort, dtype=float)
+    stamp_s = messages.stamp_ns(msg.header.stamp) / messages.NS_PER_S
+    if list(msg.name) != chambers or values.shape != (len(chambers),):
+        raise RecordingError(
+            f"{where}: a message at stamp {stamp_s:.3f} s names {list(msg.name)} with {values.size} "
+            f"effort value(s), not one per chamber {chambers}"
+        )
+    if finite and not np.all(np.isfinite(values)):
+        raise RecordingError(f"{where}: a NaN or infinite pressure at stamp {stamp_s:.3f} s")
+    return values
 
 
 def _applied_as_received(series: Any, state_log_ns: list[int], by_stamp: np.ndarray) -> np.ndarray:
@@ -143,18 +220,20 @@ def _applied_as_received(series: Any, state_log_ns: list[int], by_stamp: np.ndar
     for k in range(len(state_log_ns) - 1):
         i = int(np.searchsorted(log_ns, state_log_ns[k + 1], side="right")) - 1
         if i >= 0:
-            rows[k] = np.asarray(pairs[i][1].effort, dtype=float)
+            rows[k] = np.asarray(pairs[i][1].effort, dtype=float)  # checked by _efforts_at
     return rows
 
 
-def _efforts_at(table: Aligned, stamps: list[int], chambers: list[str], where: str) -> np.ndarray:
-    rows = np.full((len(stamps), len(chambers)), np.nan)
+def _efforts_at(table: Aligned, stamps: list[int], chambers: list[str], where: str, needed: bool) -> np.ndarray:
+    """Per state stamp the latest pressure at or before it; every message checked (finite where `needed`)."""
     if table.items and list(table.items[0].name) != chambers:
         raise RecordingError(f"{where} names {list(table.items[0].name)} are not the rig's chambers {chambers}")
+    values = [_effort(msg, chambers, where, needed) for msg in table.items]
+    rows = np.full((len(stamps), len(chambers)), np.nan)
     for k, stamp in enumerate(stamps):
-        msg = table.at(stamp)
-        if msg is not None:
-            rows[k] = np.asarray(msg.effort, dtype=float)
+        i = int(np.searchsorted(table.stamps, stamp, side="right")) - 1
+        if i >= 0:
+            rows[k] = values[i]
     return rows
 
 

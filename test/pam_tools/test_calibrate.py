@@ -438,3 +438,93 @@ def test_unwritable_outputs_are_refused_before_the_fit(tmp_path: Path, capsys) -
     ):
         assert f"'{option}'" in _cli_error(capsys, *fit_args, *extra)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+
+
+def _rewritten(source: Path, target: Path, change) -> Path:
+    """A copy of a lockstep bag with change(topic, tick, msg) -> [(topic, log_ns, msg), ...] applied."""
+    from mcap.reader import make_reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store, writer, added = get_typestore(Stores.ROS2_KILTED), BagWriter(target), set()
+    with next(source.glob("*.mcap")).open("rb") as stream:
+        for schema, channel, message in make_reader(stream).iter_messages():
+            msg = store.deserialize_cdr(message.data, schema.name)
+            for topic, log_ns, out in change(channel.topic, message.log_time, msg):
+                if topic not in added:
+                    writer.add_topic(topic, schema.name, qos_profiles(True, False, 1000))
+                    added.add(topic)
+                writer.write(topic, log_ns, bytes(store.serialize_cdr(out, schema.name)))
+    writer.close()
+    return target
+
+
+def test_malformed_bags_are_refused_naming_the_problem(tmp_path: Path, capsys) -> None:
+    """NaN/inf, wrong lengths, duplicate or backward stamps, another rate, missing lockstep ticks: one line."""
+    parameters = read_rig_file(CONFIG / "single_pam.yaml")
+    rig = rig_section(parameters)
+    good = record(tmp_path / "good", parameters, 1.0)  # 101 ticks at 100 Hz
+    period = 10_000_000
+
+    def at_tick(topic: str, ticks: range, edit):
+        def change(t: str, log_ns: int, msg):
+            if t == topic and log_ns // period in ticks:
+                return edit(log_ns, msg)
+            return [(t, log_ns, msg)]
+
+        return change
+
+    def setattr_(name, value):
+        def edit(log_ns, msg):
+            setattr(msg, name, value)
+            return [(topic_of[id(edit)], log_ns, msg)]
+
+        return edit
+
+    def restamp(shift_ns: int, log_too: bool):
+        def edit(log_ns, msg):
+            t = log_ns + shift_ns
+            msg.header.stamp.sec, msg.header.stamp.nanosec = t // 10**9, t % 10**9
+            return [("/pam/state", t if log_too else log_ns, msg)]
+
+        return edit
+
+    topic_of: dict = {}
+    cases = {
+        "nan_state": ("/pam/state", range(50, 52), ("position", np.array([np.nan])), "2 message(s) with a NaN"),
+        "inf_applied": ("/pam/pressure/applied", range(70, 71), ("effort", np.array([np.inf])), "infinite pressure"),
+        "long_effort": ("/pam/pressure/measured", range(30, 31), ("effort", np.array([1.0, 2.0])), "2 effort value"),
+        "no_position": ("/pam/state", range(30, 31), ("position", np.zeros(0)), "one position per channel"),
+    }
+    expected = {}
+    for name, (topic, ticks, (field, value), text) in cases.items():
+        edit = setattr_(field, value)
+        topic_of[id(edit)] = topic
+        expected[name] = (_rewritten(good, tmp_path / name, at_tick(topic, ticks, edit)), f"{topic}: ", text)
+    dup = at_tick("/pam/state", range(40, 45), lambda log_ns, msg: [("/pam/state", log_ns, msg)] * 2)
+    expected["dup"] = (_rewritten(good, tmp_path / "dup", dup), "/pam/state", "5 duplicate stamp(s)")
+    back = at_tick("/pam/state", range(40, 41), restamp(-20 * period, log_too=False))
+    expected["back"] = (_rewritten(good, tmp_path / "back", back), "/pam/state", "backward stamp(s)")
+    gap = at_tick("/pam/state", range(60, 101), restamp(5 * period, log_too=True))
+    expected["gap"] = (_rewritten(good, tmp_path / "gap", gap), "/pam/state", "5 tick(s) missing")
+    for name, (bag, topic, text) in expected.items():
+        with pytest.raises(RecordingError) as err:
+            load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"), 50, 0.01)
+        assert topic in str(err.value) and text in str(err.value), (name, str(err.value))
+    # a bag of another rate (the horizontal rig's 500 Hz, same channel names) through the CLI
+    other = record(tmp_path / "horizontal", read_rig_file(CONFIG / "single_pam_horizontal.yaml"), 0.3)
+    out = tmp_path / "o" / "f.yaml"
+    err = _cli_error(
+        capsys,
+        "fit",
+        str(CONFIG / "single_pam.yaml"),
+        str(other),
+        "--params",
+        "plant.params.mass_kg",
+        "--out",
+        str(out),
+    )
+    assert "2 ms apart" in err and "10 ms" in err and not out.parent.exists()
+    # the untouched bag passes the same checks
+    assert (
+        load_recording(good, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"), 50, 0.01).ticks == 101
+    )
