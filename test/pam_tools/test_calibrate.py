@@ -528,3 +528,37 @@ def test_malformed_bags_are_refused_naming_the_problem(tmp_path: Path, capsys) -
     assert (
         load_recording(good, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"), 50, 0.01).ticks == 101
     )
+
+
+def test_standard_errors_match_the_scatter_over_noise_seeds() -> None:
+    """The reported standard errors are the spread of the fitted values over independent sensor noise.
+
+    8 seeds of the same single-PAM run (noise and 10 um / 1 mbar quantisation as in the rig file):
+    the sample standard deviation of the fits over the mean reported SE was 0.50 (S) and 0.80 (tau)
+    when measured; the band 0.3-2 is the 99.8 % range of that ratio for 7 degrees of freedom, and
+    catches an SE off by a factor 4 or more either way (which the recovery tests above do not, upwards).
+    """
+    nominal = read_rig_file(CONFIG / "single_pam.yaml")
+    rig = rig_section(nominal)
+    schema = type(build_model(nominal["plant"]).params)
+    names = [f"plant.params.{n}" for n in ("spring_n_per_m[2]", "regulator_time_constant_s")]
+    fit_params = resolve(names, schema, nominal["plant"]["params"])
+    values, errors = [], []
+    for seed in range(8):
+        true = copy.deepcopy(nominal)
+        true["plant"]["seed"] = 1000 + seed
+        result = run_inprocess(true, "zn_pi", "steps", 3.0)
+        recording = _recording_of(result, true, rig)
+        fitted = fit(Problem(rig, nominal["plant"], fit_params, [recording]), check=False)
+        values.append(fitted.values)
+        errors.append(fitted.standard_errors)
+    ratio = np.std(values, axis=0, ddof=1) / np.mean(errors, axis=0)
+    assert np.all((ratio > 0.3) & (ratio < 2.0)), ratio
+
+
+def _recording_of(result, parameters: dict, rig):
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as directory:
+        bag = write_inprocess_bag(Path(directory) / "bag", parameters, result, "zn_pi", "steps")
+        return load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"))
