@@ -83,6 +83,7 @@ def run_fit(args: argparse.Namespace) -> int:
     if args.rig_out is not None and args.rig_out.resolve() == Path(args.rig).resolve():
         raise ConfigError("--rig-out", "must not be the rig file itself (write a copy)")
     restart = _restart_ticks(rig, args.restart_every)
+    validation = _recordings(rig, args.validate, args.input, len(fit_params))  # refused before anything is written
     problem = Problem(
         rig, plant_section, fit_params, recordings, args.input, args.initial, args.loss, args.f_scale, restart
     )
@@ -124,7 +125,7 @@ def run_fit(args: argparse.Namespace) -> int:
             rig,
             plant_section,
             fit_params,
-            _recordings(rig, args.validate, args.input, len(fit_params)),
+            validation,
             args.input,
             args.initial,
             args.loss,

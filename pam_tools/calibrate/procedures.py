@@ -46,6 +46,10 @@ class ProcedureError(ValueError):
     """A bag does not hold the excitation a procedure needs; says what is missing."""
 
 
+MAX_HOLD_S = 600.0  # s per level: longer holds only make the run longer
+MAX_POINTS = 200  # pressure levels (the default PWA grid has 12 at 6 bar)
+
+
 def pwa_levels(parameters: Mapping[str, Any], points: int | None) -> np.ndarray:
     """Pressure levels of the PWA steps: 50 kPa apart up to 6 bar by default (the identify_pwa tool's grid)."""
     p_max = rig_section(parameters).limits.pressure_max_pa
@@ -64,6 +68,11 @@ def excitation_scenario(
         raise ProcedureError(f"unknown procedure {procedure!r} (known: {', '.join(PROCEDURES)})")
     if len(rig.chambers) != 1:
         raise ProcedureError(f"the {procedure} procedure drives one chamber; rig '{rig.name}' has {len(rig.chambers)}")
+    if hold_s is not None and not (math.isfinite(hold_s) and 0.0 < hold_s <= MAX_HOLD_S):
+        raise ProcedureError(f"--hold must be in (0, {MAX_HOLD_S:g}] s, got {hold_s}")
+    fewest = 1 if procedure == "pwa" else 2
+    if points is not None and not fewest <= points <= MAX_POINTS:
+        raise ProcedureError(f"--points must be in [{fewest}, {MAX_POINTS}], got {points}")
     if procedure == "hysteresis":
         params = parameters["plant"]["params"]
         if "valve_a" not in params or "valve_c" not in params:
@@ -149,9 +158,8 @@ def pwa_from_recording(parameters: Mapping[str, Any], recording: Recording) -> d
     x = recording.outputs[:, 0]
     runs = held_levels(recording)
     rows: dict[float, dict[str, float]] = {}
-    for (prev_first, prev_last, prev_p), (first, last, p), nxt in zip(
-        runs[:-1], runs[1:], [*runs[2:], None], strict=True
-    ):
+    following = [*runs[2:], None] if len(runs) >= 2 else []
+    for (prev_first, prev_last, prev_p), (first, last, p), nxt in zip(runs[:-1], runs[1:], following, strict=True):
         del prev_first, first
         settled = float(np.mean(x[last - SETTLED_SAMPLES + 1 : last + 1]))
         start = float(x[prev_last])

@@ -562,3 +562,21 @@ def _recording_of(result, parameters: dict, rig):
     with tempfile.TemporaryDirectory() as directory:
         bag = write_inprocess_bag(Path(directory) / "bag", parameters, result, "zn_pi", "steps")
         return load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"))
+
+
+def test_bad_validation_bags_excite_options_and_a_closed_loop_pwa_bag_are_one_line(tmp_path: Path, capsys) -> None:
+    """A bad --validate bag is refused before the fit writes anything; excite checks --hold and
+    --points; `pwa` on a bag that is not the excitation says so (it raised a ValueError before)."""
+    rig_file = str(CONFIG / "single_pam.yaml")
+    parameters = read_rig_file(rig_file)
+    good = record(tmp_path / "good", parameters, 1.0)
+    short = record(tmp_path / "short", parameters, 0.2)
+    out = tmp_path / "o" / "f.yaml"
+    params = ("--params", "plant.params.regulator_time_constant_s", "--out", str(out))
+    err = _cli_error(capsys, "fit", rig_file, str(good), *params, "--validate", str(short))
+    assert "short" in err and "too short" in err and not out.parent.exists()
+    for option, value in (("--hold", "nan"), ("--hold", "-1"), ("--points", "0"), ("--points", "100000")):
+        err = _cli_error(capsys, "excite", rig_file, "--procedure", "linearizer", option, value, "--out", str(out))
+        assert option in err and value in err
+    assert not out.parent.exists()
+    assert "no complete step sequence" in _cli_error(capsys, "pwa", rig_file, str(good))
