@@ -88,6 +88,10 @@ def load_recording(
             raise RecordingError(
                 f"{bag}: no messages on {topic} (sensor_msgs/JointState), which the fit needs ({kind} chamber pressure)"
             )
+    for topic, series in data.items():
+        kind = getattr(series.messages[0], "__msgtype__", "?") if series.messages else topics.JOINT_STATE
+        if kind != topics.JOINT_STATE:
+            raise RecordingError(f"{bag}: {topic} is {kind}, not {topics.JOINT_STATE}")
     state_series = data[names[topics.STATE]]
     where = f"{bag}: {names[topics.STATE]}"
     states, state_log_ns = state_series.messages, list(state_series.times_ns)

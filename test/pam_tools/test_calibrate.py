@@ -458,6 +458,21 @@ def _rewritten(source: Path, target: Path, change) -> Path:
     return target
 
 
+def get_string_bag(directory: Path) -> Path:
+    """A bag with the contract's topic names but std_msgs/String messages on them."""
+    from rosbags.typesys import Stores, get_typestore
+
+    store, writer = get_typestore(Stores.ROS2_KILTED), BagWriter(directory)
+    data = bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](data="x"), "std_msgs/msg/String"))
+    for topic in ("/pam/state", "/pam/pressure/applied", "/pam/pressure/measured"):
+        writer.add_topic(topic, "std_msgs/msg/String", qos_profiles(True, False, 1000))
+    for k in range(60):
+        for topic in ("/pam/state", "/pam/pressure/applied", "/pam/pressure/measured"):
+            writer.write(topic, k * 10_000_000, data)
+    writer.close()
+    return directory
+
+
 def test_malformed_bags_are_refused_naming_the_problem(tmp_path: Path, capsys) -> None:
     """NaN/inf, wrong lengths, duplicate or backward stamps, another rate, missing lockstep ticks: one line."""
     parameters = read_rig_file(CONFIG / "single_pam.yaml")
@@ -506,6 +521,8 @@ def test_malformed_bags_are_refused_naming_the_problem(tmp_path: Path, capsys) -
     expected["back"] = (_rewritten(good, tmp_path / "back", back), "/pam/state", "backward stamp(s)")
     gap = at_tick("/pam/state", range(60, 101), restamp(5 * period, log_too=True))
     expected["gap"] = (_rewritten(good, tmp_path / "gap", gap), "/pam/state", "5 tick(s) missing")
+    string = get_string_bag(tmp_path / "string")
+    expected["string"] = (string, "/pam/state is std_msgs/msg/String", "not sensor_msgs/msg/JointState")
     for name, (bag, topic, text) in expected.items():
         with pytest.raises(RecordingError) as err:
             load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"), 50, 0.01)
