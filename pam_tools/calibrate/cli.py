@@ -64,6 +64,23 @@ def _check_writable(path: Path, option: str, directory: bool = False) -> None:
         raise ConfigError(option, f"cannot write {path}: {err.strerror} in {ancestor}") from None
 
 
+def _check_not_an_input(args: argparse.Namespace) -> None:
+    """No output may overwrite the rig file, another output, or anything inside a bag directory."""
+    rig = Path(args.rig).resolve()
+    bags = [Path(b).resolve() for b in (*args.bags, *args.validate)]
+    outputs = [("--out", args.out), ("--rig-out", args.rig_out)]
+    for option, path in outputs:
+        if path is None:
+            continue
+        target = path.resolve()
+        if target == rig:
+            raise ConfigError(option, "must not be the rig file itself (write a copy)")
+        if any(target == bag or bag in target.parents for bag in bags):
+            raise ConfigError(option, f"{path} is inside a bag directory (the bags are inputs)")
+    if args.rig_out is not None and args.rig_out.resolve() == args.out.resolve():
+        raise ConfigError("--rig-out", "must not be the --out file")
+
+
 def run_fit(args: argparse.Namespace) -> int:
     _check_writable(args.out, "--out")
     _check_writable(args.report or args.out.with_name(args.out.stem + "_report"), "--report", directory=True)
@@ -80,8 +97,7 @@ def run_fit(args: argparse.Namespace) -> int:
     recordings = _recordings(rig, args.bags, args.input, len(fit_params))
     if not (math.isfinite(args.f_scale) and args.f_scale > 0.0):
         raise ConfigError("--f-scale", f"must be a positive number, got {args.f_scale}")
-    if args.rig_out is not None and args.rig_out.resolve() == Path(args.rig).resolve():
-        raise ConfigError("--rig-out", "must not be the rig file itself (write a copy)")
+    _check_not_an_input(args)
     restart = _restart_ticks(rig, args.restart_every)
     validation = _recordings(rig, args.validate, args.input, len(fit_params))  # refused before anything is written
     problem = Problem(

@@ -438,6 +438,18 @@ def test_unwritable_outputs_are_refused_before_the_fit(tmp_path: Path, capsys) -
     ):
         assert f"'{option}'" in _cli_error(capsys, *fit_args, *extra)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+    rig_copy = tmp_path / "rig.yaml"
+    rig_copy.write_text((CONFIG / "single_pam.yaml").read_text())
+    bag = record(tmp_path / "bag", read_rig_file(rig_copy), 0.6)
+    fit_args = ("fit", str(rig_copy), str(bag), "--params", "plant.params.regulator_time_constant_s")
+    for option, extra, text in (
+        ("--out", ("--out", str(rig_copy)), "rig file itself"),
+        ("--out", ("--out", str(bag / "metadata.yaml")), "inside a bag directory"),
+        ("--rig-out", ("--out", str(tmp_path / "f.yaml"), "--rig-out", str(tmp_path / "f.yaml")), "--out file"),
+    ):
+        err = _cli_error(capsys, *fit_args, *extra)
+        assert f"'{option}'" in err and text in err, err
+    assert rig_copy.read_text() == (CONFIG / "single_pam.yaml").read_text()
 
 
 def _rewritten(source: Path, target: Path, change) -> Path:
