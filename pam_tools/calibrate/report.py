@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import shlex
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -156,7 +157,7 @@ def overlay_document(
     It is a second `--params-file` for `ros2 run` (later files win), the block to paste into a
     copied rig file, and its header lists the same values as `pam-run --set` options.
     """
-    sets = " ".join(f"--set {key}={json.dumps(value)}" for key, value in flat.items())
+    sets = " ".join(f"--set {shlex.quote(f'{key}={json.dumps(value)}')}" for key, value in flat.items())  # pastes
     header = [
         "# Written by `pam-identify fit`: fitted plant parameters (a ROS 2 parameter file overlay).",
         f"# rig file: {rig_file}",
@@ -166,7 +167,7 @@ def overlay_document(
             f"#   {n} = {v:.8g} +- {se:.3g}"
             for n, v, se in zip(result.names, result.values, result.standard_errors, strict=True)
         ),
-        f"# pam-run {rig_file} {sets}",
+        f"# pam-run {shlex.quote(str(rig_file))} {sets}",
     ]
     body = yaml.safe_dump({"/**": {"ros__parameters": {"plant": {"params": changed}}}}, sort_keys=False)
     return "\n".join(header) + "\n" + body

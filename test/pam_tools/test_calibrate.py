@@ -155,6 +155,12 @@ def test_single_pam_recovered_from_a_pam_run_bag_by_the_cli(tmp_path: Path, grap
         ]
     tau = true["plant"]["params"]["regulator_time_constant_s"]
     assert abs(overlay["regulator_time_constant_s"] - tau) <= 0.03 * tau
+    # the header's pam-run line pastes into a shell: its --set values are pam-run's own syntax, the overlay's
+    import shlex
+
+    command = shlex.split(next(line for line in out.read_text().splitlines() if line.startswith("# pam-run "))[2:])
+    sets = dict(command[i + 1].split("=", 1) for i in range(len(command)) if command[i] == "--set")
+    assert {k: json.loads(v) for k, v in sets.items()} == {f"plant.params.{k}": v for k, v in overlay.items()}
     report = out.with_name("fitted_report")
     assert (report / "fit.md").is_file() and len(list(report.glob("*.png"))) == 2
     # the overlay's values, applied as a copied rig file would hold them, replay the bag closely
