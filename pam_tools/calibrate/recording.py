@@ -5,7 +5,10 @@ does) and the pressures of a rosbag2/MCAP directory written by `pam-run` (either
 mode) or by any other writer with the contract topics and types. Topics are aligned on
 the `state` stamps as `runs.Aligned` does: exact in lockstep, latest-at-or-before in
 realtime; in realtime the replay's input for period k is the applied pressure that had
-arrived by the next state (arrival order, as the plant node applies it).
+arrived by the next state (arrival order, as the plant node applies it). What the replay
+cannot use is refused (RecordingError, one line): another message type, NaN or infinite values,
+messages without one value per channel, duplicate or backward stamps, another rig's period,
+missing lockstep ticks.
 `write_inprocess_bag` writes a `pam_tools.inprocess` run with the recorder's topics, types,
 QoS, serialisation and log times (header stamps), for tests and offline studies that need a
 bag without starting a graph.
