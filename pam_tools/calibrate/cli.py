@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+import tempfile
 from pathlib import Path
 
 import yaml
@@ -28,10 +29,14 @@ from pam_tools.calibrate.fit import LOSSES, IdentifiabilityError, Problem, fit
 from pam_tools.calibrate.recording import INPUTS, RecordingError, load_recording
 
 
+def _load(rig, bag: Path, need: tuple[str, ...], min_ticks: int = 50):
+    """One bag for this rig (its outputs, chambers and control period checked)."""
+    return load_recording(bag, rig.namespace, rig.outputs, rig.chambers, need, min_ticks, rig.timing.period_s)
+
+
 def _recordings(rig, bags: list[Path], input_kind: str, n_params: int) -> list:
     need = ("applied", "measured") if input_kind == "applied" else ("measured",)
-    min_ticks = max(50, 10 * n_params)
-    return [load_recording(bag, rig.namespace, rig.outputs, rig.chambers, need, min_ticks) for bag in bags]
+    return [_load(rig, bag, need, max(50, 10 * n_params)) for bag in bags]
 
 
 def _restart_ticks(rig, seconds: float) -> int:
@@ -40,7 +45,47 @@ def _restart_ticks(rig, seconds: float) -> int:
     return round(seconds / rig.timing.period_s)
 
 
+def _check_writable(path: Path, option: str, directory: bool = False) -> None:
+    """Refuse, before any work, an output the tool could not write (so nothing is half-written later).
+
+    Probes the nearest existing ancestor with a temporary file (os.access says yes to root everywhere).
+    """
+    if path.exists() and path.is_dir() != directory:
+        raise ConfigError(option, f"{path} exists and is {'not ' if directory else ''}a directory")
+    ancestor = path if path.is_dir() else path.parent
+    while not ancestor.exists():
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise ConfigError(option, f"cannot write {path}: {ancestor} is not a directory")
+    try:
+        with tempfile.TemporaryFile(dir=ancestor):
+            pass
+    except OSError as err:
+        raise ConfigError(option, f"cannot write {path}: {err.strerror} in {ancestor}") from None
+
+
+def _check_not_an_input(args: argparse.Namespace) -> None:
+    """No output may overwrite the rig file, another output, or anything inside a bag directory."""
+    rig = Path(args.rig).resolve()
+    bags = [Path(b).resolve() for b in (*args.bags, *args.validate)]
+    outputs = [("--out", args.out), ("--rig-out", args.rig_out)]
+    for option, path in outputs:
+        if path is None:
+            continue
+        target = path.resolve()
+        if target == rig:
+            raise ConfigError(option, "must not be the rig file itself (write a copy)")
+        if any(target == bag or bag in target.parents for bag in bags):
+            raise ConfigError(option, f"{path} is inside a bag directory (the bags are inputs)")
+    if args.rig_out is not None and args.rig_out.resolve() == args.out.resolve():
+        raise ConfigError("--rig-out", "must not be the --out file")
+
+
 def run_fit(args: argparse.Namespace) -> int:
+    _check_writable(args.out, "--out")
+    _check_writable(args.report or args.out.with_name(args.out.stem + "_report"), "--report", directory=True)
+    if args.rig_out is not None:
+        _check_writable(args.rig_out, "--rig-out")
     parameters = read_rig_file(args.rig)
     rig = rig_section(parameters)
     plant_section = parameters.get("plant")
@@ -52,9 +97,9 @@ def run_fit(args: argparse.Namespace) -> int:
     recordings = _recordings(rig, args.bags, args.input, len(fit_params))
     if not (math.isfinite(args.f_scale) and args.f_scale > 0.0):
         raise ConfigError("--f-scale", f"must be a positive number, got {args.f_scale}")
-    if args.rig_out is not None and args.rig_out.resolve() == Path(args.rig).resolve():
-        raise ConfigError("--rig-out", "must not be the rig file itself (write a copy)")
+    _check_not_an_input(args)
     restart = _restart_ticks(rig, args.restart_every)
+    validation = _recordings(rig, args.validate, args.input, len(fit_params))  # refused before anything is written
     problem = Problem(
         rig, plant_section, fit_params, recordings, args.input, args.initial, args.loss, args.f_scale, restart
     )
@@ -96,7 +141,7 @@ def run_fit(args: argparse.Namespace) -> int:
             rig,
             plant_section,
             fit_params,
-            _recordings(rig, args.validate, args.input, len(fit_params)),
+            validation,
             args.input,
             args.initial,
             args.loss,
@@ -110,8 +155,10 @@ def run_fit(args: argparse.Namespace) -> int:
             "",
             report.quality_table(report.bag_quality(check, result.values)),
         ]
-    if result.warnings:
-        sections += ["", *(f"warning: {w}" for w in result.warnings)]
+    warnings = [w for r in problem.recordings + (check.recordings if args.validate else []) for w in r.warnings]
+    warnings += result.warnings
+    if warnings:
+        sections += ["", *(f"warning: {w}" for w in warnings)]
     sections += ["", f"overlay: {out}", *(f"plot: {p}" for p in plots)]
     text = "\n".join(sections) + "\n"
     (report_dir / "fit.md").write_text(text)
@@ -120,6 +167,7 @@ def run_fit(args: argparse.Namespace) -> int:
 
 
 def run_excite(args: argparse.Namespace) -> int:
+    _check_writable(args.out, "--out")
     parameters = read_rig_file(args.rig)
     document, summary = procedures.excitation_rig(parameters, args.procedure, args.hold, args.points)
     args.out.parent.mkdir(parents=True, exist_ok=True)
@@ -135,7 +183,7 @@ def run_excite(args: argparse.Namespace) -> int:
 def run_pwa(args: argparse.Namespace) -> int:
     parameters = read_rig_file(args.rig)
     rig = rig_section(parameters)
-    recording = load_recording(args.bag, rig.namespace, rig.outputs, rig.chambers, ("applied",))
+    recording = _load(rig, args.bag, ("applied",))
     tables = procedures.pwa_from_recording(parameters, recording)
     print("        table_pressure_pa: [" + ", ".join(f"{p:.1f}" for p in tables.pop("table_pressure_pa")) + "]")
     for key, values in tables.items():
@@ -144,9 +192,11 @@ def run_pwa(args: argparse.Namespace) -> int:
 
 
 def run_hysteresis(args: argparse.Namespace) -> int:
+    if args.out:
+        _check_writable(args.out, "--out")
     parameters = read_rig_file(args.rig)
     rig = rig_section(parameters)
-    recording = load_recording(args.bag, rig.namespace, rig.outputs, rig.chambers, ("measured",))
+    recording = _load(rig, args.bag, ("measured",))
     config, rmse, online = procedures.hysteresis_from_recording(recording)
     print(
         f"direct inverse model (Eq. 42 form) from {args.bag}: k_h = {config.k_h:.4f}, pressure RMSE {rmse:.4f} bar "
@@ -161,7 +211,7 @@ def run_hysteresis(args: argparse.Namespace) -> int:
 def run_linearizer(args: argparse.Namespace) -> int:
     parameters = read_rig_file(args.rig)
     rig = rig_section(parameters)
-    recording = load_recording(args.bag, rig.namespace, rig.outputs, rig.chambers, ("applied",))
+    recording = _load(rig, args.bag, ("applied",))
     outputs, pressures = procedures.linearizer_from_recording(recording)
     print("linearizer_output: [" + ", ".join(f"{v:.6g}" for v in outputs) + "]")
     print("linearizer_pressure_pa: [" + ", ".join(f"{p:.1f}" for p in pressures) + "]")
@@ -251,7 +301,10 @@ def main(argv: list[str] | None = None) -> None:
     try:
         code = args.run(args)
     except (ConfigError, RecordingError, IdentifiabilityError, procedures.ProcedureError) as err:
-        sys.stderr.write(f"pam-identify: {err}\n")
+        sys.stderr.write(f"pam-identify: {' '.join(str(err).split())}\n")
+        code = 2
+    except OSError as err:  # an output that became unwritable after the checks
+        sys.stderr.write(f"pam-identify: cannot write {err.filename}: {err.strerror}\n")
         code = 2
     raise SystemExit(code)
 

@@ -155,6 +155,12 @@ def test_single_pam_recovered_from_a_pam_run_bag_by_the_cli(tmp_path: Path, grap
         ]
     tau = true["plant"]["params"]["regulator_time_constant_s"]
     assert abs(overlay["regulator_time_constant_s"] - tau) <= 0.03 * tau
+    # the header's pam-run line pastes into a shell: its --set values are pam-run's own syntax, the overlay's
+    import shlex
+
+    command = shlex.split(next(line for line in out.read_text().splitlines() if line.startswith("# pam-run "))[2:])
+    sets = dict(command[i + 1].split("=", 1) for i in range(len(command)) if command[i] == "--set")
+    assert {k: json.loads(v) for k, v in sets.items()} == {f"plant.params.{k}": v for k, v in overlay.items()}
     report = out.with_name("fitted_report")
     assert (report / "fit.md").is_file() and len(list(report.glob("*.png"))) == 2
     # the overlay's values, applied as a copied rig file would hold them, replay the bag closely
@@ -423,3 +429,189 @@ def test_realtime_bag_replays_the_applied_pressure_in_arrival_order(tmp_path: Pa
     expected[13] = by_stamp.applied_pa[12]
     assert not np.array_equal(expected, by_stamp.applied_pa)
     np.testing.assert_array_equal(arrival.applied_pa, expected)
+
+
+def test_unwritable_outputs_are_refused_before_the_fit(tmp_path: Path, capsys) -> None:
+    """--out, --report, --rig-out checked first: one line naming the option, nothing written anywhere."""
+    rig_file, a_file = str(CONFIG / "single_pam.yaml"), tmp_path / "a_file"
+    a_file.write_text("")
+    fit_args = ("fit", rig_file, str(tmp_path / "no_bag"), "--params", "plant.params.regulator_time_constant_s")
+    for option, extra in (
+        ("--out", ("--out", str(a_file / "f.yaml"))),
+        ("--out", ("--out", str(tmp_path))),
+        ("--report", ("--out", str(tmp_path / "o" / "f.yaml"), "--report", str(a_file))),
+        ("--rig-out", ("--out", str(tmp_path / "o" / "f.yaml"), "--rig-out", str(a_file / "rig.yaml"))),
+    ):
+        assert f"'{option}'" in _cli_error(capsys, *fit_args, *extra)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a_file"]
+    rig_copy = tmp_path / "rig.yaml"
+    rig_copy.write_text((CONFIG / "single_pam.yaml").read_text())
+    bag = record(tmp_path / "bag", read_rig_file(rig_copy), 0.6)
+    fit_args = ("fit", str(rig_copy), str(bag), "--params", "plant.params.regulator_time_constant_s")
+    for option, extra, text in (
+        ("--out", ("--out", str(rig_copy)), "rig file itself"),
+        ("--out", ("--out", str(bag / "metadata.yaml")), "inside a bag directory"),
+        ("--rig-out", ("--out", str(tmp_path / "f.yaml"), "--rig-out", str(tmp_path / "f.yaml")), "--out file"),
+    ):
+        err = _cli_error(capsys, *fit_args, *extra)
+        assert f"'{option}'" in err and text in err, err
+    assert rig_copy.read_text() == (CONFIG / "single_pam.yaml").read_text()
+
+
+def _rewritten(source: Path, target: Path, change) -> Path:
+    """A copy of a lockstep bag with change(topic, tick, msg) -> [(topic, log_ns, msg), ...] applied."""
+    from mcap.reader import make_reader
+    from rosbags.typesys import Stores, get_typestore
+
+    store, writer, added = get_typestore(Stores.ROS2_KILTED), BagWriter(target), set()
+    with next(source.glob("*.mcap")).open("rb") as stream:
+        for schema, channel, message in make_reader(stream).iter_messages():
+            msg = store.deserialize_cdr(message.data, schema.name)
+            for topic, log_ns, out in change(channel.topic, message.log_time, msg):
+                if topic not in added:
+                    writer.add_topic(topic, schema.name, qos_profiles(True, False, 1000))
+                    added.add(topic)
+                writer.write(topic, log_ns, bytes(store.serialize_cdr(out, schema.name)))
+    writer.close()
+    return target
+
+
+def get_string_bag(directory: Path) -> Path:
+    """A bag with the contract's topic names but std_msgs/String messages on them."""
+    from rosbags.typesys import Stores, get_typestore
+
+    store, writer = get_typestore(Stores.ROS2_KILTED), BagWriter(directory)
+    data = bytes(store.serialize_cdr(store.types["std_msgs/msg/String"](data="x"), "std_msgs/msg/String"))
+    for topic in ("/pam/state", "/pam/pressure/applied", "/pam/pressure/measured"):
+        writer.add_topic(topic, "std_msgs/msg/String", qos_profiles(True, False, 1000))
+    for k in range(60):
+        for topic in ("/pam/state", "/pam/pressure/applied", "/pam/pressure/measured"):
+            writer.write(topic, k * 10_000_000, data)
+    writer.close()
+    return directory
+
+
+def test_malformed_bags_are_refused_naming_the_problem(tmp_path: Path, capsys) -> None:
+    """NaN/inf, wrong lengths, duplicate or backward stamps, another rate, missing lockstep ticks: one line."""
+    parameters = read_rig_file(CONFIG / "single_pam.yaml")
+    rig = rig_section(parameters)
+    good = record(tmp_path / "good", parameters, 1.0)  # 101 ticks at 100 Hz
+    period = 10_000_000
+
+    def at_tick(topic: str, ticks: range, edit):
+        def change(t: str, log_ns: int, msg):
+            if t == topic and log_ns // period in ticks:
+                return edit(log_ns, msg)
+            return [(t, log_ns, msg)]
+
+        return change
+
+    def setattr_(name, value):
+        def edit(log_ns, msg):
+            setattr(msg, name, value)
+            return [(topic_of[id(edit)], log_ns, msg)]
+
+        return edit
+
+    def restamp(shift_ns: int, log_too: bool):
+        def edit(log_ns, msg):
+            t = log_ns + shift_ns
+            msg.header.stamp.sec, msg.header.stamp.nanosec = t // 10**9, t % 10**9
+            return [("/pam/state", t if log_too else log_ns, msg)]
+
+        return edit
+
+    topic_of: dict = {}
+    cases = {
+        "nan_state": ("/pam/state", range(50, 52), ("position", np.array([np.nan])), "2 message(s) with a NaN"),
+        "inf_applied": ("/pam/pressure/applied", range(70, 71), ("effort", np.array([np.inf])), "infinite pressure"),
+        "long_effort": ("/pam/pressure/measured", range(30, 31), ("effort", np.array([1.0, 2.0])), "2 effort value"),
+        "no_position": ("/pam/state", range(30, 31), ("position", np.zeros(0)), "one position per channel"),
+    }
+    expected = {}
+    for name, (topic, ticks, (field, value), text) in cases.items():
+        edit = setattr_(field, value)
+        topic_of[id(edit)] = topic
+        expected[name] = (_rewritten(good, tmp_path / name, at_tick(topic, ticks, edit)), f"{topic}: ", text)
+    dup = at_tick("/pam/state", range(40, 45), lambda log_ns, msg: [("/pam/state", log_ns, msg)] * 2)
+    expected["dup"] = (_rewritten(good, tmp_path / "dup", dup), "/pam/state", "5 duplicate stamp(s)")
+    back = at_tick("/pam/state", range(40, 41), restamp(-20 * period, log_too=False))
+    expected["back"] = (_rewritten(good, tmp_path / "back", back), "/pam/state", "backward stamp(s)")
+    gap = at_tick("/pam/state", range(60, 101), restamp(5 * period, log_too=True))
+    expected["gap"] = (_rewritten(good, tmp_path / "gap", gap), "/pam/state", "5 tick(s) missing")
+    string = get_string_bag(tmp_path / "string")
+    expected["string"] = (string, "/pam/state is std_msgs/msg/String", "not sensor_msgs/msg/JointState")
+    for name, (bag, topic, text) in expected.items():
+        with pytest.raises(RecordingError) as err:
+            load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"), 50, 0.01)
+        assert topic in str(err.value) and text in str(err.value), (name, str(err.value))
+    # a bag of another rate (the horizontal rig's 500 Hz, same channel names) through the CLI
+    other = record(tmp_path / "horizontal", read_rig_file(CONFIG / "single_pam_horizontal.yaml"), 0.3)
+    out = tmp_path / "o" / "f.yaml"
+    err = _cli_error(
+        capsys,
+        "fit",
+        str(CONFIG / "single_pam.yaml"),
+        str(other),
+        "--params",
+        "plant.params.mass_kg",
+        "--out",
+        str(out),
+    )
+    assert "2 ms apart" in err and "10 ms" in err and not out.parent.exists()
+    # the untouched bag passes the same checks
+    assert (
+        load_recording(good, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"), 50, 0.01).ticks == 101
+    )
+
+
+def test_standard_errors_match_the_scatter_over_noise_seeds() -> None:
+    """The reported standard errors are the spread of the fitted values over independent sensor noise.
+
+    8 seeds of the same single-PAM run (noise and 10 um / 1 mbar quantisation as in the rig file):
+    the sample standard deviation of the fits over the mean reported SE was 0.50 (S) and 0.80 (tau)
+    when measured; the band 0.3-2 is the 99.8 % range of that ratio for 7 degrees of freedom, and
+    catches an SE off by a factor 4 or more either way (which the recovery tests above do not, upwards).
+    """
+    nominal = read_rig_file(CONFIG / "single_pam.yaml")
+    rig = rig_section(nominal)
+    schema = type(build_model(nominal["plant"]).params)
+    names = [f"plant.params.{n}" for n in ("spring_n_per_m[2]", "regulator_time_constant_s")]
+    fit_params = resolve(names, schema, nominal["plant"]["params"])
+    values, errors = [], []
+    for seed in range(8):
+        true = copy.deepcopy(nominal)
+        true["plant"]["seed"] = 1000 + seed
+        result = run_inprocess(true, "zn_pi", "steps", 3.0)
+        recording = _recording_of(result, true, rig)
+        fitted = fit(Problem(rig, nominal["plant"], fit_params, [recording]), check=False)
+        values.append(fitted.values)
+        errors.append(fitted.standard_errors)
+    ratio = np.std(values, axis=0, ddof=1) / np.mean(errors, axis=0)
+    assert np.all((ratio > 0.3) & (ratio < 2.0)), ratio
+
+
+def _recording_of(result, parameters: dict, rig):
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as directory:
+        bag = write_inprocess_bag(Path(directory) / "bag", parameters, result, "zn_pi", "steps")
+        return load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"))
+
+
+def test_bad_validation_bags_excite_options_and_a_closed_loop_pwa_bag_are_one_line(tmp_path: Path, capsys) -> None:
+    """A bad --validate bag is refused before the fit writes anything; excite checks --hold and
+    --points; `pwa` on a bag that is not the excitation says so (it raised a ValueError before)."""
+    rig_file = str(CONFIG / "single_pam.yaml")
+    parameters = read_rig_file(rig_file)
+    good = record(tmp_path / "good", parameters, 1.0)
+    short = record(tmp_path / "short", parameters, 0.2)
+    out = tmp_path / "o" / "f.yaml"
+    params = ("--params", "plant.params.regulator_time_constant_s", "--out", str(out))
+    err = _cli_error(capsys, "fit", rig_file, str(good), *params, "--validate", str(short))
+    assert "short" in err and "too short" in err and not out.parent.exists()
+    for option, value in (("--hold", "nan"), ("--hold", "-1"), ("--points", "0"), ("--points", "100000")):
+        err = _cli_error(capsys, "excite", rig_file, "--procedure", "linearizer", option, value, "--out", str(out))
+        assert option in err and value in err
+    assert not out.parent.exists()
+    assert "no complete step sequence" in _cli_error(capsys, "pwa", rig_file, str(good))
