@@ -63,11 +63,11 @@ def cftoc() -> None:
     print(f"\n| block | E | N | regions inflation / deflation: 5-D table | 2-D slice at x_ref = {SLICE_REFERENCE_M} m "
           "| paper (Fig. 10-11) | build (s) |\n|---|---|---|---|---|---|---|")
     for name, (settings, config) in cftoc_blocks(params).items():
-        if config.solver != "explicit":
-            regions = ["online", "online"]  # no table built for it here (build_cftoc --block builds it)
-        else:
-            tables, _ = explicit_tables(settings, config.cache_dir)
-            regions = [sum(t.regions for (m, _), t in tables.items() if m == mode) for mode in (INFLATION, DEFLATION)]
+        if config.solver != "explicit":  # no table here (build_cftoc --block builds it): minutes on 2 cores
+            print(f"| {name} | {settings.operating_points} | {settings.horizon} | online | - | - | - |")
+            continue
+        tables, _ = explicit_tables(settings, config.cache_dir)
+        regions = [sum(t.regions for (m, _), t in tables.items() if m == mode) for mode in (INFLATION, DEFLATION)]
         slices = slice_regions(settings)
         paper = PAPER_REGIONS.get((settings.operating_points, settings.horizon), ("-", "-"))
         stats = build_stats(settings, config.cache_dir)

@@ -192,8 +192,7 @@ class Cftoc:
         self.built_now = False
         if config.solver == "explicit":
             self.explicit, self.built_now = explicit_tables(self.settings, config.cache_dir)
-        else:
-            _ = self.online
+        _ = self.online  # also the explicit law's fallback: built now, not at its first use in the loop
         self.tick = 0
         self.held = np.zeros(1)
         self.counts = {"explicit": 0, "online": 0, "outside_domain": 0, "infeasible": 0}
@@ -201,7 +200,7 @@ class Cftoc:
 
     @property
     def online(self) -> OnlinePwa:
-        """The online solver (built on first use: the explicit law only needs it outside its domain)."""
+        """The online solver: the online law, and the explicit law outside its domain."""
         if self._online is None:
             self._online = OnlinePwa(all_sequences(self.settings), self.config.online_solver)
         return self._online
