@@ -255,3 +255,13 @@ def test_bad_block_is_refused(params: dict) -> None:
     broken["controllers"]["cftoc"]["operating_points"] = 7
     with pytest.raises(ConfigError, match="operating_points"):
         build_law(rig_section(broken), broken, "cftoc")
+
+
+def test_build_tool_refuses_bad_input_with_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from pam_tools.build_cftoc import main
+
+    with pytest.raises(SystemExit) as stop:
+        main([str(CONFIG / "single_pam.yaml"), "--block", "nope", "--check", "0"])
+    assert stop.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "nope" in err[0]
