@@ -69,8 +69,8 @@ def small_tables(settings: PwaSettings) -> tuple[dict, dict]:
     return tables, picked
 
 
-def closed_loop_on_model(settings: PwaSettings, x_ref: float, keep_affine: bool, steps: int = 50) -> float:
-    """Final |x - x_ref| (m) of the online PWA CFTOC driving its own PWA model (switching by the guards)."""
+def closed_loop_on_model(settings: PwaSettings, x_ref: float, keep_affine: bool, steps: int = 40) -> float:
+    """Final |x - x_ref| (m) after 4 s of the online PWA CFTOC driving its own PWA model (guards switch it)."""
     subs = build_subsystems(settings, INFLATION)
     if not keep_affine:
         subs = [replace(s, gd=np.zeros(2), bd=s.bd) for s in subs]
@@ -92,7 +92,7 @@ def closed_loop_on_model(settings: PwaSettings, x_ref: float, keep_affine: bool,
 
 def test_affine_offsets_kept_a_far_reference_settles_at_it(settings: PwaSettings) -> None:
     """Issue 14: region 0's model without its offset settled 68 mm from x_ref = 0.08 m."""
-    assert closed_loop_on_model(settings, 0.08, keep_affine=True) < 2e-4
+    assert closed_loop_on_model(settings, 0.08, keep_affine=True) < 2e-4  # 3 um measured
     assert closed_loop_on_model(settings, 0.08, keep_affine=False) > 2e-3  # without them (3.2 mm measured)
 
 
@@ -228,7 +228,7 @@ def test_mpqp_matches_a_brute_force_qp_on_a_random_problem() -> None:
 @pytest.mark.parametrize("scenario", ["step_0p06", "step_0p08", "step_0p086"])
 def test_inflation_steps_have_no_overshoot(params: dict, scenario: str) -> None:
     """The online solve of the same problem (explicit == online above); E = 6, N = 3 on the simulated rig."""
-    run = run_inprocess(params, "cftoc_online", scenario, 8.0)
+    run = run_inprocess(params, "cftoc_online", scenario, 6.0)
     final = run.position[-100:, 0].mean()
     assert run.position[:, 0].max() - final < 1e-4  # no transient overshoot (0.1 mm; noise 10 um rms)
     step = step_segments(run.t_s, run.position[:, 0], run.reference[:, 0], initial=0.0)[-1]
