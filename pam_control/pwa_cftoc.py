@@ -16,9 +16,9 @@ CFTOC (Eq. 17) with P(k) = P_o + dP(k) (Fig. 4: feed-forward P_o of Eq. 5 plus t
 Parameter theta = [x, x', x_ref, P_o, P_prev] (m, m/s, m, kPa, kPa): one table for every reference.
 Readings: V and Vy act on s - s_ref = [x - x_ref, x'] (y = C s with C = I, Eq. 13), as in absolute
 coordinates V would pull the muscle to x = 0. U's exponent lost its sign in the extracted text
-("U = 10 4"): read as 1e-4 per kPa^2. With U = 1e4 the unconstrained first-move gain is about
-1e-3 kPa per mm (measured by `unconstrained_gain_kpa_per_mm`), the CFTOC would do nothing next to the
-feed-forward, which is not what Fig. 12-13 show. W: the paper prints W = 0 and says "the
+("U = 10 4"): read as 1e-4 per kPa^2. With U = 1e4 the unconstrained first-move gain (V = Vy = 1e6 I) is
+7.8e-5 kPa per mm against 11.7 kPa per mm with 1e-4 (`unconstrained_gain_kpa_per_mm`): the CFTOC
+would do nothing next to the feed-forward, which is not what Fig. 12-13 show. W: the paper prints W = 0 and says "the
 invariant LQR terminal set is posed"; here W is the LQR cost-to-go bound of `terminal_weight`
 (no terminal set: with N = 3 and |dP| <= 100 kPa a terminal set would leave most of the
 0-90 mm range infeasible).
