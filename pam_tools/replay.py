@@ -104,6 +104,12 @@ def refuse_live_rig_subscribers(node: Any, targets: list[str], timeout_s: float 
             if info.node_name in RIG_NODES:
                 raise ReplayError(f"{target}: a live {info.node_name} ({info.node_namespace}) subscribes to it; "
                                   "a replayed command must not reach a rig")
+        namespace = command_namespace(target)
+        # node names can be remapped (-r __node:=left_regulator): a plant publishing state in the
+        # target's namespace is a live rig whatever its nodes are called
+        state = contract.resolve(namespace or "/", contract.STATE)
+        if namespace is not None and infos and node.get_publishers_info_by_topic(state):
+            raise ReplayError(f"{target}: a live rig publishes {state}; a replayed command must not reach a rig")
 
 
 def parse_remaps(items: list[str]) -> dict[str, str]:

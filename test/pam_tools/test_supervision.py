@@ -295,8 +295,25 @@ def test_replay_never_publishes_command_topics_by_default(tmp_path: Path, ros_do
             "pam-replay: error: /sim/pressure/applied: a live plant_sim (/sim) subscribes to it; a replayed "
             "command must not reach a rig"
         ]
+        # a live rig whose nodes were renamed: known by its plant's state topic, not by node names
+        renamed = rclpy.create_node("left_valve", namespace="/sim2")
+        renamed.create_subscription(JointState, "/sim2/pressure/applied", count("renamed_rig"), STREAM_QOS)
+        renamed.create_publisher(JointState, "/sim2/state", STREAM_QOS)
+        received["renamed_rig"] = 0
+        refused = subprocess.run(
+            [sys.executable, "-m", "pam_tools.replay", "play", str(bag), "--topics", "/pam/pressure/applied",
+             "--remap", "/pam/pressure/applied:=/sim2/pressure/applied"],
+            capture_output=True, text=True, timeout=60, check=False,
+        )
+        renamed.destroy_node()
+        assert refused.returncode == 2, refused.stderr
+        assert refused.stderr.strip().splitlines() == [
+            "pam-replay: error: /sim2/pressure/applied: a live rig publishes /sim2/state; a replayed command must "
+            "not reach a rig"
+        ]
     finally:
         other_rig.destroy_node()
         node.destroy_node()
         rclpy.shutdown()
-    assert received == {"state": 50, "applied": 0, "emergency_stop": 0, "remapped": 50, "other_rig": 0}
+    assert received == {"state": 50, "applied": 0, "emergency_stop": 0, "remapped": 50, "other_rig": 0,
+                        "renamed_rig": 0}
