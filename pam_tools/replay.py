@@ -35,7 +35,7 @@ from pam_tools.cli import OneLineParser, positive_number
 # Topics whose messages move a rig's pressure or its control: never replayed into the
 # namespace they were recorded in (issue 13 item 3).
 COMMAND_TOPICS = (contract.SETPOINT, contract.APPLIED, contract.EMERGENCY_STOP, contract.SELECT_CONTROLLER)
-TOPIC_NAME = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$")
+TOPIC_NAME = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")  # used with fullmatch: `$` accepts a final "\n"
 
 
 class ReplayError(Exception):
@@ -58,7 +58,7 @@ def plan(recorded: list[str], wanted: list[str], remaps: dict[str, str]) -> tupl
     for source, target in remaps.items():
         if source not in recorded:
             raise ReplayError(f"--remap {source}:={target}: {source} is not in the bag")
-        if not TOPIC_NAME.match(target):
+        if not TOPIC_NAME.fullmatch(target):
             raise ReplayError(f"--remap {source}:={target}: {target!r} is not an absolute ROS topic name")
         if command_namespace(target) is not None and command_namespace(source) is None:
             # e.g. /pam/pressure/measured:=/pam/pressure/applied: same message type, so the plant
@@ -117,7 +117,7 @@ def parse_remaps(items: list[str]) -> dict[str, str]:
     remaps = {}
     for item in items:
         source, sep, target = item.partition(":=")
-        if not sep or not TOPIC_NAME.match(source) or not target:
+        if not sep or not TOPIC_NAME.fullmatch(source) or not target:
             raise ReplayError(f"--remap {item!r}: expected FROM:=TO with absolute topic names, "
                               "e.g. /pam/state:=/other/state")
         remaps[source] = target

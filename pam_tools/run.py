@@ -395,6 +395,9 @@ def run_graph(args: argparse.Namespace) -> int:
         if role not in NODES or (role == "plant" and args.plant != "sim"):
             raise ConfigError("--group", f"{role!r} cannot be grouped ({', '.join(NODES)}; the plant only with sim)")
     ticks = duration * rig.timing.control_rate_hz
+    if round(ticks) < 1:  # a run of 0 periods "completed" with exit 0 and metrics of nothing
+        raise ConfigError("--duration", f"{duration:g} s is less than one control period "
+                          f"({1 / rig.timing.control_rate_hz:g} s at {rig.timing.control_rate_hz:g} Hz)")
     if ticks > MAX_TICKS:
         raise ConfigError("--duration", f"{duration:g} s at {rig.timing.control_rate_hz:g} Hz is {ticks:.3g} ticks; "
                           f"at most {MAX_TICKS:.0e} per run")

@@ -222,7 +222,9 @@ def test_replay_input_checks(tmp_path: Path, capsys: pytest.CaptureFixture[str])
             plan(recorded, wanted, remaps)
     chosen, skipped = plan(recorded, ["/pam/pressure/applied"], {"/pam/pressure/applied": "/replay/applied"})
     assert chosen == ["/pam/pressure/applied"] and skipped == []
-    for bad in ("nope", "/a:=", ":=/b", "a:=/b"):
+    with pytest.raises(ReplayError, match="absolute ROS topic name"):
+        plan(recorded, [], {"/pam/state": "/replay/state\n"})  # rclpy would raise on it after start
+    for bad in ("nope", "/a:=", ":=/b", "a:=/b", "/pam/state\n:=/x"):
         with pytest.raises(ReplayError, match="FROM:=TO"):
             parse_remaps([bad])
     bag = small_bag(tmp_path / "bag")
@@ -290,6 +292,9 @@ def test_rig_files_a_node_would_refuse_are_refused_before_start(tmp_path: Path) 
 def test_set_values_a_node_would_refuse(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from pam_tools import run
 
+    result = in_process(run.main, [str(RIG), "--out", str(tmp_path / "out"), "--duration", "1e-300"], capsys)
+    assert_one_line_refusal(result, "--duration", "less than one control period")  # was a 0-period run, exit 0
+    assert not (tmp_path / "out").exists()
     for value, words in (("[]", "empty array"), ("", "is null"), ("[1, 2.5]", "mixes")):
         out = tmp_path / "out"
         result = in_process(run.main, [str(RIG), "--out", str(out), "--set", f"rig.limits.pressure_max_pa={value}"],
