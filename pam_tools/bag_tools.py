@@ -150,8 +150,10 @@ def _free_name(path: Path) -> Path:
 
 def _write_aside(path: Path, write: Callable[[typing.BinaryIO], None]) -> None:
     """Run `write(stream)` into `path` and fsync it; on any error remove what was written, re-raise."""
+    with contextlib.suppress(FileNotFoundError):  # a stale one of a killed repair, or a planted symlink
+        path.unlink()
     try:
-        with path.open("wb") as stream:
+        with path.open("xb") as stream:  # new file: never written through a symlink
             write(stream)
             stream.flush()
             os.fsync(stream.fileno())
@@ -263,6 +265,8 @@ def _repair(bag: Path) -> dict[str, int]:
 def _replace_metadata(bag: Path, mcap_name: str, start: int, end: int, topics: list, custom: dict) -> None:
     """metadata.yaml written aside, then renamed over the old one (if any)."""
     aside = bag / "metadata.yaml.repairing"
+    with contextlib.suppress(FileNotFoundError):  # never write through a stale or planted symlink
+        aside.unlink()
     try:
         write_metadata(bag, [mcap_name], start, end, topics, custom, file_name=aside.name)
         with aside.open("rb") as stream:

@@ -383,3 +383,20 @@ def test_a_planted_lock_symlink_is_not_written_through(tmp_path: Path, capsys: p
     assert_one_line_refusal(result, "--out", "symbolic link")
     assert precious.read_text() == "precious data\n"
     assert sorted(p.name for p in out.iterdir()) == [run.LOCK_NAME]
+
+
+def test_repair_never_writes_through_planted_symlinks(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pam_tools import bag_tools
+
+    bag = small_bag(tmp_path / "bag", ticks=400)
+    (bag / "metadata.yaml").unlink()
+    mcap = next(bag.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    precious = tmp_path / "precious.txt"
+    precious.write_text("precious data\n")
+    for name in (f"{mcap.name}.repairing", "metadata.yaml.repairing"):  # as a killed repair or a prank leaves them
+        (bag / name).symlink_to(precious)
+    result = in_process(bag_tools.main, ["repair", str(bag)], capsys)
+    assert result.returncode == 0 and "verified" in result.stdout, result
+    assert precious.read_text() == "precious data\n"
+    assert not any(p.is_symlink() for p in bag.iterdir())
