@@ -19,6 +19,7 @@
   <node pkg="pam_rigs" exec="regulator" name="regulator" namespace="$(var namespace)" output="screen" on_exit="shutdown">
     <param from="$(var rig_file)"/>
     <param name="use_sim_time" value="true"/>
+    <param name="selector.active" value="$(var controller)"/>
   </node>
   <node pkg="pam_rigs" exec="reference" name="reference" namespace="$(var namespace)" output="screen" on_exit="shutdown">
     <param from="$(var rig_file)"/>

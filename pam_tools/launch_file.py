@@ -31,6 +31,10 @@ ARGS = (
 # role -> extra parameters (name, value expression)
 EXTRA: dict[str, tuple[tuple[str, str], ...]] = {
     "recorder": (("bag.directory", "$(var bag_directory)"),),
+    # the selector lets only the launched controller through, as pam-run sets it (without it the
+    # selector took any sender's setpoints, or, once it defaults to the rig's default controller,
+    # `controller:=cftoc` would be refused and the rig held at the safe pressure)
+    "regulator": (("selector.active", "$(var controller)"),),
     "reference": (("run.scenario", "$(var scenario)"),),
     "plant": (("run.duration_s", "$(var duration)"),),
     "controller": (("controller.name", "$(var controller)"),),

@@ -91,3 +91,5 @@ def test_launch_graph_shuts_down_with_any_node_and_names_are_unique() -> None:
     plant = by_exec["$(var plant_exec)"]
     params = {p.get("name"): p.get("value") for p in plant.iter("param") if p.get("name")}
     assert params["run.duration_s"] == "$(var duration)"  # the plant completes: the graph ends
+    regulator = {p.get("name"): p.get("value") for p in by_exec["regulator"].iter("param") if p.get("name")}
+    assert regulator["selector.active"] == "$(var controller)" == by_exec["$(var controller_exec)"].get("name")
