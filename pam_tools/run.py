@@ -15,8 +15,10 @@ import ctypes
 import errno
 import fcntl
 import json
+import math
 import os
 import random
+import re
 import signal
 import stat
 import subprocess
@@ -32,7 +34,7 @@ import yaml
 from pam_interfaces import topics
 from pam_interfaces.config import ConfigError, check_ros_parameters, load_yaml_text, read_parameter_text
 from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
-from pam_tools.cli import OneLineParser, positive_number
+from pam_tools.cli import NUMBER, OneLineParser, positive_number
 from pam_tools.executables import CONTROLLER_MODULE, CONTROLLERS, NODES, PLANT_EXECUTABLES, PLANTS
 
 STOP_ORDER = ("plant", "controller", "reference", "regulator", "recorder")
@@ -80,6 +82,42 @@ def describe_known() -> str:
     return "\n".join(lines)
 
 
+# Fast DDS on Linux: domains above 232 give UDP ports above 65535 (a multi-line RTPS error after
+# start-up, every node dying); a negative one was passed on as it was.
+MAX_DOMAIN_ID = 232
+ROLE_NAME = re.compile(r"[a-z][a-z0-9_]{0,62}")
+
+
+def domain_id(text: str) -> int:
+    """argparse type of --domain-id: an integer 0-232."""
+    if not re.fullmatch(r"\d{1,3}", text.strip()) or int(text) > MAX_DOMAIN_ID:
+        raise argparse.ArgumentTypeError(f"expected an integer 0-{MAX_DOMAIN_ID}, got {text!r}")
+    return int(text)
+
+
+def check_run_names(controller: str, standby: list[str], switches: list[str], wait_for: list[str]) -> None:
+    """--standby, --switch and --wait-for refused before anything starts when a node would choke on them.
+
+    A standby equal to the controller (or twice) started two nodes of one name; `NAME@nan`,
+    `NAME@-5`, `NAME@` reached the regulator's schedule; a role such as `y` was written
+    unquoted into run_params.yaml and read as a boolean by rcl (every node died).
+    """
+    started = [controller, *standby]
+    if len(set(started)) != len(started):
+        raise ConfigError("--standby", f"{','.join(standby)!r}: each controller once, and not the active one "
+                          f"({controller!r}); two nodes would share a name")
+    for request in switches:
+        target, at, when = request.partition("@")
+        if target not in started:
+            raise ConfigError("--switch", f"{request!r} names {target!r}, which is not started (add it to --standby)")
+        if at and not (NUMBER.match(when.strip()) and math.isfinite(float(when)) and float(when) >= 0):
+            raise ConfigError("--switch", f"{request!r}: the time after @ must be a finite number of seconds >= 0")
+    for role in wait_for:
+        if not ROLE_NAME.fullmatch(role) or role in ("y", "n"):
+            raise ConfigError("--wait-for", f"{role!r} is not a role name (lower-case letters, digits, _; "
+                              "starting with a letter; not y or n)")
+
+
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
     parser = OneLineParser(
         prog="pam-run", description=__doc__.split("\n\n")[0], epilog=describe_known(),
@@ -98,7 +136,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         help="sim (plant_sim) or daq (plant_daq: the rig's `daq` section, NI-DAQmx or fake)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                         help="override one rig parameter, e.g. plant.params.disturbance_amplitude=0.3")
-    parser.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID or a random one)")
+    parser.add_argument("--domain-id", type=domain_id,
+                        help="ROS_DOMAIN_ID 0-232 (default: $ROS_DOMAIN_ID or a random one)")
     parser.add_argument("--compression", choices=("none", "zstd", "lz4"), default="zstd", help="MCAP chunks")
     parser.add_argument("--quiet", action="store_true", help="no progress line, no summary table")
     parser.add_argument("--external-controllers", action="store_true",
@@ -165,6 +204,18 @@ def ros_environment(domain_id: int | None, transport: str = "udp") -> dict[str, 
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     env["PYTHONUNBUFFERED"] = "1"
     return env
+
+
+class RosParamDumper(yaml.SafeDumper):
+    """safe_dump, but `y`/`n` quoted: PyYAML writes them plain, rcl's parser reads them as booleans."""
+
+
+def _represent_str(dumper: yaml.SafeDumper, value: str) -> yaml.Node:
+    style = "'" if value in ("y", "Y", "n", "N") else None
+    return dumper.represent_scalar("tag:yaml.org,2002:str", value, style=style)
+
+
+RosParamDumper.add_representer(str, _represent_str)
 
 
 class RunError(Exception):
@@ -386,10 +437,7 @@ def run_graph(args: argparse.Namespace) -> int:
     if out_problem:
         raise ConfigError("--out", out_problem)
     standby = names(args.standby)
-    for request in args.switch:
-        target = request.partition("@")[0]
-        if target not in [controller, *standby]:
-            raise ConfigError("--switch", f"{request!r} names {target!r}, which is not started (add it to --standby)")
+    check_run_names(controller, standby, args.switch, names(args.wait_for))
     group = names(args.group)
     for role in group:
         if role not in NODES or (role == "plant" and args.plant != "sim"):
@@ -449,7 +497,7 @@ def run_locked(args: argparse.Namespace, params: dict[str, Any], overrides: dict
         "selector.schedule": args.switch or [""],
         **overrides,
     }
-    write_text(out / "run_params.yaml", yaml.safe_dump({"/**": {"ros__parameters": run_params}}))
+    write_text(out / "run_params.yaml", yaml.dump({"/**": {"ros__parameters": run_params}}, Dumper=RosParamDumper))
     context["run_parameters_json"] = json.dumps(run_params)
     write_text(out / "context.json", json.dumps(context, indent=2))
 

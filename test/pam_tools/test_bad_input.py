@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from pam_interfaces.config import MAX_PARAMETER_FILE_BYTES, ConfigError, load_yaml_text, read_parameter_text
 from pam_tools.bag import BagWriter, qos_profiles
@@ -400,3 +401,46 @@ def test_repair_never_writes_through_planted_symlinks(tmp_path: Path, capsys: py
     assert result.returncode == 0 and "verified" in result.stdout, result
     assert precious.read_text() == "precious data\n"
     assert not any(p.is_symlink() for p in bag.iterdir())
+
+
+def test_run_names_a_node_would_choke_on(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--switch NAME@nan/-5/'', a standby twice or equal to the controller, a role `y`, --domain-id out of range."""
+    from pam_tools import run
+
+    out = tmp_path / "out"
+    for args, words in (
+        (["--standby", "zn_pi_fallback", "--switch", "zn_pi_fallback@nan"], ("--switch", "finite")),
+        (["--standby", "zn_pi_fallback", "--switch", "zn_pi_fallback@-5"], ("--switch", ">= 0")),
+        (["--standby", "zn_pi_fallback", "--switch", "zn_pi_fallback@"], ("--switch",)),
+        (["--standby", "zn_pi"], ("--standby", "share a name")),
+        (["--standby", "zn_pi_fallback,zn_pi_fallback"], ("--standby", "share a name")),
+        (["--wait-for", "x,,y"], ("--wait-for", "'y'")),
+        (["--wait-for", "Bad-Role"], ("--wait-for",)),
+        (["--domain-id", "999"], ("--domain-id", "0-232")),
+        (["--domain-id", "-1"], ("--domain-id", "0-232")),
+    ):
+        result = in_process(run.main, [str(RIG), "--out", str(out), "--duration", "0.5", *args], capsys)
+        assert_one_line_refusal(result, *words)
+        assert not out.exists()
+
+
+def test_run_params_strings_stay_strings_for_rcl(tmp_path: Path) -> None:
+    """`y`/`n` are booleans for rcl's parser: run_params.yaml quotes them (a node died on them)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from pam_tools.run import RosParamDumper
+
+    path = tmp_path / "run_params.yaml"
+    path.write_text(yaml.dump({"/**": {"ros__parameters": {"k": "y", "l": ["a", "n"], "m": "N"}}},
+                              Dumper=RosParamDumper))
+    context = rclpy.Context()
+    rclpy.init(args=["--ros-args", "--params-file", str(path)], context=context)
+    try:
+        node = rclpy.create_node("dump_check", context=context, automatically_declare_parameters_from_overrides=True)
+        values = {name: node.get_parameter(name) for name in ("k", "l", "m")}
+        assert [(p.type_, p.value) for p in values.values()] == [
+            (Parameter.Type.STRING, "y"), (Parameter.Type.STRING_ARRAY, ["a", "n"]), (Parameter.Type.STRING, "N")]
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
