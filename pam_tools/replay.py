@@ -35,7 +35,7 @@ from pam_tools.cli import OneLineParser, positive_number
 # Topics whose messages move a rig's pressure or its control: never replayed into the
 # namespace they were recorded in (issue 13 item 3).
 COMMAND_TOPICS = (contract.SETPOINT, contract.APPLIED, contract.EMERGENCY_STOP, contract.SELECT_CONTROLLER)
-TOPIC_NAME = re.compile(r"^(/[A-Za-z_][A-Za-z0-9_]*)+$")
+TOPIC_NAME = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")  # used with fullmatch: `$` accepts a final "\n"
 
 
 class ReplayError(Exception):
@@ -58,7 +58,7 @@ def plan(recorded: list[str], wanted: list[str], remaps: dict[str, str]) -> tupl
     for source, target in remaps.items():
         if source not in recorded:
             raise ReplayError(f"--remap {source}:={target}: {source} is not in the bag")
-        if not TOPIC_NAME.match(target):
+        if not TOPIC_NAME.fullmatch(target):
             raise ReplayError(f"--remap {source}:={target}: {target!r} is not an absolute ROS topic name")
         if command_namespace(target) is not None and command_namespace(source) is None:
             # e.g. /pam/pressure/measured:=/pam/pressure/applied: same message type, so the plant
@@ -104,6 +104,12 @@ def refuse_live_rig_subscribers(node: Any, targets: list[str], timeout_s: float 
             if info.node_name in RIG_NODES:
                 raise ReplayError(f"{target}: a live {info.node_name} ({info.node_namespace}) subscribes to it; "
                                   "a replayed command must not reach a rig")
+        namespace = command_namespace(target)
+        # node names can be remapped (-r __node:=left_regulator): a plant publishing state in the
+        # target's namespace is a live rig whatever its nodes are called
+        state = contract.resolve(namespace or "/", contract.STATE)
+        if namespace is not None and infos and node.get_publishers_info_by_topic(state):
+            raise ReplayError(f"{target}: a live rig publishes {state}; a replayed command must not reach a rig")
 
 
 def parse_remaps(items: list[str]) -> dict[str, str]:
@@ -111,7 +117,7 @@ def parse_remaps(items: list[str]) -> dict[str, str]:
     remaps = {}
     for item in items:
         source, sep, target = item.partition(":=")
-        if not sep or not TOPIC_NAME.match(source) or not target:
+        if not sep or not TOPIC_NAME.fullmatch(source) or not target:
             raise ReplayError(f"--remap {item!r}: expected FROM:=TO with absolute topic names, "
                               "e.g. /pam/state:=/other/state")
         remaps[source] = target

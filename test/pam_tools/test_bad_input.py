@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from pam_interfaces.config import MAX_PARAMETER_FILE_BYTES, ConfigError, load_yaml_text, read_parameter_text
 from pam_tools.bag import BagWriter, qos_profiles
@@ -222,7 +223,9 @@ def test_replay_input_checks(tmp_path: Path, capsys: pytest.CaptureFixture[str])
             plan(recorded, wanted, remaps)
     chosen, skipped = plan(recorded, ["/pam/pressure/applied"], {"/pam/pressure/applied": "/replay/applied"})
     assert chosen == ["/pam/pressure/applied"] and skipped == []
-    for bad in ("nope", "/a:=", ":=/b", "a:=/b"):
+    with pytest.raises(ReplayError, match="absolute ROS topic name"):
+        plan(recorded, [], {"/pam/state": "/replay/state\n"})  # rclpy would raise on it after start
+    for bad in ("nope", "/a:=", ":=/b", "a:=/b", "/pam/state\n:=/x"):
         with pytest.raises(ReplayError, match="FROM:=TO"):
             parse_remaps([bad])
     bag = small_bag(tmp_path / "bag")
@@ -290,6 +293,9 @@ def test_rig_files_a_node_would_refuse_are_refused_before_start(tmp_path: Path) 
 def test_set_values_a_node_would_refuse(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from pam_tools import run
 
+    result = in_process(run.main, [str(RIG), "--out", str(tmp_path / "out"), "--duration", "1e-300"], capsys)
+    assert_one_line_refusal(result, "--duration", "less than one control period")  # was a 0-period run, exit 0
+    assert not (tmp_path / "out").exists()
     for value, words in (("[]", "empty array"), ("", "is null"), ("[1, 2.5]", "mixes")):
         out = tmp_path / "out"
         result = in_process(run.main, [str(RIG), "--out", str(out), "--set", f"rig.limits.pressure_max_pa={value}"],
@@ -378,3 +384,63 @@ def test_a_planted_lock_symlink_is_not_written_through(tmp_path: Path, capsys: p
     assert_one_line_refusal(result, "--out", "symbolic link")
     assert precious.read_text() == "precious data\n"
     assert sorted(p.name for p in out.iterdir()) == [run.LOCK_NAME]
+
+
+def test_repair_never_writes_through_planted_symlinks(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from pam_tools import bag_tools
+
+    bag = small_bag(tmp_path / "bag", ticks=400)
+    (bag / "metadata.yaml").unlink()
+    mcap = next(bag.glob("*.mcap"))
+    mcap.write_bytes(mcap.read_bytes()[: mcap.stat().st_size // 2])
+    precious = tmp_path / "precious.txt"
+    precious.write_text("precious data\n")
+    for name in (f"{mcap.name}.repairing", "metadata.yaml.repairing"):  # as a killed repair or a prank leaves them
+        (bag / name).symlink_to(precious)
+    result = in_process(bag_tools.main, ["repair", str(bag)], capsys)
+    assert result.returncode == 0 and "verified" in result.stdout, result
+    assert precious.read_text() == "precious data\n"
+    assert not any(p.is_symlink() for p in bag.iterdir())
+
+
+def test_run_names_a_node_would_choke_on(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """--switch NAME@nan/-5/'', a standby twice or equal to the controller, a role `y`, --domain-id out of range."""
+    from pam_tools import run
+
+    out = tmp_path / "out"
+    for args, words in (
+        (["--standby", "zn_pi_fallback", "--switch", "zn_pi_fallback@nan"], ("--switch", "finite")),
+        (["--standby", "zn_pi_fallback", "--switch", "zn_pi_fallback@-5"], ("--switch", ">= 0")),
+        (["--standby", "zn_pi_fallback", "--switch", "zn_pi_fallback@"], ("--switch",)),
+        (["--standby", "zn_pi"], ("--standby", "share a name")),
+        (["--standby", "zn_pi_fallback,zn_pi_fallback"], ("--standby", "share a name")),
+        (["--wait-for", "x,,y"], ("--wait-for", "'y'")),
+        (["--wait-for", "Bad-Role"], ("--wait-for",)),
+        (["--domain-id", "999"], ("--domain-id", "0-232")),
+        (["--domain-id", "-1"], ("--domain-id", "0-232")),
+    ):
+        result = in_process(run.main, [str(RIG), "--out", str(out), "--duration", "0.5", *args], capsys)
+        assert_one_line_refusal(result, *words)
+        assert not out.exists()
+
+
+def test_run_params_strings_stay_strings_for_rcl(tmp_path: Path) -> None:
+    """`y`/`n` are booleans for rcl's parser: run_params.yaml quotes them (a node died on them)."""
+    import rclpy
+    from rclpy.parameter import Parameter
+
+    from pam_tools.run import RosParamDumper
+
+    path = tmp_path / "run_params.yaml"
+    path.write_text(yaml.dump({"/**": {"ros__parameters": {"k": "y", "l": ["a", "n"], "m": "N"}}},
+                              Dumper=RosParamDumper))
+    context = rclpy.Context()
+    rclpy.init(args=["--ros-args", "--params-file", str(path)], context=context)
+    try:
+        node = rclpy.create_node("dump_check", context=context, automatically_declare_parameters_from_overrides=True)
+        values = {name: node.get_parameter(name) for name in ("k", "l", "m")}
+        assert [(p.type_, p.value) for p in values.values()] == [
+            (Parameter.Type.STRING, "y"), (Parameter.Type.STRING_ARRAY, ["a", "n"]), (Parameter.Type.STRING, "N")]
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
