@@ -53,11 +53,18 @@ class RegulatorCounters:
 class PressureRegulator:
     """Limits setpoints and watches their freshness; arrays in, arrays out, times in s."""
 
-    def __init__(self, limits: Limits, watchdog: Watchdog, chambers: int, period_s: float) -> None:
+    def __init__(self, limits: Limits, watchdog: Watchdog, chambers: int, period_s: float, *,
+                 check_period_s: float | None = None) -> None:
+        """`check_period_s`: how often `check_stale` is called (default: every period, as in lockstep).
+        The trip age is (stale_periods + 1) periods minus one check period, so the safe pressure comes
+        within stale_periods + 1 periods of the last good command whatever the check rate; checking
+        faster (realtime: every half period) lets a command be up to that much late without a trip."""
         self.limits = limits
         self.watchdog = watchdog
         self.period_s = period_s
         self.stale_limit_s = watchdog.stale_periods * period_s
+        check = period_s if check_period_s is None else min(check_period_s, period_s)
+        self.trip_age_s = self.stale_limit_s + period_s - check
         self.applied = np.full(chambers, limits.safe_pressure_pa)
         self.counters = RegulatorCounters()
         self.stale = False
@@ -132,7 +139,7 @@ class PressureRegulator:
         if self.latched is not None:
             return True
         since = self._fresh_since_s if self._fresh_since_s is not None else self._first_check_s
-        if now_s - since > self.stale_limit_s + TIME_SLACK_S:
+        if now_s - since > self.trip_age_s + TIME_SLACK_S:
             if not self.stale:
                 self.counters.stale_events += 1
             self.stale = True

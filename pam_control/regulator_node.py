@@ -53,6 +53,7 @@ from pam_interfaces.ros_support import (
 NS_PER_S = messages.NS_PER_S
 PENDING_MAX = 16  # lockstep: setpoints of the next tick kept until its state arrives
 LATENCY_SAMPLES_MAX = 100_000  # per diagnostics report; a flood of setpoints cannot grow memory
+REALTIME_CHECKS_PER_PERIOD = 2
 ESTOP_ACK_TIMEOUT_S = 0.2  # blocks the node (latched safe anyway); acks come with DDS heartbeats
 
 
@@ -64,8 +65,11 @@ class RegulatorNode(Node):
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
         self.lockstep = self.rig.timing.mode == "lockstep"
+        # realtime: the watchdog checks every half period, so a command may come up to half a period late
+        # without a trip and the safe pressure still comes within stale_periods + 1 periods
+        self.watch_period_s = self.rig.timing.period_s / (1 if self.lockstep else REALTIME_CHECKS_PER_PERIOD)
         self.regulator = PressureRegulator(self.rig.limits, self.rig.watchdog, len(self.rig.chambers),
-                                           self.rig.timing.period_s)
+                                           self.rig.timing.period_s, check_period_s=self.watch_period_s)
         period = self.rig.timing.period_s
         schedule = [str(r) for r in parameter(self, "selector.schedule", [""]) if r]
         standby = [str(n) for n in parameter(self, "selector.standby", [""]) if n]
@@ -106,7 +110,7 @@ class RegulatorNode(Node):
         self.malformed = 0
         self._latency_ms: list[float] = []
         if not self.lockstep:
-            wall_timer(self, self.rig.timing.period_s, self.on_wall_tick, data=True)
+            wall_timer(self, self.watch_period_s, self.on_wall_tick, data=True)
 
     def own_now_s(self) -> float:
         """The regulator's clock: the tick it serves (lockstep), the wall time now (realtime)."""

@@ -199,3 +199,13 @@ def test_each_shipped_rig_is_safe_two_periods_after_its_last_command(rig: str) -
     assert k - last_command == 2
     assert np.all(reg.applied == config.limits.safe_pressure_pa)
 
+
+
+def test_checking_every_half_period_trips_at_one_and_a_half_periods() -> None:
+    """Realtime: checks every T/2, trip age 1.5 T, so the safe pressure still comes within 2 periods."""
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD, check_period_s=PERIOD / 2)
+    reg.check_stale(0.0)
+    reg.apply(np.array([3e4]), 0.0, now_s=0.0)
+    assert not reg.check_stale(0.0149)  # a command 4.9 ms late: no trip
+    assert reg.check_stale(0.0151)
+    assert reg.applied[0] == 0.0
