@@ -38,7 +38,6 @@ EXTRA: dict[str, tuple[tuple[str, str], ...]] = {
     "reference": (("run.scenario", "$(var scenario)"),),
     "plant": (("run.duration_s", "$(var duration)"),),
     "controller": (("controller.name", "$(var controller)"),),
-    "regulator": (("selector.active", "$(var controller)"),),
 }
 
 
