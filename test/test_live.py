@@ -277,7 +277,8 @@ def test_pam_run_live_emergency_stop_and_reset_through_foxglove_services(tmp_pat
     from pam_tools.bag import read_topics
 
     data = read_topics(out / "bag", ["/pam/emergency_stop", "/pam/select_controller", "/pam/pressure/applied"])
-    assert [m.data for m in data["/pam/emergency_stop"].messages] == [True]
+    # the regulator has its own e-stop service: the live node calls it, nothing goes on the topic
+    assert "/pam/emergency_stop" not in data or not data["/pam/emergency_stop"].messages
     assert [m.data for m in data["/pam/select_controller"].messages] == ["zn_pi"]
     sources = [m.header.frame_id for m in data["/pam/pressure/applied"].messages]
     assert "emergency_stop" in sources  # the regulator applied the safe pressure

@@ -127,14 +127,17 @@ def excitation_rig(
 
 
 def held_levels(recording: Recording, min_ticks: int = 10) -> list[tuple[int, int, float]]:
-    """(first tick, last tick, pressure Pa) of each run of constant applied pressure at least `min_ticks` long."""
+    """(first tick, last tick, pressure Pa) of each run of constant applied pressure at least `min_ticks` long.
+
+    A run is constant within 1 Pa; its pressure is its last sample, the level the slew-limited
+    approach settled on (the first can be a rounding error short of it: 599999.99999995 Pa)."""
     applied = recording.applied_pa[:, 0]
     runs: list[tuple[int, int, float]] = []
     start = 0
     for k in range(1, len(applied) + 1):
         if k == len(applied) or not abs(applied[k] - applied[start]) <= 1.0:
             if k - start >= min_ticks and np.isfinite(applied[start]):
-                runs.append((start, k - 1, float(applied[start])))
+                runs.append((start, k - 1, float(applied[k - 1])))
             start = k
     return runs
 
