@@ -112,6 +112,24 @@ def refuse_live_rig_subscribers(node: Any, targets: list[str], timeout_s: float 
             raise ReplayError(f"{target}: a live rig publishes {state}; a replayed command must not reach a rig")
 
 
+def refuse_live_publishers(node: Any, targets: list[str]) -> None:
+    """ReplayError if anything but this node publishes on a target topic.
+
+    A topic a live graph publishes (a plant's `state` and `/clock`, a reference, a controller's
+    setpoints) would get recorded and live messages mixed: a live controller would act on a
+    recorded state, a live regulator's lockstep clock would jump with a recorded stamp, and every
+    use_sim_time node's time with a recorded `/clock`. Replay goes into an empty graph, or a
+    namespace of its own (--remap).
+    """
+    own = (node.get_name(), node.get_namespace())
+    for target in targets:
+        live = [i for i in node.get_publishers_info_by_topic(target) if (i.node_name, i.node_namespace) != own]
+        if live:
+            who = live[0].node_name if live[0].node_name not in ("", UNKNOWN_NODE) else "a node"
+            raise ReplayError(f"{target}: {who} publishes it live; replayed messages would mix with the live "
+                              f"graph's (remap the bag out of it, e.g. --remap {target}:=/replay{target})")
+
+
 def parse_remaps(items: list[str]) -> dict[str, str]:
     """`FROM:=TO` items -> mapping; ReplayError naming a malformed one."""
     remaps = {}
@@ -206,6 +224,7 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
                 time.sleep(0.05)
             refuse_live_rig_subscribers(node, [remaps.get(t, t) for t in publishers
                                                if command_namespace(t) or command_namespace(remaps.get(t, t))])
+            refuse_live_publishers(node, [remaps.get(t, t) for t in publishers])
             first_log: int | None = None
             started = time.monotonic()
             for connection, log_time, raw in reader.messages(connections=connections):

@@ -311,6 +311,17 @@ def test_replay_never_publishes_command_topics_by_default(tmp_path: Path, ros_do
             "pam-replay: error: /sim2/pressure/applied: a live rig publishes /sim2/state; a replayed command must "
             "not reach a rig"
         ]
+        # a live rig in the bag's own namespace: its plant publishes state, so nothing is replayed into it
+        live_plant = rclpy.create_node("plant_sim", namespace="/pam")
+        live_plant.create_publisher(JointState, "/pam/state", STREAM_QOS)
+        refused = subprocess.run([sys.executable, "-m", "pam_tools.replay", "play", str(bag), "--rate", "20"],
+                                 capture_output=True, text=True, timeout=60, check=False)
+        live_plant.destroy_node()
+        assert refused.returncode == 2, refused.stderr
+        last = refused.stderr.strip().splitlines()[-1]  # the node's name may not be discovered yet: "a node"
+        assert last.startswith("pam-replay: error: /pam/state: ") and last.endswith(
+            "publishes it live; replayed messages would mix with the live graph's (remap the bag out of it, "
+            "e.g. --remap /pam/state:=/replay/pam/state)"), last
     finally:
         other_rig.destroy_node()
         node.destroy_node()
