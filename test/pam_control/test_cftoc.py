@@ -265,3 +265,54 @@ def test_build_tool_refuses_bad_input_with_one_line(capsys: pytest.CaptureFixtur
     assert stop.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "nope" in err[0]
+
+
+def test_the_optimal_prediction_stays_in_the_guards_of_its_sequence(settings: PwaSettings) -> None:
+    """Review of issue 14: the guard rows of Eq. 16 bind every predicted step, not only x_0.
+
+    The chosen sequence's inputs, run on the PWA model, keep x_k in subsystem j_k's interval;
+    without the guard rows every sequence would be feasible (6 ** (N - 1) of them per j0)."""
+    subs = build_subsystems(settings, DEFLATION)
+    items = feasible_sequences(settings, subs, terminal_weight(settings, subs), 2)
+    assert len(items) < len(subs) ** (settings.horizon - 1)
+    online = OnlinePwa({(DEFLATION, 2): items})
+    rng = np.random.default_rng(11)
+    _, b = parameter_polytope(settings, subs, 2)  # the box [hi, -lo]
+    checked, switched, worst = 0, 0, 0.0
+    while checked < 200:
+        theta = rng.uniform(-b[5:], b[:5])
+        solved = online.solve(DEFLATION, 2, theta)
+        if solved is None:
+            continue
+        index = [seq for seq, _ in items].index(solved[1])
+        p, solver = items[index][1], online.solvers[(DEFLATION, 2)][index]
+        u = np.asarray(solver(h=p.h, g=p.f @ theta + p.c, a=p.g, lba=-np.inf, uba=p.w + p.s @ theta)["x"]).ravel()
+        s = theta[:2].copy()
+        for k, j in enumerate(solved[1]):
+            worst = max(worst, subs[j].x_low - s[0], s[0] - subs[j].x_high)
+            s = subs[j].step(s, theta[3] + u[k])
+        checked += 1
+        switched += int(len(set(solved[1])) > 1)
+    assert switched > 10  # the optimum does leave subsystem 2 within the horizon
+    assert worst < 1e-6  # m: the guards hold to the QP tolerance
+
+
+def test_mpqp_more_active_rows_than_inputs_at_a_vertex() -> None:
+    """Four rows through one point of the 2-D input space at theta = 0 (LICQ fails there): no gap,
+    the law equals an independent QP (SLSQP from zero) everywhere."""
+    from scipy.optimize import minimize
+
+    g = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [2.0, 1.0]])
+    s = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [0.5, 0.5]])
+    box = (np.vstack([np.eye(2), -np.eye(2)]), np.ones(4))
+    problem = MpQp(np.eye(2), np.eye(2), -np.ones(2), np.zeros((2, 2)), np.zeros(2), 0.0, g, np.zeros(4), s, *box)
+    solution = solve_mpqp(problem)
+    assert solution.degenerate >= 1 and not solution.gaps
+    rng = np.random.default_rng(2)
+    for theta in [np.zeros(2), *rng.uniform(-1.0, 1.0, size=(60, 2))]:
+        region = next(r for r in solution.regions if r.contains(theta))
+        u = region.gain @ theta + region.offset
+        best = minimize(lambda z, th=theta: problem.objective(z, th), np.zeros(2), method="SLSQP",
+                        options={"ftol": 1e-15, "maxiter": 500},
+                        constraints={"type": "ineq", "fun": lambda z, th=theta: s @ th - g @ z})
+        assert np.max(np.abs(best.x - u)) < 1e-6
