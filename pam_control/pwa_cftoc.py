@@ -29,14 +29,15 @@ sequence of least cost among the feasible ones (the PWA CFTOC by enumeration, Bo
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy.linalg import expm, solve_discrete_are
 from scipy.optimize import brentq, linprog
 
-from pam_control.mpqp import MpQp
+from pam_control.mpqp import MpQp, Region, solve_mpqp
 
 INFLATION, DEFLATION = 1, -1
 THETA_NAMES = ("x_m", "velocity_m_s", "x_ref_m", "feedforward_kpa", "previous_kpa")
@@ -117,7 +118,12 @@ class Subsystem:
 
 
 def region_pressures(operating_points: int) -> tuple[list[float], list[float]]:
-    """(boundary pressures, linearisation pressures) in Pa, as Section IV-B describes."""
+    """(boundary pressures, linearisation pressures) in Pa, as Section IV-B describes.
+
+    E = 11: the text gives boundaries "from 0 to 600 kPa in intervals of 50 kPa" (13 values, 12
+    intervals) and linearisation points 50, 125, 175, ..., 575 kPa; read as boundaries 0, 100, 150,
+    ..., 600 kPa, so that each of the 11 points is the middle of its interval (50 in 0-100).
+    """
     if operating_points == 6:
         return [0.0, *np.arange(1e5, 6e5 + 1, 1e5)], list(np.arange(0.5e5, 5.6e5, 1e5))
     return [0.0, *np.arange(1e5, 6e5 + 1, 0.5e5)], [0.5e5, *np.arange(1.25e5, 5.8e5, 0.5e5)]
@@ -310,8 +316,6 @@ def feasible_sequences(
     Depth-first over prefixes: a prefix of length L is the horizon-L problem (a relaxation of
     every sequence extending it), so an infeasible prefix prunes all its extensions.
     """
-    from dataclasses import replace
-
     out = []
     stack = [(j0,)]
     while stack:
@@ -356,8 +360,6 @@ def slice_problem(problem: MpQp, x_ref: float, feedforward_kpa: float, previous_
 
 def unconstrained_gain_kpa_per_mm(c: PwaSettings, subsystems: list[Subsystem], input_weight: float) -> float:
     """First-move gain d(dP_0)/dx (kPa per mm) of the unconstrained Eq. 17 on the middle subsystem."""
-    from dataclasses import replace
-
     settings = replace(c, input_weight=input_weight)
     j = len(subsystems) // 2
     problem = sequence_problem(settings, subsystems, (j,) * c.horizon, terminal_weight(settings, subsystems))
@@ -382,6 +384,10 @@ class PieceTable:
     value_q: np.ndarray
     value_r: np.ndarray
     sequence: np.ndarray  # (R,) index of the region's sequence
+    a_t: np.ndarray = field(init=False, repr=False)  # a transposed, contiguous: theta @ a_t is 3x a @ theta
+
+    def __post_init__(self) -> None:
+        self.a_t = np.ascontiguousarray(self.a.T)
 
     @property
     def regions(self) -> int:
@@ -391,7 +397,7 @@ class PieceTable:
         """dP_0 (kPa), or None when theta is outside the explicit domain (no region holds it)."""
         if self.regions == 0:
             return None
-        worst = np.maximum.reduceat(self.a @ theta - self.b, self.starts)
+        worst = np.maximum.reduceat(theta @ self.a_t - self.b, self.starts)
         inside = np.nonzero(worst <= tol)[0]
         if len(inside) == 0:
             return None
@@ -406,7 +412,7 @@ class PieceTable:
         return float(self.gain[i] @ theta + self.offset[i])
 
     @staticmethod
-    def stack(regions: list[tuple[int, object]]) -> PieceTable:
+    def stack(regions: list[tuple[int, Region]]) -> PieceTable:
         """From (sequence index, mpqp.Region) pairs."""
         if not regions:
             z = np.zeros((0, 5))
@@ -500,10 +506,6 @@ def build_tables(
     c: PwaSettings, progress: Callable[[str], None] | None = None
 ) -> tuple[dict[tuple[int, int], PieceTable], dict[int, BuildStats]]:
     """The explicit PWA CFTOC: an mpQP per feasible sequence, stacked per (mode, j0)."""
-    import time
-
-    from pam_control.mpqp import solve_mpqp
-
     tables, stats = {}, {INFLATION: BuildStats(), DEFLATION: BuildStats()}
     for (mode, j0), items in all_sequences(c).items():
         started = time.perf_counter()
