@@ -157,8 +157,9 @@ def main(argv: list[str] | None = None) -> None:
                   f"{'inflation' if mode == INFLATION else 'deflation'} | {st.get('sequences', '-')} | {regions} | "
                   f"{st.get('removed_rows', '-')} | {st.get('degenerate', '-')} | {st.get('exploration_gaps', '-')} | "
                   f"{ck_text} | {laws} | {slices[mode]} | {paper[i] if paper else '-'} | {how} |")
-        margin = terminal_decrease_margin(settings, build_subsystems(settings, INFLATION))
-        print(f"|  | terminal weight {settings.terminal}: decrease margin (inflation) {margin:.1e} |")
+        margins = [terminal_decrease_margin(settings, build_subsystems(settings, m)) for m in (INFLATION, DEFLATION)]
+        print(f"|  | terminal weight {settings.terminal}: decrease margin inflation / deflation "
+              f"{margins[0]:.1e} / {margins[1]:.1e} |")
     if args.growth:
         base = next(iter(blocks.values()))[0]
         print("\n| E | N | 2-D slice regions inflation | deflation | build (s) |\n|---|---|---|---|---|")
