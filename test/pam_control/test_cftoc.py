@@ -242,9 +242,12 @@ def test_schmitt_trigger_eq19() -> None:
     assert [trigger(v) for v in (0.0, -0.02, -0.031, 0.01, 0.029, 0.03, -0.01)] == [1, 1, -1, -1, -1, 1, 1]
 
 
-def test_cache_key_changes_with_the_problem(settings: PwaSettings) -> None:
+def test_cache_key_changes_with_the_problem(settings: PwaSettings, monkeypatch: pytest.MonkeyPatch) -> None:
     assert digest(replace(settings, horizon=3)) != digest(settings)
     assert digest(replace(settings, slew_kpa_per_s=1000.0)) != digest(settings)  # the rig's slew is in the problem
+    before = digest(settings)
+    monkeypatch.setattr("pam_control.laws.cftoc.CACHE_VERSION", 999)
+    assert digest(settings) != before  # a new table format never loads an old file
 
 
 def test_bad_block_is_refused(params: dict) -> None:
@@ -268,7 +271,8 @@ def test_build_tool_refuses_bad_input_with_one_line(capsys: pytest.CaptureFixtur
 
 
 def test_the_optimal_prediction_stays_in_the_guards_of_its_sequence(settings: PwaSettings) -> None:
-    """Review of issue 14: the guard rows of Eq. 16 bind every predicted step, not only x_0.
+    """Review of issue 14: the guard rows of Eq. 16 bind every predicted step, not only x_0, and
+    the input constraints hold along the whole prediction.
 
     The chosen sequence's inputs, run on the PWA model, keep x_k in subsystem j_k's interval;
     without the guard rows every sequence would be feasible (6 ** (N - 1) of them per j0)."""
@@ -278,7 +282,7 @@ def test_the_optimal_prediction_stays_in_the_guards_of_its_sequence(settings: Pw
     online = OnlinePwa({(DEFLATION, 2): items})
     rng = np.random.default_rng(11)
     _, b = parameter_polytope(settings, subs, 2)  # the box [hi, -lo]
-    checked, switched, worst = 0, 0, 0.0
+    checked, switched, bound_active, worst, excess = 0, 0, 0, 0.0, -np.inf
     while checked < 200:
         theta = rng.uniform(-b[5:], b[:5])
         solved = online.solve(DEFLATION, 2, theta)
@@ -287,14 +291,19 @@ def test_the_optimal_prediction_stays_in_the_guards_of_its_sequence(settings: Pw
         index = [seq for seq, _ in items].index(solved[1])
         p, solver = items[index][1], online.solvers[(DEFLATION, 2)][index]
         u = np.asarray(solver(h=p.h, g=p.f @ theta + p.c, a=p.g, lba=-np.inf, uba=p.w + p.s @ theta)["x"]).ravel()
-        s = theta[:2].copy()
+        s, previous = theta[:2].copy(), theta[4]
         for k, j in enumerate(solved[1]):
             worst = max(worst, subs[j].x_low - s[0], s[0] - subs[j].x_high)
-            s = subs[j].step(s, theta[3] + u[k])
+            pressure = theta[3] + u[k]
+            excess = max(excess, abs(u[k]) - settings.input_bound_kpa, -pressure, pressure - settings.pressure_max_kpa,
+                         abs(pressure - previous) - settings.slew_kpa_per_s * settings.sample_time_s)
+            s, previous = subs[j].step(s, pressure), pressure
         checked += 1
+        bound_active += int(np.max(np.abs(u)) > settings.input_bound_kpa - 1e-6)
         switched += int(len(set(solved[1])) > 1)
     assert switched > 10  # the optimum does leave subsystem 2 within the horizon
     assert worst < 1e-6  # m: the guards hold to the QP tolerance
+    assert bound_active > 10 and excess < 1e-6  # kPa: |dP| <= 100, 0-6 bar and the slew hold, and do bind
 
 
 def test_mpqp_more_active_rows_than_inputs_at_a_vertex() -> None:
