@@ -306,15 +306,9 @@ def solve_mpqp(problem: MpQp, step: float = 1e-5, min_radius: float = 1e-7, max_
         active, law, a, b, facets = found
         scaled_regions.append((a, b))
         solution.regions.append(_unscale(q, active, law, a, b))
-        for row, facet_centre in facets:
-            queue.append(facet_centre + step * a_row_normal(a, row, facets))
+        for normal, (_, facet_centre) in zip(a, facets, strict=True):  # a keeps the facet rows, in order
+            queue.append(facet_centre + step * normal)  # rows are unit normals: one step outwards
     return solution
-
-
-def a_row_normal(a: np.ndarray, row: int, facets: list[tuple[int, np.ndarray]]) -> np.ndarray:
-    """Outward unit normal of the facet `row` (rows are normalised; facets index the unreduced rows)."""
-    position = [i for i, _ in facets].index(row)
-    return a[position]
 
 
 def _unscale(q: _Scaled, active: tuple[int, ...], law: tuple[np.ndarray, ...], a: np.ndarray, b: np.ndarray) -> Region:
