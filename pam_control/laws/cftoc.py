@@ -28,6 +28,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import zipfile
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, fields
 from pathlib import Path
@@ -130,9 +131,15 @@ def save_tables(tables: dict[tuple[int, int], PieceTable], path: Path) -> None:
 
 
 def load_tables(path: Path, operating_points: int) -> dict[tuple[int, int], PieceTable]:
-    data = np.load(path)
-    return {(mode, j0): PieceTable(*(data[f"{mode}_{j0}_{name}"] for name in _FIELDS))
-            for mode in (INFLATION, DEFLATION) for j0 in range(operating_points)}
+    """The cached table; a file that is not one (truncated, foreign, of another layout) is one ConfigError."""
+    try:
+        with np.load(path) as data:
+            return {(mode, j0): PieceTable(*(np.array(data[f"{mode}_{j0}_{name}"]) for name in _FIELDS))
+                    for mode in (INFLATION, DEFLATION) for j0 in range(operating_points)}
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
+        raise ConfigError("cache_dir", f"cached CFTOC table {path} is unreadable ({type(err).__name__}: "
+                          f"{' '.join(str(err).split())[:120]}); delete it to rebuild "
+                          "(python -m pam_tools.build_cftoc)") from None
 
 
 def cache_path(settings: PwaSettings, cache_dir: str) -> Path:

@@ -325,3 +325,14 @@ def test_mpqp_more_active_rows_than_inputs_at_a_vertex() -> None:
                         options={"ftol": 1e-15, "maxiter": 500},
                         constraints={"type": "ineq", "fun": lambda z, th=theta: s @ th - g @ z})
         assert np.max(np.abs(best.x - u)) < 1e-6
+
+
+@pytest.mark.parametrize("content", [b"", b"garbage" * 10, b"PK\x03\x04" + b"\0" * 50])
+def test_a_corrupt_cached_table_is_one_error_naming_the_file(tmp_path, content: bytes) -> None:
+    from pam_control.laws.cftoc import load_tables
+    from pam_interfaces.config import ConfigError
+
+    path = tmp_path / "cftoc_x.npz"
+    path.write_bytes(content)
+    with pytest.raises(ConfigError, match=f"cached CFTOC table {path} is unreadable"):
+        load_tables(path, 6)
