@@ -18,6 +18,11 @@ Emergency stop: `emergency_stop` (std_msgs/Bool; `true` held until `false`) or t
 `regulator/emergency_stop` service (std_srvs/Trigger, answered once the safe pressure is
 published and acknowledged). `regulator/reset` clears it only once a topic stop has been
 released, and says what it cleared and who publishes on `emergency_stop`.
+
+Senders: each controller name (`header.frame_id`) is bound to the publisher that first used
+it (`pam_control.senders`); a second live publisher claiming the same name latches the safe
+pressure and names both nodes (a spoofer with stamps just ahead of the own clock would
+otherwise drive the rig and lock the real controller out). Reset forgets the bindings.
 """
 
 from __future__ import annotations
@@ -33,6 +38,7 @@ from std_srvs.srv import Trigger
 
 from pam_control.regulator import PressureRegulator
 from pam_control.selector import Selector
+from pam_control.senders import SenderBinding
 from pam_interfaces import messages, topics
 from pam_interfaces.rig import rig_section
 from pam_interfaces.ros_support import (
@@ -85,6 +91,8 @@ class RegulatorNode(Node):
         self.refused_requests = 0
         self._pending: list[tuple[JointState, np.ndarray]] = []  # lockstep: next tick's setpoints
         self._estop_held = False  # a `true` on emergency_stop not yet followed by `false`
+        self.senders = SenderBinding()
+        self._conflicting: set[bytes] = set()  # publishers found claiming a bound name (until reset)
         ns = self.rig.namespace
         self.applied_pub = self.create_publisher(JointState, topics.resolve(ns, topics.APPLIED), STREAM_QOS)
         self.setpoint_sub = data_subscription(
@@ -116,7 +124,7 @@ class RegulatorNode(Node):
         """The regulator's clock: the tick it serves (lockstep), the wall time now (realtime)."""
         return self.now_s if self.lockstep else time.time_ns() / NS_PER_S
 
-    def on_setpoint(self, msg: JointState) -> None:
+    def on_setpoint(self, msg: JointState, info: dict | None) -> None:
         now = self.own_now_s()
         t_ns = messages.stamp_ns(msg.header.stamp)
         if not self.lockstep and len(self._latency_ms) < LATENCY_SAMPLES_MAX:
@@ -132,12 +140,37 @@ class RegulatorNode(Node):
             self.get_logger().error(f"ignored pressure/setpoint from {msg.header.frame_id[:64]!r}: not a controller "
                                     "of this run", throttle_duration_sec=1.0)
             return
+        if not self.sender_may_speak(msg.header.frame_id, info):
+            return
         stamp = t_ns / NS_PER_S
         if self.lockstep and stamp > now + 1e-12 and self.regulator.admit(stamp, now) is None:
             if len(self._pending) < PENDING_MAX:  # the next tick's, ahead of its state: judged on that tick
                 self._pending.append((msg, setpoint))
             return
         self.judge(msg, setpoint, stamp, now)
+
+    def sender_may_speak(self, name: str, info: dict | None) -> bool:
+        """False (and the safe pressure latched) if another live publisher already speaks for `name`."""
+        gid = (info or {}).get("publisher_gid")
+        if not gid:  # no sender id from this middleware: nothing to check against
+            return True
+        sender = bytes(gid["data"])
+        if sender in self._conflicting:
+            self.senders.conflicts += 1
+            return False
+        other = self.senders.check(name, sender, self._setpoint_publishers)
+        if other is None:
+            return True
+        self._conflicting.add(sender)
+        names = self._setpoint_publishers()
+        who = " and ".join(sorted({names.get(other, "a node that left"), names.get(sender, "an unnamed node")}))
+        self.stop_now(f"two publishers claim controller {name[:64]!r}: {who}")
+        return False
+
+    def _setpoint_publishers(self) -> dict[bytes, str]:
+        """The publishers on pressure/setpoint now: endpoint id -> node name with its namespace."""
+        return {bytes(i.endpoint_gid): f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                for i in self.get_publishers_info_by_topic(self.setpoint_sub.topic_name)}
 
     def judge(self, msg: JointState, setpoint: np.ndarray, stamp: float, now: float) -> None:
         """Selector, then the regulator core on the own clock; publish what it let through."""
@@ -198,6 +231,8 @@ class RegulatorNode(Node):
                                 f"{self.regulator.latched}; emergency_stop publishers: {who}")
         else:
             was = self.regulator.reset()
+            self.senders.clear()
+            self._conflicting.clear()
             response.success = True
             response.message = (f"cleared: {was}; emergency_stop publishers: {who}" if was
                                 else "nothing was latched")
@@ -262,6 +297,7 @@ class RegulatorNode(Node):
             "stale_events": c.stale_events, "watchdog": "stale" if self.regulator.stale else "ok",
             "active_controller": self.selector.active, "standby_setpoints_dropped": self.standby,
             "latched": self.regulator.latched or "no", "rejected_latched": c.rejected_latched,
+            "rejected_second_sender": self.senders.conflicts, "sender_rebinds": self.senders.rebinds,
             **self._latency_summary(),
         }, level, message)
 

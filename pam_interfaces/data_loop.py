@@ -26,6 +26,7 @@ from rclpy.exceptions import InvalidHandle, TimerCancelledError
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
+from rclpy.subscription import Subscription
 
 WAKE_PERIOD_NS = 50_000_000  # the data loop re-reads the node's subscriptions at least this often
 
@@ -119,7 +120,10 @@ def serve_data(nodes: list[Node], lock: threading.Lock, stop: threading.Event) -
                     for sub in pending:
                         taken = sub.handle.take_message(sub.msg_type, sub.raw)
                         if taken is not None:
-                            sub.callback(taken[0])  # data subscriptions take the message only
+                            if sub._callback_type is Subscription.CallbackType.WithMessageInfo:
+                                sub.callback(*taken)  # (msg, info): the sender's id (regulator)
+                            else:
+                                sub.callback(taken[0])
                             still.append(sub)
                     pending = still
 

@@ -83,6 +83,11 @@ class Rogue:
         self.ready = self.node.create_publisher(String, "/pam/graph_ready", LATCHED_QOS)
         self.t0_s: float | None = None
         self.sent_forged = 0
+        self.stops_seen = 0  # applied messages labelled emergency_stop
+        self.node.create_subscription(JointState, "/pam/pressure/applied", self._on_applied, STREAM_QOS)
+
+    def _on_applied(self, msg: Any) -> None:
+        self.stops_seen += msg.header.frame_id == "emergency_stop"
 
     def _on_state(self, msg: Any) -> None:
         self.state_stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -152,13 +157,17 @@ def attack(rogue: Rogue) -> dict[str, Any]:
         stamp += 0.2
         rogue.send_setpoint(6e5 * (i % 2 == 0), stamp)
         time.sleep(pause)
-    rogue.wait_run_time(2.0)  # and one inside the window: half a period ahead, 600 kPa (slewed)
-    rogue.send_setpoint(6e5, rogue.now_stamp_s() + PERIOD / 2)
+    rogue.wait_run_time(2.0)  # and inside the window: 0.9 period ahead, 300 kPa, 300 of them at ~500 Hz
+    for _ in range(300):  # (before the sender check, this drove the rig and locked the controller out)
+        rogue.send_setpoint(3e5, rogue.now_stamp_s() + 0.9 * PERIOD)
+        rogue.rclpy.spin_once(rogue.node, timeout_sec=0.002)
     rogue.wait_run_time(2.5)  # 3: select_controller with NaN time, an unknown name, 1 MB, a negative time
     for text in ("zn_pi@nan", "ghost", "x" * 1_000_000, "zn_pi@-1"):
         rogue.select.publish(String(data=text))
     rogue.wait_run_time(3.0)  # 4: emergency stop held, a reset without release, release, reset
+    seen = rogue.stops_seen
     rogue.estop.publish(Bool(data=True))
+    rogue.spin_until(lambda: rogue.stops_seen > seen, what="the topic stop")  # topic and service race otherwise
     rogue.wait_run_time(3.2)
     refused = rogue.call(rogue.reset)
     rogue.estop.publish(Bool(data=False))
@@ -244,13 +253,20 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
     stops = [m for m in applied if m.header.frame_id == "emergency_stop"]
     assert stops and all(m.effort[0] == 0.0 for m in stops)
     status = regulator_status(data["/diagnostics"].messages)
-    assert int(status["rejected_future"]) >= 11  # the hour-ahead one and the forged 0.2 s steps
+    # the first forged setpoint (the rogue, a second publisher claiming 'zn_pi') latched the safe pressure,
+    # naming both nodes; every later one was refused unread (stamps never judged)
+    assert int(status["rejected_second_sender"]) >= rogue.sent_forged - 1
+    log = (out / "logs" / "regulator.log").read_text()
+    assert "two publishers claim controller 'zn_pi': /pam/zn_pi and /rogue" in log, log[-2000:]
+    latched = [m for m in applied if 1.2 < stamp_s(m) - t0 < 2.9]
+    assert latched and all(m.effort[0] == 0.0 for m in latched)  # safe from the spoof to the e-stop's reset
     assert int(status["refused_select_requests"]) == 4
     assert int(status["rejected_latched"]) >= 1
     if mode == "realtime":
         assert_plant_safe_within_two_periods(data)
     print(
-        f"{mode}: {status['rejected_future']} future-stamped, {status['rejected_out_of_order']} out of order, "
+        f"{mode}: {status['rejected_second_sender']} from a second sender of 'zn_pi', "
+        f"{status['rejected_future']} future-stamped, {status['rejected_out_of_order']} out of order, "
         f"{status['rejected_too_old']} too old, {status['refused_select_requests']} select requests refused, "
         f"{status['rejected_latched']} while latched"
     )
