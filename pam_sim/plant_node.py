@@ -108,6 +108,9 @@ class PlantNode(Node):
         self.timeouts = 0
         self.ignored = 0
         self.clamped = 0  # applied pressures outside the rig's limits, clamped before use
+        self.foreign_applied = 0  # applied pressures from a publisher other than the run's regulator, dropped
+        self._regulator_gids: set[bytes] = set()  # endpoints found to be the run's regulator
+        self._foreign_gids: set[bytes] = set()
         self.stale_events = 0  # times the applied stream went stale and the plant went safe itself
         self.missed_periods = 0  # consecutive periods completed without a new command
         self._new_command = False  # realtime: an applied pressure came since the last tick
@@ -186,7 +189,42 @@ class PlantNode(Node):
         self._tick_wall = time.monotonic()
         self._current_stamp_ns = t_ns
 
-    def on_applied(self, msg: JointState) -> None:
+    def applied_sender_ok(self, info: dict | None) -> bool:
+        """True if this pressure/applied comes from the run's regulator (by its DDS endpoint id).
+
+        The periodic publisher check alone left PUBLISHER_CHECK_PERIOD_S in which another
+        publisher's pressures were applied unslewed (and, in lockstep, advanced the plant). A new
+        endpoint id costs one graph query; a foreign one is dropped and ends the run safe at once."""
+        gid = (info or {}).get("publisher_gid")
+        if not gid:  # no sender id from this middleware: the periodic check only
+            return True
+        sender = bytes(gid["data"])
+        if sender in self._regulator_gids:
+            return True
+        if sender in self._foreign_gids:
+            self.foreign_applied += 1
+            return False
+        endpoints = self.get_publishers_info_by_topic(self.applied_topic)
+        name = next((f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints
+                     if bytes(e.endpoint_gid) == sender), None)
+        if len(endpoints) <= self.expected_regulators:
+            if name == f"{self.rig.namespace.rstrip('/')}/{REGULATOR_NODE}":
+                self._regulator_gids.add(sender)
+                return True
+            if name is None or UNKNOWN_NODE in name:  # not named by discovery yet: judged again next time
+                return True
+        self._foreign_gids.add(sender)
+        self.foreign_applied += 1  # before the fault report, which carries the counters
+        self.check_applied_publishers()
+        if not self.done:
+            self.fail_safe(f"pressure/applied from {name or 'an unknown publisher'}; only "
+                           f"{self.expected_regulators} x {self.rig.namespace.rstrip('/')}/{REGULATOR_NODE} "
+                           "may publish there")
+        return False
+
+    def on_applied(self, msg: JointState, info: dict | None) -> None:
+        if not self.applied_sender_ok(info):
+            return
         try:
             pressures = messages.pressures_of(msg, self.rig.chambers)
         except ValueError as err:
@@ -298,6 +336,7 @@ class PlantNode(Node):
         self.diagnostics.publish(messages.time_msg(self._current_stamp_ns), {
             "tick": self.tick, "lockstep_timeouts": self.timeouts, "ignored_commands": self.ignored,
             "clamped_commands": self.clamped, "applied_stale_events": self.stale_events,
+            "foreign_applied_dropped": self.foreign_applied,
             "sim_time_s": f"{sim:.6f}", "wall_time_s": f"{wall:.3f}",
             "real_time_factor": f"{sim / wall:.3f}" if wall > 0 else "0",
         }, level, message)

@@ -304,12 +304,18 @@ def test_second_publisher_on_applied_ends_the_run_safe(tmp_path: Path, ros_domai
     detected_s = float(detected.split("[")[2].split("]")[0])
     data = read_topics(out / "bag", ["/pam/pressure/applied", "/pam/pressure/measured", "/diagnostics"])
     measured = np.array([m.effort[0] for m in data["/pam/pressure/measured"].messages])
-    assert measured.max() <= P_MAX + NOISE_PA  # clamped before anything moved (5 MPa sent)
-    assert_applied_safe([m for m in data["/pam/pressure/applied"].messages if m.header.frame_id != "rogue"])
+    regulated = [m for m in data["/pam/pressure/applied"].messages if m.header.frame_id != "rogue"]
+    assert_applied_safe(regulated)
+    # the rogue's pressures never reached the chamber: dropped by sender id (before: clamped to 600 kPa and
+    # applied, unslewed, until the periodic publisher check 0.2 s later)
+    assert measured.max() <= max(m.effort[0] for m in regulated) + NOISE_PA
     plant = [s for a in data["/diagnostics"].messages for s in a.status if s.name == "plant_sim"]
     assert any(s.level in (2, b"\x02") and "pressure/applied has publishers" in s.message for s in plant)
+    dropped = max(int(kv.value) for s in plant for kv in s.values if kv.key == "foreign_applied_dropped")
+    assert dropped >= 1
     print(
-        f"{mode}: rogue on pressure/applied detected {detected_s - first:.3f} s after its first message ({sent} sent)"
+        f"{mode}: rogue on pressure/applied detected {detected_s - first:.3f} s after its first message ({sent} sent,"
+        f" {dropped} dropped by the plant); chamber max {measured.max():.0f} Pa"
     )
 
 
