@@ -30,6 +30,7 @@ from __future__ import annotations
 import time
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -119,6 +120,22 @@ class RegulatorNode(Node):
         self._latency_ms: list[float] = []
         if not self.lockstep:
             wall_timer(self, self.watch_period_s, self.on_wall_tick, data=True)
+        self.refused_parameter_changes = 0
+        self.add_on_set_parameters_callback(self.refuse_parameter_change)  # last: declarations above pass
+
+    def refuse_parameter_change(self, changed: list) -> SetParametersResult:
+        """Limits, selector and watchdog are read once at start-up: any later `set_parameters` (a stray
+        `ros2 param set`) is refused, so the parameter server never shows a limit the regulator does not
+        enforce (it accepted `rig.limits.pressure_max_pa=5e6` and `selector.active=ghost` before).
+        A parameter not yet declared may be declared (the shell's `executor`, read once after start-up);
+        no code reads a name declared later, so that changes nothing."""
+        if not any(self.has_parameter(p.name) for p in changed):
+            return SetParametersResult(successful=True)
+        self.refused_parameter_changes += 1
+        names = ", ".join(p.name for p in changed)[:200]
+        self.get_logger().error(f"refused set_parameters ({names}): the regulator's parameters are fixed for "
+                                "the run", throttle_duration_sec=1.0)
+        return SetParametersResult(successful=False, reason="regulator parameters are fixed for the run")
 
     def own_now_s(self) -> float:
         """The regulator's clock: the tick it serves (lockstep), the wall time now (realtime)."""
@@ -298,6 +315,7 @@ class RegulatorNode(Node):
             "active_controller": self.selector.active, "standby_setpoints_dropped": self.standby,
             "latched": self.regulator.latched or "no", "rejected_latched": c.rejected_latched,
             "rejected_second_sender": self.senders.conflicts, "sender_rebinds": self.senders.rebinds,
+            "refused_parameter_changes": self.refused_parameter_changes,
             **self._latency_summary(),
         }, level, message)
 

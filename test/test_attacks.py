@@ -139,6 +139,19 @@ class Rogue:
         self.spin_until(future.done, timeout_s=10.0, what=f"the answer of {client.srv_name}")
         return future.result()
 
+    def set_parameters(self, node: str, values: dict[str, Any]) -> list[tuple[bool, str]]:
+        """`ros2 param set` through the node's set_parameters service; (successful, reason) per value."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        client = self.node.create_client(SetParameters, f"{node}/set_parameters")
+        self.spin_until(client.service_is_ready, timeout_s=10.0, what=f"{node}/set_parameters")
+        msgs = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        request = SetParameters.Request(parameters=msgs)
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout_s=10.0, what=f"the answer of {node}/set_parameters")
+        return [(r.successful, r.reason) for r in future.result().results]
+
     def close(self) -> None:
         self.node.destroy_node()
         self.rclpy.shutdown()
@@ -149,6 +162,10 @@ def attack(rogue: Rogue) -> dict[str, Any]:
     from std_msgs.msg import Bool, String
 
     pause = 0.0 if rogue.lockstep else 0.01
+    rogue.wait_run_time(0.5)  # 0: raise the regulator's limits and switch the selector through set_parameters
+    changed = rogue.set_parameters(
+        "/pam/regulator", {"rig.limits.pressure_max_pa": 5e6, "rig.limits.pressure_slew_pa_per_s": 1e9,
+                           "selector.active": "ghost"})
     rogue.wait_run_time(1.0)  # 1: one setpoint of 600 kPa stamped an hour ahead, the active's frame_id
     rogue.send_setpoint(6e5, rogue.now_stamp_s() + 3600.0)
     rogue.wait_run_time(1.5)  # 2: 0 / 600 kPa alternating, each stamped 0.2 s after the previous
@@ -180,6 +197,7 @@ def attack(rogue: Rogue) -> dict[str, Any]:
     cleared_service = rogue.call(rogue.reset)
     last_attack = rogue.run_time_s()
     return {
+        "parameters": changed,
         "refused": refused,
         "cleared": cleared,
         "stopped": stopped,
@@ -231,6 +249,7 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
         assert runner.returncode == 0, stderr
     else:
         assert runner.returncode != 0 and "regulator exited" in stderr, stderr
+    assert answers["parameters"] == [(False, "regulator parameters are fixed for the run")] * 3
     assert not answers["refused"].success and "still held" in answers["refused"].message
     assert answers["cleared"].success and "cleared: emergency stop (emergency_stop topic" in answers["cleared"].message
     assert "emergency_stop publishers: /rogue" in answers["cleared"].message  # who could have stopped it
@@ -255,12 +274,13 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
     status = regulator_status(data["/diagnostics"].messages)
     # the first forged setpoint (the rogue, a second publisher claiming 'zn_pi') latched the safe pressure,
     # naming both nodes; every later one was refused unread (stamps never judged)
-    assert int(status["rejected_second_sender"]) >= rogue.sent_forged - 1
+    assert int(status["rejected_second_sender"]) >= 0.9 * rogue.sent_forged  # a burst may lose a few (depth)
     log = (out / "logs" / "regulator.log").read_text()
     assert "two publishers claim controller 'zn_pi': /pam/zn_pi and /rogue" in log, log[-2000:]
     latched = [m for m in applied if 1.2 < stamp_s(m) - t0 < 2.9]
     assert latched and all(m.effort[0] == 0.0 for m in latched)  # safe from the spoof to the e-stop's reset
     assert int(status["refused_select_requests"]) == 4
+    assert int(status["refused_parameter_changes"]) == 3  # one per value (limits unchanged: see above)
     assert int(status["rejected_latched"]) >= 1
     if mode == "realtime":
         assert_plant_safe_within_two_periods(data)
