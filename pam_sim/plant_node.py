@@ -207,11 +207,14 @@ class PlantNode(Node):
         endpoints = self.get_publishers_info_by_topic(self.applied_topic)
         name = next((f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints
                      if bytes(e.endpoint_gid) == sender), None)
+        if name is None:  # its data came before discovery listed it: dropped, judged again next time
+            self.foreign_applied += 1
+            return False
         if len(endpoints) <= self.expected_regulators:
             if name == f"{self.rig.namespace.rstrip('/')}/{REGULATOR_NODE}":
                 self._regulator_gids.add(sender)
                 return True
-            if name is None or UNKNOWN_NODE in name:  # not named by discovery yet: judged again next time
+            if UNKNOWN_NODE in name:  # listed, its node not named yet (within the count): judged again next time
                 return True
         self._foreign_gids.add(sender)
         self.foreign_applied += 1  # before the fault report, which carries the counters

@@ -61,6 +61,7 @@ class Rogue:
 
     def __init__(self, runner: subprocess.Popen, lockstep: bool) -> None:
         import rclpy
+        from rcl_interfaces.msg import Log
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Bool, String
@@ -83,11 +84,18 @@ class Rogue:
         self.ready = self.node.create_publisher(String, "/pam/graph_ready", LATCHED_QOS)
         self.t0_s: float | None = None
         self.sent_forged = 0
-        self.stops_seen = 0  # applied messages labelled emergency_stop
+        # a topic stop seen: lockstep, an applied pressure labelled emergency_stop (held ones are published only
+        # for a tick's command); realtime (the watchdog publishes held ones too), the regulator's log line on
+        # /rosout (throttled per wall second, so not usable in lockstep, where 2 sim s may be < 1 wall s)
+        self.stops_seen = 0
         self.node.create_subscription(JointState, "/pam/pressure/applied", self._on_applied, STREAM_QOS)
+        self.node.create_subscription(Log, "/rosout", self._on_log, 100)
 
     def _on_applied(self, msg: Any) -> None:
-        self.stops_seen += msg.header.frame_id == "emergency_stop"
+        self.stops_seen += self.lockstep and msg.header.frame_id == "emergency_stop"
+
+    def _on_log(self, msg: Any) -> None:
+        self.stops_seen += msg.name == "pam.regulator" and "via emergency_stop topic" in msg.msg
 
     def _on_state(self, msg: Any) -> None:
         self.state_stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -183,8 +191,8 @@ def attack(rogue: Rogue) -> dict[str, Any]:
         rogue.select.publish(String(data=text))
     rogue.wait_run_time(3.0)  # 4: emergency stop held, a reset without release, release, reset
     seen = rogue.stops_seen
-    rogue.estop.publish(Bool(data=True))
-    rogue.spin_until(lambda: rogue.stops_seen > seen, what="the topic stop")  # topic and service race otherwise
+    rogue.estop.publish(Bool(data=True))  # topic and service race: the reset waits for the stop to be seen
+    rogue.spin_until(lambda: rogue.stops_seen > seen, what="the topic stop")
     rogue.wait_run_time(3.2)
     refused = rogue.call(rogue.reset)
     rogue.estop.publish(Bool(data=False))
