@@ -61,6 +61,7 @@ class Rogue:
 
     def __init__(self, runner: subprocess.Popen, lockstep: bool) -> None:
         import rclpy
+        from rcl_interfaces.msg import Log
         from rclpy.qos import QoSProfile, ReliabilityPolicy
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Bool, String
@@ -83,6 +84,18 @@ class Rogue:
         self.ready = self.node.create_publisher(String, "/pam/graph_ready", LATCHED_QOS)
         self.t0_s: float | None = None
         self.sent_forged = 0
+        # a topic stop seen: lockstep, an applied pressure labelled emergency_stop (held ones are published only
+        # for a tick's command); realtime (the watchdog publishes held ones too), the regulator's log line on
+        # /rosout (throttled per wall second, so not usable in lockstep, where 2 sim s may be < 1 wall s)
+        self.stops_seen = 0
+        self.node.create_subscription(JointState, "/pam/pressure/applied", self._on_applied, STREAM_QOS)
+        self.node.create_subscription(Log, "/rosout", self._on_log, 100)
+
+    def _on_applied(self, msg: Any) -> None:
+        self.stops_seen += self.lockstep and msg.header.frame_id == "emergency_stop"
+
+    def _on_log(self, msg: Any) -> None:
+        self.stops_seen += msg.name == "pam.regulator" and "via emergency_stop topic" in msg.msg
 
     def _on_state(self, msg: Any) -> None:
         self.state_stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -134,6 +147,19 @@ class Rogue:
         self.spin_until(future.done, timeout_s=10.0, what=f"the answer of {client.srv_name}")
         return future.result()
 
+    def set_parameters(self, node: str, values: dict[str, Any]) -> list[tuple[bool, str]]:
+        """`ros2 param set` through the node's set_parameters service; (successful, reason) per value."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        client = self.node.create_client(SetParameters, f"{node}/set_parameters")
+        self.spin_until(client.service_is_ready, timeout_s=10.0, what=f"{node}/set_parameters")
+        msgs = [Parameter(k, value=v).to_parameter_msg() for k, v in values.items()]
+        request = SetParameters.Request(parameters=msgs)
+        future = client.call_async(request)
+        self.spin_until(future.done, timeout_s=10.0, what=f"the answer of {node}/set_parameters")
+        return [(r.successful, r.reason) for r in future.result().results]
+
     def close(self) -> None:
         self.node.destroy_node()
         self.rclpy.shutdown()
@@ -144,6 +170,10 @@ def attack(rogue: Rogue) -> dict[str, Any]:
     from std_msgs.msg import Bool, String
 
     pause = 0.0 if rogue.lockstep else 0.01
+    rogue.wait_run_time(0.5)  # 0: raise the regulator's limits and switch the selector through set_parameters
+    changed = rogue.set_parameters(
+        "/pam/regulator", {"rig.limits.pressure_max_pa": 5e6, "rig.limits.pressure_slew_pa_per_s": 1e9,
+                           "selector.active": "ghost"})
     rogue.wait_run_time(1.0)  # 1: one setpoint of 600 kPa stamped an hour ahead, the active's frame_id
     rogue.send_setpoint(6e5, rogue.now_stamp_s() + 3600.0)
     rogue.wait_run_time(1.5)  # 2: 0 / 600 kPa alternating, each stamped 0.2 s after the previous
@@ -152,13 +182,17 @@ def attack(rogue: Rogue) -> dict[str, Any]:
         stamp += 0.2
         rogue.send_setpoint(6e5 * (i % 2 == 0), stamp)
         time.sleep(pause)
-    rogue.wait_run_time(2.0)  # and one inside the window: half a period ahead, 600 kPa (slewed)
-    rogue.send_setpoint(6e5, rogue.now_stamp_s() + PERIOD / 2)
+    rogue.wait_run_time(2.0)  # and inside the window: 0.9 period ahead, 300 kPa, 300 of them at ~500 Hz
+    for _ in range(300):  # (before the sender check, this drove the rig and locked the controller out)
+        rogue.send_setpoint(3e5, rogue.now_stamp_s() + 0.9 * PERIOD)
+        rogue.rclpy.spin_once(rogue.node, timeout_sec=0.002)
     rogue.wait_run_time(2.5)  # 3: select_controller with NaN time, an unknown name, 1 MB, a negative time
     for text in ("zn_pi@nan", "ghost", "x" * 1_000_000, "zn_pi@-1"):
         rogue.select.publish(String(data=text))
     rogue.wait_run_time(3.0)  # 4: emergency stop held, a reset without release, release, reset
-    rogue.estop.publish(Bool(data=True))
+    seen = rogue.stops_seen
+    rogue.estop.publish(Bool(data=True))  # topic and service race: the reset waits for the stop to be seen
+    rogue.spin_until(lambda: rogue.stops_seen > seen, what="the topic stop")
     rogue.wait_run_time(3.2)
     refused = rogue.call(rogue.reset)
     rogue.estop.publish(Bool(data=False))
@@ -171,6 +205,7 @@ def attack(rogue: Rogue) -> dict[str, Any]:
     cleared_service = rogue.call(rogue.reset)
     last_attack = rogue.run_time_s()
     return {
+        "parameters": changed,
         "refused": refused,
         "cleared": cleared,
         "stopped": stopped,
@@ -222,6 +257,7 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
         assert runner.returncode == 0, stderr
     else:
         assert runner.returncode != 0 and "regulator exited" in stderr, stderr
+    assert answers["parameters"] == [(False, "regulator parameters are fixed for the run")] * 3
     assert not answers["refused"].success and "still held" in answers["refused"].message
     assert answers["cleared"].success and "cleared: emergency stop (emergency_stop topic" in answers["cleared"].message
     assert "emergency_stop publishers: /rogue" in answers["cleared"].message  # who could have stopped it
@@ -244,13 +280,21 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
     stops = [m for m in applied if m.header.frame_id == "emergency_stop"]
     assert stops and all(m.effort[0] == 0.0 for m in stops)
     status = regulator_status(data["/diagnostics"].messages)
-    assert int(status["rejected_future"]) >= 11  # the hour-ahead one and the forged 0.2 s steps
+    # the first forged setpoint (the rogue, a second publisher claiming 'zn_pi') latched the safe pressure,
+    # naming both nodes; every later one was refused unread (stamps never judged)
+    assert int(status["rejected_second_sender"]) >= 0.9 * rogue.sent_forged  # a burst may lose a few (depth)
+    log = (out / "logs" / "regulator.log").read_text()
+    assert "two publishers claim controller 'zn_pi': /pam/zn_pi and /rogue" in log, log[-2000:]
+    latched = [m for m in applied if 1.2 < stamp_s(m) - t0 < 2.9]
+    assert latched and all(m.effort[0] == 0.0 for m in latched)  # safe from the spoof to the e-stop's reset
     assert int(status["refused_select_requests"]) == 4
+    assert int(status["refused_parameter_changes"]) == 3  # one per value (limits unchanged: see above)
     assert int(status["rejected_latched"]) >= 1
     if mode == "realtime":
         assert_plant_safe_within_two_periods(data)
     print(
-        f"{mode}: {status['rejected_future']} future-stamped, {status['rejected_out_of_order']} out of order, "
+        f"{mode}: {status['rejected_second_sender']} from a second sender of 'zn_pi', "
+        f"{status['rejected_future']} future-stamped, {status['rejected_out_of_order']} out of order, "
         f"{status['rejected_too_old']} too old, {status['refused_select_requests']} select requests refused, "
         f"{status['rejected_latched']} while latched"
     )
@@ -288,12 +332,18 @@ def test_second_publisher_on_applied_ends_the_run_safe(tmp_path: Path, ros_domai
     detected_s = float(detected.split("[")[2].split("]")[0])
     data = read_topics(out / "bag", ["/pam/pressure/applied", "/pam/pressure/measured", "/diagnostics"])
     measured = np.array([m.effort[0] for m in data["/pam/pressure/measured"].messages])
-    assert measured.max() <= P_MAX + NOISE_PA  # clamped before anything moved (5 MPa sent)
-    assert_applied_safe([m for m in data["/pam/pressure/applied"].messages if m.header.frame_id != "rogue"])
+    regulated = [m for m in data["/pam/pressure/applied"].messages if m.header.frame_id != "rogue"]
+    assert_applied_safe(regulated)
+    # the rogue's pressures never reached the chamber: dropped by sender id (before: clamped to 600 kPa and
+    # applied, unslewed, until the periodic publisher check 0.2 s later)
+    assert measured.max() <= max(m.effort[0] for m in regulated) + NOISE_PA
     plant = [s for a in data["/diagnostics"].messages for s in a.status if s.name == "plant_sim"]
     assert any(s.level in (2, b"\x02") and "pressure/applied has publishers" in s.message for s in plant)
+    dropped = max(int(kv.value) for s in plant for kv in s.values if kv.key == "foreign_applied_dropped")
+    assert dropped >= 1
     print(
-        f"{mode}: rogue on pressure/applied detected {detected_s - first:.3f} s after its first message ({sent} sent)"
+        f"{mode}: rogue on pressure/applied detected {detected_s - first:.3f} s after its first message ({sent} sent,"
+        f" {dropped} dropped by the plant); chamber max {measured.max():.0f} Pa"
     )
 
 
