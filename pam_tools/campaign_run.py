@@ -39,6 +39,16 @@ SPEC_COLUMNS = (
     "factors",
     "digest",
 )
+# counts: integers in the table, 0 for a run that raised
+COUNT_COLUMNS = (
+    "unsettled_steps",
+    "output_out_of_range_ticks",
+    "law_violations",
+    "violations",
+    "pressure_clipped_ticks",
+    "pressure_slew_limited_ticks",
+    "rejected_nonfinite",
+)
 METRIC_COLUMNS = (
     "status",
     "error",
@@ -48,13 +58,7 @@ METRIC_COLUMNS = (
     "iae",
     "overshoot_pct_max",
     "settling_5pct_s_max",
-    "unsettled_steps",
-    "output_out_of_range_ticks",
-    "law_violations",
-    "violations",
-    "pressure_clipped_ticks",
-    "pressure_slew_limited_ticks",
-    "rejected_nonfinite",
+    *COUNT_COLUMNS,
     "unstable",
     "reports",
 )
@@ -128,16 +132,7 @@ def failed_row(error: BaseException) -> dict[str, Any]:
     row: dict[str, Any] = dict.fromkeys(METRIC_COLUMNS, math.nan)
     first_line = (str(error).strip().splitlines() or [""])[0]
     row.update(status="error", error=f"{type(error).__name__}: {first_line}", unstable=False, reports="{}")
-    for key in (
-        "unsettled_steps",
-        "output_out_of_range_ticks",
-        "law_violations",
-        "violations",
-        "pressure_clipped_ticks",
-        "pressure_slew_limited_ticks",
-        "rejected_nonfinite",
-    ):
-        row[key] = 0
+    row.update(dict.fromkeys(COUNT_COLUMNS, 0))
     return row
 
 

@@ -13,18 +13,9 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import IO, Any
 
-from pam_tools.campaign_run import COLUMNS
+from pam_tools.campaign_run import COLUMNS, COUNT_COLUMNS
 
-INTEGER = {
-    "sample",
-    "unsettled_steps",
-    "output_out_of_range_ticks",
-    "law_violations",
-    "violations",
-    "pressure_clipped_ticks",
-    "pressure_slew_limited_ticks",
-    "rejected_nonfinite",
-}
+INTEGER = {"sample", *COUNT_COLUMNS}
 FLOAT = {"duration_s", "rmse", "max_abs_error", "mean_abs_error", "iae", "overshoot_pct_max", "settling_5pct_s_max"}
 BOOL = {"unstable"}
 
