@@ -18,7 +18,11 @@ receive time in realtime. A sender's stamp is only checked against it, never tru
   acceptance), so it trips whatever the stamps say; stale =
   older than `stale_periods` periods at a check, with checks every period, so the safe
   pressure is applied within `stale_periods + 1` periods of the last good command (the
-  promise: 2; `pam_interfaces.rig.Watchdog` bounds `stale_periods`).
+  promise: 2; `pam_interfaces.rig.Watchdog` bounds `stale_periods`). When the fallback takes
+  over a stale controller, `hand_over` restarts that age from the fallback's last setpoint
+  heard: the watchdog watches the controller now active, so a live fallback's first command
+  is not preceded by a safe-pressure tick (in lockstep that tick would release the plant
+  ahead of the fallback, and the run would depend on which message won the race).
 Going to the safe pressure is immediate, never slew-limited. An emergency stop, and with
 `watchdog.latch` a stale trip, latch the safe pressure until `reset()`.
 """
@@ -85,6 +89,13 @@ class PressureRegulator:
         was, self.latched = self.latched, None
         self._last_stamp_s = None
         return was
+
+    def hand_over(self, heard_s: float, now_s: float) -> None:
+        """The controller now active was last heard at own time `heard_s`: the watchdog's age runs from
+        then if that is later than the last accepted command (never from the future)."""
+        heard = min(heard_s, now_s)
+        if self._fresh_since_s is None or heard > self._fresh_since_s:
+            self._fresh_since_s = heard
 
     def admit(self, stamp_s: float, now_s: float) -> str | None:
         """Why a setpoint stamped `stamp_s` is refused at own time `now_s` (None: its stamp is fine)."""

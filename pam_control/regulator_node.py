@@ -12,7 +12,13 @@ waits for it (one per tick). In realtime the wall time at which a setpoint is re
 Each tick (lockstep: each state; realtime: the node's own timer) first applies due
 controller switches (`select_controller`, `selector.schedule`), then the watchdog: a
 command older than `stale_periods` periods on the own clock makes it publish the safe (or
-held) pressure itself, with source `watchdog`.
+held) pressure itself, with source `watchdog`. In lockstep every tick gets one applied
+pressure: a tick the active controller missed (the plant held its pressure until its
+lockstep timeout) is closed on the next state with the pressure held, source `held`, so the
+record has no gap and standby controllers (which run a tick on the applied pressure of the
+tick before) keep computing. When the fallback takes over, the watchdog watches it from its
+own last setpoint (`PressureRegulator.hand_over`): a live fallback's command is the next one
+applied, in lockstep deterministically.
 
 Emergency stop: `emergency_stop` (std_msgs/Bool; `true` held until `false`) or the
 `regulator/emergency_stop` service (std_srvs/Trigger, answered once the safe pressure is
@@ -116,6 +122,8 @@ class RegulatorNode(Node):
         self.barrier.watch_subscription(topics.SETPOINT, self.setpoint_sub)
         self.barrier.watch_subscription(topics.STATE, self.state_sub)
         self.ticks = 0
+        self._tick_ns: int | None = None  # lockstep: the tick being served
+        self._served_ns = -1  # lockstep: the latest tick an applied pressure was published for
         self.malformed = 0
         self._latency_ms: list[float] = []
         if not self.lockstep:
@@ -266,11 +274,18 @@ class RegulatorNode(Node):
         self.get_logger().info(f"switch requested: {name} at t={when:.3f} s", throttle_duration_sec=1.0)
 
     def on_tick(self, msg: JointState) -> None:
-        """Lockstep: the own clock advances to this state's tick; the pending setpoints of it are
-        judged, then the watchdog: a stale tick gets the fail-safe pressure."""
+        """Lockstep: a missed last tick is closed as held; the own clock advances to this state's
+        tick; the pending setpoints of it are judged, then the watchdog: a stale tick gets the
+        fail-safe pressure."""
         self.ticks += 1
         t_ns = messages.stamp_ns(msg.header.stamp)
         if self.lockstep:
+            if self._tick_ns is not None and self._served_ns < self._tick_ns < t_ns:
+                # the active controller missed the last tick (the plant held its pressure): close that
+                # tick in the record, so every tick has one applied pressure and the standby
+                # controllers, which run a tick on the applied pressure of the one before, keep up
+                self.publish_applied(self._tick_ns, self.regulator.applied, self.hold_source())
+            self._tick_ns = t_ns if self._tick_ns is None else max(self._tick_ns, t_ns)
             self.now_s = max(self.now_s, t_ns / NS_PER_S)
             self.advance_selector(self.now_s)
             pending, self._pending = self._pending, []
@@ -288,6 +303,9 @@ class RegulatorNode(Node):
     def advance_selector(self, t_s: float) -> None:
         """Apply the switches due at t_s (own clock only: a stamp never moves the selector)."""
         if self.selector.tick(t_s):
+            heard = self.selector.last_seen_s.get(self.selector.active)
+            if heard is not None and self.selector.active == self.selector.fallback:
+                self.regulator.hand_over(heard, t_s)  # the watchdog now watches the fallback
             self.get_logger().info(f"t={t_s:.3f} s: controller '{self.selector.active}' drives the regulator")
             self.active_pub.publish(String(data=self.selector.active))
 
@@ -298,6 +316,7 @@ class RegulatorNode(Node):
             self.publish_applied(round(now * NS_PER_S), self.regulator.applied, self.hold_source())
 
     def publish_applied(self, t_ns: int, applied: np.ndarray, source: str) -> None:
+        self._served_ns = max(self._served_ns, t_ns)
         self.applied_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, applied, source))
 
     def publish_diagnostics(self, stamp) -> None:

@@ -62,14 +62,15 @@ def wait_for_sim_time(runner: subprocess.Popen, t_s: float, timeout_s: float = 6
 
 
 def kill_controller_at(tmp_path: Path, domain: int, kill_at_s: float, *extra: str, rig: str = "single_pam",
-                       controller: str = "zn_pi", duration_s: float = 6.0) -> tuple[Path, subprocess.CompletedProcess]:
+                       controller: str = "zn_pi", duration_s: float = 6.0,
+                       lockstep_timeout_s: float = 0.3) -> tuple[Path, subprocess.CompletedProcess]:
     """SIGKILL the active controller once sim time passes `kill_at_s`; the finished run.
 
     The rig's own `watchdog.stale_periods` (no override): the time to safe is the rig's promise."""
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / f"{rig}.yaml"), "--controller", controller,
            "--duration", str(duration_s), "--out", str(out), "--domain-id", str(domain), "--quiet", "--keep-going",
-           "--set", "rig.timing.lockstep_timeout_s=0.3", "--wait-for", INJECTOR_ROLE, *extra]
+           "--set", f"rig.timing.lockstep_timeout_s={lockstep_timeout_s}", "--wait-for", INJECTOR_ROLE, *extra]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert wait_for_sim_time(runner, kill_at_s) >= kill_at_s, "the run never reached the kill time"
     pattern = f"controller.name:={controller} -p controller.result_file:={out}"
@@ -102,10 +103,11 @@ def test_killed_controller_watchdog_goes_safe_within_two_periods(tmp_path: Path,
     sources, pressures, _ = applied_sources(out)
     last_controlled = max(i for i, s in enumerate(sources) if s == "zn_pi")
     after = sources[last_controlled + 1:]
-    assert after and all(s == "watchdog" for s in after)
-    # ticks without a command: the first one holds (plant timeout), the second is safe
-    first_safe = last_controlled + 1
-    assert pressures[first_safe] == 0.0 and np.all(pressures[first_safe:] == 0.0)
+    # ticks without a command: the first one holds (the plant's lockstep timeout; the regulator
+    # records it as held, at the last pressure), the second and every later one is safe
+    assert after[0] == "held" and pressures[last_controlled + 1] == pressures[last_controlled]
+    assert after[1:] and all(s == "watchdog" for s in after[1:])
+    assert np.all(pressures[last_controlled + 2:] == 0.0)
 
 
 @pytest.mark.graph
@@ -124,25 +126,33 @@ def test_every_rig_is_safe_two_periods_after_its_last_command(tmp_path: Path, ro
     sources = [m.header.frame_id for m in applied]
     last = max(i for i, s in enumerate(sources) if s == controller)
     period = stamps[last] - stamps[last - 1]
-    assert all(s == "watchdog" for s in sources[last + 1:])
-    assert all(np.all(np.asarray(m.effort) == 0.0) for m in applied[last + 1:])
-    periods_to_safe = (stamps[last + 1] - stamps[last]) / period
+    assert sources[last + 1] == "held" and stamps[last + 1] - stamps[last] == pytest.approx(period)
+    assert all(s == "watchdog" for s in sources[last + 2:])
+    assert all(np.all(np.asarray(m.effort) == 0.0) for m in applied[last + 2:])
+    periods_to_safe = (stamps[last + 2] - stamps[last]) / period
     assert periods_to_safe == pytest.approx(2.0)
-    print(f"{rig}: safe {periods_to_safe:.0f} periods ({(stamps[last + 1] - stamps[last]) * 1e3:.0f} ms) after the "
+    print(f"{rig}: safe {periods_to_safe:.0f} periods ({(stamps[last + 2] - stamps[last]) * 1e3:.0f} ms) after the "
           "last command")
 
 
 @pytest.mark.graph
 @pytest.mark.parametrize("trial", range(TRIALS))
 def test_killed_controller_fallback_takes_over(tmp_path: Path, ros_domain: int, trial: int) -> None:
+    # a live fallback must keep up with the lockstep: a timeout of 1 s (not 0.3 s) so that a loaded
+    # machine stalling its process for a few hundred ms does not count as its death (then the
+    # watchdog would rightly hold the rig safe, and this test would not be about the take-over)
     out, result = kill_controller_at(tmp_path, ros_domain, kill_time(trial), "--standby", "zn_pi_fallback",
-                                     "--fallback", "zn_pi_fallback")
+                                     "--fallback", "zn_pi_fallback", lockstep_timeout_s=1.0)
     assert result.returncode == 1
     sources, _, _ = applied_sources(out)
     last_controlled = max(i for i, s in enumerate(sources) if s == "zn_pi")
     after = sources[last_controlled + 1:]
-    assert "zn_pi_fallback" in after[:3]  # within two periods
-    assert after[-1] == "zn_pi_fallback"
+    # the missed tick is recorded as held; the live fallback's command is the next one applied
+    # (no safe-pressure tick between: the watchdog watches the fallback from the take-over), and
+    # every later one is the fallback's
+    assert after[0] == "held" and after[1:] and all(s == "zn_pi_fallback" for s in after[1:]), \
+        (after[:6], result.stderr[-2000:], (out / "logs" / "regulator.log").read_text()[-3000:],
+         (out / "logs" / "zn_pi_fallback.log").read_text()[-2000:])
 
 
 @pytest.mark.graph

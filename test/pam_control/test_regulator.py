@@ -158,6 +158,24 @@ def test_watchdog_trips_on_own_clock_whatever_the_stamps() -> None:
     assert reg.applied[0] == 0.0
 
 
+def test_hand_over_to_a_live_fallback_restarts_the_watchdog_age_but_never_extends_it_past_two_periods() -> None:
+    """The active controller's last command at 1.00 s; the fallback, heard at 1.01 s, takes over at
+    1.02 s: no trip at 1.02 s (the fallback is 1 period old), the safe pressure at 1.03 s if it is
+    silent from then on (2 periods after the fallback's last); a stale or future `heard` adds nothing."""
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
+    reg.check_stale(0.99)
+    reg.apply(np.array([3e4]), 1.0, now_s=1.0)
+    assert not reg.check_stale(1.01)
+    reg.hand_over(1.01, now_s=1.02)
+    assert not reg.check_stale(1.02)
+    assert reg.check_stale(1.03) and reg.applied[0] == 0.0
+    late = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
+    late.apply(np.array([3e4]), 1.0, now_s=1.0)
+    late.hand_over(0.95, now_s=1.02)  # a fallback older than the last command: the age stays
+    late.hand_over(9.0, now_s=1.02)  # never from the future: fresh at most since now
+    assert not late.check_stale(1.03) and late.check_stale(1.04)
+
+
 def test_burst_within_a_period_shares_one_slew_budget() -> None:
     reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
     reg.apply(np.array([0.0]), 1.0, now_s=1.0)
