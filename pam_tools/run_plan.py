@@ -1,0 +1,382 @@
+"""What one `pam-run` will do, decided before any process starts: the `RunPlan`.
+
+`plan_run(args)` reads and checks the rig YAML (every part built once in-process, so a bad
+file fails before anything starts), applies `--set`, and fixes the run's controllers, timing
+mode, domain, run directory, the parameters written to `run_params.yaml` and the command of
+every node. It starts no process and writes no file (only `--rt-priority` probes `chrt`), so
+the whole plan is unit-tested without DDS; `pam_tools.supervise` carries it out.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import random
+import re
+import subprocess
+import sys
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from pam_interfaces import topics
+from pam_interfaces.config import ConfigError, check_ros_parameters, load_yaml_text, read_parameter_text
+from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
+from pam_tools.cli import NUMBER
+from pam_tools.executables import CONTROLLER_MODULE, NODES, PLANT_EXECUTABLES, PLANTS
+
+# Bounds on the work one run may ask for, checked before anything starts (issue 13 item 8).
+# 1e8 ticks: 11.6 days at 100 Hz, 2.8 h at 10 kHz. 1000 integration steps per control period:
+# the shipped rigs use 2-20; more would be a typo (1e-9 for 1e-3), not a model.
+MAX_TICKS = 100_000_000
+MAX_STEPS_PER_PERIOD = 1000
+ROLE_NAME = re.compile(r"[a-z][a-z0-9_]{0,62}")
+
+# Fast DDS transports per --transport. Shared memory is faster (about 10 % more lockstep periods
+# per second here) but a SIGKILLed process can leave other subscribers of the same topics receiving
+# nothing more (eProsima/Fast-DDS issue #5469; seen once here: the recorder went deaf when the
+# controller was killed), so the nodes of a run talk over UDP unless asked otherwise.
+TRANSPORTS = {"udp": "UDPv4", "shm": "DEFAULT"}
+
+# How long a node has to end after SIGINT before it is killed, at teardown.
+STOP_TIMEOUT_S = 10.0
+
+
+@dataclass(frozen=True)
+class NodeLaunch:
+    """One process of the run: what it is supervised as, and the command that starts it."""
+
+    role: str  # supervised as this role (`rig_host` is the plant when it holds the plant)
+    name: str  # node / executable name; its log is logs/<name>.log
+    module: str  # run as `python -m <module>`
+    ros_args: tuple[str, ...]  # after --ros-args
+    module_args: tuple[str, ...] = ()  # before --ros-args
+    prefix: tuple[str, ...] = ()  # e.g. `chrt --fifo N`
+
+    def command(self, python: str = sys.executable) -> list[str]:
+        return [*self.prefix, python, "-m", self.module, *self.module_args, "--ros-args", *self.ros_args]
+
+
+@dataclass(frozen=True)
+class RunPlan:
+    """Everything decided before a process starts (see the module docstring)."""
+
+    rig_file: Path
+    rig_yaml: str  # the rig file's text, kept in context.json
+    rig: RigConfig  # after --set
+    overrides: Mapping[str, Any]  # --set, flat `key.path -> value`
+    controller: str
+    standby: tuple[str, ...]
+    fallback: str
+    switches: tuple[str, ...]  # --switch NAME@T as given
+    wait_for: tuple[str, ...]
+    group: tuple[str, ...]  # roles run as nodes of one rig_host process
+    scenario: str
+    duration_s: float
+    mode: str  # lockstep | realtime, after --mode
+    plant: str  # sim | daq
+    seed: Any  # plant.seed of the rig (0 if none), for context.json
+    out: Path
+    env: Mapping[str, str]  # the environment of every node (ROS_DOMAIN_ID, transports)
+    run_params: Mapping[str, Any]  # written to <out>/run_params.yaml
+    nodes: tuple[NodeLaunch, ...]  # in start order
+    keep_going: bool
+    quiet: bool
+    stop_timeout_s: float = STOP_TIMEOUT_S
+
+    @property
+    def domain(self) -> str:
+        return self.env["ROS_DOMAIN_ID"]
+
+    @property
+    def bag_dir(self) -> Path:
+        return self.out / "bag"
+
+    @property
+    def logs_dir(self) -> Path:
+        return self.out / "logs"
+
+    @property
+    def run_params_file(self) -> Path:
+        return self.out / "run_params.yaml"
+
+    @property
+    def context_file(self) -> Path:
+        return self.out / "context.json"
+
+    def nodes_of(self, role: str) -> list[NodeLaunch]:
+        return [node for node in self.nodes if node.role == role]
+
+
+def names(csv: str) -> list[str]:
+    """The entries of a comma-separated option, empty ones dropped."""
+    return [name for name in csv.split(",") if name]
+
+
+def check_run_names(controller: str, standby: list[str], switches: list[str], wait_for: list[str]) -> None:
+    """--standby, --switch and --wait-for refused before anything starts when a node would choke on them.
+
+    A standby equal to the controller (or twice) started two nodes of one name; `NAME@nan`,
+    `NAME@-5`, `NAME@` reached the regulator's schedule; a role such as `y` was written
+    unquoted into run_params.yaml and read as a boolean by rcl (every node died).
+    """
+    started = [controller, *standby]
+    if len(set(started)) != len(started):
+        raise ConfigError(
+            "--standby",
+            f"{','.join(standby)!r}: each controller once, and not the active one "
+            f"({controller!r}); two nodes would share a name",
+        )
+    for request in switches:
+        target, at, when = request.partition("@")
+        if target not in started:
+            raise ConfigError("--switch", f"{request!r} names {target!r}, which is not started (add it to --standby)")
+        if at and not (NUMBER.match(when.strip()) and math.isfinite(float(when)) and float(when) >= 0):
+            raise ConfigError("--switch", f"{request!r}: the time after @ must be a finite number of seconds >= 0")
+    for role in wait_for:
+        if not ROLE_NAME.fullmatch(role) or role in ("y", "n"):
+            raise ConfigError(
+                "--wait-for",
+                f"{role!r} is not a role name (lower-case letters, digits, _; starting with a letter; not y or n)",
+            )
+
+
+def apply_overrides(params: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
+    """`key.path=value` pairs (value read as YAML) applied to the nested parameters; returns them flat."""
+    flat = {}
+    for item in overrides:
+        key, sep, text = item.partition("=")
+        if not sep or not key:
+            raise ConfigError("--set", f"expected KEY=VALUE, got {item!r}")
+        value = load_yaml_text(text, f"--set {key}")  # numbers typed as the nodes' ROS 2 parser types them
+        check_ros_parameters(value, f"--set {key}")  # [], [1, 2.5], null: what a node would refuse
+        node = params
+        *parents, leaf = key.split(".")
+        for part in parents:
+            if not isinstance(node.get(part), dict):
+                raise ConfigError(key, "is not a parameter of this rig")
+            node = node[part]
+        if leaf not in node:
+            raise ConfigError(key, "is not a parameter of this rig")
+        node[leaf] = value
+        flat[key] = value
+    return flat
+
+
+def validate(params: dict[str, Any], controllers: list[str], scenario: str) -> RigConfig:
+    """Build every part once in-process, so a bad YAML fails before any process starts."""
+    from pam_control.laws import build_law
+    from pam_control.reference import load_scenario
+    from pam_sim.plant import Plant
+
+    rig = rig_section(params)
+    steps = round(rig.timing.period_s / rig.timing.integration_step_s)
+    if steps > MAX_STEPS_PER_PERIOD:
+        raise ConfigError(
+            "rig.timing.integration_step_s",
+            f"{rig.timing.integration_step_s:g} s is {steps} steps per control period; at most {MAX_STEPS_PER_PERIOD}",
+        )
+    Plant(params.get("plant"), rig.timing.period_s, rig.timing.integration_step_s)
+    for controller in controllers:
+        build_law(rig, params, controller)
+    load_scenario(params, scenario, len(rig.outputs))
+    return rig
+
+
+def unusable_out(out: Path | None) -> str:
+    """Why `out` cannot be a run directory, by looking only (checked before the slow validation)."""
+    if out is None:
+        return ""
+    if out.exists() and not out.is_dir():
+        return f"{out} exists and is not a directory"
+    for parent in out.absolute().parents:
+        if parent.exists():
+            return "" if parent.is_dir() else f"cannot write to {out}: {parent} is not a directory"
+    return ""
+
+
+def realtime_prefix(priority: int) -> tuple[str, ...]:
+    """`chrt --fifo N` for the loop's processes, checked once here (a clear error, not a dead node)."""
+    if priority == 0:
+        return ()
+    if not 1 <= priority <= 99:
+        raise ConfigError("--rt-priority", f"must be 1-99 (SCHED_FIFO), got {priority}")
+    prefix = ("chrt", "--fifo", str(priority))
+    try:
+        probe = subprocess.run([*prefix, "true"], capture_output=True, text=True, timeout=5, check=False)
+    except OSError as err:
+        raise ConfigError("--rt-priority", f"chrt not usable: {err}") from err
+    if probe.returncode != 0:
+        raise ConfigError("--rt-priority", f"SCHED_FIFO not permitted here: {probe.stderr.strip()}")
+    return prefix
+
+
+def ros_environment(domain_id: int | None, transport: str = "udp") -> dict[str, str]:
+    """The nodes' environment: this one, with the run's domain (given, $ROS_DOMAIN_ID or random 1-100)."""
+    env = dict(os.environ)
+    env["FASTDDS_BUILTIN_TRANSPORTS"] = TRANSPORTS[transport]
+    if domain_id is not None:
+        env["ROS_DOMAIN_ID"] = str(domain_id)
+    elif "ROS_DOMAIN_ID" not in env:
+        env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 100))
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+def check_ticks(duration: float, control_rate_hz: float) -> None:
+    """A run of at least one control period and at most MAX_TICKS."""
+    ticks = duration * control_rate_hz
+    if round(ticks) < 1:  # a run of 0 periods "completed" with exit 0 and metrics of nothing
+        raise ConfigError(
+            "--duration",
+            f"{duration:g} s is less than one control period ({1 / control_rate_hz:g} s at {control_rate_hz:g} Hz)",
+        )
+    if ticks > MAX_TICKS:
+        raise ConfigError(
+            "--duration",
+            f"{duration:g} s at {control_rate_hz:g} Hz is {ticks:.3g} ticks; at most {MAX_TICKS:.0e} per run",
+        )
+
+
+def check_group(group: list[str], plant: str) -> None:
+    """--group: node roles only, and the plant only as plant_sim (plant_daq is a process of its own)."""
+    for role in group:
+        if role not in NODES or (role == "plant" and plant != "sim"):
+            raise ConfigError("--group", f"{role!r} cannot be grouped ({', '.join(NODES)}; the plant only with sim)")
+
+
+def plan_run(args: argparse.Namespace) -> RunPlan:
+    """The plan of the run `args` (pam-run's parsed options) asks for, or one ConfigError.
+
+    The checks run in this order, cheapest first (a bad --out or name is refused before the
+    slow in-process build of every part).
+    """
+    params = read_rig_file(args.rig)
+    overrides = apply_overrides(params, args.overrides)
+    rig = rig_section(params)
+    controller = args.controller or rig.defaults.controller
+    scenario = args.scenario or rig.defaults.scenario
+    duration = args.duration if args.duration is not None else rig.defaults.duration_s
+    if not duration > 0:
+        raise ConfigError("--duration", f"must be > 0, got {duration}")
+    out_problem = unusable_out(args.out)
+    if out_problem:
+        raise ConfigError("--out", out_problem)
+    standby = names(args.standby)
+    wait_for = names(args.wait_for)
+    check_run_names(controller, standby, args.switch, wait_for)
+    group = names(args.group)
+    check_group(group, args.plant)
+    check_ticks(duration, rig.timing.control_rate_hz)
+    rt = realtime_prefix(args.rt_priority)
+    rig = validate(params, [controller, *standby], scenario)
+    mode = args.mode or rig.timing.mode
+    out = args.out or Path("runs") / f"{time.strftime('%Y%m%d_%H%M%S')}_{rig.name}_{controller}"
+    run_params = {
+        "run.duration_s": float(duration),
+        "run.scenario": scenario,
+        "run.context_file": str(out / "context.json"),
+        "graph.roles": [*topics.ROLES, *["controller"] * len(standby), *wait_for],
+        "bag.directory": str(out / "bag"),
+        "bag.compression": args.compression,
+        "rig.timing.mode": mode,
+        "selector.active": controller,
+        "selector.fallback": args.fallback,
+        "selector.standby": standby or [""],
+        "selector.schedule": args.switch or [""],
+        **overrides,
+    }
+    controllers = () if args.external_controllers else (controller, *standby)
+    nodes = node_launches(rig.namespace, args.rig, out, mode, group, rt, args.plant, controllers, args.live)
+    return RunPlan(
+        rig_file=args.rig,
+        rig_yaml=read_parameter_text(args.rig),
+        rig=rig,
+        overrides=MappingProxyType(overrides),
+        controller=controller,
+        standby=tuple(standby),
+        fallback=args.fallback,
+        switches=tuple(args.switch),
+        wait_for=tuple(wait_for),
+        group=tuple(group),
+        scenario=scenario,
+        duration_s=duration,
+        mode=mode,
+        plant=args.plant,
+        seed=params.get("plant", {}).get("seed", 0),
+        out=out,
+        env=MappingProxyType(ros_environment(args.domain_id, args.transport)),
+        run_params=MappingProxyType(run_params),
+        nodes=nodes,
+        keep_going=args.keep_going,
+        quiet=args.quiet,
+    )
+
+
+def node_launches(
+    namespace: str,
+    rig_file: Path,
+    out: Path,
+    mode: str,
+    group: list[str],
+    rt: tuple[str, ...],
+    plant: str,
+    controllers: tuple[str, ...],
+    live_port: int | None,
+) -> tuple[NodeLaunch, ...]:
+    """The run's processes in start order: rig_host, recorder, regulator, reference, live, controllers, plant.
+
+    Every node reads the rig file, then run_params.yaml; all but the plant use /clock in
+    lockstep (the plant publishes it); plant, regulator and controllers run under `rt`.
+    """
+    base = ("-r", f"__ns:={namespace}", "--params-file", str(rig_file), "--params-file", str(out / "run_params.yaml"))
+    sim_time = ("-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}")
+    nodes = []
+    if group:  # one process; it is supervised as the plant when the plant is in it
+        nodes.append(
+            NodeLaunch(
+                "plant" if "plant" in group else group[0],
+                "rig_host",
+                "pam_tools.compose",
+                base + sim_time,
+                ("--roles", ",".join(group)),
+                rt,
+            )
+        )
+    for role in ("recorder", "regulator", "reference"):
+        if role in group:
+            continue
+        exe, module = NODES[role]
+        nodes.append(NodeLaunch(role, exe, module, base + sim_time, prefix=rt if role == "regulator" else ()))
+    if live_port is not None:
+        nodes.append(NodeLaunch("live", "pam-live", "pam_tools.live", (*base, "-p", f"live.port:={live_port}")))
+    for name in controllers:
+        nodes.append(
+            NodeLaunch(
+                "controller",
+                name,
+                CONTROLLER_MODULE,
+                (
+                    *base,
+                    *sim_time,
+                    "-r",
+                    f"__node:={name}",
+                    "-p",
+                    f"controller.name:={name}",
+                    "-p",
+                    f"controller.result_file:={out / f'{name}_report.yaml'}",
+                ),
+                prefix=rt,
+            )
+        )
+    if "plant" not in group:
+        nodes.append(
+            NodeLaunch("plant", PLANT_EXECUTABLES.get(plant, NODES["plant"][0]), PLANTS[plant], base, prefix=rt)
+        )
+    return tuple(nodes)

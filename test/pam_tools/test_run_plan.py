@@ -1,0 +1,306 @@
+"""pam-run's plan (issue 18 item 3): `args -> RunPlan` decided without starting a process.
+
+Every value a run's nodes will see is asserted here: run_params.yaml, the command of each
+node (start order, remaps, use_sim_time, chrt prefix), the domain, the output paths; and bad
+input gives the same one-line ConfigError as before the split, with nothing written.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+from pam_interfaces.config import ConfigError
+from pam_tools.run import parse_args
+from pam_tools.run_directory import run_context
+from pam_tools.run_plan import STOP_TIMEOUT_S, RunPlan, plan_run
+from pam_tools.supervise import STOP_ORDER
+
+ROOT = Path(__file__).resolve().parents[2]
+RIG = ROOT / "config" / "single_pam.yaml"
+ANKLE = ROOT / "config" / "ankle.yaml"
+
+
+def plan(tmp_path: Path, *options: str, rig: Path = RIG) -> RunPlan:
+    return plan_run(parse_args([str(rig), "--out", str(tmp_path / "run"), "--domain-id", "37", *options]))
+
+
+def by_name(run_plan: RunPlan) -> dict[str, list[str]]:
+    return {node.name: node.command("python") for node in run_plan.nodes}
+
+
+def test_default_plan_of_the_single_pam_rig(tmp_path: Path) -> None:
+    p = plan(tmp_path)
+    out = tmp_path / "run"
+    assert (p.controller, p.scenario, p.duration_s, p.mode, p.plant) == ("zn_pi", "steps", 30.0, "lockstep", "sim")
+    assert (p.out, p.bag_dir, p.logs_dir) == (out, out / "bag", out / "logs")
+    assert (p.run_params_file, p.context_file) == (out / "run_params.yaml", out / "context.json")
+    assert p.domain == "37" and p.env["ROS_DOMAIN_ID"] == "37"
+    assert p.env["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4" and p.env["PYTHONUNBUFFERED"] == "1"
+    assert p.stop_timeout_s == STOP_TIMEOUT_S == 10.0
+    assert dict(p.run_params) == {
+        "run.duration_s": 30.0,
+        "run.scenario": "steps",
+        "run.context_file": str(out / "context.json"),
+        "graph.roles": ["plant", "regulator", "reference", "controller", "recorder"],
+        "bag.directory": str(out / "bag"),
+        "bag.compression": "zstd",
+        "rig.timing.mode": "lockstep",
+        "selector.active": "zn_pi",
+        "selector.fallback": "",
+        "selector.standby": [""],
+        "selector.schedule": [""],
+    }
+    base = ["-r", "__ns:=/pam", "--params-file", str(RIG), "--params-file", str(out / "run_params.yaml")]
+    sim_time = ["-p", "use_sim_time:=true"]
+    assert by_name(p) == {
+        "recorder": ["python", "-m", "pam_tools.recorder_node", "--ros-args", *base, *sim_time],
+        "regulator": ["python", "-m", "pam_control.regulator_node", "--ros-args", *base, *sim_time],
+        "reference": ["python", "-m", "pam_control.reference_node", "--ros-args", *base, *sim_time],
+        "zn_pi": [
+            "python",
+            "-m",
+            "pam_control.controller_node",
+            "--ros-args",
+            *base,
+            *sim_time,
+            "-r",
+            "__node:=zn_pi",
+            "-p",
+            "controller.name:=zn_pi",
+            "-p",
+            f"controller.result_file:={out / 'zn_pi_report.yaml'}",
+        ],
+        "plant_sim": ["python", "-m", "pam_sim.plant_node", "--ros-args", *base],  # it publishes /clock
+    }
+    assert [n.role for n in p.nodes] == ["recorder", "regulator", "reference", "controller", "plant"]
+    assert p.nodes[0].command()[:3] == [sys.executable, "-m", "pam_tools.recorder_node"]
+    assert STOP_ORDER[0] == "plant" and STOP_ORDER[-1] == "recorder"  # the recorder sees everything end
+
+
+def test_realtime_mode_and_scenario_duration_controller(tmp_path: Path) -> None:
+    p = plan(
+        tmp_path,
+        "--mode",
+        "realtime",
+        "--controller",
+        "zn_pi_fallback",
+        "--scenario",
+        "pulse",
+        "--duration",
+        "2.5",
+        "--compression",
+        "lz4",
+        "--transport",
+        "shm",
+    )
+    assert (p.controller, p.scenario, p.duration_s, p.mode) == ("zn_pi_fallback", "pulse", 2.5, "realtime")
+    assert p.run_params["rig.timing.mode"] == "realtime" and p.run_params["run.duration_s"] == 2.5
+    assert p.run_params["bag.compression"] == "lz4" and p.env["FASTDDS_BUILTIN_TRANSPORTS"] == "DEFAULT"
+    assert p.run_params["selector.active"] == "zn_pi_fallback"
+    commands = by_name(p)
+    for name in ("recorder", "regulator", "reference", "zn_pi_fallback"):
+        assert commands[name][commands[name].index("use_sim_time:=false") - 1] == "-p"
+    assert not any("use_sim_time" in arg for arg in commands["plant_sim"])
+
+
+def test_standby_fallback_and_switch_add_nodes_and_selector_parameters(tmp_path: Path) -> None:
+    p = plan(
+        tmp_path,
+        "--standby",
+        "cftoc,zn_pi_fallback",
+        "--fallback",
+        "zn_pi_fallback",
+        "--switch",
+        "cftoc@1.5",
+        "--switch",
+        "zn_pi",
+        "--wait-for",
+        "operator",
+    )
+    assert p.standby == ("cftoc", "zn_pi_fallback") and p.fallback == "zn_pi_fallback"
+    assert p.run_params["selector.standby"] == ["cftoc", "zn_pi_fallback"]
+    assert p.run_params["selector.fallback"] == "zn_pi_fallback"
+    assert p.run_params["selector.schedule"] == ["cftoc@1.5", "zn_pi"]
+    # one graph_ready per started controller, and the extra role waited for
+    assert p.run_params["graph.roles"] == [
+        "plant",
+        "regulator",
+        "reference",
+        "controller",
+        "recorder",
+        "controller",
+        "controller",
+        "operator",
+    ]
+    controllers = [n.name for n in p.nodes_of("controller")]
+    assert controllers == ["zn_pi", "cftoc", "zn_pi_fallback"]
+    assert [n.name for n in p.nodes] == ["recorder", "regulator", "reference", *controllers, "plant_sim"]
+    for name in controllers:
+        assert f"controller.result_file:={tmp_path / 'run' / f'{name}_report.yaml'}" in by_name(p)[name]
+    external = plan(tmp_path, "--standby", "cftoc", "--external-controllers")
+    assert external.nodes_of("controller") == [] and external.run_params["selector.standby"] == ["cftoc"]
+    assert external.run_params["graph.roles"].count("controller") == 2  # the plant still waits for both
+
+
+def test_set_overrides_land_in_the_rig_and_the_run_parameters(tmp_path: Path) -> None:
+    p = plan(
+        tmp_path,
+        "--set",
+        "rig.limits.pressure_max_pa=500000.0",
+        "--set",
+        "plant.seed=7",
+        "--set",
+        "rig.timing.mode=realtime",
+    )
+    assert dict(p.overrides) == {"rig.limits.pressure_max_pa": 500000.0, "plant.seed": 7, "rig.timing.mode": "realtime"}
+    assert p.rig.limits.pressure_max_pa == 500000.0
+    assert p.run_params["rig.limits.pressure_max_pa"] == 500000.0 and p.run_params["plant.seed"] == 7
+    assert p.seed == 7 and p.mode == "realtime"  # the rig's own mode after --set, no --mode given
+    assert p.run_params["rig.timing.mode"] == "realtime"
+    p = plan(tmp_path, "--set", "rig.timing.control_rate_hz=50.0", "--duration", "1")
+    assert p.rig.timing.control_rate_hz == 50.0 and p.rig.timing.period_s == pytest.approx(0.02)
+
+
+def test_plant_daq_group_live_and_rt_prefix(tmp_path: Path) -> None:
+    daq = plan(tmp_path, "--plant", "daq", "--set", "daq.backend=fake")
+    assert daq.nodes[-1].name == "plant_daq" and daq.nodes[-1].module == "pam_hw.daq_node"
+    assert daq.nodes[-1].role == "plant" and daq.run_params["daq.backend"] == "fake"
+    grouped = plan(tmp_path, "--group", "plant,regulator,reference", "--live", "9001")
+    host = grouped.nodes[0]
+    assert (host.role, host.name, host.module, host.module_args) == (
+        "plant",
+        "rig_host",
+        "pam_tools.compose",
+        ("--roles", "plant,regulator,reference"),
+    )
+    assert "use_sim_time:=true" in host.ros_args  # the grouped nodes other than the plant need /clock
+    assert [n.name for n in grouped.nodes] == ["rig_host", "recorder", "pam-live", "zn_pi"]
+    live = grouped.nodes[2]
+    assert live.role == "live" and live.ros_args[-2:] == ("-p", "live.port:=9001")
+    recorder_host = plan(tmp_path, "--group", "regulator,reference")
+    assert recorder_host.nodes[0].role == "regulator"  # supervised as its first role
+    assert recorder_host.nodes[-1].name == "plant_sim"
+
+
+def test_rt_priority_prefixes_the_loop_processes_only(tmp_path: Path) -> None:
+    import subprocess
+
+    if subprocess.run(["chrt", "--fifo", "1", "true"], capture_output=True, check=False).returncode != 0:
+        with pytest.raises(ConfigError, match="--rt-priority"):  # refused before anything starts
+            plan(tmp_path, "--rt-priority", "5")
+        return
+    p = plan(tmp_path, "--rt-priority", "5")
+    prefixed = {n.name for n in p.nodes if n.prefix == ("chrt", "--fifo", "5")}
+    assert prefixed == {"regulator", "zn_pi", "plant_sim"}
+
+
+def test_the_context_holds_the_plan(tmp_path: Path) -> None:
+    p = plan(tmp_path, "--standby", "cftoc", "--switch", "cftoc@2", "--duration", "3")
+    context = run_context(p, "1.2.3", "abc123", "2026-12-13T15:00:00+0000")
+    assert list(context) == [
+        "rig_file",
+        "rig_yaml",
+        "controller",
+        "scenario",
+        "duration_s",
+        "mode",
+        "standby",
+        "switch_schedule",
+        "seed",
+        "package_version",
+        "git_describe",
+        "wall_start_time",
+        "ros_domain_id",
+        "fastdds_transports",
+        "run_parameters_json",
+    ]
+    assert context["rig_yaml"] == RIG.read_text() and context["duration_s"] == "3.0"
+    assert (context["standby"], context["switch_schedule"], context["seed"]) == ("cftoc", "cftoc@2", "1")
+    assert (context["ros_domain_id"], context["fastdds_transports"]) == ("37", "UDPv4")
+    assert json.loads(context["run_parameters_json"]) == dict(p.run_params)
+
+
+def test_the_plan_is_frozen(tmp_path: Path) -> None:
+    p = plan(tmp_path)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.controller = "cftoc"  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        p.run_params["selector.active"] = "cftoc"  # type: ignore[index]
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        p.nodes[0].module = "os"  # type: ignore[misc]
+
+
+def test_the_domain_comes_from_the_option_then_the_environment(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("ROS_DOMAIN_ID", "41")
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    args = parse_args([str(RIG), "--out", str(tmp_path / "run")])
+    assert plan_run(args).domain == "41"
+    monkeypatch.delenv("ROS_DOMAIN_ID")
+    assert 1 <= int(plan_run(args).domain) <= 100  # random, as before
+
+
+@pytest.mark.parametrize(
+    ("options", "message"),
+    [
+        (("--duration", "1e-300"), "--duration: 1e-300 s is less than one control period (0.01 s at 100 Hz)"),
+        (("--duration", "1e12"), "--duration: 1e+12 s at 100 Hz is 1e+14 ticks; at most 1e+08 per run"),
+        (
+            ("--standby", "zn_pi"),
+            "--standby: 'zn_pi': each controller once, and not the active one ('zn_pi'); two nodes would share a name",
+        ),
+        (("--switch", "cftoc@1"), "--switch: 'cftoc@1' names 'cftoc', which is not started (add it to --standby)"),
+        (
+            ("--standby", "cftoc", "--switch", "cftoc@-5"),
+            "--switch: 'cftoc@-5': the time after @ must be a finite number of seconds >= 0",
+        ),
+        (
+            ("--wait-for", "y"),
+            "--wait-for: 'y' is not a role name (lower-case letters, digits, _; starting with a letter; not y or n)",
+        ),
+        (
+            ("--group", "plant", "--plant", "daq"),
+            "--group: 'plant' cannot be grouped (recorder, regulator, reference, plant; the plant only with sim)",
+        ),
+        (
+            (
+                "--group",
+                "live",
+            ),
+            "--group: 'live' cannot be grouped (recorder, regulator, reference, plant; the plant only with sim)",
+        ),
+        (("--set", "rig.nope=1"), "rig.nope: is not a parameter of this rig"),
+        (("--set", "novalue"), "--set: expected KEY=VALUE, got 'novalue'"),
+        (
+            ("--set", "rig.timing.integration_step_s=1e-9"),
+            "rig.timing.integration_step_s: 1e-09 s is 10000000 steps per control period; at most 1000",
+        ),
+        (("--rt-priority", "100"), "--rt-priority: must be 1-99 (SCHED_FIFO), got 100"),
+    ],
+)
+def test_bad_input_gives_the_same_one_line_errors(tmp_path: Path, options: tuple[str, ...], message: str) -> None:
+    """`message` is `key: problem`; pam-run prints it as `pam-run: error: config key 'key': problem`."""
+    with pytest.raises(ConfigError) as error:
+        plan(tmp_path, *options)
+    assert f"{error.value.key}: {error.value.problem}" == message
+    assert not (tmp_path / "run").exists()  # planning writes nothing
+
+
+def test_out_that_is_a_file_is_refused_before_the_rig_is_built(tmp_path: Path) -> None:
+    a_file = tmp_path / "a_file"
+    a_file.write_text("keep\n")
+    with pytest.raises(ConfigError, match=f"'--out': {a_file} exists and is not a directory"):
+        # a bad controller too: --out is checked first, before the slow in-process build
+        plan_run(parse_args([str(RIG), "--out", str(a_file), "--controller", "nope"]))
+    assert a_file.read_text() == "keep\n"
+
+
+def test_ankle_rig_plans_its_own_namespace_and_defaults(tmp_path: Path) -> None:
+    p = plan(tmp_path, "--controller", "pi", "--standby", "ct_pid", "--switch", "ct_pid@1.0", rig=ANKLE)
+    assert p.rig.name == "ankle" and p.nodes[0].ros_args[:2] == ("-r", f"__ns:={p.rig.namespace}")
+    assert [n.name for n in p.nodes_of("controller")] == ["pi", "ct_pid"]
+    assert all(str(ANKLE) in n.ros_args for n in p.nodes)
