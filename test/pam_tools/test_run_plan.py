@@ -109,23 +109,14 @@ def test_realtime_mode_and_scenario_duration_controller(tmp_path: Path) -> None:
 
 
 def test_standby_fallback_and_switch_add_nodes_and_selector_parameters(tmp_path: Path) -> None:
-    p = plan(
-        tmp_path,
-        "--standby",
-        "cftoc,zn_pi_fallback",
-        "--fallback",
-        "zn_pi_fallback",
-        "--switch",
-        "cftoc@1.5",
-        "--switch",
-        "zn_pi",
-        "--wait-for",
-        "operator",
-    )
-    assert p.standby == ("cftoc", "zn_pi_fallback") and p.fallback == "zn_pi_fallback"
-    assert p.run_params["selector.standby"] == ["cftoc", "zn_pi_fallback"]
-    assert p.run_params["selector.fallback"] == "zn_pi_fallback"
-    assert p.run_params["selector.schedule"] == ["cftoc@1.5", "zn_pi"]
+    """On the ankle rig (three cheap controller blocks; single_pam's others are CFTOC, slow to build)."""
+    options = ("--controller", "pi", "--standby", "ct_pid,pid_only", "--fallback", "pid_only")
+    p = plan(tmp_path, *options, "--switch", "ct_pid@1.5", "--switch", "pi", "--wait-for", "operator", rig=ANKLE)
+    assert p.standby == ("ct_pid", "pid_only") and p.fallback == "pid_only"
+    assert p.run_params["selector.active"] == "pi"
+    assert p.run_params["selector.standby"] == ["ct_pid", "pid_only"]
+    assert p.run_params["selector.fallback"] == "pid_only"
+    assert p.run_params["selector.schedule"] == ["ct_pid@1.5", "pi"]
     # one graph_ready per started controller, and the extra role waited for
     assert p.run_params["graph.roles"] == [
         "plant",
@@ -138,13 +129,20 @@ def test_standby_fallback_and_switch_add_nodes_and_selector_parameters(tmp_path:
         "operator",
     ]
     controllers = [n.name for n in p.nodes_of("controller")]
-    assert controllers == ["zn_pi", "cftoc", "zn_pi_fallback"]
+    assert controllers == ["pi", "ct_pid", "pid_only"]
     assert [n.name for n in p.nodes] == ["recorder", "regulator", "reference", *controllers, "plant_sim"]
     for name in controllers:
-        assert f"controller.result_file:={tmp_path / 'run' / f'{name}_report.yaml'}" in by_name(p)[name]
-    external = plan(tmp_path, "--standby", "cftoc", "--external-controllers")
-    assert external.nodes_of("controller") == [] and external.run_params["selector.standby"] == ["cftoc"]
-    assert external.run_params["graph.roles"].count("controller") == 2  # the plant still waits for both
+        assert by_name(p)[name][-6:] == [
+            "-r",
+            f"__node:={name}",
+            "-p",
+            f"controller.name:={name}",
+            "-p",
+            f"controller.result_file:={tmp_path / 'run' / f'{name}_report.yaml'}",
+        ]
+    external = plan(tmp_path, *options, "--external-controllers", rig=ANKLE)
+    assert external.nodes_of("controller") == [] and external.run_params["selector.standby"] == ["ct_pid", "pid_only"]
+    assert external.run_params["graph.roles"].count("controller") == 3  # the plant still waits for all three
 
 
 def test_set_overrides_land_in_the_rig_and_the_run_parameters(tmp_path: Path) -> None:
@@ -200,7 +198,7 @@ def test_rt_priority_prefixes_the_loop_processes_only(tmp_path: Path) -> None:
 
 
 def test_the_context_holds_the_plan(tmp_path: Path) -> None:
-    p = plan(tmp_path, "--standby", "cftoc", "--switch", "cftoc@2", "--duration", "3")
+    p = plan(tmp_path, "--standby", "zn_pi_fallback", "--switch", "zn_pi_fallback@2", "--duration", "3")
     context = run_context(p, "1.2.3", "abc123", "2026-12-13T15:00:00+0000")
     assert list(context) == [
         "rig_file",
@@ -220,7 +218,11 @@ def test_the_context_holds_the_plan(tmp_path: Path) -> None:
         "run_parameters_json",
     ]
     assert context["rig_yaml"] == RIG.read_text() and context["duration_s"] == "3.0"
-    assert (context["standby"], context["switch_schedule"], context["seed"]) == ("cftoc", "cftoc@2", "1")
+    assert (context["standby"], context["switch_schedule"], context["seed"]) == (
+        "zn_pi_fallback",
+        "zn_pi_fallback@2",
+        "1",
+    )
     assert (context["ros_domain_id"], context["fastdds_transports"]) == ("37", "UDPv4")
     assert json.loads(context["run_parameters_json"]) == dict(p.run_params)
 
