@@ -113,7 +113,8 @@ class CountingTicker:
 
     def poll(self) -> None:
         self.polls += 1
-        self.path.write_text(str(self.polls))
+        self.path.with_suffix(".tmp").write_text(str(self.polls))
+        self.path.with_suffix(".tmp").rename(self.path)  # never read half-written
 
     def close(self) -> None:
         self.closed = True
