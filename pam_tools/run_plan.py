@@ -180,7 +180,8 @@ def validate(params: dict[str, Any], controllers: list[str], scenario: str) -> R
             "rig.timing.integration_step_s",
             f"{rig.timing.integration_step_s:g} s is {steps} steps per control period; at most {MAX_STEPS_PER_PERIOD}",
         )
-    Plant(params.get("plant"), rig.timing.period_s, rig.timing.integration_step_s)
+    plant_section = params.get("plant")  # None: Plant refuses it with one line naming `plant`
+    Plant(plant_section, rig.timing.period_s, rig.timing.integration_step_s)  # type: ignore[arg-type]
     for controller in controllers:
         build_law(rig, params, controller)
     load_scenario(params, scenario, len(rig.outputs))

@@ -65,7 +65,7 @@ def summarise(
     from pam_tools.runs import load_run, run_metrics, write_report
 
     run = load_run(bag_dir, rig.namespace)
-    metrics = run_metrics(run)
+    metrics: dict[str, Any] = run_metrics(run)
     counts = dict(iter_counts(bag_dir))
     metrics["run"] = {
         "rig": rig.name,

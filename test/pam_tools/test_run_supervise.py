@@ -12,6 +12,7 @@ import dataclasses
 import os
 import textwrap
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -83,7 +84,7 @@ def base_plan(tmp_path_factory: pytest.TempPathFactory) -> RunPlan:
     return plan_run(parse_args([str(RIG), "--out", str(out), "--domain-id", "31", "--duration", "1"]))
 
 
-def stand_in_plan(base: RunPlan, tmp_path: Path, behaviours: dict[str, str], **changes: object) -> RunPlan:
+def stand_in_plan(base: RunPlan, tmp_path: Path, behaviours: dict[str, str], **changes: Any) -> RunPlan:
     """The plan's nodes (same roles, names, order) replaced by stand-ins with the given behaviours."""
     (tmp_path / "node_stand_in.py").write_text(NODE)
     others = [n.name for n in base.nodes]
