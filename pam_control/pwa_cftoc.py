@@ -34,9 +34,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_are
+from scipy.linalg import solve_discrete_are
 from scipy.optimize import brentq, linprog
 
+from pam_control.lti import zero_order_hold
 from pam_control.mpqp import MpQp, Region, solve_mpqp
 
 INFLATION, DEFLATION = 1, -1
@@ -144,14 +145,12 @@ def build_subsystems(c: PwaSettings, mode: int) -> list[Subsystem]:
         ratio = 1.0 - x_op / c.nominal_length_m
         q = s + p_op * muscle.area * 2.0 * muscle.a / c.nominal_length_m * ratio  # Eq. 9
         r = muscle.area * muscle.shape(x_op)  # N/Pa
-        block = np.zeros((4, 4))  # inputs: P [kPa], 1 (the affine term)
-        block[:2, :2] = [[0.0, 1.0], [-q / c.mass_kg, -d / c.mass_kg]]  # Eq. 13
-        block[1, 2] = r * 1e3 / c.mass_kg
-        block[1, 3] = (q * x_op - r * p_op) / c.mass_kg  # Eq. 12's f_j and -R P_op
-        phi = expm(block * c.sample_time_s)  # Eq. 15, zero-order hold
-        subsystems.append(
-            Subsystem(x_bounds[j], x_bounds[j + 1], x_op, p_op, s, d, phi[:2, :2], phi[:2, 2], phi[:2, 3])
-        )
+        a = np.array([[0.0, 1.0], [-q / c.mass_kg, -d / c.mass_kg]])  # Eq. 13
+        b = np.zeros((2, 2))  # inputs: P [kPa], 1 (the affine term)
+        b[1, 0] = r * 1e3 / c.mass_kg
+        b[1, 1] = (q * x_op - r * p_op) / c.mass_kg  # Eq. 12's f_j and -R P_op
+        ad, bd = zero_order_hold(a, b, c.sample_time_s)  # Eq. 15
+        subsystems.append(Subsystem(x_bounds[j], x_bounds[j + 1], x_op, p_op, s, d, ad, bd[:, 0], bd[:, 1]))
     return subsystems
 
 

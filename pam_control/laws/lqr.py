@@ -5,7 +5,7 @@
 - Design model: the rig's nonlinear arm (`pam_sim.models.dual_pam_arm`), linearised at the
   target by `linearize` (Eq. 26-28, re-derived in joint angles), used at configure time only.
 - K: a *discrete* design -- (A, B) discretised with a zero-order hold at the control period
-  (matrix exponential), then scipy's `solve_discrete_are` with Q, R from the YAML.
+  (`pam_control.lti.zero_order_hold`), then `pam_control.lti.dlqr` with Q, R from the YAML.
 - p_ff(theta): the pressures that hold the arm at rest at the measured angles (the
   nonlinear feed-forward terms G + sigma + b2 Lp - b3 Lp^2 of Eq. 29).
 
@@ -39,8 +39,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_are
 
+from pam_control.lti import dlqr, zero_order_hold
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
@@ -73,21 +73,6 @@ class LqrConfig:
             raise ConfigError(f"{prefix}.r_diag", "needs 2 entries > 0")
 
 
-def discretize(a: np.ndarray, b: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation (python-control's c2d 'zoh'), via one matrix exponential."""
-    n, m = b.shape
-    block = np.zeros((n + m, n + m))
-    block[:n, :n], block[:n, n:] = a, b
-    phi = expm(block * period_s)
-    return phi[:n, :n], phi[:n, n:]
-
-
-def dlqr(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Discrete LQR gain K of u = -K x."""
-    p = solve_discrete_are(a, b, q, r)
-    return np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
-
-
 class LqrLaw:
     """Eq. 29 with a designed or the published gain."""
 
@@ -97,7 +82,7 @@ class LqrLaw:
         self.target = np.array([*config.target_rad, 0.0, 0.0])
         a, b, self.u_target = model.linearize(np.array(config.target_rad))
         self.a, self.b = a, b
-        ad, bd = discretize(a, b, period_s)
+        ad, bd = zero_order_hold(a, b, period_s)
         scale = np.diag([1e-5, 1e-5])  # R is given per bar^2; u is in Pa
         r = scale @ np.diag(config.r_diag) @ scale
         self.k = dlqr(ad, bd, np.diag(config.q_diag), r)
