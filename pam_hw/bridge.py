@@ -8,7 +8,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from pam_hw.channels import DaqConfig
+from pam_interfaces.config import ConfigError
 from pam_interfaces.signals import Measurement
+from pam_sim.sensors import VelocityFilter
 
 
 class DaqSelfCheckError(RuntimeError):
@@ -41,8 +43,9 @@ class DaqBridge:
                 raise DaqSelfCheckError(f"daq.analog_inputs.{name}.index {channel.index} has no {channel.role}")
         self._last: dict[str, float] = {}
         self._same: dict[str, int] = {}
-        self._previous_position: np.ndarray | None = None
-        self._velocity = np.zeros(len(self.outputs))
+        if not velocity_filter_s >= 0.0:  # read raw from plant.sensors: the plant schema is not loaded on hardware
+            raise ConfigError("plant.sensors.velocity_filter_s", f"must be >= 0 s, got {velocity_filter_s}")
+        self._velocity = VelocityFilter(len(self.outputs), period_s, velocity_filter_s)
 
     def self_check(self, volts: dict[str, float], counts: dict[str, int]) -> None:
         """Every configured channel present, finite and inside its plausible band."""
@@ -73,12 +76,7 @@ class DaqBridge:
             (position if channel.role == "output" else pressure)[channel.index] = value
         for name, encoder in self.config.encoder.items():
             position[encoder.output_index] = counts[name] * 2.0 * math.pi / encoder.counts_per_rev
-        if self._previous_position is not None:
-            raw = (position - self._previous_position) / self.period_s
-            alpha = self.period_s / (self.velocity_filter_s + self.period_s) if self.velocity_filter_s > 0 else 1.0
-            self._velocity = self._velocity + alpha * (raw - self._velocity)
-        self._previous_position = position
-        return Measurement(position, self._velocity.copy(), np.zeros(len(self.outputs)), pressure)
+        return Measurement(position, self._velocity.update(position), np.zeros(len(self.outputs)), pressure)
 
     def _check_stuck(self, name: str, volts: float) -> None:
         limit = self.config.stuck_periods

@@ -14,7 +14,7 @@ import numpy as np
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.signals import Measurement
 from pam_sim.models import PlantModel, build_model
-from pam_sim.sensors import Sensor, SensorConfig
+from pam_sim.sensors import Sensor, SensorConfig, VelocityFilter
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -62,8 +62,8 @@ class Plant:
                                   for name in self.model.outputs]
         self._pressure_sensors = [Sensor(self.common.sensors.pressure, rng) for _ in range(n_ch)]
         self.state = self.model.initial_state()
-        self._last_position: np.ndarray | None = None
-        self._velocity_estimate = np.zeros(n_out)
+        tau = sensors.velocity_filter_s
+        self._velocity_filter = VelocityFilter(n_out, period_s, tau) if tau > 0.0 else None  # None: true velocity
 
     def advance(self, command_pa: np.ndarray) -> None:
         """Integrate one control period with the regulator commands held (zero-order hold)."""
@@ -81,14 +81,8 @@ class Plant:
         """Sensor readings of the current state."""
         position, velocity, effort = self.model.measured_outputs(self.state)
         measured = np.array([s.measure(float(v)) for s, v in zip(self._position_sensors, position, strict=True)])
-        tau = self.common.sensors.velocity_filter_s
-        if tau > 0.0:
-            if self._last_position is not None:
-                raw = (measured - self._last_position) / self.period_s
-                alpha = self.period_s / (tau + self.period_s)
-                self._velocity_estimate = self._velocity_estimate + alpha * (raw - self._velocity_estimate)
-            self._last_position = measured
-            velocity = self._velocity_estimate.copy()
+        if self._velocity_filter is not None:
+            velocity = self._velocity_filter.update(measured)
         pressures = self.model.chamber_pressures(self.state)
         pressure = np.array([s.measure(float(p)) for s, p in zip(self._pressure_sensors, pressures, strict=True)])
         return Measurement(measured, np.asarray(velocity, dtype=float), np.asarray(effort, dtype=float), pressure)

@@ -1,4 +1,8 @@
-"""Sensor models: seeded Gaussian noise, quantisation to a resolution, optional delay."""
+"""Sensor models: seeded Gaussian noise, quantisation to a resolution, optional delay; the velocity estimate.
+
+`VelocityFilter` is the one velocity estimate of the rigs: the simulated plant (`plant.sensors.
+velocity_filter_s`) and the DAQ bridge both differentiate measured positions through it.
+"""
 
 from __future__ import annotations
 
@@ -48,3 +52,31 @@ class Sensor:
 def _ideal(true_value: float) -> float:
     """An ideal channel: no noise, no quantisation, no delay."""
     return true_value
+
+
+class VelocityFilter:
+    """Velocity from positions sampled every period: backward difference, then a first-order low-pass.
+
+        v_raw(k) = (y(k) - y(k-1)) / T,   v(k) = v(k-1) + alpha (v_raw(k) - v(k-1)),   alpha = T / (tau + T)
+
+    (the backward-Euler discretisation of tau v' + v = v_raw); tau = 0 gives alpha = 1, the raw
+    difference. The first sample has no predecessor: its estimate is zero. Pure, one per rig.
+    """
+
+    def __init__(self, channels: int, period_s: float, time_constant_s: float) -> None:
+        if not period_s > 0.0 or not time_constant_s >= 0.0:
+            raise ValueError(f"velocity filter needs period_s > 0 and time_constant_s >= 0, got {period_s}, "
+                             f"{time_constant_s}")
+        self.period_s = period_s
+        self.alpha = period_s / (time_constant_s + period_s) if time_constant_s > 0.0 else 1.0
+        self._estimate = np.zeros(channels)
+        self._previous: np.ndarray | None = None
+
+    def update(self, position: np.ndarray) -> np.ndarray:
+        """The velocity estimate [SI unit of the position per s] after this sample (a copy)."""
+        position = np.array(position, dtype=float)
+        if self._previous is not None:
+            raw = (position - self._previous) / self.period_s
+            self._estimate = self._estimate + self.alpha * (raw - self._estimate)
+        self._previous = position
+        return self._estimate.copy()
