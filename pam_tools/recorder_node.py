@@ -46,7 +46,7 @@ STAMPED_AT_START = {topics.JOINT_STATE, topics.TRAJECTORY, topics.DIAGNOSTIC_ARR
 
 
 def message_class(msg_type: str) -> Any:
-    """`pkg/msg/Name` -> the generated Python class."""
+    """`pkg/msg/Name` -> the generated Python class: the one such lookup (recorder, replay, live)."""
     package, _, name = msg_type.split("/")
     return getattr(importlib.import_module(f"{package}.msg"), name)
 

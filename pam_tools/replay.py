@@ -192,12 +192,11 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
     Checks everything first (bag complete, topics and remaps valid, command topics safe):
     ReplayError before any node exists.
     """
-    import importlib
-
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
     from pam_interfaces.ros_support import STREAM_QOS
+    from pam_tools.recorder_node import message_class
 
     verify_bag(bag)
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:
@@ -216,9 +215,8 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
             connections = [c for c in reader.connections if c.topic in chosen]
             publishers = {}
             for c in connections:
-                package, _, name = c.msgtype.split("/")
-                msg_class = getattr(importlib.import_module(f"{package}.msg"), name)
-                publishers[c.topic] = node.create_publisher(msg_class, remaps.get(c.topic, c.topic), STREAM_QOS)
+                publishers[c.topic] = node.create_publisher(message_class(c.msgtype), remaps.get(c.topic, c.topic),
+                                                            STREAM_QOS)
             deadline = time.monotonic() + 10.0  # wait for someone to listen (reliable, volatile QoS)
             while time.monotonic() < deadline and any(p.get_subscription_count() < 1 for p in publishers.values()):
                 time.sleep(0.05)
