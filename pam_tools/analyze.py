@@ -19,6 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
+from pam_interfaces.units import PA_PER_BAR
 from pam_tools.cli import OneLineParser
 from pam_tools.runs import load_run, plot_run, run_metrics
 
@@ -60,17 +61,17 @@ def summarize(bag: Path, namespace: str) -> dict[str, object]:
     steps = metrics["steps"]
     settling = [s["settling_time_2pct_s"] for s in steps if s["settling_time_2pct_s"] is not None]
     dt = np.diff(run.t_s)
-    rates = np.abs(np.diff(run.applied_pa, axis=0)) / dt[:, None] / 1e5 if len(dt) else np.zeros((0, 1))
+    rates = np.abs(np.diff(run.applied_pa, axis=0)) / dt[:, None] / PA_PER_BAR if len(dt) else np.zeros((0, 1))
     period = float(np.median(dt)) if len(dt) else float("nan")
     jitter = np.abs(dt - period) * 1e3 if len(dt) else np.zeros(1)
-    effort = float(np.nansum(((run.applied_pa[1:] / 1e5) ** 2).sum(axis=1) * dt)) if len(dt) else 0.0
+    effort = float(np.nansum(((run.applied_pa[1:] / PA_PER_BAR) ** 2).sum(axis=1) * dt)) if len(dt) else 0.0
     return {
         "run": str(bag), "controller": context.get("controller", "?"), **metrics["tracking"],
         "control_effort_bar2_s": effort, "period_jitter_p99_ms": float(np.percentile(jitter, 99)),
         "deadline_misses": float(np.sum(dt > 1.5 * period)) if len(dt) else 0.0, **diagnostics_summary(bag),
         "mean_settling_2pct_s": float(np.mean(settling)) if settling else float("nan"),
         "max_overshoot_pct": max((s["overshoot_pct"] for s in steps), default=float("nan")),
-        "mean_pressure_bar": float(np.nanmean(run.applied_pa) / 1e5),
+        "mean_pressure_bar": float(np.nanmean(run.applied_pa) / PA_PER_BAR),
         "max_pressure_rate_bar_s": float(np.nanmax(rates)) if rates.size else float("nan"),
         "_run": run,
     }

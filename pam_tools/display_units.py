@@ -14,6 +14,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from pam_interfaces.units import PA_PER_BAR
+
 
 @dataclass(frozen=True)
 class DisplayUnit:
@@ -38,7 +40,7 @@ UNITS: dict[str, DisplayUnit] = {
     "angle": DisplayUnit("angle", "deg", 180.0 / math.pi),
     "force": DisplayUnit("force", "N", 1.0),
     "torque": DisplayUnit("torque", "N m", 1.0),
-    "pressure": DisplayUnit("pressure", "bar", 1e-5),
+    "pressure": DisplayUnit("pressure", "bar", 1.0 / PA_PER_BAR),
     "unknown": DisplayUnit("unknown", "as recorded", 1.0),
 }
 

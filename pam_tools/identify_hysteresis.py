@@ -36,6 +36,7 @@ from pam_control.hysteresis import (
     regressors,
 )
 from pam_interfaces.rig import read_rig_file, rig_section
+from pam_interfaces.units import PA_PER_BAR
 from pam_sim.plant import Plant
 
 PAPER_THRESHOLDS = (0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875)
@@ -44,7 +45,6 @@ PAPER_COMPARISON_RMSE_BAR = 0.0859
 # Eq. 44's thresholds as printed (they only make sense on a normalised input: applied to f = k_h F)
 COMPARISON_THRESHOLDS = (0.0, 0.0029772, 0.001587, 0.0045558, 0.013111, 0.026393, 0.047911, 0.057768, 0.068907,
                          0.11935)
-PA_PER_BAR = 1e5
 
 
 def identification_hash(parameters: dict) -> str:

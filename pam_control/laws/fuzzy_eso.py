@@ -37,8 +37,8 @@ from pam_control.hysteresis import DirectInverseHysteresis, InverseHysteresisCon
 from pam_interfaces.config import load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
+from pam_interfaces.units import PA_PER_BAR
 
-PA_PER_BAR = 1e5
 CENTRES = 6.0 - np.arange(1, 12)  # Eq. 47: exp(-(x - 6 + i)^2 / 2), i = 1..11
 
 

@@ -44,8 +44,8 @@ from pam_control.lti import dlqr, zero_order_hold
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
+from pam_interfaces.units import PA_PER_BAR
 
-PA_PER_BAR = 1e5
 PAPER_K1 = (-8.869, 0.038, 1.126, -0.301, -22.327, 0.031, 1.048, 0.048)  # dual-PAM paper Eq. 32
 PAPER_K2 = (0.117, -0.529, -0.375, 1.773, 0.076, -0.235, 0.005, 1.007)
 
@@ -83,7 +83,7 @@ class LqrLaw:
         a, b, self.u_target = model.linearize(np.array(config.target_rad))
         self.a, self.b = a, b
         ad, bd = zero_order_hold(a, b, period_s)
-        scale = np.diag([1e-5, 1e-5])  # R is given per bar^2; u is in Pa
+        scale = np.diag([1.0 / PA_PER_BAR] * 2)  # R is given per bar^2; u is in Pa
         r = scale @ np.diag(config.r_diag) @ scale
         self.k = dlqr(ad, bd, np.diag(config.q_diag), r)
         self.closed_loop_poles = np.linalg.eigvals(ad - bd @ self.k)

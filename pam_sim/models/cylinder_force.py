@@ -29,9 +29,8 @@ from typing import Any
 import numpy as np
 
 from pam_interfaces.config import param
+from pam_interfaces.units import PA_PER_BAR
 from pam_sim.models.common import model_params
-
-PA_PER_BAR = 1e5
 
 
 @dataclass(frozen=True, kw_only=True)

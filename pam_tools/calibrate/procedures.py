@@ -28,6 +28,7 @@ import numpy as np
 import yaml
 
 from pam_interfaces.rig import rig_section
+from pam_interfaces.units import PA_PER_BAR
 from pam_sim.models import build_model
 from pam_tools import identify_hysteresis, identify_pwa
 from pam_tools.calibrate.recording import Recording
@@ -38,7 +39,6 @@ PROCEDURES = {
     "linearizer": "ZN paper staircase",
 }
 CONTROLLER = "calib_open_loop"
-PA_PER_BAR = 1e5
 SETTLED_SAMPLES = 20  # samples averaged at the end of a held level (the ZN tool averages 20 readings)
 
 
