@@ -1,16 +1,18 @@
 """The rig YAML's `daq` section: device, channel map, calibrations, plausibility bands.
 
-Analog inputs are keyed by name (ROS parameter files cannot hold lists of mappings):
+Channels are keyed by name (ROS parameter files cannot hold lists of mappings):
 
     daq:
       device: Dev1
-      rate_hz: 100.0
       analog_inputs:
         contraction: {physical: ai0, role: output, index: 0, units_per_volt: 0.01, offset: 0.0, ...}
         muscle_pressure: {physical: ai1, role: pressure, index: 0, units_per_volt: 60000.0, ...}
-      encoder: {physical: ctr0, counts_per_rev: 4096, output_index: 0}      (optional)
+      encoder:                                                               (optional)
+        ankle_encoder: {physical: ctr0, counts_per_rev: 4096, output_index: 0}
       analog_outputs:
         muscle: {physical: ao0, pa_per_volt: 60000.0, offset_v: 0.0, min_v: 0.0, max_v: 10.0}
+
+The sample clock has no key of its own: it runs at `rig.timing.control_rate_hz`.
 
 SI = units_per_volt * (V - offset_v_in) + offset. The Festo VPPM/MPPE default line is
 0-10 V <-> 0-6 bar: 60000 Pa/V.

@@ -6,7 +6,7 @@
 | Eq. 9 / 42: direct inverse hysteresis model F_d -> p_d | `pam_control.hysteresis.DirectInverseHysteresis` |
 | Eq. 11: fuzzy ESO on x1 = p only (x2 = p', x_e = lumped disturbance) | `FuzzyEso` |
 | Eq. 20-21: virtual control alpha, control u | `FuzzyEsoBlf.compute` |
-| Eq. 22: adaptive law of the fuzzy weights | `FuzzyEsoBlf._adapt` |
+| Eq. 22: adaptive law of the fuzzy weights | `FuzzyEsoBlf.compute`, the `theta` update |
 | Eq. 45: the comparison PID | `law: pressure_pid` (same planner) |
 | Eq. 47: 11 Gaussian memberships per input, centres 5, 4, .., -5 | `fuzzy_basis` |
 
