@@ -90,16 +90,112 @@
         q_diag: [100.0, 100.0, 1.0, 1.0]
         r_diag: [1.0, 1.0]            # per bar^2
         gains: designed
+        model:                        # the law's design model (pam_control/laws/__init__.py): the arm as
+                                      # identified; here the plant.params values, so K is the same
+          upper_mass_kg: 2.0
+          lower_mass_kg: 3.0
+          upper_length_m: 0.2
+          lower_length_m: 0.3
+          upper_inertia_kg_m2: 0.026667
+          lower_inertia_kg_m2: 0.0225
+          muscle_offset_m: 0.05
+          spring_upper_n_per_m: 4.0
+          spring_lower_n_per_m: 5.0
+          gravity_m_s2: 9.8
+          joint_damping_n_m_s_per_rad: 0.0
+          muscle_upper:
+            f0: 0.0
+            f1: 141.13
+            s0: 76.79
+            s1: -1.54
+            s2: -0.4716
+            s3: 0.0969
+            d0: -0.87
+            d1: 76.79
+          muscle_lower:
+            f0: 0.0
+            f1: 150.24
+            s0: 78.21
+            s1: -1.6
+            s2: -0.3214
+            s3: 0.0821
+            d0: -0.4716
+            d1: 0.47
+          regulator_time_constant_s: 0.001
       lqr_paper_gains:
         law: lqr                      # the published gains of Eq. 32, Eq. 29 read in bar: p [bar] = p_ff - K e_q.
         target_rad: [0.5266, 0.5255]  # Closed-loop poles -479, -22.1, -1.86, -0.70 1/s (linearised, no lag):
         gains: paper                  # 2 % settling 4.2-5.8 s, 5 % 2.9-4.5 s, no residual vibration, p <= 2.3 bar
         paper_reading: pressure_bar   # (paper Fig. 2-3: within 5 s, pressures up to about 2 bar).
+        model:                        # the law's design model (pam_control/laws/__init__.py): the arm as
+                                      # identified; here the plant.params values, so K is the same
+          upper_mass_kg: 2.0
+          lower_mass_kg: 3.0
+          upper_length_m: 0.2
+          lower_length_m: 0.3
+          upper_inertia_kg_m2: 0.026667
+          lower_inertia_kg_m2: 0.0225
+          muscle_offset_m: 0.05
+          spring_upper_n_per_m: 4.0
+          spring_lower_n_per_m: 5.0
+          gravity_m_s2: 9.8
+          joint_damping_n_m_s_per_rad: 0.0
+          muscle_upper:
+            f0: 0.0
+            f1: 141.13
+            s0: 76.79
+            s1: -1.54
+            s2: -0.4716
+            s3: 0.0969
+            d0: -0.87
+            d1: 76.79
+          muscle_lower:
+            f0: 0.0
+            f1: 150.24
+            s0: 78.21
+            s1: -1.6
+            s2: -0.3214
+            s3: 0.0821
+            d0: -0.4716
+            d1: 0.47
+          regulator_time_constant_s: 0.001
       lqr_paper_gains_force:
         law: lqr                      # Eq. 29 as printed: p = (1/lambda)(-K e_q + ...), lambda ~141-151 N/bar.
         target_rad: [0.5266, 0.5255]  # Poles -4.02, -1.04, -0.29 +- 0.27j 1/s: 2 % settling 11.9-15.9 s,
         gains: paper                  # three times the paper's 5 s -- so the paper's gains act on bar, not N.
         paper_reading: force
+        model:                        # the law's design model (pam_control/laws/__init__.py): the arm as
+                                      # identified; here the plant.params values, so K is the same
+          upper_mass_kg: 2.0
+          lower_mass_kg: 3.0
+          upper_length_m: 0.2
+          lower_length_m: 0.3
+          upper_inertia_kg_m2: 0.026667
+          lower_inertia_kg_m2: 0.0225
+          muscle_offset_m: 0.05
+          spring_upper_n_per_m: 4.0
+          spring_lower_n_per_m: 5.0
+          gravity_m_s2: 9.8
+          joint_damping_n_m_s_per_rad: 0.0
+          muscle_upper:
+            f0: 0.0
+            f1: 141.13
+            s0: 76.79
+            s1: -1.54
+            s2: -0.4716
+            s3: 0.0969
+            d0: -0.87
+            d1: 76.79
+          muscle_lower:
+            f0: 0.0
+            f1: 150.24
+            s0: 78.21
+            s1: -1.6
+            s2: -0.3214
+            s3: 0.0821
+            d0: -0.4716
+            d1: 0.47
+          regulator_time_constant_s: 0.001
     scenarios:
       raise_shoulder:
         kind: steps

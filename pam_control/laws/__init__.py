@@ -2,6 +2,22 @@
 
 A law is a plain object: measurement and reference in, chamber pressures (Pa) out.
 Adding a law = one module + one YAML block + one `pam_rigs.control_laws` entry point.
+
+How a model-based law gets its model (one way, issue 18): from its own `controllers.<name>`
+block, never from the rig's `plant` section.
+- Parameters: in the block, in SI with units in the names, as the law's config dataclass
+  declares them: `cftoc` (muscle geometry, identified S and D tables of the PWA model),
+  `computed_torque_pid` (Table 1 joint model), `fuzzy_eso_blf` (identified inverse
+  hysteresis, valve model), `lqr` (`model`: the arm in the `dual_pam_arm` parameter schema).
+- Equations: the law's own module, or `pam_sim.models` when the design model is one of the
+  plant models (`lqr` builds `pam_sim.models.dual_pam_arm.DualPamArmModel` from its `model`),
+  imported inside `build()`: one implementation of each physics, no rclpy either way.
+- Built once, at configure time, in `build()`; never re-read in the loop.
+Why: `plant` is the simulator's truth. A controller knows what was identified on the rig
+(`pam-identify`, the papers' tables), not the truth: on hardware `plant` only describes the
+simulated twin, and a campaign that perturbs `plant.params` must test the law against a plant
+it was not designed on (before, `lqr` re-designed K on each perturbed arm). When the block's
+model equals `plant.params` (the shipped rig files), the law is the same to the last bit.
 """
 
 from __future__ import annotations
@@ -33,7 +49,8 @@ class ControlLaw(Protocol):
 
 
 class LawFactory(Protocol):
-    """Builds a law from its YAML block; `parameters` is the whole rig (for model-based designs)."""
+    """Builds a law from its YAML block (its model included, see above); `parameters` is the whole rig
+    parameter mapping, for what a law may need beyond its block (no shipped law reads it)."""
 
     def __call__(self, rig: RigConfig, block: Mapping[str, Any], prefix: str,
                  parameters: Mapping[str, Any]) -> ControlLaw: ...

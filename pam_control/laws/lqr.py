@@ -2,8 +2,10 @@
 
     p = p_ff(theta) - K (x - x*),   x = [theta1, theta2, theta1', theta2']
 
-- Design model: the rig's nonlinear arm (`pam_sim.models.dual_pam_arm`), linearised at the
-  target by `linearize` (Eq. 26-28, re-derived in joint angles), used at configure time only.
+- Design model: the law's own (block key `model`, the `dual_pam_arm` parameter schema; see
+  `pam_control.laws` for why a law never reads `plant`), built with the equations of
+  `pam_sim.models.dual_pam_arm` and linearised at the target by `linearize` (Eq. 26-28,
+  re-derived in joint angles), used at configure time only.
 - K: a *discrete* design -- (A, B) discretised with a zero-order hold at the control period
   (`pam_control.lti.zero_order_hold`), then `pam_control.lti.dlqr` with Q, R from the YAML.
 - p_ff(theta): the pressures that hold the arm at rest at the measured angles (the
@@ -60,6 +62,8 @@ class LqrConfig:
     r_diag: tuple[float, ...] = param("R diagonal for [p1, p2] in bar^2 (scaled to Pa inside)",
                                       default=[1.0, 1.0])
     gains: str = param("designed (Riccati) or paper (Eq. 32)", default="designed", choices=("designed", "paper"))
+    model: dict[str, Any] = param("the design model: the arm's parameters as identified (the dual_pam_arm "
+                                  "plant.params schema; the regulator lag is not used by the design)")
     paper_reading: str = param("with gains: paper, what Eq. 32's K e_q is: pressure_bar (p [bar] = p_ff - K e_q) "
                                "or force (p = p_ff - K e_q / lambda, Eq. 29 as printed)", default="pressure_bar",
                                choices=("pressure_bar", "force"))
@@ -161,14 +165,17 @@ def printed_model_rank(params: Any, f2: float) -> int:
 
 
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> LqrLaw:
-    """Entry point: the design model is the rig's own plant model, built at configure time only."""
-    from pam_sim.models import build_model
+    """Entry point: the design model is the block's `model`, built at configure time only."""
+    from pam_sim.models.dual_pam_arm import DualPamArmModel, DualPamParams
 
     config = load_section(LqrConfig, block, prefix)
-    model = build_model(parameters.get("plant", {}))
-    if not hasattr(model, "linearize") or len(rig.chambers) != 2:
-        raise ConfigError(f"{prefix}.law", f"lqr needs a plant model with a linearisation and two chambers; "
-                                           f"rig '{rig.name}' ({type(model).__name__}) has none")
+    if len(rig.chambers) != 2:
+        raise ConfigError(f"{prefix}.law", f"lqr drives the two muscles of the dual-PAM arm; rig '{rig.name}' has "
+                                           f"{len(rig.chambers)} chamber(s)")
+    model = DualPamArmModel(load_section(DualPamParams, config.model, f"{prefix}.model"))
+    for name, muscle in (("muscle_upper", model.muscles[0]), ("muscle_lower", model.muscles[1])):
+        if muscle.f1 <= 0.0:
+            raise ConfigError(f"{prefix}.model.{name}.f1", "must be > 0")
     try:
         return LqrLaw(config, model, rig.timing.period_s)
     except ValueError as err:

@@ -171,3 +171,33 @@ def test_switch_is_bumpless(ankle: dict) -> None:
     typical = np.median(np.abs(np.diff(run.applied_pa[:, 0])))
     assert jump < 2.0 * typical
     assert jump < 2000.0  # Pa, i.e. 0.02 bar
+
+
+@pytest.mark.parametrize("rig", ["dual_pam_arm", "dual_pam_arm_paper"])
+def test_lqr_designs_on_its_own_model_not_on_the_plant(rig: str) -> None:
+    """One way for model-based laws (pam_control.laws): the block's `model`, never `plant`. The shipped
+    blocks carry the plant's arm (so K is unchanged); a perturbed plant leaves K alone, a perturbed
+    design model moves it."""
+    params = read_rig_file(CONFIG / f"{rig}.yaml")
+    for name, block in params["controllers"].items():
+        if block.get("law") == "lqr":
+            assert block["model"] == params["plant"]["params"], name
+    nominal = build_law(rig_section(params), params, "lqr").k
+    heavier_plant = copy.deepcopy(params)
+    heavier_plant["plant"]["params"]["lower_mass_kg"] *= 1.2
+    assert np.array_equal(build_law(rig_section(heavier_plant), heavier_plant, "lqr").k, nominal)
+    heavier_model = copy.deepcopy(params)
+    heavier_model["controllers"]["lqr"]["model"]["lower_mass_kg"] *= 1.2
+    moved = build_law(rig_section(heavier_model), heavier_model, "lqr").k
+    assert np.max(np.abs(moved - nominal) / np.abs(nominal)) > 0.01
+
+
+def test_lqr_model_errors_name_the_block() -> None:
+    params = read_rig_file(CONFIG / "dual_pam_arm.yaml")
+    broken = copy.deepcopy(params)
+    broken["controllers"]["lqr"]["model"]["muscle_lower"]["f1"] = -1.0
+    with pytest.raises(ConfigError, match=r"controllers\.lqr\.model\.muscle_lower\.f1"):
+        build_law(rig_section(broken), broken, "lqr")
+    del broken["controllers"]["lqr"]["model"]
+    with pytest.raises(ConfigError, match=r"controllers\.lqr\.model"):
+        build_law(rig_section(broken), broken, "lqr")
