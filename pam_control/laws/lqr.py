@@ -2,10 +2,12 @@
 
     p = p_ff(theta) - K (x - x*),   x = [theta1, theta2, theta1', theta2']
 
-- Design model: the rig's nonlinear arm (`pam_sim.models.dual_pam_arm`), linearised at the
-  target by `linearize` (Eq. 26-28, re-derived in joint angles), used at configure time only.
+- Design model: the law's own (block key `model`, the `dual_pam_arm` parameter schema; see
+  `pam_control.laws` for why a law never reads `plant`), built with the equations of
+  `pam_sim.models.dual_pam_arm` and linearised at the target by `linearize` (Eq. 26-28,
+  re-derived in joint angles), used at configure time only.
 - K: a *discrete* design -- (A, B) discretised with a zero-order hold at the control period
-  (matrix exponential), then scipy's `solve_discrete_are` with Q, R from the YAML.
+  (`pam_control.lti.zero_order_hold`), then `pam_control.lti.dlqr` with Q, R from the YAML.
 - p_ff(theta): the pressures that hold the arm at rest at the measured angles (the
   nonlinear feed-forward terms G + sigma + b2 Lp - b3 Lp^2 of Eq. 29).
 
@@ -39,13 +41,13 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_are
 
+from pam_control.lti import dlqr, zero_order_hold
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
+from pam_interfaces.units import PA_PER_BAR
 
-PA_PER_BAR = 1e5
 PAPER_K1 = (-8.869, 0.038, 1.126, -0.301, -22.327, 0.031, 1.048, 0.048)  # dual-PAM paper Eq. 32
 PAPER_K2 = (0.117, -0.529, -0.375, 1.773, 0.076, -0.235, 0.005, 1.007)
 
@@ -60,6 +62,8 @@ class LqrConfig:
     r_diag: tuple[float, ...] = param("R diagonal for [p1, p2] in bar^2 (scaled to Pa inside)",
                                       default=[1.0, 1.0])
     gains: str = param("designed (Riccati) or paper (Eq. 32)", default="designed", choices=("designed", "paper"))
+    model: dict[str, Any] = param("the design model: the arm's parameters as identified (the dual_pam_arm "
+                                  "plant.params schema; the regulator lag is not used by the design)")
     paper_reading: str = param("with gains: paper, what Eq. 32's K e_q is: pressure_bar (p [bar] = p_ff - K e_q) "
                                "or force (p = p_ff - K e_q / lambda, Eq. 29 as printed)", default="pressure_bar",
                                choices=("pressure_bar", "force"))
@@ -73,21 +77,6 @@ class LqrConfig:
             raise ConfigError(f"{prefix}.r_diag", "needs 2 entries > 0")
 
 
-def discretize(a: np.ndarray, b: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Zero-order-hold discretisation (python-control's c2d 'zoh'), via one matrix exponential."""
-    n, m = b.shape
-    block = np.zeros((n + m, n + m))
-    block[:n, :n], block[:n, n:] = a, b
-    phi = expm(block * period_s)
-    return phi[:n, :n], phi[:n, n:]
-
-
-def dlqr(a: np.ndarray, b: np.ndarray, q: np.ndarray, r: np.ndarray) -> np.ndarray:
-    """Discrete LQR gain K of u = -K x."""
-    p = solve_discrete_are(a, b, q, r)
-    return np.linalg.solve(r + b.T @ p @ b, b.T @ p @ a)
-
-
 class LqrLaw:
     """Eq. 29 with a designed or the published gain."""
 
@@ -97,8 +86,8 @@ class LqrLaw:
         self.target = np.array([*config.target_rad, 0.0, 0.0])
         a, b, self.u_target = model.linearize(np.array(config.target_rad))
         self.a, self.b = a, b
-        ad, bd = discretize(a, b, period_s)
-        scale = np.diag([1e-5, 1e-5])  # R is given per bar^2; u is in Pa
+        ad, bd = zero_order_hold(a, b, period_s)
+        scale = np.diag([1.0 / PA_PER_BAR] * 2)  # R is given per bar^2; u is in Pa
         r = scale @ np.diag(config.r_diag) @ scale
         self.k = dlqr(ad, bd, np.diag(config.q_diag), r)
         self.closed_loop_poles = np.linalg.eigvals(ad - bd @ self.k)
@@ -176,14 +165,17 @@ def printed_model_rank(params: Any, f2: float) -> int:
 
 
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> LqrLaw:
-    """Entry point: the design model is the rig's own plant model, built at configure time only."""
-    from pam_sim.models import build_model
+    """Entry point: the design model is the block's `model`, built at configure time only."""
+    from pam_sim.models.dual_pam_arm import DualPamArmModel, DualPamParams
 
     config = load_section(LqrConfig, block, prefix)
-    model = build_model(parameters.get("plant", {}))
-    if not hasattr(model, "linearize") or len(rig.chambers) != 2:
-        raise ConfigError(f"{prefix}.law", f"lqr needs a plant model with a linearisation and two chambers; "
-                                           f"rig '{rig.name}' ({type(model).__name__}) has none")
+    if len(rig.chambers) != 2:
+        raise ConfigError(f"{prefix}.law", f"lqr drives the two muscles of the dual-PAM arm; rig '{rig.name}' has "
+                                           f"{len(rig.chambers)} chamber(s)")
+    model = DualPamArmModel(load_section(DualPamParams, config.model, f"{prefix}.model"))
+    for name, muscle in (("muscle_upper", model.muscles[0]), ("muscle_lower", model.muscles[1])):
+        if muscle.f1 <= 0.0:
+            raise ConfigError(f"{prefix}.model.{name}.f1", "must be > 0")
     try:
         return LqrLaw(config, model, rig.timing.period_s)
     except ValueError as err:
