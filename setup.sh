@@ -13,5 +13,5 @@ fi
 .venv/bin/python -m pip install --quiet -r requirements-dev.txt
 .venv/bin/python -m pip install --quiet --no-deps -e .
 if [ "${1:-}" != "--no-demo" ]; then
-  .venv/bin/pam-run config/single_pam.yaml --controller zn_pi --scenario steps --duration 30 --out "runs/demo_$(date +%Y%m%d_%H%M%S)"
+  .venv/bin/pam-run config/single_pam.yaml --controller pid --scenario steps --duration 30 --out "runs/demo_$(date +%Y%m%d_%H%M%S)"
 fi

@@ -42,9 +42,9 @@ def main() -> None:
     for seed in range(args.seeds):
         true = copy.deepcopy(nominal)
         true["plant"]["seed"] = 1000 + seed
-        result = run_inprocess(true, "zn_pi", "steps", args.duration)
+        result = run_inprocess(true, "pid", "steps", args.duration)
         with tempfile.TemporaryDirectory() as directory:
-            bag = write_inprocess_bag(Path(directory) / "bag", true, result, "zn_pi", "steps")
+            bag = write_inprocess_bag(Path(directory) / "bag", true, result, "pid", "steps")
             recording = load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"))
             fitted = fit(Problem(rig, nominal["plant"], fit_params, [recording]), check=False)
         values.append(fitted.values)

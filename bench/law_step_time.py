@@ -23,14 +23,14 @@ from pam_sim.plant import Plant
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 CASES = (
-    ("single_pam", "zn_pi", "steps"),
+    ("single_pam", "pid", "steps"),
     ("single_pam", "cftoc", "pulse"),
     ("single_pam", "cftoc_e11", "pulse"),
     ("single_pam", "cftoc_online", "pulse"),
-    ("single_pam_horizontal", "zn_relay", "tune_then_steps"),
-    ("ankle", "ct_pid", "sinusoid_1hz"),
+    ("single_pam_horizontal", "zn_pid_relay", "tune_then_steps"),
+    ("ankle", "computed_torque_pid", "sinusoid_1hz"),
     ("dual_pam_arm", "lqr", "raise_shoulder"),
-    ("cylinder_force", "force_pi", "force_steps"),
+    ("cylinder_force", "pid", "force_steps"),
     ("cylinder_force", "fuzzy_eso_blf", "experiment_1"),
     ("cylinder_force", "pressure_pid", "experiment_1"),
 )

@@ -50,7 +50,7 @@ def cftoc() -> None:
     print("|---|---|---|---|---|---|")
     for scenario, duration in (("step_0p06", 10.0), ("step_0p08", 10.0), ("step_0p086", 10.0),
                                ("deflation_0p085_0p075", 20.0)):
-        for controller in ("cftoc", "cftoc_e11", "zn_pi"):
+        for controller in ("cftoc", "cftoc_e11", "pid"):
             run = run_inprocess(params, controller, scenario, duration)
             s = step_segments(run.t_s, run.position[:, 0], run.reference[:, 0], initial=0.0)[-1]
             settle = "not settled" if s.settling_time_2pct_s is None else f"{s.settling_time_2pct_s:.2f}"
@@ -60,7 +60,7 @@ def cftoc() -> None:
             print(f"| {scenario} | {controller} | {settle} | {s.overshoot_pct:.2f} | {sse:.3f} | {counts} |")
     print("\nPaper (hardware): no overshoot; deflation step steady-state error 0.309 % (E = 6), 0.0221 % (E = 11).")
     for scenario in ("pulse", "sinusoid"):
-        for controller in ("cftoc", "cftoc_e11", "zn_pi"):
+        for controller in ("cftoc", "cftoc_e11", "pid"):
             run = run_inprocess(params, controller, scenario, 20.0)
             k = run.t_s >= 2.0
             rmse = np.sqrt(np.mean((run.reference[k, 0] - run.position[k, 0]) ** 2)) * 1e3
@@ -88,7 +88,7 @@ def corant() -> None:
     print("| scenario | controller | RMSE (deg) | max error (deg) | max error after 0.28 s (deg) "
           "| error at 2 s (deg) |")
     print("|---|---|---|---|---|---|")
-    for controller in ("ct_pid", "pid_only", "pi"):
+    for controller in ("computed_torque_pid", "computed_torque_pid_no_compensation", "pid"):
         for scenario, duration in (("sinusoid_0p5hz", 10.0), ("sinusoid_1hz", 10.0)):
             run = run_inprocess(params, controller, scenario, duration)
             e = np.degrees(run.reference[:, 0] - run.position[:, 0])[run.t_s >= 2.0]
@@ -170,7 +170,7 @@ def zn() -> None:
     print("| controller | Kc (through the linearizer) | Kc (bar/cm) | Tc (s) | limited by | step | settling 2 % (s) "
           "| overshoot (%) | steady-state error (um) |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for controller in ("zn_autotune", "zn_relay", "zn_paper_gains", "zn_pi"):
+    for controller in ("zn_pid", "zn_pid_relay", "zn_pid_paper_gains", "pid"):
         run = run_inprocess(params, controller, "tune_then_steps", 85.0)
         report = run.reports.get(controller, {})
         k = run.t_s >= 60.0
@@ -192,10 +192,10 @@ def zn() -> None:
              {"initial_gain": 200.0, "gain_step_ratio": 1.05, "min_amplitude": 1e-7}, 40.0)):
         for kick in ((1e-4, 1e-3) if base is params else (2e-5, 1e-4)):
             run_params = copy.deepcopy(base)
-            run_params["controllers"]["zn_autotune"].update(kick=kick, **extra)
-            r = run_inprocess(run_params, "zn_autotune", "tune_then_steps", duration).reports["zn_autotune"]
+            run_params["controllers"]["zn_pid"].update(kick=kick, **extra)
+            r = run_inprocess(run_params, "zn_pid", "tune_then_steps", duration).reports["zn_pid"]
             print(f"| {label} | {kick * 1e3:g} | {r['kc']} | {r['tc_s']} | {r['limited_by']} |")
-    law = build_law(rig_section(params), params, "zn_paper_gains")
+    law = build_law(rig_section(params), params, "zn_pid_paper_gains")
     kc_lin, tc_lin = linear_ultimate_point(params, law)
     slew = params["rig"]["limits"]["pressure_slew_pa_per_s"]
     slope = law.kc_pa_per_m() / law.kc

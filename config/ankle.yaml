@@ -25,7 +25,7 @@
         stale_periods: 1        # was 3: safe within 2 control periods of the last good command (schema: at most 1)
         stale_action: safe
       defaults:
-        controller: ct_pid
+        controller: computed_torque_pid
         scenario: sinusoid_0p5hz
         duration_s: 10.0
     plant:
@@ -106,7 +106,7 @@
           min_v: 0.0
           max_v: 9.5
     controllers:
-      pi:
+      pid:
         law: pid
         kp_pa_per_unit: 8.0e+5           # Pa per rad on dp (p_b = p0 + dp, p_t = p0 - dp); tuned in-process
         ki_pa_per_unit_s: 4.0e+6
@@ -116,7 +116,7 @@
         output_max_pa: 270000.0
         chamber_bias_pa: [300000.0, 300000.0]  # p0 = 3 bar (CoRAnT paper Section 5)
         chamber_gain: [1.0, -1.0]
-      ct_pid:
+      computed_torque_pid:
         law: computed_torque_pid      # CoRAnT paper Eq. 6 + PID (Table 2, read in SI)
         compensation: true
         initial_pressure_pa: 300000.0 # p0 = 3 bar
@@ -136,7 +136,7 @@
         integral_limit_rad_s: 0.5
         derivative_filter_s: 0.02
         pressure_cap_pa: 570000.0
-      pid_only:
+      computed_torque_pid_no_compensation:
         law: computed_torque_pid      # Fig. 6 ablation: the same PID without Eq. 6's compensation
         compensation: false
         initial_pressure_pa: 300000.0

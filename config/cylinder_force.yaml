@@ -103,7 +103,7 @@
           min_v: 0.0
           max_v: 6.67                 # 4 bar, the rig's pressure_max_pa
     controllers:
-      force_pi:
+      pid:
         law: pid                         # a PI on the measured contact force, for the rigs issue
         kp_pa_per_unit: 2000.0           # Pa per N; tuned in-process
         ki_pa_per_unit_s: 20000.0

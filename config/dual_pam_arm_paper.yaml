@@ -74,7 +74,7 @@
           d1: 0.47
         regulator_time_constant_s: 0.001 # near-ideal (the paper has no regulator; 0.1 ms gives the same settling)
     controllers:
-      shoulder_pi:
+      pid_shoulder:
         law: pid                      # a PI on the shoulder only, for the rigs issue
         kp_pa_per_unit: 2.0e+5
         ki_pa_per_unit_s: 2.0e+5

@@ -27,7 +27,7 @@
         stale_periods: 1        # was 5: safe within 2 control periods of the last good command (schema: at most 1)
         stale_action: safe
       defaults:
-        controller: zn_pi
+        controller: pid
         scenario: steps
         duration_s: 30.0
     plant:
@@ -89,7 +89,7 @@
           min_v: 0.0
           max_v: 10.0
     controllers:
-      zn_pi:
+      pid:
         law: pid
         kp_pa_per_unit: 5.0e+7           # 0.5 bar per mm; tuned in-process (README)
         ki_pa_per_unit_s: 1.0e+8
@@ -98,7 +98,7 @@
         feedforward_pa: 0.0
         output_min_pa: 0.0
         output_max_pa: 600000.0
-      zn_pi_fallback:
+      pid_fallback:
         law: pid                      # a gentler PI kept in hot standby as the fallback
         kp_pa_per_unit: 2.0e+7
         ki_pa_per_unit_s: 4.0e+7

@@ -24,7 +24,7 @@
         stale_periods: 1        # was 10: safe within 2 control periods of the last good command (schema: at most 1)
         stale_action: safe
       defaults:
-        controller: zn_pi
+        controller: pid
         scenario: steps_10_50mm
         duration_s: 25.0
     plant:
@@ -89,7 +89,7 @@
           min_v: 0.0
           max_v: 10.0
     controllers:
-      zn_pi:
+      pid:
         law: pid
         kp_pa_per_unit: 2.0e+7           # tuned in-process; the ZN autotune is the controllers issue
         ki_pa_per_unit_s: 1.0e+8
@@ -97,7 +97,7 @@
         derivative_filter_s: 0.01
         output_min_pa: 0.0
         output_max_pa: 600000.0
-      zn_autotune:
+      zn_pid:
         law: zn_pid                   # ZN paper: ultimate-gain test at 30 mm, then Table I
         rule: PI
         tuning: ultimate_gain
@@ -117,7 +117,7 @@
         # static linearizer, from `python -m pam_tools.identify_linearizer config/single_pam_horizontal.yaml`
         linearizer_output: [0.0, 0.00967105, 0.0180972, 0.025081, 0.0309645, 0.0359896, 0.04033, 0.0441176, 0.0474513, 0.0504092, 0.0530505, 0.0554239]
         linearizer_pressure_pa: [0.0, 51818.2, 103636.4, 155454.5, 207272.7, 259090.9, 310909.1, 362727.3, 414545.5, 466363.6, 518181.8, 570000.0]
-      zn_relay:
+      zn_pid_relay:
         law: zn_pid                   # Astrom-Hagglund relay test: bounded amplitude, then Table I
         rule: PI
         tuning: relay
@@ -130,7 +130,7 @@
         settle_s: 3.0
         linearizer_output: [0.0, 0.00967105, 0.0180972, 0.025081, 0.0309645, 0.0359896, 0.04033, 0.0441176, 0.0474513, 0.0504092, 0.0530505, 0.0554239]
         linearizer_pressure_pa: [0.0, 51818.2, 103636.4, 155454.5, 207272.7, 259090.9, 310909.1, 362727.3, 414545.5, 466363.6, 518181.8, 570000.0]
-      zn_paper_gains:
+      zn_pid_paper_gains:
         law: zn_pid                   # Table I applied to the paper's Kc = 0.95, Tc = 7.532 s
         rule: PI
         tuning: none

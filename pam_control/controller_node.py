@@ -228,14 +228,19 @@ def main(controller_name: str = "") -> None:
     raise SystemExit(run_node(lambda: make_controller(controller_name), close=lambda n: n.close()))
 
 
-def main_zn_pi() -> None:
-    """`zn_pi`: Ziegler-Nichols PI / PID (ZN paper)."""
-    main("zn_pi")
+def main_pid() -> None:
+    """`pid`: PID on the main output (law `pid`)."""
+    main("pid")
 
 
-def main_ct_pid() -> None:
-    """`ct_pid`: computed torque + PID (CoRAnT paper)."""
-    main("ct_pid")
+def main_zn_pid() -> None:
+    """`zn_pid`: Ziegler-Nichols PI / PID (ZN paper)."""
+    main("zn_pid")
+
+
+def main_computed_torque_pid() -> None:
+    """`computed_torque_pid`: computed torque + PID (CoRAnT paper)."""
+    main("computed_torque_pid")
 
 
 def main_lqr() -> None:
@@ -251,6 +256,11 @@ def main_cftoc() -> None:
 def main_fuzzy_eso_blf() -> None:
     """`fuzzy_eso_blf`: planning + fuzzy ESO + BLF backstepping (fuzzy-ESO paper)."""
     main("fuzzy_eso_blf")
+
+
+def main_pressure_pid() -> None:
+    """`pressure_pid`: PID on the chamber pressure (fuzzy-ESO paper Eq. 45)."""
+    main("pressure_pid")
 
 
 if __name__ == "__main__":

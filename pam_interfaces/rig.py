@@ -2,7 +2,8 @@
 
 A rig file is a ROS 2 parameter file (`/**: ros__parameters:`) with four sections:
 `rig` (this schema), `plant` (the model's schema, in pam_sim), `controllers.<name>`
-(each law's schema, in pam_control) and `scenarios.<name>` (pam_control.reference).
+(each law's schema, in pam_control; `<name>` is the law's name or `<law>_<variant>`) and
+`scenarios.<name>` (pam_control.reference).
 Units are SI: Pa (gauge), m, rad, N, s.
 """
 
@@ -160,10 +161,49 @@ def unwrap_ros_parameters(document: Any, where: str) -> dict[str, Any]:
 
 
 def rig_section(parameters: Mapping[str, Any]) -> RigConfig:
-    """Validate the `rig` section of a rig parameter mapping."""
+    """Validate the `rig` section of a rig parameter mapping, and the names of its controller blocks."""
     if "rig" not in parameters:
         raise ConfigError("rig", "required section is missing")
+    check_controller_names(parameters)
     return load_section(RigConfig, parameters["rig"], "rig")
+
+
+# Controller blocks renamed when the names were made one scheme (issue 18 item 5): old -> new.
+# A rig YAML still using an old name is told the new one, not silently mapped.
+RENAMED_CONTROLLERS: dict[str, str] = {
+    "zn_pi": "pid",
+    "zn_pi_fallback": "pid_fallback",
+    "pi": "pid",
+    "force_pi": "pid",
+    "shoulder_pi": "pid_shoulder",
+    "ct_pid": "computed_torque_pid",
+    "pid_only": "computed_torque_pid_no_compensation",
+    "zn_autotune": "zn_pid",
+    "zn_relay": "zn_pid_relay",
+    "zn_paper_gains": "zn_pid_paper_gains",
+    "calib_open_loop": "open_loop",
+}
+
+
+def controller_name_fits(name: str, law: str) -> bool:
+    """The naming rule: a controller block is named after its law, `<law>` or `<law>_<variant>`."""
+    return name == law or name.startswith(f"{law}_")
+
+
+def check_controller_names(parameters: Mapping[str, Any]) -> None:
+    """Every `controllers.<name>` block obeys the naming rule; one error naming the block and its new name."""
+    blocks = parameters.get("controllers")
+    if not isinstance(blocks, Mapping):
+        return  # the section's own checks (named_block, build_law) say what is wrong
+    for name, block in blocks.items():
+        law = block.get("law") if isinstance(block, Mapping) else None
+        if not isinstance(law, str) or controller_name_fits(str(name), law):
+            continue  # a missing or unknown law is the law registry's error
+        new = RENAMED_CONTROLLERS.get(str(name), "")
+        what = f"renamed to {new!r}" if controller_name_fits(new, law) else "not named after its law"
+        raise ConfigError(f"controllers.{name}", f"{what} (a block of law {law!r} is named '{law}' or "
+                          f"'{law}_<variant>'); rename the block and where it is named (rig.defaults.controller, "
+                          "--controller, controller.name)")
 
 
 def named_block(parameters: Mapping[str, Any], section: str, name: str) -> Mapping[str, Any]:
@@ -172,7 +212,9 @@ def named_block(parameters: Mapping[str, Any], section: str, name: str) -> Mappi
     if not isinstance(blocks, Mapping) or not blocks:
         raise ConfigError(section, "required section is missing")
     if name not in blocks:
-        raise ConfigError(f"{section}.{name}", f"not in this rig (it has: {', '.join(sorted(blocks))})")
+        renamed = RENAMED_CONTROLLERS.get(name) if section == "controllers" else None
+        hint = f"renamed to {renamed!r}; " if renamed in blocks else ""
+        raise ConfigError(f"{section}.{name}", f"not in this rig ({hint}it has: {', '.join(sorted(blocks))})")
     block = blocks[name]
     if not isinstance(block, Mapping):
         raise ConfigError(f"{section}.{name}", "must be a mapping")

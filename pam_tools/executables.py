@@ -1,5 +1,16 @@
 """The package's executables: one per node, the controllers by name. setup.py, `pam-run`
-and the launch-file test all read this table, so they cannot drift apart."""
+and the launch-file test all read this table, so they cannot drift apart.
+
+One name per thing (issue 18 item 5):
+- a control law's name is its `pam_rigs.control_laws` entry point in setup.py (`law:` in a block);
+- a controller executable is named after the law it is for (`ros2 run pam_rigs zn_pid`);
+- a controller block of a rig YAML is named `<law>` or `<law>_<variant>` (`pid`, `pid_fallback`,
+  `cftoc_e11`, `zn_pid_relay`); `pam_interfaces.rig.check_controller_names` refuses any other
+  name, and tells a rig still using a pre-issue-18 name (`zn_pi`, `ct_pid`, ...) the new one;
+- `--controller`, `--standby`, `-p controller.name:=` and `selector.active` take block names.
+Each controller executable runs the one controller-node base with `controller.name` defaulting
+to its own name, i.e. the rig's block named after the law; any executable runs any block.
+"""
 
 from __future__ import annotations
 
@@ -15,15 +26,16 @@ NODES: dict[str, tuple[str, str]] = {
 PLANTS: dict[str, str] = {"sim": "pam_sim.plant_node", "daq": "pam_hw.daq_node"}
 PLANT_EXECUTABLES: dict[str, str] = {"daq": "plant_daq"}
 
-# controller executable -> what it is. Each runs the one controller-node base with
-# `controller.name` defaulting to the executable's name; the law comes from
-# `controllers.<name>.law` in the rig YAML, so `-p controller.name:=<block>` runs any block.
+# controller executable = law name -> what it is (every law of setup.py's `pam_rigs.control_laws`
+# except `open_loop`, the calibration tools' excitation law)
 CONTROLLERS: dict[str, str] = {
-    "zn_pi": "Ziegler-Nichols PI / PID (ZN paper)",
-    "ct_pid": "computed torque + PID (CoRAnT paper)",
+    "pid": "PID on the main output, e.g. the rigs' in-process tuned PIs",
+    "zn_pid": "Ziegler-Nichols PI / PID with a static linearizer and autotuning (ZN paper)",
+    "computed_torque_pid": "computed torque + PID (CoRAnT paper)",
     "lqr": "LQR with nonlinear feed-forward (dual-PAM paper)",
     "cftoc": "feedforward + constrained finite-time optimal control on a PWA model (CFTOC paper)",
     "fuzzy_eso_blf": "inverse-hysteresis planning + fuzzy ESO + barrier-Lyapunov backstepping (fuzzy-ESO paper)",
+    "pressure_pid": "PID on the chamber pressure, the fuzzy-ESO paper's comparison (Eq. 45)",
 }
 
 CONTROLLER_MODULE = "pam_control.controller_node"

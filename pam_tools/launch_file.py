@@ -17,8 +17,8 @@ from pam_tools.executables import NODES
 
 ARGS = (
     ("rig_file", None, "rig YAML (a ROS 2 parameter file), e.g. config/single_pam.yaml"),
-    ("controller", "zn_pi", "controllers block of the rig YAML"),
-    ("controller_exec", "zn_pi", "controller executable (any runs any block)"),
+    ("controller", "pid", "controllers block of the rig YAML"),
+    ("controller_exec", "pid", "controller executable (any runs any block)"),
     ("plant_exec", "plant_sim", "plant_sim, or plant_daq for the NI-DAQ rig"),
     ("scenario", "steps", "scenario block of the rig YAML"),
     ("duration", "30.0", "simulated seconds"),

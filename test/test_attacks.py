@@ -37,7 +37,7 @@ def start_run(out: Path, domain: int, mode: str, duration_s: float, *extra: str)
         "pam_tools.run",
         str(CONFIG / "single_pam.yaml"),
         "--controller",
-        "zn_pi",
+        "pid",
         "--mode",
         mode,
         "--duration",
@@ -134,7 +134,7 @@ class Rogue:
         """What a controller would stamp now: the latest tick (lockstep) or the wall time (realtime)."""
         return self.state_stamp_s if self.lockstep else time.time_ns() / 1e9
 
-    def send_setpoint(self, pressure_pa: float, stamp_s: float, frame: str = "zn_pi") -> None:
+    def send_setpoint(self, pressure_pa: float, stamp_s: float, frame: str = "pid") -> None:
         from pam_interfaces import messages
 
         self.setpoint.publish(messages.pressures_msg(round(stamp_s * 1e9), ["muscle"], [pressure_pa], frame))
@@ -187,7 +187,7 @@ def attack(rogue: Rogue) -> dict[str, Any]:
         rogue.send_setpoint(3e5, rogue.now_stamp_s() + 0.9 * PERIOD)
         rogue.rclpy.spin_once(rogue.node, timeout_sec=0.002)
     rogue.wait_run_time(2.5)  # 3: select_controller with NaN time, an unknown name, 1 MB, a negative time
-    for text in ("zn_pi@nan", "ghost", "x" * 1_000_000, "zn_pi@-1"):
+    for text in ("pid@nan", "ghost", "x" * 1_000_000, "pid@-1"):
         rogue.select.publish(String(data=text))
     rogue.wait_run_time(3.0)  # 4: emergency stop held, a reset without release, release, reset
     seen = rogue.stops_seen
@@ -271,20 +271,20 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
     assert_applied_safe(applied)
     measured = np.array([m.effort[0] for m in data["/pam/pressure/measured"].messages])
     assert measured.min() >= -NOISE_PA and measured.max() <= P_MAX + NOISE_PA
-    assert {m.data for m in data["/pam/active_controller"].messages} == {"zn_pi"}
+    assert {m.data for m in data["/pam/active_controller"].messages} == {"pid"}
     # the real controller drives again after the last attack, and to the end
     t0 = stamp_s(data["/pam/pressure/measured"].messages[0])
     after = [m.header.frame_id for m in applied if stamp_s(m) - t0 > answers["last_attack"] + 0.1]
-    assert after.count("zn_pi") >= 10 and (mode == "realtime" or after[-1] == "zn_pi")
+    assert after.count("pid") >= 10 and (mode == "realtime" or after[-1] == "pid")
     # the e-stop service: the safe pressure was applied before it answered
     stops = [m for m in applied if m.header.frame_id == "emergency_stop"]
     assert stops and all(m.effort[0] == 0.0 for m in stops)
     status = regulator_status(data["/diagnostics"].messages)
-    # the first forged setpoint (the rogue, a second publisher claiming 'zn_pi') latched the safe pressure,
+    # the first forged setpoint (the rogue, a second publisher claiming 'pid') latched the safe pressure,
     # naming both nodes; every later one was refused unread (stamps never judged)
     assert int(status["rejected_second_sender"]) >= 0.9 * rogue.sent_forged  # a burst may lose a few (depth)
     log = (out / "logs" / "regulator.log").read_text()
-    assert "two publishers claim controller 'zn_pi': /pam/zn_pi and /rogue" in log, log[-2000:]
+    assert "two publishers claim controller 'pid': /pam/pid and /rogue" in log, log[-2000:]
     latched = [m for m in applied if 1.2 < stamp_s(m) - t0 < 2.9]
     assert latched and all(m.effort[0] == 0.0 for m in latched)  # safe from the spoof to the e-stop's reset
     assert int(status["refused_select_requests"]) == 4
@@ -293,7 +293,7 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
     if mode == "realtime":
         assert_plant_safe_within_two_periods(data)
     print(
-        f"{mode}: {status['rejected_second_sender']} from a second sender of 'zn_pi', "
+        f"{mode}: {status['rejected_second_sender']} from a second sender of 'pid', "
         f"{status['rejected_future']} future-stamped, {status['rejected_out_of_order']} out of order, "
         f"{status['rejected_too_old']} too old, {status['refused_select_requests']} select requests refused, "
         f"{status['rejected_latched']} while latched"

@@ -62,7 +62,7 @@ def wait_for_sim_time(runner: subprocess.Popen, t_s: float, timeout_s: float = 6
 
 
 def kill_controller_at(tmp_path: Path, domain: int, kill_at_s: float, *extra: str, rig: str = "single_pam",
-                       controller: str = "zn_pi", duration_s: float = 6.0,
+                       controller: str = "pid", duration_s: float = 6.0,
                        lockstep_timeout_s: float = 0.3) -> tuple[Path, subprocess.CompletedProcess]:
     """SIGKILL the active controller once sim time passes `kill_at_s`; the finished run.
 
@@ -99,9 +99,9 @@ def test_killed_controller_watchdog_goes_safe_within_two_periods(tmp_path: Path,
                                                                  trial: int) -> None:
     out, result = kill_controller_at(tmp_path, ros_domain, kill_time(trial))
     assert result.returncode == 1  # the run completes, and reports the lost controller
-    assert "controller zn_pi exited" in result.stderr
+    assert "controller pid exited" in result.stderr
     sources, pressures, _ = applied_sources(out)
-    last_controlled = max(i for i, s in enumerate(sources) if s == "zn_pi")
+    last_controlled = max(i for i, s in enumerate(sources) if s == "pid")
     after = sources[last_controlled + 1:]
     # ticks without a command: the first one holds (the plant's lockstep timeout; the regulator
     # records it as held, at the last pressure), the second and every later one is safe
@@ -111,9 +111,10 @@ def test_killed_controller_watchdog_goes_safe_within_two_periods(tmp_path: Path,
 
 
 @pytest.mark.graph
-@pytest.mark.parametrize(("rig", "controller"), [rc for rc in (("ankle", "ct_pid"), ("dual_pam_arm", "lqr"),
+@pytest.mark.parametrize(("rig", "controller"), [rc for rc in (("ankle", "computed_torque_pid"),
+                                                                ("dual_pam_arm", "lqr"),
                                                                 ("cylinder_force", "fuzzy_eso_blf"),
-                                                                ("single_pam_horizontal", "zn_pi"))
+                                                                ("single_pam_horizontal", "pid"))
                                                  if rc[0] in OTHER_RIGS])
 def test_every_rig_is_safe_two_periods_after_its_last_command(tmp_path: Path, ros_domain: int, rig: str,
                                                               controller: str) -> None:
@@ -141,18 +142,18 @@ def test_killed_controller_fallback_takes_over(tmp_path: Path, ros_domain: int, 
     # a live fallback must keep up with the lockstep: a timeout of 1 s (not 0.3 s) so that a loaded
     # machine stalling its process for a few hundred ms does not count as its death (then the
     # watchdog would rightly hold the rig safe, and this test would not be about the take-over)
-    out, result = kill_controller_at(tmp_path, ros_domain, kill_time(trial), "--standby", "zn_pi_fallback",
-                                     "--fallback", "zn_pi_fallback", lockstep_timeout_s=1.0)
+    out, result = kill_controller_at(tmp_path, ros_domain, kill_time(trial), "--standby", "pid_fallback",
+                                     "--fallback", "pid_fallback", lockstep_timeout_s=1.0)
     assert result.returncode == 1
     sources, _, _ = applied_sources(out)
-    last_controlled = max(i for i, s in enumerate(sources) if s == "zn_pi")
+    last_controlled = max(i for i, s in enumerate(sources) if s == "pid")
     after = sources[last_controlled + 1:]
     # the missed tick is recorded as held; the live fallback's command is the next one applied
     # (no safe-pressure tick between: the watchdog watches the fallback from the take-over), and
     # every later one is the fallback's
-    assert after[0] == "held" and after[1:] and all(s == "zn_pi_fallback" for s in after[1:]), \
+    assert after[0] == "held" and after[1:] and all(s == "pid_fallback" for s in after[1:]), \
         (after[:6], result.stderr[-2000:], (out / "logs" / "regulator.log").read_text()[-3000:],
-         (out / "logs" / "zn_pi_fallback.log").read_text()[-2000:])
+         (out / "logs" / "pid_fallback.log").read_text()[-2000:])
 
 
 @pytest.mark.graph
@@ -162,7 +163,7 @@ def test_plant_stopped_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros
     controller's setpoints stop; the regulator's own timer must fail safe within two periods."""
     rate_hz, period_s = 20.0, 0.05
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi",
+    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "pid",
            "--mode", "realtime", "--duration", "4.0", "--out", str(out), "--domain-id", str(ros_domain), "--quiet",
            "--set", f"rig.timing.control_rate_hz={rate_hz}"]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -196,7 +197,7 @@ def test_plant_stopped_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros
         resumed = states[gaps[0] + 1]
         paused = [a for a in after if a[0] < resumed]
         assert all(src == "watchdog" and p == 0.0 for _, src, p in paused)
-        assert any(src == "zn_pi" for t, src, _ in after if t > resumed)
+        assert any(src == "pid" for t, src, _ in after if t > resumed)
 
 
 @pytest.mark.graph
@@ -211,7 +212,7 @@ def test_malformed_and_insane_setpoints_are_never_applied(tmp_path: Path, ros_do
     from pam_interfaces.ros_support import STREAM_QOS
 
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi",
+    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "pid",
            "--duration", "20.0", "--out", str(out), "--domain-id", str(ros_domain), "--quiet"]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     rclpy.init()
@@ -225,7 +226,7 @@ def test_malformed_and_insane_setpoints_are_never_applied(tmp_path: Path, ros_do
             if pub.get_subscription_count() >= 2:  # regulator and recorder
                 value = bad_values[sent % len(bad_values)]
                 for names, efforts in ((["muscle"], [value]), (["wrong"], [1e5]), (["muscle", "x"], [1e5, 1e5])):
-                    msg = messages.pressures_msg(time.time_ns() % 10**9, names, efforts, "zn_pi")
+                    msg = messages.pressures_msg(time.time_ns() % 10**9, names, efforts, "pid")
                     pub.publish(msg)
                     sent += 1
             time.sleep(0.05)

@@ -22,7 +22,7 @@ TICKS = 301  # 0 .. 300
 
 
 def pam_run(out: Path, domain: int, *extra: str, rig: Path = CONFIG / "single_pam.yaml") -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "pam_tools.run", str(rig), "--controller", "zn_pi", "--scenario", "steps",
+    cmd = [sys.executable, "-m", "pam_tools.run", str(rig), "--controller", "pid", "--scenario", "steps",
            "--duration", str(DURATION), "--out", str(out), "--domain-id", str(domain), *extra]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
 
@@ -55,7 +55,7 @@ def test_graph_run_tracks_and_records(two_runs: tuple[Path, Path]) -> None:
     settled = run.t_s >= 2.0
     assert np.max(np.abs(run.reference[settled] - run.output[settled])) < 1e-3  # within 1 mm after 2 s
     context = bag_context(out / "bag")
-    assert context["controller"] == "zn_pi"
+    assert context["controller"] == "pid"
     assert context["scenario"] == "steps"
     assert "single_pam" in context["rig_yaml"]
     for artefact in ("metrics.json", "metrics.md", "plot.png"):
@@ -68,7 +68,7 @@ def test_graph_is_deterministic_and_equals_the_inprocess_loop(two_runs: tuple[Pa
     a, b = (load_run(out / "bag") for out in two_runs)
     for field in ("output", "reference", "setpoint_pa", "applied_pa", "pressure_pa"):
         assert np.array_equal(getattr(a, field), getattr(b, field)), field
-    local = run_inprocess(single_pam_params, "zn_pi", "steps", DURATION)
+    local = run_inprocess(single_pam_params, "pid", "steps", DURATION)
     assert np.array_equal(a.output, local.position[:, 0])
     assert np.array_equal(a.applied_pa, local.applied_pa)
     assert np.array_equal(a.setpoint_pa, local.setpoint_pa)
@@ -141,26 +141,26 @@ def test_bad_run_option_is_refused_before_anything_starts(tmp_path: Path, option
 
 
 @pytest.mark.graph
-def test_switch_pi_to_ct_pid_mid_run_on_the_ankle(tmp_path: Path, ros_domain: int) -> None:
+def test_switch_pid_to_computed_torque_pid_mid_run_on_the_ankle(tmp_path: Path, ros_domain: int) -> None:
     """Two controllers up, one drives; the switch at 1 s is bumpless and as in-process."""
     from pam_interfaces.rig import read_rig_file
 
     rig = CONFIG / "ankle.yaml"
-    cmd = [sys.executable, "-m", "pam_tools.run", str(rig), "--controller", "pi", "--standby", "ct_pid",
-           "--switch", "ct_pid@1.0", "--scenario", "sinusoid_0p5hz", "--duration", "2.0", "--out",
+    cmd = [sys.executable, "-m", "pam_tools.run", str(rig), "--controller", "pid", "--standby", "computed_torque_pid",
+           "--switch", "computed_torque_pid@1.0", "--scenario", "sinusoid_0p5hz", "--duration", "2.0", "--out",
            str(tmp_path / "run"), "--domain-id", str(ros_domain), "--quiet"]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 0, result.stderr
     run = load_run(tmp_path / "run" / "bag")
-    local = run_inprocess(read_rig_file(rig), "pi", "sinusoid_0p5hz", 2.0, standby=("ct_pid",),
-                          schedule=("ct_pid@1.0",))
+    local = run_inprocess(read_rig_file(rig), "pid", "sinusoid_0p5hz", 2.0, standby=("computed_torque_pid",),
+                          schedule=("computed_torque_pid@1.0",))
     assert np.array_equal(run.applied_pa, local.applied_pa)
     k = int(np.searchsorted(run.t_s, 1.0))
     assert abs(run.applied_pa[k, 0] - run.applied_pa[k - 1, 0]) < 2000.0
     from pam_tools.bag import read_topics
 
     active = read_topics(tmp_path / "run" / "bag", ["/pam/active_controller"])["/pam/active_controller"]
-    assert [m.data for m in active.messages] == ["pi", "ct_pid"]
+    assert [m.data for m in active.messages] == ["pid", "computed_torque_pid"]
 
 
 @pytest.mark.graph
@@ -175,7 +175,7 @@ def test_analyze_compares_two_runs(two_runs: tuple[Path, Path], tmp_path: Path) 
     rows = list(csv.DictReader((out / "comparison.csv").open()))
     assert len(rows) == 2
     assert rows[0]["rmse"] == rows[1]["rmse"]  # deterministic runs compare equal
-    assert (out / "run1_zn_pi.png").stat().st_size > 0
+    assert (out / "run1_pid.png").stat().st_size > 0
 
 
 @pytest.mark.graph
@@ -187,7 +187,7 @@ def test_plant_daq_with_the_fake_backend_matches_plant_sim(tmp_path: Path, ros_d
                             check=False)
     assert result.returncode == 0, result.stderr
     run = load_run(tmp_path / "run" / "bag")
-    local = run_inprocess(single_pam_params, "zn_pi", "steps", 1.0)
+    local = run_inprocess(single_pam_params, "pid", "steps", 1.0)
     assert np.allclose(run.output, local.position[:, 0], atol=1e-12)  # volts round trip only
     assert np.allclose(run.applied_pa, local.applied_pa, atol=1e-3)
 
@@ -197,10 +197,10 @@ def test_openloop_replay_reproduces_the_recorded_commands(two_runs: tuple[Path, 
     """The same law fed the recorded measurements gives the recorded commands; another law differs."""
     from pam_tools.replay import openloop
 
-    same = openloop(two_runs[0] / "bag", CONFIG / "single_pam.yaml", "zn_pi", None)
+    same = openloop(two_runs[0] / "bag", CONFIG / "single_pam.yaml", "pid", None)
     assert same["ticks"] == TICKS
     assert same["max_abs_pa"] == 0.0
-    other = openloop(two_runs[0] / "bag", CONFIG / "single_pam.yaml", "zn_pi_fallback", None)
+    other = openloop(two_runs[0] / "bag", CONFIG / "single_pam.yaml", "pid_fallback", None)
     assert other["rmse_pa"] > 1000.0
 
 

@@ -130,7 +130,7 @@ def test_live_view_serves_the_run_as_recorded_and_bad_clients_do_not_disturb_it(
             "pam_tools.run",
             str(RIG),
             "--controller",
-            "zn_pi",
+            "pid",
             "--scenario",
             "steps",
             "--duration",
@@ -217,7 +217,7 @@ def test_live_view_serves_the_run_as_recorded_and_bad_clients_do_not_disturb_it(
         assert message["pressures_bar"]["muscle"]["measured"] == pytest.approx(recording.pressure_pa[i, 0] / 1e5)
         if message["pressures_bar"]["muscle"]["applied"] is not None:
             assert message["pressures_bar"]["muscle"]["applied"] == pytest.approx(recording.applied_pa[i, 0] / 1e5)
-            assert message["source"] == "zn_pi"
+            assert message["source"] == "pid"
         assert message["units"] == {"contraction": "mm"}
     with_reference = sum(m["outputs"]["contraction"]["reference"] is not None for m in signals)
     assert with_reference >= 0.8 * len(signals), (with_reference, len(signals))
@@ -228,7 +228,7 @@ def test_live_view_serves_the_run_as_recorded_and_bad_clients_do_not_disturb_it(
     # none of the flood reached the rig: the run is the in-process loop, bit for bit
     from pam_interfaces.rig import read_rig_file
 
-    local = run_inprocess(read_rig_file(RIG), "zn_pi", "steps", duration)
+    local = run_inprocess(read_rig_file(RIG), "pid", "steps", duration)
     assert np.array_equal(recording.output, local.position[:, 0])
     assert np.array_equal(recording.applied_pa, local.applied_pa)
     assert not raw_messages(bag, "/pam/select_controller") and not raw_messages(bag, "/pam/emergency_stop")
@@ -245,7 +245,7 @@ def test_pam_run_live_emergency_stop_and_reset_through_foxglove_services(tmp_pat
             "pam_tools.run",
             str(RIG),
             "--controller",
-            "zn_pi",
+            "pid",
             "--scenario",
             "steps",
             "--duration",
@@ -269,7 +269,7 @@ def test_pam_run_live_emergency_stop_and_reset_through_foxglove_services(tmp_pat
         client.subscribe(["/pam/state"])
         wait_for(lambda: len(client.received("/pam/state")) >= 10, 60, "the run started")
         client.advertise(7, "/pam/select_controller", "json", "std_msgs/msg/String")
-        client.publish(7, b'{"data": "zn_pi"}')  # the active one: a valid request that changes nothing
+        client.publish(7, b'{"data": "pid"}')  # the active one: a valid request that changes nothing
         answer = client.call("/pam/regulator/emergency_stop", 1)
         assert answer["success"], answer
         reset = client.call("/pam/regulator/reset", 2)
@@ -283,8 +283,8 @@ def test_pam_run_live_emergency_stop_and_reset_through_foxglove_services(tmp_pat
     data = read_topics(out / "bag", ["/pam/emergency_stop", "/pam/select_controller", "/pam/pressure/applied"])
     # the regulator has its own e-stop service: the live node calls it, nothing goes on the topic
     assert "/pam/emergency_stop" not in data or not data["/pam/emergency_stop"].messages
-    assert [m.data for m in data["/pam/select_controller"].messages] == ["zn_pi"]
+    assert [m.data for m in data["/pam/select_controller"].messages] == ["pid"]
     sources = [m.header.frame_id for m in data["/pam/pressure/applied"].messages]
     assert "emergency_stop" in sources  # the regulator applied the safe pressure
-    assert sources[-1] == "zn_pi"  # and the controller drove again after the reset
+    assert sources[-1] == "pid"  # and the controller drove again after the reset
     assert "pam.live" in (out / "logs" / "pam-live.log").read_text()

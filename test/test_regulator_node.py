@@ -49,7 +49,7 @@ def test_ros2_run_regulator_shows_the_rig_default_and_one_latched_value(ros_doma
             "-p",
             "rig.timing.mode:=realtime",
             "-p",
-            "selector.standby:=[pi]",
+            "selector.standby:=[pid]",
             "-p",
             "graph.roles:=[regulator]",
         ],
@@ -65,11 +65,12 @@ def test_ros2_run_regulator_shows_the_rig_default_and_one_latched_value(ros_doma
         while select.get_subscription_count() < 1 and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.05)
         assert select.get_subscription_count() >= 1, "the regulator never subscribed"
-        assert latched_values(node, "/pam/active_controller") == ["ct_pid"]  # rig.defaults.controller, not ''
-        for request in ("ghost", "pi@nan", "x" * 100_000, "pi", "ct_pid", "pi"):
+        # rig.defaults.controller, not ''
+        assert latched_values(node, "/pam/active_controller") == ["computed_torque_pid"]
+        for request in ("ghost", "pid@nan", "x" * 100_000, "pid", "computed_torque_pid", "pid"):
             select.publish(String(data=request))
             time.sleep(0.1)  # each valid one takes effect on the regulator's next period (50 Hz)
-        assert latched_values(node, "/pam/active_controller") == ["pi"]  # one value, the current one
+        assert latched_values(node, "/pam/active_controller") == ["pid"]  # one value, the current one
     finally:
         node.destroy_node()
         rclpy.shutdown()

@@ -104,11 +104,11 @@ def link_drops(hosts: Hosts) -> int:
 
 
 def run_two_hosts(hosts: Hosts, out: Path, domain: int, *pam_run_args: str) -> subprocess.CompletedProcess:
-    """pam-run on the rig host with --external-controllers; zn_pi started on the control host."""
+    """pam-run on the rig host with --external-controllers; pid started on the control host."""
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET",
            "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "PYTHONUNBUFFERED": "1"}
     rig_cmd = ["ip", "netns", "exec", hosts.rig, "env", f"ROS_STATIC_PEERS={hosts.control_ip}", sys.executable,
-               "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi", "--out", str(out),
+               "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "pid", "--out", str(out),
                "--domain-id", str(domain), "--quiet", "--external-controllers", *pam_run_args]
     runner = subprocess.Popen(rig_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     params = out / "run_params.yaml"
@@ -120,8 +120,8 @@ def run_two_hosts(hosts: Hosts, out: Path, domain: int, *pam_run_args: str) -> s
     controller_cmd = ["ip", "netns", "exec", hosts.control, "env", f"ROS_STATIC_PEERS={hosts.rig_ip}",
                       sys.executable, "-m", "pam_control.controller_node", "--ros-args", "-r", "__ns:=/pam",
                       "--params-file", str(CONFIG / "single_pam.yaml"), "--params-file", str(params),
-                      "-p", f"use_sim_time:={sim_time}", "-r", "__node:=zn_pi", "-p", "controller.name:=zn_pi"]
-    with (out / "logs" / "zn_pi_control_host.log").open("wb") as log:
+                      "-p", f"use_sim_time:={sim_time}", "-r", "__node:=pid", "-p", "controller.name:=pid"]
+    with (out / "logs" / "pid_control_host.log").open("wb") as log:
         controller = subprocess.Popen(controller_cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
     try:
         stdout, stderr = runner.communicate(timeout=240)
@@ -149,11 +149,11 @@ def test_lockstep_across_a_lossy_link_gives_the_same_run(hosts: Hosts, tmp_path:
     assert len(run.t_s) == 201
     data = read_topics(out / "bag", ["/pam/pressure/applied", "/diagnostics"])
     applied = data["/pam/pressure/applied"].messages
-    assert all(m.header.frame_id == "zn_pi" for m in applied)  # every tick the controller's: no watchdog
+    assert all(m.header.frame_id == "pid" for m in applied)  # every tick the controller's: no watchdog
     plant = [{kv.key: kv.value for kv in s.values} for a in data["/diagnostics"].messages for s in a.status
              if s.name == "plant_sim"]
     assert plant and plant[-1]["lockstep_timeouts"] == "0"
-    local = run_inprocess(read_rig_file(CONFIG / "single_pam.yaml"), "zn_pi", "steps", 2.0)
+    local = run_inprocess(read_rig_file(CONFIG / "single_pam.yaml"), "pid", "steps", 2.0)
     assert np.array_equal(run.output, local.position[:, 0])
     assert np.array_equal(run.applied_pa, local.applied_pa)
     drops = link_drops(hosts)
@@ -176,7 +176,7 @@ def test_realtime_across_a_bad_link_stays_in_bounds_or_fails_safe(hosts: Hosts, 
     assert len(data["/pam/state"].messages) >= 150  # 4 s at 50 Hz, recorded
     applied = data["/pam/pressure/applied"].messages
     sources = {m.header.frame_id for m in applied}
-    assert sources <= {"zn_pi", "watchdog"} and "zn_pi" in sources
+    assert sources <= {"pid", "watchdog"} and "pid" in sources
     pressures = np.array([m.effort[0] for m in applied])
     assert np.all(np.isfinite(pressures)) and pressures.min() >= 0.0 and pressures.max() <= 6e5
     watchdog = np.array([m.effort[0] for m in applied if m.header.frame_id == "watchdog"])

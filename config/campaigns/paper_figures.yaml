@@ -9,27 +9,27 @@ campaign:
   rigs:
     cftoc_steps:       # CFTOC paper Fig. 8-10: steps and the deflation step
       file: ../single_pam.yaml
-      controllers: [cftoc, cftoc_e11, zn_pi]
+      controllers: [cftoc, cftoc_e11, pid]
       scenarios: [step_0p06, step_0p08, step_0p086]
       duration_s: 10.0
     cftoc_deflation:
       file: ../single_pam.yaml
-      controllers: [cftoc, cftoc_e11, zn_pi]
+      controllers: [cftoc, cftoc_e11, pid]
       scenarios: [deflation_0p085_0p075]
       duration_s: 20.0
     cftoc_tracking:    # CFTOC paper Fig. 11-12: pulse and sinusoid
       file: ../single_pam.yaml
-      controllers: [cftoc, cftoc_e11, zn_pi]
+      controllers: [cftoc, cftoc_e11, pid]
       scenarios: [pulse, sinusoid]
       duration_s: 20.0
     corant_sinusoids:  # CoRAnT paper Fig. 5-6 (and the PID-only ablation)
       file: ../ankle.yaml
-      controllers: [ct_pid, pid_only, pi]
+      controllers: [computed_torque_pid, computed_torque_pid_no_compensation, pid]
       scenarios: [sinusoid_0p5hz, sinusoid_1hz]
       duration_s: 10.0
     corant_steps:
       file: ../ankle.yaml
-      controllers: [ct_pid, pid_only, pi]
+      controllers: [computed_torque_pid, computed_torque_pid_no_compensation, pid]
       scenarios: [step_plus15, step_minus15]
       duration_s: 3.0
     dual_pam:          # dual-PAM paper Fig. 4-7 (a simulation paper)
@@ -39,7 +39,7 @@ campaign:
       duration_s: 10.0
     zn:                # ZN paper: ultimate-gain / relay tuning, then steps
       file: ../single_pam_horizontal.yaml
-      controllers: [zn_autotune, zn_relay, zn_paper_gains, zn_pi]
+      controllers: [zn_pid, zn_pid_relay, zn_pid_paper_gains, pid]
       scenarios: [tune_then_steps]
       duration_s: 85.0
     fuzzy_eso_exp1:    # fuzzy-ESO paper experiment 1 (no disturbance)

@@ -12,10 +12,10 @@ campaign:
     single_pam: {file: ../single_pam.yaml, controllers: [cftoc], scenarios: [steps], duration_s: 30.0}
     single_pam_horizontal:
       file: ../single_pam_horizontal.yaml
-      controllers: [zn_autotune]       # the ZN paper's method: ultimate-gain test, then Table I PI
+      controllers: [zn_pid]       # the ZN paper's method: ultimate-gain test, then Table I PI
       scenarios: [tune_then_steps]
       duration_s: 85.0
-    ankle: {file: ../ankle.yaml, controllers: [ct_pid], scenarios: [sinusoid_0p5hz], duration_s: 10.0}
+    ankle: {file: ../ankle.yaml, controllers: [computed_torque_pid], scenarios: [sinusoid_0p5hz], duration_s: 10.0}
     dual_pam_arm: {file: ../dual_pam_arm.yaml, controllers: [lqr], scenarios: [raise_shoulder], duration_s: 10.0}
     cylinder_force:
       file: ../cylinder_force.yaml

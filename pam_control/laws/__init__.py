@@ -1,7 +1,9 @@
 """Control-law protocol and the registry that finds laws by name (entry points).
 
 A law is a plain object: measurement and reference in, chamber pressures (Pa) out.
-Adding a law = one module + one YAML block + one `pam_rigs.control_laws` entry point.
+Adding a law = one module + one YAML block + one `pam_rigs.control_laws` entry point + its
+executable of the same name (`pam_tools.executables.CONTROLLERS`, `controller_node.main_<law>`);
+the block is named `<law>` or `<law>_<variant>` (`pam_interfaces.rig.check_controller_names`).
 """
 
 from __future__ import annotations

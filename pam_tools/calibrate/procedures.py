@@ -8,7 +8,7 @@
   (`linearizer_output` / `linearizer_pressure_pa` of a `zn_pid` block).
 
 The excitation is a copy of the rig file with a scenario block `calib_<procedure>` (values
-in Pa) and a controller block `calib_open_loop` (law `open_loop`: the scenario's value is the
+in Pa) and a controller block `open_loop` (law `open_loop`: the scenario's value is the
 pressure), made the rig's defaults, so `pam-run <it>` (or `--plant daq --mode realtime` on
 hardware) records exactly what the procedure reads. The fits reuse
 `pam_tools.identify_pwa` (Eq. 22-23 pieces), `pam_tools.identify_hysteresis` (the Eq. 42 fit)
@@ -37,7 +37,7 @@ PROCEDURES = {
     "hysteresis": "fuzzy-ESO paper Eq. 43 excitation",
     "linearizer": "ZN paper staircase",
 }
-CONTROLLER = "calib_open_loop"
+CONTROLLER = "open_loop"
 PA_PER_BAR = 1e5
 SETTLED_SAMPLES = 20  # samples averaged at the end of a held level (the ZN tool averages 20 readings)
 

@@ -34,35 +34,35 @@ def sinusoid_rmse_deg(params: dict, controller: str, scenario: str) -> float:
     return float(np.degrees(np.sqrt(np.mean((run.reference[settled, 0] - run.position[settled, 0]) ** 2))))
 
 
-def test_ct_pid_tracks_the_papers_sinusoids(ankle: dict) -> None:
+def test_computed_torque_pid_tracks_the_papers_sinusoids(ankle: dict) -> None:
     """CoRAnT paper Fig. 5 (hardware): 1.25 deg at 0.5 Hz, 1.76 deg at 1 Hz. Sim: same order."""
-    assert sinusoid_rmse_deg(ankle, "ct_pid", "sinusoid_0p5hz") < 2.0
-    assert sinusoid_rmse_deg(ankle, "ct_pid", "sinusoid_1hz") < 3.5
+    assert sinusoid_rmse_deg(ankle, "computed_torque_pid", "sinusoid_0p5hz") < 2.0
+    assert sinusoid_rmse_deg(ankle, "computed_torque_pid", "sinusoid_1hz") < 3.5
 
 
 def test_compensation_beats_pid_alone(ankle: dict) -> None:
     """CoRAnT paper Fig. 6 ablation: the Eq. 6 compensation at least halves the PID's error."""
-    with_ct = sinusoid_rmse_deg(ankle, "ct_pid", "sinusoid_0p5hz")
-    alone = sinusoid_rmse_deg(ankle, "pid_only", "sinusoid_0p5hz")
+    with_ct = sinusoid_rmse_deg(ankle, "computed_torque_pid", "sinusoid_0p5hz")
+    alone = sinusoid_rmse_deg(ankle, "computed_torque_pid_no_compensation", "sinusoid_0p5hz")
     assert with_ct < 0.5 * alone
 
 
-def test_ct_pid_step_error_small_after_transient(ankle: dict) -> None:
-    run = run_inprocess(ankle, "ct_pid", "step_minus15", 3.0)
+def test_computed_torque_pid_step_error_small_after_transient(ankle: dict) -> None:
+    run = run_inprocess(ankle, "computed_torque_pid", "step_minus15", 3.0)
     after = run.t_s >= 2.5
     assert np.degrees(np.abs(run.reference[after, 0] - run.position[after, 0])).max() < 1.0
 
 
 def step_errors_deg(params: dict, scenario: str) -> tuple[float, float]:
     """CoRAnT paper Fig. 7 figures of a step at 1 s: (max |e| from 0.28 s after it, |e| 2 s after it)."""
-    run = run_inprocess(params, "ct_pid", scenario, 3.0)
+    run = run_inprocess(params, "computed_torque_pid", scenario, 3.0)
     after = run.t_s >= 1.0
     t, e = run.t_s[after] - 1.0, np.degrees(np.abs(run.reference[after, 0] - run.position[after, 0]))
     return float(e[t >= 0.28].max()), float(e[np.searchsorted(t, 2.0) - 1])
 
 
 @pytest.mark.parametrize("scenario", ["step_plus15", "step_minus15"])
-def test_ct_pid_step_error_without_a_start_up_integral(ankle: dict, scenario: str) -> None:
+def test_computed_torque_pid_step_error_without_a_start_up_integral(ankle: dict, scenario: str) -> None:
     """Issue 14 item 2: with the integral at -0.5 rad s from a bumpless start on [0, 0] bar the
     errors were 1.64 / 2.31 deg after 0.28 s and 1.38 / 0.56 deg at 2 s; from zero: 1.35 / 1.26
     and 0.41 / 0.41 (the rest: regulator lag and the model patient's stiffness, see the README)."""
@@ -71,8 +71,8 @@ def test_ct_pid_step_error_without_a_start_up_integral(ankle: dict, scenario: st
     assert at_2s < 0.45
 
 
-def test_ct_pid_integral_zero_on_first_activation_bumpless_on_a_switch(ankle: dict) -> None:
-    law = build_law(rig_section(ankle), ankle, "ct_pid")
+def test_computed_torque_pid_integral_zero_on_first_activation_bumpless_on_a_switch(ankle: dict) -> None:
+    law = build_law(rig_section(ankle), ankle, "computed_torque_pid")
     rest = Measurement(np.array([0.0]), np.array([0.0]), np.array([0.0]), np.array([0.0, 0.0]))
     law.reset(rest, np.array([0.0, 0.0]))  # t = 0: the regulator vents both muscles
     assert law.integral == 0.0
@@ -85,8 +85,8 @@ def test_ct_pid_integral_zero_on_first_activation_bumpless_on_a_switch(ankle: di
     assert np.abs(command - applied).max() < 1.0  # Pa
 
 
-def test_ct_pid_pressures_respect_the_cap(ankle: dict) -> None:
-    run = run_inprocess(ankle, "ct_pid", "step_plus15", 3.0)
+def test_computed_torque_pid_pressures_respect_the_cap(ankle: dict) -> None:
+    run = run_inprocess(ankle, "computed_torque_pid", "step_plus15", 3.0)
     assert run.setpoint_pa.max() <= 5.7e5 + 1e-6
     assert run.setpoint_pa.min() >= 0.0
 
@@ -159,13 +159,15 @@ def test_paper_conditions_rig_has_the_same_arm(arm: dict) -> None:
 ])
 def test_law_that_does_not_fit_the_rig_is_refused(rig: str, law_block: dict) -> None:
     params = copy.deepcopy(read_rig_file(CONFIG / f"{rig}.yaml"))
-    params["controllers"]["misfit"] = law_block
-    with pytest.raises(ConfigError, match=r"controllers\.misfit"):
-        build_law(rig_section(params), params, "misfit")
+    name = f"{law_block['law']}_misfit"
+    params["controllers"][name] = law_block
+    with pytest.raises(ConfigError, match=rf"controllers\.{name}"):
+        build_law(rig_section(params), params, name)
 
 
 def test_switch_is_bumpless(ankle: dict) -> None:
-    run = run_inprocess(ankle, "pi", "sinusoid_0p5hz", 4.0, standby=("ct_pid",), schedule=("ct_pid@2.0",))
+    run = run_inprocess(ankle, "pid", "sinusoid_0p5hz", 4.0, standby=("computed_torque_pid",),
+                        schedule=("computed_torque_pid@2.0",))
     k = int(np.searchsorted(run.t_s, 2.0))
     jump = abs(run.applied_pa[k, 0] - run.applied_pa[k - 1, 0])
     typical = np.median(np.abs(np.diff(run.applied_pa[:, 0])))

@@ -15,21 +15,21 @@ def test_first_sender_binds_and_a_second_live_one_conflicts() -> None:
         queried.append(1)
         return {REAL, ROGUE}
 
-    assert binding.check("zn_pi", REAL, live) is None
-    assert binding.check("zn_pi", REAL, live) is None
+    assert binding.check("pid", REAL, live) is None
+    assert binding.check("pid", REAL, live) is None
     assert queried == []  # the bound sender costs one lookup, never a graph query
-    assert binding.check("zn_pi", ROGUE, live) == REAL
-    assert binding.check("zn_pi", ROGUE, live) == REAL
+    assert binding.check("pid", ROGUE, live) == REAL
+    assert binding.check("pid", ROGUE, live) == REAL
     assert (binding.conflicts, binding.rebinds, len(queried)) == (2, 0, 2)
-    assert binding.check("zn_pi", REAL, live) is None  # the bound one keeps its name
-    assert binding.check("pid", ROGUE, live) is None  # another name is another binding
+    assert binding.check("pid", REAL, live) is None  # the bound one keeps its name
+    assert binding.check("cftoc", ROGUE, live) is None  # another name is another binding
 
 
 def test_a_sender_that_left_the_graph_is_replaced_and_reset_forgets() -> None:
     binding = SenderBinding()
-    assert binding.check("zn_pi", REAL, lambda: {REAL}) is None
-    assert binding.check("zn_pi", RESTARTED, lambda: {RESTARTED}) is None  # the controller restarted
-    assert binding.rebinds == 1 and binding.bound["zn_pi"] == RESTARTED
-    assert binding.check("zn_pi", REAL, lambda: {REAL, RESTARTED}) == RESTARTED
+    assert binding.check("pid", REAL, lambda: {REAL}) is None
+    assert binding.check("pid", RESTARTED, lambda: {RESTARTED}) is None  # the controller restarted
+    assert binding.rebinds == 1 and binding.bound["pid"] == RESTARTED
+    assert binding.check("pid", REAL, lambda: {REAL, RESTARTED}) == RESTARTED
     binding.clear()
-    assert binding.check("zn_pi", ROGUE, lambda: {ROGUE, RESTARTED}) is None  # after reset: first one binds again
+    assert binding.check("pid", ROGUE, lambda: {ROGUE, RESTARTED}) is None  # after reset: first one binds again

@@ -35,8 +35,8 @@ def test_oscillation_of_a_known_sine() -> None:
 
 def test_relay_tuning_finds_kc_tc_and_then_tracks() -> None:
     params = read_rig_file(CONFIG / "single_pam_horizontal.yaml")
-    run = run_inprocess(params, "zn_relay", "tune_then_steps", 85.0)
-    report = run.reports["zn_relay"]
+    run = run_inprocess(params, "zn_pid_relay", "tune_then_steps", 85.0)
+    report = run.reports["zn_pid_relay"]
     assert report["phase"] == "run"
     kc, tc = float(report["kc"]), float(report["tc_s"])
     assert 1.0 < kc < 100.0 and 0.05 < tc < 2.0
@@ -46,8 +46,8 @@ def test_relay_tuning_finds_kc_tc_and_then_tracks() -> None:
 
 def ultimate_gain(params: dict, kick: float, duration_s: float, **block: float) -> dict:
     params = copy.deepcopy(params)
-    params["controllers"]["zn_autotune"].update(kick=kick, **block)
-    return run_inprocess(params, "zn_autotune", "tune_then_steps", duration_s).reports["zn_autotune"]
+    params["controllers"]["zn_pid"].update(kick=kick, **block)
+    return run_inprocess(params, "zn_pid", "tune_then_steps", duration_s).reports["zn_pid"]
 
 
 def test_ultimate_gain_of_the_plant_is_amplitude_independent() -> None:
@@ -77,8 +77,8 @@ def test_ultimate_gain_says_when_the_regulator_sets_the_cycle() -> None:
 
 def test_tuning_aborts_outside_the_safety_band() -> None:
     params = read_rig_file(CONFIG / "single_pam_horizontal.yaml")
-    params["controllers"]["zn_autotune"]["abort_max"] = 0.0301  # the first kick leaves the band
-    run = run_inprocess(params, "zn_autotune", "tune_then_steps", 12.0)
-    report = run.reports["zn_autotune"]
+    params["controllers"]["zn_pid"]["abort_max"] = 0.0301  # the first kick leaves the band
+    run = run_inprocess(params, "zn_pid", "tune_then_steps", 12.0)
+    report = run.reports["zn_pid"]
     assert report["phase"] == "aborted"
     assert run.position[:, 0].max() < 0.035

@@ -68,7 +68,7 @@ def test_horizontal_pi_limit_cycle_at_low_contraction(single_pam_params: dict) -
     params["scenarios"]["mid"] = {"kind": "steps", "times_s": [0.0], "values": [0.04]}
     spread = {}
     for name in ("low", "mid"):
-        run = run_inprocess(params, "zn_pi", name, 12.0)
+        run = run_inprocess(params, "pid", name, 12.0)
         tail = run.position[run.t_s > 6.0, 0]
         spread[name] = float(tail.max() - tail.min())
     assert spread["low"] > 3 * spread["mid"]

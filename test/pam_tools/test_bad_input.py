@@ -252,7 +252,7 @@ def test_truncated_bag_is_refused_by_analyze_and_replay(tmp_path: Path, capsys: 
     assert not out.exists()
     assert_one_line_refusal(in_process(replay.main, ["play", str(bag)], capsys), "truncated")
     assert_one_line_refusal(
-        in_process(replay.main, ["openloop", str(bag), str(RIG), "--controller", "zn_pi"], capsys), "truncated"
+        in_process(replay.main, ["openloop", str(bag), str(RIG), "--controller", "pid"], capsys), "truncated"
     )
     assert_one_line_refusal(in_process(analyze.main, [str(tmp_path / "nope")], capsys), "not a bag directory")
 
@@ -327,7 +327,7 @@ def test_crafted_bags_give_one_line_not_a_traceback(tmp_path: Path, capsys: pyte
         writer.write("/pam/state", (k + 1) * 10_000_000, b"\x00\x01\x00\x00garbage!")
     writer.close()
     for main, argv in ((analyze.main, [str(garbage), "--out", str(tmp_path / "g")]),
-                       (replay.main, ["openloop", str(garbage), str(RIG), "--controller", "zn_pi"])):
+                       (replay.main, ["openloop", str(garbage), str(RIG), "--controller", "pid"])):
         result = in_process(main, argv, capsys)
         errors = [line for line in result.stderr.splitlines() if "error" in line]
         assert result.returncode == 2 and len(errors) == 1 and "Could not deserialize" in errors[0], result
@@ -409,11 +409,11 @@ def test_run_names_a_node_would_choke_on(tmp_path: Path, capsys: pytest.CaptureF
 
     out = tmp_path / "out"
     for args, words in (
-        (["--standby", "zn_pi_fallback", "--switch", "zn_pi_fallback@nan"], ("--switch", "finite")),
-        (["--standby", "zn_pi_fallback", "--switch", "zn_pi_fallback@-5"], ("--switch", ">= 0")),
-        (["--standby", "zn_pi_fallback", "--switch", "zn_pi_fallback@"], ("--switch",)),
-        (["--standby", "zn_pi"], ("--standby", "share a name")),
-        (["--standby", "zn_pi_fallback,zn_pi_fallback"], ("--standby", "share a name")),
+        (["--standby", "pid_fallback", "--switch", "pid_fallback@nan"], ("--switch", "finite")),
+        (["--standby", "pid_fallback", "--switch", "pid_fallback@-5"], ("--switch", ">= 0")),
+        (["--standby", "pid_fallback", "--switch", "pid_fallback@"], ("--switch",)),
+        (["--standby", "pid"], ("--standby", "share a name")),
+        (["--standby", "pid_fallback,pid_fallback"], ("--standby", "share a name")),
         (["--wait-for", "x,,y"], ("--wait-for", "'y'")),
         (["--wait-for", "Bad-Role"], ("--wait-for",)),
         (["--domain-id", "999"], ("--domain-id", "0-232")),
@@ -444,3 +444,15 @@ def test_run_params_strings_stay_strings_for_rcl(tmp_path: Path) -> None:
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
+
+
+def test_pam_run_tells_an_old_controller_name_its_new_one(tmp_path: Path) -> None:
+    """Issue 18 item 5: a rig YAML (or --controller) with a pre-rename block name: one line naming the new name."""
+    old_rig = tmp_path / "my_rig.yaml"
+    old_rig.write_text(RIG.read_text().replace("\n      pid:\n", "\n      zn_pi:\n").replace(
+        "controller: pid\n", "controller: zn_pi\n"))
+    assert_one_line_refusal(tool("pam_tools.run", str(old_rig), "--out", str(tmp_path / "a")),
+                            "controllers.zn_pi", "renamed to 'pid'")
+    assert_one_line_refusal(tool("pam_tools.run", str(RIG), "--controller", "zn_pi", "--out", str(tmp_path / "b")),
+                            "controllers.zn_pi", "renamed to 'pid'")
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

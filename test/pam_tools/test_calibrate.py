@@ -107,7 +107,7 @@ def graph_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
         "pam_tools.run",
         str(CONFIG / "single_pam.yaml"),
         "--controller",
-        "zn_pi",
+        "pid",
         "--scenario",
         "steps",
         "--duration",
@@ -175,7 +175,7 @@ def test_single_pam_recovered_from_a_pam_run_bag_by_the_cli(tmp_path: Path, grap
 
 def test_inprocess_bag_loads_like_the_pam_run_bag(tmp_path: Path, graph_bag) -> None:
     bag, true = graph_bag
-    ours = record(tmp_path / "bag", true, 6.0, "zn_pi", "steps")
+    ours = record(tmp_path / "bag", true, 6.0, "pid", "steps")
     graph, inproc = load_run(bag), load_run(ours)
     for field in ("t_s", "output", "velocity", "reference", "setpoint_pa", "applied_pa", "pressure_pa"):
         np.testing.assert_array_equal(getattr(graph, field), getattr(inproc, field), err_msg=field)
@@ -582,7 +582,7 @@ def test_standard_errors_match_the_scatter_over_noise_seeds() -> None:
     for seed in range(8):
         true = copy.deepcopy(nominal)
         true["plant"]["seed"] = 1000 + seed
-        result = run_inprocess(true, "zn_pi", "steps", 3.0)
+        result = run_inprocess(true, "pid", "steps", 3.0)
         recording = _recording_of(result, true, rig)
         fitted = fit(Problem(rig, nominal["plant"], fit_params, [recording]), check=False)
         values.append(fitted.values)
@@ -595,7 +595,7 @@ def _recording_of(result, parameters: dict, rig):
     import tempfile
 
     with tempfile.TemporaryDirectory() as directory:
-        bag = write_inprocess_bag(Path(directory) / "bag", parameters, result, "zn_pi", "steps")
+        bag = write_inprocess_bag(Path(directory) / "bag", parameters, result, "pid", "steps")
         return load_recording(bag, rig.namespace, rig.outputs, rig.chambers, ("applied", "measured"))
 
 

@@ -32,7 +32,7 @@ def small(**cases: dict) -> dict:
         "name": "small",
         "duration_s": 1.0,
         "seed": 11,
-        "rigs": {"single_pam": {"file": str(CONFIG / "single_pam.yaml"), "controllers": ["zn_pi"]}},
+        "rigs": {"single_pam": {"file": str(CONFIG / "single_pam.yaml"), "controllers": ["pid"]}},
         "cases": cases or {"nominal": {}},
     }
 
@@ -127,7 +127,7 @@ def test_failing_run_is_a_row_and_the_campaign_goes_on(tmp_path: Path) -> None:
     assert by_case["broken"]["status"] == "error"
     assert "integration_step_s" in by_case["broken"]["error"] and math.isnan(by_case["broken"]["rmse"])
     summary = (out / "summary.md").read_text()
-    assert "single_pam/zn_pi/steps/broken/0" in summary and "integration_step_s" in summary
+    assert "single_pam/pid/steps/broken/0" in summary and "integration_step_s" in summary
 
 
 class CountingEngine(InProcessEngine):
@@ -160,7 +160,7 @@ def test_row_is_a_pure_function_and_record_keeps_the_same_run(tmp_path: Path) ->
     body["noise_seeds"] = [5, 6]
     campaign = load_campaign(write_campaign(tmp_path, body))
     runs = expand(campaign)
-    assert [r.run_id for r in runs] == ["single_pam/zn_pi/steps/noise/0/n5", "single_pam/zn_pi/steps/noise/0/n6"]
+    assert [r.run_id for r in runs] == ["single_pam/pid/steps/noise/0/n5", "single_pam/pid/steps/noise/0/n6"]
     rows = [execute(r, campaign.rig_parameters["single_pam"]) for r in runs]
     again = execute(runs[0], campaign.rig_parameters["single_pam"])
     assert again == rows[0]
@@ -185,7 +185,7 @@ def test_tune_writes_the_best_trial_as_a_controller_block(tmp_path: Path) -> Non
     body = small(nominal={}, heavy={"perturb": {"plant.params.mass_kg": {"mode": "relative", "values": [0.2]}}})
     body["tune"] = {
         "rig": "single_pam",
-        "controller": "zn_pi",
+        "controller": "pid",
         "trials": 4,
         "parallel": 2,
         "seed": 1,
@@ -198,12 +198,12 @@ def test_tune_writes_the_best_trial_as_a_controller_block(tmp_path: Path) -> Non
     values = {float(line.split(",")[1]): float(line.split(",")[2]) for line in trials}
     assert len(values) == 4
     best_kp = min(values, key=values.get)
-    tuned = yaml.safe_load(block)["controllers"]["zn_pi_tuned"]
+    tuned = yaml.safe_load(block)["controllers"]["pid_tuned"]
     assert tuned["kp_pa_per_unit"] == best_kp and 1.0e6 <= best_kp <= 2.0e8
     assert tuned["ki_pa_per_unit_s"] == 1.0e8 and tuned["law"] == "pid"  # the rest of the block unchanged
     table = read_table(out / "results.csv")
     assert len(table) == 4 * 2  # every trial ran both cases
-    best_rows = [r for r in table if json.loads(r["overrides"]).get("controllers.zn_pi.kp_pa_per_unit") == best_kp]
+    best_rows = [r for r in table if json.loads(r["overrides"]).get("controllers.pid.kp_pa_per_unit") == best_kp]
     assert max(r["rmse"] for r in best_rows) == pytest.approx(values[best_kp], rel=1e-12)
     assert (out / "history.png").stat().st_size > 0
 
@@ -212,7 +212,7 @@ def test_tune_refuses_a_gain_the_block_lacks(tmp_path: Path) -> None:
     from pam_tools.campaign_tune import tune
 
     body = small()
-    body["tune"] = {"rig": "single_pam", "controller": "zn_pi", "gains": {"kq": {"low": 1.0, "high": 2.0}}}
+    body["tune"] = {"rig": "single_pam", "controller": "pid", "gains": {"kq": {"low": 1.0, "high": 2.0}}}
     with pytest.raises(ConfigError) as err:
         tune(load_campaign(write_campaign(tmp_path, body)), tmp_path / "t", InProcessEngine(), progress=False)
     assert err.value.key == "campaign.tune.gains.kq"
@@ -249,7 +249,7 @@ def test_cli_run_then_summary_rewrites_the_report(tmp_path: Path, capsys: pytest
     out = tmp_path / "out"
     assert cli.main(["run", str(path), "--out", str(out), "--engine", "inprocess", "--quiet"]) == 0
     first = (out / "summary.md").read_text()
-    assert "| single_pam | zn_pi | " in first and "## Per case: median RMSE (worst)" in first
+    assert "| single_pam | pid | " in first and "## Per case: median RMSE (worst)" in first
     (out / "summary.md").unlink()
     assert cli.main(["summary", str(path), "--out", str(out)]) == 0
     assert (out / "summary.md").read_text() == first

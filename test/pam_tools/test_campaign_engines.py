@@ -36,8 +36,8 @@ def campaign_file(tmp_path: Path, values: int) -> Path:
         "duration_s": 1.0,
         "seed": 2,
         "rigs": {
-            "single_pam": {"file": str(CONFIG / "single_pam.yaml"), "controllers": ["zn_pi"]},
-            "ankle": {"file": str(CONFIG / "ankle.yaml"), "controllers": ["ct_pid"]},
+            "single_pam": {"file": str(CONFIG / "single_pam.yaml"), "controllers": ["pid"]},
+            "ankle": {"file": str(CONFIG / "ankle.yaml"), "controllers": ["computed_torque_pid"]},
         },
         "cases": {
             "mass": {"perturb": {"plant.params.*mass_kg": {"mode": "relative", "values": masses}}},

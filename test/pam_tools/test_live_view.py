@@ -31,7 +31,7 @@ from pam_tools.live_view import (
 from pam_tools.runs import RecordedRun, run_figure
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
-CONTROLLERS = ("zn_pi", "cftoc")
+CONTROLLERS = ("pid", "cftoc")
 
 
 @pytest.mark.parametrize(
@@ -60,7 +60,7 @@ def test_display_scales_and_unknown_channels() -> None:
 
 def test_signals_are_in_display_units_with_nulls_for_what_is_missing() -> None:
     message = signals_message(
-        1.5, ["contraction"], [0.05], [0.06], ["muscle"], [300_000.0], None, [float("nan")], "zn_pi"
+        1.5, ["contraction"], [0.05], [0.06], ["muscle"], [300_000.0], None, [float("nan")], "pid"
     )
     out = message["outputs"]["contraction"]
     assert out["value"] == pytest.approx(50.0) and out["reference"] == pytest.approx(60.0)
@@ -79,7 +79,7 @@ def test_every_contract_topic_is_forwarded_in_the_namespace() -> None:
     assert "/clock" in forwarded and "/diagnostics" in forwarded
 
 
-@pytest.mark.parametrize("text", ["zn_pi", "cftoc@2.5", "zn_pi@0"])
+@pytest.mark.parametrize("text", ["pid", "cftoc@2.5", "pid@0"])
 def test_valid_selections_pass(text: str) -> None:
     assert validate_selection(text, CONTROLLERS) == text
 
@@ -87,10 +87,10 @@ def test_valid_selections_pass(text: str) -> None:
 @pytest.mark.parametrize(
     ("text", "named"),
     [
-        ("lqr", "'lqr' is not a controller of this rig (cftoc, zn_pi)"),
-        ("zn_pi@soon", "not a number"),
-        ("zn_pi@-1", ">= 0"),
-        ("zn_pi@nan", "finite"),
+        ("lqr", "'lqr' is not a controller of this rig (cftoc, pid)"),
+        ("pid@soon", "not a number"),
+        ("pid@-1", ">= 0"),
+        ("pid@nan", "finite"),
         ("", "'' is not a controller"),
     ],
 )

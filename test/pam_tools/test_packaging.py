@@ -95,3 +95,14 @@ def test_launch_graph_shuts_down_with_any_node_and_names_are_unique() -> None:
     assert params["run.duration_s"] == "$(var duration)"  # the plant completes: the graph ends
     regulator = {p.get("name"): p.get("value") for p in by_exec["regulator"].iter("param") if p.get("name")}
     assert regulator["selector.active"] == "$(var controller)" == by_exec["$(var controller_exec)"].get("name")
+
+
+def test_controller_executables_are_the_law_names() -> None:
+    """Issue 18 item 5: `ros2 run pam_rigs <law>` for every control law but the calibration one."""
+    from pam_control.laws import available_laws
+    from pam_tools.executables import CONTROLLER_MODULE
+
+    assert set(CONTROLLERS) == set(available_laws()) - {"open_loop"}
+    scripts = {ep.name: ep.value for ep in entry_points(group="console_scripts")}
+    for law in CONTROLLERS:
+        assert scripts[law] == f"{CONTROLLER_MODULE}:main_{law}"
