@@ -7,7 +7,8 @@ receive time in realtime. A sender's stamp is only checked against it, never tru
   the stale limit (`stale_periods` periods before `now_s`), or not after the last accepted
   stamp (a duplicate or reordered one) is rejected and counted; a rejected stamp is not
   remembered, so one bad stamp never locks out later good ones;
-- values: non-finite or wrong-length setpoints are rejected, the rest clamped to
+- values: wrong-length (`rejected_wrong_length`) or non-finite (`rejected_nonfinite`) setpoints
+  are rejected, the rest clamped to
   [pressure_min_pa, pressure_max_pa];
 - slew: the change is at most `pressure_slew_pa_per_s` x the regulator's own time since
   its last change, capped at one period (so no step is ever larger than slew x period,
@@ -44,7 +45,8 @@ class RegulatorCounters:
     """What the regulator did to its inputs, for /diagnostics."""
 
     accepted: int = 0
-    rejected_nonfinite: int = 0
+    rejected_nonfinite: int = 0  # a NaN or infinite value
+    rejected_wrong_length: int = 0  # not one value per chamber
     rejected_out_of_order: int = 0
     rejected_future: int = 0
     rejected_too_old: int = 0
@@ -118,7 +120,9 @@ class PressureRegulator:
         if self.latched is not None:
             return self._reject("latched")
         values = [float(v) for v in np.ravel(setpoint_pa)]
-        if len(values) != len(self.applied) or not all(math.isfinite(v) for v in values):
+        if len(values) != len(self.applied):
+            return self._reject("wrong_length")
+        if not all(math.isfinite(v) for v in values):
             return self._reject("nonfinite")
         refused = self.admit(stamp_s, now)
         if refused is not None:

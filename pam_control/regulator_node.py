@@ -209,7 +209,7 @@ class RegulatorNode(Node):
             return
         self.get_logger().error(f"rejected pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s "
                                 f"at {now:.6f} s: {decision}", throttle_duration_sec=1.0)
-        if self.lockstep and decision in ("nonfinite", "latched") and abs(stamp - now) < 1e-12:
+        if self.lockstep and decision in ("nonfinite", "wrong_length", "latched") and abs(stamp - now) < 1e-12:
             # this tick's command is bad or refused: the plant gets the held (safe) pressure, labelled so
             self.publish_applied(messages.stamp_ns(msg.header.stamp), applied, self.hold_source())
 
@@ -326,7 +326,8 @@ class RegulatorNode(Node):
             level, message = 2, f"latched safe: {self.regulator.latched}"
         self.diagnostics.publish(stamp, {
             "applied_pa": self.regulator.applied.tolist(), "accepted": c.accepted,
-            "rejected_nonfinite": c.rejected_nonfinite, "rejected_out_of_order": c.rejected_out_of_order,
+            "rejected_nonfinite": c.rejected_nonfinite, "rejected_wrong_length": c.rejected_wrong_length,
+            "rejected_out_of_order": c.rejected_out_of_order,
             "rejected_future": c.rejected_future, "rejected_too_old": c.rejected_too_old,
             "foreign_setpoints": self.foreign, "refused_select_requests": self.refused_requests,
             "malformed": self.malformed, "clipped": c.clipped, "slew_limited": c.slew_limited,

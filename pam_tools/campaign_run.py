@@ -48,6 +48,7 @@ COUNT_COLUMNS = (
     "pressure_clipped_ticks",
     "pressure_slew_limited_ticks",
     "rejected_nonfinite",
+    "rejected_wrong_length",
 )
 METRIC_COLUMNS = (
     "status",
@@ -122,6 +123,7 @@ def metrics_row(params: Mapping[str, Any], result: RunResult) -> dict[str, Any]:
         "pressure_clipped_ticks": result.regulator.get("clipped", 0),
         "pressure_slew_limited_ticks": result.regulator.get("slew_limited", 0),
         "rejected_nonfinite": result.regulator.get("rejected_nonfinite", 0),
+        "rejected_wrong_length": result.regulator.get("rejected_wrong_length", 0),
         "unstable": unstable,
         "reports": json.dumps(result.reports, sort_keys=True),
     }

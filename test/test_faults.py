@@ -242,5 +242,6 @@ def test_malformed_and_insane_setpoints_are_never_applied(tmp_path: Path, ros_do
     regulator = [{kv.key: kv.value for kv in s.values} for a in data["/diagnostics"].messages for s in a.status
                  if s.name == "regulator"]
     last = regulator[-1]
-    rejected = int(last["rejected_nonfinite"]) + int(last["malformed"]) + int(last["rejected_out_of_order"])
+    rejected = (int(last["rejected_nonfinite"]) + int(last["rejected_wrong_length"]) + int(last["malformed"])
+                + int(last["rejected_out_of_order"]))
     assert rejected > 0

@@ -45,7 +45,9 @@ def test_nonfinite_setpoint_is_rejected_and_counted() -> None:
     held = reg.apply(np.array([math.nan]), 0.02)
     assert held[0] == 2e4
     assert reg.counters.rejected_nonfinite == 1
-    assert reg.apply(np.array([1.0, 2.0]), 0.03)[0] == 2e4  # wrong length: rejected too
+    assert reg.apply(np.array([1.0, 2.0]), 0.03)[0] == 2e4  # wrong length: rejected too, counted apart
+    assert (reg.counters.rejected_nonfinite, reg.counters.rejected_wrong_length) == (1, 1)
+    assert reg.decision == "wrong_length"
 
 
 def test_watchdog_fails_safe_after_stale_periods_and_recovers() -> None:
