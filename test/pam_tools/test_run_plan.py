@@ -36,7 +36,7 @@ def by_name(run_plan: RunPlan) -> dict[str, list[str]]:
 def test_default_plan_of_the_single_pam_rig(tmp_path: Path) -> None:
     p = plan(tmp_path)
     out = tmp_path / "run"
-    assert (p.controller, p.scenario, p.duration_s, p.mode, p.plant) == ("zn_pi", "steps", 30.0, "lockstep", "sim")
+    assert (p.controller, p.scenario, p.duration_s, p.mode, p.plant) == ("pid", "steps", 30.0, "lockstep", "sim")
     assert (p.out, p.bag_dir, p.logs_dir) == (out, out / "bag", out / "logs")
     assert (p.run_params_file, p.context_file) == (out / "run_params.yaml", out / "context.json")
     assert p.domain == "37" and p.env["ROS_DOMAIN_ID"] == "37"
@@ -50,7 +50,7 @@ def test_default_plan_of_the_single_pam_rig(tmp_path: Path) -> None:
         "bag.directory": str(out / "bag"),
         "bag.compression": "zstd",
         "rig.timing.mode": "lockstep",
-        "selector.active": "zn_pi",
+        "selector.active": "pid",
         "selector.fallback": "",
         "selector.standby": [""],
         "selector.schedule": [""],
@@ -61,7 +61,7 @@ def test_default_plan_of_the_single_pam_rig(tmp_path: Path) -> None:
         "recorder": ["python", "-m", "pam_tools.recorder_node", "--ros-args", *base, *sim_time],
         "regulator": ["python", "-m", "pam_control.regulator_node", "--ros-args", *base, *sim_time],
         "reference": ["python", "-m", "pam_control.reference_node", "--ros-args", *base, *sim_time],
-        "zn_pi": [
+        "pid": [
             "python",
             "-m",
             "pam_control.controller_node",
@@ -69,11 +69,11 @@ def test_default_plan_of_the_single_pam_rig(tmp_path: Path) -> None:
             *base,
             *sim_time,
             "-r",
-            "__node:=zn_pi",
+            "__node:=pid",
             "-p",
-            "controller.name:=zn_pi",
+            "controller.name:=pid",
             "-p",
-            f"controller.result_file:={out / 'zn_pi_report.yaml'}",
+            f"controller.result_file:={out / 'pid_report.yaml'}",
         ],
         "plant_sim": ["python", "-m", "pam_sim.plant_node", "--ros-args", *base],  # it publishes /clock
     }
@@ -88,7 +88,7 @@ def test_realtime_mode_and_scenario_duration_controller(tmp_path: Path) -> None:
         "--mode",
         "realtime",
         "--controller",
-        "zn_pi_fallback",
+        "pid_fallback",
         "--scenario",
         "pulse",
         "--duration",
@@ -98,25 +98,25 @@ def test_realtime_mode_and_scenario_duration_controller(tmp_path: Path) -> None:
         "--transport",
         "shm",
     )
-    assert (p.controller, p.scenario, p.duration_s, p.mode) == ("zn_pi_fallback", "pulse", 2.5, "realtime")
+    assert (p.controller, p.scenario, p.duration_s, p.mode) == ("pid_fallback", "pulse", 2.5, "realtime")
     assert p.run_params["rig.timing.mode"] == "realtime" and p.run_params["run.duration_s"] == 2.5
     assert p.run_params["bag.compression"] == "lz4" and p.env["FASTDDS_BUILTIN_TRANSPORTS"] == "DEFAULT"
-    assert p.run_params["selector.active"] == "zn_pi_fallback"
+    assert p.run_params["selector.active"] == "pid_fallback"
     commands = by_name(p)
-    for name in ("recorder", "regulator", "reference", "zn_pi_fallback"):
+    for name in ("recorder", "regulator", "reference", "pid_fallback"):
         assert commands[name][commands[name].index("use_sim_time:=false") - 1] == "-p"
     assert not any("use_sim_time" in arg for arg in commands["plant_sim"])
 
 
 def test_standby_fallback_and_switch_add_nodes_and_selector_parameters(tmp_path: Path) -> None:
     """On the ankle rig (three cheap controller blocks; single_pam's others are CFTOC, slow to build)."""
-    options = ("--controller", "pi", "--standby", "ct_pid,pid_only", "--fallback", "pid_only")
-    p = plan(tmp_path, *options, "--switch", "ct_pid@1.5", "--switch", "pi", "--wait-for", "operator", rig=ANKLE)
-    assert p.standby == ("ct_pid", "pid_only") and p.fallback == "pid_only"
-    assert p.run_params["selector.active"] == "pi"
-    assert p.run_params["selector.standby"] == ["ct_pid", "pid_only"]
-    assert p.run_params["selector.fallback"] == "pid_only"
-    assert p.run_params["selector.schedule"] == ["ct_pid@1.5", "pi"]
+    options = ("--controller", "pid", "--standby", "computed_torque_pid,computed_torque_pid_no_compensation", "--fallback", "computed_torque_pid_no_compensation")
+    p = plan(tmp_path, *options, "--switch", "computed_torque_pid@1.5", "--switch", "pid", "--wait-for", "operator", rig=ANKLE)
+    assert p.standby == ("computed_torque_pid", "computed_torque_pid_no_compensation") and p.fallback == "computed_torque_pid_no_compensation"
+    assert p.run_params["selector.active"] == "pid"
+    assert p.run_params["selector.standby"] == ["computed_torque_pid", "computed_torque_pid_no_compensation"]
+    assert p.run_params["selector.fallback"] == "computed_torque_pid_no_compensation"
+    assert p.run_params["selector.schedule"] == ["computed_torque_pid@1.5", "pid"]
     # one graph_ready per started controller, and the extra role waited for
     assert p.run_params["graph.roles"] == [
         "plant",
@@ -129,7 +129,7 @@ def test_standby_fallback_and_switch_add_nodes_and_selector_parameters(tmp_path:
         "operator",
     ]
     controllers = [n.name for n in p.nodes_of("controller")]
-    assert controllers == ["pi", "ct_pid", "pid_only"]
+    assert controllers == ["pid", "computed_torque_pid", "computed_torque_pid_no_compensation"]
     assert [n.name for n in p.nodes] == ["recorder", "regulator", "reference", *controllers, "plant_sim"]
     for name in controllers:
         assert by_name(p)[name][-6:] == [
@@ -141,7 +141,7 @@ def test_standby_fallback_and_switch_add_nodes_and_selector_parameters(tmp_path:
             f"controller.result_file:={tmp_path / 'run' / f'{name}_report.yaml'}",
         ]
     external = plan(tmp_path, *options, "--external-controllers", rig=ANKLE)
-    assert external.nodes_of("controller") == [] and external.run_params["selector.standby"] == ["ct_pid", "pid_only"]
+    assert external.nodes_of("controller") == [] and external.run_params["selector.standby"] == ["computed_torque_pid", "computed_torque_pid_no_compensation"]
     assert external.run_params["graph.roles"].count("controller") == 3  # the plant still waits for all three
 
 
@@ -177,7 +177,7 @@ def test_plant_daq_group_live_and_rt_prefix(tmp_path: Path) -> None:
         ("--roles", "plant,regulator,reference"),
     )
     assert "use_sim_time:=true" in host.ros_args  # the grouped nodes other than the plant need /clock
-    assert [n.name for n in grouped.nodes] == ["rig_host", "recorder", "pam-live", "zn_pi"]
+    assert [n.name for n in grouped.nodes] == ["rig_host", "recorder", "pam-live", "pid"]
     live = grouped.nodes[2]
     assert live.role == "live" and live.ros_args[-2:] == ("-p", "live.port:=9001")
     recorder_host = plan(tmp_path, "--group", "regulator,reference")
@@ -194,11 +194,11 @@ def test_rt_priority_prefixes_the_loop_processes_only(tmp_path: Path) -> None:
         return
     p = plan(tmp_path, "--rt-priority", "5")
     prefixed = {n.name for n in p.nodes if n.prefix == ("chrt", "--fifo", "5")}
-    assert prefixed == {"regulator", "zn_pi", "plant_sim"}
+    assert prefixed == {"regulator", "pid", "plant_sim"}
 
 
 def test_the_context_holds_the_plan(tmp_path: Path) -> None:
-    p = plan(tmp_path, "--standby", "zn_pi_fallback", "--switch", "zn_pi_fallback@2", "--duration", "3")
+    p = plan(tmp_path, "--standby", "pid_fallback", "--switch", "pid_fallback@2", "--duration", "3")
     context = run_context(p, "1.2.3", "abc123", "2026-12-13T15:00:00+0000")
     assert list(context) == [
         "rig_file",
@@ -219,8 +219,8 @@ def test_the_context_holds_the_plan(tmp_path: Path) -> None:
     ]
     assert context["rig_yaml"] == RIG.read_text() and context["duration_s"] == "3.0"
     assert (context["standby"], context["switch_schedule"], context["seed"]) == (
-        "zn_pi_fallback",
-        "zn_pi_fallback@2",
+        "pid_fallback",
+        "pid_fallback@2",
         "1",
     )
     assert (context["ros_domain_id"], context["fastdds_transports"]) == ("37", "UDPv4")
@@ -252,8 +252,8 @@ def test_the_domain_comes_from_the_option_then_the_environment(tmp_path: Path, m
         (("--duration", "1e-300"), "--duration: 1e-300 s is less than one control period (0.01 s at 100 Hz)"),
         (("--duration", "1e12"), "--duration: 1e+12 s at 100 Hz is 1e+14 ticks; at most 1e+08 per run"),
         (
-            ("--standby", "zn_pi"),
-            "--standby: 'zn_pi': each controller once, and not the active one ('zn_pi'); two nodes would share a name",
+            ("--standby", "pid"),
+            "--standby: 'pid': each controller once, and not the active one ('pid'); two nodes would share a name",
         ),
         (("--switch", "cftoc@1"), "--switch: 'cftoc@1' names 'cftoc', which is not started (add it to --standby)"),
         (
@@ -302,7 +302,7 @@ def test_out_that_is_a_file_is_refused_before_the_rig_is_built(tmp_path: Path) -
 
 
 def test_ankle_rig_plans_its_own_namespace_and_defaults(tmp_path: Path) -> None:
-    p = plan(tmp_path, "--controller", "pi", "--standby", "ct_pid", "--switch", "ct_pid@1.0", rig=ANKLE)
+    p = plan(tmp_path, "--controller", "pid", "--standby", "computed_torque_pid", "--switch", "computed_torque_pid@1.0", rig=ANKLE)
     assert p.rig.name == "ankle" and p.nodes[0].ros_args[:2] == ("-r", f"__ns:={p.rig.namespace}")
-    assert [n.name for n in p.nodes_of("controller")] == ["pi", "ct_pid"]
+    assert [n.name for n in p.nodes_of("controller")] == ["pid", "computed_torque_pid"]
     assert all(str(ANKLE) in n.ros_args for n in p.nodes)

@@ -141,11 +141,11 @@ def stopped(tmp_path: Path) -> list[str]:
 
 def test_plant_completes_and_the_others_stop_in_order(base_plan: RunPlan, tmp_path: Path) -> None:
     plan = stand_in_plan(base_plan, tmp_path, {"plant_sim": "exit:0"})
-    assert [n.name for n in plan.nodes] == ["recorder", "regulator", "reference", "zn_pi", "plant_sim"]
+    assert [n.name for n in plan.nodes] == ["recorder", "regulator", "reference", "pid", "plant_sim"]
     outcome, ticker = supervised(plan, tmp_path)
     assert outcome.failure is None and outcome.lost == []
     assert [p.popen.returncode for p in outcome.processes] == [0, 0, 0, 0, 0]
-    assert stopped(tmp_path) == ["zn_pi", "reference", "regulator", "recorder"]  # STOP_ORDER, recorder last
+    assert stopped(tmp_path) == ["pid", "reference", "regulator", "recorder"]  # STOP_ORDER, recorder last
     assert outcome.of_role("recorder").log == plan.logs_dir / "recorder.log"
     assert ticker.polls >= 1
 
@@ -153,26 +153,26 @@ def test_plant_completes_and_the_others_stop_in_order(base_plan: RunPlan, tmp_pa
 def test_a_dying_controller_ends_the_run(
     base_plan: RunPlan, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    plan = stand_in_plan(base_plan, tmp_path, {"zn_pi": "exit:3"})
+    plan = stand_in_plan(base_plan, tmp_path, {"pid": "exit:3"})
     outcome, _ = supervised(plan, tmp_path)
-    assert outcome.failure is not None and outcome.failure.name == "zn_pi" and outcome.failure.popen.returncode == 3
+    assert outcome.failure is not None and outcome.failure.name == "pid" and outcome.failure.popen.returncode == 3
     assert stopped(tmp_path) == ["plant_sim", "reference", "regulator", "recorder"]  # the plant first
     capsys.readouterr()
     report_failure(outcome.failure)
     assert capsys.readouterr().err == (
-        f"pam-run: zn_pi exited with code 3: zn_pi broke on purpose (log: {plan.logs_dir / 'zn_pi.log'})\n"
+        f"pam-run: pid exited with code 3: pid broke on purpose (log: {plan.logs_dir / 'pid.log'})\n"
     )
 
 
 def test_with_keep_going_a_dying_controller_is_lost_and_the_run_goes_on(
     base_plan: RunPlan, tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    plan = stand_in_plan(base_plan, tmp_path, {"zn_pi": "exit:3", "plant_sim": "after:zn_pi"}, keep_going=True)
+    plan = stand_in_plan(base_plan, tmp_path, {"pid": "exit:3", "plant_sim": "after:pid"}, keep_going=True)
     capsys.readouterr()
     outcome, _ = supervised(plan, tmp_path)
     assert outcome.failure is None  # the plant completed
-    assert [p.name for p in outcome.lost] == ["zn_pi"] and outcome.lost[0].popen.returncode == 3
-    assert capsys.readouterr().err == "pam-run: controller zn_pi exited with code 3; the run goes on\n"
+    assert [p.name for p in outcome.lost] == ["pid"] and outcome.lost[0].popen.returncode == 3
+    assert capsys.readouterr().err == "pam-run: controller pid exited with code 3; the run goes on\n"
     assert stopped(tmp_path) == ["reference", "regulator", "recorder"]
 
 
@@ -180,4 +180,4 @@ def test_a_node_deaf_to_sigint_is_killed_after_the_stop_timeout(base_plan: RunPl
     plan = stand_in_plan(base_plan, tmp_path, {"plant_sim": "exit:0", "reference": "deaf"}, stop_timeout_s=0.5)
     outcome, _ = supervised(plan, tmp_path)
     assert outcome.of_role("reference").popen.returncode == -9  # SIGKILL after 0.5 s
-    assert stopped(tmp_path) == ["zn_pi", "regulator", "recorder"]
+    assert stopped(tmp_path) == ["pid", "regulator", "recorder"]
