@@ -19,10 +19,13 @@ receive time in realtime. A sender's stamp is only checked against it, never tru
   older than `stale_periods` periods at a check, with checks every period, so the safe
   pressure is applied within `stale_periods + 1` periods of the last good command (the
   promise: 2; `pam_interfaces.rig.Watchdog` bounds `stale_periods`). When the fallback takes
-  over a stale controller, `hand_over` restarts that age from the fallback's last setpoint
-  heard: the watchdog watches the controller now active, so a live fallback's first command
-  is not preceded by a safe-pressure tick (in lockstep that tick would release the plant
-  ahead of the fallback, and the run would depend on which message won the race).
+  over a stale controller (lockstep), `hand_over` restarts that age from the fallback's last
+  good setpoint (finite, stamped inside the window), never from a refused one: the watchdog
+  watches the controller now active, so a live fallback's first command is not preceded by a
+  safe-pressure tick (in lockstep that tick would release the plant ahead of the fallback, and
+  the run would depend on which message won the race). The price: a fallback that dies one
+  tick after the controller it replaces is safe 2 periods after its last setpoint, 3 after the
+  last applied command.
 Going to the safe pressure is immediate, never slew-limited. An emergency stop, and with
 `watchdog.latch` a stale trip, latch the safe pressure until `reset()`.
 """
@@ -91,20 +94,31 @@ class PressureRegulator:
         return was
 
     def hand_over(self, heard_s: float, now_s: float) -> None:
-        """The controller now active was last heard at own time `heard_s`: the watchdog's age runs from
-        then if that is later than the last accepted command (never from the future)."""
+        """The controller now active last sent a good setpoint (finite, in the window) at own time
+        `heard_s`: the watchdog's age runs from then if that is later than the last accepted command
+        (never from the future). A refused setpoint is no sign of a controller that can drive: the
+        caller passes only good ones, else the safe pressure would come later than 2 periods after the
+        last good command."""
         heard = min(heard_s, now_s)
         if self._fresh_since_s is None or heard > self._fresh_since_s:
             self._fresh_since_s = heard
 
     def admit(self, stamp_s: float, now_s: float) -> str | None:
         """Why a setpoint stamped `stamp_s` is refused at own time `now_s` (None: its stamp is fine)."""
+        refused = self.out_of_window(stamp_s, now_s)
+        if refused is not None:
+            return refused
+        if self._last_stamp_s is not None and stamp_s <= self._last_stamp_s:
+            return "out_of_order"
+        return None
+
+    def out_of_window(self, stamp_s: float, now_s: float) -> str | None:
+        """`future` or `too_old` if `stamp_s` is outside the window admitted at own time `now_s`, else None
+        (what a standby's setpoint must pass to count as heard: it is judged against no other sender)."""
         if not math.isfinite(stamp_s) or stamp_s > now_s + self.period_s + TIME_SLACK_S:
             return "future"
         if stamp_s < now_s - self.stale_limit_s - TIME_SLACK_S:
             return "too_old"
-        if self._last_stamp_s is not None and stamp_s <= self._last_stamp_s:
-            return "out_of_order"
         return None
 
     def apply(self, setpoint_pa: np.ndarray, stamp_s: float, now_s: float | None = None) -> np.ndarray:

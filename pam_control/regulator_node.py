@@ -16,9 +16,17 @@ held) pressure itself, with source `watchdog`. In lockstep every tick gets one a
 pressure: a tick the active controller missed (the plant held its pressure until its
 lockstep timeout) is closed on the next state with the pressure held, source `held`, so the
 record has no gap and standby controllers (which run a tick on the applied pressure of the
-tick before) keep computing. When the fallback takes over, the watchdog watches it from its
-own last setpoint (`PressureRegulator.hand_over`): a live fallback's command is the next one
-applied, in lockstep deterministically.
+tick before) keep computing. A tick has exactly one applied pressure: a setpoint that comes
+after its tick was closed (held, watchdog, emergency stop) is judged (so a controller one tick
+behind the watchdog catches up) but not published, and counted (`late_not_published`): the
+plant had already applied the first one. The clock is the plant's:
+the states of the first publisher on `state` (a second one, a stray node or a replayed bag,
+is ignored and counted, `foreign_states`: else one forged state made the regulator close the
+plant's current tick as `held`, which the plant took as its command). When the fallback
+takes over (lockstep), the watchdog watches it from its own last good setpoint
+(`PressureRegulator.hand_over`; finite and stamped in the window, a refused one does not
+count): a live fallback's command is the next one applied, deterministically; realtime has
+no hand-over (its watchdog runs from the last accepted command, as before).
 
 Emergency stop: `emergency_stop` (std_msgs/Bool; `true` held until `false`) or the
 `regulator/emergency_stop` service (std_srvs/Trigger, answered once the safe pressure is
@@ -99,6 +107,9 @@ class RegulatorNode(Node):
         self._pending: list[tuple[JointState, np.ndarray]] = []  # lockstep: next tick's setpoints
         self._estop_held = False  # a `true` on emergency_stop not yet followed by `false`
         self.senders = SenderBinding()
+        self.clock_source = SenderBinding()  # lockstep: the one publisher whose states are the clock (the plant)
+        self._good_heard_s: dict[str, float] = {}  # lockstep: own time of each controller's last good setpoint
+        self.late = 0  # lockstep: setpoints accepted for a tick already closed, not published
         self._conflicting: set[bytes] = set()  # publishers found claiming a bound name (until reset)
         ns = self.rig.namespace
         self.applied_pub = self.create_publisher(JointState, topics.resolve(ns, topics.APPLIED), STREAM_QOS)
@@ -194,22 +205,57 @@ class RegulatorNode(Node):
 
     def _setpoint_publishers(self) -> dict[bytes, str]:
         """The publishers on pressure/setpoint now: endpoint id -> node name with its namespace."""
+        return self._publishers_on(self.setpoint_sub.topic_name)
+
+    def _publishers_on(self, topic: str) -> dict[bytes, str]:
         return {bytes(i.endpoint_gid): f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                for i in self.get_publishers_info_by_topic(self.setpoint_sub.topic_name)}
+                for i in self.get_publishers_info_by_topic(topic)}
+
+    def state_from_clock_source(self, info: dict | None) -> bool:
+        """Lockstep: True if this state comes from the publisher bound as the clock (the first one; a new
+        one only once that left the graph). Any other is ignored, counted and logged with both names."""
+        gid = (info or {}).get("publisher_gid")
+        if not gid:  # no sender id from this middleware: nothing to check against
+            return True
+        sender = bytes(gid["data"])
+        publishers = self._publishers_on(self.state_sub.topic_name) if sender not in self.clock_source.bound.values() \
+            else {}
+        other = self.clock_source.check(topics.STATE, sender, lambda: publishers)
+        if other is None:
+            return True
+        self.get_logger().error(
+            f"ignored state from a second publisher ({publishers.get(sender, 'an unnamed node')}): the regulator's "
+            f"clock is {publishers.get(other, 'the first publisher')}'s", throttle_duration_sec=1.0)
+        return False
 
     def judge(self, msg: JointState, setpoint: np.ndarray, stamp: float, now: float) -> None:
-        """Selector, then the regulator core on the own clock; publish what it let through."""
+        """Selector, then the regulator core on the own clock; publish what it let through.
+
+        Lockstep: a setpoint for a tick already closed (held, watchdog, emergency stop) is still judged
+        (a controller one tick behind the watchdog catches up so, and its step is slew-limited from the
+        pressure of that tick) but not published: the plant had applied the first pressure of that
+        tick, and a second one would put a pressure the plant never had in the record (the one a bag
+        reader and the standby controllers would keep)."""
+        if self.lockstep and np.all(np.isfinite(setpoint)) and self.regulator.out_of_window(stamp, now) is None:
+            self._good_heard_s[msg.header.frame_id] = now  # what a hand-over may count as heard
         if not self.selector.accepts(msg.header.frame_id, now):  # alive on the own clock (arrival)
             self.standby += 1
             return
+        closed = self.lockstep and messages.stamp_ns(msg.header.stamp) <= self._served_ns
         applied = self.regulator.apply(setpoint, stamp, now)
         decision = self.regulator.decision
+        if decision == "accepted" and closed:
+            self.late += 1
+            self.get_logger().warning(f"pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s came at "
+                                      f"{now:.6f} s, after its tick was closed: taken by the watchdog, not published",
+                                      throttle_duration_sec=1.0)
+            return
         if decision == "accepted":
             self.publish_applied(messages.stamp_ns(msg.header.stamp), applied, msg.header.frame_id)
             return
         self.get_logger().error(f"rejected pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s "
                                 f"at {now:.6f} s: {decision}", throttle_duration_sec=1.0)
-        if self.lockstep and decision in ("nonfinite", "latched") and abs(stamp - now) < 1e-12:
+        if self.lockstep and decision in ("nonfinite", "latched") and abs(stamp - now) < 1e-12 and not closed:
             # this tick's command is bad or refused: the plant gets the held (safe) pressure, labelled so
             self.publish_applied(messages.stamp_ns(msg.header.stamp), applied, self.hold_source())
 
@@ -273,10 +319,12 @@ class RegulatorNode(Node):
             return
         self.get_logger().info(f"switch requested: {name} at t={when:.3f} s", throttle_duration_sec=1.0)
 
-    def on_tick(self, msg: JointState) -> None:
-        """Lockstep: a missed last tick is closed as held; the own clock advances to this state's
-        tick; the pending setpoints of it are judged, then the watchdog: a stale tick gets the
-        fail-safe pressure."""
+    def on_tick(self, msg: JointState, info: dict | None) -> None:
+        """Lockstep: a state of the plant (the clock source) only; a missed last tick is closed as
+        held; the own clock advances to this state's tick; the pending setpoints of it are judged,
+        then the watchdog: a stale tick gets the fail-safe pressure."""
+        if self.lockstep and not self.state_from_clock_source(info):
+            return
         self.ticks += 1
         t_ns = messages.stamp_ns(msg.header.stamp)
         if self.lockstep:
@@ -303,8 +351,8 @@ class RegulatorNode(Node):
     def advance_selector(self, t_s: float) -> None:
         """Apply the switches due at t_s (own clock only: a stamp never moves the selector)."""
         if self.selector.tick(t_s):
-            heard = self.selector.last_seen_s.get(self.selector.active)
-            if heard is not None and self.selector.active == self.selector.fallback:
+            heard = self._good_heard_s.get(self.selector.active)
+            if self.lockstep and heard is not None and self.selector.active == self.selector.fallback:
                 self.regulator.hand_over(heard, t_s)  # the watchdog now watches the fallback
             self.get_logger().info(f"t={t_s:.3f} s: controller '{self.selector.active}' drives the regulator")
             self.active_pub.publish(String(data=self.selector.active))
@@ -334,6 +382,7 @@ class RegulatorNode(Node):
             "active_controller": self.selector.active, "standby_setpoints_dropped": self.standby,
             "latched": self.regulator.latched or "no", "rejected_latched": c.rejected_latched,
             "rejected_second_sender": self.senders.conflicts, "sender_rebinds": self.senders.rebinds,
+            "late_not_published": self.late, "foreign_states": self.clock_source.conflicts,
             "refused_parameter_changes": self.refused_parameter_changes,
             **self._latency_summary(),
         }, level, message)

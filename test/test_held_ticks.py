@@ -1,0 +1,212 @@
+"""The lockstep `held` tick and the fallback hand-over, over DDS with the regulator node alone.
+
+The test node plays the plant (it publishes `state` tick by tick), the controllers `zn_pi`
+(active) and `zn_pi_fallback` (standby, the fallback), and a stray node: a second
+publisher on `state`. Each scenario scripts who sends what for which tick and reads every
+`pressure/applied` the regulator published, so the order of messages is the test's, not
+the machine load's. What the regulator must keep (issue 13, review of the held tick):
+- one applied pressure per tick: a setpoint that comes after its tick was closed (held or
+  watchdog) is refused, not published a second time for that tick under the controller's
+  name (the plant had already applied the other one);
+- a stray `state` (a second publisher) neither moves the regulator's clock nor makes it
+  close the plant's current tick as `held` (which the plant would take as its command);
+- the fallback's take-over never pushes the safe pressure later than 2 periods after the
+  last good command: setpoints the regulator would refuse (NaN, stamped in the future)
+  do not count as the fallback being heard.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+PERIOD_NS = 10_000_000  # single_pam.yaml: 100 Hz
+SETTLE_S = 0.05  # wall time for the regulator to take a message (the order is the script's)
+
+
+class ScriptedRig:
+    """The regulator node as a subprocess; this test's node is its plant, controllers and a stray."""
+
+    def __init__(self) -> None:
+        import rclpy
+        from sensor_msgs.msg import JointState
+
+        from pam_interfaces import messages
+        from pam_interfaces.ros_support import STREAM_QOS
+
+        self.rclpy, self.messages = rclpy, messages
+        self.stderr: str | None = None
+        self.regulator = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "pam_control.regulator_node",
+                "--ros-args",
+                "-r",
+                "__ns:=/pam",
+                "--params-file",
+                str(CONFIG / "single_pam.yaml"),
+                "-p",
+                "graph.roles:=[regulator]",
+                "-p",
+                "selector.standby:=[zn_pi_fallback]",
+                "-p",
+                "selector.fallback:=zn_pi_fallback",
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        rclpy.init()
+        self.node = rclpy.create_node("scripted_rig")
+        self.state = self.node.create_publisher(JointState, "/pam/state", STREAM_QOS)
+        self.stray = rclpy.create_node("stray")  # publishes only: never spun
+        self.stray_state = self.stray.create_publisher(JointState, "/pam/state", STREAM_QOS)
+        self.setpoint = {
+            name: self.node.create_publisher(JointState, "/pam/pressure/setpoint", STREAM_QOS)
+            for name in ("zn_pi", "zn_pi_fallback")
+        }
+        self.applied: list[tuple[int, str, float]] = []  # (tick, source, Pa) as published
+        self.node.create_subscription(JointState, "/pam/pressure/applied", self._on_applied, STREAM_QOS)
+        deadline = time.monotonic() + 30.0
+        while (
+            self.state.get_subscription_count() < 1
+            or self.setpoint["zn_pi"].get_subscription_count() < 1
+            or self.node.count_publishers("/pam/pressure/applied") < 1
+        ):
+            assert self.regulator.poll() is None, self.regulator.stderr.read()[-2000:]
+            assert time.monotonic() < deadline, "the regulator never matched"
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        self.spin(0.5)  # the applied subscription matched from both sides
+
+    def _on_applied(self, msg) -> None:
+        self.applied.append(
+            (self.messages.stamp_ns(msg.header.stamp) // PERIOD_NS, msg.header.frame_id, float(msg.effort[0]))
+        )
+
+    def spin(self, seconds: float = SETTLE_S) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.rclpy.spin_once(self.node, timeout_sec=0.005)
+
+    def tick(self, k: int, stray: bool = False) -> None:
+        """The plant (or the stray) publishes the state of tick k."""
+        msg = self.messages.state_msg(k * PERIOD_NS, ["contraction"], [0.0], [0.0], [0.0])
+        (self.stray_state if stray else self.state).publish(msg)
+        self.spin()
+
+    def send(self, name: str, k: int, pa: float) -> None:
+        self.setpoint[name].publish(self.messages.pressures_msg(k * PERIOD_NS, ["muscle"], [pa], name))
+        self.spin()
+
+    def drive(self, ticks: range) -> None:
+        """Normal lockstep ticks: both controllers answer every state (the fallback as standby)."""
+        for k in ticks:
+            self.tick(k)
+            self.send("zn_pi_fallback", k, 1e4 * k)
+            self.send("zn_pi", k, 1e4 * k)
+
+    def close(self) -> str:
+        """Stop the regulator (once); its log."""
+        if self.stderr is None:
+            self.spin(0.3)
+            self.stray.destroy_node()
+            self.node.destroy_node()
+            self.rclpy.shutdown()
+            self.regulator.terminate()
+            _, self.stderr = self.regulator.communicate(timeout=30)
+        return self.stderr
+
+    def per_tick(self) -> dict[int, list[tuple[str, float]]]:
+        ticks: dict[int, list[tuple[str, float]]] = {}
+        for k, source, pa in self.applied:
+            ticks.setdefault(k, []).append((source, pa))
+        return ticks
+
+
+@pytest.fixture
+def rig(ros_domain: int):
+    scripted = ScriptedRig()
+    yield scripted
+    scripted.close()
+
+
+@pytest.mark.graph
+def test_a_setpoint_after_its_tick_was_closed_is_not_published_again(rig: ScriptedRig) -> None:
+    """zn_pi misses tick 5 (the plant held 40 kPa), then sends 5 and 6 after state 6: before the fix tick 5
+    was recorded twice (held 40 kPa, then zn_pi 0 Pa, the one a bag reader and the standbys keep) and tick 6
+    twice (watchdog, then zn_pi); the plant applied only the first of each."""
+    rig.drive(range(5))
+    rig.tick(5)  # zn_pi is late: nothing for tick 5 (nor from the fallback: no take-over here)
+    rig.tick(6)  # the plant timed out and moved on
+    rig.send("zn_pi", 5, 5e4)
+    rig.send("zn_pi", 6, 6e4)
+    for k in (7, 8):
+        rig.tick(k)
+        rig.send("zn_pi", k, 1e4 * k)
+    ticks = rig.per_tick()
+    assert all(len(v) == 1 for v in ticks.values()), ticks
+    assert ticks[5] == [("held", 4e4)] and ticks[6] == [("watchdog", 0.0)], ticks
+    assert ticks[7] == [("zn_pi", 3e4)], ticks  # slewed from the safe pressure the plant really had
+
+
+@pytest.mark.graph
+def test_a_stray_state_publisher_cannot_close_the_plants_tick(rig: ScriptedRig) -> None:
+    """A second publisher on `state` stamps tick k + 1 while the plant waits for tick k: before the fix the
+    regulator closed tick k as `held` at once (the plant would take that, not zn_pi's command: one tick of
+    loop delay per forged message) and its clock jumped (the watchdog tripped with zn_pi in time)."""
+    rig.drive(range(5))
+    for k in range(5, 10):
+        rig.tick(k)
+        rig.tick(k + 1, stray=True)
+        rig.send("zn_pi_fallback", k, 1e4 * k)
+        rig.send("zn_pi", k, 1e4 * k)
+    ticks = rig.per_tick()
+    assert ticks == {k: [("zn_pi", 1e4 * k)] for k in range(10)}, ticks
+    stderr = rig.close()
+    logged = "ignored state from a second publisher (/stray): the regulator's clock is /scripted_rig's"
+    assert logged in stderr, stderr[-2000:]
+
+
+@pytest.mark.graph
+@pytest.mark.parametrize("garbage", ["nan", "future"])
+def test_a_fallback_sending_refused_setpoints_does_not_delay_the_safe_pressure(rig: ScriptedRig, garbage: str) -> None:
+    """zn_pi's last command is tick 4; from tick 5 on the fallback sends only setpoints the regulator refuses
+    (NaN, or stamped 1 h ahead). Safe at tick 6, 2 periods after the last good command (before the fix: at
+    tick 7, 3 periods; the refused setpoints counted as the fallback being heard, and the take-over restarted
+    the watchdog from them)."""
+    rig.drive(range(5))
+    for k in range(5, 10):
+        rig.tick(k)
+        if garbage == "nan":
+            rig.send("zn_pi_fallback", k, math.nan)
+        else:
+            rig.send("zn_pi_fallback", k + 360_000, 5e4)
+    ticks = rig.per_tick()
+    assert ticks[5] == [("held", 4e4)], ticks
+    assert all(ticks[k] == [("watchdog", 0.0)] for k in range(6, 10)), ticks
+
+
+@pytest.mark.graph
+def test_a_live_fallback_takes_over_with_no_safe_tick_between(rig: ScriptedRig) -> None:
+    """What 1573f03 is for, kept: zn_pi dies after tick 4, the fallback answers every tick; tick 5 is held
+    and the fallback's command of tick 6 is the next one applied. A fallback that dies one tick after zn_pi
+    (its last setpoint tick 5, never applied) is watched from that setpoint: safe at tick 7, 2 periods after
+    it and 3 after the last applied command (the price of not racing the fallback; measured, README)."""
+    rig.drive(range(5))
+    for k in range(5, 9):
+        rig.tick(k)
+        rig.send("zn_pi_fallback", k, 4e4 + 1e3 * k)
+    for k in range(9, 12):
+        rig.tick(k)  # the fallback died after tick 8
+    ticks = rig.per_tick()
+    assert all(len(v) == 1 for v in ticks.values()), ticks
+    assert ticks[5] == [("held", 4e4)], ticks
+    assert [ticks[k][0][0] for k in (6, 7, 8)] == ["zn_pi_fallback"] * 3, ticks
+    assert ticks[9] == [("held", ticks[8][0][1])] and ticks[10] == [("watchdog", 0.0)], ticks
