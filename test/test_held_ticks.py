@@ -27,7 +27,8 @@ import pytest
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 PERIOD_NS = 10_000_000  # single_pam.yaml: 100 Hz
-SETTLE_S = 0.05  # wall time for the regulator to take a message (the order is the script's)
+SETTLE_S = 0.1  # wall time for the regulator to take a message whose effect cannot be seen (order: the script's)
+EXPECT_TIMEOUT_S = 10.0  # for an applied pressure that must come (a loaded machine stalls processes)
 
 
 class ScriptedRig:
@@ -95,22 +96,32 @@ class ScriptedRig:
         while time.monotonic() < end:
             self.rclpy.spin_once(self.node, timeout_sec=0.005)
 
-    def tick(self, k: int, stray: bool = False) -> None:
+    def settle(self, expect: int | None) -> None:
+        """Until an applied pressure of tick `expect` is in (it must come), else SETTLE_S."""
+        if expect is None:
+            self.spin()
+            return
+        deadline = time.monotonic() + EXPECT_TIMEOUT_S
+        while not any(k == expect for k, _, _ in self.applied):
+            assert time.monotonic() < deadline, f"no applied pressure for tick {expect}: {self.applied}"
+            self.rclpy.spin_once(self.node, timeout_sec=0.005)
+
+    def tick(self, k: int, stray: bool = False, expect: int | None = None) -> None:
         """The plant (or the stray) publishes the state of tick k."""
         msg = self.messages.state_msg(k * PERIOD_NS, ["contraction"], [0.0], [0.0], [0.0])
         (self.stray_state if stray else self.state).publish(msg)
-        self.spin()
+        self.settle(expect)
 
-    def send(self, name: str, k: int, pa: float) -> None:
+    def send(self, name: str, k: int, pa: float, expect: int | None = None) -> None:
         self.setpoint[name].publish(self.messages.pressures_msg(k * PERIOD_NS, ["muscle"], [pa], name))
-        self.spin()
+        self.settle(expect)
 
     def drive(self, ticks: range) -> None:
         """Normal lockstep ticks: both controllers answer every state (the fallback as standby)."""
         for k in ticks:
             self.tick(k)
             self.send("zn_pi_fallback", k, 1e4 * k)
-            self.send("zn_pi", k, 1e4 * k)
+            self.send("zn_pi", k, 1e4 * k, expect=k)
 
     def close(self) -> str:
         """Stop the regulator (once); its log."""
@@ -144,12 +155,12 @@ def test_a_setpoint_after_its_tick_was_closed_is_not_published_again(rig: Script
     twice (watchdog, then zn_pi); the plant applied only the first of each."""
     rig.drive(range(5))
     rig.tick(5)  # zn_pi is late: nothing for tick 5 (nor from the fallback: no take-over here)
-    rig.tick(6)  # the plant timed out and moved on
+    rig.tick(6, expect=6)  # the plant timed out and moved on: tick 5 held, 6 the watchdog's
     rig.send("zn_pi", 5, 5e4)
     rig.send("zn_pi", 6, 6e4)
     for k in (7, 8):
         rig.tick(k)
-        rig.send("zn_pi", k, 1e4 * k)
+        rig.send("zn_pi", k, 1e4 * k, expect=k)
     ticks = rig.per_tick()
     assert all(len(v) == 1 for v in ticks.values()), ticks
     assert ticks[5] == [("held", 4e4)] and ticks[6] == [("watchdog", 0.0)], ticks
@@ -166,7 +177,7 @@ def test_a_stray_state_publisher_cannot_close_the_plants_tick(rig: ScriptedRig) 
         rig.tick(k)
         rig.tick(k + 1, stray=True)
         rig.send("zn_pi_fallback", k, 1e4 * k)
-        rig.send("zn_pi", k, 1e4 * k)
+        rig.send("zn_pi", k, 1e4 * k, expect=k)
     ticks = rig.per_tick()
     assert ticks == {k: [("zn_pi", 1e4 * k)] for k in range(10)}, ticks
     stderr = rig.close()
@@ -201,10 +212,10 @@ def test_a_live_fallback_takes_over_with_no_safe_tick_between(rig: ScriptedRig) 
     it and 3 after the last applied command (the price of not racing the fallback; measured, README)."""
     rig.drive(range(5))
     for k in range(5, 9):
-        rig.tick(k)
-        rig.send("zn_pi_fallback", k, 4e4 + 1e3 * k)
+        rig.tick(k, expect=k - 1)
+        rig.send("zn_pi_fallback", k, 4e4 + 1e3 * k, expect=k if k > 5 else None)
     for k in range(9, 12):
-        rig.tick(k)  # the fallback died after tick 8
+        rig.tick(k, expect=k - 1)  # the fallback died after tick 8
     ticks = rig.per_tick()
     assert all(len(v) == 1 for v in ticks.values()), ticks
     assert ticks[5] == [("held", 4e4)], ticks
