@@ -227,3 +227,16 @@ def test_checking_every_half_period_trips_at_one_and_a_half_periods() -> None:
     assert not reg.check_stale(0.0149)  # a command 4.9 ms late: no trip
     assert reg.check_stale(0.0151)
     assert reg.applied[0] == 0.0
+
+
+def test_out_of_window_judges_a_stamp_against_the_own_clock_only() -> None:
+    """What a standby's setpoint must pass to count as heard for a hand-over: the stamp window, not the order
+    of another sender's stamps (the active controller's of the same tick may have come first)."""
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
+    reg.apply(np.array([3e4]), 1.0, now_s=1.0)
+    assert reg.out_of_window(1.0, now_s=1.0) is None and reg.admit(1.0, now_s=1.0) == "out_of_order"
+    assert reg.out_of_window(1.0 + PERIOD, now_s=1.0) is None
+    assert reg.out_of_window(1.0 + 2 * PERIOD, now_s=1.0) == "future"
+    assert reg.out_of_window(float("nan"), now_s=1.0) == "future"
+    assert reg.out_of_window(1.0 - PERIOD, now_s=1.0) is None
+    assert reg.out_of_window(1.0 - 2 * PERIOD, now_s=1.0) == "too_old"
