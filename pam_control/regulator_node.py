@@ -267,9 +267,16 @@ class RegulatorNode(Node):
         return "watchdog" if self.regulator.stale else "held"
 
     def stop_now(self, via: str) -> None:
-        """Emergency stop: safe pressure published at once and latched."""
+        """Emergency stop: safe pressure published at once and latched.
+
+        Lockstep: if this tick's pressure is already out (the plant applied it, or will: it takes the first
+        of a tick), the stop is stamped the next tick, which the plant applies as soon as it gets there;
+        stamped this tick it was ignored by the plant and recorded as if the rig had been safe a period
+        early (the tick's second applied pressure, the one a bag reader keeps)."""
         now = self.own_now_s()
         t_ns = round(now * NS_PER_S)
+        if self.lockstep and t_ns <= self._served_ns:
+            t_ns = max(self._served_ns, t_ns + round(self.rig.timing.period_s * NS_PER_S))
         self.publish_applied(t_ns, self.regulator.emergency_stop(now, f"emergency stop ({via}, t={now:.3f} s)"),
                              "emergency_stop")
         self.get_logger().error(f"EMERGENCY STOP via {via}: safe pressure, latched until regulator/reset",

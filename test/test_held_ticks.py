@@ -73,6 +73,10 @@ class ScriptedRig:
             name: self.node.create_publisher(JointState, "/pam/pressure/setpoint", STREAM_QOS)
             for name in ("zn_pi", "zn_pi_fallback")
         }
+        from std_msgs.msg import Bool
+
+        self.Bool = Bool
+        self.estop = self.node.create_publisher(Bool, "/pam/emergency_stop", STREAM_QOS)
         self.applied: list[tuple[int, str, float]] = []  # (tick, source, Pa) as published
         self.node.create_subscription(JointState, "/pam/pressure/applied", self._on_applied, STREAM_QOS)
         deadline = time.monotonic() + 30.0
@@ -80,6 +84,7 @@ class ScriptedRig:
             self.state.get_subscription_count() < 1
             or self.setpoint["zn_pi"].get_subscription_count() < 1
             or self.node.count_publishers("/pam/pressure/applied") < 1
+            or self.estop.get_subscription_count() < 1
         ):
             assert self.regulator.poll() is None, self.regulator.stderr.read()[-2000:]
             assert time.monotonic() < deadline, "the regulator never matched"
@@ -161,10 +166,17 @@ def test_a_setpoint_after_its_tick_was_closed_is_not_published_again(rig: Script
     for k in (7, 8):
         rig.tick(k)
         rig.send("zn_pi", k, 1e4 * k, expect=k)
+    rig.estop.publish(rig.Bool(data=True))  # tick 8's pressure is out: the stop is tick 9's command
+    rig.settle(9)
+    rig.tick(9, expect=9)
+    rig.send("zn_pi", 9, 9e4)
     ticks = rig.per_tick()
-    assert all(len(v) == 1 for v in ticks.values()), ticks
     assert ticks[5] == [("held", 4e4)] and ticks[6] == [("watchdog", 0.0)], ticks
     assert ticks[7] == [("zn_pi", 3e4)], ticks  # slewed from the safe pressure the plant really had
+    # before: tick 8 recorded zn_pi 60 kPa, then emergency_stop 0 Pa (ignored by the plant, kept by bag readers)
+    assert ticks[8] == [("zn_pi", pytest.approx(6e4))] and {s for s, _ in ticks[9]} == {"emergency_stop"}, ticks
+    assert all(len(v) == 1 for k, v in ticks.items() if k < 9), ticks
+    assert all(p == 0.0 for _, p in ticks[9]), ticks  # (tick 9 may come twice, both the stop: the plant takes one)
 
 
 @pytest.mark.graph
