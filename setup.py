@@ -15,7 +15,9 @@ PACKAGE = "pam_rigs"
 setup(
     name=PACKAGE,
     version="0.1.0",
-    packages=find_packages(include=["pam_interfaces*", "pam_sim*", "pam_control*", "pam_hw*", "pam_tools*"]),
+    packages=find_packages(
+        include=["pam_interfaces*", "pam_ros*", "pam_sim*", "pam_control*", "pam_hw*", "pam_tools*"]
+    ),
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),

@@ -117,7 +117,7 @@ def main() -> None:
     args = parser.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()}"
           f" cores, Python {platform.python_version()}, Fast DDS, data loop + SingleThreadedExecutor per process"
-          " (pam_interfaces.data_loop)")
+          " (pam_ros.data_loop)")
     print("\nLockstep (deterministic), the three-hop loop over DDS:")
     lockstep_table(args.periods, args.domain_id)
     print("\nRealtime, single PAM, wall clock:")

@@ -5,7 +5,7 @@
 A publisher process sends JointState at about 1 kHz to a subscriber process built like a
 pam-rigs node (parameter services, a diagnostics timer, QoS event handlers). The
 subscriber's CPU time (user + sys, all threads) per message received is printed for
-`executor: single_threaded` and for the default split spinner (`pam_interfaces.data_loop`).
+`executor: single_threaded` and for the default split spinner (`pam_ros.data_loop`).
 Median of the repeats; figures, not pass/fail.
 """
 
@@ -30,8 +30,8 @@ def subscriber(kind: str, count: int) -> None:
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from pam_interfaces.data_loop import ServiceExecutor, serve_data
-    from pam_interfaces.ros_support import data_subscription, wall_timer
+    from pam_ros.data_loop import ServiceExecutor, serve_data
+    from pam_ros.endpoints import data_subscription, wall_timer
 
     rclpy.init()
     node = Node("bench_subscriber")
@@ -80,7 +80,7 @@ def publisher(count: int) -> None:
     from sensor_msgs.msg import JointState
 
     from pam_interfaces import messages
-    from pam_interfaces.ros_support import STREAM_QOS
+    from pam_ros.qos import STREAM_QOS
 
     rclpy.init()
     node = rclpy.create_node("bench_publisher")

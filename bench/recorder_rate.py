@@ -32,7 +32,7 @@ def trial(rate: float, seconds: float, compression: str, domain: int) -> tuple[i
     from std_msgs.msg import String
 
     from pam_interfaces import messages
-    from pam_interfaces.ros_support import LATCHED_QOS, STREAM_QOS
+    from pam_ros.qos import LATCHED_QOS, STREAM_QOS
     from pam_tools.bag import iter_counts
 
     with tempfile.TemporaryDirectory() as tmp:

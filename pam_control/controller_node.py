@@ -28,18 +28,13 @@ from pam_control.laws import ControlLaw, build_law
 from pam_interfaces import messages, topics
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import RigConfig, rig_section
-from pam_interfaces.ros_support import (
-    STREAM_QOS,
-    Diagnostics,
-    GraphBarrier,
-    data_subscription,
-    node_kwargs,
-    node_parameters,
-    parameter,
-    run_node,
-    wait_acked,
-)
 from pam_interfaces.signals import Measurement, Reference
+from pam_ros.barrier import GraphBarrier, wait_acked
+from pam_ros.diagnostics import Diagnostics
+from pam_ros.endpoints import data_subscription
+from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.qos import STREAM_QOS
+from pam_ros.runner import run_node
 
 NS_PER_S = messages.NS_PER_S
 
@@ -130,7 +125,7 @@ class ControllerNode(LifecycleNode):
         self.try_control(messages.stamp_ns(msg.header.stamp))
 
     def _lockstep(self) -> bool:
-        return self.rig is not None and self.rig.timing.mode == "lockstep"
+        return self.rig is not None and self.rig.timing.lockstep
 
     def on_pressure(self, msg: JointState) -> None:
         self._latest_pressure = msg

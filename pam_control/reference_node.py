@@ -13,17 +13,11 @@ from trajectory_msgs.msg import JointTrajectory
 from pam_control.reference import load_scenario
 from pam_interfaces import messages, topics
 from pam_interfaces.rig import rig_section
-from pam_interfaces.ros_support import (
-    STREAM_QOS,
-    GraphBarrier,
-    NodeSpec,
-    data_subscription,
-    node_kwargs,
-    node_parameters,
-    parameter,
-    run_nodes,
-    wait_acked,
-)
+from pam_ros.barrier import GraphBarrier, wait_acked
+from pam_ros.endpoints import data_subscription
+from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.qos import STREAM_QOS
+from pam_ros.runner import NodeSpec, run_nodes
 
 NS_PER_S = messages.NS_PER_S
 
@@ -38,7 +32,7 @@ class ReferenceNode(Node):
         scenario = str(parameter(self, "run.scenario", self.rig.defaults.scenario))
         self.generator = load_scenario(parameters, scenario, len(self.rig.outputs))
         self.period_ns = round(self.rig.timing.period_s * NS_PER_S)
-        self.lockstep = self.rig.timing.mode == "lockstep"
+        self.lockstep = self.rig.timing.lockstep
         self.start_ns: int | None = 0 if self.lockstep else None
         ns = self.rig.namespace
         self.pub = self.create_publisher(JointTrajectory, topics.resolve(ns, topics.REFERENCE), STREAM_QOS)

@@ -48,20 +48,12 @@ from pam_control.selector import Selector
 from pam_control.senders import SenderBinding
 from pam_interfaces import messages, topics
 from pam_interfaces.rig import rig_section
-from pam_interfaces.ros_support import (
-    LATCHED_QOS,
-    STREAM_QOS,
-    Diagnostics,
-    GraphBarrier,
-    NodeSpec,
-    data_subscription,
-    node_kwargs,
-    node_parameters,
-    parameter,
-    run_nodes,
-    wait_acked,
-    wall_timer,
-)
+from pam_ros.barrier import GraphBarrier, wait_acked
+from pam_ros.diagnostics import Diagnostics
+from pam_ros.endpoints import data_subscription, wall_timer
+from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.qos import LATCHED_QOS, STREAM_QOS
+from pam_ros.runner import NodeSpec, run_nodes
 
 NS_PER_S = messages.NS_PER_S
 PENDING_MAX = 16  # lockstep: setpoints of the next tick kept until its state arrives
@@ -77,7 +69,7 @@ class RegulatorNode(Node):
         super().__init__("regulator", **node_kwargs())
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
-        self.lockstep = self.rig.timing.mode == "lockstep"
+        self.lockstep = self.rig.timing.lockstep
         # realtime: the watchdog checks every half period, so a command may come up to half a period late
         # without a trip and the safe pressure still comes within stale_periods + 1 periods
         self.watch_period_s = self.rig.timing.period_s / (1 if self.lockstep else REALTIME_CHECKS_PER_PERIOD)

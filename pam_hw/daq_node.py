@@ -42,7 +42,7 @@ class DaqSource:
                 plant = Plant(parameters.get("plant"), rig.timing.period_s, rig.timing.integration_step_s)
                 backend = FakeDaqBackend(simulated_plant_step(plant, self.config, list(rig.chambers)))
             else:
-                if rig.timing.mode == "lockstep":
+                if rig.timing.lockstep:
                     raise ConfigError("rig.timing.mode", "plant_daq on hardware runs in realtime mode only")
                 backend = NidaqmxBackend()
         self.backend = backend

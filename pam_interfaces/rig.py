@@ -73,6 +73,11 @@ class Timing:
         return 1.0 / self.control_rate_hz
 
     @property
+    def lockstep(self) -> bool:
+        """True in lockstep mode (sim time advances tick by tick), False in realtime (wall clock)."""
+        return self.mode == "lockstep"
+
+    @property
     def clock_every_ticks(self) -> int:
         """Ticks between two /clock messages."""
         return max(1, round(self.clock_period_s / self.period_s))

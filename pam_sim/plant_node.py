@@ -32,20 +32,13 @@ from sensor_msgs.msg import JointState
 
 from pam_interfaces import messages, topics
 from pam_interfaces.rig import RigConfig, rig_section
-from pam_interfaces.ros_support import (
-    STREAM_QOS,
-    Diagnostics,
-    GraphBarrier,
-    NodeSpec,
-    data_subscription,
-    node_kwargs,
-    node_parameters,
-    parameter,
-    run_nodes,
-    wait_acked,
-    wall_timer,
-)
 from pam_interfaces.signals import Measurement
+from pam_ros.barrier import GraphBarrier, wait_acked
+from pam_ros.diagnostics import Diagnostics
+from pam_ros.endpoints import data_subscription, wall_timer
+from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.qos import STREAM_QOS
+from pam_ros.runner import NodeSpec, run_nodes
 from pam_sim.plant import Plant
 
 NS_PER_S = messages.NS_PER_S
@@ -101,7 +94,7 @@ class PlantNode(Node):
         self.period_ns = round(timing.period_s * NS_PER_S)
         self.clock_every_ticks = timing.clock_every_ticks
         self.last_tick = round(duration / timing.period_s)
-        self.lockstep = timing.mode == "lockstep"
+        self.lockstep = timing.lockstep
         self.tick = -1
         self.safe_pressure = np.full(len(self.rig.chambers), self.rig.limits.safe_pressure_pa)
         self.applied = self.safe_pressure.copy()

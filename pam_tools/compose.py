@@ -18,7 +18,7 @@ import argparse
 import importlib
 import sys
 
-from pam_interfaces.ros_support import NodeSpec, run_nodes
+from pam_ros.runner import NodeSpec, run_nodes
 from pam_tools.executables import NODES
 
 

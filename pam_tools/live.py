@@ -46,17 +46,11 @@ from std_srvs.srv import Trigger
 from pam_interfaces import topics
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import rig_section
-from pam_interfaces.ros_support import (
-    GraphBarrier,
-    NodeSpec,
-    node_kwargs,
-    node_parameters,
-    parameter,
-    qos,
-    run_nodes,
-    wait_acked,
-    wall_timer,
-)
+from pam_ros.barrier import GraphBarrier, wait_acked
+from pam_ros.endpoints import wall_timer
+from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.qos import qos
+from pam_ros.runner import NodeSpec, run_nodes
 from pam_tools.bag import message_definition
 from pam_tools.live_view import (
     DIAGNOSTICS,
@@ -111,7 +105,7 @@ class LiveNode(Node):
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
         self.controllers = sorted(parameters.get("controllers", {}))
-        self.lockstep = self.rig.timing.mode == "lockstep"
+        self.lockstep = self.rig.timing.lockstep
         ns = self.rig.namespace
         host = str(parameter(self, "live.host", "127.0.0.1"))
         port = int(parameter(self, "live.port", 8765))

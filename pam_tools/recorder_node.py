@@ -30,16 +30,11 @@ from rclpy.node import Node
 from pam_interfaces import topics
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import rig_section
-from pam_interfaces.ros_support import (
-    GraphBarrier,
-    NodeSpec,
-    node_kwargs,
-    node_parameters,
-    parameter,
-    qos,
-    run_nodes,
-    wall_timer,
-)
+from pam_ros.barrier import GraphBarrier
+from pam_ros.endpoints import wall_timer
+from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.qos import qos
+from pam_ros.runner import NodeSpec, run_nodes
 from pam_tools.bag import BagWriter, qos_profiles
 
 STAMPED_AT_START = {topics.JOINT_STATE, topics.TRAJECTORY, topics.DIAGNOSTIC_ARRAY, topics.CLOCK_TYPE}
@@ -64,7 +59,7 @@ class RecorderNode(Node):
         super().__init__("recorder", **node_kwargs())
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
-        self.lockstep = self.rig.timing.mode == "lockstep"
+        self.lockstep = self.rig.timing.lockstep
         directory = Path(str(parameter(self, "bag.directory", f"bag_{time.strftime('%Y%m%d_%H%M%S')}")))
         context_file = str(parameter(self, "run.context_file", ""))
         context = json.loads(Path(context_file).read_text()) if context_file else {}

@@ -197,7 +197,7 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from pam_interfaces.ros_support import STREAM_QOS
+    from pam_ros.qos import STREAM_QOS
 
     verify_bag(bag)
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:

@@ -67,7 +67,7 @@ class Rogue:
         from std_msgs.msg import Bool, String
         from std_srvs.srv import Trigger
 
-        from pam_interfaces.ros_support import LATCHED_QOS, STREAM_QOS
+        from pam_ros.qos import LATCHED_QOS, STREAM_QOS
 
         self.rclpy, self.runner, self.lockstep = rclpy, runner, lockstep
         rclpy.init()
@@ -307,7 +307,7 @@ def test_second_publisher_on_applied_ends_the_run_safe(tmp_path: Path, ros_domai
     from sensor_msgs.msg import JointState
 
     from pam_interfaces import messages
-    from pam_interfaces.ros_support import STREAM_QOS
+    from pam_ros.qos import STREAM_QOS
 
     out = tmp_path / "run"
     runner = start_run(out, ros_domain, mode, 20.0 if mode == "lockstep" else 8.0)

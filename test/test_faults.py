@@ -38,7 +38,7 @@ def wait_for_sim_time(runner: subprocess.Popen, t_s: float, timeout_s: float = 6
     from std_msgs.msg import String
 
     from pam_interfaces import topics
-    from pam_interfaces.ros_support import LATCHED_QOS
+    from pam_ros.qos import LATCHED_QOS
 
     seen = [-1.0]
     rclpy.init()
@@ -208,7 +208,7 @@ def test_malformed_and_insane_setpoints_are_never_applied(tmp_path: Path, ros_do
     from sensor_msgs.msg import JointState
 
     from pam_interfaces import messages
-    from pam_interfaces.ros_support import STREAM_QOS
+    from pam_ros.qos import STREAM_QOS
 
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "zn_pi",

@@ -18,7 +18,7 @@ def latched_values(node, topic: str, wait_s: float = 1.5) -> list[str]:
     import rclpy
     from std_msgs.msg import String
 
-    from pam_interfaces.ros_support import LATCHED_READER_QOS
+    from pam_ros.qos import LATCHED_READER_QOS
 
     got: list[str] = []
     sub = node.create_subscription(String, topic, lambda m: got.append(m.data), LATCHED_READER_QOS)
@@ -34,7 +34,7 @@ def test_ros2_run_regulator_shows_the_rig_default_and_one_latched_value(ros_doma
     import rclpy
     from std_msgs.msg import String
 
-    from pam_interfaces.ros_support import STREAM_QOS
+    from pam_ros.qos import STREAM_QOS
 
     regulator = subprocess.Popen(
         [

@@ -24,7 +24,7 @@ def test_sigkilled_recorder_loses_at_most_one_second(tmp_path: Path, ros_domain:
     import rclpy
     from sensor_msgs.msg import JointState
 
-    from pam_interfaces.ros_support import STREAM_QOS
+    from pam_ros.qos import STREAM_QOS
 
     bag = tmp_path / "bag"
     env = dict(os.environ, PYTHONUNBUFFERED="1")

@@ -232,7 +232,7 @@ def test_replay_never_publishes_command_topics_by_default(tmp_path: Path, ros_do
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Bool
 
-    from pam_interfaces.ros_support import STREAM_QOS
+    from pam_ros.qos import STREAM_QOS
     from test.pam_tools.test_bad_input import small_bag
 
     bag = small_bag(tmp_path / "bag", ticks=50)

@@ -24,9 +24,9 @@ from typing import Any
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.exceptions import InvalidHandle, TimerCancelledError
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
-from rclpy.subscription import Subscription
+
+from pam_ros import rclpy_private
 
 WAKE_PERIOD_NS = 50_000_000  # the data loop re-reads the node's subscriptions at least this often
 
@@ -94,33 +94,29 @@ def serve_data(nodes: list[Node], lock: threading.Lock, stop: threading.Event) -
             continue
         if wait_set is None or (len(subs), len(timers)) != capacity:
             capacity = (len(subs), len(timers))
-            wait_set = _rclpy.WaitSet(len(subs), 0, len(timers), 0, 0, 0, nodes[0].context.handle)
+            wait_set = rclpy_private.wait_set(nodes[0].context, len(subs), len(timers))
         with ExitStack() as in_use:  # an entity destroyed meanwhile stays valid until we exit
             live_subs = [s for s in subs if _enter(in_use, s)]
             live_timers = [t for t in timers if _enter(in_use, t)]
-            wait_set.clear_entities()
-            for sub in live_subs:
-                wait_set.add_subscription(sub.handle)
-            for timer in live_timers:
-                wait_set.add_timer(timer.handle)
+            rclpy_private.fill_wait_set(wait_set, live_subs, live_timers)
             wait_set.wait(WAKE_PERIOD_NS)
-            ready_timers = set(wait_set.get_ready_entities("timer"))
-            ready_subs = set(wait_set.get_ready_entities("subscription"))
+            ready_timers = rclpy_private.ready_ids(wait_set, "timer")
+            ready_subs = rclpy_private.ready_ids(wait_set, "subscription")
             with lock:
                 for timer in live_timers:
-                    if timer.handle.pointer in ready_timers:
+                    if rclpy_private.handle_id(timer) in ready_timers:
                         try:
-                            timer.handle.call_timer()
+                            rclpy_private.call_timer(timer)
                         except TimerCancelledError:
                             continue
                         timer.callback()
-                pending = [s for s in live_subs if s.handle.pointer in ready_subs]
+                pending = [s for s in live_subs if rclpy_private.handle_id(s) in ready_subs]
                 while pending:
                     still = []
                     for sub in pending:
-                        taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                        taken = rclpy_private.take_message(sub, sub.raw)
                         if taken is not None:
-                            if sub._callback_type is Subscription.CallbackType.WithMessageInfo:
+                            if rclpy_private.wants_message_info(sub):
                                 sub.callback(*taken)  # (msg, info): the sender's id (regulator)
                             else:
                                 sub.callback(taken[0])
@@ -131,7 +127,7 @@ def serve_data(nodes: list[Node], lock: threading.Lock, stop: threading.Event) -
 def _enter(stack: ExitStack, entity: Any) -> bool:
     """Hold the entity's handle for this wait; False if it was destroyed since it was listed."""
     try:
-        stack.enter_context(entity.handle)
+        stack.enter_context(rclpy_private.hold(entity))
     except InvalidHandle:
         return False
     return True
