@@ -8,15 +8,13 @@ from __future__ import annotations
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
-from trajectory_msgs.msg import JointTrajectory
 
 from pam_control.reference import load_scenario
 from pam_interfaces import messages, topics
 from pam_interfaces.rig import rig_section
 from pam_ros.barrier import GraphBarrier, wait_acked
-from pam_ros.endpoints import data_subscription
+from pam_ros.endpoints import role_endpoints
 from pam_ros.params import node_kwargs, node_parameters, parameter
-from pam_ros.qos import STREAM_QOS
 from pam_ros.runner import NodeSpec, run_nodes
 
 NS_PER_S = messages.NS_PER_S
@@ -35,12 +33,10 @@ class ReferenceNode(Node):
         self.lockstep = self.rig.timing.lockstep
         self.start_ns: int | None = 0 if self.lockstep else None
         ns = self.rig.namespace
-        self.pub = self.create_publisher(JointTrajectory, topics.resolve(ns, topics.REFERENCE), STREAM_QOS)
-        self.state_sub = data_subscription(
-            self, JointState, topics.resolve(ns, topics.STATE), self.on_state)
+        self.endpoints = role_endpoints(self, "reference", ns, {topics.STATE: self.on_state})
+        self.pub = self.endpoints.publishers[topics.REFERENCE]
         self.barrier = GraphBarrier(self, "reference", ns, before_announce=self.publish_first)
-        self.barrier.watch_publisher(topics.REFERENCE, self.pub)
-        self.barrier.watch_subscription(topics.STATE, self.state_sub)
+        self.barrier.watch(self.endpoints)
 
     def publish_first(self) -> None:
         """In lockstep the first tick's reference is out before the first state."""

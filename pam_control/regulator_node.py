@@ -50,9 +50,8 @@ from pam_interfaces import messages, topics
 from pam_interfaces.rig import rig_section
 from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.diagnostics import Diagnostics
-from pam_ros.endpoints import data_subscription, wall_timer
+from pam_ros.endpoints import role_endpoints, wall_timer
 from pam_ros.params import node_kwargs, node_parameters, parameter
-from pam_ros.qos import LATCHED_QOS, STREAM_QOS
 from pam_ros.runner import NodeSpec, run_nodes
 
 NS_PER_S = messages.NS_PER_S
@@ -93,26 +92,20 @@ class RegulatorNode(Node):
         self.senders = SenderBinding()
         self._conflicting: set[bytes] = set()  # publishers found claiming a bound name (until reset)
         ns = self.rig.namespace
-        self.applied_pub = self.create_publisher(JointState, topics.resolve(ns, topics.APPLIED), STREAM_QOS)
-        self.setpoint_sub = data_subscription(
-            self, JointState, topics.resolve(ns, topics.SETPOINT), self.on_setpoint)
-        self.state_sub = data_subscription(
-            self, JointState, topics.resolve(ns, topics.STATE), self.on_tick)
-        self.active_pub = self.create_publisher(String, topics.resolve(ns, topics.ACTIVE_CONTROLLER), LATCHED_QOS)
-        self.select_sub = data_subscription(
-            self, String, topics.resolve(ns, topics.SELECT_CONTROLLER), self.on_select)
-        self.estop_sub = data_subscription(
-            self, Bool, topics.resolve(ns, topics.EMERGENCY_STOP), self.on_emergency_stop)
+        self.endpoints = role_endpoints(self, "regulator", ns, {
+            topics.SETPOINT: self.on_setpoint, topics.STATE: self.on_tick,
+            topics.SELECT_CONTROLLER: self.on_select, topics.EMERGENCY_STOP: self.on_emergency_stop})
+        self.applied_pub = self.endpoints.publishers[topics.APPLIED]
+        self.active_pub = self.endpoints.publishers[topics.ACTIVE_CONTROLLER]
+        self.setpoint_sub = self.endpoints.subscriptions[topics.SETPOINT]
+        self.estop_sub = self.endpoints.subscriptions[topics.EMERGENCY_STOP]
         self.reset_srv = self.create_service(Trigger, topics.resolve(ns, topics.RESET_SERVICE), self.on_reset)
         self.estop_srv = self.create_service(Trigger, topics.resolve(ns, topics.EMERGENCY_STOP_SERVICE),
                                              self.on_emergency_stop_service)
         self.diagnostics = Diagnostics(self, "regulator")
         self.barrier = GraphBarrier(self, "regulator", ns)
-        self.barrier.watch_publisher(topics.APPLIED, self.applied_pub)
-        self.barrier.watch_publisher(topics.ACTIVE_CONTROLLER, self.active_pub)
+        self.barrier.watch(self.endpoints)
         self.active_pub.publish(String(data=self.selector.active))
-        self.barrier.watch_subscription(topics.SETPOINT, self.setpoint_sub)
-        self.barrier.watch_subscription(topics.STATE, self.state_sub)
         self.ticks = 0
         self._tick_ns: int | None = None  # lockstep: the tick being served
         self._served_ns = -1  # lockstep: the latest tick an applied pressure was published for

@@ -22,6 +22,7 @@ from contextlib import ExitStack
 from typing import Any
 
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.context import Context
 from rclpy.exceptions import InvalidHandle, TimerCancelledError
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
@@ -56,8 +57,8 @@ class _LockedTask:
 class ServiceExecutor(SingleThreadedExecutor):
     """SingleThreadedExecutor for everything but the data subscriptions; callbacks hold `lock`."""
 
-    def __init__(self, lock: threading.Lock) -> None:
-        super().__init__()
+    def __init__(self, lock: threading.Lock, *, context: Context | None = None) -> None:
+        super().__init__(context=context)
         self._lock = lock
 
     def can_execute(self, entity: Any) -> bool:

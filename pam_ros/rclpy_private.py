@@ -9,12 +9,13 @@ what `rclpy.executors.Executor` does internally (`_wait_for_ready_callbacks`,
 view drain raw messages the same way.
 
 When an rclpy release renames one of these, `test/pam_ros/test_rclpy_private.py` fails and
-names the attribute (`check()` here does the same at a node's start, one line, no traceback).
+names the attribute (`check()`, called by `run_nodes` before init, says the same in one line).
 Checked against rclpy of ROS 2 Kilted (PyPI wheels, requirements.txt).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 from rclpy.context import Context
@@ -25,7 +26,7 @@ from rclpy.timer import Timer
 # (object, attribute) pairs this module relies on, as `check()` verifies them
 WAIT_SET_METHODS = ("clear_entities", "add_subscription", "add_timer", "wait", "get_ready_entities")
 SUBSCRIPTION_HANDLE_METHODS = ("take_message", "pointer", "__enter__", "__exit__")
-TIMER_HANDLE_METHODS = ("call_timer", "pointer", "__enter__", "__exit__")
+TIMER_HANDLE_METHODS = ("call_timer_with_info", "pointer", "__enter__", "__exit__")
 
 
 class RclpyPrivateApiError(RuntimeError):
@@ -81,12 +82,23 @@ def take_message(subscription: Subscription, raw: bool) -> tuple[Any, Any] | Non
     return subscription.handle.take_message(subscription.msg_type, raw)
 
 
+def take_all(subscription: Subscription, raw: bool = True) -> Iterator[tuple[Any, Any]]:
+    """Every message queued on `subscription` now, as `(msg, info)`, its handle held meanwhile.
+
+    Private: `take_message` as above; the recorder and the live view drain raw readers that no
+    executor serves with it, one timer wake-up per batch instead of one callback per message."""
+    with hold(subscription):
+        while (taken := take_message(subscription, raw)) is not None:
+            yield taken
+
+
 def call_timer(timer: Timer) -> None:
     """Mark a ready timer as called (its next period starts); raises TimerCancelledError if cancelled.
 
-    Private: `Timer.handle.call_timer`, what the executor's `_take_timer` calls before the
-    callback; public rclpy does this only inside an executor."""
-    timer.handle.call_timer()
+    Private: `Timer.handle.call_timer_with_info`, what the executor's `_take_timer` calls before
+    the callback; public rclpy does this only inside an executor. (`handle.call_timer` raises a
+    bare RCLError on a cancelled timer, which the data loop would take for a failure.)"""
+    timer.handle.call_timer_with_info()
 
 
 def wants_message_info(subscription: Subscription) -> bool:

@@ -19,6 +19,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
 from pam_interfaces.config import ConfigError
+from pam_ros import rclpy_private
 from pam_ros.data_loop import ServiceExecutor, serve_data
 from pam_ros.params import parameter
 
@@ -53,6 +54,11 @@ def run_nodes(specs: list[NodeSpec]) -> int:
     main thread waits for a signal or for any node's `finished`, then runs each `close`
     (flush, acks) in order and exits. A configuration error is one line on stderr, exit 2.
     """
+    try:
+        rclpy_private.check()
+    except rclpy_private.RclpyPrivateApiError as err:
+        print(f"error: {err}: this rclpy needs an update of pam_ros/rclpy_private.py", file=sys.stderr)
+        return 1
     rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
     data_stop = threading.Event()

@@ -35,9 +35,8 @@ from pam_interfaces.rig import RigConfig, rig_section
 from pam_interfaces.signals import Measurement
 from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.diagnostics import Diagnostics
-from pam_ros.endpoints import data_subscription, wall_timer
+from pam_ros.endpoints import role_endpoints, wall_timer
 from pam_ros.params import node_kwargs, node_parameters, parameter
-from pam_ros.qos import STREAM_QOS
 from pam_ros.runner import NodeSpec, run_nodes
 from pam_sim.plant import Plant
 
@@ -115,19 +114,16 @@ class PlantNode(Node):
         self._current_stamp_ns = 0
 
         ns = self.rig.namespace
-        self.clock_pub = self.create_publisher(Clock, topics.CLOCK, STREAM_QOS)
-        self.state_pub = self.create_publisher(JointState, topics.resolve(ns, topics.STATE), STREAM_QOS)
-        self.measured_pub = self.create_publisher(JointState, topics.resolve(ns, topics.MEASURED), STREAM_QOS)
-        self.applied_sub = data_subscription(
-            self, JointState, topics.resolve(ns, topics.APPLIED), self.on_applied)
+        self.endpoints = role_endpoints(self, "plant", ns, {topics.APPLIED: self.on_applied})
+        self.clock_pub = self.endpoints.publishers[topics.CLOCK]
+        self.state_pub = self.endpoints.publishers[topics.STATE]
+        self.measured_pub = self.endpoints.publishers[topics.MEASURED]
+        self.applied_sub = self.endpoints.subscriptions[topics.APPLIED]
         self.diagnostics = Diagnostics(self, "plant_sim")
         self.barrier = GraphBarrier(self, "plant", ns, on_ready=self.start)
-        for topic, pub in ((topics.CLOCK, self.clock_pub), (topics.STATE, self.state_pub),
-                           (topics.MEASURED, self.measured_pub)):
-            self.barrier.watch_publisher(topic, pub)
-        self.barrier.watch_subscription(topics.APPLIED, self.applied_sub)
+        self.barrier.watch(self.endpoints)
         self.watch_timer = None
-        self.applied_topic = topics.resolve(ns, topics.APPLIED)
+        self.applied_topic = self.applied_sub.topic_name
         self.expected_regulators = topics.expected_publishers(topics.APPLIED, self.barrier.roles)
         self._unnamed_checks = 0
         self.publisher_timer = wall_timer(self, PUBLISHER_CHECK_PERIOD_S, self.check_applied_publishers)

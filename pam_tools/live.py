@@ -46,6 +46,7 @@ from std_srvs.srv import Trigger
 from pam_interfaces import topics
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import rig_section
+from pam_ros import rclpy_private
 from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.endpoints import wall_timer
 from pam_ros.params import node_kwargs, node_parameters, parameter
@@ -256,9 +257,8 @@ class LiveNode(Node):
         """Forward everything the raw subscriptions hold; keep the latest data messages for the signals."""
         for name, sub in self.raw_subscriptions.items():
             forwarded, channel, _ = self._forwarded[name]
-            with sub.handle:
-                while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
-                    self._forward(taken[0], channel, forwarded)
+            for data, _info in rclpy_private.take_all(sub, raw=True):
+                self._forward(data, channel, forwarded)
 
     def _forward(self, data: bytes, channel: Any, forwarded: Any) -> None:
         if forwarded.stamped:

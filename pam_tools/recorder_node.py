@@ -30,8 +30,9 @@ from rclpy.node import Node
 from pam_interfaces import topics
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import rig_section
+from pam_ros import rclpy_private
 from pam_ros.barrier import GraphBarrier
-from pam_ros.endpoints import wall_timer
+from pam_ros.endpoints import Endpoints, subscribed_by, wall_timer
 from pam_ros.params import node_kwargs, node_parameters, parameter
 from pam_ros.qos import qos
 from pam_ros.runner import NodeSpec, run_nodes
@@ -81,7 +82,8 @@ class RecorderNode(Node):
                                      use_global_arguments=False, parameter_overrides=[],
                                      automatically_declare_parameters_from_overrides=False)
         self._drains: list[tuple[Any, Any]] = []
-        for entry in topics.GRAPH:
+        endpoints = Endpoints()  # raw readers on the helper node: not `role_endpoints` (data loop, typed)
+        for entry in subscribed_by("recorder"):  # every topic of the contract
             name = topics.resolve(self.rig.namespace, entry.name)
             profile = qos(entry.qos)
             self.writer.add_topic(name, entry.msg_type, qos_profiles(
@@ -91,8 +93,8 @@ class RecorderNode(Node):
                                                qos(entry.qos, reader=True), raw=True)
             self.subscriptions_by_topic[name] = sub
             self._drains.append((sub, self._writer_callback(name, stamped)))
-            if entry.publisher != "*":
-                self.barrier.watch_subscription(entry.name, sub)
+            endpoints.subscriptions[entry.name] = sub
+        self.barrier.watch(endpoints)  # operator topics (publisher "*") want no publisher: never missing
         self.storage_error: OSError | None = None  # a full disk or an I/O error: recording stops, the node ends
         self.dropped = 0  # messages taken after a storage error (not written)
         self.exit_code = 0
@@ -105,15 +107,14 @@ class RecorderNode(Node):
     def drain(self) -> None:
         """Write everything the subscriptions hold, topic by topic (count it once writing failed)."""
         for sub, write in self._drains:
-            with sub.handle:
-                while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
-                    if self.storage_error is not None:
-                        self.dropped += 1
-                        continue
-                    try:
-                        write(taken[0])
-                    except OSError as err:
-                        self._failed(err)
+            for data, _info in rclpy_private.take_all(sub, raw=True):
+                if self.storage_error is not None:
+                    self.dropped += 1
+                    continue
+                try:
+                    write(data)
+                except OSError as err:
+                    self._failed(err)
 
     def flush(self) -> None:
         """Push the open chunk to the file (bounds what a crash loses)."""
