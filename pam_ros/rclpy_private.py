@@ -2,8 +2,8 @@
 
 Why private at all: the data loop (`pam_ros.data_loop`) waits on the data subscriptions and
 timers only and takes every ready message on one wake-up; rclpy's public executor rebuilds
-its wait set from every entity of a node and runs one callback per rebuild, about 3x the CPU
-per message here (`bench/executor_cost.py`). rclpy has no public wait set, so the loop does
+its wait set from every entity of a node and runs one callback per rebuild, two to three
+times the CPU per message here (`bench/executor_cost.py`). rclpy has no public wait set, so the loop does
 what `rclpy.executors.Executor` does internally (`_wait_for_ready_callbacks`,
 `_take_subscription`, `_take_timer`), through the functions below. The recorder and the live
 view drain raw messages the same way.
@@ -23,7 +23,7 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
-# (object, attribute) pairs this module relies on, as `check()` verifies them
+# the methods of rclpy's C objects this module relies on, as `check()` verifies them
 WAIT_SET_METHODS = ("clear_entities", "add_subscription", "add_timer", "wait", "get_ready_entities")
 SUBSCRIPTION_HANDLE_METHODS = ("take_message", "pointer", "__enter__", "__exit__")
 TIMER_HANDLE_METHODS = ("call_timer_with_info", "pointer", "__enter__", "__exit__")
