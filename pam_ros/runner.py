@@ -81,7 +81,16 @@ def run_nodes(specs: list[NodeSpec]) -> int:
         for node in nodes:
             executor.add_node(node)
         errors: list[BaseException] = []
-        threads = [threading.Thread(target=_spin, args=(executor.spin, stop, errors), daemon=True)]
+        executor_stop = threading.Event()
+
+        def spin_executor() -> None:
+            # not `executor.spin()`: rclpy's `Executor.shutdown` destroys the executor's guard condition
+            # without waiting for a spin in progress (InvalidHandle in the spin thread, exit 1: seen once
+            # under load); this loop ends first, and `shutdown` then runs on an idle executor
+            while not executor_stop.is_set() and executor.context.ok():
+                executor.spin_once()
+
+        threads = [threading.Thread(target=_spin, args=(spin_executor, stop, errors), daemon=True)]
         if split:
             threads.append(
                 threading.Thread(
@@ -95,9 +104,11 @@ def run_nodes(specs: list[NodeSpec]) -> int:
                 break
         faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S)  # a hang in shutdown shows its stacks in the log
         data_stop.set()
-        executor.shutdown(timeout_sec=2.0)
+        executor_stop.set()
+        executor.wake()  # out of a spin_once that waits for work
         for thread in threads:
             thread.join(timeout=2.0)
+        executor.shutdown(timeout_sec=2.0)
         code = 1 if errors else 0
         for spec, node in zip(specs, nodes, strict=True):
             if spec.close is not None:
