@@ -46,17 +46,12 @@ from std_srvs.srv import Trigger
 from pam_interfaces import topics
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import rig_section
-from pam_interfaces.ros_support import (
-    GraphBarrier,
-    NodeSpec,
-    node_kwargs,
-    node_parameters,
-    parameter,
-    qos,
-    run_nodes,
-    wait_acked,
-    wall_timer,
-)
+from pam_ros import rclpy_private
+from pam_ros.barrier import GraphBarrier, wait_acked
+from pam_ros.endpoints import message_class, wall_timer
+from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.qos import qos
+from pam_ros.runner import NodeSpec, run_nodes
 from pam_tools.bag import message_definition
 from pam_tools.live_view import (
     DIAGNOSTICS,
@@ -74,7 +69,7 @@ from pam_tools.live_view import (
     signals_message,
     signals_schema,
 )
-from pam_tools.recorder_node import header_stamp_ns, message_class
+from pam_tools.recorder_node import header_stamp_ns
 
 ESTOP_SERVICE = "regulator/emergency_stop"
 DRAIN_PERIOD_S = 0.01  # as the recorder: one wake-up per batch, well inside the 1000-deep reader history
@@ -111,7 +106,7 @@ class LiveNode(Node):
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
         self.controllers = sorted(parameters.get("controllers", {}))
-        self.lockstep = self.rig.timing.mode == "lockstep"
+        self.lockstep = self.rig.timing.lockstep
         ns = self.rig.namespace
         host = str(parameter(self, "live.host", "127.0.0.1"))
         port = int(parameter(self, "live.port", 8765))
@@ -262,9 +257,8 @@ class LiveNode(Node):
         """Forward everything the raw subscriptions hold; keep the latest data messages for the signals."""
         for name, sub in self.raw_subscriptions.items():
             forwarded, channel, _ = self._forwarded[name]
-            with sub.handle:
-                while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
-                    self._forward(taken[0], channel, forwarded)
+            for data, _info in rclpy_private.take_all(sub, raw=True):
+                self._forward(data, channel, forwarded)
 
     def _forward(self, data: bytes, channel: Any, forwarded: Any) -> None:
         if forwarded.stamped:

@@ -15,7 +15,6 @@ executor is what limits a recorder in Python).
 
 from __future__ import annotations
 
-import importlib
 import json
 import struct
 import sys
@@ -30,25 +29,15 @@ from rclpy.node import Node
 from pam_interfaces import topics
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import rig_section
-from pam_interfaces.ros_support import (
-    GraphBarrier,
-    NodeSpec,
-    node_kwargs,
-    node_parameters,
-    parameter,
-    qos,
-    run_nodes,
-    wall_timer,
-)
+from pam_ros import rclpy_private
+from pam_ros.barrier import GraphBarrier
+from pam_ros.endpoints import Endpoints, message_class, subscribed_by, wall_timer
+from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.qos import qos
+from pam_ros.runner import NodeSpec, run_nodes
 from pam_tools.bag import BagWriter, qos_profiles
 
 STAMPED_AT_START = {topics.JOINT_STATE, topics.TRAJECTORY, topics.DIAGNOSTIC_ARRAY, topics.CLOCK_TYPE}
-
-
-def message_class(msg_type: str) -> Any:
-    """`pkg/msg/Name` -> the generated Python class: the one such lookup (recorder, replay, live)."""
-    package, _, name = msg_type.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), name)
 
 
 def header_stamp_ns(data: bytes) -> int:
@@ -64,7 +53,7 @@ class RecorderNode(Node):
         super().__init__("recorder", **node_kwargs())
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
-        self.lockstep = self.rig.timing.mode == "lockstep"
+        self.lockstep = self.rig.timing.lockstep
         directory = Path(str(parameter(self, "bag.directory", f"bag_{time.strftime('%Y%m%d_%H%M%S')}")))
         context_file = str(parameter(self, "run.context_file", ""))
         context = json.loads(Path(context_file).read_text()) if context_file else {}
@@ -86,7 +75,8 @@ class RecorderNode(Node):
                                      use_global_arguments=False, parameter_overrides=[],
                                      automatically_declare_parameters_from_overrides=False)
         self._drains: list[tuple[Any, Any]] = []
-        for entry in topics.GRAPH:
+        endpoints = Endpoints()  # raw readers on the helper node: not `role_endpoints` (data loop, typed)
+        for entry in subscribed_by("recorder"):  # every topic of the contract
             name = topics.resolve(self.rig.namespace, entry.name)
             profile = qos(entry.qos)
             self.writer.add_topic(name, entry.msg_type, qos_profiles(
@@ -96,8 +86,8 @@ class RecorderNode(Node):
                                                qos(entry.qos, reader=True), raw=True)
             self.subscriptions_by_topic[name] = sub
             self._drains.append((sub, self._writer_callback(name, stamped)))
-            if entry.publisher != "*":
-                self.barrier.watch_subscription(entry.name, sub)
+            endpoints.subscriptions[entry.name] = sub
+        self.barrier.watch(endpoints)  # operator topics (publisher "*") want no publisher: never missing
         self.storage_error: OSError | None = None  # a full disk or an I/O error: recording stops, the node ends
         self.dropped = 0  # messages taken after a storage error (not written)
         self.exit_code = 0
@@ -110,15 +100,14 @@ class RecorderNode(Node):
     def drain(self) -> None:
         """Write everything the subscriptions hold, topic by topic (count it once writing failed)."""
         for sub, write in self._drains:
-            with sub.handle:
-                while (taken := sub.handle.take_message(sub.msg_type, True)) is not None:
-                    if self.storage_error is not None:
-                        self.dropped += 1
-                        continue
-                    try:
-                        write(taken[0])
-                    except OSError as err:
-                        self._failed(err)
+            for data, _info in rclpy_private.take_all(sub, raw=True):
+                if self.storage_error is not None:
+                    self.dropped += 1
+                    continue
+                try:
+                    write(data)
+                except OSError as err:
+                    self._failed(err)
 
     def flush(self) -> None:
         """Push the open chunk to the file (bounds what a crash loses)."""

@@ -195,8 +195,8 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from pam_interfaces.ros_support import STREAM_QOS
-    from pam_tools.recorder_node import message_class
+    from pam_ros.endpoints import message_class
+    from pam_ros.qos import STREAM_QOS
 
     verify_bag(bag)
     with AnyReader([bag], default_typestore=get_typestore(Stores.ROS2_KILTED)) as reader:

@@ -39,7 +39,7 @@ class ScriptedRig:
         from sensor_msgs.msg import JointState
 
         from pam_interfaces import messages
-        from pam_interfaces.ros_support import STREAM_QOS
+        from pam_ros.qos import STREAM_QOS
 
         self.rclpy, self.messages = rclpy, messages
         self.stderr: str | None = None

@@ -7,7 +7,7 @@ import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 
 from pam_interfaces import topics
-from pam_tools.recorder_node import message_class
+from pam_ros.endpoints import message_class
 
 
 @pytest.mark.parametrize("msg_type", sorted({entry.msg_type for entry in topics.GRAPH} | {topics.CLOCK_TYPE}))

@@ -110,9 +110,29 @@ def test_realtime_mode_and_scenario_duration_controller(tmp_path: Path) -> None:
 
 def test_standby_fallback_and_switch_add_nodes_and_selector_parameters(tmp_path: Path) -> None:
     """On the ankle rig (three cheap controller blocks; single_pam's others are CFTOC, slow to build)."""
-    options = ("--controller", "pid", "--standby", "computed_torque_pid,computed_torque_pid_no_compensation", "--fallback", "computed_torque_pid_no_compensation")
-    p = plan(tmp_path, *options, "--switch", "computed_torque_pid@1.5", "--switch", "pid", "--wait-for", "operator", rig=ANKLE)
-    assert p.standby == ("computed_torque_pid", "computed_torque_pid_no_compensation") and p.fallback == "computed_torque_pid_no_compensation"
+    options = (
+        "--controller",
+        "pid",
+        "--standby",
+        "computed_torque_pid,computed_torque_pid_no_compensation",
+        "--fallback",
+        "computed_torque_pid_no_compensation",
+    )
+    p = plan(
+        tmp_path,
+        *options,
+        "--switch",
+        "computed_torque_pid@1.5",
+        "--switch",
+        "pid",
+        "--wait-for",
+        "operator",
+        rig=ANKLE,
+    )
+    assert (
+        p.standby == ("computed_torque_pid", "computed_torque_pid_no_compensation")
+        and p.fallback == "computed_torque_pid_no_compensation"
+    )
     assert p.run_params["selector.active"] == "pid"
     assert p.run_params["selector.standby"] == ["computed_torque_pid", "computed_torque_pid_no_compensation"]
     assert p.run_params["selector.fallback"] == "computed_torque_pid_no_compensation"
@@ -141,7 +161,10 @@ def test_standby_fallback_and_switch_add_nodes_and_selector_parameters(tmp_path:
             f"controller.result_file:={tmp_path / 'run' / f'{name}_report.yaml'}",
         ]
     external = plan(tmp_path, *options, "--external-controllers", rig=ANKLE)
-    assert external.nodes_of("controller") == [] and external.run_params["selector.standby"] == ["computed_torque_pid", "computed_torque_pid_no_compensation"]
+    assert external.nodes_of("controller") == [] and external.run_params["selector.standby"] == [
+        "computed_torque_pid",
+        "computed_torque_pid_no_compensation",
+    ]
     assert external.run_params["graph.roles"].count("controller") == 3  # the plant still waits for all three
 
 
@@ -302,7 +325,16 @@ def test_out_that_is_a_file_is_refused_before_the_rig_is_built(tmp_path: Path) -
 
 
 def test_ankle_rig_plans_its_own_namespace_and_defaults(tmp_path: Path) -> None:
-    p = plan(tmp_path, "--controller", "pid", "--standby", "computed_torque_pid", "--switch", "computed_torque_pid@1.0", rig=ANKLE)
+    p = plan(
+        tmp_path,
+        "--controller",
+        "pid",
+        "--standby",
+        "computed_torque_pid",
+        "--switch",
+        "computed_torque_pid@1.0",
+        rig=ANKLE,
+    )
     assert p.rig.name == "ankle" and p.nodes[0].ros_args[:2] == ("-r", f"__ns:={p.rig.namespace}")
     assert [n.name for n in p.nodes_of("controller")] == ["pid", "computed_torque_pid"]
     assert all(str(ANKLE) in n.ros_args for n in p.nodes)
