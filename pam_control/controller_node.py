@@ -1,12 +1,14 @@
 """The controller-node base every law shares: lifecycle, synchronisation, output, timing.
 
-- Lifecycle (ros2/demos lifecycle_py): `on_configure` validates the law's YAML block and
-  builds the law and the topics; `on_activate` resets the law bumplessly and announces
-  itself on active_controller; `on_deactivate` stops all output (lifecycle publishers
-  publish nothing while inactive); `on_cleanup` releases everything.
-- Synchronisation: the law runs once per plant tick, when state, pressure/measured and
-  reference of that tick and pressure/applied of the tick before have all arrived
-  (lockstep), or on each state with the latest of the others (realtime).
+- Lifecycle (ros2/demos lifecycle_py), symmetric: `on_configure` validates the law's YAML
+  block and builds the law, the synchroniser and the endpoints (the controller role's topics
+  of `topics.GRAPH`, diagnostics, start-up barrier); `on_activate` resets the law bumplessly;
+  `on_deactivate` stops all output (lifecycle publishers publish nothing while inactive);
+  `on_cleanup` and `on_shutdown` destroy every endpoint on_configure made.
+- Synchronisation (`pam_control.tick_sync`, pure): the law runs once per plant tick, when
+  state, pressure/measured and reference of that tick and pressure/applied of the tick
+  before have all arrived (lockstep), or on each state with the latest of the others
+  (realtime). The node only feeds the synchroniser and runs the law on what it releases.
 - Output goes to pressure/setpoint only (`header.frame_id` = this controller); limits live
   in the regulator, whose selector lets one controller through.
 - Hot standby, bumpless: while the applied pressure came from someone else, the law is
@@ -17,7 +19,9 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
@@ -25,23 +29,30 @@ from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
 from pam_control.laws import ControlLaw, build_law
+from pam_control.tick_sync import APPLIED, PRESSURE, REFERENCE, STATE, LatestSync, LockstepSync, tick_sync
 from pam_interfaces import messages, topics
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import RigConfig, rig_section
 from pam_interfaces.ros_support import (
-    STREAM_QOS,
     Diagnostics,
     GraphBarrier,
     data_subscription,
     node_kwargs,
     node_parameters,
     parameter,
+    qos,
     run_node,
     wait_acked,
 )
 from pam_interfaces.signals import Measurement, Reference
+from pam_tools.recorder_node import message_class
 
 NS_PER_S = messages.NS_PER_S
+
+
+# The streams the law runs on, by contract topic (topics.GRAPH lists them as the controller's).
+SYNC_KINDS = {topics.STATE: STATE, topics.MEASURED: PRESSURE, topics.REFERENCE: REFERENCE, topics.APPLIED: APPLIED}
+ROLE = "controller"
 
 
 class ControllerNode(LifecycleNode):
@@ -54,23 +65,23 @@ class ControllerNode(LifecycleNode):
         self.result_file = str(parameter(self, "controller.result_file", ""))
         self.rig: RigConfig | None = None
         self.law: ControlLaw | None = None
+        self.sync: LockstepSync | LatestSync | None = None
         self.active = False
         self.exit_code = 0
-        self._states: dict[int, JointState] = {}
-        self._pressures: dict[int, JointState] = {}
-        self._references: dict[int, JointTrajectory] = {}
-        self._latest_reference: JointTrajectory | None = None
-        self._latest_pressure: JointState | None = None
-        self._applied: dict[int, JointState] = {}
-        self._last_applied_msg: JointState | None = None
         self._needs_reset = True
         self._compute_s: list[float] = []
         self.ticks = 0
         self.config_error: ConfigError | None = None
+        self.setpoint_pub: Any = None
+        self.subscriptions_by_topic: dict[str, Any] = {}
+        self.diagnostics: Diagnostics | None = None
+        self.barrier: GraphBarrier | None = None
 
     # --- lifecycle ------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Validate the rig and the law's block; create topics. Fails without side effects."""
+        """Unconfigured -> inactive: validate the rig and the law's block, build the law, the
+        synchroniser and every endpoint (`create_endpoints`). A configuration error fails the
+        transition before anything is created: the node stays unconfigured, with no endpoint."""
         try:
             parameters = node_parameters(self)
             self.rig = rig_section(parameters)
@@ -79,89 +90,88 @@ class ControllerNode(LifecycleNode):
             self.get_logger().error(str(err))
             self.config_error = err
             return TransitionCallbackReturn.FAILURE
-        ns = self.rig.namespace
-        self.setpoint_pub = self.create_lifecycle_publisher(
-            JointState, topics.resolve(ns, topics.SETPOINT), STREAM_QOS)
-        self.state_sub = data_subscription(
-            self, JointState, topics.resolve(ns, topics.STATE), self.on_state)
-        self.pressure_sub = data_subscription(
-            self, JointState, topics.resolve(ns, topics.MEASURED), self.on_pressure)
-        self.reference_sub = data_subscription(
-            self, JointTrajectory, topics.resolve(ns, topics.REFERENCE), self.on_reference)
-        self.applied_sub = data_subscription(
-            self, JointState, topics.resolve(ns, topics.APPLIED), self.on_applied)
-        self.period_ns = round(self.rig.timing.period_s * NS_PER_S)
-        self.diagnostics = Diagnostics(self, self.controller_name)
-        self.barrier = GraphBarrier(self, "controller", ns)
-        self.barrier.watch_publisher(topics.SETPOINT, self.setpoint_pub)
-        for topic, sub in ((topics.STATE, self.state_sub), (topics.MEASURED, self.pressure_sub),
-                           (topics.REFERENCE, self.reference_sub), (topics.APPLIED, self.applied_sub)):
-            self.barrier.watch_subscription(topic, sub)
+        self.sync = tick_sync(self.rig.timing.mode == "lockstep", round(self.rig.timing.period_s * NS_PER_S))
+        self.create_endpoints(self.rig.namespace)
         self.get_logger().info(f"configured law '{self.controller_name}' on rig '{self.rig.name}'")
         return TransitionCallbackReturn.SUCCESS
 
+    def create_endpoints(self, namespace: str) -> None:
+        """The controller role's topics of the contract (topics.GRAPH), the diagnostics publisher
+        and the start-up barrier watching them: the one place they are made (on_configure)."""
+        for entry in topics.GRAPH:
+            name = topics.resolve(namespace, entry.name)
+            if entry.publisher == ROLE:
+                self.setpoint_pub = self.create_lifecycle_publisher(message_class(entry.msg_type), name,
+                                                                    qos(entry.qos))
+            elif ROLE in entry.subscribers:
+                self.subscriptions_by_topic[entry.name] = data_subscription(
+                    self, message_class(entry.msg_type), name, self._feeder(SYNC_KINDS[entry.name]))
+        self.diagnostics = Diagnostics(self, self.controller_name)
+        self.barrier = GraphBarrier(self, ROLE, namespace)
+        self.barrier.watch_publisher(topics.SETPOINT, self.setpoint_pub)
+        for topic, sub in self.subscriptions_by_topic.items():
+            self.barrier.watch_subscription(topic, sub)
+
+    def destroy_endpoints(self) -> None:
+        """Undo `create_endpoints`: publishers, subscriptions, the barrier's topics and timer."""
+        if self.barrier is not None:
+            self.barrier.destroy()
+            self.barrier = None
+        if self.diagnostics is not None:
+            self.diagnostics.destroy()
+            self.diagnostics = None
+        for sub in self.subscriptions_by_topic.values():
+            self.destroy_subscription(sub)
+        self.subscriptions_by_topic.clear()
+        if self.setpoint_pub is not None:
+            self.destroy_lifecycle_publisher(self.setpoint_pub)
+            self.setpoint_pub = None
+
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """From here on this controller drives the regulator; it starts bumplessly."""
+        """Inactive -> active: from here on this controller's setpoints are published (the
+        regulator's selector decides whether they drive the rig); the law starts bumplessly,
+        reset to the measured state and the last applied pressure on its next tick."""
         result = super().on_activate(state)
         self.active = True
         self._needs_reset = True
         return result
 
     def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """No output reaches the regulator after this returns."""
+        """Active -> inactive: no setpoint reaches the regulator after this returns; inputs are
+        still synchronised (so a later activation continues from the current tick)."""
         self.active = False
         return super().on_deactivate(state)
 
     def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Release topics and the law; the node can be configured again."""
-        self.destroy_lifecycle_publisher(self.setpoint_pub)
-        for sub in (self.state_sub, self.pressure_sub, self.reference_sub, self.applied_sub):
-            self.destroy_subscription(sub)
+        """Inactive -> unconfigured: destroy everything on_configure made (endpoints, barrier,
+        diagnostics, the law and the synchroniser); configuring again starts from scratch and
+        creates no second set of endpoints."""
+        self.destroy_endpoints()
         self.law = None
+        self.sync = None
+        self.rig = None
         return TransitionCallbackReturn.SUCCESS
 
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Any primary state -> finalized: no output from here on, every endpoint destroyed
+        (as on_cleanup); the law is kept so that `close` can still write its report."""
+        self.active = False
+        self.destroy_endpoints()
+        self.sync = None
+        return super().on_shutdown(state)
+
     # --- data -----------------------------------------------------------------------
-    def on_state(self, msg: JointState) -> None:
-        if self.rig is not None and not self._lockstep():
-            if self._latest_reference is not None and self._latest_pressure is not None:
-                self.control(msg, self._latest_pressure, self._latest_reference, self._last_applied_msg)
-            return
-        self._states[messages.stamp_ns(msg.header.stamp)] = msg
-        self.try_control(messages.stamp_ns(msg.header.stamp))
+    def _feeder(self, kind: str) -> Callable[[Any], None]:
+        """The subscription callback of one stream: feed the synchroniser, run a released tick."""
 
-    def _lockstep(self) -> bool:
-        return self.rig is not None and self.rig.timing.mode == "lockstep"
+        def feed(msg: Any) -> None:
+            if self.sync is None:
+                return
+            inputs = self.sync.add(kind, messages.stamp_ns(msg.header.stamp), msg)
+            if inputs is not None:
+                self.control(inputs.state, inputs.pressure, inputs.reference, inputs.applied)
 
-    def on_pressure(self, msg: JointState) -> None:
-        self._latest_pressure = msg
-        if self._lockstep():  # realtime keeps only the latest: no per-stamp buffers to grow
-            self._pressures[messages.stamp_ns(msg.header.stamp)] = msg
-            self.try_control(messages.stamp_ns(msg.header.stamp))
-
-    def on_reference(self, msg: JointTrajectory) -> None:
-        self._latest_reference = msg
-        if self._lockstep():
-            self._references[messages.stamp_ns(msg.header.stamp)] = msg
-            self.try_control(messages.stamp_ns(msg.header.stamp))
-
-    def on_applied(self, msg: JointState) -> None:
-        self._last_applied_msg = msg
-        if self._lockstep():
-            t_ns = messages.stamp_ns(msg.header.stamp)
-            self._applied[t_ns] = msg
-            self.try_control(t_ns + self.period_ns)
-
-    def try_control(self, t_ns: int) -> None:
-        if not self._lockstep():
-            return
-        previous = t_ns - self.period_ns
-        ready = t_ns in self._states and t_ns in self._pressures and t_ns in self._references
-        if ready and (t_ns == 0 or previous in self._applied):
-            applied = self._applied.get(previous)
-            self.control(self._states.pop(t_ns), self._pressures.pop(t_ns), self._references.pop(t_ns), applied)
-            for buffer in (self._states, self._pressures, self._references, self._applied):
-                for stale in [k for k in buffer if k < previous]:
-                    del buffer[stale]
+        return feed
 
     def control(self, state: JointState, pressure: JointState, reference: JointTrajectory,
                 applied: JointState | None) -> None:
@@ -197,6 +207,9 @@ class ControllerNode(LifecycleNode):
         report = getattr(self.law, "report", None)
         if report is not None:  # e.g. an autotuning law's phase and result
             values.update({f"law.{k}": v for k, v in report().items()})
+        if self.sync is not None and isinstance(self.sync, LockstepSync):
+            values["sync_dropped"] = self.sync.dropped.total
+        assert self.diagnostics is not None  # control() runs only while configured
         self.diagnostics.publish(stamp, values)
 
     def close(self) -> None:
@@ -210,7 +223,7 @@ class ControllerNode(LifecycleNode):
             Path(self.result_file).write_text(yaml.safe_dump(
                 {"controller": self.controller_name, "rig": self.rig.name if self.rig else "", **report()},
                 sort_keys=False))
-        wait_acked([self.setpoint_pub, self.diagnostics.publisher])
+        wait_acked([p for p in (self.setpoint_pub, self.diagnostics and self.diagnostics.publisher) if p is not None])
 
 
 def make_controller(controller_name: str) -> ControllerNode:

@@ -124,6 +124,14 @@ class GraphBarrier:
     def watch_subscription(self, topic: str, subscription: Any) -> None:
         self.subscriptions[topic] = subscription
 
+    def destroy(self) -> None:
+        """Destroy the barrier's graph_ready publisher, subscription and poll timer (node cleanup)."""
+        self.node.destroy_timer(self._timer)
+        self.node.destroy_subscription(self._ready_sub)
+        self.node.destroy_publisher(self._ready_pub)
+        self.publishers.clear()
+        self.subscriptions.clear()
+
     def _on_ready_msg(self, msg: String) -> None:
         self.ready[msg.data] += 1
 
@@ -182,6 +190,10 @@ class Diagnostics:
         self.node = node
         self.name = name
         self.publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, STREAM_QOS)
+
+    def destroy(self) -> None:
+        """Destroy the /diagnostics publisher (node cleanup)."""
+        self.node.destroy_publisher(self.publisher)
 
     def publish(self, stamp: Any, values: Mapping[str, Any], level: int = 0, message: str = "ok") -> None:
         status = DiagnosticStatus(level=bytes([level]), name=self.name, message=message,
