@@ -1,0 +1,166 @@
+"""The controller node's lifecycle over real rclpy, in-process: on_cleanup and on_shutdown destroy
+everything on_configure made, so configure -> cleanup -> configure does not duplicate endpoints."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+CONFIG = Path(__file__).resolve().parents[2] / "config"
+NAMESPACE = "/pam"
+SUBSCRIBED = ("state", "pressure/measured", "reference", "pressure/applied", "graph_ready")
+PUBLISHED = ("pressure/setpoint", "graph_ready")
+DIAGNOSTICS = "/diagnostics"
+
+
+@pytest.fixture
+def rclpy_context(ros_domain: int) -> Iterator[None]:
+    """rclpy initialised on this test's domain with the single_pam rig as parameters, no autostart."""
+    import rclpy
+
+    rclpy.init(
+        args=["--ros-args", "--params-file", str(CONFIG / "single_pam.yaml"), "-p", "controller.autostart:=false"]
+    )
+    yield
+    rclpy.shutdown()
+
+
+def make_node():
+    from pam_control.controller_node import ControllerNode
+
+    return ControllerNode("zn_pi")
+
+
+def topic(name: str) -> str:
+    return name if name.startswith("/") else f"{NAMESPACE}/{name}"
+
+
+def own_endpoints(node) -> dict[str, int]:
+    """How many publishers ('pub ...') and subscriptions ('sub ...') the node holds on the controller's
+    topics, as rclpy lists them, and its timers."""
+    counts = {f"pub {t}": sum(p.topic_name == topic(t) for p in node.publishers) for t in (*PUBLISHED, DIAGNOSTICS)}
+    counts.update({f"sub {t}": sum(s.topic_name == topic(t) for s in node.subscriptions) for t in SUBSCRIBED})
+    counts["timers"] = len(list(node.timers))
+    return counts
+
+
+def graph_endpoints(node) -> dict[str, int]:
+    """The same counts as the ROS graph reports them for this node (what another node would discover)."""
+    name = node.get_name()
+    counts = {
+        f"pub {t}": sum(i.node_name == name for i in node.get_publishers_info_by_topic(topic(t)))
+        for t in (*PUBLISHED, DIAGNOSTICS)
+    }
+    counts.update(
+        {
+            f"sub {t}": sum(i.node_name == name for i in node.get_subscriptions_info_by_topic(topic(t)))
+            for t in SUBSCRIBED
+        }
+    )
+    return counts
+
+
+def settled_graph_endpoints(node, want: dict[str, int], timeout_s: float = 5.0) -> dict[str, int]:
+    """`graph_endpoints` once it equals `want` or after `timeout_s` (the graph cache follows asynchronously)."""
+    deadline = time.monotonic() + timeout_s
+    while (counts := graph_endpoints(node)) != want and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return counts
+
+
+ONE_SET = {**{f"pub {t}": 1 for t in (*PUBLISHED, DIAGNOSTICS)}, **{f"sub {t}": 1 for t in SUBSCRIBED}}
+NONE = dict.fromkeys(ONE_SET, 0)
+
+
+def test_configure_cleanup_configure_activate_makes_one_set_of_endpoints(rclpy_context: None) -> None:
+    from rclpy.lifecycle import TransitionCallbackReturn
+
+    node = make_node()
+    try:
+        assert own_endpoints(node) == {**NONE, "timers": 0}
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert own_endpoints(node) == {**ONE_SET, "timers": 1}  # the barrier's poll timer
+        assert node.trigger_cleanup() == TransitionCallbackReturn.SUCCESS
+        assert own_endpoints(node) == {**NONE, "timers": 0}
+        assert settled_graph_endpoints(node, NONE) == NONE
+        assert node.sync is None and node.law is None and node.barrier is None and node.diagnostics is None
+        assert node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        assert node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+        assert own_endpoints(node) == {**ONE_SET, "timers": 1}
+        assert settled_graph_endpoints(node, ONE_SET) == ONE_SET
+        setpoint = next(p for p in node.publishers if p.topic_name == topic("pressure/setpoint"))
+        assert setpoint is node.setpoint_pub  # the live one is the lifecycle publisher of this configuration
+    finally:
+        node.destroy_node()
+
+
+def test_reconfigured_controller_answers_each_tick_once(rclpy_context: None) -> None:
+    """After configure -> cleanup -> configure -> activate, one tick of inputs gives one setpoint."""
+    import numpy as np
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pam_interfaces import messages
+    from pam_interfaces.ros_support import STREAM_QOS
+
+    node = make_node()
+    probe = Node("probe")
+    executor = SingleThreadedExecutor()
+    try:
+        node.trigger_configure()
+        node.trigger_cleanup()
+        node.trigger_configure()
+        node.trigger_activate()
+        got: list[JointState] = []
+        probe.create_subscription(JointState, topic("pressure/setpoint"), got.append, STREAM_QOS)
+        state_pub = probe.create_publisher(JointState, topic("state"), STREAM_QOS)
+        pressure_pub = probe.create_publisher(JointState, topic("pressure/measured"), STREAM_QOS)
+        reference_pub = probe.create_publisher(JointTrajectory, topic("reference"), STREAM_QOS)
+        executor.add_node(node)
+        executor.add_node(probe)
+        deadline = time.monotonic() + 10.0
+        pubs = (state_pub, pressure_pub, reference_pub)
+        while any(p.get_subscription_count() < 1 for p in pubs) or node.setpoint_pub.get_subscription_count() < 1:
+            assert time.monotonic() < deadline, "endpoints never matched"
+            executor.spin_once(timeout_sec=0.02)
+        rig = node.rig
+        state = messages.state_msg(0, rig.outputs, np.zeros(1), np.zeros(1), np.zeros(1))
+        reference_pub.publish(messages.reference_msg(0, rig.outputs, np.full(1, 0.01), np.zeros(1), np.zeros(1)))
+        pressure_pub.publish(messages.pressures_msg(0, rig.chambers, np.full(1, 100_000.0), "plant"))
+        state_pub.publish(state)
+        deadline = time.monotonic() + 3.0
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        assert len(got) == 1
+        assert messages.stamp_ns(got[0].header.stamp) == 0 and got[0].header.frame_id == "zn_pi"
+        assert node.ticks == 1
+    finally:
+        executor.shutdown()
+        probe.destroy_node()
+        node.destroy_node()
+
+
+@pytest.mark.parametrize("reach", ["unconfigured", "inactive", "active"])
+def test_shutdown_from_each_state_destroys_every_endpoint(rclpy_context: None, reach: str) -> None:
+    from rclpy.lifecycle import TransitionCallbackReturn
+
+    node = make_node()
+    try:
+        if reach in ("inactive", "active"):
+            node.trigger_configure()
+        if reach == "active":
+            node.trigger_activate()
+        assert node._state_machine.current_state[1] == reach
+        assert node.trigger_shutdown() == TransitionCallbackReturn.SUCCESS
+        assert node._state_machine.current_state[1] == "finalized"
+        assert own_endpoints(node) == {**NONE, "timers": 0}
+        assert settled_graph_endpoints(node, NONE) == NONE
+        assert not node.active
+        node.close()  # the way out (run_node) still works after shutdown: nothing left to flush
+    finally:
+        node.destroy_node()
