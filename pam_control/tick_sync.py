@@ -33,7 +33,7 @@ same, message for message.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, NoReturn
 
 STATE = "state"
 PRESSURE = "pressure"
@@ -68,9 +68,8 @@ class DropCounts:
         return self.stale + self.overflow + self.expired
 
 
-def _check_kind(kind: str) -> None:
-    if kind not in KINDS:
-        raise ValueError(f"tick sync: unknown stream kind {kind!r} (expected one of {', '.join(KINDS)})")
+def _unknown_kind(kind: str) -> NoReturn:
+    raise ValueError(f"tick sync: unknown stream kind {kind!r} (expected one of {', '.join(KINDS)})")
 
 
 @dataclass
@@ -95,12 +94,13 @@ class LockstepSync:
         A state, pressure or reference completes its own tick; an applied completes the next
         one (stamp + period). A second message of the same stream and stamp replaces the first.
         """
-        _check_kind(kind)
+        buffer = self._buffers.get(kind)
+        if buffer is None:
+            _unknown_kind(kind)
         tick_ns = stamp_ns + self.period_ns if kind == APPLIED else stamp_ns
         if self.released_ns is not None and tick_ns <= self.released_ns:
             self.dropped.stale += 1
             return None
-        buffer = self._buffers[kind]
         buffer[stamp_ns] = msg
         if len(buffer) > self.capacity:
             del buffer[max(buffer)]
@@ -108,7 +108,8 @@ class LockstepSync:
         return self._release(tick_ns)
 
     def _release(self, tick_ns: int) -> TickInputs | None:
-        states, pressures, references, applied = (self._buffers[kind] for kind in KINDS)
+        buffers = self._buffers
+        states, pressures, references, applied = buffers[STATE], buffers[PRESSURE], buffers[REFERENCE], buffers[APPLIED]
         previous_ns = tick_ns - self.period_ns
         if not (tick_ns in states and tick_ns in pressures and tick_ns in references):
             return None
@@ -118,8 +119,9 @@ class LockstepSync:
             states.pop(tick_ns), pressures.pop(tick_ns), references.pop(tick_ns), applied.pop(previous_ns, None)
         )
         self.released_ns = tick_ns
-        for kind in KINDS:  # what tick + period needs: streams after tick, applied from tick on
-            buffer = self._buffers[kind]
+        for kind, buffer in buffers.items():  # what tick + period needs: streams after tick, applied from tick on
+            if not buffer:
+                continue
             keep_from_ns = tick_ns if kind == APPLIED else tick_ns + 1
             for stale in [stamp for stamp in buffer if stamp < keep_from_ns]:
                 del buffer[stale]
@@ -139,7 +141,8 @@ class LatestSync:
 
     def add(self, kind: str, stamp_ns: int, msg: Any) -> TickInputs | None:
         """Feed one message; on a state, the inputs to run on now (None until pressure and reference came)."""
-        _check_kind(kind)
+        if kind not in KINDS:
+            _unknown_kind(kind)
         if kind != STATE:
             self._latest[kind] = msg
             return None
