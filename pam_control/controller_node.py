@@ -207,7 +207,7 @@ class ControllerNode(LifecycleNode):
         report = getattr(self.law, "report", None)
         if report is not None:  # e.g. an autotuning law's phase and result
             values.update({f"law.{k}": v for k, v in report().items()})
-        if self.sync is not None and isinstance(self.sync, LockstepSync):
+        if isinstance(self.sync, LockstepSync):  # stale, overflowing or passed-over messages, since configure
             values["sync_dropped"] = self.sync.dropped.total
         assert self.diagnostics is not None  # control() runs only while configured
         self.diagnostics.publish(stamp, values)
@@ -223,7 +223,10 @@ class ControllerNode(LifecycleNode):
             Path(self.result_file).write_text(yaml.safe_dump(
                 {"controller": self.controller_name, "rig": self.rig.name if self.rig else "", **report()},
                 sort_keys=False))
-        wait_acked([p for p in (self.setpoint_pub, self.diagnostics and self.diagnostics.publisher) if p is not None])
+        publishers = [] if self.diagnostics is None else [self.diagnostics.publisher]
+        if self.setpoint_pub is not None:  # None after cleanup or shutdown: nothing left to flush
+            publishers.insert(0, self.setpoint_pub)
+        wait_acked(publishers)
 
 
 def make_controller(controller_name: str) -> ControllerNode:
