@@ -10,6 +10,7 @@ over `--ticks` ticks fed in order; pure Python, no DDS. Figures, not pass/fail.
 from __future__ import annotations
 
 import argparse
+import functools
 import platform
 import sys
 import timeit
@@ -35,7 +36,7 @@ def main() -> None:
 
     print(f"{platform.processor() or platform.machine()}, Python {platform.python_version()}")
     for policy in (DictMatching, LockstepSync):
-        best = min(timeit.repeat(lambda p=policy: run(p), number=1, repeat=args.repeat))
+        best = min(timeit.repeat(functools.partial(run, policy), number=1, repeat=args.repeat))
         print(f"{policy.__name__:>14}: {best / args.ticks * 1e6:6.2f} us per tick")
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import random
+from typing import Any, Protocol
 
 import pytest
 
@@ -34,7 +35,11 @@ def expected(k: int) -> TickInputs:
     return TickInputs(f"s{k}", f"p{k}", f"r{k}", f"a{k - 1}" if k > 0 else None)
 
 
-def feed(sync: LockstepSync | LatestSync, stream: list[tuple[str, int, str]]) -> list[tuple[int, TickInputs]]:
+class Policy(Protocol):
+    def add(self, kind: str, stamp_ns: int, msg: Any) -> TickInputs | None: ...
+
+
+def feed(sync: Policy, stream: list[tuple[str, int, str]]) -> list[tuple[int, TickInputs]]:
     """(index of the message that released, inputs) for each released tick."""
     return [(i, out) for i, (kind, stamp, msg) in enumerate(stream) if (out := sync.add(kind, stamp, msg)) is not None]
 
