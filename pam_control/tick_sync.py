@@ -78,9 +78,11 @@ class LockstepSync:
 
     period_ns: int
     capacity: int = DEFAULT_CAPACITY
-    released_ns: int | None = None  # stamp of the last released tick
-    dropped: DropCounts = field(default_factory=DropCounts)
-    _buffers: dict[str, dict[int, Any]] = field(default_factory=lambda: {kind: {} for kind in KINDS})
+    released_ns: int | None = field(default=None, init=False)  # stamp of the last released tick
+    dropped: DropCounts = field(default_factory=DropCounts, init=False)
+    _buffers: dict[str, dict[int, Any]] = field(
+        default_factory=lambda: {kind: {} for kind in KINDS}, init=False, repr=False
+    )
 
     def __post_init__(self) -> None:
         if self.period_ns <= 0:
@@ -137,7 +139,7 @@ class LockstepSync:
 class LatestSync:
     """Realtime: the latest of each stream, released on every state (see the module docstring)."""
 
-    _latest: dict[str, Any] = field(default_factory=dict)
+    _latest: dict[str, Any] = field(default_factory=dict, init=False, repr=False)
 
     def add(self, kind: str, stamp_ns: int, msg: Any) -> TickInputs | None:
         """Feed one message; on a state, the inputs to run on now (None until pressure and reference came)."""
