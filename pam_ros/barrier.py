@@ -78,6 +78,14 @@ class GraphBarrier:
         """Wait until `subscription` of contract topic `topic` sees as many writers as the run implies."""
         self.subscriptions[topic] = subscription
 
+    def destroy(self) -> None:
+        """Destroy the barrier's graph_ready publisher, subscription and poll timer (node cleanup)."""
+        self.node.destroy_timer(self._timer)
+        self.node.destroy_subscription(self._ready_sub)
+        self.node.destroy_publisher(self._ready_pub)
+        self.publishers.clear()
+        self.subscriptions.clear()
+
     def _on_ready_msg(self, msg: String) -> None:
         self.ready[msg.data] += 1
 

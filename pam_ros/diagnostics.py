@@ -20,6 +20,10 @@ class Diagnostics:
         self.name = name
         self.publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, STREAM_QOS)
 
+    def destroy(self) -> None:
+        """Destroy the /diagnostics publisher (node cleanup)."""
+        self.node.destroy_publisher(self.publisher)
+
     def publish(self, stamp: Any, values: Mapping[str, Any], level: int = 0, message: str = "ok") -> None:
         status = DiagnosticStatus(
             level=bytes([level]), name=self.name, message=message, hardware_id=self.node.get_fully_qualified_name()
