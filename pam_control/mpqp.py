@@ -112,7 +112,7 @@ def chebyshev(a: np.ndarray, b: np.ndarray, a_eq: np.ndarray | None = None, b_eq
                      bounds=[(None, None)] * n + [(0.0, cap)], method="highs")
     if result.status != 0:
         return -1.0, None
-    return float(result.x[-1]), result.x[:n]
+    return float(result.x[-1]), result.x[:n]  # type: ignore[index]  # x is an array at status 0
 
 
 class _Scaled:
@@ -127,7 +127,7 @@ class _Scaled:
                             method="highs")
                 if r.status != 0:
                     raise ValueError("the parameter set must be a non-empty bounded polytope")
-                store[i] = r.x[i]
+                store[i] = r.x[i]  # type: ignore[index]  # x is an array at status 0
         self.centre, self.half = (hi + lo) / 2.0, np.maximum((hi - lo) / 2.0, 1e-12)
         d = np.diag(self.half)
         scale = 1.0 / max(float(np.max(np.abs(p.h))), 1e-300)  # the minimiser does not change
@@ -167,7 +167,7 @@ def remove_redundant_rows(p: MpQp) -> tuple[MpQp, int]:
         others = [j for j in range(len(p.w)) if j != i]
         r = linprog(-joint[i], A_ub=np.vstack([joint[others], box]), b_ub=np.r_[p.w[others], p.theta_b],
                     bounds=[(None, None)] * (n_u + n_t), method="highs")
-        if r.status == 0 and -r.fun <= p.w[i] - 1e-9 * norms[i]:
+        if r.status == 0 and -r.fun <= p.w[i] - 1e-9 * norms[i]:  # type: ignore[operator]  # a float at status 0
             continue  # never reaches its bound
         keep.append(i)
         seen.append(row)
@@ -225,7 +225,7 @@ def _region_rows(q: _Scaled, active: tuple[int, ...], law: tuple[np.ndarray, ...
     return a[keep] / norms[keep, None], b[keep] / norms[keep]
 
 
-def _facets(a: np.ndarray, b: np.ndarray, min_radius: float) -> list[tuple[int, np.ndarray]]:
+def _facets(a: np.ndarray, b: np.ndarray, min_radius: float) -> list[tuple[np.intp, np.ndarray]]:
     """(row, facet centre) of every row that bounds a facet (in scaled parameters); the others are redundant."""
     # a row that cannot reach its bound anywhere in the scaled parameter box [-1, 1]^n (the region
     # lies in it: its rows include the parameter set's) bounds no facet; this prefilter replaces

@@ -317,7 +317,7 @@ def feasible_sequences(
     every sequence extending it), so an infeasible prefix prunes all its extensions.
     """
     out = []
-    stack = [(j0,)]
+    stack: list[tuple[int, ...]] = [(j0,)]
     while stack:
         prefix = stack.pop()
         if len(prefix) == c.horizon:

@@ -81,7 +81,7 @@ def _coerce(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
             return None
         return _coerce(key, value, options[0], meta)
     if dataclasses.is_dataclass(hint):
-        return load_section(hint, value, key)
+        return load_section(typing.cast(type, hint), value, key)  # a field's hint is a class, not an instance
     if origin is tuple:
         (item_hint, *_rest) = typing.get_args(hint)
         if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
@@ -279,7 +279,8 @@ def check_ros_parameters(parameters: Any, where: str = "") -> None:
         if None in kinds:
             raise ConfigError(where, "arrays hold only numbers, booleans or strings (no null, arrays or mappings)")
         if len(set(kinds)) > 1:
-            raise ConfigError(where, f"mixes {' and '.join(sorted(set(kinds)))} values; ROS 2 arrays hold one "
+            named = typing.cast("list[str]", kinds)  # no None left (raised above)
+            raise ConfigError(where, f"mixes {' and '.join(sorted(set(named)))} values; ROS 2 arrays hold one "
                               "type (write 1.0, not 1, in an array of doubles)")
         return
     if _primitive_kind(parameters) is None:

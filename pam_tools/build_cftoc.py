@@ -98,10 +98,11 @@ def check(settings: PwaSettings, tables: dict[tuple[int, int], PieceTable], samp
     return out
 
 
-def cftoc_blocks(params: dict) -> dict[str, PwaSettings]:
-    """Distinct problems of the rig's cftoc blocks: {first block name: settings}."""
+def cftoc_blocks(params: dict) -> dict[str, tuple[PwaSettings, CftocConfig]]:
+    """Distinct problems of the rig's cftoc blocks: {first block name: (settings, config)}."""
     rig = rig_section(params)
-    seen, out = set(), {}
+    seen: set[str] = set()
+    out: dict[str, tuple[PwaSettings, CftocConfig]] = {}
     for name, block in params.get("controllers", {}).items():
         if block.get("law") != "cftoc":
             continue
@@ -138,8 +139,11 @@ def main(argv: list[str] | None = None) -> None:
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, (settings, config) in blocks.items():
         started = time.perf_counter()
-        tables, built = explicit_tables(settings, config.cache_dir,
-                                        lambda text, name=name: print(f"{name}: {text}", file=sys.stderr, flush=True))
+
+        def progress(text: str, name: str = name) -> None:
+            print(f"{name}: {text}", file=sys.stderr, flush=True)
+
+        tables, built = explicit_tables(settings, config.cache_dir, progress)
         elapsed = time.perf_counter() - started
         stats = build_stats(settings, config.cache_dir)
         checked = check(settings, tables, args.check, config.online_solver) if args.check else {}

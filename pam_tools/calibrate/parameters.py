@@ -89,7 +89,7 @@ def resolve(names: list[str], schema: type, params: Mapping[str, Any]) -> list[F
             if depth < len(path) - 1:
                 if not dataclasses.is_dataclass(hint):
                     raise ConfigError(name, f"{part} is a value, not a block")
-                node_schema = hint
+                node_schema = typing.cast(type, hint)  # a field's hint is a class, not an instance
         assert field is not None
         lower, upper = _bounds(field.metadata)
         value: Any = params
