@@ -22,6 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 
@@ -44,6 +45,10 @@ class InverseHysteresisConfig:
             raise ConfigError(f"{prefix}.thresholds", "must be >= 0")
 
 
+@overload
+def contact_force(force_n: np.ndarray) -> np.ndarray: ...
+@overload
+def contact_force(force_n: float) -> float: ...
 def contact_force(force_n: np.ndarray | float) -> np.ndarray | float:
     """The force the model sees: F >= 0 (identification and planner alike)."""
     return np.maximum(force_n, 0.0)

@@ -85,9 +85,9 @@ class NidaqmxBackend:
             self.ao = nidaqmx.Task(**options)
             self._tasks.append(self.ao)
             self.ao_names = list(config.analog_outputs)
-            for channel in config.analog_outputs.values():
-                self.ao.ao_channels.add_ao_voltage_chan(f"{config.device}/{channel.physical}",
-                                                        min_val=channel.min_v, max_val=channel.max_v)
+            for output in config.analog_outputs.values():
+                self.ao.ao_channels.add_ao_voltage_chan(f"{config.device}/{output.physical}",
+                                                        min_val=output.min_v, max_val=output.max_v)
             for task in self._tasks:
                 task.start()
             self.timeout = config.read_timeout_s

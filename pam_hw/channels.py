@@ -80,8 +80,8 @@ class DaqConfig:
     analog_outputs: dict[str, AnalogOutput] = param("regulator inputs by chamber name")
 
     def validate(self, prefix: str) -> None:
-        for name, channel in self.analog_outputs.items():
-            if channel.min_v >= channel.max_v:
+        for name, output in self.analog_outputs.items():
+            if output.min_v >= output.max_v:
                 raise ConfigError(f"{prefix}.analog_outputs.{name}.min_v", "voltage range is inverted or empty")
         for name, channel in self.analog_inputs.items():
             if channel.plausible_min >= channel.plausible_max:

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 
@@ -23,6 +24,10 @@ class DisplayUnit:
     unit: str
     scale: float  # display value = SI value * scale
 
+    @overload
+    def show(self, si_value: np.ndarray) -> np.ndarray: ...
+    @overload
+    def show(self, si_value: float) -> float: ...
     def show(self, si_value: float | np.ndarray) -> float | np.ndarray:
         """The SI value (or array) in this unit."""
         return si_value * self.scale
