@@ -94,7 +94,8 @@ def serve_data(nodes: list[Node], lock: threading.Lock, stop: threading.Event) -
             continue
         if wait_set is None or (len(subs), len(timers)) != capacity:
             capacity = (len(subs), len(timers))
-            wait_set = _rclpy.WaitSet(len(subs), 0, len(timers), 0, 0, 0, nodes[0].context.handle)
+            wait_set = _rclpy.WaitSet(len(subs), 0, len(timers), 0, 0, 0,
+                                      nodes[0].context.handle)  # type: ignore[arg-type]  # None only once shut down
         with ExitStack() as in_use:  # an entity destroyed meanwhile stays valid until we exit
             live_subs = [s for s in subs if _enter(in_use, s)]
             live_timers = [t for t in timers if _enter(in_use, t)]

@@ -15,7 +15,7 @@ import weakref
 from collections import Counter
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Generic, TypeVar
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -24,6 +24,9 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from rclpy.subscription import MessageInfo, Subscription
+from rclpy.timer import Timer
+from rclpy.type_support import MsgT
 from std_msgs.msg import String
 
 from pam_interfaces import topics
@@ -70,7 +73,8 @@ def parameter(node: Node, name: str, default: Any) -> Any:
 _DATA_GROUPS: weakref.WeakKeyDictionary[Node, DataCallbackGroup] = weakref.WeakKeyDictionary()
 
 
-def data_subscription(node: Node, msg_type: Any, topic: str, callback: Callable[[Any], None]) -> Any:
+def data_subscription(node: Node, msg_type: type[MsgT], topic: str,
+                      callback: Callable[[MsgT], None] | Callable[[MsgT, MessageInfo], None]) -> Subscription[MsgT]:
     """A stream subscription of the graph's data (state, pressures, reference, setpoints).
 
     It is served by the lean data loop of `run_node` (see `pam_interfaces.data_loop`).
@@ -83,7 +87,7 @@ def _data_group(node: Node) -> DataCallbackGroup:
     return _DATA_GROUPS.setdefault(node, DataCallbackGroup())
 
 
-def wall_timer(node: Node, period_s: float, callback: Callable[[], None], *, data: bool = False) -> Any:
+def wall_timer(node: Node, period_s: float, callback: Callable[[], None], *, data: bool = False) -> Timer:
     """A timer on the steady clock: it fires even before /clock starts (use_sim_time nodes).
 
     `data=True`: a timer that paces the loop (realtime tick, watchdog), served with the data
@@ -192,22 +196,25 @@ class Diagnostics:
         self.publisher.publish(array)
 
 
+NodeT = TypeVar("NodeT", bound=Node)
+
+
 @dataclass(frozen=True)
-class NodeSpec:
+class NodeSpec(Generic[NodeT]):
     """One node of a process: how to build it, when it is done, how to flush it on the way out."""
 
-    make: Callable[[], Node]
-    finished: Callable[[Node], bool] | None = None
-    close: Callable[[Node], None] | None = None
+    make: Callable[[], NodeT]
+    finished: Callable[[NodeT], bool] | None = None
+    close: Callable[[NodeT], None] | None = None
 
 
-def run_node(make_node: Callable[[], Node], *, finished: Callable[[Node], bool] | None = None,
-             close: Callable[[Node], None] | None = None) -> int:
+def run_node(make_node: Callable[[], NodeT], *, finished: Callable[[NodeT], bool] | None = None,
+             close: Callable[[NodeT], None] | None = None) -> int:
     """Own init, spin and shutdown of one node; SIGINT/SIGTERM end it cleanly (see `run_nodes`)."""
     return run_nodes([NodeSpec(make_node, finished, close)])
 
 
-def run_nodes(specs: list[NodeSpec]) -> int:
+def run_nodes(specs: list[NodeSpec[Any]]) -> int:
     """Run several nodes in this process on one spinner; SIGINT/SIGTERM end them cleanly.
 
     Spinning is in threads (lowest latency measured here): by default the data topics on
