@@ -43,7 +43,7 @@ class PlantCommon:
 class Plant:
     """Model + sensors, advanced one control period at a time with a fixed fine step."""
 
-    def __init__(self, plant_section: Mapping[str, Any], period_s: float, integration_step_s: float) -> None:
+    def __init__(self, plant_section: Mapping[str, Any] | None, period_s: float, integration_step_s: float) -> None:
         self.common = load_section(PlantCommon, plant_section, "plant")
         self.model: PlantModel = build_model(plant_section)
         self.period_s = period_s

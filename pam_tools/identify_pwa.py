@@ -13,10 +13,12 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
+from typing import cast
 
 import numpy as np
 
 from pam_interfaces.rig import read_rig_file, rig_section
+from pam_sim.models.single_pam import SinglePamModel
 from pam_sim.plant import Plant
 
 
@@ -40,7 +42,7 @@ def time_constant(trace: np.ndarray, start: float, period_s: float) -> float:
     return _tau(np.asarray(trace, dtype=float), start, period_s)
 
 
-def apparent_spring(model, pressure_pa: float, contraction_m: float) -> float:
+def apparent_spring(model: SinglePamModel, pressure_pa: float, contraction_m: float) -> float:
     """CFTOC paper Eq. 22: S = (Fce(P, x_max) - F_L) / x_max at a step's final contraction."""
     return (model.contractile_force(pressure_pa, contraction_m) - model.params.load_force_n) / contraction_m
 
@@ -51,7 +53,7 @@ def identify(parameters: dict, pressures_pa: np.ndarray, hold_s: float = 12.0) -
     s_inf, d_inf, s_def, d_def = [], [], [], []
     for pressure in pressures_pa:
         plant = Plant(parameters["plant"], rig.timing.period_s, rig.timing.integration_step_s)
-        model = plant.model
+        model = cast(SinglePamModel, plant.model)  # Eq. 22 needs the single-PAM model's Fce
         _settle(plant, 0.0, 1.0)
         start = float(plant.state[0])
         trace = _settle(plant, pressure, hold_s)
@@ -60,9 +62,10 @@ def identify(parameters: dict, pressures_pa: np.ndarray, hold_s: float = 12.0) -
         s_inf.append(s)
         d_inf.append(_tau(trace, start, plant.period_s) * s)  # Eq. 23
         plant = Plant(parameters["plant"], rig.timing.period_s, rig.timing.integration_step_s)
+        model = cast(SinglePamModel, plant.model)
         _settle(plant, 6e5, hold_s)
         x_final = float(_settle(plant, pressure, hold_s)[-1])
-        s = (plant.model.contractile_force(pressure, x_final) - plant.model.params.load_force_n) / x_final
+        s = (model.contractile_force(pressure, x_final) - model.params.load_force_n) / x_final
         s_def.append(s)
         plant = Plant(parameters["plant"], rig.timing.period_s, rig.timing.integration_step_s)
         start = float(_settle(plant, pressure, hold_s)[-1])

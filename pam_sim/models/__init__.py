@@ -25,6 +25,11 @@ class PlantModel(Protocol):
     outputs: tuple[str, ...]
     chambers: tuple[str, ...]
 
+    @property
+    def params(self) -> object:
+        """The model's frozen parameter dataclass, the `plant.params` schema (pam-identify fits it)."""
+        ...
+
     def initial_state(self) -> np.ndarray:
         """State vector at the start of a run (the rig at rest)."""
         ...
@@ -55,7 +60,7 @@ def available_models() -> dict[str, ModelFactory]:
     return {ep.name: ep.load() for ep in entry_points(group=ENTRY_POINT_GROUP)}
 
 
-def build_model(plant_section: Mapping[str, Any]) -> PlantModel:
+def build_model(plant_section: Mapping[str, Any] | None) -> PlantModel:
     """The model named by `plant.model`, built and validated from the `plant` section."""
     if not isinstance(plant_section, Mapping):
         raise ConfigError("plant", "required section is missing")

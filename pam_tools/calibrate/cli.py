@@ -17,6 +17,7 @@ import math
 import sys
 import tempfile
 from pathlib import Path
+from typing import Any, cast
 
 import yaml
 
@@ -88,7 +89,7 @@ def run_fit(args: argparse.Namespace) -> int:
         _check_writable(args.rig_out, "--rig-out")
     parameters = read_rig_file(args.rig)
     rig = rig_section(parameters)
-    plant_section = parameters.get("plant")
+    plant_section = cast("dict[str, Any]", parameters.get("plant"))  # build_model refuses a missing one
     schema = type(build_model(plant_section).params)
     names = [n for n in args.params.split(",") if n.strip()]
     if not names:

@@ -196,14 +196,18 @@ def fit(problem: Problem, check: bool = True) -> FitResult:
         if not first_pass:
             rms = _channel_rms(problem, z0 * scale)
             sigma = np.where(rms > 0.0, rms, sigma * 1e-6)
+
+        def residuals(z: np.ndarray, s: np.ndarray = sigma) -> np.ndarray:
+            return _weighted(problem, z * scale, s)
+
         result = least_squares(
-            lambda z, s=sigma: _weighted(problem, z * scale, s),
+            residuals,
             z0,
             bounds=(lower, upper),
             method="trf",
-            loss=problem.loss,
+            loss=problem.loss,  # type: ignore[arg-type]  # one of LOSSES (checked above)
             f_scale=problem.f_scale,
-            diff_step=FIT_STEP,
+            diff_step=FIT_STEP,  # type: ignore[arg-type]  # a scalar is array_like (the stubs want a sequence)
             x_scale=1.0,
             xtol=1e-10,
             ftol=1e-10,
@@ -218,7 +222,7 @@ def fit(problem: Problem, check: bool = True) -> FitResult:
     dof = max(m - n, 1)
     s2 = float(residual @ residual) / dof
     jacobian = result.jac
-    _, singular, right = np.linalg.svd(jacobian, full_matrices=False)
+    _, singular, right = np.linalg.svd(jacobian, full_matrices=False)  # type: ignore[arg-type]  # dense: no jac_sparsity
     inverse = (right.T / np.maximum(singular, 1e-300) ** 2) @ right
     cov_z = s2 * inverse
     se = np.sqrt(np.maximum(np.diag(cov_z), 0.0)) * scale

@@ -22,13 +22,14 @@ import hashlib
 import math
 from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import yaml
 
 from pam_interfaces.rig import rig_section
 from pam_sim.models import build_model
+from pam_sim.models.single_pam import SinglePamModel
 from pam_tools import identify_hysteresis, identify_pwa
 from pam_tools.calibrate.recording import Recording
 
@@ -150,7 +151,7 @@ def pwa_from_recording(parameters: Mapping[str, Any], recording: Recording) -> d
     with tau from the relaxation P -> 0 that follows the inflation. Eq. 1's force and F_L are the
     rig model's (the rig file, or a fitted copy of it).
     """
-    model = build_model(parameters["plant"])
+    model = cast(SinglePamModel, build_model(parameters["plant"]))  # or one with its Eq. 1 force: checked here
     if not hasattr(model, "contractile_force"):
         raise ProcedureError(
             f"model {parameters['plant'].get('model')!r} has no Eq. 1 contractile force: the "

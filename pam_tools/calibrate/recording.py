@@ -109,9 +109,9 @@ def load_recording(
     warnings = _check_stamps(np.array(stamps, dtype=np.int64), period_s, realtime, where)
     pressures = {}
     for kind in INPUTS:
-        series = data.get(names[INPUT_TOPICS[kind]])
+        input_series = data.get(names[INPUT_TOPICS[kind]])
         pressures[kind] = _efforts_at(
-            Aligned(series.messages if series else []),
+            Aligned(input_series.messages if input_series else []),
             stamps,
             list(chambers),
             f"{bag}: {names[INPUT_TOPICS[kind]]}",
