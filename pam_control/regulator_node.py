@@ -34,11 +34,14 @@ otherwise drive the rig and lock the real controller out). Reset forgets the bin
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.subscription import MessageInfo
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
@@ -149,7 +152,7 @@ class RegulatorNode(Node):
         """The regulator's clock: the tick it serves (lockstep), the wall time now (realtime)."""
         return self.now_s if self.lockstep else time.time_ns() / NS_PER_S
 
-    def on_setpoint(self, msg: JointState, info: dict | None) -> None:
+    def on_setpoint(self, msg: JointState, info: MessageInfo | None) -> None:
         now = self.own_now_s()
         t_ns = messages.stamp_ns(msg.header.stamp)
         if not self.lockstep and len(self._latency_ms) < LATENCY_SAMPLES_MAX:
@@ -174,7 +177,7 @@ class RegulatorNode(Node):
             return
         self.judge(msg, setpoint, stamp, now)
 
-    def sender_may_speak(self, name: str, info: dict | None) -> bool:
+    def sender_may_speak(self, name: str, info: Mapping[str, Any] | None) -> bool:
         """False (and the safe pressure latched) if another live publisher already speaks for `name`."""
         gid = (info or {}).get("publisher_gid")
         if not gid:  # no sender id from this middleware: nothing to check against

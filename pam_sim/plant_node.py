@@ -22,11 +22,13 @@ safe pressure, is reported on /diagnostics and the log, and ends the run non-zer
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any, Protocol
 
 import numpy as np
 from rclpy.node import Node
+from rclpy.subscription import MessageInfo
+from rclpy.timer import Timer
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -133,7 +135,7 @@ class PlantNode(Node):
                            (topics.MEASURED, self.measured_pub)):
             self.barrier.watch_publisher(topic, pub)
         self.barrier.watch_subscription(topics.APPLIED, self.applied_sub)
-        self.watch_timer = None
+        self.watch_timer: Timer | None = None
         self.applied_topic = topics.resolve(ns, topics.APPLIED)
         self.expected_regulators = topics.expected_publishers(topics.APPLIED, self.barrier.roles)
         self._unnamed_checks = 0
@@ -189,7 +191,7 @@ class PlantNode(Node):
         self._tick_wall = time.monotonic()
         self._current_stamp_ns = t_ns
 
-    def applied_sender_ok(self, info: dict | None) -> bool:
+    def applied_sender_ok(self, info: Mapping[str, Any] | None) -> bool:
         """True if this pressure/applied comes from the run's regulator (by its DDS endpoint id).
 
         The periodic publisher check alone left PUBLISHER_CHECK_PERIOD_S in which another
@@ -225,7 +227,7 @@ class PlantNode(Node):
                            "may publish there")
         return False
 
-    def on_applied(self, msg: JointState, info: dict | None) -> None:
+    def on_applied(self, msg: JointState, info: MessageInfo | None) -> None:
         if not self.applied_sender_ok(info):
             return
         try:
