@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -51,7 +52,7 @@ def diagnostics_summary(bag: Path) -> dict[str, float]:
     return summary
 
 
-def summarize(bag: Path, namespace: str) -> dict[str, object]:
+def summarize(bag: Path, namespace: str) -> dict[str, Any]:
     from pam_tools.bag import bag_context
 
     run = load_run(bag, namespace)

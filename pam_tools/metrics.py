@@ -7,6 +7,7 @@ of reference at the segment start; bands are a fraction of the step size.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -93,7 +94,7 @@ def step_segments(t: np.ndarray, y: np.ndarray, r: np.ndarray, initial: float | 
     return results
 
 
-def summary(t: np.ndarray, y: np.ndarray, r: np.ndarray) -> dict[str, object]:
+def summary(t: np.ndarray, y: np.ndarray, r: np.ndarray) -> dict[str, Any]:
     """Tracking metrics plus step metrics (if the reference is piecewise constant), as a dict."""
     steps = step_segments(t, y, r)
     return {"tracking": asdict(tracking(t, y, r)), "steps": [asdict(s) for s in steps]}

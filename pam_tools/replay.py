@@ -156,7 +156,7 @@ def openloop(bag: Path, rig_file: Path, controller: str, out: Path | None) -> di
 
     pressures, references, setpoints = (Aligned(data[f"{ns}/{t}"].messages) for t in
                                         ("pressure/measured", "reference", "pressure/setpoint"))
-    rows = []
+    rows: list[tuple[float, float, float]] = []  # (t_s, recorded, replayed) setpoint of chamber 0
     from pam_interfaces import messages
 
     for k, state in enumerate(data[f"{ns}/state"].messages):

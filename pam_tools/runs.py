@@ -33,12 +33,12 @@ class RecordedRun:
 class Aligned:
     """Messages of one topic looked up by stamp: exact in lockstep, latest-at-or-before in realtime."""
 
-    def __init__(self, series_messages: list) -> None:
+    def __init__(self, series_messages: list[Any]) -> None:
         pairs = sorted(((messages.stamp_ns(m.header.stamp), m) for m in series_messages), key=lambda p: p[0])
         self.stamps = np.array([p[0] for p in pairs], dtype=np.int64)
         self.items = [p[1] for p in pairs]
 
-    def at(self, stamp: int) -> object | None:
+    def at(self, stamp: int) -> Any | None:
         i = int(np.searchsorted(self.stamps, stamp, side="right")) - 1
         return self.items[i] if i >= 0 else None
 
@@ -79,13 +79,13 @@ def load_run(bag: str | Path, namespace: str = "/pam") -> RecordedRun:
     )
 
 
-def run_metrics(run: RecordedRun) -> dict[str, object]:
+def run_metrics(run: RecordedRun) -> dict[str, Any]:
     """Tracking and step metrics of the main output, over ticks that have a reference."""
     ok = np.isfinite(run.reference)
     return summary(run.t_s[ok], run.output[ok], run.reference[ok])
 
 
-def write_report(run: RecordedRun, metrics: dict[str, object], directory: Path, title: str) -> list[Path]:
+def write_report(run: RecordedRun, metrics: dict[str, Any], directory: Path, title: str) -> list[Path]:
     """metrics.json, metrics.md and plot.png next to the bag; returns the files written."""
     directory.mkdir(parents=True, exist_ok=True)
     files = [directory / "metrics.json", directory / "metrics.md", directory / "plot.png"]
@@ -95,7 +95,7 @@ def write_report(run: RecordedRun, metrics: dict[str, object], directory: Path, 
     return files
 
 
-def metrics_markdown(metrics: dict[str, object], title: str) -> str:
+def metrics_markdown(metrics: dict[str, Any], title: str) -> str:
     track = metrics["tracking"]
     lines = [f"# {title}", "", "| RMSE | max abs error | mean abs error | IAE |", "|---|---|---|---|",
              f"| {track['rmse']:.6g} | {track['max_abs_error']:.6g} | {track['mean_abs_error']:.6g} "
