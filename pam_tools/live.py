@@ -38,6 +38,7 @@ from typing import Any
 import foxglove
 import rclpy
 from foxglove.websocket import Capability, MessageSchema, Service, ServiceSchema, StatusLevel
+from rclpy.client import Client
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Bool, String
@@ -81,7 +82,8 @@ DRAIN_PERIOD_S = 0.01  # as the recorder: one wake-up per batch, well inside the
 SERVICE_TIMEOUT_S = 3.0
 WATCH_PERIOD_S = 0.1  # outside a run's roles: how soon a client's subscription gets its readers
 RECENT_TICKS = 8  # per data topic: enough to find one tick with state, reference, setpoint and applied
-_OPERATOR_TYPES = {topics.SELECT_CONTROLLER: String, topics.EMERGENCY_STOP: Bool}
+_OPERATOR_TYPES: dict[str, type[String] | type[Bool]] = {topics.SELECT_CONTROLLER: String, topics.EMERGENCY_STOP: Bool}
+TriggerClient = Client[Trigger.Request, Trigger.Response]
 
 
 def _trigger_schema() -> ServiceSchema:
@@ -177,8 +179,8 @@ class LiveNode(Node):
             topic: self.create_publisher(_OPERATOR_TYPES[topic], topics.resolve(ns, topic), qos("stream"))
             for topic in OPERATOR_TOPICS
         }
-        self.reset_client = self.create_client(Trigger, topics.resolve(ns, topics.RESET_SERVICE))
-        self.estop_client = self.create_client(Trigger, topics.resolve(ns, ESTOP_SERVICE))
+        self.reset_client: TriggerClient = self.create_client(Trigger, topics.resolve(ns, topics.RESET_SERVICE))
+        self.estop_client: TriggerClient = self.create_client(Trigger, topics.resolve(ns, ESTOP_SERVICE))
         services = [
             Service(topics.resolve(ns, topics.RESET_SERVICE), schema=_trigger_schema(), handler=self.on_reset),
             Service(topics.resolve(ns, ESTOP_SERVICE), schema=_trigger_schema(), handler=self.on_estop),
@@ -191,7 +193,7 @@ class LiveNode(Node):
                 context=self.fox_context,
                 capabilities=[Capability.ClientPublish, Capability.Services, Capability.Time],
                 supported_encodings=["json", "cdr"],
-                server_listener=_Listener(self),
+                server_listener=_Listener(self),  # type: ignore[arg-type]  # has the methods our capabilities call
                 services=services,
             )
         except Exception as err:  # the sdk raises its own error type for a port in use or a bad host
@@ -385,7 +387,7 @@ class LiveNode(Node):
         self.forwarded_operator += 1
         self.get_logger().info(f"client {client_id}: {topic} <- {value!r}")
 
-    def _call(self, client: Any, what: str) -> tuple[bool, str]:
+    def _call(self, client: TriggerClient, what: str) -> tuple[bool, str]:
         """Call a Trigger service of the rig and wait (on this server thread) for the answer."""
         if not client.service_is_ready():
             return False, f"{client.srv_name} is not available"
@@ -396,7 +398,7 @@ class LiveNode(Node):
             future.cancel()
             return False, f"{what}: no answer from {client.srv_name} within {SERVICE_TIMEOUT_S:g} s"
         result = future.result()
-        return bool(result.success), str(result.message)
+        return bool(result.success), str(result.message)  # type: ignore[union-attr]  # done, not cancelled
 
     def on_reset(self, request: Any) -> bytes:
         success, message = self._call(self.reset_client, "reset")
