@@ -109,8 +109,8 @@ def run_campaign(
     out.mkdir(parents=True, exist_ok=True)
     wanted = {r.run_id: r.digest() for r in runs}
     kept = [row for row in read_table(table_path) if wanted.get(row["run_id"]) == row["digest"]] if resume else []
-    finished = {row["run_id"] for row in kept}
-    pending = [r for r in runs if r.run_id not in finished]
+    done_ids = {row["run_id"] for row in kept}
+    pending = [r for r in runs if r.run_id not in done_ids]
     warm_up(campaign, pending)
     writer = TableWriter(table_path, kept)
     rows = list(kept)

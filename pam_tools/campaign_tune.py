@@ -19,6 +19,7 @@ import dataclasses
 import math
 import sys
 from collections import defaultdict
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -57,7 +58,8 @@ def objective_value(rows: list[dict[str, Any]], objective: Objective) -> float:
     values = [r[objective.metric] for r in rows if r["status"] == "ok" and math.isfinite(r[objective.metric])]
     if not values:
         return math.nan
-    statistic = {"median": np.median, "p95": lambda v: np.percentile(v, 95), "max": np.max, "mean": np.mean}
+    statistic: dict[str, Callable[[list[float]], Any]] = {
+        "median": np.median, "p95": lambda v: np.percentile(v, 95), "max": np.max, "mean": np.mean}
     failures = sum(r["status"] != "ok" for r in rows) / len(rows)
     violations = sum(r["violations"] for r in rows) / len(rows)
     return (

@@ -106,5 +106,7 @@ def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str,
         if k < ticks - 1:
             plant.advance(applied)
     reports = {name: law.report() for name, law in laws.items() if hasattr(law, "report")}
-    return RunResult(np.array(times), *(np.array(rows[k]) for k in rows), reports,
+    series = {k: np.array(v) for k, v in rows.items()}
+    return RunResult(np.array(times), series["position"], series["velocity"], series["reference"],
+                     series["setpoint"], series["applied"], series["pressure"], reports,
                      regulator=dict(vars(regulator.counters)))

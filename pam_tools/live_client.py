@@ -16,8 +16,9 @@ import threading
 import time
 
 from websockets.sync.client import ClientConnection, connect
+from websockets.typing import Subprotocol
 
-SUBPROTOCOL = "foxglove.sdk.v1"
+SUBPROTOCOL = Subprotocol("foxglove.sdk.v1")
 
 
 class FoxgloveClient:
