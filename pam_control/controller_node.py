@@ -20,6 +20,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
@@ -187,7 +188,7 @@ class ControllerNode(LifecycleNode):
         if self.ticks % max(int(self.rig.timing.control_rate_hz), 1) == 0:
             self.publish_diagnostics(state.header.stamp)
 
-    def publish_diagnostics(self, stamp) -> None:
+    def publish_diagnostics(self, stamp: Time) -> None:
         samples = np.asarray(self._compute_s) * 1e6
         self._compute_s.clear()
         values = {

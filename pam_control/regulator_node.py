@@ -38,6 +38,7 @@ from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -322,7 +323,7 @@ class RegulatorNode(Node):
         self._served_ns = max(self._served_ns, t_ns)
         self.applied_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, applied, source))
 
-    def publish_diagnostics(self, stamp) -> None:
+    def publish_diagnostics(self, stamp: Time) -> None:
         c = self.regulator.counters
         level, message = (1, "watchdog: stale setpoints, failing safe") if self.regulator.stale else (0, "ok")
         if self.regulator.latched:

@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -215,7 +215,7 @@ def operator_value(topic: str, value: Any, controllers: Iterable[str]) -> str | 
 class RateLimiter:
     """At most `rate_hz` events per second (wall), evenly: `ready()` says whether one may go now."""
 
-    def __init__(self, rate_hz: float, clock=time.monotonic) -> None:
+    def __init__(self, rate_hz: float, clock: Callable[[], float] = time.monotonic) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate must be > 0 Hz, got {rate_hz}")
         self.period_s = 1.0 / rate_hz

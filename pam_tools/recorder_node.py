@@ -20,6 +20,7 @@ import json
 import struct
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -134,7 +135,7 @@ class RecorderNode(Node):
         self.exit_code = 3
         self.get_logger().error(f"cannot write the bag: {err.strerror or err}; recording stopped")
 
-    def _writer_callback(self, topic: str, stamped: bool):
+    def _writer_callback(self, topic: str, stamped: bool) -> Callable[[bytes], None]:
         clock = self.get_clock()
 
         def write(data: bytes) -> None:

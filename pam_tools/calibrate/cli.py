@@ -22,25 +22,25 @@ from typing import Any, cast
 import yaml
 
 from pam_interfaces.config import ConfigError
-from pam_interfaces.rig import read_rig_file, rig_section
+from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
 from pam_sim.models import build_model
 from pam_tools.calibrate import parameters as fit_parameters
 from pam_tools.calibrate import procedures, report
 from pam_tools.calibrate.fit import LOSSES, IdentifiabilityError, Problem, fit
-from pam_tools.calibrate.recording import INPUTS, RecordingError, load_recording
+from pam_tools.calibrate.recording import INPUTS, Recording, RecordingError, load_recording
 
 
-def _load(rig, bag: Path, need: tuple[str, ...], min_ticks: int = 50):
+def _load(rig: RigConfig, bag: Path, need: tuple[str, ...], min_ticks: int = 50) -> Recording:
     """One bag for this rig (its outputs, chambers and control period checked)."""
     return load_recording(bag, rig.namespace, rig.outputs, rig.chambers, need, min_ticks, rig.timing.period_s)
 
 
-def _recordings(rig, bags: list[Path], input_kind: str, n_params: int) -> list:
+def _recordings(rig: RigConfig, bags: list[Path], input_kind: str, n_params: int) -> list[Recording]:
     need = ("applied", "measured") if input_kind == "applied" else ("measured",)
     return [_load(rig, bag, need, max(50, 10 * n_params)) for bag in bags]
 
 
-def _restart_ticks(rig, seconds: float) -> int:
+def _restart_ticks(rig: RigConfig, seconds: float) -> int:
     if not (math.isfinite(seconds) and seconds >= 0.0):
         raise ConfigError("--restart-every", f"must be >= 0 s, got {seconds}")
     return round(seconds / rig.timing.period_s)
