@@ -27,6 +27,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.subscription import Subscription
+from rclpy.timer import Timer
 
 WAKE_PERIOD_NS = 50_000_000  # the data loop re-reads the node's subscriptions at least this often
 
@@ -68,12 +69,12 @@ class ServiceExecutor(SingleThreadedExecutor):
         return _LockedTask(task, self._lock), entity, node
 
 
-def data_subscriptions(nodes: list[Node]) -> list[Any]:
+def data_subscriptions(nodes: list[Node]) -> list[Subscription[Any]]:
     """The nodes' subscriptions in a DataCallbackGroup, in creation order."""
     return [s for node in nodes for s in node.subscriptions if isinstance(s.callback_group, DataCallbackGroup)]
 
 
-def data_timers(nodes: list[Node]) -> list[Any]:
+def data_timers(nodes: list[Node]) -> list[Timer]:
     """The nodes' timers in a DataCallbackGroup (realtime ticks, the regulator's watchdog)."""
     return [t for node in nodes for t in node.timers if isinstance(t.callback_group, DataCallbackGroup)]
 
@@ -114,7 +115,7 @@ def serve_data(nodes: list[Node], lock: threading.Lock, stop: threading.Event) -
                             timer.handle.call_timer()
                         except TimerCancelledError:
                             continue
-                        timer.callback()
+                        timer.callback()  # type: ignore[call-arg, misc]  # wall_timer's: set, no TimerInfo
                 pending = [s for s in live_subs if s.handle.pointer in ready_subs]
                 while pending:
                     still = []
@@ -122,14 +123,14 @@ def serve_data(nodes: list[Node], lock: threading.Lock, stop: threading.Event) -
                         taken = sub.handle.take_message(sub.msg_type, sub.raw)
                         if taken is not None:
                             if sub._callback_type is Subscription.CallbackType.WithMessageInfo:
-                                sub.callback(*taken)  # (msg, info): the sender's id (regulator)
+                                sub.callback(*taken)  # type: ignore[call-arg]  # (msg, info): the sender's id (regulator)
                             else:
-                                sub.callback(taken[0])
+                                sub.callback(taken[0])  # type: ignore[call-arg]  # message only, as _callback_type says
                             still.append(sub)
                     pending = still
 
 
-def _enter(stack: ExitStack, entity: Any) -> bool:
+def _enter(stack: ExitStack, entity: Subscription[Any] | Timer) -> bool:
     """Hold the entity's handle for this wait; False if it was destroyed since it was listed."""
     try:
         stack.enter_context(entity.handle)

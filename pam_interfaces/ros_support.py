@@ -18,10 +18,12 @@ from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.publisher import Publisher
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.subscription import MessageInfo, Subscription
@@ -112,8 +114,8 @@ class GraphBarrier:
         self.role = role
         self.roles = tuple(parameter(node, "graph.roles", list(topics.ROLES)))
         self.namespace = namespace
-        self.publishers: dict[str, Any] = {}
-        self.subscriptions: dict[str, Any] = {}
+        self.publishers: dict[str, Publisher[Any]] = {}
+        self.subscriptions: dict[str, Subscription[Any]] = {}
         self.ready: Counter[str] = Counter()  # role -> how many nodes of it said ready
         self.announced = False
         self._last_report = time.monotonic()
@@ -122,10 +124,10 @@ class GraphBarrier:
             String, topics.resolve(namespace, topics.GRAPH_READY), self._on_ready_msg, LATCHED_READER_QOS)
         self._timer = wall_timer(node, 0.02, self._poll)
 
-    def watch_publisher(self, topic: str, publisher: Any) -> None:
+    def watch_publisher(self, topic: str, publisher: Publisher[Any]) -> None:
         self.publishers[topic] = publisher
 
-    def watch_subscription(self, topic: str, subscription: Any) -> None:
+    def watch_subscription(self, topic: str, subscription: Subscription[Any]) -> None:
         self.subscriptions[topic] = subscription
 
     def _on_ready_msg(self, msg: String) -> None:
@@ -187,7 +189,7 @@ class Diagnostics:
         self.name = name
         self.publisher = node.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, STREAM_QOS)
 
-    def publish(self, stamp: Any, values: Mapping[str, Any], level: int = 0, message: str = "ok") -> None:
+    def publish(self, stamp: Time, values: Mapping[str, Any], level: int = 0, message: str = "ok") -> None:
         status = DiagnosticStatus(level=bytes([level]), name=self.name, message=message,
                                   hardware_id=self.node.get_fully_qualified_name())
         status.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
@@ -284,7 +286,7 @@ def _spin(spin: Callable[[], None], stop: threading.Event, errors: list[BaseExce
         stop.set()
 
 
-def wait_acked(publishers: list[Any], timeout_s: float = 2.0) -> None:
+def wait_acked(publishers: list[Publisher[Any]], timeout_s: float = 2.0) -> None:
     """Wait until reliable subscribers acknowledged everything (so the recorder has it)."""
     deadline = time.monotonic() + timeout_s
     for pub in publishers:
