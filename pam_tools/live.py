@@ -37,7 +37,16 @@ from typing import Any
 
 import foxglove
 import rclpy
-from foxglove.websocket import Capability, MessageSchema, Service, ServiceSchema, StatusLevel
+from foxglove.websocket import (
+    Capability,
+    ChannelView,
+    ClientChannel,
+    MessageSchema,
+    Service,
+    ServiceRequest,
+    ServiceSchema,
+    StatusLevel,
+)
 from rclpy.client import Client
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
@@ -344,7 +353,7 @@ class LiveNode(Node):
             self.get_logger().warning(f"refused ({self.refused} so far): {reason}")
             self.server.publish_status(reason, StatusLevel.Warning)
 
-    def on_client_advertise(self, client_id: int, channel: Any) -> None:
+    def on_client_advertise(self, client_id: int, channel: ClientChannel) -> None:
         try:
             topic = operator_topic(self.rig.namespace, channel.topic)
             if channel.encoding not in ("json", "cdr"):
@@ -400,12 +409,12 @@ class LiveNode(Node):
         result = future.result()
         return bool(result.success), str(result.message)  # type: ignore[union-attr]  # done, not cancelled
 
-    def on_reset(self, request: Any) -> bytes:
+    def on_reset(self, request: ServiceRequest) -> bytes:
         success, message = self._call(self.reset_client, "reset")
         self.get_logger().warning(f"client {request.client_id}: reset -> {success}, {message}")
         return json.dumps({"success": success, "message": message}).encode()
 
-    def on_estop(self, request: Any) -> bytes:
+    def on_estop(self, request: ServiceRequest) -> bytes:
         if self.estop_client.service_is_ready():
             success, message = self._call(self.estop_client, "emergency stop")
         else:  # no service in this regulator: the topic, and wait until every reader acknowledged it
@@ -442,21 +451,21 @@ class _Listener:
     def __init__(self, node: LiveNode) -> None:
         self.node = node
 
-    def on_subscribe(self, client: Any, channel: Any) -> None:
+    def on_subscribe(self, client: foxglove.websocket.Client, channel: ChannelView) -> None:
         self.node.watch(channel.topic, +1)
         if channel.topic == self.node.names[topics.STATE]:
             self.node.client_subscribed.set()
 
-    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+    def on_unsubscribe(self, client: foxglove.websocket.Client, channel: ChannelView) -> None:
         self.node.watch(channel.topic, -1)
 
-    def on_client_advertise(self, client: Any, channel: Any) -> None:
+    def on_client_advertise(self, client: foxglove.websocket.Client, channel: ClientChannel) -> None:
         self.node.on_client_advertise(client.id, channel)
 
-    def on_client_unadvertise(self, client: Any, client_channel_id: int) -> None:
+    def on_client_unadvertise(self, client: foxglove.websocket.Client, client_channel_id: int) -> None:
         self.node.on_client_unadvertise(client.id, client_channel_id)
 
-    def on_message_data(self, client: Any, client_channel_id: int, data: bytes) -> None:
+    def on_message_data(self, client: foxglove.websocket.Client, client_channel_id: int, data: bytes) -> None:
         self.node.on_message_data(client.id, client_channel_id, data)
 
 
