@@ -29,7 +29,7 @@ class Sensor:
         # read once: measure() runs per channel per tick
         self._noise_std, self._resolution, self._delay = config.noise_std, config.resolution, config.delay_periods
         if self._noise_std == 0.0 and self._resolution == 0.0 and self._delay == 0:
-            self.measure = _ideal  # type: ignore[method-assign]
+            self.measure = _ideal  # type: ignore[method-assign]  # per-instance fast path, same signature
 
     def measure(self, true_value: float) -> float:
         value = true_value
