@@ -42,11 +42,15 @@ otherwise drive the rig and lock the real controller out). Reset forgets the bin
 from __future__ import annotations
 
 import time
+from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
+from builtin_interfaces.msg import Time
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
+from rclpy.subscription import MessageInfo
 from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
@@ -109,6 +113,7 @@ class RegulatorNode(Node):
         self.applied_pub = self.endpoints.publishers[topics.APPLIED]
         self.active_pub = self.endpoints.publishers[topics.ACTIVE_CONTROLLER]
         self.setpoint_sub = self.endpoints.subscriptions[topics.SETPOINT]
+        self.state_sub = self.endpoints.subscriptions[topics.STATE]
         self.estop_sub = self.endpoints.subscriptions[topics.EMERGENCY_STOP]
         self.reset_srv = self.create_service(Trigger, topics.resolve(ns, topics.RESET_SERVICE), self.on_reset)
         self.estop_srv = self.create_service(Trigger, topics.resolve(ns, topics.EMERGENCY_STOP_SERVICE),
@@ -145,7 +150,7 @@ class RegulatorNode(Node):
         """The regulator's clock: the tick it serves (lockstep), the wall time now (realtime)."""
         return self.now_s if self.lockstep else time.time_ns() / NS_PER_S
 
-    def on_setpoint(self, msg: JointState, info: dict | None) -> None:
+    def on_setpoint(self, msg: JointState, info: MessageInfo | None) -> None:
         now = self.own_now_s()
         t_ns = messages.stamp_ns(msg.header.stamp)
         if not self.lockstep and len(self._latency_ms) < LATENCY_SAMPLES_MAX:
@@ -170,7 +175,7 @@ class RegulatorNode(Node):
             return
         self.judge(msg, setpoint, stamp, now)
 
-    def sender_may_speak(self, name: str, info: dict | None) -> bool:
+    def sender_may_speak(self, name: str, info: Mapping[str, Any] | None) -> bool:
         """False (and the safe pressure latched) if another live publisher already speaks for `name`."""
         gid = (info or {}).get("publisher_gid")
         if not gid:  # no sender id from this middleware: nothing to check against
@@ -360,7 +365,7 @@ class RegulatorNode(Node):
         self._served_ns = max(self._served_ns, t_ns)
         self.applied_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, applied, source))
 
-    def publish_diagnostics(self, stamp) -> None:
+    def publish_diagnostics(self, stamp: Time) -> None:
         c = self.regulator.counters
         level, message = (1, "watchdog: stale setpoints, failing safe") if self.regulator.stale else (0, "ok")
         if self.regulator.latched:

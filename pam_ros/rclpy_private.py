@@ -38,7 +38,7 @@ def wait_set(context: Context, subscriptions: int, timers: int) -> Any:
 
     Private: `rclpy.impl.implementation_singleton.rclpy_implementation.WaitSet`, the one the
     executor builds each spin; rclpy exposes no public wait set."""
-    return _rclpy.WaitSet(subscriptions, 0, timers, 0, 0, 0, context.handle)
+    return _rclpy.WaitSet(subscriptions, 0, timers, 0, 0, 0, context.handle)  # type: ignore[arg-type]  # None only once shut down
 
 
 def fill_wait_set(wait_set_: Any, subscriptions: list[Subscription], timers: list[Timer]) -> None:

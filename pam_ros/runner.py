@@ -12,6 +12,7 @@ import sys
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any, Generic, TypeVar
 
 import rclpy
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -25,27 +26,29 @@ from pam_ros.params import parameter
 
 SHUTDOWN_REPORT_S = 8.0  # pam-run escalates to SIGKILL after 10 s
 
+NodeT = TypeVar("NodeT", bound=Node)
+
 
 @dataclass(frozen=True)
-class NodeSpec:
+class NodeSpec(Generic[NodeT]):
     """One node of a process: how to build it, when it is done, how to flush it on the way out."""
 
-    make: Callable[[], Node]
-    finished: Callable[[Node], bool] | None = None
-    close: Callable[[Node], None] | None = None
+    make: Callable[[], NodeT]
+    finished: Callable[[NodeT], bool] | None = None
+    close: Callable[[NodeT], None] | None = None
 
 
 def run_node(
-    make_node: Callable[[], Node],
+    make_node: Callable[[], NodeT],
     *,
-    finished: Callable[[Node], bool] | None = None,
-    close: Callable[[Node], None] | None = None,
+    finished: Callable[[NodeT], bool] | None = None,
+    close: Callable[[NodeT], None] | None = None,
 ) -> int:
     """Own init, spin and shutdown of one node; SIGINT/SIGTERM end it cleanly (see `run_nodes`)."""
     return run_nodes([NodeSpec(make_node, finished, close)])
 
 
-def run_nodes(specs: list[NodeSpec]) -> int:
+def run_nodes(specs: list[NodeSpec[Any]]) -> int:
     """Run several nodes in this process on one spinner; SIGINT/SIGTERM end them cleanly.
 
     Spinning is in threads (lowest latency measured here): by default the data topics on

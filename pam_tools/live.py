@@ -37,7 +37,17 @@ from typing import Any
 
 import foxglove
 import rclpy
-from foxglove.websocket import Capability, MessageSchema, Service, ServiceSchema, StatusLevel
+from foxglove.websocket import (
+    Capability,
+    ChannelView,
+    ClientChannel,
+    MessageSchema,
+    Service,
+    ServiceRequest,
+    ServiceSchema,
+    StatusLevel,
+)
+from rclpy.client import Client
 from rclpy.node import Node
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import Bool, String
@@ -76,7 +86,8 @@ DRAIN_PERIOD_S = 0.01  # as the recorder: one wake-up per batch, well inside the
 SERVICE_TIMEOUT_S = 3.0
 WATCH_PERIOD_S = 0.1  # outside a run's roles: how soon a client's subscription gets its readers
 RECENT_TICKS = 8  # per data topic: enough to find one tick with state, reference, setpoint and applied
-_OPERATOR_TYPES = {topics.SELECT_CONTROLLER: String, topics.EMERGENCY_STOP: Bool}
+_OPERATOR_TYPES: dict[str, type[String] | type[Bool]] = {topics.SELECT_CONTROLLER: String, topics.EMERGENCY_STOP: Bool}
+TriggerClient = Client[Trigger.Request, Trigger.Response]
 
 
 def _trigger_schema() -> ServiceSchema:
@@ -172,8 +183,8 @@ class LiveNode(Node):
             topic: self.create_publisher(_OPERATOR_TYPES[topic], topics.resolve(ns, topic), qos("stream"))
             for topic in OPERATOR_TOPICS
         }
-        self.reset_client = self.create_client(Trigger, topics.resolve(ns, topics.RESET_SERVICE))
-        self.estop_client = self.create_client(Trigger, topics.resolve(ns, ESTOP_SERVICE))
+        self.reset_client: TriggerClient = self.create_client(Trigger, topics.resolve(ns, topics.RESET_SERVICE))
+        self.estop_client: TriggerClient = self.create_client(Trigger, topics.resolve(ns, ESTOP_SERVICE))
         services = [
             Service(topics.resolve(ns, topics.RESET_SERVICE), schema=_trigger_schema(), handler=self.on_reset),
             Service(topics.resolve(ns, ESTOP_SERVICE), schema=_trigger_schema(), handler=self.on_estop),
@@ -186,7 +197,7 @@ class LiveNode(Node):
                 context=self.fox_context,
                 capabilities=[Capability.ClientPublish, Capability.Services, Capability.Time],
                 supported_encodings=["json", "cdr"],
-                server_listener=_Listener(self),
+                server_listener=_Listener(self),  # type: ignore[arg-type]  # has the methods our capabilities call
                 services=services,
             )
         except Exception as err:  # the sdk raises its own error type for a port in use or a bad host
@@ -336,7 +347,7 @@ class LiveNode(Node):
             self.get_logger().warning(f"refused ({self.refused} so far): {reason}")
             self.server.publish_status(reason, StatusLevel.Warning)
 
-    def on_client_advertise(self, client_id: int, channel: Any) -> None:
+    def on_client_advertise(self, client_id: int, channel: ClientChannel) -> None:
         try:
             topic = operator_topic(self.rig.namespace, channel.topic)
             if channel.encoding not in ("json", "cdr"):
@@ -379,7 +390,7 @@ class LiveNode(Node):
         self.forwarded_operator += 1
         self.get_logger().info(f"client {client_id}: {topic} <- {value!r}")
 
-    def _call(self, client: Any, what: str) -> tuple[bool, str]:
+    def _call(self, client: TriggerClient, what: str) -> tuple[bool, str]:
         """Call a Trigger service of the rig and wait (on this server thread) for the answer."""
         if not client.service_is_ready():
             return False, f"{client.srv_name} is not available"
@@ -390,14 +401,14 @@ class LiveNode(Node):
             future.cancel()
             return False, f"{what}: no answer from {client.srv_name} within {SERVICE_TIMEOUT_S:g} s"
         result = future.result()
-        return bool(result.success), str(result.message)
+        return bool(result.success), str(result.message)  # type: ignore[union-attr]  # done, not cancelled
 
-    def on_reset(self, request: Any) -> bytes:
+    def on_reset(self, request: ServiceRequest) -> bytes:
         success, message = self._call(self.reset_client, "reset")
         self.get_logger().warning(f"client {request.client_id}: reset -> {success}, {message}")
         return json.dumps({"success": success, "message": message}).encode()
 
-    def on_estop(self, request: Any) -> bytes:
+    def on_estop(self, request: ServiceRequest) -> bytes:
         if self.estop_client.service_is_ready():
             success, message = self._call(self.estop_client, "emergency stop")
         else:  # no service in this regulator: the topic, and wait until every reader acknowledged it
@@ -434,21 +445,21 @@ class _Listener:
     def __init__(self, node: LiveNode) -> None:
         self.node = node
 
-    def on_subscribe(self, client: Any, channel: Any) -> None:
+    def on_subscribe(self, client: foxglove.websocket.Client, channel: ChannelView) -> None:
         self.node.watch(channel.topic, +1)
         if channel.topic == self.node.names[topics.STATE]:
             self.node.client_subscribed.set()
 
-    def on_unsubscribe(self, client: Any, channel: Any) -> None:
+    def on_unsubscribe(self, client: foxglove.websocket.Client, channel: ChannelView) -> None:
         self.node.watch(channel.topic, -1)
 
-    def on_client_advertise(self, client: Any, channel: Any) -> None:
+    def on_client_advertise(self, client: foxglove.websocket.Client, channel: ClientChannel) -> None:
         self.node.on_client_advertise(client.id, channel)
 
-    def on_client_unadvertise(self, client: Any, client_channel_id: int) -> None:
+    def on_client_unadvertise(self, client: foxglove.websocket.Client, client_channel_id: int) -> None:
         self.node.on_client_unadvertise(client.id, client_channel_id)
 
-    def on_message_data(self, client: Any, client_channel_id: int, data: bytes) -> None:
+    def on_message_data(self, client: foxglove.websocket.Client, client_channel_id: int, data: bytes) -> None:
         self.node.on_message_data(client.id, client_channel_id, data)
 
 
