@@ -4,5 +4,6 @@ set -euo pipefail
 cd "$(dirname "$0")"
 ./setup.sh --no-demo
 .venv/bin/ruff check .
+.venv/bin/ruff format --check .
 .venv/bin/mypy  # the packages, config in pyproject.toml [tool.mypy]
 .venv/bin/python -m pytest -q "$@"

@@ -31,16 +31,36 @@ from pam_interfaces import messages
 from pam_tools.bag import read_topics
 
 ROOT = Path(__file__).resolve().parents[1]
-LOCKSTEP_RIGS = (("single_pam", 100.0), ("single_pam_horizontal", 500.0), ("ankle", 50.0), ("dual_pam_arm", 100.0),
-                 ("cylinder_force", 1000.0))
+LOCKSTEP_RIGS = (
+    ("single_pam", 100.0),
+    ("single_pam_horizontal", 500.0),
+    ("ankle", 50.0),
+    ("dual_pam_arm", 100.0),
+    ("cylinder_force", 1000.0),
+)
 
 
 def pam_run(rig: str, out: Path, seconds: float, domain: int, *extra: str) -> tuple[float, float]:
     """(wall s of the graph, CPU s of all its processes)."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.monotonic()
-    subprocess.run([sys.executable, "-m", "pam_tools.run", str(ROOT / "config" / f"{rig}.yaml"), "--duration",
-                    str(seconds), "--out", str(out), "--domain-id", str(domain), "--quiet", *extra], check=True)
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pam_tools.run",
+            str(ROOT / "config" / f"{rig}.yaml"),
+            "--duration",
+            str(seconds),
+            "--out",
+            str(out),
+            "--domain-id",
+            str(domain),
+            "--quiet",
+            *extra,
+        ],
+        check=True,
+    )
     wall = time.monotonic() - started
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
@@ -66,8 +86,10 @@ def lockstep_table(periods: int, domain: int) -> None:
                 metrics = json.loads((out / "metrics.json").read_text())["run"]
                 ticks = metrics["message_counts"]["/pam/state"]
                 loop_wall = _loop_wall(out)
-                print(f"| {rig} | {rate:g} | {label} | {ticks} | {loop_wall:.2f} | {ticks / loop_wall:.0f} | "
-                      f"{metrics['sim_time_s'] / loop_wall:.2f} |")
+                print(
+                    f"| {rig} | {rate:g} | {label} | {ticks} | {loop_wall:.2f} | {ticks / loop_wall:.0f} | "
+                    f"{metrics['sim_time_s'] / loop_wall:.2f} |"
+                )
 
 
 def _loop_wall(out: Path) -> float:
@@ -81,32 +103,53 @@ def _loop_wall(out: Path) -> float:
 
 
 def realtime_table(seconds: float, domain: int) -> None:
-    print("| rate (Hz) | processes | achieved (Hz) | jitter p50 / p99 / max (ms) | missed | latency p50 / p99 (ms) "
-          "| CPU (cores) |")
+    print(
+        "| rate (Hz) | processes | achieved (Hz) | jitter p50 / p99 / max (ms) | missed | latency p50 / p99 (ms) "
+        "| CPU (cores) |"
+    )
     print("|---|---|---|---|---|---|---|")
     fifo = ("--rt-priority", "50")  # SCHED_FIFO for plant, regulator, controller (skipped where not permitted)
     permitted = subprocess.run(["chrt", "--fifo", "50", "true"], capture_output=True, check=False).returncode == 0
-    variants = (("5", ()), ("3 grouped", GROUP), ("5, shared memory", SHM),
-                *((("5, SCHED_FIFO 50", fifo),) if permitted else ()))
+    variants = (
+        ("5", ()),
+        ("3 grouped", GROUP),
+        ("5, shared memory", SHM),
+        *((("5, SCHED_FIFO 50", fifo),) if permitted else ()),
+    )
     for rate, (label, extra) in [(r, v) for r in (100.0, 500.0, 1000.0) for v in variants]:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run"
-            wall, cpu = pam_run("single_pam", out, seconds, domain, "--mode", "realtime", "--set",
-                                f"rig.timing.control_rate_hz={rate}", *extra)
+            wall, cpu = pam_run(
+                "single_pam",
+                out,
+                seconds,
+                domain,
+                "--mode",
+                "realtime",
+                "--set",
+                f"rig.timing.control_rate_hz={rate}",
+                *extra,
+            )
             data = read_topics(out / "bag", ["/pam/state", "/diagnostics"])
             states = np.array([messages.stamp_ns(m.header.stamp) for m in data["/pam/state"].messages]) / 1e9
             period = 1.0 / rate
             dt = np.diff(states)
             jitter = np.abs(dt - period) * 1e3
             missed = int(np.sum(dt > 1.5 * period))
-            reports = [{kv.key: kv.value for kv in s.values} for a in data["/diagnostics"].messages for s in a.status
-                       if s.name == "regulator"]
+            reports = [
+                {kv.key: kv.value for kv in s.values}
+                for a in data["/diagnostics"].messages
+                for s in a.status
+                if s.name == "regulator"
+            ]
             reports = [r for r in reports if "latency_ms_p50" in r]
             p50 = np.median([float(r["latency_ms_p50"]) for r in reports])  # of the once-a-second reports
             p99 = max(float(r["latency_ms_p99"]) for r in reports)
-            print(f"| {rate:g} | {label} | {1.0 / np.mean(dt):.0f} | {np.percentile(jitter, 50):.3f} / "
-                  f"{np.percentile(jitter, 99):.3f} / {jitter.max():.2f} | {missed} of {len(dt)} "
-                  f"({100 * missed / len(dt):.2f} %) | {p50:.2f} / {p99:.2f} | {cpu / wall:.2f} |")
+            print(
+                f"| {rate:g} | {label} | {1.0 / np.mean(dt):.0f} | {np.percentile(jitter, 50):.3f} / "
+                f"{np.percentile(jitter, 99):.3f} / {jitter.max():.2f} | {missed} of {len(dt)} "
+                f"({100 * missed / len(dt):.2f} %) | {p50:.2f} / {p99:.2f} | {cpu / wall:.2f} |"
+            )
 
 
 def main() -> None:
@@ -115,9 +158,11 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=10.0, help="realtime: wall s per run")
     parser.add_argument("--domain-id", type=int, default=77)
     args = parser.parse_args()
-    print(f"machine: {platform.machine()}, {os.cpu_count()}"
-          f" cores, Python {platform.python_version()}, Fast DDS, data loop + SingleThreadedExecutor per process"
-          " (pam_ros.data_loop)")
+    print(
+        f"machine: {platform.machine()}, {os.cpu_count()}"
+        f" cores, Python {platform.python_version()}, Fast DDS, data loop + SingleThreadedExecutor per process"
+        " (pam_ros.data_loop)"
+    )
     print("\nLockstep (deterministic), the three-hop loop over DDS:")
     lockstep_table(args.periods, args.domain_id)
     print("\nRealtime, single PAM, wall clock:")

@@ -97,8 +97,12 @@ def publisher(count: int) -> None:
 
 def measure(kind: str, count: int, domain: int) -> float:
     env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
-    sub = subprocess.Popen([sys.executable, __file__, "--role", "sub", "--kind", kind, "--messages", str(count)],
-                           stdout=subprocess.PIPE, text=True, env=env)
+    sub = subprocess.Popen(
+        [sys.executable, __file__, "--role", "sub", "--kind", kind, "--messages", str(count)],
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
     pub = subprocess.Popen([sys.executable, __file__, "--role", "pub", "--messages", str(count)], env=env)
     out, _ = sub.communicate(timeout=180)
     pub.wait(60)

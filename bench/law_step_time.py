@@ -70,8 +70,10 @@ def main() -> None:
     for rig_name, controller, scenario in CASES:
         samples, law = time_law(rig_name, controller, scenario, args.steps)
         median = float(np.median(samples))
-        print(f"| {rig_name} | {controller} | {median:.1f} | {np.percentile(samples, 99):.1f} | "
-              f"{samples.max():.0f} | {10_000 / median:.0f}x faster |")
+        print(
+            f"| {rig_name} | {controller} | {median:.1f} | {np.percentile(samples, 99):.1f} | "
+            f"{samples.max():.0f} | {10_000 / median:.0f}x faster |"
+        )
         if hasattr(law, "counts"):  # CFTOC: how many solving steps used the table, fell back online, were infeasible
             cftoc_counts.append(f"{controller}: {law.counts}")
     print("\nCFTOC steps by path: " + "; ".join(cftoc_counts))

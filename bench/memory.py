@@ -30,8 +30,9 @@ def rss_kb(pid: int) -> int:
 def node_pids(out: Path) -> dict[str, int]:
     pids = {}
     for name in NODES:
-        found = subprocess.run(["pgrep", "-f", f"{name}.*{out}"], capture_output=True, text=True,
-                               check=False).stdout.split()
+        found = subprocess.run(
+            ["pgrep", "-f", f"{name}.*{out}"], capture_output=True, text=True, check=False
+        ).stdout.split()
         if found:
             pids[name] = int(found[0])
     return pids
@@ -45,10 +46,25 @@ def main() -> None:
     seconds = args.minutes * 60.0
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        runner = subprocess.Popen([sys.executable, "-m", "pam_tools.run", str(ROOT / "config" / "single_pam.yaml"),
-                                   "--mode", "realtime", "--duration", str(seconds + 5.0), "--out", str(out),
-                                   "--domain-id", str(args.domain_id), "--quiet"], stdout=subprocess.DEVNULL,
-                                  stderr=subprocess.DEVNULL)
+        runner = subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "pam_tools.run",
+                str(ROOT / "config" / "single_pam.yaml"),
+                "--mode",
+                "realtime",
+                "--duration",
+                str(seconds + 5.0),
+                "--out",
+                str(out),
+                "--domain-id",
+                str(args.domain_id),
+                "--quiet",
+            ],
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         time.sleep(8.0)
         pids = node_pids(out)
         start = {name: rss_kb(pid) for name, pid in pids.items()}
@@ -62,8 +78,10 @@ def main() -> None:
     print(f"realtime single PAM at 100 Hz for {args.minutes:g} min; RSS in MB")
     print("| node | start | end | max | growth |\n|---|---|---|---|---|")
     for name, values in samples.items():
-        print(f"| {name} | {values[0] / 1024:.1f} | {values[-1] / 1024:.1f} | {max(values) / 1024:.1f} | "
-              f"{(values[-1] - values[0]) / 1024:+.1f} |")
+        print(
+            f"| {name} | {values[0] / 1024:.1f} | {values[-1] / 1024:.1f} | {max(values) / 1024:.1f} | "
+            f"{(values[-1] - values[0]) / 1024:+.1f} |"
+        )
 
 
 if __name__ == "__main__":

@@ -39,17 +39,33 @@ def trial(rate: float, seconds: float, compression: str, domain: int) -> tuple[i
         bag = Path(tmp) / "bag"
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         recorder = subprocess.Popen(
-            [sys.executable, "-m", "pam_tools.recorder_node", "--ros-args", "--params-file",
-             str(ROOT / "config" / "single_pam.yaml"), "-p", f"bag.directory:={bag}",
-             "-p", "graph.roles:=[recorder, plant]",
-             "-p", f"bag.compression:={compression}"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+            [
+                sys.executable,
+                "-m",
+                "pam_tools.recorder_node",
+                "--ros-args",
+                "--params-file",
+                str(ROOT / "config" / "single_pam.yaml"),
+                "-p",
+                f"bag.directory:={bag}",
+                "-p",
+                "graph.roles:=[recorder, plant]",
+                "-p",
+                f"bag.compression:={compression}",
+            ],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         rclpy.init()
         node = rclpy.create_node("flood")
         pub = node.create_publisher(JointState, "/pam/state", STREAM_QOS)
         # the plant's other topics, so the recorder's start-up barrier completes
-        others = [node.create_publisher(Clock, "/clock", STREAM_QOS),
-                  node.create_publisher(JointState, "/pam/pressure/measured", STREAM_QOS)]
+        others = [
+            node.create_publisher(Clock, "/clock", STREAM_QOS),
+            node.create_publisher(JointState, "/pam/pressure/measured", STREAM_QOS),
+        ]
         ready: list[str] = []
         node.create_subscription(String, "/pam/graph_ready", lambda m: ready.append(m.data), LATCHED_QOS)
         deadline = time.monotonic() + 30.0
@@ -86,8 +102,10 @@ def main() -> None:
     trials = [(c, r) for c in ("zstd", "none") for r in (2000.0, 5000.0, 10000.0, 20000.0)]
     for i, (compression, rate) in enumerate(trials):  # a fresh domain per trial: no late packets
         sent, recorded, size = trial(rate, args.seconds, compression, args.domain_id + i)
-        print(f"| {compression} | {rate:.0f} | {sent} | {recorded} | {sent - recorded} | "
-              f"{sent / args.seconds:.0f} | {size / max(recorded, 1):.1f} |")
+        print(
+            f"| {compression} | {rate:.0f} | {sent} | {recorded} | {sent - recorded} | "
+            f"{sent / args.seconds:.0f} | {size / max(recorded, 1):.1f} |"
+        )
 
 
 if __name__ == "__main__":

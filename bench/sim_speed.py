@@ -28,10 +28,14 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--duration", type=float, default=10.0, help="simulated s per repeat")
     args = parser.parse_args()
-    print(f"machine: {platform.processor() or platform.machine()}, {platform.python_implementation()} "
-          f"{platform.python_version()}; {args.repeats} repeats of {args.duration:g} s simulated")
-    print("| rig | control rate (Hz) | integration step (ms) | sim s per wall s (median) | min | max "
-          "| sim s per CPU s (median) |")
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {platform.python_implementation()} "
+        f"{platform.python_version()}; {args.repeats} repeats of {args.duration:g} s simulated"
+    )
+    print(
+        "| rig | control rate (Hz) | integration step (ms) | sim s per wall s (median) | min | max "
+        "| sim s per CPU s (median) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for rig in RIGS:
         params = read_rig_file(CONFIG / f"{rig}.yaml")
@@ -43,9 +47,11 @@ def main() -> None:
             run_inprocess(params, defaults["controller"], defaults["scenario"], args.duration)
             speeds.append(args.duration / (time.perf_counter() - started))
             cpu_speeds.append(args.duration / (time.process_time() - cpu_started))
-        print(f"| {rig} | {timing['control_rate_hz']:g} | {timing['integration_step_s'] * 1e3:g} | "
-              f"{statistics.median(speeds):.0f}x | {min(speeds):.0f}x | {max(speeds):.0f}x | "
-              f"{statistics.median(cpu_speeds):.0f}x |")
+        print(
+            f"| {rig} | {timing['control_rate_hz']:g} | {timing['integration_step_s'] * 1e3:g} | "
+            f"{statistics.median(speeds):.0f}x | {min(speeds):.0f}x | {max(speeds):.0f}x | "
+            f"{statistics.median(cpu_speeds):.0f}x |"
+        )
 
 
 if __name__ == "__main__":

@@ -96,11 +96,11 @@ class ControllerNode(LifecycleNode):
         for entry in topics.GRAPH:
             name = topics.resolve(namespace, entry.name)
             if entry.publisher == ROLE:
-                self.setpoint_pub = self.create_lifecycle_publisher(message_class(entry.msg_type), name,
-                                                                    qos(entry.qos))
+                self.setpoint_pub = self.create_lifecycle_publisher(message_class(entry.msg_type), name, qos(entry.qos))
             elif ROLE in entry.subscribers:
                 self.subscriptions_by_topic[entry.name] = data_subscription(
-                    self, message_class(entry.msg_type), name, self._feeder(SYNC_KINDS[entry.name]))
+                    self, message_class(entry.msg_type), name, self._feeder(SYNC_KINDS[entry.name])
+                )
         self.diagnostics = Diagnostics(self, self.controller_name)
         self.barrier = GraphBarrier(self, ROLE, namespace)
         self.barrier.watch_publisher(topics.SETPOINT, self.setpoint_pub)
@@ -168,21 +168,28 @@ class ControllerNode(LifecycleNode):
 
         return feed
 
-    def control(self, state: JointState, pressure: JointState, reference: JointTrajectory,
-                applied: JointState | None) -> None:
+    def control(
+        self, state: JointState, pressure: JointState, reference: JointTrajectory, applied: JointState | None
+    ) -> None:
         """Run the law for one tick and publish its setpoint (if lifecycle-active)."""
         if not self.active or self.law is None or self.rig is None:
             return
         t_ns = messages.stamp_ns(state.header.stamp)
         measurement = Measurement(
-            np.asarray(state.position, dtype=float), np.asarray(state.velocity, dtype=float),
-            np.asarray(state.effort, dtype=float), messages.pressures_of(pressure, self.rig.chambers))
+            np.asarray(state.position, dtype=float),
+            np.asarray(state.velocity, dtype=float),
+            np.asarray(state.effort, dtype=float),
+            messages.pressures_of(pressure, self.rig.chambers),
+        )
         position, velocity, acceleration = messages.reference_of(reference)
         started = time.perf_counter()
         standby = applied is not None and applied.header.frame_id != self.controller_name
         if self._needs_reset or standby:
-            last = (np.asarray(applied.effort, dtype=float) if applied is not None
-                    else np.full(len(self.rig.chambers), self.rig.limits.safe_pressure_pa))
+            last = (
+                np.asarray(applied.effort, dtype=float)
+                if applied is not None
+                else np.full(len(self.rig.chambers), self.rig.limits.safe_pressure_pa)
+            )
             self.law.reset(measurement, last)
             self._needs_reset = False
         setpoint = self.law.compute(t_ns / NS_PER_S, measurement, Reference(position, velocity, acceleration))
@@ -196,8 +203,11 @@ class ControllerNode(LifecycleNode):
         samples = np.asarray(self._compute_s) * 1e6
         self._compute_s.clear()
         values = {
-            "controller": self.controller_name, "active": self.active, "ticks": self.ticks,
-            "compute_us_median": f"{np.median(samples):.1f}", "compute_us_max": f"{samples.max():.1f}",
+            "controller": self.controller_name,
+            "active": self.active,
+            "ticks": self.ticks,
+            "compute_us_median": f"{np.median(samples):.1f}",
+            "compute_us_max": f"{samples.max():.1f}",
         }
         report = getattr(self.law, "report", None)
         if report is not None:  # e.g. an autotuning law's phase and result
@@ -215,9 +225,12 @@ class ControllerNode(LifecycleNode):
         if report is not None and self.result_file:
             import yaml
 
-            Path(self.result_file).write_text(yaml.safe_dump(
-                {"controller": self.controller_name, "rig": self.rig.name if self.rig else "", **report()},
-                sort_keys=False))
+            Path(self.result_file).write_text(
+                yaml.safe_dump(
+                    {"controller": self.controller_name, "rig": self.rig.name if self.rig else "", **report()},
+                    sort_keys=False,
+                )
+            )
         publishers = [] if self.diagnostics is None else [self.diagnostics.publisher]
         if self.setpoint_pub is not None:  # None after cleanup or shutdown: nothing left to flush
             publishers.insert(0, self.setpoint_pub)

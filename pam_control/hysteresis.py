@@ -104,7 +104,7 @@ class DirectInverseHysteresis:
 
     def __call__(self, force_n: float) -> float:
         f = self.config.k_h * float(contact_force(force_n))
-        return float(self.poly @ (f ** self.powers) + self.weights @ self.plays(f))
+        return float(self.poly @ (f**self.powers) + self.weights @ self.plays(f))
 
 
 def classical_play(values: np.ndarray, thresholds: Sequence[float]) -> np.ndarray:

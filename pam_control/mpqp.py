@@ -60,8 +60,13 @@ class MpQp:
 
     def objective(self, u: np.ndarray, theta: np.ndarray) -> float:
         """J(U, theta), the full cost (the theta-only part included: it differs between problems)."""
-        return float(0.5 * u @ self.h @ u + (self.f @ theta + self.c) @ u + 0.5 * theta @ self.y @ theta
-                     + self.yl @ theta + self.y0)
+        return float(
+            0.5 * u @ self.h @ u
+            + (self.f @ theta + self.c) @ u
+            + 0.5 * theta @ self.y @ theta
+            + self.yl @ theta
+            + self.y0
+        )
 
 
 @dataclass
@@ -95,8 +100,9 @@ class MpQpSolution:
     qps_solved: int = 0
 
 
-def chebyshev(a: np.ndarray, b: np.ndarray, a_eq: np.ndarray | None = None, b_eq: np.ndarray | None = None,
-              cap: float = 1.0) -> tuple[float, np.ndarray | None]:
+def chebyshev(
+    a: np.ndarray, b: np.ndarray, a_eq: np.ndarray | None = None, b_eq: np.ndarray | None = None, cap: float = 1.0
+) -> tuple[float, np.ndarray | None]:
     """(radius, centre) of the largest ball in {a x <= b, a_eq x = b_eq}; radius -1 when empty.
 
     With one equality row the ball lies in its hyperplane: the rows' norms are those of their
@@ -107,9 +113,15 @@ def chebyshev(a: np.ndarray, b: np.ndarray, a_eq: np.ndarray | None = None, b_eq
     else:
         normal = a_eq[0] / np.linalg.norm(a_eq[0])
         norms = np.linalg.norm(a - np.outer(a @ normal, normal), axis=1)
-    result = linprog(np.r_[np.zeros(n), -1.0], A_ub=np.c_[a, norms], b_ub=b,
-                     A_eq=None if a_eq is None else np.c_[a_eq, np.zeros(len(a_eq))], b_eq=b_eq,
-                     bounds=[(None, None)] * n + [(0.0, cap)], method="highs")
+    result = linprog(
+        np.r_[np.zeros(n), -1.0],
+        A_ub=np.c_[a, norms],
+        b_ub=b,
+        A_eq=None if a_eq is None else np.c_[a_eq, np.zeros(len(a_eq))],
+        b_eq=b_eq,
+        bounds=[(None, None)] * n + [(0.0, cap)],
+        method="highs",
+    )
     if result.status != 0:
         return -1.0, None
     return float(result.x[-1]), result.x[:n]  # type: ignore[index]  # x is an array at status 0
@@ -123,8 +135,9 @@ class _Scaled:
         lo, hi = np.empty(n_t), np.empty(n_t)
         for i in range(n_t):
             for sign, store in ((1.0, hi), (-1.0, lo)):
-                r = linprog(-sign * np.eye(n_t)[i], A_ub=p.theta_a, b_ub=p.theta_b, bounds=[(None, None)] * n_t,
-                            method="highs")
+                r = linprog(
+                    -sign * np.eye(n_t)[i], A_ub=p.theta_a, b_ub=p.theta_b, bounds=[(None, None)] * n_t, method="highs"
+                )
                 if r.status != 0:
                     raise ValueError("the parameter set must be a non-empty bounded polytope")
                 store[i] = r.x[i]  # type: ignore[index]  # x is an array at status 0
@@ -165,8 +178,13 @@ def remove_redundant_rows(p: MpQp) -> tuple[MpQp, int]:
         if any(np.allclose(row, other, atol=1e-12) for other in seen):
             continue
         others = [j for j in range(len(p.w)) if j != i]
-        r = linprog(-joint[i], A_ub=np.vstack([joint[others], box]), b_ub=np.r_[p.w[others], p.theta_b],
-                    bounds=[(None, None)] * (n_u + n_t), method="highs")
+        r = linprog(
+            -joint[i],
+            A_ub=np.vstack([joint[others], box]),
+            b_ub=np.r_[p.w[others], p.theta_b],
+            bounds=[(None, None)] * (n_u + n_t),
+            method="highs",
+        )
         if r.status == 0 and -r.fun <= p.w[i] - 1e-9 * norms[i]:  # type: ignore[operator]  # a float at status 0
             continue  # never reaches its bound
         keep.append(i)
@@ -183,8 +201,12 @@ class _Qp:
         import casadi
 
         self.q = q
-        self.solver = casadi.conic("mpqp", "daqp", {"h": casadi.DM(q.h).sparsity(), "a": casadi.DM(q.g).sparsity()},
-                                   {"print_time": False, "error_on_fail": False})
+        self.solver = casadi.conic(
+            "mpqp",
+            "daqp",
+            {"h": casadi.DM(q.h).sparsity(), "a": casadi.DM(q.g).sparsity()},
+            {"print_time": False, "error_on_fail": False},
+        )
 
     def solve(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
         q = self.q
@@ -235,14 +257,19 @@ def _facets(a: np.ndarray, b: np.ndarray, min_radius: float) -> list[tuple[np.in
     out = []
     for i in np.nonzero(reach >= b - 1e-12)[0]:
         others = np.arange(len(b)) != i
-        radius, centre = chebyshev(a[others], b[others], a[i:i + 1], b[i:i + 1])
+        radius, centre = chebyshev(a[others], b[others], a[i : i + 1], b[i : i + 1])
         if radius > min_radius and centre is not None:
             out.append((i, centre))
     return out
 
 
-def solve_mpqp(problem: MpQp, step: float = 1e-5, min_radius: float = 1e-7, max_regions: int = 20000,
-               seeds: np.ndarray | None = None) -> MpQpSolution:
+def solve_mpqp(
+    problem: MpQp,
+    step: float = 1e-5,
+    min_radius: float = 1e-7,
+    max_regions: int = 20000,
+    seeds: np.ndarray | None = None,
+) -> MpQpSolution:
     """Explicit solution over the feasible part of the parameter set (see the module docstring)."""
     reduced, removed = remove_redundant_rows(problem)
     q = _Scaled(reduced)
@@ -323,8 +350,9 @@ def _unscale(q: _Scaled, active: tuple[int, ...], law: tuple[np.ndarray, ...], a
     return Region(a_theta / norms[:, None], b_theta / norms, gain, offset, value_p, value_q, value_r, active)
 
 
-def coverage_check(problem: MpQp, solution: MpQpSolution, samples: int, rng: np.random.Generator,
-                   tol: float = 1e-7) -> tuple[int, int, list[np.ndarray]]:
+def coverage_check(
+    problem: MpQp, solution: MpQpSolution, samples: int, rng: np.random.Generator, tol: float = 1e-7
+) -> tuple[int, int, list[np.ndarray]]:
     """(feasible samples, samples in no region, the gap points) over random points of the parameter set."""
     q = _Scaled(problem)
     qp = _Qp(q)

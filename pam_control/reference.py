@@ -64,8 +64,7 @@ class Sinusoid:
     def at(self, t: float) -> tuple[float, float, float]:
         w = 2.0 * math.pi * self.frequency_hz
         half = 0.5 * (self.high - self.low)
-        return (self.low + half * (1.0 - math.cos(w * t)), half * w * math.sin(w * t),
-                half * w * w * math.cos(w * t))
+        return (self.low + half * (1.0 - math.cos(w * t)), half * w * math.sin(w * t), half * w * w * math.cos(w * t))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -102,8 +101,11 @@ class SineThenSawtooth:
         w = self.omega_rad_s
         if t <= self.switch_s:
             arg = w * (t - self.phase_s)
-            return self.amplitude * (math.sin(arg) + 1.0), self.amplitude * w * math.cos(arg), \
-                -self.amplitude * w * w * math.sin(arg)
+            return (
+                self.amplitude * (math.sin(arg) + 1.0),
+                self.amplitude * w * math.cos(arg),
+                -self.amplitude * w * w * math.sin(arg),
+            )
         phase = (w * (t - self.switch_s)) / (2.0 * math.pi) % 1.0
         saw = 2.0 * phase - 1.0
         slope = self.sawtooth_amplitude * 2.0 * w / (2.0 * math.pi) * (1.0 if saw >= 0.0 else -1.0)
@@ -129,8 +131,14 @@ class SineWithOffset:
         return base + a * (math.sin(arg) + 1.0), a * w * math.cos(arg), -a * w * w * math.sin(arg)
 
 
-SCENARIO_KINDS: dict[str, type] = {"steps": Steps, "pulse": Pulse, "sinusoid": Sinusoid, "triangle": Triangle,
-                                   "sine_then_sawtooth": SineThenSawtooth, "sine_with_offset": SineWithOffset}
+SCENARIO_KINDS: dict[str, type] = {
+    "steps": Steps,
+    "pulse": Pulse,
+    "sinusoid": Sinusoid,
+    "triangle": Triangle,
+    "sine_then_sawtooth": SineThenSawtooth,
+    "sine_with_offset": SineWithOffset,
+}
 
 
 class ReferenceGenerator:

@@ -52,8 +52,7 @@ class ReferenceNode(Node):
 
     def publish(self, t_ns: int) -> None:
         ref = self.generator((t_ns - (self.start_ns or 0)) / NS_PER_S)
-        self.pub.publish(messages.reference_msg(t_ns, self.rig.outputs, ref.position, ref.velocity,
-                                                ref.acceleration))
+        self.pub.publish(messages.reference_msg(t_ns, self.rig.outputs, ref.position, ref.velocity, ref.acceleration))
 
     def close(self) -> None:
         wait_acked([self.pub])

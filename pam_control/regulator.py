@@ -62,8 +62,9 @@ class RegulatorCounters:
 class PressureRegulator:
     """Limits setpoints and watches their freshness; arrays in, arrays out, times in s."""
 
-    def __init__(self, limits: Limits, watchdog: Watchdog, chambers: int, period_s: float, *,
-                 check_period_s: float | None = None) -> None:
+    def __init__(
+        self, limits: Limits, watchdog: Watchdog, chambers: int, period_s: float, *, check_period_s: float | None = None
+    ) -> None:
         """`check_period_s`: how often `check_stale` is called (default: every period, as in lockstep).
         The trip age is (stale_periods + 1) periods minus one check period, so the safe pressure comes
         within stale_periods + 1 periods of the last good command whatever the check rate; checking

@@ -84,15 +84,23 @@ class RegulatorNode(Node):
         # realtime: the watchdog checks every half period, so a command may come up to half a period late
         # without a trip and the safe pressure still comes within stale_periods + 1 periods
         self.watch_period_s = self.rig.timing.period_s / (1 if self.lockstep else REALTIME_CHECKS_PER_PERIOD)
-        self.regulator = PressureRegulator(self.rig.limits, self.rig.watchdog, len(self.rig.chambers),
-                                           self.rig.timing.period_s, check_period_s=self.watch_period_s)
+        self.regulator = PressureRegulator(
+            self.rig.limits,
+            self.rig.watchdog,
+            len(self.rig.chambers),
+            self.rig.timing.period_s,
+            check_period_s=self.watch_period_s,
+        )
         period = self.rig.timing.period_s
         schedule = [str(r) for r in parameter(self, "selector.schedule", [""]) if r]
         standby = [str(n) for n in parameter(self, "selector.standby", [""]) if n]
         known = {*standby, *(r.partition("@")[0].strip() for r in schedule)}
-        self.selector = Selector(active=str(parameter(self, "selector.active", self.rig.defaults.controller)),
-                                 fallback=str(parameter(self, "selector.fallback", "")),
-                                 stale_after_s=self.rig.watchdog.stale_periods * period, known=frozenset(known))
+        self.selector = Selector(
+            active=str(parameter(self, "selector.active", self.rig.defaults.controller)),
+            fallback=str(parameter(self, "selector.fallback", "")),
+            stale_after_s=self.rig.watchdog.stale_periods * period,
+            known=frozenset(known),
+        )
         for request in schedule:
             self.selector.request(request, 0.0)
         self.now_s = 0.0
@@ -107,17 +115,26 @@ class RegulatorNode(Node):
         self.late = 0  # lockstep: setpoints accepted for a tick already closed, not published
         self._conflicting: set[bytes] = set()  # publishers found claiming a bound name (until reset)
         ns = self.rig.namespace
-        self.endpoints = role_endpoints(self, "regulator", ns, {
-            topics.SETPOINT: self.on_setpoint, topics.STATE: self.on_tick,
-            topics.SELECT_CONTROLLER: self.on_select, topics.EMERGENCY_STOP: self.on_emergency_stop})
+        self.endpoints = role_endpoints(
+            self,
+            "regulator",
+            ns,
+            {
+                topics.SETPOINT: self.on_setpoint,
+                topics.STATE: self.on_tick,
+                topics.SELECT_CONTROLLER: self.on_select,
+                topics.EMERGENCY_STOP: self.on_emergency_stop,
+            },
+        )
         self.applied_pub = self.endpoints.publishers[topics.APPLIED]
         self.active_pub = self.endpoints.publishers[topics.ACTIVE_CONTROLLER]
         self.setpoint_sub = self.endpoints.subscriptions[topics.SETPOINT]
         self.state_sub = self.endpoints.subscriptions[topics.STATE]
         self.estop_sub = self.endpoints.subscriptions[topics.EMERGENCY_STOP]
         self.reset_srv = self.create_service(Trigger, topics.resolve(ns, topics.RESET_SERVICE), self.on_reset)
-        self.estop_srv = self.create_service(Trigger, topics.resolve(ns, topics.EMERGENCY_STOP_SERVICE),
-                                             self.on_emergency_stop_service)
+        self.estop_srv = self.create_service(
+            Trigger, topics.resolve(ns, topics.EMERGENCY_STOP_SERVICE), self.on_emergency_stop_service
+        )
         self.diagnostics = Diagnostics(self, "regulator")
         self.barrier = GraphBarrier(self, "regulator", ns)
         self.barrier.watch(self.endpoints)
@@ -142,8 +159,10 @@ class RegulatorNode(Node):
             return SetParametersResult(successful=True)
         self.refused_parameter_changes += 1
         names = ", ".join(p.name for p in changed)[:200]
-        self.get_logger().error(f"refused set_parameters ({names}): the regulator's parameters are fixed for "
-                                "the run", throttle_duration_sec=1.0)
+        self.get_logger().error(
+            f"refused set_parameters ({names}): the regulator's parameters are fixed for the run",
+            throttle_duration_sec=1.0,
+        )
         return SetParametersResult(successful=False, reason="regulator parameters are fixed for the run")
 
     def own_now_s(self) -> float:
@@ -163,8 +182,10 @@ class RegulatorNode(Node):
             return
         if msg.header.frame_id not in self.selector.known:
             self.foreign += 1
-            self.get_logger().error(f"ignored pressure/setpoint from {msg.header.frame_id[:64]!r}: not a controller "
-                                    "of this run", throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"ignored pressure/setpoint from {msg.header.frame_id[:64]!r}: not a controller of this run",
+                throttle_duration_sec=1.0,
+            )
             return
         if not self.sender_may_speak(msg.header.frame_id, info):
             return
@@ -198,8 +219,10 @@ class RegulatorNode(Node):
         return self._publishers_on(self.setpoint_sub.topic_name)
 
     def _publishers_on(self, topic: str) -> dict[bytes, str]:
-        return {bytes(i.endpoint_gid): f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                for i in self.get_publishers_info_by_topic(topic)}
+        return {
+            bytes(i.endpoint_gid): f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+            for i in self.get_publishers_info_by_topic(topic)
+        }
 
     def state_from_clock_source(self, info: dict | None) -> bool:
         """Lockstep: True if this state comes from the publisher bound as the clock (the first one; a new
@@ -208,14 +231,17 @@ class RegulatorNode(Node):
         if not gid:  # no sender id from this middleware: nothing to check against
             return True
         sender = bytes(gid["data"])
-        publishers = self._publishers_on(self.state_sub.topic_name) if sender not in self.clock_source.bound.values() \
-            else {}
+        publishers = (
+            self._publishers_on(self.state_sub.topic_name) if sender not in self.clock_source.bound.values() else {}
+        )
         other = self.clock_source.check(topics.STATE, sender, lambda: publishers)
         if other is None:
             return True
         self.get_logger().error(
             f"ignored state from a second publisher ({publishers.get(sender, 'an unnamed node')}): the regulator's "
-            f"clock is {publishers.get(other, 'the first publisher')}'s", throttle_duration_sec=1.0)
+            f"clock is {publishers.get(other, 'the first publisher')}'s",
+            throttle_duration_sec=1.0,
+        )
         return False
 
     def judge(self, msg: JointState, setpoint: np.ndarray, stamp: float, now: float) -> None:
@@ -236,17 +262,25 @@ class RegulatorNode(Node):
         decision = self.regulator.decision
         if decision == "accepted" and closed:
             self.late += 1
-            self.get_logger().warning(f"pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s came at "
-                                      f"{now:.6f} s, after its tick was closed: taken by the watchdog, not published",
-                                      throttle_duration_sec=1.0)
+            self.get_logger().warning(
+                f"pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s came at "
+                f"{now:.6f} s, after its tick was closed: taken by the watchdog, not published",
+                throttle_duration_sec=1.0,
+            )
             return
         if decision == "accepted":
             self.publish_applied(messages.stamp_ns(msg.header.stamp), applied, msg.header.frame_id)
             return
-        self.get_logger().error(f"rejected pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s "
-                                f"at {now:.6f} s: {decision}", throttle_duration_sec=1.0)
-        if self.lockstep and decision in ("nonfinite", "wrong_length", "latched") and abs(stamp - now) < 1e-12 \
-                and not closed:
+        self.get_logger().error(
+            f"rejected pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s at {now:.6f} s: {decision}",
+            throttle_duration_sec=1.0,
+        )
+        if (
+            self.lockstep
+            and decision in ("nonfinite", "wrong_length", "latched")
+            and abs(stamp - now) < 1e-12
+            and not closed
+        ):
             # this tick's command is bad or refused: the plant gets the held (safe) pressure, labelled so
             self.publish_applied(messages.stamp_ns(msg.header.stamp), applied, self.hold_source())
 
@@ -268,10 +302,12 @@ class RegulatorNode(Node):
         t_ns = round(now * NS_PER_S)
         if self.lockstep and t_ns <= self._served_ns:
             t_ns = max(self._served_ns, t_ns + round(self.rig.timing.period_s * NS_PER_S))
-        self.publish_applied(t_ns, self.regulator.emergency_stop(now, f"emergency stop ({via}, t={now:.3f} s)"),
-                             "emergency_stop")
-        self.get_logger().error(f"EMERGENCY STOP via {via}: safe pressure, latched until regulator/reset",
-                                throttle_duration_sec=1.0)
+        self.publish_applied(
+            t_ns, self.regulator.emergency_stop(now, f"emergency stop ({via}, t={now:.3f} s)"), "emergency_stop"
+        )
+        self.get_logger().error(
+            f"EMERGENCY STOP via {via}: safe pressure, latched until regulator/reset", throttle_duration_sec=1.0
+        )
 
     def on_emergency_stop(self, msg: Bool) -> None:
         if msg.data:
@@ -286,25 +322,37 @@ class RegulatorNode(Node):
         self.stop_now("regulator/emergency_stop service")
         acked = self.applied_pub.wait_for_all_acked(Duration(seconds=ESTOP_ACK_TIMEOUT_S))
         response.success = True
-        response.message = (f"safe pressure {self.regulator.applied.tolist()} Pa applied, latched until "
-                            f"regulator/reset; {'acknowledged by' if acked else 'NOT yet acknowledged by'} "
-                            f"{self.applied_pub.get_subscription_count()} subscribers of pressure/applied")
+        response.message = (
+            f"safe pressure {self.regulator.applied.tolist()} Pa applied, latched until "
+            f"regulator/reset; {'acknowledged by' if acked else 'NOT yet acknowledged by'} "
+            f"{self.applied_pub.get_subscription_count()} subscribers of pressure/applied"
+        )
         return response
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        who = ", ".join(sorted({f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in
-                                self.get_publishers_info_by_topic(self.estop_sub.topic_name)})) or "none"
+        who = (
+            ", ".join(
+                sorted(
+                    {
+                        f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                        for i in self.get_publishers_info_by_topic(self.estop_sub.topic_name)
+                    }
+                )
+            )
+            or "none"
+        )
         if self._estop_held:
             response.success = False
-            response.message = (f"refused: emergency_stop is still held (publish false first); latched: "
-                                f"{self.regulator.latched}; emergency_stop publishers: {who}")
+            response.message = (
+                f"refused: emergency_stop is still held (publish false first); latched: "
+                f"{self.regulator.latched}; emergency_stop publishers: {who}"
+            )
         else:
             was = self.regulator.reset()
             self.senders.clear()
             self._conflicting.clear()
             response.success = True
-            response.message = (f"cleared: {was}; emergency_stop publishers: {who}" if was
-                                else "nothing was latched")
+            response.message = f"cleared: {was}; emergency_stop publishers: {who}" if was else "nothing was latched"
         self.get_logger().warning(f"regulator reset ({response.message})", throttle_duration_sec=1.0)
         return response
 
@@ -370,21 +418,37 @@ class RegulatorNode(Node):
         level, message = (1, "watchdog: stale setpoints, failing safe") if self.regulator.stale else (0, "ok")
         if self.regulator.latched:
             level, message = 2, f"latched safe: {self.regulator.latched}"
-        self.diagnostics.publish(stamp, {
-            "applied_pa": self.regulator.applied.tolist(), "accepted": c.accepted,
-            "rejected_nonfinite": c.rejected_nonfinite, "rejected_wrong_length": c.rejected_wrong_length,
-            "rejected_out_of_order": c.rejected_out_of_order,
-            "rejected_future": c.rejected_future, "rejected_too_old": c.rejected_too_old,
-            "foreign_setpoints": self.foreign, "refused_select_requests": self.refused_requests,
-            "malformed": self.malformed, "clipped": c.clipped, "slew_limited": c.slew_limited,
-            "stale_events": c.stale_events, "watchdog": "stale" if self.regulator.stale else "ok",
-            "active_controller": self.selector.active, "standby_setpoints_dropped": self.standby,
-            "latched": self.regulator.latched or "no", "rejected_latched": c.rejected_latched,
-            "rejected_second_sender": self.senders.conflicts, "sender_rebinds": self.senders.rebinds,
-            "late_not_published": self.late, "foreign_states": self.clock_source.conflicts,
-            "refused_parameter_changes": self.refused_parameter_changes,
-            **self._latency_summary(),
-        }, level, message)
+        self.diagnostics.publish(
+            stamp,
+            {
+                "applied_pa": self.regulator.applied.tolist(),
+                "accepted": c.accepted,
+                "rejected_nonfinite": c.rejected_nonfinite,
+                "rejected_wrong_length": c.rejected_wrong_length,
+                "rejected_out_of_order": c.rejected_out_of_order,
+                "rejected_future": c.rejected_future,
+                "rejected_too_old": c.rejected_too_old,
+                "foreign_setpoints": self.foreign,
+                "refused_select_requests": self.refused_requests,
+                "malformed": self.malformed,
+                "clipped": c.clipped,
+                "slew_limited": c.slew_limited,
+                "stale_events": c.stale_events,
+                "watchdog": "stale" if self.regulator.stale else "ok",
+                "active_controller": self.selector.active,
+                "standby_setpoints_dropped": self.standby,
+                "latched": self.regulator.latched or "no",
+                "rejected_latched": c.rejected_latched,
+                "rejected_second_sender": self.senders.conflicts,
+                "sender_rebinds": self.senders.rebinds,
+                "late_not_published": self.late,
+                "foreign_states": self.clock_source.conflicts,
+                "refused_parameter_changes": self.refused_parameter_changes,
+                **self._latency_summary(),
+            },
+            level,
+            message,
+        )
 
     def _latency_summary(self) -> dict[str, str]:
         """Realtime: p50 / p99 / max of the sensor-to-command latency since the last report [ms]."""
@@ -392,9 +456,12 @@ class RegulatorNode(Node):
             return {}
         samples = np.asarray(self._latency_ms)
         self._latency_ms.clear()
-        return {"latency_ms_p50": f"{np.percentile(samples, 50):.3f}",
-                "latency_ms_p99": f"{np.percentile(samples, 99):.3f}",
-                "latency_ms_max": f"{samples.max():.3f}", "latency_samples": str(len(samples))}
+        return {
+            "latency_ms_p50": f"{np.percentile(samples, 50):.3f}",
+            "latency_ms_p99": f"{np.percentile(samples, 99):.3f}",
+            "latency_ms_max": f"{samples.max():.3f}",
+            "latency_samples": str(len(samples)),
+        }
 
     def close(self) -> None:
         """Final counters to /diagnostics (what arrived after the last tick counts too), then flush."""

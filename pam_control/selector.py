@@ -44,8 +44,10 @@ class Selector:
         if not name:
             raise ValueError(f"switch request {command!r} names no controller")
         if name not in self.known:
-            raise ValueError(f"switch request {command!r}: {name!r} is not a controller of this run "
-                             f"({', '.join(sorted(self.known))})")
+            raise ValueError(
+                f"switch request {command!r}: {name!r} is not a controller of this run "
+                f"({', '.join(sorted(self.known))})"
+            )
         try:
             when = now_s if not at else float(at)
         except ValueError:
@@ -65,8 +67,12 @@ class Selector:
             self.started_s = t_s
         while self.pending and self.pending[0][0] <= t_s + 1e-9:
             _, self.active = self.pending.pop(0)
-        if self.fallback and self.fallback != self.active and self._stale(self.active, t_s) \
-                and not self._stale(self.fallback, t_s):
+        if (
+            self.fallback
+            and self.fallback != self.active
+            and self._stale(self.active, t_s)
+            and not self._stale(self.fallback, t_s)
+        ):
             self.active = self.fallback
         if self.active != before:
             self.switches.append((t_s, self.active))

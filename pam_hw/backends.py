@@ -61,16 +61,20 @@ class NidaqmxBackend:
             import grpc
             from nidaqmx.grpc_session_options import GrpcSessionOptions
 
-            options["grpc_options"] = GrpcSessionOptions(grpc_channel=grpc.insecure_channel(config.grpc_server),
-                                                         session_name="pam_rigs")
+            options["grpc_options"] = GrpcSessionOptions(
+                grpc_channel=grpc.insecure_channel(config.grpc_server), session_name="pam_rigs"
+            )
         try:
             self.ai = nidaqmx.Task(**options)
             self._tasks.append(self.ai)
             self.ai_names = list(config.analog_inputs)
             for channel in config.analog_inputs.values():
                 self.ai.ai_channels.add_ai_voltage_chan(
-                    f"{config.device}/{channel.physical}", min_val=channel.min_v, max_val=channel.max_v,
-                    terminal_config=getattr(TerminalConfiguration, channel.terminal))
+                    f"{config.device}/{channel.physical}",
+                    min_val=channel.min_v,
+                    max_val=channel.max_v,
+                    terminal_config=getattr(TerminalConfiguration, channel.terminal),
+                )
             self.ai.timing.cfg_samp_clk_timing(rate_hz, sample_mode=AcquisitionType.CONTINUOUS)
             self.ai.in_stream.relative_to = ReadRelativeTo.MOST_RECENT_SAMPLE
             self.ai.in_stream.offset = -1
@@ -78,16 +82,20 @@ class NidaqmxBackend:
             for name, encoder in config.encoder.items():
                 task = nidaqmx.Task(**options)
                 task.ci_channels.add_ci_ang_encoder_chan(
-                    f"{config.device}/{encoder.physical}", decoding_type=EncoderType.X_4,
-                    units=AngleUnits.TICKS, pulses_per_rev=max(encoder.counts_per_rev // 4, 1))
+                    f"{config.device}/{encoder.physical}",
+                    decoding_type=EncoderType.X_4,
+                    units=AngleUnits.TICKS,
+                    pulses_per_rev=max(encoder.counts_per_rev // 4, 1),
+                )
                 self.counters[name] = task
                 self._tasks.append(task)
             self.ao = nidaqmx.Task(**options)
             self._tasks.append(self.ao)
             self.ao_names = list(config.analog_outputs)
             for output in config.analog_outputs.values():
-                self.ao.ao_channels.add_ao_voltage_chan(f"{config.device}/{output.physical}",
-                                                        min_val=output.min_v, max_val=output.max_v)
+                self.ao.ao_channels.add_ao_voltage_chan(
+                    f"{config.device}/{output.physical}", min_val=output.min_v, max_val=output.max_v
+                )
             for task in self._tasks:
                 task.start()
             self.timeout = config.read_timeout_s
@@ -136,8 +144,13 @@ class FakeDaqBackend:
     (a channel name frozen), `nan` (a channel name reading NaN), from read number `fault_at`.
     """
 
-    def __init__(self, plant_step: Callable[[dict[str, float]], tuple[dict[str, float], dict[str, int]]],
-                 fault: str = "", fault_channel: str = "", fault_at: int = -1) -> None:
+    def __init__(
+        self,
+        plant_step: Callable[[dict[str, float]], tuple[dict[str, float], dict[str, int]]],
+        fault: str = "",
+        fault_channel: str = "",
+        fault_at: int = -1,
+    ) -> None:
         self.plant_step = plant_step
         self.fault, self.fault_channel, self.fault_at = fault, fault_channel, fault_at
         self.writes: list[dict[str, float]] = []

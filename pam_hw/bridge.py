@@ -24,9 +24,18 @@ class DaqInputError(RuntimeError):
 class DaqBridge:
     """Maps a rig's channels: readings -> Measurement, pressures -> volts (clamped), safe volts."""
 
-    def __init__(self, config: DaqConfig, outputs: Sequence[str], chambers: Sequence[str],
-                 safe_pressure_pa: float, period_s: float, velocity_filter_s: float = 0.0, *,
-                 pressure_min_pa: float, pressure_max_pa: float) -> None:
+    def __init__(
+        self,
+        config: DaqConfig,
+        outputs: Sequence[str],
+        chambers: Sequence[str],
+        safe_pressure_pa: float,
+        period_s: float,
+        velocity_filter_s: float = 0.0,
+        *,
+        pressure_min_pa: float,
+        pressure_max_pa: float,
+    ) -> None:
         self.config = config
         self.outputs, self.chambers = list(outputs), list(chambers)
         self.safe_pressure_pa = safe_pressure_pa
@@ -56,7 +65,8 @@ class DaqBridge:
             if not math.isfinite(value) or not channel.plausible_min <= value <= channel.plausible_max:
                 raise DaqSelfCheckError(
                     f"channel {name} ({self.config.device}/{channel.physical}) reads {value:.6g}, outside its "
-                    f"plausible band [{channel.plausible_min}, {channel.plausible_max}]")
+                    f"plausible band [{channel.plausible_min}, {channel.plausible_max}]"
+                )
         for name, encoder in self.config.encoder.items():
             if name not in counts:
                 raise DaqSelfCheckError(f"encoder {name} ({self.config.device}/{encoder.physical}) is missing")
@@ -70,8 +80,9 @@ class DaqBridge:
             if not math.isfinite(value):
                 raise DaqInputError(f"channel {name} reads NaN")
             if not channel.plausible_min <= value <= channel.plausible_max:
-                raise DaqInputError(f"channel {name} reads {value:.6g}, outside [{channel.plausible_min}, "
-                                    f"{channel.plausible_max}]")
+                raise DaqInputError(
+                    f"channel {name} reads {value:.6g}, outside [{channel.plausible_min}, {channel.plausible_max}]"
+                )
             self._check_stuck(name, volts[name])
             (position if channel.role == "output" else pressure)[channel.index] = value
         for name, encoder in self.config.encoder.items():

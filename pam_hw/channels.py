@@ -71,8 +71,11 @@ class AnalogOutput:
 class DaqConfig:
     """The `daq` section of a rig YAML."""
 
-    backend: str = param("nidaqmx (hardware) or fake (a simulated plant behind the same calls)",
-                         default="nidaqmx", choices=("nidaqmx", "fake"))
+    backend: str = param(
+        "nidaqmx (hardware) or fake (a simulated plant behind the same calls)",
+        default="nidaqmx",
+        choices=("nidaqmx", "fake"),
+    )
     device: str = param("NI device name, e.g. Dev1", default="Dev1")
     grpc_server: str = param("NI gRPC Device Server host:port for a remote DAQ ('' = local)", default="")
     read_timeout_s: float = param("s; a read that takes longer fails safe", default=0.05, gt=0.0)

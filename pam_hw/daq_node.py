@@ -33,10 +33,16 @@ class DaqSource:
 
     def __init__(self, parameters: dict[str, Any], rig: RigConfig, backend: DaqBackend | None = None) -> None:
         self.config = load_section(DaqConfig, parameters.get("daq"), "daq")
-        self.bridge = DaqBridge(self.config, rig.outputs, rig.chambers, rig.limits.safe_pressure_pa,
-                                rig.timing.period_s, float(parameters.get("plant", {}).get("sensors", {})
-                                                           .get("velocity_filter_s", 0.0)),
-                                pressure_min_pa=rig.limits.pressure_min_pa, pressure_max_pa=rig.limits.pressure_max_pa)
+        self.bridge = DaqBridge(
+            self.config,
+            rig.outputs,
+            rig.chambers,
+            rig.limits.safe_pressure_pa,
+            rig.timing.period_s,
+            float(parameters.get("plant", {}).get("sensors", {}).get("velocity_filter_s", 0.0)),
+            pressure_min_pa=rig.limits.pressure_min_pa,
+            pressure_max_pa=rig.limits.pressure_max_pa,
+        )
         if backend is None:
             if self.config.backend == "fake":
                 plant = Plant(parameters.get("plant"), rig.timing.period_s, rig.timing.integration_step_s)

@@ -209,12 +209,12 @@ class RosScalarLoader(yaml.SafeLoader):
     as in YAML 1.2 and ROS 2.
     """
 
-
     def compose_node(self, parent: Any, index: Any) -> Any:
         if self.check_event(yaml.AliasEvent):
             event = self.peek_event()
-            raise yaml.composer.ComposerError(None, None, f"alias *{event.anchor}: ROS 2 parameter files "
-                                              "cannot use YAML aliases", event.start_mark)
+            raise yaml.composer.ComposerError(
+                None, None, f"alias *{event.anchor}: ROS 2 parameter files cannot use YAML aliases", event.start_mark
+            )
         return super().compose_node(parent, index)
 
 
@@ -280,8 +280,11 @@ def check_ros_parameters(parameters: Any, where: str = "") -> None:
             raise ConfigError(where, "arrays hold only numbers, booleans or strings (no null, arrays or mappings)")
         if len(set(kinds)) > 1:
             named = typing.cast("list[str]", kinds)  # no None left (raised above)
-            raise ConfigError(where, f"mixes {' and '.join(sorted(set(named)))} values; ROS 2 arrays hold one "
-                              "type (write 1.0, not 1, in an array of doubles)")
+            raise ConfigError(
+                where,
+                f"mixes {' and '.join(sorted(set(named)))} values; ROS 2 arrays hold one "
+                "type (write 1.0, not 1, in an array of doubles)",
+            )
         return
     if _primitive_kind(parameters) is None:
         what = "null (empty)" if parameters is None else type(parameters).__name__

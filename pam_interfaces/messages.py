@@ -46,8 +46,9 @@ def pressures_of(msg: JointState, chambers: Sequence[str]) -> np.ndarray:
     return np.asarray(msg.effort, dtype=float)
 
 
-def state_msg(t_ns: int, outputs: Sequence[str], position: np.ndarray,
-              velocity: np.ndarray, effort: np.ndarray) -> JointState:
+def state_msg(
+    t_ns: int, outputs: Sequence[str], position: np.ndarray, velocity: np.ndarray, effort: np.ndarray
+) -> JointState:
     """Measured outputs (position, velocity, force/torque), stamped `t_ns`."""
     msg = JointState()
     msg.header.stamp = time_msg(t_ns)
@@ -58,8 +59,9 @@ def state_msg(t_ns: int, outputs: Sequence[str], position: np.ndarray,
     return msg
 
 
-def reference_msg(t_ns: int, outputs: Sequence[str], position: np.ndarray,
-                  velocity: np.ndarray, acceleration: np.ndarray) -> JointTrajectory:
+def reference_msg(
+    t_ns: int, outputs: Sequence[str], position: np.ndarray, velocity: np.ndarray, acceleration: np.ndarray
+) -> JointTrajectory:
     """Desired outputs and their first two derivatives at `t_ns`, as one trajectory point."""
     msg = JointTrajectory()
     msg.header.stamp = time_msg(t_ns)

@@ -34,9 +34,14 @@ class Limits:
     pressure_max_pa: float = param(
         "Pa (gauge); highest setpoint the regulator lets through. At most 1.2 MPa (12 bar): above "
         "any PAM or cylinder supply here, so bar typed as Pa x 10 fails instead of bursting a muscle",
-        gt=0.0, le=1.2e6)
-    pressure_slew_pa_per_s: float = param("Pa/s; largest change of the applied setpoint (at most 1e9: "
-                                          "larger is a typo, use 1e9 for no limit)", gt=0.0, le=1.0e9)
+        gt=0.0,
+        le=1.2e6,
+    )
+    pressure_slew_pa_per_s: float = param(
+        "Pa/s; largest change of the applied setpoint (at most 1e9: larger is a typo, use 1e9 for no limit)",
+        gt=0.0,
+        le=1.0e9,
+    )
     safe_pressure_pa: float = param("Pa (gauge); what the regulator applies when it fails safe", ge=0.0)
     output_min: tuple[float, ...] = param("per output channel, SI; lowest plausible measurement")
     output_max: tuple[float, ...] = param("per output channel, SI; highest plausible measurement")
@@ -59,15 +64,22 @@ class Timing:
 
     control_rate_hz: float = param("Hz; one plant tick, one command per chamber", gt=0.0, le=10000.0)
     integration_step_s: float = param("s; fixed fine step of the plant integrator", gt=0.0)
-    mode: str = param("lockstep (deterministic sim time) or realtime (wall clock)",
-                      default="lockstep", choices=("lockstep", "realtime"))
-    lockstep_timeout_s: float = param("s (wall); plant waits this long for a command, then reports",
-                                      default=2.0, gt=0.0, le=3600.0)
+    mode: str = param(
+        "lockstep (deterministic sim time) or realtime (wall clock)",
+        default="lockstep",
+        choices=("lockstep", "realtime"),
+    )
+    lockstep_timeout_s: float = param(
+        "s (wall); plant waits this long for a command, then reports", default=2.0, gt=0.0, le=3600.0
+    )
     clock_period_s: float = param(
         "s (sim); /clock is published on the ticks this far apart (rounded to whole periods, at least "
         "every tick). Nodes run on the stamps of the messages that drive them; /clock serves the ROS "
         "clocks of use_sim_time nodes (logs, tools), and each delivery costs every such node about "
-        "0.3 ms of CPU (bench/executor_cost.py)", default=0.05, gt=0.0)
+        "0.3 ms of CPU (bench/executor_cost.py)",
+        default=0.05,
+        gt=0.0,
+    )
 
     @property
     def period_s(self) -> float:
@@ -86,8 +98,10 @@ class Timing:
     def validate(self, prefix: str) -> None:
         ratio = self.period_s / self.integration_step_s
         if ratio < 1.0 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
-            raise ConfigError(f"{prefix}.integration_step_s",
-                              f"must divide the control period {self.period_s} s a whole number of times")
+            raise ConfigError(
+                f"{prefix}.integration_step_s",
+                f"must divide the control period {self.period_s} s a whole number of times",
+            )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -97,9 +111,13 @@ class Watchdog:
     stale_periods: int = param(
         "control periods a command may be old before the regulator (and the plant, watching the applied "
         "stream) fail safe. Checked every period, so the safe pressure comes within stale_periods + 1 "
-        "periods of the last good command; the promise is 2, hence at most 1", ge=1, le=1)
-    stale_action: str = param("hold the last applied pressure, or go to safe_pressure_pa",
-                              default="safe", choices=("hold", "safe"))
+        "periods of the last good command; the promise is 2, hence at most 1",
+        ge=1,
+        le=1,
+    )
+    stale_action: str = param(
+        "hold the last applied pressure, or go to safe_pressure_pa", default="safe", choices=("hold", "safe")
+    )
     latch: bool = param("a stale trip stays safe until an explicit reset (hardware: true)", default=False)
 
 
@@ -206,9 +224,12 @@ def check_controller_names(parameters: Mapping[str, Any]) -> None:
             continue  # a missing or unknown law is the law registry's error
         new = RENAMED_CONTROLLERS.get(str(name), "")
         what = f"renamed to {new!r}" if controller_name_fits(new, law) else "not named after its law"
-        raise ConfigError(f"controllers.{name}", f"{what} (a block of law {law!r} is named '{law}' or "
-                          f"'{law}_<variant>'); rename the block and where it is named (rig.defaults.controller, "
-                          "--controller, controller.name)")
+        raise ConfigError(
+            f"controllers.{name}",
+            f"{what} (a block of law {law!r} is named '{law}' or "
+            f"'{law}_<variant>'); rename the block and where it is named (rig.defaults.controller, "
+            "--controller, controller.name)",
+        )
 
 
 def named_block(parameters: Mapping[str, Any], section: str, name: str) -> Mapping[str, Any]:

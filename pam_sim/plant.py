@@ -21,13 +21,17 @@ from pam_sim.sensors import Sensor, SensorConfig, VelocityFilter
 class SensorsConfig:
     """Sensor models of the rig (plant.sensors)."""
 
-    position: SensorConfig = param("the output channels' sensor (each channel unless overridden)",
-                                   default=SensorConfig())
+    position: SensorConfig = param(
+        "the output channels' sensor (each channel unless overridden)", default=SensorConfig()
+    )
     channels: dict[str, SensorConfig] = param("per output channel overrides of `position`, by name", default={})
     pressure: SensorConfig = param("chamber pressure transducers", default=SensorConfig())
     velocity_filter_s: float = param(
         "s; velocity is the measured position differentiated through a first-order filter of this"
-        " time constant (0 = true velocity)", default=0.0, ge=0.0)
+        " time constant (0 = true velocity)",
+        default=0.0,
+        ge=0.0,
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -56,10 +60,12 @@ class Plant:
         sensors = self.common.sensors
         unknown = sorted(set(sensors.channels) - set(self.model.outputs))
         if unknown:
-            raise ConfigError(f"plant.sensors.channels.{unknown[0]}",
-                              f"is not an output ({', '.join(self.model.outputs)})")
-        self._position_sensors = [Sensor(sensors.channels.get(name, sensors.position), rng)
-                                  for name in self.model.outputs]
+            raise ConfigError(
+                f"plant.sensors.channels.{unknown[0]}", f"is not an output ({', '.join(self.model.outputs)})"
+            )
+        self._position_sensors = [
+            Sensor(sensors.channels.get(name, sensors.position), rng) for name in self.model.outputs
+        ]
         self._pressure_sensors = [Sensor(self.common.sensors.pressure, rng) for _ in range(n_ch)]
         self.state = self.model.initial_state()
         tau = sensors.velocity_filter_s

@@ -84,8 +84,9 @@ class SimulatedSource:
 class PlantNode(Node):
     """Adapts a plant source to topics, the clock and the lockstep protocol."""
 
-    def __init__(self, name: str = "plant_sim",
-                 make_source: Callable[[dict[str, Any], RigConfig], PlantSource] = SimulatedSource) -> None:
+    def __init__(
+        self, name: str = "plant_sim", make_source: Callable[[dict[str, Any], RigConfig], PlantSource] = SimulatedSource
+    ) -> None:
         super().__init__(name, **node_kwargs())
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
@@ -141,8 +142,10 @@ class PlantNode(Node):
         foreign = [n for n in names if n != regulator and n not in unnamed]
         self._unnamed_checks = self._unnamed_checks + 1 if unnamed else 0
         if foreign or len(names) > self.expected_regulators or self._unnamed_checks > UNNAMED_CHECKS_MAX:
-            self.fail_safe(f"pressure/applied has publishers {sorted(names)}; only {self.expected_regulators} x "
-                           f"{regulator} may publish there")
+            self.fail_safe(
+                f"pressure/applied has publishers {sorted(names)}; only {self.expected_regulators} x "
+                f"{regulator} may publish there"
+            )
 
     def start(self) -> None:
         """Tick 0, once every node of the run is connected (and only the regulator publishes commands)."""
@@ -151,8 +154,8 @@ class PlantNode(Node):
             return
         self._wall_start = time.monotonic()
         self.get_logger().info(
-            f"graph ready ({', '.join(self.barrier.roles)}); {self.rig.timing.mode} run of "
-            f"{self.last_tick} periods")
+            f"graph ready ({', '.join(self.barrier.roles)}); {self.rig.timing.mode} run of {self.last_tick} periods"
+        )
         if self.lockstep:
             self.watch_timer = wall_timer(self, 0.05, self.check_timeout)
         else:
@@ -172,8 +175,9 @@ class PlantNode(Node):
             self.fail(str(err))
             return
         stamp = messages.time_msg(t_ns)
-        self.state_pub.publish(messages.state_msg(
-            t_ns, self.rig.outputs, measurement.position, measurement.velocity, measurement.effort))
+        self.state_pub.publish(
+            messages.state_msg(t_ns, self.rig.outputs, measurement.position, measurement.velocity, measurement.effort)
+        )
         self.measured_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, measurement.pressure_pa))
         if self.tick % self.clock_every_ticks == 0:  # after the data: off the critical path
             self.clock_pub.publish(Clock(clock=stamp))
@@ -196,8 +200,10 @@ class PlantNode(Node):
             self.foreign_applied += 1
             return False
         endpoints = self.get_publishers_info_by_topic(self.applied_topic)
-        name = next((f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints
-                     if bytes(e.endpoint_gid) == sender), None)
+        name = next(
+            (f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints if bytes(e.endpoint_gid) == sender),
+            None,
+        )
         if name is None:  # its data came before discovery listed it: dropped, judged again next time
             self.foreign_applied += 1
             return False
@@ -211,9 +217,11 @@ class PlantNode(Node):
         self.foreign_applied += 1  # before the fault report, which carries the counters
         self.check_applied_publishers()
         if not self.done:
-            self.fail_safe(f"pressure/applied from {name or 'an unknown publisher'}; only "
-                           f"{self.expected_regulators} x {self.rig.namespace.rstrip('/')}/{REGULATOR_NODE} "
-                           "may publish there")
+            self.fail_safe(
+                f"pressure/applied from {name or 'an unknown publisher'}; only "
+                f"{self.expected_regulators} x {self.rig.namespace.rstrip('/')}/{REGULATOR_NODE} "
+                "may publish there"
+            )
         return False
 
     def on_applied(self, msg: JointState, info: MessageInfo | None) -> None:
@@ -236,8 +244,10 @@ class PlantNode(Node):
         if bounded != values:
             clamped = np.array(bounded)
             self.clamped += 1
-            self.get_logger().error(f"pressure/applied {values} Pa outside [{limits.pressure_min_pa}, "
-                                    f"{limits.pressure_max_pa}]: clamped", throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"pressure/applied {values} Pa outside [{limits.pressure_min_pa}, {limits.pressure_max_pa}]: clamped",
+                throttle_duration_sec=1.0,
+            )
         if not self.lockstep:
             self.applied = clamped
             self._new_command = True
@@ -254,8 +264,7 @@ class PlantNode(Node):
     def _fresh(self) -> None:
         if self._stale:
             self._stale = False
-            self.get_logger().warning("pressure/applied is back: the regulator drives again",
-                                      throttle_duration_sec=1.0)
+            self.get_logger().warning("pressure/applied is back: the regulator drives again", throttle_duration_sec=1.0)
 
     def go_safe_stale(self, why: str) -> None:
         """No command for more than stale_periods periods: the safe pressure, logged and counted."""
@@ -263,8 +272,10 @@ class PlantNode(Node):
         if not self._stale:
             self._stale = True
             self.stale_events += 1
-            self.get_logger().error(f"{why}: safe pressure {self.safe_pressure.tolist()} Pa "
-                                    f"({self.stale_events} times so far)", throttle_duration_sec=1.0)
+            self.get_logger().error(
+                f"{why}: safe pressure {self.safe_pressure.tolist()} Pa ({self.stale_events} times so far)",
+                throttle_duration_sec=1.0,
+            )
             self.publish_diagnostics(level=2, message=f"applied stream stale: {why}")
 
     def complete_period(self) -> None:
@@ -307,7 +318,8 @@ class PlantNode(Node):
                 self.go_safe_stale(f"no pressure/applied for {self.missed_periods} periods")
             self.get_logger().error(
                 f"lockstep timeout: no pressure/applied for t={self.now_ns() / NS_PER_S:.3f} s within "
-                f"{self.rig.timing.lockstep_timeout_s} s; holding {self.applied.tolist()} Pa")
+                f"{self.rig.timing.lockstep_timeout_s} s; holding {self.applied.tolist()} Pa"
+            )
             self.publish_diagnostics(level=1, message="lockstep timeout")
             self.complete_period()
 
@@ -327,13 +339,22 @@ class PlantNode(Node):
     def publish_diagnostics(self, level: int = 0, message: str = "ok") -> None:
         wall = time.monotonic() - self._wall_start
         sim = max(self.tick, 0) * self.period_ns / NS_PER_S
-        self.diagnostics.publish(messages.time_msg(self._current_stamp_ns), {
-            "tick": self.tick, "lockstep_timeouts": self.timeouts, "ignored_commands": self.ignored,
-            "clamped_commands": self.clamped, "applied_stale_events": self.stale_events,
-            "foreign_applied_dropped": self.foreign_applied,
-            "sim_time_s": f"{sim:.6f}", "wall_time_s": f"{wall:.3f}",
-            "real_time_factor": f"{sim / wall:.3f}" if wall > 0 else "0",
-        }, level, message)
+        self.diagnostics.publish(
+            messages.time_msg(self._current_stamp_ns),
+            {
+                "tick": self.tick,
+                "lockstep_timeouts": self.timeouts,
+                "ignored_commands": self.ignored,
+                "clamped_commands": self.clamped,
+                "applied_stale_events": self.stale_events,
+                "foreign_applied_dropped": self.foreign_applied,
+                "sim_time_s": f"{sim:.6f}",
+                "wall_time_s": f"{wall:.3f}",
+                "real_time_factor": f"{sim / wall:.3f}" if wall > 0 else "0",
+            },
+            level,
+            message,
+        )
 
     def finish(self) -> None:
         self.done = True

@@ -22,8 +22,7 @@ class PiecewiseLinear:
         self.xs = [float(x) for x in xs]
         self.ys = [float(y) for y in ys]
         self._slopes = [
-            (y1 - y0) / (x1 - x0)
-            for x0, x1, y0, y1 in zip(self.xs, self.xs[1:], self.ys, self.ys[1:], strict=False)
+            (y1 - y0) / (x1 - x0) for x0, x1, y0, y1 in zip(self.xs, self.xs[1:], self.ys, self.ys[1:], strict=False)
         ]
 
     def __call__(self, x: float) -> float:

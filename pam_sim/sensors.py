@@ -65,8 +65,9 @@ class VelocityFilter:
 
     def __init__(self, channels: int, period_s: float, time_constant_s: float) -> None:
         if not period_s > 0.0 or not time_constant_s >= 0.0:
-            raise ValueError(f"velocity filter needs period_s > 0 and time_constant_s >= 0, got {period_s}, "
-                             f"{time_constant_s}")
+            raise ValueError(
+                f"velocity filter needs period_s > 0 and time_constant_s >= 0, got {period_s}, {time_constant_s}"
+            )
         self.period_s = period_s
         self.alpha = period_s / (time_constant_s + period_s) if time_constant_s > 0.0 else 1.0
         self._estimate = np.zeros(channels)

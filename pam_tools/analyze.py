@@ -24,9 +24,24 @@ from pam_interfaces.units import PA_PER_BAR
 from pam_tools.cli import OneLineParser
 from pam_tools.runs import load_run, plot_run, run_metrics
 
-COLUMNS = ("run", "controller", "rmse", "max_abs_error", "iae", "mean_settling_2pct_s", "max_overshoot_pct",
-           "mean_pressure_bar", "max_pressure_rate_bar_s", "control_effort_bar2_s", "period_jitter_p99_ms",
-           "deadline_misses", "compute_us_max", "regulator_clipped", "regulator_slew_limited", "law_violations")
+COLUMNS = (
+    "run",
+    "controller",
+    "rmse",
+    "max_abs_error",
+    "iae",
+    "mean_settling_2pct_s",
+    "max_overshoot_pct",
+    "mean_pressure_bar",
+    "max_pressure_rate_bar_s",
+    "control_effort_bar2_s",
+    "period_jitter_p99_ms",
+    "deadline_misses",
+    "compute_us_max",
+    "regulator_clipped",
+    "regulator_slew_limited",
+    "law_violations",
+)
 
 
 def diagnostics_summary(bag: Path) -> dict[str, float]:
@@ -34,8 +49,12 @@ def diagnostics_summary(bag: Path) -> dict[str, float]:
     from pam_tools.bag import read_topics
 
     data = read_topics(bag, ["/diagnostics"]).get("/diagnostics")
-    summary = {"compute_us_max": float("nan"), "regulator_clipped": 0.0, "regulator_slew_limited": 0.0,
-               "law_violations": 0.0}
+    summary = {
+        "compute_us_max": float("nan"),
+        "regulator_clipped": 0.0,
+        "regulator_slew_limited": 0.0,
+        "law_violations": 0.0,
+    }
     if data is None:
         return summary
     for array in data.messages:
@@ -43,8 +62,9 @@ def diagnostics_summary(bag: Path) -> dict[str, float]:
             values = {kv.key: kv.value for kv in status.values}
             if "compute_us_max" in values:
                 current = float(values["compute_us_max"])
-                summary["compute_us_max"] = current if np.isnan(summary["compute_us_max"]) else max(
-                    summary["compute_us_max"], current)
+                summary["compute_us_max"] = (
+                    current if np.isnan(summary["compute_us_max"]) else max(summary["compute_us_max"], current)
+                )
             for key, target in (("clipped", "regulator_clipped"), ("slew_limited", "regulator_slew_limited")):
                 if status.name == "regulator" and key in values:
                     summary[target] = max(summary[target], float(values[key]))
@@ -67,9 +87,13 @@ def summarize(bag: Path, namespace: str) -> dict[str, Any]:
     jitter = np.abs(dt - period) * 1e3 if len(dt) else np.zeros(1)
     effort = float(np.nansum(((run.applied_pa[1:] / PA_PER_BAR) ** 2).sum(axis=1) * dt)) if len(dt) else 0.0
     return {
-        "run": str(bag), "controller": context.get("controller", "?"), **metrics["tracking"],
-        "control_effort_bar2_s": effort, "period_jitter_p99_ms": float(np.percentile(jitter, 99)),
-        "deadline_misses": float(np.sum(dt > 1.5 * period)) if len(dt) else 0.0, **diagnostics_summary(bag),
+        "run": str(bag),
+        "controller": context.get("controller", "?"),
+        **metrics["tracking"],
+        "control_effort_bar2_s": effort,
+        "period_jitter_p99_ms": float(np.percentile(jitter, 99)),
+        "deadline_misses": float(np.sum(dt > 1.5 * period)) if len(dt) else 0.0,
+        **diagnostics_summary(bag),
         "mean_settling_2pct_s": float(np.mean(settling)) if settling else float("nan"),
         "max_overshoot_pct": max((s["overshoot_pct"] for s in steps), default=float("nan")),
         "mean_pressure_bar": float(np.nanmean(run.applied_pa) / PA_PER_BAR),
@@ -120,8 +144,9 @@ def main(argv: list[str] | None = None) -> None:
         writer.writerows(rows)
     table = ["| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     for row in rows:
-        table.append("| " + " | ".join(f"{row[c]:.4g}" if isinstance(row[c], float) else str(row[c])
-                                        for c in COLUMNS) + " |")
+        table.append(
+            "| " + " | ".join(f"{row[c]:.4g}" if isinstance(row[c], float) else str(row[c]) for c in COLUMNS) + " |"
+        )
     (args.out / "comparison.md").write_text("\n".join(table) + "\n")
     print("\n".join(table))
 

@@ -37,13 +37,19 @@ def message_definition(msg_type: str) -> str:
 def qos_profiles(reliable: bool, transient_local: bool, depth: int) -> list[dict[str, Any]]:
     """offered_qos_profiles as rosbag2 writes them (metadata version 9)."""
     never = {"sec": 2147483647, "nsec": 4294967295}  # rosbag2's "default" durations
-    return [{
-        "history": "keep_last", "depth": depth,
-        "reliability": "reliable" if reliable else "best_effort",
-        "durability": "transient_local" if transient_local else "volatile",
-        "deadline": never, "lifespan": never, "liveliness": "automatic",
-        "liveliness_lease_duration": never, "avoid_ros_namespace_conventions": False,
-    }]
+    return [
+        {
+            "history": "keep_last",
+            "depth": depth,
+            "reliability": "reliable" if reliable else "best_effort",
+            "durability": "transient_local" if transient_local else "volatile",
+            "deadline": never,
+            "lifespan": never,
+            "liveliness": "automatic",
+            "liveliness_lease_duration": never,
+            "avoid_ros_namespace_conventions": False,
+        }
+    ]
 
 
 @dataclass
@@ -74,8 +80,9 @@ class BagWriter:
         # truncate the first run's MCAP. "xb" makes it race-free against a second recorder.
         kept = sorted(p.name for p in self.directory.iterdir() if ".mcap" in p.name or p.name == "metadata.yaml")
         if kept:
-            raise FileExistsError(errno.EEXIST, f"already holds a bag ({kept[0]}); nothing was overwritten",
-                                  str(self.directory))
+            raise FileExistsError(
+                errno.EEXIST, f"already holds a bag ({kept[0]}); nothing was overwritten", str(self.directory)
+            )
         self.mcap_name = f"{self.directory.name}_0.mcap"
         self._lock = os.open(self.directory, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
         fcntl.flock(self._lock, fcntl.LOCK_EX)  # `pam-bag repair` refuses a bag that is being written
@@ -94,17 +101,22 @@ class BagWriter:
             return
         if msg_type not in self._schemas:
             self._schemas[msg_type] = self._writer.register_schema(
-                name=msg_type, encoding="ros2msg", data=message_definition(msg_type).encode())
+                name=msg_type, encoding="ros2msg", data=message_definition(msg_type).encode()
+            )
         channel = self._writer.register_channel(
-            topic=name, message_encoding="cdr", schema_id=self._schemas[msg_type],
-            metadata={"offered_qos_profiles": yaml.safe_dump(qos, sort_keys=False)})
+            topic=name,
+            message_encoding="cdr",
+            schema_id=self._schemas[msg_type],
+            metadata={"offered_qos_profiles": yaml.safe_dump(qos, sort_keys=False)},
+        )
         self.topics[name] = _Topic(name, msg_type, qos, channel)
 
     def write(self, topic: str, log_time_ns: int, data: bytes) -> None:
         """Append one serialized (CDR) message."""
         entry = self.topics[topic]
-        self._writer.add_message(channel_id=entry.channel_id, log_time=log_time_ns, data=data,
-                                 publish_time=log_time_ns, sequence=entry.count)
+        self._writer.add_message(
+            channel_id=entry.channel_id, log_time=log_time_ns, data=data, publish_time=log_time_ns, sequence=entry.count
+        )
         entry.count += 1
         self.start_ns = log_time_ns if self.start_ns is None else min(self.start_ns, log_time_ns)
         self.end_ns = max(self.end_ns, log_time_ns)
@@ -136,15 +148,26 @@ class BagWriter:
         self._writer.finish()
         self._stream.close()
         self.closed = True
-        write_metadata(self.directory, [self.mcap_name], self.start_ns or 0, self.end_ns,
-                       [(t.name, t.msg_type, t.qos, t.count) for t in self.topics.values()],
-                       self.custom_data)
+        write_metadata(
+            self.directory,
+            [self.mcap_name],
+            self.start_ns or 0,
+            self.end_ns,
+            [(t.name, t.msg_type, t.qos, t.count) for t in self.topics.values()],
+            self.custom_data,
+        )
         self._unlock()
 
 
-def write_metadata(directory: Path, files: list[str], start_ns: int, end_ns: int,
-                   topics: list[tuple[str, str, list[dict[str, Any]], int]],
-                   custom_data: Mapping[str, str], file_name: str = "metadata.yaml") -> None:
+def write_metadata(
+    directory: Path,
+    files: list[str],
+    start_ns: int,
+    end_ns: int,
+    topics: list[tuple[str, str, list[dict[str, Any]], int]],
+    custom_data: Mapping[str, str],
+    file_name: str = "metadata.yaml",
+) -> None:
     """metadata.yaml of a rosbag2 directory (version 9, MCAP storage); `file_name` to write it aside."""
     total = sum(t[3] for t in topics)
     duration = max(end_ns - start_ns, 0) if total else 0
@@ -155,16 +178,30 @@ def write_metadata(directory: Path, files: list[str], start_ns: int, end_ns: int
         "starting_time": {"nanoseconds_since_epoch": start_ns if total else 0},
         "message_count": total,
         "topics_with_message_count": [
-            {"topic_metadata": {"name": name, "type": msg_type, "serialization_format": "cdr",
-                                "offered_qos_profiles": qos, "type_description_hash": ""},
-             "message_count": count}
+            {
+                "topic_metadata": {
+                    "name": name,
+                    "type": msg_type,
+                    "serialization_format": "cdr",
+                    "offered_qos_profiles": qos,
+                    "type_description_hash": "",
+                },
+                "message_count": count,
+            }
             for name, msg_type, qos, count in topics
         ],
         "compression_format": "",
         "compression_mode": "",
         "relative_file_paths": files,
-        "files": [{"path": f, "starting_time": {"nanoseconds_since_epoch": start_ns if total else 0},
-                   "duration": {"nanoseconds": duration}, "message_count": total} for f in files],
+        "files": [
+            {
+                "path": f,
+                "starting_time": {"nanoseconds_since_epoch": start_ns if total else 0},
+                "duration": {"nanoseconds": duration},
+                "message_count": total,
+            }
+            for f in files
+        ],
         "custom_data": dict(custom_data),
         "ros_distro": ROS_DISTRO,
     }

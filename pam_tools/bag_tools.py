@@ -178,8 +178,10 @@ def exclusive(bag: Path) -> typing.Iterator[None]:
         fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except BlockingIOError:
         os.close(fd)
-        raise BagError(f"{bag} is in use (a recorder is writing it, or another pam-bag repair runs); "
-                       "nothing was changed, try again once it is done") from None
+        raise BagError(
+            f"{bag} is in use (a recorder is writing it, or another pam-bag repair runs); "
+            "nothing was changed, try again once it is done"
+        ) from None
     try:
         yield
     finally:
@@ -305,8 +307,10 @@ def stated_counts(bag: Path, result: Scan, name: str) -> tuple[dict[str, int], d
     found = {result.channels[cid].topic: n for cid, n in result.counts.items()}
     wrong = sorted(t for t in set(stated) | set(found) if stated.get(t, 0) != found.get(t, 0))
     if wrong:
-        raise BagError(f"{bag}: damaged: metadata.yaml says {stated.get(wrong[0], 0)} messages on {wrong[0]}, "
-                       f"{name} holds {found.get(wrong[0], 0)}")
+        raise BagError(
+            f"{bag}: damaged: metadata.yaml says {stated.get(wrong[0], 0)} messages on {wrong[0]}, "
+            f"{name} holds {found.get(wrong[0], 0)}"
+        )
     return stated, context
 
 

@@ -63,8 +63,9 @@ def slice_regions(settings: PwaSettings, x_ref: float = SLICE_REFERENCE_M) -> di
     return counts
 
 
-def check(settings: PwaSettings, tables: dict[tuple[int, int], PieceTable], samples: int, solver: str,
-          seed: int = 0) -> dict[int, dict[str, float]]:
+def check(
+    settings: PwaSettings, tables: dict[tuple[int, int], PieceTable], samples: int, solver: str, seed: int = 0
+) -> dict[int, dict[str, float]]:
     """Per mode: random parameters of the explicit domain solved both ways."""
     online = OnlinePwa(all_sequences(settings), solver)
     rng = np.random.default_rng(seed)
@@ -76,8 +77,10 @@ def check(settings: PwaSettings, tables: dict[tuple[int, int], PieceTable], samp
         while feasible < samples:
             j0 = int(rng.integers(len(subsystems)))
             theta = sample_parameter(settings, subsystems, j0, rng)
-            if np.any(parameter_polytope(settings, subsystems, j0)[0] @ theta > parameter_polytope(
-                    settings, subsystems, j0)[1]):
+            if np.any(
+                parameter_polytope(settings, subsystems, j0)[0] @ theta
+                > parameter_polytope(settings, subsystems, j0)[1]
+            ):
                 continue  # P_o above P_max: outside the explicit domain by construction
             solved = online.solve(mode, j0, theta)
             if solved is None:
@@ -91,10 +94,16 @@ def check(settings: PwaSettings, tables: dict[tuple[int, int], PieceTable], samp
                 gaps += 1
                 continue
             worst = max(worst, abs(explicit - solved[0]))
-        laws = sum(len(np.unique(np.round(np.c_[t.gain, t.offset], 9), axis=0))
-                   for (m, _), t in tables.items() if m == mode)
-        out[mode] = {"feasible": feasible, "gaps": gaps, "overlapping": overlaps, "max_diff_kpa": worst,
-                     "distinct_laws": laws}
+        laws = sum(
+            len(np.unique(np.round(np.c_[t.gain, t.offset], 9), axis=0)) for (m, _), t in tables.items() if m == mode
+        )
+        out[mode] = {
+            "feasible": feasible,
+            "gaps": gaps,
+            "overlapping": overlaps,
+            "max_diff_kpa": worst,
+            "distinct_laws": laws,
+        }
     return out
 
 
@@ -133,9 +142,11 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(2) from None
     if args.block:
         blocks = {name: value for name, value in blocks.items() if name in args.block}
-    print("| block | E | N | mode | sequences | regions (5-D) | rows removed | degenerate | exploration gaps "
-          "| check: feasible / outside every region / in several / max explicit - online (kPa) "
-          "| distinct first-move laws | 2-D slice regions | paper (hardware design) | build |")
+    print(
+        "| block | E | N | mode | sequences | regions (5-D) | rows removed | degenerate | exploration gaps "
+        "| check: feasible / outside every region / in several / max explicit - online (kPa) "
+        "| distinct first-move laws | 2-D slice regions | paper (hardware design) | build |"
+    )
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for name, (settings, config) in blocks.items():
         started = time.perf_counter()
@@ -154,16 +165,19 @@ def main(argv: list[str] | None = None) -> None:
             st = stats.get(str(mode), {})
             regions = sum(t.regions for (m, _), t in tables.items() if m == mode)
             ck = checked.get(mode)
-            ck_text = (f"{ck['feasible']} / {ck['gaps']} / {ck['overlapping']} / {ck['max_diff_kpa']:.1e}"
-                       if ck else "-")
+            ck_text = f"{ck['feasible']} / {ck['gaps']} / {ck['overlapping']} / {ck['max_diff_kpa']:.1e}" if ck else "-"
             laws = ck["distinct_laws"] if ck else "-"
-            print(f"| {name} | {settings.operating_points} | {settings.horizon} | "
-                  f"{'inflation' if mode == INFLATION else 'deflation'} | {st.get('sequences', '-')} | {regions} | "
-                  f"{st.get('removed_rows', '-')} | {st.get('degenerate', '-')} | {st.get('exploration_gaps', '-')} | "
-                  f"{ck_text} | {laws} | {slices[mode]} | {paper[i] if paper else '-'} | {how} |")
+            print(
+                f"| {name} | {settings.operating_points} | {settings.horizon} | "
+                f"{'inflation' if mode == INFLATION else 'deflation'} | {st.get('sequences', '-')} | {regions} | "
+                f"{st.get('removed_rows', '-')} | {st.get('degenerate', '-')} | {st.get('exploration_gaps', '-')} | "
+                f"{ck_text} | {laws} | {slices[mode]} | {paper[i] if paper else '-'} | {how} |"
+            )
         margins = [terminal_decrease_margin(settings, build_subsystems(settings, m)) for m in (INFLATION, DEFLATION)]
-        print(f"|  | terminal weight {settings.terminal}: decrease margin inflation / deflation "
-              f"{margins[0]:.1e} / {margins[1]:.1e} |")
+        print(
+            f"|  | terminal weight {settings.terminal}: decrease margin inflation / deflation "
+            f"{margins[0]:.1e} / {margins[1]:.1e} |"
+        )
     if args.growth:
         base = next(iter(blocks.values()))[0]
         print("\n| E | N | 2-D slice regions inflation | deflation | build (s) |\n|---|---|---|---|---|")

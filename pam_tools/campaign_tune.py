@@ -59,7 +59,11 @@ def objective_value(rows: list[dict[str, Any]], objective: Objective) -> float:
     if not values:
         return math.nan
     statistic: dict[str, Callable[[list[float]], Any]] = {
-        "median": np.median, "p95": lambda v: np.percentile(v, 95), "max": np.max, "mean": np.mean}
+        "median": np.median,
+        "p95": lambda v: np.percentile(v, 95),
+        "max": np.max,
+        "mean": np.mean,
+    }
     failures = sum(r["status"] != "ok" for r in rows) / len(rows)
     violations = sum(r["violations"] for r in rows) / len(rows)
     return (

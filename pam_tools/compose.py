@@ -31,7 +31,7 @@ def node_spec(role: str) -> NodeSpec:
 
 def main(argv: list[str] | None = None) -> None:
     args = sys.argv[1:] if argv is None else argv
-    own = args[:args.index("--ros-args")] if "--ros-args" in args else args
+    own = args[: args.index("--ros-args")] if "--ros-args" in args else args
     parser = argparse.ArgumentParser(prog="rig_host", description=__doc__.split("\n\n")[0])
     parser.add_argument("--roles", required=True, help=f"comma-separated: {', '.join(NODES)}")
     options = parser.parse_args(own)

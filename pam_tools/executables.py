@@ -46,7 +46,14 @@ def console_scripts() -> list[str]:
     scripts = [f"{exe} = {module}:main" for exe, module in NODES.values()]
     scripts += [f"{exe} = {PLANTS[kind]}:main" for kind, exe in PLANT_EXECUTABLES.items()]
     scripts += [f"{name} = {CONTROLLER_MODULE}:main_{name}" for name in CONTROLLERS]
-    return [*scripts, "rig_host = pam_tools.compose:main", "pam-run = pam_tools.run:main",
-            "pam-bag = pam_tools.bag_tools:main", "pam-analyze = pam_tools.analyze:main",
-            "pam-replay = pam_tools.replay:main", "pam-identify = pam_tools.calibrate.cli:main",
-            "pam-campaign = pam_tools.campaign:main", "pam-live = pam_tools.live:main"]
+    return [
+        *scripts,
+        "rig_host = pam_tools.compose:main",
+        "pam-run = pam_tools.run:main",
+        "pam-bag = pam_tools.bag_tools:main",
+        "pam-analyze = pam_tools.analyze:main",
+        "pam-replay = pam_tools.replay:main",
+        "pam-identify = pam_tools.calibrate.cli:main",
+        "pam-campaign = pam_tools.campaign:main",
+        "pam-live = pam_tools.live:main",
+    ]

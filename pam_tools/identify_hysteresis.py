@@ -43,8 +43,7 @@ PAPER_THRESHOLDS = (0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875)
 PAPER_RMSE_BAR = 0.0217
 PAPER_COMPARISON_RMSE_BAR = 0.0859
 # Eq. 44's thresholds as printed (they only make sense on a normalised input: applied to f = k_h F)
-COMPARISON_THRESHOLDS = (0.0, 0.0029772, 0.001587, 0.0045558, 0.013111, 0.026393, 0.047911, 0.057768, 0.068907,
-                         0.11935)
+COMPARISON_THRESHOLDS = (0.0, 0.0029772, 0.001587, 0.0045558, 0.013111, 0.026393, 0.047911, 0.057768, 0.068907, 0.11935)
 
 
 def identification_hash(parameters: dict) -> str:
@@ -83,8 +82,9 @@ def record_excitation(parameters: dict, duration_s: float) -> Record:
     return Record(t, p, f)
 
 
-def fit(record: Record, k_values: np.ndarray, degree: int = 5,
-        thresholds: tuple[float, ...] = PAPER_THRESHOLDS) -> tuple[InverseHysteresisConfig, float]:
+def fit(
+    record: Record, k_values: np.ndarray, degree: int = 5, thresholds: tuple[float, ...] = PAPER_THRESHOLDS
+) -> tuple[InverseHysteresisConfig, float]:
     """Best (config, RMSE bar) over the k_h grid; w_1 >= 0, w_j <= 0 (Eq. 9's sign conditions)."""
     n = len(thresholds)
     lower = np.r_[np.full(degree, -np.inf), 0.0, np.full(n - 1, -np.inf)]
@@ -95,9 +95,12 @@ def fit(record: Record, k_values: np.ndarray, degree: int = 5,
         solution = lsq_linear(a, record.pressure_bar, bounds=(lower, upper), method="bvls")
         rmse = float(np.sqrt(np.mean((a @ solution.x - record.pressure_bar) ** 2)))
         if best is None or rmse < best[1]:
-            config = InverseHysteresisConfig(k_h=float(k_h), thresholds=tuple(thresholds),
-                                             poly=tuple(float(v) for v in solution.x[:degree]),
-                                             weights=tuple(float(v) for v in solution.x[degree:]))
+            config = InverseHysteresisConfig(
+                k_h=float(k_h),
+                thresholds=tuple(thresholds),
+                poly=tuple(float(v) for v in solution.x[:degree]),
+                weights=tuple(float(v) for v in solution.x[degree:]),
+            )
             best = (config, rmse)
     assert best is not None
     return best
@@ -137,20 +140,37 @@ def main(argv: list[str] | None = None) -> None:
     record = record_excitation(parameters, args.duration)
     config, rmse = fit(record, np.linspace(0.01, 0.1, 19))  # RMSE is flat near its minimum (~0.06-0.08)
     online = replay_rmse(config, record)
-    print(f"direct inverse model (Eq. 42 form): k_h = {config.k_h:.4f}, pressure RMSE {rmse:.4f} bar "
-          f"(online replay {online:.4f} bar); paper, on hardware: {PAPER_RMSE_BAR} bar")
+    print(
+        f"direct inverse model (Eq. 42 form): k_h = {config.k_h:.4f}, pressure RMSE {rmse:.4f} bar "
+        f"(online replay {online:.4f} bar); paper, on hardware: {PAPER_RMSE_BAR} bar"
+    )
     comparison = fit_comparison(record, config.k_h)
-    print(f"comparison model (Eq. 44, 9 polynomial terms x 10 play operators): pressure RMSE {comparison:.4f} bar; "
-          f"paper, on hardware: {PAPER_COMPARISON_RMSE_BAR} bar")
+    print(
+        f"comparison model (Eq. 44, 9 polynomial terms x 10 play operators): pressure RMSE {comparison:.4f} bar; "
+        f"paper, on hardware: {PAPER_COMPARISON_RMSE_BAR} bar"
+    )
     if args.out:
-        document = {"inverse_hysteresis": {"k_h": config.k_h, "thresholds": list(config.thresholds),
-                                           "poly": list(config.poly), "weights": list(config.weights)},
-                    "identification": {"rig_file": str(args.rig), "plant_sha256_16": identification_hash(parameters),
-                                       "excitation": "fuzzy-ESO paper Eq. 43", "duration_s": args.duration,
-                                       "rmse_bar": rmse, "online_rmse_bar": online,
-                                       "comparison_model_rmse_bar": comparison}}
-        args.out.write_text("# Written by `python -m pam_tools.identify_hysteresis`; do not edit by hand.\n"
-                            + yaml.safe_dump(document, sort_keys=False))
+        document = {
+            "inverse_hysteresis": {
+                "k_h": config.k_h,
+                "thresholds": list(config.thresholds),
+                "poly": list(config.poly),
+                "weights": list(config.weights),
+            },
+            "identification": {
+                "rig_file": str(args.rig),
+                "plant_sha256_16": identification_hash(parameters),
+                "excitation": "fuzzy-ESO paper Eq. 43",
+                "duration_s": args.duration,
+                "rmse_bar": rmse,
+                "online_rmse_bar": online,
+                "comparison_model_rmse_bar": comparison,
+            },
+        }
+        args.out.write_text(
+            "# Written by `python -m pam_tools.identify_hysteresis`; do not edit by hand.\n"
+            + yaml.safe_dump(document, sort_keys=False)
+        )
         print(f"wrote {args.out}")
 
 

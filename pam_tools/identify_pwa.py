@@ -71,8 +71,12 @@ def identify(parameters: dict, pressures_pa: np.ndarray, hold_s: float = 12.0) -
         start = float(_settle(plant, pressure, hold_s)[-1])
         relax = _settle(plant, 0.0, hold_s)
         d_def.append(_tau(relax, start, plant.period_s) * s)
-    return {"spring_inflation_n_per_m": s_inf, "damping_inflation_n_s_per_m": d_inf,
-            "spring_deflation_n_per_m": s_def, "damping_deflation_n_s_per_m": d_def}
+    return {
+        "spring_inflation_n_per_m": s_inf,
+        "damping_inflation_n_s_per_m": d_inf,
+        "spring_deflation_n_per_m": s_def,
+        "damping_deflation_n_s_per_m": d_def,
+    }
 
 
 def main(argv: list[str] | None = None) -> None:

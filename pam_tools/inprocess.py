@@ -52,9 +52,15 @@ class Tick:
     active: str  # the selector's active controller
 
 
-def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str, duration_s: float,
-                  standby: tuple[str, ...] = (), schedule: tuple[str, ...] = (),
-                  on_tick: Callable[[Tick], None] | None = None) -> RunResult:
+def run_inprocess(
+    parameters: Mapping[str, Any],
+    controller: str,
+    scenario: str,
+    duration_s: float,
+    standby: tuple[str, ...] = (),
+    schedule: tuple[str, ...] = (),
+    on_tick: Callable[[Tick], None] | None = None,
+) -> RunResult:
     """Run `controller` on the rig for `duration_s` s of `scenario`; ticks 0..K inclusive.
 
     `standby` controllers run alongside; `schedule` holds switch requests `name@t`;
@@ -73,8 +79,9 @@ def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str,
     source = ""
     applied = regulator.applied
     ticks = round(duration_s / period) + 1
-    rows: dict[str, list[np.ndarray]] = {k: [] for k in
-                                         ("position", "velocity", "reference", "setpoint", "applied", "pressure")}
+    rows: dict[str, list[np.ndarray]] = {
+        k: [] for k in ("position", "velocity", "reference", "setpoint", "applied", "pressure")
+    }
     times = []
     period_ns = round(period * NS_PER_S)
     for k in range(ticks):
@@ -107,6 +114,14 @@ def run_inprocess(parameters: Mapping[str, Any], controller: str, scenario: str,
             plant.advance(applied)
     reports = {name: law.report() for name, law in laws.items() if hasattr(law, "report")}
     series = {k: np.array(v) for k, v in rows.items()}
-    return RunResult(np.array(times), series["position"], series["velocity"], series["reference"],
-                     series["setpoint"], series["applied"], series["pressure"], reports,
-                     regulator=dict(vars(regulator.counters)))
+    return RunResult(
+        np.array(times),
+        series["position"],
+        series["velocity"],
+        series["reference"],
+        series["setpoint"],
+        series["applied"],
+        series["pressure"],
+        reports,
+        regulator=dict(vars(regulator.counters)),
+    )

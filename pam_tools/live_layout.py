@@ -25,8 +25,14 @@ from pam_tools.display_units import PRESSURE, display_unit
 from pam_tools.live import ESTOP_SERVICE
 from pam_tools.live_view import DIAGNOSTICS, SIGNALS
 
-REGULATOR_COUNTERS = ("clipped", "slew_limited", "stale_events", "rejected_nonfinite", "rejected_wrong_length",
-                      "malformed")
+REGULATOR_COUNTERS = (
+    "clipped",
+    "slew_limited",
+    "stale_events",
+    "rejected_nonfinite",
+    "rejected_wrong_length",
+    "malformed",
+)
 LATENCY = ("latency_ms_p50", "latency_ms_p99", "latency_ms_max")
 WINDOW_S = 10.0
 

@@ -67,10 +67,14 @@ def step_response(t: np.ndarray, y: np.ndarray, initial: float, target: float) -
     tail = max(len(y) // 10, 1)
     sse = float(np.mean(target - y[-tail:]))
     return StepMetrics(
-        start_s=float(t[0]), initial=float(initial), target=float(target), rise_time_s=rise,
+        start_s=float(t[0]),
+        initial=float(initial),
+        target=float(target),
+        rise_time_s=rise,
         settling_time_2pct_s=settling_time(t, y, target, 0.02 * size),
         settling_time_5pct_s=settling_time(t, y, target, 0.05 * size),
-        overshoot_pct=overshoot, steady_state_error=sse,
+        overshoot_pct=overshoot,
+        steady_state_error=sse,
         steady_state_error_pct=abs(sse) / abs(target) * 100.0 if target != 0.0 else float("nan"),
     )
 

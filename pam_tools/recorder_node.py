@@ -62,8 +62,12 @@ class RecorderNode(Node):
         context.setdefault("wall_start_time", time.strftime("%Y-%m-%dT%H:%M:%S%z"))
         custom = {k: v if isinstance(v, str) else json.dumps(v) for k, v in context.items()}
         try:
-            self.writer = BagWriter(directory, str(parameter(self, "bag.compression", "zstd")),
-                                    int(parameter(self, "bag.chunk_size", 256 * 1024)), custom)
+            self.writer = BagWriter(
+                directory,
+                str(parameter(self, "bag.compression", "zstd")),
+                int(parameter(self, "bag.chunk_size", 256 * 1024)),
+                custom,
+            )
         except OSError as err:  # an existing bag (never overwritten), an unwritable directory
             raise ConfigError("bag.directory", f"{directory}: {err.strerror or err}") from None
         self.writer.add_metadata("pam_rigs.run", custom)
@@ -72,19 +76,27 @@ class RecorderNode(Node):
         # The helper node ignores the process's --ros-args: a launch file's `name="recorder"` is a
         # `-r __node:=recorder` remap that rcl applies to every node of the process, which gave two
         # nodes named /pam/recorder (issue 17 item 2). Its name follows the recorder's own instead.
-        self._io = rclpy.create_node(f"{self.get_name()}_io", namespace=self.get_namespace(),
-                                     use_global_arguments=False, parameter_overrides=[],
-                                     automatically_declare_parameters_from_overrides=False)
+        self._io = rclpy.create_node(
+            f"{self.get_name()}_io",
+            namespace=self.get_namespace(),
+            use_global_arguments=False,
+            parameter_overrides=[],
+            automatically_declare_parameters_from_overrides=False,
+        )
         self._drains: list[tuple[Any, Any]] = []
         endpoints = Endpoints()  # raw readers on the helper node: not `role_endpoints` (data loop, typed)
         for entry in subscribed_by("recorder"):  # every topic of the contract
             name = topics.resolve(self.rig.namespace, entry.name)
             profile = qos(entry.qos)
-            self.writer.add_topic(name, entry.msg_type, qos_profiles(
-                reliable=True, transient_local=entry.qos == "latched", depth=profile.depth))
+            self.writer.add_topic(
+                name,
+                entry.msg_type,
+                qos_profiles(reliable=True, transient_local=entry.qos == "latched", depth=profile.depth),
+            )
             stamped = entry.msg_type in STAMPED_AT_START
-            sub = self._io.create_subscription(message_class(entry.msg_type), name, lambda _msg: None,
-                                               qos(entry.qos, reader=True), raw=True)
+            sub = self._io.create_subscription(
+                message_class(entry.msg_type), name, lambda _msg: None, qos(entry.qos, reader=True), raw=True
+            )
             self.subscriptions_by_topic[name] = sub
             self._drains.append((sub, self._writer_callback(name, stamped)))
             endpoints.subscriptions[entry.name] = sub
@@ -148,10 +160,14 @@ class RecorderNode(Node):
         self.writer.abandon()
         directory = self.writer.directory
         # one line for pam-run to show: what happened, what is kept, what to do
-        print(f"error: cannot write the bag {directory}: {self.storage_error.strerror or self.storage_error}; "
-              f"recording stopped after {sum(counts.values())} messages ({self.dropped} more dropped); no "
-              f"metadata.yaml (the run context is in the MCAP's metadata record and the run directory's "
-              f"context.json): `pam-bag repair {directory}` once there is space", file=sys.stderr, flush=True)
+        print(
+            f"error: cannot write the bag {directory}: {self.storage_error.strerror or self.storage_error}; "
+            f"recording stopped after {sum(counts.values())} messages ({self.dropped} more dropped); no "
+            f"metadata.yaml (the run context is in the MCAP's metadata record and the run directory's "
+            f"context.json): `pam-bag repair {directory}` once there is space",
+            file=sys.stderr,
+            flush=True,
+        )
 
 
 NODE_SPEC = NodeSpec(RecorderNode, finished=lambda n: n.storage_error is not None, close=lambda n: n.close())

@@ -63,8 +63,10 @@ def plan(recorded: list[str], wanted: list[str], remaps: dict[str, str]) -> tupl
         if command_namespace(target) is not None and command_namespace(source) is None:
             # e.g. /pam/pressure/measured:=/pam/pressure/applied: same message type, so the plant
             # would take recorded pressures as the regulator's output (around every limit)
-            raise ReplayError(f"--remap {source}:={target}: {target} is a command topic name; only a recorded "
-                              "command topic, named in --topics, may be replayed onto one")
+            raise ReplayError(
+                f"--remap {source}:={target}: {target} is a command topic name; only a recorded "
+                "command topic, named in --topics, may be replayed onto one"
+            )
     chosen = wanted or recorded
     skipped = [t for t in chosen if command_namespace(t) is not None and t not in wanted]
     for topic in wanted:
@@ -74,8 +76,10 @@ def plan(recorded: list[str], wanted: list[str], remaps: dict[str, str]) -> tupl
         target = remaps.get(topic, topic)
         inside = namespace.rstrip("/") + "/"
         if target == topic or target.startswith(inside):
-            raise ReplayError(f"{topic} is a command topic: replayed into {namespace} it would drive a live rig; "
-                              f"remap it out of {namespace} (e.g. --remap {topic}:=/replay{topic})")
+            raise ReplayError(
+                f"{topic} is a command topic: replayed into {namespace} it would drive a live rig; "
+                f"remap it out of {namespace} (e.g. --remap {topic}:=/replay{topic})"
+            )
     return [t for t in chosen if t not in skipped], skipped
 
 
@@ -102,8 +106,10 @@ def refuse_live_rig_subscribers(node: Any, targets: list[str], timeout_s: float 
             raise ReplayError(f"{target}: cannot tell which node subscribes to it; not replaying a command there")
         for info in infos:
             if info.node_name in RIG_NODES:
-                raise ReplayError(f"{target}: a live {info.node_name} ({info.node_namespace}) subscribes to it; "
-                                  "a replayed command must not reach a rig")
+                raise ReplayError(
+                    f"{target}: a live {info.node_name} ({info.node_namespace}) subscribes to it; "
+                    "a replayed command must not reach a rig"
+                )
         namespace = command_namespace(target)
         # node names can be remapped (-r __node:=left_regulator): a plant publishing state in the
         # target's namespace is a live rig whatever its nodes are called
@@ -126,8 +132,10 @@ def refuse_live_publishers(node: Any, targets: list[str]) -> None:
         live = [i for i in node.get_publishers_info_by_topic(target) if (i.node_name, i.node_namespace) != own]
         if live:
             who = live[0].node_name if live[0].node_name not in ("", UNKNOWN_NODE) else "a node"
-            raise ReplayError(f"{target}: {who} publishes it live; replayed messages would mix with the live "
-                              f"graph's (remap the bag out of it, e.g. --remap {target}:=/replay{target})")
+            raise ReplayError(
+                f"{target}: {who} publishes it live; replayed messages would mix with the live "
+                f"graph's (remap the bag out of it, e.g. --remap {target}:=/replay{target})"
+            )
 
 
 def parse_remaps(items: list[str]) -> dict[str, str]:
@@ -136,8 +144,9 @@ def parse_remaps(items: list[str]) -> dict[str, str]:
     for item in items:
         source, sep, target = item.partition(":=")
         if not sep or not TOPIC_NAME.fullmatch(source) or not target:
-            raise ReplayError(f"--remap {item!r}: expected FROM:=TO with absolute topic names, "
-                              "e.g. /pam/state:=/other/state")
+            raise ReplayError(
+                f"--remap {item!r}: expected FROM:=TO with absolute topic names, e.g. /pam/state:=/other/state"
+            )
         remaps[source] = target
     return remaps
 
@@ -154,8 +163,9 @@ def openloop(bag: Path, rig_file: Path, controller: str, out: Path | None) -> di
     data = read_topics(bag, [f"{ns}/state", f"{ns}/pressure/measured", f"{ns}/reference", f"{ns}/pressure/setpoint"])
     from pam_tools.runs import Aligned
 
-    pressures, references, setpoints = (Aligned(data[f"{ns}/{t}"].messages) for t in
-                                        ("pressure/measured", "reference", "pressure/setpoint"))
+    pressures, references, setpoints = (
+        Aligned(data[f"{ns}/{t}"].messages) for t in ("pressure/measured", "reference", "pressure/setpoint")
+    )
     rows: list[tuple[float, float, float]] = []  # (t_s, recorded, replayed) setpoint of chamber 0
     from pam_interfaces import messages
 
@@ -164,14 +174,20 @@ def openloop(bag: Path, rig_file: Path, controller: str, out: Path | None) -> di
         pressure, reference, recorded = pressures.at(stamp), references.at(stamp), setpoints.at(stamp)
         if pressure is None or reference is None or recorded is None:
             continue
-        measurement = Measurement(np.asarray(state.position), np.asarray(state.velocity), np.asarray(state.effort),
-                                  np.asarray(pressure.effort))
+        measurement = Measurement(
+            np.asarray(state.position),
+            np.asarray(state.velocity),
+            np.asarray(state.effort),
+            np.asarray(pressure.effort),
+        )
         point = reference.points[0]
         if k == 0 or not rows:
             law.reset(measurement, np.asarray(recorded.effort))
-        command = law.compute(stamp / 1e9, measurement, Reference(np.asarray(point.positions),
-                                                                 np.asarray(point.velocities),
-                                                                 np.asarray(point.accelerations)))
+        command = law.compute(
+            stamp / 1e9,
+            measurement,
+            Reference(np.asarray(point.positions), np.asarray(point.velocities), np.asarray(point.accelerations)),
+        )
         rows.append((stamp / 1e9, float(recorded.effort[0]), float(command[0])))
     if not rows:
         raise ReplayError(f"{bag}: no tick with state, pressure, reference and setpoint in {ns}")
@@ -182,8 +198,11 @@ def openloop(bag: Path, rig_file: Path, controller: str, out: Path | None) -> di
             writer = csv.writer(handle)
             writer.writerow(["t_s", "recorded_setpoint_pa", f"{controller}_command_pa"])
             writer.writerows(rows)
-    return {"ticks": float(len(rows)), "rmse_pa": float(np.sqrt(np.mean(diff**2))),
-            "max_abs_pa": float(np.abs(diff).max())}
+    return {
+        "ticks": float(len(rows)),
+        "rmse_pa": float(np.sqrt(np.mean(diff**2))),
+        "max_abs_pa": float(np.abs(diff).max()),
+    }
 
 
 def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str, str]) -> int:
@@ -203,8 +222,11 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
         recorded = sorted({c.topic for c in reader.connections})
     chosen, skipped = plan(recorded, topics, remaps)
     if skipped:
-        print(f"pam-replay: not publishing the command topics {', '.join(skipped)} (name one in --topics and "
-              "--remap it out of its namespace to replay it)", file=sys.stderr)
+        print(
+            f"pam-replay: not publishing the command topics {', '.join(skipped)} (name one in --topics and "
+            "--remap it out of its namespace to replay it)",
+            file=sys.stderr,
+        )
     import rclpy
 
     rclpy.init(args=[])  # not sys.argv: rcl would read `--remap A:=B` as a (deprecated) global remap rule
@@ -215,13 +237,16 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
             connections = [c for c in reader.connections if c.topic in chosen]
             publishers = {}
             for c in connections:
-                publishers[c.topic] = node.create_publisher(message_class(c.msgtype), remaps.get(c.topic, c.topic),
-                                                            STREAM_QOS)
+                publishers[c.topic] = node.create_publisher(
+                    message_class(c.msgtype), remaps.get(c.topic, c.topic), STREAM_QOS
+                )
             deadline = time.monotonic() + 10.0  # wait for someone to listen (reliable, volatile QoS)
             while time.monotonic() < deadline and any(p.get_subscription_count() < 1 for p in publishers.values()):
                 time.sleep(0.05)
-            refuse_live_rig_subscribers(node, [remaps.get(t, t) for t in publishers
-                                               if command_namespace(t) or command_namespace(remaps.get(t, t))])
+            refuse_live_rig_subscribers(
+                node,
+                [remaps.get(t, t) for t in publishers if command_namespace(t) or command_namespace(remaps.get(t, t))],
+            )
             refuse_live_publishers(node, [remaps.get(t, t) for t in publishers])
             first_log: int | None = None
             started = time.monotonic()
@@ -272,8 +297,10 @@ def main(argv: list[str] | None = None) -> None:
             except Exception as err:  # a verified file can still hold undecodable messages: one line
                 detail = " ".join(str(err).split())[:300]
                 raise ReplayError(f"{args.bag}: cannot read it: {type(err).__name__}: {detail}") from None
-            print(f"{args.controller} on {args.bag}: {result['ticks']:.0f} ticks, command vs recorded setpoint: "
-                  f"RMSE {result['rmse_pa']:.1f} Pa, max {result['max_abs_pa']:.1f} Pa")
+            print(
+                f"{args.controller} on {args.bag}: {result['ticks']:.0f} ticks, command vs recorded setpoint: "
+                f"RMSE {result['rmse_pa']:.1f} Pa, max {result['max_abs_pa']:.1f} Pa"
+            )
             return
         remaps = parse_remaps(args.remap)
         topics = [t for t in args.topics.split(",") if t]

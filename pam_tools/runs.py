@@ -20,11 +20,11 @@ class RecordedRun:
     """The main signals of a bag, aligned on the plant ticks (header stamps, s)."""
 
     t_s: np.ndarray
-    output: np.ndarray       # main output (first state channel)
-    velocity: np.ndarray     # its measured rate
-    reference: np.ndarray    # its reference, matched by stamp
+    output: np.ndarray  # main output (first state channel)
+    velocity: np.ndarray  # its measured rate
+    reference: np.ndarray  # its reference, matched by stamp
     setpoint_pa: np.ndarray  # per chamber
-    applied_pa: np.ndarray   # per chamber
+    applied_pa: np.ndarray  # per chamber
     pressure_pa: np.ndarray  # per chamber, measured
     output_name: str
     chambers: list[str]
@@ -45,15 +45,19 @@ class Aligned:
 
 def load_run(bag: str | Path, namespace: str = "/pam") -> RecordedRun:
     """Read a run's bag (ours or `ros2 bag record`'s) and align its topics on the state ticks."""
-    names = {k: topics.resolve(namespace, k) for k in
-             (topics.STATE, topics.REFERENCE, topics.SETPOINT, topics.APPLIED, topics.MEASURED)}
+    names = {
+        k: topics.resolve(namespace, k)
+        for k in (topics.STATE, topics.REFERENCE, topics.SETPOINT, topics.APPLIED, topics.MEASURED)
+    }
     data = read_topics(bag, list(names.values()))
     if names[topics.STATE] not in data:
         raise ValueError(f"bag {bag} has no {names[topics.STATE]} messages")
     states = data[names[topics.STATE]].messages
     empty: list = []
-    refs, sets, apps, meas = (Aligned(data[names[k]].messages if names[k] in data else empty)
-                              for k in (topics.REFERENCE, topics.SETPOINT, topics.APPLIED, topics.MEASURED))
+    refs, sets, apps, meas = (
+        Aligned(data[names[k]].messages if names[k] in data else empty)
+        for k in (topics.REFERENCE, topics.SETPOINT, topics.APPLIED, topics.MEASURED)
+    )
     stamps = [messages.stamp_ns(s.header.stamp) for s in states]
     chambers = list(meas.items[0].name) if meas.items else []
     nan = np.full(len(chambers), np.nan)
@@ -97,17 +101,39 @@ def write_report(run: RecordedRun, metrics: dict[str, Any], directory: Path, tit
 
 def metrics_markdown(metrics: dict[str, Any], title: str) -> str:
     track = metrics["tracking"]
-    lines = [f"# {title}", "", "| RMSE | max abs error | mean abs error | IAE |", "|---|---|---|---|",
-             f"| {track['rmse']:.6g} | {track['max_abs_error']:.6g} | {track['mean_abs_error']:.6g} "
-             f"| {track['iae']:.6g} |", ""]
+    lines = [
+        f"# {title}",
+        "",
+        "| RMSE | max abs error | mean abs error | IAE |",
+        "|---|---|---|---|",
+        f"| {track['rmse']:.6g} | {track['max_abs_error']:.6g} | {track['mean_abs_error']:.6g} | {track['iae']:.6g} |",
+        "",
+    ]
     steps = metrics["steps"]
     if steps:
-        lines += ["| step at (s) | from | to | rise (s) | settling 2 % (s) | settling 5 % (s) | overshoot (%) "
-                  "| steady-state error (%) |", "|---|---|---|---|---|---|---|---|"]
+        lines += [
+            "| step at (s) | from | to | rise (s) | settling 2 % (s) | settling 5 % (s) | overshoot (%) "
+            "| steady-state error (%) |",
+            "|---|---|---|---|---|---|---|---|",
+        ]
         for s in steps:
-            lines.append("| " + " | ".join(_fmt(s[k]) for k in (
-                "start_s", "initial", "target", "rise_time_s", "settling_time_2pct_s", "settling_time_5pct_s",
-                "overshoot_pct", "steady_state_error_pct")) + " |")
+            lines.append(
+                "| "
+                + " | ".join(
+                    _fmt(s[k])
+                    for k in (
+                        "start_s",
+                        "initial",
+                        "target",
+                        "rise_time_s",
+                        "settling_time_2pct_s",
+                        "settling_time_5pct_s",
+                        "overshoot_pct",
+                        "steady_state_error_pct",
+                    )
+                )
+                + " |"
+            )
     return "\n".join(lines) + "\n"
 
 
@@ -188,8 +214,12 @@ def _flatten_message(msg: object, prefix: str = "") -> dict[str, object]:
         key = f"{prefix}{field}"
         if hasattr(value, "__dataclass_fields__"):
             row.update(_flatten_message(value, f"{key}."))
-        elif isinstance(value, np.ndarray) or (isinstance(value, list) and value and not isinstance(value[0], str)
-                                                and not hasattr(value[0], "__dataclass_fields__")):
+        elif isinstance(value, np.ndarray) or (
+            isinstance(value, list)
+            and value
+            and not isinstance(value[0], str)
+            and not hasattr(value[0], "__dataclass_fields__")
+        ):
             labels = names if len(names) == len(value) else [str(i) for i in range(len(value))]
             row.update({f"{key}.{label}": float(v) for label, v in zip(labels, value, strict=True)})
         elif isinstance(value, (int, float, str, bool)):

@@ -172,8 +172,9 @@ def attack(rogue: Rogue) -> dict[str, Any]:
     pause = 0.0 if rogue.lockstep else 0.01
     rogue.wait_run_time(0.5)  # 0: raise the regulator's limits and switch the selector through set_parameters
     changed = rogue.set_parameters(
-        "/pam/regulator", {"rig.limits.pressure_max_pa": 5e6, "rig.limits.pressure_slew_pa_per_s": 1e9,
-                           "selector.active": "ghost"})
+        "/pam/regulator",
+        {"rig.limits.pressure_max_pa": 5e6, "rig.limits.pressure_slew_pa_per_s": 1e9, "selector.active": "ghost"},
+    )
     rogue.wait_run_time(1.0)  # 1: one setpoint of 600 kPa stamped an hour ahead, the active's frame_id
     rogue.send_setpoint(6e5, rogue.now_stamp_s() + 3600.0)
     rogue.wait_run_time(1.5)  # 2: 0 / 600 kPa alternating, each stamped 0.2 s after the previous

@@ -23,8 +23,11 @@ TRIALS = int(os.environ.get("PAM_FAULT_TRIALS", "3"))  # kill trials per variant
 INJECTOR_ROLE = "fault_injector"
 # the other shipped rigs over DDS (about 8 s each on an idle machine): PAM_FAULT_RIGS=all ./test.sh -k every_rig;
 # by default their time to safe is checked in-process (test/pam_control/test_regulator.py), single_pam over DDS here
-OTHER_RIGS = ("ankle", "dual_pam_arm", "cylinder_force", "single_pam_horizontal") \
-    if os.environ.get("PAM_FAULT_RIGS") == "all" else tuple(os.environ.get("PAM_FAULT_RIGS", "").split(","))
+OTHER_RIGS = (
+    ("ankle", "dual_pam_arm", "cylinder_force", "single_pam_horizontal")
+    if os.environ.get("PAM_FAULT_RIGS") == "all"
+    else tuple(os.environ.get("PAM_FAULT_RIGS", "").split(","))
+)
 
 
 def wait_for_sim_time(runner: subprocess.Popen, t_s: float, timeout_s: float = 60.0) -> float:
@@ -44,8 +47,11 @@ def wait_for_sim_time(runner: subprocess.Popen, t_s: float, timeout_s: float = 6
     rclpy.init()
     node = rclpy.create_node("fault_injector")
     clock = node.create_subscription(
-        Clock, "/clock", lambda m: seen.__setitem__(0, m.clock.sec + m.clock.nanosec * 1e-9),
-        QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+        Clock,
+        "/clock",
+        lambda m: seen.__setitem__(0, m.clock.sec + m.clock.nanosec * 1e-9),
+        QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT),
+    )
     ready = node.create_publisher(String, topics.resolve("/pam", topics.GRAPH_READY), LATCHED_QOS)
     announced = False
     deadline = time.monotonic() + timeout_s
@@ -61,16 +67,41 @@ def wait_for_sim_time(runner: subprocess.Popen, t_s: float, timeout_s: float = 6
     return seen[0] if seen[0] >= t_s else -1.0
 
 
-def kill_controller_at(tmp_path: Path, domain: int, kill_at_s: float, *extra: str, rig: str = "single_pam",
-                       controller: str = "pid", duration_s: float = 6.0,
-                       lockstep_timeout_s: float = 0.3) -> tuple[Path, subprocess.CompletedProcess]:
+def kill_controller_at(
+    tmp_path: Path,
+    domain: int,
+    kill_at_s: float,
+    *extra: str,
+    rig: str = "single_pam",
+    controller: str = "pid",
+    duration_s: float = 6.0,
+    lockstep_timeout_s: float = 0.3,
+) -> tuple[Path, subprocess.CompletedProcess]:
     """SIGKILL the active controller once sim time passes `kill_at_s`; the finished run.
 
     The rig's own `watchdog.stale_periods` (no override): the time to safe is the rig's promise."""
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / f"{rig}.yaml"), "--controller", controller,
-           "--duration", str(duration_s), "--out", str(out), "--domain-id", str(domain), "--quiet", "--keep-going",
-           "--set", f"rig.timing.lockstep_timeout_s={lockstep_timeout_s}", "--wait-for", INJECTOR_ROLE, *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pam_tools.run",
+        str(CONFIG / f"{rig}.yaml"),
+        "--controller",
+        controller,
+        "--duration",
+        str(duration_s),
+        "--out",
+        str(out),
+        "--domain-id",
+        str(domain),
+        "--quiet",
+        "--keep-going",
+        "--set",
+        f"rig.timing.lockstep_timeout_s={lockstep_timeout_s}",
+        "--wait-for",
+        INJECTOR_ROLE,
+        *extra,
+    ]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert wait_for_sim_time(runner, kill_at_s) >= kill_at_s, "the run never reached the kill time"
     pattern = f"controller.name:={controller} -p controller.result_file:={out}"
@@ -89,35 +120,46 @@ def kill_time(trial: int) -> float:
 def applied_sources(out: Path) -> tuple[list[str], np.ndarray, list[str]]:
     data = read_topics(out / "bag", ["/pam/pressure/applied", "/pam/pressure/setpoint"])
     applied = data["/pam/pressure/applied"].messages
-    return [m.header.frame_id for m in applied], np.array([m.effort[0] for m in applied]), \
-        [m.header.frame_id for m in data["/pam/pressure/setpoint"].messages]
+    return (
+        [m.header.frame_id for m in applied],
+        np.array([m.effort[0] for m in applied]),
+        [m.header.frame_id for m in data["/pam/pressure/setpoint"].messages],
+    )
 
 
 @pytest.mark.graph
 @pytest.mark.parametrize("trial", range(TRIALS))
-def test_killed_controller_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros_domain: int,
-                                                                 trial: int) -> None:
+def test_killed_controller_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros_domain: int, trial: int) -> None:
     out, result = kill_controller_at(tmp_path, ros_domain, kill_time(trial))
     assert result.returncode == 1  # the run completes, and reports the lost controller
     assert "controller pid exited" in result.stderr
     sources, pressures, _ = applied_sources(out)
     last_controlled = max(i for i, s in enumerate(sources) if s == "pid")
-    after = sources[last_controlled + 1:]
+    after = sources[last_controlled + 1 :]
     # ticks without a command: the first one holds (the plant's lockstep timeout; the regulator
     # records it as held, at the last pressure), the second and every later one is safe
     assert after[0] == "held" and pressures[last_controlled + 1] == pressures[last_controlled]
     assert after[1:] and all(s == "watchdog" for s in after[1:])
-    assert np.all(pressures[last_controlled + 2:] == 0.0)
+    assert np.all(pressures[last_controlled + 2 :] == 0.0)
 
 
 @pytest.mark.graph
-@pytest.mark.parametrize(("rig", "controller"), [rc for rc in (("ankle", "computed_torque_pid"),
-                                                                ("dual_pam_arm", "lqr"),
-                                                                ("cylinder_force", "fuzzy_eso_blf"),
-                                                                ("single_pam_horizontal", "pid"))
-                                                 if rc[0] in OTHER_RIGS])
-def test_every_rig_is_safe_two_periods_after_its_last_command(tmp_path: Path, ros_domain: int, rig: str,
-                                                              controller: str) -> None:
+@pytest.mark.parametrize(
+    ("rig", "controller"),
+    [
+        rc
+        for rc in (
+            ("ankle", "computed_torque_pid"),
+            ("dual_pam_arm", "lqr"),
+            ("cylinder_force", "fuzzy_eso_blf"),
+            ("single_pam_horizontal", "pid"),
+        )
+        if rc[0] in OTHER_RIGS
+    ],
+)
+def test_every_rig_is_safe_two_periods_after_its_last_command(
+    tmp_path: Path, ros_domain: int, rig: str, controller: str
+) -> None:
     """Each shipped rig with its own stale_periods: the controller killed, safe 2 periods after its last command."""
     out, result = kill_controller_at(tmp_path, ros_domain, 0.5, rig=rig, controller=controller, duration_s=1.0)
     assert result.returncode == 1 and f"controller {controller} exited" in result.stderr, result.stderr
@@ -128,12 +170,14 @@ def test_every_rig_is_safe_two_periods_after_its_last_command(tmp_path: Path, ro
     last = max(i for i, s in enumerate(sources) if s == controller)
     period = stamps[last] - stamps[last - 1]
     assert sources[last + 1] == "held" and stamps[last + 1] - stamps[last] == pytest.approx(period)
-    assert all(s == "watchdog" for s in sources[last + 2:])
-    assert all(np.all(np.asarray(m.effort) == 0.0) for m in applied[last + 2:])
+    assert all(s == "watchdog" for s in sources[last + 2 :])
+    assert all(np.all(np.asarray(m.effort) == 0.0) for m in applied[last + 2 :])
     periods_to_safe = (stamps[last + 2] - stamps[last]) / period
     assert periods_to_safe == pytest.approx(2.0)
-    print(f"{rig}: safe {periods_to_safe:.0f} periods ({(stamps[last + 2] - stamps[last]) * 1e3:.0f} ms) after the "
-          "last command")
+    print(
+        f"{rig}: safe {periods_to_safe:.0f} periods ({(stamps[last + 2] - stamps[last]) * 1e3:.0f} ms) after the "
+        "last command"
+    )
 
 
 @pytest.mark.graph
@@ -142,18 +186,29 @@ def test_killed_controller_fallback_takes_over(tmp_path: Path, ros_domain: int, 
     # a live fallback must keep up with the lockstep: a timeout of 1 s (not 0.3 s) so that a loaded
     # machine stalling its process for a few hundred ms does not count as its death (then the
     # watchdog would rightly hold the rig safe, and this test would not be about the take-over)
-    out, result = kill_controller_at(tmp_path, ros_domain, kill_time(trial), "--standby", "pid_fallback",
-                                     "--fallback", "pid_fallback", lockstep_timeout_s=1.0)
+    out, result = kill_controller_at(
+        tmp_path,
+        ros_domain,
+        kill_time(trial),
+        "--standby",
+        "pid_fallback",
+        "--fallback",
+        "pid_fallback",
+        lockstep_timeout_s=1.0,
+    )
     assert result.returncode == 1
     sources, _, _ = applied_sources(out)
     last_controlled = max(i for i, s in enumerate(sources) if s == "pid")
-    after = sources[last_controlled + 1:]
+    after = sources[last_controlled + 1 :]
     # the missed tick is recorded as held; the live fallback's command is the next one applied
     # (no safe-pressure tick between: the watchdog watches the fallback from the take-over), and
     # every later one is the fallback's
-    assert after[0] == "held" and after[1:] and all(s == "pid_fallback" for s in after[1:]), \
-        (after[:6], result.stderr[-2000:], (out / "logs" / "regulator.log").read_text()[-3000:],
-         (out / "logs" / "pid_fallback.log").read_text()[-2000:])
+    assert after[0] == "held" and after[1:] and all(s == "pid_fallback" for s in after[1:]), (
+        after[:6],
+        result.stderr[-2000:],
+        (out / "logs" / "regulator.log").read_text()[-3000:],
+        (out / "logs" / "pid_fallback.log").read_text()[-2000:],
+    )
 
 
 @pytest.mark.graph
@@ -163,17 +218,34 @@ def test_plant_stopped_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros
     controller's setpoints stop; the regulator's own timer must fail safe within two periods."""
     rate_hz, period_s = 20.0, 0.05
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "pid",
-           "--mode", "realtime", "--duration", "4.0", "--out", str(out), "--domain-id", str(ros_domain), "--quiet",
-           "--set", f"rig.timing.control_rate_hz={rate_hz}"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pam_tools.run",
+        str(CONFIG / "single_pam.yaml"),
+        "--controller",
+        "pid",
+        "--mode",
+        "realtime",
+        "--duration",
+        "4.0",
+        "--out",
+        str(out),
+        "--domain-id",
+        str(ros_domain),
+        "--quiet",
+        "--set",
+        f"rig.timing.control_rate_hz={rate_hz}",
+    ]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     log = out / "logs" / "plant_sim.log"
     deadline = time.monotonic() + 60.0
     while not (log.exists() and "graph ready" in log.read_text()) and time.monotonic() < deadline:
         time.sleep(0.05)
     time.sleep(1.5)
-    plant = subprocess.run(["pgrep", "-f", f"pam_sim.plant_node .*{out}"], capture_output=True, text=True,
-                           check=False).stdout.split()
+    plant = subprocess.run(
+        ["pgrep", "-f", f"pam_sim.plant_node .*{out}"], capture_output=True, text=True, check=False
+    ).stdout.split()
     assert plant, "plant process not found"
     os.kill(int(plant[0]), getattr(signal, how))
     if how == "SIGSTOP":
@@ -187,8 +259,10 @@ def test_plant_stopped_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros
     gaps = np.flatnonzero(np.diff(states) > 5 * period_s)
     last_state = states[gaps[0]] if how == "SIGSTOP" else states[-1]
     assert how == "SIGKILL" or len(gaps) == 1  # one pause, then it ran on
-    applied = [(m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.header.frame_id, m.effort[0])
-               for m in data["/pam/pressure/applied"].messages]
+    applied = [
+        (m.header.stamp.sec + m.header.stamp.nanosec * 1e-9, m.header.frame_id, m.effort[0])
+        for m in data["/pam/pressure/applied"].messages
+    ]
     after = [a for a in applied if a[0] > last_state + 1e-6]
     assert after and after[0][1] == "watchdog" and after[0][2] == 0.0  # safe pressure, from the regulator
     # stale after 1 period, checked every period: <= 2 periods; 10 ms allowed for timer wake-up on this machine
@@ -212,8 +286,21 @@ def test_malformed_and_insane_setpoints_are_never_applied(tmp_path: Path, ros_do
     from pam_ros.qos import STREAM_QOS
 
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "pid",
-           "--duration", "20.0", "--out", str(out), "--domain-id", str(ros_domain), "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pam_tools.run",
+        str(CONFIG / "single_pam.yaml"),
+        "--controller",
+        "pid",
+        "--duration",
+        "20.0",
+        "--out",
+        str(out),
+        "--domain-id",
+        str(ros_domain),
+        "--quiet",
+    ]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     rclpy.init()
     node = rclpy.create_node("intruder")
@@ -239,9 +326,17 @@ def test_malformed_and_insane_setpoints_are_never_applied(tmp_path: Path, ros_do
     data = read_topics(out / "bag", ["/pam/pressure/applied", "/diagnostics"])
     applied = np.array([m.effort[0] for m in data["/pam/pressure/applied"].messages])
     assert np.all(np.isfinite(applied)) and applied.min() >= 0.0 and applied.max() <= 6e5
-    regulator = [{kv.key: kv.value for kv in s.values} for a in data["/diagnostics"].messages for s in a.status
-                 if s.name == "regulator"]
+    regulator = [
+        {kv.key: kv.value for kv in s.values}
+        for a in data["/diagnostics"].messages
+        for s in a.status
+        if s.name == "regulator"
+    ]
     last = regulator[-1]
-    rejected = (int(last["rejected_nonfinite"]) + int(last["rejected_wrong_length"]) + int(last["malformed"])
-                + int(last["rejected_out_of_order"]))
+    rejected = (
+        int(last["rejected_nonfinite"])
+        + int(last["rejected_wrong_length"])
+        + int(last["malformed"])
+        + int(last["rejected_out_of_order"])
+    )
     assert rejected > 0

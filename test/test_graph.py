@@ -22,8 +22,23 @@ TICKS = 301  # 0 .. 300
 
 
 def pam_run(out: Path, domain: int, *extra: str, rig: Path = CONFIG / "single_pam.yaml") -> subprocess.CompletedProcess:
-    cmd = [sys.executable, "-m", "pam_tools.run", str(rig), "--controller", "pid", "--scenario", "steps",
-           "--duration", str(DURATION), "--out", str(out), "--domain-id", str(domain), *extra]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pam_tools.run",
+        str(rig),
+        "--controller",
+        "pid",
+        "--scenario",
+        "steps",
+        "--duration",
+        str(DURATION),
+        "--out",
+        str(out),
+        "--domain-id",
+        str(domain),
+        *extra,
+    ]
     return subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
 
 
@@ -43,8 +58,7 @@ def two_runs(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
 def test_graph_run_tracks_and_records(two_runs: tuple[Path, Path]) -> None:
     out, _ = two_runs
     counts = dict(iter_counts(out / "bag"))
-    for topic in ("/pam/state", "/pam/pressure/measured", "/pam/pressure/setpoint",
-                  "/pam/pressure/applied"):
+    for topic in ("/pam/state", "/pam/pressure/measured", "/pam/pressure/setpoint", "/pam/pressure/applied"):
         assert counts[topic] == TICKS, topic
     assert counts["/clock"] == (TICKS - 1) // 5 + 1  # ticks 0, 5, ...: clock_period_s 0.05 s at 100 Hz
     assert counts["/pam/reference"] == TICKS + 1  # the reference runs one tick ahead
@@ -63,8 +77,9 @@ def test_graph_run_tracks_and_records(two_runs: tuple[Path, Path]) -> None:
 
 
 @pytest.mark.graph
-def test_graph_is_deterministic_and_equals_the_inprocess_loop(two_runs: tuple[Path, Path],
-                                                              single_pam_params: dict) -> None:
+def test_graph_is_deterministic_and_equals_the_inprocess_loop(
+    two_runs: tuple[Path, Path], single_pam_params: dict
+) -> None:
     a, b = (load_run(out / "bag") for out in two_runs)
     for field in ("output", "reference", "setpoint_pa", "applied_pa", "pressure_pa"):
         assert np.array_equal(getattr(a, field), getattr(b, field)), field
@@ -95,8 +110,19 @@ def test_every_rig_runs_in_the_graph_as_in_process(rig: str, tmp_path: Path, ros
     params = read_rig_file(path)
     defaults = params["rig"]["defaults"]
     duration = 0.5
-    cmd = [sys.executable, "-m", "pam_tools.run", str(path), "--duration", str(duration), "--out",
-           str(tmp_path / "run"), "--domain-id", str(ros_domain), "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pam_tools.run",
+        str(path),
+        "--duration",
+        str(duration),
+        "--out",
+        str(tmp_path / "run"),
+        "--domain-id",
+        str(ros_domain),
+        "--quiet",
+    ]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 0, result.stderr
     run = load_run(tmp_path / "run" / "bag")
@@ -112,8 +138,21 @@ def test_grouped_rig_side_gives_the_same_run(tmp_path: Path, ros_domain: int) ->
     from pam_interfaces.rig import read_rig_file
 
     path = CONFIG / "cylinder_force.yaml"
-    cmd = [sys.executable, "-m", "pam_tools.run", str(path), "--duration", "0.5", "--out", str(tmp_path / "run"),
-           "--domain-id", str(ros_domain), "--quiet", "--group", "plant,regulator,reference"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pam_tools.run",
+        str(path),
+        "--duration",
+        "0.5",
+        "--out",
+        str(tmp_path / "run"),
+        "--domain-id",
+        str(ros_domain),
+        "--quiet",
+        "--group",
+        "plant,regulator,reference",
+    ]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 0, result.stderr
     logs = sorted(p.name for p in (tmp_path / "run" / "logs").iterdir())
@@ -126,14 +165,24 @@ def test_grouped_rig_side_gives_the_same_run(tmp_path: Path, ros_domain: int) ->
     assert np.array_equal(run.applied_pa, local.applied_pa)
 
 
-@pytest.mark.parametrize(("option", "value", "named"), [
-    ("--rt-priority", "120", "1-99"),
-    ("--group", "plant,controller", "'controller'"),
-])
-def test_bad_run_option_is_refused_before_anything_starts(tmp_path: Path, option: str, value: str,
-                                                          named: str) -> None:
-    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--out", str(tmp_path / "o"),
-           option, value]
+@pytest.mark.parametrize(
+    ("option", "value", "named"),
+    [
+        ("--rt-priority", "120", "1-99"),
+        ("--group", "plant,controller", "'controller'"),
+    ],
+)
+def test_bad_run_option_is_refused_before_anything_starts(tmp_path: Path, option: str, value: str, named: str) -> None:
+    cmd = [
+        sys.executable,
+        "-m",
+        "pam_tools.run",
+        str(CONFIG / "single_pam.yaml"),
+        "--out",
+        str(tmp_path / "o"),
+        option,
+        value,
+    ]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=60, check=False)
     assert result.returncode == 2
     assert option in result.stderr and named in result.stderr
@@ -146,14 +195,38 @@ def test_switch_pid_to_computed_torque_pid_mid_run_on_the_ankle(tmp_path: Path, 
     from pam_interfaces.rig import read_rig_file
 
     rig = CONFIG / "ankle.yaml"
-    cmd = [sys.executable, "-m", "pam_tools.run", str(rig), "--controller", "pid", "--standby", "computed_torque_pid",
-           "--switch", "computed_torque_pid@1.0", "--scenario", "sinusoid_0p5hz", "--duration", "2.0", "--out",
-           str(tmp_path / "run"), "--domain-id", str(ros_domain), "--quiet"]
+    cmd = [
+        sys.executable,
+        "-m",
+        "pam_tools.run",
+        str(rig),
+        "--controller",
+        "pid",
+        "--standby",
+        "computed_torque_pid",
+        "--switch",
+        "computed_torque_pid@1.0",
+        "--scenario",
+        "sinusoid_0p5hz",
+        "--duration",
+        "2.0",
+        "--out",
+        str(tmp_path / "run"),
+        "--domain-id",
+        str(ros_domain),
+        "--quiet",
+    ]
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
     assert result.returncode == 0, result.stderr
     run = load_run(tmp_path / "run" / "bag")
-    local = run_inprocess(read_rig_file(rig), "pid", "sinusoid_0p5hz", 2.0, standby=("computed_torque_pid",),
-                          schedule=("computed_torque_pid@1.0",))
+    local = run_inprocess(
+        read_rig_file(rig),
+        "pid",
+        "sinusoid_0p5hz",
+        2.0,
+        standby=("computed_torque_pid",),
+        schedule=("computed_torque_pid@1.0",),
+    )
     assert np.array_equal(run.applied_pa, local.applied_pa)
     k = int(np.searchsorted(run.t_s, 1.0))
     assert abs(run.applied_pa[k, 0] - run.applied_pa[k - 1, 0]) < 2000.0
@@ -168,9 +241,21 @@ def test_analyze_compares_two_runs(two_runs: tuple[Path, Path], tmp_path: Path) 
     import csv
 
     out = tmp_path / "report"
-    result = subprocess.run([sys.executable, "-m", "pam_tools.analyze", str(two_runs[0] / "bag"),
-                             str(two_runs[1] / "bag"), "--out", str(out)], capture_output=True, text=True,
-                            timeout=120, check=False)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pam_tools.analyze",
+            str(two_runs[0] / "bag"),
+            str(two_runs[1] / "bag"),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert result.returncode == 0, result.stderr
     rows = list(csv.DictReader((out / "comparison.csv").open()))
     assert len(rows) == 2
@@ -179,12 +264,32 @@ def test_analyze_compares_two_runs(two_runs: tuple[Path, Path], tmp_path: Path) 
 
 
 @pytest.mark.graph
-def test_plant_daq_with_the_fake_backend_matches_plant_sim(tmp_path: Path, ros_domain: int,
-                                                          single_pam_params: dict) -> None:
-    result = subprocess.run([sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--plant",
-                             "daq", "--set", "daq.backend=fake", "--duration", "1.0", "--out", str(tmp_path / "run"),
-                             "--domain-id", str(ros_domain), "--quiet"], capture_output=True, text=True, timeout=120,
-                            check=False)
+def test_plant_daq_with_the_fake_backend_matches_plant_sim(
+    tmp_path: Path, ros_domain: int, single_pam_params: dict
+) -> None:
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pam_tools.run",
+            str(CONFIG / "single_pam.yaml"),
+            "--plant",
+            "daq",
+            "--set",
+            "daq.backend=fake",
+            "--duration",
+            "1.0",
+            "--out",
+            str(tmp_path / "run"),
+            "--domain-id",
+            str(ros_domain),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     assert result.returncode == 0, result.stderr
     run = load_run(tmp_path / "run" / "bag")
     local = run_inprocess(single_pam_params, "pid", "steps", 1.0)
@@ -212,14 +317,41 @@ def test_play_publishes_a_bag_into_a_live_graph(two_runs: tuple[Path, Path], tmp
     from pam_tools.bag import iter_counts
 
     bag = tmp_path / "replayed"
-    recorder = subprocess.Popen([sys.executable, "-m", "pam_tools.recorder_node", "--ros-args", "--params-file",
-                                 str(CONFIG / "single_pam.yaml"), "-p", f"bag.directory:={bag}",
-                                 "-p", "graph.roles:=[recorder]"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    recorder = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "pam_tools.recorder_node",
+            "--ros-args",
+            "--params-file",
+            str(CONFIG / "single_pam.yaml"),
+            "-p",
+            f"bag.directory:={bag}",
+            "-p",
+            "graph.roles:=[recorder]",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         time.sleep(2.0)
-        result = subprocess.run([sys.executable, "-m", "pam_tools.replay", "play", str(two_runs[0] / "bag"),
-                                 "--rate", "4.0", "--topics", "/pam/state"], capture_output=True, text=True,
-                                timeout=120, check=False)
+        result = subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "pam_tools.replay",
+                "play",
+                str(two_runs[0] / "bag"),
+                "--rate",
+                "4.0",
+                "--topics",
+                "/pam/state",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=120,
+            check=False,
+        )
         assert result.returncode == 0, result.stderr
     finally:
         recorder.send_signal(signal.SIGINT)

@@ -53,13 +53,17 @@ def hosts() -> Iterator[Hosts]:
     if made.returncode != 0:
         pytest.skip(f"network namespaces not permitted here: {made.stderr.strip()}")
     try:
-        steps = [("netns", "add", h.control),
-                 ("link", "add", f"v{tag}r", "netns", h.rig, "type", "veth", "peer", "name", f"v{tag}c",
-                  "netns", h.control)]
+        steps = [
+            ("netns", "add", h.control),
+            ("link", "add", f"v{tag}r", "netns", h.rig, "type", "veth", "peer", "name", f"v{tag}c", "netns", h.control),
+        ]
         for ns, dev, addr in ((h.rig, f"v{tag}r", h.rig_ip), (h.control, f"v{tag}c", h.control_ip)):
-            steps += [("-n", ns, "addr", "add", f"{addr}/24", "dev", dev), ("-n", ns, "link", "set", dev, "up"),
-                      ("-n", ns, "link", "set", "lo", "up"),
-                      ("-n", ns, "route", "add", "224.0.0.0/4", "dev", dev)]  # DDS discovery multicast
+            steps += [
+                ("-n", ns, "addr", "add", f"{addr}/24", "dev", dev),
+                ("-n", ns, "link", "set", dev, "up"),
+                ("-n", ns, "link", "set", "lo", "up"),
+                ("-n", ns, "route", "add", "224.0.0.0/4", "dev", dev),
+            ]  # DDS discovery multicast
         for step in steps:
             done = _ip(*step)
             if done.returncode != 0:
@@ -80,12 +84,21 @@ def impair(hosts: Hosts, netem: tuple[float, float, float], tbf: tuple[str, str,
     tag = hosts.rig.removeprefix("pamrig")
     links = ((hosts.rig, f"v{tag}r"), (hosts.control, f"v{tag}c"))
     delay, jitter, loss = netem
-    kinds = (["netem", "delay", f"{delay}ms", f"{jitter}ms", "loss", f"{loss}%"],
-             ["tbf", "rate", tbf[0], "burst", tbf[1], "latency", tbf[2]])
+    kinds = (
+        ["netem", "delay", f"{delay}ms", f"{jitter}ms", "loss", f"{loss}%"],
+        ["tbf", "rate", tbf[0], "burst", tbf[1], "latency", tbf[2]],
+    )
     errors = []
     for kind in kinds:
-        done = [subprocess.run(["ip", "netns", "exec", ns, "tc", "qdisc", "replace", "dev", dev, "root", *kind],
-                               capture_output=True, text=True, check=False) for ns, dev in links]
+        done = [
+            subprocess.run(
+                ["ip", "netns", "exec", ns, "tc", "qdisc", "replace", "dev", dev, "root", *kind],
+                capture_output=True,
+                text=True,
+                check=False,
+            )
+            for ns, dev in links
+        ]
         if all(d.returncode == 0 for d in done):
             return " ".join(kind)
         errors += [d.stderr.strip() for d in done if d.returncode != 0]
@@ -96,20 +109,45 @@ def link_drops(hosts: Hosts) -> int:
     """Packets the impaired qdiscs dropped, both ends (tc -s statistics)."""
     total = 0
     for ns in (hosts.rig, hosts.control):
-        stats = subprocess.run(["ip", "netns", "exec", ns, "tc", "-s", "qdisc", "show"], capture_output=True,
-                               text=True, check=False).stdout
-        total += sum(int(part.split("dropped")[1].split(",")[0]) for part in stats.split("Sent")[1:]
-                     if "dropped" in part)
+        stats = subprocess.run(
+            ["ip", "netns", "exec", ns, "tc", "-s", "qdisc", "show"], capture_output=True, text=True, check=False
+        ).stdout
+        total += sum(
+            int(part.split("dropped")[1].split(",")[0]) for part in stats.split("Sent")[1:] if "dropped" in part
+        )
     return total
 
 
 def run_two_hosts(hosts: Hosts, out: Path, domain: int, *pam_run_args: str) -> subprocess.CompletedProcess:
     """pam-run on the rig host with --external-controllers; pid started on the control host."""
-    env = {**os.environ, "ROS_DOMAIN_ID": str(domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET",
-           "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4", "PYTHONUNBUFFERED": "1"}
-    rig_cmd = ["ip", "netns", "exec", hosts.rig, "env", f"ROS_STATIC_PEERS={hosts.control_ip}", sys.executable,
-               "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "pid", "--out", str(out),
-               "--domain-id", str(domain), "--quiet", "--external-controllers", *pam_run_args]
+    env = {
+        **os.environ,
+        "ROS_DOMAIN_ID": str(domain),
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET",
+        "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
+        "PYTHONUNBUFFERED": "1",
+    }
+    rig_cmd = [
+        "ip",
+        "netns",
+        "exec",
+        hosts.rig,
+        "env",
+        f"ROS_STATIC_PEERS={hosts.control_ip}",
+        sys.executable,
+        "-m",
+        "pam_tools.run",
+        str(CONFIG / "single_pam.yaml"),
+        "--controller",
+        "pid",
+        "--out",
+        str(out),
+        "--domain-id",
+        str(domain),
+        "--quiet",
+        "--external-controllers",
+        *pam_run_args,
+    ]
     runner = subprocess.Popen(rig_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
     params = out / "run_params.yaml"
     deadline = time.monotonic() + 30.0
@@ -117,10 +155,30 @@ def run_two_hosts(hosts: Hosts, out: Path, domain: int, *pam_run_args: str) -> s
         time.sleep(0.05)
     assert params.exists(), "pam-run wrote no run parameters"
     sim_time = "true" if "realtime" not in pam_run_args else "false"
-    controller_cmd = ["ip", "netns", "exec", hosts.control, "env", f"ROS_STATIC_PEERS={hosts.rig_ip}",
-                      sys.executable, "-m", "pam_control.controller_node", "--ros-args", "-r", "__ns:=/pam",
-                      "--params-file", str(CONFIG / "single_pam.yaml"), "--params-file", str(params),
-                      "-p", f"use_sim_time:={sim_time}", "-r", "__node:=pid", "-p", "controller.name:=pid"]
+    controller_cmd = [
+        "ip",
+        "netns",
+        "exec",
+        hosts.control,
+        "env",
+        f"ROS_STATIC_PEERS={hosts.rig_ip}",
+        sys.executable,
+        "-m",
+        "pam_control.controller_node",
+        "--ros-args",
+        "-r",
+        "__ns:=/pam",
+        "--params-file",
+        str(CONFIG / "single_pam.yaml"),
+        "--params-file",
+        str(params),
+        "-p",
+        f"use_sim_time:={sim_time}",
+        "-r",
+        "__node:=pid",
+        "-p",
+        "controller.name:=pid",
+    ]
     with (out / "logs" / "pid_control_host.log").open("wb") as log:
         controller = subprocess.Popen(controller_cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
     try:
@@ -150,8 +208,12 @@ def test_lockstep_across_a_lossy_link_gives_the_same_run(hosts: Hosts, tmp_path:
     data = read_topics(out / "bag", ["/pam/pressure/applied", "/diagnostics"])
     applied = data["/pam/pressure/applied"].messages
     assert all(m.header.frame_id == "pid" for m in applied)  # every tick the controller's: no watchdog
-    plant = [{kv.key: kv.value for kv in s.values} for a in data["/diagnostics"].messages for s in a.status
-             if s.name == "plant_sim"]
+    plant = [
+        {kv.key: kv.value for kv in s.values}
+        for a in data["/diagnostics"].messages
+        for s in a.status
+        if s.name == "plant_sim"
+    ]
     assert plant and plant[-1]["lockstep_timeouts"] == "0"
     local = run_inprocess(read_rig_file(CONFIG / "single_pam.yaml"), "pid", "steps", 2.0)
     assert np.array_equal(run.output, local.position[:, 0])
@@ -162,15 +224,17 @@ def test_lockstep_across_a_lossy_link_gives_the_same_run(hosts: Hosts, tmp_path:
 
 
 @pytest.mark.graph
-def test_realtime_across_a_bad_link_stays_in_bounds_or_fails_safe(hosts: Hosts, tmp_path: Path,
-                                                                 ros_domain: int) -> None:
+def test_realtime_across_a_bad_link_stays_in_bounds_or_fails_safe(
+    hosts: Hosts, tmp_path: Path, ros_domain: int
+) -> None:
     """Realtime at 50 Hz over a bad link (netem 5 +- 5 ms, 10 % loss; or tbf 1 Mbit/s, 10 ms queue):
     every applied pressure is the controller's within limits or the watchdog's safe one, and the
     run is recorded."""
     impair(hosts, netem=(5.0, 5.0, 10.0), tbf=("1mbit", "8kb", "10ms"))
     out = tmp_path / "run"
-    result = run_two_hosts(hosts, out, ros_domain, "--mode", "realtime", "--duration", "4.0",
-                           "--set", "rig.timing.control_rate_hz=50.0")  # the rig's own stale_periods (1, the bound)
+    result = run_two_hosts(
+        hosts, out, ros_domain, "--mode", "realtime", "--duration", "4.0", "--set", "rig.timing.control_rate_hz=50.0"
+    )  # the rig's own stale_periods (1, the bound)
     assert result.returncode == 0, result.stderr
     data = read_topics(out / "bag", ["/pam/state", "/pam/pressure/applied"])
     assert len(data["/pam/state"].messages) >= 150  # 4 s at 50 Hz, recorded
@@ -181,5 +245,7 @@ def test_realtime_across_a_bad_link_stays_in_bounds_or_fails_safe(hosts: Hosts, 
     assert np.all(np.isfinite(pressures)) and pressures.min() >= 0.0 and pressures.max() <= 6e5
     watchdog = np.array([m.effort[0] for m in applied if m.header.frame_id == "watchdog"])
     assert np.all(watchdog == 0.0)
-    print(f"realtime over the impaired link: {len(applied)} applied, {len(watchdog)} by the watchdog, "
-          f"{link_drops(hosts)} packets dropped")
+    print(
+        f"realtime over the impaired link: {len(applied)} applied, {len(watchdog)} by the watchdog, "
+        f"{link_drops(hosts)} packets dropped"
+    )

@@ -54,8 +54,9 @@ class LawFactory(Protocol):
     """Builds a law from its YAML block (its model included, see above); `parameters` is the whole rig
     parameter mapping, for what a law may need beyond its block (no shipped law reads it)."""
 
-    def __call__(self, rig: RigConfig, block: Mapping[str, Any], prefix: str,
-                 parameters: Mapping[str, Any]) -> ControlLaw: ...
+    def __call__(
+        self, rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]
+    ) -> ControlLaw: ...
 
 
 @functools.cache  # scanning the installed distributions costs 40-300 ms; once per process

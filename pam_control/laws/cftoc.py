@@ -62,25 +62,33 @@ class CftocConfig:
     """A `controllers.<name>` block with `law: cftoc`: the law's own PAM model and the CFTOC settings."""
 
     law: str = param("cftoc")
-    solver: str = param("explicit (mpQP table) or online (a QP per switching sequence each step)",
-                        default="explicit", choices=("explicit", "online"))
-    online_solver: str = param("casadi conic plugin of the online path and the fallback", default="daqp",
-                               choices=("daqp", "qpoases", "osqp"))
+    solver: str = param(
+        "explicit (mpQP table) or online (a QP per switching sequence each step)",
+        default="explicit",
+        choices=("explicit", "online"),
+    )
+    online_solver: str = param(
+        "casadi conic plugin of the online path and the fallback", default="daqp", choices=("daqp", "qpoases", "osqp")
+    )
     operating_points: int = param("E: 6 or 11 PWA subsystems per mode", default=6)
     horizon: int = param("N", default=3, ge=1, le=5)
     sample_time_s: float = param("s; Ts of the CFTOC (paper: 0.1)", default=0.1, gt=0.0)
     state_weight: tuple[float, ...] = param("diag V on [x - x_ref, x'] (paper: 1e6 I)", default=[1e6, 1e6])
-    output_weight: tuple[float, ...] = param("diag Vy on y - y_ref, y = C s, C = I (paper: 1e6 I)",
-                                             default=[1e6, 1e6])
+    output_weight: tuple[float, ...] = param("diag Vy on y - y_ref, y = C s, C = I (paper: 1e6 I)", default=[1e6, 1e6])
     input_weight: float = param("U, per kPa^2 (paper: 10^-4, the exponent's sign read)", default=1e-4, gt=0.0)
-    terminal: str = param("terminal weight W: lqr_bound (common LQR cost-to-go bound) or none (W = 0)",
-                          default="lqr_bound", choices=("lqr_bound", "none"))
+    terminal: str = param(
+        "terminal weight W: lqr_bound (common LQR cost-to-go bound) or none (W = 0)",
+        default="lqr_bound",
+        choices=("lqr_bound", "none"),
+    )
     input_bound_kpa: float = param("kPa; |dP| bound (paper: 100)", default=100.0, gt=0.0)
     velocity_bound_m_s: float = param("m/s; |x'| of the explicit domain (not a constraint)", default=0.3, gt=0.0)
     schmitt_threshold_m_s: float = param("m/s; g of Eq. 19", default=0.03, gt=0.0)
     reference_mode_band_m: float = param(
         "m; a reference farther than this from x sets the mode by its direction (0 = Eq. 19 alone)",
-        default=0.002, ge=0.0)
+        default=0.002,
+        ge=0.0,
+    )
     nominal_length_m: float = param("m; l0")
     initial_radius_m: float = param("m; r0")
     initial_braid_angle_rad: float = param("rad; theta0")
@@ -100,8 +108,12 @@ class CftocConfig:
         if self.operating_points not in (6, 11):
             raise ConfigError(f"{prefix}.operating_points", "must be 6 or 11 (the paper's E)")
         n = len(self.table_pressure_pa)
-        for name in ("spring_inflation_n_per_m", "damping_inflation_n_s_per_m", "spring_deflation_n_per_m",
-                     "damping_deflation_n_s_per_m"):
+        for name in (
+            "spring_inflation_n_per_m",
+            "damping_inflation_n_s_per_m",
+            "spring_deflation_n_per_m",
+            "damping_deflation_n_s_per_m",
+        ):
             if len(getattr(self, name)) != n:
                 raise ConfigError(f"{prefix}.{name}", "needs one value per table_pressure_pa entry")
 
@@ -134,20 +146,27 @@ def load_tables(path: Path, operating_points: int) -> dict[tuple[int, int], Piec
     """The cached table; a file that is not one (truncated, foreign, of another layout) is one ConfigError."""
     try:
         with np.load(path) as data:
-            return {(mode, j0): PieceTable(*(np.array(data[f"{mode}_{j0}_{name}"]) for name in _FIELDS))
-                    for mode in (INFLATION, DEFLATION) for j0 in range(operating_points)}
+            return {
+                (mode, j0): PieceTable(*(np.array(data[f"{mode}_{j0}_{name}"]) for name in _FIELDS))
+                for mode in (INFLATION, DEFLATION)
+                for j0 in range(operating_points)
+            }
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as err:
-        raise ConfigError("cache_dir", f"cached CFTOC table {path} is unreadable ({type(err).__name__}: "
-                          f"{' '.join(str(err).split())[:120]}); delete it to rebuild "
-                          "(python -m pam_tools.build_cftoc)") from None
+        raise ConfigError(
+            "cache_dir",
+            f"cached CFTOC table {path} is unreadable ({type(err).__name__}: "
+            f"{' '.join(str(err).split())[:120]}); delete it to rebuild "
+            "(python -m pam_tools.build_cftoc)",
+        ) from None
 
 
 def cache_path(settings: PwaSettings, cache_dir: str) -> Path:
     return Path(os.path.expanduser(cache_dir)) / f"cftoc_{digest(settings)}.npz"
 
 
-def explicit_tables(settings: PwaSettings, cache_dir: str,
-                    progress: Callable[[str], None] | None = None) -> tuple[dict[tuple[int, int], PieceTable], bool]:
+def explicit_tables(
+    settings: PwaSettings, cache_dir: str, progress: Callable[[str], None] | None = None
+) -> tuple[dict[tuple[int, int], PieceTable], bool]:
     """(tables, built_now): load the cached artefact, or build and cache it (configure time only).
 
     The build statistics go next to it as JSON (`build_stats`)."""
@@ -184,8 +203,9 @@ class SchmittTrigger:
 class Cftoc:
     """Feedforward (Eq. 5) + PWA CFTOC (Eq. 17-18) with the Schmitt-triggered mode (Eq. 19)."""
 
-    def __init__(self, config: CftocConfig, period_s: float, pressure_limits_pa: tuple[float, float],
-                 slew_pa_per_s: float) -> None:
+    def __init__(
+        self, config: CftocConfig, period_s: float, pressure_limits_pa: tuple[float, float], slew_pa_per_s: float
+    ) -> None:
         self.config = config
         self.settings = pwa_settings(config, pressure_limits_pa[1], slew_pa_per_s)
         self.muscle = Muscle(self.settings)
@@ -260,11 +280,18 @@ class Cftoc:
         return self.held.copy()
 
     def report(self) -> dict[str, str]:
-        regions = {m: sum(t.regions for (mode, _), t in (self.explicit or {}).items() if mode == m)
-                   for m in (INFLATION, DEFLATION)}
-        return {"solver": self.config.solver, "mode": str(self.last["mode"]), "subsystem": str(self.last["region"]),
-                "regions_inflation": str(regions[INFLATION]), "regions_deflation": str(regions[DEFLATION]),
-                **{k: str(v) for k, v in self.counts.items()}}
+        regions = {
+            m: sum(t.regions for (mode, _), t in (self.explicit or {}).items() if mode == m)
+            for m in (INFLATION, DEFLATION)
+        }
+        return {
+            "solver": self.config.solver,
+            "mode": str(self.last["mode"]),
+            "subsystem": str(self.last["region"]),
+            "regions_inflation": str(regions[INFLATION]),
+            "regions_deflation": str(regions[DEFLATION]),
+            **{k: str(v) for k, v in self.counts.items()},
+        }
 
 
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> Cftoc:
@@ -272,5 +299,9 @@ def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Map
     if len(rig.chambers) != 1:
         raise ConfigError(f"{prefix}.law", f"cftoc drives one muscle; rig '{rig.name}' has {len(rig.chambers)}")
     config = load_section(CftocConfig, block, prefix)
-    return Cftoc(config, rig.timing.period_s, (rig.limits.pressure_min_pa, rig.limits.pressure_max_pa),
-                 rig.limits.pressure_slew_pa_per_s)
+    return Cftoc(
+        config,
+        rig.timing.period_s,
+        (rig.limits.pressure_min_pa, rig.limits.pressure_max_pa),
+        rig.limits.pressure_slew_pa_per_s,
+    )

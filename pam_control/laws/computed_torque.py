@@ -113,8 +113,12 @@ class ComputedTorquePid:
 
     def _feedforward(self, theta: float, omega: float, accel_ref: float) -> float:
         c = self.config
-        return (c.link_inertia_kg_m2 * accel_ref + self.alpha * theta + self.beta * omega
-                + c.gravity_torque_n_m * math.cos(theta))
+        return (
+            c.link_inertia_kg_m2 * accel_ref
+            + self.alpha * theta
+            + self.beta * omega
+            + c.gravity_torque_n_m * math.cos(theta)
+        )
 
     def compute(self, t_s: float, measurement: Measurement, reference: Reference) -> np.ndarray:
         c, dt = self.config, self.period_s
@@ -128,7 +132,8 @@ class ComputedTorquePid:
         v = c.kp_n_m_per_rad * error + c.kv_n_m_s_per_rad * self.error_rate + c.ki_n_m_per_rad_s * candidate
         if c.compensation:
             dp = (self._feedforward(theta, omega, float(reference.acceleration[0])) + v) / (
-                self.delta + self.sigma(omega) * omega)
+                self.delta + self.sigma(omega) * omega
+            )
         else:
             dp = v / self.delta
         if abs(dp) < self.dp_max or dp * error < 0.0:  # anti-windup: freeze while saturated
@@ -141,8 +146,10 @@ class ComputedTorquePid:
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> ComputedTorquePid:
     """Entry point: the CoRAnT law; it needs a rig with two chambers (biceps, triceps)."""
     if len(rig.chambers) != 2:
-        raise ConfigError(f"{prefix}.law", f"computed_torque_pid drives an antagonistic pair; rig "
-                                           f"'{rig.name}' has {len(rig.chambers)} chamber(s)")
+        raise ConfigError(
+            f"{prefix}.law",
+            f"computed_torque_pid drives an antagonistic pair; rig '{rig.name}' has {len(rig.chambers)} chamber(s)",
+        )
     config = load_section(ComputedTorqueConfig, block, prefix)
     try:
         return ComputedTorquePid(config, rig.timing.period_s)

@@ -181,10 +181,20 @@ class FuzzyEsoBlf:
         if g2 <= 0.0:
             z2 = math.copysign(0.999 * c.mb2, z2)
             g2 = c.mb2**2 - z2 * z2
-        u = (-c.k2 * z2 + p.valve_b * x2 + p.valve_c * x1 - float(self.theta @ phi) - xe
-             - 3.0 * c.lambda0**2 * (x1 - x1_hat) + dalpha_dx1 * x2 - dalpha_dx1 * yd_rate + yd_accel
-             - g2 * z2 / (2.0 * c.zeta11)
-             - 0.5 * c.zeta21 * dalpha_dx1**2 * z2 / g2 - 0.5 * c.zeta22 * z2 / g2) / p.valve_a  # Eq. 21
+        u = (
+            -c.k2 * z2
+            + p.valve_b * x2
+            + p.valve_c * x1
+            - float(self.theta @ phi)
+            - xe
+            - 3.0 * c.lambda0**2 * (x1 - x1_hat)
+            + dalpha_dx1 * x2
+            - dalpha_dx1 * yd_rate
+            + yd_accel
+            - g2 * z2 / (2.0 * c.zeta11)
+            - 0.5 * c.zeta21 * dalpha_dx1**2 * z2 / g2
+            - 0.5 * c.zeta22 * z2 / g2
+        ) / p.valve_a  # Eq. 21
         self.theta += self.dt * (c.sigma_theta * z2 / g2 * phi - c.sigma_theta * c.varsigma_theta * self.theta)
         self.u = min(max(u, c.u_min), c.u_max)
         self.steps += 1
@@ -198,9 +208,13 @@ class FuzzyEsoBlf:
 
     def report(self) -> dict[str, str]:
         rms = math.sqrt(self.estimation_error_sq / self.steps) if self.steps else math.nan
-        return {"violations_z1": str(self.violations["z1"]), "violations_z2": str(self.violations["z2"]),
-                "min_margin_z1_bar": f"{self.margin['z1']:.4g}", "min_margin_z2_bar_s": f"{self.margin['z2']:.4g}",
-                "observer_rms_error_bar": f"{rms:.4g}"}
+        return {
+            "violations_z1": str(self.violations["z1"]),
+            "violations_z2": str(self.violations["z2"]),
+            "min_margin_z1_bar": f"{self.margin['z1']:.4g}",
+            "min_margin_z2_bar_s": f"{self.margin['z2']:.4g}",
+            "observer_rms_error_bar": f"{rms:.4g}",
+        }
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -59,14 +59,18 @@ class LqrConfig:
     law: str = param("lqr")
     target_rad: tuple[float, ...] = param("rad; [theta1*, theta2*], the operating point")
     q_diag: tuple[float, ...] = param("Q diagonal for [th1, th2, th1', th2'] (SI)", default=[1.0, 1.0, 0.1, 0.1])
-    r_diag: tuple[float, ...] = param("R diagonal for [p1, p2] in bar^2 (scaled to Pa inside)",
-                                      default=[1.0, 1.0])
+    r_diag: tuple[float, ...] = param("R diagonal for [p1, p2] in bar^2 (scaled to Pa inside)", default=[1.0, 1.0])
     gains: str = param("designed (Riccati) or paper (Eq. 32)", default="designed", choices=("designed", "paper"))
-    model: dict[str, Any] = param("the design model: the arm's parameters as identified (the dual_pam_arm "
-                                  "plant.params schema; the regulator lag is not used by the design)")
-    paper_reading: str = param("with gains: paper, what Eq. 32's K e_q is: pressure_bar (p [bar] = p_ff - K e_q) "
-                               "or force (p = p_ff - K e_q / lambda, Eq. 29 as printed)", default="pressure_bar",
-                               choices=("pressure_bar", "force"))
+    model: dict[str, Any] = param(
+        "the design model: the arm's parameters as identified (the dual_pam_arm "
+        "plant.params schema; the regulator lag is not used by the design)"
+    )
+    paper_reading: str = param(
+        "with gains: paper, what Eq. 32's K e_q is: pressure_bar (p [bar] = p_ff - K e_q) "
+        "or force (p = p_ff - K e_q / lambda, Eq. 29 as printed)",
+        default="pressure_bar",
+        choices=("pressure_bar", "force"),
+    )
 
     def validate(self, prefix: str) -> None:
         if len(self.target_rad) != 2:
@@ -93,12 +97,25 @@ class LqrLaw:
         self.closed_loop_poles = np.linalg.eigvals(ad - bd @ self.k)
         if config.gains == "paper":
             self.paper_k = np.array([PAPER_K1, PAPER_K2])
-            self.lambdas = np.array([law.f1 - law.s1 * length - law.s3 * length**2
-                                     for law, length in zip(model.muscles, model.lengths, strict=True)])  # Eq. 23
+            self.lambdas = np.array(
+                [
+                    law.f1 - law.s1 * length - law.s3 * length**2
+                    for law, length in zip(model.muscles, model.lengths, strict=True)
+                ]
+            )  # Eq. 23
             # bar per unit of K e_q: Eq. 29 as printed divides a force by lambda; else K e_q is in bar
             self.bar_per_k_unit = 1.0 / self.lambdas if config.paper_reading == "force" else np.ones(2)
-            self.paper_target = np.array([model.muscle_length(0, self.target[0]),
-                                          model.muscle_length(1, self.target[1]), *self.target[:2], 0, 0, 0, 0])
+            self.paper_target = np.array(
+                [
+                    model.muscle_length(0, self.target[0]),
+                    model.muscle_length(1, self.target[1]),
+                    *self.target[:2],
+                    0,
+                    0,
+                    0,
+                    0,
+                ]
+            )
 
     def reset(self, measurement: Measurement, applied_pa: np.ndarray) -> None:
         """State feedback with a static feed-forward: nothing to initialise."""
@@ -145,8 +162,13 @@ def printed_model_rank(params: Any, f2: float) -> int:
     A_q = [[0, I], [-M'^-1 G_q, -M'^-1 C'_f]], B_q = [[0], [M'^-1 B3]] with c1..c4 of Eq. 28,
     a5 of Eq. 10, b1, b4 of Eq. 23 at p0 = 0 and B3 = [[-f1, 0, 0, 0], [0, -f2, 0, 0]]^T.
     """
-    m1, m2, l1, l2, g = (params.upper_mass_kg, params.lower_mass_kg, params.upper_length_m, params.lower_length_m,
-                         params.gravity_m_s2)
+    m1, m2, l1, l2, g = (
+        params.upper_mass_kg,
+        params.lower_mass_kg,
+        params.upper_length_m,
+        params.lower_length_m,
+        params.gravity_m_s2,
+    )
     i1, i2, r = params.upper_inertia_kg_m2, params.lower_inertia_kg_m2, params.muscle_offset_m
     c1 = i1 + i2 + m2 * l1**2 + 0.25 * m2 * l2**2 + m2 * l1 * l2
     c2 = i2 + 0.25 * m2 * l2**2 + 0.5 * m2 * l1 * l2
@@ -170,8 +192,10 @@ def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Map
 
     config = load_section(LqrConfig, block, prefix)
     if len(rig.chambers) != 2:
-        raise ConfigError(f"{prefix}.law", f"lqr drives the two muscles of the dual-PAM arm; rig '{rig.name}' has "
-                                           f"{len(rig.chambers)} chamber(s)")
+        raise ConfigError(
+            f"{prefix}.law",
+            f"lqr drives the two muscles of the dual-PAM arm; rig '{rig.name}' has {len(rig.chambers)} chamber(s)",
+        )
     model = DualPamArmModel(load_section(DualPamParams, config.model, f"{prefix}.model"))
     for name, muscle in (("muscle_upper", model.muscles[0]), ("muscle_lower", model.muscles[1])):
         if muscle.f1 <= 0.0:

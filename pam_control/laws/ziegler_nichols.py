@@ -57,10 +57,10 @@ class ZieglerNicholsConfig:
     """A `controllers.<name>` block with `law: zn_pid`."""
 
     law: str = param("zn_pid")
-    rule: str = param("Table I row applied after tuning (or to kc/tc given)", default="PI",
-                      choices=("P", "PI", "PID"))
-    tuning: str = param("none (use kc, tc), ultimate_gain or relay", default="none",
-                        choices=("none", "ultimate_gain", "relay"))
+    rule: str = param("Table I row applied after tuning (or to kc/tc given)", default="PI", choices=("P", "PI", "PID"))
+    tuning: str = param(
+        "none (use kc, tc), ultimate_gain or relay", default="none", choices=("none", "ultimate_gain", "relay")
+    )
     kc: float = param("ultimate gain (output unit per output unit) when tuning is none", default=0.0, ge=0.0)
     tc_s: float = param("s; ultimate period when tuning is none", default=1.0, gt=0.0)
     linearizer_output: tuple[float, ...] = param("output values of the open-loop steady states (increasing)")
@@ -69,8 +69,9 @@ class ZieglerNicholsConfig:
     initial_gain: float = param("first P gain of the ultimate-gain search", default=0.2, gt=0.0)
     gain_step_ratio: float = param("gain factor between search steps", default=1.3, gt=1.0)
     max_gain: float = param("the search aborts above this gain", default=500.0, gt=0.0)
-    kick: float = param("output units; set-point step that excites each gain level (alternating sign)",
-                        default=0.001, ge=0.0)
+    kick: float = param(
+        "output units; set-point step that excites each gain level (alternating sign)", default=0.001, ge=0.0
+    )
     step_hold_s: float = param("s at each gain before judging the oscillation", default=4.0, gt=0.0)
     relay_amplitude: float = param("output units; relay amplitude d", default=0.002, gt=0.0)
     relay_hysteresis: float = param("output units; relay hysteresis", default=0.0002, ge=0.0)
@@ -78,10 +79,18 @@ class ZieglerNicholsConfig:
     abort_min: float = param("output units; tuning aborts below this", default=-math.inf)
     abort_max: float = param("output units; tuning aborts above this", default=math.inf)
     settle_s: float = param("s of PI at the operating point before tuning starts", default=3.0, ge=0.0)
-    min_kick: float = param("output units; the kick the ultimate-gain test retries with when a cycle is the "
-                            "actuator's (above the sensor noise)", default=2e-5, gt=0.0)
-    limited_fraction: float = param("share of an oscillation's commands the regulator may limit (slew, range) "
-                                    "and it still counts as the plant's", default=0.02, ge=0.0, le=1.0)
+    min_kick: float = param(
+        "output units; the kick the ultimate-gain test retries with when a cycle is the "
+        "actuator's (above the sensor noise)",
+        default=2e-5,
+        gt=0.0,
+    )
+    limited_fraction: float = param(
+        "share of an oscillation's commands the regulator may limit (slew, range) and it still counts as the plant's",
+        default=0.02,
+        ge=0.0,
+        le=1.0,
+    )
 
     def validate(self, prefix: str) -> None:
         xs, ps = self.linearizer_output, self.linearizer_pressure_pa
@@ -124,8 +133,13 @@ def unlimited_prefix(e: np.ndarray, limited: np.ndarray) -> int:
 class ZieglerNichols:
     """PID through the static linearizer, with an optional tuning phase first."""
 
-    def __init__(self, config: ZieglerNicholsConfig, period_s: float, pressure_range_pa: tuple[float, float] = (
-            0.0, math.inf), slew_pa_per_s: float = math.inf) -> None:
+    def __init__(
+        self,
+        config: ZieglerNicholsConfig,
+        period_s: float,
+        pressure_range_pa: tuple[float, float] = (0.0, math.inf),
+        slew_pa_per_s: float = math.inf,
+    ) -> None:
         self.config = config
         self.period_s = period_s
         self.pressure_range_pa = pressure_range_pa
@@ -139,8 +153,9 @@ class ZieglerNichols:
         self.ps = np.asarray(config.linearizer_pressure_pa, dtype=float)
         self.phase = "run" if config.tuning == "none" else "settle"
         self.kc, self.tc_s = (config.kc, config.tc_s) if config.tuning == "none" else (math.nan, math.nan)
-        self.kp, self.ti, self.td = table_i(config.rule, self.kc, self.tc_s) if self.phase == "run" else (
-            0.0, math.inf, 0.0)
+        self.kp, self.ti, self.td = (
+            table_i(config.rule, self.kc, self.tc_s) if self.phase == "run" else (0.0, math.inf, 0.0)
+        )
         self.integral = 0.0
         self.last_error: float | None = None
         self.gain = config.initial_gain
@@ -168,8 +183,7 @@ class ZieglerNichols:
         self.last_error = error
         if math.isfinite(self.ti):
             self.integral += error * dt
-        correction = self.kp * (error + (self.integral / self.ti if math.isfinite(self.ti) else 0.0)
-                                + self.td * rate)
+        correction = self.kp * (error + (self.integral / self.ti if math.isfinite(self.ti) else 0.0) + self.td * rate)
         return self.linearizer(reference + correction)
 
     def _start(self, phase: str, t_s: float, note: str) -> None:
@@ -186,8 +200,9 @@ class ZieglerNichols:
         the first limited tick, which is all `unlimited_prefix` needs.
         """
         low, high = self.pressure_range_pa
-        slewing = (self.last_command is not None
-                   and abs(command_pa - self.last_command) > self.slew_pa_per_s * self.period_s * (1.0 + 1e-9))
+        slewing = self.last_command is not None and abs(
+            command_pa - self.last_command
+        ) > self.slew_pa_per_s * self.period_s * (1.0 + 1e-9)
         clamped = not self.xs[0] < demand < self.xs[-1]
         return slewing or clamped or not low <= command_pa <= high
 
@@ -206,11 +221,14 @@ class ZieglerNichols:
         plant = oscillation(t[:free], e[:free], c.min_amplitude) if free > 0 else None
         if plant is not None and plant[2] >= 0.8:  # sustained, or growing, within the linear range
             self._finish(t_s, self.gain, plant[0])
-        elif found is not None and found[2] >= 0.8 and limited[len(limited) // 2:].mean() > c.limited_fraction:
+        elif found is not None and found[2] >= 0.8 and limited[len(limited) // 2 :].mean() > c.limited_fraction:
             if self.kick > c.min_kick:  # the actuator's cycle: let it die out, then the smallest kick
                 self.kick = c.min_kick
-                self._start("settle", t_s, f"gain {self.gain:.4g}: cycle sustained by slew/range limits "
-                                           f"-> settle, kick {self.kick:.3g}")
+                self._start(
+                    "settle",
+                    t_s,
+                    f"gain {self.gain:.4g}: cycle sustained by slew/range limits -> settle, kick {self.kick:.3g}",
+                )
             else:
                 self.limited_by = "actuator"
                 self._finish(t_s, self.gain, found[0])
@@ -277,8 +295,12 @@ class ZieglerNichols:
         self.kp, self.ti, self.td = table_i(self.config.rule, kc, tc_s)
         self.integral = 0.0
         self.last_error = None
-        self._start("run", t_s, f"tuned: Kc={kc:.4g}, Tc={tc_s:.4g}s -> {self.config.rule} Kp={self.kp:.4g} "
-                                f"Ti={self.ti:.4g}s Td={self.td:.4g}s")
+        self._start(
+            "run",
+            t_s,
+            f"tuned: Kc={kc:.4g}, Tc={tc_s:.4g}s -> {self.config.rule} Kp={self.kp:.4g} "
+            f"Ti={self.ti:.4g}s Td={self.td:.4g}s",
+        )
 
     def kc_pa_per_m(self) -> float:
         """Kc in SI: the dimensionless gain times the linearizer's slope at the operating point [Pa/m].
@@ -293,12 +315,21 @@ class ZieglerNichols:
     def report(self) -> dict[str, str]:
         """Tuning state and result, for /diagnostics and the gains YAML."""
         kc_si = self.kc_pa_per_m()
-        return {"phase": self.phase, "kc": f"{self.kc:.6g}", "tc_s": f"{self.tc_s:.6g}", "rule": self.config.rule,
-                "kc_pa_per_m": f"{kc_si:.4g}", "kc_bar_per_cm": f"{kc_si * 1e-7:.4g}",
-                "kc_v_per_mm_at_60kpa_per_v": f"{kc_si / 6e4 * 1e-3:.4g}",
-                "kick": f"{self.kick:.6g}", "limited_by": self.limited_by,
-                "kp": f"{self.kp:.6g}", "ti_s": f"{self.ti:.6g}", "td_s": f"{self.td:.6g}",
-                "events": " | ".join(self.events[-6:])}
+        return {
+            "phase": self.phase,
+            "kc": f"{self.kc:.6g}",
+            "tc_s": f"{self.tc_s:.6g}",
+            "rule": self.config.rule,
+            "kc_pa_per_m": f"{kc_si:.4g}",
+            "kc_bar_per_cm": f"{kc_si * 1e-7:.4g}",
+            "kc_v_per_mm_at_60kpa_per_v": f"{kc_si / 6e4 * 1e-3:.4g}",
+            "kick": f"{self.kick:.6g}",
+            "limited_by": self.limited_by,
+            "kp": f"{self.kp:.6g}",
+            "ti_s": f"{self.ti:.6g}",
+            "td_s": f"{self.td:.6g}",
+            "events": " | ".join(self.events[-6:]),
+        }
 
 
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> ZieglerNichols:
@@ -306,5 +337,9 @@ def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Map
     if len(rig.chambers) != 1:
         raise ConfigError(f"{prefix}.law", f"zn_pid drives one chamber; rig '{rig.name}' has {len(rig.chambers)}")
     limits = rig.limits
-    return ZieglerNichols(load_section(ZieglerNicholsConfig, block, prefix), rig.timing.period_s,
-                          (limits.pressure_min_pa, limits.pressure_max_pa), limits.pressure_slew_pa_per_s)
+    return ZieglerNichols(
+        load_section(ZieglerNicholsConfig, block, prefix),
+        rig.timing.period_s,
+        (limits.pressure_min_pa, limits.pressure_max_pa),
+        limits.pressure_slew_pa_per_s,
+    )

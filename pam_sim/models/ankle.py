@@ -86,9 +86,12 @@ class AnkleModel:
     def muscle_force(self, pressure_pa: float, contraction_m: float, rate_m_s: float) -> float:
         """phi = f(p) - b(p) s' - k(p) s, clipped at zero (a cable cannot push)."""
         p = self.params
-        phi = (p.force_n + p.force_n_per_pa * pressure_pa
-               - self.damping(pressure_pa, rate_m_s >= 0.0) * rate_m_s
-               - (p.stiffness_n_per_m + p.stiffness_n_per_m_pa * pressure_pa) * contraction_m)
+        phi = (
+            p.force_n
+            + p.force_n_per_pa * pressure_pa
+            - self.damping(pressure_pa, rate_m_s >= 0.0) * rate_m_s
+            - (p.stiffness_n_per_m + p.stiffness_n_per_m_pa * pressure_pa) * contraction_m
+        )
         return phi if phi > 0.0 else 0.0
 
     def gravity_torque(self, theta: float) -> float:
@@ -99,8 +102,11 @@ class AnkleModel:
     def load_torque(self, theta: float, omega: float) -> float:
         """Everything but the muscles that resists the joint: gravity, friction, the patient."""
         p = self.params
-        return (self.gravity_torque(theta) + p.patient_stiffness_n_m_per_rad * theta
-                + p.joint_coulomb_n_m * math.tanh(omega / p.joint_coulomb_velocity_rad_s))
+        return (
+            self.gravity_torque(theta)
+            + p.patient_stiffness_n_m_per_rad * theta
+            + p.joint_coulomb_n_m * math.tanh(omega / p.joint_coulomb_velocity_rad_s)
+        )
 
     def muscle_torque(self, theta: float, omega: float, p_b: float, p_t: float) -> float:
         """CoRAnT paper Eq. 1-2: tau = (phi_b - phi_t) r."""
@@ -122,8 +128,9 @@ class AnkleModel:
             theta, omega, p_b, p_t = self.fine_step(theta, omega, p_b, p_t, c_b, c_t, dt)
         return np.array([theta, omega, p_b, p_t])
 
-    def fine_step(self, theta: float, omega: float, p_b: float, p_t: float, c_b: float, c_t: float,
-                  dt: float) -> tuple[float, float, float, float]:
+    def fine_step(
+        self, theta: float, omega: float, p_b: float, p_t: float, c_b: float, c_t: float, dt: float
+    ) -> tuple[float, float, float, float]:
         """One step of `step`, on floats: commands c_b, c_t (Pa) held."""
         p = self.params
         p_b = regulator_lag(p_b, c_b, dt, p.regulator_time_constant_s)

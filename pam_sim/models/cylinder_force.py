@@ -98,14 +98,18 @@ class CylinderForceModel:
         u = p.valve_c / p.valve_a * float(command_pa[0]) / PA_PER_BAR + self.disturbance(t)
         p_bar, rate_bar = pressure / PA_PER_BAR, rate / PA_PER_BAR
         rate_bar = (rate_bar + dt * (p.valve_a * u - p.valve_c * p_bar - p.valve_offset_bar_s2)) / (
-            1.0 + dt * p.valve_b)
+            1.0 + dt * p.valve_b
+        )
         p_bar += dt * rate_bar
         if p_bar < 0.0:  # a valve cannot draw a vacuum in the chamber
             p_bar, rate_bar = 0.0, max(rate_bar, 0.0)
         pressure, rate = p_bar * PA_PER_BAR, rate_bar * PA_PER_BAR
         zeta = (zeta + dt * chi_dot / p.presliding_m) / (1.0 + dt * abs(chi_dot) / p.presliding_m)
-        force = (p.piston_area_m2 * pressure - p.moving_mass_kg * p.gravity_m_s2 * math.cos(p.axis_angle_rad)
-                 - self.friction_amplitude(pressure, zeta) * zeta)
+        force = (
+            p.piston_area_m2 * pressure
+            - p.moving_mass_kg * p.gravity_m_s2 * math.cos(p.axis_angle_rad)
+            - self.friction_amplitude(pressure, zeta) * zeta
+        )
         damping = 0.0
         if chi > 0.0:
             force -= p.contact_stiffness_n_per_m * chi

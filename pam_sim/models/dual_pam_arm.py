@@ -54,8 +54,13 @@ class MuscleLaw:
 
     def force(self, p_bar: float, x: float, x_dot: float) -> float:
         damping = max(self.d0 + self.d1 * p_bar, 0.0)
-        force = (self.f0 + self.f1 * p_bar - (self.s0 + self.s1 * p_bar) * x - (self.s2 + self.s3 * p_bar) * x * x
-                 - damping * x_dot)
+        force = (
+            self.f0
+            + self.f1 * p_bar
+            - (self.s0 + self.s1 * p_bar) * x
+            - (self.s2 + self.s3 * p_bar) * x * x
+            - damping * x_dot
+        )
         return force if force > 0.0 else 0.0
 
 
@@ -119,8 +124,13 @@ class DualPamArmModel:
     # --- dynamics -----------------------------------------------------------------------
     def mass_matrix(self, theta2: float) -> np.ndarray:
         p = self.params
-        m2, l1, l2, i1, i2 = p.lower_mass_kg, p.upper_length_m, p.lower_length_m, p.upper_inertia_kg_m2, \
-            p.lower_inertia_kg_m2
+        m2, l1, l2, i1, i2 = (
+            p.lower_mass_kg,
+            p.upper_length_m,
+            p.lower_length_m,
+            p.upper_inertia_kg_m2,
+            p.lower_inertia_kg_m2,
+        )
         c = math.cos(theta2)
         m11 = i1 + i2 + m2 * (l1 * l1 + 0.25 * l2 * l2 + l1 * l2 * c)
         m12 = i2 + m2 * (0.25 * l2 * l2 + 0.5 * l1 * l2 * c)
@@ -128,8 +138,7 @@ class DualPamArmModel:
         return np.array([[m11, m12], [m12, m22]])
 
     def coriolis(self, theta2: float, w1: float, w2: float) -> np.ndarray:
-        h = 0.5 * self.params.lower_mass_kg * self.params.upper_length_m * self.params.lower_length_m * math.sin(
-            theta2)
+        h = 0.5 * self.params.lower_mass_kg * self.params.upper_length_m * self.params.lower_length_m * math.sin(theta2)
         return np.array([-h * (2.0 * w1 * w2 + w2 * w2), h * w1 * w1])
 
     def gravity(self, theta1: float, theta2: float) -> np.ndarray:
@@ -150,8 +159,12 @@ class DualPamArmModel:
 
     def generalized_forces(self, state: np.ndarray) -> np.ndarray:
         th1, th2, w1, w2, p1, p2 = (float(s) for s in state)
-        q = np.array([self.muscle_torque(0, th1, w1, p1) + self.spring_torque(0, th1),
-                      self.muscle_torque(1, th2, w2, p2) + self.spring_torque(1, th2)])
+        q = np.array(
+            [
+                self.muscle_torque(0, th1, w1, p1) + self.spring_torque(0, th1),
+                self.muscle_torque(1, th2, w2, p2) + self.spring_torque(1, th2),
+            ]
+        )
         q -= self.params.joint_damping_n_m_s_per_rad * np.array([w1, w2])
         return q - self.gravity(th1, th2) - self.coriolis(th2, w1, w2)
 
@@ -177,8 +190,15 @@ class DualPamArmModel:
         operations in the same order, so the same bits (test_model_advance checks it)."""
         p = self.params
         tau, damping = p.regulator_time_constant_s, p.joint_damping_n_m_s_per_rad
-        m1, m2, l1, l2, i1, i2, g = (p.upper_mass_kg, p.lower_mass_kg, p.upper_length_m, p.lower_length_m,
-                                     p.upper_inertia_kg_m2, p.lower_inertia_kg_m2, p.gravity_m_s2)
+        m1, m2, l1, l2, i1, i2, g = (
+            p.upper_mass_kg,
+            p.lower_mass_kg,
+            p.upper_length_m,
+            p.lower_length_m,
+            p.upper_inertia_kg_m2,
+            p.lower_inertia_kg_m2,
+            p.gravity_m_s2,
+        )
         c1, c2 = float(command_pa[0]), float(command_pa[1])
         th1, th2, w1, w2, p1, p2 = (float(s) for s in state)
         for _ in range(steps):
@@ -229,8 +249,9 @@ class DualPamArmModel:
             force = need[i] / arm
             if force < 0.0:
                 raise ValueError(f"muscle {i + 1} would have to push to hold theta = {th}")
-            pressures.append((force - law.f0 + law.s0 * x + law.s2 * x * x) / (law.f1 - law.s1 * x - law.s3 * x * x)
-                             * PA_PER_BAR)
+            pressures.append(
+                (force - law.f0 + law.s0 * x + law.s2 * x * x) / (law.f1 - law.s1 * x - law.s3 * x * x) * PA_PER_BAR
+            )
         return np.array(pressures)
 
     def linearize(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

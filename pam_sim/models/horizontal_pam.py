@@ -79,7 +79,8 @@ class HorizontalPamModel:
         """LuGre g(v): the Stribeck curve, F_c + (F_s - F_c) exp(-(v/v_s)^2)."""
         p = self.params
         return p.friction_coulomb_n + (p.friction_static_n - p.friction_coulomb_n) * math.exp(
-            -((velocity / p.friction_stribeck_m_per_s) ** 2))
+            -((velocity / p.friction_stribeck_m_per_s) ** 2)
+        )
 
     def step(self, state: np.ndarray, command_pa: np.ndarray, dt: float) -> np.ndarray:
         """Semi-implicit step: implicit muscle damping and bristle state, exact regulator lag."""
@@ -95,7 +96,7 @@ class HorizontalPamModel:
         z_dot = (z_new - z) / dt
         friction = sigma0 * z_new + p.friction_damping_n_s_per_m * z_dot
         damping = p.damping_n_s_per_m + p.damping_n_s_per_m_pa * pressure + p.friction_viscous_n_s_per_m
-        force = (p.contractile_n_per_pa * pressure - p.load_force_n - self.stiffness(pressure) * x - friction)
+        force = p.contractile_n_per_pa * pressure - p.load_force_n - self.stiffness(pressure) * x - friction
         v = (v + dt * force / p.moving_mass_kg) / (1.0 + dt * damping / p.moving_mass_kg)
         x += dt * v
         return np.array([x, v, z_new, pressure])

@@ -57,8 +57,7 @@ class SinglePamParams:
     regulator_time_constant_s: float = param("s; first-order lag of the pressure regulator", gt=0.0)
 
     def validate(self, prefix: str) -> None:
-        for name in ("spring_n_per_m", "damping_inflation_n_s_per_m", "damping_deflation_n_s_per_m",
-                     "friction_n"):
+        for name in ("spring_n_per_m", "damping_inflation_n_s_per_m", "damping_deflation_n_s_per_m", "friction_n"):
             values = getattr(self, name)
             if any(v <= 0.0 for v in values):
                 raise ConfigError(f"{prefix}.{name}", "must be positive everywhere (unphysical otherwise)")
@@ -80,9 +79,11 @@ class SinglePamModel:
         ps = params.table_pressure_pa
         self.spring = PiecewiseLinear(ps, params.spring_n_per_m, f"{prefix}.spring_n_per_m")
         self.damping_inflation = PiecewiseLinear(
-            ps, params.damping_inflation_n_s_per_m, f"{prefix}.damping_inflation_n_s_per_m")
+            ps, params.damping_inflation_n_s_per_m, f"{prefix}.damping_inflation_n_s_per_m"
+        )
         self.damping_deflation = PiecewiseLinear(
-            ps, params.damping_deflation_n_s_per_m, f"{prefix}.damping_deflation_n_s_per_m")
+            ps, params.damping_deflation_n_s_per_m, f"{prefix}.damping_deflation_n_s_per_m"
+        )
         self.friction = PiecewiseLinear(ps, params.friction_n, f"{prefix}.friction_n")
         if params.load_force_n >= self.friction(0.0):
             raise ConfigError(f"{prefix}.friction_n", "friction at 0 Pa must exceed the load to hold it at rest")
@@ -117,8 +118,12 @@ class SinglePamModel:
             pressure += (command - pressure) * lag
             zeta = (zeta + dt * v / p.presliding_m) / (1.0 + dt * abs(v) / p.presliding_m)
             damping = self.damping_inflation(pressure) if v >= 0.0 else self.damping_deflation(pressure)
-            force = (self.contractile_force(pressure, x) - p.load_force_n - self.spring(pressure) * x
-                     - self.friction(pressure) * zeta)
+            force = (
+                self.contractile_force(pressure, x)
+                - p.load_force_n
+                - self.spring(pressure) * x
+                - self.friction(pressure) * zeta
+            )
             v = (v + dt * force / p.mass_kg) / (1.0 + dt * damping / p.mass_kg)
             x += dt * v
         return np.array([x, v, zeta, pressure])
@@ -137,8 +142,12 @@ class SinglePamModel:
         p = self.params
 
         def residual(x: float) -> float:
-            return (self.contractile_force(pressure_pa, x) - p.load_force_n - self.spring(pressure_pa) * x
-                    - self.friction(pressure_pa) * zeta)
+            return (
+                self.contractile_force(pressure_pa, x)
+                - p.load_force_n
+                - self.spring(pressure_pa) * x
+                - self.friction(pressure_pa) * zeta
+            )
 
         return float(brentq(residual, -0.05, p.nominal_length_m * 0.6))
 

@@ -103,8 +103,9 @@ def test_guards_select_the_subsystem_of_every_predicted_step(settings: PwaSettin
     assert all(seq[0] == 2 for seq in sequences)
 
 
-def test_explicit_equals_online_on_2000_random_feasible_parameters(settings: PwaSettings,
-                                                                    small_tables: tuple[dict, dict]) -> None:
+def test_explicit_equals_online_on_2000_random_feasible_parameters(
+    settings: PwaSettings, small_tables: tuple[dict, dict]
+) -> None:
     tables, picked = small_tables
     online = OnlinePwa(picked)
     rng = np.random.default_rng(7)
@@ -143,8 +144,9 @@ def test_locate_outside_the_explicit_domain_says_so(settings: PwaSettings, small
     assert table.first_move(too_fast) is None  # no extrapolation
 
 
-def test_region_counts_differ_between_inflation_and_deflation(settings: PwaSettings,
-                                                              small_tables: tuple[dict, dict]) -> None:
+def test_region_counts_differ_between_inflation_and_deflation(
+    settings: PwaSettings, small_tables: tuple[dict, dict]
+) -> None:
     tables, _ = small_tables
     assert tables[(INFLATION, 2)].regions != tables[(DEFLATION, 2)].regions
     counts = slice_regions(replace(settings, horizon=1))
@@ -156,16 +158,19 @@ def test_terminal_weight_decreases_along_every_subsystem(settings: PwaSettings) 
         assert terminal_decrease_margin(settings, build_subsystems(settings, mode)) > -1e-9
 
 
-def test_law_falls_back_online_outside_the_domain_and_counts_it(params: dict, settings: PwaSettings,
-                                                                small_tables: tuple[dict, dict], tmp_path) -> None:
+def test_law_falls_back_online_outside_the_domain_and_counts_it(
+    params: dict, settings: PwaSettings, small_tables: tuple[dict, dict], tmp_path
+) -> None:
     from pam_control.laws import build_law
     from pam_control.laws.cftoc import cache_path, save_tables
     from pam_interfaces.signals import Measurement, Reference
 
     tables, _ = small_tables
     empty = PieceTable.stack([])  # only subsystem 2 is explicit here: the rest is outside the domain
-    save_tables({(m, j): tables.get((m, j), empty) for m in (INFLATION, DEFLATION) for j in range(6)},
-                cache_path(settings, str(tmp_path)))
+    save_tables(
+        {(m, j): tables.get((m, j), empty) for m in (INFLATION, DEFLATION) for j in range(6)},
+        cache_path(settings, str(tmp_path)),
+    )
     local = copy.deepcopy(params)
     local["controllers"]["cftoc"].update(horizon=2, cache_dir=str(tmp_path))
     law = build_law(rig_section(local), local, "cftoc")
@@ -208,8 +213,9 @@ def test_mpqp_matches_a_brute_force_qp_on_a_random_problem() -> None:
     g = rng.normal(size=(8, 3))
     w = np.abs(rng.normal(size=8)) + 0.5
     s = rng.normal(size=(8, 2)) * 0.5
-    problem = MpQp(h, f, np.zeros(3), np.zeros((2, 2)), np.zeros(2), 0.0, g, w, s,
-                   np.vstack([np.eye(2), -np.eye(2)]), np.ones(4))
+    problem = MpQp(
+        h, f, np.zeros(3), np.zeros((2, 2)), np.zeros(2), 0.0, g, w, s, np.vstack([np.eye(2), -np.eye(2)]), np.ones(4)
+    )
     solution = solve_mpqp(problem)
     feasible, gaps, _ = coverage_check(problem, solution, 500, np.random.default_rng(1))
     assert feasible > 100 and gaps == 0
@@ -220,8 +226,13 @@ def test_mpqp_matches_a_brute_force_qp_on_a_random_problem() -> None:
         if region is None:
             continue
         u = region.gain @ theta + region.offset
-        best = minimize(lambda z, th=theta: problem.objective(z, th), u, method="SLSQP", options={"ftol": 1e-14},
-                        constraints={"type": "ineq", "fun": lambda z, th=theta: w + s @ th - g @ z})
+        best = minimize(
+            lambda z, th=theta: problem.objective(z, th),
+            u,
+            method="SLSQP",
+            options={"ftol": 1e-14},
+            constraints={"type": "ineq", "fun": lambda z, th=theta: w + s @ th - g @ z},
+        )
         assert problem.objective(u, theta) <= best.fun + 1e-8
 
 
@@ -295,8 +306,13 @@ def test_the_optimal_prediction_stays_in_the_guards_of_its_sequence(settings: Pw
         for k, j in enumerate(solved[1]):
             worst = max(worst, subs[j].x_low - s[0], s[0] - subs[j].x_high)
             pressure = theta[3] + u[k]
-            excess = max(excess, abs(u[k]) - settings.input_bound_kpa, -pressure, pressure - settings.pressure_max_kpa,
-                         abs(pressure - previous) - settings.slew_kpa_per_s * settings.sample_time_s)
+            excess = max(
+                excess,
+                abs(u[k]) - settings.input_bound_kpa,
+                -pressure,
+                pressure - settings.pressure_max_kpa,
+                abs(pressure - previous) - settings.slew_kpa_per_s * settings.sample_time_s,
+            )
             s, previous = subs[j].step(s, pressure), pressure
         checked += 1
         bound_active += int(np.max(np.abs(u)) > settings.input_bound_kpa - 1e-6)
@@ -321,9 +337,13 @@ def test_mpqp_more_active_rows_than_inputs_at_a_vertex() -> None:
     for theta in [np.zeros(2), *rng.uniform(-1.0, 1.0, size=(60, 2))]:
         region = next(r for r in solution.regions if r.contains(theta))
         u = region.gain @ theta + region.offset
-        best = minimize(lambda z, th=theta: problem.objective(z, th), np.zeros(2), method="SLSQP",
-                        options={"ftol": 1e-15, "maxiter": 500},
-                        constraints={"type": "ineq", "fun": lambda z, th=theta: s @ th - g @ z})
+        best = minimize(
+            lambda z, th=theta: problem.objective(z, th),
+            np.zeros(2),
+            method="SLSQP",
+            options={"ftol": 1e-15, "maxiter": 500},
+            constraints={"type": "ineq", "fun": lambda z, th=theta: s @ th - g @ z},
+        )
         assert np.max(np.abs(best.x - u)) < 1e-6
 
 

@@ -102,5 +102,6 @@ def test_identification_is_current_and_copied_into_the_rig() -> None:
 def test_identification_and_planner_clip_the_force_alike() -> None:
     """Negative (noisy, pre-contact) forces enter the fit as 0 N, as the planner feeds them."""
     forces = np.array([0.0, -0.1, 0.2, -0.05, 3.0, 1.0])
-    assert np.array_equal(regressors(forces, 0.06, (0.0, 0.125), 2), regressors(np.maximum(forces, 0.0), 0.06,
-                                                                                   (0.0, 0.125), 2))
+    assert np.array_equal(
+        regressors(forces, 0.06, (0.0, 0.125), 2), regressors(np.maximum(forces, 0.0), 0.06, (0.0, 0.125), 2)
+    )

@@ -110,8 +110,10 @@ def test_lqr_design_is_stable_in_discrete_time(arm: dict) -> None:
 def settling_times(run, band: float) -> list[float | None]:
     """Settling time of each arm state into `band` x its step, towards the paper's target."""
     targets = [0.5266, 0.5255, 0.175, 0.275]
-    return [settling_time(run.t_s, run.position[:, i], target, band * abs(target - run.position[0, i]))
-            for i, target in enumerate(targets)]
+    return [
+        settling_time(run.t_s, run.position[:, i], target, band * abs(target - run.position[0, i]))
+        for i, target in enumerate(targets)
+    ]
 
 
 def test_paper_gains_read_in_bar_reproduce_the_paper_at_its_conditions() -> None:
@@ -153,10 +155,13 @@ def test_paper_conditions_rig_has_the_same_arm(arm: dict) -> None:
     assert paper["rig"]["timing"]["control_rate_hz"] == 1000.0
 
 
-@pytest.mark.parametrize(("rig", "law_block"), [
-    ("single_pam", {"law": "computed_torque_pid"}),
-    ("ankle", {"law": "lqr", "target_rad": [0.1, 0.1]}),
-])
+@pytest.mark.parametrize(
+    ("rig", "law_block"),
+    [
+        ("single_pam", {"law": "computed_torque_pid"}),
+        ("ankle", {"law": "lqr", "target_rad": [0.1, 0.1]}),
+    ],
+)
 def test_law_that_does_not_fit_the_rig_is_refused(rig: str, law_block: dict) -> None:
     params = copy.deepcopy(read_rig_file(CONFIG / f"{rig}.yaml"))
     name = f"{law_block['law']}_misfit"
@@ -166,8 +171,9 @@ def test_law_that_does_not_fit_the_rig_is_refused(rig: str, law_block: dict) -> 
 
 
 def test_switch_is_bumpless(ankle: dict) -> None:
-    run = run_inprocess(ankle, "pid", "sinusoid_0p5hz", 4.0, standby=("computed_torque_pid",),
-                        schedule=("computed_torque_pid@2.0",))
+    run = run_inprocess(
+        ankle, "pid", "sinusoid_0p5hz", 4.0, standby=("computed_torque_pid",), schedule=("computed_torque_pid@2.0",)
+    )
     k = int(np.searchsorted(run.t_s, 2.0))
     jump = abs(run.applied_pa[k, 0] - run.applied_pa[k - 1, 0])
     typical = np.median(np.abs(np.diff(run.applied_pa[:, 0])))

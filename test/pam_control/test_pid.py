@@ -14,8 +14,15 @@ DT = 0.01
 
 
 def config(**overrides: float) -> PidConfig:
-    values = {"law": "pid", "kp_pa_per_unit": 1e6, "ki_pa_per_unit_s": 1e6, "kd_pa_s_per_unit": 0.0,
-              "derivative_filter_s": 0.05, "output_min_pa": 0.0, "output_max_pa": 6e5}
+    values = {
+        "law": "pid",
+        "kp_pa_per_unit": 1e6,
+        "ki_pa_per_unit_s": 1e6,
+        "kd_pa_s_per_unit": 0.0,
+        "derivative_filter_s": 0.05,
+        "output_min_pa": 0.0,
+        "output_max_pa": 6e5,
+    }
     values.update(overrides)
     return PidConfig(**values)
 
@@ -43,8 +50,17 @@ def test_integrator_stops_at_the_clamp() -> None:
 def test_derivative_filter_is_first_order() -> None:
     """A unit ramp of the measurement: filtered derivative -> -Kd with time constant Tf."""
     kd, tf = 2.0e5, 0.05
-    pid = Pid(config(kp_pa_per_unit=0.0, ki_pa_per_unit_s=0.0, kd_pa_s_per_unit=kd, derivative_filter_s=tf,
-                     output_min_pa=-1e9, output_max_pa=1e9), DT)
+    pid = Pid(
+        config(
+            kp_pa_per_unit=0.0,
+            ki_pa_per_unit_s=0.0,
+            kd_pa_s_per_unit=kd,
+            derivative_filter_s=tf,
+            output_min_pa=-1e9,
+            output_max_pa=1e9,
+        ),
+        DT,
+    )
     pid.update(error=0.0, measurement=0.0)
     outputs = [pid.update(error=0.0, measurement=(k + 1) * DT) for k in range(100)]
     assert outputs[-1] == pytest.approx(-kd, rel=1e-6)
@@ -65,8 +81,18 @@ def test_bumpless_first_command_equals_last_applied() -> None:
 
 
 def test_antagonistic_chamber_map() -> None:
-    law = PidLaw(config(kp_pa_per_unit=1e5, ki_pa_per_unit_s=0.0, output_min_pa=-3e5, output_max_pa=3e5,
-                        chamber_bias_pa=(3e5, 3e5), chamber_gain=(1.0, -1.0)), chambers=2, period_s=DT)
+    law = PidLaw(
+        config(
+            kp_pa_per_unit=1e5,
+            ki_pa_per_unit_s=0.0,
+            output_min_pa=-3e5,
+            output_max_pa=3e5,
+            chamber_bias_pa=(3e5, 3e5),
+            chamber_gain=(1.0, -1.0),
+        ),
+        chambers=2,
+        period_s=DT,
+    )
     m = Measurement(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(2))
     p = law.compute(0.0, m, Reference(np.array([0.5]), np.zeros(1), np.zeros(1)))
     assert p.tolist() == pytest.approx([3e5 + 5e4, 3e5 - 5e4])

@@ -12,8 +12,14 @@ from hypothesis import strategies as st
 from pam_control.regulator import PressureRegulator
 from pam_interfaces.rig import Limits, Watchdog
 
-LIMITS = Limits(pressure_min_pa=0.0, pressure_max_pa=6e5, pressure_slew_pa_per_s=3e6, safe_pressure_pa=0.0,
-                output_min=(-0.01,), output_max=(0.1,))
+LIMITS = Limits(
+    pressure_min_pa=0.0,
+    pressure_max_pa=6e5,
+    pressure_slew_pa_per_s=3e6,
+    safe_pressure_pa=0.0,
+    output_min=(-0.01,),
+    output_max=(0.1,),
+)
 PERIOD = 0.01
 
 setpoints = st.one_of(
@@ -51,8 +57,14 @@ def test_nonfinite_setpoint_is_rejected_and_counted() -> None:
 
 
 def test_watchdog_fails_safe_after_stale_periods_and_recovers() -> None:
-    limits = Limits(pressure_min_pa=0.0, pressure_max_pa=6e5, pressure_slew_pa_per_s=1e9,
-                    safe_pressure_pa=1e5, output_min=(0.0,), output_max=(1.0,))
+    limits = Limits(
+        pressure_min_pa=0.0,
+        pressure_max_pa=6e5,
+        pressure_slew_pa_per_s=1e9,
+        safe_pressure_pa=1e5,
+        output_min=(0.0,),
+        output_max=(1.0,),
+    )
     reg = PressureRegulator(limits, Watchdog(stale_periods=3, stale_action="safe"), chambers=1, period_s=PERIOD)
     reg.check_stale(0.0)
     reg.apply(np.array([4e5]), 0.0)
@@ -218,7 +230,6 @@ def test_each_shipped_rig_is_safe_two_periods_after_its_last_command(rig: str) -
         assert k < last_command + 100
     assert k - last_command == 2
     assert np.all(reg.applied == config.limits.safe_pressure_pa)
-
 
 
 def test_checking_every_half_period_trips_at_one_and_a_half_periods() -> None:

@@ -50,12 +50,17 @@ def test_fallback_does_not_take_over_at_start_when_the_active_is_late() -> None:
     assert sel.active == "computed_torque_pid"
 
 
-@pytest.mark.parametrize("request_text, why", [
-    ("rogue", "not a controller of this run"),
-    ("computed_torque_pid@nan", "finite"), ("computed_torque_pid@inf", "finite"), ("computed_torque_pid@-1", ">= 0"),
-    ("computed_torque_pid@soon", "not a time"),
-    ("x" * 1_000_000, "characters"),
-])
+@pytest.mark.parametrize(
+    "request_text, why",
+    [
+        ("rogue", "not a controller of this run"),
+        ("computed_torque_pid@nan", "finite"),
+        ("computed_torque_pid@inf", "finite"),
+        ("computed_torque_pid@-1", ">= 0"),
+        ("computed_torque_pid@soon", "not a time"),
+        ("x" * 1_000_000, "characters"),
+    ],
+)
 def test_only_known_controllers_at_sane_times_are_queued(request_text: str, why: str) -> None:
     """Unknown names, NaN/inf/negative times and huge strings are refused; nothing is queued."""
     sel = Selector(active="pid", known=frozenset({"computed_torque_pid"}))

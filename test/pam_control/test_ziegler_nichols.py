@@ -57,8 +57,10 @@ def test_ultimate_gain_of_the_plant_is_amplitude_independent() -> None:
     params["rig"]["limits"]["pressure_slew_pa_per_s"] = 1e9
     params["plant"]["params"].update(friction_coulomb_n=0.0, friction_static_n=0.0)
     params["plant"]["sensors"]["position"].update(noise_std=0.0, resolution=0.0)
-    found = [ultimate_gain(params, kick, 40.0, initial_gain=200.0, gain_step_ratio=1.05, min_amplitude=1e-7)
-             for kick in (2e-5, 1e-4)]
+    found = [
+        ultimate_gain(params, kick, 40.0, initial_gain=200.0, gain_step_ratio=1.05, min_amplitude=1e-7)
+        for kick in (2e-5, 1e-4)
+    ]
     assert all(r["phase"] == "run" and r["limited_by"] == "none" for r in found)
     kc = [float(r["kc"]) for r in found]
     assert max(kc) / min(kc) < 1.1 and 200.0 < min(kc) < 320.0

@@ -37,12 +37,18 @@ def source_with(params: dict, **fault) -> tuple[DaqSource, FakeDaqBackend]:
     return DaqSource(params, rig, backend), backend
 
 
-@pytest.mark.parametrize(("fault", "channel", "error"), [
-    ("timeout", "", DaqFaultError), ("removed", "", DaqFaultError), ("nan", "contraction", DaqInputError),
-    ("stuck", "muscle_pressure", DaqInputError),
-])
-def test_every_fault_ends_at_the_safe_output_within_two_periods(params: dict, fault: str, channel: str,
-                                                                 error: type) -> None:
+@pytest.mark.parametrize(
+    ("fault", "channel", "error"),
+    [
+        ("timeout", "", DaqFaultError),
+        ("removed", "", DaqFaultError),
+        ("nan", "contraction", DaqInputError),
+        ("stuck", "muscle_pressure", DaqInputError),
+    ],
+)
+def test_every_fault_ends_at_the_safe_output_within_two_periods(
+    params: dict, fault: str, channel: str, error: type
+) -> None:
     params["daq"]["stuck_periods"] = 3 if fault == "stuck" else 0
     params["plant"]["sensors"]["pressure"]["noise_std"] = 200.0  # a live transducer is never constant
     source, backend = source_with(params, fault=fault, fault_channel=channel, fault_at=20)
@@ -109,9 +115,22 @@ def test_without_a_driver_plant_daq_says_so_in_one_line(ros_domain: int) -> None
     import subprocess
     import sys
 
-    result = subprocess.run([sys.executable, "-m", "pam_hw.daq_node", "--ros-args", "--params-file",
-                             str(CONFIG / "single_pam.yaml"), "-p", "rig.timing.mode:=realtime"],
-                            capture_output=True, text=True, timeout=60, check=False)
+    result = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pam_hw.daq_node",
+            "--ros-args",
+            "--params-file",
+            str(CONFIG / "single_pam.yaml"),
+            "-p",
+            "rig.timing.mode:=realtime",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
     if "DaqNotFoundError" not in result.stderr:
         pytest.skip("an NI-DAQmx driver is installed here")
     assert result.returncode == 4

@@ -107,8 +107,17 @@ def test_ankle_energy_does_not_grow_at_constant_pressure() -> None:
     def energy(s: np.ndarray) -> float:
         from scipy.integrate import quad
 
-        potential, _ = quad(lambda th: -(model.muscle_torque(th, 0.0, s[2], s[3]) - model.gravity_torque(th)
-                                         - p.patient_stiffness_n_m_per_rad * th), 0.0, s[0])
+        potential, _ = quad(
+            lambda th: (
+                -(
+                    model.muscle_torque(th, 0.0, s[2], s[3])
+                    - model.gravity_torque(th)
+                    - p.patient_stiffness_n_m_per_rad * th
+                )
+            ),
+            0.0,
+            s[0],
+        )
         return 0.5 * inertia * s[1] ** 2 + potential
 
     energies = []
@@ -172,10 +181,15 @@ def test_arm_energy_is_conserved_without_damping() -> None:
 
         th1, th2, w1, w2 = s[:4]
         kinetic = 0.5 * np.array([w1, w2]) @ model.mass_matrix(th2) @ np.array([w1, w2])
-        gravity = -(0.5 * p.upper_mass_kg + p.lower_mass_kg) * p.gravity_m_s2 * p.upper_length_m * math.cos(th1) \
-            - 0.5 * p.lower_mass_kg * p.gravity_m_s2 * p.lower_length_m * math.cos(th1 + th2)
-        elastic = sum(quad(lambda th, i=i: -(model.muscle_torque(i, th, 0.0, s[4 + i]) + model.spring_torque(i, th)),
-                           0.0, s[i])[0] for i in range(2))
+        gravity = -(0.5 * p.upper_mass_kg + p.lower_mass_kg) * p.gravity_m_s2 * p.upper_length_m * math.cos(
+            th1
+        ) - 0.5 * p.lower_mass_kg * p.gravity_m_s2 * p.lower_length_m * math.cos(th1 + th2)
+        elastic = sum(
+            quad(lambda th, i=i: -(model.muscle_torque(i, th, 0.0, s[4 + i]) + model.spring_torque(i, th)), 0.0, s[i])[
+                0
+            ]
+            for i in range(2)
+        )
         return kinetic + gravity + elastic
 
     from dataclasses import replace

@@ -79,9 +79,13 @@ def test_energy_does_not_grow_at_constant_pressure(model: SinglePamModel) -> Non
 
 @pytest.mark.parametrize(
     ("key", "value", "problem"),
-    [("mass_kg", -0.84, "> 0.0"), ("spring_n_per_m", [1.0, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0], "positive"),
-     ("table_pressure_pa", [0.0, 1.0], "breakpoints"), ("colour", "red", "unknown key"),
-     ("friction_n", [1.0] * 7, "exceed the load")],
+    [
+        ("mass_kg", -0.84, "> 0.0"),
+        ("spring_n_per_m", [1.0, -1.0, 1.0, 1.0, 1.0, 1.0, 1.0], "positive"),
+        ("table_pressure_pa", [0.0, 1.0], "breakpoints"),
+        ("colour", "red", "unknown key"),
+        ("friction_n", [1.0] * 7, "exceed the load"),
+    ],
 )
 def test_unphysical_parameters_are_refused(single_pam_params: dict, key: str, value: object, problem: str) -> None:
     plant = copy.deepcopy(single_pam_params["plant"])

@@ -298,8 +298,9 @@ def test_set_values_a_node_would_refuse(tmp_path: Path, capsys: pytest.CaptureFi
     assert not (tmp_path / "out").exists()
     for value, words in (("[]", "empty array"), ("", "is null"), ("[1, 2.5]", "mixes")):
         out = tmp_path / "out"
-        result = in_process(run.main, [str(RIG), "--out", str(out), "--set", f"rig.limits.pressure_max_pa={value}"],
-                            capsys)
+        result = in_process(
+            run.main, [str(RIG), "--out", str(out), "--set", f"rig.limits.pressure_max_pa={value}"], capsys
+        )
         assert_one_line_refusal(result, "--set rig.limits.pressure_max_pa", *words.split(" "))
         assert not out.exists()
 
@@ -314,20 +315,24 @@ def test_crafted_bags_give_one_line_not_a_traceback(tmp_path: Path, capsys: pyte
         result = in_process(bag_tools.main, ["info", str(bag)], capsys)
         assert result.returncode == 1 and "metadata.yaml is damaged" in result.stdout, result
         assert "Traceback" not in result.stdout + result.stderr
-        assert_one_line_refusal(in_process(analyze.main, [str(bag), "--out", str(tmp_path / "a")], capsys),
-                                "metadata.yaml is damaged")
+        assert_one_line_refusal(
+            in_process(analyze.main, [str(bag), "--out", str(tmp_path / "a")], capsys), "metadata.yaml is damaged"
+        )
         assert_one_line_refusal(in_process(replay.main, ["play", str(bag)], capsys), "metadata.yaml is damaged")
         repaired = in_process(bag_tools.main, ["repair", str(bag)], capsys)  # rewrites it from the MCAP
         assert repaired.returncode == 0 and "verified" in repaired.stdout, repaired
     garbage = tmp_path / "garbage"
     writer = BagWriter(garbage, "zstd", 4096, {"controller": "test"})
-    writer.add_topic("/pam/state", "sensor_msgs/msg/JointState", qos_profiles(reliable=True, transient_local=False,
-                                                                               depth=10))
+    writer.add_topic(
+        "/pam/state", "sensor_msgs/msg/JointState", qos_profiles(reliable=True, transient_local=False, depth=10)
+    )
     for k in range(5):
         writer.write("/pam/state", (k + 1) * 10_000_000, b"\x00\x01\x00\x00garbage!")
     writer.close()
-    for main, argv in ((analyze.main, [str(garbage), "--out", str(tmp_path / "g")]),
-                       (replay.main, ["openloop", str(garbage), str(RIG), "--controller", "pid"])):
+    for main, argv in (
+        (analyze.main, [str(garbage), "--out", str(tmp_path / "g")]),
+        (replay.main, ["openloop", str(garbage), str(RIG), "--controller", "pid"]),
+    ):
         result = in_process(main, argv, capsys)
         errors = [line for line in result.stderr.splitlines() if "error" in line]
         assert result.returncode == 2 and len(errors) == 1 and "Could not deserialize" in errors[0], result
@@ -351,9 +356,22 @@ def test_a_bag_is_never_overwritten_nor_repaired_while_written(
     with pytest.raises(FileExistsError, match="already holds a bag"):
         BagWriter(bag)
     recorder = subprocess.run(
-        [sys.executable, "-m", "pam_tools.recorder_node", "--ros-args", "-r", "__ns:=/pam", "--params-file", str(RIG),
-         "-p", f"bag.directory:={bag}"],
-        capture_output=True, text=True, timeout=60, check=False,
+        [
+            sys.executable,
+            "-m",
+            "pam_tools.recorder_node",
+            "--ros-args",
+            "-r",
+            "__ns:=/pam",
+            "--params-file",
+            str(RIG),
+            "-p",
+            f"bag.directory:={bag}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
         env={**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_DOMAIN_ID": str(ros_domain)},
     )
     errors = [line for line in recorder.stderr.splitlines() if line.startswith("error:")]
@@ -361,8 +379,9 @@ def test_a_bag_is_never_overwritten_nor_repaired_while_written(
     assert "Traceback" not in recorder.stderr
     assert {p.name: p.read_bytes() for p in bag.iterdir()} == before
     live = BagWriter(tmp_path / "live")  # a recorder writing, no summary yet
-    live.add_topic("/pam/state", "sensor_msgs/msg/JointState", qos_profiles(reliable=True, transient_local=False,
-                                                                             depth=10))
+    live.add_topic(
+        "/pam/state", "sensor_msgs/msg/JointState", qos_profiles(reliable=True, transient_local=False, depth=10)
+    )
     live.write("/pam/state", 10_000_000, b"\x00\x01\x00\x00" + bytes(40))
     live.flush()
     assert_one_line_refusal(in_process(bag_tools.main, ["repair", str(tmp_path / "live")], capsys), "is in use")
@@ -432,15 +451,19 @@ def test_run_params_strings_stay_strings_for_rcl(tmp_path: Path) -> None:
     from pam_tools.run import RosParamDumper
 
     path = tmp_path / "run_params.yaml"
-    path.write_text(yaml.dump({"/**": {"ros__parameters": {"k": "y", "l": ["a", "n"], "m": "N"}}},
-                              Dumper=RosParamDumper))
+    path.write_text(
+        yaml.dump({"/**": {"ros__parameters": {"k": "y", "l": ["a", "n"], "m": "N"}}}, Dumper=RosParamDumper)
+    )
     context = rclpy.Context()
     rclpy.init(args=["--ros-args", "--params-file", str(path)], context=context)
     try:
         node = rclpy.create_node("dump_check", context=context, automatically_declare_parameters_from_overrides=True)
         values = {name: node.get_parameter(name) for name in ("k", "l", "m")}
         assert [(p.type_, p.value) for p in values.values()] == [
-            (Parameter.Type.STRING, "y"), (Parameter.Type.STRING_ARRAY, ["a", "n"]), (Parameter.Type.STRING, "N")]
+            (Parameter.Type.STRING, "y"),
+            (Parameter.Type.STRING_ARRAY, ["a", "n"]),
+            (Parameter.Type.STRING, "N"),
+        ]
         node.destroy_node()
     finally:
         rclpy.shutdown(context=context)
@@ -449,10 +472,17 @@ def test_run_params_strings_stay_strings_for_rcl(tmp_path: Path) -> None:
 def test_pam_run_tells_an_old_controller_name_its_new_one(tmp_path: Path) -> None:
     """Issue 18 item 5: a rig YAML (or --controller) with a pre-rename block name: one line naming the new name."""
     old_rig = tmp_path / "my_rig.yaml"
-    old_rig.write_text(RIG.read_text().replace("\n      pid:\n", "\n      zn_pi:\n").replace(
-        "controller: pid\n", "controller: zn_pi\n"))
-    assert_one_line_refusal(tool("pam_tools.run", str(old_rig), "--out", str(tmp_path / "a")),
-                            "controllers.zn_pi", "renamed to 'pid'")
-    assert_one_line_refusal(tool("pam_tools.run", str(RIG), "--controller", "zn_pi", "--out", str(tmp_path / "b")),
-                            "controllers.zn_pi", "renamed to 'pid'")
+    old_rig.write_text(
+        RIG.read_text()
+        .replace("\n      pid:\n", "\n      zn_pi:\n")
+        .replace("controller: pid\n", "controller: zn_pi\n")
+    )
+    assert_one_line_refusal(
+        tool("pam_tools.run", str(old_rig), "--out", str(tmp_path / "a")), "controllers.zn_pi", "renamed to 'pid'"
+    )
+    assert_one_line_refusal(
+        tool("pam_tools.run", str(RIG), "--controller", "zn_pi", "--out", str(tmp_path / "b")),
+        "controllers.zn_pi",
+        "renamed to 'pid'",
+    )
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

@@ -29,9 +29,24 @@ def test_sigkilled_recorder_loses_at_most_one_second(tmp_path: Path, ros_domain:
     bag = tmp_path / "bag"
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     recorder = subprocess.Popen(
-        [sys.executable, "-m", "pam_tools.recorder_node", "--ros-args", "--params-file",
-         str(CONFIG / "single_pam.yaml"), "-p", f"bag.directory:={bag}", "-p", "graph.roles:=[recorder]",
-         "-p", "bag.flush_period_s:=0.5"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        [
+            sys.executable,
+            "-m",
+            "pam_tools.recorder_node",
+            "--ros-args",
+            "--params-file",
+            str(CONFIG / "single_pam.yaml"),
+            "-p",
+            f"bag.directory:={bag}",
+            "-p",
+            "graph.roles:=[recorder]",
+            "-p",
+            "bag.flush_period_s:=0.5",
+        ],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+    )
     rclpy.init()
     node = rclpy.create_node("fake_plant")
     pub = node.create_publisher(JointState, "/pam/state", STREAM_QOS)
@@ -58,7 +73,7 @@ def test_sigkilled_recorder_loses_at_most_one_second(tmp_path: Path, ros_domain:
     assert counts["/pam/state"] > 0
     stamps = [messages.stamp_ns(m.header.stamp) for m in read_topics(bag, ["/pam/state"])["/pam/state"].messages]
     assert stamps == sorted(stamps) and len(set(stamps)) == len(stamps)
-    assert stamps == sent[:len(stamps)]  # nothing in the middle is missing
+    assert stamps == sent[: len(stamps)]  # nothing in the middle is missing
     assert killed_at - stamps[-1] < 1_000_000_000  # at most the last second is lost
 
 
@@ -83,11 +98,17 @@ def test_a_bag_from_rosbags_writer_is_analysed(tmp_path: Path) -> None:
         for k, (tk, yk) in enumerate(zip(t, y, strict=True)):
             ns = k * 10_000_000
             stamp = header(stamp=time_type(sec=ns // 10**9, nanosec=ns % 10**9), frame_id="")
-            msg = joint_state(header=stamp, name=["x"], position=np.array([yk]), velocity=np.array([0.0]),
-                              effort=np.array([0.0]))
+            msg = joint_state(
+                header=stamp, name=["x"], position=np.array([yk]), velocity=np.array([0.0]), effort=np.array([0.0])
+            )
             writer.write(state, ns, store.serialize_cdr(msg, "sensor_msgs/msg/JointState"))
-            goal = point(positions=np.array([0.05]), velocities=np.array([0.0]), accelerations=np.array([0.0]),
-                         effort=np.array([], dtype=float), time_from_start=duration(sec=0, nanosec=0))
+            goal = point(
+                positions=np.array([0.05]),
+                velocities=np.array([0.0]),
+                accelerations=np.array([0.0]),
+                effort=np.array([], dtype=float),
+                time_from_start=duration(sec=0, nanosec=0),
+            )
             traj = trajectory(header=stamp, joint_names=["x"], points=[goal])
             writer.write(ref, ns, store.serialize_cdr(traj, "trajectory_msgs/msg/JointTrajectory"))
             del tk
@@ -111,8 +132,9 @@ def test_dataframes_per_topic(tmp_path: Path) -> None:
     assert state.index[1] == pytest.approx(0.01)
 
 
-def test_info_verifies_the_file_and_repair_never_destroys_its_input(tmp_path: Path,
-                                                                    capsys: pytest.CaptureFixture[str]) -> None:
+def test_info_verifies_the_file_and_repair_never_destroys_its_input(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """Issue 13 item 7: info says truncated/damaged instead of counts; repair writes aside, keeps the input."""
     from pam_tools.bag_tools import info, main, scan
     from test.pam_tools.test_bad_input import small_bag
@@ -171,8 +193,11 @@ def test_info_verifies_the_file_and_repair_never_destroys_its_input(tmp_path: Pa
     assert code == 0 and "repaired: true" in out
     assert (truncated / "truncated_0.mcap").read_bytes() == repaired  # complete: not rewritten
     assert (truncated / "truncated_0.mcap.damaged").read_bytes() == cut
-    assert sorted(p.name for p in truncated.iterdir()) == ["metadata.yaml", "truncated_0.mcap",
-                                                          "truncated_0.mcap.damaged"]
+    assert sorted(p.name for p in truncated.iterdir()) == [
+        "metadata.yaml",
+        "truncated_0.mcap",
+        "truncated_0.mcap.damaged",
+    ]
 
 
 def test_repair_of_an_mcap_without_schemas_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

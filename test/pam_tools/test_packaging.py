@@ -22,7 +22,9 @@ def test_committed_launch_file_is_generated_from_the_table() -> None:
     assert committed == launch_xml()
     execs = [n.get("exec") for n in ET.fromstring(committed).iter("node")]
     assert set(execs) == {exe for role, (exe, _) in NODES.items() if role != "plant"} | {
-        "$(var controller_exec)", "$(var plant_exec)"}
+        "$(var controller_exec)",
+        "$(var plant_exec)",
+    }
 
 
 def test_every_executable_is_a_console_script() -> None:
@@ -53,8 +55,14 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
         target = source / name
         target.parent.mkdir(parents=True, exist_ok=True)
         shutil.copy2(ROOT / name, target)
-    result = subprocess.run([str(COLCON), "build", "--base-paths", "src"], cwd=tmp_path, capture_output=True,
-                            text=True, timeout=300, check=False)
+    result = subprocess.run(
+        [str(COLCON), "build", "--base-paths", "src"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
     assert result.returncode == 0, result.stdout + result.stderr
     lib = tmp_path / "install" / "pam_rigs" / "lib" / "pam_rigs"
     tools = ["plant_daq", "pam-run", "pam-analyze", "pam-live"]
@@ -64,8 +72,9 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     assert (share / "config" / "single_pam.yaml").is_file()
     assert (share / "config" / "foxglove" / "single_pam.json").is_file()
     assert (share / "launch" / "pam_graph.launch.xml").is_file()
-    assert (tmp_path / "install" / "pam_rigs" / "share" / "ament_index" / "resource_index" / "packages"
-            / "pam_rigs").is_file()
+    assert (
+        tmp_path / "install" / "pam_rigs" / "share" / "ament_index" / "resource_index" / "packages" / "pam_rigs"
+    ).is_file()
 
 
 def test_launch_graph_shuts_down_with_any_node_and_names_are_unique() -> None:
@@ -86,7 +95,7 @@ def test_launch_graph_shuts_down_with_any_node_and_names_are_unique() -> None:
     for node in nodes:
         name = node.get("name")
         if name.startswith("$(var "):
-            name = defaults[name[len("$(var "):-1]]
+            name = defaults[name[len("$(var ") : -1]]
         resolved.append((node.get("namespace"), name))
     helpers = [(ns, f"{name}_io") for ns, name in resolved if name == "recorder"]
     assert len(set(resolved + helpers)) == len(resolved) + len(helpers) == 6

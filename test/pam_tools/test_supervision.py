@@ -301,9 +301,21 @@ def test_replay_never_publishes_command_topics_by_default(tmp_path: Path, ros_do
         renamed.create_publisher(JointState, "/sim2/state", STREAM_QOS)
         received["renamed_rig"] = 0
         refused = subprocess.run(
-            [sys.executable, "-m", "pam_tools.replay", "play", str(bag), "--topics", "/pam/pressure/applied",
-             "--remap", "/pam/pressure/applied:=/sim2/pressure/applied"],
-            capture_output=True, text=True, timeout=60, check=False,
+            [
+                sys.executable,
+                "-m",
+                "pam_tools.replay",
+                "play",
+                str(bag),
+                "--topics",
+                "/pam/pressure/applied",
+                "--remap",
+                "/pam/pressure/applied:=/sim2/pressure/applied",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
         )
         renamed.destroy_node()
         assert refused.returncode == 2, refused.stderr
@@ -314,17 +326,29 @@ def test_replay_never_publishes_command_topics_by_default(tmp_path: Path, ros_do
         # a live rig in the bag's own namespace: its plant publishes state, so nothing is replayed into it
         live_plant = rclpy.create_node("plant_sim", namespace="/pam")
         live_plant.create_publisher(JointState, "/pam/state", STREAM_QOS)
-        refused = subprocess.run([sys.executable, "-m", "pam_tools.replay", "play", str(bag), "--rate", "20"],
-                                 capture_output=True, text=True, timeout=60, check=False)
+        refused = subprocess.run(
+            [sys.executable, "-m", "pam_tools.replay", "play", str(bag), "--rate", "20"],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
         live_plant.destroy_node()
         assert refused.returncode == 2, refused.stderr
         last = refused.stderr.strip().splitlines()[-1]  # the node's name may not be discovered yet: "a node"
         assert last.startswith("pam-replay: error: /pam/state: ") and last.endswith(
             "publishes it live; replayed messages would mix with the live graph's (remap the bag out of it, "
-            "e.g. --remap /pam/state:=/replay/pam/state)"), last
+            "e.g. --remap /pam/state:=/replay/pam/state)"
+        ), last
     finally:
         other_rig.destroy_node()
         node.destroy_node()
         rclpy.shutdown()
-    assert received == {"state": 50, "applied": 0, "emergency_stop": 0, "remapped": 50, "other_rig": 0,
-                        "renamed_rig": 0}
+    assert received == {
+        "state": 50,
+        "applied": 0,
+        "emergency_stop": 0,
+        "remapped": 50,
+        "other_rig": 0,
+        "renamed_rig": 0,
+    }
