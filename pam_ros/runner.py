@@ -25,6 +25,7 @@ from pam_ros.data_loop import ServiceExecutor, serve_data
 from pam_ros.params import parameter
 
 SHUTDOWN_REPORT_S = 8.0  # pam-run escalates to SIGKILL after 10 s
+SPIN_POLL_S = 0.1  # the executor thread sees the stop within this (rclpy keeps waiting after a bare wake())
 
 NodeT = TypeVar("NodeT", bound=Node)
 
@@ -91,7 +92,7 @@ def run_nodes(specs: list[NodeSpec[Any]]) -> int:
             # without waiting for a spin in progress (InvalidHandle in the spin thread, exit 1: seen once
             # under load); this loop ends first, and `shutdown` then runs on an idle executor
             while not executor_stop.is_set() and executor.context.ok():
-                executor.spin_once()
+                executor.spin_once(timeout_sec=SPIN_POLL_S)  # a guard-only wake does not end a spin_once
 
         threads = [threading.Thread(target=_spin, args=(spin_executor, stop, errors), daemon=True)]
         if split:

@@ -103,7 +103,7 @@ def run_locked(plan: RunPlan) -> int:
     if outcome.failure is not None:
         report_failure(outcome.failure)
         return 1
-    recorder = outcome.of_role("recorder")
+    recorder = outcome.of_role(plan.supervised_as("recorder"))  # with --group plant,recorder: the group
     if recorder.popen.returncode != 0:
         report_failure(recorder)
         return 1

@@ -111,6 +111,12 @@ class RunPlan:
     def nodes_of(self, role: str) -> list[NodeLaunch]:
         return [node for node in self.nodes if node.role == role]
 
+    def supervised_as(self, role: str) -> str:
+        """The supervised role of the process that runs `role` (a grouped role runs in the group's)."""
+        if role not in self.group:
+            return role
+        return "plant" if "plant" in self.group else self.group[0]
+
 
 def names(csv: str) -> list[str]:
     """The entries of a comma-separated option, empty ones dropped."""

@@ -102,6 +102,11 @@ class Rogue:
         if self.t0_s is None:
             self.t0_s = self.state_stamp_s
 
+    def spin_for(self, wall_s: float) -> None:
+        deadline = time.monotonic() + wall_s
+        while time.monotonic() < deadline:
+            self.rclpy.spin_once(self.node, timeout_sec=0.005)
+
     def spin_until(self, done: Any, timeout_s: float = 60.0, what: str = "") -> None:
         deadline = time.monotonic() + timeout_s
         while not done():
@@ -194,9 +199,15 @@ def attack(rogue: Rogue) -> dict[str, Any]:
     seen = rogue.stops_seen
     rogue.estop.publish(Bool(data=True))  # topic and service race: the reset waits for the stop to be seen
     rogue.spin_until(lambda: rogue.stops_seen > seen, what="the topic stop")
+    # lockstep: while an earlier stop is latched every tick's applied pressure is labelled emergency_stop, so
+    # the label does not prove this topic message was taken: give its delivery 0.3 s of wall time (typical:
+    # < 5 ms; under a loaded full suite the reset overtook it once), here and after the release
+    settle_s = 0.3 if rogue.lockstep else 0.0
+    rogue.spin_for(settle_s)
     rogue.wait_run_time(3.2)
     refused = rogue.call(rogue.reset)
     rogue.estop.publish(Bool(data=False))
+    rogue.spin_for(settle_s)
     rogue.wait_run_time(3.4)
     cleared = rogue.call(rogue.reset)
     rogue.wait_run_time(4.0)  # 5: the emergency-stop service, then reset

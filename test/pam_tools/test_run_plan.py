@@ -338,3 +338,10 @@ def test_ankle_rig_plans_its_own_namespace_and_defaults(tmp_path: Path) -> None:
     assert p.rig.name == "ankle" and p.nodes[0].ros_args[:2] == ("-r", f"__ns:={p.rig.namespace}")
     assert [n.name for n in p.nodes_of("controller")] == ["pid", "computed_torque_pid"]
     assert all(str(ANKLE) in n.ros_args for n in p.nodes)
+
+
+def test_a_grouped_recorder_is_supervised_as_its_group(tmp_path: Path) -> None:
+    """`--group plant,recorder`: pam-run looks for the recorder's exit in the group's process (was StopIteration)."""
+    grouped = plan(tmp_path, "--group", "plant,recorder")
+    assert grouped.supervised_as("recorder") == "plant" and grouped.supervised_as("regulator") == "regulator"
+    assert plan(tmp_path / "b", "--group", "recorder,regulator").supervised_as("recorder") == "recorder"
