@@ -148,11 +148,16 @@ class ReferenceGenerator:
         self.scenario = scenario
         self.outputs = outputs
         self._at: Callable[[float], tuple[float, float, float]] = scenario.at
+        self._rest = (0.0,) * (outputs - 1)
 
     def __call__(self, t_s: float) -> Reference:
-        pos, vel, acc = np.zeros(self.outputs), np.zeros(self.outputs), np.zeros(self.outputs)
-        pos[0], vel[0], acc[0] = self._at(t_s)
-        return Reference(pos, vel, acc)
+        pos, vel, acc = self._at(t_s)
+        rest = self._rest  # the other channels' zero references
+        return Reference(
+            np.array([pos, *rest], dtype=float),
+            np.array([vel, *rest], dtype=float),
+            np.array([acc, *rest], dtype=float),
+        )
 
 
 def load_scenario(parameters: Mapping[str, Any], name: str, outputs: int) -> ReferenceGenerator:

@@ -134,7 +134,10 @@ class PressureRegulator:
         now = stamp_s if now_s is None else now_s
         if self.latched is not None:
             return self._reject("latched")
-        values = [float(v) for v in np.ravel(setpoint_pa)]
+        if type(setpoint_pa) is np.ndarray and setpoint_pa.dtype == np.float64:
+            values = setpoint_pa.ravel().tolist()  # the same Python floats, without a float() per element
+        else:
+            values = [float(v) for v in np.ravel(setpoint_pa)]
         if len(values) != len(self.applied):
             return self._reject("wrong_length")
         if not all(math.isfinite(v) for v in values):
@@ -150,17 +153,19 @@ class PressureRegulator:
         max_step = self.limits.pressure_slew_pa_per_s * min(max(elapsed, 0.0), self.period_s)
         clipped = slewed = False
         limited = []
-        for value, previous in zip(values, self.applied.tolist(), strict=True):
+        previous_applied = self.applied.tolist()
+        for value, previous in zip(values, previous_applied, strict=True):
             clamped = min(max(value, low), high)
             clipped |= clamped != value
             bounded = min(max(clamped, previous - max_step), previous + max_step)
             slewed |= bounded != clamped
             limited.append(bounded)
-        self.counters.clipped += clipped
-        self.counters.slew_limited += slewed
-        self.counters.accepted += 1
+        counters = self.counters
+        counters.clipped += clipped
+        counters.slew_limited += slewed
+        counters.accepted += 1
         self.decision = "accepted"
-        return self._set(np.array(limited), now)
+        return self._set_floats(limited, previous_applied, now)
 
     def check_stale(self, now_s: float) -> bool:
         """True when the last accepted command is older than `stale_periods` periods at `now_s`; then fail safe."""
@@ -186,6 +191,16 @@ class PressureRegulator:
         counter = "rejected_" + reason
         setattr(self.counters, counter, getattr(self.counters, counter) + 1)
         return self.applied.copy()
+
+    def _set_floats(self, pressures: list[float], applied: list[float], now_s: float) -> np.ndarray:
+        """`_set` for `apply`'s list of floats, `applied` being `self.applied` as a list: the same checks
+        on Python floats (list equality is `np.array_equal` here: same length, NaN never let out)."""
+        if not all(map(math.isfinite, pressures)):  # defensive: never let NaN out
+            return self._set(np.array(pressures), now_s)
+        if self._last_change_s is None or pressures != applied:
+            self._last_change_s = now_s
+        self.applied = np.array(pressures)
+        return np.array(pressures)
 
     def _set(self, pressures: np.ndarray, now_s: float) -> np.ndarray:
         if not all(math.isfinite(p) for p in pressures):  # defensive: never let NaN out

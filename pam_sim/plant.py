@@ -14,7 +14,7 @@ import numpy as np
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.signals import Measurement
 from pam_sim.models import PlantModel, build_model
-from pam_sim.sensors import Sensor, SensorConfig, VelocityFilter
+from pam_sim.sensors import NormalStream, Sensor, SensorConfig, VelocityFilter
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -55,7 +55,7 @@ class Plant:
         if self.substeps < 1:
             raise ConfigError("rig.timing.integration_step_s", "longer than the control period")
         self.dt = period_s / self.substeps
-        rng = np.random.default_rng(self.common.seed)
+        rng = NormalStream(np.random.default_rng(self.common.seed))  # one stream, drawn in channel order
         n_out, n_ch = len(self.model.outputs), len(self.model.chambers)
         sensors = self.common.sensors
         unknown = sorted(set(sensors.channels) - set(self.model.outputs))
@@ -70,11 +70,17 @@ class Plant:
         self.state = self.model.initial_state()
         tau = sensors.velocity_filter_s
         self._velocity_filter = VelocityFilter(n_out, period_s, tau) if tau > 0.0 else None  # None: true velocity
+        # per tick: the bound `measure` of each channel, and the model's own fine-step loop if it has one
+        self._position_measures = [sensor.measure for sensor in self._position_sensors]
+        self._pressure_measures = [sensor.measure for sensor in self._pressure_sensors]
+        self._model_advance = getattr(self.model, "advance", None)
+        # optional: (positions, velocities, efforts, pressures) as lists, = measured_outputs + chamber_pressures
+        self._measured_floats = getattr(self.model, "measured_floats", None)
 
     def advance(self, command_pa: np.ndarray) -> None:
         """Integrate one control period with the regulator commands held (zero-order hold)."""
         command = np.asarray(command_pa, dtype=float)
-        fast = getattr(self.model, "advance", None)  # a model may loop its fine steps itself
+        fast = self._model_advance  # a model may loop its fine steps itself
         if fast is not None:
             self.state = fast(self.state, command, self.dt, self.substeps)
             return
@@ -85,10 +91,19 @@ class Plant:
 
     def measure(self) -> Measurement:
         """Sensor readings of the current state."""
-        position, velocity, effort = self.model.measured_outputs(self.state)
-        measured = np.array([s.measure(float(v)) for s, v in zip(self._position_sensors, position, strict=True)])
+        floats = self._measured_floats
+        if floats is not None:
+            position, velocity, effort, pressures = floats(self.state)
+        else:
+            position, velocity, effort = (np.asarray(a).tolist() for a in self.model.measured_outputs(self.state))
+            pressures = np.asarray(self.model.chamber_pressures(self.state)).tolist()
+        measured = [measure(v) for measure, v in zip(self._position_measures, position, strict=True)]
         if self._velocity_filter is not None:
-            velocity = self._velocity_filter.update(measured)
-        pressures = self.model.chamber_pressures(self.state)
-        pressure = np.array([s.measure(float(p)) for s, p in zip(self._pressure_sensors, pressures, strict=True)])
-        return Measurement(measured, np.asarray(velocity, dtype=float), np.asarray(effort, dtype=float), pressure)
+            velocity = self._velocity_filter.update_floats(measured)
+        pressure = [measure(p) for measure, p in zip(self._pressure_measures, pressures, strict=True)]
+        return Measurement(
+            np.array(measured, dtype=float),
+            np.array(velocity, dtype=float),
+            np.array(effort, dtype=float),
+            np.array(pressure, dtype=float),
+        )

@@ -23,12 +23,44 @@ class SensorConfig:
     delay_periods: int = param("control periods of transport delay", default=0, ge=0)
 
 
-class Sensor:
-    """Applies noise, then quantisation, then delay, to one channel per call."""
+class NormalStream:
+    """Standard normal draws of one generator, drawn a block at a time, handed out one by one.
 
-    def __init__(self, config: SensorConfig, rng: np.random.Generator) -> None:
+    Why: `Generator.normal(0, s)` per channel per tick costs about 1 us of call overhead; a block
+    of `standard_normal` gives the same numbers in the same order (numpy's `normal(loc, scale)` is
+    `loc + scale * standard_normal()`, element by element, no caching between calls), so the
+    sensors that share one stream draw exactly what they drew from the generator one call at a
+    time (`test/pam_sim/test_sensors.py`). Only the generator's state after the run differs (it
+    is ahead by the unused part of the block): nothing else may draw from it.
+    """
+
+    BLOCK = 1024
+
+    def __init__(self, rng: np.random.Generator) -> None:
+        self._rng = rng
+        self._block: list[float] = []
+        self._next = 0
+
+    def __call__(self) -> float:
+        """The next standard normal draw."""
+        if self._next == len(self._block):
+            self._block = self._rng.standard_normal(self.BLOCK).tolist()
+            self._next = 0
+        value = self._block[self._next]
+        self._next += 1
+        return value
+
+
+class Sensor:
+    """Applies noise, then quantisation, then delay, to one channel per call.
+
+    `rng`: a generator (one scalar draw per call) or a `NormalStream` the plant's sensors share
+    (the same numbers, faster)."""
+
+    def __init__(self, config: SensorConfig, rng: np.random.Generator | NormalStream) -> None:
         self.config = config
         self._rng = rng
+        self._stream = rng if isinstance(rng, NormalStream) else None
         self._queue: deque[float] = deque()
         # read once: measure() runs per channel per tick
         self._noise_std, self._resolution, self._delay = config.noise_std, config.resolution, config.delay_periods
@@ -38,7 +70,10 @@ class Sensor:
     def measure(self, true_value: float) -> float:
         value = true_value
         if self._noise_std > 0.0:
-            value += float(self._rng.normal(0.0, self._noise_std))
+            if self._stream is not None:
+                value += 0.0 + self._noise_std * self._stream()  # = Generator.normal(0.0, std), see NormalStream
+            else:
+                value += float(self._rng.normal(0.0, self._noise_std))  # type: ignore[union-attr]  # a Generator here
         if self._resolution > 0.0:
             value = round(value / self._resolution) * self._resolution
         if self._delay == 0:
@@ -70,14 +105,24 @@ class VelocityFilter:
             )
         self.period_s = period_s
         self.alpha = period_s / (time_constant_s + period_s) if time_constant_s > 0.0 else 1.0
-        self._estimate = np.zeros(channels)
-        self._previous: np.ndarray | None = None
+        self._channels = channels
+        self._estimate = [0.0] * channels
+        self._previous: list[float] | None = None
 
-    def update(self, position: np.ndarray) -> np.ndarray:
+    def update(self, position: np.ndarray | list[float]) -> np.ndarray:
         """The velocity estimate [SI unit of the position per s] after this sample (a copy)."""
-        position = np.array(position, dtype=float)
-        if self._previous is not None:
-            raw = (position - self._previous) / self.period_s
-            self._estimate = self._estimate + self.alpha * (raw - self._estimate)
-        self._previous = position
-        return self._estimate.copy()
+        return np.array(self.update_floats(np.asarray(position, dtype=float).tolist()))
+
+    def update_floats(self, position: list[float]) -> list[float]:
+        """`update` on a list of floats (the plant's per-tick path): element by element the same
+        IEEE operations as the array form, so the same bits; the list returned is the caller's."""
+        if len(position) != self._channels:
+            raise ValueError(f"velocity filter of {self._channels} channels got {len(position)} positions")
+        previous, period, alpha = self._previous, self.period_s, self.alpha
+        if previous is not None:
+            estimate = self._estimate
+            self._estimate = [
+                v + alpha * ((y - y0) / period - v) for y, y0, v in zip(position, previous, estimate, strict=True)
+            ]
+        self._previous = list(position)
+        return list(self._estimate)

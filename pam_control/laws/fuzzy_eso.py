@@ -165,7 +165,8 @@ class FuzzyEsoBlf:
         x1 = float(measurement.pressure_pa[0]) / PA_PER_BAR
         y_d, yd_rate, yd_accel = self.planner.step(float(reference.position[0]), float(measurement.velocity[1]))
         phi = fuzzy_basis(x1, self.eso.x2)
-        self.eso.step(x1, self.u, float(self.theta @ phi), self.dt)
+        fuzzy = float(self.theta @ phi)  # th^' phi, used twice below (theta changes only at the end)
+        self.eso.step(x1, self.u, fuzzy, self.dt)
         x2, xe, x1_hat = self.eso.x2, self.eso.xe, self.eso.x1
         z1 = x1 - y_d
         self._monitor("z1", z1, c.mb1)
@@ -185,7 +186,7 @@ class FuzzyEsoBlf:
             -c.k2 * z2
             + p.valve_b * x2
             + p.valve_c * x1
-            - float(self.theta @ phi)
+            - fuzzy
             - xe
             - 3.0 * c.lambda0**2 * (x1 - x1_hat)
             + dalpha_dx1 * x2

@@ -91,6 +91,7 @@ class PidLaw:
         self.pid = Pid(config, period_s)
         self.bias = np.asarray(config.chamber_bias_pa, dtype=float)
         self.gain = np.asarray(config.chamber_gain, dtype=float)
+        self._chambers = list(zip(self.bias.tolist(), self.gain.tolist(), strict=True))  # per tick, as floats
         self._bumpless_u: float | None = None
 
     def reset(self, measurement: Measurement, applied_pa: np.ndarray) -> None:
@@ -105,8 +106,12 @@ class PidLaw:
         if pending is not None:
             self._bumpless_u = None
             self.pid.reset(error, y, pending)
-            return self.bias + self.gain * pending
-        return self.bias + self.gain * self.pid.update(error, y)
+            return self._pressures(pending)
+        return self._pressures(self.pid.update(error, y))
+
+    def _pressures(self, u: float) -> np.ndarray:
+        """bias + gain u per chamber: the same IEEE operations as the array expression, one array."""
+        return np.array([bias + gain * u for bias, gain in self._chambers])
 
 
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> PidLaw:

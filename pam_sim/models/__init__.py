@@ -47,7 +47,10 @@ class PlantModel(Protocol):
         ...
 
     # Optional: `advance(state, command_pa, dt, steps)` doing `steps` fine steps at once
-    # (a model's own hot loop); `pam_sim.plant.Plant` uses it when present.
+    # (a model's own hot loop), and `measured_floats(state)` giving (positions, velocities,
+    # efforts, chamber pressures) as lists of floats, the values of `measured_outputs` and
+    # `chamber_pressures` without their arrays; `pam_sim.plant.Plant` uses them when present
+    # (`test/pam_sim/test_model_advance.py` checks both against the reference forms, bit for bit).
 
 
 class ModelFactory(Protocol):

@@ -147,9 +147,13 @@ class AnkleModel:
         return theta, omega, p_b, p_t
 
     def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        position, velocity, effort, _ = self.measured_floats(state)
+        return np.array(position), np.array(velocity), np.array(effort)
+
+    def measured_floats(self, state: np.ndarray) -> tuple[list[float], list[float], list[float], list[float]]:
+        """(position, velocity, effort, chamber pressures) as lists: the plant's per-tick read."""
         theta, omega, p_b, p_t = (float(s) for s in state)
-        torque = self.muscle_torque(theta, omega, p_b, p_t)
-        return np.array([theta]), np.array([omega]), np.array([torque])
+        return [theta], [omega], [self.muscle_torque(theta, omega, p_b, p_t)], [p_b, p_t]
 
     def chamber_pressures(self, state: np.ndarray) -> np.ndarray:
         return np.array([state[2], state[3]])

@@ -121,12 +121,61 @@ class CylinderForceModel:
         chi += dt * chi_dot
         return np.array([t + dt, pressure, rate, chi, chi_dot, zeta])
 
+    def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
+        """`steps` calls of `step` in plain floats with its constants taken out of the loop: the same
+        operations in the same order, so the same bits (`test/pam_sim/test_model_advance.py`)."""
+        p = self.params
+        t, pressure, rate, chi, chi_dot, zeta = (
+            state.tolist() if type(state) is np.ndarray else (float(s) for s in state)
+        )
+        u_command = p.valve_c / p.valve_a * float(command_pa[0]) / PA_PER_BAR
+        disturbed, amplitude, start = p.disturbance_amplitude != 0.0, p.disturbance_amplitude, p.disturbance_start_s
+        omega = 2.0 * math.pi * p.disturbance_frequency_hz  # disturbance(): (2 pi f) t, grouped as there
+        a, c, offset = p.valve_a, p.valve_c, p.valve_offset_bar_s2
+        valve_denominator = 1.0 + dt * p.valve_b
+        presliding, area, mass = p.presliding_m, p.piston_area_m2, p.moving_mass_kg
+        weight = p.moving_mass_kg * p.gravity_m_s2 * math.cos(p.axis_angle_rad)
+        seal, seal_per_pa, retraction = p.seal_friction_n, p.seal_friction_n_per_pa, p.retraction_friction_ratio
+        contact_k, contact_c = p.contact_stiffness_n_per_m, p.contact_damping_n_s_per_m
+        end_stop, end_stop_k = p.end_stop_m, p.end_stop_stiffness_n_per_m
+        end_stop_damping = 2.0 * math.sqrt(p.end_stop_stiffness_n_per_m * p.moving_mass_kg)
+        sin = math.sin
+        for _ in range(steps):
+            u = u_command + (amplitude * sin(omega * t) if disturbed and not t < start else 0.0)
+            p_bar, rate_bar = pressure / PA_PER_BAR, rate / PA_PER_BAR
+            rate_bar = (rate_bar + dt * (a * u - c * p_bar - offset)) / valve_denominator
+            p_bar += dt * rate_bar
+            if p_bar < 0.0:  # a valve cannot draw a vacuum in the chamber
+                p_bar, rate_bar = 0.0, max(rate_bar, 0.0)
+            pressure, rate = p_bar * PA_PER_BAR, rate_bar * PA_PER_BAR
+            zeta = (zeta + dt * chi_dot / presliding) / (1.0 + dt * abs(chi_dot) / presliding)
+            friction = seal + seal_per_pa * max(pressure, 0.0)  # friction_amplitude
+            if not zeta >= 0.0:
+                friction = friction * retraction
+            force = area * pressure - weight - friction * zeta
+            damping = 0.0
+            if chi > 0.0:
+                force -= contact_k * chi
+                damping = contact_c
+            if chi < end_stop:
+                force += end_stop_k * (end_stop - chi)
+                damping += end_stop_damping
+            chi_dot = (chi_dot + dt * force / mass) / (1.0 + dt * damping / mass)
+            chi += dt * chi_dot
+            t = t + dt
+        return np.array([t, pressure, rate, chi, chi_dot, zeta])
+
     def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        position, velocity, effort, _ = self.measured_floats(state)
+        return np.array(position), np.array(velocity), np.array(effort)
+
+    def measured_floats(self, state: np.ndarray) -> tuple[list[float], list[float], list[float], list[float]]:
+        """(position, velocity, effort, chamber pressures) as lists: the plant's per-tick read."""
         _, pressure, _, chi, chi_dot, _ = (float(s) for s in state)
         force = self.contact_force(chi, chi_dot)
         force_rate = self.params.contact_stiffness_n_per_m * chi_dot if chi > 0.0 else 0.0
         piston_force = self.params.piston_area_m2 * pressure
-        return np.array([force, chi]), np.array([force_rate, chi_dot]), np.array([force, piston_force])
+        return [force, chi], [force_rate, chi_dot], [force, piston_force], [pressure]
 
     def chamber_pressures(self, state: np.ndarray) -> np.ndarray:
         return np.array([state[1]])

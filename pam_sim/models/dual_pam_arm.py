@@ -64,6 +64,15 @@ class MuscleLaw:
         return force if force > 0.0 else 0.0
 
 
+def _muscle_force(law: MuscleLaw, p_bar: float, x: float, x_dot: float) -> float:
+    """`MuscleLaw.force`, the same expression (for `DualPamArmModel.advance`'s inlined loop)."""
+    damping = max(law.d0 + law.d1 * p_bar, 0.0)
+    force = (
+        law.f0 + law.f1 * p_bar - (law.s0 + law.s1 * p_bar) * x - (law.s2 + law.s3 * p_bar) * x * x - damping * x_dot
+    )
+    return force if force > 0.0 else 0.0
+
+
 @dataclass(frozen=True, kw_only=True)
 class DualPamParams:
     """Physical parameters of the `dual_pam_arm` rig (plant.params); Eq. 31 unless marked."""
@@ -186,10 +195,11 @@ class DualPamArmModel:
         return new
 
     def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
-        """`steps` calls of `step` in plain floats (no 2-element arrays per fine step): the same
-        operations in the same order, so the same bits (test_model_advance checks it)."""
+        """`steps` calls of `step` in plain floats (no 2-element arrays per fine step), with the
+        geometry and the muscle laws inlined and their constant sub-expressions taken out of the
+        loop: the same operations in the same order, so the same bits (test_model_advance checks it)."""
         p = self.params
-        tau, damping = p.regulator_time_constant_s, p.joint_damping_n_m_s_per_rad
+        damping = p.joint_damping_n_m_s_per_rad
         m1, m2, l1, l2, i1, i2, g = (
             p.upper_mass_kg,
             p.lower_mass_kg,
@@ -199,21 +209,48 @@ class DualPamArmModel:
             p.lower_inertia_kg_m2,
             p.gravity_m_s2,
         )
+        lag = 1.0 - math.exp(-dt / p.regulator_time_constant_s)  # regulator_lag's factor
+        # mass_matrix, gravity, coriolis: their constant left-hand factors, grouped as there
+        m11_base, m11_lengths, l1l2 = i1 + i2, l1 * l1 + 0.25 * l2 * l2, l1 * l2
+        m12_lengths, m12_cos = 0.25 * l2 * l2, 0.5 * l1 * l2
+        m22 = i2 + 0.25 * m2 * l2 * l2
+        gravity2, gravity1 = 0.5 * m2 * g * l2, (0.5 * m1 + m2) * g * l1
+        coriolis = 0.5 * m2 * l1 * l2
+        # muscle_length / moment_arm / spring_length / spring_torque of each joint
+        r = p.muscle_offset_m
+        lx1, lx2 = self.lx
+        a1, a2 = self.alpha
+        rlx1, rlx2 = r * lx1, r * lx2
+        sum1, sum2 = r * r + lx1 * lx1, r * r + lx2 * lx2
+        two1, two2 = 2.0 * r * lx1, 2.0 * r * lx2
+        len1, len2 = self.lengths
+        k1, k2 = self.springs
+        mu1, mu2 = self.muscles
+        sqrt, sin, cos = math.sqrt, math.sin, math.cos
         c1, c2 = float(command_pa[0]), float(command_pa[1])
         th1, th2, w1, w2, p1, p2 = (float(s) for s in state)
         for _ in range(steps):
-            p1 = regulator_lag(p1, c1, dt, tau)
-            p2 = regulator_lag(p2, c2, dt, tau)
-            c = math.cos(th2)  # mass_matrix
-            m11 = i1 + i2 + m2 * (l1 * l1 + 0.25 * l2 * l2 + l1 * l2 * c)
-            m12 = i2 + m2 * (0.25 * l2 * l2 + 0.5 * l1 * l2 * c)
-            m22 = i2 + 0.25 * m2 * l2 * l2
-            q1 = self.muscle_torque(0, th1, w1, p1) + self.spring_torque(0, th1)  # generalized_forces
-            q2 = self.muscle_torque(1, th2, w2, p2) + self.spring_torque(1, th2)
+            p1 = p1 + (c1 - p1) * lag
+            p2 = p2 + (c2 - p2) * lag
+            c = cos(th2)  # mass_matrix
+            m11 = m11_base + m2 * (m11_lengths + l1l2 * c)
+            m12 = i2 + m2 * (m12_lengths + m12_cos * c)
+            # muscle_torque + spring_torque (generalized_forces), joint 1
+            lp = sqrt(sum1 - two1 * cos(a1 - th1))
+            arm = rlx1 * sin(a1 - th1) / lp
+            q1 = _muscle_force(mu1, p1 / PA_PER_BAR, len1 - lp, arm * w1) * arm
+            ls = sqrt(sum1 - two1 * cos(a1 + th1))
+            q1 += -k1 * (ls - len1) * r * lx1 * sin(th1 + a1) / ls
+            # joint 2
+            lp = sqrt(sum2 - two2 * cos(a2 - th2))
+            arm = rlx2 * sin(a2 - th2) / lp
+            q2 = _muscle_force(mu2, p2 / PA_PER_BAR, len2 - lp, arm * w2) * arm
+            ls = sqrt(sum2 - two2 * cos(a2 + th2))
+            q2 += -k2 * (ls - len2) * r * lx2 * sin(th2 + a2) / ls
             q1, q2 = q1 - damping * w1, q2 - damping * w2
-            gr2 = 0.5 * m2 * g * l2 * math.sin(th1 + th2)
-            gr1 = (0.5 * m1 + m2) * g * l1 * math.sin(th1) + gr2
-            h = 0.5 * m2 * l1 * l2 * math.sin(th2)
+            gr2 = gravity2 * sin(th1 + th2)
+            gr1 = gravity1 * sin(th1) + gr2
+            h = coriolis * sin(th2)
             q1 = q1 - gr1 - -h * (2.0 * w1 * w2 + w2 * w2)
             q2 = q2 - gr2 - h * w1 * w1
             det = m11 * m22 - m12 * m12
@@ -226,12 +263,17 @@ class DualPamArmModel:
         return np.zeros(6)
 
     def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        th1, th2, w1, w2 = (float(s) for s in state[:4])
+        position, velocity, effort, _ = self.measured_floats(state)
+        return np.array(position), np.array(velocity), np.array(effort)
+
+    def measured_floats(self, state: np.ndarray) -> tuple[list[float], list[float], list[float], list[float]]:
+        """(position, velocity, effort, chamber pressures) as lists: the plant's per-tick read."""
+        th1, th2, w1, w2, p1, p2 = (float(s) for s in state)
         lengths = [self.muscle_length(0, th1), self.muscle_length(1, th2)]
         rates = [-self.moment_arm(0, th1) * w1, -self.moment_arm(1, th2) * w2]
-        torques = [self.muscle_torque(0, th1, w1, float(state[4])), self.muscle_torque(1, th2, w2, float(state[5]))]
+        torques = [self.muscle_torque(0, th1, w1, p1), self.muscle_torque(1, th2, w2, p2)]
         forces = [t / self.moment_arm(i, a) for i, (t, a) in enumerate(zip(torques, (th1, th2), strict=True))]
-        return (np.array([th1, th2, *lengths]), np.array([w1, w2, *rates]), np.array([*torques, *forces]))
+        return [th1, th2, *lengths], [w1, w2, *rates], [*torques, *forces], [p1, p2]
 
     def chamber_pressures(self, state: np.ndarray) -> np.ndarray:
         return np.array([state[4], state[5]])

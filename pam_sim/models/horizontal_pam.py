@@ -101,9 +101,48 @@ class HorizontalPamModel:
         x += dt * v
         return np.array([x, v, z_new, pressure])
 
+    def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
+        """`steps` calls of `step` in plain floats with its constants taken out of the loop: the same
+        operations in the same order, so the same bits (`test/pam_sim/test_model_advance.py`)."""
+        p = self.params
+        x, v, z, pressure = state.tolist() if type(state) is np.ndarray else (float(s) for s in state)
+        command = float(command_pa[0])
+        lag = 1.0 - math.exp(-dt / p.regulator_time_constant_s)  # regulator_lag's factor
+        sigma0, sigma1 = p.friction_stiffness_n_per_m, p.friction_damping_n_s_per_m
+        dt_sigma0 = dt * sigma0
+        coulomb, stribeck = p.friction_coulomb_n, p.friction_stribeck_m_per_s
+        static_excess = p.friction_static_n - p.friction_coulomb_n
+        b0, b1, sigma2 = p.damping_n_s_per_m, p.damping_n_s_per_m_pa, p.friction_viscous_n_s_per_m
+        f1, load, k0, k1, mass = (
+            p.contractile_n_per_pa,
+            p.load_force_n,
+            p.stiffness_n_per_m,
+            p.stiffness_n_per_m_pa,
+            p.moving_mass_kg,
+        )
+        exp = math.exp
+        for _ in range(steps):
+            pressure = pressure + (command - pressure) * lag
+            g = coulomb + static_excess * exp(-((v / stribeck) ** 2))  # friction_limit
+            z_new = (z + dt * v) / (1.0 + dt_sigma0 * abs(v) / g) if g > 0.0 else 0.0
+            z_dot = (z_new - z) / dt
+            friction = sigma0 * z_new + sigma1 * z_dot
+            damping = b0 + b1 * pressure + sigma2
+            force = f1 * pressure - load - (k0 + k1 * pressure) * x - friction
+            v = (v + dt * force / mass) / (1.0 + dt * damping / mass)
+            x += dt * v
+            z = z_new
+        return np.array([x, v, z, pressure])
+
     def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        force = self.params.contractile_n_per_pa * float(state[3]) - self.stiffness(float(state[3])) * float(state[0])
-        return np.array([state[0]]), np.array([state[1]]), np.array([force])
+        position, velocity, effort, _ = self.measured_floats(state)
+        return np.array(position), np.array(velocity), np.array(effort)
+
+    def measured_floats(self, state: np.ndarray) -> tuple[list[float], list[float], list[float], list[float]]:
+        """(position, velocity, effort, chamber pressures) as lists: the plant's per-tick read."""
+        x, v, _, pressure = (float(s) for s in state)
+        force = self.params.contractile_n_per_pa * pressure - self.stiffness(pressure) * x
+        return [x], [v], [force], [pressure]
 
     def chamber_pressures(self, state: np.ndarray) -> np.ndarray:
         return np.array([state[3]])

@@ -129,8 +129,13 @@ class SinglePamModel:
         return np.array([x, v, zeta, pressure])
 
     def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        force = self.contractile_force(float(state[P]), float(state[X]))
-        return np.array([state[X]]), np.array([state[V]]), np.array([force])
+        position, velocity, effort, _ = self.measured_floats(state)
+        return np.array(position), np.array(velocity), np.array(effort)
+
+    def measured_floats(self, state: np.ndarray) -> tuple[list[float], list[float], list[float], list[float]]:
+        """(position, velocity, effort, chamber pressures) as lists: the plant's per-tick read."""
+        x, v, _, pressure = (float(s) for s in state)
+        return [x], [v], [self.contractile_force(pressure, x)], [pressure]
 
     def chamber_pressures(self, state: np.ndarray) -> np.ndarray:
         return np.array([state[P]])

@@ -1,0 +1,30 @@
+"""The sensors' shared block of normal draws gives what one `Generator.normal` call per draw gave."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from pam_sim.sensors import NormalStream, Sensor, SensorConfig
+
+
+def test_the_stream_gives_the_scalar_draws_of_the_generator_bit_for_bit() -> None:
+    """Three noisy channels on one generator, drawn in turn across several blocks (3000 > 1024)."""
+    configs = [
+        SensorConfig(noise_std=0.05),
+        SensorConfig(noise_std=1e-6, resolution=1e-6),
+        SensorConfig(noise_std=50.0),
+    ]
+    generator, stream = np.random.default_rng(5), NormalStream(np.random.default_rng(5))
+    scalar = [Sensor(c, generator) for c in configs]
+    streamed = [Sensor(c, stream) for c in configs]
+    values = np.linspace(-1.0, 1.0, 1000)
+    one_by_one = [s.measure(float(v)) for v in values for s in scalar]
+    blocked = [s.measure(float(v)) for v in values for s in streamed]
+    assert one_by_one == blocked
+    assert len(set(blocked)) > 2900  # noise was drawn, not skipped
+
+
+def test_the_stream_hands_out_each_draw_once() -> None:
+    stream = NormalStream(np.random.default_rng(3))
+    draws = [stream() for _ in range(2 * NormalStream.BLOCK + 5)]
+    assert draws == np.random.default_rng(3).standard_normal(3 * NormalStream.BLOCK)[: len(draws)].tolist()
