@@ -82,36 +82,44 @@ def run_inprocess(
     rows: dict[str, list[np.ndarray]] = {
         k: [] for k in ("position", "velocity", "reference", "setpoint", "applied", "pressure")
     }
-    times = []
+    times: list[float] = []
+    # bound once, called every tick (the loop runs 500-1000 ticks per simulated second)
+    add_time, add_position, add_velocity, add_reference, add_setpoint, add_applied, add_pressure = (
+        times.append,
+        *(rows[k].append for k in ("position", "velocity", "reference", "setpoint", "applied", "pressure")),
+    )
+    measure, advance, check_stale, apply = plant.measure, plant.advance, regulator.check_stale, regulator.apply
+    select, accepts = selector.tick, selector.accepts
+    law_items = list(laws.items())
     period_ns = round(period * NS_PER_S)
+    last = ticks - 1
     for k in range(ticks):
         t = k * period_ns / NS_PER_S  # exactly as the graph's stamps convert
-        measurement = plant.measure()
+        measurement = measure()
         ref = reference(t)
-        selector.tick(t)
+        select(t)
         setpoints = {}
-        for name, law in laws.items():
+        for name, law in law_items:
             if k == 0 or source != name:
                 law.reset(measurement, regulator.applied)
             setpoints[name] = law.compute(t, measurement, ref)
-        if regulator.check_stale(t):
+        if check_stale(t):
             source = "watchdog"
         for name, candidate in setpoints.items():
-            if selector.accepts(name, t):
-                applied = regulator.apply(candidate, t)
+            if accepts(name, t):
+                applied = apply(candidate, t)
                 source = name
-        setpoint = setpoints[selector.active]
-        times.append(t)
-        rows["position"].append(measurement.position)
-        rows["velocity"].append(measurement.velocity)
-        rows["reference"].append(ref.position)
-        rows["setpoint"].append(setpoint)
-        rows["applied"].append(applied)
-        rows["pressure"].append(measurement.pressure_pa)
+        add_time(t)
+        add_position(measurement.position)
+        add_velocity(measurement.velocity)
+        add_reference(ref.position)
+        add_setpoint(setpoints[selector.active])
+        add_applied(applied)
+        add_pressure(measurement.pressure_pa)
         if on_tick is not None:
             on_tick(Tick(k, k * period_ns, measurement, ref, setpoints, applied, source, selector.active))
-        if k < ticks - 1:
-            plant.advance(applied)
+        if k < last:
+            advance(applied)
     reports = {name: law.report() for name, law in laws.items() if hasattr(law, "report")}
     series = {k: np.array(v) for k, v in rows.items()}
     return RunResult(
