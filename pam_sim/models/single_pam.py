@@ -27,6 +27,7 @@ The regulator is a first-order lag of time constant `regulator_time_constant_s`.
 from __future__ import annotations
 
 import math
+from bisect import bisect_right
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -106,25 +107,54 @@ class SinglePamModel:
         damping term is taken implicitly; the step then only has to resolve the slow
         (about 1 s) and presliding dynamics.
         """
-        return self.advance(state, command_pa, dt, 1)
+        p = self.params
+        x, v, zeta, pressure = float(state[X]), float(state[V]), float(state[ZETA]), float(state[P])
+        pressure += (float(command_pa[0]) - pressure) * (1.0 - math.exp(-dt / p.regulator_time_constant_s))
+        zeta = (zeta + dt * v / p.presliding_m) / (1.0 + dt * abs(v) / p.presliding_m)
+        damping = self.damping_inflation(pressure) if v >= 0.0 else self.damping_deflation(pressure)
+        force = (
+            self.contractile_force(pressure, x)
+            - p.load_force_n
+            - self.spring(pressure) * x
+            - self.friction(pressure) * zeta
+        )
+        v = (v + dt * force / p.mass_kg) / (1.0 + dt * damping / p.mass_kg)
+        x += dt * v
+        return np.array([x, v, zeta, pressure])
 
     def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
-        """`steps` fine steps with the command held, in plain floats (the hot loop)."""
+        """`steps` fine steps with the command held, in plain floats (the hot loop).
+
+        The S, D and friction tables share their breakpoints (`table_pressure_pa`), so one bisection
+        per fine step finds the segment of all of them; each value is then `PiecewiseLinear.__call__`'s
+        own expression, clamps included (the same bits: `test/pam_sim/test_model_advance.py`)."""
         p = self.params
         x, v, zeta, pressure = float(state[X]), float(state[V]), float(state[ZETA]), float(state[P])
         command = float(command_pa[0])
         lag = 1.0 - math.exp(-dt / p.regulator_time_constant_s)
+        presliding, load, mass = p.presliding_m, p.load_force_n, p.mass_kg
+        length, area, a, b = p.nominal_length_m, self.area_m2, self.a, self.b
+        xs = self.spring.xs
+        first, last = xs[0], xs[-1]
+        tables = (self.spring, self.damping_inflation, self.damping_deflation, self.friction)
+        (s_y, s_k), (di_y, di_k), (dd_y, dd_k), (f_y, f_k) = ((t.ys, t._slopes) for t in tables)
         for _ in range(steps):
             pressure += (command - pressure) * lag
-            zeta = (zeta + dt * v / p.presliding_m) / (1.0 + dt * abs(v) / p.presliding_m)
-            damping = self.damping_inflation(pressure) if v >= 0.0 else self.damping_deflation(pressure)
-            force = (
-                self.contractile_force(pressure, x)
-                - p.load_force_n
-                - self.spring(pressure) * x
-                - self.friction(pressure) * zeta
-            )
-            v = (v + dt * force / p.mass_kg) / (1.0 + dt * damping / p.mass_kg)
+            zeta = (zeta + dt * v / presliding) / (1.0 + dt * abs(v) / presliding)
+            if pressure <= first:
+                spring, damping_in, damping_de, friction = s_y[0], di_y[0], dd_y[0], f_y[0]
+            elif pressure >= last:
+                spring, damping_in, damping_de, friction = s_y[-1], di_y[-1], dd_y[-1], f_y[-1]
+            else:
+                i = bisect_right(xs, pressure) - 1
+                offset = pressure - xs[i]
+                spring, friction = s_y[i] + s_k[i] * offset, f_y[i] + f_k[i] * offset
+                damping_in, damping_de = di_y[i] + di_k[i] * offset, dd_y[i] + dd_k[i] * offset
+            damping = damping_in if v >= 0.0 else damping_de
+            ratio = 1.0 - x / length  # contractile_force
+            contraction = area * pressure * (a * ratio * ratio - b)
+            force = (contraction if contraction > 0.0 else 0.0) - load - spring * x - friction * zeta
+            v = (v + dt * force / mass) / (1.0 + dt * damping / mass)
             x += dt * v
         return np.array([x, v, zeta, pressure])
 
