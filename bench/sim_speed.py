@@ -11,6 +11,7 @@ s of this process's CPU time) is the one that says what the code costs.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import time
@@ -30,7 +31,8 @@ def main() -> None:
     args = parser.parse_args()
     print(
         f"machine: {platform.processor() or platform.machine()}, {platform.python_implementation()} "
-        f"{platform.python_version()}; {args.repeats} repeats of {args.duration:g} s simulated"
+        f"{platform.python_version()}; {args.repeats} repeats of {args.duration:g} s simulated; "
+        f"load average {os.getloadavg()[0]:.1f} at start (other jobs inflate even the CPU figure)"
     )
     print(
         "| rig | control rate (Hz) | integration step (ms) | sim s per wall s (median) | min | max "
