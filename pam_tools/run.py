@@ -23,6 +23,7 @@ from pam_interfaces.rig import read_rig_file, rig_section
 from pam_tools.cli import OneLineParser, positive_number
 from pam_tools.executables import CONTROLLERS, PLANTS
 from pam_tools.live_view import live_port
+from pam_tools.rate_check import CHECK_SECONDS, RateCheckError, available_cores, measure_pair, predict
 from pam_tools.run_directory import LOCK_NAME, RosParamDumper, RunError, claim_run_directory, write_run_files
 from pam_tools.run_plan import TRANSPORTS, RunPlan, plan_run, validate
 from pam_tools.run_progress import Progress, summarise
@@ -78,16 +79,43 @@ def domain_id(text: str) -> int:
 
 
 def run_graph(args: argparse.Namespace) -> int:
-    """Plan the run (nothing starts on bad input), lock its directory, run it."""
+    """Plan the run (nothing starts on bad input), check the rate (realtime), lock its directory, run it."""
     plan = plan_run(args)
+    rate_warning = check_rate(plan)
     lock = claim_run_directory(plan.out)
     try:
-        return run_locked(plan)
+        return run_locked(plan, rate_warning)
     finally:
         os.close(lock)
 
 
-def run_locked(plan: RunPlan) -> int:
+def check_rate(plan: RunPlan) -> str | None:
+    """Realtime: the bare rclpy pair at the rig's rate, on the run's domain before any node starts.
+
+    Returns the warning printed ('' when the rate is expected to hold; None when the check did
+    not run: lockstep, --no-rate-check). A warning never stops the run, unless --require-rate:
+    then a ConfigError (exit 2) before anything is made or started. A pair that cannot be
+    measured is a warning too (with --require-rate: the same refusal)."""
+    if not plan.rate_check:
+        return None
+    rate = plan.rig.timing.control_rate_hz
+    try:
+        verdict = predict(measure_pair(rate, CHECK_SECONDS, plan.env), available_cores())
+    except RateCheckError as err:
+        warning = f"warning: rate {rate:g} Hz not checked: {err}"
+    else:
+        warning = verdict.warning()
+        if not warning:
+            if not plan.quiet:
+                print(f"pam-run: rate check: {verdict.summary()}", file=sys.stderr)
+            return ""
+    if plan.require_rate:
+        raise ConfigError("--require-rate", warning.removeprefix("warning: ") + "; not started")
+    print(f"pam-run: {warning}", file=sys.stderr)
+    return warning.removeprefix("warning: ")
+
+
+def run_locked(plan: RunPlan, rate_warning: str | None = None) -> int:
     """The run itself, in the locked run directory: files, nodes, supervision, summary; its exit code."""
     write_run_files(plan)
     started = time.monotonic()
@@ -109,7 +137,17 @@ def run_locked(plan: RunPlan) -> int:
         return 1
     wall = time.monotonic() - started
     try:
-        code = summarise(plan.bag_dir, plan.out, plan.rig, plan.controller, plan.scenario, wall, plan.quiet)
+        code = summarise(
+            plan.bag_dir,
+            plan.out,
+            plan.rig,
+            plan.controller,
+            plan.scenario,
+            wall,
+            plan.quiet,
+            plan.mode,
+            rate_warning,
+        )
     except OSError as err:
         raise RunError(f"cannot write the report to {plan.out}: {err.strerror}") from None
     return 1 if outcome.lost else code
@@ -198,6 +236,17 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         metavar="PORT",
         help="also serve the run to Foxglove (pam-live) on ws://127.0.0.1:PORT (default 8765); "
         "it reads the topics a client watches, from the first tick after start-up",
+    )
+    parser.add_argument(
+        "--no-rate-check",
+        action="store_true",
+        help="realtime: skip the start-up check (about 1.5 s: the bare rclpy pair at the rig's rate) that "
+        "warns when this machine is expected to miss deadlines",
+    )
+    parser.add_argument(
+        "--require-rate",
+        action="store_true",
+        help="realtime: exit 2 before anything starts when the rate check predicts missed deadlines",
     )
     parser.add_argument(
         "--keep-going",

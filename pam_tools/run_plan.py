@@ -87,6 +87,8 @@ class RunPlan:
     keep_going: bool
     quiet: bool
     stop_timeout_s: float = STOP_TIMEOUT_S
+    rate_check: bool = False  # realtime: measure the bare rclpy pair at the rig's rate first (pam_tools.rate_check)
+    require_rate: bool = False  # ... and refuse to start (exit 2) when it predicts missed deadlines
 
     @property
     def domain(self) -> str:
@@ -278,6 +280,9 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     standby = names(args.standby)
     wait_for = names(args.wait_for)
     check_run_names(controller, standby, args.switch, wait_for)
+    no_rate_check, require_rate = getattr(args, "no_rate_check", False), getattr(args, "require_rate", False)
+    if no_rate_check and require_rate:
+        raise ConfigError("--require-rate", "needs the rate check; it cannot go with --no-rate-check")
     group = names(args.group)
     check_group(group, args.plant)
     check_ticks(duration, rig.timing.control_rate_hz)
@@ -323,6 +328,8 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         nodes=nodes,
         keep_going=args.keep_going,
         quiet=args.quiet,
+        rate_check=mode == "realtime" and not no_rate_check,  # lockstep's rate is not the wall clock's
+        require_rate=mode == "realtime" and require_rate,
     )
 
 

@@ -1,17 +1,24 @@
 """What `pam-run` shows while and after it runs: the progress line and the summary.
 
 `Progress` reads /clock on a terminal (simulated seconds of the total, real-time factor);
-`summarise` reads the bag back, writes metrics.json/.md and plot.png and prints the table.
+`summarise` reads the bag back, writes metrics.json/.md and plot.png and prints the table. In
+realtime it also gives the loop's timing (`LoopTiming`: missed deadlines from the plant's state
+stamps, sensor-to-command latency and watchdog trips from /diagnostics) and whether pam-run's
+start-up rate check warned (issue 19).
 """
 
 from __future__ import annotations
 
+import math
 import os
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from pam_interfaces import topics
 from pam_interfaces.rig import RigConfig
@@ -58,9 +65,112 @@ class Progress:
             self._rclpy.shutdown()
 
 
+# A realtime period is missed when the plant's next state comes more than this many periods after
+# the previous one: its timer (plant_sim's, plant_daq's alike) could not run on time, so that
+# period's sample and command were late or skipped. The same rule as pam-analyze's
+# `deadline_misses` and bench/dds_loop.py.
+MISSED_FACTOR = 1.5
+
+
+@dataclass(frozen=True)
+class LoopTiming:
+    """How a realtime run kept its rate, from what is recorded the same way on hardware.
+
+    Missed deadlines come from the plant's state stamps (its wall clock when it sampled: the same
+    in plant_sim and plant_daq); latency from the regulator's /diagnostics reports (its receive
+    time of each setpoint minus the state stamp it answers, reported once a second as p50 / p99 /
+    max); watchdog trips from the regulator's and plant's /diagnostics counters (periods without
+    a fresh command, the rig then held safe).
+    """
+
+    period_s: float
+    intervals: int  # state-to-state intervals recorded
+    missed: int  # intervals longer than MISSED_FACTOR periods
+    achieved_hz: float
+    latency_ms_p50: float  # median of the regulator's once-a-second p50s (NaN: no report)
+    latency_ms_p99: float  # the worst report's p99
+    latency_ms_max: float  # the worst single setpoint
+    regulator_watchdog_trips: int  # its last report's `stale_events`
+    plant_stale_events: int  # the plant's last report's `applied_stale_events`
+
+    @property
+    def missed_pct(self) -> float:
+        return 100.0 * self.missed / self.intervals if self.intervals else 0.0
+
+    def line(self) -> str:
+        """The summary line: misses first, then latency and the watchdog."""
+        late = " (commands later than a period)" if self.latency_ms_max > self.period_s * 1e3 else ""
+        return (
+            f"  realtime {1 / self.period_s:g} Hz: achieved {self.achieved_hz:.0f} Hz, missed deadlines "
+            f"{self.missed} of {self.intervals} ({self.missed_pct:.2f} %); sensor-to-command latency "
+            f"p50 {self.latency_ms_p50:.2f} / p99 {self.latency_ms_p99:.2f} / worst {self.latency_ms_max:.2f} ms"
+            f"{late}; watchdog trips: regulator {self.regulator_watchdog_trips}, plant {self.plant_stale_events}"
+        )
+
+
+def loop_timing(state_stamps_ns: Sequence[int], period_s: float, reports: Sequence[Mapping[str, str]]) -> LoopTiming:
+    """The timing of a realtime run from its state stamps and its /diagnostics values (pure).
+
+    `reports`: the key -> value maps of every DiagnosticStatus in recording order, each with its
+    status name under "name"."""
+    stamps = np.asarray(state_stamps_ns, dtype=np.int64)
+    dt_s = np.diff(stamps) / 1e9
+    missed = int(np.sum(dt_s > MISSED_FACTOR * period_s))
+    achieved = float(1.0 / np.mean(dt_s)) if len(dt_s) and np.mean(dt_s) > 0 else math.nan
+    regulator = [r for r in reports if r.get("name") == "regulator"]
+    latency = [r for r in regulator if "latency_ms_p50" in r]
+
+    def last_count(rows: list[Mapping[str, str]], key: str) -> int:
+        values = [r[key] for r in rows if key in r]
+        return int(values[-1]) if values else 0
+
+    def worst(key: str) -> float:
+        return max((float(r[key]) for r in latency), default=math.nan)
+
+    return LoopTiming(
+        period_s=period_s,
+        intervals=len(dt_s),
+        missed=missed,
+        achieved_hz=achieved,
+        latency_ms_p50=float(np.median([float(r["latency_ms_p50"]) for r in latency])) if latency else math.nan,
+        latency_ms_p99=worst("latency_ms_p99"),
+        latency_ms_max=worst("latency_ms_max"),
+        regulator_watchdog_trips=last_count(regulator, "stale_events"),
+        plant_stale_events=last_count([r for r in reports if "applied_stale_events" in r], "applied_stale_events"),
+    )
+
+
+def read_loop_timing(bag_dir: Path, namespace: str, period_s: float) -> LoopTiming:
+    """`loop_timing` of a recorded run: its state stamps and /diagnostics, read from the bag."""
+    from pam_interfaces import messages
+    from pam_tools.bag import read_topics
+
+    state_topic = topics.resolve(namespace, topics.STATE)
+    data = read_topics(bag_dir, [state_topic, topics.DIAGNOSTICS])
+    states = data[state_topic].messages if state_topic in data else []
+    arrays = data[topics.DIAGNOSTICS].messages if topics.DIAGNOSTICS in data else []
+    reports = [
+        {"name": status.name, **{kv.key: kv.value for kv in status.values}} for a in arrays for status in a.status
+    ]
+    return loop_timing([messages.stamp_ns(m.header.stamp) for m in states], period_s, reports)
+
+
 def summarise(
-    bag_dir: Path, out: Path, rig: RigConfig, controller: str, scenario: str, wall_s: float, quiet: bool
+    bag_dir: Path,
+    out: Path,
+    rig: RigConfig,
+    controller: str,
+    scenario: str,
+    wall_s: float,
+    quiet: bool,
+    mode: str = "lockstep",
+    rate_warning: str | None = None,
 ) -> int:
+    """Metrics of the recorded run into `out` and, unless quiet, the summary; its exit code (0).
+
+    `mode` realtime adds the loop's timing (metrics.json `timing`) and the start-up rate check's
+    outcome (`rate_warning`: the warning it printed, '' if it predicted the rate holds, None if it
+    did not run)."""
     from pam_tools.bag import iter_counts
     from pam_tools.runs import load_run, run_metrics, write_report
 
@@ -76,6 +186,19 @@ def summarise(
         "real_time_factor": float(run.t_s[-1]) / wall_s,
         "message_counts": counts,
     }
+    timing = read_loop_timing(bag_dir, rig.namespace, rig.timing.period_s) if mode == "realtime" else None
+    if timing is not None:
+        metrics["timing"] = {
+            k: None if isinstance(v, float) and math.isnan(v) else v  # no latency report: null, not NaN
+            for k, v in {**asdict(timing), "missed_pct": timing.missed_pct}.items()
+        }
+        metrics["run"]["rate_check"] = (
+            "not run"
+            if rate_warning is None
+            else ("warned: " + rate_warning)
+            if rate_warning
+            else "rate expected to hold"
+        )
     title = f"{rig.name} / {controller} / {scenario}"
     files = write_report(run, metrics, out, title)
     if not quiet:
@@ -94,5 +217,8 @@ def summarise(
                 + "   overshoot (%): "
                 + ", ".join(f"{s['overshoot_pct']:.1f}" for s in steps)
             )
+        if timing is not None:
+            print(timing.line())
+            print(f"  start-up rate check: {metrics['run']['rate_check']}")
         print(f"  bag: {bag_dir}   report: {', '.join(str(f) for f in files)}")
     return 0

@@ -1,0 +1,200 @@
+"""pam-run's start-up rate check and the realtime summary (issue 19).
+
+Pure: the prediction (pair CPU per period x ratio x rate against the cores, a pair that fell
+behind never "holds") and the loop timing of a realtime run (missed deadlines from state stamps,
+latency and watchdog trips from /diagnostics values), with numbers. The plan: realtime runs the
+check, lockstep and --no-rate-check do not, --require-rate with --no-rate-check is refused.
+Real processes: the bare pair measured at 100 Hz keeps up; pam-run at 10 kHz (surely not held on
+a 2-core machine: the bare pair alone falls behind) warns with numbers, still exits 0 and its
+summary gives the misses; with --require-rate it exits 2 before any node starts or any
+directory is made.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from pam_interfaces.config import ConfigError
+from pam_tools import run as run_module
+from pam_tools.rate_check import PairFigures, measure_pair, predict
+from pam_tools.run import check_rate, parse_args
+from pam_tools.run_plan import plan_run
+from pam_tools.run_progress import MISSED_FACTOR, loop_timing
+
+ROOT = Path(__file__).resolve().parents[2]
+RIG = ROOT / "config" / "single_pam.yaml"
+TEN_KHZ = ("--set", "rig.timing.control_rate_hz=10000", "--set", "rig.timing.integration_step_s=0.0001")
+
+
+def pair(rate_hz: float, cpu_s: float, sent: int, echoed: int | None = None, wall_s: float = 0.5) -> PairFigures:
+    return PairFigures(rate_hz, sent, sent if echoed is None else echoed, cpu_s, wall_s, 0.5, 0.9)
+
+
+def test_a_pair_near_a_core_at_1khz_predicts_the_graph_cannot_hold_it() -> None:
+    figures = pair(1000.0, cpu_s=0.37, sent=500)  # 0.74 ms of CPU per period: the issue's Intel box
+    assert figures.cpu_per_period_s == pytest.approx(0.74e-3) and figures.kept_up
+    verdict = predict(figures, cores=2, ratio=5.0, limit_share=0.6)
+    assert verdict.pair_cores_needed == pytest.approx(0.74)
+    assert verdict.graph_cores == pytest.approx(3.7)
+    assert not verdict.holds
+    warning = verdict.warning()
+    assert verdict.reasons() == ["the graph's 3.70 cores exceed 0.6 of 2 cores"]  # round trip p99 0.9 ms: in time
+    for words in ("rate 1000 Hz", "needs 0.74 cores", "~5 x that = 3.70 cores of 2", "expect missed deadlines"):
+        assert words in warning
+    assert "--rt-priority" in warning and "--group" in warning
+
+
+def test_a_light_pair_holds_and_the_limit_is_a_share_of_the_cores() -> None:
+    light = pair(100.0, cpu_s=0.0075, sent=50)  # 0.15 ms per period: 0.015 cores
+    verdict = predict(light, cores=2, ratio=7.0, limit_share=0.6)
+    assert verdict.graph_cores == pytest.approx(0.105) and verdict.holds and verdict.warning() == ""
+    # 0.6 cores predicted: holds on 2 cores at a 0.6 share (limit 1.2), not on 1 core (limit 0.6 < 0.6 + eps)
+    edge = pair(100.0, cpu_s=0.05, sent=50)  # 1 ms per period x 6 x 100 Hz = 0.6 cores
+    assert predict(edge, cores=2, ratio=6.0, limit_share=0.6).holds
+    assert not predict(edge, cores=1, ratio=6.01, limit_share=0.6).holds
+
+
+def test_a_pair_that_fell_behind_never_holds_and_says_so() -> None:
+    behind = pair(10000.0, cpu_s=0.6, sent=1200, echoed=300)  # 5000 periods expected in 0.5 s
+    assert behind.expected == 5000 and not behind.kept_up
+    verdict = predict(behind, cores=64, ratio=1.0, limit_share=1.0)  # cores would not matter
+    assert not verdict.holds
+    assert "the bare pair fell behind: 300 echoes of 5000 periods" in verdict.warning()
+    assert "at least 5.00 cores of 64" in verdict.warning()
+
+
+def test_a_pair_slower_than_one_period_never_holds() -> None:
+    figures = PairFigures(100.0, 50, 50, cpu_s=0.005, wall_s=0.5, rtt_p50_ms=1.0, rtt_p99_ms=27.0)  # loaded machine
+    verdict = predict(figures, cores=2, ratio=7.0, limit_share=0.6)
+    assert verdict.graph_cores == pytest.approx(0.07)  # the CPU would fit
+    assert verdict.reasons() == ["the bare pair's round trip p99 27.00 ms exceeds the period 10 ms"]
+    assert "expect missed deadlines (the bare pair's round trip p99 27.00 ms" in verdict.warning()
+    on_time = dataclasses.replace(figures, rtt_p99_ms=9.9)
+    assert predict(on_time, cores=2, ratio=7.0, limit_share=0.6).holds
+
+
+def test_predict_refuses_nonsense() -> None:
+    with pytest.raises(ValueError, match="cores 0"):
+        predict(pair(100.0, 0.01, 50), cores=0)
+    with pytest.raises(ValueError, match="ratio -1"):
+        predict(pair(100.0, 0.01, 50), cores=2, ratio=-1.0)
+
+
+def test_loop_timing_counts_late_states_and_reads_the_diagnostics() -> None:
+    period_ns = 1_000_000  # 1 kHz
+    stamps = [k * period_ns for k in range(10)]
+    stamps += [stamps[-1] + 2 * period_ns, stamps[-1] + 3 * period_ns]  # one interval of 2 periods: missed
+    stamps += [stamps[-1] + int(1.4 * period_ns)]  # 1.4 periods: late, not missed (< MISSED_FACTOR)
+    reports = [
+        {
+            "name": "regulator",
+            "stale_events": "0",
+            "latency_ms_p50": "0.4",
+            "latency_ms_p99": "0.9",
+            "latency_ms_max": "1.2",
+        },
+        {"name": "plant_sim", "applied_stale_events": "1"},
+        {"name": "pid", "compute_ms": "0.1"},
+        {
+            "name": "regulator",
+            "stale_events": "2",
+            "latency_ms_p50": "0.6",
+            "latency_ms_p99": "3.5",
+            "latency_ms_max": "4.0",
+        },
+        {
+            "name": "regulator",
+            "stale_events": "3",
+            "latency_ms_p50": "0.5",
+            "latency_ms_p99": "0.8",
+            "latency_ms_max": "0.9",
+        },
+        {"name": "plant_sim", "applied_stale_events": "4"},
+    ]
+    timing = loop_timing(stamps, 1e-3, reports)
+    assert MISSED_FACTOR == 1.5
+    assert (timing.intervals, timing.missed) == (12, 1)
+    assert timing.missed_pct == pytest.approx(100 / 12)
+    assert timing.achieved_hz == pytest.approx(1e9 / ((stamps[-1] - stamps[0]) / 12))
+    assert (timing.latency_ms_p50, timing.latency_ms_p99, timing.latency_ms_max) == (0.5, 3.5, 4.0)
+    assert (timing.regulator_watchdog_trips, timing.plant_stale_events) == (3, 4)
+    line = timing.line()
+    assert "missed deadlines 1 of 12 (8.33 %)" in line and "worst 4.00 ms (commands later than a period)" in line
+    empty = loop_timing([0], 1e-2, [])
+    assert (empty.intervals, empty.missed, empty.missed_pct) == (0, 0, 0.0) and math.isnan(empty.latency_ms_p99)
+
+
+def test_the_plan_runs_the_check_in_realtime_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    def plan(*options: str):
+        return plan_run(parse_args([str(RIG), "--out", str(tmp_path / "run"), "--domain-id", "31", *options]))
+
+    realtime = plan("--mode", "realtime", "--require-rate")
+    assert (realtime.rate_check, realtime.require_rate) == (True, True)
+    skipped = plan("--mode", "realtime", "--no-rate-check")
+    assert (skipped.rate_check, skipped.require_rate) == (False, False)
+    lockstep = plan("--require-rate")  # the rig's own mode: lockstep; nothing to check
+    assert (lockstep.rate_check, lockstep.require_rate) == (False, False)
+    with pytest.raises(ConfigError, match=r"--require-rate.*--no-rate-check"):
+        plan("--mode", "realtime", "--require-rate", "--no-rate-check")
+
+    def no_pair(*_: object, **__: object) -> PairFigures:
+        raise AssertionError("lockstep measured the pair")
+
+    monkeypatch.setattr(run_module, "measure_pair", no_pair)
+    assert check_rate(lockstep) is None  # lockstep: no measurement, no warning
+
+
+def test_the_bare_pair_at_100_hz_keeps_up(ros_domain: int) -> None:
+    env = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+    figures = measure_pair(100.0, 0.5, env)
+    assert 45 <= figures.sent <= 52 and figures.kept_up
+    assert 0 < figures.cpu_per_period_s < 5e-3  # under half a period of CPU for two deliveries
+    assert 0 < figures.rtt_p50_ms <= figures.rtt_p99_ms
+
+
+def pam_run(*options: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
+    return subprocess.run(
+        [sys.executable, "-m", "pam_tools.run", str(RIG), "--mode", "realtime", *options],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=env,
+        cwd=ROOT,
+        check=False,
+    )
+
+
+def test_pam_run_at_10khz_warns_with_numbers_runs_and_prints_the_misses(tmp_path: Path, ros_domain: int) -> None:
+    out = tmp_path / "run"
+    result = pam_run(*TEN_KHZ, "--duration", "0.02", "--out", str(out), "--domain-id", str(ros_domain))
+    assert result.returncode == 0, result.stderr[-2000:]
+    warning = next(line for line in result.stderr.splitlines() if line.startswith("pam-run: warning: rate 10000 Hz"))
+    assert "bare rclpy pair needs" in warning and "cores of" in warning and "expect missed deadlines" in warning
+    assert result.stderr.index("pam-run: warning") < result.stderr.index("ROS_DOMAIN_ID=")  # before the graph
+    summary = next(line for line in result.stdout.splitlines() if "missed deadlines" in line)
+    assert "realtime 10000 Hz" in summary and "sensor-to-command latency" in summary
+    assert "start-up rate check: warned: rate 10000 Hz" in result.stdout
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["timing"]["intervals"] == 200 and metrics["timing"]["missed"] > 0  # the machine did miss
+    assert metrics["run"]["rate_check"].startswith("warned: rate 10000 Hz")
+
+
+def test_require_rate_exits_2_before_anything_starts(tmp_path: Path, ros_domain: int) -> None:
+    out = tmp_path / "run"
+    result = pam_run(
+        *TEN_KHZ, "--require-rate", "--duration", "0.02", "--out", str(out), "--domain-id", str(ros_domain)
+    )
+    assert result.returncode == 2
+    lines = result.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("pam-run: error: config key '--require-rate': rate 10000 Hz")
+    assert "not started" in lines[0] and "Traceback" not in result.stderr
+    assert not out.exists()  # no directory, no node, no bag
