@@ -25,6 +25,7 @@ import math
 import os
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -33,19 +34,21 @@ from typing import Any
 # Graph CPU per control period / bare pair CPU per period (EventsExecutor), both in steady state,
 # in the same run: realtime single PAM (5 processes: plant_sim, regulator, reference, pid,
 # recorder) and cylinder_force, each at 100 / 500 / 1000 Hz, one process per node, UDP; the
-# median of the rows. Measured 2026-12-13 on the 2-core AMD EPYC here, loaded by other sessions
-# (load average 19-25), with
+# median of the rows. Measured 2026-12-13, 17:32-17:50 UTC, on the 2-core AMD EPYC here, loaded
+# by other sessions (load average 12-25), with
 #   .venv/bin/python bench/realtime_ratios.py --seconds 6 --repeats 2
-# rows 4.3-5.9 (README, Speed: "Realtime as ratios to bare rclpy").
-GRAPH_TO_PAIR_CPU_RATIO = 5.2
+# (its second round's 1000 Hz rows again with --rates 1000 --repeats 1): 12 rows, 3.9-5.9,
+# median 4.75 (README, Speed: "Realtime as ratios to bare rclpy").
+GRAPH_TO_PAIR_CPU_RATIO = 4.75
 
 # The share of the cores the graph may need and still hold its rate. The loop is a chain of
 # processes (plant -> controller -> regulator -> plant) that must close within one period while
 # the recorder and the reference compete with it. Measured: on the Intel box of issue 19 the
 # graph held 100 Hz with 0 misses at 0.81 of 2 cores (a 0.4 share), and missed 17.8 % at 500 Hz
 # where it needed the whole machine. The limit sits between the held 0.4 and the saturated 1.0.
-# (Here, at load average 19-25 from other sessions, every row of bench/realtime_ratios.py missed,
-# down to 0.44 cores: load is caught by the pair's own round trip, not by this share.)
+# (Here, at load average 12-25 from other sessions, every row of bench/realtime_ratios.py missed,
+# down to 0.44 cores (single PAM, 100 Hz: 20.6 % missed): load is caught by the pair's own round
+# trip, not by this share.)
 CORE_SHARE_LIMIT = 0.5
 
 # The pair itself must keep up: echoes taken of periods expected in the window (timer and echo).
@@ -55,7 +58,6 @@ CHECK_SECONDS = 0.5  # counted window of pam-run's check (plus the two processes
 DISCOVERY_TIMEOUT_S = 5.0  # the pacer waits at most this long for the echo to match
 OUT_TOPIC = "/pam_rate_check/out"
 BACK_TOPIC = "/pam_rate_check/back"
-STOP_NAME = "__stop__"  # the pacer's last message: the echo ends on it
 
 
 class RateCheckError(RuntimeError):
@@ -213,42 +215,30 @@ def _qos() -> Any:
     return QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def run_echo(kind: str, timeout_s: float) -> dict[str, float]:
-    """Send every JointState on OUT_TOPIC back on BACK_TOPIC until the pacer's stop message; this
-    process's CPU from the first echo to the last (the pacer's counted window, as near as one
-    process can tell)."""
+def run_echo(kind: str, timeout_s: float) -> None:
+    """Send every JointState on OUT_TOPIC back on BACK_TOPIC, until killed (or `timeout_s`).
+    Its CPU is read from outside (`process_cpu_s`) over the pacer's window."""
     import rclpy
     from sensor_msgs.msg import JointState
 
     rclpy.init(args=[])
     node = rclpy.create_node("rate_check_echo")
     back = node.create_publisher(JointState, BACK_TOPIC, _qos())
-    marks: list[float] = []
-    stopped = [False]
-
-    def echo(msg: JointState) -> None:
-        if msg.name and msg.name[0] == STOP_NAME:
-            stopped[0] = True
-            return
-        back.publish(msg)
-        if not marks:
-            marks.append(time.process_time())
-        marks[1:] = [time.process_time()]
-
-    node.create_subscription(JointState, OUT_TOPIC, echo, _qos())
+    node.create_subscription(JointState, OUT_TOPIC, back.publish, _qos())
     executor = _executor(kind)
     executor.add_node(node)
     end = time.monotonic() + timeout_s
-    while not stopped[0] and time.monotonic() < end:
+    while time.monotonic() < end:
         executor.spin_once(timeout_sec=0.05)
     executor.shutdown()
     node.destroy_node()
     rclpy.shutdown()
-    return {"cpu_s": marks[-1] - marks[0] if len(marks) == 2 else 0.0, "stopped": stopped[0]}
 
 
 def run_pacer(kind: str, rate_hz: float, seconds: float, settle_s: float = 0.1) -> dict[str, float]:
-    """Publish at `rate_hz` for `seconds` once the echo is matched, take the echoes; this process's figures."""
+    """Publish at `rate_hz` for `seconds` once the echo is matched, take the echoes; this process's
+    figures. Prints `start` and `end` lines at the window's edges (the parent reads the echo's CPU
+    then), and returns at once after it: no waiting for echoes still queued on a slow machine."""
     import rclpy
     from sensor_msgs.msg import JointState
 
@@ -283,20 +273,14 @@ def run_pacer(kind: str, rate_hz: float, seconds: float, settle_s: float = 0.1) 
     settle = time.monotonic() + settle_s  # both sides' matching done, not only this side's
     while time.monotonic() < settle:
         executor.spin_once(timeout_sec=0.01)
+    print("start", flush=True)
     timer = node.create_timer(1.0 / rate_hz, tick)
     cpu0, wall0 = time.process_time(), time.monotonic()
     while time.monotonic() - wall0 < seconds:
         executor.spin_once(timeout_sec=0.01)
     cpu, wall = time.process_time() - cpu0, time.monotonic() - wall0
-    timer.cancel()  # the echoes still in flight are taken below, none sent after the window
-    drain = time.monotonic() + min(0.1, 20.0 / rate_hz + 0.02)
-    while time.monotonic() < drain:
-        executor.spin_once(timeout_sec=0.01)
-    out.publish(JointState(name=[STOP_NAME]))
-    out.wait_for_all_acked(rclpy.duration.Duration(seconds=1.0))
-    executor.shutdown()
-    node.destroy_node()
-    rclpy.shutdown()
+    print("end", flush=True)
+    timer.cancel()
     round_trips.sort()
     return {
         "sent": count[0],
@@ -315,6 +299,22 @@ def percentile_ms(sorted_s: list[float], q: float) -> float:
     return sorted_s[min(len(sorted_s) - 1, int(q * len(sorted_s)))] * 1e3
 
 
+def process_cpu_s(pid: int) -> float:
+    """CPU time of every thread of process `pid` so far [s], from /proc/<pid>/task/*/schedstat (ns)."""
+    total_ns = 0
+    try:
+        tasks = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return math.nan
+    for task in tasks:
+        try:
+            with open(f"/proc/{pid}/task/{task}/schedstat") as stat:
+                total_ns += int(stat.read().split()[0])
+        except (OSError, ValueError, IndexError):
+            continue  # a thread that ended meanwhile
+    return total_ns / 1e9
+
+
 def measure_pair(
     rate_hz: float,
     seconds: float,
@@ -323,47 +323,49 @@ def measure_pair(
     python: str = sys.executable,
 ) -> PairFigures:
     """The bare pair at `rate_hz` in two fresh processes of `env` (its ROS_DOMAIN_ID, discovery range
-    and transport); CPU of both over the pacer's counted window. RateCheckError if it cannot run."""
+    and transport); CPU of both over the pacer's counted window (the echo's read from /proc at the
+    window's edges). The echo is killed once the window is over. RateCheckError if it cannot run."""
     me = [python, "-m", "pam_tools.rate_check", "--executor", executor, "--seconds", str(seconds)]
-    timeout = DISCOVERY_TIMEOUT_S + seconds + 10.0
-    echo = subprocess.Popen(
-        [*me, "--role", "echo", "--timeout", str(timeout)],
-        env=dict(env),
-        stdout=subprocess.PIPE,
-        stderr=subprocess.PIPE,
-        stdin=subprocess.DEVNULL,
-        text=True,
-    )
-    try:
-        pacer = subprocess.run(
-            [*me, "--role", "pacer", "--rate", str(rate_hz)],
-            env=dict(env),
-            capture_output=True,
-            stdin=subprocess.DEVNULL,
-            text=True,
-            timeout=timeout,
-            check=False,
+    timeout = DISCOVERY_TIMEOUT_S + seconds + 15.0
+
+    def spawn(*args: str, output: int) -> subprocess.Popen[str]:
+        return subprocess.Popen(
+            [*me, *args], env=dict(env), stdout=output, stderr=output, stdin=subprocess.DEVNULL, text=True
         )
-        echo_out, echo_err = echo.communicate(timeout=timeout)
-    except subprocess.TimeoutExpired:
-        raise RateCheckError(f"the pair did not finish within {timeout:g} s") from None
+
+    echo = spawn("--role", "echo", "--timeout", str(timeout), output=subprocess.DEVNULL)  # killed, never read
+    pacer = spawn("--role", "pacer", "--rate", str(rate_hz), output=subprocess.PIPE)
+
+    def kill_both() -> None:
+        pacer.kill()
+        echo.kill()
+
+    watchdog = threading.Timer(timeout, kill_both)
+    watchdog.start()
+    try:
+        assert pacer.stdout is not None
+        lines = iter(pacer.stdout.readline, "")
+        marks = {}
+        for line in lines:
+            word = line.strip()
+            if word in ("start", "end"):
+                marks[word] = process_cpu_s(echo.pid)
+                if word == "end":
+                    break
+        figures_line = next(lines, "")
     finally:
-        if echo.poll() is None:
-            echo.kill()
-            echo.wait()
-    for name, code, out, err in (
-        ("pacer", pacer.returncode, pacer.stdout, pacer.stderr),
-        ("echo", echo.returncode, echo_out, echo_err),
-    ):
-        if code != 0 or not out.strip():
-            last = (err.strip().splitlines() or [f"exit code {code}"])[-1]
-            raise RateCheckError(f"the pair's {name} process failed: {last}")
-    return PairFigures.from_json(
-        json.loads(pacer.stdout.strip().splitlines()[-1]),
-        float(json.loads(echo_out.strip().splitlines()[-1])["cpu_s"]),
-        rate_hz,
-        executor,
-    )
+        watchdog.cancel()
+        kill_both()  # measuring processes with nothing to close: their figures are in
+        echo.wait()
+        pacer.wait()
+    if "end" not in marks or not figures_line.strip():
+        assert pacer.stderr is not None
+        last = (pacer.stderr.read().strip().splitlines() or [f"exit code {pacer.returncode}"])[-1]
+        raise RateCheckError(f"the pair's pacer process failed: {last}")
+    echo_cpu_s = marks["end"] - marks.get("start", math.nan)
+    if not echo_cpu_s >= 0:
+        raise RateCheckError("the pair's echo process ended before the window did")
+    return PairFigures.from_json(json.loads(figures_line), echo_cpu_s, rate_hz, executor)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -373,13 +375,15 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--executor", choices=("single_threaded", "events"), default="events")
     parser.add_argument("--rate", type=float, default=100.0)
     parser.add_argument("--seconds", type=float, default=CHECK_SECONDS)
-    parser.add_argument("--timeout", type=float, default=30.0, help="echo: end after this long without a stop")
+    parser.add_argument(
+        "--timeout", type=float, default=30.0, help="echo: end after this long (measure_pair kills it sooner)"
+    )
     args = parser.parse_args(argv)
     try:
         if args.role == "echo":
-            figures = run_echo(args.executor, args.timeout)
-        else:
-            figures = run_pacer(args.executor, args.rate, args.seconds)
+            run_echo(args.executor, args.timeout)
+            return
+        figures = run_pacer(args.executor, args.rate, args.seconds)
     except RateCheckError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(1) from None
