@@ -34,11 +34,13 @@ from typing import Any
 # Graph CPU per control period / bare pair CPU per period (EventsExecutor), both in steady state,
 # in the same run: realtime single PAM (5 processes: plant_sim, regulator, reference, pid,
 # recorder) and cylinder_force, each at 100 / 500 / 1000 Hz, one process per node, UDP; the
-# median of the rows. Measured 2026-12-13, 17:32-17:50 UTC, on the 2-core AMD EPYC here, loaded
-# by other sessions (load average 12-25), with
+# median of the rows. Measured 2026-12-13, 17:32-18:05 UTC, on the 2-core AMD EPYC here, loaded
+# by other sessions (load average 8-25), with
 #   .venv/bin/python bench/realtime_ratios.py --seconds 6 --repeats 2
-# (its second round's 1000 Hz rows again with --rates 1000 --repeats 1): 12 rows, 3.9-5.9,
-# median 4.75 (README, Speed: "Realtime as ratios to bare rclpy").
+# (its second round's 1000 Hz rows again with --rates 1000 --repeats 1), and a third round
+# (--repeats 1) with the pair's final code (echo CPU from /proc over the pacer's window):
+# 18 rows, 3.9-6.7, median 4.75; the third round alone 4.9 (README, Speed: "Realtime as
+# ratios to bare rclpy").
 GRAPH_TO_PAIR_CPU_RATIO = 4.75
 
 # The share of the cores the graph may need and still hold its rate. The loop is a chain of
@@ -46,7 +48,7 @@ GRAPH_TO_PAIR_CPU_RATIO = 4.75
 # the recorder and the reference compete with it. Measured: on the Intel box of issue 19 the
 # graph held 100 Hz with 0 misses at 0.81 of 2 cores (a 0.4 share), and missed 17.8 % at 500 Hz
 # where it needed the whole machine. The limit sits between the held 0.4 and the saturated 1.0.
-# (Here, at load average 12-25 from other sessions, every row of bench/realtime_ratios.py missed,
+# (Here, at load average 8-25 from other sessions, every row of bench/realtime_ratios.py missed,
 # down to 0.44 cores (single PAM, 100 Hz: 20.6 % missed): load is caught by the pair's own round
 # trip, not by this share.)
 CORE_SHARE_LIMIT = 0.5
