@@ -67,6 +67,7 @@ def pam_run(rig: str, out: Path, seconds: float, domain: int, *extra: str) -> tu
 
 
 GROUP = ("--group", "plant,regulator,reference")  # the rig side as one process (pam_tools.compose)
+FUSED = ("--fused",)  # the rig side as one process, plant and regulator wired directly (pam_sim.rig_side_node)
 SHM = ("--transport", "shm")  # Fast DDS shared memory + UDP instead of the default UDP only
 
 
@@ -113,6 +114,7 @@ def realtime_table(seconds: float, domain: int) -> None:
     variants = (
         ("5", ()),
         ("3 grouped", GROUP),
+        ("3, plant + regulator fused", FUSED),
         ("5, shared memory", SHM),
         *((("5, SCHED_FIFO 50", fifo),) if permitted else ()),
     )
@@ -130,26 +132,41 @@ def realtime_table(seconds: float, domain: int) -> None:
                 f"rig.timing.control_rate_hz={rate}",
                 *extra,
             )
-            data = read_topics(out / "bag", ["/pam/state", "/diagnostics"])
-            states = np.array([messages.stamp_ns(m.header.stamp) for m in data["/pam/state"].messages]) / 1e9
-            period = 1.0 / rate
-            dt = np.diff(states)
-            jitter = np.abs(dt - period) * 1e3
-            missed = int(np.sum(dt > 1.5 * period))
-            reports = [
-                {kv.key: kv.value for kv in s.values}
-                for a in data["/diagnostics"].messages
-                for s in a.status
-                if s.name == "regulator"
-            ]
-            reports = [r for r in reports if "latency_ms_p50" in r]
-            p50 = np.median([float(r["latency_ms_p50"]) for r in reports])  # of the once-a-second reports
-            p99 = max(float(r["latency_ms_p99"]) for r in reports)
+            f = realtime_figures(out, rate)
             print(
-                f"| {rate:g} | {label} | {1.0 / np.mean(dt):.0f} | {np.percentile(jitter, 50):.3f} / "
-                f"{np.percentile(jitter, 99):.3f} / {jitter.max():.2f} | {missed} of {len(dt)} "
-                f"({100 * missed / len(dt):.2f} %) | {p50:.2f} / {p99:.2f} | {cpu / wall:.2f} |"
+                f"| {rate:g} | {label} | {f['achieved_hz']:.0f} | {f['jitter_p50_ms']:.3f} / "
+                f"{f['jitter_p99_ms']:.3f} / {f['jitter_max_ms']:.2f} | {f['missed']} of {f['periods']} "
+                f"({f['missed_pct']:.2f} %) | {f['latency_p50_ms']:.2f} / {f['latency_p99_ms']:.2f} | "
+                f"{cpu / wall:.2f} |"
             )
+
+
+def realtime_figures(out: Path, rate: float) -> dict[str, float]:
+    """A realtime run's figures from its bag: achieved rate, jitter, missed deadlines, latency."""
+    data = read_topics(out / "bag", ["/pam/state", "/diagnostics"])
+    states = np.array([messages.stamp_ns(m.header.stamp) for m in data["/pam/state"].messages]) / 1e9
+    period = 1.0 / rate
+    dt = np.diff(states)
+    jitter = np.abs(dt - period) * 1e3
+    missed = int(np.sum(dt > 1.5 * period))
+    reports = [
+        {kv.key: kv.value for kv in s.values}
+        for a in data["/diagnostics"].messages
+        for s in a.status
+        if s.name == "regulator"
+    ]
+    reports = [r for r in reports if "latency_ms_p50" in r]
+    return {
+        "achieved_hz": 1.0 / float(np.mean(dt)),
+        "jitter_p50_ms": float(np.percentile(jitter, 50)),
+        "jitter_p99_ms": float(np.percentile(jitter, 99)),
+        "jitter_max_ms": float(jitter.max()),
+        "missed": missed,
+        "periods": len(dt),
+        "missed_pct": 100 * missed / len(dt),
+        "latency_p50_ms": float(np.median([float(r["latency_ms_p50"]) for r in reports])),  # of the 1 s reports
+        "latency_p99_ms": max(float(r["latency_ms_p99"]) for r in reports),
+    }
 
 
 def main() -> None:

@@ -42,7 +42,7 @@ otherwise drive the rig and lock the real controller out). Reset forgets the bin
 from __future__ import annotations
 
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -76,7 +76,9 @@ ESTOP_ACK_TIMEOUT_S = 0.2  # blocks the node (latched safe anyway); acks come wi
 class RegulatorNode(Node):
     """Adapts the regulator core to setpoint/applied topics and the plant tick."""
 
-    def __init__(self) -> None:
+    def __init__(self, *, state_direct: bool = False) -> None:
+        """`state_direct`: the plant's states come by direct calls of `serve_tick` from the plant node of
+        this process (`pam_sim.rig_side_node`), not over DDS; `applied_listener` gets each applied pressure."""
         super().__init__("regulator", **node_kwargs())
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
@@ -125,18 +127,20 @@ class RegulatorNode(Node):
                 topics.SELECT_CONTROLLER: self.on_select,
                 topics.EMERGENCY_STOP: self.on_emergency_stop,
             },
+            direct=(topics.STATE,) if state_direct else (),
         )
+        self.applied_listener: Callable[[JointState], None] | None = None  # the fused plant's input
         self.applied_pub = self.endpoints.publishers[topics.APPLIED]
         self.active_pub = self.endpoints.publishers[topics.ACTIVE_CONTROLLER]
         self.setpoint_sub = self.endpoints.subscriptions[topics.SETPOINT]
-        self.state_sub = self.endpoints.subscriptions[topics.STATE]
+        self.state_topic = topics.resolve(ns, topics.STATE)
         self.estop_sub = self.endpoints.subscriptions[topics.EMERGENCY_STOP]
         self.reset_srv = self.create_service(Trigger, topics.resolve(ns, topics.RESET_SERVICE), self.on_reset)
         self.estop_srv = self.create_service(
             Trigger, topics.resolve(ns, topics.EMERGENCY_STOP_SERVICE), self.on_emergency_stop_service
         )
         self.diagnostics = Diagnostics(self, "regulator")
-        self.barrier = GraphBarrier(self, "regulator", ns)
+        self.barrier = GraphBarrier(self, "regulator", ns, direct=("plant",) if state_direct else ())
         self.barrier.watch(self.endpoints)
         self.active_pub.publish(String(data=self.selector.active))
         self.ticks = 0
@@ -231,9 +235,7 @@ class RegulatorNode(Node):
         if not gid:  # no sender id from this middleware: nothing to check against
             return True
         sender = bytes(gid["data"])
-        publishers = (
-            self._publishers_on(self.state_sub.topic_name) if sender not in self.clock_source.bound.values() else {}
-        )
+        publishers = self._publishers_on(self.state_topic) if sender not in self.clock_source.bound.values() else {}
         other = self.clock_source.check(topics.STATE, sender, lambda: publishers)
         if other is None:
             return True
@@ -369,8 +371,11 @@ class RegulatorNode(Node):
         """Lockstep: a state of the plant (the clock source) only; a missed last tick is closed as
         held; the own clock advances to this state's tick; the pending setpoints of it are judged,
         then the watchdog: a stale tick gets the fail-safe pressure."""
-        if self.lockstep and not self.state_from_clock_source(info):
-            return
+        if not self.lockstep or self.state_from_clock_source(info):
+            self.serve_tick(msg)
+
+    def serve_tick(self, msg: JointState) -> None:
+        """One state of the plant (the clock source); see `on_tick`."""
         self.ticks += 1
         t_ns = messages.stamp_ns(msg.header.stamp)
         if self.lockstep:
@@ -411,7 +416,10 @@ class RegulatorNode(Node):
 
     def publish_applied(self, t_ns: int, applied: np.ndarray, source: str) -> None:
         self._served_ns = max(self._served_ns, t_ns)
-        self.applied_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, applied, source))
+        msg = messages.pressures_msg(t_ns, self.rig.chambers, applied, source)
+        self.applied_pub.publish(msg)
+        if self.applied_listener is not None:
+            self.applied_listener(msg)
 
     def publish_diagnostics(self, stamp: Time) -> None:
         c = self.regulator.counters

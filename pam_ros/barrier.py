@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from typing import TYPE_CHECKING, Any
 
 import rclpy.duration
@@ -45,8 +45,12 @@ class GraphBarrier:
         *,
         before_announce: Callable[[], None] | None = None,
         on_ready: Callable[[], None] | None = None,
+        direct: Collection[str] = (),
     ) -> None:
+        """`direct`: roles of this process that exchange their topics with this node by direct calls
+        (the fused rig side, `pam_sim.rig_side_node`): those edges have no DDS endpoint to match."""
         self.node = node
+        self.direct = tuple(direct)
         self._before_announce = before_announce
         self._on_ready = on_ready
         self.role = role
@@ -99,14 +103,17 @@ class GraphBarrier:
         """The watched endpoints that do not yet see as many peers as the running roles imply."""
         gaps = []
         for topic, pub in self.publishers.items():
-            want = topics.expected_subscribers(topic, self.roles)
+            want = topics.expected_subscribers(topic, self.roles) - self._direct_peers(topics.spec(topic).subscribers)
             if (have := pub.get_subscription_count()) < want:
                 gaps.append(f"{topic}: {have}/{want} subscribers")
         for topic, sub in self.subscriptions.items():
-            want = topics.expected_publishers(topic, self.roles)
+            want = topics.expected_publishers(topic, self.roles) - self._direct_peers((topics.spec(topic).publisher,))
             if (have := sub.get_publisher_count()) < want:
                 gaps.append(f"{topic}: {have}/{want} publishers")
         return gaps
+
+    def _direct_peers(self, roles: tuple[str, ...]) -> int:
+        return sum(role in roles for role in self.direct)
 
     def matched(self) -> bool:
         """True when each watched endpoint sees as many peers as the running roles imply."""

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import importlib
 import weakref
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -88,12 +88,21 @@ class Endpoints:
         return [*self.publishers.values(), *self.subscriptions.values()]
 
 
-def role_endpoints(node: Node, role: str, namespace: str, callbacks: Mapping[str, Callable[..., None]]) -> Endpoints:
+def role_endpoints(
+    node: Node,
+    role: str,
+    namespace: str,
+    callbacks: Mapping[str, Callable[..., None]],
+    *,
+    direct: Collection[str] = (),
+) -> Endpoints:
     """Create `role`'s publishers and subscriptions of the contract on `node`.
 
     `callbacks` maps each topic the role subscribes to (per `topics.GRAPH`) to its callback
     (`callback(msg)` or `callback(msg, info)`); a topic missing or extra is a programming error
     (ValueError naming it). Publishers come in contract order, subscriptions in `callbacks` order.
+    `direct`: topics the node gets by a direct call from another node of its process (the fused
+    rig side, `pam_sim.rig_side_node`): no subscription is made for them.
     """
     wanted = {entry.name for entry in subscribed_by(role)}
     if missing := sorted(wanted - set(callbacks)):
@@ -106,6 +115,8 @@ def role_endpoints(node: Node, role: str, namespace: str, callbacks: Mapping[str
             message_class(entry.msg_type), topics.resolve(namespace, entry.name), qos(entry.qos)
         )
     for name, callback in callbacks.items():
+        if name in direct:
+            continue
         entry = topics.spec(name)
         endpoints.subscriptions[name] = data_subscription(
             node, message_class(entry.msg_type), topics.resolve(namespace, name), callback, qos(entry.qos, reader=True)

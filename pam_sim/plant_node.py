@@ -85,8 +85,14 @@ class PlantNode(Node):
     """Adapts a plant source to topics, the clock and the lockstep protocol."""
 
     def __init__(
-        self, name: str = "plant_sim", make_source: Callable[[dict[str, Any], RigConfig], PlantSource] = SimulatedSource
+        self,
+        name: str = "plant_sim",
+        make_source: Callable[[dict[str, Any], RigConfig], PlantSource] = SimulatedSource,
+        *,
+        applied_direct: bool = False,
     ) -> None:
+        """`applied_direct`: pressure/applied comes by direct calls of `take_applied` from the regulator
+        node of this process (`pam_sim.rig_side_node`), not over DDS; `state_listener` gets each state."""
         super().__init__(name, **node_kwargs())
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
@@ -117,16 +123,19 @@ class PlantNode(Node):
         self._current_stamp_ns = 0
 
         ns = self.rig.namespace
-        self.endpoints = role_endpoints(self, "plant", ns, {topics.APPLIED: self.on_applied})
+        direct = (topics.APPLIED,) if applied_direct else ()
+        self.endpoints = role_endpoints(self, "plant", ns, {topics.APPLIED: self.on_applied}, direct=direct)
+        self.state_listener: Callable[[JointState], None] | None = None  # the fused regulator's tick
         self.clock_pub = self.endpoints.publishers[topics.CLOCK]
         self.state_pub = self.endpoints.publishers[topics.STATE]
         self.measured_pub = self.endpoints.publishers[topics.MEASURED]
-        self.applied_sub = self.endpoints.subscriptions[topics.APPLIED]
         self.diagnostics = Diagnostics(self, "plant_sim")
-        self.barrier = GraphBarrier(self, "plant", ns, on_ready=self.start)
+        self.barrier = GraphBarrier(
+            self, "plant", ns, on_ready=self.start, direct=("regulator",) if applied_direct else ()
+        )
         self.barrier.watch(self.endpoints)
         self.watch_timer: Timer | None = None
-        self.applied_topic = self.applied_sub.topic_name
+        self.applied_topic = topics.resolve(ns, topics.APPLIED)
         self.expected_regulators = topics.expected_publishers(topics.APPLIED, self.barrier.roles)
         self._unnamed_checks = 0
         self.publisher_timer = wall_timer(self, PUBLISHER_CHECK_PERIOD_S, self.check_applied_publishers)
@@ -175,14 +184,17 @@ class PlantNode(Node):
             self.fail(str(err))
             return
         stamp = messages.time_msg(t_ns)
-        self.state_pub.publish(
-            messages.state_msg(t_ns, self.rig.outputs, measurement.position, measurement.velocity, measurement.effort)
+        state = messages.state_msg(
+            t_ns, self.rig.outputs, measurement.position, measurement.velocity, measurement.effort
         )
+        self.state_pub.publish(state)
         self.measured_pub.publish(messages.pressures_msg(t_ns, self.rig.chambers, measurement.pressure_pa))
         if self.tick % self.clock_every_ticks == 0:  # after the data: off the critical path
             self.clock_pub.publish(Clock(clock=stamp))
         self._tick_wall = time.monotonic()
         self._current_stamp_ns = t_ns
+        if self.state_listener is not None:
+            self.state_listener(state)
 
     def applied_sender_ok(self, info: Mapping[str, Any] | None) -> bool:
         """True if this pressure/applied comes from the run's regulator (by its DDS endpoint id).
@@ -225,8 +237,11 @@ class PlantNode(Node):
         return False
 
     def on_applied(self, msg: JointState, info: MessageInfo | None) -> None:
-        if not self.applied_sender_ok(info):
-            return
+        if self.applied_sender_ok(info):
+            self.take_applied(msg)
+
+    def take_applied(self, msg: JointState) -> None:
+        """A command from the run's regulator: checked, clamped to the rig's limits, applied."""
         try:
             pressures = messages.pressures_of(msg, self.rig.chambers)
         except ValueError as err:

@@ -10,6 +10,9 @@ messages to each other skip the inter-process transport and the context switches
 2-core machine (measured in `bench/dds_loop.py`, README "Speed"). Why one would not: a
 crash takes all of them down at once, and Python runs their callbacks on one core.
 `pam-run --group plant,regulator,reference` starts a run this way.
+
+`--fused` (realtime only): plant and regulator call each other directly instead of exchanging
+`state` and `pressure/applied` over DDS (`pam_sim.rig_side_node`); `pam-run --fused`.
 """
 
 from __future__ import annotations
@@ -19,7 +22,10 @@ import importlib
 import sys
 
 from pam_ros.runner import NodeSpec, run_nodes
+from pam_sim.rig_side_node import fused_specs
 from pam_tools.executables import NODES
+
+FUSED = ("plant", "regulator")  # the roles `--fused` runs as `pam_sim.rig_side_node`
 
 
 def node_spec(role: str) -> NodeSpec:
@@ -34,12 +40,17 @@ def main(argv: list[str] | None = None) -> None:
     own = args[: args.index("--ros-args")] if "--ros-args" in args else args
     parser = argparse.ArgumentParser(prog="rig_host", description=__doc__.split("\n\n")[0])
     parser.add_argument("--roles", required=True, help=f"comma-separated: {', '.join(NODES)}")
+    parser.add_argument("--fused", action="store_true", help="plant and regulator wired directly (realtime)")
     options = parser.parse_args(own)
     roles = [r for r in options.roles.split(",") if r]
+    if options.fused and not {"plant", "regulator"} <= set(roles):
+        parser.error("--fused needs plant and regulator in --roles")
     try:
-        specs = [node_spec(role) for role in roles]
+        specs = [node_spec(role) for role in roles if not (options.fused and role in FUSED)]
     except ValueError as err:
         parser.error(str(err))
+    if options.fused:
+        specs = [*fused_specs(), *specs]
     raise SystemExit(run_nodes(specs))
 
 

@@ -169,6 +169,12 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         help="run these roles as nodes of one process (rig_host), e.g. plant,regulator,reference",
     )
     parser.add_argument(
+        "--fused",
+        action="store_true",
+        help="realtime: plant and regulator in one process, wired by direct calls instead of DDS "
+        "(rig_side; with the reference unless --group says otherwise; plant_sim only)",
+    )
+    parser.add_argument(
         "--wait-for",
         default="",
         metavar="ROLES",

@@ -278,12 +278,16 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     standby = names(args.standby)
     wait_for = names(args.wait_for)
     check_run_names(controller, standby, args.switch, wait_for)
-    group = names(args.group)
+    group = names(args.group) or (["plant", "regulator", "reference"] if args.fused else [])
     check_group(group, args.plant)
+    if args.fused and not {"plant", "regulator"} <= set(group):
+        raise ConfigError("--fused", f"needs plant and regulator in --group (got {','.join(group)})")
     check_ticks(duration, rig.timing.control_rate_hz)
     rt = realtime_prefix(args.rt_priority)
     rig = validate(params, [controller, *standby], scenario)
     mode = args.mode or rig.timing.mode
+    if args.fused and mode != "realtime":
+        raise ConfigError("--fused", f"plant and regulator are fused in realtime only (mode {mode}); see rig_side")
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d_%H%M%S')}_{rig.name}_{controller}"
     run_params = {
         "run.duration_s": float(duration),
@@ -300,7 +304,9 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         **overrides,
     }
     controllers = () if args.external_controllers else (controller, *standby)
-    nodes = node_launches(rig.namespace, args.rig, out, mode, group, rt, args.plant, controllers, args.live)
+    nodes = node_launches(
+        rig.namespace, args.rig, out, mode, group, rt, args.plant, controllers, args.live, fused=args.fused
+    )
     return RunPlan(
         rig_file=args.rig,
         rig_yaml=read_parameter_text(args.rig),
@@ -336,6 +342,8 @@ def node_launches(
     plant: str,
     controllers: tuple[str, ...],
     live_port: int | None,
+    *,
+    fused: bool = False,
 ) -> tuple[NodeLaunch, ...]:
     """The run's processes in start order: rig_host, recorder, regulator, reference, live, controllers, plant.
 
@@ -352,7 +360,7 @@ def node_launches(
                 "rig_host",
                 "pam_tools.compose",
                 base + sim_time,
-                ("--roles", ",".join(group)),
+                ("--roles", ",".join(group), *(("--fused",) if fused else ())),
                 rt,
             )
         )

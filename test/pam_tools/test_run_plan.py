@@ -345,3 +345,24 @@ def test_a_grouped_recorder_is_supervised_as_its_group(tmp_path: Path) -> None:
     grouped = plan(tmp_path, "--group", "plant,recorder")
     assert grouped.supervised_as("recorder") == "plant" and grouped.supervised_as("regulator") == "regulator"
     assert plan(tmp_path / "b", "--group", "recorder,regulator").supervised_as("recorder") == "recorder"
+
+
+def test_fused_rig_side_is_one_rig_host_process_in_realtime_only(tmp_path: Path) -> None:
+    """`--fused`: plant, regulator (wired directly) and reference in one rig_host; refused where it cannot run."""
+    fused = plan(tmp_path, "--fused", "--mode", "realtime")
+    host = fused.nodes[0]
+    assert (host.name, host.module) == ("rig_host", "pam_tools.compose")
+    assert host.module_args == ("--roles", "plant,regulator,reference", "--fused")
+    assert [n.name for n in fused.nodes] == ["rig_host", "recorder", "pid"]
+    assert fused.supervised_as("regulator") == "plant"
+    only_rig_side = plan(tmp_path / "b", "--fused", "--mode", "realtime", "--group", "plant,regulator")
+    assert only_rig_side.nodes[0].module_args == ("--roles", "plant,regulator", "--fused")
+    assert "reference" in [n.name for n in only_rig_side.nodes]
+    for options, message in (
+        (("--fused",), "--fused: plant and regulator are fused in realtime only (mode lockstep); see rig_side"),
+        (("--fused", "--mode", "realtime", "--group", "plant,reference"), "--fused: needs plant and regulator in"),
+        (("--fused", "--mode", "realtime", "--plant", "daq"), "--group: 'plant' cannot be grouped"),
+    ):
+        with pytest.raises(ConfigError) as error:
+            plan(tmp_path / "c", *options)
+        assert f"{error.value.key}: {error.value.problem}".startswith(message)
