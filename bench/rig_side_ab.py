@@ -1,6 +1,6 @@
 """Realtime A/B of the rig side: 5 processes vs `--group` vs `--fused` (plant + regulator wired directly).
 
-    .venv/bin/python bench/rig_side_ab.py [--runs 3] [--seconds 6] [--domain-id 77] [--base DIR] [--no-fifo]
+    .venv/bin/python bench/rig_side_ab.py [--runs 3] [--seconds 6] [--base DIR] [--no-fifo | --fifo-only]
 
 Cases: single PAM at 500 Hz and 1 kHz, the cylinder at 1 kHz (its own rate), each variant with and
 without `--rt-priority 50` (SCHED_FIFO, where permitted). Runs are interleaved (round after round,
@@ -64,13 +64,14 @@ def main() -> None:
     parser.add_argument("--domain-id", type=int, default=77)
     parser.add_argument("--base", type=Path, help="another tree: its 5-process graph as one more variant")
     parser.add_argument("--no-fifo", action="store_true", help="skip the SCHED_FIFO variants")
+    parser.add_argument("--fifo-only", action="store_true", help="only the SCHED_FIFO variants")
     parser.add_argument("--cases", default="", help="e.g. single_pam@500,cylinder_force@1000 (default: all three)")
     args = parser.parse_args()
     cases = CASES
     if args.cases:
         cases = tuple((c.split("@")[0], float(c.split("@")[1])) for c in args.cases.split(","))
     permitted = subprocess.run(["chrt", "--fifo", "50", "true"], capture_output=True, check=False).returncode == 0
-    fifo = [False] if args.no_fifo or not permitted else [False, True]
+    fifo = [False] if args.no_fifo or not permitted else [True] if args.fifo_only else [False, True]
     variants = [(ROOT, label, extra) for label, extra in LAYOUTS]
     if args.base is not None:
         variants.insert(0, (args.base.resolve(), "5 processes (base tree)", ()))
