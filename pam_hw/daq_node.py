@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import sys
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -98,15 +99,20 @@ class DaqSource:
 
 
 def main() -> None:
+    raise SystemExit(daq_exit_code(lambda: run_plant(lambda: PlantNode("plant_daq", DaqSource))))
+
+
+def daq_exit_code(run: Callable[[], int]) -> int:
+    """`run()`'s exit code, or one line and 4 (no NI-DAQmx driver) / 5 (self-check or DAQ fault)."""
     try:
-        code = run_plant(lambda: PlantNode("plant_daq", DaqSource))
+        code = run()
     except DaqNotFoundError as err:
         print(f"DaqNotFoundError: {err}", file=sys.stderr)
         code = 4
     except (DaqSelfCheckError, DaqFaultError) as err:
         print(f"plant_daq: self-check failed: {err}", file=sys.stderr)
         code = 5
-    raise SystemExit(code)
+    return code
 
 
 if __name__ == "__main__":

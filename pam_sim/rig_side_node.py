@@ -1,6 +1,6 @@
 """`rig_side`: plant and regulator fused in one process for realtime, one hop fewer each way.
 
-    ros2 run pam_rigs rig_side --ros-args -r __ns:=/pam --params-file config/single_pam.yaml \\
+    ros2 run pam_rigs rig_side [--plant daq] --ros-args -r __ns:=/pam --params-file config/single_pam.yaml \\
         --params-file run.yaml -p rig.timing.mode:=realtime
 
 (in place of `plant_sim` and `regulator`; `pam-run --fused` starts a run this way, with the
@@ -25,7 +25,7 @@ publisher there cannot move the plant at all, as the plant no longer listens to 
 The price: one process. A crash or a stall of it (the GIL, a GC pause) takes plant and regulator
 together. On `plant_sim` that ends the simulation. On a real DAQ the plant's own stale watch dies
 with the regulator, so what the valves do is what the DAQ does when its writer dies: SIGINT,
-SIGTERM and Python exceptions still write the safe outputs on the way out (`plant_daq`'s close),
+SIGTERM and Python exceptions still write the safe outputs on the way out (`plant_daq`'s close; `--plant daq`),
 but after a SIGKILL or a segfault an NI analog output holds its last value until the device is
 reset (the regulators stay at the last applied pressure); with separate processes the surviving
 plant goes safe on its 2nd period without a command. Realtime only: in lockstep the direct call
@@ -35,6 +35,9 @@ the rest of the run in one callback (no setpoint, service or e-stop served meanw
 
 from __future__ import annotations
 
+import argparse
+import sys
+
 from pam_control.regulator_node import NODE_SPEC as REGULATOR_SPEC
 from pam_control.regulator_node import RegulatorNode
 from pam_interfaces.config import ConfigError
@@ -43,8 +46,9 @@ from pam_sim.plant_node import NODE_SPEC as PLANT_SPEC
 from pam_sim.plant_node import PlantNode
 
 
-def fused_specs() -> list[NodeSpec]:
-    """The regulator and the plant as two nodes of this process, wired to each other directly."""
+def fused_specs(plant_kind: str = "sim") -> list[NodeSpec]:
+    """The regulator and the plant (`sim`: plant_sim, `daq`: plant_daq) as two nodes of this process,
+    wired to each other directly."""
     made: list[RegulatorNode] = []
 
     def make_regulator() -> RegulatorNode:
@@ -58,7 +62,12 @@ def fused_specs() -> list[NodeSpec]:
         return regulator
 
     def make_plant() -> PlantNode:
-        plant = PlantNode(applied_direct=True)
+        if plant_kind == "daq":
+            from pam_hw.daq_node import DaqSource  # pam_hw imports this package: not at module level
+
+            plant = PlantNode("plant_daq", DaqSource, applied_direct=True)
+        else:
+            plant = PlantNode(applied_direct=True)
         regulator = made[-1]
         plant.state_listener = regulator.serve_tick
         regulator.applied_listener = plant.take_applied
@@ -70,8 +79,26 @@ def fused_specs() -> list[NodeSpec]:
     ]
 
 
+def run_fused(specs: list[NodeSpec], plant_kind: str) -> int:
+    """Run the fused pair (and any other nodes in `specs`); a DAQ's start-up faults as `plant_daq` reports them."""
+    if plant_kind != "daq":
+        return run_nodes(specs)
+    from pam_hw.daq_node import daq_exit_code
+
+    return daq_exit_code(lambda: run_nodes(specs))
+
+
+def plant_option(args: list[str]) -> str:
+    """`--plant sim|daq` among the arguments before `--ros-args` (default sim)."""
+    parser = argparse.ArgumentParser(prog="rig_side", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--plant", choices=("sim", "daq"), default="sim")
+    return str(parser.parse_args(args).plant)
+
+
 def main() -> None:
-    raise SystemExit(run_nodes(fused_specs()))
+    own = sys.argv[1 : sys.argv.index("--ros-args")] if "--ros-args" in sys.argv else sys.argv[1:]
+    kind = plant_option(own)
+    raise SystemExit(run_fused(fused_specs(kind), kind))
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ import importlib
 import sys
 
 from pam_ros.runner import NodeSpec, run_nodes
-from pam_sim.rig_side_node import fused_specs
+from pam_sim.rig_side_node import fused_specs, run_fused
 from pam_tools.executables import NODES
 
 FUSED = ("plant", "regulator")  # the roles `--fused` runs as `pam_sim.rig_side_node`
@@ -41,6 +41,7 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(prog="rig_host", description=__doc__.split("\n\n")[0])
     parser.add_argument("--roles", required=True, help=f"comma-separated: {', '.join(NODES)}")
     parser.add_argument("--fused", action="store_true", help="plant and regulator wired directly (realtime)")
+    parser.add_argument("--plant", choices=("sim", "daq"), default="sim", help="with --fused: plant_sim or plant_daq")
     options = parser.parse_args(own)
     roles = [r for r in options.roles.split(",") if r]
     if options.fused and not {"plant", "regulator"} <= set(roles):
@@ -50,7 +51,7 @@ def main(argv: list[str] | None = None) -> None:
     except ValueError as err:
         parser.error(str(err))
     if options.fused:
-        specs = [*fused_specs(), *specs]
+        raise SystemExit(run_fused([*fused_specs(options.plant), *specs], options.plant))
     raise SystemExit(run_nodes(specs))
 
 

@@ -279,7 +279,7 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     wait_for = names(args.wait_for)
     check_run_names(controller, standby, args.switch, wait_for)
     group = names(args.group) or (["plant", "regulator", "reference"] if args.fused else [])
-    check_group(group, args.plant)
+    check_group(group, "sim" if args.fused else args.plant)  # --fused runs plant_daq in its group too
     if args.fused and not {"plant", "regulator"} <= set(group):
         raise ConfigError("--fused", f"needs plant and regulator in --group (got {','.join(group)})")
     check_ticks(duration, rig.timing.control_rate_hz)
@@ -360,7 +360,7 @@ def node_launches(
                 "rig_host",
                 "pam_tools.compose",
                 base + sim_time,
-                ("--roles", ",".join(group), *(("--fused",) if fused else ())),
+                ("--roles", ",".join(group), *(("--fused", "--plant", plant) if fused else ())),
                 rt,
             )
         )

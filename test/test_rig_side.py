@@ -4,8 +4,8 @@ Plant and regulator are wired by direct calls; the safety of issue 13 must hold 
 processes: the rogue's attacks of `test_attacks.py` (forged stamps, a second sender, bad selects,
 set_parameters, e-stop, reset), a killed controller (safe within 2 periods on the regulator's own
 timer), a stray publisher on `pressure/applied` (never moves the plant, ends the run safe), bad
-setpoints from the controller itself (rejected, counted as with separate nodes), and
-`pressure/applied` still recorded.
+setpoints from the controller itself (rejected, counted as with separate nodes; here with
+`plant_daq` on its fake backend), and `pressure/applied` still recorded.
 """
 
 from __future__ import annotations
@@ -175,7 +175,9 @@ class Controller:
 @pytest.mark.graph
 def test_fused_bad_setpoints_are_rejected_and_counted(tmp_path: Path, ros_domain: int) -> None:
     out = tmp_path / "run"
-    runner = start_run(out, ros_domain, "realtime", 3.0, "--fused", "--external-controllers")
+    # plant_daq with the fake backend in the fused pair (the hardware path), the test as the controller
+    fake_daq = ("--plant", "daq", "--set", "daq.backend=fake")
+    runner = start_run(out, ros_domain, "realtime", 3.0, "--fused", "--external-controllers", *fake_daq)
     controller = Controller()
     bad = [math.nan, math.inf, -math.inf]
     sent = {"good": 0, "nonfinite": 0, "clipped": 0}

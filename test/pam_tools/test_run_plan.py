@@ -352,16 +352,17 @@ def test_fused_rig_side_is_one_rig_host_process_in_realtime_only(tmp_path: Path)
     fused = plan(tmp_path, "--fused", "--mode", "realtime")
     host = fused.nodes[0]
     assert (host.name, host.module) == ("rig_host", "pam_tools.compose")
-    assert host.module_args == ("--roles", "plant,regulator,reference", "--fused")
+    assert host.module_args == ("--roles", "plant,regulator,reference", "--fused", "--plant", "sim")
     assert [n.name for n in fused.nodes] == ["rig_host", "recorder", "pid"]
     assert fused.supervised_as("regulator") == "plant"
     only_rig_side = plan(tmp_path / "b", "--fused", "--mode", "realtime", "--group", "plant,regulator")
-    assert only_rig_side.nodes[0].module_args == ("--roles", "plant,regulator", "--fused")
+    assert only_rig_side.nodes[0].module_args == ("--roles", "plant,regulator", "--fused", "--plant", "sim")
+    daq = plan(tmp_path / "d", "--fused", "--mode", "realtime", "--plant", "daq")  # plant_daq in the fused pair
+    assert daq.nodes[0].module_args[-2:] == ("--plant", "daq") and "plant_daq" not in [n.name for n in daq.nodes]
     assert "reference" in [n.name for n in only_rig_side.nodes]
     for options, message in (
         (("--fused",), "--fused: plant and regulator are fused in realtime only (mode lockstep); see rig_side"),
         (("--fused", "--mode", "realtime", "--group", "plant,reference"), "--fused: needs plant and regulator in"),
-        (("--fused", "--mode", "realtime", "--plant", "daq"), "--group: 'plant' cannot be grouped"),
     ):
         with pytest.raises(ConfigError) as error:
             plan(tmp_path / "c", *options)
