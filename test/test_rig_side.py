@@ -82,11 +82,6 @@ def test_fused_rig_side_holds_attacks_killed_controller_and_stray_applied(tmp_pa
     data = read_topics(
         out / "bag", ["/pam/pressure/applied", "/pam/pressure/measured", "/diagnostics", "/pam/active_controller"]
     )
-    times = [
-        t
-        for t, m in zip(data["/pam/pressure/applied"].times_ns, data["/pam/pressure/applied"].messages, strict=True)
-        if m.header.frame_id != "rogue"
-    ]
     applied = [m for m in data["/pam/pressure/applied"].messages if m.header.frame_id != "rogue"]
     assert len(applied) > 300  # still recorded: the regulator publishes what it hands to the plant
     assert_applied_safe(applied)
@@ -103,13 +98,14 @@ def test_fused_rig_side_holds_attacks_killed_controller_and_stray_applied(tmp_pa
     assert int(status["refused_parameter_changes"]) == 3
     log = (out / "logs" / "rig_host.log").read_text()
     assert "two publishers claim controller 'pid': /pam/pid and /rogue" in log, log[-2000:]
-    # the killed controller: the regulator's own timer applies the safe pressure within 2 periods of the
-    # last accepted command (recorder receive times, both on the same path); 10 ms for timer wake-up
+    # the killed controller: the regulator's own timer applies the safe pressure within 2 periods of the last
+    # accepted command. Stamps on one wall clock: the watchdog's is its trip time; a command's is its state's
+    # sample time, at most 1 period (the stale limit) before its acceptance; 10 ms for timer wake-up
     last_pid = max(i for i, m in enumerate(applied) if m.header.frame_id == "pid")
     safe = next(i for i in range(last_pid + 1, len(applied)) if applied[i].header.frame_id == "watchdog")
     assert applied[safe].effort[0] == 0.0
-    time_to_safe = (times[safe] - times[last_pid]) / 1e9
-    assert time_to_safe <= 2 * PERIOD + 0.010, time_to_safe
+    time_to_safe = stamp_s(applied[safe]) - stamp_s(applied[last_pid])
+    assert time_to_safe <= 3 * PERIOD + 0.010, time_to_safe
     # the stray publisher: found by the plant's 0.2 s publisher check, the run ends safe
     plant = [s for a in data["/diagnostics"].messages for s in a.status if s.name == "plant_sim"]
     assert any(s.level in (2, b"\x02") and "pressure/applied has publishers" in s.message for s in plant)
@@ -117,7 +113,7 @@ def test_fused_rig_side_holds_attacks_killed_controller_and_stray_applied(tmp_pa
     detected_s = float(detected.split("[")[2].split("]")[0])
     assert detected_s - first < 1.0  # the 0.2 s publisher check (plus discovery)
     print(
-        f"fused: controller killed, safe {time_to_safe * 1e3:.1f} ms after the last command; stray applied "
+        f"fused: controller killed, safe {time_to_safe * 1e3:.1f} ms after the last command's sample; stray applied "
         f"publisher detected {detected_s - first:.3f} s after its first message ({sent} sent); {status}"
     )
 
