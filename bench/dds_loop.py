@@ -9,8 +9,9 @@ previous one), and sensor-to-command latency: from the plant's state stamp (samp
 the setpoint's arrival at the regulator, as the regulator reports it on /diagnostics once a
 second (p50: median of the reports; p99: the worst report's).
 CPU is user+sys of all processes of the run per wall second. Variants: one process per node
-(default), the rig side grouped (`--group`), shared-memory transport (`--transport shm`),
-SCHED_FIFO (`--rt-priority 50`, where permitted). Figures, not pass/fail.
+(default), the rig side grouped (`--group`), realtime: plant and regulator fused (`--fused`),
+shared-memory transport (`--transport shm`), SCHED_FIFO (`--rt-priority 50`, where permitted).
+Figures, not pass/fail.
 """
 
 from __future__ import annotations
