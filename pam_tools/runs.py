@@ -28,6 +28,7 @@ class RecordedRun:
     pressure_pa: np.ndarray  # per chamber, measured
     output_name: str
     chambers: list[str]
+    wrong_length: int = 0  # pressure messages left out: effort not one value per chamber (a stray's)
 
 
 class Aligned:
@@ -53,14 +54,18 @@ def load_run(bag: str | Path, namespace: str = "/pam") -> RecordedRun:
     if names[topics.STATE] not in data:
         raise ValueError(f"bag {bag} has no {names[topics.STATE]} messages")
     states = data[names[topics.STATE]].messages
-    empty: list = []
-    refs, sets, apps, meas = (
-        Aligned(data[names[k]].messages if names[k] in data else empty)
-        for k in (topics.REFERENCE, topics.SETPOINT, topics.APPLIED, topics.MEASURED)
-    )
+    recorded = {k: data[names[k]].messages if names[k] in data else [] for k in names}
+    chambers = list(recorded[topics.MEASURED][0].name) if recorded[topics.MEASURED] else []
+    pressure_topics = (topics.SETPOINT, topics.APPLIED, topics.MEASURED)
+    width = len(chambers) or next((len(m.effort) for k in pressure_topics[::-1] for m in recorded[k]), 0)
+    # Anyone on the domain can publish a setpoint of the wrong length (the regulator refuses it):
+    # it is not a pressure of this rig, so it neither stands for its tick nor breaks the table.
+    kept = {k: [m for m in recorded[k] if len(m.effort) == width] for k in pressure_topics}
+    wrong_length = sum(len(recorded[k]) - len(kept[k]) for k in pressure_topics)
+    refs = Aligned(recorded[topics.REFERENCE])
+    sets, apps, meas = (Aligned(kept[k]) for k in pressure_topics)
     stamps = [messages.stamp_ns(s.header.stamp) for s in states]
-    chambers = list(meas.items[0].name) if meas.items else []
-    nan = np.full(len(chambers), np.nan)
+    nan = np.full(width, np.nan)
 
     def effort(table: Aligned, stamp: int) -> np.ndarray:
         msg = table.at(stamp)
@@ -80,6 +85,7 @@ def load_run(bag: str | Path, namespace: str = "/pam") -> RecordedRun:
         pressure_pa=np.array([effort(meas, k) for k in stamps]),
         output_name=str(states[0].name[0]),
         chambers=chambers,
+        wrong_length=wrong_length,
     )
 
 

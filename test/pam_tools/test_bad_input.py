@@ -486,3 +486,35 @@ def test_pam_run_tells_an_old_controller_name_its_new_one(tmp_path: Path) -> Non
         "renamed to 'pid'",
     )
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_a_stray_setpoint_of_the_wrong_length_does_not_break_the_run_table(tmp_path: Path) -> None:
+    """A setpoint with three pressures on a one-chamber rig (any node can publish one; the regulator
+    refuses it) is left out of the run's table and counted, and the tick keeps the good setpoint."""
+    from rclpy.serialization import serialize_message
+
+    from pam_interfaces import messages
+    from pam_tools.runs import load_run
+
+    writer = BagWriter(tmp_path / "bag", "zstd", 4096, {"controller": "test"})
+    stream = qos_profiles(reliable=True, transient_local=False, depth=1000)
+    for topic in ("/pam/state", "/pam/pressure/setpoint", "/pam/pressure/applied"):
+        writer.add_topic(topic, "sensor_msgs/msg/JointState", stream)
+    for k in range(20):
+        stamp = (k + 1) * 10_000_000
+        writer.write(
+            "/pam/state",
+            stamp,
+            serialize_message(messages.state_msg(stamp, ["x"], np.zeros(1), np.zeros(1), np.zeros(1))),
+        )
+        good = messages.state_msg(stamp, ["p"], np.zeros(1), np.zeros(1), np.array([1000.0 * k]))
+        writer.write("/pam/pressure/setpoint", stamp, serialize_message(good))
+        writer.write("/pam/pressure/applied", stamp, serialize_message(good))
+        if k in (5, 6):
+            stray = messages.state_msg(stamp, ["a", "b", "c"], np.zeros(3), np.zeros(3), np.full(3, 9.0e5))
+            writer.write("/pam/pressure/setpoint", stamp + 1, serialize_message(stray))
+    writer.close()
+    run = load_run(tmp_path / "bag")
+    assert run.wrong_length == 2
+    assert run.setpoint_pa.shape == (20, 1)
+    assert run.setpoint_pa[6, 0] == 6000.0 and run.applied_pa[19, 0] == 19000.0
