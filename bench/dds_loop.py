@@ -1,6 +1,6 @@
 """Closed loop over DDS, separate processes (plant_sim, regulator, reference, controller, recorder).
 
-    .venv/bin/python bench/dds_loop.py [--periods 4000] [--seconds 10]
+    .venv/bin/python bench/dds_loop.py [--periods 4000] [--seconds 10] [--executor split,events] [--short]
 
 Lockstep: control periods per wall second per rig (the three-hop loop: plant -> controller ->
 regulator -> plant). Realtime on the single PAM at 100, 500 and 1000 Hz: achieved rate,
@@ -10,7 +10,11 @@ the setpoint's arrival at the regulator, as the regulator reports it on /diagnos
 second (p50: median of the reports; p99: the worst report's).
 CPU is user+sys of all processes of the run per wall second. Variants: one process per node
 (default), the rig side grouped (`--group`), shared-memory transport (`--transport shm`),
-SCHED_FIFO (`--rt-priority 50`, where permitted). Figures, not pass/fail.
+SCHED_FIFO (`--rt-priority 50`, where permitted). `--executor` names the spinners to compare
+(`pam_ros.runner.EXECUTORS`, passed to every node as `$PAM_EXECUTOR`), interleaved run by run;
+`--short` is the A/B in a few minutes: single PAM and cylinder in lockstep, 500 Hz and 1 kHz
+realtime, one process per node only, `--repeats` runs of each (default 3). Lockstep rows also
+give the CPU of all processes per period. Figures, not pass/fail.
 """
 
 from __future__ import annotations
@@ -28,6 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from pam_interfaces import messages
+from pam_ros.runner import EXECUTORS
 from pam_tools.bag import read_topics
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -40,8 +45,10 @@ LOCKSTEP_RIGS = (
 )
 
 
-def pam_run(rig: str, out: Path, seconds: float, domain: int, *extra: str) -> tuple[float, float]:
-    """(wall s of the graph, CPU s of all its processes)."""
+def pam_run(
+    rig: str, out: Path, seconds: float, domain: int, *extra: str, executor: str = "split"
+) -> tuple[float, float]:
+    """(wall s of the graph, CPU s of all its processes); every node spins on `executor`."""
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     started = time.monotonic()
     subprocess.run(
@@ -60,6 +67,7 @@ def pam_run(rig: str, out: Path, seconds: float, domain: int, *extra: str) -> tu
             *extra,
         ],
         check=True,
+        env={**os.environ, "PAM_EXECUTOR": executor},
     )
     wall = time.monotonic() - started
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
@@ -70,25 +78,33 @@ GROUP = ("--group", "plant,regulator,reference")  # the rig side as one process 
 SHM = ("--transport", "shm")  # Fast DDS shared memory + UDP instead of the default UDP only
 
 
-def lockstep_table(periods: int, domain: int) -> None:
+def lockstep_table(periods: int, domain: int, executors: list[str], short: bool, repeats: int) -> None:
     import json
 
-    print("| rig | rate (Hz) | processes | ticks | graph wall (s) | periods per wall s | sim s per wall s |")
-    print("|---|---|---|---|---|---|---|")
-    for rig, rate in LOCKSTEP_RIGS:
-        variants = [("5 (one per node)", ()), ("3 (rig side grouped)", GROUP)]
-        if rig == "single_pam":
-            variants.append(("5, shared memory", SHM))
-        for label, extra in variants:
+    print(
+        "| rig | rate (Hz) | processes | executor | ticks | graph wall (s) | periods per wall s | sim s per wall s "
+        "| CPU per period (us, whole command) | load |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    rigs = [r for r in LOCKSTEP_RIGS if not short or r[0] in ("single_pam", "cylinder_force")]
+    for rig, rate in rigs:
+        variants = [("5 (one per node)", ())]
+        if not short:
+            variants.append(("3 (rig side grouped)", GROUP))
+            if rig == "single_pam":
+                variants.append(("5, shared memory", SHM))
+        for (label, extra), _, executor in [(v, i, e) for v in variants for i in range(repeats) for e in executors]:
             with tempfile.TemporaryDirectory() as tmp:
                 out = Path(tmp) / "run"
-                pam_run(rig, out, periods / rate, domain, *extra)  # the same number of periods on every rig
+                _, cpu = pam_run(rig, out, periods / rate, domain, *extra, executor=executor)  # same periods per rig
                 metrics = json.loads((out / "metrics.json").read_text())["run"]
                 ticks = metrics["message_counts"]["/pam/state"]
                 loop_wall = _loop_wall(out)
                 print(
-                    f"| {rig} | {rate:g} | {label} | {ticks} | {loop_wall:.2f} | {ticks / loop_wall:.0f} | "
-                    f"{metrics['sim_time_s'] / loop_wall:.2f} |"
+                    f"| {rig} | {rate:g} | {label} | {executor} | {ticks} | {loop_wall:.2f} | "
+                    f"{ticks / loop_wall:.0f} | {metrics['sim_time_s'] / loop_wall:.2f} | {cpu / ticks * 1e6:.0f} | "
+                    f"{os.getloadavg()[0]:.1f} |",
+                    flush=True,
                 )
 
 
@@ -102,12 +118,12 @@ def _loop_wall(out: Path) -> float:
     return stamps[-1] - stamps[0]
 
 
-def realtime_table(seconds: float, domain: int) -> None:
+def realtime_table(seconds: float, domain: int, executors: list[str], short: bool, repeats: int) -> None:
     print(
-        "| rate (Hz) | processes | achieved (Hz) | jitter p50 / p99 / max (ms) | missed | latency p50 / p99 (ms) "
-        "| CPU (cores) |"
+        "| rate (Hz) | processes | executor | achieved (Hz) | jitter p50 / p99 / max (ms) | missed "
+        "| latency p50 / p99 (ms) | CPU (cores) | load |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|")
     fifo = ("--rt-priority", "50")  # SCHED_FIFO for plant, regulator, controller (skipped where not permitted)
     permitted = subprocess.run(["chrt", "--fifo", "50", "true"], capture_output=True, check=False).returncode == 0
     variants = (
@@ -116,7 +132,11 @@ def realtime_table(seconds: float, domain: int) -> None:
         ("5, shared memory", SHM),
         *((("5, SCHED_FIFO 50", fifo),) if permitted else ()),
     )
-    for rate, (label, extra) in [(r, v) for r in (100.0, 500.0, 1000.0) for v in variants]:
+    rates = (500.0, 1000.0) if short else (100.0, 500.0, 1000.0)
+    if short:
+        variants = variants[:1]
+    runs = [(r, v, e) for r in rates for v in variants for _ in range(repeats) for e in executors]
+    for rate, (label, extra), executor in runs:
         with tempfile.TemporaryDirectory() as tmp:
             out = Path(tmp) / "run"
             wall, cpu = pam_run(
@@ -129,6 +149,7 @@ def realtime_table(seconds: float, domain: int) -> None:
                 "--set",
                 f"rig.timing.control_rate_hz={rate}",
                 *extra,
+                executor=executor,
             )
             data = read_topics(out / "bag", ["/pam/state", "/diagnostics"])
             states = np.array([messages.stamp_ns(m.header.stamp) for m in data["/pam/state"].messages]) / 1e9
@@ -146,9 +167,11 @@ def realtime_table(seconds: float, domain: int) -> None:
             p50 = np.median([float(r["latency_ms_p50"]) for r in reports])  # of the once-a-second reports
             p99 = max(float(r["latency_ms_p99"]) for r in reports)
             print(
-                f"| {rate:g} | {label} | {1.0 / np.mean(dt):.0f} | {np.percentile(jitter, 50):.3f} / "
+                f"| {rate:g} | {label} | {executor} | {1.0 / np.mean(dt):.0f} | {np.percentile(jitter, 50):.3f} / "
                 f"{np.percentile(jitter, 99):.3f} / {jitter.max():.2f} | {missed} of {len(dt)} "
-                f"({100 * missed / len(dt):.2f} %) | {p50:.2f} / {p99:.2f} | {cpu / wall:.2f} |"
+                f"({100 * missed / len(dt):.2f} %) | {p50:.2f} / {p99:.2f} | {cpu / wall:.2f} | "
+                f"{os.getloadavg()[0]:.1f} |",
+                flush=True,
             )
 
 
@@ -157,16 +180,25 @@ def main() -> None:
     parser.add_argument("--periods", type=int, default=4000, help="lockstep: control periods per run")
     parser.add_argument("--seconds", type=float, default=10.0, help="realtime: wall s per run")
     parser.add_argument("--domain-id", type=int, default=77)
+    parser.add_argument("--executor", default="split", help="comma-separated: split, single_threaded, events")
+    parser.add_argument("--short", action="store_true", help="the few-minute A/B (see above)")
+    parser.add_argument("--repeats", type=int, default=None, help="runs per row (default 1; --short: 3)")
+    parser.add_argument("--only", choices=("lockstep", "realtime"), default=None)
     args = parser.parse_args()
+    executors = args.executor.split(",")
+    if unknown := [e for e in executors if e not in EXECUTORS]:
+        parser.error(f"--executor: {unknown[0]!r} is not one of {', '.join(EXECUTORS)}")
+    repeats = args.repeats or (3 if args.short else 1)
     print(
         f"machine: {platform.machine()}, {os.cpu_count()}"
-        f" cores, Python {platform.python_version()}, Fast DDS, data loop + SingleThreadedExecutor per process"
-        " (pam_ros.data_loop)"
+        f" cores, Python {platform.python_version()}, Fast DDS, executors {', '.join(executors)} (pam_ros.runner)"
     )
-    print("\nLockstep (deterministic), the three-hop loop over DDS:")
-    lockstep_table(args.periods, args.domain_id)
-    print("\nRealtime, single PAM, wall clock:")
-    realtime_table(args.seconds, args.domain_id)
+    if args.only != "realtime":
+        print("\nLockstep (deterministic), the three-hop loop over DDS:")
+        lockstep_table(args.periods, args.domain_id, executors, args.short, repeats)
+    if args.only != "lockstep":
+        print("\nRealtime, single PAM, wall clock:")
+        realtime_table(args.seconds, args.domain_id, executors, args.short, repeats)
 
 
 if __name__ == "__main__":

@@ -1,12 +1,13 @@
-"""CPU per message received: rclpy's SingleThreadedExecutor against the data loop of run_node.
+"""CPU per message received: rclpy's SingleThreadedExecutor, the data loop of run_node, EventsExecutor.
 
     .venv/bin/python bench/executor_cost.py [--messages 4000]
 
 A publisher process sends JointState at about 1 kHz to a subscriber process built like a
 pam-rigs node (parameter services, a diagnostics timer, QoS event handlers). The
 subscriber's CPU time (user + sys, all threads) per message received is printed for
-`executor: single_threaded` and for the default split spinner (`pam_ros.data_loop`).
-Median of the repeats; figures, not pass/fail.
+`executor: single_threaded`, the split spinner (`pam_ros.data_loop`) and `events`
+(`rclpy.experimental.EventsExecutor`, C++), each spun as `pam_ros.runner` spins it; the kinds
+are interleaved run by run (same minute). Median of the repeats; figures, not pass/fail.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import time
 import numpy as np
 
 TOPIC = "/bench/state"
+KINDS = ("single_threaded", "split", "events")
 
 
 def subscriber(kind: str, count: int) -> None:
@@ -30,8 +32,9 @@ def subscriber(kind: str, count: int) -> None:
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from pam_ros.data_loop import ServiceExecutor, serve_data
+    from pam_ros.data_loop import serve_data
     from pam_ros.endpoints import data_subscription, wall_timer
+    from pam_ros.runner import make_executor
 
     rclpy.init()
     node = Node("bench_subscriber")
@@ -50,24 +53,25 @@ def subscriber(kind: str, count: int) -> None:
     data_subscription(node, JointState, TOPIC, on_state)
     wall_timer(node, 1.0, lambda: None)  # a node always has some timer (diagnostics, barrier)
     lock = threading.Lock()
-    if kind == "single_threaded":
-        from rclpy.executors import SingleThreadedExecutor
-
-        executor = SingleThreadedExecutor()
-    else:
-        executor = ServiceExecutor(lock)
+    executor = make_executor(kind, lock)
     executor.add_node(node)
     stop = threading.Event()
-    threads = [threading.Thread(target=executor.spin, daemon=True)]
+
+    def spin() -> None:  # as pam_ros.runner spins it
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=0.1)
+
+    threads = [threading.Thread(target=spin, daemon=True)]
     if kind == "split":
         threads.append(threading.Thread(target=serve_data, args=([node], lock, stop), daemon=True))
     for thread in threads:
         thread.start()
     done.wait(120)
     stop.set()
-    executor.shutdown(timeout_sec=2.0)
+    executor.wake()
     for thread in threads:
         thread.join(timeout=2.0)
+    executor.shutdown(timeout_sec=2.0)
     a, b = marks
     cpu = (b.ru_utime - a.ru_utime) + (b.ru_stime - a.ru_stime)
     print(f"{cpu / count * 1e6:.1f}")
@@ -114,7 +118,7 @@ def main() -> None:
     parser.add_argument("--messages", type=int, default=4000)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--role", choices=("bench", "sub", "pub"), default="bench")
-    parser.add_argument("--kind", choices=("single_threaded", "split"), default="split")
+    parser.add_argument("--kind", choices=KINDS, default="split")
     parser.add_argument("--domain-id", type=int, default=78)
     args = parser.parse_args()
     if args.role == "sub":
@@ -126,12 +130,16 @@ def main() -> None:
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}, Fast DDS")
     print("| spinner | CPU per message received (us, median of runs) | runs |")
     print("|---|---|---|")
-    results = {}
-    for kind in ("single_threaded", "split"):
-        runs = [measure(kind, args.messages, args.domain_id) for _ in range(args.repeats)]
-        results[kind] = float(np.median(runs))
-        print(f"| {kind} | {results[kind]:.0f} | {', '.join(f'{r:.0f}' for r in runs)} |")
+    runs: dict[str, list[float]] = {kind: [] for kind in KINDS}
+    for _ in range(args.repeats):  # interleaved: each repeat runs every kind once
+        for kind in KINDS:
+            runs[kind].append(measure(kind, args.messages, args.domain_id))
+    results = {kind: float(np.median(values)) for kind, values in runs.items()}
+    for kind in KINDS:
+        print(f"| {kind} | {results[kind]:.0f} | {', '.join(f'{r:.0f}' for r in runs[kind])} |")
+    print(f"load average (1 min) at the end: {os.getloadavg()[0]:.2f}")
     print(f"ratio single_threaded / split: {results['single_threaded'] / results['split']:.2f}")
+    print(f"ratio events / split: {results['events'] / results['split']:.2f}")
 
 
 if __name__ == "__main__":

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import faulthandler
 import gc
+import os
 import signal
 import sys
 import threading
@@ -15,7 +16,9 @@ from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
 import rclpy
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.context import Context
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
@@ -26,6 +29,9 @@ from pam_ros.params import parameter
 
 SHUTDOWN_REPORT_S = 8.0  # pam-run escalates to SIGKILL after 10 s
 SPIN_POLL_S = 0.1  # the executor thread sees the stop within this (rclpy keeps waiting after a bare wake())
+
+EXECUTORS = ("split", "single_threaded", "events")  # the `executor` parameter's choices; the first is the default
+EXECUTOR_ENV = "PAM_EXECUTOR"  # the default of `executor` when no parameter sets it (pam-run passes its environment)
 
 NodeT = TypeVar("NodeT", bound=Node)
 
@@ -52,11 +58,12 @@ def run_node(
 def run_nodes(specs: list[NodeSpec[Any]]) -> int:
     """Run several nodes in this process on one spinner; SIGINT/SIGTERM end them cleanly.
 
-    Spinning is in threads (lowest latency measured here): by default the data topics on
-    their own wait loop and the rest on a SingleThreadedExecutor (`pam_ros.data_loop`);
-    the parameter `executor: single_threaded` puts everything on the standard executor. The
-    main thread waits for a signal or for any node's `finished`, then runs each `close`
-    (flush, acks) in order and exits. A configuration error is one line on stderr, exit 2.
+    Spinning is in threads (lowest latency measured here), chosen by the parameter `executor`
+    (default: `$PAM_EXECUTOR`, else `split`): `split`, the data topics on their own wait loop
+    and the rest on a SingleThreadedExecutor (`pam_ros.data_loop`); `single_threaded`, all on
+    the standard executor; `events`, all on rclpy's C++ `EventsExecutor`. The main thread
+    waits for a signal or for any node's `finished`, then runs each `close` (flush, acks) in
+    order and exits. A configuration error is one line on stderr, exit 2.
     """
     try:
         rclpy_private.check()
@@ -74,14 +81,21 @@ def run_nodes(specs: list[NodeSpec[Any]]) -> int:
         try:
             for spec in specs:
                 nodes.append(spec.make())
+            gc.collect()
+            gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses in the loop
+            kind = executor_choice(nodes[0])
         except ConfigError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
-        gc.collect()
-        gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses in the loop
-        split = str(parameter(nodes[0], "executor", "split")) != "single_threaded"
+        if kind == "events" and (needs_info := message_info_topics(nodes)):
+            kind = "split"  # EventsExecutor cannot serve them (see message_info_topics); said once, in the log
+            nodes[0].get_logger().info(
+                f"executor 'events': kept the split spinner, the sender checks of {', '.join(needs_info)} take"
+                " message info, which rclpy's EventsExecutor fails to deliver (SystemError)"
+            )
+        split = kind == "split"
         lock = threading.Lock()
-        executor = ServiceExecutor(lock) if split else SingleThreadedExecutor()
+        executor = make_executor(kind, lock)
         for node in nodes:
             executor.add_node(node)
         errors: list[BaseException] = []
@@ -125,6 +139,33 @@ def run_nodes(specs: list[NodeSpec[Any]]) -> int:
             rclpy.shutdown()
         faulthandler.cancel_dump_traceback_later()
     return code
+
+
+def executor_choice(node: Node) -> str:
+    """The node's `executor` parameter (default `$PAM_EXECUTOR`, else `split`), checked against EXECUTORS."""
+    kind = str(parameter(node, "executor", os.environ.get(EXECUTOR_ENV, EXECUTORS[0])))
+    if kind not in EXECUTORS:
+        raise ConfigError("executor", f"{kind!r} (parameter or ${EXECUTOR_ENV}) is not one of {', '.join(EXECUTORS)}")
+    return kind
+
+
+def message_info_topics(nodes: list[Node]) -> list[str]:
+    """The topics whose subscription callbacks take `(msg, info)` (the sender's id: plant, regulator).
+
+    rclpy's EventsExecutor of the Kilted wheel raises `SystemError: null argument to internal
+    routine` on the first message of such a subscription (measured here, rclpy 9.1.2), which would
+    end the node; these nodes keep the split spinner under `executor: events`."""
+    return [s.topic_name for node in nodes for s in node.subscriptions if rclpy_private.wants_message_info(s)]
+
+
+def make_executor(kind: str, lock: threading.Lock, context: Context | None = None) -> Executor:
+    """The executor of `kind` (see EXECUTORS); `lock` is the node lock the split spinner shares."""
+    if kind == "split":
+        return ServiceExecutor(lock, context=context)
+    if kind == "events":
+        # C++ (rclpy.experimental in the Kilted wheel): one callback per event, no wait-set rebuild
+        return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 def _spin(spin: Callable[[], None], stop: threading.Event, errors: list[BaseException]) -> None:
