@@ -10,6 +10,8 @@ Deliveries per period = messages per period x readers. A delivery is on the crit
 the next tick waits for it: lockstep plant -> controller (state, pressures) -> regulator (state,
 setpoint) -> plant (applied); realtime the same chain from a plant tick to the applied pressure
 the next tick uses, without the regulator's state (realtime ticks run on the wall clock).
+Only messages stamped within the run (first to last state) count; topics without a stamp
+(active_controller) count whole.
 `/rosout` and `/parameter_events` are not in the bag and not per period (logs are throttled,
 parameters are set at start-up): not counted. Figures, not pass/fail.
 """
@@ -17,7 +19,6 @@ parameters are set at start-up): not counted. Figures, not pass/fail.
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import subprocess
 import sys
@@ -58,6 +59,26 @@ def role_of(node: str) -> str:
     return "controller"
 
 
+def in_run_counts(bag: Path) -> dict[str, int]:
+    """Messages per topic stamped from the first to the last state (start-up and shutdown left out:
+    in realtime the regulator's watchdog publishes every half period before the plant's first tick
+    and after its last one)."""
+    from pam_interfaces import messages
+    from pam_tools.bag import read_topics
+
+    series = read_topics(bag)
+    stamps = [messages.stamp_ns(m.header.stamp) for m in series["/pam/state"].messages]
+    first, last = min(stamps), max(stamps)
+    counts = {}
+    for topic, entry in series.items():
+        n = 0
+        for msg in entry.messages:
+            stamp = msg.clock if hasattr(msg, "clock") else getattr(getattr(msg, "header", None), "stamp", None)
+            n += stamp is None or first <= messages.stamp_ns(stamp) <= last
+        counts[topic] = n
+    return counts
+
+
 def count(rig: str, mode: str, seconds: float, domain: int) -> list[tuple[str, str, list[str], float, float, float]]:
     """Rows (topic, publishers, reader roles, messages per period, deliveries per period, of them critical)."""
     import rclpy
@@ -80,7 +101,11 @@ def count(rig: str, mode: str, seconds: float, domain: int) -> list[tuple[str, s
                         (probe.get_subscriptions_info_by_topic(topic), readers),
                         (probe.get_publishers_info_by_topic(topic), writers),
                     ):
-                        names = {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in info if i.node_name != PROBE}
+                        names = {
+                            f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                            for i in info
+                            if i.node_name != PROBE and "UNKNOWN" not in i.node_name  # not yet named by discovery
+                        }
                         table.setdefault(topic, set()).update(names)
                 time.sleep(0.2)
         finally:
@@ -88,7 +113,7 @@ def count(rig: str, mode: str, seconds: float, domain: int) -> list[tuple[str, s
             rclpy.shutdown()
         if run.returncode != 0:
             raise SystemExit(f"pam-run exited {run.returncode}")
-        counts = json.loads((out / "metrics.json").read_text())["run"]["message_counts"]
+        counts = in_run_counts(out / "bag")
     ticks = counts["/pam/state"]
     rows = []
     for topic, n in sorted(counts.items()):
