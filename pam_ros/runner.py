@@ -30,7 +30,8 @@ from pam_ros.params import parameter
 SHUTDOWN_REPORT_S = 8.0  # pam-run escalates to SIGKILL after 10 s
 SPIN_POLL_S = 0.1  # the executor thread sees the stop within this (rclpy keeps waiting after a bare wake())
 
-EXECUTORS = ("split", "single_threaded", "events")  # the `executor` parameter's choices; the first is the default
+# the `executor` parameter's choices; the first is the default (fastest here: bench/dds_loop.py --short)
+EXECUTORS = ("events", "split", "single_threaded")
 EXECUTOR_ENV = "PAM_EXECUTOR"  # the default of `executor` when no parameter sets it (pam-run passes its environment)
 
 NodeT = TypeVar("NodeT", bound=Node)
@@ -59,9 +60,11 @@ def run_nodes(specs: list[NodeSpec[Any]]) -> int:
     """Run several nodes in this process on one spinner; SIGINT/SIGTERM end them cleanly.
 
     Spinning is in threads (lowest latency measured here), chosen by the parameter `executor`
-    (default: `$PAM_EXECUTOR`, else `split`): `split`, the data topics on their own wait loop
+    (default: `$PAM_EXECUTOR`, else `events`): `events`, all on rclpy's C++ `EventsExecutor`,
+    except in a process whose callbacks take message info (plant, regulator: see
+    `message_info_topics`), which spins `split`; `split`, the data topics on their own wait loop
     and the rest on a SingleThreadedExecutor (`pam_ros.data_loop`); `single_threaded`, all on
-    the standard executor; `events`, all on rclpy's C++ `EventsExecutor`. The main thread
+    the standard executor. The main thread
     waits for a signal or for any node's `finished`, then runs each `close` (flush, acks) in
     order and exits. A configuration error is one line on stderr, exit 2.
     """
@@ -142,7 +145,7 @@ def run_nodes(specs: list[NodeSpec[Any]]) -> int:
 
 
 def executor_choice(node: Node) -> str:
-    """The node's `executor` parameter (default `$PAM_EXECUTOR`, else `split`), checked against EXECUTORS."""
+    """The node's `executor` parameter (default `$PAM_EXECUTOR`, else `events`), checked against EXECUTORS."""
     kind = str(parameter(node, "executor", os.environ.get(EXECUTOR_ENV, EXECUTORS[0])))
     if kind not in EXECUTORS:
         raise ConfigError("executor", f"{kind!r} (parameter or ${EXECUTOR_ENV}) is not one of {', '.join(EXECUTORS)}")

@@ -1,4 +1,4 @@
-"""The `executor` choice of `run_nodes`: parameter, then `$PAM_EXECUTOR`, then `split`; a bad value
+"""The `executor` choice of `run_nodes`: parameter, then `$PAM_EXECUTOR`, then `events`; a bad value
 names the key; rclpy's EventsExecutor serves data subscriptions and pacing timers; the topics
 whose callbacks take message info (which it cannot deliver) are found. Real rclpy, in-process."""
 
@@ -16,17 +16,18 @@ from pam_ros.qos import STREAM_QOS
 from pam_ros.runner import EXECUTOR_ENV, EXECUTORS, executor_choice, make_executor, message_info_topics
 
 
-def test_the_parameter_wins_then_the_environment_then_split(make_node, monkeypatch) -> None:
+def test_the_parameter_wins_then_the_environment_then_events(make_node, monkeypatch) -> None:
     monkeypatch.delenv(EXECUTOR_ENV, raising=False)
-    assert executor_choice(make_node("plain")) == "split" == EXECUTORS[0]
-    monkeypatch.setenv(EXECUTOR_ENV, "events")
-    assert executor_choice(make_node("from_env")) == "events"
+    assert executor_choice(make_node("plain")) == "events" == EXECUTORS[0]
+    monkeypatch.setenv(EXECUTOR_ENV, "split")
+    assert executor_choice(make_node("from_env")) == "split"
     assert executor_choice(make_node("from_param", executor="single_threaded")) == "single_threaded"
 
 
 def test_a_bad_choice_names_the_key_and_the_choices(make_node, monkeypatch) -> None:
     monkeypatch.setenv(EXECUTOR_ENV, "fast")
-    with pytest.raises(ConfigError, match=r"'executor': 'fast' \(parameter or \$PAM_EXECUTOR\) is not one of split"):
+    expected = r"'executor': 'fast' \(parameter or \$PAM_EXECUTOR\) is not one of events, split, single_threaded"
+    with pytest.raises(ConfigError, match=expected):
         executor_choice(make_node("bad"))
 
 
