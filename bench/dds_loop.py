@@ -180,7 +180,7 @@ def main() -> None:
     parser.add_argument("--periods", type=int, default=4000, help="lockstep: control periods per run")
     parser.add_argument("--seconds", type=float, default=10.0, help="realtime: wall s per run")
     parser.add_argument("--domain-id", type=int, default=77)
-    parser.add_argument("--executor", default="split", help="comma-separated: split, single_threaded, events")
+    parser.add_argument("--executor", default=EXECUTORS[0], help="comma-separated: events, split, single_threaded")
     parser.add_argument("--short", action="store_true", help="the few-minute A/B (see above)")
     parser.add_argument("--repeats", type=int, default=None, help="runs per row (default 1; --short: 3)")
     parser.add_argument("--only", choices=("lockstep", "realtime"), default=None)
