@@ -149,6 +149,7 @@ def realtime_table(seconds: float, domain: int, executors: list[str], short: boo
                 domain,
                 "--mode",
                 "realtime",
+                "--no-rate-check",  # its pair would count in this run's CPU and wall
                 "--set",
                 f"rig.timing.control_rate_hz={rate}",
                 *extra,

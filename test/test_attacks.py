@@ -51,6 +51,7 @@ def start_run(out: Path, domain: int, mode: str, duration_s: float, *extra: str)
         ROLE,
         "--set",
         "rig.timing.lockstep_timeout_s=0.3",
+        "--no-rate-check",  # realtime start-up rate check: its own tests (test_rate_check.py)
         *extra,
     ]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -236,6 +236,7 @@ def test_plant_stopped_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros
         "--quiet",
         "--set",
         f"rig.timing.control_rate_hz={rate_hz}",
+        "--no-rate-check",  # the start-up rate check has its own tests (test_rate_check.py)
     ]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     log = out / "logs" / "plant_sim.log"

@@ -146,6 +146,7 @@ def run_two_hosts(hosts: Hosts, out: Path, domain: int, *pam_run_args: str) -> s
         str(domain),
         "--quiet",
         "--external-controllers",
+        "--no-rate-check",  # realtime start-up rate check: its own tests (test_rate_check.py)
         *pam_run_args,
     ]
     runner = subprocess.Popen(rig_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)

@@ -38,6 +38,7 @@ def start_pam_run(out: Path, domain: int, *extra: str, duration: str = "60") -> 
         "--domain-id",
         str(domain),
         "--quiet",
+        "--no-rate-check",  # realtime start-up rate check: its own tests (test_rate_check.py)
         *extra,
     ]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -81,7 +82,11 @@ def test_sigkilled_pam_run_leaves_no_node_and_a_readable_bag(tmp_path: Path, ros
         wait_for(lambda: len(nodes_of(out)) == 5, 60.0, "five nodes")
         mcap = out / "bag" / "bag_0.mcap"
         wait_for(lambda: mcap.exists() and mcap.stat().st_size > 0, 60.0, "the recorder")
-        started_size = mcap.stat().st_size  # schemas and the run context
+        plant_log = out / "logs" / "plant_sim.log"
+        # in realtime the regulator's watchdog publishes before the plant's first tick: the bag grows
+        # before the loop runs, so the loop counts from the plant's "graph ready"
+        wait_for(lambda: plant_log.exists() and "graph ready" in plant_log.read_text(), 60.0, "the plant's first tick")
+        started_size = mcap.stat().st_size
         wait_for(lambda: mcap.stat().st_size > started_size + 20_000, 60.0, "a running loop")
         children = nodes_of(out)
         run.send_signal(signal.SIGKILL)
