@@ -85,9 +85,9 @@ def lockstep_table(periods: int, domain: int, executors: list[str], short: bool,
 
     print(
         "| rig | rate (Hz) | processes | executor | ticks | graph wall (s) | periods per wall s | sim s per wall s "
-        "| CPU per period (us, whole command) | load |"
+        "| CPU per period (us, whole command) | load | goal 600 periods/s |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     rigs = [r for r in LOCKSTEP_RIGS if not short or r[0] in ("single_pam", "cylinder_force")]
     for rig, rate in rigs:
         variants = [("5 (one per node)", ())]
@@ -105,7 +105,7 @@ def lockstep_table(periods: int, domain: int, executors: list[str], short: bool,
                 print(
                     f"| {rig} | {rate:g} | {label} | {executor} | {ticks} | {loop_wall:.2f} | "
                     f"{ticks / loop_wall:.0f} | {metrics['sim_time_s'] / loop_wall:.2f} | {cpu / ticks * 1e6:.0f} | "
-                    f"{os.getloadavg()[0]:.1f} |",
+                    f"{os.getloadavg()[0]:.1f} | {goal_lockstep(ticks / loop_wall)} |",
                     flush=True,
                 )
 
@@ -123,9 +123,9 @@ def _loop_wall(out: Path) -> float:
 def realtime_table(seconds: float, domain: int, executors: list[str], short: bool, repeats: int) -> None:
     print(
         "| rate (Hz) | processes | executor | achieved (Hz) | jitter p50 / p99 / max (ms) | missed "
-        "| latency p50 / p99 (ms) | CPU (cores) | load |"
+        "| latency p50 / p99 (ms) | CPU (cores) | load | goal (500 Hz and up: < 0.1 % missed, p99 < 1 ms) |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     fifo = ("--rt-priority", "50")  # SCHED_FIFO for plant, regulator, controller (skipped where not permitted)
     permitted = subprocess.run(["chrt", "--fifo", "50", "true"], capture_output=True, check=False).returncode == 0
     variants = (
@@ -160,9 +160,33 @@ def realtime_table(seconds: float, domain: int, executors: list[str], short: boo
                 f"| {rate:g} | {label} | {executor} | {f['achieved_hz']:.0f} | {f['jitter_p50_ms']:.3f} / "
                 f"{f['jitter_p99_ms']:.3f} / {f['jitter_max_ms']:.2f} | {f['missed']} of {f['periods']} "
                 f"({f['missed_pct']:.2f} %) | {f['latency_p50_ms']:.2f} / {f['latency_p99_ms']:.2f} | "
-                f"{cpu / wall:.2f} | {os.getloadavg()[0]:.1f} |",
+                f"{cpu / wall:.2f} | {os.getloadavg()[0]:.1f} | {goal_realtime(rate, f)} |",
                 flush=True,
             )
+
+
+LOCKSTEP_GOAL = 600.0  # periods per wall s on every rig (issue 19)
+REALTIME_GOAL_MISSED_PCT = 0.1  # at 500 Hz and 1 kHz (issue 19)
+REALTIME_GOAL_P99_MS = 1.0  # sensor-to-command latency
+
+
+def goal_lockstep(periods_per_s: float) -> str:
+    """Issue 19's lockstep goal, met or short by how much."""
+    if periods_per_s >= LOCKSTEP_GOAL:
+        return "met"
+    return f"short by {100 * (1 - periods_per_s / LOCKSTEP_GOAL):.0f} %"
+
+
+def goal_realtime(rate: float, f: dict[str, float]) -> str:
+    """Issue 19's realtime goal (500 Hz and 1 kHz), met or missed by how many times."""
+    if rate < 500.0:
+        return "-"
+    gaps = []
+    if f["missed_pct"] >= REALTIME_GOAL_MISSED_PCT:
+        gaps.append(f"missed {f['missed_pct'] / REALTIME_GOAL_MISSED_PCT:.0f}x the allowed 0.1 %")
+    if f["latency_p99_ms"] >= REALTIME_GOAL_P99_MS:
+        gaps.append(f"p99 {f['latency_p99_ms'] / REALTIME_GOAL_P99_MS:.1f}x 1 ms")
+    return "; ".join(gaps) or "met"
 
 
 def realtime_figures(out: Path, rate: float) -> dict[str, float]:
