@@ -68,6 +68,9 @@ def test_fused_rig_side_holds_attacks_killed_controller_and_stray_applied(tmp_pa
             pub.publish(messages.pressures_msg(time.time_ns(), ["muscle"], [5e6], "rogue"))
             sent += 1
             rogue.rclpy.spin_once(rogue.node, timeout_sec=0.005)
+    except BaseException:
+        end_run(runner)
+        raise
     finally:
         rogue.close()
     _, stderr = runner.communicate(timeout=120)
@@ -118,6 +121,16 @@ def test_fused_rig_side_holds_attacks_killed_controller_and_stray_applied(tmp_pa
     )
 
 
+def end_run(runner: subprocess.Popen) -> None:
+    """A failed test ends its run (SIGTERM: nodes close cleanly), so no node outlives it on the domain."""
+    runner.terminate()
+    try:
+        runner.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        runner.kill()
+        runner.communicate()
+
+
 class Controller:
     """The test as the run's `pid` controller (`--external-controllers`): the contract's endpoints of it."""
 
@@ -141,7 +154,7 @@ class Controller:
         ]
         self.setpoint = self.node.create_publisher(JointState, "/pam/pressure/setpoint", STREAM_QOS)
         self.ready = self.node.create_publisher(String, "/pam/graph_ready", LATCHED_QOS)
-        self.announced = False
+        self.announced_at = -math.inf
 
     def _on_state(self, msg: Any) -> None:
         self.states += 1
@@ -152,10 +165,13 @@ class Controller:
         deadline = time.monotonic() + timeout_s
         while not done() and runner.poll() is None and time.monotonic() < deadline:
             matched = all(s.get_publisher_count() >= 1 for s in self.subs)
-            if not self.announced and matched and self.setpoint.get_subscription_count() >= 2:  # + recorder
+            # announced until the first state: a latched topic keeps only the last message for a node that
+            # joins late, so a barrier that missed the first round would wait for "controller" for ever
+            due = time.monotonic() - self.announced_at > 0.5
+            if due and self.states == 0 and matched and self.setpoint.get_subscription_count() >= 2:  # + recorder
                 for role in ("controller", ROLE):  # start_run waits for a fault injector too
                     self.ready.publish(String(data=role))
-                self.announced = True
+                self.announced_at = time.monotonic()
             self.rclpy.spin_once(self.node, timeout_sec=0.002)
 
     def send(self, values: list[float]) -> None:
@@ -193,6 +209,9 @@ def test_fused_bad_setpoints_are_rejected_and_counted(tmp_path: Path, ros_domain
                 controller.send([2e5])
                 sent["good"] += 1
             controller.spin_until(runner, lambda c=count: controller.states > c, timeout_s=1.0)  # one per period
+    except BaseException:
+        end_run(runner)
+        raise
     finally:
         controller.close()
     _, stderr = runner.communicate(timeout=60)
