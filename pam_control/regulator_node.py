@@ -320,7 +320,8 @@ class RegulatorNode(Node):
             self.get_logger().warning("emergency_stop released; regulator/reset may now clear the stop")
 
     def on_emergency_stop_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        """Stop, then answer once the subscribers (the plant) acknowledged the safe pressure."""
+        """Stop, then answer once the subscribers of pressure/applied acknowledged the safe pressure (the
+        plant among them; fused with the plant (`rig_side`), the plant took it by direct call already)."""
         self.stop_now("regulator/emergency_stop service")
         acked = self.applied_pub.wait_for_all_acked(Duration(seconds=ESTOP_ACK_TIMEOUT_S))
         response.success = True

@@ -30,7 +30,7 @@ class NormalStream:
     of `standard_normal` gives the same numbers in the same order (numpy's `normal(loc, scale)` is
     `loc + scale * standard_normal()`, element by element, no caching between calls), so the
     sensors that share one stream draw exactly what they drew from the generator one call at a
-    time (`test/pam_sim/test_sensors.py`). Only the generator's state after the run differs (it
+    time (`test/pam_sim/test_normal_stream.py`). Only the generator's state after the run differs (it
     is ahead by the unused part of the block): nothing else may draw from it.
     """
 

@@ -27,7 +27,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,6 +42,14 @@ from typing import Any
 # 18 rows, 3.9-6.7, median 4.75; the third round alone 4.9 (README, Speed: "Realtime as
 # ratios to bare rclpy").
 GRAPH_TO_PAIR_CPU_RATIO = 4.75
+
+# What a run that misses its rate can try, most effective first (README, Speed); none of them
+# enters the prediction, which is of the default graph (one process per node, no SCHED_FIFO).
+LEVERS = (
+    "--rt-priority N (SCHED_FIFO)",
+    "--fused (plant and regulator in one process)",
+    "a lower rig.timing.control_rate_hz",
+)
 
 # The share of the cores the graph may need and still hold its rate. The loop is a chain of
 # processes (plant -> controller -> regulator -> plant) that must close within one period while
@@ -164,15 +172,13 @@ class RateVerdict:
             f"= {at_least}{self.graph_cores:.2f} cores of {self.cores} (load average {load:.1f})"
         )
 
-    def warning(self) -> str:
-        """The line pam-run prints when the rate is not expected to hold ('' when it is)."""
+    def warning(self, levers: Sequence[str] = LEVERS) -> str:
+        """The line pam-run prints when the rate is not expected to hold ('' when it is); `levers`:
+        what the run could still try (pam-run leaves out the ones it already uses)."""
         reasons = self.reasons()
         if not reasons:
             return ""
-        return (
-            f"warning: {self.summary()}: expect missed deadlines ({'; '.join(reasons)}); try --rt-priority N, "
-            "--group plant,regulator,reference, a lower rig.timing.control_rate_hz"
-        )
+        return f"warning: {self.summary()}: expect missed deadlines ({'; '.join(reasons)}); try {', '.join(levers)}"
 
 
 def available_cores() -> int:

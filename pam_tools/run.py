@@ -23,7 +23,7 @@ from pam_interfaces.rig import read_rig_file, rig_section
 from pam_tools.cli import OneLineParser, positive_number
 from pam_tools.executables import CONTROLLERS, PLANTS
 from pam_tools.live_view import live_port
-from pam_tools.rate_check import CHECK_SECONDS, RateCheckError, available_cores, measure_pair, predict
+from pam_tools.rate_check import CHECK_SECONDS, LEVERS, RateCheckError, available_cores, measure_pair, predict
 from pam_tools.run_directory import LOCK_NAME, RosParamDumper, RunError, claim_run_directory, write_run_files
 from pam_tools.run_plan import TRANSPORTS, RunPlan, plan_run, validate
 from pam_tools.run_progress import Progress, summarise
@@ -104,7 +104,7 @@ def check_rate(plan: RunPlan) -> str | None:
     except RateCheckError as err:
         warning = f"warning: rate {rate:g} Hz not checked: {err}"
     else:
-        warning = verdict.warning()
+        warning = verdict.warning(untried_levers(plan))
         if not warning:
             if not plan.quiet:
                 print(f"pam-run: rate check: {verdict.summary()}", file=sys.stderr)
@@ -113,6 +113,15 @@ def check_rate(plan: RunPlan) -> str | None:
         raise ConfigError("--require-rate", warning.removeprefix("warning: ") + "; not started")
     print(f"pam-run: {warning}", file=sys.stderr)
     return warning.removeprefix("warning: ")
+
+
+def untried_levers(plan: RunPlan) -> list[str]:
+    """The rate check's suggestions less what this run already does (SCHED_FIFO, the fused rig side)."""
+    in_use = {
+        "--rt-priority": any(node.prefix for node in plan.nodes),
+        "--fused": any("--fused" in node.module_args for node in plan.nodes),
+    }
+    return [lever for lever in LEVERS if not in_use.get(lever.split()[0], False)]
 
 
 def run_locked(plan: RunPlan, rate_warning: str | None = None) -> int:
@@ -210,7 +219,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--fused",
         action="store_true",
         help="realtime: plant and regulator in one process, wired by direct calls instead of DDS "
-        "(rig_side; with the reference unless --group says otherwise; plant_sim only)",
+        "(rig_side; with the reference unless --group says otherwise; --plant sim or daq)",
     )
     parser.add_argument(
         "--wait-for",

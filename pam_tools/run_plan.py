@@ -254,7 +254,8 @@ def check_ticks(duration: float, control_rate_hz: float) -> None:
 
 
 def check_group(group: list[str], plant: str) -> None:
-    """--group: node roles only, and the plant only as plant_sim (plant_daq is a process of its own)."""
+    """--group: node roles only, and the plant only as plant_sim (plant_daq is a process of its own,
+    except in `--fused`, which passes "sim" here and runs either plant in rig_host)."""
     for role in group:
         if role not in NODES or (role == "plant" and plant != "sim"):
             raise ConfigError("--group", f"{role!r} cannot be grouped ({', '.join(NODES)}; the plant only with sim)")

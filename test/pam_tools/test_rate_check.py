@@ -49,7 +49,7 @@ def test_a_pair_near_a_core_at_1khz_predicts_the_graph_cannot_hold_it() -> None:
     assert verdict.reasons() == ["the graph's 3.70 cores exceed 0.6 of 2 cores"]  # round trip p99 0.9 ms: in time
     for words in ("rate 1000 Hz", "needs 0.74 cores", "~5 x that = 3.70 cores of 2", "expect missed deadlines"):
         assert words in warning
-    assert "--rt-priority" in warning and "--group" in warning
+    assert "--rt-priority" in warning and "--fused" in warning
 
 
 def test_a_light_pair_holds_and_the_limit_is_a_share_of_the_cores() -> None:
@@ -198,3 +198,19 @@ def test_require_rate_exits_2_before_anything_starts(tmp_path: Path, ros_domain:
     assert len(lines) == 1 and lines[0].startswith("pam-run: error: config key '--require-rate': rate 10000 Hz")
     assert "not started" in lines[0] and "Traceback" not in result.stderr
     assert not out.exists()  # no directory, no node, no bag
+
+
+def test_the_warning_suggests_only_what_the_run_does_not_do_yet(tmp_path: Path) -> None:
+    """--fused (and --rt-priority, where SCHED_FIFO is permitted) already given: not suggested again."""
+    from pam_tools.run import parse_args, untried_levers
+    from pam_tools.run_plan import plan_run
+
+    def plan(*options: str):
+        return plan_run(parse_args([str(RIG), "--out", str(tmp_path / "run"), "--domain-id", "31", *options]))
+
+    plain = [lever.split()[0] for lever in untried_levers(plan("--mode", "realtime"))]
+    assert plain == ["--rt-priority", "--fused", "a"]
+    both = plan("--mode", "realtime", "--rt-priority", "50", "--fused")
+    fifo = any(node.prefix for node in both.nodes)  # chrt permitted here
+    expected = ["a"] if fifo else ["--rt-priority", "a"]
+    assert [lever.split()[0] for lever in untried_levers(both)] == expected
