@@ -185,6 +185,9 @@ def summarise(
         "sim_time_s": float(run.t_s[-1]),
         "real_time_factor": float(run.t_s[-1]) / wall_s,
         "message_counts": counts,
+        # pressure messages of the wrong length in the bag (a stray's; the regulator refused them),
+        # left out of the aligned series
+        "pressure_messages_wrong_length": run.wrong_length,
     }
     timing = read_loop_timing(bag_dir, rig.namespace, rig.timing.period_s) if mode == "realtime" else None
     if timing is not None:
@@ -220,5 +223,10 @@ def summarise(
         if timing is not None:
             print(timing.line())
             print(f"  start-up rate check: {metrics['run']['rate_check']}")
+        if run.wrong_length:
+            print(
+                f"  {run.wrong_length} pressure messages of the wrong length in the bag "
+                "(refused by the regulator; left out of the report)"
+            )
         print(f"  bag: {bag_dir}   report: {', '.join(str(f) for f in files)}")
     return 0
