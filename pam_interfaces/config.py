@@ -289,3 +289,16 @@ def check_ros_parameters(parameters: Any, where: str = "") -> None:
     if _primitive_kind(parameters) is None:
         what = "null (empty)" if parameters is None else type(parameters).__name__
         raise ConfigError(where, f"is {what}; a ROS 2 parameter is a number, boolean, string or array of one type")
+
+
+# The run-level parameter `executor` (how a process spins its nodes, pam_ros/runner.py); the first is
+# the default. Here, not in the runner, so that pam-run refuses a bad $PAM_EXECUTOR without rclpy.
+EXECUTORS = ("events", "split", "single_threaded")
+EXECUTOR_ENV = "PAM_EXECUTOR"  # the default of `executor` when no parameter sets it (pam-run passes its environment)
+
+
+def check_executor(kind: str, source: str) -> str:
+    """`kind` if it is one of EXECUTORS (exactly: no case folding, no blanks), else a ConfigError naming `source`."""
+    if kind not in EXECUTORS:
+        raise ConfigError(source, f"{kind!r} is not one of {', '.join(EXECUTORS)}")
+    return kind

@@ -22,17 +22,13 @@ from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 
-from pam_interfaces.config import ConfigError
+from pam_interfaces.config import EXECUTOR_ENV, EXECUTORS, ConfigError, check_executor
 from pam_ros import rclpy_private
 from pam_ros.data_loop import ServiceExecutor, serve_data
 from pam_ros.params import parameter
 
 SHUTDOWN_REPORT_S = 8.0  # pam-run escalates to SIGKILL after 10 s
 SPIN_POLL_S = 0.1  # the executor thread sees the stop within this (rclpy keeps waiting after a bare wake())
-
-# the `executor` parameter's choices; the first is the default (fastest here: bench/dds_loop.py --short)
-EXECUTORS = ("events", "split", "single_threaded")
-EXECUTOR_ENV = "PAM_EXECUTOR"  # the default of `executor` when no parameter sets it (pam-run passes its environment)
 
 NodeT = TypeVar("NodeT", bound=Node)
 
@@ -145,11 +141,14 @@ def run_nodes(specs: list[NodeSpec[Any]]) -> int:
 
 
 def executor_choice(node: Node) -> str:
-    """The node's `executor` parameter (default `$PAM_EXECUTOR`, else `events`), checked against EXECUTORS."""
-    kind = str(parameter(node, "executor", os.environ.get(EXECUTOR_ENV, EXECUTORS[0])))
-    if kind not in EXECUTORS:
-        raise ConfigError("executor", f"{kind!r} (parameter or ${EXECUTOR_ENV}) is not one of {', '.join(EXECUTORS)}")
-    return kind
+    """The node's `executor` parameter (default `$PAM_EXECUTOR`, else `events`), checked against EXECUTORS.
+
+    A bad `$PAM_EXECUTOR` is refused even when the parameter is set (bad input is never silently unused)."""
+    env = os.environ.get(EXECUTOR_ENV)
+    if env is not None:
+        check_executor(env, f"${EXECUTOR_ENV}")
+    default = EXECUTORS[0] if env is None else env
+    return check_executor(str(parameter(node, "executor", default)), "executor")
 
 
 def message_info_topics(nodes: list[Node]) -> list[str]:

@@ -24,7 +24,14 @@ from types import MappingProxyType
 from typing import Any
 
 from pam_interfaces import topics
-from pam_interfaces.config import ConfigError, check_ros_parameters, load_yaml_text, read_parameter_text
+from pam_interfaces.config import (
+    EXECUTOR_ENV,
+    ConfigError,
+    check_executor,
+    check_ros_parameters,
+    load_yaml_text,
+    read_parameter_text,
+)
 from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
 from pam_tools.cli import NUMBER
 from pam_tools.executables import CONTROLLER_MODULE, NODES, PLANT_EXECUTABLES, PLANTS
@@ -267,6 +274,8 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     slow in-process build of every part).
     """
     params = read_rig_file(args.rig)
+    if EXECUTOR_ENV in os.environ:  # every node reads it: refused here, not by the first node to start
+        check_executor(os.environ[EXECUTOR_ENV], f"${EXECUTOR_ENV}")
     overrides = apply_overrides(params, args.overrides)
     rig = rig_section(params)
     controller = args.controller or rig.defaults.controller

@@ -26,9 +26,14 @@ def test_the_parameter_wins_then_the_environment_then_events(make_node, monkeypa
 
 def test_a_bad_choice_names_the_key_and_the_choices(make_node, monkeypatch) -> None:
     monkeypatch.setenv(EXECUTOR_ENV, "fast")
-    expected = r"'executor': 'fast' \(parameter or \$PAM_EXECUTOR\) is not one of events, split, single_threaded"
+    expected = r"'\$PAM_EXECUTOR': 'fast' is not one of events, split, single_threaded"
     with pytest.raises(ConfigError, match=expected):
         executor_choice(make_node("bad"))
+    with pytest.raises(ConfigError, match=expected):  # a bad environment is refused, not shadowed by the parameter
+        executor_choice(make_node("bad_env", executor="split"))
+    monkeypatch.delenv(EXECUTOR_ENV)
+    with pytest.raises(ConfigError, match=r"'executor': 'Events' is not one of events, split, single_threaded"):
+        executor_choice(make_node("bad_param", executor="Events"))
 
 
 def test_message_info_callbacks_are_the_ones_listed(make_node) -> None:

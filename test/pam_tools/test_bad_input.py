@@ -518,3 +518,18 @@ def test_a_stray_setpoint_of_the_wrong_length_does_not_break_the_run_table(tmp_p
     assert run.wrong_length == 2
     assert run.setpoint_pa.shape == (20, 1)
     assert run.setpoint_pa[6, 0] == 6000.0 and run.applied_pa[19, 0] == 19000.0
+
+
+@pytest.mark.parametrize("value", ["fast", "", "Events", " events", "split\n"])
+def test_a_bad_pam_executor_is_refused_before_any_node_starts(
+    tmp_path: Path, value: str, ros_domain: int, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """$PAM_EXECUTOR reaches every node; a bad one was found by the first node to read it (pam-run exit 1,
+    "reference exited with code 2", the run directory and bag half made): now one line, exit 2, nothing made."""
+    from pam_tools.run import main
+
+    monkeypatch.setenv("PAM_EXECUTOR", value)
+    out = tmp_path / "run"
+    result = in_process(main, [str(RIG), "--out", str(out), "--domain-id", str(ros_domain)], capsys)
+    assert_one_line_refusal(result, "$PAM_EXECUTOR", repr(value), "events, split, single_threaded")
+    assert not out.exists()
