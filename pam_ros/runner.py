@@ -56,11 +56,12 @@ def run_nodes(specs: list[NodeSpec[Any]]) -> int:
     """Run several nodes in this process on one spinner; SIGINT/SIGTERM end them cleanly.
 
     Spinning is in threads (lowest latency measured here), chosen by the parameter `executor`
-    (default: `$PAM_EXECUTOR`, else `events`): `events`, all on rclpy's C++ `EventsExecutor`,
-    except in a process whose callbacks take message info (plant, regulator: see
-    `message_info_topics`), which spins `split`; `split`, the data topics on their own wait loop
-    and the rest on a SingleThreadedExecutor (`pam_ros.data_loop`); `single_threaded`, all on
-    the standard executor. The main thread
+    (default: `$PAM_EXECUTOR`, else `split`): `split`, the data topics on their own wait loop
+    and the rest on a SingleThreadedExecutor (`pam_ros.data_loop`); `events`, all on rclpy's
+    C++ `EventsExecutor` (about 10 % less CPU, but its event queue grows without bound when a
+    stray floods a topic faster than the process serves it), except in a process whose
+    callbacks take message info (plant, regulator: see `message_info_topics`), which spins
+    `split`; `single_threaded`, all on the standard executor. The main thread
     waits for a signal or for any node's `finished`, then runs each `close` (flush, acks) in
     order and exits. A configuration error is one line on stderr, exit 2.
     """
@@ -141,7 +142,7 @@ def run_nodes(specs: list[NodeSpec[Any]]) -> int:
 
 
 def executor_choice(node: Node) -> str:
-    """The node's `executor` parameter (default `$PAM_EXECUTOR`, else `events`), checked against EXECUTORS.
+    """The node's `executor` parameter (default `$PAM_EXECUTOR`, else `split`), checked against EXECUTORS.
 
     A bad `$PAM_EXECUTOR` is refused even when the parameter is set (bad input is never silently unused)."""
     env = os.environ.get(EXECUTOR_ENV)

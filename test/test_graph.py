@@ -166,31 +166,33 @@ def test_grouped_rig_side_gives_the_same_run(tmp_path: Path, ros_domain: int) ->
 
 
 @pytest.mark.graph
-def test_default_events_executor_serves_what_it_can(two_runs: tuple[Path, Path]) -> None:
-    """The default `executor: events`: reference, controller and recorder on rclpy's EventsExecutor
-    (the two runs above: lifecycle, /clock, timers, the bag, same bits as in-process), plant and
-    regulator on the split spinner (their sender checks take message info), said in their logs."""
+def test_default_split_executor_in_every_process(two_runs: tuple[Path, Path]) -> None:
+    """The default `executor: split` (the data loop; rclpy's EventsExecutor queues without bound under
+    a stray flood: test/pam_ros/test_runner_executor.py): nobody says it kept the split spinner."""
     out, _ = two_runs
-    for log in ("plant_sim", "regulator"):
-        assert "executor 'events': kept the split spinner" in (out / "logs" / f"{log}.log").read_text()
-    for log in ("pid", "reference", "recorder"):
+    for log in ("plant_sim", "regulator", "pid", "reference", "recorder"):
         assert "kept the split spinner" not in (out / "logs" / f"{log}.log").read_text()
 
 
 @pytest.mark.graph
-def test_split_executor_gives_the_same_bits_as_in_process(
+def test_events_executor_gives_the_same_bits_as_in_process(
     tmp_path: Path, ros_domain: int, single_pam_params: dict
 ) -> None:
-    """`PAM_EXECUTOR=split` (the data loop in every process, as before EventsExecutor became the default)."""
+    """`PAM_EXECUTOR=events`: reference, controller and recorder on rclpy's EventsExecutor (lifecycle,
+    /clock, timers, the bag), plant and regulator on the split spinner (their sender checks take
+    message info), said in their logs; the same numbers as in-process, and a clean shutdown."""
     import os
 
     out = tmp_path / "run"
     cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "pid"]
     cmd += ["--scenario", "steps", "--duration", "1.0", "--out", str(out), "--domain-id", str(ros_domain), "--quiet"]
-    env = {**os.environ, "PAM_EXECUTOR": "split"}
+    env = {**os.environ, "PAM_EXECUTOR": "events"}
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False, env=env)
     assert result.returncode == 0, result.stderr + result.stdout
-    assert "kept the split spinner" not in (out / "logs" / "plant_sim.log").read_text()
+    for log in ("plant_sim", "regulator"):
+        assert "executor 'events': kept the split spinner" in (out / "logs" / f"{log}.log").read_text()
+    for log in ("pid", "reference", "recorder"):
+        assert "kept the split spinner" not in (out / "logs" / f"{log}.log").read_text()
     run = load_run(out / "bag")
     local = run_inprocess(single_pam_params, "pid", "steps", 1.0)
     assert len(run.t_s) == 101

@@ -531,5 +531,5 @@ def test_a_bad_pam_executor_is_refused_before_any_node_starts(
     monkeypatch.setenv("PAM_EXECUTOR", value)
     out = tmp_path / "run"
     result = in_process(main, [str(RIG), "--out", str(out), "--domain-id", str(ros_domain)], capsys)
-    assert_one_line_refusal(result, "$PAM_EXECUTOR", repr(value), "events, split, single_threaded")
+    assert_one_line_refusal(result, "$PAM_EXECUTOR", repr(value), "split, events, single_threaded")
     assert not out.exists()
