@@ -294,7 +294,7 @@ def check_ros_parameters(parameters: Any, where: str = "") -> None:
 # The run-level parameter `executor` (how a process spins its nodes, pam_ros/runner.py); the first is
 # the default. Here, not in the runner, so that pam-run refuses a bad $PAM_EXECUTOR without rclpy.
 # `split`, not `events`: rclpy's EventsExecutor queues one event per message it has not served yet,
-# without bound (a stray flood at 10 kHz: +1.3 MB/s, timers starved; test_runner_executor.py).
+# without bound (a 10 kHz stray flood: about +1.2 MB/s; bench/stray_flood.py, test_runner_executor.py).
 EXECUTORS = ("split", "events", "single_threaded")
 EXECUTOR_ENV = "PAM_EXECUTOR"  # the default of `executor` when no parameter sets it (pam-run passes its environment)
 
