@@ -327,12 +327,22 @@ def measure_pair(
     """The bare pair at `rate_hz` in two fresh processes of `env` (its ROS_DOMAIN_ID, discovery range
     and transport); CPU of both over the pacer's counted window (the echo's read from /proc at the
     window's edges). The echo is killed once the window is over. RateCheckError if it cannot run."""
+    from pam_tools.supervise import die_with_parent  # here: the role processes need none of pam-run
+
     me = [python, "-m", "pam_tools.rate_check", "--executor", executor, "--seconds", str(seconds)]
     timeout = DISCOVERY_TIMEOUT_S + seconds + 15.0
 
     def spawn(*args: str, output: int) -> subprocess.Popen[str]:
+        # as every node of pam-run: ended by the kernel when pam-run dies, even by SIGKILL (they ran
+        # on for up to `timeout` before, 20 s, measuring and loading the machine the run then used)
         return subprocess.Popen(
-            [*me, *args], env=dict(env), stdout=output, stderr=output, stdin=subprocess.DEVNULL, text=True
+            [*me, *args],
+            env=dict(env),
+            stdout=output,
+            stderr=output,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            preexec_fn=die_with_parent(os.getpid()),  # noqa: PLW1509 (no threads yet: before the watchdog)
         )
 
     echo = spawn("--role", "echo", "--timeout", str(timeout), output=subprocess.DEVNULL)  # killed, never read

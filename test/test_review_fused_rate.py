@@ -1,0 +1,101 @@
+"""Review of issue 19's realtime changes as a stray would see them (rev-hostile, session 5).
+
+- the fused rig side (`pam-run --fused`) records the same topics and publishes the same
+  /diagnostics keys per node as the separate graph (what a bag reader and an operator rely on);
+- the start-up rate check's two processes never outlive a SIGKILLed pam-run (issue 13: no process
+  outlives its run), and a second check on the same domain does not feed its echoes into this one.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from pam_tools.bag import iter_counts, read_topics
+
+CONFIG = Path(__file__).resolve().parents[1] / "config"
+
+
+def run_realtime(out: Path, domain: int, *extra: str) -> subprocess.CompletedProcess:
+    cmd = [
+        sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "pid",
+        "--mode", "realtime", "--duration", "1.5", "--out", str(out), "--domain-id", str(domain),
+        "--quiet", "--no-rate-check", *extra,
+    ]  # fmt: skip
+    return subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
+
+
+def diagnostics_keys(bag: Path) -> dict[str, set[str]]:
+    keys: dict[str, set[str]] = {}
+    for array in read_topics(bag, ["/diagnostics"])["/diagnostics"].messages:
+        for status in array.status:
+            keys.setdefault(status.name, set()).update(v.key for v in status.values)
+    return keys
+
+
+@pytest.mark.graph
+def test_fused_records_the_topics_and_diagnostics_of_the_separate_graph(tmp_path: Path, ros_domain: int) -> None:
+    separate = run_realtime(tmp_path / "separate", ros_domain)
+    fused = run_realtime(tmp_path / "fused", ros_domain, "--fused")
+    assert separate.returncode == 0, separate.stderr[-2000:]
+    assert fused.returncode == 0, fused.stderr[-2000:]
+    topics_separate = {t for t, n in iter_counts(tmp_path / "separate" / "bag") if n}
+    topics_fused = {t for t, n in iter_counts(tmp_path / "fused" / "bag") if n}
+    assert topics_fused == topics_separate
+    keys_separate = diagnostics_keys(tmp_path / "separate" / "bag")
+    keys_fused = diagnostics_keys(tmp_path / "fused" / "bag")
+    assert set(keys_fused) == set(keys_separate)
+    for node, keys in keys_separate.items():
+        assert keys_fused[node] >= keys - {k for k in keys if k.startswith("latency_")}, node
+    # the fused regulator still sees every tick of the plant: same pacing of its /diagnostics, applied per state
+    counts = dict(iter_counts(tmp_path / "fused" / "bag"))
+    assert counts["/pam/pressure/applied"] >= 0.9 * counts["/pam/state"], counts
+
+
+def children_of(pid: int) -> list[int]:
+    found = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True, check=False).stdout.split()
+    return [int(p) for p in found]
+
+
+def command_line(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    state = Path(f"/proc/{pid}/stat").read_text().split(")")[-1].split()[0] if Path(f"/proc/{pid}").exists() else "X"
+    return state != "Z"
+
+
+@pytest.mark.graph
+def test_the_rate_check_pair_dies_with_a_sigkilled_pam_run(tmp_path: Path, ros_domain: int) -> None:
+    cmd = [
+        sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--mode", "realtime",
+        "--duration", "1", "--out", str(tmp_path / "run"), "--domain-id", str(ros_domain), "--quiet",
+    ]  # fmt: skip
+    runner = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    pair: list[int] = []
+    deadline = time.monotonic() + 30.0
+    while len(pair) < 2 and time.monotonic() < deadline and runner.poll() is None:
+        pair = [p for p in children_of(runner.pid) if "pam_tools.rate_check" in command_line(p)]
+        time.sleep(0.02)
+    assert len(pair) == 2, "the rate check's pair never started"
+    runner.send_signal(signal.SIGKILL)
+    runner.wait()
+    time.sleep(1.0)  # the kernel's parent-death signal is immediate; the pair's own timeout is 20 s
+    left = {p: command_line(p) for p in pair if alive(p)}
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    assert not left, f"rate check processes outlived pam-run: {left}"
