@@ -27,6 +27,7 @@ import subprocess
 import sys
 import threading
 import time
+import uuid
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -58,8 +59,17 @@ PAIR_KEEP_UP_SHARE = 0.95
 
 CHECK_SECONDS = 0.5  # counted window of pam-run's check (plus the two processes' start and discovery)
 DISCOVERY_TIMEOUT_S = 5.0  # the pacer waits at most this long for the echo to match
-OUT_TOPIC = "/pam_rate_check/out"
-BACK_TOPIC = "/pam_rate_check/back"
+TOPIC_ROOT = "/pam_rate_check"  # + /<token>/out and /<token>/back, one token per measurement
+
+
+def pair_topics(token: str) -> tuple[str, str]:
+    """The pair's two topics for one measurement. A token of its own per measurement (`measure_pair`)
+    keeps two checks on one domain apart (two pam-run started together): with shared topics each
+    echo sent back both pacers' pings and each pacer took the other's echoes (measured at 200 Hz:
+    the pair's CPU +40-50 %, round trips matched to the wrong ping)."""
+    if not token.isalnum():
+        raise ValueError(f"rate check token {token!r}: letters and digits only")
+    return f"{TOPIC_ROOT}/t{token}/out", f"{TOPIC_ROOT}/t{token}/back"
 
 
 class RateCheckError(RuntimeError):
@@ -78,6 +88,7 @@ class PairFigures:
     rtt_p50_ms: float
     rtt_p99_ms: float
     executor: str = "events"
+    unmatched: int = 0  # echoes of no ping of this pacer (another check's, a stray's): 0 on topics of its own
 
     @property
     def cores(self) -> float:
@@ -110,6 +121,7 @@ class PairFigures:
             rtt_p50_ms=float(pacer["rtt_p50_ms"]),
             rtt_p99_ms=float(pacer["rtt_p99_ms"]),
             executor=executor,
+            unmatched=int(pacer.get("unmatched", 0)),
         )
 
 
@@ -217,16 +229,17 @@ def _qos() -> Any:
     return QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST, reliability=ReliabilityPolicy.RELIABLE)
 
 
-def run_echo(kind: str, timeout_s: float) -> None:
-    """Send every JointState on OUT_TOPIC back on BACK_TOPIC, until killed (or `timeout_s`).
+def run_echo(kind: str, timeout_s: float, token: str = "0") -> None:
+    """Send every JointState on the token's out topic back on its back topic, until killed (or `timeout_s`).
     Its CPU is read from outside (`process_cpu_s`) over the pacer's window."""
     import rclpy
     from sensor_msgs.msg import JointState
 
     rclpy.init(args=[])
+    out_topic, back_topic = pair_topics(token)
     node = rclpy.create_node("rate_check_echo")
-    back = node.create_publisher(JointState, BACK_TOPIC, _qos())
-    node.create_subscription(JointState, OUT_TOPIC, back.publish, _qos())
+    back = node.create_publisher(JointState, back_topic, _qos())
+    node.create_subscription(JointState, out_topic, back.publish, _qos())
     executor = _executor(kind)
     executor.add_node(node)
     end = time.monotonic() + timeout_s
@@ -237,7 +250,7 @@ def run_echo(kind: str, timeout_s: float) -> None:
     rclpy.shutdown()
 
 
-def run_pacer(kind: str, rate_hz: float, seconds: float, settle_s: float = 0.1) -> dict[str, float]:
+def run_pacer(kind: str, rate_hz: float, seconds: float, settle_s: float = 0.1, token: str = "0") -> dict[str, float]:
     """Publish at `rate_hz` for `seconds` once the echo is matched, take the echoes; this process's
     figures. Prints `start` and `end` lines at the window's edges (the parent reads the echo's CPU
     then), and returns at once after it: no waiting for echoes still queued on a slow machine."""
@@ -245,17 +258,21 @@ def run_pacer(kind: str, rate_hz: float, seconds: float, settle_s: float = 0.1) 
     from sensor_msgs.msg import JointState
 
     rclpy.init(args=[])
+    out_topic, back_topic = pair_topics(token)
     node = rclpy.create_node("rate_check_pacer")
-    out = node.create_publisher(JointState, OUT_TOPIC, _qos())
+    out = node.create_publisher(JointState, out_topic, _qos())
     sent: dict[int, float] = {}
     round_trips: list[float] = []
+    unmatched = [0]
 
     def on_echo(msg: JointState) -> None:
         start = sent.pop(msg.header.stamp.nanosec, None)
         if start is not None:
             round_trips.append(time.perf_counter() - start)
+        else:
+            unmatched[0] += 1
 
-    back = node.create_subscription(JointState, BACK_TOPIC, on_echo, _qos())
+    back = node.create_subscription(JointState, back_topic, on_echo, _qos())
     msg = JointState(name=["a", "b"], position=[0.0, 0.0], velocity=[0.0, 0.0], effort=[0.0, 0.0])
     count = [0]
 
@@ -291,6 +308,7 @@ def run_pacer(kind: str, rate_hz: float, seconds: float, settle_s: float = 0.1) 
         "wall_s": wall,
         "rtt_p50_ms": percentile_ms(round_trips, 0.5),
         "rtt_p99_ms": percentile_ms(round_trips, 0.99),
+        "unmatched": unmatched[0],
     }
 
 
@@ -329,7 +347,8 @@ def measure_pair(
     window's edges). The echo is killed once the window is over. RateCheckError if it cannot run."""
     from pam_tools.supervise import die_with_parent  # here: the role processes need none of pam-run
 
-    me = [python, "-m", "pam_tools.rate_check", "--executor", executor, "--seconds", str(seconds)]
+    token = uuid.uuid4().hex[:12]  # topics of this measurement's own (pair_topics)
+    me = [python, "-m", "pam_tools.rate_check", "--executor", executor, "--seconds", str(seconds), "--token", token]
     timeout = DISCOVERY_TIMEOUT_S + seconds + 15.0
 
     def spawn(*args: str, output: int) -> subprocess.Popen[str]:
@@ -387,15 +406,16 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--executor", choices=("single_threaded", "events"), default="events")
     parser.add_argument("--rate", type=float, default=100.0)
     parser.add_argument("--seconds", type=float, default=CHECK_SECONDS)
+    parser.add_argument("--token", default="0", help="the measurement's topics (pair_topics)")
     parser.add_argument(
         "--timeout", type=float, default=30.0, help="echo: end after this long (measure_pair kills it sooner)"
     )
     args = parser.parse_args(argv)
     try:
         if args.role == "echo":
-            run_echo(args.executor, args.timeout)
+            run_echo(args.executor, args.timeout, args.token)
             return
-        figures = run_pacer(args.executor, args.rate, args.seconds)
+        figures = run_pacer(args.executor, args.rate, args.seconds, token=args.token)
     except RateCheckError as err:
         print(f"error: {err}", file=sys.stderr)
         raise SystemExit(1) from None

@@ -99,3 +99,24 @@ def test_the_rate_check_pair_dies_with_a_sigkilled_pam_run(tmp_path: Path, ros_d
     for p in left:
         os.kill(p, signal.SIGKILL)
     assert not left, f"rate check processes outlived pam-run: {left}"
+
+
+@pytest.mark.graph
+def test_two_rate_checks_on_one_domain_do_not_take_each_others_echoes(ros_domain: int) -> None:
+    """Two pam-run started together on one domain: each pair on topics of its own (they shared
+    /pam_rate_check/out and /back: each pacer took 3 foreign echoes per ping, the pair's CPU +40-50 %)."""
+    import threading
+
+    from pam_tools.rate_check import PairFigures, measure_pair
+
+    env = dict(os.environ)
+    results: list[PairFigures] = []
+    threads = [threading.Thread(target=lambda: results.append(measure_pair(200.0, 1.0, env))) for _ in range(2)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert len(results) == 2
+    for figures in results:
+        assert figures.echoed >= 0.5 * figures.sent, figures  # each measured its own loop
+        assert figures.unmatched == 0, figures
