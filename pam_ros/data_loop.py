@@ -32,6 +32,14 @@ from rclpy.timer import Timer
 from pam_ros import rclpy_private
 
 WAKE_PERIOD_NS = 50_000_000  # the data loop re-reads the node's subscriptions at least this often
+# Messages taken per ready subscription on one wake-up, at most; then the loop waits again (at
+# once, as the subscriptions are still ready) and serves the timers that came due. Without a bound
+# a stray node flooding any data topic (setpoints of a foreign name, 13k/s from one Python process)
+# kept the queue from ever emptying: no timer ran while it lasted, so neither the regulator's
+# watchdog nor, in the fused rig side, the plant's tick and its own stale watch (a killed controller
+# went safe after 3.3 s instead of 2 periods; test/test_review_fused_rate.py). A normal period puts
+# one or two messages in each queue, far below this.
+DRAIN_ROUNDS_MAX = 8
 
 
 class DataCallbackGroup(MutuallyExclusiveCallbackGroup):
@@ -85,7 +93,8 @@ def serve_data(nodes: list[Node], lock: threading.Lock, stop: threading.Event) -
     """Until `stop`: wait on the data subscriptions and timers only; run every ready one.
 
     `nodes` share one context (one process). Ready subscriptions are taken from in turn, one
-    message each, until all are empty, so messages that arrived together are delivered in
+    message each, until all are empty (at most DRAIN_ROUNDS_MAX each, then the timers that came
+    due run: a flood never starves them), so messages that arrived together are delivered in
     about their arrival order.
     """
     wait_set = None
@@ -114,7 +123,9 @@ def serve_data(nodes: list[Node], lock: threading.Lock, stop: threading.Event) -
                             continue
                         timer.callback()  # type: ignore[call-arg, misc]  # wall_timer's: set, no TimerInfo
                 pending = [s for s in live_subs if rclpy_private.handle_id(s) in ready_subs]
-                while pending:
+                rounds = 0
+                while pending and rounds < DRAIN_ROUNDS_MAX:
+                    rounds += 1
                     still = []
                     for sub in pending:
                         taken = rclpy_private.take_message(sub, sub.raw)

@@ -120,3 +120,46 @@ def test_two_rate_checks_on_one_domain_do_not_take_each_others_echoes(ros_domain
     for figures in results:
         assert figures.echoed >= 0.5 * figures.sent, figures  # each measured its own loop
         assert figures.unmatched == 0, figures
+
+
+@pytest.mark.graph
+def test_a_setpoint_flood_never_starves_the_fused_watchdog(tmp_path: Path, ros_domain: int) -> None:
+    """A stray floods setpoints of a foreign name (ignored, counted) as fast as one Python process can,
+    and the controller is SIGKILLed meanwhile: the regulator's watchdog (a timer of the data loop,
+    shared with the plant's tick in the fused rig side) still applies the safe pressure at once.
+    Before DRAIN_ROUNDS_MAX the loop drained the flooded queue without end: safe after 2.5-3.3 s."""
+    from pam_interfaces import messages
+    from test.test_attacks import PERIOD, Rogue, stamp_s, start_run
+    from test.test_rig_side import kill_controller
+
+    out = tmp_path / "run"
+    runner = start_run(out, ros_domain, "realtime", 5.0, "--fused", "--keep-going", "--no-rate-check")
+    rogue = Rogue(runner, lockstep=False)
+    sent = 0
+    try:
+        rogue.join()
+        rogue.wait_run_time(1.0)
+        started = time.monotonic()
+        killed = False
+        while time.monotonic() - started < 2.0:
+            rogue.setpoint.publish(messages.pressures_msg(time.time_ns(), ["muscle"], [5e5], "ghost"))
+            sent += 1
+            if not killed and time.monotonic() - started > 0.5:
+                kill_controller(out)
+                killed = True
+        flood_s = time.monotonic() - started
+    finally:
+        rogue.close()
+    _, stderr = runner.communicate(timeout=120)
+    assert runner.returncode == 1 and "controller pid exited" in stderr, stderr[-2000:]
+    assert sent / flood_s > 2000, sent  # a flood, not a trickle
+    data = read_topics(out / "bag", ["/pam/pressure/applied"])
+    applied = data["/pam/pressure/applied"].messages
+    assert all(m.header.frame_id != "ghost" for m in applied)
+    last = max(i for i, m in enumerate(applied) if m.header.frame_id == "pid")
+    safe = next(i for i in range(last + 1, len(applied)) if applied[i].header.frame_id == "watchdog")
+    assert applied[safe].effort[0] == 0.0
+    time_to_safe = stamp_s(applied[safe]) - stamp_s(applied[last])
+    print(f"flood {sent / flood_s:.0f} setpoints/s: safe {time_to_safe * 1e3:.1f} ms after the last command's sample")
+    # 2 periods after acceptance + up to 1 period sample-to-acceptance, + margin for a flooded, loaded 2-core box
+    assert time_to_safe <= 3 * PERIOD + 0.1, time_to_safe
