@@ -320,13 +320,20 @@ class RegulatorNode(Node):
             self.get_logger().warning("emergency_stop released; regulator/reset may now clear the stop")
 
     def on_emergency_stop_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        """Stop, then answer once the subscribers (the plant) acknowledged the safe pressure."""
+        """Stop, then answer once the subscribers (the plant) acknowledged the safe pressure.
+
+        Fused rig side (`applied_listener`): the plant took it by a direct call already, and no wait: the
+        wait holds the node lock, which the plant's tick shares there, so one reliable subscriber that
+        acknowledges nothing (a paused process) kept the safe pressure from the plant's source for the
+        whole ESTOP_ACK_TIMEOUT_S (20 periods at 100 Hz; test/test_review_fused_rate.py)."""
         self.stop_now("regulator/emergency_stop service")
-        acked = self.applied_pub.wait_for_all_acked(Duration(seconds=ESTOP_ACK_TIMEOUT_S))
+        fused = self.applied_listener is not None
+        acked = self.applied_pub.wait_for_all_acked(Duration(seconds=0 if fused else ESTOP_ACK_TIMEOUT_S))
         response.success = True
         response.message = (
-            f"safe pressure {self.regulator.applied.tolist()} Pa applied, latched until "
-            f"regulator/reset; {'acknowledged by' if acked else 'NOT yet acknowledged by'} "
+            f"safe pressure {self.regulator.applied.tolist()} Pa applied, latched until regulator/reset; "
+            f"{'handed to the plant of this process; ' if fused else ''}"
+            f"{'acknowledged by' if acked else 'NOT yet acknowledged by'} "
             f"{self.applied_pub.get_subscription_count()} subscribers of pressure/applied"
         )
         return response

@@ -163,3 +163,58 @@ def test_a_setpoint_flood_never_starves_the_fused_watchdog(tmp_path: Path, ros_d
     print(f"flood {sent / flood_s:.0f} setpoints/s: safe {time_to_safe * 1e3:.1f} ms after the last command's sample")
     # 2 periods after acceptance + up to 1 period sample-to-acceptance, + margin for a flooded, loaded 2-core box
     assert time_to_safe <= 3 * PERIOD + 0.1, time_to_safe
+
+
+STOPPED_READER = """
+import os, signal, sys, rclpy
+from sensor_msgs.msg import JointState
+from pam_ros.qos import STREAM_QOS
+rclpy.init()
+node = rclpy.create_node("paused_reader")
+sub = node.create_subscription(JointState, "/pam/pressure/applied", lambda m: None, STREAM_QOS)
+while sub.get_publisher_count() < 1:
+    rclpy.spin_once(node, timeout_sec=0.05)
+for _ in range(20):
+    rclpy.spin_once(node, timeout_sec=0.05)
+print("matched", flush=True)
+os.kill(os.getpid(), signal.SIGSTOP)  # a paused process: its DDS threads acknowledge nothing any more
+"""
+
+
+@pytest.mark.graph
+def test_the_estop_service_never_holds_the_fused_plant(tmp_path: Path, ros_domain: int) -> None:
+    """A reliable reader of pressure/applied that acknowledges nothing (a paused process, e.g. a node in
+    a debugger) and the e-stop service: the service waited up to 0.2 s for every subscriber's ack
+    holding the node lock, and in the fused rig side the plant's tick waited with it, so the safe
+    pressure reached the plant's source 0.2 s (20 periods) after the stop. Now the fused plant's next
+    tick (which applies it) comes within 2 periods."""
+    from std_srvs.srv import Trigger
+
+    from test.test_attacks import PERIOD, Rogue, stamp_s, start_run
+
+    out = tmp_path / "run"
+    runner = start_run(out, ros_domain, "realtime", 10.0, "--fused", "--no-rate-check")
+    rogue = Rogue(runner, lockstep=False)
+    reader = None
+    try:
+        rogue.join()
+        rogue.wait_run_time(0.5)
+        reader = subprocess.Popen([sys.executable, "-c", STOPPED_READER], stdout=subprocess.PIPE, text=True)
+        assert reader.stdout is not None and reader.stdout.readline().strip() == "matched"
+        rogue.spin_for(0.3)
+        future = rogue.estop_service.call_async(Trigger.Request())
+        rogue.spin_until(future.done, timeout_s=10.0, what="the e-stop service's answer")
+        answer = future.result()
+    finally:
+        rogue.close()
+        if reader is not None:
+            reader.kill()
+            reader.wait()
+    runner.communicate(timeout=120)
+    assert answer is not None and answer.success and "safe pressure [0.0] Pa applied" in answer.message, answer
+    data = read_topics(out / "bag", ["/pam/pressure/applied", "/pam/state"])
+    stop = next(m for m in data["/pam/pressure/applied"].messages if m.header.frame_id == "emergency_stop")
+    ticks = [stamp_s(m) for m in data["/pam/state"].messages]
+    next_tick = min(t for t in ticks if t > stamp_s(stop))
+    print(f"e-stop answered: {answer.message}; the plant's next tick {1e3 * (next_tick - stamp_s(stop)):.1f} ms after")
+    assert next_tick - stamp_s(stop) <= 2 * PERIOD + 0.010
