@@ -25,7 +25,7 @@ CONFIG = Path(__file__).resolve().parents[1] / "config"
 def run_realtime(out: Path, domain: int, *extra: str) -> subprocess.CompletedProcess:
     cmd = [
         sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "pid",
-        "--mode", "realtime", "--duration", "1.5", "--out", str(out), "--domain-id", str(domain),
+        "--mode", "realtime", "--duration", "1.0", "--out", str(out), "--domain-id", str(domain),
         "--quiet", "--no-rate-check", *extra,
     ]  # fmt: skip
     return subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
@@ -122,49 +122,6 @@ def test_two_rate_checks_on_one_domain_do_not_take_each_others_echoes(ros_domain
         assert figures.unmatched == 0, figures
 
 
-@pytest.mark.graph
-def test_a_setpoint_flood_never_starves_the_fused_watchdog(tmp_path: Path, ros_domain: int) -> None:
-    """A stray floods setpoints of a foreign name (ignored, counted) as fast as one Python process can,
-    and the controller is SIGKILLed meanwhile: the regulator's watchdog (a timer of the data loop,
-    shared with the plant's tick in the fused rig side) still applies the safe pressure at once.
-    Before DRAIN_ROUNDS_MAX the loop drained the flooded queue without end: safe after 2.5-3.3 s."""
-    from pam_interfaces import messages
-    from test.test_attacks import PERIOD, Rogue, stamp_s, start_run
-    from test.test_rig_side import kill_controller
-
-    out = tmp_path / "run"
-    runner = start_run(out, ros_domain, "realtime", 5.0, "--fused", "--keep-going", "--no-rate-check")
-    rogue = Rogue(runner, lockstep=False)
-    sent = 0
-    try:
-        rogue.join()
-        rogue.wait_run_time(1.0)
-        started = time.monotonic()
-        killed = False
-        while time.monotonic() - started < 2.0:
-            rogue.setpoint.publish(messages.pressures_msg(time.time_ns(), ["muscle"], [5e5], "ghost"))
-            sent += 1
-            if not killed and time.monotonic() - started > 0.5:
-                kill_controller(out)
-                killed = True
-        flood_s = time.monotonic() - started
-    finally:
-        rogue.close()
-    _, stderr = runner.communicate(timeout=120)
-    assert runner.returncode == 1 and "controller pid exited" in stderr, stderr[-2000:]
-    assert sent / flood_s > 2000, sent  # a flood, not a trickle
-    data = read_topics(out / "bag", ["/pam/pressure/applied"])
-    applied = data["/pam/pressure/applied"].messages
-    assert all(m.header.frame_id != "ghost" for m in applied)
-    last = max(i for i, m in enumerate(applied) if m.header.frame_id == "pid")
-    safe = next(i for i in range(last + 1, len(applied)) if applied[i].header.frame_id == "watchdog")
-    assert applied[safe].effort[0] == 0.0
-    time_to_safe = stamp_s(applied[safe]) - stamp_s(applied[last])
-    print(f"flood {sent / flood_s:.0f} setpoints/s: safe {time_to_safe * 1e3:.1f} ms after the last command's sample")
-    # 2 periods after acceptance + up to 1 period sample-to-acceptance, + margin for a flooded, loaded 2-core box
-    assert time_to_safe <= 3 * PERIOD + 0.1, time_to_safe
-
-
 STOPPED_READER = """
 import os, signal, sys, rclpy
 from sensor_msgs.msg import JointState
@@ -182,39 +139,67 @@ os.kill(os.getpid(), signal.SIGSTOP)  # a paused process: its DDS threads acknow
 
 
 @pytest.mark.graph
-def test_the_estop_service_never_holds_the_fused_plant(tmp_path: Path, ros_domain: int) -> None:
-    """A reliable reader of pressure/applied that acknowledges nothing (a paused process, e.g. a node in
-    a debugger) and the e-stop service: the service waited up to 0.2 s for every subscriber's ack
-    holding the node lock, and in the fused rig side the plant's tick waited with it, so the safe
-    pressure reached the plant's source 0.2 s (20 periods) after the stop. Now the fused plant's next
-    tick (which applies it) comes within 2 periods."""
+def test_a_flood_or_a_paused_reader_never_holds_the_fused_watchdog_or_plant(tmp_path: Path, ros_domain: int) -> None:
+    """One fused run, in turn:
+
+    1. a stray floods setpoints of a foreign name (ignored, counted) as fast as one Python process can
+       while the controller is SIGKILLed: the regulator's watchdog (a timer of the data loop, shared
+       with the plant's tick in the fused rig side) still applies the safe pressure at once. Before
+       DRAIN_ROUNDS_MAX the loop drained the flooded queue without end: safe after 2.4-3.3 s;
+    2. a reliable reader of pressure/applied that acknowledges nothing (a paused process, e.g. a node
+       in a debugger), then the e-stop service: it waited up to 0.2 s for every subscriber's ack
+       holding the node lock, and the fused plant's tick waited with it, so the safe pressure reached
+       the plant's source 0.2 s (20 periods) after the stop. Now the plant's next tick (which applies
+       it) comes within 2 periods."""
     from std_srvs.srv import Trigger
 
+    from pam_interfaces import messages
     from test.test_attacks import PERIOD, Rogue, stamp_s, start_run
+    from test.test_rig_side import kill_controller
 
     out = tmp_path / "run"
-    runner = start_run(out, ros_domain, "realtime", 10.0, "--fused", "--no-rate-check")
+    runner = start_run(out, ros_domain, "realtime", 5.0, "--fused", "--keep-going", "--no-rate-check")
+    reader = subprocess.Popen([sys.executable, "-c", STOPPED_READER], stdout=subprocess.PIPE, text=True)
     rogue = Rogue(runner, lockstep=False)
-    reader = None
+    sent = 0
     try:
+        assert reader.stdout is not None and reader.stdout.readline().strip() == "matched"
         rogue.join()
         rogue.wait_run_time(0.5)
-        reader = subprocess.Popen([sys.executable, "-c", STOPPED_READER], stdout=subprocess.PIPE, text=True)
-        assert reader.stdout is not None and reader.stdout.readline().strip() == "matched"
+        started = time.monotonic()
+        killed = False
+        while time.monotonic() - started < 1.5:
+            rogue.setpoint.publish(messages.pressures_msg(time.time_ns(), ["muscle"], [5e5], "ghost"))
+            sent += 1
+            if not killed and time.monotonic() - started > 0.4:
+                kill_controller(out)
+                killed = True
+        flood_s = time.monotonic() - started
         rogue.spin_for(0.3)
         future = rogue.estop_service.call_async(Trigger.Request())
         rogue.spin_until(future.done, timeout_s=10.0, what="the e-stop service's answer")
         answer = future.result()
     finally:
         rogue.close()
-        if reader is not None:
-            reader.kill()
-            reader.wait()
-    runner.communicate(timeout=120)
-    assert answer is not None and answer.success and "safe pressure [0.0] Pa applied" in answer.message, answer
+        reader.kill()
+        reader.wait()
+    _, stderr = runner.communicate(timeout=120)
+    assert runner.returncode == 1 and "controller pid exited" in stderr, stderr[-2000:]
+    assert sent / flood_s > 2000, sent  # a flood, not a trickle
     data = read_topics(out / "bag", ["/pam/pressure/applied", "/pam/state"])
-    stop = next(m for m in data["/pam/pressure/applied"].messages if m.header.frame_id == "emergency_stop")
-    ticks = [stamp_s(m) for m in data["/pam/state"].messages]
-    next_tick = min(t for t in ticks if t > stamp_s(stop))
-    print(f"e-stop answered: {answer.message}; the plant's next tick {1e3 * (next_tick - stamp_s(stop)):.1f} ms after")
+    applied = data["/pam/pressure/applied"].messages
+    assert all(m.header.frame_id != "ghost" for m in applied)
+    last = max(i for i, m in enumerate(applied) if m.header.frame_id == "pid")
+    safe = next(i for i in range(last + 1, len(applied)) if applied[i].header.frame_id == "watchdog")
+    assert applied[safe].effort[0] == 0.0
+    time_to_safe = stamp_s(applied[safe]) - stamp_s(applied[last])
+    assert answer is not None and answer.success and "safe pressure [0.0] Pa applied" in answer.message, answer
+    stop = next(m for m in applied if m.header.frame_id == "emergency_stop")
+    next_tick = min(t for t in (stamp_s(m) for m in data["/pam/state"].messages) if t > stamp_s(stop))
+    print(
+        f"flood {sent / flood_s:.0f} setpoints/s: safe {time_to_safe * 1e3:.1f} ms after the last command's sample; "
+        f"e-stop answered ({answer.message}), the plant's next tick {1e3 * (next_tick - stamp_s(stop)):.1f} ms after"
+    )
+    # 2 periods after acceptance + up to 1 period sample-to-acceptance, + margin for a flooded, loaded 2-core box
+    assert time_to_safe <= 3 * PERIOD + 0.1, time_to_safe
     assert next_tick - stamp_s(stop) <= 2 * PERIOD + 0.010
