@@ -140,7 +140,11 @@ class Controller:
             self.node.create_subscription(JointState, "/pam/pressure/applied", lambda m: None, STREAM_QOS),
         ]
         self.setpoint = self.node.create_publisher(JointState, "/pam/pressure/setpoint", STREAM_QOS)
-        self.ready = self.node.create_publisher(String, "/pam/graph_ready", LATCHED_QOS)
+        # one latched writer per role: a writer keeps one value (depth 1), so a barrier that matched after
+        # both were published from one writer saw only the last role and waited forever (flaky: 2 of 4 runs)
+        self.ready = {
+            role: self.node.create_publisher(String, "/pam/graph_ready", LATCHED_QOS) for role in ("controller", ROLE)
+        }
         self.announced = False
 
     def _on_state(self, msg: Any) -> None:
@@ -153,8 +157,8 @@ class Controller:
         while not done() and runner.poll() is None and time.monotonic() < deadline:
             matched = all(s.get_publisher_count() >= 1 for s in self.subs)
             if not self.announced and matched and self.setpoint.get_subscription_count() >= 2:  # + recorder
-                for role in ("controller", ROLE):  # start_run waits for a fault injector too
-                    self.ready.publish(String(data=role))
+                for role, publisher in self.ready.items():  # start_run waits for a fault injector too
+                    publisher.publish(String(data=role))
                 self.announced = True
             self.rclpy.spin_once(self.node, timeout_sec=0.002)
 
@@ -193,6 +197,9 @@ def test_fused_bad_setpoints_are_rejected_and_counted(tmp_path: Path, ros_domain
                 controller.send([2e5])
                 sent["good"] += 1
             controller.spin_until(runner, lambda c=count: controller.states > c, timeout_s=1.0)  # one per period
+    except BaseException:
+        runner.kill()  # a run waiting for its external controller would wait on after the test (seen in review)
+        raise
     finally:
         controller.close()
     _, stderr = runner.communicate(timeout=60)
