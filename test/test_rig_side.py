@@ -153,8 +153,12 @@ class Controller:
             self.node.create_subscription(JointState, "/pam/pressure/applied", lambda m: None, STREAM_QOS),
         ]
         self.setpoint = self.node.create_publisher(JointState, "/pam/pressure/setpoint", STREAM_QOS)
-        self.ready = self.node.create_publisher(String, "/pam/graph_ready", LATCHED_QOS)
-        self.announced_at = -math.inf
+        # one latched writer per role: a writer keeps one value (depth 1), so a barrier that matched after
+        # both were published from one writer saw only the last role and waited forever (flaky: 2 of 4 runs)
+        self.ready = {
+            role: self.node.create_publisher(String, "/pam/graph_ready", LATCHED_QOS) for role in ("controller", ROLE)
+        }
+        self.announced = False
 
     def _on_state(self, msg: Any) -> None:
         self.states += 1
@@ -165,13 +169,10 @@ class Controller:
         deadline = time.monotonic() + timeout_s
         while not done() and runner.poll() is None and time.monotonic() < deadline:
             matched = all(s.get_publisher_count() >= 1 for s in self.subs)
-            # announced until the first state: a latched topic keeps only the last message for a node that
-            # joins late, so a barrier that missed the first round would wait for "controller" for ever
-            due = time.monotonic() - self.announced_at > 0.5
-            if due and self.states == 0 and matched and self.setpoint.get_subscription_count() >= 2:  # + recorder
-                for role in ("controller", ROLE):  # start_run waits for a fault injector too
-                    self.ready.publish(String(data=role))
-                self.announced_at = time.monotonic()
+            if not self.announced and matched and self.setpoint.get_subscription_count() >= 2:  # + recorder
+                for role, publisher in self.ready.items():  # start_run waits for a fault injector too
+                    publisher.publish(String(data=role))
+                self.announced = True
             self.rclpy.spin_once(self.node, timeout_sec=0.002)
 
     def send(self, values: list[float]) -> None:
