@@ -12,6 +12,12 @@ from __future__ import annotations
 
 import argparse
 import os
+
+# one BLAS thread, as one campaign worker per core should have: with OpenBLAS's default threads the
+# arm's per-run LQR design (scipy, ~20 ms) runs a second thread and the arm reads 42-55x instead of
+# ~140x per CPU s (speed helper, 2026-12-13); set before numpy is imported
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import platform
 import statistics
 import time
