@@ -32,9 +32,8 @@ def subscriber(kind: str, count: int) -> None:
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from pam_ros.data_loop import serve_data
     from pam_ros.endpoints import data_subscription, wall_timer
-    from pam_ros.runner import make_executor
+    from pam_ros.runner import start_spinning
 
     rclpy.init()
     node = Node("bench_subscriber")
@@ -52,20 +51,8 @@ def subscriber(kind: str, count: int) -> None:
     marks: list[resource.struct_rusage] = []
     data_subscription(node, JointState, TOPIC, on_state)
     wall_timer(node, 1.0, lambda: None)  # a node always has some timer (diagnostics, barrier)
-    lock = threading.Lock()
-    executor = make_executor(kind, lock)
-    executor.add_node(node)
     stop = threading.Event()
-
-    def spin() -> None:  # as pam_ros.runner spins it
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-
-    threads = [threading.Thread(target=spin, daemon=True)]
-    if kind == "split":
-        threads.append(threading.Thread(target=serve_data, args=([node], lock, stop), daemon=True))
-    for thread in threads:
-        thread.start()
+    executor, threads = start_spinning(kind, [node], stop, poll_s=0.1)  # as pam_ros.runner spins it
     done.wait(120)
     stop.set()
     executor.wake()

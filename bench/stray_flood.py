@@ -56,9 +56,8 @@ def one_run(kind: str, rate_hz: float, seconds: float, callback_ms: float) -> st
     from rclpy.node import Node
     from sensor_msgs.msg import JointState
 
-    from pam_ros.data_loop import serve_data
     from pam_ros.endpoints import data_subscription
-    from pam_ros.runner import make_executor
+    from pam_ros.runner import start_spinning
 
     context = Context()
     rclpy.init(context=context)
@@ -74,19 +73,8 @@ def one_run(kind: str, rate_hz: float, seconds: float, callback_ms: float) -> st
     ticks: list[float] = []
     data_subscription(node, JointState, TOPIC, on_state)
     node.create_timer(0.01, lambda: ticks.append(time.monotonic()))
-    lock, stop = threading.Lock(), threading.Event()
-    executor = make_executor(kind, lock, context=context)
-    executor.add_node(node)
-
-    def spin() -> None:
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.1)
-
-    threads = [threading.Thread(target=spin, daemon=True)]
-    if kind == "split":
-        threads.append(threading.Thread(target=serve_data, args=([node], lock, stop), daemon=True))
-    for thread in threads:
-        thread.start()
+    stop = threading.Event()
+    executor, threads = start_spinning(kind, [node], stop, context=context, poll_s=0.1)
     time.sleep(0.5)
     rss = [rss_mb()]
     started = time.monotonic()

@@ -171,6 +171,29 @@ def make_executor(kind: str, lock: threading.Lock, context: Context | None = Non
     return SingleThreadedExecutor(context=context)
 
 
+def start_spinning(
+    kind: str, nodes: list[Node], stop: threading.Event, context: Context | None = None, poll_s: float = SPIN_POLL_S
+) -> tuple[Executor, list[threading.Thread]]:
+    """For benches and tests: `nodes` spun in threads the way `run_nodes` spins them (the executor of
+    `kind`, and for `split` the data loop beside it), until `stop` is set; the executor and the
+    started threads."""
+    lock = threading.Lock()
+    executor = make_executor(kind, lock, context=context)
+    for node in nodes:
+        executor.add_node(node)
+
+    def spin() -> None:
+        while not stop.is_set():
+            executor.spin_once(timeout_sec=poll_s)
+
+    threads = [threading.Thread(target=spin, daemon=True)]
+    if kind == "split":
+        threads.append(threading.Thread(target=serve_data, args=(nodes, lock, stop), daemon=True))
+    for thread in threads:
+        thread.start()
+    return executor, threads
+
+
 def _spin(spin: Callable[[], None], stop: threading.Event, errors: list[BaseException]) -> None:
     try:
         spin()

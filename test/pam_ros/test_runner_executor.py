@@ -12,10 +12,16 @@ import pytest
 from std_msgs.msg import Int32
 
 from pam_interfaces.config import ConfigError
-from pam_ros.data_loop import serve_data
 from pam_ros.endpoints import data_subscription, wall_timer
 from pam_ros.qos import STREAM_QOS
-from pam_ros.runner import EXECUTOR_ENV, EXECUTORS, executor_choice, make_executor, message_info_topics
+from pam_ros.runner import (
+    EXECUTOR_ENV,
+    EXECUTORS,
+    executor_choice,
+    make_executor,
+    message_info_topics,
+    start_spinning,
+)
 
 FLOOD_MESSAGES = 100_000
 FLOOD_GROWTH_LIMIT_BYTES = 5_000_000  # split: < 1 MB measured; EventsExecutor ~130 B per message it lags behind
@@ -98,19 +104,8 @@ def test_the_default_executor_keeps_memory_bounded_under_a_stray_flood(make_node
     served: list[int] = []
     data_subscription(node, Int32, "/t/reference", lambda msg: (served.append(msg.data), time.sleep(0.001)))
     pub = stray.create_publisher(Int32, "/t/reference", STREAM_QOS)
-    lock, stop = threading.Lock(), threading.Event()
-    executor = make_executor(kind, lock, context=ros_context)
-    executor.add_node(node)
-
-    def spin() -> None:  # as run_nodes spins it
-        while not stop.is_set():
-            executor.spin_once(timeout_sec=0.05)
-
-    threads = [threading.Thread(target=spin, daemon=True)]
-    if kind == "split":
-        threads.append(threading.Thread(target=serve_data, args=([node], lock, stop), daemon=True))
-    for thread in threads:
-        thread.start()
+    stop = threading.Event()
+    executor, threads = start_spinning(kind, [node], stop, context=ros_context, poll_s=0.05)
     try:
         deadline = time.monotonic() + 5.0
         while pub.get_subscription_count() < 1 and time.monotonic() < deadline:
