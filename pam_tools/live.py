@@ -306,8 +306,10 @@ class LiveNode(Node):
         states = self._recent[self.names[topics.STATE]]
         if not states or max(states) == self._shown_stamp_ns or not self.signals.has_sinks():
             return
-        applied = self._recent[self.names[topics.APPLIED]]
-        complete = [k for k in states if k in applied]  # the newest tick whose command is in, else the newest
+        applied, measured = self._recent[self.names[topics.APPLIED]], self._recent[self.names[topics.MEASURED]]
+        # the newest tick whose command and measured pressures are in (topics arrive in no fixed order:
+        # shown before its pressures, a tick would carry the previous tick's), else the newest
+        complete = [k for k in states if k in applied and k in measured]
         stamp = max(complete) if complete else max(states)
         self._shown_stamp_ns = max(states)
         joint_state = message_class(topics.JOINT_STATE)
