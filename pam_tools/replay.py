@@ -22,6 +22,7 @@ import csv
 import re
 import sys
 import time
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -88,21 +89,26 @@ RIG_NODES = ("regulator", "plant_sim", "plant_daq", "rig_host")
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not yet discovered
 
 
-def refuse_live_rig_subscribers(node: Any, targets: list[str], timeout_s: float = 3.0) -> None:
+def refuse_live_rig_subscribers(
+    node: Any, targets: list[str], timeout_s: float = 3.0, matched: Mapping[str, int] | None = None
+) -> None:
     """ReplayError if a live regulator or plant subscribes to a (remapped) command topic.
 
-    A subscriber's node name arrives after its endpoint (ROS discovery info); an endpoint whose
-    node stays unknown for `timeout_s` is refused too (fail closed).
+    A subscriber's node name arrives after its endpoint (ROS discovery info), and the endpoint can
+    reach the graph after our publisher matched it (`matched`: the publisher's subscription count
+    per target): an endpoint not yet listed, or whose node stays unknown, for `timeout_s` is
+    refused too (fail closed).
     """
     deadline = time.monotonic() + timeout_s
     for target in targets:
         while True:
             infos = node.get_subscriptions_info_by_topic(target)
             unknown = [i for i in infos if i.node_name in ("", UNKNOWN_NODE)]
-            if not unknown or time.monotonic() > deadline:
+            unlisted = (matched or {}).get(target, 0) > len(infos)
+            if not (unknown or unlisted) or time.monotonic() > deadline:
                 break
             time.sleep(0.05)
-        if unknown:
+        if unknown or unlisted:
             raise ReplayError(f"{target}: cannot tell which node subscribes to it; not replaying a command there")
         for info in infos:
             if info.node_name in RIG_NODES:
@@ -246,6 +252,7 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
             refuse_live_rig_subscribers(
                 node,
                 [remaps.get(t, t) for t in publishers if command_namespace(t) or command_namespace(remaps.get(t, t))],
+                matched={remaps.get(t, t): p.get_subscription_count() for t, p in publishers.items()},
             )
             refuse_live_publishers(node, [remaps.get(t, t) for t in publishers])
             first_log: int | None = None
