@@ -90,10 +90,24 @@ class PressureRegulator:
         self.latched = reason
         return self._set(np.full_like(self.applied, self.limits.safe_pressure_pa), now_s)
 
-    def reset(self) -> str | None:
-        """Clear a latched stop; returns what was latched. Setpoints slew from the safe pressure."""
+    def reset(self, now_s: float | None = None) -> str | None:
+        """Clear a latched stop at own time `now_s`; returns what was latched. Setpoints slew from the
+        safe pressure.
+
+        A cleared stop restarts the watchdog's age at `now_s`: while latched no command could be
+        accepted, so the last accepted one is as old as the stop, and the first check after the reset
+        tripped at once. In lockstep that trip published the safe pressure on the next state before the
+        controller's answer to it, the plant went on without the controller, and a controller slower
+        than the plant-regulator round trip never got back into the window (a CI run: only watchdog
+        pressures for the last 3.6 s). The restart weakens nothing: the output is the safe pressure
+        when the latch clears, and stays so until a command is accepted. Nothing latched: nothing is
+        restarted (else a stray's repeated resets would keep a dead controller's watchdog from tripping).
+        """
         was, self.latched = self.latched, None
         self._last_stamp_s = None
+        if was is not None and now_s is not None:
+            self._fresh_since_s = now_s
+            self.stale = False
         return was
 
     def hand_over(self, heard_s: float, now_s: float) -> None:

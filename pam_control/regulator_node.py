@@ -116,6 +116,8 @@ class RegulatorNode(Node):
         self._good_heard_s: dict[str, float] = {}  # lockstep: own time of each controller's last good setpoint
         self.late = 0  # lockstep: setpoints accepted for a tick already closed, not published
         self._conflicting: set[bytes] = set()  # publishers found claiming a bound name (until reset)
+        self._heard_wall_s: dict[str, float] = {}  # lockstep: monotonic time of each name's last setpoint
+        self.waited_for_controller = 0  # lockstep: held ticks that waited for a live controller (serve_tick)
         ns = self.rig.namespace
         self.endpoints = role_endpoints(
             self,
@@ -193,6 +195,8 @@ class RegulatorNode(Node):
             return
         if not self.sender_may_speak(msg.header.frame_id, info):
             return
+        if self.lockstep:
+            self._heard_wall_s[msg.header.frame_id] = time.monotonic()  # any verdict: it is alive
         stamp = t_ns / NS_PER_S
         if self.lockstep and stamp > now + 1e-12 and self.regulator.admit(stamp, now) is None:
             if len(self._pending) < PENDING_MAX:  # the next tick's, ahead of its state: judged on that tick
@@ -357,7 +361,7 @@ class RegulatorNode(Node):
                 f"{self.regulator.latched}; emergency_stop publishers: {who}"
             )
         else:
-            was = self.regulator.reset()
+            was = self.regulator.reset(self.own_now_s())
             self.senders.clear()
             self._conflicting.clear()
             response.success = True
@@ -401,10 +405,25 @@ class RegulatorNode(Node):
                     self._pending.append((setpoint_msg, setpoint))
                 else:
                     self.judge(setpoint_msg, setpoint, stamp, self.now_s)
+            holding = self.regulator.stale or self.regulator.latched is not None  # the plant has the hold pressure
             if self.regulator.check_stale(self.now_s):
-                self.publish_applied(t_ns, self.regulator.applied, self.hold_source())
+                if holding and self._active_alive():
+                    # a live controller (heard within the lockstep timeout) still gets this tick: a hold
+                    # published now let the plant run on without it, and a controller slower than the
+                    # plant-regulator round trip never got back into the admitted window (a CI run: only
+                    # watchdog pressures for the last 3.6 s after an emergency stop's reset). The plant
+                    # holds the hold pressure it already has, so waiting changes no pressure; a tick
+                    # the controller misses is closed as held on the next state, as any tick.
+                    self.waited_for_controller += 1
+                else:  # the trip itself (the safe pressure at once), or a controller silent that long
+                    self.publish_applied(t_ns, self.regulator.applied, self.hold_source())
         if self.ticks % max(int(self.rig.timing.control_rate_hz), 1) == 0:
             self.publish_diagnostics(msg.header.stamp)
+
+    def _active_alive(self) -> bool:
+        """Lockstep: the active controller sent a setpoint (any verdict) within the lockstep timeout (wall)."""
+        heard = self._heard_wall_s.get(self.selector.active)
+        return heard is not None and time.monotonic() - heard < self.rig.timing.lockstep_timeout_s
 
     def advance_selector(self, t_s: float) -> None:
         """Apply the switches due at t_s (own clock only: a stamp never moves the selector)."""
@@ -457,6 +476,7 @@ class RegulatorNode(Node):
                 "rejected_second_sender": self.senders.conflicts,
                 "sender_rebinds": self.senders.rebinds,
                 "late_not_published": self.late,
+                "held_ticks_waited_for_controller": self.waited_for_controller,
                 "foreign_states": self.clock_source.conflicts,
                 "refused_parameter_changes": self.refused_parameter_changes,
                 **self._latency_summary(),

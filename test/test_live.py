@@ -214,13 +214,16 @@ def test_live_view_serves_the_run_as_recorded_and_bad_clients_do_not_disturb_it(
         shown_reference = message["outputs"]["contraction"]["reference"]
         if shown_reference is not None:  # None: the tick's reference had not reached the live node yet
             assert shown_reference == pytest.approx(recording.reference[i] * 1e3, rel=1e-12)
-        assert message["pressures_bar"]["muscle"]["measured"] == pytest.approx(recording.pressure_pa[i, 0] / 1e5)
+        if message["pressures_bar"]["muscle"]["measured"] is not None:  # None: shown before the tick's was in
+            assert message["pressures_bar"]["muscle"]["measured"] == pytest.approx(recording.pressure_pa[i, 0] / 1e5)
         if message["pressures_bar"]["muscle"]["applied"] is not None:
             assert message["pressures_bar"]["muscle"]["applied"] == pytest.approx(recording.applied_pa[i, 0] / 1e5)
             assert message["source"] == "pid"
         assert message["units"] == {"contraction": "mm"}
     with_reference = sum(m["outputs"]["contraction"]["reference"] is not None for m in signals)
     assert with_reference >= 0.8 * len(signals), (with_reference, len(signals))
+    with_measured = sum(m["pressures_bar"]["muscle"]["measured"] is not None for m in signals)
+    assert with_measured >= 0.8 * len(signals), (with_measured, len(signals))
     diagnostics = [json.loads(p) for _, p in watcher.received("/pam/live/diagnostics")]
     assert any(d.get("regulator", {}).get("accepted", 0) > 0 for d in diagnostics)
     watcher.close()

@@ -253,3 +253,28 @@ def test_out_of_window_judges_a_stamp_against_the_own_clock_only() -> None:
     assert reg.out_of_window(float("nan"), now_s=1.0) == "future"
     assert reg.out_of_window(1.0 - PERIOD, now_s=1.0) is None
     assert reg.out_of_window(1.0 - 2 * PERIOD, now_s=1.0) == "too_old"
+
+
+def test_a_cleared_stop_restarts_the_watchdog_age_and_a_reset_of_nothing_does_not() -> None:
+    """Lockstep after a reset: the first tick waits for the controller (no trip at once), a dead
+    controller still trips stale_periods + 1 periods after the reset, and resets with nothing latched
+    (a stray calling the service every tick) never postpone the watchdog."""
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=2), chambers=1, period_s=PERIOD)
+    reg.check_stale(0.0)
+    reg.apply(np.array([2e4]), 0.0, now_s=0.0)
+    reg.emergency_stop(0.01)
+    for k in range(2, 10):  # latched for 8 ticks: no command can be accepted
+        assert reg.apply(np.array([2e4]), k * PERIOD, now_s=k * PERIOD)[0] == 0.0
+        assert reg.check_stale(k * PERIOD)
+    assert reg.reset(9 * PERIOD) == "emergency stop" and not reg.stale
+    assert not reg.check_stale(10 * PERIOD)  # the controller's answer to tick 10 is still to come
+    assert reg.apply(np.array([2e4]), 10 * PERIOD, now_s=10 * PERIOD)[0] == pytest.approx(2e4)
+    assert [reg.check_stale(k * PERIOD) for k in range(11, 14)] == [False, False, True]  # dead after tick 10
+    assert reg.applied[0] == 0.0
+    # nothing latched: a reset is no sign of a live controller
+    reg2 = PressureRegulator(LIMITS, Watchdog(stale_periods=2), chambers=1, period_s=PERIOD)
+    reg2.check_stale(0.0)
+    reg2.apply(np.array([2e4]), 0.0, now_s=0.0)
+    for k in range(1, 4):
+        assert reg2.reset(k * PERIOD) is None
+        assert reg2.check_stale(k * PERIOD) == (k == 3)
