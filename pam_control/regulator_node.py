@@ -41,6 +41,7 @@ otherwise drive the rig and lock the real controller out). Reset forgets the bin
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
@@ -116,8 +117,8 @@ class RegulatorNode(Node):
         self._good_heard_s: dict[str, float] = {}  # lockstep: own time of each controller's last good setpoint
         self.late = 0  # lockstep: setpoints accepted for a tick already closed, not published
         self._conflicting: set[bytes] = set()  # publishers found claiming a bound name (until reset)
-        self._heard_wall_s: dict[str, float] = {}  # lockstep: monotonic time of each name's last setpoint
-        self.waited_for_controller = 0  # lockstep: held ticks that waited for a live controller (serve_tick)
+        self._active_answered = False  # lockstep: the active sent a finite, not future setpoint since the last state
+        self.waited_for_controller = 0  # lockstep: held ticks that waited for an answering controller (serve_tick)
         ns = self.rig.namespace
         self.endpoints = role_endpoints(
             self,
@@ -195,9 +196,11 @@ class RegulatorNode(Node):
             return
         if not self.sender_may_speak(msg.header.frame_id, info):
             return
-        if self.lockstep:
-            self._heard_wall_s[msg.header.frame_id] = time.monotonic()  # any verdict: it is alive
         stamp = t_ns / NS_PER_S
+        if self.lockstep and msg.header.frame_id == self.selector.active:
+            # an answer to this or an older tick (too old is fine: it is catching up); NaN or ahead is not
+            finite = all(math.isfinite(v) for v in msg.effort)
+            self._active_answered |= finite and self.regulator.out_of_window(stamp, now) != "future"
         if self.lockstep and stamp > now + 1e-12 and self.regulator.admit(stamp, now) is None:
             if len(self._pending) < PENDING_MAX:  # the next tick's, ahead of its state: judged on that tick
                 self._pending.append((msg, setpoint))
@@ -406,24 +409,21 @@ class RegulatorNode(Node):
                 else:
                     self.judge(setpoint_msg, setpoint, stamp, self.now_s)
             holding = self.regulator.stale or self.regulator.latched is not None  # the plant has the hold pressure
+            answering, self._active_answered = self._active_answered, False
             if self.regulator.check_stale(self.now_s):
-                if holding and self._active_alive():
-                    # a live controller (heard within the lockstep timeout) still gets this tick: a hold
-                    # published now let the plant run on without it, and a controller slower than the
-                    # plant-regulator round trip never got back into the admitted window (a CI run: only
-                    # watchdog pressures for the last 3.6 s after an emergency stop's reset). The plant
-                    # holds the hold pressure it already has, so waiting changes no pressure; a tick
-                    # the controller misses is closed as held on the next state, as any tick.
+                if holding and answering:
+                    # the active controller answered since the last state (an older tick: it is behind),
+                    # so it gets this tick like any other: a hold published now let the plant run on
+                    # without it, and a controller slower than the plant-regulator round trip stayed out
+                    # of the admitted window for the rest of the run (a CI run: only watchdog pressures
+                    # for the last 3.6 s after an emergency stop's reset). The plant holds the hold
+                    # pressure it already has, so waiting changes no pressure; a tick the controller
+                    # misses is closed as held on the next state, as any tick.
                     self.waited_for_controller += 1
-                else:  # the trip itself (the safe pressure at once), or a controller silent that long
+                else:  # the trip itself (the safe pressure at once), or a controller silent since the last state
                     self.publish_applied(t_ns, self.regulator.applied, self.hold_source())
         if self.ticks % max(int(self.rig.timing.control_rate_hz), 1) == 0:
             self.publish_diagnostics(msg.header.stamp)
-
-    def _active_alive(self) -> bool:
-        """Lockstep: the active controller sent a setpoint (any verdict) within the lockstep timeout (wall)."""
-        heard = self._heard_wall_s.get(self.selector.active)
-        return heard is not None and time.monotonic() - heard < self.rig.timing.lockstep_timeout_s
 
     def advance_selector(self, t_s: float) -> None:
         """Apply the switches due at t_s (own clock only: a stamp never moves the selector)."""

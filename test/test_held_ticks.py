@@ -233,3 +233,27 @@ def test_a_live_fallback_takes_over_with_no_safe_tick_between(rig: ScriptedRig) 
     assert ticks[5] == [("held", 4e4)], ticks
     assert [ticks[k][0][0] for k in (6, 7, 8)] == ["pid_fallback"] * 3, ticks
     assert ticks[9] == [("held", ticks[8][0][1])] and ticks[10] == [("watchdog", 0.0)], ticks
+
+
+@pytest.mark.graph
+def test_a_controller_answering_old_ticks_after_a_trip_is_waited_for(rig: ScriptedRig) -> None:
+    """pid is silent for ticks 5-8 (the plant moved on: 5 held, 6-8 the watchdog's, each at once), then
+    answers ticks 5 and 6, too old to be taken. Tick 9: before the fix the safe pressure was published at
+    once again, so the plant ran on and a controller slower than the plant-regulator round trip never got
+    back into the window (a CI run of test_attacks: 3.6 s of watchdog only); now the regulator waits for
+    pid's answer to tick 9, which is the one applied (slewed from the safe pressure)."""
+    rig.drive(range(5))
+    rig.tick(5)
+    for k in (6, 7, 8):
+        rig.tick(k, expect=k)  # pid silent since the last state: the hold at once, as before
+    rig.send("pid", 5, 5e4)
+    rig.send("pid", 6, 6e4)  # too old at tick 8 (stale_periods 1): refused, but pid is answering
+    rig.tick(9)
+    assert 9 not in rig.per_tick(), rig.per_tick()  # waited: nothing published for tick 9 yet
+    rig.send("pid", 9, 9e4, expect=9)
+    ticks = rig.per_tick()
+    assert ticks[5] == [("held", 4e4)] and all(ticks[k] == [("watchdog", 0.0)] for k in (6, 7, 8)), ticks
+    assert ticks[9] == [("pid", pytest.approx(3e4))], ticks  # 3 MPa/s x 10 ms from the safe pressure
+    rig.tick(10)
+    rig.send("pid", 10, 1e5, expect=10)
+    assert rig.per_tick()[10] == [("pid", pytest.approx(6e4))]
