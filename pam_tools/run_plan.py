@@ -301,6 +301,10 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     rt = realtime_prefix(args.rt_priority)
     rig = validate(params, [controller, *standby], scenario)
     mode = args.mode or rig.timing.mode
+    if require_rate and mode != "realtime":  # accepted silently before: it promised a check that never ran
+        raise ConfigError(
+            "--require-rate", f"the rate check runs in realtime only (mode {mode}: sim time keeps no rate)"
+        )
     if args.fused and mode != "realtime":
         raise ConfigError("--fused", f"plant and regulator are fused in realtime only (mode {mode}); see rig_side")
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d_%H%M%S')}_{rig.name}_{controller}"

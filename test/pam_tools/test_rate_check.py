@@ -140,8 +140,10 @@ def test_the_plan_runs_the_check_in_realtime_only(tmp_path: Path, monkeypatch: p
     assert (realtime.rate_check, realtime.require_rate) == (True, True)
     skipped = plan("--mode", "realtime", "--no-rate-check")
     assert (skipped.rate_check, skipped.require_rate) == (False, False)
-    lockstep = plan("--require-rate")  # the rig's own mode: lockstep; nothing to check
+    lockstep = plan()  # the rig's own mode: lockstep; nothing to check
     assert (lockstep.rate_check, lockstep.require_rate) == (False, False)
+    with pytest.raises(ConfigError, match=r"--require-rate.*realtime only \(mode lockstep"):
+        plan("--require-rate")  # a promise of a check that would never run: refused, not ignored
     with pytest.raises(ConfigError, match=r"--require-rate.*--no-rate-check"):
         plan("--mode", "realtime", "--require-rate", "--no-rate-check")
 

@@ -305,6 +305,10 @@ def test_the_domain_comes_from_the_option_then_the_environment(tmp_path: Path, m
             "rig.timing.integration_step_s: 1e-09 s is 10000000 steps per control period; at most 1000",
         ),
         (("--rt-priority", "100"), "--rt-priority: must be 1-99 (SCHED_FIFO), got 100"),
+        (
+            ("--require-rate",),
+            "--require-rate: the rate check runs in realtime only (mode lockstep: sim time keeps no rate)",
+        ),
     ],
 )
 def test_bad_input_gives_the_same_one_line_errors(tmp_path: Path, options: tuple[str, ...], message: str) -> None:
