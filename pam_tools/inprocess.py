@@ -13,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.compiled import kernel_override
 from pam_control.laws import build_law
 from pam_control.reference import load_scenario
 from pam_control.regulator import PressureRegulator
@@ -60,17 +61,21 @@ def run_inprocess(
     standby: tuple[str, ...] = (),
     schedule: tuple[str, ...] = (),
     on_tick: Callable[[Tick], None] | None = None,
+    kernel: str | None = None,
 ) -> RunResult:
     """Run `controller` on the rig for `duration_s` s of `scenario`; ticks 0..K inclusive.
 
     `standby` controllers run alongside; `schedule` holds switch requests `name@t`;
-    `on_tick` (optional) sees every tick's signals (a campaign records its worst runs so).
+    `on_tick` (optional) sees every tick's signals (a campaign records its worst runs so);
+    `kernel`: `python` or `numba` for the plant model and laws (None: PAM_KERNEL, see
+    `pam_control.compiled`; a graph run reads the same variable).
     """
     rig = rig_section(parameters)
     period = rig.timing.period_s
-    plant = Plant(parameters["plant"], period, rig.timing.integration_step_s)
     names = (controller, *standby)
-    laws = {name: build_law(rig, parameters, name) for name in names}
+    with kernel_override(kernel):
+        plant = Plant(parameters["plant"], period, rig.timing.integration_step_s)
+        laws = {name: build_law(rig, parameters, name) for name in names}
     reference = load_scenario(parameters, scenario, len(rig.outputs))
     regulator = PressureRegulator(rig.limits, rig.watchdog, len(rig.chambers), period)
     selector = Selector(active=controller, stale_after_s=rig.watchdog.stale_periods * period, known=frozenset(standby))

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.compiled import compiled, kernel_path
 from pam_control.hysteresis import DirectInverseHysteresis, InverseHysteresisConfig, contact_force
 from pam_interfaces.config import load_section, param
 from pam_interfaces.rig import RigConfig
@@ -218,6 +219,86 @@ class FuzzyEsoBlf:
         }
 
 
+class FuzzyEsoBlfKernel(FuzzyEsoBlf):
+    """`FuzzyEsoBlf` whose tick runs as the numba kernel `fuzzy_eso_kernel.fuzzy_eso_blf_tick`.
+
+    The law's state lives in the kernel's arrays (`state`, `plays`, `theta`), read back by
+    `report`; the reference class stays the pure-Python definition of the law.
+    """
+
+    def __init__(self, config: FuzzyEsoBlfConfig, period_s: float) -> None:
+        from pam_control.laws import fuzzy_eso_kernel as kernel
+
+        super().__init__(config, period_s)
+        self._tick = compiled(kernel.fuzzy_eso_blf_tick)
+        self._index = {name: i for i, name in enumerate(kernel.STATE)}
+        c, p, inverse = config, config.planner, self.planner.inverse
+        named = {
+            "dt": period_s,
+            "acceleration_filter_s": p.acceleration_filter_s,
+            "moving_mass_kg": p.moving_mass_kg,
+            "rate_filter_s": p.rate_filter_s,
+            "k_h": inverse.config.k_h,
+            "k1": c.k1,
+            "k2": c.k2,
+            "mb1": c.mb1,
+            "mb2": c.mb2,
+            "mb1_sq": c.mb1**2,
+            "mb2_sq": c.mb2**2,
+            "zeta11": c.zeta11,
+            "zeta12": c.zeta12,
+            "zeta21": c.zeta21,
+            "zeta22": c.zeta22,
+            "lambda0": c.lambda0,
+            "lambda0_sq": c.lambda0**2,
+            "lambda0_cube": c.lambda0**3,
+            "sigma_theta": c.sigma_theta,
+            "varsigma_theta": c.varsigma_theta,
+            "u_min": c.u_min,
+            "u_max": c.u_max,
+            "valve_a": p.valve_a,
+            "valve_b": p.valve_b,
+            "valve_c": p.valve_c,
+        }
+        self._constants = np.array([float(named[name]) for name in kernel.CONSTANTS])
+        plays = inverse.plays  # reset to 0 by the Planner: has a last input
+        start = {"has_play_last": 1.0, "play_last": float(plays._last or 0.0), "margin_z1": math.inf}
+        start["margin_z2"] = math.inf
+        self.state = np.array([start.get(name, 0.0) for name in kernel.STATE])
+        self.plays = plays.state.copy()
+        self._arrays = (plays.r, inverse.poly, inverse.weights, CENTRES.astype(float))
+
+    def reset(self, measurement: Measurement, applied_pa: np.ndarray) -> None:
+        p, i = self.config.planner, self._index
+        self.state[i["x1"]] = float(measurement.pressure_pa[0]) / PA_PER_BAR
+        self.state[i["x2"]] = self.state[i["xe"]] = 0.0
+        self.state[i["u"]] = float(applied_pa[0]) / PA_PER_BAR * p.valve_c / p.valve_a
+
+    def compute(self, t_s: float, measurement: Measurement, reference: Reference) -> np.ndarray:
+        thresholds, poly, weights, centres = self._arrays
+        setpoint = self._tick(
+            self.state,
+            self._constants,
+            self.plays,
+            thresholds,
+            poly,
+            weights,
+            centres,
+            self.theta,
+            float(measurement.pressure_pa[0]),
+            float(reference.position[0]),
+            float(measurement.velocity[1]),
+        )
+        return np.array([setpoint])
+
+    def report(self) -> dict[str, str]:
+        state, i = self.state, self._index
+        self.violations = {"z1": int(state[i["violations_z1"]]), "z2": int(state[i["violations_z2"]])}
+        self.margin = {"z1": float(state[i["margin_z1"]]), "z2": float(state[i["margin_z2"]])}
+        self.estimation_error_sq, self.steps = float(state[i["estimation_error_sq"]]), int(state[i["steps"]])
+        return super().report()
+
+
 @dataclass(frozen=True, kw_only=True)
 class PressurePidConfig:
     """A `controllers.<name>` block with `law: pressure_pid`: the fuzzy-ESO paper's Eq. 45 PID."""
@@ -262,7 +343,9 @@ class PressurePid:
 
 
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> FuzzyEsoBlf:
-    return FuzzyEsoBlf(load_section(FuzzyEsoBlfConfig, block, prefix), rig.timing.period_s)
+    """The law; its tick compiled unless PAM_KERNEL=python (`pam_control.compiled`)."""
+    law = FuzzyEsoBlfKernel if kernel_path() == "numba" else FuzzyEsoBlf
+    return law(load_section(FuzzyEsoBlfConfig, block, prefix), rig.timing.period_s)
 
 
 def build_pid(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> PressurePid:

@@ -28,8 +28,10 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.compiled import compiled, kernel_path
 from pam_interfaces.config import param
 from pam_interfaces.units import PA_PER_BAR
+from pam_sim import kernels
 from pam_sim.models.common import model_params
 
 
@@ -64,8 +66,14 @@ class CylinderForceModel:
     outputs = ("contact_force", "piston")
     chambers = ("cylinder",)
 
-    def __init__(self, params: CylinderParams) -> None:
+    def __init__(self, params: CylinderParams, kernel: str | None = None) -> None:
+        """`kernel`: `python` or `numba` (`pam_control.compiled.kernel_path`; None: PAM_KERNEL)."""
         self.params = params
+        self.kernel = kernel_path(kernel)
+        if self.kernel == "numba":
+            self._kernel = compiled(kernels.cylinder_advance)
+            self._constants = self._kernel_constants()
+            self.advance = self._advance_kernel  # type: ignore[method-assign]  # same signature, same bits
 
     def initial_state(self) -> np.ndarray:
         """At rest on the end stop, unpressurised."""
@@ -164,6 +172,40 @@ class CylinderForceModel:
             chi += dt * chi_dot
             t = t + dt
         return np.array([t, pressure, rate, chi, chi_dot, zeta])
+
+    def _kernel_constants(self) -> np.ndarray:
+        """The loop constants of `advance`, computed as there, in `kernels.CYLINDER_CONSTANTS` order."""
+        p = self.params
+        named = {
+            "disturbed": 1.0 if p.disturbance_amplitude != 0.0 else 0.0,
+            "amplitude": p.disturbance_amplitude,
+            "start": p.disturbance_start_s,
+            "omega": 2.0 * math.pi * p.disturbance_frequency_hz,
+            "a": p.valve_a,
+            "c": p.valve_c,
+            "offset": p.valve_offset_bar_s2,
+            "presliding": p.presliding_m,
+            "area": p.piston_area_m2,
+            "mass": p.moving_mass_kg,
+            "weight": p.moving_mass_kg * p.gravity_m_s2 * math.cos(p.axis_angle_rad),
+            "seal": p.seal_friction_n,
+            "seal_per_pa": p.seal_friction_n_per_pa,
+            "retraction": p.retraction_friction_ratio,
+            "contact_k": p.contact_stiffness_n_per_m,
+            "contact_c": p.contact_damping_n_s_per_m,
+            "end_stop": p.end_stop_m,
+            "end_stop_k": p.end_stop_stiffness_n_per_m,
+            "end_stop_damping": 2.0 * math.sqrt(p.end_stop_stiffness_n_per_m * p.moving_mass_kg),
+        }
+        return np.array([named[name] for name in kernels.CYLINDER_CONSTANTS])
+
+    def _advance_kernel(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
+        """`advance` by the numba kernel `pam_sim.kernels.cylinder_advance` (the same bits)."""
+        p = self.params
+        u_command = p.valve_c / p.valve_a * float(command_pa[0]) / PA_PER_BAR
+        return self._kernel(
+            np.asarray(state, dtype=float), self._constants, u_command, dt, 1.0 + dt * p.valve_b, steps
+        )
 
     def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         position, velocity, effort, _ = self.measured_floats(state)

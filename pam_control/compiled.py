@@ -1,0 +1,85 @@
+"""The one switch between the pure-Python reference path and the numba kernels of the hot loops.
+
+`PAM_KERNEL=python` runs the pure-Python code everywhere (the reference, bit identical to the
+code before the kernels); `PAM_KERNEL=numba` (or unset) runs a compiled kernel where a model or
+a law has one and Python elsewhere. If numba cannot be imported the Python path runs and one
+line on stderr says so. The graph's nodes and `pam_tools.inprocess` read the same variable, so a
+lockstep graph run and the in-process loop take the same path (test/test_graph.py, bit for bit).
+
+numba is imported only when a kernel is first asked for (about 0.3 s of import in every process
+that builds a model or law with a kernel, none in the others); `cache=True` keeps the machine
+code in `__pycache__` next to the kernel's module, so only the first process compiles.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import functools
+import os
+import sys
+from collections.abc import Callable, Iterator
+from typing import Any
+
+from pam_interfaces.config import ConfigError
+
+KERNEL_ENV = "PAM_KERNEL"
+KERNELS = ("python", "numba")
+
+
+_override: list[str] = []  # innermost `kernel_override` last
+
+
+def kernel_path(kernel: str | None = None) -> str:
+    """`python` or `numba`: the path a model or law built now takes.
+
+    `kernel` if given, else the innermost `kernel_override`, else PAM_KERNEL (default numba)."""
+    if kernel is not None:
+        choice = kernel
+    elif _override:
+        choice = _override[-1]
+    else:
+        choice = os.environ.get(KERNEL_ENV, "numba") or "numba"
+    if choice not in KERNELS:
+        # a ConfigError: the CLIs print it as one line and exit 2, like a bad rig file
+        raise ConfigError(KERNEL_ENV, f"unknown kernel path {choice!r} (known: {', '.join(KERNELS)})")
+    if choice == "numba" and _numba() is None:
+        return "python"
+    return choice
+
+
+@contextlib.contextmanager
+def kernel_override(kernel: str | None) -> Iterator[None]:
+    """Models and laws built inside take `kernel` (None: no override), e.g. `run_inprocess(kernel=)`."""
+    if kernel is None:
+        yield
+        return
+    kernel_path(kernel)  # fails here on an unknown name
+    _override.append(kernel)
+    try:
+        yield
+    finally:
+        _override.pop()
+
+
+@functools.cache
+def _numba() -> Any:
+    """The numba module, or None (said once on stderr) when it cannot be imported."""
+    try:
+        import numba
+    except Exception as error:  # ImportError, or a broken llvmlite binding
+        print(f"pam-rigs: numba unavailable ({error}); running the pure-Python path", file=sys.stderr)
+        return None
+    return numba
+
+
+def compiled(function: Callable[..., Any]) -> Callable[..., Any]:
+    """`function` compiled by `numba.njit(cache=True)` (IEEE semantics: no fastmath), once per process."""
+    return _compile(function)
+
+
+@functools.cache
+def _compile(function: Callable[..., Any]) -> Callable[..., Any]:
+    numba = _numba()
+    if numba is None:  # kernel_path() said python already; a caller asking anyway gets the plain function
+        return function
+    return numba.njit(cache=True, fastmath=False, error_model="numpy")(function)

@@ -1,0 +1,202 @@
+"""numba kernel of one `fuzzy_eso_blf` tick: planner (Eq. 8-9), fuzzy basis (Eq. 47), ESO (Eq. 11), Eq. 20-22.
+
+`FuzzyEsoBlf.compute` written over float64 scalars and arrays, operation for operation (Python's
+`max`/`min` spelled as the comparisons they make, so NaN takes the same branch). It is NOT bit
+identical to the reference: numpy evaluates `exp` and `**` of arrays with its own SIMD routines
+and `@` with BLAS, which differ from libm and a plain loop in the last bit for a few per cent of
+arguments; the closed loop stays within rounding of the reference (`test/pam_control/
+test_fuzzy_eso_kernel.py` bounds the difference over the rig's default run).
+
+State vector (`FuzzyEsoBlfKernel.state`), in this order: `STATE`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from pam_interfaces.units import PA_PER_BAR
+
+STATE = (
+    "last_velocity",  # planner: previous piston velocity (valid if has_last_velocity)
+    "has_last_velocity",
+    "acceleration",  # planner: filtered chi''
+    "p_d",  # planner: previous planned pressure (valid if has_p_d)
+    "has_p_d",
+    "p_d_rate",
+    "p_d_accel",
+    "play_last",  # inverse hysteresis: previous play input (valid if has_play_last)
+    "has_play_last",
+    "x1",  # ESO x1^, x2^, x_e^
+    "x2",
+    "xe",
+    "u",  # valve input of the last tick
+    "violations_z1",
+    "violations_z2",
+    "margin_z1",
+    "margin_z2",
+    "estimation_error_sq",
+    "steps",
+)
+CONSTANTS = (
+    "dt",
+    "acceleration_filter_s",
+    "moving_mass_kg",
+    "rate_filter_s",
+    "k_h",
+    "k1",
+    "k2",
+    "mb1",
+    "mb2",
+    "mb1_sq",  # mb1**2 as Python computes it
+    "mb2_sq",
+    "zeta11",
+    "zeta12",
+    "zeta21",
+    "zeta22",
+    "lambda0",
+    "lambda0_sq",
+    "lambda0_cube",
+    "sigma_theta",
+    "varsigma_theta",
+    "u_min",
+    "u_max",
+    "valve_a",
+    "valve_b",
+    "valve_c",
+)
+
+
+def fuzzy_eso_blf_tick(
+    state: np.ndarray,
+    constants: np.ndarray,
+    plays: np.ndarray,
+    thresholds: np.ndarray,
+    poly: np.ndarray,
+    weights: np.ndarray,
+    centres: np.ndarray,
+    theta: np.ndarray,
+    pressure_pa: float,
+    force_ref_n: float,
+    piston_velocity: float,
+) -> float:
+    """One tick of the law; updates `state`, `plays` and `theta` in place, returns the setpoint [Pa]."""
+    s, c = state, constants
+    dt = c[0]
+    x1 = pressure_pa / PA_PER_BAR
+    # Planner.step: Eq. 8 with the filtered acceleration, Eq. 9 by the inverse model
+    if s[1] != 0.0:
+        raw = (piston_velocity - s[0]) / dt
+        s[2] += dt / (c[1] + dt) * (raw - s[2])
+    s[0], s[1] = piston_velocity, 1.0
+    force = force_ref_n + c[2] * s[2]
+    force = force if (force >= 0.0 or math.isnan(force)) else 0.0  # np.maximum(force, 0.0): NaN passes
+    f = c[4] * force  # DirectInverseHysteresis: k_h * contact_force(F), contact_force(F >= 0) = F
+    n_plays = plays.shape[0]
+    if s[8] == 0.0:
+        for i in range(n_plays):
+            v = f - thresholds[i]
+            v = v if (v >= 0.0 or math.isnan(v)) else 0.0
+            plays[i] = v if (v <= f or math.isnan(v)) else f
+    elif f > s[7]:
+        for i in range(n_plays):
+            v = f - thresholds[i]
+            plays[i] = v if (v >= plays[i] or math.isnan(v)) else plays[i]
+    elif f < s[7]:
+        for i in range(n_plays):
+            plays[i] = f if (f <= plays[i] or math.isnan(f)) else plays[i]
+    s[7], s[8] = f, 1.0
+    powers = np.empty(poly.shape[0])
+    for i in range(poly.shape[0]):
+        powers[i] = math.pow(f, i + 1.0)
+    inverse = np.dot(poly, powers) + np.dot(weights, plays)  # np.dot: the same BLAS ddot as numpy's `@`
+    p_d = 0.0 if inverse < 0.0 else inverse  # max(inverse, 0.0)
+    if s[4] != 0.0:
+        alpha_f = dt / (c[3] + dt)
+        rate = s[5] + alpha_f * ((p_d - s[3]) / dt - s[5])
+        s[6] += alpha_f * ((rate - s[5]) / dt - s[6])
+        s[5] = rate
+    s[3], s[4] = p_d, 1.0
+    y_d, yd_rate, yd_accel = p_d, s[5], s[6]
+    # fuzzy_basis(x1, x2^): Eq. 47 memberships
+    n_rules = centres.shape[0]
+    phi = np.empty(n_rules)
+    for i in range(n_rules):
+        d1, d2 = x1 - centres[i], s[10] - centres[i]
+        phi[i] = math.exp(-0.5 * (d1 * d1)) * math.exp(-0.5 * (d2 * d2))
+    total = 0.0  # numpy's pairwise sum (`ndarray.sum`) for n <= 128, the same order of additions
+    if n_rules < 8:
+        for i in range(n_rules):
+            total += phi[i]
+    else:
+        acc = phi[:8].copy()
+        for i in range(8, n_rules - n_rules % 8, 8):
+            for j in range(8):
+                acc[j] += phi[i + j]
+        total = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+        for i in range(n_rules - n_rules % 8, n_rules):
+            total += phi[i]
+    if total > 1e-300:
+        for i in range(n_rules):
+            phi[i] = phi[i] / total
+    else:
+        for i in range(n_rules):
+            phi[i] = 1.0 / n_rules
+    fuzzy = np.dot(theta, phi)
+    # FuzzyEso.step: Eq. 11 by forward Euler
+    l0 = c[15]
+    e = x1 - s[9]
+    d_x1 = s[10] + 3.0 * l0 * e
+    d_x2 = c[22] * s[12] - c[23] * s[10] - c[24] * x1 + fuzzy + s[11] + 3.0 * l0 * l0 * e
+    d_xe = c[17] * e
+    s[9] += dt * d_x1
+    s[10] += dt * d_x2
+    s[11] += dt * d_xe
+    x2, xe, x1_hat = s[10], s[11], s[9]
+    mb1, mb2 = c[7], c[8]
+    z1 = x1 - y_d
+    margin = mb1 - abs(z1)
+    s[15] = margin if margin < s[15] else s[15]  # min(margin, m)
+    if abs(z1) >= mb1:
+        s[13] += 1.0
+    g1 = c[9] - z1 * z1
+    if g1 <= 0.0:
+        z1 = math.copysign(0.999 * mb1, z1)
+        g1 = c[9] - z1 * z1
+    zeta_sum = c[11] + c[12]
+    alpha = -c[5] * z1 - 0.5 * zeta_sum * z1 / g1 + yd_rate  # Eq. 20
+    dalpha_dx1 = -c[5] - 0.5 * zeta_sum * (c[9] + z1 * z1) / (g1 * g1)
+    z2 = x2 - alpha
+    margin = mb2 - abs(z2)
+    s[16] = margin if margin < s[16] else s[16]
+    if abs(z2) >= mb2:
+        s[14] += 1.0
+    g2 = c[10] - z2 * z2
+    if g2 <= 0.0:
+        z2 = math.copysign(0.999 * mb2, z2)
+        g2 = c[10] - z2 * z2
+    u = (
+        -c[6] * z2
+        + c[23] * x2
+        + c[24] * x1
+        - fuzzy
+        - xe
+        - 3.0 * c[16] * (x1 - x1_hat)
+        + dalpha_dx1 * x2
+        - dalpha_dx1 * yd_rate
+        + yd_accel
+        - g2 * z2 / (2.0 * c[11])
+        - 0.5 * c[13] * (dalpha_dx1 * dalpha_dx1) * z2 / g2
+        - 0.5 * c[14] * z2 / g2
+    ) / c[22]  # Eq. 21
+    gain, leak = c[18] * z2 / g2, c[18] * c[19]
+    for i in range(n_rules):  # Eq. 22
+        theta[i] += dt * (gain * phi[i] - leak * theta[i])
+    u = c[20] if c[20] > u else u  # max(u, u_min)
+    u = c[21] if c[21] < u else u  # min(u, u_max)
+    s[12] = u
+    s[18] += 1.0
+    error = x1 - x1_hat
+    s[17] += error * error
+    return u * c[22] / c[24] * PA_PER_BAR

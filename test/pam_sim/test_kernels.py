@@ -1,0 +1,114 @@
+"""The numba kernels of the plant models against their pure-Python reference, and the path switch.
+
+`pam_control.compiled` picks the path (PAM_KERNEL); a model's kernel must give the bits of its
+Python `advance` (the same IEEE operations in the same order), NaN included.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from pam_control.compiled import kernel_override, kernel_path
+from pam_interfaces.config import ConfigError
+from pam_interfaces.rig import read_rig_file, rig_section
+from pam_sim.models import build_model
+from pam_tools.inprocess import run_inprocess
+from test.conftest import CONFIG
+
+KERNEL_RIGS = ("cylinder_force",)  # rigs whose model has a kernel
+
+
+def _models(rig: str, **overrides: float) -> tuple[object, object, float, int]:
+    """The rig's model on each path, and its fine step."""
+    params = read_rig_file(CONFIG / f"{rig}.yaml")
+    params["plant"]["params"].update(overrides)
+    with kernel_override("python"):
+        reference = build_model(params["plant"])
+    with kernel_override("numba"):
+        kernel = build_model(params["plant"])
+    assert (reference.kernel, kernel.kernel) == ("python", "numba")  # type: ignore[attr-defined]
+    timing = rig_section(params).timing
+    substeps = round(timing.period_s / timing.integration_step_s)
+    return reference, kernel, timing.period_s / substeps, substeps
+
+
+@pytest.mark.parametrize("rig", KERNEL_RIGS)
+def test_kernel_advance_is_the_python_advance_bit_for_bit(rig: str) -> None:
+    reference, kernel, dt, substeps = _models(rig, disturbance_amplitude=0.3, disturbance_start_s=0.05)
+    rng = np.random.default_rng(11)
+    a = b = reference.initial_state()  # type: ignore[attr-defined]
+    for _ in range(400):  # random pressures over the whole range, the disturbance on from 0.05 s
+        command = rng.uniform(0.0, 6.0e5, len(reference.chambers))  # type: ignore[attr-defined]
+        a = reference.advance(a, command, dt, substeps)  # type: ignore[attr-defined]
+        b = kernel.advance(b, command, dt, substeps)  # type: ignore[attr-defined]
+        assert np.array_equal(a, b), (a, b)
+    assert np.all(np.isfinite(a)) and a[0] > 0.05
+
+
+@pytest.mark.parametrize("rig", KERNEL_RIGS)
+def test_nan_in_the_state_propagates_alike(rig: str) -> None:
+    """A NaN in one state entry (here the piston velocity) spreads to the same entries on both paths."""
+    reference, kernel, dt, substeps = _models(rig)
+    state = reference.initial_state().copy()  # type: ignore[attr-defined]
+    state[4] = math.nan
+    command = np.array([2.0e5])
+    a = reference.advance(state, command, dt, substeps)  # type: ignore[attr-defined]
+    b = kernel.advance(state, command, dt, substeps)  # type: ignore[attr-defined]
+    assert np.array_equal(np.isnan(a), np.isnan(b)) and np.isnan(a).any() and not np.isnan(a).all()
+    assert np.array_equal(a[~np.isnan(a)], b[~np.isnan(b)])
+    command = np.array([math.nan])  # a NaN command (the regulator never sends one) too
+    a = reference.advance(reference.initial_state(), command, dt, substeps)  # type: ignore[attr-defined]
+    b = kernel.advance(kernel.initial_state(), command, dt, substeps)  # type: ignore[attr-defined]
+    assert np.array_equal(a, b, equal_nan=True) and np.isnan(a).any()
+
+
+def test_default_cylinder_run_same_on_both_paths() -> None:
+    """The rig's default run (fuzzy_eso_blf, experiment_1), 3 simulated s, both kernels vs pure Python.
+
+    The law's kernel is not bit identical (numpy's SIMD `exp`/`**` of arrays vs libm, see
+    `pam_control.laws.fuzzy_eso_kernel`): positions within 1e-12 N or m, pressures within 1e-12
+    bar (1e-7 Pa; one ulp of 2 bar in Pa is 2.9e-11 Pa, so 1e-12 Pa could only be met bit for bit)."""
+    params = read_rig_file(CONFIG / "cylinder_force.yaml")
+    defaults = params["rig"]["defaults"]
+    a = run_inprocess(params, defaults["controller"], defaults["scenario"], 3.0, kernel="python")
+    b = run_inprocess(params, defaults["controller"], defaults["scenario"], 3.0, kernel="numba")
+    assert np.max(np.abs(a.position - b.position)) <= 1e-12
+    for name in ("pressure_pa", "applied_pa", "setpoint_pa"):
+        assert np.max(np.abs(getattr(a, name) - getattr(b, name))) <= 1e-7, name
+    assert np.ptp(a.applied_pa) > 1.0e5 and np.ptp(a.position[:, 0]) > 10.0  # the run moved
+    assert a.reports == b.reports
+
+
+def test_the_switch_reads_pam_kernel(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("PAM_KERNEL", "python")
+    assert kernel_path() == "python"
+    assert kernel_path("numba") == "numba"
+    with kernel_override("numba"):
+        assert kernel_path() == "numba"
+    monkeypatch.setenv("PAM_KERNEL", "cython")
+    with pytest.raises(ConfigError, match=r"PAM_KERNEL.*'cython'"):
+        kernel_path()
+    monkeypatch.delenv("PAM_KERNEL")
+    assert kernel_path() == "numba"
+
+
+def test_without_numba_the_python_path_runs_and_says_so_once() -> None:
+    code = (
+        "import sys; sys.modules['numba'] = None\n"  # import numba -> ImportError
+        "from pam_control.compiled import kernel_path\n"
+        "from pam_interfaces.rig import read_rig_file\n"
+        "from pam_tools.inprocess import run_inprocess\n"
+        "print(kernel_path(), kernel_path('numba'))\n"
+        f"params = read_rig_file({str(CONFIG / 'cylinder_force.yaml')!r})\n"
+        "print(run_inprocess(params, 'fuzzy_eso_blf', 'experiment_1', 0.05).applied_pa[-1, 0])\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.split()
+    assert lines[:2] == ["python", "python"] and float(lines[2]) >= 0.0
+    assert result.stderr.count("numba unavailable") == 1 and "pure-Python path" in result.stderr
