@@ -1,11 +1,14 @@
-"""In-process simulation speed per rig: simulated seconds per wall second (median of repeats).
+"""In-process simulation speed per rig and kernel path: simulated seconds per wall second (median of repeats).
 
-    .venv/bin/python bench/sim_speed.py [--repeats 5] [--duration 10]
+    .venv/bin/python bench/sim_speed.py [--repeats 5] [--duration 10] [--kernels python,numba]
 
 Runs each rig's default controller and scenario through `pam_tools.inprocess` (plant,
-regulator, law, reference; no DDS). Prints a Markdown table. Figures, not a pass/fail.
-Wall-clock and CPU-time speeds: on a shared, loaded machine the CPU figure (simulated s per
-s of this process's CPU time) is the one that says what the code costs.
+regulator, law, reference; no DDS) on each kernel path (`pam_control.compiled`: the
+pure-Python reference, and numba where a model or law has a kernel), the paths' repeats
+interleaved. Prints a Markdown table. Figures, not a pass/fail. Wall-clock and CPU-time
+speeds: on a shared, loaded machine the CPU figure (simulated s per s of this process's CPU
+time) is the one that says what the code costs. A warm-up run per rig and path first (it
+compiles or loads the numba kernels: their first-call cost is not in the figures).
 """
 
 from __future__ import annotations
@@ -34,32 +37,41 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--duration", type=float, default=10.0, help="simulated s per repeat")
+    parser.add_argument("--kernels", default="python,numba", help="comma-separated kernel paths (python, numba)")
     args = parser.parse_args()
+    kernels = tuple(args.kernels.split(","))
     print(
         f"machine: {platform.processor() or platform.machine()}, {platform.python_implementation()} "
         f"{platform.python_version()}; {args.repeats} repeats of {args.duration:g} s simulated; "
         f"load average {os.getloadavg()[0]:.1f} at start (other jobs inflate even the CPU figure)"
     )
     print(
-        "| rig | control rate (Hz) | integration step (ms) | sim s per wall s (median) | min | max "
+        "| rig | control rate (Hz) | integration step (ms) | kernel path | sim s per wall s (median) | min | max "
         "| sim s per CPU s (median) |"
     )
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for rig in RIGS:
         params = read_rig_file(CONFIG / f"{rig}.yaml")
         defaults = params["rig"]["defaults"]
         timing = params["rig"]["timing"]
-        speeds, cpu_speeds = [], []
+        speeds: dict[str, list[float]] = {kernel: [] for kernel in kernels}
+        cpu_speeds: dict[str, list[float]] = {kernel: [] for kernel in kernels}
+        for kernel in kernels:  # warm-up: numba's first call compiles (or loads its cache)
+            run_inprocess(params, defaults["controller"], defaults["scenario"], 0.1, kernel=kernel)
         for _ in range(args.repeats):
-            started, cpu_started = time.perf_counter(), time.process_time()
-            run_inprocess(params, defaults["controller"], defaults["scenario"], args.duration)
-            speeds.append(args.duration / (time.perf_counter() - started))
-            cpu_speeds.append(args.duration / (time.process_time() - cpu_started))
-        print(
-            f"| {rig} | {timing['control_rate_hz']:g} | {timing['integration_step_s'] * 1e3:g} | "
-            f"{statistics.median(speeds):.0f}x | {min(speeds):.0f}x | {max(speeds):.0f}x | "
-            f"{statistics.median(cpu_speeds):.0f}x |"
-        )
+            for kernel in kernels:
+                started, cpu_started = time.perf_counter(), time.process_time()
+                run_inprocess(params, defaults["controller"], defaults["scenario"], args.duration, kernel=kernel)
+                speeds[kernel].append(args.duration / (time.perf_counter() - started))
+                cpu_speeds[kernel].append(args.duration / (time.process_time() - cpu_started))
+        for kernel in kernels:
+            wall = speeds[kernel]
+            print(
+                f"| {rig} | {timing['control_rate_hz']:g} | {timing['integration_step_s'] * 1e3:g} | {kernel} | "
+                f"{statistics.median(wall):.0f}x | {min(wall):.0f}x | {max(wall):.0f}x | "
+                f"{statistics.median(cpu_speeds[kernel]):.0f}x |"
+            )
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 
 if __name__ == "__main__":

@@ -77,3 +77,134 @@ def cylinder_advance(
     out = np.empty(6)
     out[0], out[1], out[2], out[3], out[4], out[5] = t, pressure, rate, chi, chi_dot, zeta
     return out
+
+
+# single_pam_horizontal: order of the constants array built by HorizontalPamModel
+HORIZONTAL_CONSTANTS = (
+    "lag",  # 1 - exp(-dt / tau), regulator_lag's factor
+    "sigma0",
+    "sigma1",
+    "dt_sigma0",
+    "coulomb",
+    "stribeck",
+    "static_excess",  # F_s - F_c
+    "b0",
+    "b1",
+    "sigma2",
+    "f1",
+    "load",
+    "k0",
+    "k1",
+    "mass",
+    "two",  # 2.0 as data: LLVM folds math.pow(x, 2.0) into x * x, not libm's pow(x, 2) (Python's x**2)
+)
+
+
+def horizontal_advance(state: np.ndarray, constants: np.ndarray, command: float, dt: float, steps: int) -> np.ndarray:
+    """`HorizontalPamModel.advance` over `steps` fine steps (ZN paper Eq. 1 with LuGre table friction)."""
+    x, v, z, pressure = state[0], state[1], state[2], state[3]
+    lag, sigma0, sigma1, dt_sigma0 = constants[0], constants[1], constants[2], constants[3]
+    coulomb, stribeck, static_excess = constants[4], constants[5], constants[6]
+    b0, b1, sigma2, f1, load = constants[7], constants[8], constants[9], constants[10], constants[11]
+    k0, k1, mass, two = constants[12], constants[13], constants[14], constants[15]
+    for _ in range(steps):
+        pressure = pressure + (command - pressure) * lag
+        g = coulomb + static_excess * math.exp(-math.pow(v / stribeck, two))  # friction_limit
+        z_new = (z + dt * v) / (1.0 + dt_sigma0 * abs(v) / g) if g > 0.0 else 0.0
+        z_dot = (z_new - z) / dt
+        friction = sigma0 * z_new + sigma1 * z_dot
+        damping = b0 + b1 * pressure + sigma2
+        force = f1 * pressure - load - (k0 + k1 * pressure) * x - friction
+        v = (v + dt * force / mass) / (1.0 + dt * damping / mass)
+        x += dt * v
+        z = z_new
+    out = np.empty(4)
+    out[0], out[1], out[2], out[3] = x, v, z, pressure
+    return out
+
+
+# dual_pam_arm: order of the constants array built by DualPamArmModel
+ARM_CONSTANTS = (
+    "damping",
+    "lag",
+    "m2",
+    "i2",
+    "m11_base",
+    "m11_lengths",
+    "l1l2",
+    "m12_lengths",
+    "m12_cos",
+    "m22",
+    "gravity2",
+    "gravity1",
+    "coriolis",
+    "r",
+    "lx1",
+    "lx2",
+    "a1",
+    "a2",
+    "rlx1",
+    "rlx2",
+    "sum1",
+    "sum2",
+    "two1",
+    "two2",
+    "len1",
+    "len2",
+    "k1",
+    "k2",
+)
+MUSCLE_COEFFICIENTS = ("f0", "f1", "s0", "s1", "s2", "s3", "d0", "d1")  # each muscle's, muscle 1 then 2
+
+
+def arm_advance(
+    state: np.ndarray, constants: np.ndarray, muscles: np.ndarray, c1: float, c2: float, dt: float, steps: int
+) -> np.ndarray:
+    """`DualPamArmModel.advance` over `steps` fine steps (the re-derived dual-PAM arm dynamics)."""
+    k = constants
+    damping, lag, m2, i2, m11_base, m11_lengths, l1l2 = k[0], k[1], k[2], k[3], k[4], k[5], k[6]
+    m12_lengths, m12_cos, m22, gravity2, gravity1, coriolis = k[7], k[8], k[9], k[10], k[11], k[12]
+    r, lx1, lx2, a1, a2, rlx1, rlx2 = k[13], k[14], k[15], k[16], k[17], k[18], k[19]
+    sum1, sum2, two1, two2, len1, len2, k1, k2 = k[20], k[21], k[22], k[23], k[24], k[25], k[26], k[27]
+    th1, th2, w1, w2, p1, p2 = state[0], state[1], state[2], state[3], state[4], state[5]
+    u = muscles
+    for _ in range(steps):
+        p1 = p1 + (c1 - p1) * lag
+        p2 = p2 + (c2 - p2) * lag
+        c = math.cos(th2)  # mass_matrix
+        m11 = m11_base + m2 * (m11_lengths + l1l2 * c)
+        m12 = i2 + m2 * (m12_lengths + m12_cos * c)
+        lp = math.sqrt(sum1 - two1 * math.cos(a1 - th1))  # joint 1
+        arm = rlx1 * math.sin(a1 - th1) / lp
+        # dual_pam_arm._muscle_force, inlined (a kernel calls no Python function); muscles[0:8]
+        p_bar, x, x_dot = p1 / PA_PER_BAR, len1 - lp, arm * w1
+        f0, f1, s0, s1, s2, s3, d0, d1 = u[0], u[1], u[2], u[3], u[4], u[5], u[6], u[7]
+        muscle_damping = d0 + d1 * p_bar
+        muscle_damping = 0.0 if muscle_damping < 0.0 else muscle_damping  # max(damping, 0.0)
+        force = f0 + f1 * p_bar - (s0 + s1 * p_bar) * x - (s2 + s3 * p_bar) * x * x - muscle_damping * x_dot
+        q1 = (force if force > 0.0 else 0.0) * arm
+        ls = math.sqrt(sum1 - two1 * math.cos(a1 + th1))
+        q1 += -k1 * (ls - len1) * r * lx1 * math.sin(th1 + a1) / ls
+        lp = math.sqrt(sum2 - two2 * math.cos(a2 - th2))  # joint 2
+        arm = rlx2 * math.sin(a2 - th2) / lp
+        p_bar, x, x_dot = p2 / PA_PER_BAR, len2 - lp, arm * w2  # muscle 2: muscles[8:16]
+        f0, f1, s0, s1, s2, s3, d0, d1 = u[8], u[9], u[10], u[11], u[12], u[13], u[14], u[15]
+        muscle_damping = d0 + d1 * p_bar
+        muscle_damping = 0.0 if muscle_damping < 0.0 else muscle_damping
+        force = f0 + f1 * p_bar - (s0 + s1 * p_bar) * x - (s2 + s3 * p_bar) * x * x - muscle_damping * x_dot
+        q2 = (force if force > 0.0 else 0.0) * arm
+        ls = math.sqrt(sum2 - two2 * math.cos(a2 + th2))
+        q2 += -k2 * (ls - len2) * r * lx2 * math.sin(th2 + a2) / ls
+        q1, q2 = q1 - damping * w1, q2 - damping * w2
+        gr2 = gravity2 * math.sin(th1 + th2)
+        gr1 = gravity1 * math.sin(th1) + gr2
+        h = coriolis * math.sin(th2)
+        q1 = q1 - gr1 - -h * (2.0 * w1 * w2 + w2 * w2)
+        q2 = q2 - gr2 - h * w1 * w1
+        det = m11 * m22 - m12 * m12
+        w1 = w1 + dt * ((m22 * q1 - m12 * q2) / det)
+        w2 = w2 + dt * ((m11 * q2 - m12 * q1) / det)
+        th1, th2 = th1 + dt * w1, th2 + dt * w2
+    out = np.empty(6)
+    out[0], out[1], out[2], out[3], out[4], out[5] = th1, th2, w1, w2, p1, p2
+    return out

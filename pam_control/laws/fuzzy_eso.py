@@ -259,6 +259,7 @@ class FuzzyEsoBlfKernel(FuzzyEsoBlf):
             "valve_a": p.valve_a,
             "valve_b": p.valve_b,
             "valve_c": p.valve_c,
+            "two": 2.0,
         }
         self._constants = np.array([float(named[name]) for name in kernel.CONSTANTS])
         plays = inverse.plays  # reset to 0 by the Planner: has a last input

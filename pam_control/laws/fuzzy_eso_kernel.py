@@ -65,6 +65,7 @@ CONSTANTS = (
     "valve_a",
     "valve_b",
     "valve_c",
+    "two",  # 2.0 as data: LLVM folds math.pow(x, 2.0) into x * x, not libm's pow(x, 2) (Python's x**2)
 )
 
 
@@ -83,7 +84,7 @@ def fuzzy_eso_blf_tick(
 ) -> float:
     """One tick of the law; updates `state`, `plays` and `theta` in place, returns the setpoint [Pa]."""
     s, c = state, constants
-    dt = c[0]
+    dt, two = c[0], c[25]
     x1 = pressure_pa / PA_PER_BAR
     # Planner.step: Eq. 8 with the filtered acceleration, Eq. 9 by the inverse model
     if s[1] != 0.0:
@@ -166,7 +167,7 @@ def fuzzy_eso_blf_tick(
         g1 = c[9] - z1 * z1
     zeta_sum = c[11] + c[12]
     alpha = -c[5] * z1 - 0.5 * zeta_sum * z1 / g1 + yd_rate  # Eq. 20
-    dalpha_dx1 = -c[5] - 0.5 * zeta_sum * (c[9] + z1 * z1) / (g1 * g1)
+    dalpha_dx1 = -c[5] - 0.5 * zeta_sum * (c[9] + z1 * z1) / math.pow(g1, two)
     z2 = x2 - alpha
     margin = mb2 - abs(z2)
     s[16] = margin if margin < s[16] else s[16]
@@ -187,7 +188,7 @@ def fuzzy_eso_blf_tick(
         - dalpha_dx1 * yd_rate
         + yd_accel
         - g2 * z2 / (2.0 * c[11])
-        - 0.5 * c[13] * (dalpha_dx1 * dalpha_dx1) * z2 / g2
+        - 0.5 * c[13] * math.pow(dalpha_dx1, two) * z2 / g2
         - 0.5 * c[14] * z2 / g2
     ) / c[22]  # Eq. 21
     gain, leak = c[18] * z2 / g2, c[18] * c[19]
@@ -197,6 +198,5 @@ def fuzzy_eso_blf_tick(
     u = c[21] if c[21] < u else u  # min(u, u_max)
     s[12] = u
     s[18] += 1.0
-    error = x1 - x1_hat
-    s[17] += error * error
+    s[17] += math.pow(x1 - x1_hat, two)
     return u * c[22] / c[24] * PA_PER_BAR

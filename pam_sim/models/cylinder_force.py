@@ -203,9 +203,7 @@ class CylinderForceModel:
         """`advance` by the numba kernel `pam_sim.kernels.cylinder_advance` (the same bits)."""
         p = self.params
         u_command = p.valve_c / p.valve_a * float(command_pa[0]) / PA_PER_BAR
-        return self._kernel(
-            np.asarray(state, dtype=float), self._constants, u_command, dt, 1.0 + dt * p.valve_b, steps
-        )
+        return self._kernel(np.asarray(state, dtype=float), self._constants, u_command, dt, 1.0 + dt * p.valve_b, steps)
 
     def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         position, velocity, effort, _ = self.measured_floats(state)

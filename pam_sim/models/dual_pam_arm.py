@@ -34,8 +34,10 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.compiled import compiled, kernel_path
 from pam_interfaces.config import ConfigError, param
 from pam_interfaces.units import PA_PER_BAR
+from pam_sim import kernels
 from pam_sim.models.common import model_params, regulator_lag
 
 
@@ -99,7 +101,8 @@ class DualPamArmModel:
     outputs = ("shoulder", "elbow", "muscle1_length", "muscle2_length")
     chambers = ("muscle1", "muscle2")
 
-    def __init__(self, params: DualPamParams) -> None:
+    def __init__(self, params: DualPamParams, kernel: str | None = None) -> None:
+        """`kernel`: `python` or `numba` (`pam_control.compiled.kernel_path`; None: PAM_KERNEL)."""
         self.params = params
         r = params.muscle_offset_m
         self.lengths = (params.upper_length_m, params.lower_length_m)
@@ -107,6 +110,14 @@ class DualPamArmModel:
         self.alpha = tuple(math.asin(length / lx) for length, lx in zip(self.lengths, self.lx, strict=True))
         self.muscles = (params.muscle_upper, params.muscle_lower)
         self.springs = (params.spring_upper_n_per_m, params.spring_lower_n_per_m)
+        self.kernel = kernel_path(kernel)
+        if self.kernel == "numba":
+            self._kernel = compiled(kernels.arm_advance)
+            self._constants: dict[float, np.ndarray] = {}  # by dt (the lag factor depends on it)
+            self._muscle_coefficients = np.array(
+                [float(getattr(m, name)) for m in self.muscles for name in kernels.MUSCLE_COEFFICIENTS]
+            )
+            self.advance = self._advance_kernel  # type: ignore[method-assign]  # same signature, same bits
 
     # --- geometry (Eq. 1-2) -----------------------------------------------------------
     def muscle_length(self, i: int, theta: float) -> float:
@@ -258,6 +269,60 @@ class DualPamArmModel:
             w2 = w2 + dt * ((m11 * q2 - m12 * q1) / det)
             th1, th2 = th1 + dt * w1, th2 + dt * w2
         return np.array([th1, th2, w1, w2, p1, p2])
+
+    def _kernel_constants(self, dt: float) -> np.ndarray:
+        """The loop constants of `advance`, computed as there, in `kernels.ARM_CONSTANTS` order."""
+        p = self.params
+        m1, m2, l1, l2, i1, i2, g = (
+            p.upper_mass_kg,
+            p.lower_mass_kg,
+            p.upper_length_m,
+            p.lower_length_m,
+            p.upper_inertia_kg_m2,
+            p.lower_inertia_kg_m2,
+            p.gravity_m_s2,
+        )
+        r = p.muscle_offset_m
+        (lx1, lx2), (a1, a2), (len1, len2), (k1, k2) = self.lx, self.alpha, self.lengths, self.springs
+        named = {
+            "damping": p.joint_damping_n_m_s_per_rad,
+            "lag": 1.0 - math.exp(-dt / p.regulator_time_constant_s),
+            "m2": m2,
+            "i2": i2,
+            "m11_base": i1 + i2,
+            "m11_lengths": l1 * l1 + 0.25 * l2 * l2,
+            "l1l2": l1 * l2,
+            "m12_lengths": 0.25 * l2 * l2,
+            "m12_cos": 0.5 * l1 * l2,
+            "m22": i2 + 0.25 * m2 * l2 * l2,
+            "gravity2": 0.5 * m2 * g * l2,
+            "gravity1": (0.5 * m1 + m2) * g * l1,
+            "coriolis": 0.5 * m2 * l1 * l2,
+            "r": r,
+            "lx1": lx1,
+            "lx2": lx2,
+            "a1": a1,
+            "a2": a2,
+            "rlx1": r * lx1,
+            "rlx2": r * lx2,
+            "sum1": r * r + lx1 * lx1,
+            "sum2": r * r + lx2 * lx2,
+            "two1": 2.0 * r * lx1,
+            "two2": 2.0 * r * lx2,
+            "len1": len1,
+            "len2": len2,
+            "k1": k1,
+            "k2": k2,
+        }
+        return np.array([float(named[name]) for name in kernels.ARM_CONSTANTS])
+
+    def _advance_kernel(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
+        """`advance` by the numba kernel `pam_sim.kernels.arm_advance` (the same bits)."""
+        constants = self._constants.get(dt)
+        if constants is None:
+            constants = self._constants[dt] = self._kernel_constants(dt)
+        c1, c2 = float(command_pa[0]), float(command_pa[1])
+        return self._kernel(np.asarray(state, dtype=float), constants, self._muscle_coefficients, c1, c2, dt, steps)
 
     def initial_state(self) -> np.ndarray:
         return np.zeros(6)

@@ -26,7 +26,9 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.compiled import compiled, kernel_path
 from pam_interfaces.config import ConfigError, param
+from pam_sim import kernels
 from pam_sim.models.common import model_params, regulator_lag
 
 
@@ -61,8 +63,14 @@ class HorizontalPamModel:
     outputs = ("contraction",)
     chambers = ("muscle",)
 
-    def __init__(self, params: HorizontalPamParams) -> None:
+    def __init__(self, params: HorizontalPamParams, kernel: str | None = None) -> None:
+        """`kernel`: `python` or `numba` (`pam_control.compiled.kernel_path`; None: PAM_KERNEL)."""
         self.params = params
+        self.kernel = kernel_path(kernel)
+        if self.kernel == "numba":
+            self._kernel = compiled(kernels.horizontal_advance)
+            self._constants: dict[float, np.ndarray] = {}  # by dt (the lag factor depends on it)
+            self.advance = self._advance_kernel  # type: ignore[method-assign]  # same signature, same bits
 
     def initial_state(self) -> np.ndarray:
         return np.zeros(4)
@@ -133,6 +141,36 @@ class HorizontalPamModel:
             x += dt * v
             z = z_new
         return np.array([x, v, z, pressure])
+
+    def _kernel_constants(self, dt: float) -> np.ndarray:
+        """The loop constants of `advance`, computed as there, in `kernels.HORIZONTAL_CONSTANTS` order."""
+        p = self.params
+        named = {
+            "lag": 1.0 - math.exp(-dt / p.regulator_time_constant_s),
+            "sigma0": p.friction_stiffness_n_per_m,
+            "sigma1": p.friction_damping_n_s_per_m,
+            "dt_sigma0": dt * p.friction_stiffness_n_per_m,
+            "coulomb": p.friction_coulomb_n,
+            "stribeck": p.friction_stribeck_m_per_s,
+            "static_excess": p.friction_static_n - p.friction_coulomb_n,
+            "b0": p.damping_n_s_per_m,
+            "b1": p.damping_n_s_per_m_pa,
+            "sigma2": p.friction_viscous_n_s_per_m,
+            "f1": p.contractile_n_per_pa,
+            "load": p.load_force_n,
+            "k0": p.stiffness_n_per_m,
+            "k1": p.stiffness_n_per_m_pa,
+            "mass": p.moving_mass_kg,
+            "two": 2.0,
+        }
+        return np.array([float(named[name]) for name in kernels.HORIZONTAL_CONSTANTS])
+
+    def _advance_kernel(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
+        """`advance` by the numba kernel `pam_sim.kernels.horizontal_advance` (the same bits)."""
+        constants = self._constants.get(dt)
+        if constants is None:
+            constants = self._constants[dt] = self._kernel_constants(dt)
+        return self._kernel(np.asarray(state, dtype=float), constants, float(command_pa[0]), dt, steps)
 
     def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         position, velocity, effort, _ = self.measured_floats(state)

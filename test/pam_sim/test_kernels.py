@@ -20,7 +20,10 @@ from pam_sim.models import build_model
 from pam_tools.inprocess import run_inprocess
 from test.conftest import CONFIG
 
-KERNEL_RIGS = ("cylinder_force",)  # rigs whose model has a kernel
+KERNEL_RIGS = ("single_pam_horizontal", "dual_pam_arm", "cylinder_force")  # rigs whose model has a kernel
+VELOCITY_ENTRY = {"single_pam_horizontal": 1, "dual_pam_arm": 2, "cylinder_force": 4}  # a velocity in the state
+# Experiment 2's valve disturbance (from 0.05 s here) through the cylinder kernel's sin branch
+OVERRIDES = {"cylinder_force": {"disturbance_amplitude": 0.3, "disturbance_start_s": 0.05}}
 
 
 def _models(rig: str, **overrides: float) -> tuple[object, object, float, int]:
@@ -39,7 +42,7 @@ def _models(rig: str, **overrides: float) -> tuple[object, object, float, int]:
 
 @pytest.mark.parametrize("rig", KERNEL_RIGS)
 def test_kernel_advance_is_the_python_advance_bit_for_bit(rig: str) -> None:
-    reference, kernel, dt, substeps = _models(rig, disturbance_amplitude=0.3, disturbance_start_s=0.05)
+    reference, kernel, dt, substeps = _models(rig, **OVERRIDES.get(rig, {}))
     rng = np.random.default_rng(11)
     a = b = reference.initial_state()  # type: ignore[attr-defined]
     for _ in range(400):  # random pressures over the whole range, the disturbance on from 0.05 s
@@ -47,21 +50,21 @@ def test_kernel_advance_is_the_python_advance_bit_for_bit(rig: str) -> None:
         a = reference.advance(a, command, dt, substeps)  # type: ignore[attr-defined]
         b = kernel.advance(b, command, dt, substeps)  # type: ignore[attr-defined]
         assert np.array_equal(a, b), (a, b)
-    assert np.all(np.isfinite(a)) and a[0] > 0.05
+    assert np.all(np.isfinite(a)) and np.any(a != reference.initial_state())  # type: ignore[attr-defined]
 
 
 @pytest.mark.parametrize("rig", KERNEL_RIGS)
 def test_nan_in_the_state_propagates_alike(rig: str) -> None:
-    """A NaN in one state entry (here the piston velocity) spreads to the same entries on both paths."""
+    """A NaN in one state entry (a velocity) spreads to the same entries on both paths."""
     reference, kernel, dt, substeps = _models(rig)
     state = reference.initial_state().copy()  # type: ignore[attr-defined]
-    state[4] = math.nan
-    command = np.array([2.0e5])
+    state[VELOCITY_ENTRY[rig]] = math.nan
+    command = np.full(len(reference.chambers), 2.0e5)  # type: ignore[attr-defined]
     a = reference.advance(state, command, dt, substeps)  # type: ignore[attr-defined]
     b = kernel.advance(state, command, dt, substeps)  # type: ignore[attr-defined]
     assert np.array_equal(np.isnan(a), np.isnan(b)) and np.isnan(a).any() and not np.isnan(a).all()
     assert np.array_equal(a[~np.isnan(a)], b[~np.isnan(b)])
-    command = np.array([math.nan])  # a NaN command (the regulator never sends one) too
+    command = np.full(len(reference.chambers), math.nan)  # a NaN command (the regulator never sends one) too
     a = reference.advance(reference.initial_state(), command, dt, substeps)  # type: ignore[attr-defined]
     b = kernel.advance(kernel.initial_state(), command, dt, substeps)  # type: ignore[attr-defined]
     assert np.array_equal(a, b, equal_nan=True) and np.isnan(a).any()
