@@ -196,7 +196,8 @@ def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Map
             f"{prefix}.law",
             f"lqr drives the two muscles of the dual-PAM arm; rig '{rig.name}' has {len(rig.chambers)} chamber(s)",
         )
-    model = DualPamArmModel(load_section(DualPamParams, config.model, f"{prefix}.model"))
+    # kernel="python": the design model is only linearised, never stepped (no numba import for it)
+    model = DualPamArmModel(load_section(DualPamParams, config.model, f"{prefix}.model"), kernel="python")
     for name, muscle in (("muscle_upper", model.muscles[0]), ("muscle_lower", model.muscles[1])):
         if muscle.f1 <= 0.0:
             raise ConfigError(f"{prefix}.model.{name}.f1", "must be > 0")

@@ -152,7 +152,7 @@ class AnkleModel:
 
     def measured_floats(self, state: np.ndarray) -> tuple[list[float], list[float], list[float], list[float]]:
         """(position, velocity, effort, chamber pressures) as lists: the plant's per-tick read."""
-        theta, omega, p_b, p_t = (float(s) for s in state)
+        theta, omega, p_b, p_t = state.tolist() if type(state) is np.ndarray else (float(s) for s in state)
         return [theta], [omega], [self.muscle_torque(theta, omega, p_b, p_t)], [p_b, p_t]
 
     def chamber_pressures(self, state: np.ndarray) -> np.ndarray:

@@ -211,7 +211,7 @@ class CylinderForceModel:
 
     def measured_floats(self, state: np.ndarray) -> tuple[list[float], list[float], list[float], list[float]]:
         """(position, velocity, effort, chamber pressures) as lists: the plant's per-tick read."""
-        _, pressure, _, chi, chi_dot, _ = (float(s) for s in state)
+        _, pressure, _, chi, chi_dot, _ = state.tolist() if type(state) is np.ndarray else (float(s) for s in state)
         force = self.contact_force(chi, chi_dot)
         force_rate = self.params.contact_stiffness_n_per_m * chi_dot if chi > 0.0 else 0.0
         piston_force = self.params.piston_area_m2 * pressure

@@ -333,7 +333,7 @@ class DualPamArmModel:
 
     def measured_floats(self, state: np.ndarray) -> tuple[list[float], list[float], list[float], list[float]]:
         """(position, velocity, effort, chamber pressures) as lists: the plant's per-tick read."""
-        th1, th2, w1, w2, p1, p2 = (float(s) for s in state)
+        th1, th2, w1, w2, p1, p2 = state.tolist() if type(state) is np.ndarray else (float(s) for s in state)
         lengths = [self.muscle_length(0, th1), self.muscle_length(1, th2)]
         rates = [-self.moment_arm(0, th1) * w1, -self.moment_arm(1, th2) * w2]
         torques = [self.muscle_torque(0, th1, w1, p1), self.muscle_torque(1, th2, w2, p2)]

@@ -178,7 +178,7 @@ class HorizontalPamModel:
 
     def measured_floats(self, state: np.ndarray) -> tuple[list[float], list[float], list[float], list[float]]:
         """(position, velocity, effort, chamber pressures) as lists: the plant's per-tick read."""
-        x, v, _, pressure = (float(s) for s in state)
+        x, v, _, pressure = state.tolist() if type(state) is np.ndarray else (float(s) for s in state)
         force = self.params.contractile_n_per_pa * pressure - self.stiffness(pressure) * x
         return [x], [v], [force], [pressure]
 

@@ -164,7 +164,7 @@ class SinglePamModel:
 
     def measured_floats(self, state: np.ndarray) -> tuple[list[float], list[float], list[float], list[float]]:
         """(position, velocity, effort, chamber pressures) as lists: the plant's per-tick read."""
-        x, v, _, pressure = (float(s) for s in state)
+        x, v, _, pressure = state.tolist() if type(state) is np.ndarray else (float(s) for s in state)
         return [x], [v], [self.contractile_force(pressure, x)], [pressure]
 
     def chamber_pressures(self, state: np.ndarray) -> np.ndarray:
