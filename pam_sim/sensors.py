@@ -7,6 +7,7 @@ velocity_filter_s`) and the DAQ bridge both differentiate measured positions thr
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -66,6 +67,9 @@ class Sensor:
         self._noise_std, self._resolution, self._delay = config.noise_std, config.resolution, config.delay_periods
         if self._noise_std == 0.0 and self._resolution == 0.0 and self._delay == 0:
             self.measure = _ideal  # type: ignore[method-assign]  # per-instance fast path, same signature
+        elif self._delay == 0 and self._stream is not None:  # the plant's sensors: no delay, a shared stream
+            fast = _undelayed(self._noise_std, self._resolution, self._stream)
+            self.measure = fast  # type: ignore[method-assign,assignment]  # same signature as measure
 
     def measure(self, true_value: float) -> float:
         value = true_value
@@ -87,6 +91,28 @@ class Sensor:
 def _ideal(true_value: float) -> float:
     """An ideal channel: no noise, no quantisation, no delay."""
     return true_value
+
+
+def _undelayed(noise_std: float, resolution: float, draw: NormalStream) -> Callable[[float], float]:
+    """`Sensor.measure` without delay, its branches taken once: the same operations in the same
+    order (0.4-0.6 us instead of 0.7-1.2 per channel and tick; test/pam_sim/test_normal_stream.py)."""
+    if noise_std > 0.0 and resolution > 0.0:
+
+        def noisy_quantised(true_value: float) -> float:
+            return round((true_value + (0.0 + noise_std * draw())) / resolution) * resolution
+
+        return noisy_quantised
+    if noise_std > 0.0:
+
+        def noisy(true_value: float) -> float:
+            return true_value + (0.0 + noise_std * draw())
+
+        return noisy
+
+    def quantised(true_value: float) -> float:
+        return round(true_value / resolution) * resolution
+
+    return quantised
 
 
 class VelocityFilter:

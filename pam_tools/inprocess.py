@@ -126,7 +126,9 @@ def run_inprocess(
         if k < last:
             advance(applied)
     reports = {name: law.report() for name, law in laws.items() if hasattr(law, "report")}
-    series = {k: np.array(v) for k, v in rows.items()}
+    # one row per tick, all of one length: concatenated then shaped (np.array of the list of rows gives
+    # the same array, 2x slower: ~1 us per 1 kHz tick)
+    series = {k: np.concatenate(v).reshape(len(v), -1) for k, v in rows.items()}
     return RunResult(
         np.array(times),
         series["position"],

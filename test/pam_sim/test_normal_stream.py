@@ -8,11 +8,13 @@ from pam_sim.sensors import NormalStream, Sensor, SensorConfig
 
 
 def test_the_stream_gives_the_scalar_draws_of_the_generator_bit_for_bit() -> None:
-    """Three noisy channels on one generator, drawn in turn across several blocks (3000 > 1024)."""
+    """Three noisy channels and a quantised one on one generator, drawn in turn across several blocks
+    (3000 > 1024); the streamed sensors take `Sensor`'s undelayed fast paths, the scalar ones do not."""
     configs = [
         SensorConfig(noise_std=0.05),
         SensorConfig(noise_std=1e-6, resolution=1e-6),
         SensorConfig(noise_std=50.0),
+        SensorConfig(resolution=0.01),
     ]
     generator, stream = np.random.default_rng(5), NormalStream(np.random.default_rng(5))
     scalar = [Sensor(c, generator) for c in configs]
@@ -21,6 +23,9 @@ def test_the_stream_gives_the_scalar_draws_of_the_generator_bit_for_bit() -> Non
     one_by_one = [s.measure(float(v)) for v in values for s in scalar]
     blocked = [s.measure(float(v)) for v in values for s in streamed]
     assert one_by_one == blocked
+    assert all(s.measure.__name__ == "measure" for s in scalar)  # the reference: Sensor.measure itself
+    assert [s.measure.__name__ for s in streamed] == ["noisy", "noisy_quantised", "noisy", "quantised"]
+    assert len(set(blocked[3::4])) == 201  # quantised to 0.01 over [-1, 1]
     assert len(set(blocked)) > 2900  # noise was drawn, not skipped
 
 
