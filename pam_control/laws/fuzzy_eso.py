@@ -222,8 +222,8 @@ class FuzzyEsoBlf:
 class FuzzyEsoBlfKernel(FuzzyEsoBlf):
     """`FuzzyEsoBlf` whose tick runs as the numba kernel `fuzzy_eso_kernel.fuzzy_eso_blf_tick`.
 
-    The law's state lives in the kernel's arrays (`state`, `plays`, `theta`), read back by
-    `report`; the reference class stays the pure-Python definition of the law.
+    The law's state lives in the kernel's arrays (`state`, and `plays` and `theta`, views of its
+    `work` array), read back by `report`; the reference class stays the pure-Python definition.
     """
 
     def __init__(self, config: FuzzyEsoBlfConfig, period_s: float) -> None:
@@ -266,8 +266,14 @@ class FuzzyEsoBlfKernel(FuzzyEsoBlf):
         start = {"has_play_last": 1.0, "play_last": float(plays._last or 0.0), "margin_z1": math.inf}
         start["margin_z2"] = math.inf
         self.state = np.array([start.get(name, 0.0) for name in kernel.STATE])
-        self.plays = plays.state.copy()
-        self._arrays = (plays.r, inverse.poly, inverse.weights, CENTRES.astype(float))
+        self._sizes = (len(plays.r), len(inverse.poly), len(CENTRES))
+        layout = kernel.work_layout(*self._sizes)
+        self._work = np.zeros(layout["centres"].stop)
+        arrays = {"plays": plays.state, "theta": self.theta, "thresholds": plays.r, "poly": inverse.poly}
+        arrays |= {"weights": inverse.weights, "centres": CENTRES}
+        for name, values in arrays.items():
+            self._work[layout[name]] = values
+        self.plays, self.theta = self._work[layout["plays"]], self._work[layout["theta"]]  # views: the kernel's
 
     def reset(self, measurement: Measurement, applied_pa: np.ndarray) -> None:
         p, i = self.config.planner, self._index
@@ -276,21 +282,18 @@ class FuzzyEsoBlfKernel(FuzzyEsoBlf):
         self.state[i["u"]] = float(applied_pa[0]) / PA_PER_BAR * p.valve_c / p.valve_a
 
     def compute(self, t_s: float, measurement: Measurement, reference: Reference) -> np.ndarray:
-        thresholds, poly, weights, centres = self._arrays
-        setpoint = self._tick(
+        n_plays, n_poly, n_rules = self._sizes
+        return self._tick(
             self.state,
             self._constants,
-            self.plays,
-            thresholds,
-            poly,
-            weights,
-            centres,
-            self.theta,
+            self._work,
+            n_plays,
+            n_poly,
+            n_rules,
             float(measurement.pressure_pa[0]),
             float(reference.position[0]),
             float(measurement.velocity[1]),
         )
-        return np.array([setpoint])
 
     def report(self) -> dict[str, str]:
         state, i = self.state, self._index

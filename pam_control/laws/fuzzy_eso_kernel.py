@@ -69,20 +69,44 @@ CONSTANTS = (
 )
 
 
+def work_layout(n_plays: int, n_poly: int, n_rules: int) -> dict[str, slice]:
+    """Where each array of the law sits in the kernel's one `work` array (one argument, not six:
+    each array argument costs numba's dispatcher ~0.2 us per call)."""
+    sizes = {
+        "plays": n_plays,
+        "theta": n_rules,
+        "thresholds": n_plays,
+        "poly": n_poly,
+        "weights": n_plays,
+        "centres": n_rules,
+    }
+    layout, start = {}, 0
+    for name, size in sizes.items():
+        layout[name] = slice(start, start + size)
+        start += size
+    return layout
+
+
 def fuzzy_eso_blf_tick(
     state: np.ndarray,
     constants: np.ndarray,
-    plays: np.ndarray,
-    thresholds: np.ndarray,
-    poly: np.ndarray,
-    weights: np.ndarray,
-    centres: np.ndarray,
-    theta: np.ndarray,
+    work: np.ndarray,
+    n_plays: int,
+    n_poly: int,
+    n_rules: int,
     pressure_pa: float,
     force_ref_n: float,
     piston_velocity: float,
-) -> float:
-    """One tick of the law; updates `state`, `plays` and `theta` in place, returns the setpoint [Pa]."""
+) -> np.ndarray:
+    """One tick of the law; updates `state` and the plays and theta in `work` in place; returns the
+    setpoint [Pa] as a 1-element array (the law's output)."""
+    plays = work[0:n_plays]  # the order of `work_layout`
+    theta = work[n_plays : n_plays + n_rules]
+    start = n_plays + n_rules
+    thresholds = work[start : start + n_plays]
+    poly = work[start + n_plays : start + n_plays + n_poly]
+    weights = work[start + n_plays + n_poly : start + 2 * n_plays + n_poly]
+    centres = work[start + 2 * n_plays + n_poly : start + 2 * n_plays + n_poly + n_rules]
     s, c = state, constants
     dt, two = c[0], c[25]
     x1 = pressure_pa / PA_PER_BAR
@@ -94,7 +118,6 @@ def fuzzy_eso_blf_tick(
     force = force_ref_n + c[2] * s[2]
     force = force if (force >= 0.0 or math.isnan(force)) else 0.0  # np.maximum(force, 0.0): NaN passes
     f = c[4] * force  # DirectInverseHysteresis: k_h * contact_force(F), contact_force(F >= 0) = F
-    n_plays = plays.shape[0]
     if s[8] == 0.0:
         for i in range(n_plays):
             v = f - thresholds[i]
@@ -121,7 +144,6 @@ def fuzzy_eso_blf_tick(
     s[3], s[4] = p_d, 1.0
     y_d, yd_rate, yd_accel = p_d, s[5], s[6]
     # fuzzy_basis(x1, x2^): Eq. 47 memberships
-    n_rules = centres.shape[0]
     phi = np.empty(n_rules)
     for i in range(n_rules):
         d1, d2 = x1 - centres[i], s[10] - centres[i]
@@ -199,4 +221,6 @@ def fuzzy_eso_blf_tick(
     s[12] = u
     s[18] += 1.0
     s[17] += math.pow(x1 - x1_hat, two)
-    return u * c[22] / c[24] * PA_PER_BAR
+    out = np.empty(1)
+    out[0] = u * c[22] / c[24] * PA_PER_BAR
+    return out
