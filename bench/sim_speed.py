@@ -33,6 +33,17 @@ RIGS = ("single_pam", "single_pam_horizontal", "ankle", "dual_pam_arm", "cylinde
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
+def cpu_model() -> str:
+    """The CPU's model name as lscpu shows it (from /proc/cpuinfo), or the machine type."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--repeats", type=int, default=5)
@@ -41,7 +52,7 @@ def main() -> None:
     args = parser.parse_args()
     kernels = tuple(args.kernels.split(","))
     print(
-        f"machine: {platform.processor() or platform.machine()}, {platform.python_implementation()} "
+        f"machine: {cpu_model()}, {os.cpu_count()} CPUs, {platform.python_implementation()} "
         f"{platform.python_version()}; {args.repeats} repeats of {args.duration:g} s simulated; "
         f"load average {os.getloadavg()[0]:.1f} at start (other jobs inflate even the CPU figure)"
     )
