@@ -262,9 +262,9 @@ class FuzzyEsoBlfKernel(FuzzyEsoBlf):
             "two": 2.0,
         }
         self._constants = np.array([float(named[name]) for name in kernel.CONSTANTS])
-        plays = inverse.plays  # reset to 0 by the Planner: has a last input
-        start = {"has_play_last": 1.0, "play_last": float(plays._last or 0.0), "margin_z1": math.inf}
-        start["margin_z2"] = math.inf
+        plays = inverse.plays  # the Planner reset it to 0: it has a last input
+        last = {"has_play_last": 0.0} if plays._last is None else {"has_play_last": 1.0, "play_last": plays._last}
+        start = {**last, "margin_z1": math.inf, "margin_z2": math.inf}
         self.state = np.array([start.get(name, 0.0) for name in kernel.STATE])
         self._sizes = (len(plays.r), len(inverse.poly), len(CENTRES))
         layout = kernel.work_layout(*self._sizes)
