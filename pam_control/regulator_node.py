@@ -119,6 +119,9 @@ class RegulatorNode(Node):
         self._conflicting: set[bytes] = set()  # publishers found claiming a bound name (until reset)
         self._active_answered = False  # lockstep: the active sent a finite, not future setpoint since the last state
         self.waited_for_controller = 0  # lockstep: held ticks that waited for an answering controller (serve_tick)
+        self.waits_in_vain = 0  # lockstep: of those, ticks the controller did not answer in time (closed as held)
+        self._waited_ns: int | None = None  # lockstep: the tick last waited for
+        self._may_wait = True  # lockstep: False from a wait in vain until a command is accepted (or a switch)
         ns = self.rig.namespace
         self.endpoints = role_endpoints(
             self,
@@ -269,6 +272,8 @@ class RegulatorNode(Node):
         closed = self.lockstep and messages.stamp_ns(msg.header.stamp) <= self._served_ns
         applied = self.regulator.apply(setpoint, stamp, now)
         decision = self.regulator.decision
+        if decision == "accepted":
+            self._may_wait = True  # the active drives (or catches up) again: worth waiting for
         if decision == "accepted" and closed:
             self.late += 1
             self.get_logger().warning(
@@ -398,6 +403,9 @@ class RegulatorNode(Node):
                 # tick in the record, so every tick has one applied pressure and the standby
                 # controllers, which run a tick on the applied pressure of the one before, keep up
                 self.publish_applied(self._tick_ns, self.regulator.applied, self.hold_source())
+                if self._waited_ns == self._tick_ns:  # waited for the controller there, in vain
+                    self.waits_in_vain += 1
+                    self._may_wait = False
             self._tick_ns = t_ns if self._tick_ns is None else max(self._tick_ns, t_ns)
             self.now_s = max(self.now_s, t_ns / NS_PER_S)
             self.advance_selector(self.now_s)
@@ -411,15 +419,20 @@ class RegulatorNode(Node):
             holding = self.regulator.stale or self.regulator.latched is not None  # the plant has the hold pressure
             answering, self._active_answered = self._active_answered, False
             if self.regulator.check_stale(self.now_s):
-                if holding and answering:
+                if holding and answering and self._may_wait:
                     # the active controller answered since the last state (an older tick: it is behind),
                     # so it gets this tick like any other: a hold published now let the plant run on
                     # without it, and a controller slower than the plant-regulator round trip stayed out
                     # of the admitted window for the rest of the run (a CI run: only watchdog pressures
                     # for the last 3.6 s after an emergency stop's reset). The plant holds the hold
                     # pressure it already has, so waiting changes no pressure; a tick the controller
-                    # misses is closed as held on the next state, as any tick.
+                    # misses is closed as held on the next state, as any tick. Once per accepted command:
+                    # a controller that answers only ticks too old to take (a constant lag, duplicates, a
+                    # stray that took a departed controller's name) made every tick wait the plant's
+                    # lockstep_timeout_s (2 s on the shipped rigs) for the rest of the run; after one wait
+                    # in vain the hold is published at once again until a command of it is accepted.
                     self.waited_for_controller += 1
+                    self._waited_ns = t_ns
                 else:  # the trip itself (the safe pressure at once), or a controller silent since the last state
                     self.publish_applied(t_ns, self.regulator.applied, self.hold_source())
         if self.ticks % max(int(self.rig.timing.control_rate_hz), 1) == 0:
@@ -431,6 +444,7 @@ class RegulatorNode(Node):
             heard = self._good_heard_s.get(self.selector.active)
             if self.lockstep and heard is not None and self.selector.active == self.selector.fallback:
                 self.regulator.hand_over(heard, t_s)  # the watchdog now watches the fallback
+            self._may_wait = True  # a new active controller: it gets its wait
             self.get_logger().info(f"t={t_s:.3f} s: controller '{self.selector.active}' drives the regulator")
             self.active_pub.publish(String(data=self.selector.active))
 
@@ -477,6 +491,7 @@ class RegulatorNode(Node):
                 "sender_rebinds": self.senders.rebinds,
                 "late_not_published": self.late,
                 "held_ticks_waited_for_controller": self.waited_for_controller,
+                "held_ticks_waited_in_vain": self.waits_in_vain,
                 "foreign_states": self.clock_source.conflicts,
                 "refused_parameter_changes": self.refused_parameter_changes,
                 **self._latency_summary(),

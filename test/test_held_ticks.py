@@ -257,3 +257,34 @@ def test_a_controller_answering_old_ticks_after_a_trip_is_waited_for(rig: Script
     rig.tick(10)
     rig.send("pid", 10, 1e5, expect=10)
     assert rig.per_tick()[10] == [("pid", pytest.approx(6e4))]
+
+
+@pytest.mark.graph
+def test_a_controller_answering_only_too_old_ticks_is_waited_for_once(rig: ScriptedRig) -> None:
+    """pid goes silent at tick 5 (trip at 6), then answers every state with a stamp 4 ticks old (too old at
+    stale_periods 1: a constant-lag controller, or a stray that took the name of a controller that left
+    the graph). Before the fix the regulator waited for pid at every tick: nothing was published for a
+    tick until the plant's lockstep timeout (2 s on every shipped rig) moved it on, so each tick cost
+    lockstep_timeout_s of wall time for the rest of the run (rig safe, run stalled). Now one wait: the
+    tick it waited for in vain (7) is closed as held on the next state, later ticks get the safe
+    pressure at once until a command of pid is accepted again."""
+    rig.drive(range(5))
+    rig.tick(5)
+    rig.tick(6, expect=6)
+    at_once = []
+    for k in range(7, 12):
+        rig.send("pid", k - 4, 5e4)  # the answer to an old tick, refused as too old
+        rig.tick(k)
+        at_once.append(k in rig.per_tick())
+    rig.tick(12, expect=11)
+    ticks = rig.per_tick()
+    assert at_once == [False, True, True, True, True], (at_once, ticks)
+    assert all(ticks[k] == [("watchdog", 0.0)] for k in range(6, 12)), ticks
+    rig.send("pid", 12, 9e4, expect=12)  # pid is back on time: taken at once, slewed from the safe pressure
+    assert rig.per_tick()[12] == [("pid", pytest.approx(3e4))], rig.per_tick()
+    rig.send("pid", 9, 5e4)  # old again after its command was accepted: waited for once more (tick 13)
+    rig.tick(13)
+    rig.spin()
+    assert 13 not in rig.per_tick(), rig.per_tick()
+    rig.send("pid", 13, 9e4, expect=13)
+    assert rig.per_tick()[13] == [("pid", pytest.approx(6e4))], rig.per_tick()
