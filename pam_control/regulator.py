@@ -102,6 +102,8 @@ class PressureRegulator:
         pressures for the last 3.6 s). The restart weakens nothing: the output is the safe pressure
         when the latch clears, and stays so until a command is accepted. Nothing latched: nothing is
         restarted (else a stray's repeated resets would keep a dead controller's watchdog from tripping).
+        `now_s=None` (the node in realtime): nothing is restarted, the first check trips and the hold is
+        published every check as before (a restart left the applied stream silent for 1.5-2 periods).
         """
         was, self.latched = self.latched, None
         self._last_stamp_s = None

@@ -369,7 +369,10 @@ class RegulatorNode(Node):
                 f"{self.regulator.latched}; emergency_stop publishers: {who}"
             )
         else:
-            was = self.regulator.reset(self.own_now_s())
+            # lockstep: the watchdog's age restarts, so the tick after the reset waits for the controller;
+            # realtime as before (a restart there left the applied stream without a message for 1.5-2
+            # periods after a reset with no controller: the plant's own watchdog took it for a dead regulator)
+            was = self.regulator.reset(self.now_s if self.lockstep else None)
             self.senders.clear()
             self._conflicting.clear()
             response.success = True

@@ -17,6 +17,7 @@ the machine load's. What the regulator must keep (issue 13, review of the held t
 
 from __future__ import annotations
 
+import itertools
 import math
 import subprocess
 import sys
@@ -34,7 +35,8 @@ EXPECT_TIMEOUT_S = 10.0  # for an applied pressure that must come (a loaded mach
 class ScriptedRig:
     """The regulator node as a subprocess; this test's node is its plant, controllers and a stray."""
 
-    def __init__(self) -> None:
+    def __init__(self, *extra: str) -> None:
+        """`extra`: more regulator arguments (`-p name:=value`)."""
         import rclpy
         from sensor_msgs.msg import JointState
 
@@ -59,6 +61,7 @@ class ScriptedRig:
                 "selector.standby:=[pid_fallback]",
                 "-p",
                 "selector.fallback:=pid_fallback",
+                *extra,
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -77,7 +80,12 @@ class ScriptedRig:
 
         self.Bool = Bool
         self.estop = self.node.create_publisher(Bool, "/pam/emergency_stop", STREAM_QOS)
+        from std_srvs.srv import Trigger
+
+        self.Trigger = Trigger
+        self.reset = self.node.create_client(Trigger, "/pam/regulator/reset")
         self.applied: list[tuple[int, str, float]] = []  # (tick, source, Pa) as published
+        self.arrivals: list[float] = []  # monotonic wall time of each applied pressure's arrival
         self.node.create_subscription(JointState, "/pam/pressure/applied", self._on_applied, STREAM_QOS)
         deadline = time.monotonic() + 30.0
         while (
@@ -92,6 +100,7 @@ class ScriptedRig:
         self.spin(0.5)  # the applied subscription matched from both sides
 
     def _on_applied(self, msg) -> None:
+        self.arrivals.append(time.monotonic())
         self.applied.append(
             (self.messages.stamp_ns(msg.header.stamp) // PERIOD_NS, msg.header.frame_id, float(msg.effort[0]))
         )
@@ -127,6 +136,14 @@ class ScriptedRig:
             self.tick(k)
             self.send("pid_fallback", k, 1e4 * k)
             self.send("pid", k, 1e4 * k, expect=k)
+
+    def call_reset(self) -> str:
+        """regulator/reset; its answer."""
+        assert self.reset.wait_for_service(timeout_sec=EXPECT_TIMEOUT_S)
+        future = self.reset.call_async(self.Trigger.Request())
+        self.rclpy.spin_until_future_complete(self.node, future, timeout_sec=EXPECT_TIMEOUT_S)
+        assert future.result() is not None, "regulator/reset did not answer"
+        return future.result().message
 
     def close(self) -> str:
         """Stop the regulator (once); its log."""
@@ -288,3 +305,29 @@ def test_a_controller_answering_only_too_old_ticks_is_waited_for_once(rig: Scrip
     assert 13 not in rig.per_tick(), rig.per_tick()
     rig.send("pid", 13, 9e4, expect=13)
     assert rig.per_tick()[13] == [("pid", pytest.approx(6e4))], rig.per_tick()
+
+
+@pytest.mark.graph
+def test_a_realtime_reset_leaves_no_gap_in_the_applied_stream(ros_domain: int) -> None:
+    """Realtime, no controller (dead): the regulator publishes the hold every half period (5 ms). After a
+    reset of an emergency stop, f0b547a restarted the watchdog's age in realtime too: nothing was published
+    for 1.5-2 periods (max gap 18.4-21.3 ms, one 32.8 ms, in 8 of 8 resets), long enough for the plant's own
+    applied watchdog (2 of its periods without a command) to go safe and report the regulator's stream as
+    stale. The restart is for lockstep (a tick waits for the controller); realtime is as before (5.2-9.1 ms)."""
+    rig = ScriptedRig("-p", "rig.timing.mode:=realtime")
+    try:
+        gaps_ms = []
+        for _ in range(5):
+            rig.estop.publish(rig.Bool(data=True))
+            rig.spin(0.1)
+            rig.estop.publish(rig.Bool(data=False))
+            rig.spin(0.1)
+            assert rig.call_reset().startswith("cleared: emergency stop")
+            reset_s = time.monotonic()
+            rig.spin(0.06)
+            around = [t for t in rig.arrivals if reset_s - 0.06 <= t <= reset_s + 0.06]
+            gaps_ms.append(1e3 * max(b - a for a, b in itertools.pairwise(around)))
+        gaps_ms.sort()
+        assert gaps_ms[2] < 15.0, gaps_ms  # the median: a trip age of 1.5 periods is >= 15 ms by construction
+    finally:
+        rig.close()
