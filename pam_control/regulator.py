@@ -183,6 +183,19 @@ class PressureRegulator:
         self.decision = "accepted"
         return self._set_floats(limited, previous_applied, now)
 
+    def apply_closed(self, setpoint_pa: np.ndarray, stamp_s: float, now_s: float) -> np.ndarray:
+        """`apply` for a tick whose pressure is already out (lockstep: closed as held, watchdog or stop):
+        judged and counted the same (stamp order, watchdog age: a controller a tick behind catches up),
+        but the output stays the pressure the plant has. Taken, it slewed the output to a value the
+        plant never had, and the next command slewed on from there: 0 -> 60 kPa in one period with a
+        30 kPa step (test/test_held_ticks.py)."""
+        applied, last_change = self.applied, self._last_change_s
+        result = self.apply(setpoint_pa, stamp_s, now_s)
+        if self.decision == "accepted":
+            self.applied, self._last_change_s = applied, last_change
+            return applied.copy()
+        return result
+
     def check_stale(self, now_s: float) -> bool:
         """True when the last accepted command is older than `stale_periods` periods at `now_s`; then fail safe."""
         if self._first_check_s is None:

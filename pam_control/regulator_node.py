@@ -118,6 +118,7 @@ class RegulatorNode(Node):
         self.late = 0  # lockstep: setpoints accepted for a tick already closed, not published
         self._conflicting: set[bytes] = set()  # publishers found claiming a bound name (until reset)
         self._active_answered = False  # lockstep: the active sent a finite, not future setpoint since the last state
+        self._active_heard_s: float | None = None  # lockstep: own time of the active's last such setpoint
         self.waited_for_controller = 0  # lockstep: held ticks that waited for an answering controller (serve_tick)
         self.waits_in_vain = 0  # lockstep: of those, ticks the controller did not answer in time (closed as held)
         self._waited_ns: int | None = None  # lockstep: the tick last waited for
@@ -203,7 +204,9 @@ class RegulatorNode(Node):
         if self.lockstep and msg.header.frame_id == self.selector.active:
             # an answer to this or an older tick (too old is fine: it is catching up); NaN or ahead is not
             finite = all(math.isfinite(v) for v in msg.effort)
-            self._active_answered |= finite and self.regulator.out_of_window(stamp, now) != "future"
+            if finite and self.regulator.out_of_window(stamp, now) != "future":
+                self._active_answered = True
+                self._active_heard_s = now
         if self.lockstep and stamp > now + 1e-12 and self.regulator.admit(stamp, now) is None:
             if len(self._pending) < PENDING_MAX:  # the next tick's, ahead of its state: judged on that tick
                 self._pending.append((msg, setpoint))
@@ -260,17 +263,18 @@ class RegulatorNode(Node):
         """Selector, then the regulator core on the own clock; publish what it let through.
 
         Lockstep: a setpoint for a tick already closed (held, watchdog, emergency stop) is still judged
-        (a controller one tick behind the watchdog catches up so, and its step is slew-limited from the
-        pressure of that tick) but not published: the plant had applied the first pressure of that
-        tick, and a second one would put a pressure the plant never had in the record (the one a bag
-        reader and the standby controllers would keep)."""
+        (a controller one tick behind the watchdog catches up so) but not published, and it leaves the
+        output as the plant has it (`PressureRegulator.apply_closed`): the plant had applied the first
+        pressure of that tick, a second one would put a pressure the plant never had in the record (the
+        one a bag reader and the standby controllers would keep), and the next command's slew step would
+        start from it (twice slew x period from what the plant had)."""
         if self.lockstep and np.all(np.isfinite(setpoint)) and self.regulator.out_of_window(stamp, now) is None:
             self._good_heard_s[msg.header.frame_id] = now  # what a hand-over may count as heard
         if not self.selector.accepts(msg.header.frame_id, now):  # alive on the own clock (arrival)
             self.standby += 1
             return
         closed = self.lockstep and messages.stamp_ns(msg.header.stamp) <= self._served_ns
-        applied = self.regulator.apply(setpoint, stamp, now)
+        applied = (self.regulator.apply_closed if closed else self.regulator.apply)(setpoint, stamp, now)
         decision = self.regulator.decision
         if decision == "accepted":
             self._may_wait = True  # the active drives (or catches up) again: worth waiting for
@@ -369,10 +373,14 @@ class RegulatorNode(Node):
                 f"{self.regulator.latched}; emergency_stop publishers: {who}"
             )
         else:
-            # lockstep: the watchdog's age restarts, so the tick after the reset waits for the controller;
-            # realtime as before (a restart there left the applied stream without a message for 1.5-2
-            # periods after a reset with no controller: the plant's own watchdog took it for a dead regulator)
-            was = self.regulator.reset(self.now_s if self.lockstep else None)
+            # lockstep: the watchdog's age restarts, so the tick after the reset waits for the controller,
+            # if the active was heard in the last period (a dead one: the tick waited the plant's
+            # lockstep_timeout_s for nothing, at every reset, and a stray may reset); realtime as before (a
+            # restart there left the applied stream without a message for 1.5-2 periods after a reset with
+            # no controller: the plant's own watchdog took it for a dead regulator)
+            heard = self._active_heard_s
+            live = heard is not None and self.now_s - heard <= self.rig.timing.period_s + 1e-9
+            was = self.regulator.reset(self.now_s if self.lockstep and live else None)
             self.senders.clear()
             self._conflicting.clear()
             response.success = True

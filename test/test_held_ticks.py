@@ -293,18 +293,15 @@ def test_a_controller_answering_only_too_old_ticks_is_waited_for_once(rig: Scrip
         rig.send("pid", k - 4, 5e4)  # the answer to an old tick, refused as too old
         rig.tick(k)
         at_once.append(k in rig.per_tick())
-    rig.tick(12, expect=11)
     ticks = rig.per_tick()
     assert at_once == [False, True, True, True, True], (at_once, ticks)
     assert all(ticks[k] == [("watchdog", 0.0)] for k in range(6, 12)), ticks
-    rig.send("pid", 12, 9e4, expect=12)  # pid is back on time: taken at once, slewed from the safe pressure
-    assert rig.per_tick()[12] == [("pid", pytest.approx(3e4))], rig.per_tick()
-    rig.send("pid", 9, 5e4)  # old again after its command was accepted: waited for once more (tick 13)
-    rig.tick(13)
+    rig.send("pid", 11, 9e4)  # on time for the own clock (tick 11 was closed: taken, not published)
+    rig.tick(12)
     rig.spin()
-    assert 13 not in rig.per_tick(), rig.per_tick()
-    rig.send("pid", 13, 9e4, expect=13)
-    assert rig.per_tick()[13] == [("pid", pytest.approx(6e4))], rig.per_tick()
+    assert 12 not in rig.per_tick(), rig.per_tick()  # a command was accepted: pid is waited for again
+    rig.send("pid", 12, 9e4, expect=12)
+    assert rig.per_tick()[12] == [("pid", pytest.approx(3e4))], rig.per_tick()  # one slew step from 0 Pa
 
 
 @pytest.mark.graph
@@ -331,3 +328,44 @@ def test_a_realtime_reset_leaves_no_gap_in_the_applied_stream(ros_domain: int) -
         assert gaps_ms[2] < 15.0, gaps_ms  # the median: a trip age of 1.5 periods is >= 15 ms by construction
     finally:
         rig.close()
+
+
+@pytest.mark.graph
+def test_a_reset_with_the_controller_dead_does_not_hold_up_the_plant(rig: ScriptedRig) -> None:
+    """pid died after tick 4; an emergency stop, released, and a reset (by anyone: a stray may). f0b547a
+    restarted the watchdog's age at every reset, so the tick after it waited for a controller that was
+    gone: nothing published for tick 9 until the plant's lockstep timeout moved it on (over DDS, a stray's
+    stop + reset cycles with pid SIGKILLed: 82-132 ticks advanced in the 0.6 s after each reset, against
+    147-277 before the change, at lockstep_timeout_s 0.3 s). Now the age restarts only for an active
+    controller heard in the last period: the safe pressure is published at once."""
+    rig.drive(range(5))
+    rig.tick(5)
+    rig.tick(6, expect=6)
+    rig.estop.publish(rig.Bool(data=True))
+    rig.settle(7)  # tick 6's pressure is out: the stop is tick 7's
+    rig.estop.publish(rig.Bool(data=False))
+    rig.tick(7)
+    rig.tick(8, expect=8)
+    assert rig.call_reset().startswith("cleared: emergency stop")
+    rig.tick(9)
+    rig.spin()
+    assert rig.per_tick().get(9) == [("watchdog", 0.0)], rig.per_tick()
+
+
+@pytest.mark.graph
+def test_a_late_command_for_a_closed_tick_cannot_double_the_slew_step(rig: ScriptedRig) -> None:
+    """After the trip (6) pid is silent since state 6, so tick 7's hold is published at once; pid's answer
+    to tick 7 then comes (on time for the own clock, tick 7 closed): it was taken (slewed 0 -> 30 kPa, not
+    published: the plant has 0 Pa), and pid's command of tick 8 slewed on from there: 60 kPa applied one
+    period after 0 Pa, twice slew x period. Now a command for a closed tick is judged (watchdog, counters)
+    but leaves the output as the plant has it: tick 8 is one slew step, 30 kPa."""
+    rig.drive(range(5))
+    rig.tick(5)
+    rig.tick(6, expect=6)
+    rig.tick(7, expect=7)
+    rig.send("pid", 7, 9e4)
+    rig.tick(8)
+    rig.send("pid", 8, 9e4, expect=8)
+    ticks = rig.per_tick()
+    assert ticks[7] == [("watchdog", 0.0)], ticks
+    assert ticks[8] == [("pid", pytest.approx(3e4))], ticks  # before: 6e4

@@ -278,3 +278,20 @@ def test_a_cleared_stop_restarts_the_watchdog_age_and_a_reset_of_nothing_does_no
     for k in range(1, 4):
         assert reg2.reset(k * PERIOD) is None
         assert reg2.check_stale(k * PERIOD) == (k == 3)
+
+
+def test_a_command_for_a_closed_tick_is_judged_but_leaves_the_output() -> None:
+    """Lockstep: the tick's pressure is out (the watchdog's 0 Pa); a command for it is accepted (watchdog
+    age, stamp order) but the output stays 0 Pa, so the next command is one slew step from what the plant
+    has (before: 30 kPa taken unseen, then 60 kPa one period after 0 Pa)."""
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
+    reg.check_stale(0.0)
+    reg.apply(np.array([0.0]), 0.0, now_s=0.0)
+    assert reg.check_stale(2 * PERIOD) and reg.check_stale(3 * PERIOD)  # stale: 0 Pa since 2 periods
+    step = LIMITS.pressure_slew_pa_per_s * PERIOD
+    assert reg.apply_closed(np.array([9e4]), 3 * PERIOD, now_s=3 * PERIOD)[0] == 0.0
+    assert reg.decision == "accepted" and not reg.stale and reg.applied[0] == 0.0
+    assert not reg.check_stale(4 * PERIOD)
+    assert reg.apply(np.array([9e4]), 4 * PERIOD, now_s=4 * PERIOD)[0] == pytest.approx(step)
+    assert reg.apply_closed(np.array([9e4]), 4 * PERIOD, now_s=4 * PERIOD)[0] == pytest.approx(step)
+    assert reg.decision == "out_of_order"  # refused as apply would: the output stays
