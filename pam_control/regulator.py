@@ -102,6 +102,8 @@ class PressureRegulator:
         pressures for the last 3.6 s). The restart weakens nothing: the output is the safe pressure
         when the latch clears, and stays so until a command is accepted. Nothing latched: nothing is
         restarted (else a stray's repeated resets would keep a dead controller's watchdog from tripping).
+        `now_s=None` (the node in realtime): nothing is restarted, the first check trips and the hold is
+        published every check as before (a restart left the applied stream silent for 1.5-2 periods).
         """
         was, self.latched = self.latched, None
         self._last_stamp_s = None
@@ -180,6 +182,19 @@ class PressureRegulator:
         counters.accepted += 1
         self.decision = "accepted"
         return self._set_floats(limited, previous_applied, now)
+
+    def apply_closed(self, setpoint_pa: np.ndarray, stamp_s: float, now_s: float) -> np.ndarray:
+        """`apply` for a tick whose pressure is already out (lockstep: closed as held, watchdog or stop):
+        judged and counted the same (stamp order, watchdog age: a controller a tick behind catches up),
+        but the output stays the pressure the plant has. Taken, it slewed the output to a value the
+        plant never had, and the next command slewed on from there: 0 -> 60 kPa in one period with a
+        30 kPa step (test/test_held_ticks.py)."""
+        applied, last_change = self.applied, self._last_change_s
+        result = self.apply(setpoint_pa, stamp_s, now_s)
+        if self.decision == "accepted":
+            self.applied, self._last_change_s = applied, last_change
+            return applied.copy()
+        return result
 
     def check_stale(self, now_s: float) -> bool:
         """True when the last accepted command is older than `stale_periods` periods at `now_s`; then fail safe."""

@@ -17,6 +17,7 @@ the machine load's. What the regulator must keep (issue 13, review of the held t
 
 from __future__ import annotations
 
+import itertools
 import math
 import subprocess
 import sys
@@ -34,7 +35,8 @@ EXPECT_TIMEOUT_S = 10.0  # for an applied pressure that must come (a loaded mach
 class ScriptedRig:
     """The regulator node as a subprocess; this test's node is its plant, controllers and a stray."""
 
-    def __init__(self) -> None:
+    def __init__(self, *extra: str) -> None:
+        """`extra`: more regulator arguments (`-p name:=value`)."""
         import rclpy
         from sensor_msgs.msg import JointState
 
@@ -59,6 +61,7 @@ class ScriptedRig:
                 "selector.standby:=[pid_fallback]",
                 "-p",
                 "selector.fallback:=pid_fallback",
+                *extra,
             ],
             stdout=subprocess.PIPE,
             stderr=subprocess.PIPE,
@@ -77,7 +80,12 @@ class ScriptedRig:
 
         self.Bool = Bool
         self.estop = self.node.create_publisher(Bool, "/pam/emergency_stop", STREAM_QOS)
+        from std_srvs.srv import Trigger
+
+        self.Trigger = Trigger
+        self.reset = self.node.create_client(Trigger, "/pam/regulator/reset")
         self.applied: list[tuple[int, str, float]] = []  # (tick, source, Pa) as published
+        self.arrivals: list[float] = []  # monotonic wall time of each applied pressure's arrival
         self.node.create_subscription(JointState, "/pam/pressure/applied", self._on_applied, STREAM_QOS)
         deadline = time.monotonic() + 30.0
         while (
@@ -92,6 +100,7 @@ class ScriptedRig:
         self.spin(0.5)  # the applied subscription matched from both sides
 
     def _on_applied(self, msg) -> None:
+        self.arrivals.append(time.monotonic())
         self.applied.append(
             (self.messages.stamp_ns(msg.header.stamp) // PERIOD_NS, msg.header.frame_id, float(msg.effort[0]))
         )
@@ -127,6 +136,14 @@ class ScriptedRig:
             self.tick(k)
             self.send("pid_fallback", k, 1e4 * k)
             self.send("pid", k, 1e4 * k, expect=k)
+
+    def call_reset(self) -> str:
+        """regulator/reset; its answer."""
+        assert self.reset.wait_for_service(timeout_sec=EXPECT_TIMEOUT_S)
+        future = self.reset.call_async(self.Trigger.Request())
+        self.rclpy.spin_until_future_complete(self.node, future, timeout_sec=EXPECT_TIMEOUT_S)
+        assert future.result() is not None, "regulator/reset did not answer"
+        return future.result().message
 
     def close(self) -> str:
         """Stop the regulator (once); its log."""
@@ -257,3 +274,98 @@ def test_a_controller_answering_old_ticks_after_a_trip_is_waited_for(rig: Script
     rig.tick(10)
     rig.send("pid", 10, 1e5, expect=10)
     assert rig.per_tick()[10] == [("pid", pytest.approx(6e4))]
+
+
+@pytest.mark.graph
+def test_a_controller_answering_only_too_old_ticks_is_waited_for_once(rig: ScriptedRig) -> None:
+    """pid goes silent at tick 5 (trip at 6), then answers every state with a stamp 4 ticks old (too old at
+    stale_periods 1: a constant-lag controller, or a stray that took the name of a controller that left
+    the graph). Before the fix the regulator waited for pid at every tick: nothing was published for a
+    tick until the plant's lockstep timeout (2 s on every shipped rig) moved it on, so each tick cost
+    lockstep_timeout_s of wall time for the rest of the run (rig safe, run stalled). Now one wait: the
+    tick it waited for in vain (7) is closed as held on the next state, later ticks get the safe
+    pressure at once until a command of pid is accepted again."""
+    rig.drive(range(5))
+    rig.tick(5)
+    rig.tick(6, expect=6)
+    at_once = []
+    for k in range(7, 12):
+        rig.send("pid", k - 4, 5e4)  # the answer to an old tick, refused as too old
+        rig.tick(k)
+        at_once.append(k in rig.per_tick())
+    ticks = rig.per_tick()
+    assert at_once == [False, True, True, True, True], (at_once, ticks)
+    assert all(ticks[k] == [("watchdog", 0.0)] for k in range(6, 12)), ticks
+    rig.send("pid", 11, 9e4)  # on time for the own clock (tick 11 was closed: taken, not published)
+    rig.tick(12)
+    rig.spin()
+    assert 12 not in rig.per_tick(), rig.per_tick()  # a command was accepted: pid is waited for again
+    rig.send("pid", 12, 9e4, expect=12)
+    assert rig.per_tick()[12] == [("pid", pytest.approx(3e4))], rig.per_tick()  # one slew step from 0 Pa
+
+
+@pytest.mark.graph
+def test_a_realtime_reset_leaves_no_gap_in_the_applied_stream(ros_domain: int) -> None:
+    """Realtime, no controller (dead): the regulator publishes the hold every half period (5 ms). After a
+    reset of an emergency stop, f0b547a restarted the watchdog's age in realtime too: nothing was published
+    for 1.5-2 periods (max gap 18.4-21.3 ms, one 32.8 ms, in 8 of 8 resets), long enough for the plant's own
+    applied watchdog (2 of its periods without a command) to go safe and report the regulator's stream as
+    stale. The restart is for lockstep (a tick waits for the controller); realtime is as before (5.2-9.1 ms)."""
+    rig = ScriptedRig("-p", "rig.timing.mode:=realtime")
+    try:
+        gaps_ms = []
+        for _ in range(5):
+            rig.estop.publish(rig.Bool(data=True))
+            rig.spin(0.1)
+            rig.estop.publish(rig.Bool(data=False))
+            rig.spin(0.1)
+            assert rig.call_reset().startswith("cleared: emergency stop")
+            reset_s = time.monotonic()
+            rig.spin(0.06)
+            around = [t for t in rig.arrivals if reset_s - 0.06 <= t <= reset_s + 0.06]
+            gaps_ms.append(1e3 * max(b - a for a, b in itertools.pairwise(around)))
+        gaps_ms.sort()
+        assert gaps_ms[2] < 15.0, gaps_ms  # the median: a trip age of 1.5 periods is >= 15 ms by construction
+    finally:
+        rig.close()
+
+
+@pytest.mark.graph
+def test_a_reset_with_the_controller_dead_does_not_hold_up_the_plant(rig: ScriptedRig) -> None:
+    """pid died after tick 4; an emergency stop, released, and a reset (by anyone: a stray may). f0b547a
+    restarted the watchdog's age at every reset, so the tick after it waited for a controller that was
+    gone: nothing published for tick 9 until the plant's lockstep timeout moved it on (over DDS, a stray's
+    stop + reset cycles with pid SIGKILLed: 82-132 ticks advanced in the 0.6 s after each reset, against
+    147-277 before the change, at lockstep_timeout_s 0.3 s). Now the age restarts only for an active
+    controller heard in the last period: the safe pressure is published at once."""
+    rig.drive(range(5))
+    rig.tick(5)
+    rig.tick(6, expect=6)
+    rig.estop.publish(rig.Bool(data=True))
+    rig.settle(7)  # tick 6's pressure is out: the stop is tick 7's
+    rig.estop.publish(rig.Bool(data=False))
+    rig.tick(7)
+    rig.tick(8, expect=8)
+    assert rig.call_reset().startswith("cleared: emergency stop")
+    rig.tick(9)
+    rig.spin()
+    assert rig.per_tick().get(9) == [("watchdog", 0.0)], rig.per_tick()
+
+
+@pytest.mark.graph
+def test_a_late_command_for_a_closed_tick_cannot_double_the_slew_step(rig: ScriptedRig) -> None:
+    """After the trip (6) pid is silent since state 6, so tick 7's hold is published at once; pid's answer
+    to tick 7 then comes (on time for the own clock, tick 7 closed): it was taken (slewed 0 -> 30 kPa, not
+    published: the plant has 0 Pa), and pid's command of tick 8 slewed on from there: 60 kPa applied one
+    period after 0 Pa, twice slew x period. Now a command for a closed tick is judged (watchdog, counters)
+    but leaves the output as the plant has it: tick 8 is one slew step, 30 kPa."""
+    rig.drive(range(5))
+    rig.tick(5)
+    rig.tick(6, expect=6)
+    rig.tick(7, expect=7)
+    rig.send("pid", 7, 9e4)
+    rig.tick(8)
+    rig.send("pid", 8, 9e4, expect=8)
+    ticks = rig.per_tick()
+    assert ticks[7] == [("watchdog", 0.0)], ticks
+    assert ticks[8] == [("pid", pytest.approx(3e4))], ticks  # before: 6e4
