@@ -8,7 +8,10 @@ lockstep graph run and the in-process loop take the same path (test/test_graph.p
 
 numba is imported only when a kernel is first asked for (about 0.3 s of import in every process
 that builds a model or law with a kernel, none in the others); `cache=True` keeps the machine
-code in `__pycache__` next to the kernel's module, so only the first process compiles.
+code in `__pycache__` next to the kernel's module (numba falls back to ~/.cache/numba when the
+source tree is read-only), so only the first process compiles; with no writable cache directory at
+all the kernels compile in every process, said once on stderr. A PAM_KERNEL other than exactly
+`python`, `numba` or empty is a ConfigError on every rig (`pam_sim.models.build_model` checks it).
 """
 
 from __future__ import annotations
@@ -33,17 +36,24 @@ def kernel_path(kernel: str | None = None) -> str:
     """`python` or `numba`: the path a model or law built now takes.
 
     `kernel` if given, else the innermost `kernel_override`, else PAM_KERNEL (default numba)."""
+    choice = kernel_choice(kernel)
+    if choice == "numba" and _numba() is None:
+        return "python"
+    return choice
+
+
+def kernel_choice(kernel: str | None = None) -> str:
+    """The path asked for (`kernel_path`'s choice) without importing numba: `build_model` checks
+    PAM_KERNEL with it on every rig, so a misspelt value fails also where no model has a kernel."""
     if kernel is not None:
         choice = kernel
     elif _override:
         choice = _override[-1]
     else:
-        choice = os.environ.get(KERNEL_ENV, "numba") or "numba"
-    if choice not in KERNELS:
+        choice = os.environ.get(KERNEL_ENV, "numba") or "numba"  # empty: unset
+    if choice not in KERNELS:  # exact, lower case: "Numba" is refused, not guessed
         # a ConfigError: the CLIs print it as one line and exit 2, like a bad rig file
         raise ConfigError(KERNEL_ENV, f"unknown kernel path {choice!r} (known: {', '.join(KERNELS)})")
-    if choice == "numba" and _numba() is None:
-        return "python"
     return choice
 
 
@@ -82,4 +92,19 @@ def _compile(function: Callable[..., Any]) -> Callable[..., Any]:
     numba = _numba()
     if numba is None:  # kernel_path() said python already; a caller asking anyway gets the plain function
         return function
-    return numba.njit(cache=True, fastmath=False, error_model="numpy")(function)
+    try:
+        return numba.njit(cache=True, fastmath=False, error_model="numpy")(function)
+    except RuntimeError as error:  # "cannot cache function ...: no locator available" (no writable directory)
+        if not _uncached:  # said once per process, not once per kernel
+            _uncached.append(function.__name__)
+            print(
+                f"pam-rigs: numba cache unavailable ({error}); kernels compile in every process"
+                " (set NUMBA_CACHE_DIR to a writable directory to keep them)",
+                file=sys.stderr,
+            )
+        return numba.njit(cache=False, fastmath=False, error_model="numpy")(function)
+
+
+# Set when neither the source tree's `__pycache__` nor ~/.cache (nor NUMBA_CACHE_DIR) is writable:
+# every process then compiles the kernels it uses (~1-3 s each) instead of loading them.
+_uncached: list[str] = []

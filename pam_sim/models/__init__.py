@@ -14,6 +14,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from pam_control.compiled import kernel_choice
 from pam_interfaces.config import ConfigError
 
 ENTRY_POINT_GROUP = "pam_rigs.plant_models"
@@ -67,6 +68,7 @@ def build_model(plant_section: Mapping[str, Any] | None) -> PlantModel:
     """The model named by `plant.model`, built and validated from the `plant` section."""
     if not isinstance(plant_section, Mapping):
         raise ConfigError("plant", "required section is missing")
+    kernel_choice()  # a misspelt PAM_KERNEL fails on every rig, not only on those with a kernel
     name = plant_section.get("model")
     models = available_models()
     if name not in models:

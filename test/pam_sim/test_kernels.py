@@ -115,3 +115,38 @@ def test_without_numba_the_python_path_runs_and_says_so_once() -> None:
     lines = result.stdout.split()
     assert lines[:2] == ["python", "python"] and float(lines[2]) >= 0.0
     assert result.stderr.count("numba unavailable") == 1 and "pure-Python path" in result.stderr
+
+
+def test_an_unknown_pam_kernel_is_refused_on_every_rig(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A misspelt PAM_KERNEL is one error naming it, also on a rig whose model has no kernel
+    (it was silently ignored there), before numba is imported."""
+    monkeypatch.setenv("PAM_KERNEL", "Python")
+    for rig in ("single_pam", "ankle", "cylinder_force"):
+        with pytest.raises(ConfigError, match=r"PAM_KERNEL.*'Python'"):
+            build_model(read_rig_file(CONFIG / f"{rig}.yaml")["plant"])
+
+
+def test_without_a_writable_numba_cache_the_kernels_compile_uncached() -> None:
+    """A read-only source tree and no writable ~/.cache (numba: "no locator available") is one line
+    on stderr, not a traceback: the kernels compile in each process and give the same bits."""
+    code = (
+        "import numpy as np, numba.core.caching as caching\n"
+        "caching.CacheImpl._locator_classes = []  # what numba finds with no writable cache directory\n"
+        "from pam_control.compiled import kernel_override\n"
+        "from pam_interfaces.rig import read_rig_file\n"
+        "from pam_sim.models import build_model\n"
+        f"plant = read_rig_file({str(CONFIG / 'single_pam_horizontal.yaml')!r})['plant']\n"
+        "from pam_control.compiled import compiled\n"
+        "from pam_sim import kernels\n"
+        "compiled(kernels.arm_advance)  # a second kernel: still one line\n"
+        "models = []\n"
+        "for kernel in ('python', 'numba', 'numba'):\n"
+        "    with kernel_override(kernel):\n"
+        "        models.append(build_model(plant))\n"
+        "a, b, c = (m.advance(m.initial_state(), np.array([3.0e5]), 1e-4, 500) for m in models)\n"
+        "print(models[1].kernel, np.array_equal(a, b), np.array_equal(a, c), a[0] != 0.0)\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["numba", "True", "True", "True"]
+    assert result.stderr.count("numba cache unavailable") == 1 and "Traceback" not in result.stderr
