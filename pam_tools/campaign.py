@@ -26,6 +26,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from pam_control.compiled import kernel_choice
 from pam_interfaces.config import ConfigError
 from pam_tools.campaign_engine import make_engine
 from pam_tools.campaign_expand import RunSpec, expand
@@ -232,6 +233,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
     try:
+        kernel_choice()  # a misspelt PAM_KERNEL here, not as an error row of every run
         campaign = load_campaign(args.campaign)
         if args.command == "summary":
             if not (args.out / "results.csv").exists():

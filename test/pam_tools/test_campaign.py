@@ -115,6 +115,18 @@ def test_bad_campaign_names_the_key(tmp_path: Path, edit, key: str, capsys: pyte
     assert not (tmp_path / "out").exists()  # nothing ran, nothing written
 
 
+def test_a_misspelt_pam_kernel_stops_the_campaign_before_it_runs(
+    tmp_path: Path, capsys: pytest.CaptureFixture, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Not one failed row per run (a 1000-run campaign of errors): one line naming PAM_KERNEL, exit 2."""
+    path = write_campaign(tmp_path, small())
+    monkeypatch.setenv("PAM_KERNEL", "numba ")
+    assert cli.main(["run", str(path), "--out", str(tmp_path / "out"), "--engine", "inprocess"]) == 2
+    message = capsys.readouterr().err
+    assert message.count("\n") == 1 and "PAM_KERNEL" in message and "'numba '" in message
+    assert not (tmp_path / "out").exists()
+
+
 def test_failing_run_is_a_row_and_the_campaign_goes_on(tmp_path: Path) -> None:
     body = small(
         nominal={},
