@@ -77,6 +77,17 @@ class Plant:
         # optional: (positions, velocities, efforts, pressures) as lists, = measured_outputs + chamber_pressures
         self._measured_floats = getattr(self.model, "measured_floats", None)
 
+    def check_chambers(self, rig_chambers: tuple[str, ...]) -> None:
+        """The rig file's `rig.chambers` must be the model's (one regulator channel per chamber): a
+        model, or its kernel, reads only its own chambers' commands and would drop the rest."""
+        model = self.model.chambers
+        if len(rig_chambers) != len(model):
+            raise ConfigError(
+                "rig.chambers",
+                f"has {len(rig_chambers)} entries; plant model {self.common.model}"
+                f" has {len(model)} ({', '.join(model)})",
+            )
+
     def advance(self, command_pa: np.ndarray) -> None:
         """Integrate one control period with the regulator commands held (zero-order hold)."""
         command = np.asarray(command_pa, dtype=float)

@@ -67,6 +67,7 @@ class SimulatedSource:
 
     def __init__(self, parameters: dict[str, Any], rig: RigConfig) -> None:
         self.plant = Plant(parameters.get("plant"), rig.timing.period_s, rig.timing.integration_step_s)
+        self.plant.check_chambers(rig.chambers)
 
     def measure(self) -> Measurement:
         return self.plant.measure()

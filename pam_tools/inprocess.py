@@ -75,6 +75,7 @@ def run_inprocess(
     names = (controller, *standby)
     with kernel_override(kernel):
         plant = Plant(parameters["plant"], period, rig.timing.integration_step_s)
+        plant.check_chambers(rig.chambers)
         laws = {name: build_law(rig, parameters, name) for name in names}
     reference = load_scenario(parameters, scenario, len(rig.outputs))
     regulator = PressureRegulator(rig.limits, rig.watchdog, len(rig.chambers), period)

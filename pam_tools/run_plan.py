@@ -196,7 +196,7 @@ def validate(params: dict[str, Any], controllers: list[str], scenario: str) -> R
             f"{rig.timing.integration_step_s:g} s is {steps} steps per control period; at most {MAX_STEPS_PER_PERIOD}",
         )
     plant_section = params.get("plant")  # None: Plant refuses it with one line naming `plant`
-    Plant(plant_section, rig.timing.period_s, rig.timing.integration_step_s)
+    Plant(plant_section, rig.timing.period_s, rig.timing.integration_step_s).check_chambers(rig.chambers)
     for controller in controllers:
         build_law(rig, params, controller)
     load_scenario(params, scenario, len(rig.outputs))

@@ -150,3 +150,18 @@ def test_without_a_writable_numba_cache_the_kernels_compile_uncached() -> None:
     assert result.returncode == 0, result.stderr
     assert result.stdout.split() == ["numba", "True", "True", "True"]
     assert result.stderr.count("numba cache unavailable") == 1 and "Traceback" not in result.stderr
+
+
+def test_a_rig_with_more_chambers_than_its_model_is_refused() -> None:
+    """cylinder_force's model (and kernel) has one chamber; a rig file listing two ran, the second
+    chamber's command silently dropped (both paths). Now one error naming rig.chambers."""
+    from pam_tools.run_plan import validate
+
+    params = read_rig_file(CONFIG / "cylinder_force.yaml")
+    params["rig"]["chambers"] = [*params["rig"]["chambers"], "extra"]
+    defaults = params["rig"]["defaults"]
+    for kernel in ("python", "numba"):
+        with pytest.raises(ConfigError, match=r"rig\.chambers.*2 entries.*cylinder_force.*1"):
+            run_inprocess(params, defaults["controller"], defaults["scenario"], 0.01, kernel=kernel)
+    with pytest.raises(ConfigError, match=r"rig\.chambers"):
+        validate(params, [defaults["controller"]], defaults["scenario"])  # pam-run, before any process
