@@ -17,6 +17,7 @@ all the kernels compile in every process, said once on stderr. A PAM_KERNEL othe
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import functools
 import os
 import sys
@@ -29,7 +30,8 @@ KERNEL_ENV = "PAM_KERNEL"
 KERNELS = ("python", "numba")
 
 
-_override: list[str] = []  # innermost `kernel_override` last
+# the innermost `kernel_override` of this thread (a context variable: threads do not see each other's)
+_override: contextvars.ContextVar[str | None] = contextvars.ContextVar("pam_kernel_override", default=None)
 
 
 def kernel_path(kernel: str | None = None) -> str:
@@ -47,8 +49,8 @@ def kernel_choice(kernel: str | None = None) -> str:
     PAM_KERNEL with it on every rig, so a misspelt value fails also where no model has a kernel."""
     if kernel is not None:
         choice = kernel
-    elif _override:
-        choice = _override[-1]
+    elif (overridden := _override.get()) is not None:
+        choice = overridden
     else:
         choice = os.environ.get(KERNEL_ENV, "numba") or "numba"  # empty: unset
     if choice not in KERNELS:  # exact, lower case: "Numba" is refused, not guessed
@@ -64,11 +66,11 @@ def kernel_override(kernel: str | None) -> Iterator[None]:
         yield
         return
     kernel_path(kernel)  # fails here on an unknown name
-    _override.append(kernel)
+    token = _override.set(kernel)
     try:
         yield
     finally:
-        _override.pop()
+        _override.reset(token)
 
 
 @functools.cache

@@ -165,3 +165,26 @@ def test_a_rig_with_more_chambers_than_its_model_is_refused() -> None:
             run_inprocess(params, defaults["controller"], defaults["scenario"], 0.01, kernel=kernel)
     with pytest.raises(ConfigError, match=r"rig\.chambers"):
         validate(params, [defaults["controller"]], defaults["scenario"])  # pam-run, before any process
+
+
+def test_kernel_override_is_per_thread() -> None:
+    """`run_inprocess(kernel=)` in two threads at once (a threaded Dask worker, a test runner): each
+    thread's models take its own path; the override was one process-wide stack, the last one won."""
+    import threading
+
+    plant = read_rig_file(CONFIG / "single_pam_horizontal.yaml")["plant"]
+    entered, built = threading.Barrier(2), threading.Barrier(2)
+    taken: dict[str, str] = {}
+
+    def build(kernel: str) -> None:
+        with kernel_override(kernel):
+            entered.wait(timeout=10)  # both overrides active now
+            taken[kernel] = build_model(plant).kernel  # type: ignore[attr-defined]
+            built.wait(timeout=10)
+
+    threads = [threading.Thread(target=build, args=(kernel,)) for kernel in ("python", "numba")]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=20)
+    assert taken == {"python": "python", "numba": "numba"}
