@@ -4,6 +4,15 @@ Each kernel is the model's pure-Python `advance` written over float64 scalars an
 same IEEE operations in the same order (comparisons spelled as Python's `max`/`min` evaluate
 them, so NaN takes the same branch), so the kernel and the reference give the same bits
 (`test/pam_sim/test_kernels.py`). The model object builds the constants once and calls the kernel.
+
+Where the paths part: Python's `math` and float `**` raise where IEEE arithmetic (the kernel) gives
+inf or NaN: `math.cos(inf)` (ValueError, the arm at an infinite angle), `x ** 2` or `math.pow` past
+1e308 (OverflowError, the horizontal rig at |v| > 1e154 m/s). Only a run that has already blown up
+gets there; it is an error row on the Python path and inf/NaN (unstable) on the kernel path.
+
+Keeping them equal: a change to a model's `advance` must be made in its kernel too (and in the
+model's `_kernel_constants`); test_kernel_advance_is_the_python_advance_bit_for_bit fails until
+both agree.
 """
 
 from __future__ import annotations

@@ -224,6 +224,9 @@ class FuzzyEsoBlfKernel(FuzzyEsoBlf):
 
     The law's state lives in the kernel's arrays (`state`, and `plays` and `theta`, views of its
     `work` array), read back by `report`; the reference class stays the pure-Python definition.
+    The inherited `eso`, `planner` and `u` are NOT updated (they keep their start values; read
+    `state[fuzzy_eso_kernel.STATE.index("u")]` etc.), and `violations`, `margin`, `steps` only at
+    `report()`.
     """
 
     def __init__(self, config: FuzzyEsoBlfConfig, period_s: float) -> None:

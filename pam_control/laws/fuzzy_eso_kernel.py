@@ -7,7 +7,12 @@ and `@` with BLAS, which differ from libm and a plain loop in the last bit for a
 arguments; the closed loop stays within rounding of the reference (`test/pam_control/
 test_fuzzy_eso_kernel.py` bounds the difference over the rig's default run).
 
-State vector (`FuzzyEsoBlfKernel.state`), in this order: `STATE`.
+As in `pam_sim.kernels`, where Python raises (`(x1 - x1_hat) ** 2` past 1e308: OverflowError) the
+kernel gives inf; only an observer that has already diverged gets there.
+
+State vector (`FuzzyEsoBlfKernel.state`), in this order: `STATE`. A change to `FuzzyEsoBlf.compute`
+(or to its Planner, DirectInverseHysteresis, fuzzy_basis, FuzzyEso) must be made here too:
+`test/pam_control/test_fuzzy_eso_kernel.py` fails until both agree.
 """
 
 from __future__ import annotations
