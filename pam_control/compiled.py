@@ -29,6 +29,11 @@ from pam_interfaces.config import ConfigError
 KERNEL_ENV = "PAM_KERNEL"
 KERNELS = ("python", "numba")
 
+# The errors Python's math and float ** raise where IEEE arithmetic gives inf or NaN; a kernel raises
+# them at the same operation, so a run that blows up fails alike on both paths.
+DOMAIN_ERROR = "math domain error"  # math.sin / math.cos of +-inf: ValueError
+RANGE_ERROR = "(34, 'Numerical result out of range')"  # a float ** past 1e308: OverflowError
+
 
 # the innermost `kernel_override` of this thread (a context variable: threads do not see each other's)
 _override: contextvars.ContextVar[str | None] = contextvars.ContextVar("pam_kernel_override", default=None)

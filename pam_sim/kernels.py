@@ -5,10 +5,10 @@ same IEEE operations in the same order (comparisons spelled as Python's `max`/`m
 them, so NaN takes the same branch), so the kernel and the reference give the same bits
 (`test/pam_sim/test_kernels.py`). The model object builds the constants once and calls the kernel.
 
-Where the paths part: Python's `math` and float `**` raise where IEEE arithmetic (the kernel) gives
-inf or NaN: `math.cos(inf)` (ValueError, the arm at an infinite angle), `x ** 2` or `math.pow` past
-1e308 (OverflowError, the horizontal rig at |v| > 1e154 m/s). Only a run that has already blown up
-gets there; it is an error row on the Python path and inf/NaN (unstable) on the kernel path.
+Python's `math` and float `**` raise where IEEE arithmetic gives inf or NaN: `math.cos(inf)`
+(ValueError, the arm at an infinite angle), `x ** 2` past 1e308 (OverflowError, the horizontal rig
+at |v| > 1e154 m/s). Each kernel checks for those arguments and raises the same error with the same
+message (`DOMAIN_ERROR`, `RANGE_ERROR`), so a run that blows up is an error row on both paths.
 
 Keeping them equal: a change to a model's `advance` must be made in its kernel too (and in the
 model's `_kernel_constants`); test_kernel_advance_is_the_python_advance_bit_for_bit fails until
@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from pam_control.compiled import DOMAIN_ERROR, RANGE_ERROR
 from pam_interfaces.units import PA_PER_BAR
 
 # cylinder_force: order of the constants array built by CylinderForceModel
@@ -60,6 +61,8 @@ def cylinder_advance(
     contact_k, contact_c = constants[14], constants[15]
     end_stop, end_stop_k, end_stop_damping = constants[16], constants[17], constants[18]
     for _ in range(steps):
+        if disturbed and not t < start and math.isinf(omega * t):
+            raise ValueError(DOMAIN_ERROR)
         u = u_command + (amplitude * math.sin(omega * t) if disturbed and not t < start else 0.0)
         p_bar, rate_bar = pressure / PA_PER_BAR, rate / PA_PER_BAR
         rate_bar = (rate_bar + dt * (a * u - c * p_bar - offset)) / valve_denominator
@@ -118,7 +121,11 @@ def horizontal_advance(state: np.ndarray, constants: np.ndarray, command: float,
     k0, k1, mass, two = constants[12], constants[13], constants[14], constants[15]
     for _ in range(steps):
         pressure = pressure + (command - pressure) * lag
-        g = coulomb + static_excess * math.exp(-math.pow(v / stribeck, two))  # friction_limit
+        v_ratio = v / stribeck
+        v_ratio_sq = math.pow(v_ratio, two)
+        if math.isinf(v_ratio_sq) and not math.isinf(v_ratio):
+            raise OverflowError(RANGE_ERROR)
+        g = coulomb + static_excess * math.exp(-v_ratio_sq)  # friction_limit
         z_new = (z + dt * v) / (1.0 + dt_sigma0 * abs(v) / g) if g > 0.0 else 0.0
         z_dot = (z_new - z) / dt
         friction = sigma0 * z_new + sigma1 * z_dot
@@ -180,6 +187,8 @@ def arm_advance(
     for _ in range(steps):
         p1 = p1 + (c1 - p1) * lag
         p2 = p2 + (c2 - p2) * lag
+        if math.isinf(th1) or math.isinf(th2) or math.isinf(th1 + th2):  # cos / sin of them below
+            raise ValueError(DOMAIN_ERROR)
         c = math.cos(th2)  # mass_matrix
         m11 = m11_base + m2 * (m11_lengths + l1l2 * c)
         m12 = i2 + m2 * (m12_lengths + m12_cos * c)

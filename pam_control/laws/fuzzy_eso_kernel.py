@@ -7,8 +7,8 @@ and `@` with BLAS, which differ from libm and a plain loop in the last bit for a
 arguments; the closed loop stays within rounding of the reference (`test/pam_control/
 test_fuzzy_eso_kernel.py` bounds the difference over the rig's default run).
 
-As in `pam_sim.kernels`, where Python raises (`(x1 - x1_hat) ** 2` past 1e308: OverflowError) the
-kernel gives inf; only an observer that has already diverged gets there.
+As in `pam_sim.kernels`, where Python's float `**` raises (past 1e308: OverflowError, e.g. a 1e200 Pa
+reading) the kernel raises the same error at the same operation.
 
 State vector (`FuzzyEsoBlfKernel.state`), in this order: `STATE`. A change to `FuzzyEsoBlf.compute`
 (or to its Planner, DirectInverseHysteresis, fuzzy_basis, FuzzyEso) must be made here too:
@@ -21,6 +21,7 @@ import math
 
 import numpy as np
 
+from pam_control.compiled import RANGE_ERROR
 from pam_interfaces.units import PA_PER_BAR
 
 STATE = (
@@ -194,7 +195,10 @@ def fuzzy_eso_blf_tick(
         g1 = c[9] - z1 * z1
     zeta_sum = c[11] + c[12]
     alpha = -c[5] * z1 - 0.5 * zeta_sum * z1 / g1 + yd_rate  # Eq. 20
-    dalpha_dx1 = -c[5] - 0.5 * zeta_sum * (c[9] + z1 * z1) / math.pow(g1, two)
+    g1_sq = math.pow(g1, two)
+    if math.isinf(g1_sq) and not math.isinf(g1):  # Python's g1**2 raises
+        raise OverflowError(RANGE_ERROR)
+    dalpha_dx1 = -c[5] - 0.5 * zeta_sum * (c[9] + z1 * z1) / g1_sq
     z2 = x2 - alpha
     margin = mb2 - abs(z2)
     s[16] = margin if margin < s[16] else s[16]
@@ -204,6 +208,9 @@ def fuzzy_eso_blf_tick(
     if g2 <= 0.0:
         z2 = math.copysign(0.999 * mb2, z2)
         g2 = c[10] - z2 * z2
+    dalpha_sq = math.pow(dalpha_dx1, two)
+    if math.isinf(dalpha_sq) and not math.isinf(dalpha_dx1):  # Python's dalpha_dx1**2 raises
+        raise OverflowError(RANGE_ERROR)
     u = (
         -c[6] * z2
         + c[23] * x2
@@ -215,7 +222,7 @@ def fuzzy_eso_blf_tick(
         - dalpha_dx1 * yd_rate
         + yd_accel
         - g2 * z2 / (2.0 * c[11])
-        - 0.5 * c[13] * math.pow(dalpha_dx1, two) * z2 / g2
+        - 0.5 * c[13] * dalpha_sq * z2 / g2
         - 0.5 * c[14] * z2 / g2
     ) / c[22]  # Eq. 21
     gain, leak = c[18] * z2 / g2, c[18] * c[19]
@@ -225,7 +232,10 @@ def fuzzy_eso_blf_tick(
     u = c[21] if c[21] < u else u  # min(u, u_max)
     s[12] = u
     s[18] += 1.0
-    s[17] += math.pow(x1 - x1_hat, two)
+    error_sq = math.pow(x1 - x1_hat, two)
+    if math.isinf(error_sq) and not math.isinf(x1 - x1_hat):  # Python's (x1 - x1_hat) ** 2 raises
+        raise OverflowError(RANGE_ERROR)
+    s[17] += error_sq
     out = np.empty(1)
     out[0] = u * c[22] / c[24] * PA_PER_BAR
     return out

@@ -87,3 +87,23 @@ def test_nan_measurement_propagates_alike() -> None:
         assert np.isnan(a[150:]).all() and not np.isnan(a[:150]).any(), field
         assert np.max(np.abs(a[:150] - b[:150])) <= 1e-7
         assert python.report() == kernel.report(), field
+
+
+def test_an_absurd_pressure_raises_alike() -> None:
+    """A 1e200 Pa reading: the Python law raises OverflowError (its `(x1 - x1_hat) ** 2`); the kernel
+    raised nothing and went on (setpoint 0). Now both raise the same error at the same tick."""
+    ticks = _recorded(0.12)
+    python, kernel = _laws()
+    outcomes = []
+    for law in (python, kernel):
+        for k, tick in enumerate(ticks):
+            m = tick.measurement
+            if k == 100:
+                m = Measurement(m.position, m.velocity, m.effort, np.array([1e200]))
+            try:
+                with np.errstate(over="ignore"):  # numpy's square in the fuzzy basis overflows first
+                    law.compute(0.0, m, tick.reference)
+            except OverflowError as error:
+                outcomes.append((k, str(error)))
+                break
+    assert outcomes[0] == outcomes[1] and outcomes[0][0] == 100

@@ -188,3 +188,33 @@ def test_kernel_override_is_per_thread() -> None:
     for thread in threads:
         thread.join(timeout=20)
     assert taken == {"python": "python", "numba": "numba"}
+
+
+def _outcome(advance: object, *args: object) -> object:
+    """The advanced state, or the exception (type and message) the call raised."""
+    try:
+        return advance(*args)  # type: ignore[operator]
+    except (ValueError, OverflowError) as error:
+        return f"{type(error).__name__}: {error}"
+
+
+@pytest.mark.parametrize("rig", KERNEL_RIGS)
+def test_a_blown_up_state_raises_alike(rig: str) -> None:
+    """Where Python's math raises (cos of an infinite angle: ValueError; a float ** 2 past 1e308:
+    OverflowError) the kernel raises the same error; elsewhere inf and NaN propagate alike."""
+    reference, kernel, dt, substeps = _models(rig)
+    command = np.full(len(reference.chambers), 2.0e5)  # type: ignore[attr-defined]
+    raised = 0
+    for value in (math.inf, -math.inf, 1e200, -1e200):
+        for entry in range(len(reference.initial_state())):  # type: ignore[attr-defined]
+            state = reference.initial_state().copy()  # type: ignore[attr-defined]
+            state[entry] = value
+            with np.errstate(all="ignore"):
+                a = _outcome(reference.advance, state, command, dt, substeps)  # type: ignore[attr-defined]
+                b = _outcome(kernel.advance, state, command, dt, substeps)  # type: ignore[attr-defined]
+            if isinstance(a, str) or isinstance(b, str):
+                assert a == b, (value, entry)
+                raised += 1
+            else:
+                assert np.array_equal(a, b, equal_nan=True), (value, entry)
+    assert raised > 0 or rig == "cylinder_force"  # the cylinder's kernel has no raising call
