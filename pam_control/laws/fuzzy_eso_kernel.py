@@ -113,17 +113,22 @@ def fuzzy_eso_blf_tick(
     poly = work[start + n_plays : start + n_plays + n_poly]
     weights = work[start + n_plays + n_poly : start + 2 * n_plays + n_poly]
     centres = work[start + 2 * n_plays + n_poly : start + 2 * n_plays + n_poly + n_rules]
-    s, c = state, constants
-    dt, two = c[0], c[25]
+    s, c = state, constants  # the constants by name, in `CONSTANTS` order
+    dt, acceleration_filter, moving_mass, rate_filter, k_h = c[0], c[1], c[2], c[3], c[4]
+    k1, k2, mb1, mb2, mb1_sq = c[5], c[6], c[7], c[8], c[9]
+    mb2_sq, zeta11, zeta12, zeta21, zeta22 = c[10], c[11], c[12], c[13], c[14]
+    lambda0, lambda0_sq, lambda0_cube, sigma_theta, varsigma_theta = c[15], c[16], c[17], c[18], c[19]
+    u_min, u_max, valve_a, valve_b, valve_c = c[20], c[21], c[22], c[23], c[24]
+    two = c[25]
     x1 = pressure_pa / PA_PER_BAR
     # Planner.step: Eq. 8 with the filtered acceleration, Eq. 9 by the inverse model
     if s[1] != 0.0:
         raw = (piston_velocity - s[0]) / dt
-        s[2] += dt / (c[1] + dt) * (raw - s[2])
+        s[2] += dt / (acceleration_filter + dt) * (raw - s[2])
     s[0], s[1] = piston_velocity, 1.0
-    force = force_ref_n + c[2] * s[2]
+    force = force_ref_n + moving_mass * s[2]
     force = force if (force >= 0.0 or math.isnan(force)) else 0.0  # np.maximum(force, 0.0): NaN passes
-    f = c[4] * force  # DirectInverseHysteresis: k_h * contact_force(F), contact_force(F >= 0) = F
+    f = k_h * force  # DirectInverseHysteresis: k_h * contact_force(F), contact_force(F >= 0) = F
     if s[8] == 0.0:
         for i in range(n_plays):
             v = f - thresholds[i]
@@ -143,7 +148,7 @@ def fuzzy_eso_blf_tick(
     inverse = np.dot(poly, powers) + np.dot(weights, plays)  # np.dot: the same BLAS ddot as numpy's `@`
     p_d = 0.0 if inverse < 0.0 else inverse  # max(inverse, 0.0)
     if s[4] != 0.0:
-        alpha_f = dt / (c[3] + dt)
+        alpha_f = dt / (rate_filter + dt)
         rate = s[5] + alpha_f * ((p_d - s[3]) / dt - s[5])
         s[6] += alpha_f * ((rate - s[5]) / dt - s[6])
         s[5] = rate
@@ -174,62 +179,61 @@ def fuzzy_eso_blf_tick(
             phi[i] = 1.0 / n_rules
     fuzzy = np.dot(theta, phi)
     # FuzzyEso.step: Eq. 11 by forward Euler
-    l0 = c[15]
+    l0 = lambda0
     e = x1 - s[9]
     d_x1 = s[10] + 3.0 * l0 * e
-    d_x2 = c[22] * s[12] - c[23] * s[10] - c[24] * x1 + fuzzy + s[11] + 3.0 * l0 * l0 * e
-    d_xe = c[17] * e
+    d_x2 = valve_a * s[12] - valve_b * s[10] - valve_c * x1 + fuzzy + s[11] + 3.0 * l0 * l0 * e
+    d_xe = lambda0_cube * e
     s[9] += dt * d_x1
     s[10] += dt * d_x2
     s[11] += dt * d_xe
     x2, xe, x1_hat = s[10], s[11], s[9]
-    mb1, mb2 = c[7], c[8]
     z1 = x1 - y_d
     margin = mb1 - abs(z1)
     s[15] = margin if margin < s[15] else s[15]  # min(margin, m)
     if abs(z1) >= mb1:
         s[13] += 1.0
-    g1 = c[9] - z1 * z1
+    g1 = mb1_sq - z1 * z1
     if g1 <= 0.0:
         z1 = math.copysign(0.999 * mb1, z1)
-        g1 = c[9] - z1 * z1
-    zeta_sum = c[11] + c[12]
-    alpha = -c[5] * z1 - 0.5 * zeta_sum * z1 / g1 + yd_rate  # Eq. 20
+        g1 = mb1_sq - z1 * z1
+    zeta_sum = zeta11 + zeta12
+    alpha = -k1 * z1 - 0.5 * zeta_sum * z1 / g1 + yd_rate  # Eq. 20
     g1_sq = math.pow(g1, two)
     if math.isinf(g1_sq) and not math.isinf(g1):  # Python's g1**2 raises
         raise OverflowError(RANGE_ERROR)
-    dalpha_dx1 = -c[5] - 0.5 * zeta_sum * (c[9] + z1 * z1) / g1_sq
+    dalpha_dx1 = -k1 - 0.5 * zeta_sum * (mb1_sq + z1 * z1) / g1_sq
     z2 = x2 - alpha
     margin = mb2 - abs(z2)
     s[16] = margin if margin < s[16] else s[16]
     if abs(z2) >= mb2:
         s[14] += 1.0
-    g2 = c[10] - z2 * z2
+    g2 = mb2_sq - z2 * z2
     if g2 <= 0.0:
         z2 = math.copysign(0.999 * mb2, z2)
-        g2 = c[10] - z2 * z2
+        g2 = mb2_sq - z2 * z2
     dalpha_sq = math.pow(dalpha_dx1, two)
     if math.isinf(dalpha_sq) and not math.isinf(dalpha_dx1):  # Python's dalpha_dx1**2 raises
         raise OverflowError(RANGE_ERROR)
     u = (
-        -c[6] * z2
-        + c[23] * x2
-        + c[24] * x1
+        -k2 * z2
+        + valve_b * x2
+        + valve_c * x1
         - fuzzy
         - xe
-        - 3.0 * c[16] * (x1 - x1_hat)
+        - 3.0 * lambda0_sq * (x1 - x1_hat)
         + dalpha_dx1 * x2
         - dalpha_dx1 * yd_rate
         + yd_accel
-        - g2 * z2 / (2.0 * c[11])
-        - 0.5 * c[13] * dalpha_sq * z2 / g2
-        - 0.5 * c[14] * z2 / g2
-    ) / c[22]  # Eq. 21
-    gain, leak = c[18] * z2 / g2, c[18] * c[19]
+        - g2 * z2 / (2.0 * zeta11)
+        - 0.5 * zeta21 * dalpha_sq * z2 / g2
+        - 0.5 * zeta22 * z2 / g2
+    ) / valve_a  # Eq. 21
+    gain, leak = sigma_theta * z2 / g2, sigma_theta * varsigma_theta
     for i in range(n_rules):  # Eq. 22
         theta[i] += dt * (gain * phi[i] - leak * theta[i])
-    u = c[20] if c[20] > u else u  # max(u, u_min)
-    u = c[21] if c[21] < u else u  # min(u, u_max)
+    u = u_min if u_min > u else u  # max(u, u_min)
+    u = u_max if u_max < u else u  # min(u, u_max)
     s[12] = u
     s[18] += 1.0
     error_sq = math.pow(x1 - x1_hat, two)
@@ -237,5 +241,5 @@ def fuzzy_eso_blf_tick(
         raise OverflowError(RANGE_ERROR)
     s[17] += error_sq
     out = np.empty(1)
-    out[0] = u * c[22] / c[24] * PA_PER_BAR
+    out[0] = u * valve_a / valve_c * PA_PER_BAR
     return out
