@@ -2,10 +2,11 @@
 
 `FuzzyEsoBlf.compute` written over float64 scalars and arrays, operation for operation (Python's
 `max`/`min` spelled as the comparisons they make, so NaN takes the same branch). It is NOT bit
-identical to the reference: numpy evaluates `exp` and `**` of arrays with its own SIMD routines
-and `@` with BLAS, which differ from libm and a plain loop in the last bit for a few per cent of
-arguments; the closed loop stays within rounding of the reference (`test/pam_control/
-test_fuzzy_eso_kernel.py` bounds the difference over the rig's default run).
+identical to the reference: numpy evaluates `exp` and `**` of arrays with its own SIMD routines,
+which differ from libm's (used here) in the last bit for a few per cent of arguments; `@` is called
+as the same BLAS `np.dot` and numpy's pairwise sum is copied, so those agree. The closed loop stays
+within rounding of the reference: `test/pam_control/test_fuzzy_eso_kernel.py` bounds setpoints to
+1e-12 bar (1e-7 Pa) over the rig's default run (measured over 30 s: 2e-9 Pa, 5e-13 N).
 
 As in `pam_sim.kernels`, where Python's float `**` raises (past 1e308: OverflowError, e.g. a 1e200 Pa
 reading) the kernel raises the same error at the same operation.

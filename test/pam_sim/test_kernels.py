@@ -217,4 +217,4 @@ def test_a_blown_up_state_raises_alike(rig: str) -> None:
                 raised += 1
             else:
                 assert np.array_equal(a, b, equal_nan=True), (value, entry)
-    assert raised > 0 or rig == "cylinder_force"  # the cylinder's kernel has no raising call
+    assert raised > 0 or rig == "cylinder_force"  # the cylinder raises only with its disturbance on
