@@ -115,3 +115,106 @@ def test_without_numba_the_python_path_runs_and_says_so_once() -> None:
     lines = result.stdout.split()
     assert lines[:2] == ["python", "python"] and float(lines[2]) >= 0.0
     assert result.stderr.count("numba unavailable") == 1 and "pure-Python path" in result.stderr
+
+
+def test_an_unknown_pam_kernel_is_refused_on_every_rig(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A misspelt PAM_KERNEL is one error naming it, also on a rig whose model has no kernel
+    (it was silently ignored there), before numba is imported."""
+    monkeypatch.setenv("PAM_KERNEL", "Python")
+    for rig in ("single_pam", "ankle", "cylinder_force"):
+        with pytest.raises(ConfigError, match=r"PAM_KERNEL.*'Python'"):
+            build_model(read_rig_file(CONFIG / f"{rig}.yaml")["plant"])
+
+
+def test_without_a_writable_numba_cache_the_kernels_compile_uncached() -> None:
+    """A read-only source tree and no writable ~/.cache (numba: "no locator available") is one line
+    on stderr, not a traceback: the kernels compile in each process and give the same bits."""
+    code = (
+        "import numpy as np, numba.core.caching as caching\n"
+        "caching.CacheImpl._locator_classes = []  # what numba finds with no writable cache directory\n"
+        "from pam_control.compiled import kernel_override\n"
+        "from pam_interfaces.rig import read_rig_file\n"
+        "from pam_sim.models import build_model\n"
+        f"plant = read_rig_file({str(CONFIG / 'single_pam_horizontal.yaml')!r})['plant']\n"
+        "from pam_control.compiled import compiled\n"
+        "from pam_sim import kernels\n"
+        "compiled(kernels.arm_advance)  # a second kernel: still one line\n"
+        "models = []\n"
+        "for kernel in ('python', 'numba', 'numba'):\n"
+        "    with kernel_override(kernel):\n"
+        "        models.append(build_model(plant))\n"
+        "a, b, c = (m.advance(m.initial_state(), np.array([3.0e5]), 1e-4, 500) for m in models)\n"
+        "print(models[1].kernel, np.array_equal(a, b), np.array_equal(a, c), a[0] != 0.0)\n"
+    )
+    result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["numba", "True", "True", "True"]
+    assert result.stderr.count("numba cache unavailable") == 1 and "Traceback" not in result.stderr
+
+
+def test_a_rig_with_more_chambers_than_its_model_is_refused() -> None:
+    """cylinder_force's model (and kernel) has one chamber; a rig file listing two ran, the second
+    chamber's command silently dropped (both paths). Now one error naming rig.chambers."""
+    from pam_tools.run_plan import validate
+
+    params = read_rig_file(CONFIG / "cylinder_force.yaml")
+    params["rig"]["chambers"] = [*params["rig"]["chambers"], "extra"]
+    defaults = params["rig"]["defaults"]
+    for kernel in ("python", "numba"):
+        with pytest.raises(ConfigError, match=r"rig\.chambers.*2 entries.*cylinder_force.*1"):
+            run_inprocess(params, defaults["controller"], defaults["scenario"], 0.01, kernel=kernel)
+    with pytest.raises(ConfigError, match=r"rig\.chambers"):
+        validate(params, [defaults["controller"]], defaults["scenario"])  # pam-run, before any process
+
+
+def test_kernel_override_is_per_thread() -> None:
+    """`run_inprocess(kernel=)` in two threads at once (a threaded Dask worker, a test runner): each
+    thread's models take its own path; the override was one process-wide stack, the last one won."""
+    import threading
+
+    plant = read_rig_file(CONFIG / "single_pam_horizontal.yaml")["plant"]
+    entered, built = threading.Barrier(2), threading.Barrier(2)
+    taken: dict[str, str] = {}
+
+    def build(kernel: str) -> None:
+        with kernel_override(kernel):
+            entered.wait(timeout=10)  # both overrides active now
+            taken[kernel] = build_model(plant).kernel  # type: ignore[attr-defined]
+            built.wait(timeout=10)
+
+    threads = [threading.Thread(target=build, args=(kernel,)) for kernel in ("python", "numba")]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=20)
+    assert taken == {"python": "python", "numba": "numba"}
+
+
+def _outcome(advance: object, *args: object) -> object:
+    """The advanced state, or the exception (type and message) the call raised."""
+    try:
+        return advance(*args)  # type: ignore[operator]
+    except (ValueError, OverflowError) as error:
+        return f"{type(error).__name__}: {error}"
+
+
+@pytest.mark.parametrize("rig", KERNEL_RIGS)
+def test_a_blown_up_state_raises_alike(rig: str) -> None:
+    """Where Python's math raises (cos of an infinite angle: ValueError; a float ** 2 past 1e308:
+    OverflowError) the kernel raises the same error; elsewhere inf and NaN propagate alike."""
+    reference, kernel, dt, substeps = _models(rig)
+    command = np.full(len(reference.chambers), 2.0e5)  # type: ignore[attr-defined]
+    raised = 0
+    for value in (math.inf, -math.inf, 1e200, -1e200):
+        for entry in range(len(reference.initial_state())):  # type: ignore[attr-defined]
+            state = reference.initial_state().copy()  # type: ignore[attr-defined]
+            state[entry] = value
+            with np.errstate(all="ignore"):
+                a = _outcome(reference.advance, state, command, dt, substeps)  # type: ignore[attr-defined]
+                b = _outcome(kernel.advance, state, command, dt, substeps)  # type: ignore[attr-defined]
+            if isinstance(a, str) or isinstance(b, str):
+                assert a == b, (value, entry)
+                raised += 1
+            else:
+                assert np.array_equal(a, b, equal_nan=True), (value, entry)
+    assert raised > 0 or rig == "cylinder_force"  # the cylinder raises only with its disturbance on
