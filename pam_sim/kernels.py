@@ -10,6 +10,12 @@ Python's `math` and float `**` raise where IEEE arithmetic gives inf or NaN: `ma
 at |v| > 1e154 m/s). Each kernel checks for those arguments and raises the same error with the same
 message (`DOMAIN_ERROR`, `RANGE_ERROR`), so a run that blows up is an error row on both paths.
 
+WARM_UP: numba loads a kernel's machine code from its cache (or compiles it) at the first call of a
+signature, 30-100 ms per kernel. A model (and the fuzzy_eso_blf law) built on the numba path
+therefore calls its kernel once when built, with 0 fine steps (on copies for the law): in realtime
+that first call fell on the first ticks (cylinder, 1 kHz, SCHED_FIFO, idle: latency p99 120-138 ms
+and 935-948 Hz achieved, against 1.4-21 ms and 983-994 Hz with PAM_KERNEL=python).
+
 Keeping them equal: a change to a model's `advance` must be made in its kernel too (and in the
 model's `_kernel_constants`); test_kernel_advance_is_the_python_advance_bit_for_bit fails until
 both agree.

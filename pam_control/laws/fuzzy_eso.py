@@ -277,6 +277,9 @@ class FuzzyEsoBlfKernel(FuzzyEsoBlf):
         for name, values in arrays.items():
             self._work[layout[name]] = values
         self.plays, self.theta = self._work[layout["plays"]], self._work[layout["theta"]]  # views: the kernel's
+        # on copies: numba loads (or compiles) the machine code at a signature's first call; see
+        # pam_sim.kernels.WARM_UP (realtime: not on the first ticks)
+        self._tick(self.state.copy(), self._constants, self._work.copy(), *self._sizes, 1e5, 0.0, 0.0)
 
     def reset(self, measurement: Measurement, applied_pa: np.ndarray) -> None:
         p, i = self.config.planner, self._index

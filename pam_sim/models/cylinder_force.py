@@ -74,6 +74,7 @@ class CylinderForceModel:
             self._kernel = compiled(kernels.cylinder_advance)
             self._constants = self._kernel_constants()
             self.advance = self._advance_kernel  # type: ignore[method-assign]  # same signature, same bits
+            self._advance_kernel(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
 
     def initial_state(self) -> np.ndarray:
         """At rest on the end stop, unpressurised."""

@@ -118,6 +118,7 @@ class DualPamArmModel:
                 [float(getattr(m, name)) for m in self.muscles for name in kernels.MUSCLE_COEFFICIENTS]
             )
             self.advance = self._advance_kernel  # type: ignore[method-assign]  # same signature, same bits
+            self._advance_kernel(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
 
     # --- geometry (Eq. 1-2) -----------------------------------------------------------
     def muscle_length(self, i: int, theta: float) -> float:

@@ -71,6 +71,7 @@ class HorizontalPamModel:
             self._kernel = compiled(kernels.horizontal_advance)
             self._constants: dict[float, np.ndarray] = {}  # by dt (the lag factor depends on it)
             self.advance = self._advance_kernel  # type: ignore[method-assign]  # same signature, same bits
+            self._advance_kernel(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
 
     def initial_state(self) -> np.ndarray:
         return np.zeros(4)

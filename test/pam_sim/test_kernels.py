@@ -218,3 +218,31 @@ def test_a_blown_up_state_raises_alike(rig: str) -> None:
             else:
                 assert np.array_equal(a, b, equal_nan=True), (value, entry)
     assert raised > 0 or rig == "cylinder_force"  # the cylinder raises only with its disturbance on
+
+
+def test_kernels_are_loaded_when_built_not_on_the_first_tick() -> None:
+    """numba loads a kernel's machine code at a signature's first call (30-100 ms); a model or law built
+    on the numba path makes that call itself (`pam_sim.kernels` WARM_UP), so a realtime loop's first
+    ticks do not pay it (cylinder at 1 kHz: latency p99 120-138 ms before). A fresh process: the kernels
+    of this one are loaded already."""
+    script = """
+from pam_control.compiled import kernel_override
+from pam_control.laws import build_law
+from pam_interfaces.rig import read_rig_file, rig_section
+from pam_sim.models import build_model
+from test.conftest import CONFIG
+loaded = {}
+with kernel_override("numba"):
+    for rig in ("single_pam_horizontal", "dual_pam_arm", "cylinder_force"):
+        params = read_rig_file(CONFIG / f"{rig}.yaml")
+        loaded[rig] = len(build_model(params["plant"])._kernel.signatures)
+        if rig == "cylinder_force":
+            law = build_law(rig_section(params), params, "fuzzy_eso_blf")
+            loaded["fuzzy_eso_blf"] = len(law._tick.signatures)
+print(loaded)
+"""
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=False)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert done.stdout.strip() == str(
+        {k: 1 for k in ("single_pam_horizontal", "dual_pam_arm", "cylinder_force", "fuzzy_eso_blf")}
+    ), done.stdout
