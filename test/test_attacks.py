@@ -228,6 +228,10 @@ def attack(rogue: Rogue) -> dict[str, Any]:
     }
 
 
+def stamp_ns(msg: Any) -> int:
+    return msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+
+
 def stamp_s(msg: Any) -> float:
     return msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
 
@@ -353,7 +357,10 @@ def test_second_publisher_on_applied_ends_the_run_safe(tmp_path: Path, ros_domai
     plant = [s for a in data["/diagnostics"].messages for s in a.status if s.name == "plant_sim"]
     assert any(s.level in (2, b"\x02") and "pressure/applied has publishers" in s.message for s in plant)
     dropped = max(int(kv.value) for s in plant for kv in s.values if kv.key == "foreign_applied_dropped")
-    assert dropped >= 1
+    # realtime: the plant's 0.2 s publisher check can see the rogue's endpoint (discovery) before its first
+    # message is delivered (matching), and then ends the run before there is one to drop (a clean-clone CI
+    # run: 0 dropped, detected, chamber untouched); lockstep's run waits 20 s, so messages come first
+    assert dropped >= 1 or mode == "realtime"
     print(
         f"{mode}: rogue on pressure/applied detected {detected_s - first:.3f} s after its first message ({sent} sent,"
         f" {dropped} dropped by the plant); chamber max {measured.max():.0f} Pa"
@@ -370,16 +377,19 @@ def kill_regulator(out: Path) -> None:
 
 def assert_plant_safe_within_two_periods(data: dict[str, Any]) -> None:
     """Realtime, 100 Hz, regulator SIGKILLed: the plant's own watch on the applied stream went safe in time."""
-    last_applied_ns = data["/pam/pressure/applied"].times_ns[-1]
+    # by the plant's own tick stamps (its sample times), not the recorder's receive times: the recorder takes
+    # the topics of one wake-up in a fixed order, so a stale report queued with the last applied pressure could
+    # be logged before it (a clean-clone CI run: no report "after" the last applied)
+    last_applied_ns = stamp_ns(data["/pam/pressure/applied"].messages[-1])
     stale = [
-        t
-        for t, a in zip(data["/diagnostics"].times_ns, data["/diagnostics"].messages, strict=True)
+        stamp_ns(a)
+        for a in data["/diagnostics"].messages
         for s in a.status
-        if s.name == "plant_sim" and "applied stream stale" in s.message and t > last_applied_ns
+        if s.name == "plant_sim" and "applied stream stale" in s.message and stamp_ns(a) > last_applied_ns
     ]
     assert stale, "the plant never reported the stale applied stream"
     time_to_safe = (stale[0] - last_applied_ns) / 1e9
-    # the plant's 2nd tick without a new command is safe: 2 periods after it applied the last one, which had
-    # come up to one period before that tick; 10 ms for timer wake-up and the recorder
+    # the last applied pressure answers tick k (stamped k); the plant's 2nd tick without a new command after it
+    # is safe, at most 3 periods after k; 10 ms for timer wake-up
     assert time_to_safe <= 3 * PERIOD + 0.010
-    print(f"regulator killed: plant safe {time_to_safe * 1e3:.1f} ms after the last applied pressure arrived")
+    print(f"regulator killed: plant safe at its tick {time_to_safe * 1e3:.1f} ms after the last answered tick")
