@@ -25,6 +25,11 @@ from pam_tools.run_plan import NodeLaunch, RunPlan
 
 STOP_ORDER = ("plant", "controller", "reference", "regulator", "live", "recorder")
 POLL_INTERVAL_S = 0.1
+# a dead regulator: the plant's own applied watch goes safe within 2 of its periods (40 ms at the slowest
+# shipped rate, 50 Hz); the teardown waits this long first, so that safe state is the plant's and is
+# recorded (stopped at once, a death seen within 20 ms of a 100 Hz plant's watch ended the plant before it:
+# no stale report in the bag, 2 of 5 clean-clone CI tries of test_attacks[realtime])
+REGULATOR_DEATH_GRACE_S = 0.2
 
 
 class Ticker(typing.Protocol):
@@ -134,6 +139,8 @@ def supervise(
                 print(f"pam-run: controller {process.name} exited with code {code}; the run goes on", file=sys.stderr)
                 lost.append(process)
                 continue
+            if process.role == "regulator":
+                time.sleep(REGULATOR_DEATH_GRACE_S)
             return process, lost
         progress.poll()
         time.sleep(POLL_INTERVAL_S)
