@@ -29,11 +29,11 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def campaign_file(tmp_path: Path, values: int) -> Path:
+def campaign_file(tmp_path: Path, values: int, duration_s: float = 1.0) -> Path:
     masses = [round(-0.2 + 0.4 * i / max(values - 1, 1), 6) for i in range(values)]
     body = {
         "name": "engines",
-        "duration_s": 1.0,
+        "duration_s": duration_s,
         "seed": 2,
         "rigs": {
             "single_pam": {"file": str(CONFIG / "single_pam.yaml"), "controllers": ["pid"]},
@@ -135,7 +135,9 @@ def test_in_process_local_cluster_and_scheduler_give_identical_tables(tmp_path: 
 
 def test_worker_killed_mid_campaign_loses_no_row(tmp_path: Path, dask_cluster) -> None:
     address, workers = dask_cluster
-    path = campaign_file(tmp_path, 8)
+    # 20 s runs (~50-100 ms each with the compiled kernels): 1 s runs let the 20-run campaign finish between
+    # two polls of the table, before the kill (a clean-clone CI failure: 20 rows when killed)
+    path = campaign_file(tmp_path, 8, duration_s=20.0)
     reference = tmp_path / "reference"
     cli.run_campaign(load_campaign(path), reference, InProcessEngine(), progress=False)
     wait_for_workers(address, 2)
