@@ -9,6 +9,9 @@
   state, pressure/measured and reference of that tick and pressure/applied of the tick
   before have all arrived (lockstep), or on each state with the latest of the others
   (realtime). The node only feeds the synchroniser and runs the law on what it releases.
+- Inputs only from their rightful publisher (`pam_ros.provenance`: the plant, the reference
+  node, the regulator): a second publisher's messages are dropped and counted
+  (`foreign_dropped`), else a stray state stamped on the tick grid ran the law.
 - Output goes to pressure/setpoint only (`header.frame_id` = this controller); limits live
   in the regulator, whose selector lets one controller through.
 - Hot standby, bumpless: while the applied pressure came from someone else, the law is
@@ -39,6 +42,7 @@ from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.diagnostics import Diagnostics
 from pam_ros.endpoints import data_subscription, message_class
 from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.provenance import FirstPublisher
 from pam_ros.qos import qos
 from pam_ros.runner import run_node
 
@@ -69,6 +73,7 @@ class ControllerNode(LifecycleNode):
         self.config_error: ConfigError | None = None
         self.setpoint_pub: Any = None
         self.subscriptions_by_topic: dict[str, Any] = {}
+        self.sources: dict[str, FirstPublisher] = {}  # topic -> its rightful publisher (made with the endpoints)
         self.diagnostics: Diagnostics | None = None
         self.barrier: GraphBarrier | None = None
 
@@ -98,8 +103,12 @@ class ControllerNode(LifecycleNode):
             if entry.publisher == ROLE:
                 self.setpoint_pub = self.create_lifecycle_publisher(message_class(entry.msg_type), name, qos(entry.qos))
             elif ROLE in entry.subscribers:
+                self.sources[entry.name] = FirstPublisher(self, name)
                 self.subscriptions_by_topic[entry.name] = data_subscription(
-                    self, message_class(entry.msg_type), name, self._feeder(SYNC_KINDS[entry.name])
+                    self,
+                    message_class(entry.msg_type),
+                    name,
+                    self._feeder(SYNC_KINDS[entry.name], self.sources[entry.name]),
                 )
         self.diagnostics = Diagnostics(self, self.controller_name)
         self.barrier = GraphBarrier(self, ROLE, namespace)
@@ -118,6 +127,7 @@ class ControllerNode(LifecycleNode):
         for sub in self.subscriptions_by_topic.values():
             self.destroy_subscription(sub)
         self.subscriptions_by_topic.clear()
+        self.sources.clear()
         if self.setpoint_pub is not None:
             self.destroy_lifecycle_publisher(self.setpoint_pub)
             self.setpoint_pub = None
@@ -156,11 +166,12 @@ class ControllerNode(LifecycleNode):
         return super().on_shutdown(state)
 
     # --- data -----------------------------------------------------------------------
-    def _feeder(self, kind: str) -> Callable[[Any], None]:
-        """The subscription callback of one stream: feed the synchroniser, run a released tick."""
+    def _feeder(self, kind: str, source: FirstPublisher) -> Callable[[Any, Any], None]:
+        """The subscription callback of one stream: feed the synchroniser (what the rightful
+        publisher sent), run a released tick."""
 
-        def feed(msg: Any) -> None:
-            if self.sync is None:
+        def feed(msg: Any, info: Any) -> None:
+            if self.sync is None or not source.accepts(info):
                 return
             inputs = self.sync.add(kind, messages.stamp_ns(msg.header.stamp), msg)
             if inputs is not None:
@@ -214,6 +225,7 @@ class ControllerNode(LifecycleNode):
             values.update({f"law.{k}": v for k, v in report().items()})
         if isinstance(self.sync, LockstepSync):  # stale, overflowing or passed-over messages, since configure
             values["sync_dropped"] = self.sync.dropped.total
+        values["foreign_dropped"] = sum(source.dropped for source in self.sources.values())
         assert self.diagnostics is not None  # control() runs only while configured
         self.diagnostics.publish(stamp, values)
 

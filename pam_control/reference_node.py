@@ -1,10 +1,14 @@
 """`reference`: publishes the scenario's desired outputs with their derivatives.
 
 It publishes the reference of tick k+1 when it sees the state of tick k (and tick 0
-once connected), so the controller never waits on an extra hop.
+once connected), so the controller never waits on an extra hop. Only the plant's states
+count: a second publisher on `state` is ignored (`pam_ros.provenance`), else every stray
+state got a reference of its own, which a controller could run on.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 from rclpy.node import Node
 from sensor_msgs.msg import JointState
@@ -15,6 +19,7 @@ from pam_interfaces.rig import rig_section
 from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.endpoints import role_endpoints
 from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.provenance import FirstPublisher
 from pam_ros.runner import NodeSpec, run_nodes
 
 NS_PER_S = messages.NS_PER_S
@@ -35,6 +40,7 @@ class ReferenceNode(Node):
         ns = self.rig.namespace
         self.endpoints = role_endpoints(self, "reference", ns, {topics.STATE: self.on_state})
         self.pub = self.endpoints.publishers[topics.REFERENCE]
+        self.state_source = FirstPublisher(self, self.endpoints.subscriptions[topics.STATE].topic_name)
         self.barrier = GraphBarrier(self, "reference", ns, before_announce=self.publish_first)
         self.barrier.watch(self.endpoints)
 
@@ -43,7 +49,9 @@ class ReferenceNode(Node):
         if self.lockstep:
             self.publish(0)
 
-    def on_state(self, msg: JointState) -> None:
+    def on_state(self, msg: JointState, info: Any) -> None:
+        if not self.state_source.accepts(info):
+            return
         t_ns = messages.stamp_ns(msg.header.stamp)
         if self.start_ns is None:
             self.start_ns = t_ns

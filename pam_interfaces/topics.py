@@ -18,6 +18,9 @@ command carries `header.stamp` = the simulation (or wall) time it refers to.
 | graph_ready | std_msgs/String | every node | role name once all its connections are matched (latched) |
 | /clock | rosgraph_msgs/Clock | plant | simulation time (lockstep mode) |
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node | timeouts, clip counts, compute time |
+
+In a bag, `foreign/<topic>` (e.g. /pam/foreign/state) holds what a second publisher sent on a
+topic of the plant, the regulator or the reference (`pam_tools.recorder_node`).
 """
 
 from __future__ import annotations
@@ -46,6 +49,7 @@ CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 
 ROLES = ("plant", "regulator", "reference", "controller", "recorder")
+FOREIGN = "foreign"  # bag only: `<namespace>/foreign/<topic>` holds what a stray sent on a single-node topic
 
 
 @dataclass(frozen=True)
@@ -78,6 +82,12 @@ def resolve(namespace: str, topic: str) -> str:
     if topic.startswith("/"):
         return topic
     return f"{namespace.rstrip('/')}/{topic}"
+
+
+def foreign_topic(namespace: str, topic: str) -> str:
+    """Where the recorder keeps a second publisher's messages on a topic one node of the run
+    publishes (e.g. /pam/foreign/state): in the bag, out of the run's record."""
+    return resolve(namespace, f"{FOREIGN}/{topic.lstrip('/')}")
 
 
 def spec(topic: str) -> TopicSpec:

@@ -7,6 +7,13 @@ metadata.yaml `custom_data` and an MCAP metadata record. A chunk is flushed ever
 `bag.flush_period_s` (default 0.5 s wall), so SIGKILL loses at most that; SIGINT and
 SIGTERM close the bag completely.
 
+Provenance: a topic one node of the run publishes (state, pressure/measured, /clock: the plant;
+pressure/applied, active_controller: the regulator; reference) is bound to its first publisher,
+as the regulator binds its clock (`pam_control.senders`); a second live publisher's messages (a
+stray node, a replayed bag) are kept under `<namespace>/foreign/<topic>` and counted
+(`pam_ros.provenance`), so the
+run's own topics, which pam-analyze and pam-run's summary read, hold only the run's own data.
+
 Throughput: the subscriptions live on a helper node the executor never sees, and a steady
 timer (`bag.drain_period_s`, 10 ms) drains each one with `take_message` until empty: one
 executor wake-up per batch instead of one per message (the per-callback cost of rclpy's
@@ -34,11 +41,14 @@ from pam_ros import rclpy_private
 from pam_ros.barrier import GraphBarrier
 from pam_ros.endpoints import Endpoints, message_class, subscribed_by, wall_timer
 from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.provenance import FirstPublisher
 from pam_ros.qos import qos
 from pam_ros.runner import NodeSpec, run_nodes
 from pam_tools.bag import BagWriter, qos_profiles
 
 STAMPED_AT_START = {topics.JOINT_STATE, topics.TRAJECTORY, topics.DIAGNOSTIC_ARRAY, topics.CLOCK_TYPE}
+# roles of which a run has one node: their topics have one rightful publisher
+SINGLE_NODE_ROLES = ("plant", "regulator", "reference")
 
 
 def header_stamp_ns(data: bytes) -> int:
@@ -84,6 +94,7 @@ class RecorderNode(Node):
             automatically_declare_parameters_from_overrides=False,
         )
         self._drains: list[tuple[Any, Any]] = []
+        self.foreign: dict[str, int] = {}  # topic -> messages of a second publisher, kept under foreign/
         endpoints = Endpoints()  # raw readers on the helper node: not `role_endpoints` (data loop, typed)
         for entry in subscribed_by("recorder"):  # every topic of the contract
             name = topics.resolve(self.rig.namespace, entry.name)
@@ -98,7 +109,8 @@ class RecorderNode(Node):
                 message_class(entry.msg_type), name, lambda _msg: None, qos(entry.qos, reader=True), raw=True
             )
             self.subscriptions_by_topic[name] = sub
-            self._drains.append((sub, self._writer_callback(name, stamped)))
+            single = entry.publisher in SINGLE_NODE_ROLES
+            self._drains.append((sub, self._writer_callback(name, stamped, entry if single else None)))
             endpoints.subscriptions[entry.name] = sub
         self.barrier.watch(endpoints)  # operator topics (publisher "*") want no publisher: never missing
         self.storage_error: OSError | None = None  # a full disk or an I/O error: recording stops, the node ends
@@ -113,12 +125,12 @@ class RecorderNode(Node):
     def drain(self) -> None:
         """Write everything the subscriptions hold, topic by topic (count it once writing failed)."""
         for sub, write in self._drains:
-            for data, _info in rclpy_private.take_all(sub, raw=True):
+            for data, info in rclpy_private.take_all(sub, raw=True):
                 if self.storage_error is not None:
                     self.dropped += 1
                     continue
                 try:
-                    write(data)
+                    write(data, info)
                 except OSError as err:
                     self._failed(err)
 
@@ -136,14 +148,37 @@ class RecorderNode(Node):
         self.exit_code = 3
         self.get_logger().error(f"cannot write the bag: {err.strerror or err}; recording stopped")
 
-    def _writer_callback(self, topic: str, stamped: bool) -> Callable[[bytes], None]:
+    def _writer_callback(
+        self, topic: str, stamped: bool, single: topics.TopicSpec | None
+    ) -> Callable[[bytes, Any], None]:
+        """The writer of one topic; `single`: its spec if one node of the run publishes it (provenance)."""
         clock = self.get_clock()
+        lockstep = self.lockstep
+        if single is None:
 
-        def write(data: bytes) -> None:
-            log_time = header_stamp_ns(data) if (stamped and self.lockstep) else clock.now().nanoseconds
-            self.writer.write(topic, log_time, data)
+            def write(data: bytes, _info: Any) -> None:
+                self.writer.write(
+                    topic, header_stamp_ns(data) if (stamped and lockstep) else clock.now().nanoseconds, data
+                )
 
-        return write
+            return write
+        foreign = topics.foreign_topic(self.rig.namespace, single.name)
+        source = FirstPublisher(self._io, topic, f"its messages are kept under {foreign}, out of the run's record")
+
+        def write_checked(data: bytes, info: Any) -> None:
+            log_time = header_stamp_ns(data) if (stamped and lockstep) else clock.now().nanoseconds
+            if source.accepts(info):
+                self.writer.write(topic, log_time, data)
+            else:
+                self._write_foreign(foreign, single, log_time, data)
+
+        return write_checked
+
+    def _write_foreign(self, name: str, entry: topics.TopicSpec, log_time: int, data: bytes) -> None:
+        if name not in self.writer.topics:
+            self.writer.add_topic(name, entry.msg_type, qos_profiles(reliable=True, transient_local=False, depth=1000))
+        self.writer.write(name, log_time, data)
+        self.foreign[name] = self.foreign.get(name, 0) + 1
 
     def close(self) -> None:
         self.drain()
@@ -156,6 +191,8 @@ class RecorderNode(Node):
         counts = {t.name: t.count for t in self.writer.topics.values()}
         if self.storage_error is None:
             self.get_logger().info(f"bag closed: {yaml.safe_dump(counts, default_flow_style=True).strip()}")
+            if self.foreign:
+                self.get_logger().warning(f"kept apart, from second publishers: {self.foreign}")
             return
         self.writer.abandon()
         directory = self.writer.directory

@@ -188,6 +188,9 @@ def summarise(
         # pressure messages of the wrong length in the bag (a stray's; the regulator refused them),
         # left out of the aligned series
         "pressure_messages_wrong_length": run.wrong_length,
+        # what a second publisher sent on the plant's, the regulator's or the reference's topics
+        # (the recorder keeps it under <namespace>/foreign/; not in the series above)
+        "foreign_messages": {t: c for t, c in counts.items() if t.startswith(topics.foreign_topic(rig.namespace, ""))},
     }
     timing = read_loop_timing(bag_dir, rig.namespace, rig.timing.period_s) if mode == "realtime" else None
     if timing is not None:
@@ -223,6 +226,12 @@ def summarise(
         if timing is not None:
             print(timing.line())
             print(f"  start-up rate check: {metrics['run']['rate_check']}")
+        foreign = metrics["run"]["foreign_messages"]
+        if foreign:
+            print(
+                f"  {sum(foreign.values())} messages from a second publisher on the run's topics, kept apart "
+                f"(not in the report): " + ", ".join(f"{t} {c}" for t, c in sorted(foreign.items()))
+            )
         if run.wrong_length:
             print(
                 f"  {run.wrong_length} pressure messages of the wrong length in the bag "

@@ -11,6 +11,7 @@ runs: a second publisher on pressure/applied (5 MPa), and the regulator SIGKILLe
 
 from __future__ import annotations
 
+import json
 import signal
 import subprocess
 import sys
@@ -393,3 +394,75 @@ def assert_plant_safe_within_two_periods(data: dict[str, Any]) -> None:
     # is safe, at most 3 periods after k; 10 ms for timer wake-up
     assert time_to_safe <= 3 * PERIOD + 0.010
     print(f"regulator killed: plant safe at its tick {time_to_safe * 1e3:.1f} ms after the last answered tick")
+
+
+@pytest.mark.graph
+def test_a_stray_on_the_rigs_topics_moves_nothing_and_is_kept_apart_in_the_bag(tmp_path: Path, ros_domain: int) -> None:
+    """A second publisher on state, pressure/measured, reference and /clock (1 m, 5 MPa, stamped with the
+    next tick, before the plant): the run is bit for bit the in-process run, the bag's run topics hold
+    the rig's own ticks alone, and the stray's messages are kept under /pam/foreign/* and counted in
+    metrics.json. Before: the controller ran its law on the stray's state (a 0 Pa setpoint in the middle
+    of a step), the reference node answered every stray state, and the recorder wrote the stray's
+    messages into /pam/state, which pam-run's summary counted as ticks and pam-analyze read as motion."""
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pam_interfaces import messages
+    from pam_interfaces.rig import read_rig_file
+    from pam_ros.qos import STREAM_QOS
+    from pam_tools.inprocess import run_inprocess
+
+    out = tmp_path / "run"
+    duration_s = 3.0
+    # the shipped lockstep timeout, not the 0.3 s of the other attacks: a tick held on a loaded machine
+    # changes the run (a run of the full suite beside it: one 0.3 s timeout, 2 positions off by 10 um)
+    runner = start_run(out, ros_domain, "lockstep", duration_s, "--set", "rig.timing.lockstep_timeout_s=5.0")
+    rogue = Rogue(runner, lockstep=True)
+    sent = 0
+    try:
+        state = rogue.node.create_publisher(JointState, "/pam/state", STREAM_QOS)
+        measured = rogue.node.create_publisher(JointState, "/pam/pressure/measured", STREAM_QOS)
+        reference = rogue.node.create_publisher(JointTrajectory, "/pam/reference", STREAM_QOS)
+        clock = rogue.node.create_publisher(Clock, "/clock", STREAM_QOS)
+        rogue.join()
+        rogue.wait_run_time(0.5)
+        while runner.poll() is None and rogue.run_time_s() < duration_s - 0.5:
+            # the next tick (the rogue hears its own states too: rounded to the tick grid)
+            t_ns = (round(rogue.state_stamp_s / PERIOD) + 1) * round(PERIOD * 1e9)
+            state.publish(messages.state_msg(t_ns, ["contraction"], [1.0], [0.0], [0.0]))
+            measured.publish(messages.pressures_msg(t_ns, ["muscle"], [5e6]))
+            reference.publish(messages.reference_msg(t_ns, ["contraction"], [0.5], [0.0], [0.0]))
+            clock.publish(Clock(clock=messages.time_msg(t_ns)))
+            sent += 1
+            rogue.rclpy.spin_once(rogue.node, timeout_sec=0.005)
+    finally:
+        rogue.close()
+    _, stderr = runner.communicate(timeout=120)
+    assert runner.returncode == 0, stderr[-2000:]
+    assert sent >= 20
+    assert "lockstep timeout" not in (out / "logs" / "plant_sim.log").read_text()
+    own = ["/pam/state", "/pam/pressure/measured", "/pam/pressure/applied", "/pam/reference", "/diagnostics"]
+    foreign = ["/pam/foreign/state", "/pam/foreign/pressure/measured", "/pam/foreign/reference", "/pam/foreign/clock"]
+    data = read_topics(out / "bag", own + foreign)
+    ticks = round(duration_s / PERIOD) + 1
+    assert len(data["/pam/state"].messages) == ticks
+    assert len(data["/pam/reference"].messages) <= ticks + 1  # one per tick (+ the first one ahead)
+    expected = run_inprocess(read_rig_file(CONFIG / "single_pam.yaml"), "pid", "steps", duration_s)
+    np.testing.assert_array_equal([m.position[0] for m in data["/pam/state"].messages], expected.position[:, 0])
+    np.testing.assert_array_equal(
+        [m.effort[0] for m in data["/pam/pressure/measured"].messages], expected.pressure_pa[:, 0]
+    )
+    np.testing.assert_array_equal(
+        [m.effort[0] for m in data["/pam/pressure/applied"].messages], expected.applied_pa[:, 0]
+    )
+    for topic in foreign:  # every one of the stray's (reliable, depth 1000), apart
+        assert len(data[topic].messages) == sent, topic
+    assert {m.position[0] for m in data["/pam/foreign/state"].messages} == {1.0}
+    run = json.loads((out / "metrics.json").read_text())["run"]
+    assert run["foreign_messages"] == dict.fromkeys(foreign, sent)
+    controller = [s for a in data["/diagnostics"].messages for s in a.status if s.name == "pid"]
+    assert max(int(kv.value) for s in controller for kv in s.values if kv.key == "foreign_dropped") > 0
+    logs = out / "logs"
+    assert "a second publisher (/rogue)" in (logs / "recorder.log").read_text()
+    assert "/pam/state: a second publisher (/rogue)" in (logs / "reference.log").read_text()

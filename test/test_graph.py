@@ -178,9 +178,9 @@ def test_default_split_executor_in_every_process(two_runs: tuple[Path, Path]) ->
 def test_events_executor_gives_the_same_bits_as_in_process(
     tmp_path: Path, ros_domain: int, single_pam_params: dict
 ) -> None:
-    """`PAM_EXECUTOR=events`: reference, controller and recorder on rclpy's EventsExecutor (lifecycle,
-    /clock, timers, the bag), plant and regulator on the split spinner (their sender checks take
-    message info), said in their logs; the same numbers as in-process, and a clean shutdown."""
+    """`PAM_EXECUTOR=events`: the recorder on rclpy's EventsExecutor (/clock, timers, the bag), plant,
+    regulator, reference and controller on the split spinner (their sender checks take message info:
+    `pam_ros.provenance`), said in their logs; the same numbers as in-process, and a clean shutdown."""
     import os
 
     out = tmp_path / "run"
@@ -189,10 +189,9 @@ def test_events_executor_gives_the_same_bits_as_in_process(
     env = {**os.environ, "PAM_EXECUTOR": "events"}
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False, env=env)
     assert result.returncode == 0, result.stderr + result.stdout
-    for log in ("plant_sim", "regulator"):
+    for log in ("plant_sim", "regulator", "pid", "reference"):
         assert "executor 'events': kept the split spinner" in (out / "logs" / f"{log}.log").read_text()
-    for log in ("pid", "reference", "recorder"):
-        assert "kept the split spinner" not in (out / "logs" / f"{log}.log").read_text()
+    assert "kept the split spinner" not in (out / "logs" / "recorder.log").read_text()
     run = load_run(out / "bag")
     local = run_inprocess(single_pam_params, "pid", "steps", 1.0)
     assert len(run.t_s) == 101
