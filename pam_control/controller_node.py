@@ -42,7 +42,7 @@ from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.diagnostics import Diagnostics
 from pam_ros.endpoints import data_subscription, message_class
 from pam_ros.params import node_kwargs, node_parameters, parameter
-from pam_ros.provenance import FirstPublisher
+from pam_ros.provenance import RunPublisher
 from pam_ros.qos import qos
 from pam_ros.runner import run_node
 
@@ -73,7 +73,7 @@ class ControllerNode(LifecycleNode):
         self.config_error: ConfigError | None = None
         self.setpoint_pub: Any = None
         self.subscriptions_by_topic: dict[str, Any] = {}
-        self.sources: dict[str, FirstPublisher] = {}  # topic -> its rightful publisher (made with the endpoints)
+        self.sources: dict[str, RunPublisher] = {}  # topic -> its rightful publisher (made with the endpoints)
         self.diagnostics: Diagnostics | None = None
         self.barrier: GraphBarrier | None = None
 
@@ -103,7 +103,7 @@ class ControllerNode(LifecycleNode):
             if entry.publisher == ROLE:
                 self.setpoint_pub = self.create_lifecycle_publisher(message_class(entry.msg_type), name, qos(entry.qos))
             elif ROLE in entry.subscribers:
-                self.sources[entry.name] = FirstPublisher(self, name)
+                self.sources[entry.name] = RunPublisher(self, name, entry.name, namespace)
                 self.subscriptions_by_topic[entry.name] = data_subscription(
                     self,
                     message_class(entry.msg_type),
@@ -111,10 +111,15 @@ class ControllerNode(LifecycleNode):
                     self._feeder(SYNC_KINDS[entry.name], self.sources[entry.name]),
                 )
         self.diagnostics = Diagnostics(self, self.controller_name)
-        self.barrier = GraphBarrier(self, ROLE, namespace)
+        self.barrier = GraphBarrier(self, ROLE, namespace, on_ready=self._graph_started)
         self.barrier.watch_publisher(topics.SETPOINT, self.setpoint_pub)
         for topic, sub in self.subscriptions_by_topic.items():
             self.barrier.watch_subscription(topic, sub)
+
+    def _graph_started(self) -> None:
+        """Every role said graph_ready: each input topic's listed node of the role's name is its source."""
+        for source in self.sources.values():
+            source.graph_started()
 
     def destroy_endpoints(self) -> None:
         """Undo `create_endpoints`: publishers, subscriptions, the barrier's topics and timer."""
@@ -166,7 +171,7 @@ class ControllerNode(LifecycleNode):
         return super().on_shutdown(state)
 
     # --- data -----------------------------------------------------------------------
-    def _feeder(self, kind: str, source: FirstPublisher) -> Callable[[Any, Any], None]:
+    def _feeder(self, kind: str, source: RunPublisher) -> Callable[[Any, Any], None]:
         """The subscription callback of one stream: feed the synchroniser (what the rightful
         publisher sent), run a released tick."""
 

@@ -19,7 +19,7 @@ from pam_interfaces.rig import rig_section
 from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.endpoints import role_endpoints
 from pam_ros.params import node_kwargs, node_parameters, parameter
-from pam_ros.provenance import FirstPublisher
+from pam_ros.provenance import RunPublisher
 from pam_ros.runner import NodeSpec, run_nodes
 
 NS_PER_S = messages.NS_PER_S
@@ -40,8 +40,10 @@ class ReferenceNode(Node):
         ns = self.rig.namespace
         self.endpoints = role_endpoints(self, "reference", ns, {topics.STATE: self.on_state})
         self.pub = self.endpoints.publishers[topics.REFERENCE]
-        self.state_source = FirstPublisher(self, self.endpoints.subscriptions[topics.STATE].topic_name)
-        self.barrier = GraphBarrier(self, "reference", ns, before_announce=self.publish_first)
+        self.state_source = RunPublisher(self, topics.resolve(ns, topics.STATE), topics.STATE, ns)
+        self.barrier = GraphBarrier(
+            self, "reference", ns, before_announce=self.publish_first, on_ready=self.state_source.graph_started
+        )
         self.barrier.watch(self.endpoints)
 
     def publish_first(self) -> None:

@@ -20,9 +20,10 @@ tick before) keep computing. A tick has exactly one applied pressure: a setpoint
 after its tick was closed (held, watchdog, emergency stop) is judged (so a controller one tick
 behind the watchdog catches up) but not published, and counted (`late_not_published`): the
 plant had already applied the first one. The clock is the plant's:
-the states of the first publisher on `state` (a second one, a stray node or a replayed bag,
-is ignored and counted, `foreign_states`: else one forged state made the regulator close the
-plant's current tick as `held`, which the plant took as its command). When the fallback
+the states of the plant on `state` (`pam_ros.provenance`: the node of the plant's name, else the
+first sender; a second one, a stray node or a replayed bag, is ignored and counted,
+`foreign_states`: else one forged state made the regulator close the plant's current tick as
+`held`, which the plant took as its command). When the fallback
 takes over (lockstep), the watchdog watches it from its own last good setpoint
 (`PressureRegulator.hand_over`; finite and stamped in the window, a refused one does not
 count): a live fallback's command is the next one applied, deterministically; realtime has
@@ -65,6 +66,7 @@ from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.diagnostics import Diagnostics
 from pam_ros.endpoints import role_endpoints, wall_timer
 from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.provenance import RunPublisher
 from pam_ros.runner import NodeSpec, run_nodes
 
 NS_PER_S = messages.NS_PER_S
@@ -113,7 +115,6 @@ class RegulatorNode(Node):
         self._pending: list[tuple[JointState, np.ndarray]] = []  # lockstep: next tick's setpoints
         self._estop_held = False  # a `true` on emergency_stop not yet followed by `false`
         self.senders = SenderBinding()
-        self.clock_source = SenderBinding()  # lockstep: the one publisher whose states are the clock (the plant)
         self._good_heard_s: dict[str, float] = {}  # lockstep: own time of each controller's last good setpoint
         self.late = 0  # lockstep: setpoints accepted for a tick already closed, not published
         self._conflicting: set[bytes] = set()  # publishers found claiming a bound name (until reset)
@@ -141,13 +142,23 @@ class RegulatorNode(Node):
         self.active_pub = self.endpoints.publishers[topics.ACTIVE_CONTROLLER]
         self.setpoint_sub = self.endpoints.subscriptions[topics.SETPOINT]
         self.state_topic = topics.resolve(ns, topics.STATE)
+        # lockstep: the one publisher whose states are the clock (the plant: pam_ros.provenance)
+        self.clock_source = RunPublisher(
+            self, self.state_topic, topics.STATE, ns, "ignored: the regulator's clock is the plant's"
+        )
         self.estop_sub = self.endpoints.subscriptions[topics.EMERGENCY_STOP]
         self.reset_srv = self.create_service(Trigger, topics.resolve(ns, topics.RESET_SERVICE), self.on_reset)
         self.estop_srv = self.create_service(
             Trigger, topics.resolve(ns, topics.EMERGENCY_STOP_SERVICE), self.on_emergency_stop_service
         )
         self.diagnostics = Diagnostics(self, "regulator")
-        self.barrier = GraphBarrier(self, "regulator", ns, direct=("plant",) if state_direct else ())
+        self.barrier = GraphBarrier(
+            self,
+            "regulator",
+            ns,
+            direct=("plant",) if state_direct else (),
+            on_ready=self.clock_source.graph_started,  # the plant, before its first tick
+        )
         self.barrier.watch(self.endpoints)
         self.active_pub.publish(String(data=self.selector.active))
         self.ticks = 0
@@ -242,22 +253,10 @@ class RegulatorNode(Node):
         }
 
     def state_from_clock_source(self, info: dict | None) -> bool:
-        """Lockstep: True if this state comes from the publisher bound as the clock (the first one; a new
-        one only once that left the graph). Any other is ignored, counted and logged with both names."""
-        gid = (info or {}).get("publisher_gid")
-        if not gid:  # no sender id from this middleware: nothing to check against
-            return True
-        sender = bytes(gid["data"])
-        publishers = self._publishers_on(self.state_topic) if sender not in self.clock_source.bound.values() else {}
-        other = self.clock_source.check(topics.STATE, sender, lambda: publishers)
-        if other is None:
-            return True
-        self.get_logger().error(
-            f"ignored state from a second publisher ({publishers.get(sender, 'an unnamed node')}): the regulator's "
-            f"clock is {publishers.get(other, 'the first publisher')}'s",
-            throttle_duration_sec=1.0,
-        )
-        return False
+        """Lockstep: True if this state comes from the plant, the clock (`pam_ros.provenance.RunPublisher`:
+        the node of the plant's name, else the first sender; a new one only once that left the graph).
+        Any other is ignored, counted (`foreign_states`) and logged once per publisher with both names."""
+        return self.clock_source.accepts(info)
 
     def judge(self, msg: JointState, setpoint: np.ndarray, stamp: float, now: float) -> None:
         """Selector, then the regulator core on the own clock; publish what it let through.
@@ -503,7 +502,7 @@ class RegulatorNode(Node):
                 "late_not_published": self.late,
                 "held_ticks_waited_for_controller": self.waited_for_controller,
                 "held_ticks_waited_in_vain": self.waits_in_vain,
-                "foreign_states": self.clock_source.conflicts,
+                "foreign_states": self.clock_source.dropped,
                 "refused_parameter_changes": self.refused_parameter_changes,
                 **self._latency_summary(),
             },

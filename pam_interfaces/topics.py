@@ -49,6 +49,14 @@ CLOCK_TYPE = "rosgraph_msgs/msg/Clock"
 DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 
 ROLES = ("plant", "regulator", "reference", "controller", "recorder")
+# roles of which a run has exactly one node: their topics have one rightful publisher (pam_ros.provenance),
+# a node of one of these names in the rig namespace (the executables' names: pam_tools.executables)
+NODE_NAMES: dict[str, tuple[str, ...]] = {
+    "plant": ("plant_sim", "plant_daq"),
+    "regulator": ("regulator",),
+    "reference": ("reference",),
+}
+SINGLE_NODE_ROLES = tuple(NODE_NAMES)
 FOREIGN = "foreign"  # bag only: `<namespace>/foreign/<topic>` holds what a stray sent on a single-node topic
 
 

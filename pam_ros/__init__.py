@@ -9,7 +9,7 @@ this package puts it to work on rclpy:
 | `data_loop` | the lean wait loop that serves data topics and pacing timers; `ServiceExecutor` for the rest |
 | `endpoints` | a role's publishers and subscriptions made from `topics.GRAPH`; `data_subscription`, `wall_timer` |
 | `barrier` | `GraphBarrier` (start-up: every edge matched, every role ready), `wait_acked` |
-| `provenance` | `FirstPublisher`: a topic one node publishes is taken only from its first publisher |
+| `provenance` | `RunPublisher`: a topic one node publishes is taken only from the run's node |
 | `diagnostics` | `Diagnostics`: one DiagnosticStatus of a node on /diagnostics |
 | `qos` | the QoS profile of each topic kind of the contract |
 | `params` | node options and parameter reads (the rig YAML as a nested mapping) |

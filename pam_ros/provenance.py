@@ -1,18 +1,28 @@
-"""Who may publish a topic one node of the run publishes: its first publisher (`FirstPublisher`).
+"""Who may publish a topic one node of the run publishes (`RunPublisher`).
 
 State, pressure/measured and /clock come from the plant, pressure/applied and
-active_controller from the regulator, reference from the reference node: one publisher each.
-Any node on the domain can publish there too (no DDS security in these wheels); without a
-check, the reference node answered a stray's states with references, a controller ran its
-law on a stray state stamped on the tick grid (a setpoint of 0 Pa in the middle of a step),
-and the recorder wrote the stray's messages into the run's own topics, which pam-analyze and
-pam-run's summary read as the rig's motion. So each reader binds a topic to the endpoint that
-sent first, as the regulator binds its clock (`pam_control.senders`), and drops the rest: a
-second live publisher is foreign for the rest of the run; a bound publisher that left the
-graph (a restarted node) is replaced by the next one. A stray that is first, before the
-plant's first tick, is bound instead (then the rig's own messages are dropped, nobody
-computes, and the regulator's watchdog makes it safe): this catches a second sender, not a
-first one (see README, security).
+active_controller from the regulator, reference from the reference node: one publisher each
+(`topics.SINGLE_NODE_ROLES`). Any node on the domain can publish there too (no DDS security in
+these wheels); without a check, the reference node answered a stray's states with references,
+a controller ran its law on a stray state stamped on the tick grid (a setpoint of 0 Pa in the
+middle of a step), and the recorder wrote the stray's messages into the run's own topics,
+which pam-analyze and pam-run's summary read as the rig's motion.
+
+So each reader binds a topic to one sender (its DDS endpoint id) and drops the rest:
+- the run's node: a listed publisher whose node has the role's name in the rig namespace
+  (`topics.NODE_NAMES`, e.g. /pam/plant_sim), bound when the run's graph is up
+  (`graph_started`, every role said graph_ready) or by its first message;
+- else, once the graph is up, the first sender, if no publisher of the role's name is listed
+  (a node renamed by a launch file; a middleware without node names); before that, such a
+  sender's messages are dropped if its node has another name (a renamed plant's tick 0 may be:
+  the plant's lockstep timeout then holds and goes on) and taken, unbound, while its node has
+  none yet (just discovered: the reference node's tick-0 reference comes before its name);
+- a second live publisher is foreign for the rest of the run; a bound publisher that left the
+  graph (a restarted node) is replaced by the next sender, by the same rules.
+A stray that takes the run node's name, or that sends first where no node of that name is
+listed, is bound instead (then the rig's own messages are dropped, nobody computes, and the
+regulator's watchdog makes it safe): this tells a second sender apart, it authenticates nobody
+(see README, security).
 
 Cost per message: one dict lookup of the sender's endpoint id; a graph query only per new id.
 """
@@ -24,7 +34,10 @@ from typing import Any
 
 from rclpy.node import Node
 
-from pam_control.senders import SenderBinding
+from pam_interfaces import topics
+
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not (yet) discovered
+NOT_YET_NAMED = "a node not yet named"
 
 
 def sender_id(info: Mapping[str, Any] | None) -> bytes:
@@ -33,36 +46,67 @@ def sender_id(info: Mapping[str, Any] | None) -> bytes:
     return bytes(gid["data"]) if gid else b""
 
 
-class FirstPublisher:
-    """The rightful publisher of one topic as seen by one reader (`node`): see the module doc."""
+class RunPublisher:
+    """The rightful publisher of one topic as seen by one reader (`node`): see the module doc.
 
-    def __init__(self, node: Node, topic: str, action: str = "its messages are ignored") -> None:
+    `topic` is the resolved name, `contract_topic` its `topics.GRAPH` name (whose publisher role
+    names the node expected), `namespace` the rig's."""
+
+    def __init__(
+        self, node: Node, topic: str, contract_topic: str, namespace: str, action: str = "its messages are ignored"
+    ) -> None:
         """`action`: what the reader does with a second publisher's messages (for the log line)."""
         self.node = node
         self.topic = topic
         self.action = action
-        self._binding = SenderBinding()
+        role = topics.spec(contract_topic).publisher
+        self.expected = frozenset(f"{namespace.rstrip('/')}/{name}" for name in topics.NODE_NAMES[role])
+        self.bound: bytes | None = None
+        self.open = False  # the run's graph is up (`graph_started`)
         self._foreign: set[bytes] = set()
         self.dropped = 0  # messages of a second publisher
-        self.last_foreign = ""  # the node name of the last publisher judged foreign (for a log line)
+
+    def graph_started(self) -> None:
+        """The run's graph is up (every role said graph_ready, before the plant's first tick): bind the
+        one listed publisher of the role's name; from now on a first sender may be bound where none of
+        that name is listed. Until then such a sender's messages are dropped: a stray sending before
+        the start could otherwise be bound before the plant's node even existed (a reader's barrier
+        counts the stray as the publisher it waits for)."""
+        self.open = True
+        if self.bound is not None:
+            return
+        named = [gid for gid, name in self.publishers().items() if name in self.expected]
+        if len(named) == 1:
+            self.bound = named[0]
 
     def accepts(self, info: Mapping[str, Any] | None) -> bool:
         """True if the message with this info comes from the topic's rightful publisher."""
         sender = sender_id(info)
-        if not sender or self._binding.bound.get(self.topic) == sender:
+        if not sender or sender == self.bound:
             return True
         if sender in self._foreign:
             self.dropped += 1
             return False
         publishers = self.publishers()
-        other = self._binding.check(self.topic, sender, lambda: publishers)
-        if other is None:
-            return True
+        if self.bound is None or self.bound not in publishers:  # unbound, or the bound one left the graph
+            named = [gid for gid, name in publishers.items() if name in self.expected]
+            if sender in named or (not named and self.open):
+                self.bound = sender
+                return True
+            if not named:  # before the start, no node of the role's name listed: not bound
+                if publishers.get(sender, NOT_YET_NAMED) == NOT_YET_NAMED:
+                    # its node not named yet (just discovered: the reference node's tick-0 reference
+                    # comes so), taken, judged again with its next message
+                    return True
+                self.dropped += 1  # another node's: dropped, judged again next time
+                return False
+            other = named[0]
+        else:
+            other = self.bound
         self._foreign.add(sender)
         self.dropped += 1
-        self.last_foreign = publishers.get(sender, "an unnamed node")
         self.node.get_logger().error(
-            f"{self.topic}: a second publisher ({self.last_foreign}) besides "
+            f"{self.topic}: a second publisher ({publishers.get(sender, 'an unnamed node')}) besides "
             f"{publishers.get(other, 'the first one')}: {self.action}"
         )
         return False
@@ -70,6 +114,8 @@ class FirstPublisher:
     def publishers(self) -> dict[bytes, str]:
         """The topic's publishers now: endpoint id -> node name with its namespace."""
         return {
-            bytes(i.endpoint_gid): f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+            bytes(i.endpoint_gid): (
+                NOT_YET_NAMED if UNKNOWN_NODE in i.node_name else f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+            )
             for i in self.node.get_publishers_info_by_topic(self.topic)
         }

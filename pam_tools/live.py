@@ -60,6 +60,7 @@ from pam_ros import rclpy_private
 from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.endpoints import message_class, wall_timer
 from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.provenance import RunPublisher
 from pam_ros.qos import qos
 from pam_ros.runner import NodeSpec, run_nodes
 from pam_tools.bag import message_definition
@@ -167,6 +168,7 @@ class LiveNode(Node):
         self._watchers_changed = False
         self.started = False  # every role of the run said graph_ready: new readers cannot upset its barrier
         self.raw_subscriptions: dict[str, Any] = {}
+        self._sources: dict[str, RunPublisher] = {}  # topics one node publishes: a stray's are not shown
         if self.in_run:  # a role of the run: every reader from the start, counted by the barrier, tick 0 on
             for name in self._forwarded:
                 self._subscribe(name)
@@ -231,12 +233,19 @@ class LiveNode(Node):
     def _on_graph_started(self) -> None:
         self.started = True
         self._watchers_changed = True
+        for source in self._sources.values():  # every role ready: each topic's one listed publisher is the run's
+            source.graph_started()
 
     def _subscribe(self, name: str) -> None:
         forwarded, _, qos_kind = self._forwarded[name]
         self.raw_subscriptions[name] = self._io.create_subscription(
             message_class(forwarded.msg_type), forwarded.name, lambda _m: None, qos(qos_kind), raw=True
         )
+        if topics.spec(name).publisher in topics.SINGLE_NODE_ROLES and name not in self._sources:
+            # the view shows the run's own data
+            self._sources[name] = RunPublisher(self._io, forwarded.name, name, self.rig.namespace)
+            if self.started:  # joined a running graph: its listed node of the role's name is the source
+                self._sources[name].graph_started()
 
     def watch(self, channel_topic: str, change: int) -> None:
         """A client (un)subscribed a Foxglove channel (server thread): count what it needs."""
@@ -268,8 +277,10 @@ class LiveNode(Node):
         """Forward everything the raw subscriptions hold; keep the latest data messages for the signals."""
         for name, sub in self.raw_subscriptions.items():
             forwarded, channel, _ = self._forwarded[name]
-            for data, _info in rclpy_private.take_all(sub, raw=True):
-                self._forward(data, channel, forwarded)
+            source = self._sources.get(name)
+            for data, info in rclpy_private.take_all(sub, raw=True):
+                if source is None or source.accepts(info):
+                    self._forward(data, channel, forwarded)
 
     def _forward(self, data: bytes, channel: Any, forwarded: Any) -> None:
         if forwarded.stamped:

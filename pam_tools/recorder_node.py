@@ -41,14 +41,12 @@ from pam_ros import rclpy_private
 from pam_ros.barrier import GraphBarrier
 from pam_ros.endpoints import Endpoints, message_class, subscribed_by, wall_timer
 from pam_ros.params import node_kwargs, node_parameters, parameter
-from pam_ros.provenance import FirstPublisher
+from pam_ros.provenance import RunPublisher
 from pam_ros.qos import qos
 from pam_ros.runner import NodeSpec, run_nodes
 from pam_tools.bag import BagWriter, qos_profiles
 
 STAMPED_AT_START = {topics.JOINT_STATE, topics.TRAJECTORY, topics.DIAGNOSTIC_ARRAY, topics.CLOCK_TYPE}
-# roles of which a run has one node: their topics have one rightful publisher
-SINGLE_NODE_ROLES = ("plant", "regulator", "reference")
 
 
 def header_stamp_ns(data: bytes) -> int:
@@ -81,7 +79,8 @@ class RecorderNode(Node):
         except OSError as err:  # an existing bag (never overwritten), an unwritable directory
             raise ConfigError("bag.directory", f"{directory}: {err.strerror or err}") from None
         self.writer.add_metadata("pam_rigs.run", custom)
-        self.barrier = GraphBarrier(self, "recorder", self.rig.namespace)
+        self.barrier = GraphBarrier(self, "recorder", self.rig.namespace, on_ready=self._graph_started)
+        self._sources: list[RunPublisher] = []
         self.subscriptions_by_topic = {}
         # The helper node ignores the process's --ros-args: a launch file's `name="recorder"` is a
         # `-r __node:=recorder` remap that rcl applies to every node of the process, which gave two
@@ -109,7 +108,7 @@ class RecorderNode(Node):
                 message_class(entry.msg_type), name, lambda _msg: None, qos(entry.qos, reader=True), raw=True
             )
             self.subscriptions_by_topic[name] = sub
-            single = entry.publisher in SINGLE_NODE_ROLES
+            single = entry.publisher in topics.SINGLE_NODE_ROLES
             self._drains.append((sub, self._writer_callback(name, stamped, entry if single else None)))
             endpoints.subscriptions[entry.name] = sub
         self.barrier.watch(endpoints)  # operator topics (publisher "*") want no publisher: never missing
@@ -121,6 +120,11 @@ class RecorderNode(Node):
         # and a light load on the 2 cores the lockstep loop also needs
         self.drain_timer = wall_timer(self, float(parameter(self, "bag.drain_period_s", 0.01)), self.drain)
         self.get_logger().info(f"recording to {directory}")
+
+    def _graph_started(self) -> None:
+        """Every role said graph_ready: each single-node topic's listed node of the role's name is its source."""
+        for source in self._sources:
+            source.graph_started()
 
     def drain(self) -> None:
         """Write everything the subscriptions hold, topic by topic (count it once writing failed)."""
@@ -163,7 +167,14 @@ class RecorderNode(Node):
 
             return write
         foreign = topics.foreign_topic(self.rig.namespace, single.name)
-        source = FirstPublisher(self._io, topic, f"its messages are kept under {foreign}, out of the run's record")
+        source = RunPublisher(
+            self._io,
+            topic,
+            single.name,
+            self.rig.namespace,
+            f"its messages are kept under {foreign}, out of the run's record",
+        )
+        self._sources.append(source)
 
         def write_checked(data: bytes, info: Any) -> None:
             log_time = header_stamp_ns(data) if (stamped and lockstep) else clock.now().nanoseconds

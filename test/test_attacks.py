@@ -100,6 +100,8 @@ class Rogue:
         self.stops_seen += msg.name == "pam.regulator" and "via emergency_stop topic" in msg.msg
 
     def _on_state(self, msg: Any) -> None:
+        if msg.header.frame_id == "stray":  # its own stray states (test_a_stray_on_the_rigs_topics_...)
+            return
         self.state_stamp_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
         if self.t0_s is None:
             self.t0_s = self.state_stamp_s
@@ -397,13 +399,18 @@ def assert_plant_safe_within_two_periods(data: dict[str, Any]) -> None:
 
 
 @pytest.mark.graph
-def test_a_stray_on_the_rigs_topics_moves_nothing_and_is_kept_apart_in_the_bag(tmp_path: Path, ros_domain: int) -> None:
+@pytest.mark.parametrize("start", ["mid_run", "before_the_first_tick"])
+def test_a_stray_on_the_rigs_topics_moves_nothing_and_is_kept_apart_in_the_bag(
+    tmp_path: Path, ros_domain: int, start: str
+) -> None:
     """A second publisher on state, pressure/measured, reference and /clock (1 m, 5 MPa, stamped with the
     next tick, before the plant): the run is bit for bit the in-process run, the bag's run topics hold
     the rig's own ticks alone, and the stray's messages are kept under /pam/foreign/* and counted in
     metrics.json. Before: the controller ran its law on the stray's state (a 0 Pa setpoint in the middle
     of a step), the reference node answered every stray state, and the recorder wrote the stray's
-    messages into /pam/state, which pam-run's summary counted as ticks and pam-analyze read as motion."""
+    messages into /pam/state, which pam-run's summary counted as ticks and pam-analyze read as motion.
+    `before_the_first_tick`: the stray sends from before the run starts (first-sender binding took it
+    for the plant: the readers' start-up barriers count it as the publisher they wait for)."""
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
@@ -425,17 +432,33 @@ def test_a_stray_on_the_rigs_topics_moves_nothing_and_is_kept_apart_in_the_bag(t
         measured = rogue.node.create_publisher(JointState, "/pam/pressure/measured", STREAM_QOS)
         reference = rogue.node.create_publisher(JointTrajectory, "/pam/reference", STREAM_QOS)
         clock = rogue.node.create_publisher(Clock, "/clock", STREAM_QOS)
-        rogue.join()
-        rogue.wait_run_time(0.5)
-        while runner.poll() is None and rogue.run_time_s() < duration_s - 0.5:
-            # the next tick (the rogue hears its own states too: rounded to the tick grid)
-            t_ns = (round(rogue.state_stamp_s / PERIOD) + 1) * round(PERIOD * 1e9)
-            state.publish(messages.state_msg(t_ns, ["contraction"], [1.0], [0.0], [0.0]))
+
+        def send(t_ns: int) -> None:
+            nonlocal sent
+            msg = messages.state_msg(t_ns, ["contraction"], [1.0], [0.0], [0.0])
+            msg.header.frame_id = "stray"  # for the rogue's own clock: it hears its own states too
+            state.publish(msg)
             measured.publish(messages.pressures_msg(t_ns, ["muscle"], [5e6]))
             reference.publish(messages.reference_msg(t_ns, ["contraction"], [0.5], [0.0], [0.0]))
             clock.publish(Clock(clock=messages.time_msg(t_ns)))
             sent += 1
             rogue.rclpy.spin_once(rogue.node, timeout_sec=0.005)
+
+        def next_tick_ns() -> int:
+            return (round(max(rogue.state_stamp_s, 0.0) / PERIOD) + 1) * round(PERIOD * 1e9)
+
+        # every reader of the run matched first (controller, regulator, reference, recorder on state): none of
+        # the stray's messages is lost, so the bag must hold each of them
+        readers = {state: 4, measured: 2, reference: 2, clock: 1}
+        rogue.spin_until(lambda: all(p.get_subscription_count() >= n for p, n in readers.items()), what="readers")
+        if start == "before_the_first_tick":  # the graph waits for the rogue's graph_ready: send before it
+            for k in range(1, 201):
+                send(k * round(PERIOD * 1e9))
+        rogue.join()
+        if start == "mid_run":
+            rogue.wait_run_time(0.5)
+        while runner.poll() is None and rogue.run_time_s() < duration_s - 0.5:
+            send(next_tick_ns())
     finally:
         rogue.close()
     _, stderr = runner.communicate(timeout=120)
@@ -464,5 +487,5 @@ def test_a_stray_on_the_rigs_topics_moves_nothing_and_is_kept_apart_in_the_bag(t
     controller = [s for a in data["/diagnostics"].messages for s in a.status if s.name == "pid"]
     assert max(int(kv.value) for s in controller for kv in s.values if kv.key == "foreign_dropped") > 0
     logs = out / "logs"
-    assert "a second publisher (/rogue)" in (logs / "recorder.log").read_text()
-    assert "/pam/state: a second publisher (/rogue)" in (logs / "reference.log").read_text()
+    assert "a second publisher (" in (logs / "recorder.log").read_text()
+    assert "/pam/state: a second publisher (" in (logs / "reference.log").read_text()  # /rogue, or not yet named

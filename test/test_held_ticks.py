@@ -210,7 +210,9 @@ def test_a_stray_state_publisher_cannot_close_the_plants_tick(rig: ScriptedRig) 
     ticks = rig.per_tick()
     assert ticks == {k: [("pid", 1e4 * k)] for k in range(10)}, ticks
     stderr = rig.close()
-    logged = "ignored state from a second publisher (/stray): the regulator's clock is /scripted_rig's"
+    logged = (
+        "/pam/state: a second publisher (/stray) besides /scripted_rig: ignored: the regulator's clock is the plant's"
+    )
     assert logged in stderr, stderr[-2000:]
 
 

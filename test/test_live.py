@@ -97,6 +97,30 @@ def flood(port: int, stop: threading.Event, counts: dict[str, int]) -> None:
 
 
 @pytest.mark.graph
+def stray_states(stop: threading.Event, counts: dict[str, int]) -> None:
+    """A second publisher on /pam/state (a stray node): states of 1 m stamped on the 100 Hz tick grid."""
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from pam_interfaces import messages
+    from pam_ros.qos import STREAM_QOS
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    node = rclpy.create_node("stray_states", context=context)
+    publisher = node.create_publisher(JointState, "/pam/state", STREAM_QOS)
+    counts["strays"] = 0
+    try:
+        while not stop.is_set():
+            t_ns = counts["strays"] * 10_000_000
+            publisher.publish(messages.state_msg(t_ns, ["contraction"], [1.0], [0.0], [0.0]))
+            counts["strays"] += 1
+            time.sleep(0.005)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+
+
 def test_live_view_serves_the_run_as_recorded_and_bad_clients_do_not_disturb_it(
     tmp_path: Path, ros_domain: int
 ) -> None:
@@ -182,19 +206,26 @@ def test_live_view_serves_the_run_as_recorded_and_bad_clients_do_not_disturb_it(
         stalled = FoxgloveClient(port, read=False)
         stalled.channels = dict(watcher.channels)
         stalled.subscribe(list(topics))
+        # and, once the run goes, a stray node on /pam/state (1 m, on the tick grid): neither shown nor recorded
+        wait_for(lambda: len(watcher.received("/pam/state")) >= 10, 60, "state messages once the run goes")
+        strays = threading.Thread(target=stray_states, args=(stop_flood, counts), daemon=True)
+        strays.start()
         wait_for(lambda: len(watcher.received("/pam/state")) >= 100, 60, "state messages while the run goes")
         stalled.ws.socket.shutdown(socket.SHUT_RDWR)
         stalled.ws.socket.close()
         assert run.wait(90) == 0, run.stderr.read()
         stop_flood.set()
         flooder.join(10)
+        strays.join(10)
     finally:
         stop_flood.set()
         for process in (run, live):
             stop_process(process)
     log = live_log.read_text()
     assert counts["sent"] > 1000, counts
+    assert counts["strays"] > 20, counts
     assert "refused" in log
+    assert "/pam/state: a second publisher (" in log and "besides /pam/plant_sim: its messages are ignored" in log
 
     bag = out / "bag"
     recorded = raw_messages(bag, "/pam/state")

@@ -109,7 +109,10 @@ def test_reconfigured_controller_answers_each_tick_once(rclpy_context: None) -> 
     from pam_ros.qos import STREAM_QOS
 
     node = make_node()
-    probe = Node("probe")
+    # the plant and the reference node, by their names: the controller takes its inputs only from them
+    # before the run's graph is up (pam_ros.provenance)
+    probe = Node("plant_sim", namespace=NAMESPACE)
+    reference_probe = Node("reference", namespace=NAMESPACE)
     executor = SingleThreadedExecutor()
     try:
         node.trigger_configure()
@@ -120,9 +123,10 @@ def test_reconfigured_controller_answers_each_tick_once(rclpy_context: None) -> 
         probe.create_subscription(JointState, topic("pressure/setpoint"), got.append, STREAM_QOS)
         state_pub = probe.create_publisher(JointState, topic("state"), STREAM_QOS)
         pressure_pub = probe.create_publisher(JointState, topic("pressure/measured"), STREAM_QOS)
-        reference_pub = probe.create_publisher(JointTrajectory, topic("reference"), STREAM_QOS)
+        reference_pub = reference_probe.create_publisher(JointTrajectory, topic("reference"), STREAM_QOS)
         executor.add_node(node)
         executor.add_node(probe)
+        executor.add_node(reference_probe)
         deadline = time.monotonic() + 10.0
         pubs = (state_pub, pressure_pub, reference_pub)
         while any(p.get_subscription_count() < 1 for p in pubs) or node.setpoint_pub.get_subscription_count() < 1:
@@ -142,6 +146,7 @@ def test_reconfigured_controller_answers_each_tick_once(rclpy_context: None) -> 
     finally:
         executor.shutdown()
         probe.destroy_node()
+        reference_probe.destroy_node()
         node.destroy_node()
 
 

@@ -115,3 +115,13 @@ def test_controller_executables_are_the_law_names() -> None:
     scripts = {ep.name: ep.value for ep in entry_points(group="console_scripts")}
     for law in CONTROLLERS:
         assert scripts[law] == f"{CONTROLLER_MODULE}:main_{law}"
+
+
+def test_the_contract_names_the_single_node_roles_as_their_executables() -> None:
+    """The readers' provenance check (`pam_ros.provenance`) expects these node names: the executables'."""
+    from pam_interfaces import topics
+    from pam_tools.executables import PLANT_EXECUTABLES
+
+    assert topics.NODE_NAMES["plant"] == (NODES["plant"][0], *PLANT_EXECUTABLES.values())
+    for role in ("regulator", "reference"):
+        assert topics.NODE_NAMES[role] == (NODES[role][0],)
