@@ -77,6 +77,16 @@ class ControllerNode(LifecycleNode):
         self.diagnostics: Diagnostics | None = None
         self.barrier: GraphBarrier | None = None
 
+    @property
+    def message_info_later(self) -> list[str]:
+        """The topics this node will read with message info (its sender checks) once configured,
+        while it is not yet: `pam_ros.runner` keeps the split spinner for them (`executor: events`
+        with `controller.autostart:=false` started an EventsExecutor, whose spin died with
+        SystemError at the first input after `ros2 lifecycle set <node> configure`)."""
+        if self.subscriptions_by_topic:
+            return []
+        return [entry.name for entry in topics.GRAPH if ROLE in entry.subscribers and entry.publisher != ROLE]
+
     # --- lifecycle ------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Unconfigured -> inactive: validate the rig and the law's block, build the law, the

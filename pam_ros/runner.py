@@ -60,8 +60,8 @@ def run_nodes(specs: list[NodeSpec[Any]]) -> int:
     and the rest on a SingleThreadedExecutor (`pam_ros.data_loop`); `events`, all on rclpy's
     C++ `EventsExecutor` (about 10 % less CPU, but its event queue grows without bound when a
     stray floods a topic faster than the process serves it), except in a process whose
-    callbacks take message info (plant, regulator: see `message_info_topics`), which spins
-    `split`; `single_threaded`, all on the standard executor. The main thread
+    callbacks take message info (every node but the recorder: see `message_info_topics`), which
+    spins `split`; `single_threaded`, all on the standard executor. The main thread
     waits for a signal or for any node's `finished`, then runs each `close` (flush, acks) in
     order and exits. A configuration error is one line on stderr, exit 2.
     """
@@ -153,12 +153,15 @@ def executor_choice(node: Node) -> str:
 
 
 def message_info_topics(nodes: list[Node]) -> list[str]:
-    """The topics whose subscription callbacks take `(msg, info)` (the sender's id: plant, regulator).
+    """The topics whose subscription callbacks take `(msg, info)` (the sender's id: the sender and
+    provenance checks of plant, regulator, reference and controllers), now or, for a lifecycle node
+    not configured yet, once it is (its `message_info_later`, e.g. `controller.autostart:=false`).
 
     rclpy's EventsExecutor of the Kilted wheel raises `SystemError: null argument to internal
     routine` on the first message of such a subscription (measured here, rclpy 9.1.2), which would
     end the node; these nodes keep the split spinner under `executor: events`."""
-    return [s.topic_name for node in nodes for s in node.subscriptions if rclpy_private.wants_message_info(s)]
+    now = [s.topic_name for node in nodes for s in node.subscriptions if rclpy_private.wants_message_info(s)]
+    return now + [topic for node in nodes for topic in getattr(node, "message_info_later", ())]
 
 
 def make_executor(kind: str, lock: threading.Lock, context: Context | None = None) -> Executor:

@@ -169,3 +169,18 @@ def test_shutdown_from_each_state_destroys_every_endpoint(rclpy_context: None, r
         node.close()  # the way out (run_node) still works after shutdown: nothing left to flush
     finally:
         node.destroy_node()
+
+
+def test_an_unconfigured_controller_names_the_sender_checked_topics_it_will_read(rclpy_context: None) -> None:
+    """`executor: events` with `controller.autostart:=false`: the runner picks the executor before the
+    node is configured, so the controller names its `(msg, info)` topics ahead (before: none, an
+    EventsExecutor, and its spin died with SystemError at the first input after configure)."""
+    from pam_ros.runner import message_info_topics
+
+    node = make_node()
+    try:
+        assert message_info_topics([node]) == ["state", "pressure/measured", "reference", "pressure/applied"]
+        node.trigger_configure()
+        assert sorted(message_info_topics([node])) == sorted(topic(t) for t in SUBSCRIBED if t != "graph_ready")
+    finally:
+        node.destroy_node()
