@@ -131,7 +131,7 @@ def serve_data(nodes: list[Node], lock: threading.Lock, stop: threading.Event) -
                         taken = rclpy_private.take_message(sub, sub.raw)
                         if taken is not None:
                             if rclpy_private.wants_message_info(sub):
-                                sub.callback(*taken)  # type: ignore[call-arg]  # (msg, info): the sender's id (regulator)
+                                sub.callback(*taken)  # type: ignore[call-arg]  # (msg, info): the sender's id (sender checks)
                             else:
                                 sub.callback(taken[0])  # type: ignore[call-arg]  # message only, as _callback_type says
                             still.append(sub)

@@ -102,7 +102,7 @@ def call_timer(timer: Timer) -> None:
 
 
 def wants_message_info(subscription: Subscription) -> bool:
-    """True if the subscription's callback takes `(msg, info)` (the sender's id: regulator, plant).
+    """True if the subscription's callback takes `(msg, info)` (the sender's id: the sender and provenance checks).
 
     Private: `Subscription._callback_type`, which rclpy sets from the callback's signature and
     reads in its executor; there is no public accessor, and re-inspecting the signature
