@@ -142,7 +142,7 @@ class RegulatorNode(Node):
         self.active_pub = self.endpoints.publishers[topics.ACTIVE_CONTROLLER]
         self.setpoint_sub = self.endpoints.subscriptions[topics.SETPOINT]
         self.state_topic = topics.resolve(ns, topics.STATE)
-        # lockstep: the one publisher whose states are the clock (the plant: pam_ros.provenance)
+        # the one publisher whose states count (the plant: pam_ros.provenance); in lockstep they are the clock
         self.clock_source = RunPublisher(
             self, self.state_topic, topics.STATE, ns, "ignored: the regulator's clock is the plant's"
         )
@@ -253,7 +253,7 @@ class RegulatorNode(Node):
         }
 
     def state_from_clock_source(self, info: dict | None) -> bool:
-        """Lockstep: True if this state comes from the plant, the clock (`pam_ros.provenance.RunPublisher`:
+        """True if this state comes from the plant, the clock (`pam_ros.provenance.RunPublisher`:
         the node of the plant's name, else the first sender; a new one only once that left the graph).
         Any other is ignored, counted (`foreign_states`) and logged once per publisher with both names."""
         return self.clock_source.accepts(info)
@@ -397,10 +397,10 @@ class RegulatorNode(Node):
         self.get_logger().info(f"switch requested: {name} at t={when:.3f} s", throttle_duration_sec=1.0)
 
     def on_tick(self, msg: JointState, info: dict | None) -> None:
-        """Lockstep: a state of the plant (the clock source) only; a missed last tick is closed as
+        """A state of the plant (the clock source) only; lockstep: a missed last tick is closed as
         held; the own clock advances to this state's tick; the pending setpoints of it are judged,
         then the watchdog: a stale tick gets the fail-safe pressure."""
-        if not self.lockstep or self.state_from_clock_source(info):
+        if self.state_from_clock_source(info):  # realtime too: a stray's states are no ticks of the plant
             self.serve_tick(msg)
 
     def serve_tick(self, msg: JointState) -> None:
