@@ -232,3 +232,32 @@ def arm_advance(
     out = np.empty(6)
     out[0], out[1], out[2], out[3], out[4], out[5] = th1, th2, w1, w2, p1, p2
     return out
+
+
+# The models' `measured_floats` for the compiled in-process loop (`pam_tools.fastloop`): the true
+# positions, velocities and chamber pressures written into the given rows (the loop does not use the
+# efforts: no law reads them and RunResult does not keep them). Same operations as the models', so
+# the same bits (`test/pam_sim/test_kernels.py`); a change to a model's `measured_floats` must be
+# made here too.
+
+
+def horizontal_measure(
+    state: np.ndarray, constants: np.ndarray, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray
+) -> None:
+    """`HorizontalPamModel.measured_floats`: [x], [x'], [P]."""
+    position[0], velocity[0], pressure[0] = state[0], state[1], state[3]
+
+
+def cylinder_measure(
+    state: np.ndarray, constants: np.ndarray, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray
+) -> None:
+    """`CylinderForceModel.measured_floats`: [contact force, chi], [force rate, chi'], [p]."""
+    chi, chi_dot = state[3], state[4]
+    contact_k, contact_c = constants[14], constants[15]
+    force = 0.0  # contact_force(chi, chi_dot)
+    if not chi <= 0.0:
+        force = contact_k * chi + contact_c * chi_dot
+        force = 0.0 if force < 0.0 else force  # max(.., 0.0): 0.0 > force
+    position[0], position[1] = force, chi
+    velocity[0], velocity[1] = (contact_k * chi_dot if chi > 0.0 else 0.0), chi_dot
+    pressure[0] = state[1]

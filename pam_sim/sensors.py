@@ -51,6 +51,20 @@ class NormalStream:
         self._next += 1
         return value
 
+    def take(self, count: int) -> np.ndarray:
+        """The next `count` draws as one array: what `count` calls would return, drawn from the generator
+        in the same blocks (the compiled in-process loop, `pam_tools.fastloop`, gets its sensor noise so)."""
+        parts: list[list[float]] = []
+        while count > 0:
+            if self._next == len(self._block):
+                self._block = self._rng.standard_normal(self.BLOCK).tolist()
+                self._next = 0
+            part = self._block[self._next : self._next + count]
+            self._next += len(part)
+            count -= len(part)
+            parts.append(part)
+        return np.array([value for part in parts for value in part], dtype=float)
+
 
 class Sensor:
     """Applies noise, then quantisation, then delay, to one channel per call.

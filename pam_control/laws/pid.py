@@ -109,6 +109,34 @@ class PidLaw:
             return self._pressures(pending)
         return self._pressures(self.pid.update(error, y))
 
+    def kernel_state(self) -> np.ndarray:
+        """The law's state in `pid_kernel.STATE` order (the compiled in-process loop starts from it)."""
+        pid, last, pending = self.pid, self.pid._last_measurement, self._bumpless_u
+        return np.array(
+            [
+                pid.integral,
+                pid.derivative,
+                0.0 if last is None else last,
+                float(last is not None),
+                0.0 if pending is None else pending,
+                float(pending is not None),
+            ]
+        )
+
+    def kernel_constants(self) -> np.ndarray:
+        """The gains in `pid_kernel.CONSTANTS` order."""
+        c = self.pid.config
+        gains = (c.kp_pa_per_unit, c.ki_pa_per_unit_s, c.kd_pa_s_per_unit, c.derivative_filter_s, c.feedforward_pa)
+        return np.array([*map(float, gains), float(c.output_min_pa), float(c.output_max_pa), float(self.pid.period_s)])
+
+    def load_kernel_state(self, state: np.ndarray) -> None:
+        """Take the state back from the compiled loop (`kernel_state`'s order): the law ends as the Python
+        loop leaves it."""
+        integral, derivative, last, has_last, pending, has_pending = (float(v) for v in state)
+        self.pid.integral, self.pid.derivative = integral, derivative
+        self.pid._last_measurement = last if has_last else None
+        self._bumpless_u = pending if has_pending else None
+
     def _pressures(self, u: float) -> np.ndarray:
         """bias + gain u per chamber: the same IEEE operations as the array expression, one array."""
         return np.array([bias + gain * u for bias, gain in self._chambers])
