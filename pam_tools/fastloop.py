@@ -22,7 +22,8 @@ channels; reference; law, reset at tick 0; regulator check_stale then apply, sta
 advance except after the last tick). Sensor noise: the standard normals are drawn before the loop
 from a generator seeded as the plant's, in the same blocks (`NormalStream.take`), and consumed in
 the order the plant's shared stream hands them out. Quantisation `round(x / r) * r`: Python's
-`round` is round-half-even, as `np.rint`; where it raises (NaN, inf) the kernel raises too.
+`round` is round-half-even, as `np.rint`, but returns an int: its zero is +0.0 (`rint(-0.3) + 0.0`);
+where it raises (NaN, inf) the kernel raises too.
 
 A run that raises inside the compiled loop (a blown-up plant: the kernels raise where Python's math
 does) is run again by the Python loop, so its error is the reference's, word for word.
@@ -258,7 +259,9 @@ def _loop() -> Callable[..., None]:
                         raise ValueError("cannot convert float NaN to integer")
                     if math.isinf(scaled):
                         raise OverflowError("cannot convert float infinity to integer")
-                    value = np.rint(scaled) * resolution[i]  # round-half-even, as Python's round
+                    # round-half-even, as Python's round; + 0.0: Python's round gives an int, whose 0 is +0.0
+                    # (rint(-0.3) is -0.0: a -0.0 Pa reading, bit-different, seen on the cylinder)
+                    value = (np.rint(scaled) + 0.0) * resolution[i]
                 if i < n_out:
                     position_rows[k, i] = value
                 else:
