@@ -96,3 +96,41 @@ def test_antagonistic_chamber_map() -> None:
     m = Measurement(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(2))
     p = law.compute(0.0, m, Reference(np.array([0.5]), np.zeros(1), np.zeros(1)))
     assert p.tolist() == pytest.approx([3e5 + 5e4, 3e5 - 5e4])
+
+
+@pytest.mark.parametrize(
+    "overrides",
+    [{}, {"ki_pa_per_unit_s": 0.0}, {"kd_pa_s_per_unit": 2e4, "feedforward_pa": 1e5}, {"chamber_gain": [0.0, 1.0]}],
+)
+def test_the_kernel_tick_is_the_law_bit_for_bit(overrides: dict) -> None:
+    """`pid_kernel` (the compiled in-process loop's PID) against `PidLaw`: bumpless start (or none: a
+    zero first gain), errors through both clamps and back, the state handed back by `load_kernel_state`."""
+    from pam_control.compiled import compiled
+    from pam_control.laws import pid_kernel
+
+    values = {"chamber_bias_pa": [3e5, 3e5], "chamber_gain": [1.0, -1.0], "kd_pa_s_per_unit": 1e3} | overrides
+    law = PidLaw(config(**values), 2, DT)
+    state, constants = law.kernel_state(), law.kernel_constants()
+    reset, tick = compiled(pid_kernel.pid_reset), compiled(pid_kernel.pid_tick)
+    applied = np.array([2.5e5, 3.5e5])
+    law.reset(Measurement(np.zeros(1), np.zeros(1), np.zeros(1), applied), applied)
+    reset(state, float(law.bias[0]), float(law.gain[0]), float(applied[0]))
+    rng = np.random.default_rng(8)
+    saturated = 0
+    for error in np.concatenate([rng.normal(0.0, 0.05, 300), np.full(50, 2.0), np.full(50, -2.0)]).tolist():
+        y = float(rng.normal(0.02, 0.01))
+        expected = law.compute(
+            0.0,
+            Measurement(np.array([y]), np.zeros(1), np.zeros(1), applied),
+            Reference(np.array([error + y]), np.zeros(1), np.zeros(1)),
+        )
+        error_seen = (error + y) - y  # what the law computes from the reference and the reading
+        u = tick(state, constants, error_seen, y)
+        got = np.array([bias + gain * u for bias, gain in zip(law.bias.tolist(), law.gain.tolist(), strict=True)])
+        assert np.array_equal(got.view(np.uint64), expected.view(np.uint64))
+        saturated += u in (0.0, 6e5)
+    assert saturated >= 50
+    copy = PidLaw(config(**values), 2, DT)
+    copy.load_kernel_state(state)
+    assert np.array_equal(copy.kernel_state(), law.kernel_state())
+    assert (copy.pid.integral, copy.pid.derivative) == (law.pid.integral, law.pid.derivative)

@@ -246,3 +246,37 @@ print(loaded)
     assert done.stdout.strip() == str(
         {k: 1 for k in ("single_pam_horizontal", "dual_pam_arm", "cylinder_force", "fuzzy_eso_blf")}
     ), done.stdout
+
+
+@pytest.mark.parametrize("rig", ("single_pam_horizontal", "cylinder_force"))
+def test_measure_kernels_read_the_models_measured_floats_bit_for_bit(rig: str) -> None:
+    """`kernels.*_measure` (the compiled in-process loop's plant read) against `measured_floats`: off and
+    on the contact (chi <= 0, > 0, a negative contact force), NaN and inf states."""
+    from pam_control.compiled import compiled
+    from pam_sim import kernels
+
+    _, model, dt, _ = _models(rig)
+    if rig == "single_pam_horizontal":
+        measure, constants = compiled(kernels.horizontal_measure), model._kernel_constants(dt)  # type: ignore[attr-defined]
+    else:
+        measure, constants = compiled(kernels.cylinder_measure), model._constants  # type: ignore[attr-defined]
+    n_out = len(model.outputs)  # type: ignore[attr-defined]
+    rng = np.random.default_rng(4)
+    states = [
+        rng.normal(0.0, 1.0, len(model.initial_state()))
+        * [1e-3, 2e5, 1e2, 1e-3, 0.1, 0.5][: len(model.initial_state())]
+        for _ in range(200)
+    ]  # type: ignore[attr-defined]
+    for entry in range(len(states[0])):
+        for value in (0.0, -0.0, math.nan, math.inf, -math.inf):
+            state = states[entry].copy()
+            state[entry] = value
+            states.append(state)
+    if rig == "cylinder_force":
+        states.append(np.array([0.0, 1e5, 0.0, 1e-3, -1.0, 0.0]))  # on the contact, pulling away fast: force < 0 -> 0
+    for state in states:
+        position, velocity, pressure = np.empty(n_out), np.empty(n_out), np.empty(1)
+        measure(state, constants, position, velocity, pressure)
+        expected = model.measured_floats(state)  # type: ignore[attr-defined]
+        for got, want in zip((position, velocity, pressure), (expected[0], expected[1], expected[3]), strict=True):
+            assert np.array_equal(got.view(np.uint64), np.array(want, dtype=float).view(np.uint64)), (state, got, want)

@@ -33,3 +33,14 @@ def test_the_stream_hands_out_each_draw_once() -> None:
     stream = NormalStream(np.random.default_rng(3))
     draws = [stream() for _ in range(2 * NormalStream.BLOCK + 5)]
     assert draws == np.random.default_rng(3).standard_normal(3 * NormalStream.BLOCK)[: len(draws)].tolist()
+
+
+def test_take_gives_what_as_many_calls_give() -> None:
+    """`take` (the compiled loop's noise) between single draws, across block ends: the same draws in order."""
+    stream, reference = NormalStream(np.random.default_rng(9)), NormalStream(np.random.default_rng(9))
+    taken: list[float] = [stream()]
+    for count in (5, 1018, 1, 0, 3000, 7):  # 1 + 5 + 1018 ends the first block exactly
+        taken += stream.take(count).tolist()
+        taken.append(stream())
+    assert taken == [reference() for _ in range(len(taken))]
+    assert stream.take(0).shape == (0,) and len(set(taken)) == len(taken) == 4038

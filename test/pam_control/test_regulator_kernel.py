@@ -1,0 +1,120 @@
+"""The compiled loop's regulator copy (`pam_control.regulator_kernel`) against `PressureRegulator`.
+
+Both are driven through the same calls, covering every decision of `apply` and `check_stale`;
+after each call the output (bit for bit), the flags, the decision and every counter must agree.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from pam_control import regulator_kernel as rk
+from pam_control.compiled import compiled
+from pam_control.regulator import PressureRegulator, RegulatorCounters
+from pam_interfaces.rig import read_rig_file, rig_section
+from test.conftest import CONFIG
+
+PERIOD = 0.002
+SAFE = 1.0e5
+
+
+def test_the_index_constants_follow_the_layouts() -> None:
+    assert tuple(f.name for f in dataclasses.fields(RegulatorCounters)) == rk.COUNTERS
+    state = ("latched", "stale", "has_last_stamp", "last_stamp", "has_fresh_since", "fresh_since")
+    state += ("has_last_change", "last_change", "has_first_check", "first_check", "decision")
+    assert [rk.STATE.index(name) for name in state] == [
+        rk._LATCHED,
+        rk._STALE,
+        rk._HAS_LAST_STAMP,
+        rk._LAST_STAMP,
+        rk._HAS_FRESH,
+        rk._FRESH,
+        rk._HAS_LAST_CHANGE,
+        rk._LAST_CHANGE,
+        rk._HAS_FIRST_CHECK,
+        rk._FIRST_CHECK,
+        rk._DECISION,
+    ]
+    params = ("period", "stale_limit", "trip_age", "pressure_min", "pressure_max", "slew", "safe", "latch")
+    assert [rk.PARAMS.index(n) for n in (*params, "action_safe")] == list(range(9))
+    counters = ("accepted", "rejected_nonfinite", "rejected_wrong_length", "rejected_out_of_order")
+    counters += ("rejected_future", "rejected_too_old", "clipped", "slew_limited", "stale_events", "rejected_latched")
+    assert [rk.COUNTERS.index(n) for n in counters] == list(range(10))
+    decisions = ("accepted", "latched", "wrong_length", "nonfinite", "future", "too_old", "out_of_order")
+    assert [rk.DECISIONS.index(n) for n in decisions] == [
+        rk._D_ACCEPTED,
+        rk._D_LATCHED,
+        rk._D_WRONG_LENGTH,
+        rk._D_NONFINITE,
+        rk._D_FUTURE,
+        rk._D_TOO_OLD,
+        rk._D_OUT_OF_ORDER,
+    ]
+
+
+def _regulator(stale_action: str, latch: bool) -> PressureRegulator:
+    rig = rig_section(read_rig_file(CONFIG / "single_pam_horizontal.yaml"))
+    limits = dataclasses.replace(rig.limits, pressure_max_pa=6.0e5, pressure_slew_pa_per_s=3.0e6, safe_pressure_pa=SAFE)
+    watchdog = dataclasses.replace(rig.watchdog, stale_periods=1, stale_action=stale_action, latch=latch)
+    return PressureRegulator(limits, watchdog, 2, PERIOD)
+
+
+def _calls() -> list[tuple]:
+    """(kind, now, setpoint, stamp): every decision path, then a stale stretch, then commands again."""
+    t = [k * 2_000_000 / 1_000_000_000 for k in range(20)]  # the in-process loop's tick times
+    calls: list[tuple] = [("check", t[0], None, None)]
+    calls.append(("apply", t[0], [2.0e5, 0.5e5], t[0]))  # slew-limited both ways from the safe 1e5
+    calls.append(("apply", t[0], [2.0e5, 0.5e5], t[0]))  # the same stamp again: out of order
+    calls += [("check", t[1], None, None), ("apply", t[1], [7.0e5, -1.0e3], t[1])]  # clipped high and low, slewed
+    calls.append(("apply", t[1], [math.nan, 1.0e5], t[1] + 1e-4))  # NaN from the law: nonfinite
+    calls.append(("apply", t[1], [math.inf, 1.0e5], t[1] + 1e-4))  # inf: nonfinite
+    calls.append(("apply", t[1], [1.0e5], t[1] + 1e-4))  # one value for two chambers: wrong length
+    calls.append(("apply", t[1], [1.0e5, 1.0e5], t[1] + 0.01))  # stamped past now + period: future
+    calls.append(("apply", t[1], [1.0e5, 1.0e5], math.nan))  # a NaN stamp: future
+    calls.append(("apply", t[1], [1.0e5, 1.0e5], t[1] - 0.01))  # older than the stale limit: too old
+    calls += [("check", t[2], None, None), ("apply", t[2], [1.0e5 + 1.0, 1.0e5], t[2])]  # small step, not slewed
+    calls += [("check", t[3], None, None), ("apply", t[3], [1.0e5 + 1.0, 1.0e5], t[3])]  # unchanged output
+    for k in range(4, 9):  # the law sends NaN: the watchdog trips after one period and stays tripped
+        calls += [("check", t[k], None, None), ("apply", t[k], [math.nan, math.nan], t[k])]
+    for k in range(9, 13):  # good commands again (rejected while latched)
+        calls += [("check", t[k], None, None), ("apply", t[k], [3.0e5, 0.0], t[k])]
+    return calls
+
+
+@pytest.mark.parametrize(("stale_action", "latch"), [("safe", False), ("hold", False), ("safe", True)])
+def test_the_copy_decides_as_the_regulator_on_every_path(stale_action: str, latch: bool) -> None:
+    regulator = _regulator(stale_action, latch)
+    state, params, counters, applied = rk.pack(regulator)
+    check, apply = compiled(rk.regulator_check_stale), compiled(rk.regulator_apply)
+    decisions, stale_returns = set(), []
+    for kind, now, setpoint, stamp in _calls():
+        if kind == "check":
+            expected = regulator.check_stale(now)
+            assert check(state, params, counters, applied, now) == expected
+            stale_returns.append(expected)
+        else:
+            regulator.apply(np.array(setpoint, dtype=float), stamp, now)
+            apply(state, params, counters, applied, np.array(setpoint, dtype=float), stamp, now)
+            decisions.add(regulator.decision)
+            assert rk.DECISIONS[int(state[rk._DECISION])] == regulator.decision
+        assert np.array_equal(applied.view(np.uint64), regulator.applied.view(np.uint64)), (kind, now, setpoint)
+        assert rk.unpack_counters(counters) == regulator.counters
+        assert bool(state[rk._STALE]) == regulator.stale
+        assert bool(state[rk._LATCHED]) == (regulator.latched is not None)
+        assert (state[rk._LAST_CHANGE] if state[rk._HAS_LAST_CHANGE] else None) == regulator._last_change_s
+    c = regulator.counters
+    assert decisions >= {"accepted", "out_of_order", "nonfinite", "wrong_length", "future", "too_old"}
+    assert c.clipped >= 1 and c.slew_limited >= 2 and c.stale_events == 1 and any(stale_returns)
+    if latch:
+        # tripped at tick 5 (last accepted at tick 3): the NaN of ticks 5-8 and the 4 good commands after
+        assert regulator.latched is not None and c.rejected_latched == 8 and "latched" in decisions
+        assert np.array_equal(regulator.applied, [SAFE, SAFE])
+    elif stale_action == "safe":  # back from safe, slew-limited
+        assert regulator.latched is None and c.rejected_latched == 0 and not regulator.stale
+        assert regulator.applied[0] > SAFE and regulator.applied[1] < SAFE
+    else:  # hold: the stale stretch kept the last output
+        assert regulator.latched is None and c.stale_events == 1
