@@ -70,6 +70,7 @@ def run_inprocess(
     schedule: tuple[str, ...] = (),
     on_tick: Callable[[Tick], None] | None = None,
     kernel: str | None = None,
+    loop: str = "auto",
 ) -> RunResult:
     """Run `controller` on the rig for `duration_s` s of `scenario`; ticks 0..K inclusive.
 
@@ -77,10 +78,13 @@ def run_inprocess(
     `on_tick` (optional) sees every tick's signals (a campaign records its worst runs so);
     `kernel`: `python` or `numba` for the plant model and laws (None: PAM_KERNEL, see
     `pam_control.compiled`; a graph run reads the same variable). On the numba path a run of one
-    controller takes the compiled loop where it has one (`pam_tools.fastloop`, the same bits).
+    controller takes the compiled loop where it has one (`pam_tools.fastloop`, the same bits);
+    `loop="python"` runs the Python loop always (the reference; bench/sim_speed.py's A/B).
     """
+    if loop not in ("auto", "python"):
+        raise ValueError(f"loop must be 'auto' or 'python', got {loop!r}")
     one_controller = not standby and not schedule and on_tick is None
-    if one_controller and _numba_path(kernel) and fastloop.may_compile(parameters, controller):
+    if loop == "auto" and one_controller and _numba_path(kernel) and fastloop.may_compile(parameters, controller):
         result = _run_compiled(parameters, controller, scenario, duration_s, kernel)
         if result is not None:
             return result

@@ -1,7 +1,7 @@
 """The compiled in-process loop (`pam_tools.fastloop`) against the Python loop of `pam_tools.inprocess`.
 
-On the numba path a one-controller run of a rig with compiled forms takes the compiled loop; a run
-with an `on_tick` always takes the Python loop (the reference), so the two are compared on the same
+On the numba path a one-controller run of a rig with compiled forms takes the compiled loop;
+`loop="python"` makes it take the Python loop (the reference), so the two are compared on the same
 kernel path: every array bit for bit (so max abs diff 0 <= 1e-12), the laws' reports and the
 regulator's counters equal. Against the pure-Python path (PAM_KERNEL=python) to the tolerance of the
 kernels' own tests (fuzzy-ESO: equal to rounding, `test/pam_control/test_fuzzy_eso_kernel.py`).
@@ -41,7 +41,7 @@ PERTURBED["cylinder_force"]["plant.params"] |= {"disturbance_amplitude": 0.3, "d
 
 
 def _python_loop(tick: Tick) -> None:
-    """An `on_tick` that records nothing: it makes `run_inprocess` take its Python loop."""
+    """An `on_tick` that records nothing: `run_inprocess` takes its Python loop for it."""
 
 
 def _params(rig: str, perturbed: bool = False) -> dict[str, Any]:
@@ -60,9 +60,7 @@ def _both(params: dict[str, Any], scenario: str | None, duration_s: float) -> tu
     scenario = scenario or defaults["scenario"]
     with np.errstate(all="ignore"):  # the NaN case: inf - inf in the Python loop's numpy reads
         compiled = run_inprocess(params, defaults["controller"], scenario, duration_s, kernel="numba")
-        python = run_inprocess(
-            params, defaults["controller"], scenario, duration_s, kernel="numba", on_tick=_python_loop
-        )
+        python = run_inprocess(params, defaults["controller"], scenario, duration_s, kernel="numba", loop="python")
     assert (compiled.loop, python.loop) == ("compiled", "python")
     return compiled, python
 
@@ -139,6 +137,8 @@ def test_runs_without_a_compiled_form_take_the_python_loop() -> None:
     assert run_inprocess(params, "pid", "steps_10_50mm", 0.2, kernel="python").loop == "python"
     assert run_inprocess(params, "pid", "steps_10_50mm", 0.2, standby=("zn_pid_paper_gains",)).loop == "python"
     assert run_inprocess(params, "pid", "steps_10_50mm", 0.2, schedule=("pid@0.1",)).loop == "python"
+    assert run_inprocess(params, "pid", "steps_10_50mm", 0.2, on_tick=_python_loop).loop == "python"
+    assert run_inprocess(params, "pid", "steps_10_50mm", 0.2, loop="python").loop == "python"
     assert run_inprocess(params, "zn_pid_paper_gains", "steps_10_50mm", 0.2).loop == "python"  # no compiled law
     single = read_rig_file(CONFIG / "single_pam.yaml")
     assert run_inprocess(single, "pid", "steps", 0.2).loop == "python"  # no compiled model (loop)
