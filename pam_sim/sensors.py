@@ -52,18 +52,21 @@ class NormalStream:
         return value
 
     def take(self, count: int) -> np.ndarray:
-        """The next `count` draws as one array: what `count` calls would return, drawn from the generator
-        in the same blocks (the compiled in-process loop, `pam_tools.fastloop`, gets its sensor noise so)."""
-        parts: list[list[float]] = []
-        while count > 0:
-            if self._next == len(self._block):
-                self._block = self._rng.standard_normal(self.BLOCK).tolist()
-                self._next = 0
-            part = self._block[self._next : self._next + count]
-            self._next += len(part)
-            count -= len(part)
-            parts.append(part)
-        return np.array([value for part in parts for value in part], dtype=float)
+        """The next `count` draws as one array: what `count` calls would return (the compiled in-process
+        loop, `pam_tools.fastloop`, gets its sensor noise so). The rest of the current block first, then
+        whole blocks drawn in one `standard_normal` call (the numbers of as many block-sized calls, as
+        `test_the_stream_hands_out_each_draw_once` shows), the last one's unused part kept for later
+        calls; 8 bytes per draw, no Python float each."""
+        head = np.array(self._block[self._next : self._next + count], dtype=float)
+        self._next += len(head)
+        rest = count - len(head)
+        if rest <= 0:
+            return head
+        blocks = -(-rest // self.BLOCK)
+        drawn = self._rng.standard_normal(blocks * self.BLOCK)
+        self._block = drawn[(blocks - 1) * self.BLOCK :].tolist()
+        self._next = rest - (blocks - 1) * self.BLOCK
+        return np.concatenate([head, drawn[:rest]])
 
 
 class Sensor:
