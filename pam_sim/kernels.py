@@ -261,3 +261,35 @@ def cylinder_measure(
     position[0], position[1] = force, chi
     velocity[0], velocity[1] = (contact_k * chi_dot if chi > 0.0 else 0.0), chi_dot
     pressure[0] = state[1]
+
+
+def arm_measure(
+    state: np.ndarray, constants: np.ndarray, position: np.ndarray, velocity: np.ndarray, pressure: np.ndarray
+) -> None:
+    """`DualPamArmModel.measured_floats`: [th1, th2, Lp1, Lp2], [w1, w2, -m1 w1, -m2 w2], [p1, p2].
+
+    Where Python raises (cos / sin of an infinite angle, a zero moment arm in its effort) this raises
+    too: the compiled loop then leaves the run to the Python loop, whose error it is."""
+    th1, th2, w1, w2 = state[0], state[1], state[2], state[3]
+    a1, a2 = constants[16], constants[17]
+    rlx1, rlx2, sum1, sum2, two1, two2 = (
+        constants[18],
+        constants[19],
+        constants[20],
+        constants[21],
+        constants[22],
+        constants[23],
+    )
+    if math.isinf(th1) or math.isinf(th2):
+        raise ValueError(DOMAIN_ERROR)
+    square1, square2 = sum1 - two1 * math.cos(a1 - th1), sum2 - two2 * math.cos(a2 - th2)
+    if square1 < 0.0 or square2 < 0.0:
+        raise ValueError(DOMAIN_ERROR)
+    lp1, lp2 = math.sqrt(square1), math.sqrt(square2)  # muscle_length
+    sin1, sin2 = math.sin(a1 - th1), math.sin(a2 - th2)
+    if lp1 == 0.0 or lp2 == 0.0 or sin1 == 0.0 or sin2 == 0.0:  # Python: float division by zero
+        raise ZeroDivisionError("float division by zero")
+    arm1, arm2 = rlx1 * sin1 / lp1, rlx2 * sin2 / lp2  # moment_arm
+    position[0], position[1], position[2], position[3] = th1, th2, lp1, lp2
+    velocity[0], velocity[1], velocity[2], velocity[3] = w1, w2, -arm1 * w1, -arm2 * w2
+    pressure[0], pressure[1] = state[4], state[5]

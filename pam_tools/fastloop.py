@@ -8,8 +8,9 @@ compiled forms:
 
 | piece | compiled form |
 |---|---|
-| model `horizontal_pam`, `cylinder_force` | `pam_sim.kernels`: `*_advance` (the models' own kernels), `*_measure` |
+| models `horizontal_pam`, `cylinder_force`, `dual_pam_arm` | `pam_sim.kernels`: `*_advance` (their own), `*_measure` |
 | law `pid` | `pam_control.laws.pid_kernel` |
+| law `lqr` (`gains: designed`) | `pam_control.laws.lqr_kernel` |
 | law `fuzzy_eso_blf` | `pam_control.laws.fuzzy_eso_kernel` (the law's own kernel, on the law's own arrays) |
 | regulator | `pam_control.regulator_kernel` (a copy for this loop only) |
 | sensors | noise + quantisation below (no delay: a delayed channel takes the Python loop) |
@@ -46,8 +47,9 @@ import numpy as np
 
 from pam_control import regulator_kernel
 from pam_control.compiled import compiled
-from pam_control.laws import fuzzy_eso_kernel, pid_kernel
+from pam_control.laws import fuzzy_eso_kernel, lqr_kernel, pid_kernel
 from pam_control.laws.fuzzy_eso import FuzzyEsoBlfKernel
+from pam_control.laws.lqr import LqrLaw
 from pam_control.laws.pid import PidLaw
 from pam_control.reference import ReferenceGenerator
 from pam_control.regulator import PressureRegulator
@@ -55,17 +57,18 @@ from pam_interfaces.messages import NS_PER_S
 from pam_interfaces.units import PA_PER_BAR
 from pam_sim import kernels
 from pam_sim.models.cylinder_force import CylinderForceModel
+from pam_sim.models.dual_pam_arm import DualPamArmModel
 from pam_sim.models.horizontal_pam import HorizontalPamModel
 from pam_sim.plant import Plant
 from pam_sim.sensors import NormalStream, VelocityFilter
 
-MODEL_NAMES = {"horizontal_pam": 0, "cylinder_force": 1}  # plant.model values with a compiled form
-LAW_NAMES = {"pid": 0, "fuzzy_eso_blf": 1}  # controller `law` values with a compiled form
-_MODELS: dict[type, int] = {HorizontalPamModel: 0, CylinderForceModel: 1}
-_LAWS: dict[type, int] = {PidLaw: 0, FuzzyEsoBlfKernel: 1}
+MODEL_NAMES = {"horizontal_pam": 0, "cylinder_force": 1, "dual_pam_arm": 2}  # plant.model values with a compiled form
+LAW_NAMES = {"pid": 0, "fuzzy_eso_blf": 1, "lqr": 2}  # controller `law` values with a compiled form
+_MODELS: dict[type, int] = {HorizontalPamModel: 0, CylinderForceModel: 1, DualPamArmModel: 2}
+_LAWS: dict[type, int] = {PidLaw: 0, FuzzyEsoBlfKernel: 1, LqrLaw: 2}
 _FUZZY_X1, _FUZZY_X2, _FUZZY_XE, _FUZZY_U = (fuzzy_eso_kernel.STATE.index(n) for n in ("x1", "x2", "xe", "u"))
 _VALVE_A, _VALVE_C = (fuzzy_eso_kernel.CONSTANTS.index(n) for n in ("valve_a", "valve_c"))
-_KERNEL_MODULES = (kernels, pid_kernel, fuzzy_eso_kernel, regulator_kernel)
+_KERNEL_MODULES = (kernels, pid_kernel, fuzzy_eso_kernel, lqr_kernel, regulator_kernel)
 
 
 def may_compile(parameters: Any, controller: str) -> bool:
@@ -101,6 +104,8 @@ def run_compiled(
         return None
     if law_code == 1 and (n_out < 2 or n_ch != 1):  # fuzzy_eso_blf reads velocity[1], sends one pressure
         return None
+    if law_code == 2 and (n_out < 2 or n_ch != 2 or law.config.gains != "designed" or not law.k.flags.c_contiguous):
+        return None  # lqr: two angles in, two pressures out; the published gains (`paper`) stay Python
     times = np.array([k * period_ns / NS_PER_S for k in range(ticks)])  # the Python loop's t, bit for bit
     at = reference.scenario.at
     try:
@@ -118,6 +123,9 @@ def run_compiled(
     if model_code == 0:
         model_constants = model._kernel_constants(plant.dt)  # what its `_advance_kernel` uses for this dt
         model_extra = np.zeros(3)
+    elif model_code == 2:
+        model_constants = model._kernel_constants(plant.dt)
+        model_extra = np.array(model._muscle_coefficients, dtype=float)  # as its `_advance_kernel`
     else:
         model_constants = model._constants
         p = model.params
@@ -125,9 +133,15 @@ def run_compiled(
     if law_code == 0:
         law_state, law_constants = law.kernel_state(), law.kernel_constants()
         law_work, law_sizes, bias, gain = np.zeros(0), np.zeros(3, dtype=np.int64), law.bias, law.gain
-    else:  # the law's own kernel arrays, updated in place (fuzzy_eso.py keeps them private)
+    elif law_code == 1:  # the law's own kernel arrays, updated in place (fuzzy_eso.py keeps them private)
         law_state, law_constants, law_work = law.state, law._constants, law._work
         law_sizes, bias, gain = np.array(law._sizes, dtype=np.int64), np.zeros(1), np.zeros(1)
+    else:  # lqr: K, target, the target's pressures; the design model's geometry and muscles (lqr_kernel)
+        law_state, law_sizes, bias, gain = np.zeros(1), np.zeros(3, dtype=np.int64), np.zeros(1), np.zeros(1)
+        law_constants = np.concatenate([law.k.ravel(), law.target, law.u_target]).astype(float)
+        design = law.model
+        muscles = [float(getattr(m, name)) for m in design.muscles for name in kernels.MUSCLE_COEFFICIENTS]
+        law_work = np.concatenate([design._kernel_constants(plant.period_s), muscles])
     reg_state, reg_params, counters, applied = regulator_kernel.pack(regulator)
     rows = {name: np.empty((ticks, n_out)) for name in ("position", "velocity")}
     rows |= {name: np.empty((ticks, n_ch)) for name in ("setpoint", "applied", "pressure")}
@@ -187,6 +201,10 @@ _cylinder_measure: Callable[..., Any] = kernels.cylinder_measure
 _pid_reset: Callable[..., Any] = pid_kernel.pid_reset
 _pid_tick: Callable[..., Any] = pid_kernel.pid_tick
 _fuzzy_tick: Callable[..., Any] = fuzzy_eso_kernel.fuzzy_eso_blf_tick
+_arm_advance: Callable[..., Any] = kernels.arm_advance
+_arm_measure: Callable[..., Any] = kernels.arm_measure
+_lqr_tick: Callable[..., Any] = lqr_kernel.lqr_tick
+_ARM_CONSTANT_COUNT = len(kernels.ARM_CONSTANTS)
 _check_stale: Callable[..., Any] = regulator_kernel.regulator_check_stale
 _apply: Callable[..., Any] = regulator_kernel.regulator_apply
 
@@ -195,11 +213,13 @@ _apply: Callable[..., Any] = regulator_kernel.regulator_apply
 def _loop() -> Callable[..., None]:
     """The compiled whole-run loop (compiled, or loaded from numba's cache, once per process)."""
     global _horizontal_advance, _cylinder_advance, _horizontal_measure, _cylinder_measure
-    global _pid_reset, _pid_tick, _fuzzy_tick, _check_stale, _apply
+    global _pid_reset, _pid_tick, _fuzzy_tick, _check_stale, _apply, _arm_advance, _arm_measure, _lqr_tick
     _horizontal_advance, _cylinder_advance = compiled(kernels.horizontal_advance), compiled(kernels.cylinder_advance)
     _horizontal_measure, _cylinder_measure = compiled(kernels.horizontal_measure), compiled(kernels.cylinder_measure)
     _pid_reset, _pid_tick = compiled(pid_kernel.pid_reset), compiled(pid_kernel.pid_tick)
     _fuzzy_tick = compiled(fuzzy_eso_kernel.fuzzy_eso_blf_tick)
+    _arm_advance, _arm_measure = compiled(kernels.arm_advance), compiled(kernels.arm_measure)
+    _lqr_tick = compiled(lqr_kernel.lqr_tick)
     _check_stale, _apply = compiled(regulator_kernel.regulator_check_stale), compiled(regulator_kernel.regulator_apply)
     fingerprint = _fingerprint()
 
@@ -246,8 +266,10 @@ def _loop() -> Callable[..., None]:
             # Plant.measure: true values, then each channel's sensor (noise, quantisation), in channel order
             if model_code == 0:
                 _horizontal_measure(state, model_constants, true_position, true_velocity, true_pressure)
-            else:
+            elif model_code == 1:
                 _cylinder_measure(state, model_constants, true_position, true_velocity, true_pressure)
+            else:
+                _arm_measure(state, model_constants, true_position, true_velocity, true_pressure)
             for i in range(n_out + n_ch):
                 value = true_position[i] if i < n_out else true_pressure[i - n_out]
                 if std[i] > 0.0:
@@ -284,6 +306,17 @@ def _loop() -> Callable[..., None]:
                 u = _pid_tick(law_state, law_constants, reference[k] - y, y)
                 for i in range(n_ch):
                     setpoint[i] = bias[i] + gain[i] * u
+            elif law_code == 2:  # LqrLaw: reset does nothing
+                out = _lqr_tick(
+                    law_constants,
+                    law_work[:_ARM_CONSTANT_COUNT],
+                    law_work[_ARM_CONSTANT_COUNT:],
+                    position_rows[k, 0],
+                    position_rows[k, 1],
+                    velocity_rows[k, 0],
+                    velocity_rows[k, 1],
+                )
+                setpoint[0], setpoint[1] = out[0], out[1]
             else:
                 if k == 0:  # FuzzyEsoBlfKernel.reset
                     law_state[_FUZZY_X1] = pressure_rows[k, 0] / PA_PER_BAR
@@ -310,6 +343,8 @@ def _loop() -> Callable[..., None]:
             if k < ticks - 1:
                 if model_code == 0:
                     state = _horizontal_advance(state, model_constants, applied[0], dt, substeps)
+                elif model_code == 2:
+                    state = _arm_advance(state, model_constants, model_extra, applied[0], applied[1], dt, substeps)
                 else:
                     u_command = model_extra[0] / model_extra[1] * applied[0] / PA_PER_BAR
                     state = _cylinder_advance(state, model_constants, u_command, dt, model_extra[2], substeps)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import subprocess
 import sys
+from typing import Any
 
 import numpy as np
 import pytest
@@ -248,35 +249,47 @@ print(loaded)
     ), done.stdout
 
 
-@pytest.mark.parametrize("rig", ("single_pam_horizontal", "cylinder_force"))
+@pytest.mark.parametrize("rig", KERNEL_RIGS)
 def test_measure_kernels_read_the_models_measured_floats_bit_for_bit(rig: str) -> None:
     """`kernels.*_measure` (the compiled in-process loop's plant read) against `measured_floats`: off and
-    on the contact (chi <= 0, > 0, a negative contact force), NaN and inf states."""
+    on the cylinder's contact (chi <= 0, > 0, a negative contact force), NaN and inf states; where the
+    model raises (the arm at an infinite angle) the kernel raises the same error type."""
     from pam_control.compiled import compiled
     from pam_sim import kernels
 
     _, model, dt, _ = _models(rig)
-    if rig == "single_pam_horizontal":
-        measure, constants = compiled(kernels.horizontal_measure), model._kernel_constants(dt)  # type: ignore[attr-defined]
-    else:
-        measure, constants = compiled(kernels.cylinder_measure), model._constants  # type: ignore[attr-defined]
-    n_out = len(model.outputs)  # type: ignore[attr-defined]
+    measure = compiled(
+        {
+            "single_pam_horizontal": kernels.horizontal_measure,
+            "cylinder_force": kernels.cylinder_measure,
+            "dual_pam_arm": kernels.arm_measure,
+        }[rig]
+    )
+    m: Any = model
+    constants = m._constants if rig == "cylinder_force" else m._kernel_constants(dt)
+    n_out, n_ch, size = len(m.outputs), len(m.chambers), len(m.initial_state())
+    scale = {"single_pam_horizontal": [1e-3, 0.1, 1e-6, 2e5], "dual_pam_arm": [0.5, 0.5, 1.0, 1.0, 2e5, 2e5]}
+    scale["cylinder_force"] = [1.0, 2e5, 1e6, 1e-3, 0.1, 0.5]
     rng = np.random.default_rng(4)
-    states = [
-        rng.normal(0.0, 1.0, len(model.initial_state()))
-        * [1e-3, 2e5, 1e2, 1e-3, 0.1, 0.5][: len(model.initial_state())]
-        for _ in range(200)
-    ]  # type: ignore[attr-defined]
-    for entry in range(len(states[0])):
+    states = [rng.normal(0.0, 1.0, size) * scale[rig] for _ in range(200)]
+    for entry in range(size):
         for value in (0.0, -0.0, math.nan, math.inf, -math.inf):
             state = states[entry].copy()
             state[entry] = value
             states.append(state)
     if rig == "cylinder_force":
         states.append(np.array([0.0, 1e5, 0.0, 1e-3, -1.0, 0.0]))  # on the contact, pulling away fast: force < 0 -> 0
+    raised = 0
     for state in states:
-        position, velocity, pressure = np.empty(n_out), np.empty(n_out), np.empty(1)
+        position, velocity, pressure = np.empty(n_out), np.empty(n_out), np.empty(n_ch)
+        try:
+            expected = m.measured_floats(state)
+        except (ArithmeticError, ValueError) as error:
+            with pytest.raises(type(error)):
+                measure(state, constants, position, velocity, pressure)
+            raised += 1
+            continue
         measure(state, constants, position, velocity, pressure)
-        expected = model.measured_floats(state)  # type: ignore[attr-defined]
         for got, want in zip((position, velocity, pressure), (expected[0], expected[1], expected[3]), strict=True):
             assert np.array_equal(got.view(np.uint64), np.array(want, dtype=float).view(np.uint64)), (state, got, want)
+    assert raised == (4 if rig == "dual_pam_arm" else 0)  # +-inf in either angle

@@ -19,7 +19,8 @@ from pam_interfaces.rig import read_rig_file
 from pam_tools.inprocess import RunResult, Tick, run_inprocess
 from test.conftest import CONFIG
 
-RIGS = ("single_pam_horizontal", "cylinder_force")  # the rigs whose default run has a compiled form
+RIGS = ("single_pam_horizontal", "cylinder_force", "dual_pam_arm")  # the rigs whose default run has a compiled form
+NAN_RIGS = RIGS[:2]  # laws that read the reference (the arm's LQR holds its target)
 ARRAYS = ("t_s", "position", "velocity", "reference", "setpoint_pa", "applied_pa", "pressure_pa")
 # a plant and sensors off the rig file's: parameters +-20 %, another seed, more noisy channels, the
 # velocity filter switched (on for the cylinder's two outputs, off for the horizontal), limits that clip
@@ -38,6 +39,16 @@ PERTURBED: dict[str, dict[str, Any]] = {
     },
 }
 PERTURBED["cylinder_force"]["plant.params"] |= {"disturbance_amplitude": 0.3, "disturbance_start_s": 0.5}
+PERTURBED["dual_pam_arm"] = {  # the LQR's design model stays the rig file's: the plant is off it by 20 %
+    "plant.params": {"upper_mass_kg": 2.4, "lower_mass_kg": 2.4, "joint_damping_n_m_s_per_rad": 0.2},
+    "plant": {"seed": 13},
+    "plant.sensors": {
+        "velocity_filter_s": 0.01,
+        "position": {"resolution": 1.0e-4, "noise_std": 2.0e-4},
+        "pressure": {"resolution": 100.0, "noise_std": 50.0},
+    },
+    "rig.limits": {"pressure_max_pa": 4.0e5, "pressure_slew_pa_per_s": 1.0e6},
+}
 
 
 def _python_loop(tick: Tick) -> None:
@@ -94,7 +105,7 @@ def test_a_perturbed_plant_is_the_python_loop_bit_for_bit(rig: str) -> None:
     assert np.max(compiled.applied_pa) <= params["rig"]["limits"]["pressure_max_pa"]
 
 
-@pytest.mark.parametrize("rig", RIGS)
+@pytest.mark.parametrize("rig", NAN_RIGS)
 @pytest.mark.parametrize(("stale_action", "latch"), [("safe", False), ("hold", False), ("safe", True)])
 def test_nan_from_the_law_trips_the_watchdog_alike(rig: str, stale_action: str, latch: bool) -> None:
     """A reference of -1e308 .. 1e308: at t = 0 it is inf * 0 = NaN, so the law's state turns NaN and
@@ -120,7 +131,7 @@ def test_the_compiled_loop_is_the_pure_python_path_to_the_kernels_tolerance(rig:
     compiled = run_inprocess(params, defaults["controller"], defaults["scenario"], 3.0, kernel="numba")
     python = run_inprocess(params, defaults["controller"], defaults["scenario"], 3.0, kernel="python")
     assert (compiled.loop, python.loop) == ("compiled", "python")
-    if rig == "single_pam_horizontal":  # model kernel and PID: the same operations, the same bits
+    if rig != "cylinder_force":  # model kernels, PID and LQR: the same operations, the same bits
         _assert_same_bits(compiled, python)
         return
     # fuzzy_eso_blf: libm exp/pow against numpy's SIMD ones (see test_fuzzy_eso_kernel): within rounding
@@ -140,6 +151,9 @@ def test_runs_without_a_compiled_form_take_the_python_loop() -> None:
     assert run_inprocess(params, "pid", "steps_10_50mm", 0.2, on_tick=_python_loop).loop == "python"
     assert run_inprocess(params, "pid", "steps_10_50mm", 0.2, loop="python").loop == "python"
     assert run_inprocess(params, "zn_pid_paper_gains", "steps_10_50mm", 0.2).loop == "python"  # no compiled law
+    arm = read_rig_file(CONFIG / "dual_pam_arm.yaml")
+    assert run_inprocess(arm, "lqr", "raise_shoulder", 0.2).loop == "compiled"
+    assert run_inprocess(arm, "lqr_paper_gains", "raise_shoulder", 0.2).loop == "python"  # Eq. 32's gains
     single = read_rig_file(CONFIG / "single_pam.yaml")
     assert run_inprocess(single, "pid", "steps", 0.2).loop == "python"  # no compiled model (loop)
     delayed = _params("single_pam_horizontal")
@@ -158,3 +172,41 @@ def test_a_blown_up_run_raises_the_python_loops_error() -> None:
             run_inprocess(params, "pid", "steps_10_50mm", 1.0, on_tick=on_tick)
         errors.append(f"{raised.type.__name__}: {raised.value}")
     assert errors[0] == errors[1] and errors[0].startswith("OverflowError")
+
+
+def test_the_lqr_kernel_is_the_law_bit_for_bit() -> None:
+    """`lqr_kernel.lqr_tick` against `LqrLaw.compute` over poses the muscles can hold and poses they
+    cannot (the target's pressures then), NaN and infinite angles."""
+    import math
+
+    from pam_control.compiled import compiled
+    from pam_control.laws import build_law, lqr_kernel
+    from pam_interfaces.rig import rig_section
+    from pam_interfaces.signals import Measurement, Reference
+    from pam_sim import kernels
+
+    params = _params("dual_pam_arm")
+    law: Any = build_law(rig_section(params), params, "lqr")
+    constants = np.concatenate([law.k.ravel(), law.target, law.u_target])
+    design = law.model._kernel_constants(0.01)
+    muscles = np.array([float(getattr(m, n)) for m in law.model.muscles for n in kernels.MUSCLE_COEFFICIENTS])
+    tick = compiled(lqr_kernel.lqr_tick)
+    rng = np.random.default_rng(6)
+    poses = [rng.uniform(-1.5, 2.5, 4) for _ in range(2000)]
+    poses += [np.array([value, 0.5, 0.0, 0.0]) for value in (math.nan, math.inf, -math.inf)]
+    poses += [np.array([0.5, value, 0.1, 0.0]) for value in (math.nan, math.inf, -math.inf)]
+    held = 0
+    zero = Reference(np.zeros(4), np.zeros(4), np.zeros(4))
+    for pose in poses:
+        measurement = Measurement(
+            np.array([*pose[:2], 0.0, 0.0]), np.array([*pose[2:], 0.0, 0.0]), np.zeros(4), np.zeros(2)
+        )
+        with np.errstate(all="ignore"):
+            expected = law.compute(0.0, measurement, zero)
+            got = tick(constants, design, muscles, *pose.tolist())
+        assert np.array_equal(got.view(np.uint64), expected.view(np.uint64)), pose
+        try:
+            law.model.equilibrium_pressures(pose[:2])
+        except ValueError:
+            held += 1
+    assert 200 < held < 1800  # both branches, many times
