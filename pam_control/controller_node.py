@@ -73,7 +73,7 @@ class ControllerNode(LifecycleNode):
         self.config_error: ConfigError | None = None
         self.setpoint_pub: Any = None
         self.subscriptions_by_topic: dict[str, Any] = {}
-        self.sources: dict[str, RunPublisher] = {}  # topic -> its rightful publisher (made with the endpoints)
+        self.sources: dict[str, RunPublisher] = {}  # resolved topic -> its rightful publisher, for the node's life
         self.diagnostics: Diagnostics | None = None
         self.barrier: GraphBarrier | None = None
 
@@ -113,12 +113,15 @@ class ControllerNode(LifecycleNode):
             if entry.publisher == ROLE:
                 self.setpoint_pub = self.create_lifecycle_publisher(message_class(entry.msg_type), name, qos(entry.qos))
             elif ROLE in entry.subscribers:
-                self.sources[entry.name] = RunPublisher(self, name, entry.name, namespace)
+                # one per topic for the node's life: a cleanup -> configure (anyone may call the lifecycle
+                # services) must not hand the inputs to whoever sends first then (a review: a stray
+                # flooding state took them, 295 setpoints from its forged position, lockstep)
+                self.sources.setdefault(name, RunPublisher(self, name, entry.name, namespace))
                 self.subscriptions_by_topic[entry.name] = data_subscription(
                     self,
                     message_class(entry.msg_type),
                     name,
-                    self._feeder(SYNC_KINDS[entry.name], self.sources[entry.name]),
+                    self._feeder(SYNC_KINDS[entry.name], self.sources[name]),
                 )
         self.diagnostics = Diagnostics(self, self.controller_name)
         self.barrier = GraphBarrier(self, ROLE, namespace, on_ready=self._graph_started)
@@ -142,7 +145,6 @@ class ControllerNode(LifecycleNode):
         for sub in self.subscriptions_by_topic.values():
             self.destroy_subscription(sub)
         self.subscriptions_by_topic.clear()
-        self.sources.clear()
         if self.setpoint_pub is not None:
             self.destroy_lifecycle_publisher(self.setpoint_pub)
             self.setpoint_pub = None

@@ -17,8 +17,9 @@ So each reader binds a topic to one sender (its DDS endpoint id) and drops the r
   sender's messages are dropped if its node has another name (a renamed plant's tick 0 may be:
   the plant's lockstep timeout then holds and goes on) and taken, unbound, while its node has
   none yet (just discovered: the reference node's tick-0 reference comes before its name);
-- a second live publisher is foreign for the rest of the run; a bound publisher that left the
-  graph (a restarted node) is replaced by the next sender, by the same rules.
+- a second live publisher is foreign while the bound one is in the graph; once that one left (a
+  restarted node), the next sender is judged by the same rules (a known foreign one at most once
+  a second: so a plant restarted at once, second while its old endpoint lingers, is taken back).
 A stray that takes the run node's name, or that sends first where no node of that name is
 listed, is bound instead (then the rig's own messages are dropped, nobody computes, and the
 regulator's watchdog makes it safe): this tells a second sender apart, it authenticates nobody
@@ -29,6 +30,7 @@ Cost per message: one dict lookup of the sender's endpoint id; a graph query onl
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping
 from typing import Any
 
@@ -38,6 +40,7 @@ from pam_interfaces import topics
 
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not (yet) discovered
 NOT_YET_NAMED = "a node not yet named"
+RECHECK_PERIOD_S = 1.0  # how often a foreign sender is judged again once the bound publisher may have left
 
 
 def sender_id(info: Mapping[str, Any] | None) -> bytes:
@@ -64,6 +67,7 @@ class RunPublisher:
         self.bound: bytes | None = None
         self.open = False  # the run's graph is up (`graph_started`)
         self._foreign: set[bytes] = set()
+        self._recheck_at = 0.0  # monotonic s: when a foreign sender may be judged again (the bound one left?)
         self.dropped = 0  # messages of a second publisher
 
     def graph_started(self) -> None:
@@ -85,9 +89,21 @@ class RunPublisher:
         if not sender or sender == self.bound:
             return True
         if sender in self._foreign:
-            self.dropped += 1
-            return False
-        publishers = self.publishers()
+            now = time.monotonic()
+            if now < self._recheck_at:
+                self.dropped += 1
+                return False
+            # at most once a second: has the bound one left? A node restarted at once (SIGKILL, then up
+            # again) is second while its old endpoint lingers in the graph (about 3 s), and was
+            # foreign for good (a review: 0 of 2008 of the restarted plant's messages taken)
+            self._recheck_at = now + RECHECK_PERIOD_S
+            publishers = self.publishers()
+            if self.bound in publishers:
+                self.dropped += 1
+                return False
+            self._foreign.clear()
+        else:
+            publishers = self.publishers()
         if self.bound is None or self.bound not in publishers:  # unbound, or the bound one left the graph
             named = [gid for gid, name in publishers.items() if name in self.expected]
             if sender in named or (not named and self.open):

@@ -184,3 +184,85 @@ def test_an_unconfigured_controller_names_the_sender_checked_topics_it_will_read
         assert sorted(message_info_topics([node])) == sorted(topic(t) for t in SUBSCRIBED if t != "graph_ready")
     finally:
         node.destroy_node()
+
+
+def test_a_reconfigure_keeps_the_rightful_publisher_of_each_input(rclpy_context: None) -> None:
+    """Review revh7: a stray that publishes `state` first after cleanup -> configure -> activate (anyone
+    may call the lifecycle services) does not take the topic from the plant. Ticks 0 and 1 from the
+    plant (position 0, reference 10 then 11 mm) give setpoints A; after the reconfigure a stray's state (position
+    1 m) comes before each of the plant's, the same two ticks again: the setpoints are A again, from
+    the plant's states. Before: the bindings were made anew on configure, the stray's states were
+    taken, the plant's dropped as foreign, and the law ran on the stray's 1 m (over DDS, the review's
+    script: 295 setpoints from a forged position, up to 572 kPa applied, the plant 30.9 mm off its
+    in-process run). The bindings now last the node's life (and the plant is known by its name)."""
+    import numpy as np
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from sensor_msgs.msg import JointState
+    from trajectory_msgs.msg import JointTrajectory
+
+    from pam_interfaces import messages
+    from pam_ros.qos import STREAM_QOS
+
+    node = make_node()
+    # the run's nodes by their names (pam_ros.provenance), and a stray
+    plant, reference, regulator = (Node(n, namespace=NAMESPACE) for n in ("plant_sim", "reference", "regulator"))
+    stray = Node("stray")
+    executor = SingleThreadedExecutor()
+    got: list[JointState] = []
+    plant.create_subscription(JointState, topic("pressure/setpoint"), got.append, STREAM_QOS)
+    state_pub = plant.create_publisher(JointState, topic("state"), STREAM_QOS)
+    pressure_pub = plant.create_publisher(JointState, topic("pressure/measured"), STREAM_QOS)
+    reference_pub = reference.create_publisher(JointTrajectory, topic("reference"), STREAM_QOS)
+    applied_pub = regulator.create_publisher(JointState, topic("pressure/applied"), STREAM_QOS)
+    stray_pub = stray.create_publisher(JointState, topic("state"), STREAM_QOS)
+    for n in (node, plant, reference, regulator, stray):
+        executor.add_node(n)
+
+    def spin(seconds: float) -> None:
+        deadline = time.monotonic() + seconds
+        while time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+
+    def two_ticks(stray_first: bool) -> list[float]:
+        deadline = time.monotonic() + 10.0
+        pubs = (state_pub, pressure_pub, reference_pub, applied_pub, stray_pub)
+        while (
+            any(p.get_subscription_count() < 1 for p in pubs)
+            or node.setpoint_pub.get_subscription_count() < 1
+            or node.subscriptions_by_topic["state"].get_publisher_count() < 2  # this configuration's reader
+        ):
+            assert time.monotonic() < deadline, "endpoints never matched"
+            executor.spin_once(timeout_sec=0.02)
+        rig, period_ns = node.rig, round(node.rig.timing.period_s * 1e9)
+        got.clear()
+        for k, wanted in enumerate((0.01, 0.011)):  # tick 1's setpoint depends on the position
+            t_ns = k * period_ns
+            if stray_first:
+                stray_pub.publish(messages.state_msg(t_ns, rig.outputs, np.ones(1), np.zeros(1), np.zeros(1)))
+                spin(0.3)
+            if k:
+                applied_pub.publish(messages.pressures_msg(0, rig.chambers, np.array([got[-1].effort[0]]), "pid"))
+            reference_pub.publish(
+                messages.reference_msg(t_ns, rig.outputs, np.full(1, wanted), np.zeros(1), np.zeros(1))
+            )
+            pressure_pub.publish(messages.pressures_msg(t_ns, rig.chambers, np.full(1, 100_000.0), "plant"))
+            state_pub.publish(messages.state_msg(t_ns, rig.outputs, np.zeros(1), np.zeros(1), np.zeros(1)))
+            spin(0.5)
+        return [m.effort[0] for m in got]
+
+    try:
+        node.trigger_configure()
+        node.trigger_activate()
+        expected = two_ticks(stray_first=False)
+        assert len(expected) == 2  # (from the stray's 1 m at tick 1: 50 kPa, not 61 kPa)
+        node.trigger_deactivate()
+        node.trigger_cleanup()
+        node.trigger_configure()
+        node.trigger_activate()
+        assert two_ticks(stray_first=True) == expected  # the plant's states, not the stray's 1 m
+        assert sum(s.dropped for s in node.sources.values()) == 2  # the stray's two states
+    finally:
+        executor.shutdown()
+        for n in (plant, reference, regulator, stray, node):
+            n.destroy_node()

@@ -101,3 +101,26 @@ def test_a_message_without_a_sender_id_is_not_judged() -> None:
     """A middleware that gives no publisher id: nothing to check against (as the regulator's checks)."""
     assert sender_id(None) == b"" == sender_id({})
     assert sender_id({"publisher_gid": {"data": [1, 2, 3]}}) == b"\x01\x02\x03"
+
+
+def test_a_run_node_second_while_the_bound_one_lingers_is_taken_once_that_one_left(make_node) -> None:
+    """A plant restarted at once is second while its old endpoint is still listed (about 3 s after a
+    SIGKILL): foreign then, taken once the old one left (judged again at most once a second; before,
+    foreign for good: 0 of 2008 of the restarted plant's messages taken in a review run)."""
+    from pam_ros.provenance import RECHECK_PERIOD_S
+
+    reader = Reader(make_node)
+    try:
+        old_node = make_node("plant_sim")
+        old = reader.publisher(old_node)
+        reader.send(old, [1])
+        restarted = reader.publisher(make_node("plant_daq"))
+        reader.send(restarted, [100])  # the old endpoint lingers: second
+        assert reader.taken == [1] and reader.source.dropped == 1
+        old_node.destroy_publisher(old)
+        reader.spin_until(lambda: "/plant_sim" not in reader.source.publishers().values(), "the old one never left")
+        time.sleep(RECHECK_PERIOD_S)
+        reader.send(restarted, [2, 3])
+        assert reader.taken == [1, 2, 3] and reader.source.dropped == 1
+    finally:
+        reader.executor.shutdown()
