@@ -85,13 +85,33 @@ def _calls() -> list[tuple]:
     return calls
 
 
-@pytest.mark.parametrize(("stale_action", "latch"), [("safe", False), ("hold", False), ("safe", True)])
-def test_the_copy_decides_as_the_regulator_on_every_path(stale_action: str, latch: bool) -> None:
-    regulator = _regulator(stale_action, latch)
+def _late_start_calls() -> list[tuple]:
+    """A run starting at t = 0.5 s whose law sends NaN first: the watchdog trips before any command
+    (its age from the first check, the safe output's change time set though unchanged), then a command
+    on the trip's tick (no slew budget left), late and reordered stamps, both window edges, too long."""
+    t = [0.5 + k * 2_000_000 / 1_000_000_000 for k in range(10)]
+    calls: list[tuple] = []
+    for k in range(3):  # trips at t[2]: 2 periods after the first check
+        calls += [("check", t[k], None, None), ("apply", t[k], [math.nan, 0.5e5], t[k])]
+    calls.append(("apply", t[2], [2.0e5, 0.5e5], t[2]))  # on the trip's tick: the output may not move yet
+    calls.append(("check", t[3], None, None))
+    calls.append(("apply", t[3], [2.0e5, 0.5e5], t[3] - 0.001))  # late, inside the stale limit: taken
+    calls.append(("apply", t[3], [2.1e5, 0.5e5], t[3] - 0.0005))  # after that stamp, before now: taken
+    calls.append(("check", t[4], None, None))  # the age runs from t[3] (own clock), not from the stamp
+    calls.append(("apply", t[4], [2.2e5, 0.5e5], t[4] - PERIOD - 0.5e-6))  # at the stale limit, in the slack
+    calls.append(("apply", t[4], [2.3e5, 0.5e5], t[4] + PERIOD + 0.5e-6))  # a period ahead, in the slack
+    calls.append(("apply", t[5], [1.0e5, 1.0e5, 1.0e5], t[5] + 0.001))  # three values for two chambers
+    for k in range(6, 10):
+        calls += [("check", t[k], None, None), ("apply", t[k], [3.0e5, 0.0], t[k])]
+    return calls
+
+
+def _drive(regulator: PressureRegulator, calls: list[tuple]) -> tuple[set[str], list[bool]]:
+    """Each call on the regulator and on its packed copy; after each, the two compared exactly."""
     state, params, counters, applied = rk.pack(regulator)
     check, apply = compiled(rk.regulator_check_stale), compiled(rk.regulator_apply)
     decisions, stale_returns = set(), []
-    for kind, now, setpoint, stamp in _calls():
+    for kind, now, setpoint, stamp in calls:
         if kind == "check":
             expected = regulator.check_stale(now)
             assert check(state, params, counters, applied, now) == expected
@@ -106,6 +126,16 @@ def test_the_copy_decides_as_the_regulator_on_every_path(stale_action: str, latc
         assert bool(state[rk._STALE]) == regulator.stale
         assert bool(state[rk._LATCHED]) == (regulator.latched is not None)
         assert (state[rk._LAST_CHANGE] if state[rk._HAS_LAST_CHANGE] else None) == regulator._last_change_s
+    return decisions, stale_returns
+
+
+WATCHDOGS = [("safe", False), ("hold", False), ("safe", True), ("hold", True)]  # latched: safe whatever the action
+
+
+@pytest.mark.parametrize(("stale_action", "latch"), WATCHDOGS)
+def test_the_copy_decides_as_the_regulator_on_every_path(stale_action: str, latch: bool) -> None:
+    regulator = _regulator(stale_action, latch)
+    decisions, stale_returns = _drive(regulator, _calls())
     c = regulator.counters
     assert decisions >= {"accepted", "out_of_order", "nonfinite", "wrong_length", "future", "too_old"}
     assert c.clipped >= 1 and c.slew_limited >= 2 and c.stale_events == 1 and any(stale_returns)
@@ -118,3 +148,19 @@ def test_the_copy_decides_as_the_regulator_on_every_path(stale_action: str, latc
         assert regulator.applied[0] > SAFE and regulator.applied[1] < SAFE
     else:  # hold: the stale stretch kept the last output
         assert regulator.latched is None and c.stale_events == 1
+
+
+@pytest.mark.parametrize(("stale_action", "latch"), WATCHDOGS)
+def test_the_copy_decides_as_the_regulator_from_a_late_start(stale_action: str, latch: bool) -> None:
+    regulator = _regulator(stale_action, latch)
+    decisions, stale_returns = _drive(regulator, _late_start_calls())
+    c = regulator.counters
+    assert stale_returns[:3] == [False, False, True] and c.stale_events >= 1
+    if latch:  # tripped at the third tick, before its NaN: every later command refused, the output safe
+        assert c.rejected_nonfinite == 2 and c.accepted == 0 and c.rejected_latched == 11
+        assert np.array_equal(regulator.applied, [SAFE, SAFE])
+        return
+    # the command on the trip's tick, the late, the reordered and both edge stamps, 4 good ones; 3 values refused
+    assert c.rejected_nonfinite == 3 and c.accepted == 9 and c.rejected_wrong_length == 1
+    assert "out_of_order" not in decisions
+    assert c.rejected_future == c.rejected_too_old == 0 and not regulator.stale
