@@ -106,7 +106,7 @@ def test_a_perturbed_plant_is_the_python_loop_bit_for_bit(rig: str) -> None:
 
 
 @pytest.mark.parametrize("rig", NAN_RIGS)
-@pytest.mark.parametrize(("stale_action", "latch"), [("safe", False), ("hold", False), ("safe", True)])
+@pytest.mark.parametrize(("stale_action", "latch"), [("safe", False), ("hold", False), ("safe", True), ("hold", True)])
 def test_nan_from_the_law_trips_the_watchdog_alike(rig: str, stale_action: str, latch: bool) -> None:
     """A reference of -1e308 .. 1e308: at t = 0 it is inf * 0 = NaN, so the law's state turns NaN and
     every setpoint after is NaN: rejected, and the watchdog trips (safe, hold or latched)."""
@@ -120,7 +120,7 @@ def test_nan_from_the_law_trips_the_watchdog_alike(rig: str, stale_action: str, 
     assert counters["rejected_nonfinite"] + counters["rejected_latched"] + counters["accepted"] == ticks
     assert (counters["rejected_latched"] > 0) == latch
     safe = params["rig"]["limits"]["safe_pressure_pa"]
-    if stale_action == "safe":
+    if stale_action == "safe" or latch:  # a latched trip is safe whatever the stale action
         assert np.all(compiled.applied_pa[5:] == safe)
 
 
