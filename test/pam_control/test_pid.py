@@ -104,7 +104,8 @@ def test_antagonistic_chamber_map() -> None:
 )
 def test_the_kernel_tick_is_the_law_bit_for_bit(overrides: dict) -> None:
     """`pid_kernel` (the compiled in-process loop's PID) against `PidLaw`: bumpless start (or none: a
-    zero first gain), errors through both clamps and back, the state handed back by `load_kernel_state`."""
+    zero first gain) and a second reset mid-run, errors through both clamps and back, the state handed
+    back by `load_kernel_state`."""
     from pam_control.compiled import compiled
     from pam_control.laws import pid_kernel
 
@@ -117,7 +118,11 @@ def test_the_kernel_tick_is_the_law_bit_for_bit(overrides: dict) -> None:
     reset(state, float(law.bias[0]), float(law.gain[0]), float(applied[0]))
     rng = np.random.default_rng(8)
     saturated = 0
-    for error in np.concatenate([rng.normal(0.0, 0.05, 300), np.full(50, 2.0), np.full(50, -2.0)]).tolist():
+    errors = np.concatenate([rng.normal(0.0, 0.05, 300), np.full(50, 2.0), np.full(50, -2.0)]).tolist()
+    for index, error in enumerate(errors):
+        if index == 150:  # a second bumpless reset mid-run: integrator, derivative and last reading restart
+            law.reset(Measurement(np.zeros(1), np.zeros(1), np.zeros(1), applied[::-1]), applied[::-1])
+            reset(state, float(law.bias[0]), float(law.gain[0]), float(applied[1]))
         y = float(rng.normal(0.02, 0.01))
         expected = law.compute(
             0.0,
