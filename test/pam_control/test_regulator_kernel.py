@@ -6,8 +6,10 @@ after each call the output (bit for bit), the flags, the decision and every coun
 
 from __future__ import annotations
 
+import ast
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -164,3 +166,22 @@ def test_the_copy_decides_as_the_regulator_from_a_late_start(stale_action: str, 
     assert c.rejected_nonfinite == 3 and c.accepted == 9 and c.rejected_wrong_length == 1
     assert "out_of_order" not in decisions
     assert c.rejected_future == c.rejected_too_old == 0 and not regulator.stale
+
+
+def test_only_the_compiled_loop_imports_the_copy() -> None:
+    """The copy serves `pam_tools.fastloop` only (its docstring): a node, the DAQ bridge or any other
+    module of the project that imports it would apply limits outside `PressureRegulator`."""
+    root = Path(rk.__file__).resolve().parents[1]
+    importers, modules = [], 0
+    for path in sorted(root.glob("pam_*/**/*.py")):
+        modules += 1
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                names = [f"{node.module}.{alias.name}" for alias in node.names] + [node.module or ""]
+            else:
+                continue
+            if "pam_control.regulator_kernel" in names:
+                importers.append(path.relative_to(root).as_posix())
+    assert importers == ["pam_tools/fastloop.py"] and modules > 50
