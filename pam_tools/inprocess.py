@@ -5,7 +5,7 @@ reset to the last applied pressure first) -> selector -> regulator (watchdog, li
 plant advances one period. A lockstep graph run gives the same numbers as this loop.
 
 On the numba path a run of one controller whose model, law and sensors have compiled forms runs
-as one compiled call (`pam_tools.fastloop`: the same operations, the same bits, 7-15x faster);
+as one compiled call (`pam_tools.fastloop`: the same operations, the same bits, 6-15x faster per CPU s);
 every other run, and every run on the pure-Python path, takes the Python loop here (the
 reference). `RunResult.loop` says which ran.
 """
