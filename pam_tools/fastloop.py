@@ -62,10 +62,12 @@ from pam_sim.models.horizontal_pam import HorizontalPamModel
 from pam_sim.plant import Plant
 from pam_sim.sensors import NormalStream, VelocityFilter
 
-MODEL_NAMES = {"horizontal_pam": 0, "cylinder_force": 1, "dual_pam_arm": 2}  # plant.model values with a compiled form
-LAW_NAMES = {"pid": 0, "fuzzy_eso_blf": 1, "lqr": 2}  # controller `law` values with a compiled form
-_MODELS: dict[type, int] = {HorizontalPamModel: 0, CylinderForceModel: 1, DualPamArmModel: 2}
-_LAWS: dict[type, int] = {PidLaw: 0, FuzzyEsoBlfKernel: 1, LqrLaw: 2}
+_HORIZONTAL, _CYLINDER, _ARM = 0, 1, 2  # model codes (numba reads these globals as constants)
+_PID, _FUZZY, _LQR = 0, 1, 2  # law codes
+MODEL_NAMES = {"horizontal_pam": _HORIZONTAL, "cylinder_force": _CYLINDER, "dual_pam_arm": _ARM}  # plant.model values
+LAW_NAMES = {"pid": _PID, "fuzzy_eso_blf": _FUZZY, "lqr": _LQR}  # controller `law` values with a compiled form
+_MODELS: dict[type, int] = {HorizontalPamModel: _HORIZONTAL, CylinderForceModel: _CYLINDER, DualPamArmModel: _ARM}
+_LAWS: dict[type, int] = {PidLaw: _PID, FuzzyEsoBlfKernel: _FUZZY, LqrLaw: _LQR}
 _FUZZY_X1, _FUZZY_X2, _FUZZY_XE, _FUZZY_U = (fuzzy_eso_kernel.STATE.index(n) for n in ("x1", "x2", "xe", "u"))
 _VALVE_A, _VALVE_C = (fuzzy_eso_kernel.CONSTANTS.index(n) for n in ("valve_a", "valve_c"))
 _KERNEL_MODULES = (kernels, pid_kernel, fuzzy_eso_kernel, lqr_kernel, regulator_kernel)
@@ -102,9 +104,9 @@ def run_compiled(
     channels = [sensors.channels.get(name, sensors.position) for name in model.outputs] + [sensors.pressure] * n_ch
     if any(sensor.delay_periods for sensor in channels) or len(regulator.applied) != n_ch:
         return None
-    if law_code == 1 and (n_out < 2 or n_ch != 1):  # fuzzy_eso_blf reads velocity[1], sends one pressure
+    if law_code == _FUZZY and (n_out < 2 or n_ch != 1):  # fuzzy_eso_blf reads velocity[1], sends one pressure
         return None
-    if law_code == 2 and (n_out < 2 or n_ch != 2 or law.config.gains != "designed" or not law.k.flags.c_contiguous):
+    if law_code == _LQR and (n_out < 2 or n_ch != 2 or law.config.gains != "designed" or not law.k.flags.c_contiguous):
         return None  # lqr: two angles in, two pressures out; the published gains (`paper`) stay Python
     times = np.array([k * period_ns / NS_PER_S for k in range(ticks)])  # the Python loop's t, bit for bit
     at = reference.scenario.at
@@ -120,20 +122,20 @@ def run_compiled(
     tau = sensors.velocity_filter_s
     velocity_filter = VelocityFilter(n_out, plant.period_s, tau) if tau > 0.0 else None
     filter_alpha = velocity_filter.alpha if velocity_filter is not None else -1.0  # < 0: true velocity
-    if model_code == 0:
+    if model_code == _HORIZONTAL:
         model_constants = model._kernel_constants(plant.dt)  # what its `_advance_kernel` uses for this dt
         model_extra = np.zeros(3)
-    elif model_code == 2:
+    elif model_code == _ARM:
         model_constants = model._kernel_constants(plant.dt)
         model_extra = np.array(model._muscle_coefficients, dtype=float)  # as its `_advance_kernel`
-    else:
+    else:  # _CYLINDER
         model_constants = model._constants
         p = model.params
         model_extra = np.array([p.valve_c, p.valve_a, 1.0 + plant.dt * p.valve_b])  # as its `_advance_kernel`
-    if law_code == 0:
+    if law_code == _PID:
         law_state, law_constants = law.kernel_state(), law.kernel_constants()
         law_work, law_sizes, bias, gain = np.zeros(0), np.zeros(3, dtype=np.int64), law.bias, law.gain
-    elif law_code == 1:  # the law's own kernel arrays, updated in place (fuzzy_eso.py keeps them private)
+    elif law_code == _FUZZY:  # the law's own kernel arrays, updated in place (fuzzy_eso.py keeps them private)
         law_state, law_constants, law_work = law.state, law._constants, law._work
         law_sizes, bias, gain = np.array(law._sizes, dtype=np.int64), np.zeros(1), np.zeros(1)
     else:  # lqr: K, target, the target's pressures; the design model's geometry and muscles (lqr_kernel)
@@ -179,7 +181,7 @@ def run_compiled(
         )
     except (ArithmeticError, ValueError):  # a blown-up run: the Python loop raises its own error
         return None
-    if law_code == 0:
+    if law_code == _PID:
         law.load_kernel_state(law_state)
     regulator.counters = regulator_kernel.unpack_counters(counters)
     return {"t_s": times, "reference": reference_rows, **rows}
@@ -264,11 +266,11 @@ def _loop() -> Callable[..., None]:
         for k in range(ticks):
             t = times[k]
             # Plant.measure: true values, then each channel's sensor (noise, quantisation), in channel order
-            if model_code == 0:
+            if model_code == _HORIZONTAL:
                 _horizontal_measure(state, model_constants, true_position, true_velocity, true_pressure)
-            elif model_code == 1:
+            elif model_code == _CYLINDER:
                 _cylinder_measure(state, model_constants, true_position, true_velocity, true_pressure)
-            else:
+            else:  # _ARM
                 _arm_measure(state, model_constants, true_position, true_velocity, true_pressure)
             for i in range(n_out + n_ch):
                 value = true_position[i] if i < n_out else true_pressure[i - n_out]
@@ -299,14 +301,14 @@ def _loop() -> Callable[..., None]:
                 for i in range(n_out):
                     velocity_rows[k, i] = true_velocity[i]
             # the law: reset (bumpless) at tick 0, then compute
-            if law_code == 0:
+            if law_code == _PID:
                 if k == 0:
                     _pid_reset(law_state, bias[0], gain[0], applied[0])
                 y = position_rows[k, 0]
                 u = _pid_tick(law_state, law_constants, reference[k] - y, y)
                 for i in range(n_ch):
                     setpoint[i] = bias[i] + gain[i] * u
-            elif law_code == 2:  # LqrLaw: reset does nothing
+            elif law_code == _LQR:  # LqrLaw: reset does nothing
                 out = _lqr_tick(
                     law_constants,
                     law_work[:_ARM_CONSTANT_COUNT],
@@ -317,7 +319,7 @@ def _loop() -> Callable[..., None]:
                     velocity_rows[k, 1],
                 )
                 setpoint[0], setpoint[1] = out[0], out[1]
-            else:
+            else:  # _FUZZY
                 if k == 0:  # FuzzyEsoBlfKernel.reset
                     law_state[_FUZZY_X1] = pressure_rows[k, 0] / PA_PER_BAR
                     law_state[_FUZZY_X2] = law_state[_FUZZY_XE] = 0.0
@@ -341,11 +343,11 @@ def _loop() -> Callable[..., None]:
                 setpoint_rows[k, i] = setpoint[i]
                 applied_rows[k, i] = applied[i]
             if k < ticks - 1:
-                if model_code == 0:
+                if model_code == _HORIZONTAL:
                     state = _horizontal_advance(state, model_constants, applied[0], dt, substeps)
-                elif model_code == 2:
+                elif model_code == _ARM:
                     state = _arm_advance(state, model_constants, model_extra, applied[0], applied[1], dt, substeps)
-                else:
+                else:  # _CYLINDER
                     u_command = model_extra[0] / model_extra[1] * applied[0] / PA_PER_BAR
                     state = _cylinder_advance(state, model_constants, u_command, dt, model_extra[2], substeps)
         if version < 0:  # never: keeps `version` live
