@@ -94,7 +94,8 @@ def run_compiled(
 ) -> dict[str, Any] | None:
     """The run's arrays (RunResult's fields but `reports`) by the compiled loop, or None when this run
     has no compiled form or raised in it (then the Python loop runs it). `law` ends in the state the
-    Python loop leaves it in (its `report()` is the run's); `regulator.counters` are the run's."""
+    Python loop leaves it in (its `report()` is the run's); of `regulator` only `counters` is the run's
+    (its `applied`, `stale`, `latched`, `decision` stay as built: the copy's state is not written back)."""
     model: Any = plant.model  # a horizontal, cylinder or arm model below (their kernels' private constants)
     model_code, law_code = _MODELS.get(type(model)), _LAWS.get(type(law))
     if model_code is None or law_code is None or getattr(model, "kernel", "") != "numba" or ticks < 1:
