@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.compiled import kernel_path
 from pam_tools.campaign_expand import RunSpec, apply_overrides
 from pam_tools.inprocess import RunResult, Tick, run_inprocess
 from pam_tools.metrics import step_segments, tracking
@@ -61,6 +62,7 @@ METRIC_COLUMNS = (
     "settling_5pct_s_max",
     *COUNT_COLUMNS,
     "unstable",
+    "kernel_loop",
     "reports",
 )
 COLUMNS = SPEC_COLUMNS + METRIC_COLUMNS
@@ -125,6 +127,10 @@ def metrics_row(params: Mapping[str, Any], result: RunResult) -> dict[str, Any]:
         "rejected_nonfinite": result.regulator.get("rejected_nonfinite", 0),
         "rejected_wrong_length": result.regulator.get("rejected_wrong_length", 0),
         "unstable": unstable,
+        # how it was computed: the kernel path (`pam_control.compiled`: python / numba) and the loop
+        # (`RunResult.loop`: python / compiled); the same bits, except the cylinder's fuzzy-ESO law on
+        # numba (equal to rounding: ~1e-9 Pa over 30 s)
+        "kernel_loop": f"{kernel_path()}/{result.loop}",
         "reports": json.dumps(result.reports, sort_keys=True),
     }
 
@@ -133,7 +139,9 @@ def failed_row(error: BaseException) -> dict[str, Any]:
     """The metric columns of a run that raised: its error, NaN metrics."""
     row: dict[str, Any] = dict.fromkeys(METRIC_COLUMNS, math.nan)
     first_line = (str(error).strip().splitlines() or [""])[0]
-    row.update(status="error", error=f"{type(error).__name__}: {first_line}", unstable=False, reports="{}")
+    row.update(
+        status="error", error=f"{type(error).__name__}: {first_line}", unstable=False, kernel_loop="", reports="{}"
+    )
     row.update(dict.fromkeys(COUNT_COLUMNS, 0))
     return row
 

@@ -14,6 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from pam_control.compiled import kernel_path
 from pam_tools import campaign as cli
 from pam_tools.campaign_engine import DaskEngine, InProcessEngine
 from pam_tools.campaign_schema import load_campaign
@@ -130,7 +131,10 @@ def test_in_process_local_cluster_and_scheduler_give_identical_tables(tmp_path: 
     assert len(tables["inprocess"].splitlines()) == 1 + 2 * (3 + 2)
     assert tables["local"] == tables["inprocess"]
     assert tables["cluster"] == tables["inprocess"]
-    assert {r["status"] for r in read_table(tmp_path / "inprocess" / "results.csv")} == {"ok"}
+    rows = read_table(tmp_path / "inprocess" / "results.csv")
+    assert {r["status"] for r in rows} == {"ok"}
+    # how each row was computed: single PAM and ankle have no compiled loop (pam_tools.fastloop)
+    assert {r["kernel_loop"] for r in rows} == {f"{kernel_path()}/python"}
 
 
 def test_worker_killed_mid_campaign_loses_no_row(tmp_path: Path, dask_cluster) -> None:
