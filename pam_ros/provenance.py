@@ -17,9 +17,10 @@ So each reader binds a topic to one sender (its DDS endpoint id) and drops the r
   sender's messages are dropped if its node has another name (a renamed plant's tick 0 may be:
   the plant's lockstep timeout then holds and goes on) and taken, unbound, while its node has
   none yet (just discovered: the reference node's tick-0 reference comes before its name);
-- a second live publisher is foreign while the bound one is in the graph; once that one left (a
-  restarted node), the next sender is judged by the same rules (a known foreign one at most once
-  a second: so a plant restarted at once, second while its old endpoint lingers, is taken back).
+- a second live publisher is foreign while the bound one is in the graph; once that one left,
+  only a node of the role's name takes over (a restarted plant; a known foreign one is judged
+  again at most once a second: so a plant restarted at once, second while its old endpoint
+  lingered, is taken back); a stray sending on after the plant ended its run is not.
 A stray that takes the run node's name, or that sends first where no node of that name is
 listed, is bound instead (then the rig's own messages are dropped, nobody computes, and the
 regulator's watchdog makes it safe): this tells a second sender apart, it authenticates nobody
@@ -98,13 +99,23 @@ class RunPublisher:
             # foreign for good (a review: 0 of 2008 of the restarted plant's messages taken)
             self._recheck_at = now + RECHECK_PERIOD_S
             publishers = self.publishers()
-            if self.bound in publishers:
+            if self.bound in publishers or publishers.get(sender) not in self.expected:
                 self.dropped += 1
                 return False
-            self._foreign.clear()
+            self._foreign.discard(sender)
         else:
             publishers = self.publishers()
-        if self.bound is None or self.bound not in publishers:  # unbound, or the bound one left the graph
+        if self.bound is not None and self.bound not in publishers:
+            # the bound one left the graph: only a node of the role's name takes over (a restarted
+            # plant); a stray still sending after the plant ended its run was recorded as the rig's
+            # (a CI run: 347 stray states in /pam/state after the plant's last tick)
+            if publishers.get(sender) in self.expected:
+                self.bound = sender
+                return True
+            self._foreign.add(sender)
+            self.dropped += 1
+            return False
+        if self.bound is None:
             named = [gid for gid, name in publishers.items() if name in self.expected]
             if sender in named or (not named and self.open):
                 self.bound = sender

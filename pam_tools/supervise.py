@@ -26,10 +26,14 @@ from pam_tools.run_plan import NodeLaunch, RunPlan
 STOP_ORDER = ("plant", "controller", "reference", "regulator", "live", "recorder")
 POLL_INTERVAL_S = 0.1
 # a dead regulator: the plant's own applied watch goes safe within 2 of its periods (40 ms at the slowest
-# shipped rate, 50 Hz); the teardown waits this long first, so that safe state is the plant's and is
-# recorded (stopped at once, a death seen within 20 ms of a 100 Hz plant's watch ended the plant before it:
-# no stale report in the bag, 2 of 5 clean-clone CI tries of test_attacks[realtime])
-REGULATOR_DEATH_GRACE_S = 0.2
+# shipped rate, 50 Hz); the teardown waits for the plant to say so in its log (at most this long), so that
+# safe state is the plant's and is recorded. Stopped at once, a death seen within 20 ms of a 100 Hz plant's
+# watch ended the plant before it (no stale report in the bag, 2 of 5 clean-clone CI tries of
+# test_attacks[realtime]); a fixed 0.2 s wait was too short on a loaded machine (a CI try beside another
+# suite: the plant's log ended without the report)
+REGULATOR_DEATH_WAIT_MAX_S = 2.0
+PLANT_SAFE = "no pressure/applied for"  # the plant's log line when its applied watch goes safe
+PLANT_DRIVEN = "pressure/applied is back"  # ... and when the regulator drives again
 
 
 class Ticker(typing.Protocol):
@@ -122,6 +126,23 @@ def stop_all(processes: list[Process], timeout_s: float) -> None:
                 stop(process, timeout_s)
 
 
+def plant_reported_safe(log: Path) -> bool:
+    """True if the plant's last word on its applied stream (its log) is that it went safe."""
+    try:
+        text = log.read_text(errors="replace")
+    except OSError:
+        return False
+    return text.rfind(PLANT_SAFE) > text.rfind(PLANT_DRIVEN)
+
+
+def wait_for_plant_safe(plant: Process, max_s: float = REGULATOR_DEATH_WAIT_MAX_S) -> None:
+    """After the regulator died: until the plant's own watch has gone safe (its log says so), the plant
+    has exited, or `max_s` passed."""
+    deadline = time.monotonic() + max_s
+    while time.monotonic() < deadline and plant.popen.poll() is None and not plant_reported_safe(plant.log):
+        time.sleep(0.02)
+
+
 def supervise(
     processes: list[Process], progress: Ticker, keep_going: bool = False
 ) -> tuple[Process | None, list[Process]]:
@@ -140,7 +161,7 @@ def supervise(
                 lost.append(process)
                 continue
             if process.role == "regulator":
-                time.sleep(REGULATOR_DEATH_GRACE_S)
+                wait_for_plant_safe(plant)
             return process, lost
         progress.poll()
         time.sleep(POLL_INTERVAL_S)

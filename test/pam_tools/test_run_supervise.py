@@ -181,3 +181,40 @@ def test_a_node_deaf_to_sigint_is_killed_after_the_stop_timeout(base_plan: RunPl
     outcome, _ = supervised(plan, tmp_path)
     assert outcome.of_role("reference").popen.returncode == -9  # SIGKILL after 0.5 s
     assert stopped(tmp_path) == ["pid", "regulator", "recorder"]
+
+
+def test_a_dead_regulators_teardown_waits_for_the_plants_own_safe_report(tmp_path: Path) -> None:
+    """The plant's log says it went safe 0.3 s after the regulator's death: the wait ends then, not at a
+    fixed 0.2 s (too short on a loaded machine: the plant was stopped before its report); a log whose last
+    word is `back` (driven) is not safe; no report at all: the wait ends at its bound."""
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    from pam_tools.supervise import PLANT_DRIVEN, PLANT_SAFE, Process, plant_reported_safe, wait_for_plant_safe
+
+    log = tmp_path / "plant_sim.log"
+    log.write_text(f"[ERROR] {PLANT_SAFE} 2 periods: safe pressure\n[WARN] {PLANT_DRIVEN}: the regulator drives\n")
+    assert not plant_reported_safe(log)
+    popen = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(30)"])
+    try:
+        plant = Process("plant", "plant_sim", popen, log)
+
+        def report() -> None:
+            time.sleep(0.3)
+            with log.open("a") as stream:
+                stream.write(f"[ERROR] {PLANT_SAFE} 2 periods: safe pressure [0.0] Pa\n")
+
+        threading.Thread(target=report).start()
+        started = time.monotonic()
+        wait_for_plant_safe(plant, max_s=5.0)
+        waited = time.monotonic() - started
+        assert 0.25 <= waited < 2.0 and plant_reported_safe(log)
+        log.write_text(f"[WARN] {PLANT_DRIVEN}\n")
+        started = time.monotonic()
+        wait_for_plant_safe(plant, max_s=0.3)
+        assert 0.3 <= time.monotonic() - started < 1.5
+    finally:
+        popen.kill()
+        popen.wait()
