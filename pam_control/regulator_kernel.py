@@ -25,7 +25,8 @@ import math
 
 import numpy as np
 
-from pam_control.regulator import TIME_SLACK_S, PressureRegulator, RegulatorCounters
+from pam_control import regulator as regulator_module
+from pam_control.regulator import PressureRegulator, RegulatorCounters
 
 STATE = (
     "latched",  # 1.0: latched (PressureRegulator.latched is not None)
@@ -40,18 +41,31 @@ STATE = (
     "first_check",
     "decision",  # index into DECISIONS
 )
-PARAMS = ("period", "stale_limit", "trip_age", "pressure_min", "pressure_max", "slew", "safe", "latch", "action_safe")
+# "time_slack": `regulator.TIME_SLACK_S`, passed as data: numba freezes a global into the machine code it
+# caches, keyed on this file only, so an edited TIME_SLACK_S in regulator.py kept the old value here
+# (a latched NaN run: 249 rejected_latched in the compiled loop against 224 in the Python loop)
+PARAMS = (
+    "period",
+    "stale_limit",
+    "trip_age",
+    "pressure_min",
+    "pressure_max",
+    "slew",
+    "safe",
+    "latch",
+    "action_safe",
+    "time_slack",
+)
 COUNTERS = tuple(field.name for field in dataclasses.fields(RegulatorCounters))
 DECISIONS = ("none", "accepted", "latched", "wrong_length", "nonfinite", "future", "too_old", "out_of_order")
 
 # indices, read by numba as compile-time constants (test_regulator_kernel checks them against the tuples)
 _LATCHED, _STALE, _HAS_LAST_STAMP, _LAST_STAMP, _HAS_FRESH, _FRESH = 0, 1, 2, 3, 4, 5
 _HAS_LAST_CHANGE, _LAST_CHANGE, _HAS_FIRST_CHECK, _FIRST_CHECK, _DECISION = 6, 7, 8, 9, 10
-_PERIOD, _STALE_LIMIT, _TRIP_AGE, _LOW, _HIGH, _SLEW, _SAFE, _LATCH, _ACTION_SAFE = 0, 1, 2, 3, 4, 5, 6, 7, 8
+_PERIOD, _STALE_LIMIT, _TRIP_AGE, _LOW, _HIGH, _SLEW, _SAFE, _LATCH, _ACTION_SAFE, _TIME_SLACK = range(10)
 _ACCEPTED, _NONFINITE, _WRONG_LENGTH, _OUT_OF_ORDER, _FUTURE, _TOO_OLD = 0, 1, 2, 3, 4, 5
 _CLIPPED, _SLEW_LIMITED, _STALE_EVENTS, _REJECTED_LATCHED = 6, 7, 8, 9
 _D_ACCEPTED, _D_LATCHED, _D_WRONG_LENGTH, _D_NONFINITE, _D_FUTURE, _D_TOO_OLD, _D_OUT_OF_ORDER = 1, 2, 3, 4, 5, 6, 7
-_SLACK = TIME_SLACK_S
 
 
 def pack(regulator: PressureRegulator) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -74,6 +88,7 @@ def pack(regulator: PressureRegulator) -> tuple[np.ndarray, np.ndarray, np.ndarr
         "safe": limits.safe_pressure_pa,
         "latch": float(r.watchdog.latch),
         "action_safe": float(r.watchdog.stale_action == "safe"),
+        "time_slack": regulator_module.TIME_SLACK_S,  # read now, as PressureRegulator reads it
     }
     state = np.array([named[name] for name in STATE])
     params = np.array([float(settings[name]) for name in PARAMS])
@@ -95,7 +110,7 @@ def regulator_check_stale(
     if state[_LATCHED] != 0.0:
         return True
     since = state[_FRESH] if state[_HAS_FRESH] != 0.0 else state[_FIRST_CHECK]
-    if now - since > params[_TRIP_AGE] + _SLACK:
+    if now - since > params[_TRIP_AGE] + params[_TIME_SLACK]:
         if state[_STALE] == 0.0:
             counters[_STALE_EVENTS] += 1
         state[_STALE] = 1.0
@@ -139,11 +154,12 @@ def regulator_apply(
             counters[_NONFINITE] += 1
             return
     # admit: out_of_window, then the order
-    if not math.isfinite(stamp) or stamp > now + params[_PERIOD] + _SLACK:
+    slack = params[_TIME_SLACK]
+    if not math.isfinite(stamp) or stamp > now + params[_PERIOD] + slack:
         state[_DECISION] = _D_FUTURE
         counters[_FUTURE] += 1
         return
-    if stamp < now - params[_STALE_LIMIT] - _SLACK:
+    if stamp < now - params[_STALE_LIMIT] - slack:
         state[_DECISION] = _D_TOO_OLD
         counters[_TOO_OLD] += 1
         return

@@ -42,7 +42,8 @@ def test_the_index_constants_follow_the_layouts() -> None:
         rk._DECISION,
     ]
     params = ("period", "stale_limit", "trip_age", "pressure_min", "pressure_max", "slew", "safe", "latch")
-    assert [rk.PARAMS.index(n) for n in (*params, "action_safe")] == list(range(9))
+    assert [rk.PARAMS.index(n) for n in (*params, "action_safe", "time_slack")] == list(range(10))
+    assert (rk._ACTION_SAFE, rk._TIME_SLACK) == (8, 9)
     counters = ("accepted", "rejected_nonfinite", "rejected_wrong_length", "rejected_out_of_order")
     counters += ("rejected_future", "rejected_too_old", "clipped", "slew_limited", "stale_events", "rejected_latched")
     assert [rk.COUNTERS.index(n) for n in counters] == list(range(10))

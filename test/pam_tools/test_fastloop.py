@@ -124,6 +124,21 @@ def test_nan_from_the_law_trips_the_watchdog_alike(rig: str, stale_action: str, 
         assert np.all(compiled.applied_pa[5:] == safe)
 
 
+def test_the_regulator_copy_reads_time_slack_now(monkeypatch: pytest.MonkeyPatch) -> None:
+    """TIME_SLACK_S edited in regulator.py (here: patched) reaches the compiled loop's regulator too:
+    numba froze it into the cached machine code, keyed on regulator_kernel.py only (review revh8: a
+    latched NaN run gave 249 rejected_latched against the Python loop's 224 with a slack of 0.05 s)."""
+    from pam_control import regulator
+
+    monkeypatch.setattr(regulator, "TIME_SLACK_S", 0.05)  # 25 periods of the 500 Hz rig
+    params = _params("single_pam_horizontal")
+    params["scenarios"]["overflow"] = {"kind": "sinusoid", "low": -1e308, "high": 1e308, "frequency_hz": 1.0}
+    params["rig"]["watchdog"] |= {"stale_action": "safe", "latch": True}
+    compiled, python = _both(params, "overflow", 0.5)
+    _assert_same_bits(compiled, python)
+    assert python.regulator["rejected_nonfinite"] == 26 and python.regulator["rejected_latched"] == 224
+
+
 @pytest.mark.parametrize("rig", RIGS)
 def test_the_compiled_loop_is_the_pure_python_path_to_the_kernels_tolerance(rig: str) -> None:
     params = _params(rig)
