@@ -8,10 +8,11 @@ lockstep graph run and the in-process loop take the same path (test/test_graph.p
 
 numba is imported only when a kernel is first asked for (about 0.3 s of import in every process
 that builds a model or law with a kernel, none in the others); `cache=True` keeps the machine
-code in `__pycache__` next to the kernel's module (numba falls back to ~/.cache/numba when the
-source tree is read-only), so only the first process compiles; with no writable cache directory at
-all the kernels compile in every process, said once on stderr. A PAM_KERNEL other than exactly
-`python`, `numba` or empty is a ConfigError on every rig (`pam_sim.models.build_model` checks it).
+code in ~/.cache/pam_rigs/numba/<hash of the sources kernels read> (`source_fingerprint`; or
+NUMBA_CACHE_DIR if set), so only the first process compiles and an edited source compiles anew;
+with no writable cache directory at all the kernels compile in every process, said once on stderr.
+A PAM_KERNEL other than exactly `python`, `numba` or empty is a ConfigError on every rig
+(`pam_sim.models.build_model` checks it).
 """
 
 from __future__ import annotations
@@ -19,9 +20,11 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import functools
+import hashlib
 import os
 import sys
 from collections.abc import Callable, Iterator
+from pathlib import Path
 from typing import Any
 
 from pam_interfaces.config import ConfigError
@@ -78,10 +81,37 @@ def kernel_override(kernel: str | None) -> Iterator[None]:
         _override.reset(token)
 
 
+def source_fingerprint() -> str:
+    """A hash of every source a kernel may read at compile time: the models, laws, regulator, units and
+    this module (pam_sim, pam_control, pam_interfaces) and the compiled loop (pam_tools/fastloop.py).
+
+    numba keys its cache on the kernel's own file only and freezes the module globals a kernel reads
+    (PA_PER_BAR, TIME_SLACK_S, DOMAIN_ERROR ...) into the cached machine code: an edit of one of those
+    in another file kept the old value without a word (a review: PA_PER_BAR = 1.01e5 gave 300-500 Pa
+    between the paths). With the cache directory named by this hash, any such edit compiles anew."""
+    root = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    sources = [p for package in ("pam_control", "pam_interfaces", "pam_sim") for p in (root / package).rglob("*.py")]
+    for path in sorted([*sources, root / "pam_tools" / "fastloop.py"]):
+        digest.update(path.relative_to(root).as_posix().encode())
+        digest.update(path.read_bytes())
+    return digest.hexdigest()[:16]
+
+
+def _use_fingerprinted_cache() -> None:
+    """NUMBA_CACHE_DIR = ~/.cache/pam_rigs/numba/<source_fingerprint()> unless the user set one (then
+    theirs, as numba's own rules: keyed on each kernel's file only). Before numba is imported."""
+    if os.environ.get("NUMBA_CACHE_DIR"):
+        return
+    home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    os.environ["NUMBA_CACHE_DIR"] = str(home / "pam_rigs" / "numba" / source_fingerprint())
+
+
 @functools.cache
 def _numba() -> Any:
     """The numba module, or None (said once on stderr) when it cannot be imported."""
     try:
+        _use_fingerprinted_cache()
         import numba
     except Exception as error:  # ImportError, or a broken llvmlite binding
         print(f"pam-rigs: numba unavailable ({error}); running the pure-Python path", file=sys.stderr)

@@ -7,8 +7,10 @@ Python `advance` (the same IEEE operations in the same order), NaN included.
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -293,3 +295,38 @@ def test_measure_kernels_read_the_models_measured_floats_bit_for_bit(rig: str) -
         for got, want in zip((position, velocity, pressure), (expected[0], expected[1], expected[3]), strict=True):
             assert np.array_equal(got.view(np.uint64), np.array(want, dtype=float).view(np.uint64)), (state, got, want)
     assert raised == (4 if rig == "dual_pam_arm" else 0)  # +-inf in either angle
+
+
+def test_the_numba_cache_is_named_by_the_sources_kernels_read(tmp_path: Path) -> None:
+    """numba keys its cache on a kernel's own file and freezes the globals it reads (PA_PER_BAR, ...):
+    the cache directory is named by a hash of every source a kernel may read, so an edit anywhere there
+    compiles anew (a review: PA_PER_BAR edited in units.py kept the cached 1e5: 300-500 Pa off)."""
+    import shutil
+
+    from pam_control.compiled import source_fingerprint
+
+    code = "import os, pam_control.compiled as c; c._numba(); print(os.environ['NUMBA_CACHE_DIR'])"
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"} | {"XDG_CACHE_HOME": str(tmp_path)}
+    shown = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
+    assert shown.stdout.strip() == str(tmp_path / "pam_rigs" / "numba" / source_fingerprint())
+    users = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, env=env | {"NUMBA_CACHE_DIR": "/x"}, check=True
+    )
+    assert users.stdout.strip() == "/x"  # the user's own choice wins
+    # an edited units.py (in a copy of the packages) gives another directory
+    root = Path(__file__).resolve().parents[2]
+    copy = tmp_path / "tree"
+    for package in ("pam_control", "pam_interfaces", "pam_sim", "pam_tools"):
+        shutil.copytree(root / package, copy / package, ignore=shutil.ignore_patterns("__pycache__"))
+    units = copy / "pam_interfaces" / "units.py"
+    units.write_text(units.read_text().replace("PA_PER_BAR = 1e5", "PA_PER_BAR = 1.01e5"))
+    fingerprint = "from pam_control.compiled import source_fingerprint; print(source_fingerprint())"
+    edited = subprocess.run(
+        [sys.executable, "-c", fingerprint],
+        capture_output=True,
+        text=True,
+        cwd=copy,
+        env=env | {"PYTHONPATH": str(copy)},
+        check=True,
+    )
+    assert edited.stdout.strip() != source_fingerprint()
