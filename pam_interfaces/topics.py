@@ -57,6 +57,7 @@ NODE_NAMES: dict[str, tuple[str, ...]] = {
     "reference": ("reference",),
 }
 SINGLE_NODE_ROLES = tuple(NODE_NAMES)
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not (yet) discovered
 FOREIGN = "foreign"  # bag only: `<namespace>/foreign/<topic>` holds what a stray sent on a single-node topic
 
 

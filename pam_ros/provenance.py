@@ -39,7 +39,6 @@ from rclpy.node import Node
 
 from pam_interfaces import topics
 
-UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not (yet) discovered
 NOT_YET_NAMED = "a node not yet named"
 RECHECK_PERIOD_S = 1.0  # how often a foreign sender is judged again once the bound publisher may have left
 
@@ -142,7 +141,7 @@ class RunPublisher:
         """The topic's publishers now: endpoint id -> node name with its namespace."""
         return {
             bytes(i.endpoint_gid): (
-                NOT_YET_NAMED if UNKNOWN_NODE in i.node_name else f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                NOT_YET_NAMED if topics.UNKNOWN_NODE in i.node_name else f"{i.node_namespace.rstrip('/')}/{i.node_name}"
             )
             for i in self.node.get_publishers_info_by_topic(self.topic)
         }

@@ -45,7 +45,6 @@ from pam_sim.plant import Plant
 NS_PER_S = messages.NS_PER_S
 PUBLISHER_CHECK_PERIOD_S = 0.2  # wall; who publishes pressure/applied (a graph query, never per message)
 REGULATOR_NODE = "regulator"
-UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not (yet) known
 UNNAMED_CHECKS_MAX = 5  # an unnamed publisher (within the expected count) may stay so for 1 s
 
 
@@ -148,7 +147,7 @@ class PlantNode(Node):
         regulator = f"{self.rig.namespace.rstrip('/')}/{REGULATOR_NODE}"
         endpoints = self.get_publishers_info_by_topic(self.applied_topic)
         names = [f"{e.node_namespace.rstrip('/')}/{e.node_name}" for e in endpoints]
-        unnamed = [n for n in names if UNKNOWN_NODE in n]  # discovered before its node's name (a race)
+        unnamed = [n for n in names if topics.UNKNOWN_NODE in n]  # discovered before its node's name (a race)
         foreign = [n for n in names if n != regulator and n not in unnamed]
         self._unnamed_checks = self._unnamed_checks + 1 if unnamed else 0
         if foreign or len(names) > self.expected_regulators or self._unnamed_checks > UNNAMED_CHECKS_MAX:
@@ -224,7 +223,7 @@ class PlantNode(Node):
             if name == f"{self.rig.namespace.rstrip('/')}/{REGULATOR_NODE}":
                 self._regulator_gids.add(sender)
                 return True
-            if UNKNOWN_NODE in name:  # listed, its node not named yet (within the count): judged again next time
+            if topics.UNKNOWN_NODE in name:  # listed, its node not named yet (within the count): judged again next time
                 return True
         self._foreign_gids.add(sender)
         self.foreign_applied += 1  # before the fault report, which carries the counters

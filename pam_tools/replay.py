@@ -86,7 +86,6 @@ def plan(recorded: list[str], wanted: list[str], remaps: dict[str, str]) -> tupl
 
 # Nodes that act on command topics: a replayed command must not reach one, whatever its namespace.
 RIG_NODES = ("regulator", "plant_sim", "plant_daq", "rig_host")
-UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # rmw's name for an endpoint whose node is not yet discovered
 
 
 def refuse_live_rig_subscribers(
@@ -103,7 +102,7 @@ def refuse_live_rig_subscribers(
     for target in targets:
         while True:
             infos = node.get_subscriptions_info_by_topic(target)
-            unknown = [i for i in infos if i.node_name in ("", UNKNOWN_NODE)]
+            unknown = [i for i in infos if i.node_name in ("", contract.UNKNOWN_NODE)]
             unlisted = (matched or {}).get(target, 0) > len(infos)
             if not (unknown or unlisted) or time.monotonic() > deadline:
                 break
@@ -137,7 +136,7 @@ def refuse_live_publishers(node: Any, targets: list[str]) -> None:
     for target in targets:
         live = [i for i in node.get_publishers_info_by_topic(target) if (i.node_name, i.node_namespace) != own]
         if live:
-            who = live[0].node_name if live[0].node_name not in ("", UNKNOWN_NODE) else "a node"
+            who = live[0].node_name if live[0].node_name not in ("", contract.UNKNOWN_NODE) else "a node"
             raise ReplayError(
                 f"{target}: {who} publishes it live; replayed messages would mix with the live "
                 f"graph's (remap the bag out of it, e.g. --remap {target}:=/replay{target})"
