@@ -39,7 +39,7 @@ from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import RigConfig, rig_section
 from pam_interfaces.signals import Measurement, Reference
 from pam_ros.barrier import GraphBarrier, wait_acked
-from pam_ros.diagnostics import Diagnostics
+from pam_ros.diagnostics import Diagnostics, percentiles
 from pam_ros.endpoints import data_subscription, message_class
 from pam_ros.params import node_kwargs, node_parameters, parameter
 from pam_ros.provenance import RunPublisher
@@ -234,7 +234,7 @@ class ControllerNode(LifecycleNode):
             "controller": self.controller_name,
             "active": self.active,
             "ticks": self.ticks,
-            "compute_us_median": f"{np.median(samples):.1f}",
+            "compute_us_median": f"{percentiles(samples, 50)[0]:.1f}",
             "compute_us_max": f"{samples.max():.1f}",
         }
         report = getattr(self.law, "report", None)

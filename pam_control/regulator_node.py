@@ -63,8 +63,9 @@ from pam_control.senders import SenderBinding
 from pam_interfaces import messages, topics
 from pam_interfaces.rig import rig_section
 from pam_ros.barrier import GraphBarrier, wait_acked
-from pam_ros.diagnostics import Diagnostics
+from pam_ros.diagnostics import Diagnostics, percentiles
 from pam_ros.endpoints import role_endpoints, wall_timer
+from pam_ros.logs import ThrottledLog
 from pam_ros.params import node_kwargs, node_parameters, parameter
 from pam_ros.provenance import RunPublisher
 from pam_ros.runner import NodeSpec, run_nodes
@@ -83,6 +84,7 @@ class RegulatorNode(Node):
         """`state_direct`: the plant's states come by direct calls of `serve_tick` from the plant node of
         this process (`pam_sim.rig_side_node`), not over DDS; `applied_listener` gets each applied pressure."""
         super().__init__("regulator", **node_kwargs())
+        self.throttled = ThrottledLog(self.get_logger())  # per-message lines: cheap when suppressed
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
         self.lockstep = self.rig.timing.lockstep
@@ -181,9 +183,8 @@ class RegulatorNode(Node):
             return SetParametersResult(successful=True)
         self.refused_parameter_changes += 1
         names = ", ".join(p.name for p in changed)[:200]
-        self.get_logger().error(
-            f"refused set_parameters ({names}): the regulator's parameters are fixed for the run",
-            throttle_duration_sec=1.0,
+        self.throttled.error(
+            "set_parameters", f"refused set_parameters ({names}): the regulator's parameters are fixed for the run"
         )
         return SetParametersResult(successful=False, reason="regulator parameters are fixed for the run")
 
@@ -200,13 +201,12 @@ class RegulatorNode(Node):
             setpoint = messages.pressures_of(msg, self.rig.chambers)
         except ValueError as err:
             self.malformed += 1
-            self.get_logger().error(f"rejected pressure/setpoint: {err}", throttle_duration_sec=1.0)
+            self.throttled.error("malformed", f"rejected pressure/setpoint: {err}")
             return
         if msg.header.frame_id not in self.selector.known:
             self.foreign += 1
-            self.get_logger().error(
-                f"ignored pressure/setpoint from {msg.header.frame_id[:64]!r}: not a controller of this run",
-                throttle_duration_sec=1.0,
+            self.throttled.error(
+                "foreign", f"ignored pressure/setpoint from {msg.header.frame_id[:64]!r}: not a controller of this run"
             )
             return
         if not self.sender_may_speak(msg.header.frame_id, info):
@@ -279,18 +279,18 @@ class RegulatorNode(Node):
             self._may_wait = True  # the active drives (or catches up) again: worth waiting for
         if decision == "accepted" and closed:
             self.late += 1
-            self.get_logger().warning(
+            self.throttled.warning(
+                "late",
                 f"pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s came at "
                 f"{now:.6f} s, after its tick was closed: taken by the watchdog, not published",
-                throttle_duration_sec=1.0,
             )
             return
         if decision == "accepted":
             self.publish_applied(messages.stamp_ns(msg.header.stamp), applied, msg.header.frame_id)
             return
-        self.get_logger().error(
+        self.throttled.error(
+            "rejected",
             f"rejected pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s at {now:.6f} s: {decision}",
-            throttle_duration_sec=1.0,
         )
         if (
             self.lockstep
@@ -322,8 +322,8 @@ class RegulatorNode(Node):
         self.publish_applied(
             t_ns, self.regulator.emergency_stop(now, f"emergency stop ({via}, t={now:.3f} s)"), "emergency_stop"
         )
-        self.get_logger().error(
-            f"EMERGENCY STOP via {via}: safe pressure, latched until regulator/reset", throttle_duration_sec=1.0
+        self.throttled.error(
+            "emergency_stop", f"EMERGENCY STOP via {via}: safe pressure, latched until regulator/reset"
         )
 
     def on_emergency_stop(self, msg: Bool) -> None:
@@ -384,7 +384,7 @@ class RegulatorNode(Node):
             self._conflicting.clear()
             response.success = True
             response.message = f"cleared: {was}; emergency_stop publishers: {who}" if was else "nothing was latched"
-        self.get_logger().warning(f"regulator reset ({response.message})", throttle_duration_sec=1.0)
+        self.throttled.warning("reset", f"regulator reset ({response.message})")
         return response
 
     def on_select(self, msg: String) -> None:
@@ -392,9 +392,9 @@ class RegulatorNode(Node):
             when, name = self.selector.request(msg.data, self.own_now_s())
         except ValueError as err:
             self.refused_requests += 1
-            self.get_logger().error(f"ignored select_controller: {err}", throttle_duration_sec=1.0)
+            self.throttled.error("select", f"ignored select_controller: {err}")
             return
-        self.get_logger().info(f"switch requested: {name} at t={when:.3f} s", throttle_duration_sec=1.0)
+        self.throttled.info("switch", f"switch requested: {name} at t={when:.3f} s")
 
     def on_tick(self, msg: JointState, info: dict | None) -> None:
         """A state of the plant (the clock source) only; lockstep: a missed last tick is closed as
@@ -516,9 +516,10 @@ class RegulatorNode(Node):
             return {}
         samples = np.asarray(self._latency_ms)
         self._latency_ms.clear()
+        p50, p99 = percentiles(samples, 50, 99)
         return {
-            "latency_ms_p50": f"{np.percentile(samples, 50):.3f}",
-            "latency_ms_p99": f"{np.percentile(samples, 99):.3f}",
+            "latency_ms_p50": f"{p50:.3f}",
+            "latency_ms_p99": f"{p99:.3f}",
             "latency_ms_max": f"{samples.max():.3f}",
             "latency_samples": str(len(samples)),
         }

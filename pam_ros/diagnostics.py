@@ -5,11 +5,31 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import numpy as np
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
 
 from pam_interfaces import topics
 from pam_ros.qos import STREAM_QOS
+
+
+def percentiles(samples: np.ndarray, *percents: float) -> list[float]:
+    """The given percentiles of `samples`, by linear interpolation (`np.percentile`'s default method).
+
+    Not `np.percentile` or `np.median`: their first call imports `numpy.ma` (7-15 ms here), and the
+    first 1 Hz report of a node falls inside its control loop: in the regulator that stalled the
+    setpoints of one second's report for 15-27 ms at 500 Hz (the worst report's p99 latency 15 ms
+    against 0.7-1.3 ms in the others; issue 19)."""
+    ordered = np.sort(np.asarray(samples, dtype=float).ravel())
+    if ordered.size == 0:
+        raise ValueError("percentiles of no samples")
+    values = []
+    for percent in percents:
+        position = (ordered.size - 1) * percent / 100.0
+        below = int(np.floor(position))
+        above = min(below + 1, ordered.size - 1)
+        values.append(float(ordered[below] + (ordered[above] - ordered[below]) * (position - below)))
+    return values
 
 
 class Diagnostics:

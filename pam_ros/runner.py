@@ -93,6 +93,10 @@ def run_nodes(specs: list[NodeSpec[Any]]) -> int:
                 f"executor 'events': kept the split spinner, the sender checks of {', '.join(needs_info)} take"
                 " message info, which rclpy's EventsExecutor fails to deliver (SystemError)"
             )
+        # said before spinning, also for its cost: rclpy's first log line in a process maps every loaded
+        # module to its file (`inspect.getmodule`, about 30 ms with the ~470 modules of a node here);
+        # paid inside the loop it stalled the regulator's first rejected setpoint 15-30 ms at 1 kHz
+        nodes[0].get_logger().info(f"spinning {', '.join(n.get_name() for n in nodes)} on '{kind}'")
         split = kind == "split"
         lock = threading.Lock()
         executor = make_executor(kind, lock)

@@ -38,6 +38,7 @@ from pam_interfaces.signals import Measurement
 from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.diagnostics import Diagnostics
 from pam_ros.endpoints import role_endpoints, wall_timer
+from pam_ros.logs import ThrottledLog
 from pam_ros.params import node_kwargs, node_parameters, parameter
 from pam_ros.runner import NodeSpec, run_nodes
 from pam_sim.plant import Plant
@@ -94,6 +95,7 @@ class PlantNode(Node):
         """`applied_direct`: pressure/applied comes by direct calls of `take_applied` from the regulator
         node of this process (`pam_sim.rig_side_node`), not over DDS; `state_listener` gets each state."""
         super().__init__(name, **node_kwargs())
+        self.throttled = ThrottledLog(self.get_logger())  # per-message lines: cheap when suppressed
         parameters = node_parameters(self)
         self.rig = rig_section(parameters)
         timing = self.rig.timing
@@ -138,7 +140,9 @@ class PlantNode(Node):
         self.applied_topic = topics.resolve(ns, topics.APPLIED)
         self.expected_regulators = topics.expected_publishers(topics.APPLIED, self.barrier.roles)
         self._unnamed_checks = 0
-        self.publisher_timer = wall_timer(self, PUBLISHER_CHECK_PERIOD_S, self.check_applied_publishers)
+        # on the data loop, between ticks: on the executor thread its wake-up and graph query held the
+        # GIL while a 1 kHz tick was due, one late tick (> 1.5 periods) every check (issue 19)
+        self.publisher_timer = wall_timer(self, PUBLISHER_CHECK_PERIOD_S, self.check_applied_publishers, data=True)
 
     def check_applied_publishers(self) -> None:
         """Only the run's regulator may publish pressure/applied; anyone else ends the run safe."""
@@ -245,11 +249,11 @@ class PlantNode(Node):
         try:
             pressures = messages.pressures_of(msg, self.rig.chambers)
         except ValueError as err:
-            self.get_logger().error(f"ignored pressure/applied: {err}")
+            self.throttled.error("malformed", f"ignored pressure/applied: {err}")
             self.ignored += 1
             return
         if not np.all(np.isfinite(pressures)):
-            self.get_logger().error("ignored pressure/applied with a non-finite value", throttle_duration_sec=1.0)
+            self.throttled.error("nonfinite", "ignored pressure/applied with a non-finite value")
             self.ignored += 1
             return
         limits = self.rig.limits
@@ -259,9 +263,9 @@ class PlantNode(Node):
         if bounded != values:
             clamped = np.array(bounded)
             self.clamped += 1
-            self.get_logger().error(
+            self.throttled.error(
+                "clamped",
                 f"pressure/applied {values} Pa outside [{limits.pressure_min_pa}, {limits.pressure_max_pa}]: clamped",
-                throttle_duration_sec=1.0,
             )
         if not self.lockstep:
             self.applied = clamped
@@ -279,7 +283,7 @@ class PlantNode(Node):
     def _fresh(self) -> None:
         if self._stale:
             self._stale = False
-            self.get_logger().warning("pressure/applied is back: the regulator drives again", throttle_duration_sec=1.0)
+            self.throttled.warning("back", "pressure/applied is back: the regulator drives again")
 
     def go_safe_stale(self, why: str) -> None:
         """No command for more than stale_periods periods: the safe pressure, logged and counted."""
@@ -287,9 +291,8 @@ class PlantNode(Node):
         if not self._stale:
             self._stale = True
             self.stale_events += 1
-            self.get_logger().error(
-                f"{why}: safe pressure {self.safe_pressure.tolist()} Pa ({self.stale_events} times so far)",
-                throttle_duration_sec=1.0,
+            self.throttled.error(
+                "stale", f"{why}: safe pressure {self.safe_pressure.tolist()} Pa ({self.stale_events} times so far)"
             )
             self.publish_diagnostics(level=2, message=f"applied stream stale: {why}")
 
