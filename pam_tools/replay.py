@@ -165,7 +165,13 @@ def openloop(bag: Path, rig_file: Path, controller: str, out: Path | None) -> di
     rig = rig_section(params)
     law = build_law(rig, params, controller)
     ns = rig.namespace
-    data = read_topics(bag, [f"{ns}/state", f"{ns}/pressure/measured", f"{ns}/reference", f"{ns}/pressure/setpoint"])
+    wanted = [f"{ns}/state", f"{ns}/pressure/measured", f"{ns}/reference", f"{ns}/pressure/setpoint"]
+    data = read_topics(bag, wanted)
+    if missing := [topic for topic in wanted if topic not in data]:
+        raise ReplayError(
+            f"{bag}: no {', '.join(missing)} in the bag (openloop compares the law with the recorded run; "
+            f"namespace {ns!r} is the rig file's)"
+        )
     from pam_tools.runs import Aligned
 
     pressures, references, setpoints = (

@@ -533,3 +533,16 @@ def test_a_bad_pam_executor_is_refused_before_any_node_starts(
     result = in_process(main, [str(RIG), "--out", str(out), "--domain-id", str(ros_domain)], capsys)
     assert_one_line_refusal(result, "$PAM_EXECUTOR", repr(value), "split, events, single_threaded")
     assert not out.exists()
+
+
+def test_openloop_on_a_bag_without_the_runs_commands_names_what_is_missing(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A bag of states and applied pressures only (e.g. a plant_daq excitation run): one line naming
+    the topics openloop needs and the bag lacks (was a bare KeyError: '/pam/pressure/setpoint')."""
+    from pam_tools import replay
+
+    bag = small_bag(tmp_path / "bag")
+    result = in_process(replay.main, ["openloop", str(bag), str(RIG), "--controller", "pid"], capsys)
+    assert_one_line_refusal(result, "/pam/pressure/measured", "/pam/reference", "/pam/pressure/setpoint")
+    assert "/pam/state," not in result.stderr  # the bag has states: not named
