@@ -289,7 +289,7 @@ class RegulatorNode(Node):
             self.publish_applied(messages.stamp_ns(msg.header.stamp), applied, msg.header.frame_id)
             return
         self.throttled.error(
-            "rejected",
+            f"rejected {decision}",  # one key per reason: a nonfinite is not hidden by a second of too_old
             f"rejected pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s at {now:.6f} s: {decision}",
         )
         if (

@@ -8,7 +8,7 @@ subscriptions and takes every ready message on one wake-up. In lockstep the five
 of a run are CPU-bound, so this was the largest cost of a control period.
 
 Data subscriptions (state, pressures, reference, setpoints, emergency stop) and the timers
-that pace the loop in realtime (plant tick, regulator watchdog) are created in a
+that pace the loop in realtime (plant tick, regulator watchdog; the plant's publisher check) are created in a
 `DataCallbackGroup`. `serve_data` runs them from their own wait set in one thread;
 `ServiceExecutor` (a SingleThreadedExecutor) runs everything else in another. One lock is
 held around every callback of both, so node code never runs concurrently with itself: a

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -14,7 +15,7 @@ from pam_ros.qos import STREAM_QOS
 
 
 def percentiles(samples: np.ndarray, *percents: float) -> list[float]:
-    """The given percentiles of `samples`, by linear interpolation (`np.percentile`'s default method).
+    """The given percentiles (0-100) of finite `samples`, by linear interpolation (`np.percentile`'s default).
 
     Not `np.percentile` or `np.median`: their first call imports `numpy.ma` (7-15 ms here), and the
     first 1 Hz report of a node falls inside its control loop: in the regulator that stalled the
@@ -25,8 +26,10 @@ def percentiles(samples: np.ndarray, *percents: float) -> list[float]:
         raise ValueError("percentiles of no samples")
     values = []
     for percent in percents:
+        if not 0.0 <= percent <= 100.0:
+            raise ValueError(f"percentile {percent} outside 0-100")
         position = (ordered.size - 1) * percent / 100.0
-        below = int(np.floor(position))
+        below = math.floor(position)
         above = min(below + 1, ordered.size - 1)
         values.append(float(ordered[below] + (ordered[above] - ordered[below]) * (position - below)))
     return values

@@ -49,7 +49,7 @@ def _data_group(node: Node) -> DataCallbackGroup:
 def wall_timer(node: Node, period_s: float, callback: Callable[[], None], *, data: bool = False) -> Timer:
     """A timer on the steady clock: it fires even before /clock starts (use_sim_time nodes).
 
-    `data=True`: a timer that paces the loop (realtime tick, watchdog), served with the data
+    `data=True`: a timer of the loop (realtime tick, watchdog, the plant's publisher check), served with the data
     topics by the lean loop of `run_node`."""
     return node.create_timer(
         period_s,

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import faulthandler
 import gc
+import inspect
 import os
 import signal
 import sys
@@ -93,10 +94,12 @@ def run_nodes(specs: list[NodeSpec[Any]]) -> int:
                 f"executor 'events': kept the split spinner, the sender checks of {', '.join(needs_info)} take"
                 " message info, which rclpy's EventsExecutor fails to deliver (SystemError)"
             )
-        # said before spinning, also for its cost: rclpy's first log line in a process maps every loaded
-        # module to its file (`inspect.getmodule`, about 30 ms with the ~470 modules of a node here);
-        # paid inside the loop it stalled the regulator's first rejected setpoint 15-30 ms at 1 kHz
         nodes[0].get_logger().info(f"spinning {', '.join(n.get_name() for n in nodes)} on '{kind}'")
+        # rclpy's first log line in a process maps every loaded module to its file (what its caller
+        # lookup runs: `inspect.getframeinfo` -> `inspect.getmodule`, 30-45 ms with a node's ~470
+        # modules here); paid inside the loop, it stalled the regulator's first rejected setpoint by
+        # 15-30 ms at 1 kHz. Paid here, whatever the log level (the line above is dropped under WARN)
+        inspect.getframeinfo(sys._getframe())
         split = kind == "split"
         lock = threading.Lock()
         executor = make_executor(kind, lock)

@@ -140,8 +140,9 @@ class PlantNode(Node):
         self.applied_topic = topics.resolve(ns, topics.APPLIED)
         self.expected_regulators = topics.expected_publishers(topics.APPLIED, self.barrier.roles)
         self._unnamed_checks = 0
-        # on the data loop, between ticks: on the executor thread its wake-up and graph query held the
-        # GIL while a 1 kHz tick was due, one late tick (> 1.5 periods) every check (issue 19)
+        # on the data loop, between ticks: on the executor thread (its wake-up, its node lock around the
+        # callback, its graph query) it came between a due 1 kHz tick and the data loop: measured, 30 of
+        # a run's 39 late ticks (> 1.5 periods) fell on the checks, 0.2 s apart (issue 19)
         self.publisher_timer = wall_timer(self, PUBLISHER_CHECK_PERIOD_S, self.check_applied_publishers, data=True)
 
     def check_applied_publishers(self) -> None:

@@ -18,9 +18,19 @@ def test_percentiles_equal_numpys_linear_method(n: int) -> None:
         assert percentiles(samples, q)[0] == pytest.approx(float(np.percentile(samples, q)), rel=1e-12, abs=1e-15)
 
 
-def test_no_samples_is_an_error_not_a_number() -> None:
+def test_several_percentiles_in_one_call_are_each_their_own() -> None:
+    samples = np.random.default_rng(7).exponential(0.5, 500)
+    assert percentiles(samples, 50, 99) == pytest.approx(
+        [float(np.percentile(samples, 50)), float(np.percentile(samples, 99))], rel=1e-12
+    )
+
+
+def test_no_samples_and_percents_outside_0_100_are_errors_not_numbers() -> None:
     with pytest.raises(ValueError, match="no samples"):
         percentiles(np.array([]), 50)
+    for percent in (-1.0, 100.5):
+        with pytest.raises(ValueError, match="outside 0-100"):
+            percentiles(np.arange(10.0), percent)
 
 
 def test_the_first_report_imports_nothing() -> None:
