@@ -239,7 +239,7 @@ class RegulatorNode(Node):
         self._conflicting.add(sender)
         names = self._setpoint_publishers()
         who = " and ".join(sorted({names.get(other, "a node that left"), names.get(sender, "an unnamed node")}))
-        self.stop_now(f"two publishers claim controller {name[:64]!r}: {who}")
+        self.stop_now(f"two publishers claim controller {name[:64]!r}: {who}", "claim")
         return False
 
     def _setpoint_publishers(self) -> dict[bytes, str]:
@@ -308,7 +308,7 @@ class RegulatorNode(Node):
             return "watchdog" if latched.startswith("stale") else "emergency_stop"
         return "watchdog" if self.regulator.stale else "held"
 
-    def stop_now(self, via: str) -> None:
+    def stop_now(self, via: str, kind: str) -> None:
         """Emergency stop: safe pressure published at once and latched.
 
         Lockstep: if this tick's pressure is already out (the plant applied it, or will: it takes the first
@@ -322,17 +322,17 @@ class RegulatorNode(Node):
         self.publish_applied(
             t_ns, self.regulator.emergency_stop(now, f"emergency stop ({via}, t={now:.3f} s)"), "emergency_stop"
         )
-        self.throttled.error(
-            "emergency_stop", f"EMERGENCY STOP via {via}: safe pressure, latched until regulator/reset"
+        self.throttled.error(  # one key per kind: a flood of topic stops cannot hide a claim's stop
+            f"emergency_stop {kind}", f"EMERGENCY STOP via {via}: safe pressure, latched until regulator/reset"
         )
 
     def on_emergency_stop(self, msg: Bool) -> None:
         if msg.data:
             self._estop_held = True
-            self.stop_now("emergency_stop topic")
+            self.stop_now("emergency_stop topic", "topic")
         elif self._estop_held:
             self._estop_held = False
-            self.get_logger().warning("emergency_stop released; regulator/reset may now clear the stop")
+            self.throttled.warning("released", "emergency_stop released; regulator/reset may now clear the stop")
 
     def on_emergency_stop_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """Stop, then answer once the subscribers (the plant) acknowledged the safe pressure.
@@ -341,7 +341,7 @@ class RegulatorNode(Node):
         wait holds the node lock, which the plant's tick shares there, so one reliable subscriber that
         acknowledges nothing (a paused process) kept the safe pressure from the plant's source for the
         whole ESTOP_ACK_TIMEOUT_S (20 periods at 100 Hz; test/test_review_fused_rate.py)."""
-        self.stop_now("regulator/emergency_stop service")
+        self.stop_now("regulator/emergency_stop service", "service")
         fused = self.applied_listener is not None
         acked = self.applied_pub.wait_for_all_acked(Duration(seconds=0 if fused else ESTOP_ACK_TIMEOUT_S))
         response.success = True
@@ -455,7 +455,7 @@ class RegulatorNode(Node):
             if self.lockstep and heard is not None and self.selector.active == self.selector.fallback:
                 self.regulator.hand_over(heard, t_s)  # the watchdog now watches the fallback
             self._may_wait = True  # a new active controller: it gets its wait
-            self.get_logger().info(f"t={t_s:.3f} s: controller '{self.selector.active}' drives the regulator")
+            self.throttled.info("drives", f"t={t_s:.3f} s: controller '{self.selector.active}' drives the regulator")
             self.active_pub.publish(String(data=self.selector.active))
 
     def on_wall_tick(self) -> None:

@@ -14,7 +14,7 @@ stream itself: when more than `rig.watchdog.stale_periods` of its own periods in
 pass without a new command (realtime: its timer ticks; lockstep: timed-out periods), the
 safe pressure, logged and counted, so with stale_periods = 1 the second period without a
 command is at the safe pressure (2 periods after the last command was applied); and every
-`PUBLISHER_CHECK_PERIOD_S` (wall, off the data loop) it checks who publishes on
+`PUBLISHER_CHECK_PERIOD_S` (wall, a timer of the data loop: a graph query, never per message) it checks who publishes on
 pressure/applied: any publisher other than the run's regulator node puts the source at the
 safe pressure, is reported on /diagnostics and the log, and ends the run non-zero (exit 3).
 """
