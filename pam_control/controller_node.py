@@ -101,11 +101,11 @@ class ControllerNode(LifecycleNode):
             self.config_error = err
             return TransitionCallbackReturn.FAILURE
         self.sync = tick_sync(self.rig.timing.lockstep, round(self.rig.timing.period_s * NS_PER_S))
-        self.create_endpoints(self.rig.namespace)
+        self.create_endpoints(self.rig.namespace, self.rig.timing.lockstep)
         self.get_logger().info(f"configured law '{self.controller_name}' on rig '{self.rig.name}'")
         return TransitionCallbackReturn.SUCCESS
 
-    def create_endpoints(self, namespace: str) -> None:
+    def create_endpoints(self, namespace: str, lockstep: bool) -> None:
         """The controller role's topics of the contract (topics.GRAPH), the diagnostics publisher
         and the start-up barrier watching them: the one place they are made (on_configure)."""
         for entry in topics.GRAPH:
@@ -124,7 +124,7 @@ class ControllerNode(LifecycleNode):
                     self._feeder(SYNC_KINDS[entry.name], self.sources[name]),
                 )
         self.diagnostics = Diagnostics(self, self.controller_name)
-        self.barrier = GraphBarrier(self, ROLE, namespace, on_ready=self._graph_started)
+        self.barrier = GraphBarrier(self, ROLE, namespace, lockstep=lockstep, on_ready=self._graph_started)
         self.barrier.watch_publisher(topics.SETPOINT, self.setpoint_pub)
         for topic, sub in self.subscriptions_by_topic.items():
             self.barrier.watch_subscription(topic, sub)

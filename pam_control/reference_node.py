@@ -38,11 +38,16 @@ class ReferenceNode(Node):
         self.lockstep = self.rig.timing.lockstep
         self.start_ns: int | None = 0 if self.lockstep else None
         ns = self.rig.namespace
-        self.endpoints = role_endpoints(self, "reference", ns, {topics.STATE: self.on_state})
+        self.endpoints = role_endpoints(self, "reference", ns, {topics.STATE: self.on_state}, lockstep=self.lockstep)
         self.pub = self.endpoints.publishers[topics.REFERENCE]
         self.state_source = RunPublisher(self, topics.resolve(ns, topics.STATE), topics.STATE, ns)
         self.barrier = GraphBarrier(
-            self, "reference", ns, before_announce=self.publish_first, on_ready=self.state_source.graph_started
+            self,
+            "reference",
+            ns,
+            lockstep=self.lockstep,
+            before_announce=self.publish_first,
+            on_ready=self.state_source.graph_started,
         )
         self.barrier.watch(self.endpoints)
 

@@ -8,7 +8,9 @@ regulator's lag).
 
 The own clock: in lockstep the tick being served (the latest `state` stamp, from the
 plant, the graph's clock source); a setpoint of the next tick that overtakes its state
-waits for it (one per tick). In realtime the wall time at which a setpoint is received.
+waits for it (one per tick). In realtime the wall time at which a setpoint is received; there
+the regulator has no `state` subscription (`topics.GRAPH`: it reads `state` in lockstep only,
+one delivery fewer per period) and its /diagnostics come on a 1 s wall timer.
 Each tick (lockstep: each state; realtime: the node's own timer) first applies due
 controller switches (`select_controller`, `selector.schedule`), then the watchdog: a
 command older than `stale_periods` periods on the own clock makes it publish the safe (or
@@ -75,14 +77,16 @@ PENDING_MAX = 16  # lockstep: setpoints of the next tick kept until its state ar
 LATENCY_SAMPLES_MAX = 100_000  # per diagnostics report; a flood of setpoints cannot grow memory
 REALTIME_CHECKS_PER_PERIOD = 2
 ESTOP_ACK_TIMEOUT_S = 0.2  # blocks the node (latched safe anyway); acks come with DDS heartbeats
+DIAGNOSTICS_PERIOD_S = 1.0  # wall; realtime /diagnostics (lockstep: every control_rate_hz ticks, 1 s of sim time)
 
 
 class RegulatorNode(Node):
     """Adapts the regulator core to setpoint/applied topics and the plant tick."""
 
-    def __init__(self, *, state_direct: bool = False) -> None:
-        """`state_direct`: the plant's states come by direct calls of `serve_tick` from the plant node of
-        this process (`pam_sim.rig_side_node`), not over DDS; `applied_listener` gets each applied pressure."""
+    def __init__(self, *, plant_direct: bool = False) -> None:
+        """`plant_direct`: the plant node of this process (`pam_sim.rig_side_node`) takes each applied
+        pressure by a direct call (`applied_listener`), not over DDS: the barrier waits for no plant
+        reader of `pressure/applied`."""
         super().__init__("regulator", **node_kwargs())
         self.throttled = ThrottledLog(self.get_logger())  # per-message lines: cheap when suppressed
         parameters = node_parameters(self)
@@ -127,26 +131,21 @@ class RegulatorNode(Node):
         self._waited_ns: int | None = None  # lockstep: the tick last waited for
         self._may_wait = True  # lockstep: False from a wait in vain until a command is accepted (or a switch)
         ns = self.rig.namespace
-        self.endpoints = role_endpoints(
-            self,
-            "regulator",
-            ns,
-            {
-                topics.SETPOINT: self.on_setpoint,
-                topics.STATE: self.on_tick,
-                topics.SELECT_CONTROLLER: self.on_select,
-                topics.EMERGENCY_STOP: self.on_emergency_stop,
-            },
-            direct=(topics.STATE,) if state_direct else (),
-        )
+        callbacks: dict[str, Callable[..., None]] = {topics.SETPOINT: self.on_setpoint}
+        if self.lockstep:  # the clock; realtime: the wall clock, no state subscription (topics.GRAPH)
+            callbacks[topics.STATE] = self.on_tick
+        callbacks |= {topics.SELECT_CONTROLLER: self.on_select, topics.EMERGENCY_STOP: self.on_emergency_stop}
+        self.endpoints = role_endpoints(self, "regulator", ns, callbacks, lockstep=self.lockstep)
         self.applied_listener: Callable[[JointState], None] | None = None  # the fused plant's input
         self.applied_pub = self.endpoints.publishers[topics.APPLIED]
         self.active_pub = self.endpoints.publishers[topics.ACTIVE_CONTROLLER]
         self.setpoint_sub = self.endpoints.subscriptions[topics.SETPOINT]
         self.state_topic = topics.resolve(ns, topics.STATE)
-        # the one publisher whose states count (the plant: pam_ros.provenance); in lockstep they are the clock
-        self.clock_source = RunPublisher(
-            self, self.state_topic, topics.STATE, ns, "ignored: the regulator's clock is the plant's"
+        # lockstep: the one publisher whose states count (the plant: pam_ros.provenance), the clock
+        self.clock_source = (
+            RunPublisher(self, self.state_topic, topics.STATE, ns, "ignored: the regulator's clock is the plant's")
+            if self.lockstep
+            else None
         )
         self.estop_sub = self.endpoints.subscriptions[topics.EMERGENCY_STOP]
         self.reset_srv = self.create_service(Trigger, topics.resolve(ns, topics.RESET_SERVICE), self.on_reset)
@@ -158,8 +157,10 @@ class RegulatorNode(Node):
             self,
             "regulator",
             ns,
-            direct=("plant",) if state_direct else (),
-            on_ready=self.clock_source.graph_started,  # the plant, before its first tick
+            lockstep=self.lockstep,
+            direct=("plant",) if plant_direct else (),
+            # the plant, before its first tick
+            on_ready=self.clock_source.graph_started if self.clock_source is not None else None,
         )
         self.barrier.watch(self.endpoints)
         self.active_pub.publish(String(data=self.selector.active))
@@ -170,6 +171,8 @@ class RegulatorNode(Node):
         self._latency_ms: list[float] = []
         if not self.lockstep:
             wall_timer(self, self.watch_period_s, self.on_wall_tick, data=True)
+            # on the data loop: serialized with the setpoints, whose latency samples it summarises
+            wall_timer(self, DIAGNOSTICS_PERIOD_S, self.on_wall_diagnostics, data=True)
         self.refused_parameter_changes = 0
         self.add_on_set_parameters_callback(self.refuse_parameter_change)  # last: declarations above pass
 
@@ -255,7 +258,9 @@ class RegulatorNode(Node):
     def state_from_clock_source(self, info: dict | None) -> bool:
         """True if this state comes from the plant, the clock (`pam_ros.provenance.RunPublisher`:
         the node of the plant's name, else the first sender; a new one only once that left the graph).
-        Any other is ignored, counted (`foreign_states`) and logged once per publisher with both names."""
+        Any other is ignored, counted (`foreign_states`) and logged once per publisher with both names.
+        Lockstep only (realtime: no state subscription)."""
+        assert self.clock_source is not None, "the regulator reads state in lockstep only"
         return self.clock_source.accepts(info)
 
     def judge(self, msg: JointState, setpoint: np.ndarray, stamp: float, now: float) -> None:
@@ -397,54 +402,54 @@ class RegulatorNode(Node):
         self.throttled.info("switch", f"switch requested: {name} at t={when:.3f} s")
 
     def on_tick(self, msg: JointState, info: dict | None) -> None:
-        """A state of the plant (the clock source) only; lockstep: a missed last tick is closed as
-        held; the own clock advances to this state's tick; the pending setpoints of it are judged,
-        then the watchdog: a stale tick gets the fail-safe pressure."""
-        if self.state_from_clock_source(info):  # realtime too: a stray's states are no ticks of the plant
+        """Lockstep (the only mode with a state subscription): a state of the plant (the clock source)
+        only; a missed last tick is closed as held; the own clock advances to this state's tick; the
+        pending setpoints of it are judged, then the watchdog: a stale tick gets the fail-safe pressure."""
+        if self.state_from_clock_source(info):  # a stray's states are no ticks of the plant
             self.serve_tick(msg)
 
     def serve_tick(self, msg: JointState) -> None:
-        """One state of the plant (the clock source); see `on_tick`."""
+        """One state of the plant (the clock source), lockstep; see `on_tick`. /diagnostics once per
+        second of sim time (every control_rate_hz ticks)."""
         self.ticks += 1
         t_ns = messages.stamp_ns(msg.header.stamp)
-        if self.lockstep:
-            if self._tick_ns is not None and self._served_ns < self._tick_ns < t_ns:
-                # the active controller missed the last tick (the plant held its pressure): close that
-                # tick in the record, so every tick has one applied pressure and the standby
-                # controllers, which run a tick on the applied pressure of the one before, keep up
-                self.publish_applied(self._tick_ns, self.regulator.applied, self.hold_source())
-                if self._waited_ns == self._tick_ns:  # waited for the controller there, in vain
-                    self.waits_in_vain += 1
-                    self._may_wait = False
-            self._tick_ns = t_ns if self._tick_ns is None else max(self._tick_ns, t_ns)
-            self.now_s = max(self.now_s, t_ns / NS_PER_S)
-            self.advance_selector(self.now_s)
-            pending, self._pending = self._pending, []
-            for setpoint_msg, setpoint in pending:
-                stamp = messages.stamp_ns(setpoint_msg.header.stamp) / NS_PER_S
-                if stamp > self.now_s + 1e-12:
-                    self._pending.append((setpoint_msg, setpoint))
-                else:
-                    self.judge(setpoint_msg, setpoint, stamp, self.now_s)
-            holding = self.regulator.stale or self.regulator.latched is not None  # the plant has the hold pressure
-            answering, self._active_answered = self._active_answered, False
-            if self.regulator.check_stale(self.now_s):
-                if holding and answering and self._may_wait:
-                    # the active controller answered since the last state (an older tick: it is behind),
-                    # so it gets this tick like any other: a hold published now let the plant run on
-                    # without it, and a controller slower than the plant-regulator round trip stayed out
-                    # of the admitted window for the rest of the run (a CI run: only watchdog pressures
-                    # for the last 3.6 s after an emergency stop's reset). The plant holds the hold
-                    # pressure it already has, so waiting changes no pressure; a tick the controller
-                    # misses is closed as held on the next state, as any tick. Once per accepted command:
-                    # a controller that answers only ticks too old to take (a constant lag, duplicates, a
-                    # stray that took a departed controller's name) made every tick wait the plant's
-                    # lockstep_timeout_s (2 s on the shipped rigs) for the rest of the run; after one wait
-                    # in vain the hold is published at once again until a command of it is accepted.
-                    self.waited_for_controller += 1
-                    self._waited_ns = t_ns
-                else:  # the trip itself (the safe pressure at once), or a controller silent since the last state
-                    self.publish_applied(t_ns, self.regulator.applied, self.hold_source())
+        if self._tick_ns is not None and self._served_ns < self._tick_ns < t_ns:
+            # the active controller missed the last tick (the plant held its pressure): close that
+            # tick in the record, so every tick has one applied pressure and the standby
+            # controllers, which run a tick on the applied pressure of the one before, keep up
+            self.publish_applied(self._tick_ns, self.regulator.applied, self.hold_source())
+            if self._waited_ns == self._tick_ns:  # waited for the controller there, in vain
+                self.waits_in_vain += 1
+                self._may_wait = False
+        self._tick_ns = t_ns if self._tick_ns is None else max(self._tick_ns, t_ns)
+        self.now_s = max(self.now_s, t_ns / NS_PER_S)
+        self.advance_selector(self.now_s)
+        pending, self._pending = self._pending, []
+        for setpoint_msg, setpoint in pending:
+            stamp = messages.stamp_ns(setpoint_msg.header.stamp) / NS_PER_S
+            if stamp > self.now_s + 1e-12:
+                self._pending.append((setpoint_msg, setpoint))
+            else:
+                self.judge(setpoint_msg, setpoint, stamp, self.now_s)
+        holding = self.regulator.stale or self.regulator.latched is not None  # the plant has the hold pressure
+        answering, self._active_answered = self._active_answered, False
+        if self.regulator.check_stale(self.now_s):
+            if holding and answering and self._may_wait:
+                # the active controller answered since the last state (an older tick: it is behind),
+                # so it gets this tick like any other: a hold published now let the plant run on
+                # without it, and a controller slower than the plant-regulator round trip stayed out
+                # of the admitted window for the rest of the run (a CI run: only watchdog pressures
+                # for the last 3.6 s after an emergency stop's reset). The plant holds the hold
+                # pressure it already has, so waiting changes no pressure; a tick the controller
+                # misses is closed as held on the next state, as any tick. Once per accepted command:
+                # a controller that answers only ticks too old to take (a constant lag, duplicates, a
+                # stray that took a departed controller's name) made every tick wait the plant's
+                # lockstep_timeout_s (2 s on the shipped rigs) for the rest of the run; after one wait
+                # in vain the hold is published at once again until a command of it is accepted.
+                self.waited_for_controller += 1
+                self._waited_ns = t_ns
+            else:  # the trip itself (the safe pressure at once), or a controller silent since the last state
+                self.publish_applied(t_ns, self.regulator.applied, self.hold_source())
         if self.ticks % max(int(self.rig.timing.control_rate_hz), 1) == 0:
             self.publish_diagnostics(msg.header.stamp)
 
@@ -457,6 +462,10 @@ class RegulatorNode(Node):
             self._may_wait = True  # a new active controller: it gets its wait
             self.get_logger().info(f"t={t_s:.3f} s: controller '{self.selector.active}' drives the regulator")
             self.active_pub.publish(String(data=self.selector.active))
+
+    def on_wall_diagnostics(self) -> None:
+        """Realtime: /diagnostics once a second (wall), stamped with the wall time."""
+        self.publish_diagnostics(messages.time_msg(time.time_ns()))
 
     def on_wall_tick(self) -> None:
         now = self.own_now_s()
@@ -502,8 +511,9 @@ class RegulatorNode(Node):
                 "late_not_published": self.late,
                 "held_ticks_waited_for_controller": self.waited_for_controller,
                 "held_ticks_waited_in_vain": self.waits_in_vain,
-                "foreign_states": self.clock_source.dropped,
                 "refused_parameter_changes": self.refused_parameter_changes,
+                # lockstep only: realtime has no state subscription, so nothing to count
+                **({"foreign_states": self.clock_source.dropped} if self.clock_source is not None else {}),
                 **self._latency_summary(),
             },
             level,
@@ -526,7 +536,7 @@ class RegulatorNode(Node):
 
     def close(self) -> None:
         """Final counters to /diagnostics (what arrived after the last tick counts too), then flush."""
-        self.publish_diagnostics(messages.time_msg(round(self.now_s * NS_PER_S)))
+        self.publish_diagnostics(messages.time_msg(round(self.own_now_s() * NS_PER_S)))
         wait_acked([self.applied_pub, self.active_pub, self.diagnostics.publisher])
 
 

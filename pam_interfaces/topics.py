@@ -63,18 +63,39 @@ FOREIGN = "foreign"  # bag only: `<namespace>/foreign/<topic>` holds what a stra
 
 @dataclass(frozen=True)
 class TopicSpec:
-    """One edge set of the graph: a topic, its type, QoS kind, publisher and subscribers."""
+    """One edge set of the graph: a topic, its type, QoS kind, publisher and subscribers.
+
+    `lockstep_only`: those of `subscribers` that read the topic in lockstep only (the regulator's
+    `state`: its clock there; in realtime its clock is the wall clock and it has no `state`
+    subscription). Who reads a topic in a mode: `readers(lockstep)`; every reader count of the
+    graph (start-up barrier, `pam_ros.endpoints.role_endpoints`) goes through it."""
 
     name: str
     msg_type: str
     qos: str  # "stream" (reliable, deep), "latched" (reliable, transient local)
     publisher: str
     subscribers: tuple[str, ...]
+    lockstep_only: tuple[str, ...] = ()
+
+    def readers(self, lockstep: bool) -> tuple[str, ...]:
+        """The roles that subscribe to this topic in lockstep (True) or realtime (False) mode."""
+        if lockstep:
+            return self.subscribers
+        return tuple(role for role in self.subscribers if role not in self.lockstep_only)
 
 
 GRAPH: tuple[TopicSpec, ...] = (
     TopicSpec(CLOCK, CLOCK_TYPE, "stream", "plant", ("recorder",)),
-    TopicSpec(STATE, JOINT_STATE, "stream", "plant", ("controller", "regulator", "reference", "recorder")),
+    # the regulator: its clock in lockstep (the tick it serves, held ticks); in realtime it runs on the wall
+    # clock and needs no state (1 of the ~13 deliveries of a realtime period, bench/deliveries.py)
+    TopicSpec(
+        STATE,
+        JOINT_STATE,
+        "stream",
+        "plant",
+        ("controller", "regulator", "reference", "recorder"),
+        lockstep_only=("regulator",),
+    ),
     TopicSpec(MEASURED, JOINT_STATE, "stream", "plant", ("controller", "recorder")),
     TopicSpec(REFERENCE, TRAJECTORY, "stream", "reference", ("controller", "recorder")),
     TopicSpec(SETPOINT, JOINT_STATE, "stream", "controller", ("regulator", "recorder")),
@@ -112,9 +133,9 @@ def spec(topic: str) -> TopicSpec:
 OBSERVERS = ("live",)
 
 
-def expected_subscribers(topic: str, roles: tuple[str, ...]) -> int:
-    """How many nodes of the run subscribe to `topic`; `roles` lists one entry per node."""
-    return sum(roles.count(r) for r in (*spec(topic).subscribers, *OBSERVERS))
+def expected_subscribers(topic: str, roles: tuple[str, ...], *, lockstep: bool) -> int:
+    """How many nodes of the run subscribe to `topic` in its timing mode; `roles` lists one entry per node."""
+    return sum(roles.count(r) for r in (*spec(topic).readers(lockstep), *OBSERVERS))
 
 
 def expected_publishers(topic: str, roles: tuple[str, ...]) -> int:

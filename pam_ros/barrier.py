@@ -33,8 +33,9 @@ class GraphBarrier:
 
     Peers wanted per endpoint come from the contract (`topics.expected_subscribers` /
     `expected_publishers`) for the roles of the run (parameter `graph.roles`, one entry per
-    node). Once matched, the node publishes its role on `graph_ready` (latched); the barrier
-    opens (`poll()` True, `on_ready` called once) when every role of the run did.
+    node) in the run's timing mode (`lockstep`: in realtime the regulator reads no `state`).
+    Once matched, the node publishes its role on `graph_ready` (latched); the barrier opens
+    (`poll()` True, `on_ready` called once) when every role of the run did.
     """
 
     def __init__(
@@ -43,13 +44,17 @@ class GraphBarrier:
         role: str,
         namespace: str,
         *,
+        lockstep: bool,
         before_announce: Callable[[], None] | None = None,
         on_ready: Callable[[], None] | None = None,
         direct: Collection[str] = (),
     ) -> None:
-        """`direct`: roles of this process that exchange their topics with this node by direct calls
-        (the fused rig side, `pam_sim.rig_side_node`): those edges have no DDS endpoint to match."""
+        """`lockstep`: the run's timing mode (`rig.timing.lockstep`), which decides who reads what
+        (`topics.TopicSpec.readers`). `direct`: roles of this process that exchange their topics with
+        this node by direct calls (the fused rig side, `pam_sim.rig_side_node`): those edges have no
+        DDS endpoint to match."""
         self.node = node
+        self.lockstep = lockstep
         self.direct = tuple(direct)
         self._before_announce = before_announce
         self._on_ready = on_ready
@@ -103,7 +108,8 @@ class GraphBarrier:
         """The watched endpoints that do not yet see as many peers as the running roles imply."""
         gaps = []
         for topic, pub in self.publishers.items():
-            want = topics.expected_subscribers(topic, self.roles) - self._direct_peers(topics.spec(topic).subscribers)
+            readers = topics.spec(topic).readers(self.lockstep)
+            want = topics.expected_subscribers(topic, self.roles, lockstep=self.lockstep) - self._direct_peers(readers)
             if (have := pub.get_subscription_count()) < want:
                 gaps.append(f"{topic}: {have}/{want} subscribers")
         for topic, sub in self.subscriptions.items():

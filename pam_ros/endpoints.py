@@ -1,7 +1,8 @@
 """A role's publishers and subscriptions, made from the contract (`topics.GRAPH`).
 
-`role_endpoints(node, "regulator", namespace, {topics.SETPOINT: on_setpoint, ...})` creates
-every publisher the contract gives the role and one subscription per topic it reads, with
+`role_endpoints(node, "regulator", namespace, {topics.SETPOINT: on_setpoint, ...}, lockstep=...)`
+creates every publisher the contract gives the role and one subscription per topic it reads in
+the run's timing mode (`topics.TopicSpec.readers`), with
 the names resolved in the rig namespace and the QoS of the topic's kind; `barrier.watch(...)`
 then watches exactly those. A node thus never spells a topic name, type or QoS itself.
 
@@ -71,9 +72,9 @@ def published_by(role: str) -> tuple[topics.TopicSpec, ...]:
     return tuple(entry for entry in topics.GRAPH if entry.publisher == role)
 
 
-def subscribed_by(role: str) -> tuple[topics.TopicSpec, ...]:
-    """The contract's topics `role` subscribes to."""
-    return tuple(entry for entry in topics.GRAPH if role in entry.subscribers)
+def subscribed_by(role: str, *, lockstep: bool) -> tuple[topics.TopicSpec, ...]:
+    """The contract's topics `role` subscribes to in lockstep (True) or realtime (False) mode."""
+    return tuple(entry for entry in topics.GRAPH if role in entry.readers(lockstep))
 
 
 @dataclass
@@ -94,21 +95,24 @@ def role_endpoints(
     namespace: str,
     callbacks: Mapping[str, Callable[..., None]],
     *,
+    lockstep: bool,
     direct: Collection[str] = (),
 ) -> Endpoints:
     """Create `role`'s publishers and subscriptions of the contract on `node`.
 
-    `callbacks` maps each topic the role subscribes to (per `topics.GRAPH`) to its callback
-    (`callback(msg)` or `callback(msg, info)`); a topic missing or extra is a programming error
-    (ValueError naming it). Publishers come in contract order, subscriptions in `callbacks` order.
+    `callbacks` maps each topic the role subscribes to (per `topics.GRAPH`, in the timing mode
+    `lockstep`) to its callback (`callback(msg)` or `callback(msg, info)`); a topic missing or extra
+    is a programming error (ValueError naming it). Publishers come in contract order, subscriptions
+    in `callbacks` order.
     `direct`: topics the node gets by a direct call from another node of its process (the fused
     rig side, `pam_sim.rig_side_node`): no subscription is made for them.
     """
-    wanted = {entry.name for entry in subscribed_by(role)}
+    wanted = {entry.name for entry in subscribed_by(role, lockstep=lockstep)}
+    mode = "lockstep" if lockstep else "realtime"
     if missing := sorted(wanted - set(callbacks)):
-        raise ValueError(f"role {role!r} subscribes to {missing} per topics.GRAPH: no callback given")
+        raise ValueError(f"role {role!r} subscribes to {missing} per topics.GRAPH ({mode}): no callback given")
     if extra := sorted(set(callbacks) - wanted):
-        raise ValueError(f"role {role!r} does not subscribe to {extra} per topics.GRAPH")
+        raise ValueError(f"role {role!r} does not subscribe to {extra} per topics.GRAPH ({mode})")
     endpoints = Endpoints()
     for entry in published_by(role):
         endpoints.publishers[entry.name] = node.create_publisher(

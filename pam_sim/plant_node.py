@@ -93,7 +93,7 @@ class PlantNode(Node):
         applied_direct: bool = False,
     ) -> None:
         """`applied_direct`: pressure/applied comes by direct calls of `take_applied` from the regulator
-        node of this process (`pam_sim.rig_side_node`), not over DDS; `state_listener` gets each state."""
+        node of this process (`pam_sim.rig_side_node`), not over DDS."""
         super().__init__(name, **node_kwargs())
         self.throttled = ThrottledLog(self.get_logger())  # per-message lines: cheap when suppressed
         parameters = node_parameters(self)
@@ -126,14 +126,20 @@ class PlantNode(Node):
 
         ns = self.rig.namespace
         direct = (topics.APPLIED,) if applied_direct else ()
-        self.endpoints = role_endpoints(self, "plant", ns, {topics.APPLIED: self.on_applied}, direct=direct)
-        self.state_listener: Callable[[JointState], None] | None = None  # the fused regulator's tick
+        self.endpoints = role_endpoints(
+            self, "plant", ns, {topics.APPLIED: self.on_applied}, lockstep=self.rig.timing.lockstep, direct=direct
+        )
         self.clock_pub = self.endpoints.publishers[topics.CLOCK]
         self.state_pub = self.endpoints.publishers[topics.STATE]
         self.measured_pub = self.endpoints.publishers[topics.MEASURED]
         self.diagnostics = Diagnostics(self, "plant_sim")
         self.barrier = GraphBarrier(
-            self, "plant", ns, on_ready=self.start, direct=("regulator",) if applied_direct else ()
+            self,
+            "plant",
+            ns,
+            lockstep=self.rig.timing.lockstep,
+            on_ready=self.start,
+            direct=("regulator",) if applied_direct else (),
         )
         self.barrier.watch(self.endpoints)
         self.watch_timer: Timer | None = None
@@ -197,8 +203,6 @@ class PlantNode(Node):
             self.clock_pub.publish(Clock(clock=stamp))
         self._tick_wall = time.monotonic()
         self._current_stamp_ns = t_ns
-        if self.state_listener is not None:
-            self.state_listener(state)
 
     def applied_sender_ok(self, info: Mapping[str, Any] | None) -> bool:
         """True if this pressure/applied comes from the run's regulator (by its DDS endpoint id).

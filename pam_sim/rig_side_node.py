@@ -6,17 +6,16 @@
 (in place of `plant_sim` and `regulator`; `pam-run --fused` starts a run this way, with the
 reference in the same process). The two nodes are the usual `PlantNode` (`/pam/plant_sim`) and
 `RegulatorNode` (`/pam/regulator`) with the same parameters, services, /diagnostics keys and
-topics, except the two edges between them, which are direct calls instead of DDS deliveries:
-
-- each state the plant publishes is handed to `RegulatorNode.serve_tick` (the regulator's
-  tick count and /diagnostics pacing; it has no `state` subscription);
-- each pressure the regulator publishes on `pressure/applied` (the same message, for the
-  recorder and the controllers) is handed to `PlantNode.take_applied` (clamped to the limits
-  and applied at the plant's next tick; the plant has no `pressure/applied` subscription).
+topics, except the edge between them, which is a direct call instead of a DDS delivery: each
+pressure the regulator publishes on `pressure/applied` (the same message, for the recorder and
+the controllers) is handed to `PlantNode.take_applied` (clamped to the limits and applied at the
+plant's next tick; the plant has no `pressure/applied` subscription). The other edge, `state` to
+the regulator, exists in lockstep only (`topics.GRAPH`): a realtime regulator runs on the wall
+clock, its watchdog and /diagnostics on its own timers, so it gets no states here either.
 
 So the critical path of a period, plant --state--> controller --setpoint--> regulator --applied-->
-plant, has two DDS deliveries instead of three, and neither node takes or deserialises the
-other's messages. Safety is unchanged: the regulator (`pam_control.regulator.PressureRegulator`)
+plant, has two DDS deliveries instead of three, and the plant takes and deserialises none of the
+regulator's messages. Safety is unchanged: the regulator (`pam_control.regulator.PressureRegulator`)
 is still the one place of every limit and its watchdog still runs on its own timer (every half
 period); the plant still clamps, still watches its input stream and still checks every 0.2 s
 who publishes `pressure/applied` (anyone but `/pam/regulator`: safe pressure, exit 3). A stray
@@ -52,7 +51,7 @@ def fused_specs(plant_kind: str = "sim") -> list[NodeSpec]:
     made: list[RegulatorNode] = []
 
     def make_regulator() -> RegulatorNode:
-        regulator = RegulatorNode(state_direct=True)
+        regulator = RegulatorNode(plant_direct=True)
         if regulator.lockstep:
             raise ConfigError(
                 "rig.timing.mode",
@@ -68,9 +67,7 @@ def fused_specs(plant_kind: str = "sim") -> list[NodeSpec]:
             plant = PlantNode("plant_daq", DaqSource, applied_direct=True)
         else:
             plant = PlantNode(applied_direct=True)
-        regulator = made[-1]
-        plant.state_listener = regulator.serve_tick
-        regulator.applied_listener = plant.take_applied
+        made[-1].applied_listener = plant.take_applied
         return plant
 
     return [

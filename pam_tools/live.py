@@ -225,7 +225,9 @@ class LiveNode(Node):
         if self.hold_for_client_s > 0 and not self.client_subscribed.is_set() and waited < self.hold_for_client_s:
             return
         self._hold_timer.cancel()
-        self.barrier = GraphBarrier(self, "live", self.rig.namespace, on_ready=self._on_graph_started)
+        self.barrier = GraphBarrier(
+            self, "live", self.rig.namespace, lockstep=self.rig.timing.lockstep, on_ready=self._on_graph_started
+        )
         for entry in topics.GRAPH:
             if entry.publisher != "*" and entry.name in self.raw_subscriptions:
                 self.barrier.watch_subscription(entry.name, self.raw_subscriptions[entry.name])

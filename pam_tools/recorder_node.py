@@ -79,7 +79,9 @@ class RecorderNode(Node):
         except OSError as err:  # an existing bag (never overwritten), an unwritable directory
             raise ConfigError("bag.directory", f"{directory}: {err.strerror or err}") from None
         self.writer.add_metadata("pam_rigs.run", custom)
-        self.barrier = GraphBarrier(self, "recorder", self.rig.namespace, on_ready=self._graph_started)
+        self.barrier = GraphBarrier(
+            self, "recorder", self.rig.namespace, lockstep=self.rig.timing.lockstep, on_ready=self._graph_started
+        )
         self._sources: list[RunPublisher] = []
         self.subscriptions_by_topic = {}
         # The helper node ignores the process's --ros-args: a launch file's `name="recorder"` is a
@@ -95,7 +97,7 @@ class RecorderNode(Node):
         self._drains: list[tuple[Any, Any]] = []
         self.foreign: dict[str, int] = {}  # topic -> messages of a second publisher, kept under foreign/
         endpoints = Endpoints()  # raw readers on the helper node: not `role_endpoints` (data loop, typed)
-        for entry in subscribed_by("recorder"):  # every topic of the contract
+        for entry in subscribed_by("recorder", lockstep=self.rig.timing.lockstep):  # every topic of the contract
             name = topics.resolve(self.rig.namespace, entry.name)
             profile = qos(entry.qos)
             self.writer.add_topic(

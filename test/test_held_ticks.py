@@ -88,8 +88,9 @@ class ScriptedRig:
         self.arrivals: list[float] = []  # monotonic wall time of each applied pressure's arrival
         self.node.create_subscription(JointState, "/pam/pressure/applied", self._on_applied, STREAM_QOS)
         deadline = time.monotonic() + 30.0
+        state_readers = 0 if "rig.timing.mode:=realtime" in extra else 1  # realtime: no state subscription
         while (
-            self.state.get_subscription_count() < 1
+            self.state.get_subscription_count() < state_readers
             or self.setpoint["pid"].get_subscription_count() < 1
             or self.node.count_publishers("/pam/pressure/applied") < 1
             or self.estop.get_subscription_count() < 1
@@ -328,6 +329,52 @@ def test_a_realtime_reset_leaves_no_gap_in_the_applied_stream(ros_domain: int) -
             gaps_ms.append(1e3 * max(b - a for a, b in itertools.pairwise(around)))
         gaps_ms.sort()
         assert gaps_ms[2] < 15.0, gaps_ms  # the median: a trip age of 1.5 periods is >= 15 ms by construction
+    finally:
+        rig.close()
+
+
+@pytest.mark.graph
+def test_a_realtime_regulator_reads_no_state_and_reports_once_a_second(ros_domain: int) -> None:
+    """Realtime: the regulator's clock is the wall clock, so it has no `state` subscription (one delivery
+    fewer per period; `topics.GRAPH`: it reads state in lockstep only), and its /diagnostics come on its own
+    1 s wall timer, not every control_rate_hz states: with no plant at all, pid's setpoints (stamped with
+    the wall time, 100 Hz) are applied and reported once a second with the latency keys; `foreign_states`
+    (lockstep only: nothing counts it here) is not reported."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from pam_ros.qos import STREAM_QOS
+
+    rig = ScriptedRig("-p", "rig.timing.mode:=realtime")
+    try:
+        reports: list[tuple[float, dict[str, str]]] = []
+
+        def on_diagnostics(msg: DiagnosticArray) -> None:
+            for status in msg.status:
+                if status.name == "regulator":
+                    reports.append((time.monotonic(), {kv.key: kv.value for kv in status.values}))
+
+        rig.node.create_subscription(DiagnosticArray, "/diagnostics", on_diagnostics, STREAM_QOS)
+        state_readers = {i.node_name for i in rig.node.get_subscriptions_info_by_topic("/pam/state")}
+        setpoint_readers = {i.node_name for i in rig.node.get_subscriptions_info_by_topic("/pam/pressure/setpoint")}
+        assert "regulator" not in state_readers and "regulator" in setpoint_readers, (state_readers, setpoint_readers)
+        rig.spin(1.2)  # the diagnostics subscription matched; a report without setpoints may come
+        started = time.monotonic()
+        while time.monotonic() - started < 3.6:
+            rig.setpoint["pid"].publish(rig.messages.pressures_msg(time.time_ns(), ["muscle"], [5e4], "pid"))
+            rig.spin(0.01)
+        rig.spin(0.3)
+        during = [(t, r) for t, r in reports if t > started + 1.05]  # a whole second of setpoints before each
+        assert len(during) >= 2, reports
+        gaps = [b - a for (a, _), (b, _) in itertools.pairwise(during)]
+        assert all(0.6 < g < 1.6 for g in gaps), gaps  # once a second (wall), whatever the states
+        for _, report in during:
+            assert {"latency_ms_p50", "latency_ms_p99", "latency_ms_max"} <= set(report), report
+            assert int(report["latency_samples"]) >= 30, report  # ~100 setpoints a second were sent
+            assert float(report["latency_ms_p50"]) < 500.0, report
+            assert report["watchdog"] == "ok" and report["active_controller"] == "pid", report
+        assert all("foreign_states" not in r for _, r in reports), reports
+        assert int(during[-1][1]["accepted"]) > int(during[0][1]["accepted"]) >= 30, during
+        assert rig.applied and {source for _, source, _ in rig.applied} >= {"pid"}
     finally:
         rig.close()
 

@@ -253,6 +253,7 @@ def test_pam_run_refuses_a_bad_live_port_before_anything_starts(tmp_path: Path) 
 
 def test_a_live_role_counts_as_a_subscriber_of_every_topic_in_the_barrier() -> None:
     roles = topics.ROLES
-    assert topics.expected_subscribers(topics.STATE, roles) == 4
-    assert topics.expected_subscribers(topics.STATE, (*roles, "live")) == 5
-    assert topics.expected_subscribers(topics.DIAGNOSTICS, (*roles, "live")) == 2
+    assert topics.expected_subscribers(topics.STATE, roles, lockstep=True) == 4
+    assert topics.expected_subscribers(topics.STATE, (*roles, "live"), lockstep=True) == 5
+    assert topics.expected_subscribers(topics.STATE, (*roles, "live"), lockstep=False) == 4  # no regulator
+    assert topics.expected_subscribers(topics.DIAGNOSTICS, (*roles, "live"), lockstep=True) == 2
