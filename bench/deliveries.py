@@ -9,7 +9,8 @@ it, the bag's message count per topic (metrics.json) over the ticks gives messag
 Deliveries per period = messages per period x readers. A delivery is on the critical path when
 the next tick waits for it: lockstep plant -> controller (state, pressures) -> regulator (state,
 setpoint) -> plant (applied); realtime the same chain from a plant tick to the applied pressure
-the next tick uses, without the regulator's state (realtime ticks run on the wall clock).
+the next tick uses (realtime ticks run on the wall clock: the regulator reads no state there,
+`topics.GRAPH`; before session 8 it did, one delivery per period off the critical path).
 Only messages stamped within the run (first to last state) count; topics without a stamp
 (active_controller) count whole.
 `/rosout` and `/parameter_events` are not in the bag and not per period (logs are throttled,
