@@ -17,7 +17,9 @@ with the load average. Figures, not pass/fail.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -97,7 +99,17 @@ def run_once(tree: Path, rig: str, rate: float, seconds: float, domain: int, rt_
         before = {role: process_cpu_s(pid) for role, pid in processes.items()}
         time.sleep(window_s)
         after = {role: process_cpu_s(pid) for role, pid in processes.items()}
-        _, stderr = run.communicate(timeout=120)
+        try:
+            _, stderr = run.communicate(timeout=60 + seconds)
+        except subprocess.TimeoutExpired:  # a run that does not end (seen once: see README) is stopped, not left
+            stuck = descendants(run.pid)
+            run.terminate()
+            time.sleep(10.0)
+            for pid in [*stuck, run.pid]:
+                with contextlib.suppress(OSError):
+                    os.kill(pid, signal.SIGKILL)
+            run.wait()
+            raise SystemExit(f"pam-run of {tree} did not end within {60 + seconds:g} s: stopped") from None
         if run.returncode != 0:
             raise SystemExit(f"pam-run exited {run.returncode}: {stderr[-2000:]}")
     periods = rate * window_s
