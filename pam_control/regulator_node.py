@@ -508,17 +508,25 @@ class RegulatorNode(Node):
                 "rejected_latched": c.rejected_latched,
                 "rejected_second_sender": self.senders.conflicts,
                 "sender_rebinds": self.senders.rebinds,
-                "late_not_published": self.late,
-                "held_ticks_waited_for_controller": self.waited_for_controller,
-                "held_ticks_waited_in_vain": self.waits_in_vain,
                 "refused_parameter_changes": self.refused_parameter_changes,
-                # lockstep only: realtime has no state subscription, so nothing to count
-                **({"foreign_states": self.clock_source.dropped} if self.clock_source is not None else {}),
+                **self._lockstep_counters(),
                 **self._latency_summary(),
             },
             level,
             message,
         )
+
+    def _lockstep_counters(self) -> dict[str, int]:
+        """What only lockstep counts: ticks closed late or waited for, and a stray's states on the clock.
+        Realtime has no tick to close or wait for and no state subscription: none reported, not a 0."""
+        if not self.lockstep or self.clock_source is None:
+            return {}
+        return {
+            "late_not_published": self.late,
+            "held_ticks_waited_for_controller": self.waited_for_controller,
+            "held_ticks_waited_in_vain": self.waits_in_vain,
+            "foreign_states": self.clock_source.dropped,
+        }
 
     def _latency_summary(self) -> dict[str, str]:
         """Realtime: p50 / p99 / max of the sensor-to-command latency since the last report [ms]."""

@@ -338,8 +338,8 @@ def test_a_realtime_regulator_reads_no_state_and_reports_once_a_second(ros_domai
     """Realtime: the regulator's clock is the wall clock, so it has no `state` subscription (one delivery
     fewer per period; `topics.GRAPH`: it reads state in lockstep only), and its /diagnostics come on its own
     1 s wall timer, not every control_rate_hz states: with no plant at all, pid's setpoints (stamped with
-    the wall time, 100 Hz) are applied and reported once a second with the latency keys; `foreign_states`
-    (lockstep only: nothing counts it here) is not reported."""
+    the wall time, 100 Hz) are applied and reported once a second with the latency keys; `foreign_states`,
+    `late_not_published` and `held_ticks_*` (lockstep only: nothing counts them here) are not reported."""
     from diagnostic_msgs.msg import DiagnosticArray
 
     from pam_ros.qos import STREAM_QOS
@@ -372,7 +372,9 @@ def test_a_realtime_regulator_reads_no_state_and_reports_once_a_second(ros_domai
             assert int(report["latency_samples"]) >= 30, report  # ~100 setpoints a second were sent
             assert float(report["latency_ms_p50"]) < 500.0, report
             assert report["watchdog"] == "ok" and report["active_controller"] == "pid", report
-        assert all("foreign_states" not in r for _, r in reports), reports
+        lockstep_only = {"foreign_states", "late_not_published", "held_ticks_waited_for_controller"}
+        lockstep_only.add("held_ticks_waited_in_vain")
+        assert all(not lockstep_only & set(r) for _, r in reports), reports
         assert int(during[-1][1]["accepted"]) > int(during[0][1]["accepted"]) >= 30, during
         assert rig.applied and {source for _, source, _ in rig.applied} >= {"pid"}
     finally:
