@@ -519,7 +519,7 @@ class RegulatorNode(Node):
     def _lockstep_counters(self) -> dict[str, int]:
         """What only lockstep counts: ticks closed late or waited for, and a stray's states on the clock.
         Realtime has no tick to close or wait for and no state subscription: none reported, not a 0."""
-        if not self.lockstep or self.clock_source is None:
+        if self.clock_source is None:  # realtime: made in lockstep only
             return {}
         return {
             "late_not_published": self.late,
