@@ -448,8 +448,10 @@ def test_a_stray_on_the_rigs_topics_moves_nothing_and_is_kept_apart_in_the_bag(
             return (round(max(rogue.state_stamp_s, 0.0) / PERIOD) + 1) * round(PERIOD * 1e9)
 
         # every reader of the run matched first (controller, regulator, reference, recorder on state): none of
-        # the stray's messages is lost, so the bag must hold each of them
-        readers = {state: 4, measured: 2, reference: 2, clock: 1}
+        # the stray's messages is lost, so the bag must hold each of them. The rogue's own best-effort state
+        # subscription matches its state publisher too: 4 of state let the reference go unmatched for a whole
+        # run (a CI run: the reference heard no stray and logged nothing)
+        readers = {state: 4 + 1, measured: 2, reference: 2, clock: 1}
         rogue.spin_until(lambda: all(p.get_subscription_count() >= n for p, n in readers.items()), what="readers")
         if start == "before_the_first_tick":  # the graph waits for the rogue's graph_ready: send before it
             for k in range(1, 201):
