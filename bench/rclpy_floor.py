@@ -23,6 +23,7 @@ import os
 import platform
 
 from pam_tools.rate_check import measure_pair
+from pam_tools.run_plan import ros_environment
 
 
 def main() -> None:
@@ -31,12 +32,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=8.0, help="counted window per measurement")
     parser.add_argument("--domain-id", type=int, default=78)
     args = parser.parse_args()
-    env = {
-        **os.environ,
-        "ROS_DOMAIN_ID": str(args.domain_id),
-        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-        "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",  # as pam-run's nodes (--transport udp)
-    }
+    env = ros_environment(args.domain_id)  # as pam-run's nodes (its default transport)
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as info:

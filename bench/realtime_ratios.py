@@ -28,6 +28,7 @@ import time
 from pathlib import Path
 
 from pam_tools.rate_check import available_cores, measure_pair
+from pam_tools.run_plan import ros_environment
 from pam_tools.run_progress import read_loop_timing
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -141,12 +142,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=1, help="rounds over the rates (rows per round)")
     parser.add_argument("--domain-id", type=int, default=36)
     args = parser.parse_args()
-    env = {
-        **os.environ,
-        "ROS_DOMAIN_ID": str(args.domain_id),
-        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-        "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",  # as pam-run's nodes (--transport udp)
-    }
+    env = ros_environment(args.domain_id)  # as pam-run's nodes (its default transport)
     cores = available_cores()
     try:
         with open("/proc/cpuinfo") as info:

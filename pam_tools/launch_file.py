@@ -26,9 +26,11 @@ ARGS = (
     ("bag_directory", "bag", "rosbag2 directory the recorder writes"),
     (
         "transport",
-        "UDPv4",
-        "FASTDDS_BUILTIN_TRANSPORTS: UDPv4 (as pam-run; a killed node cannot silence others) "
-        "or DEFAULT (shared memory + UDP)",
+        "DEFAULT",
+        "FASTDDS_BUILTIN_TRANSPORTS: DEFAULT (shared memory + UDP, as pam-run) or UDPv4 (UDP alone); "
+        "rmw_fastrtps honours it for ROS_AUTOMATIC_DISCOVERY_RANGE SUBNET (ROS's default), not for "
+        "LOCALHOST (there it sets shared memory + UDP itself; for UDP alone on one host pam-run uses "
+        "share/pam_rigs/config/fastdds/fastdds_udp_loopback.xml)",
     ),
 )
 

@@ -25,9 +25,10 @@ from pam_tools.executables import CONTROLLERS, PLANTS
 from pam_tools.live_view import live_port
 from pam_tools.rate_check import CHECK_SECONDS, LEVERS, RateCheckError, available_cores, measure_pair, predict
 from pam_tools.run_directory import LOCK_NAME, RosParamDumper, RunError, claim_run_directory, write_run_files
-from pam_tools.run_plan import TRANSPORTS, RunPlan, plan_run, validate
+from pam_tools.run_plan import RunPlan, plan_run, validate
 from pam_tools.run_progress import Progress, summarise
 from pam_tools.supervise import report_failure, run_processes
+from pam_tools.transport import BUILTIN, DEFAULT_TRANSPORT
 
 # The parts of pam-run live in: run_plan (args -> RunPlan, no process), run_directory (lock,
 # run files), supervise (start, watch, stop the nodes), run_progress (progress line, summary).
@@ -230,10 +231,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--transport",
-        choices=tuple(TRANSPORTS),
-        default="udp",
-        help="Fast DDS transport of the run's nodes: udp (default: a killed node cannot silence "
-        "the others) or shm (shared memory + UDP, faster)",
+        choices=tuple(BUILTIN),
+        default=DEFAULT_TRANSPORT,
+        help="Fast DDS transport of the run's nodes: shm (default: Fast DDS's own, shared memory + UDP) "
+        "or udp (UDP alone, on the loopback unless ROS_AUTOMATIC_DISCOVERY_RANGE says wider: a killed "
+        "node cannot silence the others, but a burst can drop datagrams, repaired up to 3 s later)",
     )
     parser.add_argument(
         "--rt-priority",

@@ -21,6 +21,7 @@ import yaml
 
 from pam_interfaces.config import ConfigError
 from pam_tools.run_plan import RunPlan
+from pam_tools.transport import describe as describe_transport
 
 LOCK_NAME = ".pam-run.lock"
 
@@ -105,7 +106,7 @@ def run_context(plan: RunPlan, package_version: str, git: str, wall_start_time: 
         "git_describe": git,
         "wall_start_time": wall_start_time,
         "ros_domain_id": plan.domain,
-        "fastdds_transports": plan.env["FASTDDS_BUILTIN_TRANSPORTS"],
+        "fastdds_transports": describe_transport(plan.env),
         "run_parameters_json": json.dumps(dict(plan.run_params)),
     }
 

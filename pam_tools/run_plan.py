@@ -35,6 +35,7 @@ from pam_interfaces.config import (
 from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
 from pam_tools.cli import NUMBER
 from pam_tools.executables import CONTROLLER_MODULE, NODES, PLANT_EXECUTABLES, PLANTS
+from pam_tools.transport import DEFAULT_TRANSPORT, transport_environment
 
 # Bounds on the work one run may ask for, checked before anything starts (issue 13 item 8).
 # 1e8 ticks: 11.6 days at 100 Hz, 2.8 h at 10 kHz. 1000 integration steps per control period:
@@ -43,11 +44,6 @@ MAX_TICKS = 100_000_000
 MAX_STEPS_PER_PERIOD = 1000
 ROLE_NAME = re.compile(r"[a-z][a-z0-9_]{0,62}")
 
-# Fast DDS transports per --transport. Shared memory is faster (about 10 % more lockstep periods
-# per second here) but a SIGKILLed process can leave other subscribers of the same topics receiving
-# nothing more (eProsima/Fast-DDS issue #5469; seen once here: the recorder went deaf when the
-# controller was killed), so the nodes of a run talk over UDP unless asked otherwise.
-TRANSPORTS = {"udp": "UDPv4", "shm": "DEFAULT"}
 
 # How long a node has to end after SIGINT before it is killed, at teardown.
 STOP_TIMEOUT_S = 10.0
@@ -231,15 +227,13 @@ def realtime_prefix(priority: int) -> tuple[str, ...]:
     return prefix
 
 
-def ros_environment(domain_id: int | None, transport: str = "udp") -> dict[str, str]:
+def ros_environment(domain_id: int | None, transport: str = DEFAULT_TRANSPORT) -> dict[str, str]:
     """The nodes' environment: this one, with the run's domain (given, $ROS_DOMAIN_ID or random 1-100)."""
-    env = dict(os.environ)
-    env["FASTDDS_BUILTIN_TRANSPORTS"] = TRANSPORTS[transport]
+    env = transport_environment(os.environ, transport)  # see pam_tools.transport
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     elif "ROS_DOMAIN_ID" not in env:
         env["ROS_DOMAIN_ID"] = str(random.SystemRandom().randint(1, 100))
-    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     env["PYTHONUNBUFFERED"] = "1"
     return env

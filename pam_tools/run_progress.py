@@ -22,6 +22,7 @@ import numpy as np
 
 from pam_interfaces import topics
 from pam_interfaces.rig import RigConfig
+from pam_tools import transport
 
 
 class Progress:
@@ -34,7 +35,8 @@ class Progress:
         self.started = time.monotonic()
         self._node = None
         if enabled:
-            os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE")})
+            # the nodes' domain and transport (their discovery range may be SUBNET with a loopback profile)
+            os.environ.update({k: env[k] for k in ("ROS_DOMAIN_ID", *transport.VARIABLES) if k in env})
             import rclpy
             from rclpy.qos import QoSProfile, ReliabilityPolicy
             from rosgraph_msgs.msg import Clock

@@ -147,6 +147,9 @@ def run_two_hosts(hosts: Hosts, out: Path, domain: int, *pam_run_args: str) -> s
         "--quiet",
         "--external-controllers",
         "--no-rate-check",  # realtime start-up rate check: its own tests (test_rate_check.py)
+        # UDP alone, as the controller host's env: shared memory between the namespaces would bypass the link
+        "--transport",
+        "udp",
         *pam_run_args,
     ]
     runner = subprocess.Popen(rig_cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)

@@ -72,6 +72,10 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     assert (share / "config" / "single_pam.yaml").is_file()
     assert (share / "config" / "foxglove" / "single_pam.json").is_file()
     assert (share / "launch" / "pam_graph.launch.xml").is_file()
+    # pam-run's UDP-on-the-loopback profile (pam_tools.transport), beside the module that names it
+    assert (share / "config" / "fastdds" / "fastdds_udp_loopback.xml").is_file()
+    installed = list((tmp_path / "install" / "pam_rigs").glob("lib/python*/site-packages/pam_tools/transport.py"))
+    assert len(installed) == 1 and installed[0].with_name("fastdds_udp_loopback.xml").is_file()
     assert (
         tmp_path / "install" / "pam_rigs" / "share" / "ament_index" / "resource_index" / "packages" / "pam_rigs"
     ).is_file()
