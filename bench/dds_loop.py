@@ -10,7 +10,7 @@ the setpoint's arrival at the regulator, as the regulator reports it on /diagnos
 second (p50: median of the reports; p99: the worst report's).
 CPU is user+sys of all processes of the run per wall second. Variants: one process per node
 (default), the rig side grouped (`--group`), realtime: plant and regulator fused (`--fused`),
-UDP alone (`--transport udp`; the default is shared memory + UDP), SCHED_FIFO (`--rt-priority 50`, where permitted).
+shared memory + UDP (`--transport shm`; the default is UDP alone), SCHED_FIFO (`--rt-priority 50`, where permitted).
 `--executor` names the spinners to compare (`pam_ros.runner.EXECUTORS`, passed to every node as
 `$PAM_EXECUTOR`), interleaved run by run; `--short` is the A/B in a few minutes: single PAM and
 cylinder in lockstep, 500 Hz and 1 kHz realtime, one process per node only, `--repeats` runs of
@@ -77,7 +77,7 @@ def pam_run(
 
 GROUP = ("--group", "plant,regulator,reference")  # the rig side as one process (pam_tools.compose)
 FUSED = ("--fused",)  # the rig side as one process, plant and regulator wired directly (pam_sim.rig_side_node)
-UDP = ("--transport", "udp")  # UDP alone instead of the default shared memory + UDP (pam_tools.transport)
+SHM = ("--transport", "shm")  # shared memory + UDP instead of the default UDP alone (pam_tools.transport)
 
 
 def lockstep_table(periods: int, domain: int, executors: list[str], short: bool, repeats: int) -> None:
@@ -94,7 +94,7 @@ def lockstep_table(periods: int, domain: int, executors: list[str], short: bool,
         if not short:
             variants.append(("3 (rig side grouped)", GROUP))
             if rig == "single_pam":
-                variants.append(("5, UDP alone", UDP))
+                variants.append(("5, shared memory", SHM))
         for (label, extra), _, executor in [(v, i, e) for v in variants for i in range(repeats) for e in executors]:
             with tempfile.TemporaryDirectory() as tmp:
                 out = Path(tmp) / "run"
@@ -132,7 +132,7 @@ def realtime_table(seconds: float, domain: int, executors: list[str], short: boo
         ("5", ()),
         ("3 grouped", GROUP),
         ("3, plant + regulator fused", FUSED),
-        ("5, UDP alone", UDP),
+        ("5, shared memory", SHM),
         *((("5, SCHED_FIFO 50", fifo),) if permitted else ()),
     )
     rates = (500.0, 1000.0) if short else (100.0, 500.0, 1000.0)

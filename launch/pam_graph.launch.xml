@@ -9,7 +9,7 @@
   <arg name="duration" default="30.0" description="simulated seconds"/>
   <arg name="namespace" default="/pam" description="rig namespace (must match rig.namespace)"/>
   <arg name="bag_directory" default="bag" description="rosbag2 directory the recorder writes"/>
-  <arg name="transport" default="DEFAULT" description="FASTDDS_BUILTIN_TRANSPORTS: DEFAULT (shared memory + UDP, as pam-run) or UDPv4 (UDP alone); rmw_fastrtps honours it for ROS_AUTOMATIC_DISCOVERY_RANGE SUBNET (ROS's default), not for LOCALHOST (there it sets shared memory + UDP itself; for UDP alone on one host pam-run uses share/pam_rigs/config/fastdds/fastdds_udp_loopback.xml)"/>
+  <arg name="transport" default="UDPv4" description="FASTDDS_BUILTIN_TRANSPORTS: UDPv4 (UDP alone, as pam-run) or DEFAULT (shared memory + UDP); rmw_fastrtps honours it for ROS_AUTOMATIC_DISCOVERY_RANGE SUBNET (ROS's default), not for LOCALHOST (there it sets shared memory + UDP itself; for UDP alone on one host pam-run uses share/pam_rigs/config/fastdds/fastdds_udp_loopback.xml)"/>
   <set_env name="FASTDDS_BUILTIN_TRANSPORTS" value="$(var transport)"/>
   <node pkg="pam_rigs" exec="recorder" name="recorder" namespace="$(var namespace)" output="screen" on_exit="shutdown">
     <param from="$(var rig_file)"/>

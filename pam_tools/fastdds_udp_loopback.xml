@@ -12,6 +12,11 @@
         <transport_id>pam_udp_loopback</transport_id>
         <type>UDPv4</type>
         <maxInitialPeersRange>32</maxInitialPeersRange>
+        <!-- 4 MiB socket buffers (the kernel caps them at net.core.wmem_max / rmem_max): with the
+             default 208 KiB a burst (a 1 MB string, 5 in a row) dropped 98-144 datagrams, and a
+             reliable writer repairs a loss only at its next heartbeat, 3 s later -->
+        <sendBufferSize>4194304</sendBufferSize>
+        <receiveBufferSize>4194304</receiveBufferSize>
         <interfaces>
           <allowlist>
             <interface name="127.0.0.1"/>

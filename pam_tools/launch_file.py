@@ -26,8 +26,8 @@ ARGS = (
     ("bag_directory", "bag", "rosbag2 directory the recorder writes"),
     (
         "transport",
-        "DEFAULT",
-        "FASTDDS_BUILTIN_TRANSPORTS: DEFAULT (shared memory + UDP, as pam-run) or UDPv4 (UDP alone); "
+        "UDPv4",
+        "FASTDDS_BUILTIN_TRANSPORTS: UDPv4 (UDP alone, as pam-run) or DEFAULT (shared memory + UDP); "
         "rmw_fastrtps honours it for ROS_AUTOMATIC_DISCOVERY_RANGE SUBNET (ROS's default), not for "
         "LOCALHOST (there it sets shared memory + UDP itself; for UDP alone on one host pam-run uses "
         "share/pam_rigs/config/fastdds/fastdds_udp_loopback.xml)",

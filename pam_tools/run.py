@@ -28,7 +28,7 @@ from pam_tools.run_directory import LOCK_NAME, RosParamDumper, RunError, claim_r
 from pam_tools.run_plan import RunPlan, plan_run, validate
 from pam_tools.run_progress import Progress, summarise
 from pam_tools.supervise import report_failure, run_processes
-from pam_tools.transport import BUILTIN, DEFAULT_TRANSPORT
+from pam_tools.transport import BUILTIN, DEFAULT_TRANSPORT, socket_buffer_warning
 
 # The parts of pam-run live in: run_plan (args -> RunPlan, no process), run_directory (lock,
 # run files), supervise (start, watch, stop the nodes), run_progress (progress line, summary).
@@ -82,6 +82,9 @@ def domain_id(text: str) -> int:
 def run_graph(args: argparse.Namespace) -> int:
     """Plan the run (nothing starts on bad input), check the rate (realtime), lock its directory, run it."""
     plan = plan_run(args)
+    buffer_warning = socket_buffer_warning(plan.env)  # UDP alone: can a burst drop datagrams here?
+    if buffer_warning:
+        print(f"pam-run: {buffer_warning}", file=sys.stderr)
     rate_warning = check_rate(plan)
     lock = claim_run_directory(plan.out)
     try:
@@ -233,9 +236,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--transport",
         choices=tuple(BUILTIN),
         default=DEFAULT_TRANSPORT,
-        help="Fast DDS transport of the run's nodes: shm (default: Fast DDS's own, shared memory + UDP) "
-        "or udp (UDP alone, on the loopback unless ROS_AUTOMATIC_DISCOVERY_RANGE says wider: a killed "
-        "node cannot silence the others, but a burst can drop datagrams, repaired up to 3 s later)",
+        help="Fast DDS transport of the run's nodes: udp (default: UDP alone, on the loopback unless "
+        "ROS_AUTOMATIC_DISCOVERY_RANGE says wider) or shm (Fast DDS's own: shared memory + UDP)",
     )
     parser.add_argument(
         "--rt-priority",

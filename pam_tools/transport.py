@@ -1,25 +1,24 @@
 """The Fast DDS transport of a run's nodes (`pam-run --transport`): the environment that gets it.
 
-`shm` (the default): Fast DDS's default transports. With pam-run's default discovery range
-LOCALHOST, rmw_fastrtps sets them itself: shared memory + UDP (rmw_fastrtps_shared_cpp
-`create_participant`). Every run and test up to session 8 ran so, although pam-run said "UDP
-only": it set FASTDDS_BUILTIN_TRANSPORTS=UDPv4, which rmw ignores for LOCALHOST (measured from
-the nodes' threads: every data message woke their `dds.shm` receive thread).
+`udp` (the default): UDP alone. Where rmw_fastrtps leaves the transports to Fast DDS (discovery
+range SUBNET or SYSTEM_DEFAULT, e.g. two hosts) FASTDDS_BUILTIN_TRANSPORTS=UDPv4 does it. For
+LOCALHOST, pam-run's default range, rmw sets shared memory + UDP itself and ignores that variable
+(rmw_fastrtps_shared_cpp `create_participant`): every run up to session 8 was shared memory + UDP
+although pam-run said "UDP only" (found from the nodes' threads: every data message woke their
+`dds.shm` receive thread). There the nodes now get the range SUBNET and `fastdds_udp_loopback.xml`
+as Fast DDS's default profile, which keeps them on this host as LOCALHOST does (UDP on 127.0.0.1
+only, no multicast, localhost as the initial peer) with 4 MiB socket buffers; they still find, and
+are found by, nodes started with LOCALHOST (the tests' attackers, a user's `ros2 topic echo`).
 
-`udp`: UDP alone. Where rmw leaves the transports to Fast DDS (range SUBNET or SYSTEM_DEFAULT,
-e.g. two hosts) FASTDDS_BUILTIN_TRANSPORTS=UDPv4 does it. On one host (LOCALHOST) the nodes get
-the range SUBNET and `fastdds_udp_loopback.xml` as Fast DDS's default profile, which keeps them on
-this host as LOCALHOST does (UDP on 127.0.0.1 only, no multicast): they still find, and are found
-by, nodes started with LOCALHOST (the tests' attackers, a user's `ros2 topic echo`).
+`shm`: Fast DDS's default transports (shared memory + UDP), what ran before.
 
-Why not UDP by default (measured 2026-12-14, 2-core AMD EPYC): shared memory can leave a killed
-node's readers deaf (eProsima/Fast-DDS issue #5469; seen once here: the recorder heard nothing
-more after the fault suite killed the controller) and leaves its segments in /dev/shm (5518
-`fastdds_*` files, 1.1 GB here, from killed runs); but over UDP a burst overflows the receiving
-socket (23 datagrams dropped, `RcvbufErrors`, in one idle run of the attack test: its 1 MB
-select_controller string), and a reliable writer repairs a loss only at its next heartbeat, up to
-3 s later (Fast DDS's default period): once, under the full suite, a stray's emergency stop sent
-over UDP had not arrived 0.3 s later. Shared memory drops nothing.
+Why UDP (measured 2026-12-14, 2-core AMD EPYC, README "Transport"): with shared memory the
+plant's `state` publish blocked off-CPU for 0.4-2 ms in 130-176 ticks of 8000 at 1 kHz (7 over
+UDP), a SIGKILLed node can leave its readers deaf (eProsima/Fast-DDS issue #5469, seen here once)
+and its segments stay in /dev/shm (1.1 GB here). What UDP needs: socket buffers large enough for a
+burst (with the kernel's default 208 KiB, 5 strings of 1 MB dropped 98-144 datagrams and a stop
+sent after them arrived 3 s late, at the writer's next heartbeat; with 4 MiB, none and 3 ms), so
+`socket_buffer_warning` says when the kernel caps them lower.
 """
 
 from __future__ import annotations
@@ -30,8 +29,10 @@ from pathlib import Path
 from pam_interfaces.config import ConfigError
 
 LOOPBACK_PROFILE = Path(__file__).with_name("fastdds_udp_loopback.xml")
-BUILTIN = {"shm": "DEFAULT", "udp": "UDPv4"}  # FASTDDS_BUILTIN_TRANSPORTS per --transport
-DEFAULT_TRANSPORT = "shm"
+BUILTIN = {"udp": "UDPv4", "shm": "DEFAULT"}  # FASTDDS_BUILTIN_TRANSPORTS per --transport
+DEFAULT_TRANSPORT = "udp"
+SOCKET_BUFFER_BYTES = 4 * 1024 * 1024  # what the profile asks for (fastdds_udp_loopback.xml)
+KERNEL_LIMITS = (Path("/proc/sys/net/core/rmem_max"), Path("/proc/sys/net/core/wmem_max"))
 # the environment a node's participant reads for its transports and discovery
 VARIABLES = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_BUILTIN_TRANSPORTS", "FASTDDS_DEFAULT_PROFILES_FILE")
 
@@ -67,3 +68,26 @@ def describe(env: Mapping[str, str]) -> str:
     if reach == "LOCALHOST":  # rmw's own transports for that range
         return "shared memory + UDPv4 (rmw LOCALHOST)"
     return f"{builtin} (discovery range {reach})"
+
+
+def socket_buffer_warning(env: Mapping[str, str], limits: tuple[Path, ...] = KERNEL_LIMITS) -> str:
+    """'' unless the nodes run UDP alone and the kernel caps socket buffers below SOCKET_BUFFER_BYTES
+    (then bursts can drop datagrams, repaired only at a writer's next heartbeat, up to 3 s later)."""
+    if env.get("FASTDDS_BUILTIN_TRANSPORTS") != BUILTIN["udp"]:
+        return ""
+    low = []
+    for path in limits:
+        try:
+            value = int(path.read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            continue  # not Linux, or not readable: nothing to say
+        if value < SOCKET_BUFFER_BYTES:
+            low.append(f"net.core.{path.name}={value}")
+    if not low:
+        return ""
+    raise_to = " ".join(f"net.core.{p.name}={SOCKET_BUFFER_BYTES}" for p in limits)
+    return (
+        f"warning: {', '.join(low)} B caps the UDP socket buffers below {SOCKET_BUFFER_BYTES} B: a burst of "
+        f"messages can drop datagrams, repaired up to 3 s later (an emergency stop too); "
+        f"raise them (sudo sysctl -w {raise_to}) or run with --transport shm"
+    )

@@ -40,7 +40,7 @@ def test_default_plan_of_the_single_pam_rig(tmp_path: Path) -> None:
     assert (p.out, p.bag_dir, p.logs_dir) == (out, out / "bag", out / "logs")
     assert (p.run_params_file, p.context_file) == (out / "run_params.yaml", out / "context.json")
     assert p.domain == "37" and p.env["ROS_DOMAIN_ID"] == "37"
-    assert p.env["FASTDDS_BUILTIN_TRANSPORTS"] == "DEFAULT" and p.env["PYTHONUNBUFFERED"] == "1"
+    assert p.env["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4" and p.env["PYTHONUNBUFFERED"] == "1"
     assert p.stop_timeout_s == STOP_TIMEOUT_S == 10.0
     assert dict(p.run_params) == {
         "run.duration_s": 30.0,
@@ -96,11 +96,11 @@ def test_realtime_mode_and_scenario_duration_controller(tmp_path: Path) -> None:
         "--compression",
         "lz4",
         "--transport",
-        "udp",
+        "shm",
     )
     assert (p.controller, p.scenario, p.duration_s, p.mode) == ("pid_fallback", "pulse", 2.5, "realtime")
     assert p.run_params["rig.timing.mode"] == "realtime" and p.run_params["run.duration_s"] == 2.5
-    assert p.run_params["bag.compression"] == "lz4" and p.env["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
+    assert p.run_params["bag.compression"] == "lz4" and p.env["FASTDDS_BUILTIN_TRANSPORTS"] == "DEFAULT"
     assert p.run_params["selector.active"] == "pid_fallback"
     commands = by_name(p)
     for name in ("recorder", "regulator", "reference", "pid_fallback"):
@@ -248,7 +248,7 @@ def test_the_context_holds_the_plan(tmp_path: Path) -> None:
     )
     assert (context["ros_domain_id"], context["fastdds_transports"]) == (
         "37",
-        "shared memory + UDPv4 (rmw LOCALHOST)",
+        "UDPv4 on the loopback (pam-rigs profile)",
     )
     assert json.loads(context["run_parameters_json"]) == dict(p.run_params)
 

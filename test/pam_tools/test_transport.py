@@ -12,12 +12,13 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
 from pam_interfaces.config import ConfigError
 from pam_tools.run_plan import ros_environment
-from pam_tools.transport import LOOPBACK_PROFILE, describe, transport_environment
+from pam_tools.transport import LOOPBACK_PROFILE, describe, socket_buffer_warning, transport_environment
 
 # One node process: publishes Int32 at 500 Hz (`pub`) or counts them (`sub`) for `seconds`, then
 # prints its threads' names with their voluntary context switches and the local addresses of its
@@ -142,3 +143,22 @@ def test_pam_runs_nodes_talk_udp_on_the_loopback_alone_and_reach_localhost_nodes
 
     shm = run_pair(ros_environment(ros_domain, "shm"), ros_environment(ros_domain, "shm"))
     assert shm["received"] > 500 and shm_switches(shm) > shm["received"] / 2, shm["threads"]
+
+
+def test_pam_run_warns_where_the_kernel_caps_udp_buffers_below_the_profiles(tmp_path: Path) -> None:
+    """UDP alone needs socket buffers for a burst (measured: 208 KiB dropped 98-144 datagrams of five
+    1 MB strings, and a stop after them came 3 s late); the kernel caps what the profile asks for."""
+    rmem, wmem = tmp_path / "rmem_max", tmp_path / "wmem_max"
+    rmem.write_text("212992\n")
+    wmem.write_text("4194304\n")
+    udp = transport_environment({}, "udp")
+    warning = socket_buffer_warning(udp, (rmem, wmem))
+    assert warning.startswith("warning: net.core.rmem_max=212992 B caps the UDP socket buffers below 4194304 B")
+    assert (
+        "sysctl -w net.core.rmem_max=4194304 net.core.wmem_max=4194304" in warning
+        and "wmem_max=4194304 B" not in warning
+    )
+    assert socket_buffer_warning(transport_environment({}, "shm"), (rmem, wmem)) == ""  # shared memory: no burst loss
+    rmem.write_text("4194304\n")
+    assert socket_buffer_warning(udp, (rmem, wmem)) == ""
+    assert socket_buffer_warning(udp, (tmp_path / "missing",)) == ""  # not Linux: nothing to say
