@@ -12,6 +12,7 @@ import os
 import subprocess
 import sys
 import time
+from xml.etree import ElementTree
 
 import pytest
 
@@ -102,6 +103,15 @@ def test_udp_on_this_host_is_the_loopback_profile_with_the_range_rmw_leaves_alon
     shm = transport_environment({}, "shm")
     assert shm["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST" and "FASTDDS_DEFAULT_PROFILES_FILE" not in shm
     assert describe(shm) == "shared memory + UDPv4 (rmw LOCALHOST)"
+
+
+def test_the_loopback_profile_is_well_formed_xml() -> None:
+    """Fast DDS's parser (tinyxml2) accepts a `--` inside a comment; XML does not, nor do the tools
+    that validate a profile against Fast DDS's XSD (expat here: a strict parser)."""
+    root = ElementTree.parse(LOOPBACK_PROFILE).getroot()  # ParseError on malformed XML
+    ns = {"dds": "http://www.eprosima.com"}
+    participant = root.find("dds:profiles/dds:participant", ns)
+    assert participant is not None and participant.get("is_default_profile") == "true"
 
 
 def test_a_profile_of_the_users_own_is_refused_by_name_not_replaced() -> None:
