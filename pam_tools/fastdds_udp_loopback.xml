@@ -1,10 +1,13 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- pam-rigs, `pam-run --transport udp` (the default) on one host: UDP over the loopback alone.
+<!-- pam-rigs, pam-run's transport `udp` on one host (not the default: `shm` is): UDP over the loopback alone.
      rmw_fastrtps gives ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST its own transports (shared memory +
      UDP) and ignores FASTDDS_BUILTIN_TRANSPORTS there, so pam-run starts its nodes with the range
      SUBNET (rmw then leaves the transports to this default profile) and this profile confines them
-     to the host as LOCALHOST does: UDPv4 on 127.0.0.1 only, no multicast, localhost as the initial
-     peer, 32 participants per host (rmw's LOCALHOST figure). See pam_tools/transport.py. -->
+     to the host, as LOCALHOST does and more strictly (rmw's LOCALHOST UDP listens on 0.0.0.0): UDPv4
+     on 127.0.0.1 only, no multicast, localhost as the initial peer, 32 participants per host (rmw's
+     LOCALHOST figure). Each element is needed: without the allowlist the sockets bind 0.0.0.0, without
+     the unicast metatraffic locator Fast DDS adds multicast discovery (239.255.0.1), without the
+     initial peer nothing is found. See pam_tools/transport.py. -->
 <dds xmlns="http://www.eprosima.com">
   <profiles>
     <transport_descriptors>

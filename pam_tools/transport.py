@@ -9,8 +9,9 @@ the nodes' threads: every data message woke their `dds.shm` receive thread).
 `udp`: UDP alone. Where rmw leaves the transports to Fast DDS (range SUBNET or SYSTEM_DEFAULT,
 e.g. two hosts) FASTDDS_BUILTIN_TRANSPORTS=UDPv4 does it. On one host (LOCALHOST) the nodes get
 the range SUBNET and `fastdds_udp_loopback.xml` as Fast DDS's default profile, which keeps them on
-this host as LOCALHOST does (UDP on 127.0.0.1 only, no multicast): they still find, and are found
-by, nodes started with LOCALHOST (the tests' attackers, a user's `ros2 topic echo`).
+this host as LOCALHOST does, and more strictly (UDP on 127.0.0.1 only, where rmw's LOCALHOST listens
+on 0.0.0.0; no multicast): they still find, and are found by, nodes started with LOCALHOST (the
+tests' attackers, a user's `ros2 topic echo`) or with ROS's default range SUBNET (measured).
 
 Why not UDP by default (measured 2026-12-14, 2-core AMD EPYC): shared memory can leave a killed
 node's readers deaf (eProsima/Fast-DDS issue #5469; seen once here: the recorder heard nothing
