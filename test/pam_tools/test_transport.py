@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
-import time
 from xml.etree import ElementTree
 
 import pytest
@@ -20,25 +20,36 @@ from pam_interfaces.config import ConfigError
 from pam_tools.run_plan import ros_environment
 from pam_tools.transport import LOOPBACK_PROFILE, describe, transport_environment
 
-# One node process: publishes Int32 at 500 Hz (`pub`) or counts them (`sub`) for `seconds`, then
-# prints its threads' names with their voluntary context switches and the local addresses of its
-# UDP sockets (from /proc: its fds' socket inodes in its network namespace's udp table).
+# One node process: publishes Int32 at 500 Hz until SIGINT (`pub`), or counts them (`sub`) for
+# `seconds` from the first one (start-up and discovery take seconds more on a loaded machine: a
+# fixed window from the start counted 0 and 219 of them there), then prints its threads' names
+# with their voluntary context switches and the local addresses of its UDP sockets (from /proc:
+# its fds' socket inodes in its network namespace's udp table).
 NODE = r"""
 import json, os, sys, time
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from std_msgs.msg import Int32
 role, seconds = sys.argv[1], float(sys.argv[2])
 rclpy.init()
 node = rclpy.create_node("transport_" + role)
-got = [0]
 if role == "pub":
     pub = node.create_publisher(Int32, "/transport_probe", 10)
     node.create_timer(0.002, lambda: pub.publish(Int32(data=1)))
-else:
-    node.create_subscription(Int32, "/transport_probe", lambda m: got.__setitem__(0, got[0] + 1), 10)
-end = time.monotonic() + seconds
-while time.monotonic() < end:
+    try:
+        while rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    sys.exit(0)
+got = [0]
+node.create_subscription(Int32, "/transport_probe", lambda m: got.__setitem__(0, got[0] + 1), 10)
+first = None
+deadline = time.monotonic() + 30.0  # for the first message
+while time.monotonic() < (deadline if first is None else first + seconds):
     rclpy.spin_once(node, timeout_sec=0.05)
+    if first is None and got[0]:
+        first = time.monotonic()
 threads = {}
 for tid in os.listdir("/proc/self/task"):
     name = open(f"/proc/self/task/{tid}/comm").read().strip()
@@ -64,9 +75,8 @@ print(json.dumps({"received": got[0], "threads": threads, "udp_addresses": sorte
 
 def run_pair(pub_env: dict[str, str], sub_env: dict[str, str], seconds: float = 3.0) -> dict:
     """A publisher and a subscriber process, each with its own environment; the subscriber's figures."""
-    pub = subprocess.Popen([sys.executable, "-c", NODE, "pub", str(seconds + 1.0)], env=pub_env, text=True)
+    pub = subprocess.Popen([sys.executable, "-c", NODE, "pub", "0"], env=pub_env, text=True)
     try:
-        time.sleep(0.3)
         sub = subprocess.run(
             [sys.executable, "-c", NODE, "sub", str(seconds)],
             env=sub_env,
@@ -76,7 +86,12 @@ def run_pair(pub_env: dict[str, str], sub_env: dict[str, str], seconds: float = 
             check=False,
         )
     finally:
-        pub.wait(timeout=60)
+        pub.send_signal(signal.SIGINT)  # not SIGKILL: a killed shared-memory node leaves its segments
+        try:
+            pub.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            pub.kill()
+            pub.wait()
     assert sub.returncode == 0, sub.stderr[-2000:]
     return json.loads(sub.stdout.strip().splitlines()[-1])
 
@@ -139,7 +154,7 @@ def test_pam_runs_nodes_talk_udp_on_the_loopback_alone_and_reach_localhost_nodes
     localhost = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
 
     both = run_pair(udp, udp)
-    assert both["received"] > 500  # of ~1500 sent in the window (500 Hz, 3 s; the rest before it matched)
+    assert both["received"] > 500  # of ~1500 sent in the window (500 Hz, 3 s from the first)
     assert shm_switches(both) == 0 and udp_switches(both) > both["received"] / 2, both["threads"]
     assert both["udp_addresses"] == ["127.0.0.1"], both["udp_addresses"]
 
