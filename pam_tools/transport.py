@@ -20,7 +20,8 @@ more after the fault suite killed the controller) and leaves its segments in /de
 socket (23 datagrams dropped, `RcvbufErrors`, in one idle run of the attack test: its 1 MB
 select_controller string), and a reliable writer repairs a loss only at its next heartbeat, up to
 3 s later (Fast DDS's default period): once, under the full suite, a stray's emergency stop sent
-over UDP had not arrived 0.3 s later. Shared memory drops nothing.
+over UDP had not arrived 0.3 s later. Shared memory has no socket buffer to overflow (its port
+queue is bounded too, and a full one loses a message as well; not counted here).
 """
 
 from __future__ import annotations
