@@ -140,6 +140,16 @@ def test_a_profile_of_the_users_own_is_refused_by_name_not_replaced() -> None:
         transport_environment({}, "tcp")
 
 
+def test_the_record_names_a_profile_of_the_users_own() -> None:
+    """With `shm` a user's FASTDDS_DEFAULT_PROFILES_FILE stays, and may set the transports (range SUBNET)
+    or other QoS (LOCALHOST): context.json must say it was there."""
+    own = {"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/my_dds.xml"}
+    wide = transport_environment({**own, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, "shm")
+    assert describe(wide) == "DEFAULT (discovery range SUBNET), profile /etc/my_dds.xml"
+    local = transport_environment(own, "shm")
+    assert describe(local) == "shared memory + UDPv4 (rmw LOCALHOST), profile /etc/my_dds.xml"
+
+
 @pytest.mark.graph
 def test_pam_runs_nodes_talk_udp_on_the_loopback_alone_and_reach_localhost_nodes(
     ros_domain: int, monkeypatch: pytest.MonkeyPatch
