@@ -61,11 +61,15 @@ def transport_environment(env: Mapping[str, str], transport: str) -> dict[str, s
 
 
 def describe(env: Mapping[str, str]) -> str:
-    """What transport and reach these variables give (context.json, the run's record)."""
-    if env.get("FASTDDS_DEFAULT_PROFILES_FILE") == str(LOOPBACK_PROFILE):
+    """What transport and reach these variables give (context.json, the run's record), with a
+    profile of the user's own named: it may set the transports, or other QoS."""
+    profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
+    if profile == str(LOOPBACK_PROFILE):
         return "UDPv4 on the loopback (pam-rigs profile)"
     builtin = env.get("FASTDDS_BUILTIN_TRANSPORTS", "DEFAULT")
     reach = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
     if reach == "LOCALHOST":  # rmw's own transports for that range
-        return "shared memory + UDPv4 (rmw LOCALHOST)"
-    return f"{builtin} (discovery range {reach})"
+        described = "shared memory + UDPv4 (rmw LOCALHOST)"
+    else:
+        described = f"{builtin} (discovery range {reach})"
+    return f"{described}, profile {profile}" if profile else described

@@ -220,7 +220,10 @@ def test_rt_priority_prefixes_the_loop_processes_only(tmp_path: Path) -> None:
     assert prefixed == {"regulator", "pid", "plant_sim"}
 
 
-def test_the_context_holds_the_plan(tmp_path: Path) -> None:
+def test_the_context_holds_the_plan(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the transport's record depends on these of the shell (pam_tools.transport.describe)
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.delenv("FASTDDS_DEFAULT_PROFILES_FILE", raising=False)
     p = plan(tmp_path, "--standby", "pid_fallback", "--switch", "pid_fallback@2", "--duration", "3")
     context = run_context(p, "1.2.3", "abc123", "2026-12-13T15:00:00+0000")
     assert list(context) == [
