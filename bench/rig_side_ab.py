@@ -1,14 +1,16 @@
 """Realtime A/B of the rig side: 5 processes vs `--group` vs `--fused` (plant + regulator wired directly).
 
-    .venv/bin/python bench/rig_side_ab.py [--runs 3] [--seconds 6] [--base DIR] [--no-fifo | --fifo-only]
+    .venv/bin/python bench/rig_side_ab.py [--runs 3] [--seconds 6] [--base DIR] [--udp] [--no-fifo | --fifo-only]
 
 Cases: single PAM at 500 Hz and 1 kHz, the cylinder at 1 kHz (its own rate), each variant with and
 without `--rt-priority 50` (SCHED_FIFO, where permitted). Runs are interleaved (round after round,
 every case and variant once per round), so that the load of a shared machine falls on all of them
 alike; the load average is printed per round. `--base DIR`: also the 5-process graph of another
 tree (e.g. `git -C /work/main archive main | tar -x -C DIR`), run with PYTHONPATH=DIR, to show the
-refactor of plant and regulator costs nothing. Per case and variant: medians over the runs of
-missed deadlines (a state more than 1.5 periods after the previous one), achieved rate, latency
+refactor of plant and regulator costs nothing. `--udp`: also the 5-process graph over UDP alone
+(`--transport udp`, pam_tools.transport) beside the default shared memory + UDP. Per case and
+variant: medians over the runs of missed deadlines (a state more than 1.5 periods after the
+previous one), achieved rate, latency
 p50 / p99 (sensor stamp to setpoint arrival at the regulator, `bench/dds_loop.py`) and CPU (cores:
 user + sys of every process of the run per wall second). Figures, not pass/fail.
 """
@@ -66,6 +68,9 @@ def main() -> None:
     parser.add_argument("--no-fifo", action="store_true", help="skip the SCHED_FIFO variants")
     parser.add_argument("--fifo-only", action="store_true", help="only the SCHED_FIFO variants")
     parser.add_argument("--cases", default="", help="e.g. single_pam@500,cylinder_force@1000 (default: all three)")
+    parser.add_argument(
+        "--udp", action="store_true", help="also the 5-process graph with --transport udp (UDP alone; default: shm)"
+    )
     args = parser.parse_args()
     cases = CASES
     if args.cases:
@@ -73,6 +78,8 @@ def main() -> None:
     permitted = subprocess.run(["chrt", "--fifo", "50", "true"], capture_output=True, check=False).returncode == 0
     fifo = [False] if args.no_fifo or not permitted else [True] if args.fifo_only else [False, True]
     variants = [(ROOT, label, extra) for label, extra in LAYOUTS]
+    if args.udp:
+        variants.insert(1, (ROOT, "5 processes, UDP alone", ("--transport", "udp")))
     if args.base is not None:
         variants.insert(0, (args.base.resolve(), "5 processes (base tree)", ()))
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
