@@ -228,8 +228,9 @@ def realtime_prefix(priority: int) -> tuple[str, ...]:
 
 
 def ros_environment(domain_id: int | None, transport: str = DEFAULT_TRANSPORT) -> dict[str, str]:
-    """The nodes' environment: this one, with the run's domain (given, $ROS_DOMAIN_ID or random 1-100)."""
-    env = transport_environment(os.environ, transport)  # see pam_tools.transport
+    """The nodes' environment: this one, with the run's domain (given, $ROS_DOMAIN_ID or random 1-100)
+    and the variables that give them `transport` (pam_tools.transport.transport_environment)."""
+    env = transport_environment(os.environ, transport)
     if domain_id is not None:
         env["ROS_DOMAIN_ID"] = str(domain_id)
     elif "ROS_DOMAIN_ID" not in env:
