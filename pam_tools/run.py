@@ -28,7 +28,7 @@ from pam_tools.run_directory import LOCK_NAME, RosParamDumper, RunError, claim_r
 from pam_tools.run_plan import RunPlan, plan_run, validate
 from pam_tools.run_progress import Progress, summarise
 from pam_tools.supervise import report_failure, run_processes
-from pam_tools.transport import BUILTIN, DEFAULT_TRANSPORT, socket_buffer_warning
+from pam_tools.transport import CHOICES, DEFAULT_TRANSPORT, auto_note, socket_buffer_warning
 
 # The parts of pam-run live in: run_plan (args -> RunPlan, no process), run_directory (lock,
 # run files), supervise (start, watch, stop the nodes), run_progress (progress line, summary).
@@ -85,6 +85,9 @@ def run_graph(args: argparse.Namespace) -> int:
     buffer_warning = socket_buffer_warning(plan.env)  # UDP alone: can a burst drop datagrams here?
     if buffer_warning:
         print(f"pam-run: {buffer_warning}", file=sys.stderr)
+    note = auto_note(args.transport, os.environ)
+    if note and not plan.quiet:
+        print(f"pam-run: {note}", file=sys.stderr)
     rate_warning = check_rate(plan)
     lock = claim_run_directory(plan.out)
     try:
@@ -234,10 +237,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     )
     parser.add_argument(
         "--transport",
-        choices=tuple(BUILTIN),
+        choices=CHOICES,
         default=DEFAULT_TRANSPORT,
-        help="Fast DDS transport of the run's nodes: udp (default: UDP alone, on the loopback unless "
-        "ROS_AUTOMATIC_DISCOVERY_RANGE says wider) or shm (Fast DDS's own: shared memory + UDP)",
+        help="Fast DDS transport of the run's nodes: udp (UDP alone, on the loopback unless "
+        "ROS_AUTOMATIC_DISCOVERY_RANGE says wider), shm (Fast DDS's own: shared memory + UDP) or auto "
+        "(default: udp where the kernel allows 4 MiB socket buffers, else shm; said when it takes shm)",
     )
     parser.add_argument(
         "--rt-priority",

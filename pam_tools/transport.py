@@ -1,6 +1,10 @@
 """The Fast DDS transport of a run's nodes (`pam-run --transport`): the environment that gets it.
 
-`udp` (the default): UDP alone. Where rmw_fastrtps leaves the transports to Fast DDS (discovery
+`auto` (the default): `udp` where the kernel lets the profile's 4 MiB socket buffers through
+(net.core.rmem_max / wmem_max) and no profile of the user's own is set, else `shm`; pam-run says
+when it takes `shm` and why.
+
+`udp`: UDP alone. Where rmw_fastrtps leaves the transports to Fast DDS (discovery
 range SUBNET or SYSTEM_DEFAULT, e.g. two hosts) FASTDDS_BUILTIN_TRANSPORTS=UDPv4 does it. For
 LOCALHOST, pam-run's default range, rmw sets shared memory + UDP itself and ignores that variable
 (rmw_fastrtps_shared_cpp `create_participant`): every run up to session 8 was shared memory + UDP
@@ -11,6 +15,8 @@ only, no multicast, localhost as the initial peer) with 4 MiB socket buffers; th
 are found by, nodes started with LOCALHOST (the tests' attackers, a user's `ros2 topic echo`).
 
 `shm`: Fast DDS's default transports (shared memory + UDP), what ran before.
+
+Why `auto` and not one of them: the measured costs below cut both ways.
 
 Why UDP (measured 2026-12-14, 2-core AMD EPYC, README "Transport"): with shared memory the
 plant's `state` publish blocked off-CPU for 0.4-2 ms in 130-176 ticks of 8000 at 1 kHz (7 over
@@ -30,18 +36,63 @@ from pam_interfaces.config import ConfigError
 
 LOOPBACK_PROFILE = Path(__file__).with_name("fastdds_udp_loopback.xml")
 BUILTIN = {"udp": "UDPv4", "shm": "DEFAULT"}  # FASTDDS_BUILTIN_TRANSPORTS per --transport
-DEFAULT_TRANSPORT = "udp"
+CHOICES = ("auto", *BUILTIN)
+DEFAULT_TRANSPORT = "auto"  # udp where the kernel lets its socket buffers through, else shm (`choose`)
 SOCKET_BUFFER_BYTES = 4 * 1024 * 1024  # what the profile asks for (fastdds_udp_loopback.xml)
 KERNEL_LIMITS = (Path("/proc/sys/net/core/rmem_max"), Path("/proc/sys/net/core/wmem_max"))
 # the environment a node's participant reads for its transports and discovery
 VARIABLES = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_BUILTIN_TRANSPORTS", "FASTDDS_DEFAULT_PROFILES_FILE")
 
 
-def transport_environment(env: Mapping[str, str], transport: str) -> dict[str, str]:
-    """`env` with the variables that give the nodes `transport` (a key of BUILTIN); the discovery
-    range defaults to LOCALHOST. ConfigError where a profile of the user's own would have to be replaced."""
-    if transport not in BUILTIN:
-        raise ConfigError("--transport", f"unknown transport {transport!r}: one of {', '.join(BUILTIN)}")
+def low_buffer_limits(limits: tuple[Path, ...] | None = None) -> list[str]:
+    """The kernel's socket buffer limits below SOCKET_BUFFER_BYTES, as `net.core.X=value`; a limit
+    that cannot be read (not Linux) counts as low, as `net.core.X unreadable`."""
+    low = []
+    for path in KERNEL_LIMITS if limits is None else limits:
+        try:
+            value = int(path.read_text().split()[0])
+        except (OSError, ValueError, IndexError):
+            low.append(f"net.core.{path.name} unreadable")
+            continue
+        if value < SOCKET_BUFFER_BYTES:
+            low.append(f"net.core.{path.name}={value}")
+    return low
+
+
+def choose(transport: str, env: Mapping[str, str], limits: tuple[Path, ...] | None = None) -> str:
+    """`auto`: udp where the kernel lets the profile's socket buffers through (a burst then drops
+    nothing) and no profile of the user's own is set, else shm; `udp` and `shm` as they are."""
+    if transport != "auto":
+        return transport
+    if env.get("FASTDDS_DEFAULT_PROFILES_FILE", "") not in ("", str(LOOPBACK_PROFILE)):
+        return "shm"  # the user's profile stays in effect
+    return "shm" if low_buffer_limits(limits) else "udp"
+
+
+def auto_note(transport: str, env: Mapping[str, str], limits: tuple[Path, ...] | None = None) -> str:
+    """Why `auto` took shm ('' when it took udp, or the transport was named)."""
+    if transport != "auto" or choose(transport, env, limits) == "udp":
+        return ""
+    own = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
+    if own not in ("", str(LOOPBACK_PROFILE)):
+        return f"transport shm (shared memory + UDP): FASTDDS_DEFAULT_PROFILES_FILE={own} is kept"
+    raise_to = " ".join(f"net.core.{p.name}={SOCKET_BUFFER_BYTES}" for p in (limits or KERNEL_LIMITS))
+    return (
+        f"transport shm (shared memory + UDP): {', '.join(low_buffer_limits(limits))} is below the "
+        f"{SOCKET_BUFFER_BYTES} B socket buffers UDP alone needs for a burst (sudo sysctl -w {raise_to} "
+        "lets it run UDP alone; --transport udp|shm chooses)"
+    )
+
+
+def transport_environment(
+    env: Mapping[str, str], transport: str, limits: tuple[Path, ...] | None = None
+) -> dict[str, str]:
+    """`env` with the variables that give the nodes `transport` (one of CHOICES, `auto` resolved by
+    `choose`); the discovery range defaults to LOCALHOST. ConfigError where a profile of the user's
+    own would have to be replaced."""
+    if transport not in CHOICES:
+        raise ConfigError("--transport", f"unknown transport {transport!r}: one of {', '.join(CHOICES)}")
+    transport = choose(transport, env, limits)
     out = dict(env)
     out.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     out["FASTDDS_BUILTIN_TRANSPORTS"] = BUILTIN[transport]
@@ -60,32 +111,29 @@ def transport_environment(env: Mapping[str, str], transport: str) -> dict[str, s
 
 
 def describe(env: Mapping[str, str]) -> str:
-    """What transport and reach these variables give (context.json, the run's record)."""
-    if env.get("FASTDDS_DEFAULT_PROFILES_FILE") == str(LOOPBACK_PROFILE):
+    """What transport and reach these variables give (context.json, the run's record), with a
+    profile of the user's own named: it may set the transports, or other QoS."""
+    profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
+    if profile == str(LOOPBACK_PROFILE):
         return "UDPv4 on the loopback (pam-rigs profile)"
     builtin = env.get("FASTDDS_BUILTIN_TRANSPORTS", "DEFAULT")
     reach = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
     if reach == "LOCALHOST":  # rmw's own transports for that range
-        return "shared memory + UDPv4 (rmw LOCALHOST)"
-    return f"{builtin} (discovery range {reach})"
+        described = "shared memory + UDPv4 (rmw LOCALHOST)"
+    else:
+        described = f"{builtin} (discovery range {reach})"
+    return f"{described}, profile {profile}" if profile else described
 
 
-def socket_buffer_warning(env: Mapping[str, str], limits: tuple[Path, ...] = KERNEL_LIMITS) -> str:
+def socket_buffer_warning(env: Mapping[str, str], limits: tuple[Path, ...] | None = None) -> str:
     """'' unless the nodes run UDP alone and the kernel caps socket buffers below SOCKET_BUFFER_BYTES
     (then bursts can drop datagrams, repaired only at a writer's next heartbeat, up to 3 s later)."""
     if env.get("FASTDDS_BUILTIN_TRANSPORTS") != BUILTIN["udp"]:
         return ""
-    low = []
-    for path in limits:
-        try:
-            value = int(path.read_text().split()[0])
-        except (OSError, ValueError, IndexError):
-            continue  # not Linux, or not readable: nothing to say
-        if value < SOCKET_BUFFER_BYTES:
-            low.append(f"net.core.{path.name}={value}")
+    low = [limit for limit in low_buffer_limits(limits) if "=" in limit]  # unreadable: nothing known to say
     if not low:
         return ""
-    raise_to = " ".join(f"net.core.{p.name}={SOCKET_BUFFER_BYTES}" for p in limits)
+    raise_to = " ".join(f"net.core.{p.name}={SOCKET_BUFFER_BYTES}" for p in (limits or KERNEL_LIMITS))
     return (
         f"warning: {', '.join(low)} B caps the UDP socket buffers below {SOCKET_BUFFER_BYTES} B: a burst of "
         f"messages can drop datagrams, repaired up to 3 s later (an emergency stop too); "

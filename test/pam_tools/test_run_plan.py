@@ -25,6 +25,16 @@ RIG = ROOT / "config" / "single_pam.yaml"
 ANKLE = ROOT / "config" / "ankle.yaml"
 
 
+@pytest.fixture(autouse=True)
+def roomy_socket_buffers(tmp_path_factory: pytest.TempPathFactory, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The default transport `auto` reads the kernel's buffer limits: pinned to 4 MiB here (UDP alone),
+    so the plan does not depend on the machine (`test_transport.py` covers the other case)."""
+    limits = tmp_path_factory.mktemp("limits")
+    for name in ("rmem_max", "wmem_max"):
+        (limits / name).write_text("4194304\n")
+    monkeypatch.setattr("pam_tools.transport.KERNEL_LIMITS", (limits / "rmem_max", limits / "wmem_max"))
+
+
 def plan(tmp_path: Path, *options: str, rig: Path = RIG) -> RunPlan:
     return plan_run(parse_args([str(rig), "--out", str(tmp_path / "run"), "--domain-id", "37", *options]))
 
@@ -220,7 +230,10 @@ def test_rt_priority_prefixes_the_loop_processes_only(tmp_path: Path) -> None:
     assert prefixed == {"regulator", "pid", "plant_sim"}
 
 
-def test_the_context_holds_the_plan(tmp_path: Path) -> None:
+def test_the_context_holds_the_plan(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    # the transport's record depends on these of the shell (pam_tools.transport.describe)
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    monkeypatch.delenv("FASTDDS_DEFAULT_PROFILES_FILE", raising=False)
     p = plan(tmp_path, "--standby", "pid_fallback", "--switch", "pid_fallback@2", "--duration", "3")
     context = run_context(p, "1.2.3", "abc123", "2026-12-13T15:00:00+0000")
     assert list(context) == [

@@ -9,36 +9,55 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
+from xml.etree import ElementTree
 
 import pytest
 
 from pam_interfaces.config import ConfigError
 from pam_tools.run_plan import ros_environment
-from pam_tools.transport import LOOPBACK_PROFILE, describe, socket_buffer_warning, transport_environment
+from pam_tools.transport import (
+    LOOPBACK_PROFILE,
+    auto_note,
+    choose,
+    describe,
+    socket_buffer_warning,
+    transport_environment,
+)
 
-# One node process: publishes Int32 at 500 Hz (`pub`) or counts them (`sub`) for `seconds`, then
-# prints its threads' names with their voluntary context switches and the local addresses of its
-# UDP sockets (from /proc: its fds' socket inodes in its network namespace's udp table).
+# One node process: publishes Int32 at 500 Hz until SIGINT (`pub`), or counts them (`sub`) for
+# `seconds` from the first one (start-up and discovery take seconds more on a loaded machine: a
+# fixed window from the start counted 0 and 219 of them there), then prints its threads' names
+# with their voluntary context switches and the local addresses of its UDP sockets (from /proc:
+# its fds' socket inodes in its network namespace's udp table).
 NODE = r"""
 import json, os, sys, time
 import rclpy
+from rclpy.executors import ExternalShutdownException
 from std_msgs.msg import Int32
 role, seconds = sys.argv[1], float(sys.argv[2])
 rclpy.init()
 node = rclpy.create_node("transport_" + role)
-got = [0]
 if role == "pub":
     pub = node.create_publisher(Int32, "/transport_probe", 10)
     node.create_timer(0.002, lambda: pub.publish(Int32(data=1)))
-else:
-    node.create_subscription(Int32, "/transport_probe", lambda m: got.__setitem__(0, got[0] + 1), 10)
-end = time.monotonic() + seconds
-while time.monotonic() < end:
+    try:
+        while rclpy.ok():
+            rclpy.spin_once(node, timeout_sec=0.05)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    sys.exit(0)
+got = [0]
+node.create_subscription(Int32, "/transport_probe", lambda m: got.__setitem__(0, got[0] + 1), 10)
+first = None
+deadline = time.monotonic() + 30.0  # for the first message
+while time.monotonic() < (deadline if first is None else first + seconds):
     rclpy.spin_once(node, timeout_sec=0.05)
+    if first is None and got[0]:
+        first = time.monotonic()
 threads = {}
 for tid in os.listdir("/proc/self/task"):
     name = open(f"/proc/self/task/{tid}/comm").read().strip()
@@ -64,9 +83,8 @@ print(json.dumps({"received": got[0], "threads": threads, "udp_addresses": sorte
 
 def run_pair(pub_env: dict[str, str], sub_env: dict[str, str], seconds: float = 3.0) -> dict:
     """A publisher and a subscriber process, each with its own environment; the subscriber's figures."""
-    pub = subprocess.Popen([sys.executable, "-c", NODE, "pub", str(seconds + 1.0)], env=pub_env, text=True)
+    pub = subprocess.Popen([sys.executable, "-c", NODE, "pub", "0"], env=pub_env, text=True)
     try:
-        time.sleep(0.3)
         sub = subprocess.run(
             [sys.executable, "-c", NODE, "sub", str(seconds)],
             env=sub_env,
@@ -76,7 +94,12 @@ def run_pair(pub_env: dict[str, str], sub_env: dict[str, str], seconds: float = 
             check=False,
         )
     finally:
-        pub.wait(timeout=60)
+        pub.send_signal(signal.SIGINT)  # not SIGKILL: a killed shared-memory node leaves its segments
+        try:
+            pub.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            pub.kill()
+            pub.wait()
     assert sub.returncode == 0, sub.stderr[-2000:]
     return json.loads(sub.stdout.strip().splitlines()[-1])
 
@@ -105,6 +128,15 @@ def test_udp_on_this_host_is_the_loopback_profile_with_the_range_rmw_leaves_alon
     assert describe(shm) == "shared memory + UDPv4 (rmw LOCALHOST)"
 
 
+def test_the_loopback_profile_is_well_formed_xml() -> None:
+    """Fast DDS's parser (tinyxml2) accepts a `--` inside a comment; XML does not, nor do the tools
+    that validate a profile against Fast DDS's XSD (expat here: a strict parser)."""
+    root = ElementTree.parse(LOOPBACK_PROFILE).getroot()  # ParseError on malformed XML
+    ns = {"dds": "http://www.eprosima.com"}
+    participant = root.find("dds:profiles/dds:participant", ns)
+    assert participant is not None and participant.get("is_default_profile") == "true"
+
+
 def test_a_profile_of_the_users_own_is_refused_by_name_not_replaced() -> None:
     with pytest.raises(ConfigError, match=r"FASTDDS_DEFAULT_PROFILES_FILE=/etc/my_dds\.xml is set") as err:
         transport_environment({"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/my_dds.xml"}, "udp")
@@ -114,6 +146,16 @@ def test_a_profile_of_the_users_own_is_refused_by_name_not_replaced() -> None:
     ] == ("/etc/my_dds.xml")
     with pytest.raises(ConfigError, match="unknown transport 'tcp'"):
         transport_environment({}, "tcp")
+
+
+def test_the_record_names_a_profile_of_the_users_own() -> None:
+    """With `shm` a user's FASTDDS_DEFAULT_PROFILES_FILE stays, and may set the transports (range SUBNET)
+    or other QoS (LOCALHOST): context.json must say it was there."""
+    own = {"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/my_dds.xml"}
+    wide = transport_environment({**own, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, "shm")
+    assert describe(wide) == "DEFAULT (discovery range SUBNET), profile /etc/my_dds.xml"
+    local = transport_environment(own, "shm")
+    assert describe(local) == "shared memory + UDPv4 (rmw LOCALHOST), profile /etc/my_dds.xml"
 
 
 @pytest.mark.graph
@@ -130,7 +172,7 @@ def test_pam_runs_nodes_talk_udp_on_the_loopback_alone_and_reach_localhost_nodes
     localhost = {**os.environ, "ROS_DOMAIN_ID": str(ros_domain), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
 
     both = run_pair(udp, udp)
-    assert both["received"] > 500  # of ~1500 sent in the window (500 Hz, 3 s; the rest before it matched)
+    assert both["received"] > 500  # of ~1500 sent in the window (500 Hz, 3 s from the first)
     assert shm_switches(both) == 0 and udp_switches(both) > both["received"] / 2, both["threads"]
     assert both["udp_addresses"] == ["127.0.0.1"], both["udp_addresses"]
 
@@ -162,3 +204,27 @@ def test_pam_run_warns_where_the_kernel_caps_udp_buffers_below_the_profiles(tmp_
     rmem.write_text("4194304\n")
     assert socket_buffer_warning(udp, (rmem, wmem)) == ""
     assert socket_buffer_warning(udp, (tmp_path / "missing",)) == ""  # not Linux: nothing to say
+
+
+def test_auto_takes_udp_where_the_kernel_allows_its_buffers_else_shm_and_says_why(tmp_path: Path) -> None:
+    """pam-run's default `auto`: UDP alone only where a burst cannot overflow its socket buffers (the
+    kernel caps them at rmem_max / wmem_max), and not over a profile of the user's own."""
+    rmem, wmem = tmp_path / "rmem_max", tmp_path / "wmem_max"
+    rmem.write_text("4194304\n")
+    wmem.write_text("4194304\n")
+    roomy = (rmem, wmem)
+    assert choose("auto", {}, roomy) == "udp" and auto_note("auto", {}, roomy) == ""
+    assert transport_environment({}, "auto", roomy) == transport_environment({}, "udp")
+    rmem.write_text("212992\n")  # Ubuntu's default
+    assert choose("auto", {}, roomy) == "shm"
+    assert transport_environment({}, "auto", roomy) == transport_environment({}, "shm")
+    note = auto_note("auto", {}, roomy)
+    assert note.startswith("transport shm (shared memory + UDP): net.core.rmem_max=212992 is below the 4194304 B")
+    assert "sysctl -w net.core.rmem_max=4194304 net.core.wmem_max=4194304" in note
+    assert choose("auto", {}, (tmp_path / "missing",)) == "shm"  # not Linux: cannot tell, no loss
+    assert (choose("udp", {}, roomy), choose("shm", {}, roomy), auto_note("udp", {}, roomy)) == ("udp", "shm", "")
+    rmem.write_text("4194304\n")
+    own = {"FASTDDS_DEFAULT_PROFILES_FILE": "/etc/my_dds.xml"}
+    assert choose("auto", own, roomy) == "shm" and "FASTDDS_DEFAULT_PROFILES_FILE=/etc/my_dds.xml is kept" in (
+        auto_note("auto", own, roomy)
+    )
