@@ -1,14 +1,14 @@
 """Realtime A/B of the rig side: 5 processes vs `--group` vs `--fused` (plant + regulator wired directly).
 
-    .venv/bin/python bench/rig_side_ab.py [--runs 3] [--seconds 6] [--base DIR] [--udp] [--no-fifo | --fifo-only]
+    .venv/bin/python bench/rig_side_ab.py [--runs 3] [--seconds 6] [--base DIR] [--transports] [--no-fifo | --fifo-only]
 
 Cases: single PAM at 500 Hz and 1 kHz, the cylinder at 1 kHz (its own rate), each variant with and
 without `--rt-priority 50` (SCHED_FIFO, where permitted). Runs are interleaved (round after round,
 every case and variant once per round), so that the load of a shared machine falls on all of them
 alike; the load average is printed per round. `--base DIR`: also the 5-process graph of another
 tree (e.g. `git -C /work/main archive main | tar -x -C DIR`), run with PYTHONPATH=DIR, to show the
-refactor of plant and regulator costs nothing. `--udp`: also the 5-process graph over UDP alone
-(`--transport udp`, pam_tools.transport) beside the default shared memory + UDP. Per case and
+refactor of plant and regulator costs nothing. `--transports`: also the 5-process graph with each transport named
+(`--transport shm` and `--transport udp`, pam_tools.transport; the default `auto` is one of them). Per case and
 variant: medians over the runs of missed deadlines (a state more than 1.5 periods after the
 previous one), achieved rate, latency
 p50 / p99 (sensor stamp to setpoint arrival at the regulator, `bench/dds_loop.py`) and CPU (cores:
@@ -69,7 +69,7 @@ def main() -> None:
     parser.add_argument("--fifo-only", action="store_true", help="only the SCHED_FIFO variants")
     parser.add_argument("--cases", default="", help="e.g. single_pam@500,cylinder_force@1000 (default: all three)")
     parser.add_argument(
-        "--udp", action="store_true", help="also the 5-process graph with --transport udp (UDP alone; default: shm)"
+        "--transports", action="store_true", help="also the 5-process graph with --transport shm and with udp"
     )
     args = parser.parse_args()
     cases = CASES
@@ -78,8 +78,11 @@ def main() -> None:
     permitted = subprocess.run(["chrt", "--fifo", "50", "true"], capture_output=True, check=False).returncode == 0
     fifo = [False] if args.no_fifo or not permitted else [True] if args.fifo_only else [False, True]
     variants = [(ROOT, label, extra) for label, extra in LAYOUTS]
-    if args.udp:
-        variants.insert(1, (ROOT, "5 processes, UDP alone", ("--transport", "udp")))
+    if args.transports:
+        variants[1:1] = [
+            (ROOT, "5 processes, shared memory + UDP", ("--transport", "shm")),
+            (ROOT, "5 processes, UDP alone", ("--transport", "udp")),
+        ]
     if args.base is not None:
         variants.insert(0, (args.base.resolve(), "5 processes (base tree)", ()))
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
