@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- pam-rigs, `pam-run --transport udp` (the default) on one host: UDP over the loopback alone.
+<!-- pam-rigs, `pam-run --transport udp` (not the default: shm) on one host: UDP over the loopback alone.
      rmw_fastrtps gives ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST its own transports (shared memory +
      UDP) and ignores FASTDDS_BUILTIN_TRANSPORTS there, so pam-run starts its nodes with the range
      SUBNET (rmw then leaves the transports to this default profile) and this profile confines them

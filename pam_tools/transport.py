@@ -34,15 +34,29 @@ BUILTIN = {"shm": "DEFAULT", "udp": "UDPv4"}  # FASTDDS_BUILTIN_TRANSPORTS per -
 DEFAULT_TRANSPORT = "shm"
 # the environment a node's participant reads for its transports and discovery
 VARIABLES = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_BUILTIN_TRANSPORTS", "FASTDDS_DEFAULT_PROFILES_FILE")
+# The discovery ranges a graph of processes runs with. Refused (measured, session 9): OFF (the nodes
+# never find each other: pam-run waited > 150 s, no line); any other value, which rcl reads as
+# LOCALHOST with a warning in the node logs (so `udp` ran shared memory + UDP, recorded as UDPv4).
+# Empty counts as unset (pam-run's LOCALHOST): rcl would take SUBNET, and a spy in another network
+# namespace received 1542 (shm) / 1704 (udp) of the run's states.
+RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT")
 
 
 def transport_environment(env: Mapping[str, str], transport: str) -> dict[str, str]:
     """`env` with the variables that give the nodes `transport` (a key of BUILTIN); the discovery
-    range defaults to LOCALHOST. ConfigError where a profile of the user's own would have to be replaced."""
+    range defaults to LOCALHOST. ConfigError where a profile of the user's own would have to be
+    replaced, or the range is not one of RANGES."""
     if transport not in BUILTIN:
         raise ConfigError("--transport", f"unknown transport {transport!r}: one of {', '.join(BUILTIN)}")
     out = dict(env)
-    out.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    reach = out.get("ROS_AUTOMATIC_DISCOVERY_RANGE") or "LOCALHOST"  # empty = unset, see RANGES
+    if reach not in RANGES:
+        raise ConfigError(
+            "ROS_AUTOMATIC_DISCOVERY_RANGE",
+            f"{reach!r} is not a range a run's nodes can find each other with: one of {', '.join(RANGES)}"
+            + (" (OFF: no discovery at all)" if reach == "OFF" else " (rcl would assume LOCALHOST)"),
+        )
+    out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = reach
     out["FASTDDS_BUILTIN_TRANSPORTS"] = BUILTIN[transport]
     if transport == "udp" and out["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST":
         own = out.get("FASTDDS_DEFAULT_PROFILES_FILE", "")

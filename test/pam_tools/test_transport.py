@@ -12,12 +12,15 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
 from pam_interfaces.config import ConfigError
 from pam_tools.run_plan import ros_environment
 from pam_tools.transport import LOOPBACK_PROFILE, describe, transport_environment
+
+RIG = Path(__file__).resolve().parents[2] / "config" / "single_pam.yaml"
 
 # One node process: publishes Int32 at 500 Hz (`pub`) or counts them (`sub`) for `seconds`, then
 # prints its threads' names with their voluntary context switches and the local addresses of its
@@ -142,3 +145,42 @@ def test_pam_runs_nodes_talk_udp_on_the_loopback_alone_and_reach_localhost_nodes
 
     shm = run_pair(ros_environment(ros_domain, "shm"), ros_environment(ros_domain, "shm"))
     assert shm["received"] > 500 and shm_switches(shm) > shm["received"] / 2, shm["threads"]
+
+
+def test_an_empty_discovery_range_is_pam_runs_localhost_not_rcls_subnet() -> None:
+    """`export ROS_AUTOMATIC_DISCOVERY_RANGE=` (empty) was passed on as is: rcl reads empty as SUBNET,
+    so both transports went on the network (measured: a node in another network namespace with
+    ROS_STATIC_PEERS received 1542 (shm) / 1704 (udp) of a 20 s realtime run's states; 0 with LOCALHOST)."""
+    assert transport_environment({"ROS_AUTOMATIC_DISCOVERY_RANGE": ""}, "shm")["ROS_AUTOMATIC_DISCOVERY_RANGE"] == (
+        "LOCALHOST"
+    )
+    assert transport_environment({"ROS_AUTOMATIC_DISCOVERY_RANGE": ""}, "udp") == transport_environment({}, "udp")
+
+
+@pytest.mark.parametrize("reach", ["OFF", "banana", "localhost"])
+def test_a_discovery_range_no_run_can_use_is_refused_by_name(reach: str) -> None:
+    """OFF: the nodes never find each other (pam-run waited > 150 s without a line); anything else:
+    rcl warns in the node logs and takes LOCALHOST, so `--transport udp` ran shared memory + UDP while
+    context.json said UDPv4. Now both transports refuse it, one line, exit 2, before anything starts."""
+    for transport in ("shm", "udp"):
+        with pytest.raises(ConfigError, match=rf"'{reach}' is not a range") as err:
+            transport_environment({"ROS_AUTOMATIC_DISCOVERY_RANGE": reach}, transport)
+        assert err.value.key == "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+def test_pam_run_refuses_discovery_range_off_with_one_line(tmp_path: Path) -> None:
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF"}
+    done = subprocess.run(
+        [sys.executable, "-m", "pam_tools.run", str(RIG), "--duration", "1", "--quiet", "--out", str(tmp_path / "r")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert done.stderr.strip().splitlines() == [
+        "pam-run: error: config key 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'OFF' is not a range a run's nodes can "
+        "find each other with: one of LOCALHOST, SUBNET, SYSTEM_DEFAULT (OFF: no discovery at all)"
+    ]
+    assert not (tmp_path / "r").exists()  # nothing started, nothing written
