@@ -68,8 +68,7 @@ def env_for(domain: int) -> dict[str, str]:
     return {
         **os.environ,
         "ROS_DOMAIN_ID": str(domain),
-        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",
-        "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4",
+        "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST",  # shared memory + UDP, as pam-run's default (rmw's own)
     }
 
 

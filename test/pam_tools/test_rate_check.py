@@ -26,7 +26,7 @@ from pam_interfaces.config import ConfigError
 from pam_tools import run as run_module
 from pam_tools.rate_check import PairFigures, measure_pair, predict
 from pam_tools.run import check_rate, parse_args
-from pam_tools.run_plan import plan_run
+from pam_tools.run_plan import plan_run, ros_environment
 from pam_tools.run_progress import MISSED_FACTOR, loop_timing
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -155,7 +155,7 @@ def test_the_plan_runs_the_check_in_realtime_only(tmp_path: Path, monkeypatch: p
 
 
 def test_the_bare_pair_at_100_hz_keeps_up(ros_domain: int) -> None:
-    env = {**os.environ, "FASTDDS_BUILTIN_TRANSPORTS": "UDPv4"}
+    env = ros_environment(ros_domain)  # pam-run's default transport (the one its rate check measures)
     figures = measure_pair(100.0, 0.5, env)
     assert 45 <= figures.sent <= 52 and figures.kept_up
     assert 0 < figures.cpu_per_period_s < 5e-3  # under half a period of CPU for two deliveries
