@@ -74,10 +74,10 @@ def transport_environment(env: Mapping[str, str], transport: str) -> dict[str, s
 
 def describe(env: Mapping[str, str]) -> str:
     """What transport and reach these variables give (context.json, the run's record)."""
+    reach = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
+    if reach == "LOCALHOST":  # rmw's own transports for that range, whatever profile is set (measured: the
+        return "shared memory + UDPv4 (rmw LOCALHOST)"  # loopback profile with LOCALHOST still woke dds.shm)
     if env.get("FASTDDS_DEFAULT_PROFILES_FILE") == str(LOOPBACK_PROFILE):
         return "UDPv4 on the loopback (pam-rigs profile)"
     builtin = env.get("FASTDDS_BUILTIN_TRANSPORTS", "DEFAULT")
-    reach = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
-    if reach == "LOCALHOST":  # rmw's own transports for that range
-        return "shared memory + UDPv4 (rmw LOCALHOST)"
     return f"{builtin} (discovery range {reach})"

@@ -146,6 +146,14 @@ def test_pam_runs_nodes_talk_udp_on_the_loopback_alone_and_reach_localhost_nodes
     shm = run_pair(ros_environment(ros_domain, "shm"), ros_environment(ros_domain, "shm"))
     assert shm["received"] > 500 and shm_switches(shm) > shm["received"] / 2, shm["threads"]
 
+    # the loopback profile left in the environment (a user's shell after the README's `ros2 run` lines) with
+    # --transport shm and LOCALHOST: rmw's shared memory + UDP still, and the record says so (it said "UDPv4 on
+    # the loopback": 1712 shared-memory wakes for 1429 messages, sockets on 0.0.0.0 and the host's address)
+    leftover = transport_environment({**localhost, "FASTDDS_DEFAULT_PROFILES_FILE": str(LOOPBACK_PROFILE)}, "shm")
+    kept = run_pair(leftover, leftover)
+    assert kept["received"] > 500 and shm_switches(kept) > kept["received"] / 2, kept["threads"]
+    assert describe(leftover) == "shared memory + UDPv4 (rmw LOCALHOST)"
+
 
 def test_an_empty_discovery_range_is_pam_runs_localhost_not_rcls_subnet() -> None:
     """`export ROS_AUTOMATIC_DISCOVERY_RANGE=` (empty) was passed on as is: rcl reads empty as SUBNET,
