@@ -1,5 +1,5 @@
 <?xml version="1.0" encoding="UTF-8"?>
-<!-- pam-rigs, pam-run's transport `udp` on one host (not the default: `shm` is): UDP over the loopback alone.
+<!-- pam-rigs, pam-run's transport `udp` on one host (the default `auto` takes it where the kernel allows 4 MiB socket buffers): UDP over the loopback alone.
      rmw_fastrtps gives ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST its own transports (shared memory +
      UDP) and ignores FASTDDS_BUILTIN_TRANSPORTS there, so pam-run starts its nodes with the range
      SUBNET (rmw then leaves the transports to this default profile) and this profile confines them

@@ -42,6 +42,12 @@ SOCKET_BUFFER_BYTES = 4 * 1024 * 1024  # what the profile asks for (fastdds_udp_
 KERNEL_LIMITS = (Path("/proc/sys/net/core/rmem_max"), Path("/proc/sys/net/core/wmem_max"))
 # the environment a node's participant reads for its transports and discovery
 VARIABLES = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_BUILTIN_TRANSPORTS", "FASTDDS_DEFAULT_PROFILES_FILE")
+# The discovery ranges a graph of processes runs with. Refused (measured, session 9): OFF (the nodes
+# never find each other: pam-run waited > 150 s, no line); any other value, which rcl reads as
+# LOCALHOST with a warning in the node logs (so `udp` ran shared memory + UDP, recorded as UDPv4).
+# Empty counts as unset (pam-run's LOCALHOST): rcl would take SUBNET, and a spy in another network
+# namespace received 1542 (shm) / 1704 (udp) of the run's states.
+RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT")
 
 
 def low_buffer_limits(limits: tuple[Path, ...] | None = None) -> list[str]:
@@ -89,12 +95,19 @@ def transport_environment(
 ) -> dict[str, str]:
     """`env` with the variables that give the nodes `transport` (one of CHOICES, `auto` resolved by
     `choose`); the discovery range defaults to LOCALHOST. ConfigError where a profile of the user's
-    own would have to be replaced."""
+    own would have to be replaced, or the range is not one of RANGES."""
     if transport not in CHOICES:
         raise ConfigError("--transport", f"unknown transport {transport!r}: one of {', '.join(CHOICES)}")
     transport = choose(transport, env, limits)
     out = dict(env)
-    out.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    reach = out.get("ROS_AUTOMATIC_DISCOVERY_RANGE") or "LOCALHOST"  # empty = unset, see RANGES
+    if reach not in RANGES:
+        raise ConfigError(
+            "ROS_AUTOMATIC_DISCOVERY_RANGE",
+            f"{reach!r} is not a range a run's nodes can find each other with: one of {', '.join(RANGES)}"
+            + (" (OFF: no discovery at all)" if reach == "OFF" else " (rcl would assume LOCALHOST)"),
+        )
+    out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = reach
     out["FASTDDS_BUILTIN_TRANSPORTS"] = BUILTIN[transport]
     if transport == "udp" and out["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST":
         own = out.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
@@ -113,16 +126,16 @@ def transport_environment(
 def describe(env: Mapping[str, str]) -> str:
     """What transport and reach these variables give (context.json, the run's record), with a
     profile of the user's own named: it may set the transports, or other QoS."""
-    profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
-    if profile == str(LOOPBACK_PROFILE):
-        return "UDPv4 on the loopback (pam-rigs profile)"
-    builtin = env.get("FASTDDS_BUILTIN_TRANSPORTS", "DEFAULT")
     reach = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
-    if reach == "LOCALHOST":  # rmw's own transports for that range
-        described = "shared memory + UDPv4 (rmw LOCALHOST)"
+    profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
+    if reach == "LOCALHOST":  # rmw's own transports for that range, whatever profile is set (measured: the
+        described = "shared memory + UDPv4 (rmw LOCALHOST)"  # loopback profile with LOCALHOST still woke dds.shm)
+    elif profile == str(LOOPBACK_PROFILE):
+        return "UDPv4 on the loopback (pam-rigs profile)"
     else:
-        described = f"{builtin} (discovery range {reach})"
-    return f"{described}, profile {profile}" if profile else described
+        described = f"{env.get('FASTDDS_BUILTIN_TRANSPORTS', 'DEFAULT')} (discovery range {reach})"
+    own = profile not in ("", str(LOOPBACK_PROFILE))  # ours under LOCALHOST sets nothing rmw keeps
+    return f"{described}, profile {profile}" if own else described
 
 
 def socket_buffer_warning(env: Mapping[str, str], limits: tuple[Path, ...] | None = None) -> str:

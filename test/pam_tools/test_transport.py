@@ -28,6 +28,8 @@ from pam_tools.transport import (
     transport_environment,
 )
 
+RIG = Path(__file__).resolve().parents[2] / "config" / "single_pam.yaml"
+
 # One node process: publishes Int32 at 500 Hz until SIGINT (`pub`), or counts them (`sub`) for
 # `seconds` from the first one (start-up and discovery take seconds more on a loaded machine: a
 # fixed window from the start counted 0 and 219 of them there), then prints its threads' names
@@ -185,6 +187,53 @@ def test_pam_runs_nodes_talk_udp_on_the_loopback_alone_and_reach_localhost_nodes
 
     shm = run_pair(ros_environment(ros_domain, "shm"), ros_environment(ros_domain, "shm"))
     assert shm["received"] > 500 and shm_switches(shm) > shm["received"] / 2, shm["threads"]
+
+    # the loopback profile left in the environment (a user's shell after the README's `ros2 run` lines) with
+    # --transport shm and LOCALHOST: rmw's shared memory + UDP still, and the record says so (it said "UDPv4 on
+    # the loopback": 1712 shared-memory wakes for 1429 messages, sockets on 0.0.0.0 and the host's address)
+    leftover = transport_environment({**localhost, "FASTDDS_DEFAULT_PROFILES_FILE": str(LOOPBACK_PROFILE)}, "shm")
+    kept = run_pair(leftover, leftover)
+    assert kept["received"] > 500 and shm_switches(kept) > kept["received"] / 2, kept["threads"]
+    assert describe(leftover) == "shared memory + UDPv4 (rmw LOCALHOST)"
+
+
+def test_an_empty_discovery_range_is_pam_runs_localhost_not_rcls_subnet() -> None:
+    """`export ROS_AUTOMATIC_DISCOVERY_RANGE=` (empty) was passed on as is: rcl reads empty as SUBNET,
+    so both transports went on the network (measured: a node in another network namespace with
+    ROS_STATIC_PEERS received 1542 (shm) / 1704 (udp) of a 20 s realtime run's states; 0 with LOCALHOST)."""
+    assert transport_environment({"ROS_AUTOMATIC_DISCOVERY_RANGE": ""}, "shm")["ROS_AUTOMATIC_DISCOVERY_RANGE"] == (
+        "LOCALHOST"
+    )
+    assert transport_environment({"ROS_AUTOMATIC_DISCOVERY_RANGE": ""}, "udp") == transport_environment({}, "udp")
+
+
+@pytest.mark.parametrize("reach", ["OFF", "banana", "localhost"])
+def test_a_discovery_range_no_run_can_use_is_refused_by_name(reach: str) -> None:
+    """OFF: the nodes never find each other (pam-run waited > 150 s without a line); anything else:
+    rcl warns in the node logs and takes LOCALHOST, so `--transport udp` ran shared memory + UDP while
+    context.json said UDPv4. Now both transports refuse it, one line, exit 2, before anything starts."""
+    for transport in ("shm", "udp"):
+        with pytest.raises(ConfigError, match=rf"'{reach}' is not a range") as err:
+            transport_environment({"ROS_AUTOMATIC_DISCOVERY_RANGE": reach}, transport)
+        assert err.value.key == "ROS_AUTOMATIC_DISCOVERY_RANGE"
+
+
+def test_pam_run_refuses_discovery_range_off_with_one_line(tmp_path: Path) -> None:
+    env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF"}
+    done = subprocess.run(
+        [sys.executable, "-m", "pam_tools.run", str(RIG), "--duration", "1", "--quiet", "--out", str(tmp_path / "r")],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 2, done.stderr[-2000:]
+    assert done.stderr.strip().splitlines() == [
+        "pam-run: error: config key 'ROS_AUTOMATIC_DISCOVERY_RANGE': 'OFF' is not a range a run's nodes can "
+        "find each other with: one of LOCALHOST, SUBNET, SYSTEM_DEFAULT (OFF: no discovery at all)"
+    ]
+    assert not (tmp_path / "r").exists()  # nothing started, nothing written
 
 
 def test_pam_run_warns_where_the_kernel_caps_udp_buffers_below_the_profiles(tmp_path: Path) -> None:
