@@ -50,11 +50,22 @@ VARIABLES = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_BUILTIN_TRANSPORTS", "FAS
 RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT")
 
 
+def user_profile(env: Mapping[str, str]) -> str:
+    """The FASTDDS_DEFAULT_PROFILES_FILE of the user's own ('' where none, or pam-rigs' loopback one)."""
+    profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
+    return "" if not profile or Path(profile) == LOOPBACK_PROFILE else profile
+
+
+def _sysctl_raise(limits: tuple[Path, ...] | None) -> str:
+    """The `sysctl -w` arguments that let the profile's socket buffers through."""
+    return " ".join(f"net.core.{path.name}={SOCKET_BUFFER_BYTES}" for path in limits or KERNEL_LIMITS)
+
+
 def low_buffer_limits(limits: tuple[Path, ...] | None = None) -> list[str]:
     """The kernel's socket buffer limits below SOCKET_BUFFER_BYTES, as `net.core.X=value`; a limit
     that cannot be read (not Linux) counts as low, as `net.core.X unreadable`."""
     low = []
-    for path in KERNEL_LIMITS if limits is None else limits:
+    for path in limits or KERNEL_LIMITS:
         try:
             value = int(path.read_text().split()[0])
         except (OSError, ValueError, IndexError):
@@ -70,7 +81,7 @@ def choose(transport: str, env: Mapping[str, str], limits: tuple[Path, ...] | No
     nothing) and no profile of the user's own is set, else shm; `udp` and `shm` as they are."""
     if transport != "auto":
         return transport
-    if env.get("FASTDDS_DEFAULT_PROFILES_FILE", "") not in ("", str(LOOPBACK_PROFILE)):
+    if user_profile(env):
         return "shm"  # the user's profile stays in effect
     return "shm" if low_buffer_limits(limits) else "udp"
 
@@ -79,13 +90,11 @@ def auto_note(transport: str, env: Mapping[str, str], limits: tuple[Path, ...] |
     """Why `auto` took shm ('' when it took udp, or the transport was named)."""
     if transport != "auto" or choose(transport, env, limits) == "udp":
         return ""
-    own = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
-    if own not in ("", str(LOOPBACK_PROFILE)):
+    if own := user_profile(env):
         return f"transport shm (shared memory + UDP): FASTDDS_DEFAULT_PROFILES_FILE={own} is kept"
-    raise_to = " ".join(f"net.core.{p.name}={SOCKET_BUFFER_BYTES}" for p in (limits or KERNEL_LIMITS))
     return (
         f"transport shm (shared memory + UDP): {', '.join(low_buffer_limits(limits))} is below the "
-        f"{SOCKET_BUFFER_BYTES} B socket buffers UDP alone needs for a burst (sudo sysctl -w {raise_to} "
+        f"{SOCKET_BUFFER_BYTES} B socket buffers UDP alone needs for a burst (sudo sysctl -w {_sysctl_raise(limits)} "
         "lets it run UDP alone; --transport udp|shm chooses)"
     )
 
@@ -110,8 +119,7 @@ def transport_environment(
     out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = reach
     out["FASTDDS_BUILTIN_TRANSPORTS"] = BUILTIN[transport]
     if transport == "udp" and out["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST":
-        own = out.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
-        if own and Path(own) != LOOPBACK_PROFILE:
+        if own := user_profile(out):
             raise ConfigError(
                 "--transport",
                 f"udp on this host needs pam-rigs' Fast DDS profile ({LOOPBACK_PROFILE.name}), but "
@@ -127,15 +135,14 @@ def describe(env: Mapping[str, str]) -> str:
     """What transport and reach these variables give (context.json, the run's record), with a
     profile of the user's own named: it may set the transports, or other QoS."""
     reach = env.get("ROS_AUTOMATIC_DISCOVERY_RANGE", "SYSTEM_DEFAULT")
-    profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
+    own = user_profile(env)  # ours under LOCALHOST sets nothing rmw keeps: not named
     if reach == "LOCALHOST":  # rmw's own transports for that range, whatever profile is set (measured: the
         described = "shared memory + UDPv4 (rmw LOCALHOST)"  # loopback profile with LOCALHOST still woke dds.shm)
-    elif profile == str(LOOPBACK_PROFILE):
+    elif env.get("FASTDDS_DEFAULT_PROFILES_FILE") and not own:
         return "UDPv4 on the loopback (pam-rigs profile)"
     else:
         described = f"{env.get('FASTDDS_BUILTIN_TRANSPORTS', 'DEFAULT')} (discovery range {reach})"
-    own = profile not in ("", str(LOOPBACK_PROFILE))  # ours under LOCALHOST sets nothing rmw keeps
-    return f"{described}, profile {profile}" if own else described
+    return f"{described}, profile {own}" if own else described
 
 
 def socket_buffer_warning(env: Mapping[str, str], limits: tuple[Path, ...] | None = None) -> str:
@@ -146,9 +153,8 @@ def socket_buffer_warning(env: Mapping[str, str], limits: tuple[Path, ...] | Non
     low = [limit for limit in low_buffer_limits(limits) if "=" in limit]  # unreadable: nothing known to say
     if not low:
         return ""
-    raise_to = " ".join(f"net.core.{p.name}={SOCKET_BUFFER_BYTES}" for p in (limits or KERNEL_LIMITS))
     return (
         f"warning: {', '.join(low)} B caps the UDP socket buffers below {SOCKET_BUFFER_BYTES} B: a burst of "
         f"messages can drop datagrams, repaired up to 3 s later (an emergency stop too); "
-        f"raise them (sudo sysctl -w {raise_to}) or run with --transport shm"
+        f"raise them (sudo sysctl -w {_sysctl_raise(limits)}) or run with --transport shm"
     )
