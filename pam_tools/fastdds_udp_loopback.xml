@@ -44,5 +44,16 @@
         </builtin>
       </rtps>
     </participant>
+    <!-- every writer's heartbeat every 50 ms instead of Fast DDS's 3 s: the readers' acknowledgements
+         (the regulator/emergency_stop service's confirmation waits for them: it always timed out) and
+         the repair of a lost datagram come within about that. The same block as fastdds_writers.xml -->
+    <data_writer profile_name="pam_writers" is_default_profile="true">
+      <times>
+        <heartbeat_period>
+          <sec>0</sec>
+          <nanosec>50000000</nanosec>
+        </heartbeat_period>
+      </times>
+    </data_writer>
   </profiles>
 </dds>

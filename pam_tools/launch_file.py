@@ -32,6 +32,13 @@ ARGS = (
         "LOCALHOST (there it sets shared memory + UDP itself; for UDP alone on one host pam-run uses "
         "share/pam_rigs/config/fastdds/fastdds_udp_loopback.xml)",
     ),
+    (
+        "dds_profile",
+        "$(find-pkg-share pam_rigs)/config/fastdds/fastdds_writers.xml",
+        "FASTDDS_DEFAULT_PROFILES_FILE: pam-run's writers' profile (a heartbeat every 50 ms, which the "
+        "regulator/emergency_stop service's acknowledgement needs; Fast DDS's own is every 3 s), or a profile "
+        "of your own",
+    ),
 )
 
 # role -> extra parameters (name, value expression)
@@ -68,6 +75,7 @@ def launch_xml() -> str:
         default_attr = f' default="{default}"' if default is not None else ""
         lines.append(f'  <arg name="{name}"{default_attr} description="{doc}"/>')
     lines.append('  <set_env name="FASTDDS_BUILTIN_TRANSPORTS" value="$(var transport)"/>')
+    lines.append('  <set_env name="FASTDDS_DEFAULT_PROFILES_FILE" value="$(var dds_profile)"/>')
     for role in ("recorder", "regulator", "reference"):
         exe, _ = NODES[role]
         lines += _node(exe, exe, role, sim_time=True)

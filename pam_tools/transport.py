@@ -24,7 +24,8 @@ UDP), a SIGKILLed node can leave its readers deaf (eProsima/Fast-DDS issue #5469
 and its segments stay in /dev/shm (1.1 GB here). What UDP needs: socket buffers large enough for a
 burst (with the kernel's default 208 KiB, 5 strings of 1 MB dropped 98-144 datagrams and a stop
 sent after them arrived 3 s late, at the writer's next heartbeat; with 4 MiB, none and 3 ms), so
-`socket_buffer_warning` says when the kernel caps them lower.
+`socket_buffer_warning` says when the kernel caps them lower. Every run's writers now send a heartbeat
+every 50 ms instead of Fast DDS's 3 s (WRITERS_PROFILE, and the same block in LOOPBACK_PROFILE).
 """
 
 from __future__ import annotations
@@ -35,6 +36,13 @@ from pathlib import Path
 from pam_interfaces.config import ConfigError
 
 LOOPBACK_PROFILE = Path(__file__).with_name("fastdds_udp_loopback.xml")
+# Every other run's profile: the writers' heartbeat alone (50 ms; also in LOOPBACK_PROFILE). Fast DDS's
+# 3 s default left reliable readers' acknowledgements (and a lost datagram's repair) up to 3 s away: the
+# regulator/emergency_stop service, which waits 0.2 s for the plant's, answered "NOT yet acknowledged"
+# in every realtime run (measured, session 10: a writer's wait_for_all_acked after a 1 kHz burst of 500
+# took 705-2391 ms, 8 of 8; with the profile 2-50 ms, over UDP and over shared memory alike).
+WRITERS_PROFILE = Path(__file__).with_name("fastdds_writers.xml")
+PROFILES = (LOOPBACK_PROFILE, WRITERS_PROFILE)
 BUILTIN = {"udp": "UDPv4", "shm": "DEFAULT"}  # FASTDDS_BUILTIN_TRANSPORTS per --transport
 CHOICES = ("auto", *BUILTIN)
 DEFAULT_TRANSPORT = "auto"  # udp where the kernel lets its socket buffers through, else shm (`choose`)
@@ -51,9 +59,9 @@ RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT")
 
 
 def user_profile(env: Mapping[str, str]) -> str:
-    """The FASTDDS_DEFAULT_PROFILES_FILE of the user's own ('' where none, or pam-rigs' loopback one)."""
+    """The FASTDDS_DEFAULT_PROFILES_FILE of the user's own ('' where none, or one of pam-rigs' PROFILES)."""
     profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
-    return "" if not profile or Path(profile) == LOOPBACK_PROFILE else profile
+    return "" if not profile or Path(profile) in PROFILES else profile
 
 
 def _sysctl_raise(limits: tuple[Path, ...] | None) -> str:
@@ -128,6 +136,10 @@ def transport_environment(
             )
         out["FASTDDS_DEFAULT_PROFILES_FILE"] = str(LOOPBACK_PROFILE)
         out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"  # rmw leaves the transports to the profile
+    elif transport == "udp" and out.get("FASTDDS_DEFAULT_PROFILES_FILE") == str(LOOPBACK_PROFILE):
+        pass  # a run's own environment (benches start runs from it): its SUBNET is the profile's, kept
+    elif not user_profile(out):
+        out["FASTDDS_DEFAULT_PROFILES_FILE"] = str(WRITERS_PROFILE)  # ours (or none) -> the heartbeat alone
     return out
 
 
@@ -138,7 +150,7 @@ def describe(env: Mapping[str, str]) -> str:
     own = user_profile(env)  # ours under LOCALHOST sets nothing rmw keeps: not named
     if reach == "LOCALHOST":  # rmw's own transports for that range, whatever profile is set (measured: the
         described = "shared memory + UDPv4 (rmw LOCALHOST)"  # loopback profile with LOCALHOST still woke dds.shm)
-    elif env.get("FASTDDS_DEFAULT_PROFILES_FILE") and not own:
+    elif env.get("FASTDDS_DEFAULT_PROFILES_FILE") == str(LOOPBACK_PROFILE):
         return "UDPv4 on the loopback (pam-rigs profile)"
     else:
         described = f"{env.get('FASTDDS_BUILTIN_TRANSPORTS', 'DEFAULT')} (discovery range {reach})"
@@ -147,7 +159,8 @@ def describe(env: Mapping[str, str]) -> str:
 
 def socket_buffer_warning(env: Mapping[str, str], limits: tuple[Path, ...] | None = None) -> str:
     """'' unless the nodes run UDP alone and the kernel caps socket buffers below SOCKET_BUFFER_BYTES
-    (then bursts can drop datagrams, repaired only at a writer's next heartbeat, up to 3 s later)."""
+    (then bursts can drop datagrams, each repaired only at its writer's next heartbeat: 50 ms with
+    pam-rigs' profiles, 3 s with Fast DDS's default)."""
     if env.get("FASTDDS_BUILTIN_TRANSPORTS") != BUILTIN["udp"]:
         return ""
     low = [limit for limit in low_buffer_limits(limits) if "=" in limit]  # unreadable: nothing known to say
@@ -155,6 +168,6 @@ def socket_buffer_warning(env: Mapping[str, str], limits: tuple[Path, ...] | Non
         return ""
     return (
         f"warning: {', '.join(low)} B caps the UDP socket buffers below {SOCKET_BUFFER_BYTES} B: a burst of "
-        f"messages can drop datagrams, repaired up to 3 s later (an emergency stop too); "
+        f"messages can drop datagrams (an emergency stop too), each repaired only at its writer's next heartbeat; "
         f"raise them (sudo sysctl -w {_sysctl_raise(limits)}) or run with --transport shm"
     )

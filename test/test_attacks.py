@@ -282,6 +282,9 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
     assert answers["cleared"].success and "cleared: emergency stop (emergency_stop topic" in answers["cleared"].message
     assert "emergency_stop publishers: /rogue" in answers["cleared"].message  # who could have stopped it
     assert answers["stopped"].success and "safe pressure [0.0] Pa applied" in answers["stopped"].message
+    # confirmed within the service's 0.2 s: the writers' 50 ms heartbeat brings the readers' acks (with Fast
+    # DDS's 3 s it answered "NOT yet acknowledged" in every realtime run)
+    assert " acknowledged by " in answers["stopped"].message and "NOT" not in answers["stopped"].message
     assert answers["cleared_service"].success and "service" in answers["cleared_service"].message
 
     data = read_topics(

@@ -72,10 +72,11 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     assert (share / "config" / "single_pam.yaml").is_file()
     assert (share / "config" / "foxglove" / "single_pam.json").is_file()
     assert (share / "launch" / "pam_graph.launch.xml").is_file()
-    # pam-run's UDP-on-the-loopback profile (pam_tools.transport), beside the module that names it
-    assert (share / "config" / "fastdds" / "fastdds_udp_loopback.xml").is_file()
+    # pam-run's Fast DDS profiles (pam_tools.transport), beside the module that names them
     installed = list((tmp_path / "install" / "pam_rigs").glob("lib/python*/site-packages/pam_tools/transport.py"))
-    assert len(installed) == 1 and installed[0].with_name("fastdds_udp_loopback.xml").is_file()
+    assert len(installed) == 1
+    for profile in ("fastdds_udp_loopback.xml", "fastdds_writers.xml"):
+        assert (share / "config" / "fastdds" / profile).is_file() and installed[0].with_name(profile).is_file()
     assert (
         tmp_path / "install" / "pam_rigs" / "share" / "ament_index" / "resource_index" / "packages" / "pam_rigs"
     ).is_file()

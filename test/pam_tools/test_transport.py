@@ -21,6 +21,7 @@ from pam_interfaces.config import ConfigError
 from pam_tools.run_plan import ros_environment
 from pam_tools.transport import (
     LOOPBACK_PROFILE,
+    WRITERS_PROFILE,
     auto_note,
     choose,
     describe,
@@ -123,20 +124,34 @@ def test_udp_on_this_host_is_the_loopback_profile_with_the_range_rmw_leaves_alon
     assert transport_environment(env, "udp") == env  # a run started from a run's environment (benches)
     # wider ranges (two hosts): Fast DDS honours the builtin transports there, no profile
     wide = transport_environment({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, "udp")
-    assert "FASTDDS_DEFAULT_PROFILES_FILE" not in wide and wide["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
+    # only the writers' heartbeat profile there, as with shm
+    assert wide["FASTDDS_DEFAULT_PROFILES_FILE"] == str(WRITERS_PROFILE)
+    assert wide["FASTDDS_BUILTIN_TRANSPORTS"] == "UDPv4"
     assert describe(wide) == "UDPv4 (discovery range SUBNET)"
     shm = transport_environment({}, "shm")
-    assert shm["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST" and "FASTDDS_DEFAULT_PROFILES_FILE" not in shm
+    assert shm["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
+    assert shm["FASTDDS_DEFAULT_PROFILES_FILE"] == str(WRITERS_PROFILE) and WRITERS_PROFILE.is_file()
     assert describe(shm) == "shared memory + UDPv4 (rmw LOCALHOST)"
+    # a run's environment handed to another run (benches): the other transport's profile, not the first's
+    assert transport_environment(env, "shm") == {**shm, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
+    assert transport_environment(shm, "udp") == env
 
 
 def test_the_loopback_profile_is_well_formed_xml() -> None:
     """Fast DDS's parser (tinyxml2) accepts a `--` inside a comment; XML does not, nor do the tools
     that validate a profile against Fast DDS's XSD (expat here: a strict parser)."""
-    root = ElementTree.parse(LOOPBACK_PROFILE).getroot()  # ParseError on malformed XML
     ns = {"dds": "http://www.eprosima.com"}
+    root = ElementTree.parse(LOOPBACK_PROFILE).getroot()  # ParseError on malformed XML
     participant = root.find("dds:profiles/dds:participant", ns)
     assert participant is not None and participant.get("is_default_profile") == "true"
+    # both profiles give every writer the same 50 ms heartbeat (the writers' one holds nothing else)
+    writers = ElementTree.parse(WRITERS_PROFILE).getroot()
+    assert [e.tag.split("}")[1] for e in writers.find("dds:profiles", ns)] == ["data_writer"]
+    blocks = [r.find("dds:profiles/dds:data_writer", ns) for r in (root, writers)]
+    assert all(b is not None and b.get("is_default_profile") == "true" for b in blocks)
+    assert ElementTree.tostring(blocks[0]) == ElementTree.tostring(blocks[1])
+    period = blocks[0].find("dds:times/dds:heartbeat_period", ns)
+    assert [period.findtext(f"dds:{key}", namespaces=ns) for key in ("sec", "nanosec")] == ["0", "50000000"]
 
 
 def test_a_profile_of_the_users_own_is_refused_by_name_not_replaced() -> None:
