@@ -227,6 +227,23 @@ def realtime_prefix(priority: int) -> tuple[str, ...]:
     return prefix
 
 
+# The recorder and the reference under `--rt-priority`: SCHED_FIFO at the lowest priority, below the
+# loop (which they never delay) and above every ordinary process, which can no longer starve them.
+# Measured (session 10, 2-core AMD EPYC, single PAM 1 kHz, FIFO 50, two ordinary processes spinning 95 %
+# of a core each, 2 runs each): both at normal priority, the bags held 3270-5650 of 6001 states (the
+# recorder fell more than its history of 1000 behind); the recorder at FIFO 1, 6001 of 6001, but 993-2082
+# references (the reference node starved: the controllers then ran on a reference up to seconds old); both
+# at FIFO 1, 6001 states and 5870-6002 references. At the loop's own priority the reference made the
+# loop miss more: 369-397 Hz achieved against 905-916 Hz.
+SUPPORT_RT_PRIORITY = 1
+SUPPORT_ROLES = ("recorder", "reference")
+
+
+def support_prefix(rt: tuple[str, ...]) -> tuple[str, ...]:
+    """The `chrt` prefix of SUPPORT_ROLES when the loop runs under `rt` (see SUPPORT_RT_PRIORITY)."""
+    return ("chrt", "--fifo", str(SUPPORT_RT_PRIORITY)) if rt else ()
+
+
 def ros_environment(domain_id: int | None, transport: str = DEFAULT_TRANSPORT) -> dict[str, str]:
     """The nodes' environment: this one, with the run's domain (given, $ROS_DOMAIN_ID or random 1-100)
     and the variables that give them `transport` (pam_tools.transport.transport_environment)."""
@@ -364,7 +381,8 @@ def node_launches(
     """The run's processes in start order: rig_host, recorder, regulator, reference, live, controllers, plant.
 
     Every node reads the rig file, then run_params.yaml; all but the plant use /clock in
-    lockstep (the plant publishes it); plant, regulator and controllers run under `rt`.
+    lockstep (the plant publishes it); plant, regulator and controllers run under `rt`, the recorder
+    and the reference just above ordinary processes (`support_prefix`).
     """
     base = ("-r", f"__ns:={namespace}", "--params-file", str(rig_file), "--params-file", str(out / "run_params.yaml"))
     sim_time = ("-p", f"use_sim_time:={'true' if mode == 'lockstep' else 'false'}")
@@ -384,7 +402,8 @@ def node_launches(
         if role in group:
             continue
         exe, module = NODES[role]
-        nodes.append(NodeLaunch(role, exe, module, base + sim_time, prefix=rt if role == "regulator" else ()))
+        prefix = support_prefix(rt) if role in SUPPORT_ROLES else rt
+        nodes.append(NodeLaunch(role, exe, module, base + sim_time, prefix=prefix))
     if live_port is not None:
         nodes.append(NodeLaunch("live", "pam-live", "pam_tools.live", (*base, "-p", f"live.port:={live_port}")))
     for name in controllers:

@@ -228,6 +228,13 @@ def test_rt_priority_prefixes_the_loop_processes_only(tmp_path: Path) -> None:
     p = plan(tmp_path, "--rt-priority", "5")
     prefixed = {n.name for n in p.nodes if n.prefix == ("chrt", "--fifo", "5")}
     assert prefixed == {"regulator", "pid", "plant_sim"}
+    # recorder and reference just above ordinary processes (which starved them: bags short of states, a
+    # reference seconds old), below the loop
+    assert {n.name: n.prefix for n in p.nodes if n.prefix and n.name not in prefixed} == {
+        "recorder": ("chrt", "--fifo", "1"),
+        "reference": ("chrt", "--fifo", "1"),
+    }
+    assert all(not n.prefix for n in plan(tmp_path, "--duration", "2").nodes)  # no --rt-priority: none
 
 
 def test_the_context_holds_the_plan(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
