@@ -35,6 +35,7 @@ import numpy as np
 from pam_interfaces import messages
 from pam_ros.runner import EXECUTORS
 from pam_tools.bag import read_topics
+from pam_tools.run_progress import read_loop_timing
 
 ROOT = Path(__file__).resolve().parents[1]
 LOCKSTEP_RIGS = (
@@ -190,30 +191,25 @@ def goal_realtime(rate: float, f: dict[str, float]) -> str:
 
 
 def realtime_figures(out: Path, rate: float) -> dict[str, float]:
-    """A realtime run's figures from its bag: achieved rate, jitter, missed deadlines, latency."""
-    data = read_topics(out / "bag", ["/pam/state", "/diagnostics"])
-    states = np.array([messages.stamp_ns(m.header.stamp) for m in data["/pam/state"].messages]) / 1e9
-    period = 1.0 / rate
-    dt = np.diff(states)
-    jitter = np.abs(dt - period) * 1e3
-    missed = int(np.sum(dt > 1.5 * period))
-    reports = [
-        {kv.key: kv.value for kv in s.values}
-        for a in data["/diagnostics"].messages
-        for s in a.status
-        if s.name == "regulator"
+    """A realtime run's figures from its bag: achieved rate, jitter, missed deadlines (the plant's own
+    count, `pam_tools.run_progress.read_loop_timing`: the bag's gaps also count what the recorder lost),
+    states the bag lost, latency."""
+    stamps_ns = [
+        messages.stamp_ns(m.header.stamp) for m in read_topics(out / "bag", ["/pam/state"])["/pam/state"].messages
     ]
-    reports = [r for r in reports if "latency_ms_p50" in r]
+    timing = read_loop_timing(out / "bag", "/pam", 1.0 / rate)
+    jitter = np.abs(np.diff(np.array(stamps_ns) / 1e9) - 1.0 / rate) * 1e3  # ms, between recorded states
     return {
-        "achieved_hz": 1.0 / float(np.mean(dt)),
+        "achieved_hz": timing.achieved_hz,
         "jitter_p50_ms": float(np.percentile(jitter, 50)),
         "jitter_p99_ms": float(np.percentile(jitter, 99)),
         "jitter_max_ms": float(jitter.max()),
-        "missed": missed,
-        "periods": len(dt),
-        "missed_pct": 100 * missed / len(dt),
-        "latency_p50_ms": float(np.median([float(r["latency_ms_p50"]) for r in reports])),  # of the 1 s reports
-        "latency_p99_ms": max(float(r["latency_ms_p99"]) for r in reports),
+        "missed": timing.missed,
+        "periods": timing.intervals,
+        "missed_pct": timing.missed_pct,
+        "lost_states": timing.lost_states,
+        "latency_p50_ms": timing.latency_ms_p50,  # the median of the regulator's 1 s reports
+        "latency_p99_ms": timing.latency_ms_p99,  # the worst report's
     }
 
 

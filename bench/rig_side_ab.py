@@ -10,7 +10,8 @@ tree (e.g. `git -C /work/main archive main | tar -x -C DIR`), run with PYTHONPAT
 refactor of plant and regulator costs nothing. `--transports`: also the 5-process graph with each transport named
 (`--transport shm` and `--transport udp`, pam_tools.transport; the default `auto` is one of them). Per case and
 variant: medians over the runs of missed deadlines (a state more than 1.5 periods after the
-previous one), achieved rate, latency
+previous one, as the plant counts them; a base tree whose plant does not count them: the bag's gaps, which
+also count the states its recorder lost), achieved rate, latency
 p50 / p99 (sensor stamp to setpoint arrival at the regulator, `bench/dds_loop.py`) and CPU (cores:
 user + sys of every process of the run per wall second). Figures, not pass/fail.
 """
@@ -97,7 +98,8 @@ def main() -> None:
                     results.setdefault((rig, rate, name), []).append(f)
                     print(
                         f"  {rig} {rate:g} Hz {name}: missed {f['missed_pct']:.2f} %, {f['achieved_hz']:.0f} Hz, "
-                        f"latency {f['latency_p50_ms']:.2f} / {f['latency_p99_ms']:.2f} ms, {f['cores']:.2f} cores",
+                        f"latency {f['latency_p50_ms']:.2f} / {f['latency_p99_ms']:.2f} ms, {f['cores']:.2f} cores, "
+                        f"bag lost {f['lost_states']} states",
                         flush=True,
                     )
     print(f"load average at the end {os.getloadavg()[0]:.2f}\n")

@@ -58,6 +58,13 @@ class Limits:
                 raise ConfigError(f"{prefix}.output_min[{i}]", "output range is inverted or empty")
 
 
+# A realtime period is missed when the plant's next sample comes more than this many periods after
+# the previous one: its timer could not run on time, so that period's sample and command were late or
+# skipped. One rule for the plant's own count (/diagnostics `late_ticks`), pam-run's summary,
+# pam-analyze's `deadline_misses` and the benches.
+MISSED_FACTOR = 1.5
+
+
 @dataclass(frozen=True, kw_only=True)
 class Timing:
     """Loop rate, integration step and how time advances."""

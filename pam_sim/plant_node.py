@@ -33,7 +33,7 @@ from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
 from pam_interfaces import messages, topics
-from pam_interfaces.rig import RigConfig, rig_section
+from pam_interfaces.rig import MISSED_FACTOR, RigConfig, rig_section
 from pam_interfaces.signals import Measurement
 from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.diagnostics import Diagnostics
@@ -123,6 +123,8 @@ class PlantNode(Node):
         self._tick_wall = 0.0
         self._wall_start = 0.0
         self._current_stamp_ns = 0
+        self.late_ticks = 0  # realtime: samples more than MISSED_FACTOR periods after the one before
+        self._late_after_ns = MISSED_FACTOR * self.period_ns
 
         ns = self.rig.namespace
         direct = (topics.APPLIED,) if applied_direct else ()
@@ -194,6 +196,8 @@ class PlantNode(Node):
         except RuntimeError as err:  # a DAQ fault: outputs safe, stop the run
             self.fail(str(err))
             return
+        if not self.lockstep and self._current_stamp_ns and t_ns - self._current_stamp_ns > self._late_after_ns:
+            self.late_ticks += 1  # a missed deadline on the plant's own clock, whatever the recorder keeps
         stamp = messages.time_msg(t_ns)
         state = messages.state_msg(
             t_ns, self.rig.outputs, measurement.position, measurement.velocity, measurement.effort
@@ -366,6 +370,7 @@ class PlantNode(Node):
             messages.time_msg(self._current_stamp_ns),
             {
                 "tick": self.tick,
+                "late_ticks": self.late_ticks,
                 "lockstep_timeouts": self.timeouts,
                 "ignored_commands": self.ignored,
                 "clamped_commands": self.clamped,

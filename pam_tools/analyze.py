@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_interfaces.rig import MISSED_FACTOR
 from pam_interfaces.units import PA_PER_BAR
 from pam_tools.cli import OneLineParser
 from pam_tools.runs import load_run, plot_run, run_metrics
@@ -70,6 +71,8 @@ def diagnostics_summary(bag: Path) -> dict[str, float]:
                     summary[target] = max(summary[target], float(values[key]))
             violations = sum(float(v) for k, v in values.items() if k.startswith("law.violations"))
             summary["law_violations"] = max(summary["law_violations"], violations)
+            if "late_ticks" in values and "applied_stale_events" in values:  # the plant's own count
+                summary["plant_late_ticks"] = max(summary.get("plant_late_ticks", 0.0), float(values["late_ticks"]))
     return summary
 
 
@@ -85,6 +88,7 @@ def summarize(bag: Path, namespace: str) -> dict[str, Any]:
     rates = np.abs(np.diff(run.applied_pa, axis=0)) / dt[:, None] / PA_PER_BAR if len(dt) else np.zeros((0, 1))
     period = float(np.median(dt)) if len(dt) else float("nan")
     jitter = np.abs(dt - period) * 1e3 if len(dt) else np.zeros(1)
+    diagnostics = diagnostics_summary(bag)
     effort = float(np.nansum(((run.applied_pa[1:] / PA_PER_BAR) ** 2).sum(axis=1) * dt)) if len(dt) else 0.0
     return {
         "run": str(bag),
@@ -92,8 +96,12 @@ def summarize(bag: Path, namespace: str) -> dict[str, Any]:
         **metrics["tracking"],
         "control_effort_bar2_s": effort,
         "period_jitter_p99_ms": float(np.percentile(jitter, 99)),
-        "deadline_misses": float(np.sum(dt > 1.5 * period)) if len(dt) else 0.0,
-        **diagnostics_summary(bag),
+        # the plant's count where it reported one; else the gaps between recorded states (which also count
+        # what the recorder lost)
+        "deadline_misses": diagnostics.pop(
+            "plant_late_ticks", float(np.sum(dt > MISSED_FACTOR * period)) if len(dt) else 0.0
+        ),
+        **diagnostics,
         "mean_settling_2pct_s": float(np.mean(settling)) if settling else float("nan"),
         "max_overshoot_pct": max((s["overshoot_pct"] for s in steps), default=float("nan")),
         "mean_pressure_bar": float(np.nanmean(run.applied_pa) / PA_PER_BAR),

@@ -2,8 +2,8 @@
 
 `Progress` reads /clock on a terminal (simulated seconds of the total, real-time factor);
 `summarise` reads the bag back, writes metrics.json/.md and plot.png and prints the table. In
-realtime it also gives the loop's timing (`LoopTiming`: missed deadlines from the plant's state
-stamps, sensor-to-command latency and watchdog trips from /diagnostics) and whether pam-run's
+realtime it also gives the loop's timing (`LoopTiming`: missed deadlines as the plant counted them,
+what the bag lost, sensor-to-command latency and watchdog trips from /diagnostics) and whether pam-run's
 start-up rate check warned (issue 19).
 """
 
@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from pam_interfaces import topics
-from pam_interfaces.rig import RigConfig
+from pam_interfaces.rig import MISSED_FACTOR, RigConfig
 from pam_tools import transport
 
 
@@ -67,46 +67,54 @@ class Progress:
             self._rclpy.shutdown()
 
 
-# A realtime period is missed when the plant's next state comes more than this many periods after
-# the previous one: its timer (plant_sim's, plant_daq's alike) could not run on time, so that
-# period's sample and command were late or skipped. The same rule as pam-analyze's
-# `deadline_misses` and bench/dds_loop.py.
-MISSED_FACTOR = 1.5
-
-
 @dataclass(frozen=True)
 class LoopTiming:
     """How a realtime run kept its rate, from what is recorded the same way on hardware.
 
-    Missed deadlines come from the plant's state stamps (its wall clock when it sampled: the same
-    in plant_sim and plant_daq); latency from the regulator's /diagnostics reports (its receive
-    time of each setpoint minus the state stamp it answers, reported once a second as p50 / p99 /
-    max); watchdog trips from the regulator's and plant's /diagnostics counters (periods without
-    a fresh command, the rig then held safe).
+    Missed deadlines are the plant's own count (/diagnostics `late_ticks`: samples more than
+    MISSED_FACTOR periods after the one before, on its wall clock; the same in plant_sim and
+    plant_daq), else (a bag without it) the gaps between the recorded state stamps, which also
+    count the states the recorder lost; `lost_states` says how many it lost (the plant's
+    `tick` count against the bag's). Latency from the regulator's /diagnostics reports (its
+    receive time of each setpoint minus the state stamp it answers, reported once a second as
+    p50 / p99 / max); watchdog trips from the regulator's and plant's /diagnostics counters
+    (periods without a fresh command, the rig then held safe).
     """
 
     period_s: float
-    intervals: int  # state-to-state intervals recorded
-    missed: int  # intervals longer than MISSED_FACTOR periods
+    intervals: int  # state-to-state intervals: the plant's (its states - 1), else the bag's
+    missed: int  # of them longer than MISSED_FACTOR periods: the plant's count, else the bag's
     achieved_hz: float
     latency_ms_p50: float  # median of the regulator's once-a-second p50s (NaN: no report)
     latency_ms_p99: float  # the worst report's p99
     latency_ms_max: float  # the worst single setpoint
     regulator_watchdog_trips: int  # its last report's `stale_events`
     plant_stale_events: int  # the plant's last report's `applied_stale_events`
+    recorded_states: int = 0  # states in the bag
+    published_states: int = 0  # states the plant published (its last report's `tick`; else the bag's)
 
     @property
     def missed_pct(self) -> float:
         return 100.0 * self.missed / self.intervals if self.intervals else 0.0
 
+    @property
+    def lost_states(self) -> int:
+        """States the plant published that the bag does not hold."""
+        return max(self.published_states - self.recorded_states, 0)
+
     def line(self) -> str:
-        """The summary line: misses first, then latency and the watchdog."""
+        """The summary line: misses first, then latency and the watchdog, then what the bag lost."""
         late = " (commands later than a period)" if self.latency_ms_max > self.period_s * 1e3 else ""
+        lost = (
+            f"; the bag lost {self.lost_states} of {self.published_states} states (the recorder fell behind)"
+            if self.lost_states
+            else ""
+        )
         return (
             f"  realtime {1 / self.period_s:g} Hz: achieved {self.achieved_hz:.0f} Hz, missed deadlines "
             f"{self.missed} of {self.intervals} ({self.missed_pct:.2f} %); sensor-to-command latency "
             f"p50 {self.latency_ms_p50:.2f} / p99 {self.latency_ms_p99:.2f} / worst {self.latency_ms_max:.2f} ms"
-            f"{late}; watchdog trips: regulator {self.regulator_watchdog_trips}, plant {self.plant_stale_events}"
+            f"{late}; watchdog trips: regulator {self.regulator_watchdog_trips}, plant {self.plant_stale_events}{lost}"
         )
 
 
@@ -117,28 +125,36 @@ def loop_timing(state_stamps_ns: Sequence[int], period_s: float, reports: Sequen
     status name under "name"."""
     stamps = np.asarray(state_stamps_ns, dtype=np.int64)
     dt_s = np.diff(stamps) / 1e9
-    missed = int(np.sum(dt_s > MISSED_FACTOR * period_s))
-    achieved = float(1.0 / np.mean(dt_s)) if len(dt_s) and np.mean(dt_s) > 0 else math.nan
     regulator = [r for r in reports if r.get("name") == "regulator"]
     latency = [r for r in regulator if "latency_ms_p50" in r]
+    plant = [r for r in reports if "applied_stale_events" in r]
 
-    def last_count(rows: list[Mapping[str, str]], key: str) -> int:
+    def last_count(rows: list[Mapping[str, str]], key: str) -> int | None:
         values = [r[key] for r in rows if key in r]
-        return int(values[-1]) if values else 0
+        return int(values[-1]) if values else None
 
     def worst(key: str) -> float:
         return max((float(r[key]) for r in latency), default=math.nan)
 
+    plant_missed, last_tick = last_count(plant, "late_ticks"), last_count(plant, "tick")
+    if plant_missed is None or last_tick is None:  # a bag from before the plant counted: the bag's gaps
+        plant_missed, published = int(np.sum(dt_s > MISSED_FACTOR * period_s)), len(stamps)
+    else:
+        published = last_tick + 1  # ticks count from 0, one state each
+    intervals = max(published - 1, 0)
+    span_s = (stamps[-1] - stamps[0]) / 1e9 if len(stamps) > 1 else 0.0
     return LoopTiming(
         period_s=period_s,
-        intervals=len(dt_s),
-        missed=missed,
-        achieved_hz=achieved,
+        intervals=intervals,
+        missed=plant_missed,
+        achieved_hz=float(len(dt_s) / span_s) if span_s > 0 else math.nan,
         latency_ms_p50=float(np.median([float(r["latency_ms_p50"]) for r in latency])) if latency else math.nan,
         latency_ms_p99=worst("latency_ms_p99"),
         latency_ms_max=worst("latency_ms_max"),
-        regulator_watchdog_trips=last_count(regulator, "stale_events"),
-        plant_stale_events=last_count([r for r in reports if "applied_stale_events" in r], "applied_stale_events"),
+        regulator_watchdog_trips=last_count(regulator, "stale_events") or 0,
+        plant_stale_events=last_count(plant, "applied_stale_events") or 0,
+        recorded_states=len(stamps),
+        published_states=published,
     )
 
 
@@ -198,7 +214,7 @@ def summarise(
     if timing is not None:
         metrics["timing"] = {
             k: None if isinstance(v, float) and math.isnan(v) else v  # no latency report: null, not NaN
-            for k, v in {**asdict(timing), "missed_pct": timing.missed_pct}.items()
+            for k, v in {**asdict(timing), "missed_pct": timing.missed_pct, "lost_states": timing.lost_states}.items()
         }
         metrics["run"]["rate_check"] = (
             "not run"

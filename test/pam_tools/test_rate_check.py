@@ -128,8 +128,22 @@ def test_loop_timing_counts_late_states_and_reads_the_diagnostics() -> None:
     assert (timing.regulator_watchdog_trips, timing.plant_stale_events) == (3, 4)
     line = timing.line()
     assert "missed deadlines 1 of 12 (8.33 %)" in line and "worst 4.00 ms (commands later than a period)" in line
+    assert "bag lost" not in line and timing.lost_states == 0  # a bag from before the plant's count: its own
     empty = loop_timing([0], 1e-2, [])
     assert (empty.intervals, empty.missed, empty.missed_pct) == (0, 0, 0.0) and math.isnan(empty.latency_ms_p99)
+
+
+def test_missed_deadlines_are_the_plants_count_and_the_states_the_bag_lost_are_said() -> None:
+    """A recorder that fell behind loses states: the gaps it leaves in the bag are not missed deadlines
+    (measured, session 10: bags of 3270-5650 of 6001 states under load; the plant had kept its rate)."""
+    period_ns = 1_000_000
+    kept = [k * period_ns for k in range(1000) if not 300 <= k < 700]  # 400 states lost in one stretch
+    plant = {"name": "plant_sim", "applied_stale_events": "0", "tick": "999", "late_ticks": "3"}
+    timing = loop_timing(kept, 1e-3, [{**plant, "tick": "500", "late_ticks": "1"}, plant])
+    assert (timing.intervals, timing.missed, timing.recorded_states, timing.lost_states) == (999, 3, 600, 400)
+    assert timing.missed_pct == pytest.approx(100 * 3 / 999)
+    assert "missed deadlines 3 of 999 (0.30 %)" in timing.line()
+    assert timing.line().endswith("; the bag lost 400 of 1000 states (the recorder fell behind)")
 
 
 def test_the_plan_runs_the_check_in_realtime_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -187,6 +201,8 @@ def test_pam_run_at_10khz_warns_with_numbers_runs_and_prints_the_misses(tmp_path
     assert "start-up rate check: warned: rate 10000 Hz" in result.stdout
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["timing"]["intervals"] == 200 and metrics["timing"]["missed"] > 0  # the machine did miss
+    # counted by the plant itself (its last report's tick and late_ticks), not read off the bag's gaps
+    assert metrics["timing"]["published_states"] == 201 and metrics["timing"]["lost_states"] == 0
     assert metrics["run"]["rate_check"].startswith("warned: rate 10000 Hz")
 
 
