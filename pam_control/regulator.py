@@ -83,12 +83,28 @@ class PressureRegulator:
         self._fresh_since_s: float | None = None  # own clock: when the last accepted command was current
         self._last_change_s: float | None = None  # own clock: when `applied` last changed
         self._first_check_s: float | None = None
-        self.latched: str | None = None  # why the output is held safe until reset()
+        self.latched: str | None = None  # why the output is held safe until reset(): the first stop's reason
+        self._later_stops = 0  # stops while latched
+        self._last_later_stop = ""  # the reason of the last of them
 
     def emergency_stop(self, now_s: float, reason: str = "emergency stop") -> np.ndarray:
-        """Safe pressure now, and latched: no setpoint is applied until `reset()`."""
-        self.latched = reason
+        """Safe pressure now, and latched: no setpoint is applied until `reset()`.
+
+        A stop while latched keeps the first reason, the one that made the rig safe (a later stop,
+        a stray's flood among them, overwrote it, so the reset's answer and /diagnostics named only the
+        last) and counts the later ones (`latched_summary`)."""
+        if self.latched is None:
+            self.latched = reason
+        else:
+            self._later_stops += 1
+            self._last_later_stop = reason
         return self._set(np.full_like(self.applied, self.limits.safe_pressure_pa), now_s)
+
+    def latched_summary(self) -> str | None:
+        """What is latched: the first stop's reason, then how many stops came after it and the last one."""
+        if self.latched is None or not self._later_stops:
+            return self.latched
+        return f"{self.latched}; then {self._later_stops} more stops, the last: {self._last_later_stop}"
 
     def reset(self, now_s: float | None = None) -> str | None:
         """Clear a latched stop at own time `now_s`; returns what was latched. Setpoints slew from the
@@ -105,7 +121,8 @@ class PressureRegulator:
         `now_s=None` (the node in realtime): nothing is restarted, the first check trips and the hold is
         published every check as before (a restart left the applied stream silent for 1.5-2 periods).
         """
-        was, self.latched = self.latched, None
+        was, self.latched = self.latched_summary(), None
+        self._later_stops, self._last_later_stop = 0, ""
         self._last_stamp_s = None
         if was is not None and now_s is not None:
             self._fresh_since_s = now_s

@@ -374,7 +374,7 @@ class RegulatorNode(Node):
             response.success = False
             response.message = (
                 f"refused: emergency_stop is still held (publish false first); latched: "
-                f"{self.regulator.latched}; emergency_stop publishers: {who}"
+                f"{self.regulator.latched_summary()}; emergency_stop publishers: {who}"
             )
         else:
             # lockstep: the watchdog's age restarts, so the tick after the reset waits for the controller,
@@ -484,7 +484,7 @@ class RegulatorNode(Node):
         c = self.regulator.counters
         level, message = (1, "watchdog: stale setpoints, failing safe") if self.regulator.stale else (0, "ok")
         if self.regulator.latched:
-            level, message = 2, f"latched safe: {self.regulator.latched}"
+            level, message = 2, f"latched safe: {self.regulator.latched_summary()}"
         self.diagnostics.publish(
             stamp,
             {
@@ -504,7 +504,7 @@ class RegulatorNode(Node):
                 "watchdog": "stale" if self.regulator.stale else "ok",
                 "active_controller": self.selector.active,
                 "standby_setpoints_dropped": self.standby,
-                "latched": self.regulator.latched or "no",
+                "latched": self.regulator.latched_summary() or "no",
                 "rejected_latched": c.rejected_latched,
                 "rejected_second_sender": self.senders.conflicts,
                 "sender_rebinds": self.senders.rebinds,

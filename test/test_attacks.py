@@ -279,7 +279,10 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
         assert runner.returncode != 0 and "regulator exited" in stderr, stderr
     assert answers["parameters"] == [(False, "regulator parameters are fixed for the run")] * 3
     assert not answers["refused"].success and "still held" in answers["refused"].message
-    assert answers["cleared"].success and "cleared: emergency stop (emergency_stop topic" in answers["cleared"].message
+    # the first stop's reason (the rogue's claim of `pid` latched it), then the later ones (it was overwritten)
+    cleared = answers["cleared"].message
+    assert answers["cleared"].success and cleared.startswith("cleared: emergency stop (two publishers claim controller")
+    assert "; then 1 more stops, the last: emergency stop (emergency_stop topic" in cleared, cleared
     assert "emergency_stop publishers: /rogue" in answers["cleared"].message  # who could have stopped it
     assert answers["stopped"].success and "safe pressure [0.0] Pa applied" in answers["stopped"].message
     # confirmed within the service's 0.2 s: the writers' 50 ms heartbeat brings the readers' acks (with Fast

@@ -78,7 +78,9 @@ def test_fused_rig_side_holds_attacks_killed_controller_and_stray_applied(tmp_pa
     assert "exited with code 3" in stderr and "pressure/applied has publishers" in stderr, stderr
     assert answers["parameters"] == [(False, "regulator parameters are fixed for the run")] * 3
     assert not answers["refused"].success and "still held" in answers["refused"].message
-    assert answers["cleared"].success and "cleared: emergency stop (emergency_stop topic" in answers["cleared"].message
+    cleared = answers["cleared"].message  # the first stop's reason, then how many came after it and the last
+    assert answers["cleared"].success and cleared.startswith("cleared: emergency stop (")
+    assert "emergency stop (emergency_stop topic" in cleared, cleared
     assert answers["stopped"].success and "safe pressure [0.0] Pa applied" in answers["stopped"].message
     assert answers["cleared_service"].success
 

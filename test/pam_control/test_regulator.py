@@ -105,6 +105,21 @@ def test_emergency_stop_latches_until_reset() -> None:
     assert reg.apply(np.array([3e4]), 0.05)[0] == pytest.approx(3e4)  # slew budget of one period
 
 
+def test_a_stop_while_latched_keeps_the_first_reason_and_counts_the_later_ones() -> None:
+    """The first stop made the rig safe: a later one (a stray's flood of stops) no longer overwrites it."""
+    reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1, latch=True), chambers=1, period_s=PERIOD)
+    reg.check_stale(0.0)
+    assert reg.check_stale(0.05) and reg.latched == "stale setpoints (latched)"
+    for k in range(3):
+        assert reg.emergency_stop(0.06 + k * PERIOD, f"emergency stop (topic, {k})")[0] == 0.0
+    assert reg.latched == "stale setpoints (latched)"
+    summary = "stale setpoints (latched); then 3 more stops, the last: emergency stop (topic, 2)"
+    assert reg.latched_summary() == summary
+    assert reg.reset() == summary and reg.latched is None and reg.latched_summary() is None
+    reg.emergency_stop(0.2, "emergency stop (service)")
+    assert reg.reset() == "emergency stop (service)"  # the count starts again with each latch
+
+
 def test_latching_watchdog_needs_a_reset() -> None:
     reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1, latch=True), chambers=1, period_s=PERIOD)
     reg.check_stale(0.0)
