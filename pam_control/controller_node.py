@@ -36,7 +36,7 @@ from pam_control.laws import ControlLaw, build_law
 from pam_control.tick_sync import APPLIED, PRESSURE, REFERENCE, STATE, LatestSync, LockstepSync, tick_sync
 from pam_interfaces import messages, topics
 from pam_interfaces.config import ConfigError
-from pam_interfaces.rig import RigConfig, rig_section
+from pam_interfaces.rig import MISSED_FACTOR, RigConfig, rig_section
 from pam_interfaces.signals import Measurement, Reference
 from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.diagnostics import Diagnostics, percentiles
@@ -70,6 +70,9 @@ class ControllerNode(LifecycleNode):
         self._needs_reset = True
         self._compute_s: list[float] = []
         self.ticks = 0
+        # realtime: ticks run on a reference more than a period older than their state (the reference node
+        # fell behind: starved by ordinary processes, it left the law on references seconds old, unseen)
+        self.stale_references = 0
         self.config_error: ConfigError | None = None
         self.setpoint_pub: Any = None
         self.subscriptions_by_topic: dict[str, Any] = {}
@@ -210,6 +213,8 @@ class ControllerNode(LifecycleNode):
             messages.pressures_of(pressure, self.rig.chambers),
         )
         position, velocity, acceleration = messages.reference_of(reference)
+        if t_ns - messages.stamp_ns(reference.header.stamp) > self.rig.timing.period_s * NS_PER_S * MISSED_FACTOR:
+            self.stale_references += 1  # it is stamped for the tick it serves, sent one tick ahead
         started = time.perf_counter()
         standby = applied is not None and applied.header.frame_id != self.controller_name
         if self._needs_reset or standby:
@@ -234,6 +239,7 @@ class ControllerNode(LifecycleNode):
             "controller": self.controller_name,
             "active": self.active,
             "ticks": self.ticks,
+            "stale_references": self.stale_references,
             "compute_us_median": f"{percentiles(samples, 50)[0]:.1f}",
             "compute_us_max": f"{samples.max():.1f}",
         }

@@ -92,6 +92,7 @@ class LoopTiming:
     plant_stale_events: int  # the plant's last report's `applied_stale_events`
     recorded_states: int = 0  # states in the bag
     published_states: int = 0  # states the plant published (its last report's `tick`; else the bag's)
+    stale_references: int = 0  # ticks a controller ran on a reference > MISSED_FACTOR periods old (its last report)
 
     @property
     def missed_pct(self) -> float:
@@ -110,12 +111,31 @@ class LoopTiming:
             if self.lost_states
             else ""
         )
+        if self.stale_references:
+            lost += f"; {self.stale_references} ticks ran on a stale reference (the reference node fell behind)"
         return (
             f"  realtime {1 / self.period_s:g} Hz: achieved {self.achieved_hz:.0f} Hz, missed deadlines "
             f"{self.missed} of {self.intervals} ({self.missed_pct:.2f} %); sensor-to-command latency "
             f"p50 {self.latency_ms_p50:.2f} / p99 {self.latency_ms_p99:.2f} / worst {self.latency_ms_max:.2f} ms"
             f"{late}; watchdog trips: regulator {self.regulator_watchdog_trips}, plant {self.plant_stale_events}{lost}"
         )
+
+
+def _number(value: str | None) -> bool:
+    """True if a /diagnostics value reads as a finite number."""
+    try:
+        return value is not None and math.isfinite(float(value))
+    except ValueError:
+        return False
+
+
+def _count(value: str | None) -> int | None:
+    """A /diagnostics counter's value, or None where absent or not a count (any node may publish there)."""
+    try:
+        count = int(value) if value is not None else None
+    except ValueError:
+        return None
+    return count if count is not None and count >= 0 else None
 
 
 def loop_timing(state_stamps_ns: Sequence[int], period_s: float, reports: Sequence[Mapping[str, str]]) -> LoopTiming:
@@ -126,12 +146,14 @@ def loop_timing(state_stamps_ns: Sequence[int], period_s: float, reports: Sequen
     stamps = np.asarray(state_stamps_ns, dtype=np.int64)
     dt_s = np.diff(stamps) / 1e9
     regulator = [r for r in reports if r.get("name") == "regulator"]
-    latency = [r for r in regulator if "latency_ms_p50" in r]
+    latency = [
+        r for r in regulator if all(_number(r.get(k)) for k in ("latency_ms_p50", "latency_ms_p99", "latency_ms_max"))
+    ]
     plant = [r for r in reports if "applied_stale_events" in r]
 
     def last_count(rows: list[Mapping[str, str]], key: str) -> int | None:
-        values = [r[key] for r in rows if key in r]
-        return int(values[-1]) if values else None
+        values = [v for r in rows if (v := _count(r.get(key))) is not None]
+        return values[-1] if values else None
 
     def worst(key: str) -> float:
         return max((float(r[key]) for r in latency), default=math.nan)
@@ -155,6 +177,10 @@ def loop_timing(state_stamps_ns: Sequence[int], period_s: float, reports: Sequen
         plant_stale_events=last_count(plant, "applied_stale_events") or 0,
         recorded_states=len(stamps),
         published_states=published,
+        stale_references=max(
+            ({r["name"]: n for r in reports if (n := _count(r.get("stale_references"))) is not None}).values(),
+            default=0,
+        ),
     )
 
 

@@ -146,6 +146,42 @@ def test_missed_deadlines_are_the_plants_count_and_the_states_the_bag_lost_are_s
     assert timing.line().endswith("; the bag lost 400 of 1000 states (the recorder fell behind)")
 
 
+def test_stale_references_are_said_and_garbage_counters_are_ignored() -> None:
+    """Any node may publish on /diagnostics: a value that is not a count (or a latency that is not a
+    number) is passed over, never a crash of the summary."""
+    stamps = [k * 1_000_000 for k in range(100)]
+    reports = [
+        {"name": "pid", "stale_references": "7"},
+        {"name": "pid_fallback", "stale_references": "2"},
+        {"name": "pid", "stale_references": "12"},
+        {"name": "plant_sim", "applied_stale_events": "0", "tick": "99", "late_ticks": "1"},
+        {"name": "plant_sim", "applied_stale_events": "x", "tick": "-5", "late_ticks": "nan"},  # a stray's
+        {
+            "name": "regulator",
+            "stale_events": "1e9",
+            "latency_ms_p50": "0.4",
+            "latency_ms_p99": "inf",
+            "latency_ms_max": "1",
+        },
+        {
+            "name": "regulator",
+            "stale_events": "2",
+            "latency_ms_p50": "0.5",
+            "latency_ms_p99": "0.9",
+            "latency_ms_max": "1.1",
+        },
+    ]
+    timing = loop_timing(stamps, 1e-3, reports)
+    assert (timing.stale_references, timing.missed, timing.published_states, timing.plant_stale_events) == (
+        12,
+        1,
+        100,
+        0,
+    )
+    assert (timing.regulator_watchdog_trips, timing.latency_ms_p99) == (2, 0.9)
+    assert timing.line().endswith("; 12 ticks ran on a stale reference (the reference node fell behind)")
+
+
 def test_the_plan_runs_the_check_in_realtime_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     def plan(*options: str):
         return plan_run(parse_args([str(RIG), "--out", str(tmp_path / "run"), "--domain-id", "31", *options]))
