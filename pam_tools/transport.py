@@ -124,6 +124,8 @@ def transport_environment(
             f"{reach!r} is not a range a run's nodes can find each other with: one of {', '.join(RANGES)}"
             + (" (OFF: no discovery at all)" if reach == "OFF" else " (rcl would assume LOCALHOST)"),
         )
+    if reach == "SUBNET" and out.get("FASTDDS_DEFAULT_PROFILES_FILE") == str(LOOPBACK_PROFILE):
+        reach = "LOCALHOST"  # a run's own environment (benches, the README's lines): that SUBNET was the profile's
     out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = reach
     out["FASTDDS_BUILTIN_TRANSPORTS"] = BUILTIN[transport]
     if transport == "udp" and out["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST":
@@ -136,8 +138,6 @@ def transport_environment(
             )
         out["FASTDDS_DEFAULT_PROFILES_FILE"] = str(LOOPBACK_PROFILE)
         out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"  # rmw leaves the transports to the profile
-    elif transport == "udp" and out.get("FASTDDS_DEFAULT_PROFILES_FILE") == str(LOOPBACK_PROFILE):
-        pass  # a run's own environment (benches start runs from it): its SUBNET is the profile's, kept
     elif not user_profile(out):
         out["FASTDDS_DEFAULT_PROFILES_FILE"] = str(WRITERS_PROFILE)  # ours (or none) -> the heartbeat alone
     return out

@@ -132,8 +132,10 @@ def test_udp_on_this_host_is_the_loopback_profile_with_the_range_rmw_leaves_alon
     assert shm["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert shm["FASTDDS_DEFAULT_PROFILES_FILE"] == str(WRITERS_PROFILE) and WRITERS_PROFILE.is_file()
     assert describe(shm) == "shared memory + UDPv4 (rmw LOCALHOST)"
-    # a run's environment handed to another run (benches): the other transport's profile, not the first's
-    assert transport_environment(env, "shm") == {**shm, "ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
+    # a run's environment handed to another run (benches, a shell after the README's `ros2 run` lines): the other
+    # transport's profile, not the first's, and the range LOCALHOST (the SUBNET was the loopback profile's: kept
+    # without it, Fast DDS's default transports went on the network, multicast discovery on every interface)
+    assert transport_environment(env, "shm") == shm
     assert transport_environment(shm, "udp") == env
 
 
