@@ -20,9 +20,9 @@ from typing import Any
 
 import numpy as np
 
-from pam_interfaces.rig import MISSED_FACTOR
 from pam_interfaces.units import PA_PER_BAR
 from pam_tools.cli import OneLineParser
+from pam_tools.run_progress import read_loop_timing
 from pam_tools.runs import load_run, plot_run, run_metrics
 
 COLUMNS = (
@@ -71,8 +71,6 @@ def diagnostics_summary(bag: Path) -> dict[str, float]:
                     summary[target] = max(summary[target], float(values[key]))
             violations = sum(float(v) for k, v in values.items() if k.startswith("law.violations"))
             summary["law_violations"] = max(summary["law_violations"], violations)
-            if "late_ticks" in values and "applied_stale_events" in values:  # the plant's own count
-                summary["plant_late_ticks"] = max(summary.get("plant_late_ticks", 0.0), float(values["late_ticks"]))
     return summary
 
 
@@ -96,11 +94,9 @@ def summarize(bag: Path, namespace: str) -> dict[str, Any]:
         **metrics["tracking"],
         "control_effort_bar2_s": effort,
         "period_jitter_p99_ms": float(np.percentile(jitter, 99)),
-        # the plant's count where it reported one; else the gaps between recorded states (which also count
-        # what the recorder lost)
-        "deadline_misses": diagnostics.pop(
-            "plant_late_ticks", float(np.sum(dt > MISSED_FACTOR * period)) if len(dt) else 0.0
-        ),
+        # pam-run's rule (`run_progress.loop_timing`): the plant's count where it covers the bag, else the gaps
+        # between recorded states (which also count what the recorder lost)
+        "deadline_misses": float(read_loop_timing(bag, namespace, period).missed) if len(dt) else 0.0,
         **diagnostics,
         "mean_settling_2pct_s": float(np.mean(settling)) if settling else float("nan"),
         "max_overshoot_pct": max((s["overshoot_pct"] for s in steps), default=float("nan")),

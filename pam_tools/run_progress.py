@@ -137,8 +137,10 @@ def loop_timing(state_stamps_ns: Sequence[int], period_s: float, reports: Sequen
         return max((float(r[key]) for r in latency), default=math.nan)
 
     plant_missed, last_tick = last_count(plant, "late_ticks"), last_count(plant, "tick")
-    if plant_missed is None or last_tick is None:  # a bag from before the plant counted: the bag's gaps
-        plant_missed, published = int(np.sum(dt_s > MISSED_FACTOR * period_s)), len(stamps)
+    # the plant's count only where it covers the bag: its last report can be older than the last state (a run
+    # stopped before "run complete", after a watchdog report) or another plant's (restarted mid-run)
+    if plant_missed is None or last_tick is None or last_tick + 1 < len(stamps):
+        plant_missed, published = int(np.sum(dt_s > MISSED_FACTOR * period_s)), len(stamps)  # the bag's gaps
     else:
         published = last_tick + 1  # ticks count from 0, one state each
     intervals = max(published - 1, 0)
@@ -147,7 +149,9 @@ def loop_timing(state_stamps_ns: Sequence[int], period_s: float, reports: Sequen
         period_s=period_s,
         intervals=intervals,
         missed=plant_missed,
-        achieved_hz=float(len(dt_s) / span_s) if span_s > 0 else math.nan,
+        # the plant's intervals over the recorded span (the first and last states are kept: the recorder loses
+        # states it fell behind on mid-run, and the plant waits for the last ones' acks)
+        achieved_hz=float(intervals / span_s) if span_s > 0 else math.nan,
         latency_ms_p50=float(np.median([float(r["latency_ms_p50"]) for r in latency])) if latency else math.nan,
         latency_ms_p99=worst("latency_ms_p99"),
         latency_ms_max=worst("latency_ms_max"),

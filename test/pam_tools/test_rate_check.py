@@ -13,6 +13,7 @@ directory is made.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 import os
@@ -23,11 +24,14 @@ from pathlib import Path
 import pytest
 
 from pam_interfaces.config import ConfigError
+from pam_interfaces.messages import stamp_ns
+from pam_tools import analyze
 from pam_tools import run as run_module
+from pam_tools.bag import read_topics
 from pam_tools.rate_check import PairFigures, measure_pair, predict
 from pam_tools.run import check_rate, parse_args
 from pam_tools.run_plan import plan_run, ros_environment
-from pam_tools.run_progress import MISSED_FACTOR, loop_timing
+from pam_tools.run_progress import MISSED_FACTOR, loop_timing, read_loop_timing
 
 ROOT = Path(__file__).resolve().parents[2]
 RIG = ROOT / "config" / "single_pam.yaml"
@@ -144,6 +148,21 @@ def test_missed_deadlines_are_the_plants_count_and_the_states_the_bag_lost_are_s
     assert timing.missed_pct == pytest.approx(100 * 3 / 999)
     assert "missed deadlines 3 of 999 (0.30 %)" in timing.line()
     assert timing.line().endswith("; the bag lost 400 of 1000 states (the recorder fell behind)")
+    # the plant's rate, not the bag's (it said 600 Hz: 599 recorded intervals over the 0.999 s span)
+    assert timing.achieved_hz == pytest.approx(1000.0)
+
+
+def test_a_plant_count_that_does_not_cover_the_bag_is_not_used() -> None:
+    """The plant reports on events and at "run complete" only: a run stopped before the end keeps an earlier
+    report, and a plant restarted mid-run reports its own ticks. Fewer states than the bag holds: the bag's gaps
+    (these said "missed deadlines 0 of 1000" of a 6001-state bag, and 0 of 3000 across a 2 s gap)."""
+    period_ns = 1_000_000
+    plant = {"name": "plant_sim", "applied_stale_events": "1", "late_ticks": "0"}
+    stopped = loop_timing([k * period_ns for k in range(6001)], 1e-3, [{**plant, "tick": "1000"}])
+    assert (stopped.intervals, stopped.missed, stopped.published_states, stopped.lost_states) == (6000, 0, 6001, 0)
+    second = [(5000 + k) * period_ns for k in range(3001)]  # the restarted plant's, 2 s after the first's last
+    restarted = loop_timing([k * period_ns for k in range(3001)] + second, 1e-3, [{**plant, "tick": "3000"}] * 2)
+    assert (restarted.intervals, restarted.missed, restarted.lost_states) == (6001, 1, 0)
 
 
 def test_the_plan_runs_the_check_in_realtime_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -203,6 +222,15 @@ def test_pam_run_at_10khz_warns_with_numbers_runs_and_prints_the_misses(tmp_path
     assert metrics["timing"]["intervals"] == 200 and metrics["timing"]["missed"] > 0  # the machine did miss
     # counted by the plant itself (its last report's tick and late_ticks), not read off the bag's gaps
     assert metrics["timing"]["published_states"] == 201 and metrics["timing"]["lost_states"] == 0
+    timing = read_loop_timing(out / "bag", "/pam", 1e-4)
+    data = read_topics(out / "bag", ["/pam/state", "/diagnostics"])
+    plant = [{kv.key: kv.value for kv in s.values} for a in data["/diagnostics"].messages for s in a.status]
+    assert int([r for r in plant if "late_ticks" in r][-1]["late_ticks"]) == metrics["timing"]["missed"]
+    # nothing lost: the plant's rule is the bag's (MISSED_FACTOR periods between states), so the counts agree
+    stamps = [stamp_ns(m.header.stamp) for m in data["/pam/state"].messages]
+    gaps = sum(b - a > MISSED_FACTOR * 1e5 for a, b in itertools.pairwise(stamps))
+    assert timing.missed == metrics["timing"]["missed"] == gaps
+    assert analyze.summarize(out / "bag", "/pam")["deadline_misses"] == gaps  # pam-analyze: the same count
     assert metrics["run"]["rate_check"].startswith("warned: rate 10000 Hz")
 
 
