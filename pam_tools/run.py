@@ -248,7 +248,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         type=int,
         default=0,
         metavar="N",
-        help="run plant, regulator and controllers under SCHED_FIFO priority N (1-99, via chrt; "
+        help="run plant, regulator and controllers under SCHED_FIFO priority N (2-99, via chrt; "
         "needs CAP_SYS_NICE): timers and messages of the loop preempt everything else; recorder and "
         "reference run at SCHED_FIFO 1, below the loop and above ordinary processes, which cannot starve them",
     )

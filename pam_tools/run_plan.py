@@ -211,22 +211,6 @@ def unusable_out(out: Path | None) -> str:
     return ""
 
 
-def realtime_prefix(priority: int) -> tuple[str, ...]:
-    """`chrt --fifo N` for the loop's processes, checked once here (a clear error, not a dead node)."""
-    if priority == 0:
-        return ()
-    if not 1 <= priority <= 99:
-        raise ConfigError("--rt-priority", f"must be 1-99 (SCHED_FIFO), got {priority}")
-    prefix = ("chrt", "--fifo", str(priority))
-    try:
-        probe = subprocess.run([*prefix, "true"], capture_output=True, text=True, timeout=5, check=False)
-    except OSError as err:
-        raise ConfigError("--rt-priority", f"chrt not usable: {err}") from err
-    if probe.returncode != 0:
-        raise ConfigError("--rt-priority", f"SCHED_FIFO not permitted here: {probe.stderr.strip()}")
-    return prefix
-
-
 # The recorder and the reference under `--rt-priority`: SCHED_FIFO at the lowest priority, below the
 # loop (which they never delay) and above every ordinary process, which can no longer starve them.
 # Measured (session 10, 2-core AMD EPYC, single PAM 1 kHz, FIFO 50, two ordinary processes spinning 95 %
@@ -237,6 +221,26 @@ def realtime_prefix(priority: int) -> tuple[str, ...]:
 # loop miss more: 369-397 Hz achieved against 905-916 Hz.
 SUPPORT_RT_PRIORITY = 1
 SUPPORT_ROLES = ("recorder", "reference")
+
+
+def realtime_prefix(priority: int) -> tuple[str, ...]:
+    """`chrt --fifo N` for the loop's processes, checked once here (a clear error, not a dead node)."""
+    if priority == 0:
+        return ()
+    if not SUPPORT_RT_PRIORITY < priority <= 99:  # 1 would put the loop level with recorder and reference
+        raise ConfigError(
+            "--rt-priority",
+            f"must be {SUPPORT_RT_PRIORITY + 1}-99 (SCHED_FIFO; recorder and reference run at "
+            f"{SUPPORT_RT_PRIORITY}, below the loop), got {priority}",
+        )
+    prefix = ("chrt", "--fifo", str(priority))
+    try:
+        probe = subprocess.run([*prefix, "true"], capture_output=True, text=True, timeout=5, check=False)
+    except OSError as err:
+        raise ConfigError("--rt-priority", f"chrt not usable: {err}") from err
+    if probe.returncode != 0:
+        raise ConfigError("--rt-priority", f"SCHED_FIFO not permitted here: {probe.stderr.strip()}")
+    return prefix
 
 
 def support_prefix(rt: tuple[str, ...]) -> tuple[str, ...]:

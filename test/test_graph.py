@@ -203,7 +203,7 @@ def test_events_executor_gives_the_same_bits_as_in_process(
 @pytest.mark.parametrize(
     ("option", "value", "named"),
     [
-        ("--rt-priority", "120", "1-99"),
+        ("--rt-priority", "120", "2-99"),
         ("--group", "plant,controller", "'controller'"),
     ],
 )

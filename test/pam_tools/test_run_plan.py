@@ -292,6 +292,9 @@ def test_the_domain_comes_from_the_option_then_the_environment(tmp_path: Path, m
     assert 1 <= int(plan_run(args).domain) <= 100  # random, as before
 
 
+RT_RANGE = "--rt-priority: must be 2-99 (SCHED_FIFO; recorder and reference run at 1, below the loop)"
+
+
 @pytest.mark.parametrize(
     ("options", "message"),
     [
@@ -327,7 +330,8 @@ def test_the_domain_comes_from_the_option_then_the_environment(tmp_path: Path, m
             ("--set", "rig.timing.integration_step_s=1e-9"),
             "rig.timing.integration_step_s: 1e-09 s is 10000000 steps per control period; at most 1000",
         ),
-        (("--rt-priority", "100"), "--rt-priority: must be 1-99 (SCHED_FIFO), got 100"),
+        (("--rt-priority", "100"), f"{RT_RANGE}, got 100"),
+        (("--rt-priority", "1"), f"{RT_RANGE}, got 1"),  # the loop level with recorder and reference
         (
             ("--require-rate",),
             "--require-rate: the rate check runs in realtime only (mode lockstep: sim time keeps no rate)",
