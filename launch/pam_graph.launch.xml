@@ -10,7 +10,7 @@
   <arg name="namespace" default="/pam" description="rig namespace (must match rig.namespace)"/>
   <arg name="bag_directory" default="bag" description="rosbag2 directory the recorder writes"/>
   <arg name="transport" default="UDPv4" description="FASTDDS_BUILTIN_TRANSPORTS: UDPv4 (UDP alone, as pam-run) or DEFAULT (shared memory + UDP); rmw_fastrtps honours it for ROS_AUTOMATIC_DISCOVERY_RANGE SUBNET (ROS's default), not for LOCALHOST (there it sets shared memory + UDP itself; for UDP alone on one host pam-run uses share/pam_rigs/config/fastdds/fastdds_udp_loopback.xml)"/>
-  <arg name="dds_profile" default="$(find-pkg-share pam_rigs)/config/fastdds/fastdds_writers.xml" description="FASTDDS_DEFAULT_PROFILES_FILE: pam-run's writers' profile (a heartbeat every 50 ms, which the regulator/emergency_stop service's acknowledgement needs; Fast DDS's own is every 3 s), or a profile of your own"/>
+  <arg name="dds_profile" default="$(env FASTDDS_DEFAULT_PROFILES_FILE $(find-pkg-share pam_rigs)/config/fastdds/fastdds_writers.xml)" description="FASTDDS_DEFAULT_PROFILES_FILE: the one exported (the loopback profile of the ros2 run lines, or one of your own: kept), else pam-run's writers' profile (a heartbeat every 50 ms, which the regulator/emergency_stop service's acknowledgement needs; Fast DDS's own is every 3 s)"/>
   <set_env name="FASTDDS_BUILTIN_TRANSPORTS" value="$(var transport)"/>
   <set_env name="FASTDDS_DEFAULT_PROFILES_FILE" value="$(var dds_profile)"/>
   <node pkg="pam_rigs" exec="recorder" name="recorder" namespace="$(var namespace)" output="screen" on_exit="shutdown">

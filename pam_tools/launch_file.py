@@ -34,10 +34,10 @@ ARGS = (
     ),
     (
         "dds_profile",
-        "$(find-pkg-share pam_rigs)/config/fastdds/fastdds_writers.xml",
-        "FASTDDS_DEFAULT_PROFILES_FILE: pam-run's writers' profile (a heartbeat every 50 ms, which the "
-        "regulator/emergency_stop service's acknowledgement needs; Fast DDS's own is every 3 s), or a profile "
-        "of your own",
+        "$(env FASTDDS_DEFAULT_PROFILES_FILE $(find-pkg-share pam_rigs)/config/fastdds/fastdds_writers.xml)",
+        "FASTDDS_DEFAULT_PROFILES_FILE: the one exported (the loopback profile of the ros2 run lines, or one of "
+        "your own: kept), else pam-run's writers' profile (a heartbeat every 50 ms, which the "
+        "regulator/emergency_stop service's acknowledgement needs; Fast DDS's own is every 3 s)",
     ),
 )
 

@@ -82,6 +82,20 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     ).is_file()
 
 
+def test_launch_keeps_an_exported_profile_and_else_sets_the_writers_heartbeat() -> None:
+    """`set_env FASTDDS_DEFAULT_PROFILES_FILE` replaced an exported profile: the README's loopback one (UDP
+    on 127.0.0.1 alone) gave way to the writers' profile, which sets no transport: with the README's range
+    SUBNET, Fast DDS's default ones (every interface, multicast discovery). The default is now the exported
+    one (launch's `$(env NAME DEFAULT)`), else the writers' profile."""
+    root = ET.fromstring(launch_xml())
+    defaults = {arg.get("name"): arg.get("default") for arg in root.iter("arg")}
+    assert defaults["dds_profile"] == (
+        "$(env FASTDDS_DEFAULT_PROFILES_FILE $(find-pkg-share pam_rigs)/config/fastdds/fastdds_writers.xml)"
+    )
+    env = {e.get("name"): e.get("value") for e in root.iter("set_env")}
+    assert env["FASTDDS_DEFAULT_PROFILES_FILE"] == "$(var dds_profile)"
+
+
 def test_launch_graph_shuts_down_with_any_node_and_names_are_unique() -> None:
     """Issue 17 items 1-2, issue 13 item 4: `ros2 launch` exits when the plant completes or plant or
     regulator dies (on_exit="shutdown" on every node, as pam-run stops on any node's exit), and no
