@@ -73,12 +73,13 @@ class LoopTiming:
 
     Missed deadlines are the plant's own count (/diagnostics `late_ticks`: samples more than
     MISSED_FACTOR periods after the one before, on its wall clock; the same in plant_sim and
-    plant_daq), else (a bag without it) the gaps between the recorded state stamps, which also
-    count the states the recorder lost; `lost_states` says how many it lost (the plant's
-    `tick` count against the bag's). Latency from the regulator's /diagnostics reports (its
-    receive time of each setpoint minus the state stamp it answers, reported once a second as
-    p50 / p99 / max); watchdog trips from the regulator's and plant's /diagnostics counters
-    (periods without a fresh command, the rig then held safe).
+    plant_daq), else (a bag without it, or whose last plant report is older than its last state)
+    the gaps between the recorded state stamps, which also count the states the recorder lost;
+    `lost_states` says how many it lost (the plant's `tick` count against the bag's).
+    Latency from the regulator's /diagnostics reports (its receive time of each setpoint minus
+    the state stamp it answers, reported once a second as p50 / p99 / max); watchdog trips from
+    the regulator's and plant's /diagnostics counters (periods without a fresh command, the rig
+    then held safe).
     """
 
     period_s: float
@@ -91,7 +92,7 @@ class LoopTiming:
     regulator_watchdog_trips: int  # its last report's `stale_events`
     plant_stale_events: int  # the plant's last report's `applied_stale_events`
     recorded_states: int = 0  # states in the bag
-    published_states: int = 0  # states the plant published (its last report's `tick`; else the bag's)
+    published_states: int = 0  # states the plant published (its last report's `tick` + 1; else the bag's)
 
     @property
     def missed_pct(self) -> float:
