@@ -73,12 +73,13 @@ class LoopTiming:
 
     Missed deadlines are the plant's own count (/diagnostics `late_ticks`: samples more than
     MISSED_FACTOR periods after the one before, on its wall clock; the same in plant_sim and
-    plant_daq), else (a bag without it) the gaps between the recorded state stamps, which also
-    count the states the recorder lost; `lost_states` says how many it lost (the plant's
-    `tick` count against the bag's). Latency from the regulator's /diagnostics reports (its
-    receive time of each setpoint minus the state stamp it answers, reported once a second as
-    p50 / p99 / max); watchdog trips from the regulator's and plant's /diagnostics counters
-    (periods without a fresh command, the rig then held safe).
+    plant_daq), else (a bag without it, or whose last plant report is older than its last state)
+    the gaps between the recorded state stamps, which also count the states the recorder lost;
+    `lost_states` says how many it lost (the plant's `tick` count against the bag's).
+    Latency from the regulator's /diagnostics reports (its receive time of each setpoint minus
+    the state stamp it answers, reported once a second as p50 / p99 / max); watchdog trips from
+    the regulator's and plant's /diagnostics counters (periods without a fresh command, the rig
+    then held safe).
     """
 
     period_s: float
@@ -91,7 +92,7 @@ class LoopTiming:
     regulator_watchdog_trips: int  # its last report's `stale_events`
     plant_stale_events: int  # the plant's last report's `applied_stale_events`
     recorded_states: int = 0  # states in the bag
-    published_states: int = 0  # states the plant published (its last report's `tick`; else the bag's)
+    published_states: int = 0  # states the plant published (its last report's `tick` + 1; else the bag's)
     stale_references: int = 0  # ticks a controller ran on a reference > MISSED_FACTOR periods old (its last report)
 
     @property
@@ -159,8 +160,10 @@ def loop_timing(state_stamps_ns: Sequence[int], period_s: float, reports: Sequen
         return max((float(r[key]) for r in latency), default=math.nan)
 
     plant_missed, last_tick = last_count(plant, "late_ticks"), last_count(plant, "tick")
-    if plant_missed is None or last_tick is None:  # a bag from before the plant counted: the bag's gaps
-        plant_missed, published = int(np.sum(dt_s > MISSED_FACTOR * period_s)), len(stamps)
+    # the plant's count only where it covers the bag: its last report can be older than the last state (a run
+    # stopped before "run complete", after a watchdog report) or another plant's (restarted mid-run)
+    if plant_missed is None or last_tick is None or last_tick + 1 < len(stamps):
+        plant_missed, published = int(np.sum(dt_s > MISSED_FACTOR * period_s)), len(stamps)  # the bag's gaps
     else:
         published = last_tick + 1  # ticks count from 0, one state each
     intervals = max(published - 1, 0)
@@ -169,7 +172,9 @@ def loop_timing(state_stamps_ns: Sequence[int], period_s: float, reports: Sequen
         period_s=period_s,
         intervals=intervals,
         missed=plant_missed,
-        achieved_hz=float(len(dt_s) / span_s) if span_s > 0 else math.nan,
+        # the plant's intervals over the recorded span (the first and last states are kept: the recorder loses
+        # states it fell behind on mid-run, and the plant waits for the last ones' acks)
+        achieved_hz=float(intervals / span_s) if span_s > 0 else math.nan,
         latency_ms_p50=float(np.median([float(r["latency_ms_p50"]) for r in latency])) if latency else math.nan,
         latency_ms_p99=worst("latency_ms_p99"),
         latency_ms_max=worst("latency_ms_max"),
