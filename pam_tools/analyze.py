@@ -14,6 +14,7 @@ rosbag2/MCAP with the contract's topics (ours, `ros2 bag record -s mcap`, rosbag
 from __future__ import annotations
 
 import csv
+import math
 import sys
 from pathlib import Path
 from typing import Any
@@ -74,6 +75,16 @@ def diagnostics_summary(bag: Path) -> dict[str, float]:
     return summary
 
 
+def rig_period_s(context: dict[str, Any]) -> float | None:
+    """The run's control period from its recorded rig parameters (after `--set`), None where not recorded."""
+    try:
+        recorded = context["rig_parameters_json"]  # the rig node parameters, {"rig": {...}, ...}
+        rate = float(recorded["rig"]["timing"]["control_rate_hz"])
+    except (KeyError, TypeError, ValueError):
+        return None
+    return 1.0 / rate if math.isfinite(rate) and rate > 0 else None
+
+
 def summarize(bag: Path, namespace: str) -> dict[str, Any]:
     from pam_tools.bag import bag_context
 
@@ -95,8 +106,11 @@ def summarize(bag: Path, namespace: str) -> dict[str, Any]:
         "control_effort_bar2_s": effort,
         "period_jitter_p99_ms": float(np.percentile(jitter, 99)),
         # pam-run's rule (`run_progress.loop_timing`): the plant's count where it covers the bag, else the gaps
-        # between recorded states (which also count what the recorder lost)
-        "deadline_misses": float(read_loop_timing(bag, namespace, period).missed) if len(dt) else 0.0,
+        # between recorded states (which also count what the recorder lost); at the recorded rate (the median
+        # interval of a run that missed most periods is not its period: review revh11, 1329 against 4372)
+        "deadline_misses": float(read_loop_timing(bag, namespace, rig_period_s(context) or period).missed)
+        if len(dt)
+        else 0.0,
         **diagnostics,
         "mean_settling_2pct_s": float(np.mean(settling)) if settling else float("nan"),
         "max_overshoot_pct": max((s["overshoot_pct"] for s in steps), default=float("nan")),

@@ -94,6 +94,7 @@ class LoopTiming:
     recorded_states: int = 0  # states in the bag
     published_states: int = 0  # states the plant published (its last report's `tick` + 1; else the bag's)
     stale_references: int = 0  # ticks a controller ran on a reference > MISSED_FACTOR periods old (its last report)
+    implausible_reports: int = 0  # /diagnostics values left out: no count, or counts the bag rules out (a stray?)
 
     @property
     def missed_pct(self) -> float:
@@ -114,6 +115,8 @@ class LoopTiming:
         )
         if self.stale_references:
             lost += f"; {self.stale_references} ticks ran on a stale reference (the reference node fell behind)"
+        if self.implausible_reports:
+            lost += f"; {self.implausible_reports} implausible /diagnostics values left out (a stray with our keys?)"
         return (
             f"  realtime {1 / self.period_s:g} Hz: achieved {self.achieved_hz:.0f} Hz, missed deadlines "
             f"{self.missed} of {self.intervals} ({self.missed_pct:.2f} %); sensor-to-command latency "
@@ -122,70 +125,103 @@ class LoopTiming:
         )
 
 
-def _number(value: str | None) -> bool:
-    """True if a /diagnostics value reads as a finite number."""
-    try:
-        return value is not None and math.isfinite(float(value))
-    except ValueError:
-        return False
+# /diagnostics is any node's topic (no provenance): a stray can publish a status with the plant's keys.
+# Its values are read as counters only when they are integers in this range, and the plant's counts only
+# within what the bag's own stamps allow (`loop_timing`); values outside those bounds are counted, not
+# believed (review revh11: a stray's `tick=1 late_ticks=0` made the summary say 0 of 1 missed, its
+# 1e9 said 20000000 %, its '1.5' ended pam-run with a traceback).
+COUNT_MAX = 10**12
+# A realtime plant ticks on its timer's grid (missed periods are skipped, not caught up), so it cannot have
+# published more states than periods fit between the first and last recorded stamp; the slack takes the
+# first tick (before the timer starts) and the stamps' jitter.
+TICK_SLACK_FACTOR, TICK_SLACK = 1.01, 3
 
 
-def _count(value: str | None) -> int | None:
-    """A /diagnostics counter's value, or None where absent or not a count (any node may publish there)."""
+def _count(value: object) -> int | None:
+    """A /diagnostics counter: a non-negative integer string, else None (not a count)."""
     try:
-        count = int(value) if value is not None else None
+        count = int(str(value))
+    except ValueError:  # not an integer, or more digits than Python converts
+        return None
+    return count if 0 <= count <= COUNT_MAX else None
+
+
+def _number(value: object) -> float | None:
+    """A /diagnostics figure (a latency, ms): a finite non-negative float, else None."""
+    try:
+        number = float(str(value))
     except ValueError:
         return None
-    return count if count is not None and count >= 0 else None
+    return number if math.isfinite(number) and number >= 0 else None
 
 
 def loop_timing(state_stamps_ns: Sequence[int], period_s: float, reports: Sequence[Mapping[str, str]]) -> LoopTiming:
     """The timing of a realtime run from its state stamps and its /diagnostics values (pure).
 
-    `reports`: the key -> value maps of every DiagnosticStatus in recording order, each with its
-    status name under "name"."""
+    `reports`: the key -> value maps of every DiagnosticStatus in recording order, each with its status name
+    under "name". Missed deadlines: the plant's count where its reports cover the bag (their largest tick
+    reaches its last state; an earlier report, e.g. of a run stopped before "run complete", or a restarted
+    plant's, does not), bounded by the bag (each lost state hides at most two gaps), else the gaps between
+    recorded states. Values that are no count, and plant counts the bag rules out, are left out and counted
+    in `implausible_reports`."""
     stamps = np.asarray(state_stamps_ns, dtype=np.int64)
     dt_s = np.diff(stamps) / 1e9
+    span_s = (stamps[-1] - stamps[0]) / 1e9 if len(stamps) > 1 else 0.0
     regulator = [r for r in reports if r.get("name") == "regulator"]
-    latency = [
-        r for r in regulator if all(_number(r.get(k)) for k in ("latency_ms_p50", "latency_ms_p99", "latency_ms_max"))
-    ]
     plant = [r for r in reports if "applied_stale_events" in r]
+    implausible = 0
 
-    def last_count(rows: list[Mapping[str, str]], key: str) -> int | None:
-        values = [v for r in rows if (v := _count(r.get(key))) is not None]
-        return values[-1] if values else None
+    def figures(rows: Sequence[Mapping[str, str]], key: str, read: Any) -> list[Any]:
+        nonlocal implausible
+        values = [read(r[key]) for r in rows if key in r]
+        implausible += sum(v is None for v in values)
+        return [v for v in values if v is not None]
 
-    def worst(key: str) -> float:
-        return max((float(r[key]) for r in latency), default=math.nan)
+    def last_count(rows: Sequence[Mapping[str, str]], key: str) -> int:
+        values = figures(rows, key, _count)
+        return values[-1] if values else 0
 
-    plant_missed, last_tick = last_count(plant, "late_ticks"), last_count(plant, "tick")
-    # the plant's count only where it covers the bag: its last report can be older than the last state (a run
-    # stopped before "run complete", after a watchdog report) or another plant's (restarted mid-run)
-    if plant_missed is None or last_tick is None or last_tick + 1 < len(stamps):
-        plant_missed, published = int(np.sum(dt_s > MISSED_FACTOR * period_s)), len(stamps)  # the bag's gaps
+    latency = [r for r in regulator if "latency_ms_p50" in r]
+    p50s = figures(latency, "latency_ms_p50", _number)
+    p99s, maxima = figures(latency, "latency_ms_p99", _number), figures(latency, "latency_ms_max", _number)
+
+    bag_gaps = int(np.sum(dt_s > MISSED_FACTOR * period_s))
+    max_published = int(span_s / period_s * TICK_SLACK_FACTOR) + TICK_SLACK if period_s > 0 else COUNT_MAX
+    counts = []  # (tick, late_ticks) of each plant report that holds both
+    for r in plant:
+        if "tick" in r and "late_ticks" in r:
+            tick, late = _count(r["tick"]), _count(r["late_ticks"])
+            if tick is None or late is None or late > tick or tick + 1 > max(max_published, len(stamps)):
+                implausible += 1
+            else:
+                counts.append((tick, late))
+    last_tick = max((tick for tick, _ in counts), default=-1)
+    if last_tick + 1 < len(stamps):  # no count, or none that covers the bag: the bag's gaps
+        missed, published = bag_gaps, len(stamps)
     else:
         published = last_tick + 1  # ticks count from 0, one state each
+        bound = bag_gaps + 2 * (published - len(stamps))  # a late tick the bag holds both states of is a gap
+        claimed = max(late for _, late in counts)
+        implausible += sum(late > bound for _, late in counts)
+        missed = min(claimed, bound)
     intervals = max(published - 1, 0)
-    span_s = (stamps[-1] - stamps[0]) / 1e9 if len(stamps) > 1 else 0.0
+    stale_references = {r["name"]: n for r in reports if (n := _count(r.get("stale_references"))) is not None}
     return LoopTiming(
         period_s=period_s,
         intervals=intervals,
-        missed=plant_missed,
+        missed=missed,
         # the plant's intervals over the recorded span (the first and last states are kept: the recorder loses
         # states it fell behind on mid-run, and the plant waits for the last ones' acks)
         achieved_hz=float(intervals / span_s) if span_s > 0 else math.nan,
-        latency_ms_p50=float(np.median([float(r["latency_ms_p50"]) for r in latency])) if latency else math.nan,
-        latency_ms_p99=worst("latency_ms_p99"),
-        latency_ms_max=worst("latency_ms_max"),
-        regulator_watchdog_trips=last_count(regulator, "stale_events") or 0,
-        plant_stale_events=last_count(plant, "applied_stale_events") or 0,
+        latency_ms_p50=float(np.median(p50s)) if p50s else math.nan,
+        latency_ms_p99=max(p99s, default=math.nan),
+        latency_ms_max=max(maxima, default=math.nan),
+        regulator_watchdog_trips=last_count(regulator, "stale_events"),
+        plant_stale_events=last_count(plant, "applied_stale_events"),
         recorded_states=len(stamps),
         published_states=published,
-        stale_references=max(
-            ({r["name"]: n for r in reports if (n := _count(r.get("stale_references"))) is not None}).values(),
-            default=0,
-        ),
+        stale_references=max(stale_references.values(), default=0),
+        implausible_reports=implausible,
     )
 
 

@@ -58,10 +58,49 @@ VARIABLES = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_BUILTIN_TRANSPORTS", "FAS
 RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT")
 
 
+def our_profile(env: Mapping[str, str]) -> Path | None:
+    """Which of PROFILES the environment's FASTDDS_DEFAULT_PROFILES_FILE is: that path, or a copy of it (the
+    installed `share/pam_rigs/config/fastdds/` one that the README's `ros2 run` lines export: counted as the
+    user's own, it made pam-run refuse `udp`; review revh11); None where it is none of them."""
+    profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
+    if not profile:
+        return None
+    path = Path(profile)
+    for ours in PROFILES:
+        if path == ours:
+            return ours
+        try:
+            if path.name == ours.name and path.read_bytes() == ours.read_bytes():
+                return ours
+        except OSError:
+            continue
+    return None
+
+
 def user_profile(env: Mapping[str, str]) -> str:
     """The FASTDDS_DEFAULT_PROFILES_FILE of the user's own ('' where none, or one of pam-rigs' PROFILES)."""
     profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
-    return "" if not profile or Path(profile) in PROFILES else profile
+    return "" if not profile or our_profile(env) is not None else profile
+
+
+def _ours(profile: Path) -> str:
+    """`profile` (one of PROFILES) as the variable's value; ConfigError where it is missing or not well-formed
+    XML (the package installed without it, a damaged copy): Fast DDS then logs an XMLPARSER error in each
+    node's log and runs with its defaults, i.e. without the 50 ms heartbeat (the emergency-stop service
+    answered "NOT yet acknowledged" after its whole wait, 4 of 4 calls) and, for the loopback profile, with
+    UDP on every interface (a node in another network namespace received 956 states of a `udp` run whose
+    context.json said "UDPv4 on the loopback"; review revh11)."""
+    from xml.etree import ElementTree
+
+    try:
+        ElementTree.parse(profile)
+    except (OSError, ElementTree.ParseError) as err:
+        raise ConfigError(
+            "--transport",
+            f"pam-rigs' Fast DDS profile {profile} cannot be used ({err}): without it Fast DDS runs with its "
+            "defaults; reinstall pam-rigs",
+        ) from None
+    return str(profile)
 
 
 def _sysctl_raise(limits: tuple[Path, ...] | None) -> str:
@@ -124,7 +163,7 @@ def transport_environment(
             f"{reach!r} is not a range a run's nodes can find each other with: one of {', '.join(RANGES)}"
             + (" (OFF: no discovery at all)" if reach == "OFF" else " (rcl would assume LOCALHOST)"),
         )
-    if reach == "SUBNET" and out.get("FASTDDS_DEFAULT_PROFILES_FILE") == str(LOOPBACK_PROFILE):
+    if reach == "SUBNET" and our_profile(out) == LOOPBACK_PROFILE:
         reach = "LOCALHOST"  # a run's own environment (benches, the README's lines): that SUBNET was the profile's
     out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = reach
     out["FASTDDS_BUILTIN_TRANSPORTS"] = BUILTIN[transport]
@@ -136,10 +175,10 @@ def transport_environment(
                 f"FASTDDS_DEFAULT_PROFILES_FILE={own} is set: unset it, or run with --transport shm "
                 "(Fast DDS's default transports, and your profile)",
             )
-        out["FASTDDS_DEFAULT_PROFILES_FILE"] = str(LOOPBACK_PROFILE)
+        out["FASTDDS_DEFAULT_PROFILES_FILE"] = _ours(LOOPBACK_PROFILE)
         out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "SUBNET"  # rmw leaves the transports to the profile
     elif not user_profile(out):
-        out["FASTDDS_DEFAULT_PROFILES_FILE"] = str(WRITERS_PROFILE)  # ours (or none) -> the heartbeat alone
+        out["FASTDDS_DEFAULT_PROFILES_FILE"] = _ours(WRITERS_PROFILE)  # ours (or none) -> the heartbeat alone
     return out
 
 
@@ -150,7 +189,7 @@ def describe(env: Mapping[str, str]) -> str:
     own = user_profile(env)  # ours under LOCALHOST sets nothing rmw keeps: not named
     if reach == "LOCALHOST":  # rmw's own transports for that range, whatever profile is set (measured: the
         described = "shared memory + UDPv4 (rmw LOCALHOST)"  # loopback profile with LOCALHOST still woke dds.shm)
-    elif env.get("FASTDDS_DEFAULT_PROFILES_FILE") == str(LOOPBACK_PROFILE):
+    elif our_profile(env) == LOOPBACK_PROFILE:
         return "UDPv4 on the loopback (pam-rigs profile)"
     else:
         described = f"{env.get('FASTDDS_BUILTIN_TRANSPORTS', 'DEFAULT')} (discovery range {reach})"

@@ -169,6 +169,7 @@ def test_stale_references_are_said_and_garbage_counters_are_ignored() -> None:
     """Any node may publish on /diagnostics: a value that is not a count (or a latency that is not a
     number) is passed over, never a crash of the summary."""
     stamps = [k * 1_000_000 for k in range(100)]
+    stamps[50:] = [t + 1_000_000 for t in stamps[50:]]  # one gap of 2 periods: the plant's one late tick
     reports = [
         {"name": "pid", "stale_references": "7"},
         {"name": "pid_fallback", "stale_references": "2"},
@@ -191,14 +192,10 @@ def test_stale_references_are_said_and_garbage_counters_are_ignored() -> None:
         },
     ]
     timing = loop_timing(stamps, 1e-3, reports)
-    assert (timing.stale_references, timing.missed, timing.published_states, timing.plant_stale_events) == (
-        12,
-        1,
-        100,
-        0,
-    )
-    assert (timing.regulator_watchdog_trips, timing.latency_ms_p99) == (2, 0.9)
-    assert timing.line().endswith("; 12 ticks ran on a stale reference (the reference node fell behind)")
+    assert (timing.stale_references, timing.missed, timing.published_states) == (12, 1, 100)
+    assert (timing.plant_stale_events, timing.regulator_watchdog_trips, timing.latency_ms_p99) == (0, 2, 0.9)
+    assert timing.implausible_reports == 4  # applied_stale_events x, the row of tick -5, stale_events 1e9, p99 inf
+    assert "; 12 ticks ran on a stale reference (the reference node fell behind); 4 implausible" in timing.line()
 
 
 def test_the_plan_runs_the_check_in_realtime_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
@@ -296,3 +293,69 @@ def test_the_warning_suggests_only_what_the_run_does_not_do_yet(tmp_path: Path) 
     fifo = any(node.prefix for node in both.nodes)  # chrt permitted here
     expected = ["a"] if fifo else ["--rt-priority", "a"]
     assert [lever.split()[0] for lever in untried_levers(both)] == expected
+
+
+def test_a_stray_on_diagnostics_cannot_rewrite_the_plants_count_nor_break_the_summary() -> None:
+    """/diagnostics has no provenance: a stray can publish a status with the plant's keys (review revh11: a
+    stray's `late_ticks` 0 / `tick` 1 after the plant's last report made pam-run print "missed deadlines 0 of 1"
+    for a run that missed 4372 of 5000; 1e9 printed 20000000 %; '1.5' ended pam-run with a traceback, no
+    metrics.json). Counts only grow, so the largest plausible one is the plant's; the bag's stamps bound them."""
+    period_ns = 1_000_000
+    stamps = [k * period_ns for k in range(1000)]
+    stamps[500:] = [s + 5 * period_ns for s in stamps[500:]]  # one late tick, 6 periods after the one before
+    plant = {"name": "plant_sim", "applied_stale_events": "0", "tick": "999", "late_ticks": "1"}
+
+    def stray(**values: str) -> dict[str, str]:
+        return {"name": "plant_sim", "applied_stale_events": "0", "tick": "999", "late_ticks": "1", **values}
+
+    honest = loop_timing(stamps, 1e-3, [plant])
+    assert (honest.missed, honest.intervals, honest.lost_states, honest.implausible_reports) == (1, 999, 0, 0)
+    for lie in (
+        stray(tick="1", late_ticks="0"),  # hides the misses: a smaller, later claim
+        stray(late_ticks="998"),  # more misses than the bag's gaps allow
+        stray(tick=str(10**30), late_ticks=str(10**30)),
+        stray(tick="9" * 5000),  # more digits than int() converts
+        stray(late_ticks="-5"),
+        stray(late_ticks="1.5"),
+        stray(tick="abc"),
+        stray(late_ticks="2", tick="1"),  # more late ticks than ticks
+        {
+            "name": "regulator",
+            "stale_events": "x",
+            "latency_ms_p50": "nan",
+            "latency_ms_p99": "inf",
+            "latency_ms_max": "-1",
+        },
+        {"name": "plant_sim", "applied_stale_events": "1e3"},
+    ):
+        timing = loop_timing(stamps, 1e-3, [plant, lie])
+        assert (timing.missed, timing.intervals, timing.lost_states) == (1, 999, 0), lie
+        assert timing.achieved_hz == pytest.approx(999 / 1.004)
+        assert math.isnan(timing.latency_ms_p99) and timing.plant_stale_events == 0, lie
+        line = timing.line()
+        assert "missed deadlines 1 of 999" in line
+        assert ("implausible /diagnostics values left out" in line) == (timing.implausible_reports > 0)
+    assert loop_timing(stamps, 1e-3, [plant, stray(late_ticks="998")]).implausible_reports == 1
+
+
+def test_the_achieved_rate_is_the_plants_not_the_bags() -> None:
+    """A recorder that fell behind: 600 of 1000 states in 1 s. The plant ran at 1000 Hz (it printed "achieved
+    600 Hz, missed deadlines 0 of 999" before review revh11)."""
+    kept = [k * 1_000_000 for k in range(1000) if not 300 <= k < 700]
+    plant = {"name": "plant_sim", "applied_stale_events": "0", "tick": "999", "late_ticks": "0"}
+    timing = loop_timing(kept, 1e-3, [plant])
+    assert timing.achieved_hz == pytest.approx(1000, rel=1e-3) and timing.lost_states == 400
+    # a stray's tick cannot claim more states than periods fit in the recorded span
+    liar = loop_timing(kept, 1e-3, [plant, {**plant, "tick": "100000"}])
+    assert liar.published_states == 1000 and liar.implausible_reports == 1
+
+
+def test_pam_analyze_counts_misses_at_the_recorded_rate() -> None:
+    """pam-analyze's `deadline_misses` is `loop_timing`'s at the run's recorded rate: the median interval of a
+    run that missed most periods is no period (review revh11: a 1 kHz run whose plant counted 4372 missed
+    gave 1329 at the median interval)."""
+    from pam_tools.analyze import rig_period_s
+
+    assert rig_period_s({"rig_parameters_json": {"rig": {"timing": {"control_rate_hz": 1000}}}}) == 1e-3
+    for odd in ({}, {"rig_parameters_json": "x"}, {"rig_parameters_json": {"rig": {"timing": {"control_rate_hz": 0}}}}):
+        assert rig_period_s(odd) is None

@@ -139,6 +139,42 @@ def test_udp_on_this_host_is_the_loopback_profile_with_the_range_rmw_leaves_alon
     assert transport_environment(shm, "udp") == env
 
 
+def test_a_missing_or_malformed_profile_of_ours_is_refused_by_name(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Fast DDS runs with its defaults when the profile file is missing or malformed (an XMLPARSER line in
+    each node's log): no heartbeat profile, and for udp UDP on every interface (review revh11)."""
+    from pam_tools import transport
+
+    missing, broken = tmp_path / "fastdds_writers.xml", tmp_path / "fastdds_udp_loopback.xml"
+    broken.write_text("<dds><profiles>")
+    monkeypatch.setattr(transport, "WRITERS_PROFILE", missing)
+    monkeypatch.setattr(transport, "LOOPBACK_PROFILE", broken)
+    with pytest.raises(ConfigError, match=r"fastdds_writers\.xml cannot be used .*reinstall pam-rigs"):
+        transport.transport_environment({}, "shm")
+    with pytest.raises(ConfigError, match=r"fastdds_udp_loopback\.xml cannot be used"):
+        transport.transport_environment({}, "udp")
+    with pytest.raises(ConfigError, match=r"fastdds_writers\.xml cannot be used"):
+        transport.transport_environment({"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}, "udp")
+
+
+def test_an_installed_copy_of_our_profile_is_ours_not_the_users(tmp_path: Path) -> None:
+    """The README's `ros2 run` lines export the installed share/pam_rigs/config/fastdds copy: pam-run took it
+    for a profile of the user's own and refused `udp` (review revh11); a file of the same name but other
+    content is the user's."""
+    share = tmp_path / "share" / "pam_rigs" / "config" / "fastdds"
+    share.mkdir(parents=True)
+    copy = share / LOOPBACK_PROFILE.name
+    copy.write_bytes(LOOPBACK_PROFILE.read_bytes())
+    exported = {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET", "FASTDDS_DEFAULT_PROFILES_FILE": str(copy)}
+    assert transport_environment(exported, "udp") == transport_environment({}, "udp")
+    assert transport_environment(exported, "shm") == transport_environment({}, "shm")  # LOCALHOST, as that meant
+    assert describe(exported) == "UDPv4 on the loopback (pam-rigs profile)"
+    copy.write_text(LOOPBACK_PROFILE.read_text().replace("4194304", "8388608"))  # edited: the user's own now
+    with pytest.raises(ConfigError, match="is set: unset it"):
+        transport_environment({**exported, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}, "udp")
+
+
 def test_the_loopback_profile_is_well_formed_xml() -> None:
     """Fast DDS's parser (tinyxml2) accepts a `--` inside a comment; XML does not, nor do the tools
     that validate a profile against Fast DDS's XSD (expat here: a strict parser)."""
