@@ -194,6 +194,7 @@ class PlantNode(Node):
         try:
             measurement = self.source.measure()
         except RuntimeError as err:  # a DAQ fault: outputs safe, stop the run
+            self.tick -= 1  # no state for it: `tick` stays the count of states published (the summary's)
             self.fail(str(err))
             return
         if not self.lockstep and self._current_stamp_ns and t_ns - self._current_stamp_ns > self._late_after_ns:

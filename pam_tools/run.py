@@ -250,7 +250,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         metavar="N",
         help="run plant, regulator and controllers under SCHED_FIFO priority N (2-99, via chrt; "
         "needs CAP_SYS_NICE): timers and messages of the loop preempt everything else; recorder and "
-        "reference run at SCHED_FIFO 1, below the loop and above ordinary processes, which cannot starve them",
+        "reference run at SCHED_FIFO 1, below the loop and above ordinary processes, which cannot starve them "
+        "(at 1 kHz on 2 cores, ordinary processes then get little CPU)",
     )
     parser.add_argument(
         "--live",

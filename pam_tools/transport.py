@@ -40,7 +40,8 @@ LOOPBACK_PROFILE = Path(__file__).with_name("fastdds_udp_loopback.xml")
 # 3 s default left reliable readers' acknowledgements (and a lost datagram's repair) up to 3 s away: the
 # regulator/emergency_stop service, which waits 0.2 s for the plant's, answered "NOT yet acknowledged"
 # in every realtime run (measured, session 10: a writer's wait_for_all_acked after a 1 kHz burst of 500
-# took 705-2391 ms, 8 of 8; with the profile 2-50 ms, over UDP and over shared memory alike).
+# took 705-2391 ms, 8 of 8; with the profile 2-50 ms, over UDP and over shared memory alike; the reviews:
+# a lone message 54-61 ms, the service's own wait a median 39-41 ms, max 63 ms).
 WRITERS_PROFILE = Path(__file__).with_name("fastdds_writers.xml")
 PROFILES = (LOOPBACK_PROFILE, WRITERS_PROFILE)
 BUILTIN = {"udp": "UDPv4", "shm": "DEFAULT"}  # FASTDDS_BUILTIN_TRANSPORTS per --transport
