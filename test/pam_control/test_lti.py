@@ -55,7 +55,9 @@ def test_lqr_gain_of_the_arm_is_unchanged() -> None:
         [585814.2955310956, 219609.12210346136, 118275.32915740574, 42769.95474341605],
         [214483.8866171414, 249534.0510727711, 40330.99597535745, 41783.18966588413],
     ]
-    np.testing.assert_allclose(law.k, recorded, rtol=1e-12, atol=0)
+    # rtol 1e-9, not 1e-12: on a CPU with AVX-512 (2-core AMD EPYC, session 10) OpenBLAS's other kernels moved two
+    # entries by 1.1e-12 of their value (2.5e-7 in 2.2e5), the same law; a changed weight or model moves K by far more
+    np.testing.assert_allclose(law.k, recorded, rtol=1e-9, atol=0)
 
 
 @pytest.mark.parametrize(
