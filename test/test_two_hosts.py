@@ -187,6 +187,14 @@ def run_two_hosts(hosts: Hosts, out: Path, domain: int, *pam_run_args: str) -> s
         controller = subprocess.Popen(controller_cmd, stdout=log, stderr=subprocess.STDOUT, env=env)
     try:
         stdout, stderr = runner.communicate(timeout=240)
+    except subprocess.TimeoutExpired:
+        runner.send_signal(signal.SIGINT)  # a run that never started (no match across the link) is not left running
+        try:
+            runner.communicate(timeout=30)
+        except subprocess.TimeoutExpired:
+            runner.kill()
+            runner.communicate()
+        raise
     finally:
         controller.send_signal(signal.SIGINT)
         try:
