@@ -73,6 +73,7 @@ class ControllerNode(LifecycleNode):
         # realtime: ticks run on a reference more than a period older than their state (the reference node
         # fell behind: starved by ordinary processes, it left the law on references seconds old, unseen)
         self.stale_references = 0
+        self._stale_reference_ns = 0.0  # MISSED_FACTOR periods, set with the rig (on_configure)
         self.config_error: ConfigError | None = None
         self.setpoint_pub: Any = None
         self.subscriptions_by_topic: dict[str, Any] = {}
@@ -104,6 +105,7 @@ class ControllerNode(LifecycleNode):
             self.config_error = err
             return TransitionCallbackReturn.FAILURE
         self.sync = tick_sync(self.rig.timing.lockstep, round(self.rig.timing.period_s * NS_PER_S))
+        self._stale_reference_ns = self.rig.timing.period_s * NS_PER_S * MISSED_FACTOR
         self.create_endpoints(self.rig.namespace, self.rig.timing.lockstep)
         self.get_logger().info(f"configured law '{self.controller_name}' on rig '{self.rig.name}'")
         return TransitionCallbackReturn.SUCCESS
@@ -213,7 +215,7 @@ class ControllerNode(LifecycleNode):
             messages.pressures_of(pressure, self.rig.chambers),
         )
         position, velocity, acceleration = messages.reference_of(reference)
-        if t_ns - messages.stamp_ns(reference.header.stamp) > self.rig.timing.period_s * NS_PER_S * MISSED_FACTOR:
+        if t_ns - messages.stamp_ns(reference.header.stamp) > self._stale_reference_ns:
             self.stale_references += 1  # it is stamped for the tick it serves, sent one tick ahead
         started = time.perf_counter()
         standby = applied is not None and applied.header.frame_id != self.controller_name

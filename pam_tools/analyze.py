@@ -97,7 +97,6 @@ def summarize(bag: Path, namespace: str) -> dict[str, Any]:
     rates = np.abs(np.diff(run.applied_pa, axis=0)) / dt[:, None] / PA_PER_BAR if len(dt) else np.zeros((0, 1))
     period = float(np.median(dt)) if len(dt) else float("nan")
     jitter = np.abs(dt - period) * 1e3 if len(dt) else np.zeros(1)
-    diagnostics = diagnostics_summary(bag)
     effort = float(np.nansum(((run.applied_pa[1:] / PA_PER_BAR) ** 2).sum(axis=1) * dt)) if len(dt) else 0.0
     return {
         "run": str(bag),
@@ -111,7 +110,7 @@ def summarize(bag: Path, namespace: str) -> dict[str, Any]:
         "deadline_misses": float(read_loop_timing(bag, namespace, rig_period_s(context) or period).missed)
         if len(dt)
         else 0.0,
-        **diagnostics,
+        **diagnostics_summary(bag),
         "mean_settling_2pct_s": float(np.mean(settling)) if settling else float("nan"),
         "max_overshoot_pct": max((s["overshoot_pct"] for s in steps), default=float("nan")),
         "mean_pressure_bar": float(np.nanmean(run.applied_pa) / PA_PER_BAR),

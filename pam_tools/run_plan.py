@@ -233,7 +233,7 @@ def realtime_prefix(priority: int) -> tuple[str, ...]:
             f"must be {SUPPORT_RT_PRIORITY + 1}-99 (SCHED_FIFO; recorder and reference run at "
             f"{SUPPORT_RT_PRIORITY}, below the loop), got {priority}",
         )
-    prefix = ("chrt", "--fifo", str(priority))
+    prefix = _fifo(priority)
     try:
         probe = subprocess.run([*prefix, "true"], capture_output=True, text=True, timeout=5, check=False)
     except OSError as err:
@@ -245,7 +245,12 @@ def realtime_prefix(priority: int) -> tuple[str, ...]:
 
 def support_prefix(rt: tuple[str, ...]) -> tuple[str, ...]:
     """The `chrt` prefix of SUPPORT_ROLES when the loop runs under `rt` (see SUPPORT_RT_PRIORITY)."""
-    return ("chrt", "--fifo", str(SUPPORT_RT_PRIORITY)) if rt else ()
+    return _fifo(SUPPORT_RT_PRIORITY) if rt else ()
+
+
+def _fifo(priority: int) -> tuple[str, ...]:
+    """The command prefix that runs a process under SCHED_FIFO `priority`."""
+    return ("chrt", "--fifo", str(priority))
 
 
 def ros_environment(domain_id: int | None, transport: str = DEFAULT_TRANSPORT) -> dict[str, str]:

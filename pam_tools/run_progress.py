@@ -108,20 +108,18 @@ class LoopTiming:
     def line(self) -> str:
         """The summary line: misses first, then latency and the watchdog, then what the bag lost."""
         late = " (commands later than a period)" if self.latency_ms_max > self.period_s * 1e3 else ""
-        lost = (
-            f"; the bag lost {self.lost_states} of {self.published_states} states (the recorder fell behind)"
-            if self.lost_states
-            else ""
-        )
+        tail = ""
+        if self.lost_states:
+            tail += f"; the bag lost {self.lost_states} of {self.published_states} states (the recorder fell behind)"
         if self.stale_references:
-            lost += f"; {self.stale_references} ticks ran on a stale reference (the reference node fell behind)"
+            tail += f"; {self.stale_references} ticks ran on a stale reference (the reference node fell behind)"
         if self.implausible_reports:
-            lost += f"; {self.implausible_reports} implausible /diagnostics values left out (a stray with our keys?)"
+            tail += f"; {self.implausible_reports} implausible /diagnostics values left out (a stray with our keys?)"
         return (
             f"  realtime {1 / self.period_s:g} Hz: achieved {self.achieved_hz:.0f} Hz, missed deadlines "
             f"{self.missed} of {self.intervals} ({self.missed_pct:.2f} %); sensor-to-command latency "
             f"p50 {self.latency_ms_p50:.2f} / p99 {self.latency_ms_p99:.2f} / worst {self.latency_ms_max:.2f} ms"
-            f"{late}; watchdog trips: regulator {self.regulator_watchdog_trips}, plant {self.plant_stale_events}{lost}"
+            f"{late}; watchdog trips: regulator {self.regulator_watchdog_trips}, plant {self.plant_stale_events}{tail}"
         )
 
 

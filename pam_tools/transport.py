@@ -80,8 +80,7 @@ def our_profile(env: Mapping[str, str]) -> Path | None:
 
 def user_profile(env: Mapping[str, str]) -> str:
     """The FASTDDS_DEFAULT_PROFILES_FILE of the user's own ('' where none, or one of pam-rigs' PROFILES)."""
-    profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
-    return "" if not profile or our_profile(env) is not None else profile
+    return "" if our_profile(env) is not None else env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
 
 
 def _ours(profile: Path) -> str:
