@@ -204,6 +204,8 @@ def loop_timing(state_stamps_ns: Sequence[int], period_s: float, reports: Sequen
         missed = min(claimed, bound)
     intervals = max(published - 1, 0)
     stale_references = {r["name"]: n for r in reports if (n := _count(r.get("stale_references"))) is not None}
+    implausible += sum(n > published for n in stale_references.values())  # more ticks than states: a stray's
+    stale_references = {name: n for name, n in stale_references.items() if n <= published}
     return LoopTiming(
         period_s=period_s,
         intervals=intervals,

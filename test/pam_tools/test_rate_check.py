@@ -193,6 +193,9 @@ def test_stale_references_are_said_and_garbage_counters_are_ignored() -> None:
     ]
     timing = loop_timing(stamps, 1e-3, reports)
     assert (timing.stale_references, timing.missed, timing.published_states) == (12, 1, 100)
+    # a stray's claim of more stale ticks than the plant had states is left out, not believed
+    liar = loop_timing(stamps, 1e-3, [*reports, {"name": "rogue", "stale_references": "5000"}])
+    assert (liar.stale_references, liar.implausible_reports) == (12, 5)
     assert (timing.plant_stale_events, timing.regulator_watchdog_trips, timing.latency_ms_p99) == (0, 2, 0.9)
     assert timing.implausible_reports == 4  # applied_stale_events x, the row of tick -5, stale_events 1e9, p99 inf
     assert "; 12 ticks ran on a stale reference (the reference node fell behind); 4 implausible" in timing.line()
