@@ -53,8 +53,11 @@ def run_node(
     return run_nodes([NodeSpec(make_node, finished, close)])
 
 
-def run_nodes(specs: list[NodeSpec[Any]]) -> int:
+def run_nodes(specs: list[NodeSpec[Any]], more: Callable[[list[Node]], list[NodeSpec[Any]]] | None = None) -> int:
     """Run several nodes in this process on one spinner; SIGINT/SIGTERM end them cleanly.
+
+    `more(nodes)`: further nodes that depend on the first ones (the loop process's controllers, one
+    per controller its plant node's parameters name), made after them and run alike.
 
     Spinning is in threads (lowest latency measured here), chosen by the parameter `executor`
     (default: `$PAM_EXECUTOR`, else `split`): `split`, the data topics on their own wait loop
@@ -80,8 +83,13 @@ def run_nodes(specs: list[NodeSpec[Any]]) -> int:
     code = 0
     try:
         try:
+            specs = list(specs)
             for spec in specs:
                 nodes.append(spec.make())
+            if more is not None:
+                for spec in (extra := more(nodes)):
+                    nodes.append(spec.make())
+                specs += extra
             gc.collect()
             gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses in the loop
             kind = executor_choice(nodes[0])

@@ -47,6 +47,7 @@ GRAPH_TO_PAIR_CPU_RATIO = 4.75
 # What a run that misses its rate can try, most effective first (README, Speed); none of them
 # enters the prediction, which is of the default graph (one process per node, no SCHED_FIFO).
 LEVERS = (
+    "--layout loop (the period by direct calls in one process, no DDS hop)",
     "--rt-priority N (SCHED_FIFO)",
     "--fused (plant and regulator in one process)",
     "a lower rig.timing.control_rate_hz",

@@ -125,6 +125,7 @@ def check_rate(plan: RunPlan) -> str | None:
 def untried_levers(plan: RunPlan) -> list[str]:
     """The rate check's suggestions less what this run already does (SCHED_FIFO, the fused rig side)."""
     in_use = {
+        "--layout": plan.layout == "loop",
         "--rt-priority": any(node.prefix for node in plan.nodes),
         "--fused": any("--fused" in node.module_args for node in plan.nodes),
     }
@@ -215,6 +216,13 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         action="store_true",
         help="start no controller: they run elsewhere (another host, `ros2 run pam_rigs <law>` "
         "with this run's <out>/run_params.yaml); the plant waits for them",
+    )
+    parser.add_argument(
+        "--layout",
+        choices=("loop", "nodes"),
+        help="realtime: loop (default: plant, regulator, reference and controllers in one process, the period "
+        "by direct calls, topics published off the loop) or nodes (one process per node, DDS in the period: "
+        "the distributed case); lockstep is always nodes",
     )
     parser.add_argument(
         "--group",

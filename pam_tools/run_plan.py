@@ -90,6 +90,7 @@ class RunPlan:
     keep_going: bool
     quiet: bool
     stop_timeout_s: float = STOP_TIMEOUT_S
+    layout: str = "nodes"  # loop (realtime: pam_loop's one process) | nodes (one process per node, or --group)
     rate_check: bool = False  # realtime: measure the bare rclpy pair at the rig's rate first (pam_tools.rate_check)
     require_rate: bool = False  # ... and refuse to start (exit 2) when it predicts missed deadlines
 
@@ -328,6 +329,12 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         )
     if args.fused and mode != "realtime":
         raise ConfigError("--fused", f"plant and regulator are fused in realtime only (mode {mode}); see rig_side")
+    layout = choose_layout(getattr(args, "layout", None), mode, group, args.external_controllers)
+    if require_rate and layout == "loop":
+        raise ConfigError(
+            "--require-rate",
+            "the rate check predicts a graph with DDS hops in its period; the loop has none (use --layout nodes)",
+        )
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d_%H%M%S')}_{rig.name}_{controller}"
     run_params = {
         "run.duration_s": float(duration),
@@ -344,9 +351,12 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         **overrides,
     }
     controllers = () if args.external_controllers else (controller, *standby)
-    nodes = node_launches(
-        rig.namespace, args.rig, out, mode, group, rt, args.plant, controllers, args.live, fused=args.fused
-    )
+    if layout == "loop":
+        nodes = loop_launches(rig.namespace, args.rig, out, rt, args.rt_priority, args.plant, args.live)
+    else:
+        nodes = node_launches(
+            rig.namespace, args.rig, out, mode, group, rt, args.plant, controllers, args.live, fused=args.fused
+        )
     return RunPlan(
         rig_file=args.rig,
         rig_yaml=read_parameter_text(args.rig),
@@ -369,9 +379,59 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         nodes=nodes,
         keep_going=args.keep_going,
         quiet=args.quiet,
-        rate_check=mode == "realtime" and not no_rate_check,  # lockstep's rate is not the wall clock's
+        layout=layout,
+        # the bare rclpy pair predicts a graph with DDS hops in its period; the loop has none
+        rate_check=mode == "realtime"
+        and layout == "nodes"
+        and not no_rate_check,  # lockstep's rate is not the wall clock's
         require_rate=mode == "realtime" and require_rate,
     )
+
+
+LAYOUTS = ("loop", "nodes")
+
+
+def choose_layout(asked: str | None, mode: str, group: list[str], external_controllers: bool) -> str:
+    """`loop` (realtime default: the one-process loop, `pam_loop`) or `nodes` (one process per node, or
+    the --group / --fused processes; lockstep always). A layout the other options contradict is refused."""
+    if asked is not None and asked not in LAYOUTS:
+        raise ConfigError("--layout", f"{asked!r}: one of {', '.join(LAYOUTS)}")
+    distributed = bool(group) or external_controllers
+    if asked == "loop":
+        if mode != "realtime":
+            raise ConfigError("--layout", f"the one-process loop runs in realtime only (mode {mode})")
+        if distributed:
+            why = "--external-controllers" if external_controllers else "--group/--fused"
+            raise ConfigError(
+                "--layout", f"loop holds every node of the rig in one process; {why} needs --layout nodes"
+            )
+        return "loop"
+    if asked == "nodes" or mode != "realtime" or distributed:
+        return "nodes"
+    return "loop"
+
+
+def loop_launches(
+    namespace: str,
+    rig_file: Path,
+    out: Path,
+    rt: tuple[str, ...],
+    rt_priority: int,
+    plant: str,
+    live_port: int | None,
+) -> tuple[NodeLaunch, ...]:
+    """The processes of a loop run: recorder, live view, and `rig_loop` (plant, regulator, reference and
+    every controller), supervised as the plant. Under `--rt-priority N` the loop thread runs at
+    SCHED_FIFO N and the rest of its process, like the recorder, at SUPPORT_RT_PRIORITY."""
+    base = ("-r", f"__ns:={namespace}", "--params-file", str(rig_file), "--params-file", str(out / "run_params.yaml"))
+    wall = ("-p", "use_sim_time:=false")
+    support = support_prefix(rt)
+    nodes = [NodeLaunch("recorder", NODES["recorder"][0], NODES["recorder"][1], base + wall, prefix=support)]
+    if live_port is not None:
+        nodes.append(NodeLaunch("live", "pam-live", "pam_tools.live", (*base, "-p", f"live.port:={live_port}")))
+    loop_args = (*base, *wall, "-p", f"loop.rt_priority:={rt_priority if rt else 0}")
+    nodes.append(NodeLaunch("plant", "rig_loop", "pam_loop.process", loop_args, ("--plant", plant), support))
+    return tuple(nodes)
 
 
 def node_launches(

@@ -31,7 +31,11 @@ STEP_MAX = SLEW * PERIOD
 NOISE_PA = 2e3  # the simulated transducer's noise and resolution, with margin (plant.sensors.pressure)
 
 
-def start_run(out: Path, domain: int, mode: str, duration_s: float, *extra: str) -> subprocess.Popen:
+def start_run(
+    out: Path, domain: int, mode: str, duration_s: float, *extra: str, layout: str = "nodes"
+) -> subprocess.Popen:
+    """pam-run of the single PAM with `pid`, waiting for the rogue; realtime in `layout` (default: the
+    distributed graph these attacks are about; the loop's own: test_loop_graph.py)."""
     cmd = [
         sys.executable,
         "-m",
@@ -53,6 +57,7 @@ def start_run(out: Path, domain: int, mode: str, duration_s: float, *extra: str)
         "--set",
         "rig.timing.lockstep_timeout_s=0.3",
         "--no-rate-check",  # realtime start-up rate check: its own tests (test_rate_check.py)
+        *(("--layout", layout) if mode == "realtime" else ()),
         *extra,
     ]
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

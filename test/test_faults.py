@@ -227,6 +227,8 @@ def test_plant_stopped_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros
         "pid",
         "--mode",
         "realtime",
+        "--layout",
+        "nodes",  # a controller process of its own to kill (the loop: test/pam_loop)
         "--duration",
         "4.0",
         "--out",

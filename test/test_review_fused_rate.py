@@ -83,7 +83,8 @@ def alive(pid: int) -> bool:
 def test_the_rate_check_pair_dies_with_a_sigkilled_pam_run(tmp_path: Path, ros_domain: int) -> None:
     cmd = [
         sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--mode", "realtime",
-        "--duration", "1", "--out", str(tmp_path / "run"), "--domain-id", str(ros_domain), "--quiet",
+        "--layout", "nodes", "--duration", "1", "--out", str(tmp_path / "run"), "--domain-id", str(ros_domain),
+        "--quiet",
     ]  # fmt: skip
     runner = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     pair: list[int] = []

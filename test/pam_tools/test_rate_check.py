@@ -205,8 +205,12 @@ def test_the_plan_runs_the_check_in_realtime_only(tmp_path: Path, monkeypatch: p
     def plan(*options: str):
         return plan_run(parse_args([str(RIG), "--out", str(tmp_path / "run"), "--domain-id", "31", *options]))
 
-    realtime = plan("--mode", "realtime", "--require-rate")
+    realtime = plan("--mode", "realtime", "--layout", "nodes", "--require-rate")
     assert (realtime.rate_check, realtime.require_rate) == (True, True)
+    loop = plan("--mode", "realtime")  # no DDS hop in the loop's period: nothing for the pair to predict
+    assert (loop.layout, loop.rate_check) == ("loop", False)
+    with pytest.raises(ConfigError, match=r"--require-rate.*--layout nodes"):
+        plan("--mode", "realtime", "--require-rate")
     skipped = plan("--mode", "realtime", "--no-rate-check")
     assert (skipped.rate_check, skipped.require_rate) == (False, False)
     lockstep = plan()  # the rig's own mode: lockstep; nothing to check
@@ -234,7 +238,7 @@ def test_the_bare_pair_at_100_hz_keeps_up(ros_domain: int) -> None:
 def pam_run(*options: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     return subprocess.run(
-        [sys.executable, "-m", "pam_tools.run", str(RIG), "--mode", "realtime", *options],
+        [sys.executable, "-m", "pam_tools.run", str(RIG), "--mode", "realtime", "--layout", "nodes", *options],
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -290,11 +294,11 @@ def test_the_warning_suggests_only_what_the_run_does_not_do_yet(tmp_path: Path) 
     def plan(*options: str):
         return plan_run(parse_args([str(RIG), "--out", str(tmp_path / "run"), "--domain-id", "31", *options]))
 
-    plain = [lever.split()[0] for lever in untried_levers(plan("--mode", "realtime"))]
-    assert plain == ["--rt-priority", "--fused", "a"]
+    plain = [lever.split()[0] for lever in untried_levers(plan("--mode", "realtime", "--layout", "nodes"))]
+    assert plain == ["--layout", "--rt-priority", "--fused", "a"]
     both = plan("--mode", "realtime", "--rt-priority", "50", "--fused")
     fifo = any(node.prefix for node in both.nodes)  # chrt permitted here
-    expected = ["a"] if fifo else ["--rt-priority", "a"]
+    expected = ["--layout", "a"] if fifo else ["--layout", "--rt-priority", "a"]
     assert [lever.split()[0] for lever in untried_levers(both)] == expected
 
 

@@ -113,9 +113,25 @@ def test_realtime_mode_and_scenario_duration_controller(tmp_path: Path) -> None:
     assert p.run_params["bag.compression"] == "lz4" and p.env["FASTDDS_BUILTIN_TRANSPORTS"] == "DEFAULT"
     assert p.run_params["selector.active"] == "pid_fallback"
     commands = by_name(p)
-    for name in ("recorder", "regulator", "reference", "pid_fallback"):
+    assert p.layout == "loop" and sorted(commands) == ["recorder", "rig_loop"]  # the realtime default
+    for name in ("recorder", "rig_loop"):
         assert commands[name][commands[name].index("use_sim_time:=false") - 1] == "-p"
-    assert not any("use_sim_time" in arg for arg in commands["plant_sim"])
+    assert commands["rig_loop"][commands["rig_loop"].index("loop.rt_priority:=0") - 1] == "-p"
+    nodes = by_name(plan(tmp_path, "--mode", "realtime", "--layout", "nodes", "--controller", "pid_fallback"))
+    for name in ("recorder", "regulator", "reference", "pid_fallback"):
+        assert nodes[name][nodes[name].index("use_sim_time:=false") - 1] == "-p"
+    assert not any("use_sim_time" in arg for arg in nodes["plant_sim"])
+
+
+def test_the_layout_is_refused_where_other_options_contradict_it(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"--layout.*realtime only \(mode lockstep"):
+        plan(tmp_path, "--layout", "loop")
+    with pytest.raises(ConfigError, match=r"--layout.*--external-controllers needs --layout nodes"):
+        plan(tmp_path, "--mode", "realtime", "--layout", "loop", "--external-controllers")
+    with pytest.raises(ConfigError, match=r"--layout.*--group/--fused needs --layout nodes"):
+        plan(tmp_path, "--mode", "realtime", "--layout", "loop", "--fused")
+    assert plan(tmp_path, "--mode", "realtime", "--fused").layout == "nodes"
+    assert plan(tmp_path).layout == "nodes"  # lockstep
 
 
 def test_standby_fallback_and_switch_add_nodes_and_selector_parameters(tmp_path: Path) -> None:

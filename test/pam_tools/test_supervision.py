@@ -77,7 +77,7 @@ def kill_leftovers(out: Path) -> None:
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 def test_sigkilled_pam_run_leaves_no_node_and_a_readable_bag(tmp_path: Path, ros_domain: int, mode: str) -> None:
     out = tmp_path / "run"
-    run = start_pam_run(out, ros_domain, "--mode", mode)
+    run = start_pam_run(out, ros_domain, "--mode", mode, "--layout", "nodes")
     try:
         wait_for(lambda: len(nodes_of(out)) == 5, 60.0, "five nodes")
         mcap = out / "bag" / "bag_0.mcap"

@@ -1,0 +1,256 @@
+"""One period of a rig's control loop by direct calls: read -> reference -> laws -> regulator -> write.
+
+This is the critical path of a realtime period, the way ros2_control's controller manager runs
+read -> update -> write for its active controllers: one thread, no middleware in between, so the
+period holds whatever the DDS round trip costs on the machine. No rclpy here: the nodes of the loop
+process (`pam_loop.nodes`) only configure what runs (controller slots), feed operator commands in
+(`LoopCycle.command`) and publish each `TickRecord` off the loop thread.
+
+Order per tick, the same as the in-process reference loop (`pam_tools.inprocess`):
+plant measures -> reference(t) -> the selector's due switches -> every configured, active
+controller's law (a standby one reset to the applied pressure first: bumpless) -> the regulator's
+watchdog, then the active controller's setpoint through the regulator's limits -> the plant clamps
+once more and writes. Time `t` is run time [s] from the first tick on the loop's clock (wall time
+since the first sample), the clock of the laws, the regulator and the selector: a tick that runs late
+still carries its own sample time, so one late period is not a stale command (the regulator's
+watchdog trips only when no setpoint was accepted for `stale_periods` ticks: a controller that stops).
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from pam_control.laws import ControlLaw
+from pam_control.reference import ReferenceGenerator
+from pam_control.regulator import PressureRegulator
+from pam_control.selector import Selector
+from pam_interfaces.rig import Limits, RigConfig
+from pam_interfaces.signals import Measurement, Reference
+
+COMPUTE_SAMPLES_MAX = 10_000  # per slot between two diagnostics reports (bounded memory)
+ERROR_CHARS = 200
+
+
+class LoopSource(Protocol):
+    """Where measurements come from and commands go (the simulated plant or a DAQ)."""
+
+    def measure(self) -> Measurement: ...
+
+    def apply(self, pressures_pa: np.ndarray) -> None: ...
+
+    def safe(self) -> None: ...
+
+
+@dataclass
+class ControllerSlot:
+    """One controller of the loop: its law (None until configured) and whether it may run.
+
+    Written by the controller node's lifecycle transitions (another thread), read by the loop once per
+    tick: a law replaced while a tick runs is used to the end of that tick."""
+
+    name: str
+    law: ControlLaw | None = None
+    active: bool = False
+    needs_reset: bool = True
+    error: str = ""  # the law raised: it stays out until it is activated again
+    last_good_s: float | None = None  # run time of its last finite setpoint
+    ticks: int = 0
+    compute_s: list[float] = field(default_factory=list)
+
+    def activate(self, law: ControlLaw) -> None:
+        """Run `law` from the next tick on, bumplessly."""
+        self.law, self.error, self.needs_reset, self.active = law, "", True, True
+
+    def deactivate(self) -> None:
+        self.active = False
+
+
+@dataclass(frozen=True)
+class TickRecord:
+    """What one tick read, computed and wrote: everything its topics publish."""
+
+    k: int
+    stamp_ns: int  # the sample's wall time (CLOCK_REALTIME), the stamp of every message of the tick
+    t_s: float  # run time of the tick
+    measurement: Measurement
+    reference: Reference
+    setpoints: dict[str, np.ndarray]  # of each controller that computed this tick
+    applied_pa: np.ndarray
+    source: str  # who drove the applied pressure: a controller, `watchdog`, `held` or `emergency_stop`
+    active: str  # the selector's active controller
+    latency_ns: int  # from the sample to the command handed to the output
+
+
+Command = Callable[["LoopCycle", float], None]  # an operator action, applied at the start of a tick
+
+
+class LoopCycle:
+    """The rig's parts wired by direct calls; `step` runs one tick."""
+
+    def __init__(
+        self,
+        source: LoopSource,
+        reference: ReferenceGenerator,
+        regulator: PressureRegulator,
+        selector: Selector,
+        slots: Sequence[ControllerSlot],
+        limits: Limits,
+    ) -> None:
+        self.source = source
+        self.reference = reference
+        self.regulator = regulator
+        self.selector = selector
+        self.slots = list(slots)
+        self.limits = limits
+        self.commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
+        self.driver = ""  # who drove the last tick
+        self.switched = False  # the active controller changed on the last tick
+        self.plant_clamped = 0  # applied pressures the plant clamped (the regulator let them out of range)
+        self.law_errors = 0
+
+    def command(self, action: Command) -> None:
+        """Queue an operator action (any thread); the loop applies it at the start of its next tick."""
+        self.commands.put(action)
+
+    def _drain(self, t_s: float) -> None:
+        while not self.commands.empty():
+            self.commands.get_nowait()(self, t_s)
+
+    def step(self, k: int, stamp_ns: int, t_s: float) -> TickRecord:
+        """Tick `k`: sample, compute, write. A source fault (RuntimeError) propagates, outputs safe."""
+        sampled = time.perf_counter_ns()
+        measurement = self.source.measure()
+        self._drain(t_s)
+        reference = self.reference(t_s)
+        self.switched = self.selector.tick(t_s)
+        if self.switched:
+            self._hand_over(t_s)
+        setpoints = self._run_laws(k, t_s, measurement, reference)
+        applied, driver = self._regulate(t_s, setpoints)
+        output = self._plant_clamp(applied)
+        latency = time.perf_counter_ns() - sampled
+        try:
+            self.source.apply(output)
+        except RuntimeError:
+            self.source.safe()
+            raise
+        self.driver = driver
+        return TickRecord(
+            k, stamp_ns, t_s, measurement, reference, setpoints, output, driver, self.selector.active, latency
+        )
+
+    def _run_laws(self, k: int, t_s: float, measurement: Measurement, reference: Reference) -> dict[str, np.ndarray]:
+        setpoints: dict[str, np.ndarray] = {}
+        for slot in self.slots:
+            law = slot.law
+            if law is None or not slot.active or slot.error:
+                continue
+            started = time.perf_counter()
+            try:
+                if k == 0 or slot.needs_reset or self.driver != slot.name:
+                    law.reset(measurement, self.regulator.applied)
+                    slot.needs_reset = False
+                setpoint = law.compute(t_s, measurement, reference)
+            except Exception as err:
+                slot.error = f"{type(err).__name__}: {err}"[:ERROR_CHARS]
+                self.law_errors += 1
+                continue
+            setpoints[slot.name] = setpoint
+            if np.all(np.isfinite(setpoint)):
+                slot.last_good_s = t_s
+            if len(slot.compute_s) < COMPUTE_SAMPLES_MAX:
+                slot.compute_s.append(time.perf_counter() - started)
+            slot.ticks += 1
+        return setpoints
+
+    def _hand_over(self, t_s: float) -> None:
+        """The fallback took over: the watchdog watches it from its own last good setpoint (a tick ago), so
+        its first command is not preceded by a safe-pressure tick (`PressureRegulator.hand_over`)."""
+        selector = self.selector
+        if selector.active != selector.fallback:
+            return
+        slot = next((s for s in self.slots if s.name == selector.active), None)
+        if slot is not None and slot.last_good_s is not None:
+            self.regulator.hand_over(slot.last_good_s, t_s)
+
+    def _regulate(self, t_s: float, setpoints: dict[str, np.ndarray]) -> tuple[np.ndarray, str]:
+        regulator, selector = self.regulator, self.selector
+        stale = regulator.check_stale(t_s)
+        applied, driver = regulator.applied, self.hold_label() if stale else "held"
+        for name, setpoint in setpoints.items():
+            if selector.accepts(name, t_s):
+                applied = regulator.apply(setpoint, t_s, t_s)
+                driver = name if regulator.decision == "accepted" else self.hold_label()
+        return applied, driver
+
+    def hold_label(self) -> str:
+        """Who holds the output when no controller's command was let through."""
+        latched = self.regulator.latched
+        if latched is not None:
+            return "watchdog" if latched.startswith("stale") else "emergency_stop"
+        return "watchdog" if self.regulator.stale else "held"
+
+    def _plant_clamp(self, applied: np.ndarray) -> np.ndarray:
+        """The plant's own limit, once more before anything moves (never NaN: safe pressure instead)."""
+        low, high = self.limits.pressure_min_pa, self.limits.pressure_max_pa
+        values = applied.tolist()
+        if not all(map(math.isfinite, values)):
+            self.plant_clamped += 1
+            return np.full(len(values), self.limits.safe_pressure_pa)
+        bounded = [min(max(v, low), high) for v in values]
+        if bounded != values:
+            self.plant_clamped += 1
+            return np.array(bounded)
+        return applied
+
+    def emergency_stop(self, t_s: float, reason: str) -> None:
+        """Safe pressure from this tick on, latched until `reset` (an operator command)."""
+        self.regulator.emergency_stop(t_s, reason)
+
+
+def make_selector(
+    rig: RigConfig, controllers: Sequence[str], fallback: str = "", schedule: Sequence[str] = ()
+) -> Selector:
+    """The selector of a run: `controllers[0]` active, the others known; `schedule` holds `name@t` requests."""
+    selector = Selector(
+        active=controllers[0],
+        fallback=fallback,
+        stale_after_s=rig.watchdog.stale_periods * rig.timing.period_s,
+        known=frozenset(controllers),
+    )
+    for request in schedule:
+        selector.request(request, 0.0)
+    return selector
+
+
+def make_cycle(
+    rig: RigConfig,
+    source: LoopSource,
+    reference: ReferenceGenerator,
+    controllers: Sequence[str],
+    fallback: str = "",
+    schedule: Sequence[str] = (),
+) -> LoopCycle:
+    """The loop of a rig with one empty slot per controller (a slot runs once given a law: `activate`)."""
+    regulator = PressureRegulator(rig.limits, rig.watchdog, len(rig.chambers), rig.timing.period_s)
+    slots = [ControllerSlot(name) for name in controllers]
+    return LoopCycle(
+        source, reference, regulator, make_selector(rig, controllers, fallback, schedule), slots, rig.limits
+    )
+
+
+def run_ticks(cycle: LoopCycle, ticks: int, period_ns: int, on_tick: Callable[[TickRecord], None] | None = None) -> int:
+    """Ticks 0 .. ticks-1 back to back on run time k x period (no wall clock): the loop as a fast
+    in-process simulation, the same numbers as a realtime run of the same rig. Returns the ticks run."""
+    for k in range(ticks):
+        record = cycle.step(k, k * period_ns, k * period_ns / 1e9)
+        if on_tick is not None:
+            on_tick(record)
+    return ticks

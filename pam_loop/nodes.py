@@ -1,0 +1,265 @@
+"""The ROS nodes of the loop process: the same names, parameters, services, topics and /diagnostics
+as the separate-process graph, with the critical path taken out of their callbacks.
+
+Each node is a thin adapter around the loop (`pam_loop.process.LoopProcess`): the plant, the
+regulator, the reference and every controller keep their node (`/pam/plant_sim`, `/pam/regulator`,
+`/pam/reference`, `/pam/<controller>`), publish their topics from the loop's publishing thread, and
+serve their services and parameters on the executor thread. What they exchange with each other in
+the separate graph (state, reference, setpoints, applied pressures) is a direct call inside the
+loop; their start-up barriers therefore wait only for the readers outside the process (recorder,
+live view). Operator input (select_controller, emergency_stop, the regulator's services) goes to
+the loop as a queued command, applied at the start of its next tick, never run on the loop thread
+by a callback.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+from rclpy.lifecycle import LifecycleState, TransitionCallbackReturn
+from rclpy.node import Node
+from std_msgs.msg import Bool, String
+from std_srvs.srv import Trigger
+
+from pam_control.controller_node import ROLE as CONTROLLER_ROLE
+from pam_control.controller_node import ControllerNode
+from pam_interfaces import topics
+from pam_ros.barrier import GraphBarrier
+from pam_ros.diagnostics import Diagnostics
+from pam_ros.endpoints import message_class, role_endpoints, wall_timer
+from pam_ros.logs import ThrottledLog
+from pam_ros.params import node_kwargs
+from pam_ros.qos import qos
+
+if TYPE_CHECKING:
+    from pam_loop.cycle import ControllerSlot, LoopCycle
+    from pam_loop.process import LoopProcess
+
+PUBLISHER_CHECK_PERIOD_S = 0.2  # wall; who publishes pressure/applied (a graph query on the executor thread)
+COMMAND_WAIT_S = 0.5  # a service waits this long for the loop to apply its command
+
+
+def _ignore(*_: Any) -> None:
+    """The callback of a topic the loop gets by a direct call: no subscription is made for it."""
+
+
+class LoopPlantNode(Node):
+    """`plant_sim` / `plant_daq`: state, pressure/measured and /clock of each tick; the loop's start."""
+
+    def __init__(self, name: str, loop: LoopProcess) -> None:
+        super().__init__(name, **node_kwargs())
+        self.loop = loop
+        loop.build(self)
+        ns = loop.rig.namespace
+        self.endpoints = role_endpoints(
+            self, "plant", ns, {topics.APPLIED: _ignore}, lockstep=False, direct=(topics.APPLIED,)
+        )
+        self.state_pub = self.endpoints.publishers[topics.STATE]
+        self.measured_pub = self.endpoints.publishers[topics.MEASURED]
+        self.clock_pub = self.endpoints.publishers[topics.CLOCK]
+        self.diagnostics = Diagnostics(self, "plant_sim")
+        self.barrier = GraphBarrier(self, "plant", ns, lockstep=False, on_ready=loop.start, direct=loop.roles)
+        self.barrier.watch(self.endpoints)
+        self.applied_topic = topics.resolve(ns, topics.APPLIED)
+        self.regulator_name = f"{ns.rstrip('/')}/regulator"
+        self.publisher_timer = wall_timer(self, PUBLISHER_CHECK_PERIOD_S, self.check_applied_publishers)
+
+    @property
+    def exit_code(self) -> int:
+        """The process's exit code as `pam_ros.runner` reads it from its nodes (3: a fault, outputs safe)."""
+        return self.loop.exit_code
+
+    def check_applied_publishers(self) -> None:
+        """Only this process's regulator may publish pressure/applied: a second publisher cannot move the
+        plant (it listens to nobody), but its messages would stand in the record beside the run's, so it
+        ends the run safe, exit 3, as in the separate graph."""
+        if self.loop.done:
+            return
+        names = [
+            f"{e.node_namespace.rstrip('/')}/{e.node_name}"
+            for e in self.get_publishers_info_by_topic(self.applied_topic)
+        ]
+        foreign = [n for n in names if n != self.regulator_name and topics.UNKNOWN_NODE not in n]
+        if foreign:
+            self.loop.fault(f"pressure/applied has publishers {sorted(names)}; only {self.regulator_name} may")
+
+
+class LoopReferenceNode(Node):
+    """`reference`: the scenario's reference of each tick, on `reference`."""
+
+    def __init__(self, loop: LoopProcess) -> None:
+        super().__init__("reference", **node_kwargs())
+        ns = loop.rig.namespace
+        self.endpoints = role_endpoints(
+            self, "reference", ns, {topics.STATE: _ignore}, lockstep=False, direct=(topics.STATE,)
+        )
+        self.pub = self.endpoints.publishers[topics.REFERENCE]
+        self.barrier = GraphBarrier(self, "reference", ns, lockstep=False, direct=loop.roles)
+        self.barrier.watch(self.endpoints)
+
+
+class LoopRegulatorNode(Node):
+    """`regulator`: pressure/applied and active_controller of the loop; the operator's way in.
+
+    select_controller, emergency_stop (topic) and the `regulator/emergency_stop` and `regulator/reset`
+    services act on the loop's regulator and selector as commands of its next tick; the services
+    answer once the loop has applied them (so "safe" means written to the plant)."""
+
+    def __init__(self, loop: LoopProcess) -> None:
+        super().__init__("regulator", **node_kwargs())
+        self.loop = loop
+        self.throttled = ThrottledLog(self.get_logger())
+        ns = loop.rig.namespace
+        callbacks: dict[str, Callable[..., None]] = {
+            topics.SETPOINT: _ignore,
+            topics.SELECT_CONTROLLER: self.on_select,
+            topics.EMERGENCY_STOP: self.on_emergency_stop,
+        }
+        self.endpoints = role_endpoints(self, "regulator", ns, callbacks, lockstep=False, direct=(topics.SETPOINT,))
+        self.applied_pub = self.endpoints.publishers[topics.APPLIED]
+        self.active_pub = self.endpoints.publishers[topics.ACTIVE_CONTROLLER]
+        self.estop_sub = self.endpoints.subscriptions[topics.EMERGENCY_STOP]
+        self.reset_srv = self.create_service(Trigger, topics.resolve(ns, topics.RESET_SERVICE), self.on_reset)
+        self.estop_srv = self.create_service(
+            Trigger, topics.resolve(ns, topics.EMERGENCY_STOP_SERVICE), self.on_emergency_stop_service
+        )
+        self.diagnostics = Diagnostics(self, "regulator")
+        self.barrier = GraphBarrier(self, "regulator", ns, lockstep=False, direct=loop.roles)
+        self.barrier.watch(self.endpoints)
+        self.estop_held = False
+        self.refused_requests = 0
+        self.active_pub.publish(String(data=loop.cycle.selector.active))
+
+    def _apply(self, action: Callable[[LoopCycle, float], str]) -> str | None:
+        """Run `action` on the loop's next tick; its answer, or None if the loop did not get to it in time."""
+        done = threading.Event()
+        answer: list[str] = []
+
+        def command(cycle: LoopCycle, t_s: float) -> None:
+            answer.append(action(cycle, t_s))
+            done.set()
+
+        if not self.loop.running:  # before the first tick or after the last: nothing else touches them
+            command(self.loop.cycle, self.loop.cycle_time_s())
+            return answer[0]
+        self.loop.cycle.command(command)
+        return answer[0] if done.wait(COMMAND_WAIT_S) else None
+
+    def on_select(self, msg: String) -> None:
+        def select(cycle: LoopCycle, t_s: float) -> None:
+            try:
+                when, name = cycle.selector.request(msg.data, t_s)
+            except ValueError as err:
+                self.refused_requests += 1
+                self.throttled.error("select", f"ignored select_controller: {err}")
+                return
+            self.throttled.info("switch", f"switch requested: {name} at t={when:.3f} s")
+
+        self.loop.cycle.command(select)
+
+    def on_emergency_stop(self, msg: Bool) -> None:
+        if msg.data:
+            self.estop_held = True
+            self.loop.cycle.command(
+                lambda c, t: c.emergency_stop(t, f"emergency stop (emergency_stop topic, t={t:.3f} s)")
+            )
+            self.throttled.error(
+                "emergency_stop topic", "EMERGENCY STOP via emergency_stop topic: safe pressure, latched"
+            )
+        elif self.estop_held:
+            self.estop_held = False
+            self.throttled.warning("released", "emergency_stop released; regulator/reset may now clear the stop")
+
+    def on_emergency_stop_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Stop; answered once the loop has written the safe pressure to the plant."""
+
+        def stop(cycle: LoopCycle, t_s: float) -> str:
+            cycle.emergency_stop(t_s, f"emergency stop (regulator/emergency_stop service, t={t_s:.3f} s)")
+            return str(cycle.regulator.applied.tolist())
+
+        self.throttled.error("emergency_stop service", "EMERGENCY STOP via regulator/emergency_stop service")
+        applied = self._apply(stop)
+        response.success = applied is not None
+        response.message = (
+            f"safe pressure {applied} Pa written to the plant by the loop, latched until regulator/reset"
+            if applied is not None
+            else f"stop queued; the loop did not confirm it within {COMMAND_WAIT_S} s"
+        )
+        return response
+
+    def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        who = ", ".join(
+            sorted(
+                {
+                    f"{i.node_namespace.rstrip('/')}/{i.node_name}"
+                    for i in self.get_publishers_info_by_topic(self.estop_sub.topic_name)
+                }
+            )
+        )
+        if self.estop_held:
+            response.success = False
+            response.message = (
+                "refused: emergency_stop is still held (publish false first); emergency_stop publishers: "
+                f"{who or 'none'}"
+            )
+            return response
+
+        def reset(cycle: LoopCycle, t_s: float) -> str:
+            return cycle.regulator.reset(t_s) or ""
+
+        was = self._apply(reset)
+        response.success = was is not None
+        response.message = (
+            "the loop did not confirm the reset in time"
+            if was is None
+            else (f"cleared: {was}; emergency_stop publishers: {who or 'none'}" if was else "nothing was latched")
+        )
+        self.throttled.warning("reset", f"regulator reset ({response.message})")
+        return response
+
+
+class LoopControllerNode(ControllerNode):
+    """A controller of the loop: the lifecycle node of the separate graph, its law run by the loop.
+
+    Configure builds the law (as `ControllerNode` does) and the setpoint publisher; activate hands the
+    law to its slot of the loop (bumpless from the next tick); deactivate takes it out (the selector's
+    fallback or the regulator's watchdog takes the ticks); cleanup drops it."""
+
+    def __init__(self, name: str, slot: ControllerSlot, loop: LoopProcess) -> None:
+        self.slot = slot
+        self.loop = loop
+        super().__init__(name)
+
+    @property
+    def message_info_later(self) -> list[str]:
+        return []  # no subscriptions: the loop feeds the law
+
+    def create_endpoints(self, namespace: str, lockstep: bool) -> None:
+        entry = topics.spec(topics.SETPOINT)
+        self.setpoint_pub = self.create_lifecycle_publisher(
+            message_class(entry.msg_type), topics.resolve(namespace, entry.name), qos(entry.qos)
+        )
+        self.diagnostics = Diagnostics(self, self.controller_name)
+        self.barrier = GraphBarrier(self, CONTROLLER_ROLE, namespace, lockstep=False, direct=self.loop.roles)
+        self.barrier.watch_publisher(topics.SETPOINT, self.setpoint_pub)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        result = super().on_activate(state)
+        if self.law is not None:
+            self.slot.activate(self.law)
+        return result
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.slot.deactivate()
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.slot.deactivate()
+        self.slot.law = None
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.slot.deactivate()
+        return super().on_shutdown(state)

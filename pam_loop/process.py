@@ -1,0 +1,400 @@
+"""`rig_loop`: the realtime control loop of one rig in one process, as ros2_control's controller
+manager runs it: one loop thread, read -> update -> write by direct calls, no DDS hop in the period.
+
+    ros2 run pam_rigs rig_loop [--plant sim|daq] --ros-args -r __ns:=/pam \\
+        --params-file config/single_pam.yaml --params-file run.yaml -p rig.timing.mode:=realtime
+
+(`pam-run --mode realtime` starts a run this way by default; `--layout nodes` keeps one process per
+node, for a controller on another host or in a user's own process.) The process holds the plant
+(`plant_sim`, or `plant_daq` with `--plant daq`), the regulator, the reference and every controller
+of the run (`selector.active`, `selector.standby`, `selector.fallback` and the `selector.schedule`
+targets) as ROS nodes (`pam_loop.nodes`) with their names, parameters, lifecycle, services, topics
+and /diagnostics. Threads:
+
+- the loop thread: each period `pam_loop.cycle.LoopCycle.step` (plant, reference, laws, selector,
+  regulator, plant write), then hands the tick's record to the publishing thread, beats the lifeline
+  the guard process watches (`pam_loop.lifeline`, `pam_loop.guard`), and sleeps to the next deadline
+  (`pam_loop.pacing`); with `loop.rt_priority` N > 0 at SCHED_FIFO N, the rest of the process at its
+  own priority;
+- the publishing thread (`pam_ros.realtime_publisher`): every topic of every tick, in order, off the
+  loop's critical path; the bag gets every tick (the recorder is matched before tick 0);
+- the executor threads (`pam_ros.runner`): services, parameters, lifecycle, the start-up barriers,
+  operator topics; what they change reaches the loop as a command of its next tick.
+
+Run time `t` is the tick count times the period (the clock of the laws, the reference, the selector
+and the regulator's watchdog), so the plant simulation, which advances one period per tick, runs the
+numbers of the in-process loop whatever the scheduler does; the stamps of the messages are the
+samples' wall times, and a sample more than 1.5 periods after the one before is a missed deadline.
+"""
+
+from __future__ import annotations
+
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from rclpy.lifecycle import TransitionCallbackReturn
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from std_msgs.msg import String
+
+from pam_control.reference import load_scenario
+from pam_interfaces import messages
+from pam_interfaces.config import ConfigError
+from pam_interfaces.rig import RigConfig, rig_section
+from pam_loop.cycle import ControllerSlot, LoopCycle, LoopSource, TickRecord, make_cycle
+from pam_loop.nodes import LoopControllerNode, LoopPlantNode, LoopReferenceNode, LoopRegulatorNode
+from pam_loop.pacing import Pacer, TickTiming, raise_thread_priority, request_short_slice, tighten_timer_slack
+from pam_ros.diagnostics import percentiles
+from pam_ros.params import node_parameters, parameter
+from pam_ros.realtime_publisher import RealtimePublisher
+from pam_ros.runner import NodeSpec, run_nodes
+
+NS_PER_S = messages.NS_PER_S
+PUBLISH_BACKLOG_S = 2.0  # records the publishing thread may fall behind before ticks are dropped from topics
+FAULT_EXIT = 3  # the plant's exit code for a fault that put the outputs safe
+# How long another thread may hold the GIL once the loop thread wants it (CPython's default: 5 ms, more
+# than a 1 kHz period): the publishing and executor threads give it up within this.
+GIL_SWITCH_INTERVAL_S = 1e-4
+
+
+def controller_names(parameters: dict[str, Any]) -> list[str]:
+    """The run's controllers, active first: `selector.active`, standby, fallback, schedule targets."""
+    selector = parameters.get("selector", {})
+    rig = rig_section(parameters)
+    names = [str(selector.get("active") or rig.defaults.controller)]
+    names += [str(n) for n in selector.get("standby", []) if n]
+    names += [str(selector.get("fallback") or "")]
+    names += [str(r).partition("@")[0].strip() for r in selector.get("schedule", []) if r]
+    return list(dict.fromkeys(n for n in names if n))
+
+
+class LoopProcess:
+    """The parts of the loop process and its loop thread; built from the plant node's parameters."""
+
+    def __init__(self, plant_kind: str) -> None:
+        self.plant_kind = plant_kind
+        self.done = False
+        self.running = False
+        self.exit_code = 0
+        self.fault_reason = ""
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.k = 0
+        self.start_wall_ns = 0
+        self.priority_note = ""
+        self.nodes: dict[str, Node] = {}
+        self.controllers: dict[str, LoopControllerNode] = {}
+
+    # --- set-up (main thread, while the nodes are made) -----------------------------------
+    def build(self, node: Node) -> None:
+        """Rig, source, regulator, selector, reference and the controller slots, from `node`'s parameters."""
+        parameters = node_parameters(node)
+        self.parameters = parameters
+        self.rig: RigConfig = rig_section(parameters)
+        if self.rig.timing.lockstep:
+            raise ConfigError("rig.timing.mode", "rig_loop runs in realtime only; lockstep: pam-run's default graph")
+        timing = self.rig.timing
+        self.period_ns = round(timing.period_s * NS_PER_S)
+        duration = float(parameter(node, "run.duration_s", self.rig.defaults.duration_s))
+        self.last_tick = round(duration / timing.period_s)
+        self.rt_priority = int(parameter(node, "loop.rt_priority", 0))
+        scenario = str(parameter(node, "run.scenario", self.rig.defaults.scenario))
+        reference = load_scenario(parameters, scenario, len(self.rig.outputs))
+        names = controller_names(parameters)
+        selector_params = parameters.get("selector", {})
+        self.source = self._make_source(parameters)
+        self.cycle = make_cycle(
+            self.rig,
+            self.source,
+            reference,
+            names,
+            str(selector_params.get("fallback") or ""),
+            [str(r) for r in selector_params.get("schedule", []) if r],
+        )
+        self.slots = self.cycle.slots
+        self.roles = ("plant", "regulator", "reference", *["controller"] * len(self.slots))
+        self.timing = TickTiming(self.period_ns)
+        backlog = max(int(PUBLISH_BACKLOG_S * timing.control_rate_hz), 16)
+        self.publisher: RealtimePublisher[TickRecord] = RealtimePublisher(self.publish_tick, backlog, "pam-publish")
+        self._last_active = self.cycle.selector.active
+        self.report_dir = Path(str(parameters.get("bag", {}).get("directory", ""))).parent
+
+    def _make_source(self, parameters: dict[str, Any]) -> LoopSource:
+        if self.plant_kind == "daq":
+            from pam_hw.daq_node import DaqSource
+
+            return DaqSource(parameters, self.rig)
+        from pam_sim.plant_node import SimulatedSource
+
+        return SimulatedSource(parameters, self.rig)
+
+    def specs(self) -> list[NodeSpec[Any]]:
+        """The nodes of the process in start order: plant (builds the loop), regulator, reference."""
+        plant_name = "plant_daq" if self.plant_kind == "daq" else "plant_sim"
+
+        def make_plant() -> LoopPlantNode:
+            node = LoopPlantNode(plant_name, self)
+            self.nodes["plant"] = node
+            return node
+
+        def make_regulator() -> LoopRegulatorNode:
+            node = LoopRegulatorNode(self)
+            self.nodes["regulator"] = node
+            return node
+
+        def make_reference() -> LoopReferenceNode:
+            node = LoopReferenceNode(self)
+            self.nodes["reference"] = node
+            return node
+
+        return [
+            NodeSpec(make_plant, finished=lambda _: self.done, close=lambda _: self.close()),
+            NodeSpec(make_regulator, close=lambda n: self._flush(n, n.applied_pub, n.active_pub)),
+            NodeSpec(make_reference, close=lambda n: self._flush(n, n.pub)),
+        ]
+
+    def controller_specs(self, _: list[Node]) -> list[NodeSpec[Any]]:
+        """One lifecycle node per controller slot, configured and activated (`controller.autostart`)."""
+        specs: list[NodeSpec[Any]] = []
+        for slot in self.slots:
+
+            def make(slot: ControllerSlot = slot) -> LoopControllerNode:
+                node = LoopControllerNode(slot.name, slot, self)
+                node.result_file = str(self.report_dir / f"{slot.name}_report.yaml") if self.report_dir.name else ""
+                if node.autostart:
+                    if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                        raise node.config_error or ConfigError(f"controllers.{slot.name}", "configure failed")
+                    node.trigger_activate()
+                self.controllers[slot.name] = node
+                return node
+
+            specs.append(NodeSpec(make, close=lambda n: n.close()))
+        return specs
+
+    # --- the loop thread -------------------------------------------------------------------
+    def start(self) -> None:
+        """Tick 0 now (the plant's barrier opened: every reader outside the process is matched)."""
+        if self._thread is not None or self.done:
+            return
+        self.nodes["plant"].get_logger().info(
+            f"graph ready; realtime loop of {self.last_tick} periods at {self.rig.timing.control_rate_hz:g} Hz, "
+            f"controllers {', '.join(s.name for s in self.slots)} in this process"
+        )
+        self.publisher.start()
+        self.running = True
+        self._thread = threading.Thread(target=self._run, name="pam-loop", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        tighten_timer_slack()
+        self.priority_note = raise_thread_priority(self.rt_priority) if self.rt_priority else request_short_slice()
+        pacer = Pacer(self.period_ns)
+        self.start_wall_ns = time.time_ns()
+        pacer.start()
+        period_s = self.period_ns / NS_PER_S
+        try:
+            while not self._stop.is_set() and self.k <= self.last_tick:
+                stamp = time.time_ns()
+                record = self.cycle.step(self.k, stamp, self.k * self.period_ns / NS_PER_S)
+                self.timing.record(stamp, record.latency_ns)
+                self.publisher.put(record)
+                self.k += 1
+                if self.k <= self.last_tick:
+                    pacer.wait()
+        except RuntimeError as err:  # a DAQ fault: the source is at its safe output already
+            self._end_fault(f"plant source fault, outputs safe: {err}")
+        except Exception as err:
+            self.source.safe()
+            self._end_fault(f"loop error, outputs safe: {type(err).__name__}: {err}")
+        self.skipped = pacer.skipped
+        self.running = False
+        self.run_s = self.k * period_s
+        self.done = True
+
+    def _end_fault(self, reason: str) -> None:
+        self.fault_reason = reason
+        self.exit_code = FAULT_EXIT
+
+    def fault(self, reason: str) -> None:
+        """Outputs safe and the run over, from any thread (applied by the loop at its next tick)."""
+
+        def act(cycle: LoopCycle, t_s: float) -> None:
+            cycle.emergency_stop(t_s, reason)
+            self.source.safe()
+            self._end_fault(reason)
+            self._stop.set()
+
+        if self.running:
+            self.cycle.command(act)
+        elif not self.done:
+            self.source.safe()
+            self._end_fault(reason)
+            self.done = True
+        self.nodes["plant"].get_logger().error(reason)
+
+    def cycle_time_s(self) -> float:
+        return self.k * self.period_ns / NS_PER_S
+
+    # --- publishing (the publishing thread) -----------------------------------------------
+    def publish_tick(self, record: TickRecord) -> None:
+        """Every topic of one tick, as the separate graph publishes them."""
+        plant, reference = self.nodes["plant"], self.nodes["reference"]
+        regulator = self.nodes["regulator"]
+        assert isinstance(plant, LoopPlantNode) and isinstance(regulator, LoopRegulatorNode)
+        assert isinstance(reference, LoopReferenceNode)
+        rig, stamp, m = self.rig, record.stamp_ns, record.measurement
+        plant.state_pub.publish(messages.state_msg(stamp, rig.outputs, m.position, m.velocity, m.effort))
+        plant.measured_pub.publish(messages.pressures_msg(stamp, rig.chambers, m.pressure_pa))
+        r = record.reference
+        reference.pub.publish(messages.reference_msg(stamp, rig.outputs, r.position, r.velocity, r.acceleration))
+        for name, setpoint in record.setpoints.items():
+            node = self.controllers.get(name)
+            if node is not None and node.setpoint_pub is not None:
+                node.setpoint_pub.publish(messages.pressures_msg(stamp, rig.chambers, setpoint, name))
+        regulator.applied_pub.publish(messages.pressures_msg(stamp, rig.chambers, record.applied_pa, record.source))
+        if record.active != self._last_active:
+            self._last_active = record.active
+            regulator.active_pub.publish(String(data=record.active))
+            regulator.throttled.info(
+                "drives", f"t={record.t_s:.3f} s: controller '{record.active}' drives the regulator"
+            )
+        if record.k % rig.timing.clock_every_ticks == 0:
+            plant.clock_pub.publish(Clock(clock=messages.time_msg(stamp)))
+        if record.k % max(int(rig.timing.control_rate_hz), 1) == 0 or record.k == self.last_tick:
+            self.publish_diagnostics(record)
+
+    def publish_diagnostics(self, record: TickRecord) -> None:
+        """/diagnostics of plant, regulator and controllers (once a second of run time, and at the end)."""
+        plant, regulator = self.nodes["plant"], self.nodes["regulator"]
+        assert isinstance(plant, LoopPlantNode) and isinstance(regulator, LoopRegulatorNode)
+        stamp = messages.time_msg(record.stamp_ns)
+        wall = (record.stamp_ns - self.start_wall_ns) / NS_PER_S
+        level, message = (2, f"fault: {self.fault_reason}") if self.fault_reason else (0, "ok")
+        plant.diagnostics.publish(
+            stamp,
+            {
+                "tick": record.k,
+                "late_ticks": self.timing.late_ticks,
+                "skipped_periods": getattr(self, "skipped", 0),
+                "worst_gap_ms": f"{self.timing.worst_gap_ns / 1e6:.3f}",
+                "clamped_commands": self.cycle.plant_clamped,
+                "publisher_dropped": self.publisher.dropped,
+                "publisher_behind_max": self.publisher.most_behind,
+                "sim_time_s": f"{record.t_s:.6f}",
+                "wall_time_s": f"{wall:.3f}",
+                "real_time_factor": f"{record.t_s / wall:.3f}" if wall > 0 else "0",
+                "layout": "loop",
+                "loop_priority": self.priority_note
+                or (f"SCHED_FIFO {self.rt_priority}" if self.rt_priority else "normal"),
+            },
+            level,
+            message,
+        )
+        self._publish_regulator_diagnostics(regulator, stamp)
+        for slot in self.slots:
+            node = self.controllers.get(slot.name)
+            if node is None or node.diagnostics is None:
+                continue
+            samples, slot.compute_s = np.asarray(slot.compute_s) * 1e6, []
+            values: dict[str, Any] = {
+                "controller": slot.name,
+                "active": slot.active,
+                "ticks": slot.ticks,
+                "law_error": slot.error or "none",
+            }
+            if samples.size:
+                values["compute_us_median"] = f"{percentiles(samples, 50)[0]:.1f}"
+                values["compute_us_max"] = f"{samples.max():.1f}"
+            node.diagnostics.publish(stamp, values, 2 if slot.error else 0, slot.error or "ok")
+
+    def _publish_regulator_diagnostics(self, regulator: LoopRegulatorNode, stamp: Any) -> None:
+        core = self.cycle.regulator
+        c = core.counters
+        level, message = (1, "watchdog: stale setpoints, failing safe") if core.stale else (0, "ok")
+        if core.latched:
+            level, message = 2, f"latched safe: {core.latched_summary()}"
+        regulator.diagnostics.publish(
+            stamp,
+            {
+                "applied_pa": core.applied.tolist(),
+                "accepted": c.accepted,
+                "rejected_nonfinite": c.rejected_nonfinite,
+                "rejected_wrong_length": c.rejected_wrong_length,
+                "rejected_out_of_order": c.rejected_out_of_order,
+                "rejected_future": c.rejected_future,
+                "rejected_too_old": c.rejected_too_old,
+                "clipped": c.clipped,
+                "slew_limited": c.slew_limited,
+                "stale_events": c.stale_events,
+                "watchdog": "stale" if core.stale else "ok",
+                "active_controller": self.cycle.selector.active,
+                "latched": core.latched_summary() or "no",
+                "rejected_latched": c.rejected_latched,
+                "refused_select_requests": regulator.refused_requests,
+                "law_errors": self.cycle.law_errors,
+                **self.timing.latency_report(),
+            },
+            level,
+            message,
+        )
+
+    # --- the end ---------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop the loop (outputs safe on a DAQ), publish what is queued, flush to the recorder."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+        self.running = False
+        self.publisher.stop()
+        plant = self.nodes.get("plant")
+        close = getattr(self.source, "close", None)
+        if close is not None:
+            close()
+        if self.fault_reason and plant is not None:
+            plant.get_logger().error(self.fault_reason)
+        if isinstance(plant, LoopPlantNode):
+            self._flush(plant, plant.state_pub, plant.measured_pub, plant.clock_pub, plant.diagnostics.publisher)
+            message = f"run complete: {self.k - 1} periods" if not self.fault_reason else "run ended on a fault"
+            plant.get_logger().info(message)
+
+    @staticmethod
+    def _flush(node: Node, *publishers: Any) -> None:
+        from pam_ros.barrier import wait_acked
+
+        wait_acked(list(publishers))
+
+
+def run_loop(plant_kind: str) -> int:
+    """Run the loop process; its exit code (0 complete, 2 a configuration error, 3 a fault)."""
+    loop = LoopProcess(plant_kind)
+    sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+    code = run_nodes(loop.specs(), more=loop.controller_specs)
+    return code or loop.exit_code
+
+
+def plant_option(args: list[str]) -> str:
+    """`--plant sim|daq` among the arguments before `--ros-args` (default sim)."""
+    import argparse
+
+    parser = argparse.ArgumentParser(prog="rig_loop", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--plant", choices=("sim", "daq"), default="sim")
+    return str(parser.parse_args(args).plant)
+
+
+def main(run: Callable[[str], int] = run_loop) -> None:
+    own = sys.argv[1 : sys.argv.index("--ros-args")] if "--ros-args" in sys.argv else sys.argv[1:]
+    kind = plant_option(own)
+    if kind == "daq":
+        from pam_hw.daq_node import daq_exit_code
+
+        raise SystemExit(daq_exit_code(lambda: run(kind)))
+    raise SystemExit(run(kind))
+
+
+if __name__ == "__main__":
+    main()

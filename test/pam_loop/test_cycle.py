@@ -1,0 +1,104 @@
+"""The loop's tick by direct calls: the same numbers as the in-process reference loop, and what
+operator commands, a failing law and a deactivated controller do to who drives."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from pam_control.laws import build_law
+from pam_control.reference import load_scenario
+from pam_interfaces.rig import rig_section
+from pam_loop.cycle import TickRecord, make_cycle, run_ticks
+from pam_sim.plant_node import SimulatedSource
+from pam_tools.inprocess import run_inprocess
+
+
+def cycle_of(params: dict, controllers: tuple[str, ...] = ("pid",), **kwargs):
+    rig = rig_section(params)
+    source = SimulatedSource(params, rig)
+    cycle = make_cycle(rig, source, load_scenario(params, "steps", len(rig.outputs)), controllers, **kwargs)
+    for slot in cycle.slots:
+        slot.activate(build_law(rig, params, slot.name))
+    return rig, cycle
+
+
+def test_the_loop_runs_the_numbers_of_the_in_process_loop(single_pam_params: dict) -> None:
+    rig, cycle = cycle_of(single_pam_params)
+    records: list[TickRecord] = []
+    run_ticks(cycle, 301, round(rig.timing.period_s * 1e9), records.append)
+    reference = run_inprocess(single_pam_params, "pid", "steps", 3.0, loop="python")
+    assert len(records) == len(reference.t_s) == 301
+    assert np.array_equal(np.array([r.measurement.position for r in records]), reference.position)
+    assert np.array_equal(np.array([r.applied_pa for r in records]), reference.applied_pa)
+    assert {r.source for r in records} == {"pid"}
+
+
+def test_a_law_that_raises_stops_its_controller_and_the_watchdog_takes_the_ticks(single_pam_params: dict) -> None:
+    rig, cycle = cycle_of(single_pam_params)
+    slot = cycle.slots[0]
+    law = slot.law
+    calls = [0]
+
+    class Failing:
+        def reset(self, *args):
+            law.reset(*args)
+
+        def compute(self, *args):
+            calls[0] += 1
+            if calls[0] > 50:
+                raise ZeroDivisionError("law broke")
+            return law.compute(*args)
+
+    slot.activate(Failing())
+    records: list[TickRecord] = []
+    run_ticks(cycle, 60, round(rig.timing.period_s * 1e9), records.append)
+    sources = [r.source for r in records]
+    assert sources[:50] == ["pid"] * 50
+    assert sources[50] == "held"  # within the stale limit the last command is held
+    assert set(sources[51:]) == {"watchdog"}
+    assert np.allclose(records[-1].applied_pa, rig.limits.safe_pressure_pa)
+    assert slot.error.startswith("ZeroDivisionError: law broke") and cycle.law_errors == 1
+
+
+def test_a_deactivated_controller_gives_its_ticks_to_the_fallback_bumplessly(single_pam_params: dict) -> None:
+    rig, cycle = cycle_of(single_pam_params, ("pid", "pid_fallback"), fallback="pid_fallback")
+    records: list[TickRecord] = []
+    period_ns = round(rig.timing.period_s * 1e9)
+    run_ticks(cycle, 100, period_ns, records.append)
+    cycle.slots[0].deactivate()
+    for k in range(100, 110):
+        records.append(cycle.step(k, k * period_ns, k * period_ns / 1e9))
+    sources = [r.source for r in records]
+    assert set(sources[:100]) == {"pid"}
+    assert "pid_fallback" in sources[100:] and "watchdog" not in sources
+    jump = np.abs(np.diff([r.applied_pa[0] for r in records[98:110]])).max()
+    assert jump <= rig.limits.pressure_slew_pa_per_s * rig.timing.period_s + 1e-6
+
+
+def test_an_emergency_stop_command_holds_the_safe_pressure_until_reset(single_pam_params: dict) -> None:
+    rig, cycle = cycle_of(single_pam_params)
+    period_ns = round(rig.timing.period_s * 1e9)
+    run_ticks(cycle, 200, period_ns)
+    cycle.command(lambda c, t: c.emergency_stop(t, "test stop"))
+    stopped = [cycle.step(k, k * period_ns, k * period_ns / 1e9) for k in range(200, 210)]
+    assert {r.source for r in stopped} == {"emergency_stop"}
+    assert all(np.all(r.applied_pa == rig.limits.safe_pressure_pa) for r in stopped)
+    cycle.command(lambda c, t: c.regulator.reset(t))
+    after = [cycle.step(k, k * period_ns, k * period_ns / 1e9) for k in range(210, 215)]
+    assert {r.source for r in after} == {"pid"}
+
+
+def test_the_plant_clamps_what_would_leave_the_rig_limits(single_pam_params: dict) -> None:
+    rig, cycle = cycle_of(single_pam_params)
+    assert cycle._plant_clamp(np.array([1e9])).tolist() == [rig.limits.pressure_max_pa]
+    assert cycle._plant_clamp(np.array([np.nan])).tolist() == [rig.limits.safe_pressure_pa]
+    assert cycle.plant_clamped == 2
+
+
+@pytest.mark.parametrize("command", ["ghost", "pid@-1", "pid@nan"])
+def test_a_bad_switch_request_is_refused_and_changes_nothing(single_pam_params: dict, command: str) -> None:
+    _, cycle = cycle_of(single_pam_params)
+    with pytest.raises(ValueError):
+        cycle.selector.request(command, 0.0)
+    assert cycle.selector.active == "pid" and not cycle.selector.pending

@@ -1,0 +1,154 @@
+"""The one-process realtime loop (`pam-run --mode realtime`, `pam_loop`) over DDS, single PAM at 100 Hz.
+
+What a user and a stray see from outside the loop process: every tick in the bag with the numbers of
+the in-process loop (the loop's run time is tick x period, so the scheduler changes no number), the
+nodes' topics and services, operator commands (select_controller, the emergency stop by topic and by
+service, reset) acting on the loop's next tick, a stray's setpoints and lifecycle calls.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from pam_interfaces.rig import read_rig_file
+from pam_tools.bag import read_topics
+from pam_tools.inprocess import run_inprocess
+from test.test_attacks import CONFIG, ROLE, STEP_MAX, Rogue, stamp_s, start_run
+
+SAFE_PA = 0.0  # single_pam.yaml: rig.limits.safe_pressure_pa
+
+
+class LoopRogue(Rogue):
+    """The rogue of test_attacks on a loop run: the regulator reads no pressure/setpoint (the loop's
+    controllers hand theirs over by a direct call), so only the recorder matches that publisher."""
+
+    def join(self) -> None:
+        from std_msgs.msg import String
+
+        self.spin_until(
+            lambda: (
+                self.setpoint.get_subscription_count() >= 1
+                and all(p.get_subscription_count() >= 2 for p in (self.select, self.estop))
+                and self.reset.service_is_ready()
+                and self.estop_service.service_is_ready()
+            ),
+            what="the rogue's connections",
+        )
+        self.ready.publish(String(data=ROLE))
+
+    def lifecycle(self, node: str, transition: int) -> bool:
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        client = self.node.create_client(ChangeState, f"{node}/change_state")
+        self.spin_until(client.service_is_ready, timeout_s=10.0, what=f"{node}/change_state")
+        future = client.call_async(ChangeState.Request(transition=Transition(id=transition)))
+        self.spin_until(future.done, timeout_s=10.0, what=f"the answer of {node}/change_state")
+        return bool(future.result().success)
+
+
+def run_loop(out: Path, domain: int, duration_s: float, *extra: str) -> Any:
+    import subprocess
+    import sys
+
+    cmd = [
+        sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--mode", "realtime",
+        "--duration", str(duration_s), "--out", str(out), "--domain-id", str(domain), "--quiet", *extra,
+    ]  # fmt: skip
+    return subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=180)
+
+
+@pytest.mark.graph
+def test_a_loop_run_records_every_tick_with_the_numbers_of_the_in_process_loop(tmp_path: Path, ros_domain: int) -> None:
+    out = tmp_path / "run"
+    done = run_loop(out, ros_domain, 3.0)
+    assert done.returncode == 0, done.stderr
+    assert sorted(p.name for p in (out / "logs").iterdir()) == ["recorder.log", "rig_loop.log"]  # two processes
+    data = read_topics(out / "bag", ["/pam/state", "/pam/pressure/applied", "/pam/pressure/setpoint", "/pam/reference"])
+    states, applied = data["/pam/state"].messages, data["/pam/pressure/applied"].messages
+    counts = {topic: len(series.messages) for topic, series in data.items()}
+    assert set(counts.values()) == {301}, counts
+    assert {m.header.frame_id for m in applied} == {"pid"}
+    assert [stamp_s(m) for m in states] == [stamp_s(m) for m in applied]  # one stamp per tick, the sample's
+    reference = run_inprocess(read_rig_file(CONFIG / "single_pam.yaml"), "pid", "steps", 3.0)
+    assert np.array_equal(np.array([m.position for m in states]), reference.position)
+    assert np.array_equal(np.array([m.effort for m in applied]), reference.applied_pa)
+    gaps = np.diff([stamp_s(m) for m in states])
+    assert 0.009 < float(np.median(gaps)) < 0.011  # the wall clock's 100 Hz
+
+
+@pytest.mark.graph
+def test_operator_commands_and_a_stray_over_dds_act_on_the_loops_next_tick(tmp_path: Path, ros_domain: int) -> None:
+    """In turn: a stray's setpoints (never applied), select_controller to the standby and back, the
+    emergency stop by topic (reset refused while held), by service (answered once written), reset; the
+    active controller deactivated over its lifecycle service (the fallback drives, bumplessly), then
+    activated and selected again."""
+    from std_msgs.msg import Bool, String
+
+    out = tmp_path / "run"
+    runner = start_run(
+        out, ros_domain, "realtime", 7.0, "--standby", "pid_fallback", "--fallback", "pid_fallback", layout="loop"
+    )
+    rogue = LoopRogue(runner, lockstep=False)
+    answers: dict[str, Any] = {}
+    try:
+        rogue.join()
+        rogue.wait_run_time(0.5)
+        for _ in range(50):  # the active's name, 600 kPa, stamped now: the loop listens to no setpoint topic
+            rogue.send_setpoint(6e5, rogue.now_stamp_s())
+            rogue.spin_for(0.002)
+        rogue.wait_run_time(1.0)
+        rogue.select.publish(String(data="pid_fallback"))
+        rogue.wait_run_time(1.5)
+        rogue.select.publish(String(data="pid"))
+        rogue.wait_run_time(2.0)
+        rogue.estop.publish(Bool(data=True))
+        rogue.spin_for(0.2)
+        answers["refused"] = rogue.call(rogue.reset)
+        rogue.estop.publish(Bool(data=False))
+        rogue.spin_for(0.2)
+        answers["cleared"] = rogue.call(rogue.reset)
+        rogue.wait_run_time(3.0)
+        answers["stopped"] = rogue.call(rogue.estop_service)
+        answers["stopped_at"] = rogue.run_time_s()
+        rogue.wait_run_time(3.5)
+        answers["cleared_service"] = rogue.call(rogue.reset)
+        rogue.wait_run_time(4.0)
+        answers["deactivated"] = rogue.lifecycle("/pam/pid", 4)  # Transition.TRANSITION_DEACTIVATE
+        rogue.wait_run_time(5.0)
+        answers["activated"] = rogue.lifecycle("/pam/pid", 3)  # Transition.TRANSITION_ACTIVATE
+        rogue.select.publish(String(data="pid"))
+    finally:
+        rogue.close()
+    _, stderr = runner.communicate(timeout=120)
+    assert runner.returncode == 0, stderr
+    assert not answers["refused"].success and "still held" in answers["refused"].message
+    assert answers["cleared"].success and "emergency_stop topic" in answers["cleared"].message
+    assert answers["stopped"].success and "written to the plant" in answers["stopped"].message
+    assert answers["cleared_service"].success and "service" in answers["cleared_service"].message
+    assert answers["deactivated"] and answers["activated"]
+
+    applied = read_topics(out / "bag", ["/pam/pressure/applied"])["/pam/pressure/applied"].messages
+    t0 = stamp_s(applied[0])
+    rows = [(stamp_s(m) - t0, m.header.frame_id, m.effort[0]) for m in applied]
+    assert max(p for _, _, p in rows) <= 6e5 and 5e5 not in [p for _, _, p in rows]
+
+    def drivers(start: float, end: float) -> set[str]:
+        return {who for t, who, _ in rows if start <= t < end}
+
+    assert drivers(0.0, 0.95) == {"pid"}  # the stray's 600 kPa never applied
+    assert "pid_fallback" in drivers(1.0, 1.5) and drivers(1.6, 1.95) == {"pid"}
+    assert drivers(2.05, 2.15) == {"emergency_stop"}
+    stop = [(t, p) for t, who, p in rows if who == "emergency_stop" and t > answers["stopped_at"] - 0.1]
+    assert stop and all(p == SAFE_PA for _, p in stop)
+    assert "pid_fallback" in drivers(4.1, 4.9) and "watchdog" not in drivers(4.0, 5.0)
+    assert drivers(5.5, 7.0) == {"pid"}
+    steps = np.abs(np.diff([p for _, _, p in rows]))
+    to_safe = np.array([p == SAFE_PA for _, _, p in rows[1:]])
+    assert steps[~to_safe].max() <= STEP_MAX + 1e-6  # bumpless: every switch within the slew limit
+    time.sleep(0)  # the run is over; nothing left running (communicate returned)
