@@ -29,6 +29,7 @@ samples' wall times, and a sample more than 1.5 periods after the one before is 
 
 from __future__ import annotations
 
+import os
 import sys
 import threading
 import time
@@ -39,13 +40,13 @@ from typing import Any
 import numpy as np
 from rclpy.lifecycle import TransitionCallbackReturn
 from rclpy.node import Node
-from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
 
 from pam_control.reference import load_scenario
 from pam_interfaces import messages
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import RigConfig, rig_section
+from pam_loop import wire
 from pam_loop.cycle import ControllerSlot, LoopCycle, LoopSource, TickRecord, make_cycle
 from pam_loop.nodes import LoopControllerNode, LoopPlantNode, LoopReferenceNode, LoopRegulatorNode
 from pam_loop.pacing import Pacer, TickTiming, raise_thread_priority, request_short_slice, tighten_timer_slack
@@ -60,6 +61,19 @@ FAULT_EXIT = 3  # the plant's exit code for a fault that put the outputs safe
 # How long another thread may hold the GIL once the loop thread wants it (CPython's default: 5 ms, more
 # than a 1 kHz period): the publishing and executor threads give it up within this.
 GIL_SWITCH_INTERVAL_S = 1e-4
+
+
+def process_age_s() -> float:
+    """Wall seconds since this process started (Linux: /proc; elsewhere NaN)."""
+    try:
+        fields = Path("/proc/self/stat").read_text().rsplit(")", 1)[1].split()
+        boot = next(
+            float(line.split()[1]) for line in Path("/proc/stat").read_text().splitlines() if line.startswith("btime")
+        )
+    except (OSError, StopIteration, IndexError, ValueError):
+        return float("nan")
+    started = boot + int(fields[19]) / os.sysconf("SC_CLK_TCK")  # field 22 of stat: start time in clock ticks
+    return time.time() - started
 
 
 def controller_names(parameters: dict[str, Any]) -> list[str]:
@@ -86,6 +100,7 @@ class LoopProcess:
         self._thread: threading.Thread | None = None
         self.k = 0
         self.start_wall_ns = 0
+        self.startup_s = float("nan")  # process start to tick 0 [s]
         self.priority_note = ""
         self.nodes: dict[str, Node] = {}
         self.controllers: dict[str, LoopControllerNode] = {}
@@ -181,9 +196,11 @@ class LoopProcess:
         """Tick 0 now (the plant's barrier opened: every reader outside the process is matched)."""
         if self._thread is not None or self.done:
             return
+        self.startup_s = process_age_s()
         self.nodes["plant"].get_logger().info(
             f"graph ready; realtime loop of {self.last_tick} periods at {self.rig.timing.control_rate_hz:g} Hz, "
-            f"controllers {', '.join(s.name for s in self.slots)} in this process"
+            f"controllers {', '.join(s.name for s in self.slots)} in this process; tick 0 {self.startup_s:.2f} s "
+            "after the process started"
         )
         self.publisher.start()
         self.running = True
@@ -248,15 +265,19 @@ class LoopProcess:
         assert isinstance(plant, LoopPlantNode) and isinstance(regulator, LoopRegulatorNode)
         assert isinstance(reference, LoopReferenceNode)
         rig, stamp, m = self.rig, record.stamp_ns, record.measurement
-        plant.state_pub.publish(messages.state_msg(stamp, rig.outputs, m.position, m.velocity, m.effort))
-        plant.measured_pub.publish(messages.pressures_msg(stamp, rig.chambers, m.pressure_pa))
+        plant.state_pub.publish(
+            wire.joint_state(stamp, rig.outputs, m.position.tolist(), m.velocity.tolist(), m.effort.tolist())
+        )
+        plant.measured_pub.publish(wire.pressures(stamp, rig.chambers, m.pressure_pa.tolist()))
         r = record.reference
-        reference.pub.publish(messages.reference_msg(stamp, rig.outputs, r.position, r.velocity, r.acceleration))
+        reference.pub.publish(
+            wire.reference(stamp, rig.outputs, r.position.tolist(), r.velocity.tolist(), r.acceleration.tolist())
+        )
         for name, setpoint in record.setpoints.items():
             node = self.controllers.get(name)
             if node is not None and node.setpoint_pub is not None:
-                node.setpoint_pub.publish(messages.pressures_msg(stamp, rig.chambers, setpoint, name))
-        regulator.applied_pub.publish(messages.pressures_msg(stamp, rig.chambers, record.applied_pa, record.source))
+                node.setpoint_pub.publish(wire.pressures(stamp, rig.chambers, setpoint.tolist(), name))
+        regulator.applied_pub.publish(wire.pressures(stamp, rig.chambers, record.applied_pa.tolist(), record.source))
         if record.active != self._last_active:
             self._last_active = record.active
             regulator.active_pub.publish(String(data=record.active))
@@ -264,7 +285,7 @@ class LoopProcess:
                 "drives", f"t={record.t_s:.3f} s: controller '{record.active}' drives the regulator"
             )
         if record.k % rig.timing.clock_every_ticks == 0:
-            plant.clock_pub.publish(Clock(clock=messages.time_msg(stamp)))
+            plant.clock_pub.publish(wire.clock(stamp))
         if record.k % max(int(rig.timing.control_rate_hz), 1) == 0 or record.k == self.last_tick:
             self.publish_diagnostics(record)
 
@@ -289,6 +310,7 @@ class LoopProcess:
                 "wall_time_s": f"{wall:.3f}",
                 "real_time_factor": f"{record.t_s / wall:.3f}" if wall > 0 else "0",
                 "layout": "loop",
+                "startup_s": f"{self.startup_s:.3f}",
                 "loop_priority": self.priority_note
                 or (f"SCHED_FIFO {self.rt_priority}" if self.rt_priority else "normal"),
             },

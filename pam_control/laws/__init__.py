@@ -26,7 +26,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Mapping
-from importlib.metadata import entry_points
+from importlib.metadata import EntryPoint, entry_points
 from typing import Any, Protocol
 
 import numpy as np
@@ -60,19 +60,33 @@ class LawFactory(Protocol):
 
 
 @functools.cache  # scanning the installed distributions costs 40-300 ms; once per process
+def law_entry_points() -> dict[str, EntryPoint]:
+    """Law name -> its entry point, not loaded (loading imports the law's module and what it needs:
+    the CFTOC law alone brings casadi and scipy.signal, seconds of a process's start-up)."""
+    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+
+
+@functools.cache
+def load_law(name: str) -> LawFactory:
+    """The factory of law `name` (KeyError if no entry point has that name); its module imported once."""
+    factory: LawFactory = law_entry_points()[name].load()
+    return factory
+
+
 def available_laws() -> dict[str, LawFactory]:
-    """Law name -> factory, from the installed entry points."""
-    return {ep.name: ep.load() for ep in entry_points(group=ENTRY_POINT_GROUP)}
+    """Law name -> factory, every installed law loaded."""
+    return {name: load_law(name) for name in law_entry_points()}
 
 
 def build_law(rig: RigConfig, parameters: Mapping[str, Any], controller: str) -> ControlLaw:
-    """The law of `controllers.<controller>` in a rig parameter mapping, validated."""
+    """The law of `controllers.<controller>` in a rig parameter mapping, validated; only that law's
+    module is imported."""
     from pam_interfaces.rig import named_block
 
     block = named_block(parameters, "controllers", controller)
     prefix = f"controllers.{controller}"
     law = block.get("law")
-    laws = available_laws()
-    if law not in laws:
-        raise ConfigError(f"{prefix}.law", f"unknown law {law!r} (known: {', '.join(sorted(laws))})")
-    return laws[law](rig, block, prefix, parameters)
+    known = law_entry_points()
+    if law not in known:
+        raise ConfigError(f"{prefix}.law", f"unknown law {law!r} (known: {', '.join(sorted(known))})")
+    return load_law(str(law))(rig, block, prefix, parameters)
