@@ -135,6 +135,17 @@ def request_short_slice(slice_ns: int = SHORT_SLICE_NS) -> str:
     return ""
 
 
+def pin_thread(cpu: int) -> str:
+    """Run the calling thread on CPU `cpu` only (-1: anywhere); '' when done, else why not."""
+    if cpu < 0:
+        return ""
+    try:
+        os.sched_setaffinity(0, {cpu})
+    except (OSError, ValueError) as err:
+        return f"CPU {cpu} refused ({err}): the loop runs on any CPU"
+    return ""
+
+
 def raise_thread_priority(priority: int) -> str:
     """SCHED_FIFO `priority` for the calling thread ('' when set, else why not)."""
     if priority <= 0:

@@ -49,7 +49,14 @@ from pam_interfaces.rig import RigConfig, rig_section
 from pam_loop import wire
 from pam_loop.cycle import ControllerSlot, LoopCycle, LoopSource, TickRecord, make_cycle
 from pam_loop.nodes import LoopControllerNode, LoopPlantNode, LoopReferenceNode, LoopRegulatorNode
-from pam_loop.pacing import Pacer, TickTiming, raise_thread_priority, request_short_slice, tighten_timer_slack
+from pam_loop.pacing import (
+    Pacer,
+    TickTiming,
+    pin_thread,
+    raise_thread_priority,
+    request_short_slice,
+    tighten_timer_slack,
+)
 from pam_ros.diagnostics import percentiles
 from pam_ros.params import node_parameters, parameter
 from pam_ros.realtime_publisher import RealtimePublisher
@@ -118,6 +125,11 @@ class LoopProcess:
         duration = float(parameter(node, "run.duration_s", self.rig.defaults.duration_s))
         self.last_tick = round(duration / timing.period_s)
         self.rt_priority = int(parameter(node, "loop.rt_priority", 0))
+        self.cpu = int(parameter(node, "loop.cpu", -1))  # the loop thread's CPU (-1: any)
+        if not -1 <= self.cpu < (os.cpu_count() or 1):
+            raise ConfigError(
+                "loop.cpu", f"{self.cpu} is no CPU of this machine (0-{(os.cpu_count() or 1) - 1}, or -1)"
+            )
         scenario = str(parameter(node, "run.scenario", self.rig.defaults.scenario))
         reference = load_scenario(parameters, scenario, len(self.rig.outputs))
         names = controller_names(parameters)
@@ -209,7 +221,9 @@ class LoopProcess:
 
     def _run(self) -> None:
         tighten_timer_slack()
-        self.priority_note = raise_thread_priority(self.rt_priority) if self.rt_priority else request_short_slice()
+        notes = [raise_thread_priority(self.rt_priority) if self.rt_priority else request_short_slice()]
+        notes.append(pin_thread(self.cpu))
+        self.priority_note = "; ".join(n for n in notes if n)
         pacer = Pacer(self.period_ns)
         self.start_wall_ns = time.time_ns()
         pacer.start()

@@ -225,6 +225,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "the distributed case); lockstep is always nodes",
     )
     parser.add_argument(
+        "--loop-cpu",
+        type=int,
+        default=-1,
+        metavar="CPU",
+        help="--layout loop: run the loop thread on this CPU only (e.g. one kept free of other work, see "
+        "docs on realtime lab PCs; default: any)",
+    )
+    parser.add_argument(
         "--group",
         default="",
         metavar="ROLES",

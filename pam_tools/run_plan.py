@@ -330,6 +330,11 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     if args.fused and mode != "realtime":
         raise ConfigError("--fused", f"plant and regulator are fused in realtime only (mode {mode}); see rig_side")
     layout = choose_layout(getattr(args, "layout", None), mode, group, args.external_controllers)
+    loop_cpu = getattr(args, "loop_cpu", -1)
+    if loop_cpu != -1 and (layout != "loop" or not 0 <= loop_cpu < (os.cpu_count() or 1)):
+        raise ConfigError(
+            "--loop-cpu", f"{loop_cpu}: a CPU of this machine (0-{(os.cpu_count() or 1) - 1}), loop layout only"
+        )
     if require_rate and layout == "loop":
         raise ConfigError(
             "--require-rate",
@@ -352,7 +357,9 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     }
     controllers = () if args.external_controllers else (controller, *standby)
     if layout == "loop":
-        nodes = loop_launches(rig.namespace, args.rig, out, rt, args.rt_priority, args.plant, args.live)
+        nodes = loop_launches(
+            rig.namespace, args.rig, out, rt, args.rt_priority, args.plant, args.live, getattr(args, "loop_cpu", -1)
+        )
     else:
         nodes = node_launches(
             rig.namespace, args.rig, out, mode, group, rt, args.plant, controllers, args.live, fused=args.fused
@@ -419,6 +426,7 @@ def loop_launches(
     rt_priority: int,
     plant: str,
     live_port: int | None,
+    loop_cpu: int = -1,
 ) -> tuple[NodeLaunch, ...]:
     """The processes of a loop run: recorder, live view, and `rig_loop` (plant, regulator, reference and
     every controller), supervised as the plant. Under `--rt-priority N` the loop thread runs at
@@ -429,7 +437,7 @@ def loop_launches(
     nodes = [NodeLaunch("recorder", NODES["recorder"][0], NODES["recorder"][1], base + wall, prefix=support)]
     if live_port is not None:
         nodes.append(NodeLaunch("live", "pam-live", "pam_tools.live", (*base, "-p", f"live.port:={live_port}")))
-    loop_args = (*base, *wall, "-p", f"loop.rt_priority:={rt_priority if rt else 0}")
+    loop_args = (*base, *wall, "-p", f"loop.rt_priority:={rt_priority if rt else 0}", "-p", f"loop.cpu:={loop_cpu}")
     nodes.append(NodeLaunch("plant", "rig_loop", "pam_loop.process", loop_args, ("--plant", plant), support))
     return tuple(nodes)
 

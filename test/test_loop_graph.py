@@ -152,3 +152,37 @@ def test_operator_commands_and_a_stray_over_dds_act_on_the_loops_next_tick(tmp_p
     to_safe = np.array([p == SAFE_PA for _, _, p in rows[1:]])
     assert steps[~to_safe].max() <= STEP_MAX + 1e-6  # bumpless: every switch within the slew limit
     time.sleep(0)  # the run is over; nothing left running (communicate returned)
+
+
+@pytest.mark.graph
+def test_a_second_publisher_on_applied_ends_the_loop_run_safe(tmp_path: Path, ros_domain: int) -> None:
+    """A stray's pressure/applied cannot move the loop's plant (it reads no topic), but would stand in the
+    record beside the regulator's: the plant's check sees it within 0.2 s and ends the run, outputs safe."""
+    from sensor_msgs.msg import JointState
+
+    from pam_interfaces import messages
+    from pam_ros.qos import STREAM_QOS
+
+    out = tmp_path / "run"
+    runner = start_run(out, ros_domain, "realtime", 20.0, layout="loop")
+    rogue = LoopRogue(runner, lockstep=False)
+    try:
+        rogue.join()
+        rogue.wait_run_time(0.5)
+        pub = rogue.node.create_publisher(JointState, "/pam/pressure/applied", STREAM_QOS)
+        started = time.monotonic()
+        while runner.poll() is None and time.monotonic() - started < 15.0:
+            pub.publish(messages.pressures_msg(time.time_ns(), ["muscle"], [5e6], "rogue"))
+            rogue.spin_for(0.01)
+        ended_s = time.monotonic() - started
+    finally:
+        rogue.close()
+    _, stderr = runner.communicate(timeout=120)
+    assert runner.returncode == 1 and "exited with code 3" in stderr, stderr
+    assert ended_s < 5.0
+    log = (out / "logs" / "rig_loop.log").read_text()
+    assert "pressure/applied has publishers" in log
+    applied = read_topics(out / "bag", ["/pam/pressure/applied"])["/pam/pressure/applied"].messages
+    ours = [m for m in applied if m.header.frame_id != "rogue"]
+    assert ours[-1].header.frame_id == "emergency_stop" and ours[-1].effort[0] == SAFE_PA
+    assert max(m.effort[0] for m in ours) <= 6e5
