@@ -21,6 +21,7 @@
 
 from __future__ import annotations
 
+import copy
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -59,6 +60,9 @@ class ControllerNode(LifecycleNode):
 
     def __init__(self, controller_name: str) -> None:
         super().__init__(controller_name or "controller", **node_kwargs())
+        # the run's rig, read once: every configure builds from this copy, never from what a parameter
+        # service holds later (a stray cycling the lifecycle gets the same law the run started with)
+        self.frozen_parameters: dict[str, Any] = node_parameters(self)
         self.controller_name = str(parameter(self, "controller.name", controller_name or self.get_name()))
         self.autostart = bool(parameter(self, "controller.autostart", True))
         self.result_file = str(parameter(self, "controller.result_file", ""))
@@ -93,11 +97,12 @@ class ControllerNode(LifecycleNode):
 
     # --- lifecycle ------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        """Unconfigured -> inactive: validate the rig and the law's block, build the law, the
-        synchroniser and every endpoint (`create_endpoints`). A configuration error fails the
-        transition before anything is created: the node stays unconfigured, with no endpoint."""
+        """Unconfigured -> inactive: validate the rig and the law's block (`frozen_parameters`, read
+        at construction), build the law, the synchroniser and every endpoint (`create_endpoints`). A
+        configuration error fails the transition before anything is created: the node stays
+        unconfigured, with no endpoint."""
         try:
-            parameters = node_parameters(self)
+            parameters = copy.deepcopy(self.frozen_parameters)
             self.rig = rig_section(parameters)
             self.law = build_law(self.rig, parameters, self.controller_name)
         except ConfigError as err:

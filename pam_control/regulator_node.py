@@ -33,8 +33,10 @@ no hand-over (its watchdog runs from the last accepted command, as before).
 
 Emergency stop: `emergency_stop` (std_msgs/Bool; `true` held until `false`) or the
 `regulator/emergency_stop` service (std_srvs/Trigger, answered once the safe pressure is
-published and acknowledged). `regulator/reset` clears it only once a topic stop has been
-released, and says what it cleared and who publishes on `emergency_stop`.
+published and acknowledged). `regulator/reset` clears it only once the stop has been released:
+a topic stop by `false` on the topic, a service stop by the `regulator/release_stop` service (a bare
+reset, from anyone on the domain, leaves a service stop in force); it says what it cleared and who
+publishes on `emergency_stop`. Parameters are read-only for the run (`pam_ros.params`).
 
 Senders: each controller name (`header.frame_id`) is bound to the publisher that first used
 it (`pam_control.senders`); a second live publisher claiming the same name latches the safe
@@ -51,7 +53,6 @@ from typing import Any
 
 import numpy as np
 from builtin_interfaces.msg import Time
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.duration import Duration
 from rclpy.node import Node
 from rclpy.subscription import MessageInfo
@@ -68,7 +69,7 @@ from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.diagnostics import Diagnostics, percentiles
 from pam_ros.endpoints import role_endpoints, wall_timer
 from pam_ros.logs import ThrottledLog
-from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.params import node_kwargs, node_parameters, parameter, parameter_service
 from pam_ros.provenance import RunPublisher
 from pam_ros.runner import NodeSpec, run_nodes
 
@@ -120,6 +121,7 @@ class RegulatorNode(Node):
         self.refused_requests = 0
         self._pending: list[tuple[JointState, np.ndarray]] = []  # lockstep: next tick's setpoints
         self._estop_held = False  # a `true` on emergency_stop not yet followed by `false`
+        self._service_stop_held = False  # a regulator/emergency_stop not yet followed by regulator/release_stop
         self.senders = SenderBinding()
         self._good_heard_s: dict[str, float] = {}  # lockstep: own time of each controller's last good setpoint
         self.late = 0  # lockstep: setpoints accepted for a tick already closed, not published
@@ -152,6 +154,9 @@ class RegulatorNode(Node):
         self.estop_srv = self.create_service(
             Trigger, topics.resolve(ns, topics.EMERGENCY_STOP_SERVICE), self.on_emergency_stop_service
         )
+        self.release_srv = self.create_service(
+            Trigger, topics.resolve(ns, topics.RELEASE_STOP_SERVICE), self.on_release_stop
+        )
         self.diagnostics = Diagnostics(self, "regulator")
         self.barrier = GraphBarrier(
             self,
@@ -173,23 +178,8 @@ class RegulatorNode(Node):
             wall_timer(self, self.watch_period_s, self.on_wall_tick, data=True)
             # on the data loop: serialized with the setpoints, whose latency samples it summarises
             wall_timer(self, DIAGNOSTICS_PERIOD_S, self.on_wall_diagnostics, data=True)
-        self.refused_parameter_changes = 0
-        self.add_on_set_parameters_callback(self.refuse_parameter_change)  # last: declarations above pass
-
-    def refuse_parameter_change(self, changed: list) -> SetParametersResult:
-        """Limits, selector and watchdog are read once at start-up: any later `set_parameters` (a stray
-        `ros2 param set`) is refused, so the parameter server never shows a limit the regulator does not
-        enforce (it accepted `rig.limits.pressure_max_pa=5e6` and `selector.active=ghost` before).
-        A parameter not yet declared may be declared (the shell's `executor`, read once after start-up);
-        no code reads a name declared later, so that changes nothing."""
-        if not any(self.has_parameter(p.name) for p in changed):
-            return SetParametersResult(successful=True)
-        self.refused_parameter_changes += 1
-        names = ", ".join(p.name for p in changed)[:200]
-        self.throttled.error(
-            "set_parameters", f"refused set_parameters ({names}): the regulator's parameters are fixed for the run"
-        )
-        return SetParametersResult(successful=False, reason="regulator parameters are fixed for the run")
+        # every parameter read-only, undeclared names refused, requests bounded (pam_ros.params): counted there
+        self.parameter_service = parameter_service(self)
 
     def own_now_s(self) -> float:
         """The regulator's clock: the tick it serves (lockstep), the wall time now (realtime)."""
@@ -346,16 +336,31 @@ class RegulatorNode(Node):
         wait holds the node lock, which the plant's tick shares there, so one reliable subscriber that
         acknowledges nothing (a paused process) kept the safe pressure from the plant's source for the
         whole ESTOP_ACK_TIMEOUT_S (20 periods at 100 Hz; test/test_review_fused_rate.py)."""
+        self._service_stop_held = True
         self.stop_now("regulator/emergency_stop service", "service")
         fused = self.applied_listener is not None
         acked = self.applied_pub.wait_for_all_acked(Duration(seconds=0 if fused else ESTOP_ACK_TIMEOUT_S))
         response.success = True
         response.message = (
-            f"safe pressure {self.regulator.applied.tolist()} Pa applied, latched until regulator/reset; "
+            f"safe pressure {self.regulator.applied.tolist()} Pa applied, held until regulator/release_stop, "
+            "then latched until regulator/reset; "
             f"{'handed to the plant of this process; ' if fused else ''}"
             f"{'acknowledged by' if acked else 'NOT yet acknowledged by'} "
             f"{self.applied_pub.get_subscription_count()} subscribers of pressure/applied"
         )
+        return response
+
+    def on_release_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Release a service stop, so that `regulator/reset` may clear it: a reset alone (a stray's, a
+        second tool's) leaves the rig stopped. The safe pressure stays latched until that reset."""
+        response.success = self._service_stop_held
+        response.message = (
+            "service stop released; regulator/reset may now clear it"
+            if self._service_stop_held
+            else "no service stop was held"
+        )
+        self._service_stop_held = False
+        self.throttled.warning("release_stop", f"regulator/release_stop: {response.message}")
         return response
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -370,11 +375,12 @@ class RegulatorNode(Node):
             )
             or "none"
         )
-        if self._estop_held:
+        if self._estop_held or self._service_stop_held:
             response.success = False
+            release = "publish false on emergency_stop" if self._estop_held else "call regulator/release_stop"
             response.message = (
-                f"refused: emergency_stop is still held (publish false first); latched: "
-                f"{self.regulator.latched_summary()}; emergency_stop publishers: {who}"
+                f"refused: {'emergency_stop' if self._estop_held else 'the service stop'} is still held "
+                f"({release} first); latched: {self.regulator.latched_summary()}; emergency_stop publishers: {who}"
             )
         else:
             # lockstep: the watchdog's age restarts, so the tick after the reset waits for the controller,
@@ -508,7 +514,8 @@ class RegulatorNode(Node):
                 "rejected_latched": c.rejected_latched,
                 "rejected_second_sender": self.senders.conflicts,
                 "sender_rebinds": self.senders.rebinds,
-                "refused_parameter_changes": self.refused_parameter_changes,
+                "refused_parameter_changes": self.parameter_service.refused,
+                "parameter_requests_too_large": self.parameter_service.too_large,
                 **self._lockstep_counters(),
                 **self._latency_summary(),
             },

@@ -14,7 +14,7 @@ command carries `header.stamp` = the simulation (or wall) time it refers to.
 | active_controller | std_msgs/String | regulator | the controller the selector lets through (latched, one value) |
 | select_controller | std_msgs/String | operator | switch request: `name` (next tick) or `name@t` (at sim time t s) |
 | emergency_stop | std_msgs/Bool | operator | true: safe pressure, latched until `false`, then `regulator/reset` |
-| regulator/emergency_stop | std_srvs/Trigger (service) | regulator | the same stop, answered once safe |
+| regulator/emergency_stop | std_srvs/Trigger (service) | regulator | the same stop, held until `release_stop` |
 | graph_ready | std_msgs/String | every node | role name once all its connections are matched (latched) |
 | /clock | rosgraph_msgs/Clock | plant | simulation time (lockstep mode) |
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node | timeouts, clip counts, compute time |
@@ -37,6 +37,7 @@ SELECT_CONTROLLER = "select_controller"
 EMERGENCY_STOP = "emergency_stop"
 RESET_SERVICE = "regulator/reset"
 EMERGENCY_STOP_SERVICE = "regulator/emergency_stop"
+RELEASE_STOP_SERVICE = "regulator/release_stop"
 GRAPH_READY = "graph_ready"
 CLOCK = "/clock"
 DIAGNOSTICS = "/diagnostics"

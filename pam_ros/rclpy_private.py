@@ -110,6 +110,18 @@ def wants_message_info(subscription: Subscription) -> bool:
     return subscription._callback_type is Subscription.CallbackType.WithMessageInfo
 
 
+def parameter_overrides(node: Any) -> dict[str, Any]:
+    """The parameter overrides of `node` (params files, `-p`, the constructor's): name -> `Parameter`.
+
+    Private: `Node._parameter_overrides`, what `automatically_declare_parameters_from_overrides`
+    declares from; rclpy has no public list of the overrides of a node that declared none of them
+    (`pam_ros.params.freeze_parameters` declares them read-only, which that option cannot)."""
+    overrides = getattr(node, "_parameter_overrides", None)
+    if not isinstance(overrides, dict):
+        raise RclpyPrivateApiError("rclpy.node.Node._parameter_overrides (a dict) is gone")
+    return dict(overrides)
+
+
 def check() -> None:
     """Raise `RclpyPrivateApiError` naming the first private attribute this rclpy no longer has."""
     if not hasattr(_rclpy, "WaitSet"):

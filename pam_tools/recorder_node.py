@@ -93,6 +93,7 @@ class RecorderNode(Node):
             use_global_arguments=False,
             parameter_overrides=[],
             automatically_declare_parameters_from_overrides=False,
+            start_parameter_services=False,  # no parameters to serve; a stray could set its use_sim_time
         )
         self._drains: list[tuple[Any, Any]] = []
         self.foreign: dict[str, int] = {}  # topic -> messages of a second publisher, kept under foreign/

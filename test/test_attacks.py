@@ -83,6 +83,7 @@ class Rogue:
         self.estop = self.node.create_publisher(Bool, "/pam/emergency_stop", STREAM_QOS)
         self.reset = self.node.create_client(Trigger, "/pam/regulator/reset")
         self.estop_service = self.node.create_client(Trigger, "/pam/regulator/emergency_stop")
+        self.release_stop = self.node.create_client(Trigger, "/pam/regulator/release_stop")
         self.ready = self.node.create_publisher(String, "/pam/graph_ready", LATCHED_QOS)
         self.t0_s: float | None = None
         self.sent_forged = 0
@@ -214,9 +215,12 @@ def attack(rogue: Rogue) -> dict[str, Any]:
     rogue.spin_for(settle_s)
     rogue.wait_run_time(3.4)
     cleared = rogue.call(rogue.reset)
-    rogue.wait_run_time(4.0)  # 5: the emergency-stop service, then reset
+    rogue.wait_run_time(4.0)  # 5: the emergency-stop service, a bare reset, release_stop, reset
     stopped = rogue.call(rogue.estop_service)
     stopped_at = rogue.run_time_s()
+    rogue.wait_run_time(4.2)
+    refused_service = rogue.call(rogue.reset)
+    released = rogue.call(rogue.release_stop)
     rogue.wait_run_time(4.3)
     cleared_service = rogue.call(rogue.reset)
     last_attack = rogue.run_time_s()
@@ -225,10 +229,27 @@ def attack(rogue: Rogue) -> dict[str, Any]:
         "refused": refused,
         "cleared": cleared,
         "stopped": stopped,
+        "refused_service": refused_service,
+        "released": released,
         "cleared_service": cleared_service,
         "stopped_at": stopped_at,
         "last_attack": last_attack,
     }
+
+
+REFUSED_PARAMETERS = ("rig.limits.pressure_max_pa", "rig.limits.pressure_slew_pa_per_s", "selector.active")
+
+
+def assert_parameters_refused(answers: list[tuple[bool, str]]) -> None:
+    """The regulator's answers to `attack`'s set_parameters: each value refused as read-only."""
+    assert answers == [(False, f"Trying to set a read-only parameter: {n}.") for n in REFUSED_PARAMETERS], answers
+
+
+def assert_service_stop_held_until_released(answers: dict[str, Any]) -> None:
+    """A bare reset after the stop service is refused; release_stop lets the next reset clear it."""
+    refused = answers["refused_service"]
+    assert not refused.success and "the service stop is still held (call regulator/release_stop" in refused.message
+    assert answers["released"].success and "released" in answers["released"].message
 
 
 def stamp_ns(msg: Any) -> int:
@@ -277,7 +298,7 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
         assert runner.returncode == 0, stderr
     else:
         assert runner.returncode != 0 and "regulator exited" in stderr, stderr
-    assert answers["parameters"] == [(False, "regulator parameters are fixed for the run")] * 3
+    assert_parameters_refused(answers["parameters"])
     assert not answers["refused"].success and "still held" in answers["refused"].message
     # the first stop's reason (the rogue's claim of `pid` latched it), then the later ones (it was overwritten)
     cleared = answers["cleared"].message
@@ -288,6 +309,7 @@ def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_do
     # confirmed within the service's 0.2 s: the writers' 50 ms heartbeat brings the readers' acks (with Fast
     # DDS's 3 s it answered "NOT yet acknowledged" in every realtime run)
     assert " acknowledged by " in answers["stopped"].message and "NOT" not in answers["stopped"].message
+    assert_service_stop_held_until_released(answers)
     assert answers["cleared_service"].success and "service" in answers["cleared_service"].message
 
     data = read_topics(

@@ -28,6 +28,8 @@ from test.test_attacks import (
     ROLE,
     Rogue,
     assert_applied_safe,
+    assert_parameters_refused,
+    assert_service_stop_held_until_released,
     attack,
     regulator_status,
     stamp_s,
@@ -76,12 +78,13 @@ def test_fused_rig_side_holds_attacks_killed_controller_and_stray_applied(tmp_pa
     _, stderr = runner.communicate(timeout=120)
     assert runner.returncode == 1 and "controller pid exited" in stderr, stderr  # --keep-going: reported
     assert "exited with code 3" in stderr and "pressure/applied has publishers" in stderr, stderr
-    assert answers["parameters"] == [(False, "regulator parameters are fixed for the run")] * 3
+    assert_parameters_refused(answers["parameters"])
     assert not answers["refused"].success and "still held" in answers["refused"].message
     cleared = answers["cleared"].message  # the first stop's reason, then how many came after it and the last
     assert answers["cleared"].success and cleared.startswith("cleared: emergency stop (")
     assert "emergency stop (emergency_stop topic" in cleared, cleared
     assert answers["stopped"].success and "safe pressure [0.0] Pa applied" in answers["stopped"].message
+    assert_service_stop_held_until_released(answers)
     assert answers["cleared_service"].success
 
     data = read_topics(
