@@ -16,10 +16,11 @@ header stamps (simulation time in lockstep), and the server time follows them.
 
 Operator actions, for the run's namespace only and checked before they reach the rig:
 client publishing on `<ns>/select_controller` (a controller block of the rig, `name` or
-`name@t`) and `<ns>/emergency_stop` (std_msgs/Bool); services `<ns>/regulator/reset` and
-`<ns>/regulator/emergency_stop` (std_srvs/Trigger, JSON), forwarded to the regulator's
-services (the e-stop to the `emergency_stop` topic, waiting for the acknowledgement, where
-the regulator offers no such service). It binds to 127.0.0.1 unless told otherwise: anyone
+`name@t`) and `<ns>/emergency_stop` (std_msgs/Bool); services `<ns>/regulator/reset`,
+`<ns>/regulator/release_stop` and `<ns>/regulator/emergency_stop` (std_srvs/Trigger, JSON),
+forwarded to the regulator's services (the e-stop to the `emergency_stop` topic, waiting for
+the acknowledgement, where the regulator offers no such service; a service stop needs
+release_stop before reset). It binds to 127.0.0.1 unless told otherwise: anyone
 who reaches the port can stop the rig.
 """
 
@@ -187,8 +188,12 @@ class LiveNode(Node):
         }
         self.reset_client: TriggerClient = self.create_client(Trigger, topics.resolve(ns, topics.RESET_SERVICE))
         self.estop_client: TriggerClient = self.create_client(Trigger, topics.resolve(ns, ESTOP_SERVICE))
+        self.release_client: TriggerClient = self.create_client(
+            Trigger, topics.resolve(ns, topics.RELEASE_STOP_SERVICE)
+        )
         services = [
             Service(topics.resolve(ns, topics.RESET_SERVICE), schema=_trigger_schema(), handler=self.on_reset),
+            Service(topics.resolve(ns, topics.RELEASE_STOP_SERVICE), schema=_trigger_schema(), handler=self.on_release),
             Service(topics.resolve(ns, ESTOP_SERVICE), schema=_trigger_schema(), handler=self.on_estop),
         ]
         try:
@@ -421,6 +426,11 @@ class LiveNode(Node):
     def on_reset(self, request: ServiceRequest) -> bytes:
         success, message = self._call(self.reset_client, "reset")
         self.get_logger().warning(f"client {request.client_id}: reset -> {success}, {message}")
+        return json.dumps({"success": success, "message": message}).encode()
+
+    def on_release(self, request: ServiceRequest) -> bytes:
+        success, message = self._call(self.release_client, "release_stop")
+        self.get_logger().warning(f"client {request.client_id}: release_stop -> {success}, {message}")
         return json.dumps({"success": success, "message": message}).encode()
 
     def on_estop(self, request: ServiceRequest) -> bytes:

@@ -167,7 +167,16 @@ def rig_layout(params: dict[str, Any], rig_file: str) -> fl.Layout:
             timeout_seconds=5,
         ),
     )
-    operator = _column(_row(estop, estop_topic), _row(select, reset))
+    release = fl.ServiceCallPanel(
+        title="release the service stop (then reset)",
+        config=fl.ServiceCallConfig(
+            service_name=topics.resolve(ns, topics.RELEASE_STOP_SERVICE),
+            request_payload="{}",
+            button_text="release",
+            timeout_seconds=5,
+        ),
+    )
+    operator = _column(_row(estop, estop_topic), _row(select, release, reset))
     return fl.Layout(
         content=fl.TabContainer(
             tabs=[

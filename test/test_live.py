@@ -306,7 +306,11 @@ def test_pam_run_live_emergency_stop_and_reset_through_foxglove_services(tmp_pat
         client.publish(7, b'{"data": "pid"}')  # the active one: a valid request that changes nothing
         answer = client.call("/pam/regulator/emergency_stop", 1)
         assert answer["success"], answer
-        reset = client.call("/pam/regulator/reset", 2)
+        refused = client.call("/pam/regulator/reset", 2)  # a service stop: release_stop first
+        assert not refused["success"] and "call regulator/release_stop first" in refused["message"], refused
+        released = client.call("/pam/regulator/release_stop", 3)
+        assert released["success"], released
+        reset = client.call("/pam/regulator/reset", 4)
         assert reset["success"], reset
         client.close()
         assert run.wait(90) == 0, run.stderr.read()

@@ -180,6 +180,7 @@ def test_committed_layout_is_generated_and_names_served_fields(rig_file: Path) -
     for action in (
         f"{rig.namespace}/regulator/emergency_stop",
         f"{rig.namespace}/regulator/reset",
+        f"{rig.namespace}/regulator/release_stop",
         f"{rig.namespace}/select_controller",
     ):
         assert action in text
