@@ -42,7 +42,7 @@ from pam_interfaces.signals import Measurement, Reference
 from pam_ros.barrier import GraphBarrier, wait_acked
 from pam_ros.diagnostics import Diagnostics, percentiles
 from pam_ros.endpoints import data_subscription, message_class
-from pam_ros.params import node_kwargs, node_parameters, parameter
+from pam_ros.params import freeze_parameters, node_kwargs, node_parameters, parameter
 from pam_ros.provenance import RunPublisher
 from pam_ros.qos import qos
 from pam_ros.runner import run_node
@@ -58,8 +58,11 @@ ROLE = "controller"
 class ControllerNode(LifecycleNode):
     """One controller: a law from `controllers.<name>` adapted to the graph."""
 
+    serve_parameters = True  # False: another process serves this node's parameters (the realtime loop's)
+
     def __init__(self, controller_name: str) -> None:
         super().__init__(controller_name or "controller", **node_kwargs())
+        freeze_parameters(self, serve=self.serve_parameters)
         # the run's rig, read once: every configure builds from this copy, never from what a parameter
         # service holds later (a stray cycling the lifecycle gets the same law the run started with)
         self.frozen_parameters: dict[str, Any] = node_parameters(self)

@@ -30,7 +30,7 @@ from pam_ros.barrier import GraphBarrier
 from pam_ros.diagnostics import Diagnostics
 from pam_ros.endpoints import message_class, role_endpoints, wall_timer
 from pam_ros.logs import ThrottledLog
-from pam_ros.params import node_kwargs
+from pam_ros.params import freeze_parameters, node_kwargs
 from pam_ros.qos import qos
 
 if TYPE_CHECKING:
@@ -50,6 +50,7 @@ class LoopPlantNode(Node):
 
     def __init__(self, name: str, loop: LoopProcess) -> None:
         super().__init__(name, **node_kwargs())
+        freeze_parameters(self, serve=False)  # served by pam_loop.param_host
         self.loop = loop
         loop.build(self)
         ns = loop.rig.namespace
@@ -91,6 +92,7 @@ class LoopReferenceNode(Node):
 
     def __init__(self, loop: LoopProcess) -> None:
         super().__init__("reference", **node_kwargs())
+        freeze_parameters(self, serve=False)
         ns = loop.rig.namespace
         self.endpoints = role_endpoints(
             self, "reference", ns, {topics.STATE: _ignore}, lockstep=False, direct=(topics.STATE,)
@@ -109,6 +111,7 @@ class LoopRegulatorNode(Node):
 
     def __init__(self, loop: LoopProcess) -> None:
         super().__init__("regulator", **node_kwargs())
+        freeze_parameters(self, serve=False)
         self.loop = loop
         self.throttled = ThrottledLog(self.get_logger())
         ns = loop.rig.namespace
@@ -125,10 +128,14 @@ class LoopRegulatorNode(Node):
         self.estop_srv = self.create_service(
             Trigger, topics.resolve(ns, topics.EMERGENCY_STOP_SERVICE), self.on_emergency_stop_service
         )
+        self.release_srv = self.create_service(
+            Trigger, topics.resolve(ns, topics.RELEASE_STOP_SERVICE), self.on_release_stop
+        )
         self.diagnostics = Diagnostics(self, "regulator")
         self.barrier = GraphBarrier(self, "regulator", ns, lockstep=False, direct=loop.roles)
         self.barrier.watch(self.endpoints)
-        self.estop_held = False
+        self.estop_held = False  # a `true` on emergency_stop not yet followed by `false`
+        self.service_stop_held = False  # a regulator/emergency_stop not yet followed by regulator/release_stop
         self.refused_requests = 0
         self.active_pub.publish(String(data=loop.cycle.selector.active))
 
@@ -180,13 +187,27 @@ class LoopRegulatorNode(Node):
             return str(cycle.regulator.applied.tolist())
 
         self.throttled.error("emergency_stop service", "EMERGENCY STOP via regulator/emergency_stop service")
+        self.service_stop_held = True
         applied = self._apply(stop)
         response.success = applied is not None
         response.message = (
-            f"safe pressure {applied} Pa written to the plant by the loop, latched until regulator/reset"
+            f"safe pressure {applied} Pa written to the plant by the loop, held until regulator/release_stop, "
+            "then latched until regulator/reset"
             if applied is not None
             else f"stop queued; the loop did not confirm it within {COMMAND_WAIT_S} s"
         )
+        return response
+
+    def on_release_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        """Release a service stop, so that `regulator/reset` may clear it (a bare reset leaves it in force)."""
+        response.success = self.service_stop_held
+        response.message = (
+            "service stop released; regulator/reset may now clear it"
+            if self.service_stop_held
+            else "no service stop was held"
+        )
+        self.service_stop_held = False
+        self.throttled.warning("release_stop", f"regulator/release_stop: {response.message}")
         return response
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -198,11 +219,15 @@ class LoopRegulatorNode(Node):
                 }
             )
         )
-        if self.estop_held:
+        if self.estop_held or self.service_stop_held:
+            held, release = (
+                ("emergency_stop", "publish false on emergency_stop")
+                if self.estop_held
+                else ("the service stop", "call regulator/release_stop")
+            )
             response.success = False
             response.message = (
-                "refused: emergency_stop is still held (publish false first); emergency_stop publishers: "
-                f"{who or 'none'}"
+                f"refused: {held} is still held ({release} first); emergency_stop publishers: {who or 'none'}"
             )
             return response
 
@@ -226,6 +251,8 @@ class LoopControllerNode(ControllerNode):
     Configure builds the law (as `ControllerNode` does) and the setpoint publisher; activate hands the
     law to its slot of the loop (bumpless from the next tick); deactivate takes it out (the selector's
     fallback or the regulator's watchdog takes the ticks); cleanup drops it."""
+
+    serve_parameters = False  # served by pam_loop.param_host
 
     def __init__(self, name: str, slot: ControllerSlot, loop: LoopProcess) -> None:
         self.slot = slot

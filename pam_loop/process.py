@@ -30,7 +30,9 @@ samples' wall times, and a sample more than 1.5 periods after the one before is 
 from __future__ import annotations
 
 import os
+import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable
@@ -57,6 +59,7 @@ from pam_loop.pacing import (
     request_short_slice,
     tighten_timer_slack,
 )
+from pam_loop.param_host import parameter_table, start_param_host, write_spec
 from pam_ros.diagnostics import percentiles
 from pam_ros.params import node_parameters, parameter
 from pam_ros.realtime_publisher import RealtimePublisher
@@ -108,8 +111,10 @@ class LoopProcess:
         self.k = 0
         self.start_wall_ns = 0
         self.startup_s = float("nan")  # process start to tick 0 [s]
+        self.loop_cpu_s = 0.0  # the loop thread's CPU time so far
         self.priority_note = ""
         self.nodes: dict[str, Node] = {}
+        self.param_host: subprocess.Popen[bytes] | None = None
         self.controllers: dict[str, LoopControllerNode] = {}
 
     # --- set-up (main thread, while the nodes are made) -----------------------------------
@@ -214,10 +219,21 @@ class LoopProcess:
             f"controllers {', '.join(s.name for s in self.slots)} in this process; tick 0 {self.startup_s:.2f} s "
             "after the process started"
         )
+        self._start_param_host()
         self.publisher.start()
         self.running = True
         self._thread = threading.Thread(target=self._run, name="pam-loop", daemon=True)
         self._thread.start()
+
+    def _start_param_host(self) -> None:
+        """The nodes' parameter services, in a process of their own (`pam_loop.param_host`)."""
+        tables = {name: parameter_table(node) for name, node in self._all_nodes().items()}
+        spec = Path(tempfile.gettempdir()) / f"pam_loop_{os.getpid()}_parameters.json"
+        write_spec(spec, self.rig.namespace, os.getpid(), tables)
+        self.param_host = start_param_host(spec)
+
+    def _all_nodes(self) -> dict[str, Node]:
+        return {node.get_name(): node for node in [*self.nodes.values(), *self.controllers.values()]}
 
     def _run(self) -> None:
         tighten_timer_slack()
@@ -233,6 +249,7 @@ class LoopProcess:
                 stamp = time.time_ns()
                 record = self.cycle.step(self.k, stamp, self.k * self.period_ns / NS_PER_S)
                 self.timing.record(stamp, record.latency_ns)
+                self.loop_cpu_s = time.thread_time()
                 self.publisher.put(record)
                 self.k += 1
                 if self.k <= self.last_tick:
@@ -320,6 +337,8 @@ class LoopProcess:
                 "clamped_commands": self.cycle.plant_clamped,
                 "publisher_dropped": self.publisher.dropped,
                 "publisher_behind_max": self.publisher.most_behind,
+                "loop_thread_cpu_us_per_tick": f"{self.loop_cpu_s / max(record.k + 1, 1) * 1e6:.1f}",
+                "publisher_thread_cpu_us_per_tick": f"{self.publisher.cpu_s / max(record.k + 1, 1) * 1e6:.1f}",
                 "sim_time_s": f"{record.t_s:.6f}",
                 "wall_time_s": f"{wall:.3f}",
                 "real_time_factor": f"{record.t_s / wall:.3f}" if wall > 0 else "0",
@@ -387,6 +406,12 @@ class LoopProcess:
             self._thread.join(timeout=5.0)
         self.running = False
         self.publisher.stop()
+        if self.param_host is not None:
+            self.param_host.terminate()
+            try:
+                self.param_host.wait(5.0)
+            except subprocess.TimeoutExpired:
+                self.param_host.kill()
         plant = self.nodes.get("plant")
         close = getattr(self.source, "close", None)
         if close is not None:

@@ -52,13 +52,14 @@ SERVICE_NAMES = (
 class BoundedParameterService:
     """rclpy's parameter services for `node`, with at most `max_names` names per request."""
 
-    def __init__(self, node: Node, max_names: int = MAX_NAMES) -> None:
+    def __init__(self, node: Node, max_names: int = MAX_NAMES, served_as: str | None = None) -> None:
+        """`served_as`: the node whose parameters these are, when it is another (`pam_loop.param_host`)."""
         self._node = weakref.ref(node)
         self.max_names = max_names
         self.refused = 0  # requests refused for their size, and parameter changes refused
         self.too_large = 0  # of those, requests refused for their size
         self._log = ThrottledLog(node.get_logger())
-        name = node.get_name()
+        name = served_as or node.get_name()
         callbacks: dict[str, tuple[Any, Any]] = {
             "describe_parameters": (DescribeParameters, self._describe),
             "get_parameters": (GetParameters, self._get),

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import queue
 import threading
+import time
 from collections.abc import Callable
 from typing import Generic, TypeVar
 
@@ -32,6 +33,7 @@ class RealtimePublisher(Generic[T]):
         self.published = 0
         self.errors: list[BaseException] = []  # the first few exceptions of `publish` (it goes on)
         self.most_behind = 0  # the deepest the queue has been
+        self.cpu_s = 0.0  # CPU time of the publishing thread so far (time.thread_time)
 
     def start(self) -> None:
         self._thread.start()
@@ -62,6 +64,7 @@ class RealtimePublisher(Generic[T]):
             try:
                 self._publish(record)  # type: ignore[arg-type]
                 self.published += 1
+                self.cpu_s = time.thread_time()
             except Exception as err:
                 if len(self.errors) < 10:
                     self.errors.append(err)

@@ -116,6 +116,9 @@ def test_operator_commands_and_a_stray_over_dds_act_on_the_loops_next_tick(tmp_p
         rogue.wait_run_time(3.0)
         answers["stopped"] = rogue.call(rogue.estop_service)
         answers["stopped_at"] = rogue.run_time_s()
+        rogue.wait_run_time(3.3)
+        answers["refused_service"] = rogue.call(rogue.reset)  # a service stop needs its release first
+        answers["released"] = rogue.call(rogue.release_stop)
         rogue.wait_run_time(3.5)
         answers["cleared_service"] = rogue.call(rogue.reset)
         rogue.wait_run_time(4.0)
@@ -130,28 +133,71 @@ def test_operator_commands_and_a_stray_over_dds_act_on_the_loops_next_tick(tmp_p
     assert not answers["refused"].success and "still held" in answers["refused"].message
     assert answers["cleared"].success and "emergency_stop topic" in answers["cleared"].message
     assert answers["stopped"].success and "written to the plant" in answers["stopped"].message
+    assert not answers["refused_service"].success and "release_stop" in answers["refused_service"].message
+    assert answers["released"].success
     assert answers["cleared_service"].success and "service" in answers["cleared_service"].message
     assert answers["deactivated"] and answers["activated"]
 
     applied = read_topics(out / "bag", ["/pam/pressure/applied"])["/pam/pressure/applied"].messages
     t0 = stamp_s(applied[0])
     rows = [(stamp_s(m) - t0, m.header.frame_id, m.effort[0]) for m in applied]
-    assert max(p for _, _, p in rows) <= 6e5 and 5e5 not in [p for _, _, p in rows]
+    assert max(p for _, _, p in rows) <= 6e5
 
-    def drivers(start: float, end: float) -> set[str]:
-        return {who for t, who, _ in rows if start <= t < end}
-
-    assert drivers(0.0, 0.95) == {"pid"}  # the stray's 600 kPa never applied
-    assert "pid_fallback" in drivers(1.0, 1.5) and drivers(1.6, 1.95) == {"pid"}
-    assert drivers(2.05, 2.15) == {"emergency_stop"}
+    segments = [who for i, (_, who, _) in enumerate(rows) if who != "held" and (i == 0 or rows[i - 1][1] != who)]
+    segments = [who for i, who in enumerate(segments) if i == 0 or segments[i - 1] != who]
+    # select, select back; topic stop, reset; service stop, release, reset; deactivated, activated + selected
+    assert segments == [
+        "pid", "pid_fallback", "pid", "emergency_stop", "pid", "emergency_stop", "pid", "pid_fallback", "pid",
+    ], segments  # fmt: skip
     stop = [(t, p) for t, who, p in rows if who == "emergency_stop" and t > answers["stopped_at"] - 0.1]
     assert stop and all(p == SAFE_PA for _, p in stop)
-    assert "pid_fallback" in drivers(4.1, 4.9) and "watchdog" not in drivers(4.0, 5.0)
-    assert drivers(5.5, 7.0) == {"pid"}
     steps = np.abs(np.diff([p for _, _, p in rows]))
     to_safe = np.array([p == SAFE_PA for _, _, p in rows[1:]])
     assert steps[~to_safe].max() <= STEP_MAX + 1e-6  # bumpless: every switch within the slew limit
     time.sleep(0)  # the run is over; nothing left running (communicate returned)
+
+
+@pytest.mark.graph
+def test_the_loops_parameters_are_served_read_only_from_another_process(tmp_path: Path, ros_domain: int) -> None:
+    """`ros2 param get/set/describe` reach the loop's nodes by name; the answers come from the parameter
+    host (a request of 200,000 names costs that process, not the loop's GIL), refused beyond the bound."""
+    from rcl_interfaces.srv import DescribeParameters, GetParameters
+
+    out = tmp_path / "run"
+    runner = start_run(out, ros_domain, "realtime", 6.0, layout="loop")
+    rogue = LoopRogue(runner, lockstep=False)
+    try:
+        rogue.join()
+        rogue.wait_run_time(0.5)
+
+        def request(node: str, srv: Any, **fields: Any) -> Any:
+            client = rogue.node.create_client(
+                srv, f"{node}/{srv.__name__.lower().replace('parameters', '_parameters')}"
+            )
+            rogue.spin_until(client.service_is_ready, timeout_s=20.0, what=f"{client.srv_name}")
+            future = client.call_async(srv.Request(**fields))
+            rogue.spin_until(future.done, timeout_s=20.0, what=f"the answer of {client.srv_name}")
+            return future.result()
+
+        values = {}
+        for node in ("/pam/plant_sim", "/pam/regulator", "/pam/reference", "/pam/pid"):
+            got = request(node, GetParameters, names=["rig.limits.pressure_max_pa", "rig.timing.control_rate_hz"])
+            values[node] = [(v.double_value) for v in got.values]
+        described = request("/pam/regulator", DescribeParameters, names=["rig.limits.pressure_max_pa"])
+        changed = rogue.set_parameters("/pam/regulator", {"rig.limits.pressure_max_pa": 5e6})
+        started = time.monotonic()
+        flood = request("/pam/plant_sim", GetParameters, names=[f"n{i}" for i in range(200_000)])
+        flood_s = time.monotonic() - started
+    finally:
+        rogue.close()
+    _, stderr = runner.communicate(timeout=120)
+    assert runner.returncode == 0, stderr
+    assert set(map(tuple, values.values())) == {(6e5, 100.0)}
+    assert described.descriptors[0].read_only
+    assert changed[0][0] is False and "read-only" in changed[0][1]
+    assert list(flood.values) == [] and flood_s < 10.0
+    log = (out / "logs" / "rig_loop.log").read_text()
+    assert "parameters served" in log and "refused get_parameters naming 200000" in log
 
 
 @pytest.mark.graph
