@@ -6,11 +6,11 @@
 
 Cases (`--layouts`):
 - `inprocess`: `pam_tools.inprocess.run_inprocess` of the rig for the same simulated seconds, in a
-  process of its own (after a 0.1 s warm-up run that loads numba's kernels): CPU per period only,
-  it keeps no deadlines;
+  process of its own (after a 0.1 s warm-up run that loads numba's kernels; the loop run_inprocess
+  takes, compiled where the rig has one, is named in the row): CPU per period only, no deadlines;
 - `loop`: `pam-run --mode realtime --layout loop` (recorder + rig_loop: the period by direct calls);
 - `nodes`: `pam-run --mode realtime --layout nodes` (one process per node, DDS in the period: the
-  distributed case);
+  distributed case); both pam-run with `--no-rate-check` (the pair is a case of its own);
 - `pair`: the bare rclpy pair at the rate (`pam_tools.rate_check.measure_pair`, EventsExecutor):
   round trip p50 / p99 as its latency, CPU of both processes per ping.
 
