@@ -219,14 +219,14 @@ class LoopProcess:
             f"controllers {', '.join(s.name for s in self.slots)} in this process; tick 0 {self.startup_s:.2f} s "
             "after the process started"
         )
-        self._start_param_host()
         self.publisher.start()
         self.running = True
         self._thread = threading.Thread(target=self._run, name="pam-loop", daemon=True)
         self._thread.start()
 
-    def _start_param_host(self) -> None:
-        """The nodes' parameter services, in a process of their own (`pam_loop.param_host`)."""
+    def start_param_host(self) -> None:
+        """The nodes' parameter services, in a process of their own (`pam_loop.param_host`), started as
+        soon as every node is made: its own start-up then overlaps the barrier's, not the first ticks."""
         tables = {name: parameter_table(node) for name, node in self._all_nodes().items()}
         spec = Path(tempfile.gettempdir()) / f"pam_loop_{os.getpid()}_parameters.json"
         write_spec(spec, self.rig.namespace, os.getpid(), tables)
@@ -434,7 +434,7 @@ def run_loop(plant_kind: str) -> int:
     """Run the loop process; its exit code (0 complete, 2 a configuration error, 3 a fault)."""
     loop = LoopProcess(plant_kind)
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    code = run_nodes(loop.specs(), more=loop.controller_specs)
+    code = run_nodes(loop.specs(), more=loop.controller_specs, made=lambda _: loop.start_param_host())
     return code or loop.exit_code
 
 

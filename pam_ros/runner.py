@@ -53,11 +53,16 @@ def run_node(
     return run_nodes([NodeSpec(make_node, finished, close)])
 
 
-def run_nodes(specs: list[NodeSpec[Any]], more: Callable[[list[Node]], list[NodeSpec[Any]]] | None = None) -> int:
+def run_nodes(
+    specs: list[NodeSpec[Any]],
+    more: Callable[[list[Node]], list[NodeSpec[Any]]] | None = None,
+    made: Callable[[list[Node]], None] | None = None,
+) -> int:
     """Run several nodes in this process on one spinner; SIGINT/SIGTERM end them cleanly.
 
     `more(nodes)`: further nodes that depend on the first ones (the loop process's controllers, one
-    per controller its plant node's parameters name), made after them and run alike.
+    per controller its plant node's parameters name), made after them and run alike. `made(nodes)`:
+    called once every node is made and its executor chosen, before anything spins.
 
     Spinning is in threads (lowest latency measured here), chosen by the parameter `executor`
     (default: `$PAM_EXECUTOR`, else `split`): `split`, the data topics on their own wait loop
@@ -93,6 +98,8 @@ def run_nodes(specs: list[NodeSpec[Any]], more: Callable[[list[Node]], list[Node
             gc.collect()
             gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses in the loop
             kind = executor_choice(nodes[0])
+            if made is not None:
+                made(nodes)
         except ConfigError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
