@@ -5,7 +5,9 @@
 Per run: tracking metrics (RMSE, max and mean absolute error, IAE) and step metrics (rise,
 settling at 2 % and 5 %, overshoot, steady-state error), pressure statistics (mean, max
 rate, control effort = integral of p^2), loop timing (period jitter p99, deadline misses
-beyond 1.5 periods, worst compute time from /diagnostics), constraint counters (regulator
+beyond 1.5 periods, worst compute time from /diagnostics), who drove the steady-state ticks (the
+run's controllers' share, ticks of the watchdog, held, emergency stop and fallback, and the start-up
+delay, as pam-run's summary: `pam_tools.control_share`), constraint counters (regulator
 clips and slew limits, a law's own violations), and a plot with the phase portrait. Over
 all runs: `comparison.md` and `comparison.csv`. Works on any
 rosbag2/MCAP with the contract's topics (ours, `ros2 bag record -s mcap`, rosbags' Writer).
@@ -23,6 +25,7 @@ import numpy as np
 
 from pam_interfaces.units import PA_PER_BAR
 from pam_tools.cli import OneLineParser
+from pam_tools.control_share import context_controllers, read_control_share
 from pam_tools.run_progress import read_loop_timing
 from pam_tools.runs import load_run, plot_run, run_metrics
 
@@ -39,6 +42,13 @@ COLUMNS = (
     "control_effort_bar2_s",
     "period_jitter_p99_ms",
     "deadline_misses",
+    "controlled_pct",
+    "steady_state_ticks",
+    "watchdog_ticks",
+    "held_ticks",
+    "emergency_stop_ticks",
+    "fallback_ticks",
+    "startup_delay_s",
     "compute_us_max",
     "regulator_clipped",
     "regulator_slew_limited",
@@ -73,6 +83,22 @@ def diagnostics_summary(bag: Path) -> dict[str, float]:
             violations = sum(float(v) for k, v in values.items() if k.startswith("law.violations"))
             summary["law_violations"] = max(summary["law_violations"], violations)
     return summary
+
+
+def control_summary(bag: Path, namespace: str, context: dict[str, Any]) -> dict[str, float]:
+    """Who drove the steady-state ticks, by pam-run's rule (`pam_tools.control_share`): the run's controllers
+    and fallback from its recorded context (without one: every controller name counts), the realtime rule
+    where the context says realtime; the start-up delay on the bag's log times (NaN: never controlled)."""
+    controllers, fallback = context_controllers(context)
+    share = read_control_share(bag, namespace, controllers, fallback, realtime=context.get("mode") == "realtime")
+    delay = share.startup_delay_s
+    return {
+        "controlled_pct": share.controlled_pct,
+        "steady_state_ticks": float(share.ticks),
+        **{f"{driver}_ticks": float(share.counts[driver]) for driver in ("watchdog", "held", "emergency_stop")},
+        "fallback_ticks": float(share.counts["fallback"]),
+        "startup_delay_s": float("nan") if delay is None else delay,
+    }
 
 
 def rig_period_s(context: dict[str, Any]) -> float | None:
@@ -111,6 +137,7 @@ def summarize(bag: Path, namespace: str) -> dict[str, Any]:
         if len(dt)
         else 0.0,
         **diagnostics_summary(bag),
+        **control_summary(bag, namespace, context),
         "mean_settling_2pct_s": float(np.mean(settling)) if settling else float("nan"),
         "max_overshoot_pct": max((s["overshoot_pct"] for s in steps), default=float("nan")),
         "mean_pressure_bar": float(np.nanmean(run.applied_pa) / PA_PER_BAR),

@@ -27,3 +27,13 @@ def positive_number(text: str) -> float:
     if not (math.isfinite(value) and value > 0):
         raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
     return value
+
+
+def percent(text: str) -> float:
+    """A percentage 0-100 written as a plain decimal (`99`, `99.9`); argparse type."""
+    if not NUMBER.match(text.strip()):
+        raise argparse.ArgumentTypeError(f"expected a percentage 0-100 like 99 or 99.9, got {text!r}")
+    value = float(text)
+    if not 0.0 <= value <= 100.0:
+        raise argparse.ArgumentTypeError(f"must be a percentage 0-100, got {text!r}")
+    return value

@@ -20,13 +20,14 @@ from pathlib import Path
 
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import read_rig_file, rig_section
-from pam_tools.cli import OneLineParser, positive_number
+from pam_tools.cli import OneLineParser, percent, positive_number
+from pam_tools.control_share import DEFAULT_MIN_CONTROLLED_PCT, run_controllers
 from pam_tools.executables import CONTROLLERS, PLANTS
 from pam_tools.live_view import live_port
 from pam_tools.rate_check import CHECK_SECONDS, LEVERS, RateCheckError, available_cores, measure_pair, predict
 from pam_tools.run_directory import LOCK_NAME, RosParamDumper, RunError, claim_run_directory, write_run_files
 from pam_tools.run_plan import RunPlan, plan_run, validate
-from pam_tools.run_progress import Progress, summarise
+from pam_tools.run_progress import Progress, Verdict, summarise
 from pam_tools.supervise import report_failure, run_processes
 from pam_tools.transport import CHOICES, DEFAULT_TRANSPORT, auto_note, socket_buffer_warning
 
@@ -141,6 +142,7 @@ def run_locked(plan: RunPlan, rate_warning: str | None = None) -> int:
             f"ROS_DOMAIN_ID={plan.domain}, out {plan.out}",
             file=sys.stderr,
         )
+    launched_ns = time.time_ns()
     outcome = run_processes(
         plan, lambda: Progress(plan.env, plan.duration_s, enabled=not plan.quiet and sys.stderr.isatty())
     )
@@ -163,6 +165,12 @@ def run_locked(plan: RunPlan, rate_warning: str | None = None) -> int:
             plan.quiet,
             plan.mode,
             rate_warning,
+            Verdict(
+                tuple(run_controllers(plan.controller, plan.standby, plan.switches, plan.fallback)),
+                plan.fallback,
+                plan.min_controlled_pct,
+                launched_ns,
+            ),
         )
     except OSError as err:
         raise RunError(f"cannot write the report to {plan.out}: {err.strerror}") from None
@@ -272,6 +280,16 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "--require-rate",
         action="store_true",
         help="realtime: exit 2 before anything starts when the rate check predicts missed deadlines",
+    )
+    parser.add_argument(
+        "--min-controlled",
+        type=percent,
+        default=DEFAULT_MIN_CONTROLLED_PCT,
+        metavar="PCT",
+        help="exit 1 when the run's controllers (--controller, --standby, --switch targets; not the "
+        "--fallback) drove less than PCT %% of the steady-state ticks, the watchdog, held ticks, the fallback "
+        f"or an emergency stop the rest (default {DEFAULT_MIN_CONTROLLED_PCT:g}; 0 accepts any run, e.g. "
+        "one whose stop is the point)",
     )
     parser.add_argument(
         "--keep-going",

@@ -34,6 +34,7 @@ from pam_interfaces.config import (
 )
 from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
 from pam_tools.cli import NUMBER
+from pam_tools.control_share import DEFAULT_MIN_CONTROLLED_PCT
 from pam_tools.executables import CONTROLLER_MODULE, NODES, PLANT_EXECUTABLES, PLANTS
 from pam_tools.transport import DEFAULT_TRANSPORT, transport_environment
 
@@ -92,6 +93,7 @@ class RunPlan:
     stop_timeout_s: float = STOP_TIMEOUT_S
     rate_check: bool = False  # realtime: measure the bare rclpy pair at the rig's rate first (pam_tools.rate_check)
     require_rate: bool = False  # ... and refuse to start (exit 2) when it predicts missed deadlines
+    min_controlled_pct: float = DEFAULT_MIN_CONTROLLED_PCT  # exit 1 below this share of controlled ticks
 
     @property
     def domain(self) -> str:
@@ -371,6 +373,7 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         quiet=args.quiet,
         rate_check=mode == "realtime" and not no_rate_check,  # lockstep's rate is not the wall clock's
         require_rate=mode == "realtime" and require_rate,
+        min_controlled_pct=getattr(args, "min_controlled", DEFAULT_MIN_CONTROLLED_PCT),
     )
 
 

@@ -23,6 +23,7 @@ import numpy as np
 from pam_interfaces import topics
 from pam_interfaces.rig import MISSED_FACTOR, RigConfig
 from pam_tools import transport
+from pam_tools.control_share import DEFAULT_MIN_CONTROLLED_PCT, ControlShare, read_control_share
 
 
 class Progress:
@@ -250,17 +251,25 @@ def summarise(
     quiet: bool,
     mode: str = "lockstep",
     rate_warning: str | None = None,
+    verdict: Verdict | None = None,
 ) -> int:
-    """Metrics of the recorded run into `out` and, unless quiet, the summary; its exit code (0).
+    """Metrics of the recorded run into `out` and, unless quiet, the summary; its exit code.
 
     `mode` realtime adds the loop's timing (metrics.json `timing`) and the start-up rate check's
     outcome (`rate_warning`: the warning it printed, '' if it predicted the rate holds, None if it
-    did not run)."""
+    did not run). Who drove the steady-state ticks (`control_share`; metrics.json `control`) against
+    `verdict`: 1 with one line on stderr when the run's controllers drove less than its minimum, else 0."""
     from pam_tools.bag import iter_counts
     from pam_tools.runs import load_run, run_metrics, write_report
 
+    verdict = verdict or Verdict((controller,))
     run = load_run(bag_dir, rig.namespace)
     metrics: dict[str, Any] = run_metrics(run)
+    share = read_control_share(
+        bag_dir, rig.namespace, verdict.controllers, verdict.fallback, realtime=mode == "realtime"
+    )
+    failure = share.verdict(verdict.controllers, verdict.min_controlled_pct)
+    metrics["control"] = control_metrics(share, verdict, mode, failure)
     counts = dict(iter_counts(bag_dir))
     metrics["run"] = {
         "rig": rig.name,
@@ -308,6 +317,7 @@ def summarise(
                 + "   overshoot (%): "
                 + ", ".join(f"{s['overshoot_pct']:.1f}" for s in steps)
             )
+        print(control_line(share, metrics["control"]))
         if timing is not None:
             print(timing.line())
             print(f"  start-up rate check: {metrics['run']['rate_check']}")
@@ -323,4 +333,60 @@ def summarise(
                 "(refused by the regulator; left out of the report)"
             )
         print(f"  bag: {bag_dir}   report: {', '.join(str(f) for f in files)}")
+    if failure is not None:
+        print(f"pam-run: {failure}", file=sys.stderr)
+        return 1
     return 0
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What a run must show to pass: its own controllers drove `min_controlled_pct` % of its steady-state
+    ticks (`pam_tools.control_share`); `launched_ns`: the wall time (ns) its nodes were started, for the
+    realtime start-up figure from there."""
+
+    controllers: tuple[str, ...]
+    fallback: str = ""
+    min_controlled_pct: float = DEFAULT_MIN_CONTROLLED_PCT
+    launched_ns: int | None = None
+
+
+def control_metrics(share: ControlShare, verdict: Verdict, mode: str, failure: str | None) -> dict[str, Any]:
+    """metrics.json `control`: the share, the ticks by driver, the start-up delay and on which clock."""
+    from_launch = (
+        (share.first_controlled_log_ns - verdict.launched_ns) / 1e9
+        if mode == "realtime" and verdict.launched_ns is not None and share.first_controlled_log_ns is not None
+        else None
+    )
+    return {
+        "controllers": list(verdict.controllers),
+        "fallback": verdict.fallback,
+        "steady_state_ticks": share.ticks,
+        "controlled_pct": share.controlled_pct,
+        "ticks_by_driver": dict(share.counts),
+        "ticks_by_source": dict(share.by_source),
+        "min_controlled_pct": verdict.min_controlled_pct,
+        "passed": failure is None,
+        # first state to the first controlled applied pressure, on the bag's log times
+        "startup_delay_s": share.startup_delay_s,
+        "startup_clock": "wall" if mode == "realtime" else "sim",
+        # realtime: pam-run starting the nodes to the recorder receiving that pressure (wall)
+        "startup_from_launch_wall_s": from_launch,
+    }
+
+
+def control_line(share: ControlShare, control: Mapping[str, Any]) -> str:
+    """The summary line of who drove: the share, the other drivers, the start-up delay and its clock."""
+    delay = share.startup_delay_s
+    startup = (
+        "never drove"
+        if delay is None
+        else f"first controlled pressure {delay:.3f} s ({control['startup_clock']} time) after the first state"
+    )
+    if control["startup_from_launch_wall_s"] is not None:
+        startup += f", {control['startup_from_launch_wall_s']:.2f} s after the nodes were started"
+    verdict = "" if control["passed"] else f"  BELOW {control['min_controlled_pct']:g} %"
+    return (
+        f"  controlled {share.controlled_pct:.2f} % of {share.ticks} steady-state ticks "
+        f"({', '.join(control['controllers'])}; {share.others()}){verdict}; {startup}"
+    )

@@ -115,6 +115,19 @@ def metrics_markdown(metrics: dict[str, Any], title: str) -> str:
         f"| {track['rmse']:.6g} | {track['max_abs_error']:.6g} | {track['mean_abs_error']:.6g} | {track['iae']:.6g} |",
         "",
     ]
+    control = metrics.get("control")
+    if control:
+        drivers = control["ticks_by_driver"]
+        delay = control["startup_delay_s"]
+        lines += [
+            "| controlled (%) | steady-state ticks | watchdog | held | emergency stop | fallback "
+            f"| start-up delay ({control['startup_clock']} s) |",
+            "|---|---|---|---|---|---|---|",
+            f"| {control['controlled_pct']:.2f} | {control['steady_state_ticks']} | {drivers['watchdog']} "
+            f"| {drivers['held']} | {drivers['emergency_stop']} | {drivers['fallback']} "
+            f"| {'never controlled' if delay is None else f'{delay:.3f}'} |",
+            "",
+        ]
     steps = metrics["steps"]
     if steps:
         lines += [
