@@ -66,6 +66,8 @@ def pam_run(
             "--domain-id",
             str(domain),
             "--quiet",
+            "--min-controlled",  # a figure, not a verdict: a run the watchdog held is measured too
+            "0",
             *extra,
         ],
         check=True,

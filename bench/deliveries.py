@@ -92,6 +92,7 @@ def count(rig: str, mode: str, seconds: float, domain: int) -> list[tuple[str, s
         out = Path(tmp) / "run"
         command = [sys.executable, "-m", "pam_tools.run", str(ROOT / "config" / f"{rig}.yaml"), "--mode", mode]
         command += ["--duration", str(seconds), "--out", str(out), "--domain-id", str(domain), "--quiet"]
+        command += ["--min-controlled", "0"]  # deliveries are counted whoever drove
         run = subprocess.Popen(command, env=env)
         rclpy.init()
         probe = rclpy.create_node(PROBE)

@@ -97,6 +97,8 @@ def graph_row(rig: str, rate: float, seconds: float, domain: int) -> dict[str, f
                 str(domain),
                 "--quiet",
                 "--no-rate-check",
+                "--min-controlled",  # a figure, not a verdict: a run the watchdog held is measured too
+                "0",
             ],
             stdin=subprocess.DEVNULL,
         )

@@ -4,7 +4,8 @@
 `summarise` reads the bag back, writes metrics.json/.md and plot.png and prints the table. In
 realtime it also gives the loop's timing (`LoopTiming`: missed deadlines as the plant counted them,
 what the bag lost, sensor-to-command latency and watchdog trips from /diagnostics) and whether pam-run's
-start-up rate check warned (issue 19).
+start-up rate check warned (issue 19). In both modes: who drove the steady-state ticks and the start-up
+delay (`pam_tools.control_share`), judged against the run's `Verdict` (its exit code).
 """
 
 from __future__ import annotations

@@ -29,6 +29,9 @@ ROLE = "fault_injector"
 P_MAX, SLEW, PERIOD = 6e5, 3e6, 0.01  # single_pam.yaml: limits and 100 Hz
 STEP_MAX = SLEW * PERIOD
 NOISE_PA = 2e3  # the simulated transducer's noise and resolution, with margin (plant.sensors.pressure)
+# the attacks stop the rig (an emergency stop, a latched claim, a stray applied): pam-run's share verdict
+# would fail them, rightly; these tests judge the safety, so any share passes
+STOPS_ACCEPTED = ("--min-controlled", "0")
 
 
 def start_run(out: Path, domain: int, mode: str, duration_s: float, *extra: str) -> subprocess.Popen:
@@ -262,7 +265,7 @@ def regulator_status(diagnostics: list[Any]) -> dict[str, str]:
 @pytest.mark.parametrize("mode", ["lockstep", "realtime"])
 def test_rogue_node_cannot_seize_step_or_lock_out_the_rig(tmp_path: Path, ros_domain: int, mode: str) -> None:
     out = tmp_path / "run"
-    runner = start_run(out, ros_domain, mode, 8.0)
+    runner = start_run(out, ros_domain, mode, 8.0, *STOPS_ACCEPTED)
     rogue = Rogue(runner, lockstep=mode == "lockstep")
     try:
         rogue.join()
@@ -336,7 +339,7 @@ def test_second_publisher_on_applied_ends_the_run_safe(tmp_path: Path, ros_domai
     from pam_ros.qos import STREAM_QOS
 
     out = tmp_path / "run"
-    runner = start_run(out, ros_domain, mode, 20.0 if mode == "lockstep" else 8.0)
+    runner = start_run(out, ros_domain, mode, 20.0 if mode == "lockstep" else 8.0, *STOPS_ACCEPTED)
     rogue = Rogue(runner, lockstep=mode == "lockstep")
     sent = 0
     try:

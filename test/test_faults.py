@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -117,6 +118,15 @@ def kill_time(trial: int) -> float:
     return 1.0 + 0.73 * trial % 4.0
 
 
+def assert_verdict(stderr: str, controller: str, held: int, fallback: str = "0") -> None:
+    """pam-run's one line on the share: the killed controller drove less than 99 % of the steady-state ticks."""
+    verdict = (
+        rf"pam-run: the controller {controller} drove \d+\.\d % of the \d+ steady-state ticks "
+        rf"\(watchdog \d+, held {held}, emergency_stop 0, fallback {fallback}\): below 99 %"
+    )
+    assert re.search(verdict, stderr), stderr
+
+
 def applied_sources(out: Path) -> tuple[list[str], np.ndarray, list[str]]:
     data = read_topics(out / "bag", ["/pam/pressure/applied", "/pam/pressure/setpoint"])
     applied = data["/pam/pressure/applied"].messages
@@ -133,6 +143,7 @@ def test_killed_controller_watchdog_goes_safe_within_two_periods(tmp_path: Path,
     out, result = kill_controller_at(tmp_path, ros_domain, kill_time(trial))
     assert result.returncode == 1  # the run completes, and reports the lost controller
     assert "controller pid exited" in result.stderr
+    assert_verdict(result.stderr, "pid", held=1)
     sources, pressures, _ = applied_sources(out)
     last_controlled = max(i for i, s in enumerate(sources) if s == "pid")
     after = sources[last_controlled + 1 :]
@@ -163,6 +174,7 @@ def test_every_rig_is_safe_two_periods_after_its_last_command(
     """Each shipped rig with its own stale_periods: the controller killed, safe 2 periods after its last command."""
     out, result = kill_controller_at(tmp_path, ros_domain, 0.5, rig=rig, controller=controller, duration_s=1.0)
     assert result.returncode == 1 and f"controller {controller} exited" in result.stderr, result.stderr
+    assert_verdict(result.stderr, controller, held=1)
     data = read_topics(out / "bag", ["/pam/pressure/applied"])
     applied = data["/pam/pressure/applied"].messages
     stamps = np.array([m.header.stamp.sec + m.header.stamp.nanosec * 1e-9 for m in applied])
@@ -197,6 +209,7 @@ def test_killed_controller_fallback_takes_over(tmp_path: Path, ros_domain: int, 
         lockstep_timeout_s=1.0,
     )
     assert result.returncode == 1
+    assert_verdict(result.stderr, "pid", held=1, fallback=r"[1-9]\d*")  # the fallback's ticks are not the run's
     sources, _, _ = applied_sources(out)
     last_controlled = max(i for i, s in enumerate(sources) if s == "pid")
     after = sources[last_controlled + 1 :]
@@ -237,6 +250,8 @@ def test_plant_stopped_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros
         "--set",
         f"rig.timing.control_rate_hz={rate_hz}",
         "--no-rate-check",  # the start-up rate check has its own tests (test_rate_check.py)
+        "--min-controlled",  # the watchdog holding the paused rig is the point: any share passes
+        "0",
     ]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     log = out / "logs" / "plant_sim.log"

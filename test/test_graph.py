@@ -3,6 +3,7 @@ same numbers on every run and as the in-process loop."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
 import time
@@ -296,6 +297,12 @@ def test_analyze_compares_two_runs(two_runs: tuple[Path, Path], tmp_path: Path) 
     assert len(rows) == 2
     assert rows[0]["rmse"] == rows[1]["rmse"]  # deterministic runs compare equal
     assert (out / "run1_pid.png").stat().st_size > 0
+    # who drove, by pam-run's rule: the same figures as pam-run's metrics.json
+    control = json.loads((two_runs[0] / "metrics.json").read_text())["control"]
+    assert float(rows[0]["controlled_pct"]) == control["controlled_pct"] == 100.0
+    assert float(rows[0]["steady_state_ticks"]) == control["steady_state_ticks"] == TICKS
+    assert float(rows[0]["watchdog_ticks"]) == float(rows[0]["emergency_stop_ticks"]) == 0.0
+    assert float(rows[0]["startup_delay_s"]) == control["startup_delay_s"] == 0.0
 
 
 @pytest.mark.graph

@@ -291,6 +291,8 @@ def test_pam_run_live_emergency_stop_and_reset_through_foxglove_services(tmp_pat
             "--quiet",
             "--live",
             str(port),
+            "--min-controlled",  # the stop is the point: any share passes
+            "0",
         ],
         env=env_for(ros_domain),
         stdout=subprocess.PIPE,

@@ -26,7 +26,9 @@ def run_realtime(out: Path, domain: int, *extra: str) -> subprocess.CompletedPro
     cmd = [
         sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "pid",
         "--mode", "realtime", "--duration", "1.0", "--out", str(out), "--domain-id", str(domain),
-        "--quiet", "--no-rate-check", *extra,
+        "--quiet", "--no-rate-check",
+        "--min-controlled", "0",  # the topics and keys are judged here; the share on a shared 2-core box is not
+        *extra,
     ]  # fmt: skip
     return subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
 

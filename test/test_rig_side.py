@@ -26,6 +26,7 @@ from test.test_attacks import (
     P_MAX,
     PERIOD,
     ROLE,
+    STOPS_ACCEPTED,
     Rogue,
     assert_applied_safe,
     attack,
@@ -34,7 +35,7 @@ from test.test_attacks import (
     start_run,
 )
 
-FUSED = ("--fused", "--keep-going")
+FUSED = ("--fused", "--keep-going", *STOPS_ACCEPTED)
 
 
 def kill_controller(out: Path) -> None:
@@ -192,7 +193,10 @@ def test_fused_bad_setpoints_are_rejected_and_counted(tmp_path: Path, ros_domain
     out = tmp_path / "run"
     # plant_daq with the fake backend in the fused pair (the hardware path), the test as the controller
     fake_daq = ("--plant", "daq", "--set", "daq.backend=fake")
-    runner = start_run(out, ros_domain, "realtime", 3.0, "--fused", "--external-controllers", *fake_daq)
+    # the test is the controller and sends a bad setpoint two periods in three: the watchdog's ticks are the point
+    runner = start_run(
+        out, ros_domain, "realtime", 3.0, "--fused", "--external-controllers", *fake_daq, *STOPS_ACCEPTED
+    )
     controller = Controller()
     bad = [math.nan, math.inf, -math.inf]
     sent = {"good": 0, "nonfinite": 0, "clipped": 0}

@@ -244,9 +244,9 @@ def test_realtime_across_a_bad_link_stays_in_bounds_or_fails_safe(
     run is recorded."""
     impair(hosts, netem=(5.0, 5.0, 10.0), tbf=("1mbit", "8kb", "10ms"))
     out = tmp_path / "run"
-    result = run_two_hosts(
-        hosts, out, ros_domain, "--mode", "realtime", "--duration", "4.0", "--set", "rig.timing.control_rate_hz=50.0"
-    )  # the rig's own stale_periods (1, the bound)
+    bad_link = ("--mode", "realtime", "--duration", "4.0", "--set", "rig.timing.control_rate_hz=50.0")
+    # the rig's own stale_periods (1, the bound); the watchdog's ticks on a lossy link are the point: any share passes
+    result = run_two_hosts(hosts, out, ros_domain, *bad_link, "--min-controlled", "0")
     assert result.returncode == 0, result.stderr
     data = read_topics(out / "bag", ["/pam/state", "/pam/pressure/applied"])
     assert len(data["/pam/state"].messages) >= 150  # 4 s at 50 Hz, recorded

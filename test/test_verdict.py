@@ -123,6 +123,7 @@ def test_an_emergency_stop_mid_run_exits_1_naming_the_share_unless_accepted(tmp_
         f"pam-run: the controller pid drove {100 * drivers['controlled'] / ticks:.1f} % of the {ticks} steady-state "
         f"ticks (watchdog 0, held 0, emergency_stop {drivers['emergency_stop']}, fallback 0): below 99 %"
     ], result.stderr
+    print(lines[0])
 
     accepted = run_with_stop(tmp_path / "accepted", ros_domain, "--min-controlled", "0")
     assert accepted.returncode == 0, accepted.stderr

@@ -246,7 +246,9 @@ def pam_run(*options: str, timeout: float = 120.0) -> subprocess.CompletedProces
 
 def test_pam_run_at_10khz_warns_with_numbers_runs_and_prints_the_misses(tmp_path: Path, ros_domain: int) -> None:
     out = tmp_path / "run"
-    result = pam_run(*TEN_KHZ, "--duration", "0.02", "--out", str(out), "--domain-id", str(ros_domain))
+    # the machine misses at 10 kHz and the watchdog fills in: the warning and the misses are the point
+    accept = ("--min-controlled", "0")
+    result = pam_run(*TEN_KHZ, "--duration", "0.02", "--out", str(out), "--domain-id", str(ros_domain), *accept)
     assert result.returncode == 0, result.stderr[-2000:]
     warning = next(line for line in result.stderr.splitlines() if line.startswith("pam-run: warning: rate 10000 Hz"))
     assert "bare rclpy pair needs" in warning and "cores of" in warning and "expect missed deadlines" in warning
