@@ -55,6 +55,7 @@ class ControlShare:
     by_source: Mapping[str, int] = field(default_factory=dict)  # frame_id -> steady-state ticks
     startup_delay_s: float | None = None  # first state to the first controlled applied pressure (log times)
     first_controlled_log_ns: int | None = None  # log time of that applied pressure
+    first_state_log_ns: int | None = None  # log time of the first recorded state
 
     @property
     def controlled(self) -> int:
@@ -119,15 +120,15 @@ def control_share(
     steady = kinds[start:]
     counts = Counter(steady)
     first = next((a for a in applied if category(a.source, controllers, fallback) == "controlled"), None)
-    delay = None
-    if first is not None and len(state_log_ns):
-        delay = (first.log_ns - min(state_log_ns)) / 1e9
+    first_state = min(state_log_ns) if len(state_log_ns) else None
+    delay = None if first is None or first_state is None else (first.log_ns - first_state) / 1e9
     return ControlShare(
         ticks=len(steady),
         counts={c: counts.get(c, 0) for c in CATEGORIES},
         by_source=dict(Counter("(none)" if s is None else s for s in sources[start:])),
         startup_delay_s=delay,
         first_controlled_log_ns=None if first is None else first.log_ns,
+        first_state_log_ns=first_state,
     )
 
 

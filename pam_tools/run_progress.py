@@ -354,11 +354,11 @@ class Verdict:
 
 def control_metrics(share: ControlShare, verdict: Verdict, mode: str, failure: str | None) -> dict[str, Any]:
     """metrics.json `control`: the share, the ticks by driver, the start-up delay and on which clock."""
-    from_launch = (
-        (share.first_controlled_log_ns - verdict.launched_ns) / 1e9
-        if mode == "realtime" and verdict.launched_ns is not None and share.first_controlled_log_ns is not None
-        else None
-    )
+
+    def from_launch(log_ns: int | None) -> float | None:
+        launched = verdict.launched_ns
+        return None if mode != "realtime" or launched is None or log_ns is None else (log_ns - launched) / 1e9
+
     return {
         "controllers": list(verdict.controllers),
         "fallback": verdict.fallback,
@@ -371,8 +371,9 @@ def control_metrics(share: ControlShare, verdict: Verdict, mode: str, failure: s
         # first state to the first controlled applied pressure, on the bag's log times
         "startup_delay_s": share.startup_delay_s,
         "startup_clock": "wall" if mode == "realtime" else "sim",
-        # realtime: pam-run starting the nodes to the recorder receiving that pressure (wall)
-        "startup_from_launch_wall_s": from_launch,
+        # realtime: pam-run starting the nodes to the recorder receiving that pressure, and the first state (wall)
+        "startup_from_launch_wall_s": from_launch(share.first_controlled_log_ns),
+        "first_state_from_launch_wall_s": from_launch(share.first_state_log_ns),
     }
 
 

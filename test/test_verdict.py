@@ -64,6 +64,31 @@ def test_a_lockstep_run_its_controller_drove_passes_with_100_percent(tmp_path: P
     assert f"controlled 100.00 % of {states} steady-state ticks (pid; watchdog 0" in result.stdout
 
 
+@pytest.mark.graph
+def test_a_realtime_run_gives_its_start_up_on_the_wall_clock(tmp_path: Path, ros_domain: int) -> None:
+    """Realtime: the start-up delay from the first state and from the nodes' start, in wall seconds; the share
+    by the realtime rule (any share accepted: the rate held on a shared 2-core box is not this test's point)."""
+    out = tmp_path / "run"
+    realtime = ("--mode", "realtime", "--quiet", "--no-rate-check", "--min-controlled", "0")
+    result = subprocess.run(
+        pam_run(out, ros_domain, *realtime), capture_output=True, text=True, timeout=120, check=False
+    )
+    assert result.returncode == 0, result.stderr
+    got = control(out)
+    assert got["startup_clock"] == "wall"
+    assert 0 < got["first_state_from_launch_wall_s"] <= got["startup_from_launch_wall_s"] < 60
+    assert got["startup_delay_s"] == pytest.approx(
+        got["startup_from_launch_wall_s"] - got["first_state_from_launch_wall_s"], abs=1e-6
+    )
+    drivers = got["ticks_by_driver"]
+    assert got["steady_state_ticks"] == sum(drivers.values()) and drivers["controlled"] > 0
+    assert drivers["held"] == drivers["emergency_stop"] == drivers["fallback"] == drivers["none"] == 0
+    print(
+        f"realtime 100 Hz: nodes started -> first state {got['first_state_from_launch_wall_s']:.2f} s -> first "
+        f"controlled pressure {got['startup_delay_s']:.3f} s later; controlled {got['controlled_pct']:.1f} %"
+    )
+
+
 def run_with_stop(out: Path, domain: int, *extra: str) -> subprocess.CompletedProcess:
     """A lockstep run whose regulator gets `emergency_stop` true at sim time STOP_AT_S (held to the end)."""
     import rclpy

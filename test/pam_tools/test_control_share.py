@@ -31,7 +31,7 @@ def test_steady_state_starts_at_the_first_controlled_tick() -> None:
     share = control_share(*lockstep(["watchdog"] * 5 + ["pid"] * 95), controllers=["pid"])
     assert (share.ticks, share.controlled_pct) == (95, 100.0)
     assert share.startup_delay_s == pytest.approx(0.050)  # 5 ticks of 10 ms, first state to first command
-    assert share.first_controlled_log_ns == 50 * MS
+    assert share.first_controlled_log_ns == 50 * MS and share.first_state_log_ns == 0
 
 
 def test_each_driver_is_counted_and_the_share_is_of_steady_state() -> None:
