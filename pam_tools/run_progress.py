@@ -4,7 +4,8 @@
 `summarise` reads the bag back, writes metrics.json/.md and plot.png and prints the table. In
 realtime it also gives the loop's timing (`LoopTiming`: missed deadlines as the plant counted them,
 what the bag lost, sensor-to-command latency and watchdog trips from /diagnostics) and whether pam-run's
-start-up rate check warned (issue 19).
+start-up rate check warned (issue 19). In both modes: who drove the steady-state ticks and the start-up
+delay (`pam_tools.control_share`), judged against the run's `Verdict` (its exit code).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 from pam_interfaces import topics
 from pam_interfaces.rig import MISSED_FACTOR, RigConfig
 from pam_tools import transport
+from pam_tools.control_share import DEFAULT_MIN_CONTROLLED_PCT, ControlShare, read_control_share
 
 
 class Progress:
@@ -250,17 +252,25 @@ def summarise(
     quiet: bool,
     mode: str = "lockstep",
     rate_warning: str | None = None,
+    verdict: Verdict | None = None,
 ) -> int:
-    """Metrics of the recorded run into `out` and, unless quiet, the summary; its exit code (0).
+    """Metrics of the recorded run into `out` and, unless quiet, the summary; its exit code.
 
     `mode` realtime adds the loop's timing (metrics.json `timing`) and the start-up rate check's
     outcome (`rate_warning`: the warning it printed, '' if it predicted the rate holds, None if it
-    did not run)."""
+    did not run). Who drove the steady-state ticks (`control_share`; metrics.json `control`) against
+    `verdict`: 1 with one line on stderr when the run's controllers drove less than its minimum, else 0."""
     from pam_tools.bag import iter_counts
     from pam_tools.runs import load_run, run_metrics, write_report
 
+    verdict = verdict or Verdict((controller,))
     run = load_run(bag_dir, rig.namespace)
     metrics: dict[str, Any] = run_metrics(run)
+    share = read_control_share(
+        bag_dir, rig.namespace, verdict.controllers, verdict.fallback, realtime=mode == "realtime"
+    )
+    failure = share.verdict(verdict.controllers, verdict.min_controlled_pct)
+    metrics["control"] = control_metrics(share, verdict, mode, failure)
     counts = dict(iter_counts(bag_dir))
     metrics["run"] = {
         "rig": rig.name,
@@ -308,6 +318,7 @@ def summarise(
                 + "   overshoot (%): "
                 + ", ".join(f"{s['overshoot_pct']:.1f}" for s in steps)
             )
+        print(control_line(share, metrics["control"]))
         if timing is not None:
             print(timing.line())
             print(f"  start-up rate check: {metrics['run']['rate_check']}")
@@ -323,4 +334,61 @@ def summarise(
                 "(refused by the regulator; left out of the report)"
             )
         print(f"  bag: {bag_dir}   report: {', '.join(str(f) for f in files)}")
+    if failure is not None:
+        print(f"pam-run: {failure}", file=sys.stderr)
+        return 1
     return 0
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What a run must show to pass: its own controllers drove `min_controlled_pct` % of its steady-state
+    ticks (`pam_tools.control_share`); `launched_ns`: the wall time (ns) its nodes were started, for the
+    realtime start-up figure from there."""
+
+    controllers: tuple[str, ...]
+    fallback: str = ""
+    min_controlled_pct: float = DEFAULT_MIN_CONTROLLED_PCT
+    launched_ns: int | None = None
+
+
+def control_metrics(share: ControlShare, verdict: Verdict, mode: str, failure: str | None) -> dict[str, Any]:
+    """metrics.json `control`: the share, the ticks by driver, the start-up delay and on which clock."""
+
+    def from_launch(log_ns: int | None) -> float | None:
+        launched = verdict.launched_ns
+        return None if mode != "realtime" or launched is None or log_ns is None else (log_ns - launched) / 1e9
+
+    return {
+        "controllers": list(verdict.controllers),
+        "fallback": verdict.fallback,
+        "steady_state_ticks": share.ticks,
+        "controlled_pct": share.controlled_pct,
+        "ticks_by_driver": dict(share.counts),
+        "ticks_by_source": dict(share.by_source),
+        "min_controlled_pct": verdict.min_controlled_pct,
+        "passed": failure is None,
+        # first state to the first controlled applied pressure, on the bag's log times
+        "startup_delay_s": share.startup_delay_s,
+        "startup_clock": "wall" if mode == "realtime" else "sim",
+        # realtime: pam-run starting the nodes to the recorder receiving that pressure, and the first state (wall)
+        "startup_from_launch_wall_s": from_launch(share.first_controlled_log_ns),
+        "first_state_from_launch_wall_s": from_launch(share.first_state_log_ns),
+    }
+
+
+def control_line(share: ControlShare, control: Mapping[str, Any]) -> str:
+    """The summary line of who drove: the share, the other drivers, the start-up delay and its clock."""
+    delay = share.startup_delay_s
+    startup = (
+        "never drove"
+        if delay is None
+        else f"first controlled pressure {delay:.3f} s ({control['startup_clock']} time) after the first state"
+    )
+    if control["startup_from_launch_wall_s"] is not None:
+        startup += f", {control['startup_from_launch_wall_s']:.2f} s after the nodes were started"
+    verdict = "" if control["passed"] else f"  BELOW {control['min_controlled_pct']:g} %"
+    return (
+        f"  controlled {share.controlled_pct:.2f} % of {share.ticks} steady-state ticks "
+        f"({', '.join(control['controllers'])}; {share.others()}){verdict}; {startup}"
+    )
