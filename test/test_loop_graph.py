@@ -8,6 +8,7 @@ service, reset) acting on the loop's next tick, a stray's setpoints and lifecycl
 
 from __future__ import annotations
 
+import json
 import time
 from pathlib import Path
 from typing import Any
@@ -18,7 +19,7 @@ import pytest
 from pam_interfaces.rig import read_rig_file
 from pam_tools.bag import read_topics
 from pam_tools.inprocess import run_inprocess
-from test.test_attacks import CONFIG, ROLE, STEP_MAX, Rogue, stamp_s, start_run
+from test.test_attacks import CONFIG, ROLE, STEP_MAX, STOPS_ACCEPTED, Rogue, stamp_s, start_run
 
 SAFE_PA = 0.0  # single_pam.yaml: rig.limits.safe_pressure_pa
 
@@ -78,6 +79,8 @@ def test_a_loop_run_records_every_tick_with_the_numbers_of_the_in_process_loop(t
     reference = run_inprocess(read_rig_file(CONFIG / "single_pam.yaml"), "pid", "steps", 3.0)
     assert np.array_equal(np.array([m.position for m in states]), reference.position)
     assert np.array_equal(np.array([m.effort for m in applied]), reference.applied_pa)
+    control = json.loads((out / "metrics.json").read_text())["control"]
+    assert control["controlled_pct"] == 100.0
     gaps = np.diff([stamp_s(m) for m in states])
     assert 0.009 < float(np.median(gaps)) < 0.011  # the wall clock's 100 Hz
 
@@ -92,7 +95,16 @@ def test_operator_commands_and_a_stray_over_dds_act_on_the_loops_next_tick(tmp_p
 
     out = tmp_path / "run"
     runner = start_run(
-        out, ros_domain, "realtime", 7.0, "--standby", "pid_fallback", "--fallback", "pid_fallback", layout="loop"
+        out,
+        ros_domain,
+        "realtime",
+        7.0,
+        "--standby",
+        "pid_fallback",
+        "--fallback",
+        "pid_fallback",
+        *STOPS_ACCEPTED,  # the stops and the fallback are the point: the verdict's own tests judge them
+        layout="loop",
     )
     rogue = LoopRogue(runner, lockstep=False)
     answers: dict[str, Any] = {}
@@ -137,6 +149,10 @@ def test_operator_commands_and_a_stray_over_dds_act_on_the_loops_next_tick(tmp_p
     assert answers["released"].success
     assert answers["cleared_service"].success and "service" in answers["cleared_service"].message
     assert answers["deactivated"] and answers["activated"]
+    control = json.loads((out / "metrics.json").read_text())["control"]
+    drivers = control["ticks_by_driver"]
+    assert control["passed"] and control["min_controlled_pct"] == 0.0
+    assert drivers["emergency_stop"] > 0 and drivers["fallback"] > 0 and drivers.get("watchdog", 0) == 0
 
     applied = read_topics(out / "bag", ["/pam/pressure/applied"])["/pam/pressure/applied"].messages
     t0 = stamp_s(applied[0])
