@@ -16,7 +16,7 @@ setup(
     name=PACKAGE,
     version="0.1.0",
     packages=find_packages(
-        include=["pam_interfaces*", "pam_ros*", "pam_sim*", "pam_control*", "pam_hw*", "pam_tools*"]
+        include=["pam_interfaces*", "pam_ros*", "pam_sim*", "pam_control*", "pam_hw*", "pam_tools*", "pam_loop*"]
     ),
     package_data={"pam_tools": ["fastdds_udp_loopback.xml", "fastdds_writers.xml"]},  # pam-run's Fast DDS profiles
     data_files=[

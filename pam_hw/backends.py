@@ -1,15 +1,31 @@
 """DAQ backends behind one narrow interface: NI-DAQmx hardware, and a fake twin for tests.
 
-The bridge only ever calls `start`, `read`, `write` and `close`; every `nidaqmx` call lives
-in `NidaqmxBackend`, which imports the package lazily.
+The bridge only ever calls `start`, `read`, `write`, `kick` and `close`; every `nidaqmx` call
+lives in `NidaqmxBackend`, which imports the package lazily.
+
+`daq.watchdog: hardware` arms the device's watchdog timer (a DAQmx watchdog timer task with
+analog-output expiration states = the safe volts, timeout = the rig's stale limit); the loop
+resets it once per tick with `kick()`, and if the loop dies or stalls the device itself puts
+the outputs at the safe volts. Which devices can do that, as far as NI's manuals say:
+- AO expiration states: the CompactDAQ Ethernet chassis cDAQ-9185 and cDAQ-9189 ("Analog
+  output, digital output, and counter output channels can be configured to transition to an
+  expiration state", cDAQ-9185/9189 User Manual, Watchdog Timer,
+  https://www.ni.com/docs/en-US/bundle/cdaq-9185/page/watchdog-timer.html); timer up to
+  (2^32 - 1) x 25 ns; after expiry the chassis performs no operation until it is reset.
+- Digital lines only, no AO: X Series (PCIe/PXIe-63xx: "A watchdog timer can be set for all DIO
+  and PFI lines", X Series User Manual, Watchdog Timer) and the USB-6453.
+- Not confirmed either way (no NI page found): the USB cDAQ chassis (cDAQ-9171/9174/9178/9179),
+  M Series (e.g. the USB-6215 of `config/ankle.yaml`), the PXIe-6738/6739 AO modules. There the
+  task creation or `cfg_watchdog_ao_expir_states` raises and `start` says so (DaqFaultError).
 """
 
 from __future__ import annotations
 
 import contextlib
 import math
-from collections.abc import Callable
-from typing import Protocol
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from typing import Any, Protocol
 
 from pam_hw.channels import DaqConfig
 
@@ -25,7 +41,14 @@ class DaqFaultError(RuntimeError):
 class DaqBackend(Protocol):
     overruns: int
 
-    def start(self, config: DaqConfig, rate_hz: float) -> None: ...
+    def start(self, config: DaqConfig, rate_hz: float, safe_volts: Mapping[str, float] | None = None) -> None:
+        """Open the tasks; with `config.watchdog == "hardware"` first arm the device watchdog
+        (expiration states `safe_volts`, timeout `config.watchdog_timeout_s`)."""
+        ...
+
+    def kick(self) -> None:
+        """Reset the device watchdog timer: once per tick, after the write (no-op without one)."""
+        ...
 
     def read(self) -> tuple[dict[str, float], dict[str, int]]:
         """Latest analog input volts by channel name, encoder counts by name."""
@@ -43,8 +66,9 @@ class NidaqmxBackend:
     def __init__(self) -> None:
         self.overruns = 0
         self._tasks: list = []
+        self.watchdog: Any = None
 
-    def start(self, config: DaqConfig, rate_hz: float) -> None:
+    def start(self, config: DaqConfig, rate_hz: float, safe_volts: Mapping[str, float] | None = None) -> None:
         try:
             import nidaqmx
             from nidaqmx.constants import (
@@ -64,6 +88,8 @@ class NidaqmxBackend:
             options["grpc_options"] = GrpcSessionOptions(
                 grpc_channel=grpc.insecure_channel(config.grpc_server), session_name="pam_rigs"
             )
+        if config.watchdog == "hardware":  # first: a cDAQ chassis starts it only with no other task running
+            self.watchdog = _start_watchdog(config, require_safe_volts(config, safe_volts), options)
         try:
             self.ai = nidaqmx.Task(**options)
             self._tasks.append(self.ai)
@@ -129,11 +155,64 @@ class NidaqmxBackend:
         except nidaqmx.errors.DaqError as err:
             raise DaqFaultError(str(err)) from None
 
+    def kick(self) -> None:
+        if self.watchdog is None:
+            return
+        import nidaqmx
+
+        try:
+            self.watchdog.reset_timer()
+        except nidaqmx.errors.DaqError as err:
+            raise DaqFaultError(f"watchdog reset failed: {err}") from None
+
     def close(self) -> None:
         for task in self._tasks:
             with contextlib.suppress(Exception):  # best effort: the outputs were made safe before
                 task.close()
         self._tasks.clear()
+        if self.watchdog is not None:  # last: closing it disarms the device watchdog
+            with contextlib.suppress(Exception):
+                self.watchdog.close()
+            self.watchdog = None
+
+
+def require_safe_volts(config: DaqConfig, safe_volts: Mapping[str, float] | None) -> dict[str, float]:
+    missing = [name for name in config.analog_outputs if safe_volts is None or name not in safe_volts]
+    if missing:
+        raise DaqFaultError(f"daq.watchdog: hardware needs the safe volts of every output; none for {missing[0]!r}")
+    assert safe_volts is not None
+    if not config.watchdog_timeout_s > 0.0:
+        raise DaqFaultError("daq.watchdog_timeout_s: not resolved to the rig's stale limit before start")
+    return {name: float(safe_volts[name]) for name in config.analog_outputs}
+
+
+def _start_watchdog(config: DaqConfig, safe_volts: dict[str, float], options: dict) -> Any:
+    """A started DAQmx watchdog timer task whose expiration puts every AO at its safe volts."""
+    import nidaqmx
+    from nidaqmx.constants import WatchdogAOExpirState
+    from nidaqmx.system.watchdog import AOExpirationState, WatchdogTask
+
+    task = None
+    try:
+        task = WatchdogTask(config.device, timeout=config.watchdog_timeout_s, **options)
+        task.cfg_watchdog_ao_expir_states(
+            [
+                AOExpirationState(f"{config.device}/{output.physical}", safe_volts[name], WatchdogAOExpirState.VOLTAGE)
+                for name, output in config.analog_outputs.items()
+            ]
+        )
+        task.start()
+    except nidaqmx.errors.DaqNotFoundError as err:
+        raise DaqNotFoundError(str(err)) from None
+    except nidaqmx.errors.DaqError as err:
+        if task is not None:
+            with contextlib.suppress(Exception):
+                task.close()
+        raise DaqFaultError(
+            f"device {config.device} refused a watchdog timer task with analog-output expiration states ({err}); "
+            "only some devices have them (cDAQ-9185/9189, see pam_hw.backends): set daq.watchdog: none"
+        ) from None
+    return task
 
 
 class FakeDaqBackend:
@@ -160,10 +239,29 @@ class FakeDaqBackend:
         self.closed = False
         self._last_volts: dict[str, float] = {}
         self._frozen: float | None = None
+        self._names: list[str] = []
+        self.device: Any = None  # pam_hw.fake_device.FakeDaqDevice when daq.fake_device is set
+        self.watchdog: Any = None
 
-    def start(self, config: DaqConfig, rate_hz: float) -> None:
+    def start(self, config: DaqConfig, rate_hz: float, safe_volts: Mapping[str, float] | None = None) -> None:
+        """With `config.fake_device`, the outputs (and the watchdog) live in that shared-memory device."""
         self.started = True
         self._last_volts = dict.fromkeys(config.analog_outputs, 0.0)
+        self._names = list(config.analog_outputs)
+        if config.fake_device:
+            from pam_hw.fake_device import AO_VOLTAGE, FakeDaqDevice, FakeWatchdogTask
+
+            physical = [f"{config.device}/{o.physical}" for o in config.analog_outputs.values()]
+            self.device = FakeDaqDevice.create(Path(config.fake_device), physical)
+            if config.watchdog == "hardware":
+                volts = require_safe_volts(config, safe_volts)
+                self.watchdog = FakeWatchdogTask(self.device, timeout=config.watchdog_timeout_s)
+                self.watchdog.cfg_watchdog_ao_expir_states(
+                    [_Expiration(p, volts[n], AO_VOLTAGE) for p, n in zip(physical, self._names, strict=True)]
+                )
+                self.watchdog.start()
+        elif config.watchdog == "hardware":
+            raise DaqFaultError("daq.watchdog: hardware on the fake backend needs daq.fake_device (a device file)")
 
     def read(self) -> tuple[dict[str, float], dict[str, int]]:
         self.reads += 1
@@ -172,6 +270,8 @@ class FakeDaqBackend:
             raise DaqFaultError("read timed out (injected)")
         if faulty and self.fault == "removed":
             raise DaqFaultError("device removed (injected)")
+        if self.device is not None:  # what the pins carry: the expiration states once the watchdog expired
+            self._last_volts = dict(zip(self._names, self.device.outputs(), strict=True))
         volts, counts = self.plant_step(self._last_volts)
         if faulty and self.fault == "nan":
             volts[self.fault_channel] = math.nan
@@ -183,6 +283,27 @@ class FakeDaqBackend:
     def write(self, volts: dict[str, float]) -> None:
         self.writes.append(dict(volts))
         self._last_volts = dict(volts)
+        if self.device is not None:
+            from pam_hw.fake_device import FakeDeviceError
+
+            try:
+                self.device.write_ao([volts[name] for name in self._names])
+            except FakeDeviceError as err:
+                raise DaqFaultError(str(err)) from None
+
+    def kick(self) -> None:
+        if self.watchdog is not None:
+            self.watchdog.reset_timer()
 
     def close(self) -> None:
         self.closed = True
+        if self.watchdog is not None:
+            self.watchdog.close()
+            self.watchdog = None
+
+
+class _Expiration:
+    """The fields of `nidaqmx.system.watchdog.AOExpirationState`, without importing nidaqmx."""
+
+    def __init__(self, physical_channel: str, expiration_state: float, output_type: int) -> None:
+        self.physical_channel, self.expiration_state, self.output_type = physical_channel, expiration_state, output_type

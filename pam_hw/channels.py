@@ -11,6 +11,7 @@ Channels are keyed by name (ROS parameter files cannot hold lists of mappings):
         ankle_encoder: {physical: ctr0, counts_per_rev: 4096, output_index: 0}
       analog_outputs:
         muscle: {physical: ao0, pa_per_volt: 60000.0, offset_v: 0.0, min_v: 0.0, max_v: 10.0}
+      watchdog: hardware                                                     (optional; default none)
 
 The sample clock has no key of its own: it runs at `rig.timing.control_rate_hz`.
 
@@ -80,6 +81,24 @@ class DaqConfig:
     grpc_server: str = param("NI gRPC Device Server host:port for a remote DAQ ('' = local)", default="")
     read_timeout_s: float = param("s; a read that takes longer fails safe", default=0.05, gt=0.0)
     stuck_periods: int = param("identical readings that mark a channel stuck (0 = off)", default=0, ge=0)
+    watchdog: str = param(
+        "hardware: a DAQmx watchdog timer task sets every analog output to its safe volts when the "
+        "timer is not reset for watchdog_timeout_s (devices with AO expiration states only: cDAQ-9185/9189); "
+        "none: no device watchdog",
+        default="none",
+        choices=("none", "hardware"),
+    )
+    watchdog_timeout_s: float = param(
+        "s without a reset before the device watchdog expires (0 = the rig's stale limit, "
+        "(watchdog.stale_periods + 1) control periods)",
+        default=0.0,
+        ge=0.0,
+    )
+    fake_device: str = param(
+        "backend fake: file of a shared-memory fake device (AO registers and watchdog outlive the process, "
+        "e.g. /dev/shm/pam_fake_daq); '' = the outputs are a list in the process",
+        default="",
+    )
     analog_inputs: dict[str, AnalogInput] = param("measured channels by name")
     encoder: dict[str, Encoder] = param("quadrature encoders by name", default={})
     analog_outputs: dict[str, AnalogOutput] = param("regulator inputs by chamber name")

@@ -12,6 +12,7 @@ Without an NI-DAQmx driver: one line (DaqNotFoundError) and exit code 4.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import sys
 from collections.abc import Callable
 from typing import Any
@@ -34,6 +35,9 @@ class DaqSource:
 
     def __init__(self, parameters: dict[str, Any], rig: RigConfig, backend: DaqBackend | None = None) -> None:
         self.config = load_section(DaqConfig, parameters.get("daq"), "daq")
+        if self.config.watchdog_timeout_s == 0.0:  # the rig's stale limit
+            stale_s = (rig.watchdog.stale_periods + 1) * rig.timing.period_s
+            self.config = dataclasses.replace(self.config, watchdog_timeout_s=stale_s)
         self.bridge = DaqBridge(
             self.config,
             rig.outputs,
@@ -53,8 +57,9 @@ class DaqSource:
                     raise ConfigError("rig.timing.mode", "plant_daq on hardware runs in realtime mode only")
                 backend = NidaqmxBackend()
         self.backend = backend
-        self.backend.start(self.config, rig.timing.control_rate_hz)
+        self.backend.start(self.config, rig.timing.control_rate_hz, safe_volts=self.bridge.safe_volts())
         self.backend.write(self.bridge.safe_volts())
+        self.backend.kick()
         volts, counts = self._read()
         try:
             self.bridge.self_check(volts, counts)
@@ -82,8 +87,10 @@ class DaqSource:
             raise
 
     def apply(self, pressures_pa: np.ndarray) -> None:
+        """Write the volts, then reset the device watchdog (`daq.watchdog: hardware`): once per tick."""
         try:
             self.backend.write(self.bridge.output_volts(list(pressures_pa)))
+            self.backend.kick()
         except DaqFaultError:
             self.safe()
             raise

@@ -50,6 +50,7 @@ def console_scripts() -> list[str]:
         *scripts,
         "rig_host = pam_tools.compose:main",
         "rig_side = pam_sim.rig_side_node:main",
+        "rig_guard = pam_loop.guard:main",
         "pam-run = pam_tools.run:main",
         "pam-bag = pam_tools.bag_tools:main",
         "pam-analyze = pam_tools.analyze:main",

@@ -33,6 +33,7 @@ def test_every_executable_is_a_console_script() -> None:
         assert exe in scripts
     for controller in CONTROLLERS:
         assert controller in scripts
+    assert "rig_guard" in scripts  # pam_loop.guard, started by the one-process loop
 
 
 def test_package_xml_is_format_3_ament_python() -> None:
@@ -65,7 +66,7 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     )
     assert result.returncode == 0, result.stdout + result.stderr
     lib = tmp_path / "install" / "pam_rigs" / "lib" / "pam_rigs"
-    tools = ["plant_daq", "pam-run", "pam-analyze", "pam-live"]
+    tools = ["plant_daq", "pam-run", "pam-analyze", "pam-live", "rig_guard"]
     for exe in [exe for exe, _ in NODES.values()] + list(CONTROLLERS) + tools:
         assert (lib / exe).is_file(), exe
     share = tmp_path / "install" / "pam_rigs" / "share" / "pam_rigs"
