@@ -16,6 +16,8 @@ grace (trip_after_s / 4) and with none.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import signal
 import statistics
 import sys
@@ -28,10 +30,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from pam_hw.fake_device import FakeDaqDevice
 from test.pam_loop.harness import device_path, start, start_warm
 
+RESTARTS = [0]  # runs started again: the loop was late by the threshold before the fault
+
 
 def guard_case(tmp: Path, output: str, rate: float, sig: int) -> tuple[float, float]:
     args = ["--rate", str(rate), "--output", output, "--device", str(device_path(tmp))]
-    run = start_warm(tmp, *args, warm_s=0.2)
+    restarts = io.StringIO()
+    with contextlib.redirect_stderr(restarts):
+        run = start_warm(tmp, *args, warm_s=0.1, attempts=20)
+    RESTARTS[0] += restarts.getvalue().count("started again")
     try:
         run.fault(sig)
         run.wait_guard()
@@ -90,21 +97,41 @@ def line(name: str, samples: list[tuple[float, float]]) -> str:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=20)
+    parser.add_argument("--late-only", action="store_true", help="only the one-late-beat runs")
     args = parser.parse_args()
+    if not args.late_only:
+        faults(args.repeats)
+    late_beats((500.0, 1000.0), args.repeats)
+
+
+def faults(repeats: int) -> None:
     for rate in (500.0, 1000.0):
         print(f"{rate:.0f} Hz: stale limit {2e3 / rate:.1f} ms, guard threshold {2.5e3 / rate:.2f} ms")
         for output in ("sim", "fake_daq"):
             for sig, name in ((signal.SIGKILL, "SIGKILL"), (signal.SIGSTOP, "SIGSTOP")):
                 with tempfile.TemporaryDirectory() as tmp:
-                    samples = [guard_case(Path(tmp), output, rate, sig) for _ in range(args.repeats)]
-                print(line(f"  guard {output} {name}", samples), flush=True)
+                    samples = [guard_case(Path(tmp), output, rate, sig) for _ in range(repeats)]
+                print(line(f"  guard {output} {name}", samples) + f"  (started again: {RESTARTS[0]})", flush=True)
+                RESTARTS[0] = 0
         with tempfile.TemporaryDirectory() as tmp:
-            results = [watchdog_case(Path(tmp), rate) for _ in range(args.repeats)]
+            results = [watchdog_case(Path(tmp), rate) for _ in range(repeats)]
             device_path(Path(tmp)).unlink(missing_ok=True)
         done = [r for r in results if r is not None]
         print(
             line("  fake DAQ watchdog alone SIGKILL", done) + f"  (expired before the kill: {len(results) - len(done)})"
         )
+
+
+def late_beats(rates: tuple[float, ...], repeats: int) -> None:
+    for rate in rates:
+        for grace, name in (("", "trip_after_s / 4"), ("0", "0")):
+            with tempfile.TemporaryDirectory() as tmp:
+                outcomes = [late_case(Path(tmp), rate, grace) for _ in range(repeats)]
+            print(
+                f"{rate:.0f} Hz, one beat a period late, grace {name}: it tripped the guard in "
+                f"{outcomes.count('late')} of {len(outcomes)} runs (another tick did in {outcomes.count('other')})",
+                flush=True,
+            )
 
 
 if __name__ == "__main__":

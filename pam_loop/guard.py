@@ -146,7 +146,6 @@ def start_guard(spec: GuardSpec, timeout_s: float = 10.0) -> subprocess.Popen[by
         )
     finally:
         os.close(read_end)
-    _OPEN_WRITE_ENDS.append(write_end)
     assert proc.stdout is not None
     ready, _, _ = select.select([proc.stdout], [], [], timeout_s)
     line = proc.stdout.readline().decode(errors="replace").strip() if ready else ""
@@ -154,8 +153,10 @@ def start_guard(spec: GuardSpec, timeout_s: float = 10.0) -> subprocess.Popen[by
         if not ready:
             proc.kill()
         proc.wait(timeout=5.0)
+        os.close(write_end)
         raise GuardStartError(f"rig_guard: {line or f'no answer in {timeout_s} s'} (exit {proc.returncode})")
     proc.stdout.close()
+    _OPEN_WRITE_ENDS.append(write_end)
     return proc
 
 

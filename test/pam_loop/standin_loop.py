@@ -4,18 +4,20 @@ Run as a child by the guard tests and `bench/guard_time_to_safe.py`; prints one 
 `ready <guard pid>` once the guard watches, then ticks on absolute deadlines (each tick:
 write the outputs, kick the fake device's watchdog, beat) until it is killed, `--finish-at`
 (safe outputs, `finish()`, exit 0) or `--max-s` (exit 3 without finishing: the guard trips).
-`--late-at N`: tick N sleeps `--late-periods` (1) extra periods before writing and beating.
+`--segfault-at N`: tick N dies by SIGSEGV. `--late-at N`: tick N sleeps `--late-periods` (1) extra
+periods before writing and beating.
 """
 
 from __future__ import annotations
 
 import argparse
+import ctypes
 import os
 import sys
 import time
 from pathlib import Path
 
-from pam_hw.fake_device import AO_VOLTAGE, FakeDaqDevice, FakeWatchdogTask
+from pam_hw.fake_device import AO_VOLTAGE, FakeDaqDevice, FakeDeviceError, FakeWatchdogTask
 from pam_loop.guard import GuardSpec, start_guard
 from pam_loop.lifeline import Lifeline
 
@@ -45,6 +47,7 @@ def main() -> None:
     parser.add_argument("--report", default="")
     parser.add_argument("--late-at", type=int, default=-1)
     parser.add_argument("--late-periods", type=float, default=1.0)
+    parser.add_argument("--segfault-at", type=int, default=-1, help="tick at which to read address 0")
     parser.add_argument("--finish-at", type=int, default=-1)
     parser.add_argument("--fifo", type=int, default=50, help="SCHED_FIFO priority of the loop (0 = normal)")
     parser.add_argument("--max-s", type=float, default=20.0)
@@ -90,6 +93,8 @@ def main() -> None:
         tick += 1
         if tick == args.late_at:
             time.sleep(args.late_periods * period)
+        if tick == args.segfault_at:
+            ctypes.string_at(0)  # SIGSEGV, as a crash in a C extension
         if tick == args.finish_at:
             if device is not None:
                 device.write_ao(FINAL)
@@ -99,7 +104,11 @@ def main() -> None:
             lifeline.finish()
             sys.exit(0)
         if device is not None:
-            device.write_ao(RUNNING)
+            try:
+                device.write_ao(RUNNING)
+            except FakeDeviceError as err:  # late by the watchdog's timeout: the device expired
+                print(f"stand-in: {err}", file=sys.stderr)
+                sys.exit(4)
         if watchdog is not None:
             watchdog.reset_timer()
         lifeline.beat(RUNNING)

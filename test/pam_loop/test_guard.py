@@ -70,6 +70,21 @@ def test_sigstop_of_the_loop_is_a_stall_the_guard_kills_then_makes_safe(
     assert threshold(rate) < report["time_to_safe_s"] <= threshold(rate) + MARGIN_S
 
 
+def test_a_segfault_of_the_loop_makes_the_registers_safe(tmp_path: Path, runs: list[Run]) -> None:
+    """A run in which the guard killed the loop before its crash (this VM's lateness) is repeated, at most 3 times."""
+    for _ in range(3):
+        run = start(tmp_path, "--rate", "1000", "--segfault-at", "300")
+        runs.append(run)
+        assert run.wait_guard() == GUARD_TRIPPED
+        if run.loop.wait(timeout=5.0) != -signal.SIGKILL:
+            break
+    assert run.loop.returncode == -signal.SIGSEGV
+    assert run.lifeline.outputs == SAFE
+    report = run.report()
+    assert report["counter"] == 299
+    assert report["time_to_safe_s"] <= threshold(1000.0) + MARGIN_S
+
+
 def test_ctrl_c_to_the_loops_group_does_not_reach_the_guard(tmp_path: Path, runs: list[Run]) -> None:
     """The terminal's SIGINT goes to the loop's process group: the loop ends, the guard (own session) acts."""
     run = start_warm(tmp_path, "--rate", "500")
@@ -136,6 +151,15 @@ def test_guard_makes_the_fake_daq_outputs_safe(rate: float, sig: int, tmp_path: 
     assert report["note"] == ""
     assert FakeDaqDevice.attach(device).outputs() == SAFE
     assert report["time_to_safe_s"] <= threshold(rate) + MARGIN_S
+
+
+def test_the_guard_runs_at_sched_fifo_when_allowed(tmp_path: Path, runs: list[Run]) -> None:
+    """Root here: SCHED_FIFO 99 is granted (elsewhere the guard logs the refusal and runs on)."""
+    run = start(tmp_path, "--rate", "500")
+    runs.append(run)
+    assert os.sched_getscheduler(run.guard_pid) == os.SCHED_FIFO
+    assert os.sched_getparam(run.guard_pid).sched_priority == 99
+    assert os.getsid(run.guard_pid) == run.guard_pid != os.getsid(run.loop.pid)
 
 
 def test_spec_errors_are_one_line(tmp_path: Path) -> None:
