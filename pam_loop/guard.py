@@ -3,8 +3,10 @@
 The loop starts it with `start_guard(spec)` and beats its `Lifeline` once per tick. The guard
 runs in its own session (a Ctrl-C to the loop's process group does not reach it, SIGINT is
 ignored), and sleeps in `select` on three things:
-- the read end of a pipe whose write end only the loop holds: EOF the moment the loop dies
-  (SIGKILL, segfault, any exit), since the kernel closes its descriptors;
+- the read end of a pipe whose write end only the loop holds: EOF when the loop dies (SIGKILL,
+  segfault, any exit), once the kernel has closed its descriptors, which it does after tearing
+  down its memory (measured on this VM: 1.5-3 ms for a bare Python process, about 9 ms with numpy
+  imported), so for a large process the heartbeat check below usually comes first;
 - a pidfd of the loop: readable once the loop process has exited (covers a write end that a
   forked child inherited);
 - a timeout: at most `poll_s`, and never past the moment the heartbeat's age would exceed the
@@ -16,7 +18,8 @@ The stall check is armed by the loop's first beat: before it the outputs are sti
 values the loop wrote at start. `grace_s` (default trip_after_s / 4, half a period at the shipped
 stale limit of two periods) is the tolerance for a beat that comes one full period late: such a
 beat arrives at an age of two periods plus the loop's own wake-up latency, so a threshold of
-exactly two periods would trip on it about every other time.
+exactly two periods would trip on it about every other time (measured: 12 of 20 runs at 500 Hz
+and at 1 kHz with grace 0, none of 20 with the default; `bench/guard_time_to_safe.py`).
 
 Output paths (`GuardSpec.output`):
 - `sim`: the safe values go into the lifeline's output registers (the simulated valve commands

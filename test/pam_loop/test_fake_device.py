@@ -82,15 +82,18 @@ def daq_params(device: Path, rate: float = 500.0, watchdog: str = "hardware") ->
 
 def test_daq_source_arms_the_watchdog_with_the_safe_volts_and_the_stale_limit(device_file: Path) -> None:
     params = daq_params(device_file)
+    DaqSource(params, rig_section(params)).close()
+    _, _, timeout_ns, _ = FakeDaqDevice.attach(device_file).watchdog()
+    assert timeout_ns == round(2 / 500.0 * 1e9)  # by default (stale_periods + 1) periods
+    params["daq"]["watchdog_timeout_s"] = 0.05  # this test process is not realtime: room for its own lateness
     source = DaqSource(params, rig_section(params))
     device = FakeDaqDevice.attach(device_file)
     armed, expired, timeout_ns, _ = device.watchdog()
-    assert armed and not expired
-    assert timeout_ns == round(2 / 500.0 * 1e9)  # (stale_periods + 1) periods
+    assert (armed, expired, timeout_ns) == (True, False, 50_000_000)
     source.measure()
     source.apply(np.array([3e5]))
     assert device.outputs() == (5.0,)  # 3 bar at 60000 Pa/V
-    time.sleep(0.01)  # no tick for 5 periods: the device watchdog put the safe volts out
+    time.sleep(0.06)  # no tick for longer than the timeout: the device watchdog put the safe volts out
     assert device.outputs() == (0.0,)
     assert device.outputs()[0] == source.bridge.safe_volts()["muscle"]
     with pytest.raises(DaqFaultError, match="watchdog expired"):

@@ -1,10 +1,10 @@
 """The guard against a stand-in loop process: SIGKILL, SIGSTOP, Ctrl-C to its group, a late beat, finish().
 
 Time to safe = the guard's safe write minus the loop's last beat (CLOCK_MONOTONIC in both).
-Bounds: a death is seen on the pipe at once, so its bound is the stall threshold (which also
-catches a dying process whose teardown is slow) plus MARGIN_S for the guard's own wake-up and
-write on this shared 2-core VM; a stall trips at the threshold (trip_after_s + grace, 2.5 periods)
-plus MARGIN_S. The measured figures: `bench/guard_time_to_safe.py`.
+Bounds: a death is seen on the pipe once the kernel has torn the process down (1.5-3 ms here),
+and its heartbeat stops at once, so its bound is the stall threshold plus MARGIN_S for the guard's
+own wake-up and write on this shared 2-core VM; a stall trips at the threshold (trip_after_s +
+grace, 2.5 periods) plus MARGIN_S. The measured figures: `bench/guard_time_to_safe.py`.
 """
 
 from __future__ import annotations
@@ -48,7 +48,9 @@ def test_sigkill_of_the_loop_makes_the_registers_safe(rate: float, tmp_path: Pat
     run.fault(signal.SIGKILL)
     assert run.wait_guard() == GUARD_TRIPPED
     report = run.report()
-    assert report["reason"] in ("pipe EOF", "loop died")
+    # the kernel closes a killed process's pipe only after tearing down its memory (1.5-3 ms for this
+    # small stand-in on this VM): at 1 kHz the heartbeat's age often passes the threshold first
+    assert report["reason"] in ("pipe EOF", "loop died", "stall")
     assert run.lifeline.outputs == SAFE
     assert 0.0 < report["time_to_safe_s"] <= threshold(rate) + MARGIN_S
     assert (report["safe_ns"] - run.fault_ns) * 1e-9 <= threshold(rate) + MARGIN_S
@@ -95,21 +97,28 @@ def test_ctrl_c_to_the_loops_group_does_not_reach_the_guard(tmp_path: Path, runs
     assert run.lifeline.outputs == SAFE
 
 
-@pytest.mark.parametrize("rate", [500.0, 1000.0])
-def test_one_beat_a_period_late_does_not_trip(rate: float, tmp_path: Path, runs: list[Run]) -> None:
-    """The beat after tick `late` - 1 comes two periods (plus the sleep's overshoot) after it: no trip. A trip
-    on another tick is this VM's lateness (see `start_warm`): that run is repeated, at most three times."""
-    late, finish = int(0.1 * rate), int(0.2 * rate)
+def run_to_finish(tmp_path: Path, runs: list[Run], *args: str) -> Run:
+    """The stand-in run until its `finish()`; a run the guard stopped for this VM's lateness on a tick the
+    test did not make late (see `start_warm`) is repeated, at most three times."""
+    late = int(args[args.index("--late-at") + 1]) if "--late-at" in args else -1
     for _ in range(3):
-        run = start(tmp_path, "--rate", str(rate), "--late-at", str(late), "--finish-at", str(finish))
+        run = start(tmp_path, *args)
         runs.append(run)
         run.loop.wait(timeout=10.0)
-        state = run.wait_guard()
+        run.wait_guard()
         tripped = run.lifeline.trip_report
         if tripped is None:
-            break
+            return run
         assert tripped.counter != late - 1, f"the one late beat tripped the guard: {tripped}"
-    assert state == GUARD_DONE
+    raise AssertionError(f"3 runs in a row were late by the threshold on other ticks (last: {tripped})")
+
+
+@pytest.mark.parametrize("rate", [500.0, 1000.0])
+def test_one_beat_a_period_late_does_not_trip(rate: float, tmp_path: Path, runs: list[Run]) -> None:
+    """The beat after tick `late` - 1 comes two periods (plus the sleep's overshoot) after it: no trip."""
+    late, finish = int(0.1 * rate), int(0.2 * rate)
+    run = run_to_finish(tmp_path, runs, "--rate", str(rate), "--late-at", str(late), "--finish-at", str(finish))
+    assert run.lifeline.guard_state == GUARD_DONE
     assert run.loop.returncode == 0
     assert run.lifeline.outputs == FINAL
     assert not run.report_path.exists()
@@ -128,10 +137,9 @@ def test_a_beat_two_periods_late_trips(tmp_path: Path, runs: list[Run]) -> None:
 
 
 def test_finish_ends_the_guard_without_a_write(tmp_path: Path, runs: list[Run]) -> None:
-    run = start(tmp_path, "--rate", "1000", "--finish-at", "200")
-    runs.append(run)
-    assert run.loop.wait(timeout=10.0) == 0
-    assert run.wait_guard() == GUARD_DONE
+    run = run_to_finish(tmp_path, runs, "--rate", "1000", "--finish-at", "200")
+    assert run.loop.returncode == 0
+    assert run.lifeline.guard_state == GUARD_DONE
     assert run.lifeline.outputs == FINAL
     assert run.lifeline.state == "finished"
     assert not run.report_path.exists()
