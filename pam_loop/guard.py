@@ -18,7 +18,7 @@ The stall check is armed by the loop's first beat: before it the outputs are sti
 values the loop wrote at start. `grace_s` (default trip_after_s / 4, half a period at the shipped
 stale limit of two periods) is the tolerance for a beat that comes one full period late: such a
 beat arrives at an age of two periods plus the loop's own wake-up latency, so a threshold of
-exactly two periods would trip on it about every other time (measured: 12 of 20 runs at 500 Hz
+exactly two periods would trip on it about every other time (measured: 12-16 of 20 runs at 500 Hz
 and at 1 kHz with grace 0, none of 20 with the default; `bench/guard_time_to_safe.py`).
 
 Output paths (`GuardSpec.output`):
