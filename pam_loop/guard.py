@@ -355,6 +355,7 @@ def main(argv: Sequence[str] | None = None) -> None:
         if len(args) != 1:
             raise GuardStartError("usage: rig_guard SPEC_JSON_PATH")
         spec = GuardSpec.from_json(Path(args[0]).read_text())
+        Path(args[0]).unlink(missing_ok=True)  # read once; the lifeline stays the loop's to remove
         guard = Guard(spec)
     except (GuardStartError, OSError, ValueError, RuntimeError) as err:
         print(f"error: {err}", flush=True)
