@@ -16,8 +16,6 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-import numpy as np
-
 from pam_interfaces.rig import MISSED_FACTOR
 
 _PR_SET_TIMERSLACK = 29  # linux/prctl.h
@@ -82,18 +80,10 @@ class TickTiming:
         if len(self.latency_ns) < LATENCY_SAMPLES_MAX:
             self.latency_ns.append(latency_ns)
 
-    def latency_report(self) -> dict[str, str]:
-        """p50 / p99 / max of the sample-to-command latency since the last report [ms]; resets the samples."""
-        if not self.latency_ns:
-            return {}
-        samples, self.latency_ns = np.asarray(self.latency_ns) / 1e6, []
-        p50, p99 = np.percentile(samples, [50, 99])
-        return {
-            "latency_ms_p50": f"{p50:.3f}",
-            "latency_ms_p99": f"{p99:.3f}",
-            "latency_ms_max": f"{samples.max():.3f}",
-            "latency_samples": str(len(samples)),
-        }
+    def take_latency_ms(self) -> list[float]:
+        """The sample-to-command latencies [ms] since the last call (then forgotten)."""
+        samples, self.latency_ns = self.latency_ns, []
+        return [ns / 1e6 for ns in samples]
 
 
 def tighten_timer_slack() -> None:

@@ -31,6 +31,7 @@ from typing import Any
 
 _PR_SET_PDEATHSIG = 1
 READY_LINE = "parameters served"
+HOST_NICENESS = 10  # below the loop process, which it serves
 
 
 def parameter_table(node: Any) -> list[dict[str, Any]]:
@@ -113,6 +114,7 @@ def main() -> None:
     spec = json.loads(path.read_text())
     path.unlink(missing_ok=True)
     _die_with_parent(int(spec["parent_pid"]))
+    os.nice(HOST_NICENESS)  # its start-up (rclpy's imports, ~1 s of CPU) must not take the loop's core
     raise SystemExit(serve(spec))
 
 

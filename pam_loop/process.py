@@ -29,6 +29,7 @@ samples' wall times, and a sample more than 1.5 periods after the one before is 
 
 from __future__ import annotations
 
+import math
 import os
 import subprocess
 import sys
@@ -50,6 +51,8 @@ from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import RigConfig, rig_section
 from pam_loop import wire
 from pam_loop.cycle import ControllerSlot, LoopCycle, LoopSource, TickRecord, make_cycle
+from pam_loop.guard import GuardSpec, GuardStartError, start_guard
+from pam_loop.lifeline import Lifeline
 from pam_loop.nodes import LoopControllerNode, LoopPlantNode, LoopReferenceNode, LoopRegulatorNode
 from pam_loop.pacing import (
     Pacer,
@@ -71,6 +74,7 @@ FAULT_EXIT = 3  # the plant's exit code for a fault that put the outputs safe
 # How long another thread may hold the GIL once the loop thread wants it (CPython's default: 5 ms, more
 # than a 1 kHz period): the publishing and executor threads give it up within this.
 GIL_SWITCH_INTERVAL_S = 1e-4
+MAX_STALL_LIMIT_S = 10.0
 
 
 def process_age_s() -> float:
@@ -107,6 +111,8 @@ class LoopProcess:
         self.exit_code = 0
         self.fault_reason = ""
         self._stop = threading.Event()
+        self._loop_starting = threading.Event()  # ends the DAQ keep-alive (`_start_keep_alive`)
+        self._keep_alive: threading.Thread | None = None
         self._thread: threading.Thread | None = None
         self.k = 0
         self.start_wall_ns = 0
@@ -115,6 +121,8 @@ class LoopProcess:
         self.priority_note = ""
         self.nodes: dict[str, Node] = {}
         self.param_host: subprocess.Popen[bytes] | None = None
+        self.lifeline: Lifeline | None = None
+        self.guard: subprocess.Popen[bytes] | None = None
         self.controllers: dict[str, LoopControllerNode] = {}
 
     # --- set-up (main thread, while the nodes are made) -----------------------------------
@@ -131,6 +139,12 @@ class LoopProcess:
         self.last_tick = round(duration / timing.period_s)
         self.rt_priority = int(parameter(node, "loop.rt_priority", 0))
         self.cpu = int(parameter(node, "loop.cpu", -1))  # the loop thread's CPU (-1: any)
+        # how long the loop may go without a beat before the guard ends it safe; 0: the rig's stale limit
+        self.stall_limit_s = float(parameter(node, "loop.stall_limit_s", 0.0))
+        if not (math.isfinite(self.stall_limit_s) and 0.0 <= self.stall_limit_s <= MAX_STALL_LIMIT_S):
+            raise ConfigError(
+                "loop.stall_limit_s", f"{self.stall_limit_s}: 0 (the rig's stale limit) to {MAX_STALL_LIMIT_S} s"
+            )
         if not -1 <= self.cpu < (os.cpu_count() or 1):
             raise ConfigError(
                 "loop.cpu", f"{self.cpu} is no CPU of this machine (0-{(os.cpu_count() or 1) - 1}, or -1)"
@@ -140,6 +154,7 @@ class LoopProcess:
         names = controller_names(parameters)
         selector_params = parameters.get("selector", {})
         self.source = self._make_source(parameters)
+        self._start_keep_alive()
         self.cycle = make_cycle(
             self.rig,
             self.source,
@@ -155,6 +170,27 @@ class LoopProcess:
         self.publisher: RealtimePublisher[TickRecord] = RealtimePublisher(self.publish_tick, backlog, "pam-publish")
         self._last_active = self.cycle.selector.active
         self.report_dir = Path(str(parameters.get("bag", {}).get("directory", ""))).parent
+
+    def _start_keep_alive(self) -> None:
+        """A DAQ's device watchdog is armed with the source (before its other tasks, as a cDAQ needs) and
+        expires after the stale limit: until the loop's first tick, this thread resets it every half period."""
+        kick = getattr(getattr(self.source, "backend", None), "kick", None)
+        if kick is None:
+            return
+        half_period_s = self.period_ns / NS_PER_S / 2
+
+        def keep_alive() -> None:
+            while not self._loop_starting.wait(half_period_s):
+                kick()
+
+        self._keep_alive = threading.Thread(target=keep_alive, name="pam-daq-keep-alive", daemon=True)
+        self._keep_alive.start()
+
+    def _stop_keep_alive(self) -> None:
+        self._loop_starting.set()
+        if self._keep_alive is not None:
+            self._keep_alive.join()
+            self._keep_alive = None
 
     def _make_source(self, parameters: dict[str, Any]) -> LoopSource:
         if self.plant_kind == "daq":
@@ -219,14 +255,59 @@ class LoopProcess:
             f"controllers {', '.join(s.name for s in self.slots)} in this process; tick 0 {self.startup_s:.2f} s "
             "after the process started"
         )
+        self._stop_keep_alive()
+        self._warm_up()
         self.publisher.start()
         self.running = True
         self._thread = threading.Thread(target=self._run, name="pam-loop", daemon=True)
         self._thread.start()
 
+    def start_helpers(self) -> None:
+        """The guard (watching before tick 0) and the parameter host, once every node is made: their
+        start-up overlaps the barrier's, not the first ticks."""
+        self.start_guard()
+        self.start_param_host()
+
+    def start_guard(self) -> None:
+        """`rig_guard` on this process's lifeline; no run without it (a ConfigError naming why)."""
+        timing = self.rig.timing
+        stale_limit_s = (self.rig.watchdog.stale_periods + 1) * timing.period_s
+        trip_after_s = self.stall_limit_s or stale_limit_s
+        shm = Path("/dev/shm")
+        path = (shm if shm.is_dir() else Path(tempfile.gettempdir())) / f"pam_loop_{os.getpid()}.lifeline"
+        safe = [self.rig.limits.safe_pressure_pa] * len(self.rig.chambers)
+        self.lifeline = Lifeline.create(path, len(safe), safe, trip_after_s)
+        report = str(self.report_dir / "guard.json") if self.report_dir.name else ""
+        spec = GuardSpec(
+            lifeline=str(path),
+            loop_pid=os.getpid(),
+            trip_after_s=trip_after_s,
+            poll_s=trip_after_s,  # the guard wakes at the heartbeat's deadline anyway: the cheapest, as precise
+            report=report,
+            **self._guard_output(),
+        )
+        try:
+            self.guard = start_guard(spec)
+        except GuardStartError as err:
+            raise ConfigError("loop.guard", str(err)) from None
+
+    def _guard_output(self) -> dict[str, Any]:
+        """How the guard makes this rig safe: the lifeline's registers (simulation, or a fake DAQ without a
+        device file), the fake device's AO registers, or its own AO task on the NI device."""
+        config = getattr(self.source, "config", None)
+        if config is None or (config.backend == "fake" and not config.fake_device):
+            return {"output": "sim"}
+        bridge = self.source.bridge  # type: ignore[attr-defined]  # a DaqSource
+        volts = bridge.safe_volts()
+        names = list(config.analog_outputs)
+        channels = tuple(config.analog_outputs[name].physical for name in names)
+        common = {"channels": channels, "safe_volts": tuple(float(volts[name]) for name in names)}
+        if config.backend == "fake":
+            return {"output": "fake_daq", "device": config.fake_device, "device_name": config.device, **common}
+        return {"output": "nidaqmx", "device": config.device, **common}
+
     def start_param_host(self) -> None:
-        """The nodes' parameter services, in a process of their own (`pam_loop.param_host`), started as
-        soon as every node is made: its own start-up then overlaps the barrier's, not the first ticks."""
+        """The nodes' parameter services, in a process of their own (`pam_loop.param_host`)."""
         tables = {name: parameter_table(node) for name, node in self._all_nodes().items()}
         spec = Path(tempfile.gettempdir()) / f"pam_loop_{os.getpid()}_parameters.json"
         write_spec(spec, self.rig.namespace, os.getpid(), tables)
@@ -234,6 +315,16 @@ class LoopProcess:
 
     def _all_nodes(self) -> dict[str, Node]:
         return {node.get_name(): node for node in [*self.nodes.values(), *self.controllers.values()]}
+
+    @staticmethod
+    def _warm_up() -> None:
+        """First calls that cost milliseconds (lazy imports, first-use set-up) made before tick 0, not
+        between two ticks on the publishing thread, which shares the GIL with the loop."""
+        latency_report([1.0, 2.0, 3.0])
+        wire.joint_state(0, ["x"], [0.0], [0.0], [0.0], "x")
+        wire.reference(0, ["x"], [0.0], [0.0], [0.0])
+        wire.clock(0)
+        messages.time_msg(0)
 
     def _run(self) -> None:
         tighten_timer_slack()
@@ -244,10 +335,13 @@ class LoopProcess:
         self.start_wall_ns = time.time_ns()
         pacer.start()
         period_s = self.period_ns / NS_PER_S
+        lifeline = self.lifeline
+        assert lifeline is not None  # start_guard ran before the barrier opened
         try:
             while not self._stop.is_set() and self.k <= self.last_tick:
                 stamp = time.time_ns()
                 record = self.cycle.step(self.k, stamp, self.k * self.period_ns / NS_PER_S)
+                lifeline.beat(record.applied_pa.tolist())
                 self.timing.record(stamp, record.latency_ns)
                 self.loop_cpu_s = time.thread_time()
                 self.publisher.put(record)
@@ -259,10 +353,21 @@ class LoopProcess:
         except Exception as err:
             self.source.safe()
             self._end_fault(f"loop error, outputs safe: {type(err).__name__}: {err}")
+        self._finish_outputs(lifeline)
         self.skipped = pacer.skipped
         self.running = False
         self.run_s = self.k * period_s
         self.done = True
+
+    def _finish_outputs(self, lifeline: Lifeline) -> None:
+        """The loop's last act: outputs safe by its own hand, then the guard released (it would take the
+        end of the beats for a stall). A source that cannot write any more is safe by its own fault path."""
+        try:
+            self.source.safe()
+        except RuntimeError as err:
+            self._end_fault(f"plant source fault at the end, outputs safe: {err}")
+        lifeline.beat(lifeline.safe)
+        lifeline.finish()
 
     def _end_fault(self, reason: str) -> None:
         self.fault_reason = reason
@@ -392,7 +497,7 @@ class LoopProcess:
                 "rejected_latched": c.rejected_latched,
                 "refused_select_requests": regulator.refused_requests,
                 "law_errors": self.cycle.law_errors,
-                **self.timing.latency_report(),
+                **latency_report(self.timing.take_latency_ms()),
             },
             level,
             message,
@@ -402,6 +507,7 @@ class LoopProcess:
     def close(self) -> None:
         """Stop the loop (outputs safe on a DAQ), publish what is queued, flush to the recorder."""
         self._stop.set()
+        self._stop_keep_alive()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
         self.running = False
@@ -415,13 +521,26 @@ class LoopProcess:
         plant = self.nodes.get("plant")
         close = getattr(self.source, "close", None)
         if close is not None:
-            close()
+            close()  # a DAQ's outputs safe first
+        self._release_guard()
         if self.fault_reason and plant is not None:
             plant.get_logger().error(self.fault_reason)
         if isinstance(plant, LoopPlantNode):
             self._flush(plant, plant.state_pub, plant.measured_pub, plant.clock_pub, plant.diagnostics.publisher)
             message = f"run complete: {self.k - 1} periods" if not self.fault_reason else "run ended on a fault"
             plant.get_logger().info(message)
+
+    def _release_guard(self) -> None:
+        """The outputs are safe by the loop's own hand: the guard ends without writing."""
+        if self.lifeline is None:
+            return
+        self.lifeline.finish()
+        if self.guard is not None:
+            try:
+                self.guard.wait(2.0)
+            except subprocess.TimeoutExpired:
+                self.guard.kill()
+        self.lifeline.close(unlink=True)
 
     @staticmethod
     def _flush(node: Node, *publishers: Any) -> None:
@@ -430,11 +549,24 @@ class LoopProcess:
         wait_acked(list(publishers))
 
 
+def latency_report(samples_ms: list[float]) -> dict[str, str]:
+    """p50 / p99 / max of sample-to-command latencies [ms], as the regulator's /diagnostics carry them."""
+    if not samples_ms:
+        return {}
+    p50, p99 = percentiles(np.asarray(samples_ms), 50, 99)
+    return {
+        "latency_ms_p50": f"{p50:.3f}",
+        "latency_ms_p99": f"{p99:.3f}",
+        "latency_ms_max": f"{max(samples_ms):.3f}",
+        "latency_samples": str(len(samples_ms)),
+    }
+
+
 def run_loop(plant_kind: str) -> int:
     """Run the loop process; its exit code (0 complete, 2 a configuration error, 3 a fault)."""
     loop = LoopProcess(plant_kind)
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    code = run_nodes(loop.specs(), more=loop.controller_specs, made=lambda _: loop.start_param_host())
+    code = run_nodes(loop.specs(), more=loop.controller_specs, made=lambda _: loop.start_helpers())
     return code or loop.exit_code
 
 

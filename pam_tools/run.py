@@ -233,6 +233,15 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "the distributed case); lockstep is always nodes",
     )
     parser.add_argument(
+        "--stall-limit",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="--layout loop: how long the loop process may go without a tick before its guard ends the run "
+        "with the outputs safe (default 0: the rig's stale limit, (stale_periods + 1) periods); a longer one "
+        "holds the last output that long",
+    )
+    parser.add_argument(
         "--loop-cpu",
         type=int,
         default=-1,

@@ -332,6 +332,9 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     if args.fused and mode != "realtime":
         raise ConfigError("--fused", f"plant and regulator are fused in realtime only (mode {mode}); see rig_side")
     layout = choose_layout(getattr(args, "layout", None), mode, group, args.external_controllers)
+    stall_limit_s = float(getattr(args, "stall_limit", 0.0))
+    if stall_limit_s and (layout != "loop" or not 0.0 < stall_limit_s <= 10.0):
+        raise ConfigError("--stall-limit", f"{stall_limit_s}: more than 0 and at most 10 s, loop layout only")
     loop_cpu = getattr(args, "loop_cpu", -1)
     if loop_cpu != -1 and (layout != "loop" or not 0 <= loop_cpu < (os.cpu_count() or 1)):
         raise ConfigError(
@@ -360,7 +363,15 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     controllers = () if args.external_controllers else (controller, *standby)
     if layout == "loop":
         nodes = loop_launches(
-            rig.namespace, args.rig, out, rt, args.rt_priority, args.plant, args.live, getattr(args, "loop_cpu", -1)
+            rig.namespace,
+            args.rig,
+            out,
+            rt,
+            args.rt_priority,
+            args.plant,
+            args.live,
+            getattr(args, "loop_cpu", -1),
+            stall_limit_s,
         )
     else:
         nodes = node_launches(
@@ -430,6 +441,7 @@ def loop_launches(
     plant: str,
     live_port: int | None,
     loop_cpu: int = -1,
+    stall_limit_s: float = 0.0,
 ) -> tuple[NodeLaunch, ...]:
     """The processes of a loop run: recorder, live view, and `rig_loop` (plant, regulator, reference and
     every controller), supervised as the plant. Under `--rt-priority N` the loop thread runs at
@@ -440,7 +452,12 @@ def loop_launches(
     nodes = [NodeLaunch("recorder", NODES["recorder"][0], NODES["recorder"][1], base + wall, prefix=support)]
     if live_port is not None:
         nodes.append(NodeLaunch("live", "pam-live", "pam_tools.live", (*base, "-p", f"live.port:={live_port}")))
-    loop_args = (*base, *wall, "-p", f"loop.rt_priority:={rt_priority if rt else 0}", "-p", f"loop.cpu:={loop_cpu}")
+    loop_params = {
+        "loop.rt_priority": rt_priority if rt else 0,
+        "loop.cpu": loop_cpu,
+        "loop.stall_limit_s": stall_limit_s,
+    }
+    loop_args: tuple[str, ...] = (*base, *wall, *(arg for k, v in loop_params.items() for arg in ("-p", f"{k}:={v!r}")))
     nodes.append(NodeLaunch("plant", "rig_loop", "pam_loop.process", loop_args, ("--plant", plant), support))
     return tuple(nodes)
 
