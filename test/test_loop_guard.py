@@ -13,8 +13,10 @@ import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from pam_hw.fake_device import FakeDaqDevice
+from pam_interfaces.rig import read_rig_file
 from pam_loop.lifeline import Lifeline
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -40,9 +42,11 @@ def loop_pid(out: Path, timeout_s: float = 60.0) -> int:
     raise AssertionError("rig_loop did not start its loop")
 
 
-def run_and_hit(out: Path, domain: int, sig: signal.Signals, *extra: str) -> tuple[subprocess.CompletedProcess, int]:
+def run_and_hit(
+    out: Path, domain: int, sig: signal.Signals, *extra: str, rig: Path = CONFIG / "single_pam.yaml"
+) -> tuple[subprocess.CompletedProcess, int]:
     cmd = [
-        sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--mode", "realtime",
+        sys.executable, "-m", "pam_tools.run", str(rig), "--mode", "realtime",
         "--duration", "30", "--out", str(out), "--domain-id", str(domain), "--quiet", *extra,
     ]  # fmt: skip
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -83,19 +87,13 @@ def test_a_dead_or_stopped_loop_is_made_safe_by_its_guard_on_plant_sim(
 @pytest.mark.graph
 def test_a_killed_loop_leaves_the_fake_daq_device_at_its_safe_volts(tmp_path: Path, ros_domain: int) -> None:
     device_file = Path("/dev/shm") / f"pam_test_device_{os.getpid()}_{ros_domain}"
+    params = read_rig_file(CONFIG / "single_pam.yaml")
+    params["daq"] |= {"backend": "fake", "fake_device": str(device_file)}
+    rig = tmp_path / "single_pam_fake_device.yaml"
+    rig.write_text(yaml.safe_dump({"/**": {"ros__parameters": params}}))
     out = tmp_path / "run"
     try:
-        done, pid = run_and_hit(
-            out,
-            ros_domain,
-            signal.SIGKILL,
-            "--plant",
-            "daq",
-            "--set",
-            "daq.backend=fake",
-            "--set",
-            f"daq.fake_device={device_file}",
-        )
+        done, pid = run_and_hit(out, ros_domain, signal.SIGKILL, "--plant", "daq", rig=rig)
         Path("/dev/shm", f"pam_loop_{pid}.lifeline").unlink(missing_ok=True)
         assert done.returncode == 1 and "rig_loop exited with code -9" in done.stderr, done.stderr
         report = json.loads((out / "guard.json").read_text())
