@@ -516,6 +516,7 @@ class RegulatorNode(Node):
                 "sender_rebinds": self.senders.rebinds,
                 "refused_parameter_changes": self.parameter_service.refused,
                 "parameter_requests_too_large": self.parameter_service.too_large,
+                "parameter_requests_too_frequent": self.parameter_service.too_frequent,
                 **self._lockstep_counters(),
                 **self._latency_summary(),
             },

@@ -82,6 +82,26 @@ def test_the_services_have_rclpys_names_and_refuse_requests_over_the_bound(node:
     assert [(r.successful, r.reason) for r in results] == [
         (False, f"refused: {MAX_NAMES + 1} parameters in one request (at most {MAX_NAMES})")
     ]
-    assert service.too_large == 4 and service.refused == 4
+    assert service.too_large == 4 and service.refused == 4 and service.too_frequent == 0
     # below the bound an undeclared name makes the whole answer empty, as rclpy's service does
     assert service._get(GetParameters.Request(names=["selector.active", "x"]), GetParameters.Response()).values == []
+
+
+def test_requests_over_the_rate_are_refused_until_the_bucket_refills(node: Node) -> None:
+    from pam_ros.param_service import BoundedParameterService
+
+    freeze_parameters(node)  # the overrides declared
+    now = [100.0]
+    service = BoundedParameterService(node, requests_per_s=5.0, clock=lambda: now[0])
+    for made in service.services:  # a second set of the same names: its callbacks are called directly
+        node.destroy_service(made)
+
+    def get() -> int:
+        return len(service._get(GetParameters.Request(names=["selector.active"]), GetParameters.Response()).values)
+
+    assert [get() for _ in range(7)] == [1] * 5 + [0, 0]  # a burst of 5, then refused at once
+    now[0] += 0.2  # one token back
+    assert [get(), get()] == [1, 0]
+    now[0] += 10.0  # full again, not more than full
+    assert [get() for _ in range(6)] == [1] * 5 + [0]
+    assert service.too_frequent == 4 and service.too_large == 0 and service.refused == 4
