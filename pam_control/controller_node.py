@@ -1,8 +1,10 @@
 """The controller-node base every law shares: lifecycle, synchronisation, output, timing.
 
 - Lifecycle (ros2/demos lifecycle_py), symmetric: `on_configure` validates the law's YAML
-  block and builds the law, the synchroniser and the endpoints (the controller role's topics
-  of `topics.GRAPH`, diagnostics, start-up barrier); `on_activate` resets the law bumplessly;
+  block (of the parameters read once at construction, `frozen_parameters`: anyone may call the
+  lifecycle services, so a configure never reads what a parameter service holds) and builds
+  the law, the synchroniser and the endpoints (the controller role's topics of `topics.GRAPH`,
+  diagnostics, start-up barrier); `on_activate` resets the law bumplessly;
   `on_deactivate` stops all output (lifecycle publishers publish nothing while inactive);
   `on_cleanup` and `on_shutdown` destroy every endpoint on_configure made.
 - Synchronisation (`pam_control.tick_sync`, pure): the law runs once per plant tick, when

@@ -29,7 +29,9 @@ _services: weakref.WeakKeyDictionary[Node, BoundedParameterService] = weakref.We
 
 def node_kwargs() -> dict[str, Any]:
     """Node options for `freeze_parameters`: nothing declared by rclpy, undeclared names refused,
-    rclpy's unbounded parameter services replaced by the bounded ones."""
+    rclpy's unbounded parameter services replaced by the bounded ones. A node made with these has
+    no parameters and no parameter services until `freeze_parameters` (which `node_parameters` and
+    `parameter` call): one that reads neither calls it after `super().__init__`."""
     return {
         "automatically_declare_parameters_from_overrides": False,
         "allow_undeclared_parameters": False,
