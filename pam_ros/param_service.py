@@ -59,15 +59,18 @@ SERVICE_NAMES = (
 
 
 class BoundedParameterService:
-    """rclpy's parameter services for `node`, with at most `max_names` names per request."""
+    """rclpy's parameter services for `node`, with at most `max_names` names per request and
+    `requests_per_s` requests a second."""
 
     def __init__(
         self,
         node: Node,
         max_names: int = MAX_NAMES,
+        served_as: str | None = None,
         requests_per_s: float = REQUESTS_PER_S,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        """`served_as`: the node whose parameters these are, when it is another (`pam_loop.param_host`)."""
         self._node = weakref.ref(node)
         self.max_names = max_names
         self.requests_per_s = requests_per_s
@@ -78,7 +81,7 @@ class BoundedParameterService:
         self.too_large = 0  # of those, requests refused for their size
         self.too_frequent = 0  # of those, requests over the rate
         self._log = ThrottledLog(node.get_logger())
-        name = node.get_name()
+        name = served_as or node.get_name()
         callbacks: dict[str, tuple[Any, Any]] = {
             "describe_parameters": (DescribeParameters, self._describe),
             "get_parameters": (GetParameters, self._get),

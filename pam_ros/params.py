@@ -24,7 +24,7 @@ from pam_ros.param_service import BoundedParameterService
 from pam_ros.rclpy_private import parameter_overrides
 
 USE_SIM_TIME = "use_sim_time"
-_services: weakref.WeakKeyDictionary[Node, BoundedParameterService] = weakref.WeakKeyDictionary()
+_services: weakref.WeakKeyDictionary[Node, BoundedParameterService | None] = weakref.WeakKeyDictionary()
 
 
 def node_kwargs() -> dict[str, Any]:
@@ -43,13 +43,14 @@ def read_only() -> ParameterDescriptor:
     return ParameterDescriptor(read_only=True)
 
 
-def freeze_parameters(node: Node) -> BoundedParameterService:
-    """Declare every override of `node` read-only and start its bounded parameter services; once per
-    node (later calls return the same services). `use_sim_time` (declared writable by rclpy's time
-    source, with its override) is declared again, read-only, with the value it has."""
-    service = _services.get(node)
-    if service is not None:
-        return service
+def freeze_parameters(node: Node, *, serve: bool = True) -> BoundedParameterService | None:
+    """Declare every override of `node` read-only and, with `serve`, start its bounded parameter services;
+    once per node (later calls return what the first made). `use_sim_time` (declared writable by rclpy's
+    time source, with its override) is declared again, read-only, with the value it has. Without `serve`
+    the node has no parameter services of its own: the realtime loop's nodes, whose parameters another
+    process serves (`pam_loop.param_host`), so that no parameter request takes the loop process's GIL."""
+    if node in _services:
+        return _services[node]
     overrides = parameter_overrides(node)
     node.declare_parameters(
         "", [(name, p.value, read_only()) for name, p in overrides.items() if not node.has_parameter(name)]
@@ -58,13 +59,17 @@ def freeze_parameters(node: Node) -> BoundedParameterService:
         value = node.get_parameter(USE_SIM_TIME).value
         node.undeclare_parameter(USE_SIM_TIME)
         node.declare_parameter(USE_SIM_TIME, value, read_only(), ignore_override=True)
-    service = _services[node] = BoundedParameterService(node)
+    service = _services[node] = BoundedParameterService(node) if serve else None
     return service
 
 
 def parameter_service(node: Node) -> BoundedParameterService:
-    """The bounded parameter services of `node` (frozen first if it was not)."""
-    return freeze_parameters(node)
+    """The bounded parameter services of `node` (frozen first if it was not); a node frozen without
+    them (`serve=False`) has none: ValueError."""
+    service = freeze_parameters(node)
+    if service is None:
+        raise ValueError(f"{node.get_name()}: its parameters are served by another process")
+    return service
 
 
 def node_parameters(node: Node) -> dict[str, Any]:

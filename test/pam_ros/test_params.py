@@ -12,7 +12,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from pam_ros.param_service import MAX_NAMES, SERVICE_NAMES
-from pam_ros.params import freeze_parameters, node_kwargs, node_parameters, parameter
+from pam_ros.params import freeze_parameters, node_kwargs, node_parameters, parameter, parameter_service
 
 
 @pytest.fixture
@@ -29,7 +29,7 @@ def node(ros_context: Context) -> Iterator[Node]:
 
 def set_one(node: Node, name: str, value: object) -> tuple[bool, str]:
     request = SetParameters.Request(parameters=[Parameter(name, value=value).to_parameter_msg()])
-    result = freeze_parameters(node)._set(request, SetParameters.Response()).results
+    result = parameter_service(node)._set(request, SetParameters.Response()).results
     assert len(result) == 1
     return result[0].successful, result[0].reason
 
@@ -43,7 +43,7 @@ def test_every_override_is_read_only_and_read_back(node: Node) -> None:
 
 
 def test_changes_and_new_names_are_refused_and_counted(node: Node) -> None:
-    service = freeze_parameters(node)
+    service = parameter_service(node)
     assert set_one(node, "rig.limits.pressure_max_pa", 5e6) == (
         False,
         "Trying to set a read-only parameter: rig.limits.pressure_max_pa.",
@@ -66,7 +66,7 @@ def test_a_later_run_level_parameter_is_declared_read_only_with_its_default(node
 
 
 def test_the_services_have_rclpys_names_and_refuse_requests_over_the_bound(node: Node) -> None:
-    service = freeze_parameters(node)
+    service = parameter_service(node)
     assert freeze_parameters(node) is service  # once per node
     assert sorted(s.srv_name for s in service.services) == sorted(f"frozen/{n}" for n in SERVICE_NAMES)
     within = service._get(GetParameters.Request(names=["selector.active"] * MAX_NAMES), GetParameters.Response())
@@ -105,3 +105,18 @@ def test_requests_over_the_rate_are_refused_until_the_bucket_refills(node: Node)
     now[0] += 10.0  # full again, not more than full
     assert [get() for _ in range(6)] == [1] * 5 + [0]
     assert service.too_frequent == 4 and service.too_large == 0 and service.refused == 4
+
+
+def test_a_node_frozen_without_services_has_none(ros_context: Context) -> None:
+    """The realtime loop's nodes: parameters read-only, served by another process."""
+    made = Node("unserved", context=ros_context, parameter_overrides=[Parameter("a", value=1.0)], **node_kwargs())
+    try:
+        assert freeze_parameters(made, serve=False) is None and freeze_parameters(made) is None
+        assert made.describe_parameter("a").read_only
+        assert not any(
+            name.endswith("/get_parameters") for name, _ in made.get_service_names_and_types_by_node("unserved", "/")
+        )
+        with pytest.raises(ValueError, match="served by another process"):
+            parameter_service(made)
+    finally:
+        made.destroy_node()
