@@ -113,9 +113,7 @@ def test_a_node_frozen_without_services_has_none(ros_context: Context) -> None:
     try:
         assert freeze_parameters(made, serve=False) is None and freeze_parameters(made) is None
         assert made.describe_parameter("a").read_only
-        assert not any(
-            name.endswith("/get_parameters") for name, _ in made.get_service_names_and_types_by_node("unserved", "/")
-        )
+        assert not [s.srv_name for s in made.services if "parameter" in s.srv_name]  # (lifecycle / type: none)
         with pytest.raises(ValueError, match="served by another process"):
             parameter_service(made)
     finally:
