@@ -67,6 +67,9 @@ class Selector:
             self.started_s = t_s
         while self.pending and self.pending[0][0] <= t_s + 1e-9:
             _, self.active = self.pending.pop(0)
+            # a controller switched to gets its stale limit from the switch: before its first setpoint
+            # it is not stale for having been idle (the fallback took the tick before it could speak)
+            self.last_seen_s[self.active] = max(self.last_seen_s.get(self.active, t_s), t_s)
         if (
             self.fallback
             and self.fallback != self.active

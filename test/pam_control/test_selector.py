@@ -89,3 +89,23 @@ def test_a_request_flood_is_bounded() -> None:
         except ValueError:
             pass
     assert queued == 64 and len(sel.pending) == 64
+
+
+def test_a_controller_switched_to_is_not_stale_for_having_been_idle() -> None:
+    """Selected after a second without setpoints (a deactivated, re-activated controller), it gets its
+    stale limit from the switch: the fallback does not take that tick; silent after it, the fallback does."""
+    s = Selector(active="pid", fallback="backup", stale_after_s=0.01, known=frozenset({"pid", "backup"}))
+    s.tick(0.0)
+    s.accepts("pid", 0.0)
+    for k in range(1, 101):  # pid silent for 1 s: the backup drives
+        s.tick(k * 0.01)
+        s.accepts("backup", k * 0.01)
+    assert s.active == "backup"
+    s.request("pid", 1.0)
+    assert s.tick(1.01) and s.active == "pid"  # not overridden by the fallback on the switch's own tick
+    s.accepts("backup", 1.01)
+    s.tick(1.02)
+    assert s.active == "pid"  # within its stale limit
+    s.accepts("backup", 1.02)
+    s.tick(1.03)
+    assert s.active == "backup"  # still silent: the fallback takes over
