@@ -120,6 +120,7 @@ def stray_states(stop: threading.Event, counts: dict[str, int]) -> None:
         rclpy.shutdown(context=context)
 
 
+@pytest.mark.graph
 def test_live_view_serves_the_run_as_recorded_and_bad_clients_do_not_disturb_it(
     tmp_path: Path, ros_domain: int
 ) -> None:

@@ -20,6 +20,7 @@ from pam_tools.runs import load_run, run_metrics
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 
 
+@pytest.mark.graph
 def test_sigkilled_recorder_loses_at_most_one_second(tmp_path: Path, ros_domain: int) -> None:
     import rclpy
     from sensor_msgs.msg import JointState

@@ -124,6 +124,7 @@ def graph_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     return out / "bag", true
 
 
+@pytest.mark.graph
 def test_single_pam_recovered_from_a_pam_run_bag_by_the_cli(tmp_path: Path, graph_bag, capsys) -> None:
     bag, true = graph_bag
     out = tmp_path / "fitted.yaml"
@@ -173,6 +174,7 @@ def test_single_pam_recovered_from_a_pam_run_bag_by_the_cli(tmp_path: Path, grap
     assert np.sqrt(np.mean(error**2)) < 3e-5  # m: noise 1e-5 m, resolution 1e-5 m
 
 
+@pytest.mark.graph
 def test_inprocess_bag_loads_like_the_pam_run_bag(tmp_path: Path, graph_bag) -> None:
     bag, true = graph_bag
     ours = record(tmp_path / "bag", true, 6.0, "pid", "steps")

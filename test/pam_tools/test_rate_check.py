@@ -223,6 +223,7 @@ def test_the_plan_runs_the_check_in_realtime_only(tmp_path: Path, monkeypatch: p
     assert check_rate(lockstep) is None  # lockstep: no measurement, no warning
 
 
+@pytest.mark.graph
 def test_the_bare_pair_at_100_hz_keeps_up(ros_domain: int) -> None:
     env = ros_environment(ros_domain)  # as pam-run's nodes (its default transport), as pam-run's check measures
     figures = measure_pair(100.0, 0.5, env)
@@ -244,6 +245,7 @@ def pam_run(*options: str, timeout: float = 120.0) -> subprocess.CompletedProces
     )
 
 
+@pytest.mark.graph
 def test_pam_run_at_10khz_warns_with_numbers_runs_and_prints_the_misses(tmp_path: Path, ros_domain: int) -> None:
     out = tmp_path / "run"
     result = pam_run(*TEN_KHZ, "--duration", "0.02", "--out", str(out), "--domain-id", str(ros_domain))
