@@ -3,12 +3,18 @@
 Each scenario kind is a schema + a generator in `SCENARIO_KINDS`; adding a kind is one
 entry there. Values are in the unit of the rig's main output (m or rad). The other
 output channels get zero references.
+
+A switch at time T (a step, a pulse edge, the paper kinds' t1) takes effect after T: a tick
+exactly at T still has the value before it. A run of D s has ticks 0..D inclusive, so a run
+that ends on a switching time (the single PAM's 10 s steps run for 10 s) ends on the value it
+held, not on the first tick of the next step. Every path evaluates the scenario here (the
+graph's `reference` node, `pam_tools.inprocess` and its compiled loop), so they agree.
 """
 
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
+from bisect import bisect_left
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -21,7 +27,7 @@ from pam_interfaces.signals import Reference
 
 @dataclass(frozen=True, kw_only=True)
 class Steps:
-    """Piecewise-constant: values[i] from times_s[i] on."""
+    """Piecewise-constant: values[i] after times_s[i] (values[0] at 0 as well)."""
 
     kind: str = param("steps")
     times_s: tuple[float, ...] = param("s; switching times, increasing, the first one 0")
@@ -34,12 +40,12 @@ class Steps:
             raise ConfigError(f"{prefix}.times_s", "must start at 0 and increase strictly")
 
     def at(self, t: float) -> tuple[float, float, float]:
-        return self.values[max(bisect_right(self.times_s, t) - 1, 0)], 0.0, 0.0
+        return self.values[max(bisect_left(self.times_s, t) - 1, 0)], 0.0, 0.0
 
 
 @dataclass(frozen=True, kw_only=True)
 class Pulse:
-    """Square wave between low and high, starting high."""
+    """Square wave between low and high, starting high: high on (n T, (n + duty) T], low after."""
 
     kind: str = param("pulse")
     low: float = param("main-output unit")
@@ -49,7 +55,9 @@ class Pulse:
 
     def at(self, t: float) -> tuple[float, float, float]:
         phase = (t % self.period_s) / self.period_s
-        return (self.high if phase < self.duty else self.low), 0.0, 0.0
+        if phase == 0.0 and t > 0.0:
+            phase = 1.0  # the end of the period before (its low part), not the start of the next
+        return (self.high if phase <= self.duty else self.low), 0.0, 0.0
 
 
 @dataclass(frozen=True, kw_only=True)
