@@ -100,46 +100,47 @@ def write_report(run: RecordedRun, metrics: dict[str, Any], directory: Path, tit
     directory.mkdir(parents=True, exist_ok=True)
     files = [directory / "metrics.json", directory / "metrics.md", directory / "plot.png"]
     files[0].write_text(json.dumps(metrics, indent=2))
-    files[1].write_text(metrics_markdown(metrics, title))
+    files[1].write_text(metrics_markdown(metrics, title, run.output_name))
     plot_run(run, files[2], title)
     return files
 
 
-def metrics_markdown(metrics: dict[str, Any], title: str) -> str:
+def metrics_markdown(metrics: dict[str, Any], title: str, output_name: str) -> str:
+    """The metrics as tables in the plot's units (`display_units`: mm, deg, N), each column labelled.
+    metrics.json keeps them in SI (m, rad, N)."""
+    unit = display_unit(output_name)
+    u = unit.unit
+    iae_unit = f"{u} s" if unit.kind != "unknown" else "as recorded, times s"
     track = metrics["tracking"]
     lines = [
         f"# {title}",
         "",
-        "| RMSE | max abs error | mean abs error | IAE |",
+        f"Tracking of `{output_name}` in {u} (metrics.json: the same in SI).",
+        "",
+        f"| RMSE ({u}) | max abs error ({u}) | mean abs error ({u}) | IAE ({iae_unit}) |",
         "|---|---|---|---|",
-        f"| {track['rmse']:.6g} | {track['max_abs_error']:.6g} | {track['mean_abs_error']:.6g} | {track['iae']:.6g} |",
+        "| "
+        + " | ".join(f"{unit.show(track[k]):.6g}" for k in ("rmse", "max_abs_error", "mean_abs_error", "iae"))
+        + " |",
         "",
     ]
     steps = metrics["steps"]
     if steps:
         lines += [
-            "| step at (s) | from | to | rise (s) | settling 2 % (s) | settling 5 % (s) | overshoot (%) "
-            "| steady-state error (%) |",
-            "|---|---|---|---|---|---|---|---|",
+            f"| step at (s) | from ({u}) | to ({u}) | rise (s) | settling 2 % (s) | settling 5 % (s) "
+            f"| overshoot (%) | steady-state error ({u}) | steady-state error (%) |",
+            "|---|---|---|---|---|---|---|---|---|",
         ]
         for s in steps:
-            lines.append(
-                "| "
-                + " | ".join(
-                    _fmt(s[k])
-                    for k in (
-                        "start_s",
-                        "initial",
-                        "target",
-                        "rise_time_s",
-                        "settling_time_2pct_s",
-                        "settling_time_5pct_s",
-                        "overshoot_pct",
-                        "steady_state_error_pct",
-                    )
-                )
-                + " |"
-            )
+            cells = [
+                _fmt(s["start_s"]),
+                _fmt(unit.show(s["initial"])),
+                _fmt(unit.show(s["target"])),
+                *(_fmt(s[k]) for k in ("rise_time_s", "settling_time_2pct_s", "settling_time_5pct_s", "overshoot_pct")),
+                _fmt(unit.show(s["steady_state_error"])),
+                _fmt(s["steady_state_error_pct"]),
+            ]
+            lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
