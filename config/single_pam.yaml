@@ -17,7 +17,7 @@
         pressure_slew_pa_per_s: 3.0e+6  # 30 bar/s; VPPM full-scale step in about 0.2 s (assumption)
         safe_pressure_pa: 0.0         # vent: the load hangs on the relaxed muscle
         output_min: [-0.01]
-        output_max: [0.115]           # m; above this the muscle is past its Eq. 1 range
+        output_max: [0.11]            # m; Eq. 1 holds below 0.1107 m (the largest contraction, l0 = 0.305 m, 25 deg)
       timing:
         control_rate_hz: 100.0
         integration_step_s: 0.001
@@ -120,6 +120,7 @@
         nominal_length_m: 0.305       # the law's own Eq. 1 model (same muscle)
         initial_radius_m: 0.02
         initial_braid_angle_rad: 0.4363
+        model_mismatch: false         # true: the muscle above differs from plant.params on purpose
         mass_kg: 0.84
         load_force_n: 4.12
         # S(P), D(P) per mode from the paper's Eq. 20-23 procedure on the simulated rig:
@@ -141,6 +142,7 @@
         nominal_length_m: 0.305       # the law's own Eq. 1 model (same muscle)
         initial_radius_m: 0.02
         initial_braid_angle_rad: 0.4363
+        model_mismatch: false         # true: the muscle above differs from plant.params on purpose
         mass_kg: 0.84
         load_force_n: 4.12
         # S(P), D(P) per mode from the paper's Eq. 20-23 procedure on the simulated rig:
@@ -164,6 +166,7 @@
         nominal_length_m: 0.305       # the law's own Eq. 1 model (same muscle)
         initial_radius_m: 0.02
         initial_braid_angle_rad: 0.4363
+        model_mismatch: false         # true: the muscle above differs from plant.params on purpose
         mass_kg: 0.84
         load_force_n: 4.12
         # S(P), D(P) per mode from the paper's Eq. 20-23 procedure on the simulated rig:

@@ -9,6 +9,7 @@ Units are SI: Pa (gauge), m, rad, N, s.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,6 +57,27 @@ class Limits:
         for i, (low, high) in enumerate(zip(self.output_min, self.output_max, strict=True)):
             if low >= high:
                 raise ConfigError(f"{prefix}.output_min[{i}]", "output range is inverted or empty")
+
+
+# A braided (McKibben) muscle, CFTOC paper Eq. 1: F = pi r0^2 P [3 (1 - eps)^2 / tan^2 th0 - 1 / sin^2 th0].
+# The force is zero at eps_max = 1 - 1 / (sqrt(3) cos th0), the muscle's largest contraction; at or above
+# the neutral angle acos(1/sqrt(3)) = 54.7 deg, eps_max <= 0: no pressure contracts it.
+NEUTRAL_BRAID_ANGLE_RAD = math.acos(1.0 / math.sqrt(3.0))
+
+
+def check_braid_angle(key: str, angle_rad: float) -> None:
+    """ConfigError naming `key` unless 0 < angle < the neutral angle (54.7 deg, 0.9553 rad)."""
+    if not 0.0 < angle_rad < NEUTRAL_BRAID_ANGLE_RAD:
+        raise ConfigError(
+            key,
+            f"{angle_rad:g} rad ({math.degrees(angle_rad):.1f} deg) must lie between 0 and the neutral angle "
+            f"54.7 deg ({NEUTRAL_BRAID_ANGLE_RAD:.4f} rad); at or above it the muscle cannot contract (Eq. 1)",
+        )
+
+
+def max_contraction_m(nominal_length_m: float, braid_angle_rad: float) -> float:
+    """The largest contraction (m) of a muscle of length l0 and braid angle th0 (Eq. 1's zero force)."""
+    return nominal_length_m * (1.0 - 1.0 / (math.sqrt(3.0) * math.cos(braid_angle_rad)))
 
 
 # A realtime period is missed when the plant's next sample comes more than this many periods after

@@ -12,6 +12,7 @@ from typing import Any
 import numpy as np
 
 from pam_interfaces.config import ConfigError, load_section, param
+from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement
 from pam_sim.models import PlantModel, build_model
 from pam_sim.sensors import NormalStream, Sensor, SensorConfig, VelocityFilter
@@ -87,6 +88,30 @@ class Plant:
                 f"has {len(rig_chambers)} entries; plant model {self.common.model}"
                 f" has {len(model)} ({', '.join(model)})",
             )
+
+    def check_rig(self, rig: RigConfig) -> None:
+        """`check_chambers`, and the rig's plausible output range `rig.limits.output_min/max` inside the
+        range where the model holds (its optional `output_range()`): a limit the model can never reach
+        (or only past its validity) is a wrong number, e.g. a contraction beyond the muscle's largest."""
+        self.check_chambers(rig.chambers)
+        valid = getattr(self.model, "output_range", None)
+        if valid is None:
+            return
+        limits = rig.limits
+        for i, (low, high) in enumerate(valid()):
+            name = self.model.outputs[i]
+            if i < len(limits.output_max) and limits.output_max[i] > high:
+                raise ConfigError(
+                    f"rig.limits.output_max[{i}]",
+                    f"{limits.output_max[i]:g} is above where plant model {self.common.model} holds for "
+                    f"{name}: at most {high:.6g} (from plant.params)",
+                )
+            if i < len(limits.output_min) and limits.output_min[i] < low:
+                raise ConfigError(
+                    f"rig.limits.output_min[{i}]",
+                    f"{limits.output_min[i]:g} is below where plant model {self.common.model} holds for "
+                    f"{name}: at least {low:.6g} (from plant.params)",
+                )
 
     def advance(self, command_pa: np.ndarray) -> None:
         """Integrate one control period with the regulator commands held (zero-order hold)."""

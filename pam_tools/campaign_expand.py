@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.laws import allow_model_mismatch
 from pam_interfaces.config import ConfigError, flatten
 from pam_tools.campaign_schema import Campaign, Case, Perturbation
 
@@ -196,7 +197,8 @@ def expand(campaign: Campaign) -> list[RunSpec]:
 
 
 def apply_overrides(params: Mapping[str, Any], run: RunSpec) -> dict[str, Any]:
-    """A deep copy of the rig parameters with the run's overrides and noise seed set."""
+    """A deep copy of the rig parameters with the run's overrides and noise seed set; with plant.params
+    overridden, the laws that check their muscle against the plant's are told the mismatch is meant."""
     result = copy.deepcopy(dict(params))
     values = dict(run.overrides)
     if run.noise_seed is not None:
@@ -207,4 +209,6 @@ def apply_overrides(params: Mapping[str, Any], run: RunSpec) -> dict[str, Any]:
         for part in parents:
             node = node.setdefault(part, {})
         node[leaf] = value
+    if any(key.startswith("plant.params.") for key in values):
+        allow_model_mismatch(result)  # the laws keep the rig file's design: tested on a plant they were not
     return result

@@ -37,6 +37,10 @@ from pam_interfaces.signals import Measurement, Reference
 
 ENTRY_POINT_GROUP = "pam_rigs.control_laws"
 
+# Laws whose block repeats the plant's muscle geometry and must equal plant.params unless the block says
+# `model_mismatch: true` (a law designed on another muscle on purpose).
+CHECKS_NOMINAL_MODEL = frozenset({"cftoc"})
+
 
 class ControlLaw(Protocol):
     """A discrete-time control law run once per control period."""
@@ -76,3 +80,14 @@ def build_law(rig: RigConfig, parameters: Mapping[str, Any], controller: str) ->
     if law not in laws:
         raise ConfigError(f"{prefix}.law", f"unknown law {law!r} (known: {', '.join(sorted(laws))})")
     return laws[law](rig, block, prefix, parameters)
+
+
+def allow_model_mismatch(parameters: dict[str, Any]) -> None:
+    """`model_mismatch: true` in every controller block of a CHECKS_NOMINAL_MODEL law, in place: for runs
+    whose plant.params are changed on purpose while the laws keep their design (a campaign's perturbations)."""
+    blocks = parameters.get("controllers")
+    if not isinstance(blocks, dict):
+        return
+    for block in blocks.values():
+        if isinstance(block, dict) and block.get("law") in CHECKS_NOMINAL_MODEL:
+            block["model_mismatch"] = True

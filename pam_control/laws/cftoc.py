@@ -49,10 +49,13 @@ from pam_control.pwa_cftoc import (
     subsystem_of,
 )
 from pam_interfaces.config import ConfigError, load_section, param
-from pam_interfaces.rig import RigConfig
+from pam_interfaces.rig import RigConfig, check_braid_angle
 from pam_interfaces.signals import Measurement, Reference
 
 __all__ = ["DEFLATION", "INFLATION", "Cftoc", "CftocConfig", "SchmittTrigger", "build", "explicit_tables"]
+
+# The block's muscle geometry, compared with plant.params of the same names unless `model_mismatch`.
+NOMINAL_GEOMETRY = ("nominal_length_m", "initial_radius_m", "initial_braid_angle_rad")
 
 CACHE_VERSION = 2  # 1: one LTI QP per region (before issue 14); 2: the PWA CFTOC of pwa_cftoc
 
@@ -89,9 +92,14 @@ class CftocConfig:
         default=0.002,
         ge=0.0,
     )
-    nominal_length_m: float = param("m; l0")
-    initial_radius_m: float = param("m; r0")
-    initial_braid_angle_rad: float = param("rad; theta0")
+    nominal_length_m: float = param("m; l0", gt=0.0)
+    initial_radius_m: float = param("m; r0", gt=0.0)
+    initial_braid_angle_rad: float = param("rad; theta0, below the neutral angle 54.7 deg (0.9553 rad)", gt=0.0)
+    model_mismatch: bool = param(
+        "true: the muscle above (NOMINAL_GEOMETRY) differs from plant.params on purpose (a law designed on "
+        "another muscle); false: each must equal the plant's",
+        default=False,
+    )
     mass_kg: float = param("kg; M")
     load_force_n: float = param("N; F_L")
     table_pressure_pa: tuple[float, ...] = param("Pa; where the identified S, D are tabulated")
@@ -102,6 +110,7 @@ class CftocConfig:
     cache_dir: str = param("where explicit tables are cached", default="~/.cache/pam_rigs/cftoc")
 
     def validate(self, prefix: str) -> None:
+        check_braid_angle(f"{prefix}.initial_braid_angle_rad", self.initial_braid_angle_rad)
         for name in ("state_weight", "output_weight"):
             if len(getattr(self, name)) != 2 or min(getattr(self, name)) < 0.0:
                 raise ConfigError(f"{prefix}.{name}", "needs 2 entries >= 0 (position, velocity)")
@@ -299,9 +308,28 @@ def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Map
     if len(rig.chambers) != 1:
         raise ConfigError(f"{prefix}.law", f"cftoc drives one muscle; rig '{rig.name}' has {len(rig.chambers)}")
     config = load_section(CftocConfig, block, prefix)
+    if not config.model_mismatch:
+        check_same_muscle(config, parameters, prefix)
     return Cftoc(
         config,
         rig.timing.period_s,
         (rig.limits.pressure_min_pa, rig.limits.pressure_max_pa),
         rig.limits.pressure_slew_pa_per_s,
     )
+
+
+def check_same_muscle(config: CftocConfig, parameters: Mapping[str, Any], prefix: str) -> None:
+    """Each NOMINAL_GEOMETRY value of the block equals plant.params' of the same name (where the plant
+    has it): a typo in either would otherwise run a law designed on another muscle without a word."""
+    plant = parameters.get("plant")
+    plant_params = plant.get("params") if isinstance(plant, Mapping) else None
+    if not isinstance(plant_params, Mapping):
+        return  # the plant's own loader names what is missing
+    for name in NOMINAL_GEOMETRY:
+        theirs = plant_params.get(name)
+        if isinstance(theirs, (int, float)) and float(theirs) != getattr(config, name):
+            raise ConfigError(
+                f"{prefix}.{name}",
+                f"{getattr(config, name):g} differs from plant.params.{name} {float(theirs):g}; make them "
+                f"equal, or set {prefix}.model_mismatch: true if the law is designed on another muscle on purpose",
+            )

@@ -52,6 +52,8 @@ class PlantModel(Protocol):
     # efforts, chamber pressures) as lists of floats, the values of `measured_outputs` and
     # `chamber_pressures` without their arrays; `pam_sim.plant.Plant` uses them when present
     # (`test/pam_sim/test_model_advance.py` checks both against the reference forms, bit for bit).
+    # Optional: `output_range()`, per output channel the (low, high) SI range where the model holds
+    # (e.g. a muscle's contraction below its largest); `Plant.check_rig` keeps `rig.limits` inside it.
 
 
 class ModelFactory(Protocol):

@@ -73,6 +73,11 @@ class HorizontalPamModel:
             self.advance = self._advance_kernel  # type: ignore[method-assign]  # same signature, same bits
             self._advance_kernel(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
 
+    def output_range(self) -> tuple[tuple[float, float], ...]:
+        """A muscle contracts by less than its nominal length (and extends by less than it)."""
+        length = self.params.nominal_length_m
+        return ((-length, length),)
+
     def initial_state(self) -> np.ndarray:
         return np.zeros(4)
 

@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 
 from pam_interfaces.config import ConfigError, load_section, param
+from pam_interfaces.rig import check_braid_angle, max_contraction_m
 from pam_sim.pwl import PiecewiseLinear
 
 X, V, ZETA, P = range(4)
@@ -46,7 +47,9 @@ class SinglePamParams:
 
     nominal_length_m: float = param("m; l0 of Eq. 1 (MXAM-40: 305 mm)", gt=0.0)
     initial_radius_m: float = param("m; r0 of Eq. 1 (MXAM-40: 40 mm inner diameter)", gt=0.0)
-    initial_braid_angle_rad: float = param("rad; theta0 of Eq. 1 (not in the paper)", gt=0.0, lt=math.pi / 2)
+    initial_braid_angle_rad: float = param(
+        "rad; theta0 of Eq. 1 (not in the paper); below the neutral angle 54.7 deg (0.9553 rad)", gt=0.0
+    )
     mass_kg: float = param("kg; M of Eq. 2", gt=0.0)
     load_force_n: float = param("N; F_L of Eq. 2", ge=0.0)
     table_pressure_pa: tuple[float, ...] = param("Pa; breakpoints of the S, D and friction tables")
@@ -58,6 +61,7 @@ class SinglePamParams:
     regulator_time_constant_s: float = param("s; first-order lag of the pressure regulator", gt=0.0)
 
     def validate(self, prefix: str) -> None:
+        check_braid_angle(f"{prefix}.initial_braid_angle_rad", self.initial_braid_angle_rad)
         for name in ("spring_n_per_m", "damping_inflation_n_s_per_m", "damping_deflation_n_s_per_m", "friction_n"):
             values = getattr(self, name)
             if any(v <= 0.0 for v in values):
@@ -88,6 +92,11 @@ class SinglePamModel:
         self.friction = PiecewiseLinear(ps, params.friction_n, f"{prefix}.friction_n")
         if params.load_force_n >= self.friction(0.0):
             raise ConfigError(f"{prefix}.friction_n", "friction at 0 Pa must exceed the load to hold it at rest")
+
+    def output_range(self) -> tuple[tuple[float, float], ...]:
+        """Where Eq. 1 holds: contraction below the muscle's largest (its zero force), extension above -l0."""
+        p = self.params
+        return ((-p.nominal_length_m, max_contraction_m(p.nominal_length_m, p.initial_braid_angle_rad)),)
 
     def contractile_force(self, pressure_pa: float, contraction_m: float) -> float:
         """CFTOC paper Eq. 1; a muscle only pulls, so the force is clipped at zero."""
