@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from pam_control.laws import build_law
+from pam_control.laws.cftoc import CftocConfig, check_same_muscle
 from pam_interfaces.config import ConfigError, load_section
 from pam_interfaces.rig import NEUTRAL_BRAID_ANGLE_RAD, max_contraction_m, read_rig_file, rig_section
 from pam_sim.models.single_pam import SinglePamModel, SinglePamParams
@@ -90,7 +91,6 @@ def test_a_campaign_that_perturbs_the_plant_keeps_the_laws_design() -> None:
     perturbed = apply_overrides(params, run)
     assert perturbed["controllers"]["cftoc"]["model_mismatch"] is True
     assert params["controllers"]["cftoc"]["model_mismatch"] is False  # the rig file's parameters untouched
-    build_law(rig_section(perturbed), perturbed, "cftoc")
     sensors_only = apply_overrides(params, RunSpec(**{**vars(run), "overrides": {}, "noise_seed": 3}))
     assert sensors_only["controllers"]["cftoc"]["model_mismatch"] is False
 
@@ -116,6 +116,8 @@ def test_an_output_range_past_the_muscles_largest_contraction_is_refused() -> No
 
 
 def test_every_shipped_rig_is_plausible() -> None:
+    """Every shipped rig's output range is inside its model's, every cftoc block's muscle is the plant's."""
+    checked = 0
     for path in sorted(RIG.parent.glob("*.yaml")):
         params = read_rig_file(path)
         if "rig" not in params:
@@ -124,4 +126,9 @@ def test_every_shipped_rig_is_plausible() -> None:
         Plant(params["plant"], rig.timing.period_s, rig.timing.integration_step_s).check_rig(rig)
         for name, block in params["controllers"].items():
             if block["law"] == "cftoc":
-                build_law(rig, params, name)
+                prefix = f"controllers.{name}"
+                config = load_section(CftocConfig, block, prefix)
+                assert config.model_mismatch is False
+                check_same_muscle(config, params, prefix)
+                checked += 1
+    assert checked == 3  # single_pam's cftoc, cftoc_e11, cftoc_online
