@@ -30,10 +30,12 @@ class Pacer:
         period_ns: int,
         clock: Callable[[], int] = time.monotonic_ns,
         sleep: Callable[[float], None] = time.sleep,
+        gate: LoopGate | None = None,
     ) -> None:
         if period_ns <= 0:
             raise ValueError(f"period must be > 0 ns, got {period_ns}")
         self.period_ns = period_ns
+        self.gate = gate  # told when the thread sleeps and wakes
         self.clock, self.sleep = clock, sleep
         self.next_ns: int | None = None
         self.skipped = 0  # deadlines passed over after an overrun
@@ -50,12 +52,61 @@ class Pacer:
         now = self.clock()
         remaining = self.next_ns - now
         if remaining > 0:
+            if self.gate is not None:
+                self.gate.sleeping(self.next_ns)
             self.sleep(remaining / 1e9)
+            if self.gate is not None:
+                self.gate.awake()
             self.next_ns += self.period_ns
             return
         behind = -remaining // self.period_ns  # whole periods missed beyond this deadline
         self.skipped += behind
         self.next_ns += (behind + 1) * self.period_ns
+
+
+class LoopGate:
+    """Another thread of the loop process works while the loop thread sleeps, and never starts within
+    `margin_ns` of its next wake-up: both share the GIL, and a thread holding it when the loop wakes keeps
+    the loop waiting (CPython hands it over only at the switch interval, or when a C call returns).
+
+    The loop thread calls `sleeping(wake_ns)` before it sleeps and `awake()` after; the other thread
+    calls `wait_turn()` before each piece of work (a message to publish). A loop more than `max_wait_ns`
+    busy (an overrun) does not hold the other thread back longer: its topics must not stall for good."""
+
+    def __init__(
+        self,
+        margin_ns: int,
+        max_wait_ns: int,
+        clock: Callable[[], int] = time.monotonic_ns,
+        sleep: Callable[[float], None] = time.sleep,
+    ) -> None:
+        self.margin_ns, self.max_wait_ns = margin_ns, max_wait_ns
+        self.clock, self.sleep = clock, sleep
+        self.wake_ns = 0  # when the loop thread wakes next
+        self.busy = False
+        self.waited = 0  # times the other thread held back
+
+    def sleeping(self, wake_ns: int) -> None:
+        self.wake_ns, self.busy = wake_ns, False
+
+    def awake(self) -> None:
+        self.busy = True
+
+    def wait_turn(self) -> None:
+        started = self.clock()
+        while True:
+            now = self.clock()
+            if now - started > self.max_wait_ns:
+                return
+            if self.busy:
+                pause = self.margin_ns
+            else:
+                left = self.wake_ns - now
+                if left > self.margin_ns:
+                    return
+                pause = max(left, 0) + self.margin_ns  # past the wake-up and the loop's tick
+            self.waited += 1
+            self.sleep(pause / 1e9)
 
 
 @dataclass

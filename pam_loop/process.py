@@ -55,6 +55,7 @@ from pam_loop.guard import GuardSpec, GuardStartError, start_guard
 from pam_loop.lifeline import Lifeline
 from pam_loop.nodes import LoopControllerNode, LoopPlantNode, LoopReferenceNode, LoopRegulatorNode
 from pam_loop.pacing import (
+    LoopGate,
     Pacer,
     TickTiming,
     pin_thread,
@@ -65,6 +66,7 @@ from pam_loop.pacing import (
 from pam_loop.param_host import parameter_table, start_param_host, write_spec
 from pam_ros.diagnostics import percentiles
 from pam_ros.params import node_parameters, parameter
+from pam_ros.rclpy_private import serialized_publisher
 from pam_ros.realtime_publisher import RealtimePublisher
 from pam_ros.runner import NodeSpec, run_nodes
 
@@ -74,6 +76,9 @@ FAULT_EXIT = 3  # the plant's exit code for a fault that put the outputs safe
 # How long another thread may hold the GIL once the loop thread wants it (CPython's default: 5 ms, more
 # than a 1 kHz period): the publishing and executor threads give it up within this.
 GIL_SWITCH_INTERVAL_S = 1e-4
+# a tick's work is 30-100 us here: publish nothing this close to a wake-up (measured, single PAM 1 kHz,
+# 6 s, idle 2-core VM, 3 runs each: 26 / 66 / 148 late ticks with it, 155 / 80 / 139 without)
+GATE_MARGIN_NS = 150_000
 MAX_STALL_LIMIT_S = 10.0
 
 
@@ -168,7 +173,11 @@ class LoopProcess:
         self.timing = TickTiming(self.period_ns)
         backlog = max(int(PUBLISH_BACKLOG_S * timing.control_rate_hz), 16)
         self.publisher: RealtimePublisher[TickRecord] = RealtimePublisher(self.publish_tick, backlog, "pam-publish")
+        # the publishing thread publishes while the loop sleeps, not within GATE_MARGIN of its wake-up
+        self.publisher.on_start = self._publisher_thread_start
+        self.gate = LoopGate(min(GATE_MARGIN_NS, self.period_ns // 4), 2 * self.period_ns)
         self._last_active = self.cycle.selector.active
+        self._send: dict[str, Callable[[bytes], None]] = {}
         self.report_dir = Path(str(parameters.get("bag", {}).get("directory", ""))).parent
 
     def _start_keep_alive(self) -> None:
@@ -256,6 +265,7 @@ class LoopProcess:
             "after the process started"
         )
         self._stop_keep_alive()
+        self._send = self._senders()
         self._warm_up()
         self.publisher.start()
         self.running = True
@@ -316,6 +326,26 @@ class LoopProcess:
     def _all_nodes(self) -> dict[str, Node]:
         return {node.get_name(): node for node in [*self.nodes.values(), *self.controllers.values()]}
 
+    def _publisher_thread_start(self) -> None:
+        """The publishing thread: precise short waits for its turn (a short time slice for it as well was
+        measured worse: 140-189 late ticks of 6000 at 1 kHz against 39-98)."""
+        tighten_timer_slack()
+
+    def _senders(self) -> dict[str, Callable[[bytes], None]]:
+        """The per-tick topics' serialized publish, the GIL released while the middleware writes
+        (`pam_ros.rclpy_private.serialized_publisher`): publishers that live as long as the process."""
+        plant, reference, regulator = self.nodes["plant"], self.nodes["reference"], self.nodes["regulator"]
+        assert isinstance(plant, LoopPlantNode) and isinstance(reference, LoopReferenceNode)
+        assert isinstance(regulator, LoopRegulatorNode)
+        publishers = {
+            "state": plant.state_pub,
+            "measured": plant.measured_pub,
+            "clock": plant.clock_pub,
+            "reference": reference.pub,
+            "applied": regulator.applied_pub,
+        }
+        return {name: serialized_publisher(publisher) for name, publisher in publishers.items()}
+
     @staticmethod
     def _warm_up() -> None:
         """First calls that cost milliseconds (lazy imports, first-use set-up) made before tick 0, not
@@ -331,7 +361,7 @@ class LoopProcess:
         notes = [raise_thread_priority(self.rt_priority) if self.rt_priority else request_short_slice()]
         notes.append(pin_thread(self.cpu))
         self.priority_note = "; ".join(n for n in notes if n)
-        pacer = Pacer(self.period_ns)
+        pacer = Pacer(self.period_ns, gate=self.gate)
         self.start_wall_ns = time.time_ns()
         pacer.start()
         period_s = self.period_ns / NS_PER_S
@@ -400,20 +430,23 @@ class LoopProcess:
         regulator = self.nodes["regulator"]
         assert isinstance(plant, LoopPlantNode) and isinstance(regulator, LoopRegulatorNode)
         assert isinstance(reference, LoopReferenceNode)
-        rig, stamp, m = self.rig, record.stamp_ns, record.measurement
-        plant.state_pub.publish(
-            wire.joint_state(stamp, rig.outputs, m.position.tolist(), m.velocity.tolist(), m.effort.tolist())
-        )
-        plant.measured_pub.publish(wire.pressures(stamp, rig.chambers, m.pressure_pa.tolist()))
+        rig, stamp, m, turn, send = self.rig, record.stamp_ns, record.measurement, self.gate.wait_turn, self._send
+        turn()
+        send["state"](wire.joint_state(stamp, rig.outputs, m.position.tolist(), m.velocity.tolist(), m.effort.tolist()))
+        turn()
+        send["measured"](wire.pressures(stamp, rig.chambers, m.pressure_pa.tolist()))
         r = record.reference
-        reference.pub.publish(
+        turn()
+        send["reference"](
             wire.reference(stamp, rig.outputs, r.position.tolist(), r.velocity.tolist(), r.acceleration.tolist())
         )
         for name, setpoint in record.setpoints.items():
             node = self.controllers.get(name)
-            if node is not None and node.setpoint_pub is not None:
+            if node is not None and node.setpoint_pub is not None:  # a lifecycle publisher: rclpy's publish
+                turn()
                 node.setpoint_pub.publish(wire.pressures(stamp, rig.chambers, setpoint.tolist(), name))
-        regulator.applied_pub.publish(wire.pressures(stamp, rig.chambers, record.applied_pa.tolist(), record.source))
+        turn()
+        send["applied"](wire.pressures(stamp, rig.chambers, record.applied_pa.tolist(), record.source))
         if record.active != self._last_active:
             self._last_active = record.active
             regulator.active_pub.publish(String(data=record.active))
@@ -421,8 +454,9 @@ class LoopProcess:
                 "drives", f"t={record.t_s:.3f} s: controller '{record.active}' drives the regulator"
             )
         if record.k % rig.timing.clock_every_ticks == 0:
-            plant.clock_pub.publish(wire.clock(stamp))
-        if record.k % max(int(rig.timing.control_rate_hz), 1) == 0 or record.k == self.last_tick:
+            send["clock"](wire.clock(stamp))
+        if (record.k % max(int(rig.timing.control_rate_hz), 1) == 0 and record.k > 0) or record.k == self.last_tick:
+            turn()
             self.publish_diagnostics(record)
 
     def publish_diagnostics(self, record: TickRecord) -> None:
@@ -523,6 +557,7 @@ class LoopProcess:
         if close is not None:
             close()  # a DAQ's outputs safe first
         self._release_guard()
+
         if self.fault_reason and plant is not None:
             plant.get_logger().error(self.fault_reason)
         if isinstance(plant, LoopPlantNode):

@@ -15,11 +15,14 @@ Checked against rclpy of ROS 2 Kilted (PyPI wheels, requirements.txt).
 
 from __future__ import annotations
 
-from collections.abc import Iterator
+import ctypes
+import functools
+from collections.abc import Callable, Iterator
 from typing import Any
 
 from rclpy.context import Context
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.publisher import Publisher
 from rclpy.subscription import Subscription
 from rclpy.timer import Timer
 
@@ -120,6 +123,57 @@ def parameter_overrides(node: Any) -> dict[str, Any]:
     if not isinstance(overrides, dict):
         raise RclpyPrivateApiError("rclpy.node.Node._parameter_overrides (a dict) is gone")
     return dict(overrides)
+
+
+class _Allocator(ctypes.Structure):
+    _fields_ = [
+        ("allocate", ctypes.c_void_p),
+        ("deallocate", ctypes.c_void_p),
+        ("reallocate", ctypes.c_void_p),
+        ("zero_allocate", ctypes.c_void_p),
+        ("state", ctypes.c_void_p),
+    ]
+
+
+class _SerializedMessage(ctypes.Structure):
+    _fields_ = [
+        ("buffer", ctypes.c_void_p),
+        ("buffer_length", ctypes.c_size_t),
+        ("buffer_capacity", ctypes.c_size_t),
+        ("allocator", _Allocator),
+    ]
+
+
+def serialized_publisher(publisher: Publisher) -> Callable[[bytes], None]:
+    """`publish(data)` for serialized `data` on `publisher` that releases the GIL while the middleware
+    writes (rclpy's `publish` holds it through the whole write: a send of 10-50 us, and longer whenever
+    the writer's lock is taken by the middleware's own threads, which another thread of the process
+    that must run on time, the realtime loop, then waits out).
+
+    Private: `Publisher.handle.pointer` (the `rcl_publisher_t *`), called through ctypes, which drops
+    the GIL for the call. No use-after-free guard, unlike rclpy's `publish`: only for publishers that
+    live as long as the calling thread publishes (the loop's, destroyed after its publishing thread)."""
+    pointer = getattr(publisher.handle, "pointer", None)
+    if not isinstance(pointer, int):
+        raise RclpyPrivateApiError("rclpy Publisher.handle.pointer (an int) is gone")
+    publish = _rcl().rcl_publish_serialized_message
+    topic = publisher.topic_name
+
+    def send(data: bytes) -> None:
+        message = _SerializedMessage(ctypes.cast(ctypes.c_char_p(data), ctypes.c_void_p), len(data), len(data))
+        if publish(pointer, ctypes.byref(message), None) != 0:
+            raise RuntimeError(f"rcl_publish_serialized_message failed on {topic}")
+
+    return send
+
+
+@functools.cache
+def _rcl() -> ctypes.CDLL:
+    """librcl, the one rclpy loaded (the same soname: dlopen returns it)."""
+    lib = ctypes.CDLL("librcl.so")
+    lib.rcl_publish_serialized_message.restype = ctypes.c_int
+    lib.rcl_publish_serialized_message.argtypes = [ctypes.c_void_p, ctypes.POINTER(_SerializedMessage), ctypes.c_void_p]
+    return lib
 
 
 def check() -> None:

@@ -34,6 +34,7 @@ class RealtimePublisher(Generic[T]):
         self.errors: list[BaseException] = []  # the first few exceptions of `publish` (it goes on)
         self.most_behind = 0  # the deepest the queue has been
         self.cpu_s = 0.0  # CPU time of the publishing thread so far (time.thread_time)
+        self.on_start: Callable[[], None] | None = None  # run first on the publishing thread
 
     def start(self) -> None:
         self._thread.start()
@@ -57,6 +58,8 @@ class RealtimePublisher(Generic[T]):
         return not self._thread.is_alive()
 
     def _run(self) -> None:
+        if self.on_start is not None:
+            self.on_start()
         while True:
             record = self._queue.get()
             if record is _STOP:

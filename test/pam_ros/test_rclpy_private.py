@@ -65,3 +65,35 @@ def test_wait_take_and_timer_calls_work_as_the_data_loop_uses_them(make_node) ->
         rclpy_private.call_timer(timer)
     with rclpy_private.hold(plain):
         pass
+
+
+def test_a_serialized_publish_without_the_gil_reaches_a_subscriber(ros_domain: int) -> None:
+    """`serialized_publisher` (ctypes, the GIL dropped for the middleware's write) delivers the bytes it is given."""
+    import time
+
+    import rclpy
+    from sensor_msgs.msg import JointState
+
+    from pam_loop import wire
+    from pam_ros.rclpy_private import serialized_publisher
+
+    context = rclpy.Context()
+    rclpy.init(context=context)
+    try:
+        node = rclpy.create_node("serialized_publish", context=context)
+        got: list[JointState] = []
+        node.create_subscription(JointState, "/pam_test/serialized", got.append, 10)
+        publisher = node.create_publisher(JointState, "/pam_test/serialized", 10)
+        send = serialized_publisher(publisher)
+        executor = rclpy.executors.SingleThreadedExecutor(context=context)
+        executor.add_node(node)
+        deadline = time.monotonic() + 10.0
+        while not got and time.monotonic() < deadline:
+            send(wire.joint_state(1_500_000_000, ["muscle"], [0.06], [0.0], [250e3], "pid"))
+            executor.spin_once(timeout_sec=0.05)
+        assert got, "nothing arrived"
+        msg = got[0]
+        assert (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.header.frame_id) == (1, 500_000_000, "pid")
+        assert list(msg.effort) == [250e3]
+    finally:
+        rclpy.shutdown(context=context)
