@@ -201,11 +201,14 @@ def cpu_window(pids: dict[str, int], window_s: float) -> tuple[dict[str, float],
 # --- pam-run ---------------------------------------------------------------------------------
 
 
+EXTRA_LOOP_ARGS: list[str] = []  # --loop-arg: more pam-run options for the loop layout's runs
+
+
 def pam_run_command(layout: str, cond: Condition, seconds: float, out: Path, domain: int) -> list[str]:
     command = [sys.executable, "-m", "pam_tools.run", f"config/{cond.rig}.yaml"]  # run in ROOT
     command += ["--mode", "realtime", "--layout", layout, "--duration", f"{seconds:g}", "--out", str(out)]
     command += ["--quiet", "--no-rate-check", "--set", f"rig.timing.control_rate_hz={cond.rate:g}"]
-    command += ["--domain-id", str(domain)]
+    command += ["--domain-id", str(domain), *(EXTRA_LOOP_ARGS if layout == "loop" else ())]
     if cond.fifo:
         command += ["--rt-priority", str(cond.fifo)]
     return command
@@ -524,8 +527,15 @@ def main() -> None:
     parser.add_argument("--rt-priority", type=int, default=0, help="also every pam-run at SCHED_FIFO N")
     parser.add_argument("--layouts", default=",".join(LAYOUTS), help=f"of {', '.join(LAYOUTS)}")
     parser.add_argument("--domain-id", type=int, default=200, help="loop's; nodes +1, pair +2")
+    parser.add_argument(
+        "--loop-arg",
+        action="append",
+        default=[],
+        help="a pam-run option for the loop layout's runs only, e.g. --loop-arg=--stall-limit=1 (repeatable)",
+    )
     parser.add_argument("--inprocess-child", nargs=2, metavar=("RIG", "HZ"), help=argparse.SUPPRESS)
     args = parser.parse_args()
+    EXTRA_LOOP_ARGS.extend(args.loop_arg)
     if args.inprocess_child:
         inprocess_child(args.inprocess_child[0], float(args.inprocess_child[1]), args.seconds)
         return

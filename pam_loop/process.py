@@ -122,6 +122,8 @@ class LoopProcess:
         self.k = 0
         self.start_wall_ns = 0
         self.startup_s = float("nan")  # process start to tick 0 [s]
+        self.from_nodes_s = float("nan")  # the first node made to tick 0 [s]
+        self.nodes_started_s = 0.0
         self.loop_cpu_s = 0.0  # the loop thread's CPU time so far
         self.priority_note = ""
         self.nodes: dict[str, Node] = {}
@@ -133,6 +135,7 @@ class LoopProcess:
     # --- set-up (main thread, while the nodes are made) -----------------------------------
     def build(self, node: Node) -> None:
         """Rig, source, regulator, selector, reference and the controller slots, from `node`'s parameters."""
+        self.nodes_started_s = time.monotonic()  # the first node (the plant) exists
         parameters = node_parameters(node)
         self.parameters = parameters
         self.rig: RigConfig = rig_section(parameters)
@@ -259,10 +262,11 @@ class LoopProcess:
         if self._thread is not None or self.done:
             return
         self.startup_s = process_age_s()
+        self.from_nodes_s = time.monotonic() - self.nodes_started_s
         self.nodes["plant"].get_logger().info(
             f"graph ready; realtime loop of {self.last_tick} periods at {self.rig.timing.control_rate_hz:g} Hz, "
             f"controllers {', '.join(s.name for s in self.slots)} in this process; tick 0 {self.startup_s:.2f} s "
-            "after the process started"
+            f"after the process started, {self.from_nodes_s:.2f} s after its first node"
         )
         self._stop_keep_alive()
         self._send = self._senders()
@@ -483,6 +487,7 @@ class LoopProcess:
                 "real_time_factor": f"{record.t_s / wall:.3f}" if wall > 0 else "0",
                 "layout": "loop",
                 "startup_s": f"{self.startup_s:.3f}",
+                "startup_from_nodes_s": f"{self.from_nodes_s:.3f}",
                 "loop_priority": self.priority_note
                 or (f"SCHED_FIFO {self.rt_priority}" if self.rt_priority else "normal"),
             },
