@@ -102,7 +102,7 @@ def one_run(way: str, args: argparse.Namespace, round_index: int) -> dict:
                     f"{flood_s:g}",
                     "--timeout",
                     "10",
-                ],  # fmt: skip
+                ],
                 cwd=ROOT,
                 env=env,
                 capture_output=True,
@@ -143,9 +143,8 @@ def main() -> None:
     parser.add_argument("--rate", type=float, default=1000.0)
     parser.add_argument("--domain-id", type=int, default=220)
     args = parser.parse_args()
-    print(
-        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}"
-    )
+    now = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; {now}")
     print(f"command: {' '.join(sys.argv)}; load average before {os.getloadavg()}")
     results: dict[str, list[dict]] = {way: [] for way in WAYS}
     for round_index in range(args.runs):
