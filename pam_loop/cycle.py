@@ -10,10 +10,10 @@ Order per tick, the same as the in-process reference loop (`pam_tools.inprocess`
 plant measures -> reference(t) -> the selector's due switches -> every configured, active
 controller's law (a standby one reset to the applied pressure first: bumpless) -> the regulator's
 watchdog, then the active controller's setpoint through the regulator's limits -> the plant clamps
-once more and writes. Time `t` is run time [s] from the first tick on the loop's clock (wall time
-since the first sample), the clock of the laws, the regulator and the selector: a tick that runs late
-still carries its own sample time, so one late period is not a stale command (the regulator's
-watchdog trips only when no setpoint was accepted for `stale_periods` ticks: a controller that stops).
+once more and writes. Time `t` is run time [s]: the tick count times the period, the clock of the laws,
+the reference, the selector and the regulator's watchdog: a tick that runs late is still one period
+after the one before, so one late period is not a stale command (the watchdog trips only when no
+setpoint was accepted for `stale_periods` ticks: a controller that stops).
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ from pam_interfaces.signals import Measurement, Reference
 
 COMPUTE_SAMPLES_MAX = 10_000  # per slot between two diagnostics reports (bounded memory)
 ERROR_CHARS = 200
+COMMANDS_PER_TICK = 8
 
 
 class LoopSource(Protocol):
@@ -64,11 +65,17 @@ class ControllerSlot:
     ticks: int = 0
     compute_s: list[float] = field(default_factory=list)
 
+    generation: int = 0  # bumped by each activation: a fault of the law before is not the new one's
+
     def activate(self, law: ControlLaw) -> None:
-        """Run `law` from the next tick on, bumplessly."""
-        self.law, self.error, self.needs_reset, self.active = law, "", True, True
+        """Run `law` from the next tick on, bumplessly (out of the loop while its fields change)."""
+        self.active = False
+        self.generation += 1
+        self.law, self.error, self.needs_reset = law, "", True
+        self.active = True
 
     def deactivate(self) -> None:
+        """No more ticks for this controller (its lifecycle left active)."""
         self.active = False
 
 
@@ -120,7 +127,10 @@ class LoopCycle:
         self.commands.put(action)
 
     def _drain(self, t_s: float) -> None:
-        while not self.commands.empty():
+        """At most COMMANDS_PER_TICK of the queued commands (a stray's flood waits its turn, ticks stay short)."""
+        for _ in range(COMMANDS_PER_TICK):
+            if self.commands.empty():
+                return
             self.commands.get_nowait()(self, t_s)
 
     def step(self, k: int, stamp_ns: int, t_s: float) -> TickRecord:
@@ -149,7 +159,7 @@ class LoopCycle:
     def _run_laws(self, k: int, t_s: float, measurement: Measurement, reference: Reference) -> dict[str, np.ndarray]:
         setpoints: dict[str, np.ndarray] = {}
         for slot in self.slots:
-            law = slot.law
+            law, generation = slot.law, slot.generation
             if law is None or not slot.active or slot.error:
                 continue
             started = time.perf_counter()
@@ -158,8 +168,9 @@ class LoopCycle:
                     law.reset(measurement, self.regulator.applied)
                     slot.needs_reset = False
                 setpoint = law.compute(t_s, measurement, reference)
-            except Exception as err:
-                slot.error = f"{type(err).__name__}: {err}"[:ERROR_CHARS]
+            except Exception as err:  # a law's fault stops that controller, never the loop
+                if slot.generation == generation:  # not a law activated meanwhile
+                    slot.error = f"{type(err).__name__}: {err}"[:ERROR_CHARS]
                 self.law_errors += 1
                 continue
             setpoints[slot.name] = setpoint

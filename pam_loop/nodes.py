@@ -274,7 +274,7 @@ class LoopControllerNode(ControllerNode):
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         result = super().on_activate(state)
-        if self.law is not None:
+        if result == TransitionCallbackReturn.SUCCESS and self.law is not None:
             self.slot.activate(self.law)
         return result
 

@@ -114,7 +114,10 @@ def main() -> None:
     spec = json.loads(path.read_text())
     path.unlink(missing_ok=True)
     _die_with_parent(int(spec["parent_pid"]))
-    os.nice(HOST_NICENESS)  # its start-up (rclpy's imports, ~1 s of CPU) must not take the loop's core
+    # below the loop process it serves: an ordinary process (not the FIFO 1 that `--rt-priority` gives the
+    # rest of the loop process), niced; its start-up (rclpy's imports, ~1 s of CPU) must not take the loop's core
+    os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    os.nice(HOST_NICENESS)
     raise SystemExit(serve(spec))
 
 

@@ -118,6 +118,8 @@ class LoopProcess:
         self._stop = threading.Event()
         self._loop_starting = threading.Event()  # ends the DAQ keep-alive (`_start_keep_alive`)
         self._keep_alive: threading.Thread | None = None
+        self._pending_fault = ""  # a fault reported from another thread, in case no tick applies it
+        self.pacer: Pacer | None = None
         self._thread: threading.Thread | None = None
         self.k = 0
         self.start_wall_ns = 0
@@ -361,16 +363,27 @@ class LoopProcess:
         messages.time_msg(0)
 
     def _run(self) -> None:
+        """The loop thread: ticks 0 .. last_tick on the deadline grid, each one's record to the publishing
+        thread and a beat to the guard; at the end, or on any fault, the outputs safe by its own hand."""
         tighten_timer_slack()
         notes = [raise_thread_priority(self.rt_priority) if self.rt_priority else request_short_slice()]
         notes.append(pin_thread(self.cpu))
         self.priority_note = "; ".join(n for n in notes if n)
-        pacer = Pacer(self.period_ns, gate=self.gate)
-        self.start_wall_ns = time.time_ns()
-        pacer.start()
-        period_s = self.period_ns / NS_PER_S
+        self.pacer = pacer = Pacer(self.period_ns, gate=self.gate)
         lifeline = self.lifeline
         assert lifeline is not None  # start_guard ran before the barrier opened
+        try:
+            self._run_ticks(pacer, lifeline)
+        finally:
+            self.gate.sleeping(2**62)  # no more ticks: the publishing thread's turn for good
+            self.running = False
+            self.run_s = self.k * self.period_ns / NS_PER_S
+            self.done = True
+
+    def _run_ticks(self, pacer: Pacer, lifeline: Lifeline) -> None:
+        self._stop_keep_alive()  # a DAQ's device watchdog: the ticks reset it from here on
+        self.start_wall_ns = time.time_ns()
+        pacer.start()
         try:
             while not self._stop.is_set() and self.k <= self.last_tick:
                 stamp = time.time_ns()
@@ -384,14 +397,11 @@ class LoopProcess:
                     pacer.wait()
         except RuntimeError as err:  # a DAQ fault: the source is at its safe output already
             self._end_fault(f"plant source fault, outputs safe: {err}")
-        except Exception as err:
-            self.source.safe()
+        except Exception as err:  # whatever broke the loop: the outputs go safe below
             self._end_fault(f"loop error, outputs safe: {type(err).__name__}: {err}")
+        if self._pending_fault and not self.fault_reason:  # queued after the last tick took commands
+            self._end_fault(self._pending_fault)
         self._finish_outputs(lifeline)
-        self.skipped = pacer.skipped
-        self.running = False
-        self.run_s = self.k * period_s
-        self.done = True
 
     def _finish_outputs(self, lifeline: Lifeline) -> None:
         """The loop's last act: outputs safe by its own hand, then the guard released (it would take the
@@ -409,6 +419,7 @@ class LoopProcess:
 
     def fault(self, reason: str) -> None:
         """Outputs safe and the run over, from any thread (applied by the loop at its next tick)."""
+        self._pending_fault = reason
 
         def act(cycle: LoopCycle, t_s: float) -> None:
             cycle.emergency_stop(t_s, reason)
@@ -444,13 +455,17 @@ class LoopProcess:
         send["reference"](
             wire.reference(stamp, rig.outputs, r.position.tolist(), r.velocity.tolist(), r.acceleration.tolist())
         )
-        for name, setpoint in record.setpoints.items():
-            node = self.controllers.get(name)
-            if node is not None and node.setpoint_pub is not None:  # a lifecycle publisher: rclpy's publish
-                turn()
-                node.setpoint_pub.publish(wire.pressures(stamp, rig.chambers, setpoint.tolist(), name))
         turn()
         send["applied"](wire.pressures(stamp, rig.chambers, record.applied_pa.tolist(), record.source))
+        for name, setpoint in record.setpoints.items():
+            publisher = getattr(self.controllers.get(name), "setpoint_pub", None)  # None: cleaned up
+            if publisher is not None:  # a lifecycle publisher: rclpy's publish (it checks its handle)
+                turn()
+                try:
+                    publisher.publish(wire.pressures(stamp, rig.chambers, setpoint.tolist(), name))
+                except Exception as err:  # destroyed meanwhile by a cleanup: that message only
+                    if len(self.publisher.errors) < 10:
+                        self.publisher.errors.append(err)
         if record.active != self._last_active:
             self._last_active = record.active
             regulator.active_pub.publish(String(data=record.active))
@@ -475,7 +490,8 @@ class LoopProcess:
             {
                 "tick": record.k,
                 "late_ticks": self.timing.late_ticks,
-                "skipped_periods": getattr(self, "skipped", 0),
+                "skipped_periods": self.pacer.skipped if self.pacer is not None else 0,
+                "publisher_errors": len(self.publisher.errors),
                 "worst_gap_ms": f"{self.timing.worst_gap_ns / 1e6:.3f}",
                 "clamped_commands": self.cycle.plant_clamped,
                 "publisher_dropped": self.publisher.dropped,
@@ -549,6 +565,9 @@ class LoopProcess:
         self._stop_keep_alive()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+            if self._thread.is_alive():  # stuck in a tick: the guard, not this thread, makes it safe
+                self.nodes["plant"].get_logger().error("the loop thread did not end; left to the guard")
+                return
         self.running = False
         self.publisher.stop()
         if self.param_host is not None:

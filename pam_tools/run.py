@@ -11,10 +11,12 @@ metrics; the bag, logs, metrics.json/.md and plot.png stay in <dir>.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import re
 import signal
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -147,6 +149,8 @@ def run_locked(plan: RunPlan, rate_warning: str | None = None) -> int:
     outcome = run_processes(
         plan, lambda: Progress(plan.env, plan.duration_s, enabled=not plan.quiet and sys.stderr.isatty())
     )
+    if plan.layout == "loop":
+        remove_lifeline(outcome.of_role("plant").popen.pid)
     if outcome.failure is not None:
         report_failure(outcome.failure)
         return 1
@@ -176,6 +180,15 @@ def run_locked(plan: RunPlan, rate_warning: str | None = None) -> int:
     except OSError as err:
         raise RunError(f"cannot write the report to {plan.out}: {err.strerror}") from None
     return 1 if outcome.lost else code
+
+
+def remove_lifeline(loop_pid: int) -> None:
+    """The loop's shared-memory lifeline, left behind when its process died (its guard's record of the
+    trip is in <out>/guard.json): removed once the run is over."""
+    with contextlib.suppress(OSError):
+        (Path(tempfile.gettempdir()) / f"pam_loop_{loop_pid}.lifeline").unlink(missing_ok=True)
+    with contextlib.suppress(OSError):
+        Path(f"/dev/shm/pam_loop_{loop_pid}.lifeline").unlink(missing_ok=True)
 
 
 def parse_args(argv: list[str] | None) -> argparse.Namespace:
@@ -238,8 +251,8 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         default=0.0,
         metavar="S",
         help="--layout loop: how long the loop process may go without a tick before its guard ends the run "
-        "with the outputs safe (default 0: the rig's stale limit, (stale_periods + 1) periods); a longer one "
-        "holds the last output that long",
+        "with the outputs safe (default 0: the rig's stale limit, (stale_periods + 1) periods, plus a grace of "
+        "a quarter of it for one late period); a longer one holds the last output that long",
     )
     parser.add_argument(
         "--loop-cpu",

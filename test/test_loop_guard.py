@@ -17,7 +17,6 @@ import yaml
 
 from pam_hw.fake_device import FakeDaqDevice
 from pam_interfaces.rig import read_rig_file
-from pam_loop.lifeline import Lifeline
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 PERIOD_S = 0.01  # single_pam.yaml: 100 Hz
@@ -72,16 +71,16 @@ def test_a_dead_or_stopped_loop_is_made_safe_by_its_guard_on_plant_sim(
     try:
         assert done.returncode == 1 and "rig_loop exited with code -9" in done.stderr, done.stderr
         report = json.loads((out / "guard.json").read_text())
-        lifeline = Lifeline.attach(lifeline_path)
-        trip = lifeline.trip_report
-        assert trip is not None and lifeline.outputs == lifeline.safe == (0.0,)
+        assert not lifeline_path.exists()  # pam-run removed it once the run was over
     finally:
         lifeline_path.unlink(missing_ok=True)
-    assert report["reason"] == trip.reason
-    assert trip.reason in (("stall",) if sig == signal.SIGSTOP else ("stall", "died", "pipe_eof"))
-    assert trip.time_to_safe_s <= THRESHOLD_S + WAKE_MARGIN_S, report
+    assert report["output"] == "sim"
     if sig == signal.SIGSTOP:
-        assert trip.time_to_safe_s > STALE_LIMIT_S  # not before the limit: one late period is no stall
+        assert report["killed_loop"]  # a stopped loop is killed before the safe write: it cannot wake and write
+    assert report["reason"] in (("stall",) if sig == signal.SIGSTOP else ("stall", "loop died", "pipe EOF"))
+    assert report["time_to_safe_s"] <= THRESHOLD_S + WAKE_MARGIN_S, report
+    if sig == signal.SIGSTOP:
+        assert report["time_to_safe_s"] > STALE_LIMIT_S  # not before the limit: one late period is no stall
 
 
 @pytest.mark.graph
