@@ -3,7 +3,7 @@
     .venv/bin/python bench/loop_flood_ab.py [--runs 3] [--seconds 8] [--rate 1000] [--domain-id 220]
 
 Each round runs `pam-run config/single_pam.yaml --mode realtime` (the one-process loop, single PAM at
-`--rate` Hz, `--stall-limit 1` so that a late tick is counted rather than ended by the guard) three
+`--rate` Hz, optionally `--rt-priority N`, `--stall-limit 1` so that a late tick is counted rather than ended by the guard) three
 ways: quiet; with `bench/param_flood.py` sending get_parameters of 200,000 names to plant, regulator and
 pid once a second (the parameter host answers them, `pam_loop.param_host`); with 1,000 calls a second
 of `/pam/pid/get_state` (lifecycle_msgs/GetState, a service the loop process serves itself). Printed:
@@ -73,6 +73,7 @@ def one_run(way: str, args: argparse.Namespace, round_index: int) -> dict:
         sys.executable, "-m", "pam_tools.run", "config/single_pam.yaml", "--mode", "realtime",
         "--duration", f"{args.seconds:g}", "--set", f"rig.timing.control_rate_hz={args.rate:g}",
         "--out", str(out / "run"), "--domain-id", str(domain), "--quiet", "--stall-limit", "1",
+        *(("--rt-priority", str(args.rt_priority)) if args.rt_priority else ()),
     ]  # fmt: skip
     run = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     flood_note = ""
@@ -142,6 +143,7 @@ def main() -> None:
     parser.add_argument("--seconds", type=float, default=8.0)
     parser.add_argument("--rate", type=float, default=1000.0)
     parser.add_argument("--domain-id", type=int, default=220)
+    parser.add_argument("--rt-priority", type=int, default=0, help="the loop thread at SCHED_FIFO N (0: none)")
     args = parser.parse_args()
     now = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores; {now}")

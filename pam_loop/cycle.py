@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 import queue
+import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -37,6 +38,7 @@ from pam_interfaces.signals import Measurement, Reference
 COMPUTE_SAMPLES_MAX = 10_000  # per slot between two diagnostics reports (bounded memory)
 ERROR_CHARS = 200
 COMMANDS_PER_TICK = 8
+COMMANDS_QUEUED_MAX = 256
 
 
 class LoopSource(Protocol):
@@ -121,10 +123,24 @@ class LoopCycle:
         self.switched = False  # the active controller changed on the last tick
         self.plant_clamped = 0  # applied pressures the plant clamped (the regulator let them out of range)
         self.law_errors = 0
+        self.commands_dropped = 0  # operator commands refused: the queue was full
+        self._stops: queue.SimpleQueue[tuple[str, threading.Event]] = queue.SimpleQueue()
 
-    def command(self, action: Command) -> None:
-        """Queue an operator action (any thread); the loop applies it at the start of its next tick."""
+    def command(self, action: Command) -> bool:
+        """Queue an operator action (any thread); the loop applies it at the start of its next tick. False
+        (and counted) when COMMANDS_QUEUED_MAX wait already: a stray's flood is bounded in memory too."""
+        if self.commands.qsize() >= COMMANDS_QUEUED_MAX:
+            self.commands_dropped += 1
+            return False
         self.commands.put(action)
+        return True
+
+    def request_stop(self, reason: str) -> threading.Event:
+        """An emergency stop from any thread, never refused or queued behind other commands: applied at
+        the start of the next tick; the event is set once that tick has written the safe pressure."""
+        written = threading.Event()
+        self._stops.put((reason, written))
+        return written
 
     def _drain(self, t_s: float) -> None:
         """At most COMMANDS_PER_TICK of the queued commands (a stray's flood waits its turn, ticks stay short)."""
@@ -137,6 +153,11 @@ class LoopCycle:
         """Tick `k`: sample, compute, write. A source fault (RuntimeError) propagates, outputs safe."""
         sampled = time.perf_counter_ns()
         measurement = self.source.measure()
+        stops = []
+        while not self._stops.empty():
+            reason, written = self._stops.get_nowait()
+            self.regulator.emergency_stop(t_s, reason)
+            stops.append(written)
         self._drain(t_s)
         reference = self.reference(t_s)
         self.switched = self.selector.tick(t_s)
@@ -151,6 +172,9 @@ class LoopCycle:
         except RuntimeError:
             self.source.safe()
             raise
+        finally:
+            for written in stops:
+                written.set()
         self.driver = driver
         return TickRecord(
             k, stamp_ns, t_s, measurement, reference, setpoints, output, driver, self.selector.active, latency

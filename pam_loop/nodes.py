@@ -154,6 +154,15 @@ class LoopRegulatorNode(Node):
         self.loop.cycle.command(command)
         return answer[0] if done.wait(COMMAND_WAIT_S) else None
 
+    def _stop(self, reason: str) -> threading.Event:
+        """The emergency stop, ahead of every other command (`LoopCycle.request_stop`); set once written."""
+        if self.loop.running:
+            return self.loop.cycle.request_stop(reason)
+        self.loop.cycle.emergency_stop(self.loop.cycle_time_s(), reason)  # no tick runs: nothing else touches it
+        written = threading.Event()
+        written.set()
+        return written
+
     def on_select(self, msg: String) -> None:
         def select(cycle: LoopCycle, t_s: float) -> None:
             try:
@@ -169,9 +178,7 @@ class LoopRegulatorNode(Node):
     def on_emergency_stop(self, msg: Bool) -> None:
         if msg.data:
             self.estop_held = True
-            self.loop.cycle.command(
-                lambda c, t: c.emergency_stop(t, f"emergency stop (emergency_stop topic, t={t:.3f} s)")
-            )
+            self._stop("emergency stop (emergency_stop topic)")
             self.throttled.error(
                 "emergency_stop topic", "EMERGENCY STOP via emergency_stop topic: safe pressure, latched"
             )
@@ -181,14 +188,10 @@ class LoopRegulatorNode(Node):
 
     def on_emergency_stop_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """Stop; answered once the loop has written the safe pressure to the plant."""
-
-        def stop(cycle: LoopCycle, t_s: float) -> str:
-            cycle.emergency_stop(t_s, f"emergency stop (regulator/emergency_stop service, t={t_s:.3f} s)")
-            return str(cycle.regulator.applied.tolist())
-
         self.throttled.error("emergency_stop service", "EMERGENCY STOP via regulator/emergency_stop service")
         self.service_stop_held = True
-        applied = self._apply(stop)
+        written = self._stop("emergency stop (regulator/emergency_stop service)").wait(COMMAND_WAIT_S)
+        applied = str(self.loop.cycle.regulator.applied.tolist()) if written else None
         response.success = applied is not None
         response.message = (
             f"safe pressure {applied} Pa written to the plant by the loop, held until regulator/release_stop, "

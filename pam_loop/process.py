@@ -80,6 +80,10 @@ GIL_SWITCH_INTERVAL_S = 1e-4
 # 6 s, idle 2-core VM, 3 runs each: 26 / 66 / 148 late ticks with it, 155 / 80 / 139 without)
 GATE_MARGIN_NS = 150_000
 MAX_STALL_LIMIT_S = 10.0
+# services, lifecycle transitions and timers of the loop process: at most this many a second (a stray's
+# 1,000 get_state calls a second took 1 % of the ticks past their deadline at SCHED_FIFO 50; ros2 lifecycle,
+# the regulator's services and the barriers need a few)
+EXECUTOR_CALLBACKS_PER_S = 200.0
 
 
 def process_age_s() -> float:
@@ -552,6 +556,7 @@ class LoopProcess:
                 "rejected_latched": c.rejected_latched,
                 "refused_select_requests": regulator.refused_requests,
                 "law_errors": self.cycle.law_errors,
+                "commands_dropped": self.cycle.commands_dropped,
                 **latency_report(self.timing.take_latency_ms()),
             },
             level,
@@ -625,7 +630,12 @@ def run_loop(plant_kind: str) -> int:
     """Run the loop process; its exit code (0 complete, 2 a configuration error, 3 a fault)."""
     loop = LoopProcess(plant_kind)
     sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
-    code = run_nodes(loop.specs(), more=loop.controller_specs, made=lambda _: loop.start_helpers())
+    code = run_nodes(
+        loop.specs(),
+        more=loop.controller_specs,
+        made=lambda _: loop.start_helpers(),
+        callbacks_per_s=EXECUTOR_CALLBACKS_PER_S,
+    )
     return code or loop.exit_code
 
 

@@ -57,12 +57,16 @@ def run_nodes(
     specs: list[NodeSpec[Any]],
     more: Callable[[list[Node]], list[NodeSpec[Any]]] | None = None,
     made: Callable[[list[Node]], None] | None = None,
+    callbacks_per_s: float | None = None,
 ) -> int:
     """Run several nodes in this process on one spinner; SIGINT/SIGTERM end them cleanly.
 
     `more(nodes)`: further nodes that depend on the first ones (the loop process's controllers, one
     per controller its plant node's parameters name), made after them and run alike. `made(nodes)`:
-    called once every node is made and its executor chosen, before anything spins.
+    called once every node is made and its executor chosen, before anything spins. `callbacks_per_s`:
+    at most that many executor callbacks (services, lifecycle, timers) a second, the rest wait in the
+    middleware's queues: a process whose other thread must run on time (the realtime loop) gives a
+    stray's flood of service calls at most that share of its GIL.
 
     Spinning is in threads (lowest latency measured here), chosen by the parameter `executor`
     (default: `$PAM_EXECUTOR`, else `split`): `split`, the data topics on their own wait loop
@@ -127,8 +131,11 @@ def run_nodes(
             # not `executor.spin()`: rclpy's `Executor.shutdown` destroys the executor's guard condition
             # without waiting for a spin in progress (InvalidHandle in the spin thread, exit 1: seen once
             # under load); this loop ends first, and `shutdown` then runs on an idle executor
+            pause_s = 1.0 / callbacks_per_s if callbacks_per_s else 0.0
             while not executor_stop.is_set() and executor.context.ok():
                 executor.spin_once(timeout_sec=SPIN_POLL_S)  # a guard-only wake does not end a spin_once
+                if pause_s:
+                    executor_stop.wait(pause_s)
 
         threads = [threading.Thread(target=_spin, args=(spin_executor, stop, errors), daemon=True)]
         if split:

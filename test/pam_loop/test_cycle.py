@@ -102,3 +102,19 @@ def test_a_bad_switch_request_is_refused_and_changes_nothing(single_pam_params: 
     with pytest.raises(ValueError):
         cycle.selector.request(command, 0.0)
     assert cycle.selector.active == "pid" and not cycle.selector.pending
+
+
+def test_a_flood_of_commands_is_bounded_and_an_emergency_stop_overtakes_it(single_pam_params: dict) -> None:
+    from pam_loop.cycle import COMMANDS_PER_TICK, COMMANDS_QUEUED_MAX
+
+    rig, cycle = cycle_of(single_pam_params)
+    period_ns = round(rig.timing.period_s * 1e9)
+    run_ticks(cycle, 50, period_ns)
+    applied: list[int] = []
+    accepted = [cycle.command(lambda c, t: applied.append(1)) for _ in range(COMMANDS_QUEUED_MAX + 100)]
+    assert accepted.count(True) == COMMANDS_QUEUED_MAX and cycle.commands_dropped == 100
+    written = cycle.request_stop("operator stop")
+    record = cycle.step(50, 50 * period_ns, 50 * period_ns / 1e9)
+    assert written.is_set() and record.source == "emergency_stop"
+    assert record.applied_pa.tolist() == [rig.limits.safe_pressure_pa]
+    assert len(applied) == COMMANDS_PER_TICK  # the flood: a few a tick, the stop not behind it
