@@ -1,14 +1,14 @@
 """Do a stray's service floods move the loop's deadlines? The same loop run, quiet and flooded, interleaved.
 
-    .venv/bin/python bench/loop_flood_ab.py [--runs 3] [--seconds 8] [--rate 1000] [--domain-id 220]
+    .venv/bin/python bench/loop_flood_ab.py [--runs 3] [--seconds 8] [--rate 1000] [--rt-priority N]
 
 Each round runs `pam-run config/single_pam.yaml --mode realtime` (the one-process loop, single PAM at
-`--rate` Hz, optionally `--rt-priority N`, `--stall-limit 1` so that a late tick is counted rather than ended by the guard) three
-ways: quiet; with `bench/param_flood.py` sending get_parameters of 200,000 names to plant, regulator and
-pid once a second (the parameter host answers them, `pam_loop.param_host`); with 1,000 calls a second
-of `/pam/pid/get_state` (lifecycle_msgs/GetState, a service the loop process serves itself). Printed:
-the missed deadlines of each run (metrics.json `timing`, the plant's own count) and the medians per
-way, with the machine and the load average. Figures, not pass/fail; bounded in time and count.
+`--rate` Hz, `--stall-limit 1` so that a late tick is counted rather than ended by the guard) three
+ways: quiet; with `bench/param_flood.py` sending get_parameters of 200,000 names to plant, regulator
+and pid once a second (the parameter host answers them, `pam_loop.param_host`); with calls of
+`/pam/pid/get_state` (lifecycle_msgs/GetState, served by the loop process itself) at up to 1,000 a
+second. Printed: the missed deadlines of each run (metrics.json `timing`, the plant's own count) and
+the medians per way, with the machine and the load average. Figures, not pass/fail; bounded.
 """
 
 from __future__ import annotations

@@ -18,19 +18,21 @@ or on SIGINT / SIGTERM.
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import json
 import os
+import select
 import signal
 import subprocess
 import sys
 import threading
 from collections.abc import Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
 _PR_SET_PDEATHSIG = 1
 READY_LINE = "parameters served"
+READY_TIMEOUT_S = 20.0
 HOST_NICENESS = 10  # below the loop process, which it serves
 
 
@@ -47,14 +49,42 @@ def parameter_table(node: Any) -> list[dict[str, Any]]:
     return rows
 
 
-def write_spec(path: Path, namespace: str, parent_pid: int, nodes: Mapping[str, Sequence[Mapping[str, Any]]]) -> None:
-    """The host's input: the namespace, the loop process's pid and each node's parameter table."""
-    path.write_text(json.dumps({"namespace": namespace, "parent_pid": parent_pid, "nodes": nodes}))
+class ParamHost:
+    """The host process, seen from the loop process: started early (its imports, about a second, overlap
+    the loop's own start-up), handed the nodes' parameters once they are made, waited for before tick 0
+    (its start-up, CPU and discovery traffic, would otherwise fall on the first ticks)."""
 
+    def __init__(self) -> None:
+        self.process = subprocess.Popen(
+            [sys.executable, "-m", "pam_loop.param_host", str(os.getpid())],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+        )
 
-def start_param_host(spec_path: Path) -> subprocess.Popen[bytes]:
-    """Start the host beside the loop (its output in the loop's log); it says READY_LINE once serving."""
-    return subprocess.Popen([sys.executable, "-m", "pam_loop.param_host", str(spec_path)], stdin=subprocess.DEVNULL)
+    def serve(self, namespace: str, nodes: Mapping[str, Sequence[Mapping[str, Any]]]) -> None:
+        """Hand over what to serve (one JSON line on the host's stdin)."""
+        assert self.process.stdin is not None
+        with contextlib.suppress(BrokenPipeError):
+            self.process.stdin.write(json.dumps({"namespace": namespace, "nodes": nodes}) + "\n")
+            self.process.stdin.close()
+
+    def wait_ready(self, timeout_s: float = READY_TIMEOUT_S) -> str:
+        """'' once the host serves, else why not (the run goes on without parameter services)."""
+        assert self.process.stdout is not None
+        ready, _, _ = select.select([self.process.stdout], [], [], timeout_s)
+        line = self.process.stdout.readline() if ready else ""
+        self.process.stdout.close()
+        if READY_LINE in line:
+            return ""
+        return f"the parameter host did not start ({line.strip() or f'no answer in {timeout_s:g} s'})"
+
+    def stop(self) -> None:
+        self.process.terminate()
+        try:
+            self.process.wait(5.0)
+        except subprocess.TimeoutExpired:
+            self.process.kill()
 
 
 def _die_with_parent(parent_pid: int) -> None:
@@ -93,6 +123,8 @@ def serve(spec: Mapping[str, Any]) -> int:
         hosts.append((host, BoundedParameterService(host, served_as=node_name)))
         executor.add_node(host)
     print(f"{READY_LINE}: {', '.join(spec['nodes'])} in {namespace}", flush=True)
+    print(f"{READY_LINE}: {', '.join(spec['nodes'])} in {namespace}", file=sys.stderr, flush=True)  # the log
+    sys.stdout = open(os.devnull, "w")  # noqa: SIM115 (the loop closed its end after that line)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
@@ -110,15 +142,18 @@ def serve(spec: Mapping[str, Any]) -> int:
 
 
 def main() -> None:
-    path = Path(sys.argv[1])
-    spec = json.loads(path.read_text())
-    path.unlink(missing_ok=True)
-    _die_with_parent(int(spec["parent_pid"]))
+    """`python -m pam_loop.param_host LOOP_PID`: what to serve comes as one JSON line on stdin."""
+    _die_with_parent(int(sys.argv[1]))
     # below the loop process it serves: an ordinary process (not the FIFO 1 that `--rt-priority` gives the
-    # rest of the loop process), niced; its start-up (rclpy's imports, ~1 s of CPU) must not take the loop's core
+    # rest of the loop process), niced
     os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
     os.nice(HOST_NICENESS)
-    raise SystemExit(serve(spec))
+    import rclpy  # noqa: F401 (imported while the loop process makes its nodes: the second it takes)
+
+    line = sys.stdin.readline()
+    if not line:
+        raise SystemExit(0)  # the loop ended before its nodes were made
+    raise SystemExit(serve(json.loads(line)))
 
 
 if __name__ == "__main__":

@@ -63,7 +63,7 @@ from pam_loop.pacing import (
     request_short_slice,
     tighten_timer_slack,
 )
-from pam_loop.param_host import parameter_table, start_param_host, write_spec
+from pam_loop.param_host import ParamHost, parameter_table
 from pam_ros.diagnostics import percentiles
 from pam_ros.params import node_parameters, parameter
 from pam_ros.rclpy_private import serialized_publisher
@@ -133,7 +133,7 @@ class LoopProcess:
         self.loop_cpu_s = 0.0  # the loop thread's CPU time so far
         self.priority_note = ""
         self.nodes: dict[str, Node] = {}
-        self.param_host: subprocess.Popen[bytes] | None = None
+        self.param_host: ParamHost | None = None
         self.lifeline: Lifeline | None = None
         self.guard: subprocess.Popen[bytes] | None = None
         self.controllers: dict[str, LoopControllerNode] = {}
@@ -142,6 +142,7 @@ class LoopProcess:
     def build(self, node: Node) -> None:
         """Rig, source, regulator, selector, reference and the controller slots, from `node`'s parameters."""
         self.nodes_started_s = time.monotonic()  # the first node (the plant) exists
+        self.param_host = ParamHost()  # its imports while this process makes its nodes
         parameters = node_parameters(node)
         self.parameters = parameters
         self.rig: RigConfig = rig_section(parameters)
@@ -274,7 +275,8 @@ class LoopProcess:
             f"controllers {', '.join(s.name for s in self.slots)} in this process; tick 0 {self.startup_s:.2f} s "
             f"after the process started, {self.from_nodes_s:.2f} s after its first node"
         )
-        self._stop_keep_alive()
+        if self.param_host is not None and (why := self.param_host.wait_ready()):
+            self.nodes["plant"].get_logger().error(f"{why}: no parameter services in this run")
         self._send = self._senders()
         self._warm_up()
         self.publisher.start()
@@ -328,10 +330,10 @@ class LoopProcess:
 
     def start_param_host(self) -> None:
         """The nodes' parameter services, in a process of their own (`pam_loop.param_host`)."""
-        tables = {name: parameter_table(node) for name, node in self._all_nodes().items()}
-        spec = Path(tempfile.gettempdir()) / f"pam_loop_{os.getpid()}_parameters.json"
-        write_spec(spec, self.rig.namespace, os.getpid(), tables)
-        self.param_host = start_param_host(spec)
+        if self.param_host is not None:
+            self.param_host.serve(
+                self.rig.namespace, {name: parameter_table(node) for name, node in self._all_nodes().items()}
+            )
 
     def _all_nodes(self) -> dict[str, Node]:
         return {node.get_name(): node for node in [*self.nodes.values(), *self.controllers.values()]}
@@ -576,11 +578,7 @@ class LoopProcess:
         self.running = False
         self.publisher.stop()
         if self.param_host is not None:
-            self.param_host.terminate()
-            try:
-                self.param_host.wait(5.0)
-            except subprocess.TimeoutExpired:
-                self.param_host.kill()
+            self.param_host.stop()
         plant = self.nodes.get("plant")
         close = getattr(self.source, "close", None)
         if close is not None:
