@@ -1,15 +1,14 @@
 """A node's parameter services with a bound on each request: rclpy's six, served here.
 
 rclpy's `ParameterService` (`rclpy/parameter_service.py`) answers a request of any size in the
-node's executor, one Python lookup per name: a `get_parameters` naming 200,000 parameters, sent to
-the plant, the regulator and pid at once, took 47 s to answer and left the regulator without output
-for 17 s at start-up. These are the same six services (same names, types and QoS), each refusing
-at once a request naming more than `MAX_NAMES` parameters (or prefixes), or coming when the node's
-parameter services have already taken `REQUESTS_PER_S` requests in the last second (a token
-bucket, `REQUESTS_PER_S` deep): an empty answer (get, describe, types, list) or one failed
-`SetParametersResult` naming why (set), and a throttled log line. Otherwise they answer as rclpy's
-do. Every refusal, of a request or of a change (read-only or undeclared: `pam_ros.params` declares
-every parameter read-only), is counted (`refused`).
+node's executor, one Python lookup per name (tens of seconds for 200,000 names, the node's other
+callbacks waiting meanwhile: docs/security.md). These are the same six services (same names, types
+and QoS), each refusing at once a request naming more than `MAX_NAMES` parameters (or prefixes), or
+coming when the node's parameter services have already taken `REQUESTS_PER_S` requests in the last
+second (a token bucket, `REQUESTS_PER_S` deep): an empty answer (get, describe, types, list) or one
+failed `SetParametersResult` naming why (set), and a throttled log line. Otherwise they answer as
+rclpy's do. Every refusal, of a request or of a change (read-only or undeclared: `pam_ros.params`
+declares every parameter read-only), is counted (`refused`).
 
 So the node's own work on parameter requests is at most `REQUESTS_PER_S` x `MAX_NAMES` lookups a
 second. What the bound cannot cover: each request is still received, deserialized and converted to
