@@ -65,7 +65,7 @@ class RealtimePublisher(Generic[T]):
             if record is _STOP:
                 return
             try:
-                self._publish(record)  # type: ignore[arg-type]
+                self._publish(record)  # type: ignore[arg-type]  # not the stop marker: checked above
                 self.published += 1
                 self.cpu_s = time.thread_time()
             except Exception as err:
