@@ -55,7 +55,11 @@ class Selector:
         if not math.isfinite(when) or when < 0.0:
             raise ValueError(f"switch request {command!r}: the time must be finite and >= 0 s")
         if len(self.pending) >= MAX_PENDING:
-            raise ValueError(f"switch request {command!r}: {MAX_PENDING} requests already queued")
+            if when >= self.pending[-1][0]:
+                raise ValueError(f"switch request {command!r}: {MAX_PENDING} requests already queued")
+            # full of later requests (a stray's `name@1e9` flood): the latest gives way, so an earlier
+            # request, an operator's switch now among them, always gets in
+            self.pending.pop()
         self.pending.append((when, name))
         self.pending.sort()
         return when, name

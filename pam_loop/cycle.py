@@ -38,6 +38,7 @@ from pam_interfaces.signals import Measurement, Reference
 COMPUTE_SAMPLES_MAX = 10_000  # per slot between two diagnostics reports (bounded memory)
 ERROR_CHARS = 200
 COMMANDS_PER_TICK = 8
+LOOP_REPORT = "loop_report.json"  # in a run directory: the loop's own count of who drove (pam-run's verdict)
 COMMANDS_QUEUED_MAX = 256
 
 

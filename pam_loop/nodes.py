@@ -82,9 +82,12 @@ class LoopPlantNode(Node):
             f"{e.node_namespace.rstrip('/')}/{e.node_name}"
             for e in self.get_publishers_info_by_topic(self.applied_topic)
         ]
-        foreign = [n for n in names if n != self.regulator_name and topics.UNKNOWN_NODE not in n]
-        if foreign:
-            self.loop.fault(f"pressure/applied has publishers {sorted(names)}; only {self.regulator_name} may")
+        # the loop's regulator is its one publisher: a second, whatever its name (a stray may take the
+        # regulator's), would stand in the record beside it
+        if len(names) > 1:
+            self.loop.fault(
+                f"pressure/applied has publishers {sorted(names)}; only this loop's {self.regulator_name} may"
+            )
 
 
 class LoopReferenceNode(Node):

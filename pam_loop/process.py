@@ -29,7 +29,8 @@ samples' wall times, and a sample more than 1.5 periods after the one before is 
 
 from __future__ import annotations
 
-import math
+import contextlib
+import json
 import os
 import subprocess
 import sys
@@ -50,7 +51,7 @@ from pam_interfaces import messages
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import RigConfig, rig_section
 from pam_loop import wire
-from pam_loop.cycle import ControllerSlot, LoopCycle, LoopSource, TickRecord, make_cycle
+from pam_loop.cycle import LOOP_REPORT, ControllerSlot, LoopCycle, LoopSource, TickRecord, make_cycle
 from pam_loop.guard import GuardSpec, GuardStartError, start_guard
 from pam_loop.lifeline import Lifeline
 from pam_loop.nodes import LoopControllerNode, LoopPlantNode, LoopReferenceNode, LoopRegulatorNode
@@ -80,6 +81,7 @@ GIL_SWITCH_INTERVAL_S = 1e-4
 # 6 s, idle 2-core VM, 3 runs each: 26 / 66 / 148 late ticks with it, 155 / 80 / 139 without)
 GATE_MARGIN_NS = 150_000
 MAX_STALL_LIMIT_S = 10.0
+GUARD_CHECK_TICKS = 50  # how often the loop looks whether its guard still lives (a waitpid)
 # services, lifecycle transitions and timers of the loop process: at most this many a second (a stray's
 # 1,000 get_state calls a second took 1 % of the ticks past their deadline at SCHED_FIFO 50; ros2 lifecycle,
 # the regulator's services and the barriers need a few)
@@ -97,6 +99,30 @@ def process_age_s() -> float:
         return float("nan")
     started = boot + int(fields[19]) / os.sysconf("SC_CLK_TCK")  # field 22 of stat: start time in clock ticks
     return time.time() - started
+
+
+def loop_options(
+    rt_priority: object, cpu: object, stall_limit_s: object, stale_limit_s: float
+) -> tuple[int, int, float]:
+    """`loop.rt_priority` (0, or SCHED_FIFO 2-99), `loop.cpu` (-1 or a CPU of this machine) and
+    `loop.stall_limit_s` (0: the rig's stale limit, else at least that and at most MAX_STALL_LIMIT_S),
+    checked: a ConfigError naming the one that is not."""
+    cpus = os.cpu_count() or 1
+    if type(rt_priority) is not int or not (rt_priority == 0 or 2 <= rt_priority <= 99):
+        raise ConfigError("loop.rt_priority", f"{rt_priority!r}: 0 (none) or a SCHED_FIFO priority 2-99")
+    if type(cpu) is not int or not -1 <= cpu < cpus:
+        raise ConfigError("loop.cpu", f"{cpu!r}: -1 (any) or a CPU of this machine, 0-{cpus - 1}")
+    if type(stall_limit_s) is int:
+        stall_limit_s = float(stall_limit_s)
+    if type(stall_limit_s) is not float or not (
+        stall_limit_s == 0.0 or stale_limit_s <= stall_limit_s <= MAX_STALL_LIMIT_S
+    ):
+        raise ConfigError(
+            "loop.stall_limit_s",
+            f"{stall_limit_s!r}: 0 (the rig's stale limit, {stale_limit_s:g} s) or "
+            f"{stale_limit_s:g}-{MAX_STALL_LIMIT_S:g} s",
+        )
+    return rt_priority, cpu, stall_limit_s
 
 
 def controller_names(parameters: dict[str, Any]) -> list[str]:
@@ -123,6 +149,7 @@ class LoopProcess:
         self._loop_starting = threading.Event()  # ends the DAQ keep-alive (`_start_keep_alive`)
         self._keep_alive: threading.Thread | None = None
         self._pending_fault = ""  # a fault reported from another thread, in case no tick applies it
+        self.by_source: dict[str, int] = {}  # who drove the ticks, by the loop's own count
         self.pacer: Pacer | None = None
         self._thread: threading.Thread | None = None
         self.k = 0
@@ -152,18 +179,12 @@ class LoopProcess:
         self.period_ns = round(timing.period_s * NS_PER_S)
         duration = float(parameter(node, "run.duration_s", self.rig.defaults.duration_s))
         self.last_tick = round(duration / timing.period_s)
-        self.rt_priority = int(parameter(node, "loop.rt_priority", 0))
-        self.cpu = int(parameter(node, "loop.cpu", -1))  # the loop thread's CPU (-1: any)
-        # how long the loop may go without a beat before the guard ends it safe; 0: the rig's stale limit
-        self.stall_limit_s = float(parameter(node, "loop.stall_limit_s", 0.0))
-        if not (math.isfinite(self.stall_limit_s) and 0.0 <= self.stall_limit_s <= MAX_STALL_LIMIT_S):
-            raise ConfigError(
-                "loop.stall_limit_s", f"{self.stall_limit_s}: 0 (the rig's stale limit) to {MAX_STALL_LIMIT_S} s"
-            )
-        if not -1 <= self.cpu < (os.cpu_count() or 1):
-            raise ConfigError(
-                "loop.cpu", f"{self.cpu} is no CPU of this machine (0-{(os.cpu_count() or 1) - 1}, or -1)"
-            )
+        self.rt_priority, self.cpu, self.stall_limit_s = loop_options(
+            parameter(node, "loop.rt_priority", 0),
+            parameter(node, "loop.cpu", -1),
+            parameter(node, "loop.stall_limit_s", 0.0),
+            (self.rig.watchdog.stale_periods + 1) * timing.period_s,
+        )
         scenario = str(parameter(node, "run.scenario", self.rig.defaults.scenario))
         reference = load_scenario(parameters, scenario, len(self.rig.outputs))
         names = controller_names(parameters)
@@ -398,6 +419,9 @@ class LoopProcess:
                 self.timing.record(stamp, record.latency_ns)
                 self.loop_cpu_s = time.thread_time()
                 self.publisher.put(record)
+                self.by_source[record.source] = self.by_source.get(record.source, 0) + 1
+                if self.k % GUARD_CHECK_TICKS == 0 and self.guard is not None and self.guard.poll() is not None:
+                    raise RuntimeError(f"the guard process ended (exit {self.guard.returncode}): no run without it")
                 self.k += 1
                 if self.k <= self.last_tick:
                     pacer.wait()
@@ -584,6 +608,7 @@ class LoopProcess:
         if close is not None:
             close()  # a DAQ's outputs safe first
         self._release_guard()
+        self._write_report()
 
         if self.fault_reason and plant is not None:
             plant.get_logger().error(self.fault_reason)
@@ -591,6 +616,20 @@ class LoopProcess:
             self._flush(plant, plant.state_pub, plant.measured_pub, plant.clock_pub, plant.diagnostics.publisher)
             message = f"run complete: {self.k - 1} periods" if not self.fault_reason else "run ended on a fault"
             plant.get_logger().info(message)
+
+    def _write_report(self) -> None:
+        """Who drove each tick by the loop's own count, and the periods it passed over, for pam-run's
+        verdict: the bag's record can hold a stray's messages under the regulator's name."""
+        if not self.report_dir.name:
+            return
+        report = {
+            "ticks": self.k,
+            "skipped_periods": self.pacer.skipped if self.pacer is not None else 0,
+            "ticks_by_source": self.by_source,
+            "fault": self.fault_reason,
+        }
+        with contextlib.suppress(OSError):
+            (self.report_dir / LOOP_REPORT).write_text(json.dumps(report, indent=1) + "\n")
 
     def _release_guard(self) -> None:
         """The outputs are safe by the loop's own hand: the guard ends without writing."""

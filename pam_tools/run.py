@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import os
 import re
 import signal
@@ -22,6 +23,7 @@ from pathlib import Path
 
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import read_rig_file, rig_section
+from pam_loop.cycle import LOOP_REPORT
 from pam_tools.cli import OneLineParser, percent, positive_number
 from pam_tools.control_share import DEFAULT_MIN_CONTROLLED_PCT, run_controllers
 from pam_tools.executables import CONTROLLERS, PLANTS
@@ -179,7 +181,37 @@ def run_locked(plan: RunPlan, rate_warning: str | None = None) -> int:
         )
     except OSError as err:
         raise RunError(f"cannot write the report to {plan.out}: {err.strerror}") from None
+    if plan.layout == "loop" and code == 0:
+        code = loop_verdict(plan)
     return 1 if outcome.lost else code
+
+
+def loop_verdict(plan: RunPlan) -> int:
+    """A loop run judged on the loop's own count of who drove (`<out>/loop_report.json`) as well: the
+    bag's record can hold a stray's pressure/applied under the regulator's name, and a period the loop
+    passed over (stalled, skipped) was driven by nobody. 1 (and one line) below the run's bar."""
+    try:
+        report = json.loads((plan.out / LOOP_REPORT).read_text())
+        by_source = {str(k): int(v) for k, v in report["ticks_by_source"].items()}
+        periods = int(report["ticks"]) + int(report["skipped_periods"])
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        print(
+            f"pam-run: the loop left no readable {LOOP_REPORT}: its own count of who drove is missing", file=sys.stderr
+        )
+        return 1
+    controllers = set(run_controllers(plan.controller, plan.standby, plan.switches, plan.fallback))
+    controlled = sum(n for source, n in by_source.items() if source in controllers)
+    share = 100.0 * controlled / periods if periods else 0.0
+    if share >= plan.min_controlled_pct:
+        return 0
+    others = ", ".join(f"{s} {n}" for s, n in sorted(by_source.items()) if s not in controllers)
+    print(
+        f"pam-run: by the loop's own count the controllers drove {share:.1f} % of its {periods} periods "
+        f"({controlled} ticks; {others or 'no other driver'}; {report['skipped_periods']} periods passed over): "
+        f"below {plan.min_controlled_pct:g} %",
+        file=sys.stderr,
+    )
+    return 1
 
 
 def remove_lifeline(loop_pid: int) -> None:

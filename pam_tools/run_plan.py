@@ -333,8 +333,12 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         raise ConfigError("--fused", f"plant and regulator are fused in realtime only (mode {mode}); see rig_side")
     layout = choose_layout(getattr(args, "layout", None), mode, group, args.external_controllers)
     stall_limit_s = float(getattr(args, "stall_limit", 0.0))
-    if stall_limit_s and (layout != "loop" or not 0.0 < stall_limit_s <= 10.0):
-        raise ConfigError("--stall-limit", f"{stall_limit_s}: more than 0 and at most 10 s, loop layout only")
+    stale_limit_s = (rig.watchdog.stale_periods + 1) * rig.timing.period_s
+    if stall_limit_s and (layout != "loop" or not stale_limit_s <= stall_limit_s <= 10.0):
+        raise ConfigError(
+            "--stall-limit",
+            f"{stall_limit_s}: the rig's stale limit ({stale_limit_s:g} s) to 10 s, loop layout only",
+        )
     loop_cpu = getattr(args, "loop_cpu", -1)
     if loop_cpu != -1 and (layout != "loop" or not 0 <= loop_cpu < (os.cpu_count() or 1)):
         raise ConfigError(

@@ -109,3 +109,14 @@ def test_a_controller_switched_to_is_not_stale_for_having_been_idle() -> None:
     s.accepts("backup", 1.02)
     s.tick(1.03)
     assert s.active == "backup"  # still silent: the fallback takes over
+
+
+def test_a_stray_full_of_far_future_requests_cannot_keep_an_operator_from_switching() -> None:
+    s = Selector(active="pid", known=frozenset({"pid", "backup"}))
+    for _ in range(64):
+        s.request("pid@1000", 0.0)
+    s.request("backup", 1.0)  # the latest far-future request gives way
+    assert s.tick(1.0) and s.active == "backup" and len(s.pending) == 63
+    with pytest.raises(ValueError, match="already queued"):
+        for _ in range(2):
+            s.request("pid@2000", 1.0)  # later than every queued one: refused, nothing dropped

@@ -118,3 +118,27 @@ def test_a_flood_of_commands_is_bounded_and_an_emergency_stop_overtakes_it(singl
     assert written.is_set() and record.source == "emergency_stop"
     assert record.applied_pa.tolist() == [rig.limits.safe_pressure_pa]
     assert len(applied) == COMMANDS_PER_TICK  # the flood: a few a tick, the stop not behind it
+
+
+@pytest.mark.parametrize(
+    ("options", "culprit"),
+    [
+        (("abc", -1, 0.0), "loop.rt_priority"),
+        ((1, -1, 0.0), "loop.rt_priority"),
+        ((500, -1, 0.0), "loop.rt_priority"),
+        ((True, -1, 0.0), "loop.rt_priority"),
+        ((0, 1.5, 0.0), "loop.cpu"),
+        ((0, 99, 0.0), "loop.cpu"),
+        ((0, -1, "abc"), "loop.stall_limit_s"),
+        ((0, -1, 0.001), "loop.stall_limit_s"),
+        ((0, -1, float("nan")), "loop.stall_limit_s"),
+        ((0, -1, 11.0), "loop.stall_limit_s"),
+    ],
+)
+def test_bad_loop_options_are_refused_naming_the_parameter(options: tuple, culprit: str) -> None:
+    from pam_interfaces.config import ConfigError
+    from pam_loop.process import loop_options
+
+    with pytest.raises(ConfigError, match=culprit):
+        loop_options(*options, 0.02)
+    assert loop_options(50, 0, 0.5, 0.02) == (50, 0, 0.5) and loop_options(0, -1, 0, 0.02) == (0, -1, 0.0)
