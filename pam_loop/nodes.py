@@ -39,6 +39,7 @@ if TYPE_CHECKING:
 
 PUBLISHER_CHECK_PERIOD_S = 0.2  # wall; who publishes pressure/applied (a graph query on the executor thread)
 COMMAND_WAIT_S = 0.5  # a service waits this long for the loop to apply its command
+SELECT_QUEUE_DEPTH = 10  # select_controller requests kept while the executor is behind
 
 
 def _ignore(*_: Any) -> None:
@@ -123,7 +124,15 @@ class LoopRegulatorNode(Node):
             topics.SELECT_CONTROLLER: self.on_select,
             topics.EMERGENCY_STOP: self.on_emergency_stop,
         }
-        self.endpoints = role_endpoints(self, "regulator", ns, callbacks, lockstep=False, direct=(topics.SETPOINT,))
+        self.endpoints = role_endpoints(
+            self, "regulator", ns, callbacks, lockstep=False, direct=(topics.SETPOINT, topics.SELECT_CONTROLLER)
+        )
+        # select_controller on the executor (its callbacks capped a second, `pam_loop.process`), a shallow
+        # queue: a stray's flood of requests waits in the middleware instead of taking the loop's GIL;
+        # emergency_stop stays on the uncapped data loop, never queued behind them
+        self.select_sub = self.create_subscription(
+            String, topics.resolve(ns, topics.SELECT_CONTROLLER), self.on_select, SELECT_QUEUE_DEPTH
+        )
         self.applied_pub = self.endpoints.publishers[topics.APPLIED]
         self.active_pub = self.endpoints.publishers[topics.ACTIVE_CONTROLLER]
         self.estop_sub = self.endpoints.subscriptions[topics.EMERGENCY_STOP]

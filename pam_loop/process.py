@@ -150,6 +150,8 @@ class LoopProcess:
         self._keep_alive: threading.Thread | None = None
         self._pending_fault = ""  # a fault reported from another thread, in case no tick applies it
         self.by_source: dict[str, int] = {}  # who drove the ticks, by the loop's own count
+        self._host_lost = False
+        self._pending_note = ""  # a line for the log, written by the publishing thread (not the loop's)
         self.pacer: Pacer | None = None
         self._thread: threading.Thread | None = None
         self.k = 0
@@ -420,8 +422,8 @@ class LoopProcess:
                 self.loop_cpu_s = time.thread_time()
                 self.publisher.put(record)
                 self.by_source[record.source] = self.by_source.get(record.source, 0) + 1
-                if self.k % GUARD_CHECK_TICKS == 0 and self.guard is not None and self.guard.poll() is not None:
-                    raise RuntimeError(f"the guard process ended (exit {self.guard.returncode}): no run without it")
+                if self.k % GUARD_CHECK_TICKS == 0:
+                    self._check_helpers()
                 self.k += 1
                 if self.k <= self.last_tick:
                     pacer.wait()
@@ -432,6 +434,16 @@ class LoopProcess:
         if self._pending_fault and not self.fault_reason:  # queued after the last tick took commands
             self._end_fault(self._pending_fault)
         self._finish_outputs(lifeline)
+
+    def _check_helpers(self) -> None:
+        """The guard must live (no run without it: a RuntimeError ends the run safe); a parameter host that
+        ended is said once (the run goes on without parameter services)."""
+        if self.guard is not None and self.guard.poll() is not None:
+            raise RuntimeError(f"the guard process ended (exit {self.guard.returncode}): no run without it")
+        host = self.param_host
+        if host is not None and not self._host_lost and host.process.poll() is not None:
+            self._host_lost = True
+            self._pending_note = f"the parameter host ended (exit {host.process.returncode}): no parameter services"
 
     def _finish_outputs(self, lifeline: Lifeline) -> None:
         """The loop's last act: outputs safe by its own hand, then the guard released (it would take the
@@ -504,6 +516,9 @@ class LoopProcess:
             )
         if record.k % rig.timing.clock_every_ticks == 0:
             send["clock"](wire.clock(stamp))
+        if self._pending_note:
+            plant.get_logger().error(self._pending_note)
+            self._pending_note = ""
         if (record.k % max(int(rig.timing.control_rate_hz), 1) == 0 and record.k > 0) or record.k == self.last_tick:
             turn()
             self.publish_diagnostics(record)
