@@ -318,6 +318,8 @@ def test_malformed_and_insane_setpoints_are_never_applied(tmp_path: Path, ros_do
         "--domain-id",
         str(ros_domain),
         "--quiet",
+        "--min-controlled",
+        "0",  # the intruder's claim latches the rig safe: the share is 0 by design, the safety is judged here
     ]
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     rclpy.init()

@@ -23,7 +23,16 @@ import numpy as np
 import pytest
 
 from pam_tools.bag import read_topics
-from test.test_attacks import NOISE_PA, P_MAX, Rogue, assert_applied_safe, regulator_status, stamp_s, start_run
+from test.test_attacks import (
+    NOISE_PA,
+    P_MAX,
+    STOPS_ACCEPTED,
+    Rogue,
+    assert_applied_safe,
+    regulator_status,
+    stamp_s,
+    start_run,
+)
 
 NODES = ("/pam/plant_sim", "/pam/regulator", "/pam/pid", "/pam/reference", "/pam/recorder")
 LIMITS = {"rig.limits.pressure_max_pa": 1.2e6, "rig.limits.safe_pressure_pa": 3e5, "rig.watchdog.stale_periods": 50}
@@ -144,7 +153,8 @@ def test_a_stray_cannot_change_parameters_flood_them_or_lock_the_controller_out(
     lockstep = mode == "lockstep"
     locked_s = 0.05 if lockstep else 0.5
     out = tmp_path / "run"
-    runner = start_run(out, ros_domain, mode, 12.0 if lockstep else 14.0)  # the last step ends at 8-11 s
+    # the stray's stop and lifecycle cycle cost ticks by design: pid's share is judged below, not by the verdict
+    runner = start_run(out, ros_domain, mode, 12.0 if lockstep else 14.0, *STOPS_ACCEPTED)  # last step at 8-11 s
     stray = Stray(runner, lockstep=lockstep)
     try:
         stray.join()

@@ -43,7 +43,7 @@ def diagnostics_keys(bag: Path) -> dict[str, set[str]]:
 
 @pytest.mark.graph
 def test_fused_records_the_topics_and_diagnostics_of_the_separate_graph(tmp_path: Path, ros_domain: int) -> None:
-    separate = run_realtime(tmp_path / "separate", ros_domain)
+    separate = run_realtime(tmp_path / "separate", ros_domain, "--layout", "nodes")
     fused = run_realtime(tmp_path / "fused", ros_domain, "--fused")
     assert separate.returncode == 0, separate.stderr[-2000:]
     assert fused.returncode == 0, fused.stderr[-2000:]
