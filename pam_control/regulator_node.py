@@ -66,7 +66,7 @@ from pam_control.senders import SenderBinding
 from pam_interfaces import messages, topics
 from pam_interfaces.rig import rig_section
 from pam_ros.barrier import GraphBarrier, wait_acked
-from pam_ros.diagnostics import Diagnostics, percentiles
+from pam_ros.diagnostics import Diagnostics, latency_summary
 from pam_ros.endpoints import role_endpoints, wall_timer
 from pam_ros.logs import ThrottledLog
 from pam_ros.params import node_kwargs, node_parameters, parameter, parameter_service
@@ -538,17 +538,9 @@ class RegulatorNode(Node):
 
     def _latency_summary(self) -> dict[str, str]:
         """Realtime: p50 / p99 / max of the sensor-to-command latency since the last report [ms]."""
-        if not self._latency_ms:
-            return {}
-        samples = np.asarray(self._latency_ms)
+        summary = latency_summary(self._latency_ms)
         self._latency_ms.clear()
-        p50, p99 = percentiles(samples, 50, 99)
-        return {
-            "latency_ms_p50": f"{p50:.3f}",
-            "latency_ms_p99": f"{p99:.3f}",
-            "latency_ms_max": f"{samples.max():.3f}",
-            "latency_samples": str(len(samples)),
-        }
+        return summary
 
     def close(self) -> None:
         """Final counters to /diagnostics (what arrived after the last tick counts too), then flush."""

@@ -65,7 +65,8 @@ from pam_loop.pacing import (
     tighten_timer_slack,
 )
 from pam_loop.param_host import ParamHost, parameter_table
-from pam_ros.diagnostics import percentiles
+from pam_ros.barrier import wait_acked
+from pam_ros.diagnostics import latency_summary, percentiles
 from pam_ros.params import node_parameters, parameter
 from pam_ros.rclpy_private import serialized_publisher
 from pam_ros.realtime_publisher import RealtimePublisher
@@ -264,8 +265,10 @@ class LoopProcess:
 
         return [
             NodeSpec(make_plant, finished=lambda _: self.done, close=lambda _: self.close()),
-            NodeSpec(make_regulator, close=lambda n: self._flush(n, n.applied_pub, n.active_pub)),
-            NodeSpec(make_reference, close=lambda n: self._flush(n, n.pub)),
+            NodeSpec(
+                make_regulator, close=lambda n: wait_acked([n.applied_pub, n.active_pub, n.diagnostics.publisher])
+            ),
+            NodeSpec(make_reference, close=lambda n: wait_acked([n.pub])),
         ]
 
     def controller_specs(self, _: list[Node]) -> list[NodeSpec[Any]]:
@@ -385,7 +388,7 @@ class LoopProcess:
     def _warm_up() -> None:
         """First calls that cost milliseconds (lazy imports, first-use set-up) made before tick 0, not
         between two ticks on the publishing thread, which shares the GIL with the loop."""
-        latency_report([1.0, 2.0, 3.0])
+        latency_summary([1.0, 2.0, 3.0])
         wire.joint_state(0, ["x"], [0.0], [0.0], [0.0], "x")
         wire.reference(0, ["x"], [0.0], [0.0], [0.0])
         wire.clock(0)
@@ -406,7 +409,6 @@ class LoopProcess:
         finally:
             self.gate.sleeping(2**62)  # no more ticks: the publishing thread's turn for good
             self.running = False
-            self.run_s = self.k * self.period_ns / NS_PER_S
             self.done = True
 
     def _run_ticks(self, pacer: Pacer, lifeline: Lifeline) -> None:
@@ -598,7 +600,7 @@ class LoopProcess:
                 "refused_select_requests": regulator.refused_requests,
                 "law_errors": self.cycle.law_errors,
                 "commands_dropped": self.cycle.commands_dropped,
-                **latency_report(self.timing.take_latency_ms()),
+                **latency_summary(self.timing.take_latency_ms()),
             },
             level,
             message,
@@ -628,7 +630,7 @@ class LoopProcess:
         if self.fault_reason and plant is not None:
             plant.get_logger().error(self.fault_reason)
         if isinstance(plant, LoopPlantNode):
-            self._flush(plant, plant.state_pub, plant.measured_pub, plant.clock_pub, plant.diagnostics.publisher)
+            wait_acked([plant.state_pub, plant.measured_pub, plant.clock_pub, plant.diagnostics.publisher])
             message = f"run complete: {self.k - 1} periods" if not self.fault_reason else "run ended on a fault"
             plant.get_logger().info(message)
 
@@ -657,25 +659,6 @@ class LoopProcess:
             except subprocess.TimeoutExpired:
                 self.guard.kill()
         self.lifeline.close(unlink=True)
-
-    @staticmethod
-    def _flush(node: Node, *publishers: Any) -> None:
-        from pam_ros.barrier import wait_acked
-
-        wait_acked(list(publishers))
-
-
-def latency_report(samples_ms: list[float]) -> dict[str, str]:
-    """p50 / p99 / max of sample-to-command latencies [ms], as the regulator's /diagnostics carry them."""
-    if not samples_ms:
-        return {}
-    p50, p99 = percentiles(np.asarray(samples_ms), 50, 99)
-    return {
-        "latency_ms_p50": f"{p50:.3f}",
-        "latency_ms_p99": f"{p99:.3f}",
-        "latency_ms_max": f"{max(samples_ms):.3f}",
-        "latency_samples": str(len(samples_ms)),
-    }
 
 
 def run_loop(plant_kind: str) -> int:

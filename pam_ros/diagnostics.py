@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -33,6 +33,20 @@ def percentiles(samples: np.ndarray, *percents: float) -> list[float]:
         above = min(below + 1, ordered.size - 1)
         values.append(float(ordered[below] + (ordered[above] - ordered[below]) * (position - below)))
     return values
+
+
+def latency_summary(samples_ms: Sequence[float]) -> dict[str, str]:
+    """p50 / p99 / max of sensor-to-command latencies [ms] as /diagnostics carry them ({} for none)."""
+    if not len(samples_ms):
+        return {}
+    samples = np.asarray(samples_ms, dtype=float)
+    p50, p99 = percentiles(samples, 50, 99)
+    return {
+        "latency_ms_p50": f"{p50:.3f}",
+        "latency_ms_p99": f"{p99:.3f}",
+        "latency_ms_max": f"{samples.max():.3f}",
+        "latency_samples": str(len(samples)),
+    }
 
 
 class Diagnostics:
