@@ -7,7 +7,7 @@ from pathlib import Path
 from setuptools import find_packages, setup
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from pam_tools.executables import console_scripts
+from pam_tools.run.executables import console_scripts
 
 PACKAGE = "pam_rigs"
 
@@ -18,14 +18,17 @@ setup(
     packages=find_packages(
         include=["pam_interfaces*", "pam_ros*", "pam_sim*", "pam_control*", "pam_hw*", "pam_loop*", "pam_tools*"]
     ),
-    package_data={"pam_tools": ["fastdds_udp_loopback.xml", "fastdds_writers.xml"]},  # pam-run's Fast DDS profiles
+    package_data={"pam_tools.run": ["fastdds_udp_loopback.xml", "fastdds_writers.xml"]},  # pam-run's Fast DDS profiles
     data_files=[
         ("share/ament_index/resource_index/packages", [f"resource/{PACKAGE}"]),
         (f"share/{PACKAGE}", ["package.xml"]),
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.xml")),
         (f"share/{PACKAGE}/config/foxglove", glob("config/foxglove/*.json")),
-        (f"share/{PACKAGE}/config/fastdds", ["pam_tools/fastdds_udp_loopback.xml", "pam_tools/fastdds_writers.xml"]),
+        (
+            f"share/{PACKAGE}/config/fastdds",
+            ["pam_tools/run/fastdds_udp_loopback.xml", "pam_tools/run/fastdds_writers.xml"],
+        ),
     ],
     install_requires=["setuptools", "numpy", "scipy", "PyYAML", "rosbags", "mcap"],
     zip_safe=True,

@@ -19,11 +19,11 @@ from pathlib import Path
 import numpy as np
 
 from pam_interfaces.rig import read_rig_file, rig_section
+from pam_loop.inprocess import run_inprocess
 from pam_sim.models import build_model
 from pam_tools.calibrate.fit import Problem, fit
 from pam_tools.calibrate.parameters import resolve
 from pam_tools.calibrate.recording import load_recording, write_inprocess_bag
-from pam_tools.inprocess import run_inprocess
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 NAMES = ("plant.params.spring_n_per_m[2]", "plant.params.regulator_time_constant_s")

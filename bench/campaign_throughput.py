@@ -26,10 +26,10 @@ from pathlib import Path
 import yaml
 
 from pam_control.compiled import KERNEL_ENV
-from pam_tools.campaign_engine import DaskEngine
-from pam_tools.campaign_expand import expand
-from pam_tools.campaign_run import execute
-from pam_tools.campaign_schema import load_campaign
+from pam_tools.campaign.engine import DaskEngine
+from pam_tools.campaign.expand import expand
+from pam_tools.campaign.run import execute
+from pam_tools.campaign.schema import load_campaign
 
 RIGS = ("single_pam", "single_pam_horizontal", "ankle", "dual_pam_arm", "cylinder_force")
 CONFIG = Path(__file__).resolve().parents[1] / "config"

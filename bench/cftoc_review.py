@@ -8,7 +8,7 @@ explicitly (first move compared), and the online optimum of the chosen sequence 
 PWA model: guard of every predicted step (CFTOC paper Eq. 16), |dP|, 0-6 bar and slew. Also the
 terminal decrease margin min_j lambda_min(W - T_j(W)) / lambda_max(W) and the largest gap between
 Eq. 5's P_o and the PWA subsystem's own steady pressure at x_ref. Needs the cached table
-(`python -m pam_tools.build_cftoc config/single_pam.yaml --block cftoc`).
+(`python -m pam_tools.calibrate.build_cftoc config/single_pam.yaml --block cftoc`).
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from pam_control.pwa_cftoc import (
     terminal_decrease_margin,
 )
 from pam_interfaces.rig import read_rig_file
-from pam_tools.build_cftoc import cftoc_blocks
+from pam_tools.calibrate.build_cftoc import cftoc_blocks
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -55,7 +55,9 @@ def main() -> None:
     args = parser.parse_args()
     settings, config = cftoc_blocks(read_rig_file(CONFIG / "single_pam.yaml"))[args.block]
     if not cache_path(settings, config.cache_dir).exists():
-        raise SystemExit(f"cftoc_review: no cached table for block {args.block}: run pam_tools.build_cftoc first")
+        raise SystemExit(
+            f"cftoc_review: no cached table for block {args.block}: run pam_tools.calibrate.build_cftoc first"
+        )
     tables, _ = explicit_tables(settings, config.cache_dir)
     sequences = all_sequences(settings)
     online = OnlinePwa(sequences, config.online_solver)

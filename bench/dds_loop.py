@@ -34,8 +34,8 @@ import numpy as np
 
 from pam_interfaces import messages
 from pam_ros.runner import EXECUTORS
-from pam_tools.bag import read_topics
-from pam_tools.run_progress import read_loop_timing
+from pam_tools.bags.bag import read_topics
+from pam_tools.run.progress import read_loop_timing
 
 ROOT = Path(__file__).resolve().parents[1]
 LOCKSTEP_RIGS = (
@@ -57,7 +57,7 @@ def pam_run(
         [
             sys.executable,
             "-m",
-            "pam_tools.run",
+            "pam_tools.run.cli",
             str(ROOT / "config" / f"{rig}.yaml"),
             "--duration",
             str(seconds),
@@ -78,9 +78,9 @@ def pam_run(
     return wall, (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
 
 
-GROUP = ("--group", "plant,regulator,reference")  # the rig side as one process (pam_tools.compose)
+GROUP = ("--group", "plant,regulator,reference")  # the rig side as one process (pam_tools.run.compose)
 FUSED = ("--fused",)  # the rig side as one process, plant and regulator wired directly (pam_sim.rig_side_node)
-SHM = ("--transport", "shm")  # shared memory + UDP instead of the default UDP alone (pam_tools.transport)
+SHM = ("--transport", "shm")  # shared memory + UDP instead of the default UDP alone (pam_tools.run.transport)
 
 
 def lockstep_table(periods: int, domain: int, executors: list[str], short: bool, repeats: int) -> None:
@@ -194,7 +194,7 @@ def goal_realtime(rate: float, f: dict[str, float]) -> str:
 
 def realtime_figures(out: Path, rate: float) -> dict[str, float]:
     """A realtime run's figures from its bag: achieved rate, jitter, missed deadlines (the plant's own
-    count, `pam_tools.run_progress.read_loop_timing`: the bag's gaps also count what the recorder lost),
+    count, `pam_tools.run.progress.read_loop_timing`: the bag's gaps also count what the recorder lost),
     states the bag lost, latency."""
     stamps_ns = [
         messages.stamp_ns(m.header.stamp) for m in read_topics(out / "bag", ["/pam/state"])["/pam/state"].messages

@@ -65,7 +65,7 @@ def in_run_counts(bag: Path) -> dict[str, int]:
     in realtime the regulator's watchdog publishes every half period before the plant's first tick
     and after its last one)."""
     from pam_interfaces import messages
-    from pam_tools.bag import read_topics
+    from pam_tools.bags.bag import read_topics
 
     series = read_topics(bag)
     stamps = [messages.stamp_ns(m.header.stamp) for m in series["/pam/state"].messages]
@@ -90,7 +90,7 @@ def count(rig: str, mode: str, seconds: float, domain: int) -> list[tuple[str, s
     writers: dict[str, set[str]] = {}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "run"
-        command = [sys.executable, "-m", "pam_tools.run", str(ROOT / "config" / f"{rig}.yaml"), "--mode", mode]
+        command = [sys.executable, "-m", "pam_tools.run.cli", str(ROOT / "config" / f"{rig}.yaml"), "--mode", mode]
         command += ["--duration", str(seconds), "--out", str(out), "--domain-id", str(domain), "--quiet"]
         command += ["--min-controlled", "0"]  # deliveries are counted whoever drove
         run = subprocess.Popen(command, env=env)

@@ -28,7 +28,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from dds_loop import _loop_wall
 
-from pam_tools.live_client import FoxgloveClient
+from pam_tools.live.client import FoxgloveClient
 
 ROOT = Path(__file__).resolve().parents[1]
 RATE_HZ = 100.0
@@ -66,7 +66,7 @@ def one_run(periods: int, domain: int, variant: str) -> tuple[float, int]:
             [
                 sys.executable,
                 "-m",
-                "pam_tools.run",
+                "pam_tools.run.cli",
                 str(ROOT / "config" / "single_pam.yaml"),
                 "--duration",
                 str(periods / RATE_HZ),

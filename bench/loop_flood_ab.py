@@ -70,7 +70,7 @@ def one_run(way: str, args: argparse.Namespace, round_index: int) -> dict:
     domain = args.domain_id + round_index % 5
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     command = [
-        sys.executable, "-m", "pam_tools.run", "config/single_pam.yaml", "--mode", "realtime",
+        sys.executable, "-m", "pam_tools.run.cli", "config/single_pam.yaml", "--mode", "realtime",
         "--duration", f"{args.seconds:g}", "--set", f"rig.timing.control_rate_hz={args.rate:g}",
         "--out", str(out / "run"), "--domain-id", str(domain), "--quiet", "--stall-limit", "1",
         *(("--rt-priority", str(args.rt_priority)) if args.rt_priority else ()),

@@ -50,7 +50,7 @@ def main() -> None:
             [
                 sys.executable,
                 "-m",
-                "pam_tools.run",
+                "pam_tools.run.cli",
                 str(ROOT / "config" / "single_pam.yaml"),
                 "--mode",
                 "realtime",

@@ -19,9 +19,9 @@ from scipy.optimize import brentq
 from pam_control.laws import build_law
 from pam_control.laws.lqr import closed_loop_poles, printed_model_rank
 from pam_interfaces.rig import read_rig_file, rig_section
+from pam_loop.inprocess import run_inprocess
 from pam_sim.models import build_model
-from pam_tools.inprocess import run_inprocess
-from pam_tools.metrics import settling_time, step_segments
+from pam_tools.bags.metrics import settling_time, step_segments
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -45,7 +45,7 @@ def fig6() -> None:
 def cftoc() -> None:
     from pam_control.laws.cftoc import build_stats, explicit_tables
     from pam_control.pwa_cftoc import DEFLATION, INFLATION
-    from pam_tools.build_cftoc import PAPER_REGIONS, SLICE_REFERENCE_M, cftoc_blocks, slice_regions
+    from pam_tools.calibrate.build_cftoc import PAPER_REGIONS, SLICE_REFERENCE_M, cftoc_blocks, slice_regions
 
     params = read_rig_file(CONFIG / "single_pam.yaml")
     print("\n### CFTOC paper experiments (single_pam, N = 3; paper: hardware, sim: this rig)\n")
@@ -93,7 +93,7 @@ def cftoc() -> None:
             f"| {name} | {settings.operating_points} | {settings.horizon} | {regions[0]} / {regions[1]} | "
             f"{slices[INFLATION]} / {slices[DEFLATION]} | {paper[0]} / {paper[1]} | {seconds:.0f} |"
         )
-    print("\nFig. 9 growth with N: `python -m pam_tools.build_cftoc config/single_pam.yaml --growth`.")
+    print("\nFig. 9 growth with N: `python -m pam_tools.calibrate.build_cftoc config/single_pam.yaml --growth`.")
 
 
 def corant() -> None:
@@ -277,7 +277,7 @@ def fuzzy_eso() -> None:
             )
     identified = yaml.safe_load((CONFIG / "cylinder_force_hysteresis.yaml").read_text())["identification"]
     print(
-        f"\nInverse hysteresis model on the Eq. 43 excitation (`python -m pam_tools.identify_hysteresis "
+        f"\nInverse hysteresis model on the Eq. 43 excitation (`python -m pam_tools.calibrate.hysteresis "
         f"config/cylinder_force.yaml`): direct model (Eq. 42 form) {identified['rmse_bar']:.4f} bar, comparison "
         f"model (Eq. 44) {identified['comparison_model_rmse_bar']:.4f} bar; paper (hardware) 0.0217 / 0.0859 bar."
     )

@@ -12,7 +12,7 @@ Per executor (rclpy's SingleThreadedExecutor with spin_once, and the C++
 `rclpy.experimental.EventsExecutor`) and rate: the cores both processes took (CPU s per wall s),
 CPU per period, echoes received of those sent, and the round trip p50 / p99 (publish to echo
 taken). Prints a Markdown table; figures, not a pass/fail. The pair itself is
-`pam_tools.rate_check` (the same code pam-run's start-up rate check runs); bench/realtime_ratios.py
+`pam_tools.run.rate_check` (the same code pam-run's start-up rate check runs); bench/realtime_ratios.py
 measures it in the same run as the graph and prints the ratios.
 """
 
@@ -22,8 +22,8 @@ import argparse
 import os
 import platform
 
-from pam_tools.rate_check import measure_pair
-from pam_tools.run_plan import ros_environment
+from pam_tools.run.plan import ros_environment
+from pam_tools.run.rate_check import measure_pair
 
 
 def main() -> None:

@@ -5,13 +5,13 @@
         [--layouts loop,nodes,inprocess,pair] [--domain-id 200]
 
 Cases (`--layouts`):
-- `inprocess`: `pam_tools.inprocess.run_inprocess` of the rig for the same simulated seconds, in a
+- `inprocess`: `pam_loop.inprocess.run_inprocess` of the rig for the same simulated seconds, in a
   process of its own (after a 0.1 s warm-up run that loads numba's kernels; the loop run_inprocess
   takes, compiled where the rig has one, is named in the row): CPU per period only, no deadlines;
 - `loop`: `pam-run --mode realtime --layout loop` (recorder + rig_loop: the period by direct calls);
 - `nodes`: `pam-run --mode realtime --layout nodes` (one process per node, DDS in the period: the
   distributed case); both pam-run with `--no-rate-check` (the pair is a case of its own);
-- `pair`: the bare rclpy pair at the rate (`pam_tools.rate_check.measure_pair`, EventsExecutor):
+- `pair`: the bare rclpy pair at the rate (`pam_tools.run.rate_check.measure_pair`, EventsExecutor):
   round trip p50 / p99 as its latency, CPU of both processes per ping.
 
 Conditions: each rig and rate (`--cases rig@Hz,...`, else single_pam at each of `--rates`, set by
@@ -62,8 +62,8 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from pam_tools.rate_check import RateCheckError, available_cores, measure_pair, process_cpu_s  # noqa: E402
-from pam_tools.run_plan import ros_environment  # noqa: E402
+from pam_tools.run.plan import ros_environment  # noqa: E402
+from pam_tools.run.rate_check import RateCheckError, available_cores, measure_pair, process_cpu_s  # noqa: E402
 
 LAYOUTS = ("inprocess", "loop", "nodes", "pair")
 RUN_LAYOUTS = ("loop", "nodes")  # the cases that are pam-run
@@ -74,9 +74,9 @@ ROLES = {  # module in a process's command line -> its role
     "pam_control.regulator_node": "regulator",
     "pam_control.reference_node": "reference",
     "pam_control.controller_node": "controller",
-    "pam_tools.recorder_node": "recorder",
-    "pam_tools.compose": "rig_host",
-    "pam_tools.live": "live",
+    "pam_tools.bags.recorder_node": "recorder",
+    "pam_tools.run.compose": "rig_host",
+    "pam_tools.live.node": "live",
     "pam_loop.param_host": "param_host",
     "pam_loop.guard": "guard",
 }
@@ -205,7 +205,7 @@ EXTRA_LOOP_ARGS: list[str] = []  # --loop-arg: more pam-run options for the loop
 
 
 def pam_run_command(layout: str, cond: Condition, seconds: float, out: Path, domain: int) -> list[str]:
-    command = [sys.executable, "-m", "pam_tools.run", f"config/{cond.rig}.yaml"]  # run in ROOT
+    command = [sys.executable, "-m", "pam_tools.run.cli", f"config/{cond.rig}.yaml"]  # run in ROOT
     command += ["--mode", "realtime", "--layout", layout, "--duration", f"{seconds:g}", "--out", str(out)]
     command += ["--quiet", "--no-rate-check", "--set", f"rig.timing.control_rate_hz={cond.rate:g}"]
     command += ["--domain-id", str(domain), *(EXTRA_LOOP_ARGS if layout == "loop" else ())]
@@ -288,7 +288,7 @@ def read_run(out: Path, figures: Figures, t0_ns: int, t1_ns: int) -> int:
 
 def read_bag(bag: Path) -> tuple[list[Any], list[Any]]:
     """The bag's applied pressures and the plant's states (the rig's namespace, whichever it is)."""
-    from pam_tools.bag import iter_counts, read_topics
+    from pam_tools.bags.bag import iter_counts, read_topics
 
     applied = [name for name, _ in iter_counts(bag) if name.endswith(APPLIED_SUFFIX)]
     states = [name.removesuffix(APPLIED_SUFFIX) + "/state" for name in applied]
@@ -323,8 +323,8 @@ def drivers_of(messages: list[Any], controller: str, figures: Figures) -> None:
 def inprocess_child(rig: str, rate: float, seconds: float) -> None:
     """In the child process: the in-process loop's CPU over `seconds` simulated, as one JSON line."""
     from pam_interfaces.rig import read_rig_file
-    from pam_tools.inprocess import run_inprocess
-    from pam_tools.run_plan import apply_overrides
+    from pam_loop.inprocess import run_inprocess
+    from pam_tools.run.plan import apply_overrides
 
     params = read_rig_file(ROOT / "config" / f"{rig}.yaml")
     apply_overrides(params, [f"rig.timing.control_rate_hz={rate:g}"])

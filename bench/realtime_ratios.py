@@ -2,15 +2,15 @@
 
     .venv/bin/python bench/realtime_ratios.py [--rates 100,500,1000] [--seconds 6] [--repeats 1] [--domain-id 36]
 
-Per rate: the bare rclpy echo pair (pam_tools.rate_check, EventsExecutor, the floor of
+Per rate: the bare rclpy echo pair (pam_tools.run.rate_check, EventsExecutor, the floor of
 bench/rclpy_floor.py), then the realtime graph (`pam-run --mode realtime`, one process per
 node) of the single PAM and of the cylinder at that rate, interleaved, so that all three
 share the machine's load of that minute. Graph CPU is steady state: user + sys of every node
 process (from /proc) between 1 s after the plant's "graph ready" and 1 s before its end,
 divided by the states the plant published in that window; the pair's is both processes'
 CPU per ping over its counted window. The ratio is graph CPU per period / pair CPU per period
-(pam_tools.rate_check.GRAPH_TO_PAIR_CPU_RATIO is their median). Missed deadlines and latency
-are pam-run's own summary figures (pam_tools.run_progress.read_loop_timing). Last line: the
+(pam_tools.run.rate_check.GRAPH_TO_PAIR_CPU_RATIO is their median). Missed deadlines and latency
+are pam-run's own summary figures (pam_tools.run.progress.read_loop_timing). Last line: the
 misses at the highest rate where the bare pair stays under 30 % of the cores. Figures, not
 pass/fail; the load average is printed with every row.
 """
@@ -27,9 +27,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from pam_tools.rate_check import available_cores, measure_pair
-from pam_tools.run_plan import ros_environment
-from pam_tools.run_progress import read_loop_timing
+from pam_tools.run.plan import ros_environment
+from pam_tools.run.progress import read_loop_timing
+from pam_tools.run.rate_check import available_cores, measure_pair
 
 ROOT = Path(__file__).resolve().parents[1]
 RIGS = ("single_pam", "cylinder_force")
@@ -83,7 +83,7 @@ def graph_row(rig: str, rate: float, seconds: float, domain: int) -> dict[str, f
             [
                 sys.executable,
                 "-m",
-                "pam_tools.run",
+                "pam_tools.run.cli",
                 str(ROOT / "config" / f"{rig}.yaml"),
                 "--mode",
                 "realtime",
@@ -114,7 +114,7 @@ def graph_row(rig: str, rate: float, seconds: float, domain: int) -> dict[str, f
             raise SystemExit(f"pam-run {rig} at {rate:g} Hz failed (exit {run.returncode})")
         timing = read_loop_timing(out / "bag", "/pam", 1.0 / rate)
         from pam_interfaces import messages
-        from pam_tools.bag import read_topics
+        from pam_tools.bags.bag import read_topics
 
         states = read_topics(out / "bag", ["/pam/state"])["/pam/state"].messages
         in_window = sum(t0_ns <= messages.stamp_ns(m.header.stamp) < t1_ns for m in states)

@@ -33,7 +33,7 @@ def trial(rate: float, seconds: float, compression: str, domain: int) -> tuple[i
 
     from pam_interfaces import messages
     from pam_ros.qos import LATCHED_QOS, STREAM_QOS
-    from pam_tools.bag import iter_counts
+    from pam_tools.bags.bag import iter_counts
 
     with tempfile.TemporaryDirectory() as tmp:
         bag = Path(tmp) / "bag"
@@ -42,7 +42,7 @@ def trial(rate: float, seconds: float, compression: str, domain: int) -> tuple[i
             [
                 sys.executable,
                 "-m",
-                "pam_tools.recorder_node",
+                "pam_tools.bags.recorder_node",
                 "--ros-args",
                 "--params-file",
                 str(ROOT / "config" / "single_pam.yaml"),

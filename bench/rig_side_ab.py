@@ -8,7 +8,7 @@ every case and variant once per round), so that the load of a shared machine fal
 alike; the load average is printed per round. `--base DIR`: also the 5-process graph of another
 tree (e.g. `git -C /work/main archive main | tar -x -C DIR`), run with PYTHONPATH=DIR, to show the
 refactor of plant and regulator costs nothing. `--transports`: also the 5-process graph with each transport named
-(`--transport shm` and `--transport udp`, pam_tools.transport; the default `auto` is one of them). Per case and
+(`--transport shm` and `--transport udp`, pam_tools.run.transport; the default `auto` is one of them). Per case and
 variant: medians over the runs of missed deadlines (a state more than 1.5 periods after the
 previous one, as the plant counts them; a base tree whose plant does not count them: the bag's gaps, which
 also count the states its recorder lost), achieved rate, latency
@@ -49,7 +49,14 @@ def run_once(tree: Path, rig: str, rate: float, seconds: float, domain: int, ext
         out = Path(tmp) / "run"
         before = resource.getrusage(resource.RUSAGE_CHILDREN)
         started = time.monotonic()
-        command = [sys.executable, "-m", "pam_tools.run", str(tree / "config" / f"{rig}.yaml"), "--mode", "realtime"]
+        command = [
+            sys.executable,
+            "-m",
+            "pam_tools.run.cli",
+            str(tree / "config" / f"{rig}.yaml"),
+            "--mode",
+            "realtime",
+        ]
         command += ["--duration", str(seconds), "--out", str(out), "--domain-id", str(domain), "--quiet"]
         command += ["--set", f"rig.timing.control_rate_hz={rate}", *extra]
         subprocess.run(command, cwd=tree, env=env, check=True)

@@ -6,7 +6,7 @@
 Starts `pam-run --mode realtime` (one process per node) and, from the 2nd second to 1 s before its
 end, reads user + sys CPU of each of its node processes from /proc: CPU per period =
 CPU seconds in that window / periods in it (`control_rate_hz` x window; every thread's run time from
-/proc/<pid>/task/*/schedstat, `pam_tools.rate_check.process_cpu_s`). So start-up, the rate
+/proc/<pid>/task/*/schedstat, `pam_tools.run.rate_check.process_cpu_s`). So start-up, the rate
 check and shutdown, which `bench/rig_side_ab.py`'s whole-command figure includes, are left out,
 and the cost of one delivery shows in the process that pays it (plant: publish, regulator: take,
 deserialise, callback). `--base DIR`: the same of another tree (e.g. `git archive` of the branch
@@ -29,14 +29,14 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from pam_tools.rate_check import process_cpu_s  # noqa: E402
+from pam_tools.run.rate_check import process_cpu_s  # noqa: E402
 
 ROLES = {  # module in a node process's command line -> role
     "pam_sim.plant_node": "plant",
     "pam_control.regulator_node": "regulator",
     "pam_control.reference_node": "reference",
     "pam_control.controller_node": "controller",
-    "pam_tools.recorder_node": "recorder",
+    "pam_tools.bags.recorder_node": "recorder",
 }
 
 
@@ -78,7 +78,14 @@ def run_once(tree: Path, rig: str, rate: float, seconds: float, domain: int, rt_
     """One realtime run of `tree`: us of CPU per period per role (and `all`) over the run's middle."""
     env = {**os.environ, "PYTHONPATH": str(tree), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     with tempfile.TemporaryDirectory() as tmp:
-        command = [sys.executable, "-m", "pam_tools.run", str(tree / "config" / f"{rig}.yaml"), "--mode", "realtime"]
+        command = [
+            sys.executable,
+            "-m",
+            "pam_tools.run.cli",
+            str(tree / "config" / f"{rig}.yaml"),
+            "--mode",
+            "realtime",
+        ]
         command += ["--duration", str(seconds), "--out", str(Path(tmp) / "run"), "--domain-id", str(domain)]
         command += ["--quiet", "--no-rate-check", "--set", f"rig.timing.control_rate_hz={rate}"]
         if rt_priority:

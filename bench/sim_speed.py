@@ -2,12 +2,12 @@
 
     .venv/bin/python bench/sim_speed.py [--repeats 5] [--duration 10] [--kernels python,numba,numba+loop] [--rigs ...]
 
-Runs each rig's default controller and scenario through `pam_tools.inprocess` (plant,
+Runs each rig's default controller and scenario through `pam_loop.inprocess` (plant,
 regulator, law, reference; no DDS) on each kernel path (`pam_control.compiled`: the
 pure-Python reference, and numba where a model or law has a kernel), the paths' repeats
 interleaved: `python` and `numba` run the Python tick loop (`run_inprocess(loop="python")`),
 `numba+loop` lets `run_inprocess` take the compiled whole-run loop where the rig has one
-(`pam_tools.fastloop`; the `loop` column says which ran). Prints a Markdown table.
+(`pam_loop.fastloop`; the `loop` column says which ran). Prints a Markdown table.
 Figures, not a pass/fail. Wall-clock and CPU-time speeds: on a shared, loaded machine the CPU
 figure (simulated s per s of this process's CPU time) is the one that says what the code costs.
 A warm-up run per rig and path first (it compiles or loads the numba kernels and the compiled
@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 
 from pam_interfaces.rig import read_rig_file
-from pam_tools.inprocess import run_inprocess
+from pam_loop.inprocess import run_inprocess
 
 RIGS = ("single_pam", "single_pam_horizontal", "ankle", "dual_pam_arm", "cylinder_force")
 # label -> (kernel path, run_inprocess loop): the Python tick loop on each kernel path, and the compiled one

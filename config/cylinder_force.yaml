@@ -130,7 +130,7 @@
           moving_mass_kg: 0.8
           acceleration_filter_s: 0.01
           rate_filter_s: 0.05         # s; 0.005 lets the contact transient push z2 past mb2 (measured)
-          inverse_hysteresis:         # from `python -m pam_tools.identify_hysteresis` (config/cylinder_force_hysteresis.yaml)
+          inverse_hysteresis:         # from `python -m pam_tools.calibrate.hysteresis` (config/cylinder_force_hysteresis.yaml)
             k_h: 0.06000000000000001
             thresholds: [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875]
             poly: [0.4311629299813312, 0.0630945937046774, -0.006568894241602867, -0.0035583105260201396, 0.0006996110409009555]
@@ -155,7 +155,7 @@
           moving_mass_kg: 0.8
           acceleration_filter_s: 0.01
           rate_filter_s: 0.05         # s; 0.005 lets the contact transient push z2 past mb2 (measured)
-          inverse_hysteresis:         # from `python -m pam_tools.identify_hysteresis` (config/cylinder_force_hysteresis.yaml)
+          inverse_hysteresis:         # from `python -m pam_tools.calibrate.hysteresis` (config/cylinder_force_hysteresis.yaml)
             k_h: 0.06000000000000001
             thresholds: [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875]
             poly: [0.4311629299813312, 0.0630945937046774, -0.006568894241602867, -0.0035583105260201396, 0.0006996110409009555]
@@ -172,7 +172,7 @@
           moving_mass_kg: 0.8
           acceleration_filter_s: 0.01
           rate_filter_s: 0.05         # s; 0.005 lets the contact transient push z2 past mb2 (measured)
-          inverse_hysteresis:         # from `python -m pam_tools.identify_hysteresis` (config/cylinder_force_hysteresis.yaml)
+          inverse_hysteresis:         # from `python -m pam_tools.calibrate.hysteresis` (config/cylinder_force_hysteresis.yaml)
             k_h: 0.06000000000000001
             thresholds: [0.0, 0.125, 0.25, 0.375, 0.5, 0.625, 0.75, 0.875]
             poly: [0.4311629299813312, 0.0630945937046774, -0.006568894241602867, -0.0035583105260201396, 0.0006996110409009555]

@@ -1,4 +1,4 @@
-# Written by `python -m pam_tools.identify_hysteresis`; do not edit by hand.
+# Written by `python -m pam_tools.calibrate.hysteresis`; do not edit by hand.
 inverse_hysteresis:
   k_h: 0.06000000000000001
   thresholds:

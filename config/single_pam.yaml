@@ -124,7 +124,7 @@
         mass_kg: 0.84
         load_force_n: 4.12
         # S(P), D(P) per mode from the paper's Eq. 20-23 procedure on the simulated rig:
-        # `python -m pam_tools.identify_pwa config/single_pam.yaml`
+        # `python -m pam_tools.calibrate.pwa config/single_pam.yaml`
         table_pressure_pa: [50000.0, 100000.0, 150000.0, 200000.0, 250000.0, 300000.0, 350000.0, 400000.0, 450000.0, 500000.0, 550000.0, 600000.0]
         spring_inflation_n_per_m: [8976.2, 8816.3, 8765.0, 8738.6, 8721.9, 8709.6, 8833.9, 8959.7, 9086.9, 9214.8, 9342.6, 9470.7]
         damping_inflation_n_s_per_m: [17054.9, 12607.3, 10079.7, 8563.8, 7413.6, 6532.2, 6007.1, 5465.4, 5088.7, 4791.7, 4577.9, 4356.5]
@@ -132,7 +132,7 @@
         damping_deflation_n_s_per_m: [14132.4, 14121.4, 13894.0, 13631.9, 13356.9, 13075.1, 13026.9, 13069.8, 13770.9, 14920.0, 16283.5, 17615.5]
       cftoc_e11:
         law: cftoc                    # the same with E = 11, solved online (the same PWA problem):
-        # its explicit table (solver: explicit) builds with `python -m pam_tools.build_cftoc`, but
+        # its explicit table (solver: explicit) builds with `python -m pam_tools.calibrate.build_cftoc`, but
         # did not finish on the shared 2-core machine of this session (README, CFTOC)
         solver: online
         operating_points: 11
@@ -146,7 +146,7 @@
         mass_kg: 0.84
         load_force_n: 4.12
         # S(P), D(P) per mode from the paper's Eq. 20-23 procedure on the simulated rig:
-        # `python -m pam_tools.identify_pwa config/single_pam.yaml`
+        # `python -m pam_tools.calibrate.pwa config/single_pam.yaml`
         table_pressure_pa: [50000.0, 100000.0, 150000.0, 200000.0, 250000.0, 300000.0, 350000.0, 400000.0, 450000.0, 500000.0, 550000.0, 600000.0]
         spring_inflation_n_per_m: [8976.2, 8816.3, 8765.0, 8738.6, 8721.9, 8709.6, 8833.9, 8959.7, 9086.9, 9214.8, 9342.6, 9470.7]
         damping_inflation_n_s_per_m: [17054.9, 12607.3, 10079.7, 8563.8, 7413.6, 6532.2, 6007.1, 5465.4, 5088.7, 4791.7, 4577.9, 4356.5]
@@ -170,7 +170,7 @@
         mass_kg: 0.84
         load_force_n: 4.12
         # S(P), D(P) per mode from the paper's Eq. 20-23 procedure on the simulated rig:
-        # `python -m pam_tools.identify_pwa config/single_pam.yaml`
+        # `python -m pam_tools.calibrate.pwa config/single_pam.yaml`
         table_pressure_pa: [50000.0, 100000.0, 150000.0, 200000.0, 250000.0, 300000.0, 350000.0, 400000.0, 450000.0, 500000.0, 550000.0, 600000.0]
         spring_inflation_n_per_m: [8976.2, 8816.3, 8765.0, 8738.6, 8721.9, 8709.6, 8833.9, 8959.7, 9086.9, 9214.8, 9342.6, 9470.7]
         damping_inflation_n_s_per_m: [17054.9, 12607.3, 10079.7, 8563.8, 7413.6, 6532.2, 6007.1, 5465.4, 5088.7, 4791.7, 4577.9, 4356.5]

@@ -114,7 +114,7 @@
         abort_min: 0.005
         abort_max: 0.06
         settle_s: 3.0
-        # static linearizer, from `python -m pam_tools.identify_linearizer config/single_pam_horizontal.yaml`
+        # static linearizer, from `python -m pam_tools.calibrate.linearizer config/single_pam_horizontal.yaml`
         linearizer_output: [0.0, 0.00967105, 0.0180972, 0.025081, 0.0309645, 0.0359896, 0.04033, 0.0441176, 0.0474513, 0.0504092, 0.0530505, 0.0554239]
         linearizer_pressure_pa: [0.0, 51818.2, 103636.4, 155454.5, 207272.7, 259090.9, 310909.1, 362727.3, 414545.5, 466363.6, 518181.8, 570000.0]
       zn_pid_relay:

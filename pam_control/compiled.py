@@ -3,7 +3,7 @@
 `PAM_KERNEL=python` runs the pure-Python code everywhere (the reference, bit identical to the
 code before the kernels); `PAM_KERNEL=numba` (or unset) runs a compiled kernel where a model or
 a law has one and Python elsewhere. If numba cannot be imported the Python path runs and one
-line on stderr says so. The graph's nodes and `pam_tools.inprocess` read the same variable, so a
+line on stderr says so. The graph's nodes and `pam_loop.inprocess` read the same variable, so a
 lockstep graph run and the in-process loop take the same path (test/test_graph.py, bit for bit).
 
 numba is imported only when a kernel is first asked for (about 0.3 s of import in every process
@@ -83,7 +83,7 @@ def kernel_override(kernel: str | None) -> Iterator[None]:
 
 def source_fingerprint() -> str:
     """A hash of every source a kernel may read at compile time: the models, laws, regulator, units and
-    this module (pam_sim, pam_control, pam_interfaces) and the compiled loop (pam_tools/fastloop.py).
+    this module (pam_sim, pam_control, pam_interfaces) and the compiled loop (pam_loop/fastloop.py).
 
     numba keys its cache on the kernel's own file only and freezes the module globals a kernel reads
     (PA_PER_BAR, TIME_SLACK_S, DOMAIN_ERROR ...) into the cached machine code: an edit of one of those
@@ -92,7 +92,7 @@ def source_fingerprint() -> str:
     root = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
     sources = [p for package in ("pam_control", "pam_interfaces", "pam_sim") for p in (root / package).rglob("*.py")]
-    for path in sorted([*sources, root / "pam_tools" / "fastloop.py"]):
+    for path in sorted([*sources, root / "pam_loop" / "fastloop.py"]):
         digest.update(path.relative_to(root).as_posix().encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]

@@ -8,7 +8,7 @@ A switch at time T (a step, a pulse edge, the paper kinds' t1) takes effect afte
 exactly at T still has the value before it. A run of D s has ticks 0..D inclusive, so a run
 that ends on a switching time (the single PAM's 10 s steps run for 10 s) ends on the value it
 held, not on the first tick of the next step. Every path evaluates the scenario here (the
-graph's `reference` node, `pam_tools.inprocess` and its compiled loop), so they agree.
+graph's `reference` node, `pam_loop.inprocess` and its compiled loop), so they agree.
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 `pam_control.regulator.PressureRegulator` stays the one place of every limit for every node, the
 DAQ bridge and the Python in-process loop. This copy exists because the compiled whole-run loop
-(`pam_tools.fastloop`, issue 15: >= 200x real time at 1 kHz leaves 5 us per tick, no Python call
+(`pam_loop.fastloop`, issue 15: >= 200x real time at 1 kHz leaves 5 us per tick, no Python call
 fits) cannot call a Python object per tick. It serves that loop and nothing else: a node that
 imports it is a bug. It is the regulator's own code written over float64 arrays, the same
 comparisons in the same order (Python's `min`/`max` spelled as the comparisons they make, so NaN

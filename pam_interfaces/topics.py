@@ -20,7 +20,7 @@ command carries `header.stamp` = the simulation (or wall) time it refers to.
 | /diagnostics | diagnostic_msgs/DiagnosticArray | every node | timeouts, clip counts, compute time |
 
 In a bag, `foreign/<topic>` (e.g. /pam/foreign/state) holds what a second publisher sent on a
-topic of the plant, the regulator or the reference (`pam_tools.recorder_node`).
+topic of the plant, the regulator or the reference (`pam_tools.bags.recorder_node`).
 """
 
 from __future__ import annotations
@@ -51,7 +51,7 @@ DIAGNOSTIC_ARRAY = "diagnostic_msgs/msg/DiagnosticArray"
 
 ROLES = ("plant", "regulator", "reference", "controller", "recorder")
 # roles of which a run has exactly one node: their topics have one rightful publisher (pam_ros.provenance),
-# a node of one of these names in the rig namespace (the executables' names: pam_tools.executables)
+# a node of one of these names in the rig namespace (the executables' names: pam_tools.run.executables)
 NODE_NAMES: dict[str, tuple[str, ...]] = {
     "plant": ("plant_sim", "plant_daq"),
     "regulator": ("regulator",),
@@ -129,7 +129,7 @@ def spec(topic: str) -> TopicSpec:
     raise KeyError(topic)
 
 
-# Roles that subscribe to every topic of the contract (the live view, `pam_tools.live`). They count
+# Roles that subscribe to every topic of the contract (the live view, `pam_tools.live.node`). They count
 # in a publisher's barrier, so that their readers cannot stand in for a missing controller's.
 OBSERVERS = ("live",)
 

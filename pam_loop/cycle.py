@@ -6,7 +6,7 @@ period holds whatever the DDS round trip costs on the machine. No rclpy here: th
 process (`pam_loop.nodes`) only configure what runs (controller slots), feed operator commands in
 (`LoopCycle.command`) and publish each `TickRecord` off the loop thread.
 
-Order per tick, the same as the in-process reference loop (`pam_tools.inprocess`):
+Order per tick, the same as the in-process reference loop (`pam_loop.inprocess`):
 plant measures -> reference(t) -> the selector's due switches -> every configured, active
 controller's law (a standby one reset to the applied pressure first: bumpless) -> the regulator's
 watchdog, then the active controller's setpoint through the regulator's limits -> the plant clamps

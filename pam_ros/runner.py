@@ -1,6 +1,6 @@
 """How a pam-rigs process runs its nodes: init, spin (data loop + executor), signals, shutdown.
 
-`run_node` / `run_nodes` are the `main()` of every node executable and of `pam_tools.compose`.
+`run_node` / `run_nodes` are the `main()` of every node executable and of `pam_tools.run.compose`.
 """
 
 from __future__ import annotations

@@ -234,7 +234,7 @@ def arm_advance(
     return out
 
 
-# The models' `measured_floats` for the compiled in-process loop (`pam_tools.fastloop`): the true
+# The models' `measured_floats` for the compiled in-process loop (`pam_loop.fastloop`): the true
 # positions, velocities and chamber pressures written into the given rows (the loop does not use the
 # efforts: no law reads them and RunResult does not keep them). Same operations as the models', so
 # the same bits (`test/pam_sim/test_kernels.py`); a change to a model's `measured_floats` must be

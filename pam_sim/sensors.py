@@ -53,7 +53,7 @@ class NormalStream:
 
     def take(self, count: int) -> np.ndarray:
         """The next `count` draws as one array: what `count` calls would return (the compiled in-process
-        loop, `pam_tools.fastloop`, gets its sensor noise so). The rest of the current block first, then
+        loop, `pam_loop.fastloop`, gets its sensor noise so). The rest of the current block first, then
         whole blocks drawn in one `standard_normal` call (the numbers of as many block-sized calls, as
         `test_the_stream_hands_out_each_draw_once` shows), the last one's unused part kept for later
         calls; 8 bytes per draw, no Python float each."""

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from pam_tools.bag import read_topics
+from pam_tools.bags.bag import read_topics
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 ROLE = "fault_injector"
@@ -42,7 +42,7 @@ def start_run(
     cmd = [
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(CONFIG / "single_pam.yaml"),
         "--controller",
         "pid",
@@ -453,8 +453,8 @@ def test_a_stray_on_the_rigs_topics_moves_nothing_and_is_kept_apart_in_the_bag(
 
     from pam_interfaces import messages
     from pam_interfaces.rig import read_rig_file
+    from pam_loop.inprocess import run_inprocess
     from pam_ros.qos import STREAM_QOS
-    from pam_tools.inprocess import run_inprocess
 
     out = tmp_path / "run"
     duration_s = 3.0

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pam_tools.bag import read_topics
+from pam_tools.bags.bag import read_topics
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
@@ -85,7 +85,7 @@ def kill_controller_at(
     cmd = [
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(CONFIG / f"{rig}.yaml"),
         "--controller",
         controller,
@@ -234,7 +234,7 @@ def test_plant_stopped_watchdog_goes_safe_within_two_periods(tmp_path: Path, ros
     cmd = [
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(CONFIG / "single_pam.yaml"),
         "--controller",
         "pid",
@@ -307,7 +307,7 @@ def test_malformed_and_insane_setpoints_are_never_applied(tmp_path: Path, ros_do
     cmd = [
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(CONFIG / "single_pam.yaml"),
         "--controller",
         "pid",

@@ -12,9 +12,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pam_tools.bag import bag_context, iter_counts
-from pam_tools.inprocess import run_inprocess
-from pam_tools.runs import load_run
+from pam_loop.inprocess import run_inprocess
+from pam_tools.bags.bag import bag_context, iter_counts
+from pam_tools.bags.runs import load_run
 from test.conftest import module_domain
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
@@ -26,7 +26,7 @@ def pam_run(out: Path, domain: int, *extra: str, rig: Path = CONFIG / "single_pa
     cmd = [
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(rig),
         "--controller",
         "pid",
@@ -114,7 +114,7 @@ def test_every_rig_runs_in_the_graph_as_in_process(rig: str, tmp_path: Path, ros
     cmd = [
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(path),
         "--duration",
         str(duration),
@@ -142,7 +142,7 @@ def test_grouped_rig_side_gives_the_same_run(tmp_path: Path, ros_domain: int) ->
     cmd = [
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(path),
         "--duration",
         "0.5",
@@ -185,7 +185,7 @@ def test_events_executor_gives_the_same_bits_as_in_process(
     import os
 
     out = tmp_path / "run"
-    cmd = [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "pid"]
+    cmd = [sys.executable, "-m", "pam_tools.run.cli", str(CONFIG / "single_pam.yaml"), "--controller", "pid"]
     cmd += ["--scenario", "steps", "--duration", "1.0", "--out", str(out), "--domain-id", str(ros_domain), "--quiet"]
     env = {**os.environ, "PAM_EXECUTOR": "events"}
     result = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False, env=env)
@@ -212,7 +212,7 @@ def test_bad_run_option_is_refused_before_anything_starts(tmp_path: Path, option
     cmd = [
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(CONFIG / "single_pam.yaml"),
         "--out",
         str(tmp_path / "o"),
@@ -234,7 +234,7 @@ def test_switch_pid_to_computed_torque_pid_mid_run_on_the_ankle(tmp_path: Path, 
     cmd = [
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(rig),
         "--controller",
         "pid",
@@ -266,7 +266,7 @@ def test_switch_pid_to_computed_torque_pid_mid_run_on_the_ankle(tmp_path: Path, 
     assert np.array_equal(run.applied_pa, local.applied_pa)
     k = int(np.searchsorted(run.t_s, 1.0))
     assert abs(run.applied_pa[k, 0] - run.applied_pa[k - 1, 0]) < 2000.0
-    from pam_tools.bag import read_topics
+    from pam_tools.bags.bag import read_topics
 
     active = read_topics(tmp_path / "run" / "bag", ["/pam/active_controller"])["/pam/active_controller"]
     assert [m.data for m in active.messages] == ["pid", "computed_torque_pid"]
@@ -281,7 +281,7 @@ def test_analyze_compares_two_runs(two_runs: tuple[Path, Path], tmp_path: Path) 
         [
             sys.executable,
             "-m",
-            "pam_tools.analyze",
+            "pam_tools.bags.analyze",
             str(two_runs[0] / "bag"),
             str(two_runs[1] / "bag"),
             "--out",
@@ -313,7 +313,7 @@ def test_plant_daq_with_the_fake_backend_matches_plant_sim(
         [
             sys.executable,
             "-m",
-            "pam_tools.run",
+            "pam_tools.run.cli",
             str(CONFIG / "single_pam.yaml"),
             "--plant",
             "daq",
@@ -342,7 +342,7 @@ def test_plant_daq_with_the_fake_backend_matches_plant_sim(
 @pytest.mark.graph
 def test_openloop_replay_reproduces_the_recorded_commands(two_runs: tuple[Path, Path]) -> None:
     """The same law fed the recorded measurements gives the recorded commands; another law differs."""
-    from pam_tools.replay import openloop
+    from pam_tools.bags.replay import openloop
 
     same = openloop(two_runs[0] / "bag", CONFIG / "single_pam.yaml", "pid", None)
     assert same["ticks"] == TICKS
@@ -356,14 +356,14 @@ def test_play_publishes_a_bag_into_a_live_graph(two_runs: tuple[Path, Path], tmp
     """Replayed state messages reach a live recorder, remapped."""
     import signal
 
-    from pam_tools.bag import iter_counts
+    from pam_tools.bags.bag import iter_counts
 
     bag = tmp_path / "replayed"
     recorder = subprocess.Popen(
         [
             sys.executable,
             "-m",
-            "pam_tools.recorder_node",
+            "pam_tools.bags.recorder_node",
             "--ros-args",
             "--params-file",
             str(CONFIG / "single_pam.yaml"),
@@ -381,7 +381,7 @@ def test_play_publishes_a_bag_into_a_live_graph(two_runs: tuple[Path, Path], tmp
             [
                 sys.executable,
                 "-m",
-                "pam_tools.replay",
+                "pam_tools.bags.replay",
                 "play",
                 str(two_runs[0] / "bag"),
                 "--rate",

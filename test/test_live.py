@@ -24,9 +24,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pam_tools.inprocess import run_inprocess
-from pam_tools.live_client import FoxgloveClient
-from pam_tools.runs import load_run
+from pam_loop.inprocess import run_inprocess
+from pam_tools.bags.runs import load_run
+from pam_tools.live.client import FoxgloveClient
 
 ROOT = Path(__file__).resolve().parents[1]
 RIG = ROOT / "config" / "single_pam.yaml"
@@ -133,7 +133,7 @@ def test_live_view_serves_the_run_as_recorded_and_bad_clients_do_not_disturb_it(
         [
             sys.executable,
             "-m",
-            "pam_tools.live",
+            "pam_tools.live.node",
             str(RIG),
             "--port",
             str(port),
@@ -151,7 +151,7 @@ def test_live_view_serves_the_run_as_recorded_and_bad_clients_do_not_disturb_it(
         [
             sys.executable,
             "-m",
-            "pam_tools.run",
+            "pam_tools.run.cli",
             str(RIG),
             "--controller",
             "pid",
@@ -277,7 +277,7 @@ def test_pam_run_live_emergency_stop_and_reset_through_foxglove_services(tmp_pat
         [
             sys.executable,
             "-m",
-            "pam_tools.run",
+            "pam_tools.run.cli",
             str(RIG),
             "--controller",
             "pid",
@@ -319,7 +319,7 @@ def test_pam_run_live_emergency_stop_and_reset_through_foxglove_services(tmp_pat
         assert run.wait(90) == 0, run.stderr.read()
     finally:
         stop_process(run)
-    from pam_tools.bag import read_topics
+    from pam_tools.bags.bag import read_topics
 
     data = read_topics(out / "bag", ["/pam/emergency_stop", "/pam/select_controller", "/pam/pressure/applied"])
     # the regulator has its own e-stop service: the live node calls it, nothing goes on the topic

@@ -17,8 +17,8 @@ import numpy as np
 import pytest
 
 from pam_interfaces.rig import read_rig_file
-from pam_tools.bag import read_topics
-from pam_tools.inprocess import run_inprocess
+from pam_loop.inprocess import run_inprocess
+from pam_tools.bags.bag import read_topics
 from test.test_attacks import CONFIG, ROLE, STEP_MAX, STOPS_ACCEPTED, Rogue, stamp_s, start_run
 
 SAFE_PA = 0.0  # single_pam.yaml: rig.limits.safe_pressure_pa
@@ -58,7 +58,7 @@ def run_loop(out: Path, domain: int, duration_s: float, *extra: str) -> Any:
     import sys
 
     cmd = [
-        sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--mode", "realtime",
+        sys.executable, "-m", "pam_tools.run.cli", str(CONFIG / "single_pam.yaml"), "--mode", "realtime",
         "--duration", str(duration_s), "--out", str(out), "--domain-id", str(domain), "--quiet", *extra,
     ]  # fmt: skip
     return subprocess.run(cmd, check=False, capture_output=True, text=True, timeout=180)

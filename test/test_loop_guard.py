@@ -45,7 +45,7 @@ def run_and_hit(
     out: Path, domain: int, sig: signal.Signals, *extra: str, rig: Path = CONFIG / "single_pam.yaml"
 ) -> tuple[subprocess.CompletedProcess, int]:
     cmd = [
-        sys.executable, "-m", "pam_tools.run", str(rig), "--mode", "realtime",
+        sys.executable, "-m", "pam_tools.run.cli", str(rig), "--mode", "realtime",
         "--duration", "30", "--out", str(out), "--domain-id", str(domain), "--quiet", *extra,
     ]  # fmt: skip
     runner = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from pam_tools.bag import read_topics
+from pam_tools.bags.bag import read_topics
 from test.test_attacks import (
     NOISE_PA,
     P_MAX,

@@ -17,14 +17,14 @@ from pathlib import Path
 
 import pytest
 
-from pam_tools.bag import iter_counts, read_topics
+from pam_tools.bags.bag import iter_counts, read_topics
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 
 
 def run_realtime(out: Path, domain: int, *extra: str) -> subprocess.CompletedProcess:
     cmd = [
-        sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--controller", "pid",
+        sys.executable, "-m", "pam_tools.run.cli", str(CONFIG / "single_pam.yaml"), "--controller", "pid",
         "--mode", "realtime", "--duration", "1.0", "--out", str(out), "--domain-id", str(domain),
         "--quiet", "--no-rate-check",
         "--min-controlled", "0",  # the topics and keys are judged here; the share on a shared 2-core box is not
@@ -84,7 +84,7 @@ def alive(pid: int) -> bool:
 @pytest.mark.graph
 def test_the_rate_check_pair_dies_with_a_sigkilled_pam_run(tmp_path: Path, ros_domain: int) -> None:
     cmd = [
-        sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--mode", "realtime",
+        sys.executable, "-m", "pam_tools.run.cli", str(CONFIG / "single_pam.yaml"), "--mode", "realtime",
         "--layout", "nodes", "--duration", "1", "--out", str(tmp_path / "run"), "--domain-id", str(ros_domain),
         "--quiet",
     ]  # fmt: skip
@@ -92,7 +92,7 @@ def test_the_rate_check_pair_dies_with_a_sigkilled_pam_run(tmp_path: Path, ros_d
     pair: list[int] = []
     deadline = time.monotonic() + 30.0
     while len(pair) < 2 and time.monotonic() < deadline and runner.poll() is None:
-        pair = [p for p in children_of(runner.pid) if "pam_tools.rate_check" in command_line(p)]
+        pair = [p for p in children_of(runner.pid) if "pam_tools.run.rate_check" in command_line(p)]
         time.sleep(0.02)
     assert len(pair) == 2, "the rate check's pair never started"
     runner.send_signal(signal.SIGKILL)
@@ -110,7 +110,7 @@ def test_two_rate_checks_on_one_domain_do_not_take_each_others_echoes(ros_domain
     /pam_rate_check/out and /back: each pacer took 3 foreign echoes per ping, the pair's CPU +40-50 %)."""
     import threading
 
-    from pam_tools.rate_check import PairFigures, measure_pair
+    from pam_tools.run.rate_check import PairFigures, measure_pair
 
     env = dict(os.environ)
     results: list[PairFigures] = []

@@ -22,9 +22,9 @@ import numpy as np
 import pytest
 
 from pam_interfaces.rig import read_rig_file
-from pam_tools.bag import read_topics
-from pam_tools.inprocess import run_inprocess
-from pam_tools.runs import load_run
+from pam_loop.inprocess import run_inprocess
+from pam_tools.bags.bag import read_topics
+from pam_tools.bags.runs import load_run
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "config"
@@ -136,7 +136,7 @@ def run_two_hosts(hosts: Hosts, out: Path, domain: int, *pam_run_args: str) -> s
         f"ROS_STATIC_PEERS={hosts.control_ip}",
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(CONFIG / "single_pam.yaml"),
         "--controller",
         "pid",

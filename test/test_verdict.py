@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from pam_tools.bag import read_topics
+from pam_tools.bags.bag import read_topics
 
 CONFIG = Path(__file__).resolve().parents[1] / "config"
 ROLE = "fault_injector"
@@ -23,7 +23,7 @@ def pam_run(out: Path, domain: int, *extra: str) -> list[str]:
     return [
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(CONFIG / "single_pam.yaml"),
         "--controller",
         "pid",
@@ -160,7 +160,7 @@ def test_an_emergency_stop_mid_run_exits_1_naming_the_share_unless_accepted(tmp_
 
 @pytest.mark.parametrize("value", ["101", "-5", "nan", "all"])
 def test_a_bad_min_controlled_is_one_line_exit_2(value: str, capsys: pytest.CaptureFixture[str]) -> None:
-    from pam_tools.run import parse_args
+    from pam_tools.run.cli import parse_args
 
     with pytest.raises(SystemExit) as stopped:
         parse_args([str(CONFIG / "single_pam.yaml"), "--min-controlled", value])

@@ -2,7 +2,7 @@
 
 A law is a plain object: measurement and reference in, chamber pressures (Pa) out.
 Adding a law = one module + one YAML block + one `pam_rigs.control_laws` entry point + its
-executable of the same name (`pam_tools.executables.CONTROLLERS`, `controller_node.main_<law>`);
+executable of the same name (`pam_tools.run.executables.CONTROLLERS`, `controller_node.main_<law>`);
 the block is named `<law>` or `<law>_<variant>` (`pam_interfaces.rig.check_controller_names`).
 
 How a model-based law gets its model (one way, issue 18): from its own `controllers.<name>`

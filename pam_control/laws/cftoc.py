@@ -20,7 +20,7 @@ Mode: Eq. 19 on the velocity estimate; in addition a reference farther than
 `reference_mode_band_m` from x sets the mode by its direction ("depending on the operating
 state that the reference signal imposes"): slow moves never reach g = 0.03 m/s here.
 The explicit table is cached under `cache_dir` keyed by a hash of the block and CACHE_VERSION;
-`python -m pam_tools.build_cftoc` builds it ahead of time.
+`python -m pam_tools.calibrate.build_cftoc` builds it ahead of time.
 """
 
 from __future__ import annotations
@@ -165,7 +165,7 @@ def load_tables(path: Path, operating_points: int) -> dict[tuple[int, int], Piec
             "cache_dir",
             f"cached CFTOC table {path} is unreadable ({type(err).__name__}: "
             f"{' '.join(str(err).split())[:120]}); delete it to rebuild "
-            "(python -m pam_tools.build_cftoc)",
+            "(python -m pam_tools.calibrate.build_cftoc)",
         ) from None
 
 

@@ -2,7 +2,7 @@
 
 `pam_control.laws.pid` stays the law (every node runs it); this is its arithmetic over float64
 scalars and one state array, operation for operation (Python's `min`/`max` spelled as the
-comparisons they make, so NaN takes the same branch), so the compiled loop (`pam_tools.fastloop`)
+comparisons they make, so NaN takes the same branch), so the compiled loop (`pam_loop.fastloop`)
 gives the Python loop's bits (`test/pam_tools/test_fastloop.py`). `PidLaw.kernel_state` /
 `load_kernel_state` move the law's state in and out in `STATE` order. A change to `Pid.reset`,
 `Pid.update` or `PidLaw.reset` / `compute` must be made here too; that test fails until both agree.

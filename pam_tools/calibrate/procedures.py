@@ -11,7 +11,7 @@ The excitation is a copy of the rig file with a scenario block `calib_<procedure
 in Pa) and a controller block `open_loop` (law `open_loop`: the scenario's value is the
 pressure), made the rig's defaults, so `pam-run <it>` (or `--plant daq --mode realtime` on
 hardware) records exactly what the procedure reads. The fits reuse
-`pam_tools.identify_pwa` (Eq. 22-23 pieces), `pam_tools.identify_hysteresis` (the Eq. 42 fit)
+`pam_tools.calibrate.pwa` (Eq. 22-23 pieces), `pam_tools.calibrate.hysteresis` (the Eq. 42 fit)
 and the ZN linearizer's rule (mean of the last samples of each level, rising part only).
 """
 
@@ -31,7 +31,8 @@ from pam_interfaces.rig import rig_section
 from pam_interfaces.units import PA_PER_BAR
 from pam_sim.models import build_model
 from pam_sim.models.single_pam import SinglePamModel
-from pam_tools import identify_hysteresis, identify_pwa
+from pam_tools.calibrate import hysteresis as identify_hysteresis
+from pam_tools.calibrate import pwa as identify_pwa
 from pam_tools.calibrate.recording import Recording
 
 PROCEDURES = {
@@ -214,7 +215,7 @@ def hysteresis_from_recording(recording: Recording) -> tuple[Any, float, float]:
 
 
 def write_hysteresis(path: Path, config: Any, rig_file: Path, bag: Path, rmse: float, online: float) -> None:
-    """The YAML the fuzzy-ESO law loads, as `python -m pam_tools.identify_hysteresis --out` writes it."""
+    """The YAML the fuzzy-ESO law loads, as `python -m pam_tools.calibrate.hysteresis --out` writes it."""
     digest = hashlib.sha256(Path(rig_file).read_bytes()).hexdigest()[:16]
     document = {
         "inverse_hysteresis": {

@@ -9,7 +9,7 @@ arrived by the next state (arrival order, as the plant node applies it). What th
 cannot use is refused (RecordingError, one line): another message type, NaN or infinite values,
 messages without one value per channel, duplicate or backward stamps, another rig's period,
 missing lockstep ticks.
-`write_inprocess_bag` writes a `pam_tools.inprocess` run with the recorder's topics, types,
+`write_inprocess_bag` writes a `pam_loop.inprocess` run with the recorder's topics, types,
 QoS, serialisation and log times (header stamps), for tests and offline studies that need a
 bag without starting a graph.
 """
@@ -25,8 +25,8 @@ from typing import Any
 import numpy as np
 
 from pam_interfaces import messages, topics
-from pam_tools.bag import BagWriter, qos_profiles, read_topics
-from pam_tools.runs import Aligned
+from pam_tools.bags.bag import BagWriter, qos_profiles, read_topics
+from pam_tools.bags.runs import Aligned
 
 INPUTS = ("applied", "measured")
 INPUT_TOPICS = {"applied": topics.APPLIED, "measured": topics.MEASURED}
@@ -252,7 +252,7 @@ def write_inprocess_bag(
     scenario: str,
     compression: str = "zstd",
 ) -> Path:
-    """Write `result` (a `pam_tools.inprocess.RunResult`) as the recorder would have recorded it in lockstep.
+    """Write `result` (a `pam_loop.inprocess.RunResult`) as the recorder would have recorded it in lockstep.
 
     Same topic names and types, QoS metadata, CDR encoding (rosbags' serializer, byte-identical to
     the DDS wire bytes of the contract's JointState, JointTrajectory and Clock messages; checked

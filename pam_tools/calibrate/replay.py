@@ -1,6 +1,6 @@
 """The rig's model driven by a bag's recorded inputs, from the bag's initial state.
 
-Per tick k (the order of `pam_tools.inprocess` and the plant node): the model's outputs at
+Per tick k (the order of `pam_loop.inprocess` and the plant node): the model's outputs at
 t_k are compared with the recorded state k, then the model advances one control period with
 the input of tick k held (zero-order hold), exactly as `pam_sim.plant.Plant` integrates it.
 

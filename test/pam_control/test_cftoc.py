@@ -2,7 +2,7 @@
 the mpQP solver's degenerate / redundant / coverage cases, the explicit domain's edge, closed loop on the rig.
 
 Explicit tables are built here for a small case (E = 6, N = 2, two starting subsystems); the
-shipped E = 6 / 11, N = 3 tables are checked the same way by `python -m pam_tools.build_cftoc`.
+shipped E = 6 / 11, N = 3 tables are checked the same way by `python -m pam_tools.calibrate.build_cftoc`.
 """
 
 from __future__ import annotations
@@ -32,9 +32,9 @@ from pam_control.pwa_cftoc import (
 )
 from pam_interfaces.config import load_section
 from pam_interfaces.rig import read_rig_file, rig_section
-from pam_tools.build_cftoc import slice_regions
-from pam_tools.inprocess import run_inprocess
-from pam_tools.metrics import step_segments
+from pam_loop.inprocess import run_inprocess
+from pam_tools.bags.metrics import step_segments
+from pam_tools.calibrate.build_cftoc import slice_regions
 
 from ..conftest import CONFIG
 
@@ -272,7 +272,7 @@ def test_bad_block_is_refused(params: dict) -> None:
 
 
 def test_build_tool_refuses_bad_input_with_one_line(capsys: pytest.CaptureFixture[str]) -> None:
-    from pam_tools.build_cftoc import main
+    from pam_tools.calibrate.build_cftoc import main
 
     with pytest.raises(SystemExit) as stop:
         main([str(CONFIG / "single_pam.yaml"), "--block", "nope", "--check", "0"])

@@ -11,8 +11,8 @@ import yaml
 from pam_control.hysteresis import regressors
 from pam_control.laws.fuzzy_eso import CENTRES, FuzzyEso, fuzzy_basis
 from pam_interfaces.rig import read_rig_file
-from pam_tools.identify_hysteresis import identification_hash
-from pam_tools.inprocess import run_inprocess
+from pam_loop.inprocess import run_inprocess
+from pam_tools.calibrate.hysteresis import identification_hash
 
 from ..conftest import CONFIG
 

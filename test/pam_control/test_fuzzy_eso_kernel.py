@@ -17,7 +17,7 @@ from pam_control.laws import build_law
 from pam_control.laws.fuzzy_eso import FuzzyEsoBlf, FuzzyEsoBlfKernel
 from pam_interfaces.rig import read_rig_file, rig_section
 from pam_interfaces.signals import Measurement
-from pam_tools.inprocess import Tick, run_inprocess
+from pam_loop.inprocess import Tick, run_inprocess
 from test.conftest import CONFIG
 
 CONTROLLER = "fuzzy_eso_blf"

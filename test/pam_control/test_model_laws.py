@@ -12,8 +12,8 @@ from pam_control.laws.lqr import closed_loop_poles, printed_model_rank
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import read_rig_file, rig_section
 from pam_interfaces.signals import Measurement, Reference
-from pam_tools.inprocess import run_inprocess
-from pam_tools.metrics import settling_time
+from pam_loop.inprocess import run_inprocess
+from pam_tools.bags.metrics import settling_time
 
 from ..conftest import CONFIG
 

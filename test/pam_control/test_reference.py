@@ -7,7 +7,7 @@ import pytest
 
 from pam_control.reference import Pulse, SineThenSawtooth, Steps
 from pam_interfaces.rig import read_rig_file
-from pam_tools.inprocess import run_inprocess
+from pam_loop.inprocess import run_inprocess
 
 from ..conftest import CONFIG
 

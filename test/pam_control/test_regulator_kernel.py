@@ -170,7 +170,7 @@ def test_the_copy_decides_as_the_regulator_from_a_late_start(stale_action: str, 
 
 
 def test_only_the_compiled_loop_imports_the_copy() -> None:
-    """The copy serves `pam_tools.fastloop` only (its docstring): a node, the DAQ bridge or any other
+    """The copy serves `pam_loop.fastloop` only (its docstring): a node, the DAQ bridge or any other
     module of the project that imports it would apply limits outside `PressureRegulator`."""
     root = Path(rk.__file__).resolve().parents[1]
     importers, modules = [], 0
@@ -185,4 +185,4 @@ def test_only_the_compiled_loop_imports_the_copy() -> None:
                 continue
             if "pam_control.regulator_kernel" in names:
                 importers.append(path.relative_to(root).as_posix())
-    assert importers == ["pam_tools/fastloop.py"] and modules > 50
+    assert importers == ["pam_loop/fastloop.py"] and modules > 50

@@ -10,7 +10,7 @@ import pytest
 
 from pam_control.laws.ziegler_nichols import oscillation, table_i
 from pam_interfaces.rig import read_rig_file
-from pam_tools.inprocess import run_inprocess
+from pam_loop.inprocess import run_inprocess
 
 from ..conftest import CONFIG
 

@@ -10,8 +10,8 @@ from pam_control.laws import build_law
 from pam_control.reference import load_scenario
 from pam_interfaces.rig import rig_section
 from pam_loop.cycle import TickRecord, make_cycle, run_ticks
+from pam_loop.inprocess import run_inprocess
 from pam_sim.plant_node import SimulatedSource
-from pam_tools.inprocess import run_inprocess
 
 
 def cycle_of(params: dict, controllers: tuple[str, ...] = ("pid",), **kwargs):

@@ -10,7 +10,7 @@ import pytest
 from pam_control.hysteresis import DirectInverseHysteresis, PlayOperators, regressors
 from pam_interfaces.rig import read_rig_file
 from pam_sim.models import build_model
-from pam_tools.identify_hysteresis import PAPER_THRESHOLDS, fit, record_excitation, replay_rmse
+from pam_tools.calibrate.hysteresis import PAPER_THRESHOLDS, fit, record_excitation, replay_rmse
 
 from ..conftest import CONFIG
 
@@ -81,7 +81,7 @@ def test_identification_reaches_the_papers_accuracy(params: dict) -> None:
 
 def test_comparison_model_eq44_is_fitted(params: dict) -> None:
     """The paper's Table 1 comparison model (Eq. 44) fitted on the same record."""
-    from pam_tools.identify_hysteresis import fit_comparison
+    from pam_tools.calibrate.hysteresis import fit_comparison
 
     record = record_excitation(params, 25.0)
     assert fit_comparison(record, 0.0125) < 0.05

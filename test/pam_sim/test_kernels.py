@@ -19,8 +19,8 @@ import pytest
 from pam_control.compiled import kernel_override, kernel_path
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import read_rig_file, rig_section
+from pam_loop.inprocess import run_inprocess
 from pam_sim.models import build_model
-from pam_tools.inprocess import run_inprocess
 from test.conftest import CONFIG
 
 KERNEL_RIGS = ("single_pam_horizontal", "dual_pam_arm", "cylinder_force")  # rigs whose model has a kernel
@@ -108,7 +108,7 @@ def test_without_numba_the_python_path_runs_and_says_so_once() -> None:
         "import sys; sys.modules['numba'] = None\n"  # import numba -> ImportError
         "from pam_control.compiled import kernel_path\n"
         "from pam_interfaces.rig import read_rig_file\n"
-        "from pam_tools.inprocess import run_inprocess\n"
+        "from pam_loop.inprocess import run_inprocess\n"
         "print(kernel_path(), kernel_path('numba'))\n"
         f"params = read_rig_file({str(CONFIG / 'cylinder_force.yaml')!r})\n"
         "print(run_inprocess(params, 'fuzzy_eso_blf', 'experiment_1', 0.05).applied_pa[-1, 0])\n"
@@ -158,7 +158,7 @@ def test_without_a_writable_numba_cache_the_kernels_compile_uncached() -> None:
 def test_a_rig_with_more_chambers_than_its_model_is_refused() -> None:
     """cylinder_force's model (and kernel) has one chamber; a rig file listing two ran, the second
     chamber's command silently dropped (both paths). Now one error naming rig.chambers."""
-    from pam_tools.run_plan import validate
+    from pam_tools.run.plan import validate
 
     params = read_rig_file(CONFIG / "cylinder_force.yaml")
     params["rig"]["chambers"] = [*params["rig"]["chambers"], "extra"]
@@ -316,7 +316,7 @@ def test_the_numba_cache_is_named_by_the_sources_kernels_read(tmp_path: Path) ->
     # an edited units.py (in a copy of the packages) gives another directory
     root = Path(__file__).resolve().parents[2]
     copy = tmp_path / "tree"
-    for package in ("pam_control", "pam_interfaces", "pam_sim", "pam_tools"):
+    for package in ("pam_control", "pam_interfaces", "pam_sim", "pam_loop"):
         shutil.copytree(root / package, copy / package, ignore=shutil.ignore_patterns("__pycache__"))
     units = copy / "pam_interfaces" / "units.py"
     units.write_text(units.read_text().replace("PA_PER_BAR = 1e5", "PA_PER_BAR = 1.01e5"))

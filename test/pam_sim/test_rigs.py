@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from pam_interfaces.rig import read_rig_file
+from pam_loop.inprocess import run_inprocess
 from pam_sim.models import build_model
-from pam_tools.inprocess import run_inprocess
 
 from ..conftest import CONFIG
 

@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from pam_interfaces.config import MAX_PARAMETER_FILE_BYTES, ConfigError, load_yaml_text, read_parameter_text
-from pam_tools.bag import BagWriter, qos_profiles
+from pam_tools.bags.bag import BagWriter, qos_profiles
 
 ROOT = Path(__file__).resolve().parents[2]
 RIG = ROOT / "config" / "single_pam.yaml"
@@ -81,10 +81,10 @@ def test_rig_files_that_are_not_small_utf8_text_are_refused(tmp_path: Path) -> N
             read_parameter_text(path)
     out = tmp_path / "run"
     started = time.monotonic()
-    result = tool("pam_tools.run", "/dev/zero", "--out", str(out))
+    result = tool("pam_tools.run.cli", "/dev/zero", "--out", str(out))
     assert_one_line_refusal(result, "/dev/zero", "not a regular file")
     assert time.monotonic() - started < 20.0  # was read without limit (killed after 23 s)
-    assert_one_line_refusal(tool("pam_tools.run", str(utf16), "--out", str(out)), "utf16.yaml", "UTF-8")
+    assert_one_line_refusal(tool("pam_tools.run.cli", str(utf16), "--out", str(out)), "utf16.yaml", "UTF-8")
     assert not out.exists()
 
 
@@ -128,7 +128,7 @@ def test_numbers_are_typed_as_ros2_types_them() -> None:
 def test_pam_run_refuses_bad_numbers_before_start(
     tmp_path: Path, args: tuple[str, ...], words: tuple[str, ...], capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from pam_tools.run import main
+    from pam_tools.run.cli import main
 
     out = tmp_path / "run"
     assert_one_line_refusal(in_process(main, [str(RIG), *args, "--out", str(out)], capsys), *words)
@@ -141,13 +141,13 @@ def test_numbers_in_the_rig_file_itself(tmp_path: Path) -> None:
         ("control_rate_hz: 100.0", "control_rate_hz: 1:40", "control_rate_hz"),
     ):
         out = tmp_path / "run"
-        result = tool("pam_tools.run", str(rig_variant(tmp_path, old, new)), "--out", str(out))
+        result = tool("pam_tools.run.cli", str(rig_variant(tmp_path, old, new)), "--out", str(out))
         assert_one_line_refusal(result, key, "expected a number")
         assert not out.exists()
 
 
 def test_out_that_is_a_file_or_cannot_be_written(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from pam_tools.run import main
+    from pam_tools.run.cli import main
 
     a_file = tmp_path / "a_file"
     a_file.write_text("keep me\n")
@@ -160,7 +160,7 @@ def test_out_that_is_a_file_or_cannot_be_written(tmp_path: Path, capsys: pytest.
 
 
 def test_run_directory_lock_admits_one_writer(tmp_path: Path) -> None:
-    from pam_tools.run import LOCK_NAME, claim_run_directory
+    from pam_tools.run.cli import LOCK_NAME, claim_run_directory
 
     out = tmp_path / "run"
     first = claim_run_directory(out)
@@ -201,7 +201,7 @@ def small_bag(directory: Path, ticks: int = 50, compression: str = "zstd") -> Pa
 
 
 def test_replay_input_checks(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from pam_tools.replay import ReplayError, main, parse_remaps, plan
+    from pam_tools.bags.replay import ReplayError, main, parse_remaps, plan
 
     recorded = ["/clock", "/pam/emergency_stop", "/pam/pressure/applied", "/pam/pressure/setpoint", "/pam/state"]
     chosen, skipped = plan(recorded, [], {})
@@ -240,7 +240,7 @@ def test_replay_input_checks(tmp_path: Path, capsys: pytest.CaptureFixture[str])
 
 
 def test_truncated_bag_is_refused_by_analyze_and_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from pam_tools import analyze, replay
+    from pam_tools.bags import analyze, replay
 
     bag = small_bag(tmp_path / "bag", ticks=400)
     mcap = next(bag.glob("*.mcap"))
@@ -291,7 +291,7 @@ def test_rig_files_a_node_would_refuse_are_refused_before_start(tmp_path: Path) 
 
 
 def test_set_values_a_node_would_refuse(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from pam_tools import run
+    from pam_tools.run import cli as run
 
     result = in_process(run.main, [str(RIG), "--out", str(tmp_path / "out"), "--duration", "1e-300"], capsys)
     assert_one_line_refusal(result, "--duration", "less than one control period")  # was a 0-period run, exit 0
@@ -307,7 +307,8 @@ def test_set_values_a_node_would_refuse(tmp_path: Path, capsys: pytest.CaptureFi
 
 def test_crafted_bags_give_one_line_not_a_traceback(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """A broken metadata.yaml, undecodable messages with valid CRCs, a FIFO as the .mcap."""
-    from pam_tools import analyze, bag_tools, replay
+    from pam_tools.bags import analyze, replay
+    from pam_tools.bags import tools as bag_tools
 
     for index, text in enumerate(("[]\n", "rosbag2_bagfile_information: {topics_with_message_count: 5}\n")):
         bag = small_bag(tmp_path / f"meta{index}")
@@ -349,7 +350,7 @@ def test_a_bag_is_never_overwritten_nor_repaired_while_written(
 ) -> None:
     """A second recorder on an existing bag directory (e.g. `ros2 launch` twice, bag_directory `bag`)
     refuses and leaves the bag as it was; `pam-bag repair` refuses a bag a recorder is writing."""
-    from pam_tools import bag_tools
+    from pam_tools.bags import tools as bag_tools
 
     bag = small_bag(tmp_path / "bag")
     before = {p.name: p.read_bytes() for p in bag.iterdir()}
@@ -359,7 +360,7 @@ def test_a_bag_is_never_overwritten_nor_repaired_while_written(
         [
             sys.executable,
             "-m",
-            "pam_tools.recorder_node",
+            "pam_tools.bags.recorder_node",
             "--ros-args",
             "-r",
             "__ns:=/pam",
@@ -392,7 +393,7 @@ def test_a_bag_is_never_overwritten_nor_repaired_while_written(
 
 
 def test_a_planted_lock_symlink_is_not_written_through(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from pam_tools import run
+    from pam_tools.run import cli as run
 
     precious = tmp_path / "precious.txt"
     precious.write_text("precious data\n")
@@ -406,7 +407,7 @@ def test_a_planted_lock_symlink_is_not_written_through(tmp_path: Path, capsys: p
 
 
 def test_repair_never_writes_through_planted_symlinks(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
-    from pam_tools import bag_tools
+    from pam_tools.bags import tools as bag_tools
 
     bag = small_bag(tmp_path / "bag", ticks=400)
     (bag / "metadata.yaml").unlink()
@@ -424,7 +425,7 @@ def test_repair_never_writes_through_planted_symlinks(tmp_path: Path, capsys: py
 
 def test_run_names_a_node_would_choke_on(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """--switch NAME@nan/-5/'', a standby twice or equal to the controller, a role `y`, --domain-id out of range."""
-    from pam_tools import run
+    from pam_tools.run import cli as run
 
     out = tmp_path / "out"
     for args, words in (
@@ -448,7 +449,7 @@ def test_run_params_strings_stay_strings_for_rcl(tmp_path: Path) -> None:
     import rclpy
     from rclpy.parameter import Parameter
 
-    from pam_tools.run import RosParamDumper
+    from pam_tools.run.cli import RosParamDumper
 
     path = tmp_path / "run_params.yaml"
     path.write_text(
@@ -478,10 +479,10 @@ def test_pam_run_tells_an_old_controller_name_its_new_one(tmp_path: Path) -> Non
         .replace("controller: pid\n", "controller: zn_pi\n")
     )
     assert_one_line_refusal(
-        tool("pam_tools.run", str(old_rig), "--out", str(tmp_path / "a")), "controllers.zn_pi", "renamed to 'pid'"
+        tool("pam_tools.run.cli", str(old_rig), "--out", str(tmp_path / "a")), "controllers.zn_pi", "renamed to 'pid'"
     )
     assert_one_line_refusal(
-        tool("pam_tools.run", str(RIG), "--controller", "zn_pi", "--out", str(tmp_path / "b")),
+        tool("pam_tools.run.cli", str(RIG), "--controller", "zn_pi", "--out", str(tmp_path / "b")),
         "controllers.zn_pi",
         "renamed to 'pid'",
     )
@@ -494,7 +495,7 @@ def test_a_stray_setpoint_of_the_wrong_length_does_not_break_the_run_table(tmp_p
     from rclpy.serialization import serialize_message
 
     from pam_interfaces import messages
-    from pam_tools.runs import load_run
+    from pam_tools.bags.runs import load_run
 
     writer = BagWriter(tmp_path / "bag", "zstd", 4096, {"controller": "test"})
     stream = qos_profiles(reliable=True, transient_local=False, depth=1000)
@@ -526,7 +527,7 @@ def test_a_bad_pam_executor_is_refused_before_any_node_starts(
 ) -> None:
     """$PAM_EXECUTOR reaches every node; a bad one was found by the first node to read it (pam-run exit 1,
     "reference exited with code 2", the run directory and bag half made): now one line, exit 2, nothing made."""
-    from pam_tools.run import main
+    from pam_tools.run.cli import main
 
     monkeypatch.setenv("PAM_EXECUTOR", value)
     out = tmp_path / "run"
@@ -540,7 +541,7 @@ def test_openloop_on_a_bag_without_the_runs_commands_names_what_is_missing(
 ) -> None:
     """A bag of states and applied pressures only (e.g. a plant_daq excitation run): one line naming
     the topics openloop needs and the bag lacks (was a bare KeyError: '/pam/pressure/setpoint')."""
-    from pam_tools import replay
+    from pam_tools.bags import replay
 
     bag = small_bag(tmp_path / "bag")
     result = in_process(replay.main, ["openloop", str(bag), str(RIG), "--controller", "pid"], capsys)

@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from pam_interfaces import messages
-from pam_tools.bag import read_topics
-from pam_tools.bag_tools import repair
-from pam_tools.runs import load_run, run_metrics
+from pam_tools.bags.bag import read_topics
+from pam_tools.bags.runs import load_run, run_metrics
+from pam_tools.bags.tools import repair
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 
@@ -33,7 +33,7 @@ def test_sigkilled_recorder_loses_at_most_one_second(tmp_path: Path, ros_domain:
         [
             sys.executable,
             "-m",
-            "pam_tools.recorder_node",
+            "pam_tools.bags.recorder_node",
             "--ros-args",
             "--params-file",
             str(CONFIG / "single_pam.yaml"),
@@ -123,7 +123,7 @@ def test_a_bag_from_rosbags_writer_is_analysed(tmp_path: Path) -> None:
 def test_dataframes_per_topic(tmp_path: Path) -> None:
     """Notebook API: one DataFrame per topic, JointState arrays as named columns."""
     pytest.importorskip("pandas")
-    from pam_tools.runs import dataframes
+    from pam_tools.bags.runs import dataframes
 
     test_a_bag_from_rosbags_writer_is_analysed(tmp_path)
     frames = dataframes(tmp_path / "other")
@@ -137,7 +137,7 @@ def test_info_verifies_the_file_and_repair_never_destroys_its_input(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """Issue 13 item 7: info says truncated/damaged instead of counts; repair writes aside, keeps the input."""
-    from pam_tools.bag_tools import info, main, scan
+    from pam_tools.bags.tools import info, main, scan
     from test.pam_tools.test_bad_input import small_bag
 
     def run_main(*argv: str) -> tuple[int, str, str]:
@@ -204,7 +204,7 @@ def test_info_verifies_the_file_and_repair_never_destroys_its_input(
 def test_repair_of_an_mcap_without_schemas_is_refused(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from mcap.writer import Writer
 
-    from pam_tools.bag_tools import main
+    from pam_tools.bags.tools import main
 
     bag = tmp_path / "noschema"
     bag.mkdir()

@@ -20,16 +20,17 @@ import pytest
 import yaml
 
 from pam_interfaces.rig import read_rig_file, rig_section
+from pam_loop.inprocess import run_inprocess
 from pam_sim.models import build_model
-from pam_tools import identify_hysteresis, identify_pwa
-from pam_tools.bag import BagWriter, qos_profiles
+from pam_tools.bags.bag import BagWriter, qos_profiles
+from pam_tools.bags.runs import load_run
+from pam_tools.calibrate import hysteresis as identify_hysteresis
 from pam_tools.calibrate import procedures
+from pam_tools.calibrate import pwa as identify_pwa
 from pam_tools.calibrate.cli import main as identify_main
 from pam_tools.calibrate.fit import IdentifiabilityError, Problem, fit
 from pam_tools.calibrate.parameters import resolve
 from pam_tools.calibrate.recording import RecordingError, load_recording, write_inprocess_bag
-from pam_tools.inprocess import run_inprocess
-from pam_tools.runs import load_run
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 FACTORS = (1.15, 0.85, 1.15)
@@ -104,7 +105,7 @@ def graph_bag(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     cmd = [
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(CONFIG / "single_pam.yaml"),
         "--controller",
         "pid",
@@ -321,7 +322,7 @@ def test_a_parameter_without_effect_is_named(tmp_path: Path) -> None:
 def _excited(tmp: Path, rig_name: str, procedure: str, duration_s: float | None = None, **options) -> tuple[dict, Path]:
     """The excite rig file, accepted by pam-run's validation, run in-process and recorded."""
     from pam_interfaces.rig import unwrap_ros_parameters
-    from pam_tools.run import validate
+    from pam_tools.run.cli import validate
 
     document, _ = procedures.excitation_rig(read_rig_file(CONFIG / f"{rig_name}.yaml"), procedure, **options)
     path = tmp / "excite.yaml"
@@ -363,7 +364,7 @@ def test_hysteresis_model_from_a_recorded_eq43_run_matches_the_inprocess_tool(tm
 
 def test_zn_linearizer_from_a_recorded_staircase_by_the_cli(tmp_path: Path, capsys) -> None:
     from pam_interfaces.rig import unwrap_ros_parameters
-    from pam_tools.identify_linearizer import steady_states
+    from pam_tools.calibrate.linearizer import steady_states
 
     excite = tmp_path / "excite.yaml"
     rig_file = str(CONFIG / "single_pam_horizontal.yaml")

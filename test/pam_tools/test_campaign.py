@@ -11,13 +11,13 @@ import pytest
 import yaml
 
 from pam_interfaces.config import ConfigError
-from pam_tools import campaign as cli
-from pam_tools.campaign_engine import InProcessEngine
-from pam_tools.campaign_expand import expand
-from pam_tools.campaign_run import execute
-from pam_tools.campaign_schema import load_campaign
-from pam_tools.campaign_table import read_table
-from pam_tools.runs import load_run, run_metrics
+from pam_tools.bags.runs import load_run, run_metrics
+from pam_tools.campaign import cli
+from pam_tools.campaign.engine import InProcessEngine
+from pam_tools.campaign.expand import expand
+from pam_tools.campaign.run import execute
+from pam_tools.campaign.schema import load_campaign
+from pam_tools.campaign.table import read_table
 from test.conftest import CONFIG
 
 
@@ -192,7 +192,7 @@ def test_row_is_a_pure_function_and_record_keeps_the_same_run(tmp_path: Path) ->
 
 
 def test_tune_writes_the_best_trial_as_a_controller_block(tmp_path: Path) -> None:
-    from pam_tools.campaign_tune import tune
+    from pam_tools.campaign.tune import tune
 
     body = small(nominal={}, heavy={"perturb": {"plant.params.mass_kg": {"mode": "relative", "values": [0.2]}}})
     body["tune"] = {
@@ -221,7 +221,7 @@ def test_tune_writes_the_best_trial_as_a_controller_block(tmp_path: Path) -> Non
 
 
 def test_tune_refuses_a_gain_the_block_lacks(tmp_path: Path) -> None:
-    from pam_tools.campaign_tune import tune
+    from pam_tools.campaign.tune import tune
 
     body = small()
     body["tune"] = {"rig": "single_pam", "controller": "pid", "gains": {"kq": {"low": 1.0, "high": 2.0}}}
@@ -231,8 +231,8 @@ def test_tune_refuses_a_gain_the_block_lacks(tmp_path: Path) -> None:
 
 
 def test_a_brief_excursion_is_a_violation_and_a_runaway_is_unstable(single_pam_params: dict) -> None:
-    from pam_tools.campaign_run import metrics_row
-    from pam_tools.inprocess import RunResult
+    from pam_loop.inprocess import RunResult
+    from pam_tools.campaign.run import metrics_row
 
     t = np.arange(100) * 0.01
     high = single_pam_params["rig"]["limits"]["output_max"][0]

@@ -15,10 +15,10 @@ import pytest
 import yaml
 
 from pam_control.compiled import kernel_path
-from pam_tools import campaign as cli
-from pam_tools.campaign_engine import DaskEngine, InProcessEngine
-from pam_tools.campaign_schema import load_campaign
-from pam_tools.campaign_table import read_table
+from pam_tools.campaign import cli
+from pam_tools.campaign.engine import DaskEngine, InProcessEngine
+from pam_tools.campaign.schema import load_campaign
+from pam_tools.campaign.table import read_table
 from test.conftest import CONFIG
 
 BIN = Path(sys.executable).parent
@@ -133,7 +133,7 @@ def test_in_process_local_cluster_and_scheduler_give_identical_tables(tmp_path: 
     assert tables["cluster"] == tables["inprocess"]
     rows = read_table(tmp_path / "inprocess" / "results.csv")
     assert {r["status"] for r in rows} == {"ok"}
-    # how each row was computed: single PAM and ankle have no compiled loop (pam_tools.fastloop)
+    # how each row was computed: single PAM and ankle have no compiled loop (pam_loop.fastloop)
     assert {r["kernel_loop"] for r in rows} == {f"{kernel_path()}/python"}
 
 

@@ -1,4 +1,4 @@
-"""Who drove a run (`pam_tools.control_share`), on synthetic state and applied sequences: no ROS."""
+"""Who drove a run (`pam_tools.run.control_share`), on synthetic state and applied sequences: no ROS."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import argparse
 import pytest
 
 from pam_tools.cli import percent
-from pam_tools.control_share import Applied, context_controllers, control_share, run_controllers
+from pam_tools.run.control_share import Applied, context_controllers, control_share, run_controllers
 
 MS = 1_000_000  # ns
 

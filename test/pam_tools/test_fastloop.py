@@ -1,4 +1,4 @@
-"""The compiled in-process loop (`pam_tools.fastloop`) against the Python loop of `pam_tools.inprocess`.
+"""The compiled in-process loop (`pam_loop.fastloop`) against the Python loop of `pam_loop.inprocess`.
 
 On the numba path a one-controller run of a rig with compiled forms takes the compiled loop;
 `loop="python"` makes it take the Python loop (the reference), so the two are compared on the same
@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from pam_interfaces.rig import read_rig_file
-from pam_tools.inprocess import RunResult, Tick, run_inprocess
+from pam_loop.inprocess import RunResult, Tick, run_inprocess
 from test.conftest import CONFIG
 
 RIGS = ("single_pam_horizontal", "cylinder_force", "dual_pam_arm")  # the rigs whose default run has a compiled form

@@ -13,10 +13,11 @@ import numpy as np
 import pytest
 
 from pam_interfaces import topics
+from pam_interfaces.display_units import UNITS, channel_kind, display_unit
 from pam_interfaces.rig import read_rig_file, rig_section
-from pam_tools.display_units import UNITS, channel_kind, display_unit
-from pam_tools.live_layout import layout_json, rig_files
-from pam_tools.live_view import (
+from pam_tools.bags.runs import RecordedRun, run_figure
+from pam_tools.live.layout import layout_json, rig_files
+from pam_tools.live.view import (
     OperatorError,
     RateLimiter,
     decode_json_payload,
@@ -28,7 +29,6 @@ from pam_tools.live_view import (
     signals_schema,
     validate_selection,
 )
-from pam_tools.runs import RecordedRun, run_figure
 
 CONFIG = Path(__file__).resolve().parents[2] / "config"
 CONTROLLERS = ("pid", "cftoc")
@@ -162,7 +162,7 @@ def _layout_paths(node: object) -> list[str]:
 @pytest.mark.parametrize("rig_file", rig_files(CONFIG), ids=lambda p: p.stem)
 def test_committed_layout_is_generated_and_names_served_fields(rig_file: Path) -> None:
     committed = CONFIG / "foxglove" / f"{rig_file.stem}.json"
-    assert committed.read_text() == layout_json(rig_file), "run python -m pam_tools.live_layout"
+    assert committed.read_text() == layout_json(rig_file), "run python -m pam_tools.live.layout"
     layout = json.loads(committed.read_text())
     rig = rig_section(read_rig_file(rig_file))
     served = {t.name for t in forwarded_topics(rig.namespace)}
@@ -227,7 +227,7 @@ def test_plot_axes_are_in_the_rigs_units() -> None:
 )
 def test_pam_live_refuses_bad_input_in_one_line(argv: list[str], named: str, ros_domain: int) -> None:
     result = subprocess.run(
-        [sys.executable, "-m", "pam_tools.live", *argv],
+        [sys.executable, "-m", "pam_tools.live.node", *argv],
         capture_output=True,
         text=True,
         timeout=60,
@@ -242,7 +242,7 @@ def test_pam_live_refuses_bad_input_in_one_line(argv: list[str], named: str, ros
 def test_pam_run_refuses_a_bad_live_port_before_anything_starts(tmp_path: Path) -> None:
     out = tmp_path / "run"
     result = subprocess.run(
-        [sys.executable, "-m", "pam_tools.run", str(CONFIG / "single_pam.yaml"), "--live", "x", "--out", str(out)],
+        [sys.executable, "-m", "pam_tools.run.cli", str(CONFIG / "single_pam.yaml"), "--live", "x", "--out", str(out)],
         capture_output=True,
         text=True,
         timeout=60,

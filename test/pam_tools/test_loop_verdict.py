@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from pam_loop.cycle import LOOP_REPORT
-from pam_tools.run import loop_verdict, parse_args
-from pam_tools.run_plan import plan_run
+from pam_tools.run.cli import loop_verdict, parse_args
+from pam_tools.run.plan import plan_run
 
 RIG = Path(__file__).resolve().parents[2] / "config" / "single_pam.yaml"
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from pam_tools.metrics import step_response, step_segments, tracking
+from pam_tools.bags.metrics import step_response, step_segments, tracking
 
 
 def test_first_order_step_has_known_settling_and_rise() -> None:
@@ -51,7 +51,7 @@ def test_metrics_md_is_in_the_plots_units_with_every_column_labelled(tmp_path) -
     """A step 60 -> 80 mm of a length channel: metrics.md in mm like plot.png's axes, metrics.json in m."""
     import json
 
-    from pam_tools.runs import RecordedRun, run_figure, run_metrics, write_report
+    from pam_tools.bags.runs import RecordedRun, run_figure, run_metrics, write_report
 
     t = np.arange(0.0, 4.0, 0.01)
     reference = np.where(t < 1.0, 0.06, 0.08)
@@ -80,7 +80,7 @@ def test_metrics_md_is_in_the_plots_units_with_every_column_labelled(tmp_path) -
 
 
 def test_metrics_md_of_an_angle_is_in_degrees() -> None:
-    from pam_tools.runs import metrics_markdown
+    from pam_tools.bags.runs import metrics_markdown
 
     metrics = {
         "tracking": {"rmse": math.pi / 180, "max_abs_error": 0.0, "mean_abs_error": 0.0, "iae": 0.0},

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from pam_tools.executables import CONTROLLERS, NODES
-from pam_tools.launch_file import launch_xml
+from pam_tools.run.executables import CONTROLLERS, NODES
+from pam_tools.run.launch_file import launch_xml
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -73,8 +73,8 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     assert (share / "config" / "single_pam.yaml").is_file()
     assert (share / "config" / "foxglove" / "single_pam.json").is_file()
     assert (share / "launch" / "pam_graph.launch.xml").is_file()
-    # pam-run's Fast DDS profiles (pam_tools.transport), beside the module that names them
-    installed = list((tmp_path / "install" / "pam_rigs").glob("lib/python*/site-packages/pam_tools/transport.py"))
+    # pam-run's Fast DDS profiles (pam_tools.run.transport), beside the module that names them
+    installed = list((tmp_path / "install" / "pam_rigs").glob("lib/python*/site-packages/pam_tools/run/transport.py"))
     assert len(installed) == 1
     for profile in ("fastdds_udp_loopback.xml", "fastdds_writers.xml"):
         assert (share / "config" / "fastdds" / profile).is_file() and installed[0].with_name(profile).is_file()
@@ -129,7 +129,7 @@ def test_launch_graph_shuts_down_with_any_node_and_names_are_unique() -> None:
 def test_controller_executables_are_the_law_names() -> None:
     """Issue 18 item 5: `ros2 run pam_rigs <law>` for every control law but the calibration one."""
     from pam_control.laws import available_laws
-    from pam_tools.executables import CONTROLLER_MODULE
+    from pam_tools.run.executables import CONTROLLER_MODULE
 
     assert set(CONTROLLERS) == set(available_laws()) - {"open_loop"}
     scripts = {ep.name: ep.value for ep in entry_points(group="console_scripts")}
@@ -140,7 +140,7 @@ def test_controller_executables_are_the_law_names() -> None:
 def test_the_contract_names_the_single_node_roles_as_their_executables() -> None:
     """The readers' provenance check (`pam_ros.provenance`) expects these node names: the executables'."""
     from pam_interfaces import topics
-    from pam_tools.executables import PLANT_EXECUTABLES
+    from pam_tools.run.executables import PLANT_EXECUTABLES
 
     assert topics.NODE_NAMES["plant"] == (NODES["plant"][0], *PLANT_EXECUTABLES.values())
     for role in ("regulator", "reference"):

@@ -14,7 +14,7 @@ from pam_interfaces.config import ConfigError, load_section
 from pam_interfaces.rig import NEUTRAL_BRAID_ANGLE_RAD, max_contraction_m, read_rig_file, rig_section
 from pam_sim.models.single_pam import SinglePamModel, SinglePamParams
 from pam_sim.plant import Plant
-from pam_tools.campaign_expand import RunSpec, apply_overrides
+from pam_tools.campaign.expand import RunSpec, apply_overrides
 
 from .test_bad_input import RIG, assert_one_line_refusal, in_process
 
@@ -55,7 +55,7 @@ def test_the_neutral_angle_and_the_largest_contraction() -> None:
 def test_pam_run_refuses_an_impossible_muscle_before_start(
     tmp_path: Path, args: tuple[str, ...], words: tuple[str, ...], capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from pam_tools.run import main
+    from pam_tools.run.cli import main
 
     out = tmp_path / "run"
     assert_one_line_refusal(in_process(main, [str(RIG), *args, "--out", str(out)], capsys), *words)

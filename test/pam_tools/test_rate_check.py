@@ -25,13 +25,13 @@ import pytest
 
 from pam_interfaces.config import ConfigError
 from pam_interfaces.messages import stamp_ns
-from pam_tools import analyze
-from pam_tools import run as run_module
-from pam_tools.bag import read_topics
-from pam_tools.rate_check import PairFigures, measure_pair, predict
-from pam_tools.run import check_rate, parse_args
-from pam_tools.run_plan import plan_run, ros_environment
-from pam_tools.run_progress import MISSED_FACTOR, loop_timing, read_loop_timing
+from pam_tools.bags import analyze
+from pam_tools.bags.bag import read_topics
+from pam_tools.run import cli as run_module
+from pam_tools.run.cli import check_rate, parse_args
+from pam_tools.run.plan import plan_run, ros_environment
+from pam_tools.run.progress import MISSED_FACTOR, loop_timing, read_loop_timing
+from pam_tools.run.rate_check import PairFigures, measure_pair, predict
 
 ROOT = Path(__file__).resolve().parents[2]
 RIG = ROOT / "config" / "single_pam.yaml"
@@ -239,7 +239,7 @@ def test_the_bare_pair_at_100_hz_keeps_up(ros_domain: int) -> None:
 def pam_run(*options: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     return subprocess.run(
-        [sys.executable, "-m", "pam_tools.run", str(RIG), "--mode", "realtime", "--layout", "nodes", *options],
+        [sys.executable, "-m", "pam_tools.run.cli", str(RIG), "--mode", "realtime", "--layout", "nodes", *options],
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -292,8 +292,8 @@ def test_require_rate_exits_2_before_anything_starts(tmp_path: Path, ros_domain:
 
 def test_the_warning_suggests_only_what_the_run_does_not_do_yet(tmp_path: Path) -> None:
     """--fused (and --rt-priority, where SCHED_FIFO is permitted) already given: not suggested again."""
-    from pam_tools.run import parse_args, untried_levers
-    from pam_tools.run_plan import plan_run
+    from pam_tools.run.cli import parse_args, untried_levers
+    from pam_tools.run.plan import plan_run
 
     def plan(*options: str):
         return plan_run(parse_args([str(RIG), "--out", str(tmp_path / "run"), "--domain-id", "31", *options]))
@@ -365,7 +365,7 @@ def test_pam_analyze_counts_misses_at_the_recorded_rate() -> None:
     """pam-analyze's `deadline_misses` is `loop_timing`'s at the run's recorded rate: the median interval of a
     run that missed most periods is no period (review revh11: a 1 kHz run whose plant counted 4372 missed
     gave 1329 at the median interval)."""
-    from pam_tools.analyze import rig_period_s
+    from pam_tools.bags.analyze import rig_period_s
 
     assert rig_period_s({"rig_parameters_json": {"rig": {"timing": {"control_rate_hz": 1000}}}}) == 1e-3
     for odd in ({}, {"rig_parameters_json": "x"}, {"rig_parameters_json": {"rig": {"timing": {"control_rate_hz": 0}}}}):

@@ -15,10 +15,10 @@ from pathlib import Path
 import pytest
 
 from pam_interfaces.config import ConfigError
-from pam_tools.run import parse_args
-from pam_tools.run_directory import run_context
-from pam_tools.run_plan import STOP_TIMEOUT_S, RunPlan, plan_run
-from pam_tools.supervise import STOP_ORDER
+from pam_tools.run.cli import parse_args
+from pam_tools.run.directory import run_context
+from pam_tools.run.plan import STOP_TIMEOUT_S, RunPlan, plan_run
+from pam_tools.run.supervise import STOP_ORDER
 
 ROOT = Path(__file__).resolve().parents[2]
 RIG = ROOT / "config" / "single_pam.yaml"
@@ -32,7 +32,7 @@ def roomy_socket_buffers(tmp_path_factory: pytest.TempPathFactory, monkeypatch: 
     limits = tmp_path_factory.mktemp("limits")
     for name in ("rmem_max", "wmem_max"):
         (limits / name).write_text("4194304\n")
-    monkeypatch.setattr("pam_tools.transport.KERNEL_LIMITS", (limits / "rmem_max", limits / "wmem_max"))
+    monkeypatch.setattr("pam_tools.run.transport.KERNEL_LIMITS", (limits / "rmem_max", limits / "wmem_max"))
 
 
 def plan(tmp_path: Path, *options: str, rig: Path = RIG) -> RunPlan:
@@ -68,7 +68,7 @@ def test_default_plan_of_the_single_pam_rig(tmp_path: Path) -> None:
     base = ["-r", "__ns:=/pam", "--params-file", str(RIG), "--params-file", str(out / "run_params.yaml")]
     sim_time = ["-p", "use_sim_time:=true"]
     assert by_name(p) == {
-        "recorder": ["python", "-m", "pam_tools.recorder_node", "--ros-args", *base, *sim_time],
+        "recorder": ["python", "-m", "pam_tools.bags.recorder_node", "--ros-args", *base, *sim_time],
         "regulator": ["python", "-m", "pam_control.regulator_node", "--ros-args", *base, *sim_time],
         "reference": ["python", "-m", "pam_control.reference_node", "--ros-args", *base, *sim_time],
         "pid": [
@@ -88,7 +88,7 @@ def test_default_plan_of_the_single_pam_rig(tmp_path: Path) -> None:
         "plant_sim": ["python", "-m", "pam_sim.plant_node", "--ros-args", *base],  # it publishes /clock
     }
     assert [n.role for n in p.nodes] == ["recorder", "regulator", "reference", "controller", "plant"]
-    assert p.nodes[0].command()[:3] == [sys.executable, "-m", "pam_tools.recorder_node"]
+    assert p.nodes[0].command()[:3] == [sys.executable, "-m", "pam_tools.bags.recorder_node"]
     assert STOP_ORDER[0] == "plant" and STOP_ORDER[-1] == "recorder"  # the recorder sees everything end
 
 
@@ -222,7 +222,7 @@ def test_plant_daq_group_live_and_rt_prefix(tmp_path: Path) -> None:
     assert (host.role, host.name, host.module, host.module_args) == (
         "plant",
         "rig_host",
-        "pam_tools.compose",
+        "pam_tools.run.compose",
         ("--roles", "plant,regulator,reference"),
     )
     assert "use_sim_time:=true" in host.ros_args  # the grouped nodes other than the plant need /clock
@@ -254,7 +254,7 @@ def test_rt_priority_prefixes_the_loop_processes_only(tmp_path: Path) -> None:
 
 
 def test_the_context_holds_the_plan(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    # the transport's record depends on these of the shell (pam_tools.transport.describe)
+    # the transport's record depends on these of the shell (pam_tools.run.transport.describe)
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     monkeypatch.delenv("FASTDDS_DEFAULT_PROFILES_FILE", raising=False)
     p = plan(tmp_path, "--standby", "pid_fallback", "--switch", "pid_fallback@2", "--duration", "3")
@@ -398,7 +398,7 @@ def test_fused_rig_side_is_one_rig_host_process_in_realtime_only(tmp_path: Path)
     """`--fused`: plant, regulator (wired directly) and reference in one rig_host; refused where it cannot run."""
     fused = plan(tmp_path, "--fused", "--mode", "realtime")
     host = fused.nodes[0]
-    assert (host.name, host.module) == ("rig_host", "pam_tools.compose")
+    assert (host.name, host.module) == ("rig_host", "pam_tools.run.compose")
     assert host.module_args == ("--roles", "plant,regulator,reference", "--fused", "--plant", "sim")
     assert [n.name for n in fused.nodes] == ["rig_host", "recorder", "pid"]
     assert fused.supervised_as("regulator") == "plant"

@@ -16,9 +16,9 @@ from typing import Any
 
 import pytest
 
-from pam_tools.run import parse_args
-from pam_tools.run_plan import NodeLaunch, RunPlan, plan_run
-from pam_tools.supervise import Outcome, report_failure, run_processes
+from pam_tools.run.cli import parse_args
+from pam_tools.run.plan import NodeLaunch, RunPlan, plan_run
+from pam_tools.run.supervise import Outcome, report_failure, run_processes
 
 ROOT = Path(__file__).resolve().parents[2]
 RIG = ROOT / "config" / "single_pam.yaml"
@@ -192,7 +192,7 @@ def test_a_dead_regulators_teardown_waits_for_the_plants_own_safe_report(tmp_pat
     import threading
     import time
 
-    from pam_tools.supervise import PLANT_DRIVEN, PLANT_SAFE, Process, plant_reported_safe, wait_for_plant_safe
+    from pam_tools.run.supervise import PLANT_DRIVEN, PLANT_SAFE, Process, plant_reported_safe, wait_for_plant_safe
 
     log = tmp_path / "plant_sim.log"
     log.write_text(f"[ERROR] {PLANT_SAFE} 2 periods: safe pressure\n[WARN] {PLANT_DRIVEN}: the regulator drives\n")

@@ -18,8 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from pam_tools.bag_tools import info, repair, scan
-from pam_tools.runs import load_run
+from pam_tools.bags.runs import load_run
+from pam_tools.bags.tools import info, repair, scan
 
 ROOT = Path(__file__).resolve().parents[2]
 RIG = ROOT / "config" / "single_pam.yaml"
@@ -29,7 +29,7 @@ def start_pam_run(out: Path, domain: int, *extra: str, duration: str = "60") -> 
     cmd = [
         sys.executable,
         "-m",
-        "pam_tools.run",
+        "pam_tools.run.cli",
         str(RIG),
         "--duration",
         duration,
@@ -169,7 +169,7 @@ def test_disk_full_during_a_run_and_repair_on_the_full_disk(small_disk: Path, tm
     original = mcap.read_bytes()
     assert scan(mcap).status == "truncated"
     result = subprocess.run(
-        [sys.executable, "-m", "pam_tools.bag_tools", "repair", str(bag)],
+        [sys.executable, "-m", "pam_tools.bags.tools", "repair", str(bag)],
         capture_output=True,
         text=True,
         timeout=60,
@@ -196,7 +196,7 @@ def test_recorder_helper_node_keeps_its_own_name_under_a_launch_remap(tmp_path: 
         [
             sys.executable,
             "-m",
-            "pam_tools.recorder_node",
+            "pam_tools.bags.recorder_node",
             "--ros-args",
             "-r",
             "__ns:=/pam",
@@ -264,7 +264,7 @@ def test_replay_never_publishes_command_topics_by_default(tmp_path: Path, ros_do
             ["--topics", "/pam/pressure/applied", "--remap", "/pam/pressure/applied:=/replay/pam/pressure/applied"],
         ):
             play = subprocess.Popen(
-                [sys.executable, "-m", "pam_tools.replay", "play", str(bag), "--rate", "20", *args],
+                [sys.executable, "-m", "pam_tools.bags.replay", "play", str(bag), "--rate", "20", *args],
                 stdout=subprocess.PIPE,
                 stderr=subprocess.PIPE,
                 text=True,
@@ -282,7 +282,7 @@ def test_replay_never_publishes_command_topics_by_default(tmp_path: Path, ros_do
             [
                 sys.executable,
                 "-m",
-                "pam_tools.replay",
+                "pam_tools.bags.replay",
                 "play",
                 str(bag),
                 "--topics",
@@ -309,7 +309,7 @@ def test_replay_never_publishes_command_topics_by_default(tmp_path: Path, ros_do
             [
                 sys.executable,
                 "-m",
-                "pam_tools.replay",
+                "pam_tools.bags.replay",
                 "play",
                 str(bag),
                 "--topics",
@@ -332,7 +332,7 @@ def test_replay_never_publishes_command_topics_by_default(tmp_path: Path, ros_do
         live_plant = rclpy.create_node("plant_sim", namespace="/pam")
         live_plant.create_publisher(JointState, "/pam/state", STREAM_QOS)
         refused = subprocess.run(
-            [sys.executable, "-m", "pam_tools.replay", "play", str(bag), "--rate", "20"],
+            [sys.executable, "-m", "pam_tools.bags.replay", "play", str(bag), "--rate", "20"],
             capture_output=True,
             text=True,
             timeout=60,

@@ -1,4 +1,4 @@
-"""pam-run's `--transport udp` is UDP alone, on the loopback (pam_tools.transport).
+"""pam-run's `--transport udp` is UDP alone, on the loopback (pam_tools.run.transport).
 
 Before: pam-run set FASTDDS_BUILTIN_TRANSPORTS=UDPv4 with the discovery range LOCALHOST, for
 which rmw_fastrtps sets shared memory + UDP itself and ignores that variable: every data message
@@ -18,8 +18,8 @@ from xml.etree import ElementTree
 import pytest
 
 from pam_interfaces.config import ConfigError
-from pam_tools.run_plan import ros_environment
-from pam_tools.transport import (
+from pam_tools.run.plan import ros_environment
+from pam_tools.run.transport import (
     LOOPBACK_PROFILE,
     WRITERS_PROFILE,
     auto_note,
@@ -144,7 +144,7 @@ def test_a_missing_or_malformed_profile_of_ours_is_refused_by_name(
 ) -> None:
     """Fast DDS runs with its defaults when the profile file is missing or malformed (an XMLPARSER line in
     each node's log): no heartbeat profile, and for udp UDP on every interface (review revh11)."""
-    from pam_tools import transport
+    from pam_tools.run import transport
 
     missing, broken = tmp_path / "fastdds_writers.xml", tmp_path / "fastdds_udp_loopback.xml"
     broken.write_text("<dds><profiles>")
@@ -274,7 +274,17 @@ def test_a_discovery_range_no_run_can_use_is_refused_by_name(reach: str) -> None
 def test_pam_run_refuses_discovery_range_off_with_one_line(tmp_path: Path) -> None:
     env = {**os.environ, "ROS_AUTOMATIC_DISCOVERY_RANGE": "OFF"}
     done = subprocess.run(
-        [sys.executable, "-m", "pam_tools.run", str(RIG), "--duration", "1", "--quiet", "--out", str(tmp_path / "r")],
+        [
+            sys.executable,
+            "-m",
+            "pam_tools.run.cli",
+            str(RIG),
+            "--duration",
+            "1",
+            "--quiet",
+            "--out",
+            str(tmp_path / "r"),
+        ],
         env=env,
         capture_output=True,
         text=True,

@@ -1,0 +1,1 @@
+"""Recording, reading, replaying and analysing runs (MCAP bags and their run directories)."""
