@@ -7,9 +7,19 @@ from pathlib import Path
 from setuptools import find_packages, setup
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
+from pam_interfaces.registry_scan import LAW_KIND, MODEL_KIND, Kind, scan_folder
 from pam_tools.run.executables import console_scripts
 
 PACKAGE = "pam_rigs"
+
+# laws of this distribution outside `pam_control/laws/`, listed as another package lists its laws
+OTHER_LAWS = ["open_loop = pam_tools.calibrate.open_loop:build"]
+
+
+def scanned(kind: Kind) -> list[str]:
+    """The entry points of the decorated factories in the kind's folder (the registry's own scan), for
+    tools that read the installed metadata; pam-rigs itself reads the folder."""
+    return [f"{found.name} = {found.target}" for found in scan_folder(kind.folder(), kind.package, kind.decorator)]
 
 
 setup(
@@ -38,22 +48,7 @@ setup(
     license="Apache-2.0",
     entry_points={
         "console_scripts": console_scripts(),
-        "pam_rigs.plant_models": [
-            "single_pam = pam_sim.models.single_pam:build",
-            "horizontal_pam = pam_sim.models.horizontal_pam:build",
-            "ankle = pam_sim.models.ankle:build",
-            "dual_pam_arm = pam_sim.models.dual_pam_arm:build",
-            "cylinder_force = pam_sim.models.cylinder_force:build",
-        ],
-        "pam_rigs.control_laws": [
-            "pid = pam_control.laws.pid:build",
-            "computed_torque_pid = pam_control.laws.computed_torque:build",
-            "lqr = pam_control.laws.lqr:build",
-            "zn_pid = pam_control.laws.ziegler_nichols:build",
-            "cftoc = pam_control.laws.cftoc:build",
-            "fuzzy_eso_blf = pam_control.laws.fuzzy_eso:build",
-            "pressure_pid = pam_control.laws.fuzzy_eso:build_pid",
-            "open_loop = pam_tools.calibrate.open_loop:build",
-        ],
+        MODEL_KIND.group: scanned(MODEL_KIND),
+        LAW_KIND.group: scanned(LAW_KIND) + OTHER_LAWS,
     },
 )

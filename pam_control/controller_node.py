@@ -35,7 +35,7 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from sensor_msgs.msg import JointState
 from trajectory_msgs.msg import JointTrajectory
 
-from pam_control.laws import ControlLaw, build_law
+from pam_control.laws import LAWS, ControlLaw, build_law
 from pam_control.tick_sync import APPLIED, PRESSURE, REFERENCE, STATE, LatestSync, LockstepSync, tick_sync
 from pam_interfaces import messages, topics
 from pam_interfaces.config import ConfigError
@@ -299,39 +299,19 @@ def main(controller_name: str = "") -> None:
     raise SystemExit(run_node(lambda: make_controller(controller_name), close=lambda n: n.close()))
 
 
-def main_pid() -> None:
-    """`pid`: PID on the main output (law `pid`)."""
-    main("pid")
+def __getattr__(name: str) -> Callable[[], None]:
+    """`main_<law>` for every law: the console script `ros2 run pam_rigs <law>` (setup.py writes one
+    per law of `pam_control/laws/`), i.e. `main("<law>")`, the rig's block named after the law."""
+    law = name.removeprefix("main_")
+    if law == name or law not in LAWS.names():
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
+    def main_law() -> None:
+        main(law)
 
-def main_zn_pid() -> None:
-    """`zn_pid`: Ziegler-Nichols PI / PID (ZN paper)."""
-    main("zn_pid")
-
-
-def main_computed_torque_pid() -> None:
-    """`computed_torque_pid`: computed torque + PID (CoRAnT paper)."""
-    main("computed_torque_pid")
-
-
-def main_lqr() -> None:
-    """`lqr`: LQR with nonlinear feed-forward (dual-PAM paper)."""
-    main("lqr")
-
-
-def main_cftoc() -> None:
-    """`cftoc`: feedforward + CFTOC on a PWA model (CFTOC paper)."""
-    main("cftoc")
-
-
-def main_fuzzy_eso_blf() -> None:
-    """`fuzzy_eso_blf`: planning + fuzzy ESO + BLF backstepping (fuzzy-ESO paper)."""
-    main("fuzzy_eso_blf")
-
-
-def main_pressure_pid() -> None:
-    """`pressure_pid`: PID on the chamber pressure (fuzzy-ESO paper Eq. 45)."""
-    main("pressure_pid")
+    main_law.__name__ = main_law.__qualname__ = name
+    main_law.__doc__ = f"`{law}`: the controller of the rig's block `{law}` (law `{law}`)."
+    return main_law
 
 
 if __name__ == "__main__":

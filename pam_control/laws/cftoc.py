@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.laws import control_law
 from pam_control.pwa_cftoc import (
     DEFLATION,
     INFLATION,
@@ -303,6 +304,7 @@ class Cftoc:
         }
 
 
+@control_law("cftoc", "feedforward + constrained finite-time optimal control on a PWA model (CFTOC paper)")
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> Cftoc:
     """Entry point: one chamber, a contraction output."""
     if len(rig.chambers) != 1:

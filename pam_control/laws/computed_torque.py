@@ -35,6 +35,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.laws import control_law
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
@@ -143,6 +144,7 @@ class ComputedTorquePid:
         return np.array([p0 + dp, p0 - dp])
 
 
+@control_law("computed_torque_pid", "computed torque + PID (CoRAnT paper)")
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> ComputedTorquePid:
     """Entry point: the CoRAnT law; it needs a rig with two chambers (biceps, triceps)."""
     if len(rig.chambers) != 2:

@@ -35,6 +35,7 @@ import numpy as np
 
 from pam_control.compiled import compiled, kernel_path
 from pam_control.hysteresis import DirectInverseHysteresis, InverseHysteresisConfig, contact_force
+from pam_control.laws import control_law
 from pam_interfaces.config import load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
@@ -352,11 +353,15 @@ class PressurePid:
         return np.array([u * p.valve_a / p.valve_c * PA_PER_BAR])
 
 
+@control_law(
+    "fuzzy_eso_blf", "inverse-hysteresis planning + fuzzy ESO + barrier-Lyapunov backstepping (fuzzy-ESO paper)"
+)
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> FuzzyEsoBlf:
     """The law; its tick compiled unless PAM_KERNEL=python (`pam_control.compiled`)."""
     law = FuzzyEsoBlfKernel if kernel_path() == "numba" else FuzzyEsoBlf
     return law(load_section(FuzzyEsoBlfConfig, block, prefix), rig.timing.period_s)
 
 
+@control_law("pressure_pid", "PID on the chamber pressure, the fuzzy-ESO paper's comparison (Eq. 45)")
 def build_pid(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> PressurePid:
     return PressurePid(load_section(PressurePidConfig, block, prefix), rig.timing.period_s)

@@ -42,6 +42,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.laws import control_law
 from pam_control.lti import dlqr, zero_order_hold
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig
@@ -186,6 +187,7 @@ def printed_model_rank(params: Any, f2: float) -> int:
     return int(np.linalg.matrix_rank(np.hstack([np.linalg.matrix_power(a, k) @ b for k in range(8)])))
 
 
+@control_law("lqr", "LQR with nonlinear feed-forward (dual-PAM paper)")
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> LqrLaw:
     """Entry point: the design model is the block's `model`, built at configure time only."""
     from pam_sim.models.dual_pam_arm import DualPamArmModel, DualPamParams

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.laws import control_law
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
@@ -142,6 +143,7 @@ class PidLaw:
         return np.array([bias + gain * u for bias, gain in self._chambers])
 
 
+@control_law("pid", "PID on the main output, e.g. the rigs' in-process tuned PIs")
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> PidLaw:
     """Entry point: a PID law from its YAML block."""
     config = load_section(PidConfig, block, prefix)

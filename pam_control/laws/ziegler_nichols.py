@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.laws import control_law
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
@@ -332,6 +333,7 @@ class ZieglerNichols:
         }
 
 
+@control_law("zn_pid", "Ziegler-Nichols PI / PID with a static linearizer and autotuning (ZN paper)")
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> ZieglerNichols:
     """Entry point: a single-output, single-chamber rig."""
     if len(rig.chambers) != 1:

@@ -1,23 +1,29 @@
-"""Plant model protocol and the registry that finds models by name (entry points).
+"""Plant model protocol and the registry that finds models by name.
 
 A model is a plain object: it owns its parameters, integrates one fine step, and
-reports true outputs and chamber pressures. Adding a rig = one module + one YAML +
-one `pam_rigs.plant_models` entry point.
+reports true outputs and chamber pressures. A rig = one model module here whose build
+function is decorated `@plant_model("<model>")`, plus one rig YAML whose `plant.model`
+names it; found by reading this folder (no import), only the model a run builds is
+imported. A model in another package = the same decorated function there, plus an entry
+point `<model> = <module>:<function>` in that package's `pam_rigs.plant_models` group.
 """
 
 from __future__ import annotations
 
-import functools
-from collections.abc import Mapping
-from importlib.metadata import entry_points
-from typing import Any, Protocol
+from collections.abc import Callable, Mapping
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
 from pam_control.compiled import kernel_choice
+from pam_interfaces import registry_scan
 from pam_interfaces.config import ConfigError
+from pam_interfaces.registry import Registry, mark
 
-ENTRY_POINT_GROUP = "pam_rigs.plant_models"
+ENTRY_POINT_GROUP = registry_scan.MODEL_KIND.group
+MODELS = Registry(registry_scan.MODEL_KIND)
+
+F = TypeVar("F", bound=Callable[..., Any])
 
 
 class PlantModel(Protocol):
@@ -60,10 +66,22 @@ class ModelFactory(Protocol):
     def __call__(self, plant_section: Mapping[str, Any]) -> PlantModel: ...
 
 
-@functools.cache  # scanning the installed distributions costs 40-300 ms; once per process
-def available_models() -> dict[str, ModelFactory]:
-    """Model name -> factory, from the installed entry points."""
-    return {ep.name: ep.load() for ep in entry_points(group=ENTRY_POINT_GROUP)}
+def plant_model(name: str, summary: str = "") -> Callable[[F], F]:
+    """Register the decorated function (a `ModelFactory`) as plant model `name`; `summary` (default:
+    the module docstring's first line) is its line in `pam-run --help`. Both are string literals:
+    the registry reads them from the source."""
+    return mark(name, summary)
+
+
+def model_summaries() -> dict[str, str]:
+    """Model name -> one-line summary of every plant model, in this package and in others."""
+    return MODELS.listing()
+
+
+def load_model(name: str) -> ModelFactory:
+    """The factory of plant model `name` (KeyError if there is none); its module imported once."""
+    factory: ModelFactory = MODELS.load(name)
+    return factory
 
 
 def build_model(plant_section: Mapping[str, Any] | None) -> PlantModel:
@@ -72,7 +90,7 @@ def build_model(plant_section: Mapping[str, Any] | None) -> PlantModel:
         raise ConfigError("plant", "required section is missing")
     kernel_choice()  # a misspelt PAM_KERNEL fails on every rig, not only on those with a kernel
     name = plant_section.get("model")
-    models = available_models()
-    if name not in models:
-        raise ConfigError("plant.model", f"unknown model {name!r} (known: {', '.join(sorted(models))})")
-    return models[name](plant_section)
+    known = MODELS.names()
+    if name not in known:
+        raise ConfigError("plant.model", f"unknown model {name!r} (known: {', '.join(known)})")
+    return load_model(str(name))(plant_section)

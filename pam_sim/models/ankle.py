@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from pam_interfaces.config import param
+from pam_sim.models import plant_model
 from pam_sim.models.common import model_params, regulator_lag
 
 OFFSET = math.pi / 6.0  # s = r (pi/6 +- theta): both muscles contracted r pi/6 at theta = 0
@@ -159,6 +160,7 @@ class AnkleModel:
         return np.array([state[2], state[3]])
 
 
+@plant_model("ankle")
 def build(plant_section: Mapping[str, Any]) -> AnkleModel:
     """Entry point: the `ankle` model."""
     return AnkleModel(model_params(AnkleParams, plant_section))

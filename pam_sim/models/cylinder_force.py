@@ -32,6 +32,7 @@ from pam_control.compiled import compiled, kernel_path
 from pam_interfaces.config import param
 from pam_interfaces.units import PA_PER_BAR
 from pam_sim import kernels
+from pam_sim.models import plant_model
 from pam_sim.models.common import model_params
 
 
@@ -222,6 +223,7 @@ class CylinderForceModel:
         return np.array([state[1]])
 
 
+@plant_model("cylinder_force")
 def build(plant_section: Mapping[str, Any]) -> CylinderForceModel:
     """Entry point: the `cylinder_force` model."""
     return CylinderForceModel(model_params(CylinderParams, plant_section))

@@ -38,6 +38,7 @@ from pam_control.compiled import compiled, kernel_path
 from pam_interfaces.config import ConfigError, param
 from pam_interfaces.units import PA_PER_BAR
 from pam_sim import kernels
+from pam_sim.models import plant_model
 from pam_sim.models.common import model_params, regulator_lag
 
 
@@ -405,6 +406,7 @@ class DualPamArmModel:
         return a_mat, b_mat, u_op
 
 
+@plant_model("dual_pam_arm")
 def build(plant_section: Mapping[str, Any]) -> DualPamArmModel:
     """Entry point: the `dual_pam_arm` model."""
     model = DualPamArmModel(model_params(DualPamParams, plant_section))

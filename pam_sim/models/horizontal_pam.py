@@ -29,6 +29,7 @@ import numpy as np
 from pam_control.compiled import compiled, kernel_path
 from pam_interfaces.config import ConfigError, param
 from pam_sim import kernels
+from pam_sim.models import plant_model
 from pam_sim.models.common import model_params, regulator_lag
 
 
@@ -192,6 +193,7 @@ class HorizontalPamModel:
         return np.array([state[3]])
 
 
+@plant_model("horizontal_pam")
 def build(plant_section: Mapping[str, Any]) -> HorizontalPamModel:
     """Entry point: the `single_pam_horizontal` model."""
     return HorizontalPamModel(model_params(HorizontalPamParams, plant_section))

@@ -36,6 +36,7 @@ import numpy as np
 
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import check_braid_angle, max_contraction_m
+from pam_sim.models import plant_model
 from pam_sim.pwl import PiecewiseLinear
 
 X, V, ZETA, P = range(4)
@@ -196,6 +197,7 @@ class SinglePamModel:
         return float(brentq(residual, -0.05, p.nominal_length_m * 0.6))
 
 
+@plant_model("single_pam")
 def build(plant_section: Mapping[str, Any]) -> SinglePamModel:
     """Entry point: the `single_pam` model from the rig's `plant` section."""
     return SinglePamModel(load_section(SinglePamParams, plant_section.get("params"), "plant.params"))

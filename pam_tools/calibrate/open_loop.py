@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.laws import control_law
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
@@ -47,6 +48,7 @@ class OpenLoop:
         return self.bias + self.gain * float(reference.position[0])
 
 
+@control_law("open_loop", "open-loop pressures bias + gain r(t): the calibration tools' excitation law (pam-identify)")
 def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Mapping[str, Any]) -> OpenLoop:
     """Entry point: an open-loop law with one bias and gain per chamber of the rig."""
     config = load_section(OpenLoopConfig, block, prefix)

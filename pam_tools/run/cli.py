@@ -28,7 +28,7 @@ from pam_tools.cli import OneLineParser, percent, positive_number
 from pam_tools.live.view import live_port
 from pam_tools.run.control_share import DEFAULT_MIN_CONTROLLED_PCT, run_controllers
 from pam_tools.run.directory import LOCK_NAME, RosParamDumper, RunError, claim_run_directory, write_run_files
-from pam_tools.run.executables import CONTROLLERS, PLANTS
+from pam_tools.run.executables import CONTROLLERS, GENERIC_CONTROLLER, PLANTS
 from pam_tools.run.plan import RunPlan, plan_run, validate
 from pam_tools.run.progress import Progress, Verdict, summarise
 from pam_tools.run.rate_check import CHECK_SECONDS, LEVERS, RateCheckError, available_cores, measure_pair, predict
@@ -68,8 +68,34 @@ def describe_known() -> str:
             f"  (default {rig.defaults.scenario}, {rig.defaults.duration_s:g} s)"
         )
     lines.append("--controller names a `controllers` block of the rig; its `law` picks the control law.")
-    lines.append("controller executables for ros2 run: " + ", ".join(f"{k} ({v})" for k, v in CONTROLLERS.items()))
+    lines += describe_registries()
+    lines.append(
+        f"controller executables for ros2 run: {', '.join(CONTROLLERS)}; "
+        f"`{GENERIC_CONTROLLER} --ros-args -p controller.name:=<block>` runs any block"
+    )
     return "\n".join(lines)
+
+
+def describe_registries() -> list[str]:
+    """The installed control laws and plant models, this package's and other packages' (those with
+    where they come from); a name given twice ends pam-run here with one line."""
+    from pam_control.laws import LAWS
+    from pam_interfaces.registry import Registry, RegistryError
+    from pam_sim.models import MODELS
+
+    def listed(registry: Registry) -> list[str]:
+        entries = registry.entries()
+        return [
+            f"  {name}: {summary}" + (f"  [{entries[name].distribution}]" if entries[name].entry_point else "")
+            for name, summary in registry.listing().items()
+        ]
+
+    try:
+        laws, models = listed(LAWS), listed(MODELS)
+    except RegistryError as err:
+        print(f"pam-run: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+    return ["control laws (`law:` of a controllers block):", *laws, "plant models (`plant.model`):", *models]
 
 
 # Fast DDS on Linux: domains above 232 give UDP ports above 65535 (a multi-line RTPS error after

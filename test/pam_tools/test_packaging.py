@@ -1,4 +1,5 @@
-"""Packaging: the launch file, setup.py entry points and colcon agree with the executables table."""
+"""Packaging: the launch file, setup.py entry points and colcon agree with the executables table, and
+the laws and plant models setup.py lists are the registry's (its static scan)."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from pam_tools.run.executables import CONTROLLERS, NODES
+from pam_tools.run.executables import CONTROLLERS, GENERIC_CONTROLLER, NODES
 from pam_tools.run.launch_file import launch_xml
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -31,8 +32,8 @@ def test_every_executable_is_a_console_script() -> None:
     scripts = {ep.name for ep in entry_points(group="console_scripts")}
     for exe, _ in NODES.values():
         assert exe in scripts
-    for controller in CONTROLLERS:
-        assert controller in scripts
+    for controller in [*CONTROLLERS, GENERIC_CONTROLLER]:
+        assert controller in scripts, f"{controller}: reinstall (./setup.sh --no-demo), setup.py writes it"
     assert "rig_guard" in scripts  # pam_loop.guard, started by the one-process loop
 
 
@@ -66,7 +67,7 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     )
     assert result.returncode == 0, result.stdout + result.stderr
     lib = tmp_path / "install" / "pam_rigs" / "lib" / "pam_rigs"
-    tools = ["plant_daq", "pam-run", "pam-analyze", "pam-live", "rig_guard"]
+    tools = ["plant_daq", "pam-run", "pam-analyze", "pam-live", "rig_guard", GENERIC_CONTROLLER]
     for exe in [exe for exe, _ in NODES.values()] + list(CONTROLLERS) + tools:
         assert (lib / exe).is_file(), exe
     share = tmp_path / "install" / "pam_rigs" / "share" / "pam_rigs"
@@ -127,14 +128,52 @@ def test_launch_graph_shuts_down_with_any_node_and_names_are_unique() -> None:
 
 
 def test_controller_executables_are_the_law_names() -> None:
-    """Issue 18 item 5: `ros2 run pam_rigs <law>` for every control law but the calibration one."""
-    from pam_control.laws import available_laws
+    """`ros2 run pam_rigs <law>` for every law of `pam_control/laws/` (the registry's scan), each the
+    controller node's `main_<law>`; `open_loop` (pam_tools.calibrate's excitation law, listed by an
+    entry point) has none: the generic `controller` runs its block."""
+    from pam_control import controller_node
+    from pam_control.laws import LAWS
     from pam_tools.run.executables import CONTROLLER_MODULE
 
-    assert set(CONTROLLERS) == set(available_laws()) - {"open_loop"}
+    entries = LAWS.entries()
+    assert set(CONTROLLERS) == {name for name, entry in entries.items() if entry.entry_point is None}
+    assert set(entries) - set(CONTROLLERS) == {"open_loop"}
+    assert len(CONTROLLERS) == 7
     scripts = {ep.name: ep.value for ep in entry_points(group="console_scripts")}
     for law in CONTROLLERS:
         assert scripts[law] == f"{CONTROLLER_MODULE}:main_{law}"
+        assert getattr(controller_node, f"main_{law}").__name__ == f"main_{law}"
+    assert scripts[GENERIC_CONTROLLER] == f"{CONTROLLER_MODULE}:main"
+    with pytest.raises(AttributeError):
+        controller_node.main_no_such_law  # noqa: B018  (only laws have a main_<law>)
+
+
+def test_installed_law_and_model_entry_points_are_the_scan() -> None:
+    """setup.py lists the scanned laws and models in its entry-point groups (for tools that read the
+    installed metadata), and `open_loop` by hand; the registry reads the folders themselves."""
+    from pam_control.laws import LAWS
+    from pam_sim.models import MODELS
+
+    for registry, extra in ((LAWS, {"open_loop": "pam_tools.calibrate.open_loop:build"}), (MODELS, {})):
+        installed = {ep.name: ep.value for ep in entry_points(group=registry.kind.group) if ep.dist.name == "pam_rigs"}
+        scanned = {name: e.target for name, e in registry.entries().items() if e.entry_point is None}
+        assert installed == {**scanned, **extra}, "reinstall (./setup.sh --no-demo): setup.py writes them"
+    assert len(MODELS.names()) == 5
+
+
+def test_listing_the_laws_and_models_imports_none_of_them() -> None:
+    """pam-run's epilog lists every law and model by reading their sources: no law's module is imported,
+    so neither casadi nor scipy.signal (the CFTOC law's, seconds of a process's start-up)."""
+    code = (
+        "import sys\n"
+        "from pam_tools.run.cli import describe_known\n"
+        "text = describe_known()\n"
+        "loaded = [m for m in sys.modules if m in ('casadi', 'scipy.signal') or m.startswith('pam_sim.models.')\n"
+        "          or m.startswith('pam_control.laws.') and not m.endswith('_kernel')]\n"
+        "print(text.count('\\n  cftoc: '), text.count('\\n  single_pam: '), sorted(loaded))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=ROOT).stdout
+    assert out.split(" ", 2) == ["1", "1", "[]\n"]
 
 
 def test_the_contract_names_the_single_node_roles_as_their_executables() -> None:
