@@ -310,3 +310,41 @@ def test_a_law_file_the_scan_cannot_take_is_one_line(tmp_path: Path, text: str, 
     message = str(raised.value)
     assert problem in message and "\n" not in message
     assert str(laws / "zz_law.py") in message
+
+
+def test_other_packages_laws_are_listed_without_their_decorator_or_module(tmp_path: Path) -> None:
+    """A law whose module is missing is listed with why (pam-run --help still works); an undecorated
+    factory is described by its docstring's first line."""
+    (tmp_path / "pam_plain").mkdir()
+    (tmp_path / "pam_plain" / "__init__.py").write_text(
+        'def build(rig, block, prefix, parameters):\n    """Hold the last pressure.\n\n    More."""\n'
+    )
+    points = {"ghost": "pam_ghost.law:build", "ghost_module": "pam_ghost:build", "plain": "pam_plain:build"}
+    write_dist_info(tmp_path, "pam-others", "0.3", {"pam_rigs.control_laws": points})
+    result = pam_run("--help", env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert result.returncode == 0, result.stderr
+    laws = section(result.stdout, "control laws")
+    assert "  ghost: (cannot be read: ModuleNotFoundError: No module named 'pam_ghost')  [pam-others 0.3]" in laws
+    assert (
+        "  ghost_module: (cannot be read: ModuleNotFoundError: No module named 'pam_ghost')  [pam-others 0.3]" in laws
+    )
+    assert "  plain: Hold the last pressure.  [pam-others 0.3]" in laws
+
+
+@pytest.mark.parametrize(
+    ("name", "target", "problem"),
+    [
+        ("p_other", "pam_demo_ext.p_ff:build", "law 'p_other' (entry point p_other = pam_demo_ext.p_ff:build of "),
+        ("P-FF", "pam_demo_ext.p_ff:build", "law name 'P-FF' must be lower case letters, digits and _"),
+    ],
+)
+def test_an_entry_point_that_misnames_its_law_is_one_line(
+    external: External, tmp_path: Path, name: str, target: str, problem: str
+) -> None:
+    write_dist_info(tmp_path, "pam-misnamed", "0.4", {"pam_rigs.control_laws": {name: target}})
+    env = external.env()
+    env["PYTHONPATH"] = os.pathsep.join([str(tmp_path), env["PYTHONPATH"]])
+    result = pam_run("--help", env=env)
+    assert result.returncode == 2
+    [line] = result.stderr.strip().splitlines()
+    assert problem in line

@@ -184,3 +184,12 @@ def test_the_contract_names_the_single_node_roles_as_their_executables() -> None
     assert topics.NODE_NAMES["plant"] == (NODES["plant"][0], *PLANT_EXECUTABLES.values())
     for role in ("regulator", "reference"):
         assert topics.NODE_NAMES[role] == (NODES[role][0],)
+
+
+@pytest.mark.parametrize("law", ["recorder", "controller", "pam-run"])
+def test_a_law_named_like_another_executable_is_refused(law: str) -> None:
+    from pam_interfaces.registry_scan import ScanError
+    from pam_tools.run.executables import console_scripts
+
+    with pytest.raises(ScanError, match=f"law '{law}' has the name of the executable '{law}'"):
+        console_scripts({law: "a law"})
