@@ -20,6 +20,10 @@ from pathlib import Path
 # A law or model name is a YAML value, a controller block's name prefix and an executable's name.
 NAME_PATTERN = re.compile(r"[a-z][a-z0-9_]*\Z")
 
+# A top-level definition's first line, and a module docstring (after blank and comment lines).
+DEFINITION = re.compile(r"^(?:async[ \t]+)?(?:def|class)[ \t]+(\w+)", re.MULTILINE)
+DOCSTRING = re.compile(r'\A(?:[ \t]*(?:#[^\n]*)?\n)*[ \t]*[rRuU]?("""|\'\'\')(.*?)\1', re.DOTALL)
+
 # The folder that holds pam_interfaces, pam_control and pam_sim: the repository, site-packages or
 # colcon's install tree (the three are one distribution, installed side by side).
 ROOT = Path(__file__).resolve().parents[1]
@@ -82,16 +86,44 @@ def scan_folder(folder: Path, package: str, decorator: str) -> tuple[Found, ...]
 
 
 def scan_file(path: Path, module: str, decorator: str) -> list[Found]:
-    """The uses of `@<decorator>(...)` in one module's source; a file that never names it is not parsed."""
+    """The uses of `@<decorator>(...)` in one module's source. Only each decorated definition's head is
+    parsed (a whole module costs about 1 ms per 10 kB, paid by every process that lists), the whole
+    module when a head does not parse alone."""
     text = path.read_text(encoding="utf-8")
-    if decorator not in text:
+    starts = [match.start() for match in re.finditer(rf"^@(?:\w+\.)*{re.escape(decorator)}\(", text, re.MULTILINE)]
+    if not starts:
         return []
-    tree = ast.parse(text, filename=str(path))
-    docstring = (ast.get_docstring(tree) or "").strip().split("\n")[0]
-    return [
-        Found(*_arguments(call, path, decorator, docstring), module, node.name, path, call.lineno)
+    try:
+        trees = [_head(text, start, str(path)) for start in starts]
+    except SyntaxError:
+        trees = [ast.parse(text, filename=str(path))]
+    found = [
+        (node.name, call, _arguments(call, path, decorator))
+        for tree in trees
         for node, call in _decorated(tree, decorator)
     ]
+    docstring = _docstring_line(text) if any(summary is None for _, _, (_, summary) in found) else ""
+    return [
+        Found(name, docstring if summary is None else summary, module, attr, path, call.lineno)
+        for attr, call, (name, summary) in found
+    ]
+
+
+def _head(text: str, start: int, filename: str) -> ast.Module:
+    """The decorators from `start` to the next top-level `def` / `class`, over an empty body, parsed at
+    their own line numbers."""
+    definition = DEFINITION.search(text, start)
+    if definition is None:
+        raise SyntaxError(f"no definition after the decorator at character {start}")
+    padding = "\n" * text.count("\n", 0, start)
+    return ast.parse(f"{padding}{text[start : definition.start()]}def {definition.group(1)}(): pass\n", filename)
+
+
+def _docstring_line(text: str) -> str:
+    """The first line of the module docstring."""
+    match = DOCSTRING.match(text)
+    literal = ast.parse(text[: match.end()]) if match else None
+    return (ast.get_docstring(literal) or "").strip().split("\n")[0] if literal else ""
 
 
 def _decorated(tree: ast.Module, decorator: str) -> Iterator[tuple[ast.FunctionDef | ast.ClassDef, ast.Call]]:
@@ -113,8 +145,9 @@ def _called_name(call: ast.Call) -> str:
     return ""
 
 
-def _arguments(call: ast.Call, path: Path, decorator: str, docstring: str) -> tuple[str, str]:
-    """(name, summary) of one decorator call; the summary defaults to the module docstring's first line."""
+def _arguments(call: ast.Call, path: Path, decorator: str) -> tuple[str, str | None]:
+    """(name, summary) of one decorator call; summary None when not given (the module docstring's first
+    line stands in)."""
     where = f"{path}:{call.lineno}"
     given: dict[str, ast.expr] = dict(zip(("name", "summary"), call.args, strict=False))
     given.update({keyword.arg or "": keyword.value for keyword in call.keywords})
@@ -128,4 +161,4 @@ def _arguments(call: ast.Call, path: Path, decorator: str, docstring: str) -> tu
     name = values.get("name", "")
     if not NAME_PATTERN.match(name):
         raise ScanError(f"{where}: @{decorator} name {name!r} must be lower case letters, digits and _")
-    return name, values.get("summary", docstring)
+    return name, values.get("summary")

@@ -348,3 +348,20 @@ def test_an_entry_point_that_misnames_its_law_is_one_line(
     assert result.returncode == 2
     [line] = result.stderr.strip().splitlines()
     assert problem in line
+
+
+def test_a_decorator_quoted_in_a_docstring_is_not_a_law(tmp_path: Path) -> None:
+    """The scan parses each decorated definition's head alone, and the whole module when a head does not
+    parse so (here: a line of the docstring that looks like a decorator)."""
+    from pam_interfaces.registry_scan import scan_file
+
+    path = tmp_path / "quoted.py"
+    path.write_text(
+        '"""Quoting the decorator:\n\n@control_law("fake", "not a law")\n"""\n\n\n'
+        '@control_law("real", "a law")\ndef build(): ...\n\n\n@control_law("other")\nclass Other: ...\n'
+    )
+    found = scan_file(path, "pkg.quoted", "control_law")
+    assert [(f.name, f.summary, f.attr, f.line) for f in found] == [
+        ("real", "a law", "build", 7),
+        ("other", "Quoting the decorator:", "Other", 11),
+    ]
