@@ -15,6 +15,7 @@ rosbag2/MCAP with the contract's topics (ours, `ros2 bag record -s mcap`, rosbag
 
 from __future__ import annotations
 
+import argparse
 import csv
 import math
 import sys
@@ -164,12 +165,17 @@ def check_inputs(bags: list[Path], out: Path) -> None:
         raise SystemExit(2) from None
 
 
-def main(argv: list[str] | None = None) -> None:
+def build_parser() -> argparse.ArgumentParser:
+    """pam-analyze's command line (the docs' reference lists it from here)."""
     parser = OneLineParser(prog="pam-analyze", description=__doc__.split("\n\n")[0])
     parser.add_argument("bags", type=Path, nargs="+")
     parser.add_argument("--out", type=Path, default=Path("analysis"), help="where tables and plots go")
     parser.add_argument("--namespace", default="/pam")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
     check_inputs(args.bags, args.out)
     rows = []
     for i, bag in enumerate(args.bags, 1):

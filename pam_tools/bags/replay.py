@@ -18,6 +18,7 @@ exit 2, nothing published. The regulator's reset is a service and is never in a 
 
 from __future__ import annotations
 
+import argparse
 import csv
 import re
 import sys
@@ -282,7 +283,8 @@ def play(bag: Path, rate: float, step: bool, topics: list[str], remaps: dict[str
     return sent
 
 
-def main(argv: list[str] | None = None) -> None:
+def build_parser() -> argparse.ArgumentParser:
+    """pam-replay's command line (the docs' reference lists it from here)."""
     parser = OneLineParser(prog="pam-replay", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     p_play = sub.add_parser("play")
@@ -296,7 +298,11 @@ def main(argv: list[str] | None = None) -> None:
     p_open.add_argument("rig", type=Path)
     p_open.add_argument("--controller", required=True)
     p_open.add_argument("--out", type=Path)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
     from pam_interfaces.config import ConfigError
 
     try:

@@ -20,6 +20,7 @@ rewritten (only a missing metadata.yaml is).
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import fcntl
 import os
@@ -372,12 +373,17 @@ def info(bag: Path) -> tuple[str, bool]:
     return "\n".join(lines), True
 
 
-def main(argv: list[str] | None = None) -> None:
+def build_parser() -> argparse.ArgumentParser:
+    """pam-bag's command line (the docs' reference lists it from here)."""
     parser = OneLineParser(prog="pam-bag", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
     for name in ("info", "repair"):
         sub.add_parser(name).add_argument("bag", type=Path)
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = build_parser().parse_args(argv)
     try:
         if args.command == "repair":
             counts = repair(args.bag)

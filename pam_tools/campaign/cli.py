@@ -181,7 +181,8 @@ def find_run(campaign: Campaign, run_id: str) -> RunSpec:
     raise ConfigError("run id", f"{run_id!r} is not a run of {campaign.path}")
 
 
-def parse_args(argv: list[str] | None) -> argparse.Namespace:
+def build_parser() -> argparse.ArgumentParser:
+    """pam-campaign's command line (the docs' reference lists it from here)."""
     parser = argparse.ArgumentParser(
         prog="pam-campaign",
         description=__doc__.split("\n\n")[0],
@@ -221,6 +222,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     rerun.add_argument("campaign", type=Path)
     rerun.add_argument("run_id", help="the row's run_id (results.csv, summary.md)")
     rerun.add_argument("--out", type=Path, required=True)
+    return parser
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    parser = build_parser()
     args = parser.parse_args(argv)
     for option in ("workers", "record", "trials", "chunk"):
         value = getattr(args, option, None)

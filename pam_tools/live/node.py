@@ -491,10 +491,8 @@ class _Listener:
 NODE_SPEC = NodeSpec(LiveNode, close=lambda n: n.close())
 
 
-def ros_arguments(argv: list[str]) -> list[str]:
-    """`pam-live [rig.yaml] [--port N] [--host H] [--hold-for-client S] [--ros-args ...]` -> ROS arguments."""
-    own = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
-    ros = argv[len(own) + 1 :] if "--ros-args" in argv else []
+def build_parser() -> argparse.ArgumentParser:
+    """pam-live's own options, before `--ros-args` (the docs' reference lists them from here)."""
     parser = argparse.ArgumentParser(prog="pam-live", description=__doc__.split("\n\n")[0])
     parser.add_argument("rig", nargs="?", type=Path, help="rig YAML (else give --params-file in --ros-args)")
     parser.add_argument("--port", type=live_port, help="WebSocket port (default 8765; 0: any free port, logged)")
@@ -506,6 +504,14 @@ def ros_arguments(argv: list[str]) -> list[str]:
         help="in a run that waits for `live` (pam-run --wait-for live): hold its start until a "
         "client watches the state, at most S seconds",
     )
+    return parser
+
+
+def ros_arguments(argv: list[str]) -> list[str]:
+    """`pam-live [rig.yaml] [--port N] [--host H] [--hold-for-client S] [--ros-args ...]` -> ROS arguments."""
+    own = argv[: argv.index("--ros-args")] if "--ros-args" in argv else argv
+    ros = argv[len(own) + 1 :] if "--ros-args" in argv else []
+    parser = build_parser()
     options = parser.parse_args(own)
     extra: list[str] = []
     if options.rig is not None:

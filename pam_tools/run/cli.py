@@ -223,7 +223,8 @@ def remove_lifeline(loop_pid: int) -> None:
         Path(f"/dev/shm/pam_loop_{loop_pid}.lifeline").unlink(missing_ok=True)
 
 
-def parse_args(argv: list[str] | None) -> argparse.Namespace:
+def build_parser() -> argparse.ArgumentParser:
+    """pam-run's command line (the docs' reference lists it from here)."""
     parser = OneLineParser(
         prog="pam-run",
         description=__doc__.split("\n\n")[0],
@@ -366,7 +367,11 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         action="store_true",
         help="a controller that dies is reported, the run goes on (the regulator fails safe)",
     )
-    return parser.parse_args(argv)
+    return parser
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    return build_parser().parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> None:
