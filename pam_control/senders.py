@@ -9,7 +9,7 @@ first used it; a second publisher claiming a name while the bound one is still i
 graph is a conflict: the commands are ambiguous, and the regulator node fails safe
 (latched) naming both. A bound publisher that left the graph (a restarted controller) is
 replaced by the new one. ROS 2 without DDS security authenticates nobody: this catches a
-second sender, not a sender that is first (see README, security).
+second sender, not a sender that is first (see docs/explanation/safety.md).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 rclpy's `ParameterService` (`rclpy/parameter_service.py`) answers a request of any size in the
 node's executor, one Python lookup per name (tens of seconds for 200,000 names, the node's other
-callbacks waiting meanwhile: docs/security.md). These are the same six services (same names, types
+callbacks waiting meanwhile: docs/explanation/security.md). These are the same six services (same names, types
 and QoS), each refusing at once a request naming more than `MAX_NAMES` parameters (or prefixes), or
 coming when the node's parameter services have already taken `REQUESTS_PER_S` requests in the last
 second (a token bucket, `REQUESTS_PER_S` deep): an empty answer (get, describe, types, list) or one
@@ -14,7 +14,7 @@ So the node's own work on parameter requests is at most `REQUESTS_PER_S` x `MAX_
 second. What the bound cannot cover: each request is still received, deserialized and converted to
 Python by the RMW and rclpy before its callback runs (~0.1 s of the process's GIL per 200,000 names
 on the 2-core box), under the node lock of `pam_ros.data_loop`; `bench/param_flood.py` measures
-the whole, and docs/security.md says how a lab keeps strays off the domain.
+the whole, and docs/explanation/security.md says how a lab keeps strays off the domain.
 """
 
 from __future__ import annotations

@@ -24,7 +24,7 @@ So each reader binds a topic to one sender (its DDS endpoint id) and drops the r
 A stray that takes the run node's name, or that sends first where no node of that name is
 listed, is bound instead (then the rig's own messages are dropped, nobody computes, and the
 regulator's watchdog makes it safe): this tells a second sender apart, it authenticates nobody
-(see README, security).
+(see docs/explanation/safety.md).
 
 Cost per message: one dict lookup of the sender's endpoint id; a graph query only per new id.
 """

@@ -195,7 +195,7 @@ def test_a_stray_cannot_change_parameters_flood_them_or_lock_the_controller_out(
     # converted to Python by the RMW and rclpy before a callback can refuse it (~0.1 s of CPU and GIL in each
     # receiving process; the stray's own serializing ~0.2 s per request): on this 2-core machine, shared, the
     # realtime applied stream paused once, 174-686 ms (with rclpy's own services: 47 s). Bounded, not zero
-    # (docs/security.md). Lockstep: every tick is served whatever the delay (the plant waits)
+    # (docs/explanation/security.md). Lockstep: every tick is served whatever the delay (the plant waits)
     during = [m for m in applied if marks["flood"] <= stamp_s(m) - t0 < marks["flood_answered"] + 0.5]
     gaps_ms = np.diff([stamp_s(m) for m in during]) * 1e3
     assert gaps_ms.max() < (10.0 + 1e-3 if lockstep else FLOOD_STALL_MAX_MS), (gaps_ms.max(), found["flood"])
