@@ -130,11 +130,17 @@ def fit_comparison(record: Record, k_h: float, degree: int = 9) -> float:
     return float(np.sqrt(np.mean(result.fun**2)))
 
 
-def main(argv: list[str] | None = None) -> None:
+def build_parser() -> argparse.ArgumentParser:
+    """`python -m pam_tools.calibrate.hysteresis`'s command line (the docs' reference lists it from here)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("rig", type=Path, help="rig YAML of the cylinder (config/cylinder_force.yaml)")
     parser.add_argument("--duration", type=float, default=40.0, help="s of excitation (default 40)")
     parser.add_argument("--out", type=Path, help="where to write the identified parameters (YAML)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = build_parser()
     args = parser.parse_args(argv)
     parameters = read_rig_file(args.rig)
     record = record_excitation(parameters, args.duration)

@@ -31,11 +31,17 @@ def steady_states(parameters: dict, pressures_pa: np.ndarray, hold_s: float) -> 
     return np.array(outputs)
 
 
-def main(argv: list[str] | None = None) -> None:
+def build_parser() -> argparse.ArgumentParser:
+    """`python -m pam_tools.calibrate.linearizer`'s command line (the docs' reference lists it from here)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("rig", type=Path)
     parser.add_argument("--points", type=int, default=12)
     parser.add_argument("--hold", type=float, default=3.0, help="s per pressure")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = build_parser()
     args = parser.parse_args(argv)
     parameters = read_rig_file(args.rig)
     rig = rig_section(parameters)

@@ -79,10 +79,16 @@ def identify(parameters: dict, pressures_pa: np.ndarray, hold_s: float = 12.0) -
     }
 
 
-def main(argv: list[str] | None = None) -> None:
+def build_parser() -> argparse.ArgumentParser:
+    """`python -m pam_tools.calibrate.pwa`'s command line (the docs' reference lists it from here)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("rig", type=Path)
     parser.add_argument("--step-kpa", type=float, default=50.0, help="pressure increment (paper: 25 kPa)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = build_parser()
     args = parser.parse_args(argv)
     pressures = np.arange(50e3, 600e3 + 1.0, args.step_kpa * 1e3)
     tables = identify(read_rig_file(args.rig), pressures)

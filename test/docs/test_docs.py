@@ -126,9 +126,11 @@ def test_the_cli_page_lists_every_option_of_every_tool() -> None:
     tools = cli.tools()
     assert set(tools) == {s for s in scripts if s.startswith("pam-")}
     assert len(tools) >= 7
-    text = cli.cli_page()
+    modules = cli.module_tools(ROOT)
+    assert {"python -m pam_tools.calibrate.build_cftoc", "python -m pam_tools.calibrate.pwa"} <= set(modules)
+    text = cli.cli_page(ROOT)
     options = 0
-    for module in tools.values():
+    for module in [*tools.values(), *modules.values()]:
         parsers = [cli.tool_parser(module)]
         while parsers:
             parser = parsers.pop()

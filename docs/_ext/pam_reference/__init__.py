@@ -31,7 +31,7 @@ def generated(docs_dir: Path) -> dict[Path, Callable[[], str]]:
         reference / "executables.md": graph.executables_page,
         reference / "parameters.md": schema.parameters_page,
         reference / "campaign_file.md": schema.campaign_page,
-        reference / "cli.md": cli.cli_page,
+        reference / "cli.md": lambda: cli.cli_page(root),
         reference / "refusals.md": lambda: refusals.refusals_page(root),
         docs_dir / "_generated" / "executables_list.md": graph.executables_list,
     }

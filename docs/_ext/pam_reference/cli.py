@@ -1,14 +1,17 @@
 """The command-line reference, from each tool's own argparse parser.
 
 Every `pam-*` console script's module has a `build_parser()` returning the parser its `main()`
-parses with, so the page lists exactly the options the tool takes. A new tool without one fails the
-docs build naming it."""
+parses with, so the page lists exactly the options the tool takes; a new console script without one
+fails the docs build naming it. The tools run as `python -m <module>` are the modules of pam_tools
+that define `build_parser()` and run as a script (found in the source)."""
 
 from __future__ import annotations
 
 import argparse
+import ast
 import importlib
 from collections.abc import Iterator
+from pathlib import Path
 
 from pam_reference.markdown import code, doc_text, page, table
 
@@ -24,6 +27,27 @@ def tools() -> dict[str, str]:
         name, target = (part.strip() for part in script.split("="))
         if name.startswith("pam-"):
             found[name] = target.split(":")[0]
+    return found
+
+
+def _runs_as_script(tree: ast.Module) -> bool:
+    return any(
+        isinstance(node, ast.If) and "__name__" in ast.unparse(node.test) and "__main__" in ast.unparse(node.test)
+        for node in tree.body
+    )
+
+
+def module_tools(root: Path) -> dict[str, str]:
+    """`python -m <module>` -> module, for every pam_tools module with `build_parser()` and a
+    `__main__` block that is not a console script's."""
+    scripts = set(tools().values())
+    found = {}
+    for path in sorted((root / "pam_tools").rglob("*.py")):
+        tree = ast.parse(path.read_text(encoding="utf-8"))
+        defines = any(isinstance(n, ast.FunctionDef) and n.name == "build_parser" for n in tree.body)
+        module = ".".join(path.relative_to(root).with_suffix("").parts)
+        if defines and _runs_as_script(tree) and module not in scripts:
+            found[f"python -m {module}"] = module
     return found
 
 
@@ -111,11 +135,16 @@ def parser_lines(parser: argparse.ArgumentParser, heading: str) -> Iterator[str]
         yield from parser_lines(sub, f"{'#' * (level + 1)} `{sub.prog or name}`")
 
 
-def cli_page() -> str:
-    """reference/cli.md: every tool's usage and options."""
+def cli_page(root: Path) -> str:
+    """reference/cli.md: every tool's usage and options (`root`: the directory holding pam_tools)."""
     body: list[str] = []
     for name, module in tools().items():
         body += parser_lines(tool_parser(module), f"## `{name}`")
+    body += ["## Calibration and build tools run as modules", ""]
+    for name, module in module_tools(root).items():
+        parser = tool_parser(module)
+        parser.prog = name  # as run: argparse would name the file
+        body += parser_lines(parser, f"### `{name}`")
     intro = (
         "Every `pam-*` tool, from its own argparse parser (`build_parser()` beside its `main()`). In the venv "
         "they are on PATH as `.venv/bin/<tool>`; on a colcon install run them as "
