@@ -99,12 +99,12 @@ def test_the_readme_is_short_and_leads_to_each_job_in_one_click() -> None:
 
 
 def test_the_parameters_page_has_every_key_of_every_schema_with_its_bounds() -> None:
-    from pam_control.laws import law_entry_points
+    from pam_control.laws import law_summaries
     from pam_interfaces.rig import Limits, RigConfig
-    from pam_sim.models import available_models
+    from pam_sim.models import model_summaries
 
-    assert set(schema.laws()) == set(law_entry_points())  # every law's block schema found
-    assert set(schema.models()) == set(available_models())
+    assert set(schema.laws()) == set(law_summaries())  # every law's block schema found
+    assert set(schema.models()) == set(model_summaries())
     limits = {row.key: row for row in schema.schema_rows(Limits, "rig.limits")}
     assert len(limits) == 6
     assert limits["rig.limits.pressure_max_pa"].bounds == "> 0, <= 1.2e+06"

@@ -140,17 +140,17 @@ def constructed_schema(factory: Callable[..., Any]) -> type:
 
 
 def laws() -> dict[str, type]:
-    """Law name (its entry point) -> its block's schema."""
-    from pam_control.laws import law_entry_points, load_law
+    """Law name (registry) -> its block's schema."""
+    from pam_control.laws import law_summaries, load_law
 
-    return {name: constructed_schema(load_law(name)) for name in sorted(law_entry_points())}
+    return {name: constructed_schema(load_law(name)) for name in sorted(law_summaries())}
 
 
 def models() -> dict[str, type]:
-    """Model name (its entry point) -> its `plant.params` schema."""
-    from pam_sim.models import available_models
+    """Model name (registry) -> its `plant.params` schema."""
+    from pam_sim.models import load_model, model_summaries
 
-    return {name: constructed_schema(factory) for name, factory in sorted(available_models().items())}
+    return {name: constructed_schema(load_model(name)) for name in sorted(model_summaries())}
 
 
 def scenario_kinds() -> dict[str, type]:
