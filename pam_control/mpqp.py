@@ -276,13 +276,10 @@ def solve_mpqp(
     qp = _Qp(q)
     solution = MpQpSolution([], removed_rows=removed)
     scaled_regions: list[tuple[np.ndarray, np.ndarray]] = []
-    n_u = q.h.shape[0]
-    # a point of the feasible parameter set: Chebyshev centre in (U, t)
-    joint_a = np.vstack([np.c_[q.g, -q.s], np.c_[np.zeros((len(q.tb), n_u)), q.ta]])
-    radius, centre = chebyshev(joint_a, np.r_[q.w, q.tb], cap=10.0)
-    if radius <= 0 or centre is None:
+    start = _feasible_start(q)
+    if start is None:
         return solution  # empty feasible parameter set
-    queue: deque[np.ndarray] = deque([centre[n_u:]])
+    queue: deque[np.ndarray] = deque([start])
     if seeds is not None:
         queue.extend(q.to_t(s) for s in seeds)
 
@@ -297,31 +294,8 @@ def solve_mpqp(
         solution.qps_solved += 1
         if solved is None:
             continue  # outside the feasible parameter set: a facet on its boundary
-        u, lam = solved
-        slack = q.w + q.s @ t - q.g @ u
-        strong = tuple(int(i) for i in np.nonzero(lam > 1e-9)[0])
-        weak = tuple(int(i) for i in np.nonzero((slack < 1e-7) & (lam <= 1e-9))[0])
-        found = None
-        candidates = [strong] if _law(q, strong) is not None else []
-        degenerate = bool(weak) or not candidates
-        if degenerate:
-            pool = sorted(set(strong) | set(weak))
-            candidates += [c for size in range(len(pool) + 1) for c in combinations(pool, size) if c != strong]
-        for active in candidates[:200]:
-            law = _law(q, active)
-            if law is None:
-                continue
-            a, b = _region_rows(q, active, law)
-            if np.max(a @ t - b) > 1e-6:
-                continue
-            facets = _facets(a, b, min_radius)
-            if not facets:
-                continue
-            rows = [i for i, _ in facets]
-            radius, _ = chebyshev(a[rows], b[rows])
-            if radius > min_radius:
-                found = (active, law, a[rows], b[rows], facets)
-                break
+        candidates, degenerate = _candidate_sets(q, t, *solved)
+        found = _first_region(q, t, candidates, min_radius)
         if found is None:
             solution.gaps.append(q.to_theta(t))
             continue
@@ -332,6 +306,51 @@ def solve_mpqp(
         for normal, (_, facet_centre) in zip(a, facets, strict=True):  # a keeps the facet rows, in order
             queue.append(facet_centre + step * normal)  # rows are unit normals: one step outwards
     return solution
+
+
+def _feasible_start(q: _Scaled) -> np.ndarray | None:
+    """A point inside the feasible parameter set (the Chebyshev centre in (U, t), its t part), None if empty."""
+    n_u = q.h.shape[0]
+    joint_a = np.vstack([np.c_[q.g, -q.s], np.c_[np.zeros((len(q.tb), n_u)), q.ta]])
+    radius, centre = chebyshev(joint_a, np.r_[q.w, q.tb], cap=10.0)
+    if radius <= 0 or centre is None:
+        return None
+    return centre[n_u:]
+
+
+def _candidate_sets(q: _Scaled, t: np.ndarray, u: np.ndarray, lam: np.ndarray) -> tuple[list[tuple[int, ...]], bool]:
+    """Active sets to try at t, strongly active first, and whether t is degenerate (module docstring, step 2)."""
+    slack = q.w + q.s @ t - q.g @ u
+    strong = tuple(int(i) for i in np.nonzero(lam > 1e-9)[0])
+    weak = tuple(int(i) for i in np.nonzero((slack < 1e-7) & (lam <= 1e-9))[0])
+    candidates = [strong] if _law(q, strong) is not None else []
+    degenerate = bool(weak) or not candidates
+    if degenerate:
+        pool = sorted(set(strong) | set(weak))
+        candidates += [c for size in range(len(pool) + 1) for c in combinations(pool, size) if c != strong]
+    return candidates, degenerate
+
+
+_Found = tuple[tuple[int, ...], tuple[np.ndarray, ...], np.ndarray, np.ndarray, list[tuple[np.intp, np.ndarray]]]
+
+
+def _first_region(q: _Scaled, t: np.ndarray, candidates: list[tuple[int, ...]], min_radius: float) -> _Found | None:
+    """(active set, law, facet rows a, b, facets) of the first candidate giving a full-dimensional region at t."""
+    for active in candidates[:200]:
+        law = _law(q, active)
+        if law is None:
+            continue
+        a, b = _region_rows(q, active, law)
+        if np.max(a @ t - b) > 1e-6:
+            continue
+        facets = _facets(a, b, min_radius)
+        if not facets:
+            continue
+        rows = [i for i, _ in facets]
+        radius, _ = chebyshev(a[rows], b[rows])
+        if radius > min_radius:
+            return active, law, a[rows], b[rows], facets
+    return None
 
 
 def _unscale(q: _Scaled, active: tuple[int, ...], law: tuple[np.ndarray, ...], a: np.ndarray, b: np.ndarray) -> Region:

@@ -228,9 +228,18 @@ def sequence_problem(
     c: PwaSettings, subsystems: list[Subsystem], sequence: tuple[int, ...], w_terminal: np.ndarray
 ) -> MpQp:
     """Condensed Eq. 17 for one switching sequence (j_0 .. j_(N-1)): decision dP (kPa), parameter theta."""
-    n = c.horizon
+    m_theta, m_u, m_c = _predictions(c.horizon, subsystems, sequence)
+    h, f, lin, y, yl, y0 = _condensed_cost(c, m_theta, m_u, m_c, w_terminal)
+    g, w, s = _constraint_rows(c, subsystems, sequence, m_theta, m_u, m_c)
+    theta_a, theta_b = parameter_polytope(c, subsystems, sequence[0])
+    return MpQp(h, f, lin, y, yl, y0, g, w, s, theta_a, theta_b)
+
+
+def _predictions(
+    n: int, subsystems: list[Subsystem], sequence: tuple[int, ...]
+) -> tuple[list[np.ndarray], list[np.ndarray], list[np.ndarray]]:
+    """(m_theta, m_u, m_c) with s_k = m_theta[k] theta + m_u[k] dP + m_c[k] for k = 0..N along the sequence."""
     n_t = 5
-    # s_k = m_theta[k] theta + m_u[k] dP + m_c[k]
     m_theta = [np.zeros((2, n_t))]
     m_theta[0][0, 0], m_theta[0][1, 1] = 1.0, 1.0
     m_u, m_c = [np.zeros((2, n))], [np.zeros(2)]
@@ -243,6 +252,19 @@ def sequence_problem(
         m_theta.append(mt)
         m_u.append(mu)
         m_c.append(sub.ad @ m_c[k] + sub.gd)
+    return m_theta, m_u, m_c
+
+
+def _condensed_cost(
+    c: PwaSettings,
+    m_theta: list[np.ndarray],
+    m_u: list[np.ndarray],
+    m_c: list[np.ndarray],
+    w_terminal: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
+    """(H, F, c, Y, y, y0) of Eq. 17's cost written in dP and theta (the MpQp objective)."""
+    n = c.horizon
+    n_t = 5
     ref = np.zeros((2, n_t))
     ref[0, 2] = 1.0  # s_ref = [x_ref, 0]
     q_stage = stage_weight(c)
@@ -261,6 +283,20 @@ def sequence_problem(
         y += 2.0 * et.T @ weight @ et
         yl += 2.0 * et.T @ weight @ ec
         y0 += float(ec @ weight @ ec)
+    return h, f, lin, y, yl, y0
+
+
+def _constraint_rows(
+    c: PwaSettings,
+    subsystems: list[Subsystem],
+    sequence: tuple[int, ...],
+    m_theta: list[np.ndarray],
+    m_u: list[np.ndarray],
+    m_c: list[np.ndarray],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(G, w, S) of G dP <= w + S theta: input bound, pressure range, slew, and the guard of every step."""
+    n = c.horizon
+    n_t = 5
     rows_g, rows_w, rows_s = [], [], []
 
     def add(g_row: np.ndarray, w_val: float, s_row: np.ndarray) -> None:
@@ -290,8 +326,7 @@ def sequence_problem(
         )
         add(m_u[k][0], high - m_c[k][0], -m_theta[k][0])  # x_k <= guard high
         add(-m_u[k][0], -low + m_c[k][0], m_theta[k][0])  # x_k >= guard low
-    theta_a, theta_b = parameter_polytope(c, subsystems, sequence[0])
-    return MpQp(h, f, lin, y, yl, y0, np.array(rows_g), np.array(rows_w), np.array(rows_s), theta_a, theta_b)
+    return np.array(rows_g), np.array(rows_w), np.array(rows_s)
 
 
 def _feasible(problem: MpQp) -> bool:

@@ -74,6 +74,7 @@ def _check_bounds(key: str, value: float, meta: Mapping[str, Any]) -> None:
 
 
 def _coerce(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
+    """`value` checked against the field type `hint` (and the field's bounds and choices); containers recurse."""
     origin = typing.get_origin(hint)
     if origin in (typing.Union, types.UnionType):
         options = [a for a in typing.get_args(hint) if a is not type(None)]
@@ -83,16 +84,28 @@ def _coerce(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
     if dataclasses.is_dataclass(hint):
         return load_section(typing.cast(type, hint), value, key)  # a field's hint is a class, not an instance
     if origin is tuple:
-        (item_hint, *_rest) = typing.get_args(hint)
-        if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
-            raise ConfigError(key, f"expected a list, got {type(value).__name__} {value!r}")
-        return tuple(_coerce(f"{key}[{i}]", v, item_hint, meta) for i, v in enumerate(value))
+        return _coerce_tuple(key, value, hint, meta)
     if origin is dict or hint is dict:
-        if not isinstance(value, Mapping):
-            raise ConfigError(key, f"expected a mapping, got {type(value).__name__}")
-        args = typing.get_args(hint)
-        item_hint = args[1] if args else Any
-        return {str(k): _coerce(f"{key}.{k}", v, item_hint, meta) for k, v in value.items()}
+        return _coerce_dict(key, value, hint, meta)
+    return _coerce_scalar(key, value, hint, meta)
+
+
+def _coerce_tuple(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> tuple[Any, ...]:
+    (item_hint, *_rest) = typing.get_args(hint)
+    if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
+        raise ConfigError(key, f"expected a list, got {type(value).__name__} {value!r}")
+    return tuple(_coerce(f"{key}[{i}]", v, item_hint, meta) for i, v in enumerate(value))
+
+
+def _coerce_dict(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> dict[str, Any]:
+    if not isinstance(value, Mapping):
+        raise ConfigError(key, f"expected a mapping, got {type(value).__name__}")
+    args = typing.get_args(hint)
+    item_hint = args[1] if args else Any
+    return {str(k): _coerce(f"{key}.{k}", v, item_hint, meta) for k, v in value.items()}
+
+
+def _coerce_scalar(key: str, value: Any, hint: Any, meta: Mapping[str, Any]) -> Any:
     if hint is Any:
         return value
     if hint is bool:

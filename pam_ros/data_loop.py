@@ -5,7 +5,7 @@ lifecycle services, QoS event handlers, timers, guard conditions) and runs one c
 rebuild. Measured on this 2-core machine (`bench/executor_cost.py`): about 350 us of CPU
 per JointState received that way, about 120 us with a wait set that holds only the data
 subscriptions and takes every ready message on one wake-up. In lockstep the five processes
-of a run are CPU-bound, so this was the largest cost of a control period.
+of a run are CPU-bound, so this is the largest cost of a control period.
 
 Data subscriptions (state, pressures, reference, setpoints, emergency stop) and the timers
 that pace the loop in realtime (plant tick, regulator watchdog; the plant's publisher check) are created in a
@@ -35,10 +35,10 @@ WAKE_PERIOD_NS = 50_000_000  # the data loop re-reads the node's subscriptions a
 # Messages taken per ready subscription on one wake-up, at most; then the loop waits again (at
 # once, as the subscriptions are still ready) and serves the timers that came due. Without a bound
 # a stray node flooding any data topic (setpoints of a foreign name, 13k/s from one Python process)
-# kept the queue from ever emptying: no timer ran while it lasted, so neither the regulator's
-# watchdog nor, in the fused rig side, the plant's tick and its own stale watch (a killed controller
-# went safe after 3.3 s instead of 2 periods; test/test_review_fused_rate.py). A normal period puts
-# one or two messages in each queue, far below this.
+# keeps the queue from ever emptying and no timer runs while it lasts: neither the regulator's
+# watchdog nor, in the fused rig side, the plant's tick and its own stale watch, so a killed
+# controller would not go safe within 2 periods (test/test_review_fused_rate.py). A normal period
+# puts one or two messages in each queue, far below this.
 DRAIN_ROUNDS_MAX = 8
 
 
@@ -115,27 +115,36 @@ def serve_data(nodes: list[Node], lock: threading.Lock, stop: threading.Event) -
             ready_timers = rclpy_private.ready_ids(wait_set, "timer")
             ready_subs = rclpy_private.ready_ids(wait_set, "subscription")
             with lock:
-                for timer in live_timers:
-                    if rclpy_private.handle_id(timer) in ready_timers:
-                        try:
-                            rclpy_private.call_timer(timer)
-                        except TimerCancelledError:
-                            continue
-                        timer.callback()  # type: ignore[call-arg, misc]  # wall_timer's: set, no TimerInfo
-                pending = [s for s in live_subs if rclpy_private.handle_id(s) in ready_subs]
-                rounds = 0
-                while pending and rounds < DRAIN_ROUNDS_MAX:
-                    rounds += 1
-                    still = []
-                    for sub in pending:
-                        taken = rclpy_private.take_message(sub, sub.raw)
-                        if taken is not None:
-                            if rclpy_private.wants_message_info(sub):
-                                sub.callback(*taken)  # type: ignore[call-arg]  # (msg, info): the sender's id (sender checks)
-                            else:
-                                sub.callback(taken[0])  # type: ignore[call-arg]  # message only, as _callback_type says
-                            still.append(sub)
-                    pending = still
+                _run_ready_timers(live_timers, ready_timers)
+                _drain([s for s in live_subs if rclpy_private.handle_id(s) in ready_subs])
+
+
+def _run_ready_timers(timers: list[Timer], ready: set[int]) -> None:
+    """Call every timer whose handle id is in `ready` (a timer cancelled since the wait is skipped)."""
+    for timer in timers:
+        if rclpy_private.handle_id(timer) in ready:
+            try:
+                rclpy_private.call_timer(timer)
+            except TimerCancelledError:
+                continue
+            timer.callback()  # type: ignore[call-arg, misc]  # wall_timer's: set, no TimerInfo
+
+
+def _drain(pending: list[Subscription[Any]]) -> None:
+    """Take one message from each ready subscription in turn until all are empty, DRAIN_ROUNDS_MAX rounds at most."""
+    rounds = 0
+    while pending and rounds < DRAIN_ROUNDS_MAX:
+        rounds += 1
+        still = []
+        for sub in pending:
+            taken = rclpy_private.take_message(sub, sub.raw)
+            if taken is not None:
+                if rclpy_private.wants_message_info(sub):
+                    sub.callback(*taken)  # type: ignore[call-arg]  # (msg, info): the sender's id (sender checks)
+                else:
+                    sub.callback(taken[0])  # type: ignore[call-arg]  # message only, as _callback_type says
+                still.append(sub)
+        pending = still
 
 
 def _enter(stack: ExitStack, entity: Subscription[Any] | Timer) -> bool:

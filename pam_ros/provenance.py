@@ -3,10 +3,10 @@
 State, pressure/measured and /clock come from the plant, pressure/applied and
 active_controller from the regulator, reference from the reference node: one publisher each
 (`topics.SINGLE_NODE_ROLES`). Any node on the domain can publish there too (no DDS security in
-these wheels); without a check, the reference node answered a stray's states with references,
-a controller ran its law on a stray state stamped on the tick grid (a setpoint of 0 Pa in the
-middle of a step), and the recorder wrote the stray's messages into the run's own topics,
-which pam-analyze and pam-run's summary read as the rig's motion.
+these wheels); without a check, the reference node would answer a stray's states with
+references, a controller would run its law on a stray state stamped on the tick grid (a setpoint
+of 0 Pa in the middle of a step), and the recorder would write the stray's messages into the
+run's own topics, which pam-analyze and pam-run's summary read as the rig's motion.
 
 So each reader binds a topic to one sender (its DDS endpoint id) and drops the rest:
 - the run's node: a listed publisher whose node has the role's name in the rig namespace
@@ -88,47 +88,63 @@ class RunPublisher:
         sender = sender_id(info)
         if not sender or sender == self.bound:
             return True
-        if sender in self._foreign:
-            now = time.monotonic()
-            if now < self._recheck_at:
-                self.dropped += 1
-                return False
-            # at most once a second: has the bound one left? A node restarted at once (SIGKILL, then up
-            # again) is second while its old endpoint lingers in the graph (about 3 s), and was
-            # foreign for good (a review: 0 of 2008 of the restarted plant's messages taken)
-            self._recheck_at = now + RECHECK_PERIOD_S
-            publishers = self.publishers()
-            if self.bound in publishers or publishers.get(sender) not in self.expected:
-                self.dropped += 1
-                return False
-            self._foreign.discard(sender)
-        else:
-            publishers = self.publishers()
-        if self.bound is not None and self.bound not in publishers:
-            # the bound one left the graph: only a node of the role's name takes over (a restarted
-            # plant); a stray still sending after the plant ended its run was recorded as the rig's
-            # (a CI run: 347 stray states in /pam/state after the plant's last tick)
-            if publishers.get(sender) in self.expected:
-                self.bound = sender
-                return True
-            self._foreign.add(sender)
+        publishers = self._recheck_foreign(sender) if sender in self._foreign else self.publishers()
+        if publishers is None:
             self.dropped += 1
             return False
         if self.bound is None:
-            named = [gid for gid, name in publishers.items() if name in self.expected]
-            if sender in named or (not named and self.open):
-                self.bound = sender
-                return True
-            if not named:  # before the start, no node of the role's name listed: not bound
-                if publishers.get(sender, NOT_YET_NAMED) == NOT_YET_NAMED:
-                    # its node not named yet (just discovered: the reference node's tick-0 reference
-                    # comes so), taken, judged again with its next message
-                    return True
-                self.dropped += 1  # another node's: dropped, judged again next time
-                return False
-            other = named[0]
-        else:
-            other = self.bound
+            return self._judge_unbound(sender, publishers)
+        if self.bound not in publishers:
+            return self._take_over(sender, publishers)
+        return self._reject_second(sender, publishers, self.bound)
+
+    def _recheck_foreign(self, sender: bytes) -> dict[bytes, str] | None:
+        """The graph's publishers if a known foreign `sender` may now be judged again, else None (dropped).
+
+        At most once a second, and only if the bound one left and the sender's node has the role's
+        name: a node restarted at once (SIGKILL, then up again) is second while its old endpoint
+        lingers in the graph (about 3 s), and is taken back once that endpoint is gone.
+        """
+        now = time.monotonic()
+        if now < self._recheck_at:
+            return None
+        self._recheck_at = now + RECHECK_PERIOD_S
+        publishers = self.publishers()
+        if self.bound in publishers or publishers.get(sender) not in self.expected:
+            return None
+        self._foreign.discard(sender)
+        return publishers
+
+    def _take_over(self, sender: bytes, publishers: dict[bytes, str]) -> bool:
+        """The bound publisher left the graph: only a node of the role's name takes over (a restarted
+        plant); a stray still sending after the plant ended its run is foreign (else the recorder would
+        write its states into the run's topics)."""
+        if publishers.get(sender) in self.expected:
+            self.bound = sender
+            return True
+        self._foreign.add(sender)
+        self.dropped += 1
+        return False
+
+    def _judge_unbound(self, sender: bytes, publishers: dict[bytes, str]) -> bool:
+        """No publisher bound yet: bind a sender of the role's name, or the first one once the graph is up
+        where none of that name is listed."""
+        named = [gid for gid, name in publishers.items() if name in self.expected]
+        if sender in named or (not named and self.open):
+            self.bound = sender
+            return True
+        if named:
+            return self._reject_second(sender, publishers, named[0])
+        # before the start, no node of the role's name listed: not bound
+        if publishers.get(sender, NOT_YET_NAMED) == NOT_YET_NAMED:
+            # its node not named yet (just discovered: the reference node's tick-0 reference
+            # comes so), taken, judged again with its next message
+            return True
+        self.dropped += 1  # another node's: dropped, judged again next time
+        return False
+
+    def _reject_second(self, sender: bytes, publishers: dict[bytes, str], other: bytes) -> bool:
+        """A second publisher besides `other`: foreign from now on, its message dropped, one log line."""
         self._foreign.add(sender)
         self.dropped += 1
         self.node.get_logger().error(

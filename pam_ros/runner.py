@@ -85,88 +85,121 @@ def run_nodes(
         return 1
     rclpy.init(args=sys.argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = threading.Event()
-    data_stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     nodes: list[Node] = []
-    code = 0
     try:
         try:
-            specs = list(specs)
-            for spec in specs:
-                nodes.append(spec.make())
-            if more is not None:
-                for spec in (extra := more(nodes)):
-                    nodes.append(spec.make())
-                specs += extra
-            gc.collect()
-            gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses in the loop
-            kind = executor_choice(nodes[0])
-            if made is not None:
-                made(nodes)
+            specs, kind = _make_nodes(specs, more, made, nodes)
         except ConfigError as err:
             print(f"error: {err}", file=sys.stderr)
             return 2
-        if kind == "events" and (needs_info := message_info_topics(nodes)):
-            kind = "split"  # EventsExecutor cannot serve them (see message_info_topics); said once, in the log
-            nodes[0].get_logger().info(
-                f"executor 'events': kept the split spinner, the sender checks of {', '.join(needs_info)} take"
-                " message info, which rclpy's EventsExecutor fails to deliver (SystemError)"
-            )
-        nodes[0].get_logger().info(f"spinning {', '.join(n.get_name() for n in nodes)} on '{kind}'")
-        # rclpy's first log line in a process maps every loaded module to its file (what its caller
-        # lookup runs: `inspect.getframeinfo` -> `inspect.getmodule`, 30-45 ms with a node's ~470
-        # modules here); paid inside the loop, it stalled the regulator's first rejected setpoint by
-        # 15-30 ms at 1 kHz. Paid here, whatever the log level (the line above is dropped under WARN)
-        inspect.getframeinfo(sys._getframe())
-        split = kind == "split"
-        lock = threading.Lock()
-        executor = make_executor(kind, lock)
-        for node in nodes:
-            executor.add_node(node)
-        errors: list[BaseException] = []
-        executor_stop = threading.Event()
-
-        def spin_executor() -> None:
-            # not `executor.spin()`: rclpy's `Executor.shutdown` destroys the executor's guard condition
-            # without waiting for a spin in progress (InvalidHandle in the spin thread, exit 1: seen once
-            # under load); this loop ends first, and `shutdown` then runs on an idle executor
-            pause_s = 1.0 / callbacks_per_s if callbacks_per_s else 0.0
-            while not executor_stop.is_set() and executor.context.ok():
-                executor.spin_once(timeout_sec=SPIN_POLL_S)  # a guard-only wake does not end a spin_once
-                if pause_s:
-                    executor_stop.wait(pause_s)
-
-        threads = [threading.Thread(target=_spin, args=(spin_executor, stop, errors), daemon=True)]
-        if split:
-            threads.append(
-                threading.Thread(
-                    target=_spin, args=(lambda: serve_data(nodes, lock, data_stop), stop, errors), daemon=True
-                )
-            )
-        for thread in threads:
-            thread.start()
+        spinner = _Spinner(_announce_spinner(kind, nodes), nodes, callbacks_per_s, stop)
         while not stop.wait(0.05):
             if any(s.finished is not None and s.finished(n) for s, n in zip(specs, nodes, strict=True)):
                 break
         faulthandler.dump_traceback_later(SHUTDOWN_REPORT_S)  # a hang in shutdown shows its stacks in the log
-        data_stop.set()
-        executor_stop.set()
-        executor.wake()  # out of a spin_once that waits for work
-        for thread in threads:
-            thread.join(timeout=2.0)
-        executor.shutdown(timeout_sec=2.0)
-        code = 1 if errors else 0
-        for spec, node in zip(specs, nodes, strict=True):
-            if spec.close is not None:
-                spec.close(node)
-            code = code or int(getattr(node, "exit_code", 0))
+        spinner.stop()
+        return _close_nodes(specs, nodes, 1 if spinner.errors else 0)
     finally:
         for node in nodes:
             node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
         faulthandler.cancel_dump_traceback_later()
+
+
+def _make_nodes(
+    specs: list[NodeSpec[Any]],
+    more: Callable[[list[Node]], list[NodeSpec[Any]]] | None,
+    made: Callable[[list[Node]], None] | None,
+    nodes: list[Node],
+) -> tuple[list[NodeSpec[Any]], str]:
+    """Make the nodes into `nodes` (so the caller destroys those made if one fails), then `more`'s;
+    (every spec, the executor kind the first node's parameter names). Raises ConfigError."""
+    specs = list(specs)
+    for spec in specs:
+        nodes.append(spec.make())
+    if more is not None:
+        for spec in (extra := more(nodes)):
+            nodes.append(spec.make())
+        specs += extra
+    gc.collect()
+    gc.freeze()  # start-up objects out of the collector's way: shorter GC pauses in the loop
+    kind = executor_choice(nodes[0])
+    if made is not None:
+        made(nodes)
+    return specs, kind
+
+
+def _announce_spinner(kind: str, nodes: list[Node]) -> str:
+    """The spinner the nodes get (`events` falls back to `split` where callbacks take message info), logged."""
+    if kind == "events" and (needs_info := message_info_topics(nodes)):
+        kind = "split"  # EventsExecutor cannot serve them (see message_info_topics); said once, in the log
+        nodes[0].get_logger().info(
+            f"executor 'events': kept the split spinner, the sender checks of {', '.join(needs_info)} take"
+            " message info, which rclpy's EventsExecutor fails to deliver (SystemError)"
+        )
+    nodes[0].get_logger().info(f"spinning {', '.join(n.get_name() for n in nodes)} on '{kind}'")
+    # rclpy's first log line in a process maps every loaded module to its file (what its caller
+    # lookup runs: `inspect.getframeinfo` -> `inspect.getmodule`, 30-45 ms with a node's ~470
+    # modules here); paid inside the loop, it would stall the regulator's first rejected setpoint by
+    # 15-30 ms at 1 kHz. Paid here, whatever the log level (the line above is dropped under WARN)
+    inspect.getframeinfo(sys._getframe())
+    return kind
+
+
+class _Spinner:
+    """The spin threads of `run_nodes`: the executor's and, for `split`, the data loop's; started at once.
+
+    A callback that raises sets `stop` and lands in `errors`."""
+
+    def __init__(self, kind: str, nodes: list[Node], callbacks_per_s: float | None, stop: threading.Event) -> None:
+        lock = threading.Lock()
+        self.executor = make_executor(kind, lock)
+        for node in nodes:
+            self.executor.add_node(node)
+        self.errors: list[BaseException] = []
+        self._executor_stop = threading.Event()
+        self._data_stop = threading.Event()
+        self._pause_s = 1.0 / callbacks_per_s if callbacks_per_s else 0.0
+        self._threads = [threading.Thread(target=_spin, args=(self._spin_executor, stop, self.errors), daemon=True)]
+        if kind == "split":
+            self._threads.append(
+                threading.Thread(
+                    target=_spin,
+                    args=(lambda: serve_data(nodes, lock, self._data_stop), stop, self.errors),
+                    daemon=True,
+                )
+            )
+        for thread in self._threads:
+            thread.start()
+
+    def _spin_executor(self) -> None:
+        # not `executor.spin()`: rclpy's `Executor.shutdown` destroys the executor's guard condition
+        # without waiting for a spin in progress (InvalidHandle in the spin thread, exit 1, under
+        # load); this loop ends first, and `shutdown` then runs on an idle executor
+        while not self._executor_stop.is_set() and self.executor.context.ok():
+            self.executor.spin_once(timeout_sec=SPIN_POLL_S)  # a guard-only wake does not end a spin_once
+            if self._pause_s:
+                self._executor_stop.wait(self._pause_s)
+
+    def stop(self) -> None:
+        """End both loops, join their threads (2 s each at most), shut the executor down."""
+        self._data_stop.set()
+        self._executor_stop.set()
+        self.executor.wake()  # out of a spin_once that waits for work
+        for thread in self._threads:
+            thread.join(timeout=2.0)
+        self.executor.shutdown(timeout_sec=2.0)
+
+
+def _close_nodes(specs: list[NodeSpec[Any]], nodes: list[Node], code: int) -> int:
+    """Run each spec's `close` in order; the exit code: `code`, else the first node's non-zero `exit_code`."""
+    for spec, node in zip(specs, nodes, strict=True):
+        if spec.close is not None:
+            spec.close(node)
+        code = code or int(getattr(node, "exit_code", 0))
     return code
 
 

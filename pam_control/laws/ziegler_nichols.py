@@ -255,26 +255,42 @@ class ZieglerNichols:
         error = target - y
         elapsed = t_s - (self.phase_start_s or 0.0)
         if self.phase == "settle":
-            if elapsed >= c.settle_s:
-                self._start(c.tuning, t_s, f"{c.tuning} test starts")
-            self.last_command = self.linearizer(target + 0.3 * error)
-            return np.array([self.last_command])
+            return np.array([self._settle(t_s, target, error, elapsed)])
         self.window_t.append(t_s)
         self.window_e.append(error)
         if self.phase == "relay":
-            if error > c.relay_hysteresis:
-                self.relay_sign = 1.0
-            elif error < -c.relay_hysteresis:
-                self.relay_sign = -1.0
-            if elapsed >= c.step_hold_s:
-                found = oscillation(np.array(self.window_t), np.array(self.window_e), c.min_amplitude)
-                if found is not None:
-                    period, amplitude, _ = found
-                    self._finish(t_s, 4.0 * c.relay_amplitude / (math.pi * amplitude), period)
-            return np.array([self.linearizer(target + c.relay_amplitude * self.relay_sign)])
-        # ultimate gain: P only around the operating point the level starts from, kicked; raise the
-        # gain until it does not decay. The bias is the pressure beyond the linearizer's that holds
-        # that point (table friction, the P offset): so the kick, not a leftover offset, excites it.
+            return np.array([self._relay(t_s, target, error, elapsed)])
+        return np.array([self._ultimate_gain(t_s, y, elapsed)])
+
+    def _settle(self, t_s: float, target: float, error: float, elapsed: float) -> float:
+        """Settling at the operating point (a gentle P); the test starts after `settle_s`. Returns the command."""
+        c = self.config
+        if elapsed >= c.settle_s:
+            self._start(c.tuning, t_s, f"{c.tuning} test starts")
+        self.last_command = self.linearizer(target + 0.3 * error)
+        return self.last_command
+
+    def _relay(self, t_s: float, target: float, error: float, elapsed: float) -> float:
+        """One relay-test tick: r + d sign(e) with hysteresis; Kc and Tc once an oscillation is found."""
+        c = self.config
+        if error > c.relay_hysteresis:
+            self.relay_sign = 1.0
+        elif error < -c.relay_hysteresis:
+            self.relay_sign = -1.0
+        if elapsed >= c.step_hold_s:
+            found = oscillation(np.array(self.window_t), np.array(self.window_e), c.min_amplitude)
+            if found is not None:
+                period, amplitude, _ = found
+                self._finish(t_s, 4.0 * c.relay_amplitude / (math.pi * amplitude), period)
+        return self.linearizer(target + c.relay_amplitude * self.relay_sign)
+
+    def _ultimate_gain(self, t_s: float, y: float, elapsed: float) -> float:
+        """One ultimate-gain tick: P only around the operating point the level starts from, kicked.
+
+        The gain rises until the error does not decay. The bias is the pressure beyond the
+        linearizer's that holds that point (table friction, the P offset): so the kick, not a
+        leftover offset, excites it.
+        """
         if self.base is None:
             held = self.last_command if self.last_command is not None else self.linearizer(y)
             self.base = (y, held - self.linearizer(y))
@@ -286,9 +302,9 @@ class ZieglerNichols:
         command = self.linearizer(demand) + bias_pa
         self.window_limited.append(self._would_be_limited(demand, command))
         self.last_command = command
-        if elapsed >= c.step_hold_s:
+        if elapsed >= self.config.step_hold_s:
             self._judge_ultimate_gain(t_s)
-        return np.array([command])
+        return command
 
     def _finish(self, t_s: float, kc: float, tc_s: float) -> None:
         self.kc, self.tc_s = kc, tc_s

@@ -91,20 +91,7 @@ def scan(path: Path, keep_messages: bool = False) -> Scan:
     with path.open("rb") as stream:
         try:
             for record in StreamReader(stream, validate_crcs=True, record_size_limit=max(size, 1)).records:
-                if isinstance(record, Schema):
-                    result.schemas[record.id] = record
-                elif isinstance(record, Channel):
-                    result.channels[record.id] = record
-                elif isinstance(record, Message):
-                    result.counts[record.channel_id] += 1
-                    if keep_messages:
-                        result.messages.append(record)
-                elif isinstance(record, Metadata):
-                    result.metadata.append(record)
-                elif isinstance(record, Statistics):
-                    result.statistics = record
-                elif isinstance(record, Footer):
-                    footer = True
+                footer = _take_record(result, record, keep_messages) or footer
         except EndOfFile:
             result.status, result.detail = "truncated", "the file ends inside a record"
         except CRCValidationError as err:
@@ -116,13 +103,35 @@ def scan(path: Path, keep_messages: bool = False) -> Scan:
                 result.status, result.detail = "truncated", "the file ends inside a record"
             else:
                 result.status, result.detail = "damaged", f"unreadable record: {type(err).__name__}: {err}"
+    _check_summary(result, footer)
+    return result
+
+
+def _take_record(result: Scan, record: object, keep_messages: bool) -> bool:
+    """File one record into `result`; True for the footer."""
+    if isinstance(record, Schema):
+        result.schemas[record.id] = record
+    elif isinstance(record, Channel):
+        result.channels[record.id] = record
+    elif isinstance(record, Message):
+        result.counts[record.channel_id] += 1
+        if keep_messages:
+            result.messages.append(record)
+    elif isinstance(record, Metadata):
+        result.metadata.append(record)
+    elif isinstance(record, Statistics):
+        result.statistics = record
+    return isinstance(record, Footer)
+
+
+def _check_summary(result: Scan, footer: bool) -> None:
+    """A file read to its end without error is truncated without a footer, damaged if its counts disagree."""
     if result.status == "intact" and not footer:
         result.status, result.detail = "truncated", "no summary and footer"
     if result.status == "intact" and result.statistics is not None:
         stated = dict(result.statistics.channel_message_counts)
         if stated != {cid: n for cid, n in result.counts.items() if n}:
             result.status, result.detail = "damaged", "its summary's message counts differ from its messages"
-    return result
 
 
 def _topics(result: Scan) -> list[tuple[str, str, list, int]]:
@@ -167,8 +176,8 @@ def _write_aside(path: Path, write: Callable[[typing.BinaryIO], None]) -> None:
 def exclusive(bag: Path) -> typing.Iterator[None]:
     """Hold the bag directory's flock: refused (BagError) while a recorder writes it or another repair runs.
 
-    The recorder (BagWriter) holds the same lock while it writes; without it a repair renamed a
-    live recording to `.damaged` under the recorder, and two repairs wrote into one `.repairing`.
+    The recorder (BagWriter) holds the same lock while it writes; without it a repair could rename
+    a live recording to `.damaged` under the recorder, and two repairs write into one `.repairing`.
     """
     try:
         fd = os.open(bag, os.O_RDONLY | os.O_DIRECTORY | os.O_CLOEXEC)
@@ -222,6 +231,30 @@ def _repair(bag: Path) -> dict[str, int]:
             raise StorageError(f"cannot write {bag / 'metadata.yaml'}: {err.strerror or err}") from None
         return counts
 
+    write = _rebuilt_mcap(result, messages, was_repaired)
+    aside = path.with_name(f"{path.name}.repairing")
+    try:
+        _write_aside(aside, write)
+    except OSError as err:
+        raise StorageError(
+            f"cannot write the repaired copy {aside}: {err.strerror or err}; {path.name} is untouched"
+        ) from None
+    _verify_rebuilt(aside, counts, path.name)
+    try:  # before the renames: a full disk fails here, with the original still in place
+        _replace_metadata(bag, path.name, start, end, topics, custom)
+    except OSError as err:
+        aside.unlink()
+        raise StorageError(
+            f"cannot write {bag / 'metadata.yaml'}: {err.strerror or err}; {path.name} is untouched"
+        ) from None
+    path.replace(_free_name(path.with_name(f"{path.name}.damaged")))
+    aside.replace(path)
+    return counts
+
+
+def _rebuilt_mcap(result: Scan, messages: list[Message], was_repaired: bool) -> Callable[[typing.BinaryIO], None]:
+    """What writes the rebuilt MCAP: the scan's schemas, channels and metadata, a repair mark, `messages`."""
+
     def write(stream: typing.BinaryIO) -> None:
         writer = Writer(stream, compression=CompressionType.ZSTD)
         writer.start(profile="ros2", library="pam_rigs bag repair")
@@ -240,28 +273,16 @@ def _repair(bag: Path) -> dict[str, int]:
             )
         writer.finish()
 
-    aside = path.with_name(f"{path.name}.repairing")
-    try:
-        _write_aside(aside, write)
-    except OSError as err:
-        raise StorageError(
-            f"cannot write the repaired copy {aside}: {err.strerror or err}; {path.name} is untouched"
-        ) from None
+    return write
+
+
+def _verify_rebuilt(aside: Path, counts: dict[str, int], name: str) -> None:
+    """The rebuilt file reads back complete with every topic's count; else it is removed (BagError)."""
     check = scan(aside)
     rebuilt = {check.channels[cid].topic: n for cid, n in check.counts.items()}
     if not check.complete or any(rebuilt.get(topic, 0) != n for topic, n in counts.items()):
         aside.unlink()
-        raise BagError(f"the rebuilt file did not verify ({check.status} {check.detail}); {path.name} is untouched")
-    try:  # before the renames: a full disk fails here, with the original still in place
-        _replace_metadata(bag, path.name, start, end, topics, custom)
-    except OSError as err:
-        aside.unlink()
-        raise StorageError(
-            f"cannot write {bag / 'metadata.yaml'}: {err.strerror or err}; {path.name} is untouched"
-        ) from None
-    path.replace(_free_name(path.with_name(f"{path.name}.damaged")))
-    aside.replace(path)
-    return counts
+        raise BagError(f"the rebuilt file did not verify ({check.status} {check.detail}); {name} is untouched")
 
 
 def _replace_metadata(bag: Path, mcap_name: str, start: int, end: int, topics: list, custom: dict) -> None:

@@ -75,51 +75,62 @@ def _field(schema: type, name: str, where: str) -> tuple[Any, dataclasses.Field]
 
 def resolve(names: list[str], schema: type, params: Mapping[str, Any]) -> list[FitParameter]:
     """FitParameters of `names` against the model's parameter schema and the rig's `plant.params`."""
-    resolved: list[FitParameter] = []
-    for raw in names:
-        name = raw.strip()
-        if not name.startswith(PREFIX):
-            raise ConfigError(name, f"--params names parameters under {PREFIX}, e.g. {PREFIX}mass_kg")
-        match = _INDEXED.match(name[len(PREFIX) :])
-        dotted, index = (match["path"], int(match["index"])) if match else (name[len(PREFIX) :], None)
-        path = tuple(dotted.split("."))
-        hint, node_schema, field = None, schema, None
-        for depth, part in enumerate(path):
-            hint, field = _field(node_schema, part, PREFIX + ".".join(path[: depth + 1]))
-            if depth < len(path) - 1:
-                if not dataclasses.is_dataclass(hint):
-                    raise ConfigError(name, f"{part} is a value, not a block")
-                node_schema = typing.cast(type, hint)  # a field's hint is a class, not an instance
-        assert field is not None
-        lower, upper = _bounds(field.metadata)
-        value: Any = params
-        for part in path:
-            if not isinstance(value, Mapping) or part not in value:
-                raise ConfigError(name, "is not set in the rig file (fit only what the rig file holds)")
-            value = value[part]
-        is_table = typing.get_origin(hint) is tuple
-        if dataclasses.is_dataclass(hint):
-            raise ConfigError(name, "is a block; name its fields")
-        if is_table:
-            indices = range(len(value)) if index is None else [index]
-            if index is not None and index >= len(value):
-                raise ConfigError(name, f"index {index} is past the table's {len(value)} entries")
-            base = PREFIX + ".".join(path)
-            resolved += [FitParameter(f"{base}[{i}]", path, i, lower, upper) for i in indices]
-        else:
-            if index is not None:
-                raise ConfigError(name, "is a scalar, not a table")
-            if typing.get_origin(hint) is not None or hint not in (float, int):
-                raise ConfigError(name, f"is not a number ({hint})")
-            if hint is int:
-                raise ConfigError(name, "is an integer; the fit moves real-valued parameters only")
-            resolved.append(FitParameter(name, path, None, lower, upper))
+    resolved = [p for raw in names for p in _resolve_one(raw.strip(), schema, params)]
     seen = set()
     for p in resolved:
         if p.name in seen:
             raise ConfigError(p.name, "is named twice in --params")
         seen.add(p.name)
     return resolved
+
+
+def _resolve_one(name: str, schema: type, params: Mapping[str, Any]) -> list[FitParameter]:
+    """The FitParameters one --params name stands for (a table's every entry for a bare table name)."""
+    if not name.startswith(PREFIX):
+        raise ConfigError(name, f"--params names parameters under {PREFIX}, e.g. {PREFIX}mass_kg")
+    match = _INDEXED.match(name[len(PREFIX) :])
+    dotted, index = (match["path"], int(match["index"])) if match else (name[len(PREFIX) :], None)
+    path = tuple(dotted.split("."))
+    hint, field = _schema_field(schema, name, path)
+    lower, upper = _bounds(field.metadata)
+    value = _rig_value(params, name, path)
+    if dataclasses.is_dataclass(hint):
+        raise ConfigError(name, "is a block; name its fields")
+    if typing.get_origin(hint) is tuple:
+        indices = range(len(value)) if index is None else [index]
+        if index is not None and index >= len(value):
+            raise ConfigError(name, f"index {index} is past the table's {len(value)} entries")
+        base = PREFIX + ".".join(path)
+        return [FitParameter(f"{base}[{i}]", path, i, lower, upper) for i in indices]
+    if index is not None:
+        raise ConfigError(name, "is a scalar, not a table")
+    if typing.get_origin(hint) is not None or hint not in (float, int):
+        raise ConfigError(name, f"is not a number ({hint})")
+    if hint is int:
+        raise ConfigError(name, "is an integer; the fit moves real-valued parameters only")
+    return [FitParameter(name, path, None, lower, upper)]
+
+
+def _schema_field(schema: type, name: str, path: tuple[str, ...]) -> tuple[Any, dataclasses.Field]:
+    """(type hint, field) of `path` in the schema, through nested blocks."""
+    node_schema = schema
+    for depth, part in enumerate(path):
+        hint, field = _field(node_schema, part, PREFIX + ".".join(path[: depth + 1]))
+        if depth < len(path) - 1:
+            if not dataclasses.is_dataclass(hint):
+                raise ConfigError(name, f"{part} is a value, not a block")
+            node_schema = typing.cast(type, hint)  # a field's hint is a class, not an instance
+    return hint, field
+
+
+def _rig_value(params: Mapping[str, Any], name: str, path: tuple[str, ...]) -> Any:
+    """The rig file's value at `path` in `plant.params`; ConfigError if the rig file does not set it."""
+    value: Any = params
+    for part in path:
+        if not isinstance(value, Mapping) or part not in value:
+            raise ConfigError(name, "is not set in the rig file (fit only what the rig file holds)")
+        value = value[part]
+    return value
 
 
 def with_values(plant_section: Mapping[str, Any], fit: list[FitParameter], values: list[float]) -> dict[str, Any]:

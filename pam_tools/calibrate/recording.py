@@ -74,9 +74,55 @@ def load_recording(
     mismatch, a malformed or non-finite message, duplicate or backward state stamps, stamps off the
     rig's control period `period_s` (when given: another rig or rate, missing ticks), or a too-short bag."""
     bag = Path(bag)
+    names = {k: topics.resolve(namespace, k) for k in (topics.STATE, topics.APPLIED, topics.MEASURED)}
+    data = _read_contract_topics(bag, names, need)
+    state_series = data[names[topics.STATE]]
+    where = f"{bag}: {names[topics.STATE]}"
+    states, state_log_ns = state_series.messages, list(state_series.times_ns)
+    recorded_names = list(states[0].name)
+    if recorded_names != list(output_names):
+        raise RecordingError(f"{where} channels {recorded_names} are not the rig's outputs {list(output_names)}")
+    _check_states(states, list(output_names), where)
+    if len(states) < min_ticks:
+        raise RecordingError(f"{bag}: too short, {len(states)} state messages (the fit needs at least {min_ticks})")
+    stamps = [messages.stamp_ns(s.header.stamp) for s in states]
+    realtime = state_log_ns != stamps  # lockstep recorders log the header stamp, realtime ones the arrival
+    warnings = _check_stamps(np.array(stamps, dtype=np.int64), period_s, realtime, where)
+    pressures = {
+        kind: _efforts_at(
+            Aligned(data[names[INPUT_TOPICS[kind]]].messages if data.get(names[INPUT_TOPICS[kind]]) else []),
+            stamps,
+            list(chambers),
+            f"{bag}: {names[INPUT_TOPICS[kind]]}",
+            kind in need,
+        )
+        for kind in INPUTS
+    }
+    applied_series = data.get(names[topics.APPLIED])
+    if realtime and applied_series and applied_series.messages and "applied" in need:
+        pressures["applied"] = _applied_as_received(applied_series, state_log_ns, pressures["applied"])
+    width = len(output_names)
+    return Recording(
+        bag=bag,
+        t_s=(np.array(stamps) - stamps[0]) / messages.NS_PER_S,
+        outputs=np.array([list(s.position) for s in states], dtype=float),
+        velocities=np.array(
+            [list(m.velocity) if len(m.velocity) == width else [np.nan] * width for m in states], dtype=float
+        ),
+        output_names=recorded_names,
+        chambers=list(chambers),
+        applied_pa=pressures["applied"],
+        measured_pa=pressures["measured"],
+        realtime=realtime,
+        warnings=warnings,
+    )
+
+
+def _read_contract_topics(bag: Path, names: Mapping[str, str], need: tuple[str, ...]) -> dict[str, Any]:
+    """The bag's state, applied and measured series (resolved names in `names`): the state and every
+    needed pressure topic present, every one of them JointState; else RecordingError."""
     if not (bag / "metadata.yaml").is_file() and not list(bag.glob("*.mcap")):
         raise RecordingError(f"{bag}: not a rosbag2 directory (no metadata.yaml, no .mcap)")
-    names = {k: topics.resolve(namespace, k) for k in (topics.STATE, topics.APPLIED, topics.MEASURED)}
     try:
         data = read_topics(bag, list(names.values()))
     except Exception as err:  # rosbags raises its own error types for unreadable storage
@@ -95,50 +141,7 @@ def load_recording(
         kind = getattr(series.messages[0], "__msgtype__", "?") if series.messages else topics.JOINT_STATE
         if kind != topics.JOINT_STATE:
             raise RecordingError(f"{bag}: {topic} is {kind}, not {topics.JOINT_STATE}")
-    state_series = data[names[topics.STATE]]
-    where = f"{bag}: {names[topics.STATE]}"
-    states, state_log_ns = state_series.messages, list(state_series.times_ns)
-    recorded_names = list(states[0].name)
-    if recorded_names != list(output_names):
-        raise RecordingError(f"{where} channels {recorded_names} are not the rig's outputs {list(output_names)}")
-    _check_states(states, list(output_names), where)
-    if len(states) < min_ticks:
-        raise RecordingError(f"{bag}: too short, {len(states)} state messages (the fit needs at least {min_ticks})")
-    stamps = [messages.stamp_ns(s.header.stamp) for s in states]
-    realtime = state_log_ns != stamps  # lockstep recorders log the header stamp, realtime ones the arrival
-    warnings = _check_stamps(np.array(stamps, dtype=np.int64), period_s, realtime, where)
-    pressures = {}
-    for kind in INPUTS:
-        input_series = data.get(names[INPUT_TOPICS[kind]])
-        pressures[kind] = _efforts_at(
-            Aligned(input_series.messages if input_series else []),
-            stamps,
-            list(chambers),
-            f"{bag}: {names[INPUT_TOPICS[kind]]}",
-            kind in need,
-        )
-    applied_series = data.get(names[topics.APPLIED])
-    if realtime and applied_series and applied_series.messages and "applied" in need:
-        pressures["applied"] = _applied_as_received(applied_series, state_log_ns, pressures["applied"])
-    outputs = np.array([list(s.position) for s in states], dtype=float)
-    return Recording(
-        bag=bag,
-        t_s=(np.array(stamps) - stamps[0]) / messages.NS_PER_S,
-        outputs=outputs,
-        velocities=np.array(
-            [
-                list(m.velocity) if len(m.velocity) == len(output_names) else [np.nan] * len(output_names)
-                for m in states
-            ],
-            dtype=float,
-        ),
-        output_names=recorded_names,
-        chambers=list(chambers),
-        applied_pa=pressures["applied"],
-        measured_pa=pressures["measured"],
-        realtime=realtime,
-        warnings=warnings,
-    )
+    return data
 
 
 def _at(stamp_ns: int, first_ns: int) -> str:
@@ -261,12 +264,8 @@ def write_inprocess_bag(
     effort (RunResult does not keep it: zeros here). custom_data holds the rig parameters,
     controller and scenario, with `writer: pam_tools.calibrate.recording`.
     """
-    from rosbags.typesys import Stores, get_typestore
-
     from pam_interfaces.rig import rig_section
 
-    store = get_typestore(Stores.ROS2_KILTED)
-    types = store.types
     rig = rig_section(parameters)
     custom = {
         "rig_parameters_json": json.dumps(dict(parameters)),
@@ -275,76 +274,99 @@ def write_inprocess_bag(
         "mode": "lockstep",
         "writer": "pam_tools.calibrate.recording",
     }
-    writer = BagWriter(Path(directory), compression, custom_data=custom)
-    writer.add_metadata("pam_rigs.run", custom)
+    bag = _LockstepBag(BagWriter(Path(directory), compression, custom_data=custom), rig.namespace)
+    bag.writer.add_metadata("pam_rigs.run", custom)
     for entry in topics.GRAPH:
-        writer.add_topic(
+        bag.writer.add_topic(
             topics.resolve(rig.namespace, entry.name),
             entry.msg_type,
             qos_profiles(reliable=True, transient_local=entry.qos == "latched", depth=1000),
         )
+    period_ns = round(rig.timing.period_s * messages.NS_PER_S)
+    bag.put(topics.ACTIVE_CONTROLLER, 0, bag.types[topics.STRING](data=controller), topics.STRING)
+    for k in range(len(result.t_s)):
+        t_ns = k * period_ns
+        if k % rig.timing.clock_every_ticks == 0:
+            bag.put(topics.CLOCK, t_ns, bag.types[topics.CLOCK_TYPE](clock=bag.stamp(t_ns).stamp), topics.CLOCK_TYPE)
+        bag.put_tick(t_ns, result, k, rig.outputs, rig.chambers, controller)
+    bag.writer.close()
+    return Path(directory)
 
-    def put(topic: str, t_ns: int, msg: Any, msg_type: str) -> None:
-        writer.write(topics.resolve(rig.namespace, topic), t_ns, bytes(store.serialize_cdr(msg, msg_type)))
 
-    def stamp(t_ns: int, frame: str = "") -> Any:
-        time = types["builtin_interfaces/msg/Time"](sec=t_ns // messages.NS_PER_S, nanosec=t_ns % messages.NS_PER_S)
-        return types["std_msgs/msg/Header"](stamp=time, frame_id=frame)
+class _LockstepBag:
+    """The recorder's messages of one lockstep tick, serialised as CDR with the log time = header stamp."""
+
+    def __init__(self, writer: BagWriter, namespace: str) -> None:
+        from rosbags.typesys import Stores, get_typestore
+
+        self.writer = writer
+        self.namespace = namespace
+        self.store = get_typestore(Stores.ROS2_KILTED)
+        self.types = self.store.types
+
+    def put(self, topic: str, t_ns: int, msg: Any, msg_type: str) -> None:
+        self.writer.write(topics.resolve(self.namespace, topic), t_ns, bytes(self.store.serialize_cdr(msg, msg_type)))
+
+    def stamp(self, t_ns: int, frame: str = "") -> Any:
+        time = self.types["builtin_interfaces/msg/Time"](
+            sec=t_ns // messages.NS_PER_S, nanosec=t_ns % messages.NS_PER_S
+        )
+        return self.types["std_msgs/msg/Header"](stamp=time, frame_id=frame)
 
     def joint_state(
-        t_ns: int, names: tuple[str, ...], position: Any, velocity: Any, effort: Any, frame: str = ""
+        self, t_ns: int, names: tuple[str, ...], position: Any, velocity: Any, effort: Any, frame: str = ""
     ) -> Any:
-        return types[topics.JOINT_STATE](
-            header=stamp(t_ns, frame),
+        return self.types[topics.JOINT_STATE](
+            header=self.stamp(t_ns, frame),
             name=list(names),
             position=np.asarray(position, dtype=np.float64),
             velocity=np.asarray(velocity, dtype=np.float64),
             effort=np.asarray(effort, dtype=np.float64),
         )
 
-    period_ns = round(rig.timing.period_s * messages.NS_PER_S)
-    zeros, empty = np.zeros(len(rig.outputs)), np.zeros(0)
-    put(topics.ACTIVE_CONTROLLER, 0, types[topics.STRING](data=controller), topics.STRING)
-    for k in range(len(result.t_s)):
-        t_ns = k * period_ns
-        if k % rig.timing.clock_every_ticks == 0:
-            put(topics.CLOCK, t_ns, types[topics.CLOCK_TYPE](clock=stamp(t_ns).stamp), topics.CLOCK_TYPE)
-        put(
+    def put_tick(
+        self,
+        t_ns: int,
+        result: Any,
+        k: int,
+        outputs: tuple[str, ...],
+        chambers: tuple[str, ...],
+        controller: str,
+    ) -> None:
+        """Tick k of `result`: state, measured pressure, reference, setpoint and applied pressure at t_ns."""
+        zeros, empty = np.zeros(len(outputs)), np.zeros(0)
+        joint_state = self.joint_state
+        self.put(
             topics.STATE,
             t_ns,
-            joint_state(t_ns, rig.outputs, result.position[k], result.velocity[k], zeros),
+            joint_state(t_ns, outputs, result.position[k], result.velocity[k], zeros),
             topics.JOINT_STATE,
         )
-        put(
-            topics.MEASURED,
-            t_ns,
-            joint_state(t_ns, rig.chambers, empty, empty, result.pressure_pa[k]),
-            topics.JOINT_STATE,
+        self.put(
+            topics.MEASURED, t_ns, joint_state(t_ns, chambers, empty, empty, result.pressure_pa[k]), topics.JOINT_STATE
         )
-        point = types["trajectory_msgs/msg/JointTrajectoryPoint"](
+        point = self.types["trajectory_msgs/msg/JointTrajectoryPoint"](
             positions=np.asarray(result.reference[k], dtype=np.float64),
             velocities=zeros.copy(),
             accelerations=zeros.copy(),
             effort=np.zeros(0),
-            time_from_start=types["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
+            time_from_start=self.types["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
         )
-        put(
+        self.put(
             topics.REFERENCE,
             t_ns,
-            types[topics.TRAJECTORY](header=stamp(t_ns), joint_names=list(rig.outputs), points=[point]),
+            self.types[topics.TRAJECTORY](header=self.stamp(t_ns), joint_names=list(outputs), points=[point]),
             topics.TRAJECTORY,
         )
-        put(
+        self.put(
             topics.SETPOINT,
             t_ns,
-            joint_state(t_ns, rig.chambers, empty, empty, result.setpoint_pa[k], controller),
+            joint_state(t_ns, chambers, empty, empty, result.setpoint_pa[k], controller),
             topics.JOINT_STATE,
         )
-        put(
+        self.put(
             topics.APPLIED,
             t_ns,
-            joint_state(t_ns, rig.chambers, empty, empty, result.applied_pa[k], controller),
+            joint_state(t_ns, chambers, empty, empty, result.applied_pa[k], controller),
             topics.JOINT_STATE,
         )
-    writer.close()
-    return Path(directory)

@@ -92,10 +92,30 @@ def simulate(
     local minima; short shooting intervals keep it smooth. Recorded noise enters the restarts.
     """
     plant = Plant(plant_section, rig.timing.period_s, rig.timing.integration_step_s)
-    model = plant.model
     layout = LAYOUTS.get(str(plant_section.get("model")))
     inputs = clean_inputs(recording, input_kind)
-    state = np.array(model.initial_state(), dtype=float)
+    plant.state = _initial_state(plant, layout, recording, inputs, initial)
+    if input_kind == "measured" and layout is None:
+        raise RecordingError(
+            f"model {plant_section.get('model')!r} has no state layout: replay it with --input applied"
+        )
+    if restart_every and (layout is None or not layout.velocities):
+        raise RecordingError(f"model {plant_section.get('model')!r} has no state layout: --restart-every needs one")
+    outputs, pressures = _replay_ticks(plant, layout, recording, inputs, input_kind, restart_every)
+    sensors = plant.common.sensors
+    for j, name in enumerate(plant.model.outputs):
+        outputs[:, j] = _delayed(outputs[:, j], sensors.channels.get(name, sensors.position).delay_periods)
+    for i in range(pressures.shape[1]):
+        pressures[:, i] = _delayed(pressures[:, i], sensors.pressure.delay_periods)
+    return Simulated(outputs, pressures)
+
+
+def _initial_state(
+    plant: Plant, layout: StateLayout | None, recording: Recording, inputs: np.ndarray, initial: str
+) -> np.ndarray:
+    """The model's rest state, or with `initial` = recorded and a first sample not at rest, the
+    positions and pressures of that sample (measured pressure if finite, else the first input)."""
+    state = np.array(plant.model.initial_state(), dtype=float)
     if initial == "recorded" and layout is not None and not _at_rest(plant, state, recording):
         for j, index in enumerate(layout.positions):
             if index is not None:
@@ -103,17 +123,23 @@ def simulate(
         pressures0 = recording.measured_pa[0] if np.all(np.isfinite(recording.measured_pa[0])) else inputs[0]
         for i, index in enumerate(layout.pressures):
             state[index] = pressures0[i]
-    plant.state = state
+    return state
+
+
+def _replay_ticks(
+    plant: Plant,
+    layout: StateLayout | None,
+    recording: Recording,
+    inputs: np.ndarray,
+    input_kind: str,
+    restart_every: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(outputs[k, j], chamber pressures[k, i]) of the model before its delays, tick by tick (module docstring)."""
+    model = plant.model
     n = recording.ticks
     outputs = np.empty((n, len(model.outputs)))
     pressures = np.empty((n, len(model.chambers)))
     impose = input_kind == "measured"
-    if impose and layout is None:
-        raise RecordingError(
-            f"model {plant_section.get('model')!r} has no state layout: replay it with --input applied"
-        )
-    if restart_every and (layout is None or not layout.velocities):
-        raise RecordingError(f"model {plant_section.get('model')!r} has no state layout: --restart-every needs one")
     for k in range(n):
         if restart_every and k > 0 and k % restart_every == 0:
             assert layout is not None
@@ -128,12 +154,7 @@ def simulate(
         pressures[k] = model.chamber_pressures(plant.state)
         if k < n - 1:
             plant.advance(inputs[k])
-    sensors = plant.common.sensors
-    for j, name in enumerate(model.outputs):
-        outputs[:, j] = _delayed(outputs[:, j], sensors.channels.get(name, sensors.position).delay_periods)
-    for i in range(pressures.shape[1]):
-        pressures[:, i] = _delayed(pressures[:, i], sensors.pressure.delay_periods)
-    return Simulated(outputs, pressures)
+    return outputs, pressures
 
 
 def _restart(state: np.ndarray, layout: StateLayout, recording: Recording, k: int, input_kind: str) -> None:

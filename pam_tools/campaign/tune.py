@@ -125,51 +125,24 @@ def tune(campaign: Campaign, out: Path, engine: Any, trials: int | None = None, 
     study = optuna.create_study(
         direction="minimize", sampler=optuna.samplers.TPESampler(seed=config.seed, constant_liar=True)
     )
-    params = campaign.rig_parameters[config.rig]
-    owner: dict[Any, int] = {}
-    asked: dict[int, tuple[Any, dict[str, float]]] = {}
-    rows: dict[int, list[dict[str, Any]]] = defaultdict(list)
-    values: dict[int, float] = {}
-    completed = engine.as_completed([])
+    batches = _TrialBatches(study, engine, runs, campaign.rig_parameters[config.rig], config)
     table = TableWriter(out / "results.csv")
-
-    def launch() -> None:
-        trial = study.ask()
-        gains = {k: trial.suggest_float(k, g.low, g.high, log=g.log) for k, g in config.gains.items()}
-        asked[trial.number] = (trial, gains)
-        for run in runs:
-            future = engine.submit(execute, with_gains(run, trial.number, config.controller, gains), params)
-            owner[future] = trial.number
-            completed.add(future)
-
     for _ in range(parallel):
-        launch()
+        batches.launch()
     try:
-        for future in completed:
-            number = owner.pop(future)
-            row = future.result()
-            table.append(row)
-            rows[number].append(row)
-            if len(rows[number]) < len(runs):
+        for future in batches.completed:
+            value = batches.take(future, table)
+            if value is None:
                 continue
-            trial, _ = asked[number]
-            values[number] = objective_value(rows[number], config.objective)
-            if math.isfinite(values[number]):
-                study.tell(trial, values[number])
-            else:
-                study.tell(trial, state=optuna.trial.TrialState.FAIL)
             if progress:
-                best = min((v for v in values.values() if math.isfinite(v)), default=math.nan)
-                sys.stderr.write(f"tune: trial {len(values)}/{total} objective {values[number]:.5g}  best {best:.5g}\n")
-            if len(asked) < total:
-                launch()
+                best = min((v for v in batches.values.values() if math.isfinite(v)), default=math.nan)
+                sys.stderr.write(f"tune: trial {len(batches.values)}/{total} objective {value:.5g}  best {best:.5g}\n")
+            if len(batches.asked) < total:
+                batches.launch()
     finally:
         table.close()
-    with (out / "trials.csv").open("w", newline="") as stream:
-        writer = csv.writer(stream)
-        writer.writerow(["trial", *config.gains, "objective"])
-        for number in sorted(values):
-            writer.writerow([number, *(repr(asked[number][1][k]) for k in config.gains), repr(values[number])])
+    values = batches.values
+    _write_trials(out / "trials.csv", config, values, batches.asked)
     plot_history(
         [values[n] for n in sorted(values)],
         out / "history.png",
@@ -180,3 +153,61 @@ def tune(campaign: Campaign, out: Path, engine: Any, trials: int | None = None, 
     block = best_block(campaign, config, study.best_params, study.best_value, len(values))
     (out / "best_controller.yaml").write_text(block)
     return block
+
+
+class _TrialBatches:
+    """The study's trials on the engine: each asked trial's runs submitted as futures, its rows
+    gathered as they finish, its objective told to the study once its last run is in."""
+
+    def __init__(self, study: Any, engine: Any, runs: list[RunSpec], params: Any, config: Tune) -> None:
+        self.study = study
+        self.engine = engine
+        self.runs = runs
+        self.params = params
+        self.config = config
+        self.owner: dict[Any, int] = {}  # future -> trial number
+        self.asked: dict[int, tuple[Any, dict[str, float]]] = {}  # trial number -> (trial, gains)
+        self.rows: dict[int, list[dict[str, Any]]] = defaultdict(list)
+        self.values: dict[int, float] = {}  # trial number -> objective, once told
+        self.completed = engine.as_completed([])
+
+    def launch(self) -> None:
+        """Ask the next trial and submit its runs with its gains."""
+        trial = self.study.ask()
+        gains = {k: trial.suggest_float(k, g.low, g.high, log=g.log) for k, g in self.config.gains.items()}
+        self.asked[trial.number] = (trial, gains)
+        for run in self.runs:
+            future = self.engine.submit(
+                execute, with_gains(run, trial.number, self.config.controller, gains), self.params
+            )
+            self.owner[future] = trial.number
+            self.completed.add(future)
+
+    def take(self, future: Any, table: TableWriter) -> float | None:
+        """A finished run's row into `table` and its trial; the trial's objective once that was its last run."""
+        number = self.owner.pop(future)
+        row = future.result()
+        table.append(row)
+        self.rows[number].append(row)
+        if len(self.rows[number]) < len(self.runs):
+            return None
+        import optuna
+
+        trial, _ = self.asked[number]
+        value = self.values[number] = objective_value(self.rows[number], self.config.objective)
+        if math.isfinite(value):
+            self.study.tell(trial, value)
+        else:
+            self.study.tell(trial, state=optuna.trial.TrialState.FAIL)
+        return value
+
+
+def _write_trials(
+    path: Path, config: Tune, values: dict[int, float], asked: dict[int, tuple[Any, dict[str, float]]]
+) -> None:
+    """trials.csv: one row per told trial, its gains and objective (repr: exact floats)."""
+    with path.open("w", newline="") as stream:
+        writer = csv.writer(stream)
+        writer.writerow(["trial", *config.gains, "objective"])
+        for number in sorted(values):
+            writer.writerow([number, *(repr(asked[number][1][k]) for k in config.gains), repr(values[number])])

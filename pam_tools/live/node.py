@@ -47,6 +47,7 @@ from foxglove.websocket import (
     ServiceRequest,
     ServiceSchema,
     StatusLevel,
+    WebSocketServer,
 )
 from rclpy.client import Client
 from rclpy.node import Node
@@ -121,16 +122,7 @@ class LiveNode(Node):
         self.controllers = sorted(parameters.get("controllers", {}))
         self.lockstep = self.rig.timing.lockstep
         ns = self.rig.namespace
-        host = str(parameter(self, "live.host", "127.0.0.1"))
-        port = int(parameter(self, "live.port", 8765))
-        rate_hz = float(parameter(self, "live.signals_rate_hz", 30.0))
-        self.hold_for_client_s = float(parameter(self, "live.hold_for_client_s", 0.0))
-        if not 0 <= port <= 65535:
-            raise ConfigError("live.port", f"must be 0-65535, got {port}")
-        if not (math.isfinite(rate_hz) and 0 < rate_hz <= 1000):
-            raise ConfigError("live.signals_rate_hz", f"must be in (0, 1000] Hz, got {rate_hz}")
-        if not (math.isfinite(self.hold_for_client_s) and 0 <= self.hold_for_client_s <= 3600):
-            raise ConfigError("live.hold_for_client_s", f"must be 0-3600 s, got {self.hold_for_client_s}")
+        host, port, rate_hz = self._server_parameters()
         self.names = {
             t: topics.resolve(ns, t)
             for t in (topics.STATE, topics.REFERENCE, topics.SETPOINT, topics.APPLIED, topics.MEASURED)
@@ -154,17 +146,7 @@ class LiveNode(Node):
         self.in_run = "live" in parameter(self, "graph.roles", list(topics.ROLES))
         if self.hold_for_client_s > 0 and not self.in_run:
             raise ConfigError("live.hold_for_client_s", "needs a run that waits for live (graph.roles with live)")
-        self._forwarded: dict[str, tuple[Any, Any, Any]] = {}  # contract topic -> (forwarded, channel, QoS kind)
-        self._needs: dict[str, tuple[str, ...]] = {}  # Foxglove channel -> contract topics it is made of
-        for forwarded, entry in zip(forwarded_topics(ns), topics.GRAPH, strict=True):
-            schema = foxglove.Schema(
-                name=forwarded.msg_type, encoding="ros2msg", data=message_definition(forwarded.msg_type).encode()
-            )
-            channel = foxglove.Channel(forwarded.name, schema=schema, message_encoding="cdr", context=self.fox_context)
-            self._forwarded[entry.name] = (forwarded, channel, entry.qos)
-            self._needs[forwarded.name] = (entry.name,)
-        self._needs[topics.resolve(ns, SIGNALS)] = tuple(self.names)
-        self._needs[topics.resolve(ns, DIAGNOSTICS)] = (topics.DIAGNOSTICS,)
+        self._make_forwarded_channels(ns)
         self._watchers: Counter[str] = Counter()  # contract topic -> client subscriptions that need it
         self._watchers_changed = False
         self.started = False  # every role of the run said graph_ready: new readers cannot upset its barrier
@@ -181,7 +163,44 @@ class LiveNode(Node):
         self.diagnostics_channel = foxglove.Channel(
             topics.resolve(ns, DIAGNOSTICS), schema=diagnostics_schema(), context=self.fox_context
         )
+        self.server = self._start_server(host, port, self._operator_services(ns))
+        self.port = self.server.port
+        self._start_timers(rate_hz)
+        self.get_logger().info(
+            f"Foxglove WebSocket on ws://{host}:{self.port} ({len(self._forwarded)} topics, "
+            f"{'a role of the run: subscribed to all' if self.in_run else 'subscribing to what clients watch'})"
+        )
 
+    def _server_parameters(self) -> tuple[str, int, float]:
+        """(host, port, signals rate in Hz) of the `live.*` parameters, checked; sets `hold_for_client_s`."""
+        host = str(parameter(self, "live.host", "127.0.0.1"))
+        port = int(parameter(self, "live.port", 8765))
+        rate_hz = float(parameter(self, "live.signals_rate_hz", 30.0))
+        self.hold_for_client_s = float(parameter(self, "live.hold_for_client_s", 0.0))
+        if not 0 <= port <= 65535:
+            raise ConfigError("live.port", f"must be 0-65535, got {port}")
+        if not (math.isfinite(rate_hz) and 0 < rate_hz <= 1000):
+            raise ConfigError("live.signals_rate_hz", f"must be in (0, 1000] Hz, got {rate_hz}")
+        if not (math.isfinite(self.hold_for_client_s) and 0 <= self.hold_for_client_s <= 3600):
+            raise ConfigError("live.hold_for_client_s", f"must be 0-3600 s, got {self.hold_for_client_s}")
+        return host, port, rate_hz
+
+    def _make_forwarded_channels(self, ns: str) -> None:
+        """One CDR channel per contract topic, and which contract topics each Foxglove channel is made of."""
+        self._forwarded: dict[str, tuple[Any, Any, Any]] = {}  # contract topic -> (forwarded, channel, QoS kind)
+        self._needs: dict[str, tuple[str, ...]] = {}  # Foxglove channel -> contract topics it is made of
+        for forwarded, entry in zip(forwarded_topics(ns), topics.GRAPH, strict=True):
+            schema = foxglove.Schema(
+                name=forwarded.msg_type, encoding="ros2msg", data=message_definition(forwarded.msg_type).encode()
+            )
+            channel = foxglove.Channel(forwarded.name, schema=schema, message_encoding="cdr", context=self.fox_context)
+            self._forwarded[entry.name] = (forwarded, channel, entry.qos)
+            self._needs[forwarded.name] = (entry.name,)
+        self._needs[topics.resolve(ns, SIGNALS)] = tuple(self.names)
+        self._needs[topics.resolve(ns, DIAGNOSTICS)] = (topics.DIAGNOSTICS,)
+
+    def _operator_services(self, ns: str) -> list[Service]:
+        """The operator topics' publishers and the regulator's Trigger clients; the Foxglove services that use them."""
         self.operator_pubs = {
             topic: self.create_publisher(_OPERATOR_TYPES[topic], topics.resolve(ns, topic), qos("stream"))
             for topic in OPERATOR_TOPICS
@@ -191,13 +210,16 @@ class LiveNode(Node):
         self.release_client: TriggerClient = self.create_client(
             Trigger, topics.resolve(ns, topics.RELEASE_STOP_SERVICE)
         )
-        services = [
+        return [
             Service(topics.resolve(ns, topics.RESET_SERVICE), schema=_trigger_schema(), handler=self.on_reset),
             Service(topics.resolve(ns, topics.RELEASE_STOP_SERVICE), schema=_trigger_schema(), handler=self.on_release),
             Service(topics.resolve(ns, ESTOP_SERVICE), schema=_trigger_schema(), handler=self.on_estop),
         ]
+
+    def _start_server(self, host: str, port: int, services: list[Service]) -> WebSocketServer:
+        """The Foxglove WebSocket server; ConfigError (live.port) where it cannot bind."""
         try:
-            self.server = foxglove.start_server(
+            return foxglove.start_server(
                 name=f"pam-rigs {self.rig.name}",
                 host=host,
                 port=port,
@@ -209,7 +231,9 @@ class LiveNode(Node):
             )
         except Exception as err:  # the sdk raises its own error type for a port in use or a bad host
             raise ConfigError("live.port", f"cannot serve on {host}:{port}: {err}") from None
-        self.port = self.server.port
+
+    def _start_timers(self, rate_hz: float) -> None:
+        """Drain and signals timers (cancelled until a reader exists outside a run), the watcher and join timers."""
         self.drain_timer = wall_timer(self, DRAIN_PERIOD_S, self.drain)
         self.signals_timer = wall_timer(self, 1.0 / rate_hz, self.publish_signals)
         if not self.in_run:  # no reader yet: no wake-ups either (each costs the executor about 0.3 ms)
@@ -219,10 +243,6 @@ class LiveNode(Node):
         self.barrier: GraphBarrier | None = None
         self._hold_started = time.monotonic()
         self._hold_timer = wall_timer(self, 0.05, self._maybe_join_graph)
-        self.get_logger().info(
-            f"Foxglove WebSocket on ws://{host}:{self.port} ({len(self._forwarded)} topics, "
-            f"{'a role of the run: subscribed to all' if self.in_run else 'subscribing to what clients watch'})"
-        )
 
     def _maybe_join_graph(self) -> None:
         """Say graph_ready (so the plant may start) once matched; with a hold, once a client watches too."""

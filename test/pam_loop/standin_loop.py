@@ -34,7 +34,7 @@ class Expiration:
         self.physical_channel, self.expiration_state, self.output_type = physical_channel, expiration_state, output_type
 
 
-def main() -> None:
+def parse_args() -> argparse.Namespace:
     parser = argparse.ArgumentParser()
     parser.add_argument("--lifeline", required=True)
     parser.add_argument("--rate", type=float, default=1000.0)
@@ -51,39 +51,65 @@ def main() -> None:
     parser.add_argument("--finish-at", type=int, default=-1)
     parser.add_argument("--fifo", type=int, default=50, help="SCHED_FIFO priority of the loop (0 = normal)")
     parser.add_argument("--max-s", type=float, default=20.0)
-    args = parser.parse_args()
+    return parser.parse_args()
+
+
+def open_device(args: argparse.Namespace, stale: float) -> tuple[FakeDaqDevice | None, FakeWatchdogTask | None]:
+    """With `--output fake_daq`: the fake device at its safe values, and with `--watchdog` its armed watchdog."""
+    if args.output != "fake_daq":
+        return None, None
+    device = FakeDaqDevice.create(Path(args.device), [f"Dev1/{c}" for c in CHANNELS])
+    device.write_ao(SAFE)
+    if not args.watchdog:
+        return device, None
+    watchdog = FakeWatchdogTask(device, timeout=stale)
+    watchdog.cfg_watchdog_ao_expir_states(
+        [Expiration(f"Dev1/{c}", v, AO_VOLTAGE) for c, v in zip(CHANNELS, SAFE, strict=True)]
+    )
+    watchdog.start()
+    return device, watchdog
+
+
+def guard(args: argparse.Namespace, period: float, stale: float, with_device: bool) -> int:
+    """The guard's pid (0 with `--no-guard`)."""
+    if args.no_guard:
+        return 0
+    spec = GuardSpec(
+        lifeline=args.lifeline,
+        loop_pid=os.getpid(),
+        trip_after_s=stale,
+        poll_s=args.poll * period,
+        output=args.output,
+        report=args.report,
+        device=args.device,
+        device_name="Dev1",
+        channels=CHANNELS if with_device else (),
+        safe_volts=SAFE if with_device else (),
+        grace_s=args.grace,
+    )
+    return start_guard(spec).pid
+
+
+def finish(lifeline: Lifeline, device: FakeDaqDevice | None, watchdog: FakeWatchdogTask | None) -> None:
+    """The loop's own last outputs, then `finish()`; exit 0."""
+    if device is not None:
+        device.write_ao(FINAL)
+    lifeline.write_outputs(FINAL)
+    if watchdog is not None:
+        watchdog.close()
+    lifeline.finish()
+    sys.exit(0)
+
+
+def main() -> None:
+    args = parse_args()
     period = 1.0 / args.rate
     if args.fifo > 0:  # as the realtime loop runs: a normal-priority loop on a busy box is late by periods
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.fifo))
     stale = 2 * period
     lifeline = Lifeline.create(Path(args.lifeline), len(SAFE), SAFE, stale)
-    device = watchdog = None
-    if args.output == "fake_daq":
-        device = FakeDaqDevice.create(Path(args.device), [f"Dev1/{c}" for c in CHANNELS])
-        device.write_ao(SAFE)
-        if args.watchdog:
-            watchdog = FakeWatchdogTask(device, timeout=stale)
-            watchdog.cfg_watchdog_ao_expir_states(
-                [Expiration(f"Dev1/{c}", v, AO_VOLTAGE) for c, v in zip(CHANNELS, SAFE, strict=True)]
-            )
-            watchdog.start()
-    guard_pid = 0
-    if not args.no_guard:
-        spec = GuardSpec(
-            lifeline=args.lifeline,
-            loop_pid=os.getpid(),
-            trip_after_s=stale,
-            poll_s=args.poll * period,
-            output=args.output,
-            report=args.report,
-            device=args.device,
-            device_name="Dev1",
-            channels=CHANNELS if device else (),
-            safe_volts=SAFE if device else (),
-            grace_s=args.grace,
-        )
-        guard_pid = start_guard(spec).pid
-    print(f"ready {guard_pid}", flush=True)
+    device, watchdog = open_device(args, stale)
+    print(f"ready {guard(args, period, stale, device is not None)}", flush=True)
     deadline = time.monotonic()
     end = deadline + args.max_s
     tick = 0
@@ -96,13 +122,7 @@ def main() -> None:
         if tick == args.segfault_at:
             ctypes.string_at(0)  # SIGSEGV, as a crash in a C extension
         if tick == args.finish_at:
-            if device is not None:
-                device.write_ao(FINAL)
-            lifeline.write_outputs(FINAL)
-            if watchdog is not None:
-                watchdog.close()
-            lifeline.finish()
-            sys.exit(0)
+            finish(lifeline, device, watchdog)
         if device is not None:
             try:
                 device.write_ao(RUNNING)
