@@ -24,6 +24,9 @@ invariant LQR terminal set is posed"; here W is the LQR cost-to-go bound of `ter
 0-90 mm range infeasible).
 A switching sequence (j_0, ..., j_(N-1)) is one QP (one mpQP offline); the law is the
 sequence of least cost among the feasible ones (the PWA CFTOC by enumeration, Borrelli 2003).
+
+Long because: the PWA model (Eq. 9-16), the condensed CFTOC (Eq. 17) and the explicit table built
+from it are one derivation that reads top to bottom; each step is its own function.
 """
 
 from __future__ import annotations

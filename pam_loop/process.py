@@ -25,6 +25,10 @@ Run time `t` is the tick count times the period (the clock of the laws, the refe
 and the regulator's watchdog), so the plant simulation, which advances one period per tick, runs the
 numbers of the in-process loop whatever the scheduler does; the stamps of the messages are the
 samples' wall times, and a sample more than 1.5 periods after the one before is a missed deadline.
+
+Long because: `LoopProcess` owns the start and stop order of the loop thread, the publishing thread,
+the guard and the nodes (start, run, fault, close), which must be read together; the tick itself is
+`pam_loop.cycle`.
 """
 
 from __future__ import annotations

@@ -17,6 +17,9 @@ command is at the safe pressure (2 periods after the last command was applied); 
 `PUBLISHER_CHECK_PERIOD_S` (wall, a timer of the data loop: a graph query, never per message) it checks who publishes on
 pressure/applied: any publisher other than the run's regulator node puts the source at the
 safe pressure, is reported on /diagnostics and the log, and ends the run non-zero (exit 3).
+
+Long because: one node whose lockstep handshake, realtime timer, stale watch and publisher check
+share the plant's state; the dynamics are in `pam_sim.plant`.
 """
 
 from __future__ import annotations

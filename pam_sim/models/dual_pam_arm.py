@@ -23,6 +23,9 @@ damping >= 0 (Eq. 31's dp0 = -0.87 would give negative damping near 0 bar). Read
 law would pull 143 N unpressurised. Values Eq. 31 leaves out: r = 0.05 m (it makes both
 targets of the scenario satisfy Eq. 2 exactly), I1 = m1 L1^2 / 3, I2 = m2 L2^2 / 12
 (slender rods). State vector: [theta1, theta2, theta1', theta2', p1 Pa, p2 Pa].
+
+Long because: one model, whose geometry, dynamics, muscle law, compiled-kernel constants and
+linearisation share its parameters and the state layout above.
 """
 
 from __future__ import annotations

@@ -16,6 +16,9 @@ metadata.yaml is written the same way. On any error (a full disk) the partial ou
 removed, the original stays as it was and the exit code is 1. A chunk cut off mid-write is
 lost: at most the recorder's flush period (0.5 s by default). A complete MCAP is not
 rewritten (only a missing metadata.yaml is).
+
+Long because: scan, info, verify and repair are one reading of an MCAP's integrity (intact,
+truncated, damaged) that must agree across the four.
 """
 
 from __future__ import annotations

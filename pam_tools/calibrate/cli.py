@@ -13,6 +13,7 @@ bag, parameters the bags cannot tell apart) ends with one line naming it, exit c
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import math
 import sys
 import tempfile
@@ -111,18 +112,32 @@ def run_fit(args: argparse.Namespace) -> int:
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(report.overlay_document(changed, result, args.rig, [str(b) for b in args.bags], flat))
     if args.rig_out:
-        document = yaml.safe_load(Path(args.rig).read_text())
-        target = document["/**"]["ros__parameters"] if "/**" in document else document
-        for parameter, value in zip(fit_params, result.values, strict=True):
-            parameter.set(target["plant"]["params"], float(value))
-        args.rig_out.write_text(
-            f"# {args.rig} with the parameters fitted by pam-identify (see {out}).\n"
-            + yaml.safe_dump(document, sort_keys=False)
-        )
+        _write_fitted_rig(args, fit_params, result.values, out)
+    check = dataclasses.replace(problem, recordings=validation) if args.validate else None
+    text = _fit_report(args, problem, check, result, out)
+    print(text, end="")
+    return 0
+
+
+def _write_fitted_rig(args: argparse.Namespace, fit_params: list[Any], values: Any, out: Path) -> None:
+    """--rig-out: the rig file with the fitted values in `plant.params` (its comments are not kept)."""
+    document = yaml.safe_load(Path(args.rig).read_text())
+    target = document["/**"]["ros__parameters"] if "/**" in document else document
+    for parameter, value in zip(fit_params, values, strict=True):
+        parameter.set(target["plant"]["params"], float(value))
+    args.rig_out.write_text(
+        f"# {args.rig} with the parameters fitted by pam-identify (see {out}).\n"
+        + yaml.safe_dump(document, sort_keys=False)
+    )
+
+
+def _fit_report(args: argparse.Namespace, problem: Problem, check: Problem | None, result: Any, out: Path) -> str:
+    """fit.md (written into the report directory with the plots): parameters, correlation, quality per bag."""
     report_dir = args.report or out.with_name(out.stem + "_report")
     plots = report.plot_bags(problem, result.values, report_dir, "fit")
+    recordings = problem.recordings
     sections = [
-        f"# pam-identify fit: {rig.name}",
+        f"# pam-identify fit: {problem.rig.name}",
         "",
         f"{len(recordings)} bag(s), {sum(r.ticks for r in recordings)} ticks, input {args.input}, loss "
         f"{args.loss}; {result.evaluations} model evaluations (plus finite differences); {result.message}",
@@ -137,18 +152,7 @@ def run_fit(args: argparse.Namespace) -> int:
         "",
         report.quality_table(report.bag_quality(problem, result.values)),
     ]
-    if args.validate:
-        check = Problem(
-            rig,
-            plant_section,
-            fit_params,
-            validation,
-            args.input,
-            args.initial,
-            args.loss,
-            args.f_scale,
-            restart,
-        )
+    if check is not None:
         plots += report.plot_bags(check, result.values, report_dir, "validate")
         sections += [
             "",
@@ -156,15 +160,14 @@ def run_fit(args: argparse.Namespace) -> int:
             "",
             report.quality_table(report.bag_quality(check, result.values)),
         ]
-    warnings = [w for r in problem.recordings + (check.recordings if args.validate else []) for w in r.warnings]
+    warnings = [w for r in problem.recordings + (check.recordings if check is not None else []) for w in r.warnings]
     warnings += result.warnings
     if warnings:
         sections += ["", *(f"warning: {w}" for w in warnings)]
     sections += ["", f"overlay: {out}", *(f"plot: {p}" for p in plots)]
     text = "\n".join(sections) + "\n"
     (report_dir / "fit.md").write_text(text)
-    print(text, end="")
-    return 0
+    return text
 
 
 def run_excite(args: argparse.Namespace) -> int:

@@ -21,7 +21,7 @@ import foxglove.layouts as fl
 
 from pam_interfaces import topics
 from pam_interfaces.display_units import PRESSURE, display_unit
-from pam_interfaces.rig import read_rig_file, rig_section
+from pam_interfaces.rig import RigConfig, read_rig_file, rig_section
 from pam_tools.live.node import ESTOP_SERVICE
 from pam_tools.live.view import DIAGNOSTICS, SIGNALS
 
@@ -66,9 +66,23 @@ def _column(*panels: Any) -> fl.SplitContainer:
 def rig_layout(params: dict[str, Any], rig_file: str) -> fl.Layout:
     """The layout of one rig: its outputs, chambers, controllers and namespace."""
     rig = rig_section(params)
+    diagnostics = topics.resolve(rig.namespace, DIAGNOSTICS)
+    return fl.Layout(
+        content=fl.TabContainer(
+            tabs=[
+                fl.TabItem(title="Tracking", content=_tracking_tab(rig, diagnostics)),
+                fl.TabItem(title="Regulator", content=_regulator_tab(diagnostics)),
+                fl.TabItem(title="Operator", content=_operator_tab(rig, sorted(params.get("controllers", {})))),
+            ]
+        ),
+        variables={"rig_file": rig_file},
+    )
+
+
+def _tracking_tab(rig: RigConfig, diagnostics: str) -> fl.SplitContainer:
+    """Each output against its reference, the main output's error, the pressures, the active controller."""
     ns = rig.namespace
     signals = topics.resolve(ns, SIGNALS)
-    diagnostics = topics.resolve(ns, DIAGNOSTICS)
     outputs = []
     for name in rig.outputs:
         unit = display_unit(name).unit
@@ -99,7 +113,16 @@ def rig_layout(params: dict[str, Any], rig_file: str) -> fl.Layout:
         title="active controller",
         config=fl.RawMessagesConfig(topic_path=f"{topics.resolve(ns, topics.ACTIVE_CONTROLLER)}.data", font_size=18),
     )
-    state_light = fl.IndicatorPanel(
+    return _column(
+        _row(*outputs[:2]) if len(outputs) > 1 else outputs[0],
+        _row(error, pressures),
+        _row(active, _regulator_light(diagnostics)),
+    )
+
+
+def _regulator_light(diagnostics: str) -> fl.IndicatorPanel:
+    """The regulator's /diagnostics level as a coloured light: ok, failing safe, latched safe."""
+    return fl.IndicatorPanel(
         title="regulator",
         config=fl.IndicatorConfig(
             path=f"{diagnostics}.regulator.level",
@@ -113,9 +136,10 @@ def rig_layout(params: dict[str, Any], rig_file: str) -> fl.Layout:
             ],
         ),
     )
-    tracking = _column(
-        _row(*outputs[:2]) if len(outputs) > 1 else outputs[0], _row(error, pressures), _row(active, state_light)
-    )
+
+
+def _regulator_tab(diagnostics: str) -> fl.SplitContainer:
+    """The regulator's counters and latency, the /diagnostics summary."""
     counters = _plot("regulator counters", "count", [(f"{diagnostics}.regulator.{k}", k) for k in REGULATOR_COUNTERS])
     latency = _plot(
         "sensor-to-command latency (realtime, ms)",
@@ -125,28 +149,23 @@ def rig_layout(params: dict[str, Any], rig_file: str) -> fl.Layout:
     summary = fl.DiagnosticsSummaryPanel(
         title="/diagnostics", config=fl.DiagnosticsSummaryConfig(topic_to_render=topics.DIAGNOSTICS, sort_by_level=True)
     )
-    regulator = _column(_row(counters, latency), summary)
-    default = rig.defaults.controller
+    return _column(_row(counters, latency), summary)
+
+
+def _operator_tab(rig: RigConfig, controllers: list[str]) -> fl.SplitContainer:
+    """Emergency stop (service and topic), controller selection, release of the service stop, reset."""
+    ns = rig.namespace
     select = fl.PublishPanel(
-        title=f"select controller ({', '.join(sorted(params.get('controllers', {})))})",
+        title=f"select controller ({', '.join(controllers)})",
         config=fl.PublishConfig(
             topic_name=topics.resolve(ns, topics.SELECT_CONTROLLER),
             datatype=topics.STRING,
             button_text="select",
-            value=json.dumps({"data": default}),
+            value=json.dumps({"data": rig.defaults.controller}),
             advanced_view=True,
         ),
     )
-    estop = fl.ServiceCallPanel(
-        title="EMERGENCY STOP",
-        config=fl.ServiceCallConfig(
-            service_name=topics.resolve(ns, ESTOP_SERVICE),
-            request_payload="{}",
-            button_text="EMERGENCY STOP",
-            button_color="#c62828",
-            timeout_seconds=5,
-        ),
-    )
+    estop = _service_button("EMERGENCY STOP", topics.resolve(ns, ESTOP_SERVICE), "EMERGENCY STOP", "#c62828")
     estop_topic = fl.PublishPanel(
         title="emergency stop (topic)",
         config=fl.PublishConfig(
@@ -158,34 +177,20 @@ def rig_layout(params: dict[str, Any], rig_file: str) -> fl.Layout:
             advanced_view=False,
         ),
     )
-    reset = fl.ServiceCallPanel(
-        title="reset (leave the latched safe state)",
-        config=fl.ServiceCallConfig(
-            service_name=topics.resolve(ns, topics.RESET_SERVICE),
-            request_payload="{}",
-            button_text="reset",
-            timeout_seconds=5,
-        ),
+    reset = _service_button("reset (leave the latched safe state)", topics.resolve(ns, topics.RESET_SERVICE), "reset")
+    release = _service_button(
+        "release the service stop (then reset)", topics.resolve(ns, topics.RELEASE_STOP_SERVICE), "release"
     )
-    release = fl.ServiceCallPanel(
-        title="release the service stop (then reset)",
+    return _column(_row(estop, estop_topic), _row(select, release, reset))
+
+
+def _service_button(title: str, service: str, button: str, color: str | None = None) -> fl.ServiceCallPanel:
+    """A Trigger service call with an empty request, 5 s timeout."""
+    return fl.ServiceCallPanel(
+        title=title,
         config=fl.ServiceCallConfig(
-            service_name=topics.resolve(ns, topics.RELEASE_STOP_SERVICE),
-            request_payload="{}",
-            button_text="release",
-            timeout_seconds=5,
+            service_name=service, request_payload="{}", button_text=button, button_color=color, timeout_seconds=5
         ),
-    )
-    operator = _column(_row(estop, estop_topic), _row(select, release, reset))
-    return fl.Layout(
-        content=fl.TabContainer(
-            tabs=[
-                fl.TabItem(title="Tracking", content=tracking),
-                fl.TabItem(title="Regulator", content=regulator),
-                fl.TabItem(title="Operator", content=operator),
-            ]
-        ),
-        variables={"rig_file": rig_file},
     )
 
 

@@ -22,6 +22,9 @@ forwarded to the regulator's services (the e-stop to the `emergency_stop` topic,
 the acknowledgement, where the regulator offers no such service; a service stop needs
 release_stop before reset). It binds to 127.0.0.1 unless told otherwise: anyone
 who reaches the port can stop the rig.
+
+Long because: one node, whose Foxglove server threads and ROS readers share its state under one
+lock; the pure parts (schemas, checks, units) are in `pam_tools.live.view`.
 """
 
 from __future__ import annotations

@@ -6,6 +6,9 @@ Validates the whole rig YAML first (nothing starts on a bad file), starts record
 regulator, reference, controller and plant_sim, shows progress on a terminal, stops
 everything in order when the plant completes, then reads the bag back and prints the
 metrics; the bag, logs, metrics.json/.md and plot.png stay in <dir>.
+
+Long because: half of it is pam-run's option list with its help text (what `pam-run --help`
+prints).
 """
 
 from __future__ import annotations
@@ -35,8 +38,8 @@ from pam_tools.run.rate_check import CHECK_SECONDS, LEVERS, RateCheckError, avai
 from pam_tools.run.supervise import report_failure, run_processes
 from pam_tools.run.transport import CHOICES, DEFAULT_TRANSPORT, auto_note, socket_buffer_warning
 
-# The parts of pam-run live in: run_plan (args -> RunPlan, no process), run_directory (lock,
-# run files), supervise (start, watch, stop the nodes), run_progress (progress line, summary).
+# The parts of pam-run live in: plan (args -> RunPlan, no process), directory (lock, run files),
+# supervise (start, watch, stop the nodes), progress (progress line, summary).
 # Names the tests and tools import from here:
 __all__ = ["LOCK_NAME", "RosParamDumper", "claim_run_directory", "main", "parse_args", "run_graph", "validate"]
 
@@ -230,6 +233,14 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         epilog=describe_known(),
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    _add_what_to_run(parser)
+    _add_how_to_run(parser)
+    _add_checks(parser)
+    return parser.parse_args(argv)
+
+
+def _add_what_to_run(parser: argparse.ArgumentParser) -> None:
+    """The rig file, the controllers, scenario and duration, the plant and parameter overrides."""
     parser.add_argument("rig", type=Path, help="rig YAML (a ROS 2 parameter file), e.g. config/single_pam.yaml")
     parser.add_argument("--controller", help="controller block of the rig YAML (default: rig.defaults.controller)")
     parser.add_argument("--scenario", help="scenario block of the rig YAML (default: rig.defaults.scenario)")
@@ -259,6 +270,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         dest="overrides",
         help="override one rig parameter, e.g. plant.params.disturbance_amplitude=0.3",
     )
+
+
+def _add_how_to_run(parser: argparse.ArgumentParser) -> None:
+    """Where the nodes run and how they talk: domain, recording, layout, processes, transport."""
     parser.add_argument(
         "--domain-id", type=domain_id, help="ROS_DOMAIN_ID 0-232 (default: $ROS_DOMAIN_ID or a random one)"
     )
@@ -321,6 +336,10 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         "ROS_AUTOMATIC_DISCOVERY_RANGE says wider), shm (Fast DDS's own: shared memory + UDP) or auto "
         "(default: udp where the kernel allows 4 MiB socket buffers, else shm; said when it takes shm)",
     )
+
+
+def _add_checks(parser: argparse.ArgumentParser) -> None:
+    """Scheduling, the live view, the rate check and what makes a run fail."""
     parser.add_argument(
         "--rt-priority",
         type=int,
@@ -366,7 +385,6 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
         action="store_true",
         help="a controller that dies is reported, the run goes on (the regulator fails safe)",
     )
-    return parser.parse_args(argv)
 
 
 def main(argv: list[str] | None = None) -> None:

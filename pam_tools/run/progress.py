@@ -4,7 +4,7 @@
 `summarise` reads the bag back, writes metrics.json/.md and plot.png and prints the table. In
 realtime it also gives the loop's timing (`LoopTiming`: missed deadlines as the plant counted them,
 what the bag lost, sensor-to-command latency and watchdog trips from /diagnostics) and whether pam-run's
-start-up rate check warned (issue 19). In both modes: who drove the steady-state ticks and the start-up
+start-up rate check warned. In both modes: who drove the steady-state ticks and the start-up
 delay (`pam_tools.run.control_share`), judged against the run's `Verdict` (its exit code).
 """
 
@@ -293,51 +293,57 @@ def summarise(
             k: None if isinstance(v, float) and math.isnan(v) else v  # no latency report: null, not NaN
             for k, v in {**asdict(timing), "missed_pct": timing.missed_pct, "lost_states": timing.lost_states}.items()
         }
-        metrics["run"]["rate_check"] = (
-            "not run"
-            if rate_warning is None
-            else ("warned: " + rate_warning)
-            if rate_warning
-            else "rate expected to hold"
-        )
-    title = f"{rig.name} / {controller} / {scenario}"
-    files = write_report(run, metrics, out, title)
+        metrics["run"]["rate_check"] = _rate_check_outcome(rate_warning)
+    files = write_report(run, metrics, out, f"{rig.name} / {controller} / {scenario}")
     if not quiet:
-        track = metrics["tracking"]
-        steps = metrics["steps"]
-        settle = [s["settling_time_2pct_s"] for s in steps]
-        print(
-            f"\n{title}: {len(run.t_s)} ticks, {sum(counts.values())} messages recorded, "
-            f"{wall_s:.1f} s wall ({metrics['run']['real_time_factor']:.2f}x real time)"
-        )
-        print(f"  RMSE {track['rmse']:.4g}   max error {track['max_abs_error']:.4g}   ({run.output_name}, SI units)")
-        if steps:
-            print(
-                "  settling 2 % (s): "
-                + ", ".join("not settled" if s is None else f"{s:.2f}" for s in settle)
-                + "   overshoot (%): "
-                + ", ".join(f"{s['overshoot_pct']:.1f}" for s in steps)
-            )
-        print(control_line(share, metrics["control"]))
-        if timing is not None:
-            print(timing.line())
-            print(f"  start-up rate check: {metrics['run']['rate_check']}")
-        foreign = metrics["run"]["foreign_messages"]
-        if foreign:
-            print(
-                f"  {sum(foreign.values())} messages from a second publisher on the run's topics, kept apart "
-                f"(not in the report): " + ", ".join(f"{t} {c}" for t, c in sorted(foreign.items()))
-            )
-        if run.wrong_length:
-            print(
-                f"  {run.wrong_length} pressure messages of the wrong length in the bag "
-                "(refused by the regulator; left out of the report)"
-            )
+        _print_summary(run, metrics, share, timing)
         print(f"  bag: {bag_dir}   report: {', '.join(str(f) for f in files)}")
     if failure is not None:
         print(f"pam-run: {failure}", file=sys.stderr)
         return 1
     return 0
+
+
+def _rate_check_outcome(rate_warning: str | None) -> str:
+    """metrics.json `run.rate_check`: not run (None), the warning it printed, or that the rate holds ('')."""
+    if rate_warning is None:
+        return "not run"
+    return "warned: " + rate_warning if rate_warning else "rate expected to hold"
+
+
+def _print_summary(run: Any, metrics: Mapping[str, Any], share: ControlShare, timing: LoopTiming | None) -> None:
+    """The summary lines of a run: ticks and speed, tracking, steps, who drove it, timing, what was kept apart."""
+    about = metrics["run"]
+    title = f"{about['rig']} / {about['controller']} / {about['scenario']}"
+    track = metrics["tracking"]
+    steps = metrics["steps"]
+    print(
+        f"\n{title}: {len(run.t_s)} ticks, {sum(about['message_counts'].values())} messages recorded, "
+        f"{about['wall_time_s']:.1f} s wall ({about['real_time_factor']:.2f}x real time)"
+    )
+    print(f"  RMSE {track['rmse']:.4g}   max error {track['max_abs_error']:.4g}   ({run.output_name}, SI units)")
+    if steps:
+        print(
+            "  settling 2 % (s): "
+            + ", ".join("not settled" if (t := s["settling_time_2pct_s"]) is None else f"{t:.2f}" for s in steps)
+            + "   overshoot (%): "
+            + ", ".join(f"{s['overshoot_pct']:.1f}" for s in steps)
+        )
+    print(control_line(share, metrics["control"]))
+    if timing is not None:
+        print(timing.line())
+        print(f"  start-up rate check: {about['rate_check']}")
+    foreign = about["foreign_messages"]
+    if foreign:
+        print(
+            f"  {sum(foreign.values())} messages from a second publisher on the run's topics, kept apart "
+            f"(not in the report): " + ", ".join(f"{t} {c}" for t, c in sorted(foreign.items()))
+        )
+    if run.wrong_length:
+        print(
+            f"  {run.wrong_length} pressure messages of the wrong length in the bag "
+            "(refused by the regulator; left out of the report)"
+        )
 
 
 @dataclass(frozen=True)

@@ -15,6 +15,9 @@ rig's rate, and scales it by the measured graph-to-pair ratio:
 
 The measuring functions import rclpy lazily (only the role processes do); `predict` and the
 figures are plain Python, unit-tested with numbers (test/pam_tools/test_rate_check.py).
+
+Long because: the pair's two role processes (`--role`) and the prediction from their figures are
+one measurement, and the roles start as `python -m` of this module.
 """
 
 from __future__ import annotations

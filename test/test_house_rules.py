@@ -1,0 +1,181 @@
+"""House rules that a reader meets first, checked on the packages' source: short functions, and a
+module over 400 lines says in its docstring why it is long.
+
+A function's length is its lines from `def` to its last line (docstring, comments and blank lines
+included; decorators not); a nested function counts inside its parent and on its own. The packages
+are the ones mypy checks (pyproject.toml `[tool.mypy] files`; a test below keeps the two lists equal).
+
+Two allow-lists, each entry named `path::Qualified.name`:
+- `ONE_NUMBA_FUNCTION`: a kernel that must stay one numba function (numba compiles one function body;
+  a call into another jitted function costs per tick where it is not inlined). Its def carries the
+  one-line reason as a comment on the line above the def or its decorators, `# one numba function: ...`.
+- `BEING_SPLIT`: TO-DO(#27), long functions and modules in files another branch is splitting now; each
+  entry goes once that branch is merged (the stale-entry tests name those that no longer need one).
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+PACKAGES = ("pam_interfaces", "pam_sim", "pam_control", "pam_hw", "pam_loop", "pam_ros", "pam_tools")
+MAX_FUNCTION_LINES = 80
+MAX_MODULE_LINES = 400
+LONG_MARKER = "Long because:"  # a module docstring line starting so says why the module is long
+NUMBA_MARKER = "# one numba function:"
+
+ONE_NUMBA_FUNCTION: set[str] = set()
+
+BEING_SPLIT = {
+    "pam_control/laws/fuzzy_eso_kernel.py::fuzzy_eso_blf_tick",  # TO-DO(#27) being split
+    "pam_control/regulator_node.py::RegulatorNode.__init__",  # TO-DO(#27) being split
+    "pam_loop/fastloop.py::run_compiled",  # TO-DO(#27) being split
+    "pam_loop/fastloop.py::_loop",  # TO-DO(#27) being split
+    "pam_loop/fastloop.py::_loop.run_ticks",  # TO-DO(#27) being split
+    "pam_loop/inprocess.py::_run_python",  # TO-DO(#27) being split
+    "pam_tools/run/plan.py::plan_run",  # TO-DO(#27) being split
+}
+
+LONG_MODULES_BEING_SPLIT = {
+    "pam_control/regulator_node.py",  # TO-DO(#27) being split
+    "pam_tools/run/plan.py",  # TO-DO(#27) being split
+}
+
+
+def package_files() -> list[Path]:
+    """Every .py file of the packages."""
+    return sorted(path for package in PACKAGES for path in (ROOT / package).rglob("*.py"))
+
+
+def test_the_packages_are_the_ones_mypy_checks() -> None:
+    text = (ROOT / "pyproject.toml").read_text()
+    files_line = next(line for line in text.splitlines() if line.startswith("files = ["))
+    assert files_line == "files = [" + ", ".join(f'"{p}"' for p in PACKAGES) + "]"
+
+
+def functions(tree: ast.Module) -> list[tuple[str, ast.FunctionDef | ast.AsyncFunctionDef]]:
+    """(qualified name, node) of every function and method, nested ones included."""
+    found: list[tuple[str, ast.FunctionDef | ast.AsyncFunctionDef]] = []
+
+    def visit(node: ast.AST, prefix: str) -> None:
+        for child in ast.iter_child_nodes(node):
+            if isinstance(child, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                found.append((prefix + child.name, child))
+                visit(child, f"{prefix}{child.name}.")
+            elif isinstance(child, ast.ClassDef):
+                visit(child, f"{prefix}{child.name}.")
+            else:
+                visit(child, prefix)
+
+    visit(tree, "")
+    return found
+
+
+def length(node: ast.FunctionDef | ast.AsyncFunctionDef) -> int:
+    """Lines from `def` to the function's last line."""
+    assert node.end_lineno is not None
+    return node.end_lineno - node.lineno + 1
+
+
+def long_functions(source: str, where: str) -> dict[str, int]:
+    """`where::qualname` -> length of every function over MAX_FUNCTION_LINES in `source`."""
+    tree = ast.parse(source)
+    return {f"{where}::{name}": n for name, node in functions(tree) if (n := length(node)) > MAX_FUNCTION_LINES}
+
+
+def numba_reason(source: str, qualname: str) -> str | None:
+    """The `# one numba function:` comment on the line above the function's def or decorators."""
+    for name, node in functions(ast.parse(source)):
+        if name == qualname:
+            first = min([node.lineno, *(d.lineno for d in node.decorator_list)])
+            above = source.splitlines()[first - 2].strip() if first >= 2 else ""
+            return above if above.startswith(NUMBA_MARKER) and above != NUMBA_MARKER else None
+    return None
+
+
+def says_why_long(source: str) -> bool:
+    """Under MAX_MODULE_LINES, or a module docstring with a line starting LONG_MARKER."""
+    if len(source.splitlines()) <= MAX_MODULE_LINES:
+        return True
+    doc = ast.get_docstring(ast.parse(source)) or ""
+    return any(line.strip().startswith(LONG_MARKER) for line in doc.splitlines())
+
+
+def relative(path: Path) -> str:
+    return path.relative_to(ROOT).as_posix()
+
+
+def all_long_functions() -> dict[str, int]:
+    found: dict[str, int] = {}
+    for path in package_files():
+        found.update(long_functions(path.read_text(), relative(path)))
+    return found
+
+
+def test_no_function_is_over_80_lines_unless_allowed() -> None:
+    allowed = ONE_NUMBA_FUNCTION | BEING_SPLIT
+    offenders = {name: n for name, n in all_long_functions().items() if name not in allowed}
+    assert not offenders, f"functions over {MAX_FUNCTION_LINES} lines (split them into named steps): " + ", ".join(
+        f"{name} ({n} lines)" for name, n in sorted(offenders.items())
+    )
+
+
+def test_an_allowed_long_function_is_still_long() -> None:
+    """An entry that no longer needs the allowance goes (after a merge of the branch that split it)."""
+    stale = sorted((ONE_NUMBA_FUNCTION | BEING_SPLIT) - set(all_long_functions()))
+    assert not stale, f"no longer over {MAX_FUNCTION_LINES} lines (or gone): remove from the allow-list: {stale}"
+
+
+def test_a_numba_function_says_why_it_is_one() -> None:
+    missing = []
+    for entry in sorted(ONE_NUMBA_FUNCTION):
+        where, qualname = entry.split("::")
+        if numba_reason((ROOT / where).read_text(), qualname) is None:
+            missing.append(entry)
+    assert not missing, f"no `{NUMBA_MARKER} <reason>` line above the def: {missing}"
+
+
+def test_a_module_over_400_lines_says_why() -> None:
+    silent = sorted(
+        relative(path)
+        for path in package_files()
+        if not says_why_long(path.read_text()) and relative(path) not in LONG_MODULES_BEING_SPLIT
+    )
+    assert not silent, (
+        f"modules over {MAX_MODULE_LINES} lines without a `{LONG_MARKER}` line in their docstring "
+        f"(split them, or say why): {silent}"
+    )
+
+
+def test_a_module_allowed_long_is_still_long_and_silent() -> None:
+    stale = sorted(m for m in LONG_MODULES_BEING_SPLIT if says_why_long((ROOT / m).read_text()))
+    assert not stale, f"now short or saying why: remove from LONG_MODULES_BEING_SPLIT: {stale}"
+
+
+def _source_with(body_lines: int, above: str = "") -> str:
+    """A module with one function whose def-to-end span is 1 + body_lines lines."""
+    body = "".join(f"    x{i} = {i}\n" for i in range(body_lines))
+    return f"import numba\n\n\n{above}@numba.njit\ndef kernel():\n{body}"
+
+
+def test_the_rules_count_lines_from_def_to_end() -> None:
+    assert long_functions(_source_with(79), "m.py") == {}
+    assert long_functions(_source_with(80), "m.py") == {"m.py::kernel": 81}
+    nested = "class C:\n    def f(self):\n        def g():\n" + "".join(f"            y{i} = {i}\n" for i in range(85))
+    assert long_functions(nested, "n.py") == {"n.py::C.f": 87, "n.py::C.f.g": 86}
+
+
+def test_the_numba_reason_is_read_above_the_decorators() -> None:
+    reason = "# one numba function: the tick is one compiled loop body\n"
+    assert numba_reason(_source_with(90, reason), "kernel") == reason.strip()
+    assert numba_reason(_source_with(90), "kernel") is None
+    assert numba_reason(_source_with(90, "# one numba function:\n"), "kernel") is None  # a reason is required
+
+
+def test_a_long_module_needs_the_marker_in_its_docstring() -> None:
+    filler = "".join(f"x{i} = {i}\n" for i in range(MAX_MODULE_LINES))
+    assert says_why_long('"""Short."""\n' + filler.split("\n", 1)[1])  # 400 lines: not long
+    assert not says_why_long('"""What it is."""\n' + filler)
+    assert says_why_long('"""What it is.\n\nLong because: one derivation.\n"""\n' + filler)
+    assert not says_why_long('"""What it is."""\n# Long because: a comment is not the docstring\n' + filler)
