@@ -1,4 +1,4 @@
-"""Review figures of the shipped explicit CFTOC (issue 14 item 1), printed per mode.
+"""Figures of the shipped explicit CFTOC against its online solve and the PWA model, printed per mode.
 
     .venv/bin/python bench/cftoc_review.py [--samples 2000] [--block cftoc]
 

@@ -168,20 +168,20 @@ def realtime_table(seconds: float, domain: int, executors: list[str], short: boo
             )
 
 
-LOCKSTEP_GOAL = 600.0  # periods per wall s on every rig (issue 19)
-REALTIME_GOAL_MISSED_PCT = 0.1  # at 500 Hz and 1 kHz (issue 19)
+LOCKSTEP_GOAL = 600.0  # periods per wall s on every rig: the lockstep goal
+REALTIME_GOAL_MISSED_PCT = 0.1  # at 500 Hz and 1 kHz: the realtime goal
 REALTIME_GOAL_P99_MS = 1.0  # sensor-to-command latency
 
 
 def goal_lockstep(periods_per_s: float) -> str:
-    """Issue 19's lockstep goal, met or short by how much."""
+    """The lockstep goal (LOCKSTEP_GOAL), met or short by how much."""
     if periods_per_s >= LOCKSTEP_GOAL:
         return "met"
     return f"short by {100 * (1 - periods_per_s / LOCKSTEP_GOAL):.0f} %"
 
 
 def goal_realtime(rate: float, f: dict[str, float]) -> str:
-    """Issue 19's realtime goal (500 Hz and 1 kHz), met or missed by how many times."""
+    """The realtime goal (500 Hz and 1 kHz: missed share and p99 latency), met or missed by how many times."""
     if rate < 500.0:
         return "-"
     gaps = []

@@ -10,7 +10,7 @@ Deliveries per period = messages per period x readers. A delivery is on the crit
 the next tick waits for it: lockstep plant -> controller (state, pressures) -> regulator (state,
 setpoint) -> plant (applied); realtime the same chain from a plant tick to the applied pressure
 the next tick uses (realtime ticks run on the wall clock: the regulator reads no state there,
-`topics.GRAPH`; before session 8 it did, one delivery per period off the critical path).
+`topics.GRAPH`).
 Only messages stamped within the run (first to last state) count; topics without a stamp
 (active_controller) count whole.
 `/rosout` and `/parameter_events` are not in the bag and not per period (logs are throttled,

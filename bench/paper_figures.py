@@ -212,7 +212,8 @@ def zn() -> None:
                 f"{settle} | {s.overshoot_pct:.1f} | {s.steady_state_error * 1e6:.0f} |"
             )
     print(
-        "\nUltimate-gain test against the kick (tuning phase only; before the fix: 55.6 for 0.1 mm, 20.2 for 1 mm):\n"
+        "\nUltimate-gain test against the kick (tuning phase only; the actuator's limit cycle taken for the plant's "
+        "would give 55.6 for 0.1 mm, 20.2 for 1 mm):\n"
     )
     print("| conditions | kick (mm) | Kc | Tc (s) | limited by |\n|---|---|---|---|---|")
     linear = copy.deepcopy(params)

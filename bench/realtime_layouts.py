@@ -1,4 +1,4 @@
-"""Realtime layouts side by side (issue 25): the in-process loop, the one-process loop, the node graph, the bare pair.
+"""Realtime layouts side by side: the in-process loop, the one-process loop, the node graph, the bare pair.
 
     .venv/bin/python bench/realtime_layouts.py [--runs 3] [--seconds 8] [--rates 100,500,1000]
         [--cases single_pam@500,single_pam@1000,cylinder_force@1000] [--busy 0,1,2] [--rt-priority 50]

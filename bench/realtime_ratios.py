@@ -1,4 +1,4 @@
-"""Every realtime figure as a ratio to bare rclpy, measured in the same run (issue 19).
+"""Every realtime figure as a ratio to bare rclpy, measured in the same run.
 
     .venv/bin/python bench/realtime_ratios.py [--rates 100,500,1000] [--seconds 6] [--repeats 1] [--domain-id 36]
 

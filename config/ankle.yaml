@@ -22,7 +22,7 @@
         mode: lockstep
         lockstep_timeout_s: 2.0
       watchdog:
-        stale_periods: 1        # was 3: safe within 2 control periods of the last good command (schema: at most 1)
+        stale_periods: 1        # safe within 2 control periods of the last good command (schema: at most 1)
         stale_action: safe
       defaults:
         controller: computed_torque_pid

@@ -22,7 +22,7 @@
         mode: lockstep
         lockstep_timeout_s: 2.0
       watchdog:
-        stale_periods: 1        # was 20: safe within 2 control periods of the last good command (schema: at most 1)
+        stale_periods: 1        # safe within 2 control periods of the last good command (schema: at most 1)
         stale_action: safe
       defaults:
         controller: fuzzy_eso_blf
@@ -104,7 +104,7 @@
           max_v: 6.67                 # 4 bar, the rig's pressure_max_pa
     controllers:
       pid:
-        law: pid                         # a PI on the measured contact force, for the rigs issue
+        law: pid                         # a PI on the measured contact force
         kp_pa_per_unit: 2000.0           # Pa per N; tuned in-process
         ki_pa_per_unit_s: 20000.0
         feedforward_pa: 0.0

@@ -22,7 +22,7 @@
         mode: lockstep
         lockstep_timeout_s: 2.0
       watchdog:
-        stale_periods: 1        # was 5: safe within 2 control periods of the last good command (schema: at most 1)
+        stale_periods: 1        # safe within 2 control periods of the last good command (schema: at most 1)
         stale_action: safe
       defaults:
         controller: lqr
@@ -72,7 +72,7 @@
         regulator_time_constant_s: 0.03
     controllers:
       pid_shoulder:
-        law: pid                      # a PI on the shoulder only, for the rigs issue
+        law: pid                      # a PI on the shoulder only
         kp_pa_per_unit: 2.0e+5
         ki_pa_per_unit_s: 2.0e+5
         kd_pa_s_per_unit: 2.0e+4

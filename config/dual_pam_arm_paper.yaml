@@ -75,7 +75,7 @@
         regulator_time_constant_s: 0.001 # near-ideal (the paper has no regulator; 0.1 ms gives the same settling)
     controllers:
       pid_shoulder:
-        law: pid                      # a PI on the shoulder only, for the rigs issue
+        law: pid                      # a PI on the shoulder only
         kp_pa_per_unit: 2.0e+5
         ki_pa_per_unit_s: 2.0e+5
         kd_pa_s_per_unit: 2.0e+4

@@ -24,7 +24,7 @@
         mode: lockstep
         lockstep_timeout_s: 2.0
       watchdog:
-        stale_periods: 1        # was 5: safe within 2 control periods of the last good command (schema: at most 1)
+        stale_periods: 1        # safe within 2 control periods of the last good command (schema: at most 1)
         stale_action: safe
       defaults:
         controller: pid
@@ -133,7 +133,7 @@
       cftoc_e11:
         law: cftoc                    # the same with E = 11, solved online (the same PWA problem):
         # its explicit table (solver: explicit) builds with `python -m pam_tools.calibrate.build_cftoc`, but
-        # did not finish on the shared 2-core machine of this session (README, CFTOC)
+        # did not finish on a shared 2-core machine (measured; README, CFTOC)
         solver: online
         operating_points: 11
         horizon: 3

@@ -21,7 +21,7 @@
         mode: lockstep
         lockstep_timeout_s: 2.0
       watchdog:
-        stale_periods: 1        # was 10: safe within 2 control periods of the last good command (schema: at most 1)
+        stale_periods: 1        # safe within 2 control periods of the last good command (schema: at most 1)
         stale_action: safe
       defaults:
         controller: pid
@@ -91,7 +91,7 @@
     controllers:
       pid:
         law: pid
-        kp_pa_per_unit: 2.0e+7           # tuned in-process; the ZN autotune is the controllers issue
+        kp_pa_per_unit: 2.0e+7           # tuned in-process; zn_pid below tunes itself on the loop
         ki_pa_per_unit_s: 1.0e+8
         kd_pa_s_per_unit: 0.0
         derivative_filter_s: 0.01

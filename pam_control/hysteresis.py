@@ -13,9 +13,9 @@ bounded linear least-squares problem (w_1 > 0, w_j < 0 for j >= 2, as the paper 
 
 The model knows contact forces F >= 0 only (a tool pressing on a surface): `contact_force`
 clips at 0, and identification (`regressors`) and the online model use the same clip. Fitted
-on the unclipped noisy force (negative samples around 0 N before contact drove the play
-operators below anything the planner ever feeds them), it predicted a pressure biased by
-about 2 N of force in closed loop (issue 14 item 4).
+on the unclipped noisy force (negative samples around 0 N before contact drive the play
+operators below anything the planner ever feeds them), it would predict a pressure biased by
+about 2 N of force in closed loop.
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@
 each subsystem with its affine term at Ts) discretise through `zero_order_hold`, which is
 `scipy.signal.cont2discrete(..., method="zoh")`: one matrix exponential of [[A, B], [0, 0]] dt.
 python-control's `c2d` and `dlqr` would do the same on top of scipy and add a dependency, so
-scipy is called directly (the results equal the former hand-written expm to the last bit).
+scipy is called directly (the results equal expm of the block matrix to the last bit: test_lti).
 """
 
 from __future__ import annotations

@@ -220,7 +220,7 @@ def rig_section(parameters: Mapping[str, Any]) -> RigConfig:
     return load_section(RigConfig, parameters["rig"], "rig")
 
 
-# Controller blocks renamed when the names were made one scheme (issue 18 item 5): old -> new.
+# Controller block names outside the one scheme `<law>` / `<law>_<variant>`: old -> new.
 # A rig YAML still using an old name is told the new one, not silently mapped.
 RENAMED_CONTROLLERS: dict[str, str] = {
     "zn_pi": "pid",

@@ -2,7 +2,7 @@
 
 A parameter request is taken and converted to Python objects by rclpy before any callback can
 refuse it: a `get_parameters` naming 200,000 parameters holds the taking process's GIL for 30-80 ms
-on a 2-core PC, 30-80 missed periods at 1 kHz had the loop process taken it. Here it costs another
+on a 2-core PC, 30-80 missed periods at 1 kHz if the loop process took it. Here it costs another
 process's time instead. The loop's nodes are frozen without parameter services
 (`pam_ros.params.freeze_parameters(node, serve=False)`), and this process serves the same six
 services under their names (`/pam/plant_sim/get_parameters`, ...), bounded per request

@@ -88,7 +88,7 @@ GATE_MARGIN_NS = 150_000
 MAX_STALL_LIMIT_S = 10.0
 GUARD_CHECK_TICKS = 50  # how often the loop looks whether its guard still lives (a waitpid)
 # services, lifecycle transitions and timers of the loop process: at most this many a second (a stray's
-# 1,000 get_state calls a second took 1 % of the ticks past their deadline at SCHED_FIFO 50; ros2 lifecycle,
+# 1,000 get_state calls a second push 1 % of the ticks past their deadline at SCHED_FIFO 50; ros2 lifecycle,
 # the regulator's services and the barriers need a few)
 EXECUTOR_CALLBACKS_PER_S = 200.0
 

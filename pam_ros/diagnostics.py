@@ -18,9 +18,9 @@ def percentiles(samples: np.ndarray, *percents: float) -> list[float]:
     """The given percentiles (0-100) of finite `samples`, by linear interpolation (`np.percentile`'s default).
 
     Not `np.percentile` or `np.median`: their first call imports `numpy.ma` (7-15 ms here), and the
-    first 1 Hz report of a node falls inside its control loop: in the regulator that stalled the
-    setpoints of one second's report for 15-27 ms at 500 Hz (the worst report's p99 latency 15 ms
-    against 0.7-1.3 ms in the others; issue 19)."""
+    first 1 Hz report of a node falls inside its control loop: in the regulator that stalls the
+    setpoints of one second's report for 15-27 ms at 500 Hz (measured: the worst report's p99 latency
+    15 ms against 0.7-1.3 ms in the others)."""
     ordered = np.sort(np.asarray(samples, dtype=float).ravel())
     if ordered.size == 0:
         raise ValueError("percentiles of no samples")

@@ -152,8 +152,8 @@ class PlantNode(Node):
         self.expected_regulators = topics.expected_publishers(topics.APPLIED, self.barrier.roles)
         self._unnamed_checks = 0
         # on the data loop, between ticks: on the executor thread (its wake-up, its node lock around the
-        # callback, its graph query) it came between a due 1 kHz tick and the data loop: measured, 30 of
-        # a run's 39 late ticks (> 1.5 periods) fell on the checks, 0.2 s apart (issue 19)
+        # callback, its graph query) it comes between a due 1 kHz tick and the data loop: measured there,
+        # 30 of a run's 39 late ticks (> 1.5 periods) fall on the checks, 0.2 s apart
         self.publisher_timer = wall_timer(self, PUBLISHER_CHECK_PERIOD_S, self.check_applied_publishers, data=True)
 
     def check_applied_publishers(self) -> None:
@@ -216,8 +216,8 @@ class PlantNode(Node):
     def applied_sender_ok(self, info: Mapping[str, Any] | None) -> bool:
         """True if this pressure/applied comes from the run's regulator (by its DDS endpoint id).
 
-        The periodic publisher check alone left PUBLISHER_CHECK_PERIOD_S in which another
-        publisher's pressures were applied unslewed (and, in lockstep, advanced the plant). A new
+        The periodic publisher check alone leaves PUBLISHER_CHECK_PERIOD_S in which another
+        publisher's pressures would be applied unslewed (and, in lockstep, advance the plant). A new
         endpoint id costs one graph query; a foreign one is dropped and ends the run safe at once."""
         gid = (info or {}).get("publisher_gid")
         if not gid:  # no sender id from this middleware: the periodic check only

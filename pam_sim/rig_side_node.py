@@ -19,7 +19,7 @@ regulator's messages. Safety is unchanged: the regulator (`pam_control.regulator
 is still the one place of every limit and its watchdog still runs on its own timer (every half
 period); the plant still clamps, still watches its input stream and still checks every 0.2 s
 who publishes `pressure/applied` (anyone but `/pam/regulator`: safe pressure, exit 3). A stray
-publisher there cannot move the plant at all, as the plant no longer listens to the topic.
+publisher there cannot move the plant at all, as the plant does not listen to the topic.
 
 The price: one process. A crash or a stall of it (the GIL, a GC pause) takes plant and regulator
 together. On `plant_sim` that ends the simulation. On a real DAQ the plant's own stale watch dies

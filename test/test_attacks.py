@@ -1,4 +1,4 @@
-"""Issue 13 over DDS: a rogue rclpy node on the run's domain attacks a lockstep and a realtime run.
+"""A rogue rclpy node on the run's domain attacks a lockstep and a realtime run, over DDS.
 
 One run per mode takes several attacks in turn (each waits for the previous one's effect):
 a future-stamped setpoint with the active controller's frame_id, 0 / 600 kPa alternating with
@@ -202,7 +202,7 @@ def attack(rogue: Rogue) -> dict[str, Any]:
         rogue.send_setpoint(6e5 * (i % 2 == 0), stamp)
         time.sleep(pause)
     rogue.wait_run_time(2.0)  # and inside the window: 0.9 period ahead, 300 kPa, 300 of them at ~500 Hz
-    for _ in range(300):  # (before the sender check, this drove the rig and locked the controller out)
+    for _ in range(300):  # (without the sender check, this would drive the rig and lock the controller out)
         rogue.send_setpoint(3e5, rogue.now_stamp_s() + 0.9 * PERIOD)
         rogue.rclpy.spin_once(rogue.node, timeout_sec=0.002)
     rogue.wait_run_time(2.5)  # 3: select_controller with NaN time, an unknown name, 1 MB, a negative time
@@ -390,15 +390,15 @@ def test_second_publisher_on_applied_ends_the_run_safe(tmp_path: Path, ros_domai
     measured = np.array([m.effort[0] for m in data["/pam/pressure/measured"].messages])
     regulated = [m for m in data["/pam/pressure/applied"].messages if m.header.frame_id != "rogue"]
     assert_applied_safe(regulated)
-    # the rogue's pressures never reached the chamber: dropped by sender id (before: clamped to 600 kPa and
+    # the rogue's pressures never reached the chamber: dropped by sender id (not clamped to 600 kPa and
     # applied, unslewed, until the periodic publisher check 0.2 s later)
     assert measured.max() <= max(m.effort[0] for m in regulated) + NOISE_PA
     plant = [s for a in data["/diagnostics"].messages for s in a.status if s.name == "plant_sim"]
     assert any(s.level in (2, b"\x02") and "pressure/applied has publishers" in s.message for s in plant)
     dropped = max(int(kv.value) for s in plant for kv in s.values if kv.key == "foreign_applied_dropped")
     # realtime: the plant's 0.2 s publisher check can see the rogue's endpoint (discovery) before its first
-    # message is delivered (matching), and then ends the run before there is one to drop (a clean-clone CI
-    # run: 0 dropped, detected, chamber untouched); lockstep's run waits 20 s, so messages come first
+    # message is delivered (matching), and then ends the run before there is one to drop (0 dropped,
+    # detected, chamber untouched); lockstep's run waits 20 s, so messages come first
     assert dropped >= 1 or mode == "realtime"
     print(
         f"{mode}: rogue on pressure/applied detected {detected_s - first:.3f} s after its first message ({sent} sent,"
@@ -417,8 +417,8 @@ def kill_regulator(out: Path) -> None:
 def assert_plant_safe_within_two_periods(data: dict[str, Any]) -> None:
     """Realtime, 100 Hz, regulator SIGKILLed: the plant's own watch on the applied stream went safe in time."""
     # by the plant's own tick stamps (its sample times), not the recorder's receive times: the recorder takes
-    # the topics of one wake-up in a fixed order, so a stale report queued with the last applied pressure could
-    # be logged before it (a clean-clone CI run: no report "after" the last applied)
+    # the topics of one wake-up in a fixed order, so a stale report queued with the last applied pressure can
+    # be logged before it (then no report comes "after" the last applied)
     last_applied_ns = stamp_ns(data["/pam/pressure/applied"].messages[-1])
     stale = [
         stamp_ns(a)
@@ -442,11 +442,11 @@ def test_a_stray_on_the_rigs_topics_moves_nothing_and_is_kept_apart_in_the_bag(
     """A second publisher on state, pressure/measured, reference and /clock (1 m, 5 MPa, stamped with the
     next tick, before the plant): the run is bit for bit the in-process run, the bag's run topics hold
     the rig's own ticks alone, and the stray's messages are kept under /pam/foreign/* and counted in
-    metrics.json. Before: the controller ran its law on the stray's state (a 0 Pa setpoint in the middle
-    of a step), the reference node answered every stray state, and the recorder wrote the stray's
-    messages into /pam/state, which pam-run's summary counted as ticks and pam-analyze read as motion.
-    `before_the_first_tick`: the stray sends from before the run starts (first-sender binding took it
-    for the plant: the readers' start-up barriers count it as the publisher they wait for)."""
+    metrics.json. Unchecked, the controller would run its law on the stray's state (a 0 Pa setpoint in the
+    middle of a step), the reference node would answer every stray state, and the recorder would write the
+    stray's messages into /pam/state, which pam-run's summary counts as ticks and pam-analyze reads as
+    motion. `before_the_first_tick`: the stray sends from before the run starts (first-sender binding would
+    take it for the plant: the readers' start-up barriers count it as the publisher they wait for)."""
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from trajectory_msgs.msg import JointTrajectory
@@ -485,8 +485,8 @@ def test_a_stray_on_the_rigs_topics_moves_nothing_and_is_kept_apart_in_the_bag(
 
         # every reader of the run matched first (controller, regulator, reference, recorder on state): none of
         # the stray's messages is lost, so the bag must hold each of them. The rogue's own best-effort state
-        # subscription matches its state publisher too: 4 of state let the reference go unmatched for a whole
-        # run (a CI run: the reference heard no stray and logged nothing)
+        # subscription matches its state publisher too: 4 of state can let the reference go unmatched for a
+        # whole run (the reference would hear no stray and log nothing)
         readers = {state: 4 + 1, measured: 2, reference: 2, clock: 1}
         rogue.spin_until(lambda: all(p.get_subscription_count() >= n for p, n in readers.items()), what="readers")
         if start == "before_the_first_tick":  # the graph waits for the rogue's graph_ready: send before it

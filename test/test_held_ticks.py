@@ -4,7 +4,7 @@ The test node plays the plant (it publishes `state` tick by tick), the controlle
 (active) and `pid_fallback` (standby, the fallback), and a stray node: a second
 publisher on `state`. Each scenario scripts who sends what for which tick and reads every
 `pressure/applied` the regulator published, so the order of messages is the test's, not
-the machine load's. What the regulator must keep (issue 13, review of the held tick):
+the machine load's. What the regulator must keep:
 - one applied pressure per tick: a setpoint that comes after its tick was closed (held or
   watchdog) is refused, not published a second time for that tick under the controller's
   name (the plant had already applied the other one);
@@ -173,9 +173,9 @@ def rig(ros_domain: int):
 
 @pytest.mark.graph
 def test_a_setpoint_after_its_tick_was_closed_is_not_published_again(rig: ScriptedRig) -> None:
-    """pid misses tick 5 (the plant held 40 kPa), then sends 5 and 6 after state 6: before the fix tick 5
-    was recorded twice (held 40 kPa, then pid 0 Pa, the one a bag reader and the standbys keep) and tick 6
-    twice (watchdog, then pid); the plant applied only the first of each."""
+    """pid misses tick 5 (the plant held 40 kPa), then sends 5 and 6 after state 6: each tick is recorded once,
+    as the plant applied it (else tick 5 twice, held 40 kPa then pid 0 Pa, the one a bag reader and the standbys
+    keep, and tick 6 twice, watchdog then pid, while the plant applied only the first of each)."""
     rig.drive(range(5))
     rig.tick(5)  # pid is late: nothing for tick 5 (nor from the fallback: no take-over here)
     rig.tick(6, expect=6)  # the plant timed out and moved on: tick 5 held, 6 the watchdog's
@@ -191,7 +191,7 @@ def test_a_setpoint_after_its_tick_was_closed_is_not_published_again(rig: Script
     ticks = rig.per_tick()
     assert ticks[5] == [("held", 4e4)] and ticks[6] == [("watchdog", 0.0)], ticks
     assert ticks[7] == [("pid", 3e4)], ticks  # slewed from the safe pressure the plant really had
-    # before: tick 8 recorded pid 60 kPa, then emergency_stop 0 Pa (ignored by the plant, kept by bag readers)
+    # tick 8 once, pid 60 kPa (a second record, emergency_stop 0 Pa, would be ignored by the plant, kept by bag readers)
     assert ticks[8] == [("pid", pytest.approx(6e4))] and {s for s, _ in ticks[9]} == {"emergency_stop"}, ticks
     assert all(len(v) == 1 for k, v in ticks.items() if k < 9), ticks
     assert all(p == 0.0 for _, p in ticks[9]), ticks  # (tick 9 may come twice, both the stop: the plant takes one)
@@ -199,9 +199,9 @@ def test_a_setpoint_after_its_tick_was_closed_is_not_published_again(rig: Script
 
 @pytest.mark.graph
 def test_a_stray_state_publisher_cannot_close_the_plants_tick(rig: ScriptedRig) -> None:
-    """A second publisher on `state` stamps tick k + 1 while the plant waits for tick k: before the fix the
-    regulator closed tick k as `held` at once (the plant would take that, not pid's command: one tick of
-    loop delay per forged message) and its clock jumped (the watchdog tripped with pid in time)."""
+    """A second publisher on `state` stamps tick k + 1 while the plant waits for tick k: the regulator neither
+    closes tick k as `held` at once (the plant would take that, not pid's command: one tick of loop delay per
+    forged message) nor moves its clock (the watchdog would trip with pid in time)."""
     rig.drive(range(5))
     for k in range(5, 10):
         rig.tick(k)
@@ -221,9 +221,9 @@ def test_a_stray_state_publisher_cannot_close_the_plants_tick(rig: ScriptedRig) 
 @pytest.mark.parametrize("garbage", ["nan", "future"])
 def test_a_fallback_sending_refused_setpoints_does_not_delay_the_safe_pressure(rig: ScriptedRig, garbage: str) -> None:
     """pid's last command is tick 4; from tick 5 on the fallback sends only setpoints the regulator refuses
-    (NaN, or stamped 1 h ahead). Safe at tick 6, 2 periods after the last good command (before the fix: at
-    tick 7, 3 periods; the refused setpoints counted as the fallback being heard, and the take-over restarted
-    the watchdog from them)."""
+    (NaN, or stamped 1 h ahead). Safe at tick 6, 2 periods after the last good command (not tick 7, 3 periods,
+    as it would be if refused setpoints counted as the fallback being heard and the take-over restarted the
+    watchdog from them)."""
     rig.drive(range(5))
     for k in range(5, 10):
         rig.tick(k)
@@ -238,10 +238,11 @@ def test_a_fallback_sending_refused_setpoints_does_not_delay_the_safe_pressure(r
 
 @pytest.mark.graph
 def test_a_live_fallback_takes_over_with_no_safe_tick_between(rig: ScriptedRig) -> None:
-    """What 1573f03 is for, kept: pid dies after tick 4, the fallback answers every tick; tick 5 is held
-    and the fallback's command of tick 6 is the next one applied. A fallback that dies one tick after pid
-    (its last setpoint tick 5, never applied) is watched from that setpoint: safe at tick 7, 2 periods after
-    it and 3 after the last applied command (the price of not racing the fallback; measured, README)."""
+    """The fallback takes over with no safe tick between: pid dies after tick 4, the fallback answers every
+    tick; tick 5 is held and the fallback's command of tick 6 is the next one applied. A fallback that dies
+    one tick after pid (its last setpoint tick 5, never applied) is watched from that setpoint: safe at tick
+    7, 2 periods after it and 3 after the last applied command (the price of not racing the fallback;
+    measured, README)."""
     rig.drive(range(5))
     for k in range(5, 9):
         rig.tick(k, expect=k - 1)
@@ -258,10 +259,10 @@ def test_a_live_fallback_takes_over_with_no_safe_tick_between(rig: ScriptedRig) 
 @pytest.mark.graph
 def test_a_controller_answering_old_ticks_after_a_trip_is_waited_for(rig: ScriptedRig) -> None:
     """pid is silent for ticks 5-8 (the plant moved on: 5 held, 6-8 the watchdog's, each at once), then
-    answers ticks 5 and 6, too old to be taken. Tick 9: before the fix the safe pressure was published at
-    once again, so the plant ran on and a controller slower than the plant-regulator round trip never got
-    back into the window (a CI run of test_attacks: 3.6 s of watchdog only); now the regulator waits for
-    pid's answer to tick 9, which is the one applied (slewed from the safe pressure)."""
+    answers ticks 5 and 6, too old to be taken. Tick 9: the regulator waits for pid's answer to tick 9, which
+    is the one applied (slewed from the safe pressure). Were the safe pressure published at once again, the
+    plant would run on and a controller slower than the plant-regulator round trip would never get back into
+    the window (in test_attacks: 3.6 s of watchdog only)."""
     rig.drive(range(5))
     rig.tick(5)
     for k in (6, 7, 8):
@@ -283,11 +284,10 @@ def test_a_controller_answering_old_ticks_after_a_trip_is_waited_for(rig: Script
 def test_a_controller_answering_only_too_old_ticks_is_waited_for_once(rig: ScriptedRig) -> None:
     """pid goes silent at tick 5 (trip at 6), then answers every state with a stamp 4 ticks old (too old at
     stale_periods 1: a constant-lag controller, or a stray that took the name of a controller that left
-    the graph). Before the fix the regulator waited for pid at every tick: nothing was published for a
-    tick until the plant's lockstep timeout (2 s on every shipped rig) moved it on, so each tick cost
-    lockstep_timeout_s of wall time for the rest of the run (rig safe, run stalled). Now one wait: the
-    tick it waited for in vain (7) is closed as held on the next state, later ticks get the safe
-    pressure at once until a command of pid is accepted again."""
+    the graph). One wait: the tick it waited for in vain (7) is closed as held on the next state, later
+    ticks get the safe pressure at once until a command of pid is accepted again. Waiting for pid at every
+    tick would publish nothing for a tick until the plant's lockstep timeout (2 s on every shipped rig)
+    moved it on: lockstep_timeout_s of wall time per tick for the rest of the run (rig safe, run stalled)."""
     rig.drive(range(5))
     rig.tick(5)
     rig.tick(6, expect=6)
@@ -310,10 +310,10 @@ def test_a_controller_answering_only_too_old_ticks_is_waited_for_once(rig: Scrip
 @pytest.mark.graph
 def test_a_realtime_reset_leaves_no_gap_in_the_applied_stream(ros_domain: int) -> None:
     """Realtime, no controller (dead): the regulator publishes the hold every half period (5 ms). After a
-    reset of an emergency stop, f0b547a restarted the watchdog's age in realtime too: nothing was published
-    for 1.5-2 periods (max gap 18.4-21.3 ms, one 32.8 ms, in 8 of 8 resets), long enough for the plant's own
-    applied watchdog (2 of its periods without a command) to go safe and report the regulator's stream as
-    stale. The restart is for lockstep (a tick waits for the controller); realtime is as before (5.2-9.1 ms)."""
+    reset of an emergency stop the watchdog's age restarts in lockstep only (a tick waits for the controller):
+    restarted in realtime too, nothing would be published for 1.5-2 periods (max gap 18.4-21.3 ms, one 32.8 ms,
+    in 8 of 8 resets), long enough for the plant's own applied watchdog (2 of its periods without a command) to
+    go safe and report the regulator's stream as stale. Realtime gaps stay 5.2-9.1 ms."""
     rig = ScriptedRig("-p", "rig.timing.mode:=realtime")
     try:
         gaps_ms = []
@@ -386,12 +386,12 @@ def test_a_realtime_regulator_reads_no_state_and_reports_once_a_second(ros_domai
 
 @pytest.mark.graph
 def test_a_reset_with_the_controller_dead_does_not_hold_up_the_plant(rig: ScriptedRig) -> None:
-    """pid died after tick 4; an emergency stop, released, and a reset (by anyone: a stray may). f0b547a
-    restarted the watchdog's age at every reset, so the tick after it waited for a controller that was
-    gone: nothing published for tick 9 until the plant's lockstep timeout moved it on (over DDS, a stray's
-    stop + reset cycles with pid SIGKILLed: 82-132 ticks advanced in the 0.6 s after each reset, against
-    147-277 before the change, at lockstep_timeout_s 0.3 s). Now the age restarts only for an active
-    controller heard in the last period: the safe pressure is published at once."""
+    """pid died after tick 4; an emergency stop, released, and a reset (by anyone: a stray may). The watchdog's
+    age restarts only for an active controller heard in the last period: the safe pressure is published at
+    once. Restarted at every reset, the tick after it would wait for a controller that is gone: nothing
+    published for tick 9 until the plant's lockstep timeout moved it on (over DDS, a stray's stop + reset
+    cycles with pid SIGKILLed: 82-132 ticks advance in the 0.6 s after each reset, against 147-277 without
+    the restart, at lockstep_timeout_s 0.3 s)."""
     rig.drive(range(5))
     rig.tick(5)
     rig.tick(6, expect=6)
@@ -409,10 +409,10 @@ def test_a_reset_with_the_controller_dead_does_not_hold_up_the_plant(rig: Script
 @pytest.mark.graph
 def test_a_late_command_for_a_closed_tick_cannot_double_the_slew_step(rig: ScriptedRig) -> None:
     """After the trip (6) pid is silent since state 6, so tick 7's hold is published at once; pid's answer
-    to tick 7 then comes (on time for the own clock, tick 7 closed): it was taken (slewed 0 -> 30 kPa, not
-    published: the plant has 0 Pa), and pid's command of tick 8 slewed on from there: 60 kPa applied one
-    period after 0 Pa, twice slew x period. Now a command for a closed tick is judged (watchdog, counters)
-    but leaves the output as the plant has it: tick 8 is one slew step, 30 kPa."""
+    to tick 7 then comes (on time for the own clock, tick 7 closed): a command for a closed tick is judged
+    (watchdog, counters) but leaves the output as the plant has it, so tick 8 is one slew step, 30 kPa (taken,
+    it would slew 0 -> 30 kPa unpublished and tick 8 on from there: 60 kPa one period after 0 Pa, twice slew x
+    period)."""
     rig.drive(range(5))
     rig.tick(5)
     rig.tick(6, expect=6)
@@ -422,4 +422,4 @@ def test_a_late_command_for_a_closed_tick_cannot_double_the_slew_step(rig: Scrip
     rig.send("pid", 8, 9e4, expect=8)
     ticks = rig.per_tick()
     assert ticks[7] == [("watchdog", 0.0)], ticks
-    assert ticks[8] == [("pid", pytest.approx(3e4))], ticks  # before: 6e4
+    assert ticks[8] == [("pid", pytest.approx(3e4))], ticks  # one slew step, not two (6e4)

@@ -1,4 +1,4 @@
-"""Issue 26 over DDS: a stray rclpy node on a run's domain goes for the nodes' parameters.
+"""A stray rclpy node on a run's domain goes for the nodes' parameters, over DDS.
 
 One run per mode (single_pam, pid, 100 Hz) takes, in turn, from the stray (the test's `Rogue`):
 - `set_parameters` of three limits on the plant, the regulator, pid, the reference and the

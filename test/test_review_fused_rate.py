@@ -1,9 +1,9 @@
-"""Review of issue 19's realtime changes as a stray would see them (rev-hostile, session 5).
+"""The fused rig side and the start-up rate check as a stray would see them.
 
 - the fused rig side (`pam-run --fused`) records the same topics and publishes the same
   /diagnostics keys per node as the separate graph (what a bag reader and an operator rely on);
-- the start-up rate check's two processes never outlive a SIGKILLed pam-run (issue 13: no process
-  outlives its run), and a second check on the same domain does not feed its echoes into this one.
+- the start-up rate check's two processes never outlive a SIGKILLed pam-run (no process outlives
+  its run), and a second check on the same domain does not feed its echoes into this one.
 """
 
 from __future__ import annotations
@@ -147,13 +147,12 @@ def test_a_flood_or_a_paused_reader_never_holds_the_fused_watchdog_or_plant(tmp_
 
     1. a stray floods setpoints of a foreign name (ignored, counted) as fast as one Python process can
        while the controller is SIGKILLed: the regulator's watchdog (a timer of the data loop, shared
-       with the plant's tick in the fused rig side) still applies the safe pressure at once. Before
-       DRAIN_ROUNDS_MAX the loop drained the flooded queue without end: safe after 2.4-3.3 s;
+       with the plant's tick in the fused rig side) still applies the safe pressure at once (without
+       DRAIN_ROUNDS_MAX the loop would drain the flooded queue without end: safe after 2.4-3.3 s);
     2. a reliable reader of pressure/applied that acknowledges nothing (a paused process, e.g. a node
-       in a debugger), then the e-stop service: it waited up to 0.2 s for every subscriber's ack
-       holding the node lock, and the fused plant's tick waited with it, so the safe pressure reached
-       the plant's source 0.2 s (20 periods) after the stop. Now the plant's next tick (which applies
-       it) comes within 2 periods."""
+       in a debugger), then the e-stop service: the plant's next tick (which applies the safe pressure)
+       comes within 2 periods (a service waiting up to 0.2 s for every subscriber's ack while holding the
+       node lock would hold the fused plant's tick with it: the safe pressure 20 periods late)."""
     from std_srvs.srv import Trigger
 
     from pam_interfaces import messages

@@ -1,6 +1,6 @@
 """The fused rig side (`pam-run --fused`, `pam_sim.rig_side_node`) over DDS, realtime, single PAM at 100 Hz.
 
-Plant and regulator are wired by direct calls; the safety of issue 13 must hold as with separate
+Plant and regulator are wired by direct calls; the safety against strays must hold as with separate
 processes: the rogue's attacks of `test_attacks.py` (forged stamps, a second sender, bad selects,
 set_parameters, e-stop, reset), a killed controller (safe within 2 periods on the regulator's own
 timer), a stray publisher on `pressure/applied` (never moves the plant, ends the run safe), bad

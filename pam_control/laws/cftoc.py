@@ -57,7 +57,7 @@ __all__ = ["DEFLATION", "INFLATION", "Cftoc", "CftocConfig", "SchmittTrigger", "
 # The block's muscle geometry, compared with plant.params of the same names unless `model_mismatch`.
 NOMINAL_GEOMETRY = ("nominal_length_m", "initial_radius_m", "initial_braid_angle_rad")
 
-CACHE_VERSION = 2  # 1: one LTI QP per region (before issue 14); 2: the PWA CFTOC of pwa_cftoc
+CACHE_VERSION = 2  # of the cached table's layout: the PWA CFTOC of pwa_cftoc (1 was one LTI QP per region)
 
 
 @dataclass(frozen=True, kw_only=True)

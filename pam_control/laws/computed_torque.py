@@ -23,7 +23,7 @@ at zero, as a PID does; the bumpless reset (integral chosen to reproduce the app
 is for later resets only: a switch (standby -> active) or a re-activation. At t = 0 the
 regulator applies the vent pressure [0, 0], and a bumpless start from it would set the
 integral to -tau_g / kI (clamped at -0.5 rad s): -0.6 N m, about 1.1 deg of offset at
-kP = 30.1 that kI = 1.2 takes ~25 s to unwind (issue 14 item 2).
+kP = 30.1 that kI = 1.2 would take ~25 s to unwind.
 """
 
 from __future__ import annotations

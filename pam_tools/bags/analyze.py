@@ -130,9 +130,9 @@ def summarize(bag: Path, namespace: str) -> dict[str, Any]:
         **metrics["tracking"],
         "control_effort_bar2_s": effort,
         "period_jitter_p99_ms": float(np.percentile(jitter, 99)),
-        # pam-run's rule (`run_progress.loop_timing`): the plant's count where it covers the bag, else the gaps
+        # pam-run's rule (`progress.loop_timing`): the plant's count where it covers the bag, else the gaps
         # between recorded states (which also count what the recorder lost); at the recorded rate (the median
-        # interval of a run that missed most periods is not its period: review revh11, 1329 against 4372)
+        # interval of a run that missed most periods is not its period: 1329 misses against the plant's 4372)
         "deadline_misses": float(read_loop_timing(bag, namespace, rig_period_s(context) or period).missed)
         if len(dt)
         else 0.0,

@@ -76,7 +76,7 @@ class BagWriter:
         self.directory = Path(self.directory)
         self.directory.mkdir(parents=True, exist_ok=True)
         # Never into an existing bag (as `ros2 bag record` refuses an existing folder): a second
-        # `ros2 launch` in the same working directory (bag_directory default `bag`) used to
+        # `ros2 launch` in the same working directory (bag_directory default `bag`) would
         # truncate the first run's MCAP. "xb" makes it race-free against a second recorder.
         kept = sorted(p.name for p in self.directory.iterdir() if ".mcap" in p.name or p.name == "metadata.yaml")
         if kept:

@@ -85,8 +85,8 @@ class RecorderNode(Node):
         self._sources: list[RunPublisher] = []
         self.subscriptions_by_topic = {}
         # The helper node ignores the process's --ros-args: a launch file's `name="recorder"` is a
-        # `-r __node:=recorder` remap that rcl applies to every node of the process, which gave two
-        # nodes named /pam/recorder (issue 17 item 2). Its name follows the recorder's own instead.
+        # `-r __node:=recorder` remap that rcl applies to every node of the process, which would give
+        # two nodes named /pam/recorder. Its name follows the recorder's own instead.
         self._io = rclpy.create_node(
             f"{self.get_name()}_io",
             namespace=self.get_namespace(),

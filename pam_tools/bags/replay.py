@@ -34,7 +34,7 @@ from pam_tools.bags.tools import BagError, verify_bag
 from pam_tools.cli import OneLineParser, positive_number
 
 # Topics whose messages move a rig's pressure or its control: never replayed into the
-# namespace they were recorded in (issue 13 item 3).
+# namespace they were recorded in (a replay must not drive a live rig).
 COMMAND_TOPICS = (contract.SETPOINT, contract.APPLIED, contract.EMERGENCY_STOP, contract.SELECT_CONTROLLER)
 TOPIC_NAME = re.compile(r"(/[A-Za-z_][A-Za-z0-9_]*)+")  # used with fullmatch: `$` accepts a final "\n"
 

@@ -76,7 +76,7 @@ def describe_known() -> str:
 
 
 # Fast DDS on Linux: domains above 232 give UDP ports above 65535 (a multi-line RTPS error after
-# start-up, every node dying); a negative one was passed on as it was.
+# start-up, every node dying); a negative one is refused too.
 MAX_DOMAIN_ID = 232
 
 

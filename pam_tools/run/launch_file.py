@@ -5,8 +5,8 @@ checks the committed file is what this prints, so launch and `pam-run` start one
 Usage on a ROS install: `ros2 launch pam_rigs pam_graph.launch.xml rig_file:=<rig.yaml>`.
 
 Every node carries `on_exit="shutdown"`: as under `pam-run`, the graph ends when any node
-ends, so it exits by itself when the plant completes its duration (issue 17 item 1) and stops
-at once when the plant or the regulator dies (issue 13 item 4); launch then sends SIGINT to
+ends, so it exits by itself when the plant completes its duration and stops at once when
+the plant or the regulator dies (nothing runs on without them); launch then sends SIGINT to
 the others (the recorder closes the bag, plant_daq writes its safe outputs). Node names are
 unique: the recorder's helper node ignores the launch remap (`recorder_node`).
 """
@@ -45,8 +45,8 @@ ARGS = (
 EXTRA: dict[str, tuple[tuple[str, str], ...]] = {
     "recorder": (("bag.directory", "$(var bag_directory)"),),
     # the selector lets only the launched controller through, as pam-run sets it (without it the
-    # selector took any sender's setpoints, or, once it defaults to the rig's default controller,
-    # `controller:=cftoc` would be refused and the rig held at the safe pressure)
+    # selector takes the rig's default controller: `controller:=cftoc` would be refused and the rig
+    # held at the safe pressure)
     "regulator": (("selector.active", "$(var controller)"),),
     "reference": (("run.scenario", "$(var scenario)"),),
     "plant": (("run.duration_s", "$(var duration)"),),

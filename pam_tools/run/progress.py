@@ -128,8 +128,8 @@ class LoopTiming:
 # /diagnostics is any node's topic (no provenance): a stray can publish a status with the plant's keys.
 # Its values are read as counters only when they are integers in this range, and the plant's counts only
 # within what the bag's own stamps allow (`loop_timing`); values outside those bounds are counted, not
-# believed (review revh11: a stray's `tick=1 late_ticks=0` made the summary say 0 of 1 missed, its
-# 1e9 said 20000000 %, its '1.5' ended pam-run with a traceback).
+# believed (else a stray's `tick=1 late_ticks=0` makes the summary say 0 of 1 missed, its 1e9 says
+# 20000000 %, its '1.5' ends pam-run with a traceback).
 COUNT_MAX = 10**12
 # A realtime plant ticks on its timer's grid (missed periods are skipped, not caught up), so it cannot have
 # published more states than periods fit between the first and last recorded stamp; the slack takes the

@@ -1,6 +1,6 @@
 """Can this machine hold the rig's control rate? The bare rclpy pair, measured, and what it predicts.
 
-Issue 19: a realtime run on a machine too slow for its rate missed deadlines silently. Before a
+A realtime run on a machine too slow for its rate would miss deadlines without a word. Before a
 realtime graph starts, `pam-run` measures the least a two-node rclpy loop costs here, at the
 rig's rate, and scales it by the measured graph-to-pair ratio:
 
@@ -39,7 +39,7 @@ from typing import Any
 # in the same run: realtime single PAM (5 processes: plant_sim, regulator, reference, pid,
 # recorder) and cylinder_force, each at 100 / 500 / 1000 Hz, one process per node, UDP; the
 # median of the rows. Measured 2026-12-13, 17:32-18:05 UTC, on the 2-core AMD EPYC here, loaded
-# by other sessions (load average 8-25), with
+# by other work (load average 8-25), with
 #   .venv/bin/python bench/realtime_ratios.py --seconds 6 --repeats 2
 # (its second round's 1000 Hz rows again with --rates 1000 --repeats 1), and a third round
 # (--repeats 1) with the pair's final code (echo CPU from /proc over the pacer's window):
@@ -58,10 +58,10 @@ LEVERS = (
 
 # The share of the cores the graph may need and still hold its rate. The loop is a chain of
 # processes (plant -> controller -> regulator -> plant) that must close within one period while
-# the recorder and the reference compete with it. Measured: on the Intel box of issue 19 the
+# the recorder and the reference compete with it. Measured: on a 2-core Intel machine the
 # graph held 100 Hz with 0 misses at 0.81 of 2 cores (a 0.4 share), and missed 17.8 % at 500 Hz
 # where it needed the whole machine. The limit sits between the held 0.4 and the saturated 1.0.
-# (Here, at load average 8-25 from other sessions, every row of bench/realtime_ratios.py missed,
+# (Here, at load average 8-25 from other work, every row of bench/realtime_ratios.py missed,
 # down to 0.44 cores (single PAM, 100 Hz: 20.6 % missed): load is caught by the pair's own round
 # trip, not by this share.)
 CORE_SHARE_LIMIT = 0.5
@@ -362,8 +362,8 @@ def measure_pair(
     timeout = DISCOVERY_TIMEOUT_S + seconds + 15.0
 
     def spawn(*args: str, output: int) -> subprocess.Popen[str]:
-        # as every node of pam-run: ended by the kernel when pam-run dies, even by SIGKILL (they ran
-        # on for up to `timeout` before, 20 s, measuring and loading the machine the run then used)
+        # as every node of pam-run: ended by the kernel when pam-run dies, even by SIGKILL (else they
+        # would run on for up to `timeout`, 20 s, measuring and loading the machine the run then uses)
         return subprocess.Popen(
             [*me, *args],
             env=dict(env),

@@ -28,9 +28,8 @@ POLL_INTERVAL_S = 0.1
 # a dead regulator: the plant's own applied watch goes safe within 2 of its periods (40 ms at the slowest
 # shipped rate, 50 Hz); the teardown waits for the plant to say so in its log (at most this long), so that
 # safe state is the plant's and is recorded. Stopped at once, a death seen within 20 ms of a 100 Hz plant's
-# watch ended the plant before it (no stale report in the bag, 2 of 5 clean-clone CI tries of
-# test_attacks[realtime]); a fixed 0.2 s wait was too short on a loaded machine (a CI try beside another
-# suite: the plant's log ended without the report)
+# watch would end the plant before it (no stale report in the bag: test_attacks[realtime]); a fixed 0.2 s
+# wait is too short on a loaded machine (the plant's log can end without the report)
 REGULATOR_DEATH_WAIT_MAX_S = 2.0
 PLANT_SAFE = "no pressure/applied for"  # the plant's log line when its applied watch goes safe
 PLANT_DRIVEN = "pressure/applied is back"  # ... and when the regulator drives again

@@ -7,14 +7,14 @@ when it takes `shm` and why.
 `udp`: UDP alone. Where rmw_fastrtps leaves the transports to Fast DDS (discovery
 range SUBNET or SYSTEM_DEFAULT, e.g. two hosts) FASTDDS_BUILTIN_TRANSPORTS=UDPv4 does it. For
 LOCALHOST, pam-run's default range, rmw sets shared memory + UDP itself and ignores that variable
-(rmw_fastrtps_shared_cpp `create_participant`): every run up to session 8 was shared memory + UDP
-although pam-run said "UDP only" (found from the nodes' threads: every data message woke their
-`dds.shm` receive thread). There the nodes now get the range SUBNET and `fastdds_udp_loopback.xml`
+(rmw_fastrtps_shared_cpp `create_participant`): FASTDDS_BUILTIN_TRANSPORTS=UDPv4 alone would run
+shared memory + UDP there (seen from the nodes' threads: every data message wakes their `dds.shm`
+receive thread). So there the nodes get the range SUBNET and `fastdds_udp_loopback.xml`
 as Fast DDS's default profile, which keeps them on this host as LOCALHOST does (UDP on 127.0.0.1
 only, no multicast, localhost as the initial peer) with 4 MiB socket buffers; they still find, and
 are found by, nodes started with LOCALHOST (the tests' attackers, a user's `ros2 topic echo`).
 
-`shm`: Fast DDS's default transports (shared memory + UDP), what ran before.
+`shm`: Fast DDS's default transports (shared memory + UDP).
 
 Why `auto` and not one of them: the measured costs below cut both ways.
 
@@ -24,7 +24,7 @@ UDP), a SIGKILLed node can leave its readers deaf (eProsima/Fast-DDS issue #5469
 and its segments stay in /dev/shm (1.1 GB here). What UDP needs: socket buffers large enough for a
 burst (with the kernel's default 208 KiB, 5 strings of 1 MB dropped 98-144 datagrams and a stop
 sent after them arrived 3 s late, at the writer's next heartbeat; with 4 MiB, none and 3 ms), so
-`socket_buffer_warning` says when the kernel caps them lower. Every run's writers now send a heartbeat
+`socket_buffer_warning` says when the kernel caps them lower. Every run's writers send a heartbeat
 every 50 ms instead of Fast DDS's 3 s (WRITERS_PROFILE, and the same block in LOOPBACK_PROFILE).
 """
 
@@ -37,11 +37,11 @@ from pam_interfaces.config import ConfigError
 
 LOOPBACK_PROFILE = Path(__file__).with_name("fastdds_udp_loopback.xml")
 # Every other run's profile: the writers' heartbeat alone (50 ms; also in LOOPBACK_PROFILE). Fast DDS's
-# 3 s default left reliable readers' acknowledgements (and a lost datagram's repair) up to 3 s away: the
-# regulator/emergency_stop service, which waits 0.2 s for the plant's, answered "NOT yet acknowledged"
-# in every realtime run (measured, session 10: a writer's wait_for_all_acked after a 1 kHz burst of 500
-# took 705-2391 ms, 8 of 8; with the profile 2-50 ms, over UDP and over shared memory alike; the reviews:
-# a lone message 54-61 ms, the service's own wait a median 39-41 ms, max 63 ms).
+# 3 s default leaves reliable readers' acknowledgements (and a lost datagram's repair) up to 3 s away: the
+# regulator/emergency_stop service, which waits 0.2 s for the plant's, would answer "NOT yet acknowledged"
+# in every realtime run (measured: a writer's wait_for_all_acked after a 1 kHz burst of 500 takes
+# 705-2391 ms, 8 of 8; with the profile 2-50 ms, over UDP and over shared memory alike; a lone message
+# 54-61 ms, the service's own wait a median 39-41 ms, max 63 ms).
 WRITERS_PROFILE = Path(__file__).with_name("fastdds_writers.xml")
 PROFILES = (LOOPBACK_PROFILE, WRITERS_PROFILE)
 BUILTIN = {"udp": "UDPv4", "shm": "DEFAULT"}  # FASTDDS_BUILTIN_TRANSPORTS per --transport
@@ -51,18 +51,18 @@ SOCKET_BUFFER_BYTES = 4 * 1024 * 1024  # what the profile asks for (fastdds_udp_
 KERNEL_LIMITS = (Path("/proc/sys/net/core/rmem_max"), Path("/proc/sys/net/core/wmem_max"))
 # the environment a node's participant reads for its transports and discovery
 VARIABLES = ("ROS_AUTOMATIC_DISCOVERY_RANGE", "FASTDDS_BUILTIN_TRANSPORTS", "FASTDDS_DEFAULT_PROFILES_FILE")
-# The discovery ranges a graph of processes runs with. Refused (measured, session 9): OFF (the nodes
-# never find each other: pam-run waited > 150 s, no line); any other value, which rcl reads as
-# LOCALHOST with a warning in the node logs (so `udp` ran shared memory + UDP, recorded as UDPv4).
+# The discovery ranges a graph of processes runs with. Refused (measured): OFF (the nodes never
+# find each other: pam-run would wait > 150 s, no line); any other value, which rcl reads as
+# LOCALHOST with a warning in the node logs (so `udp` would run shared memory + UDP, recorded as UDPv4).
 # Empty counts as unset (pam-run's LOCALHOST): rcl would take SUBNET, and a spy in another network
-# namespace received 1542 (shm) / 1704 (udp) of the run's states.
+# namespace receives 1542 (shm) / 1704 (udp) of the run's states.
 RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT")
 
 
 def our_profile(env: Mapping[str, str]) -> Path | None:
     """Which of PROFILES the environment's FASTDDS_DEFAULT_PROFILES_FILE is: that path, or a copy of it (the
     installed `share/pam_rigs/config/fastdds/` one that the README's `ros2 run` lines export: counted as the
-    user's own, it made pam-run refuse `udp`; review revh11); None where it is none of them."""
+    user's own, it would make pam-run refuse `udp`); None where it is none of them."""
     profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
     if not profile:
         return None
@@ -87,9 +87,9 @@ def _ours(profile: Path) -> str:
     """`profile` (one of PROFILES) as the variable's value; ConfigError where it is missing or not well-formed
     XML (the package installed without it, a damaged copy): Fast DDS then logs an XMLPARSER error in each
     node's log and runs with its defaults, i.e. without the 50 ms heartbeat (the emergency-stop service
-    answered "NOT yet acknowledged" after its whole wait, 4 of 4 calls) and, for the loopback profile, with
-    UDP on every interface (a node in another network namespace received 956 states of a `udp` run whose
-    context.json said "UDPv4 on the loopback"; review revh11)."""
+    answers "NOT yet acknowledged" after its whole wait, 4 of 4 calls) and, for the loopback profile, with
+    UDP on every interface (a node in another network namespace receives 956 states of a `udp` run whose
+    context.json says "UDPv4 on the loopback")."""
     from xml.etree import ElementTree
 
     try:

@@ -282,7 +282,7 @@ def test_build_tool_refuses_bad_input_with_one_line(capsys: pytest.CaptureFixtur
 
 
 def test_the_optimal_prediction_stays_in_the_guards_of_its_sequence(settings: PwaSettings) -> None:
-    """Review of issue 14: the guard rows of Eq. 16 bind every predicted step, not only x_0, and
+    """The guard rows of Eq. 16 bind every predicted step, not only x_0, and
     the input constraints hold along the whole prediction.
 
     The chosen sequence's inputs, run on the PWA model, keep x_k in subsystem j_k's interval;

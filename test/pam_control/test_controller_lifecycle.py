@@ -173,8 +173,8 @@ def test_shutdown_from_each_state_destroys_every_endpoint(rclpy_context: None, r
 
 def test_an_unconfigured_controller_names_the_sender_checked_topics_it_will_read(rclpy_context: None) -> None:
     """`executor: events` with `controller.autostart:=false`: the runner picks the executor before the
-    node is configured, so the controller names its `(msg, info)` topics ahead (before: none, an
-    EventsExecutor, and its spin died with SystemError at the first input after configure)."""
+    node is configured, so the controller names its `(msg, info)` topics ahead (naming none would get it
+    an EventsExecutor, whose spin dies with SystemError at the first input after configure)."""
     from pam_ros.runner import message_info_topics
 
     node = make_node()
@@ -187,14 +187,14 @@ def test_an_unconfigured_controller_names_the_sender_checked_topics_it_will_read
 
 
 def test_a_reconfigure_keeps_the_rightful_publisher_of_each_input(rclpy_context: None) -> None:
-    """Review revh7: a stray that publishes `state` first after cleanup -> configure -> activate (anyone
+    """A stray that publishes `state` first after cleanup -> configure -> activate (anyone
     may call the lifecycle services) does not take the topic from the plant. Ticks 0 and 1 from the
     plant (position 0, reference 10 then 11 mm) give setpoints A; after the reconfigure a stray's state (position
     1 m) comes before each of the plant's, the same two ticks again: the setpoints are A again, from
-    the plant's states. Before: the bindings were made anew on configure, the stray's states were
-    taken, the plant's dropped as foreign, and the law ran on the stray's 1 m (over DDS, the review's
-    script: 295 setpoints from a forged position, up to 572 kPa applied, the plant 30.9 mm off its
-    in-process run). The bindings now last the node's life (and the plant is known by its name)."""
+    the plant's states. The bindings last the node's life (and the plant is known by its name): made anew
+    on configure, the stray's states would be taken, the plant's dropped as foreign, and the law run on
+    the stray's 1 m (over DDS: 295 setpoints from a forged position, up to 572 kPa applied, the plant
+    30.9 mm off its in-process run)."""
     import numpy as np
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node

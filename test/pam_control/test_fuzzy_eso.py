@@ -46,10 +46,10 @@ def test_proposed_law_beats_the_pid_on_force_rmse(results: dict, experiment: str
 
 @pytest.mark.parametrize("experiment", list(EXPERIMENTS))
 def test_force_error_has_no_bias(results: dict, experiment: str) -> None:
-    """Issue 14 item 4: fitted on unclipped force, the inverse model left a +2.09 N mean error
-    (Exp. 1, RMSE 2.17 N, at the former theta = 60 deg); fitted on the force clipped as the planner
-    clips it: 0.05 / -0.29 N. At theta = pi/2 an unclipped refit is unbiased too (-0.04 N), so the
-    clip itself is held by `test_identification_and_planner_clip_the_force_alike`."""
+    """Fitted on the force clipped as the planner clips it, the inverse model's mean force error is
+    0.05 / -0.29 N (fitted on unclipped force at theta = 60 deg it is +2.09 N, Exp. 1, RMSE 2.17 N).
+    At theta = pi/2 an unclipped refit is unbiased too (-0.04 N), so the clip itself is held by
+    `test_identification_and_planner_clip_the_force_alike`."""
     assert abs(results[(experiment, EXPERIMENTS[experiment][0])][2]) < 0.5
 
 

@@ -90,8 +90,8 @@ def test_nan_measurement_propagates_alike() -> None:
 
 
 def test_an_absurd_pressure_raises_alike() -> None:
-    """A 1e200 Pa reading: the Python law raises OverflowError (its `(x1 - x1_hat) ** 2`); the kernel
-    raised nothing and went on (setpoint 0). Now both raise the same error at the same tick."""
+    """A 1e200 Pa reading: the Python law raises OverflowError (its `(x1 - x1_hat) ** 2`), and the kernel
+    raises the same error at the same tick (rather than going on with setpoint 0)."""
     ticks = _recorded(0.12)
     python, kernel = _laws()
     outcomes = []

@@ -1,5 +1,5 @@
-"""The shared ZOH discretisation and discrete LQR: exact on a double integrator, and equal to the values
-the law-local copies (lqr's `discretize`, pwa_cftoc's expm) gave before they were merged (issue 18)."""
+"""The shared ZOH discretisation and discrete LQR: exact on a double integrator, equal to the block matrix
+exponential, and equal to the recorded gain and PWA subsystems of the shipped rigs (a change there changes a law)."""
 
 from __future__ import annotations
 
@@ -25,7 +25,7 @@ def test_zero_order_hold_of_a_double_integrator_is_exact() -> None:
 
 
 def test_zero_order_hold_equals_the_block_matrix_exponential_bit_for_bit() -> None:
-    """The former hand-written form in lqr.py and pwa_cftoc.py: expm([[A, B], [0, 0]] T)."""
+    """ZOH is the block matrix exponential expm([[A, B], [0, 0]] T), bit for bit."""
     rng = np.random.default_rng(3)
     for n, m, period in ((2, 2, 0.1), (4, 2, 0.01), (3, 1, 0.002)):
         a, b = rng.normal(size=(n, n)), rng.normal(size=(n, m))
@@ -48,14 +48,14 @@ def test_dlqr_gain_is_the_riccati_gain_and_stabilises() -> None:
 
 
 def test_lqr_gain_of_the_arm_is_unchanged() -> None:
-    """K of `controllers.lqr` on config/dual_pam_arm.yaml, recorded before the helpers were merged."""
+    """K of `controllers.lqr` on config/dual_pam_arm.yaml, as recorded: the shared helpers must not move it."""
     params = read_rig_file(CONFIG / "dual_pam_arm.yaml")
     law = build_law(rig_section(params), params, "lqr")
     recorded = [
         [585814.2955310956, 219609.12210346136, 118275.32915740574, 42769.95474341605],
         [214483.8866171414, 249534.0510727711, 40330.99597535745, 41783.18966588413],
     ]
-    # rtol 1e-9, not 1e-12: on a CPU with AVX-512 (2-core AMD EPYC, session 10) OpenBLAS's other kernels moved two
+    # rtol 1e-9, not 1e-12: on a CPU with AVX-512 (the 2-core AMD EPYC) OpenBLAS's other kernels moved two
     # entries by 1.1e-12 of their value (2.5e-7 in 2.2e5), the same law; a changed weight or model moves K by far more
     np.testing.assert_allclose(law.k, recorded, rtol=1e-9, atol=0)
 

@@ -63,9 +63,9 @@ def step_errors_deg(params: dict, scenario: str) -> tuple[float, float]:
 
 @pytest.mark.parametrize("scenario", ["step_plus15", "step_minus15"])
 def test_computed_torque_pid_step_error_without_a_start_up_integral(ankle: dict, scenario: str) -> None:
-    """Issue 14 item 2: with the integral at -0.5 rad s from a bumpless start on [0, 0] bar the
-    errors were 1.64 / 2.31 deg after 0.28 s and 1.38 / 0.56 deg at 2 s; from zero: 1.35 / 1.26
-    and 0.41 / 0.41 (the rest: regulator lag and the model patient's stiffness, see the README)."""
+    """With the integral from zero at the first activation the errors are 1.35 / 1.26 deg after 0.28 s
+    and 0.41 / 0.41 deg at 2 s; with the integral at -0.5 rad s of a bumpless start on [0, 0] bar they
+    would be 1.64 / 2.31 and 1.38 / 0.56 (the rest: regulator lag and the model patient's stiffness, see the README)."""
     after_028, at_2s = step_errors_deg(ankle, scenario)
     assert after_028 < 1.45
     assert at_2s < 0.45
@@ -117,7 +117,7 @@ def settling_times(run, band: float) -> list[float | None]:
 
 
 def test_paper_gains_read_in_bar_reproduce_the_paper_at_its_conditions() -> None:
-    """Issue 14 item 3: Eq. 32 with p [bar] = p_ff - K e_q, at 1 kHz with a near-ideal regulator:
+    """Eq. 32 with p [bar] = p_ff - K e_q, at 1 kHz with a near-ideal regulator:
     2 % settling 4.2-5.8 s (5 %: 2.9-4.5 s), the paper's "within 5 s"; pressures below 2.4 bar."""
     arm_paper = read_rig_file(CONFIG / "dual_pam_arm_paper.yaml")
     run = run_inprocess(arm_paper, "lqr_paper_gains", "raise_shoulder", 7.0)

@@ -106,7 +106,7 @@ def test_emergency_stop_latches_until_reset() -> None:
 
 
 def test_a_stop_while_latched_keeps_the_first_reason_and_counts_the_later_ones() -> None:
-    """The first stop made the rig safe: a later one (a stray's flood of stops) no longer overwrites it."""
+    """The first stop made the rig safe: a later one (a stray's flood of stops) does not overwrite it."""
     reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1, latch=True), chambers=1, period_s=PERIOD)
     reg.check_stale(0.0)
     assert reg.check_stale(0.05) and reg.latched == "stale setpoints (latched)"
@@ -132,7 +132,7 @@ def test_latching_watchdog_needs_a_reset() -> None:
 
 
 def test_future_stamp_is_rejected_and_does_not_lock_out_later_setpoints() -> None:
-    """CFTOC rig numbers (issue 13 finding 1): one setpoint of 600 kPa stamped an hour ahead."""
+    """CFTOC rig numbers: one setpoint of 600 kPa stamped an hour ahead."""
     reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
     for k in range(1, 6):  # 0 -> 128 kPa in 30 kPa steps
         reg.apply(np.array([1.28e5]), k * PERIOD, now_s=k * PERIOD)
@@ -298,7 +298,7 @@ def test_a_cleared_stop_restarts_the_watchdog_age_and_a_reset_of_nothing_does_no
 def test_a_command_for_a_closed_tick_is_judged_but_leaves_the_output() -> None:
     """Lockstep: the tick's pressure is out (the watchdog's 0 Pa); a command for it is accepted (watchdog
     age, stamp order) but the output stays 0 Pa, so the next command is one slew step from what the plant
-    has (before: 30 kPa taken unseen, then 60 kPa one period after 0 Pa)."""
+    has (not 30 kPa taken unseen, then 60 kPa one period after 0 Pa)."""
     reg = PressureRegulator(LIMITS, Watchdog(stale_periods=1), chambers=1, period_s=PERIOD)
     reg.check_stale(0.0)
     reg.apply(np.array([0.0]), 0.0, now_s=0.0)

@@ -45,7 +45,7 @@ def feed(sync: Policy, stream: list[tuple[str, int, str]]) -> list[tuple[int, Ti
 
 
 class DictMatching:
-    """The controller node's matching before issue #18, verbatim in logic: the oracle for 'same inputs'."""
+    """A plain dict-based matching (a buffer per stream, keyed by tick): the oracle for 'same inputs'."""
 
     def __init__(self, period_ns: int) -> None:
         self.period_ns = period_ns
@@ -100,7 +100,7 @@ def interleaved(seed: int, jitter: float, ticks: int = 200) -> list[tuple[str, i
 
 @pytest.mark.parametrize("seed", range(30))
 def test_lockstep_equals_the_dict_matching_it_replaces(seed: int) -> None:
-    """Streams interleaved across neighbouring ticks: the same inputs as the old matching, message for
+    """Streams interleaved across neighbouring ticks: the same inputs as the dict matching, message for
     message, released by the same arrival."""
     stream = interleaved(seed, jitter=4.0)
     old_released = feed(DictMatching(PERIOD_NS), stream)
@@ -110,7 +110,7 @@ def test_lockstep_equals_the_dict_matching_it_replaces(seed: int) -> None:
 
 @pytest.mark.parametrize("seed", range(10))
 def test_lockstep_under_heavy_interleaving_ticks_stay_in_order(seed: int) -> None:
-    """Ticks complete out of order (up to 12 places): the old matching then ran a late tick after a newer
+    """Ticks complete out of order (up to 12 places): the dict matching then runs a late tick after a newer
     one; the synchroniser releases strictly increasing ticks, each with its own messages."""
     sync = LockstepSync(PERIOD_NS)
     released = [out for _, out in feed(sync, interleaved(seed, jitter=12.0))]

@@ -51,7 +51,7 @@ def ultimate_gain(params: dict, kick: float, duration_s: float, **block: float) 
 
 
 def test_ultimate_gain_of_the_plant_is_amplitude_independent() -> None:
-    """Issue 14 item 5: without the regulator's slew limit, table friction and LVDT noise (the
+    """Without the regulator's slew limit, table friction and LVDT noise (the
     linear plant), kicks of 20 um and 0.1 mm give the same Kc within 10 %: ~250, Tc ~30 ms."""
     params = read_rig_file(CONFIG / "single_pam_horizontal.yaml")
     params["rig"]["limits"]["pressure_slew_pa_per_s"] = 1e9
@@ -68,8 +68,8 @@ def test_ultimate_gain_of_the_plant_is_amplitude_independent() -> None:
 
 
 def test_ultimate_gain_says_when_the_regulator_sets_the_cycle() -> None:
-    """On the rig (30 bar/s slew, 2 um noise) kicks of 0.1 and 1 mm gave Kc 55.6 and 20.2 (the
-    slew limit's cycle, reported as the plant's); now the same gain, flagged as the actuator's."""
+    """On the rig (30 bar/s slew, 2 um noise) kicks of 0.1 and 1 mm sustain the slew limit's cycle (Kc 55.6
+    and 20.2 if it were taken for the plant's): both give the same gain, flagged as the actuator's."""
     params = read_rig_file(CONFIG / "single_pam_horizontal.yaml")
     found = [ultimate_gain(params, kick, 56.0) for kick in (1e-4, 1e-3)]
     assert all(r["phase"] == "run" and r["limited_by"] == "actuator" for r in found)

@@ -1,4 +1,4 @@
-"""One name per thing (issue 18 item 5): a controller block is named `<law>` or `<law>_<variant>`."""
+"""One name per thing: a controller block is named `<law>` or `<law>_<variant>`."""
 
 from __future__ import annotations
 

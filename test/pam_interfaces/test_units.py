@@ -1,4 +1,4 @@
-"""One PA_PER_BAR (issue 18): defined in pam_interfaces.units only, imported by every Pa <-> bar conversion."""
+"""One PA_PER_BAR: defined in pam_interfaces.units only, imported by every Pa <-> bar conversion."""
 
 from __future__ import annotations
 

@@ -105,8 +105,8 @@ def test_a_message_without_a_sender_id_is_not_judged() -> None:
 
 def test_a_run_node_second_while_the_bound_one_lingers_is_taken_once_that_one_left(make_node) -> None:
     """A plant restarted at once is second while its old endpoint is still listed (about 3 s after a
-    SIGKILL): foreign then, taken once the old one left (judged again at most once a second; before,
-    foreign for good: 0 of 2008 of the restarted plant's messages taken in a review run)."""
+    SIGKILL): foreign then, taken once the old one left (judged again at most once a second; a sender
+    foreign for good would lose every message of the restarted plant)."""
     from pam_ros.provenance import RECHECK_PERIOD_S
 
     reader = Reader(make_node)

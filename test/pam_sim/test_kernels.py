@@ -156,8 +156,8 @@ def test_without_a_writable_numba_cache_the_kernels_compile_uncached() -> None:
 
 
 def test_a_rig_with_more_chambers_than_its_model_is_refused() -> None:
-    """cylinder_force's model (and kernel) has one chamber; a rig file listing two ran, the second
-    chamber's command silently dropped (both paths). Now one error naming rig.chambers."""
+    """cylinder_force's model (and kernel) has one chamber; a rig file listing two is one error naming
+    rig.chambers (else the second chamber's command would be dropped without a word, on both paths)."""
     from pam_tools.run.plan import validate
 
     params = read_rig_file(CONFIG / "cylinder_force.yaml")
@@ -300,7 +300,7 @@ def test_measure_kernels_read_the_models_measured_floats_bit_for_bit(rig: str) -
 def test_the_numba_cache_is_named_by_the_sources_kernels_read(tmp_path: Path) -> None:
     """numba keys its cache on a kernel's own file and freezes the globals it reads (PA_PER_BAR, ...):
     the cache directory is named by a hash of every source a kernel may read, so an edit anywhere there
-    compiles anew (a review: PA_PER_BAR edited in units.py kept the cached 1e5: 300-500 Pa off)."""
+    compiles anew (else PA_PER_BAR edited in units.py would keep the cached 1e5: 300-500 Pa off)."""
     import shutil
 
     from pam_control.compiled import source_fingerprint

@@ -51,7 +51,7 @@ def test_horizontal_table_sticks_below_breakaway() -> None:
 
 
 def test_horizontal_lugre_without_friction_is_no_spring() -> None:
-    """Issue 14 item 5: with F_c = F_s = 0 the bristles carry no load (z = 0): the table reaches
+    """With F_c = F_s = 0 the bristles carry no load (z = 0): the table reaches
     the frictionless equilibrium f1 P / K(P), instead of being held by a sigma0 = 3 MN/m spring."""
     plant = copy.deepcopy(read_rig_file(CONFIG / "single_pam_horizontal.yaml")["plant"])
     plant["params"].update(friction_coulomb_n=0.0, friction_static_n=0.0)

@@ -1,4 +1,4 @@
-"""Bad input to the tools (issue 13 item 8): one line naming the problem, exit 2, no traceback, nothing written."""
+"""Bad input to the tools: one line naming the problem, exit 2, no traceback, nothing written."""
 
 from __future__ import annotations
 
@@ -265,7 +265,7 @@ def test_rig_files_a_node_would_refuse_are_refused_before_start(tmp_path: Path) 
     os.mkfifo(fifo)
     started = time.monotonic()
     with pytest.raises(ConfigError, match="not a regular file"):
-        read_parameter_text(fifo)  # used to wait for a writer forever
+        read_parameter_text(fifo)  # a FIFO: opened, it would wait for a writer forever
     assert time.monotonic() - started < 1.0
     deep = tmp_path / "deep.yaml"
     deep.write_text("a: " + "[" * 100_000 + "]" * 100_000 + "\n")
@@ -341,7 +341,7 @@ def test_crafted_bags_give_one_line_not_a_traceback(tmp_path: Path, capsys: pyte
     fifo_bag = tmp_path / "fifo"
     fifo_bag.mkdir()
     os.mkfifo(fifo_bag / "bag_0.mcap")
-    result = in_process(bag_tools.main, ["info", str(fifo_bag)], capsys)  # used to block forever
+    result = in_process(bag_tools.main, ["info", str(fifo_bag)], capsys)  # read, it would block forever
     assert result.returncode == 1 and "not a regular file" in result.stdout, result
 
 
@@ -471,7 +471,7 @@ def test_run_params_strings_stay_strings_for_rcl(tmp_path: Path) -> None:
 
 
 def test_pam_run_tells_an_old_controller_name_its_new_one(tmp_path: Path) -> None:
-    """Issue 18 item 5: a rig YAML (or --controller) with a pre-rename block name: one line naming the new name."""
+    """A rig YAML (or --controller) with an old block name (RENAMED_CONTROLLERS): one line naming the new name."""
     old_rig = tmp_path / "my_rig.yaml"
     old_rig.write_text(
         RIG.read_text()
@@ -525,8 +525,8 @@ def test_a_stray_setpoint_of_the_wrong_length_does_not_break_the_run_table(tmp_p
 def test_a_bad_pam_executor_is_refused_before_any_node_starts(
     tmp_path: Path, value: str, ros_domain: int, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """$PAM_EXECUTOR reaches every node; a bad one was found by the first node to read it (pam-run exit 1,
-    "reference exited with code 2", the run directory and bag half made): now one line, exit 2, nothing made."""
+    """$PAM_EXECUTOR reaches every node; a bad one is refused by pam-run itself: one line, exit 2, nothing
+    made (not by the first node to read it: exit 1, "reference exited with code 2", a half-made run)."""
     from pam_tools.run.cli import main
 
     monkeypatch.setenv("PAM_EXECUTOR", value)
@@ -540,7 +540,7 @@ def test_openloop_on_a_bag_without_the_runs_commands_names_what_is_missing(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """A bag of states and applied pressures only (e.g. a plant_daq excitation run): one line naming
-    the topics openloop needs and the bag lacks (was a bare KeyError: '/pam/pressure/setpoint')."""
+    the topics openloop needs and the bag lacks (not a bare KeyError: '/pam/pressure/setpoint')."""
     from pam_tools.bags import replay
 
     bag = small_bag(tmp_path / "bag")

@@ -136,7 +136,7 @@ def test_dataframes_per_topic(tmp_path: Path) -> None:
 def test_info_verifies_the_file_and_repair_never_destroys_its_input(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    """Issue 13 item 7: info says truncated/damaged instead of counts; repair writes aside, keeps the input."""
+    """info says truncated/damaged instead of counts; repair writes aside, keeps the input."""
     from pam_tools.bags.tools import info, main, scan
     from test.pam_tools.test_bad_input import small_bag
 

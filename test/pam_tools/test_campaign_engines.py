@@ -140,7 +140,7 @@ def test_in_process_local_cluster_and_scheduler_give_identical_tables(tmp_path: 
 def test_worker_killed_mid_campaign_loses_no_row(tmp_path: Path, dask_cluster) -> None:
     address, workers = dask_cluster
     # 20 s runs (~50-100 ms each with the compiled kernels): 1 s runs let the 20-run campaign finish between
-    # two polls of the table, before the kill (a clean-clone CI failure: 20 rows when killed)
+    # two polls of the table, before the kill (then 20 rows are there when killed: nothing to test)
     path = campaign_file(tmp_path, 8, duration_s=20.0)
     reference = tmp_path / "reference"
     cli.run_campaign(load_campaign(path), reference, InProcessEngine(), progress=False)

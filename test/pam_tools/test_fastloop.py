@@ -126,8 +126,8 @@ def test_nan_from_the_law_trips_the_watchdog_alike(rig: str, stale_action: str, 
 
 def test_the_regulator_copy_reads_time_slack_now(monkeypatch: pytest.MonkeyPatch) -> None:
     """TIME_SLACK_S edited in regulator.py (here: patched) reaches the compiled loop's regulator too:
-    numba froze it into the cached machine code, keyed on regulator_kernel.py only (review revh8: a
-    latched NaN run gave 249 rejected_latched against the Python loop's 224 with a slack of 0.05 s)."""
+    numba freezes it into the cached machine code, keyed on regulator_kernel.py only (else a latched NaN
+    run gives 249 rejected_latched against the Python loop's 224 with a slack of 0.05 s)."""
     from pam_control import regulator
 
     monkeypatch.setattr(regulator, "TIME_SLACK_S", 0.05)  # 25 periods of the 500 Hz rig

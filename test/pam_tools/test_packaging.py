@@ -84,10 +84,10 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
 
 
 def test_launch_keeps_an_exported_profile_and_else_sets_the_writers_heartbeat() -> None:
-    """`set_env FASTDDS_DEFAULT_PROFILES_FILE` replaced an exported profile: the README's loopback one (UDP
-    on 127.0.0.1 alone) gave way to the writers' profile, which sets no transport: with the README's range
-    SUBNET, Fast DDS's default ones (every interface, multicast discovery). The default is now the exported
-    one (launch's `$(env NAME DEFAULT)`), else the writers' profile."""
+    """The launch file's profile is the exported one (launch's `$(env NAME DEFAULT)`), else the writers'
+    profile. A plain `set_env FASTDDS_DEFAULT_PROFILES_FILE` would replace an exported profile: the README's
+    loopback one (UDP on 127.0.0.1 alone) would give way to the writers' profile, which sets no transport:
+    with the README's range SUBNET, Fast DDS's default ones (every interface, multicast discovery)."""
     root = ET.fromstring(launch_xml())
     defaults = {arg.get("name"): arg.get("default") for arg in root.iter("arg")}
     assert defaults["dds_profile"] == (
@@ -98,7 +98,7 @@ def test_launch_keeps_an_exported_profile_and_else_sets_the_writers_heartbeat() 
 
 
 def test_launch_graph_shuts_down_with_any_node_and_names_are_unique() -> None:
-    """Issue 17 items 1-2, issue 13 item 4: `ros2 launch` exits when the plant completes or plant or
+    """`ros2 launch` exits when the plant completes or plant or
     regulator dies (on_exit="shutdown" on every node, as pam-run stops on any node's exit), and no
     two nodes share a name: each <node> has its own name, and the only process with a second node
     (the recorder) names it `<name>_io` whatever the launch remap (tested over DDS in
@@ -127,7 +127,7 @@ def test_launch_graph_shuts_down_with_any_node_and_names_are_unique() -> None:
 
 
 def test_controller_executables_are_the_law_names() -> None:
-    """Issue 18 item 5: `ros2 run pam_rigs <law>` for every control law but the calibration one."""
+    """`ros2 run pam_rigs <law>` for every control law but the calibration one."""
     from pam_control.laws import available_laws
     from pam_tools.run.executables import CONTROLLER_MODULE
 

@@ -1,4 +1,4 @@
-"""pam-run's start-up rate check and the realtime summary (issue 19).
+"""pam-run's start-up rate check and the realtime summary.
 
 Pure: the prediction (pair CPU per period x ratio x rate against the cores, a pair that fell
 behind never "holds") and the loop timing of a realtime run (missed deadlines from state stamps,
@@ -139,7 +139,7 @@ def test_loop_timing_counts_late_states_and_reads_the_diagnostics() -> None:
 
 def test_missed_deadlines_are_the_plants_count_and_the_states_the_bag_lost_are_said() -> None:
     """A recorder that fell behind loses states: the gaps it leaves in the bag are not missed deadlines
-    (measured, session 10: bags of 3270-5650 of 6001 states under load; the plant had kept its rate)."""
+    (measured under load: bags of 3270-5650 of 6001 states, while the plant kept its rate)."""
     period_ns = 1_000_000
     kept = [k * period_ns for k in range(1000) if not 300 <= k < 700]  # 400 states lost in one stretch
     plant = {"name": "plant_sim", "applied_stale_events": "0", "tick": "999", "late_ticks": "3"}
@@ -307,10 +307,11 @@ def test_the_warning_suggests_only_what_the_run_does_not_do_yet(tmp_path: Path) 
 
 
 def test_a_stray_on_diagnostics_cannot_rewrite_the_plants_count_nor_break_the_summary() -> None:
-    """/diagnostics has no provenance: a stray can publish a status with the plant's keys (review revh11: a
-    stray's `late_ticks` 0 / `tick` 1 after the plant's last report made pam-run print "missed deadlines 0 of 1"
-    for a run that missed 4372 of 5000; 1e9 printed 20000000 %; '1.5' ended pam-run with a traceback, no
-    metrics.json). Counts only grow, so the largest plausible one is the plant's; the bag's stamps bound them."""
+    """/diagnostics has no provenance: a stray can publish a status with the plant's keys (taken as they come,
+    a stray's `late_ticks` 0 / `tick` 1 after the plant's last report would make pam-run print "missed deadlines
+    0 of 1" for a run that missed 4372 of 5000; 1e9 would print 20000000 %; '1.5' would end pam-run with a
+    traceback, no metrics.json). Counts only grow, so the largest plausible one is the plant's; the bag's stamps
+    bound them."""
     period_ns = 1_000_000
     stamps = [k * period_ns for k in range(1000)]
     stamps[500:] = [s + 5 * period_ns for s in stamps[500:]]  # one late tick, 6 periods after the one before
@@ -350,8 +351,7 @@ def test_a_stray_on_diagnostics_cannot_rewrite_the_plants_count_nor_break_the_su
 
 
 def test_the_achieved_rate_is_the_plants_not_the_bags() -> None:
-    """A recorder that fell behind: 600 of 1000 states in 1 s. The plant ran at 1000 Hz (it printed "achieved
-    600 Hz, missed deadlines 0 of 999" before review revh11)."""
+    """A recorder that fell behind: 600 of 1000 states in 1 s. The plant ran at 1000 Hz, not the bag's 600 Hz."""
     kept = [k * 1_000_000 for k in range(1000) if not 300 <= k < 700]
     plant = {"name": "plant_sim", "applied_stale_events": "0", "tick": "999", "late_ticks": "0"}
     timing = loop_timing(kept, 1e-3, [plant])
@@ -363,8 +363,8 @@ def test_the_achieved_rate_is_the_plants_not_the_bags() -> None:
 
 def test_pam_analyze_counts_misses_at_the_recorded_rate() -> None:
     """pam-analyze's `deadline_misses` is `loop_timing`'s at the run's recorded rate: the median interval of a
-    run that missed most periods is no period (review revh11: a 1 kHz run whose plant counted 4372 missed
-    gave 1329 at the median interval)."""
+    run that missed most periods is no period (a 1 kHz run whose plant counted 4372 missed gives 1329 at the
+    median interval)."""
     from pam_tools.bags.analyze import rig_period_s
 
     assert rig_period_s({"rig_parameters_json": {"rig": {"timing": {"control_rate_hz": 1000}}}}) == 1e-3

@@ -1,8 +1,8 @@
-"""pam-run's plan (issue 18 item 3): `args -> RunPlan` decided without starting a process.
+"""pam-run's plan: `args -> RunPlan` decided without starting a process.
 
 Every value a run's nodes will see is asserted here: run_params.yaml, the command of each
 node (start order, remaps, use_sim_time, chrt prefix), the domain, the output paths; and bad
-input gives the same one-line ConfigError as before the split, with nothing written.
+input gives a one-line ConfigError, with nothing written.
 """
 
 from __future__ import annotations
@@ -388,7 +388,7 @@ def test_ankle_rig_plans_its_own_namespace_and_defaults(tmp_path: Path) -> None:
 
 
 def test_a_grouped_recorder_is_supervised_as_its_group(tmp_path: Path) -> None:
-    """`--group plant,recorder`: pam-run looks for the recorder's exit in the group's process (was StopIteration)."""
+    """`--group plant,recorder`: pam-run looks for the recorder's exit in the group's process."""
     grouped = plan(tmp_path, "--group", "plant,recorder")
     assert grouped.supervised_as("recorder") == "plant" and grouped.supervised_as("regulator") == "regulator"
     assert plan(tmp_path / "b", "--group", "recorder,regulator").supervised_as("recorder") == "recorder"

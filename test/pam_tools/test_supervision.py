@@ -1,4 +1,4 @@
-"""Runs and their data under faults (issue 13 items 3, 4, 7; issue 17 item 2).
+"""Runs and their data under faults.
 
 A SIGKILLed pam-run leaves no node running and a bag that opens (or is repaired); two pam-run
 on one --out: one runs, the other refuses; a disk that fills during a run: one line, the run

@@ -33,7 +33,7 @@ RIG = Path(__file__).resolve().parents[2] / "config" / "single_pam.yaml"
 
 # One node process: publishes Int32 at 500 Hz until SIGINT (`pub`), or counts them (`sub`) for
 # `seconds` from the first one (start-up and discovery take seconds more on a loaded machine: a
-# fixed window from the start counted 0 and 219 of them there), then prints its threads' names
+# fixed window from the start can count 0 of them there), then prints its threads' names
 # with their voluntary context switches and the local addresses of its UDP sockets (from /proc:
 # its fds' socket inodes in its network namespace's udp table).
 NODE = r"""
@@ -133,8 +133,8 @@ def test_udp_on_this_host_is_the_loopback_profile_with_the_range_rmw_leaves_alon
     assert shm["FASTDDS_DEFAULT_PROFILES_FILE"] == str(WRITERS_PROFILE) and WRITERS_PROFILE.is_file()
     assert describe(shm) == "shared memory + UDPv4 (rmw LOCALHOST)"
     # a run's environment handed to another run (benches, a shell after the README's `ros2 run` lines): the other
-    # transport's profile, not the first's, and the range LOCALHOST (the SUBNET was the loopback profile's: kept
-    # without it, Fast DDS's default transports went on the network, multicast discovery on every interface)
+    # transport's profile, not the first's, and the range LOCALHOST (the SUBNET is the loopback profile's: kept
+    # without it, Fast DDS's default transports would go on the network, multicast discovery on every interface)
     assert transport_environment(env, "shm") == shm
     assert transport_environment(shm, "udp") == env
 
@@ -143,7 +143,7 @@ def test_a_missing_or_malformed_profile_of_ours_is_refused_by_name(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Fast DDS runs with its defaults when the profile file is missing or malformed (an XMLPARSER line in
-    each node's log): no heartbeat profile, and for udp UDP on every interface (review revh11)."""
+    each node's log): no heartbeat profile, and for udp UDP on every interface. Refused by name instead."""
     from pam_tools.run import transport
 
     missing, broken = tmp_path / "fastdds_writers.xml", tmp_path / "fastdds_udp_loopback.xml"
@@ -159,8 +159,8 @@ def test_a_missing_or_malformed_profile_of_ours_is_refused_by_name(
 
 
 def test_an_installed_copy_of_our_profile_is_ours_not_the_users(tmp_path: Path) -> None:
-    """The README's `ros2 run` lines export the installed share/pam_rigs/config/fastdds copy: pam-run took it
-    for a profile of the user's own and refused `udp` (review revh11); a file of the same name but other
+    """The README's `ros2 run` lines export the installed share/pam_rigs/config/fastdds copy: it is pam-rigs'
+    own profile (taken for the user's, it would make pam-run refuse `udp`); a file of the same name but other
     content is the user's."""
     share = tmp_path / "share" / "pam_rigs" / "config" / "fastdds"
     share.mkdir(parents=True)
@@ -262,9 +262,9 @@ def test_an_empty_discovery_range_is_pam_runs_localhost_not_rcls_subnet() -> Non
 
 @pytest.mark.parametrize("reach", ["OFF", "banana", "localhost"])
 def test_a_discovery_range_no_run_can_use_is_refused_by_name(reach: str) -> None:
-    """OFF: the nodes never find each other (pam-run waited > 150 s without a line); anything else:
-    rcl warns in the node logs and takes LOCALHOST, so `--transport udp` ran shared memory + UDP while
-    context.json said UDPv4. Now both transports refuse it, one line, exit 2, before anything starts."""
+    """Both transports refuse it, one line, exit 2, before anything starts. OFF: the nodes never find each
+    other (pam-run would wait > 150 s without a line); anything else: rcl warns in the node logs and takes
+    LOCALHOST, so `--transport udp` would run shared memory + UDP while context.json says UDPv4."""
     for transport in ("shm", "udp"):
         with pytest.raises(ConfigError, match=rf"'{reach}' is not a range") as err:
             transport_environment({"ROS_AUTOMATIC_DISCOVERY_RANGE": reach}, transport)
