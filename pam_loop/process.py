@@ -25,6 +25,10 @@ Run time `t` is the tick count times the period (the clock of the laws, the refe
 and the regulator's watchdog), so the plant simulation, which advances one period per tick, runs the
 numbers of the in-process loop whatever the scheduler does; the stamps of the messages are the
 samples' wall times, and a sample more than 1.5 periods after the one before is a missed deadline.
+
+Long because: `LoopProcess` owns the start and stop order of the loop thread, the publishing thread,
+the guard and the nodes (start, run, fault, close), which must be read together; the tick itself is
+`pam_loop.cycle`.
 """
 
 from __future__ import annotations
@@ -84,7 +88,7 @@ GATE_MARGIN_NS = 150_000
 MAX_STALL_LIMIT_S = 10.0
 GUARD_CHECK_TICKS = 50  # how often the loop looks whether its guard still lives (a waitpid)
 # services, lifecycle transitions and timers of the loop process: at most this many a second (a stray's
-# 1,000 get_state calls a second took 1 % of the ticks past their deadline at SCHED_FIFO 50; ros2 lifecycle,
+# 1,000 get_state calls a second push 1 % of the ticks past their deadline at SCHED_FIFO 50; ros2 lifecycle,
 # the regulator's services and the barriers need a few)
 EXECUTOR_CALLBACKS_PER_S = 200.0
 
