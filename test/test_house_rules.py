@@ -51,7 +51,8 @@ def package_files() -> list[Path]:
 def test_the_packages_are_the_ones_mypy_checks() -> None:
     text = (ROOT / "pyproject.toml").read_text()
     files_line = next(line for line in text.splitlines() if line.startswith("files = ["))
-    assert files_line == "files = [" + ", ".join(f'"{p}"' for p in PACKAGES) + "]"
+    checked = {part.strip().strip('"') for part in files_line.removeprefix("files = [").removesuffix("]").split(",")}
+    assert set(PACKAGES) <= checked  # mypy also checks docs/_ext, the docs' reference generator
 
 
 def functions(tree: ast.Module) -> list[tuple[str, ast.FunctionDef | ast.AsyncFunctionDef]]:
