@@ -23,8 +23,10 @@ def domain_range() -> tuple[int, int]:
         low, high = (int(part) for part in text.split("-"))
     except ValueError:
         raise pytest.UsageError(f"PAM_TEST_DOMAINS={text!r}: expected low-high, e.g. 10-29") from None
-    if not 0 <= low <= high <= 101:
-        raise pytest.UsageError(f"PAM_TEST_DOMAINS={text!r}: need 0 <= low <= high <= 101")
+    # Fast DDS's UDP ports are 7400 + 250 x domain, plus 2 per participant: domains 0-101 lie below Linux's
+    # default ephemeral ports (32768-60999, which any socket may hold), 215-232 above them
+    if not (0 <= low <= high <= 101 or 215 <= low <= high <= 232):
+        raise pytest.UsageError(f"PAM_TEST_DOMAINS={text!r}: need low-high inside 0-101 or 215-232")
     return low, high
 
 
