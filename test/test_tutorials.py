@@ -18,6 +18,7 @@ so the page and this test cannot disagree unnoticed.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import json
 import os
@@ -74,36 +75,47 @@ def parse_blocks(text: str, where: str) -> list[Block]:
     marks: list[tuple[int, re.Match[str]]] = []
     i = 0
     while i < len(lines):
-        line = lines[i]
-        if line.startswith("% test:"):
-            match = MARK.match(line)
-            if match is None:
-                raise ValueError(f"{where}:{i + 1}: unknown test mark {line!r}")
-            marks.append((i + 1, match))
+        fence = FENCE.match(lines[i])
+        if lines[i].startswith("% test:"):
+            marks.append((i + 1, mark_of(lines[i], f"{where}:{i + 1}")))
             i += 1
-            continue
-        fence = FENCE.match(line)
-        if fence is None:
+        elif fence is not None:
+            end = next((j for j in range(i + 1, len(lines)) if lines[j].strip() == fence.group(1)), None)
+            if end is None:
+                raise ValueError(f"{where}:{i + 1}: fenced block is not closed")
             if marks:
-                raise ValueError(f"{where}:{marks[0][0]}: a test mark must stand right above a fenced block")
+                body = body_of(lines[i + 1 : end], directive=bool(fence.group(2)))
+                blocks.append(block_of(marks, body, i + 1, where))
+                marks = []
+            i = end + 1
+        else:
+            unplaced(marks, where)
             i += 1
-            continue
-        end = next((j for j in range(i + 1, len(lines)) if lines[j].strip() == fence.group(1)), None)
-        if end is None:
-            raise ValueError(f"{where}:{i + 1}: fenced block is not closed")
-        if marks:
-            body = lines[i + 1 : end]
-            if fence.group(2):  # {code-block}: its options (":caption: ...") and the blank line after them
-                while body and body[0].startswith(":"):
-                    body = body[1:]
-                if body and not body[0].strip():
-                    body = body[1:]
-            blocks.append(block_of(marks, "\n".join(body) + "\n", i + 1, where))
-            marks = []
-        i = end + 1
+    unplaced(marks, where)
+    return blocks
+
+
+def mark_of(line: str, where: str) -> re.Match[str]:
+    match = MARK.match(line)
+    if match is None:
+        raise ValueError(f"{where}: unknown test mark {line!r}")
+    return match
+
+
+def unplaced(marks: list[tuple[int, re.Match[str]]], where: str) -> None:
     if marks:
         raise ValueError(f"{where}:{marks[0][0]}: a test mark must stand right above a fenced block")
-    return blocks
+
+
+def body_of(lines: list[str], directive: bool) -> str:
+    """A block's text; of a {code-block} directive without its options (":caption: ...") and the blank line
+    after them."""
+    if directive:
+        while lines and lines[0].startswith(":"):
+            lines = lines[1:]
+        if lines and not lines[0].strip():
+            lines = lines[1:]
+    return "\n".join(lines) + "\n"
 
 
 def block_of(marks: list[tuple[int, re.Match[str]]], text: str, line: int, where: str) -> Block:
@@ -132,7 +144,7 @@ def page_text(page: str) -> str:
 
 def promised(page: str, pattern: str) -> float:
     """The number the page states where `pattern` (one group) matches its text."""
-    match = re.search(pattern, page_text(page))
+    match = re.search(pattern, " ".join(page_text(page).split()))  # lines joined: a phrase may wrap
     assert match is not None, f"docs/tutorials/{page}.md no longer says {pattern!r}"
     return float(match.group(1))
 
@@ -164,12 +176,10 @@ def run_block(block: Block, work: Path, env: dict[str, str], where: str) -> Ran:
     except subprocess.TimeoutExpired:
         os.killpg(process.pid, signal.SIGTERM)
         output, _ = process.communicate()
-        pytest.fail(f"{where}:{block.line}: still running after {BLOCK_TIMEOUT_S:.0f} s\n{block.text}\n{output[-4000:]}")
+        pytest.fail(f"{where}:{block.line}: running after {BLOCK_TIMEOUT_S:.0f} s\n{block.text}{output[-4000:]}")
     finally:
-        try:
+        with contextlib.suppress(ProcessLookupError):
             os.killpg(process.pid, signal.SIGTERM)  # a background command the block did not wait for
-        except ProcessLookupError:
-            pass
     shown = f"{where}:{block.line}:\n{block.text}--- output (last 4000 characters) ---\n{output[-4000:]}"
     assert process.returncode == block.exit_code, f"exit {process.returncode}, expected {block.exit_code}: {shown}"
     for expected in block.expects:
@@ -204,6 +214,12 @@ def metrics(run_dir: Path) -> dict:
     return json.loads((run_dir / "metrics.json").read_text())
 
 
+def assert_rmse_as_promised(run_dir: Path, page: str) -> None:
+    """The run's tracking RMSE (metrics.json, m) is the page's "expect an RMSE of X mm", to 0.005 mm."""
+    rmse_mm = metrics(run_dir)["tracking"]["rmse"] * 1e3
+    assert rmse_mm == pytest.approx(promised(page, r"expect an RMSE of (\d+\.\d+) mm"), abs=5e-3)
+
+
 # ---- the pages ----
 
 
@@ -234,17 +250,17 @@ def test_the_marks_are_read_as_documented() -> None:
     file_block, failing = parse_blocks(text, "t.md")
     assert (file_block.action, file_block.path, file_block.text) == ("file", "pkg/a.py", "x = 1\n")
     assert (failing.action, failing.exit_code, failing.expects, failing.text) == ("run", 2, ["error:"], "false\n")
-    with pytest.raises(ValueError, match="t.md:1: a test mark must stand right above"):
+    with pytest.raises(ValueError, match=r"t\.md:1: a test mark must stand right above"):
         parse_blocks("% test: run\ntext\n```bash\ntrue\n```\n", "t.md")
-    with pytest.raises(ValueError, match="t.md:1: unknown test mark"):
+    with pytest.raises(ValueError, match=r"t\.md:1: unknown test mark"):
         parse_blocks("% test: maybe\n```bash\ntrue\n```\n", "t.md")
 
 
 @pytest.mark.graph
 def test_first_run(ros_domain: int, tmp_path: Path) -> None:
     ran = run_page("first_run", tmp_path)
+    assert_rmse_as_promised(tmp_path / "runs" / "first", "first_run")
     result = metrics(tmp_path / "runs" / "first")
-    assert result["tracking"]["rmse"] * 1e3 == pytest.approx(promised("first_run", r"expect an RMSE of (\d+\.\d+) mm"), abs=5e-3)
     assert result["run"]["message_counts"]["/pam/state"] == promised("first_run", r"Over the (\d+) ticks")
     assert result["control"]["controlled_pct"] == 100.0
     assert "RMSE (mm)" in (tmp_path / "runs" / "first" / "metrics.md").read_text()
@@ -255,21 +271,19 @@ def test_first_run(ros_domain: int, tmp_path: Path) -> None:
 @pytest.mark.graph
 @needs_registry
 def test_add_a_rig(ros_domain: int, tmp_path: Path) -> None:
-    ran = run_page("add_a_rig", tmp_path)
-    assert "linear_pam" in output_of(ran, "pam-run --help")
-    result = metrics(tmp_path / "runs" / "linear_pam")
-    assert result["tracking"]["rmse"] * 1e3 == pytest.approx(promised("add_a_rig", r"RMSE (\d+\.\d+) mm"), abs=5e-3)
-    assert result["control"]["controlled_pct"] == 100.0
+    """The page's marks check that `pam-run --help` lists the model and that bad values are refused."""
+    run_page("add_a_rig", tmp_path)
+    assert_rmse_as_promised(tmp_path / "runs" / "linear_pam", "add_a_rig")
+    assert metrics(tmp_path / "runs" / "linear_pam")["control"]["controlled_pct"] == 100.0
 
 
 @pytest.mark.graph
 @needs_registry
 def test_add_a_law(ros_domain: int, tmp_path: Path) -> None:
-    ran = run_page("add_a_law", tmp_path)
-    assert "feedforward_p" in output_of(ran, "pam-run --help")
-    result = metrics(tmp_path / "runs" / "feedforward_p")
-    assert result["tracking"]["rmse"] * 1e3 == pytest.approx(promised("add_a_law", r"RMSE (\d+\.\d+) mm"), abs=5e-3)
-    assert result["control"]["controlled_pct"] == 100.0
+    """The page's marks check that `pam-run --help` lists the law and that bad values are refused."""
+    run_page("add_a_law", tmp_path)
+    assert_rmse_as_promised(tmp_path / "runs" / "feedforward_p", "add_a_law")
+    assert metrics(tmp_path / "runs" / "feedforward_p")["control"]["controlled_pct"] == 100.0
 
 
 @pytest.mark.graph
@@ -293,7 +307,8 @@ def test_calibrate(ros_domain: int, tmp_path: Path) -> None:
     assert fitted["spring_n_per_m"][2] == pytest.approx(truth["spring_n_per_m"], rel=1e-3)
     assert fitted["damping_inflation_n_s_per_m"][2] == pytest.approx(truth["damping_inflation_n_s_per_m"], rel=1e-3)
     assert fitted["regulator_time_constant_s"] == pytest.approx(truth["regulator_time_constant_s"], rel=1e-3)
-    assert fitted["spring_n_per_m"][2] == pytest.approx(promised("calibrate", r"fitted (\d+\.\d+) N/m"), abs=0.05)
+    shown = promised("calibrate", r"9240\.25 N/m \| (\d+\.\d+) N/m")  # the table's fitted S
+    assert fitted["spring_n_per_m"][2] == pytest.approx(shown, abs=0.05)
     report = tmp_path / "runs" / "calib" / "fitted_report"
     assert (report / "fit.md").is_file() and len(list(report.glob("*.png"))) == 2
 
@@ -302,7 +317,7 @@ def test_campaign(tmp_path: Path) -> None:
     run_page("campaign", tmp_path)
     with open(tmp_path / "runs" / "campaign" / "results.csv", newline="") as f:
         rows = list(csv.DictReader(f))
-    assert len(rows) == promised("campaign", r"(\d+) runs") and {r["status"] for r in rows} == {"ok"}
+    assert len(rows) == promised("campaign", r"cases = (\d+) runs") and {r["status"] for r in rows} == {"ok"}
     nominal = next(r for r in rows if r["controller"] == "pid" and r["case"] == "nominal")
     first_run_mm = promised("first_run", r"expect an RMSE of (\d+\.\d+) mm")  # the in-process loop = the graph's run
     assert float(nominal["rmse"]) * 1e3 == pytest.approx(first_run_mm, abs=5e-3)
@@ -318,15 +333,19 @@ def test_campaign(tmp_path: Path) -> None:
 @pytest.mark.graph
 def test_live_view(ros_domain: int, tmp_path: Path) -> None:
     ran = run_page("live_view", tmp_path)
-    watched = output_of(ran, "watch_live.py &&") if any("watch_live.py &&" in r.block.text for r in ran) else ""
-    watched = watched or output_of(ran, "python watch_live.py")
-    received = re.search(r"received (\d+) states and (\d+) signal messages", watched)
-    assert received is not None, watched
-    states, signals = int(received.group(1)), int(received.group(2))
-    ticks = promised("live_view", r"of its (\d+) ticks")
-    assert 0 < states <= ticks and signals > 0
-    last = json.loads(watched.split("last signals: ", 1)[1].splitlines()[0])
-    contraction = last["outputs"]["contraction"]
+    beside, from_start = output_of(ran, "--live 8765"), output_of(ran, "--wait-for live")
+    states, signals = received(beside)
+    assert 0 < states <= promised("live_view", r"of its (\d+) ticks") and signals > 0
+    assert received(from_start)[0] == promised("live_view", r"every state of the run: (\d+) of")
+    last = json.loads(beside.split("last signals: ", 1)[1].splitlines()[0])
+    contraction, muscle = last["outputs"]["contraction"], last["pressures_bar"]["muscle"]
     assert last["units"]["contraction"] == "mm"
-    assert contraction["value"] == pytest.approx(contraction["reference"], abs=2.0)  # mm, settled on a step
-    assert 0.0 <= last["pressures_bar"]["muscle"]["measured"] <= 6.0  # bar
+    assert contraction["value"] == pytest.approx(contraction["reference"], abs=1.0)  # mm: settled on the step
+    assert muscle["measured"] == pytest.approx(promised("live_view", r"at about (\d+\.\d+) bar"), abs=0.05)
+
+
+def received(watched: str) -> tuple[int, int]:
+    """(states, signal messages) as watch_live.py prints them."""
+    match = re.search(r"received (\d+) states and (\d+) signal messages", watched)
+    assert match is not None, watched
+    return int(match.group(1)), int(match.group(2))
