@@ -228,7 +228,7 @@ PAGES = ("first_run", "add_a_rig", "add_a_law", "real_rig", "calibrate", "campai
 
 def test_every_tutorial_page_is_run_here_and_its_marks_parse() -> None:
     """A page added to docs/tutorials without a test here fails; so does a page whose marks do not parse,
-    with a second H1, or with a relative link to a file that does not exist."""
+    with a second H1, or with a link to a tutorial that does not exist (the docs build checks the others)."""
     pages = sorted(p.stem for p in TUTORIALS.glob("*.md"))
     assert pages == sorted(PAGES)
     for page in pages:
@@ -237,9 +237,8 @@ def test_every_tutorial_page_is_run_here_and_its_marks_parse() -> None:
         assert any(b.action == "run" for b in parse_blocks(text, where)), f"{where} runs nothing"
         prose = re.sub(r"^(`{3,}).*?^\1\s*$", "", text, flags=re.S | re.M)  # headings and links outside blocks
         assert len(re.findall(r"^# ", prose, flags=re.M)) == 1, f"{where}: one H1 per page"
-        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", prose):
-            if "://" not in target:
-                assert (TUTORIALS / target).is_file(), f"{where}: link to {target}, no such file"
+        for target in re.findall(r"\]\(([^)#\s/]+\.md)(?:#[^)]*)?\)", prose):  # a tutorial's link to a tutorial
+            assert (TUTORIALS / target).is_file(), f"{where}: link to {target}, no such page"
 
 
 def test_the_marks_are_read_as_documented() -> None:
@@ -292,10 +291,12 @@ def test_real_rig(ros_domain: int, tmp_path: Path) -> None:
     cap_bar = promised("real_rig", r"never above (\d+\.\d+) bar")
     assert f"applied max {cap_bar:.3f} bar" in output_of(ran, "load_run")
     staircase = output_of(ran, "pam-identify linearizer")
-    outputs = yaml.safe_load(next(line for line in staircase.splitlines() if line.startswith("linearizer_output")))
+    line = next(line for line in staircase.splitlines() if line.startswith("linearizer_output: "))
+    outputs_m = json.loads(line.split(": ", 1)[1])  # JSON: YAML 1.1 would read -5e-07 as text
     top_mm = promised("real_rig", r"about (\d+\.\d+) mm at 0\.475 bar")
-    assert outputs["linearizer_output"][-1] * 1e3 == pytest.approx(top_mm, abs=0.5)  # realtime: timing-dependent
-    assert outputs["linearizer_output"] == sorted(outputs["linearizer_output"])
+    # realtime: a loop that misses periods holds each level for fewer of them (lower values, the page says)
+    assert 0.85 * top_mm <= outputs_m[-1] * 1e3 <= top_mm + 0.5
+    assert len(outputs_m) == 6 and outputs_m == sorted(outputs_m)  # rises at every level
 
 
 @pytest.mark.graph
