@@ -32,22 +32,12 @@ from pathlib import Path
 import pytest
 import yaml
 
-import pam_control.laws
-import pam_sim.models
-
 ROOT = Path(__file__).resolve().parents[1]
 TUTORIALS = ROOT / "docs" / "tutorials"
 BLOCK_TIMEOUT_S = 600.0  # one block; a lockstep run's wall time grows with the machine's load
 
 MARK = re.compile(r"^% test: (run|exit (\d+)|file (\S+)|expect (.+))$")
 FENCE = re.compile(r"^(`{3,})\s*(\{code-block\}\s*)?([\w-]*)")
-
-# The add-a-law and add-a-rig pages use the registry's decorators (`pam_control.laws.control_law`,
-# `pam_sim.models.plant_model`); in a tree without them the pages cannot run, and say nothing false.
-HAS_REGISTRY = hasattr(pam_control.laws, "control_law") and hasattr(pam_sim.models, "plant_model")
-needs_registry = pytest.mark.xfail(
-    not HAS_REGISTRY, reason="this tree has no control_law / plant_model decorators yet", strict=True
-)
 
 
 @dataclass
@@ -268,7 +258,6 @@ def test_first_run(ros_domain: int, tmp_path: Path) -> None:
 
 
 @pytest.mark.graph
-@needs_registry
 def test_add_a_rig(ros_domain: int, tmp_path: Path) -> None:
     """The page's marks check that `pam-run --help` lists the model and that bad values are refused."""
     run_page("add_a_rig", tmp_path)
@@ -277,7 +266,6 @@ def test_add_a_rig(ros_domain: int, tmp_path: Path) -> None:
 
 
 @pytest.mark.graph
-@needs_registry
 def test_add_a_law(ros_domain: int, tmp_path: Path) -> None:
     """The page's marks check that `pam-run --help` lists the law and that bad values are refused."""
     run_page("add_a_law", tmp_path)
