@@ -1,57 +1,42 @@
 """`regulator`: the pressure-regulator driver node, backend `sim`, with the controller selector.
 
 Takes pressure/setpoint, lets through only the active controller's (`pam_control.selector`),
-applies `pam_control.regulator.PressureRegulator` (stamps judged on the regulator's own
-clock, NaN/inf rejected, clamp, slew, watchdog) and publishes pressure/applied with the
-setpoint's stamp and source; the simulated plant consumes it (its model holds the
-regulator's lag).
+applies `pam_control.regulator.PressureRegulator` (stamps judged on the regulator's own clock,
+NaN/inf rejected, clamp, slew, watchdog) and publishes pressure/applied with the setpoint's stamp
+and source; the simulated plant consumes it (its model holds the regulator's lag).
 
-The own clock: in lockstep the tick being served (the latest `state` stamp, from the
-plant, the graph's clock source); a setpoint of the next tick that overtakes its state
-waits for it (one per tick). In realtime the wall time at which a setpoint is received; there
-the regulator has no `state` subscription (`topics.GRAPH`: it reads `state` in lockstep only,
-one delivery fewer per period) and its /diagnostics come on a 1 s wall timer.
-Each tick (lockstep: each state; realtime: the node's own timer) first applies due
-controller switches (`select_controller`, `selector.schedule`), then the watchdog: a
-command older than `stale_periods` periods on the own clock makes it publish the safe (or
-held) pressure itself, with source `watchdog`. In lockstep every tick gets one applied
-pressure: a tick the active controller missed (the plant held its pressure until its
-lockstep timeout) is closed on the next state with the pressure held, source `held`, so the
-record has no gap and standby controllers (which run a tick on the applied pressure of the
-tick before) keep computing. A tick has exactly one applied pressure: a setpoint that comes
-after its tick was closed (held, watchdog, emergency stop) is judged (so a controller one tick
-behind the watchdog catches up) but not published, and counted (`late_not_published`): the
-plant had already applied the first one. The clock is the plant's:
-the states of the plant on `state` (`pam_ros.provenance`: the node of the plant's name, else the
-first sender; a second one, a stray node or a replayed bag, is ignored and counted,
-`foreign_states`: else one forged state made the regulator close the plant's current tick as
-`held`, which the plant took as its command). When the fallback
-takes over (lockstep), the watchdog watches it from its own last good setpoint
-(`PressureRegulator.hand_over`; finite and stamped in the window, a refused one does not
-count): a live fallback's command is the next one applied, deterministically; realtime has
-no hand-over (its watchdog runs from the last accepted command, as before).
+When a setpoint is judged and which applied pressure goes out is the timing protocol,
+`pam_control.lockstep`; this node turns messages into plain values for it and publishes what it
+decides. In lockstep the own clock is the tick being served (the latest `state` of the plant),
+every tick gets exactly one applied pressure (a missed tick is closed as `held`, a setpoint after
+its tick's close is judged but not published: `late_not_published`) and /diagnostics come every
+`control_rate_hz` states. In realtime the own clock is the wall time at which a setpoint arrives;
+the regulator has no `state` subscription (`topics.GRAPH`: one delivery fewer per period), its
+watchdog checks on a wall timer every half period and /diagnostics come on a 1 s wall timer.
+
+The clock is the plant's: only the plant's states count (`pam_ros.provenance`: the node of the
+plant's name, else the first sender); another sender's, a stray node's or a replayed bag's, are
+ignored and counted (`foreign_states`), since one forged state would close the plant's current
+tick as `held`, which the plant takes as its command.
 
 Emergency stop: `emergency_stop` (std_msgs/Bool; `true` held until `false`) or the
 `regulator/emergency_stop` service (std_srvs/Trigger, answered once the safe pressure is
-published and acknowledged). `regulator/reset` clears it only once the stop has been released:
-a topic stop by `false` on the topic, a service stop by the `regulator/release_stop` service (a bare
-reset, from anyone on the domain, leaves a service stop in force); it says what it cleared and who
-publishes on `emergency_stop`. Parameters are read-only for the run (`pam_ros.params`).
+published and acknowledged). `regulator/reset` clears it only once the stop has been released
+(`pam_control.regulator_services`: a bare reset leaves a service stop in force) and says what it
+cleared and who publishes on `emergency_stop`. Parameters are read-only for the run (`pam_ros.params`).
 
-Senders: each controller name (`header.frame_id`) is bound to the publisher that first used
-it (`pam_control.senders`); a second live publisher claiming the same name latches the safe
-pressure and names both nodes (a spoofer with stamps just ahead of the own clock would
-otherwise drive the rig and lock the real controller out). Reset forgets the bindings.
+Senders: each controller name (`header.frame_id`) is bound to the publisher that first used it
+(`pam_control.senders`); a second live publisher claiming the same name latches the safe pressure
+and names both nodes (a spoofer with stamps just ahead of the own clock would otherwise drive the
+rig and lock the real controller out). Reset forgets the bindings.
 """
 
 from __future__ import annotations
 
-import math
 import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-import numpy as np
 from builtin_interfaces.msg import Time
 from rclpy.duration import Duration
 from rclpy.node import Node
@@ -60,6 +45,8 @@ from sensor_msgs.msg import JointState
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
+from pam_control import regulator_services as services
+from pam_control.lockstep import Applied, Event, Late, Lockstep, Realtime, Refused, Switched, protocol
 from pam_control.regulator import PressureRegulator
 from pam_control.selector import Selector
 from pam_control.senders import SenderBinding
@@ -74,7 +61,6 @@ from pam_ros.provenance import RunPublisher
 from pam_ros.runner import NodeSpec, run_nodes
 
 NS_PER_S = messages.NS_PER_S
-PENDING_MAX = 16  # lockstep: setpoints of the next tick kept until its state arrives
 LATENCY_SAMPLES_MAX = 100_000  # per diagnostics report; a flood of setpoints cannot grow memory
 REALTIME_CHECKS_PER_PERIOD = 2
 ESTOP_ACK_TIMEOUT_S = 0.2  # blocks the node (latched safe anyway); acks come with DDS heartbeats
@@ -82,7 +68,7 @@ DIAGNOSTICS_PERIOD_S = 1.0  # wall; realtime /diagnostics (lockstep: every contr
 
 
 class RegulatorNode(Node):
-    """Adapts the regulator core to setpoint/applied topics and the plant tick."""
+    """Adapts the regulator core and its timing protocol to the setpoint/applied topics and the plant tick."""
 
     def __init__(self, *, plant_direct: bool = False) -> None:
         """`plant_direct`: the plant node of this process (`pam_sim.rig_side_node`) takes each applied
@@ -90,72 +76,68 @@ class RegulatorNode(Node):
         reader of `pressure/applied`."""
         super().__init__("regulator", **node_kwargs())
         self.throttled = ThrottledLog(self.get_logger())  # per-message lines: cheap when suppressed
-        parameters = node_parameters(self)
-        self.rig = rig_section(parameters)
+        self.rig = rig_section(node_parameters(self))
         self.lockstep = self.rig.timing.lockstep
+        self.regulator, self.selector = self._make_core()
+        self.protocol: Lockstep | Realtime = protocol(
+            self.lockstep, self.regulator, self.selector, self.rig.timing.period_s
+        )
+        self.foreign = 0  # setpoints whose frame_id is no controller of this run
+        self.refused_requests = 0
+        self.malformed = 0
+        self.ticks = 0  # lockstep: states of the plant served
+        self.holds = services.StopHolds()
+        self.senders = SenderBinding()
+        self._conflicting: set[bytes] = set()  # publishers found claiming a bound name (until reset)
+        self._latency_ms: list[float] = []
+        self.applied_listener: Callable[[JointState], None] | None = None  # the fused plant's input
+        self._make_endpoints(plant_direct)
+        self._make_services()
+        self.active_pub.publish(String(data=self.selector.active))
+        if not self.lockstep:
+            self._start_wall_timers()
+        # every parameter read-only, undeclared names refused, requests bounded (pam_ros.params): counted there
+        self.parameter_service = parameter_service(self)
+
+    def _make_core(self) -> tuple[PressureRegulator, Selector]:
+        """The regulator core and the selector, from the rig and the `selector.*` parameters."""
+        period = self.rig.timing.period_s
         # realtime: the watchdog checks every half period, so a command may come up to half a period late
         # without a trip and the safe pressure still comes within stale_periods + 1 periods
-        self.watch_period_s = self.rig.timing.period_s / (1 if self.lockstep else REALTIME_CHECKS_PER_PERIOD)
-        self.regulator = PressureRegulator(
-            self.rig.limits,
-            self.rig.watchdog,
-            len(self.rig.chambers),
-            self.rig.timing.period_s,
-            check_period_s=self.watch_period_s,
+        self.watch_period_s = period / (1 if self.lockstep else REALTIME_CHECKS_PER_PERIOD)
+        regulator = PressureRegulator(
+            self.rig.limits, self.rig.watchdog, len(self.rig.chambers), period, check_period_s=self.watch_period_s
         )
-        period = self.rig.timing.period_s
         schedule = [str(r) for r in parameter(self, "selector.schedule", [""]) if r]
         standby = [str(n) for n in parameter(self, "selector.standby", [""]) if n]
-        known = {*standby, *(r.partition("@")[0].strip() for r in schedule)}
-        self.selector = Selector(
+        selector = Selector(
             active=str(parameter(self, "selector.active", self.rig.defaults.controller)),
             fallback=str(parameter(self, "selector.fallback", "")),
             stale_after_s=self.rig.watchdog.stale_periods * period,
-            known=frozenset(known),
+            known=frozenset({*standby, *(r.partition("@")[0].strip() for r in schedule)}),
         )
         for request in schedule:
-            self.selector.request(request, 0.0)
-        self.now_s = 0.0
-        self.standby = 0
-        self.foreign = 0  # setpoints whose frame_id is no controller of this run
-        self.refused_requests = 0
-        self._pending: list[tuple[JointState, np.ndarray]] = []  # lockstep: next tick's setpoints
-        self._estop_held = False  # a `true` on emergency_stop not yet followed by `false`
-        self._service_stop_held = False  # a regulator/emergency_stop not yet followed by regulator/release_stop
-        self.senders = SenderBinding()
-        self._good_heard_s: dict[str, float] = {}  # lockstep: own time of each controller's last good setpoint
-        self.late = 0  # lockstep: setpoints accepted for a tick already closed, not published
-        self._conflicting: set[bytes] = set()  # publishers found claiming a bound name (until reset)
-        self._active_answered = False  # lockstep: the active sent a finite, not future setpoint since the last state
-        self._active_heard_s: float | None = None  # lockstep: own time of the active's last such setpoint
-        self.waited_for_controller = 0  # lockstep: held ticks that waited for an answering controller (serve_tick)
-        self.waits_in_vain = 0  # lockstep: of those, ticks the controller did not answer in time (closed as held)
-        self._waited_ns: int | None = None  # lockstep: the tick last waited for
-        self._may_wait = True  # lockstep: False from a wait in vain until a command is accepted (or a switch)
+            selector.request(request, 0.0)
+        return regulator, selector
+
+    def _make_endpoints(self, plant_direct: bool) -> None:
+        """Topics (`topics.GRAPH`: state in lockstep only), the clock source and the start-up barrier."""
         ns = self.rig.namespace
         callbacks: dict[str, Callable[..., None]] = {topics.SETPOINT: self.on_setpoint}
-        if self.lockstep:  # the clock; realtime: the wall clock, no state subscription (topics.GRAPH)
+        if self.lockstep:  # the clock; realtime: the wall clock, no state subscription
             callbacks[topics.STATE] = self.on_tick
         callbacks |= {topics.SELECT_CONTROLLER: self.on_select, topics.EMERGENCY_STOP: self.on_emergency_stop}
         self.endpoints = role_endpoints(self, "regulator", ns, callbacks, lockstep=self.lockstep)
-        self.applied_listener: Callable[[JointState], None] | None = None  # the fused plant's input
         self.applied_pub = self.endpoints.publishers[topics.APPLIED]
         self.active_pub = self.endpoints.publishers[topics.ACTIVE_CONTROLLER]
         self.setpoint_sub = self.endpoints.subscriptions[topics.SETPOINT]
+        self.estop_sub = self.endpoints.subscriptions[topics.EMERGENCY_STOP]
         self.state_topic = topics.resolve(ns, topics.STATE)
         # lockstep: the one publisher whose states count (the plant: pam_ros.provenance), the clock
         self.clock_source = (
             RunPublisher(self, self.state_topic, topics.STATE, ns, "ignored: the regulator's clock is the plant's")
             if self.lockstep
             else None
-        )
-        self.estop_sub = self.endpoints.subscriptions[topics.EMERGENCY_STOP]
-        self.reset_srv = self.create_service(Trigger, topics.resolve(ns, topics.RESET_SERVICE), self.on_reset)
-        self.estop_srv = self.create_service(
-            Trigger, topics.resolve(ns, topics.EMERGENCY_STOP_SERVICE), self.on_emergency_stop_service
-        )
-        self.release_srv = self.create_service(
-            Trigger, topics.resolve(ns, topics.RELEASE_STOP_SERVICE), self.on_release_stop
         )
         self.diagnostics = Diagnostics(self, "regulator")
         self.barrier = GraphBarrier(
@@ -168,24 +150,30 @@ class RegulatorNode(Node):
             on_ready=self.clock_source.graph_started if self.clock_source is not None else None,
         )
         self.barrier.watch(self.endpoints)
-        self.active_pub.publish(String(data=self.selector.active))
-        self.ticks = 0
-        self._tick_ns: int | None = None  # lockstep: the tick being served
-        self._served_ns = -1  # lockstep: the latest tick an applied pressure was published for
-        self.malformed = 0
-        self._latency_ms: list[float] = []
-        if not self.lockstep:
-            wall_timer(self, self.watch_period_s, self.on_wall_tick, data=True)
-            # on the data loop: serialized with the setpoints, whose latency samples it summarises
-            wall_timer(self, DIAGNOSTICS_PERIOD_S, self.on_wall_diagnostics, data=True)
-        # every parameter read-only, undeclared names refused, requests bounded (pam_ros.params): counted there
-        self.parameter_service = parameter_service(self)
+
+    def _make_services(self) -> None:
+        """regulator/reset, regulator/emergency_stop and regulator/release_stop (std_srvs/Trigger)."""
+        ns = self.rig.namespace
+        self.reset_srv = self.create_service(Trigger, topics.resolve(ns, topics.RESET_SERVICE), self.on_reset)
+        self.estop_srv = self.create_service(
+            Trigger, topics.resolve(ns, topics.EMERGENCY_STOP_SERVICE), self.on_emergency_stop_service
+        )
+        self.release_srv = self.create_service(
+            Trigger, topics.resolve(ns, topics.RELEASE_STOP_SERVICE), self.on_release_stop
+        )
+
+    def _start_wall_timers(self) -> None:
+        """Realtime: the watchdog every half period and /diagnostics once a second, on the data loop
+        (serialized with the setpoints, whose latency samples the diagnostics summarise)."""
+        wall_timer(self, self.watch_period_s, self.on_wall_tick, data=True)
+        wall_timer(self, DIAGNOSTICS_PERIOD_S, self.on_wall_diagnostics, data=True)
 
     def own_now_s(self) -> float:
         """The regulator's clock: the tick it serves (lockstep), the wall time now (realtime)."""
-        return self.now_s if self.lockstep else time.time_ns() / NS_PER_S
+        return self.protocol.now_s()
 
     def on_setpoint(self, msg: JointState, info: MessageInfo | None) -> None:
+        """A setpoint: parsed, its name and sender checked, then fed to the protocol."""
         now = self.own_now_s()
         t_ns = messages.stamp_ns(msg.header.stamp)
         if not self.lockstep and len(self._latency_ms) < LATENCY_SAMPLES_MAX:
@@ -196,26 +184,40 @@ class RegulatorNode(Node):
             self.malformed += 1
             self.throttled.error("malformed", f"rejected pressure/setpoint: {err}")
             return
-        if msg.header.frame_id not in self.selector.known:
+        name = msg.header.frame_id
+        if name not in self.selector.known:
             self.foreign += 1
             self.throttled.error(
-                "foreign", f"ignored pressure/setpoint from {msg.header.frame_id[:64]!r}: not a controller of this run"
+                "foreign", f"ignored pressure/setpoint from {name[:64]!r}: not a controller of this run"
             )
             return
-        if not self.sender_may_speak(msg.header.frame_id, info):
+        if not self.sender_may_speak(name, info):
             return
-        stamp = t_ns / NS_PER_S
-        if self.lockstep and msg.header.frame_id == self.selector.active:
-            # an answer to this or an older tick (too old is fine: it is catching up); NaN or ahead is not
-            finite = all(math.isfinite(v) for v in msg.effort)
-            if finite and self.regulator.out_of_window(stamp, now) != "future":
-                self._active_answered = True
-                self._active_heard_s = now
-        if self.lockstep and stamp > now + 1e-12 and self.regulator.admit(stamp, now) is None:
-            if len(self._pending) < PENDING_MAX:  # the next tick's, ahead of its state: judged on that tick
-                self._pending.append((msg, setpoint))
-            return
-        self.judge(msg, setpoint, stamp, now)
+        if isinstance(self.protocol, Lockstep):
+            self.act(self.protocol.setpoint(name, setpoint, t_ns))
+        else:
+            self.act(self.protocol.setpoint(name, setpoint, t_ns, now))
+
+    def act(self, events: list[Event]) -> None:
+        """Carry out the protocol's decisions, in order: publish, log, announce a switch."""
+        for event in events:
+            if isinstance(event, Applied):
+                self.publish_applied(event)
+            elif isinstance(event, Refused):
+                self.throttled.error(
+                    f"rejected {event.decision}",  # one key per reason: a nonfinite is not hidden by a too_old
+                    f"rejected pressure/setpoint from {event.name!r} stamped {event.stamp_s:.6f} s "
+                    f"at {event.now_s:.6f} s: {event.decision}",
+                )
+            elif isinstance(event, Late):
+                self.throttled.warning(
+                    "late",
+                    f"pressure/setpoint from {event.name!r} stamped {event.stamp_s:.6f} s came at "
+                    f"{event.now_s:.6f} s, after its tick was closed: taken by the watchdog, not published",
+                )
+            elif isinstance(event, Switched):
+                self.throttled.info("drives", f"t={event.t_s:.3f} s: controller '{event.active}' drives the regulator")
+                self.active_pub.publish(String(data=event.active))
 
     def sender_may_speak(self, name: str, info: Mapping[str, Any] | None) -> bool:
         """False (and the safe pressure latched) if another live publisher already speaks for `name`."""
@@ -237,96 +239,24 @@ class RegulatorNode(Node):
 
     def _setpoint_publishers(self) -> dict[bytes, str]:
         """The publishers on pressure/setpoint now: endpoint id -> node name with its namespace."""
-        return self._publishers_on(self.setpoint_sub.topic_name)
-
-    def _publishers_on(self, topic: str) -> dict[bytes, str]:
         return {
             bytes(i.endpoint_gid): f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-            for i in self.get_publishers_info_by_topic(topic)
+            for i in self.get_publishers_info_by_topic(self.setpoint_sub.topic_name)
         }
 
-    def state_from_clock_source(self, info: dict | None) -> bool:
-        """True if this state comes from the plant, the clock (`pam_ros.provenance.RunPublisher`:
-        the node of the plant's name, else the first sender; a new one only once that left the graph).
-        Any other is ignored, counted (`foreign_states`) and logged once per publisher with both names.
-        Lockstep only (realtime: no state subscription)."""
-        assert self.clock_source is not None, "the regulator reads state in lockstep only"
-        return self.clock_source.accepts(info)
-
-    def judge(self, msg: JointState, setpoint: np.ndarray, stamp: float, now: float) -> None:
-        """Selector, then the regulator core on the own clock; publish what it let through.
-
-        Lockstep: a setpoint for a tick already closed (held, watchdog, emergency stop) is still judged
-        (a controller one tick behind the watchdog catches up so) but not published, and it leaves the
-        output as the plant has it (`PressureRegulator.apply_closed`): the plant had applied the first
-        pressure of that tick, a second one would put a pressure the plant never had in the record (the
-        one a bag reader and the standby controllers would keep), and the next command's slew step would
-        start from it (twice slew x period from what the plant had)."""
-        if self.lockstep and np.all(np.isfinite(setpoint)) and self.regulator.out_of_window(stamp, now) is None:
-            self._good_heard_s[msg.header.frame_id] = now  # what a hand-over may count as heard
-        if not self.selector.accepts(msg.header.frame_id, now):  # alive on the own clock (arrival)
-            self.standby += 1
-            return
-        closed = self.lockstep and messages.stamp_ns(msg.header.stamp) <= self._served_ns
-        applied = (self.regulator.apply_closed if closed else self.regulator.apply)(setpoint, stamp, now)
-        decision = self.regulator.decision
-        if decision == "accepted":
-            self._may_wait = True  # the active drives (or catches up) again: worth waiting for
-        if decision == "accepted" and closed:
-            self.late += 1
-            self.throttled.warning(
-                "late",
-                f"pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s came at "
-                f"{now:.6f} s, after its tick was closed: taken by the watchdog, not published",
-            )
-            return
-        if decision == "accepted":
-            self.publish_applied(messages.stamp_ns(msg.header.stamp), applied, msg.header.frame_id)
-            return
-        self.throttled.error(
-            f"rejected {decision}",  # one key per reason: a nonfinite is not hidden by a second of too_old
-            f"rejected pressure/setpoint from {msg.header.frame_id!r} stamped {stamp:.6f} s at {now:.6f} s: {decision}",
-        )
-        if (
-            self.lockstep
-            and decision in ("nonfinite", "wrong_length", "latched")
-            and abs(stamp - now) < 1e-12
-            and not closed
-        ):
-            # this tick's command is bad or refused: the plant gets the held (safe) pressure, labelled so
-            self.publish_applied(messages.stamp_ns(msg.header.stamp), applied, self.hold_source())
-
-    def hold_source(self) -> str:
-        """Label of a pressure the regulator holds itself: emergency_stop, watchdog, or held (a bad setpoint)."""
-        latched = self.regulator.latched
-        if latched is not None:
-            return "watchdog" if latched.startswith("stale") else "emergency_stop"
-        return "watchdog" if self.regulator.stale else "held"
-
     def stop_now(self, via: str, kind: str) -> None:
-        """Emergency stop: safe pressure published at once and latched.
-
-        Lockstep: if this tick's pressure is already out (the plant applied it, or will: it takes the first
-        of a tick), the stop is stamped the next tick, which the plant applies as soon as it gets there;
-        stamped this tick it was ignored by the plant and recorded as if the rig had been safe a period
-        early (the tick's second applied pressure, the one a bag reader keeps)."""
-        now = self.own_now_s()
-        t_ns = round(now * NS_PER_S)
-        if self.lockstep and t_ns <= self._served_ns:
-            t_ns = max(self._served_ns, t_ns + round(self.rig.timing.period_s * NS_PER_S))
-        self.publish_applied(
-            t_ns, self.regulator.emergency_stop(now, f"emergency stop ({via}, t={now:.3f} s)"), "emergency_stop"
-        )
+        """Emergency stop: safe pressure published at once and latched (`Lockstep.stop`: stamped the next
+        tick if this tick's pressure is already out)."""
+        self.publish_applied(self.protocol.stop(via))
         self.throttled.error(  # one key per kind: a flood of topic stops cannot hide a claim's stop
             f"emergency_stop {kind}", f"EMERGENCY STOP via {via}: safe pressure, latched until regulator/reset"
         )
 
     def on_emergency_stop(self, msg: Bool) -> None:
-        if msg.data:
-            self._estop_held = True
+        action = self.holds.on_topic(bool(msg.data))
+        if action == "stop":
             self.stop_now("emergency_stop topic", "topic")
-        elif self._estop_held:
-            self._estop_held = False
+        elif action == "released":
             self.throttled.warning("released", "emergency_stop released; regulator/reset may now clear the stop")
 
     def on_emergency_stop_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
@@ -334,69 +264,37 @@ class RegulatorNode(Node):
 
         Fused rig side (`applied_listener`): the plant took it by a direct call already, and no wait: the
         wait holds the node lock, which the plant's tick shares there, so one reliable subscriber that
-        acknowledges nothing (a paused process) kept the safe pressure from the plant's source for the
-        whole ESTOP_ACK_TIMEOUT_S (20 periods at 100 Hz; test/test_review_fused_rate.py)."""
-        self._service_stop_held = True
+        acknowledges nothing (a paused process) would keep the safe pressure from the plant's source for
+        the whole ESTOP_ACK_TIMEOUT_S (20 periods at 100 Hz; test/test_review_fused_rate.py)."""
+        self.holds.on_service_stop()
         self.stop_now("regulator/emergency_stop service", "service")
         fused = self.applied_listener is not None
         acked = self.applied_pub.wait_for_all_acked(Duration(seconds=0 if fused else ESTOP_ACK_TIMEOUT_S))
-        response.success = True
-        response.message = (
-            f"safe pressure {self.regulator.applied.tolist()} Pa applied, held until regulator/release_stop, "
-            "then latched until regulator/reset; "
+        detail = (
             f"{'handed to the plant of this process; ' if fused else ''}"
             f"{'acknowledged by' if acked else 'NOT yet acknowledged by'} "
             f"{self.applied_pub.get_subscription_count()} subscribers of pressure/applied"
         )
-        return response
+        return services.respond(response, services.stop_answer(self.regulator.applied.tolist(), "applied", detail))
 
     def on_release_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        """Release a service stop, so that `regulator/reset` may clear it: a reset alone (a stray's, a
-        second tool's) leaves the rig stopped. The safe pressure stays latched until that reset."""
-        response.success = self._service_stop_held
-        response.message = (
-            "service stop released; regulator/reset may now clear it"
-            if self._service_stop_held
-            else "no service stop was held"
-        )
-        self._service_stop_held = False
-        self.throttled.warning("release_stop", f"regulator/release_stop: {response.message}")
-        return response
+        """Release a service stop, so that `regulator/reset` may clear it; the safe pressure stays latched
+        until that reset."""
+        answer = self.holds.release()
+        self.throttled.warning("release_stop", f"regulator/release_stop: {answer.message}")
+        return services.respond(response, answer)
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        who = (
-            ", ".join(
-                sorted(
-                    {
-                        f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                        for i in self.get_publishers_info_by_topic(self.estop_sub.topic_name)
-                    }
-                )
-            )
-            or "none"
-        )
-        if self._estop_held or self._service_stop_held:
-            response.success = False
-            release = "publish false on emergency_stop" if self._estop_held else "call regulator/release_stop"
-            response.message = (
-                f"refused: {'emergency_stop' if self._estop_held else 'the service stop'} is still held "
-                f"({release} first); latched: {self.regulator.latched_summary()}; emergency_stop publishers: {who}"
-            )
-        else:
-            # lockstep: the watchdog's age restarts, so the tick after the reset waits for the controller,
-            # if the active was heard in the last period (a dead one: the tick waited the plant's
-            # lockstep_timeout_s for nothing, at every reset, and a stray may reset); realtime as before (a
-            # restart there left the applied stream without a message for 1.5-2 periods after a reset with
-            # no controller: the plant's own watchdog took it for a dead regulator)
-            heard = self._active_heard_s
-            live = heard is not None and self.now_s - heard <= self.rig.timing.period_s + 1e-9
-            was = self.regulator.reset(self.now_s if self.lockstep and live else None)
+        """Clear a latched stop once no stop is held; forget the sender bindings."""
+        who = services.node_names(self.get_publishers_info_by_topic(self.estop_sub.topic_name))
+        answer = self.holds.refuse_reset(who, self.regulator.latched_summary())
+        if answer is None:
+            cleared = self.protocol.reset()
             self.senders.clear()
             self._conflicting.clear()
-            response.success = True
-            response.message = f"cleared: {was}; emergency_stop publishers: {who}" if was else "nothing was latched"
-        self.throttled.warning("reset", f"regulator reset ({response.message})")
-        return response
+            answer = services.reset_answer(cleared, who)
+        self.throttled.warning("reset", f"regulator reset ({answer.message})")
+        return services.respond(response, answer)
 
     def on_select(self, msg: String) -> None:
         try:
@@ -408,80 +306,32 @@ class RegulatorNode(Node):
         self.throttled.info("switch", f"switch requested: {name} at t={when:.3f} s")
 
     def on_tick(self, msg: JointState, info: dict | None) -> None:
-        """Lockstep (the only mode with a state subscription): a state of the plant (the clock source)
-        only; a missed last tick is closed as held; the own clock advances to this state's tick; the
-        pending setpoints of it are judged, then the watchdog: a stale tick gets the fail-safe pressure."""
-        if self.state_from_clock_source(info):  # a stray's states are no ticks of the plant
+        """Lockstep (the only mode with a state subscription): a state of the plant, the clock source
+        (`pam_ros.provenance.RunPublisher`), is served; a stray's states are no ticks of the plant."""
+        assert self.clock_source is not None, "the regulator reads state in lockstep only"
+        if self.clock_source.accepts(info):
             self.serve_tick(msg)
 
     def serve_tick(self, msg: JointState) -> None:
-        """One state of the plant (the clock source), lockstep; see `on_tick`. /diagnostics once per
-        second of sim time (every control_rate_hz ticks)."""
+        """One state of the plant (`Lockstep.state`); /diagnostics once per second of sim time (every
+        control_rate_hz states)."""
+        assert isinstance(self.protocol, Lockstep), "ticks are served in lockstep only"
         self.ticks += 1
-        t_ns = messages.stamp_ns(msg.header.stamp)
-        if self._tick_ns is not None and self._served_ns < self._tick_ns < t_ns:
-            # the active controller missed the last tick (the plant held its pressure): close that
-            # tick in the record, so every tick has one applied pressure and the standby
-            # controllers, which run a tick on the applied pressure of the one before, keep up
-            self.publish_applied(self._tick_ns, self.regulator.applied, self.hold_source())
-            if self._waited_ns == self._tick_ns:  # waited for the controller there, in vain
-                self.waits_in_vain += 1
-                self._may_wait = False
-        self._tick_ns = t_ns if self._tick_ns is None else max(self._tick_ns, t_ns)
-        self.now_s = max(self.now_s, t_ns / NS_PER_S)
-        self.advance_selector(self.now_s)
-        pending, self._pending = self._pending, []
-        for setpoint_msg, setpoint in pending:
-            stamp = messages.stamp_ns(setpoint_msg.header.stamp) / NS_PER_S
-            if stamp > self.now_s + 1e-12:
-                self._pending.append((setpoint_msg, setpoint))
-            else:
-                self.judge(setpoint_msg, setpoint, stamp, self.now_s)
-        holding = self.regulator.stale or self.regulator.latched is not None  # the plant has the hold pressure
-        answering, self._active_answered = self._active_answered, False
-        if self.regulator.check_stale(self.now_s):
-            if holding and answering and self._may_wait:
-                # the active controller answered since the last state (an older tick: it is behind),
-                # so it gets this tick like any other: a hold published now let the plant run on
-                # without it, and a controller slower than the plant-regulator round trip stayed out
-                # of the admitted window for the rest of the run (a CI run: only watchdog pressures
-                # for the last 3.6 s after an emergency stop's reset). The plant holds the hold
-                # pressure it already has, so waiting changes no pressure; a tick the controller
-                # misses is closed as held on the next state, as any tick. Once per accepted command:
-                # a controller that answers only ticks too old to take (a constant lag, duplicates, a
-                # stray that took a departed controller's name) made every tick wait the plant's
-                # lockstep_timeout_s (2 s on the shipped rigs) for the rest of the run; after one wait
-                # in vain the hold is published at once again until a command of it is accepted.
-                self.waited_for_controller += 1
-                self._waited_ns = t_ns
-            else:  # the trip itself (the safe pressure at once), or a controller silent since the last state
-                self.publish_applied(t_ns, self.regulator.applied, self.hold_source())
+        self.act(self.protocol.state(messages.stamp_ns(msg.header.stamp)))
         if self.ticks % max(int(self.rig.timing.control_rate_hz), 1) == 0:
             self.publish_diagnostics(msg.header.stamp)
-
-    def advance_selector(self, t_s: float) -> None:
-        """Apply the switches due at t_s (own clock only: a stamp never moves the selector)."""
-        if self.selector.tick(t_s):
-            heard = self._good_heard_s.get(self.selector.active)
-            if self.lockstep and heard is not None and self.selector.active == self.selector.fallback:
-                self.regulator.hand_over(heard, t_s)  # the watchdog now watches the fallback
-            self._may_wait = True  # a new active controller: it gets its wait
-            self.throttled.info("drives", f"t={t_s:.3f} s: controller '{self.selector.active}' drives the regulator")
-            self.active_pub.publish(String(data=self.selector.active))
 
     def on_wall_diagnostics(self) -> None:
         """Realtime: /diagnostics once a second (wall), stamped with the wall time."""
         self.publish_diagnostics(messages.time_msg(time.time_ns()))
 
     def on_wall_tick(self) -> None:
-        now = self.own_now_s()
-        self.advance_selector(now)
-        if self.regulator.check_stale(now):
-            self.publish_applied(round(now * NS_PER_S), self.regulator.applied, self.hold_source())
+        """Realtime: due switches and the watchdog (`Realtime.watch`)."""
+        assert isinstance(self.protocol, Realtime), "the wall timer runs in realtime only"
+        self.act(self.protocol.watch())
 
-    def publish_applied(self, t_ns: int, applied: np.ndarray, source: str) -> None:
-        self._served_ns = max(self._served_ns, t_ns)
-        msg = messages.pressures_msg(t_ns, self.rig.chambers, applied, source)
+    def publish_applied(self, applied: Applied) -> None:
+        msg = messages.pressures_msg(applied.stamp_ns, self.rig.chambers, applied.pressures, applied.source)
         self.applied_pub.publish(msg)
         if self.applied_listener is not None:
             self.applied_listener(msg)
@@ -509,7 +359,7 @@ class RegulatorNode(Node):
                 "stale_events": c.stale_events,
                 "watchdog": "stale" if self.regulator.stale else "ok",
                 "active_controller": self.selector.active,
-                "standby_setpoints_dropped": self.standby,
+                "standby_setpoints_dropped": self.protocol.standby,
                 "latched": self.regulator.latched_summary() or "no",
                 "rejected_latched": c.rejected_latched,
                 "rejected_second_sender": self.senders.conflicts,
@@ -525,14 +375,18 @@ class RegulatorNode(Node):
         )
 
     def _lockstep_counters(self) -> dict[str, int]:
-        """What only lockstep counts: ticks closed late or waited for, and a stray's states on the clock.
-        Realtime has no tick to close or wait for and no state subscription: none reported, not a 0."""
-        if self.clock_source is None:  # realtime: made in lockstep only
+        """What only lockstep counts: ticks closed late or waited for, setpoints or states it set aside, and a
+        stray's states on the clock. Realtime has no tick to close or wait for and no state subscription:
+        none reported, not a 0."""
+        if self.clock_source is None or not isinstance(self.protocol, Lockstep):  # realtime
             return {}
+        lockstep = self.protocol
         return {
-            "late_not_published": self.late,
-            "held_ticks_waited_for_controller": self.waited_for_controller,
-            "held_ticks_waited_in_vain": self.waits_in_vain,
+            "late_not_published": lockstep.late,
+            "held_ticks_waited_for_controller": lockstep.waited_for_controller,
+            "held_ticks_waited_in_vain": lockstep.waits_in_vain,
+            "pending_setpoints_dropped": lockstep.pending_dropped,
+            "old_states": lockstep.old_states,
             "foreign_states": self.clock_source.dropped,
         }
 
