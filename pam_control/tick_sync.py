@@ -22,12 +22,11 @@ future is dropped (the earliest ticks are the ones the lockstep needs next, so a
 future stamps cannot push them out). The default capacity is the depth of the data topics'
 reader queue (STREAM_QOS, 1000): a lag the DDS reader survives, the synchroniser does too.
 
-Difference to the dict-based matching this replaces (pam-rigs before issue #18): that code
-deleted only stamps older than t - period after releasing t, so a late trio of an older
-tick could still be released after a newer one (the law's time running backwards) and a
-full duplicate of a tick ran the law twice. Here both are dropped as stale. For every
-arrival order in which ticks are released once and in order, the released inputs are the
-same, message for message.
+Why a release mark, not only buffers keyed by stamp: a late trio of an older tick is never released
+after a newer one (the law's time would run backwards), and a full duplicate of a tick does not run
+the law twice; both are dropped as stale. For every arrival order in which ticks are released once
+and in order, the released inputs are those of plain dict matching, message for message
+(test/pam_control/test_tick_sync.py checks against it).
 """
 
 from __future__ import annotations

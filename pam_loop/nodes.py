@@ -23,6 +23,7 @@ from rclpy.node import Node
 from std_msgs.msg import Bool, String
 from std_srvs.srv import Trigger
 
+from pam_control import regulator_services as services
 from pam_control.controller_node import ROLE as CONTROLLER_ROLE
 from pam_control.controller_node import ControllerNode
 from pam_interfaces import topics
@@ -146,8 +147,7 @@ class LoopRegulatorNode(Node):
         self.diagnostics = Diagnostics(self, "regulator")
         self.barrier = GraphBarrier(self, "regulator", ns, lockstep=False, direct=loop.roles)
         self.barrier.watch(self.endpoints)
-        self.estop_held = False  # a `true` on emergency_stop not yet followed by `false`
-        self.service_stop_held = False  # a regulator/emergency_stop not yet followed by regulator/release_stop
+        self.holds = services.StopHolds()
         self.refused_requests = 0
         self.active_pub.publish(String(data=loop.cycle.selector.active))
 
@@ -188,76 +188,48 @@ class LoopRegulatorNode(Node):
         self.loop.cycle.command(select)
 
     def on_emergency_stop(self, msg: Bool) -> None:
-        if msg.data:
-            self.estop_held = True
+        action = self.holds.on_topic(bool(msg.data))
+        if action == "stop":
             self._stop("emergency stop (emergency_stop topic)")
             self.throttled.error(
                 "emergency_stop topic", "EMERGENCY STOP via emergency_stop topic: safe pressure, latched"
             )
-        elif self.estop_held:
-            self.estop_held = False
+        elif action == "released":
             self.throttled.warning("released", "emergency_stop released; regulator/reset may now clear the stop")
 
     def on_emergency_stop_service(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """Stop; answered once the loop has written the safe pressure to the plant."""
         self.throttled.error("emergency_stop service", "EMERGENCY STOP via regulator/emergency_stop service")
-        self.service_stop_held = True
+        self.holds.on_service_stop()
         written = self._stop("emergency stop (regulator/emergency_stop service)").wait(COMMAND_WAIT_S)
-        applied = str(self.loop.cycle.regulator.applied.tolist()) if written else None
-        response.success = applied is not None
-        response.message = (
-            f"safe pressure {applied} Pa written to the plant by the loop, held until regulator/release_stop, "
-            "then latched until regulator/reset"
-            if applied is not None
-            else f"stop queued; the loop did not confirm it within {COMMAND_WAIT_S} s"
+        answer = (
+            services.stop_answer(self.loop.cycle.regulator.applied.tolist(), "written to the plant by the loop")
+            if written
+            else services.unconfirmed("stop", COMMAND_WAIT_S)
         )
-        return response
+        return services.respond(response, answer)
 
     def on_release_stop(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         """Release a service stop, so that `regulator/reset` may clear it (a bare reset leaves it in force)."""
-        response.success = self.service_stop_held
-        response.message = (
-            "service stop released; regulator/reset may now clear it"
-            if self.service_stop_held
-            else "no service stop was held"
-        )
-        self.service_stop_held = False
-        self.throttled.warning("release_stop", f"regulator/release_stop: {response.message}")
-        return response
+        answer = self.holds.release()
+        self.throttled.warning("release_stop", f"regulator/release_stop: {answer.message}")
+        return services.respond(response, answer)
 
     def on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        who = ", ".join(
-            sorted(
-                {
-                    f"{i.node_namespace.rstrip('/')}/{i.node_name}"
-                    for i in self.get_publishers_info_by_topic(self.estop_sub.topic_name)
-                }
-            )
-        )
-        if self.estop_held or self.service_stop_held:
-            held, release = (
-                ("emergency_stop", "publish false on emergency_stop")
-                if self.estop_held
-                else ("the service stop", "call regulator/release_stop")
-            )
-            response.success = False
-            response.message = (
-                f"refused: {held} is still held ({release} first); emergency_stop publishers: {who or 'none'}"
-            )
-            return response
+        """Clear a latched stop on the loop's next tick once no stop is held."""
+        who = services.node_names(self.get_publishers_info_by_topic(self.estop_sub.topic_name))
+        answer = self.holds.refuse_reset(who, self.loop.cycle.regulator.latched_summary()) or self._reset(who)
+        self.throttled.warning("reset", f"regulator reset ({answer.message})")
+        return services.respond(response, answer)
+
+    def _reset(self, who: str) -> services.Answer:
+        """The reset as a command of the loop's next tick; what it cleared, or that the loop did not confirm it."""
 
         def reset(cycle: LoopCycle, t_s: float) -> str:
             return cycle.regulator.reset(t_s) or ""
 
-        was = self._apply(reset)
-        response.success = was is not None
-        response.message = (
-            "the loop did not confirm the reset in time"
-            if was is None
-            else (f"cleared: {was}; emergency_stop publishers: {who or 'none'}" if was else "nothing was latched")
-        )
-        self.throttled.warning("reset", f"regulator reset ({response.message})")
-        return response
+        cleared = self._apply(reset)
+        return services.unconfirmed("reset", COMMAND_WAIT_S) if cleared is None else services.reset_answer(cleared, who)
 
 
 class LoopControllerNode(ControllerNode):

@@ -45,7 +45,7 @@ def feed(sync: Policy, stream: list[tuple[str, int, str]]) -> list[tuple[int, Ti
 
 
 class DictMatching:
-    """The controller node's matching before issue #18, verbatim in logic: the oracle for 'same inputs'."""
+    """Plain dict matching per stamp (no release mark): the oracle for 'same inputs'."""
 
     def __init__(self, period_ns: int) -> None:
         self.period_ns = period_ns
