@@ -29,7 +29,6 @@ ONE_NUMBA_FUNCTION: set[str] = set()
 
 BEING_SPLIT = {
     "pam_control/laws/fuzzy_eso_kernel.py::fuzzy_eso_blf_tick",  # TO-DO(#27) being split
-    "pam_control/regulator_node.py::RegulatorNode.__init__",  # TO-DO(#27) being split
     "pam_loop/fastloop.py::run_compiled",  # TO-DO(#27) being split
     "pam_loop/fastloop.py::_loop",  # TO-DO(#27) being split
     "pam_loop/fastloop.py::_loop.run_ticks",  # TO-DO(#27) being split
@@ -38,7 +37,6 @@ BEING_SPLIT = {
 }
 
 LONG_MODULES_BEING_SPLIT = {
-    "pam_control/regulator_node.py",  # TO-DO(#27) being split
     "pam_tools/run/plan.py",  # TO-DO(#27) being split
 }
 
