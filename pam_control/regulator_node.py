@@ -19,6 +19,9 @@ plant's name, else the first sender); another sender's, a stray node's or a repl
 ignored and counted (`foreign_states`), since one forged state would close the plant's current
 tick as `held`, which the plant takes as its command.
 
+Long because: one node serves both timing modes, its three operator services and its diagnostics;
+the decisions themselves live in `pam_control.lockstep` and `pam_control.regulator_services`.
+
 Emergency stop: `emergency_stop` (std_msgs/Bool; `true` held until `false`) or the
 `regulator/emergency_stop` service (std_srvs/Trigger, answered once the safe pressure is
 published and acknowledged). `regulator/reset` clears it only once the stop has been released
