@@ -4,16 +4,24 @@ This is the critical path of a realtime period, the way ros2_control's controlle
 read -> update -> write for its active controllers: one thread, no middleware in between, so the
 period holds whatever the DDS round trip costs on the machine. No rclpy here: the nodes of the loop
 process (`pam_loop.nodes`) only configure what runs (controller slots), feed operator commands in
-(`LoopCycle.command`) and publish each `TickRecord` off the loop thread.
+(`LoopCycle.command`) and publish each `TickRecord` off the loop thread. The in-process simulation
+(`pam_loop.inprocess`) runs this same tick back to back (`run_ticks`); the compiled loop
+(`pam_loop.fastloop`) is its one-controller form, step for step.
 
-Order per tick, the same as the in-process reference loop (`pam_loop.inprocess`):
-plant measures -> reference(t) -> the selector's due switches -> every configured, active
-controller's law (a standby one reset to the applied pressure first: bumpless) -> the regulator's
-watchdog, then the active controller's setpoint through the regulator's limits -> the plant clamps
-once more and writes. Time `t` is run time [s]: the tick count times the period, the clock of the laws,
-the reference, the selector and the regulator's watchdog: a tick that runs late is still one period
-after the one before, so one late period is not a stale command (the watchdog trips only when no
-setpoint was accepted for `stale_periods` ticks: a controller that stops).
+Order per tick (`LoopCycle.step`): read (the plant measures) -> operator commands (stops first) ->
+reference(t) -> the selector's due switches -> every configured, active controller's law (reset
+first unless it steered the last tick: bumpless) -> the regulator's watchdog, then the active
+controller's setpoint through the regulator's limits -> the plant clamps once more -> write. Time
+`t` is run time [s]: the tick count times the period, the clock of the laws, the reference, the
+selector and the regulator's watchdog: a tick that runs late is still one period after the one
+before, so one late period is not a stale command (the watchdog trips only when no setpoint was
+accepted for `stale_periods` ticks: a controller that stops).
+
+A law is reset to the measured state and the applied pressure when it did not steer the last tick:
+at its activation, while another controller drove, and while an emergency stop held the rig (so it
+resumes from the safe pressure, without the windup of the stop). A law whose own command the
+regulator refused (non-finite, or after the watchdog it tripped) still steered: its state is what
+produced the command, and it is not reset into driving again.
 """
 
 from __future__ import annotations
@@ -24,7 +32,7 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
@@ -32,6 +40,7 @@ from pam_control.laws import ControlLaw
 from pam_control.reference import ReferenceGenerator
 from pam_control.regulator import PressureRegulator
 from pam_control.selector import Selector
+from pam_interfaces.messages import NS_PER_S
 from pam_interfaces.rig import Limits, RigConfig
 from pam_interfaces.signals import Measurement, Reference
 
@@ -64,7 +73,7 @@ class ControllerSlot:
     active: bool = False
     needs_reset: bool = True
     error: str = ""  # the law raised: it stays out until it is activated again
-    last_good_s: float | None = None  # run time of its last finite setpoint
+    last_good_s: float | None = None  # run time of its last finite setpoint (the fallback's: a hand-over reads it)
     ticks: int = 0
     compute_s: list[float] = field(default_factory=list)
 
@@ -82,9 +91,8 @@ class ControllerSlot:
         self.active = False
 
 
-@dataclass(frozen=True)
-class TickRecord:
-    """What one tick read, computed and wrote: everything its topics publish."""
+class TickRecord(NamedTuple):
+    """What one tick read, computed and wrote: everything its topics publish (a tuple: made every tick)."""
 
     k: int
     stamp_ns: int  # the sample's wall time (CLOCK_REALTIME), the stamp of every message of the tick
@@ -97,12 +105,24 @@ class TickRecord:
     active: str  # the selector's active controller
     latency_ns: int  # from the sample to the command handed to the output
 
+    @property
+    def t_ns(self) -> int:
+        """Run time in ns (k x period): the stamp of an in-process run's messages."""
+        return round(self.t_s * NS_PER_S)
+
+
+# TickRecord's fields in order, unchecked (what its `_make` does): half the cost of a call, every tick
+_new_record = tuple.__new__
 
 Command = Callable[["LoopCycle", float], None]  # an operator action, applied at the start of a tick
 
 
 class LoopCycle:
-    """The rig's parts wired by direct calls; `step` runs one tick."""
+    """The rig's parts wired by direct calls; `step` runs one tick.
+
+    `raise_law_errors`: False (the realtime loop) stops a controller whose law raises and goes on
+    without it; True (the in-process simulation) lets the error end the run, so a campaign's row
+    names it and the compiled loop's re-run raises the same words."""
 
     def __init__(
         self,
@@ -112,6 +132,8 @@ class LoopCycle:
         selector: Selector,
         slots: Sequence[ControllerSlot],
         limits: Limits,
+        *,
+        raise_law_errors: bool = False,
     ) -> None:
         self.source = source
         self.reference = reference
@@ -119,8 +141,10 @@ class LoopCycle:
         self.selector = selector
         self.slots = list(slots)
         self.limits = limits
+        self.raise_law_errors = raise_law_errors
         self.commands: queue.SimpleQueue[Command] = queue.SimpleQueue()
         self.driver = ""  # who drove the last tick
+        self.steered = ""  # whose command the regulator judged on the last tick (module docstring: resets)
         self.switched = False  # the active controller changed on the last tick
         self.plant_clamped = 0  # applied pressures the plant clamped (the regulator let them out of range)
         self.law_errors = 0
@@ -143,63 +167,71 @@ class LoopCycle:
         self._stops.put((reason, written))
         return written
 
-    def _drain(self, t_s: float) -> None:
-        """At most COMMANDS_PER_TICK of the queued commands (a stray's flood waits its turn, ticks stay short)."""
-        for _ in range(COMMANDS_PER_TICK):
-            if self.commands.empty():
-                return
-            self.commands.get_nowait()(self, t_s)
-
     def step(self, k: int, stamp_ns: int, t_s: float) -> TickRecord:
-        """Tick `k`: sample, compute, write. A source fault (RuntimeError) propagates, outputs safe."""
+        """Tick `k`: read, compute, write (the module docstring's order). A source fault (RuntimeError)
+        propagates, outputs safe."""
         sampled = time.perf_counter_ns()
         measurement = self.source.measure()
+        stops = self._take_commands(t_s)
+        reference = self.reference(t_s)
+        self._select(t_s)
+        setpoints = self._run_laws(k, t_s, measurement, reference)
+        applied, driver = self._regulate(t_s, setpoints)
+        output = self._plant_clamp(applied)
+        latency = time.perf_counter_ns() - sampled
+        self._write(output, stops)
+        self.driver = driver
+        return _new_record(
+            TickRecord,
+            (k, stamp_ns, t_s, measurement, reference, setpoints, output, driver, self.selector.active, latency),
+        )
+
+    def _take_commands(self, t_s: float) -> list[threading.Event]:
+        """The queued emergency stops (every one, first), then at most COMMANDS_PER_TICK other commands (a
+        stray's flood waits its turn, ticks stay short); the stops' events, set once the tick is written."""
+        if self._stops.empty() and self.commands.empty():
+            return []
         stops = []
         while not self._stops.empty():
             reason, written = self._stops.get_nowait()
             self.regulator.emergency_stop(t_s, reason)
             stops.append(written)
-        self._drain(t_s)
-        reference = self.reference(t_s)
+        for _ in range(COMMANDS_PER_TICK):
+            if self.commands.empty():
+                break
+            self.commands.get_nowait()(self, t_s)
+        return stops
+
+    def _select(self, t_s: float) -> None:
+        """The selector's due switches; a switch to the fallback hands the watchdog over to it."""
         self.switched = self.selector.tick(t_s)
         if self.switched:
             self._hand_over(t_s)
-        setpoints = self._run_laws(k, t_s, measurement, reference)
-        applied, driver = self._regulate(t_s, setpoints)
-        output = self._plant_clamp(applied)
-        latency = time.perf_counter_ns() - sampled
-        try:
-            self.source.apply(output)
-        except RuntimeError:
-            self.source.safe()
-            raise
-        finally:
-            for written in stops:
-                written.set()
-        self.driver = driver
-        return TickRecord(
-            k, stamp_ns, t_s, measurement, reference, setpoints, output, driver, self.selector.active, latency
-        )
 
     def _run_laws(self, k: int, t_s: float, measurement: Measurement, reference: Reference) -> dict[str, np.ndarray]:
+        """Every configured, active controller's setpoint; a law that did not steer the last tick is reset
+        first (bumpless, module docstring)."""
         setpoints: dict[str, np.ndarray] = {}
+        fallback = self.selector.fallback
         for slot in self.slots:
             law, generation = slot.law, slot.generation
             if law is None or not slot.active or slot.error:
                 continue
             started = time.perf_counter()
             try:
-                if k == 0 or slot.needs_reset or self.driver != slot.name:
+                if k == 0 or slot.needs_reset or self.steered != slot.name:
                     law.reset(measurement, self.regulator.applied)
                     slot.needs_reset = False
                 setpoint = law.compute(t_s, measurement, reference)
-            except Exception as err:  # a law's fault stops that controller, never the loop
+            except Exception as err:  # a law's fault stops that controller, never the realtime loop
+                if self.raise_law_errors:
+                    raise
                 if slot.generation == generation:  # not a law activated meanwhile
                     slot.error = f"{type(err).__name__}: {err}"[:ERROR_CHARS]
                 self.law_errors += 1
                 continue
             setpoints[slot.name] = setpoint
-            if np.all(np.isfinite(setpoint)):
+            if slot.name == fallback and _all_finite(setpoint):
                 slot.last_good_s = t_s
             if len(slot.compute_s) < COMPUTE_SAMPLES_MAX:
                 slot.compute_s.append(time.perf_counter() - started)
@@ -217,13 +249,16 @@ class LoopCycle:
             self.regulator.hand_over(slot.last_good_s, t_s)
 
     def _regulate(self, t_s: float, setpoints: dict[str, np.ndarray]) -> tuple[np.ndarray, str]:
+        """The watchdog, then the active controller's setpoint through the limits: (applied, who drove)."""
         regulator, selector = self.regulator, self.selector
         stale = regulator.check_stale(t_s)
-        applied, driver = regulator.applied, self.hold_label() if stale else "held"
+        applied, driver, steered = regulator.applied, self.hold_label() if stale else "held", ""
         for name, setpoint in setpoints.items():
             if selector.accepts(name, t_s):
                 applied = regulator.apply(setpoint, t_s, t_s)
                 driver = name if regulator.decision == "accepted" else self.hold_label()
+                steered = "" if driver == "emergency_stop" else name
+        self.steered = steered
         return applied, driver
 
     def hold_label(self) -> str:
@@ -237,18 +272,37 @@ class LoopCycle:
         """The plant's own limit, once more before anything moves (never NaN: safe pressure instead)."""
         low, high = self.limits.pressure_min_pa, self.limits.pressure_max_pa
         values = applied.tolist()
+        for value in values:
+            if not low <= value <= high:  # NaN too
+                break
+        else:
+            return applied
+        self.plant_clamped += 1
         if not all(map(math.isfinite, values)):
-            self.plant_clamped += 1
             return np.full(len(values), self.limits.safe_pressure_pa)
-        bounded = [min(max(v, low), high) for v in values]
-        if bounded != values:
-            self.plant_clamped += 1
-            return np.array(bounded)
-        return applied
+        return np.array([min(max(v, low), high) for v in values])
+
+    def _write(self, output: np.ndarray, stops: list[threading.Event]) -> None:
+        """The output to the source; a source fault (RuntimeError) makes it safe and propagates. The stops
+        taken this tick are set written either way."""
+        try:
+            self.source.apply(output)
+        except RuntimeError:
+            self.source.safe()
+            raise
+        finally:
+            for written in stops:
+                written.set()
 
     def emergency_stop(self, t_s: float, reason: str) -> None:
         """Safe pressure from this tick on, latched until `reset` (an operator command)."""
         self.regulator.emergency_stop(t_s, reason)
+
+
+def _all_finite(setpoint: np.ndarray) -> bool:
+    """Every element finite (on Python floats: numpy's isfinite costs more than the whole check here)."""
+    values = setpoint.tolist() if type(setpoint) is np.ndarray and setpoint.ndim == 1 else np.ravel(setpoint).tolist()
+    return all(map(math.isfinite, values))
 
 
 def make_selector(
@@ -273,20 +327,24 @@ def make_cycle(
     controllers: Sequence[str],
     fallback: str = "",
     schedule: Sequence[str] = (),
+    *,
+    raise_law_errors: bool = False,
 ) -> LoopCycle:
-    """The loop of a rig with one empty slot per controller (a slot runs once given a law: `activate`)."""
+    """The loop of a rig with one empty slot per controller (a slot runs once given a law: `activate`);
+    `raise_law_errors`: see `LoopCycle`."""
     regulator = PressureRegulator(rig.limits, rig.watchdog, len(rig.chambers), rig.timing.period_s)
     slots = [ControllerSlot(name) for name in controllers]
-    return LoopCycle(
-        source, reference, regulator, make_selector(rig, controllers, fallback, schedule), slots, rig.limits
-    )
+    selector = make_selector(rig, controllers, fallback, schedule)
+    return LoopCycle(source, reference, regulator, selector, slots, rig.limits, raise_law_errors=raise_law_errors)
 
 
 def run_ticks(cycle: LoopCycle, ticks: int, period_ns: int, on_tick: Callable[[TickRecord], None] | None = None) -> int:
-    """Ticks 0 .. ticks-1 back to back on run time k x period (no wall clock): the loop as a fast
-    in-process simulation, the same numbers as a realtime run of the same rig. Returns the ticks run."""
+    """Ticks 0 .. ticks-1 back to back on run time k x period (no wall clock), stamped with it: the loop as
+    a fast in-process simulation, the same numbers as a realtime run of the same rig. Returns the ticks run."""
+    step = cycle.step
     for k in range(ticks):
-        record = cycle.step(k, k * period_ns, k * period_ns / 1e9)
+        t_ns = k * period_ns
+        record = step(k, t_ns, t_ns / NS_PER_S)
         if on_tick is not None:
             on_tick(record)
     return ticks

@@ -1,13 +1,17 @@
-"""The whole loop in one process, no DDS: the same objects and the same order as the graph.
+"""The whole loop in one process, no DDS: the realtime loop's tick (`pam_loop.cycle`), back to back.
 
-Per tick k: plant measures -> reference(t_k) -> every controller's law (the standby ones
-reset to the last applied pressure first) -> selector -> regulator (watchdog, limits) ->
-plant advances one period. A lockstep graph run gives the same numbers as this loop.
+Per tick k (`LoopCycle.step`): plant measures -> reference(t_k) -> selector -> every controller's law
+(a law that did not steer the last tick reset to the applied pressure first: the standby ones) ->
+regulator (watchdog, limits) -> the plant's clamp -> plant advances one period (not after the last
+tick). A realtime loop run and a lockstep graph run give the same numbers as this loop (but where
+the regulator refuses a command: the graph's controller nodes then reset their law, this loop and the
+realtime one do not, see `pam_loop.cycle`). A law that raises ends the run with its error (the
+realtime loop stops that controller instead).
 
 On the numba path a run of one controller whose model, law and sensors have compiled forms runs
-as one compiled call (`pam_loop.fastloop`: the same operations, the same bits, 6-15x faster per CPU s);
-every other run, and every run on the pure-Python path, takes the Python loop here (the
-reference). `RunResult.loop` says which ran.
+as one compiled call (`pam_loop.fastloop`: the same steps, the same bits, 6-15x faster per CPU s);
+every other run, and every run on the pure-Python path, takes the Python loop (the reference).
+`RunResult.loop` says which ran.
 """
 
 from __future__ import annotations
@@ -22,12 +26,12 @@ from pam_control.compiled import kernel_override, kernel_path
 from pam_control.laws import build_law
 from pam_control.reference import load_scenario
 from pam_control.regulator import PressureRegulator
-from pam_control.selector import Selector
 from pam_interfaces.config import ConfigError
 from pam_interfaces.messages import NS_PER_S
 from pam_interfaces.rig import rig_section
-from pam_interfaces.signals import Measurement, Reference
+from pam_interfaces.signals import Measurement
 from pam_loop import fastloop
+from pam_loop.cycle import TickRecord, make_cycle, run_ticks
 from pam_sim.plant import Plant
 
 
@@ -44,21 +48,10 @@ class RunResult:
     pressure_pa: np.ndarray
     reports: dict[str, dict[str, str]]  # law.report() of each controller that has one
     regulator: dict[str, int] = field(default_factory=dict)  # the regulator's counters at the end
-    loop: str = "python"  # which loop ran: `python` (this module's) or `compiled` (`pam_loop.fastloop`)
+    loop: str = "python"  # which loop ran: `python` (`pam_loop.cycle`'s tick) or `compiled` (`pam_loop.fastloop`)
 
 
-@dataclass
-class Tick:
-    """What one tick published, for a caller that records it (`on_tick`)."""
-
-    k: int
-    t_ns: int
-    measurement: Measurement
-    reference: Reference
-    setpoints: dict[str, np.ndarray]
-    applied_pa: np.ndarray
-    source: str  # who the applied pressure came from (a controller, or `watchdog`)
-    active: str  # the selector's active controller
+Tick = TickRecord  # what one tick published, for a caller that records it (`on_tick`)
 
 
 def run_inprocess(
@@ -141,7 +134,8 @@ def _run_python(
     on_tick: Callable[[Tick], None] | None,
     kernel: str | None,
 ) -> RunResult:
-    """The Python loop: every run can take it; the reference of the compiled one."""
+    """The Python loop: the realtime loop's tick (`pam_loop.cycle`) back to back; every run can take it,
+    the reference of the compiled one."""
     rig = rig_section(parameters)
     period = rig.timing.period_s
     names = (controller, *standby)
@@ -150,66 +144,81 @@ def _run_python(
         plant.check_chambers(rig.chambers)
         laws = {name: build_law(rig, parameters, name) for name in names}
     reference = load_scenario(parameters, scenario, len(rig.outputs))
-    regulator = PressureRegulator(rig.limits, rig.watchdog, len(rig.chambers), period)
-    selector = Selector(active=controller, stale_after_s=rig.watchdog.stale_periods * period, known=frozenset(standby))
-    for request in schedule:
-        selector.request(request, 0.0)
-    source = ""
-    applied = regulator.applied
     ticks = round(duration_s / period) + 1
-    rows: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("position", "velocity", "reference", "setpoint", "applied", "pressure")
-    }
-    times: list[float] = []
-    # bound once, called every tick (the loop runs 500-1000 ticks per simulated second)
-    add_time, add_position, add_velocity, add_reference, add_setpoint, add_applied, add_pressure = (
-        times.append,
-        *(rows[k].append for k in ("position", "velocity", "reference", "setpoint", "applied", "pressure")),
-    )
-    measure, advance, check_stale, apply = plant.measure, plant.advance, regulator.check_stale, regulator.apply
-    select, accepts = selector.tick, selector.accepts
-    law_items = list(laws.items())
-    period_ns = round(period * NS_PER_S)
-    last = ticks - 1
-    for k in range(ticks):
-        t = k * period_ns / NS_PER_S  # exactly as the graph's stamps convert
-        measurement = measure()
-        ref = reference(t)
-        select(t)
-        setpoints = {}
-        for name, law in law_items:
-            if k == 0 or source != name:
-                law.reset(measurement, regulator.applied)
-            setpoints[name] = law.compute(t, measurement, ref)
-        if check_stale(t):
-            source = "watchdog"
-        for name, candidate in setpoints.items():
-            if accepts(name, t):
-                applied = apply(candidate, t)
-                source = name
-        add_time(t)
-        add_position(measurement.position)
-        add_velocity(measurement.velocity)
-        add_reference(ref.position)
-        add_setpoint(setpoints[selector.active])
-        add_applied(applied)
-        add_pressure(measurement.pressure_pa)
-        if on_tick is not None:
-            on_tick(Tick(k, k * period_ns, measurement, ref, setpoints, applied, source, selector.active))
-        if k < last:
-            advance(applied)
+    cycle = make_cycle(rig, _RunPlant(plant, ticks), reference, names, schedule=schedule, raise_law_errors=True)
+    for slot in cycle.slots:
+        slot.activate(laws[slot.name])
+    rows = _Rows()
+    if on_tick is None:
+        run_ticks(cycle, ticks, round(period * NS_PER_S), rows.add)
+    else:
+
+        def record(tick: Tick) -> None:
+            rows.add(tick)
+            on_tick(tick)
+
+        run_ticks(cycle, ticks, round(period * NS_PER_S), record)
     reports = {name: law.report() for name, law in laws.items() if hasattr(law, "report")}
-    # one row per tick, all of one length: concatenated then shaped (np.array of the list of rows gives
-    # the same array, 2x slower: ~1 us per 1 kHz tick)
-    series = {k: np.concatenate(v).reshape(len(v), -1) for k, v in rows.items()}
-    return RunResult(
-        np.array(times),
-        series["position"],
-        series["velocity"],
-        series["reference"],
-        series["setpoint"],
-        series["applied"],
-        series["pressure"],
-        reports,
-        regulator=dict(vars(regulator.counters)),
-    )
+    return rows.result(reports, dict(vars(cycle.regulator.counters)))
+
+
+class _RunPlant:
+    """The simulated plant as the loop's source for ticks 0..K: the write of the last tick is not
+    simulated (the run ends there; a plant that would blow up after it does not fail the run)."""
+
+    def __init__(self, plant: Plant, ticks: int) -> None:
+        self.measure: Callable[[], Measurement] = plant.measure
+        self.advance = plant.advance
+        self.advances_left = ticks - 1
+
+    def apply(self, pressures_pa: np.ndarray) -> None:
+        if self.advances_left > 0:
+            self.advances_left -= 1
+            self.advance(pressures_pa)
+
+    def safe(self) -> None:
+        """Nothing to write: the simulation stops with the run."""
+
+
+class _Rows:
+    """RunResult's time series, one row per tick, gathered from the tick records."""
+
+    def __init__(self) -> None:
+        self.times: list[float] = []
+        self.columns: dict[str, list[np.ndarray]] = {name: [] for name in _COLUMNS}
+        # bound once, called every tick (500-1000 ticks per simulated second)
+        self._appends: tuple[Callable[[Any], None], ...] = (
+            self.times.append,
+            *(self.columns[name].append for name in _COLUMNS),
+        )
+
+    def add(self, tick: Tick) -> None:
+        """One tick's row."""
+        add_time, add_position, add_velocity, add_reference, add_setpoint, add_applied, add_pressure = self._appends
+        m = tick.measurement
+        add_time(tick.t_s)
+        add_position(m.position)
+        add_velocity(m.velocity)
+        add_reference(tick.reference.position)
+        add_setpoint(tick.setpoints[tick.active])
+        add_applied(tick.applied_pa)
+        add_pressure(m.pressure_pa)
+
+    def result(self, reports: dict[str, dict[str, str]], regulator: dict[str, int]) -> RunResult:
+        # rows all of one length: concatenated then shaped (np.array of the list of rows gives the same
+        # array, 2x slower: ~1 us per 1 kHz tick)
+        series = {name: np.concatenate(rows).reshape(len(rows), -1) for name, rows in self.columns.items()}
+        return RunResult(
+            np.array(self.times),
+            series["position"],
+            series["velocity"],
+            series["reference"],
+            series["setpoint"],
+            series["applied"],
+            series["pressure"],
+            reports,
+            regulator=regulator,
+        )
+
+
+_COLUMNS = ("position", "velocity", "reference", "setpoint", "applied", "pressure")
