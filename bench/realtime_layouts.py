@@ -324,10 +324,10 @@ def inprocess_child(rig: str, rate: float, seconds: float) -> None:
     """In the child process: the in-process loop's CPU over `seconds` simulated, as one JSON line."""
     from pam_interfaces.rig import read_rig_file
     from pam_loop.inprocess import run_inprocess
-    from pam_tools.run.plan import apply_overrides
+    from pam_tools.run.plan import apply_overrides, parse_overrides
 
     params = read_rig_file(ROOT / "config" / f"{rig}.yaml")
-    apply_overrides(params, [f"rig.timing.control_rate_hz={rate:g}"])
+    params = apply_overrides(params, parse_overrides([f"rig.timing.control_rate_hz={rate:g}"]))
     defaults = params["rig"]["defaults"]
     run_inprocess(params, defaults["controller"], defaults["scenario"], 0.1)  # warm-up: numba's kernels
     cpu0 = time.process_time()

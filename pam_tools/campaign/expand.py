@@ -8,7 +8,6 @@ sample), so the same campaign file always expands to the same rows.
 
 from __future__ import annotations
 
-import copy
 import hashlib
 import itertools
 import json
@@ -24,6 +23,7 @@ import numpy as np
 from pam_control.laws import allow_model_mismatch
 from pam_interfaces.config import ConfigError, flatten
 from pam_tools.campaign.schema import Campaign, Case, Perturbation
+from pam_tools.run.plan import apply_overrides
 
 
 @dataclass(frozen=True)
@@ -41,10 +41,14 @@ class RunSpec:
     noise_seed: int | None  # plant.seed (None = the rig's own)
     overrides: dict[str, Any]  # dotted rig key -> value
     factors: dict[str, float]  # dotted rig key -> the drawn/grid x of its perturbation
+    new_keys: tuple[str, ...] = ()  # overridden keys the rig file lacks: perturbations with a `base`
 
     def digest(self) -> str:
-        """Hash of everything that defines the run (resume checks it)."""
-        text = json.dumps(asdict(self), sort_keys=True, default=str)
+        """Hash of everything that defines the run (resume checks it; `new_keys` follows from the
+        overrides and the rig file, as the rig file's values are not in it either)."""
+        fields = asdict(self)
+        del fields["new_keys"]
+        text = json.dumps(fields, sort_keys=True, default=str)
         return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
@@ -112,43 +116,52 @@ def _draw(spec: Perturbation, rng: np.random.Generator) -> float:
 def case_variants(
     campaign: Campaign, rig: str, case_name: str, case: Case
 ) -> tuple[list[dict[str, float]], dict[str, Perturbation]]:
-    """(dotted key -> x) of every run of one case on one rig, and the perturbation of each key."""
-    params = campaign.rig_parameters[rig]
-    specs: dict[str, Perturbation] = {}
-    grids: list[list[dict[str, float]]] = []  # axes of the grid; a product of them is one run
-    draws: list[tuple[str, Perturbation, list[str]]] = []
-    for key, spec in case.perturb.items():
-        keys = matched_keys(params, key, spec, f"campaign.cases.{case_name}.perturb.{key}")
-        for k in keys:
-            if k in specs:
-                raise ConfigError(f"campaign.cases.{case_name}.perturb.{key}", f"{k} is already perturbed")
-            specs[k] = spec
-        if spec.values:
-            if spec.one_at_a_time:
-                grids.append([{k: x} for k in keys for x in spec.values])
-            else:
-                grids.append([dict.fromkeys(keys, x) for x in spec.values])
-        else:
-            draws.append((key, spec, keys))
+    """(dotted key -> x) of every run of one case on one rig, and the perturbation of each key: the grid's
+    product, once per seeded sample of the drawn keys."""
+    specs, grids, draws = _case_keys(campaign.rig_parameters[rig], case_name, case)
     variants: list[dict[str, float]] = []
     samples = case.samples if draws else 1
     for sample in range(samples):
         rng = np.random.default_rng(
             [campaign.config.seed, zlib.crc32(rig.encode()), zlib.crc32(case_name.encode()), sample]
         )
-        drawn: list[dict[str, float]] = []
-        for _key, spec, keys in draws:
-            if spec.independent:
-                drawn.append({k: _draw(spec, rng) for k in keys})
-            else:
-                x = _draw(spec, rng)
-                drawn.append(dict.fromkeys(keys, x))
+        drawn = [_drawn(spec, keys, rng) for spec, keys in draws]
         for combo in itertools.product(*grids) if grids else [()]:
             factors: dict[str, float] = {}
             for part in (*combo, *drawn):
                 factors.update(part)
             variants.append(factors)
     return variants, specs
+
+
+def _case_keys(
+    params: Mapping[str, Any], case_name: str, case: Case
+) -> tuple[dict[str, Perturbation], list[list[dict[str, float]]], list[tuple[Perturbation, list[str]]]]:
+    """The case's perturbed keys: (the perturbation of each key, the grid's axes (a product of them is
+    one run), the drawn perturbations with their keys). A key perturbed twice is refused."""
+    specs: dict[str, Perturbation] = {}
+    grids: list[list[dict[str, float]]] = []
+    draws: list[tuple[Perturbation, list[str]]] = []
+    for key, spec in case.perturb.items():
+        keys = matched_keys(params, key, spec, f"campaign.cases.{case_name}.perturb.{key}")
+        for k in keys:
+            if k in specs:
+                raise ConfigError(f"campaign.cases.{case_name}.perturb.{key}", f"{k} is already perturbed")
+            specs[k] = spec
+        if not spec.values:
+            draws.append((spec, keys))
+        elif spec.one_at_a_time:
+            grids.append([{k: x} for k in keys for x in spec.values])
+        else:
+            grids.append([dict.fromkeys(keys, x) for x in spec.values])
+    return specs, grids, draws
+
+
+def _drawn(spec: Perturbation, keys: list[str], rng: np.random.Generator) -> dict[str, float]:
+    """One sample's x of `keys`: one draw per key (`independent`), else one shared."""
+    if spec.independent:
+        return {k: _draw(spec, rng) for k in keys}
+    return dict.fromkeys(keys, _draw(spec, rng))
 
 
 def expand(campaign: Campaign) -> list[RunSpec]:
@@ -171,6 +184,7 @@ def expand(campaign: Campaign) -> list[RunSpec]:
                     key: perturbed_value(flat.get(key, specs[key].base), x, specs[key], rate_hz)
                     for key, x in factors.items()
                 }
+                new_keys = tuple(key for key in overrides if key not in flat)  # matched_keys: each has a base
                 for controller in entry.controllers or (defaults["controller"],):
                     for scenario in entry.scenarios or (defaults["scenario"],):
                         for seed in seeds:
@@ -188,6 +202,7 @@ def expand(campaign: Campaign) -> list[RunSpec]:
                                     seed,
                                     overrides,
                                     factors,
+                                    new_keys,
                                 )
                             )
     ids = [r.run_id for r in runs]
@@ -196,19 +211,15 @@ def expand(campaign: Campaign) -> list[RunSpec]:
     return runs
 
 
-def apply_overrides(params: Mapping[str, Any], run: RunSpec) -> dict[str, Any]:
-    """A deep copy of the rig parameters with the run's overrides and noise seed set; with plant.params
-    overridden, the laws that check their muscle against the plant's are told the mismatch is meant."""
-    result = copy.deepcopy(dict(params))
+def run_parameters(params: Mapping[str, Any], run: RunSpec) -> dict[str, Any]:
+    """The rig parameters of `run` (a copy): its overrides and noise seed set by `pam_tools.run.plan`'s
+    `apply_overrides` (every key the rig's, but those the campaign gave a `base` and `plant.seed`); with
+    plant.params overridden, the laws that check their muscle against the plant's are told the mismatch
+    is meant."""
     values = dict(run.overrides)
     if run.noise_seed is not None:
         values["plant.seed"] = run.noise_seed
-    for key, value in values.items():
-        node = result
-        *parents, leaf = key.split(".")
-        for part in parents:
-            node = node.setdefault(part, {})
-        node[leaf] = value
+    result = apply_overrides(params, values, new_keys={*run.new_keys, "plant.seed"})
     if any(key.startswith("plant.params.") for key in values):
         allow_model_mismatch(result)  # the laws keep the rig file's design: tested on a plant they were not
     return result

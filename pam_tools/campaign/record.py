@@ -19,7 +19,7 @@ from pam_interfaces.rig import rig_section
 from pam_loop.inprocess import Tick
 from pam_tools.bags.bag import BagWriter, qos_profiles
 from pam_tools.bags.runs import load_run, run_metrics, write_report
-from pam_tools.campaign.expand import RunSpec, apply_overrides
+from pam_tools.campaign.expand import RunSpec, run_parameters
 from pam_tools.campaign.run import metrics_row, simulate
 
 
@@ -116,7 +116,7 @@ def record_run(run: RunSpec, rig_parameters: Mapping[str, Any], out: Path, campa
         "overrides_json": json.dumps(run.overrides, sort_keys=True),
         "seed": str(run.noise_seed if run.noise_seed is not None else rig_parameters.get("plant", {}).get("seed", 0)),
     }
-    params = apply_overrides(rig_parameters, run)
+    params = run_parameters(rig_parameters, run)
     writer = BagWriter(out / "bag", "zstd", custom_data={**context, "rig_parameters_json": json.dumps(params)})
     try:
         writer.add_metadata("pam_rigs.run", writer.custom_data)

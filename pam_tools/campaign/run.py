@@ -24,7 +24,7 @@ import numpy as np
 from pam_control.compiled import kernel_path
 from pam_loop.inprocess import RunResult, Tick, run_inprocess
 from pam_tools.bags.metrics import step_segments, tracking
-from pam_tools.campaign.expand import RunSpec, apply_overrides
+from pam_tools.campaign.expand import RunSpec, run_parameters
 
 SPEC_COLUMNS = (
     "run_id",
@@ -90,7 +90,7 @@ def simulate(
     run: RunSpec, rig_parameters: Mapping[str, Any], on_tick: Callable[[Tick], None] | None = None
 ) -> tuple[dict[str, Any], RunResult]:
     """Run it (exceptions propagate); (the rig parameters used, the time series)."""
-    params = apply_overrides(rig_parameters, run)
+    params = run_parameters(rig_parameters, run)
     return params, run_inprocess(params, run.controller, run.scenario, run.duration_s, on_tick=on_tick)
 
 

@@ -10,6 +10,7 @@ the whole plan is unit-tested without DDS; `pam_tools.run.supervise` carries it 
 from __future__ import annotations
 
 import argparse
+import copy
 import math
 import os
 import random
@@ -17,7 +18,7 @@ import re
 import subprocess
 import sys
 import time
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import MappingProxyType
@@ -159,26 +160,51 @@ def check_run_names(controller: str, standby: list[str], switches: list[str], wa
             )
 
 
-def apply_overrides(params: dict[str, Any], overrides: list[str]) -> dict[str, Any]:
-    """`key.path=value` pairs (value read as YAML) applied to the nested parameters; returns them flat."""
-    flat = {}
-    for item in overrides:
+def parse_overrides(items: Sequence[str]) -> dict[str, Any]:
+    """`--set key.path=value` items as `{key: value}`: each value read as YAML (numbers typed as the
+    nodes' ROS 2 parser types them) and refused where a node would refuse it (`[]`, `[1, 2.5]`, null)."""
+    overrides = {}
+    for item in items:
         key, sep, text = item.partition("=")
         if not sep or not key:
             raise ConfigError("--set", f"expected KEY=VALUE, got {item!r}")
-        value = load_yaml_text(text, f"--set {key}")  # numbers typed as the nodes' ROS 2 parser types them
-        check_ros_parameters(value, f"--set {key}")  # [], [1, 2.5], null: what a node would refuse
-        node = params
-        *parents, leaf = key.split(".")
-        for part in parents:
-            if not isinstance(node.get(part), dict):
-                raise ConfigError(key, "is not a parameter of this rig")
-            node = node[part]
-        if leaf not in node:
+        value = load_yaml_text(text, f"--set {key}")
+        check_ros_parameters(value, f"--set {key}")
+        overrides[key] = value
+    return overrides
+
+
+def apply_overrides(
+    params: Mapping[str, Any], overrides: Mapping[str, Any], new_keys: Collection[str] = ()
+) -> dict[str, Any]:
+    """A deep copy of the nested `params` with each dotted `key: value` of `overrides` set (`params`
+    stays as it was).
+
+    One rule for `pam-run --set` and a campaign's runs: a key must name a value the rig has (a mapping
+    at each part on the way, the last part present), else a ConfigError naming the key. Creating a
+    missing key silently is how a typo passes (`plant.params.mass_kgs` would run the rig as it is, in
+    a row labelled perturbed), so a run that needs a new key says so: `new_keys` are the keys it may
+    create, with the mappings on their way (a campaign's perturbation with a `base`, its noise seed).
+    """
+    result = copy.deepcopy(dict(params))
+    for key, value in overrides.items():
+        _parent(result, key, create=key in new_keys)[key.rpartition(".")[2]] = value
+    return result
+
+
+def _parent(params: dict[str, Any], key: str, create: bool) -> dict[str, Any]:
+    """The mapping that holds dotted `key`'s last part; with `create`, made where missing."""
+    node = params
+    *parents, leaf = key.split(".")
+    for part in parents:
+        if create and part not in node:
+            node[part] = {}
+        if not isinstance(node.get(part), dict):
             raise ConfigError(key, "is not a parameter of this rig")
-        node[leaf] = value
-        flat[key] = value
-    return flat
+        node = node[part]
+    if not create and leaf not in node:
+        raise ConfigError(key, "is not a parameter of this rig")
+    return node
 
 
 def validate(params: dict[str, Any], controllers: list[str], scenario: str) -> RigConfig:
@@ -298,57 +324,17 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
     The checks run in this order, cheapest first (a bad --out or name is refused before the
     slow in-process build of every part).
     """
-    params = read_rig_file(args.rig)
-    if EXECUTOR_ENV in os.environ:  # every node reads it: refused here, not by the first node to start
-        check_executor(os.environ[EXECUTOR_ENV], f"${EXECUTOR_ENV}")
-    overrides = apply_overrides(params, args.overrides)
+    params, overrides = _parameters(args)
     rig = rig_section(params)
     controller = args.controller or rig.defaults.controller
     scenario = args.scenario or rig.defaults.scenario
     duration = args.duration if args.duration is not None else rig.defaults.duration_s
-    if not duration > 0:
-        raise ConfigError("--duration", f"must be > 0, got {duration}")
-    out_problem = unusable_out(args.out)
-    if out_problem:
-        raise ConfigError("--out", out_problem)
-    standby = names(args.standby)
-    wait_for = names(args.wait_for)
-    check_run_names(controller, standby, args.switch, wait_for)
-    no_rate_check, require_rate = getattr(args, "no_rate_check", False), getattr(args, "require_rate", False)
-    if no_rate_check and require_rate:
-        raise ConfigError("--require-rate", "needs the rate check; it cannot go with --no-rate-check")
-    group = names(args.group) or (["plant", "regulator", "reference"] if args.fused else [])
-    check_group(group, "sim" if args.fused else args.plant)  # --fused runs plant_daq in its group too
-    if args.fused and not {"plant", "regulator"} <= set(group):
-        raise ConfigError("--fused", f"needs plant and regulator in --group (got {','.join(group)})")
+    standby, wait_for, group = _check_options(args, controller, duration)
     check_ticks(duration, rig.timing.control_rate_hz)
     rt = realtime_prefix(args.rt_priority)
     rig = validate(params, [controller, *standby], scenario)
     mode = args.mode or rig.timing.mode
-    if require_rate and mode != "realtime":  # accepted silently before: it promised a check that never ran
-        raise ConfigError(
-            "--require-rate", f"the rate check runs in realtime only (mode {mode}: sim time keeps no rate)"
-        )
-    if args.fused and mode != "realtime":
-        raise ConfigError("--fused", f"plant and regulator are fused in realtime only (mode {mode}); see rig_side")
-    layout = choose_layout(getattr(args, "layout", None), mode, group, args.external_controllers)
-    stall_limit_s = float(getattr(args, "stall_limit", 0.0))
-    stale_limit_s = (rig.watchdog.stale_periods + 1) * rig.timing.period_s
-    if stall_limit_s and (layout != "loop" or not stale_limit_s <= stall_limit_s <= 10.0):
-        raise ConfigError(
-            "--stall-limit",
-            f"{stall_limit_s}: the rig's stale limit ({stale_limit_s:g} s) to 10 s, loop layout only",
-        )
-    loop_cpu = getattr(args, "loop_cpu", -1)
-    if loop_cpu != -1 and (layout != "loop" or not 0 <= loop_cpu < (os.cpu_count() or 1)):
-        raise ConfigError(
-            "--loop-cpu", f"{loop_cpu}: a CPU of this machine (0-{(os.cpu_count() or 1) - 1}), loop layout only"
-        )
-    if require_rate and layout == "loop":
-        raise ConfigError(
-            "--require-rate",
-            "the rate check predicts a graph with DDS hops in its period; the loop has none (use --layout nodes)",
-        )
+    layout, stall_limit_s = _check_layout(args, rig, mode, group)
     out = args.out or Path("runs") / f"{time.strftime('%Y%m%d_%H%M%S')}_{rig.name}_{controller}"
     run_params = {
         "run.duration_s": float(duration),
@@ -364,7 +350,6 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         "selector.schedule": args.switch or [""],
         **overrides,
     }
-    controllers = () if args.external_controllers else (controller, *standby)
     if layout == "loop":
         nodes = loop_launches(
             rig.namespace,
@@ -378,9 +363,11 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
             stall_limit_s,
         )
     else:
+        controllers = () if args.external_controllers else (controller, *standby)
         nodes = node_launches(
             rig.namespace, args.rig, out, mode, group, rt, args.plant, controllers, args.live, fused=args.fused
         )
+    require_rate = mode == "realtime" and getattr(args, "require_rate", False)
     return RunPlan(
         rig_file=args.rig,
         rig_yaml=read_parameter_text(args.rig),
@@ -404,13 +391,73 @@ def plan_run(args: argparse.Namespace) -> RunPlan:
         keep_going=args.keep_going,
         quiet=args.quiet,
         layout=layout,
-        # the bare rclpy pair predicts a graph with DDS hops in its period; the loop has none
-        rate_check=mode == "realtime"
-        and layout == "nodes"
-        and not no_rate_check,  # lockstep's rate is not the wall clock's
-        require_rate=mode == "realtime" and require_rate,
+        # the bare rclpy pair predicts a graph with DDS hops in its period; the loop has none; lockstep's
+        # rate is not the wall clock's
+        rate_check=mode == "realtime" and layout == "nodes" and not getattr(args, "no_rate_check", False),
+        require_rate=require_rate,
         min_controlled_pct=getattr(args, "min_controlled", DEFAULT_MIN_CONTROLLED_PCT),
     )
+
+
+def _parameters(args: argparse.Namespace) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The rig file's parameters with `--set` applied, and the `--set` values (flat `key.path: value`)."""
+    params = read_rig_file(args.rig)
+    if EXECUTOR_ENV in os.environ:  # every node reads it: refused here, not by the first node to start
+        check_executor(os.environ[EXECUTOR_ENV], f"${EXECUTOR_ENV}")
+    overrides = parse_overrides(args.overrides)
+    return apply_overrides(params, overrides), overrides
+
+
+def _check_options(
+    args: argparse.Namespace, controller: str, duration: float
+) -> tuple[list[str], list[str], list[str]]:
+    """The checks that need no built part: duration, --out, the names, the rate options, --group;
+    (standby, wait_for, group)."""
+    if not duration > 0:
+        raise ConfigError("--duration", f"must be > 0, got {duration}")
+    out_problem = unusable_out(args.out)
+    if out_problem:
+        raise ConfigError("--out", out_problem)
+    standby = names(args.standby)
+    wait_for = names(args.wait_for)
+    check_run_names(controller, standby, args.switch, wait_for)
+    if getattr(args, "no_rate_check", False) and getattr(args, "require_rate", False):
+        raise ConfigError("--require-rate", "needs the rate check; it cannot go with --no-rate-check")
+    group = names(args.group) or (["plant", "regulator", "reference"] if args.fused else [])
+    check_group(group, "sim" if args.fused else args.plant)  # --fused runs plant_daq in its group too
+    if args.fused and not {"plant", "regulator"} <= set(group):
+        raise ConfigError("--fused", f"needs plant and regulator in --group (got {','.join(group)})")
+    return standby, wait_for, group
+
+
+def _check_layout(args: argparse.Namespace, rig: RigConfig, mode: str, group: list[str]) -> tuple[str, float]:
+    """The options that depend on the timing mode and the layout; (layout, --stall-limit)."""
+    require_rate = getattr(args, "require_rate", False)
+    if require_rate and mode != "realtime":  # it would promise a check that cannot run
+        raise ConfigError(
+            "--require-rate", f"the rate check runs in realtime only (mode {mode}: sim time keeps no rate)"
+        )
+    if args.fused and mode != "realtime":
+        raise ConfigError("--fused", f"plant and regulator are fused in realtime only (mode {mode}); see rig_side")
+    layout = choose_layout(getattr(args, "layout", None), mode, group, args.external_controllers)
+    stall_limit_s = float(getattr(args, "stall_limit", 0.0))
+    stale_limit_s = (rig.watchdog.stale_periods + 1) * rig.timing.period_s
+    if stall_limit_s and (layout != "loop" or not stale_limit_s <= stall_limit_s <= 10.0):
+        raise ConfigError(
+            "--stall-limit",
+            f"{stall_limit_s}: the rig's stale limit ({stale_limit_s:g} s) to 10 s, loop layout only",
+        )
+    loop_cpu = getattr(args, "loop_cpu", -1)
+    if loop_cpu != -1 and (layout != "loop" or not 0 <= loop_cpu < (os.cpu_count() or 1)):
+        raise ConfigError(
+            "--loop-cpu", f"{loop_cpu}: a CPU of this machine (0-{(os.cpu_count() or 1) - 1}), loop layout only"
+        )
+    if require_rate and layout == "loop":
+        raise ConfigError(
+            "--require-rate",
+            "the rate check predicts a graph with DDS hops in its period; the loop has none (use --layout nodes)",
+        )
+    return layout, stall_limit_s
 
 
 LAYOUTS = ("loop", "nodes")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -14,7 +15,7 @@ from pam_interfaces.config import ConfigError
 from pam_tools.bags.runs import load_run, run_metrics
 from pam_tools.campaign import cli
 from pam_tools.campaign.engine import InProcessEngine
-from pam_tools.campaign.expand import expand
+from pam_tools.campaign.expand import expand, run_parameters
 from pam_tools.campaign.run import execute
 from pam_tools.campaign.schema import load_campaign
 from pam_tools.campaign.table import read_table
@@ -80,6 +81,26 @@ def test_delay_in_seconds_becomes_whole_periods_rounded_up(tmp_path: Path) -> No
         "ankle": 1,
         "cylinder": 10,
     }
+
+
+def test_a_run_sets_its_overrides_and_creates_only_the_keys_given_a_base(tmp_path: Path) -> None:
+    delay = {"mode": "absolute", "unit": "s", "values": [0.01], "base": 0}
+    mass = {"mode": "relative", "values": [0.5]}
+    body = small(both={"perturb": {"plant.sensors.position.delay_periods": delay, "plant.params.mass_kg": mass}})
+    body["noise_seeds"] = [9]
+    campaign = load_campaign(write_campaign(tmp_path, body))
+    (run,) = expand(campaign)
+    assert run.new_keys == ("plant.sensors.position.delay_periods",)
+    rig = campaign.rig_parameters["single_pam"]
+    params = run_parameters(rig, run)
+    assert params["plant"]["sensors"]["position"]["delay_periods"] == 1  # 10 ms at 100 Hz, the key created
+    assert params["plant"]["params"]["mass_kg"] == pytest.approx(0.84 * 1.5) and params["plant"]["seed"] == 9
+    assert "delay_periods" not in rig["plant"]["sensors"]["position"] and rig["plant"]["params"]["mass_kg"] == 0.84
+    # a key the rig lacks that the campaign did not declare (a typo, or a hand-made run): one line naming it
+    typo = dataclasses.replace(run, overrides={"plant.params.mass_kgs": 1.0})
+    with pytest.raises(ConfigError, match=r"^config key 'plant\.params\.mass_kgs': is not a parameter of this rig$"):
+        run_parameters(rig, typo)
+    assert dataclasses.replace(run, new_keys=()).digest() == run.digest()  # new_keys follows from the rest
 
 
 @pytest.mark.parametrize(

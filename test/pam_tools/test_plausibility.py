@@ -14,7 +14,7 @@ from pam_interfaces.config import ConfigError, load_section
 from pam_interfaces.rig import NEUTRAL_BRAID_ANGLE_RAD, max_contraction_m, read_rig_file, rig_section
 from pam_sim.models.single_pam import SinglePamModel, SinglePamParams
 from pam_sim.plant import Plant
-from pam_tools.campaign.expand import RunSpec, apply_overrides
+from pam_tools.campaign.expand import RunSpec, run_parameters
 
 from .test_bad_input import RIG, assert_one_line_refusal, in_process
 
@@ -88,10 +88,10 @@ def test_a_campaign_that_perturbs_the_plant_keeps_the_laws_design() -> None:
         overrides={"plant.params.nominal_length_m": 0.305 * 1.2},
         factors={"plant.params.nominal_length_m": 0.2},
     )
-    perturbed = apply_overrides(params, run)
+    perturbed = run_parameters(params, run)
     assert perturbed["controllers"]["cftoc"]["model_mismatch"] is True
     assert params["controllers"]["cftoc"]["model_mismatch"] is False  # the rig file's parameters untouched
-    sensors_only = apply_overrides(params, RunSpec(**{**vars(run), "overrides": {}, "noise_seed": 3}))
+    sensors_only = run_parameters(params, RunSpec(**{**vars(run), "overrides": {}, "noise_seed": 3}))
     assert sensors_only["controllers"]["cftoc"]["model_mismatch"] is False
 
 

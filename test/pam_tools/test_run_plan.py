@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -17,7 +18,7 @@ import pytest
 from pam_interfaces.config import ConfigError
 from pam_tools.run.cli import parse_args
 from pam_tools.run.directory import run_context
-from pam_tools.run.plan import STOP_TIMEOUT_S, RunPlan, plan_run
+from pam_tools.run.plan import STOP_TIMEOUT_S, RunPlan, apply_overrides, plan_run
 from pam_tools.run.supervise import STOP_ORDER
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -192,6 +193,30 @@ def test_standby_fallback_and_switch_add_nodes_and_selector_parameters(tmp_path:
         "computed_torque_pid_no_compensation",
     ]
     assert external.run_params["graph.roles"].count("controller") == 3  # the plant still waits for all three
+
+
+@pytest.mark.parametrize(
+    "key", ["plant.params.mass_kgs", "plant.param.mass_kg", "plant.params.mass_kg.x", "rig.nope.pressure_max_pa"]
+)
+def test_a_set_key_the_rig_lacks_is_refused_naming_it(tmp_path: Path, key: str) -> None:
+    """A misspelt --set key would run the rig as it is: one line naming the key, nothing written."""
+    with pytest.raises(ConfigError, match=rf"^config key '{re.escape(key)}': is not a parameter of this rig$"):
+        plan(tmp_path, "--set", f"{key}=1.0")
+    assert not (tmp_path / "run").exists()
+
+
+def test_apply_overrides_sets_existing_keys_on_a_copy_and_creates_only_the_named_new_ones() -> None:
+    params = {"plant": {"params": {"mass_kg": 0.84, "spring": [1.0, 2.0]}, "seed": 1}}
+    result = apply_overrides(params, {"plant.params.mass_kg": 1.0, "plant.params.spring": [3.0]})
+    assert result == {"plant": {"params": {"mass_kg": 1.0, "spring": [3.0]}, "seed": 1}}
+    assert params["plant"]["params"] == {"mass_kg": 0.84, "spring": [1.0, 2.0]}  # the input untouched
+    new = {"plant.sensors.position.delay_periods": 2}
+    with pytest.raises(ConfigError, match=r"^config key 'plant\.sensors\.position\.delay_periods': is not a parameter"):
+        apply_overrides(params, new)
+    created = apply_overrides(params, new, new_keys=set(new))
+    assert created["plant"]["sensors"] == {"position": {"delay_periods": 2}} and "sensors" not in params["plant"]
+    with pytest.raises(ConfigError, match=r"^config key 'plant\.seed\.x': is not a parameter"):  # not through a value
+        apply_overrides(params, {"plant.seed.x": 1}, new_keys={"plant.seed.x"})
 
 
 def test_set_overrides_land_in_the_rig_and_the_run_parameters(tmp_path: Path) -> None:
