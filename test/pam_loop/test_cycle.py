@@ -61,6 +61,53 @@ def test_a_law_that_raises_stops_its_controller_and_the_watchdog_takes_the_ticks
     assert slot.error.startswith("ZeroDivisionError: law broke") and cycle.law_errors == 1
 
 
+def test_in_process_a_law_that_raises_ends_the_run_with_its_error(single_pam_params: dict) -> None:
+    """`raise_law_errors` (the in-process loop): the law's own error, where the realtime loop goes on."""
+    _, cycle = cycle_of(single_pam_params, raise_law_errors=True)
+
+    class Failing:
+        def reset(self, *args):
+            pass
+
+        def compute(self, *args):
+            raise ZeroDivisionError("law broke")
+
+    cycle.slots[0].activate(Failing())
+    with pytest.raises(ZeroDivisionError, match="law broke"):
+        cycle.step(0, 0, 0.0)
+    assert cycle.law_errors == 0 and not cycle.slots[0].error
+
+
+def test_a_law_is_reset_unless_it_steered_the_last_tick(single_pam_params: dict) -> None:
+    """Reset at tick 0 and while an emergency stop holds the rig (it resumes from the safe pressure);
+    not while the regulator refuses its own non-finite command (its state produced it)."""
+    rig, cycle = cycle_of(single_pam_params)
+    law, tick, resets = cycle.slots[0].law, [0], []
+
+    class Counted:
+        def reset(self, measurement, applied):
+            resets.append(tick[0])
+            law.reset(measurement, applied)
+
+        def compute(self, t_s, measurement, reference):
+            setpoint = law.compute(t_s, measurement, reference)
+            return setpoint * np.nan if 20 <= tick[0] < 25 else setpoint
+
+    cycle.slots[0].activate(Counted())
+    period_ns = round(rig.timing.period_s * 1e9)
+    sources = []
+    for k in range(50):
+        tick[0] = k
+        if k == 40:
+            cycle.command(lambda c, t: c.emergency_stop(t, "test stop"))
+        if k == 45:
+            cycle.command(lambda c, t: c.regulator.reset(t))
+        sources.append(cycle.step(k, k * period_ns, k * period_ns / 1e9).source)
+    assert sources[20:25] == ["held", "watchdog", "watchdog", "watchdog", "watchdog"]  # stale after 1 period
+    assert sources[25] == "pid" and set(sources[40:45]) == {"emergency_stop"} and set(sources[45:]) == {"pid"}
+    assert resets == [0, 41, 42, 43, 44, 45]
+
+
 def test_a_deactivated_controller_gives_its_ticks_to_the_fallback_bumplessly(single_pam_params: dict) -> None:
     rig, cycle = cycle_of(single_pam_params, ("pid", "pid_fallback"), fallback="pid_fallback")
     records: list[TickRecord] = []
