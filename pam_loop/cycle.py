@@ -17,11 +17,11 @@ selector and the regulator's watchdog: a tick that runs late is still one period
 before, so one late period is not a stale command (the watchdog trips only when no setpoint was
 accepted for `stale_periods` ticks: a controller that stops).
 
-A law is reset to the measured state and the applied pressure when it did not steer the last tick:
-at its activation, while another controller drove, and while an emergency stop held the rig (so it
-resumes from the safe pressure, without the windup of the stop). A law whose own command the
-regulator refused (non-finite, or after the watchdog it tripped) still steered: its state is what
-produced the command, and it is not reset into driving again.
+A law is reset to the measured state and the applied pressure when it did not steer the last
+tick: at its activation, while another controller (or none) drove, and while an emergency stop
+held the rig (so it resumes from the safe pressure, without the windup of the stop). A law whose
+own command the regulator refused (non-finite, or after the watchdog it tripped) still steered:
+its state is what produced the command, and it is not reset into driving again.
 """
 
 from __future__ import annotations
