@@ -124,11 +124,35 @@ def compiled(function: Callable[..., Any]) -> Callable[..., Any]:
     return _compile(function)
 
 
+def kernel_step(function: Callable[..., Any]) -> Callable[..., Any]:
+    """Mark `function` as a named step of kernels: it stays the plain Python function (the object API
+    calls it so), and a compiled kernel may call it (numba's `register_jitable` when the first kernel
+    compiles, with the kernels' options). So a kernel is split into steps without a numba import here."""
+    _steps.append(function)
+    return function
+
+
+def _register_steps() -> None:
+    """Every marked step made callable from compiled code (once each), before a kernel compiles (numba
+    compiles at a kernel's first call: a step imported after `compiled(kernel)` but before that call
+    is registered by the next `compiled`)."""
+    from numba.extending import register_jitable
+
+    for function in _steps[len(_registered) :]:
+        register_jitable(fastmath=False, error_model="numpy")(function)
+        _registered.append(function)
+
+
+_steps: list[Callable[..., Any]] = []  # every `kernel_step`, in definition order
+_registered: list[Callable[..., Any]] = []  # those numba knows (a prefix of _steps)
+
+
 @functools.cache
 def _compile(function: Callable[..., Any]) -> Callable[..., Any]:
     numba = _numba()
     if numba is None:  # kernel_path() said python already; a caller asking anyway gets the plain function
         return function
+    _register_steps()
     try:
         return numba.njit(cache=True, fastmath=False, error_model="numpy")(function)
     except RuntimeError as error:  # "cannot cache function ...: no locator available" (no writable directory)

@@ -1,5 +1,10 @@
 """The pressure-regulator driver's core: the one place where safety limits are applied.
 
+The object keeps its state in the arrays of `pam_control.regulator_kernel` (lists of Python floats)
+and runs that module's functions, the same ones the compiled in-process loop runs compiled: the
+equations live there, this class adds the clock-free parts (why it latched, reset, hand-over) and
+the numpy face.
+
 Time is the regulator's OWN clock (`now_s`): the tick it is serving in lockstep, its
 receive time in realtime. A sender's stamp is only checked against it, never trusted:
 
@@ -33,30 +38,16 @@ Going to the safe pressure is immediate, never slew-limited. An emergency stop, 
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-
 import numpy as np
 
+from pam_control import regulator_kernel as kernel
+from pam_control.regulator_kernel import RegulatorCounters
 from pam_interfaces.rig import Limits, Watchdog
 
 TIME_SLACK_S = 1e-6  # on time comparisons: stamps are integer ns as float s (wall epochs: 0.24 us resolution)
+LATCHED_STALE = "stale setpoints (latched)"  # the reason a latching watchdog's trip gives
 
-
-@dataclass
-class RegulatorCounters:
-    """What the regulator did to its inputs, for /diagnostics."""
-
-    accepted: int = 0
-    rejected_nonfinite: int = 0  # a NaN or infinite value
-    rejected_wrong_length: int = 0  # not one value per chamber
-    rejected_out_of_order: int = 0
-    rejected_future: int = 0
-    rejected_too_old: int = 0
-    clipped: int = 0
-    slew_limited: int = 0
-    stale_events: int = 0
-    rejected_latched: int = 0
+__all__ = ["TIME_SLACK_S", "PressureRegulator", "RegulatorCounters"]
 
 
 class PressureRegulator:
@@ -75,36 +66,84 @@ class PressureRegulator:
         self.stale_limit_s = watchdog.stale_periods * period_s
         check = period_s if check_period_s is None else min(check_period_s, period_s)
         self.trip_age_s = self.stale_limit_s + period_s - check
-        self.applied = np.full(chambers, limits.safe_pressure_pa)
-        self.counters = RegulatorCounters()
-        self.stale = False
-        self.decision = "none"  # what the last `apply` did: accepted, or the rejection's reason
-        self._last_stamp_s: float | None = None  # stamp of the last accepted setpoint
-        self._fresh_since_s: float | None = None  # own clock: when the last accepted command was current
-        self._last_change_s: float | None = None  # own clock: when `applied` last changed
-        self._first_check_s: float | None = None
-        self.latched: str | None = None  # why the output is held safe until reset(): the first stop's reason
+        settings = {
+            "period": period_s,
+            "stale_limit": self.stale_limit_s,
+            "trip_age": self.trip_age_s,
+            "pressure_min": limits.pressure_min_pa,
+            "pressure_max": limits.pressure_max_pa,
+            "slew": limits.pressure_slew_pa_per_s,
+            "safe": limits.safe_pressure_pa,
+            "latch": float(watchdog.latch),
+            "action_safe": float(watchdog.stale_action == "safe"),
+            "time_slack": TIME_SLACK_S,  # read now (a test patches it)
+        }
+        # the kernel's arrays, as lists: indexed from Python, a list is 3x faster than a numpy array
+        self._state = kernel.initial_state()
+        self._params = [float(settings[name]) for name in kernel.PARAMS]
+        self._counters = [0] * len(kernel.COUNTERS)
+        self._applied = [float(limits.safe_pressure_pa)] * chambers
+        self._latched: str | None = None  # why the output is held safe until reset(): the first stop's reason
         self._later_stops = 0  # stops while latched
         self._last_later_stop = ""  # the reason of the last of them
+
+    @property
+    def applied(self) -> np.ndarray:
+        """The pressures let through now [Pa], one per chamber (a copy)."""
+        return np.array(self._applied)
+
+    @property
+    def stale(self) -> bool:
+        """The watchdog has tripped and no command was accepted since."""
+        return self._state[kernel._STALE] != 0.0
+
+    @property
+    def latched(self) -> str | None:
+        """Why the output is held safe until `reset()` (the first stop's reason), or None."""
+        return self._latched
+
+    @property
+    def decision(self) -> str:
+        """What the last `apply` did: `accepted`, or the refusal's reason (`none` before the first)."""
+        return kernel.DECISIONS[int(self._state[kernel._DECISION])]
+
+    @property
+    def counters(self) -> RegulatorCounters:
+        """What the regulator did to its inputs so far (a copy)."""
+        return kernel.unpack_counters(self._counters)
+
+    @counters.setter
+    def counters(self, counters: RegulatorCounters) -> None:
+        self._counters[:] = [int(getattr(counters, name)) for name in kernel.COUNTERS]
+
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(state, params, counters, applied) as the compiled loop takes them: float64 / int64 copies."""
+        return (
+            np.array(self._state, dtype=float),
+            np.array(self._params, dtype=float),
+            np.array(self._counters, dtype=np.int64),
+            np.array(self._applied, dtype=float),
+        )
 
     def emergency_stop(self, now_s: float, reason: str = "emergency stop") -> np.ndarray:
         """Safe pressure now, and latched: no setpoint is applied until `reset()`.
 
-        A stop while latched keeps the first reason, the one that made the rig safe (a later stop,
-        a stray's flood among them, overwrote it, so the reset's answer and /diagnostics named only the
-        last) and counts the later ones (`latched_summary`)."""
-        if self.latched is None:
-            self.latched = reason
+        A stop while latched keeps the first reason, the one that made the rig safe, and counts the
+        later ones (`latched_summary`)."""
+        if self._latched is None:
+            self._latched = reason
         else:
             self._later_stops += 1
             self._last_later_stop = reason
-        return self._set(np.full_like(self.applied, self.limits.safe_pressure_pa), now_s)
+        self._state[kernel._LATCHED] = 1.0
+        kernel.hold_safe(self._state, self._params, self._applied, now_s)
+        return np.array(self._applied)
 
     def latched_summary(self) -> str | None:
         """What is latched: the first stop's reason, then how many stops came after it and the last one."""
-        if self.latched is None or not self._later_stops:
-            return self.latched
-        return f"{self.latched}; then {self._later_stops} more stops, the last: {self._last_later_stop}"
+        if self._latched is None or not self._later_stops:
+            return self._latched
+        return f"{self._latched}; then {self._later_stops} more stops, the last: {self._last_later_stop}"
 
     def reset(self, now_s: float | None = None) -> str | None:
         """Clear a latched stop at own time `now_s`; returns what was latched. Setpoints slew from the
@@ -112,21 +151,23 @@ class PressureRegulator:
 
         A cleared stop restarts the watchdog's age at `now_s`: while latched no command could be
         accepted, so the last accepted one is as old as the stop, and the first check after the reset
-        tripped at once. In lockstep that trip published the safe pressure on the next state before the
-        controller's answer to it, the plant went on without the controller, and a controller slower
-        than the plant-regulator round trip never got back into the window (a CI run: only watchdog
-        pressures for the last 3.6 s). The restart weakens nothing: the output is the safe pressure
-        when the latch clears, and stays so until a command is accepted. Nothing latched: nothing is
-        restarted (else a stray's repeated resets would keep a dead controller's watchdog from tripping).
-        `now_s=None` (the node in realtime): nothing is restarted, the first check trips and the hold is
-        published every check as before (a restart left the applied stream silent for 1.5-2 periods).
+        would trip at once. In lockstep that trip would publish the safe pressure on the next state
+        before the controller's answer to it, and a controller slower than the plant-regulator round
+        trip would never get back into the window. The restart weakens nothing: the output is the safe
+        pressure when the latch clears, and stays so until a command is accepted. Nothing latched:
+        nothing is restarted (else a stray's repeated resets would keep a dead controller's watchdog
+        from tripping). `now_s=None` (the node in realtime): nothing is restarted, the first check
+        trips and the hold is published every check (a restart would leave the applied stream silent
+        for 1.5-2 periods).
         """
-        was, self.latched = self.latched_summary(), None
-        self._later_stops, self._last_later_stop = 0, ""
-        self._last_stamp_s = None
+        was = self.latched_summary()
+        self._latched, self._later_stops, self._last_later_stop = None, 0, ""
+        state = self._state
+        state[kernel._LATCHED] = 0.0
+        state[kernel._HAS_LAST_STAMP], state[kernel._LAST_STAMP] = 0.0, 0.0
         if was is not None and now_s is not None:
-            self._fresh_since_s = now_s
-            self.stale = False
+            state[kernel._HAS_FRESH], state[kernel._FRESH] = 1.0, now_s
+            state[kernel._STALE] = 0.0
         return was
 
     def hand_over(self, heard_s: float, now_s: float) -> None:
@@ -136,122 +177,57 @@ class PressureRegulator:
         caller passes only good ones, else the safe pressure would come later than 2 periods after the
         last good command."""
         heard = min(heard_s, now_s)
-        if self._fresh_since_s is None or heard > self._fresh_since_s:
-            self._fresh_since_s = heard
+        state = self._state
+        if state[kernel._HAS_FRESH] == 0.0 or heard > state[kernel._FRESH]:
+            state[kernel._HAS_FRESH], state[kernel._FRESH] = 1.0, heard
 
     def admit(self, stamp_s: float, now_s: float) -> str | None:
         """Why a setpoint stamped `stamp_s` is refused at own time `now_s` (None: its stamp is fine)."""
-        refused = self.out_of_window(stamp_s, now_s)
-        if refused is not None:
-            return refused
-        if self._last_stamp_s is not None and stamp_s <= self._last_stamp_s:
-            return "out_of_order"
-        return None
+        refused = kernel.admission(self._state, self._params, stamp_s, now_s)
+        return None if refused == kernel._D_NONE else kernel.DECISIONS[refused]
 
     def out_of_window(self, stamp_s: float, now_s: float) -> str | None:
         """`future` or `too_old` if `stamp_s` is outside the window admitted at own time `now_s`, else None
         (what a standby's setpoint must pass to count as heard: it is judged against no other sender)."""
-        if not math.isfinite(stamp_s) or stamp_s > now_s + self.period_s + TIME_SLACK_S:
-            return "future"
-        if stamp_s < now_s - self.stale_limit_s - TIME_SLACK_S:
-            return "too_old"
-        return None
+        refused = kernel.out_of_window(self._params, stamp_s, now_s)
+        return None if refused == kernel._D_NONE else kernel.DECISIONS[refused]
 
     def apply(self, setpoint_pa: np.ndarray, stamp_s: float, now_s: float | None = None) -> np.ndarray:
         """The pressures let through for a setpoint stamped `stamp_s`, judged at own time `now_s`.
 
         `now_s=None` only where the caller's clock is the stamp itself (the in-process loop).
-        `self.decision` says what happened. Element-wise Python on purpose: a handful of
-        chambers, called every period, where numpy's per-call overhead would dominate.
+        `self.decision` says what happened.
         """
         now = stamp_s if now_s is None else now_s
-        if self.latched is not None:
-            return self._reject("latched")
-        if type(setpoint_pa) is np.ndarray and setpoint_pa.dtype == np.float64:
-            values = setpoint_pa.ravel().tolist()  # the same Python floats, without a float() per element
-        else:
-            values = [float(v) for v in np.ravel(setpoint_pa)]
-        if len(values) != len(self.applied):
-            return self._reject("wrong_length")
-        if not all(math.isfinite(v) for v in values):
-            return self._reject("nonfinite")
-        refused = self.admit(stamp_s, now)
-        if refused is not None:
-            return self._reject(refused)
-        self._last_stamp_s = stamp_s
-        self._fresh_since_s = now
-        self.stale = False
-        low, high = self.limits.pressure_min_pa, self.limits.pressure_max_pa
-        elapsed = self.period_s if self._last_change_s is None else now - self._last_change_s
-        max_step = self.limits.pressure_slew_pa_per_s * min(max(elapsed, 0.0), self.period_s)
-        clipped = slewed = False
-        limited = []
-        previous_applied = self.applied.tolist()
-        for value, previous in zip(values, previous_applied, strict=True):
-            clamped = min(max(value, low), high)
-            clipped |= clamped != value
-            bounded = min(max(clamped, previous - max_step), previous + max_step)
-            slewed |= bounded != clamped
-            limited.append(bounded)
-        counters = self.counters
-        counters.clipped += clipped
-        counters.slew_limited += slewed
-        counters.accepted += 1
-        self.decision = "accepted"
-        return self._set_floats(limited, previous_applied, now)
+        values = [] if self._latched is not None else _floats(setpoint_pa)  # latched: refused unread
+        kernel.regulator_apply(self._state, self._params, self._counters, self._applied, values, stamp_s, now)
+        return np.array(self._applied)
 
     def apply_closed(self, setpoint_pa: np.ndarray, stamp_s: float, now_s: float) -> np.ndarray:
         """`apply` for a tick whose pressure is already out (lockstep: closed as held, watchdog or stop):
         judged and counted the same (stamp order, watchdog age: a controller a tick behind catches up),
-        but the output stays the pressure the plant has. Taken, it slewed the output to a value the
-        plant never had, and the next command slewed on from there: 0 -> 60 kPa in one period with a
-        30 kPa step (test/test_held_ticks.py)."""
-        applied, last_change = self.applied, self._last_change_s
+        but the output stays the pressure the plant has. Taken, it would slew the output to a value the
+        plant never had, and the next command would slew on from there (test/test_held_ticks.py)."""
+        state = self._state
+        applied, last_change = list(self._applied), (state[kernel._HAS_LAST_CHANGE], state[kernel._LAST_CHANGE])
         result = self.apply(setpoint_pa, stamp_s, now_s)
-        if self.decision == "accepted":
-            self.applied, self._last_change_s = applied, last_change
-            return applied.copy()
+        if state[kernel._DECISION] == kernel._D_ACCEPTED:
+            self._applied[:] = applied
+            state[kernel._HAS_LAST_CHANGE], state[kernel._LAST_CHANGE] = last_change
+            return np.array(applied)
         return result
 
     def check_stale(self, now_s: float) -> bool:
         """True when the last accepted command is older than `stale_periods` periods at `now_s`; then fail safe."""
-        if self._first_check_s is None:
-            self._first_check_s = now_s
-        if self.latched is not None:
-            return True
-        since = self._fresh_since_s if self._fresh_since_s is not None else self._first_check_s
-        if now_s - since > self.trip_age_s + TIME_SLACK_S:
-            if not self.stale:
-                self.counters.stale_events += 1
-            self.stale = True
-            if self.watchdog.latch:
-                self.emergency_stop(now_s, "stale setpoints (latched)")
-                return True
-            if self.watchdog.stale_action == "safe":
-                self._set(np.full_like(self.applied, self.limits.safe_pressure_pa), now_s)
-            return True
-        return False
+        stale = kernel.regulator_check_stale(self._state, self._params, self._counters, self._applied, now_s)
+        if self._latched is None and self._state[kernel._LATCHED] != 0.0:  # a latching watchdog tripped
+            self._latched = LATCHED_STALE
+        return stale
 
-    def _reject(self, reason: str) -> np.ndarray:
-        self.decision = reason
-        counter = "rejected_" + reason
-        setattr(self.counters, counter, getattr(self.counters, counter) + 1)
-        return self.applied.copy()
 
-    def _set_floats(self, pressures: list[float], applied: list[float], now_s: float) -> np.ndarray:
-        """`_set` for `apply`'s list of floats, `applied` being `self.applied` as a list: the same checks
-        on Python floats (list equality is `np.array_equal` here: same length, NaN never let out)."""
-        if not all(map(math.isfinite, pressures)):  # defensive: never let NaN out
-            return self._set(np.array(pressures), now_s)
-        if self._last_change_s is None or pressures != applied:
-            self._last_change_s = now_s
-        self.applied = np.array(pressures)
-        return np.array(pressures)
-
-    def _set(self, pressures: np.ndarray, now_s: float) -> np.ndarray:
-        if not all(math.isfinite(p) for p in pressures):  # defensive: never let NaN out
-            pressures = np.full_like(self.applied, self.limits.safe_pressure_pa)
-        if self._last_change_s is None or not np.array_equal(pressures, self.applied):
-            self._last_change_s = now_s
-        self.applied = pressures
-        return pressures.copy()
+def _floats(values: np.ndarray) -> list[float]:
+    """`values` flattened to Python floats (a float64 array: `tolist`, the same floats without a float()
+    per element)."""
+    if type(values) is np.ndarray and values.dtype == np.float64:
+        return values.ravel().tolist()
+    return [float(v) for v in np.ravel(values)]

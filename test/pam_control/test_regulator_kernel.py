@@ -1,7 +1,8 @@
-"""The compiled loop's regulator copy (`pam_control.regulator_kernel`) against `PressureRegulator`.
+"""The regulator's kernel compiled (`pam_control.regulator_kernel`, as the compiled loop runs it) against
+`PressureRegulator` (the same functions as plain Python, on lists).
 
 Both are driven through the same calls, covering every decision of `apply` and `check_stale`;
-after each call the output (bit for bit), the flags, the decision and every counter must agree.
+after each call the output and the whole state (bit for bit), the decision and every counter must agree.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ import pytest
 
 from pam_control import regulator_kernel as rk
 from pam_control.compiled import compiled
-from pam_control.regulator import PressureRegulator, RegulatorCounters
+from pam_control.regulator import PressureRegulator
+from pam_control.regulator_kernel import RegulatorCounters
 from pam_interfaces.rig import read_rig_file, rig_section
 from test.conftest import CONFIG
 
@@ -47,8 +49,9 @@ def test_the_index_constants_follow_the_layouts() -> None:
     counters = ("accepted", "rejected_nonfinite", "rejected_wrong_length", "rejected_out_of_order")
     counters += ("rejected_future", "rejected_too_old", "clipped", "slew_limited", "stale_events", "rejected_latched")
     assert [rk.COUNTERS.index(n) for n in counters] == list(range(10))
-    decisions = ("accepted", "latched", "wrong_length", "nonfinite", "future", "too_old", "out_of_order")
+    decisions = ("none", "accepted", "latched", "wrong_length", "nonfinite", "future", "too_old", "out_of_order")
     assert [rk.DECISIONS.index(n) for n in decisions] == [
+        rk._D_NONE,
         rk._D_ACCEPTED,
         rk._D_LATCHED,
         rk._D_WRONG_LENGTH,
@@ -110,7 +113,8 @@ def _late_start_calls() -> list[tuple]:
 
 
 def _drive(regulator: PressureRegulator, calls: list[tuple]) -> tuple[set[str], list[bool]]:
-    """Each call on the regulator and on its packed copy; after each, the two compared exactly."""
+    """Each call on the regulator and on its packed arrays by the compiled kernel; after each, the two
+    compared exactly."""
     state, params, counters, applied = rk.pack(regulator)
     check, apply = compiled(rk.regulator_check_stale), compiled(rk.regulator_apply)
     decisions, stale_returns = set(), []
@@ -125,10 +129,10 @@ def _drive(regulator: PressureRegulator, calls: list[tuple]) -> tuple[set[str], 
             decisions.add(regulator.decision)
             assert rk.DECISIONS[int(state[rk._DECISION])] == regulator.decision
         assert np.array_equal(applied.view(np.uint64), regulator.applied.view(np.uint64)), (kind, now, setpoint)
+        assert np.array_equal(state.view(np.uint64), regulator.kernel_arrays()[0].view(np.uint64)), (kind, now)
         assert rk.unpack_counters(counters) == regulator.counters
         assert bool(state[rk._STALE]) == regulator.stale
         assert bool(state[rk._LATCHED]) == (regulator.latched is not None)
-        assert (state[rk._LAST_CHANGE] if state[rk._HAS_LAST_CHANGE] else None) == regulator._last_change_s
     return decisions, stale_returns
 
 
@@ -169,9 +173,9 @@ def test_the_copy_decides_as_the_regulator_from_a_late_start(stale_action: str, 
     assert c.rejected_future == c.rejected_too_old == 0 and not regulator.stale
 
 
-def test_only_the_compiled_loop_imports_the_copy() -> None:
-    """The copy serves `pam_loop.fastloop` only (its docstring): a node, the DAQ bridge or any other
-    module of the project that imports it would apply limits outside `PressureRegulator`."""
+def test_only_the_regulator_and_the_compiled_loop_import_the_kernel() -> None:
+    """The kernel serves `PressureRegulator` and `pam_loop.fastloop` only: a node, the DAQ bridge or any
+    other module of the project that called it would apply limits outside `PressureRegulator`."""
     root = Path(rk.__file__).resolve().parents[1]
     importers, modules = [], 0
     for path in sorted(root.glob("pam_*/**/*.py")):
@@ -185,4 +189,4 @@ def test_only_the_compiled_loop_imports_the_copy() -> None:
                 continue
             if "pam_control.regulator_kernel" in names:
                 importers.append(path.relative_to(root).as_posix())
-    assert importers == ["pam_loop/fastloop.py"] and modules > 50
+    assert sorted(set(importers)) == ["pam_control/regulator.py", "pam_loop/fastloop.py"] and modules > 50
