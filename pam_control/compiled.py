@@ -25,7 +25,7 @@ import os
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from pam_interfaces.config import ConfigError
 
@@ -124,7 +124,10 @@ def compiled(function: Callable[..., Any]) -> Callable[..., Any]:
     return _compile(function)
 
 
-def kernel_step(function: Callable[..., Any]) -> Callable[..., Any]:
+Step = TypeVar("Step", bound=Callable[..., Any])
+
+
+def kernel_step(function: Step) -> Step:
     """Mark `function` as a named step of kernels: it stays the plain Python function (the object API
     calls it so), and a compiled kernel may call it (numba's `register_jitable` when the first kernel
     compiles, with the kernels' options). So a kernel is split into steps without a numba import here."""

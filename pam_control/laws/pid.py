@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.laws import pid_kernel
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
@@ -44,42 +45,45 @@ class PidConfig:
 
 
 class Pid:
-    """Scalar PID with conditional-integration anti-windup and a filtered derivative."""
+    """Scalar PID with conditional-integration anti-windup and a filtered derivative.
+
+    Its state is a `pid_kernel.STATE` list and its equations are `pid_kernel`'s, the functions the
+    compiled loop runs compiled."""
 
     def __init__(self, config: PidConfig, period_s: float) -> None:
         self.config = config
         self.period_s = period_s
-        self.integral = 0.0
-        self.derivative = 0.0
-        self._last_measurement: float | None = None
+        c = config
+        named = {
+            "kp": c.kp_pa_per_unit,
+            "ki": c.ki_pa_per_unit_s,
+            "kd": c.kd_pa_s_per_unit,
+            "derivative_filter_s": c.derivative_filter_s,
+            "feedforward_pa": c.feedforward_pa,
+            "output_min_pa": c.output_min_pa,
+            "output_max_pa": c.output_max_pa,
+            "dt": period_s,
+        }
+        self.constants = [float(named[name]) for name in pid_kernel.CONSTANTS]
+        self.state = pid_kernel.initial_state()
+
+    @property
+    def integral(self) -> float:
+        """The integral of the error [unit s]."""
+        return self.state[pid_kernel._INTEGRAL]
+
+    @property
+    def derivative(self) -> float:
+        """The filtered derivative term [Pa]."""
+        return self.state[pid_kernel._DERIVATIVE]
 
     def reset(self, error: float, measurement: float, output: float) -> None:
         """Bumpless start: the integrator takes the value that makes u(error) == `output`."""
-        c = self.config
-        self.derivative = 0.0
-        self._last_measurement = measurement
-        self.integral = 0.0
-        if c.ki_pa_per_unit_s > 0.0:
-            self.integral = (output - c.feedforward_pa - c.kp_pa_per_unit * error) / c.ki_pa_per_unit_s
+        pid_kernel.pid_start(self.state, self.constants, error, measurement, output)
 
     def update(self, error: float, measurement: float) -> float:
         """u for this period."""
-        c, dt = self.config, self.period_s
-        if self._last_measurement is None:
-            self._last_measurement = measurement
-        rate = -(measurement - self._last_measurement)
-        self._last_measurement = measurement
-        tf = c.derivative_filter_s
-        self.derivative = (tf * self.derivative + c.kd_pa_s_per_unit * rate) / (tf + dt)
-        proportional = c.feedforward_pa + c.kp_pa_per_unit * error + self.derivative
-        candidate = self.integral + error * dt
-        u = proportional + c.ki_pa_per_unit_s * candidate
-        saturated_high = u > c.output_max_pa and error > 0.0
-        saturated_low = u < c.output_min_pa and error < 0.0
-        if not (saturated_high or saturated_low):
-            self.integral = candidate
-        u = proportional + c.ki_pa_per_unit_s * self.integral
-        return min(max(u, c.output_min_pa), c.output_max_pa)
+        return pid_kernel.pid_update(self.state, self.constants, error, measurement)
 
 
 class PidLaw:
@@ -92,50 +96,29 @@ class PidLaw:
         self.bias = np.asarray(config.chamber_bias_pa, dtype=float)
         self.gain = np.asarray(config.chamber_gain, dtype=float)
         self._chambers = list(zip(self.bias.tolist(), self.gain.tolist(), strict=True))  # per tick, as floats
-        self._bumpless_u: float | None = None
 
     def reset(self, measurement: Measurement, applied_pa: np.ndarray) -> None:
         """Bumpless: the first command after a reset equals the first chamber's applied pressure."""
-        if self.gain[0] != 0.0:
-            self._bumpless_u = float((applied_pa[0] - self.bias[0]) / self.gain[0])
+        bias0, gain0 = self._chambers[0]
+        pid_kernel.pid_reset(self.pid.state, bias0, gain0, float(applied_pa[0]))
 
     def compute(self, t_s: float, measurement: Measurement, reference: Reference) -> np.ndarray:
         y = float(measurement.position[0])
         error = float(reference.position[0]) - y
-        pending = self._bumpless_u
-        if pending is not None:
-            self._bumpless_u = None
-            self.pid.reset(error, y, pending)
-            return self._pressures(pending)
-        return self._pressures(self.pid.update(error, y))
+        return self._pressures(pid_kernel.pid_tick(self.pid.state, self.pid.constants, error, y))
 
     def kernel_state(self) -> np.ndarray:
         """The law's state in `pid_kernel.STATE` order (the compiled in-process loop starts from it)."""
-        pid, last, pending = self.pid, self.pid._last_measurement, self._bumpless_u
-        return np.array(
-            [
-                pid.integral,
-                pid.derivative,
-                0.0 if last is None else last,
-                float(last is not None),
-                0.0 if pending is None else pending,
-                float(pending is not None),
-            ]
-        )
+        return np.array(self.pid.state, dtype=float)
 
     def kernel_constants(self) -> np.ndarray:
         """The gains in `pid_kernel.CONSTANTS` order."""
-        c = self.pid.config
-        gains = (c.kp_pa_per_unit, c.ki_pa_per_unit_s, c.kd_pa_s_per_unit, c.derivative_filter_s, c.feedforward_pa)
-        return np.array([*map(float, gains), float(c.output_min_pa), float(c.output_max_pa), float(self.pid.period_s)])
+        return np.array(self.pid.constants, dtype=float)
 
     def load_kernel_state(self, state: np.ndarray) -> None:
         """Take the state back from the compiled loop (`kernel_state`'s order): the law ends as the Python
         loop leaves it."""
-        integral, derivative, last, has_last, pending, has_pending = (float(v) for v in state)
-        self.pid.integral, self.pid.derivative = integral, derivative
-        self.pid._last_measurement = last if has_last else None
-        self._bumpless_u = pending if has_pending else None
+        self.pid.state[:] = [float(v) for v in state]
 
     def _pressures(self, u: float) -> np.ndarray:
         """bias + gain u per chamber: the same IEEE operations as the array expression, one array."""

@@ -103,9 +103,9 @@ def test_antagonistic_chamber_map() -> None:
     [{}, {"ki_pa_per_unit_s": 0.0}, {"kd_pa_s_per_unit": 2e4, "feedforward_pa": 1e5}, {"chamber_gain": [0.0, 1.0]}],
 )
 def test_the_kernel_tick_is_the_law_bit_for_bit(overrides: dict) -> None:
-    """`pid_kernel` (the compiled in-process loop's PID) against `PidLaw`: bumpless start (or none: a
-    zero first gain) and a second reset mid-run, errors through both clamps and back, the state handed
-    back by `load_kernel_state`."""
+    """`pid_kernel` compiled (as the compiled in-process loop runs it) against `PidLaw` (the same functions
+    as plain Python): bumpless start (or none: a zero first gain) and a second reset mid-run, errors
+    through both clamps and back, the state handed back by `load_kernel_state`."""
     from pam_control.compiled import compiled
     from pam_control.laws import pid_kernel
 
