@@ -1,14 +1,14 @@
 """Planning + fuzzy ESO + barrier-Lyapunov backstepping for force control: fuzzy-ESO paper (law `fuzzy_eso_blf`).
 
-| fuzzy-ESO paper | here |
+| fuzzy-ESO paper | here (`fuzzy_eso_kernel`, the law's equations, unless named otherwise) |
 |---|---|
-| Eq. 8: F_d from F_nd and the load's inertia | `planned_force` (gravity sits inside the identified map, see below) |
-| Eq. 9 / 42: direct inverse hysteresis model F_d -> p_d | `pam_control.hysteresis.DirectInverseHysteresis` |
-| Eq. 11: fuzzy ESO on x1 = p only (x2 = p', x_e = lumped disturbance) | `FuzzyEso` |
-| Eq. 20-21: virtual control alpha, control u | `FuzzyEsoBlf.compute` |
-| Eq. 22: adaptive law of the fuzzy weights | `FuzzyEsoBlf.compute`, the `theta` update |
-| Eq. 45: the comparison PID | `law: pressure_pid` (same planner) |
-| Eq. 47: 11 Gaussian memberships per input, centres 5, 4, .., -5 | `fuzzy_basis` |
+| Eq. 8: F_d from F_nd and the load's inertia | `planned_pressure` (gravity sits inside the identified map, see below) |
+| Eq. 9 / 42: inverse hysteresis, F_d -> p_d | `inverse_hysteresis`, `play_operators` (fit: `pam_control.hysteresis`) |
+| Eq. 11: fuzzy ESO on x1 = p only (x2 = p', x_e = lumped disturbance) | `observer_step` (`FuzzyEso` here) |
+| Eq. 20-21: virtual control alpha, control u | `virtual_control`, `control_input` |
+| Eq. 22: adaptive law of the fuzzy weights | `adapt` |
+| Eq. 45: the comparison PID | `law: pressure_pid` (`PressurePid`, same planner) |
+| Eq. 47: 11 Gaussian memberships per input, centres 5, 4, .., -5 | `fuzzy_basis_into` (`fuzzy_basis` here) |
 
 Units follow the paper: p in bar, u in valve-input units; the node receives and sends Pa,
 with P* = (a / c) u bar as the cylinder plant expects. Readings of the extracted text:
@@ -35,6 +35,7 @@ import numpy as np
 
 from pam_control.compiled import compiled, kernel_path
 from pam_control.hysteresis import DirectInverseHysteresis, InverseHysteresisConfig, contact_force
+from pam_control.laws import fuzzy_eso_kernel as kernel
 from pam_interfaces.config import load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
@@ -44,10 +45,11 @@ CENTRES = 6.0 - np.arange(1, 12)  # Eq. 47: exp(-(x - 6 + i)^2 / 2), i = 1..11
 
 
 def fuzzy_basis(x1: float, x2: float) -> np.ndarray:
-    """phi(x1, x2) of Lemma 1 with the Eq. 47 memberships, one rule per centre pair."""
-    strengths = np.exp(-0.5 * (x1 - CENTRES) ** 2) * np.exp(-0.5 * (x2 - CENTRES) ** 2)
-    total = strengths.sum()
-    return strengths / total if total > 1e-300 else np.full(len(CENTRES), 1.0 / len(CENTRES))
+    """phi(x1, x2) of Lemma 1 with the Eq. 47 memberships, one rule per centre pair (`fuzzy_eso_kernel`)."""
+    n = len(CENTRES)
+    work = [*CENTRES.tolist(), *[0.0] * n]  # the centres, then phi
+    kernel.fuzzy_basis_into(work, 0, n, n, x1, x2)
+    return np.array(work[n:])
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -119,129 +121,36 @@ class FuzzyEsoBlfConfig:
 
 
 class FuzzyEso:
-    """Eq. 11, stepped by forward Euler at the control period."""
+    """Eq. 11, stepped by forward Euler (`fuzzy_eso_kernel.observer_step`)."""
 
     def __init__(self, lambda0: float, a: float, b: float, c: float) -> None:
-        self.l0, self.a, self.b, self.c = lambda0, a, b, c
+        named = {"lambda0": lambda0, "lambda0_cube": lambda0**3, "valve_a": a, "valve_b": b, "valve_c": c}
+        self._constants = [float(named.get(name, 0.0)) for name in kernel.CONSTANTS]
         self.x1 = self.x2 = self.xe = 0.0
 
     def reset(self, x1: float) -> None:
         self.x1, self.x2, self.xe = x1, 0.0, 0.0
 
     def step(self, x1: float, u: float, fuzzy: float, dt: float) -> None:
-        e = x1 - self.x1
-        l0 = self.l0
-        d1 = self.x2 + 3.0 * l0 * e
-        d2 = self.a * u - self.b * self.x2 - self.c * x1 + fuzzy + self.xe + 3.0 * l0 * l0 * e
-        de = l0**3 * e
-        self.x1 += dt * d1
-        self.x2 += dt * d2
-        self.xe += dt * de
+        self._constants[kernel._DT] = dt
+        self.x1, self.x2, self.xe = kernel.observer_step(self.x1, self.x2, self.xe, x1, u, fuzzy, self._constants)
 
 
 class FuzzyEsoBlf:
-    """The proposed law of the fuzzy-ESO paper."""
+    """The proposed law of the fuzzy-ESO paper: `fuzzy_eso_kernel`'s tick as plain Python, on its arrays
+    (`state`, `_constants`, `_work`: lists here, numpy arrays in `FuzzyEsoBlfKernel`)."""
 
     def __init__(self, config: FuzzyEsoBlfConfig, period_s: float) -> None:
         self.config = config
         self.dt = period_s
-        p = config.planner
-        self.planner = Planner(p, period_s)
-        self.eso = FuzzyEso(config.lambda0, p.valve_a, p.valve_b, p.valve_c)
-        self.theta = np.zeros(len(CENTRES))
-        self.u = 0.0
-        self.violations = {"z1": 0, "z2": 0}
-        self.margin = {"z1": math.inf, "z2": math.inf}
-        self.estimation_error_sq = 0.0
-        self.steps = 0
-
-    def reset(self, measurement: Measurement, applied_pa: np.ndarray) -> None:
-        """Bumpless: the observer starts at the measured pressure, u at the applied one."""
-        p = self.config.planner
-        self.eso.reset(float(measurement.pressure_pa[0]) / PA_PER_BAR)
-        self.u = float(applied_pa[0]) / PA_PER_BAR * p.valve_c / p.valve_a
-
-    def compute(self, t_s: float, measurement: Measurement, reference: Reference) -> np.ndarray:
-        c, p = self.config, self.config.planner
-        x1 = float(measurement.pressure_pa[0]) / PA_PER_BAR
-        y_d, yd_rate, yd_accel = self.planner.step(float(reference.position[0]), float(measurement.velocity[1]))
-        phi = fuzzy_basis(x1, self.eso.x2)
-        fuzzy = float(self.theta @ phi)  # th^' phi, used twice below (theta changes only at the end)
-        self.eso.step(x1, self.u, fuzzy, self.dt)
-        x2, xe, x1_hat = self.eso.x2, self.eso.xe, self.eso.x1
-        z1 = x1 - y_d
-        self._monitor("z1", z1, c.mb1)
-        g1 = c.mb1**2 - z1 * z1
-        if g1 <= 0.0:
-            z1 = math.copysign(0.999 * c.mb1, z1)
-            g1 = c.mb1**2 - z1 * z1
-        alpha = -c.k1 * z1 - 0.5 * (c.zeta11 + c.zeta12) * z1 / g1 + yd_rate  # Eq. 20
-        dalpha_dx1 = -c.k1 - 0.5 * (c.zeta11 + c.zeta12) * (c.mb1**2 + z1 * z1) / g1**2
-        z2 = x2 - alpha
-        self._monitor("z2", z2, c.mb2)
-        g2 = c.mb2**2 - z2 * z2
-        if g2 <= 0.0:
-            z2 = math.copysign(0.999 * c.mb2, z2)
-            g2 = c.mb2**2 - z2 * z2
-        u = (
-            -c.k2 * z2
-            + p.valve_b * x2
-            + p.valve_c * x1
-            - fuzzy
-            - xe
-            - 3.0 * c.lambda0**2 * (x1 - x1_hat)
-            + dalpha_dx1 * x2
-            - dalpha_dx1 * yd_rate
-            + yd_accel
-            - g2 * z2 / (2.0 * c.zeta11)
-            - 0.5 * c.zeta21 * dalpha_dx1**2 * z2 / g2
-            - 0.5 * c.zeta22 * z2 / g2
-        ) / p.valve_a  # Eq. 21
-        self.theta += self.dt * (c.sigma_theta * z2 / g2 * phi - c.sigma_theta * c.varsigma_theta * self.theta)
-        self.u = min(max(u, c.u_min), c.u_max)
-        self.steps += 1
-        self.estimation_error_sq += (x1 - x1_hat) ** 2
-        return np.array([self.u * p.valve_a / p.valve_c * PA_PER_BAR])
-
-    def _monitor(self, name: str, value: float, bound: float) -> None:
-        self.margin[name] = min(self.margin[name], bound - abs(value))
-        if abs(value) >= bound:
-            self.violations[name] += 1
-
-    def report(self) -> dict[str, str]:
-        rms = math.sqrt(self.estimation_error_sq / self.steps) if self.steps else math.nan
-        return {
-            "violations_z1": str(self.violations["z1"]),
-            "violations_z2": str(self.violations["z2"]),
-            "min_margin_z1_bar": f"{self.margin['z1']:.4g}",
-            "min_margin_z2_bar_s": f"{self.margin['z2']:.4g}",
-            "observer_rms_error_bar": f"{rms:.4g}",
-        }
-
-
-class FuzzyEsoBlfKernel(FuzzyEsoBlf):
-    """`FuzzyEsoBlf` whose tick runs as the numba kernel `fuzzy_eso_kernel.fuzzy_eso_blf_tick`.
-
-    The law's state lives in the kernel's arrays (`state`, and `plays` and `theta`, views of its
-    `work` array), read back by `report`; the reference class stays the pure-Python definition.
-    The inherited `eso`, `planner` and `u` are NOT updated (they keep their start values; read
-    `state[fuzzy_eso_kernel.STATE.index("u")]` etc.), and `violations`, `margin`, `steps` only at
-    `report()`.
-    """
-
-    def __init__(self, config: FuzzyEsoBlfConfig, period_s: float) -> None:
-        from pam_control.laws import fuzzy_eso_kernel as kernel
-
-        super().__init__(config, period_s)
-        self._tick = compiled(kernel.fuzzy_eso_blf_tick)
-        self._index = {name: i for i, name in enumerate(kernel.STATE)}
-        c, p, inverse = config, config.planner, self.planner.inverse
+        c, p = config, config.planner
+        inverse = p.inverse_hysteresis
         named = {
             "dt": period_s,
             "acceleration_filter_s": p.acceleration_filter_s,
             "moving_mass_kg": p.moving_mass_kg,
             "rate_filter_s": p.rate_filter_s,
-            "k_h": inverse.config.k_h,
+            "k_h": inverse.k_h,
             "k1": c.k1,
             "k2": c.k2,
             "mb1": c.mb1,
@@ -264,28 +173,44 @@ class FuzzyEsoBlfKernel(FuzzyEsoBlf):
             "valve_c": p.valve_c,
             "two": 2.0,
         }
-        self._constants = np.array([float(named[name]) for name in kernel.CONSTANTS])
-        plays = inverse.plays  # the Planner reset it to 0: it has a last input
-        last = {"has_play_last": 0.0} if plays._last is None else {"has_play_last": 1.0, "play_last": plays._last}
-        start = {**last, "margin_z1": math.inf, "margin_z2": math.inf}
-        self.state = np.array([start.get(name, 0.0) for name in kernel.STATE])
-        self._sizes = (len(plays.r), len(inverse.poly), len(CENTRES))
-        layout = kernel.work_layout(*self._sizes)
-        self._work = np.zeros(layout["centres"].stop)
-        arrays = {"plays": plays.state, "theta": self.theta, "thresholds": plays.r, "poly": inverse.poly}
-        arrays |= {"weights": inverse.weights, "centres": CENTRES}
-        for name, values in arrays.items():
-            self._work[layout[name]] = values
-        self.plays, self.theta = self._work[layout["plays"]], self._work[layout["theta"]]  # views: the kernel's
-        # on copies: numba loads (or compiles) the machine code at a signature's first call; see
-        # pam_sim.kernels.WARM_UP (realtime: not on the first ticks)
-        self._tick(self.state.copy(), self._constants, self._work.copy(), *self._sizes, 1e5, 0.0, 0.0)
+        self._constants: Any = [float(named[name]) for name in kernel.CONSTANTS]
+        # the planner starts as `DirectInverseHysteresis.reset(0.0)` leaves it: every play at 0 (r_i >= 0)
+        start = {"has_play_last": 1.0, "play_last": 0.0, "margin_z1": math.inf, "margin_z2": math.inf}
+        self.state: Any = [start.get(name, 0.0) for name in kernel.STATE]
+        self._sizes = (len(inverse.thresholds), len(inverse.poly), len(CENTRES))
+        arrays = {"plays": [0.0] * self._sizes[0], "theta": [0.0] * self._sizes[2], "thresholds": inverse.thresholds}
+        arrays |= {"poly": inverse.poly, "weights": inverse.weights, "centres": CENTRES.tolist()}
+        arrays |= {"powers": [0.0] * self._sizes[1], "phi": [0.0] * self._sizes[2]}  # a tick's scratch space
+        self._work: Any = [float(v) for name in kernel.WORK for v in arrays[name]]
+        self._layout = kernel.work_layout(*self._sizes)
+        self._tick = kernel.fuzzy_eso_blf_tick
+
+    @property
+    def theta(self) -> np.ndarray:
+        """The adapted fuzzy weights th^ of Eq. 22 (a copy)."""
+        return np.array(self._work[self._layout["theta"]])
+
+    @property
+    def violations(self) -> dict[str, int]:
+        """Ticks with |z1| >= mb1 and |z2| >= mb2."""
+        i = kernel.STATE.index
+        return {"z1": int(self.state[i("violations_z1")]), "z2": int(self.state[i("violations_z2")])}
+
+    @property
+    def margin(self) -> dict[str, float]:
+        """The smallest mb1 - |z1| [bar] and mb2 - |z2| [bar/s] so far."""
+        i = kernel.STATE.index
+        return {"z1": float(self.state[i("margin_z1")]), "z2": float(self.state[i("margin_z2")])}
+
+    @property
+    def steps(self) -> int:
+        """Ticks computed."""
+        return int(self.state[kernel._STEPS])
 
     def reset(self, measurement: Measurement, applied_pa: np.ndarray) -> None:
-        p, i = self.config.planner, self._index
-        self.state[i["x1"]] = float(measurement.pressure_pa[0]) / PA_PER_BAR
-        self.state[i["x2"]] = self.state[i["xe"]] = 0.0
-        self.state[i["u"]] = float(applied_pa[0]) / PA_PER_BAR * p.valve_c / p.valve_a
+        """Bumpless: the observer starts at the measured pressure, u at the applied one."""
+        pressure, applied = float(measurement.pressure_pa[0]), float(applied_pa[0])
+        kernel.fuzzy_eso_blf_reset(self.state, self._constants, pressure, applied)
 
     def compute(self, t_s: float, measurement: Measurement, reference: Reference) -> np.ndarray:
         n_plays, n_poly, n_rules = self._sizes
@@ -302,11 +227,31 @@ class FuzzyEsoBlfKernel(FuzzyEsoBlf):
         )
 
     def report(self) -> dict[str, str]:
-        state, i = self.state, self._index
-        self.violations = {"z1": int(state[i["violations_z1"]]), "z2": int(state[i["violations_z2"]])}
-        self.margin = {"z1": float(state[i["margin_z1"]]), "z2": float(state[i["margin_z2"]])}
-        self.estimation_error_sq, self.steps = float(state[i["estimation_error_sq"]]), int(state[i["steps"]])
-        return super().report()
+        steps = self.steps
+        rms = math.sqrt(self.state[kernel._ERROR_SQ] / steps) if steps else math.nan
+        violations, margin = self.violations, self.margin
+        return {
+            "violations_z1": str(violations["z1"]),
+            "violations_z2": str(violations["z2"]),
+            "min_margin_z1_bar": f"{margin['z1']:.4g}",
+            "min_margin_z2_bar_s": f"{margin['z2']:.4g}",
+            "observer_rms_error_bar": f"{rms:.4g}",
+        }
+
+
+class FuzzyEsoBlfKernel(FuzzyEsoBlf):
+    """`FuzzyEsoBlf` whose tick runs compiled by numba (`fuzzy_eso_kernel.fuzzy_eso_blf_tick`) on float64
+    arrays: the same bits. The compiled in-process loop runs on this law's own arrays."""
+
+    def __init__(self, config: FuzzyEsoBlfConfig, period_s: float) -> None:
+        super().__init__(config, period_s)
+        self.state = np.array(self.state, dtype=float)
+        self._constants = np.array(self._constants, dtype=float)
+        self._work = np.array(self._work, dtype=float)
+        self._tick = compiled(kernel.fuzzy_eso_blf_tick)
+        # on copies: numba loads (or compiles) the machine code at a signature's first call; see
+        # pam_sim.kernels.WARM_UP (realtime: not on the first ticks)
+        self._tick(self.state.copy(), self._constants, self._work.copy(), *self._sizes, 1e5, 0.0, 0.0)
 
 
 @dataclass(frozen=True, kw_only=True)

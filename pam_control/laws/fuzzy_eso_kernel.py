@@ -1,29 +1,31 @@
-"""numba kernel of one `fuzzy_eso_blf` tick: planner (Eq. 8-9), fuzzy basis (Eq. 47), ESO (Eq. 11), Eq. 20-22.
+"""The `fuzzy_eso_blf` law's equations over flat arrays: planner (Eq. 8-9), fuzzy basis (Eq. 47), ESO
+(Eq. 11), control (Eq. 20-22). One source for the law object and the compiled loop.
 
-`FuzzyEsoBlf.compute` written over float64 scalars and arrays, operation for operation (Python's
-`max`/`min` spelled as the comparisons they make, so NaN takes the same branch). It is NOT bit
-identical to the reference: numpy evaluates `exp` and `**` of arrays with its own SIMD routines,
-which differ from libm's (used here) in the last bit for a few per cent of arguments; `@` is called
-as the same BLAS `np.dot` and numpy's pairwise sum is copied, so those agree. The closed loop stays
-within rounding of the reference: `test/pam_control/test_fuzzy_eso_kernel.py` bounds setpoints to
-1e-12 bar (1e-7 Pa) over the rig's default run (measured over 30 s: 2e-9 Pa, 5e-13 N).
+`pam_control.laws.fuzzy_eso.FuzzyEsoBlf` keeps its state in these arrays (lists) and runs these
+functions as plain Python; `FuzzyEsoBlfKernel` and the compiled in-process loop (`pam_loop.fastloop`)
+run them compiled by numba on float64 arrays. Python's `max`/`min` are spelled as the comparisons they
+make (NaN takes the same branch); `exp` and `pow` are libm's on both (`math.exp`, `**`; numpy's SIMD
+routines differ in the last bit); the dot products are numpy's BLAS `np.dot` on both and the sum of
+the fuzzy strengths is numpy's pairwise order. So both give the same bits
+(`test/pam_control/test_fuzzy_eso_kernel.py`). Where Python's float `**` raises (past 1e308:
+OverflowError, e.g. a 1e200 Pa reading) the compiled form raises the same error at the same operation.
 
-As in `pam_sim.kernels`, where Python's float `**` raises (past 1e308: OverflowError, e.g. a 1e200 Pa
-reading) the kernel raises the same error at the same operation.
-
-State vector (`FuzzyEsoBlfKernel.state`), in this order: `STATE`. A change to `FuzzyEsoBlf.compute`
-(or to its Planner, DirectInverseHysteresis, fuzzy_basis, FuzzyEso) must be made here too:
-`test/pam_control/test_fuzzy_eso_kernel.py` fails until both agree.
+The arrays: `state` in `STATE` order, `constants` in `CONSTANTS` order, and `work`: the law's arrays
+one after the other (`work_layout`: one argument, not eight: each array argument costs numba's
+dispatcher ~0.2 us per call), the last two scratch space of a tick.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
-from pam_control.compiled import RANGE_ERROR
+from pam_control.compiled import RANGE_ERROR, kernel_step
 from pam_interfaces.units import PA_PER_BAR
+
+Floats = Any  # a list of Python floats (the law object) or a float64 array (compiled)
 
 STATE = (
     "last_velocity",  # planner: previous piston velocity (valid if has_last_velocity)
@@ -72,32 +74,262 @@ CONSTANTS = (
     "valve_a",
     "valve_b",
     "valve_c",
-    "two",  # 2.0 as data: LLVM folds math.pow(x, 2.0) into x * x, not libm's pow(x, 2) (Python's x**2)
+    "two",  # 2.0 as data: LLVM folds x ** 2.0 into x * x, not libm's pow(x, 2) (Python's x ** 2)
 )
+# the state's and constants' indices (numba reads these globals as compile-time constants)
+_LAST_VELOCITY, _HAS_LAST_VELOCITY, _ACCELERATION, _P_D, _HAS_P_D, _P_D_RATE, _P_D_ACCEL = range(7)
+_PLAY_LAST, _HAS_PLAY_LAST, _X1, _X2, _XE, _U = 7, 8, 9, 10, 11, 12
+_VIOLATIONS_Z1, _VIOLATIONS_Z2, _MARGIN_Z1, _MARGIN_Z2, _ERROR_SQ, _STEPS = 13, 14, 15, 16, 17, 18
+_DT, _ACCELERATION_FILTER, _MOVING_MASS, _RATE_FILTER, _K_H, _K1, _K2, _MB1, _MB2, _MB1_SQ = range(10)
+_MB2_SQ, _ZETA11, _ZETA12, _ZETA21, _ZETA22, _LAMBDA0, _LAMBDA0_SQ, _LAMBDA0_CUBE = range(10, 18)
+_SIGMA_THETA, _VARSIGMA_THETA, _U_MIN, _U_MAX, _VALVE_A, _VALVE_B, _VALVE_C, _TWO = range(18, 26)
+WORK = ("plays", "theta", "thresholds", "poly", "weights", "centres", "powers", "phi")
 
 
 def work_layout(n_plays: int, n_poly: int, n_rules: int) -> dict[str, slice]:
-    """Where each array of the law sits in the kernel's one `work` array (one argument, not six:
-    each array argument costs numba's dispatcher ~0.2 us per call)."""
-    sizes = {
-        "plays": n_plays,
-        "theta": n_rules,
-        "thresholds": n_plays,
-        "poly": n_poly,
-        "weights": n_plays,
-        "centres": n_rules,
-    }
+    """Where each array of the law sits in the kernel's one `work` array (`WORK` order; `offsets`)."""
+    sizes = (n_plays, n_rules, n_plays, n_poly, n_plays, n_rules, n_poly, n_rules)
     layout, start = {}, 0
-    for name, size in sizes.items():
+    for name, size in zip(WORK, sizes, strict=True):
         layout[name] = slice(start, start + size)
         start += size
     return layout
 
 
+@kernel_step
+def offsets(n_plays: int, n_poly: int, n_rules: int) -> tuple[int, int, int, int, int, int, int, int]:
+    """The start of each `WORK` array in `work`, as `work_layout` places them."""
+    theta = n_plays
+    thresholds = theta + n_rules
+    poly = thresholds + n_plays
+    weights = poly + n_poly
+    centres = weights + n_plays
+    powers = centres + n_rules
+    return 0, theta, thresholds, poly, weights, centres, powers, powers + n_poly
+
+
+@kernel_step
+def squared(x: float, two: float) -> float:
+    """x ** 2 as Python's float `**` computes it (libm pow); past 1e308 it raises OverflowError as Python
+    does (compiled code would give inf)."""
+    square = x**two
+    if math.isinf(square) and not math.isinf(x):
+        raise OverflowError(RANGE_ERROR)
+    return square
+
+
+@kernel_step
+def filtered_acceleration(state: Floats, constants: Floats, piston_velocity: float) -> float:
+    """chi'' of Eq. 8: the piston velocity's difference, through a first-order filter."""
+    dt = constants[_DT]
+    if state[_HAS_LAST_VELOCITY] != 0.0:
+        raw = (piston_velocity - state[_LAST_VELOCITY]) / dt
+        state[_ACCELERATION] += dt / (constants[_ACCELERATION_FILTER] + dt) * (raw - state[_ACCELERATION])
+    state[_LAST_VELOCITY], state[_HAS_LAST_VELOCITY] = piston_velocity, 1.0
+    return state[_ACCELERATION]
+
+
+@kernel_step
+def play_operators(state: Floats, work: Floats, plays: int, thresholds: int, n_plays: int, f: float) -> None:
+    """Eq. 10: each play S_i = max(f - r_i, S_i) while f rises, min(f, S_i) while it falls (a first
+    input: min(max(f - r_i, 0), f)), in place in `work`."""
+    if state[_HAS_PLAY_LAST] == 0.0:
+        for i in range(n_plays):
+            v = f - work[thresholds + i]
+            v = v if (v >= 0.0 or math.isnan(v)) else 0.0  # np.maximum: NaN passes
+            work[plays + i] = v if (v <= f or math.isnan(v)) else f  # np.minimum
+    elif f > state[_PLAY_LAST]:
+        for i in range(n_plays):
+            v, play = f - work[thresholds + i], work[plays + i]
+            work[plays + i] = v if (v >= play or math.isnan(v)) else play
+    elif f < state[_PLAY_LAST]:
+        for i in range(n_plays):
+            play = work[plays + i]
+            work[plays + i] = f if (f <= play or math.isnan(f)) else play
+    state[_PLAY_LAST], state[_HAS_PLAY_LAST] = f, 1.0
+
+
+@kernel_step
+def inverse_hysteresis(
+    state: Floats, constants: Floats, work: Floats, n_plays: int, n_poly: int, n_rules: int, force_n: float
+) -> float:
+    """Eq. 9: the gauge pressure [bar] for a desired contact force F >= 0 (f = k_h F), at least 0."""
+    plays, _, thresholds, poly, weights, _, powers, _ = offsets(n_plays, n_poly, n_rules)
+    f = constants[_K_H] * force_n
+    play_operators(state, work, plays, thresholds, n_plays, f)
+    for i in range(n_poly):
+        work[powers + i] = f ** (i + 1.0)
+    inverse = float(np.dot(work[poly : poly + n_poly], work[powers : powers + n_poly]))
+    inverse += float(np.dot(work[weights : weights + n_plays], work[plays : plays + n_plays]))
+    return 0.0 if inverse < 0.0 else inverse  # max(inverse, 0.0)
+
+
+@kernel_step
+def planned_pressure(
+    state: Floats,
+    constants: Floats,
+    work: Floats,
+    n_plays: int,
+    n_poly: int,
+    n_rules: int,
+    force_ref_n: float,
+    piston_velocity: float,
+) -> tuple[float, float, float]:
+    """The planner (Eq. 8-9): (p_d [bar], p_d', p_d'') for the force reference F_nd, with F_d = F_nd + M
+    chi'' clipped at 0 (the inverse model knows contact forces only) and filtered derivatives of p_d."""
+    force = force_ref_n + constants[_MOVING_MASS] * filtered_acceleration(state, constants, piston_velocity)
+    force = force if (force >= 0.0 or math.isnan(force)) else 0.0  # contact_force: np.maximum(F, 0), NaN passes
+    p_d = inverse_hysteresis(state, constants, work, n_plays, n_poly, n_rules, force)
+    if state[_HAS_P_D] != 0.0:
+        dt = constants[_DT]
+        alpha = dt / (constants[_RATE_FILTER] + dt)
+        rate = state[_P_D_RATE] + alpha * ((p_d - state[_P_D]) / dt - state[_P_D_RATE])
+        state[_P_D_ACCEL] += alpha * ((rate - state[_P_D_RATE]) / dt - state[_P_D_ACCEL])
+        state[_P_D_RATE] = rate
+    state[_P_D], state[_HAS_P_D] = p_d, 1.0
+    return p_d, state[_P_D_RATE], state[_P_D_ACCEL]
+
+
+@kernel_step
+def pairwise_sum(work: Floats, start: int, n: int) -> float:
+    """The sum of work[start:start + n] in numpy's pairwise order (`ndarray.sum`, n <= 128)."""
+    if n < 8:
+        total = 0.0
+        for i in range(n):
+            total += work[start + i]
+        return total
+    acc = work[start : start + 8].copy()
+    for i in range(8, n - n % 8, 8):
+        for j in range(8):
+            acc[j] += work[start + i + j]
+    total = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+    for i in range(n - n % 8, n):
+        total += work[start + i]
+    return total
+
+
+@kernel_step
+def fuzzy_basis_into(work: Floats, centres: int, phi: int, n_rules: int, x1: float, x2: float) -> None:
+    """phi(x1, x2) of Lemma 1 with the Eq. 47 memberships exp(-(x - c_i)^2 / 2), one rule per centre
+    pair, normalised (uniform where every rule is below 1e-300), into work[phi:phi + n_rules]."""
+    for i in range(n_rules):
+        d1, d2 = x1 - work[centres + i], x2 - work[centres + i]
+        work[phi + i] = math.exp(-0.5 * (d1 * d1)) * math.exp(-0.5 * (d2 * d2))
+    total = pairwise_sum(work, phi, n_rules)
+    for i in range(n_rules):
+        work[phi + i] = work[phi + i] / total if total > 1e-300 else 1.0 / n_rules
+
+
+@kernel_step
+def observer_step(
+    x1_hat: float, x2_hat: float, xe_hat: float, x1: float, u: float, fuzzy: float, constants: Floats
+) -> tuple[float, float, float]:
+    """Eq. 11 by one forward-Euler step of dt: the fuzzy ESO's (x1^, x2^, x_e^) after the pressure x1
+    [bar] under valve input u, with the fuzzy term th^' phi."""
+    l0, dt = constants[_LAMBDA0], constants[_DT]
+    e = x1 - x1_hat
+    d_x1 = x2_hat + 3.0 * l0 * e
+    d_x2 = (
+        constants[_VALVE_A] * u
+        - constants[_VALVE_B] * x2_hat
+        - constants[_VALVE_C] * x1
+        + fuzzy
+        + xe_hat
+        + 3.0 * l0 * l0 * e
+    )
+    d_xe = constants[_LAMBDA0_CUBE] * e
+    return x1_hat + dt * d_x1, x2_hat + dt * d_x2, xe_hat + dt * d_xe
+
+
+@kernel_step
+def monitor(state: Floats, violations: int, margin: int, value: float, bound: float) -> None:
+    """Count |value| >= bound and keep the smallest margin bound - |value| (the `report()` figures)."""
+    room = bound - abs(value)
+    state[margin] = room if room < state[margin] else state[margin]  # min(margin, room)
+    if abs(value) >= bound:
+        state[violations] += 1.0
+
+
+@kernel_step
+def inside_barrier(z: float, bound: float, bound_sq: float) -> tuple[float, float]:
+    """(z, bound^2 - z^2) with z pulled to 0.999 of the barrier where it is outside (the BLF's log is
+    defined inside only)."""
+    g = bound_sq - z * z
+    if g <= 0.0:
+        z = math.copysign(0.999 * bound, z)
+        g = bound_sq - z * z
+    return z, g
+
+
+@kernel_step
+def virtual_control(state: Floats, constants: Floats, x1: float, y_d: float, yd_rate: float) -> tuple[float, float]:
+    """Eq. 20: (alpha, d alpha / d x1) for z1 = x1 - y_d (monitored against mb1)."""
+    k1, mb1, mb1_sq = constants[_K1], constants[_MB1], constants[_MB1_SQ]
+    z1 = x1 - y_d
+    monitor(state, _VIOLATIONS_Z1, _MARGIN_Z1, z1, mb1)
+    z1, g1 = inside_barrier(z1, mb1, mb1_sq)
+    zeta_sum = constants[_ZETA11] + constants[_ZETA12]
+    alpha = -k1 * z1 - 0.5 * zeta_sum * z1 / g1 + yd_rate
+    dalpha_dx1 = -k1 - 0.5 * zeta_sum * (mb1_sq + z1 * z1) / squared(g1, constants[_TWO])
+    return alpha, dalpha_dx1
+
+
+@kernel_step
+def control_input(
+    state: Floats,
+    constants: Floats,
+    x1: float,
+    fuzzy: float,
+    alpha: float,
+    dalpha_dx1: float,
+    yd_rate: float,
+    yd_accel: float,
+) -> tuple[float, float, float]:
+    """Eq. 21 (the standard BLF backstepping law with the Young-inequality terms of Eq. 33-34) on the
+    observer's state: (u before its clamp, z2, mb2^2 - z2^2), z2 = x2^ - alpha monitored against mb2."""
+    x2, xe, x1_hat = state[_X2], state[_XE], state[_X1]
+    mb2, zeta11 = constants[_MB2], constants[_ZETA11]
+    z2 = x2 - alpha
+    monitor(state, _VIOLATIONS_Z2, _MARGIN_Z2, z2, mb2)
+    z2, g2 = inside_barrier(z2, mb2, constants[_MB2_SQ])
+    dalpha_sq = squared(dalpha_dx1, constants[_TWO])
+    u = (
+        -constants[_K2] * z2
+        + constants[_VALVE_B] * x2
+        + constants[_VALVE_C] * x1
+        - fuzzy
+        - xe
+        - 3.0 * constants[_LAMBDA0_SQ] * (x1 - x1_hat)
+        + dalpha_dx1 * x2
+        - dalpha_dx1 * yd_rate
+        + yd_accel
+        - g2 * z2 / (2.0 * zeta11)
+        - 0.5 * constants[_ZETA21] * dalpha_sq * z2 / g2
+        - 0.5 * constants[_ZETA22] * z2 / g2
+    ) / constants[_VALVE_A]
+    return u, z2, g2
+
+
+@kernel_step
+def adapt(work: Floats, theta: int, phi: int, n_rules: int, constants: Floats, z2: float, g2: float) -> None:
+    """Eq. 22 by one Euler step: th^' = s_th (z2 / (mb2^2 - z2^2)) phi - s_th c_th th^, g2 = mb2^2 - z2^2."""
+    sigma, dt = constants[_SIGMA_THETA], constants[_DT]
+    gain, leak = sigma * z2 / g2, sigma * constants[_VARSIGMA_THETA]
+    for i in range(n_rules):
+        work[theta + i] += dt * (gain * work[phi + i] - leak * work[theta + i])
+
+
+def fuzzy_eso_blf_reset(state: Floats, constants: Floats, pressure_pa: float, applied_pa: float) -> None:
+    """`FuzzyEsoBlf.reset`, bumpless: the observer starts at the measured pressure, u at the applied one."""
+    state[_X1] = pressure_pa / PA_PER_BAR
+    state[_X2] = state[_XE] = 0.0
+    state[_U] = applied_pa / PA_PER_BAR * constants[_VALVE_C] / constants[_VALVE_A]
+
+
 def fuzzy_eso_blf_tick(
-    state: np.ndarray,
-    constants: np.ndarray,
-    work: np.ndarray,
+    state: Floats,
+    constants: Floats,
+    work: Floats,
     n_plays: int,
     n_poly: int,
     n_rules: int,
@@ -105,142 +337,26 @@ def fuzzy_eso_blf_tick(
     force_ref_n: float,
     piston_velocity: float,
 ) -> np.ndarray:
-    """One tick of the law; updates `state` and the plays and theta in `work` in place; returns the
-    setpoint [Pa] as a 1-element array (the law's output)."""
-    plays = work[0:n_plays]  # the order of `work_layout`
-    theta = work[n_plays : n_plays + n_rules]
-    start = n_plays + n_rules
-    thresholds = work[start : start + n_plays]
-    poly = work[start + n_plays : start + n_plays + n_poly]
-    weights = work[start + n_plays + n_poly : start + 2 * n_plays + n_poly]
-    centres = work[start + 2 * n_plays + n_poly : start + 2 * n_plays + n_poly + n_rules]
-    s, c = state, constants  # the constants by name, in `CONSTANTS` order
-    dt, acceleration_filter, moving_mass, rate_filter, k_h = c[0], c[1], c[2], c[3], c[4]
-    k1, k2, mb1, mb2, mb1_sq = c[5], c[6], c[7], c[8], c[9]
-    mb2_sq, zeta11, zeta12, zeta21, zeta22 = c[10], c[11], c[12], c[13], c[14]
-    lambda0, lambda0_sq, lambda0_cube, sigma_theta, varsigma_theta = c[15], c[16], c[17], c[18], c[19]
-    u_min, u_max, valve_a, valve_b, valve_c = c[20], c[21], c[22], c[23], c[24]
-    two = c[25]
+    """One tick of the law: planner, fuzzy basis, observer, Eq. 20-22; updates `state` and the plays and
+    theta in `work` in place; returns the setpoint [Pa] as a 1-element array (the law's output)."""
+    _, theta, _, _, _, centres, _, phi = offsets(n_plays, n_poly, n_rules)
     x1 = pressure_pa / PA_PER_BAR
-    # Planner.step: Eq. 8 with the filtered acceleration, Eq. 9 by the inverse model
-    if s[1] != 0.0:
-        raw = (piston_velocity - s[0]) / dt
-        s[2] += dt / (acceleration_filter + dt) * (raw - s[2])
-    s[0], s[1] = piston_velocity, 1.0
-    force = force_ref_n + moving_mass * s[2]
-    force = force if (force >= 0.0 or math.isnan(force)) else 0.0  # np.maximum(force, 0.0): NaN passes
-    f = k_h * force  # DirectInverseHysteresis: k_h * contact_force(F), contact_force(F >= 0) = F
-    if s[8] == 0.0:
-        for i in range(n_plays):
-            v = f - thresholds[i]
-            v = v if (v >= 0.0 or math.isnan(v)) else 0.0
-            plays[i] = v if (v <= f or math.isnan(v)) else f
-    elif f > s[7]:
-        for i in range(n_plays):
-            v = f - thresholds[i]
-            plays[i] = v if (v >= plays[i] or math.isnan(v)) else plays[i]
-    elif f < s[7]:
-        for i in range(n_plays):
-            plays[i] = f if (f <= plays[i] or math.isnan(f)) else plays[i]
-    s[7], s[8] = f, 1.0
-    powers = np.empty(poly.shape[0])
-    for i in range(poly.shape[0]):
-        powers[i] = math.pow(f, i + 1.0)
-    inverse = np.dot(poly, powers) + np.dot(weights, plays)  # np.dot: the same BLAS ddot as numpy's `@`
-    p_d = 0.0 if inverse < 0.0 else inverse  # max(inverse, 0.0)
-    if s[4] != 0.0:
-        alpha_f = dt / (rate_filter + dt)
-        rate = s[5] + alpha_f * ((p_d - s[3]) / dt - s[5])
-        s[6] += alpha_f * ((rate - s[5]) / dt - s[6])
-        s[5] = rate
-    s[3], s[4] = p_d, 1.0
-    y_d, yd_rate, yd_accel = p_d, s[5], s[6]
-    # fuzzy_basis(x1, x2^): Eq. 47 memberships
-    phi = np.empty(n_rules)
-    for i in range(n_rules):
-        d1, d2 = x1 - centres[i], s[10] - centres[i]
-        phi[i] = math.exp(-0.5 * (d1 * d1)) * math.exp(-0.5 * (d2 * d2))
-    total = 0.0  # numpy's pairwise sum (`ndarray.sum`) for n <= 128, the same order of additions
-    if n_rules < 8:
-        for i in range(n_rules):
-            total += phi[i]
-    else:
-        acc = phi[:8].copy()
-        for i in range(8, n_rules - n_rules % 8, 8):
-            for j in range(8):
-                acc[j] += phi[i + j]
-        total = ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
-        for i in range(n_rules - n_rules % 8, n_rules):
-            total += phi[i]
-    if total > 1e-300:
-        for i in range(n_rules):
-            phi[i] = phi[i] / total
-    else:
-        for i in range(n_rules):
-            phi[i] = 1.0 / n_rules
-    fuzzy = np.dot(theta, phi)
-    # FuzzyEso.step: Eq. 11 by forward Euler
-    l0 = lambda0
-    e = x1 - s[9]
-    d_x1 = s[10] + 3.0 * l0 * e
-    d_x2 = valve_a * s[12] - valve_b * s[10] - valve_c * x1 + fuzzy + s[11] + 3.0 * l0 * l0 * e
-    d_xe = lambda0_cube * e
-    s[9] += dt * d_x1
-    s[10] += dt * d_x2
-    s[11] += dt * d_xe
-    x2, xe, x1_hat = s[10], s[11], s[9]
-    z1 = x1 - y_d
-    margin = mb1 - abs(z1)
-    s[15] = margin if margin < s[15] else s[15]  # min(margin, m)
-    if abs(z1) >= mb1:
-        s[13] += 1.0
-    g1 = mb1_sq - z1 * z1
-    if g1 <= 0.0:
-        z1 = math.copysign(0.999 * mb1, z1)
-        g1 = mb1_sq - z1 * z1
-    zeta_sum = zeta11 + zeta12
-    alpha = -k1 * z1 - 0.5 * zeta_sum * z1 / g1 + yd_rate  # Eq. 20
-    g1_sq = math.pow(g1, two)
-    if math.isinf(g1_sq) and not math.isinf(g1):  # Python's g1**2 raises
-        raise OverflowError(RANGE_ERROR)
-    dalpha_dx1 = -k1 - 0.5 * zeta_sum * (mb1_sq + z1 * z1) / g1_sq
-    z2 = x2 - alpha
-    margin = mb2 - abs(z2)
-    s[16] = margin if margin < s[16] else s[16]
-    if abs(z2) >= mb2:
-        s[14] += 1.0
-    g2 = mb2_sq - z2 * z2
-    if g2 <= 0.0:
-        z2 = math.copysign(0.999 * mb2, z2)
-        g2 = mb2_sq - z2 * z2
-    dalpha_sq = math.pow(dalpha_dx1, two)
-    if math.isinf(dalpha_sq) and not math.isinf(dalpha_dx1):  # Python's dalpha_dx1**2 raises
-        raise OverflowError(RANGE_ERROR)
-    u = (
-        -k2 * z2
-        + valve_b * x2
-        + valve_c * x1
-        - fuzzy
-        - xe
-        - 3.0 * lambda0_sq * (x1 - x1_hat)
-        + dalpha_dx1 * x2
-        - dalpha_dx1 * yd_rate
-        + yd_accel
-        - g2 * z2 / (2.0 * zeta11)
-        - 0.5 * zeta21 * dalpha_sq * z2 / g2
-        - 0.5 * zeta22 * z2 / g2
-    ) / valve_a  # Eq. 21
-    gain, leak = sigma_theta * z2 / g2, sigma_theta * varsigma_theta
-    for i in range(n_rules):  # Eq. 22
-        theta[i] += dt * (gain * phi[i] - leak * theta[i])
-    u = u_min if u_min > u else u  # max(u, u_min)
-    u = u_max if u_max < u else u  # min(u, u_max)
-    s[12] = u
-    s[18] += 1.0
-    error_sq = math.pow(x1 - x1_hat, two)
-    if math.isinf(error_sq) and not math.isinf(x1 - x1_hat):  # Python's (x1 - x1_hat) ** 2 raises
-        raise OverflowError(RANGE_ERROR)
-    s[17] += error_sq
+    y_d, yd_rate, yd_accel = planned_pressure(
+        state, constants, work, n_plays, n_poly, n_rules, force_ref_n, piston_velocity
+    )
+    fuzzy_basis_into(work, centres, phi, n_rules, x1, state[_X2])
+    fuzzy = float(np.dot(work[theta : theta + n_rules], work[phi : phi + n_rules]))  # th^' phi
+    state[_X1], state[_X2], state[_XE] = observer_step(
+        state[_X1], state[_X2], state[_XE], x1, state[_U], fuzzy, constants
+    )
+    alpha, dalpha_dx1 = virtual_control(state, constants, x1, y_d, yd_rate)
+    u, z2, g2 = control_input(state, constants, x1, fuzzy, alpha, dalpha_dx1, yd_rate, yd_accel)
+    adapt(work, theta, phi, n_rules, constants, z2, g2)
+    u = constants[_U_MIN] if constants[_U_MIN] > u else u  # max(u, u_min)
+    u = constants[_U_MAX] if constants[_U_MAX] < u else u  # min(u, u_max)
+    state[_U] = u
+    state[_STEPS] += 1.0
+    state[_ERROR_SQ] += squared(x1 - state[_X1], constants[_TWO])
     out = np.empty(1)
-    out[0] = u * valve_a / valve_c * PA_PER_BAR
+    out[0] = u * constants[_VALVE_A] / constants[_VALVE_C] * PA_PER_BAR
     return out

@@ -1,9 +1,8 @@
-"""`fuzzy_eso_blf`'s numba tick (`FuzzyEsoBlfKernel`) against the pure-Python law (`FuzzyEsoBlf`).
+"""`fuzzy_eso_blf`'s tick compiled (`FuzzyEsoBlfKernel`) against the same functions as plain Python
+(`FuzzyEsoBlf`, the pure-Python path).
 
 Fed the same measurements and references (those of a pure-Python default run), the two laws give
-the same setpoints to rounding: the kernel's libm `exp`/`pow` differ from numpy's SIMD ones in the
-last bit for a few per cent of arguments, the rest (BLAS `@`, numpy's pairwise sum, the order of
-every operation) is the same.
+the same setpoints bit for bit, the same reports, the same errors.
 """
 
 from __future__ import annotations
@@ -41,7 +40,11 @@ def _recorded(duration_s: float) -> list[Tick]:
     return ticks
 
 
-def test_kernel_tick_gives_the_python_setpoints_to_rounding() -> None:
+def _same_bits(a: list[float] | np.ndarray, b: list[float] | np.ndarray) -> bool:
+    return np.array_equal(np.asarray(a, dtype=float).view(np.uint64), np.asarray(b, dtype=float).view(np.uint64))
+
+
+def test_kernel_tick_gives_the_python_setpoints_bit_for_bit() -> None:
     ticks = _recorded(4.0)
     python, kernel = _laws()
     for law in (python, kernel):
@@ -49,9 +52,9 @@ def test_kernel_tick_gives_the_python_setpoints_to_rounding() -> None:
     a = np.array([python.compute(t.t_ns * 1e-9, t.measurement, t.reference)[0] for t in ticks])
     b = np.array([kernel.compute(t.t_ns * 1e-9, t.measurement, t.reference)[0] for t in ticks])
     assert np.array_equal(a, np.array([t.setpoints[CONTROLLER][0] for t in ticks]))  # the recorded run
-    assert np.max(np.abs(a - b)) <= 1e-7  # Pa: 1e-12 bar
+    assert _same_bits(a, b)
     assert np.ptp(a) > 1.0e5
-    assert np.allclose(python.theta, kernel.theta, rtol=0.0, atol=1e-12) and np.any(python.theta != 0.0)
+    assert _same_bits(python.theta, kernel.theta) and np.any(python.theta != 0.0)
     assert python.report() == kernel.report()
     assert python.violations == kernel.violations and python.steps == kernel.steps == len(ticks)
 
@@ -65,7 +68,7 @@ def test_reset_is_bumpless_alike() -> None:
         law.reset(ticks[500].measurement, np.array([1.5e5]))
     a = [python.compute(0.0, t.measurement, t.reference)[0] for t in ticks[500:]]
     b = [kernel.compute(0.0, t.measurement, t.reference)[0] for t in ticks[500:]]
-    assert np.max(np.abs(np.array(a) - np.array(b))) <= 1e-7
+    assert _same_bits(a, b)
 
 
 def test_nan_measurement_propagates_alike() -> None:
@@ -85,13 +88,13 @@ def test_nan_measurement_propagates_alike() -> None:
         a, b = np.array(out["python"]), np.array(out["kernel"])
         assert np.array_equal(np.isnan(a), np.isnan(b)), field
         assert np.isnan(a[150:]).all() and not np.isnan(a[:150]).any(), field
-        assert np.max(np.abs(a[:150] - b[:150])) <= 1e-7
+        assert _same_bits(a, b)
         assert python.report() == kernel.report(), field
 
 
 def test_an_absurd_pressure_raises_alike() -> None:
-    """A 1e200 Pa reading: the Python law raises OverflowError (its `(x1 - x1_hat) ** 2`); the kernel
-    raised nothing and went on (setpoint 0). Now both raise the same error at the same tick."""
+    """A 1e200 Pa reading: Python's float `**` raises OverflowError (`(x1 - x1_hat) ** 2`); the compiled
+    tick, where IEEE arithmetic gives inf, raises the same error at the same tick."""
     ticks = _recorded(0.12)
     python, kernel = _laws()
     outcomes = []
@@ -101,9 +104,9 @@ def test_an_absurd_pressure_raises_alike() -> None:
             if k == 100:
                 m = Measurement(m.position, m.velocity, m.effort, np.array([1e200]))
             try:
-                with np.errstate(over="ignore"):  # numpy's square in the fuzzy basis overflows first
-                    law.compute(0.0, m, tick.reference)
+                law.compute(0.0, m, tick.reference)
             except OverflowError as error:
                 outcomes.append((k, str(error)))
                 break
     assert outcomes[0] == outcomes[1] and outcomes[0][0] == 100
+    assert outcomes[0][1] == "(34, 'Numerical result out of range')"  # Python's own message

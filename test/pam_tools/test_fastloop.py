@@ -3,8 +3,7 @@
 On the numba path a one-controller run of a rig with compiled forms takes the compiled loop;
 `loop="python"` makes it take the Python loop (the reference), so the two are compared on the same
 kernel path: every array bit for bit (so max abs diff 0 <= 1e-12), the laws' reports and the
-regulator's counters equal. Against the pure-Python path (PAM_KERNEL=python) to the tolerance of the
-kernels' own tests (fuzzy-ESO: equal to rounding, `test/pam_control/test_fuzzy_eso_kernel.py`).
+regulator's counters equal; and against the pure-Python path (PAM_KERNEL=python), bit for bit too.
 """
 
 from __future__ import annotations
@@ -140,20 +139,15 @@ def test_the_regulator_copy_reads_time_slack_now(monkeypatch: pytest.MonkeyPatch
 
 
 @pytest.mark.parametrize("rig", RIGS)
-def test_the_compiled_loop_is_the_pure_python_path_to_the_kernels_tolerance(rig: str) -> None:
+def test_the_compiled_loop_is_the_pure_python_path_bit_for_bit(rig: str) -> None:
+    """The models' kernels, the regulator's and the laws' (PID, LQR, fuzzy-ESO: one source each, plain
+    Python on the pure-Python path): the same operations, the same bits."""
     params = _params(rig)
     defaults = params["rig"]["defaults"]
     compiled = run_inprocess(params, defaults["controller"], defaults["scenario"], 3.0, kernel="numba")
     python = run_inprocess(params, defaults["controller"], defaults["scenario"], 3.0, kernel="python")
     assert (compiled.loop, python.loop) == ("compiled", "python")
-    if rig != "cylinder_force":  # model kernels, PID and LQR: the same operations, the same bits
-        _assert_same_bits(compiled, python)
-        return
-    # fuzzy_eso_blf: libm exp/pow against numpy's SIMD ones (see test_fuzzy_eso_kernel): within rounding
-    assert np.max(np.abs(compiled.position - python.position)) <= 1e-12
-    for name in ("velocity", "setpoint_pa", "applied_pa", "pressure_pa"):
-        assert np.max(np.abs(getattr(compiled, name) - getattr(python, name))) <= 1e-7, name
-    assert compiled.reports == python.reports and compiled.regulator == python.regulator
+    _assert_same_bits(compiled, python)
 
 
 def test_runs_without_a_compiled_form_take_the_python_loop() -> None:
