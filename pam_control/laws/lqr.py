@@ -42,11 +42,13 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.laws import lqr_kernel
 from pam_control.lti import dlqr, zero_order_hold
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference
 from pam_interfaces.units import PA_PER_BAR
+from pam_sim.kernels import MUSCLE_COEFFICIENTS
 
 PAPER_K1 = (-8.869, 0.038, 1.126, -0.301, -22.327, 0.031, 1.048, 0.048)  # dual-PAM paper Eq. 32
 PAPER_K2 = (0.117, -0.529, -0.375, 1.773, 0.076, -0.235, 0.005, 1.007)
@@ -95,6 +97,10 @@ class LqrLaw:
         r = scale @ np.diag(config.r_diag) @ scale
         self.k = dlqr(ad, bd, np.diag(config.q_diag), r)
         self.closed_loop_poles = np.linalg.eigvals(ad - bd @ self.k)
+        # the kernel's arrays (`lqr_kernel`), as lists: K, target, its pressures; the design geometry and muscles
+        self._law = [float(v) for v in (*self.k.ravel(), *self.target, *self.u_target)]
+        self._design = model._kernel_constants(period_s).tolist()
+        self._muscles = [float(getattr(m, name)) for m in model.muscles for name in MUSCLE_COEFFICIENTS]
         if config.gains == "paper":
             self.paper_k = np.array([PAPER_K1, PAPER_K2])
             self.lambdas = np.array(
@@ -121,19 +127,19 @@ class LqrLaw:
         """State feedback with a static feed-forward: nothing to initialise."""
 
     def feedforward(self, theta: np.ndarray) -> np.ndarray:
-        try:
-            return self.model.equilibrium_pressures(theta)
-        except ValueError:  # a pose no muscle can hold: hold the target's pressures instead
-            return self.u_target.copy()
+        """The pressures that hold the design model at rest at `theta`; the target's where the muscles cannot."""
+        return np.array(
+            lqr_kernel.feedforward(self._law, self._design, self._muscles, float(theta[0]), float(theta[1]))
+        )
 
     def compute(self, t_s: float, measurement: Measurement, reference: Reference) -> np.ndarray:
-        theta, omega = measurement.position[:2], measurement.velocity[:2]
-        ff = self.feedforward(theta)
         if self.config.gains == "paper":
+            theta, omega = measurement.position[:2], measurement.velocity[:2]
             state = np.array([*measurement.position[2:4], *theta, *measurement.velocity[2:4], *omega])
-            return ff - (self.paper_k @ (state - self.paper_target)) * self.bar_per_k_unit * PA_PER_BAR
-        error = np.array([*theta, *omega]) - self.target
-        return ff - self.k @ error
+            feedback = (self.paper_k @ (state - self.paper_target)) * self.bar_per_k_unit * PA_PER_BAR
+            return self.feedforward(theta) - feedback
+        (th1, th2), (w1, w2) = measurement.position[:2].tolist(), measurement.velocity[:2].tolist()
+        return lqr_kernel.lqr_tick(self._law, self._design, self._muscles, th1, th2, w1, w2)
 
 
 def closed_loop_poles(law: LqrLaw, step: float = 1e-6) -> np.ndarray:

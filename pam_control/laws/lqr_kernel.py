@@ -1,85 +1,118 @@
-"""numba form of one `lqr` law tick (`LqrLaw.compute` with `gains: designed`), for the compiled in-process loop.
+"""The `lqr` law's per-tick equations (`gains: designed`): one source for the law object and the compiled loop.
 
-`pam_control.laws.lqr` stays the law; this is its per-tick arithmetic, operation for operation:
-the feed-forward `DualPamArmModel.equilibrium_pressures` of the law's design model at the measured
-angles (the target's pressures where that raises ValueError: a pose no muscle can hold, or a math
-domain error), then `ff - K @ error` with `np.dot` (the BLAS dgemv numpy's `@` calls; checked bit for
-bit by `test/pam_tools/test_fastloop.py`). The design model's geometry comes in
-`pam_sim.kernels.ARM_CONSTANTS` order (`DualPamArmModel._kernel_constants`), its muscles in
-`MUSCLE_COEFFICIENTS` order. Where Python would raise something else (a float division by zero)
-this raises ZeroDivisionError and the compiled loop leaves the run to the Python loop. A change to
-`LqrLaw.compute` / `feedforward` or to the model's `equilibrium_pressures`, `gravity`,
-`spring_torque`, `moment_arm`, `muscle_length` must be made here too; that test fails until both agree.
+`pam_control.laws.lqr.LqrLaw` calls these functions as plain Python on lists; the compiled in-process
+loop (`pam_loop.fastloop`) runs `lqr_tick` compiled by numba on float64 arrays. The feed-forward is
+the design model's rest pressures at the measured angles (`DualPamArmModel.equilibrium_pressures`,
+the same operations; the target's pressures where the muscles cannot hold the pose or the geometry
+fails, where the model raises ValueError), then `ff - K (x - x*)` with `np.dot` (BLAS dgemv, as
+numpy's `@`). Divisions by zero give IEEE's inf/NaN as numpy floats do (`ieee_divide`), except those
+Python raises ZeroDivisionError for in the model (a zero spring or muscle length), raised here too:
+the compiled loop then leaves the run to the Python loop. Checked bit for bit by
+`test/pam_tools/test_fastloop.py`.
+
+The arrays: `law` = K (2 x 4, row-major), the target state (4), the target's pressures (2); `design` =
+the design model's geometry in `pam_sim.kernels.ARM_CONSTANTS` order (`DualPamArmModel._kernel_constants`);
+`muscles` = its two muscles' laws in `MUSCLE_COEFFICIENTS` order.
 """
 
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
+from pam_control.compiled import kernel_step
 from pam_interfaces.units import PA_PER_BAR
+
+Floats = Any  # a list of Python floats (the law object) or a float64 array (compiled)
 
 # law constants: K (2 x 4, row-major), then the target state (4), then the target's pressures (2)
 K, TARGET, U_TARGET = slice(0, 8), slice(8, 12), slice(12, 14)
+_GRAVITY2, _GRAVITY1, _R, _LX1, _LX2, _A1, _A2, _RLX1, _RLX2 = 10, 11, 13, 14, 15, 16, 17, 18, 19
+_SUM1, _SUM2, _TWO1, _TWO2, _LEN1, _LEN2, _K1, _K2 = 20, 21, 22, 23, 24, 25, 26, 27
 
 
-def lqr_tick(
-    law: np.ndarray, design: np.ndarray, muscles: np.ndarray, th1: float, th2: float, w1: float, w2: float
-) -> np.ndarray:
+@kernel_step
+def ieee_divide(a: float, b: float) -> float:
+    """a / b as numpy's float64 divides: +-inf or NaN for b == 0 (Python's float division raises)."""
+    if b != 0.0:
+        return a / b
+    if math.isnan(a):
+        return a  # NaN / 0 is that NaN
+    if a == 0.0:
+        return math.inf * b  # inf * 0 at run time: the CPU's default NaN, as 0 / 0 gives it
+    return math.copysign(math.inf, a) * math.copysign(1.0, b)
+
+
+@kernel_step
+def holding_torques(design: Floats, th1: float, th2: float) -> tuple[bool, float, float]:
+    """(ok, torque 1, torque 2): gravity minus the spring torque at each joint at rest at (th1, th2)
+    (`DualPamArmModel.gravity` - `spring_torque`); not ok where the model's math raises ValueError
+    (an infinite angle, the square root of a negative spring length squared)."""
+    if math.isinf(th1) or math.isinf(th2) or math.isinf(th1 + th2):  # math.sin / cos raise
+        return False, 0.0, 0.0
+    a1, a2 = design[_A1], design[_A2]
+    square1 = design[_SUM1] - design[_TWO1] * math.cos(a1 + th1)  # spring_length
+    square2 = design[_SUM2] - design[_TWO2] * math.cos(a2 + th2)
+    if square1 < 0.0 or square2 < 0.0:  # math.sqrt raises
+        return False, 0.0, 0.0
+    g2 = design[_GRAVITY2] * math.sin(th1 + th2)  # gravity
+    g1 = design[_GRAVITY1] * math.sin(th1) + g2
+    ls1, ls2 = math.sqrt(square1), math.sqrt(square2)
+    if ls1 == 0.0 or ls2 == 0.0:
+        raise ZeroDivisionError("float division by zero")
+    r, k1, k2 = design[_R], design[_K1], design[_K2]
+    need1 = g1 - -k1 * (ls1 - design[_LEN1]) * r * design[_LX1] * math.sin(th1 + a1) / ls1  # - spring_torque
+    need2 = g2 - -k2 * (ls2 - design[_LEN2]) * r * design[_LX2] * math.sin(th2 + a2) / ls2
+    return True, need1, need2
+
+
+@kernel_step
+def muscle_pressure(design: Floats, muscles: Floats, i: int, th: float, need: float) -> tuple[bool, float]:
+    """(ok, gauge pressure [Pa]) muscle i (0, 1) needs for the torque `need` at rest at angle th (the
+    inverted muscle law of `equilibrium_pressures`); not ok where it would have to push or the muscle
+    length's square is negative."""
+    a, rlx, total, two, length = design[_A1], design[_RLX1], design[_SUM1], design[_TWO1], design[_LEN1]
+    if i == 1:
+        a, rlx, total, two, length = design[_A2], design[_RLX2], design[_SUM2], design[_TWO2], design[_LEN2]
+    square = total - two * math.cos(a - th)  # muscle_length
+    if square < 0.0:
+        return False, 0.0
+    lp = math.sqrt(square)
+    if lp == 0.0:
+        raise ZeroDivisionError("float division by zero")
+    arm = rlx * math.sin(a - th) / lp  # moment_arm
+    x = length - lp
+    force = ieee_divide(need, arm)
+    if force < 0.0:  # "muscle i would have to push"
+        return False, 0.0
+    m = 8 * i  # MUSCLE_COEFFICIENTS: f0, f1, s0, s1, s2, s3, d0, d1
+    f0, f1, s0, s1, s2, s3 = muscles[m], muscles[m + 1], muscles[m + 2], muscles[m + 3], muscles[m + 4], muscles[m + 5]
+    return True, ieee_divide(force - f0 + s0 * x + s2 * x * x, f1 - s1 * x - s3 * x * x) * PA_PER_BAR
+
+
+@kernel_step
+def feedforward(law: Floats, design: Floats, muscles: Floats, th1: float, th2: float) -> tuple[float, float]:
+    """The pressures [Pa] that hold the design model at rest at (th1, th2) (`LqrLaw.feedforward`), the
+    target's where the muscles cannot."""
+    ok, need1, need2 = holding_torques(design, th1, th2)
+    p1 = p2 = 0.0
+    if ok:
+        ok, p1 = muscle_pressure(design, muscles, 0, th1, need1)
+    if ok:
+        ok, p2 = muscle_pressure(design, muscles, 1, th2, need2)
+    if not ok:
+        return law[12], law[13]
+    return p1, p2
+
+
+def lqr_tick(law: Floats, design: Floats, muscles: Floats, th1: float, th2: float, w1: float, w2: float) -> np.ndarray:
     """The setpoint [Pa, Pa] of `LqrLaw.compute` for measured angles and rates: the feed-forward
-    (`LqrLaw.feedforward`: `equilibrium_pressures(theta)`, the target's pressures where it raises
-    ValueError), minus K (x - x*)."""
+    minus K (x - x*)."""
     ff = np.empty(2)
-    held = False  # equilibrium_pressures raised ValueError: the target's pressures
-    r, lx1, lx2, a1, a2 = design[13], design[14], design[15], design[16], design[17]
-    rlx1, rlx2, sum1, sum2, two1, two2 = design[18], design[19], design[20], design[21], design[22], design[23]
-    len1, len2, k1, k2 = design[24], design[25], design[26], design[27]
-    gravity2, gravity1 = design[10], design[11]
-    square1 = square2 = 1.0
-    if math.isinf(th1) or math.isinf(th2) or math.isinf(th1 + th2):  # math.sin / cos raise: ValueError
-        held = True
-    else:
-        square1, square2 = sum1 - two1 * math.cos(a1 + th1), sum2 - two2 * math.cos(a2 + th2)  # spring_length
-        held = square1 < 0.0 or square2 < 0.0  # math.sqrt raises: ValueError
-    if not held:
-        g2 = gravity2 * math.sin(th1 + th2)  # gravity
-        g1 = gravity1 * math.sin(th1) + g2
-        ls1, ls2 = math.sqrt(square1), math.sqrt(square2)
-        if ls1 == 0.0 or ls2 == 0.0:
-            raise ZeroDivisionError("float division by zero")
-        need1 = g1 - -k1 * (ls1 - len1) * r * lx1 * math.sin(th1 + a1) / ls1  # gravity - spring_torque
-        need2 = g2 - -k2 * (ls2 - len2) * r * lx2 * math.sin(th2 + a2) / ls2
-        for i in range(2):
-            th, need, a, rlx, total, two, length = th1, need1, a1, rlx1, sum1, two1, len1
-            if i == 1:
-                th, need, a, rlx, total, two, length = th2, need2, a2, rlx2, sum2, two2, len2
-            square = total - two * math.cos(a - th)  # muscle_length
-            if square < 0.0:
-                held = True
-                break
-            lp = math.sqrt(square)
-            if lp == 0.0:
-                raise ZeroDivisionError("float division by zero")
-            arm = rlx * math.sin(a - th) / lp  # moment_arm
-            x = length - lp
-            force = need / arm  # a numpy float there: / 0 is inf, no error
-            if force < 0.0:  # "muscle i would have to push": ValueError
-                held = True
-                break
-            m = 8 * i  # MUSCLE_COEFFICIENTS: f0, f1, s0, s1, s2, s3, d0, d1
-            f0, f1, s0, s1, s2, s3 = (
-                muscles[m],
-                muscles[m + 1],
-                muscles[m + 2],
-                muscles[m + 3],
-                muscles[m + 4],
-                muscles[m + 5],
-            )
-            ff[i] = (force - f0 + s0 * x + s2 * x * x) / (f1 - s1 * x - s3 * x * x) * PA_PER_BAR
-    if held:
-        ff[0], ff[1] = law[12], law[13]
-    gain = np.empty((2, 4))  # C order, as LqrLaw.k (the fast path checks it)
+    ff[0], ff[1] = feedforward(law, design, muscles, th1, th2)
+    gain = np.empty((2, 4))  # C order, as LqrLaw.k (the compiled loop checks it)
     for i in range(2):
         for j in range(4):
             gain[i, j] = law[4 * i + j]
