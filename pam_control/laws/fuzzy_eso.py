@@ -34,7 +34,7 @@ from typing import Any
 import numpy as np
 
 from pam_control.compiled import compiled, kernel_path
-from pam_control.hysteresis import DirectInverseHysteresis, InverseHysteresisConfig, contact_force
+from pam_control.hysteresis import InverseHysteresisConfig
 from pam_control.laws import fuzzy_eso_kernel as kernel
 from pam_interfaces.config import load_section, param
 from pam_interfaces.rig import RigConfig
@@ -66,37 +66,22 @@ class PlannerConfig:
 
 
 class Planner:
-    """F_nd -> F_d (Eq. 8) -> p_d (Eq. 9), with filtered derivatives of p_d."""
+    """F_nd -> F_d (Eq. 8) -> p_d (Eq. 9), with filtered derivatives of p_d (`fuzzy_eso_kernel.planned_pressure`
+    on the planner's part of the kernel's arrays).
+
+    The inverse model knows forces >= 0 only, clipped as in its identification
+    (`pam_control.hysteresis.contact_force`): a negative F_d would drive its play operators below
+    anything identified and leave them there."""
 
     def __init__(self, config: PlannerConfig, period_s: float) -> None:
         self.config = config
         self.dt = period_s
-        self.inverse = DirectInverseHysteresis(config.inverse_hysteresis)
-        self.inverse.reset(0.0)
-        self.last_velocity: float | None = None
-        self.acceleration = 0.0
-        self.p_d: float | None = None
-        self.p_d_rate = 0.0
-        self.p_d_accel = 0.0
+        self._state, self._constants, self._work, self._sizes = kernel_arrays(config, period_s)
 
     def step(self, force_ref_n: float, piston_velocity: float) -> tuple[float, float, float]:
-        c, dt = self.config, self.dt
-        if self.last_velocity is not None:
-            raw = (piston_velocity - self.last_velocity) / dt
-            self.acceleration += dt / (c.acceleration_filter_s + dt) * (raw - self.acceleration)
-        self.last_velocity = piston_velocity
-        # the inverse model knows forces >= 0 only, clipped as in its identification
-        # (`pam_control.hysteresis.contact_force`): a negative F_d would drive its play operators
-        # below anything identified and leave them there
-        force = float(contact_force(force_ref_n + c.moving_mass_kg * self.acceleration))
-        p_d = max(self.inverse(force), 0.0)  # gauge pressure
-        if self.p_d is not None:
-            alpha = dt / (c.rate_filter_s + dt)
-            rate = self.p_d_rate + alpha * ((p_d - self.p_d) / dt - self.p_d_rate)
-            self.p_d_accel += alpha * ((rate - self.p_d_rate) / dt - self.p_d_accel)
-            self.p_d_rate = rate
-        self.p_d = p_d
-        return p_d, self.p_d_rate, self.p_d_accel
+        """(p_d [bar], p_d' [bar/s], p_d'' [bar/s^2]) for the force reference [N] and the piston velocity [m/s]."""
+        state, constants, work, (n_plays, n_poly, n_rules) = self._state, self._constants, self._work, self._sizes
+        return kernel.planned_pressure(state, constants, work, n_plays, n_poly, n_rules, force_ref_n, piston_velocity)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -118,6 +103,41 @@ class FuzzyEsoBlfConfig:
     varsigma_theta: float = param("sigma-modification varsigma_theta", default=2.0, ge=0.0)
     u_min: float = param("valve units; lowest input", default=0.0)
     u_max: float = param("valve units; highest input", default=4.0)
+
+
+def kernel_arrays(
+    planner: PlannerConfig, period_s: float, law: FuzzyEsoBlfConfig | None = None
+) -> tuple[Any, Any, Any, tuple[int, int, int]]:
+    """(state, constants, work, sizes) of `fuzzy_eso_kernel` as lists, at rest: the planner's entries from
+    `planner`, the law's from `law` (None: a planner alone, the law's entries 0)."""
+    inverse = planner.inverse_hysteresis
+    named = {
+        "dt": period_s,
+        "acceleration_filter_s": planner.acceleration_filter_s,
+        "moving_mass_kg": planner.moving_mass_kg,
+        "rate_filter_s": planner.rate_filter_s,
+        "k_h": inverse.k_h,
+        "valve_a": planner.valve_a,
+        "valve_b": planner.valve_b,
+        "valve_c": planner.valve_c,
+        "two": 2.0,
+    }
+    if law is not None:
+        c = law
+        named |= {"k1": c.k1, "k2": c.k2, "mb1": c.mb1, "mb2": c.mb2, "mb1_sq": c.mb1**2, "mb2_sq": c.mb2**2}
+        named |= {"zeta11": c.zeta11, "zeta12": c.zeta12, "zeta21": c.zeta21, "zeta22": c.zeta22}
+        named |= {"lambda0": c.lambda0, "lambda0_sq": c.lambda0**2, "lambda0_cube": c.lambda0**3}
+        named |= {"sigma_theta": c.sigma_theta, "varsigma_theta": c.varsigma_theta, "u_min": c.u_min, "u_max": c.u_max}
+    constants = [float(named.get(name, 0.0)) for name in kernel.CONSTANTS]
+    # the planner starts as `DirectInverseHysteresis.reset(0.0)` leaves it: every play at 0 (r_i >= 0)
+    start = {"has_play_last": 1.0, "play_last": 0.0, "margin_z1": math.inf, "margin_z2": math.inf}
+    state = [start.get(name, 0.0) for name in kernel.STATE]
+    sizes = (len(inverse.thresholds), len(inverse.poly), len(CENTRES))
+    arrays = {"plays": [0.0] * sizes[0], "theta": [0.0] * sizes[2], "thresholds": inverse.thresholds}
+    arrays |= {"poly": inverse.poly, "weights": inverse.weights, "centres": CENTRES.tolist()}
+    arrays |= {"powers": [0.0] * sizes[1], "phi": [0.0] * sizes[2]}  # a tick's scratch space
+    work = [float(v) for name in kernel.WORK for v in arrays[name]]
+    return state, constants, work, sizes
 
 
 class FuzzyEso:
@@ -143,45 +163,7 @@ class FuzzyEsoBlf:
     def __init__(self, config: FuzzyEsoBlfConfig, period_s: float) -> None:
         self.config = config
         self.dt = period_s
-        c, p = config, config.planner
-        inverse = p.inverse_hysteresis
-        named = {
-            "dt": period_s,
-            "acceleration_filter_s": p.acceleration_filter_s,
-            "moving_mass_kg": p.moving_mass_kg,
-            "rate_filter_s": p.rate_filter_s,
-            "k_h": inverse.k_h,
-            "k1": c.k1,
-            "k2": c.k2,
-            "mb1": c.mb1,
-            "mb2": c.mb2,
-            "mb1_sq": c.mb1**2,
-            "mb2_sq": c.mb2**2,
-            "zeta11": c.zeta11,
-            "zeta12": c.zeta12,
-            "zeta21": c.zeta21,
-            "zeta22": c.zeta22,
-            "lambda0": c.lambda0,
-            "lambda0_sq": c.lambda0**2,
-            "lambda0_cube": c.lambda0**3,
-            "sigma_theta": c.sigma_theta,
-            "varsigma_theta": c.varsigma_theta,
-            "u_min": c.u_min,
-            "u_max": c.u_max,
-            "valve_a": p.valve_a,
-            "valve_b": p.valve_b,
-            "valve_c": p.valve_c,
-            "two": 2.0,
-        }
-        self._constants: Any = [float(named[name]) for name in kernel.CONSTANTS]
-        # the planner starts as `DirectInverseHysteresis.reset(0.0)` leaves it: every play at 0 (r_i >= 0)
-        start = {"has_play_last": 1.0, "play_last": 0.0, "margin_z1": math.inf, "margin_z2": math.inf}
-        self.state: Any = [start.get(name, 0.0) for name in kernel.STATE]
-        self._sizes = (len(inverse.thresholds), len(inverse.poly), len(CENTRES))
-        arrays = {"plays": [0.0] * self._sizes[0], "theta": [0.0] * self._sizes[2], "thresholds": inverse.thresholds}
-        arrays |= {"poly": inverse.poly, "weights": inverse.weights, "centres": CENTRES.tolist()}
-        arrays |= {"powers": [0.0] * self._sizes[1], "phi": [0.0] * self._sizes[2]}  # a tick's scratch space
-        self._work: Any = [float(v) for name in kernel.WORK for v in arrays[name]]
+        self.state, self._constants, self._work, self._sizes = kernel_arrays(config.planner, period_s, config)
         self._layout = kernel.work_layout(*self._sizes)
         self._tick = kernel.fuzzy_eso_blf_tick
 
