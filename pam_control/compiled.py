@@ -1,8 +1,8 @@
 """The one switch between the pure-Python reference path and the numba kernels of the hot loops.
 
-`PAM_KERNEL=python` runs the pure-Python code everywhere (the reference, bit identical to the
-code before the kernels); `PAM_KERNEL=numba` (or unset) runs a compiled kernel where a model or
-a law has one and Python elsewhere. If numba cannot be imported the Python path runs and one
+`PAM_KERNEL=python` runs the pure-Python code everywhere (the reference: the models' Python loops,
+and the regulator's and laws' kernel functions as plain Python); `PAM_KERNEL=numba` (or unset) runs
+a compiled kernel where a model or a law has one and Python elsewhere. If numba cannot be imported the Python path runs and one
 line on stderr says so. The graph's nodes and `pam_loop.inprocess` read the same variable, so a
 lockstep graph run and the in-process loop take the same path (test/test_graph.py, bit for bit).
 
