@@ -2,9 +2,10 @@
 
 `PAM_KERNEL=python` runs the pure-Python code everywhere (the reference: the models' Python loops,
 and the regulator's and laws' kernel functions as plain Python); `PAM_KERNEL=numba` (or unset) runs
-a compiled kernel where a model or a law has one and Python elsewhere. If numba cannot be imported the Python path runs and one
-line on stderr says so. The graph's nodes and `pam_loop.inprocess` read the same variable, so a
-lockstep graph run and the in-process loop take the same path (test/test_graph.py, bit for bit).
+a compiled kernel where a model or a law has one and Python elsewhere. If numba cannot be imported
+the Python path runs and one line on stderr says so. The graph's nodes and `pam_loop.inprocess`
+read the same variable, so a lockstep graph run and the in-process loop take the same path
+(test/test_graph.py, bit for bit).
 
 numba is imported only when a kernel is first asked for (about 0.3 s of import in every process
 that builds a model or law with a kernel, none in the others); `cache=True` keeps the machine
@@ -136,13 +137,14 @@ def kernel_step(function: Step) -> Step:
 
 
 def _register_steps() -> None:
-    """Every marked step made callable from compiled code (once each), before a kernel compiles (numba
-    compiles at a kernel's first call: a step imported after `compiled(kernel)` but before that call
-    is registered by the next `compiled`)."""
+    """Every marked step made callable from compiled code (once each), before a kernel compiles.
+
+    Inlined into its caller by numba (`inline="always"`): called instead, the steps of a split kernel
+    cost the compiled loop 7-20 % of its speed (cylinder: 502x against 634x real time per CPU s)."""
     from numba.extending import register_jitable
 
     for function in _steps[len(_registered) :]:
-        register_jitable(fastmath=False, error_model="numpy")(function)
+        register_jitable(inline="always", fastmath=False, error_model="numpy")(function)
         _registered.append(function)
 
 

@@ -183,13 +183,18 @@ class PressureRegulator:
 
     def admit(self, stamp_s: float, now_s: float) -> str | None:
         """Why a setpoint stamped `stamp_s` is refused at own time `now_s` (None: its stamp is fine)."""
-        refused = kernel.admission(self._state, self._params, stamp_s, now_s)
+        state, params = self._state, self._params
+        period, stale_limit, slack = params[kernel._PERIOD], params[kernel._STALE_LIMIT], params[kernel._TIME_SLACK]
+        has_last, last = state[kernel._HAS_LAST_STAMP], state[kernel._LAST_STAMP]
+        refused = kernel.stamp_refusal(stamp_s, now_s, period, stale_limit, slack, has_last, last)
         return None if refused == kernel._D_NONE else kernel.DECISIONS[refused]
 
     def out_of_window(self, stamp_s: float, now_s: float) -> str | None:
         """`future` or `too_old` if `stamp_s` is outside the window admitted at own time `now_s`, else None
         (what a standby's setpoint must pass to count as heard: it is judged against no other sender)."""
-        refused = kernel.out_of_window(self._params, stamp_s, now_s)
+        params = self._params
+        period, stale_limit, slack = params[kernel._PERIOD], params[kernel._STALE_LIMIT], params[kernel._TIME_SLACK]
+        refused = kernel.out_of_window(stamp_s, now_s, period, stale_limit, slack)
         return None if refused == kernel._D_NONE else kernel.DECISIONS[refused]
 
     def apply(self, setpoint_pa: np.ndarray, stamp_s: float, now_s: float | None = None) -> np.ndarray:

@@ -5,8 +5,8 @@ keeps its state in the arrays these functions take (Python lists there) and call
 Python; the compiled in-process loop (`pam_loop.fastloop`: at 1 kHz and >= 200x real time no Python
 call per tick fits) runs them compiled by numba on float64 arrays, from `pack`. The same code on
 both, so the same bits and counters: `test/pam_control/test_regulator_kernel.py` drives the object
-and the compiled functions through every decision and compares them exactly. Python's `min`/`max`
-are spelled as the comparisons they make, so NaN takes the same branch everywhere.
+and the compiled functions through every decision and compares them exactly. numba's `min`/`max`
+make Python's comparisons, so NaN takes the same branch on both.
 
 The state is a float array (`STATE` order; booleans and "None" as 0.0/1.0 flags), the settings
 another (`PARAMS`), the counters an int array in `RegulatorCounters` field order (`COUNTERS`), the
@@ -103,41 +103,42 @@ def unpack_counters(counters: Counts) -> RegulatorCounters:
     return RegulatorCounters(**{name: int(value) for name, value in zip(COUNTERS, counters, strict=True)})
 
 
-@kernel_step
-def out_of_window(params: Floats, stamp: float, now: float) -> int:
-    """`_D_FUTURE` or `_D_TOO_OLD` if `stamp` is outside the window admitted at own time `now`, else `_D_NONE`."""
-    slack = params[_TIME_SLACK]
-    if not math.isfinite(stamp) or stamp > now + params[_PERIOD] + slack:
-        return _D_FUTURE
-    if stamp < now - params[_STALE_LIMIT] - slack:
-        return _D_TOO_OLD
-    return _D_NONE
+# The steps take scalars where they can: each array handed to an inlined step costs the compiled
+# loop a reference count taken and dropped, atomic operations (with arrays: the tick up to 1.6x slower).
 
 
 @kernel_step
-def admission(state: Floats, params: Floats, stamp: float, now: float) -> int:
+def out_of_window(stamp: float, now: float, period: float, stale_limit: float, slack: float) -> int:
+    """`_D_FUTURE` or `_D_TOO_OLD` if `stamp` is outside the window admitted at own time `now` (from
+    `stale_limit` before `now` to one `period` after it, each edge `slack` wider), else `_D_NONE`."""
+    refused = _D_NONE
+    if not math.isfinite(stamp) or stamp > now + period + slack:
+        refused = _D_FUTURE
+    elif stamp < now - stale_limit - slack:
+        refused = _D_TOO_OLD
+    return refused
+
+
+@kernel_step
+def stamp_refusal(
+    stamp: float, now: float, period: float, stale_limit: float, slack: float, has_last: float, last: float
+) -> int:
     """Why a setpoint stamped `stamp` is refused at own time `now` (`_D_NONE`: its stamp is fine): out of
-    the window, or not after the last accepted stamp (a duplicate or reordered one)."""
-    refused = out_of_window(params, stamp, now)
-    if refused != _D_NONE:
-        return refused
-    if state[_HAS_LAST_STAMP] != 0.0 and stamp <= state[_LAST_STAMP]:
-        return _D_OUT_OF_ORDER
-    return _D_NONE
+    the window (`out_of_window`), or not after the last accepted stamp `last` (if `has_last`): a
+    duplicate or reordered one."""
+    refused = out_of_window(stamp, now, period, stale_limit, slack)
+    if refused == _D_NONE and has_last != 0.0 and stamp <= last:
+        refused = _D_OUT_OF_ORDER
+    return refused
 
 
 @kernel_step
-def refusal(state: Floats, params: Floats, applied: Floats, setpoint: Floats, stamp: float, now: float) -> int:
-    """Why `apply` refuses a setpoint (`_D_NONE`: it is taken): latched, wrong length, a NaN or infinite
-    value, then its stamp (`admission`), in that order."""
-    if state[_LATCHED] != 0.0:
-        return _D_LATCHED
-    if len(setpoint) != len(applied):
-        return _D_WRONG_LENGTH
-    for i in range(len(setpoint)):
-        if not math.isfinite(setpoint[i]):
-            return _D_NONFINITE
-    return admission(state, params, stamp, now)
+def all_finite(values: Floats) -> bool:
+    """No NaN or infinity among `values`."""
+    finite = True
+    for i in range(len(values)):
+        finite &= math.isfinite(values[i])
+    return finite
 
 
 @kernel_step
@@ -153,66 +154,63 @@ def hold_safe(state: Floats, params: Floats, applied: Floats, now: float) -> Non
 
 
 @kernel_step
-def max_step(state: Floats, params: Floats, now: float) -> float:
+def max_step(has_last_change: float, last_change: float, now: float, period: float, slew: float) -> float:
     """The largest change [Pa] this call may make: the slew rate times the own time since the last
     change, that time in [0, period] (a burst of messages shares one period's budget)."""
-    period = params[_PERIOD]
-    elapsed = period if state[_HAS_LAST_CHANGE] == 0.0 else now - state[_LAST_CHANGE]
-    elapsed = 0.0 if elapsed < 0.0 else elapsed  # max(elapsed, 0.0)
-    return params[_SLEW] * (period if period < elapsed else elapsed)  # * min(elapsed, period)
+    elapsed = period if has_last_change == 0.0 else now - last_change
+    return slew * min(max(elapsed, 0.0), period)
 
 
 @kernel_step
 def limited(value: float, previous: float, low: float, high: float, step: float) -> tuple[float, float]:
-    """(`value` clamped to [low, high], that moved at most `step` from `previous`)."""
-    clamped = low if low > value else value  # max(value, low)
-    clamped = high if high < clamped else clamped  # min(.., high)
-    floor, ceiling = previous - step, previous + step
-    bounded = floor if floor > clamped else clamped  # max(clamped, previous - step)
-    return clamped, (ceiling if ceiling < bounded else bounded)  # min(.., previous + step)
+    """(`value` clamped to [low, high], that moved at most `step` from `previous`). numba's `max`/`min`
+    make Python's comparisons (`max(x, m)`: m if m > x else x), so NaN takes the same branch."""
+    clamped = min(max(value, low), high)
+    return clamped, min(max(clamped, previous - step), previous + step)
 
 
-@kernel_step
-def take(state: Floats, params: Floats, counters: Counts, applied: Floats, setpoint: Floats, now: float) -> None:
-    """An admitted setpoint, clamped and slew-limited, becomes the output (counted: clipped, slewed)."""
-    low, high, step = params[_LOW], params[_HIGH], max_step(state, params, now)
-    clipped = slewed = False
+def regulator_apply(
+    state: Floats, params: Floats, counters: Counts, applied: Floats, setpoint: Floats, stamp: float, now: float
+) -> None:
+    """`PressureRegulator.apply(setpoint, stamp, now)`: refused (latched, wrong length, a NaN or infinite
+    value, then its stamp: counted, the output kept) or taken, clamped and slew-limited (counted:
+    clipped, slewed); `applied` (the output) is updated in place, `state[decision]` says which."""
+    if state[_LATCHED] != 0.0:
+        refused = _D_LATCHED
+    elif len(setpoint) != len(applied):
+        refused = _D_WRONG_LENGTH
+    elif not all_finite(setpoint):
+        refused = _D_NONFINITE
+    else:
+        period, stale_limit, slack = params[_PERIOD], params[_STALE_LIMIT], params[_TIME_SLACK]
+        refused = stamp_refusal(stamp, now, period, stale_limit, slack, state[_HAS_LAST_STAMP], state[_LAST_STAMP])
+    state[_DECISION] = refused if refused != _D_NONE else _D_ACCEPTED
+    if refused != _D_NONE:
+        counters[_REFUSAL_COUNTER[refused]] += 1
+        return
+    state[_HAS_LAST_STAMP], state[_LAST_STAMP] = 1.0, stamp
+    state[_HAS_FRESH], state[_FRESH] = 1.0, now
+    state[_STALE] = 0.0
+    low, high = params[_LOW], params[_HIGH]
+    step = max_step(state[_HAS_LAST_CHANGE], state[_LAST_CHANGE], now, params[_PERIOD], params[_SLEW])
+    clipped = slewed = changed = False
     finite = True
     for i in range(len(applied)):
         clamped, bounded = limited(setpoint[i], applied[i], low, high, step)
         clipped |= clamped != setpoint[i]
         slewed |= bounded != clamped
         finite &= math.isfinite(bounded)
+        changed |= bounded != applied[i]
     counters[_CLIPPED] += clipped
     counters[_SLEW_LIMITED] += slewed
     counters[_ACCEPTED] += 1
-    state[_DECISION] = _D_ACCEPTED
     if not finite:  # defensive: never let NaN out
         hold_safe(state, params, applied, now)
         return
-    changed = False
     for i in range(len(applied)):
-        bounded = limited(setpoint[i], applied[i], low, high, step)[1]
-        changed |= bounded != applied[i]
-        applied[i] = bounded
+        applied[i] = limited(setpoint[i], applied[i], low, high, step)[1]
     if state[_HAS_LAST_CHANGE] == 0.0 or changed:
         state[_HAS_LAST_CHANGE], state[_LAST_CHANGE] = 1.0, now
-
-
-def regulator_apply(
-    state: Floats, params: Floats, counters: Counts, applied: Floats, setpoint: Floats, stamp: float, now: float
-) -> None:
-    """`PressureRegulator.apply(setpoint, stamp, now)`: refused (counted, the output kept) or taken;
-    `applied` (the output) is updated in place, `state[decision]` says which."""
-    refused = refusal(state, params, applied, setpoint, stamp, now)
-    if refused != _D_NONE:
-        state[_DECISION] = refused
-        counters[_REFUSAL_COUNTER[refused]] += 1
-        return
-    state[_HAS_LAST_STAMP], state[_LAST_STAMP] = 1.0, stamp
-    state[_HAS_FRESH], state[_FRESH] = 1.0, now
-    state[_STALE] = 0.0
-    take(state, params, counters, applied, setpoint, now)
 
 
 def regulator_check_stale(state: Floats, params: Floats, counters: Counts, applied: Floats, now: float) -> bool:

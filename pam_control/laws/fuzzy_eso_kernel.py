@@ -108,6 +108,44 @@ def offsets(n_plays: int, n_poly: int, n_rules: int) -> tuple[int, int, int, int
     return 0, theta, thresholds, poly, weights, centres, powers, powers + n_poly
 
 
+# The steps take the constants as a tuple and scalars where they can: each array handed to an inlined
+# step costs the compiled loop a reference count taken and dropped (atomic operations; with the
+# constants and the state as arrays the tick was 1.2x slower).
+
+
+@kernel_step
+def constant_tuple(constants: Floats) -> tuple[float, ...]:
+    """The constants (`CONSTANTS` order) as a tuple, for the steps."""
+    return (
+        constants[0],
+        constants[1],
+        constants[2],
+        constants[3],
+        constants[4],
+        constants[5],
+        constants[6],
+        constants[7],
+        constants[8],
+        constants[9],
+        constants[10],
+        constants[11],
+        constants[12],
+        constants[13],
+        constants[14],
+        constants[15],
+        constants[16],
+        constants[17],
+        constants[18],
+        constants[19],
+        constants[20],
+        constants[21],
+        constants[22],
+        constants[23],
+        constants[24],
+        constants[25],
+    )
+
+
 @kernel_step
 def squared(x: float, two: float) -> float:
     """x ** 2 as Python's float `**` computes it (libm pow); past 1e308 it raises OverflowError as Python
@@ -119,44 +157,45 @@ def squared(x: float, two: float) -> float:
 
 
 @kernel_step
-def filtered_acceleration(state: Floats, constants: Floats, piston_velocity: float) -> float:
-    """chi'' of Eq. 8: the piston velocity's difference, through a first-order filter."""
-    dt = constants[_DT]
-    if state[_HAS_LAST_VELOCITY] != 0.0:
-        raw = (piston_velocity - state[_LAST_VELOCITY]) / dt
-        state[_ACCELERATION] += dt / (constants[_ACCELERATION_FILTER] + dt) * (raw - state[_ACCELERATION])
-    state[_LAST_VELOCITY], state[_HAS_LAST_VELOCITY] = piston_velocity, 1.0
-    return state[_ACCELERATION]
+def filtered_acceleration(
+    has_last: float, last_velocity: float, acceleration: float, piston_velocity: float, dt: float, filter_s: float
+) -> float:
+    """chi'' of Eq. 8: the piston velocity's difference, through a first-order filter of `filter_s`."""
+    if has_last == 0.0:
+        return acceleration
+    raw = (piston_velocity - last_velocity) / dt
+    return acceleration + dt / (filter_s + dt) * (raw - acceleration)
 
 
 @kernel_step
-def play_operators(state: Floats, work: Floats, plays: int, thresholds: int, n_plays: int, f: float) -> None:
-    """Eq. 10: each play S_i = max(f - r_i, S_i) while f rises, min(f, S_i) while it falls (a first
-    input: min(max(f - r_i, 0), f)), in place in `work`."""
-    if state[_HAS_PLAY_LAST] == 0.0:
+def play_operators(
+    work: Floats, plays: int, thresholds: int, n_plays: int, f: float, has_last: float, last: float
+) -> None:
+    """Eq. 10: each play S_i = max(f - r_i, S_i) while f rises above the last input, min(f, S_i) while it
+    falls (a first input: min(max(f - r_i, 0), f)), in place in `work`."""
+    if has_last == 0.0:
         for i in range(n_plays):
             v = f - work[thresholds + i]
             v = v if (v >= 0.0 or math.isnan(v)) else 0.0  # np.maximum: NaN passes
             work[plays + i] = v if (v <= f or math.isnan(v)) else f  # np.minimum
-    elif f > state[_PLAY_LAST]:
+    elif f > last:
         for i in range(n_plays):
             v, play = f - work[thresholds + i], work[plays + i]
             work[plays + i] = v if (v >= play or math.isnan(v)) else play
-    elif f < state[_PLAY_LAST]:
+    elif f < last:
         for i in range(n_plays):
             play = work[plays + i]
             work[plays + i] = f if (f <= play or math.isnan(f)) else play
-    state[_PLAY_LAST], state[_HAS_PLAY_LAST] = f, 1.0
 
 
 @kernel_step
 def inverse_hysteresis(
-    state: Floats, constants: Floats, work: Floats, n_plays: int, n_poly: int, n_rules: int, force_n: float
+    work: Floats, n_plays: int, n_poly: int, n_rules: int, f: float, has_last: float, last: float
 ) -> float:
-    """Eq. 9: the gauge pressure [bar] for a desired contact force F >= 0 (f = k_h F), at least 0."""
+    """Eq. 9: the gauge pressure [bar] for f = k_h F (F >= 0 the desired contact force), at least 0; the
+    plays stepped from the last input `last` (if `has_last`)."""
     plays, _, thresholds, poly, weights, _, powers, _ = offsets(n_plays, n_poly, n_rules)
-    f = constants[_K_H] * force_n
-    play_operators(state, work, plays, thresholds, n_plays, f)
+    play_operators(work, plays, thresholds, n_plays, f, has_last, last)
     for i in range(n_poly):
         work[powers + i] = f ** (i + 1.0)
     inverse = float(np.dot(work[poly : poly + n_poly], work[powers : powers + n_poly]))
@@ -167,7 +206,7 @@ def inverse_hysteresis(
 @kernel_step
 def planned_pressure(
     state: Floats,
-    constants: Floats,
+    k: Floats,
     work: Floats,
     n_plays: int,
     n_poly: int,
@@ -176,13 +215,26 @@ def planned_pressure(
     piston_velocity: float,
 ) -> tuple[float, float, float]:
     """The planner (Eq. 8-9): (p_d [bar], p_d', p_d'') for the force reference F_nd, with F_d = F_nd + M
-    chi'' clipped at 0 (the inverse model knows contact forces only) and filtered derivatives of p_d."""
-    force = force_ref_n + constants[_MOVING_MASS] * filtered_acceleration(state, constants, piston_velocity)
+    chi'' clipped at 0 (the inverse model knows contact forces only) and filtered derivatives of p_d;
+    `k`: the constants (`constant_tuple`, or any sequence in their order)."""
+    dt = k[_DT]
+    acceleration = filtered_acceleration(
+        state[_HAS_LAST_VELOCITY],
+        state[_LAST_VELOCITY],
+        state[_ACCELERATION],
+        piston_velocity,
+        dt,
+        k[_ACCELERATION_FILTER],
+    )
+    state[_ACCELERATION] = acceleration
+    state[_LAST_VELOCITY], state[_HAS_LAST_VELOCITY] = piston_velocity, 1.0
+    force = force_ref_n + k[_MOVING_MASS] * acceleration
     force = force if (force >= 0.0 or math.isnan(force)) else 0.0  # contact_force: np.maximum(F, 0), NaN passes
-    p_d = inverse_hysteresis(state, constants, work, n_plays, n_poly, n_rules, force)
+    f = k[_K_H] * force
+    p_d = inverse_hysteresis(work, n_plays, n_poly, n_rules, f, state[_HAS_PLAY_LAST], state[_PLAY_LAST])
+    state[_PLAY_LAST], state[_HAS_PLAY_LAST] = f, 1.0
     if state[_HAS_P_D] != 0.0:
-        dt = constants[_DT]
-        alpha = dt / (constants[_RATE_FILTER] + dt)
+        alpha = dt / (k[_RATE_FILTER] + dt)
         rate = state[_P_D_RATE] + alpha * ((p_d - state[_P_D]) / dt - state[_P_D_RATE])
         state[_P_D_ACCEL] += alpha * ((rate - state[_P_D_RATE]) / dt - state[_P_D_ACCEL])
         state[_P_D_RATE] = rate
@@ -222,32 +274,16 @@ def fuzzy_basis_into(work: Floats, centres: int, phi: int, n_rules: int, x1: flo
 
 @kernel_step
 def observer_step(
-    x1_hat: float, x2_hat: float, xe_hat: float, x1: float, u: float, fuzzy: float, constants: Floats
+    x1_hat: float, x2_hat: float, xe_hat: float, x1: float, u: float, fuzzy: float, k: Floats
 ) -> tuple[float, float, float]:
     """Eq. 11 by one forward-Euler step of dt: the fuzzy ESO's (x1^, x2^, x_e^) after the pressure x1
     [bar] under valve input u, with the fuzzy term th^' phi."""
-    l0, dt = constants[_LAMBDA0], constants[_DT]
+    l0, dt = k[_LAMBDA0], k[_DT]
     e = x1 - x1_hat
     d_x1 = x2_hat + 3.0 * l0 * e
-    d_x2 = (
-        constants[_VALVE_A] * u
-        - constants[_VALVE_B] * x2_hat
-        - constants[_VALVE_C] * x1
-        + fuzzy
-        + xe_hat
-        + 3.0 * l0 * l0 * e
-    )
-    d_xe = constants[_LAMBDA0_CUBE] * e
+    d_x2 = k[_VALVE_A] * u - k[_VALVE_B] * x2_hat - k[_VALVE_C] * x1 + fuzzy + xe_hat + 3.0 * l0 * l0 * e
+    d_xe = k[_LAMBDA0_CUBE] * e
     return x1_hat + dt * d_x1, x2_hat + dt * d_x2, xe_hat + dt * d_xe
-
-
-@kernel_step
-def monitor(state: Floats, violations: int, margin: int, value: float, bound: float) -> None:
-    """Count |value| >= bound and keep the smallest margin bound - |value| (the `report()` figures)."""
-    room = bound - abs(value)
-    state[margin] = room if room < state[margin] else state[margin]  # min(margin, room)
-    if abs(value) >= bound:
-        state[violations] += 1.0
 
 
 @kernel_step
@@ -262,59 +298,55 @@ def inside_barrier(z: float, bound: float, bound_sq: float) -> tuple[float, floa
 
 
 @kernel_step
-def virtual_control(state: Floats, constants: Floats, x1: float, y_d: float, yd_rate: float) -> tuple[float, float]:
-    """Eq. 20: (alpha, d alpha / d x1) for z1 = x1 - y_d (monitored against mb1)."""
-    k1, mb1, mb1_sq = constants[_K1], constants[_MB1], constants[_MB1_SQ]
-    z1 = x1 - y_d
-    monitor(state, _VIOLATIONS_Z1, _MARGIN_Z1, z1, mb1)
-    z1, g1 = inside_barrier(z1, mb1, mb1_sq)
-    zeta_sum = constants[_ZETA11] + constants[_ZETA12]
+def virtual_control(k: Floats, z1: float, yd_rate: float) -> tuple[float, float]:
+    """Eq. 20: (alpha, d alpha / d x1) for z1 = x1 - y_d."""
+    k1, mb1_sq = k[_K1], k[_MB1_SQ]
+    z1, g1 = inside_barrier(z1, k[_MB1], mb1_sq)
+    zeta_sum = k[_ZETA11] + k[_ZETA12]
     alpha = -k1 * z1 - 0.5 * zeta_sum * z1 / g1 + yd_rate
-    dalpha_dx1 = -k1 - 0.5 * zeta_sum * (mb1_sq + z1 * z1) / squared(g1, constants[_TWO])
+    dalpha_dx1 = -k1 - 0.5 * zeta_sum * (mb1_sq + z1 * z1) / squared(g1, k[_TWO])
     return alpha, dalpha_dx1
 
 
 @kernel_step
 def control_input(
-    state: Floats,
-    constants: Floats,
+    k: Floats,
     x1: float,
+    x2: float,
+    xe: float,
+    x1_hat: float,
     fuzzy: float,
-    alpha: float,
+    z2: float,
     dalpha_dx1: float,
     yd_rate: float,
     yd_accel: float,
 ) -> tuple[float, float, float]:
     """Eq. 21 (the standard BLF backstepping law with the Young-inequality terms of Eq. 33-34) on the
-    observer's state: (u before its clamp, z2, mb2^2 - z2^2), z2 = x2^ - alpha monitored against mb2."""
-    x2, xe, x1_hat = state[_X2], state[_XE], state[_X1]
-    mb2, zeta11 = constants[_MB2], constants[_ZETA11]
-    z2 = x2 - alpha
-    monitor(state, _VIOLATIONS_Z2, _MARGIN_Z2, z2, mb2)
-    z2, g2 = inside_barrier(z2, mb2, constants[_MB2_SQ])
-    dalpha_sq = squared(dalpha_dx1, constants[_TWO])
+    observer's state (x1^, x2^, x_e^) for z2 = x2^ - alpha: (u before its clamp, z2, mb2^2 - z2^2)."""
+    z2, g2 = inside_barrier(z2, k[_MB2], k[_MB2_SQ])
+    dalpha_sq = squared(dalpha_dx1, k[_TWO])
     u = (
-        -constants[_K2] * z2
-        + constants[_VALVE_B] * x2
-        + constants[_VALVE_C] * x1
+        -k[_K2] * z2
+        + k[_VALVE_B] * x2
+        + k[_VALVE_C] * x1
         - fuzzy
         - xe
-        - 3.0 * constants[_LAMBDA0_SQ] * (x1 - x1_hat)
+        - 3.0 * k[_LAMBDA0_SQ] * (x1 - x1_hat)
         + dalpha_dx1 * x2
         - dalpha_dx1 * yd_rate
         + yd_accel
-        - g2 * z2 / (2.0 * zeta11)
-        - 0.5 * constants[_ZETA21] * dalpha_sq * z2 / g2
-        - 0.5 * constants[_ZETA22] * z2 / g2
-    ) / constants[_VALVE_A]
+        - g2 * z2 / (2.0 * k[_ZETA11])
+        - 0.5 * k[_ZETA21] * dalpha_sq * z2 / g2
+        - 0.5 * k[_ZETA22] * z2 / g2
+    ) / k[_VALVE_A]
     return u, z2, g2
 
 
 @kernel_step
-def adapt(work: Floats, theta: int, phi: int, n_rules: int, constants: Floats, z2: float, g2: float) -> None:
+def adapt(work: Floats, theta: int, phi: int, n_rules: int, k: Floats, z2: float, g2: float) -> None:
     """Eq. 22 by one Euler step: th^' = s_th (z2 / (mb2^2 - z2^2)) phi - s_th c_th th^, g2 = mb2^2 - z2^2."""
-    sigma, dt = constants[_SIGMA_THETA], constants[_DT]
-    gain, leak = sigma * z2 / g2, sigma * constants[_VARSIGMA_THETA]
+    sigma, dt = k[_SIGMA_THETA], k[_DT]
+    gain, leak = sigma * z2 / g2, sigma * k[_VARSIGMA_THETA]
     for i in range(n_rules):
         work[theta + i] += dt * (gain * work[phi + i] - leak * work[theta + i])
 
@@ -337,26 +369,31 @@ def fuzzy_eso_blf_tick(
     force_ref_n: float,
     piston_velocity: float,
 ) -> np.ndarray:
-    """One tick of the law: planner, fuzzy basis, observer, Eq. 20-22; updates `state` and the plays and
-    theta in `work` in place; returns the setpoint [Pa] as a 1-element array (the law's output)."""
+    """One tick of the law: planner, fuzzy basis, observer, Eq. 20-22 with the barriers watched; updates
+    `state` and the plays and theta in `work` in place; returns the setpoint [Pa] as a 1-element array."""
+    k = constant_tuple(constants)
     _, theta, _, _, _, centres, _, phi = offsets(n_plays, n_poly, n_rules)
     x1 = pressure_pa / PA_PER_BAR
-    y_d, yd_rate, yd_accel = planned_pressure(
-        state, constants, work, n_plays, n_poly, n_rules, force_ref_n, piston_velocity
-    )
+    y_d, yd_rate, yd_accel = planned_pressure(state, k, work, n_plays, n_poly, n_rules, force_ref_n, piston_velocity)
     fuzzy_basis_into(work, centres, phi, n_rules, x1, state[_X2])
     fuzzy = float(np.dot(work[theta : theta + n_rules], work[phi : phi + n_rules]))  # th^' phi
-    state[_X1], state[_X2], state[_XE] = observer_step(
-        state[_X1], state[_X2], state[_XE], x1, state[_U], fuzzy, constants
-    )
-    alpha, dalpha_dx1 = virtual_control(state, constants, x1, y_d, yd_rate)
-    u, z2, g2 = control_input(state, constants, x1, fuzzy, alpha, dalpha_dx1, yd_rate, yd_accel)
-    adapt(work, theta, phi, n_rules, constants, z2, g2)
-    u = constants[_U_MIN] if constants[_U_MIN] > u else u  # max(u, u_min)
-    u = constants[_U_MAX] if constants[_U_MAX] < u else u  # min(u, u_max)
+    x1_hat, x2, xe = observer_step(state[_X1], state[_X2], state[_XE], x1, state[_U], fuzzy, k)
+    state[_X1], state[_X2], state[_XE] = x1_hat, x2, xe
+    z1 = x1 - y_d  # the barriers watched: the smallest margin and the violations, for `report()`
+    state[_MARGIN_Z1] = min(state[_MARGIN_Z1], k[_MB1] - abs(z1))
+    if abs(z1) >= k[_MB1]:
+        state[_VIOLATIONS_Z1] += 1.0
+    alpha, dalpha_dx1 = virtual_control(k, z1, yd_rate)
+    z2 = x2 - alpha
+    state[_MARGIN_Z2] = min(state[_MARGIN_Z2], k[_MB2] - abs(z2))
+    if abs(z2) >= k[_MB2]:
+        state[_VIOLATIONS_Z2] += 1.0
+    u, z2, g2 = control_input(k, x1, x2, xe, x1_hat, fuzzy, z2, dalpha_dx1, yd_rate, yd_accel)
+    adapt(work, theta, phi, n_rules, k, z2, g2)
+    u = min(max(u, k[_U_MIN]), k[_U_MAX])
     state[_U] = u
     state[_STEPS] += 1.0
-    state[_ERROR_SQ] += squared(x1 - state[_X1], constants[_TWO])
+    state[_ERROR_SQ] += squared(x1 - x1_hat, k[_TWO])
     out = np.empty(1)
-    out[0] = u * constants[_VALVE_A] / constants[_VALVE_C] * PA_PER_BAR
+    out[0] = u * k[_VALVE_A] / k[_VALVE_C] * PA_PER_BAR
     return out

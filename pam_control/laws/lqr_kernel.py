@@ -45,37 +45,44 @@ def ieee_divide(a: float, b: float) -> float:
     return math.copysign(math.inf, a) * math.copysign(1.0, b)
 
 
+# The per-tick steps take scalars: each array handed to an inlined step costs the compiled loop a
+# reference count taken and dropped (atomic operations).
+
+
 @kernel_step
-def holding_torques(design: Floats, th1: float, th2: float) -> tuple[bool, float, float]:
-    """(ok, torque 1, torque 2): gravity minus the spring torque at each joint at rest at (th1, th2)
-    (`DualPamArmModel.gravity` - `spring_torque`); not ok where the model's math raises ValueError
-    (an infinite angle, the square root of a negative spring length squared)."""
-    if math.isinf(th1) or math.isinf(th2) or math.isinf(th1 + th2):  # math.sin / cos raise
-        return False, 0.0, 0.0
-    a1, a2 = design[_A1], design[_A2]
-    square1 = design[_SUM1] - design[_TWO1] * math.cos(a1 + th1)  # spring_length
-    square2 = design[_SUM2] - design[_TWO2] * math.cos(a2 + th2)
-    if square1 < 0.0 or square2 < 0.0:  # math.sqrt raises
-        return False, 0.0, 0.0
-    g2 = design[_GRAVITY2] * math.sin(th1 + th2)  # gravity
-    g1 = design[_GRAVITY1] * math.sin(th1) + g2
-    ls1, ls2 = math.sqrt(square1), math.sqrt(square2)
-    if ls1 == 0.0 or ls2 == 0.0:
+def spring_square(th: float, a: float, total: float, two: float) -> float:
+    """A joint's spring length squared at angle th (`DualPamArmModel.spring_length`, before its root)."""
+    return total - two * math.cos(a + th)
+
+
+@kernel_step
+def spring_torque(square: float, th: float, r: float, lx: float, a: float, length: float, k: float) -> float:
+    """The torque of a joint's extension spring, its length squared `square` (`spring_torque`)."""
+    ls = math.sqrt(square)
+    if ls == 0.0:
         raise ZeroDivisionError("float division by zero")
-    r, k1, k2 = design[_R], design[_K1], design[_K2]
-    need1 = g1 - -k1 * (ls1 - design[_LEN1]) * r * design[_LX1] * math.sin(th1 + a1) / ls1  # - spring_torque
-    need2 = g2 - -k2 * (ls2 - design[_LEN2]) * r * design[_LX2] * math.sin(th2 + a2) / ls2
-    return True, need1, need2
+    return -k * (ls - length) * r * lx * math.sin(th + a) / ls
 
 
 @kernel_step
-def muscle_pressure(design: Floats, muscles: Floats, i: int, th: float, need: float) -> tuple[bool, float]:
-    """(ok, gauge pressure [Pa]) muscle i (0, 1) needs for the torque `need` at rest at angle th (the
-    inverted muscle law of `equilibrium_pressures`); not ok where it would have to push or the muscle
-    length's square is negative."""
-    a, rlx, total, two, length = design[_A1], design[_RLX1], design[_SUM1], design[_TWO1], design[_LEN1]
-    if i == 1:
-        a, rlx, total, two, length = design[_A2], design[_RLX2], design[_SUM2], design[_TWO2], design[_LEN2]
+def muscle_pressure(
+    th: float,
+    need: float,
+    a: float,
+    rlx: float,
+    total: float,
+    two: float,
+    length: float,
+    f0: float,
+    f1: float,
+    s0: float,
+    s1: float,
+    s2: float,
+    s3: float,
+) -> tuple[bool, float]:
+    """(ok, gauge pressure [Pa]) a muscle needs for the torque `need` at rest at angle th (the inverted
+    muscle law of `equilibrium_pressures`, its coefficients f0 .. s3); not ok where it would have to push
+    or its length squared is negative."""
     square = total - two * math.cos(a - th)  # muscle_length
     if square < 0.0:
         return False, 0.0
@@ -87,21 +94,33 @@ def muscle_pressure(design: Floats, muscles: Floats, i: int, th: float, need: fl
     force = ieee_divide(need, arm)
     if force < 0.0:  # "muscle i would have to push"
         return False, 0.0
-    m = 8 * i  # MUSCLE_COEFFICIENTS: f0, f1, s0, s1, s2, s3, d0, d1
-    f0, f1, s0, s1, s2, s3 = muscles[m], muscles[m + 1], muscles[m + 2], muscles[m + 3], muscles[m + 4], muscles[m + 5]
     return True, ieee_divide(force - f0 + s0 * x + s2 * x * x, f1 - s1 * x - s3 * x * x) * PA_PER_BAR
 
 
 @kernel_step
 def feedforward(law: Floats, design: Floats, muscles: Floats, th1: float, th2: float) -> tuple[float, float]:
-    """The pressures [Pa] that hold the design model at rest at (th1, th2) (`LqrLaw.feedforward`), the
-    target's where the muscles cannot."""
-    ok, need1, need2 = holding_torques(design, th1, th2)
-    p1 = p2 = 0.0
+    """The pressures [Pa] that hold the design model at rest at (th1, th2) (`LqrLaw.feedforward`):
+    gravity minus the springs' torques per joint, each muscle's pressure for it; the target's pressures
+    where the model's math raises ValueError (an infinite angle, a root of a negative length squared)
+    or a muscle would have to push."""
+    d, m = design, muscles  # MUSCLE_COEFFICIENTS: f0, f1, s0, s1, s2, s3, d0, d1 per muscle
+    if math.isinf(th1) or math.isinf(th2) or math.isinf(th1 + th2):  # math.sin / cos raise
+        return law[12], law[13]
+    square1, square2 = spring_square(th1, d[_A1], d[_SUM1], d[_TWO1]), spring_square(th2, d[_A2], d[_SUM2], d[_TWO2])
+    if square1 < 0.0 or square2 < 0.0:  # math.sqrt raises
+        return law[12], law[13]
+    g2 = d[_GRAVITY2] * math.sin(th1 + th2)  # gravity
+    g1 = d[_GRAVITY1] * math.sin(th1) + g2
+    need1 = g1 - spring_torque(square1, th1, d[_R], d[_LX1], d[_A1], d[_LEN1], d[_K1])
+    need2 = g2 - spring_torque(square2, th2, d[_R], d[_LX2], d[_A2], d[_LEN2], d[_K2])
+    p2 = 0.0
+    ok, p1 = muscle_pressure(
+        th1, need1, d[_A1], d[_RLX1], d[_SUM1], d[_TWO1], d[_LEN1], m[0], m[1], m[2], m[3], m[4], m[5]
+    )
     if ok:
-        ok, p1 = muscle_pressure(design, muscles, 0, th1, need1)
-    if ok:
-        ok, p2 = muscle_pressure(design, muscles, 1, th2, need2)
+        ok, p2 = muscle_pressure(
+            th2, need2, d[_A2], d[_RLX2], d[_SUM2], d[_TWO2], d[_LEN2], m[8], m[9], m[10], m[11], m[12], m[13]
+        )
     if not ok:
         return law[12], law[13]
     return p1, p2
