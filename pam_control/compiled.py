@@ -1,10 +1,11 @@
 """The one switch between the pure-Python reference path and the numba kernels of the hot loops.
 
-`PAM_KERNEL=python` runs the pure-Python code everywhere (the reference, bit identical to the
-code before the kernels); `PAM_KERNEL=numba` (or unset) runs a compiled kernel where a model or
-a law has one and Python elsewhere. If numba cannot be imported the Python path runs and one
-line on stderr says so. The graph's nodes and `pam_loop.inprocess` read the same variable, so a
-lockstep graph run and the in-process loop take the same path (test/test_graph.py, bit for bit).
+`PAM_KERNEL=python` runs the pure-Python code everywhere (the reference: the models' Python loops,
+and the regulator's and laws' kernel functions as plain Python); `PAM_KERNEL=numba` (or unset) runs
+a compiled kernel where a model or a law has one and Python elsewhere. If numba cannot be imported
+the Python path runs and one line on stderr says so. The graph's nodes and `pam_loop.inprocess`
+read the same variable, so a lockstep graph run and the in-process loop take the same path
+(test/test_graph.py, bit for bit).
 
 numba is imported only when a kernel is first asked for (about 0.3 s of import in every process
 that builds a model or law with a kernel, none in the others); `cache=True` keeps the machine
@@ -25,7 +26,7 @@ import os
 import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 from pam_interfaces.config import ConfigError
 
@@ -125,11 +126,39 @@ def compiled(function: Callable[..., Any]) -> Callable[..., Any]:
     return _compile(function)
 
 
+Step = TypeVar("Step", bound=Callable[..., Any])
+
+
+def kernel_step(function: Step) -> Step:
+    """Mark `function` as a named step of kernels: it stays the plain Python function (the object API
+    calls it so), and a compiled kernel may call it (numba's `register_jitable` when the first kernel
+    compiles, with the kernels' options). So a kernel is split into steps without a numba import here."""
+    _steps.append(function)
+    return function
+
+
+def _register_steps() -> None:
+    """Every marked step made callable from compiled code (once each), before a kernel compiles.
+
+    Inlined into its caller by numba (`inline="always"`): called instead, the steps of a split kernel
+    cost the compiled loop 7-20 % of its speed (cylinder: 502x against 634x real time per CPU s)."""
+    from numba.extending import register_jitable
+
+    for function in _steps[len(_registered) :]:
+        register_jitable(inline="always", fastmath=False, error_model="numpy")(function)
+        _registered.append(function)
+
+
+_steps: list[Callable[..., Any]] = []  # every `kernel_step`, in definition order
+_registered: list[Callable[..., Any]] = []  # those numba knows (a prefix of _steps)
+
+
 @functools.cache
 def _compile(function: Callable[..., Any]) -> Callable[..., Any]:
     numba = _numba()
     if numba is None:  # kernel_path() said python already; a caller asking anyway gets the plain function
         return function
+    _register_steps()
     try:
         return numba.njit(cache=True, fastmath=False, error_model="numpy")(function)
     except RuntimeError as error:  # "cannot cache function ...: no locator available" (no writable directory)
