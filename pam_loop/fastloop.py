@@ -276,6 +276,7 @@ def _bind_compiled() -> None:
         register_jitable(fastmath=False, error_model="numpy", _nrt=False)(step)
 
 
+# one numba function: the run's tick loop, with its kernel calls inlined (see the docstring)
 @functools.cache
 def _loop() -> Callable[..., None]:
     """The compiled whole-run loop (compiled, or loaded from numba's cache, once per process).
@@ -285,6 +286,7 @@ def _loop() -> Callable[..., None]:
     _bind_compiled()
     fingerprint = _fingerprint()
 
+    # one numba function: a step function around the kernel calls costs a reference count per array per call
     def run_ticks(
         settings: arrays.Settings,
         state: np.ndarray,  # arrays.PlantArrays

@@ -25,20 +25,11 @@ MAX_MODULE_LINES = 400
 LONG_MARKER = "Long because:"  # a module docstring line starting so says why the module is long
 NUMBA_MARKER = "# one numba function:"
 
-ONE_NUMBA_FUNCTION: set[str] = set()
+ONE_NUMBA_FUNCTION = {"pam_loop/fastloop.py::_loop", "pam_loop/fastloop.py::_loop.run_ticks"}
 
-BEING_SPLIT = {
-    "pam_control/laws/fuzzy_eso_kernel.py::fuzzy_eso_blf_tick",  # TO-DO(#27) being split
-    "pam_loop/fastloop.py::run_compiled",  # TO-DO(#27) being split
-    "pam_loop/fastloop.py::_loop",  # TO-DO(#27) being split
-    "pam_loop/fastloop.py::_loop.run_ticks",  # TO-DO(#27) being split
-    "pam_loop/inprocess.py::_run_python",  # TO-DO(#27) being split
-    "pam_tools/run/plan.py::plan_run",  # TO-DO(#27) being split
-}
+BEING_SPLIT: set[str] = set()
 
-LONG_MODULES_BEING_SPLIT = {
-    "pam_tools/run/plan.py",  # TO-DO(#27) being split
-}
+LONG_MODULES_BEING_SPLIT: set[str] = set()
 
 
 def package_files() -> list[Path]:

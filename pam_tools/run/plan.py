@@ -5,6 +5,9 @@ file fails before anything starts), applies `--set`, and fixes the run's control
 mode, domain, run directory, the parameters written to `run_params.yaml` and the command of
 every node. It starts no process and writes no file (only `--rt-priority` probes `chrt`), so
 the whole plan is unit-tested without DDS; `pam_tools.run.supervise` carries it out.
+
+Long because: every decision pam-run makes before a process starts is here, in the order it is made
+(overrides, checks, layout, the node commands), so that one module answers "why did pam-run do that".
 """
 
 from __future__ import annotations
