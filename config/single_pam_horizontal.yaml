@@ -139,6 +139,15 @@
         tuning_operating_point: 0.03  # m; only where report() converts Kc to Pa/m (linearizer slope there)
         linearizer_output: [0.0, 0.00967105, 0.0180972, 0.025081, 0.0309645, 0.0359896, 0.04033, 0.0441176, 0.0474513, 0.0504092, 0.0530505, 0.0554239]
         linearizer_pressure_pa: [0.0, 51818.2, 103636.4, 155454.5, 207272.7, 259090.9, 310909.1, 362727.3, 414545.5, 466363.6, 518181.8, 570000.0]
+      zn_pid_paper:
+        law: zn_pid                   # the gains the ZN paper ran: "Kp is 0.57, Ki is 1.555 and Kd is 0.01 ...
+        tuning: gains                 # used as the PID gain for both PI and PID" (Section IV). Read as Kp, Ti, Td:
+        kp: 0.57                      # the paper's "Ki" column of Table I is Tc / 1.2 and Tc / 2 (a time) and its
+        ti_s: 1.555                   # calculated "Ki is 3.766" = Tc / 2, "Kd is 0.9415" = Tc / 8: Ti and Td in s
+        td_s: 0.01
+        tuning_operating_point: 0.03  # m; only where report() converts Kp to Pa/m (linearizer slope there)
+        linearizer_output: [0.0, 0.00967105, 0.0180972, 0.025081, 0.0309645, 0.0359896, 0.04033, 0.0441176, 0.0474513, 0.0504092, 0.0530505, 0.0554239]
+        linearizer_pressure_pa: [0.0, 51818.2, 103636.4, 155454.5, 207272.7, 259090.9, 310909.1, 362727.3, 414545.5, 466363.6, 518181.8, 570000.0]
     scenarios:
       steps_10_50mm:
         kind: steps                   # ZN paper Fig. 7: 10-50 mm in 10 mm increments

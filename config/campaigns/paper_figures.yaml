@@ -39,7 +39,7 @@ campaign:
       duration_s: 10.0
     zn:                # ZN paper: ultimate-gain / relay tuning, then steps
       file: ../single_pam_horizontal.yaml
-      controllers: [zn_pid, zn_pid_relay, zn_pid_paper_gains, pid]
+      controllers: [zn_pid, zn_pid_relay, zn_pid_paper_gains, zn_pid_paper, pid]
       scenarios: [tune_then_steps]
       duration_s: 85.0
     fuzzy_eso_exp1:    # fuzzy-ESO paper experiment 1 (no disturbance)

@@ -8,7 +8,9 @@ is more likely in bar/cm or V/mm (a gain in Pa/m divided by the linearizer's slo
 
     P = linearizer(r + Kp (e + (1/Ti) int(e) + Td e'))
 
-Tuning on the live loop (`tuning: ultimate_gain` or `relay`), then Table I:
+Gains: `tuning: gains` takes Kp, Ti, Td as given (`kp`, `ti_s`, `td_s`; the ZN paper's own
+optimised gains, block `zn_pid_paper`); `tuning: none` applies Table I to a given Kc, Tc; tuning on
+the live loop (`tuning: ultimate_gain` or `relay`) measures Kc, Tc first, then applies Table I:
 
 | rule | Kp | Ti | Td |
 |---|---|---|---|
@@ -59,8 +61,13 @@ class ZieglerNicholsConfig:
     law: str = param("zn_pid")
     rule: str = param("Table I row applied after tuning (or to kc/tc given)", default="PI", choices=("P", "PI", "PID"))
     tuning: str = param(
-        "none (use kc, tc), ultimate_gain or relay", default="none", choices=("none", "ultimate_gain", "relay")
+        "gains (use kp, ti_s, td_s), none (Table I on kc, tc), ultimate_gain or relay",
+        default="none",
+        choices=("gains", "none", "ultimate_gain", "relay"),
     )
+    kp: float = param("proportional gain (output unit per output unit) when tuning is gains", default=0.0, ge=0.0)
+    ti_s: float = param("s; integral time when tuning is gains (inf: no integral action)", default=math.inf, gt=0.0)
+    td_s: float = param("s; derivative time when tuning is gains", default=0.0, ge=0.0)
     kc: float = param("ultimate gain (output unit per output unit) when tuning is none", default=0.0, ge=0.0)
     tc_s: float = param("s; ultimate period when tuning is none", default=1.0, gt=0.0)
     linearizer_output: tuple[float, ...] = param("output values of the open-loop steady states (increasing)")
@@ -100,12 +107,23 @@ class ZieglerNicholsConfig:
             raise ConfigError(f"{prefix}.linearizer_output", "must increase strictly")
         if self.tuning == "none" and self.kc <= 0.0:
             raise ConfigError(f"{prefix}.kc", "must be > 0 when tuning is none")
+        if self.tuning == "gains" and self.kp <= 0.0:
+            raise ConfigError(f"{prefix}.kp", "must be > 0 when tuning is gains")
 
 
 def table_i(rule: str, kc: float, tc_s: float) -> tuple[float, float, float]:
     """ZN paper Table I: (Kp, Ti s, Td s) of a rule from Kc and Tc."""
     kp_ratio, ti_ratio, td_ratio = TABLE_I[rule]
     return kp_ratio * kc, ti_ratio * tc_s, td_ratio * tc_s
+
+
+def initial_gains(config: ZieglerNicholsConfig) -> tuple[float, float, float]:
+    """(Kp, Ti s, Td s) before any tuning: as given, Table I of the given Kc, Tc, or none (a test runs first)."""
+    if config.tuning == "gains":
+        return config.kp, config.ti_s, config.td_s
+    if config.tuning == "none":
+        return table_i(config.rule, config.kc, config.tc_s)
+    return 0.0, math.inf, 0.0
 
 
 def oscillation(t: np.ndarray, e: np.ndarray, min_amplitude: float) -> tuple[float, float, float] | None:
@@ -151,11 +169,9 @@ class ZieglerNichols:
         self.base: tuple[float, float] | None = None
         self.xs = np.asarray(config.linearizer_output, dtype=float)
         self.ps = np.asarray(config.linearizer_pressure_pa, dtype=float)
-        self.phase = "run" if config.tuning == "none" else "settle"
+        self.phase = "run" if config.tuning in ("gains", "none") else "settle"
         self.kc, self.tc_s = (config.kc, config.tc_s) if config.tuning == "none" else (math.nan, math.nan)
-        self.kp, self.ti, self.td = (
-            table_i(config.rule, self.kc, self.tc_s) if self.phase == "run" else (0.0, math.inf, 0.0)
-        )
+        self.kp, self.ti, self.td = initial_gains(config)
         self.integral = 0.0
         self.last_error: float | None = None
         self.gain = config.initial_gain

@@ -8,8 +8,10 @@ import math
 import numpy as np
 import pytest
 
+from pam_control.laws import build_law
 from pam_control.laws.ziegler_nichols import oscillation, table_i
-from pam_interfaces.rig import read_rig_file
+from pam_interfaces.config import ConfigError
+from pam_interfaces.rig import read_rig_file, rig_section
 from pam_loop.inprocess import run_inprocess
 
 from ..conftest import CONFIG
@@ -84,3 +86,28 @@ def test_tuning_aborts_outside_the_safety_band() -> None:
     report = run.reports["zn_pid"]
     assert report["phase"] == "aborted"
     assert run.position[:, 0].max() < 0.035
+
+
+def test_the_papers_own_gains_run_as_given_and_hold_its_error_band() -> None:
+    """ZN paper Section IV ran Kp 0.57, "Ki" 1.555, "Kd" 0.01 (read as Ti, Td in s): block `zn_pid_paper`.
+    Given gains skip Table I; on the 10-50 mm steps each step ends inside the paper's +-600 um."""
+    params = read_rig_file(CONFIG / "single_pam_horizontal.yaml")
+    run = run_inprocess(params, "zn_pid_paper", "steps_10_50mm", 25.0)
+    report = run.reports["zn_pid_paper"]
+    assert (report["phase"], float(report["kp"]), float(report["ti_s"]), float(report["td_s"])) == (
+        "run",
+        0.57,
+        1.555,
+        0.01,
+    )
+    for start in (0.0, 5.0, 10.0, 15.0, 20.0):  # the last second of each 5 s step
+        tail = (run.t_s > start + 4.0) & (run.t_s <= start + 5.0)
+        error = np.abs(run.reference[tail, 0] - run.position[tail, 0])
+        assert 50e-6 < error.max() < 600e-6  # short of the target (slow integral), inside the paper's band
+
+
+def test_given_gains_need_a_proportional_gain() -> None:
+    params = read_rig_file(CONFIG / "single_pam_horizontal.yaml")
+    params["controllers"]["zn_pid_paper"]["kp"] = 0.0
+    with pytest.raises(ConfigError, match=r"controllers\.zn_pid_paper\.kp"):
+        build_law(rig_section(params), params, "zn_pid_paper")
