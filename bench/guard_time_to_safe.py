@@ -8,7 +8,8 @@ poll_s = period / 4. Per case, median and max over the repeats of:
 - fault -> safe write (the signal sent by this script -> the safe write / the expiry).
 A run whose loop was late by the threshold before the fault (the guard already acted) is started
 again. Last, per rate: how often one beat a full period late trips the guard with the default
-grace (trip_after_s / 4) and with none.
+grace (trip_after_s / 4) and with none. Each case's line goes to stderr as it ends; stdout gets the
+Markdown table of last beat -> safe write (median / max) and the late-beat counts.
 
     .venv/bin/python bench/guard_time_to_safe.py --repeats 20
 """
@@ -94,44 +95,69 @@ def line(name: str, samples: list[tuple[float, float]]) -> str:
     )
 
 
+COLUMNS = ("sim, SIGKILL", "sim, SIGSTOP", "fake DAQ, SIGKILL", "fake DAQ, SIGSTOP", "device watchdog alone")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--late-only", action="store_true", help="only the one-late-beat runs")
     args = parser.parse_args()
-    if not args.late_only:
-        faults(args.repeats)
-    late_beats((500.0, 1000.0), args.repeats)
+    cells = {} if args.late_only else faults(args.repeats)
+    late = late_beats((500.0, 1000.0), args.repeats)
+    if cells:
+        print(f"last beat -> safe write, median / max over {args.repeats} repeats (ms)\n")
+        print("| | " + " | ".join(COLUMNS) + " |\n|---|" + "---|" * len(COLUMNS))
+        for rate, row in cells.items():
+            print(f"| {rate:.0f} Hz (stale limit {2e3 / rate:.0f} ms) | " + " | ".join(row) + " |")
+        print()
+    print("\n".join(late))
 
 
-def faults(repeats: int) -> None:
+def cell(samples: list[tuple[float, float]]) -> str:
+    beat = [s[0] * 1e3 for s in samples]
+    return f"{statistics.median(beat):.2f} / {max(beat):.2f}" if beat else "-"
+
+
+def faults(repeats: int) -> dict[float, list[str]]:
+    """Per rate, the table's cells (COLUMNS); each case's line on stderr as it ends."""
+    cells: dict[float, list[str]] = {}
     for rate in (500.0, 1000.0):
-        print(f"{rate:.0f} Hz: stale limit {2e3 / rate:.1f} ms, guard threshold {2.5e3 / rate:.2f} ms")
+        print(f"{rate:.0f} Hz: stale limit {2e3 / rate:.1f} ms, guard threshold {2.5e3 / rate:.2f} ms", file=sys.stderr)
+        row = cells[rate] = []
         for output in ("sim", "fake_daq"):
             for sig, name in ((signal.SIGKILL, "SIGKILL"), (signal.SIGSTOP, "SIGSTOP")):
                 with tempfile.TemporaryDirectory() as tmp:
                     samples = [guard_case(Path(tmp), output, rate, sig) for _ in range(repeats)]
-                print(line(f"  guard {output} {name}", samples) + f"  (started again: {RESTARTS[0]})", flush=True)
+                text = line(f"  guard {output} {name}", samples) + f"  (started again: {RESTARTS[0]})"
+                print(text, file=sys.stderr, flush=True)
+                row.append(cell(samples))
                 RESTARTS[0] = 0
         with tempfile.TemporaryDirectory() as tmp:
             results = [watchdog_case(Path(tmp), rate) for _ in range(repeats)]
             device_path(Path(tmp)).unlink(missing_ok=True)
         done = [r for r in results if r is not None]
+        expired = len(results) - len(done)
         print(
-            line("  fake DAQ watchdog alone SIGKILL", done) + f"  (expired before the kill: {len(results) - len(done)})"
+            line("  fake DAQ watchdog alone SIGKILL", done) + f"  (expired before the kill: {expired})", file=sys.stderr
         )
+        row.append(cell(done))
+    return cells
 
 
-def late_beats(rates: tuple[float, ...], repeats: int) -> None:
+def late_beats(rates: tuple[float, ...], repeats: int) -> list[str]:
+    """Per rate and grace, how often one beat a full period late tripped the guard (lines of text)."""
+    lines = []
     for rate in rates:
         for grace, name in (("", "trip_after_s / 4"), ("0", "0")):
             with tempfile.TemporaryDirectory() as tmp:
                 outcomes = [late_case(Path(tmp), rate, grace) for _ in range(repeats)]
-            print(
-                f"{rate:.0f} Hz, one beat a period late, grace {name}: it tripped the guard in "
-                f"{outcomes.count('late')} of {len(outcomes)} runs (another tick did in {outcomes.count('other')})",
-                flush=True,
+            lines.append(
+                f"- {rate:.0f} Hz, one beat a period late, grace {name}: it tripped the guard in "
+                f"{outcomes.count('late')} of {len(outcomes)} runs (another tick did in {outcomes.count('other')})"
             )
+            print(lines[-1], file=sys.stderr, flush=True)
+    return lines
 
 
 if __name__ == "__main__":

@@ -153,7 +153,7 @@ def main() -> None:
         for way in WAYS:
             row = one_run(way, args, round_index)
             results[way].append(row)
-            print(json.dumps(row), flush=True)
+            print(json.dumps(row), file=sys.stderr, flush=True)  # progress; the table is stdout
     print(f"load average after {os.getloadavg()}")
     print("| way | missed % per run | median | p99 latency ms (median) |")
     print("|---|---|---|---|")

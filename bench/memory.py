@@ -1,10 +1,13 @@
-"""Memory: resident set size of every node of a realtime run, at the start and after N minutes.
+"""Memory: resident set size of every process of a realtime run, at the start and after N minutes.
 
-    .venv/bin/python bench/memory.py [--minutes 10]
+    .venv/bin/python bench/memory.py [--minutes 10] [--layout loop|nodes] [--domain-id 79]
 
-Runs the single PAM graph in realtime mode (plant, regulator, reference, controller,
-recorder as separate processes) and samples /proc/<pid>/status VmRSS of each every 10 s.
-Prints start, end and the growth per node. Figures, not pass/fail.
+Runs `pam-run config/single_pam.yaml --mode realtime` (100 Hz; `--layout loop`, the default: the
+one-process loop with its recorder, guard and parameter host, `--stall-limit 1`; `--layout nodes`:
+one process per node) and samples /proc/<pid>/status VmRSS of pam-run and every process below it,
+named by role (`bench/realtime_layouts.py`'s `run_processes`), every 10 s from 10 s after the run's
+"graph ready" on. Prints start, end, max and the growth per process as a Markdown table. Figures,
+not pass/fail.
 """
 
 from __future__ import annotations
@@ -16,70 +19,71 @@ import tempfile
 import time
 from pathlib import Path
 
+from realtime_layouts import READY_LOG, run_processes, stop, wait_ready  # bench/: the script's directory, on sys.path
+
 ROOT = Path(__file__).resolve().parents[1]
-NODES = ("recorder_node", "regulator_node", "reference_node", "controller_node", "plant_node")
+SAMPLE_S = 10.0
+END_WAIT_S = 600.0  # for pam-run after the run's end, before it and its processes are stopped
+SETTLE_S = 10.0  # after "graph ready": every process of the run is up and past its start-up (the parameter host)
 
 
-def rss_kb(pid: int) -> int:
-    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1])
-    return 0
+def rss_kb(pid: int) -> int | None:
+    """VmRSS of `pid` (kB), None once it has ended."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1])
+    except OSError:
+        return None
+    return None
 
 
-def node_pids(out: Path) -> dict[str, int]:
-    pids = {}
-    for name in NODES:
-        found = subprocess.run(
-            ["pgrep", "-f", f"{name}.*{out}"], capture_output=True, text=True, check=False
-        ).stdout.split()
-        if found:
-            pids[name] = int(found[0])
-    return pids
+def sample(pids: dict[str, int], samples: dict[str, list[int]]) -> None:
+    for role, pid in pids.items():
+        value = rss_kb(pid)
+        if value is not None:
+            samples.setdefault(role, []).append(value)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--minutes", type=float, default=10.0)
+    parser.add_argument("--layout", choices=("loop", "nodes"), default="loop")
     parser.add_argument("--domain-id", type=int, default=79)
     args = parser.parse_args()
     seconds = args.minutes * 60.0
+    samples: dict[str, list[int]] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "run"
-        runner = subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "pam_tools.run.cli",
-                str(ROOT / "config" / "single_pam.yaml"),
-                "--mode",
-                "realtime",
-                "--duration",
-                str(seconds + 5.0),
-                "--out",
-                str(out),
-                "--domain-id",
-                str(args.domain_id),
-                "--quiet",
-            ],
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-        )
-        time.sleep(8.0)
-        pids = node_pids(out)
-        start = {name: rss_kb(pid) for name, pid in pids.items()}
-        samples = {name: [value] for name, value in start.items()}
+        command = [sys.executable, "-m", "pam_tools.run.cli", str(ROOT / "config" / "single_pam.yaml")]
+        command += ["--mode", "realtime", "--layout", args.layout, "--duration", f"{seconds + SETTLE_S:g}"]
+        command += ["--out", str(out := Path(tmp) / "run"), "--domain-id", str(args.domain_id), "--quiet"]
+        command += ["--min-controlled", "0"]  # a figure, not a verdict
+        if args.layout == "loop":  # a late tick is counted, not ended by the guard: a loaded machine stalls
+            command += ["--stall-limit", "1"]
+        runner = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        if not wait_ready(runner, out / "logs" / READY_LOG[args.layout]):
+            runner.kill()
+            sys.exit(f"memory: the run did not get ready (pam-run exit {runner.wait()})")
+        time.sleep(SETTLE_S)
+        pids = run_processes(runner.pid)
+        sample(pids, samples)
         deadline = time.monotonic() + seconds - 3.0
         while time.monotonic() < deadline and runner.poll() is None:
-            time.sleep(min(10.0, max(deadline - time.monotonic(), 0.1)))
-            for name, pid in pids.items():
-                samples[name].append(rss_kb(pid))
-        runner.wait(120)
-    print(f"realtime single PAM at 100 Hz for {args.minutes:g} min; RSS in MB")
-    print("| node | start | end | max | growth |\n|---|---|---|---|---|")
-    for name, values in samples.items():
+            time.sleep(min(SAMPLE_S, max(deadline - time.monotonic(), 0.1)))
+            sample(pids, samples)
+        try:  # pam-run then writes metrics and a plot of every tick: minutes on a loaded 2-core machine
+            runner.wait(END_WAIT_S)
+        except subprocess.TimeoutExpired:
+            stop(runner, 10.0)
+    print(
+        f"realtime single PAM at 100 Hz, `--layout {args.layout}`, for {args.minutes:g} min; RSS in MB, "
+        f'sampled every {SAMPLE_S:g} s from {SETTLE_S:g} s after the run\'s "graph ready"; pam-run exit '
+        f"{runner.returncode}\n"
+    )
+    print("| process | start | end | max | growth |\n|---|---|---|---|---|")
+    for role, values in samples.items():
         print(
-            f"| {name} | {values[0] / 1024:.1f} | {values[-1] / 1024:.1f} | {max(values) / 1024:.1f} | "
+            f"| {role} | {values[0] / 1024:.1f} | {values[-1] / 1024:.1f} | {max(values) / 1024:.1f} | "
             f"{(values[-1] - values[0]) / 1024:+.1f} |"
         )
 

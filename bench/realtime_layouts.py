@@ -33,9 +33,9 @@ Figures per run:
   process of the run, named by role, from 1 s after the plant's (rig_loop's) "graph ready" to 1 s
   before the end, divided by the plant's states stamped in that window (one per tick);
 - pam-run's exit code.
-Prints one line per run as it goes, then the machine, the date, the load average before and after,
-this command line and one Markdown table row per case and condition: medians over the runs,
-min-max of missed %. Figures, not pass/fail: exits 0 unless the bench itself breaks. A run that
+Prints one line per run as it goes (stderr), then (stdout) the machine, the date, the load average
+before and after, this command line and one Markdown table row per case and condition: medians
+over the runs, min-max of missed %. Figures, not pass/fail: exits 0 unless the bench itself breaks. A run that
 fails or times out (killed, with every process it started) is a row with its exit code.
 """
 
@@ -552,17 +552,17 @@ def main() -> None:
         args.rt_priority = 0
     conditions = conditions_of(args)
     started, load_before = utc_now(), load()
-    print(f"started {started}, load average {load_before}", flush=True)
+    print(f"started {started}, load average {load_before}", file=sys.stderr, flush=True)
     results: dict[tuple[str, Condition], list[Figures]] = {}
     for round_ in range(args.runs):
-        print(f"round {round_ + 1}/{args.runs}: load average {load()}", flush=True)
+        print(f"round {round_ + 1}/{args.runs}: load average {load()}", file=sys.stderr, flush=True)
         for cond in conditions:
             for layout in layouts:
                 if cond.fifo and layout not in RUN_LAYOUTS:
                     continue
                 figures = run_case(layout, cond, args.seconds, args.domain_id)
                 results.setdefault((layout, cond), []).append(figures)
-                print(run_line(layout, cond, figures), flush=True)
+                print(run_line(layout, cond, figures), file=sys.stderr, flush=True)
     example = pam_run_command("loop", conditions[0], args.seconds, Path("OUT"), args.domain_id)
     example[:3] = ["pam-run"]
     print(f"\ncommand: {shlex.join(sys.orig_argv)}")

@@ -4,7 +4,7 @@
 
 `LockstepSync` (pam_control.tick_sync) beside the dict matching it replaced (kept verbatim in
 logic as the test oracle, test/pam_control/test_tick_sync.py). Best of `--repeat` runs, each
-over `--ticks` ticks fed in order; pure Python, no DDS. Figures, not pass/fail.
+over `--ticks` ticks fed in order; pure Python, no DDS. Prints a Markdown table. Figures, not pass/fail.
 """
 
 from __future__ import annotations
@@ -34,10 +34,11 @@ def main() -> None:
         for kind, stamp, msg in stream:
             sync.add(kind, stamp, msg)
 
-    print(f"{platform.processor() or platform.machine()}, Python {platform.python_version()}")
-    for policy in (DictMatching, LockstepSync):
+    print(f"{platform.processor() or platform.machine()}, Python {platform.python_version()}\n")
+    print(f"| policy | us per tick (4 messages), best of {args.repeat} runs of {args.ticks} ticks |\n|---|---|")
+    for policy, label in ((DictMatching, "dict matching (the test oracle)"), (LockstepSync, "`LockstepSync`")):
         best = min(timeit.repeat(functools.partial(run, policy), number=1, repeat=args.repeat))
-        print(f"{policy.__name__:>14}: {best / args.ticks * 1e6:6.2f} us per tick")
+        print(f"| {label} | {best / args.ticks * 1e6:.2f} |")
 
 
 if __name__ == "__main__":
