@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+READY_TIMEOUT_S = 120.0  # the recorder's start-up on a loaded 2-core machine
 
 
 def trial(rate: float, seconds: float, compression: str, domain: int) -> tuple[int, int, int]:
@@ -32,7 +33,7 @@ def trial(rate: float, seconds: float, compression: str, domain: int) -> tuple[i
     from std_msgs.msg import String
 
     from pam_interfaces import messages
-    from pam_ros.qos import LATCHED_QOS, STREAM_QOS
+    from pam_ros.qos import LATCHED_QOS, LATCHED_READER_QOS, STREAM_QOS
     from pam_tools.bags.bag import iter_counts
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -59,7 +60,9 @@ def trial(rate: float, seconds: float, compression: str, domain: int) -> tuple[i
         )
         os.environ.update(ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
         rclpy.init()
-        node = rclpy.create_node("flood")
+        # named as the plant: the recorder keeps /pam/state from the plant role's node only (a stray's
+        # messages go under /pam/foreign/*), and the plant role's graph_ready opens its barrier
+        node = rclpy.create_node("plant_sim", namespace="/pam")
         pub = node.create_publisher(JointState, "/pam/state", STREAM_QOS)
         # the plant's other topics, so the recorder's start-up barrier completes
         others = [
@@ -67,10 +70,14 @@ def trial(rate: float, seconds: float, compression: str, domain: int) -> tuple[i
             node.create_publisher(JointState, "/pam/pressure/measured", STREAM_QOS),
         ]
         ready: list[str] = []
-        node.create_subscription(String, "/pam/graph_ready", lambda m: ready.append(m.data), LATCHED_QOS)
-        deadline = time.monotonic() + 30.0
+        node.create_subscription(String, "/pam/graph_ready", lambda m: ready.append(m.data), LATCHED_READER_QOS)
+        node.create_publisher(String, "/pam/graph_ready", LATCHED_QOS).publish(String(data="plant"))
+        deadline = time.monotonic() + READY_TIMEOUT_S
         while "recorder" not in ready and time.monotonic() < deadline:
             rclpy.spin_once(node, timeout_sec=0.05)
+        if "recorder" not in ready:
+            recorder.kill()
+            sys.exit(f"recorder_rate: the recorder was not ready after {READY_TIMEOUT_S:g} s")
         del others
         msg = messages.state_msg(0, ["x"], np.zeros(1), np.zeros(1), np.zeros(1))
         sent = 0
