@@ -2,7 +2,8 @@
 
     .venv/bin/python bench/deliveries.py [--rig single_pam] [--seconds 3] [--domain-id 16]
 
-Runs `pam-run` once in lockstep and once in realtime (one process per node). While it runs, a
+Runs `pam-run` once in lockstep and once in realtime, one process per node (`--layout nodes`: the
+one-process loop, realtime's default, has no delivery inside the period). While it runs, a
 probe node lists every topic of the graph and the nodes reading it (`get_subscriptions_info_by_topic`,
 polled every 0.2 s; the time source's `/clock` readers of use_sim_time nodes included); after
 it, the bag's message count per topic (metrics.json) over the ticks gives messages per period.
@@ -10,7 +11,7 @@ Deliveries per period = messages per period x readers. A delivery is on the crit
 the next tick waits for it: lockstep plant -> controller (state, pressures) -> regulator (state,
 setpoint) -> plant (applied); realtime the same chain from a plant tick to the applied pressure
 the next tick uses (realtime ticks run on the wall clock: the regulator reads no state there,
-`topics.GRAPH`; before session 8 it did, one delivery per period off the critical path).
+`topics.GRAPH`).
 Only messages stamped within the run (first to last state) count; topics without a stamp
 (active_controller) count whole.
 `/rosout` and `/parameter_events` are not in the bag and not per period (logs are throttled,
@@ -93,6 +94,8 @@ def count(rig: str, mode: str, seconds: float, domain: int) -> list[tuple[str, s
         command = [sys.executable, "-m", "pam_tools.run.cli", str(ROOT / "config" / f"{rig}.yaml"), "--mode", mode]
         command += ["--duration", str(seconds), "--out", str(out), "--domain-id", str(domain), "--quiet"]
         command += ["--min-controlled", "0"]  # deliveries are counted whoever drove
+        if mode == "realtime":
+            command += ["--layout", "nodes"]
         run = subprocess.Popen(command, env=env)
         rclpy.init()
         probe = rclpy.create_node(PROBE)

@@ -41,10 +41,11 @@ def test_list_names_each_bench_once_with_its_page_and_command() -> None:
     assert {"sim_speed", "lockstep_dds", "realtime_layouts", "memory", "paper_cftoc", "paper_zn"} <= benches.keys()
     for name, (page, commands) in benches.items():
         assert page in ("docs/measured.md", "docs/papers.md"), name
-        assert commands.startswith(".venv/bin/python bench/"), (name, commands)
         for command in commands.split(" ; "):
-            script = command.split()[1]
-            assert (ROOT / script).is_file(), f"{name}: {script} does not exist"
+            program, script = command.split()[:2]
+            assert program == ".venv/bin/python", (name, command)
+            if script != "-m":  # else a module of the project
+                assert (ROOT / script).is_file(), f"{name}: {script} does not exist"
 
 
 def test_every_table_of_the_measured_page_is_a_block_of_a_known_bench() -> None:
