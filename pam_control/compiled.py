@@ -88,8 +88,8 @@ def source_fingerprint() -> str:
 
     numba keys its cache on the kernel's own file only and freezes the module globals a kernel reads
     (PA_PER_BAR, TIME_SLACK_S, DOMAIN_ERROR ...) into the cached machine code: an edit of one of those
-    in another file kept the old value without a word (a review: PA_PER_BAR = 1.01e5 gave 300-500 Pa
-    between the paths). With the cache directory named by this hash, any such edit compiles anew."""
+    in another file would keep the old value without a word (PA_PER_BAR = 1.01e5: 300-500 Pa between
+    the paths). With the cache directory named by this hash, any such edit compiles anew."""
     root = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
     sources = [p for package in ("pam_control", "pam_interfaces", "pam_sim") for p in (root / package).rglob("*.py")]

@@ -195,12 +195,14 @@ def regulator_apply(
     step = max_step(state[_HAS_LAST_CHANGE], state[_LAST_CHANGE], now, params[_PERIOD], params[_SLEW])
     clipped = slewed = changed = False
     finite = True
+    limited_values = applied.copy()  # a list's or an array's copy: one pass, one `limited` per chamber
     for i in range(len(applied)):
         clamped, bounded = limited(setpoint[i], applied[i], low, high, step)
         clipped |= clamped != setpoint[i]
         slewed |= bounded != clamped
         finite &= math.isfinite(bounded)
         changed |= bounded != applied[i]
+        limited_values[i] = bounded
     counters[_CLIPPED] += clipped
     counters[_SLEW_LIMITED] += slewed
     counters[_ACCEPTED] += 1
@@ -208,7 +210,7 @@ def regulator_apply(
         hold_safe(state, params, applied, now)
         return
     for i in range(len(applied)):
-        applied[i] = limited(setpoint[i], applied[i], low, high, step)[1]
+        applied[i] = limited_values[i]
     if state[_HAS_LAST_CHANGE] == 0.0 or changed:
         state[_HAS_LAST_CHANGE], state[_LAST_CHANGE] = 1.0, now
 

@@ -110,40 +110,7 @@ def offsets(n_plays: int, n_poly: int, n_rules: int) -> tuple[int, int, int, int
 
 # The steps take the constants as a tuple and scalars where they can: each array handed to an inlined
 # step costs the compiled loop a reference count taken and dropped (atomic operations; with the
-# constants and the state as arrays the tick was 1.2x slower).
-
-
-@kernel_step
-def constant_tuple(constants: Floats) -> tuple[float, ...]:
-    """The constants (`CONSTANTS` order) as a tuple, for the steps."""
-    return (
-        constants[0],
-        constants[1],
-        constants[2],
-        constants[3],
-        constants[4],
-        constants[5],
-        constants[6],
-        constants[7],
-        constants[8],
-        constants[9],
-        constants[10],
-        constants[11],
-        constants[12],
-        constants[13],
-        constants[14],
-        constants[15],
-        constants[16],
-        constants[17],
-        constants[18],
-        constants[19],
-        constants[20],
-        constants[21],
-        constants[22],
-        constants[23],
-        constants[24],
-        constants[25],
-    )
+# constants and the state handed as arrays the tick is 1.2x slower).
 
 
 @kernel_step
@@ -168,39 +135,20 @@ def filtered_acceleration(
 
 
 @kernel_step
-def play_operators(
-    work: Floats, plays: int, thresholds: int, n_plays: int, f: float, has_last: float, last: float
-) -> None:
-    """Eq. 10: each play S_i = max(f - r_i, S_i) while f rises above the last input, min(f, S_i) while it
-    falls (a first input: min(max(f - r_i, 0), f)), in place in `work`."""
+def play(state: float, f: float, r: float, has_last: float, last: float) -> float:
+    """Eq. 10, one play operator S of threshold r: max(f - r, S) while f rises above the last input
+    `last`, min(f, S) while it falls, S while it stays (a first input: min(max(f - r, 0), f)); numpy's
+    maximum / minimum, so NaN passes."""
     if has_last == 0.0:
-        for i in range(n_plays):
-            v = f - work[thresholds + i]
-            v = v if (v >= 0.0 or math.isnan(v)) else 0.0  # np.maximum: NaN passes
-            work[plays + i] = v if (v <= f or math.isnan(v)) else f  # np.minimum
-    elif f > last:
-        for i in range(n_plays):
-            v, play = f - work[thresholds + i], work[plays + i]
-            work[plays + i] = v if (v >= play or math.isnan(v)) else play
-    elif f < last:
-        for i in range(n_plays):
-            play = work[plays + i]
-            work[plays + i] = f if (f <= play or math.isnan(f)) else play
-
-
-@kernel_step
-def inverse_hysteresis(
-    work: Floats, n_plays: int, n_poly: int, n_rules: int, f: float, has_last: float, last: float
-) -> float:
-    """Eq. 9: the gauge pressure [bar] for f = k_h F (F >= 0 the desired contact force), at least 0; the
-    plays stepped from the last input `last` (if `has_last`)."""
-    plays, _, thresholds, poly, weights, _, powers, _ = offsets(n_plays, n_poly, n_rules)
-    play_operators(work, plays, thresholds, n_plays, f, has_last, last)
-    for i in range(n_poly):
-        work[powers + i] = f ** (i + 1.0)
-    inverse = float(np.dot(work[poly : poly + n_poly], work[powers : powers + n_poly]))
-    inverse += float(np.dot(work[weights : weights + n_plays], work[plays : plays + n_plays]))
-    return 0.0 if inverse < 0.0 else inverse  # max(inverse, 0.0)
+        v = f - r
+        v = v if (v >= 0.0 or math.isnan(v)) else 0.0
+        return v if (v <= f or math.isnan(v)) else f
+    if f > last:
+        v = f - r
+        return v if (v >= state or math.isnan(v)) else state
+    if f < last:
+        return f if (f <= state or math.isnan(f)) else state
+    return state
 
 
 @kernel_step
@@ -214,9 +162,11 @@ def planned_pressure(
     force_ref_n: float,
     piston_velocity: float,
 ) -> tuple[float, float, float]:
-    """The planner (Eq. 8-9): (p_d [bar], p_d', p_d'') for the force reference F_nd, with F_d = F_nd + M
-    chi'' clipped at 0 (the inverse model knows contact forces only) and filtered derivatives of p_d;
-    `k`: the constants (`constant_tuple`, or any sequence in their order)."""
+    """The planner (Eq. 8-9): (p_d [bar], p_d', p_d'') for the force reference F_nd. F_d = F_nd + M chi''
+    clipped at 0 (the inverse model knows contact forces only); Eq. 9: p_d = sum c_i f^i + sum w_i S_i
+    with f = k_h F_d, at least 0; filtered derivatives of p_d. `k`: the constants (a tuple, or any
+    sequence in `CONSTANTS` order)."""
+    plays, _, thresholds, poly, weights, _, powers, _ = offsets(n_plays, n_poly, n_rules)
     dt = k[_DT]
     acceleration = filtered_acceleration(
         state[_HAS_LAST_VELOCITY],
@@ -231,8 +181,15 @@ def planned_pressure(
     force = force_ref_n + k[_MOVING_MASS] * acceleration
     force = force if (force >= 0.0 or math.isnan(force)) else 0.0  # contact_force: np.maximum(F, 0), NaN passes
     f = k[_K_H] * force
-    p_d = inverse_hysteresis(work, n_plays, n_poly, n_rules, f, state[_HAS_PLAY_LAST], state[_PLAY_LAST])
+    has_last, last = state[_HAS_PLAY_LAST], state[_PLAY_LAST]
+    for i in range(n_plays):
+        work[plays + i] = play(work[plays + i], f, work[thresholds + i], has_last, last)
     state[_PLAY_LAST], state[_HAS_PLAY_LAST] = f, 1.0
+    for i in range(n_poly):
+        work[powers + i] = f ** (i + 1.0)
+    inverse = float(np.dot(work[poly : poly + n_poly], work[powers : powers + n_poly]))
+    inverse += float(np.dot(work[weights : weights + n_plays], work[plays : plays + n_plays]))
+    p_d = 0.0 if inverse < 0.0 else inverse  # max(inverse, 0.0)
     if state[_HAS_P_D] != 0.0:
         alpha = dt / (k[_RATE_FILTER] + dt)
         rate = state[_P_D_RATE] + alpha * ((p_d - state[_P_D]) / dt - state[_P_D_RATE])
@@ -371,7 +328,15 @@ def fuzzy_eso_blf_tick(
 ) -> np.ndarray:
     """One tick of the law: planner, fuzzy basis, observer, Eq. 20-22 with the barriers watched; updates
     `state` and the plays and theta in `work` in place; returns the setpoint [Pa] as a 1-element array."""
-    k = constant_tuple(constants)
+    # the constants as a tuple for the steps (`CONSTANTS` order): a tuple costs no reference counts
+    # fmt: off
+    k = (
+        constants[0], constants[1], constants[2], constants[3], constants[4], constants[5], constants[6],
+        constants[7], constants[8], constants[9], constants[10], constants[11], constants[12], constants[13],
+        constants[14], constants[15], constants[16], constants[17], constants[18], constants[19], constants[20],
+        constants[21], constants[22], constants[23], constants[24], constants[25],
+    )
+    # fmt: on
     _, theta, _, _, _, centres, _, phi = offsets(n_plays, n_poly, n_rules)
     x1 = pressure_pa / PA_PER_BAR
     y_d, yd_rate, yd_accel = planned_pressure(state, k, work, n_plays, n_poly, n_rules, force_ref_n, piston_velocity)
