@@ -84,7 +84,7 @@ def kernel_override(kernel: str | None) -> Iterator[None]:
 
 def source_fingerprint() -> str:
     """A hash of every source a kernel may read at compile time: the models, laws, regulator, units and
-    this module (pam_sim, pam_control, pam_interfaces) and the compiled loop (pam_loop/fastloop.py).
+    this module (pam_sim, pam_control, pam_interfaces) and the compiled loop (pam_loop/fastloop.py and the array layout it reads, fastloop_arrays.py).
 
     numba keys its cache on the kernel's own file only and freezes the module globals a kernel reads
     (PA_PER_BAR, TIME_SLACK_S, DOMAIN_ERROR ...) into the cached machine code: an edit of one of those
@@ -94,7 +94,7 @@ def source_fingerprint() -> str:
     root = Path(__file__).resolve().parents[1]
     digest = hashlib.sha256()
     sources = [p for package in ("pam_control", "pam_interfaces", "pam_sim") for p in (root / package).rglob("*.py")]
-    for path in sorted([*sources, root / "pam_loop" / "fastloop.py"]):
+    for path in sorted([*sources, *(root / "pam_loop").glob("fastloop*.py")]):
         digest.update(path.relative_to(root).as_posix().encode())
         digest.update(path.read_bytes())
     return digest.hexdigest()[:16]
