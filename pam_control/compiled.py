@@ -84,7 +84,8 @@ def kernel_override(kernel: str | None) -> Iterator[None]:
 
 def source_fingerprint() -> str:
     """A hash of every source a kernel may read at compile time: the models, laws, regulator, units and
-    this module (pam_sim, pam_control, pam_interfaces) and the compiled loop (pam_loop/fastloop.py and the array layout it reads, fastloop_arrays.py).
+    this module (pam_sim, pam_control, pam_interfaces), and the compiled loop with the array layout it
+    reads (pam_loop/fastloop*.py).
 
     numba keys its cache on the kernel's own file only and freezes the module globals a kernel reads
     (PA_PER_BAR, TIME_SLACK_S, DOMAIN_ERROR ...) into the cached machine code: an edit of one of those
