@@ -113,6 +113,7 @@ class TickRecord(NamedTuple):
 
 # TickRecord's fields in order, unchecked (what its `_make` does): half the cost of a call, every tick
 _new_record = tuple.__new__
+_NO_STOPS: list[threading.Event] = []  # no emergency stop queued (never appended to)
 
 Command = Callable[["LoopCycle", float], None]  # an operator action, applied at the start of a tick
 
@@ -168,29 +169,36 @@ class LoopCycle:
         return written
 
     def step(self, k: int, stamp_ns: int, t_s: float) -> TickRecord:
-        """Tick `k`: read, compute, write (the module docstring's order). A source fault (RuntimeError)
-        propagates, outputs safe."""
+        """Tick `k` in the module docstring's order: read, operator commands, reference, selector, laws,
+        regulator, the plant's clamp, write. A source fault (RuntimeError) propagates, outputs safe."""
         sampled = time.perf_counter_ns()
-        measurement = self.source.measure()
-        stops = self._take_commands(t_s)
+        source, selector = self.source, self.selector
+        measurement = source.measure()
+        stops = _NO_STOPS if self._stops.empty() and self.commands.empty() else self._take_commands(t_s)
         reference = self.reference(t_s)
-        self._select(t_s)
+        self.switched = selector.tick(t_s)  # the selector's due switches
+        if self.switched:
+            self._hand_over(t_s)
         setpoints = self._run_laws(k, t_s, measurement, reference)
         applied, driver = self._regulate(t_s, setpoints)
         output = self._plant_clamp(applied)
         latency = time.perf_counter_ns() - sampled
-        self._write(output, stops)
+        try:  # write
+            source.apply(output)
+        except RuntimeError:
+            source.safe()
+            raise
+        finally:
+            for written in stops:
+                written.set()
         self.driver = driver
         return _new_record(
-            TickRecord,
-            (k, stamp_ns, t_s, measurement, reference, setpoints, output, driver, self.selector.active, latency),
+            TickRecord, (k, stamp_ns, t_s, measurement, reference, setpoints, output, driver, selector.active, latency)
         )
 
     def _take_commands(self, t_s: float) -> list[threading.Event]:
         """The queued emergency stops (every one, first), then at most COMMANDS_PER_TICK other commands (a
         stray's flood waits its turn, ticks stay short); the stops' events, set once the tick is written."""
-        if self._stops.empty() and self.commands.empty():
-            return []
         stops = []
         while not self._stops.empty():
             reason, written = self._stops.get_nowait()
@@ -202,24 +210,18 @@ class LoopCycle:
             self.commands.get_nowait()(self, t_s)
         return stops
 
-    def _select(self, t_s: float) -> None:
-        """The selector's due switches; a switch to the fallback hands the watchdog over to it."""
-        self.switched = self.selector.tick(t_s)
-        if self.switched:
-            self._hand_over(t_s)
-
     def _run_laws(self, k: int, t_s: float, measurement: Measurement, reference: Reference) -> dict[str, np.ndarray]:
         """Every configured, active controller's setpoint; a law that did not steer the last tick is reset
         first (bumpless, module docstring)."""
         setpoints: dict[str, np.ndarray] = {}
-        fallback = self.selector.fallback
+        fallback, steered, clock = self.selector.fallback, self.steered, time.perf_counter
         for slot in self.slots:
-            law, generation = slot.law, slot.generation
+            law, generation, name = slot.law, slot.generation, slot.name
             if law is None or not slot.active or slot.error:
                 continue
-            started = time.perf_counter()
+            started = clock()
             try:
-                if k == 0 or slot.needs_reset or self.steered != slot.name:
+                if k == 0 or slot.needs_reset or steered != name:
                     law.reset(measurement, self.regulator.applied)
                     slot.needs_reset = False
                 setpoint = law.compute(t_s, measurement, reference)
@@ -230,11 +232,11 @@ class LoopCycle:
                     slot.error = f"{type(err).__name__}: {err}"[:ERROR_CHARS]
                 self.law_errors += 1
                 continue
-            setpoints[slot.name] = setpoint
-            if slot.name == fallback and _all_finite(setpoint):
+            setpoints[name] = setpoint
+            if name == fallback and _all_finite(setpoint):
                 slot.last_good_s = t_s
             if len(slot.compute_s) < COMPUTE_SAMPLES_MAX:
-                slot.compute_s.append(time.perf_counter() - started)
+                slot.compute_s.append(clock() - started)
             slot.ticks += 1
         return setpoints
 
@@ -281,18 +283,6 @@ class LoopCycle:
         if not all(map(math.isfinite, values)):
             return np.full(len(values), self.limits.safe_pressure_pa)
         return np.array([min(max(v, low), high) for v in values])
-
-    def _write(self, output: np.ndarray, stops: list[threading.Event]) -> None:
-        """The output to the source; a source fault (RuntimeError) makes it safe and propagates. The stops
-        taken this tick are set written either way."""
-        try:
-            self.source.apply(output)
-        except RuntimeError:
-            self.source.safe()
-            raise
-        finally:
-            for written in stops:
-                written.set()
 
     def emergency_stop(self, t_s: float, reason: str) -> None:
         """Safe pressure from this tick on, latched until `reset` (an operator command)."""

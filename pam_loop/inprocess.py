@@ -181,28 +181,31 @@ class _RunPlant:
 
 
 class _Rows:
-    """RunResult's time series, one row per tick, gathered from the tick records."""
+    """RunResult's time series, one row per tick, gathered from the tick records (`add`, every tick)."""
 
     def __init__(self) -> None:
         self.times: list[float] = []
         self.columns: dict[str, list[np.ndarray]] = {name: [] for name in _COLUMNS}
-        # bound once, called every tick (500-1000 ticks per simulated second)
-        self._appends: tuple[Callable[[Any], None], ...] = (
-            self.times.append,
-            *(self.columns[name].append for name in _COLUMNS),
+        self.add = self._adder()
+
+    def _adder(self) -> Callable[[Tick], None]:
+        """The per-tick `add`, a closure over the lists' bound appends (500-1000 calls per simulated s)."""
+        add_time = self.times.append
+        add_position, add_velocity, add_reference, add_setpoint, add_applied, add_pressure = (
+            self.columns[name].append for name in _COLUMNS
         )
 
-    def add(self, tick: Tick) -> None:
-        """One tick's row."""
-        add_time, add_position, add_velocity, add_reference, add_setpoint, add_applied, add_pressure = self._appends
-        m = tick.measurement
-        add_time(tick.t_s)
-        add_position(m.position)
-        add_velocity(m.velocity)
-        add_reference(tick.reference.position)
-        add_setpoint(tick.setpoints[tick.active])
-        add_applied(tick.applied_pa)
-        add_pressure(m.pressure_pa)
+        def add(tick: Tick) -> None:
+            m = tick.measurement
+            add_time(tick.t_s)
+            add_position(m.position)
+            add_velocity(m.velocity)
+            add_reference(tick.reference.position)
+            add_setpoint(tick.setpoints[tick.active])
+            add_applied(tick.applied_pa)
+            add_pressure(m.pressure_pa)
+
+        return add
 
     def result(self, reports: dict[str, dict[str, str]], regulator: dict[str, int]) -> RunResult:
         # rows all of one length: concatenated then shaped (np.array of the list of rows gives the same
