@@ -18,8 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pam_control.laws.cftoc import cache_path, explicit_tables
-from pam_control.pwa_cftoc import (
+from pam_control.design.pwa_cftoc import (
     DEFLATION,
     INFLATION,
     Muscle,
@@ -30,6 +29,7 @@ from pam_control.pwa_cftoc import (
     subsystem_of,
     terminal_decrease_margin,
 )
+from pam_control.laws.cftoc import cache_path, explicit_tables
 from pam_interfaces.rig import read_rig_file
 from pam_tools.calibrate.build_cftoc import cftoc_blocks
 

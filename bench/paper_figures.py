@@ -114,8 +114,8 @@ def cftoc_tracking(params: dict) -> None:
 
 def cftoc_regions(params: dict) -> tuple[str, str]:
     """Print the regions table; return the E = 6 block's (5-D table, 2-D slice) counts."""
+    from pam_control.design.pwa_cftoc import DEFLATION, INFLATION
     from pam_control.laws.cftoc import build_stats, explicit_tables
-    from pam_control.pwa_cftoc import DEFLATION, INFLATION
     from pam_tools.calibrate.build_cftoc import PAPER_REGIONS, SLICE_REFERENCE_M, cftoc_blocks, slice_regions
 
     print(

@@ -108,7 +108,7 @@ def run_once(tree: Path, rig: str, rate: float, seconds: float, domain: int, rt_
         after = {role: process_cpu_s(pid) for role, pid in processes.items()}
         try:
             _, stderr = run.communicate(timeout=60 + seconds)
-        except subprocess.TimeoutExpired:  # a run that does not end (seen once: see README) is stopped, not left
+        except subprocess.TimeoutExpired:  # a run that does not end (seen once) is stopped, not left
             stuck = descendants(run.pid)
             run.terminate()
             time.sleep(10.0)

@@ -57,7 +57,7 @@
         friction_n: [15.0, 32.6, 50.2, 67.8, 85.4, 103.0, 120.6]  # braid friction grows with pressure
         presliding_m: 0.0005
         regulator_time_constant_s: 0.05   # VPPM-8L first-order lag (assumption)
-    daq:                              # plant_daq: NI USB-6215 wiring of the CFTOC rig (see README)
+    daq:                              # plant_daq: NI USB-6215 wiring of the CFTOC rig (docs/tutorials/real_rig.md)
       backend: nidaqmx                # `fake` = the simulated plant behind the same calls (tests)
       device: Dev1
       read_timeout_s: 0.05
@@ -91,7 +91,7 @@
     controllers:
       pid:
         law: pid
-        kp_pa_per_unit: 5.0e+7           # 0.5 bar per mm; tuned in-process (README)
+        kp_pa_per_unit: 5.0e+7           # 0.5 bar per mm; tuned in-process
         ki_pa_per_unit_s: 1.0e+8
         kd_pa_s_per_unit: 0.0
         derivative_filter_s: 0.02
@@ -114,7 +114,7 @@
         horizon: 3
         # V on [x - x_ref, x']: the paper's 1e6 on the position, 1e4 on the velocity. With the
         # paper's 1e6 I on both the steps settle 5-8 s (0.06 m: not within 2 % in 10 s), 1.1-2.7 %
-        # short (the braid friction stops the slow approach); with 1e4: 1.6-1.9 s, 0.1 % (README)
+        # short (the braid friction stops the slow approach); with 1e4: 1.6-1.9 s, 0.1 % (docs/papers.md)
         state_weight: [1.0e+6, 1.0e+4]
         output_weight: [1.0e+6, 1.0e+4]  # Vy, the same reading; U = 1e-4 per kPa^2, W: lqr_bound (see law)
         nominal_length_m: 0.305       # the law's own Eq. 1 model (same muscle)
@@ -133,7 +133,7 @@
       cftoc_e11:
         law: cftoc                    # the same with E = 11, solved online (the same PWA problem):
         # its explicit table (solver: explicit) builds with `python -m pam_tools.calibrate.build_cftoc`, but
-        # did not finish on a shared 2-core machine (measured; README, CFTOC)
+        # did not finish on a shared 2-core machine (measured; docs/papers.md, CFTOC)
         solver: online
         operating_points: 11
         horizon: 3
@@ -160,7 +160,7 @@
         horizon: 3
         # V on [x - x_ref, x']: the paper's 1e6 on the position, 1e4 on the velocity. With the
         # paper's 1e6 I on both the steps settle 5-8 s (0.06 m: not within 2 % in 10 s), 1.1-2.7 %
-        # short (the braid friction stops the slow approach); with 1e4: 1.6-1.9 s, 0.1 % (README)
+        # short (the braid friction stops the slow approach); with 1e4: 1.6-1.9 s, 0.1 % (docs/papers.md)
         state_weight: [1.0e+6, 1.0e+4]
         output_weight: [1.0e+6, 1.0e+4]  # Vy, the same reading; U = 1e-4 per kPa^2, W: lqr_bound (see law)
         nominal_length_m: 0.305       # the law's own Eq. 1 model (same muscle)

@@ -106,7 +106,7 @@
         gain_step_ratio: 1.4
         kick: 0.001                   # m; cycles the regulator's slew/range limits sustain are retried with
         min_kick: 2.0e-5              # 20 um (10x the LVDT noise); this rig's cycles stay actuator-limited:
-        limited_fraction: 0.02        # report limited_by: actuator (see the README, ZN row). Near Kc the
+        limited_fraction: 0.02        # report limited_by: actuator (docs/papers.md, ZN). Near Kc the
                                       # 30 bar/s slew passes at most ~7 um of error cycle, below min_amplitude
                                       # (default 50 um): here a cycle can only count as the plant's with no slew
         max_gain: 300.0

@@ -163,7 +163,7 @@ class Defaults:
 class RigConfig:
     """The `rig` section of a rig YAML."""
 
-    name: str = param("rig name, used in run directories and the README table")
+    name: str = param("rig name, used in run directories and reports")
     description: str = param("one line: what the rig is and which paper it comes from")
     namespace: str = param("ROS namespace of the rig's topics", default="/pam")
     outputs: tuple[str, ...] = param("state channel names; the first is the main controlled output")

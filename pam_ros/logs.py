@@ -2,7 +2,7 @@
 
 Why not rclpy's `throttle_duration_sec`: its logger finds its caller (`inspect.getframeinfo` and
 `os.path.realpath` on each frame) on every call, suppressed or not: about 200-280 us per call on
-the 2-core AMD EPYC of the README, as much as delivering a message. A regulator rejecting a burst
+a 2-core AMD EPYC (docs/measured.md's machine), as much as delivering a message. A regulator rejecting a burst
 of setpoints (a stray, or the queue after a stall) would pay that per message on the control path
 (measured: one first-second stall of 15 ms grows to 23 ms by 13 suppressed error lines). Here a
 suppressed line costs a dict lookup and a clock read; the first line of a key is logged at once,

@@ -241,8 +241,7 @@ def test_a_live_fallback_takes_over_with_no_safe_tick_between(rig: ScriptedRig) 
     """The fallback takes over with no safe tick between: pid dies after tick 4, the fallback answers every
     tick; tick 5 is held and the fallback's command of tick 6 is the next one applied. A fallback that dies
     one tick after pid (its last setpoint tick 5, never applied) is watched from that setpoint: safe at tick
-    7, 2 periods after it and 3 after the last applied command (the price of not racing the fallback;
-    measured, README)."""
+    7, 2 periods after it and 3 after the last applied command (the price of not racing the fallback)."""
     rig.drive(range(5))
     for k in range(5, 9):
         rig.tick(k, expect=k - 1)

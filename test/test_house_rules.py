@@ -1,16 +1,15 @@
-"""House rules that a reader meets first, checked on the packages' source: short functions, and a
-module over 400 lines says in its docstring why it is long.
+"""House rules that a reader meets first, checked on the packages' source: short functions, a
+module over 400 lines says in its docstring why it is long, and no package folder holds more than
+15 modules or 25 % of the packages' lines (rooms by job, not one flat room).
 
 A function's length is its lines from `def` to its last line (docstring, comments and blank lines
 included; decorators not); a nested function counts inside its parent and on its own. The packages
 are the ones mypy checks (pyproject.toml `[tool.mypy] files`; a test below keeps the two lists equal).
 
-Two allow-lists, each entry named `path::Qualified.name`:
-- `ONE_NUMBA_FUNCTION`: a kernel that must stay one numba function (numba compiles one function body;
-  a call into another jitted function costs per tick where it is not inlined). Its def carries the
-  one-line reason as a comment on the line above the def or its decorators, `# one numba function: ...`.
-- `BEING_SPLIT`: TO-DO(#27), long functions and modules in files another branch is splitting now; each
-  entry goes once that branch is merged (the stale-entry tests name those that no longer need one).
+One allow-list, `ONE_NUMBA_FUNCTION`, each entry named `path::Qualified.name`: a kernel that must
+stay one numba function (numba compiles one function body; a call into another jitted function costs
+per tick where it is not inlined). Its def carries the one-line reason as a comment on the line above
+the def or its decorators, `# one numba function: ...`.
 """
 
 from __future__ import annotations
@@ -25,11 +24,10 @@ MAX_MODULE_LINES = 400
 LONG_MARKER = "Long because:"  # a module docstring line starting so says why the module is long
 NUMBA_MARKER = "# one numba function:"
 
+MAX_FOLDER_MODULES = 15
+MAX_FOLDER_SHARE = 0.25
+
 ONE_NUMBA_FUNCTION = {"pam_loop/fastloop.py::_loop", "pam_loop/fastloop.py::_loop.run_ticks"}
-
-BEING_SPLIT: set[str] = set()
-
-LONG_MODULES_BEING_SPLIT: set[str] = set()
 
 
 def package_files() -> list[Path]:
@@ -104,7 +102,7 @@ def all_long_functions() -> dict[str, int]:
 
 
 def test_no_function_is_over_80_lines_unless_allowed() -> None:
-    allowed = ONE_NUMBA_FUNCTION | BEING_SPLIT
+    allowed = ONE_NUMBA_FUNCTION
     offenders = {name: n for name, n in all_long_functions().items() if name not in allowed}
     assert not offenders, f"functions over {MAX_FUNCTION_LINES} lines (split them into named steps): " + ", ".join(
         f"{name} ({n} lines)" for name, n in sorted(offenders.items())
@@ -112,8 +110,8 @@ def test_no_function_is_over_80_lines_unless_allowed() -> None:
 
 
 def test_an_allowed_long_function_is_still_long() -> None:
-    """An entry that no longer needs the allowance goes (after a merge of the branch that split it)."""
-    stale = sorted((ONE_NUMBA_FUNCTION | BEING_SPLIT) - set(all_long_functions()))
+    """An entry that no longer needs the allowance goes."""
+    stale = sorted(ONE_NUMBA_FUNCTION - set(all_long_functions()))
     assert not stale, f"no longer over {MAX_FUNCTION_LINES} lines (or gone): remove from the allow-list: {stale}"
 
 
@@ -127,20 +125,39 @@ def test_a_numba_function_says_why_it_is_one() -> None:
 
 
 def test_a_module_over_400_lines_says_why() -> None:
-    silent = sorted(
-        relative(path)
-        for path in package_files()
-        if not says_why_long(path.read_text()) and relative(path) not in LONG_MODULES_BEING_SPLIT
-    )
+    silent = sorted(relative(path) for path in package_files() if not says_why_long(path.read_text()))
     assert not silent, (
         f"modules over {MAX_MODULE_LINES} lines without a `{LONG_MARKER}` line in their docstring "
         f"(split them, or say why): {silent}"
     )
 
 
-def test_a_module_allowed_long_is_still_long_and_silent() -> None:
-    stale = sorted(m for m in LONG_MODULES_BEING_SPLIT if says_why_long((ROOT / m).read_text()))
-    assert not stale, f"now short or saying why: remove from LONG_MODULES_BEING_SPLIT: {stale}"
+def folder_sizes(files: list[Path], root: Path = ROOT) -> dict[str, tuple[int, int]]:
+    """(modules, lines) per folder: the folder's own .py files, `__init__.py` not counted as a module."""
+    sizes: dict[str, tuple[int, int]] = {}
+    for path in files:
+        folder = path.parent.relative_to(root).as_posix()
+        modules, lines = sizes.get(folder, (0, 0))
+        sizes[folder] = (modules + (path.name != "__init__.py"), lines + len(path.read_text().splitlines()))
+    return sizes
+
+
+def test_no_folder_is_one_flat_room() -> None:
+    sizes = folder_sizes(package_files())
+    total = sum(lines for _, lines in sizes.values())
+    crowded = {
+        folder: f"{modules} modules, {lines / total:.0%} of {total} lines"
+        for folder, (modules, lines) in sorted(sizes.items())
+        if modules > MAX_FOLDER_MODULES or lines > MAX_FOLDER_SHARE * total
+    }
+    assert not crowded, f"folders over {MAX_FOLDER_MODULES} modules or {MAX_FOLDER_SHARE:.0%} of the lines: {crowded}"
+
+
+def test_folder_sizes_count_modules_and_lines(tmp_path: Path) -> None:
+    (tmp_path / "room").mkdir()
+    for name, n in (("__init__.py", 1), ("a.py", 3), ("b.py", 5)):
+        (tmp_path / "room" / name).write_text("x = 1\n" * n)
+    assert folder_sizes(sorted((tmp_path / "room").glob("*.py")), tmp_path) == {"room": (2, 9)}
 
 
 def _source_with(body_lines: int, above: str = "") -> str:

@@ -1,7 +1,7 @@
 # Robustness of each rig's paper law (simulation): plant physical parameters -20 % / +20 % one at a
 # time and all together (seeded Monte-Carlo), sensor noise x3, +10 ms extra sensor delay.
 #   .venv/bin/pam-campaign run config/campaigns/robustness.yaml --out runs/robustness
-# The README's robustness table is runs/robustness/summary.md ("Per case").
+# Its table per case is in runs/robustness/summary.md ("Per case").
 campaign:
   name: robustness
   description: >-

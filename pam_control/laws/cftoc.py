@@ -3,14 +3,14 @@
 | CFTOC paper | here |
 |---|---|
 | Eq. 5: P_o = (S x_ref + F_L) / (pi r0^2 [a (1 - x_ref/l0)^2 - b]) | `Muscle.feedforward_pa`, S of x's subsystem |
-| Eq. 9-15: PWA subsystems with their affine terms, ZOH at Ts | `pam_control.pwa_cftoc.build_subsystems` |
+| Eq. 9-15: PWA subsystems with their affine terms, ZOH at Ts | `pam_control.design.pwa_cftoc.build_subsystems` |
 | Eq. 16: guards (x intervals) select the subsystem of every predicted step | `sequence_problem`, a QP per sequence |
 | Eq. 17: V = Vy = 1e6 I, U = 1e-4 (exponent sign read), N = 3; W: LQR bound | `sequence_problem`, `terminal_weight` |
-| Eq. 18: dP = F_j theta + G_j on polyhedra | `pam_control.mpqp` (explicit, cached) or a QP per sequence (online) |
+| Eq. 18: dP = F_j theta + G_j on polyhedra | `pam_control.design.mpqp` (explicit, cached); online a QP per sequence |
 | Eq. 19: Schmitt trigger on x', g = 0.03 m/s | `SchmittTrigger` |
 
 The problem, its constraints (|dP| <= 100 kPa, 0-6 bar, the rig's slew against the previous
-command) and the readings of the text are in `pam_control.pwa_cftoc`'s docstring. The parameter
+command) and the readings of the text are in `pam_control.design.pwa_cftoc`'s docstring. The parameter
 is theta = [x, x', x_ref, P_o, P_prev]: one table serves every reference. A parameter outside the
 explicit domain (no region holds it, e.g. |x'| above `velocity_bound_m_s` or x outside the PWA
 domain) is solved online (same problem) and counted (`outside_domain`); when no sequence is
@@ -36,8 +36,7 @@ from typing import Any
 
 import numpy as np
 
-from pam_control.laws import control_law
-from pam_control.pwa_cftoc import (
+from pam_control.design.pwa_cftoc import (
     DEFLATION,
     INFLATION,
     Muscle,
@@ -49,6 +48,7 @@ from pam_control.pwa_cftoc import (
     build_tables,
     subsystem_of,
 )
+from pam_control.laws import control_law
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig, check_braid_angle
 from pam_interfaces.signals import Measurement, Reference

@@ -7,7 +7,7 @@
   `pam_sim.models.dual_pam_arm` and linearised at the target by `linearize` (Eq. 26-28,
   re-derived in joint angles), used at configure time only.
 - K: a *discrete* design -- (A, B) discretised with a zero-order hold at the control period
-  (`pam_control.lti.zero_order_hold`), then `pam_control.lti.dlqr` with Q, R from the YAML.
+  (`pam_control.design.lti.zero_order_hold`), then `pam_control.design.lti.dlqr` with Q, R from the YAML.
 - p_ff(theta): the pressures that hold the arm at rest at the measured angles (the
   nonlinear feed-forward terms G + sigma + b2 Lp - b3 Lp^2 of Eq. 29).
 
@@ -42,8 +42,8 @@ from typing import Any
 
 import numpy as np
 
+from pam_control.design.lti import dlqr, zero_order_hold
 from pam_control.laws import control_law, lqr_kernel
-from pam_control.lti import dlqr, zero_order_hold
 from pam_interfaces.config import ConfigError, load_section, param
 from pam_interfaces.rig import RigConfig
 from pam_interfaces.signals import Measurement, Reference

@@ -24,9 +24,8 @@ from pathlib import Path
 
 import numpy as np
 
-from pam_control.laws.cftoc import CftocConfig, build_stats, digest, explicit_tables, pwa_settings
-from pam_control.mpqp import solve_mpqp
-from pam_control.pwa_cftoc import (
+from pam_control.design.mpqp import solve_mpqp
+from pam_control.design.pwa_cftoc import (
     DEFLATION,
     INFLATION,
     Muscle,
@@ -40,6 +39,7 @@ from pam_control.pwa_cftoc import (
     slice_problem,
     terminal_decrease_margin,
 )
+from pam_control.laws.cftoc import CftocConfig, build_stats, digest, explicit_tables, pwa_settings
 from pam_interfaces.config import ConfigError, load_section
 from pam_interfaces.rig import read_rig_file, rig_section
 

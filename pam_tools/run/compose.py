@@ -7,7 +7,7 @@ The nodes, topics and parameters are the same as with one process per node; only
 process boundary moves. Why one would: the rig side of a deployment (plant I/O, the
 safety regulator, the reference) sits on one computer anyway, and in one process their
 messages to each other skip the inter-process transport and the context switches of a
-2-core machine (measured in `bench/dds_loop.py`, README "Speed"). Why one would not: a
+2-core machine (measured by `bench/dds_loop.py`, docs/measured.md). Why one would not: a
 crash takes all of them down at once, and Python runs their callbacks on one core.
 `pam-run --group plant,regulator,reference` starts a run this way.
 

@@ -43,11 +43,10 @@ from typing import Any
 #   .venv/bin/python bench/realtime_ratios.py --seconds 6 --repeats 2
 # (its second round's 1000 Hz rows again with --rates 1000 --repeats 1), and a third round
 # (--repeats 1) with the pair's final code (echo CPU from /proc over the pacer's window):
-# 18 rows, 3.9-6.7, median 4.75; the third round alone 4.9 (README, Speed: "Realtime as
-# ratios to bare rclpy").
+# 18 rows, 3.9-6.7, median 4.75; the third round alone 4.9.
 GRAPH_TO_PAIR_CPU_RATIO = 4.75
 
-# What a run that misses its rate can try, most effective first (README, Speed); none of them
+# What a run that misses its rate can try, most effective first (docs/howto/realtime_lab_pc.md); none of them
 # enters the prediction, which is of the default graph (one process per node, no SCHED_FIFO).
 LEVERS = (
     "--layout loop (the period by direct calls in one process, no DDS hop)",

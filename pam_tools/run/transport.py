@@ -18,7 +18,7 @@ are found by, nodes started with LOCALHOST (the tests' attackers, a user's `ros2
 
 Why `auto` and not one of them: the measured costs below cut both ways.
 
-Why UDP (measured 2026-12-14, 2-core AMD EPYC, README "Transport"): with shared memory the
+Why UDP (measured 2026-12-14, 2-core AMD EPYC, docs/explanation/transport.md): with shared memory the
 plant's `state` publish blocked off-CPU for 0.4-2 ms in 130-176 ticks of 8000 at 1 kHz (7 over
 UDP), a SIGKILLed node can leave its readers deaf (eProsima/Fast-DDS issue #5469, seen here once)
 and its segments stay in /dev/shm (1.1 GB here). What UDP needs: socket buffers large enough for a
@@ -61,7 +61,7 @@ RANGES = ("LOCALHOST", "SUBNET", "SYSTEM_DEFAULT")
 
 def our_profile(env: Mapping[str, str]) -> Path | None:
     """Which of PROFILES the environment's FASTDDS_DEFAULT_PROFILES_FILE is: that path, or a copy of it (the
-    installed `share/pam_rigs/config/fastdds/` one that the README's `ros2 run` lines export: counted as the
+    installed `share/pam_rigs/config/fastdds/` one that the how-to's `ros2 run` lines export: counted as the
     user's own, it would make pam-run refuse `udp`); None where it is none of them."""
     profile = env.get("FASTDDS_DEFAULT_PROFILES_FILE", "")
     if not profile:
@@ -164,7 +164,8 @@ def transport_environment(
             + (" (OFF: no discovery at all)" if reach == "OFF" else " (rcl would assume LOCALHOST)"),
         )
     if reach == "SUBNET" and our_profile(out) == LOOPBACK_PROFILE:
-        reach = "LOCALHOST"  # a run's own environment (benches, the README's lines): that SUBNET was the profile's
+        # a run's own environment (benches, the how-to's `ros2 run` lines): that SUBNET was the profile's
+        reach = "LOCALHOST"
     out["ROS_AUTOMATIC_DISCOVERY_RANGE"] = reach
     out["FASTDDS_BUILTIN_TRANSPORTS"] = BUILTIN[transport]
     if transport == "udp" and out["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST":

@@ -13,9 +13,8 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from pam_control.laws.cftoc import CftocConfig, SchmittTrigger, digest, pwa_settings
-from pam_control.mpqp import MpQp, coverage_check, solve_mpqp
-from pam_control.pwa_cftoc import (
+from pam_control.design.mpqp import MpQp, coverage_check, solve_mpqp
+from pam_control.design.pwa_cftoc import (
     DEFLATION,
     INFLATION,
     Muscle,
@@ -30,6 +29,7 @@ from pam_control.pwa_cftoc import (
     terminal_decrease_margin,
     terminal_weight,
 )
+from pam_control.laws.cftoc import CftocConfig, SchmittTrigger, digest, pwa_settings
 from pam_interfaces.config import load_section
 from pam_interfaces.rig import read_rig_file, rig_section
 from pam_loop.inprocess import run_inprocess

@@ -7,10 +7,10 @@ import numpy as np
 import pytest
 from scipy.linalg import expm, solve_discrete_are
 
+from pam_control.design.lti import dlqr, zero_order_hold
+from pam_control.design.pwa_cftoc import DEFLATION, INFLATION, build_subsystems
 from pam_control.laws import build_law
 from pam_control.laws.cftoc import CftocConfig, pwa_settings
-from pam_control.lti import dlqr, zero_order_hold
-from pam_control.pwa_cftoc import DEFLATION, INFLATION, build_subsystems
 from pam_interfaces.config import load_section
 from pam_interfaces.rig import read_rig_file, rig_section
 

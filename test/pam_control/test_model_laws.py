@@ -65,7 +65,7 @@ def step_errors_deg(params: dict, scenario: str) -> tuple[float, float]:
 def test_computed_torque_pid_step_error_without_a_start_up_integral(ankle: dict, scenario: str) -> None:
     """With the integral from zero at the first activation the errors are 1.35 / 1.26 deg after 0.28 s
     and 0.41 / 0.41 deg at 2 s; with the integral at -0.5 rad s of a bumpless start on [0, 0] bar they
-    would be 1.64 / 2.31 and 1.38 / 0.56 (the rest: regulator lag and the model patient's stiffness, see the README)."""
+    would be 1.64 / 2.31 and 1.38 / 0.56 (the rest: regulator lag and the model patient's stiffness, docs/papers.md)."""
     after_028, at_2s = step_errors_deg(ankle, scenario)
     assert after_028 < 1.45
     assert at_2s < 0.45

@@ -86,9 +86,9 @@ def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
 
 def test_launch_keeps_an_exported_profile_and_else_sets_the_writers_heartbeat() -> None:
     """The launch file's profile is the exported one (launch's `$(env NAME DEFAULT)`), else the writers'
-    profile. A plain `set_env FASTDDS_DEFAULT_PROFILES_FILE` would replace an exported profile: the README's
+    profile. A plain `set_env FASTDDS_DEFAULT_PROFILES_FILE` would replace an exported profile: the how-to's
     loopback one (UDP on 127.0.0.1 alone) would give way to the writers' profile, which sets no transport:
-    with the README's range SUBNET, Fast DDS's default ones (every interface, multicast discovery)."""
+    with the how-to's range SUBNET, Fast DDS's default ones (every interface, multicast discovery)."""
     root = ET.fromstring(launch_xml())
     defaults = {arg.get("name"): arg.get("default") for arg in root.iter("arg")}
     assert defaults["dds_profile"] == (

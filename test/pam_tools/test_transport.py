@@ -132,7 +132,7 @@ def test_udp_on_this_host_is_the_loopback_profile_with_the_range_rmw_leaves_alon
     assert shm["ROS_AUTOMATIC_DISCOVERY_RANGE"] == "LOCALHOST"
     assert shm["FASTDDS_DEFAULT_PROFILES_FILE"] == str(WRITERS_PROFILE) and WRITERS_PROFILE.is_file()
     assert describe(shm) == "shared memory + UDPv4 (rmw LOCALHOST)"
-    # a run's environment handed to another run (benches, a shell after the README's `ros2 run` lines): the other
+    # a run's environment handed to another run (benches, a shell after the how-to's `ros2 run` lines): the other
     # transport's profile, not the first's, and the range LOCALHOST (the SUBNET is the loopback profile's: kept
     # without it, Fast DDS's default transports would go on the network, multicast discovery on every interface)
     assert transport_environment(env, "shm") == shm
@@ -159,9 +159,9 @@ def test_a_missing_or_malformed_profile_of_ours_is_refused_by_name(
 
 
 def test_an_installed_copy_of_our_profile_is_ours_not_the_users(tmp_path: Path) -> None:
-    """The README's `ros2 run` lines export the installed share/pam_rigs/config/fastdds copy: it is pam-rigs'
-    own profile (taken for the user's, it would make pam-run refuse `udp`); a file of the same name but other
-    content is the user's."""
+    """The how-to's `ros2 run` lines (docs/howto/ros2_run.md) export the installed
+    share/pam_rigs/config/fastdds copy: it is pam-rigs' own profile (taken for the user's, it would make
+    pam-run refuse `udp`); a file of the same name but other content is the user's."""
     share = tmp_path / "share" / "pam_rigs" / "config" / "fastdds"
     share.mkdir(parents=True)
     copy = share / LOOPBACK_PROFILE.name
@@ -241,9 +241,9 @@ def test_pam_runs_nodes_talk_udp_on_the_loopback_alone_and_reach_localhost_nodes
     shm = run_pair(ros_environment(ros_domain, "shm"), ros_environment(ros_domain, "shm"))
     assert shm["received"] > 500 and shm_switches(shm) > shm["received"] / 2, shm["threads"]
 
-    # the loopback profile left in the environment (a user's shell after the README's `ros2 run` lines) with
-    # --transport shm and LOCALHOST: rmw's shared memory + UDP still, and the record says so (it said "UDPv4 on
-    # the loopback": 1712 shared-memory wakes for 1429 messages, sockets on 0.0.0.0 and the host's address)
+    # the loopback profile left in the environment (a user's shell after the how-to's `ros2 run` lines) with
+    # --transport shm and LOCALHOST: rmw's shared memory + UDP still (shared-memory wakes for most messages,
+    # sockets on 0.0.0.0 and the host's address), and the record says so, not "UDPv4 on the loopback"
     leftover = transport_environment({**localhost, "FASTDDS_DEFAULT_PROFILES_FILE": str(LOOPBACK_PROFILE)}, "shm")
     kept = run_pair(leftover, leftover)
     assert kept["received"] > 500 and shm_switches(kept) > kept["received"] / 2, kept["threads"]

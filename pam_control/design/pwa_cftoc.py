@@ -40,8 +40,8 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 from scipy.optimize import brentq, linprog
 
-from pam_control.lti import zero_order_hold
-from pam_control.mpqp import MpQp, Region, solve_mpqp
+from pam_control.design.lti import zero_order_hold
+from pam_control.design.mpqp import MpQp, Region, solve_mpqp
 
 INFLATION, DEFLATION = 1, -1
 THETA_NAMES = ("x_m", "velocity_m_s", "x_ref_m", "feedforward_kpa", "previous_kpa")
