@@ -113,6 +113,7 @@ class TickRecord(NamedTuple):
 
 # TickRecord's fields in order, unchecked (what its `_make` does): half the cost of a call, every tick
 _new_record = tuple.__new__
+_clock, _clock_ns = time.perf_counter, time.perf_counter_ns  # module globals: read once per tick
 _NO_STOPS: list[threading.Event] = []  # no emergency stop queued (never appended to)
 
 Command = Callable[["LoopCycle", float], None]  # an operator action, applied at the start of a tick
@@ -171,7 +172,7 @@ class LoopCycle:
     def step(self, k: int, stamp_ns: int, t_s: float) -> TickRecord:
         """Tick `k` in the module docstring's order: read, operator commands, reference, selector, laws,
         regulator, the plant's clamp, write. A source fault (RuntimeError) propagates, outputs safe."""
-        sampled = time.perf_counter_ns()
+        sampled = _clock_ns()
         source, selector = self.source, self.selector
         measurement = source.measure()
         stops = _NO_STOPS if self._stops.empty() and self.commands.empty() else self._take_commands(t_s)
@@ -182,7 +183,7 @@ class LoopCycle:
         setpoints = self._run_laws(k, t_s, measurement, reference)
         applied, driver = self._regulate(t_s, setpoints)
         output = self._plant_clamp(applied)
-        latency = time.perf_counter_ns() - sampled
+        latency = _clock_ns() - sampled
         try:  # write
             source.apply(output)
         except RuntimeError:
@@ -214,7 +215,7 @@ class LoopCycle:
         """Every configured, active controller's setpoint; a law that did not steer the last tick is reset
         first (bumpless, module docstring)."""
         setpoints: dict[str, np.ndarray] = {}
-        fallback, steered, clock = self.selector.fallback, self.steered, time.perf_counter
+        fallback, steered, clock = self.selector.fallback, self.steered, _clock
         for slot in self.slots:
             law, generation, name = slot.law, slot.generation, slot.name
             if law is None or not slot.active or slot.error:
@@ -235,8 +236,9 @@ class LoopCycle:
             setpoints[name] = setpoint
             if name == fallback and _all_finite(setpoint):
                 slot.last_good_s = t_s
-            if len(slot.compute_s) < COMPUTE_SAMPLES_MAX:
-                slot.compute_s.append(clock() - started)
+            samples = slot.compute_s
+            if len(samples) < COMPUTE_SAMPLES_MAX:
+                samples.append(clock() - started)
             slot.ticks += 1
         return setpoints
 
@@ -252,16 +254,16 @@ class LoopCycle:
 
     def _regulate(self, t_s: float, setpoints: dict[str, np.ndarray]) -> tuple[np.ndarray, str]:
         """The watchdog, then the active controller's setpoint through the limits: (applied, who drove)."""
-        regulator, selector = self.regulator, self.selector
-        stale = regulator.check_stale(t_s)
-        applied, driver, steered = regulator.applied, self.hold_label() if stale else "held", ""
+        regulator, accepts = self.regulator, self.selector.accepts
+        driver = self.hold_label() if regulator.check_stale(t_s) else "held"
+        applied, steered = None, ""
         for name, setpoint in setpoints.items():
-            if selector.accepts(name, t_s):
+            if accepts(name, t_s):
                 applied = regulator.apply(setpoint, t_s, t_s)
-                driver = name if regulator.decision == "accepted" else self.hold_label()
+                driver = name if regulator.accepted else self.hold_label()
                 steered = "" if driver == "emergency_stop" else name
         self.steered = steered
-        return applied, driver
+        return (regulator.applied if applied is None else applied), driver
 
     def hold_label(self) -> str:
         """Who holds the output when no controller's command was let through."""

@@ -103,8 +103,8 @@ def _run_compiled(
         plant = Plant(parameters["plant"], period, rig.timing.integration_step_s)
         plant.check_chambers(rig.chambers)
         law = build_law(rig, parameters, controller)
+        regulator = PressureRegulator(rig.limits, rig.watchdog, len(rig.chambers), period)
     reference = load_scenario(parameters, scenario, len(rig.outputs))
-    regulator = PressureRegulator(rig.limits, rig.watchdog, len(rig.chambers), period)
     ticks = round(duration_s / period) + 1
     arrays = fastloop.run_compiled(plant, law, reference, regulator, ticks, round(period * NS_PER_S))
     if arrays is None:
@@ -143,9 +143,9 @@ def _run_python(
         plant = Plant(parameters["plant"], period, rig.timing.integration_step_s)
         plant.check_chambers(rig.chambers)
         laws = {name: build_law(rig, parameters, name) for name in names}
-    reference = load_scenario(parameters, scenario, len(rig.outputs))
-    ticks = round(duration_s / period) + 1
-    cycle = make_cycle(rig, _RunPlant(plant, ticks), reference, names, schedule=schedule, raise_law_errors=True)
+        reference = load_scenario(parameters, scenario, len(rig.outputs))
+        ticks = round(duration_s / period) + 1
+        cycle = make_cycle(rig, _RunPlant(plant, ticks), reference, names, schedule=schedule, raise_law_errors=True)
     for slot in cycle.slots:
         slot.activate(laws[slot.name])
     rows = _Rows()

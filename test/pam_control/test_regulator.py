@@ -1,4 +1,5 @@
-"""The regulator core: no applied pressure outside the limits or the slew, whatever comes in."""
+"""The regulator core: no applied pressure outside the limits or the slew, whatever comes in; every
+test on both kernel paths (its functions as plain Python on lists, and compiled on arrays)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from pam_control.compiled import kernel_override
 from pam_control.regulator import PressureRegulator
 from pam_interfaces.rig import Limits, Watchdog
 
@@ -21,6 +23,19 @@ LIMITS = Limits(
     output_max=(0.1,),
 )
 PERIOD = 0.01
+
+
+@pytest.fixture(scope="module", params=["python", "numba"], autouse=True)
+def kernel_path_of_the_regulators(request: pytest.FixtureRequest):
+    """The regulators the module's tests build take this path (`PressureRegulator.compiled`)."""
+    with kernel_override(request.param):
+        yield request.param
+
+
+def test_the_regulator_takes_the_kernel_path_it_was_built_on(kernel_path_of_the_regulators: str) -> None:
+    regulator = PressureRegulator(LIMITS, Watchdog(stale_periods=2), 1, PERIOD)
+    assert regulator.compiled == (kernel_path_of_the_regulators == "numba")
+
 
 setpoints = st.one_of(
     st.floats(allow_nan=True, allow_infinity=True),

@@ -1,5 +1,6 @@
 """The regulator's kernel compiled (`pam_control.regulator_kernel`, as the compiled loop runs it) against
-`PressureRegulator` (the same functions as plain Python, on lists).
+`PressureRegulator` on both paths (the same functions as plain Python on lists, and the object's own
+compiled calls on its arrays).
 
 Both are driven through the same calls, covering every decision of `apply` and `check_stale`;
 after each call the output and the whole state (bit for bit), the decision and every counter must agree.
@@ -16,7 +17,7 @@ import numpy as np
 import pytest
 
 from pam_control import regulator_kernel as rk
-from pam_control.compiled import compiled
+from pam_control.compiled import compiled, kernel_override
 from pam_control.regulator import PressureRegulator
 from pam_control.regulator_kernel import RegulatorCounters
 from pam_interfaces.rig import read_rig_file, rig_section
@@ -62,11 +63,16 @@ def test_the_index_constants_follow_the_layouts() -> None:
     ]
 
 
-def _regulator(stale_action: str, latch: bool) -> PressureRegulator:
+def _regulator(stale_action: str, latch: bool, path: str = "python") -> PressureRegulator:
+    """The regulator object on `path`: `python` (the kernel's functions as plain Python on lists, the
+    comparison this module is for) or `numba` (the object's own compiled calls on its arrays)."""
     rig = rig_section(read_rig_file(CONFIG / "single_pam_horizontal.yaml"))
     limits = dataclasses.replace(rig.limits, pressure_max_pa=6.0e5, pressure_slew_pa_per_s=3.0e6, safe_pressure_pa=SAFE)
     watchdog = dataclasses.replace(rig.watchdog, stale_periods=1, stale_action=stale_action, latch=latch)
-    return PressureRegulator(limits, watchdog, 2, PERIOD)
+    with kernel_override(path):
+        regulator = PressureRegulator(limits, watchdog, 2, PERIOD)
+    assert regulator.compiled == (path == "numba")
+    return regulator
 
 
 def _calls() -> list[tuple]:
@@ -139,9 +145,10 @@ def _drive(regulator: PressureRegulator, calls: list[tuple]) -> tuple[set[str], 
 WATCHDOGS = [("safe", False), ("hold", False), ("safe", True), ("hold", True)]  # latched: safe whatever the action
 
 
+@pytest.mark.parametrize("path", ["python", "numba"])
 @pytest.mark.parametrize(("stale_action", "latch"), WATCHDOGS)
-def test_the_copy_decides_as_the_regulator_on_every_path(stale_action: str, latch: bool) -> None:
-    regulator = _regulator(stale_action, latch)
+def test_the_copy_decides_as_the_regulator_on_every_path(stale_action: str, latch: bool, path: str) -> None:
+    regulator = _regulator(stale_action, latch, path)
     decisions, stale_returns = _drive(regulator, _calls())
     c = regulator.counters
     assert decisions >= {"accepted", "out_of_order", "nonfinite", "wrong_length", "future", "too_old"}
@@ -157,9 +164,10 @@ def test_the_copy_decides_as_the_regulator_on_every_path(stale_action: str, latc
         assert regulator.latched is None and c.stale_events == 1
 
 
+@pytest.mark.parametrize("path", ["python", "numba"])
 @pytest.mark.parametrize(("stale_action", "latch"), WATCHDOGS)
-def test_the_copy_decides_as_the_regulator_from_a_late_start(stale_action: str, latch: bool) -> None:
-    regulator = _regulator(stale_action, latch)
+def test_the_copy_decides_as_the_regulator_from_a_late_start(stale_action: str, latch: bool, path: str) -> None:
+    regulator = _regulator(stale_action, latch, path)
     decisions, stale_returns = _drive(regulator, _late_start_calls())
     c = regulator.counters
     assert stale_returns[:3] == [False, False, True] and c.stale_events >= 1
