@@ -244,8 +244,8 @@ def unusable_out(out: Path | None) -> str:
 
 
 # The recorder and the reference under `--rt-priority`: SCHED_FIFO at the lowest priority, below the
-# loop (which they never delay) and above every ordinary process, which can no longer starve them.
-# Measured (session 10, 2-core AMD EPYC, single PAM 1 kHz, FIFO 50, two ordinary processes spinning 95 %
+# loop (which they never delay) and above every ordinary process, which cannot starve them.
+# Measured (2-core AMD EPYC, single PAM 1 kHz, FIFO 50, two ordinary processes spinning 95 %
 # of a core each, 2 runs each): both at normal priority, the bags held 3270-5650 of 6001 states (the
 # recorder fell more than its history of 1000 behind); the recorder at FIFO 1, 6001 of 6001, but 993-2082
 # references (the reference node starved: the controllers then ran on a reference up to seconds old); both
