@@ -4,7 +4,6 @@ included), its reference pages hold what the code holds, and the README's links 
 from __future__ import annotations
 
 import re
-import runpy
 import subprocess
 import sys
 from importlib.metadata import entry_points
@@ -20,8 +19,6 @@ sys.path.insert(0, str(DOCS / "_ext"))
 from pam_reference import cli, generated, graph, refusals, schema, write_reference  # noqa: E402  (docs/_ext on the path)
 
 LINK = re.compile(r"\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
-# Pages other changes write: links to them may stand before they land (docs/conf.py's list)
-PENDING = {f"docs/{page}" for page in runpy.run_path(str(DOCS / "conf.py"))["PENDING_PAGES"]}
 
 
 def local_links(page: Path) -> list[str]:
@@ -34,12 +31,12 @@ GENERATED = {path.resolve() for path in generated(DOCS)}
 
 
 def missing_targets(page: Path) -> list[str]:
-    """Links of `page` to no file (anchors are Sphinx's to check); pending and generated pages count as
-    there (the generated ones are written by every docs build, see docs/_ext/pam_reference)."""
+    """Links of `page` to no file (anchors are Sphinx's to check); generated pages count as there (every
+    docs build writes them, see docs/_ext/pam_reference)."""
     missing = []
     for target in local_links(page):
         path = (page.parent / target.split("#")[0]).resolve()
-        known = path.exists() or path in GENERATED or path.relative_to(ROOT).as_posix() in PENDING
+        known = path.exists() or path in GENERATED
         if not known:
             missing.append(target)
     return missing
