@@ -94,7 +94,7 @@ def bounds_text(meta: Mapping[str, Any]) -> str:
         if meta.get(name) is not None
     ]
     if meta.get("choices"):
-        parts.append("one of " + ", ".join(code(choice) for choice in meta["choices"]))
+        parts.append("one of " + ", ".join(code(choice if choice != "" else "''") for choice in meta["choices"]))
     return ", ".join(parts)
 
 
