@@ -78,6 +78,8 @@ def executables() -> list[tuple[str, str, str]]:
         module = target.split(":")[0]
         if name in table_.CONTROLLERS:
             what = f"controller node for law `{name}`: {table_.CONTROLLERS[name]}"
+        elif name == table_.GENERIC_CONTROLLER:
+            what = "controller node for any block: `--ros-args -p controller.name:=<block>` names it (any law)"
         else:
             what = module_summary(module)
         rows.append((name, target, what))
