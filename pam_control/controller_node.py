@@ -129,8 +129,8 @@ class ControllerNode(LifecycleNode):
                 self.setpoint_pub = self.create_lifecycle_publisher(message_class(entry.msg_type), name, qos(entry.qos))
             elif ROLE in entry.subscribers:
                 # one per topic for the node's life: a cleanup -> configure (anyone may call the lifecycle
-                # services) must not hand the inputs to whoever sends first then (a review: a stray
-                # flooding state took them, 295 setpoints from its forged position, lockstep)
+                # services) must not hand the inputs to whoever sends first then (a stray flooding
+                # state would take them, and the law would run on its forged position)
                 self.sources.setdefault(name, RunPublisher(self, name, entry.name, namespace))
                 self.subscriptions_by_topic[entry.name] = data_subscription(
                     self,
