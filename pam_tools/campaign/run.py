@@ -128,8 +128,7 @@ def metrics_row(params: Mapping[str, Any], result: RunResult) -> dict[str, Any]:
         "rejected_wrong_length": result.regulator.get("rejected_wrong_length", 0),
         "unstable": unstable,
         # how it was computed: the kernel path (`pam_control.compiled`: python / numba) and the loop
-        # (`RunResult.loop`: python / compiled); the same bits, except the cylinder's fuzzy-ESO law on
-        # numba (equal to rounding: ~1e-9 Pa over 30 s)
+        # (`RunResult.loop`: python / compiled); the same bits on every path (docs/explanation/numba.md)
         "kernel_loop": f"{kernel_path()}/{result.loop}",
         "reports": json.dumps(result.reports, sort_keys=True),
     }
