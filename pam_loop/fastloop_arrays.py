@@ -41,7 +41,7 @@ class Settings(NamedTuple):
 
 class PlantArrays(NamedTuple):
     state: np.ndarray  # Plant.state before tick 0 (each advance returns the next)
-    constants: np.ndarray  # what the model's `_advance_kernel` uses for this dt
+    constants: np.ndarray  # what the model's `advance` gives its kernel for this dt
     extra: np.ndarray  # the arm's muscle coefficients; the cylinder's valve terms (c, a, 1 + dt b)
 
 
@@ -138,15 +138,15 @@ def sensor_arrays(plant: Plant, model_code: int, law_code: int, ticks: int) -> t
 
 
 def plant_arrays(plant: Plant, model_code: int) -> PlantArrays:
-    """The model's state and the constants its `_advance_kernel` uses (their kernels' private constants)."""
+    """The model's state and the constants its `advance` gives its kernel (the models' private constants)."""
     model: Any = plant.model
     if model_code == HORIZONTAL:
         constants, extra = model._kernel_constants(plant.dt), np.zeros(3)
     elif model_code == ARM:
-        constants, extra = model._kernel_constants(plant.dt), np.array(model._muscle_coefficients, dtype=float)
+        constants, extra = model._kernel_constants(plant.dt), np.asarray(model._muscle_coefficients, dtype=float)
     else:  # CYLINDER
         p = model.params
-        constants, extra = model._constants, np.array([p.valve_c, p.valve_a, 1.0 + plant.dt * p.valve_b])
+        constants, extra = model._kernel_constants(), np.array([p.valve_c, p.valve_a, 1.0 + plant.dt * p.valve_b])
     return PlantArrays(np.array(plant.state, dtype=float), np.ascontiguousarray(constants, dtype=float), extra)
 
 

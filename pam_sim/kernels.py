@@ -1,14 +1,16 @@
 """numba kernels of the plant models' fine-step loops (`pam_control.compiled` chooses the path).
 
-Each kernel is the model's pure-Python `advance` written over float64 scalars and arrays, the
-same IEEE operations in the same order (comparisons spelled as Python's `max`/`min` evaluate
-them, so NaN takes the same branch), so the kernel and the reference give the same bits
-(`test/pam_sim/test_kernels.py`). The model object builds the constants once and calls the kernel.
+Each kernel is its model's `advance`: `step`'s fine steps over float64 scalars with the constant
+sub-expressions taken out of the loop, the same IEEE operations in the same order (comparisons
+spelled as Python's `max`/`min` evaluate them, so NaN takes the same branch). The model builds the
+constants once and calls the kernel: compiled on the numba path, as plain Python on Python floats
+otherwise, the same bits (`test/pam_sim/test_kernels.py`, `test/pam_sim/test_model_advance.py`).
 
 Python's `math` and float `**` raise where IEEE arithmetic gives inf or NaN: `math.cos(inf)`
 (ValueError, the arm at an infinite angle), `x ** 2` past 1e308 (OverflowError, the horizontal rig
-at |v| > 1e154 m/s). Each kernel checks for those arguments and raises the same error with the same
-message (`DOMAIN_ERROR`, `RANGE_ERROR`), so a run that blows up is an error row on both paths.
+at |v| > 1e154 m/s). Compiled, they do not: each kernel checks for those arguments and raises the
+same error with the same message (`DOMAIN_ERROR`, `RANGE_ERROR`), so a run that blows up is an error
+row on both paths.
 
 WARM_UP: numba loads a kernel's machine code from its cache (or compiles it) at the first call of a
 signature, 30-100 ms per kernel. A model (and the fuzzy_eso_blf law) built on the numba path
@@ -16,9 +18,8 @@ therefore calls its kernel once when built, with 0 fine steps (on copies for the
 that first call fell on the first ticks (cylinder, 1 kHz, SCHED_FIFO, idle: latency p99 120-138 ms
 and 935-948 Hz achieved, against 1.4-21 ms and 983-994 Hz with PAM_KERNEL=python).
 
-Keeping them equal: a change to a model's `advance` must be made in its kernel too (and in the
-model's `_kernel_constants`); test_kernel_advance_is_the_python_advance_bit_for_bit fails until
-both agree.
+Keeping them equal: a change to a model's `step` must be made in its kernel too (and in the
+model's `_kernel_constants`); test_advance_equals_the_step_loop fails until both agree.
 """
 
 from __future__ import annotations
@@ -114,7 +115,7 @@ HORIZONTAL_CONSTANTS = (
     "k0",
     "k1",
     "mass",
-    "two",  # 2.0 as data: LLVM folds math.pow(x, 2.0) into x * x, not libm's pow(x, 2) (Python's x**2)
+    "two",  # 2.0 as data: LLVM folds x ** 2.0 into x * x, not libm's pow(x, 2) (Python's x**2)
 )
 
 
@@ -128,7 +129,7 @@ def horizontal_advance(state: np.ndarray, constants: np.ndarray, command: float,
     for _ in range(steps):
         pressure = pressure + (command - pressure) * lag
         v_ratio = v / stribeck
-        v_ratio_sq = math.pow(v_ratio, two)
+        v_ratio_sq = v_ratio**two  # as Python: libm pow, OverflowError(RANGE_ERROR) past 1e308
         if math.isinf(v_ratio_sq) and not math.isinf(v_ratio):
             raise OverflowError(RANGE_ERROR)
         g = coulomb + static_excess * math.exp(-v_ratio_sq)  # friction_limit
@@ -200,7 +201,7 @@ def arm_advance(
         m12 = i2 + m2 * (m12_lengths + m12_cos * c)
         lp = math.sqrt(sum1 - two1 * math.cos(a1 - th1))  # joint 1
         arm = rlx1 * math.sin(a1 - th1) / lp
-        # dual_pam_arm._muscle_force, inlined (a kernel calls no Python function); muscles[0:8]
+        # dual_pam_arm.MuscleLaw.force, inlined (a kernel calls no Python function); muscles[0:8]
         p_bar, x, x_dot = p1 / PA_PER_BAR, len1 - lp, arm * w1
         f0, f1, s0, s1, s2, s3, d0, d1 = u[0], u[1], u[2], u[3], u[4], u[5], u[6], u[7]
         muscle_damping = d0 + d1 * p_bar

@@ -71,11 +71,12 @@ class CylinderForceModel:
         """`kernel`: `python` or `numba` (`pam_control.compiled.kernel_path`; None: PAM_KERNEL)."""
         self.params = params
         self.kernel = kernel_path(kernel)
-        if self.kernel == "numba":
-            self._kernel = compiled(kernels.cylinder_advance)
-            self._constants = self._kernel_constants()
-            self.advance = self._advance_kernel  # type: ignore[method-assign]  # same signature, same bits
-            self._advance_kernel(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
+        self.compiled = self.kernel == "numba"
+        self._kernel = compiled(kernels.cylinder_advance) if self.compiled else kernels.cylinder_advance
+        constants = self._kernel_constants()
+        self._constants = constants if self.compiled else constants.tolist()  # Python floats: see `advance`
+        if self.compiled:
+            self.advance(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
 
     def initial_state(self) -> np.ndarray:
         """At rest on the end stop, unpressurised."""
@@ -132,51 +133,17 @@ class CylinderForceModel:
         return np.array([t + dt, pressure, rate, chi, chi_dot, zeta])
 
     def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
-        """`steps` calls of `step` in plain floats with its constants taken out of the loop: the same
-        operations in the same order, so the same bits (`test/pam_sim/test_model_advance.py`)."""
+        """`steps` calls of `step`: the kernel `pam_sim.kernels.cylinder_advance`, compiled on the numba path,
+        as plain Python on Python floats otherwise (numpy scalars would neither raise where Python raises nor
+        run as fast); the same bits as `step` (`test/pam_sim/test_model_advance.py`)."""
         p = self.params
-        t, pressure, rate, chi, chi_dot, zeta = (
-            state.tolist() if type(state) is np.ndarray else (float(s) for s in state)
-        )
         u_command = p.valve_c / p.valve_a * float(command_pa[0]) / PA_PER_BAR
-        disturbed, amplitude, start = p.disturbance_amplitude != 0.0, p.disturbance_amplitude, p.disturbance_start_s
-        omega = 2.0 * math.pi * p.disturbance_frequency_hz  # disturbance(): (2 pi f) t, grouped as there
-        a, c, offset = p.valve_a, p.valve_c, p.valve_offset_bar_s2
-        valve_denominator = 1.0 + dt * p.valve_b
-        presliding, area, mass = p.presliding_m, p.piston_area_m2, p.moving_mass_kg
-        weight = p.moving_mass_kg * p.gravity_m_s2 * math.cos(p.axis_angle_rad)
-        seal, seal_per_pa, retraction = p.seal_friction_n, p.seal_friction_n_per_pa, p.retraction_friction_ratio
-        contact_k, contact_c = p.contact_stiffness_n_per_m, p.contact_damping_n_s_per_m
-        end_stop, end_stop_k = p.end_stop_m, p.end_stop_stiffness_n_per_m
-        end_stop_damping = 2.0 * math.sqrt(p.end_stop_stiffness_n_per_m * p.moving_mass_kg)
-        sin = math.sin
-        for _ in range(steps):
-            u = u_command + (amplitude * sin(omega * t) if disturbed and not t < start else 0.0)
-            p_bar, rate_bar = pressure / PA_PER_BAR, rate / PA_PER_BAR
-            rate_bar = (rate_bar + dt * (a * u - c * p_bar - offset)) / valve_denominator
-            p_bar += dt * rate_bar
-            if p_bar < 0.0:  # a valve cannot draw a vacuum in the chamber
-                p_bar, rate_bar = 0.0, max(rate_bar, 0.0)
-            pressure, rate = p_bar * PA_PER_BAR, rate_bar * PA_PER_BAR
-            zeta = (zeta + dt * chi_dot / presliding) / (1.0 + dt * abs(chi_dot) / presliding)
-            friction = seal + seal_per_pa * max(pressure, 0.0)  # friction_amplitude
-            if not zeta >= 0.0:
-                friction = friction * retraction
-            force = area * pressure - weight - friction * zeta
-            damping = 0.0
-            if chi > 0.0:
-                force -= contact_k * chi
-                damping = contact_c
-            if chi < end_stop:
-                force += end_stop_k * (end_stop - chi)
-                damping += end_stop_damping
-            chi_dot = (chi_dot + dt * force / mass) / (1.0 + dt * damping / mass)
-            chi += dt * chi_dot
-            t = t + dt
-        return np.array([t, pressure, rate, chi, chi_dot, zeta])
+        values = np.asarray(state, dtype=float)
+        start = values if self.compiled else values.tolist()
+        return self._kernel(start, self._constants, u_command, dt, 1.0 + dt * p.valve_b, steps)
 
     def _kernel_constants(self) -> np.ndarray:
-        """The loop constants of `advance`, computed as there, in `kernels.CYLINDER_CONSTANTS` order."""
+        """The constants of `kernels.cylinder_advance`, in `kernels.CYLINDER_CONSTANTS` order."""
         p = self.params
         named = {
             "disturbed": 1.0 if p.disturbance_amplitude != 0.0 else 0.0,
@@ -200,12 +167,6 @@ class CylinderForceModel:
             "end_stop_damping": 2.0 * math.sqrt(p.end_stop_stiffness_n_per_m * p.moving_mass_kg),
         }
         return np.array([named[name] for name in kernels.CYLINDER_CONSTANTS])
-
-    def _advance_kernel(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
-        """`advance` by the numba kernel `pam_sim.kernels.cylinder_advance` (the same bits)."""
-        p = self.params
-        u_command = p.valve_c / p.valve_a * float(command_pa[0]) / PA_PER_BAR
-        return self._kernel(np.asarray(state, dtype=float), self._constants, u_command, dt, 1.0 + dt * p.valve_b, steps)
 
     def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         position, velocity, effort, _ = self.measured_floats(state)

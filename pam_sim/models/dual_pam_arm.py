@@ -70,15 +70,6 @@ class MuscleLaw:
         return force if force > 0.0 else 0.0
 
 
-def _muscle_force(law: MuscleLaw, p_bar: float, x: float, x_dot: float) -> float:
-    """`MuscleLaw.force`, the same expression (for `DualPamArmModel.advance`'s inlined loop)."""
-    damping = max(law.d0 + law.d1 * p_bar, 0.0)
-    force = (
-        law.f0 + law.f1 * p_bar - (law.s0 + law.s1 * p_bar) * x - (law.s2 + law.s3 * p_bar) * x * x - damping * x_dot
-    )
-    return force if force > 0.0 else 0.0
-
-
 @dataclass(frozen=True, kw_only=True)
 class DualPamParams:
     """Physical parameters of the `dual_pam_arm` rig (plant.params); Eq. 31 unless marked."""
@@ -115,14 +106,13 @@ class DualPamArmModel:
         self.muscles = (params.muscle_upper, params.muscle_lower)
         self.springs = (params.spring_upper_n_per_m, params.spring_lower_n_per_m)
         self.kernel = kernel_path(kernel)
-        if self.kernel == "numba":
-            self._kernel = compiled(kernels.arm_advance)
-            self._constants: dict[float, np.ndarray] = {}  # by dt (the lag factor depends on it)
-            self._muscle_coefficients = np.array(
-                [float(getattr(m, name)) for m in self.muscles for name in kernels.MUSCLE_COEFFICIENTS]
-            )
-            self.advance = self._advance_kernel  # type: ignore[method-assign]  # same signature, same bits
-            self._advance_kernel(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
+        self.compiled = self.kernel == "numba"
+        self._kernel = compiled(kernels.arm_advance) if self.compiled else kernels.arm_advance
+        self._constants: dict[float, Any] = {}  # by dt (the lag factor depends on it): see `advance`
+        coefficients = [float(getattr(m, name)) for m in self.muscles for name in kernels.MUSCLE_COEFFICIENTS]
+        self._muscle_coefficients: Any = np.array(coefficients) if self.compiled else coefficients
+        if self.compiled:
+            self.advance(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
 
     # --- geometry (Eq. 1-2) -----------------------------------------------------------
     def muscle_length(self, i: int, theta: float) -> float:
@@ -211,72 +201,20 @@ class DualPamArmModel:
         return new
 
     def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
-        """`steps` calls of `step` in plain floats (no 2-element arrays per fine step), with the
-        geometry and the muscle laws inlined and their constant sub-expressions taken out of the
-        loop: the same operations in the same order, so the same bits (test_model_advance checks it)."""
-        p = self.params
-        damping = p.joint_damping_n_m_s_per_rad
-        m1, m2, l1, l2, i1, i2, g = (
-            p.upper_mass_kg,
-            p.lower_mass_kg,
-            p.upper_length_m,
-            p.lower_length_m,
-            p.upper_inertia_kg_m2,
-            p.lower_inertia_kg_m2,
-            p.gravity_m_s2,
-        )
-        lag = 1.0 - math.exp(-dt / p.regulator_time_constant_s)  # regulator_lag's factor
-        # mass_matrix, gravity, coriolis: their constant left-hand factors, grouped as there
-        m11_base, m11_lengths, l1l2 = i1 + i2, l1 * l1 + 0.25 * l2 * l2, l1 * l2
-        m12_lengths, m12_cos = 0.25 * l2 * l2, 0.5 * l1 * l2
-        m22 = i2 + 0.25 * m2 * l2 * l2
-        gravity2, gravity1 = 0.5 * m2 * g * l2, (0.5 * m1 + m2) * g * l1
-        coriolis = 0.5 * m2 * l1 * l2
-        # muscle_length / moment_arm / spring_length / spring_torque of each joint
-        r = p.muscle_offset_m
-        lx1, lx2 = self.lx
-        a1, a2 = self.alpha
-        rlx1, rlx2 = r * lx1, r * lx2
-        sum1, sum2 = r * r + lx1 * lx1, r * r + lx2 * lx2
-        two1, two2 = 2.0 * r * lx1, 2.0 * r * lx2
-        len1, len2 = self.lengths
-        k1, k2 = self.springs
-        mu1, mu2 = self.muscles
-        sqrt, sin, cos = math.sqrt, math.sin, math.cos
+        """`steps` calls of `step`: the kernel `pam_sim.kernels.arm_advance`, compiled on the numba path, as
+        plain Python on Python floats otherwise (numpy scalars would neither raise where Python raises nor
+        run as fast); the same bits as `step` (`test/pam_sim/test_model_advance.py`)."""
+        constants = self._constants.get(dt)
+        if constants is None:
+            table = self._kernel_constants(dt)
+            constants = self._constants[dt] = table if self.compiled else table.tolist()
+        values = np.asarray(state, dtype=float)
+        start = values if self.compiled else values.tolist()
         c1, c2 = float(command_pa[0]), float(command_pa[1])
-        th1, th2, w1, w2, p1, p2 = (float(s) for s in state)
-        for _ in range(steps):
-            p1 = p1 + (c1 - p1) * lag
-            p2 = p2 + (c2 - p2) * lag
-            c = cos(th2)  # mass_matrix
-            m11 = m11_base + m2 * (m11_lengths + l1l2 * c)
-            m12 = i2 + m2 * (m12_lengths + m12_cos * c)
-            # muscle_torque + spring_torque (generalized_forces), joint 1
-            lp = sqrt(sum1 - two1 * cos(a1 - th1))
-            arm = rlx1 * sin(a1 - th1) / lp
-            q1 = _muscle_force(mu1, p1 / PA_PER_BAR, len1 - lp, arm * w1) * arm
-            ls = sqrt(sum1 - two1 * cos(a1 + th1))
-            q1 += -k1 * (ls - len1) * r * lx1 * sin(th1 + a1) / ls
-            # joint 2
-            lp = sqrt(sum2 - two2 * cos(a2 - th2))
-            arm = rlx2 * sin(a2 - th2) / lp
-            q2 = _muscle_force(mu2, p2 / PA_PER_BAR, len2 - lp, arm * w2) * arm
-            ls = sqrt(sum2 - two2 * cos(a2 + th2))
-            q2 += -k2 * (ls - len2) * r * lx2 * sin(th2 + a2) / ls
-            q1, q2 = q1 - damping * w1, q2 - damping * w2
-            gr2 = gravity2 * sin(th1 + th2)
-            gr1 = gravity1 * sin(th1) + gr2
-            h = coriolis * sin(th2)
-            q1 = q1 - gr1 - -h * (2.0 * w1 * w2 + w2 * w2)
-            q2 = q2 - gr2 - h * w1 * w1
-            det = m11 * m22 - m12 * m12
-            w1 = w1 + dt * ((m22 * q1 - m12 * q2) / det)
-            w2 = w2 + dt * ((m11 * q2 - m12 * q1) / det)
-            th1, th2 = th1 + dt * w1, th2 + dt * w2
-        return np.array([th1, th2, w1, w2, p1, p2])
+        return self._kernel(start, constants, self._muscle_coefficients, c1, c2, dt, steps)
 
     def _kernel_constants(self, dt: float) -> np.ndarray:
-        """The loop constants of `advance`, computed as there, in `kernels.ARM_CONSTANTS` order."""
+        """The constants of `kernels.arm_advance` for fine step `dt`, in `kernels.ARM_CONSTANTS` order."""
         p = self.params
         m1, m2, l1, l2, i1, i2, g = (
             p.upper_mass_kg,
@@ -320,14 +258,6 @@ class DualPamArmModel:
             "k2": k2,
         }
         return np.array([float(named[name]) for name in kernels.ARM_CONSTANTS])
-
-    def _advance_kernel(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
-        """`advance` by the numba kernel `pam_sim.kernels.arm_advance` (the same bits)."""
-        constants = self._constants.get(dt)
-        if constants is None:
-            constants = self._constants[dt] = self._kernel_constants(dt)
-        c1, c2 = float(command_pa[0]), float(command_pa[1])
-        return self._kernel(np.asarray(state, dtype=float), constants, self._muscle_coefficients, c1, c2, dt, steps)
 
     def initial_state(self) -> np.ndarray:
         return np.zeros(6)

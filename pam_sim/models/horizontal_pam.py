@@ -68,11 +68,11 @@ class HorizontalPamModel:
         """`kernel`: `python` or `numba` (`pam_control.compiled.kernel_path`; None: PAM_KERNEL)."""
         self.params = params
         self.kernel = kernel_path(kernel)
-        if self.kernel == "numba":
-            self._kernel = compiled(kernels.horizontal_advance)
-            self._constants: dict[float, np.ndarray] = {}  # by dt (the lag factor depends on it)
-            self.advance = self._advance_kernel  # type: ignore[method-assign]  # same signature, same bits
-            self._advance_kernel(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
+        self.compiled = self.kernel == "numba"
+        self._kernel = compiled(kernels.horizontal_advance) if self.compiled else kernels.horizontal_advance
+        self._constants: dict[float, Any] = {}  # by dt (the lag factor depends on it): see `advance`
+        if self.compiled:
+            self.advance(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
 
     def output_range(self) -> tuple[tuple[float, float], ...]:
         """A muscle contracts by less than its nominal length (and extends by less than it)."""
@@ -117,40 +117,19 @@ class HorizontalPamModel:
         return np.array([x, v, z_new, pressure])
 
     def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
-        """`steps` calls of `step` in plain floats with its constants taken out of the loop: the same
-        operations in the same order, so the same bits (`test/pam_sim/test_model_advance.py`)."""
-        p = self.params
-        x, v, z, pressure = state.tolist() if type(state) is np.ndarray else (float(s) for s in state)
-        command = float(command_pa[0])
-        lag = 1.0 - math.exp(-dt / p.regulator_time_constant_s)  # regulator_lag's factor
-        sigma0, sigma1 = p.friction_stiffness_n_per_m, p.friction_damping_n_s_per_m
-        dt_sigma0 = dt * sigma0
-        coulomb, stribeck = p.friction_coulomb_n, p.friction_stribeck_m_per_s
-        static_excess = p.friction_static_n - p.friction_coulomb_n
-        b0, b1, sigma2 = p.damping_n_s_per_m, p.damping_n_s_per_m_pa, p.friction_viscous_n_s_per_m
-        f1, load, k0, k1, mass = (
-            p.contractile_n_per_pa,
-            p.load_force_n,
-            p.stiffness_n_per_m,
-            p.stiffness_n_per_m_pa,
-            p.moving_mass_kg,
-        )
-        exp = math.exp
-        for _ in range(steps):
-            pressure = pressure + (command - pressure) * lag
-            g = coulomb + static_excess * exp(-((v / stribeck) ** 2))  # friction_limit
-            z_new = (z + dt * v) / (1.0 + dt_sigma0 * abs(v) / g) if g > 0.0 else 0.0
-            z_dot = (z_new - z) / dt
-            friction = sigma0 * z_new + sigma1 * z_dot
-            damping = b0 + b1 * pressure + sigma2
-            force = f1 * pressure - load - (k0 + k1 * pressure) * x - friction
-            v = (v + dt * force / mass) / (1.0 + dt * damping / mass)
-            x += dt * v
-            z = z_new
-        return np.array([x, v, z, pressure])
+        """`steps` calls of `step`: the kernel `pam_sim.kernels.horizontal_advance`, compiled on the numba
+        path, as plain Python on Python floats otherwise (numpy scalars would neither raise where Python
+        raises nor run as fast); the same bits as `step` (`test/pam_sim/test_model_advance.py`)."""
+        constants = self._constants.get(dt)
+        if constants is None:
+            table = self._kernel_constants(dt)
+            constants = self._constants[dt] = table if self.compiled else table.tolist()
+        values = np.asarray(state, dtype=float)
+        start = values if self.compiled else values.tolist()
+        return self._kernel(start, constants, float(command_pa[0]), dt, steps)
 
     def _kernel_constants(self, dt: float) -> np.ndarray:
-        """The loop constants of `advance`, computed as there, in `kernels.HORIZONTAL_CONSTANTS` order."""
+        """The constants of `kernels.horizontal_advance` for fine step `dt`, in `kernels.HORIZONTAL_CONSTANTS` order."""
         p = self.params
         named = {
             "lag": 1.0 - math.exp(-dt / p.regulator_time_constant_s),
@@ -171,13 +150,6 @@ class HorizontalPamModel:
             "two": 2.0,
         }
         return np.array([float(named[name]) for name in kernels.HORIZONTAL_CONSTANTS])
-
-    def _advance_kernel(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
-        """`advance` by the numba kernel `pam_sim.kernels.horizontal_advance` (the same bits)."""
-        constants = self._constants.get(dt)
-        if constants is None:
-            constants = self._constants[dt] = self._kernel_constants(dt)
-        return self._kernel(np.asarray(state, dtype=float), constants, float(command_pa[0]), dt, steps)
 
     def measured_outputs(self, state: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         position, velocity, effort, _ = self.measured_floats(state)

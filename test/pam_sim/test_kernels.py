@@ -268,7 +268,7 @@ def test_measure_kernels_read_the_models_measured_floats_bit_for_bit(rig: str) -
         }[rig]
     )
     m: Any = model
-    constants = m._constants if rig == "cylinder_force" else m._kernel_constants(dt)
+    constants = m._kernel_constants() if rig == "cylinder_force" else m._kernel_constants(dt)
     n_out, n_ch, size = len(m.outputs), len(m.chambers), len(m.initial_state())
     scale = {"single_pam_horizontal": [1e-3, 0.1, 1e-6, 2e5], "dual_pam_arm": [0.5, 0.5, 1.0, 1.0, 2e5, 2e5]}
     scale["cylinder_force"] = [1.0, 2e5, 1e6, 1e-3, 0.1, 0.5]

@@ -1,10 +1,11 @@
-"""A model's fast `advance` (its fine steps in plain floats) is its `step` loop, bit for bit."""
+"""A model's fast `advance` (its kernel, compiled or as plain Python) is its `step` loop, bit for bit."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
+from pam_control.compiled import kernel_override
 from pam_interfaces.rig import read_rig_file, rig_section
 from pam_sim.models import build_model
 from test.conftest import CONFIG
@@ -12,10 +13,12 @@ from test.conftest import CONFIG
 RIGS = ("single_pam", "single_pam_horizontal", "ankle", "dual_pam_arm", "cylinder_force")
 
 
+@pytest.mark.parametrize("path", ["python", "numba"])
 @pytest.mark.parametrize("rig", RIGS)
-def test_advance_equals_the_step_loop(rig: str) -> None:
+def test_advance_equals_the_step_loop(rig: str, path: str) -> None:
     params = read_rig_file(CONFIG / f"{rig}.yaml")
-    model = build_model(params["plant"])
+    with kernel_override(path):
+        model = build_model(params["plant"])
     if not hasattr(model, "advance"):
         pytest.skip(f"{rig}: no fast path; Plant loops step()")
     timing = rig_section(params).timing
@@ -52,11 +55,13 @@ def test_measured_floats_are_the_measured_outputs_and_pressures(rig: str) -> Non
             assert np.array_equal(np.array(floats), array), (floats, array)
 
 
-def test_cylinder_advance_equals_the_step_loop_with_the_input_disturbance() -> None:
+@pytest.mark.parametrize("path", ["python", "numba"])
+def test_cylinder_advance_equals_the_step_loop_with_the_input_disturbance(path: str) -> None:
     """Experiment 2's valve disturbance (0.3 sin(10 pi t) from 15 s; here from 0.1 s) in the fast loop."""
     params = read_rig_file(CONFIG / "cylinder_force.yaml")
     params["plant"]["params"].update(disturbance_amplitude=0.3, disturbance_frequency_hz=5.0, disturbance_start_s=0.1)
-    model = build_model(params["plant"])
+    with kernel_override(path):
+        model = build_model(params["plant"])
     rng = np.random.default_rng(9)
     fast = slow = model.initial_state()
     for _ in range(400):
