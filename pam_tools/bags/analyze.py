@@ -168,9 +168,9 @@ def check_inputs(bags: list[Path], out: Path) -> None:
 def build_parser() -> argparse.ArgumentParser:
     """pam-analyze's command line (the docs' reference lists it from here)."""
     parser = OneLineParser(prog="pam-analyze", description=__doc__.split("\n\n")[0])
-    parser.add_argument("bags", type=Path, nargs="+")
+    parser.add_argument("bags", type=Path, nargs="+", help="rosbag2/MCAP directories (pam-run's <out>/bag)")
     parser.add_argument("--out", type=Path, default=Path("analysis"), help="where tables and plots go")
-    parser.add_argument("--namespace", default="/pam")
+    parser.add_argument("--namespace", default="/pam", help="the rig's topic namespace in the bags")
     return parser
 
 

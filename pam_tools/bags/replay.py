@@ -287,17 +287,19 @@ def build_parser() -> argparse.ArgumentParser:
     """pam-replay's command line (the docs' reference lists it from here)."""
     parser = OneLineParser(prog="pam-replay", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    p_play = sub.add_parser("play")
-    p_play.add_argument("bag", type=Path)
+    p_play = sub.add_parser("play", help="publish a recorded run again, at its pace or stepped")
+    p_play.add_argument("bag", type=Path, help="a rosbag2/MCAP directory (pam-run's <out>/bag)")
     p_play.add_argument("--rate", type=positive_number, default=1.0, help="speed factor (> 0)")
     p_play.add_argument("--step", action="store_true", help="as fast as acknowledged, /clock from the bag")
     p_play.add_argument("--topics", default="", help="comma-separated topics (default: all)")
-    p_play.add_argument("--remap", action="append", default=[], metavar="FROM:=TO")
-    p_open = sub.add_parser("openloop")
-    p_open.add_argument("bag", type=Path)
-    p_open.add_argument("rig", type=Path)
-    p_open.add_argument("--controller", required=True)
-    p_open.add_argument("--out", type=Path)
+    p_play.add_argument(
+        "--remap", action="append", default=[], metavar="FROM:=TO", help="publish topic FROM as TO (repeatable)"
+    )
+    p_open = sub.add_parser("openloop", help="a law's commands on a recorded run against the recorded setpoints")
+    p_open.add_argument("bag", type=Path, help="a rosbag2/MCAP directory (pam-run's <out>/bag)")
+    p_open.add_argument("rig", type=Path, help="the rig file holding the law's block")
+    p_open.add_argument("--controller", required=True, help="the controller block to replay (e.g. cftoc)")
+    p_open.add_argument("--out", type=Path, help="CSV of t, recorded and replayed setpoint (default: none)")
     return parser
 
 

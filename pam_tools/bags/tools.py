@@ -401,8 +401,11 @@ def build_parser() -> argparse.ArgumentParser:
     """pam-bag's command line (the docs' reference lists it from here)."""
     parser = OneLineParser(prog="pam-bag", description=__doc__.split("\n\n")[0])
     sub = parser.add_subparsers(dest="command", required=True)
-    for name in ("info", "repair"):
-        sub.add_parser(name).add_argument("bag", type=Path)
+    for name, what in (
+        ("info", "verify the MCAP, then its topics and run context"),
+        ("repair", "rebuild a killed recorder's bag so it opens"),
+    ):
+        sub.add_parser(name, help=what).add_argument("bag", type=Path, help="a rosbag2/MCAP directory")
     return parser
 
 

@@ -126,9 +126,9 @@ def cftoc_blocks(params: dict) -> dict[str, tuple[PwaSettings, CftocConfig]]:
 def build_parser() -> argparse.ArgumentParser:
     """`python -m pam_tools.calibrate.build_cftoc`'s command line (the docs' reference lists it from here)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("rig", type=Path)
+    parser.add_argument("rig", type=Path, help="the rig file holding the cftoc blocks")
     parser.add_argument("--growth", action="store_true", help="also count the 2-D slice for N = 1..5 (Fig. 9)")
-    parser.add_argument("--growth-max-n", type=int, default=5)
+    parser.add_argument("--growth-max-n", type=int, default=5, help="the largest horizon N of --growth")
     parser.add_argument("--check", type=int, default=500, help="random feasible parameters per mode (0: none)")
     parser.add_argument("--block", action="append", help="only these blocks (default: every cftoc block)")
     return parser

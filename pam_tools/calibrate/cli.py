@@ -228,7 +228,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = top.add_subparsers(dest="command", required=True)
     f = sub.add_parser("fit", help="fit plant parameters to bags (nonlinear least squares)")
-    f.add_argument("rig", type=Path)
+    f.add_argument("rig", type=Path, help="the rig file whose plant.params are fitted")
     f.add_argument("bags", type=Path, nargs="+", help="rosbag2/MCAP directories (pam-run's <out>/bag)")
     f.add_argument(
         "--params",
@@ -280,9 +280,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     f.set_defaults(run=run_fit)
     e = sub.add_parser("excite", help="a rig file with the excitation run a paper's procedure needs")
-    e.add_argument("rig", type=Path)
-    e.add_argument("--procedure", choices=tuple(procedures.PROCEDURES), required=True)
-    e.add_argument("--out", type=Path, required=True)
+    e.add_argument("rig", type=Path, help="the rig file to excite")
+    e.add_argument(
+        "--procedure", choices=tuple(procedures.PROCEDURES), required=True, help="the paper's procedure to run"
+    )
+    e.add_argument("--out", type=Path, required=True, help="the rig file with the excitation scenario (YAML)")
     e.add_argument("--hold", type=float, help="s per pressure level (pwa, linearizer)")
     e.add_argument("--points", type=int, help="pressure levels (pwa, linearizer)")
     e.set_defaults(run=run_excite)
@@ -292,8 +294,8 @@ def build_parser() -> argparse.ArgumentParser:
         ("linearizer", run_linearizer, "ZN paper static linearizer from a recorded staircase"),
     ):
         p = sub.add_parser(name, help=what)
-        p.add_argument("rig", type=Path)
-        p.add_argument("bag", type=Path)
+        p.add_argument("rig", type=Path, help="the rig file the run was made with")
+        p.add_argument("bag", type=Path, help="the recorded excitation run (pam-run's <out>/bag)")
         if name == "hysteresis":
             p.add_argument("--out", type=Path, help="YAML the fuzzy-ESO law loads")
         p.set_defaults(run=fn)

@@ -34,8 +34,8 @@ def steady_states(parameters: dict, pressures_pa: np.ndarray, hold_s: float) -> 
 def build_parser() -> argparse.ArgumentParser:
     """`python -m pam_tools.calibrate.linearizer`'s command line (the docs' reference lists it from here)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("rig", type=Path)
-    parser.add_argument("--points", type=int, default=12)
+    parser.add_argument("rig", type=Path, help="a single-chamber rig file")
+    parser.add_argument("--points", type=int, default=12, help="pressure levels, low to high")
     parser.add_argument("--hold", type=float, default=3.0, help="s per pressure")
     return parser
 

@@ -82,7 +82,7 @@ def identify(parameters: dict, pressures_pa: np.ndarray, hold_s: float = 12.0) -
 def build_parser() -> argparse.ArgumentParser:
     """`python -m pam_tools.calibrate.pwa`'s command line (the docs' reference lists it from here)."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("rig", type=Path)
+    parser.add_argument("rig", type=Path, help="a single_pam rig file")
     parser.add_argument("--step-kpa", type=float, default=50.0, help="pressure increment (paper: 25 kPa)")
     return parser
 

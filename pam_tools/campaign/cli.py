@@ -216,12 +216,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     commands.choices["tune"].add_argument("--trials", type=int, help="override campaign.tune.trials")
     summary = commands.add_parser("summary", help="rewrite summary.md and the plots from DIR/results.csv")
-    summary.add_argument("campaign", type=Path)
+    summary.add_argument("campaign", type=Path, help="the campaign file (YAML) the results came from")
     summary.add_argument("--out", type=Path, required=True, help="the campaign's output directory")
     rerun = commands.add_parser("rerun", help="re-run one row of a campaign, with its bag")
-    rerun.add_argument("campaign", type=Path)
+    rerun.add_argument("campaign", type=Path, help="the campaign file (YAML) the row came from")
     rerun.add_argument("run_id", help="the row's run_id (results.csv, summary.md)")
-    rerun.add_argument("--out", type=Path, required=True)
+    rerun.add_argument("--out", type=Path, required=True, help="the re-run's run directory (its bag and metrics)")
     return parser
 
 

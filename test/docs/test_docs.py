@@ -118,7 +118,7 @@ def test_the_parameters_page_has_every_key_of_every_schema_with_its_bounds() -> 
     assert "`plant.params.initial_braid_angle_rad`" in text  # the single PAM's braid angle
 
 
-def test_the_cli_page_lists_every_option_of_every_tool() -> None:
+def test_the_cli_page_lists_every_option_of_every_tool_with_its_help() -> None:
     scripts = [name for name, _, _ in graph.executables()]
     tools = cli.tools()
     assert set(tools) == {s for s in scripts if s.startswith("pam-")}
@@ -133,9 +133,12 @@ def test_the_cli_page_lists_every_option_of_every_tool() -> None:
             parser = parsers.pop()
             parsers += cli.subcommands(parser).values()
             for action in cli.arguments(parser):
+                assert (action.help or "").strip(), f"{parser.prog} {cli.argument_name(action)}: no help text"
                 for option in action.option_strings or [action.dest]:
                     assert f"`{option}" in text, (module, option)
                     options += 1
+            for name in cli.subcommands(parser):
+                assert cli.subcommand_help(parser, name), f"{parser.prog} {name}: no help text"
     assert options > 60
 
 

@@ -115,16 +115,27 @@ def subcommands(parser: argparse.ArgumentParser) -> dict[str, argparse.ArgumentP
     return {}
 
 
-def parser_lines(parser: argparse.ArgumentParser, heading: str) -> Iterator[str]:
-    """A parser's usage, description and arguments table, then each sub-command's."""
+def subcommand_help(parser: argparse.ArgumentParser, name: str) -> str:
+    """The one line `--help` shows for sub-command `name` of `parser` ("" if it has none)."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for choice in action._choices_actions:
+                if choice.dest == name:
+                    return choice.help or ""
+    return ""
+
+
+def parser_lines(parser: argparse.ArgumentParser, heading: str, summary: str = "") -> Iterator[str]:
+    """A parser's usage, description (or its one-line `summary` as a sub-command) and arguments table,
+    then each sub-command's."""
     yield heading
     yield ""
     yield "```text"
     yield parser.format_usage().strip()
     yield "```"
     yield ""
-    if parser.description:
-        yield doc_text(parser.description)
+    if parser.description or summary:
+        yield doc_text(parser.description or summary)
         yield ""
     rows = [(code(argument_name(a)), default_of(a), doc_text(help_text(a, parser.prog))) for a in arguments(parser)]
     if rows:
@@ -132,7 +143,7 @@ def parser_lines(parser: argparse.ArgumentParser, heading: str) -> Iterator[str]
         yield ""
     level = len(heading) - len(heading.lstrip("#"))
     for name, sub in subcommands(parser).items():
-        yield from parser_lines(sub, f"{'#' * (level + 1)} `{sub.prog or name}`")
+        yield from parser_lines(sub, f"{'#' * (level + 1)} `{sub.prog or name}`", subcommand_help(parser, name))
 
 
 def cli_page(root: Path) -> str:
