@@ -15,7 +15,11 @@ project = "pam-rigs"
 author = "pam-rigs developers"
 copyright = "pam-rigs developers, Apache-2.0"
 
-extensions = ["myst_parser", "pam_reference"]
+extensions = ["myst_parser", "sphinx.ext.autodoc", "pam_reference"]
+# reference/python_api.md: the signatures without their annotations (numpy's and typing's names
+# would each need a cross-reference target), the annotations' meaning in the docstrings
+autodoc_typehints = "none"
+autodoc_member_order = "bysource"
 source_suffix = {".md": "markdown"}
 root_doc = "index"
 exclude_patterns = ["_build", "_generated", "Thumbs.db", ".DS_Store"]
