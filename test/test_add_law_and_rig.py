@@ -113,6 +113,7 @@ def test_pam_run_help_lists_the_added_law_and_model(external: External) -> None:
         "contraction y' = (g P - y) / tau.  [pam-demo-ext 0.1.0]"
     ) in models
     assert any(line.startswith("  cftoc: ") for line in laws)
+    assert next(line for line in laws if line.startswith("  open_loop: ")).endswith("(pam-identify)")  # ours: no origin
     executables = next(line for line in result.stdout.splitlines() if line.startswith("controller executables"))
     assert "p_ff" not in executables  # another package's law runs with the generic `controller`
 

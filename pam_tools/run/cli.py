@@ -23,6 +23,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from pam_interfaces.config import ConfigError
 from pam_interfaces.rig import read_rig_file, rig_section
@@ -86,12 +87,14 @@ def describe_registries() -> list[str]:
     from pam_interfaces.registry import Registry, RegistryError
     from pam_sim.models import MODELS
 
+    def origin(entry: Any) -> str:
+        """`  [<distribution> <version>]` for another package's entry, "" for this package's."""
+        source = entry.distribution if entry.entry_point else ""
+        return f"  [{source}]" if source and source.split()[0].replace("-", "_") != OWN_DISTRIBUTION else ""
+
     def listed(registry: Registry) -> list[str]:
         entries = registry.entries()
-        return [
-            f"  {name}: {summary}" + (f"  [{entries[name].distribution}]" if entries[name].entry_point else "")
-            for name, summary in registry.listing().items()
-        ]
+        return [f"  {name}: {summary}{origin(entries[name])}" for name, summary in registry.listing().items()]
 
     try:
         laws, models = listed(LAWS), listed(MODELS)
@@ -103,6 +106,7 @@ def describe_registries() -> list[str]:
 
 # Fast DDS on Linux: domains above 232 give UDP ports above 65535 (a multi-line RTPS error after
 # start-up, every node dying); a negative one is refused too.
+OWN_DISTRIBUTION = "pam_rigs"  # its entry points (setup.py's) are listed without their origin
 MAX_DOMAIN_ID = 232
 
 
