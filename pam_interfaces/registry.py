@@ -124,7 +124,7 @@ class Registry:
 
     def load(self, name: str) -> Any:
         """The factory registered as `name`, its module imported once (KeyError if no such name; a module
-        that cannot be imported: one line naming the entry)."""
+        that cannot be imported, or raises at import, or lacks the factory: one line naming the entry)."""
         if name not in self._loaded:
             entry = self.entries()[name]
             module, _, attr = entry.target.partition(":")
@@ -132,8 +132,15 @@ class Registry:
                 factory: Any = importlib.import_module(module)
             except ImportError as err:  # a package missing (another package's law, or what a law needs)
                 raise RegistryError(f"{self.kind.what} {name!r} ({entry.source}) cannot be imported: {err}") from err
-            for part in attr.split("."):
-                factory = getattr(factory, part)
+            except Exception as err:  # the module itself broken: a SyntaxError, or raising at import
+                raise RegistryError(
+                    f"{self.kind.what} {name!r} ({entry.source}) cannot be imported: {type(err).__name__}: {err}"
+                ) from err
+            try:
+                for part in attr.split("."):
+                    factory = getattr(factory, part)
+            except AttributeError as err:
+                raise RegistryError(f"{self.kind.what} {name!r} ({entry.source}) has no factory: {err}") from err
             marked = getattr(factory, NAME_ATTR, name)
             if marked != name:
                 raise RegistryError(f"{self.kind.what} {name!r} ({entry.source}) is decorated as {marked!r}")
@@ -148,7 +155,9 @@ class Registry:
             return entry.summary
         try:
             decorated = self._decorated_summary(entry)
-        except (ImportError, OSError, SyntaxError, ScanError) as err:  # a parent package missing or broken
+        except RegistryError:  # decorated under another name: refused, as when it is loaded
+            raise
+        except Exception as err:  # a parent package missing or broken (raising at import), a module unreadable
             return unreadable(err)
         if decorated is not None:
             return decorated
@@ -156,8 +165,6 @@ class Registry:
             factory = self.load(name)
         except RegistryError as err:
             return unreadable(err.__cause__ or err)
-        except AttributeError as err:
-            return unreadable(err)
         return (inspect.getdoc(factory) or "").strip().split("\n")[0]
 
     def _decorated_summary(self, entry: Registered) -> str | None:

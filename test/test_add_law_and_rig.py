@@ -332,6 +332,37 @@ def test_other_packages_laws_are_listed_without_their_decorator_or_module(tmp_pa
 
 
 @pytest.mark.parametrize(
+    ("text", "error", "refusal"),
+    [
+        ('raise RuntimeError("broken at import")\n', "RuntimeError: broken at import", "cannot be imported: "),
+        ("def build(:\n", "SyntaxError: ", "cannot be imported: "),
+        ('"""No factory."""\n', "AttributeError: module 'pam_broken' has no attribute 'build'", "has no factory: "),
+    ],
+)
+def test_a_law_whose_module_is_broken_is_listed_and_refused_in_one_line(
+    tmp_path: Path, text: str, error: str, refusal: str
+) -> None:
+    """Another package's law whose module raises or does not compile at import, or lacks its factory:
+    `pam-run --help` (so every pam-run) still works and lists why; building that law is one line."""
+    (tmp_path / "pam_broken.py").write_text(text)
+    write_dist_info(tmp_path, "pam-broken", "0.5", {"pam_rigs.control_laws": {"broken": "pam_broken:build"}})
+    result = pam_run("--help", env={**os.environ, "PYTHONPATH": str(tmp_path)})
+    assert result.returncode == 0, result.stderr
+    [listed] = [line for line in section(result.stdout, "control laws") if line.startswith("  broken: ")]
+    assert listed.startswith(f"  broken: (cannot be read: {error}")
+    sys.path.insert(0, str(tmp_path))
+    try:
+        with pytest.raises(ConfigError) as raised:
+            Registry(LAW_KIND).load("broken")
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop("pam_broken", None)
+    message = str(raised.value)
+    assert message.startswith(f"law 'broken' (entry point broken = pam_broken:build of pam-broken 0.5) {refusal}")
+    assert error.partition(": ")[2] in message and "\n" not in message
+
+
+@pytest.mark.parametrize(
     ("name", "target", "problem"),
     [
         ("p_other", "pam_demo_ext.p_ff:build", "law 'p_other' (entry point p_other = pam_demo_ext.p_ff:build of "),
