@@ -101,8 +101,8 @@ class CftocConfig:
         "another muscle); false: each must equal the plant's",
         default=False,
     )
-    mass_kg: float = param("kg; M")
-    load_force_n: float = param("N; F_L")
+    mass_kg: float = param("kg; M", gt=0.0)
+    load_force_n: float = param("N; F_L", ge=0.0)
     table_pressure_pa: tuple[float, ...] = param("Pa; where the identified S, D are tabulated")
     spring_inflation_n_per_m: tuple[float, ...] = param("N/m; S(P), inflation (Eq. 22)")
     damping_inflation_n_s_per_m: tuple[float, ...] = param("N s/m; D(P), inflation (Eq. 23)")
@@ -126,6 +126,8 @@ class CftocConfig:
         ):
             if len(getattr(self, name)) != n:
                 raise ConfigError(f"{prefix}.{name}", "needs one value per table_pressure_pa entry")
+            if any(v <= 0.0 for v in getattr(self, name)):
+                raise ConfigError(f"{prefix}.{name}", "must be positive everywhere (unphysical otherwise)")
 
 
 def pwa_settings(c: CftocConfig, pressure_max_pa: float, slew_pa_per_s: float) -> PwaSettings:

@@ -271,6 +271,28 @@ def test_bad_block_is_refused(params: dict) -> None:
         build_law(rig_section(broken), broken, "cftoc")
 
 
+@pytest.mark.parametrize(
+    ("key", "value"),
+    [
+        ("mass_kg", 0.0),
+        ("mass_kg", -0.84),
+        ("load_force_n", -4.12),
+        ("spring_inflation_n_per_m", [0.0] * 12),
+        ("damping_deflation_n_s_per_m", [-1.0] * 12),
+    ],
+)
+def test_an_unphysical_model_in_the_block_is_one_line_naming_the_key(params: dict, key: str, value: object) -> None:
+    """The law's own model is refused where the plant's would be (a zero mass divided by in Eq. 13 was a
+    ZeroDivisionError out of the design, not a one-line error)."""
+    from pam_control.laws import build_law
+    from pam_interfaces.config import ConfigError
+
+    broken = copy.deepcopy(params)
+    broken["controllers"]["cftoc_online"][key] = value
+    with pytest.raises(ConfigError, match=f"controllers.cftoc_online.{key}"):
+        build_law(rig_section(broken), broken, "cftoc_online")
+
+
 def test_build_tool_refuses_bad_input_with_one_line(capsys: pytest.CaptureFixture[str]) -> None:
     from pam_tools.calibrate.build_cftoc import main
 
