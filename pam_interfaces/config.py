@@ -230,6 +230,19 @@ class RosScalarLoader(yaml.SafeLoader):
             )
         return super().compose_node(parent, index)
 
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        """A key given twice in one mapping is refused: PyYAML keeps the last value, the nodes'
+        rcl_yaml_param_parser the first, so the value checked here would not be the value run."""
+        seen: set[str] = set()
+        for key_node, _ in node.value if isinstance(node, yaml.MappingNode) else ():
+            if isinstance(key_node, yaml.ScalarNode):
+                if key_node.value in seen:
+                    raise yaml.constructor.ConstructorError(
+                        None, None, f"key {key_node.value!r} is given twice in one mapping", key_node.start_mark
+                    )
+                seen.add(key_node.value)
+        return super().construct_mapping(node, deep)
+
 
 def _ros_number(kind: str) -> Any:
     base = getattr(yaml.SafeLoader, f"construct_yaml_{kind}")

@@ -10,6 +10,8 @@ import pytest
 from pam_interfaces.config import ConfigError, flatten, unflatten
 from pam_interfaces.rig import read_rig_file, rig_section
 
+from ..conftest import CONFIG
+
 
 def test_rig_file_loads_with_units(single_pam_params: dict) -> None:
     rig = rig_section(single_pam_params)
@@ -56,6 +58,21 @@ def test_unreadable_and_invalid_files(tmp_path: Path) -> None:
     bad.write_text("/**:\n  ros__parameters: [1, 2\n")
     with pytest.raises(ConfigError, match="not valid YAML"):
         read_rig_file(bad)
+
+
+def test_a_key_given_twice_is_refused_in_one_line(tmp_path: Path) -> None:
+    """PyYAML would keep the second `mass_kg` (checked, recorded), the nodes' parser the first (run)."""
+    text = (CONFIG / "single_pam.yaml").read_text()
+    twice = text.replace("        mass_kg: 0.84\n", "        mass_kg: 0.84\n        mass_kg: 84.0\n", 1)
+    assert twice != text
+    rig = tmp_path / "twice.yaml"
+    rig.write_text(twice)
+    with pytest.raises(ConfigError) as err:
+        read_rig_file(rig)
+    message = str(err.value)
+    assert "not valid YAML" in message and "key 'mass_kg' is given twice" in message and "\n" not in message
+    line = twice.splitlines().index("        mass_kg: 84.0") + 1
+    assert f"line {line}," in message
 
 
 def _leaves(mapping: dict, prefix: str = "") -> list[str]:
