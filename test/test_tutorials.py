@@ -245,6 +245,25 @@ def test_the_marks_are_read_as_documented() -> None:
         parse_blocks("% test: maybe\n```bash\ntrue\n```\n", "t.md")
 
 
+def test_the_python_files_a_page_has_the_reader_save_pass_this_trees_ruff(tmp_path: Path) -> None:
+    """A reader saves them in the checkout's top directory, where `./test.sh` runs `ruff check .` and
+    `ruff format --check .` over them: a page's code that broke the project's rules stopped ./test.sh."""
+    saved = []
+    for page in PAGES:
+        for block in parse_blocks(page_text(page), f"docs/tutorials/{page}.md"):
+            if block.action == "file" and block.path.endswith(".py"):
+                path = tmp_path / block.path
+                path.parent.mkdir(parents=True, exist_ok=True)
+                path.write_text(block.text)
+                saved.append(str(path))
+    assert saved
+    ruff = [sys.executable, "-m", "ruff"]
+    config = ["--config", str(ROOT / "pyproject.toml")]
+    for command in ([*ruff, "check", *config, "--output-format", "concise"], [*ruff, "format", "--check", *config]):
+        result = subprocess.run([*command, *saved], check=False, capture_output=True, text=True, cwd=ROOT, timeout=120)
+        assert result.returncode == 0, result.stdout + result.stderr
+
+
 @pytest.mark.graph
 def test_first_run(ros_domain: int, tmp_path: Path) -> None:
     ran = run_page("first_run", tmp_path)
