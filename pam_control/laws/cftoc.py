@@ -334,6 +334,6 @@ def check_same_muscle(config: CftocConfig, parameters: Mapping[str, Any], prefix
         if isinstance(theirs, (int, float)) and float(theirs) != getattr(config, name):
             raise ConfigError(
                 f"{prefix}.{name}",
-                f"{getattr(config, name):g} differs from plant.params.{name} {float(theirs):g}; make them "
+                f"{getattr(config, name)!r} differs from plant.params.{name} {float(theirs)!r}; make them "
                 f"equal, or set {prefix}.model_mismatch: true if the law is designed on another muscle on purpose",
             )

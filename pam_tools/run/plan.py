@@ -135,8 +135,11 @@ def names(csv: str) -> list[str]:
     return [name for name in csv.split(",") if name]
 
 
-def check_run_names(controller: str, standby: list[str], switches: list[str], wait_for: list[str]) -> None:
-    """--standby, --switch and --wait-for refused before anything starts when a node would choke on them.
+def check_run_names(
+    controller: str, standby: list[str], switches: list[str], wait_for: list[str], duration_s: float = math.inf
+) -> None:
+    """--standby, --switch and --wait-for refused before anything starts when a node would choke on them,
+    or a switch would fall after the run's end (`duration_s`) and never happen.
 
     A standby equal to the controller (or twice) started two nodes of one name; `NAME@nan`,
     `NAME@-5`, `NAME@` reached the regulator's schedule; a role such as `y` was written
@@ -155,6 +158,12 @@ def check_run_names(controller: str, standby: list[str], switches: list[str], wa
             raise ConfigError("--switch", f"{request!r} names {target!r}, which is not started (add it to --standby)")
         if at and not (NUMBER.match(when.strip()) and math.isfinite(float(when)) and float(when) >= 0):
             raise ConfigError("--switch", f"{request!r}: the time after @ must be a finite number of seconds >= 0")
+        if at and float(when) > duration_s:
+            raise ConfigError(
+                "--switch",
+                f"{request!r}: {float(when):g} s is after the run's end (--duration {duration_s:g}), "
+                "so it would not happen",
+            )
     for role in wait_for:
         if not ROLE_NAME.fullmatch(role) or role in ("y", "n"):
             raise ConfigError(
@@ -423,7 +432,7 @@ def _check_options(
         raise ConfigError("--out", out_problem)
     standby = names(args.standby)
     wait_for = names(args.wait_for)
-    check_run_names(controller, standby, args.switch, wait_for)
+    check_run_names(controller, standby, args.switch, wait_for, duration)
     if getattr(args, "no_rate_check", False) and getattr(args, "require_rate", False):
         raise ConfigError("--require-rate", "needs the rate check; it cannot go with --no-rate-check")
     group = names(args.group) or (["plant", "regulator", "reference"] if args.fused else [])

@@ -38,7 +38,7 @@ ROSDEP_KEY = {
 NOT_LISTED = {
     "nidaqmx": "the NI-DAQmx driver: only on a PC with the NI hardware (the fake backend needs none)",
     "grpc": "NI-DAQmx remote sessions only (pam_hw.backends)",
-    "pandas": "runs.dataframes, a notebook helper (pandas comes with dask)",
+    "pandas": "runs.dataframes, a notebook helper: pip install pandas (requirements-dev.txt has it)",
     "websockets": "live_client, the test client of pam-live (requirements-dev.txt)",
 }
 # Listed without an import of their own: loaded by rclpy.

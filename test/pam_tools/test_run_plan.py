@@ -351,6 +351,10 @@ RT_RANGE = "--rt-priority: must be 2-99 (SCHED_FIFO; recorder and reference run 
             "--switch: 'cftoc@-5': the time after @ must be a finite number of seconds >= 0",
         ),
         (
+            ("--standby", "cftoc", "--switch", "cftoc@100", "--duration", "0.3"),
+            "--switch: 'cftoc@100': 100 s is after the run's end (--duration 0.3), so it would not happen",
+        ),
+        (
             ("--wait-for", "y"),
             "--wait-for: 'y' is not a role name (lower-case letters, digits, _; starting with a letter; not y or n)",
         ),
