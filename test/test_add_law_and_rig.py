@@ -39,6 +39,7 @@ from pam_tools.run.executables import CONTROLLER_MODULE, console_scripts, contro
 PACKAGE = Path(__file__).resolve().parent / "external_package"
 SHIPPED_LAWS = 8  # pam_control/laws/ (7) and open_loop (pam_tools.calibrate)
 SHIPPED_MODELS = 5
+OURS = ("pam_rigs ", "pam-rigs ")  # this package's distribution, as its entries name it
 DURATION_S = 1.0  # of the graph run: 101 ticks
 
 
@@ -88,6 +89,12 @@ def pam_run(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess:
     return run([sys.executable, "-m", "pam_tools.run.cli", *args], env)
 
 
+def ours_and_the_demo(lines: list[str]) -> list[str]:
+    """The lines of this package's entries and the demo package's: not those of another package the venv
+    may hold (a tutorial's, installed there as the page says)."""
+    return [line for line in lines if not line.endswith("]") or line.endswith("[pam-demo-ext 0.1.0]")]
+
+
 def section(help_text: str, title: str) -> list[str]:
     """The `  name: summary` lines under one heading of pam-run's epilog."""
     lines = help_text.splitlines()
@@ -103,8 +110,8 @@ def section(help_text: str, title: str) -> list[str]:
 def test_pam_run_help_lists_the_added_law_and_model(external: External) -> None:
     result = pam_run("--help", env=external.env())
     assert result.returncode == 0, result.stderr
-    laws = section(result.stdout, "control laws")
-    models = section(result.stdout, "plant models")
+    laws = ours_and_the_demo(section(result.stdout, "control laws"))
+    models = ours_and_the_demo(section(result.stdout, "plant models"))
     assert len(laws) == SHIPPED_LAWS + 1
     assert len(models) == SHIPPED_MODELS + 1
     assert "  p_ff: P on the main output plus a static feed-forward (pam-demo-ext)  [pam-demo-ext 0.1.0]" in laws
@@ -288,7 +295,8 @@ def test_a_law_file_added_here_is_found_by_the_scan(tmp_path: Path) -> None:
     entry = registry.entries()["bang_bang"]
     assert entry.target == "pam_control.laws.bang_bang:build"
     assert entry.source == f"{laws / 'bang_bang.py'}:8"
-    assert set(registry.names()) == {*found, "open_loop"}
+    ours = {name for name, e in registry.entries().items() if not e.entry_point or e.distribution.startswith(OURS)}
+    assert ours == {*found, "open_loop"}  # other installed packages' laws (a tutorial's) aside
 
 
 @pytest.mark.parametrize(
