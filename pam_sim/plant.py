@@ -92,12 +92,22 @@ class Plant:
     def check_rig(self, rig: RigConfig) -> None:
         """`check_chambers`, and the rig's plausible output range `rig.limits.output_min/max` inside the
         range where the model holds (its optional `output_range()`): a limit the model can never reach
-        (or only past its validity) is a wrong number, e.g. a contraction beyond the muscle's largest."""
+        (or only past its validity) is a wrong number, e.g. a contraction beyond the muscle's largest.
+        Likewise the rig's highest pressure inside what the model's data cover (`pressure_covered()`)."""
         self.check_chambers(rig.chambers)
+        limits = rig.limits
+        covered = getattr(self.model, "pressure_covered", None)
+        if covered is not None:
+            key, highest_pa = covered()
+            if limits.pressure_max_pa > highest_pa:
+                raise ConfigError(
+                    f"plant.params.{key}",
+                    f"ends at {highest_pa:g} Pa, below rig.limits.pressure_max_pa {limits.pressure_max_pa:g}: the "
+                    "model would be held flat over the rest of the rig's pressures (a table in bar?)",
+                )
         valid = getattr(self.model, "output_range", None)
         if valid is None:
             return
-        limits = rig.limits
         for i, (low, high) in enumerate(valid()):
             name = self.model.outputs[i]
             if i < len(limits.output_max) and limits.output_max[i] > high:

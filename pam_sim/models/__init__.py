@@ -60,6 +60,8 @@ class PlantModel(Protocol):
     # (`test/pam_sim/test_model_advance.py` checks both against the reference forms, bit for bit).
     # Optional: `output_range()`, per output channel the (low, high) SI range where the model holds
     # (e.g. a muscle's contraction below its largest); `Plant.check_rig` keeps `rig.limits` inside it.
+    # Optional: `pressure_covered()`, (the plant.params key, the highest pressure [Pa] its data cover),
+    # e.g. a table's last breakpoint; `Plant.check_rig` keeps `rig.limits.pressure_max_pa` at or below it.
 
 
 class ModelFactory(Protocol):

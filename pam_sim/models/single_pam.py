@@ -99,6 +99,10 @@ class SinglePamModel:
         p = self.params
         return ((-p.nominal_length_m, max_contraction_m(p.nominal_length_m, p.initial_braid_angle_rad)),)
 
+    def pressure_covered(self) -> tuple[str, float]:
+        """The S, D and friction tables' last breakpoint: above it they would be held flat."""
+        return "table_pressure_pa", self.params.table_pressure_pa[-1]
+
     def contractile_force(self, pressure_pa: float, contraction_m: float) -> float:
         """CFTOC paper Eq. 1; a muscle only pulls, so the force is clipped at zero."""
         ratio = 1.0 - contraction_m / self.params.nominal_length_m

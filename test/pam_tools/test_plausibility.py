@@ -50,6 +50,10 @@ def test_the_neutral_angle_and_the_largest_contraction() -> None:
             ("--controller", "cftoc_online", "--set", "plant.params.initial_radius_m=0.025"),
             ("controllers.cftoc_online.initial_radius_m", "plant.params.initial_radius_m 0.025"),
         ),
+        (
+            ("--set", "plant.params.table_pressure_pa=[0.0, 1.0, 2.0, 3.0, 4.0, 5.0, 6.0]"),
+            ("plant.params.table_pressure_pa", "ends at 6 Pa", "rig.limits.pressure_max_pa 600000", "in bar"),
+        ),
     ],
 )
 def test_pam_run_refuses_an_impossible_muscle_before_start(
