@@ -182,6 +182,7 @@ def predicted_rmse(params: dict, kp_pa_per_m: float, scenario: dict, period_s: f
     return float(abs((lags - 1) / (lags + loop_gain)) * amplitude / math.sqrt(2))
 
 
+@pytest.mark.slow
 def test_the_added_law_tracks_the_added_rig_in_process(external: External) -> None:
     result = run([sys.executable, "-c", INPROCESS, str(external.rig)], external.env())
     assert result.returncode == 0, result.stderr
@@ -198,6 +199,7 @@ def test_the_added_law_tracks_the_added_rig_in_process(external: External) -> No
         assert measured[controller]["loop"] == "python"  # no compiled form: the Python loop runs it
 
 
+@pytest.mark.slow
 def test_a_campaign_runs_the_added_rig(external: External, tmp_path: Path) -> None:
     out = tmp_path / "campaign"
     cmd = [sys.executable, "-m", "pam_tools.campaign.cli", "run", str(external.campaign), "--out", str(out)]

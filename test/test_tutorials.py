@@ -321,6 +321,7 @@ def test_calibrate(ros_domain: int, tmp_path: Path) -> None:
     assert (report / "fit.md").is_file() and len(list(report.glob("*.png"))) == 2
 
 
+@pytest.mark.slow
 def test_campaign(tmp_path: Path) -> None:
     run_page("campaign", tmp_path)
     with open(tmp_path / "runs" / "campaign" / "results.csv", newline="") as f:

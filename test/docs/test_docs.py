@@ -42,6 +42,7 @@ def missing_targets(page: Path) -> list[str]:
     return missing
 
 
+@pytest.mark.slow
 def test_the_site_builds_with_warnings_as_errors(tmp_path: Path) -> None:
     """`sphinx-build -W --keep-going -n`: an unknown page, a missing heading anchor, a bad directive or a
     reference page the generator cannot write fails here, with Sphinx's own lines."""
@@ -118,6 +119,7 @@ def test_the_parameters_page_has_every_key_of_every_schema_with_its_bounds() -> 
     assert "`plant.params.initial_braid_angle_rad`" in text  # the single PAM's braid angle
 
 
+@pytest.mark.slow
 def test_the_cli_page_lists_every_option_of_every_tool_with_its_help() -> None:
     scripts = [name for name, _, _ in graph.executables()]
     tools = cli.tools()

@@ -103,6 +103,7 @@ def test_guards_select_the_subsystem_of_every_predicted_step(settings: PwaSettin
     assert all(seq[0] == 2 for seq in sequences)
 
 
+@pytest.mark.slow
 def test_explicit_equals_online_on_2000_random_feasible_parameters(
     settings: PwaSettings, small_tables: tuple[dict, dict]
 ) -> None:
@@ -237,6 +238,7 @@ def test_mpqp_matches_a_brute_force_qp_on_a_random_problem() -> None:
 
 
 @pytest.mark.parametrize("scenario", ["step_0p06", "step_0p08", "step_0p086"])
+@pytest.mark.slow
 def test_inflation_steps_have_no_overshoot(params: dict, scenario: str) -> None:
     """The online solve of the same problem (explicit == online above); E = 6, N = 3 on the simulated rig."""
     run = run_inprocess(params, "cftoc_online", scenario, 6.0)

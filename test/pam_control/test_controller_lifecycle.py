@@ -97,6 +97,7 @@ def test_configure_cleanup_configure_activate_makes_one_set_of_endpoints(rclpy_c
         node.destroy_node()
 
 
+@pytest.mark.slow
 def test_reconfigured_controller_answers_each_tick_once(rclpy_context: None) -> None:
     """After configure -> cleanup -> configure -> activate, one tick of inputs gives one setpoint."""
     import numpy as np
@@ -186,6 +187,7 @@ def test_an_unconfigured_controller_names_the_sender_checked_topics_it_will_read
         node.destroy_node()
 
 
+@pytest.mark.slow
 def test_a_reconfigure_keeps_the_rightful_publisher_of_each_input(rclpy_context: None) -> None:
     """A stray that publishes `state` first after cleanup -> configure -> activate (anyone
     may call the lifecycle services) does not take the topic from the plant. Ticks 0 and 1 from the

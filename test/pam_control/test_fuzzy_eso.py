@@ -36,6 +36,7 @@ def results() -> dict:
 
 
 @pytest.mark.parametrize("experiment", list(EXPERIMENTS))
+@pytest.mark.slow
 def test_proposed_law_beats_the_pid_on_force_rmse(results: dict, experiment: str) -> None:
     """fuzzy-ESO paper Tables 2-3 (hardware): 1.33 vs 2.84 N and 1.31 vs 3.37 N."""
     proposed = results[(experiment, EXPERIMENTS[experiment][0])][0]

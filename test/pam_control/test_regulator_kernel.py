@@ -181,6 +181,7 @@ def test_the_copy_decides_as_the_regulator_from_a_late_start(stale_action: str, 
     assert c.rejected_future == c.rejected_too_old == 0 and not regulator.stale
 
 
+@pytest.mark.slow
 def test_only_the_regulator_and_the_compiled_loop_import_the_kernel() -> None:
     """The kernel serves `PressureRegulator` and `pam_loop.fastloop` only: a node, the DAQ bridge or any
     other module of the project that called it would apply limits outside `PressureRegulator`."""

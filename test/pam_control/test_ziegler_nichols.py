@@ -35,6 +35,7 @@ def test_oscillation_of_a_known_sine() -> None:
     assert oscillation(t, 1e-7 * np.sin(t * 9), 1e-5) is None
 
 
+@pytest.mark.slow
 def test_relay_tuning_finds_kc_tc_and_then_tracks() -> None:
     params = read_rig_file(CONFIG / "single_pam_horizontal.yaml")
     run = run_inprocess(params, "zn_pid_relay", "tune_then_steps", 85.0)
@@ -52,6 +53,7 @@ def ultimate_gain(params: dict, kick: float, duration_s: float, **block: float) 
     return run_inprocess(params, "zn_pid", "tune_then_steps", duration_s).reports["zn_pid"]
 
 
+@pytest.mark.slow
 def test_ultimate_gain_of_the_plant_is_amplitude_independent() -> None:
     """Without the regulator's slew limit, table friction and LVDT noise (the
     linear plant), kicks of 20 um and 0.1 mm give the same Kc within 10 %: ~250, Tc ~30 ms."""
@@ -69,6 +71,7 @@ def test_ultimate_gain_of_the_plant_is_amplitude_independent() -> None:
     assert all(0.02 < float(r["tc_s"]) < 0.04 for r in found)
 
 
+@pytest.mark.slow
 def test_ultimate_gain_says_when_the_regulator_sets_the_cycle() -> None:
     """On the rig (30 bar/s slew, 2 um noise) kicks of 0.1 and 1 mm sustain the slew limit's cycle (Kc 55.6
     and 20.2 if it were taken for the plant's): both give the same gain, flagged as the actuator's."""

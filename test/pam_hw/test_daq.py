@@ -100,6 +100,7 @@ def test_fake_daq_reproduces_the_simulation(params: dict) -> None:
 
 @settings(max_examples=300, deadline=None)
 @given(st.lists(st.floats(allow_nan=True, allow_infinity=True), min_size=1, max_size=50))
+@pytest.mark.slow
 def test_no_write_ever_leaves_the_voltage_range(pressures: list[float]) -> None:
     channel = AnalogOutput(physical="ao0", pa_per_volt=60000.0, min_v=0.0, max_v=10.0)
     params = read_rig_file(CONFIG / "single_pam.yaml")

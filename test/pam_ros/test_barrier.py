@@ -56,6 +56,7 @@ def test_role_endpoints_follow_the_contract(make_node) -> None:
         role_endpoints(node, "plant", NS, {topics.APPLIED: noop, topics.REFERENCE: noop}, lockstep=True)
 
 
+@pytest.mark.slow
 def test_opens_only_when_matched_and_every_role_is_ready(make_node, ros_context, monkeypatch, capfd) -> None:
     monkeypatch.setattr(barrier_module, "REPORT_PERIOD_S", 0.2)
     executor = SingleThreadedExecutor(context=ros_context)

@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable
 from typing import Any
 
+import pytest
 from rclpy.executors import SingleThreadedExecutor
 from std_msgs.msg import Int32
 
@@ -103,6 +104,7 @@ def test_a_message_without_a_sender_id_is_not_judged() -> None:
     assert sender_id({"publisher_gid": {"data": [1, 2, 3]}}) == b"\x01\x02\x03"
 
 
+@pytest.mark.slow
 def test_a_run_node_second_while_the_bound_one_lingers_is_taken_once_that_one_left(make_node) -> None:
     """A plant restarted at once is second while its old endpoint is still listed (about 3 s after a
     SIGKILL): foreign then, taken once the old one left (judged again at most once a second; a sender

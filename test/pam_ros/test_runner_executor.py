@@ -94,6 +94,7 @@ def _rss_bytes() -> int:
         return int(statm.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
 
 
+@pytest.mark.slow
 def test_the_default_executor_keeps_memory_bounded_under_a_stray_flood(make_node, ros_context, monkeypatch) -> None:
     """A stray node floods a data topic faster than the node's callback (1 ms) can serve it. The
     subscription's history (QoS depth) bounds what DDS keeps; rclpy's EventsExecutor queues one

@@ -67,6 +67,7 @@ def test_play_operator_follows_eq10() -> None:
     assert play(0.25).tolist() == pytest.approx([0.25, 0.1])
 
 
+@pytest.mark.slow
 def test_identification_reaches_the_papers_accuracy(params: dict) -> None:
     """Eq. 43 excitation, Eq. 42 form: pressure RMSE of the order of the paper's 0.0217 bar."""
     record = record_excitation(params, 25.0)
@@ -79,6 +80,7 @@ def test_identification_reaches_the_papers_accuracy(params: dict) -> None:
     assert regressors(record.force_n[:3], config.k_h, PAPER_THRESHOLDS, 5).shape == (3, 13)
 
 
+@pytest.mark.slow
 def test_comparison_model_eq44_is_fitted(params: dict) -> None:
     """The paper's Table 1 comparison model (Eq. 44) fitted on the same record."""
     from pam_tools.calibrate.hysteresis import fit_comparison

@@ -103,6 +103,7 @@ def test_the_switch_reads_pam_kernel(monkeypatch: pytest.MonkeyPatch) -> None:
     assert kernel_path() == "numba"
 
 
+@pytest.mark.slow
 def test_without_numba_the_python_path_runs_and_says_so_once() -> None:
     code = (
         "import sys; sys.modules['numba'] = None\n"  # import numba -> ImportError
@@ -129,6 +130,7 @@ def test_an_unknown_pam_kernel_is_refused_on_every_rig(monkeypatch: pytest.Monke
             build_model(read_rig_file(CONFIG / f"{rig}.yaml")["plant"])
 
 
+@pytest.mark.slow
 def test_without_a_writable_numba_cache_the_kernels_compile_uncached() -> None:
     """A read-only source tree and no writable ~/.cache (numba: "no locator available") is one line
     on stderr, not a traceback: the kernels compile in each process and give the same bits."""
@@ -223,6 +225,7 @@ def test_a_blown_up_state_raises_alike(rig: str) -> None:
     assert raised > 0 or rig == "cylinder_force"  # the cylinder raises only with its disturbance on
 
 
+@pytest.mark.slow
 def test_kernels_are_loaded_when_built_not_on_the_first_tick() -> None:
     """numba loads a kernel's machine code at a signature's first call (30-100 ms); a model or law built
     on the numba path makes that call itself (`pam_sim.kernels` WARM_UP), so a realtime loop's first
@@ -297,6 +300,7 @@ def test_measure_kernels_read_the_models_measured_floats_bit_for_bit(rig: str) -
     assert raised == (4 if rig == "dual_pam_arm" else 0)  # +-inf in either angle
 
 
+@pytest.mark.slow
 def test_the_numba_cache_is_named_by_the_sources_kernels_read(tmp_path: Path) -> None:
     """numba keys its cache on a kernel's own file and freezes the globals it reads (PA_PER_BAR, ...):
     the cache directory is named by a hash of every source a kernel may read, so an edit anywhere there

@@ -135,6 +135,7 @@ def test_pam_run_refuses_bad_numbers_before_start(
     assert not out.exists()  # no half-written run directory
 
 
+@pytest.mark.slow
 def test_numbers_in_the_rig_file_itself(tmp_path: Path) -> None:
     for old, new, key in (
         ("pressure_max_pa: 600000.0", "pressure_max_pa: 600_000.0", "pressure_max_pa"),
@@ -257,6 +258,7 @@ def test_truncated_bag_is_refused_by_analyze_and_replay(tmp_path: Path, capsys: 
     assert_one_line_refusal(in_process(analyze.main, [str(tmp_path / "nope")], capsys), "not a bag directory")
 
 
+@pytest.mark.slow
 def test_rig_files_a_node_would_refuse_are_refused_before_start(tmp_path: Path) -> None:
     """FIFO (no hang), deep nesting, aliases, and values rcl's parameter parser refuses or mistypes."""
     from pam_interfaces.rig import read_rig_file
@@ -423,6 +425,7 @@ def test_repair_never_writes_through_planted_symlinks(tmp_path: Path, capsys: py
     assert not any(p.is_symlink() for p in bag.iterdir())
 
 
+@pytest.mark.slow
 def test_run_names_a_node_would_choke_on(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     """--switch NAME@nan/-5/'', a standby twice or equal to the controller, a role `y`, --domain-id out of range."""
     from pam_tools.run import cli as run
@@ -470,6 +473,7 @@ def test_run_params_strings_stay_strings_for_rcl(tmp_path: Path) -> None:
         rclpy.shutdown(context=context)
 
 
+@pytest.mark.slow
 def test_pam_run_tells_an_old_controller_name_its_new_one(tmp_path: Path) -> None:
     """A rig YAML (or --controller) with an old block name (RENAMED_CONTROLLERS): one line naming the new name."""
     old_rig = tmp_path / "my_rig.yaml"

@@ -120,6 +120,7 @@ def test_a_bag_from_rosbags_writer_is_analysed(tmp_path: Path) -> None:
     assert metrics["tracking"]["max_abs_error"] == pytest.approx(0.05)
 
 
+@pytest.mark.slow
 def test_dataframes_per_topic(tmp_path: Path) -> None:
     """Notebook API: one DataFrame per topic, JointState arrays as named columns."""
     pytest.importorskip("pandas")

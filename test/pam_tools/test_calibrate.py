@@ -78,6 +78,7 @@ def assert_recovered(result, fit_params, true: dict) -> None:
 
 
 @pytest.mark.parametrize("rig_name", sorted(RIGS))
+@pytest.mark.slow
 def test_perturbed_parameters_are_recovered_from_an_inprocess_bag(tmp_path: Path, rig_name: str) -> None:
     names, duration, restart, noise = RIGS[rig_name]
     nominal, true, fit_params = perturbed(rig_name, names)
@@ -221,6 +222,7 @@ def _cli_error(capsys, *argv: str) -> str:
     return err
 
 
+@pytest.mark.slow
 def test_refusals_name_the_topic_the_length_and_the_parameters(tmp_path: Path, capsys) -> None:
     rig_file = str(CONFIG / "single_pam_horizontal.yaml")
     parameters = read_rig_file(rig_file)
@@ -333,6 +335,7 @@ def _excited(tmp: Path, rig_name: str, procedure: str, duration_s: float | None 
     return parameters, record(tmp / "bag", parameters, duration_s or defaults.duration_s)
 
 
+@pytest.mark.slow
 def test_cftoc_pwa_tables_from_recorded_steps_match_the_simulated_procedure(tmp_path: Path) -> None:
     parameters, bag = _excited(tmp_path, "single_pam", "pwa", hold_s=10.0, points=2)
     rig = rig_section(parameters)
@@ -362,6 +365,7 @@ def test_hysteresis_model_from_a_recorded_eq43_run_matches_the_inprocess_tool(tm
     assert online < 0.05
 
 
+@pytest.mark.slow
 def test_zn_linearizer_from_a_recorded_staircase_by_the_cli(tmp_path: Path, capsys) -> None:
     from pam_interfaces.rig import unwrap_ros_parameters
     from pam_tools.calibrate.linearizer import steady_states
@@ -494,6 +498,7 @@ def get_string_bag(directory: Path) -> Path:
     return directory
 
 
+@pytest.mark.slow
 def test_malformed_bags_are_refused_naming_the_problem(tmp_path: Path, capsys) -> None:
     """NaN/inf, wrong lengths, duplicate or backward stamps, another rate, missing lockstep ticks: one line."""
     parameters = read_rig_file(CONFIG / "single_pam.yaml")
@@ -568,6 +573,7 @@ def test_malformed_bags_are_refused_naming_the_problem(tmp_path: Path, capsys) -
     )
 
 
+@pytest.mark.slow
 def test_standard_errors_match_the_scatter_over_noise_seeds() -> None:
     """The reported standard errors are the spread of the fitted values over independent sensor noise.
 

@@ -172,6 +172,7 @@ class CountingEngine(InProcessEngine):
         return super().submit(fn, *args)
 
 
+@pytest.mark.slow
 def test_resume_runs_only_what_is_missing_and_gives_the_same_table(tmp_path: Path) -> None:
     body = small(mass={"perturb": {"plant.params.mass_kg": {"mode": "relative", "values": [-0.2, 0.0, 0.2]}}})
     campaign = load_campaign(write_campaign(tmp_path, body))
@@ -188,6 +189,7 @@ def test_resume_runs_only_what_is_missing_and_gives_the_same_table(tmp_path: Pat
     assert (out / "results.csv").read_text() == complete
 
 
+@pytest.mark.slow
 def test_row_is_a_pure_function_and_record_keeps_the_same_run(tmp_path: Path) -> None:
     body = small(noise={"perturb": {"plant.sensors.position.noise_std": {"mode": "scale", "values": [3.0]}}})
     body["noise_seeds"] = [5, 6]

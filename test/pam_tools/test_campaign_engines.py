@@ -111,6 +111,7 @@ def wait_for_workers(address: str, count: int) -> None:
         client.wait_for_workers(count, timeout=30)
 
 
+@pytest.mark.slow
 def test_in_process_local_cluster_and_scheduler_give_identical_tables(tmp_path: Path, dask_cluster) -> None:
     address, _workers = dask_cluster
     campaign = load_campaign(campaign_file(tmp_path, 3))
@@ -137,6 +138,7 @@ def test_in_process_local_cluster_and_scheduler_give_identical_tables(tmp_path: 
     assert {r["kernel_loop"] for r in rows} == {f"{kernel_path()}/python"}
 
 
+@pytest.mark.slow
 def test_worker_killed_mid_campaign_loses_no_row(tmp_path: Path, dask_cluster) -> None:
     address, workers = dask_cluster
     # 20 s runs (~50-100 ms each with the compiled kernels): 1 s runs let the 20-run campaign finish between

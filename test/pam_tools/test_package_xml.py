@@ -7,6 +7,8 @@ import sys
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[2]
 OWN = {"pam_interfaces", "pam_ros", "pam_sim", "pam_control", "pam_hw", "pam_tools", "pam_loop"}
 
@@ -79,6 +81,7 @@ def test_every_imported_package_is_an_exec_depend() -> None:
     assert not missing, f"imported, not an <exec_depend> of package.xml: {missing}"
 
 
+@pytest.mark.slow
 def test_every_exec_depend_is_imported_or_loaded_by_rclpy() -> None:
     imported = imported_modules()
     used = {ROSDEP_KEY[m] for m in imported if m in ROSDEP_KEY} | set(INDIRECT)

@@ -50,6 +50,7 @@ COLCON = shutil.which("colcon", path=str(Path(sys.executable).parent)) or shutil
 
 
 @pytest.mark.skipif(COLCON is None, reason="colcon is not installed")
+@pytest.mark.slow
 def test_colcon_build_installs_every_executable(tmp_path: Path) -> None:
     source = tmp_path / "src" / "pam_rigs"
     files = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.split()

@@ -66,6 +66,7 @@ def test_pam_run_refuses_an_impossible_muscle_before_start(
     assert not out.exists()
 
 
+@pytest.mark.slow
 def test_a_mismatch_marked_as_meant_is_built() -> None:
     params = read_rig_file(RIG)
     params["plant"]["params"]["nominal_length_m"] = 0.31

@@ -201,6 +201,7 @@ def test_stale_references_are_said_and_garbage_counters_are_ignored() -> None:
     assert "; 12 ticks ran on a stale reference (the reference node fell behind); 4 implausible" in timing.line()
 
 
+@pytest.mark.slow
 def test_the_plan_runs_the_check_in_realtime_only(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     def plan(*options: str):
         return plan_run(parse_args([str(RIG), "--out", str(tmp_path / "run"), "--domain-id", "31", *options]))
@@ -278,6 +279,7 @@ def test_pam_run_at_10khz_warns_with_numbers_runs_and_prints_the_misses(tmp_path
     assert metrics["run"]["rate_check"].startswith("warned: rate 10000 Hz")
 
 
+@pytest.mark.slow
 def test_require_rate_exits_2_before_anything_starts(tmp_path: Path, ros_domain: int) -> None:
     out = tmp_path / "run"
     result = pam_run(

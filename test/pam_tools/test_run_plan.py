@@ -238,6 +238,7 @@ def test_set_overrides_land_in_the_rig_and_the_run_parameters(tmp_path: Path) ->
     assert p.rig.timing.control_rate_hz == 50.0 and p.rig.timing.period_s == pytest.approx(0.02)
 
 
+@pytest.mark.slow
 def test_plant_daq_group_live_and_rt_prefix(tmp_path: Path) -> None:
     daq = plan(tmp_path, "--plant", "daq", "--set", "daq.backend=fake")
     assert daq.nodes[-1].name == "plant_daq" and daq.nodes[-1].module == "pam_hw.daq_node"

@@ -176,6 +176,7 @@ def test_with_keep_going_a_dying_controller_is_lost_and_the_run_goes_on(
     assert stopped(tmp_path) == ["reference", "regulator", "recorder"]
 
 
+@pytest.mark.slow
 def test_a_node_deaf_to_sigint_is_killed_after_the_stop_timeout(base_plan: RunPlan, tmp_path: Path) -> None:
     plan = stand_in_plan(base_plan, tmp_path, {"plant_sim": "exit:0", "reference": "deaf"}, stop_timeout_s=0.5)
     outcome, _ = supervised(plan, tmp_path)
