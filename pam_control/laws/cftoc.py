@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import zipfile
 from collections.abc import Callable, Mapping
@@ -314,12 +315,26 @@ def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Map
     config = load_section(CftocConfig, block, prefix)
     if not config.model_mismatch:
         check_same_muscle(config, parameters, prefix)
+    check_liftable(config, rig.limits.pressure_max_pa, prefix)
     return Cftoc(
         config,
         rig.timing.period_s,
         (rig.limits.pressure_min_pa, rig.limits.pressure_max_pa),
         rig.limits.pressure_slew_pa_per_s,
     )
+
+
+def check_liftable(config: CftocConfig, pressure_max_pa: float, prefix: str) -> None:
+    """The block's load below what its muscle pulls at the rig's highest pressure and no contraction
+    (CFTOC paper Eq. 1 at x = 0, its largest force): else no pressure holds the load (Eq. 5 has no root)."""
+    theta = config.initial_braid_angle_rad
+    per_pa = math.pi * config.initial_radius_m**2 * (3.0 / math.tan(theta) ** 2 - 1.0 / math.sin(theta) ** 2)
+    if not config.load_force_n < per_pa * pressure_max_pa:
+        raise ConfigError(
+            f"{prefix}.load_force_n",
+            f"{config.load_force_n:g} N: the muscle pulls at most {per_pa * pressure_max_pa:.4g} N "
+            "(Eq. 1 at rig.limits.pressure_max_pa and no contraction), so no pressure holds it",
+        )
 
 
 def check_same_muscle(config: CftocConfig, parameters: Mapping[str, Any], prefix: str) -> None:

@@ -281,6 +281,7 @@ def test_bad_block_is_refused(params: dict) -> None:
         ("load_force_n", -4.12),
         ("spring_inflation_n_per_m", [0.0] * 12),
         ("damping_deflation_n_s_per_m", [-1.0] * 12),
+        ("load_force_n", 1e12),  # more than the muscle pulls at 6 bar (6.2 kN): Eq. 5 has no root
     ],
 )
 def test_an_unphysical_model_in_the_block_is_one_line_naming_the_key(params: dict, key: str, value: object) -> None:
