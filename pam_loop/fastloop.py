@@ -246,15 +246,22 @@ def _chamber_pressures(u: float, bias: np.ndarray, gain: np.ndarray, setpoint: n
 def _plant_clamp(applied: np.ndarray, limits: np.ndarray, output: np.ndarray) -> None:
     """`LoopCycle._plant_clamp`: the plant's own limit once more (NaN: the safe pressure), the same comparisons."""
     low, high = limits[_LOW], limits[_HIGH]
-    in_range, finite = True, True
     for i in range(applied.shape[0]):
-        in_range = in_range and low <= applied[i] <= high
+        if not low <= applied[i] <= high:  # NaN too
+            _clamp_out_of_range(applied, limits, output)
+            return
+        output[i] = applied[i]
+
+
+def _clamp_out_of_range(applied: np.ndarray, limits: np.ndarray, output: np.ndarray) -> None:
+    """`LoopCycle._plant_clamp` past its range check: every value clamped, or all safe if one is not finite."""
+    low, high = limits[_LOW], limits[_HIGH]
+    finite = True
+    for i in range(applied.shape[0]):
         finite = finite and math.isfinite(applied[i])
     for i in range(applied.shape[0]):
         value = applied[i]
-        if in_range:
-            output[i] = value
-        elif not finite:
+        if not finite:
             output[i] = limits[_SAFE]
         else:  # Python's min(max(value, low), high)
             bounded = low if low > value else value
@@ -269,7 +276,7 @@ def _add_rows(k: int, setpoint: np.ndarray, output: np.ndarray, setpoints: np.nd
         applied[k, i] = output[i]
 
 
-_STEPS = (_sense, _quantised, _chamber_pressures, _fuzzy_start, _plant_clamp, _add_rows)
+_STEPS = (_sense, _quantised, _chamber_pressures, _fuzzy_start, _clamp_out_of_range, _plant_clamp, _add_rows)
 
 
 def _bind_compiled() -> None:
@@ -281,7 +288,10 @@ def _bind_compiled() -> None:
     from numba.extending import register_jitable  # numba is imported (and its cache set) by `compiled`
 
     for step in _STEPS:
-        register_jitable(fastmath=False, error_model="numpy", _nrt=False)(step)
+        if step is _plant_clamp:  # inlined: called, its range check cost the cylinder's loop about 10 %
+            register_jitable(inline="always", fastmath=False, error_model="numpy")(step)
+        else:
+            register_jitable(fastmath=False, error_model="numpy", _nrt=False)(step)
 
 
 # one numba function: the run's tick loop, with its kernel calls inlined (see the docstring)

@@ -219,3 +219,34 @@ def test_the_lqr_kernel_is_the_law_bit_for_bit() -> None:
         except ValueError:
             held += 1
     assert 200 < held < 1800  # both branches, many times
+
+
+@pytest.mark.parametrize("path", ["python", "compiled"])
+def test_the_compiled_plant_clamp_is_the_loops(path: str) -> None:
+    """`fastloop._plant_clamp` (inlined into the compiled loop) gives `LoopCycle._plant_clamp`'s values:
+    in range unchanged, out of range clamped, any non-finite value all safe."""
+    from pam_interfaces.rig import rig_section
+    from pam_loop import fastloop
+    from pam_loop.cycle import LoopCycle
+
+    rig = rig_section(read_rig_file(CONFIG / "dual_pam_arm.yaml"))
+    limits = rig.limits
+    loop = LoopCycle.__new__(LoopCycle)  # only its clamp: the limits and the counter
+    loop.limits, loop.plant_clamped = limits, 0
+    table = np.array([limits.pressure_min_pa, limits.pressure_max_pa, limits.safe_pressure_pa])
+    clamp = fastloop._plant_clamp
+    if path == "compiled":
+        import numba
+
+        fastloop._loop()  # registers the steps for compiled callers
+
+        def in_compiled_code(applied: np.ndarray, bounds: np.ndarray, output: np.ndarray) -> None:
+            fastloop._plant_clamp(applied, bounds, output)
+
+        clamp = numba.njit(in_compiled_code)
+    high = limits.pressure_max_pa
+    for applied in ([1e5, 2e5], [high + 1.0, 2e5], [-1.0, 1e9], [np.nan, 2e5], [1e5, np.inf], [high, 0.0]):
+        values = np.array(applied)
+        output = np.full(2, -7.0)
+        clamp(values, table, output)
+        assert output.tolist() == loop._plant_clamp(values).tolist(), applied
