@@ -28,12 +28,11 @@ from typing import Any
 
 import numpy as np
 
-from pam_control.compiled import compiled, kernel_path
 from pam_interfaces.config import param
 from pam_interfaces.units import PA_PER_BAR
 from pam_sim import kernels
 from pam_sim.models import plant_model
-from pam_sim.models.common import model_params
+from pam_sim.models.common import FineSteps, model_params
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -70,12 +69,9 @@ class CylinderForceModel:
     def __init__(self, params: CylinderParams, kernel: str | None = None) -> None:
         """`kernel`: `python` or `numba` (`pam_control.compiled.kernel_path`; None: PAM_KERNEL)."""
         self.params = params
-        self.kernel = kernel_path(kernel)
-        self.compiled = self.kernel == "numba"
-        self._kernel = compiled(kernels.cylinder_advance) if self.compiled else kernels.cylinder_advance
-        constants = self._kernel_constants()
-        self._constants = constants if self.compiled else constants.tolist()  # Python floats: see `advance`
-        if self.compiled:
+        self._steps = FineSteps(kernels.cylinder_advance, kernel, lambda dt: self._kernel_constants())
+        self.kernel = self._steps.path
+        if self._steps.compiled:
             self.advance(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
 
     def initial_state(self) -> np.ndarray:
@@ -133,14 +129,10 @@ class CylinderForceModel:
         return np.array([t + dt, pressure, rate, chi, chi_dot, zeta])
 
     def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
-        """`steps` calls of `step`: the kernel `pam_sim.kernels.cylinder_advance`, compiled on the numba path,
-        as plain Python on Python floats otherwise (numpy scalars would neither raise where Python raises nor
-        run as fast); the same bits as `step` (`test/pam_sim/test_model_advance.py`)."""
-        p = self.params
+        """`steps` calls of `step`, by the kernel `pam_sim.kernels.cylinder_advance` (`FineSteps`)."""
+        p, run = self.params, self._steps
         u_command = p.valve_c / p.valve_a * float(command_pa[0]) / PA_PER_BAR
-        values = np.asarray(state, dtype=float)
-        start = values if self.compiled else values.tolist()
-        return self._kernel(start, self._constants, u_command, dt, 1.0 + dt * p.valve_b, steps)
+        return run.run(run.data(state), run.constants(dt), u_command, dt, 1.0 + dt * p.valve_b, steps)
 
     def _kernel_constants(self) -> np.ndarray:
         """The constants of `kernels.cylinder_advance`, in `kernels.CYLINDER_CONSTANTS` order."""

@@ -37,12 +37,11 @@ from typing import Any
 
 import numpy as np
 
-from pam_control.compiled import compiled, kernel_path
 from pam_interfaces.config import ConfigError, param
 from pam_interfaces.units import PA_PER_BAR
 from pam_sim import kernels
 from pam_sim.models import plant_model
-from pam_sim.models.common import model_params, regulator_lag
+from pam_sim.models.common import FineSteps, model_params, regulator_lag
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -105,13 +104,11 @@ class DualPamArmModel:
         self.alpha = tuple(math.asin(length / lx) for length, lx in zip(self.lengths, self.lx, strict=True))
         self.muscles = (params.muscle_upper, params.muscle_lower)
         self.springs = (params.spring_upper_n_per_m, params.spring_lower_n_per_m)
-        self.kernel = kernel_path(kernel)
-        self.compiled = self.kernel == "numba"
-        self._kernel = compiled(kernels.arm_advance) if self.compiled else kernels.arm_advance
-        self._constants: dict[float, Any] = {}  # by dt (the lag factor depends on it): see `advance`
+        self._steps = FineSteps(kernels.arm_advance, kernel, self._kernel_constants)
+        self.kernel = self._steps.path
         coefficients = [float(getattr(m, name)) for m in self.muscles for name in kernels.MUSCLE_COEFFICIENTS]
-        self._muscle_coefficients: Any = np.array(coefficients) if self.compiled else coefficients
-        if self.compiled:
+        self._muscle_coefficients = self._steps.data(coefficients)
+        if self._steps.compiled:
             self.advance(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
 
     # --- geometry (Eq. 1-2) -----------------------------------------------------------
@@ -201,17 +198,10 @@ class DualPamArmModel:
         return new
 
     def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
-        """`steps` calls of `step`: the kernel `pam_sim.kernels.arm_advance`, compiled on the numba path, as
-        plain Python on Python floats otherwise (numpy scalars would neither raise where Python raises nor
-        run as fast); the same bits as `step` (`test/pam_sim/test_model_advance.py`)."""
-        constants = self._constants.get(dt)
-        if constants is None:
-            table = self._kernel_constants(dt)
-            constants = self._constants[dt] = table if self.compiled else table.tolist()
-        values = np.asarray(state, dtype=float)
-        start = values if self.compiled else values.tolist()
+        """`steps` calls of `step`, by the kernel `pam_sim.kernels.arm_advance` (`FineSteps`)."""
+        run = self._steps
         c1, c2 = float(command_pa[0]), float(command_pa[1])
-        return self._kernel(start, constants, self._muscle_coefficients, c1, c2, dt, steps)
+        return run.run(run.data(state), run.constants(dt), self._muscle_coefficients, c1, c2, dt, steps)
 
     def _kernel_constants(self, dt: float) -> np.ndarray:
         """The constants of `kernels.arm_advance` for fine step `dt`, in `kernels.ARM_CONSTANTS` order."""

@@ -26,11 +26,10 @@ from typing import Any
 
 import numpy as np
 
-from pam_control.compiled import compiled, kernel_path
 from pam_interfaces.config import ConfigError, param
 from pam_sim import kernels
 from pam_sim.models import plant_model
-from pam_sim.models.common import model_params, regulator_lag
+from pam_sim.models.common import FineSteps, model_params, regulator_lag
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -67,11 +66,9 @@ class HorizontalPamModel:
     def __init__(self, params: HorizontalPamParams, kernel: str | None = None) -> None:
         """`kernel`: `python` or `numba` (`pam_control.compiled.kernel_path`; None: PAM_KERNEL)."""
         self.params = params
-        self.kernel = kernel_path(kernel)
-        self.compiled = self.kernel == "numba"
-        self._kernel = compiled(kernels.horizontal_advance) if self.compiled else kernels.horizontal_advance
-        self._constants: dict[float, Any] = {}  # by dt (the lag factor depends on it): see `advance`
-        if self.compiled:
+        self._steps = FineSteps(kernels.horizontal_advance, kernel, self._kernel_constants)
+        self.kernel = self._steps.path
+        if self._steps.compiled:
             self.advance(self.initial_state(), np.zeros(len(self.chambers)), 1e-3, 0)  # kernels.WARM_UP
 
     def output_range(self) -> tuple[tuple[float, float], ...]:
@@ -117,16 +114,9 @@ class HorizontalPamModel:
         return np.array([x, v, z_new, pressure])
 
     def advance(self, state: np.ndarray, command_pa: np.ndarray, dt: float, steps: int) -> np.ndarray:
-        """`steps` calls of `step`: the kernel `pam_sim.kernels.horizontal_advance`, compiled on the numba
-        path, as plain Python on Python floats otherwise (numpy scalars would neither raise where Python
-        raises nor run as fast); the same bits as `step` (`test/pam_sim/test_model_advance.py`)."""
-        constants = self._constants.get(dt)
-        if constants is None:
-            table = self._kernel_constants(dt)
-            constants = self._constants[dt] = table if self.compiled else table.tolist()
-        values = np.asarray(state, dtype=float)
-        start = values if self.compiled else values.tolist()
-        return self._kernel(start, constants, float(command_pa[0]), dt, steps)
+        """`steps` calls of `step`, by the kernel `pam_sim.kernels.horizontal_advance` (`FineSteps`)."""
+        run = self._steps
+        return run.run(run.data(state), run.constants(dt), float(command_pa[0]), dt, steps)
 
     def _kernel_constants(self, dt: float) -> np.ndarray:
         """The constants of `kernels.horizontal_advance` for fine step `dt`, in `kernels.HORIZONTAL_CONSTANTS` order."""

@@ -241,7 +241,7 @@ loaded = {}
 with kernel_override("numba"):
     for rig in ("single_pam_horizontal", "dual_pam_arm", "cylinder_force"):
         params = read_rig_file(CONFIG / f"{rig}.yaml")
-        loaded[rig] = len(build_model(params["plant"])._kernel.signatures)
+        loaded[rig] = len(build_model(params["plant"])._steps.run.signatures)
         if rig == "cylinder_force":
             law = build_law(rig_section(params), params, "fuzzy_eso_blf")
             loaded["fuzzy_eso_blf"] = len(law._tick.signatures)
