@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 import os
 import zipfile
 from collections.abc import Callable, Mapping
@@ -51,7 +50,7 @@ from pam_control.design.pwa_cftoc import (
 )
 from pam_control.laws import control_law
 from pam_interfaces.config import ConfigError, load_section, param
-from pam_interfaces.rig import RigConfig, check_braid_angle
+from pam_interfaces.rig import Limits, RigConfig, check_braid_angle
 from pam_interfaces.signals import Measurement, Reference
 
 __all__ = ["DEFLATION", "INFLATION", "Cftoc", "CftocConfig", "SchmittTrigger", "build", "explicit_tables"]
@@ -315,7 +314,7 @@ def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Map
     config = load_section(CftocConfig, block, prefix)
     if not config.model_mismatch:
         check_same_muscle(config, parameters, prefix)
-    check_liftable(config, rig.limits.pressure_max_pa, prefix)
+    check_liftable(config, rig.limits, prefix)
     return Cftoc(
         config,
         rig.timing.period_s,
@@ -324,15 +323,15 @@ def build(rig: RigConfig, block: Mapping[str, Any], prefix: str, parameters: Map
     )
 
 
-def check_liftable(config: CftocConfig, pressure_max_pa: float, prefix: str) -> None:
+def check_liftable(config: CftocConfig, limits: Limits, prefix: str) -> None:
     """The block's load below what its muscle pulls at the rig's highest pressure and no contraction
     (CFTOC paper Eq. 1 at x = 0, its largest force): else no pressure holds the load (Eq. 5 has no root)."""
-    theta = config.initial_braid_angle_rad
-    per_pa = math.pi * config.initial_radius_m**2 * (3.0 / math.tan(theta) ** 2 - 1.0 / math.sin(theta) ** 2)
-    if not config.load_force_n < per_pa * pressure_max_pa:
+    muscle = Muscle(pwa_settings(config, limits.pressure_max_pa, limits.pressure_slew_pa_per_s))
+    pull_n = muscle.area * limits.pressure_max_pa * muscle.shape(0.0)
+    if not config.load_force_n < pull_n:
         raise ConfigError(
             f"{prefix}.load_force_n",
-            f"{config.load_force_n:g} N: the muscle pulls at most {per_pa * pressure_max_pa:.4g} N "
+            f"{config.load_force_n:g} N: the muscle pulls at most {pull_n:.4g} N "
             "(Eq. 1 at rig.limits.pressure_max_pa and no contraction), so no pressure holds it",
         )
 
