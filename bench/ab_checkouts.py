@@ -20,11 +20,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import statistics
 import subprocess
 import sys
 from pathlib import Path
+
+from machine import cpu_model  # bench/: the script's directory, on sys.path
 
 RIGS = ("single_pam", "single_pam_horizontal", "ankle", "dual_pam_arm", "cylinder_force")
 HERE = Path(__file__).resolve().parents[1]
@@ -84,14 +85,6 @@ class Worker:
         assert self.process.stdin is not None
         self.process.stdin.close()
         self.process.wait()
-
-
-def cpu_model() -> str:
-    """The CPU's model name (/proc/cpuinfo), or the machine type."""
-    for line in Path("/proc/cpuinfo").read_text().splitlines() if Path("/proc/cpuinfo").exists() else ():
-        if line.startswith("model name"):
-            return line.split(":", 1)[1].strip()
-    return platform.machine()
 
 
 def quartiles(values: list[float]) -> tuple[float, float, float]:

@@ -26,6 +26,7 @@ from typing import Any
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # one BLAS thread, as a campaign worker has
 
 import numpy as np
+from machine import cpu_model  # bench/: the script's directory, on sys.path
 
 from pam_control.compiled import kernel_override
 from pam_control.laws import build_law
@@ -42,17 +43,6 @@ CASES = (  # rig, controller, scenario
     ("dual_pam_arm", "lqr", "raise_shoulder"),
 )
 WARM_UP = 200
-
-
-def cpu_model() -> str:
-    """The CPU's model name from /proc/cpuinfo, or the machine type."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def time_case(rig_name: str, controller: str, scenario: str, steps: int) -> tuple[list[float], list[float]]:

@@ -60,8 +60,11 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from machine import cpu_model  # bench/: the script's directory, on sys.path
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
 from pam_tools.run.plan import ros_environment  # noqa: E402
 from pam_tools.run.rate_check import RateCheckError, available_cores, measure_pair, process_cpu_s  # noqa: E402
 
@@ -381,19 +384,6 @@ def run_case(layout: str, cond: Condition, seconds: float, domain: int) -> Figur
 
 
 # --- output ----------------------------------------------------------------------------------
-
-
-def cpu_model() -> str:
-    """lscpu's model name (else /proc/cpuinfo's, else the machine type)."""
-    with contextlib.suppress(OSError, subprocess.SubprocessError):
-        for line in subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout.splitlines():
-            if line.startswith("Model name:"):
-                return line.split(":", 1)[1].strip()
-    with contextlib.suppress(OSError):
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    return platform.processor() or platform.machine()
 
 
 def load() -> str:

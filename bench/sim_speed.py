@@ -29,6 +29,8 @@ import statistics
 import time
 from pathlib import Path
 
+from machine import cpu_model  # bench/: the script's directory, on sys.path
+
 from pam_interfaces.rig import read_rig_file
 from pam_loop.inprocess import run_inprocess
 
@@ -36,17 +38,6 @@ RIGS = ("single_pam", "single_pam_horizontal", "ankle", "dual_pam_arm", "cylinde
 # label -> (kernel path, run_inprocess loop): the Python tick loop on each kernel path, and the compiled one
 PATHS = {"python": ("python", "python"), "numba": ("numba", "python"), "numba+loop": ("numba", "auto")}
 CONFIG = Path(__file__).resolve().parents[1] / "config"
-
-
-def cpu_model() -> str:
-    """The CPU's model name as lscpu shows it (from /proc/cpuinfo), or the machine type."""
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or platform.machine()
 
 
 def main() -> None:
